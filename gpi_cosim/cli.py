@@ -1,0 +1,117 @@
+"""The ``gpi-cosim`` command line: one function per subcommand.
+
+Every :class:`~gpi_cosim.exceptions.GpiCosimError` reaches the user as one line on
+stderr and exit status 2, never as a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+from .exceptions import GpiCosimError
+
+
+def _scenario(args):
+    from .scenario import load_scenario, parse_override, set_dotted
+
+    scenario = load_scenario(args.scenario)
+    if not getattr(args, "set", None):
+        return scenario
+    data = scenario.data
+    for text in args.set:
+        key, value = parse_override(text)
+        set_dotted(data, key, value)
+    return load_scenario(data, name=scenario.name)
+
+
+def _metrics_table(metrics: dict) -> str:
+    rows = [("status", metrics["status"])]
+    units = {"iae": "rad·s", "ise": "rad²·s", "itae": "rad·s²", "max_abs_error": "rad",
+             "final_abs_error": "rad", "peak_abs_control": "N·m", "rms_control": "N·m"}
+    for key, unit in units.items():
+        value = metrics.get(key)
+        rows.append((key, "n/a" if value is None or math.isnan(value) else f"{value:.4g} {unit}"))
+    if metrics.get("diverged_at") is not None:
+        rows.append(("diverged_at", f"{metrics['diverged_at']:.6g} s"))
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
+
+
+def _publish(staging: Path, out: Path) -> None:
+    """Move finished files from ``staging`` into ``out``, so failures leave nothing."""
+    out.mkdir(parents=True, exist_ok=True)
+    for item in staging.iterdir():
+        shutil.move(str(item), out / item.name)
+
+
+def cmd_run(args) -> int:
+    """Run one scenario and write trace.csv, metrics.json and response.png."""
+    from .master import simulate
+
+    scenario = _scenario(args)
+    result = simulate(scenario)
+    out = Path(args.out)
+    with tempfile.TemporaryDirectory(prefix=".gpi-cosim-", dir=out.parent if
+                                     out.parent.exists() else None) as tmp:
+        staging = Path(tmp)
+        result.trace.to_csv(staging / "trace.csv", index=False)
+        (staging / "metrics.json").write_text(json.dumps(result.metrics, indent=2) + "\n")
+        result.plot(staging / "response.png")
+        _publish(staging, out)
+    print(f"{scenario.name}: {len(result.trace)} rows, h = {scenario.controller.sample_period:g}"
+          f" s -> {out}/")
+    print(_metrics_table(result.metrics))
+    return 0 if result.metrics["status"] == "ok" else 1
+
+
+def cmd_fmus_build(args) -> int:
+    """Build the built-in plant FMUs into a folder."""
+    from .fmu_build import build_fmus
+
+    for path in build_fmus(Path(args.out) if args.out else None):
+        print(path)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="gpi-cosim",
+        description="Co-simulate plant FMUs in closed loop with discrete GPI controllers.")
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    run = commands.add_parser("run", help="run one scenario")
+    run.add_argument("scenario", help="scenario TOML file")
+    run.add_argument("--out", required=True, help="output folder")
+    run.add_argument("--set", action="append", metavar="KEY=VALUE",
+                     help="override a dotted scenario key, e.g. controller.sample_period=0.02")
+    run.set_defaults(handler=cmd_run)
+
+    fmus = commands.add_parser("fmus", help="the built-in plant FMUs")
+    fmus_commands = fmus.add_subparsers(dest="fmus_command", required=True)
+    build = fmus_commands.add_parser("build", help="compile the plant FMUs from C")
+    build.add_argument("--out", help="folder for the .fmu files (default: the cache)")
+    build.set_defaults(handler=cmd_fmus_build)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``gpi-cosim`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.handler(args)
+    except GpiCosimError as error:
+        print(f"gpi-cosim: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("gpi-cosim: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,23 @@
+"""Sampled controllers and their gain design.
+
+``CONTROLLERS`` maps the scenario's ``controller.kind`` to a class.
+"""
+
+from .base import Controller, ControllerOptions
+from .baselines import BackwardDifferenceController, MeasuredVelocityController
+from .gpi import GPIController
+
+CONTROLLERS: dict[str, type[Controller]] = {
+    "gpi": GPIController,
+    "measured_velocity": MeasuredVelocityController,
+    "backward_difference": BackwardDifferenceController,
+}
+
+__all__ = [
+    "CONTROLLERS",
+    "BackwardDifferenceController",
+    "Controller",
+    "ControllerOptions",
+    "GPIController",
+    "MeasuredVelocityController",
+]

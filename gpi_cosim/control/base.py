@@ -1,0 +1,106 @@
+"""The controller base class: sample time, saturation, delay, counters and reset.
+
+A controller is a small class in the pattern of scipy's ``OdeSolver``: this base owns
+what every sampled controller shares, and a subclass writes one method,
+``_command(y, velocity, r, dr, ddr) -> torque``, that computes the unsaturated torque
+at a sample from its own state. The arithmetic of each law is a pure function beside
+its class, tested without any FMU.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class ControllerOptions:
+    """What every sampled controller shares.
+
+    Parameters
+    ----------
+    sample_period : float
+        h [s], the period at which the controller samples the angle and updates the
+        zero-order-held torque.
+    torque_limits : tuple of float
+        Actuator saturation ``(low, high)`` [N·m]; ``(-inf, inf)`` for none.
+    delay : int
+        Computation delay in samples: 0 applies the torque computed at t_k on
+        [t_k, t_k+1); 1 applies it one sample later.
+    """
+
+    sample_period: float
+    torque_limits: tuple[float, float] = (-math.inf, math.inf)
+    delay: int = 0
+
+
+class Controller:
+    """Base of all sampled controllers.
+
+    Attributes
+    ----------
+    steps : int
+        Samples taken since the last :meth:`reset`.
+    saturated_steps : int
+        Samples whose command was clipped by the torque limits.
+    applied : float
+        Torque [N·m] applied over the interval that ends at the current sample; the
+        reconstructor and observers integrate this, the saturated and delayed value.
+    saturated : bool
+        Whether the last command was clipped (integrators freeze: anti-windup).
+    velocity_estimate : float
+        The controller's latest angular-velocity estimate [rad/s], recorded in traces.
+    """
+
+    #: Whether :meth:`step` needs the measured velocity (only the ideal baseline).
+    needs_velocity = False
+
+    def __init__(self, options: ControllerOptions):
+        self.options = options
+        self.sample_period = options.sample_period
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all state: the next :meth:`step` is the first sample of a run."""
+        self.steps = 0
+        self.saturated_steps = 0
+        self.applied = 0.0
+        self.saturated = False
+        self.velocity_estimate = 0.0
+        self._pending = 0.0
+        self._reset()
+
+    def _reset(self) -> None:
+        """Reset the subclass's own state."""
+
+    def _command(self, y: float, velocity: float, r: float, dr: float, ddr: float) -> float:
+        """Unsaturated torque [N·m] at this sample; see :meth:`step`."""
+        raise NotImplementedError
+
+    def step(self, y: float, velocity: float, r: float, dr: float, ddr: float) -> float:
+        """Take one sample and return the torque to hold until the next one.
+
+        Parameters
+        ----------
+        y : float
+            Measured angle [rad].
+        velocity : float
+            Measured angular velocity [rad/s]; NaN unless :attr:`needs_velocity`.
+        r, dr, ddr : float
+            Reference y*, y*', y*'' at this sample [rad, rad/s, rad/s²].
+
+        Returns
+        -------
+        float
+            The applied torque [N·m], after saturation and delay.
+        """
+        command = self._command(y, velocity, r, dr, ddr)
+        low, high = self.options.torque_limits
+        clipped = low if command < low else (high if command > high else command)
+        self.saturated = clipped != command
+        self.saturated_steps += self.saturated
+        if self.options.delay:
+            clipped, self._pending = self._pending, clipped
+        self.applied = clipped
+        self.steps += 1
+        return clipped

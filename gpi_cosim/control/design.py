@@ -1,0 +1,128 @@
+"""Gain design: the closed-loop characteristic polynomial and its Hurwitz check.
+
+A GPI loop with ``m`` iterated error integrals has the error dynamics
+
+    e^(m+2) + k_{m+1} e^(m+1) + … + k_1 e' + k_0 e = 0,
+
+so its gains are the coefficients of ``p(s) = s^(m+2) + k_{m+1} s^(m+1) + … + k_0``.
+``m = 1`` is the paper's law (k2, k1, k0); ``m = 0`` is the law without integral action
+(2.9). Gains are stored highest power first, ``(k_{m+1}, …, k_0)``, in physical time
+[1/s, 1/s², …].
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..exceptions import ScenarioError
+
+
+def damped_design(chi: float, wn: float, beta: float, integrals: int = 1) -> tuple[float, ...]:
+    """Coefficients of ``(s² + 2 χ ωn s + ωn²)(s + β)^m``.
+
+    Parameters
+    ----------
+    chi : float
+        Damping ratio χ of the dominant pair [-].
+    wn : float
+        Natural frequency ωn of the dominant pair [rad per time unit].
+    beta : float
+        The real pole's distance β, repeated once per integral [rad per time unit].
+    integrals : int
+        Number m of iterated error integrals (0, 1, 2, …).
+
+    Returns
+    -------
+    tuple of float
+        ``(k_{m+1}, …, k_0)``, in the time unit of ``wn`` and ``beta``.
+
+    Examples
+    --------
+    >>> [round(k, 6) for k in damped_design(0.85, 2.0, 2.0)]
+    [5.4, 10.8, 8.0]
+    """
+    poly = np.array([1.0, 2 * chi * wn, wn**2])
+    for _ in range(integrals):
+        poly = np.polymul(poly, [1.0, beta])
+    return tuple(float(k) for k in poly[1:])
+
+
+def poles_design(poles: Sequence[complex]) -> tuple[float, ...]:
+    """Coefficients of the monic polynomial with the given roots.
+
+    Parameters
+    ----------
+    poles : sequence of complex
+        Closed-loop poles; complex ones must come in conjugate pairs.
+
+    Returns
+    -------
+    tuple of float
+        ``(k_{n-1}, …, k_0)`` for ``n = len(poles)``.
+
+    Raises
+    ------
+    ValueError
+        If the poles do not give real coefficients.
+    """
+    poly = np.poly(np.asarray(poles, dtype=complex))
+    if np.max(np.abs(poly.imag)) > 1e-9 * np.max(np.abs(poly)):
+        raise ValueError("complex poles must come in conjugate pairs")
+    return tuple(float(k) for k in poly.real[1:])
+
+
+def to_physical_time(gains: Sequence[float], natural_frequency: float) -> tuple[float, ...]:
+    """Scale gains designed in normalized time τ = ω0 t to physical time.
+
+    The coefficient of ``s^(n-j)`` scales by ``ω0^j``: ``k2 ω0``, ``k1 ω0²``, ``k0 ω0³``.
+
+    Parameters
+    ----------
+    gains : sequence of float
+        ``(k_{n-1}, …, k_0)`` in normalized time.
+    natural_frequency : float
+        ω0 [rad/s].
+    """
+    return tuple(k * natural_frequency ** (j + 1) for j, k in enumerate(gains))
+
+
+def hurwitz_roots(gains: Sequence[float]) -> np.ndarray | None:
+    """The roots of ``p(s)`` when it is not Hurwitz, else ``None``.
+
+    Parameters
+    ----------
+    gains : sequence of float
+        ``(k_{n-1}, …, k_0)``.
+    """
+    roots = np.roots(np.concatenate(([1.0], np.asarray(gains, dtype=float))))
+    return None if np.all(roots.real < 0) else roots
+
+
+def format_polynomial(gains: Sequence[float]) -> str:
+    """``p(s)`` as text, e.g. ``s^3 + 5.4 s^2 + 10.8 s + 8``."""
+    n = len(gains)
+    terms = [f"s^{n}"]
+    for j, k in enumerate(gains):
+        power = n - 1 - j
+        s = "" if power == 0 else (" s" if power == 1 else f" s^{power}")
+        terms.append(f"{'-' if k < 0 else '+'} {abs(k):.6g}{s}")
+    return " ".join(terms)
+
+
+def require_hurwitz(gains: Sequence[float], key: str = "controller.design") -> None:
+    """Raise :class:`ScenarioError` with the roots when ``p(s)`` is not Hurwitz.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``key``, the polynomial, its roots and the fix.
+    """
+    roots = hurwitz_roots(gains)
+    if roots is not None:
+        shown = ", ".join(f"{r.real:.4g}{r.imag:+.4g}j" for r in roots)
+        raise ScenarioError(
+            f"{key}: p(s) = {format_polynomial(gains)} is not Hurwitz (roots {shown}); "
+            "choose gains or poles whose roots all have negative real parts"
+        )

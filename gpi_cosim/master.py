@@ -1,0 +1,225 @@
+"""The co-simulation loop: a sampled controller, a zero-order hold and the plant FMU.
+
+At each communication point ``t_j = t0 + j h/k`` (from the step index, never by
+accumulation) the master reads the plant's outputs and records them; at every k-th
+point it also samples the controller, whose torque is then held until the next
+sample. The hot path (read outputs, controller step, write input, doStep, record)
+uses ctypes calls bound once to preallocated arrays (see :mod:`gpi_cosim.plant`) and
+writes into preallocated NumPy arrays: no allocation of arrays, no lookup by name.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from .control import CONTROLLERS, Controller, ControllerOptions
+from .metrics import METRIC_KEYS, trace_metrics
+from .plant import FMI_ERROR, Plant
+from .result import SimulationResult
+from .scenario import PlantRoles, Scenario
+from .trajectory import wheel_nominal
+
+
+@dataclass(frozen=True)
+class LoopOptions:
+    """The time grid of one closed-loop run.
+
+    Parameters
+    ----------
+    start_time, stop_time : float
+        [s]; the run ends at the last sample at or before ``stop_time``.
+    sample_period : float
+        Controller sample period h [s].
+    substeps : int
+        Communication steps per sample; the plant is recorded every h/k.
+    divergence_limit : float
+        |error| [rad] above which the run stops as ``diverged``.
+    """
+
+    start_time: float
+    stop_time: float
+    sample_period: float
+    substeps: int = 1
+    divergence_limit: float = 100.0
+
+    @property
+    def samples(self) -> int:
+        """Number of controller samples after the first."""
+        return int(math.floor((self.stop_time - self.start_time) / self.sample_period + 1e-9))
+
+
+@dataclass
+class LoopOutcome:
+    """What :func:`run_loop` recorded.
+
+    Attributes
+    ----------
+    columns : dict of str to ndarray
+        ``time``, ``reference``, ``output``, ``error``, ``control``,
+        ``velocity_estimate`` and every recorded plant variable, up to the last row.
+    status : str
+        ``"ok"`` or ``"diverged"``.
+    diverged_at : float or None
+        Time [s] at which |error| first exceeded the limit.
+    """
+
+    columns: dict[str, np.ndarray]
+    status: str
+    diverged_at: float | None
+
+
+def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptions,
+             roles: PlantRoles) -> LoopOutcome:
+    """Run one closed loop on a started plant.
+
+    Parameters
+    ----------
+    plant : Plant
+        A plant already started at ``options.start_time``.
+    controller : Controller
+        Reset by this function before the first sample.
+    reference : object
+        ``reference.evaluate(t) -> (y*, y*', y*'')`` in rad, rad/s, rad/s², on arrays.
+    options : LoopOptions
+        The time grid.
+    roles : PlantRoles
+        Names of the input, output, velocity and recorded variables.
+
+    Returns
+    -------
+    LoopOutcome
+
+    Raises
+    ------
+    FmuError
+        If an FMI call fails; the message gives the time and the FMU's last message.
+    """
+    k = options.substeps
+    h_comm = options.sample_period / k
+    n = options.samples * k
+    times = options.start_time + h_comm * np.arange(n + 1)
+    r, dr, ddr = (np.asarray(v, dtype=float) * np.ones(len(times[::k]))
+                  for v in reference.evaluate(times[::k]))
+    names = [roles.output] + [v for v in roles.record if v != roles.output]
+    if controller.needs_velocity and roles.velocity not in names:
+        names.append(roles.velocity)
+    velocity_index = names.index(roles.velocity) if controller.needs_velocity else None
+
+    read, out = plant.reader(names)
+    write, inp = plant.writer([roles.input])
+    step = plant.stepper()
+    out_array = np.ctypeslib.as_array(out)
+    recorded = np.empty((n + 1, len(names)))
+    control = np.empty(n + 1)
+    estimate = np.empty(n + 1)
+
+    controller.reset()
+    control_step = controller.step
+    limit = options.divergence_limit
+    time_list, r_list, dr_list, ddr_list = times.tolist(), r.tolist(), dr.tolist(), ddr.tolist()
+    nan = math.nan
+    u = 0.0
+    last, status, diverged_at = n + 1, "ok", None
+    for j in range(n + 1):
+        if read() >= FMI_ERROR:
+            raise plant.fail(f"reading outputs at t = {time_list[j]:.6g} s", FMI_ERROR)
+        if j % k == 0:
+            i = j // k
+            y = out[0]
+            if not abs(y - r_list[i]) <= limit:  # also catches NaN
+                last, status, diverged_at = j, "diverged", time_list[j]
+                break
+            u = control_step(y, out[velocity_index] if velocity_index is not None else nan,
+                             r_list[i], dr_list[i], ddr_list[i])
+            inp[0] = u
+            if write() >= FMI_ERROR:
+                raise plant.fail(f"writing {roles.input} at t = {time_list[j]:.6g} s",
+                                 FMI_ERROR)
+        recorded[j] = out_array
+        control[j] = u
+        estimate[j] = controller.velocity_estimate
+        if j < n and step(time_list[j], h_comm) >= FMI_ERROR:
+            raise plant.fail(f"doStep at t = {time_list[j]:.6g} s", FMI_ERROR)
+
+    rows = slice(0, last)
+    reference_full = np.repeat(r, k)[: n + 1]
+    columns = {
+        "time": times[rows],
+        "reference": reference_full[rows],
+        "output": recorded[rows, 0],
+        "error": recorded[rows, 0] - reference_full[rows],
+        "control": control[rows],
+        "velocity_estimate": estimate[rows],
+    }
+    for index, name in enumerate(names[1:], start=1):
+        columns[name] = recorded[rows, index]
+    return LoopOutcome(columns, status, diverged_at)
+
+
+def build_controller(scenario: Scenario) -> Controller:
+    """The scenario's controller, ready to :meth:`~Controller.reset`."""
+    spec = scenario.controller
+    options = ControllerOptions(spec.sample_period, spec.torque_limits, spec.delay)
+    cls = CONTROLLERS[spec.kind]
+    if spec.kind == "gpi":
+        return cls(spec.model, spec.gains, options, reconstructor=spec.reconstructor)
+    return cls(spec.model, spec.gains, options)
+
+
+def open_plant(scenario: Scenario) -> Plant:
+    """Open the scenario's plant FMU, building the built-in FMUs on first use."""
+    from .fmu_build import fmu_path
+
+    spec = scenario.plant
+    return Plant(fmu_path(spec.model, spec.fmi_version), interface=spec.interface)
+
+
+def simulate(scenario: Scenario, plant: Plant | None = None) -> SimulationResult:
+    """Run a scenario's closed loop once.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        From :func:`gpi_cosim.load_scenario`.
+    plant : Plant, optional
+        An open plant to reuse (it is re-started); opened and closed here if omitted.
+
+    Returns
+    -------
+    SimulationResult
+        ``.trace`` with ``time`` [s], ``reference``, ``output``, ``error`` [rad],
+        ``control`` [N·m] and the recorded variables; ``.metrics``.
+
+    Raises
+    ------
+    FmuError
+        If the FMU is unusable or fails mid-run.
+    """
+    own = plant is None
+    plant = open_plant(scenario) if own else plant
+    try:
+        sim = scenario.simulation
+        plant.start(scenario.plant.parameters, sim.start_time, sim.stop_time)
+        options = LoopOptions(sim.start_time, sim.stop_time, scenario.controller.sample_period,
+                              sim.substeps, sim.divergence_limit)
+        outcome = run_loop(plant, build_controller(scenario), scenario.reference, options,
+                           scenario.plant.roles)
+    finally:
+        if own:
+            plant.close()
+    trace = pd.DataFrame(outcome.columns)
+    if scenario.plant.roles.nominal_model == "inertia_wheel_pendulum" and len(trace) > 1:
+        for name, values in wheel_nominal(scenario.reference, scenario.controller.model,
+                                          trace["time"].to_numpy()).items():
+            trace[name] = values
+    if outcome.status == "ok":
+        metrics = trace_metrics(trace["time"], trace["error"], trace["control"])
+    else:
+        metrics = dict.fromkeys(METRIC_KEYS, math.nan)
+    metrics["status"] = outcome.status
+    metrics["diverged_at"] = outcome.diverged_at
+    return SimulationResult(trace=trace, metrics=metrics, scenario=scenario)

@@ -1,0 +1,99 @@
+"""The result of one closed-loop run, in the pattern of python-control's TimeResponseData."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import pandas as pd
+
+if TYPE_CHECKING:
+    from .scenario import Scenario
+
+#: Units of the trace columns, for axis labels and the CSV header documentation.
+UNITS = {
+    "time": "s", "reference": "rad", "output": "rad", "error": "rad", "control": "N·m",
+    "velocity_estimate": "rad/s", "omega": "rad/s", "omega1": "rad/s", "theta2": "rad",
+    "omega2": "rad/s", "flat_output": "rad", "wheel_angle_nominal": "rad",
+    "wheel_speed_nominal": "rad/s",
+}
+
+
+@dataclass
+class SimulationResult:
+    """One run's trace and metrics.
+
+    Attributes
+    ----------
+    trace : pandas.DataFrame
+        Columns ``time`` [s], ``reference`` [rad], ``output`` [rad], ``error`` = output −
+        reference [rad], ``control`` [N·m, after saturation], ``velocity_estimate``
+        [rad/s] and every recorded plant variable.
+    metrics : dict
+        ``iae``, ``ise``, ``itae``, ``max_abs_error``, ``final_abs_error``,
+        ``peak_abs_control``, ``rms_control`` (NaN unless ``status`` is ``"ok"``),
+        ``status`` and ``diverged_at`` [s or None].
+    scenario : Scenario
+        The scenario that produced it.
+    """
+
+    trace: pd.DataFrame
+    metrics: dict
+    scenario: Scenario
+
+    def to_pandas(self) -> pd.DataFrame:
+        """The trace as a DataFrame."""
+        return self.trace
+
+    def plot(self, path: str | Path | None = None):
+        """The paper's panels: angle and reference, error or wheel speed, and torque.
+
+        Single link: θ and θ*, the error, and the torque T. Inertia-wheel pendulum:
+        θ1 and θ1*, the wheel speed with its flatness-based nominal, and the torque.
+
+        Parameters
+        ----------
+        path : path-like, optional
+            Where to save the figure as PNG.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        trace = self.trace
+        t = trace["time"]
+        pendulum = "omega2" in trace
+        fig, axes = plt.subplots(3, 1, figsize=(7.5, 8), sharex=True, layout="constrained")
+        angle = "θ1" if pendulum else "θ"
+        axes[0].plot(t, trace["output"], label=f"{angle} (plant)")
+        axes[0].plot(t, trace["reference"], "--", label=f"{angle}* (reference)")
+        axes[0].set_ylabel(f"{angle} [rad]")
+        axes[0].legend(loc="best")
+        if pendulum:
+            axes[1].plot(t, trace["omega2"], label="wheel speed (plant)")
+            if "wheel_speed_nominal" in trace:
+                axes[1].plot(t, trace["wheel_speed_nominal"], "--", label="flatness nominal")
+            axes[1].set_ylabel("wheel speed ω2 [rad/s]")
+            axes[1].legend(loc="best")
+        else:
+            axes[1].plot(t, trace["error"], color="C3")
+            axes[1].set_ylabel("error θ − θ* [rad]")
+        axes[2].plot(t, trace["control"], color="C2")
+        axes[2].set_ylabel(("motor torque τ" if pendulum else "torque T") + " [N·m]")
+        axes[2].set_xlabel("time t [s]")
+        for ax in axes:
+            ax.grid(True, alpha=0.3)
+        m = self.metrics
+        status = m["status"] if m["status"] != "ok" else \
+            f"max |e| = {m['max_abs_error']:.2e} rad, final |e| = {m['final_abs_error']:.2e} rad"
+        fig.suptitle(f"{self.scenario.name}: {status}")
+        if path is not None:
+            fig.savefig(path, dpi=120)
+            plt.close(fig)
+        return fig

@@ -1,0 +1,469 @@
+"""The TOML scenario schema and its validation.
+
+A scenario says which plant to step, which reference to track, which controller to
+close the loop with, and for how long. :func:`load_scenario` turns a TOML file (or a
+dict of the same shape) into a frozen :class:`Scenario`, and every bad key or value
+raises :class:`~gpi_cosim.exceptions.ScenarioError` naming the file, the dotted key
+and the fix. See the README's "Scenario format" section for every key.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+from .control.design import (
+    damped_design,
+    poles_design,
+    require_hurwitz,
+    to_physical_time,
+)
+from .exceptions import ScenarioError
+from .models import MODELS
+from .trajectory import SmoothStep
+
+
+@dataclass(frozen=True)
+class PlantRoles:
+    """Which FMU variables play which part in the loop."""
+
+    input: str
+    output: str
+    velocity: str | None = None
+    disturbance: str | None = None
+    record: tuple[str, ...] = ()
+    nominal_model: str = "single_link"
+
+
+#: The built-in plants (folders of ``fmus/``) and the parts their variables play.
+BUILT_IN_PLANTS: dict[str, PlantRoles] = {
+    "SingleLinkManipulator": PlantRoles(
+        input="T", output="theta", velocity="omega", disturbance="T_dist",
+        record=("omega",), nominal_model="single_link"),
+    "InertiaWheelPendulum": PlantRoles(
+        input="tau", output="theta1", velocity="omega1", disturbance="tau_dist",
+        record=("omega1", "theta2", "omega2"), nominal_model="inertia_wheel_pendulum"),
+}
+
+CONTROLLER_KINDS = ("gpi", "measured_velocity", "backward_difference")
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """The plant: a built-in FMU and how it is opened.
+
+    Attributes
+    ----------
+    model : str
+        Built-in plant name (a folder of ``fmus/``).
+    fmi_version : int
+        2 or 3.
+    interface : str
+        ``"cs"`` or ``"me"``.
+    roles : PlantRoles
+        Input, output, velocity, disturbance and recorded variable names.
+    parameters : dict
+        Parameter and start-value overrides by FMU name (SI units).
+    """
+
+    model: str
+    fmi_version: int
+    interface: str
+    roles: PlantRoles
+    parameters: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """The controller and its design.
+
+    Attributes
+    ----------
+    kind : str
+        One of :data:`CONTROLLER_KINDS`.
+    sample_period : float
+        h [s].
+    integrals : int
+        Iterated error integrals m (0: law 2.9, 1: the paper's GPI law).
+    reconstructor : str
+        ``"trapezoid"`` or ``"euler"``.
+    delay : int
+        Computation delay in samples (0 or 1).
+    torque_limits : tuple of float
+        Saturation (low, high) [N·m].
+    model : object
+        The nominal model the controller is built on.
+    gains : tuple of float
+        ``(k_{m+1}, …, k_0)`` in physical time, Hurwitz.
+    """
+
+    kind: str
+    sample_period: float
+    integrals: int
+    reconstructor: str
+    delay: int
+    torque_limits: tuple[float, float]
+    model: Any
+    gains: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    """The experiment interval and the recording grid.
+
+    Attributes
+    ----------
+    start_time, stop_time : float
+        [s].
+    substeps : int
+        Communication steps per controller sample (the plant is recorded at h/k).
+    divergence_limit : float
+        A run whose |error| exceeds this [rad] stops early as ``diverged``.
+    """
+
+    start_time: float
+    stop_time: float
+    substeps: int = 1
+    divergence_limit: float = 100.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario.
+
+    Attributes
+    ----------
+    name : str
+    source : str
+        The file it came from, or ``"<dict>"``; quoted in errors.
+    data : dict
+        The raw scenario, as given; sweeps override its dotted keys.
+    plant, reference, controller, simulation
+        The validated parts.
+    """
+
+    name: str
+    source: str
+    data: dict
+    plant: PlantSpec
+    reference: SmoothStep
+    controller: ControllerSpec
+    simulation: SimulationSpec
+    description: str = ""
+
+
+# --- reading values --------------------------------------------------------------------
+
+_PI_EXPRESSION = re.compile(r"^\s*([+-]?\d*\.?\d*)\s*\*?\s*pi\s*(?:/\s*(\d+\.?\d*))?\s*$")
+
+
+class _Reader:
+    """Takes typed values out of a scenario table, naming the dotted key on error."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def error(self, key: str, message: str) -> ScenarioError:
+        return ScenarioError(f"{self.source}: {key}: {message}")
+
+    def table(self, data: Any, key: str, allowed: tuple[str, ...]) -> dict:
+        if data is None:
+            return {}
+        if not isinstance(data, dict):
+            raise self.error(key, f"must be a table, got {type(data).__name__}")
+        for name in data:
+            if name not in allowed:
+                close = difflib.get_close_matches(name, allowed, n=1)
+                hint = f"did you mean '{close[0]}'?" if close else \
+                    f"allowed keys: {', '.join(allowed)}"
+                raise self.error(f"{key}.{name}" if key else name, f"unknown key; {hint}")
+        return data
+
+    def number(self, table: dict, key: str, path: str, default: Any = ..., *,
+               positive: bool = False, angle: bool = False) -> float:
+        if key not in table:
+            if default is ...:
+                raise self.error(f"{path}.{key}", "is required")
+            return default
+        value = table[key]
+        if angle and isinstance(value, str):
+            value = self._pi(value, f"{path}.{key}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            kind = "a number or a multiple of pi such as \"-pi/2\"" if angle else "a number"
+            raise self.error(f"{path}.{key}", f"must be {kind}, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise self.error(f"{path}.{key}", f"must be finite, got {value}")
+        if positive and value <= 0:
+            raise self.error(f"{path}.{key}", f"must be > 0, got {value}")
+        return value
+
+    def _pi(self, text: str, key: str) -> float:
+        match = _PI_EXPRESSION.match(text)
+        if not match:
+            raise self.error(key, f"cannot read {text!r} as an angle; write a number in rad "
+                             "or a multiple of pi such as \"-pi/2\"")
+        factor = match.group(1)
+        factor = {"": 1.0, "+": 1.0, "-": -1.0}.get(factor) or float(factor)
+        divisor = float(match.group(2)) if match.group(2) else 1.0
+        return factor * math.pi / divisor
+
+    def integer(self, table: dict, key: str, path: str, default: int, choices=None) -> int:
+        value = table.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(f"{path}.{key}", f"must be an integer, got {value!r}")
+        if choices is not None and value not in choices:
+            raise self.error(f"{path}.{key}", f"must be one of {list(choices)}, got {value}")
+        return value
+
+    def choice(self, table: dict, key: str, path: str, default: Any, choices) -> str:
+        value = table.get(key, default)
+        if value not in choices:
+            raise self.error(f"{path}.{key}", f"must be one of {list(choices)}, got {value!r}")
+        return value
+
+    def numbers(self, table: dict, key: str, path: str) -> dict[str, float]:
+        values = self.table(table.get(key), f"{path}.{key}", tuple(table.get(key) or ()))
+        return {name: self.number(values, name, f"{path}.{key}", angle=True) for name in values}
+
+
+# --- the parts ---------------------------------------------------------------------------
+
+def _plant(read: _Reader, data: dict) -> PlantSpec:
+    table = read.table(data.get("plant"), "plant",
+                       ("model", "fmi_version", "interface", "parameters"))
+    model = table.get("model", "SingleLinkManipulator")
+    if model not in BUILT_IN_PLANTS:
+        raise read.error("plant.model", f"unknown plant {model!r}; built-in plants: "
+                         f"{', '.join(BUILT_IN_PLANTS)}")
+    return PlantSpec(
+        model=model,
+        fmi_version=read.integer(table, "fmi_version", "plant", 2, (2, 3)),
+        interface=read.choice(table, "interface", "plant", "cs", ("cs", "me")),
+        roles=BUILT_IN_PLANTS[model],
+        parameters=read.numbers(table, "parameters", "plant"),
+    )
+
+
+def _reference(read: _Reader, data: dict, start_time: float) -> SmoothStep:
+    table = read.table(data.get("reference"), "reference",
+                       ("kind", "initial", "final", "t_start", "t_end"))
+    read.choice(table, "kind", "reference", "smooth_step", ("smooth_step",))
+    t_start = read.number(table, "t_start", "reference", start_time)
+    t_end = read.number(table, "t_end", "reference")
+    if t_end <= t_start:
+        raise read.error("reference.t_end", f"must be after reference.t_start ({t_start} s), "
+                         f"got {t_end} s")
+    return SmoothStep(initial=read.number(table, "initial", "reference", angle=True),
+                      final=read.number(table, "final", "reference", angle=True),
+                      t_start=t_start, t_end=t_end)
+
+
+def _nominal_model(read: _Reader, table: dict, default_kind: str):
+    model_table = read.table(table.get("model"), "controller.model",
+                             tuple(table.get("model") or ()))
+    kind = read.choice(model_table, "kind", "controller.model", default_kind, tuple(MODELS))
+    cls = MODELS[kind]
+    fields = tuple(cls.__dataclass_fields__)
+    read.table(model_table, "controller.model", ("kind",) + fields)
+    return cls(**{name: read.number(model_table, name, "controller.model", positive=True)
+                  for name in fields if name in model_table and name not in
+                  ("friction", "c1")},
+               **{name: read.number(model_table, name, "controller.model")
+                  for name in ("friction", "c1") if name in model_table})
+
+
+def _gains(read: _Reader, table: dict, model, integrals: int) -> tuple[float, ...]:
+    design = read.table(table.get("design"), "controller.design",
+                        ("time", "chi", "wn", "beta", "gains", "poles"))
+    time = read.choice(design, "time", "controller.design", "normalized",
+                       ("normalized", "physical"))
+    given = [k for k in ("gains", "poles") if k in design]
+    order = integrals + 2
+    if len(given) > 1 or (given and any(k in design for k in ("chi", "wn", "beta"))):
+        raise read.error("controller.design", "give one of (chi, wn, beta), gains or poles")
+    if "gains" in design or "poles" in design:
+        key = given[0]
+        values = design[key]
+        if not isinstance(values, list) or len(values) != order or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+            raise read.error(f"controller.design.{key}",
+                             f"must be a list of {order} numbers for {integrals} integral(s), "
+                             f"got {values!r}")
+        gains = tuple(float(v) for v in values) if key == "gains" else poles_design(values)
+    else:
+        gains = damped_design(read.number(design, "chi", "controller.design", 0.85),
+                              read.number(design, "wn", "controller.design", 2.0),
+                              read.number(design, "beta", "controller.design", 2.0),
+                              integrals)
+    if time == "normalized":
+        gains = to_physical_time(gains, model.natural_frequency)
+    try:
+        require_hurwitz(gains)
+    except ScenarioError as error:
+        raise ScenarioError(f"{read.source}: {error}") from None
+    return gains
+
+
+def _controller(read: _Reader, data: dict, plant: PlantSpec) -> ControllerSpec:
+    table = read.table(data.get("controller"), "controller",
+                       ("kind", "sample_period", "integrals", "reconstructor", "delay",
+                        "torque_limit", "model", "design"))
+    kind = read.choice(table, "kind", "controller", "gpi", CONTROLLER_KINDS)
+    integrals = read.integer(table, "integrals", "controller", 1, range(0, 6))
+    model = _nominal_model(read, table, plant.roles.nominal_model)
+    limit = table.get("torque_limit", math.inf)
+    if isinstance(limit, list) and len(limit) == 2:
+        limits = tuple(read.number({"v": v}, "v", "controller.torque_limit") for v in limit)
+    else:
+        limit = read.number(table, "torque_limit", "controller", math.inf, positive=True)
+        limits = (-limit, limit)
+    if not limits[0] < limits[1]:
+        raise read.error("controller.torque_limit", f"low must be below high, got {limits}")
+    return ControllerSpec(
+        kind=kind,
+        sample_period=read.number(table, "sample_period", "controller", 1e-3, positive=True),
+        integrals=integrals,
+        reconstructor=read.choice(table, "reconstructor", "controller", "trapezoid",
+                                  ("trapezoid", "euler")),
+        delay=read.integer(table, "delay", "controller", 0, (0, 1)),
+        torque_limits=limits,
+        model=model,
+        gains=_gains(read, table, model, integrals),
+    )
+
+
+def _simulation(read: _Reader, data: dict) -> SimulationSpec:
+    table = read.table(data.get("simulation"), "simulation",
+                       ("start_time", "stop_time", "substeps", "divergence_limit"))
+    start = read.number(table, "start_time", "simulation", 0.0)
+    stop = read.number(table, "stop_time", "simulation")
+    if stop <= start:
+        raise read.error("simulation.stop_time", f"must be after start_time ({start} s), "
+                         f"got {stop} s")
+    substeps = read.integer(table, "substeps", "simulation", 1)
+    if substeps < 1:
+        raise read.error("simulation.substeps", f"must be >= 1, got {substeps}")
+    return SimulationSpec(start_time=start, stop_time=stop, substeps=substeps,
+                          divergence_limit=read.number(table, "divergence_limit", "simulation",
+                                                       100.0, positive=True))
+
+
+def load_scenario(source: str | Path | dict, name: str | None = None) -> Scenario:
+    """Read and validate a scenario.
+
+    Parameters
+    ----------
+    source : path or dict
+        A TOML file, or a dict of the same shape.
+    name : str, optional
+        The scenario's name; defaults to its ``name`` key or the file's stem.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        For a missing or unreadable file, an unknown key, a wrong type or value, or a
+        gain design that is not Hurwitz; the message names the file, the dotted key
+        and the fix.
+
+    Examples
+    --------
+    >>> s = load_scenario({"reference": {"initial": "pi", "final": "-pi/2",
+    ...                    "t_start": 0.4, "t_end": 1.2},
+    ...                    "simulation": {"stop_time": 2.0}})
+    >>> round(s.controller.gains[0], 3)   # k2 = 5.4 ω0 for the paper's design
+    26.729
+    """
+    if isinstance(source, dict):
+        label, data = "<dict>", copy.deepcopy(source)
+    else:
+        path = Path(source)
+        label = str(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise ScenarioError(f"{label}: no such scenario file; check the path") from None
+        except tomllib.TOMLDecodeError as error:
+            raise ScenarioError(f"{label}: not valid TOML ({error}); fix the syntax") from None
+        name = name or data.get("name") or path.stem
+    read = _Reader(label)
+    read.table(data, "", ("name", "description", "plant", "reference", "controller",
+                          "simulation"))
+    simulation = _simulation(read, data)
+    plant = _plant(read, data)
+    return Scenario(
+        name=name or data.get("name", "scenario"),
+        source=label,
+        data=data,
+        plant=plant,
+        reference=_reference(read, data, simulation.start_time),
+        controller=_controller(read, data, plant),
+        simulation=simulation,
+        description=str(data.get("description", "")),
+    )
+
+
+_PATH_PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
+
+
+def set_dotted(data: dict, path: str, value: Any, source: str = "<override>") -> None:
+    """Set ``data`` at a dotted path such as ``controller.design.wn`` or ``events[0].t``.
+
+    Missing tables along the path are created; list items must exist.
+
+    Raises
+    ------
+    ScenarioError
+        If the path is malformed or runs through a value that is not a table or list.
+    """
+    parts = [(name, int(index) if index else None) for name, index in _PATH_PART.findall(path)]
+    if not parts:
+        raise ScenarioError(f"{source}: {path!r}: not a dotted key such as controller.design.wn")
+    node: Any = data
+    for position, (name, index) in enumerate(parts):
+        last = position == len(parts) - 1
+        key: Any = name if name else index
+        if isinstance(node, dict) and name:
+            if last:
+                node[key] = value
+                return
+            node = node.setdefault(key, {})
+        elif isinstance(node, list) and index is not None and index < len(node):
+            if last:
+                node[key] = value
+                return
+            node = node[key]
+        else:
+            raise ScenarioError(f"{source}: {path}: no such table or list item in the scenario")
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Split ``key=value`` and read the value as TOML (number, string, list, bool).
+
+    Examples
+    --------
+    >>> parse_override("controller.sample_period=0.02")
+    ('controller.sample_period', 0.02)
+    """
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise ScenarioError(f"--set {text!r}: write KEY=VALUE, e.g. controller.sample_period=0.02")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return key.strip(), value

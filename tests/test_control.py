@@ -1,0 +1,151 @@
+"""The controllers' pure arithmetic and their loops on an exact sampled plant, no FMU.
+
+The plant here is the double integrator y'' = u discretized exactly under the
+zero-order hold, so every deviation from the predicted error comes from the
+controller alone.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from gpi_cosim.control import (
+    BackwardDifferenceController,
+    ControllerOptions,
+    GPIController,
+    MeasuredVelocityController,
+)
+from gpi_cosim.control.design import (
+    damped_design,
+    hurwitz_roots,
+    poles_design,
+    require_hurwitz,
+    to_physical_time,
+)
+from gpi_cosim.control.gpi import gpi_torque, integrate_errors, reconstruct
+from gpi_cosim.exceptions import ScenarioError
+
+
+class DoubleIntegrator:
+    """Nominal model y'' = u: a = 0, b = 1, c = 0, ω0 = 1."""
+
+    b, c, natural_frequency = 1.0, 0.0, 1.0
+
+    def a(self, y):
+        return 0.0
+
+
+def run_exact(controller, y0, v0, n, reference=lambda t: (0.0, 0.0, 0.0)):
+    """Close the loop on y'' = u, integrated exactly over each held sample."""
+    h = controller.sample_period
+    y, v = y0, v0
+    errors = []
+    controller.reset()
+    for k in range(n):
+        r, dr, ddr = reference(k * h)
+        u = controller.step(y, v, r, dr, ddr)
+        errors.append(y - r)
+        y, v = y + h * v + 0.5 * h * h * u, v + h * u
+    return np.array(errors)
+
+
+def test_paper_design_coefficients_and_scaling():
+    k = damped_design(0.85, 2.0, 2.0)
+    assert k == pytest.approx((2 * 0.85 * 2 + 2, 4 + 2 * 0.85 * 2 * 2, 8.0))
+    w0 = math.sqrt(9.8 / 0.4)
+    assert to_physical_time(k, w0) == pytest.approx((k[0] * w0, k[1] * w0**2, k[2] * w0**3))
+    assert damped_design(0.85, 2.0, 2.0, integrals=0) == pytest.approx((3.4, 4.0))
+    assert len(damped_design(0.85, 2.0, 2.0, integrals=2)) == 4
+
+
+def test_poles_design_gives_the_polynomial_with_those_roots():
+    k = poles_design([-1, -2, -3])
+    assert k == pytest.approx((6, 11, 6))
+    assert hurwitz_roots(k) is None
+    with pytest.raises(ValueError):
+        poles_design([-1 + 1j, -2])
+
+
+def test_non_hurwitz_gains_raise_with_their_roots():
+    with pytest.raises(ScenarioError, match=r"not Hurwitz \(roots .*1.*\)"):
+        require_hurwitz(poles_design([1.0, -2.0, -3.0]))
+    with pytest.raises(ScenarioError, match="not Hurwitz"):
+        require_hurwitz((1.0, 1.0, 0.0))  # a root at 0 is not strictly stable
+
+
+def test_reconstructor_is_exact_for_held_torque_and_linear_drift():
+    # a(y(t)) = 2 t over [0, h] with u held: trapezoid is exact, Euler misses h² (slope)/2.
+    h, b_u = 0.01, 3.0
+    exact = b_u * h + h**2
+    assert reconstruct(0.0, 0.0, 2 * h, b_u, h, True) == pytest.approx(exact, rel=1e-14)
+    assert reconstruct(0.0, 0.0, 2 * h, b_u, h, False) == pytest.approx(exact - h**2)
+
+
+def test_iterated_integrals_of_a_ramp():
+    h, n = 1e-3, 1000
+    integrals = (0.0, 0.0)
+    for k in range(n):
+        integrals = integrate_errors(integrals, k * h, (k + 1) * h, h, True)
+    assert integrals[0] == pytest.approx(0.5, rel=1e-12)  # ∫t = t²/2, exact
+    assert integrals[1] == pytest.approx(1 / 6, rel=1e-5)  # ∫∫t = t³/6, O(h²)
+
+
+def test_gpi_torque_linearizes_the_model():
+    # y'' = a - c y' + b u with the GPI torque gives y'' = v.
+    a_y, b, c, velocity = 2.0, -4.0, 0.5, 1.5
+    u = gpi_torque(0.1, 0.2, 3.0, 0.7, a_y, velocity, 10.0, 20.0, b, c)
+    v = 3.0 - 10.0 * 0.2 - 20.0 * 0.1 + 0.7
+    assert a_y - c * velocity + b * u == pytest.approx(v)
+
+
+GAINS = to_physical_time(damped_design(0.85, 2.0, 2.0), 5.0)
+
+
+def test_gpi_without_integral_settles_at_the_predicted_offset():
+    """Law (2.9): e → k2 ω(0)/k1 from an unknown initial velocity."""
+    gains = GAINS[:2]
+    controller = GPIController(DoubleIntegrator(), gains, ControllerOptions(1e-4))
+    errors = run_exact(controller, 0.0, 1.0, 40000)
+    assert errors[-1] == pytest.approx(gains[0] * 1.0 / gains[1], rel=1e-3)
+
+
+@pytest.mark.parametrize("reconstructor", ["trapezoid", "euler"])
+def test_gpi_with_integral_removes_the_offset(reconstructor):
+    controller = GPIController(DoubleIntegrator(), GAINS, ControllerOptions(1e-3),
+                               reconstructor=reconstructor)
+    errors = run_exact(controller, 0.2, 1.0, 8000)
+    assert abs(errors[-1]) < 1e-7
+    assert controller.velocity_estimate == pytest.approx(-1.0 + 0.0, abs=1e-5)  # ŷ' = y' − y'(0)
+
+
+def test_saturation_clips_and_counts_and_freezes_the_integral():
+    options = ControllerOptions(1e-3, torque_limits=(-1.0, 1.0))
+    controller = GPIController(DoubleIntegrator(), GAINS, options)
+    controller.reset()
+    u = controller.step(1.0, 0.0, 0.0, 0.0, 0.0)
+    assert u == -1.0 and controller.saturated and controller.saturated_steps == 1
+    controller.step(1.0, 0.0, 0.0, 0.0, 0.0)
+    assert controller._error_integrals == (0.0,)  # frozen while saturated
+
+
+def test_one_sample_delay_applies_the_previous_command():
+    plain = GPIController(DoubleIntegrator(), GAINS, ControllerOptions(1e-3))
+    late = GPIController(DoubleIntegrator(), GAINS, ControllerOptions(1e-3, delay=1))
+    plain.reset()
+    late.reset()
+    first = plain.step(0.1, 0.0, 0.0, 0.0, 0.0)
+    assert late.step(0.1, 0.0, 0.0, 0.0, 0.0) == 0.0
+    assert late.step(0.1, 0.0, 0.0, 0.0, 0.0) == pytest.approx(first)
+
+
+def test_measured_velocity_baseline_tracks_exactly_from_any_initial_velocity():
+    controller = MeasuredVelocityController(DoubleIntegrator(), GAINS, ControllerOptions(1e-3))
+    errors = run_exact(controller, 0.0, 1.0, 8000)
+    assert abs(errors[-1]) < 1e-8
+
+
+def test_backward_difference_baseline_converges():
+    controller = BackwardDifferenceController(DoubleIntegrator(), GAINS, ControllerOptions(1e-3))
+    errors = run_exact(controller, 0.1, 0.0, 8000)
+    assert abs(errors[-1]) < 1e-8

@@ -203,6 +203,7 @@ def simulate(scenario: Scenario, plant: Plant | None = None) -> SimulationResult
     plant = open_plant(scenario) if own else plant
     try:
         sim = scenario.simulation
+        plant.check_roles(scenario.plant.roles, scenario.source)
         plant.start(scenario.plant.parameters, sim.start_time, sim.stop_time)
         options = LoopOptions(sim.start_time, sim.stop_time, scenario.controller.sample_period,
                               sim.substeps, sim.divergence_limit)

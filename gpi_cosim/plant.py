@@ -83,6 +83,26 @@ class _Adapter:
             raise FmuError(f"{self.label}: {what} failed: {error}") from None
 
     # --- the hot path --------------------------------------------------------------------
+    def raw(self, name: str):
+        """A fresh ctypes pointer to the FMI function ``name``, without argument types.
+
+        Its callers pass ready-made ctypes objects, so no per-call conversion happens;
+        this roughly halves the cost of a get or set against fmpy's typed wrappers.
+        """
+        function = self.fmu.dll[name]
+        function.restype = ctypes.c_int
+        return function
+
+    def bound(self, name: str, references: list[int], *, fmi3: bool = False):
+        """``(call, values)`` for a Get/Set Float64 call bound to preallocated arrays."""
+        n = len(references)
+        vr = (ctypes.c_uint32 * n)(*references)
+        values = (ctypes.c_double * n)()
+        size = ctypes.c_size_t(n)
+        extra = (size,) if fmi3 else ()
+        return partial(self.raw(name), ctypes.c_void_p(self.component), vr, size, values,
+                       *extra), values
+
     def reader(self, references: list[int]):
         """A bound call that reads Float64 variables into a preallocated array.
 
@@ -99,7 +119,7 @@ class _Adapter:
         """A bound call that writes a preallocated array to Float64 variables."""
         raise NotImplementedError
 
-    def stepper(self):
+    def step_call(self):
         """A callable ``step(t, h) -> status`` advancing the plant from t by h [s]."""
         raise NotImplementedError
 
@@ -145,16 +165,10 @@ class _Fmi2(_Adapter):
         self.call("exitInitializationMode", self.fmu.exitInitializationMode)
 
     def reader(self, references):
-        n = len(references)
-        vr = (fmi2.fmi2ValueReference * n)(*references)
-        values = (fmi2.fmi2Real * n)()
-        return partial(self.fmu._functions["fmi2GetReal"], self.component, vr, n, values), values
+        return self.bound("fmi2GetReal", references)
 
     def writer(self, references):
-        n = len(references)
-        vr = (fmi2.fmi2ValueReference * n)(*references)
-        values = (fmi2.fmi2Real * n)()
-        return partial(self.fmu._functions["fmi2SetReal"], self.component, vr, n, values), values
+        return self.bound("fmi2SetReal", references)
 
     def reset(self):
         self.call("fmi2Reset", self.fmu.reset)
@@ -179,18 +193,10 @@ class _Fmi3(_Adapter):
         self.call("exitInitializationMode", self.fmu.exitInitializationMode)
 
     def reader(self, references):
-        n = len(references)
-        vr = (fmi3.fmi3ValueReference * n)(*references)
-        values = (fmi3.fmi3Float64 * n)()
-        call = partial(self.fmu._functions["fmi3GetFloat64"], self.component, vr, n, values, n)
-        return call, values
+        return self.bound("fmi3GetFloat64", references, fmi3=True)
 
     def writer(self, references):
-        n = len(references)
-        vr = (fmi3.fmi3ValueReference * n)(*references)
-        values = (fmi3.fmi3Float64 * n)()
-        call = partial(self.fmu._functions["fmi3SetFloat64"], self.component, vr, n, values, n)
-        return call, values
+        return self.bound("fmi3SetFloat64", references, fmi3=True)
 
     def reset(self):
         self.call("fmi3Reset", self.fmu.reset)
@@ -207,11 +213,8 @@ class Fmi2CoSimulation(_Fmi2):
 
     interface = "cs"
 
-    def stepper(self):
-        return partial(self.fmu._functions["fmi2DoStep"], self.component)
-
     def step_call(self):
-        do_step = self.stepper()
+        do_step = partial(self.fmu._functions["fmi2DoStep"], self.component)
         return lambda t, h: do_step(t, h, fmi2.fmi2True)
 
 
@@ -227,7 +230,7 @@ class Fmi3CoSimulation(_Fmi3):
         self._flags = [fmi3.fmi3Boolean() for _ in range(3)]
         self._last_time = fmi3.fmi3Float64()
 
-    def stepper(self):
+    def step_call(self):
         do_step = self.fmu._functions["fmi3DoStep"]
         pointers = [ctypes.byref(flag) for flag in self._flags] + [ctypes.byref(self._last_time)]
         bound = partial(do_step, self.component)
@@ -454,7 +457,38 @@ class Plant:
         except KeyError:
             close = difflib.get_close_matches(name, list(self._variables), n=3, cutoff=0.0)
             raise FmuError(f"{key}: {self.path.name} has no variable '{name}'; closest: "
-                           f"{', '.join(close)}") from None
+                           f"{', '.join(close)} (`gpi-cosim inspect {self.path}` lists all)") \
+                from None
+
+    def check_roles(self, roles, source: str) -> None:
+        """Check that the loop's variables exist and have the causality their part needs.
+
+        Parameters
+        ----------
+        roles : PlantRoles
+            The input, output, velocity, disturbance and recorded variable names.
+        source : str
+            The scenario file, quoted in errors.
+
+        Raises
+        ------
+        FmuError
+            Naming the scenario key, the variable and the names that would fit.
+        """
+        wanted = [("input", roles.input, "input"), ("output", roles.output, "output"),
+                  ("velocity", roles.velocity, "output"),
+                  ("disturbance", roles.disturbance, "input")]
+        wanted += [("record", name, "output") for name in roles.record]
+        for key, name, causality in wanted:
+            if name is None:
+                continue
+            variable = self.variable(name, f"{source}: plant.{key}")
+            if variable.causality != causality:
+                fitting = [v.name for v in self.description.modelVariables
+                           if v.causality == causality]
+                raise FmuError(f"{source}: plant.{key}: '{name}' is a {variable.causality} of "
+                               f"{self.path.name}, not an {causality}; its {causality}s are "
+                               f"{', '.join(fitting) or 'none'}")
 
     def references(self, names, key: str = "plant") -> list[int]:
         """Value references of the named variables."""

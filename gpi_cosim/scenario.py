@@ -13,7 +13,7 @@ import copy
 import difflib
 import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -240,17 +240,30 @@ class _Reader:
 # --- the parts ---------------------------------------------------------------------------
 
 def _plant(read: _Reader, data: dict) -> PlantSpec:
+    role_keys = ("input", "output", "velocity", "disturbance", "record")
     table = read.table(data.get("plant"), "plant",
-                       ("model", "fmi_version", "interface", "parameters"))
+                       ("model", "fmi_version", "interface", "parameters") + role_keys)
     model = table.get("model", "SingleLinkManipulator")
     if model not in BUILT_IN_PLANTS:
         raise read.error("plant.model", f"unknown plant {model!r}; built-in plants: "
                          f"{', '.join(BUILT_IN_PLANTS)}")
+    roles = BUILT_IN_PLANTS[model]
+    overrides = {}
+    for key in role_keys:
+        if key not in table:
+            continue
+        value = table[key]
+        ok = (all(isinstance(v, str) for v in value) if isinstance(value, list) else False) \
+            if key == "record" else isinstance(value, str)
+        if not ok:
+            kind = "a list of FMU variable names" if key == "record" else "an FMU variable name"
+            raise read.error(f"plant.{key}", f"must be {kind}, got {value!r}")
+        overrides[key] = tuple(value) if key == "record" else value
     return PlantSpec(
         model=model,
         fmi_version=read.integer(table, "fmi_version", "plant", 2, (2, 3)),
         interface=read.choice(table, "interface", "plant", "cs", ("cs", "me")),
-        roles=BUILT_IN_PLANTS[model],
+        roles=replace(roles, **overrides),
         parameters=read.numbers(table, "parameters", "plant"),
     )
 

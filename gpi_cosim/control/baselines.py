@@ -36,6 +36,7 @@ class ExactLinearizationController(Controller):
         self.model = model
         self.gains = tuple(gains)
         self.integrals = len(self.gains) - 2
+        self._b, self._c = model.b, model.c  # read once: models may compute them
         super().__init__(options)
 
     def _reset(self) -> None:
@@ -61,7 +62,7 @@ class ExactLinearizationController(Controller):
         for gain, value in zip(gains[2:], self._error_integrals):
             xi -= gain * value
         return gpi_torque(e, estimate - dr, ddr, xi, model.a(y), estimate, gains[0], gains[1],
-                          model.b, model.c)
+                          self._b, self._c)
 
 
 class MeasuredVelocityController(ExactLinearizationController):

@@ -137,6 +137,7 @@ class GPIController(Controller):
         self.gains = tuple(gains)
         self.integrals = len(self.gains) - 2
         self.trapezoid = reconstructor == "trapezoid"
+        self._b, self._c = model.b, model.c  # read once: models may compute them
         super().__init__(options)
 
     def _reset(self) -> None:
@@ -147,11 +148,12 @@ class GPIController(Controller):
         self._error_integrals = (0.0,) * self.integrals
 
     def _command(self, y, velocity, r, dr, ddr):
-        model, h = self.model, self.sample_period
-        a_y = model.a(y)
+        b, c = self._b, self._c
+        h = self.sample_period
+        a_y = self.model.a(y)
         e = y - r
         if self.steps:
-            self._w = reconstruct(self._w, self._a_previous, a_y, model.b * self.applied, h,
+            self._w = reconstruct(self._w, self._a_previous, a_y, b * self.applied, h,
                                   self.trapezoid)
             if not self.saturated:
                 self._error_integrals = integrate_errors(self._error_integrals,
@@ -159,11 +161,10 @@ class GPIController(Controller):
         else:
             self._y0 = y
         self._a_previous, self._e_previous = a_y, e
-        estimate = self._w - model.c * (y - self._y0)
+        estimate = self._w - c * (y - self._y0)
         self.velocity_estimate = estimate
         gains = self.gains
         xi = 0.0
         for gain, value in zip(gains[2:], self._error_integrals):
             xi -= gain * value
-        return gpi_torque(e, estimate - dr, ddr, xi, a_y, estimate, gains[0], gains[1],
-                          model.b, model.c)
+        return gpi_torque(e, estimate - dr, ddr, xi, a_y, estimate, gains[0], gains[1], b, c)

@@ -27,7 +27,7 @@ def _scenario(args):
     for text in args.set:
         key, value = parse_override(text)
         set_dotted(data, key, value)
-    return load_scenario(data, name=scenario.name)
+    return load_scenario(data, name=scenario.name, folder=scenario.folder)
 
 
 def _metrics_table(metrics: dict) -> str:

@@ -175,7 +175,8 @@ def open_plant(scenario: Scenario) -> Plant:
     from .fmu_build import fmu_path
 
     spec = scenario.plant
-    return Plant(fmu_path(spec.model, spec.fmi_version), interface=spec.interface)
+    path = spec.fmu if spec.fmu is not None else fmu_path(spec.model, spec.fmi_version)
+    return Plant(path, interface=spec.interface)
 
 
 def simulate(scenario: Scenario, plant: Plant | None = None) -> SimulationResult:

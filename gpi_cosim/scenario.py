@@ -60,23 +60,26 @@ CONTROLLER_KINDS = ("gpi", "measured_velocity", "backward_difference")
 
 @dataclass(frozen=True)
 class PlantSpec:
-    """The plant: a built-in FMU and how it is opened.
+    """The plant: a built-in or third-party FMU and how it is opened.
 
     Attributes
     ----------
-    model : str
-        Built-in plant name (a folder of ``fmus/``).
+    model : str or None
+        Built-in plant name (a folder of ``fmus/``), or None for ``fmu``.
+    fmu : Path or None
+        A third-party FMU file (resolved against the scenario's folder).
     fmi_version : int
-        2 or 3.
+        2 or 3, for a built-in plant.
     interface : str
-        ``"cs"`` or ``"me"``.
+        ``"cs"``, ``"me"`` or ``"auto"`` (CS when offered).
     roles : PlantRoles
         Input, output, velocity, disturbance and recorded variable names.
     parameters : dict
         Parameter and start-value overrides by FMU name (SI units).
     """
 
-    model: str
+    model: str | None
+    fmu: Path | None
     fmi_version: int
     interface: str
     roles: PlantRoles
@@ -148,6 +151,8 @@ class Scenario:
         The file it came from, or ``"<dict>"``; quoted in errors.
     data : dict
         The raw scenario, as given; sweeps override its dotted keys.
+    folder : Path or None
+        The folder relative paths in the scenario start from.
     plant, reference, controller, simulation
         The validated parts.
     """
@@ -155,6 +160,7 @@ class Scenario:
     name: str
     source: str
     data: dict
+    folder: Path | None
     plant: PlantSpec
     reference: SmoothStep
     controller: ControllerSpec
@@ -239,15 +245,31 @@ class _Reader:
 
 # --- the parts ---------------------------------------------------------------------------
 
-def _plant(read: _Reader, data: dict) -> PlantSpec:
+def _plant(read: _Reader, data: dict, folder: Path | None) -> PlantSpec:
     role_keys = ("input", "output", "velocity", "disturbance", "record")
-    table = read.table(data.get("plant"), "plant",
-                       ("model", "fmi_version", "interface", "parameters") + role_keys)
-    model = table.get("model", "SingleLinkManipulator")
-    if model not in BUILT_IN_PLANTS:
-        raise read.error("plant.model", f"unknown plant {model!r}; built-in plants: "
-                         f"{', '.join(BUILT_IN_PLANTS)}")
-    roles = BUILT_IN_PLANTS[model]
+    table = read.table(data.get("plant"), "plant", ("model", "fmu", "fmi_version", "interface",
+                                                    "parameters") + role_keys)
+    fmu = None
+    if "fmu" in table:
+        if "model" in table:
+            raise read.error("plant", "give either model (a built-in plant) or fmu (a file)")
+        if not isinstance(table["fmu"], str):
+            raise read.error("plant.fmu", f"must be a path to an .fmu file, got {table['fmu']!r}")
+        fmu = Path(table["fmu"]).expanduser()
+        if not fmu.is_absolute() and folder is not None:
+            fmu = folder / fmu
+        missing = [k for k in ("input", "output") if k not in table]
+        if missing:
+            raise read.error(f"plant.{missing[0]}", "is required for a third-party FMU: name "
+                             "the FMU variable (`gpi-cosim inspect FMU` lists them)")
+        roles = PlantRoles(input="", output="", nominal_model="")
+        model = None
+    else:
+        model = table.get("model", "SingleLinkManipulator")
+        if model not in BUILT_IN_PLANTS:
+            raise read.error("plant.model", f"unknown plant {model!r}; built-in plants: "
+                             f"{', '.join(BUILT_IN_PLANTS)}, or set plant.fmu to a file")
+        roles = BUILT_IN_PLANTS[model]
     overrides = {}
     for key in role_keys:
         if key not in table:
@@ -261,8 +283,10 @@ def _plant(read: _Reader, data: dict) -> PlantSpec:
         overrides[key] = tuple(value) if key == "record" else value
     return PlantSpec(
         model=model,
+        fmu=fmu,
         fmi_version=read.integer(table, "fmi_version", "plant", 2, (2, 3)),
-        interface=read.choice(table, "interface", "plant", "cs", ("cs", "me")),
+        interface=read.choice(table, "interface", "plant", "auto" if fmu else "cs",
+                              ("cs", "me", "auto")),
         roles=replace(roles, **overrides),
         parameters=read.numbers(table, "parameters", "plant"),
     )
@@ -285,6 +309,9 @@ def _reference(read: _Reader, data: dict, start_time: float) -> SmoothStep:
 def _nominal_model(read: _Reader, table: dict, default_kind: str):
     model_table = read.table(table.get("model"), "controller.model",
                              tuple(table.get("model") or ()))
+    if not default_kind and "kind" not in model_table:
+        raise read.error("controller.model.kind", "is required for a third-party FMU: one of "
+                         f"{', '.join(MODELS)}")
     kind = read.choice(model_table, "kind", "controller.model", default_kind, tuple(MODELS))
     cls = MODELS[kind]
     fields = tuple(cls.__dataclass_fields__)
@@ -372,7 +399,8 @@ def _simulation(read: _Reader, data: dict) -> SimulationSpec:
                                                        100.0, positive=True))
 
 
-def load_scenario(source: str | Path | dict, name: str | None = None) -> Scenario:
+def load_scenario(source: str | Path | dict, name: str | None = None,
+                  folder: str | Path | None = None) -> Scenario:
     """Read and validate a scenario.
 
     Parameters
@@ -381,6 +409,9 @@ def load_scenario(source: str | Path | dict, name: str | None = None) -> Scenari
         A TOML file, or a dict of the same shape.
     name : str, optional
         The scenario's name; defaults to its ``name`` key or the file's stem.
+    folder : path, optional
+        Where relative paths (``plant.fmu``) point from, for a dict; a file's own
+        folder otherwise.
 
     Returns
     -------
@@ -413,15 +444,18 @@ def load_scenario(source: str | Path | dict, name: str | None = None) -> Scenari
         except tomllib.TOMLDecodeError as error:
             raise ScenarioError(f"{label}: not valid TOML ({error}); fix the syntax") from None
         name = name or data.get("name") or path.stem
+        folder = path.resolve().parent
+    folder = Path(folder) if folder is not None else None
     read = _Reader(label)
     read.table(data, "", ("name", "description", "plant", "reference", "controller",
                           "simulation"))
     simulation = _simulation(read, data)
-    plant = _plant(read, data)
+    plant = _plant(read, data, folder)
     return Scenario(
         name=name or data.get("name", "scenario"),
         source=label,
         data=data,
+        folder=folder,
         plant=plant,
         reference=_reference(read, data, simulation.start_time),
         controller=_controller(read, data, plant),

@@ -58,7 +58,8 @@ def test_wheel_nominal_obeys_the_flat_output_equation():
     assert np.allclose(nominal["wheel_angle_nominal"], (flat - q1) / model.epsilon)
     ddf = np.gradient(np.gradient(flat, t), t)
     inner = (t > 1.05) & (t < 1.95)
-    assert np.allclose(ddf[inner], model.natural_frequency**2 * np.sin(q1[inner]), rtol=1e-3, atol=1e-3)
+    expected = model.natural_frequency**2 * np.sin(q1[inner])
+    assert np.allclose(ddf[inner], expected, rtol=1e-3, atol=1e-3)
     # independent quadrature of the final wheel speed
     fine = np.linspace(1.0, 2.0, 200001)
     expected = model.natural_frequency**2 * np.trapezoid(np.sin(ref.evaluate(fine)[0]), fine)

@@ -59,7 +59,7 @@ class ExactLinearizationController(Controller):
         self.velocity_estimate = estimate
         gains = self.gains
         xi = 0.0
-        for gain, value in zip(gains[2:], self._error_integrals):
+        for gain, value in zip(gains[2:], self._error_integrals, strict=True):
             xi -= gain * value
         return gpi_torque(e, estimate - dr, ddr, xi, model.a(y), estimate, gains[0], gains[1],
                           self._b, self._c)

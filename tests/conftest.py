@@ -1,0 +1,45 @@
+"""Shared fixtures. The plant FMUs are built once per session into a temporary cache."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+
+@pytest.fixture(scope="session", autouse=True)
+def fmu_cache(tmp_path_factory):
+    """Point ``GPI_COSIM_CACHE`` at a fresh folder for the session; yield that folder.
+
+    Autouse, so every ``fmu_path`` call in any test builds into (and reuses) this cache,
+    never the user's ``~/.cache/gpi-cosim``.
+    """
+    folder = tmp_path_factory.mktemp("gpi-cosim-cache")
+    old = os.environ.get("GPI_COSIM_CACHE")
+    os.environ["GPI_COSIM_CACHE"] = str(folder)
+    yield folder
+    if old is None:
+        os.environ.pop("GPI_COSIM_CACHE", None)
+    else:
+        os.environ["GPI_COSIM_CACHE"] = old
+
+
+@pytest.fixture(scope="session")
+def plant_fmus(fmu_cache):
+    """``{(plant, fmi_version): path}`` of every built-in plant FMU, built once."""
+    from gpi_cosim.fmu_build import fmu_path, plant_names
+
+    return {(p, v): fmu_path(p, v) for p in plant_names() for v in (2, 3)}
+
+
+@pytest.fixture(scope="session")
+def extracted_fmus(plant_fmus, tmp_path_factory):
+    """``{(plant, fmi_version): (model_description, unzip_dir)}``, extracted once."""
+    from fmpy import extract, read_model_description
+
+    root = tmp_path_factory.mktemp("extracted")
+    out = {}
+    for (plant, version), path in plant_fmus.items():
+        unzip_dir = extract(str(path), unzipdir=str(root / f"{plant}_fmi{version}"))
+        out[plant, version] = (read_model_description(unzip_dir), unzip_dir)
+    return out

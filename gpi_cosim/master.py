@@ -17,7 +17,9 @@ import numpy as np
 import pandas as pd
 
 from .control import CONTROLLERS, Controller, ControllerOptions
+from .exceptions import ScenarioError
 from .metrics import METRIC_KEYS, trace_metrics
+from .perturb import Disturbance, ParameterJump, Sensor, quantize
 from .plant import FMI_ERROR, Plant
 from .result import SimulationResult
 from .scenario import PlantRoles, Scenario
@@ -72,8 +74,28 @@ class LoopOutcome:
     diverged_at: float | None
 
 
+@dataclass(frozen=True)
+class Perturbations:
+    """What :func:`run_loop` does to the plant and the measurement besides control.
+
+    Attributes
+    ----------
+    events : tuple of ParameterJump
+        Tunable-parameter jumps, applied at the first communication point at or after
+        their time.
+    disturbance : Disturbance or None
+        Torque written to the plant's disturbance input at every communication point.
+    sensor : Sensor or None
+        Noise and quantization of the angle the controller sees.
+    """
+
+    events: tuple[ParameterJump, ...] = ()
+    disturbance: Disturbance | None = None
+    sensor: Sensor | None = None
+
+
 def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptions,
-             roles: PlantRoles) -> LoopOutcome:
+             roles: PlantRoles, perturbations: Perturbations = Perturbations()) -> LoopOutcome:
     """Run one closed loop on a started plant.
 
     Parameters
@@ -87,7 +109,9 @@ def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptio
     options : LoopOptions
         The time grid.
     roles : PlantRoles
-        Names of the input, output, velocity and recorded variables.
+        Names of the input, output, velocity, disturbance and recorded variables.
+    perturbations : Perturbations
+        Parameter jumps, disturbance torque and sensor model.
 
     Returns
     -------
@@ -102,62 +126,118 @@ def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptio
     h_comm = options.sample_period / k
     n = options.samples * k
     times = options.start_time + h_comm * np.arange(n + 1)
-    r, dr, ddr = (np.asarray(v, dtype=float) * np.ones(len(times[::k]))
-                  for v in reference.evaluate(times[::k]))
+    r, dr, ddr = (np.broadcast_to(np.asarray(v, dtype=float), times.shape)
+                  for v in reference.evaluate(times))
     names = [roles.output] + [v for v in roles.record if v != roles.output]
     if controller.needs_velocity and roles.velocity not in names:
         names.append(roles.velocity)
     velocity_index = names.index(roles.velocity) if controller.needs_velocity else None
 
+    disturbance = perturbations.disturbance
+    inputs = [roles.input] + ([roles.disturbance] if disturbance is not None else [])
+    torque_disturbance = disturbance.evaluate(times).tolist() if disturbance else None
+    sensor = perturbations.sensor
+    noise = sensor.noise(n // k + 1).tolist() if sensor else None
+    resolution = sensor.resolution if sensor else 0.0
+    event_rows = [int(math.ceil((e.time - options.start_time) / h_comm - 1e-9))
+                  for e in perturbations.events]
+    starts = plant.get([e.parameter for e in perturbations.events]) if event_rows else []
+    event_values = [e.new_value(v) for e, v in zip(perturbations.events, starts, strict=True)]
+    next_event = event_rows[0] if event_rows else -1
+
     read, out = plant.reader(names)
-    write, inp = plant.writer([roles.input])
+    write, inp = plant.writer(inputs)
     step = plant.stepper()
     out_array = np.ctypeslib.as_array(out)
     recorded = np.empty((n + 1, len(names)))
     control = np.empty(n + 1)
     estimate = np.empty(n + 1)
+    measured = np.empty(n + 1) if sensor else None
 
     controller.reset()
     control_step = controller.step
     limit = options.divergence_limit
     time_list, r_list, dr_list, ddr_list = times.tolist(), r.tolist(), dr.tolist(), ddr.tolist()
     nan = math.nan
-    u = 0.0
+    u = y_measured = 0.0
+    event = 0
     last, status, diverged_at = n + 1, "ok", None
     for j in range(n + 1):
+        while j == next_event:
+            plant.set_parameters({perturbations.events[event].parameter: event_values[event]},
+                                 time_list[j])
+            event += 1
+            next_event = event_rows[event] if event < len(event_rows) else -1
         if read() >= FMI_ERROR:
             raise plant.fail(f"reading outputs at t = {time_list[j]:.6g} s", FMI_ERROR)
         if j % k == 0:
-            i = j // k
             y = out[0]
-            if not abs(y - r_list[i]) <= limit:  # also catches NaN
+            if not abs(y - r_list[j]) <= limit:  # also catches NaN
                 last, status, diverged_at = j, "diverged", time_list[j]
                 break
+            if sensor:
+                y = y + noise[j // k]
+                if resolution:
+                    y = quantize(y, resolution)
+                y_measured = y
             u = control_step(y, out[velocity_index] if velocity_index is not None else nan,
-                             r_list[i], dr_list[i], ddr_list[i])
+                             r_list[j], dr_list[j], ddr_list[j])
             inp[0] = u
-            if write() >= FMI_ERROR:
+            if torque_disturbance is None and write() >= FMI_ERROR:
                 raise plant.fail(f"writing {roles.input} at t = {time_list[j]:.6g} s",
+                                 FMI_ERROR)
+        if torque_disturbance is not None:
+            inp[1] = torque_disturbance[j]
+            if write() >= FMI_ERROR:
+                raise plant.fail(f"writing {', '.join(inputs)} at t = {time_list[j]:.6g} s",
                                  FMI_ERROR)
         recorded[j] = out_array
         control[j] = u
         estimate[j] = controller.velocity_estimate
+        if sensor:
+            measured[j] = y_measured
         if j < n and step(time_list[j], h_comm) >= FMI_ERROR:
             raise plant.fail(f"doStep at t = {time_list[j]:.6g} s", FMI_ERROR)
 
     rows = slice(0, last)
-    reference_full = np.repeat(r, k)[: n + 1]
     columns = {
         "time": times[rows],
-        "reference": reference_full[rows],
+        "reference": r[rows],
         "output": recorded[rows, 0],
-        "error": recorded[rows, 0] - reference_full[rows],
+        "error": recorded[rows, 0] - r[rows],
         "control": control[rows],
         "velocity_estimate": estimate[rows],
     }
+    if sensor:
+        columns["measured"] = measured[rows]
+    if disturbance is not None:
+        columns["disturbance"] = np.asarray(torque_disturbance)[rows]
     for index, name in enumerate(names[1:], start=1):
         columns[name] = recorded[rows, index]
     return LoopOutcome(columns, status, diverged_at)
+
+
+def check_perturbations(plant: Plant, scenario: Scenario) -> None:
+    """Check the loop's variables and the perturbations' targets before a run.
+
+    Raises
+    ------
+    ScenarioError, FmuError
+        Naming the scenario file, the key and the fix.
+    """
+    roles = scenario.plant.roles
+    plant.check_roles(roles, scenario.source)
+    if scenario.disturbance is not None and roles.disturbance is None:
+        raise ScenarioError(f"{scenario.source}: disturbance: the plant has no disturbance "
+                            "input; set plant.disturbance to the FMU input that takes it")
+    for index, event in enumerate(scenario.events):
+        key = f"{scenario.source}: events[{index}].parameter"
+        variable = plant.variable(event.parameter, key)
+        if variable.causality != "parameter" or variable.variability != "tunable":
+            tunable = [v.name for v in plant.description.modelVariables
+                       if v.causality == "parameter" and v.variability == "tunable"]
+            raise ScenarioError(f"{key}: '{event.parameter}' is not a tunable parameter of "
+                                f"{plant.path.name}; tunable: {', '.join(tunable) or 'none'}")
 
 
 def build_controller(scenario: Scenario) -> Controller:
@@ -204,12 +284,13 @@ def simulate(scenario: Scenario, plant: Plant | None = None) -> SimulationResult
     plant = open_plant(scenario) if own else plant
     try:
         sim = scenario.simulation
-        plant.check_roles(scenario.plant.roles, scenario.source)
+        check_perturbations(plant, scenario)
         plant.start(scenario.plant.parameters, sim.start_time, sim.stop_time)
         options = LoopOptions(sim.start_time, sim.stop_time, scenario.controller.sample_period,
                               sim.substeps, sim.divergence_limit)
+        perturbations = Perturbations(scenario.events, scenario.disturbance, scenario.sensor)
         outcome = run_loop(plant, build_controller(scenario), scenario.reference, options,
-                           scenario.plant.roles)
+                           scenario.plant.roles, perturbations)
     finally:
         if own:
             plant.close()

@@ -16,7 +16,7 @@ UNITS = {
     "time": "s", "reference": "rad", "output": "rad", "error": "rad", "control": "N·m",
     "velocity_estimate": "rad/s", "omega": "rad/s", "omega1": "rad/s", "theta2": "rad",
     "omega2": "rad/s", "flat_output": "rad", "wheel_angle_nominal": "rad",
-    "wheel_speed_nominal": "rad/s",
+    "wheel_speed_nominal": "rad/s", "measured": "rad", "disturbance": "N·m",
 }
 
 

@@ -30,6 +30,7 @@ from .control.design import (
 )
 from .exceptions import ScenarioError
 from .models import MODELS
+from .perturb import DISTURBANCE_KINDS, Disturbance, ParameterJump, Sensor
 from .trajectory import SmoothStep
 
 
@@ -155,6 +156,14 @@ class Scenario:
         The folder relative paths in the scenario start from.
     plant, reference, controller, simulation
         The validated parts.
+    events : tuple of ParameterJump
+        Parameter jumps, in time order.
+    disturbance : Disturbance or None
+        Torque on the plant's disturbance input.
+    sensor : Sensor or None
+        Noise and quantization of the measured angle.
+    sweep : dict
+        The raw ``[sweep]`` table, expanded by :mod:`gpi_cosim.sweep`.
     """
 
     name: str
@@ -166,6 +175,10 @@ class Scenario:
     controller: ControllerSpec
     simulation: SimulationSpec
     description: str = ""
+    events: tuple[ParameterJump, ...] = ()
+    disturbance: Disturbance | None = None
+    sensor: Sensor | None = None
+    sweep: dict = field(default_factory=dict)
 
 
 # --- reading values --------------------------------------------------------------------
@@ -399,6 +412,60 @@ def _simulation(read: _Reader, data: dict) -> SimulationSpec:
                                                        100.0, positive=True))
 
 
+def _events(read: _Reader, data: dict, simulation: SimulationSpec) -> tuple[ParameterJump, ...]:
+    items = data.get("events", [])
+    if not isinstance(items, list):
+        raise read.error("events", "must be an array of tables: [[events]] time = ..., "
+                         "parameter = ..., factor = ... (or value = ...)")
+    events = []
+    for index, item in enumerate(items):
+        key = f"events[{index}]"
+        table = read.table(item, key, ("time", "parameter", "value", "factor"))
+        if not isinstance(table.get("parameter"), str):
+            raise read.error(f"{key}.parameter", "must name a tunable FMU parameter, e.g. \"m\"")
+        if ("value" in table) == ("factor" in table):
+            raise read.error(key, "give exactly one of value (the new value) or factor "
+                             "(a multiple of the value at the start)")
+        time = read.number(table, "time", key)
+        if not simulation.start_time <= time <= simulation.stop_time:
+            raise read.error(f"{key}.time", f"must lie in the run [{simulation.start_time}, "
+                             f"{simulation.stop_time}] s, got {time}")
+        events.append(ParameterJump(
+            time=time, parameter=table["parameter"],
+            value=read.number(table, "value", key, None),
+            factor=read.number(table, "factor", key, None)))
+    return tuple(sorted(events, key=lambda e: e.time))
+
+
+def _disturbance(read: _Reader, data: dict) -> Disturbance | None:
+    if "disturbance" not in data:
+        return None
+    table = read.table(data["disturbance"], "disturbance",
+                       ("kind", "amplitude", "start", "stop", "frequency"))
+    return Disturbance(
+        kind=read.choice(table, "kind", "disturbance", "step", DISTURBANCE_KINDS),
+        amplitude=read.number(table, "amplitude", "disturbance"),
+        start=read.number(table, "start", "disturbance", 0.0),
+        stop=read.number(table, "stop", "disturbance", math.inf),
+        frequency=read.number(table, "frequency", "disturbance", 1.0, positive=True))
+
+
+def _sensor(read: _Reader, data: dict) -> Sensor | None:
+    if "sensor" not in data:
+        return None
+    table = read.table(data["sensor"], "sensor", ("noise_std", "seed", "counts_per_revolution"))
+    noise = read.number(table, "noise_std", "sensor", 0.0)
+    if noise < 0:
+        raise read.error("sensor.noise_std", f"must be >= 0 rad, got {noise}")
+    counts = table.get("counts_per_revolution")
+    if counts is not None and (isinstance(counts, bool) or not isinstance(counts, int)
+                               or counts < 1):
+        raise read.error("sensor.counts_per_revolution",
+                         f"must be a positive integer (e.g. 4096), got {counts!r}")
+    return Sensor(noise_std=noise, seed=read.integer(table, "seed", "sensor", 0),
+                  counts_per_revolution=counts)
+
+
 def load_scenario(source: str | Path | dict, name: str | None = None,
                   folder: str | Path | None = None) -> Scenario:
     """Read and validate a scenario.
@@ -448,7 +515,7 @@ def load_scenario(source: str | Path | dict, name: str | None = None,
     folder = Path(folder) if folder is not None else None
     read = _Reader(label)
     read.table(data, "", ("name", "description", "plant", "reference", "controller",
-                          "simulation"))
+                          "simulation", "events", "disturbance", "sensor", "sweep"))
     simulation = _simulation(read, data)
     plant = _plant(read, data, folder)
     return Scenario(
@@ -461,6 +528,10 @@ def load_scenario(source: str | Path | dict, name: str | None = None,
         controller=_controller(read, data, plant),
         simulation=simulation,
         description=str(data.get("description", "")),
+        events=_events(read, data, simulation),
+        disturbance=_disturbance(read, data),
+        sensor=_sensor(read, data),
+        sweep=read.table(data.get("sweep"), "sweep", tuple(data.get("sweep") or ())),
     )
 
 

@@ -1,0 +1,95 @@
+"""Perturbations: their pure evaluation, and their predicted effect on the FMU loop."""
+
+import copy
+import math
+
+import numpy as np
+import pytest
+
+from gpi_cosim import ScenarioError, load_scenario, simulate
+from gpi_cosim.perturb import Disturbance, ParameterJump, Sensor, quantize
+from test_master import PAPER
+
+
+def paper(**tables):
+    data = copy.deepcopy(PAPER["single_link"])
+    for name, table in tables.items():
+        if isinstance(table, dict) and name in data:
+            data[name].update(table)
+        else:
+            data[name] = table
+    return load_scenario(data)
+
+
+def test_disturbance_profiles():
+    t = np.array([0.0, 0.5, 1.0, 1.5, 3.0])
+    assert Disturbance("step", 2.0, start=1.0).evaluate(t).tolist() == [0, 0, 2, 2, 2]
+    assert Disturbance("ramp", 2.0, start=1.0, stop=2.0).evaluate(t).tolist() == [0, 0, 0, 1, 0]
+    sine = Disturbance("sine", 1.0, start=0.5, frequency=0.5).evaluate(t)
+    assert sine == pytest.approx([0, 0, math.sin(math.pi / 2), math.sin(math.pi), 1.0], abs=1e-12)
+
+
+def test_jump_by_value_or_factor():
+    assert ParameterJump(1.0, "m", factor=1.5).new_value(0.5) == 0.75
+    assert ParameterJump(1.0, "m", value=0.2).new_value(0.5) == 0.2
+
+
+def test_sensor_noise_is_seeded_and_quantization_rounds_to_counts():
+    sensor = Sensor(noise_std=1e-3, seed=7, counts_per_revolution=4096)
+    assert np.array_equal(sensor.noise(1000), Sensor(1e-3, 7).noise(1000))
+    assert np.std(sensor.noise(100000)) == pytest.approx(1e-3, rel=0.02)
+    q = sensor.resolution
+    assert q == pytest.approx(2 * math.pi / 4096)
+    assert quantize(0.49 * q, q) == 0.0 and quantize(0.51 * q, q) == q
+    assert quantize(-1.2 * q, q) == -q
+
+
+def test_constant_disturbance_offset_is_predicted_and_removed_by_a_second_integral():
+    """A step d on T_dist: ŷ' drifts by b d t, so e∞ = k2 b d / k0 under m = 1."""
+    d = 0.2
+    common = dict(disturbance={"kind": "step", "amplitude": d, "start": 1.5},
+                  simulation={"stop_time": 5.0})
+    one = paper(**common)
+    k2, _, k0 = one.controller.gains
+    predicted = k2 * one.controller.model.b * d / k0
+    assert simulate(one).trace["error"].iloc[-1] == pytest.approx(predicted, rel=1e-6)
+    two = paper(controller={"integrals": 2}, **common)
+    assert abs(simulate(two).trace["error"].iloc[-1]) < 1e-4
+
+
+def test_mass_jump_changes_the_plant_at_its_time():
+    """After m → 2 m the FMU's acceleration under the same torque halves (θ'' = T/(m l²)...)."""
+    s = paper(events=[{"time": 0.8, "parameter": "m", "factor": 2.0}],
+              controller={"kind": "measured_velocity"}, simulation={"stop_time": 1.0})
+    trace = simulate(s).trace
+    t, omega, torque, theta = (trace[c].to_numpy() for c in ("time", "omega", "control",
+                                                             "output"))
+    j = int(np.searchsorted(t, 0.9))
+    h = t[1] - t[0]
+    # Over one held sample, Δω ≈ h (g/l sin θ + T/(m' l²)); check m' = 2 m = 1.0 kg.
+    accel = (omega[j + 1] - omega[j]) / h
+    m_after, l, g = 1.0, 0.4, 9.8
+    expected = g / l * math.sin(theta[j]) + torque[j] / (m_after * l * l)
+    assert accel == pytest.approx(expected, rel=1e-2)
+
+
+def test_quantized_measurement_is_a_multiple_of_the_resolution():
+    s = paper(sensor={"counts_per_revolution": 4096})
+    trace = simulate(s).trace
+    steps = trace["measured"].to_numpy() / (2 * math.pi / 4096)
+    assert np.allclose(steps, np.round(steps), atol=1e-9)
+    assert np.max(np.abs(trace["measured"] - trace["output"])) <= math.pi / 4096 + 1e-12
+
+
+def test_perturbation_keys_are_validated():
+    with pytest.raises(ScenarioError, match=r"events\[0\]: give exactly one of value"):
+        paper(events=[{"time": 0.8, "parameter": "m"}])
+    with pytest.raises(ScenarioError, match=r"disturbance.kind: must be one of"):
+        paper(disturbance={"kind": "square", "amplitude": 1.0})
+    with pytest.raises(ScenarioError, match=r"sensor.counts_per_revolution"):
+        paper(sensor={"counts_per_revolution": 0})
+
+
+def test_a_jump_of_a_non_tunable_variable_is_refused():
+    with pytest.raises(ScenarioError, match=r"events\[0\].parameter: 'theta0' is not a tunable"):
+        simulate(paper(events=[{"time": 0.8, "parameter": "theta0", "value": 1.0}]))

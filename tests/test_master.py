@@ -5,37 +5,14 @@ controller code: the plant, the reconstructor and the integral action are states
 one ``solve_ivp`` model.
 """
 
-import copy
 import math
 
 import numpy as np
 import pytest
+from paper import paper_scenario as scenario
 from scipy.integrate import solve_ivp
 
-from gpi_cosim import load_scenario, simulate
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
-
-from pathlib import Path
-
-SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
-PAPER = {
-    "single_link": tomllib.loads((SCENARIOS / "paper_single_link.toml").read_text()),
-    "pendulum": tomllib.loads((SCENARIOS / "paper_inertia_wheel.toml").read_text()),
-}
-
-
-def scenario(plant: str, **overrides):
-    """The paper scenario of ``plant`` with dotted-key overrides."""
-    from gpi_cosim.scenario import set_dotted
-
-    data = copy.deepcopy(PAPER[plant])
-    for key, value in overrides.items():
-        set_dotted(data, key.replace("__", "."), value)
-    return load_scenario(data)
+from gpi_cosim import simulate
 
 
 def continuous_loop(s, t_eval):

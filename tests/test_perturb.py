@@ -5,10 +5,10 @@ import math
 
 import numpy as np
 import pytest
+from paper import PAPER
 
 from gpi_cosim import ScenarioError, load_scenario, simulate
 from gpi_cosim.perturb import Disturbance, ParameterJump, Sensor, quantize
-from test_master import PAPER
 
 
 def paper(**tables):

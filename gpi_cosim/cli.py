@@ -79,6 +79,27 @@ def cmd_fmus_build(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    """Run a scenario's [sweep] into a resumable result store (see gpi_cosim.sweep)."""
+    from .sweep import run_sweep_command
+
+    return run_sweep_command(args)
+
+
+def cmd_inspect(args) -> int:
+    """Print what an FMU offers: interfaces, variables with units, capabilities."""
+    from .preflight import inspect_command
+
+    return inspect_command(args)
+
+
+def cmd_check(args) -> int:
+    """Preflight-check an FMU or a scenario's FMU for use in the loop and in sweeps."""
+    from .preflight import check_command
+
+    return check_command(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="gpi-cosim",
@@ -91,6 +112,34 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--set", action="append", metavar="KEY=VALUE",
                      help="override a dotted scenario key, e.g. controller.sample_period=0.02")
     run.set_defaults(handler=cmd_run)
+
+    # --- sweep: owned by gpi_cosim.sweep ---
+    sweep = commands.add_parser("sweep", help="run a scenario's [sweep] in batch")
+    sweep.add_argument("scenario", help="scenario TOML file with a [sweep] table")
+    sweep.add_argument("--out", help="result folder (runs.parquet, manifest.json)")
+    sweep.add_argument("--dry-run", action="store_true",
+                       help="print the number of runs and the first few, run nothing")
+    sweep.add_argument("--workers", type=int, help="local worker processes (default: cores)")
+    sweep.add_argument("--serial", action="store_true", help="run in this process, one by one")
+    sweep.add_argument("--scheduler", metavar="ADDRESS",
+                       help="a Dask scheduler, e.g. tcp://HOST:8786")
+    sweep.add_argument("--dask-local", type=int, metavar="N",
+                       help="start a Dask LocalCluster with N workers")
+    sweep.add_argument("--timeout", type=float, default=None,
+                       help="seconds one run may take before it is recorded as timeout")
+    sweep.add_argument("--save-traces", action="store_true", help="keep every run's trace")
+    sweep.add_argument("--report", action="store_true", help="build DIR/report.html after")
+    sweep.set_defaults(handler=cmd_sweep)
+
+    # --- inspect and check: owned by gpi_cosim.preflight ---
+    inspect = commands.add_parser("inspect", help="describe an FMU")
+    inspect.add_argument("fmu", help=".fmu file")
+    inspect.add_argument("--json", action="store_true", help="machine-readable output")
+    inspect.set_defaults(handler=cmd_inspect)
+    check = commands.add_parser("check", help="preflight-check an FMU or a scenario")
+    check.add_argument("target", help=".fmu file or scenario TOML file")
+    check.add_argument("--json", action="store_true", help="machine-readable output")
+    check.set_defaults(handler=cmd_check)
 
     fmus = commands.add_parser("fmus", help="the built-in plant FMUs")
     fmus_commands = fmus.add_subparsers(dest="fmus_command", required=True)

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import math
 import os
 import re
 import shutil
@@ -37,6 +36,7 @@ from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 from gpi_cosim.exceptions import BuildError
+from gpi_cosim.units import DISPLAY_UNITS, UNITS
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -49,30 +49,6 @@ FMI_VERSIONS = (2, 3)
 INTERFACES = ("cs", "me")
 GENERATION_TOOL = "gpi-cosim fmu_build"
 MAX_SUBSTEP_NAME = "solver_max_substep"
-
-# SI base-unit exponents (kg, m, s, A, K, mol, cd, rad) and factor to SI of every unit a
-# model.toml may use.
-UNITS: dict[str, tuple[dict[str, int], float]] = {
-    "rad": ({"rad": 1}, 1.0),
-    "deg": ({"rad": 1}, math.pi / 180.0),
-    "rad/s": ({"rad": 1, "s": -1}, 1.0),
-    "rpm": ({"rad": 1, "s": -1}, 2.0 * math.pi / 60.0),
-    "rad/s2": ({"rad": 1, "s": -2}, 1.0),
-    "kg": ({"kg": 1}, 1.0),
-    "m": ({"m": 1}, 1.0),
-    "m/s": ({"m": 1, "s": -1}, 1.0),
-    "m/s2": ({"m": 1, "s": -2}, 1.0),
-    "N": ({"kg": 1, "m": 1, "s": -2}, 1.0),
-    "N.m": ({"kg": 1, "m": 2, "s": -2}, 1.0),
-    "N.m.s/rad": ({"kg": 1, "m": 2, "s": -1, "rad": -1}, 1.0),
-    "kg.m2": ({"kg": 1, "m": 2}, 1.0),
-    "s": ({"s": 1}, 1.0),
-}
-# Display units offered for a unit: name -> factor (display value = factor * value).
-DISPLAY_UNITS: dict[str, dict[str, float]] = {
-    "rad": {"deg": 180.0 / math.pi},
-    "rad/s": {"rpm": 60.0 / (2.0 * math.pi)},
-}
 
 CAUSALITIES = ("independent", "parameter", "calculatedParameter", "input", "output", "local")
 VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
@@ -571,7 +547,8 @@ def _common_dir() -> Path:
 def _input_files(plant_dir: Path) -> list[Path]:
     files = [p for p in sorted(Path(plant_dir).iterdir()) if p.suffix in (".toml", ".c", ".h")]
     files += [p for p in sorted(_common_dir().iterdir()) if p.suffix in (".c", ".h")]
-    return files + [Path(__file__).resolve()]
+    generator = Path(__file__).resolve()
+    return files + [generator, generator.with_name("units.py")]
 
 
 def source_hash(plant_dir: Path) -> str:

@@ -133,9 +133,20 @@ def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptio
         names.append(roles.velocity)
     velocity_index = names.index(roles.velocity) if controller.needs_velocity else None
 
+    # Unit conversions to the loop's SI units: value_SI = factor * value + offset.
+    y_scale, y_offset = plant.si_conversion(roles.output, "angle", "plant.output")
+    v_scale, v_offset = (plant.si_conversion(roles.velocity, "angular velocity",
+                                             "plant.velocity")
+                         if velocity_index is not None else (1.0, 0.0))
+    u_scale, u_offset = plant.si_conversion(roles.input, "torque", "plant.input")
+    u_gain, u_shift = 1.0 / u_scale, -u_offset / u_scale
+
     disturbance = perturbations.disturbance
     inputs = [roles.input] + ([roles.disturbance] if disturbance is not None else [])
-    torque_disturbance = disturbance.evaluate(times).tolist() if disturbance else None
+    torque_disturbance = None
+    if disturbance is not None:
+        d_scale, d_offset = plant.si_conversion(roles.disturbance, "torque", "plant.disturbance")
+        torque_disturbance = ((disturbance.evaluate(times) - d_offset) / d_scale).tolist()
     sensor = perturbations.sensor
     noise = sensor.noise(n // k + 1).tolist() if sensor else None
     resolution = sensor.resolution if sensor else 0.0
@@ -171,7 +182,7 @@ def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptio
         if read() >= FMI_ERROR:
             raise plant.fail(f"reading outputs at t = {time_list[j]:.6g} s", FMI_ERROR)
         if j % k == 0:
-            y = out[0]
+            y = out[0] * y_scale + y_offset
             if not abs(y - r_list[j]) <= limit:  # also catches NaN
                 last, status, diverged_at = j, "diverged", time_list[j]
                 break
@@ -180,9 +191,10 @@ def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptio
                 if resolution:
                     y = quantize(y, resolution)
                 y_measured = y
-            u = control_step(y, out[velocity_index] if velocity_index is not None else nan,
-                             r_list[j], dr_list[j], ddr_list[j])
-            inp[0] = u
+            velocity = out[velocity_index] * v_scale + v_offset \
+                if velocity_index is not None else nan
+            u = control_step(y, velocity, r_list[j], dr_list[j], ddr_list[j])
+            inp[0] = u * u_gain + u_shift
             if torque_disturbance is None and write() >= FMI_ERROR:
                 raise plant.fail(f"writing {roles.input} at t = {time_list[j]:.6g} s",
                                  FMI_ERROR)
@@ -200,18 +212,19 @@ def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptio
             raise plant.fail(f"doStep at t = {time_list[j]:.6g} s", FMI_ERROR)
 
     rows = slice(0, last)
+    output = recorded[rows, 0] * y_scale + y_offset
     columns = {
         "time": times[rows],
         "reference": r[rows],
-        "output": recorded[rows, 0],
-        "error": recorded[rows, 0] - r[rows],
+        "output": output,
+        "error": output - r[rows],
         "control": control[rows],
         "velocity_estimate": estimate[rows],
     }
     if sensor:
         columns["measured"] = measured[rows]
     if disturbance is not None:
-        columns["disturbance"] = np.asarray(torque_disturbance)[rows]
+        columns["disturbance"] = disturbance.evaluate(times[rows])
     for index, name in enumerate(names[1:], start=1):
         columns[name] = recorded[rows, index]
     return LoopOutcome(columns, status, diverged_at)

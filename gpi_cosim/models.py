@@ -146,8 +146,46 @@ class InertiaWheelPendulum:
         return self.mass_moment * self.g * math.sin(y) / (self.d11 - self.I2)
 
 
-#: Built-in nominal models by scenario name (``controller.model.kind``).
+@dataclass(frozen=True)
+class RigidInertia:
+    """A linear drive ``J y'' = -c_v y' + k u``: an inertia with a viscous damper.
+
+    It has no gravity and so no natural time scale: ``natural_frequency`` is 1 rad/s,
+    which makes normalized-time gains equal physical-time gains.
+
+    Parameters
+    ----------
+    J : float
+        Inertia [kg·m²].
+    damping : float
+        Viscous damping c_v [N·m·s/rad].
+    k : float
+        Input gain: torque per unit of the FMU's input [N·m per input unit].
+    """
+
+    J: float = 0.01
+    damping: float = 0.0
+    k: float = 1.0
+
+    @property
+    def b(self) -> float:
+        return self.k / self.J
+
+    @property
+    def c(self) -> float:
+        return self.damping / self.J
+
+    natural_frequency = 1.0
+
+    def a(self, y: float) -> float:
+        return 0.0
+
+
+#: Built-in nominal models by scenario name (``controller.model.kind``). Any other
+#: ``kind`` of the form ``package.module:Class`` names a user's model class, built with
+#: the table's other keys as keyword arguments.
 MODELS: dict[str, type] = {
     "single_link": SingleLink,
     "inertia_wheel_pendulum": InertiaWheelPendulum,
+    "rigid_inertia": RigidInertia,
 }

@@ -26,6 +26,7 @@ from fmpy import fmi2, fmi3
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 from .exceptions import FmuError
+from .units import SI_UNIT, UnitError, conversion
 
 #: FMI status codes at or above this are failures.
 FMI_ERROR = 3  # fmi2Error == fmi3Error
@@ -475,11 +476,12 @@ class Plant:
         FmuError
             Naming the scenario key, the variable and the names that would fit.
         """
-        wanted = [("input", roles.input, "input"), ("output", roles.output, "output"),
-                  ("velocity", roles.velocity, "output"),
-                  ("disturbance", roles.disturbance, "input")]
-        wanted += [("record", name, "output") for name in roles.record]
-        for key, name, causality in wanted:
+        wanted = [("input", roles.input, "input", "torque"),
+                  ("output", roles.output, "output", "angle"),
+                  ("velocity", roles.velocity, "output", "angular velocity"),
+                  ("disturbance", roles.disturbance, "input", "torque")]
+        wanted += [("record", name, "output", None) for name in roles.record]
+        for key, name, causality, quantity in wanted:
             if name is None:
                 continue
             variable = self.variable(name, f"{source}: plant.{key}")
@@ -489,6 +491,35 @@ class Plant:
                 raise FmuError(f"{source}: plant.{key}: '{name}' is a {variable.causality} of "
                                f"{self.path.name}, not an {causality}; its {causality}s are "
                                f"{', '.join(fitting) or 'none'}")
+            if quantity is not None:
+                self.si_conversion(name, quantity, f"{source}: plant.{key}")
+
+    def si_conversion(self, name: str, quantity: str, key: str) -> tuple[float, float]:
+        """``(factor, offset)`` taking the variable's declared unit to SI.
+
+        Parameters
+        ----------
+        name : str
+            FMU variable name.
+        quantity : {"angle", "angular velocity", "torque"}
+            What the loop uses it for.
+        key : str
+            Scenario key quoted in errors, e.g. ``"x.toml: plant.output"``.
+
+        Raises
+        ------
+        FmuError
+            If the unit is unknown or of another dimension.
+        """
+        variable = self.variable(name, key)
+        unit = variable.unit or (variable.declaredType.unit if variable.declaredType else None)
+        definitions = {u.name: u.baseUnit for u in self.description.unitDefinitions
+                       if u.baseUnit is not None}
+        try:
+            return conversion(unit, definitions, quantity)
+        except UnitError as error:
+            raise FmuError(f"{key}: '{name}' of {self.path.name}: {error}; name a variable "
+                           f"in {SI_UNIT[quantity]} (or a unit convertible to it)") from None
 
     def references(self, names, key: str = "plant") -> list[int]:
         """Value references of the named variables."""

@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import copy
 import difflib
+import importlib
 import math
 import re
+import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -29,7 +31,7 @@ from .control.design import (
     to_physical_time,
 )
 from .exceptions import ScenarioError
-from .models import MODELS
+from .models import MODELS, NominalModel
 from .perturb import DISTURBANCE_KINDS, Disturbance, ParameterJump, Sensor
 from .trajectory import SmoothStep
 
@@ -319,21 +321,50 @@ def _reference(read: _Reader, data: dict, start_time: float) -> SmoothStep:
                       t_start=t_start, t_end=t_end)
 
 
-def _nominal_model(read: _Reader, table: dict, default_kind: str):
+def _import_model(read: _Reader, path: str, folder: Path | None) -> type:
+    """The user's model class named ``package.module:Class``, from sys.path or ``folder``."""
+    module_name, _, class_name = path.partition(":")
+    try:
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError:
+            if folder is None or str(folder) in sys.path:
+                raise
+            sys.path.append(str(folder))  # a module beside the scenario file
+            module = importlib.import_module(module_name)
+        return getattr(module, class_name)
+    except (ImportError, AttributeError) as error:
+        raise read.error("controller.model.kind", f"cannot import {path!r} ({error}); put the "
+                         "module on PYTHONPATH or beside the scenario file") from None
+
+
+def _nominal_model(read: _Reader, table: dict, default_kind: str, folder: Path | None):
     model_table = read.table(table.get("model"), "controller.model",
                              tuple(table.get("model") or ()))
     if not default_kind and "kind" not in model_table:
         raise read.error("controller.model.kind", "is required for a third-party FMU: one of "
-                         f"{', '.join(MODELS)}")
+                         f"{', '.join(MODELS)}, or package.module:Class")
+    kind = model_table.get("kind", default_kind)
+    parameters = {k: v for k, v in model_table.items() if k != "kind"}
+    if isinstance(kind, str) and ":" in kind:
+        cls = _import_model(read, kind, folder)
+        values = {name: read.number(parameters, name, "controller.model") for name in parameters}
+        try:
+            model = cls(**values)
+        except TypeError as error:
+            raise read.error("controller.model", f"{kind} rejects these parameters ({error})") \
+                from None
+        if not isinstance(model, NominalModel):
+            raise read.error("controller.model.kind", f"{kind} does not implement the nominal-"
+                             "model protocol: attributes b, c, natural_frequency and a(y)")
+        return model
     kind = read.choice(model_table, "kind", "controller.model", default_kind, tuple(MODELS))
     cls = MODELS[kind]
     fields = tuple(cls.__dataclass_fields__)
     read.table(model_table, "controller.model", ("kind",) + fields)
-    return cls(**{name: read.number(model_table, name, "controller.model", positive=True)
-                  for name in fields if name in model_table and name not in
-                  ("friction", "c1")},
-               **{name: read.number(model_table, name, "controller.model")
-                  for name in ("friction", "c1") if name in model_table})
+    signed = ("friction", "c1", "damping", "k")
+    return cls(**{name: read.number(parameters, name, "controller.model",
+                                    positive=name not in signed) for name in parameters})
 
 
 def _gains(read: _Reader, table: dict, model, integrals: int) -> tuple[float, ...]:
@@ -368,13 +399,14 @@ def _gains(read: _Reader, table: dict, model, integrals: int) -> tuple[float, ..
     return gains
 
 
-def _controller(read: _Reader, data: dict, plant: PlantSpec) -> ControllerSpec:
+def _controller(read: _Reader, data: dict, plant: PlantSpec,
+                folder: Path | None) -> ControllerSpec:
     table = read.table(data.get("controller"), "controller",
                        ("kind", "sample_period", "integrals", "reconstructor", "delay",
                         "torque_limit", "model", "design"))
     kind = read.choice(table, "kind", "controller", "gpi", CONTROLLER_KINDS)
     integrals = read.integer(table, "integrals", "controller", 1, range(0, 6))
-    model = _nominal_model(read, table, plant.roles.nominal_model)
+    model = _nominal_model(read, table, plant.roles.nominal_model, folder)
     limit = table.get("torque_limit", math.inf)
     if isinstance(limit, list) and len(limit) == 2:
         limits = tuple(read.number({"v": v}, "v", "controller.torque_limit") for v in limit)
@@ -525,7 +557,7 @@ def load_scenario(source: str | Path | dict, name: str | None = None,
         folder=folder,
         plant=plant,
         reference=_reference(read, data, simulation.start_time),
-        controller=_controller(read, data, plant),
+        controller=_controller(read, data, plant, folder),
         simulation=simulation,
         description=str(data.get("description", "")),
         events=_events(read, data, simulation),

@@ -260,6 +260,9 @@ def build_controller(scenario: Scenario) -> Controller:
     cls = CONTROLLERS[spec.kind]
     if spec.kind == "gpi":
         return cls(spec.model, spec.gains, options, reconstructor=spec.reconstructor)
+    if spec.kind == "observer":
+        return cls(spec.model, spec.gains, options, speed=spec.observer_speed,
+                   initial_velocity=spec.observer_initial_velocity)
     return cls(spec.model, spec.gains, options)
 
 

@@ -51,6 +51,64 @@ def rms_control(t, u) -> float:
     return float(np.sqrt(np.trapezoid(np.square(u), t) / (t[-1] - t[0])))
 
 
+def settling_time(t, e, band: float, after: float | None = None) -> float:
+    """Time from ``after`` until |e| enters ``band`` for good [s].
+
+    This is the recovery time after an event (a parameter jump at ``after``). The
+    crossing is interpolated linearly between samples.
+
+    Parameters
+    ----------
+    t, e : array_like
+        Time [s] and error [rad].
+    band : float
+        Half-width of the tolerance band [rad].
+    after : float, optional
+        Start of the interval [s]; the first time by default.
+
+    Returns
+    -------
+    float
+        0 if |e| stays in the band from ``after`` on; ``inf`` if it is outside at the end.
+    """
+    t = np.asarray(t, dtype=float)
+    e = np.abs(np.asarray(e, dtype=float))
+    start = t[0] if after is None else after
+    inside = t >= start
+    t, e = t[inside], e[inside]
+    if e[-1] > band:
+        return float("inf")
+    outside = np.nonzero(e > band)[0]
+    if len(outside) == 0:
+        return 0.0
+    i = outside[-1]
+    crossing = t[i] + (e[i] - band) / (e[i] - e[i + 1]) * (t[i + 1] - t[i])
+    return float(crossing - start)
+
+
+def time_in_saturation(t, u, limits: tuple[float, float]) -> float:
+    """Time the held torque sits at a limit [s] (each sample holds until the next).
+
+    Parameters
+    ----------
+    t : array_like
+        Time [s].
+    u : array_like
+        Applied torque [N·m], held from each time to the next.
+    limits : tuple of float
+        (low, high) [N·m].
+    """
+    t = np.asarray(t, dtype=float)
+    u = np.asarray(u, dtype=float)[:-1]
+    at_limit = (u <= limits[0]) | (u >= limits[1])
+    return float(np.sum(np.diff(t)[at_limit]))
+
+
+def peak_abs(x) -> float:
+    """max |x|, e.g. the peak wheel speed of the pendulum [rad/s]."""
+    return float(np.max(np.abs(x)))
+
+
 def trace_metrics(t, e, u) -> dict[str, float]:
     """All of :data:`METRIC_KEYS` for one trace.
 

@@ -58,7 +58,7 @@ BUILT_IN_PLANTS: dict[str, PlantRoles] = {
         record=("omega1", "theta2", "omega2"), nominal_model="inertia_wheel_pendulum"),
 }
 
-CONTROLLER_KINDS = ("gpi", "measured_velocity", "backward_difference")
+CONTROLLER_KINDS = ("gpi", "measured_velocity", "backward_difference", "observer")
 
 
 @dataclass(frozen=True)
@@ -111,6 +111,10 @@ class ControllerSpec:
         The nominal model the controller is built on.
     gains : tuple of float
         ``(k_{m+1}, …, k_0)`` in physical time, Hurwitz.
+    observer_speed : float
+        Observer poles over the controller's (``kind = "observer"`` only).
+    observer_initial_velocity : float
+        The observer's initial velocity estimate [rad/s].
     """
 
     kind: str
@@ -121,6 +125,8 @@ class ControllerSpec:
     torque_limits: tuple[float, float]
     model: Any
     gains: tuple[float, ...]
+    observer_speed: float = 5.0
+    observer_initial_velocity: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -403,7 +409,8 @@ def _controller(read: _Reader, data: dict, plant: PlantSpec,
                 folder: Path | None) -> ControllerSpec:
     table = read.table(data.get("controller"), "controller",
                        ("kind", "sample_period", "integrals", "reconstructor", "delay",
-                        "torque_limit", "model", "design"))
+                        "torque_limit", "model", "design", "observer_speed",
+                        "observer_initial_velocity"))
     kind = read.choice(table, "kind", "controller", "gpi", CONTROLLER_KINDS)
     integrals = read.integer(table, "integrals", "controller", 1, range(0, 6))
     model = _nominal_model(read, table, plant.roles.nominal_model, folder)
@@ -425,6 +432,9 @@ def _controller(read: _Reader, data: dict, plant: PlantSpec,
         torque_limits=limits,
         model=model,
         gains=_gains(read, table, model, integrals),
+        observer_speed=read.number(table, "observer_speed", "controller", 5.0, positive=True),
+        observer_initial_velocity=read.number(table, "observer_initial_velocity", "controller",
+                                              0.0),
     )
 
 

@@ -149,3 +149,36 @@ def test_backward_difference_baseline_converges():
     controller = BackwardDifferenceController(DoubleIntegrator(), GAINS, ControllerOptions(1e-3))
     errors = run_exact(controller, 0.1, 0.0, 8000)
     assert abs(errors[-1]) < 1e-8
+
+
+def test_observer_gain_places_the_discrete_poles():
+    from gpi_cosim.control.observer import discretize, observer_gain
+
+    A, B = discretize(0.3, 1e-2)
+    poles = np.exp(np.array([-20 + 5j, -20 - 5j]) * 1e-2)
+    L = observer_gain(A, poles)
+    eig = np.linalg.eigvals(A - np.outer(L, [1.0, 0.0]))
+    assert sorted(eig, key=lambda z: z.imag) == pytest.approx(sorted(poles, key=lambda z: z.imag))
+    # B is the exact held-input response of x2' = -c x2 + w
+    c, h = 0.3, 1e-2
+    assert B[1] == pytest.approx((1 - math.exp(-c * h)) / c)
+
+
+def test_observer_with_exact_initial_state_equals_the_measured_velocity_law():
+    from gpi_cosim.control import ObserverController
+
+    options = ControllerOptions(1e-3)
+    observer = ObserverController(DoubleIntegrator(), GAINS, options, initial_velocity=1.0)
+    ideal = MeasuredVelocityController(DoubleIntegrator(), GAINS, options)
+    ramp = lambda t: (0.3 * t, 0.3, 0.0)  # noqa: E731
+    a = run_exact(observer, 0.2, 1.0, 3000, ramp)
+    b = run_exact(ideal, 0.2, 1.0, 3000, ramp)
+    assert np.max(np.abs(a - b)) < 1e-12
+
+
+def test_observer_forgets_an_unknown_initial_velocity():
+    from gpi_cosim.control import ObserverController
+
+    observer = ObserverController(DoubleIntegrator(), GAINS, ControllerOptions(1e-3))
+    errors = run_exact(observer, 0.0, 1.0, 8000)
+    assert abs(errors[-1]) < 1e-8

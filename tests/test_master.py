@@ -144,3 +144,12 @@ def test_a_diverging_run_stops_early_with_its_time():
     assert result.metrics["status"] == "diverged"
     assert 0 < result.metrics["diverged_at"] < 2.0
     assert math.isnan(result.metrics["iae"])
+
+
+def test_observer_baseline_on_the_fmu():
+    """Exact model and initial state: it tracks the maneuver; unknown ω(0): e → 0."""
+    m = simulate(scenario("single_link", controller__kind="observer")).metrics
+    assert m["max_abs_error"] < 5e-3 and m["final_abs_error"] < 1e-4
+    unknown = scenario("single_link", controller__kind="observer", simulation__stop_time=4.0,
+                       plant__parameters__omega0=1.0)
+    assert abs(simulate(unknown).trace["error"].iloc[-1]) < 1e-5

@@ -6,11 +6,13 @@
 from .base import Controller, ControllerOptions
 from .baselines import BackwardDifferenceController, MeasuredVelocityController
 from .gpi import GPIController
+from .observer import ObserverController
 
 CONTROLLERS: dict[str, type[Controller]] = {
     "gpi": GPIController,
     "measured_velocity": MeasuredVelocityController,
     "backward_difference": BackwardDifferenceController,
+    "observer": ObserverController,
 }
 
 __all__ = [
@@ -20,4 +22,5 @@ __all__ = [
     "ControllerOptions",
     "GPIController",
     "MeasuredVelocityController",
+    "ObserverController",
 ]

@@ -61,7 +61,9 @@ def cmd_run(args) -> int:
                                      out.parent.exists() else None) as tmp:
         staging = Path(tmp)
         result.trace.to_csv(staging / "trace.csv", index=False)
-        (staging / "metrics.json").write_text(json.dumps(result.metrics, indent=2) + "\n")
+        metrics = {k: None if isinstance(v, float) and math.isnan(v) else v
+                   for k, v in result.metrics.items()}  # strict JSON has no NaN
+        (staging / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         result.plot(staging / "response.png")
         _publish(staging, out)
     print(f"{scenario.name}: {len(result.trace)} rows, h = {scenario.controller.sample_period:g}"

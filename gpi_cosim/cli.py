@@ -88,6 +88,14 @@ def cmd_sweep(args) -> int:
     return run_sweep_command(args)
 
 
+def cmd_report(args) -> int:
+    """Build DIR/report.html from a sweep's result store."""
+    from .report import build_report
+
+    print(build_report(args.dir))
+    return 0
+
+
 def cmd_inspect(args) -> int:
     """Print what an FMU offers: interfaces, variables with units, capabilities."""
     from .preflight import inspect_command
@@ -133,6 +141,10 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--report", action="store_true", help="build DIR/report.html after")
     sweep.set_defaults(handler=cmd_sweep)
 
+    report = commands.add_parser("report", help="build DIR/report.html from a sweep")
+    report.add_argument("dir", help="a sweep's result folder (holding runs.parquet)")
+    report.set_defaults(handler=cmd_report)
+
     # --- inspect and check: owned by gpi_cosim.preflight ---
     inspect = commands.add_parser("inspect", help="describe an FMU")
     inspect.add_argument("fmu", help=".fmu file")
@@ -141,6 +153,8 @@ def build_parser() -> argparse.ArgumentParser:
     check = commands.add_parser("check", help="preflight-check an FMU or a scenario")
     check.add_argument("target", help=".fmu file or scenario TOML file")
     check.add_argument("--json", action="store_true", help="machine-readable output")
+    check.add_argument("--timeout", type=float, default=60.0, metavar="SECONDS",
+                       help="time one check may take before the FMU counts as hung (60)")
     check.set_defaults(handler=cmd_check)
 
     fmus = commands.add_parser("fmus", help="the built-in plant FMUs")

@@ -488,8 +488,10 @@ class Plant:
             if variable.causality != causality:
                 fitting = [v.name for v in self.description.modelVariables
                            if v.causality == causality]
-                raise FmuError(f"{source}: plant.{key}: '{name}' is a {variable.causality} of "
-                               f"{self.path.name}, not an {causality}; its {causality}s are "
+                article = "an" if variable.causality[0] in "aeiou" else "a"
+                raise FmuError(f"{source}: plant.{key}: '{name}' is {article} "
+                               f"{variable.causality} of {self.path.name}, not an {causality}; "
+                               f"set plant.{key} to one of its {causality}s: "
                                f"{', '.join(fitting) or 'none'}")
             if quantity is not None:
                 self.si_conversion(name, quantity, f"{source}: plant.{key}")

@@ -444,9 +444,9 @@ div.wide { overflow-x: auto; }
 """
 
 _SORT_SCRIPT = """
-document.querySelectorAll("table.sortable th").forEach(function (th, column) {
+document.querySelectorAll("table.sortable th").forEach(function (th) {
   th.addEventListener("click", function () {
-    var table = th.closest("table"), body = table.tBodies[0];
+    var table = th.closest("table"), body = table.tBodies[0], column = th.cellIndex;
     var rows = Array.from(body.rows), up = th.dataset.order !== "up";
     th.dataset.order = up ? "up" : "down";
     rows.sort(function (a, b) {

@@ -20,6 +20,8 @@ UNITS: dict[str, tuple[dict[str, int], float]] = {
     "rpm": ({"rad": 1, "s": -1}, 2.0 * math.pi / 60.0),
     "rev/min": ({"rad": 1, "s": -1}, 2.0 * math.pi / 60.0),
     "rad/s2": ({"rad": 1, "s": -2}, 1.0),
+    "deg/s2": ({"rad": 1, "s": -2}, math.pi / 180.0),
+    "rpm/s": ({"rad": 1, "s": -2}, 2.0 * math.pi / 60.0),
     "kg": ({"kg": 1}, 1.0),
     "m": ({"m": 1}, 1.0),
     "m/s": ({"m": 1, "s": -1}, 1.0),

@@ -1,6 +1,7 @@
 """The paper's scenarios for tests, with dotted-key overrides."""
 
 import copy
+import json
 from pathlib import Path
 
 from gpi_cosim import load_scenario
@@ -29,3 +30,40 @@ def paper_data(plant: str, **overrides) -> dict:
 def paper_scenario(plant: str, **overrides):
     """The validated paper scenario of ``plant`` with dotted-key overrides."""
     return load_scenario(paper_data(plant, **overrides))
+
+
+def _toml_key(key: str) -> str:
+    return key if key.replace("_", "").replace("-", "").isalnum() else json.dumps(key)
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}"
+                               for k, v in value.items()) + "}"
+    return repr(value)
+
+
+def write_scenario(folder: Path, data: dict, name: str = "scenario.toml") -> Path:
+    """Write a scenario dict as a TOML file (tables as [sections]) and check it reads back."""
+    lines = []
+
+    def table(prefix, d):
+        if prefix:
+            lines.append(f"[{prefix}]")
+        lines.extend(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in d.items()
+                     if not isinstance(v, dict))
+        for k, v in d.items():
+            if isinstance(v, dict):
+                table(f"{prefix}.{_toml_key(k)}" if prefix else _toml_key(k), v)
+
+    table("", data)
+    path = Path(folder) / name
+    path.write_text("\n".join(lines) + "\n")
+    assert tomllib.loads(path.read_text()) == data
+    return path

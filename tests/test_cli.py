@@ -5,43 +5,9 @@ import re
 
 import pandas as pd
 import pytest
-from paper import paper_data
+from paper import paper_data, write_scenario
 
 from gpi_cosim.cli import main
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
-
-
-def write_scenario(tmp_path, data, name="scenario.toml"):
-    """Write a scenario dict as TOML (flat enough for this small writer)."""
-    lines = []
-
-    def value(v):
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, list):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        return repr(v)
-
-    def table(prefix, d):
-        scalars = {k: v for k, v in d.items() if not isinstance(v, dict)}
-        if prefix:
-            lines.append(f"[{prefix}]")
-        lines.extend(f"{k} = {value(v)}" for k, v in scalars.items())
-        for k, v in d.items():
-            if isinstance(v, dict):
-                table(f"{prefix}.{k}" if prefix else k, v)
-
-    table("", data)
-    path = tmp_path / name
-    path.write_text("\n".join(lines) + "\n")
-    assert tomllib.loads(path.read_text()) == data
-    return path
 
 
 def test_run_writes_trace_metrics_and_figure(tmp_path, capsys):

@@ -1,0 +1,290 @@
+"""The result store of a sweep: a journal written run by run, compacted into Parquet.
+
+A store is one folder ``DIR``::
+
+    DIR/manifest.json    scenario sha256, FMU sha256s, package versions, number of runs
+    DIR/journal.jsonl    one JSON line per finished run, appended and flushed as it ends;
+                         it also holds ``_wall_time`` [s], ``_worker`` (pid) and
+                         ``_plant_dir``, which vary between executions and so are kept
+                         out of runs.parquet
+    DIR/runs.parquet     the table: one row per run, sorted by run_id, compacted from the
+                         journal every 30 s and at the end
+    DIR/traces/          <run_id>.parquet per run, with --save-traces
+
+``runs.parquet`` has the columns ``run_id``, one per swept dotted key (a value that is
+a table or list, or an axis of mixed types, is stored as canonical JSON text), the
+metrics ``iae``, ``ise``, ``itae``, ``max_abs_error``, ``final_abs_error``,
+``peak_abs_control``, ``rms_control`` (null unless ``status`` is ``ok``), ``status``
+(``ok``, ``diverged``, ``failed`` or ``timeout``), ``error`` (the one-line reason, or
+null) and ``diverged_at`` [s, or null]. Its content depends only on the sweep, never on
+the executor, the worker count or interruptions.
+
+A killed sweep loses at most the runs in flight: at most the last journal line is torn,
+and it is dropped on reopening. Reopening the store of the same scenario resumes it;
+a store of a different scenario or FMU is refused, never mixed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import time
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from .exceptions import GpiCosimError, ScenarioError
+from .metrics import METRIC_KEYS
+
+#: Columns of runs.parquet besides the swept keys.
+RESULT_COLUMNS = ("run_id",) + METRIC_KEYS + ("status", "error", "diverged_at")
+#: Packages whose versions the manifest records.
+PACKAGES = ("gpi-cosim", "fmpy", "numpy", "scipy", "pandas", "pyarrow", "dask", "distributed")
+FORMAT = 1
+COMPACT_INTERVAL = 30.0
+
+
+def canonical_json(value: Any) -> str:
+    """JSON with sorted keys and no spaces; floats as Python's shortest round-trip repr."""
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def file_sha256(path: Path) -> str:
+    """The sha256 of a file's bytes, in hex."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def scenario_sha256(data: dict) -> str:
+    """The sha256 of a scenario's raw data (its ``[sweep]`` table included)."""
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of python and of the packages a sweep's results depend on."""
+    versions = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+def build_manifest(plan, fmus: list[Path]) -> dict:
+    """The manifest of a sweep plan whose runs use the FMU files ``fmus``."""
+    scenario = plan.scenario
+    return {
+        "format": FORMAT,
+        "scenario": scenario.name,
+        "scenario_file": scenario.source,
+        "scenario_sha256": scenario_sha256(scenario.data),
+        "fmu_sha256": {path.name: file_sha256(path) for path in fmus},
+        "fmu_paths": [str(path) for path in fmus],
+        "packages": package_versions(),
+        "runs": len(plan.runs),
+        "shape": plan.shape,
+        "keys": list(plan.keys),
+        "column_types": dict(plan.column_types),
+    }
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    partial.write_text(text)
+    os.replace(partial, path)
+
+
+class ResultStore:
+    """The open store of one sweep; use :meth:`open`.
+
+    Attributes
+    ----------
+    out : Path
+    done : dict of str to dict
+        Stored rows by run id (swept values in stored form).
+    """
+
+    def __init__(self, out: Path, manifest: dict, keys, column_types: dict):
+        self.out = out
+        self.manifest = manifest
+        self.keys = tuple(keys)
+        self.column_types = dict(column_types)
+        self.done: dict[str, dict] = {}
+        self.journal_path = out / "journal.jsonl"
+        self.runs_path = out / "runs.parquet"
+        self._journal = None
+        self._lock = None
+        self._last_compact = time.monotonic()
+
+    @classmethod
+    def open(cls, out: Path, manifest: dict, keys, column_types: dict) -> ResultStore:
+        """Open (create or resume) the store at ``out`` for the sweep of ``manifest``.
+
+        Raises
+        ------
+        ScenarioError
+            If ``out`` holds a store of another scenario or FMU, or results without a
+            manifest; or if another sweep is writing it now.
+        """
+        out = Path(out)
+        manifest_path = out / "manifest.json"
+        fix = f"pass a new --out or delete {out}"
+        if manifest_path.is_file():
+            try:
+                old = json.loads(manifest_path.read_text())
+            except (OSError, ValueError):
+                raise ScenarioError(f"{out}: manifest.json is unreadable; {fix}") from None
+            if old.get("scenario_sha256") != manifest["scenario_sha256"]:
+                raise ScenarioError(f"{out}: holds the sweep of a different scenario "
+                                    f"({old.get('scenario_file', '?')}); {fix}")
+            if old.get("fmu_sha256") != manifest["fmu_sha256"]:
+                raise ScenarioError(f"{out}: was swept with a different FMU build; {fix}")
+        elif (out / "runs.parquet").exists() or (out / "journal.jsonl").exists():
+            raise ScenarioError(f"{out}: holds sweep results without a manifest.json; {fix}")
+        out.mkdir(parents=True, exist_ok=True)
+        store = cls(out, manifest, keys, column_types)
+        store._acquire()
+        try:
+            store._load()
+            _write_atomic(manifest_path, json.dumps(
+                {**manifest, "complete": False}, indent=2) + "\n")
+            store._journal = open(store.journal_path, "a", encoding="utf-8")
+        except BaseException:
+            store.close()
+            raise
+        return store
+
+    def _acquire(self) -> None:
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX
+            return
+        self._lock = open(self.out / ".lock", "w")
+        try:
+            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self._lock.close()
+            self._lock = None
+            raise ScenarioError(f"{self.out}: another sweep is writing this store now; wait "
+                                "for it or pass a different --out") from None
+
+    def _load(self) -> None:
+        if self.runs_path.is_file():
+            import pyarrow.parquet as pq
+
+            for row in pq.read_table(self.runs_path).to_pylist():
+                self.done.setdefault(row["run_id"], row)
+        if self.journal_path.is_file():
+            raw = self.journal_path.read_bytes()
+            end = raw.rfind(b"\n") + 1
+            if end < len(raw):  # a line torn by a kill: drop it
+                with open(self.journal_path, "r+b") as handle:
+                    handle.truncate(end)
+            for line in raw[:end].splitlines():
+                try:
+                    row = json.loads(line)
+                except ValueError:
+                    continue
+                for key in [k for k in row if k.startswith("_")]:
+                    del row[key]
+                self.done.setdefault(row["run_id"], row)
+
+    def stored(self, row: dict) -> dict:
+        """``row`` in stored form: every column, typed as its column type."""
+        out = {"run_id": row["run_id"]}
+        for key in self.keys:
+            value, kind = row[key], self.column_types[key]
+            if kind == "json":
+                value = canonical_json(value)
+            elif kind == "float":
+                value = float(value)
+            out[key] = value
+        for name in RESULT_COLUMNS[1:]:
+            out[name] = row.get(name)
+        return out
+
+    def append(self, row: dict) -> None:
+        """Journal one finished run (flushed at once) unless it is already stored."""
+        if row["run_id"] in self.done:
+            return
+        stored = self.stored(row)
+        extra = {k: v for k, v in row.items() if k.startswith("_")}
+        line = json.dumps({**stored, **extra}, separators=(",", ":"))
+        self._journal.write(line + "\n")
+        self._journal.flush()
+        self.done[row["run_id"]] = stored
+        if time.monotonic() - self._last_compact > COMPACT_INTERVAL:
+            self.compact()
+
+    def table(self):
+        """The stored rows as a pyarrow Table sorted by run id."""
+        import pyarrow as pa
+
+        types = {"bool": pa.bool_(), "int": pa.int64(), "float": pa.float64(),
+                 "str": pa.string(), "json": pa.string()}
+        fields = [pa.field("run_id", pa.string())]
+        fields += [pa.field(k, types[self.column_types[k]]) for k in self.keys]
+        fields += [pa.field(name, pa.float64()) for name in METRIC_KEYS]
+        fields += [pa.field("status", pa.string()), pa.field("error", pa.string()),
+                   pa.field("diverged_at", pa.float64())]
+        schema = pa.schema(fields)
+        rows = [self.done[k] for k in sorted(self.done)]
+        return pa.Table.from_pydict({f.name: [r.get(f.name) for r in rows] for f in schema},
+                                    schema=schema)
+
+    def compact(self, complete: bool = False):
+        """Write runs.parquet from every stored row; with ``complete``, mark the manifest.
+
+        Returns
+        -------
+        pandas.DataFrame
+            The table, sorted by run id.
+        """
+        import pyarrow.parquet as pq
+
+        table = self.table()
+        partial = self.runs_path.with_name(f".runs.parquet.{os.getpid()}.partial")
+        pq.write_table(table, partial)
+        os.replace(partial, self.runs_path)
+        self._last_compact = time.monotonic()
+        if complete:
+            counts = {}
+            for status in table.column("status").to_pylist():
+                counts[status] = counts.get(status, 0) + 1
+            _write_atomic(self.out / "manifest.json", json.dumps(
+                {**self.manifest, "complete": len(self.done) >= self.manifest["runs"],
+                 "counts": counts}, indent=2) + "\n")
+        return table.to_pandas()
+
+    def close(self) -> None:
+        """Close the journal and release the store."""
+        if self._journal is not None:
+            self._journal.close()
+            self._journal = None
+        if self._lock is not None:
+            self._lock.close()
+            self._lock = None
+
+
+def read_runs(out: str | Path):
+    """The runs table of a store, as a pandas DataFrame sorted by run id.
+
+    Raises
+    ------
+    GpiCosimError
+        If ``out`` has no runs.parquet.
+    """
+    import pandas as pd
+
+    path = Path(out) / "runs.parquet"
+    if not path.is_file():
+        raise GpiCosimError(f"{out}: no runs.parquet; run `gpi-cosim sweep SCENARIO --out "
+                            f"{out}` first")
+    return pd.read_parquet(path)

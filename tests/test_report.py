@@ -1,0 +1,142 @@
+"""Robustness reports: complete in the awkward cases, and rendered by a real browser."""
+
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pandas as pd
+import pytest
+from paper import paper_data, write_scenario
+
+from gpi_cosim.report import (
+    build_report,
+    heatmap_figure,
+    load_store,
+    sensitivity_figure,
+    summary_table,
+)
+from gpi_cosim.sweep import SweepOptions, run_sweep
+
+
+def sweep(tmp_path, name, data):
+    """Write the scenario file, run its sweep serially into tmp_path/name."""
+    path = write_scenario(tmp_path, data, f"{name}.toml")
+    out = tmp_path / name
+    run_sweep(path, out, SweepOptions(executor="serial", progress=False))
+    return out
+
+
+@pytest.fixture(scope="module")
+def awkward(tmp_path_factory):
+    """A diverged run, a failed run and a single-valued axis in one sweep."""
+    data = paper_data("single_link", simulation__stop_time=1.5)
+    data["events"] = [{"time": 0.8, "parameter": "m", "factor": 1.0}]
+    data["sweep"] = {"grid": {
+        "controller.sample_period": [0.001, 0.2],       # 0.2 s diverges
+        "events[0].parameter": ["m", "theta0"],          # theta0 is not tunable: failed
+        "controller.design.chi": [0.85],                 # single-valued
+    }}
+    return sweep(tmp_path_factory.mktemp("report"), "awkward", data)
+
+
+def test_awkward_sweep_still_yields_a_complete_report(awkward):
+    statuses = set(pd.read_parquet(awkward / "runs.parquet")["status"])
+    assert {"ok", "diverged", "failed"} <= statuses
+    page = build_report(awkward).read_text()
+    for heading in ("Summary", "Worst runs", "Responses", "Sensitivity", "Heatmaps",
+                    "Every run"):
+        assert f">{heading}" in page
+    assert len(re.findall(r'<img alt="[^"]+" src="data:image/png;base64,', page)) == 3
+    assert "not a tunable parameter" in page  # the failed run's reason, in the table
+    for name in ("summary.csv", "runs.csv"):
+        assert (awkward / name).is_file()
+    assert len(list(awkward.glob("*.png"))) == 3
+    assert "scenario sha256" in page and "SingleLinkManipulator_fmi2.fmu" in page
+
+
+def texts(fig):
+    return " ".join(t.get_text() for ax in fig.axes for t in ax.texts)
+
+
+def test_empty_plots_are_labelled(awkward):
+    store = load_store(awkward)
+    assert store.axes == ["controller.sample_period"]
+    assert "needs two swept numeric axes" in texts(heatmap_figure(store))
+    store.keys = ["controller.design.chi"]
+    assert "no swept numeric axis" in texts(sensitivity_figure(store))
+
+
+def test_summary_numbers_are_the_runs_statistics(awkward):
+    store = load_store(awkward)
+    row = summary_table(store).iloc[0]
+    ok = store.runs[store.runs["status"] == "ok"]
+    assert row["runs"] == len(store.runs) and row["ok"] == len(ok)
+    assert row["max_abs_error_median"] == pytest.approx(np.median(ok["max_abs_error"]))
+    assert row["success_rate"] == pytest.approx(len(ok) / len(store.runs))
+
+
+def test_worst_run_command_reproduces_it(awkward, tmp_path):
+    store = load_store(awkward)
+    from gpi_cosim.report import reproduce_command, worst_runs
+
+    ok = worst_runs(store).query("status == 'ok'").iloc[0]
+    command = reproduce_command(store, ok).replace(f"out/{ok['run_id']}", str(tmp_path / "r"))
+    import shlex
+
+    from gpi_cosim.cli import main
+
+    assert main(shlex.split(command)[1:]) == 0
+    import json
+
+    metrics = json.loads((tmp_path / "r" / "metrics.json").read_text())
+    assert metrics["max_abs_error"] == pytest.approx(ok["max_abs_error"], rel=1e-12)
+
+
+def chromium():
+    """Paths of Debian's chromium and chromedriver, installing them if needed."""
+    if not (shutil.which("chromium") and shutil.which("chromedriver")):
+        if shutil.which("apt-get") is None:
+            pytest.skip("Chromium is not installed and this machine has no apt-get")
+        install = "apt-get update -qq && apt-get install -y -qq chromium chromium-driver"
+        done = subprocess.run(["sh", "-c", install], capture_output=True, text=True,
+                              env={"DEBIAN_FRONTEND": "noninteractive", "PATH": "/usr/sbin:"
+                                   "/usr/bin:/sbin:/bin"})
+        if done.returncode != 0:
+            pytest.skip(f"Chromium could not be installed: {done.stderr.strip()[-200:]}")
+    return shutil.which("chromium"), shutil.which("chromedriver")
+
+
+def test_report_renders_in_headless_chromium(awkward):
+    webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is a test extra")
+    from selenium.webdriver.chrome.service import Service
+
+    binary, driver_path = chromium()
+    path = build_report(awkward)
+    options = webdriver.ChromeOptions()
+    options.binary_location = binary
+    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync", "--disable-quic", "--window-size=1200,900"):
+        options.add_argument(flag)
+    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    driver = webdriver.Chrome(service=Service(driver_path), options=options)
+    try:
+        driver.get(path.as_uri())
+        sizes = driver.execute_script(
+            "return Array.from(document.images).map(i => [i.complete, i.naturalWidth, "
+            "i.naturalHeight])")
+        assert len(sizes) == 3
+        assert all(done and w > 0 and h > 0 for done, w, h in sizes), sizes
+        errors = [e for e in driver.get_log("browser") if e["level"] == "SEVERE"]
+        assert errors == []
+        # the run table sorts on a click, by the page's own script
+        table = driver.find_elements("css selector", "table.sortable")[-1]
+        status = [th.text for th in table.find_elements("css selector", "th")].index("status")
+        table.find_elements("css selector", "th")[status].click()
+        column = driver.execute_script(
+            f"return Array.from(arguments[0].tBodies[0].rows).map(r => r.cells[{status}]"
+            ".textContent)", table)
+        assert column == sorted(column) and len(set(column)) == 3
+    finally:
+        driver.quit()

@@ -1,0 +1,365 @@
+"""Sweeps: expansion and run ids, executors that agree bit for bit, resume after SIGKILL,
+isolation from crashing and hanging FMUs, and the stability limit of the sampled loop."""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+from paper import SCENARIOS, paper_data
+
+from gpi_cosim import ScenarioError, load_scenario, simulate
+from gpi_cosim.cli import main
+from gpi_cosim.sweep import SweepOptions, plan_sweep, run_sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+SERIAL = SweepOptions(executor="serial", progress=False)
+
+
+def sweep_scenario(sweep: dict, **overrides):
+    data = paper_data("single_link", **overrides)
+    data["sweep"] = sweep
+    return load_scenario(data, name="test_sweep")
+
+
+def table(out) -> pd.DataFrame:
+    frame = pq.read_table(Path(out) / "runs.parquet").to_pandas()
+    return frame.sort_values("run_id").reset_index(drop=True)
+
+
+def journal(out) -> list[dict]:
+    return [json.loads(line) for line in (Path(out) / "journal.jsonl").read_text().splitlines()]
+
+
+# --- expansion, without any FMU ---------------------------------------------------------
+
+GRID = {"controller.sample_period": [1e-3, 2e-3, 5e-3],
+        "controller.kind": ["gpi", "backward_difference"]}
+ZIP = {"plant.parameters.m": [0.4, 0.6], "plant.parameters.l": [0.3, 0.5]}
+RANDOM = {"n": 4, "seed": 7, "draws": {"events[0].factor": {"uniform": [0.5, 2.0]},
+                                        "sensor.noise_std": {"log_uniform": [1e-5, 1e-3]},
+                                        "plant.parameters.g": {"normal": [9.8, 0.1]}}}
+EVENT = {"events": [{"time": 0.8, "parameter": "m", "factor": 1.0}],
+         "sensor": {"noise_std": 0.0, "seed": 3}}
+
+
+def full_sweep(grid=GRID, seed=7):
+    data = paper_data("single_link") | copy.deepcopy(EVENT)
+    data["sweep"] = {"grid": grid, "zip": {"link": ZIP}, "random": {**RANDOM, "seed": seed}}
+    return load_scenario(data, name="expansion")
+
+
+def test_grid_zip_and_random_give_the_product_of_their_counts_with_stable_ids():
+    plan = plan_sweep(full_sweep())
+    assert len(plan.runs) == 3 * 2 * 2 * 4
+    assert plan.shape == "3 × 2 × zip 2 × random 4"
+    ids = [r.run_id for r in plan.runs]
+    assert len(set(ids)) == len(ids)
+    # the id is the sha256 of the canonical JSON of the run's values, written here again
+    first = plan.runs[0]
+    text = json.dumps(first.values, sort_keys=True, separators=(",", ":"))
+    assert first.run_id == hashlib.sha256(text.encode()).hexdigest()[:12]
+    assert first.values["controller.sample_period"] == 1e-3
+    assert first.values["plant.parameters.m"] == 0.4 and first.values["plant.parameters.l"] == 0.3
+    # zipped keys move together; the last grid key varies fastest
+    assert {(r.values["plant.parameters.m"], r.values["plant.parameters.l"])
+            for r in plan.runs} == {(0.4, 0.3), (0.6, 0.5)}
+    assert [r.values["controller.kind"] for r in plan.runs[:16:8]] == ["gpi",
+                                                                        "backward_difference"]
+    # Monte Carlo: in range, deterministic for a seed, different for another seed
+    draws = [r.values["events[0].factor"] for r in plan.runs]
+    assert len(set(draws)) == 4 and all(0.5 <= d <= 2.0 for d in draws)
+    assert all(1e-5 <= r.values["sensor.noise_std"] <= 1e-3 for r in plan.runs)
+    again = plan_sweep(full_sweep())
+    assert [r.run_id for r in again.runs] == ids
+    other = plan_sweep(full_sweep(seed=8))
+    assert {r.run_id for r in other.runs}.isdisjoint(ids) and \
+        {r.values["controller.kind"] for r in other.runs} == {"gpi", "backward_difference"}
+    assert [r.values["events[0].factor"] for r in other.runs] != draws
+    # the id does not depend on the order of the axes
+    reordered = plan_sweep(full_sweep(grid=dict(reversed(list(GRID.items())))))
+    assert sorted(r.run_id for r in reordered.runs) == sorted(ids)
+    assert [r.run_id for r in reordered.runs] != ids
+    # every run is validated: the kind and the drawn values reach the scenario
+    assert plan.runs[8].values["controller.kind"] == "backward_difference"
+    assert plan.scenarios[8].controller.kind == "backward_difference"
+    assert plan.scenarios[0].events[0].factor == draws[0]
+
+
+@pytest.mark.parametrize("sweep, match", [
+    ({"zip": {"link": {"plant.parameters.m": [0.4, 0.6], "plant.parameters.l": [0.3]}}},
+     r"sweep.zip.link: zipped keys need lists of equal length \(plant.parameters.m has 2, "
+     r"plant.parameters.l has 1\)"),
+    ({"grid": {"controller.sample_period": [1e-3, -1e-3]}},
+     r"sweep.grid.\"controller.sample_period\" = -0.001: controller.sample_period: must be > 0"),
+    ({"grid": {"controller.kind": ["gpi", "pid"]}},
+     r"sweep.grid.\"controller.kind\" = \"pid\": controller.kind: must be one of"),
+    ({"grid": {"controller.sample_perod": [1e-3]}},
+     r"controller.sample_perod: unknown key; did you mean 'sample_period'"),
+    ({"grid": {"controller.kind": ["gpi", "gpi"]}}, r"have the same values"),
+    ({"random": {"n": 3, "draws": {"plant.parameters.m": {"uniform": [1.0, 0.5]}}}},
+     r"sweep.random.draws.\"plant.parameters.m\".uniform: needs low < high"),
+    ({"random": {"n": 0, "draws": {"plant.parameters.m": {"uniform": [0.4, 0.5]}}}},
+     r"sweep.random.n: must be a positive integer"),
+    ({"grids": {}}, r"sweep.grids: unknown key"),
+    ({"grid": {"controller.kind": []}}, r"must be a non-empty list"),
+])
+def test_bad_sweeps_are_refused_before_anything_runs_naming_file_and_axis(sweep, match):
+    data = paper_data("single_link")
+    data["sweep"] = sweep
+    with pytest.raises(ScenarioError, match=r"^<dict>: .*" + match):
+        plan_sweep(load_scenario(data))
+
+
+def test_dry_run_prints_the_count_and_the_first_runs(capsys):
+    assert main(["sweep", str(SCENARIOS / "sweep_mass_jump.toml"), "--dry-run"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "sweep_mass_jump: 21 runs (7 × 3)"
+    plan = plan_sweep(SCENARIOS / "sweep_mass_jump.toml")
+    assert lines[1].split()[0] == plan.runs[0].run_id
+    assert 'events[0].factor = 0.5, controller.kind = "gpi"' in lines[1]
+    assert lines[-1] == "  … and 11 more"
+
+
+# --- executors agree ---------------------------------------------------------------------
+
+def forty_runs():
+    """4 periods (the last diverges) × 2 controllers × 5 Monte Carlo payload factors."""
+    data = paper_data("single_link", simulation__stop_time=1.5,
+                      simulation__divergence_limit=5.0)
+    data["events"] = [{"time": 0.8, "parameter": "m", "factor": 1.0}]
+    data["sweep"] = {
+        "grid": {"controller.sample_period": [1e-3, 4e-3, 2e-2, 0.15],
+                 "controller.kind": ["gpi", "backward_difference"]},
+        "random": {"n": 5, "seed": 11, "draws": {"events[0].factor": {"uniform": [0.5, 2.0]}}},
+    }
+    return load_scenario(data, name="forty")
+
+
+@pytest.fixture(scope="module")
+def dask_cluster():
+    distributed = pytest.importorskip("distributed")
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                       host="127.0.0.1", dashboard_address=None)
+    yield cluster
+    cluster.close()
+
+
+def test_serial_processes_and_dask_give_bitwise_identical_tables(tmp_path, dask_cluster):
+    plan = plan_sweep(forty_runs())
+    assert len(plan.runs) == 40
+    run_sweep(plan, tmp_path / "serial", SERIAL)
+    run_sweep(plan, tmp_path / "processes",
+              SweepOptions(executor="processes", workers=2, progress=False))
+    run_sweep(plan, tmp_path / "dask", SweepOptions(
+        executor="dask", scheduler=dask_cluster.scheduler_address, progress=False))
+    serial = pq.read_table(tmp_path / "serial" / "runs.parquet")
+    assert serial.num_rows == 40 and serial.column("run_id").to_pylist() == \
+        sorted(r.run_id for r in plan.runs)
+    statuses = set(serial.column("status").to_pylist())
+    assert statuses == {"ok", "diverged"}
+    for name in ("processes", "dask"):
+        other = pq.read_table(tmp_path / name / "runs.parquet")
+        assert other.equals(serial), name
+        assert (tmp_path / name / "runs.parquet").read_bytes() == \
+            (tmp_path / "serial" / "runs.parquet").read_bytes()
+    # each worker process extracted the FMU once and reused it for all its runs
+    rows = journal(tmp_path / "processes")
+    workers = {r["_worker"] for r in rows}
+    assert len(workers) == 2
+    assert len({r["_plant_dir"] for r in rows}) == len(workers)
+    # diverged runs carry the time, not NaN metrics as if they were results
+    frame = table(tmp_path / "serial")
+    diverged = frame[frame.status == "diverged"]
+    assert (diverged["controller.sample_period"] == 0.15).all()
+    assert diverged["iae"].isna().all() and diverged["diverged_at"].notna().all()
+    assert frame[frame.status == "ok"][["iae", "max_abs_error"]].notna().all().all()
+
+
+# --- the store ---------------------------------------------------------------------------
+
+def test_the_store_refuses_another_scenario_and_reruns_nothing(tmp_path, capsys):
+    scenario = sweep_scenario({"grid": {"controller.design.wn": [1.5, 2.0]}},
+                              simulation__stop_time=1.0)
+    out = tmp_path / "store"
+    first = run_sweep(scenario, out, SweepOptions(executor="serial", save_traces=True,
+                                                  progress=False))
+    assert first.ran == 2 and first.counts["ok"] == 2
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["runs"] == 2 and manifest["complete"] is True
+    assert set(manifest["packages"]) >= {"python", "gpi-cosim", "fmpy", "numpy", "scipy",
+                                         "pandas", "pyarrow", "dask"}
+    (name, digest), = manifest["fmu_sha256"].items()
+    fmu, = manifest["fmu_paths"]
+    assert name == Path(fmu).name == "SingleLinkManipulator_fmi2.fmu"
+    assert digest == hashlib.sha256(Path(fmu).read_bytes()).hexdigest()
+    traces = sorted(p.stem for p in (out / "traces").glob("*.parquet"))
+    assert traces == sorted(table(out).run_id)
+    assert list(pd.read_parquet(out / "traces" / f"{traces[0]}.parquet").columns)[:5] == \
+        ["time", "reference", "output", "error", "control"]
+    again = run_sweep(scenario, out, SERIAL)
+    assert again.ran == 0 and again.resumed == 2 and len(journal(out)) == 2
+    other = sweep_scenario({"grid": {"controller.design.wn": [1.5, 2.5]}},
+                           simulation__stop_time=1.0)
+    with pytest.raises(ScenarioError, match=f"^{out}: holds the sweep of a different "
+                       f"scenario .*; pass a new --out or delete {out}$"):
+        run_sweep(other, out, SERIAL)
+    # through the command line: one line, exit status 2
+    path = tmp_path / "other.toml"
+    path.write_text((SCENARIOS / "sweep_gains.toml").read_text())
+    assert main(["sweep", str(path), "--out", str(out), "--serial"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "holds the sweep of a different scenario" in err
+
+
+def test_an_error_inside_a_run_is_recorded_as_failed_with_its_message(tmp_path):
+    data = paper_data("single_link", simulation__stop_time=0.5)
+    data["events"] = [{"time": 0.3, "parameter": "m", "factor": 1.5}]
+    data["sweep"] = {"grid": {"events[0].parameter": ["m", "mass"]}}
+    summary = run_sweep(load_scenario(data, name="bad_parameter"), tmp_path / "s", SERIAL)
+    assert summary.counts == {"ok": 1, "diverged": 0, "failed": 1, "timeout": 0}
+    frame = table(tmp_path / "s").set_index("events[0].parameter")
+    assert frame.loc["mass", "status"] == "failed"
+    assert "events[0].parameter" in frame.loc["mass", "error"]
+    assert "has no variable 'mass'" in frame.loc["mass", "error"]
+    assert frame.loc["mass", ["iae", "diverged_at"]].isna().all()
+    assert frame.loc["m", "status"] == "ok" and pd.isna(frame.loc["m", "error"])
+
+
+def resume_toml(tmp_path) -> Path:
+    """48 runs of 4000 steps: long enough to kill the sweep halfway."""
+    text = (SCENARIOS / "paper_single_link.toml").read_text()
+    text = text.replace('name = "paper_single_link"', 'name = "resume"')
+    text = text.replace("sample_period = 1e-3", "sample_period = 5e-4")
+    text += ('\n[sweep.grid]\n"controller.design.wn" = [1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0, '
+             '3.25]\n"controller.design.beta" = [1.0, 1.5, 2.0, 2.5, 3.0, 3.5]\n')
+    path = tmp_path / "resume.toml"
+    path.write_text(text)
+    return path
+
+
+def cli(*args) -> list[str]:
+    return [sys.executable, "-m", "gpi_cosim.cli", "sweep", *map(str, args)]
+
+
+def test_a_sweep_killed_halfway_resumes_to_the_uninterrupted_table(tmp_path):
+    path = resume_toml(tmp_path)
+    out = tmp_path / "killed"
+    env = os.environ | {"PYTHONPATH": str(ROOT)}
+    process = subprocess.Popen(cli(path, "--out", out, "--workers", "1"), env=env,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                               start_new_session=True)
+    lines = 0
+    deadline = time.monotonic() + 120
+    while lines < 20 and time.monotonic() < deadline and process.poll() is None:
+        time.sleep(0.01)
+        if (out / "journal.jsonl").exists():
+            lines = (out / "journal.jsonl").read_bytes().count(b"\n")
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait()
+    assert process.returncode == -signal.SIGKILL
+    done = (out / "journal.jsonl").read_bytes().count(b"\n")
+    assert 20 <= done < 48, "the sweep was not killed halfway"
+    rerun = subprocess.run(cli(path, "--out", out, "--workers", "2"), env=env,
+                           capture_output=True, text=True, timeout=300)
+    assert rerun.returncode == 0, rerun.stderr
+    assert f"ran {48 - done} in" in rerun.stdout and f"{done} resumed" in rerun.stdout
+    rows = journal(out)
+    assert len(rows) == 48 and len({r["run_id"] for r in rows}) == 48
+    run_sweep(path, tmp_path / "whole", SERIAL)
+    resumed, whole = table(out), table(tmp_path / "whole")
+    assert len(resumed) == 48 and resumed.run_id.is_unique
+    pd.testing.assert_frame_equal(resumed, whole, check_exact=True)
+
+
+# --- isolation ---------------------------------------------------------------------------
+
+@pytest.fixture(scope="session")
+def faulty_fmu(tmp_path_factory):
+    """FaultyLink: SIGSEGV in doStep when m > crash_above, an endless loop when hang = 1."""
+    from gpi_cosim.fmu_build import build_plant
+
+    fmu, = build_plant(ROOT / "tests" / "fmus" / "FaultyLink",
+                       tmp_path_factory.mktemp("faulty"))
+    return fmu
+
+
+def faulty_scenario(fmu: Path, zipped: dict, name="faulty"):
+    data = paper_data("single_link", simulation__stop_time=1.0)
+    data["plant"] = {"fmu": str(fmu), "input": "T", "output": "theta", "velocity": "omega",
+                     "parameters": {"m": 0.5, "l": 0.4, "g": 9.8, "theta0": "pi",
+                                    "crash_above": 0.55}}
+    data["sweep"] = {"zip": {"cases": zipped}}
+    return load_scenario(data, name=name)
+
+
+CASES = {"plant.parameters.m": [0.4, 0.5, 0.6, 0.45, 0.52, 0.7],
+         "plant.parameters.hang": [0.0, 0.0, 0.0, 1.0, 0.0, 0.0]}
+EXPECTED = {0.4: "ok", 0.5: "ok", 0.6: "failed", 0.45: "timeout", 0.52: "ok", 0.7: "failed"}
+
+
+def check_isolated(out, fmu):
+    frame = table(out).set_index("plant.parameters.m")
+    assert frame["status"].to_dict() == EXPECTED
+    assert frame.loc[[0.6, 0.7], "error"].str.contains("died of SIGSEGV").all()
+    assert "took longer than 3 s" in frame.loc[0.45, "error"]
+    assert frame.loc[[0.6, 0.7, 0.45], "iae"].isna().all()
+    # the other runs are intact: the same metrics as a plain run of their scenario
+    for m in (0.4, 0.5, 0.52):
+        data = copy.deepcopy(faulty_scenario(fmu, CASES).data)
+        data.pop("sweep")
+        data["plant"]["parameters"] |= {"m": m, "hang": 0.0}
+        metrics = simulate(load_scenario(data)).metrics
+        assert frame.loc[m, "iae"] == metrics["iae"]
+        assert frame.loc[m, "peak_abs_control"] == metrics["peak_abs_control"]
+
+
+def test_crashing_and_hanging_runs_are_recorded_and_the_sweep_goes_on(tmp_path, faulty_fmu):
+    plan = plan_sweep(faulty_scenario(faulty_fmu, CASES))
+    summary = run_sweep(plan, tmp_path / "local",
+                        SweepOptions(executor="processes", workers=2, timeout=3.0,
+                                     progress=False))
+    assert summary.counts == {"ok": 3, "diverged": 0, "failed": 2, "timeout": 1}
+    check_isolated(tmp_path / "local", faulty_fmu)
+
+
+def test_dask_workers_survive_crashing_and_hanging_runs(tmp_path, faulty_fmu, dask_cluster):
+    plan = plan_sweep(faulty_scenario(faulty_fmu, CASES, name="faulty_dask"))
+    run_sweep(plan, tmp_path / "dask", SweepOptions(
+        executor="dask", scheduler=dask_cluster.scheduler_address, timeout=3.0,
+        progress=False))
+    check_isolated(tmp_path / "dask", faulty_fmu)
+
+
+# --- the stability limit of the sampled loop ----------------------------------------------
+
+def test_the_sampling_sweep_finds_the_stability_limit_of_both_paper_loops(tmp_path):
+    summary = run_sweep(SCENARIOS / "sweep_sampling_period.toml", tmp_path / "h",
+                        SweepOptions(workers=2, progress=False))
+    assert summary.total == 36
+    frame = table(tmp_path / "h")
+    limits = {}
+    for plant, runs in frame.groupby("plant.model"):
+        runs = runs.sort_values("controller.sample_period")
+        stable = runs[runs.status == "ok"]["controller.sample_period"]
+        diverged = runs[runs.status == "diverged"]["controller.sample_period"]
+        assert len(stable) and len(diverged), plant
+        # one threshold: every h below it is stable, every h above it diverges
+        assert stable.max() < diverged.min(), plant
+        assert (runs[runs.status == "ok"]["final_abs_error"] < 0.2).all()
+        limits[plant] = (stable.max(), diverged.min())
+    low, high = limits["SingleLinkManipulator"]
+    assert 0.05 <= low < high <= 0.1
+    assert math.isclose(low, 0.085) and math.isclose(high, 0.09)
+    assert limits["InertiaWheelPendulum"][1] <= 0.1

@@ -5,21 +5,34 @@ The public API::
     scenario = gpi_cosim.load_scenario("scenarios/paper_single_link.toml")
     result = gpi_cosim.simulate(scenario)
     result.trace, result.metrics, result.plot("response.png")
+
+The names are imported on first use, so that ``import gpi_cosim.plant`` (as the
+sweep's and the preflight check's worker processes do) does not pay for pandas and
+matplotlib.
 """
 
-from .exceptions import BuildError, FmuError, GpiCosimError, ScenarioError
-from .master import simulate
-from .result import SimulationResult
-from .scenario import Scenario, load_scenario
+from importlib import import_module
 
-__all__ = [
-    "BuildError",
-    "FmuError",
-    "GpiCosimError",
-    "Scenario",
-    "ScenarioError",
-    "SimulationResult",
-    "load_scenario",
-    "simulate",
-]
+from .exceptions import BuildError, FmuError, GpiCosimError, ScenarioError
+
+_LAZY = {
+    "simulate": "master",
+    "SimulationResult": "result",
+    "Scenario": "scenario",
+    "load_scenario": "scenario",
+}
+
+__all__ = ["BuildError", "FmuError", "GpiCosimError", "ScenarioError", *_LAZY]
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'gpi_cosim' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(__all__)

@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from .control import CONTROLLERS, Controller, ControllerOptions
-from .exceptions import ScenarioError
+from .exceptions import FmuError, ScenarioError
 from .metrics import METRIC_KEYS, trace_metrics
 from .perturb import Disturbance, ParameterJump, Sensor, quantize
 from .plant import FMI_ERROR, Plant
@@ -271,8 +271,12 @@ def open_plant(scenario: Scenario) -> Plant:
     from .fmu_build import fmu_path
 
     spec = scenario.plant
-    path = spec.fmu if spec.fmu is not None else fmu_path(spec.model, spec.fmi_version)
-    return Plant(path, interface=spec.interface)
+    if spec.fmu is None:
+        return Plant(fmu_path(spec.model, spec.fmi_version), interface=spec.interface)
+    try:
+        return Plant(spec.fmu, interface=spec.interface)
+    except FmuError as error:
+        raise FmuError(f"{scenario.source}: plant.fmu: {error}") from None
 
 
 def simulate(scenario: Scenario, plant: Plant | None = None) -> SimulationResult:

@@ -410,16 +410,17 @@ class Plant:
                            f"to one of {offered}")
         self.interface = interface
         part = md.coSimulation if interface == "cs" else md.modelExchange
+        # fmpy names platforms the FMI 2 way ("linux64") for both versions.
         platforms = fmpy.supported_platforms(str(self.path))
         here = fmpy.platform_tuple if md.fmiVersion.startswith("3") else fmpy.platform
-        if here not in platforms and "c-code" not in platforms:
+        if fmpy.platform not in platforms and "c-code" not in platforms:
             raise FmuError(f"{self.path}: no binary for this platform ({here}); the FMU has "
                            f"{', '.join(platforms) or 'no binaries'}: export it for {here} "
                            "or as a source-code FMU")
         version = "3.0" if md.fmiVersion.startswith("3") else "2.0"
         adapter_class, fmu_class = _ADAPTERS[(version, interface)]
         self.unzip_dir = fmpy.extract(str(self.path))
-        if here not in platforms:
+        if fmpy.platform not in platforms:
             self._build_from_source()
         self.log = MessageLog()
         try:

@@ -77,6 +77,11 @@ class Store:
     manifest: dict
     keys: list[str]
 
+    def color(self, controller: str) -> str:
+        """The same matplotlib color for a controller in every figure."""
+        names = sorted(self.runs["controller"].unique())
+        return f"C{names.index(controller) % 10}"
+
     @property
     def axes(self) -> list[str]:
         """Swept numeric keys that take two or more values, besides the controller's."""
@@ -209,9 +214,10 @@ def sensitivity_figure(store: Store, metric: str = "max_abs_error"):
             continue
         for name, group in runs.groupby("controller", sort=True):
             x, median, low, high, success = _binned(group, key, metric)
-            line, = top.plot(x, median, marker="o", ms=3, label=name)
-            top.fill_between(x, low, high, color=line.get_color(), alpha=0.2)
-            bottom.plot(x, success, marker="o", ms=3, color=line.get_color(), label=name)
+            color = store.color(name)
+            top.plot(x, median, marker="o", ms=3, label=name, color=color)
+            top.fill_between(x, low, high, color=color, alpha=0.15)
+            bottom.plot(x, success, marker="o", ms=3, color=color, label=name)
         top.set_yscale("log")
         top.set_ylabel(f"{METRIC_NAMES[metric]} [{METRIC_UNITS[metric]}] (ok runs)")
         top.set_xlabel(_label(store, key))
@@ -331,15 +337,22 @@ def response_figure(store: Store):
         for ax in axes[:, 0]:
             _empty(fig, ax, "no run finished ok: no response to show")
         return fig, shown
-    event_times = [e.time for e in _run_scenario(store, shown.iloc[0]).events]
-    for index, (_, row) in enumerate(shown.iterrows()):
-        trace = _trace(store, row)
+    try:
+        event_times = [e.time for e in _run_scenario(store, shown.iloc[0]).events]
+        traces = [_trace(store, row) for _, row in shown.iterrows()]
+    except GpiCosimError as error:
+        for ax in axes[:, 0]:
+            _empty(fig, ax, f"responses unavailable: the sweep saved no traces and the runs "
+                   f"cannot be repeated ({error})")
+        return fig, shown
+    for index, ((_, row), trace) in enumerate(zip(shown.iterrows(), traces, strict=True)):
         t = trace["time"]
         if index == 0:
             axes[0][0].plot(t, trace["reference"], "k--", lw=1, label="reference")
-        axes[0][0].plot(t, trace["output"], label=row["controller"])
-        axes[1][0].plot(t, trace["error"], label=row["controller"])
-        axes[2][0].plot(t, trace["control"], label=row["controller"])
+        style = {"label": row["controller"], "color": store.color(row["controller"])}
+        axes[0][0].plot(t, trace["output"], **style)
+        axes[1][0].plot(t, trace["error"], **style)
+        axes[2][0].plot(t, trace["control"], **style)
     for ax, label in zip(axes[:, 0], ("angle [rad]", "error [rad]", "torque [N·m]"),
                          strict=True):
         for time in event_times:

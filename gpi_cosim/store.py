@@ -83,7 +83,8 @@ def build_manifest(plan, fmus: list[Path]) -> dict:
     return {
         "format": FORMAT,
         "scenario": scenario.name,
-        "scenario_file": scenario.source,
+        "scenario_file": str(Path(scenario.source).resolve())
+        if Path(scenario.source).is_file() else scenario.source,
         "scenario_sha256": scenario_sha256(scenario.data),
         "fmu_sha256": {path.name: file_sha256(path) for path in fmus},
         "fmu_paths": [str(path) for path in fmus],

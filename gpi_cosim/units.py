@@ -95,6 +95,7 @@ def conversion(unit: str | None, definitions: dict, quantity: str) -> tuple[floa
                         f"known to gpi-cosim ({', '.join(UNITS)})")
     if exponents not in QUANTITIES[quantity]:
         shown = ".".join(f"{k}^{v}" for k, v in exponents.items()) or "1"
-        raise UnitError(f"unit {unit!r} ({shown}) is not an {quantity} unit like "
+        article = "an" if quantity[0] in "aeiou" else "a"
+        raise UnitError(f"unit {unit!r} ({shown}) is not {article} {quantity} unit like "
                         f"{SI_UNIT[quantity]}")
     return factor, offset

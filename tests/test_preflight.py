@@ -1,0 +1,346 @@
+"""``gpi-cosim inspect`` and ``gpi-cosim check`` on our plants and on the test FMUs.
+
+Every check runs the FMU in a child process; the reports are computed once per session,
+in parallel, and the tests assert on them.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import zipfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+from third_party_fmus import FOLDER, rewrite_zip, test_fmus  # noqa: F401 (fixture)
+
+from gpi_cosim.cli import main
+from gpi_cosim.fmu_build import fmu_path
+from gpi_cosim.preflight import (
+    CHECK_NAMES,
+    RESET_NOTE,
+    CheckReport,
+    CheckResult,
+    check_target,
+    describe_fmu,
+    format_description,
+    format_report,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+BUILT_IN = [(plant, version) for plant in ("SingleLinkManipulator", "InertiaWheelPendulum")
+            for version in (2, 3)]
+ANGLE = {"SingleLinkManipulator": ("theta", "T"), "InertiaWheelPendulum": ("theta1", "tau")}
+HANG_TIMEOUT = 5.0  # s
+
+
+def write(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    return path
+
+
+def faulty_scenario(folder: Path, fmu: Path, parameters: str, events: str = "") -> Path:
+    shutil.copyfile(fmu, folder / fmu.name)
+    return write(folder / "faulty.toml", f"""
+[plant]
+fmu = "{fmu.name}"
+input = "T"
+output = "theta"
+[plant.parameters]
+{parameters}
+[reference]
+initial = "pi"
+final = "-pi/2"
+t_end = 1.2
+[controller.model]
+kind = "single_link"
+[simulation]
+stop_time = 1.0
+{events}
+""")
+
+
+@pytest.fixture(scope="session")
+def reports(test_fmus, tmp_path_factory):  # noqa: F811
+    """Check reports by key, computed in parallel: (plant, version), (test FMU, version),
+    and named scenario cases."""
+    folder = tmp_path_factory.mktemp("preflight")
+    jobs = {key: (fmu_path(*key),) for key in BUILT_IN}
+    jobs |= {(name, version): (path,) for name, versions in test_fmus.items()
+             for version, path in versions.items()}
+    jobs["paper scenario"] = (ROOT / "scenarios" / "paper_single_link.toml",)
+    jobs["sampling sweep"] = (ROOT / "scenarios" / "sweep_sampling_period.toml",)
+    if "FaultyLink" in test_fmus:
+        faulty = test_fmus["FaultyLink"][2]
+        (folder / "crash").mkdir()
+        (folder / "hang").mkdir()
+        jobs["faulty crash"] = (faulty_scenario(
+            folder / "crash", faulty, "crash_above = 0.55",
+            "[[events]]\ntime = 0.5\nparameter = \"m\"\nfactor = 1.2"),)
+        jobs["faulty hang"] = (faulty_scenario(folder / "hang", faulty, "hang = 1.0"),
+                               HANG_TIMEOUT)
+    with ThreadPoolExecutor(max_workers=4) as pool:
+        futures = {key: pool.submit(check_target, *args) for key, args in jobs.items()}
+        return {key: future.result() for key, future in futures.items()}
+
+
+def statuses(report: CheckReport) -> dict[str, str]:
+    return {c.name: c.status for c in report.checks}
+
+
+# --- inspect ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("plant, version", BUILT_IN)
+def test_inspect_describes_our_plants(plant, version):
+    d = describe_fmu(fmu_path(plant, version))
+    angle, torque = ANGLE[plant]
+    assert d.fmi_version == f"{version}.0"
+    assert [i.kind for i in d.interfaces] == ["me", "cs"] or \
+        sorted(i.kind for i in d.interfaces) == ["cs", "me"]
+    assert all(i.model_identifier == plant for i in d.interfaces)
+    assert d.generation_tool == "gpi-cosim fmu_build"
+    outputs = {v.name: v for v in d.outputs}
+    assert outputs[angle].unit == "rad" and outputs[angle].display_unit == "deg"
+    inputs = {v.name: v for v in d.inputs}
+    assert inputs[torque].unit == "N.m" and inputs[torque].start == 0.0
+    tunable = {v.name for v in d.tunable_parameters}
+    assert "g" in tunable and all(v.variability == "tunable" for v in d.tunable_parameters)
+    assert {v.name for v in d.fixed_parameters} >= {"solver_max_substep"}
+    assert d.default_experiment["step_size"] == pytest.approx(1e-3)
+    assert d.default_experiment["start_time"] == 0.0
+    cs = d.interface("cs").flags
+    flag = "canGetAndSetFMUstate" if version == 2 else "canGetAndSetFMUState"
+    assert cs[flag] is True and cs["canHandleVariableCommunicationStepSize"] is True
+    assert cs["needsExecutionTool"] is False
+    assert "canBeInstantiatedOnlyOncePerProcess" in cs
+    assert d.reset == RESET_NOTE
+    assert d.units["deg" if "deg" in d.units else "rad"]
+    assert d.units["N.m"]["base"] == {"kg": 1, "m": 2, "s": -2}
+
+
+def test_inspect_prints_text_and_json(capsys):
+    path = fmu_path("SingleLinkManipulator", 2)
+    assert main(["inspect", str(path)]) == 0
+    text = capsys.readouterr().out
+    assert "FMI version      2.0" in text
+    theta = next(line for line in text.splitlines() if line.strip().startswith("theta "))
+    assert "rad" in theta and "[display deg]" in theta
+    assert "canGetAndSetFMUstate=true" in text and "tested by `gpi-cosim check`" in text
+    assert "step size 0.001 s" in text
+    assert main(["inspect", "--json", str(path)]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data == json.loads(json.dumps(describe_fmu(path).to_dict()))
+    assert {v["name"]: v["unit"] for v in data["outputs"]}["theta"] == "rad"
+
+
+@pytest.mark.parametrize("name, version, fmi, kinds, signals", [
+    ("DegreePendulum", 2, "2.0", {"cs", "me"}, {"phi_deg": "deg", "phi_dot_deg": "deg/s",
+                                                "M_in": "N.m"}),
+    ("Fmi3OnlyArm", 3, "3.0", {"cs", "me"}, {"angle": "rad", "speed": "rpm"}),
+    ("MeOnlyLink", 2, "2.0", {"me"}, {"q": "rad", "tau_motor": "N.m"}),
+    ("NoResetLink", 3, "3.0", {"cs"}, {"theta_link": "rad"}),
+    ("LinearDrive", 2, "2.0", {"cs", "me"}, {"carriage_position": "m",
+                                             "drive_torque": "N.m"}),
+])
+def test_inspect_describes_the_test_fmus(name, version, fmi, kinds, signals,
+                                         test_fmus):  # noqa: F811
+    d = describe_fmu(test_fmus[name][version])
+    assert d.fmi_version == fmi
+    assert {i.kind for i in d.interfaces} == kinds
+    units = {v.name: v.unit for v in d.inputs + d.outputs}
+    assert {k: units[k] for k in signals} == signals
+    for unit in set(signals.values()):
+        assert unit in d.units
+    if name == "DegreePendulum":
+        assert d.units["deg"]["factor"] == pytest.approx(3.141592653589793 / 180)
+        assert {v.name: v.start for v in d.fixed_parameters}["phi_start"] == 180.0
+    text = format_description(d)
+    assert all(k in text for k in signals)
+
+
+def test_inspect_of_a_file_that_is_not_an_fmu_is_one_line(tmp_path, capsys):
+    fake = write(tmp_path / "x.fmu", "not a zip")
+    assert main(["inspect", str(fake)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(fake) in err[0] and "not a zip" in err[0]
+
+
+# --- check -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("plant, version", BUILT_IN)
+def test_check_passes_our_plants(plant, version, reports):
+    report = reports[plant, version]
+    assert report.usable, format_report(report)
+    assert statuses(report) == {"validation": "pass", "variables": "skip", "step": "pass",
+                                "reset": "pass", "parameters": "pass", "determinism": "pass",
+                                "leaks": "pass"}, format_report(report)
+    assert report.interface == "cs" and report.step_size == pytest.approx(1e-3)
+    assert any("reset works" in line for line in report.summary)
+    assert report.summary[-1] == "usable in the loop and in sweeps"
+
+
+@pytest.mark.parametrize("name, version", [("DegreePendulum", 2), ("DegreePendulum", 3),
+                                           ("Fmi3OnlyArm", 3), ("MeOnlyLink", 2),
+                                           ("LinearDrive", 2)])
+def test_check_passes_the_well_behaved_test_fmus(name, version, reports):
+    report = reports[name, version]
+    assert report.usable, format_report(report)
+    assert all(c.status == "pass" for c in report.checks if c.name != "variables"), \
+        format_report(report)
+
+
+def test_check_steps_an_me_only_fmu_through_cvode(reports):
+    report = reports["MeOnlyLink", 2]
+    assert report.interface == "me"
+    assert "(ME)" in report.result("step").reason
+    assert any("CVODE" in line for line in report.summary)
+
+
+def test_check_uses_the_default_experiment_step(reports):
+    assert reports["Fmi3OnlyArm", 3].step_size == pytest.approx(5e-4)
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_check_flags_the_fmu_without_reset(version, reports):
+    report = reports["NoResetLink", version]
+    reset = report.result("reset")
+    assert reset.status == "fail" and not reset.blocking
+    assert f"fmi{version}Reset" in reset.reason and "same trace" in reset.reason
+    assert "no reset: the sweep re-instantiates each run (slower, same results)" in \
+        report.summary
+    assert report.usable  # still usable, by re-instantiation
+    assert report.result("determinism").status == "pass"
+
+
+def test_check_survives_a_segfault_and_flags_it(reports):
+    report = reports["PreflightSegfault", 2]
+    step = report.result("step")
+    assert step.status == "fail" and step.blocking and "SIGSEGV" in step.reason
+    assert all(report.result(n).status == "skip" for n in ("reset", "determinism", "leaks"))
+    assert not report.usable
+    assert any("crashes the process during the step check" in line for line in report.summary)
+    assert report.summary[-1].startswith("NOT usable")
+
+
+def test_check_finds_a_leak(reports):
+    leaks = reports["LeakyLink", 2].result("leaks")
+    assert leaks.status == "fail" and leaks.data["rss_growth_per_instance"] > 100e3
+    assert any("leaks about" in line for line in reports["LeakyLink", 2].summary)
+
+
+def test_check_flags_the_sweeps_crashing_fmu(reports, test_fmus):  # noqa: F811
+    if "FaultyLink" not in test_fmus:
+        pytest.skip("the sweep's FaultyLink FMU is not in tests/fmus/")
+    alone = reports["FaultyLink", 2]
+    assert alone.usable, format_report(alone)  # harmless with its default parameters
+    crash = reports["faulty crash"]
+    parameters = crash.result("parameters")  # the scenario's event m x 1.2 > crash_above
+    assert parameters.status == "fail" and "SIGSEGV" in parameters.reason
+    assert crash.result("step").status == "pass" and not crash.usable
+    hang = reports["faulty hang"]
+    step = hang.result("step")
+    assert step.status == "fail" and "hangs" in step.reason and not hang.usable
+    assert any("--timeout" in line for line in hang.summary)
+
+
+def test_check_of_a_scenario_matches_its_variables(reports):
+    report = reports["paper scenario"]
+    assert report.usable
+    assert report.result("variables").status == "pass"
+    assert "input T, output theta" in report.result("variables").reason
+    assert report.fmu.endswith("SingleLinkManipulator_fmi2.fmu")
+
+
+def test_check_of_a_sweep_steps_at_its_smallest_period(reports):
+    assert reports["sampling sweep"].step_size == pytest.approx(0.0005)
+
+
+def test_check_of_a_scenario_with_a_wrong_variable_fails(test_fmus, tmp_path, capsys):  # noqa: F811
+    fmu = test_fmus["DegreePendulum"][2]
+    shutil.copyfile(fmu, tmp_path / fmu.name)
+    path = write(tmp_path / "bad.toml", f"""
+[plant]
+fmu = "{fmu.name}"
+input = "M_in"
+output = "phi"
+[reference]
+initial = "pi"
+final = 0.0
+t_end = 1.0
+[controller.model]
+kind = "single_link"
+[simulation]
+stop_time = 0.3
+""")
+    assert main(["check", str(path), "--json"]) == 1
+    data = json.loads(capsys.readouterr().out)
+    variables = next(c for c in data["checks"] if c["name"] == "variables")
+    assert variables["status"] == "fail" and variables["blocking"]
+    assert "closest: phi_deg" in variables["reason"] and not data["usable"]
+
+
+def test_check_cli_prints_every_check_and_exits_0(test_fmus, capsys):  # noqa: F811
+    path = test_fmus["NoResetLink"][2]
+    assert main(["check", str(path)]) == 0
+    out = capsys.readouterr().out
+    for name in ("validation",) + CHECK_NAMES:
+        assert any(line.split()[1:2] == [name] for line in out.splitlines()
+                   if line.startswith("  ")), name
+    assert "fail  reset" in out and "what the sweep engine can do with it:" in out
+
+
+def test_check_of_an_invalid_model_description_fails_validation(test_fmus, tmp_path,  # noqa: F811
+                                                                capsys):
+    built = test_fmus["DegreePendulum"][2]
+    with zipfile.ZipFile(built) as archive:
+        xml = archive.read("modelDescription.xml").decode()
+    bad = rewrite_zip(built, tmp_path / built.name,
+                      replace={"modelDescription.xml": xml.replace('valueReference="1"', "", 1)
+                               .encode()})
+    assert main(["check", str(bad)]) == 1
+    out = capsys.readouterr().out
+    assert "fail  validation" in out and "valueReference" in out
+    assert "not run: the model description is invalid" in out
+
+
+def test_check_of_an_fmu_without_a_binary_for_this_platform(test_fmus, tmp_path, capsys):  # noqa: F811
+    built = test_fmus["LinearDrive"][2]
+    foreign = rewrite_zip(built, tmp_path / built.name,
+                          rename=lambda n: n.replace("linux64", "darwin64").replace(".so",
+                                                                                    ".dylib"),
+                          drop=("sources/",))
+    assert main(["check", str(foreign)]) == 1
+    out = capsys.readouterr().out
+    assert "fail  step" in out and "no binary for this platform" in out and "darwin64" in out
+
+
+def test_check_of_a_file_that_is_not_an_fmu_is_an_error(tmp_path, capsys):
+    fake = tmp_path / "plant.fmu"
+    with zipfile.ZipFile(fake, "w") as archive:
+        archive.writestr("hello.txt", "hi")
+    assert main(["check", str(fake)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not an FMU" in err[0]
+
+
+def test_format_report_is_a_pure_function():
+    report = CheckReport(target="x.fmu", fmu="x.fmu", interface="cs", step_size=1e-3,
+                         checks=(CheckResult("validation", "pass", "fine"),
+                                 CheckResult("step", "fail", "boom", True)),
+                         summary=("NOT usable: step failed",))
+    text = format_report(report)
+    assert text.splitlines() == ["x.fmu", "  interface cs, h = 0.001 s",
+                                 "  pass  validation  fine", "  fail  step        boom",
+                                 "what the sweep engine can do with it:",
+                                 "  - NOT usable: step failed"]
+    assert not report.usable and report.to_dict()["usable"] is False
+
+
+def test_every_test_fmu_folder_is_checked(reports, test_fmus):  # noqa: F811
+    names = sorted(p.name for p in FOLDER.iterdir() if (p / "model.toml").is_file())
+    assert sorted({key[0] for key in reports if isinstance(key, tuple)} - {
+        p for p, _ in BUILT_IN}) == names

@@ -1,0 +1,85 @@
+"""Test FMUs in unfamiliar shapes, built once per session from tests/fmus/<Name>/.
+
+Each folder is a plant in the format of ``fmus/<Plant>/`` (model.toml + model.c), built
+with :func:`gpi_cosim.fmu_build.build_plant`:
+
+================== ================================================================
+DegreePendulum     angle ``phi_deg`` in deg, velocity ``phi_dot_deg`` in deg/s, torque
+                   ``M_in``; FMI 2 and 3, CS and ME
+Fmi3OnlyArm        FMI 3.0 only; ``angle`` [rad], ``speed`` [rpm], ``u_motor``
+MeOnlyLink         Model Exchange only (FMI 2); ``q``, ``qd``, ``tau_motor``
+NoResetLink        Co-Simulation without reset (fmiXReset returns fmiError); FMI 2 and 3
+LinearDrive        ``J y'' = -c y' + k u`` and a belt carriage ``carriage_position`` [m]
+PreflightSegfault  raises SIGSEGV in its equations once t > ``crash_time``
+================== ================================================================
+
+Folders under tests/fmus/ that other test modules own (the sweep's crash and hang FMUs)
+are built too, so that the preflight tests can check them.
+"""
+
+from __future__ import annotations
+
+import io
+import zipfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+from gpi_cosim.fmu_build import build_plant
+
+FOLDER = Path(__file__).resolve().parent / "fmus"
+OURS = ("DegreePendulum", "Fmi3OnlyArm", "MeOnlyLink", "NoResetLink", "LinearDrive",
+        "PreflightSegfault")
+
+_BUILT: dict[str, dict[int, Path]] = {}
+
+
+def folder_names() -> list[str]:
+    """Every plant folder under tests/fmus/, sorted."""
+    return sorted(p.name for p in FOLDER.iterdir() if (p / "model.toml").is_file())
+
+
+def build_all(out_dir: Path) -> dict[str, dict[int, Path]]:
+    """``{name: {fmi_version: fmu}}`` of every folder, built in parallel (once per process)."""
+    if not _BUILT:
+        names = folder_names()
+
+        def build(name):
+            paths = build_plant(FOLDER / name, Path(out_dir))
+            return name, {int(p.stem.rsplit("_fmi", 1)[1]): p for p in paths}
+
+        with ThreadPoolExecutor(max_workers=len(names)) as pool:
+            _BUILT.update(pool.map(build, names))
+    return _BUILT
+
+
+@pytest.fixture(scope="session")
+def test_fmus(tmp_path_factory) -> dict[str, dict[int, Path]]:
+    """``{name: {fmi_version: path}}`` of the FMUs of tests/fmus/, built once."""
+    return build_all(tmp_path_factory.mktemp("third-party-fmus"))
+
+
+def rewrite_zip(source: Path, target: Path, rename=None, drop=(), replace=None) -> Path:
+    """Copy an FMU zip, renaming, dropping or rewriting members.
+
+    Parameters
+    ----------
+    rename : callable, optional
+        ``rename(name) -> new name`` for every member.
+    drop : tuple of str
+        Prefixes of members to leave out.
+    replace : dict of str to bytes, optional
+        New content of members, by name.
+    """
+    replace = replace or {}
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(source) as old, zipfile.ZipFile(buffer, "w") as new:
+        for item in old.infolist():
+            if any(item.filename.startswith(prefix) for prefix in drop):
+                continue
+            data = replace.get(item.filename, old.read(item.filename))
+            name = rename(item.filename) if rename else item.filename
+            new.writestr(name, data)
+    target.write_bytes(buffer.getvalue())
+    return target

@@ -5,6 +5,7 @@ import json
 from pathlib import Path
 
 from gpi_cosim import load_scenario
+from gpi_cosim.report import toml_value
 from gpi_cosim.scenario import set_dotted
 
 try:
@@ -32,35 +33,21 @@ def paper_scenario(plant: str, **overrides):
     return load_scenario(paper_data(plant, **overrides))
 
 
-def _toml_key(key: str) -> str:
-    return key if key.replace("_", "").replace("-", "").isalnum() else json.dumps(key)
-
-
-def _toml_value(value) -> str:
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, list):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    if isinstance(value, dict):
-        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}"
-                               for k, v in value.items()) + "}"
-    return repr(value)
-
-
 def write_scenario(folder: Path, data: dict, name: str = "scenario.toml") -> Path:
     """Write a scenario dict as a TOML file (tables as [sections]) and check it reads back."""
     lines = []
 
+    def key(name: str) -> str:
+        return name if name.replace("_", "").replace("-", "").isalnum() else json.dumps(name)
+
     def table(prefix, d):
         if prefix:
             lines.append(f"[{prefix}]")
-        lines.extend(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in d.items()
+        lines.extend(f"{key(k)} = {toml_value(v)}" for k, v in d.items()
                      if not isinstance(v, dict))
         for k, v in d.items():
             if isinstance(v, dict):
-                table(f"{prefix}.{_toml_key(k)}" if prefix else _toml_key(k), v)
+                table(f"{prefix}.{key(k)}" if prefix else key(k), v)
 
     table("", data)
     path = Path(folder) / name

@@ -14,6 +14,7 @@ import shutil
 import numpy as np
 import pytest
 from paper import paper_scenario
+from paper import write_scenario as write_toml
 from third_party_fmus import rewrite_zip, test_fmus  # noqa: F401 (fixture)
 
 from gpi_cosim import load_scenario, simulate
@@ -27,27 +28,6 @@ MAX_BOUND = 5e-3  # rad
 SINGLE_LINK = {"kind": "single_link", "m": 0.5, "l": 0.4, "g": 9.8}
 SWING = {"initial": "pi", "final": "-pi/2", "t_start": 0.4, "t_end": 1.2}
 DRIVE_STEP = {"initial": 0.0, "final": 1.0, "t_start": 0.2, "t_end": 1.0}
-
-
-def toml_value(value) -> str:
-    if isinstance(value, str):
-        return f'"{value}"'
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, list):
-        return "[" + ", ".join(toml_value(v) for v in value) + "]"
-    return repr(value)
-
-
-def to_toml(data: dict, prefix: str = "") -> str:
-    """A small TOML writer for scenario dicts (tables of scalars and nested tables)."""
-    scalars = {k: v for k, v in data.items() if not isinstance(v, dict)}
-    tables = {k: v for k, v in data.items() if isinstance(v, dict)}
-    lines = [f"[{prefix}]"] if prefix and scalars else []
-    lines += [f"{k} = {toml_value(v)}" for k, v in scalars.items()]
-    for key, table in tables.items():
-        lines.append(to_toml(table, f"{prefix}.{key}" if prefix else key))
-    return "\n".join(lines) + "\n"
 
 
 def write_scenario(folder, fmu, plant: dict, model: dict, reference: dict, *,
@@ -66,9 +46,7 @@ def write_scenario(folder, fmu, plant: dict, model: dict, reference: dict, *,
     }
     if design:
         data["controller"]["design"] = design
-    path = folder / f"{name}.toml"
-    path.write_text(to_toml(data))
-    return path
+    return write_toml(folder, data, f"{name}.toml")
 
 
 # Each case: FMU (name, FMI version), [plant] in the FMU's names, [controller.model],

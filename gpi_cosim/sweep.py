@@ -1032,12 +1032,7 @@ def run_sweep_command(args) -> int:
     print(f"{plan.scenario.name}: {summary.total} runs ({counts}); ran {summary.ran} in "
           f"{summary.wall_time:.1f} s{resumed} -> {out}/runs.parquet")
     if args.report:
-        try:
-            from .report import build_report
-        except ModuleNotFoundError as error:
-            if error.name != "gpi_cosim.report":
-                raise
-            print("report: gpi_cosim.report is not available yet; no report built")
-        else:
-            print(f"report: {build_report(out)}")
+        from .report import build_report
+
+        print(f"report: {build_report(out)}")
     return 0

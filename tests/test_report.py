@@ -140,3 +140,19 @@ def test_report_renders_in_headless_chromium(awkward):
         assert column == sorted(column) and len(set(column)) == 3
     finally:
         driver.quit()
+
+
+def test_sweep_report_from_the_command_line(tmp_path, capsys):
+    from gpi_cosim.cli import main
+
+    data = paper_data("single_link", simulation__stop_time=1.0)
+    data["sweep"] = {"grid": {"controller.kind": ["gpi", "observer"]}}
+    path = write_scenario(tmp_path, data)
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out), "--serial", "--report"]) == 0
+    assert (out / "report.html").is_file()
+    assert main(["report", str(out)]) == 0
+    capsys.readouterr()  # the sweep's progress bar
+    assert main(["report", str(tmp_path / "nothing")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no manifest.json" in err[0]

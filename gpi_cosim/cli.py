@@ -32,10 +32,10 @@ def _scenario(args):
 
 
 def _metrics_table(metrics: dict) -> str:
+    from .metrics import METRIC_UNITS
+
     rows = [("status", metrics["status"])]
-    units = {"iae": "rad·s", "ise": "rad²·s", "itae": "rad·s²", "max_abs_error": "rad",
-             "final_abs_error": "rad", "peak_abs_control": "N·m", "rms_control": "N·m"}
-    for key, unit in units.items():
+    for key, unit in METRIC_UNITS.items():
         value = metrics.get(key)
         rows.append((key, "n/a" if value is None or math.isnan(value) else f"{value:.4g} {unit}"))
     if metrics.get("diverged_at") is not None:

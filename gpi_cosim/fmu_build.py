@@ -111,6 +111,7 @@ class Variable:
     display_unit: str | None
     description: str
     derivative_of: int | None = None  # value reference of the state this is der() of
+    event_indicator: int | None = None  # index in z[] when this is an event indicator
 
 
 @dataclass(frozen=True)
@@ -125,6 +126,7 @@ class Plant:
     derivative_vrs: tuple[int, ...]
     state_start_vrs: tuple[int, ...]
     max_substep_vr: int
+    event_indicator_vrs: tuple[int, ...]
     fmi_versions: tuple[int, ...]
     interfaces: tuple[str, ...]
     can_reset: bool
@@ -178,7 +180,8 @@ def load_plant(plant_dir: Path) -> Plant:
         "state_start",
     }
 
-    # VR 0 is time; declared variables follow in order; then der(states); then the solver.
+    # VR 0 is time; declared variables follow in order; then der(states); then the solver;
+    # then one local per event indicator (model.event_indicators).
     variables: list[Variable] = [
         Variable("time", 0, "independent", "continuous", None, None, "s", None,
                  "simulation time"),
@@ -226,12 +229,15 @@ def load_plant(plant_dir: Path) -> Plant:
         else:
             if "state_start" in raw:
                 raise fail(f"{key}.state_start", f"{vname!r} is not listed in model.states")
-            needs_start = causality in ("parameter", "input") or variability == "constant"
+            discrete_local = causality == "local" and variability == "discrete"
+            needs_start = (causality in ("parameter", "input") or variability == "constant"
+                           or discrete_local)
             if needs_start and not isinstance(start, (int, float)):
                 raise fail(f"{key}.start", f"{causality} {vname!r} needs a numeric start")
             if not needs_start:
                 raise fail(f"{key}.causality", f"{vname!r}: only states may be computed "
-                           "outputs or locals; make it a parameter, input or constant")
+                           "outputs or locals; make it a parameter, input, constant or a "
+                           "discrete local (changed by model_event_update)")
             if variability == "constant" and causality not in ("output", "local"):
                 raise fail(f"{key}.variability", "a constant must be an output or local")
             initial = "exact" if causality != "input" else None
@@ -274,6 +280,31 @@ def load_plant(plant_dir: Path) -> Plant:
         "largest substep of the fixed-step RK4 solver used by Co-Simulation doStep",
     ))
 
+    # Event indicators z[i] (state events): `event_indicators = N` or a list of names.
+    raw_events = model.get("event_indicators", 0)
+    if isinstance(raw_events, bool) or not isinstance(raw_events, (int, list)):
+        raise fail("model.event_indicators", "give a count (e.g. 1) or a list of names")
+    if isinstance(raw_events, int):
+        if raw_events < 0:
+            raise fail("model.event_indicators", "must not be negative")
+        event_names = [f"event_indicator_{i}" for i in range(raw_events)]
+    else:
+        event_names = list(raw_events)
+    taken = {v.name for v in variables}
+    event_indicator_vrs = []
+    for i, ename in enumerate(event_names):
+        if not isinstance(ename, str) or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", ename):
+            raise fail(f"model.event_indicators[{i}]", f"{ename!r} is not an identifier")
+        if ename in taken:
+            raise fail(f"model.event_indicators[{i}]", f"{ename!r} is already a variable")
+        taken.add(ename)
+        event_indicator_vrs.append(len(variables))
+        variables.append(Variable(
+            ename, len(variables), "local", "continuous", None, None, None, None,
+            f"event indicator {i}: a state event when it changes sign (model_event_indicators)",
+            event_indicator=i,
+        ))
+
     versions = tuple(int(x) for x in model.get("fmi_versions", FMI_VERSIONS))
     if not versions or not set(versions) <= set(FMI_VERSIONS):
         raise fail("model.fmi_versions", f"{list(versions)} must be a non-empty subset of [2, 3]")
@@ -293,6 +324,7 @@ def load_plant(plant_dir: Path) -> Plant:
         state_start_vrs=tuple(by_name[state_start_names[s]].value_reference
                               for s in state_names),
         max_substep_vr=max_substep_vr,
+        event_indicator_vrs=tuple(event_indicator_vrs),
         fmi_versions=versions,
         interfaces=interfaces,
         can_reset=bool(model.get("can_reset", True)),
@@ -327,12 +359,15 @@ def generate_c_header(plant: Plant) -> str:
         f'#define MODEL_IDENTIFIER "{plant.name}"',
         f"#define N_VARIABLES {len(plant.variables)}",
         f"#define N_STATES {len(plant.state_vrs)}",
+        f"#define N_EVENT_INDICATORS {len(plant.event_indicator_vrs)}",
         "",
         "/* value references */",
         "enum {",
     ]
     for v in plant.variables:
-        if v.derivative_of is None:
+        if v.event_indicator is not None:
+            lines.append(f"    VR_{v.name} = {v.value_reference},")
+        elif v.derivative_of is None:
             lines.append(f"    VR_{v.name} = {v.value_reference},")
         else:
             state = plant.variables[v.derivative_of].name
@@ -340,7 +375,13 @@ def generate_c_header(plant: Plant) -> str:
     lines += ["};", "", "/* index of each state in x[] and dx[] */", "enum {"]
     for i, vr in enumerate(plant.state_vrs):
         lines.append(f"    STATE_{plant.variables[vr].name} = {i},")
-    lines += ["};", "", "#endif", ""]
+    lines += ["};", ""]
+    if plant.event_indicator_vrs:
+        lines += ["/* index of each event indicator in z[] */", "enum {"]
+        for i, vr in enumerate(plant.event_indicator_vrs):
+            lines.append(f"    EVENT_{plant.variables[vr].name} = {i},")
+        lines += ["};", ""]
+    lines += ["#endif", ""]
     return "\n".join(lines)
 
 
@@ -369,6 +410,20 @@ def generate_c_tables(plant: Plant) -> str:
     lines += table("unsigned", "state_vrs", [str(x) for x in plant.state_vrs])
     lines += table("unsigned", "derivative_vrs", [str(x) for x in plant.derivative_vrs])
     lines += table("unsigned", "state_start_vrs", [str(x) for x in plant.state_start_vrs])
+    if plant.event_indicator_vrs:
+        lines += table("unsigned", "event_indicator_vrs",
+                       [str(x) for x in plant.event_indicator_vrs])
+    else:  # no events: no-op hooks, so model.c need not define them
+        lines += [
+            "void model_event_indicators(const double *v, double *z)",
+            "{",
+            "    (void)v;",
+            "    (void)z;",
+            "}",
+            "",
+            "void model_event_update(double *v) { (void)v; }",
+            "",
+        ]
     flag = {True: "true", False: "false"}
     lines += [
         "const ModelInfo model_info = {",
@@ -388,6 +443,8 @@ def generate_c_tables(plant: Plant) -> str:
         f"    {flag['cs' in plant.interfaces]},",
         f"    {flag['me' in plant.interfaces]},",
         f"    {flag[plant.can_reset]},",
+        f"    {len(plant.event_indicator_vrs)},",
+        "    event_indicator_vrs," if plant.event_indicator_vrs else "    NULL,",
         "};",
         "",
     ]
@@ -470,7 +527,8 @@ def generate_model_description(plant: Plant, fmi_version: int) -> str:
         sources += [f'      <File name="{f}"/>' for f in _source_files(2)]
         sources += ["    </SourceFiles>"]
         lines += [f'<fmiModelDescription\n  fmiVersion="2.0"\n{head}\n'
-                  f'  guid="{plant.token}"\n  numberOfEventIndicators="0">']
+                  f'  guid="{plant.token}"\n'
+                  f'  numberOfEventIndicators="{len(plant.event_indicator_vrs)}">']
         if "me" in plant.interfaces:
             lines += [f'  <ModelExchange modelIdentifier="{model_id}" {state_flags}>',
                       *sources, "  </ModelExchange>"]
@@ -516,6 +574,8 @@ def generate_model_description(plant: Plant, fmi_version: int) -> str:
                   for vr in plant.derivative_vrs]
         lines += [f'    <InitialUnknown valueReference="{v.value_reference}"/>'
                   for v in _initial_unknowns(plant)]
+        lines += [f'    <EventIndicator valueReference="{vr}"/>'
+                  for vr in plant.event_indicator_vrs]
         lines.append("  </ModelStructure>")
     lines += ["</fmiModelDescription>", ""]
     return "\n".join(lines)

@@ -19,6 +19,7 @@ import pandas as pd
 from .control import CONTROLLERS, Controller, ControllerOptions
 from .exceptions import FmuError, ScenarioError
 from .metrics import METRIC_KEYS, trace_metrics
+from .models import InertiaWheelPendulum
 from .perturb import Disturbance, ParameterJump, Sensor, quantize
 from .plant import FMI_ERROR, Plant
 from .result import SimulationResult
@@ -244,13 +245,7 @@ def check_perturbations(plant: Plant, scenario: Scenario) -> None:
         raise ScenarioError(f"{scenario.source}: disturbance: the plant has no disturbance "
                             "input; set plant.disturbance to the FMU input that takes it")
     for index, event in enumerate(scenario.events):
-        key = f"{scenario.source}: events[{index}].parameter"
-        variable = plant.variable(event.parameter, key)
-        if variable.causality != "parameter" or variable.variability != "tunable":
-            tunable = [v.name for v in plant.description.modelVariables
-                       if v.causality == "parameter" and v.variability == "tunable"]
-            raise ScenarioError(f"{key}: '{event.parameter}' is not a tunable parameter of "
-                                f"{plant.path.name}; tunable: {', '.join(tunable) or 'none'}")
+        plant.require_tunable(event.parameter, f"{scenario.source}: events[{index}].parameter")
 
 
 def build_controller(scenario: Scenario) -> Controller:
@@ -315,9 +310,11 @@ def simulate(scenario: Scenario, plant: Plant | None = None) -> SimulationResult
         if own:
             plant.close()
     trace = pd.DataFrame(outcome.columns)
-    if scenario.plant.roles.nominal_model == "inertia_wheel_pendulum" and len(trace) > 1:
-        for name, values in wheel_nominal(scenario.reference, scenario.controller.model,
-                                          trace["time"].to_numpy()).items():
+    model = scenario.controller.model
+    if isinstance(model, InertiaWheelPendulum) and "theta2" in trace and len(trace) > 1:
+        nominal = wheel_nominal(scenario.reference, model, trace["time"].to_numpy(),
+                                wheel_angle_start=float(trace["theta2"].iloc[0]))
+        for name, values in nominal.items():
             trace[name] = values
     if outcome.status == "ok":
         metrics = trace_metrics(trace["time"], trace["error"], trace["control"])

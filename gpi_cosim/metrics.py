@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
-#: The metric keys of :attr:`SimulationResult.metrics`, besides ``status``.
-METRIC_KEYS = ("iae", "ise", "itae", "max_abs_error", "final_abs_error", "peak_abs_control",
-               "rms_control")
+#: The units of the metrics of :attr:`SimulationResult.metrics`, besides ``status``.
+METRIC_UNITS = {"iae": "rad·s", "ise": "rad²·s", "itae": "rad·s²", "max_abs_error": "rad",
+                "final_abs_error": "rad", "peak_abs_control": "N·m", "rms_control": "N·m"}
+#: The metric keys, in order.
+METRIC_KEYS = tuple(METRIC_UNITS)
 
 
 def iae(t, e) -> float:

@@ -28,7 +28,7 @@ class ParameterJump:
     parameter : str
         The FMU parameter's name (it must be tunable).
     value : float, optional
-        The new value, in the parameter's SI unit.
+        The new value, in the unit the FMU declares for the parameter.
     factor : float, optional
         The new value as a multiple of the value at the start of the run.
     """

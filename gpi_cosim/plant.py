@@ -497,6 +497,21 @@ class Plant:
             if quantity is not None:
                 self.si_conversion(name, quantity, f"{source}: plant.{key}")
 
+    def require_tunable(self, name: str, key: str) -> None:
+        """Check that ``name`` is a tunable parameter, so it may change mid-run.
+
+        Raises
+        ------
+        FmuError
+            Naming ``key`` and listing the FMU's tunable parameters.
+        """
+        variable = self.variable(name, key)
+        if variable.causality != "parameter" or variable.variability != "tunable":
+            tunable = [v.name for v in self.description.modelVariables
+                       if v.causality == "parameter" and v.variability == "tunable"]
+            raise FmuError(f"{key}: '{name}' is not a tunable parameter of {self.path.name}; "
+                           f"tunable: {', '.join(tunable) or 'none'}")
+
     def si_conversion(self, name: str, quantity: str, key: str) -> tuple[float, float]:
         """``(factor, offset)`` taking the variable's declared unit to SI.
 

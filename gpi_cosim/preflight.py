@@ -661,10 +661,7 @@ class _Checker:
         roles["record"] = tuple(roles.get("record") or ())
         self.plant.check_roles(PlantRoles(**roles), self.options.source)
         for parameter in dict.fromkeys(e["parameter"] for e in self.options.events):
-            variable = self.plant.variable(parameter, f"{self.options.source}: events")
-            if variable.causality != "parameter" or variable.variability != "tunable":
-                raise FmuError(f"{self.options.source}: events: '{parameter}' is not a "
-                               f"tunable parameter of {Path(self.fmu).name}")
+            self.plant.require_tunable(parameter, f"{self.options.source}: events")
         self.result("variables", "pass", f"input {roles['input']}, output {roles['output']}"
                     " found, with units convertible to SI")
 

@@ -35,11 +35,8 @@ import numpy as np
 import pandas as pd
 
 from .exceptions import GpiCosimError
-from .metrics import METRIC_KEYS
+from .metrics import METRIC_KEYS, METRIC_UNITS
 
-#: Units of the metrics, for labels and tables.
-METRIC_UNITS = {"iae": "rad·s", "ise": "rad²·s", "itae": "rad·s²", "max_abs_error": "rad",
-                "final_abs_error": "rad", "peak_abs_control": "N·m", "rms_control": "N·m"}
 METRIC_NAMES = {"iae": "IAE", "ise": "ISE", "itae": "ITAE", "max_abs_error": "max |e|",
                 "final_abs_error": "final |e|", "peak_abs_control": "peak |u|",
                 "rms_control": "RMS u"}

@@ -78,7 +78,7 @@ class PlantSpec:
     roles : PlantRoles
         Input, output, velocity, disturbance and recorded variable names.
     parameters : dict
-        Parameter and start-value overrides by FMU name (SI units).
+        Parameter and start-value overrides by FMU name, in the FMU's own units.
     """
 
     model: str | None
@@ -191,7 +191,8 @@ class Scenario:
 
 # --- reading values --------------------------------------------------------------------
 
-_PI_EXPRESSION = re.compile(r"^\s*([+-]?\d*\.?\d*)\s*\*?\s*pi\s*(?:/\s*(\d+\.?\d*))?\s*$")
+_PI_EXPRESSION = re.compile(
+    r"^\s*([+-]?(?:\d+\.?\d*|\.\d+)?)\s*\*?\s*pi\s*(?:/\s*(\d+\.?\d*|\.\d+))?\s*$")
 
 
 class _Reader:
@@ -243,6 +244,8 @@ class _Reader:
         factor = match.group(1)
         factor = {"": 1.0, "+": 1.0, "-": -1.0}.get(factor) or float(factor)
         divisor = float(match.group(2)) if match.group(2) else 1.0
+        if divisor == 0:
+            raise self.error(key, f"{text!r} divides by zero")
         return factor * math.pi / divisor
 
     def integer(self, table: dict, key: str, path: str, default: int, choices=None) -> int:
@@ -412,6 +415,9 @@ def _controller(read: _Reader, data: dict, plant: PlantSpec,
                         "torque_limit", "model", "design", "observer_speed",
                         "observer_initial_velocity"))
     kind = read.choice(table, "kind", "controller", "gpi", CONTROLLER_KINDS)
+    if kind == "measured_velocity" and plant.roles.velocity is None:
+        raise read.error("controller.kind", "measured_velocity reads the plant's velocity: set "
+                         "plant.velocity to the FMU output that gives it")
     integrals = read.integer(table, "integrals", "controller", 1, range(0, 6))
     model = _nominal_model(read, table, plant.roles.nominal_model, folder)
     limit = table.get("torque_limit", math.inf)

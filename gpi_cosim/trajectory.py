@@ -73,13 +73,16 @@ class SmoothStep:
         return self.initial + span * phi, span * dphi, span * ddphi
 
 
-def wheel_nominal(reference: SmoothStep, model: InertiaWheelPendulum, t, refine: int = 8):
+def wheel_nominal(reference: SmoothStep, model: InertiaWheelPendulum, t,
+                  wheel_angle_start: float = 0.0, refine: int = 8):
     """Flatness-based nominal wheel motion for a pendulum maneuver (paper 3.5–3.7).
 
-    The flat output F = q1 + ε q2 obeys F'' = ω0² sin q1 in physical time. With
-    F = F' = 0 up to the start of the maneuver, q2* = (F* − q1*)/ε and the wheel speed
-    is ω2* = (F*' − q1*')/ε. The double integral is taken by Simpson quadrature on
-    ``t`` refined ``refine`` times.
+    The flat output F = q1 + ε q2 obeys F'' = ω0² sin q1 in physical time. With the
+    wheel at rest before the maneuver, F' = 0 there and F is constant, so
+    q2* = (F* − q1*)/ε and the wheel speed is ω2* = (F*' − q1*')/ε. The paper takes
+    F*(t1) = 0, i.e. q2*(t1) = −π/ε; here the constant is chosen so that q2* starts at
+    ``wheel_angle_start``, the plant's own initial wheel angle, to compare with it. The
+    double integral is taken by Simpson quadrature on ``t`` refined ``refine`` times.
 
     Parameters
     ----------
@@ -89,6 +92,8 @@ def wheel_nominal(reference: SmoothStep, model: InertiaWheelPendulum, t, refine:
         Nominal pendulum parameters (ε, ω0).
     t : array_like
         Increasing time grid [s] starting at or before ``reference.t_start``.
+    wheel_angle_start : float
+        q2*(t[0]) [rad].
     refine : int
         Quadrature points per grid interval.
 
@@ -102,9 +107,9 @@ def wheel_nominal(reference: SmoothStep, model: InertiaWheelPendulum, t, refine:
     fine = np.linspace(t[0], t[-1], (len(t) - 1) * refine + 1)
     q1, dq1, _ = reference.evaluate(fine)
     ddf = model.natural_frequency**2 * np.sin(q1) * (fine >= reference.t_start)
-    df = cumulative_simpson(ddf, x=fine, initial=0.0)
-    flat = cumulative_simpson(df, x=fine, initial=0.0)
     eps = model.epsilon
+    df = cumulative_simpson(ddf, x=fine, initial=0.0)
+    flat = q1[0] + eps * wheel_angle_start + cumulative_simpson(df, x=fine, initial=0.0)
     pick = slice(None, None, refine)
     return {
         "flat_output": flat[pick],

@@ -23,7 +23,8 @@ from gpi_cosim.control.design import (
     require_hurwitz,
     to_physical_time,
 )
-from gpi_cosim.control.gpi import gpi_torque, integrate_errors, reconstruct
+from gpi_cosim.control.gpi import reconstruct
+from gpi_cosim.control.linearizing import integrate_errors, linearizing_torque
 from gpi_cosim.exceptions import ScenarioError
 
 
@@ -91,10 +92,10 @@ def test_iterated_integrals_of_a_ramp():
     assert integrals[1] == pytest.approx(1 / 6, rel=1e-5)  # ∫∫t = t³/6, O(h²)
 
 
-def test_gpi_torque_linearizes_the_model():
+def test_the_torque_linearizes_the_model():
     # y'' = a - c y' + b u with the GPI torque gives y'' = v.
     a_y, b, c, velocity = 2.0, -4.0, 0.5, 1.5
-    u = gpi_torque(0.1, 0.2, 3.0, 0.7, a_y, velocity, 10.0, 20.0, b, c)
+    u = linearizing_torque(0.1, 0.2, 3.0, 0.7, a_y, velocity, 10.0, 20.0, b, c)
     v = 3.0 - 10.0 * 0.2 - 20.0 * 0.1 + 0.7
     assert a_y - c * velocity + b * u == pytest.approx(v)
 

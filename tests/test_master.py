@@ -106,10 +106,14 @@ def test_paper_maneuvers_from_fmi2_fmi3_cs_and_me(plant):
 
 
 def test_final_wheel_speed_matches_the_flatness_prediction():
-    trace = simulate(scenario("pendulum")).trace
+    trace = simulate(scenario("pendulum", plant__parameters__theta2_0=0.5)).trace
     nominal = trace["wheel_speed_nominal"].iloc[-1]
     assert abs(nominal) > 100  # the wheel really spins
     assert trace["omega2"].iloc[-1] == pytest.approx(nominal, rel=0.01)
+    # the wheel angle follows its nominal q2* = (F* − q1*)/ε from the plant's start
+    angle, expected = trace["theta2"].to_numpy(), trace["wheel_angle_nominal"].to_numpy()
+    assert expected[0] == pytest.approx(0.5)
+    assert np.max(np.abs(angle - expected)) < 0.01 * np.max(np.abs(expected))
 
 
 def test_time_comes_from_the_step_index():

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from paper import PAPER
 
-from gpi_cosim import ScenarioError, load_scenario, simulate
+from gpi_cosim import FmuError, ScenarioError, load_scenario, simulate
 from gpi_cosim.perturb import Disturbance, ParameterJump, Sensor, quantize
 
 
@@ -91,5 +91,5 @@ def test_perturbation_keys_are_validated():
 
 
 def test_a_jump_of_a_non_tunable_variable_is_refused():
-    with pytest.raises(ScenarioError, match=r"events\[0\].parameter: 'theta0' is not a tunable"):
+    with pytest.raises(FmuError, match=r"events\[0\].parameter: 'theta0' is not a tunable"):
         simulate(paper(events=[{"time": 0.8, "parameter": "theta0", "value": 1.0}]))

@@ -52,10 +52,12 @@ def test_wheel_nominal_obeys_the_flat_output_equation():
     model = InertiaWheelPendulum()
     ref = SmoothStep(np.pi, 0.0, 1.0, 2.0)
     t = np.linspace(0.0, 3.0, 3001)
-    nominal = wheel_nominal(ref, model, t)
+    nominal = wheel_nominal(ref, model, t, wheel_angle_start=0.3)
     q1 = ref.evaluate(t)[0]
     flat = nominal["flat_output"]
-    assert np.allclose(nominal["wheel_angle_nominal"], (flat - q1) / model.epsilon)
+    assert nominal["wheel_angle_nominal"][0] == pytest.approx(0.3)  # where the wheel starts
+    assert flat[0] == pytest.approx(np.pi + model.epsilon * 0.3)     # F = q1 + ε q2
+    assert np.allclose(np.diff(nominal["wheel_angle_nominal"][t <= 1.0]), 0)  # at rest
     ddf = np.gradient(np.gradient(flat, t), t)
     inner = (t > 1.05) & (t < 1.95)
     expected = model.natural_frequency**2 * np.sin(q1[inner])

@@ -238,13 +238,17 @@ fmi2Status fmi2EnterEventMode(fmi2Component c)
 
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo)
 {
+    bool states_changed;
+    CoreStatus status;
     CHECK_INSTANCE(c);
     if (core_require_mode(CORE(c), "fmi2NewDiscreteStates", MODE_BIT(MODE_EVENT))) {
         return fmi2Error;
     }
     if (!eventInfo) return status2(core_error(CORE(c), "fmi2NewDiscreteStates", "NULL argument"));
-    memset(eventInfo, 0, sizeof *eventInfo);   /* no discrete states, no events */
-    return fmi2OK;
+    status = core_update_discrete(CORE(c), "fmi2NewDiscreteStates", &states_changed);
+    memset(eventInfo, 0, sizeof *eventInfo);   /* one iteration suffices; no time events */
+    eventInfo->valuesOfContinuousStatesChanged = states_changed ? fmi2True : fmi2False;
+    return status2(status);
 }
 
 fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c)
@@ -267,7 +271,7 @@ fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStat
                           MODE_BIT(MODE_CONTINUOUS_TIME))) {
         return fmi2Error;
     }
-    if (enterEventMode) *enterEventMode = fmi2False;
+    if (enterEventMode) *enterEventMode = core_event_pending(CORE(c)) ? fmi2True : fmi2False;
     if (terminateSimulation) *terminateSimulation = fmi2False;
     return fmi2OK;
 }
@@ -292,13 +296,9 @@ fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx
 
 fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni)
 {
-    (void)eventIndicators;
     CHECK_INSTANCE(c);
-    if (ni != 0) {
-        return status2(core_error(CORE(c), "fmi2GetEventIndicators",
-                                  "this FMU has no event indicators, asked for %zu", ni));
-    }
-    return fmi2OK;
+    return status2(core_get_event_indicators(CORE(c), "fmi2GetEventIndicators",
+                                             eventIndicators, ni));
 }
 
 fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx)

@@ -496,17 +496,20 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
                                     fmi3Boolean *valuesOfContinuousStatesChanged,
                                     fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime)
 {
+    bool states_changed;
+    CoreStatus status;
     CHECK_INSTANCE(instance);
     if (core_require_mode(CORE(instance), "fmi3UpdateDiscreteStates", MODE_BIT(MODE_EVENT))) {
         return fmi3Error;
     }
+    status = core_update_discrete(CORE(instance), "fmi3UpdateDiscreteStates", &states_changed);
     if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = false;
     if (terminateSimulation) *terminateSimulation = false;
     if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = false;
-    if (valuesOfContinuousStatesChanged) *valuesOfContinuousStatesChanged = false;
+    if (valuesOfContinuousStatesChanged) *valuesOfContinuousStatesChanged = states_changed;
     if (nextEventTimeDefined) *nextEventTimeDefined = false;
     if (nextEventTime) *nextEventTime = 0.0;
-    return fmi3OK;
+    return status3(status);
 }
 
 fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance)
@@ -534,7 +537,7 @@ fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance,
                           MODE_BIT(MODE_CONTINUOUS_TIME))) {
         return fmi3Error;
     }
-    if (enterEventMode) *enterEventMode = false;
+    if (enterEventMode) *enterEventMode = core_event_pending(CORE(instance));
     if (terminateSimulation) *terminateSimulation = false;
     return fmi3OK;
 }
@@ -564,14 +567,9 @@ fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 
 fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[],
                                   size_t nEventIndicators)
 {
-    (void)eventIndicators;
     CHECK_INSTANCE(instance);
-    if (nEventIndicators != 0) {
-        return status3(core_error(CORE(instance), "fmi3GetEventIndicators",
-                                  "this FMU has no event indicators, asked for %zu",
-                                  nEventIndicators));
-    }
-    return fmi3OK;
+    return status3(core_get_event_indicators(CORE(instance), "fmi3GetEventIndicators",
+                                             eventIndicators, nEventIndicators));
 }
 
 fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
@@ -596,7 +594,7 @@ fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventI
     if (!nEventIndicators) {
         return status3(core_error(CORE(instance), "fmi3GetNumberOfEventIndicators", "NULL argument"));
     }
-    *nEventIndicators = 0;
+    *nEventIndicators = model_info.n_event_indicators;
     return fmi3OK;
 }
 

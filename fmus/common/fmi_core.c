@@ -10,6 +10,14 @@
 
 /* Upper bound on RK4 substeps in one doStep, so a huge step fails instead of hanging. */
 #define MAX_SUBSTEPS 100000000.0
+/* Co-Simulation event location: bisection of a substep down to this width [s]... */
+#define EVENT_TIME_TOLERANCE 1e-13
+/* ...and at most this many events in one doStep (chattering fails instead of hanging). */
+#define MAX_EVENTS_PER_STEP 100000L
+
+/* Values stored per instance: every variable, then the domain of each event indicator. */
+#define N_VALUES (model_info.n_vars + model_info.n_event_indicators)
+#define DOMAINS(inst) ((inst)->v + model_info.n_vars)
 
 static const char *const mode_names[] = {
     "instantiated", "initialization", "step", "event", "continuous-time", "terminated"
@@ -24,9 +32,11 @@ bool core_init(Instance *inst, const char *name, bool is_cs, bool logging_on, Co
     const ModelInfo *mi = &model_info;
     size_t len = strlen(name ? name : "");
     inst->name = malloc(len + 1);
-    inst->v = malloc(sizeof(double) * mi->n_vars);
-    /* work: one value array for stage evaluation + x0, x, 4 stages of n_states each */
-    inst->work = malloc(sizeof(double) * (mi->n_vars + 6u * mi->n_states + 1u));
+    inst->v = calloc(N_VALUES, sizeof(double));
+    /* work: one value array for stage evaluation + x, 4 stages, stage state, substep start
+     * and trial state (n_states each) + the event indicators */
+    inst->work = malloc(sizeof(double) * (mi->n_vars + 8u * mi->n_states
+                                          + mi->n_event_indicators + 1u));
     if (!inst->name || !inst->v || !inst->work) {
         core_release(inst);
         return false;
@@ -115,6 +125,38 @@ static void update_derivatives(Instance *inst)
     for (i = 0; i < mi->n_states; i++) inst->v[mi->derivative_vrs[i]] = dx[i];
 }
 
+/* ---- event indicators ---- */
+
+/* Scratch for z[] outside doStep (the end of the work array). */
+static double *scratch_z(const Instance *inst)
+{
+    return inst->work + model_info.n_vars + 8u * model_info.n_states;
+}
+
+static bool domains_changed(const double *z, const double *domains)
+{
+    unsigned i;
+    for (i = 0; i < model_info.n_event_indicators; i++) {
+        if ((z[i] > 0.0) != (domains[i] != 0.0)) return true;
+    }
+    return false;
+}
+
+static void store_domains(const double *z, double *domains)
+{
+    unsigned i;
+    for (i = 0; i < model_info.n_event_indicators; i++) domains[i] = z[i] > 0.0 ? 1.0 : 0.0;
+}
+
+/* z[] of the current values, mirrored into the indicator variables. */
+static void update_event_indicators(Instance *inst, double *z)
+{
+    const ModelInfo *mi = &model_info;
+    unsigned i;
+    model_event_indicators(inst->v, z);
+    for (i = 0; i < mi->n_event_indicators; i++) inst->v[mi->event_indicator_vrs[i]] = z[i];
+}
+
 CoreStatus core_enter_initialization(Instance *inst, const char *function, double start_time)
 {
     if (core_require_mode(inst, function, MODE_BIT(MODE_INSTANTIATED))) return CORE_ERROR;
@@ -129,6 +171,11 @@ CoreStatus core_exit_initialization(Instance *inst, const char *function)
     if (core_require_mode(inst, function, MODE_BIT(MODE_INITIALIZATION))) return CORE_ERROR;
     update_states_from_start(inst);
     update_derivatives(inst);
+    if (model_info.n_event_indicators > 0) {
+        double *z = scratch_z(inst);
+        update_event_indicators(inst, z);
+        store_domains(z, DOMAINS(inst));
+    }
     inst->mode = inst->is_cs ? MODE_STEP : MODE_EVENT;
     return CORE_OK;
 }
@@ -167,6 +214,7 @@ CoreStatus core_get_real(Instance *inst, const char *function, const unsigned vr
     }
     update_states_from_start(inst);
     update_derivatives(inst);
+    if (model_info.n_event_indicators > 0) update_event_indicators(inst, scratch_z(inst));
     for (i = 0; i < nvr; i++) values[i] = inst->v[vr[i]];
     return CORE_OK;
 }
@@ -247,6 +295,90 @@ static void rk4_substep(double *w, double t, double dt, double *x, double *k1, d
     }
 }
 
+/* z[] at time t for states x, evaluated on the work value array w. */
+static void indicators_at(double *w, double t, const double *x, double *z)
+{
+    const ModelInfo *mi = &model_info;
+    unsigned i;
+    for (i = 0; i < mi->n_states; i++) w[mi->state_vrs[i]] = x[i];
+    w[mi->vr_time] = t;
+    model_event_indicators(w, z);
+}
+
+/* The event at time te with states x: model_event_update on the instance's values (so that
+ * discrete locals it changes persist), then w, x and the stored domains follow. */
+static void apply_event(Instance *inst, double *w, double te, double *x, double *z)
+{
+    const ModelInfo *mi = &model_info;
+    unsigned i;
+    for (i = 0; i < mi->n_states; i++) inst->v[mi->state_vrs[i]] = x[i];
+    inst->v[mi->vr_time] = te;
+    model_event_update(inst->v);
+    memcpy(w, inst->v, sizeof(double) * mi->n_vars);
+    for (i = 0; i < mi->n_states; i++) x[i] = inst->v[mi->state_vrs[i]];
+    model_event_indicators(inst->v, z);
+    store_domains(z, DOMAINS(inst));
+}
+
+/* The RK4 substeps of a doStep of a plant with event indicators. After each substep the
+ * domains of z are compared with those at the last event; on a change the crossing is
+ * bisected (re-integrating one RK4 step of trial length from the substep start) to
+ * EVENT_TIME_TOLERANCE, the event is applied at the first point past the crossing, and the
+ * substep continues from there. A domain change at the start of the step (after an input or
+ * parameter change) is an event at t. */
+static CoreStatus substeps_with_events(Instance *inst, const char *function, double t,
+                                       long substeps, double dt, double h)
+{
+    const ModelInfo *mi = &model_info;
+    unsigned n = mi->n_states;
+    double *w = inst->work;
+    double *x = w + mi->n_vars;
+    double *k1 = x + n, *k2 = k1 + n, *k3 = k2 + n, *k4 = k3 + n, *xs = k4 + n;
+    double *x0 = xs + n, *xt = x0 + n, *z = xt + n;
+    size_t bytes = sizeof(double) * n;
+    long events = 0, j;
+
+    indicators_at(w, t, x, z);
+    if (domains_changed(z, DOMAINS(inst))) {
+        apply_event(inst, w, t, x, z);
+        events++;
+    }
+    for (j = 0; j < substeps; j++) {
+        /* without an event, exactly the arithmetic of the plain loop in core_do_step */
+        double t_now = t + (double)j * dt, span = dt;
+        double t_end = j + 1 == substeps ? t + h : t + (double)(j + 1) * dt;
+        for (;;) {
+            double lo = 0.0, hi = span;
+            memcpy(x0, x, bytes);
+            rk4_substep(w, t_now, span, x, k1, k2, k3, k4, xs);
+            indicators_at(w, t_now + span, x, z);
+            if (!domains_changed(z, DOMAINS(inst))) break;
+            while (hi - lo > EVENT_TIME_TOLERANCE) {
+                double mid = 0.5 * (lo + hi);
+                if (!(mid > lo && mid < hi)) break;
+                memcpy(xt, x0, bytes);
+                rk4_substep(w, t_now, mid, xt, k1, k2, k3, k4, xs);
+                indicators_at(w, t_now + mid, xt, z);
+                if (domains_changed(z, DOMAINS(inst))) hi = mid; else lo = mid;
+            }
+            if (hi < span) {
+                memcpy(x, x0, bytes);
+                rk4_substep(w, t_now, hi, x, k1, k2, k3, k4, xs);
+            }
+            if (++events > MAX_EVENTS_PER_STEP) {
+                return core_error(inst, function, "more than %ld events in the step from "
+                                  "t = %g s (chattering?)", MAX_EVENTS_PER_STEP, t);
+            }
+            apply_event(inst, w, hi < span ? t_now + hi : t_end, x, z);
+            if (!(hi < span)) break;
+            t_now += hi;
+            span = t_end - t_now;
+            if (!(span > 0.0)) break;
+        }
+    }
+    return CORE_OK;
+}
+
 CoreStatus core_do_step(Instance *inst, const char *function, double t, double h)
 {
     const ModelInfo *mi = &model_info;
@@ -285,8 +417,12 @@ CoreStatus core_do_step(Instance *inst, const char *function, double t, double h
 
     memcpy(w, inst->v, sizeof(double) * mi->n_vars);
     for (i = 0; i < n; i++) x[i] = inst->v[mi->state_vrs[i]];
-    for (j = 0; j < substeps; j++) {
-        rk4_substep(w, t + (double)j * dt, dt, x, k1, k2, k3, k4, xs);
+    if (mi->n_event_indicators > 0) {
+        if (substeps_with_events(inst, function, t, substeps, dt, h)) return CORE_ERROR;
+    } else {
+        for (j = 0; j < substeps; j++) {
+            rk4_substep(w, t + (double)j * dt, dt, x, k1, k2, k3, k4, xs);
+        }
     }
     for (i = 0; i < n; i++) {
         if (!isfinite(x[i])) {
@@ -359,6 +495,54 @@ CoreStatus core_get_nominals(Instance *inst, const char *function, double x[], s
     return CORE_OK;
 }
 
+CoreStatus core_get_event_indicators(Instance *inst, const char *function, double z[],
+                                     size_t nz)
+{
+    if (nz != model_info.n_event_indicators) {
+        return core_error(inst, function, "this FMU has %u event indicators, asked for %zu",
+                          model_info.n_event_indicators, nz);
+    }
+    if (nz == 0) return CORE_OK;
+    if (!z) return core_error(inst, function, "NULL argument");
+    update_states_from_start(inst);
+    model_event_indicators(inst->v, z);
+    return CORE_OK;
+}
+
+/* Event mode (Model Exchange): apply model_event_update when some indicator changed its
+ * domain since the last event; the domains are then taken from the updated values. */
+CoreStatus core_update_discrete(Instance *inst, const char *function, bool *states_changed)
+{
+    const ModelInfo *mi = &model_info;
+    double *z = scratch_z(inst), *x0 = inst->work + mi->n_vars;
+    unsigned i;
+    (void)function;
+    *states_changed = false;
+    if (mi->n_event_indicators == 0) return CORE_OK;
+    update_states_from_start(inst);
+    model_event_indicators(inst->v, z);
+    if (domains_changed(z, DOMAINS(inst))) {
+        for (i = 0; i < mi->n_states; i++) x0[i] = inst->v[mi->state_vrs[i]];
+        model_event_update(inst->v);
+        for (i = 0; i < mi->n_states; i++) {
+            if (inst->v[mi->state_vrs[i]] != x0[i]) *states_changed = true;
+        }
+        model_event_indicators(inst->v, z);
+    }
+    store_domains(z, DOMAINS(inst));
+    return CORE_OK;
+}
+
+/* Whether some indicator is in another domain than at the last event (a step event for an
+ * environment whose solver did not report the crossing, e.g. after an input jump). */
+bool core_event_pending(Instance *inst)
+{
+    double *z = scratch_z(inst);
+    if (model_info.n_event_indicators == 0) return false;
+    model_event_indicators(inst->v, z);
+    return domains_changed(z, DOMAINS(inst));
+}
+
 CoreStatus core_get_snapshot(Instance *inst, const char *function, void **snapshot)
 {
     CoreSnapshot *s;
@@ -367,14 +551,14 @@ CoreStatus core_get_snapshot(Instance *inst, const char *function, void **snapsh
     if (!s) {
         s = calloc(1, sizeof *s);
         if (!s) return core_error(inst, function, "out of memory");
-        s->v = malloc(sizeof(double) * model_info.n_vars);
+        s->v = malloc(sizeof(double) * N_VALUES);
         if (!s->v) {
             free(s);
             return core_error(inst, function, "out of memory");
         }
     }
     s->mode = inst->mode;
-    memcpy(s->v, inst->v, sizeof(double) * model_info.n_vars);
+    memcpy(s->v, inst->v, sizeof(double) * N_VALUES);
     *snapshot = s;
     return CORE_OK;
 }
@@ -384,7 +568,7 @@ CoreStatus core_set_snapshot(Instance *inst, const char *function, const void *s
     const CoreSnapshot *s = snapshot;
     if (!s) return core_error(inst, function, "NULL FMU state");
     inst->mode = s->mode;
-    memcpy(inst->v, s->v, sizeof(double) * model_info.n_vars);
+    memcpy(inst->v, s->v, sizeof(double) * N_VALUES);
     return CORE_OK;
 }
 

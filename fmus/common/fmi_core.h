@@ -3,7 +3,9 @@
  * A plant supplies two things (see fmus/<Plant>/):
  *   - model_gen.c/.h, generated from model.toml by gpi_cosim/fmu_build.py, which defines
  *     `model_info` (variable tables) and the VR_* value-reference constants;
- *   - model.c, which defines model_derivatives() (the equations only).
+ *   - model.c, which defines model_derivatives() (the equations only) and, for a plant
+ *     declaring `event_indicators` in model.toml, model_event_indicators() and
+ *     model_event_update() (state events; without events model_gen.c supplies no-ops).
  * The FMI 2.0 (fmi2.c) and FMI 3.0 (fmi3.c) entry points are thin adapters over this core.
  * Nothing here is edited per plant.
  */
@@ -46,12 +48,20 @@ typedef struct {
     unsigned vr_time;
     unsigned vr_max_substep;       /* fixed parameter: largest RK4 substep [s] */
     bool has_cs, has_me, can_reset;
+    unsigned n_event_indicators;   /* number of event indicators z[] (0: no state events) */
+    const unsigned *event_indicator_vrs; /* VR of the local variable mirroring each z[i] */
 } ModelInfo;
 
 extern const ModelInfo model_info;
 
 /* Supplied by the plant's model.c: dx[i] = d/dt of state i, from the value array v. */
 void model_derivatives(const double *v, double *dx);
+
+/* State events. z[i] from the value array v; an event happens when some z[i] changes its
+ * domain (z > 0 versus z <= 0) since the last event. model_event_update() is the discrete
+ * reaction at such an event: it may change states and discrete locals in v. */
+void model_event_indicators(const double *v, double *z);
+void model_event_update(double *v);
 
 struct Instance;
 typedef void (*CoreLogger)(const struct Instance *inst, CoreStatus status,
@@ -62,7 +72,8 @@ typedef struct Instance {
     Mode mode;
     bool is_cs;
     bool logging_on;
-    double *v;        /* value of every variable, indexed by VR */
+    double *v;        /* value of every variable, indexed by VR; then, one per event
+                         indicator, its domain at the last event (1: z > 0, 0: z <= 0) */
     double *work;     /* scratch: value copy + RK4 stages */
     CoreLogger logger;
 } Instance;
@@ -106,6 +117,10 @@ CoreStatus core_set_states(Instance *inst, const char *function, const double x[
 CoreStatus core_get_states(Instance *inst, const char *function, double x[], size_t nx);
 CoreStatus core_get_derivatives(Instance *inst, const char *function, double dx[], size_t nx);
 CoreStatus core_get_nominals(Instance *inst, const char *function, double x[], size_t nx);
+CoreStatus core_get_event_indicators(Instance *inst, const char *function, double z[],
+                                     size_t nz);
+CoreStatus core_update_discrete(Instance *inst, const char *function, bool *states_changed);
+bool core_event_pending(Instance *inst);
 
 CoreStatus core_get_snapshot(Instance *inst, const char *function, void **snapshot);
 CoreStatus core_set_snapshot(Instance *inst, const char *function, const void *snapshot);

@@ -18,7 +18,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from ..models import NominalModel
-from .base import Controller, ControllerOptions
+from .base import ControllerOptions
+from .linearizing import LinearizingController
 
 RECONSTRUCTORS = ("euler", "trapezoid")
 
@@ -52,69 +53,7 @@ def reconstruct(w: float, a_previous: float, a_now: float, b_applied: float, h: 
     return w + h * (b_applied + drift)
 
 
-def integrate_errors(integrals: tuple[float, ...], e_previous: float, e_now: float, h: float,
-                     trapezoid: bool) -> tuple[float, ...]:
-    """Advance the iterated error integrals ``(∫e, ∫∫e, …)`` over one sample.
-
-    Parameters
-    ----------
-    integrals : tuple of float
-        ``(I1, I2, …, Im)`` at the previous sample, ``I1 = ∫e`` [rad·s], ``I2 = ∫I1``.
-    e_previous, e_now : float
-        Tracking error at the previous and current samples [rad].
-    h : float
-        Sample period [s].
-    trapezoid : bool
-        Trapezoid rule if true, forward Euler otherwise.
-    """
-    advanced = []
-    lower_previous, lower_now = e_previous, e_now
-    for value in integrals:
-        if trapezoid:
-            new = value + 0.5 * h * (lower_previous + lower_now)
-        else:
-            new = value + h * lower_previous
-        advanced.append(new)
-        lower_previous, lower_now = value, new
-    return tuple(advanced)
-
-
-def gpi_torque(e: float, velocity_error: float, ddr: float, xi: float, a_y: float,
-               velocity: float, k_velocity: float, k_position: float, b: float,
-               c: float) -> float:
-    """The exactly linearizing torque of the GPI law.
-
-    Parameters
-    ----------
-    e : float
-        Tracking error y − y* [rad].
-    velocity_error : float
-        ŷ' − y*' [rad/s].
-    ddr : float
-        Reference acceleration y*'' [rad/s²].
-    xi : float
-        Integral action ξ [rad/s²].
-    a_y : float
-        Drift a(y) [rad/s²].
-    velocity : float
-        Velocity estimate ŷ' [rad/s], for the friction term.
-    k_velocity, k_position : float
-        k_{m+1} [1/s] and k_m [1/s²].
-    b : float
-        Input gain [rad/s² per N·m].
-    c : float
-        Viscous friction [1/s].
-
-    Returns
-    -------
-    float
-        Torque u [N·m] before saturation.
-    """
-    v = ddr - k_velocity * velocity_error - k_position * e + xi
-    return (v - a_y + c * velocity) / b
-
-
-class GPIController(Controller):
+class GPIController(LinearizingController):
     """GPI control of ``y'' = a(y) - c y' + b u`` from the angle and the applied torque.
 
     Parameters
@@ -133,38 +72,20 @@ class GPIController(Controller):
                  reconstructor: str = "trapezoid"):
         if reconstructor not in RECONSTRUCTORS:
             raise ValueError(f"reconstructor must be one of {RECONSTRUCTORS}")
-        self.model = model
-        self.gains = tuple(gains)
-        self.integrals = len(self.gains) - 2
-        self.trapezoid = reconstructor == "trapezoid"
-        self._b, self._c = model.b, model.c  # read once: models may compute them
-        super().__init__(options)
+        super().__init__(model, gains, options, trapezoid=reconstructor == "trapezoid")
 
     def _reset(self) -> None:
+        super()._reset()
         self._w = 0.0
         self._y0 = 0.0
         self._a_previous = 0.0
-        self._e_previous = 0.0
-        self._error_integrals = (0.0,) * self.integrals
 
-    def _command(self, y, velocity, r, dr, ddr):
-        b, c = self._b, self._c
-        h = self.sample_period
-        a_y = self.model.a(y)
-        e = y - r
+    def _velocity(self, y, velocity, a_y):
+        """The structural estimate ŷ' = w − c (y − y(0)), w = ∫ (a(y) + b u) dt."""
         if self.steps:
-            self._w = reconstruct(self._w, self._a_previous, a_y, b * self.applied, h,
-                                  self.trapezoid)
-            if not self.saturated:
-                self._error_integrals = integrate_errors(self._error_integrals,
-                                                         self._e_previous, e, h, self.trapezoid)
+            self._w = reconstruct(self._w, self._a_previous, a_y, self._b * self.applied,
+                                  self.sample_period, self.trapezoid)
         else:
             self._y0 = y
-        self._a_previous, self._e_previous = a_y, e
-        estimate = self._w - c * (y - self._y0)
-        self.velocity_estimate = estimate
-        gains = self.gains
-        xi = 0.0
-        for gain, value in zip(gains[2:], self._error_integrals, strict=True):
-            xi -= gain * value
-        return gpi_torque(e, estimate - dr, ddr, xi, a_y, estimate, gains[0], gains[1], b, c)
+        self._a_previous = a_y
+        return self._w - self._c * (y - self._y0)

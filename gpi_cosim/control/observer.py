@@ -24,7 +24,7 @@ from scipy.linalg import expm
 
 from ..models import NominalModel
 from .base import ControllerOptions
-from .baselines import ExactLinearizationController
+from .linearizing import LinearizingController
 
 
 def discretize(c: float, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -80,7 +80,7 @@ def observer_step(x1: float, x2: float, y: float, drive: float, A: np.ndarray, B
             A[1, 0] * x1 + A[1, 1] * x2 + B[1] * drive + L[1] * innovation)
 
 
-class ObserverController(ExactLinearizationController):
+class ObserverController(LinearizingController):
     """Exact linearization on the velocity of a discrete Luenberger observer.
 
     Parameters
@@ -113,12 +113,12 @@ class ObserverController(ExactLinearizationController):
         self._x1 = self._x2 = 0.0
         self._drive = 0.0
 
-    def _velocity(self, y, velocity):
+    def _velocity(self, y, velocity, a_y):
         if self.steps:
             self._x1, self._x2 = observer_step(self._x1, self._x2, self._y_previous,
                                                self._drive + self._b * self.applied,
                                                self.A, self.B, self.L)
         else:
             self._x1, self._x2 = y, self.initial_velocity
-        self._drive = self.model.a(y)
+        self._drive = a_y
         return self._x2

@@ -21,7 +21,7 @@ from .exceptions import FmuError, ScenarioError
 from .metrics import METRIC_KEYS, trace_metrics
 from .models import InertiaWheelPendulum
 from .perturb import Disturbance, ParameterJump, Sensor, quantize
-from .plant import FMI_ERROR, Plant
+from .plant import FMI_FAILURE, Plant
 from .result import SimulationResult
 from .scenario import PlantRoles, Scenario
 from .trajectory import wheel_nominal
@@ -144,10 +144,11 @@ def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptio
 
     disturbance = perturbations.disturbance
     inputs = [roles.input] + ([roles.disturbance] if disturbance is not None else [])
-    torque_disturbance = None
+    torque_disturbance = disturbance_si = None
     if disturbance is not None:
         d_scale, d_offset = plant.si_conversion(roles.disturbance, "torque", "plant.disturbance")
-        torque_disturbance = ((disturbance.evaluate(times) - d_offset) / d_scale).tolist()
+        disturbance_si = disturbance.evaluate(times)
+        torque_disturbance = ((disturbance_si - d_offset) / d_scale).tolist()
     sensor = perturbations.sensor
     noise = sensor.noise(n // k + 1).tolist() if sensor else None
     resolution = sensor.resolution if sensor else 0.0
@@ -180,8 +181,8 @@ def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptio
                                  time_list[j])
             event += 1
             next_event = event_rows[event] if event < len(event_rows) else -1
-        if read() >= FMI_ERROR:
-            raise plant.fail(f"reading outputs at t = {time_list[j]:.6g} s", FMI_ERROR)
+        if (code := read()) >= FMI_FAILURE:
+            raise plant.fail(f"reading outputs at t = {time_list[j]:.6g} s", code)
         if j % k == 0:
             y = out[0] * y_scale + y_offset
             if not abs(y - r_list[j]) <= limit:  # also catches NaN
@@ -196,21 +197,20 @@ def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptio
                 if velocity_index is not None else nan
             u = control_step(y, velocity, r_list[j], dr_list[j], ddr_list[j])
             inp[0] = u * u_gain + u_shift
-            if torque_disturbance is None and write() >= FMI_ERROR:
-                raise plant.fail(f"writing {roles.input} at t = {time_list[j]:.6g} s",
-                                 FMI_ERROR)
+            if torque_disturbance is None and (code := write()) >= FMI_FAILURE:
+                raise plant.fail(f"writing {roles.input} at t = {time_list[j]:.6g} s", code)
         if torque_disturbance is not None:
             inp[1] = torque_disturbance[j]
-            if write() >= FMI_ERROR:
+            if (code := write()) >= FMI_FAILURE:
                 raise plant.fail(f"writing {', '.join(inputs)} at t = {time_list[j]:.6g} s",
-                                 FMI_ERROR)
+                                 code)
         recorded[j] = out_array
         control[j] = u
         estimate[j] = controller.velocity_estimate
         if sensor:
             measured[j] = y_measured
-        if j < n and step(time_list[j], h_comm) >= FMI_ERROR:
-            raise plant.fail(f"doStep at t = {time_list[j]:.6g} s", FMI_ERROR)
+        if j < n and (code := step(time_list[j], h_comm)) >= FMI_FAILURE:
+            raise plant.fail(f"doStep at t = {time_list[j]:.6g} s", code)
 
     rows = slice(0, last)
     output = recorded[rows, 0] * y_scale + y_offset
@@ -225,7 +225,7 @@ def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptio
     if sensor:
         columns["measured"] = measured[rows]
     if disturbance is not None:
-        columns["disturbance"] = disturbance.evaluate(times[rows])
+        columns["disturbance"] = disturbance_si[rows]
     for index, name in enumerate(names[1:], start=1):
         columns[name] = recorded[rows, index]
     return LoopOutcome(columns, status, diverged_at)

@@ -28,8 +28,9 @@ from fmpy.model_description import ModelDescription, ScalarVariable
 from .exceptions import FmuError
 from .units import SI_UNIT, UnitError, conversion
 
-#: FMI status codes at or above this are failures.
-FMI_ERROR = 3  # fmi2Error == fmi3Error
+#: FMI status codes at or above this are failures: discard (a step the FMU could not
+#: complete, or one after which it asks to terminate), error and fatal.
+FMI_FAILURE = 2
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
 
@@ -129,13 +130,13 @@ class _Adapter:
         call, buffer = self.writer(references)
         buffer[:] = values
         status = call()
-        if status >= FMI_ERROR:
+        if status >= FMI_FAILURE:
             raise self.fail("setting start values or parameters", status)
 
     def get_values(self, references: list[int]) -> list[float]:
         call, buffer = self.reader(references)
         status = call()
-        if status >= FMI_ERROR:
+        if status >= FMI_FAILURE:
             raise self.fail("reading variables", status)
         return list(buffer)
 
@@ -160,7 +161,7 @@ class _Fmi2(_Adapter):
         self.component = self.fmu.component
 
     def initialize(self, start_time: float, stop_time: float, set_start) -> None:
-        self.call("setupExperiment", self.fmu.setupExperiment, None, start_time, None)
+        self.call("setupExperiment", self.fmu.setupExperiment, None, start_time, stop_time)
         set_start()
         self.call("enterInitializationMode", self.fmu.enterInitializationMode)
         self.call("exitInitializationMode", self.fmu.exitInitializationMode)
@@ -190,7 +191,7 @@ class _Fmi3(_Adapter):
     def initialize(self, start_time, stop_time, set_start):
         set_start()
         self.call("enterInitializationMode", self.fmu.enterInitializationMode, None,
-                  start_time, None)
+                  start_time, stop_time)
         self.call("exitInitializationMode", self.fmu.exitInitializationMode)
 
     def reader(self, references):
@@ -236,15 +237,24 @@ class Fmi3CoSimulation(_Fmi3):
         pointers = [ctypes.byref(flag) for flag in self._flags] + [ctypes.byref(self._last_time)]
         bound = partial(do_step, self.component)
         event, terminate, early, last = pointers
-        return lambda t, h: bound(t, h, True, event, terminate, early, last)
+        terminate_flag = self._flags[1]
+
+        def step(t: float, h: float) -> int:
+            status = bound(t, h, True, event, terminate, early, last)
+            if status < FMI_FAILURE and terminate_flag.value:
+                self.log.add(2, b"the FMU set terminateSimulation in fmi3DoStep")
+                return FMI_FAILURE
+            return status
+        return step
 
 
 class _ModelExchange:
     """Model Exchange stepped on the master's grid by fmpy's CVODE wrapper.
 
     Inputs are piecewise constant between the master's steps, so the solver restarts
-    at every step; state events found by CVODE and time events are handled in event
-    mode before the step continues.
+    at every step, after an event iteration when the FMU has event indicators (a jump
+    of an input may cross one); state events found by CVODE and time events are handled
+    in event mode before the step continues.
     """
 
     interface = "me"
@@ -288,10 +298,14 @@ class _ModelExchange:
     def step_call(self):
         fmu, solver = self.fmu, self.solver
         completed = fmu.completedIntegratorStep
+        has_events = solver.nz > 0
 
         def step(t: float, h: float) -> int:
             end = t + h
-            solver.reset(t)
+            if has_events:  # the inputs just jumped: an event the FMU may react to
+                self._handle_event(t)
+            else:
+                solver.reset(t)
             while True:
                 target = end
                 if self.next_event is not None and t < self.next_event < end:
@@ -323,9 +337,6 @@ class _ModelExchange:
 
 class Fmi2ModelExchange(_ModelExchange, _Fmi2):
     """FMI 2.0 Model Exchange, integrated by CVODE."""
-
-    def initialize(self, start_time, stop_time, set_start):
-        super().initialize(start_time, stop_time, set_start)
 
 
 class Fmi3ModelExchange(_ModelExchange, _Fmi3):
@@ -420,18 +431,21 @@ class Plant:
         version = "3.0" if md.fmiVersion.startswith("3") else "2.0"
         adapter_class, fmu_class = _ADAPTERS[(version, interface)]
         self.unzip_dir = fmpy.extract(str(self.path))
-        if fmpy.platform not in platforms:
-            self._build_from_source()
         self.log = MessageLog()
         try:
-            fmu = fmu_class(guid=md.guid, unzipDirectory=self.unzip_dir,
-                            modelIdentifier=part.modelIdentifier, instanceName=instance_name)
-        except Exception as error:
+            if fmpy.platform not in platforms:
+                self._build_from_source()
+            try:
+                fmu = fmu_class(guid=md.guid, unzipDirectory=self.unzip_dir,
+                                modelIdentifier=part.modelIdentifier, instanceName=instance_name)
+            except Exception as error:
+                raise FmuError(f"{self.path}: cannot load its binary ({error}); rebuild the "
+                               f"FMU for {here}") from None
+            self.adapter = adapter_class(fmu, self.log, str(self.path))
+            self.adapter.instantiate()
+        except BaseException:
             shutil.rmtree(self.unzip_dir, ignore_errors=True)
-            raise FmuError(f"{self.path}: cannot load its binary ({error}); rebuild the FMU "
-                           f"for {here}") from None
-        self.adapter = adapter_class(fmu, self.log, str(self.path))
-        self.adapter.instantiate()
+            raise
         self._variables = {v.name: v for v in md.modelVariables}
         self._running = False
         self.can_reset = True
@@ -543,10 +557,6 @@ class Plant:
         """Value references of the named variables."""
         return [self.variable(name, key).valueReference for name in names]
 
-    def start_values(self, names) -> list[float]:
-        """Start values the model description declares for ``names``."""
-        return [float(self.variable(name).start) for name in names]
-
     # --- running ------------------------------------------------------------------------
     def start(self, values: dict[str, float] | None = None, start_time: float = 0.0,
               stop_time: float | None = None) -> None:
@@ -624,8 +634,13 @@ class Plant:
         return self.adapter.fail(what, status)
 
     def close(self) -> None:
-        """Free the instance and delete the extracted files."""
+        """Terminate and free the instance, and delete the extracted files."""
         try:
+            if self._running:
+                try:
+                    self.adapter.terminate()
+                except FmuError:
+                    pass  # a failed instance may refuse; freeing it is what matters
             self.adapter.free()
         finally:
             shutil.rmtree(self.unzip_dir, ignore_errors=True)

@@ -557,7 +557,7 @@ def _traced_run(plant, options: CheckOptions, outputs: list[str], inputs: list[s
     Each input follows ``start + A sin(2π k/steps)`` with ``A = 0.01 max(1, |start|)``,
     so the trace moves whatever the FMU's equilibrium.
     """
-    from .plant import FMI_ERROR
+    from .plant import FMI_FAILURE
 
     plant.start(dict(options.start_values), options.start_time)
     read, out = plant.reader(outputs) if outputs else (None, [])
@@ -573,14 +573,14 @@ def _traced_run(plant, options: CheckOptions, outputs: list[str], inputs: list[s
         if write is not None:
             for i, (s, a) in enumerate(zip(starts, amplitude, strict=True)):
                 inp[i] = s + a * math.sin(2.0 * math.pi * k / options.steps)
-            if write() >= FMI_ERROR:
-                raise plant.fail(f"writing inputs at t = {t:.6g} s", FMI_ERROR)
+            if write() >= FMI_FAILURE:
+                raise plant.fail(f"writing inputs at t = {t:.6g} s", FMI_FAILURE)
         status = step(t, h)
-        if status >= FMI_ERROR:
+        if status >= FMI_FAILURE:
             raise plant.fail(f"doStep at t = {t:.6g} s", status)
         if read is not None:
-            if read() >= FMI_ERROR:
-                raise plant.fail(f"reading outputs at t = {t + h:.6g} s", FMI_ERROR)
+            if read() >= FMI_FAILURE:
+                raise plant.fail(f"reading outputs at t = {t + h:.6g} s", FMI_FAILURE)
             trace.append(list(out))
     return trace
 

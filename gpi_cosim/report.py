@@ -27,7 +27,7 @@ import html
 import json
 import math
 import shlex
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -73,6 +73,7 @@ class Store:
     runs: pd.DataFrame
     manifest: dict
     keys: list[str]
+    _fmu_units: dict = field(default_factory=dict, repr=False)
 
     def color(self, controller: str) -> str:
         """The same matplotlib color for a controller in every figure."""
@@ -103,18 +104,18 @@ class Store:
         return "as in the scenario"
 
     def _fmu_unit(self, name: str) -> str:
-        import fmpy
+        if not self._fmu_units:
+            import fmpy
 
-        for path in self.manifest.get("fmu_sha256", {}):
-            try:
-                md = fmpy.read_model_description(path)
-            except Exception:  # the FMU moved: fall back to a neutral label
-                continue
-            for variable in md.modelVariables:
-                if variable.name == name:
-                    return variable.unit or (variable.declaredType.unit
-                                             if variable.declaredType else None) or "-"
-        return "as in the FMU"
+            for path in self.manifest.get("fmu_paths", []):
+                try:
+                    md = fmpy.read_model_description(path)
+                except Exception:  # noqa: BLE001 - the FMU moved: a neutral label instead
+                    continue
+                for v in md.modelVariables:
+                    unit = v.unit or (v.declaredType.unit if v.declaredType else None)
+                    self._fmu_units.setdefault(v.name, unit or "-")
+        return self._fmu_units.get(name, "as in the FMU")
 
 
 def load_store(out: str | Path) -> Store:
@@ -178,13 +179,11 @@ def _controller_labels(runs: pd.DataFrame, manifest: dict) -> pd.Series:
 # --- figures ------------------------------------------------------------------------------
 
 def _figure(rows: int = 1, cols: int = 1, size=(7.5, 4.2)):
-    import matplotlib
+    """A figure outside pyplot: no global state, whatever backend the user has."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(rows, cols, figsize=size, layout="constrained", squeeze=False)
-    return fig, axes
+    fig = Figure(figsize=size, layout="constrained")
+    return fig, fig.subplots(rows, cols, squeeze=False)
 
 
 def _empty(fig, ax, message: str) -> None:
@@ -473,10 +472,7 @@ document.querySelectorAll("table.sortable th").forEach(function (th) {
 
 
 def _png(fig, path: Path) -> str:
-    import matplotlib.pyplot as plt
-
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     data = base64.b64encode(path.read_bytes()).decode()
     return f'<img alt="{html.escape(path.stem)}" src="data:image/png;base64,{data}">'
 
@@ -562,7 +558,7 @@ def build_report(out: str | Path, metric: str = "max_abs_error") -> Path:
     folder = store.out
     sections, summaries = [], []
     for index, (plant, runs) in enumerate(store.runs.groupby("plant", sort=True)):
-        part = Store(store.out, runs, store.manifest, store.keys)
+        part = Store(store.out, runs, store.manifest, store.keys, store._fmu_units)
         section, summary = _plant_section(part, plant, index, metric)
         sections.append(section)
         summaries.append(summary)

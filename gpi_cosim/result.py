@@ -61,15 +61,13 @@ class SimulationResult:
         -------
         matplotlib.figure.Figure
         """
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from matplotlib.figure import Figure
 
         trace = self.trace
         t = trace["time"]
         pendulum = "omega2" in trace
-        fig, axes = plt.subplots(3, 1, figsize=(7.5, 8), sharex=True, layout="constrained")
+        fig = Figure(figsize=(7.5, 8), layout="constrained")  # outside pyplot's global state
+        axes = fig.subplots(3, 1, sharex=True)
         angle = "θ1" if pendulum else "θ"
         axes[0].plot(t, trace["output"], label=f"{angle} (plant)")
         axes[0].plot(t, trace["reference"], "--", label=f"{angle}* (reference)")
@@ -95,5 +93,4 @@ class SimulationResult:
         fig.suptitle(f"{self.scenario.name}: {status}")
         if path is not None:
             fig.savefig(path, dpi=120)
-            plt.close(fig)
         return fig

@@ -570,6 +570,14 @@ def worker_main(read_fd: int, write_fd: int) -> None:
     base = load_scenario(context.data, name=context.name,
                          folder=context.folder and Path(context.folder))
     plants = PlantCache()
+    # Warm up before "ready", so that imports and the FMU's extraction do not count
+    # against the first run's timeout.
+    import gpi_cosim.master  # noqa: F401
+
+    try:
+        plants.get(base)
+    except Exception:  # noqa: BLE001 - the first run that needs this plant reports it
+        pass
     _send(write_fd, ("ready", os.getpid()))
     try:
         while True:
@@ -660,7 +668,15 @@ class WorkerProcess:
         self.process = None
         self.ready = False
 
-    close = kill
+    def close(self) -> None:
+        """Let an idle child finish (it frees its FMUs and their folders), else kill it."""
+        if self.process is not None and self.process.poll() is None and not self.inflight:
+            try:
+                _send(self.write_fd, None)
+                self.process.wait(timeout=10)
+            except (OSError, subprocess.TimeoutExpired):
+                pass
+        self.kill()
 
     def ensure_started(self) -> None:
         """Start the child if needed and wait until it is ready.
@@ -762,6 +778,9 @@ def _processes(context: RunContext, runs: list[dict], on_row, workers: int,
                     except queue.Empty:
                         break
                 if not child.inflight:
+                    # Close it from this thread: the child's parent-death signal fires
+                    # when the thread that started it ends.
+                    child.close()
                     return
                 results.put(("row", child.collect()))
         except BaseException as error:  # noqa: BLE001 - handed to the main thread
@@ -771,13 +790,18 @@ def _processes(context: RunContext, runs: list[dict], on_row, workers: int,
                for c in children]
     for thread in threads:
         thread.start()
+    finished = False
     try:
         for _ in range(len(runs)):
             kind, value = results.get()
             if kind == "error":
                 raise value
             on_row(value)
+        finished = True
     finally:
+        if finished:  # each thread closes its idle child and ends
+            for thread in threads:
+                thread.join(timeout=15)
         stopping.set()
         for child in children:
             child.kill()
@@ -1012,7 +1036,7 @@ def run_sweep_command(args) -> int:
         raise GpiCosimError(f"--timeout must be > 0 seconds, got {args.timeout}")
     plan = plan_sweep(args.scenario)
     if args.dry_run:
-        shown = getattr(args, "show", None) or 10
+        shown = 10
         print(f"{plan.scenario.name}: {len(plan.runs)} runs ({plan.shape})")
         for run in plan.runs[:shown]:
             print(f"  {run.run_id}  {_format_values(run.values)}")

@@ -156,3 +156,12 @@ def test_sweep_report_from_the_command_line(tmp_path, capsys):
     assert main(["report", str(tmp_path / "nothing")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no manifest.json" in err[0]
+
+
+def test_axis_units_come_from_the_key_or_the_fmu(tmp_path):
+    data = paper_data("single_link", simulation__stop_time=0.5)
+    data["sweep"] = {"grid": {"plant.parameters.m": [0.5, 0.6]}}
+    store = load_store(sweep(tmp_path, "units", data))
+    assert store.unit("plant.parameters.m") == "kg"  # declared by the FMU
+    assert store.unit("controller.sample_period") == "s"
+    assert store.unit("events[0].factor") == "× nominal"

@@ -363,3 +363,16 @@ def test_the_sampling_sweep_finds_the_stability_limit_of_both_paper_loops(tmp_pa
     assert 0.05 <= low < high <= 0.1
     assert math.isclose(low, 0.085) and math.isclose(high, 0.09)
     assert limits["InertiaWheelPendulum"][1] <= 0.1
+
+
+def test_worker_processes_remove_their_extracted_fmus(tmp_path, monkeypatch):
+    """Each worker extracts its FMU once, and deletes it when the sweep ends."""
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setenv("TMPDIR", str(scratch))  # where the workers' fmpy.extract goes
+    data = paper_data("single_link", simulation__stop_time=0.5)
+    data["sweep"] = {"grid": {"controller.sample_period": [1e-3, 2e-3, 4e-3, 5e-3]}}
+    summary = run_sweep(load_scenario(data, name="cleanup"), tmp_path / "out",
+                        SweepOptions(workers=2, progress=False))
+    assert summary.counts.get("ok") == 4
+    assert list(scratch.iterdir()) == []

@@ -181,7 +181,7 @@ class ResultStore:
             import pyarrow.parquet as pq
 
             for row in pq.read_table(self.runs_path).to_pylist():
-                self.done.setdefault(row["run_id"], row)
+                self._keep(row)
         if self.journal_path.is_file():
             raw = self.journal_path.read_bytes()
             end = raw.rfind(b"\n") + 1
@@ -195,7 +195,21 @@ class ResultStore:
                     continue
                 for key in [k for k in row if k.startswith("_")]:
                     del row[key]
-                self.done.setdefault(row["run_id"], row)
+                self._keep(row)
+
+    def _keep(self, row: dict) -> None:
+        """Keep a run's first row, or its latest after rows that timed out."""
+        if self.needs_run(row["run_id"]):
+            self.done[row["run_id"]] = row
+
+    def needs_run(self, run_id: str) -> bool:
+        """Whether a run is still to do: never stored, or stored as ``timeout``.
+
+        A timeout says how long the run was allowed, not what it gives, so a resumed
+        sweep (perhaps with a larger ``--timeout``) tries it again.
+        """
+        row = self.done.get(run_id)
+        return row is None or row.get("status") == "timeout"
 
     def stored(self, row: dict) -> dict:
         """``row`` in stored form: every column, typed as its column type."""
@@ -213,7 +227,7 @@ class ResultStore:
 
     def append(self, row: dict) -> None:
         """Journal one finished run (flushed at once) unless it is already stored."""
-        if row["run_id"] in self.done:
+        if not self.needs_run(row["run_id"]):
             return
         stored = self.stored(row)
         extra = {k: v for k, v in row.items() if k.startswith("_")}

@@ -57,7 +57,8 @@ The result store (see :mod:`gpi_cosim.store`)
 ``DIR/runs.parquet`` (one row per run: ``run_id``, one column per swept key, the
 metrics, ``status``, ``error``, ``diverged_at``), ``DIR/manifest.json`` and, with
 ``save_traces``, ``DIR/traces/<run_id>.parquet``. Rows are journalled as runs finish,
-and running the same sweep again runs only the missing ones.
+and running the same sweep again runs only the missing ones (and those that timed
+out, which a larger ``--timeout`` may let finish).
 
 Examples
 --------
@@ -969,7 +970,7 @@ def run_sweep(plan: SweepPlan | Scenario | str | Path, out: str | Path,
     started = time.perf_counter()
     try:
         missing = [{"run_id": r.run_id, "values": r.values} for r in plan.runs
-                   if r.run_id not in store.done]
+                   if store.needs_run(r.run_id)]
         resumed = len(plan.runs) - len(missing)
         context = RunContext(data=_base_data(plan.scenario), name=plan.scenario.name,
                              source=plan.scenario.source,

@@ -183,3 +183,29 @@ def test_observer_forgets_an_unknown_initial_velocity():
     observer = ObserverController(DoubleIntegrator(), GAINS, ControllerOptions(1e-3))
     errors = run_exact(observer, 0.0, 1.0, 8000)
     assert abs(errors[-1]) < 1e-8
+
+
+class DampedInertia:
+    """Nominal model y'' = -c y' + u: a = 0, b = 1, c = 0.8."""
+
+    b, c, natural_frequency = 1.0, 0.8, 1.0
+
+    def a(self, y):
+        return 0.0
+
+
+def test_gpi_with_friction_uses_the_measured_angle_in_the_reconstructor():
+    """ŷ' = ∫ b u dt − c (y − y(0)) is exact for y'' = −c y' + b u, so e → 0."""
+    from scipy.linalg import expm
+
+    h, c = 1e-3, DampedInertia.c
+    phi = expm(np.array([[0.0, 1.0, 0.0], [0.0, -c, 1.0], [0.0, 0.0, 0.0]]) * h)
+    controller = GPIController(DampedInertia(), GAINS, ControllerOptions(h))
+    controller.reset()
+    state = np.array([0.3, 1.5])  # unknown initial velocity
+    for _ in range(8000):
+        u = controller.step(state[0], math.nan, 0.0, 0.0, 0.0)
+        state = phi[:2, :2] @ state + phi[:2, 2] * u
+    assert abs(state[0]) < 1e-8
+    # the estimate is the true velocity less the unknown initial one
+    assert controller.velocity_estimate == pytest.approx(state[1] - 1.5, abs=1e-6)

@@ -157,3 +157,9 @@ def test_observer_baseline_on_the_fmu():
     unknown = scenario("single_link", controller__kind="observer", simulation__stop_time=4.0,
                        plant__parameters__omega0=1.0)
     assert abs(simulate(unknown).trace["error"].iloc[-1]) < 1e-5
+
+
+def test_viscous_friction_known_to_the_controller_is_compensated():
+    s = scenario("single_link", plant__parameters__c=0.05, controller__model__friction=0.05)
+    m = simulate(s).metrics
+    assert m["max_abs_error"] < 5e-3 and m["final_abs_error"] < 1e-4

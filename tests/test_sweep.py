@@ -313,7 +313,7 @@ def check_isolated(out, fmu):
     frame = table(out).set_index("plant.parameters.m")
     assert frame["status"].to_dict() == EXPECTED
     assert frame.loc[[0.6, 0.7], "error"].str.contains("died of SIGSEGV").all()
-    assert "took longer than 3 s" in frame.loc[0.45, "error"]
+    assert "took longer than" in frame.loc[0.45, "error"]
     assert frame.loc[[0.6, 0.7, 0.45], "iae"].isna().all()
     # the other runs are intact: the same metrics as a plain run of their scenario
     for m in (0.4, 0.5, 0.52):
@@ -332,6 +332,13 @@ def test_crashing_and_hanging_runs_are_recorded_and_the_sweep_goes_on(tmp_path, 
                                      progress=False))
     assert summary.counts == {"ok": 3, "diverged": 0, "failed": 2, "timeout": 1}
     check_isolated(tmp_path / "local", faulty_fmu)
+    # resuming tries the timed-out run again (a larger --timeout may let it finish),
+    # and only that one; the table keeps one row per run
+    again = run_sweep(plan, tmp_path / "local", SweepOptions(workers=1, timeout=2.0,
+                                                             progress=False))
+    assert (again.ran, again.resumed) == (1, 5)
+    check_isolated(tmp_path / "local", faulty_fmu)
+    assert len(table(tmp_path / "local")) == len(CASES["plant.parameters.m"])
 
 
 def test_dask_workers_survive_crashing_and_hanging_runs(tmp_path, faulty_fmu, dask_cluster):

@@ -11,15 +11,6 @@ import pandas as pd
 if TYPE_CHECKING:
     from .scenario import Scenario
 
-#: Units of the trace columns, for axis labels and the CSV header documentation.
-UNITS = {
-    "time": "s", "reference": "rad", "output": "rad", "error": "rad", "control": "N·m",
-    "velocity_estimate": "rad/s", "omega": "rad/s", "omega1": "rad/s", "theta2": "rad",
-    "omega2": "rad/s", "flat_output": "rad", "wheel_angle_nominal": "rad",
-    "wheel_speed_nominal": "rad/s", "measured": "rad", "disturbance": "N·m",
-}
-
-
 @dataclass
 class SimulationResult:
     """One run's trace and metrics.

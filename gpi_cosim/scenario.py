@@ -48,15 +48,27 @@ class PlantRoles:
     nominal_model: str = "single_link"
 
 
-#: The built-in plants (folders of ``fmus/``) and the parts their variables play.
-BUILT_IN_PLANTS: dict[str, PlantRoles] = {
-    "SingleLinkManipulator": PlantRoles(
-        input="T", output="theta", velocity="omega", disturbance="T_dist",
-        record=("omega",), nominal_model="single_link"),
-    "InertiaWheelPendulum": PlantRoles(
-        input="tau", output="theta1", velocity="omega1", disturbance="tau_dist",
-        record=("omega1", "theta2", "omega2"), nominal_model="inertia_wheel_pendulum"),
-}
+def built_in_roles(model: str) -> PlantRoles:
+    """The parts the variables of a built-in plant play, from its ``[loop]`` table.
+
+    Each plant's ``fmus/<Plant>/model.toml`` is the one declaration of its variables,
+    and its ``[loop]`` table names its torque input, angle output, velocity output,
+    disturbance input, recorded outputs and nominal model.
+
+    Raises
+    ------
+    KeyError
+        If ``model`` is not a built-in plant.
+    """
+    from .fmu_build import plant_names, source_root
+
+    if model not in plant_names():
+        raise KeyError(model)
+    loop = tomllib.loads((source_root() / model / "model.toml").read_text())["loop"]
+    return PlantRoles(input=loop["input"], output=loop["output"],
+                      velocity=loop.get("velocity"), disturbance=loop.get("disturbance"),
+                      record=tuple(loop.get("record", ())), nominal_model=loop["nominal_model"])
+
 
 CONTROLLER_KINDS = ("gpi", "measured_velocity", "backward_difference", "observer")
 
@@ -290,10 +302,13 @@ def _plant(read: _Reader, data: dict, folder: Path | None) -> PlantSpec:
         model = None
     else:
         model = table.get("model", "SingleLinkManipulator")
-        if model not in BUILT_IN_PLANTS:
+        try:
+            roles = built_in_roles(model)
+        except KeyError:
+            from .fmu_build import plant_names
+
             raise read.error("plant.model", f"unknown plant {model!r}; built-in plants: "
-                             f"{', '.join(BUILT_IN_PLANTS)}, or set plant.fmu to a file")
-        roles = BUILT_IN_PLANTS[model]
+                             f"{', '.join(plant_names())}, or set plant.fmu to a file") from None
     overrides = {}
     for key in role_keys:
         if key not in table:

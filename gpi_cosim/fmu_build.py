@@ -709,17 +709,24 @@ def build_plant(plant_dir: Path, out_dir: Path) -> list[Path]:
                 stdout=log, stderr=subprocess.STDOUT, cwd=tmp,
             )
             jobs.append((version, unzip_dir, log_path, log, proc))
-        for version, unzip_dir, log_path, log, proc in jobs:
-            code = proc.wait()
-            log.close()
-            if code != 0:
-                raise BuildError(f"building {plant.name} (FMI {version}) failed: "
-                                 f"{_log_summary(log_path)} (full log: {log_path})")
-            fmu = out_dir / f"{plant.name}_fmi{version}.fmu"
-            partial = out_dir / f".{fmu.name}.{os.getpid()}.partial"
-            create_zip_archive(partial, unzip_dir)
-            os.replace(partial, fmu)
-            results.append(fmu)
+        try:
+            for version, unzip_dir, log_path, log, proc in jobs:
+                code = proc.wait()
+                log.close()
+                if code != 0:
+                    raise BuildError(f"building {plant.name} (FMI {version}) failed: "
+                                     f"{_log_summary(log_path)} (full log: {log_path})")
+                fmu = out_dir / f"{plant.name}_fmi{version}.fmu"
+                partial = out_dir / f".{fmu.name}.{os.getpid()}.partial"
+                create_zip_archive(partial, unzip_dir)
+                os.replace(partial, fmu)
+                results.append(fmu)
+        finally:  # after a failure, stop the other builds before their folder goes
+            for _, _, _, log, proc in jobs:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+                log.close()
     return results
 
 
@@ -759,7 +766,14 @@ def _cached_plant(plant: str) -> Path:
             return final
         tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}-", dir=base))
         try:
-            build_plant(plant_dir, tmp)
+            try:
+                build_plant(plant_dir, tmp)
+            except BuildError as error:  # keep the logs the message points to
+                logs = base / "logs"
+                logs.mkdir(exist_ok=True)
+                for log in tmp.glob("*.log"):
+                    shutil.copy2(log, logs / log.name)
+                raise BuildError(str(error).replace(str(tmp), str(logs))) from None
             tmp.chmod(0o755)  # mkdtemp makes it private
             try:
                 os.rename(tmp, final)

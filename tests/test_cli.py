@@ -70,3 +70,16 @@ def test_a_diverged_run_exits_1_with_its_time(tmp_path, capsys):
     assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 1
     metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert metrics["status"] == "diverged" and metrics["iae"] is None
+
+
+def test_fmus_build_writes_all_four_valid_fmus(tmp_path, capsys):
+    from fmpy.validation import validate_fmu
+
+    assert main(["fmus", "build", "--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out.split()
+    names = sorted(p.rsplit("/", 1)[-1] for p in printed)
+    assert names == [f"{plant}_fmi{v}.fmu" for plant in ("InertiaWheelPendulum",
+                                                          "SingleLinkManipulator")
+                     for v in (2, 3)]
+    for path in printed:
+        assert validate_fmu(path) == []

@@ -276,9 +276,7 @@ def heatmap_figure(store: Store, metric: str = "max_abs_error"):
         bad = np.argwhere(success < 1)
         for i, j in bad:
             ax.text(j + 0.5, i + 0.5, "×", ha="center", va="center", color="red", fontsize=14)
-        if np.nanmin(success) < 1 < len(xs) + len(ys) and np.nanmax(success) > 0:
-            ax.contour(np.arange(len(xs)) + 0.5, np.arange(len(ys)) + 0.5, success,
-                       levels=[0.5], colors="red", linewidths=1.5)
+        _stability_boundary(ax, success == 1)
         ax.set_xticks(np.arange(len(xs)) + 0.5, [f"{v:g}" for v in xs], rotation=45,
                       fontsize="small")
         ax.set_yticks(np.arange(len(ys)) + 0.5, [f"{v:g}" for v in ys], fontsize="small")
@@ -287,6 +285,18 @@ def heatmap_figure(store: Store, metric: str = "max_abs_error"):
         ax.set_title(f"{name}  (× diverged or failed, red line: stability boundary)",
                      fontsize="small")
     return fig
+
+
+def _stability_boundary(ax, stable: np.ndarray) -> None:
+    """Draw the cell edges between all-ok cells and the others, as a staircase."""
+    rows, cols = stable.shape
+    style = {"color": "red", "lw": 2}
+    for i in range(rows):
+        for j in range(cols):
+            if j + 1 < cols and stable[i, j] != stable[i, j + 1]:
+                ax.plot([j + 1, j + 1], [i, i + 1], **style)
+            if i + 1 < rows and stable[i, j] != stable[i + 1, j]:
+                ax.plot([j, j + 1], [i + 1, i + 1], **style)
 
 
 def _shown_group(store: Store) -> pd.DataFrame:

@@ -23,7 +23,7 @@ from .models import InertiaWheelPendulum
 from .perturb import Disturbance, ParameterJump, Sensor, quantize
 from .plant import FMI_FAILURE, Plant
 from .result import SimulationResult
-from .scenario import PlantRoles, Scenario
+from .scenario import DIVERGENCE_LIMIT, PlantRoles, Scenario
 from .trajectory import wheel_nominal
 
 
@@ -47,7 +47,7 @@ class LoopOptions:
     stop_time: float
     sample_period: float
     substeps: int = 1
-    divergence_limit: float = 100.0
+    divergence_limit: float = DIVERGENCE_LIMIT
 
     @property
     def samples(self) -> int:

@@ -70,6 +70,10 @@ def built_in_roles(model: str) -> PlantRoles:
                       record=tuple(loop.get("record", ())), nominal_model=loop["nominal_model"])
 
 
+#: Default |error| [rad] that stops a run as diverged: a whole turn means the loop has
+#: lost the link, however large the maneuver.
+DIVERGENCE_LIMIT = 2 * math.pi
+
 CONTROLLER_KINDS = ("gpi", "measured_velocity", "backward_difference", "observer")
 
 
@@ -152,13 +156,14 @@ class SimulationSpec:
     substeps : int
         Communication steps per controller sample (the plant is recorded at h/k).
     divergence_limit : float
-        A run whose |error| exceeds this [rad] stops early as ``diverged``.
+        A run whose |error| exceeds this [rad] stops early as ``diverged``; one turn
+        (2π) by default.
     """
 
     start_time: float
     stop_time: float
     substeps: int = 1
-    divergence_limit: float = 100.0
+    divergence_limit: float = DIVERGENCE_LIMIT
 
 
 @dataclass(frozen=True)
@@ -472,7 +477,7 @@ def _simulation(read: _Reader, data: dict) -> SimulationSpec:
         raise read.error("simulation.substeps", f"must be >= 1, got {substeps}")
     return SimulationSpec(start_time=start, stop_time=stop, substeps=substeps,
                           divergence_limit=read.number(table, "divergence_limit", "simulation",
-                                                       100.0, positive=True))
+                                                       DIVERGENCE_LIMIT, positive=True))
 
 
 def _events(read: _Reader, data: dict, simulation: SimulationSpec) -> tuple[ParameterJump, ...]:

@@ -12,6 +12,7 @@ sample costs no allocation and no lookup by name.
 
 from __future__ import annotations
 
+import abc
 import ctypes
 import difflib
 import os
@@ -55,7 +56,7 @@ class _NoInput:
         return None
 
 
-class _Adapter:
+class _Adapter(abc.ABC):
     """Base of the four FMI adapters: status checks and the fast bound calls."""
 
     fmi_version = ""
@@ -105,6 +106,7 @@ class _Adapter:
         return partial(self.raw(name), ctypes.c_void_p(self.component), vr, size, values,
                        *extra), values
 
+    @abc.abstractmethod
     def reader(self, references: list[int]):
         """A bound call that reads Float64 variables into a preallocated array.
 
@@ -115,15 +117,14 @@ class _Adapter:
         values : ctypes array of float
             Filled by each call, in the order of ``references``.
         """
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def writer(self, references: list[int]):
         """A bound call that writes a preallocated array to Float64 variables."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def step_call(self):
         """A callable ``step(t, h) -> status`` advancing the plant from t by h [s]."""
-        raise NotImplementedError
 
     # --- setup ---------------------------------------------------------------------------
     def set_values(self, references: list[int], values: list[float]) -> None:

@@ -9,6 +9,7 @@ its class, tested without any FMU.
 
 from __future__ import annotations
 
+import abc
 import math
 from dataclasses import dataclass
 
@@ -34,7 +35,7 @@ class ControllerOptions:
     delay: int = 0
 
 
-class Controller:
+class Controller(abc.ABC):
     """Base of all sampled controllers.
 
     Attributes
@@ -70,12 +71,12 @@ class Controller:
         self._pending = 0.0
         self._reset()
 
-    def _reset(self) -> None:
+    def _reset(self) -> None:  # noqa: B027 - optional hook, empty by default
         """Reset the subclass's own state."""
 
+    @abc.abstractmethod
     def _command(self, y: float, velocity: float, r: float, dr: float, ddr: float) -> float:
         """Unsaturated torque [N·m] at this sample; see :meth:`step`."""
-        raise NotImplementedError
 
     def step(self, y: float, velocity: float, r: float, dr: float, ddr: float) -> float:
         """Take one sample and return the torque to hold until the next one.

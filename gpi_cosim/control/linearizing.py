@@ -13,6 +13,7 @@ freeze while the torque saturates (anti-windup).
 
 from __future__ import annotations
 
+import abc
 from collections.abc import Sequence
 
 from ..models import NominalModel
@@ -111,9 +112,9 @@ class LinearizingController(Controller):
         self._e_previous = 0.0
         self._error_integrals = (0.0,) * self.integrals
 
+    @abc.abstractmethod
     def _velocity(self, y: float, velocity: float, a_y: float) -> float:
         """The velocity estimate ω̂ [rad/s] at this sample, given a(y) [rad/s²]."""
-        raise NotImplementedError
 
     def _command(self, y, velocity, r, dr, ddr):
         a_y = self.model.a(y)

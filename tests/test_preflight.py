@@ -72,15 +72,14 @@ def reports(test_fmus, tmp_path_factory):  # noqa: F811
              for version, path in versions.items()}
     jobs["paper scenario"] = (ROOT / "scenarios" / "paper_single_link.toml",)
     jobs["sampling sweep"] = (ROOT / "scenarios" / "sweep_sampling_period.toml",)
-    if "FaultyLink" in test_fmus:
-        faulty = test_fmus["FaultyLink"][2]
-        (folder / "crash").mkdir()
-        (folder / "hang").mkdir()
-        jobs["faulty crash"] = (faulty_scenario(
-            folder / "crash", faulty, "crash_above = 0.55",
-            "[[events]]\ntime = 0.5\nparameter = \"m\"\nfactor = 1.2"),)
-        jobs["faulty hang"] = (faulty_scenario(folder / "hang", faulty, "hang = 1.0"),
-                               HANG_TIMEOUT)
+    faulty = test_fmus["FaultyLink"][2]  # the sweep tests' crashing and hanging FMU
+    (folder / "crash").mkdir()
+    (folder / "hang").mkdir()
+    jobs["faulty crash"] = (faulty_scenario(
+        folder / "crash", faulty, "crash_above = 0.55",
+        "[[events]]\ntime = 0.5\nparameter = \"m\"\nfactor = 1.2"),)
+    jobs["faulty hang"] = (faulty_scenario(folder / "hang", faulty, "hang = 1.0"),
+                           HANG_TIMEOUT)
     with ThreadPoolExecutor(max_workers=4) as pool:
         futures = {key: pool.submit(check_target, *args) for key, args in jobs.items()}
         return {key: future.result() for key, future in futures.items()}
@@ -233,8 +232,6 @@ def test_check_finds_a_leak(reports):
 
 
 def test_check_flags_the_sweeps_crashing_fmu(reports, test_fmus):  # noqa: F811
-    if "FaultyLink" not in test_fmus:
-        pytest.skip("the sweep's FaultyLink FMU is not in tests/fmus/")
     alone = reports["FaultyLink", 2]
     assert alone.usable, format_report(alone)  # harmless with its default parameters
     crash = reports["faulty crash"]

@@ -764,6 +764,9 @@ def _cached_plant(plant: str) -> Path:
     with _lock(base / f".{final.name}.lock"):
         if final.is_dir():  # another process finished while we waited
             return final
+        if sys.stderr.isatty():  # a person is waiting: say why (scripts and tests see nothing)
+            print(f"gpi-cosim: building the {plant} FMUs from C into {base} (first use, a "
+                  "few seconds)", file=sys.stderr)
         tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}-", dir=base))
         try:
             try:

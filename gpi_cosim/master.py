@@ -267,9 +267,10 @@ def open_plant(scenario: Scenario) -> Plant:
 
     spec = scenario.plant
     if spec.fmu is None:
-        return Plant(fmu_path(spec.model, spec.fmi_version), interface=spec.interface)
+        return Plant(fmu_path(spec.model, spec.fmi_version), interface=spec.interface,
+                     tolerance=spec.tolerance)
     try:
-        return Plant(spec.fmu, interface=spec.interface)
+        return Plant(spec.fmu, interface=spec.interface, tolerance=spec.tolerance)
     except FmuError as error:
         raise FmuError(f"{scenario.source}: plant.fmu: {error}") from None
 

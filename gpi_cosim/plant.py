@@ -259,7 +259,8 @@ class _ModelExchange:
     """
 
     interface = "me"
-    relative_tolerance = 1e-10
+    #: CVODE's relative tolerance; :class:`Plant` sets it per instance.
+    relative_tolerance = 1e-11
 
     def start_solver(self, start_time: float, nx: int, nz: int) -> None:
         from fmpy.sundials import CVodeSolver
@@ -393,6 +394,9 @@ class Plant:
         Co-Simulation, Model Exchange, or CS when the FMU offers it.
     instance_name : str
         Name given to the FMU instance.
+    tolerance : float
+        Relative tolerance of CVODE for Model Exchange (absolute: this times each
+        state's nominal value); unused for Co-Simulation.
 
     Raises
     ------
@@ -408,8 +412,10 @@ class Plant:
     [1.0]
     """
 
-    def __init__(self, path, interface: str = "auto", instance_name: str = "plant"):
+    def __init__(self, path, interface: str = "auto", instance_name: str = "plant",
+                 tolerance: float = 1e-11):
         self.path = Path(path)
+        self.tolerance = tolerance
         self.description = read_description(self.path)
         md = self.description
         offered = [name for name, part in (("cs", md.coSimulation), ("me", md.modelExchange))
@@ -587,6 +593,7 @@ class Plant:
         adapter.initialize(start_time, stop_time, set_start)
         if self.interface == "me":
             md = self.description
+            adapter.relative_tolerance = self.tolerance
             adapter.fmu_time = start_time
             adapter.start_solver(start_time, md.numberOfContinuousStates,
                                  md.numberOfEventIndicators)

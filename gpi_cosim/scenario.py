@@ -95,6 +95,8 @@ class PlantSpec:
         Input, output, velocity, disturbance and recorded variable names.
     parameters : dict
         Parameter and start-value overrides by FMU name, in the FMU's own units.
+    tolerance : float
+        Relative tolerance of CVODE for Model Exchange.
     """
 
     model: str | None
@@ -103,6 +105,7 @@ class PlantSpec:
     interface: str
     roles: PlantRoles
     parameters: dict[str, float] = field(default_factory=dict)
+    tolerance: float = 1e-11
 
 
 @dataclass(frozen=True)
@@ -289,7 +292,7 @@ class _Reader:
 def _plant(read: _Reader, data: dict, folder: Path | None) -> PlantSpec:
     role_keys = ("input", "output", "velocity", "disturbance", "record")
     table = read.table(data.get("plant"), "plant", ("model", "fmu", "fmi_version", "interface",
-                                                    "parameters") + role_keys)
+                                                    "parameters", "tolerance") + role_keys)
     fmu = None
     if "fmu" in table:
         if "model" in table:
@@ -333,6 +336,7 @@ def _plant(read: _Reader, data: dict, folder: Path | None) -> PlantSpec:
                               ("cs", "me", "auto")),
         roles=replace(roles, **overrides),
         parameters=read.numbers(table, "parameters", "plant"),
+        tolerance=read.number(table, "tolerance", "plant", 1e-11, positive=True),
     )
 
 

@@ -436,9 +436,10 @@ class PlantCache:
     def get(self, scenario: Scenario):
         from .plant import Plant
 
-        key = (str(self.path(scenario)), scenario.plant.interface)
+        spec = scenario.plant
+        key = (str(self.path(scenario)), spec.interface, spec.tolerance)
         if key not in self.plants:
-            self.plants[key] = Plant(key[0], interface=key[1])
+            self.plants[key] = Plant(key[0], interface=key[1], tolerance=key[2])
         return key, self.plants[key]
 
     def discard(self, key) -> None:

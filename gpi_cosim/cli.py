@@ -25,10 +25,26 @@ def _scenario(args):
     if not getattr(args, "set", None):
         return scenario
     data = scenario.data
+    label = f"{args.scenario} (with --set {' '.join(args.set)})"
     for text in args.set:
         key, value = parse_override(text)
-        set_dotted(data, key, value)
-    return load_scenario(data, name=scenario.name, folder=scenario.folder)
+        set_dotted(data, key, value, label)
+    return load_scenario(data, name=scenario.name, folder=scenario.folder, label=label)
+
+
+def _output_folder(path: str) -> Path:
+    """``--out`` as a folder that exists or can be made; checked before any work.
+
+    Raises
+    ------
+    GpiCosimError
+        If it is a file, or lies below one.
+    """
+    out = Path(path)
+    for part in (out, *out.parents):
+        if part.exists() and not part.is_dir():
+            raise GpiCosimError(f"--out {path}: {part} is a file, not a folder; name a folder")
+    return out
 
 
 def _metrics_table(metrics: dict) -> str:
@@ -55,9 +71,9 @@ def cmd_run(args) -> int:
     """Run one scenario and write trace.csv, metrics.json and response.png."""
     from .master import simulate
 
+    out = _output_folder(args.out)
     scenario = _scenario(args)
     result = simulate(scenario)
-    out = Path(args.out)
     with tempfile.TemporaryDirectory(prefix=".gpi-cosim-", dir=out.parent if
                                      out.parent.exists() else None) as tmp:
         staging = Path(tmp)
@@ -77,7 +93,7 @@ def cmd_fmus_build(args) -> int:
     """Build the built-in plant FMUs into a folder."""
     from .fmu_build import build_fmus
 
-    for path in build_fmus(Path(args.out) if args.out else None):
+    for path in build_fmus(_output_folder(args.out) if args.out else None):
         print(path)
     return 0
 

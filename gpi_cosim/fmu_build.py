@@ -82,7 +82,10 @@ def source_root() -> Path:
 def cache_root() -> Path:
     """Cache folder for built FMUs: ``$GPI_COSIM_CACHE`` or ``~/.cache/gpi-cosim``."""
     env = os.environ.get("GPI_COSIM_CACHE")
-    return Path(env).expanduser() if env else Path.home() / ".cache" / "gpi-cosim"
+    root = Path(env).expanduser() if env else Path.home() / ".cache" / "gpi-cosim"
+    if root.exists() and not root.is_dir():
+        raise BuildError(f"{root}: the FMU cache is a file; point GPI_COSIM_CACHE at a folder")
+    return root
 
 
 def plant_names() -> list[str]:

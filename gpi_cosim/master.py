@@ -241,6 +241,14 @@ def check_perturbations(plant: Plant, scenario: Scenario) -> None:
     """
     roles = scenario.plant.roles
     plant.check_roles(roles, scenario.source)
+    for name in scenario.plant.parameters:
+        key = f"{scenario.source}: plant.parameters.{name}"
+        variable = plant.variable(name, key)
+        if variable.causality in ("output", "independent", "calculatedParameter") or \
+                variable.variability == "constant":
+            raise FmuError(f"{key}: '{name}' is a {variable.variability} "
+                           f"{variable.causality} of {plant.path.name}; plant.parameters sets "
+                           "parameters and start values")
     if scenario.disturbance is not None and roles.disturbance is None:
         raise ScenarioError(f"{scenario.source}: disturbance: the plant has no disturbance "
                             "input; set plant.disturbance to the FMU input that takes it")

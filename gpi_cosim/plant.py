@@ -365,9 +365,11 @@ def read_description(path: Path) -> ModelDescription:
     FmuError
         If the file is missing, not a zip, not an FMU, or its XML is invalid.
     """
+    if path.is_dir():
+        raise FmuError(f"{path}: is a folder, not an .fmu file; name the FMU file itself")
     if not path.is_file():
-        raise FmuError(f"{path}: no such FMU file; check plant.fmu (relative to the scenario "
-                       "file) or build the built-in plants with `gpi-cosim fmus build`")
+        raise FmuError(f"{path}: no such FMU file; check the path (a scenario's plant.fmu is "
+                       "relative to the scenario file)")
     if not zipfile.is_zipfile(path):
         raise FmuError(f"{path}: not an FMU (not a zip archive); export the plant again as an "
                        "FMI 2.0 or 3.0 FMU")

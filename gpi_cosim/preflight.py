@@ -1166,7 +1166,10 @@ def check_command(args) -> int:
     GpiCosimError
         If the target cannot be checked at all (missing file, not an FMU, bad scenario).
     """
-    report = check_target(args.target, timeout=getattr(args, "timeout", None))
+    timeout = getattr(args, "timeout", None)
+    if timeout is not None and not 0 < timeout <= 1e6:
+        raise GpiCosimError(f"--timeout {timeout}: must be a number of seconds in (0, 1e6]")
+    report = check_target(args.target, timeout=timeout)
     if args.json:
         print(json.dumps(report.to_dict(), indent=2))
     else:

@@ -224,12 +224,13 @@ class _Reader:
     def error(self, key: str, message: str) -> ScenarioError:
         return ScenarioError(f"{self.source}: {key}: {message}")
 
-    def table(self, data: Any, key: str, allowed: tuple[str, ...]) -> dict:
+    def table(self, data: Any, key: str, allowed: tuple[str, ...] | None) -> dict:
+        """``data`` as a table; ``allowed`` None takes any key."""
         if data is None:
             return {}
         if not isinstance(data, dict):
-            raise self.error(key, f"must be a table, got {type(data).__name__}")
-        for name in data:
+            raise self.error(key or "scenario", f"must be a table, got {data!r}")
+        for name in data if allowed is not None else ():
             if name not in allowed:
                 close = difflib.get_close_matches(name, allowed, n=1)
                 hint = f"did you mean '{close[0]}'?" if close else \
@@ -249,7 +250,10 @@ class _Reader:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             kind = "a number or a multiple of pi such as \"-pi/2\"" if angle else "a number"
             raise self.error(f"{path}.{key}", f"must be {kind}, got {value!r}")
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:
+            raise self.error(f"{path}.{key}", "is too large for a float") from None
         if not math.isfinite(value):
             raise self.error(f"{path}.{key}", f"must be finite, got {value}")
         if positive and value <= 0:
@@ -268,10 +272,13 @@ class _Reader:
             raise self.error(key, f"{text!r} divides by zero")
         return factor * math.pi / divisor
 
-    def integer(self, table: dict, key: str, path: str, default: int, choices=None) -> int:
+    def integer(self, table: dict, key: str, path: str, default: int, choices=None,
+                minimum: int | None = None) -> int:
         value = table.get(key, default)
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.error(f"{path}.{key}", f"must be an integer, got {value!r}")
+        if minimum is not None and value < minimum:
+            raise self.error(f"{path}.{key}", f"must be >= {minimum}, got {value}")
         if choices is not None and value not in choices:
             raise self.error(f"{path}.{key}", f"must be one of {list(choices)}, got {value}")
         return value
@@ -283,7 +290,7 @@ class _Reader:
         return value
 
     def numbers(self, table: dict, key: str, path: str) -> dict[str, float]:
-        values = self.table(table.get(key), f"{path}.{key}", tuple(table.get(key) or ()))
+        values = self.table(table.get(key), f"{path}.{key}", None)
         return {name: self.number(values, name, f"{path}.{key}", angle=True) for name in values}
 
 
@@ -357,6 +364,9 @@ def _reference(read: _Reader, data: dict, start_time: float) -> SmoothStep:
 def _import_model(read: _Reader, path: str, folder: Path | None) -> type:
     """The user's model class named ``package.module:Class``, from sys.path or ``folder``."""
     module_name, _, class_name = path.partition(":")
+    if not module_name or not class_name:
+        raise read.error("controller.model.kind", f"{path!r} is not of the form "
+                         "package.module:Class")
     try:
         try:
             module = importlib.import_module(module_name)
@@ -366,14 +376,14 @@ def _import_model(read: _Reader, path: str, folder: Path | None) -> type:
             sys.path.append(str(folder))  # a module beside the scenario file
             module = importlib.import_module(module_name)
         return getattr(module, class_name)
-    except (ImportError, AttributeError) as error:
-        raise read.error("controller.model.kind", f"cannot import {path!r} ({error}); put the "
-                         "module on PYTHONPATH or beside the scenario file") from None
+    except Exception as error:  # noqa: BLE001 - any failure of the user's module is reported
+        detail = " ".join(f"{type(error).__name__}: {error}".split())
+        raise read.error("controller.model.kind", f"cannot import {path!r} ({detail}); put "
+                         "the module on PYTHONPATH or beside the scenario file") from None
 
 
 def _nominal_model(read: _Reader, table: dict, default_kind: str, folder: Path | None):
-    model_table = read.table(table.get("model"), "controller.model",
-                             tuple(table.get("model") or ()))
+    model_table = read.table(table.get("model"), "controller.model", None)
     if not default_kind and "kind" not in model_table:
         raise read.error("controller.model.kind", "is required for a third-party FMU: one of "
                          f"{', '.join(MODELS)}, or package.module:Class")
@@ -384,8 +394,9 @@ def _nominal_model(read: _Reader, table: dict, default_kind: str, folder: Path |
         values = {name: read.number(parameters, name, "controller.model") for name in parameters}
         try:
             model = cls(**values)
-        except TypeError as error:
-            raise read.error("controller.model", f"{kind} rejects these parameters ({error})") \
+        except Exception as error:  # noqa: BLE001 - the user's class says why, in one line
+            detail = " ".join(f"{type(error).__name__}: {error}".split())
+            raise read.error("controller.model", f"{kind} rejects these parameters ({detail})") \
                 from None
         if not isinstance(model, NominalModel):
             raise read.error("controller.model.kind", f"{kind} does not implement the nominal-"
@@ -409,27 +420,58 @@ def _gains(read: _Reader, table: dict, model, integrals: int) -> tuple[float, ..
     order = integrals + 2
     if len(given) > 1 or (given and any(k in design for k in ("chi", "wn", "beta"))):
         raise read.error("controller.design", "give one of (chi, wn, beta), gains or poles")
-    if "gains" in design or "poles" in design:
-        key = given[0]
-        values = design[key]
-        if not isinstance(values, list) or len(values) != order or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
-            raise read.error(f"controller.design.{key}",
-                             f"must be a list of {order} numbers for {integrals} integral(s), "
-                             f"got {values!r}")
-        gains = tuple(float(v) for v in values) if key == "gains" else poles_design(values)
-    else:
-        gains = damped_design(read.number(design, "chi", "controller.design", 0.85),
-                              read.number(design, "wn", "controller.design", 2.0),
-                              read.number(design, "beta", "controller.design", 2.0),
-                              integrals)
-    if time == "normalized":
-        gains = to_physical_time(gains, model.natural_frequency)
+    try:
+        if given:
+            gains = _listed_design(read, given[0], design[given[0]], order, integrals)
+        else:
+            gains = damped_design(read.number(design, "chi", "controller.design", 0.85),
+                                  read.number(design, "wn", "controller.design", 2.0),
+                                  read.number(design, "beta", "controller.design", 2.0),
+                                  integrals)
+        if time == "normalized":
+            gains = to_physical_time(gains, model.natural_frequency)
+    except (OverflowError, ArithmeticError):
+        raise read.error("controller.design", "the gains overflow; choose smaller values") \
+            from None
+    if not all(math.isfinite(k) for k in gains):
+        raise read.error("controller.design", f"the gains {gains} are not finite; choose "
+                         "smaller values")
     try:
         require_hurwitz(gains)
     except ScenarioError as error:
         raise ScenarioError(f"{read.source}: {error}") from None
     return gains
+
+
+def _listed_design(read: _Reader, key: str, values: Any, order: int,
+                   integrals: int) -> tuple[float, ...]:
+    """Gains from ``design.gains``, or from ``design.poles`` (complex ones as "-1+2j")."""
+    path = f"controller.design.{key}"
+    if not isinstance(values, list) or len(values) != order:
+        raise read.error(path, f"must be a list of {order} values for {integrals} integral(s), "
+                         f"got {values!r}")
+    numbers = []
+    for value in values:
+        try:
+            if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+                raise ValueError
+            number = complex(value.replace(" ", "")) if isinstance(value, str) else \
+                float(value)
+        except (ValueError, OverflowError):
+            raise read.error(path, f"{value!r} is not a number" + (
+                " (complex poles as strings, e.g. \"-1+2j\")" if key == "poles" else "")) \
+                from None
+        if not (math.isfinite(number.real) and math.isfinite(number.imag)):
+            raise read.error(path, f"{value!r} is not finite")
+        if key == "gains" and isinstance(number, complex):
+            raise read.error(path, f"gains are real numbers, got {value!r}")
+        numbers.append(number)
+    if key == "gains":
+        return tuple(float(v) for v in numbers)
+    try:
+        return poles_design(numbers)
+    except ValueError as error:
+        raise read.error(path, f"{error}, e.g. [\"-1+2j\", \"-1-2j\", -3]") from None
 
 
 def _controller(read: _Reader, data: dict, plant: PlantSpec,
@@ -446,7 +488,8 @@ def _controller(read: _Reader, data: dict, plant: PlantSpec,
     model = _nominal_model(read, table, plant.roles.nominal_model, folder)
     limit = table.get("torque_limit", math.inf)
     if isinstance(limit, list) and len(limit) == 2:
-        limits = tuple(read.number({"v": v}, "v", "controller.torque_limit") for v in limit)
+        limits = tuple(read.number(dict(enumerate(limit)), i, "controller.torque_limit")
+                       for i in range(2))
     else:
         limit = read.number(table, "torque_limit", "controller", math.inf, positive=True)
         limits = (-limit, limit)
@@ -514,11 +557,15 @@ def _disturbance(read: _Reader, data: dict) -> Disturbance | None:
         return None
     table = read.table(data["disturbance"], "disturbance",
                        ("kind", "amplitude", "start", "stop", "frequency"))
+    start = read.number(table, "start", "disturbance", 0.0)
+    stop = read.number(table, "stop", "disturbance", math.inf) if "stop" in table else math.inf
+    if stop <= start:
+        raise read.error("disturbance.stop", f"must be after disturbance.start ({start} s), "
+                         f"got {stop} s")
     return Disturbance(
         kind=read.choice(table, "kind", "disturbance", "step", DISTURBANCE_KINDS),
         amplitude=read.number(table, "amplitude", "disturbance"),
-        start=read.number(table, "start", "disturbance", 0.0),
-        stop=read.number(table, "stop", "disturbance", math.inf),
+        start=start, stop=stop,
         frequency=read.number(table, "frequency", "disturbance", 1.0, positive=True))
 
 
@@ -534,12 +581,12 @@ def _sensor(read: _Reader, data: dict) -> Sensor | None:
                                or counts < 1):
         raise read.error("sensor.counts_per_revolution",
                          f"must be a positive integer (e.g. 4096), got {counts!r}")
-    return Sensor(noise_std=noise, seed=read.integer(table, "seed", "sensor", 0),
+    return Sensor(noise_std=noise, seed=read.integer(table, "seed", "sensor", 0, minimum=0),
                   counts_per_revolution=counts)
 
 
 def load_scenario(source: str | Path | dict, name: str | None = None,
-                  folder: str | Path | None = None) -> Scenario:
+                  folder: str | Path | None = None, label: str | None = None) -> Scenario:
     """Read and validate a scenario.
 
     Parameters
@@ -551,6 +598,8 @@ def load_scenario(source: str | Path | dict, name: str | None = None,
     folder : path, optional
         Where relative paths (``plant.fmu``) point from, for a dict; a file's own
         folder otherwise.
+    label : str, optional
+        How errors name the source; the file's path, or ``"<dict>"``, by default.
 
     Returns
     -------
@@ -572,39 +621,72 @@ def load_scenario(source: str | Path | dict, name: str | None = None,
     26.729
     """
     if isinstance(source, dict):
-        label, data = "<dict>", copy.deepcopy(source)
+        label, data = label or "<dict>", copy.deepcopy(source)
     else:
         path = Path(source)
-        label = str(path)
+        label = label or str(path)
         try:
-            data = tomllib.loads(path.read_text())
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
         except FileNotFoundError:
             raise ScenarioError(f"{label}: no such scenario file; check the path") from None
+        except IsADirectoryError:
+            raise ScenarioError(f"{label}: is a folder; name a scenario .toml file") from None
+        except UnicodeDecodeError:
+            raise ScenarioError(f"{label}: not a UTF-8 text file; a scenario is TOML text") \
+                from None
+        except OSError as error:
+            raise ScenarioError(f"{label}: cannot be read ({error.strerror})") from None
         except tomllib.TOMLDecodeError as error:
             raise ScenarioError(f"{label}: not valid TOML ({error}); fix the syntax") from None
-        name = name or data.get("name") or path.stem
         folder = path.resolve().parent
+        if not isinstance(data.get("name"), str):  # the file's stem, made a plain name
+            name = name or re.sub(r"[^A-Za-z0-9_.-]", "_", path.stem).lstrip("._-") or None
     folder = Path(folder) if folder is not None else None
     read = _Reader(label)
     read.table(data, "", ("name", "description", "plant", "reference", "controller",
                           "simulation", "events", "disturbance", "sensor", "sweep"))
+    name = name or data.get("name", "scenario")
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", name):
+        raise read.error("name", f"must be a plain name (letters, digits, _ . -), as it names "
+                         f"result folders; got {name!r}")
+    if not isinstance(data.get("description", ""), str):
+        raise read.error("description", "must be a string")
     simulation = _simulation(read, data)
     plant = _plant(read, data, folder)
+    controller = _controller(read, data, plant, folder)
+    _check_run_length(read, simulation, controller)
     return Scenario(
-        name=name or data.get("name", "scenario"),
+        name=name,
         source=label,
         data=data,
         folder=folder,
         plant=plant,
         reference=_reference(read, data, simulation.start_time),
-        controller=_controller(read, data, plant, folder),
+        controller=controller,
         simulation=simulation,
-        description=str(data.get("description", "")),
+        description=data.get("description", ""),
         events=_events(read, data, simulation),
         disturbance=_disturbance(read, data),
         sensor=_sensor(read, data),
-        sweep=read.table(data.get("sweep"), "sweep", tuple(data.get("sweep") or ())),
+        sweep=read.table(data.get("sweep"), "sweep", None),
     )
+
+
+#: The most communication steps one run may take: its trace is held in memory.
+MAX_STEPS = 20_000_000
+
+
+def _check_run_length(read: _Reader, simulation: SimulationSpec,
+                      controller: ControllerSpec) -> None:
+    duration = simulation.stop_time - simulation.start_time
+    if controller.sample_period > duration:
+        raise read.error("controller.sample_period", f"{controller.sample_period} s is longer "
+                         f"than the run ({duration} s); shorten it or run longer")
+    steps = duration / controller.sample_period * simulation.substeps
+    if steps > MAX_STEPS:
+        raise read.error("simulation.stop_time", f"the run would take {steps:.3g} steps "
+                         f"(limit {MAX_STEPS:.0e}); shorten the run, or raise "
+                         "controller.sample_period or lower simulation.substeps")
 
 
 _PATH_PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")

@@ -52,5 +52,6 @@ def write_scenario(folder: Path, data: dict, name: str = "scenario.toml") -> Pat
     table("", data)
     path = Path(folder) / name
     path.write_text("\n".join(lines) + "\n")
-    assert tomllib.loads(path.read_text()) == data
+    same = json.dumps(tomllib.loads(path.read_text()), sort_keys=True)  # NaN-proof
+    assert same == json.dumps(data, sort_keys=True)
     return path

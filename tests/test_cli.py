@@ -83,3 +83,72 @@ def test_fmus_build_writes_all_four_valid_fmus(tmp_path, capsys):
                      for v in (2, 3)]
     for path in printed:
         assert validate_fmu(path) == []
+
+
+MORE_BAD = {
+    "table for a scalar": (dict(plant__parameters=5), r"plant.parameters: must be a table"),
+    "model table a scalar": (dict(controller__model=True), r"controller.model: must be a table"),
+    "huge integer": (dict(simulation__stop_time=10**400), r"stop_time: is too large"),
+    "nan gain": (dict(controller__design={"gains": [float("nan"), 1.0, 1.0]}),
+                 r"controller.design.gains: nan is not finite"),
+    "overflowing design": (dict(controller__design__wn=1e200), r"controller.design: the gains"),
+    "complex poles unpaired": (dict(controller__design={"poles": ["-1+2j", -2, -3]}),
+                               r"conjugate pairs"),
+    "negative seed": (dict(sensor={"seed": -1}), r"sensor.seed: must be >= 0"),
+    "too many steps": (dict(controller__sample_period=1e-9), r"the run would take 2e\+09 steps"),
+    "period longer than the run": (dict(controller__sample_period=10.0),
+                                   r"longer than the run"),
+    "disturbance stop before start": (dict(disturbance={"amplitude": 1.0, "start": 0.5,
+                                                        "stop": 0.1}),
+                                      r"disturbance.stop: must be after"),
+    "bad name": (dict(name="a/b"), r"name: must be a plain name"),
+    "bad user model": (dict(controller__model={"kind": ":Foo"}), r"package.module:Class"),
+    "unknown parameter": (dict(plant__parameters__nosuch=1.0),
+                          r"plant.parameters.nosuch: .* has no variable 'nosuch'"),
+    "output as parameter": (dict(plant__parameters__theta=1.0),
+                            r"plant.parameters.theta: 'theta' is a continuous output"),
+}
+
+
+@pytest.mark.parametrize("case", list(MORE_BAD))
+def test_more_bad_input_gives_one_line_and_exit_2(tmp_path, capsys, case):
+    overrides, message = MORE_BAD[case]
+    path = write_scenario(tmp_path, paper_data("single_link", **overrides))
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert re.search(message, err), err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"\x89PNG\r\n\x1a\n\x00\xff", "not a UTF-8 text file"),
+    (None, "is a folder"),
+])
+def test_unreadable_scenario_files(tmp_path, capsys, content, message):
+    path = tmp_path / "s.toml"
+    if content is None:
+        path.mkdir()
+    else:
+        path.write_bytes(content)
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_set_errors_name_the_file_and_the_override(tmp_path, capsys):
+    path = write_scenario(tmp_path, paper_data("single_link"))
+    assert main(["run", str(path), "--out", str(tmp_path / "o"), "--set",
+                 "controller.sample_period=-1"]) == 2
+    err = capsys.readouterr().err
+    assert f"{path} (with --set controller.sample_period=-1): controller.sample_period" in err
+
+
+def test_out_that_is_a_file_is_refused_before_any_work(tmp_path, capsys):
+    path = write_scenario(tmp_path, paper_data("single_link"))
+    blocker = tmp_path / "afile"
+    blocker.write_text("x")
+    for out in (blocker, blocker / "sub"):
+        assert main(["run", str(path), "--out", str(out)]) == 2
+        assert "is a file, not a folder" in capsys.readouterr().err
+    assert blocker.read_text() == "x"

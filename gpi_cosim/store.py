@@ -35,7 +35,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from .exceptions import GpiCosimError, ScenarioError
+from .exceptions import FmuError, GpiCosimError, ScenarioError
 from .metrics import METRIC_KEYS
 
 #: Columns of runs.parquet besides the swept keys.
@@ -52,11 +52,21 @@ def canonical_json(value: Any) -> str:
 
 
 def file_sha256(path: Path) -> str:
-    """The sha256 of a file's bytes, in hex."""
+    """The sha256 of a file's bytes, in hex.
+
+    Raises
+    ------
+    FmuError
+        If the file is missing or unreadable.
+    """
     digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
+    try:
+        with open(path, "rb") as handle:
+            for block in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(block)
+    except OSError as error:
+        raise FmuError(f"{path}: cannot be read ({error.strerror or error}); check plant.fmu "
+                       "(relative to the scenario file)") from None
     return digest.hexdigest()
 
 
@@ -96,6 +106,72 @@ def build_manifest(plan, fmus: list[Path]) -> dict:
     }
 
 
+def _fix(out: Path) -> str:
+    return f"pass a new --out or delete {out}"
+
+
+def check_out(out: str | Path) -> Path:
+    """Refuse a store folder that cannot be one: an existing file, or under a file.
+
+    Raises
+    ------
+    GpiCosimError
+        Naming ``out`` and the fix.
+    """
+    out = Path(out)
+    for folder in (out, *out.parents):
+        if folder.exists() and not folder.is_dir():
+            where = "is a file" if folder == out else f"is under {folder}, which is a file"
+            raise GpiCosimError(f"{out}: {where}, not a result folder; pass --out a folder "
+                                "(new or holding a store of this sweep)")
+        if folder.exists():
+            break
+    return out
+
+
+def read_manifest(out: Path) -> dict:
+    """``out/manifest.json`` as a dict.
+
+    Raises
+    ------
+    GpiCosimError
+        If it is unreadable, not JSON or not a JSON object.
+    """
+    path = out / "manifest.json"
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as error:
+        detail = getattr(error, "strerror", None) or " ".join(str(error).split())
+        raise ScenarioError(f"{path}: unreadable ({detail}); {_fix(out)}") from None
+    if not isinstance(manifest, dict):
+        raise ScenarioError(f"{path}: not a sweep manifest (a JSON object); {_fix(out)}")
+    return manifest
+
+
+def read_table(out: Path, columns=("run_id", "status")):
+    """``out/runs.parquet`` as a pyarrow Table with at least ``columns``.
+
+    Raises
+    ------
+    GpiCosimError
+        If the file is not Parquet or lacks the columns of a sweep's runs table.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = out / "runs.parquet"
+    try:
+        table = pq.read_table(path)
+    except (OSError, pa.ArrowException) as error:
+        detail = " ".join(str(error).split())[:200]
+        raise ScenarioError(f"{path}: unreadable ({detail}); {_fix(out)}") from None
+    missing = [c for c in columns if c not in table.column_names]
+    if missing:
+        raise ScenarioError(f"{path}: not a sweep's runs table (no {missing[0]} column); "
+                            f"{_fix(out)}")
+    return table
+
+
 def _write_atomic(path: Path, text: str) -> None:
     partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
     partial.write_text(text)
@@ -123,6 +199,8 @@ class ResultStore:
         self._journal = None
         self._lock = None
         self._last_compact = time.monotonic()
+        self.created = False  # this invocation wrote the manifest first
+        self.made_dirs: list[Path] = []  # folders this invocation created
 
     @classmethod
     def open(cls, out: Path, manifest: dict, keys, column_types: dict) -> ResultStore:
@@ -134,14 +212,11 @@ class ResultStore:
             If ``out`` holds a store of another scenario or FMU, or results without a
             manifest; or if another sweep is writing it now.
         """
-        out = Path(out)
+        out = check_out(out)
         manifest_path = out / "manifest.json"
-        fix = f"pass a new --out or delete {out}"
-        if manifest_path.is_file():
-            try:
-                old = json.loads(manifest_path.read_text())
-            except (OSError, ValueError):
-                raise ScenarioError(f"{out}: manifest.json is unreadable; {fix}") from None
+        fix = _fix(out)
+        if manifest_path.exists():
+            old = read_manifest(out)
             if old.get("scenario_sha256") != manifest["scenario_sha256"]:
                 raise ScenarioError(f"{out}: holds the sweep of a different scenario "
                                     f"({old.get('scenario_file', '?')}); {fix}")
@@ -149,14 +224,28 @@ class ResultStore:
                 raise ScenarioError(f"{out}: was swept with a different FMU build; {fix}")
         elif (out / "runs.parquet").exists() or (out / "journal.jsonl").exists():
             raise ScenarioError(f"{out}: holds sweep results without a manifest.json; {fix}")
-        out.mkdir(parents=True, exist_ok=True)
-        store = cls(out, manifest, keys, column_types)
-        store._acquire()
+        made = [p for p in (out, *out.parents) if not p.exists()]
         try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise GpiCosimError(f"{out}: cannot create the result folder "
+                                f"({error.strerror or error}); pass --out a writable folder") \
+                from None
+        store = cls(out, manifest, keys, column_types)
+        store.made_dirs = made
+        try:
+            store._acquire()
+            # Under the lock: whether this invocation is the one that creates the store.
+            store.created = not manifest_path.exists()
             store._load()
             _write_atomic(manifest_path, json.dumps(
                 {**manifest, "complete": False}, indent=2) + "\n")
             store._journal = open(store.journal_path, "a", encoding="utf-8")
+        except OSError as error:
+            store.close()
+            raise GpiCosimError(f"{out}: cannot write the result store "
+                                f"({error.strerror or error}); pass --out a writable "
+                                "folder") from None
         except BaseException:
             store.close()
             raise
@@ -177,10 +266,8 @@ class ResultStore:
                                 "for it or pass a different --out") from None
 
     def _load(self) -> None:
-        if self.runs_path.is_file():
-            import pyarrow.parquet as pq
-
-            for row in pq.read_table(self.runs_path).to_pylist():
+        if self.runs_path.exists():
+            for row in read_table(self.out).to_pylist():
                 self._keep(row)
         if self.journal_path.is_file():
             raw = self.journal_path.read_bytes()
@@ -192,6 +279,8 @@ class ResultStore:
                 try:
                     row = json.loads(line)
                 except ValueError:
+                    continue
+                if not isinstance(row, dict) or not isinstance(row.get("run_id"), str):
                     continue
                 for key in [k for k in row if k.startswith("_")]:
                     del row[key]
@@ -287,6 +376,31 @@ class ResultStore:
             self._lock.close()
             self._lock = None
 
+    def discard_if_empty(self) -> bool:
+        """Close the store, and remove it if this invocation created it and it holds no
+        row; True if removed.
+
+        So a sweep that fails before its first run finishes leaves no store behind to
+        block the re-use of ``--out``. The files go while the lock is still held.
+        """
+        if self._journal is not None:
+            self._journal.close()
+            self._journal = None
+        removed = self.created and not self.done
+        if removed:
+            for name in ("manifest.json", "journal.jsonl", "runs.parquet", ".lock"):
+                try:
+                    (self.out / name).unlink()
+                except FileNotFoundError:
+                    pass
+            for folder in (self.out / "traces", *self.made_dirs):
+                try:
+                    folder.rmdir()  # only when empty
+                except OSError:
+                    pass
+        self.close()
+        return removed
+
 
 def read_runs(out: str | Path):
     """The runs table of a store, as a pandas DataFrame sorted by run id.
@@ -294,12 +408,11 @@ def read_runs(out: str | Path):
     Raises
     ------
     GpiCosimError
-        If ``out`` has no runs.parquet.
+        If ``out`` has no runs.parquet, or it is not a sweep's runs table.
     """
-    import pandas as pd
-
-    path = Path(out) / "runs.parquet"
-    if not path.is_file():
+    out = Path(out)
+    path = out / "runs.parquet"
+    if not path.exists():
         raise GpiCosimError(f"{out}: no runs.parquet; run `gpi-cosim sweep SCENARIO --out "
                             f"{out}` first")
-    return pd.read_parquet(path)
+    return read_table(out).to_pandas()

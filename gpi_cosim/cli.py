@@ -147,13 +147,18 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--dry-run", action="store_true",
                        help="print the number of runs and the first few, run nothing")
     sweep.add_argument("--workers", type=int, help="local worker processes (default: cores)")
-    sweep.add_argument("--serial", action="store_true", help="run in this process, one by one")
+    sweep.add_argument("--serial", action="store_true",
+                       help="run in this process, one by one, without isolation (for "
+                       "debugging): a crashing FMU ends the sweep and --timeout is not "
+                       "enforced; the finished runs are kept, and a rerun without --serial "
+                       "resumes")
     sweep.add_argument("--scheduler", metavar="ADDRESS",
                        help="a Dask scheduler, e.g. tcp://HOST:8786")
     sweep.add_argument("--dask-local", type=int, metavar="N",
                        help="start a Dask LocalCluster with N workers")
     sweep.add_argument("--timeout", type=float, default=None,
-                       help="seconds one run may take before it is recorded as timeout")
+                       help="seconds one run may take before it is recorded as timeout "
+                       "(finite, > 0 and <= 1e6; default 60)")
     sweep.add_argument("--save-traces", action="store_true", help="keep every run's trace")
     sweep.add_argument("--report", action="store_true", help="build DIR/report.html after")
     sweep.set_defaults(handler=cmd_sweep)

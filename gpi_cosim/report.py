@@ -26,7 +26,10 @@ import base64
 import html
 import json
 import math
+import os
 import shlex
+import shutil
+import tempfile
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -124,18 +127,34 @@ def load_store(out: str | Path) -> Store:
     Raises
     ------
     GpiCosimError
-        If ``out`` holds no finished sweep.
+        If ``out`` holds no sweep results, or a corrupt or empty store.
     """
-    from .store import read_runs
+    from .store import RESULT_COLUMNS, read_manifest, read_runs
 
     out = Path(out)
     manifest_path = out / "manifest.json"
-    if not manifest_path.is_file():
+    if not manifest_path.exists():
         raise GpiCosimError(f"{out}: no manifest.json; run `gpi-cosim sweep SCENARIO --out "
                             f"{out}` first")
-    manifest = json.loads(manifest_path.read_text())
+    manifest = read_manifest(out)
+    keys = manifest.get("keys", [])
+    kinds = {"column_types": dict, "fmu_sha256": dict, "packages": dict, "fmu_paths": list,
+             "scenario": str, "scenario_file": str, "scenario_sha256": str}
+    bad = [k for k, kind in kinds.items() if not isinstance(manifest.get(k, kind()), kind)]
+    if not isinstance(keys, list) or not all(isinstance(k, str) for k in keys):
+        bad.insert(0, "keys")
+    if bad:
+        raise GpiCosimError(f"{manifest_path}: not a sweep manifest (bad {bad[0]}); pass a "
+                            f"new --out or delete {out}")
     runs = read_runs(out)
-    keys = list(manifest.get("keys", []))
+    missing = [c for c in (*RESULT_COLUMNS, *keys) if c not in runs]
+    if missing:
+        raise GpiCosimError(f"{out / 'runs.parquet'}: not this sweep's runs table (no "
+                            f"{missing[0]} column); pass a new --out or delete {out}")
+    if runs.empty:
+        raise GpiCosimError(f"{out}: the store holds no finished run yet; run `gpi-cosim "
+                            f"sweep SCENARIO --out {out}` (it resumes) first")
+    keys = list(keys)
     for key, kind in manifest.get("column_types", {}).items():
         if kind == "json" and key in runs:
             runs[key] = runs[key].map(lambda v: json.loads(v) if isinstance(v, str) else v)
@@ -208,17 +227,26 @@ def sensitivity_figure(store: Store, metric: str = "max_abs_error"):
                    "nothing to plot against")
             _empty(fig, bottom, "success rate: no swept numeric axis")
             continue
+        plotted = False
         for name, group in runs.groupby("controller", sort=True):
             x, median, low, high, success = _binned(group, key, metric)
             color = store.color(name)
-            top.plot(x, median, marker="o", ms=3, label=name, color=color)
-            top.fill_between(x, low, high, color=color, alpha=0.15)
+            values = np.asarray(median, dtype=float)
+            if np.any(np.isfinite(values) & (values > 0)):
+                top.plot(x, median, marker="o", ms=3, label=name, color=color)
+                top.fill_between(x, low, high, color=color, alpha=0.15)
+                plotted = True
             bottom.plot(x, success, marker="o", ms=3, color=color, label=name)
-        top.set_yscale("log")
-        top.set_ylabel(f"{METRIC_NAMES[metric]} [{METRIC_UNITS[metric]}] (ok runs)")
-        top.set_xlabel(_label(store, key))
-        top.legend(fontsize="small")
-        top.grid(True, alpha=0.3, which="both")
+        if plotted:
+            top.set_yscale("log")
+            top.set_ylabel(f"{METRIC_NAMES[metric]} [{METRIC_UNITS[metric]}] (ok runs)")
+            top.set_xlabel(_label(store, key))
+            top.legend(fontsize="small")
+            top.grid(True, alpha=0.3, which="both")
+        else:
+            _empty(fig, top, f"{METRIC_NAMES[metric]}: no run finished ok with a positive "
+                   "value: nothing to plot" if (runs["status"] == "ok").any() else
+                   "no run finished ok: nothing to plot")
         bottom.set_ylim(-0.05, 1.05)
         bottom.set_ylabel("success rate [fraction ok]")
         bottom.set_xlabel(_label(store, key))
@@ -258,6 +286,10 @@ def heatmap_figure(store: Store, metric: str = "max_abs_error"):
                f"values each; this sweep has {len(axes_keys)}")
         return fig
     x_key, y_key = axes_keys
+    if not (store.runs["status"] == "ok").any():
+        fig, axes = _figure()
+        _empty(fig, axes[0][0], "no run finished ok: nothing to plot")
+        return fig
     fig, axes = _figure(1, len(controllers), size=(5.0 * len(controllers), 4.4))
     xs = np.sort(store.runs[x_key].unique())
     ys = np.sort(store.runs[y_key].unique())
@@ -346,10 +378,12 @@ def response_figure(store: Store):
     try:
         event_times = [e.time for e in _run_scenario(store, shown.iloc[0]).events]
         traces = [_trace(store, row) for _, row in shown.iterrows()]
-    except GpiCosimError as error:
+    except Exception as error:  # noqa: BLE001 - a moved scenario, a bad trace file…
+        detail = error if isinstance(error, GpiCosimError) else \
+            f"{type(error).__name__}: {error}"
         for ax in axes[:, 0]:
             _empty(fig, ax, f"responses unavailable: the sweep saved no traces and the runs "
-                   f"cannot be repeated ({error})")
+                   f"cannot be repeated ({detail})")
         return fig, shown
     for index, ((_, row), trace) in enumerate(zip(shown.iterrows(), traces, strict=True)):
         t = trace["time"]
@@ -507,10 +541,10 @@ def _table(frame: pd.DataFrame, css: str = "sortable", bad_status: bool = False)
             + "".join(body) + "</tbody></table>")
 
 
-def _plant_section(store: Store, plant: str, index: int,
-                   metric: str) -> tuple[str, pd.DataFrame]:
-    """Summary, responses, sensitivity and heatmaps of one plant's runs: HTML and table."""
-    folder = store.out
+def _plant_section(store: Store, plant: str, index: int, metric: str,
+                   folder: Path) -> tuple[str, pd.DataFrame]:
+    """Summary, responses, sensitivity and heatmaps of one plant's runs: HTML and table;
+    the PNG files go to ``folder``."""
     summary = summary_table(store)
     summary.insert(0, "plant", plant)
     stem = f"{index}_{''.join(c if c.isalnum() else '_' for c in plant)}"
@@ -564,12 +598,32 @@ def build_report(out: str | Path, metric: str = "max_abs_error") -> Path:
     GpiCosimError
         If ``out`` holds no sweep results.
     """
+    if metric not in METRIC_KEYS:
+        raise GpiCosimError(f"unknown metric {metric!r}; use one of {', '.join(METRIC_KEYS)}")
     store = load_store(out)
-    folder = store.out
+    try:
+        staging = Path(tempfile.mkdtemp(prefix=".report-", dir=store.out))
+    except OSError as error:
+        raise GpiCosimError(f"{store.out}: cannot write the report there "
+                            f"({error.strerror or error}); make the folder writable") from None
+    try:
+        _write_report(store, metric, staging)
+        # Everything is built: move it in, report.html last, so that a report.html
+        # beside the store is always a complete one.
+        names = sorted(p.name for p in staging.iterdir())
+        for name in sorted(names, key=lambda n: n == "report.html"):
+            os.replace(staging / name, store.out / name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return store.out / "report.html"
+
+
+def _write_report(store: Store, metric: str, folder: Path) -> None:
+    """Write report.html, its PNG figures and the CSV tables of ``store`` into ``folder``."""
     sections, summaries = [], []
     for index, (plant, runs) in enumerate(store.runs.groupby("plant", sort=True)):
         part = Store(store.out, runs, store.manifest, store.keys, store._fmu_units)
-        section, summary = _plant_section(part, plant, index, metric)
+        section, summary = _plant_section(part, plant, index, metric, folder)
         sections.append(section)
         summaries.append(summary)
     pd.concat(summaries).to_csv(folder / "summary.csv", index=False)
@@ -599,6 +653,4 @@ by gpi-cosim</p></footer>
 <script>{_SORT_SCRIPT}</script>
 </body></html>
 """
-    path = folder / "report.html"
-    path.write_text(page, encoding="utf-8")
-    return path
+    (folder / "report.html").write_text(page, encoding="utf-8")

@@ -148,6 +148,14 @@ def read_manifest(out: Path) -> dict:
     return manifest
 
 
+def _table_fix(out: Path) -> str:
+    fix = _fix(out)
+    if (out / "journal.jsonl").is_file():
+        fix += (f" (or delete only {out / 'runs.parquet'}: the sweep run again rebuilds it "
+                "from journal.jsonl)")
+    return fix
+
+
 def read_table(out: Path, columns=("run_id", "status")):
     """``out/runs.parquet`` as a pyarrow Table with at least ``columns``.
 
@@ -163,12 +171,12 @@ def read_table(out: Path, columns=("run_id", "status")):
     try:
         table = pq.read_table(path)
     except (OSError, pa.ArrowException) as error:
-        detail = " ".join(str(error).split())[:200]
-        raise ScenarioError(f"{path}: unreadable ({detail}); {_fix(out)}") from None
+        detail = " ".join(str(error).replace(f" '{path}'", "").split())[:300]
+        raise ScenarioError(f"{path}: unreadable ({detail}); {_table_fix(out)}") from None
     missing = [c for c in columns if c not in table.column_names]
     if missing:
         raise ScenarioError(f"{path}: not a sweep's runs table (no {missing[0]} column); "
-                            f"{_fix(out)}")
+                            f"{_table_fix(out)}")
     return table
 
 

@@ -70,6 +70,7 @@ Examples
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import hashlib
 import itertools
@@ -77,6 +78,7 @@ import math
 import os
 import pickle
 import queue
+import re
 import selectors
 import signal
 import struct
@@ -89,15 +91,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .exceptions import GpiCosimError, ScenarioError
+from .exceptions import FmuError, GpiCosimError, ScenarioError
 from .metrics import METRIC_KEYS
 from .scenario import Scenario, load_scenario, set_dotted
-from .store import RESULT_COLUMNS, ResultStore, build_manifest, canonical_json
+from .store import RESULT_COLUMNS, ResultStore, build_manifest, canonical_json, check_out
 
 STATUSES = ("ok", "diverged", "failed", "timeout")
 DEFAULT_TIMEOUT = 60.0
 DISTRIBUTIONS = ("uniform", "normal", "log_uniform")
+#: The largest accepted per-run timeout [s] (about 11.6 days).
+MAX_TIMEOUT = 1e6
 _STARTUP_TIMEOUT = 120.0
+#: Seconds to wait for a Dask scheduler to answer.
+_SCHEDULER_TIMEOUT = 30.0
+#: ``tcp://HOST:PORT`` or ``HOST:PORT`` (HOST a name, an IPv4 or a bracketed IPv6 address).
+_ADDRESS = re.compile(r"(?:tcp://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):([0-9]{1,5})")
 
 
 # --- expansion -----------------------------------------------------------------------
@@ -185,6 +193,12 @@ def _draw(source: str, key: str, spec: Any, rng, n: int) -> list[float]:
     if not isinstance(args, list) or len(args) != 2 or not all(_is_number(a) for a in args):
         raise ScenarioError(f"{where}.{kind}: must be a list of two numbers, got {args!r}")
     a, b = float(args[0]), float(args[1])
+    if not (math.isfinite(a) and math.isfinite(b)):
+        raise ScenarioError(f"{where}.{kind}: needs two finite numbers, got {args!r}; "
+                            "write the bounds as numbers, not inf or nan")
+    if kind == "uniform" and a < b and not math.isfinite(b - a):
+        raise ScenarioError(f"{where}.uniform: the range [{a}, {b}] is too wide for a "
+                            "float; narrow it")
     if kind == "normal":
         if not b > 0:
             raise ScenarioError(f"{where}.normal: the standard deviation must be > 0, got {b}")
@@ -310,6 +324,19 @@ def _axis_of(scenario: Scenario, key: str) -> str:
     return f"sweep.random.draws.\"{key}\""
 
 
+def _run_error(scenario: Scenario, run: Run, error: BaseException) -> str:
+    """``error`` as one line naming the sweep's file and the run's axis values (those the
+    message mentions, else all of them)."""
+    message = " ".join(str(error).split()).removeprefix("<dict>: ")
+    message = message.removeprefix(f"{scenario.source}: ")
+    axes = ", ".join(f"{_axis_of(scenario, k)} = {canonical_json(v)}"
+                     for k, v in run.values.items()
+                     if k.split("[")[0] in message or k in message) or \
+        ", ".join(f"{_axis_of(scenario, k)} = {canonical_json(v)}"
+                  for k, v in run.values.items())
+    return f"{scenario.source}: {axes}: {message}"
+
+
 def plan_sweep(scenario: Scenario | str | Path, validate: bool = True) -> SweepPlan:
     """Expand a scenario's ``[sweep]`` table into runs and validate every one.
 
@@ -361,14 +388,7 @@ def plan_sweep(scenario: Scenario | str | Path, validate: bool = True) -> SweepP
             try:
                 scenarios.append(scenario_for(scenario, run.values, scenario.source))
             except ScenarioError as error:
-                message = str(error).removeprefix("<dict>: ")
-                message = message.removeprefix(f"{scenario.source}: ")
-                axes = ", ".join(f"{_axis_of(scenario, k)} = {canonical_json(v)}"
-                                 for k, v in run.values.items()
-                                 if k.split("[")[0] in message or k in message) or \
-                    ", ".join(f"{_axis_of(scenario, k)} = {canonical_json(v)}"
-                              for k, v in run.values.items())
-                raise ScenarioError(f"{scenario.source}: {axes}: {message}") from None
+                raise ScenarioError(_run_error(scenario, run, error)) from None
     column_types = {k: _column_type([r.values[k] for r in runs]) for k in keys}
     return SweepPlan(scenario=scenario, runs=tuple(runs), keys=keys,
                      column_types=column_types, shape=" × ".join(shape),
@@ -415,6 +435,22 @@ def failure_row(run: dict, status: str, error: str) -> dict:
     return row
 
 
+@contextlib.contextmanager
+def _keep_cwd():
+    """Restore the working directory: fmpy changes into an FMU's binaries folder to load
+    it and stays there when the load fails (a folder that is then deleted)."""
+    cwd = os.getcwd()
+    try:
+        yield
+    finally:
+        try:
+            changed = os.getcwd() != cwd
+        except OSError:  # the folder it stayed in is gone
+            changed = True
+        if changed:
+            os.chdir(cwd)
+
+
 class PlantCache:
     """The open plants of one worker, by FMU file and interface; each extracted once."""
 
@@ -439,7 +475,8 @@ class PlantCache:
         spec = scenario.plant
         key = (str(self.path(scenario)), spec.interface, spec.tolerance)
         if key not in self.plants:
-            self.plants[key] = Plant(key[0], interface=key[1], tolerance=key[2])
+            with _keep_cwd():
+                self.plants[key] = Plant(key[0], interface=key[1], tolerance=key[2])
         return key, self.plants[key]
 
     def discard(self, key) -> None:
@@ -458,6 +495,58 @@ class PlantCache:
 def _one_line(error: BaseException) -> str:
     text = " ".join(str(error).split())
     return text if isinstance(error, GpiCosimError) else f"{type(error).__name__}: {text}"
+
+
+def check_plan(plan: SweepPlan) -> list[Path]:
+    """Check every planned run against its FMU, in this process, without simulating.
+
+    Each distinct (FMU file, interface, tolerance) is opened once with
+    :func:`gpi_cosim.master.open_plant`, and every run's scenario goes through
+    :func:`gpi_cosim.master.check_perturbations` (loop variables, units, disturbance
+    input, event and plant parameters). The plants are closed again.
+
+    Returns
+    -------
+    list of Path
+        The FMU files of the sweep, sorted (for the manifest).
+
+    Raises
+    ------
+    FmuError, ScenarioError
+        For the first run that cannot run: one line naming the sweep's file, the run's
+        axis values, the key and the fix. Nothing is written.
+    """
+    from .master import check_perturbations, open_plant
+
+    base = plan.scenario
+    paths = PlantCache()
+    plants: dict = {}
+    try:
+        for index, run in enumerate(plan.runs):
+            try:
+                scenario = plan.scenarios[index] if plan.scenarios else \
+                    scenario_for(base, run.values, base.source)
+                spec = scenario.plant
+                key = (str(paths.path(scenario)), spec.interface, spec.tolerance)
+                if key not in plants:
+                    plants[key] = None
+                    with _keep_cwd():
+                        plants[key] = open_plant(scenario)
+                check_perturbations(plants[key], scenario)
+            except GpiCosimError as error:
+                raise type(error)(_run_error(base, run, error)) from None
+            except Exception as error:  # noqa: BLE001 - an FMU misbehaving in an odd way
+                raise FmuError(_run_error(base, run, f"the plant cannot be opened or checked "
+                                          f"({_one_line(error)}); run `gpi-cosim check` on "
+                                          "the scenario")) from None
+    finally:
+        for plant in plants.values():
+            if plant is not None:
+                try:
+                    plant.close()
+                except Exception:  # noqa: BLE001 - closing must not hide the real error
+                    pass
+    return sorted({Path(key[0]) for key in plants})
 
 
 def execute_run(context: RunContext, run: dict, plants: PlantCache,
@@ -829,42 +918,65 @@ def dask_task(context: RunContext, run: dict) -> dict:
     return child.run(run)
 
 
-def _dask(context: RunContext, runs: list[dict], on_row, scheduler: str | None,
-          local_workers: int | None) -> None:
+@contextlib.contextmanager
+def dask_client(scheduler: str | None, local_workers: int | None):
+    """A Dask client: of the scheduler at ``scheduler``, or of a LocalCluster of
+    ``local_workers`` workers on 127.0.0.1 (closed on exit).
+
+    Raises
+    ------
+    GpiCosimError
+        If distributed is missing, the address is malformed, the scheduler cannot be
+        reached or the LocalCluster cannot start: one line.
+    """
+    if scheduler is not None:
+        check_scheduler(scheduler)
     try:
-        from distributed import Client, LocalCluster, as_completed
+        from distributed import Client, LocalCluster
     except ImportError:
         raise GpiCosimError("the Dask executor needs dask[distributed]: pip install "
                             "'dask[distributed]'") from None
     cluster = None
     try:
         if scheduler is None:
-            cluster = LocalCluster(n_workers=local_workers, threads_per_worker=1,
-                                   processes=True, host="127.0.0.1", dashboard_address=None)
-            client = Client(cluster)
+            try:
+                cluster = LocalCluster(n_workers=local_workers, threads_per_worker=1,
+                                       processes=True, host="127.0.0.1",
+                                       dashboard_address=None)
+                client = Client(cluster)
+            except Exception as error:  # noqa: BLE001 - any start-up failure is one line
+                raise GpiCosimError(f"cannot start a Dask LocalCluster of {local_workers} "
+                                    f"workers ({_one_line(error)}); check --dask-local, or "
+                                    "run without Dask") from None
         else:
             try:
-                client = Client(scheduler, timeout=30)
-            except (OSError, TimeoutError) as error:
+                client = Client(scheduler, timeout=_SCHEDULER_TIMEOUT)
+            except Exception as error:  # noqa: BLE001 - OSError, TimeoutError, ValueError…
                 raise GpiCosimError(f"cannot reach the Dask scheduler at {scheduler} "
-                                    f"({error}); check --scheduler") from None
+                                    f"({_one_line(error)}); check --scheduler") from None
         with client:
-            futures = {client.submit(dask_task, context, run, pure=False,
-                                     key=f"gpi-cosim-run-{run['run_id']}-{context.digest[:8]}"):
-                       run for run in runs}
-            try:
-                for future in as_completed(futures):
-                    try:
-                        row = future.result()
-                    except Exception as error:  # noqa: BLE001 - e.g. a lost Dask worker
-                        row = failure_row(futures[future], "failed", f"the Dask task failed: "
-                                          f"{_one_line(error)}")
-                    on_row(row)
-            finally:
-                client.cancel(list(futures))
+            yield client
     finally:
         if cluster is not None:
             cluster.close()
+
+
+def _dask(context: RunContext, runs: list[dict], on_row, client) -> None:
+    from distributed import as_completed
+
+    futures = {client.submit(dask_task, context, run, pure=False,
+                             key=f"gpi-cosim-run-{run['run_id']}-{context.digest[:8]}"):
+               run for run in runs}
+    try:
+        for future in as_completed(futures):
+            try:
+                row = future.result()
+            except Exception as error:  # noqa: BLE001 - e.g. a lost Dask worker
+                row = failure_row(futures[future], "failed", f"the Dask task failed: "
+                                  f"{_one_line(error)}")
+            on_row(row)
+    finally:
+        client.cancel(list(futures))
 
 
 # --- the sweep -------------------------------------------------------------------------
@@ -926,6 +1038,58 @@ class SweepSummary:
     wall_time: float
 
 
+def check_scheduler(address: str, flag: str = "--scheduler") -> str:
+    """Refuse a Dask scheduler address not of the form ``tcp://HOST:PORT`` or ``HOST:PORT``.
+
+    Raises
+    ------
+    GpiCosimError
+        One line naming ``flag`` and the expected form.
+    """
+    match = _ADDRESS.fullmatch(address) if isinstance(address, str) else None
+    if match is None or not 0 < int(match.group(2)) < 65536:
+        raise GpiCosimError(f"{flag}: {address!r} is not a Dask scheduler address; write "
+                            "tcp://HOST:PORT or HOST:PORT, e.g. tcp://10.0.0.5:8786")
+    return address
+
+
+def check_timeout(timeout: float | None, flag: str = "--timeout") -> None:
+    """Refuse a per-run timeout that is not a finite number of seconds in (0, 1e6].
+
+    Raises
+    ------
+    GpiCosimError
+        One line naming ``flag``.
+    """
+    if timeout is None:
+        return
+    if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or \
+            not math.isfinite(timeout) or not 0 < timeout <= MAX_TIMEOUT:
+        raise GpiCosimError(f"{flag} must be a finite number of seconds > 0 and <= "
+                            f"{MAX_TIMEOUT:.0f}, got {timeout!r}")
+
+
+def check_options(options: SweepOptions) -> None:
+    """Refuse bad :class:`SweepOptions` before anything is written.
+
+    Raises
+    ------
+    GpiCosimError
+        One line naming the option.
+    """
+    if options.executor not in ("processes", "serial", "dask"):
+        raise GpiCosimError(f"unknown executor {options.executor!r}; use processes, serial "
+                            "or dask")
+    for name in ("workers", "dask_local"):
+        value = getattr(options, name)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int)
+                                  or value < 1):
+            raise GpiCosimError(f"{name} must be an integer >= 1, got {value!r}")
+    check_timeout(options.timeout, "timeout")
+    if options.scheduler is not None:
+        check_scheduler(options.scheduler, "scheduler")
+
+
 def usable_cores() -> int:
     """Cores this process may run on."""
     try:
@@ -953,65 +1117,80 @@ def run_sweep(plan: SweepPlan | Scenario | str | Path, out: str | Path,
     Raises
     ------
     ScenarioError
-        If ``out`` holds the store of a different scenario or FMU.
+        If ``out`` holds the store of a different scenario or FMU, or a corrupt store.
+    FmuError
+        If a run's FMU cannot be opened or lacks a variable the run needs (checked by
+        :func:`check_plan` before anything is written).
     GpiCosimError
-        If worker processes cannot start or the Dask scheduler cannot be reached.
+        For bad options or ``out``, or if worker processes cannot start or the Dask
+        scheduler cannot be reached. A store created by this call and still empty when
+        it fails is removed again.
     """
     if not isinstance(plan, SweepPlan):
         plan = plan_sweep(plan)
-    if options.executor not in ("processes", "serial", "dask"):
-        raise GpiCosimError(f"unknown executor {options.executor!r}; use processes, serial "
-                            "or dask")
-    out = Path(out)
-    plants = PlantCache()
-    fmus = sorted({plants.path(s) for s in plan.scenarios}) if plan.scenarios else \
-        sorted({plants.path(scenario_for(plan.scenario, r.values)) for r in plan.runs})
-    manifest = build_manifest(plan, fmus)
-    store = ResultStore.open(out, manifest, plan.keys, plan.column_types)
-    started = time.perf_counter()
-    try:
-        missing = [{"run_id": r.run_id, "values": r.values} for r in plan.runs
-                   if store.needs_run(r.run_id)]
-        resumed = len(plan.runs) - len(missing)
-        context = RunContext(data=_base_data(plan.scenario), name=plan.scenario.name,
-                             source=plan.scenario.source,
-                             folder=str(plan.scenario.folder) if plan.scenario.folder else None,
-                             traces_dir=str((out / "traces").resolve()) if options.save_traces
-                             else None,
-                             timeout=options.timeout)
-        bar = None
-        if options.progress and missing:
-            from tqdm import tqdm
-
-            tqdm.monitor_interval = 0
-            bar = tqdm(total=len(plan.runs), initial=resumed, unit="run", file=sys.stderr,
-                       desc=plan.scenario.name, dynamic_ncols=True, smoothing=0.1)
-
-        def on_row(row: dict) -> None:
-            store.append(row)
-            if bar is not None:
-                bar.update(1)
-
+    check_options(options)
+    out = check_out(out)
+    manifest = build_manifest(plan, check_plan(plan))
+    with contextlib.ExitStack() as resources:
+        # Connect to the scheduler (or start the cluster) before the store exists, so a
+        # failure leaves nothing behind.
+        client = resources.enter_context(dask_client(
+            options.scheduler, options.dask_local or usable_cores())) \
+            if options.executor == "dask" else None
+        store = ResultStore.open(out, manifest, plan.keys, plan.column_types)
+        started = time.perf_counter()
         try:
-            if not missing:
-                pass
-            elif options.executor == "serial":
-                _serial(context, missing, on_row)
-            elif options.executor == "dask":
-                _dask(context, missing, on_row, options.scheduler,
-                      options.dask_local or usable_cores())
-            else:
-                _processes(context, missing, on_row, options.workers or usable_cores())
+            missing = [{"run_id": r.run_id, "values": r.values} for r in plan.runs
+                       if store.needs_run(r.run_id)]
+            resumed = len(plan.runs) - len(missing)
+            context = RunContext(data=_base_data(plan.scenario), name=plan.scenario.name,
+                                 source=plan.scenario.source,
+                                 folder=str(plan.scenario.folder) if plan.scenario.folder
+                                 else None,
+                                 traces_dir=str((out / "traces").resolve())
+                                 if options.save_traces else None,
+                                 timeout=options.timeout)
+            bar = None
+            if options.progress and missing:
+                from tqdm import tqdm
+
+                tqdm.monitor_interval = 0
+                bar = tqdm(total=len(plan.runs), initial=resumed, unit="run",
+                           file=sys.stderr, desc=plan.scenario.name, dynamic_ncols=True,
+                           smoothing=0.1)
+
+            def on_row(row: dict) -> None:
+                store.append(row)
+                if bar is not None:
+                    bar.update(1)
+
+            try:
+                if not missing:
+                    pass
+                elif options.executor == "serial":
+                    _serial(context, missing, on_row)
+                elif options.executor == "dask":
+                    _dask(context, missing, on_row, client)
+                else:
+                    _processes(context, missing, on_row, options.workers or usable_cores())
+            except BaseException:
+                if bar is not None:  # erase the bar: the error is the last line
+                    bar.leave = False
+                raise
+            finally:
+                if bar is not None:
+                    bar.close()
+            wall = time.perf_counter() - started
+            table = store.compact(complete=True)
+        except BaseException:
+            if not store.discard_if_empty():  # a store made now and still empty goes
+                try:
+                    store.compact()  # keep what finished, even on Ctrl-C
+                except Exception:  # noqa: BLE001 - the journal keeps the rows anyway
+                    pass
+            raise
         finally:
-            if bar is not None:
-                bar.close()
-        wall = time.perf_counter() - started
-        table = store.compact(complete=True)
-    except BaseException:
-        store.compact()  # keep what finished, even on Ctrl-C
-        raise
-    finally:
-        store.close()
+            store.close()
     counts = {status: int((table["status"] == status).sum()) for status in STATUSES}
     return SweepSummary(out=out, total=len(plan.runs), resumed=resumed, ran=len(missing),
                         counts=counts, wall_time=wall)
@@ -1034,10 +1213,14 @@ def run_sweep_command(args) -> int:
         raise GpiCosimError(f"--workers must be >= 1, got {args.workers}")
     if args.dask_local is not None and args.dask_local < 1:
         raise GpiCosimError(f"--dask-local must be >= 1, got {args.dask_local}")
-    if args.timeout is not None and not args.timeout > 0:
-        raise GpiCosimError(f"--timeout must be > 0 seconds, got {args.timeout}")
+    check_timeout(args.timeout, "--timeout")
+    if args.scheduler is not None:
+        check_scheduler(args.scheduler, "--scheduler")
+    if args.out:
+        check_out(args.out)
     plan = plan_sweep(args.scenario)
     if args.dry_run:
+        check_plan(plan)
         shown = 10
         print(f"{plan.scenario.name}: {len(plan.runs)} runs ({plan.shape})")
         for run in plan.runs[:shown]:

@@ -3,12 +3,14 @@
 import re
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 from paper import paper_data, write_scenario
 
+from gpi_cosim.exceptions import GpiCosimError
 from gpi_cosim.report import (
     build_report,
     heatmap_figure,
@@ -18,26 +20,37 @@ from gpi_cosim.report import (
 )
 from gpi_cosim.sweep import SweepOptions, run_sweep
 
+ROOT = Path(__file__).resolve().parents[1]
+SERIAL = SweepOptions(executor="serial", progress=False)
 
-def sweep(tmp_path, name, data):
-    """Write the scenario file, run its sweep serially into tmp_path/name."""
+
+def sweep(tmp_path, name, data, options=SERIAL):
+    """Write the scenario file, run its sweep (serially by default) into tmp_path/name."""
     path = write_scenario(tmp_path, data, f"{name}.toml")
     out = tmp_path / name
-    run_sweep(path, out, SweepOptions(executor="serial", progress=False))
+    run_sweep(path, out, options)
     return out
 
 
 @pytest.fixture(scope="module")
 def awkward(tmp_path_factory):
-    """A diverged run, a failed run and a single-valued axis in one sweep."""
+    """A diverged run, a failed run (a crash in the FMU) and a single-valued axis."""
+    from gpi_cosim.fmu_build import build_plant
+
+    fmu, = build_plant(ROOT / "tests" / "fmus" / "FaultyLink",
+                       tmp_path_factory.mktemp("faulty"))
     data = paper_data("single_link", simulation__stop_time=1.5)
-    data["events"] = [{"time": 0.8, "parameter": "m", "factor": 1.0}]
+    data["plant"] = {"fmu": str(fmu), "input": "T", "output": "theta", "velocity": "omega",
+                     "parameters": {"m": 0.5, "l": 0.4, "g": 9.8, "theta0": "pi",
+                                    "crash_above": 0.6}}
+    data["events"] = [{"time": 0.8, "parameter": "m", "factor": 1.5}]
     data["sweep"] = {"grid": {
         "controller.sample_period": [0.001, 0.2],       # 0.2 s diverges
-        "events[0].parameter": ["m", "theta0"],          # theta0 is not tunable: failed
+        "events[0].parameter": ["m", "l"],               # m jumps past crash_above: failed
         "controller.design.chi": [0.85],                 # single-valued
     }}
-    return sweep(tmp_path_factory.mktemp("report"), "awkward", data)
+    return sweep(tmp_path_factory.mktemp("report"), "awkward", data,
+                 SweepOptions(workers=2, progress=False))
 
 
 def test_awkward_sweep_still_yields_a_complete_report(awkward):
@@ -48,11 +61,12 @@ def test_awkward_sweep_still_yields_a_complete_report(awkward):
                     "Every run"):
         assert f">{heading}" in page
     assert len(re.findall(r'<img alt="[^"]+" src="data:image/png;base64,', page)) == 3
-    assert "not a tunable parameter" in page  # the failed run's reason, in the table
+    assert "died of SIGSEGV" in page  # the failed run's reason, in the table
     for name in ("summary.csv", "runs.csv"):
         assert (awkward / name).is_file()
     assert len(list(awkward.glob("*.png"))) == 3
-    assert "scenario sha256" in page and "SingleLinkManipulator_fmi2.fmu" in page
+    assert "scenario sha256" in page and "FaultyLink_fmi2.fmu" in page
+    assert not list(awkward.glob(".report-*"))  # the staging folder is gone
 
 
 def texts(fig):
@@ -165,3 +179,69 @@ def test_axis_units_come_from_the_key_or_the_fmu(tmp_path):
     assert store.unit("plant.parameters.m") == "kg"  # declared by the FMU
     assert store.unit("controller.sample_period") == "s"
     assert store.unit("events[0].factor") == "× nominal"
+
+
+def all_diverged(tmp_path):
+    data = paper_data("single_link", simulation__stop_time=1.5)
+    data["sweep"] = {"grid": {"controller.sample_period": [0.15, 0.2, 0.25],
+                              "controller.kind": ["gpi", "backward_difference"],
+                              "controller.design.wn": [2.0, 2.5]}}
+    return write_scenario(tmp_path, data, "diverged.toml")
+
+
+def test_a_sweep_where_no_run_finished_ok_still_gets_a_complete_report(tmp_path, capsys):
+    from gpi_cosim.cli import main
+
+    path, out = all_diverged(tmp_path), tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out), "--serial", "--report"]) == 0
+    assert set(pd.read_parquet(out / "runs.parquet")["status"]) == {"diverged"}
+    page = (out / "report.html").read_text()
+    assert len(re.findall(r'<img alt="[^"]+" src="data:image/png;base64,', page)) == 3
+    assert len(list(out.glob("*.png"))) == 3 and (out / "summary.csv").is_file()
+    store = load_store(out)
+    for figure in (sensitivity_figure(store), heatmap_figure(store)):
+        assert "no run finished ok: nothing to plot" in texts(figure)
+    # the same when every run failed
+    store.runs["status"] = "failed"
+    for figure in (sensitivity_figure(store), heatmap_figure(store)):
+        assert "no run finished ok: nothing to plot" in texts(figure)
+
+
+def test_a_report_that_fails_leaves_nothing_half_written(tmp_path, monkeypatch):
+    import gpi_cosim.report
+
+    data = paper_data("single_link", simulation__stop_time=0.5)
+    data["sweep"] = {"grid": {"controller.kind": ["gpi", "observer"]}}
+    out = sweep(tmp_path, "store", data)
+    before = sorted(p.name for p in out.iterdir())
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("test: the heatmap failed")
+
+    monkeypatch.setattr(gpi_cosim.report, "heatmap_figure", broken)
+    with pytest.raises(RuntimeError, match="the heatmap failed"):
+        build_report(out)
+    assert sorted(p.name for p in out.iterdir()) == before
+    monkeypatch.undo()
+    assert build_report(out) == out / "report.html"
+    assert not list(out.glob(".report-*"))
+
+
+def test_a_store_without_rows_gives_one_line(tmp_path, capsys):
+    import pyarrow.parquet as pq
+
+    from gpi_cosim.cli import main
+
+    data = paper_data("single_link", simulation__stop_time=0.5)
+    data["sweep"] = {"grid": {"controller.kind": ["gpi", "observer"]}}
+    out = sweep(tmp_path, "store", data)
+    runs = pq.read_table(out / "runs.parquet")
+    pq.write_table(runs.slice(0, 0), out / "runs.parquet")
+    capsys.readouterr()
+    assert main(["report", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"gpi-cosim: error: {out}: the store holds no finished run yet; run "
+                   f"`gpi-cosim sweep SCENARIO --out {out}` (it resumes) first"]
+    assert not (out / "report.html").exists() and not list(out.glob("*.png"))
+    with pytest.raises(GpiCosimError, match="unknown metric 'nosuch'"):
+        build_report(out, metric="nosuch")

@@ -8,18 +8,22 @@ import hashlib
 import json
 import math
 import os
+import re
+import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from paper import SCENARIOS, paper_data
+from paper import SCENARIOS, paper_data, write_scenario
 
-from gpi_cosim import ScenarioError, load_scenario, simulate
+from gpi_cosim import FmuError, GpiCosimError, ScenarioError, load_scenario, simulate
 from gpi_cosim.cli import main
 from gpi_cosim.sweep import SweepOptions, plan_sweep, run_sweep
 
@@ -113,6 +117,16 @@ def test_grid_zip_and_random_give_the_product_of_their_counts_with_stable_ids():
     ({"random": {"n": 0, "draws": {"plant.parameters.m": {"uniform": [0.4, 0.5]}}}},
      r"sweep.random.n: must be a positive integer"),
     ({"grids": {}}, r"sweep.grids: unknown key"),
+    ({"random": {"n": 2, "draws": {"sensor.noise_std": {"uniform": [0.01, math.inf]}}}},
+     r"sweep.random.draws.\"sensor.noise_std\".uniform: needs two finite numbers"),
+    ({"random": {"n": 2, "draws": {"sensor.noise_std": {"log_uniform": [1e-3, math.inf]}}}},
+     r"sweep.random.draws.\"sensor.noise_std\".log_uniform: needs two finite numbers"),
+    ({"random": {"n": 2, "draws": {"plant.parameters.m": {"normal": [0.01, math.inf]}}}},
+     r"sweep.random.draws.\"plant.parameters.m\".normal: needs two finite numbers"),
+    ({"random": {"n": 2, "draws": {"plant.parameters.m": {"normal": [math.nan, 0.1]}}}},
+     r"sweep.random.draws.\"plant.parameters.m\".normal: needs two finite numbers"),
+    ({"random": {"n": 2, "draws": {"plant.parameters.m": {"uniform": [-1e308, 1e308]}}}},
+     r"sweep.random.draws.\"plant.parameters.m\".uniform: the range .* is too wide"),
     ({"grid": {"controller.kind": []}}, r"must be a non-empty list"),
 ])
 def test_bad_sweeps_are_refused_before_anything_runs_naming_file_and_axis(sweep, match):
@@ -223,18 +237,33 @@ def test_the_store_refuses_another_scenario_and_reruns_nothing(tmp_path, capsys)
     assert err.count("\n") == 1 and "holds the sweep of a different scenario" in err
 
 
-def test_an_error_inside_a_run_is_recorded_as_failed_with_its_message(tmp_path):
+def test_an_error_inside_a_run_is_recorded_as_failed_with_its_message(tmp_path, monkeypatch):
+    import gpi_cosim.master
+
+    real = gpi_cosim.master.simulate
+
+    def simulate(scenario, plant=None):
+        if scenario.events[0].factor == 2.0:
+            raise FmuError("plant.fmu: doStep returned fmi2Error at t = 0.3 s (test)")
+        return real(scenario, plant)
+
+    monkeypatch.setattr(gpi_cosim.master, "simulate", simulate)
     data = paper_data("single_link", simulation__stop_time=0.5)
     data["events"] = [{"time": 0.3, "parameter": "m", "factor": 1.5}]
-    data["sweep"] = {"grid": {"events[0].parameter": ["m", "mass"]}}
-    summary = run_sweep(load_scenario(data, name="bad_parameter"), tmp_path / "s", SERIAL)
+    data["sweep"] = {"grid": {"events[0].factor": [1.5, 2.0]}}
+    summary = run_sweep(load_scenario(data, name="bad_step"), tmp_path / "s", SERIAL)
     assert summary.counts == {"ok": 1, "diverged": 0, "failed": 1, "timeout": 0}
-    frame = table(tmp_path / "s").set_index("events[0].parameter")
-    assert frame.loc["mass", "status"] == "failed"
-    assert "events[0].parameter" in frame.loc["mass", "error"]
-    assert "has no variable 'mass'" in frame.loc["mass", "error"]
-    assert frame.loc["mass", ["iae", "diverged_at"]].isna().all()
-    assert frame.loc["m", "status"] == "ok" and pd.isna(frame.loc["m", "error"])
+    frame = table(tmp_path / "s").set_index("events[0].factor")
+    assert frame.loc[2.0, "status"] == "failed"
+    assert frame.loc[2.0, "error"] == "plant.fmu: doStep returned fmi2Error at t = 0.3 s (test)"
+    assert frame.loc[2.0, ["iae", "diverged_at"]].isna().all()
+    assert frame.loc[1.5, "status"] == "ok" and pd.isna(frame.loc[1.5, "error"])
+    # a run that cannot even start is refused with the whole sweep, before anything runs
+    data["sweep"] = {"grid": {"events[0].parameter": ["m", "mass"]}}
+    with pytest.raises(FmuError, match=r"^<dict>: sweep\.grid\.\"events\[0\]\.parameter\" = "
+                       r"\"mass\": events\[0\]\.parameter: .*has no variable 'mass'"):
+        run_sweep(load_scenario(data, name="bad_parameter"), tmp_path / "t", SERIAL)
+    assert not (tmp_path / "t").exists()
 
 
 def resume_toml(tmp_path) -> Path:
@@ -383,3 +412,235 @@ def test_worker_processes_remove_their_extracted_fmus(tmp_path, monkeypatch):
                         SweepOptions(workers=2, progress=False))
     assert summary.counts.get("ok") == 4
     assert list(scratch.iterdir()) == []
+
+
+# --- bad input: one line on stderr, exit 2, nothing written --------------------------------
+
+def one_error_line(capsys) -> str:
+    """The only line on stderr (no progress bar, no traceback)."""
+    err = capsys.readouterr().err
+    lines = [line for line in err.replace("\r", "\n").splitlines() if line.strip()]
+    assert len(lines) == 1, err
+    assert lines[0].startswith("gpi-cosim: error: ")
+    return lines[0]
+
+
+def bad_fmu(folder: Path, kind: str) -> str:
+    """The name, in ``folder``, of an FMU that cannot be used: ``kind`` says how."""
+    from gpi_cosim.fmu_build import fmu_path
+
+    if kind == "missing":
+        return "missing.fmu"
+    if kind == "text":
+        (folder / "plant.txt").write_text("not an FMU\n")
+        return "plant.txt"
+    good = fmu_path("SingleLinkManipulator", 2)
+    with zipfile.ZipFile(good) as source, zipfile.ZipFile(folder / f"{kind}.fmu", "w") as fmu:
+        for info in source.infolist():
+            name, data = info.filename, source.read(info)
+            if kind == "other_platform":
+                if name.startswith("sources/"):
+                    continue  # no sources to build from either
+                name = name.replace("/linux64/", "/darwin64/")
+            elif name.endswith(".so"):  # "corrupt_binary"
+                data = b"\x7fELF garbage" * 64
+            fmu.writestr(name, data)
+    return f"{kind}.fmu"
+
+
+def fmu_sweep_file(folder: Path, fmu: str, grid=None, events=()) -> Path:
+    data = paper_data("single_link", simulation__stop_time=0.5)
+    if events:
+        data["events"] = list(events)
+    data["plant"] = {"fmu": fmu, "input": "T", "output": "theta", "velocity": "omega",
+                     "parameters": {"m": 0.5, "l": 0.4, "g": 9.8, "theta0": "pi"}}
+    data["sweep"] = {"grid": grid or {"controller.kind": ["gpi", "observer"]}}
+    return write_scenario(folder, data, "bad_fmu.toml")
+
+
+@pytest.mark.parametrize("kind, message", [
+    ("text", r"plant\.txt: not an FMU \(not a zip archive\)"),
+    ("other_platform", r"other_platform\.fmu: no binary for this platform"),
+    ("corrupt_binary", r"corrupt_binary\.fmu: cannot load its binary"),
+    ("missing", r"missing\.fmu: no such FMU file"),
+])
+@pytest.mark.parametrize("dry_run", [False, True])
+def test_a_sweep_over_an_unusable_fmu_is_refused_before_anything_is_written(
+        tmp_path, capsys, kind, message, dry_run):
+    path = fmu_sweep_file(tmp_path, bad_fmu(tmp_path, kind))
+    out = tmp_path / "out"
+    flags = ["--dry-run"] if dry_run else ["--out", str(out), "--workers", "1"]
+    assert main(["sweep", str(path), *flags]) == 2
+    line = one_error_line(capsys)
+    assert re.search(rf"^gpi-cosim: error: {re.escape(str(path))}: "
+                     rf"sweep\.grid\.\"controller\.kind\" = \"gpi\": plant\.fmu: .*{message}",
+                     line), line
+    assert capsys.readouterr().out == ""
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("grid, key", [
+    ({"plant.parameters.nosuch": [1.0, 2.0]}, "plant.parameters.nosuch"),
+    ({"events[0].parameter": ["m", "theta0"]}, "events[0].parameter"),
+])
+def test_an_axis_the_fmu_cannot_take_is_refused_naming_the_run(tmp_path, capsys, grid, key):
+    from gpi_cosim.fmu_build import fmu_path
+
+    path = fmu_sweep_file(tmp_path, str(fmu_path("SingleLinkManipulator", 2)), grid,
+                          events=[{"time": 0.2, "parameter": "m", "factor": 1.5}])
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out), "--workers", "1"]) == 2
+    line = one_error_line(capsys)
+    assert f"{path}: sweep.grid.\"{key}\" = " in line and f": {key}: " in line, line
+    assert not out.exists()
+    assert main(["sweep", str(path), "--dry-run"]) == 2
+    assert one_error_line(capsys) == line
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.mark.parametrize("address", ["notanaddress", "tcp://host", "host:port",
+                                     "tcp://host:99999", ""])
+def test_a_malformed_scheduler_address_is_refused_before_anything_is_written(
+        tmp_path, capsys, address):
+    out = tmp_path / "out"
+    assert main(["sweep", str(SCENARIOS / "sweep_mass_jump.toml"), "--out", str(out),
+                 "--scheduler", address]) == 2
+    line = one_error_line(capsys)
+    assert f"--scheduler: {address!r} is not a Dask scheduler address; write " \
+        "tcp://HOST:PORT or HOST:PORT" in line
+    assert not out.exists()
+
+
+def test_an_unreachable_scheduler_leaves_no_store(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("distributed")
+    import gpi_cosim.sweep
+
+    monkeypatch.setattr(gpi_cosim.sweep, "_SCHEDULER_TIMEOUT", 1.0)
+    out = tmp_path / "out"
+    address = f"tcp://127.0.0.1:{free_port()}"
+    assert main(["sweep", str(SCENARIOS / "sweep_mass_jump.toml"), "--out", str(out),
+                 "--scheduler", address]) == 2
+    line = one_error_line(capsys)
+    assert f"cannot reach the Dask scheduler at {address}" in line
+    assert line.endswith("; check --scheduler")
+    assert not out.exists()
+    # the same --out is then free for a sweep that works
+    scenario = sweep_scenario({"grid": {"controller.kind": ["gpi", "observer"]}},
+                              simulation__stop_time=0.2)
+    assert run_sweep(scenario, out, SERIAL).counts["ok"] == 2
+
+
+def test_an_error_during_a_sweep_closes_the_bar_and_removes_the_empty_store(
+        tmp_path, capsys, monkeypatch):
+    import gpi_cosim.sweep
+
+    def broken(self):
+        raise GpiCosimError("a sweep worker process failed to start (test); run with "
+                            "--serial to see the error")
+
+    monkeypatch.setattr(gpi_cosim.sweep.WorkerProcess, "ensure_started", broken)
+    data = paper_data("single_link", simulation__stop_time=0.2)
+    data["sweep"] = {"grid": {"controller.kind": ["gpi", "observer"]}}
+    path = write_scenario(tmp_path, data)
+    out = tmp_path / "new" / "out"
+    assert main(["sweep", str(path), "--out", str(out), "--workers", "1"]) == 2
+    err = capsys.readouterr().err
+    last = [line for line in err.replace("\r", "\n").splitlines() if line.strip()][-1]
+    assert last == "gpi-cosim: error: a sweep worker process failed to start (test); run " \
+        "with --serial to see the error"
+    assert not (tmp_path / "new").exists()  # the folders it made go too
+    # an error after some runs finished keeps them, and the rerun resumes
+    monkeypatch.undo()
+    real, calls = gpi_cosim.sweep.execute_run, []
+
+    def second_fails(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise GpiCosimError("test: stopped at the second run")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(gpi_cosim.sweep, "execute_run", second_fails)
+    assert main(["sweep", str(path), "--out", str(out), "--serial"]) == 2
+    err = capsys.readouterr().err
+    last = [line for line in err.replace("\r", "\n").splitlines() if line.strip()][-1]
+    assert last == "gpi-cosim: error: test: stopped at the second run"
+    assert len(table(out)) == 1
+    monkeypatch.undo()
+    assert main(["sweep", str(path), "--out", str(out), "--serial"]) == 0
+    assert "ran 1 in" in capsys.readouterr().out and len(table(out)) == 2
+
+
+@pytest.mark.parametrize("timeout", ["inf", "1e300", "nan", "0", "-1", "2e6"])
+def test_the_timeout_must_be_finite_and_positive(tmp_path, capsys, timeout):
+    out = tmp_path / "out"
+    assert main(["sweep", str(SCENARIOS / "sweep_mass_jump.toml"), "--out", str(out),
+                 "--timeout", timeout]) == 2
+    line = one_error_line(capsys)
+    assert line.startswith("gpi-cosim: error: --timeout must be a finite number of seconds "
+                           "> 0 and <= 1000000, got "), line
+    assert not out.exists()
+    with pytest.raises(GpiCosimError, match=r"^timeout must be a finite number"):
+        run_sweep(SCENARIOS / "sweep_mass_jump.toml", out,
+                  SweepOptions(timeout=float(timeout), progress=False))
+    assert not out.exists()
+
+
+def test_out_naming_a_file_is_refused_before_anything_runs(tmp_path, capsys):
+    afile = tmp_path / "results.txt"
+    afile.write_text("keep me\n")
+    for out, where in ((afile, "is a file"), (afile / "sub", f"is under {afile}, which is a file")):
+        assert main(["sweep", str(SCENARIOS / "sweep_mass_jump.toml"), "--out", str(out)]) == 2
+        assert one_error_line(capsys) == f"gpi-cosim: error: {out}: {where}, not a result " \
+            "folder; pass --out a folder (new or holding a store of this sweep)"
+    assert afile.read_text() == "keep me\n"
+
+
+@pytest.fixture(scope="module")
+def small_store(tmp_path_factory):
+    """A finished two-run store and its scenario file."""
+    folder = tmp_path_factory.mktemp("small")
+    data = paper_data("single_link", simulation__stop_time=0.2)
+    data["sweep"] = {"grid": {"controller.kind": ["gpi", "observer"]}}
+    path = write_scenario(folder, data, "small.toml")
+    run_sweep(path, folder / "store", SERIAL)
+    return path, folder / "store"
+
+
+@pytest.mark.parametrize("name, text, message", [
+    ("runs.parquet", "garbage\n", r"unreadable \(.*\); pass a new --out or "
+     r"delete {out} \(or delete only {out}/runs\.parquet: the sweep run again rebuilds it "
+     r"from journal\.jsonl\)"),
+    ("manifest.json", "[]\n", r"not a sweep manifest \(a JSON object\); "
+     r"pass a new --out or delete {out}"),
+    ("manifest.json", "{\n", r"unreadable \(.*\); pass a new --out or "
+     r"delete {out}"),
+])
+def test_a_corrupt_store_gives_one_line_on_resume_and_on_report(tmp_path, capsys, small_store,
+                                                                name, text, message):
+    path, store = small_store
+    out = tmp_path / "store"
+    shutil.copytree(store, out)
+    (out / name).write_text(text)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    pattern = rf"^gpi-cosim: error: {re.escape(str(out / name))}: " + \
+        message.format(out=re.escape(str(out))) + "$"
+    assert main(["sweep", str(path), "--out", str(out), "--serial"]) == 2
+    line = one_error_line(capsys)
+    assert re.match(pattern, line), line
+    assert main(["report", str(out)]) == 2
+    line = one_error_line(capsys)
+    assert re.match(pattern, line), line
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # nothing touched
+
+
+def test_serial_help_says_it_is_not_isolated(capsys):
+    with pytest.raises(SystemExit):
+        main(["sweep", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "without isolation" in text and "a crashing FMU ends the sweep" in text
+    assert "a rerun without --serial resumes" in text

@@ -444,12 +444,15 @@ class Plant:
         try:
             if fmpy.platform not in platforms:
                 self._build_from_source()
-            try:
+            cwd = os.getcwd()  # fmpy changes into the binary's folder to load it, and
+            try:               # stays there when loading fails
                 fmu = fmu_class(guid=md.guid, unzipDirectory=self.unzip_dir,
                                 modelIdentifier=part.modelIdentifier, instanceName=instance_name)
             except Exception as error:
                 raise FmuError(f"{self.path}: cannot load its binary ({error}); rebuild the "
                                f"FMU for {here}") from None
+            finally:
+                os.chdir(cwd)
             self.adapter = adapter_class(fmu, self.log, str(self.path))
             self.adapter.instantiate()
         except BaseException:

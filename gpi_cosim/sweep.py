@@ -435,22 +435,6 @@ def failure_row(run: dict, status: str, error: str) -> dict:
     return row
 
 
-@contextlib.contextmanager
-def _keep_cwd():
-    """Restore the working directory: fmpy changes into an FMU's binaries folder to load
-    it and stays there when the load fails (a folder that is then deleted)."""
-    cwd = os.getcwd()
-    try:
-        yield
-    finally:
-        try:
-            changed = os.getcwd() != cwd
-        except OSError:  # the folder it stayed in is gone
-            changed = True
-        if changed:
-            os.chdir(cwd)
-
-
 class PlantCache:
     """The open plants of one worker, by FMU file and interface; each extracted once."""
 
@@ -475,8 +459,7 @@ class PlantCache:
         spec = scenario.plant
         key = (str(self.path(scenario)), spec.interface, spec.tolerance)
         if key not in self.plants:
-            with _keep_cwd():
-                self.plants[key] = Plant(key[0], interface=key[1], tolerance=key[2])
+            self.plants[key] = Plant(key[0], interface=key[1], tolerance=key[2])
         return key, self.plants[key]
 
     def discard(self, key) -> None:
@@ -530,8 +513,7 @@ def check_plan(plan: SweepPlan) -> list[Path]:
                 key = (str(paths.path(scenario)), spec.interface, spec.tolerance)
                 if key not in plants:
                     plants[key] = None
-                    with _keep_cwd():
-                        plants[key] = open_plant(scenario)
+                    plants[key] = open_plant(scenario)
                 check_perturbations(plants[key], scenario)
             except GpiCosimError as error:
                 raise type(error)(_run_error(base, run, error)) from None

@@ -44,20 +44,28 @@ BAD = {
                              r"'thetta'; closest: theta"),
     "unknown key": (dict(controller__sample_perod=1e-3),
                     r"controller.sample_perod: unknown key; did you mean 'sample_period'"),
+    "table for a scalar": (dict(plant__parameters=5), r"plant.parameters: must be a table"),
+    "model table a scalar": (dict(controller__model=True), r"controller.model: must be a table"),
+    "huge integer": (dict(simulation__stop_time=10**400), r"stop_time: is too large"),
+    "nan gain": (dict(controller__design={"gains": [float("nan"), 1.0, 1.0]}),
+                 r"controller.design.gains: nan is not finite"),
+    "overflowing design": (dict(controller__design__wn=1e200), r"controller.design: the gains"),
+    "complex poles unpaired": (dict(controller__design={"poles": ["-1+2j", -2, -3]}),
+                               r"conjugate pairs"),
+    "negative seed": (dict(sensor={"seed": -1}), r"sensor.seed: must be >= 0"),
+    "too many steps": (dict(controller__sample_period=1e-9), r"the run would take 2e\+09 steps"),
+    "period longer than the run": (dict(controller__sample_period=10.0),
+                                   r"longer than the run"),
+    "disturbance stop before start": (dict(disturbance={"amplitude": 1.0, "start": 0.5,
+                                                        "stop": 0.1}),
+                                      r"disturbance.stop: must be after"),
+    "bad name": (dict(name="a/b"), r"name: must be a plain name"),
+    "bad user model": (dict(controller__model={"kind": ":Foo"}), r"package.module:Class"),
+    "unknown parameter": (dict(plant__parameters__nosuch=1.0),
+                          r"plant.parameters.nosuch: .* has no variable 'nosuch'"),
+    "output as parameter": (dict(plant__parameters__theta=1.0),
+                            r"plant.parameters.theta: 'theta' is a continuous output"),
 }
-
-
-@pytest.mark.parametrize("case", list(BAD))
-def test_bad_input_gives_one_line_and_exit_2(tmp_path, capsys, case):
-    overrides, message = BAD[case]
-    path = write_scenario(tmp_path, paper_data("single_link", **overrides))
-    out = tmp_path / "out"
-    assert main(["run", str(path), "--out", str(out)]) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1, err
-    assert str(path) in err
-    assert re.search(message, err), err
-    assert not out.exists()
 
 
 def test_missing_scenario_file(tmp_path, capsys):
@@ -85,39 +93,18 @@ def test_fmus_build_writes_all_four_valid_fmus(tmp_path, capsys):
         assert validate_fmu(path) == []
 
 
-MORE_BAD = {
-    "table for a scalar": (dict(plant__parameters=5), r"plant.parameters: must be a table"),
-    "model table a scalar": (dict(controller__model=True), r"controller.model: must be a table"),
-    "huge integer": (dict(simulation__stop_time=10**400), r"stop_time: is too large"),
-    "nan gain": (dict(controller__design={"gains": [float("nan"), 1.0, 1.0]}),
-                 r"controller.design.gains: nan is not finite"),
-    "overflowing design": (dict(controller__design__wn=1e200), r"controller.design: the gains"),
-    "complex poles unpaired": (dict(controller__design={"poles": ["-1+2j", -2, -3]}),
-                               r"conjugate pairs"),
-    "negative seed": (dict(sensor={"seed": -1}), r"sensor.seed: must be >= 0"),
-    "too many steps": (dict(controller__sample_period=1e-9), r"the run would take 2e\+09 steps"),
-    "period longer than the run": (dict(controller__sample_period=10.0),
-                                   r"longer than the run"),
-    "disturbance stop before start": (dict(disturbance={"amplitude": 1.0, "start": 0.5,
-                                                        "stop": 0.1}),
-                                      r"disturbance.stop: must be after"),
-    "bad name": (dict(name="a/b"), r"name: must be a plain name"),
-    "bad user model": (dict(controller__model={"kind": ":Foo"}), r"package.module:Class"),
-    "unknown parameter": (dict(plant__parameters__nosuch=1.0),
-                          r"plant.parameters.nosuch: .* has no variable 'nosuch'"),
-    "output as parameter": (dict(plant__parameters__theta=1.0),
-                            r"plant.parameters.theta: 'theta' is a continuous output"),
-}
 
 
-@pytest.mark.parametrize("case", list(MORE_BAD))
-def test_more_bad_input_gives_one_line_and_exit_2(tmp_path, capsys, case):
-    overrides, message = MORE_BAD[case]
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_bad_input_gives_one_line_and_exit_2(tmp_path, capsys, case):
+    overrides, message = BAD[case]
     path = write_scenario(tmp_path, paper_data("single_link", **overrides))
     out = tmp_path / "out"
     assert main(["run", str(path), "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1, err
+    assert str(path) in err
     assert re.search(message, err), err
     assert not out.exists()
 

@@ -3,7 +3,7 @@
 Both loops step the single-link FMU (FMI 2.0 CS) for 2000 samples of 1 ms:
 
 - baseline: fmpy's own wrappers, ``getReal``, ``setReal`` and ``doStep`` per step;
-- master: :func:`gpi_cosim.master.run_loop` with the GPI controller, which also
+- master: :func:`gpi_cosim.sim.loop.run_loop` with the GPI controller, which also
   evaluates the law and records the trace.
 
 The two are measured alternately in the same run, best of several repeats, and the
@@ -17,7 +17,7 @@ from __future__ import annotations
 import time
 
 from gpi_cosim import load_scenario
-from gpi_cosim.master import LoopOptions, build_controller, open_plant, run_loop
+from gpi_cosim.sim.loop import LoopOptions, build_controller, open_plant, run_loop
 
 SCENARIO = {
     "plant": {"model": "SingleLinkManipulator", "parameters": {"theta0": "pi"}},

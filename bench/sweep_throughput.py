@@ -31,8 +31,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gpi_cosim import load_scenario  # noqa: E402
-from gpi_cosim.master import open_plant, simulate  # noqa: E402
-from gpi_cosim.sweep import SweepOptions, plan_sweep, run_sweep  # noqa: E402
+from gpi_cosim.batch.plan import plan_sweep  # noqa: E402
+from gpi_cosim.batch.sweep import SweepOptions, run_sweep  # noqa: E402
+from gpi_cosim.sim.loop import open_plant, simulate  # noqa: E402
 
 try:
     import tomllib

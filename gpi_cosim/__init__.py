@@ -6,20 +6,26 @@ The public API::
     result = gpi_cosim.simulate(scenario)
     result.trace, result.metrics, result.plot("response.png")
 
-The names are imported on first use, so that ``import gpi_cosim.plant`` (as the
+The names are imported on first use, so that ``import gpi_cosim.fmi.plant`` (as the
 sweep's and the preflight check's worker processes do) does not pay for pandas and
 matplotlib.
+
+Imports: errors and _renamed at import time; config, sim and batch on first use of a name.
 """
 
 from importlib import import_module
 
-from .exceptions import BuildError, FmuError, GpiCosimError, ScenarioError
+from gpi_cosim import _renamed
+from gpi_cosim.errors import BuildError, FmuError, GpiCosimError, ScenarioError
+
+_renamed.install()  # the 0.1 module paths, for one release
 
 _LAZY = {
-    "simulate": "master",
-    "SimulationResult": "result",
-    "Scenario": "scenario",
-    "load_scenario": "scenario",
+    "simulate": "sim.loop",
+    "SimulationResult": "sim.result",
+    "Scenario": "config.load",
+    "load_scenario": "config.load",
+    "run_sweep": "batch.sweep",
 }
 
 __all__ = ["BuildError", "FmuError", "GpiCosimError", "ScenarioError", *_LAZY]

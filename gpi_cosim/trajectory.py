@@ -1,4 +1,4 @@
-"""Reference trajectories: the paper's smooth step and flatness-based nominals.
+"""Reference trajectories: the paper's smooth step (2.14).
 
 The smooth step (paper eq. 2.14, corrected in NOTES.md) is
 
@@ -6,6 +6,8 @@ The smooth step (paper eq. 2.14, corrected in NOTES.md) is
 
 with s = (t − t1)/(t2 − t1) clipped to [0, 1]. Its derivative factors as
 φ'(s) = 1260 s⁴ (1 − s)⁵, so the first four derivatives vanish at both ends.
+
+Imports: nothing of gpi_cosim.
 """
 
 from __future__ import annotations
@@ -13,9 +15,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import cumulative_simpson
-
-from .models import InertiaWheelPendulum
 
 #: Coefficients of φ(s), lowest power first.
 SMOOTH_STEP_COEFFICIENTS = (0, 0, 0, 0, 0, 252, -1050, 1800, -1575, 700, -126)
@@ -71,48 +70,3 @@ class SmoothStep:
         phi, dphi, ddphi = smooth_step(t, self.t_start, self.t_end)
         span = self.final - self.initial
         return self.initial + span * phi, span * dphi, span * ddphi
-
-
-def wheel_nominal(reference: SmoothStep, model: InertiaWheelPendulum, t,
-                  wheel_angle_start: float = 0.0, refine: int = 8):
-    """Flatness-based nominal wheel motion for a pendulum maneuver (paper 3.5–3.7).
-
-    The flat output F = q1 + ε q2 obeys F'' = ω0² sin q1 in physical time. With the
-    wheel at rest before the maneuver, F' = 0 there and F is constant, so
-    q2* = (F* − q1*)/ε and the wheel speed is ω2* = (F*' − q1*')/ε. The paper takes
-    F*(t1) = 0, i.e. q2*(t1) = −π/ε; here the constant is chosen so that q2* starts at
-    ``wheel_angle_start``, the plant's own initial wheel angle, to compare with it. The
-    double integral is taken by Simpson quadrature on ``t`` refined ``refine`` times.
-
-    Parameters
-    ----------
-    reference : SmoothStep
-        The pendulum-angle maneuver q1*(t).
-    model : InertiaWheelPendulum
-        Nominal pendulum parameters (ε, ω0).
-    t : array_like
-        Increasing time grid [s] starting at or before ``reference.t_start``.
-    wheel_angle_start : float
-        q2*(t[0]) [rad].
-    refine : int
-        Quadrature points per grid interval.
-
-    Returns
-    -------
-    dict of ndarray
-        ``flat_output`` F* [rad], ``wheel_angle_nominal`` q2* [rad] and
-        ``wheel_speed_nominal`` ω2* [rad/s] on ``t``.
-    """
-    t = np.asarray(t, dtype=float)
-    fine = np.linspace(t[0], t[-1], (len(t) - 1) * refine + 1)
-    q1, dq1, _ = reference.evaluate(fine)
-    ddf = model.natural_frequency**2 * np.sin(q1) * (fine >= reference.t_start)
-    eps = model.epsilon
-    df = cumulative_simpson(ddf, x=fine, initial=0.0)
-    flat = q1[0] + eps * wheel_angle_start + cumulative_simpson(df, x=fine, initial=0.0)
-    pick = slice(None, None, refine)
-    return {
-        "flat_output": flat[pick],
-        "wheel_angle_nominal": (flat - q1)[pick] / eps,
-        "wheel_speed_nominal": (df - dq1)[pick] / eps,
-    }

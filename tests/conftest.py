@@ -27,7 +27,7 @@ def fmu_cache(tmp_path_factory):
 @pytest.fixture(scope="session")
 def plant_fmus(fmu_cache):
     """``{(plant, fmi_version): path}`` of every built-in plant FMU, built once."""
-    from gpi_cosim.fmu_build import fmu_path, plant_names
+    from gpi_cosim.fmi.build import fmu_path, plant_names
 
     return {(p, v): fmu_path(p, v) for p in plant_names() for v in (2, 3)}
 

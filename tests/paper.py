@@ -5,8 +5,7 @@ import json
 from pathlib import Path
 
 from gpi_cosim import load_scenario
-from gpi_cosim.report import toml_value
-from gpi_cosim.scenario import set_dotted
+from gpi_cosim.config.overrides import set_dotted, toml_value
 
 try:
     import tomllib

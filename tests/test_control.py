@@ -25,7 +25,7 @@ from gpi_cosim.control.design import (
 )
 from gpi_cosim.control.gpi import reconstruct
 from gpi_cosim.control.linearizing import integrate_errors, linearizing_torque
-from gpi_cosim.exceptions import ScenarioError
+from gpi_cosim.errors import ScenarioError
 
 
 class DoubleIntegrator:
@@ -209,3 +209,74 @@ def test_gpi_with_friction_uses_the_measured_angle_in_the_reconstructor():
     assert abs(state[0]) < 1e-8
     # the estimate is the true velocity less the unknown initial one
     assert controller.velocity_estimate == pytest.approx(state[1] - 1.5, abs=1e-6)
+
+
+# --- the registry: a kind is its class plus one line of CONTROLLERS ----------------------
+
+SCENARIO = {"reference": {"initial": 0.0, "final": 1.0, "t_end": 1.0},
+            "simulation": {"stop_time": 2.0}}
+
+
+def scenario_with(controller: dict):
+    from gpi_cosim.config.load import load_scenario
+
+    return load_scenario({**SCENARIO, "controller": controller})
+
+
+@pytest.mark.parametrize("kind", ["gpi", "backward_difference", "observer"])
+def test_from_spec_builds_each_registered_kind_with_its_options(kind):
+    from gpi_cosim.control import CONTROLLERS, Controller
+
+    spec = scenario_with({"kind": kind, "reconstructor": "euler", "observer_speed": 7.0,
+                          "observer_initial_velocity": 0.25, "delay": 1,
+                          "torque_limit": 3.0}).controller
+    controller = Controller.from_spec(spec)
+    assert type(controller) is CONTROLLERS[kind]
+    assert set(spec.options) == set(CONTROLLERS[kind].scenario_options)
+    assert controller.options == ControllerOptions(1e-3, (-3.0, 3.0), 1)
+    assert controller.gains == spec.gains
+    if kind == "gpi":
+        assert spec.options == {"reconstructor": "euler"} and not controller.trapezoid
+    elif kind == "observer":  # another kind's key is read but only this one's are kept
+        assert spec.options == {"observer_speed": 7.0, "observer_initial_velocity": 0.25}
+        assert controller.initial_velocity == 0.25 and controller.trapezoid
+        assert spec.observer_speed == 7.0 and spec.reconstructor == "trapezoid"
+    else:
+        assert spec.options == {}
+
+
+def test_a_new_kind_needs_only_its_class_and_a_registry_line(monkeypatch):
+    """Its options are allowed keys, validated, defaulted and passed to the constructor."""
+    from gpi_cosim.control import CONTROLLERS, Controller, ScenarioOption
+    from gpi_cosim.control.linearizing import LinearizingController
+
+    class Toy(LinearizingController):
+        scenario_options = {"toy_gain": ScenarioOption(2.0, "a gain", "-", positive=True,
+                                                       argument="gain")}
+
+        def __init__(self, model, gains, options, gain=2.0):
+            self.gain = gain
+            super().__init__(model, gains, options)
+
+        def _velocity(self, y, velocity, a_y):
+            return self.gain
+
+    monkeypatch.setitem(CONTROLLERS, "toy", Toy)
+    assert Controller.from_spec(scenario_with({"kind": "toy"}).controller).gain == 2.0
+    spec = scenario_with({"kind": "toy", "toy_gain": 3}).controller
+    assert spec.options == {"toy_gain": 3.0} and Controller.from_spec(spec).gain == 3.0
+    with pytest.raises(ScenarioError, match=r"controller\.toy_gain: must be > 0"):
+        scenario_with({"kind": "gpi", "toy_gain": -1})
+    monkeypatch.delitem(CONTROLLERS, "toy")
+    with pytest.raises(ScenarioError, match=r"controller\.toy_gain: unknown key"):
+        scenario_with({"kind": "gpi", "toy_gain": 3})
+
+
+def test_a_kind_that_needs_the_velocity_asks_for_plant_velocity():
+    from gpi_cosim.config.load import load_scenario
+
+    data = {**SCENARIO, "controller": {"kind": "measured_velocity"},
+            "plant": {"fmu": "x.fmu", "input": "T", "output": "theta"}}
+    with pytest.raises(ScenarioError, match=r"controller\.kind: measured_velocity reads the "
+                       r"plant's velocity: set plant\.velocity"):
+        load_scenario(data)

@@ -3,7 +3,7 @@
 The test plant tests/fmus/HardStopLink/ is the single link with a hard stop at
 ``theta_stop`` (4 rad by default, beyond the hanging position pi) where the velocity
 reverses, omega -> -e omega. Its one event indicator is located by the FMU's own RK4 in
-Co-Simulation and by CVODE (gpi_cosim.plant's Model Exchange adapter) in Model Exchange.
+Co-Simulation and by CVODE (gpi_cosim.fmi.plant's Model Exchange adapter) in Model Exchange.
 The reference is an independent scipy ``solve_ivp`` with a terminal event and a restart.
 """
 
@@ -18,8 +18,8 @@ from scipy.integrate import solve_ivp
 from third_party_fmus import FOLDER
 
 from gpi_cosim import load_scenario, simulate
-from gpi_cosim.fmu_build import build_plant, fmu_path
-from gpi_cosim.plant import Plant
+from gpi_cosim.fmi.build import build_plant, fmu_path
+from gpi_cosim.fmi.plant import Plant
 
 VERSIONS = [2, 3]
 KINDS = ["cs", "me"]
@@ -90,7 +90,7 @@ def reference(p, theta0, t_eval):
 
 
 def run(path, kind, values, n, h=H, t0=0.0, torque=None, names=("theta", "omega")):
-    """Trace ``(len(names), n + 1)`` of the FMU through gpi_cosim.plant.Plant."""
+    """Trace ``(len(names), n + 1)`` of the FMU through gpi_cosim.fmi.plant.Plant."""
     plant = Plant(path, interface=kind)
     try:
         plant.start(values, start_time=t0)
@@ -304,10 +304,31 @@ def test_gpi_swings_the_me_link_clear_of_the_stop(hard_stop, tmp_path, version):
 
 
 @pytest.mark.parametrize("kind", KINDS)
-def test_gpi_driving_the_link_into_the_stop_finishes(hard_stop, parameters, tmp_path, kind):
-    path = scenario(tmp_path, hard_stop[2], kind, 4.3, "into-the-stop")
-    result = simulate(load_scenario(path))
-    assert result.metrics["status"] in ("ok", "diverged")
-    output = result.trace["output"].to_numpy()
-    assert output.max() <= parameters["theta_stop"] + 1e-9
-    assert output.max() > parameters["theta_stop"] - 1e-3  # it did reach the stop
+def test_gpi_driving_the_link_into_the_stop_holds_it_there(hard_stop, parameters, tmp_path,
+                                                          kind):
+    """The reference ends 0.3 rad beyond the stop (4.3 rad against theta_stop = 4 rad).
+
+    The stop bounds the error near that gap, far inside the divergence limit (2 pi), so
+    the run finishes ok with the link held against the stop. The GPI's structural
+    velocity estimate integrates the nominal model, which knows no stop: with e held
+    near -gap, v = w' = -k2 w - k1 e - k0 int(e) settles on the ramp w' = -k0 e / k2,
+    so the estimate winds up at that rate while the link is at rest, and the torque
+    u = (v - a(theta)) / b presses the link into the stop against gravity.
+    """
+    p = parameters
+    s = load_scenario(scenario(tmp_path, hard_stop[2], kind, 4.3, "into-the-stop"))
+    result = simulate(s)
+    m = result.metrics
+    assert m["status"] == "ok", m
+    t, output, error, control, estimate = (result.trace[c].to_numpy() for c in (
+        "time", "output", "error", "control", "velocity_estimate"))
+    assert output.max() <= p["theta_stop"] + 1e-9
+    assert output.max() > p["theta_stop"] - 1e-3  # it did reach the stop
+    gap = 4.3 - p["theta_stop"]
+    assert gap - 1e-9 <= m["final_abs_error"] < gap + 1e-2  # held at the stop
+    late = t >= 1.5
+    k2, _, k0 = s.controller.gains
+    wind_up = np.polyfit(t[late], estimate[late], 1)[0]  # [rad/s²]; the link is at rest
+    assert wind_up == pytest.approx(-k0 * error[late].mean() / k2, rel=0.05)
+    gravity = p["m"] * p["g"] * p["l"] * math.sin(p["theta_stop"])  # [N·m], pulls it off
+    assert np.all(control[late] + gravity > 0.3)  # net torque into the stop

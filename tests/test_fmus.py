@@ -13,8 +13,16 @@ import pytest
 from fmpy.fmi1 import FMICallException
 from scipy.integrate import solve_ivp
 
-from gpi_cosim.exceptions import BuildError
-from gpi_cosim.fmu_build import build_plant, fmu_path, plant_names
+from gpi_cosim.errors import BuildError
+from gpi_cosim.fmi.build import (
+    build_plant,
+    fmu_path,
+    load_plant,
+    loop_roles,
+    plant_names,
+    source_root,
+)
+from gpi_cosim.models import MODELS
 
 PLANTS = ["SingleLinkManipulator", "InertiaWheelPendulum"]
 VERSIONS = [2, 3]
@@ -509,3 +517,30 @@ def test_build_errors_are_build_errors(tmp_path, monkeypatch):
     (plant_dir / "model.toml").write_text(TOY_TOML)
     with pytest.raises(BuildError, match="no C compiler found on PATH"):
         build_plant(plant_dir, tmp_path / "out")
+
+
+@pytest.mark.parametrize("plant", PLANTS)
+def test_the_loop_table_names_variables_fit_for_their_part(plant):
+    roles = loop_roles(plant)
+    by_name = {v.name: v for v in load_plant(source_root() / plant).variables}
+    assert (roles.output, roles.input) == (ANGLE[plant], TORQUE[plant])
+    assert by_name[roles.input].causality == by_name[roles.disturbance].causality == "input"
+    assert {by_name[name].causality for name in (roles.output, roles.velocity, *roles.record)} \
+        == {"output"}
+    assert (by_name[roles.output].unit, by_name[roles.velocity].unit) == ("rad", "rad/s")
+    assert roles.nominal_model in MODELS
+
+
+def test_the_loop_table_is_optional_and_checked(tmp_path):
+    with pytest.raises(KeyError):
+        loop_roles("NoSuchPlant")
+    plant_dir = tmp_path / "ToyDecay"
+    plant_dir.mkdir()
+    (plant_dir / "model.toml").write_text(TOY_TOML)
+    assert load_plant(plant_dir).loop is None
+    loop = '\n[loop]\ninput = "k"\noutput = "y"\nnominal_model = "single_link"\n'
+    (plant_dir / "model.toml").write_text(TOY_TOML + loop)
+    with pytest.raises(BuildError, match=r"model.toml: loop.output: 'y' is not declared"):
+        load_plant(plant_dir)
+    (plant_dir / "model.toml").write_text(TOY_TOML + loop.replace('"y"', '"x"'))
+    assert load_plant(plant_dir).loop.output == "x"

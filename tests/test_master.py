@@ -163,3 +163,16 @@ def test_viscous_friction_known_to_the_controller_is_compensated():
     s = scenario("single_link", plant__parameters__c=0.05, controller__model__friction=0.05)
     m = simulate(s).metrics
     assert m["max_abs_error"] < 5e-3 and m["final_abs_error"] < 1e-4
+
+
+@pytest.mark.parametrize("plant, middle", [("single_link", "error θ − θ* [rad]"),
+                                           ("pendulum", "wheel speed ω2 [rad/s]")])
+def test_response_figure_draws_the_models_middle_panel_with_units(plant, middle):
+    result = simulate(scenario(plant, simulation__stop_time=1.3))
+    axes = result.plot().axes
+    labels = [ax.get_ylabel() for ax in axes] + [axes[-1].get_xlabel()]
+    assert labels[1] == middle
+    assert labels[0].endswith("[rad]") and labels[2].endswith("[N·m]")
+    assert labels[3] == "time t [s]"
+    if plant == "pendulum":
+        assert labels[0].startswith("θ1") and "wheel_speed_nominal" in result.trace

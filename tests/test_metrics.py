@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from gpi_cosim import metrics
+from gpi_cosim.sim import metrics
 
 T = np.linspace(0.0, 10.0, 200001)
 E = np.exp(-T)  # e(t) = e^{-t}
@@ -48,3 +48,14 @@ def test_time_in_saturation_of_a_clipped_ramp():
 
 def test_peak_wheel_speed():
     assert metrics.peak_abs(np.array([1.0, -850.0, 700.0])) == 850.0
+
+
+def test_the_registry_gives_keys_units_labels_and_values():
+    u = np.cos(T)
+    values = metrics.trace_metrics(T, E, u)
+    assert tuple(values) == metrics.METRIC_KEYS == tuple(metrics.METRICS)
+    assert metrics.METRIC_UNITS["iae"] == "rad·s" and metrics.METRIC_UNITS["rms_control"] == "N·m"
+    assert metrics.METRIC_LABELS["max_abs_error"] == "max |e|"
+    assert values["iae"] == metrics.iae(T, E)
+    assert values["max_abs_error"] == metrics.max_abs_error(E)
+    assert values["rms_control"] == metrics.rms_control(T, u)

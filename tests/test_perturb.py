@@ -8,7 +8,7 @@ import pytest
 from paper import PAPER
 
 from gpi_cosim import FmuError, ScenarioError, load_scenario, simulate
-from gpi_cosim.perturb import Disturbance, ParameterJump, Sensor, quantize
+from gpi_cosim.perturbations import Disturbance, ParameterJump, Sensor, quantize
 
 
 def paper(**tables):
@@ -93,3 +93,72 @@ def test_perturbation_keys_are_validated():
 def test_a_jump_of_a_non_tunable_variable_is_refused():
     with pytest.raises(FmuError, match=r"events\[0\].parameter: 'theta0' is not a tunable"):
         simulate(paper(events=[{"time": 0.8, "parameter": "theta0", "value": 1.0}]))
+
+
+class FakePlant:
+    """A started plant as the perturbation kinds see it: units, start values, parameters."""
+
+    def __init__(self, starts, conversion=(1.0, 0.0)):
+        self.starts, self.conversion, self.set = starts, conversion, []
+
+    def get(self, names):
+        return [self.starts[name] for name in names]
+
+    def si_conversion(self, name, quantity, key):
+        return self.conversion
+
+    def set_parameters(self, values, time):
+        self.set.append((time, values))
+
+
+def test_the_registry_is_the_one_list_of_kinds():
+    from gpi_cosim.config.load import TOP_LEVEL_KEYS
+    from gpi_cosim.perturbations import KEY_UNITS, PERTURBATION_KEYS, PERTURBATIONS
+
+    assert PERTURBATION_KEYS == ("events", "disturbance", "sensor")
+    assert set(PERTURBATION_KEYS) <= set(TOP_LEVEL_KEYS)
+    assert KEY_UNITS["disturbance.amplitude"] == "N·m" and KEY_UNITS["events[].time"] == "s"
+    assert all(key.split(".")[0].removesuffix("[]") in PERTURBATION_KEYS for key in KEY_UNITS)
+    s = paper(events=[{"time": 0.8, "parameter": "m", "factor": 2.0}])
+    assert set(s.perturbations) == {kind.key for kind in PERTURBATIONS}
+
+
+def test_schedule_puts_each_perturbation_on_the_grid():
+    """Jumps at the first point at or after their time, with the value from the start;
+    the disturbance in the FMU's unit (here mN·m: value = (d − 0) / 1e-3); the sensor's
+    seeded noise per sample, then quantized."""
+    from gpi_cosim.config.schema import PlantRoles
+    from gpi_cosim.sim.loop import LoopOptions
+    from gpi_cosim.sim.schedule import PerturbationSchedule
+
+    grid = LoopOptions(0.0, 1.0, 0.1, substeps=2).grid()  # points every 0.05 s
+    plant = FakePlant({"m": 0.5}, conversion=(1e-3, 0.0))
+    roles = PlantRoles(input="T", output="theta", disturbance="T_dist")
+    sensor = Sensor(noise_std=1e-3, seed=3, counts_per_revolution=4096)
+    schedule = PerturbationSchedule.build(
+        {"events": (ParameterJump(0.26, "m", factor=2.0), ParameterJump(0.3, "m", value=0.1)),
+         "disturbance": Disturbance("step", 0.2, start=0.5), "sensor": sensor},
+        plant, roles, grid)
+    assert schedule.action_rows == [6, 6, -1]  # 0.26 s -> 0.30 s; sentinel
+    for action in schedule.actions:
+        action(0.3)
+    assert plant.set == [(0.3, {"m": 1.0}), (0.3, {"m": 0.1})]
+    assert schedule.inputs == ("T_dist",)
+    (position, values), = schedule.input_values
+    assert position == 1 and values[9] == 0.0 and values[10] == pytest.approx(200.0)
+    assert schedule.columns["disturbance"][10] == 0.2  # the trace keeps N·m
+    noise = sensor.noise(grid.sample_count)
+    assert len(noise) == 11
+    q = sensor.resolution
+    assert schedule.measure(1.0, 4) == quantize(1.0 + noise[4], q)
+
+
+def test_no_perturbation_is_an_empty_schedule():
+    from gpi_cosim.config.schema import PlantRoles
+    from gpi_cosim.sim.loop import LoopOptions
+    from gpi_cosim.sim.schedule import PerturbationSchedule
+
+    grid = LoopOptions(0.0, 1.0, 0.1).grid()
+    schedule = PerturbationSchedule.build(paper().perturbations, FakePlant({}),
+                                          PlantRoles(input="T", output="theta"), grid)
+    assert schedule.action_rows == [-1] and not schedule.inputs and schedule.measure is None

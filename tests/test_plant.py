@@ -1,4 +1,4 @@
-"""The FMI adapters of gpi_cosim.plant, stepped as the master steps them.
+"""The FMI adapters of gpi_cosim.fmi.plant, stepped as the master steps them.
 
 Free swing of the single link from 1 rad against scipy's DOP853, through the bound
 reader and stepper of every FMI version × interface, and the adapters' bookkeeping:
@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from gpi_cosim.fmu_build import fmu_path
-from gpi_cosim.plant import Plant
+from gpi_cosim.fmi.build import fmu_path
+from gpi_cosim.fmi.plant import Plant
 
 H, STEPS = 1e-3, 2000
 CASES = [(2, "cs"), (3, "cs"), (2, "me"), (3, "me")]

@@ -7,6 +7,7 @@ in parallel, and the tests assert on them.
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import zipfile
 from concurrent.futures import ThreadPoolExecutor
@@ -16,17 +17,17 @@ import pytest
 from third_party_fmus import FOLDER, rewrite_zip, test_fmus  # noqa: F401 (fixture)
 
 from gpi_cosim.cli import main
-from gpi_cosim.fmu_build import fmu_path
-from gpi_cosim.preflight import (
+from gpi_cosim.fmi.build import fmu_path
+from gpi_cosim.preflight.checks import check_target
+from gpi_cosim.preflight.inspect import describe_fmu, format_description
+from gpi_cosim.preflight.results import (
     CHECK_NAMES,
-    RESET_NOTE,
+    CheckCode,
     CheckReport,
     CheckResult,
-    check_target,
-    describe_fmu,
-    format_description,
     format_report,
 )
+from gpi_cosim.preflight.summary import sweep_summary
 
 ROOT = Path(__file__).resolve().parents[1]
 BUILT_IN = [(plant, version) for plant in ("SingleLinkManipulator", "InertiaWheelPendulum")
@@ -114,25 +115,41 @@ def test_inspect_describes_our_plants(plant, version):
     flag = "canGetAndSetFMUstate" if version == 2 else "canGetAndSetFMUState"
     assert cs[flag] is True and cs["canHandleVariableCommunicationStepSize"] is True
     assert cs["needsExecutionTool"] is False
-    assert "canBeInstantiatedOnlyOncePerProcess" in cs
-    assert d.reset == RESET_NOTE
-    assert d.units["deg" if "deg" in d.units else "rad"]
+    assert cs["canBeInstantiatedOnlyOncePerProcess"] is False  # our plants allow many
+    assert d.reset == "not declared by FMI; tested by `gpi-cosim check`"
+    assert d.units["rad"] == {"base": {"rad": 1}, "factor": 1.0, "offset": 0.0,
+                              "display_units": {"deg": pytest.approx(180 / math.pi)}}
     assert d.units["N.m"]["base"] == {"kg": 1, "m": 2, "s": -2}
 
 
 def test_inspect_prints_text_and_json(capsys):
+    """The single link's facts, as declared in fmus/SingleLinkManipulator/model.toml."""
     path = fmu_path("SingleLinkManipulator", 2)
     assert main(["inspect", str(path)]) == 0
     text = capsys.readouterr().out
+    assert text.splitlines()[0] == str(path)
     assert "FMI version      2.0" in text
+    assert "modelIdentifier SingleLinkManipulator" in text
     theta = next(line for line in text.splitlines() if line.strip().startswith("theta "))
     assert "rad" in theta and "[display deg]" in theta
     assert "canGetAndSetFMUstate=true" in text and "tested by `gpi-cosim check`" in text
-    assert "step size 0.001 s" in text
+    assert "step size 0.001 s" in text and "stop time 2 s" in text
+    assert "2 continuous, 0 event indicators" in text
     assert main(["inspect", "--json", str(path)]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert data == json.loads(json.dumps(describe_fmu(path).to_dict()))
-    assert {v["name"]: v["unit"] for v in data["outputs"]}["theta"] == "rad"
+    assert data["fmi_version"] == "2.0" and data["model_name"] == "SingleLinkManipulator"
+    assert sorted(i["kind"] for i in data["interfaces"]) == ["cs", "me"]
+    assert {v["name"]: (v["unit"], v["display_unit"]) for v in data["outputs"]} == {
+        "theta": ("rad", "deg"), "omega": ("rad/s", None)}
+    assert {v["name"]: (v["unit"], v["start"]) for v in data["inputs"]} == {
+        "T": ("N.m", 0.0), "T_dist": ("N.m", 0.0)}
+    assert {v["name"]: v["start"] for v in data["tunable_parameters"]} == {
+        "m": 0.5, "l": 0.4, "g": 9.8, "c": 0.0}
+    assert {v["name"] for v in data["fixed_parameters"]} == {"theta0", "omega0",
+                                                              "solver_max_substep"}
+    assert data["default_experiment"] == {"start_time": 0.0, "stop_time": 2.0,
+                                          "step_size": 0.001, "tolerance": None}
+    assert data["continuous_states"] == 2 and data["event_indicators"] == 0
 
 
 @pytest.mark.parametrize("name, version, fmi, kinds, signals", [
@@ -178,6 +195,7 @@ def test_check_passes_our_plants(plant, version, reports):
                                 "reset": "pass", "parameters": "pass", "determinism": "pass",
                                 "leaks": "pass"}, format_report(report)
     assert report.interface == "cs" and report.step_size == pytest.approx(1e-3)
+    assert {c.code for c in report.checks} == {CheckCode.PASSED, CheckCode.NO_SCENARIO}
     assert any("reset works" in line for line in report.summary)
     assert report.summary[-1] == "usable in the loop and in sweeps"
 
@@ -207,7 +225,7 @@ def test_check_uses_the_default_experiment_step(reports):
 def test_check_flags_the_fmu_without_reset(version, reports):
     report = reports["NoResetLink", version]
     reset = report.result("reset")
-    assert reset.status == "fail" and not reset.blocking
+    assert reset.status == "fail" and not reset.blocking and reset.code == CheckCode.NO_RESET
     assert f"fmi{version}Reset" in reset.reason and "same trace" in reset.reason
     assert "no reset: the sweep re-instantiates each run (slower, same results)" in \
         report.summary
@@ -219,7 +237,9 @@ def test_check_survives_a_segfault_and_flags_it(reports):
     report = reports["PreflightSegfault", 2]
     step = report.result("step")
     assert step.status == "fail" and step.blocking and "SIGSEGV" in step.reason
-    assert all(report.result(n).status == "skip" for n in ("reset", "determinism", "leaks"))
+    assert step.code == CheckCode.CRASHED
+    assert all(report.result(n).status == "skip" and report.result(n).code == CheckCode.NOT_RUN
+               for n in ("reset", "determinism", "leaks"))
     assert not report.usable
     assert any("crashes the process during the step check" in line for line in report.summary)
     assert report.summary[-1].startswith("NOT usable")
@@ -228,6 +248,7 @@ def test_check_survives_a_segfault_and_flags_it(reports):
 def test_check_finds_a_leak(reports):
     leaks = reports["LeakyLink", 2].result("leaks")
     assert leaks.status == "fail" and leaks.data["rss_growth_per_instance"] > 100e3
+    assert leaks.code == CheckCode.LEAKS
     assert any("leaks about" in line for line in reports["LeakyLink", 2].summary)
 
 
@@ -237,10 +258,13 @@ def test_check_flags_the_sweeps_crashing_fmu(reports, test_fmus):  # noqa: F811
     crash = reports["faulty crash"]
     parameters = crash.result("parameters")  # the scenario's event m x 1.2 > crash_above
     assert parameters.status == "fail" and "SIGSEGV" in parameters.reason
+    assert parameters.code == CheckCode.CRASHED
     assert crash.result("step").status == "pass" and not crash.usable
     hang = reports["faulty hang"]
     step = hang.result("step")
     assert step.status == "fail" and "hangs" in step.reason and not hang.usable
+    assert step.code == CheckCode.HUNG
+    assert f"no answer within {HANG_TIMEOUT:g} s" in step.reason
     assert any("--timeout" in line for line in hang.summary)
 
 
@@ -277,7 +301,39 @@ stop_time = 0.3
     data = json.loads(capsys.readouterr().out)
     variables = next(c for c in data["checks"] if c["name"] == "variables")
     assert variables["status"] == "fail" and variables["blocking"]
+    assert variables["code"] == "error"
+    assert {c["name"]: c["code"] for c in data["checks"]}["validation"] == "passed"
     assert "closest: phi_deg" in variables["reason"] and not data["usable"]
+
+
+def test_check_of_a_scenario_checks_its_perturbations(test_fmus, tmp_path, capsys):  # noqa: F811
+    """Every perturbation kind checks its targets: a jump of a fixed parameter fails."""
+    fmu = test_fmus["DegreePendulum"][2]
+    shutil.copyfile(fmu, tmp_path / fmu.name)
+    path = write(tmp_path / "jump.toml", f"""
+[plant]
+fmu = "{fmu.name}"
+input = "M_in"
+output = "phi_deg"
+[reference]
+initial = "pi"
+final = 0.0
+t_end = 1.0
+[controller.model]
+kind = "single_link"
+[simulation]
+stop_time = 0.3
+[[events]]
+time = 0.1
+parameter = "phi_start"
+factor = 1.1
+""")
+    assert main(["check", str(path), "--json"]) == 1
+    data = json.loads(capsys.readouterr().out)
+    variables = next(c for c in data["checks"] if c["name"] == "variables")
+    assert variables["status"] == "fail" and variables["code"] == "error"
+    assert "events[0].parameter: 'phi_start' is not a tunable parameter" in \
+        variables["reason"]
 
 
 def test_check_cli_prints_every_check_and_exits_0(test_fmus, capsys):  # noqa: F811
@@ -315,6 +371,14 @@ def test_check_of_an_fmu_without_a_binary_for_this_platform(test_fmus, tmp_path,
     assert "fail  step" in out and "no binary for this platform" in out and "darwin64" in out
 
 
+@pytest.mark.parametrize("timeout", ["0", "-1", "inf", "nan", "2e6"])
+def test_check_refuses_a_bad_timeout_in_one_line(timeout, capsys):
+    path = fmu_path("SingleLinkManipulator", 2)
+    assert main(["check", str(path), "--timeout", timeout]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("gpi-cosim: error: --timeout must be")
+
+
 def test_check_of_a_file_that_is_not_an_fmu_is_an_error(tmp_path, capsys):
     fake = tmp_path / "plant.fmu"
     with zipfile.ZipFile(fake, "w") as archive:
@@ -326,15 +390,49 @@ def test_check_of_a_file_that_is_not_an_fmu_is_an_error(tmp_path, capsys):
 
 def test_format_report_is_a_pure_function():
     report = CheckReport(target="x.fmu", fmu="x.fmu", interface="cs", step_size=1e-3,
-                         checks=(CheckResult("validation", "pass", "fine"),
-                                 CheckResult("step", "fail", "boom", True)),
+                         checks=(CheckResult("validation", "pass", "fine",
+                                             code=CheckCode.PASSED),
+                                 CheckResult("step", "fail", "boom", True,
+                                             code=CheckCode.ERROR)),
                          summary=("NOT usable: step failed",))
     text = format_report(report)
     assert text.splitlines() == ["x.fmu", "  interface cs, h = 0.001 s",
                                  "  pass  validation  fine", "  fail  step        boom",
                                  "what the sweep engine can do with it:",
                                  "  - NOT usable: step failed"]
-    assert not report.usable and report.to_dict()["usable"] is False
+    data = report.to_dict()
+    assert not report.usable and data["usable"] is False
+    assert [c["code"] for c in data["checks"]] == ["passed", "error"]
+    assert json.loads(json.dumps(data))["checks"][1] == {
+        "name": "step", "status": "fail", "reason": "boom", "blocking": True, "data": {},
+        "code": "error"}
+
+
+def test_the_summary_decides_on_codes_not_on_reasons():
+    """The same reasons under other codes give other lines: only the code counts."""
+    def summary(**codes):
+        checks = [CheckResult(name, status, "text that names nothing", blocking,
+                              {"rss_growth_per_instance": 2e5}, code=code)
+                  for name, (status, blocking, code) in codes.items()]
+        return sweep_summary(None, "cs", checks)
+
+    hung = summary(step=("fail", True, CheckCode.HUNG))
+    assert hung[0].startswith("hangs during the step check: sweep it only with --timeout")
+    crashed = summary(step=("fail", True, CheckCode.CRASHED))
+    assert crashed[0].startswith("crashes the process during the step check")
+    assert summary(step=("fail", True, CheckCode.EXITED))[0].startswith("Co-Simulation")
+    assert "no reset: the sweep re-instantiates each run (slower, same results)" in \
+        summary(reset=("fail", False, CheckCode.NO_RESET))
+    assert any(line.startswith("reset does not restore") for line in
+               summary(reset=("fail", True, CheckCode.RESET_DIFFERS)))
+    assert not any("reset" in line for line in summary(reset=("fail", True,
+                                                              CheckCode.CRASHED))[1:-1])
+    assert any(line.startswith("no tunable parameters") for line in
+               summary(parameters=("skip", False, CheckCode.NO_TUNABLE_PARAMETER)))
+    assert not any("tunable" in line for line in
+                   summary(parameters=("skip", False, CheckCode.NOT_RUN)))
+    assert summary(leaks=("fail", False, CheckCode.LEAKS))[-2].startswith("leaks about 200 kB")
+    assert summary()[-1] == "usable in the loop and in sweeps"
 
 
 def test_every_test_fmu_folder_is_checked(reports, test_fmus):  # noqa: F811

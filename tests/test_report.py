@@ -10,15 +10,19 @@ import pandas as pd
 import pytest
 from paper import paper_data, write_scenario
 
-from gpi_cosim.exceptions import GpiCosimError
+from gpi_cosim.batch.sweep import SweepOptions, run_sweep
+from gpi_cosim.errors import GpiCosimError
 from gpi_cosim.report import (
+    Store,
+    binned_statistics,
     build_report,
     heatmap_figure,
     load_store,
     sensitivity_figure,
     summary_table,
+    winners,
 )
-from gpi_cosim.sweep import SweepOptions, run_sweep
+from gpi_cosim.sim.metrics import METRIC_KEYS
 
 ROOT = Path(__file__).resolve().parents[1]
 SERIAL = SweepOptions(executor="serial", progress=False)
@@ -35,7 +39,7 @@ def sweep(tmp_path, name, data, options=SERIAL):
 @pytest.fixture(scope="module")
 def awkward(tmp_path_factory):
     """A diverged run, a failed run (a crash in the FMU) and a single-valued axis."""
-    from gpi_cosim.fmu_build import build_plant
+    from gpi_cosim.fmi.build import build_plant
 
     fmu, = build_plant(ROOT / "tests" / "fmus" / "FaultyLink",
                        tmp_path_factory.mktemp("faulty"))
@@ -81,13 +85,56 @@ def test_empty_plots_are_labelled(awkward):
     assert "no swept numeric axis" in texts(sensitivity_figure(store))
 
 
-def test_summary_numbers_are_the_runs_statistics(awkward):
-    store = load_store(awkward)
-    row = summary_table(store).iloc[0]
-    ok = store.runs[store.runs["status"] == "ok"]
-    assert row["runs"] == len(store.runs) and row["ok"] == len(ok)
-    assert row["max_abs_error_median"] == pytest.approx(np.median(ok["max_abs_error"]))
-    assert row["success_rate"] == pytest.approx(len(ok) / len(store.runs))
+def known_store(tmp_path):
+    """Two controllers whose runs have metric values known by construction.
+
+    ``a``: 9 ok runs with max |e| = 1, …, 9 rad and IAE ten times that, and one
+    diverged run with max |e| = 100 rad that no statistic may count; ``b``: 9 ok runs
+    with max |e| = 11, …, 19 rad and IAE = 1, …, 9 rad·s. So ``a`` wins on max |e|
+    (median 5 vs 15), ``b`` on IAE (median 5 vs 50), and 90 % and 100 % succeed.
+    """
+    k = np.arange(1.0, 10.0)
+    rows = [{"controller": "a", "status": "ok", "max_abs_error": v, "iae": 10 * v} for v in k]
+    rows.append({"controller": "a", "status": "diverged", "max_abs_error": 100.0,
+                 "iae": 0.01})
+    rows += [{"controller": "b", "status": "ok", "max_abs_error": 10 + v, "iae": v} for v in k]
+    runs = pd.DataFrame(rows)
+    for metric in METRIC_KEYS:
+        if metric not in runs:
+            runs[metric] = np.nan
+    runs["run_id"] = [f"r{i}" for i in range(len(runs))]
+    return Store(tmp_path, runs, {}, [])
+
+
+def test_summary_and_winners_follow_the_runs_by_construction(tmp_path):
+    summary = summary_table(known_store(tmp_path)).set_index("controller")
+    a, b = summary.loc["a"], summary.loc["b"]
+    assert (a["runs"], a["ok"], a["success_rate"]) == (10, 9, 0.9)
+    assert (b["runs"], b["ok"], b["success_rate"]) == (9, 9, 1.0)
+    assert (a["max_abs_error_median"], a["max_abs_error_worst"]) == (5.0, 9.0)  # not 100
+    assert (b["max_abs_error_median"], b["max_abs_error_worst"]) == (15.0, 19.0)
+    assert (a["iae_median"], b["iae_median"]) == (50.0, 5.0)
+    sentences = winners(summary.reset_index())
+    assert sentences == ["IAE: <b>b</b> (median 5 rad·s vs a 50)",
+                         "max |e|: <b>a</b> (median 5 rad vs b 15)",
+                         "success rate: a 90%, b 100%"]
+    assert winners(summary.reset_index().iloc[:1]) == [
+        "only one controller was swept: nothing to compare"]
+
+
+def test_percentile_bands_are_the_ok_runs_deciles():
+    """Per swept value: 10/50/90 % of the ok runs (linear interpolation), and success."""
+    ok = [{"h": 0.1, "status": "ok", "max_abs_error": float(v)} for v in range(11)]
+    group = pd.DataFrame(ok + [
+        {"h": 0.1, "status": "failed", "max_abs_error": 1000.0},   # not in the bands
+        {"h": 0.2, "status": "diverged", "max_abs_error": 7.0},
+        {"h": 0.2, "status": "failed", "max_abs_error": np.nan},
+    ])
+    x, median, low, high, success = binned_statistics(group, "h", "max_abs_error")
+    assert list(x) == [0.1, 0.2]
+    assert (low[0], median[0], high[0]) == (1.0, 5.0, 9.0)  # 0..10: deciles 1, 5, 9
+    assert success == [11 / 12, 0.0]
+    assert all(np.isnan(v[1]) for v in (low, median, high))  # no ok run at h = 0.2
 
 
 def test_worst_run_command_reproduces_it(awkward, tmp_path):
@@ -208,7 +255,7 @@ def test_a_sweep_where_no_run_finished_ok_still_gets_a_complete_report(tmp_path,
 
 
 def test_a_report_that_fails_leaves_nothing_half_written(tmp_path, monkeypatch):
-    import gpi_cosim.report
+    import gpi_cosim.report.html
 
     data = paper_data("single_link", simulation__stop_time=0.5)
     data["sweep"] = {"grid": {"controller.kind": ["gpi", "observer"]}}
@@ -218,7 +265,7 @@ def test_a_report_that_fails_leaves_nothing_half_written(tmp_path, monkeypatch):
     def broken(*args, **kwargs):
         raise RuntimeError("test: the heatmap failed")
 
-    monkeypatch.setattr(gpi_cosim.report, "heatmap_figure", broken)
+    monkeypatch.setattr(gpi_cosim.report.html, "heatmap_figure", broken)
     with pytest.raises(RuntimeError, match="the heatmap failed"):
         build_report(out)
     assert sorted(p.name for p in out.iterdir()) == before

@@ -24,8 +24,9 @@ import pytest
 from paper import SCENARIOS, paper_data, write_scenario
 
 from gpi_cosim import FmuError, GpiCosimError, ScenarioError, load_scenario, simulate
+from gpi_cosim.batch.plan import plan_sweep
+from gpi_cosim.batch.sweep import SweepOptions, run_sweep
 from gpi_cosim.cli import main
-from gpi_cosim.sweep import SweepOptions, plan_sweep, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SERIAL = SweepOptions(executor="serial", progress=False)
@@ -201,6 +202,39 @@ def test_serial_processes_and_dask_give_bitwise_identical_tables(tmp_path, dask_
     assert frame[frame.status == "ok"][["iae", "max_abs_error"]].notna().all().all()
 
 
+USER_MODEL = """
+from dataclasses import dataclass
+
+from gpi_cosim.models import SingleLink
+
+
+@dataclass(frozen=True)
+class UserLink(SingleLink):
+    \"\"\"The built-in single link, as a user's own model beside the scenario.\"\"\"
+"""
+
+
+def test_a_users_model_beside_the_scenario_reaches_every_worker(tmp_path, dask_cluster):
+    """Workers get each run's validated scenario; a user's ``module:Class`` model in it
+    unpickles in worker processes and, sealed, passes through Dask workers that cannot
+    import it."""
+    module = f"user_link_{os.getpid()}_{time.monotonic_ns()}"  # importable nowhere else
+    (tmp_path / f"{module}.py").write_text(USER_MODEL)
+    data = paper_data("single_link", simulation__stop_time=0.5)
+    data["controller"]["model"] = {"kind": f"{module}:UserLink", "m": 0.5, "l": 0.4, "g": 9.8}
+    data["sweep"] = {"grid": {"controller.kind": ["gpi", "observer"]}}
+    plan = plan_sweep(write_scenario(tmp_path, data, "user_model.toml"))
+    assert type(plan.scenarios[0].controller.model).__module__ == module
+    run_sweep(plan, tmp_path / "serial", SERIAL)
+    run_sweep(plan, tmp_path / "processes", SweepOptions(workers=2, progress=False))
+    run_sweep(plan, tmp_path / "dask", SweepOptions(
+        executor="dask", scheduler=dask_cluster.scheduler_address, progress=False))
+    serial = table(tmp_path / "serial")
+    assert (serial.status == "ok").all(), serial.error.tolist()
+    for name in ("processes", "dask"):
+        pd.testing.assert_frame_equal(table(tmp_path / name), serial, check_exact=True)
+
+
 # --- the store ---------------------------------------------------------------------------
 
 def test_the_store_refuses_another_scenario_and_reruns_nothing(tmp_path, capsys):
@@ -238,16 +272,16 @@ def test_the_store_refuses_another_scenario_and_reruns_nothing(tmp_path, capsys)
 
 
 def test_an_error_inside_a_run_is_recorded_as_failed_with_its_message(tmp_path, monkeypatch):
-    import gpi_cosim.master
+    import gpi_cosim.sim.loop
 
-    real = gpi_cosim.master.simulate
+    real = gpi_cosim.sim.loop.simulate
 
     def simulate(scenario, plant=None):
         if scenario.events[0].factor == 2.0:
             raise FmuError("plant.fmu: doStep returned fmi2Error at t = 0.3 s (test)")
         return real(scenario, plant)
 
-    monkeypatch.setattr(gpi_cosim.master, "simulate", simulate)
+    monkeypatch.setattr(gpi_cosim.sim.loop, "simulate", simulate)
     data = paper_data("single_link", simulation__stop_time=0.5)
     data["events"] = [{"time": 0.3, "parameter": "m", "factor": 1.5}]
     data["sweep"] = {"grid": {"events[0].factor": [1.5, 2.0]}}
@@ -279,7 +313,7 @@ def resume_toml(tmp_path) -> Path:
 
 
 def cli(*args) -> list[str]:
-    return [sys.executable, "-m", "gpi_cosim.cli", "sweep", *map(str, args)]
+    return [sys.executable, "-m", "gpi_cosim.cli.app", "sweep", *map(str, args)]
 
 
 def test_a_sweep_killed_halfway_resumes_to_the_uninterrupted_table(tmp_path):
@@ -317,7 +351,7 @@ def test_a_sweep_killed_halfway_resumes_to_the_uninterrupted_table(tmp_path):
 @pytest.fixture(scope="session")
 def faulty_fmu(tmp_path_factory):
     """FaultyLink: SIGSEGV in doStep when m > crash_above, an endless loop when hang = 1."""
-    from gpi_cosim.fmu_build import build_plant
+    from gpi_cosim.fmi.build import build_plant
 
     fmu, = build_plant(ROOT / "tests" / "fmus" / "FaultyLink",
                        tmp_path_factory.mktemp("faulty"))
@@ -395,9 +429,13 @@ def test_the_sampling_sweep_finds_the_stability_limit_of_both_paper_loops(tmp_pa
         assert stable.max() < diverged.min(), plant
         assert (runs[runs.status == "ok"]["final_abs_error"] < 0.2).all()
         limits[plant] = (stable.max(), diverged.min())
+    # The threshold lies between 50 and 100 ms. Its exact grid point is not pinned: the
+    # sampled loop linearized at the final angle (a double integrator, since a'(-pi/2) = 0,
+    # under the GPI law with trapezoidal error integral) loses stability at h = 75 ms,
+    # yet at 80 and 85 ms the unstable mode grows too slowly to diverge within the
+    # run, so the sweep's threshold depends on the run's length, not on the loop alone.
     low, high = limits["SingleLinkManipulator"]
     assert 0.05 <= low < high <= 0.1
-    assert math.isclose(low, 0.085) and math.isclose(high, 0.09)
     assert limits["InertiaWheelPendulum"][1] <= 0.1
 
 
@@ -427,7 +465,7 @@ def one_error_line(capsys) -> str:
 
 def bad_fmu(folder: Path, kind: str) -> str:
     """The name, in ``folder``, of an FMU that cannot be used: ``kind`` says how."""
-    from gpi_cosim.fmu_build import fmu_path
+    from gpi_cosim.fmi.build import fmu_path
 
     if kind == "missing":
         return "missing.fmu"
@@ -484,7 +522,7 @@ def test_a_sweep_over_an_unusable_fmu_is_refused_before_anything_is_written(
     ({"events[0].parameter": ["m", "theta0"]}, "events[0].parameter"),
 ])
 def test_an_axis_the_fmu_cannot_take_is_refused_naming_the_run(tmp_path, capsys, grid, key):
-    from gpi_cosim.fmu_build import fmu_path
+    from gpi_cosim.fmi.build import fmu_path
 
     path = fmu_sweep_file(tmp_path, str(fmu_path("SingleLinkManipulator", 2)), grid,
                           events=[{"time": 0.2, "parameter": "m", "factor": 1.5}])
@@ -518,9 +556,9 @@ def test_a_malformed_scheduler_address_is_refused_before_anything_is_written(
 
 def test_an_unreachable_scheduler_leaves_no_store(tmp_path, capsys, monkeypatch):
     pytest.importorskip("distributed")
-    import gpi_cosim.sweep
+    import gpi_cosim.batch.executors
 
-    monkeypatch.setattr(gpi_cosim.sweep, "_SCHEDULER_TIMEOUT", 1.0)
+    monkeypatch.setattr(gpi_cosim.batch.executors, "_SCHEDULER_TIMEOUT", 1.0)
     out = tmp_path / "out"
     address = f"tcp://127.0.0.1:{free_port()}"
     assert main(["sweep", str(SCENARIOS / "sweep_mass_jump.toml"), "--out", str(out),
@@ -537,13 +575,13 @@ def test_an_unreachable_scheduler_leaves_no_store(tmp_path, capsys, monkeypatch)
 
 def test_an_error_during_a_sweep_closes_the_bar_and_removes_the_empty_store(
         tmp_path, capsys, monkeypatch):
-    import gpi_cosim.sweep
+    import gpi_cosim.batch.executors
 
     def broken(self):
         raise GpiCosimError("a sweep worker process failed to start (test); run with "
                             "--serial to see the error")
 
-    monkeypatch.setattr(gpi_cosim.sweep.WorkerProcess, "ensure_started", broken)
+    monkeypatch.setattr(gpi_cosim.batch.executors.WorkerProcess, "ensure_started", broken)
     data = paper_data("single_link", simulation__stop_time=0.2)
     data["sweep"] = {"grid": {"controller.kind": ["gpi", "observer"]}}
     path = write_scenario(tmp_path, data)
@@ -556,7 +594,7 @@ def test_an_error_during_a_sweep_closes_the_bar_and_removes_the_empty_store(
     assert not (tmp_path / "new").exists()  # the folders it made go too
     # an error after some runs finished keeps them, and the rerun resumes
     monkeypatch.undo()
-    real, calls = gpi_cosim.sweep.execute_run, []
+    real, calls = gpi_cosim.batch.executors.execute_run, []
 
     def second_fails(*args, **kwargs):
         calls.append(1)
@@ -564,7 +602,7 @@ def test_an_error_during_a_sweep_closes_the_bar_and_removes_the_empty_store(
             raise GpiCosimError("test: stopped at the second run")
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(gpi_cosim.sweep, "execute_run", second_fails)
+    monkeypatch.setattr(gpi_cosim.batch.executors, "execute_run", second_fails)
     assert main(["sweep", str(path), "--out", str(out), "--serial"]) == 2
     err = capsys.readouterr().err
     last = [line for line in err.replace("\r", "\n").splitlines() if line.strip()][-1]

@@ -19,8 +19,8 @@ from third_party_fmus import rewrite_zip, test_fmus  # noqa: F401 (fixture)
 
 from gpi_cosim import load_scenario, simulate
 from gpi_cosim.cli import main
-from gpi_cosim.exceptions import FmuError
-from gpi_cosim.master import open_plant
+from gpi_cosim.errors import FmuError
+from gpi_cosim.sim.loop import open_plant
 
 FINAL_BOUND = 1e-4  # rad
 MAX_BOUND = 5e-3  # rad

@@ -5,7 +5,8 @@ import pytest
 from numpy.polynomial import Polynomial
 
 from gpi_cosim.models import InertiaWheelPendulum
-from gpi_cosim.trajectory import SMOOTH_STEP_COEFFICIENTS, SmoothStep, smooth_step, wheel_nominal
+from gpi_cosim.models.inertia_wheel import wheel_nominal
+from gpi_cosim.trajectory import SMOOTH_STEP_COEFFICIENTS, SmoothStep, smooth_step
 
 
 def test_smooth_step_end_values():
@@ -66,3 +67,23 @@ def test_wheel_nominal_obeys_the_flat_output_equation():
     fine = np.linspace(1.0, 2.0, 200001)
     expected = model.natural_frequency**2 * np.trapezoid(np.sin(ref.evaluate(fine)[0]), fine)
     assert nominal["wheel_speed_nominal"][-1] == pytest.approx(expected / model.epsilon, rel=1e-8)
+
+
+def test_model_hooks_default_for_models_without_them():
+    from user_models import DampedInertia
+
+    from gpi_cosim.models import SingleLink
+    from gpi_cosim.models.base import ResponseStyle, derived_signals, response_style
+
+    ref = SmoothStep(0.0, 1.0, 0.0, 1.0)
+    trace = {"time": np.linspace(0, 1, 11), "theta2": np.zeros(11), "omega2": np.zeros(11)}
+    for model in (SingleLink(), DampedInertia(inertia=0.01)):
+        assert derived_signals(model, ref, trace) == {}
+        assert response_style(model, trace) == ResponseStyle()
+    pendulum = InertiaWheelPendulum()
+    assert response_style(pendulum, {"time": trace["time"]}) == ResponseStyle()
+    assert response_style(pendulum, trace).angle == "θ1"
+    got = derived_signals(pendulum, ref, trace)
+    expected = wheel_nominal(ref, pendulum, trace["time"], wheel_angle_start=0.0)
+    assert got.keys() == expected.keys()
+    assert all(np.array_equal(got[k], expected[k]) for k in got)

@@ -1,7 +1,7 @@
 """Test FMUs in unfamiliar shapes, built once per session from tests/fmus/<Name>/.
 
 Each folder is a plant in the format of ``fmus/<Plant>/`` (model.toml + model.c), built
-with :func:`gpi_cosim.fmu_build.build_plant`:
+with :func:`gpi_cosim.fmi.build.build_plant`:
 
 ================== ================================================================
 DegreePendulum     angle ``phi_deg`` in deg, velocity ``phi_dot_deg`` in deg/s, torque
@@ -26,7 +26,7 @@ from pathlib import Path
 
 import pytest
 
-from gpi_cosim.fmu_build import build_plant
+from gpi_cosim.fmi.build import build_plant
 
 FOLDER = Path(__file__).resolve().parent / "fmus"
 OURS = ("DegreePendulum", "Fmi3OnlyArm", "MeOnlyLink", "NoResetLink", "LinearDrive",

@@ -1,7 +1,7 @@
 /* fmi_core.h - the FMI-version-independent core shared by every plant FMU.
  *
  * A plant supplies two things (see fmus/<Plant>/):
- *   - model_gen.c/.h, generated from model.toml by gpi_cosim/fmu_build.py, which defines
+ *   - model_gen.c/.h, generated from model.toml by gpi_cosim/fmi/build/codegen.py, which defines
  *     `model_info` (variable tables) and the VR_* value-reference constants;
  *   - model.c, which defines model_derivatives() (the equations only) and, for a plant
  *     declaring `event_indicators` in model.toml, model_event_indicators() and

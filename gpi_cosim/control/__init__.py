@@ -1,12 +1,17 @@
 """Sampled controllers and their gain design.
 
-``CONTROLLERS`` maps the scenario's ``controller.kind`` to a class.
+``CONTROLLERS`` maps the scenario's ``controller.kind`` to a class, and is the only list
+of kinds: config reads each kind's ``scenario_options`` from it and
+:meth:`Controller.from_spec` builds through it. A new kind is its own module plus one
+line here.
+
+Imports: its own modules (control.base, the kinds; they import models and errors).
 """
 
-from .base import Controller, ControllerOptions
-from .baselines import BackwardDifferenceController, MeasuredVelocityController
-from .gpi import GPIController
-from .observer import ObserverController
+from gpi_cosim.control.base import Controller, ControllerOptions, ScenarioOption
+from gpi_cosim.control.baselines import BackwardDifferenceController, MeasuredVelocityController
+from gpi_cosim.control.gpi import GPIController
+from gpi_cosim.control.observer import ObserverController
 
 CONTROLLERS: dict[str, type[Controller]] = {
     "gpi": GPIController,
@@ -14,6 +19,7 @@ CONTROLLERS: dict[str, type[Controller]] = {
     "backward_difference": BackwardDifferenceController,
     "observer": ObserverController,
 }
+Controller.registry = CONTROLLERS  # what Controller.from_spec dispatches through
 
 __all__ = [
     "CONTROLLERS",
@@ -23,4 +29,5 @@ __all__ = [
     "GPIController",
     "MeasuredVelocityController",
     "ObserverController",
+    "ScenarioOption",
 ]

@@ -5,13 +5,23 @@ what every sampled controller shares, and a subclass writes one method,
 ``_command(y, velocity, r, dr, ddr) -> torque``, that computes the unsaturated torque
 at a sample from its own state. The arithmetic of each law is a pure function beside
 its class, tested without any FMU.
+
+A kind declares its own keys of the scenario's ``[controller]`` table in
+:attr:`Controller.scenario_options` (:class:`ScenarioOption`: default, allowed values,
+unit, doc), and :meth:`Controller.from_spec` builds the kind a validated controller
+spec names, through the registry ``gpi_cosim.control.CONTROLLERS``.
+
+Imports: nothing of gpi_cosim (the spec :meth:`Controller.from_spec` reads is duck-typed,
+so that control stays below config).
 """
 
 from __future__ import annotations
 
 import abc
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 
 @dataclass(frozen=True)
@@ -35,6 +45,34 @@ class ControllerOptions:
     delay: int = 0
 
 
+@dataclass(frozen=True)
+class ScenarioOption:
+    """One key a controller kind reads from the scenario's ``[controller]`` table.
+
+    Parameters
+    ----------
+    default : float or str
+        The value when the key is not given.
+    doc : str
+        One line for the scenario format, e.g. "observer poles over the controller's".
+    unit : str
+        The value's unit ("-" for a pure number, "" for a word).
+    choices : tuple of str, optional
+        The allowed words; None for a number.
+    positive : bool
+        A number must be > 0.
+    argument : str, optional
+        The keyword of the kind's constructor that takes the value; the key by default.
+    """
+
+    default: float | str
+    doc: str
+    unit: str = ""
+    choices: tuple[str, ...] | None = None
+    positive: bool = False
+    argument: str = ""
+
+
 class Controller(abc.ABC):
     """Base of all sampled controllers.
 
@@ -53,13 +91,52 @@ class Controller(abc.ABC):
         The controller's latest angular-velocity estimate [rad/s], recorded in traces.
     """
 
-    #: Whether :meth:`step` needs the measured velocity (only the ideal baseline).
+    #: Whether :meth:`step` needs the measured velocity (only the ideal baseline); the
+    #: scenario must then name the plant's velocity output.
     needs_velocity = False
+    #: The kind's own keys of the ``[controller]`` table, read by config.
+    scenario_options: ClassVar[Mapping[str, ScenarioOption]] = {}
+    #: ``controller.kind`` -> class, which :meth:`from_spec` dispatches through;
+    #: :mod:`gpi_cosim.control` sets it to its ``CONTROLLERS``.
+    registry: ClassVar[Mapping[str, type[Controller]]] = {}
 
     def __init__(self, options: ControllerOptions):
         self.options = options
         self.sample_period = options.sample_period
         self.reset()
+
+    @classmethod
+    def from_spec(cls, spec: Any) -> Controller:
+        """The controller a validated spec describes, ready to :meth:`reset`.
+
+        Parameters
+        ----------
+        spec : ControllerSpec
+            From :func:`gpi_cosim.config.load.load_scenario` (``scenario.controller``):
+            its ``kind``, ``sample_period`` [s], ``torque_limits`` [N·m], ``delay``
+            [samples], ``model``, ``gains`` and ``options`` (the kind's own keys).
+
+        Returns
+        -------
+        Controller
+            An instance of ``registry[spec.kind]``.
+
+        Raises
+        ------
+        ValueError
+            If ``spec.kind`` is not a registered kind.
+        """
+        kind = cls.registry.get(spec.kind)
+        if kind is None:
+            raise ValueError(f"unknown controller kind {spec.kind!r}; one of "
+                             f"{', '.join(cls.registry)}")
+        return kind._from_spec(spec, ControllerOptions(spec.sample_period, spec.torque_limits,
+                                                       spec.delay))
+
+    @classmethod
+    def _from_spec(cls, spec: Any, options: ControllerOptions) -> Controller:
+        """Build this kind from ``spec`` and the shared ``options``; see :meth:`from_spec`."""
+        raise NotImplementedError(f"{cls.__name__} cannot be built from a scenario")
 
     def reset(self) -> None:
         """Forget all state: the next :meth:`step` is the first sample of a run."""

@@ -8,11 +8,16 @@ velocity their error obeys the same polynomial:
   not realistic: a real encoder gives no velocity);
 - :class:`BackwardDifferenceController` differentiates the sampled angle,
   ``(y_k − y_k−1) / h``.
+
+Neither has options of its own; the measured-velocity one sets ``needs_velocity``, so
+a scenario must name the plant's velocity output (``plant.velocity``).
+
+Imports: control.linearizing.
 """
 
 from __future__ import annotations
 
-from .linearizing import LinearizingController
+from gpi_cosim.control.linearizing import LinearizingController
 
 
 class MeasuredVelocityController(LinearizingController):

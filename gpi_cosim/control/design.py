@@ -8,6 +8,8 @@ so its gains are the coefficients of ``p(s) = s^(m+2) + k_{m+1} s^(m+1) + … + 
 ``m = 1`` is the paper's law (k2, k1, k0); ``m = 0`` is the law without integral action
 (2.9). Gains are stored highest power first, ``(k_{m+1}, …, k_0)``, in physical time
 [1/s, 1/s², …].
+
+Imports: errors.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..exceptions import ScenarioError
+from gpi_cosim.errors import ScenarioError
 
 
 def damped_design(chi: float, wn: float, beta: float, integrals: int = 1) -> tuple[float, ...]:

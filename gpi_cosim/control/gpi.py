@@ -11,15 +11,17 @@ NOTES.md) is
 ``ŷ'`` is wrong by the unknown initial velocity; the integral action removes the offset
 this causes. ``m = 0`` is the paper's law (2.9), whose error settles at
 ``k2 y'(0) / k1``.
+
+Imports: models, control.base, control.linearizing.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-from ..models import NominalModel
-from .base import ControllerOptions
-from .linearizing import LinearizingController
+from gpi_cosim.control.base import ControllerOptions, ScenarioOption
+from gpi_cosim.control.linearizing import LinearizingController
+from gpi_cosim.models import NominalModel
 
 RECONSTRUCTORS = ("euler", "trapezoid")
 
@@ -67,6 +69,12 @@ class GPIController(LinearizingController):
     reconstructor : {"trapezoid", "euler"}
         Quadrature of the drift in the reconstructor and of the error integrals.
     """
+
+    scenario_options = {
+        "reconstructor": ScenarioOption(
+            "trapezoid", "quadrature of the drift and the error integrals", "",
+            choices=("trapezoid", "euler")),
+    }
 
     def __init__(self, model: NominalModel, gains: Sequence[float], options: ControllerOptions,
                  reconstructor: str = "trapezoid"):

@@ -9,6 +9,8 @@ so that with a perfect ω̂ the error obeys ``p(s) = s^(m+2) + k_{m+1} s^(m+1) +
 The controllers differ only in where ω̂ comes from: the GPI reconstructor, the
 plant's measured velocity, a backward difference or an observer. The error integrals
 freeze while the torque saturates (anti-windup).
+
+Imports: models, control.base.
 """
 
 from __future__ import annotations
@@ -16,8 +18,8 @@ from __future__ import annotations
 import abc
 from collections.abc import Sequence
 
-from ..models import NominalModel
-from .base import Controller, ControllerOptions
+from gpi_cosim.control.base import Controller, ControllerOptions
+from gpi_cosim.models import NominalModel
 
 
 def integrate_errors(integrals: tuple[float, ...], e_previous: float, e_now: float, h: float,
@@ -106,6 +108,13 @@ class LinearizingController(Controller):
         self._b, self._c = model.b, model.c  # read once: models may compute them
         self._integral_gains = self.gains[2:]
         super().__init__(options)
+
+    @classmethod
+    def _from_spec(cls, spec, options: ControllerOptions) -> LinearizingController:
+        """``cls(model, gains, options, **kind options)``, each option by its argument."""
+        arguments = {option.argument or key: spec.options[key]
+                     for key, option in cls.scenario_options.items()}
+        return cls(spec.model, spec.gains, options, **arguments)
 
     def _reset(self) -> None:
         self._y_previous = 0.0

@@ -13,6 +13,8 @@ observer poles ``p`` are ``speed`` times the roots of ``s² + k_{m+1} s + k_m`` 
 controller's velocity and position gains). The control law is the exact
 linearization with x̂2 for the velocity and the same gains and integral action as
 the GPI controller it is compared with.
+
+Imports: models, control.base, control.linearizing.
 """
 
 from __future__ import annotations
@@ -22,9 +24,9 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.linalg import expm
 
-from ..models import NominalModel
-from .base import ControllerOptions
-from .linearizing import LinearizingController
+from gpi_cosim.control.base import ControllerOptions, ScenarioOption
+from gpi_cosim.control.linearizing import LinearizingController
+from gpi_cosim.models import NominalModel
 
 
 def discretize(c: float, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -98,6 +100,15 @@ class ObserverController(LinearizingController):
         The observer's initial velocity estimate [rad/s]; its initial angle is the
         first measurement.
     """
+
+    scenario_options = {
+        "observer_speed": ScenarioOption(
+            5.0, "observer poles this many times faster than the controller's",
+            "× controller poles", positive=True, argument="speed"),
+        "observer_initial_velocity": ScenarioOption(
+            0.0, "the observer's initial velocity estimate", "rad/s",
+            argument="initial_velocity"),
+    }
 
     def __init__(self, model: NominalModel, gains: Sequence[float], options: ControllerOptions,
                  speed: float = 5.0, initial_velocity: float = 0.0):

@@ -1,0 +1,311 @@
+"""The one child-process protocol: FMU code runs where its crash or hang is survivable.
+
+Sweeps (one long-lived worker per core, fed run after run) and ``gpi-cosim check`` (one
+child per check session) both run FMU code through :class:`Child`. The parent and the
+child talk over a private pair of pipes in length-prefixed pickle frames; the child's
+stdout is discarded and the tail of its stderr is kept for error messages. A child
+
+- is a fresh ``python -c`` interpreter that imports only what its entry point needs,
+  with the parent's ``sys.path`` (:func:`child_environment`);
+- receives one ``init`` message, then runs ``entry(channel, init)``, where ``entry`` is a
+  ``"package.module:function"`` name and ``channel`` a :class:`Channel`;
+- dies with its parent (Linux ``PR_SET_PDEATHSIG``) and ignores Ctrl-C, which the
+  parent handles.
+
+:meth:`Child.receive` returns exactly one of three outcomes, told apart by type, never by
+the text of a message: :class:`Message` (the child answered), :class:`Died` (it crashed
+or exited; ``reason`` is the one-line explanation every caller shows) or
+:class:`TimedOut`.
+
+Imports: errors.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import pickle
+import selectors
+import signal
+import struct
+import subprocess
+import sys
+import threading
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from gpi_cosim.errors import GpiCosimError
+
+#: The largest accepted timeout [s] (about 11.6 days).
+MAX_TIMEOUT = 1e6
+_HEADER = struct.Struct(">I")
+_CHILD_CODE = "from gpi_cosim.batch.isolation import child_main; child_main()"
+
+
+@dataclass(frozen=True)
+class Message:
+    """The child answered with ``value``."""
+
+    value: Any
+
+
+@dataclass(frozen=True)
+class Died:
+    """The child ended without answering.
+
+    Attributes
+    ----------
+    reason : str
+        One line, e.g. "the worker process died of SIGSEGV (a crash in the FMU?)".
+    signal : str or None
+        The signal's name when a signal ended it.
+    exit_code : int or None
+        Its exit status otherwise.
+    """
+
+    reason: str
+    signal: str | None = None
+    exit_code: int | None = None
+
+
+@dataclass(frozen=True)
+class TimedOut:
+    """No answer within ``seconds`` [s]."""
+
+    seconds: float
+
+
+Outcome = Message | Died | TimedOut
+
+
+class Channel:
+    """Length-prefixed pickle frames over two pipe file descriptors."""
+
+    def __init__(self, read_fd: int, write_fd: int):
+        self.read_fd = read_fd
+        self.write_fd = write_fd
+
+    def send(self, message: Any) -> None:
+        """Write one message (blocks while the pipe is full)."""
+        payload = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+        data = memoryview(_HEADER.pack(len(payload)) + payload)
+        while data:
+            data = data[os.write(self.write_fd, data):]
+
+    def receive(self) -> Any:
+        """The next message, or None when the other side closed its end."""
+        header = self._read_exactly(_HEADER.size)
+        if header is None:
+            return None
+        payload = self._read_exactly(_HEADER.unpack(header)[0])
+        return None if payload is None else pickle.loads(payload)
+
+    def ready(self, timeout: float | None) -> bool:
+        """Whether a message (or end of file) can be read within ``timeout`` [s]."""
+        with selectors.DefaultSelector() as selector:
+            selector.register(self.read_fd, selectors.EVENT_READ)
+            return bool(selector.select(timeout))
+
+    def _read_exactly(self, size: int) -> bytes | None:
+        chunks, left = [], size
+        while left:
+            chunk = os.read(self.read_fd, left)
+            if not chunk:
+                return None
+            chunks.append(chunk)
+            left -= len(chunk)
+        return b"".join(chunks)
+
+    def close_write(self) -> None:
+        """Close the writing end: the other side reads end of file."""
+        if self.write_fd >= 0:
+            os.close(self.write_fd)
+            self.write_fd = -1
+
+    def close(self) -> None:
+        """Close both ends (each once: a file descriptor number is soon reused)."""
+        self.close_write()
+        if self.read_fd >= 0:
+            os.close(self.read_fd)
+            self.read_fd = -1
+
+
+def check_timeout(timeout: float | None, flag: str = "--timeout") -> None:
+    """Refuse a timeout that is not a finite number of seconds in (0, 1e6].
+
+    Raises
+    ------
+    GpiCosimError
+        One line naming ``flag``.
+    """
+    if timeout is None:
+        return
+    if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or \
+            not math.isfinite(timeout) or not 0 < timeout <= MAX_TIMEOUT:
+        raise GpiCosimError(f"{flag} must be a finite number of seconds > 0 and <= "
+                            f"{MAX_TIMEOUT:.0f}, got {timeout!r}")
+
+
+def child_environment() -> dict[str, str]:
+    """The environment of a child: it imports what this process imports.
+
+    ``PYTHONPATH`` starts with the folder holding ``gpi_cosim``, then every folder of
+    this process's ``sys.path`` (user models beside a scenario, test helpers).
+    """
+    env = dict(os.environ)
+    package_root = str(Path(__file__).resolve().parents[2])
+    paths = [p for p in sys.path if p and os.path.isdir(p)]
+    env["PYTHONPATH"] = os.pathsep.join(dict.fromkeys([package_root, *paths]))
+    return env
+
+
+def exit_reason(code: int | None, what: str = "the worker process") -> Died:
+    """A child's exit status as a :class:`Died` with its one-line reason."""
+    if code is not None and code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        return Died(f"{what} died of {name} (a crash in the FMU?)", signal=name)
+    return Died(f"{what} exited with status {code}", exit_code=code)
+
+
+class Child:
+    """A Python child process that runs ``entry(channel, init)``.
+
+    Parameters
+    ----------
+    entry : str
+        ``"package.module:function"``; the function takes a :class:`Channel` and the
+        ``init`` message.
+    init : object
+        Picklable; sent first.
+    what : str
+        How messages name the child, e.g. "the worker process".
+    """
+
+    def __init__(self, entry: str, init: Any, what: str = "the worker process"):
+        self.entry = entry
+        self.init = init
+        self.what = what
+        self.process: subprocess.Popen | None = None
+        self.channel: Channel | None = None
+        self._stderr: deque[str] = deque(maxlen=20)
+
+    @property
+    def alive(self) -> bool:
+        return self.process is not None and self.process.poll() is None
+
+    def start(self) -> None:
+        """Start the process and send it ``init``."""
+        to_child_r, to_child_w = os.pipe()
+        from_child_r, from_child_w = os.pipe()
+        try:
+            self.process = subprocess.Popen(
+                [sys.executable, "-c", _CHILD_CODE, str(to_child_r), str(from_child_w),
+                 self.entry],
+                pass_fds=(to_child_r, from_child_w), stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=child_environment())
+        except BaseException:
+            for fd in (to_child_w, from_child_r):
+                os.close(fd)
+            raise
+        finally:
+            os.close(to_child_r)
+            os.close(from_child_w)
+        self.channel = Channel(from_child_r, to_child_w)
+        self._stderr.clear()
+        threading.Thread(target=self._drain, args=(self.process.stderr,), daemon=True,
+                         name="gpi-child-stderr").start()
+        self.send(("init", self.init))  # a tuple: None means end of file
+
+    def _drain(self, stream) -> None:
+        for line in iter(stream.readline, b""):
+            self._stderr.append(line.decode(errors="replace"))
+        stream.close()
+
+    def send(self, message: Any) -> bool:
+        """Send ``message``; False if the child is gone (:meth:`receive` then says why)."""
+        try:
+            self.channel.send(message)
+            return True
+        except OSError:
+            return False
+
+    def receive(self, timeout: float | None = None) -> Outcome:
+        """The child's next message, or why there is none.
+
+        Parameters
+        ----------
+        timeout : float or None
+            Seconds to wait; None waits for ever.
+        """
+        if not self.channel.ready(timeout):
+            return TimedOut(timeout)
+        message = self.channel.receive()
+        if message is None:
+            return self._death()
+        return Message(message)
+
+    def _death(self) -> Died:
+        try:
+            code = self.process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            code = self.process.returncode
+        died = exit_reason(code, self.what)
+        tail = " ".join("".join(self._stderr).split())[-300:]
+        if died.signal is None and tail:
+            return Died(f"{died.reason}: {tail}", exit_code=died.exit_code)
+        return died
+
+    def kill(self) -> None:
+        """Kill the process (if alive) and close the pipes."""
+        if self.process is not None:
+            if self.process.poll() is None:
+                self.process.kill()
+            self.process.wait()
+        if self.channel is not None:
+            self.channel.close()
+            self.channel = None
+
+    def close(self, grace: float = 10.0) -> None:
+        """Ask the child to finish (it frees its FMUs and their folders), else kill it.
+
+        The child's entry reads None (end of its input) and returns.
+        """
+        if self.alive and self.channel is not None:
+            try:
+                self.channel.close_write()
+                self.process.wait(timeout=grace)
+            except (OSError, subprocess.TimeoutExpired):
+                pass
+        self.kill()
+
+
+def _die_with_parent() -> None:
+    """Ask Linux to SIGKILL this process when its parent dies (best effort)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except Exception:  # noqa: BLE001 - not Linux
+        pass
+
+
+def child_main() -> None:
+    """The child's program: ``python -c ... READ_FD WRITE_FD module:function``."""
+    import importlib
+
+    _die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    read_fd, write_fd, entry = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+    channel = Channel(read_fd, write_fd)
+    first = channel.receive()
+    if first is None:  # the parent closed the pipe before it said anything
+        return
+    init = first[1]
+    module, _, function = entry.partition(":")
+    getattr(importlib.import_module(module), function)(channel, init)

@@ -1,0 +1,380 @@
+"""Sweep plans: the ``[sweep]`` grammar, its expansion into runs, and the runs' ids.
+
+The ``[sweep]`` table
+---------------------
+A sweep varies dotted scenario keys (any key
+:func:`gpi_cosim.config.overrides.set_dotted` accepts: ``controller.sample_period``,
+``controller.kind``, ``controller.design.wn``, ``plant.parameters.m``,
+``events[0].factor``, …). It has three optional parts, which combine as a Cartesian
+product (grid axes × zip groups × Monte Carlo draws)::
+
+    [sweep.grid]                        # every combination; the last key varies fastest
+    "controller.sample_period" = [0.001, 0.01, 0.05]
+    "controller.kind" = ["gpi", "measured_velocity", "backward_difference"]
+
+    [sweep.zip.plant]                   # a named group of keys that vary together;
+    "plant.model" = ["SingleLinkManipulator", "InertiaWheelPendulum"]   # equal lengths
+    "simulation.stop_time" = [2.0, 4.0]                  # a value may be a whole table
+
+    [sweep.random]                      # Monte Carlo: n draws of every key, seeded
+    n = 20
+    seed = 1
+    [sweep.random.draws]
+    "events[0].factor" = { uniform = [0.5, 2.0] }        # low, high
+    "plant.parameters.c" = { normal = [0.0, 0.01] }      # mean, standard deviation
+    "sensor.noise_std" = { log_uniform = [1e-5, 1e-3] }  # low, high (both > 0)
+
+Every run is the base scenario with its values set, and is validated by
+:func:`~gpi_cosim.load_scenario` once, here, before anything runs: the plan holds each
+run's :class:`~gpi_cosim.config.load.Scenario`, which is what the workers execute. A bad
+value raises a :class:`~gpi_cosim.errors.ScenarioError` naming the file and the axis
+(:func:`run_error`). A run's id is the first 12 hex digits of the sha256 of the
+canonical JSON of its values, so it does not depend on the order of the runs, on the
+executor or on the worker count. Monte Carlo draws come from
+``numpy.random.default_rng(seed)``, one key after the other in the order written.
+
+Imports: errors, config, batch.store.
+
+Examples
+--------
+>>> from gpi_cosim.batch.plan import plan_sweep
+>>> plan = plan_sweep("scenarios/sweep_mass_jump.toml")        # doctest: +SKIP
+>>> len(plan.runs), plan.runs[0].run_id                        # doctest: +SKIP
+(21, '3f1c…')
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gpi_cosim.batch.store import RESULT_COLUMNS, canonical_json
+from gpi_cosim.config.load import Scenario, load_scenario
+from gpi_cosim.config.overrides import apply_overrides
+from gpi_cosim.errors import ScenarioError
+
+DISTRIBUTIONS = ("uniform", "normal", "log_uniform")
+#: A factor of the product: its keys and one tuple of values per level.
+Factor = tuple[list[str], list[tuple]]
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of a sweep.
+
+    Attributes
+    ----------
+    run_id : str
+        12 hex digits of the sha256 of :func:`canonical_json` of ``values``.
+    index : int
+        Position in the expansion order.
+    values : dict
+        Dotted key -> value, in the order of the axes.
+    """
+
+    run_id: str
+    index: int
+    values: dict
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    """A validated, expanded sweep.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The base scenario (with its ``[sweep]`` table).
+    runs : tuple of Run
+        In expansion order.
+    keys : tuple of str
+        The swept dotted keys, one column each in runs.parquet.
+    column_types : dict of str to str
+        ``"bool"``, ``"int"``, ``"float"``, ``"str"`` or ``"json"`` per key.
+    shape : str
+        How the runs were formed, e.g. ``"grid 4 × 3 × random 5"``.
+    scenarios : tuple of Scenario
+        The validated scenario of each run, in the order of ``runs`` (empty when
+        planned with ``validate=False``).
+    """
+
+    scenario: Scenario
+    runs: tuple[Run, ...]
+    keys: tuple[str, ...]
+    column_types: dict
+    shape: str
+    scenarios: tuple[Scenario, ...] = field(default=(), repr=False)
+
+
+def run_id(values: dict) -> str:
+    """The stable id of a run: 12 hex digits of the sha256 of its canonical JSON."""
+    return hashlib.sha256(canonical_json(values).encode()).hexdigest()[:12]
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _axis_list(source: str, key: str, values: Any) -> list:
+    if not isinstance(values, list) or not values:
+        raise ScenarioError(f"{source}: {key}: must be a non-empty list of values, "
+                            f"got {values!r}")
+    return values
+
+
+def _check_key(source: str, table: str, key: str, seen: dict) -> None:
+    if not isinstance(key, str) or not key or key.split(".")[0].split("[")[0] == "sweep":
+        raise ScenarioError(f"{source}: {table}: {key!r} is not a dotted scenario key such as "
+                            "\"controller.sample_period\"")
+    if key in RESULT_COLUMNS:
+        raise ScenarioError(f"{source}: {table}.{key}: the name is taken by a result column; "
+                            "sweep a dotted key such as \"controller.kind\"")
+    if key in seen:
+        raise ScenarioError(f"{source}: {table}.\"{key}\": already swept in {seen[key]}; "
+                            "sweep each key in one place")
+    seen[key] = table
+
+
+def _draw_bounds(where: str, spec: Any) -> tuple[str, float, float]:
+    """The distribution's kind and its two finite parameters."""
+    if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in DISTRIBUTIONS:
+        raise ScenarioError(f"{where}: write one of {{ uniform = [low, high] }}, "
+                            "{ normal = [mean, std] }, { log_uniform = [low, high] }")
+    (kind, args), = spec.items()
+    if not isinstance(args, list) or len(args) != 2 or not all(_is_number(a) for a in args):
+        raise ScenarioError(f"{where}.{kind}: must be a list of two numbers, got {args!r}")
+    a, b = float(args[0]), float(args[1])
+    if not (math.isfinite(a) and math.isfinite(b)):
+        raise ScenarioError(f"{where}.{kind}: needs two finite numbers, got {args!r}; "
+                            "write the bounds as numbers, not inf or nan")
+    if kind == "uniform" and a < b and not math.isfinite(b - a):
+        raise ScenarioError(f"{where}.uniform: the range [{a}, {b}] is too wide for a "
+                            "float; narrow it")
+    return kind, a, b
+
+
+def _draw(source: str, key: str, spec: Any, rng, n: int) -> list[float]:
+    where = f"{source}: sweep.random.draws.\"{key}\""
+    kind, a, b = _draw_bounds(where, spec)
+    if kind == "normal":
+        if not b > 0:
+            raise ScenarioError(f"{where}.normal: the standard deviation must be > 0, got {b}")
+        values = rng.normal(a, b, n)
+    elif kind == "uniform":
+        if not a < b:
+            raise ScenarioError(f"{where}.uniform: needs low < high, got [{a}, {b}]")
+        values = rng.uniform(a, b, n)
+    else:
+        if not 0 < a < b:
+            raise ScenarioError(f"{where}.log_uniform: needs 0 < low < high, got [{a}, {b}]")
+        values = [math.exp(v) for v in rng.uniform(math.log(a), math.log(b), n)]
+    return [float(v) for v in values]
+
+
+def _grid_factors(source: str, grid: Any, seen: dict) -> list[tuple[Factor, str]]:
+    """One factor per ``[sweep.grid]`` key, with its part of the shape."""
+    if not isinstance(grid, dict):
+        raise ScenarioError(f"{source}: sweep.grid: must be a table of \"dotted.key\" = [values]")
+    factors = []
+    for key, values in grid.items():
+        _check_key(source, "sweep.grid", key, seen)
+        values = _axis_list(source, f"sweep.grid.\"{key}\"", values)
+        factors.append((([key], [(v,) for v in values]), str(len(values))))
+    return factors
+
+
+def _zip_factors(source: str, groups: Any, seen: dict) -> list[tuple[Factor, str]]:
+    """One factor per ``[sweep.zip.NAME]`` group, with its part of the shape."""
+    if not isinstance(groups, dict) or not all(isinstance(g, dict) for g in groups.values()):
+        raise ScenarioError(f"{source}: sweep.zip: must hold named groups, e.g. "
+                            "[sweep.zip.plant] \"plant.model\" = [...]")
+    factors = []
+    for group, table in groups.items():
+        if not table:
+            raise ScenarioError(f"{source}: sweep.zip.{group}: is empty; give it keys")
+        lengths = {}
+        for key, values in table.items():
+            _check_key(source, f"sweep.zip.{group}", key, seen)
+            lengths[key] = len(_axis_list(source, f"sweep.zip.{group}.\"{key}\"", values))
+        if len(set(lengths.values())) > 1:
+            detail = ", ".join(f"{k} has {n}" for k, n in lengths.items())
+            raise ScenarioError(f"{source}: sweep.zip.{group}: zipped keys need lists of equal "
+                                f"length ({detail}); make them equal or use sweep.grid")
+        factors.append(((list(table), list(zip(*table.values(), strict=True))),
+                         f"zip {next(iter(lengths.values()))}"))
+    return factors
+
+
+def _random_factor(source: str, table: Any, seen: dict) -> tuple[Factor, str]:
+    """The ``[sweep.random]`` factor (n seeded draws of every key) and its shape part."""
+    import numpy as np
+
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{source}: sweep.random: must be a table with n, seed, draws")
+    extra = [k for k in table if k not in ("n", "seed", "draws")]
+    if extra:
+        raise ScenarioError(f"{source}: sweep.random.{extra[0]}: unknown key; put the "
+                            "distributions in [sweep.random.draws]")
+    n, seed = table.get("n"), table.get("seed", 0)
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ScenarioError(f"{source}: sweep.random.n: must be a positive integer (the "
+                            f"number of draws), got {n!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ScenarioError(f"{source}: sweep.random.seed: must be an integer >= 0, "
+                            f"got {seed!r}")
+    draws = table.get("draws")
+    if not isinstance(draws, dict) or not draws:
+        raise ScenarioError(f"{source}: sweep.random.draws: give at least one key, e.g. "
+                            "\"events[0].factor\" = { uniform = [0.5, 2.0] }")
+    rng = np.random.default_rng(seed)
+    columns = []
+    for key, spec in draws.items():
+        _check_key(source, "sweep.random.draws", key, seen)
+        columns.append(_draw(source, key, spec, rng, n))
+    return (list(draws), list(zip(*columns, strict=True))), f"random {n}"
+
+
+def _factors(scenario: Scenario) -> tuple[list[Factor], list[str]]:
+    """The sweep's factors: ``[(keys, [value tuples])]`` and their description."""
+    source, sweep = scenario.source, scenario.sweep
+    unknown = [k for k in sweep if k not in ("grid", "zip", "random")]
+    if unknown:
+        raise ScenarioError(f"{source}: sweep.{unknown[0]}: unknown key; the sweep table "
+                            "holds grid, zip and random (see gpi_cosim.batch.sweep)")
+    seen: dict[str, str] = {}
+    parts = _grid_factors(source, sweep.get("grid", {}), seen)
+    parts += _zip_factors(source, sweep.get("zip", {}), seen)
+    if "random" in sweep:
+        parts.append(_random_factor(source, sweep["random"], seen))
+    if not parts:
+        raise ScenarioError(f"{source}: sweep: no axes; add [sweep.grid] \"dotted.key\" = "
+                            "[values], [sweep.zip.NAME] or [sweep.random]")
+    return [factor for factor, _ in parts], [shape for _, shape in parts]
+
+
+def _column_type(values: list) -> str:
+    if all(isinstance(v, bool) for v in values):
+        return "bool"
+    if all(isinstance(v, int) and not isinstance(v, bool) for v in values):
+        return "int"
+    if all(_is_number(v) for v in values):
+        return "float"
+    if all(isinstance(v, str) for v in values):
+        return "str"
+    return "json"
+
+
+def base_data(scenario: Scenario) -> dict:
+    """A copy of the scenario's raw data without its ``[sweep]`` table."""
+    data = copy.deepcopy(scenario.data)
+    data.pop("sweep", None)
+    return data
+
+
+def scenario_for(scenario: Scenario, values: dict, source: str | None = None) -> Scenario:
+    """The base scenario with the run's ``values`` set, validated.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``source`` (the sweep's file) and the offending key.
+    """
+    data = apply_overrides(base_data(scenario), values.items(), source or scenario.source)
+    return load_scenario(data, name=scenario.name, folder=scenario.folder)
+
+
+def _axis_of(scenario: Scenario, key: str) -> str:
+    sweep = scenario.sweep
+    if key in sweep.get("grid", {}):
+        return f"sweep.grid.\"{key}\""
+    for group, table in sweep.get("zip", {}).items():
+        if key in table:
+            return f"sweep.zip.{group}.\"{key}\""
+    return f"sweep.random.draws.\"{key}\""
+
+
+def run_error(scenario: Scenario, run: Run, error: BaseException | str) -> str:
+    """``error`` as one line naming the sweep's file and the run's axis values (those the
+    message mentions, else all of them)."""
+    message = " ".join(str(error).split()).removeprefix("<dict>: ")
+    message = message.removeprefix(f"{scenario.source}: ")
+    axes = ", ".join(f"{_axis_of(scenario, k)} = {canonical_json(v)}"
+                     for k, v in run.values.items()
+                     if k.split("[")[0] in message or k in message) or \
+        ", ".join(f"{_axis_of(scenario, k)} = {canonical_json(v)}"
+                  for k, v in run.values.items())
+    return f"{scenario.source}: {axes}: {message}"
+
+
+def _expand(scenario: Scenario, factors: list[Factor]) -> list[Run]:
+    """The runs of the product of ``factors``, in order, with their ids.
+
+    Raises
+    ------
+    ScenarioError
+        For a value that is not plain data, or two runs with the same values.
+    """
+    runs, ids = [], {}
+    for index, combination in enumerate(itertools.product(*(rows for _, rows in factors))):
+        values = {}
+        for (factor_keys, _), row in zip(factors, combination, strict=True):
+            values.update(zip(factor_keys, row, strict=True))
+        try:
+            identifier = run_id(values)
+        except (TypeError, ValueError) as error:
+            raise ScenarioError(f"{scenario.source}: sweep: run {index} has a value that is "
+                                f"not plain data ({error}); use numbers, strings, lists or "
+                                "tables") from None
+        if identifier in ids:
+            raise ScenarioError(f"{scenario.source}: sweep: runs {ids[identifier]} and {index} "
+                                f"have the same values {canonical_json(values)}; remove the "
+                                "repeated axis value")
+        ids[identifier] = index
+        runs.append(Run(identifier, index, values))
+    return runs
+
+
+def plan_sweep(scenario: Scenario | str | Path, validate: bool = True) -> SweepPlan:
+    """Expand a scenario's ``[sweep]`` table into runs and validate every one.
+
+    Parameters
+    ----------
+    scenario : Scenario or path
+        A validated scenario, or its TOML file.
+    validate : bool
+        Load every run's scenario (default). A bad value raises before anything runs.
+
+    Returns
+    -------
+    SweepPlan
+
+    Raises
+    ------
+    ScenarioError
+        For a malformed ``[sweep]`` table (the message names the file and the axis),
+        zipped lists of unequal length, two runs with the same values, or a run whose
+        scenario does not validate (naming the axis and the value).
+    """
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
+    if not scenario.sweep:
+        raise ScenarioError(f"{scenario.source}: has no [sweep] table; add e.g. [sweep.grid] "
+                            "\"controller.sample_period\" = [0.001, 0.01]")
+    factors, shape = _factors(scenario)
+    keys = tuple(k for factor_keys, _ in factors for k in factor_keys)
+    runs = _expand(scenario, factors)
+    scenarios = []
+    for run in runs if validate else ():
+        try:
+            scenarios.append(scenario_for(scenario, run.values, scenario.source))
+        except ScenarioError as error:
+            raise ScenarioError(run_error(scenario, run, error)) from None
+    column_types = {k: _column_type([r.values[k] for r in runs]) for k in keys}
+    return SweepPlan(scenario=scenario, runs=tuple(runs), keys=keys,
+                     column_types=column_types, shape=" × ".join(shape),
+                     scenarios=tuple(scenarios))

@@ -1,0 +1,294 @@
+"""One run of a sweep, wherever it executes: its request, its row, its worker's program.
+
+Whatever the executor, a run is a :class:`RunRequest` (its id, its swept values and its
+scenario, validated once by the plan) executed by :func:`execute_run` against the
+worker's :class:`PlantCache`, so the rows are identical. This module also holds
+:func:`check_plan` (every run against its FMU, before anything runs) and
+:func:`serve`, the program of an isolated worker process
+(:class:`gpi_cosim.batch.isolation.Child` entry ``gpi_cosim.batch.run:serve``).
+
+Imports: errors, config, fmi, sim, batch.plan, batch.store.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from gpi_cosim.batch.plan import SweepPlan, run_error, scenario_for
+from gpi_cosim.batch.store import Status, canonical_json, result_row
+from gpi_cosim.config.load import PlantSpec, Scenario
+from gpi_cosim.errors import FmuError, GpiCosimError
+
+#: Seconds a run may take in an isolated worker, unless told otherwise.
+DEFAULT_TIMEOUT = 60.0
+#: The :class:`~gpi_cosim.batch.isolation.Child` entry of a worker process.
+WORKER_ENTRY = "gpi_cosim.batch.run:serve"
+
+
+@dataclass(frozen=True)
+class RunContext:
+    """What every worker needs to execute the runs of one sweep (picklable, small).
+
+    Attributes
+    ----------
+    name, source : str
+        The sweep's scenario name and file (or ``"<dict>"``).
+    folder : str or None
+        The scenario's folder: a worker appends it to ``sys.path``, as loading the
+        scenario did, so that a user's ``module:Class`` nominal model beside the
+        scenario file unpickles there.
+    scenario_sha256 : str
+        Of the base scenario (tells sweeps apart in Dask's task keys).
+    warm_up : PlantSpec or None
+        The plant a worker opens before it says it is ready.
+    traces_dir : str or None
+        Folder for ``<run_id>.parquet`` traces, or None.
+    timeout : float or None
+        Seconds a run may take in an isolated worker.
+    """
+
+    name: str
+    source: str
+    folder: str | None
+    scenario_sha256: str = ""
+    warm_up: PlantSpec | None = None
+    traces_dir: str | None = None
+    timeout: float | None = DEFAULT_TIMEOUT
+
+    @property
+    def digest(self) -> str:
+        return hashlib.sha256(canonical_json([self.scenario_sha256, self.name, self.folder,
+                                              self.traces_dir, self.timeout]).encode()
+                              ).hexdigest()
+
+
+@dataclass(frozen=True)
+class RunRequest:
+    """One run as a worker receives it.
+
+    Attributes
+    ----------
+    run_id : str
+    values : dict
+        Dotted key -> value, as planned.
+    scenario : Scenario or bytes
+        The run's validated scenario, or its pickle (:meth:`sealed`) for a host that
+        may not import a user's nominal model, such as a Dask worker.
+    """
+
+    run_id: str
+    values: dict
+    scenario: Scenario | bytes
+
+    def sealed(self) -> RunRequest:
+        """This request with its scenario pickled."""
+        if isinstance(self.scenario, bytes):
+            return self
+        return replace(self, scenario=pickle.dumps(self.scenario, pickle.HIGHEST_PROTOCOL))
+
+    def opened(self) -> RunRequest:
+        """This request with its scenario unpickled."""
+        if not isinstance(self.scenario, bytes):
+            return self
+        return replace(self, scenario=pickle.loads(self.scenario))
+
+
+def failure_row(request: RunRequest, status: Status, error: str) -> dict:
+    """The row of a run that produced no result (``failed`` or ``timeout``)."""
+    row = result_row(request.run_id, request.values, status, error=error)
+    row["_wall_time"] = None
+    return row
+
+
+def one_line(error: BaseException) -> str:
+    """An exception as one line; prefixed by its type unless it is one of ours."""
+    text = " ".join(str(error).split())
+    return text if isinstance(error, GpiCosimError) else f"{type(error).__name__}: {text}"
+
+
+class PlantCache:
+    """The open plants of one worker, by FMU file and interface; each extracted once."""
+
+    def __init__(self):
+        self.plants: dict = {}
+        self.paths: dict = {}
+
+    def path(self, spec: PlantSpec) -> Path:
+        """The FMU file of a plant (a built-in one is built or found in the cache)."""
+        if spec.fmu is not None:
+            return Path(spec.fmu)
+        key = (spec.model, spec.fmi_version)
+        if key not in self.paths:
+            from gpi_cosim.fmi.build import fmu_path
+
+            self.paths[key] = fmu_path(spec.model, spec.fmi_version)
+        return self.paths[key]
+
+    def key(self, spec: PlantSpec) -> tuple:
+        """(FMU file, interface, tolerance): plants with the same key are shared."""
+        return str(self.path(spec)), spec.interface, spec.tolerance
+
+    def get(self, spec: PlantSpec):
+        """``(key, plant)``: the open plant for ``spec``, opened on first use."""
+        from gpi_cosim.fmi.plant import Plant
+
+        key = self.key(spec)
+        if key not in self.plants:
+            self.plants[key] = Plant(key[0], interface=key[1], tolerance=key[2])
+        return key, self.plants[key]
+
+    def discard(self, key) -> None:
+        plant = self.plants.pop(key, None)
+        if plant is not None:
+            try:
+                plant.close()
+            except Exception:  # noqa: BLE001 - a broken instance must not stop the sweep
+                pass
+
+    def close(self) -> None:
+        for key in list(self.plants):
+            self.discard(key)
+
+
+def _close_all(plants: dict) -> None:
+    for plant in plants.values():
+        if plant is not None:
+            try:
+                plant.close()
+            except Exception:  # noqa: BLE001 - closing must not hide the real error
+                pass
+
+
+def check_plan(plan: SweepPlan) -> list[Path]:
+    """Check every planned run against its FMU, in this process, without simulating.
+
+    Each distinct (FMU file, interface, tolerance) is opened once with
+    :func:`gpi_cosim.sim.loop.open_plant`, and every run's scenario goes through
+    :func:`gpi_cosim.sim.loop.check_perturbations` (loop variables, units, disturbance
+    input, event and plant parameters). The plants are closed again.
+
+    Returns
+    -------
+    list of Path
+        The FMU files of the sweep, sorted (for the manifest).
+
+    Raises
+    ------
+    FmuError, ScenarioError
+        For the first run that cannot run: one line naming the sweep's file, the run's
+        axis values, the key and the fix. Nothing is written.
+    """
+    from gpi_cosim.sim.loop import check_perturbations, open_plant
+
+    base = plan.scenario
+    paths = PlantCache()
+    plants: dict = {}
+    try:
+        for index, run in enumerate(plan.runs):
+            try:
+                scenario = plan.scenarios[index] if plan.scenarios else \
+                    scenario_for(base, run.values, base.source)
+                key = paths.key(scenario.plant)
+                if key not in plants:
+                    plants[key] = None
+                    plants[key] = open_plant(scenario)
+                check_perturbations(plants[key], scenario)
+            except GpiCosimError as error:
+                raise type(error)(run_error(base, run, error)) from None
+            except Exception as error:  # noqa: BLE001 - an FMU misbehaving in an odd way
+                raise FmuError(run_error(base, run, f"the plant cannot be opened or checked "
+                                         f"({one_line(error)}); run `gpi-cosim check` on "
+                                         "the scenario")) from None
+    finally:
+        _close_all(plants)
+    return sorted({Path(key[0]) for key in plants})
+
+
+def _save_trace(context: RunContext, run_id: str, trace) -> None:
+    folder = Path(context.traces_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    partial = folder / f".{run_id}.{os.getpid()}.partial"
+    trace.to_parquet(partial, index=False)
+    os.replace(partial, folder / f"{run_id}.parquet")
+
+
+def execute_run(context: RunContext, request: RunRequest, plants: PlantCache) -> dict:
+    """Execute one run and return its row.
+
+    Parameters
+    ----------
+    context : RunContext
+    request : RunRequest
+        With its scenario opened.
+    plants : PlantCache
+        The worker's open plants; reused (reset) across runs.
+
+    Returns
+    -------
+    dict
+        :func:`~gpi_cosim.batch.store.result_row` plus ``_wall_time`` [s] (not stored in
+        runs.parquet), ``_worker`` (the process id) and ``_plant_dir`` (where the FMU
+        was extracted) for the journal. A :class:`GpiCosimError` or other exception
+        inside the run becomes status ``failed`` with its one-line message.
+    """
+    from gpi_cosim.sim.loop import simulate
+
+    started = time.perf_counter()
+    key = None
+    try:
+        key, plant = plants.get(request.scenario.plant)
+        result = simulate(request.scenario, plant)
+    except Exception as error:  # noqa: BLE001 - every failure is recorded, none stops the sweep
+        if key is not None:
+            plants.discard(key)
+        row = failure_row(request, Status.FAILED, one_line(error))
+        row["_wall_time"] = time.perf_counter() - started
+        return row
+    metrics = result.metrics
+    status = Status(metrics["status"])
+    row = result_row(request.run_id, request.values, status,
+                     metrics=metrics if status is Status.OK else None,
+                     diverged_at=metrics.get("diverged_at"))
+    if context.traces_dir:
+        _save_trace(context, request.run_id, result.trace)
+    row["_wall_time"] = time.perf_counter() - started
+    row["_worker"] = os.getpid()
+    row["_plant_dir"] = str(plant.unzip_dir)
+    return row
+
+
+def serve(channel, context: RunContext) -> None:
+    """The program of an isolated worker: ``("ready", pid)``, then one row per request.
+
+    Answers each :class:`RunRequest` read from ``channel`` with ``("done", row)`` until
+    the parent closes the pipe, then closes its plants (freeing their extraction
+    folders). Plants and imports are warmed up before "ready", so that they do not
+    count against the first run's timeout.
+    """
+    if context.folder and context.folder not in sys.path:
+        sys.path.append(context.folder)  # a user's model module beside the scenario
+    import gpi_cosim.sim.loop  # noqa: F401 - warm up
+
+    plants = PlantCache()
+    try:
+        if context.warm_up is not None:
+            plants.get(context.warm_up)
+    except Exception:  # noqa: BLE001 - the first run that needs this plant reports it
+        pass
+    channel.send(("ready", os.getpid()))
+    try:
+        while (request := channel.receive()) is not None:
+            try:
+                opened = request.opened()
+            except Exception as error:  # noqa: BLE001 - e.g. the user's model is missing here
+                channel.send(("done", failure_row(request, Status.FAILED, one_line(error))))
+                continue
+            channel.send(("done", execute_run(context, opened, plants)))
+    finally:
+        plants.close()

@@ -1,0 +1,493 @@
+"""The result store of a sweep: a journal written run by run, compacted into Parquet.
+
+A store is one folder ``DIR``::
+
+    DIR/manifest.json    scenario sha256, FMU sha256s, package versions, number of runs
+    DIR/journal.jsonl    one JSON line per finished run, appended and flushed as it ends;
+                         it also holds ``_wall_time`` [s], ``_worker`` (pid) and
+                         ``_plant_dir``, which vary between executions and so are kept
+                         out of runs.parquet
+    DIR/runs.parquet     the table: one row per run, sorted by run_id, compacted from the
+                         journal every 30 s and at the end
+    DIR/traces/          <run_id>.parquet per run, with --save-traces
+
+``runs.parquet`` has the columns ``run_id``, one per swept dotted key (a value that is
+a table or list, or an axis of mixed types, is stored as canonical JSON text), the
+metrics ``iae``, ``ise``, ``itae``, ``max_abs_error``, ``final_abs_error``,
+``peak_abs_control``, ``rms_control`` (null unless ``status`` is ``ok``), ``status``
+(``ok``, ``diverged``, ``failed`` or ``timeout``), ``error`` (the one-line reason, or
+null) and ``diverged_at`` [s, or null]. Its content depends only on the sweep, never on
+the executor, the worker count or interruptions.
+
+A killed sweep loses at most the runs in flight: at most the last journal line is torn,
+and it is dropped on reopening. Reopening the store of the same scenario resumes it;
+a store of a different scenario or FMU is refused, never mixed.
+
+The row schema lives here: :class:`Status` (the stored strings), :data:`RESULT_SCHEMA`
+(the result columns and their types), :data:`FILLED_COLUMNS` (which of them hold a value
+for each status) and :func:`result_row`, which every executor's rows go through.
+
+Imports: errors, sim.metrics.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import time
+from enum import Enum
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from gpi_cosim.errors import FmuError, GpiCosimError, ScenarioError
+from gpi_cosim.sim.metrics import METRIC_KEYS
+
+
+class Status(str, Enum):
+    """How a run ended; its ``value`` is what runs.parquet and the journal hold."""
+
+    OK = "ok"
+    DIVERGED = "diverged"
+    FAILED = "failed"
+    TIMEOUT = "timeout"
+
+
+#: Columns of runs.parquet besides the swept keys (which follow ``run_id``), and the
+#: type of each: ``"str"`` or ``"float"``.
+RESULT_SCHEMA = {"run_id": "str", **dict.fromkeys(METRIC_KEYS, "float"), "status": "str",
+                 "error": "str", "diverged_at": "float"}
+RESULT_COLUMNS = tuple(RESULT_SCHEMA)
+#: The result columns, besides ``run_id`` and ``status``, that hold a value for each
+#: status; the others are null. An ``ok`` run has its metrics, a ``diverged`` one the
+#: time [s] it diverged at, a ``failed`` or ``timeout`` one the one-line reason.
+FILLED_COLUMNS = {
+    Status.OK: METRIC_KEYS,
+    Status.DIVERGED: ("diverged_at",),
+    Status.FAILED: ("error",),
+    Status.TIMEOUT: ("error",),
+}
+#: Packages whose versions the manifest records.
+PACKAGES = ("gpi-cosim", "fmpy", "numpy", "scipy", "pandas", "pyarrow", "dask", "distributed")
+FORMAT = 1
+COMPACT_INTERVAL = 30.0
+
+
+def canonical_json(value: Any) -> str:
+    """JSON with sorted keys and no spaces; floats as Python's shortest round-trip repr."""
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def result_row(run_id: str, values: dict, status: Status, metrics: dict | None = None,
+               error: str | None = None, diverged_at: float | None = None) -> dict:
+    """The row of one run: ``run_id``, the swept ``values``, then every result column.
+
+    Parameters
+    ----------
+    run_id : str
+    values : dict
+        Dotted key -> value, as planned (the store converts them to their column type).
+    status : Status
+    metrics : dict, optional
+        The run's metrics by name (``ok`` only).
+    error : str, optional
+        The one-line reason (``failed`` and ``timeout``).
+    diverged_at : float, optional
+        [s] (``diverged`` only).
+
+    Raises
+    ------
+    ValueError
+        If the row does not fill exactly the :data:`FILLED_COLUMNS` of ``status``.
+    """
+    status = Status(status)
+    row = {"run_id": run_id, **values}
+    for name in METRIC_KEYS:
+        value = None if metrics is None else metrics.get(name)
+        row[name] = None if value is None else float(value)
+    row["status"] = status.value
+    row["error"] = error
+    row["diverged_at"] = None if diverged_at is None else float(diverged_at)
+    filled = FILLED_COLUMNS[status]
+    wrong = [name for name in RESULT_COLUMNS if name not in ("run_id", "status")
+             and (row[name] is None) == (name in filled)]
+    if wrong:
+        raise ValueError(f"a {status.value} row must {'' if wrong[0] in filled else 'not '}"
+                         f"hold {wrong[0]}")
+    return row
+
+
+def file_sha256(path: Path) -> str:
+    """The sha256 of a file's bytes, in hex.
+
+    Raises
+    ------
+    FmuError
+        If the file is missing or unreadable.
+    """
+    digest = hashlib.sha256()
+    try:
+        with open(path, "rb") as handle:
+            for block in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(block)
+    except OSError as error:
+        raise FmuError(f"{path}: cannot be read ({error.strerror or error}); check plant.fmu "
+                       "(relative to the scenario file)") from None
+    return digest.hexdigest()
+
+
+def scenario_sha256(data: dict) -> str:
+    """The sha256 of a scenario's raw data (its ``[sweep]`` table included)."""
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of python and of the packages a sweep's results depend on."""
+    versions = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+def build_manifest(plan, fmus: list[Path]) -> dict:
+    """The manifest of a sweep plan whose runs use the FMU files ``fmus``."""
+    scenario = plan.scenario
+    return {
+        "format": FORMAT,
+        "scenario": scenario.name,
+        "scenario_file": str(Path(scenario.source).resolve())
+        if Path(scenario.source).is_file() else scenario.source,
+        "scenario_sha256": scenario_sha256(scenario.data),
+        "fmu_sha256": {path.name: file_sha256(path) for path in fmus},
+        "fmu_paths": [str(path) for path in fmus],
+        "packages": package_versions(),
+        "runs": len(plan.runs),
+        "shape": plan.shape,
+        "keys": list(plan.keys),
+        "column_types": dict(plan.column_types),
+    }
+
+
+def _fix(out: Path) -> str:
+    return f"pass a new --out or delete {out}"
+
+
+def check_out(out: str | Path) -> Path:
+    """Refuse a store folder that cannot be one: an existing file, or under a file.
+
+    Raises
+    ------
+    GpiCosimError
+        Naming ``out`` and the fix.
+    """
+    out = Path(out)
+    for folder in (out, *out.parents):
+        if folder.exists() and not folder.is_dir():
+            where = "is a file" if folder == out else f"is under {folder}, which is a file"
+            raise GpiCosimError(f"{out}: {where}, not a result folder; pass --out a folder "
+                                "(new or holding a store of this sweep)")
+        if folder.exists():
+            break
+    return out
+
+
+def read_manifest(out: Path) -> dict:
+    """``out/manifest.json`` as a dict.
+
+    Raises
+    ------
+    GpiCosimError
+        If it is unreadable, not JSON or not a JSON object.
+    """
+    path = out / "manifest.json"
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as error:
+        detail = getattr(error, "strerror", None) or " ".join(str(error).split())
+        raise ScenarioError(f"{path}: unreadable ({detail}); {_fix(out)}") from None
+    if not isinstance(manifest, dict):
+        raise ScenarioError(f"{path}: not a sweep manifest (a JSON object); {_fix(out)}")
+    return manifest
+
+
+def _table_fix(out: Path) -> str:
+    fix = _fix(out)
+    if (out / "journal.jsonl").is_file():
+        fix += (f" (or delete only {out / 'runs.parquet'}: the sweep run again rebuilds it "
+                "from journal.jsonl)")
+    return fix
+
+
+def read_table(out: Path, columns=("run_id", "status")):
+    """``out/runs.parquet`` as a pyarrow Table with at least ``columns``.
+
+    Raises
+    ------
+    GpiCosimError
+        If the file is not Parquet or lacks the columns of a sweep's runs table.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = out / "runs.parquet"
+    try:
+        table = pq.read_table(path)
+    except (OSError, pa.ArrowException) as error:
+        detail = " ".join(str(error).replace(f" '{path}'", "").split())[:300]
+        raise ScenarioError(f"{path}: unreadable ({detail}); {_table_fix(out)}") from None
+    missing = [c for c in columns if c not in table.column_names]
+    if missing:
+        raise ScenarioError(f"{path}: not a sweep's runs table (no {missing[0]} column); "
+                            f"{_table_fix(out)}")
+    return table
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    partial.write_text(text)
+    os.replace(partial, path)
+
+
+class ResultStore:
+    """The open store of one sweep; use :meth:`open`.
+
+    Attributes
+    ----------
+    out : Path
+    done : dict of str to dict
+        Stored rows by run id (swept values in stored form).
+    """
+
+    def __init__(self, out: Path, manifest: dict, keys, column_types: dict):
+        self.out = out
+        self.manifest = manifest
+        self.keys = tuple(keys)
+        self.column_types = dict(column_types)
+        self.done: dict[str, dict] = {}
+        self.journal_path = out / "journal.jsonl"
+        self.runs_path = out / "runs.parquet"
+        self._journal = None
+        self._lock = None
+        self._last_compact = time.monotonic()
+        self.created = False  # this invocation wrote the manifest first
+        self.made_dirs: list[Path] = []  # folders this invocation created
+
+    @classmethod
+    def open(cls, out: Path, manifest: dict, keys, column_types: dict) -> ResultStore:
+        """Open (create or resume) the store at ``out`` for the sweep of ``manifest``.
+
+        Raises
+        ------
+        ScenarioError
+            If ``out`` holds a store of another scenario or FMU, or results without a
+            manifest; or if another sweep is writing it now.
+        """
+        out = check_out(out)
+        manifest_path = out / "manifest.json"
+        fix = _fix(out)
+        if manifest_path.exists():
+            old = read_manifest(out)
+            if old.get("scenario_sha256") != manifest["scenario_sha256"]:
+                raise ScenarioError(f"{out}: holds the sweep of a different scenario "
+                                    f"({old.get('scenario_file', '?')}); {fix}")
+            if old.get("fmu_sha256") != manifest["fmu_sha256"]:
+                raise ScenarioError(f"{out}: was swept with a different FMU build; {fix}")
+        elif (out / "runs.parquet").exists() or (out / "journal.jsonl").exists():
+            raise ScenarioError(f"{out}: holds sweep results without a manifest.json; {fix}")
+        made = [p for p in (out, *out.parents) if not p.exists()]
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise GpiCosimError(f"{out}: cannot create the result folder "
+                                f"({error.strerror or error}); pass --out a writable folder") \
+                from None
+        store = cls(out, manifest, keys, column_types)
+        store.made_dirs = made
+        try:
+            store._acquire()
+            # Under the lock: whether this invocation is the one that creates the store.
+            store.created = not manifest_path.exists()
+            store._load()
+            _write_atomic(manifest_path, json.dumps(
+                {**manifest, "complete": False}, indent=2) + "\n")
+            store._journal = open(store.journal_path, "a", encoding="utf-8")
+        except OSError as error:
+            store.close()
+            raise GpiCosimError(f"{out}: cannot write the result store "
+                                f"({error.strerror or error}); pass --out a writable "
+                                "folder") from None
+        except BaseException:
+            store.close()
+            raise
+        return store
+
+    def _acquire(self) -> None:
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX
+            return
+        self._lock = open(self.out / ".lock", "w")
+        try:
+            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self._lock.close()
+            self._lock = None
+            raise ScenarioError(f"{self.out}: another sweep is writing this store now; wait "
+                                "for it or pass a different --out") from None
+
+    def _load(self) -> None:
+        if self.runs_path.exists():
+            for row in read_table(self.out).to_pylist():
+                self._keep(row)
+        if self.journal_path.is_file():
+            raw = self.journal_path.read_bytes()
+            end = raw.rfind(b"\n") + 1
+            if end < len(raw):  # a line torn by a kill: drop it
+                with open(self.journal_path, "r+b") as handle:
+                    handle.truncate(end)
+            for line in raw[:end].splitlines():
+                try:
+                    row = json.loads(line)
+                except ValueError:
+                    continue
+                if not isinstance(row, dict) or not isinstance(row.get("run_id"), str):
+                    continue
+                for key in [k for k in row if k.startswith("_")]:
+                    del row[key]
+                self._keep(row)
+
+    def _keep(self, row: dict) -> None:
+        """Keep a run's first row, or its latest after rows that timed out."""
+        if self.needs_run(row["run_id"]):
+            self.done[row["run_id"]] = row
+
+    def needs_run(self, run_id: str) -> bool:
+        """Whether a run is still to do: never stored, or stored as ``timeout``.
+
+        A timeout says how long the run was allowed, not what it gives, so a resumed
+        sweep (perhaps with a larger ``--timeout``) tries it again.
+        """
+        row = self.done.get(run_id)
+        return row is None or row.get("status") == Status.TIMEOUT.value
+
+    def stored(self, row: dict) -> dict:
+        """``row`` in stored form: every column, typed as its column type."""
+        out = {"run_id": row["run_id"]}
+        for key in self.keys:
+            value, kind = row[key], self.column_types[key]
+            if kind == "json":
+                value = canonical_json(value)
+            elif kind == "float":
+                value = float(value)
+            out[key] = value
+        for name in RESULT_COLUMNS[1:]:
+            out[name] = row.get(name)
+        return out
+
+    def append(self, row: dict) -> None:
+        """Journal one finished run (flushed at once) unless it is already stored."""
+        if not self.needs_run(row["run_id"]):
+            return
+        stored = self.stored(row)
+        extra = {k: v for k, v in row.items() if k.startswith("_")}
+        line = json.dumps({**stored, **extra}, separators=(",", ":"))
+        self._journal.write(line + "\n")
+        self._journal.flush()
+        self.done[row["run_id"]] = stored
+        if time.monotonic() - self._last_compact > COMPACT_INTERVAL:
+            self.compact()
+
+    def table(self):
+        """The stored rows as a pyarrow Table sorted by run id."""
+        import pyarrow as pa
+
+        types = {"bool": pa.bool_(), "int": pa.int64(), "float": pa.float64(),
+                 "str": pa.string(), "json": pa.string()}
+        fields = [pa.field("run_id", pa.string())]
+        fields += [pa.field(k, types[self.column_types[k]]) for k in self.keys]
+        fields += [pa.field(name, types[kind]) for name, kind in RESULT_SCHEMA.items()
+                   if name != "run_id"]
+        schema = pa.schema(fields)
+        rows = [self.done[k] for k in sorted(self.done)]
+        return pa.Table.from_pydict({f.name: [r.get(f.name) for r in rows] for f in schema},
+                                    schema=schema)
+
+    def compact(self, complete: bool = False):
+        """Write runs.parquet from every stored row; with ``complete``, mark the manifest.
+
+        Returns
+        -------
+        pandas.DataFrame
+            The table, sorted by run id.
+        """
+        import pyarrow.parquet as pq
+
+        table = self.table()
+        partial = self.runs_path.with_name(f".runs.parquet.{os.getpid()}.partial")
+        pq.write_table(table, partial)
+        os.replace(partial, self.runs_path)
+        self._last_compact = time.monotonic()
+        if complete:
+            counts = {}
+            for status in table.column("status").to_pylist():
+                counts[status] = counts.get(status, 0) + 1
+            _write_atomic(self.out / "manifest.json", json.dumps(
+                {**self.manifest, "complete": len(self.done) >= self.manifest["runs"],
+                 "counts": counts}, indent=2) + "\n")
+        return table.to_pandas()
+
+    def close(self) -> None:
+        """Close the journal and release the store."""
+        if self._journal is not None:
+            self._journal.close()
+            self._journal = None
+        if self._lock is not None:
+            self._lock.close()
+            self._lock = None
+
+    def discard_if_empty(self) -> bool:
+        """Close the store, and remove it if this invocation created it and it holds no
+        row; True if removed.
+
+        So a sweep that fails before its first run finishes leaves no store behind to
+        block the re-use of ``--out``. The files go while the lock is still held.
+        """
+        if self._journal is not None:
+            self._journal.close()
+            self._journal = None
+        removed = self.created and not self.done
+        if removed:
+            for name in ("manifest.json", "journal.jsonl", "runs.parquet", ".lock"):
+                try:
+                    (self.out / name).unlink()
+                except FileNotFoundError:
+                    pass
+            for folder in (self.out / "traces", *self.made_dirs):
+                try:
+                    folder.rmdir()  # only when empty
+                except OSError:
+                    pass
+        self.close()
+        return removed
+
+
+def read_runs(out: str | Path):
+    """The runs table of a store, as a pandas DataFrame sorted by run id.
+
+    Raises
+    ------
+    GpiCosimError
+        If ``out`` has no runs.parquet, or it is not a sweep's runs table.
+    """
+    out = Path(out)
+    path = out / "runs.parquet"
+    if not path.exists():
+        raise GpiCosimError(f"{out}: no runs.parquet; run `gpi-cosim sweep SCENARIO --out "
+                            f"{out}` first")
+    return read_table(out).to_pandas()

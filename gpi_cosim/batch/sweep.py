@@ -1,0 +1,252 @@
+"""Batch runs of one scenario: :func:`run_sweep` runs a ``[sweep]`` into its result store.
+
+The ``[sweep]`` table
+---------------------
+A sweep varies dotted scenario keys through three optional parts, combined as a
+Cartesian product (grid axes × zip groups × Monte Carlo draws)::
+
+    [sweep.grid]                        # every combination; the last key varies fastest
+    "controller.sample_period" = [0.001, 0.01, 0.05]
+    [sweep.zip.plant]                   # a named group of keys that vary together
+    "plant.model" = ["SingleLinkManipulator", "InertiaWheelPendulum"]
+    "simulation.stop_time" = [2.0, 4.0]
+    [sweep.random]                      # Monte Carlo: n draws of every key, seeded
+    n = 20
+    seed = 1
+    [sweep.random.draws]
+    "events[0].factor" = { uniform = [0.5, 2.0] }   # also normal, log_uniform
+
+:mod:`gpi_cosim.batch.plan` holds the whole grammar, the expansion and the run ids;
+:mod:`gpi_cosim.batch.executors` the executors (``serial``, ``processes``, ``dask``);
+:mod:`gpi_cosim.batch.run` what every executor executes (so the rows are identical).
+
+The result store (see :mod:`gpi_cosim.batch.store`)
+---------------------------------------------------
+``DIR/runs.parquet`` (one row per run: ``run_id``, one column per swept key, the
+metrics, ``status``, ``error``, ``diverged_at``), ``DIR/manifest.json`` and, with
+``save_traces``, ``DIR/traces/<run_id>.parquet``. Rows are journalled as runs finish,
+and running the same sweep again runs only the missing ones (and those that timed
+out, which a larger ``--timeout`` may let finish). Ctrl-C keeps the finished runs.
+
+This module owns :class:`SweepOptions`, :class:`SweepSummary` and :func:`run_sweep`,
+and re-exports the names that lived here before the split.
+
+Imports: errors, batch.executors, batch.isolation, batch.plan, batch.run, batch.store.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from gpi_cosim.batch.executors import (  # noqa: F401 - re-exported
+    DEFAULT_EXECUTOR,
+    EXECUTORS,
+    Executor,
+    WorkerProcess,
+    check_scheduler,
+    usable_cores,
+)
+from gpi_cosim.batch.isolation import MAX_TIMEOUT, check_timeout  # noqa: F401 - re-exported
+from gpi_cosim.batch.plan import Run, SweepPlan, plan_sweep, run_id, scenario_for  # noqa: F401
+from gpi_cosim.batch.run import (  # noqa: F401 - re-exported
+    DEFAULT_TIMEOUT,
+    PlantCache,
+    RunContext,
+    RunRequest,
+    check_plan,
+    execute_run,
+    failure_row,
+)
+from gpi_cosim.batch.store import (
+    ResultStore,
+    Status,
+    build_manifest,
+    check_out,
+    scenario_sha256,
+)
+from gpi_cosim.config.load import Scenario
+from gpi_cosim.errors import GpiCosimError
+
+#: The stored status strings, in the order of :attr:`SweepSummary.counts`.
+STATUSES = tuple(status.value for status in Status)
+
+
+@dataclass(frozen=True)
+class SweepOptions:
+    """How to run a sweep.
+
+    Attributes
+    ----------
+    executor : str
+        A name of :data:`~gpi_cosim.batch.executors.EXECUTORS`: ``"processes"``,
+        ``"serial"`` or ``"dask"``.
+    workers : int or None
+        Child processes for ``processes`` (default: usable cores).
+    scheduler : str or None
+        Dask scheduler address, e.g. ``tcp://10.0.0.5:8786``.
+    dask_local : int or None
+        Workers of a LocalCluster started on 127.0.0.1 when no scheduler is given.
+    timeout : float or None
+        Seconds per run before it is killed as ``timeout`` (isolated executors).
+    save_traces : bool
+        Write ``DIR/traces/<run_id>.parquet`` for each run.
+    progress : bool
+        Show a tqdm bar on stderr.
+    """
+
+    executor: str = DEFAULT_EXECUTOR
+    workers: int | None = None
+    scheduler: str | None = None
+    dask_local: int | None = None
+    timeout: float | None = DEFAULT_TIMEOUT
+    save_traces: bool = False
+    progress: bool = True
+
+
+@dataclass(frozen=True)
+class SweepSummary:
+    """What :func:`run_sweep` did.
+
+    Attributes
+    ----------
+    out : Path
+    total : int
+        Runs in the sweep.
+    resumed : int
+        Runs already in the store at the start.
+    ran : int
+        Runs executed now.
+    counts : dict of str to int
+        Rows per status in the final table.
+    wall_time : float
+        [s] for the runs executed now, start-up included.
+    """
+
+    out: Path
+    total: int
+    resumed: int
+    ran: int
+    counts: dict
+    wall_time: float
+
+
+def check_options(options: SweepOptions) -> Executor:
+    """Refuse bad :class:`SweepOptions` before anything is written; the executor they name.
+
+    Raises
+    ------
+    GpiCosimError
+        One line naming the option.
+    """
+    if options.executor not in EXECUTORS:
+        raise GpiCosimError(f"unknown executor {options.executor!r}; use "
+                            f"{', '.join(list(EXECUTORS)[:-1])} or {list(EXECUTORS)[-1]}")
+    for executor in EXECUTORS.values():
+        executor.check_options(options)
+    check_timeout(options.timeout, "timeout")
+    return EXECUTORS[options.executor].from_options(options)
+
+
+def _context(plan: SweepPlan, out: Path, options: SweepOptions) -> RunContext:
+    scenario = plan.scenario
+    return RunContext(name=scenario.name, source=scenario.source,
+                      folder=str(scenario.folder) if scenario.folder else None,
+                      scenario_sha256=scenario_sha256(scenario.data), warm_up=scenario.plant,
+                      traces_dir=str((out / "traces").resolve()) if options.save_traces
+                      else None, timeout=options.timeout)
+
+
+@contextlib.contextmanager
+def _progress(plan: SweepPlan, resumed: int, enabled: bool):
+    """A tqdm bar on stderr (or None), erased if an error ends the sweep."""
+    bar = None
+    if enabled:
+        from tqdm import tqdm
+
+        tqdm.monitor_interval = 0
+        bar = tqdm(total=len(plan.runs), initial=resumed, unit="run", file=sys.stderr,
+                   desc=plan.scenario.name, dynamic_ncols=True, smoothing=0.1)
+    try:
+        yield bar
+    except BaseException:
+        if bar is not None:  # erase the bar: the error is the last line
+            bar.leave = False
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _keep_finished(store: ResultStore) -> None:
+    """After an error: remove a store made now and still empty, else compact what finished
+    (even on Ctrl-C)."""
+    if not store.discard_if_empty():
+        try:
+            store.compact()
+        except Exception:  # noqa: BLE001 - the journal keeps the rows anyway
+            pass
+
+
+def run_sweep(plan: SweepPlan | Scenario | str | Path, out: str | Path,
+              options: SweepOptions = SweepOptions()) -> SweepSummary:
+    """Run the missing runs of a sweep into the result store at ``out``.
+
+    Parameters
+    ----------
+    plan : SweepPlan, Scenario or path
+        The sweep (expanded and validated here when not a validated plan).
+    out : path
+        The store folder (created). A store of the same sweep is resumed.
+    options : SweepOptions
+
+    Returns
+    -------
+    SweepSummary
+
+    Raises
+    ------
+    ScenarioError
+        If ``out`` holds the store of a different scenario or FMU, or a corrupt store.
+    FmuError
+        If a run's FMU cannot be opened or lacks a variable a run needs (checked by
+        :func:`check_plan` before anything is written).
+    GpiCosimError
+        For bad options or ``out``, or if worker processes cannot start or the Dask
+        scheduler cannot be reached. A store created by this call and still empty when
+        it fails is removed again.
+    """
+    if not isinstance(plan, SweepPlan) or not plan.scenarios:
+        plan = plan_sweep(plan.scenario if isinstance(plan, SweepPlan) else plan)
+    executor = check_options(options)
+    out = check_out(out)
+    manifest = build_manifest(plan, check_plan(plan))
+    with executor.session() as session:  # before the store: a failure leaves nothing
+        store = ResultStore.open(out, manifest, plan.keys, plan.column_types)
+        started = time.perf_counter()
+        try:
+            missing = [RunRequest(run.run_id, run.values, scenario) for run, scenario
+                       in zip(plan.runs, plan.scenarios, strict=True)
+                       if store.needs_run(run.run_id)]
+            resumed = len(plan.runs) - len(missing)
+            with _progress(plan, resumed, options.progress and bool(missing)) as bar:
+                def on_row(row: dict) -> None:
+                    store.append(row)
+                    if bar is not None:
+                        bar.update(1)
+
+                if missing:
+                    executor.run(session, _context(plan, out, options), missing, on_row)
+            wall = time.perf_counter() - started
+            table = store.compact(complete=True)
+        except BaseException:
+            _keep_finished(store)
+            raise
+        finally:
+            store.close()
+    counts = {status: int((table["status"] == status).sum()) for status in STATUSES}
+    return SweepSummary(out=out, total=len(plan.runs), resumed=resumed, ran=len(missing),
+                        counts=counts, wall_time=wall)

@@ -1,0 +1,53 @@
+"""The ``gpi-cosim`` command: its parser and the one place errors become exit codes.
+
+Each command family lives in its own module, which adds its subparser and its handler
+(:data:`COMMANDS`). The library raises; :func:`main` maps every
+:class:`~gpi_cosim.errors.GpiCosimError` to one line on stderr and exit status 2, never
+a traceback, and Ctrl-C to 130.
+
+Imports: errors, the command modules of cli.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from gpi_cosim.cli import preflight, run, sweep, tools
+from gpi_cosim.errors import GpiCosimError
+
+#: The modules whose ``add_parser``/``add_parsers`` register the subcommands, in the
+#: order ``--help`` lists them.
+COMMANDS = (run.add_parser, sweep.add_parser, tools.add_parsers, preflight.add_parsers)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of every subcommand; each sets ``handler`` on its namespace."""
+    parser = argparse.ArgumentParser(
+        prog="gpi-cosim",
+        description="Co-simulate plant FMUs in closed loop with discrete GPI controllers.")
+    commands = parser.add_subparsers(dest="command", required=True)
+    for add in COMMANDS:
+        add(commands)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``gpi-cosim`` console script; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.handler(args)
+    except GpiCosimError as error:
+        print(f"gpi-cosim: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("gpi-cosim: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # the reader went away, e.g. `gpi-cosim inspect X | head`
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

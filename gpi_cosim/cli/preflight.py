@@ -1,0 +1,87 @@
+"""The ``gpi-cosim inspect`` and ``gpi-cosim check`` handlers.
+
+Each takes the parsed arguments, prints text (or JSON with ``--json``) and returns the
+exit status; a :class:`~gpi_cosim.errors.GpiCosimError` goes up to
+:func:`gpi_cosim.cli.app.main`, which prints it as one line and exits 2.
+
+Imports: preflight.inspect, preflight.checks, preflight.results, batch.isolation
+(check_timeout).
+"""
+
+from __future__ import annotations
+
+import json
+
+from gpi_cosim.batch.isolation import check_timeout
+from gpi_cosim.preflight.checks import check_target
+from gpi_cosim.preflight.inspect import describe_fmu, format_description
+from gpi_cosim.preflight.results import format_report
+
+
+def add_parsers(commands) -> None:
+    """Add ``inspect`` and ``check`` to the subcommands."""
+    inspect = commands.add_parser("inspect", help="describe an FMU")
+    inspect.add_argument("fmu", help=".fmu file")
+    inspect.add_argument("--json", action="store_true", help="machine-readable output")
+    inspect.set_defaults(handler=inspect_command)
+    check = commands.add_parser("check", help="preflight-check an FMU or a scenario")
+    check.add_argument("target", help=".fmu file or scenario TOML file")
+    check.add_argument("--json", action="store_true", help="machine-readable output")
+    check.add_argument("--timeout", type=float, default=60.0, metavar="SECONDS",
+                       help="time one check may take before the FMU counts as hung (60)")
+    check.set_defaults(handler=check_command)
+
+
+def inspect_command(args) -> int:
+    """``gpi-cosim inspect FMU [--json]``: print the FMU's description.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        ``fmu`` (path) and ``json`` (bool).
+
+    Returns
+    -------
+    int
+        0.
+
+    Raises
+    ------
+    FmuError
+        If the file is not a readable FMU.
+    """
+    description = describe_fmu(args.fmu)
+    if args.json:
+        print(json.dumps(description.to_dict(), indent=2))
+    else:
+        print(format_description(description))
+    return 0
+
+
+def check_command(args) -> int:
+    """``gpi-cosim check SCENARIO_OR_FMU [--json] [--timeout SECONDS]``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        ``target`` (path), ``json`` (bool) and ``timeout`` [s] (float or None).
+
+    Returns
+    -------
+    int
+        0 if the FMU is usable, 1 if a check that makes it unusable failed.
+
+    Raises
+    ------
+    GpiCosimError
+        If the target cannot be checked at all (missing file, not an FMU, bad scenario),
+        or ``--timeout`` is not a finite number of seconds in (0, 1e6].
+    """
+    timeout = getattr(args, "timeout", None)
+    check_timeout(timeout, "--timeout")
+    report = check_target(args.target, timeout=timeout)
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=2))
+    else:
+        print(format_report(report))
+    return 0 if report.usable else 1

@@ -1,0 +1,104 @@
+"""``gpi-cosim sweep SCENARIO``: its flags and its handler.
+
+The executor flags come from :data:`gpi_cosim.batch.executors.EXECUTORS`: each executor
+adds its own and turns them into its fields of
+:class:`~gpi_cosim.batch.sweep.SweepOptions`; at most one executor's flags may be given
+(none: the default executor). Every flag is checked before anything is written.
+
+Imports: errors, batch, report (for --report).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from gpi_cosim.batch.executors import DEFAULT_EXECUTOR, EXECUTORS
+from gpi_cosim.batch.isolation import check_timeout
+from gpi_cosim.batch.plan import SweepPlan, plan_sweep
+from gpi_cosim.batch.run import DEFAULT_TIMEOUT, check_plan
+from gpi_cosim.batch.store import canonical_json, check_out
+from gpi_cosim.batch.sweep import SweepOptions, run_sweep
+from gpi_cosim.errors import GpiCosimError
+
+#: Runs listed by ``--dry-run``.
+DRY_RUN_SHOWN = 10
+
+
+def add_parser(commands) -> None:
+    """Add ``sweep`` to the subcommands."""
+    parser = commands.add_parser("sweep", help="run a scenario's [sweep] in batch")
+    add_sweep_arguments(parser)
+    parser.set_defaults(handler=run_sweep_command)
+
+
+def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the arguments of ``gpi-cosim sweep`` to its subparser."""
+    parser.add_argument("scenario", help="scenario TOML file with a [sweep] table")
+    parser.add_argument("--out", help="result folder (runs.parquet, manifest.json)")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="print the number of runs and the first few, run nothing")
+    for executor in EXECUTORS.values():
+        executor.add_arguments(parser)
+    parser.add_argument("--timeout", type=float, default=None,
+                        help="seconds one run may take before it is recorded as timeout "
+                        "(finite, > 0 and <= 1e6; default 60)")
+    parser.add_argument("--save-traces", action="store_true", help="keep every run's trace")
+    parser.add_argument("--report", action="store_true", help="build DIR/report.html after")
+
+
+def sweep_options(args: argparse.Namespace) -> SweepOptions:
+    """The options the flags give, checked.
+
+    Raises
+    ------
+    GpiCosimError
+        One line naming the bad flag, or the flags of two executors.
+    """
+    chosen = {name: executor.chosen(args) for name, executor in EXECUTORS.items()}
+    flags = [flag for given in chosen.values() for flag in given]
+    if len(flags) > 1:
+        raise GpiCosimError(f"choose one executor: {' and '.join(flags)} exclude each other")
+    name = next((name for name, given in chosen.items() if given), DEFAULT_EXECUTOR)
+    fields = {}
+    for executor in EXECUTORS.values():
+        fields.update(executor.options_from_arguments(args))
+    check_timeout(args.timeout, "--timeout")
+    return SweepOptions(executor=name, **fields,
+                        timeout=args.timeout if args.timeout is not None else DEFAULT_TIMEOUT,
+                        save_traces=args.save_traces)
+
+
+def _format_values(values: dict) -> str:
+    return ", ".join(f"{k} = {canonical_json(v)}" for k, v in values.items())
+
+
+def _dry_run(plan: SweepPlan) -> int:
+    check_plan(plan)
+    print(f"{plan.scenario.name}: {len(plan.runs)} runs ({plan.shape})")
+    for run in plan.runs[:DRY_RUN_SHOWN]:
+        print(f"  {run.run_id}  {_format_values(run.values)}")
+    if len(plan.runs) > DRY_RUN_SHOWN:
+        print(f"  … and {len(plan.runs) - DRY_RUN_SHOWN} more")
+    return 0
+
+
+def run_sweep_command(args: argparse.Namespace) -> int:
+    """``gpi-cosim sweep SCENARIO``: plan, check and run the sweep; 0 when it ran."""
+    options = sweep_options(args)
+    if args.out:
+        check_out(args.out)
+    plan = plan_sweep(args.scenario)
+    if args.dry_run:
+        return _dry_run(plan)
+    out = Path(args.out) if args.out else Path("results") / plan.scenario.name
+    summary = run_sweep(plan, out, options)
+    counts = ", ".join(f"{n} {status}" for status, n in summary.counts.items() if n)
+    resumed = f", {summary.resumed} resumed from the store" if summary.resumed else ""
+    print(f"{plan.scenario.name}: {summary.total} runs ({counts}); ran {summary.ran} in "
+          f"{summary.wall_time:.1f} s{resumed} -> {out}/runs.parquet")
+    if args.report:
+        from gpi_cosim.report import build_report
+
+        print(f"report: {build_report(out)}")
+    return 0

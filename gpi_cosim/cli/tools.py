@@ -1,0 +1,40 @@
+"""``gpi-cosim report DIR`` and ``gpi-cosim fmus build``: the small commands.
+
+Imports: errors, report, fmi.build, cli.run (the ``--out`` check).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from gpi_cosim.cli.run import output_folder
+
+
+def add_parsers(commands) -> None:
+    """Add ``report`` and ``fmus build`` to the subcommands."""
+    report = commands.add_parser("report", help="build DIR/report.html from a sweep")
+    report.add_argument("dir", help="a sweep's result folder (holding runs.parquet)")
+    report.set_defaults(handler=report_command)
+
+    fmus = commands.add_parser("fmus", help="the built-in plant FMUs")
+    fmus_commands = fmus.add_subparsers(dest="fmus_command", required=True)
+    build = fmus_commands.add_parser("build", help="compile the plant FMUs from C")
+    build.add_argument("--out", help="folder for the .fmu files (default: the cache)")
+    build.set_defaults(handler=fmus_build_command)
+
+
+def report_command(args: argparse.Namespace) -> int:
+    """Build DIR/report.html from a sweep's result store."""
+    from gpi_cosim.report import build_report
+
+    print(build_report(args.dir))
+    return 0
+
+
+def fmus_build_command(args: argparse.Namespace) -> int:
+    """Build the built-in plant FMUs into a folder (the cache by default)."""
+    from gpi_cosim.fmi.build import build_fmus
+
+    for path in build_fmus(output_folder(args.out) if args.out else None):
+        print(path)
+    return 0

@@ -1,0 +1,470 @@
+"""Loading a scenario: TOML (or a dict of the same shape) into a validated Scenario.
+
+A scenario says which plant to step, which reference to track, which controller to
+close the loop with, and for how long. :func:`load_scenario` turns a TOML file (or a
+dict of the same shape) into a frozen :class:`~gpi_cosim.config.schema.Scenario`, and
+every bad key or value raises :class:`~gpi_cosim.errors.ScenarioError` naming the file,
+the dotted key and the fix. Each part of the scenario has its reader here; a controller
+kind's own keys come from its ``scenario_options`` in
+:data:`gpi_cosim.control.CONTROLLERS`, and the perturbations (``[[events]]``,
+``[disturbance]``, ``[sensor]``, each a kind of :data:`gpi_cosim.perturbations.PERTURBATIONS`)
+are read by their kinds through :func:`_perturbations`. See the README's "Scenario format"
+section for every key.
+
+The schema's names (:class:`Scenario` and its parts, :data:`DIVERGENCE_LIMIT`,
+:data:`MAX_STEPS`) and the dotted-key helpers (:func:`set_dotted`,
+:func:`parse_override`) are re-exported from :mod:`gpi_cosim.config.schema` and
+:mod:`gpi_cosim.config.overrides`, where they live.
+
+Imports: config.reader, config.schema, config.overrides, control (the registry and
+the gain design), errors, models, perturbations (the registry's keys and ``parse_all``),
+trajectory, and fmi.build (the built-in plants' ``[loop]`` tables, on first use).
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib
+import math
+import re
+import sys
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+from gpi_cosim.config.overrides import parse_override, set_dotted
+from gpi_cosim.config.reader import Reader
+from gpi_cosim.config.schema import (
+    DIVERGENCE_LIMIT,
+    KEY_UNITS,
+    MAX_STEPS,
+    ControllerSpec,
+    PlantRoles,
+    PlantSpec,
+    Scenario,
+    SimulationSpec,
+)
+from gpi_cosim.control import CONTROLLERS
+from gpi_cosim.control.design import (
+    damped_design,
+    poles_design,
+    require_hurwitz,
+    to_physical_time,
+)
+from gpi_cosim.errors import ScenarioError
+from gpi_cosim.models import MODELS, NominalModel
+from gpi_cosim.perturbations import PERTURBATION_KEYS, parse_all
+from gpi_cosim.trajectory import SmoothStep
+
+__all__ = [
+    "DIVERGENCE_LIMIT", "KEY_UNITS", "MAX_STEPS", "ControllerSpec", "PlantRoles", "PlantSpec",
+    "Scenario", "SimulationSpec", "built_in_roles", "load_scenario", "parse_override",
+    "set_dotted",
+]
+
+#: Every top-level key of a scenario: the perturbation kinds' keys are theirs.
+TOP_LEVEL_KEYS = ("name", "description", "plant", "reference", "controller", "simulation",
+                  *PERTURBATION_KEYS, "sweep")
+
+
+def built_in_roles(model: str) -> PlantRoles:
+    """The parts the variables of a built-in plant play, from its ``[loop]`` table.
+
+    Each plant's ``fmus/<Plant>/model.toml`` is the one declaration of its variables,
+    and its ``[loop]`` table (read by :func:`gpi_cosim.fmi.build.loop_roles`) names its
+    torque input, angle output, velocity output, disturbance input, recorded outputs
+    and nominal model.
+
+    Raises
+    ------
+    KeyError
+        If ``model`` is not a built-in plant.
+    BuildError
+        If its model.toml is invalid or has no ``[loop]`` table.
+    """
+    from gpi_cosim.fmi.build import loop_roles
+
+    loop = loop_roles(model)
+    return PlantRoles(input=loop.input, output=loop.output, velocity=loop.velocity,
+                      disturbance=loop.disturbance, record=loop.record,
+                      nominal_model=loop.nominal_model)
+
+
+# --- the parts ---------------------------------------------------------------------------
+
+def _plant(read: Reader, data: dict, folder: Path | None) -> PlantSpec:
+    role_keys = ("input", "output", "velocity", "disturbance", "record")
+    table = read.table(data.get("plant"), "plant", ("model", "fmu", "fmi_version", "interface",
+                                                    "parameters", "tolerance") + role_keys)
+    fmu = None
+    if "fmu" in table:
+        if "model" in table:
+            raise read.error("plant", "give either model (a built-in plant) or fmu (a file)")
+        if not isinstance(table["fmu"], str):
+            raise read.error("plant.fmu", f"must be a path to an .fmu file, got {table['fmu']!r}")
+        fmu = Path(table["fmu"]).expanduser()
+        if not fmu.is_absolute() and folder is not None:
+            fmu = folder / fmu
+        missing = [k for k in ("input", "output") if k not in table]
+        if missing:
+            raise read.error(f"plant.{missing[0]}", "is required for a third-party FMU: name "
+                             "the FMU variable (`gpi-cosim inspect FMU` lists them)")
+        roles = PlantRoles(input="", output="", nominal_model="")
+        model = None
+    else:
+        model = table.get("model", "SingleLinkManipulator")
+        try:
+            roles = built_in_roles(model)
+        except KeyError:
+            from gpi_cosim.fmi.build import plant_names
+
+            raise read.error("plant.model", f"unknown plant {model!r}; built-in plants: "
+                             f"{', '.join(plant_names())}, or set plant.fmu to a file") from None
+    overrides = {}
+    for key in role_keys:
+        if key not in table:
+            continue
+        value = table[key]
+        ok = (all(isinstance(v, str) for v in value) if isinstance(value, list) else False) \
+            if key == "record" else isinstance(value, str)
+        if not ok:
+            kind = "a list of FMU variable names" if key == "record" else "an FMU variable name"
+            raise read.error(f"plant.{key}", f"must be {kind}, got {value!r}")
+        overrides[key] = tuple(value) if key == "record" else value
+    return PlantSpec(
+        model=model,
+        fmu=fmu,
+        fmi_version=read.integer(table, "fmi_version", "plant", 2, (2, 3)),
+        interface=read.choice(table, "interface", "plant", "auto" if fmu else "cs",
+                              ("cs", "me", "auto")),
+        roles=replace(roles, **overrides),
+        parameters=read.numbers(table, "parameters", "plant"),
+        tolerance=read.number(table, "tolerance", "plant", 1e-11, positive=True),
+    )
+
+
+def _reference(read: Reader, data: dict, start_time: float) -> SmoothStep:
+    table = read.table(data.get("reference"), "reference",
+                       ("kind", "initial", "final", "t_start", "t_end"))
+    read.choice(table, "kind", "reference", "smooth_step", ("smooth_step",))
+    t_start = read.number(table, "t_start", "reference", start_time)
+    t_end = read.number(table, "t_end", "reference")
+    if t_end <= t_start:
+        raise read.error("reference.t_end", f"must be after reference.t_start ({t_start} s), "
+                         f"got {t_end} s")
+    return SmoothStep(initial=read.number(table, "initial", "reference", angle=True),
+                      final=read.number(table, "final", "reference", angle=True),
+                      t_start=t_start, t_end=t_end)
+
+
+def _import_model(read: Reader, path: str, folder: Path | None) -> type:
+    """The user's model class named ``package.module:Class``, from sys.path or ``folder``."""
+    module_name, _, class_name = path.partition(":")
+    if not module_name or not class_name:
+        raise read.error("controller.model.kind", f"{path!r} is not of the form "
+                         "package.module:Class")
+    try:
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError:
+            if folder is None or str(folder) in sys.path:
+                raise
+            sys.path.append(str(folder))  # a module beside the scenario file
+            module = importlib.import_module(module_name)
+        return getattr(module, class_name)
+    except Exception as error:  # noqa: BLE001 - any failure of the user's module is reported
+        detail = " ".join(f"{type(error).__name__}: {error}".split())
+        raise read.error("controller.model.kind", f"cannot import {path!r} ({detail}); put "
+                         "the module on PYTHONPATH or beside the scenario file") from None
+
+
+def _nominal_model(read: Reader, table: dict, default_kind: str, folder: Path | None):
+    model_table = read.table(table.get("model"), "controller.model", None)
+    if not default_kind and "kind" not in model_table:
+        raise read.error("controller.model.kind", "is required for a third-party FMU: one of "
+                         f"{', '.join(MODELS)}, or package.module:Class")
+    kind = model_table.get("kind", default_kind)
+    parameters = {k: v for k, v in model_table.items() if k != "kind"}
+    if isinstance(kind, str) and ":" in kind:
+        cls = _import_model(read, kind, folder)
+        values = {name: read.number(parameters, name, "controller.model") for name in parameters}
+        try:
+            model = cls(**values)
+        except Exception as error:  # noqa: BLE001 - the user's class says why, in one line
+            detail = " ".join(f"{type(error).__name__}: {error}".split())
+            raise read.error("controller.model", f"{kind} rejects these parameters ({detail})") \
+                from None
+        if not isinstance(model, NominalModel):
+            raise read.error("controller.model.kind", f"{kind} does not implement the nominal-"
+                             "model protocol: attributes b, c, natural_frequency and a(y)")
+        return model
+    kind = read.choice(model_table, "kind", "controller.model", default_kind, tuple(MODELS))
+    cls = MODELS[kind]
+    fields = tuple(cls.__dataclass_fields__)
+    read.table(model_table, "controller.model", ("kind",) + fields)
+    signed = ("friction", "c1", "damping", "k")
+    return cls(**{name: read.number(parameters, name, "controller.model",
+                                    positive=name not in signed) for name in parameters})
+
+
+def _gains(read: Reader, table: dict, model, integrals: int) -> tuple[float, ...]:
+    design = read.table(table.get("design"), "controller.design",
+                        ("time", "chi", "wn", "beta", "gains", "poles"))
+    time = read.choice(design, "time", "controller.design", "normalized",
+                       ("normalized", "physical"))
+    given = [k for k in ("gains", "poles") if k in design]
+    order = integrals + 2
+    if len(given) > 1 or (given and any(k in design for k in ("chi", "wn", "beta"))):
+        raise read.error("controller.design", "give one of (chi, wn, beta), gains or poles")
+    try:
+        if given:
+            gains = _listed_design(read, given[0], design[given[0]], order, integrals)
+        else:
+            gains = damped_design(read.number(design, "chi", "controller.design", 0.85),
+                                  read.number(design, "wn", "controller.design", 2.0),
+                                  read.number(design, "beta", "controller.design", 2.0),
+                                  integrals)
+        if time == "normalized":
+            gains = to_physical_time(gains, model.natural_frequency)
+    except (OverflowError, ArithmeticError):
+        raise read.error("controller.design", "the gains overflow; choose smaller values") \
+            from None
+    if not all(math.isfinite(k) for k in gains):
+        raise read.error("controller.design", f"the gains {gains} are not finite; choose "
+                         "smaller values")
+    try:
+        require_hurwitz(gains)
+    except ScenarioError as error:
+        raise ScenarioError(f"{read.source}: {error}") from None
+    return gains
+
+
+def _listed_design(read: Reader, key: str, values: Any, order: int,
+                   integrals: int) -> tuple[float, ...]:
+    """Gains from ``design.gains``, or from ``design.poles`` (complex ones as "-1+2j")."""
+    path = f"controller.design.{key}"
+    if not isinstance(values, list) or len(values) != order:
+        raise read.error(path, f"must be a list of {order} values for {integrals} integral(s), "
+                         f"got {values!r}")
+    numbers = []
+    for value in values:
+        try:
+            if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+                raise ValueError
+            number = complex(value.replace(" ", "")) if isinstance(value, str) else \
+                float(value)
+        except (ValueError, OverflowError):
+            raise read.error(path, f"{value!r} is not a number" + (
+                " (complex poles as strings, e.g. \"-1+2j\")" if key == "poles" else "")) \
+                from None
+        if not (math.isfinite(number.real) and math.isfinite(number.imag)):
+            raise read.error(path, f"{value!r} is not finite")
+        if key == "gains" and isinstance(number, complex):
+            raise read.error(path, f"gains are real numbers, got {value!r}")
+        numbers.append(number)
+    if key == "gains":
+        return tuple(float(v) for v in numbers)
+    try:
+        return poles_design(numbers)
+    except ValueError as error:
+        raise read.error(path, f"{error}, e.g. [\"-1+2j\", \"-1-2j\", -3]") from None
+
+
+#: The keys of the [controller] table that every kind reads.
+_CONTROLLER_KEYS = ("kind", "sample_period", "integrals", "delay", "torque_limit", "model",
+                    "design")
+
+
+def _option_keys() -> tuple[str, ...]:
+    """Every registered kind's own keys, in registry order: a sweep may zip kinds with
+    one shared table, so a key of another kind is allowed (validated, then unused)."""
+    keys = [key for kind in CONTROLLERS.values() for key in kind.scenario_options]
+    return tuple(dict.fromkeys(keys))
+
+
+def _kind_options(read: Reader, table: dict, kind: str) -> dict[str, Any]:
+    """The kind's ``scenario_options`` read from ``table``; given keys of other kinds
+    are checked the same way and dropped."""
+    values = {}
+    for name, cls in CONTROLLERS.items():
+        for key, option in cls.scenario_options.items():
+            if name != kind and key not in table:
+                continue
+            if option.choices is not None:
+                value = read.choice(table, key, "controller", option.default, option.choices)
+            else:
+                value = read.number(table, key, "controller", option.default,
+                                    positive=option.positive)
+            if name == kind:
+                values[key] = value
+    return values
+
+
+def _torque_limits(read: Reader, table: dict) -> tuple[float, float]:
+    """``controller.torque_limit``: symmetric (a number) or ``[low, high]`` [N·m]."""
+    limit = table.get("torque_limit", math.inf)
+    if isinstance(limit, list) and len(limit) == 2:
+        limits = tuple(read.number(dict(enumerate(limit)), i, "controller.torque_limit")
+                       for i in range(2))
+    else:
+        limit = read.number(table, "torque_limit", "controller", math.inf, positive=True)
+        limits = (-limit, limit)
+    if not limits[0] < limits[1]:
+        raise read.error("controller.torque_limit", f"low must be below high, got {limits}")
+    return limits
+
+
+def _controller(read: Reader, data: dict, plant: PlantSpec,
+                folder: Path | None) -> ControllerSpec:
+    table = read.table(data.get("controller"), "controller", _CONTROLLER_KEYS + _option_keys())
+    kind = read.choice(table, "kind", "controller", "gpi", tuple(CONTROLLERS))
+    if CONTROLLERS[kind].needs_velocity and plant.roles.velocity is None:
+        raise read.error("controller.kind", f"{kind} reads the plant's velocity: set "
+                         "plant.velocity to the FMU output that gives it")
+    integrals = read.integer(table, "integrals", "controller", 1, range(0, 6))
+    model = _nominal_model(read, table, plant.roles.nominal_model, folder)
+    limits = _torque_limits(read, table)
+    return ControllerSpec(
+        kind=kind,
+        sample_period=read.number(table, "sample_period", "controller", 1e-3, positive=True),
+        integrals=integrals,
+        delay=read.integer(table, "delay", "controller", 0, (0, 1)),
+        torque_limits=limits,
+        model=model,
+        gains=_gains(read, table, model, integrals),
+        options=_kind_options(read, table, kind),
+    )
+
+
+def _simulation(read: Reader, data: dict) -> SimulationSpec:
+    table = read.table(data.get("simulation"), "simulation",
+                       ("start_time", "stop_time", "substeps", "divergence_limit"))
+    start = read.number(table, "start_time", "simulation", 0.0)
+    stop = read.number(table, "stop_time", "simulation")
+    if stop <= start:
+        raise read.error("simulation.stop_time", f"must be after start_time ({start} s), "
+                         f"got {stop} s")
+    substeps = read.integer(table, "substeps", "simulation", 1)
+    if substeps < 1:
+        raise read.error("simulation.substeps", f"must be >= 1, got {substeps}")
+    return SimulationSpec(start_time=start, stop_time=stop, substeps=substeps,
+                          divergence_limit=read.number(table, "divergence_limit", "simulation",
+                                                       DIVERGENCE_LIMIT, positive=True))
+
+
+def load_scenario(source: str | Path | dict, name: str | None = None,
+                  folder: str | Path | None = None, label: str | None = None) -> Scenario:
+    """Read and validate a scenario.
+
+    Parameters
+    ----------
+    source : path or dict
+        A TOML file, or a dict of the same shape.
+    name : str, optional
+        The scenario's name; defaults to its ``name`` key or the file's stem.
+    folder : path, optional
+        Where relative paths (``plant.fmu``) point from, for a dict; a file's own
+        folder otherwise.
+    label : str, optional
+        How errors name the source; the file's path, or ``"<dict>"``, by default.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        For a missing or unreadable file, an unknown key, a wrong type or value, or a
+        gain design that is not Hurwitz; the message names the file, the dotted key
+        and the fix.
+
+    Examples
+    --------
+    >>> s = load_scenario({"reference": {"initial": "pi", "final": "-pi/2",
+    ...                    "t_start": 0.4, "t_end": 1.2},
+    ...                    "simulation": {"stop_time": 2.0}})
+    >>> round(s.controller.gains[0], 3)   # k2 = 5.4 ω0 for the paper's design
+    26.729
+    """
+    if isinstance(source, dict):
+        label, data = label or "<dict>", copy.deepcopy(source)
+    else:
+        label, data, name, folder = _read_file(Path(source), name, label)
+    folder = Path(folder) if folder is not None else None
+    read = Reader(label)
+    read.table(data, "", TOP_LEVEL_KEYS)
+    name = _name(read, data, name)
+    simulation = _simulation(read, data)
+    plant = _plant(read, data, folder)
+    controller = _controller(read, data, plant, folder)
+    _check_run_length(read, simulation, controller)
+    reference = _reference(read, data, simulation.start_time)
+    return Scenario(name=name, source=label, data=data, folder=folder, plant=plant,
+                    reference=reference, controller=controller, simulation=simulation,
+                    description=data.get("description", ""),
+                    perturbations=_perturbations(read, data, simulation),
+                    sweep=read.table(data.get("sweep"), "sweep", None))
+
+
+def _read_file(path: Path, name: str | None,
+               label: str | None) -> tuple[str, dict, str | None, Path]:
+    """A scenario file's ``(label, data, name, folder)``; the name defaults to the stem.
+
+    Raises
+    ------
+    ScenarioError
+        If the file is missing, a folder, not UTF-8 text, unreadable or not TOML.
+    """
+    label = label or str(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ScenarioError(f"{label}: no such scenario file; check the path") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{label}: is a folder; name a scenario .toml file") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{label}: not a UTF-8 text file; a scenario is TOML text") \
+            from None
+    except OSError as error:
+        raise ScenarioError(f"{label}: cannot be read ({error.strerror})") from None
+    except tomllib.TOMLDecodeError as error:
+        raise ScenarioError(f"{label}: not valid TOML ({error}); fix the syntax") from None
+    if not isinstance(data.get("name"), str):  # the file's stem, made a plain name
+        name = name or re.sub(r"[^A-Za-z0-9_.-]", "_", path.stem).lstrip("._-") or None
+    return label, data, name, path.resolve().parent
+
+
+def _name(read: Reader, data: dict, name: str | None) -> str:
+    """The scenario's name (``name`` or its ``name`` key), checked with ``description``."""
+    name = name or data.get("name", "scenario")
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", name):
+        raise read.error("name", f"must be a plain name (letters, digits, _ . -), as it names "
+                         f"result folders; got {name!r}")
+    if not isinstance(data.get("description", ""), str):
+        raise read.error("description", "must be a string")
+    return name
+
+
+def _perturbations(read: Reader, data: dict, simulation: SimulationSpec) -> dict[str, object]:
+    """Each perturbation kind's validated value by its top-level key (see
+    :attr:`Scenario.perturbations`)."""
+    return parse_all(read, data, simulation)
+
+
+def _check_run_length(read: Reader, simulation: SimulationSpec,
+                      controller: ControllerSpec) -> None:
+    duration = simulation.stop_time - simulation.start_time
+    if controller.sample_period > duration:
+        raise read.error("controller.sample_period", f"{controller.sample_period} s is longer "
+                         f"than the run ({duration} s); shorten it or run longer")
+    steps = duration / controller.sample_period * simulation.substeps
+    if steps > MAX_STEPS:
+        raise read.error("simulation.stop_time", f"the run would take {steps:.3g} steps "
+                         f"(limit {MAX_STEPS:.0e}); shorten the run, or raise "
+                         "controller.sample_period or lower simulation.substeps")

@@ -1,0 +1,127 @@
+"""Dotted-key overrides of a scenario's raw data: the one place that reads and writes them.
+
+A dotted key names any value of a scenario, ``controller.design.wn`` or
+``events[0].time``. The command line's ``--set KEY=VALUE`` (:func:`parse_override`,
+:func:`apply_overrides`), a sweep's axes (:func:`set_dotted`) and the report's
+reproduce commands (:func:`toml_value`, the inverse of :func:`parse_override`) all
+go through here.
+
+Imports: errors.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Iterable
+from typing import Any
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+from gpi_cosim.errors import ScenarioError
+
+_PATH_PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
+
+
+def set_dotted(data: dict, path: str, value: Any, source: str = "<override>") -> None:
+    """Set ``data`` at a dotted path such as ``controller.design.wn`` or ``events[0].t``.
+
+    Missing tables along the path are created; list items must exist.
+
+    Raises
+    ------
+    ScenarioError
+        If the path is malformed or runs through a value that is not a table or list.
+    """
+    parts = [(name, int(index) if index else None) for name, index in _PATH_PART.findall(path)]
+    if not parts:
+        raise ScenarioError(f"{source}: {path!r}: not a dotted key such as controller.design.wn")
+    node: Any = data
+    for position, (name, index) in enumerate(parts):
+        last = position == len(parts) - 1
+        key: Any = name if name else index
+        if isinstance(node, dict) and name:
+            if last:
+                node[key] = value
+                return
+            node = node.setdefault(key, {})
+        elif isinstance(node, list) and index is not None and index < len(node):
+            if last:
+                node[key] = value
+                return
+            node = node[key]
+        else:
+            raise ScenarioError(f"{source}: {path}: no such table or list item in the scenario")
+
+
+def apply_overrides(data: dict, pairs: Iterable[tuple[str, Any]], source: str) -> dict:
+    """Set each ``(dotted key, value)`` of ``pairs`` in ``data``, in order, in place.
+
+    Parameters
+    ----------
+    data : dict
+        A scenario's raw data (``Scenario.data`` or a copy of it).
+    pairs : iterable of (str, object)
+        Dotted keys and their new values, e.g. from :func:`parse_override`.
+    source : str
+        How errors name where the overrides came from.
+
+    Returns
+    -------
+    dict
+        ``data``, changed.
+
+    Raises
+    ------
+    ScenarioError
+        If a key is malformed or runs through a value that is not a table or list.
+
+    Examples
+    --------
+    >>> apply_overrides({"controller": {}}, [("controller.delay", 1)], "<test>")
+    {'controller': {'delay': 1}}
+    """
+    for key, value in pairs:
+        set_dotted(data, key, value, source)
+    return data
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Split ``key=value`` and read the value as TOML (number, string, list, bool).
+
+    Examples
+    --------
+    >>> parse_override("controller.sample_period=0.02")
+    ('controller.sample_period', 0.02)
+    """
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise ScenarioError(f"--set {text!r}: write KEY=VALUE, e.g. controller.sample_period=0.02")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return key.strip(), value
+
+
+def toml_value(value) -> str:
+    """``value`` as a TOML inline value, as ``--set`` reads it (tables replace whole).
+
+    Examples
+    --------
+    >>> toml_value({"theta0": "pi", "m": 0.5})
+    '{theta0 = "pi", m = 0.5}'
+    """
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{json.dumps(k) if not k.isidentifier() else k} = "
+                               f"{toml_value(v)}" for k, v in value.items()) + "}"
+    if isinstance(value, list):
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)
+    return repr(float(value)) if isinstance(value, float) else repr(value)

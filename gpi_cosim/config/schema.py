@@ -1,0 +1,238 @@
+"""The scenario schema: the frozen parts of a validated scenario and the schema's facts.
+
+:class:`Scenario` and its parts (:class:`PlantSpec` with :class:`PlantRoles`,
+:class:`ControllerSpec`, :class:`SimulationSpec`) are what :mod:`gpi_cosim.config.load`
+builds and everything downstream reads. The schema's constants live here too: the
+default divergence limit, the most steps a run may take, and the unit of every
+scenario key (:data:`KEY_UNITS`, :func:`key_unit`), which the report labels axes with.
+
+Imports: control (the registry, for each kind's options and their units), perturbations
+(the kinds' key units and value types) and trajectory.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gpi_cosim.control import CONTROLLERS
+from gpi_cosim.perturbations import KEY_UNITS as PERTURBATION_KEY_UNITS
+from gpi_cosim.perturbations import Disturbance, ParameterJump, Sensor
+from gpi_cosim.trajectory import SmoothStep
+
+#: Default |error| [rad] that stops a run as diverged: a whole turn means the loop has
+#: lost the link, however large the maneuver.
+DIVERGENCE_LIMIT = 2 * math.pi
+
+#: The most communication steps one run may take: its trace is held in memory.
+MAX_STEPS = 20_000_000
+
+#: The unit of each scenario key that has one, by dotted key (the items of an array of
+#: tables written ``events[].time``). A controller kind's own keys take theirs from the
+#: kind's ``scenario_options`` and a perturbation kind's from its ``key_units``; a plant
+#: parameter's unit is the FMU's.
+KEY_UNITS: dict[str, str] = {
+    "plant.tolerance": "-",
+    "reference.initial": "rad", "reference.final": "rad",
+    "reference.t_start": "s", "reference.t_end": "s",
+    "controller.sample_period": "s", "controller.integrals": "count",
+    "controller.delay": "samples", "controller.torque_limit": "N·m",
+    "controller.design.wn": "rad per time unit", "controller.design.beta": "rad per time unit",
+    "controller.design.chi": "-",
+    "simulation.start_time": "s", "simulation.stop_time": "s", "simulation.substeps": "count",
+    "simulation.divergence_limit": "rad",
+    **{f"controller.{key}": option.unit for kind in CONTROLLERS.values()
+       for key, option in kind.scenario_options.items() if option.unit},
+    **PERTURBATION_KEY_UNITS,
+}
+
+_ITEM_INDEX = re.compile(r"\[\d+\]")
+
+
+def key_unit(key: str) -> str | None:
+    """The unit of a dotted scenario key, or None when the schema does not fix one.
+
+    Parameters
+    ----------
+    key : str
+        A dotted key such as ``controller.sample_period`` or ``events[0].factor``.
+
+    Returns
+    -------
+    str or None
+        None for keys whose unit is the FMU's (``plant.parameters.*``,
+        ``events[i].value``) or that have none.
+
+    Examples
+    --------
+    >>> key_unit("controller.sample_period"), key_unit("events[2].factor")
+    ('s', '× nominal')
+    """
+    return KEY_UNITS.get(_ITEM_INDEX.sub("[]", key))
+
+
+@dataclass(frozen=True)
+class PlantRoles:
+    """Which FMU variables play which part in the loop."""
+
+    input: str
+    output: str
+    velocity: str | None = None
+    disturbance: str | None = None
+    record: tuple[str, ...] = ()
+    nominal_model: str = "single_link"
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """The plant: a built-in or third-party FMU and how it is opened.
+
+    Attributes
+    ----------
+    model : str or None
+        Built-in plant name (a folder of ``fmus/``), or None for ``fmu``.
+    fmu : Path or None
+        A third-party FMU file (resolved against the scenario's folder).
+    fmi_version : int
+        2 or 3, for a built-in plant.
+    interface : str
+        ``"cs"``, ``"me"`` or ``"auto"`` (CS when offered).
+    roles : PlantRoles
+        Input, output, velocity, disturbance and recorded variable names.
+    parameters : dict
+        Parameter and start-value overrides by FMU name, in the FMU's own units.
+    tolerance : float
+        Relative tolerance of CVODE for Model Exchange.
+    """
+
+    model: str | None
+    fmu: Path | None
+    fmi_version: int
+    interface: str
+    roles: PlantRoles
+    parameters: dict[str, float] = field(default_factory=dict)
+    tolerance: float = 1e-11
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """The controller and its design.
+
+    A kind's own keys (``reconstructor`` of ``gpi``; ``observer_speed`` and
+    ``observer_initial_velocity`` of ``observer``) are in :attr:`options`, and read as
+    attributes too: ``spec.reconstructor``.
+
+    Attributes
+    ----------
+    kind : str
+        A key of :data:`gpi_cosim.control.CONTROLLERS`.
+    sample_period : float
+        h [s].
+    integrals : int
+        Iterated error integrals m (0: law 2.9, 1: the paper's law).
+    delay : int
+        Computation delay in samples (0 or 1).
+    torque_limits : tuple of float
+        Saturation (low, high) [N·m].
+    model : object
+        The nominal model the controller is built on.
+    gains : tuple of float
+        ``(k_{m+1}, …, k_0)`` in physical time, Hurwitz.
+    options : dict
+        The kind's ``scenario_options``, key -> value (the default when not given).
+    """
+
+    kind: str
+    sample_period: float
+    integrals: int
+    delay: int
+    torque_limits: tuple[float, float]
+    model: Any
+    gains: tuple[float, ...]
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def __getattr__(self, name: str) -> Any:
+        """A controller option as an attribute: this kind's value, else the default of
+        the kind that declares it (``spec.observer_speed`` of a ``gpi`` spec is 5.0)."""
+        options = self.__dict__.get("options")
+        if options is not None and name in options:
+            return options[name]
+        for kind in CONTROLLERS.values():
+            if name in kind.scenario_options:
+                return kind.scenario_options[name].default
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    """The experiment interval and the recording grid.
+
+    Attributes
+    ----------
+    start_time, stop_time : float
+        [s].
+    substeps : int
+        Communication steps per controller sample (the plant is recorded at h/k).
+    divergence_limit : float
+        A run whose |error| exceeds this [rad] stops early as ``diverged``; one turn
+        (2π) by default.
+    """
+
+    start_time: float
+    stop_time: float
+    substeps: int = 1
+    divergence_limit: float = DIVERGENCE_LIMIT
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario.
+
+    Attributes
+    ----------
+    name : str
+    source : str
+        The file it came from, or ``"<dict>"``; quoted in errors.
+    data : dict
+        The raw scenario, as given; sweeps override its dotted keys.
+    folder : Path or None
+        The folder relative paths in the scenario start from.
+    plant, reference, controller, simulation
+        The validated parts.
+    description : str
+    perturbations : dict
+        Each perturbation kind's validated value, by its top-level key: ``events``
+        (tuple of ParameterJump), ``disturbance`` and ``sensor`` (or None).
+    sweep : dict
+        The raw ``[sweep]`` table, expanded by :mod:`gpi_cosim.batch.sweep`.
+    """
+
+    name: str
+    source: str
+    data: dict
+    folder: Path | None
+    plant: PlantSpec
+    reference: SmoothStep
+    controller: ControllerSpec
+    simulation: SimulationSpec
+    description: str = ""
+    perturbations: dict[str, Any] = field(default_factory=dict)
+    sweep: dict = field(default_factory=dict)
+
+    @property
+    def events(self) -> tuple[ParameterJump, ...]:
+        """Parameter jumps, in time order."""
+        return self.perturbations.get("events", ())
+
+    @property
+    def disturbance(self) -> Disturbance | None:
+        """Torque on the plant's disturbance input, or None."""
+        return self.perturbations.get("disturbance")
+
+    @property
+    def sensor(self) -> Sensor | None:
+        """Noise and quantization of the measured angle, or None."""
+        return self.perturbations.get("sensor")

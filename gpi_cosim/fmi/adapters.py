@@ -1,0 +1,409 @@
+"""The FMI adapters: one class per FMI version (2.0, 3.0) × interface (CS, ME).
+
+FMI details stay here. All four adapters offer the same small interface (instantiate,
+initialize, reader, writer, step_call, set_tunable, reset, terminate, free), so no code
+above reads ``fmiVersion``; FMI status codes become :class:`~gpi_cosim.errors.FmuError`
+here and nowhere deeper. The hot path is :meth:`reader`, :meth:`writer` and
+:meth:`step_call`: ctypes calls bound once to preallocated arrays, which return the raw
+status for the caller to compare with :data:`FMI_FAILURE` (and turn into an error with
+:meth:`fail`). Model Exchange is stepped on the master's grid by fmpy's CVODE wrapper.
+
+Imports: errors, and fmpy.
+"""
+
+from __future__ import annotations
+
+import abc
+import ctypes
+from collections import deque
+from functools import partial
+
+import fmpy
+from fmpy import fmi2, fmi3
+from fmpy.model_description import ModelDescription
+
+from gpi_cosim.errors import FmuError
+
+#: FMI status codes at or above this are failures: discard (a step the FMU could not
+#: complete, or one after which it asks to terminate), error and fatal.
+FMI_FAILURE = 2
+_STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+
+
+class MessageLog:
+    """The last log messages of an FMU instance, to quote in errors."""
+
+    def __init__(self, size: int = 20):
+        self.messages: deque[str] = deque(maxlen=size)
+
+    def add(self, status: int, message: bytes | None) -> None:
+        text = message.decode("utf-8", "replace") if message else ""
+        self.messages.append(f"[{_STATUS[status] if 0 <= status < 6 else status}] {text}")
+
+    def last(self) -> str:
+        return self.messages[-1] if self.messages else "no message logged"
+
+
+class _NoInput:
+    """fmpy's CVODE wrapper applies inputs itself; ours are set by the master."""
+
+    def apply(self, time, continuous=True, discrete=True, after_event=False):
+        return None
+
+
+class _Adapter(abc.ABC):
+    """Base of the four FMI adapters: status checks and the fast bound calls."""
+
+    fmi_version = ""
+    interface = ""
+
+    def __init__(self, fmu, log: MessageLog, label: str):
+        self.fmu = fmu
+        self.log = log
+        self.label = label
+        self.component = None
+
+    # --- status handling -------------------------------------------------------------
+    def fail(self, what: str, status: int | None = None) -> FmuError:
+        """An :class:`FmuError` for a failed call, quoting the FMU's last message."""
+        code = f" returned {_STATUS[status]}" if status is not None and status < 6 else " failed"
+        return FmuError(f"{self.label}: {what}{code}: {self.log.last()}")
+
+    def call(self, what: str, function, *args):
+        """Call an fmpy method and turn its FMI failure into :class:`FmuError`."""
+        try:
+            return function(*args)
+        except fmpy.fmi1.FMICallException as error:
+            raise self.fail(what, error.status) from None
+        except FmuError:
+            raise
+        except Exception as error:  # fmpy raises bare Exception for some failures
+            raise FmuError(f"{self.label}: {what} failed: {error}") from None
+
+    # --- the hot path --------------------------------------------------------------------
+    def raw(self, name: str):
+        """A fresh ctypes pointer to the FMI function ``name``, without argument types.
+
+        Its callers pass ready-made ctypes objects, so no per-call conversion happens;
+        this roughly halves the cost of a get or set against fmpy's typed wrappers.
+        """
+        function = self.fmu.dll[name]
+        function.restype = ctypes.c_int
+        return function
+
+    def bound(self, name: str, references: list[int], *, fmi3: bool = False):
+        """``(call, values)`` for a Get/Set Float64 call bound to preallocated arrays."""
+        n = len(references)
+        vr = (ctypes.c_uint32 * n)(*references)
+        values = (ctypes.c_double * n)()
+        size = ctypes.c_size_t(n)
+        extra = (size,) if fmi3 else ()
+        return partial(self.raw(name), ctypes.c_void_p(self.component), vr, size, values,
+                       *extra), values
+
+    @abc.abstractmethod
+    def reader(self, references: list[int]):
+        """A bound call that reads Float64 variables into a preallocated array.
+
+        Returns
+        -------
+        call : callable
+            ``call() -> status``.
+        values : ctypes array of float
+            Filled by each call, in the order of ``references``.
+        """
+
+    @abc.abstractmethod
+    def writer(self, references: list[int]):
+        """A bound call that writes a preallocated array to Float64 variables."""
+
+    @abc.abstractmethod
+    def step_call(self):
+        """A callable ``step(t, h) -> status`` advancing the plant from t by h [s]."""
+
+    # --- setup ---------------------------------------------------------------------------
+    def set_values(self, references: list[int], values: list[float]) -> None:
+        call, buffer = self.writer(references)
+        buffer[:] = values
+        status = call()
+        if status >= FMI_FAILURE:
+            raise self.fail("setting start values or parameters", status)
+
+    def get_values(self, references: list[int]) -> list[float]:
+        call, buffer = self.reader(references)
+        status = call()
+        if status >= FMI_FAILURE:
+            raise self.fail("reading variables", status)
+        return list(buffer)
+
+    def set_tunable(self, references: list[int], values: list[float]) -> None:
+        """Change tunable parameters between steps (CS) or in event mode (ME)."""
+        self.set_values(references, values)
+
+    def start_run(self, start_time: float, description: ModelDescription,
+                  tolerance: float) -> None:
+        """Get ready to step after initialization at ``start_time`` [s] (nothing for CS).
+
+        Parameters
+        ----------
+        start_time : float
+            Experiment start [s].
+        description : fmpy ModelDescription
+            The FMU's description (number of states and event indicators).
+        tolerance : float
+            Relative tolerance of the Model Exchange solver.
+        """
+        return None
+
+
+class _Fmi2(_Adapter):
+    fmi_version = "2.0"
+
+    def instantiate(self):
+        callbacks = fmi2.fmi2CallbackFunctions()
+        callbacks.logger = fmi2.fmi2CallbackLoggerTYPE(
+            lambda env, name, status, category, message: self.log.add(status, message))
+        callbacks.allocateMemory = fmi2.fmi2CallbackAllocateMemoryTYPE(fmi2.calloc)
+        callbacks.freeMemory = fmi2.fmi2CallbackFreeMemoryTYPE(fmi2.free)
+        from fmpy.logging import addLoggerProxy
+
+        addLoggerProxy(ctypes.byref(callbacks))
+        self.call("instantiation", self.fmu.instantiate, False, callbacks, False)
+        self.component = self.fmu.component
+
+    def initialize(self, start_time: float, stop_time: float, set_start) -> None:
+        self.call("setupExperiment", self.fmu.setupExperiment, None, start_time, stop_time)
+        set_start()
+        self.call("enterInitializationMode", self.fmu.enterInitializationMode)
+        self.call("exitInitializationMode", self.fmu.exitInitializationMode)
+
+    def reader(self, references):
+        return self.bound("fmi2GetReal", references)
+
+    def writer(self, references):
+        return self.bound("fmi2SetReal", references)
+
+    def reset(self):
+        self.call("fmi2Reset", self.fmu.reset)
+
+    def terminate(self):
+        self.call("fmi2Terminate", self.fmu.terminate)
+
+    def free(self):
+        self.fmu.freeInstance()
+
+
+class _Fmi3(_Adapter):
+    fmi_version = "3.0"
+
+    def _log_message(self, env, status, category, message):
+        self.log.add(status, message)
+
+    def initialize(self, start_time, stop_time, set_start):
+        set_start()
+        self.call("enterInitializationMode", self.fmu.enterInitializationMode, None,
+                  start_time, stop_time)
+        self.call("exitInitializationMode", self.fmu.exitInitializationMode)
+
+    def reader(self, references):
+        return self.bound("fmi3GetFloat64", references, fmi3=True)
+
+    def writer(self, references):
+        return self.bound("fmi3SetFloat64", references, fmi3=True)
+
+    def reset(self):
+        self.call("fmi3Reset", self.fmu.reset)
+
+    def terminate(self):
+        self.call("fmi3Terminate", self.fmu.terminate)
+
+    def free(self):
+        self.fmu.freeInstance()
+
+
+class Fmi2CoSimulation(_Fmi2):
+    """FMI 2.0 Co-Simulation: the FMU's own solver steps it."""
+
+    interface = "cs"
+
+    def step_call(self):
+        do_step = partial(self.fmu._functions["fmi2DoStep"], self.component)
+        return lambda t, h: do_step(t, h, fmi2.fmi2True)
+
+
+class Fmi3CoSimulation(_Fmi3):
+    """FMI 3.0 Co-Simulation: the FMU's own solver steps it."""
+
+    interface = "cs"
+
+    def instantiate(self):
+        self.call("instantiation", self.fmu.instantiate, False, False, False, False,
+                  self._log_message)
+        self.component = self.fmu.component
+        self._flags = [fmi3.fmi3Boolean() for _ in range(3)]
+        self._last_time = fmi3.fmi3Float64()
+
+    def step_call(self):
+        do_step = self.fmu._functions["fmi3DoStep"]
+        pointers = [ctypes.byref(flag) for flag in self._flags] + [ctypes.byref(self._last_time)]
+        bound = partial(do_step, self.component)
+        event, terminate, early, last = pointers
+        terminate_flag = self._flags[1]
+
+        def step(t: float, h: float) -> int:
+            status = bound(t, h, True, event, terminate, early, last)
+            if status < FMI_FAILURE and terminate_flag.value:
+                self.log.add(2, b"the FMU set terminateSimulation in fmi3DoStep")
+                return FMI_FAILURE
+            return status
+        return step
+
+
+class _ModelExchange:
+    """Model Exchange stepped on the master's grid by fmpy's CVODE wrapper.
+
+    Inputs are piecewise constant between the master's steps, so the solver restarts
+    at every step, after an event iteration when the FMU has event indicators (a jump
+    of an input may cross one); state events found by CVODE and time events are handled
+    in event mode before the step continues.
+    """
+
+    interface = "me"
+    #: CVODE's relative tolerance; :class:`Plant` sets it per instance.
+    relative_tolerance = 1e-11
+
+    def start_run(self, start_time, description, tolerance):
+        self.relative_tolerance = tolerance
+        self.fmu_time = start_time
+        self.start_solver(start_time, description.numberOfContinuousStates,
+                          description.numberOfEventIndicators)
+
+    def start_solver(self, start_time: float, nx: int, nz: int) -> None:
+        from fmpy.sundials import CVodeSolver
+
+        fmu = self.fmu
+        get_dx = fmu.getContinuousStateDerivatives if self.fmi_version == "3.0" else \
+            fmu.getDerivatives
+        self._event_update()
+        fmu.enterContinuousTimeMode()
+        self.solver = CVodeSolver(
+            nx=nx, nz=nz, get_x=fmu.getContinuousStates, set_x=fmu.setContinuousStates,
+            get_dx=get_dx, get_z=fmu.getEventIndicators,
+            get_nominals=fmu.getNominalsOfContinuousStates, set_time=fmu.setTime,
+            input=_NoInput(), startTime=start_time, relativeTolerance=self.relative_tolerance,
+            maxNumSteps=100000)
+
+    def _event_update(self) -> float | None:
+        """Iterate discrete states to a fixed point; return the next time event."""
+        update = self.fmu.updateDiscreteStates if self.fmi_version == "3.0" else \
+            self.fmu.newDiscreteStates
+        while True:
+            needed, terminate, _, _, time_defined, next_time = self.call(
+                "updating discrete states", update)
+            if terminate:
+                raise FmuError(f"{self.label}: the FMU requested termination: "
+                               f"{self.log.last()}")
+            if not needed:
+                self.next_event = next_time if time_defined else None
+                return self.next_event
+
+    def _handle_event(self, time: float) -> None:
+        self.call("enterEventMode", self.fmu.enterEventMode)
+        self._event_update()
+        self.fmu.enterContinuousTimeMode()
+        self.solver.reset(time)
+
+    def step_call(self):
+        fmu, solver = self.fmu, self.solver
+        completed = fmu.completedIntegratorStep
+        has_events = solver.nz > 0
+
+        def step(t: float, h: float) -> int:
+            end = t + h
+            if has_events:  # the inputs just jumped: an event the FMU may react to
+                self._handle_event(t)
+            else:
+                solver.reset(t)
+            while True:
+                target = end
+                if self.next_event is not None and t < self.next_event < end:
+                    target = self.next_event
+                try:
+                    state_event, _, t = solver.step(t, target)
+                except RuntimeError as error:
+                    raise FmuError(f"{self.label}: CVODE failed at t = {t:.6g} s: {error}") \
+                        from None
+                fmu.setTime(t)
+                step_event, terminate = completed()
+                if terminate:
+                    raise FmuError(f"{self.label}: the FMU requested termination at "
+                                   f"t = {t:.6g} s: {self.log.last()}")
+                time_event = self.next_event is not None and t >= self.next_event
+                if state_event or step_event or time_event:
+                    self._handle_event(t)
+                if t >= end or end - t <= 1e-12 * max(1.0, abs(end)):
+                    return 0
+        return step
+
+    def set_tunable(self, references, values):
+        self.call("enterEventMode", self.fmu.enterEventMode)
+        self.set_values(references, values)
+        self._event_update()
+        self.fmu.enterContinuousTimeMode()
+        self.solver.reset(self.fmu_time)
+
+
+class Fmi2ModelExchange(_ModelExchange, _Fmi2):
+    """FMI 2.0 Model Exchange, integrated by CVODE."""
+
+
+class Fmi3ModelExchange(_ModelExchange, _Fmi3):
+    """FMI 3.0 Model Exchange, integrated by CVODE."""
+
+    def instantiate(self):
+        self.call("instantiation", self.fmu.instantiate, False, False, self._log_message)
+        self.component = self.fmu.component
+
+
+_ADAPTERS = {
+    ("2.0", "cs"): (Fmi2CoSimulation, fmi2.FMU2Slave),
+    ("2.0", "me"): (Fmi2ModelExchange, fmi2.FMU2Model),
+    ("3.0", "cs"): (Fmi3CoSimulation, fmi3.FMU3Slave),
+    ("3.0", "me"): (Fmi3ModelExchange, fmi3.FMU3Model),
+}
+
+
+def fmi_version(description: ModelDescription) -> str:
+    """``"2.0"`` or ``"3.0"``: the FMI standard of a model description."""
+    return "3.0" if description.fmiVersion.startswith("3") else "2.0"
+
+
+def adapter_classes(description: ModelDescription, interface: str) -> tuple[type, type]:
+    """``(adapter_class, fmu_class)`` opening ``description`` through ``interface``.
+
+    Parameters
+    ----------
+    description : fmpy ModelDescription
+        The FMU's model description.
+    interface : {"cs", "me"}
+        Co-Simulation or Model Exchange.
+
+    Returns
+    -------
+    tuple of type
+        One of the four adapters and the fmpy class (``FMU2Slave`` ...) it drives.
+    """
+    return _ADAPTERS[(fmi_version(description), interface)]
+
+
+def platform_name(description: ModelDescription) -> str:
+    """This platform as the FMU's standard names it (``linux64`` or ``x86_64-linux``)."""
+    return fmpy.platform_tuple if fmi_version(description) == "3.0" else fmpy.platform
+
+
+def new_fmu(fmu_class: type, description: ModelDescription, interface: str, unzip_dir: str,
+            instance_name: str):
+    """An fmpy FMU object (binary loaded, not instantiated) of ``description``."""
+    part = description.coSimulation if interface == "cs" else description.modelExchange
+    return fmu_class(guid=description.guid, unzipDirectory=unzip_dir,
+                     modelIdentifier=part.modelIdentifier, instanceName=instance_name)

@@ -1,0 +1,463 @@
+"""The typed ``model.toml`` of a plant: its variables, model-level facts and loop roles.
+
+Each plant folder holds one ``model.toml``, the one declaration of the plant. This module
+reads and checks it into a frozen :class:`PlantDeclaration`: every :class:`Variable` with
+its value reference (``time`` is 0, declared variables follow in order, then
+``der(<state>)`` for every state, then the solver's ``solver_max_substep`` and one local per
+event indicator), the FMI versions and interfaces to build, the default experiment, and
+the optional ``[loop]`` table as :class:`LoopRoles` (the parts variables play in
+gpi-cosim's loop, i.e. a scenario's defaults for a built-in plant).
+
+Every problem raises :class:`~gpi_cosim.errors.BuildError` naming the file and the key.
+
+Imports: errors, fmi.units.
+
+Examples
+--------
+>>> from gpi_cosim.fmi.build import load_plant, source_root
+>>> plant = load_plant(source_root() / "SingleLinkManipulator")
+>>> plant.loop.input, plant.loop.output
+('T', 'theta')
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+import sys
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+
+from gpi_cosim.errors import BuildError
+from gpi_cosim.fmi.units import DISPLAY_UNITS, UNITS
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+FMI_VERSIONS = (2, 3)
+INTERFACES = ("cs", "me")
+MAX_SUBSTEP_NAME = "solver_max_substep"
+
+CAUSALITIES = ("independent", "parameter", "calculatedParameter", "input", "output", "local")
+VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
+
+#: Keys a ``[[variables]]`` table may hold.
+VARIABLE_KEYS = frozenset({
+    "name", "causality", "variability", "unit", "display_unit", "start", "description",
+    "state_start",
+})
+#: Keys a ``[loop]`` table may hold.
+LOOP_KEYS = frozenset({"input", "output", "velocity", "disturbance", "record", "nominal_model"})
+
+_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+#: ``fail(key, message) -> BuildError`` naming the model.toml file.
+Fail = Callable[[str, str], BuildError]
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One scalar Float64 variable of a plant.
+
+    Attributes
+    ----------
+    name : str
+        Variable name, a C identifier (``der(x)`` for a derivative).
+    value_reference : int
+        Its FMI value reference, also its index in the C tables.
+    causality, variability : str
+        FMI causality and variability (camelCase as in the XML).
+    initial : str or None
+        FMI ``initial`` attribute, or None where FMI forbids or defaults it.
+    start : float or None
+        Start value, in ``unit``.
+    unit, display_unit : str or None
+        Unit names from :data:`gpi_cosim.fmi.units.UNITS` and ``DISPLAY_UNITS``.
+    description : str
+        One line for the model description.
+    derivative_of : int or None
+        Value reference of the state this is ``der()`` of.
+    event_indicator : int or None
+        Index in ``z[]`` when this is an event indicator.
+    """
+
+    name: str
+    value_reference: int
+    causality: str
+    variability: str
+    initial: str | None
+    start: float | None
+    unit: str | None
+    display_unit: str | None
+    description: str
+    derivative_of: int | None = None
+    event_indicator: int | None = None
+
+
+@dataclass(frozen=True)
+class LoopRoles:
+    """The ``[loop]`` table: which variables play which part in gpi-cosim's loop.
+
+    Attributes
+    ----------
+    input : str
+        The control input (torque, voltage or force).
+    output : str
+        The measured angle [rad].
+    velocity : str or None
+        The measured angular velocity [rad/s], if any.
+    disturbance : str or None
+        The disturbance input, if any.
+    record : tuple of str
+        Further outputs recorded in the trace.
+    nominal_model : str
+        The controller's nominal model (a key of ``gpi_cosim.models.MODELS``).
+    """
+
+    input: str
+    output: str
+    velocity: str | None
+    disturbance: str | None
+    record: tuple[str, ...]
+    nominal_model: str
+
+
+@dataclass(frozen=True)
+class PlantDeclaration:
+    """A parsed and checked ``model.toml``.
+
+    Attributes
+    ----------
+    name, description : str
+        The model identifier (a C identifier) and its one-line description.
+    directory : pathlib.Path
+        The plant folder (absolute).
+    variables : tuple of Variable
+        Every variable, indexed by value reference.
+    state_vrs, derivative_vrs, state_start_vrs : tuple of int
+        Per state: its value reference, that of its derivative, that of its start parameter.
+    max_substep_vr : int
+        Value reference of ``solver_max_substep`` [s].
+    event_indicator_vrs : tuple of int
+        Value references of the event indicators, in ``z[]`` order.
+    fmi_versions : tuple of int
+        FMI versions to build (2 and/or 3).
+    interfaces : tuple of str
+        ``"cs"`` and/or ``"me"``.
+    can_reset : bool
+        Whether the FMU implements ``fmiXReset``.
+    start_time, stop_time, step_size : float or None
+        The default experiment [s].
+    token : str
+        GUID / instantiation token, derived from the file's content.
+    loop : LoopRoles or None
+        The ``[loop]`` table, or None if the file has none.
+    """
+
+    name: str
+    description: str
+    directory: Path
+    variables: tuple[Variable, ...]
+    state_vrs: tuple[int, ...]
+    derivative_vrs: tuple[int, ...]
+    state_start_vrs: tuple[int, ...]
+    max_substep_vr: int
+    event_indicator_vrs: tuple[int, ...]
+    fmi_versions: tuple[int, ...]
+    interfaces: tuple[str, ...]
+    can_reset: bool
+    start_time: float
+    stop_time: float | None
+    step_size: float | None
+    token: str
+    loop: LoopRoles | None = None
+
+
+def _error(toml_path: Path, key: str, message: str) -> BuildError:
+    return BuildError(f"{toml_path}: {key}: {message}")
+
+
+def _is_identifier(name) -> bool:
+    return isinstance(name, str) and _IDENTIFIER.fullmatch(name) is not None
+
+
+def _derivative_unit(unit: str | None) -> str | None:
+    if unit is None:
+        return None
+    if unit.endswith("/s"):
+        return unit + "2"
+    return unit + "/s"
+
+
+def _read_toml(toml_path: Path) -> tuple[str, dict]:
+    """The text and the parsed table of ``toml_path``."""
+    try:
+        text = toml_path.read_text(encoding="utf-8")
+        return text, tomllib.loads(text)
+    except FileNotFoundError:
+        raise BuildError(f"{toml_path}: not found; a plant folder needs model.toml") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise BuildError(f"{toml_path}: invalid TOML: {exc}") from None
+
+
+def _check_name(raw: dict, key: str, names: list, fail: Fail) -> str:
+    """The checked ``name`` of one ``[[variables]]`` table and its keys."""
+    vname = raw.get("name")
+    if not _is_identifier(vname):
+        raise fail(f"{key}.name", f"{vname!r} is not an identifier")
+    if names.count(vname) > 1 or vname in ("time", MAX_SUBSTEP_NAME):
+        raise fail(f"{key}.name", f"{vname!r} is declared twice or reserved")
+    unknown = set(raw) - VARIABLE_KEYS
+    if unknown:
+        raise fail(key, f"unknown keys {sorted(unknown)}; allowed: {sorted(VARIABLE_KEYS)}")
+    return vname
+
+
+def _check_kind(raw: dict, key: str, fail: Fail) -> tuple[str, str, str | None, str | None]:
+    """``(causality, variability, unit, display_unit)`` of one variable, checked."""
+    causality = raw.get("causality", "local")
+    if causality not in CAUSALITIES[1:]:
+        raise fail(f"{key}.causality", f"{causality!r} not in {CAUSALITIES[1:]}")
+    if causality == "calculatedParameter":
+        raise fail(f"{key}.causality", "calculatedParameter is not supported yet")
+    default_variability = "tunable" if causality == "parameter" else "continuous"
+    variability = raw.get("variability", default_variability)
+    if variability not in VARIABILITIES:
+        raise fail(f"{key}.variability", f"{variability!r} not in {VARIABILITIES}")
+    unit = raw.get("unit")
+    if unit is not None and unit not in UNITS:
+        raise fail(f"{key}.unit", f"unknown unit {unit!r}; known: {sorted(UNITS)}")
+    display = raw.get("display_unit")
+    if display is not None and display not in DISPLAY_UNITS.get(unit, {}):
+        raise fail(f"{key}.display_unit", f"{display!r} is not a display unit of {unit!r}")
+    return causality, variability, unit, display
+
+
+def _state_initial(raw: dict, key: str, vname: str, kind: tuple, names: list,
+                   fail: Fail) -> str:
+    """Check a state's table; return its ``initial`` (``"calculated"``)."""
+    causality, variability = kind[:2]
+    if causality not in ("output", "local") or variability != "continuous":
+        raise fail(key, "a state must be a continuous output or local")
+    if raw.get("start") is not None:
+        raise fail(f"{key}.start", "a state takes its start from `state_start`")
+    source = raw.get("state_start")
+    if source not in names:
+        raise fail(f"{key}.state_start", f"name the parameter giving the initial "
+                   f"value of state {vname!r} (got {source!r})")
+    return "calculated"
+
+
+def _other_initial(raw: dict, key: str, vname: str, kind: tuple, fail: Fail) -> str | None:
+    """Check a table that is not a state; return its ``initial``."""
+    causality, variability = kind[:2]
+    if "state_start" in raw:
+        raise fail(f"{key}.state_start", f"{vname!r} is not listed in model.states")
+    start = raw.get("start")
+    discrete_local = causality == "local" and variability == "discrete"
+    needs_start = (causality in ("parameter", "input") or variability == "constant"
+                   or discrete_local)
+    if needs_start and not isinstance(start, (int, float)):
+        raise fail(f"{key}.start", f"{causality} {vname!r} needs a numeric start")
+    if not needs_start:
+        raise fail(f"{key}.causality", f"{vname!r}: only states may be computed "
+                   "outputs or locals; make it a parameter, input, constant or a "
+                   "discrete local (changed by model_event_update)")
+    if variability == "constant" and causality not in ("output", "local"):
+        raise fail(f"{key}.variability", "a constant must be an output or local")
+    return "exact" if causality != "input" else None
+
+
+def _declared_variables(raw_vars: list, state_names: list, fail: Fail
+                        ) -> tuple[list[Variable], dict[str, str]]:
+    """``time`` and the ``[[variables]]``, and each state's start parameter by state name."""
+    names = [v.get("name") for v in raw_vars]
+    variables = [Variable("time", 0, "independent", "continuous", None, None, "s", None,
+                          "simulation time")]
+    state_start_names: dict[str, str] = {}
+    for i, raw in enumerate(raw_vars):
+        key = f"variables[{i}]"
+        vname = _check_name(raw, key, names, fail)
+        kind = _check_kind(raw, key, fail)
+        if vname in state_names:
+            initial = _state_initial(raw, key, vname, kind, names, fail)
+            state_start_names[vname] = raw.get("state_start")
+        else:
+            initial = _other_initial(raw, key, vname, kind, fail)
+        start = raw.get("start")
+        causality, variability, unit, display = kind
+        variables.append(Variable(
+            vname, len(variables), causality, variability, initial,
+            None if start is None else float(start), unit, display,
+            str(raw.get("description", "")),
+        ))
+    return variables, state_start_names
+
+
+def _check_states(by_name: dict, state_names: list, state_start_names: dict,
+                  fail: Fail) -> None:
+    """Every listed state is declared, and starts from a parameter."""
+    for sname in state_names:
+        if sname not in by_name:
+            raise fail("model.states", f"state {sname!r} is not declared in [[variables]]")
+    for sname, source in state_start_names.items():
+        if by_name[source].causality != "parameter":
+            raise fail("variables.state_start", f"{source!r} (start of {sname!r}) must be a "
+                       "parameter")
+    if not state_names:
+        raise fail("model.states", "list the continuous states, e.g. [\"theta\", \"omega\"]")
+
+
+def _add_derivatives(variables: list[Variable], by_name: dict, state_names: list,
+                     fail: Fail) -> list[int]:
+    """Append ``der(<state>)`` for every state; return their value references."""
+    derivative_vrs = []
+    for sname in state_names:
+        state = by_name[sname]
+        derivative_vrs.append(len(variables))
+        variables.append(Variable(
+            f"der({sname})", len(variables), "local", "continuous", "calculated", None,
+            _derivative_unit(state.unit), None, f"time derivative of {sname}",
+            derivative_of=state.value_reference,
+        ))
+    for unit in {v.unit for v in variables if v.unit}:
+        if unit not in UNITS:
+            raise fail("variables", f"derived unit {unit!r} is unknown; add it to UNITS")
+    return derivative_vrs
+
+
+def _add_solver(variables: list[Variable], solver: dict, fail: Fail) -> int:
+    """Append the fixed parameter ``solver_max_substep`` [s]; return its value reference."""
+    max_substep = float(solver.get("max_substep", 1e-4))
+    if not max_substep > 0:
+        raise fail("solver.max_substep", "must be positive")
+    max_substep_vr = len(variables)
+    variables.append(Variable(
+        MAX_SUBSTEP_NAME, max_substep_vr, "parameter", "fixed", "exact", max_substep, "s", None,
+        "largest substep of the fixed-step RK4 solver used by Co-Simulation doStep",
+    ))
+    return max_substep_vr
+
+
+def _add_event_indicators(variables: list[Variable], raw_events, fail: Fail) -> list[int]:
+    """Append one local per event indicator (``model.event_indicators``: N or names)."""
+    if isinstance(raw_events, bool) or not isinstance(raw_events, (int, list)):
+        raise fail("model.event_indicators", "give a count (e.g. 1) or a list of names")
+    if isinstance(raw_events, int):
+        if raw_events < 0:
+            raise fail("model.event_indicators", "must not be negative")
+        event_names = [f"event_indicator_{i}" for i in range(raw_events)]
+    else:
+        event_names = list(raw_events)
+    taken = {v.name for v in variables}
+    event_indicator_vrs = []
+    for i, ename in enumerate(event_names):
+        if not _is_identifier(ename):
+            raise fail(f"model.event_indicators[{i}]", f"{ename!r} is not an identifier")
+        if ename in taken:
+            raise fail(f"model.event_indicators[{i}]", f"{ename!r} is already a variable")
+        taken.add(ename)
+        event_indicator_vrs.append(len(variables))
+        variables.append(Variable(
+            ename, len(variables), "local", "continuous", None, None, None, None,
+            f"event indicator {i}: a state event when it changes sign (model_event_indicators)",
+            event_indicator=i,
+        ))
+    return event_indicator_vrs
+
+
+def _versions_and_interfaces(model: dict, fail: Fail) -> tuple[tuple[int, ...], tuple[str, ...]]:
+    """The checked ``model.fmi_versions`` and ``model.interfaces``."""
+    versions = tuple(int(x) for x in model.get("fmi_versions", FMI_VERSIONS))
+    if not versions or not set(versions) <= set(FMI_VERSIONS):
+        raise fail("model.fmi_versions", f"{list(versions)} must be a non-empty subset of [2, 3]")
+    interfaces = tuple(model.get("interfaces", INTERFACES))
+    if not interfaces or not set(interfaces) <= set(INTERFACES):
+        raise fail("model.interfaces", f"{list(interfaces)} must be a non-empty subset of "
+                   "[\"cs\", \"me\"]")
+    return versions, interfaces
+
+
+def _loop_roles(raw: dict | None, by_name: dict, fail: Fail) -> LoopRoles | None:
+    """The checked ``[loop]`` table, or None if there is none."""
+    if raw is None:
+        return None
+    unknown = set(raw) - LOOP_KEYS
+    if unknown:
+        raise fail("loop", f"unknown keys {sorted(unknown)}; allowed: {sorted(LOOP_KEYS)}")
+    for key in ("input", "output", "nominal_model"):
+        if not isinstance(raw.get(key), str):
+            raise fail(f"loop.{key}", f"give a name (got {raw.get(key)!r})")
+    record = raw.get("record", [])
+    if not isinstance(record, list):
+        raise fail("loop.record", f"give a list of variable names (got {record!r})")
+    named = [(key, raw.get(key)) for key in ("input", "output", "velocity", "disturbance")]
+    named += [(f"record[{i}]", name) for i, name in enumerate(record)]
+    for key, name in named:
+        if name is not None and (not isinstance(name, str) or name not in by_name):
+            raise fail(f"loop.{key}", f"{name!r} is not declared in [[variables]]")
+    return LoopRoles(input=raw["input"], output=raw["output"], velocity=raw.get("velocity"),
+                     disturbance=raw.get("disturbance"), record=tuple(record),
+                     nominal_model=raw["nominal_model"])
+
+
+def load_plant(plant_dir: Path) -> PlantDeclaration:
+    """Read and check ``plant_dir/model.toml``.
+
+    Parameters
+    ----------
+    plant_dir : pathlib.Path
+        A plant folder holding ``model.toml``.
+
+    Returns
+    -------
+    PlantDeclaration
+        Every variable with its value reference, and the model-level facts.
+
+    Raises
+    ------
+    BuildError
+        If the file is missing or a key is invalid; the message names the file and key.
+    """
+    plant_dir = Path(plant_dir).resolve()
+    toml_path = plant_dir / "model.toml"
+    text, data = _read_toml(toml_path)
+    fail = partial(_error, toml_path)
+    model = data.get("model", {})
+    name = model.get("name", plant_dir.name)
+    if not _IDENTIFIER.fullmatch(str(name)):
+        raise fail("model.name", f"{name!r} is not a C identifier")
+    raw_vars = data.get("variables", [])
+    if not raw_vars:
+        raise fail("variables", "declare at least one [[variables]] table")
+    state_names = list(model.get("states", []))
+    variables, state_start_names = _declared_variables(raw_vars, state_names, fail)
+    by_name = {v.name: v for v in variables}
+    _check_states(by_name, state_names, state_start_names, fail)
+    derivative_vrs = _add_derivatives(variables, by_name, state_names, fail)
+    max_substep_vr = _add_solver(variables, data.get("solver", {}), fail)
+    event_indicator_vrs = _add_event_indicators(variables, model.get("event_indicators", 0),
+                                                fail)
+    versions, interfaces = _versions_and_interfaces(model, fail)
+    loop = _loop_roles(data.get("loop"), by_name, fail)
+    experiment = data.get("default_experiment", {})
+    digest = hashlib.sha256(text.encode("utf-8")).digest()
+    return PlantDeclaration(
+        name=name, description=str(model.get("description", "")), directory=plant_dir,
+        variables=tuple(variables),
+        state_vrs=tuple(by_name[s].value_reference for s in state_names),
+        derivative_vrs=tuple(derivative_vrs),
+        state_start_vrs=tuple(by_name[state_start_names[s]].value_reference
+                              for s in state_names),
+        max_substep_vr=max_substep_vr, event_indicator_vrs=tuple(event_indicator_vrs),
+        fmi_versions=versions, interfaces=interfaces,
+        can_reset=bool(model.get("can_reset", True)),
+        start_time=float(experiment.get("start_time", 0.0)),
+        stop_time=experiment.get("stop_time"), step_size=experiment.get("step_size"),
+        token="{" + str(uuid.UUID(bytes=digest[:16])) + "}", loop=loop,
+    )

@@ -1,0 +1,282 @@
+"""An FMU as a plant: open it through fmpy, look up variables, start, step and close it.
+
+:class:`Plant` is what the rest of gpi-cosim holds. It reads and checks the model
+description (:func:`read_description`), picks the interface, loads the binary (building
+a source-code FMU if there is no binary for this platform) and drives one of the four
+adapters of :mod:`gpi_cosim.fmi.adapters`, which keep every FMI detail; the role and unit
+checks live in :mod:`gpi_cosim.fmi.roles`, behind thin methods.
+
+The hot path of the master uses :meth:`Plant.reader`, :meth:`Plant.writer` and
+:meth:`Plant.stepper`: ctypes calls bound once to preallocated arrays, so that a
+sample costs no allocation and no lookup by name. Their status codes compare with
+:data:`FMI_FAILURE`, and :meth:`Plant.fail` turns a failed one into an FmuError.
+
+The adapter classes and :class:`MessageLog` are re-exported here for older imports.
+
+Imports: errors, fmi.adapters, fmi.roles, and fmpy.
+"""
+
+from __future__ import annotations
+
+import difflib
+import os
+import shutil
+import zipfile
+from pathlib import Path
+
+import fmpy
+from fmpy.model_description import ModelDescription, ScalarVariable
+
+from gpi_cosim.errors import FmuError
+from gpi_cosim.fmi.adapters import (
+    FMI_FAILURE,
+    Fmi2CoSimulation,
+    Fmi2ModelExchange,
+    Fmi3CoSimulation,
+    Fmi3ModelExchange,
+    MessageLog,
+    adapter_classes,
+    fmi_version,
+    new_fmu,
+    platform_name,
+)
+from gpi_cosim.fmi.roles import check_roles, require_tunable, si_conversion
+
+__all__ = ["FMI_FAILURE", "Plant", "read_description", "fmi_version", "MessageLog",
+           "Fmi2CoSimulation", "Fmi2ModelExchange", "Fmi3CoSimulation", "Fmi3ModelExchange"]
+
+
+def read_description(path: Path) -> ModelDescription:
+    """Read and check an FMU's model description, with one-line errors.
+
+    Raises
+    ------
+    FmuError
+        If the file is missing, not a zip, not an FMU, or its XML is invalid.
+    """
+    if path.is_dir():
+        raise FmuError(f"{path}: is a folder, not an .fmu file; name the FMU file itself")
+    if not path.is_file():
+        raise FmuError(f"{path}: no such FMU file; check the path (a scenario's plant.fmu is "
+                       "relative to the scenario file)")
+    if not zipfile.is_zipfile(path):
+        raise FmuError(f"{path}: not an FMU (not a zip archive); export the plant again as an "
+                       "FMI 2.0 or 3.0 FMU")
+    with zipfile.ZipFile(path) as archive:
+        if "modelDescription.xml" not in archive.namelist():
+            raise FmuError(f"{path}: not an FMU (the archive has no modelDescription.xml); "
+                           "export the plant again as an FMI 2.0 or 3.0 FMU")
+    try:
+        return fmpy.read_model_description(str(path), validate=True)
+    except Exception as error:
+        detail = " ".join(str(error).split())
+        raise FmuError(f"{path}: invalid modelDescription.xml ({detail[:300]}); fix the "
+                       "exporter's output or run `gpi-cosim check` on it") from None
+
+
+class Plant:
+    """An FMU opened as a plant.
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.fmu`` file.
+    interface : {"auto", "cs", "me"}
+        Co-Simulation, Model Exchange, or CS when the FMU offers it.
+    instance_name : str
+        Name given to the FMU instance.
+    tolerance : float
+        Relative tolerance of CVODE for Model Exchange (absolute: this times each
+        state's nominal value); unused for Co-Simulation.
+
+    Raises
+    ------
+    FmuError
+        If the FMU is missing, corrupt, lacks the interface, or has no binary for this
+        platform.
+
+    Examples
+    --------
+    >>> plant = Plant("SingleLinkManipulator_fmi2.fmu")          # doctest: +SKIP
+    >>> plant.start({"theta0": 1.0}, start_time=0.0)             # doctest: +SKIP
+    >>> plant.get(["theta"])                                     # doctest: +SKIP
+    [1.0]
+    """
+
+    def __init__(self, path, interface: str = "auto", instance_name: str = "plant",
+                 tolerance: float = 1e-11):
+        self.path = Path(path)
+        self.tolerance = tolerance
+        self.description = read_description(self.path)
+        md = self.description
+        self.interface = self._pick_interface(interface)
+        # fmpy names platforms the FMI 2 way ("linux64") for both versions.
+        platforms = fmpy.supported_platforms(str(self.path))
+        here = platform_name(md)
+        if fmpy.platform not in platforms and "c-code" not in platforms:
+            raise FmuError(f"{self.path}: no binary for this platform ({here}); the FMU has "
+                           f"{', '.join(platforms) or 'no binaries'}: export it for {here} "
+                           "or as a source-code FMU")
+        adapter_class, fmu_class = adapter_classes(md, self.interface)
+        self.unzip_dir = fmpy.extract(str(self.path))
+        self.log = MessageLog()
+        try:
+            if fmpy.platform not in platforms:
+                self._build_from_source()
+            cwd = os.getcwd()  # fmpy changes into the binary's folder to load it, and
+            try:               # stays there when loading fails
+                fmu = new_fmu(fmu_class, md, self.interface, self.unzip_dir, instance_name)
+            except Exception as error:
+                raise FmuError(f"{self.path}: cannot load its binary ({error}); rebuild the "
+                               f"FMU for {here}") from None
+            finally:
+                os.chdir(cwd)
+            self.adapter = adapter_class(fmu, self.log, str(self.path))
+            self.adapter.instantiate()
+        except BaseException:
+            shutil.rmtree(self.unzip_dir, ignore_errors=True)
+            raise
+        self._variables = {v.name: v for v in md.modelVariables}
+        self._running = False
+        self.can_reset = True
+
+    def _pick_interface(self, interface: str) -> str:
+        """The interface to open: ``interface``, or the first offered for ``"auto"``."""
+        md = self.description
+        offered = [name for name, part in (("cs", md.coSimulation), ("me", md.modelExchange))
+                   if part is not None]
+        if interface == "auto":
+            interface = offered[0] if offered else "cs"
+        if interface not in offered:
+            raise FmuError(f"{self.path}: the FMU offers no {interface.upper()} interface "
+                           f"(it offers {', '.join(offered) or 'none'}); set plant.interface "
+                           f"to one of {offered}")
+        return interface
+
+    def _build_from_source(self) -> None:
+        from fmpy.build import build_platform_binary
+
+        try:
+            build_platform_binary(os.path.abspath(self.unzip_dir))
+        except Exception as error:
+            raise FmuError(f"{self.path}: no binary for this platform and building its sources "
+                           f"failed ({error}); install a C compiler and cmake") from None
+
+    # --- variables ---------------------------------------------------------------------
+    def variable(self, name: str, key: str = "plant") -> ScalarVariable:
+        """The FMU variable called ``name``.
+
+        Raises
+        ------
+        FmuError
+            If the FMU has no such variable; the message lists the closest names.
+        """
+        try:
+            return self._variables[name]
+        except KeyError:
+            close = difflib.get_close_matches(name, list(self._variables), n=3, cutoff=0.0)
+            raise FmuError(f"{key}: {self.path.name} has no variable '{name}'; closest: "
+                           f"{', '.join(close)} (`gpi-cosim inspect {self.path}` lists all)") \
+                from None
+
+    def check_roles(self, roles, source: str) -> None:
+        """Check the loop's variables; see :func:`gpi_cosim.fmi.roles.check_roles`."""
+        check_roles(self, roles, source)
+
+    def require_tunable(self, name: str, key: str) -> None:
+        """Check ``name`` is tunable; see :func:`gpi_cosim.fmi.roles.require_tunable`."""
+        require_tunable(self, name, key)
+
+    def si_conversion(self, name: str, quantity: str, key: str) -> tuple[float, float]:
+        """``(factor, offset)`` to SI; see :func:`gpi_cosim.fmi.roles.si_conversion`."""
+        return si_conversion(self, name, quantity, key)
+
+    def references(self, names, key: str = "plant") -> list[int]:
+        """Value references of the named variables."""
+        return [self.variable(name, key).valueReference for name in names]
+
+    # --- running ------------------------------------------------------------------------
+    def start(self, values: dict[str, float] | None = None, start_time: float = 0.0,
+              stop_time: float | None = None) -> None:
+        """(Re)initialize the plant at ``start_time`` with start values and parameters.
+
+        A second call resets the instance (``fmiXReset``) or, where the FMU cannot
+        reset, frees and instantiates it again.
+
+        Parameters
+        ----------
+        values : dict of str to float
+            Start values and parameters by FMU variable name.
+        start_time, stop_time : float
+            The experiment interval [s].
+        """
+        values = values or {}
+        references = self.references(values, "plant.start")
+        if self._running:
+            self._restart()
+        adapter = self.adapter
+        self._running = True
+
+        def set_start():
+            if references:
+                adapter.set_values(references, [float(v) for v in values.values()])
+
+        adapter.initialize(start_time, stop_time, set_start)
+        adapter.start_run(start_time, self.description, self.tolerance)
+
+    def _restart(self) -> None:
+        if self.can_reset:
+            try:
+                self.adapter.reset()
+                return
+            except FmuError:
+                self.can_reset = False
+        self.adapter.free()
+        fmu = new_fmu(type(self.adapter.fmu), self.description, self.interface,
+                      self.unzip_dir, self.adapter.fmu.instanceName)
+        self.adapter = type(self.adapter)(fmu, self.log, str(self.path))
+        self.adapter.instantiate()
+
+    def get(self, names) -> list[float]:
+        """Current values of the named variables (slow path, for setup and checks)."""
+        return self.adapter.get_values(self.references(names))
+
+    def set_parameters(self, values: dict[str, float], time: float) -> None:
+        """Change tunable parameters mid-run at ``time`` [s]."""
+        self.adapter.fmu_time = time
+        self.adapter.set_tunable(self.references(values, "events"),
+                                 [float(v) for v in values.values()])
+
+    def reader(self, names):
+        """Bound ``(call, values)`` reading the named outputs; see the module docstring."""
+        return self.adapter.reader(self.references(names))
+
+    def writer(self, names):
+        """Bound ``(call, values)`` writing the named inputs."""
+        return self.adapter.writer(self.references(names))
+
+    def stepper(self):
+        """``step(t, h) -> status``: advance the plant from t [s] by h [s]."""
+        return self.adapter.step_call()
+
+    def fail(self, what: str, status: int) -> FmuError:
+        """An :class:`FmuError` for a failed hot-path call."""
+        return self.adapter.fail(what, status)
+
+    def close(self) -> None:
+        """Terminate and free the instance, and delete the extracted files."""
+        try:
+            if self._running:
+                try:
+                    self.adapter.terminate()
+                except FmuError:
+                    pass  # a failed instance may refuse; freeing it is what matters
+            self.adapter.free()
+        finally:
+            shutil.rmtree(self.unzip_dir, ignore_errors=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

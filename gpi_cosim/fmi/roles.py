@@ -1,0 +1,114 @@
+"""The role and unit checks of an FMU's variables: may they play their part in the loop?
+
+A scenario names the variables that act as the loop's input, output, velocity,
+disturbance and recorded outputs; a parameter event names tunable parameters. These
+functions check them against the FMU's model description (existence, causality,
+variability, unit) and raise one-line :class:`~gpi_cosim.errors.FmuError` messages
+naming the scenario key and the names that would fit. :class:`gpi_cosim.fmi.plant.Plant`
+delegates its ``check_roles``, ``require_tunable`` and ``si_conversion`` methods here.
+
+``plant`` below is a :class:`gpi_cosim.fmi.plant.Plant`, used only through
+``plant.variable(name, key)``, ``plant.description`` and ``plant.path``.
+
+Imports: errors, fmi.units.
+"""
+
+from __future__ import annotations
+
+from gpi_cosim.errors import FmuError
+from gpi_cosim.fmi.units import SI_UNIT, UnitError, conversion
+
+
+def check_roles(plant, roles, source: str) -> None:
+    """Check that the loop's variables exist and have the causality their part needs.
+
+    Parameters
+    ----------
+    plant : Plant
+        The opened FMU.
+    roles : PlantRoles
+        The input, output, velocity, disturbance and recorded variable names.
+    source : str
+        The scenario file, quoted in errors.
+
+    Raises
+    ------
+    FmuError
+        Naming the scenario key, the variable and the names that would fit.
+    """
+    wanted = [("input", roles.input, "input", "torque"),
+              ("output", roles.output, "output", "angle"),
+              ("velocity", roles.velocity, "output", "angular velocity"),
+              ("disturbance", roles.disturbance, "input", "torque")]
+    wanted += [("record", name, "output", None) for name in roles.record]
+    for key, name, causality, quantity in wanted:
+        if name is None:
+            continue
+        variable = plant.variable(name, f"{source}: plant.{key}")
+        if variable.causality != causality:
+            fitting = [v.name for v in plant.description.modelVariables
+                       if v.causality == causality]
+            article = "an" if variable.causality[0] in "aeiou" else "a"
+            raise FmuError(f"{source}: plant.{key}: '{name}' is {article} "
+                           f"{variable.causality} of {plant.path.name}, not an {causality}; "
+                           f"set plant.{key} to one of its {causality}s: "
+                           f"{', '.join(fitting) or 'none'}")
+        if quantity is not None:
+            si_conversion(plant, name, quantity, f"{source}: plant.{key}")
+
+
+def require_tunable(plant, name: str, key: str) -> None:
+    """Check that ``name`` is a tunable parameter, so it may change mid-run.
+
+    Parameters
+    ----------
+    plant : Plant
+        The opened FMU.
+    name : str
+        FMU variable name.
+    key : str
+        Scenario key quoted in errors.
+
+    Raises
+    ------
+    FmuError
+        Naming ``key`` and listing the FMU's tunable parameters.
+    """
+    variable = plant.variable(name, key)
+    if variable.causality != "parameter" or variable.variability != "tunable":
+        tunable = [v.name for v in plant.description.modelVariables
+                   if v.causality == "parameter" and v.variability == "tunable"]
+        raise FmuError(f"{key}: '{name}' is not a tunable parameter of {plant.path.name}; "
+                       f"tunable: {', '.join(tunable) or 'none'}")
+
+
+def si_conversion(plant, name: str, quantity: str, key: str) -> tuple[float, float]:
+    """``(factor, offset)`` taking the variable's declared unit to SI.
+
+    ``value_SI = factor * value + offset``.
+
+    Parameters
+    ----------
+    plant : Plant
+        The opened FMU.
+    name : str
+        FMU variable name.
+    quantity : {"angle", "angular velocity", "torque"}
+        What the loop uses it for.
+    key : str
+        Scenario key quoted in errors, e.g. ``"x.toml: plant.output"``.
+
+    Raises
+    ------
+    FmuError
+        If the unit is unknown or of another dimension.
+    """
+    variable = plant.variable(name, key)
+    unit = variable.unit or (variable.declaredType.unit if variable.declaredType else None)
+    definitions = {u.name: u.baseUnit for u in plant.description.unitDefinitions
+                   if u.baseUnit is not None}
+    try:
+        return conversion(unit, definitions, quantity)
+    except UnitError as error:
+        raise FmuError(f"{key}: '{name}' of {plant.path.name}: {error}; name a variable "
+                       f"in {SI_UNIT[quantity]} (or a unit convertible to it)") from None

@@ -1,0 +1,106 @@
+"""Units: the SI base-unit table and conversion of FMU values to the loop's SI units.
+
+The loop works in rad, rad/s and N·m. A third-party FMU may declare its angle in deg,
+its speed in rpm or its torque in mN·m; its ``UnitDefinitions`` (or, for a unit it
+names but does not define, :data:`UNITS`) give the factor to SI, and a unit of another
+dimension is refused. The same table writes the UnitDefinitions of our own FMUs.
+
+Owns :data:`UNITS`, :data:`DISPLAY_UNITS`, :data:`QUANTITIES`, :data:`SI_UNIT`,
+:class:`UnitError` and :func:`conversion`.
+
+Imports: nothing from gpi_cosim (a leaf, layer 0).
+"""
+
+from __future__ import annotations
+
+import math
+
+#: SI base-unit exponents (kg, m, s, A, K, mol, cd, rad) and the factor to SI of the
+#: units gpi-cosim knows by name: ``value_SI = factor * value``.
+UNITS: dict[str, tuple[dict[str, int], float]] = {
+    "rad": ({"rad": 1}, 1.0),
+    "deg": ({"rad": 1}, math.pi / 180.0),
+    "rad/s": ({"rad": 1, "s": -1}, 1.0),
+    "deg/s": ({"rad": 1, "s": -1}, math.pi / 180.0),
+    "rpm": ({"rad": 1, "s": -1}, 2.0 * math.pi / 60.0),
+    "rev/min": ({"rad": 1, "s": -1}, 2.0 * math.pi / 60.0),
+    "rad/s2": ({"rad": 1, "s": -2}, 1.0),
+    "deg/s2": ({"rad": 1, "s": -2}, math.pi / 180.0),
+    "rpm/s": ({"rad": 1, "s": -2}, 2.0 * math.pi / 60.0),
+    "kg": ({"kg": 1}, 1.0),
+    "m": ({"m": 1}, 1.0),
+    "m/s": ({"m": 1, "s": -1}, 1.0),
+    "m/s2": ({"m": 1, "s": -2}, 1.0),
+    "N": ({"kg": 1, "m": 1, "s": -2}, 1.0),
+    "N.m": ({"kg": 1, "m": 2, "s": -2}, 1.0),
+    "mN.m": ({"kg": 1, "m": 2, "s": -2}, 1e-3),
+    "N.m.s/rad": ({"kg": 1, "m": 2, "s": -1, "rad": -1}, 1.0),
+    "kg.m2": ({"kg": 1, "m": 2}, 1.0),
+    "s": ({"s": 1}, 1.0),
+}
+
+#: Display units offered for a unit: name -> factor (display value = factor * value).
+DISPLAY_UNITS: dict[str, dict[str, float]] = {
+    "rad": {"deg": 180.0 / math.pi},
+    "rad/s": {"rpm": 60.0 / (2.0 * math.pi)},
+}
+
+BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+
+#: The dimensions the loop's signals may have. An angle may also be declared
+#: dimensionless, as some tools drop the radian.
+QUANTITIES: dict[str, tuple[dict[str, int], ...]] = {
+    "angle": ({"rad": 1}, {}),
+    "angular velocity": ({"rad": 1, "s": -1}, {"s": -1}),
+    "torque": ({"kg": 1, "m": 2, "s": -2},),
+}
+
+#: The SI unit of each quantity, for messages.
+SI_UNIT = {"angle": "rad", "angular velocity": "rad/s", "torque": "N.m"}
+
+
+class UnitError(ValueError):
+    """A unit that is unknown, or of the wrong dimension for its part in the loop."""
+
+
+def conversion(unit: str | None, definitions: dict, quantity: str) -> tuple[float, float]:
+    """``(factor, offset)`` with ``value_SI = factor * value + offset``.
+
+    Parameters
+    ----------
+    unit : str or None
+        The unit the FMU declares for the variable; None means SI.
+    definitions : dict of str to fmpy BaseUnit
+        The FMU's UnitDefinitions by name.
+    quantity : str
+        One of :data:`QUANTITIES`.
+
+    Raises
+    ------
+    UnitError
+        If the unit is neither defined by the FMU nor known here, or has the wrong
+        dimension.
+
+    Examples
+    --------
+    >>> round(conversion("deg", {}, "angle")[0], 12)
+    0.017453292519
+    """
+    if not unit:
+        return 1.0, 0.0
+    base = definitions.get(unit)
+    if base is not None:
+        exponents = {name: getattr(base, name) for name in BASE_UNITS if getattr(base, name)}
+        factor, offset = base.factor, base.offset
+    elif unit in UNITS:
+        exponents, factor = UNITS[unit]
+        offset = 0.0
+    else:
+        raise UnitError(f"unit {unit!r} is neither defined in the FMU's UnitDefinitions nor "
+                        f"known to gpi-cosim ({', '.join(UNITS)})")
+    if exponents not in QUANTITIES[quantity]:
+        shown = ".".join(f"{k}^{v}" for k, v in exponents.items()) or "1"
+        article = "an" if quantity[0] in "aeiou" else "a"
+        raise UnitError(f"unit {unit!r} ({shown}) is not {article} {quantity} unit like "
+                        f"{SI_UNIT[quantity]}")
+    return factor, offset

@@ -1,0 +1,26 @@
+"""Nominal models (``y'' = a(y) − c y' + b u``) and their registry.
+
+``MODELS`` is the only list of built-in models: ``controller.model.kind`` names one of
+its keys, or a user's ``package.module:Class``. Each model lives in its own module,
+with whatever it alone derives (e.g. the pendulum's flatness-based wheel nominal).
+
+Imports: the model modules of this package only.
+"""
+
+from __future__ import annotations
+
+from gpi_cosim.models.base import NominalModel
+from gpi_cosim.models.inertia_wheel import InertiaWheelPendulum
+from gpi_cosim.models.rigid_inertia import RigidInertia
+from gpi_cosim.models.single_link import SingleLink
+
+#: Built-in nominal models by scenario name (``controller.model.kind``). Any other
+#: ``kind`` of the form ``package.module:Class`` names a user's model class, built with
+#: the table's other keys as keyword arguments.
+MODELS: dict[str, type] = {
+    "single_link": SingleLink,
+    "inertia_wheel_pendulum": InertiaWheelPendulum,
+    "rigid_inertia": RigidInertia,
+}
+
+__all__ = ["MODELS", "InertiaWheelPendulum", "NominalModel", "RigidInertia", "SingleLink"]

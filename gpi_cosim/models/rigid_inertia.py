@@ -1,0 +1,43 @@
+"""A linear drive: an inertia with a viscous damper, for third-party FMUs without gravity.
+
+Imports: nothing of gpi_cosim.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class RigidInertia:
+    """A linear drive ``J y'' = -c_v y' + k u``: an inertia with a viscous damper.
+
+    It has no gravity and so no natural time scale: ``natural_frequency`` is 1 rad/s,
+    which makes normalized-time gains equal physical-time gains.
+
+    Parameters
+    ----------
+    J : float
+        Inertia [kg·m²].
+    damping : float
+        Viscous damping c_v [N·m·s/rad].
+    k : float
+        Input gain: torque per unit of the FMU's input [N·m per input unit].
+    """
+
+    J: float = 0.01
+    damping: float = 0.0
+    k: float = 1.0
+
+    @property
+    def b(self) -> float:
+        return self.k / self.J
+
+    @property
+    def c(self) -> float:
+        return self.damping / self.J
+
+    natural_frequency = 1.0
+
+    def a(self, y: float) -> float:
+        return 0.0

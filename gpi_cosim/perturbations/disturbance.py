@@ -1,0 +1,96 @@
+"""The disturbance (``[disturbance]``): a torque profile on the plant's disturbance input.
+
+Imports: errors, perturbations.base.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gpi_cosim.errors import ScenarioError
+from gpi_cosim.perturbations.base import LoopEffects, LoopGrid
+
+DISTURBANCE_KINDS = ("step", "ramp", "sine")
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """An external disturbance torque on the plant's disturbance input.
+
+    Parameters
+    ----------
+    kind : {"step", "ramp", "sine"}
+        ``step``: ``amplitude`` from ``start``; ``ramp``: ``amplitude`` N·m/s times
+        (t − start); ``sine``: ``amplitude`` sin(2π ``frequency`` (t − start)).
+    amplitude : float
+        [N·m], or [N·m/s] for a ramp.
+    start : float
+        Onset [s].
+    stop : float
+        End [s]; the torque is zero after it.
+    frequency : float
+        [Hz], for a sine.
+    """
+
+    kind: str
+    amplitude: float
+    start: float = 0.0
+    stop: float = math.inf
+    frequency: float = 1.0
+
+    def evaluate(self, t) -> np.ndarray:
+        """The disturbance torque [N·m] at times ``t`` [s]."""
+        t = np.asarray(t, dtype=float)
+        since = t - self.start
+        if self.kind == "step":
+            torque = np.full_like(t, self.amplitude)
+        elif self.kind == "ramp":
+            torque = self.amplitude * since
+        else:
+            torque = self.amplitude * np.sin(2 * np.pi * self.frequency * since)
+        return np.where((t >= self.start) & (t <= self.stop), torque, 0.0)
+
+
+class Disturbances:
+    """The ``[disturbance]`` kind: a :class:`Disturbance`, or None."""
+
+    key = "disturbance"
+    key_units = {"disturbance.amplitude": "N·m", "disturbance.start": "s",
+                 "disturbance.stop": "s", "disturbance.frequency": "Hz"}
+
+    def parse(self, read, data: dict, simulation) -> Disturbance | None:
+        """The ``[disturbance]`` table; None without it."""
+        if "disturbance" not in data:
+            return None
+        table = read.table(data["disturbance"], "disturbance",
+                           ("kind", "amplitude", "start", "stop", "frequency"))
+        start = read.number(table, "start", "disturbance", 0.0)
+        stop = read.number(table, "stop", "disturbance", math.inf) if "stop" in table \
+            else math.inf
+        if stop <= start:
+            raise read.error("disturbance.stop", f"must be after disturbance.start ({start} s), "
+                             f"got {stop} s")
+        return Disturbance(
+            kind=read.choice(table, "kind", "disturbance", "step", DISTURBANCE_KINDS),
+            amplitude=read.number(table, "amplitude", "disturbance"),
+            start=start, stop=stop,
+            frequency=read.number(table, "frequency", "disturbance", 1.0, positive=True))
+
+    def check(self, disturbance: Disturbance | None, plant, scenario) -> None:
+        """The plant has a disturbance input (``plant.disturbance``), else ScenarioError."""
+        if disturbance is not None and scenario.plant.roles.disturbance is None:
+            raise ScenarioError(f"{scenario.source}: disturbance: the plant has no disturbance "
+                                "input; set plant.disturbance to the FMU input that takes it")
+
+    def effects(self, disturbance: Disturbance | None, plant, roles,
+                grid: LoopGrid) -> LoopEffects | None:
+        """The torque on the grid: in the FMU's unit as an input, in N·m as a column."""
+        if disturbance is None:
+            return None
+        scale, offset = plant.si_conversion(roles.disturbance, "torque", "plant.disturbance")
+        torque = disturbance.evaluate(grid.times)
+        return LoopEffects(inputs=((roles.disturbance, ((torque - offset) / scale).tolist()),),
+                           columns={"disturbance": torque})

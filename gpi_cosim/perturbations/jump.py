@@ -1,0 +1,92 @@
+"""Parameter jumps (``[[events]]``): a tunable FMU parameter changes mid-run.
+
+Imports: perturbations.base.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import partial
+from typing import Any
+
+from gpi_cosim.perturbations.base import LoopEffects, LoopGrid
+
+
+@dataclass(frozen=True)
+class ParameterJump:
+    """At ``time``, set a tunable FMU parameter to ``value`` or to ``factor`` × nominal.
+
+    Parameters
+    ----------
+    time : float
+        When the jump happens [s]; it takes effect from the first communication point
+        at or after it.
+    parameter : str
+        The FMU parameter's name (it must be tunable).
+    value : float, optional
+        The new value, in the unit the FMU declares for the parameter.
+    factor : float, optional
+        The new value as a multiple of the value at the start of the run.
+    """
+
+    time: float
+    parameter: str
+    value: float | None = None
+    factor: float | None = None
+
+    def new_value(self, nominal: float) -> float:
+        """The value after the jump, given the parameter's value at the start."""
+        return self.value if self.value is not None else self.factor * nominal
+
+
+class ParameterJumps:
+    """The ``[[events]]`` kind: a tuple of :class:`ParameterJump`, in time order."""
+
+    key = "events"
+    key_units = {"events[].time": "s", "events[].factor": "× nominal"}
+
+    def parse(self, read, data: dict, simulation) -> tuple[ParameterJump, ...]:
+        """The jumps of ``data["events"]``, sorted by time; ``()`` without it."""
+        items = data.get("events", [])
+        if not isinstance(items, list):
+            raise read.error("events", "must be an array of tables: [[events]] time = ..., "
+                             "parameter = ..., factor = ... (or value = ...)")
+        events = []
+        for index, item in enumerate(items):
+            key = f"events[{index}]"
+            table = read.table(item, key, ("time", "parameter", "value", "factor"))
+            if not isinstance(table.get("parameter"), str):
+                raise read.error(f"{key}.parameter",
+                                 "must name a tunable FMU parameter, e.g. \"m\"")
+            if ("value" in table) == ("factor" in table):
+                raise read.error(key, "give exactly one of value (the new value) or factor "
+                                 "(a multiple of the value at the start)")
+            time = read.number(table, "time", key)
+            if not simulation.start_time <= time <= simulation.stop_time:
+                raise read.error(f"{key}.time", f"must lie in the run [{simulation.start_time}, "
+                                 f"{simulation.stop_time}] s, got {time}")
+            events.append(ParameterJump(
+                time=time, parameter=table["parameter"],
+                value=read.number(table, "value", key, None),
+                factor=read.number(table, "factor", key, None)))
+        return tuple(sorted(events, key=lambda e: e.time))
+
+    def check(self, events: tuple[ParameterJump, ...], plant, scenario) -> None:
+        """Every jumped parameter is a tunable parameter of the plant (else FmuError)."""
+        for index, event in enumerate(events):
+            plant.require_tunable(event.parameter, f"{scenario.source}: events[{index}].parameter")
+
+    def effects(self, events: tuple[ParameterJump, ...], plant, roles: Any,
+                grid: LoopGrid) -> LoopEffects | None:
+        """Each jump as an action at the first row at or after its time.
+
+        The new values are computed from the parameters' values at the start of the run.
+        """
+        if not events:
+            return None
+        rows = [int(math.ceil((e.time - grid.start_time) / grid.step - 1e-9)) for e in events]
+        starts = plant.get([e.parameter for e in events])
+        return LoopEffects(actions=tuple(
+            (row, partial(plant.set_parameters, {event.parameter: event.new_value(start)}))
+            for row, event, start in zip(rows, events, starts, strict=True)))

@@ -1,0 +1,9 @@
+"""Preflight: ``inspect`` (what an FMU offers) and ``check`` (can the loop use it).
+
+``preflight.inspect`` describes an FMU from its model description;
+``preflight.results`` holds the check options, coded results and report;
+``preflight.checks`` runs the checks in a check process;
+``preflight.summary`` says what the sweep engine can do with the FMU.
+
+Imports: errors, config, fmi, perturbations, batch (plan, isolation). Never report or cli.
+"""

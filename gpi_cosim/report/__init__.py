@@ -1,0 +1,44 @@
+"""The robustness report of a sweep: data, figures and one self-contained HTML file.
+
+- :mod:`gpi_cosim.report.data`: the result store read once, the summary tables;
+- :mod:`gpi_cosim.report.figures`: sensitivity, heatmap and response figures;
+- :mod:`gpi_cosim.report.html`: :func:`build_report`, the page.
+
+Imports: its own modules (which import errors, config, sim and batch), and
+config.overrides for ``toml_value``, re-exported at its old path. batch never imports
+report.
+"""
+
+from gpi_cosim.config.overrides import toml_value
+from gpi_cosim.report.data import (
+    CONTROLLER_KEYS,
+    Store,
+    load_store,
+    reproduce_command,
+    summary_table,
+    winners,
+    worst_runs,
+)
+from gpi_cosim.report.figures import (
+    binned_statistics,
+    heatmap_figure,
+    response_figure,
+    sensitivity_figure,
+)
+from gpi_cosim.report.html import build_report
+
+__all__ = [
+    "CONTROLLER_KEYS",
+    "Store",
+    "binned_statistics",
+    "build_report",
+    "heatmap_figure",
+    "load_store",
+    "reproduce_command",
+    "response_figure",
+    "sensitivity_figure",
+    "summary_table",
+    "toml_value",
+    "winners",
+    "worst_runs",
+]

@@ -1,0 +1,222 @@
+"""Robustness reports: one self-contained HTML file from a sweep's result store.
+
+``build_report(DIR)`` reads ``DIR/runs.parquet`` and ``DIR/manifest.json`` and writes
+``DIR/report.html`` with every figure embedded (nothing is fetched), and beside it the
+figures as PNG and the tables as CSV:
+
+- a summary: which controller wins on which metric, with numbers, and the worst runs,
+  each with a ``gpi-cosim run`` command that reproduces it;
+- responses: the controllers' time responses overlaid on the same perturbation, with
+  parameter jumps marked;
+- sensitivity: a metric against each swept numeric axis, one line per controller, with
+  percentile bands and the success rate;
+- heatmaps over two swept axes with diverged or failed cells marked and the stability
+  boundary drawn;
+- a sortable table of every run with its status and error text.
+
+One section per plant. The data and tables are :mod:`gpi_cosim.report.data`'s, the
+figures :mod:`gpi_cosim.report.figures`'; this module lays them out. The report is
+written into a staging folder and moved in, ``report.html`` last, so that a failure
+leaves nothing half written.
+
+Imports: errors, sim.metrics, report.data, report.figures.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+import os
+import shutil
+import tempfile
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from gpi_cosim.errors import GpiCosimError
+from gpi_cosim.report.data import (
+    Store,
+    load_store,
+    reproduce_command,
+    summary_table,
+    winners,
+    worst_runs,
+)
+from gpi_cosim.report.figures import heatmap_figure, response_figure, sensitivity_figure
+from gpi_cosim.sim.metrics import METRIC_KEYS
+
+# --- the page ----------------------------------------------------------------------------
+
+_STYLE = """
+body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1100px; color: #222; }
+h1 { font-size: 1.6em; } h2 { border-bottom: 1px solid #ccc; padding-bottom: .2em; }
+table { border-collapse: collapse; font-size: .85em; }
+th, td { border: 1px solid #ddd; padding: .25em .5em; text-align: right; }
+th { background: #f3f3f3; cursor: pointer; } td.text { text-align: left; }
+tr.bad td { background: #fdecea; } img { max-width: 100%; }
+code { font-size: .85em; word-break: break-all; } footer { color: #666; font-size: .8em; }
+div.wide { overflow-x: auto; }
+"""
+
+_SORT_SCRIPT = """
+document.querySelectorAll("table.sortable th").forEach(function (th) {
+  th.addEventListener("click", function () {
+    var table = th.closest("table"), body = table.tBodies[0], column = th.cellIndex;
+    var rows = Array.from(body.rows), up = th.dataset.order !== "up";
+    th.dataset.order = up ? "up" : "down";
+    rows.sort(function (a, b) {
+      var x = a.cells[column].dataset.v || a.cells[column].textContent;
+      var y = b.cells[column].dataset.v || b.cells[column].textContent;
+      var nx = parseFloat(x), ny = parseFloat(y);
+      var c = (!isNaN(nx) && !isNaN(ny)) ? nx - ny : x.localeCompare(y);
+      return up ? c : -c;
+    });
+    rows.forEach(function (row) { body.appendChild(row); });
+  });
+});
+"""
+
+
+def _png(fig, path: Path) -> str:
+    fig.savefig(path, dpi=110)
+    data = base64.b64encode(path.read_bytes()).decode()
+    return f'<img alt="{html.escape(path.stem)}" src="data:image/png;base64,{data}">'
+
+
+def _cell(value) -> str:
+    if isinstance(value, float | np.floating):
+        if math.isnan(value):
+            return '<td data-v="">–</td>'
+        return f'<td data-v="{value!r}">{value:.4g}</td>'
+    if isinstance(value, dict | list):
+        value = json.dumps(value)
+    return f'<td class="text">{html.escape(str(value))}</td>'
+
+
+def _table(frame: pd.DataFrame, css: str = "sortable", bad_status: bool = False) -> str:
+    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in frame.columns)
+    body = []
+    for _, row in frame.iterrows():
+        cls = ' class="bad"' if bad_status and row.get("status", "ok") != "ok" else ""
+        body.append(f"<tr{cls}>" + "".join(_cell(row[c]) for c in frame.columns) + "</tr>")
+    return (f'<table class="{css}"><thead><tr>{head}</tr></thead><tbody>'
+            + "".join(body) + "</tbody></table>")
+
+
+def _plant_section(store: Store, plant: str, index: int, metric: str,
+                   folder: Path) -> tuple[str, pd.DataFrame]:
+    """Summary, responses, sensitivity and heatmaps of one plant's runs: HTML and table;
+    the PNG files go to ``folder``."""
+    summary = summary_table(store)
+    summary.insert(0, "plant", plant)
+    stem = f"{index}_{''.join(c if c.isalnum() else '_' for c in plant)}"
+    response, _ = response_figure(store)
+    figures = {
+        "responses": _png(response, folder / f"responses_{stem}.png"),
+        "sensitivity": _png(sensitivity_figure(store, metric),
+                            folder / f"sensitivity_{stem}.png"),
+        "heatmap": _png(heatmap_figure(store, metric), folder / f"heatmap_{stem}.png"),
+    }
+    worst = worst_runs(store)
+    worst_html = "".join(
+        f"<li><b>{html.escape(r['run_id'])}</b> {html.escape(r['controller'])}: "
+        f"{html.escape(r['status'])}"
+        + (f", max |e| = {r['max_abs_error']:.3g} rad" if r["status"] == "ok" else
+           f" — {html.escape(str(r['error'] or ''))}")
+        + f"<br><code>{html.escape(reproduce_command(store, r))}</code></li>"
+        for _, r in worst.iterrows())
+    columns = ["controller", "runs", "ok", "success_rate"] + [
+        f"{m}_{s}" for m in ("max_abs_error", "final_abs_error", "iae", "peak_abs_control")
+        for s in ("median", "worst")]
+    html_summary = '<div class="wide">' + _table(summary[columns]) + "</div>"
+    return f"""<h2>{html.escape(plant)}</h2>
+<h3>Summary</h3>
+<ul>{"".join(f"<li>{s}</li>" for s in winners(summary))}</ul>
+{html_summary}
+<h3>Worst runs, and how to repeat them</h3><ul>{worst_html}</ul>
+<h3>Responses</h3>{figures["responses"]}
+<h3>Sensitivity</h3>{figures["sensitivity"]}
+<h3>Heatmaps</h3>{figures["heatmap"]}
+""", summary
+
+
+def build_report(out: str | Path, metric: str = "max_abs_error") -> Path:
+    """Write ``out/report.html`` (self-contained) and its PNG and CSV files beside it.
+
+    Parameters
+    ----------
+    out : path
+        A sweep's result folder.
+    metric : str
+        The metric of the sensitivity plots and heatmaps (one of ``METRIC_KEYS``).
+
+    Returns
+    -------
+    Path
+        The report file.
+
+    Raises
+    ------
+    GpiCosimError
+        If ``out`` holds no sweep results.
+    """
+    if metric not in METRIC_KEYS:
+        raise GpiCosimError(f"unknown metric {metric!r}; use one of {', '.join(METRIC_KEYS)}")
+    store = load_store(out)
+    try:
+        staging = Path(tempfile.mkdtemp(prefix=".report-", dir=store.out))
+    except OSError as error:
+        raise GpiCosimError(f"{store.out}: cannot write the report there "
+                            f"({error.strerror or error}); make the folder writable") from None
+    try:
+        _write_report(store, metric, staging)
+        # Everything is built: move it in, report.html last, so that a report.html
+        # beside the store is always a complete one.
+        names = sorted(p.name for p in staging.iterdir())
+        for name in sorted(names, key=lambda n: n == "report.html"):
+            os.replace(staging / name, store.out / name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return store.out / "report.html"
+
+
+def _write_report(store: Store, metric: str, folder: Path) -> None:
+    """Write report.html, its PNG figures and the CSV tables of ``store`` into ``folder``."""
+    sections, summaries = [], []
+    for index, (plant, runs) in enumerate(store.runs.groupby("plant", sort=True)):
+        part = store.subset(runs)
+        section, summary = _plant_section(part, plant, index, metric, folder)
+        sections.append(section)
+        summaries.append(summary)
+    pd.concat(summaries).to_csv(folder / "summary.csv", index=False)
+    table = store.runs[["run_id", *store.keys, "plant", "controller", "status", *METRIC_KEYS,
+                        "diverged_at", "error"]]
+    table.to_csv(folder / "runs.csv", index=False)
+    counts = store.runs["status"].value_counts().to_dict()
+    manifest = store.manifest
+    fmus = "".join(f"<br>{html.escape(Path(p).name)}: <code>{h}</code>"
+                   for p, h in manifest.get("fmu_sha256", {}).items())
+    packages = ", ".join(f"{k} {v}" for k, v in manifest.get("packages", {}).items())
+    swept = ", ".join(f"<code>{html.escape(k)}</code>" for k in store.keys) or "nothing"
+    page = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8">
+<title>gpi-cosim report: {html.escape(manifest.get('scenario', ''))}</title>
+<style>{_STYLE}</style></head><body>
+<h1>Robustness report: {html.escape(manifest.get('scenario', ''))}</h1>
+<p>{len(store.runs)} runs of <code>{html.escape(manifest.get('scenario_file', ''))}</code>:
+{", ".join(f"{v} {html.escape(k)}" for k, v in sorted(counts.items()))}. Swept: {swept}.
+Metrics are over the runs that finished ok; the success rate counts the others.</p>
+{"".join(sections)}
+<h2>Every run</h2><p>Click a column to sort.</p>
+<div class="wide">{_table(table, bad_status=True)}</div>
+<footer><p>scenario sha256 <code>{manifest.get('scenario_sha256', '?')}</code>{fmus}<br>
+{html.escape(packages)}<br>generated {datetime.now(timezone.utc):%Y-%m-%d %H:%M UTC}
+by gpi-cosim</p></footer>
+<script>{_SORT_SCRIPT}</script>
+</body></html>
+"""
+    (folder / "report.html").write_text(page, encoding="utf-8")

@@ -1,0 +1,315 @@
+"""The co-simulation loop: a sampled controller, a zero-order hold and the plant FMU.
+
+At each communication point ``t_j = t0 + j h/k`` (from the step index, never by
+accumulation) the master reads the plant's outputs and records them; at every k-th
+point it also samples the controller, whose torque is then held until the next
+sample. The hot path (read outputs, controller step, write input, doStep, record)
+uses ctypes calls bound once to preallocated arrays (see :mod:`gpi_cosim.fmi.plant`) and
+writes into preallocated NumPy arrays (:mod:`gpi_cosim.sim.recorder`): no allocation of
+arrays, no lookup by name. What the perturbations do is precomputed before the loop
+(:mod:`gpi_cosim.sim.schedule`), so the loop never asks which kinds there are.
+
+:func:`simulate` runs a scenario: it opens and checks the plant, builds the controller
+(:func:`build_controller`), runs :func:`run_loop`, adds the nominal model's derived
+signals and computes the metrics. It lives here, beside the loop, because
+:func:`build_controller` must: a module of its own would import this one and be
+re-exported by it, a cycle.
+
+Imports: control, errors, models.base, perturbations, fmi.plant, config.schema,
+sim.metrics, sim.recorder, sim.result, sim.schedule; fmi.build (on first use).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from gpi_cosim.config.schema import DIVERGENCE_LIMIT, PlantRoles, Scenario
+from gpi_cosim.control import Controller
+from gpi_cosim.errors import FmuError
+from gpi_cosim.fmi.plant import FMI_FAILURE, Plant
+from gpi_cosim.models.base import derived_signals
+from gpi_cosim.perturbations import LoopGrid
+from gpi_cosim.perturbations import check_perturbations as check_targets
+from gpi_cosim.sim.metrics import METRIC_KEYS, trace_metrics
+from gpi_cosim.sim.recorder import Recorder
+from gpi_cosim.sim.result import SimulationResult
+from gpi_cosim.sim.schedule import PerturbationSchedule
+
+
+@dataclass(frozen=True)
+class LoopOptions:
+    """The time grid of one closed-loop run.
+
+    Parameters
+    ----------
+    start_time, stop_time : float
+        [s]; the run ends at the last sample at or before ``stop_time``.
+    sample_period : float
+        Controller sample period h [s].
+    substeps : int
+        Communication steps per sample; the plant is recorded every h/k.
+    divergence_limit : float
+        |error| [rad] above which the run stops as ``diverged``.
+    """
+
+    start_time: float
+    stop_time: float
+    sample_period: float
+    substeps: int = 1
+    divergence_limit: float = DIVERGENCE_LIMIT
+
+    @property
+    def samples(self) -> int:
+        """Number of controller samples after the first."""
+        return int(math.floor((self.stop_time - self.start_time) / self.sample_period + 1e-9))
+
+    def grid(self) -> LoopGrid:
+        """The communication points ``t0 + j h/k`` [s], j = 0 … samples·k."""
+        step = self.sample_period / self.substeps
+        rows = self.samples * self.substeps
+        return LoopGrid(times=self.start_time + step * np.arange(rows + 1),
+                        start_time=self.start_time, step=step, substeps=self.substeps,
+                        sample_count=rows // self.substeps + 1)
+
+
+@dataclass
+class LoopOutcome:
+    """What :func:`run_loop` recorded.
+
+    Attributes
+    ----------
+    columns : dict of str to ndarray
+        ``time``, ``reference``, ``output``, ``error``, ``control``,
+        ``velocity_estimate`` and every recorded plant variable, up to the last row.
+    status : str
+        ``"ok"`` or ``"diverged"``.
+    diverged_at : float or None
+        Time [s] at which |error| first exceeded the limit.
+    """
+
+    columns: dict[str, np.ndarray]
+    status: str
+    diverged_at: float | None
+
+
+@dataclass(frozen=True)
+class LoopSignals:
+    """The plant variables the loop reads, and the conversions of its own signals.
+
+    Attributes
+    ----------
+    names : list of str
+        Variables read at every row: the angle first, then the recorded ones (and the
+        velocity if the controller needs it).
+    velocity_index : int or None
+        Position of the velocity in ``names``, if the controller needs it.
+    output, velocity : tuple of float
+        ``(scale, offset)`` to rad and rad/s: ``value_SI = scale * value + offset``.
+    input : tuple of float
+        ``(gain, shift)`` from N·m to the FMU's unit: ``value = gain * u + shift``.
+    """
+
+    names: list[str]
+    velocity_index: int | None
+    output: tuple[float, float]
+    velocity: tuple[float, float]
+    input: tuple[float, float]
+
+    @classmethod
+    def of(cls, plant: Plant, roles: PlantRoles, needs_velocity: bool) -> LoopSignals:
+        """The signals of ``roles`` on ``plant``; raises FmuError for a unit it cannot use."""
+        names = [roles.output] + [v for v in roles.record if v != roles.output]
+        if needs_velocity and roles.velocity not in names:
+            names.append(roles.velocity)
+        velocity_index = names.index(roles.velocity) if needs_velocity else None
+        output = plant.si_conversion(roles.output, "angle", "plant.output")
+        velocity = (plant.si_conversion(roles.velocity, "angular velocity", "plant.velocity")
+                    if velocity_index is not None else (1.0, 0.0))
+        scale, offset = plant.si_conversion(roles.input, "torque", "plant.input")
+        return cls(names, velocity_index, output, velocity, (1.0 / scale, -offset / scale))
+
+
+def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptions,
+             roles: PlantRoles, perturbations: Mapping[str, object] | None = None
+             ) -> LoopOutcome:
+    """Run one closed loop on a started plant.
+
+    Parameters
+    ----------
+    plant : Plant
+        A plant already started at ``options.start_time``.
+    controller : Controller
+        Reset by this function before the first sample.
+    reference : object
+        ``reference.evaluate(t) -> (y*, y*', y*'')`` in rad, rad/s, rad/s², on arrays.
+    options : LoopOptions
+        The time grid.
+    roles : PlantRoles
+        Names of the input, output, velocity, disturbance and recorded variables.
+    perturbations : mapping of str to object, optional
+        Values by perturbation kind (:attr:`Scenario.perturbations`: parameter jumps,
+        disturbance torque, sensor model); none if omitted.
+
+    Returns
+    -------
+    LoopOutcome
+
+    Raises
+    ------
+    FmuError
+        If an FMI call fails; the message gives the time and the FMU's last message.
+    """
+    grid = options.grid()
+    signals = LoopSignals.of(plant, roles, controller.needs_velocity)
+    schedule = PerturbationSchedule.build(perturbations or {}, plant, roles, grid)
+    targets = tuple(np.broadcast_to(np.asarray(v, dtype=float), grid.times.shape)
+                    for v in reference.evaluate(grid.times))
+    recorder = Recorder(grid.times, targets, signals.names, signals.output,
+                        schedule.measure is not None, schedule.columns)
+    last, status, diverged_at = _step_rows(plant, controller, grid, targets, signals, schedule,
+                                           recorder, roles.input, options.divergence_limit)
+    return LoopOutcome(recorder.columns(last), status, diverged_at)
+
+
+def _step_rows(plant, controller, grid, targets, signals, schedule, recorder, input_name,
+               limit) -> tuple[int, str, float | None]:
+    """The hot path of :func:`run_loop`: rows 0 … n; ``(rows taken, status, diverged_at)``."""
+    k, n = grid.substeps, len(grid.times) - 1
+    inputs = [input_name, *schedule.inputs]
+    read, out = plant.reader(signals.names)
+    write, inp = plant.writer(inputs)
+    step = plant.stepper()
+    record = recorder.row_writer(np.ctypeslib.as_array(out))
+    (y_scale, y_offset), (v_scale, v_offset) = signals.output, signals.velocity
+    (u_gain, u_shift), velocity_index = signals.input, signals.velocity_index
+    measure, extra = schedule.measure, schedule.input_values
+    action_rows, actions, action = schedule.action_rows, schedule.actions, 0
+    next_action = action_rows[0]
+    controller.reset()
+    control_step, h, nan = controller.step, grid.step, math.nan
+    time_list, (r_list, dr_list, ddr_list) = grid.times.tolist(), (v.tolist() for v in targets)
+    u = y_measured = 0.0
+    for j in range(n + 1):
+        while j == next_action:
+            actions[action](time_list[j])
+            action += 1
+            next_action = action_rows[action]
+        if (code := read()) >= FMI_FAILURE:
+            raise plant.fail(f"reading outputs at t = {time_list[j]:.6g} s", code)
+        if j % k == 0:
+            y = out[0] * y_scale + y_offset
+            if not abs(y - r_list[j]) <= limit:  # also catches NaN
+                return j, "diverged", time_list[j]
+            if measure is not None:
+                y = y_measured = measure(y, j // k)
+            velocity = out[velocity_index] * v_scale + v_offset \
+                if velocity_index is not None else nan
+            u = control_step(y, velocity, r_list[j], dr_list[j], ddr_list[j])
+            inp[0] = u * u_gain + u_shift
+            if not extra and (code := write()) >= FMI_FAILURE:
+                raise plant.fail(f"writing {input_name} at t = {time_list[j]:.6g} s", code)
+        if extra:
+            for position, values in extra:
+                inp[position] = values[j]
+            if (code := write()) >= FMI_FAILURE:
+                raise plant.fail(f"writing {', '.join(inputs)} at t = {time_list[j]:.6g} s",
+                                 code)
+        record(j, u, controller.velocity_estimate, y_measured)
+        if j < n and (code := step(time_list[j], h)) >= FMI_FAILURE:
+            raise plant.fail(f"doStep at t = {time_list[j]:.6g} s", code)
+    return n + 1, "ok", None
+
+
+def check_perturbations(plant: Plant, scenario: Scenario) -> None:
+    """Check the loop's variables and the perturbations' targets before a run.
+
+    The loop's roles and units, the ``plant.parameters`` overrides, then every
+    perturbation kind's targets (:func:`gpi_cosim.perturbations.check_perturbations`).
+
+    Raises
+    ------
+    ScenarioError, FmuError
+        Naming the scenario file, the key and the fix.
+    """
+    plant.check_roles(scenario.plant.roles, scenario.source)
+    for name in scenario.plant.parameters:
+        key = f"{scenario.source}: plant.parameters.{name}"
+        variable = plant.variable(name, key)
+        if variable.causality in ("output", "independent", "calculatedParameter") or \
+                variable.variability == "constant":
+            raise FmuError(f"{key}: '{name}' is a {variable.variability} "
+                           f"{variable.causality} of {plant.path.name}; plant.parameters sets "
+                           "parameters and start values")
+    check_targets(plant, scenario)
+
+
+def build_controller(scenario: Scenario) -> Controller:
+    """The scenario's controller, ready to :meth:`~Controller.reset`."""
+    return Controller.from_spec(scenario.controller)
+
+
+def open_plant(scenario: Scenario) -> Plant:
+    """Open the scenario's plant FMU, building the built-in FMUs on first use."""
+    from gpi_cosim.fmi.build import fmu_path
+
+    spec = scenario.plant
+    if spec.fmu is None:
+        return Plant(fmu_path(spec.model, spec.fmi_version), interface=spec.interface,
+                     tolerance=spec.tolerance)
+    try:
+        return Plant(spec.fmu, interface=spec.interface, tolerance=spec.tolerance)
+    except FmuError as error:
+        raise FmuError(f"{scenario.source}: plant.fmu: {error}") from None
+
+
+def simulate(scenario: Scenario, plant: Plant | None = None) -> SimulationResult:
+    """Run a scenario's closed loop once.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        From :func:`gpi_cosim.load_scenario`.
+    plant : Plant, optional
+        An open plant to reuse (it is re-started); opened and closed here if omitted.
+
+    Returns
+    -------
+    SimulationResult
+        ``.trace`` with ``time`` [s], ``reference``, ``output``, ``error`` [rad],
+        ``control`` [N·m], the recorded variables and the nominal model's derived
+        signals (:func:`gpi_cosim.models.base.derived_signals`); ``.metrics``.
+
+    Raises
+    ------
+    FmuError
+        If the FMU is unusable or fails mid-run.
+    """
+    own = plant is None
+    plant = open_plant(scenario) if own else plant
+    try:
+        sim = scenario.simulation
+        check_perturbations(plant, scenario)
+        plant.start(scenario.plant.parameters, sim.start_time, sim.stop_time)
+        options = LoopOptions(sim.start_time, sim.stop_time, scenario.controller.sample_period,
+                              sim.substeps, sim.divergence_limit)
+        outcome = run_loop(plant, build_controller(scenario), scenario.reference, options,
+                           scenario.plant.roles, scenario.perturbations)
+    finally:
+        if own:
+            plant.close()
+    trace = pd.DataFrame(outcome.columns)
+    for name, values in derived_signals(scenario.controller.model, scenario.reference,
+                                        trace).items():
+        trace[name] = values
+    if outcome.status == "ok":
+        metrics = trace_metrics(trace["time"], trace["error"], trace["control"])
+    else:
+        metrics = dict.fromkeys(METRIC_KEYS, math.nan)
+    metrics["status"] = outcome.status
+    metrics["diverged_at"] = outcome.diverged_at
+    return SimulationResult(trace=trace, metrics=metrics, scenario=scenario)

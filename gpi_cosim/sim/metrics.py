@@ -1,0 +1,169 @@
+"""Performance metrics of a closed-loop trace: pure functions of arrays, and their registry.
+
+Every function takes the time grid ``t`` [s] and a signal on it, and integrates by
+the trapezoid rule, so each can be checked by hand on an analytic trace such as
+``e(t) = exp(-t)``. :data:`METRICS` is the only list of the metrics every run reports
+(:attr:`SimulationResult.metrics`, the sweep's table, the report): a new one is its
+function plus one line there.
+
+Imports: nothing of gpi_cosim.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One reported metric of a trace.
+
+    Attributes
+    ----------
+    function : callable
+        ``function(*signals) -> float``, on the trace's columns named by ``signals``.
+    signals : tuple of str
+        Its arguments, among ``"time"`` [s], ``"error"`` [rad] and ``"control"`` [N·m].
+    unit : str
+        The unit of its value, e.g. ``"rad·s"``.
+    label : str
+        Its short name in figures and tables, e.g. ``"max |e|"``.
+    """
+
+    function: Callable[..., float]
+    signals: tuple[str, ...]
+    unit: str
+    label: str
+
+
+def iae(t, e) -> float:
+    """Integral of the absolute error, ∫|e| dt [rad·s]."""
+    return float(np.trapezoid(np.abs(e), t))
+
+
+def ise(t, e) -> float:
+    """Integral of the squared error, ∫e² dt [rad²·s]."""
+    return float(np.trapezoid(np.square(e), t))
+
+
+def itae(t, e) -> float:
+    """Time-weighted absolute error, ∫(t − t0)|e| dt [rad·s²], t0 the first time."""
+    t = np.asarray(t, dtype=float)
+    return float(np.trapezoid((t - t[0]) * np.abs(e), t))
+
+
+def max_abs_error(e) -> float:
+    """max |e| [rad]."""
+    return float(np.max(np.abs(e)))
+
+
+def final_abs_error(e) -> float:
+    """|e| at the last sample [rad]."""
+    return float(abs(np.asarray(e)[-1]))
+
+
+def peak_abs_control(u) -> float:
+    """max |u| [N·m]."""
+    return float(np.max(np.abs(u)))
+
+
+def rms_control(t, u) -> float:
+    """Root mean square torque over the run, sqrt(∫u² dt / T) [N·m]."""
+    t = np.asarray(t, dtype=float)
+    return float(np.sqrt(np.trapezoid(np.square(u), t) / (t[-1] - t[0])))
+
+
+def settling_time(t, e, band: float, after: float | None = None) -> float:
+    """Time from ``after`` until |e| enters ``band`` for good [s].
+
+    This is the recovery time after an event (a parameter jump at ``after``). The
+    crossing is interpolated linearly between samples.
+
+    Parameters
+    ----------
+    t, e : array_like
+        Time [s] and error [rad].
+    band : float
+        Half-width of the tolerance band [rad].
+    after : float, optional
+        Start of the interval [s]; the first time by default.
+
+    Returns
+    -------
+    float
+        0 if |e| stays in the band from ``after`` on; ``inf`` if it is outside at the end.
+    """
+    t = np.asarray(t, dtype=float)
+    e = np.abs(np.asarray(e, dtype=float))
+    start = t[0] if after is None else after
+    inside = t >= start
+    t, e = t[inside], e[inside]
+    if e[-1] > band:
+        return float("inf")
+    outside = np.nonzero(e > band)[0]
+    if len(outside) == 0:
+        return 0.0
+    i = outside[-1]
+    crossing = t[i] + (e[i] - band) / (e[i] - e[i + 1]) * (t[i + 1] - t[i])
+    return float(crossing - start)
+
+
+def time_in_saturation(t, u, limits: tuple[float, float]) -> float:
+    """Time the held torque sits at a limit [s] (each sample holds until the next).
+
+    Parameters
+    ----------
+    t : array_like
+        Time [s].
+    u : array_like
+        Applied torque [N·m], held from each time to the next.
+    limits : tuple of float
+        (low, high) [N·m].
+    """
+    t = np.asarray(t, dtype=float)
+    u = np.asarray(u, dtype=float)[:-1]
+    at_limit = (u <= limits[0]) | (u >= limits[1])
+    return float(np.sum(np.diff(t)[at_limit]))
+
+
+def peak_abs(x) -> float:
+    """max |x|, e.g. the peak wheel speed of the pendulum [rad/s]."""
+    return float(np.max(np.abs(x)))
+
+
+#: The metrics of :attr:`SimulationResult.metrics` (besides ``status``), in order.
+METRICS: dict[str, Metric] = {
+    "iae": Metric(iae, ("time", "error"), "rad·s", "IAE"),
+    "ise": Metric(ise, ("time", "error"), "rad²·s", "ISE"),
+    "itae": Metric(itae, ("time", "error"), "rad·s²", "ITAE"),
+    "max_abs_error": Metric(max_abs_error, ("error",), "rad", "max |e|"),
+    "final_abs_error": Metric(final_abs_error, ("error",), "rad", "final |e|"),
+    "peak_abs_control": Metric(peak_abs_control, ("control",), "N·m", "peak |u|"),
+    "rms_control": Metric(rms_control, ("time", "control"), "N·m", "RMS u"),
+}
+#: The metric keys, in order.
+METRIC_KEYS: tuple[str, ...] = tuple(METRICS)
+#: The unit of each metric.
+METRIC_UNITS: dict[str, str] = {name: metric.unit for name, metric in METRICS.items()}
+#: The label of each metric in figures and tables.
+METRIC_LABELS: dict[str, str] = {name: metric.label for name, metric in METRICS.items()}
+
+
+def trace_metrics(t, e, u) -> dict[str, float]:
+    """All of :data:`METRIC_KEYS` for one trace.
+
+    Parameters
+    ----------
+    t : array_like
+        Time [s].
+    e : array_like
+        Tracking error [rad].
+    u : array_like
+        Applied torque [N·m].
+    """
+    signals = {"time": t, "error": e, "control": u}
+    return {name: metric.function(*(signals[s] for s in metric.signals))
+            for name, metric in METRICS.items()}

@@ -1,0 +1,86 @@
+"""The result of one closed-loop run, in the pattern of python-control's TimeResponseData.
+
+Imports: models.base (the model's figure hooks), config (the Scenario type only).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import pandas as pd
+
+from gpi_cosim.models.base import response_style
+
+if TYPE_CHECKING:
+    from gpi_cosim.config.load import Scenario
+
+
+@dataclass
+class SimulationResult:
+    """One run's trace and metrics.
+
+    Attributes
+    ----------
+    trace : pandas.DataFrame
+        Columns ``time`` [s], ``reference`` [rad], ``output`` [rad], ``error`` = output −
+        reference [rad], ``control`` [N·m, after saturation], ``velocity_estimate``
+        [rad/s] and every recorded plant variable.
+    metrics : dict
+        ``iae``, ``ise``, ``itae``, ``max_abs_error``, ``final_abs_error``,
+        ``peak_abs_control``, ``rms_control`` (NaN unless ``status`` is ``"ok"``),
+        ``status`` and ``diverged_at`` [s or None].
+    scenario : Scenario
+        The scenario that produced it.
+    """
+
+    trace: pd.DataFrame
+    metrics: dict
+    scenario: Scenario
+
+    def to_pandas(self) -> pd.DataFrame:
+        """The trace as a DataFrame."""
+        return self.trace
+
+    def plot(self, path: str | Path | None = None):
+        """The paper's panels: angle and reference, the model's middle panel, and torque.
+
+        The middle panel is the error θ − θ* [rad], unless the controller's nominal
+        model draws its own (:func:`gpi_cosim.models.base.response_style`): the
+        inertia-wheel pendulum shows θ1 and θ1*, the wheel speed with its
+        flatness-based nominal, and the motor torque.
+
+        Parameters
+        ----------
+        path : path-like, optional
+            Where to save the figure as PNG.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        from matplotlib.figure import Figure
+
+        trace = self.trace
+        t = trace["time"]
+        style = response_style(self.scenario.controller.model, trace)
+        fig = Figure(figsize=(7.5, 8), layout="constrained")  # outside pyplot's global state
+        axes = fig.subplots(3, 1, sharex=True)
+        axes[0].plot(t, trace["output"], label=f"{style.angle} (plant)")
+        axes[0].plot(t, trace["reference"], "--", label=f"{style.angle}* (reference)")
+        axes[0].set_ylabel(f"{style.angle} [rad]")
+        axes[0].legend(loc="best")
+        style.middle_panel(axes[1], trace)
+        axes[2].plot(t, trace["control"], color="C2")
+        axes[2].set_ylabel(f"{style.input_label} [N·m]")
+        axes[2].set_xlabel("time t [s]")
+        for ax in axes:
+            ax.grid(True, alpha=0.3)
+        m = self.metrics
+        status = m["status"] if m["status"] != "ok" else \
+            f"max |e| = {m['max_abs_error']:.2e} rad, final |e| = {m['final_abs_error']:.2e} rad"
+        fig.suptitle(f"{self.scenario.name}: {status}")
+        if path is not None:
+            fig.savefig(path, dpi=120)
+        return fig

@@ -1,0 +1,37 @@
+"""The layout refactor changed no behaviour: outputs are bit-identical to those saved
+before it, in ``tests/data/`` (the paper scenarios' trace.csv and metrics.json from
+``gpi-cosim run``, and a small sweep's runs.parquet from ``gpi-cosim sweep``)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from gpi_cosim.cli import main
+
+DATA = Path(__file__).parent / "data"
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+
+
+@pytest.mark.parametrize("name", ["paper_single_link", "paper_inertia_wheel"])
+def test_paper_run_is_bit_identical(name, tmp_path):
+    assert main(["run", str(SCENARIOS / f"{name}.toml"), "--out", str(tmp_path)]) == 0
+    saved = DATA / name
+    assert json.loads((tmp_path / "metrics.json").read_text()) == \
+        json.loads((saved / "metrics.json").read_text())
+    # The CSV text itself: pandas writes floats as their shortest round-trip repr.
+    assert (tmp_path / "trace.csv").read_text() == (saved / "trace.csv").read_text()
+
+
+def test_sweep_table_is_bit_identical(tmp_path):
+    out = tmp_path / "sweep"
+    assert main(["sweep", str(DATA / "baseline_sweep.toml"), "--out", str(out),
+                 "--workers", "2"]) == 0
+    got = pd.read_parquet(out / "runs.parquet")
+    saved = pd.read_parquet(DATA / "baseline_sweep.runs.parquet")
+    assert list(got.columns) == list(saved.columns)
+    assert (got["status"] == "ok").all()
+    pd.testing.assert_frame_equal(got, saved, check_exact=True)

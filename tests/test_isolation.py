@@ -1,0 +1,73 @@
+"""The child-process protocol: answers, crashes, exits and hangs, told apart by type."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import pytest
+
+from gpi_cosim.batch.isolation import Child, Died, Message, TimedOut, check_timeout
+from gpi_cosim.errors import GpiCosimError
+
+
+def echo(channel, init):
+    """Answer every message with (init, message) until the parent closes the pipe."""
+    while (message := channel.receive()) is not None:
+        channel.send((init, message))
+
+
+def crash(channel, init):
+    os.kill(os.getpid(), signal.SIGSEGV)
+
+
+def fail(channel, init):
+    raise RuntimeError(f"bad {init}")
+
+
+def hang(channel, init):
+    time.sleep(60)
+
+
+def test_answers_in_order_and_closes_cleanly():
+    child = Child(f"{__name__}:echo", "x")
+    child.start()
+    for value in range(3):
+        assert child.send(value)
+    assert [child.receive(10) for _ in range(3)] == [Message(("x", v)) for v in range(3)]
+    child.close()
+    assert child.process.returncode == 0
+
+
+def test_a_crash_is_died_with_the_signal():
+    child = Child(f"{__name__}:crash", None)
+    child.start()
+    outcome = child.receive(30)
+    assert isinstance(outcome, Died) and outcome.signal == "SIGSEGV"
+    assert "the worker process died of SIGSEGV" in outcome.reason
+    child.kill()
+
+
+def test_an_exception_is_died_with_its_stderr_tail():
+    child = Child(f"{__name__}:fail", 7, what="the check process")
+    child.start()
+    outcome = child.receive(30)
+    assert isinstance(outcome, Died) and outcome.exit_code == 1 and outcome.signal is None
+    assert outcome.reason.startswith("the check process exited with status 1")
+    assert "RuntimeError: bad 7" in outcome.reason
+    child.kill()
+
+
+def test_a_hang_times_out_and_kill_ends_it():
+    child = Child(f"{__name__}:hang", None)
+    child.start()
+    assert child.receive(0.5) == TimedOut(0.5)
+    child.kill()
+    assert not child.alive and child.process.returncode == -signal.SIGKILL
+
+
+@pytest.mark.parametrize("value", [0, -1, float("inf"), float("nan"), 2e6, True, "5"])
+def test_bad_timeouts_are_one_line(value):
+    with pytest.raises(GpiCosimError, match="--timeout must be a finite number"):
+        check_timeout(value)

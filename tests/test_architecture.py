@@ -25,6 +25,7 @@ PACKAGE = ROOT / "gpi_cosim"
 #: scenario -> plant + controller + perturbations -> loop -> result -> sweep -> report.
 LAYERS = {
     "errors": set(),
+    "folders": {"errors"},
     "_renamed": set(),
     "trajectory": set(),
     "models": {"trajectory"},

@@ -139,3 +139,40 @@ def test_out_that_is_a_file_is_refused_before_any_work(tmp_path, capsys):
         assert main(["run", str(path), "--out", str(out)]) == 2
         assert "is a file, not a folder" in capsys.readouterr().err
     assert blocker.read_text() == "x"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["run", "{scenario}", "--out", "/proc/gpi-x"], r"--out /proc/gpi-x: cannot write in /proc"),
+    (["run", "{scenario}", "--out", "/sys/gpi-x"], r"--out /sys/gpi-x: cannot write in /sys"),
+    (["run", "{scenario}", "--out", ""], r"--out: the path is empty"),
+    (["run", "{scenario}", "--out", "{file}/x"], r"is under .*, which is a file"),
+    (["fmus", "build", "--out", "/proc/gpi-x"], r"--out /proc/gpi-x: cannot write in /proc"),
+    (["fmus", "build", "--out", ""], r"--out: the path is empty"),
+    (["sweep", "{sweep}", "--out", "/proc/gpi-x"], r"--out /proc/gpi-x: cannot write in /proc"),
+    (["sweep", "{sweep}", "--out", ""], r"--out: the path is empty"),
+])
+def test_an_output_folder_that_cannot_be_is_refused_before_any_work(
+        tmp_path, capsys, monkeypatch, argv, message):
+    """One line, exit 2, and neither the loop nor the build ever starts."""
+    import gpi_cosim.fmi.build
+    import gpi_cosim.sim.loop
+
+    def never(*args, **kwargs):
+        raise AssertionError("work started before --out was checked")
+
+    monkeypatch.setattr(gpi_cosim.sim.loop, "simulate", never)
+    monkeypatch.setattr(gpi_cosim.fmi.build, "build_fmus", never)
+    scenario = write_scenario(tmp_path, paper_data("single_link", simulation__stop_time=0.5))
+    file = tmp_path / "a_file"
+    file.write_text("x")
+    sweep = write_scenario(tmp_path, paper_data(
+        "single_link", simulation__stop_time=0.5,
+        sweep={"grid": {"controller.sample_period": [0.001, 0.002]}}), name="sweep.toml")
+    monkeypatch.setattr("gpi_cosim.cli.sweep.run_sweep", never)
+    monkeypatch.setattr("gpi_cosim.cli.sweep.plan_sweep", never)
+    argv = [a.format(scenario=scenario, file=file, sweep=sweep) for a in argv]
+    before = sorted(tmp_path.iterdir())
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and re.search(message, err[0]), err
+    assert sorted(tmp_path.iterdir()) == before

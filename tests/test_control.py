@@ -75,6 +75,53 @@ def test_non_hurwitz_gains_raise_with_their_roots():
         require_hurwitz((1.0, 1.0, 0.0))  # a root at 0 is not strictly stable
 
 
+# --- marginal stability: roots within a relative tolerance of the imaginary axis -------
+
+MARGINAL = {"reference": {"initial": 0.0, "final": 1.0, "t_start": 0.1, "t_end": 0.5},
+            "simulation": {"stop_time": 1.0}}
+
+
+@pytest.mark.parametrize("time", ["normalized", "physical"])
+@pytest.mark.parametrize("l", [0.1, 0.3, 0.4, 0.7, 1.3, 2.9])
+def test_s_plus_3_times_s2_plus_1_is_refused_in_either_time(time, l):
+    """(s+3)(s²+1): roots ±j exactly; rounding in ω0^j decides the sign of their real
+    parts, so the test must have a margin."""
+    from gpi_cosim import load_scenario
+
+    data = {**MARGINAL, "controller": {"design": {"gains": [3, 1, 3], "time": time},
+                                       "model": {"kind": "single_link", "l": l}}}
+    with pytest.raises(ScenarioError, match=r"controller\.design: .*imaginary axis"):
+        load_scenario(data)
+
+
+@pytest.mark.parametrize("gains", [
+    (3.0, 1.0, 3.0),                                  # (s+3)(s²+1)
+    tuple(np.poly([1j, -1j, 1j, -1j, -2]).real[1:]),  # (s²+1)²(s+2): a double pair
+    tuple(np.poly([-1e-12 + 5j, -1e-12 - 5j, -1]).real[1:]),  # left of the axis, barely
+    (1.0, 0.0),                                       # s² + s: a root at 0
+])
+def test_roots_on_or_near_the_imaginary_axis_are_refused(gains):
+    with pytest.raises(ScenarioError, match="imaginary axis"):
+        require_hurwitz(gains)
+
+
+@pytest.mark.parametrize("poles", [
+    [-1e-4 + 1j, -1e-4 - 1j, -3],  # lightly damped (ζ = 1e-4), but damped
+    [-1e-3, -10, -10],             # slow real pole beside fast ones
+    [-2, -2, -2, -2, -2, -2, -2],  # a 7-fold pole (integrals = 5)
+])
+def test_lightly_damped_but_stable_designs_pass(poles):
+    require_hurwitz(poles_design(poles))
+
+
+def test_the_tolerance_is_documented_and_in_the_message():
+    from gpi_cosim.control.design import HURWITZ_TOLERANCE
+
+    assert 1e-9 <= HURWITZ_TOLERANCE <= 1e-6
+    with pytest.raises(ScenarioError, match=f"{HURWITZ_TOLERANCE:g}"):
+        require_hurwitz((3.0, 1.0, 3.0))
+
+
 def test_reconstructor_is_exact_for_held_torque_and_linear_drift():
     # a(y(t)) = 2 t over [0, h] with u held: trapezoid is exact, Euler misses h² (slope)/2.
     h, b_u = 0.01, 3.0

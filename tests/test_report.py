@@ -284,11 +284,13 @@ def test_a_store_without_rows_gives_one_line(tmp_path, capsys):
     out = sweep(tmp_path, "store", data)
     runs = pq.read_table(out / "runs.parquet")
     pq.write_table(runs.slice(0, 0), out / "runs.parquet")
+    (out / "journal.jsonl").unlink()
     capsys.readouterr()
     assert main(["report", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"gpi-cosim: error: {out}: the store holds no finished run yet; run "
-                   f"`gpi-cosim sweep SCENARIO --out {out}` (it resumes) first"]
+                   f"`gpi-cosim sweep {tmp_path / 'store.toml'} --out {out.resolve()}` "
+                   "(it resumes) first"]
     assert not (out / "report.html").exists() and not list(out.glob("*.png"))
     with pytest.raises(GpiCosimError, match="unknown metric 'nosuch'"):
         build_report(out, metric="nosuch")

@@ -286,7 +286,7 @@ def test_an_error_inside_a_run_is_recorded_as_failed_with_its_message(tmp_path, 
     data["events"] = [{"time": 0.3, "parameter": "m", "factor": 1.5}]
     data["sweep"] = {"grid": {"events[0].factor": [1.5, 2.0]}}
     summary = run_sweep(load_scenario(data, name="bad_step"), tmp_path / "s", SERIAL)
-    assert summary.counts == {"ok": 1, "diverged": 0, "failed": 1, "timeout": 0}
+    assert summary.counts == {"ok": 1, "diverged": 0, "failed": 1, "timeout": 0, "killed": 0}
     frame = table(tmp_path / "s").set_index("events[0].factor")
     assert frame.loc[2.0, "status"] == "failed"
     assert frame.loc[2.0, "error"] == "plant.fmu: doStep returned fmi2Error at t = 0.3 s (test)"
@@ -319,7 +319,7 @@ def cli(*args) -> list[str]:
 def test_a_sweep_killed_halfway_resumes_to_the_uninterrupted_table(tmp_path):
     path = resume_toml(tmp_path)
     out = tmp_path / "killed"
-    env = os.environ | {"PYTHONPATH": str(ROOT)}
+    env = os.environ | {"PYTHONPATH": str(ROOT), "TMPDIR": str(tmp_path)}  # SIGKILL: no cleanup
     process = subprocess.Popen(cli(path, "--out", out, "--workers", "1"), env=env,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                start_new_session=True)
@@ -393,7 +393,7 @@ def test_crashing_and_hanging_runs_are_recorded_and_the_sweep_goes_on(tmp_path, 
     summary = run_sweep(plan, tmp_path / "local",
                         SweepOptions(executor="processes", workers=2, timeout=3.0,
                                      progress=False))
-    assert summary.counts == {"ok": 3, "diverged": 0, "failed": 2, "timeout": 1}
+    assert summary.counts == {"ok": 3, "diverged": 0, "failed": 2, "timeout": 1, "killed": 0}
     check_isolated(tmp_path / "local", faulty_fmu)
     # resuming tries the timed-out run again (a larger --timeout may let it finish),
     # and only that one; the table keeps one row per run
@@ -556,9 +556,9 @@ def test_a_malformed_scheduler_address_is_refused_before_anything_is_written(
 
 def test_an_unreachable_scheduler_leaves_no_store(tmp_path, capsys, monkeypatch):
     pytest.importorskip("distributed")
-    import gpi_cosim.batch.executors
+    import gpi_cosim.batch.dask_cluster
 
-    monkeypatch.setattr(gpi_cosim.batch.executors, "_SCHEDULER_TIMEOUT", 1.0)
+    monkeypatch.setattr(gpi_cosim.batch.dask_cluster, "_SCHEDULER_TIMEOUT", 1.0)
     out = tmp_path / "out"
     address = f"tcp://127.0.0.1:{free_port()}"
     assert main(["sweep", str(SCENARIOS / "sweep_mass_jump.toml"), "--out", str(out),
@@ -633,8 +633,8 @@ def test_out_naming_a_file_is_refused_before_anything_runs(tmp_path, capsys):
     afile.write_text("keep me\n")
     for out, where in ((afile, "is a file"), (afile / "sub", f"is under {afile}, which is a file")):
         assert main(["sweep", str(SCENARIOS / "sweep_mass_jump.toml"), "--out", str(out)]) == 2
-        assert one_error_line(capsys) == f"gpi-cosim: error: {out}: {where}, not a result " \
-            "folder; pass --out a folder (new or holding a store of this sweep)"
+        assert one_error_line(capsys) == f"gpi-cosim: error: --out {out}: {where}, not a " \
+            "folder; name a folder"
     assert afile.read_text() == "keep me\n"
 
 
@@ -671,8 +671,8 @@ def test_a_corrupt_store_gives_one_line_on_resume_and_on_report(tmp_path, capsys
     line = one_error_line(capsys)
     assert re.match(pattern, line), line
     assert main(["report", str(out)]) == 2
-    line = one_error_line(capsys)
-    assert re.match(pattern, line), line
+    line = one_error_line(capsys)  # the report names its own fix (tests/test_report_faults.py)
+    assert line.startswith(f"gpi-cosim: error: {out / name}: ") and "--out or" not in line
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # nothing touched
 
 

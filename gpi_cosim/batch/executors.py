@@ -9,13 +9,19 @@
     ``depth`` runs queued at a time. Each keeps its plants open and re-starts them (FMI
     reset) between runs; nothing is extracted twice. A child that dies (a segfault in
     the FMU) or exceeds ``timeout`` is killed, its run is recorded as ``failed`` or
-    ``timeout`` with the reason, and a fresh child takes its place.
+    ``timeout`` with the reason (``killed`` if a SIGKILL or SIGTERM from outside the
+    sweep ended it), and a fresh child takes its place.
 ``dask``
     Runs are Dask tasks (``scheduler`` address, or ``dask_local`` workers of a
     LocalCluster on 127.0.0.1). Inside each Dask worker thread the run goes to the
     same kind of child process, so a crash or a hang never kills the Dask worker.
     Dask workers need the same environment and, with ``save_traces``, the same
-    filesystem as this process.
+    filesystem as this process. A LocalCluster's workers keep their files (Dask's
+    scratch space, their children's FMUs) in one temporary folder that this process
+    removes when the cluster is closed, even after a kill.
+
+``workers`` and ``dask_local`` are capped at the usable cores, with one warning line on
+stderr, unless ``oversubscribe`` is set (:func:`capped_workers`).
 
 :data:`EXECUTORS` is the only list of executors. An executor is a frozen dataclass of
 its own options; its class adds its command-line flags (:meth:`Executor.add_arguments`),
@@ -25,15 +31,16 @@ checks those fields (:meth:`Executor.check_options`) and is built from them
 (:meth:`Executor.from_options`). Adding an executor is one class here and one line in
 :data:`EXECUTORS`.
 
-Imports: errors, batch.isolation, batch.run, batch.store.
+Imports: errors, batch.dask_cluster, batch.isolation, batch.run, batch.store.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
 import queue
-import re
+import sys
 import threading
 import time
 from collections import deque
@@ -41,6 +48,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol
 
+from gpi_cosim.batch.dask_cluster import check_scheduler, dask_client  # noqa: F401
 from gpi_cosim.batch.isolation import Child, Message, TimedOut
 from gpi_cosim.batch.run import (
     WORKER_ENTRY,
@@ -57,10 +65,6 @@ from gpi_cosim.errors import GpiCosimError
 #: The executor of a sweep given no executor flag.
 DEFAULT_EXECUTOR = "processes"
 _STARTUP_TIMEOUT = 120.0
-#: Seconds to wait for a Dask scheduler to answer.
-_SCHEDULER_TIMEOUT = 30.0
-#: ``tcp://HOST:PORT`` or ``HOST:PORT`` (HOST a name, an IPv4 or a bracketed IPv6 address).
-_ADDRESS = re.compile(r"(?:tcp://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):([0-9]{1,5})")
 
 OnRow = Callable[[dict], None]
 
@@ -110,6 +114,19 @@ def usable_cores() -> int:
         return os.cpu_count() or 1
 
 
+def capped_workers(requested: int | None, oversubscribe: bool, flag: str) -> int | None:
+    """``requested`` workers, capped at :func:`usable_cores` unless ``oversubscribe``.
+
+    A capped count prints one warning line on stderr naming ``flag``.
+    """
+    cores = usable_cores()
+    if requested is None or requested <= cores or oversubscribe:
+        return requested
+    print(f"gpi-cosim: warning: {flag} {requested} is more than the {cores} usable cores; "
+          f"starting {cores} (add --oversubscribe to start {requested})", file=sys.stderr)
+    return cores
+
+
 def _check_count(value, name: str) -> None:
     if value is not None and (isinstance(value, bool) or not isinstance(value, int)
                               or value < 1):
@@ -119,21 +136,6 @@ def _check_count(value, name: str) -> None:
 def _check_flag_count(value, flag: str) -> None:
     if value is not None and value < 1:
         raise GpiCosimError(f"{flag} must be >= 1, got {value}")
-
-
-def check_scheduler(address: str, flag: str = "--scheduler") -> str:
-    """Refuse a Dask scheduler address not of the form ``tcp://HOST:PORT`` or ``HOST:PORT``.
-
-    Raises
-    ------
-    GpiCosimError
-        One line naming ``flag`` and the expected form.
-    """
-    match = _ADDRESS.fullmatch(address) if isinstance(address, str) else None
-    if match is None or not 0 < int(match.group(2)) < 65536:
-        raise GpiCosimError(f"{flag}: {address!r} is not a Dask scheduler address; write "
-                            "tcp://HOST:PORT or HOST:PORT, e.g. tcp://10.0.0.5:8786")
-    return address
 
 
 # --- serial ------------------------------------------------------------------------------
@@ -199,6 +201,12 @@ class WorkerProcess:
         self.inflight: deque[RunRequest] = deque()
         self.unsent: list[RunRequest] = []
         self.head_started = 0.0
+        self.stopped = False
+
+    def stop(self) -> None:
+        """Kill the child for good: the sweep is ending, and no fresh one may start."""
+        self.stopped = True
+        self.kill()
 
     def kill(self) -> None:
         """Kill the child and close its pipes; the next run starts a fresh one."""
@@ -219,9 +227,11 @@ class WorkerProcess:
         Raises
         ------
         GpiCosimError
-            If three children in a row fail to start.
+            If three children in a row fail to start, or after :meth:`stop`.
         """
         for attempt in range(3):
+            if self.stopped:
+                raise GpiCosimError("the sweep is stopping")
             if self.child is None:
                 self.child = Child(WORKER_ENTRY, self.context, what="the worker process")
                 self.child.start()
@@ -268,6 +278,9 @@ class WorkerProcess:
             return failure_row(request, Status.TIMEOUT, f"the run took longer than "
                                f"{timeout:g} s and its worker was killed; raise --timeout if "
                                "it is only slow")
+        if outcome.killed:
+            return failure_row(request, Status.KILLED, f"{outcome.reason}; the sweep runs "
+                               "it again when resumed")
         return failure_row(request, Status.FAILED, outcome.reason)
 
     def run(self, request: RunRequest) -> dict:
@@ -327,7 +340,8 @@ class ProcessesExecutor:
 
     @classmethod
     def from_options(cls, options) -> ProcessesExecutor:
-        return cls(workers=options.workers)
+        return cls(workers=capped_workers(options.workers, options.oversubscribe,
+                                          "--workers"))
 
     def session(self) -> contextlib.AbstractContextManager:
         return contextlib.nullcontext()
@@ -336,8 +350,8 @@ class ProcessesExecutor:
             on_row: OnRow) -> None:
         """One thread per child; each keeps ``depth`` runs queued in its child's pipe, so
         the child never waits for this process between runs."""
-        todo: queue.SimpleQueue = queue.SimpleQueue()
-        for request in requests:
+        todo = requests if hasattr(requests, "get_nowait") else queue.SimpleQueue()
+        for request in requests if todo is not requests else ():  # else built when taken
             todo.put(request)
         results: queue.SimpleQueue = queue.SimpleQueue()
         stopping = threading.Event()
@@ -367,17 +381,27 @@ def _stop(children: list[WorkerProcess], threads: list[threading.Thread],
             thread.join(timeout=15)
     stopping.set()
     for child in children:
-        child.kill()
+        child.stop()
     for thread in threads:
         thread.join(timeout=10)
     for child in children:  # a thread may have started one while we were stopping
-        child.kill()
+        child.stop()
 
 
 # --- Dask --------------------------------------------------------------------------------
 
 _DASK_CHILDREN: dict = {}
 _DASK_LOCK = threading.Lock()
+
+
+def close_dask_children() -> None:
+    """Kill this Dask worker's child processes and remove their FMUs (at the end of a
+    sweep, and when the Dask worker exits)."""
+    with _DASK_LOCK:
+        children = list(_DASK_CHILDREN.values())
+        _DASK_CHILDREN.clear()
+    for child in children:
+        child.kill()
 
 
 def dask_task(context: RunContext, request: RunRequest) -> dict:
@@ -388,56 +412,15 @@ def dask_task(context: RunContext, request: RunRequest) -> dict:
     """
     key = (threading.get_ident(), context.digest)
     with _DASK_LOCK:
+        if not _DASK_CHILDREN:  # once per worker process (and again after a close)
+            atexit.unregister(close_dask_children)
+            atexit.register(close_dask_children)
         child = _DASK_CHILDREN.get(key)
         if child is None:
             for other in [k for k in _DASK_CHILDREN if k[0] == key[0]]:
                 _DASK_CHILDREN.pop(other).kill()  # a previous sweep's child
             child = _DASK_CHILDREN[key] = WorkerProcess(context)
     return child.run(request)
-
-
-def _client(scheduler: str | None, local_workers: int, resources: contextlib.ExitStack):
-    """A Dask client of ``scheduler``, or of a LocalCluster that ``resources`` closes."""
-    from distributed import Client, LocalCluster
-
-    if scheduler is None:
-        try:
-            cluster = LocalCluster(n_workers=local_workers, threads_per_worker=1,
-                                   processes=True, host="127.0.0.1", dashboard_address=None)
-            resources.callback(cluster.close)
-            return Client(cluster)
-        except Exception as error:  # noqa: BLE001 - any start-up failure is one line
-            raise GpiCosimError(f"cannot start a Dask LocalCluster of {local_workers} "
-                                f"workers ({one_line(error)}); check --dask-local, or "
-                                "run without Dask") from None
-    try:
-        return Client(scheduler, timeout=_SCHEDULER_TIMEOUT)
-    except Exception as error:  # noqa: BLE001 - OSError, TimeoutError, ValueError…
-        raise GpiCosimError(f"cannot reach the Dask scheduler at {scheduler} "
-                            f"({one_line(error)}); check --scheduler") from None
-
-
-@contextlib.contextmanager
-def dask_client(scheduler: str | None, local_workers: int | None):
-    """A Dask client: of the scheduler at ``scheduler``, or of a LocalCluster of
-    ``local_workers`` workers on 127.0.0.1 (closed on exit).
-
-    Raises
-    ------
-    GpiCosimError
-        If distributed is missing, the address is malformed, the scheduler cannot be
-        reached or the LocalCluster cannot start: one line.
-    """
-    if scheduler is not None:
-        check_scheduler(scheduler)
-    try:
-        import distributed  # noqa: F401
-    except ImportError:
-        raise GpiCosimError("the Dask executor needs dask[distributed]: pip install "
-                            "'dask[distributed]'") from None
-    with contextlib.ExitStack() as resources:
-        with _client(scheduler, local_workers, resources) as client:
-            yield client
 
 
 @dataclass(frozen=True)
@@ -475,7 +458,8 @@ class DaskExecutor:
 
     @classmethod
     def from_options(cls, options) -> DaskExecutor:
-        return cls(scheduler=options.scheduler, local_workers=options.dask_local)
+        return cls(scheduler=options.scheduler, local_workers=capped_workers(
+            options.dask_local, options.oversubscribe, "--dask-local"))
 
     def session(self) -> contextlib.AbstractContextManager:
         return dask_client(self.scheduler, self.local_workers or usable_cores())
@@ -492,11 +476,22 @@ class DaskExecutor:
                 try:
                     row = future.result()
                 except Exception as error:  # noqa: BLE001 - e.g. a lost Dask worker
-                    row = failure_row(futures[future], Status.FAILED,
-                                      f"the Dask task failed: {one_line(error)}")
+                    row = _dask_failure(futures[future], error)
                 on_row(row)
         finally:
             session.cancel(list(futures))
+            with contextlib.suppress(Exception):  # best effort: free the workers' FMUs
+                session.run(close_dask_children)
+
+
+def _dask_failure(request: RunRequest, error: Exception) -> dict:
+    """The row of a Dask task that raised: ``killed`` if its Dask worker died."""
+    from distributed import KilledWorker
+
+    if isinstance(error, KilledWorker):
+        return failure_row(request, Status.KILLED, f"its Dask worker died "
+                           f"({one_line(error)}); the sweep runs it again when resumed")
+    return failure_row(request, Status.FAILED, f"the Dask task failed: {one_line(error)}")
 
 
 #: Every executor, by the name SweepOptions.executor gives; the order of the flags.

@@ -10,12 +10,16 @@ stdout is discarded and the tail of its stderr is kept for error messages. A chi
 - receives one ``init`` message, then runs ``entry(channel, init)``, where ``entry`` is a
   ``"package.module:function"`` name and ``channel`` a :class:`Channel`;
 - dies with its parent (Linux ``PR_SET_PDEATHSIG``) and ignores Ctrl-C, which the
-  parent handles.
+  parent handles;
+- has a private temporary folder (its ``TMPDIR``, where its FMUs are extracted), which
+  the parent creates before it starts the child and removes once the child is gone,
+  however it ended: even a child killed with SIGKILL leaves nothing in ``$TMPDIR``.
 
 :meth:`Child.receive` returns exactly one of three outcomes, told apart by type, never by
 the text of a message: :class:`Message` (the child answered), :class:`Died` (it crashed
-or exited; ``reason`` is the one-line explanation every caller shows) or
-:class:`TimedOut`.
+or exited; ``reason`` is the one-line explanation every caller shows, and
+:attr:`Died.killed` tells a kill from outside, such as the OOM killer's SIGKILL, from a
+crash) or :class:`TimedOut`.
 
 Imports: errors.
 """
@@ -26,11 +30,14 @@ import math
 import os
 import pickle
 import selectors
+import shutil
 import signal
 import struct
 import subprocess
 import sys
+import tempfile
 import threading
+import time
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,7 +48,12 @@ from gpi_cosim.errors import GpiCosimError
 #: The largest accepted timeout [s] (about 11.6 days).
 MAX_TIMEOUT = 1e6
 _HEADER = struct.Struct(">I")
+#: Seconds :meth:`Child.receive` waits at a time before it looks again.
+_POLL = 0.25
 _CHILD_CODE = "from gpi_cosim.batch.isolation import child_main; child_main()"
+#: Signals that end a process from outside (the OOM killer, ``kill``, a job scheduler);
+#: any other signal (SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT...) is a crash.
+OUTSIDE_SIGNALS = frozenset({"SIGKILL", "SIGTERM"})
 
 
 @dataclass(frozen=True)
@@ -63,11 +75,19 @@ class Died:
         The signal's name when a signal ended it.
     exit_code : int or None
         Its exit status otherwise.
+    sent_by_parent : bool
+        The parent sent the signal itself (it killed a child that did not answer).
     """
 
     reason: str
     signal: str | None = None
     exit_code: int | None = None
+    sent_by_parent: bool = False
+
+    @property
+    def killed(self) -> bool:
+        """Killed from outside (SIGKILL or SIGTERM the parent did not send), not crashed."""
+        return self.signal in OUTSIDE_SIGNALS and not self.sent_by_parent
 
 
 @dataclass(frozen=True)
@@ -148,27 +168,45 @@ def check_timeout(timeout: float | None, flag: str = "--timeout") -> None:
                             f"{MAX_TIMEOUT:.0f}, got {timeout!r}")
 
 
-def child_environment() -> dict[str, str]:
+def child_environment(temp_folder: str | None = None) -> dict[str, str]:
     """The environment of a child: it imports what this process imports.
 
     ``PYTHONPATH`` starts with the folder holding ``gpi_cosim``, then every folder of
     this process's ``sys.path`` (user models beside a scenario, test helpers).
+    ``TMPDIR`` is ``temp_folder`` when given.
     """
     env = dict(os.environ)
     package_root = str(Path(__file__).resolve().parents[2])
     paths = [p for p in sys.path if p and os.path.isdir(p)]
     env["PYTHONPATH"] = os.pathsep.join(dict.fromkeys([package_root, *paths]))
+    if temp_folder is not None:
+        env["TMPDIR"] = temp_folder
     return env
 
 
-def exit_reason(code: int | None, what: str = "the worker process") -> Died:
-    """A child's exit status as a :class:`Died` with its one-line reason."""
+def exit_reason(code: int | None, what: str = "the worker process",
+                sent_by_parent: bool = False) -> Died:
+    """A child's exit status as a :class:`Died` with its one-line reason.
+
+    Parameters
+    ----------
+    code : int or None
+        ``Popen.returncode``: negative for a signal.
+    what : str
+        How the reason names the child.
+    sent_by_parent : bool
+        Whether this process sent the signal.
+    """
     if code is not None and code < 0:
         try:
             name = signal.Signals(-code).name
         except ValueError:
             name = f"signal {-code}"
-        return Died(f"{what} died of {name} (a crash in the FMU?)", signal=name)
+        if name in OUTSIDE_SIGNALS and not sent_by_parent:
+            return Died(f"{what} was killed by {name} from outside (out of memory? the OOM "
+                        "killer sends SIGKILL)", signal=name)
+        return Died(f"{what} died of {name} (a crash in the FMU?)", signal=name,
+                    sent_by_parent=sent_by_parent)
     return Died(f"{what} exited with status {code}", exit_code=code)
 
 
@@ -192,6 +230,8 @@ class Child:
         self.what = what
         self.process: subprocess.Popen | None = None
         self.channel: Channel | None = None
+        self.temp_folder: str | None = None
+        self._killed = False  # this process sent the child SIGKILL
         self._stderr: deque[str] = deque(maxlen=20)
 
     @property
@@ -199,7 +239,9 @@ class Child:
         return self.process is not None and self.process.poll() is None
 
     def start(self) -> None:
-        """Start the process and send it ``init``."""
+        """Make the child's temporary folder, start the process and send it ``init``."""
+        self.temp_folder = tempfile.mkdtemp(prefix="gpi-cosim-child-")
+        self._killed = False
         to_child_r, to_child_w = os.pipe()
         from_child_r, from_child_w = os.pipe()
         try:
@@ -207,10 +249,12 @@ class Child:
                 [sys.executable, "-c", _CHILD_CODE, str(to_child_r), str(from_child_w),
                  self.entry],
                 pass_fds=(to_child_r, from_child_w), stdin=subprocess.DEVNULL,
-                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=child_environment())
+                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                env=child_environment(self.temp_folder))
         except BaseException:
             for fd in (to_child_w, from_child_r):
                 os.close(fd)
+            self._remove_temp_folder()
             raise
         finally:
             os.close(to_child_r)
@@ -241,35 +285,61 @@ class Child:
         ----------
         timeout : float or None
             Seconds to wait; None waits for ever.
+
+        It waits in slices of :data:`_POLL` seconds, so that a :meth:`kill` from another
+        thread (which closes the pipes) ends the wait.
         """
-        if not self.channel.ready(timeout):
-            return TimedOut(timeout)
-        message = self.channel.receive()
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            channel = self.channel
+            if channel is None:  # killed from another thread
+                return self._death()
+            left = _POLL if deadline is None else min(_POLL, deadline - time.monotonic())
+            try:
+                if channel.ready(max(0.0, left)):
+                    break
+            except (OSError, ValueError):  # closed meanwhile
+                continue
+            if deadline is not None and time.monotonic() >= deadline:
+                return TimedOut(timeout)
+        try:
+            message = channel.receive()
+        except OSError:  # closed by a kill from another thread
+            message = None
         if message is None:
             return self._death()
         return Message(message)
 
     def _death(self) -> Died:
+        process = self.process
         try:
-            code = self.process.wait(timeout=5)
+            code = process.wait(timeout=5)
         except subprocess.TimeoutExpired:
             self.kill()
-            code = self.process.returncode
-        died = exit_reason(code, self.what)
+            code = process.returncode
+        died = exit_reason(code, self.what, sent_by_parent=self._killed)
         tail = " ".join("".join(self._stderr).split())[-300:]
         if died.signal is None and tail:
             return Died(f"{died.reason}: {tail}", exit_code=died.exit_code)
         return died
 
     def kill(self) -> None:
-        """Kill the process (if alive) and close the pipes."""
+        """Kill the process (if alive), close the pipes and remove its temporary folder."""
         if self.process is not None:
             if self.process.poll() is None:
+                self._killed = True
                 self.process.kill()
             self.process.wait()
         if self.channel is not None:
             self.channel.close()
             self.channel = None
+        self._remove_temp_folder()
+
+    def _remove_temp_folder(self) -> None:
+        """Remove the child's temporary folder (with the FMUs it extracted), once it is gone."""
+        folder, self.temp_folder = self.temp_folder, None
+        if folder is not None:
+            shutil.rmtree(folder, ignore_errors=True)
 
     def close(self, grace: float = 10.0) -> None:
         """Ask the child to finish (it frees its FMUs and their folders), else kill it.

@@ -24,16 +24,20 @@ product (grid axes × zip groups × Monte Carlo draws)::
     "plant.parameters.c" = { normal = [0.0, 0.01] }      # mean, standard deviation
     "sensor.noise_std" = { log_uniform = [1e-5, 1e-3] }  # low, high (both > 0)
 
-Every run is the base scenario with its values set, and is validated by
-:func:`~gpi_cosim.load_scenario` once, here, before anything runs: the plan holds each
-run's :class:`~gpi_cosim.config.load.Scenario`, which is what the workers execute. A bad
-value raises a :class:`~gpi_cosim.errors.ScenarioError` naming the file and the axis
-(:func:`run_error`). A run's id is the first 12 hex digits of the sha256 of the
-canonical JSON of its values, so it does not depend on the order of the runs, on the
-executor or on the worker count. Monte Carlo draws come from
+Every run is the base scenario with its values set. :func:`plan_sweep` checks the
+``[sweep]`` table and counts the runs at once; then every run is validated, before
+anything runs (:meth:`SweepPlan.validate`, with a progress bar on a terminal for more
+than :data:`PROGRESS_RUNS` runs), through a memo of the scenario's parts, so that a run
+re-reads only the parts its swept keys touch (:mod:`gpi_cosim.batch.runs`). The plan
+holds no scenario: :meth:`SweepPlan.scenario_of` builds run ``i``'s
+:class:`~gpi_cosim.config.load.Scenario` (equal to :func:`scenario_for`'s) when a check
+or a worker needs it. A bad value raises a :class:`~gpi_cosim.errors.ScenarioError`
+naming the file and the axis (:func:`run_error`). A run's id is the first 12 hex digits
+of the sha256 of the canonical JSON of its values, so it does not depend on the order of
+the runs, on the executor or on the worker count. Monte Carlo draws come from
 ``numpy.random.default_rng(seed)``, one key after the other in the order written.
 
-Imports: errors, config, batch.store.
+Imports: errors, config, batch.runs, batch.store.
 
 Examples
 --------
@@ -46,74 +50,29 @@ Examples
 from __future__ import annotations
 
 import copy
-import hashlib
 import itertools
 import math
+import sys
+from array import array
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gpi_cosim.batch.runs import Factor, OnDemand, PartMemo, Run, RunList, run_id
 from gpi_cosim.batch.store import RESULT_COLUMNS, canonical_json
-from gpi_cosim.config.load import Scenario, load_scenario
+from gpi_cosim.config.load import PARTS, Scenario, load_scenario
 from gpi_cosim.config.overrides import apply_overrides
 from gpi_cosim.errors import ScenarioError
 
+__all__ = ["DISTRIBUTIONS", "PROGRESS_RUNS", "Run", "SweepPlan", "base_data", "plan_sweep",
+           "run_error", "run_id", "scenario_for"]
+
 DISTRIBUTIONS = ("uniform", "normal", "log_uniform")
-#: A factor of the product: its keys and one tuple of values per level.
-Factor = tuple[list[str], list[tuple]]
-
-
-@dataclass(frozen=True)
-class Run:
-    """One run of a sweep.
-
-    Attributes
-    ----------
-    run_id : str
-        12 hex digits of the sha256 of :func:`canonical_json` of ``values``.
-    index : int
-        Position in the expansion order.
-    values : dict
-        Dotted key -> value, in the order of the axes.
-    """
-
-    run_id: str
-    index: int
-    values: dict
-
-
-@dataclass(frozen=True)
-class SweepPlan:
-    """A validated, expanded sweep.
-
-    Attributes
-    ----------
-    scenario : Scenario
-        The base scenario (with its ``[sweep]`` table).
-    runs : tuple of Run
-        In expansion order.
-    keys : tuple of str
-        The swept dotted keys, one column each in runs.parquet.
-    column_types : dict of str to str
-        ``"bool"``, ``"int"``, ``"float"``, ``"str"`` or ``"json"`` per key.
-    shape : str
-        How the runs were formed, e.g. ``"grid 4 × 3 × random 5"``.
-    scenarios : tuple of Scenario
-        The validated scenario of each run, in the order of ``runs`` (empty when
-        planned with ``validate=False``).
-    """
-
-    scenario: Scenario
-    runs: tuple[Run, ...]
-    keys: tuple[str, ...]
-    column_types: dict
-    shape: str
-    scenarios: tuple[Scenario, ...] = field(default=(), repr=False)
-
-
-def run_id(values: dict) -> str:
-    """The stable id of a run: 12 hex digits of the sha256 of its canonical JSON."""
-    return hashlib.sha256(canonical_json(values).encode()).hexdigest()[:12]
+#: Plans of more runs show a progress bar while they are validated (on a terminal).
+PROGRESS_RUNS = 10_000
+#: The parts of a run that :func:`gpi_cosim.batch.run.check_plan` checks against its FMU.
+CHECKED_PARTS = ("plant", "perturbations")
 
 
 def _is_number(value: Any) -> bool:
@@ -311,35 +270,213 @@ def run_error(scenario: Scenario, run: Run, error: BaseException | str) -> str:
     return f"{scenario.source}: {axes}: {message}"
 
 
-def _expand(scenario: Scenario, factors: list[Factor]) -> list[Run]:
-    """The runs of the product of ``factors``, in order, with their ids.
+def _check_rows(scenario: Scenario, factors: list[Factor]) -> None:
+    """Refuse the first run (in run order) with a value that is not plain data, or with
+    the same values as an earlier run, as checking every run's id in order would.
+
+    A run repeats an earlier one only if a factor repeats a row; the first such run has
+    that factor at its first repeating level and every other factor at level 0.
 
     Raises
     ------
     ScenarioError
-        For a value that is not plain data, or two runs with the same values.
+        Naming the run(s) and the fix.
     """
-    runs, ids = [], {}
-    for index, combination in enumerate(itertools.product(*(rows for _, rows in factors))):
-        values = {}
-        for (factor_keys, _), row in zip(factors, combination, strict=True):
-            values.update(zip(factor_keys, row, strict=True))
+    sizes = [len(rows) for _, rows in factors]
+    strides = [math.prod(sizes[f + 1:]) for f in range(len(factors))]
+    bad, repeat = None, None  # (run index, error) and (run index, earlier run index)
+    for stride, (_, rows) in zip(strides, factors, strict=True):
+        seen: dict[str, int] = {}
+        for level, row in enumerate(rows):
+            try:
+                text = canonical_json(list(row))
+            except (TypeError, ValueError) as error:
+                bad = min(bad or (level * stride, error), (level * stride, error),
+                          key=lambda pair: pair[0])
+                break
+            if text in seen:
+                repeat = min(repeat or (level * stride, seen[text] * stride),
+                             (level * stride, seen[text] * stride))
+                break
+            seen[text] = level
+    if bad is not None and (repeat is None or bad[0] <= repeat[0]):
+        raise ScenarioError(f"{scenario.source}: sweep: run {bad[0]} has a value that is "
+                            f"not plain data ({bad[1]}); use numbers, strings, lists or "
+                            "tables")
+    if repeat is not None:
+        values = RunList(factors)[repeat[0]].values
+        raise ScenarioError(f"{scenario.source}: sweep: runs {repeat[1]} and {repeat[0]} "
+                            f"have the same values {canonical_json(values)}; remove the "
+                            "repeated axis value")
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    """An expanded sweep, whose runs and scenarios are made when read.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The base scenario (with its ``[sweep]`` table).
+    runs : sequence of Run
+        In expansion order (:class:`~gpi_cosim.batch.runs.RunList`: ``len``, indexing,
+        slicing and iteration, each run made when read).
+    keys : tuple of str
+        The swept dotted keys, one column each in runs.parquet.
+    column_types : dict of str to str
+        ``"bool"``, ``"int"``, ``"float"``, ``"str"`` or ``"json"`` per key.
+    shape : str
+        How the runs were formed, e.g. ``"grid 4 × 3 × random 5"``.
+    progress : bool
+        Show a progress bar on stderr while validating more than :data:`PROGRESS_RUNS`
+        runs, when stderr is a terminal.
+    """
+
+    scenario: Scenario
+    runs: RunList
+    keys: tuple[str, ...]
+    column_types: dict
+    shape: str
+    progress: bool = True
+    memo: PartMemo | None = field(default=None, repr=False, compare=False)
+    state: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def validated(self) -> bool:
+        """Whether every run has been validated (:meth:`validate`)."""
+        return "checked" in self.state
+
+    @property
+    def scenarios(self) -> OnDemand | tuple:
+        """Every run's scenario, in the order of ``runs``, each built when read (empty
+        before :meth:`validate`)."""
+        return OnDemand(range(len(self.runs)), self.scenario_of) if self.validated else ()
+
+    def scenario_of(self, index: int) -> Scenario:
+        """Run ``index``'s validated scenario, built now (its shared parts from the memo).
+
+        Raises
+        ------
+        ScenarioError
+            Naming the sweep's file and the run's axis values (:func:`run_error`).
+        """
+        return self._build(index, self.runs.levels(index))[0]
+
+    def pending(self, needs_run: Callable[[str], bool],
+                request: Callable[[str, dict, Scenario], Any]) -> OnDemand:
+        """``request(run_id, values, scenario)`` of every run for which ``needs_run(run_id)``,
+        in order, each built (its scenario too) only when read or taken
+        (:meth:`OnDemand.get_nowait`)."""
+        indices = [run.index for run in self.runs if needs_run(run.run_id)]
+
+        def build(index: int) -> Any:
+            run = self.runs[index]
+            return request(run.run_id, run.values, self.scenario_of(index))
+
+        return OnDemand(indices, build)
+
+    def _build(self, index: int, levels: tuple[int, ...]) -> tuple[Scenario, dict]:
         try:
-            identifier = run_id(values)
-        except (TypeError, ValueError) as error:
-            raise ScenarioError(f"{scenario.source}: sweep: run {index} has a value that is "
-                                f"not plain data ({error}); use numbers, strings, lists or "
-                                "tables") from None
-        if identifier in ids:
-            raise ScenarioError(f"{scenario.source}: sweep: runs {ids[identifier]} and {index} "
-                                f"have the same values {canonical_json(values)}; remove the "
-                                "repeated axis value")
-        ids[identifier] = index
-        runs.append(Run(identifier, index, values))
-    return runs
+            return self.memo.scenario(levels)
+        except ScenarioError as error:
+            run = self.runs.run(index, levels)
+            raise ScenarioError(run_error(self.scenario, run, error)) from None
+
+    def validate(self) -> SweepPlan:
+        """Validate every run (once), before anything runs; returns this plan.
+
+        Raises
+        ------
+        ScenarioError
+            For the first run that does not validate, naming the axis and the value.
+        """
+        if not self.validated:
+            self._validate_all()
+        return self
+
+    def check_runs(self) -> Iterator[tuple[int, Run]]:
+        """``(index, run)`` of the first run of each distinct plant and perturbations:
+        all that :func:`~gpi_cosim.batch.run.check_plan` opens and checks against an FMU
+        (the other runs share their checks). Validates the plan first.
+
+        Raises
+        ------
+        ScenarioError
+            For the first run that does not validate.
+        """
+        self.validate()
+        for index in self.state["checked"]:
+            yield index, self.runs[index]
+
+    def _validate_all(self) -> None:
+        """Validate the first run of each combination of the levels each part depends on.
+
+        A part fails for every run with the same levels of the factors that touch it; so
+        the first of these runs that fails, in run order, is the first run that fails,
+        with the same error. Then every run id is checked to be unique.
+        """
+        runs, closure = self.runs, self.memo.closure
+        firsts = sorted(set().union(*(_first_runs(runs, closure[part.name]) for part in PARTS)))
+        with _PlanningBar(self, len(firsts) + len(runs)) as bar:
+            for count, index in enumerate(firsts, 1):
+                levels = runs.levels(index)
+                if self.memo.known(levels) is None:
+                    self._build(index, levels)
+                if bar is not None and count % 1024 == 0:
+                    bar.update(1024)
+            if bar is not None:
+                bar.update(len(firsts) % 1024)
+            identifiers = runs.all_identifiers(None if bar is None else bar.update)
+        _check_unique(self.scenario, identifiers)
+        checked = tuple(sorted(set().union(*(closure[part] for part in CHECKED_PARTS))))
+        self.state["checked"] = tuple(sorted(_first_runs(runs, checked)))
 
 
-def plan_sweep(scenario: Scenario | str | Path, validate: bool = True) -> SweepPlan:
+def _first_runs(runs: RunList, factors: tuple[int, ...]) -> Iterator[int]:
+    """The index of the first run of each combination of the levels of ``factors``."""
+    for combination in itertools.product(*(range(runs.sizes[f]) for f in factors)):
+        yield sum(level * runs.strides[f] for f, level in zip(factors, combination,
+                                                              strict=True))
+
+
+def _check_unique(scenario: Scenario, identifiers: array) -> None:
+    """Refuse two runs whose different values hash to the same 48-bit run id."""
+    import numpy as np
+
+    ids = np.asarray(identifiers, dtype=np.int64)
+    unique, first = np.unique(ids, return_index=True)
+    if len(unique) < len(ids):
+        repeated = np.setdiff1d(np.arange(len(ids)), first)[0]
+        earlier = int(np.flatnonzero(ids == ids[repeated])[0])
+        raise ScenarioError(f"{scenario.source}: sweep: runs {earlier} and {repeated} share "
+                            f"the run id {int(ids[repeated]):012x}; change one of their "
+                            "values slightly")
+
+
+class _PlanningBar:
+    """A tqdm bar on stderr for a large plan's validation (None otherwise), erased after."""
+
+    def __init__(self, plan: SweepPlan, total: int):
+        isatty = getattr(sys.stderr, "isatty", None)
+        self.bar = None
+        if plan.progress and len(plan.runs) > PROGRESS_RUNS and isatty is not None and \
+                isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit="check", file=sys.stderr, leave=False,
+                            desc=f"{plan.scenario.name}: validating", dynamic_ncols=True,
+                            mininterval=0.2)
+
+    def __enter__(self):
+        return self.bar
+
+    def __exit__(self, *exc_info) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def plan_sweep(scenario: Scenario | str | Path, validate: bool = True,
+               progress: bool = True) -> SweepPlan:
     """Expand a scenario's ``[sweep]`` table into runs and validate every one.
 
     Parameters
@@ -347,7 +484,11 @@ def plan_sweep(scenario: Scenario | str | Path, validate: bool = True) -> SweepP
     scenario : Scenario or path
         A validated scenario, or its TOML file.
     validate : bool
-        Load every run's scenario (default). A bad value raises before anything runs.
+        Validate every run now (default). Without it the plan is ready at once (its
+        count, ids and values, the ``[sweep]`` table checked); :meth:`SweepPlan.validate`
+        or :meth:`SweepPlan.check_runs` validate later.
+    progress : bool
+        Allow a progress bar on stderr while validating (:class:`SweepPlan`).
 
     Returns
     -------
@@ -366,15 +507,12 @@ def plan_sweep(scenario: Scenario | str | Path, validate: bool = True) -> SweepP
         raise ScenarioError(f"{scenario.source}: has no [sweep] table; add e.g. [sweep.grid] "
                             "\"controller.sample_period\" = [0.001, 0.01]")
     factors, shape = _factors(scenario)
+    _check_rows(scenario, factors)
+    runs = RunList(factors)
     keys = tuple(k for factor_keys, _ in factors for k in factor_keys)
-    runs = _expand(scenario, factors)
-    scenarios = []
-    for run in runs if validate else ():
-        try:
-            scenarios.append(scenario_for(scenario, run.values, scenario.source))
-        except ScenarioError as error:
-            raise ScenarioError(run_error(scenario, run, error)) from None
-    column_types = {k: _column_type([r.values[k] for r in runs]) for k in keys}
-    return SweepPlan(scenario=scenario, runs=tuple(runs), keys=keys,
-                     column_types=column_types, shape=" × ".join(shape),
-                     scenarios=tuple(scenarios))
+    column_types = {key: _column_type([row[j] for row in rows])
+                    for names, rows in factors for j, key in enumerate(names)}
+    plan = SweepPlan(scenario=scenario, runs=runs, keys=keys, column_types=column_types,
+                     shape=" × ".join(shape), progress=progress,
+                     memo=PartMemo(scenario, base_data(scenario), runs))
+    return plan.validate() if validate else plan

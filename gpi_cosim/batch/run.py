@@ -20,7 +20,7 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from gpi_cosim.batch.plan import SweepPlan, run_error, scenario_for
+from gpi_cosim.batch.plan import SweepPlan, run_error
 from gpi_cosim.batch.store import Status, canonical_json, result_row
 from gpi_cosim.config.load import PlantSpec, Scenario
 from gpi_cosim.errors import FmuError, GpiCosimError
@@ -131,8 +131,9 @@ class PlantCache:
         return self.paths[key]
 
     def key(self, spec: PlantSpec) -> tuple:
-        """(FMU file, interface, tolerance): plants with the same key are shared."""
-        return str(self.path(spec)), spec.interface, spec.tolerance
+        """(FMU file, interface, tolerance, unpacked-size limit): plants with the same key
+        are shared."""
+        return str(self.path(spec)), spec.interface, spec.tolerance, spec.max_unpacked_size
 
     def get(self, spec: PlantSpec):
         """``(key, plant)``: the open plant for ``spec``, opened on first use."""
@@ -140,7 +141,8 @@ class PlantCache:
 
         key = self.key(spec)
         if key not in self.plants:
-            self.plants[key] = Plant(key[0], interface=key[1], tolerance=key[2])
+            self.plants[key] = Plant(key[0], interface=key[1], tolerance=key[2],
+                                     max_unpacked_size=key[3])
         return key, self.plants[key]
 
     def discard(self, key) -> None:
@@ -190,10 +192,9 @@ def check_plan(plan: SweepPlan) -> list[Path]:
     paths = PlantCache()
     plants: dict = {}
     try:
-        for index, run in enumerate(plan.runs):
+        for index, run in plan.check_runs():  # one run per distinct plant and perturbations
             try:
-                scenario = plan.scenarios[index] if plan.scenarios else \
-                    scenario_for(base, run.values, base.source)
+                scenario = plan.scenario_of(index)
                 key = paths.key(scenario.plant)
                 if key not in plants:
                     plants[key] = None

@@ -15,19 +15,24 @@ A store is one folder ``DIR``::
 a table or list, or an axis of mixed types, is stored as canonical JSON text), the
 metrics ``iae``, ``ise``, ``itae``, ``max_abs_error``, ``final_abs_error``,
 ``peak_abs_control``, ``rms_control`` (null unless ``status`` is ``ok``), ``status``
-(``ok``, ``diverged``, ``failed`` or ``timeout``), ``error`` (the one-line reason, or
-null) and ``diverged_at`` [s, or null]. Its content depends only on the sweep, never on
-the executor, the worker count or interruptions.
+(see :class:`Status`: ``ok``, ``diverged``, ``failed``, ``timeout`` or ``killed``),
+``error`` (the one-line reason, or null) and ``diverged_at`` [s, or null]. Its content
+depends only on the sweep, never on the executor, the worker count or interruptions.
 
 A killed sweep loses at most the runs in flight: at most the last journal line is torn,
 and it is dropped on reopening. Reopening the store of the same scenario resumes it;
-a store of a different scenario or FMU is refused, never mixed.
+a store of a different scenario or FMU is refused, never mixed. A resumed sweep runs
+the missing runs and those stored as ``timeout`` or ``killed`` (:data:`RETRIED`), and
+with ``--retry-failed`` the ``failed`` ones too; a run's latest row replaces its older
+ones. A stored row that does not match the row schema (:func:`row_problem`) is dropped
+on reopening, with one warning, and its run is run again; the rejected journal lines
+are moved to ``DIR/journal.rejected.jsonl``.
 
-The row schema lives here: :class:`Status` (the stored strings), :data:`RESULT_SCHEMA`
-(the result columns and their types), :data:`FILLED_COLUMNS` (which of them hold a value
-for each status) and :func:`result_row`, which every executor's rows go through.
+The row schema (:class:`Status`, :data:`RESULT_SCHEMA`, :data:`FILLED_COLUMNS`,
+:func:`result_row`, :func:`row_problem`) lives in :mod:`gpi_cosim.batch.rows` and is
+re-exported here.
 
-Imports: errors, sim.metrics.
+Imports: errors, batch.rows.
 """
 
 from __future__ import annotations
@@ -37,86 +42,26 @@ import json
 import os
 import platform
 import time
-from enum import Enum
 from importlib import metadata
 from pathlib import Path
-from typing import Any
 
+from gpi_cosim.batch.rows import (  # noqa: F401 - the row schema, re-exported
+    FILLED_COLUMNS,
+    REPLACEABLE,
+    RESULT_COLUMNS,
+    RESULT_SCHEMA,
+    RETRIED,
+    Status,
+    canonical_json,
+    result_row,
+    row_problem,
+)
 from gpi_cosim.errors import FmuError, GpiCosimError, ScenarioError
-from gpi_cosim.sim.metrics import METRIC_KEYS
 
-
-class Status(str, Enum):
-    """How a run ended; its ``value`` is what runs.parquet and the journal hold."""
-
-    OK = "ok"
-    DIVERGED = "diverged"
-    FAILED = "failed"
-    TIMEOUT = "timeout"
-
-
-#: Columns of runs.parquet besides the swept keys (which follow ``run_id``), and the
-#: type of each: ``"str"`` or ``"float"``.
-RESULT_SCHEMA = {"run_id": "str", **dict.fromkeys(METRIC_KEYS, "float"), "status": "str",
-                 "error": "str", "diverged_at": "float"}
-RESULT_COLUMNS = tuple(RESULT_SCHEMA)
-#: The result columns, besides ``run_id`` and ``status``, that hold a value for each
-#: status; the others are null. An ``ok`` run has its metrics, a ``diverged`` one the
-#: time [s] it diverged at, a ``failed`` or ``timeout`` one the one-line reason.
-FILLED_COLUMNS = {
-    Status.OK: METRIC_KEYS,
-    Status.DIVERGED: ("diverged_at",),
-    Status.FAILED: ("error",),
-    Status.TIMEOUT: ("error",),
-}
 #: Packages whose versions the manifest records.
 PACKAGES = ("gpi-cosim", "fmpy", "numpy", "scipy", "pandas", "pyarrow", "dask", "distributed")
 FORMAT = 1
 COMPACT_INTERVAL = 30.0
-
-
-def canonical_json(value: Any) -> str:
-    """JSON with sorted keys and no spaces; floats as Python's shortest round-trip repr."""
-    return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
-
-
-def result_row(run_id: str, values: dict, status: Status, metrics: dict | None = None,
-               error: str | None = None, diverged_at: float | None = None) -> dict:
-    """The row of one run: ``run_id``, the swept ``values``, then every result column.
-
-    Parameters
-    ----------
-    run_id : str
-    values : dict
-        Dotted key -> value, as planned (the store converts them to their column type).
-    status : Status
-    metrics : dict, optional
-        The run's metrics by name (``ok`` only).
-    error : str, optional
-        The one-line reason (``failed`` and ``timeout``).
-    diverged_at : float, optional
-        [s] (``diverged`` only).
-
-    Raises
-    ------
-    ValueError
-        If the row does not fill exactly the :data:`FILLED_COLUMNS` of ``status``.
-    """
-    status = Status(status)
-    row = {"run_id": run_id, **values}
-    for name in METRIC_KEYS:
-        value = None if metrics is None else metrics.get(name)
-        row[name] = None if value is None else float(value)
-    row["status"] = status.value
-    row["error"] = error
-    row["diverged_at"] = None if diverged_at is None else float(diverged_at)
-    filled = FILLED_COLUMNS[status]
-    wrong = [name for name in RESULT_COLUMNS if name not in ("run_id", "status")
-             and (row[name] is None) == (name in filled)]
-    if wrong:
-        raise ValueError(f"a {status.value} row must {'' if wrong[0] in filled else 'not '}"
-                         f"hold {wrong[0]}")
-    return row
 
 
 def file_sha256(path: Path) -> str:
@@ -197,8 +142,11 @@ def check_out(out: str | Path) -> Path:
     return out
 
 
-def read_manifest(out: Path) -> dict:
+def read_manifest(out: Path, fix: str | None = None) -> dict:
     """``out/manifest.json`` as a dict.
+
+    ``fix`` is the advice errors end with (default: the sweep's, naming ``--out``), so
+    that another command (``report``) can name its own.
 
     Raises
     ------
@@ -210,9 +158,10 @@ def read_manifest(out: Path) -> dict:
         manifest = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as error:
         detail = getattr(error, "strerror", None) or " ".join(str(error).split())
-        raise ScenarioError(f"{path}: unreadable ({detail}); {_fix(out)}") from None
+        raise ScenarioError(f"{path}: unreadable ({detail}); {fix or _fix(out)}") from None
     if not isinstance(manifest, dict):
-        raise ScenarioError(f"{path}: not a sweep manifest (a JSON object); {_fix(out)}")
+        raise ScenarioError(f"{path}: not a sweep manifest (a JSON object); "
+                            f"{fix or _fix(out)}")
     return manifest
 
 
@@ -224,8 +173,10 @@ def _table_fix(out: Path) -> str:
     return fix
 
 
-def read_table(out: Path, columns=("run_id", "status")):
+def read_table(out: Path, columns=("run_id", "status"), fix: str | None = None):
     """``out/runs.parquet`` as a pyarrow Table with at least ``columns``.
+
+    ``fix`` is the advice errors end with (default: the sweep's), as in read_manifest.
 
     Raises
     ------
@@ -240,11 +191,12 @@ def read_table(out: Path, columns=("run_id", "status")):
         table = pq.read_table(path)
     except (OSError, pa.ArrowException) as error:
         detail = " ".join(str(error).replace(f" '{path}'", "").split())[:300]
-        raise ScenarioError(f"{path}: unreadable ({detail}); {_table_fix(out)}") from None
+        raise ScenarioError(f"{path}: unreadable ({detail}); {fix or _table_fix(out)}") \
+            from None
     missing = [c for c in columns if c not in table.column_names]
     if missing:
         raise ScenarioError(f"{path}: not a sweep's runs table (no {missing[0]} column); "
-                            f"{_table_fix(out)}")
+                            f"{fix or _table_fix(out)}")
     return table
 
 
@@ -264,12 +216,17 @@ class ResultStore:
         Stored rows by run id (swept values in stored form).
     """
 
-    def __init__(self, out: Path, manifest: dict, keys, column_types: dict):
+    def __init__(self, out: Path, manifest: dict, keys, column_types: dict,
+                 retry=RETRIED, run_ids=None):
         self.out = out
         self.manifest = manifest
         self.keys = tuple(keys)
         self.column_types = dict(column_types)
+        self.retry = frozenset(retry)
+        self.run_ids = None if run_ids is None else frozenset(run_ids)
         self.done: dict[str, dict] = {}
+        #: One line per file whose rows were dropped on reopening (see :meth:`_load`).
+        self.warnings: list[str] = []
         self.journal_path = out / "journal.jsonl"
         self.runs_path = out / "runs.parquet"
         self._journal = None
@@ -279,8 +236,21 @@ class ResultStore:
         self.made_dirs: list[Path] = []  # folders this invocation created
 
     @classmethod
-    def open(cls, out: Path, manifest: dict, keys, column_types: dict) -> ResultStore:
+    def open(cls, out: Path, manifest: dict, keys, column_types: dict, retry=RETRIED,
+             run_ids=None) -> ResultStore:
         """Open (create or resume) the store at ``out`` for the sweep of ``manifest``.
+
+        Parameters
+        ----------
+        out : Path
+        manifest : dict
+            :func:`build_manifest` of the sweep.
+        keys, column_types
+            The swept keys and their column types.
+        retry : set of str
+            The stored statuses to run again (default :data:`RETRIED`).
+        run_ids : set of str, optional
+            The sweep's run ids: a stored row of another id is dropped.
 
         Raises
         ------
@@ -307,7 +277,7 @@ class ResultStore:
             raise GpiCosimError(f"{out}: cannot create the result folder "
                                 f"({error.strerror or error}); pass --out a writable folder") \
                 from None
-        store = cls(out, manifest, keys, column_types)
+        store = cls(out, manifest, keys, column_types, retry, run_ids)
         store.made_dirs = made
         try:
             store._acquire()
@@ -342,39 +312,75 @@ class ResultStore:
                                 "for it or pass a different --out") from None
 
     def _load(self) -> None:
-        if self.runs_path.exists():
-            for row in read_table(self.out).to_pylist():
-                self._keep(row)
-        if self.journal_path.is_file():
-            raw = self.journal_path.read_bytes()
-            end = raw.rfind(b"\n") + 1
-            if end < len(raw):  # a line torn by a kill: drop it
-                with open(self.journal_path, "r+b") as handle:
-                    handle.truncate(end)
-            for line in raw[:end].splitlines():
-                try:
-                    row = json.loads(line)
-                except ValueError:
-                    continue
-                if not isinstance(row, dict) or not isinstance(row.get("run_id"), str):
-                    continue
-                for key in [k for k in row if k.startswith("_")]:
-                    del row[key]
-                self._keep(row)
+        """Keep the stored rows that match the row schema; one warning per file of others.
 
-    def _keep(self, row: dict) -> None:
-        """Keep a run's first row, or its latest after rows that timed out."""
-        if self.needs_run(row["run_id"]):
-            self.done[row["run_id"]] = row
+        Rejected journal lines go to journal.rejected.jsonl (and out of the journal);
+        runs.parquet loses its rejected rows at the next compaction.
+        """
+        if self.runs_path.exists():
+            rejected = [problem for row in read_table(self.out).to_pylist()
+                        if (problem := self._keep(row))]
+            self._warn(self.runs_path, rejected)
+        if not self.journal_path.is_file():
+            return
+        raw = self.journal_path.read_bytes()
+        end = raw.rfind(b"\n") + 1  # after it: a line torn by a kill, dropped silently
+        kept, rejected, problems = [], [], []
+        for number, line in enumerate(raw[:end].splitlines(keepends=True), 1):
+            if not line.strip():
+                continue
+            try:
+                row = json.loads(line)
+            except ValueError:
+                problem = "not JSON"
+            else:
+                if isinstance(row, dict):  # without _wall_time, _worker, _plant_dir
+                    row = {k: v for k, v in row.items() if not k.startswith("_")}
+                problem = self._keep(row)
+            (rejected if problem else kept).append(line)
+            if problem:
+                problems.append(f"line {number}: {problem}")
+        if rejected:
+            with open(self.out / "journal.rejected.jsonl", "ab") as handle:
+                handle.write(b"".join(rejected))
+        if rejected or end < len(raw):
+            partial = self.journal_path.with_name(f".journal.jsonl.{os.getpid()}.partial")
+            partial.write_bytes(b"".join(kept))
+            os.replace(partial, self.journal_path)
+        self._warn(self.journal_path, problems, " (moved to journal.rejected.jsonl)")
+
+    def _warn(self, path: Path, problems: list[str], moved: str = "") -> None:
+        if problems:
+            self.warnings.append(
+                f"{path}: dropped {len(problems)} row{'s' if len(problems) > 1 else ''} that "
+                f"do{'es' if len(problems) == 1 else ''} not match the row schema{moved}, "
+                f"e.g. {problems[0]}; their runs run again")
+
+    def _keep(self, row) -> str | None:
+        """Keep a valid row, unless its run already has a final one; else why it is invalid.
+
+        A later row replaces a ``failed``, ``timeout`` or ``killed`` one (rows are only
+        appended for runs still to do), never an ``ok`` or ``diverged`` one.
+        """
+        problem = row_problem(row, self.keys, self.column_types)
+        if problem is None and self.run_ids is not None and row["run_id"] not in self.run_ids:
+            problem = f"run_id {row['run_id']!r} is not a run of this sweep"
+        if problem is None:
+            old = self.done.get(row["run_id"])
+            if old is None or old["status"] in REPLACEABLE:
+                self.done[row["run_id"]] = row
+        return problem
 
     def needs_run(self, run_id: str) -> bool:
-        """Whether a run is still to do: never stored, or stored as ``timeout``.
+        """Whether a run is still to do: never stored, or stored with a status of
+        :attr:`retry` (``timeout`` and ``killed`` by default).
 
-        A timeout says how long the run was allowed, not what it gives, so a resumed
-        sweep (perhaps with a larger ``--timeout``) tries it again.
+        A timeout says how long the run was allowed, and a kill from outside nothing at
+        all about the run, so a resumed sweep (perhaps with a larger ``--timeout``, or
+        more memory) tries it again.
         """
         row = self.done.get(run_id)
-        return row is None or row.get("status") == Status.TIMEOUT.value
+        return row is None or row.get("status") in self.retry
 
     def stored(self, row: dict) -> dict:
         """``row`` in stored form: every column, typed as its column type."""

@@ -26,7 +26,9 @@ The result store (see :mod:`gpi_cosim.batch.store`)
 metrics, ``status``, ``error``, ``diverged_at``), ``DIR/manifest.json`` and, with
 ``save_traces``, ``DIR/traces/<run_id>.parquet``. Rows are journalled as runs finish,
 and running the same sweep again runs only the missing ones (and those that timed
-out, which a larger ``--timeout`` may let finish). Ctrl-C keeps the finished runs.
+out, which a larger ``--timeout`` may let finish, or whose worker was killed from
+outside; with ``retry_failed`` the failed ones too). Ctrl-C and SIGTERM keep the
+finished runs.
 
 This module owns :class:`SweepOptions`, :class:`SweepSummary` and :func:`run_sweep`,
 and re-exports the names that lived here before the split.
@@ -62,6 +64,7 @@ from gpi_cosim.batch.run import (  # noqa: F401 - re-exported
     failure_row,
 )
 from gpi_cosim.batch.store import (
+    RETRIED,
     ResultStore,
     Status,
     build_manifest,
@@ -96,6 +99,11 @@ class SweepOptions:
         Write ``DIR/traces/<run_id>.parquet`` for each run.
     progress : bool
         Show a tqdm bar on stderr.
+    retry_failed : bool
+        Also run again the runs stored as ``failed`` (``timeout`` and ``killed`` ones
+        always are).
+    oversubscribe : bool
+        Start ``workers`` (or ``dask_local``) processes even beyond the usable cores.
     """
 
     executor: str = DEFAULT_EXECUTOR
@@ -105,6 +113,8 @@ class SweepOptions:
     timeout: float | None = DEFAULT_TIMEOUT
     save_traces: bool = False
     progress: bool = True
+    retry_failed: bool = False
+    oversubscribe: bool = False
 
 
 @dataclass(frozen=True)
@@ -219,18 +229,19 @@ def run_sweep(plan: SweepPlan | Scenario | str | Path, out: str | Path,
         scheduler cannot be reached. A store created by this call and still empty when
         it fails is removed again.
     """
-    if not isinstance(plan, SweepPlan) or not plan.scenarios:
-        plan = plan_sweep(plan.scenario if isinstance(plan, SweepPlan) else plan)
+    plan = plan.validate() if isinstance(plan, SweepPlan) else plan_sweep(plan)
     executor = check_options(options)
     out = check_out(out)
     manifest = build_manifest(plan, check_plan(plan))
     with executor.session() as session:  # before the store: a failure leaves nothing
-        store = ResultStore.open(out, manifest, plan.keys, plan.column_types)
+        retry = RETRIED | ({Status.FAILED.value} if options.retry_failed else set())
+        store = ResultStore.open(out, manifest, plan.keys, plan.column_types, retry=retry,
+                                 run_ids={run.run_id for run in plan.runs})
+        for warning in store.warnings:
+            print(f"gpi-cosim: warning: {warning}", file=sys.stderr)
         started = time.perf_counter()
         try:
-            missing = [RunRequest(run.run_id, run.values, scenario) for run, scenario
-                       in zip(plan.runs, plan.scenarios, strict=True)
-                       if store.needs_run(run.run_id)]
+            missing = plan.pending(store.needs_run, RunRequest)  # each built when taken
             resumed = len(plan.runs) - len(missing)
             with _progress(plan, resumed, options.progress and bool(missing)) as bar:
                 def on_row(row: dict) -> None:

@@ -1,10 +1,10 @@
 """``python -m gpi_cosim.cli``: the same as the ``gpi-cosim`` command.
 
-Imports: cli.app.
+Imports: cli.
 """
 
 import sys
 
-from gpi_cosim.cli.app import main
+from gpi_cosim.cli import main
 
 sys.exit(main())

@@ -3,9 +3,10 @@
 Each command family lives in its own module, which adds its subparser and its handler
 (:data:`COMMANDS`). The library raises; :func:`main` maps every
 :class:`~gpi_cosim.errors.GpiCosimError` to one line on stderr and exit status 2, never
-a traceback, and Ctrl-C to 130.
+a traceback, and Ctrl-C to 130 and SIGTERM to 143, after the same orderly cleanup
+(:mod:`gpi_cosim.cli.shutdown`).
 
-Imports: errors, the command modules of cli.
+Imports: errors, cli.shutdown, the command modules of cli.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import os
 import sys
 
 from gpi_cosim.cli import preflight, run, sweep, tools
+from gpi_cosim.cli.shutdown import run_command
 from gpi_cosim.errors import GpiCosimError
 
 #: The modules whose ``add_parser``/``add_parsers`` register the subcommands, in the
@@ -34,16 +36,24 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``gpi-cosim`` console script; returns the exit status."""
+    """Entry point of the ``gpi-cosim`` console script; returns the exit status.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments; None reads ``sys.argv`` as the ``gpi-cosim`` process, whose
+        signal handlers then stay in place until it exits.
+    """
+    return run_command(lambda: _handle(argv), keep_handlers=argv is None)
+
+
+def _handle(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.handler(args)
     except GpiCosimError as error:
         print(f"gpi-cosim: error: {error}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("gpi-cosim: interrupted", file=sys.stderr)
-        return 130
     except BrokenPipeError:  # the reader went away, e.g. `gpi-cosim inspect X | head`
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0

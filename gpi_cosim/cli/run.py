@@ -1,6 +1,6 @@
 """``gpi-cosim run SCENARIO --out DIR``: one closed loop, written as trace, metrics, figure.
 
-Imports: errors, config (load, overrides), sim.
+Imports: errors, folders, config (load, overrides), sim.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import tempfile
 from pathlib import Path
 
 from gpi_cosim.errors import GpiCosimError
+from gpi_cosim.folders import output_folder
 
 
 def add_parser(commands) -> None:
@@ -37,21 +38,6 @@ def scenario_with_overrides(args: argparse.Namespace):
     label = f"{args.scenario} (with --set {' '.join(args.set)})"
     apply_overrides(data, (parse_override(text) for text in args.set), label)
     return load_scenario(data, name=scenario.name, folder=scenario.folder, label=label)
-
-
-def output_folder(path: str) -> Path:
-    """``--out`` as a folder that exists or can be made; checked before any work.
-
-    Raises
-    ------
-    GpiCosimError
-        If it is a file, or lies below one.
-    """
-    out = Path(path)
-    for part in (out, *out.parents):
-        if part.exists() and not part.is_dir():
-            raise GpiCosimError(f"--out {path}: {part} is a file, not a folder; name a folder")
-    return out
 
 
 def metrics_table(metrics: dict) -> str:
@@ -85,18 +71,22 @@ def run_command(args: argparse.Namespace) -> int:
     """
     from gpi_cosim.sim.loop import simulate
 
-    out = output_folder(args.out)
+    out, anchor = output_folder(args.out)
     scenario = scenario_with_overrides(args)
     result = simulate(scenario)
-    with tempfile.TemporaryDirectory(prefix=".gpi-cosim-", dir=out.parent if
-                                     out.parent.exists() else None) as tmp:
-        staging = Path(tmp)
-        result.trace.to_csv(staging / "trace.csv", index=False)
-        metrics = {k: None if isinstance(v, float) and math.isnan(v) else v
-                   for k, v in result.metrics.items()}  # strict JSON has no NaN
-        (staging / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        result.plot(staging / "response.png")
-        _publish(staging, out)
+    try:
+        with tempfile.TemporaryDirectory(prefix=".gpi-cosim-", dir=anchor) as tmp:
+            staging = Path(tmp)
+            result.trace.to_csv(staging / "trace.csv", index=False)
+            metrics = {k: None if isinstance(v, float) and math.isnan(v) else v
+                       for k, v in result.metrics.items()}  # strict JSON has no NaN
+            (staging / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+            result.plot(staging / "response.png")
+            _publish(staging, out)
+    except OSError as error:  # e.g. the disk filled up after the check
+        raise GpiCosimError(f"--out {args.out}: cannot write the results "
+                            f"({error.strerror or error}); free space or name another "
+                            "folder") from None
     print(f"{scenario.name}: {len(result.trace)} rows, h = {scenario.controller.sample_period:g}"
           f" s -> {out}/")
     print(metrics_table(result.metrics))

@@ -5,7 +5,7 @@ adds its own and turns them into its fields of
 :class:`~gpi_cosim.batch.sweep.SweepOptions`; at most one executor's flags may be given
 (none: the default executor). Every flag is checked before anything is written.
 
-Imports: errors, batch, report (for --report).
+Imports: errors, folders, batch, report (for --report).
 """
 
 from __future__ import annotations
@@ -20,9 +20,12 @@ from gpi_cosim.batch.run import DEFAULT_TIMEOUT, check_plan
 from gpi_cosim.batch.store import canonical_json, check_out
 from gpi_cosim.batch.sweep import SweepOptions, run_sweep
 from gpi_cosim.errors import GpiCosimError
+from gpi_cosim.folders import output_folder
 
 #: Runs listed by ``--dry-run``.
 DRY_RUN_SHOWN = 10
+#: Sweeps of more runs need ``--yes``.
+CONFIRM_RUNS = 100_000
 
 
 def add_parser(commands) -> None:
@@ -37,13 +40,22 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", help="scenario TOML file with a [sweep] table")
     parser.add_argument("--out", help="result folder (runs.parquet, manifest.json)")
     parser.add_argument("--dry-run", action="store_true",
-                        help="print the number of runs and the first few, run nothing")
+                        help="print the number of runs and the first few, check every run, "
+                        "run nothing")
+    parser.add_argument("--yes", action="store_true",
+                        help=f"run a sweep of more than {CONFIRM_RUNS} runs")
     for executor in EXECUTORS.values():
         executor.add_arguments(parser)
     parser.add_argument("--timeout", type=float, default=None,
                         help="seconds one run may take before it is recorded as timeout "
                         "(finite, > 0 and <= 1e6; default 60)")
     parser.add_argument("--save-traces", action="store_true", help="keep every run's trace")
+    parser.add_argument("--retry-failed", action="store_true",
+                        help="on resume, also run again the runs stored as failed (timeout "
+                        "and killed runs always are)")
+    parser.add_argument("--oversubscribe", action="store_true",
+                        help="start --workers or --dask-local processes beyond the usable "
+                        "cores (capped there otherwise, with a warning)")
     parser.add_argument("--report", action="store_true", help="build DIR/report.html after")
 
 
@@ -66,7 +78,8 @@ def sweep_options(args: argparse.Namespace) -> SweepOptions:
     check_timeout(args.timeout, "--timeout")
     return SweepOptions(executor=name, **fields,
                         timeout=args.timeout if args.timeout is not None else DEFAULT_TIMEOUT,
-                        save_traces=args.save_traces)
+                        save_traces=args.save_traces, retry_failed=args.retry_failed,
+                        oversubscribe=args.oversubscribe)
 
 
 def _format_values(values: dict) -> str:
@@ -74,24 +87,36 @@ def _format_values(values: dict) -> str:
 
 
 def _dry_run(plan: SweepPlan) -> int:
-    check_plan(plan)
-    print(f"{plan.scenario.name}: {len(plan.runs)} runs ({plan.shape})")
+    """The count and the first runs at once, then every run validated and checked."""
+    print(f"{plan.scenario.name}: {len(plan.runs)} runs ({plan.shape})", flush=True)
     for run in plan.runs[:DRY_RUN_SHOWN]:
         print(f"  {run.run_id}  {_format_values(run.values)}")
     if len(plan.runs) > DRY_RUN_SHOWN:
-        print(f"  … and {len(plan.runs) - DRY_RUN_SHOWN} more")
+        print(f"  … and {len(plan.runs) - DRY_RUN_SHOWN} more", flush=True)
+    check_plan(plan)
     return 0
+
+
+def _confirm(plan: SweepPlan, yes: bool) -> None:
+    """Refuse a sweep of more than :data:`CONFIRM_RUNS` runs without ``--yes``."""
+    if len(plan.runs) > CONFIRM_RUNS and not yes:
+        raise GpiCosimError(f"{plan.scenario.source}: the sweep has {len(plan.runs)} runs, "
+                            f"more than {CONFIRM_RUNS}; pass --yes to run them all (or "
+                            "--dry-run to list and check them)")
 
 
 def run_sweep_command(args: argparse.Namespace) -> int:
     """``gpi-cosim sweep SCENARIO``: plan, check and run the sweep; 0 when it ran."""
     options = sweep_options(args)
-    if args.out:
+    if args.out is not None:
+        output_folder(args.out)
         check_out(args.out)
-    plan = plan_sweep(args.scenario)
+    plan = plan_sweep(args.scenario, validate=False)  # counted at once, validated below
     if args.dry_run:
         return _dry_run(plan)
-    out = Path(args.out) if args.out else Path("results") / plan.scenario.name
+    _confirm(plan, args.yes)
+    plan.validate()
+    out = Path(args.out) if args.out is not None else Path("results") / plan.scenario.name
     summary = run_sweep(plan, out, options)
     counts = ", ".join(f"{n} {status}" for status, n in summary.counts.items() if n)
     resumed = f", {summary.resumed} resumed from the store" if summary.resumed else ""

@@ -1,13 +1,13 @@
 """``gpi-cosim report DIR`` and ``gpi-cosim fmus build``: the small commands.
 
-Imports: errors, report, fmi.build, cli.run (the ``--out`` check).
+Imports: folders, report, fmi.build.
 """
 
 from __future__ import annotations
 
 import argparse
 
-from gpi_cosim.cli.run import output_folder
+from gpi_cosim.folders import output_folder
 
 
 def add_parsers(commands) -> None:
@@ -24,10 +24,15 @@ def add_parsers(commands) -> None:
 
 
 def report_command(args: argparse.Namespace) -> int:
-    """Build DIR/report.html from a sweep's result store."""
-    from gpi_cosim.report import build_report
+    """Build DIR/report.html from a sweep's result store; print it and what it covers.
 
-    print(build_report(args.dir))
+    The line says ``INCOMPLETE sweep``, how many runs are missing and the command that
+    finishes the sweep, when the store holds fewer runs than the sweep plans.
+    """
+    from gpi_cosim.report import build_report, load_store
+
+    store = load_store(args.dir)
+    print(f"{build_report(store)}: {store.progress.summary()}")
     return 0
 
 
@@ -35,6 +40,6 @@ def fmus_build_command(args: argparse.Namespace) -> int:
     """Build the built-in plant FMUs into a folder (the cache by default)."""
     from gpi_cosim.fmi.build import build_fmus
 
-    for path in build_fmus(output_folder(args.out) if args.out else None):
+    for path in build_fmus(output_folder(args.out)[0] if args.out is not None else None):
         print(path)
     return 0

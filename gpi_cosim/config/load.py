@@ -9,26 +9,31 @@ kind's own keys come from its ``scenario_options`` in
 :data:`gpi_cosim.control.CONTROLLERS`, and the perturbations (``[[events]]``,
 ``[disturbance]``, ``[sensor]``, each a kind of :data:`gpi_cosim.perturbations.PERTURBATIONS`)
 are read by their kinds through :func:`_perturbations`. See the README's "Scenario format"
-section for every key.
+section for every key. :func:`validate_data` reads the parts in :data:`PARTS` order, each
+through an optional cache, which is how a sweep plan validates its runs without re-reading
+what they share.
 
 The schema's names (:class:`Scenario` and its parts, :data:`DIVERGENCE_LIMIT`,
 :data:`MAX_STEPS`) and the dotted-key helpers (:func:`set_dotted`,
 :func:`parse_override`) are re-exported from :mod:`gpi_cosim.config.schema` and
 :mod:`gpi_cosim.config.overrides`, where they live.
 
-Imports: config.reader, config.schema, config.overrides, control (the registry and
+Imports: config.reader, config.plugin (a user's ``module:Class`` model), config.schema,
+config.overrides, control (the registry and
 the gain design), errors, models, perturbations (the registry's keys and ``parse_all``),
-trajectory, and fmi.build (the built-in plants' ``[loop]`` tables, on first use).
+trajectory, fmi.archive (the default unpacked-size limit), and fmi.build (the built-in
+plants' ``[loop]`` tables, on first use).
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import copy
-import importlib
 import math
 import re
-import sys
-from dataclasses import replace
+from collections.abc import Callable, Hashable
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +43,8 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 from gpi_cosim.config.overrides import parse_override, set_dotted
-from gpi_cosim.config.reader import Reader
+from gpi_cosim.config.plugin import is_user_model_kind, user_model
+from gpi_cosim.config.reader import Reader, parameter_unit
 from gpi_cosim.config.schema import (
     DIVERGENCE_LIMIT,
     KEY_UNITS,
@@ -48,6 +54,7 @@ from gpi_cosim.config.schema import (
     PlantSpec,
     Scenario,
     SimulationSpec,
+    key_unit,
 )
 from gpi_cosim.control import CONTROLLERS
 from gpi_cosim.control.design import (
@@ -57,14 +64,15 @@ from gpi_cosim.control.design import (
     to_physical_time,
 )
 from gpi_cosim.errors import ScenarioError
-from gpi_cosim.models import MODELS, NominalModel
+from gpi_cosim.fmi.archive import DEFAULT_MAX_UNPACKED_SIZE
+from gpi_cosim.models import MODELS
 from gpi_cosim.perturbations import PERTURBATION_KEYS, parse_all
 from gpi_cosim.trajectory import SmoothStep
 
 __all__ = [
     "DIVERGENCE_LIMIT", "KEY_UNITS", "MAX_STEPS", "ControllerSpec", "PlantRoles", "PlantSpec",
     "Scenario", "SimulationSpec", "built_in_roles", "load_scenario", "parse_override",
-    "set_dotted",
+    "set_dotted", "PARTS", "ScenarioPart", "shared_roles", "validate_data",
 ]
 
 #: Every top-level key of a scenario: the perturbation kinds' keys are theirs.
@@ -95,12 +103,41 @@ def built_in_roles(model: str) -> PlantRoles:
                       nominal_model=loop.nominal_model)
 
 
+#: The built-in plants' roles by name, while :func:`shared_roles` is active.
+_SHARED_ROLES: contextvars.ContextVar[dict | None] = contextvars.ContextVar(
+    "gpi_cosim_shared_roles", default=None)
+
+
+@contextlib.contextmanager
+def shared_roles(memo: dict):
+    """While active, each built-in plant's roles are read once, into ``memo``.
+
+    For a sweep plan, whose plants do not change while its runs are validated; outside
+    it, :func:`built_in_roles` reads the plant's model.toml every time.
+    """
+    token = _SHARED_ROLES.set(memo)
+    try:
+        yield memo
+    finally:
+        _SHARED_ROLES.reset(token)
+
+
+def _roles_of(model: str) -> PlantRoles:
+    memo = _SHARED_ROLES.get()
+    if memo is None:
+        return built_in_roles(model)
+    if model not in memo:
+        memo[model] = built_in_roles(model)
+    return memo[model]
+
+
 # --- the parts ---------------------------------------------------------------------------
 
 def _plant(read: Reader, data: dict, folder: Path | None) -> PlantSpec:
     role_keys = ("input", "output", "velocity", "disturbance", "record")
     table = read.table(data.get("plant"), "plant", ("model", "fmu", "fmi_version", "interface",
-                                                    "parameters", "tolerance") + role_keys)
+                                                    "parameters", "tolerance",
+                                                    "max_unpacked_size") + role_keys)
     fmu = None
     if "fmu" in table:
         if "model" in table:
@@ -119,7 +156,7 @@ def _plant(read: Reader, data: dict, folder: Path | None) -> PlantSpec:
     else:
         model = table.get("model", "SingleLinkManipulator")
         try:
-            roles = built_in_roles(model)
+            roles = _roles_of(model)
         except KeyError:
             from gpi_cosim.fmi.build import plant_names
 
@@ -145,6 +182,8 @@ def _plant(read: Reader, data: dict, folder: Path | None) -> PlantSpec:
         roles=replace(roles, **overrides),
         parameters=read.numbers(table, "parameters", "plant"),
         tolerance=read.number(table, "tolerance", "plant", 1e-11, positive=True),
+        max_unpacked_size=read.integer(table, "max_unpacked_size", "plant",
+                                       DEFAULT_MAX_UNPACKED_SIZE, minimum=1),
     )
 
 
@@ -162,27 +201,6 @@ def _reference(read: Reader, data: dict, start_time: float) -> SmoothStep:
                       t_start=t_start, t_end=t_end)
 
 
-def _import_model(read: Reader, path: str, folder: Path | None) -> type:
-    """The user's model class named ``package.module:Class``, from sys.path or ``folder``."""
-    module_name, _, class_name = path.partition(":")
-    if not module_name or not class_name:
-        raise read.error("controller.model.kind", f"{path!r} is not of the form "
-                         "package.module:Class")
-    try:
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError:
-            if folder is None or str(folder) in sys.path:
-                raise
-            sys.path.append(str(folder))  # a module beside the scenario file
-            module = importlib.import_module(module_name)
-        return getattr(module, class_name)
-    except Exception as error:  # noqa: BLE001 - any failure of the user's module is reported
-        detail = " ".join(f"{type(error).__name__}: {error}".split())
-        raise read.error("controller.model.kind", f"cannot import {path!r} ({detail}); put "
-                         "the module on PYTHONPATH or beside the scenario file") from None
-
-
 def _nominal_model(read: Reader, table: dict, default_kind: str, folder: Path | None):
     model_table = read.table(table.get("model"), "controller.model", None)
     if not default_kind and "kind" not in model_table:
@@ -190,26 +208,16 @@ def _nominal_model(read: Reader, table: dict, default_kind: str, folder: Path | 
                          f"{', '.join(MODELS)}, or package.module:Class")
     kind = model_table.get("kind", default_kind)
     parameters = {k: v for k, v in model_table.items() if k != "kind"}
-    if isinstance(kind, str) and ":" in kind:
-        cls = _import_model(read, kind, folder)
-        values = {name: read.number(parameters, name, "controller.model") for name in parameters}
-        try:
-            model = cls(**values)
-        except Exception as error:  # noqa: BLE001 - the user's class says why, in one line
-            detail = " ".join(f"{type(error).__name__}: {error}".split())
-            raise read.error("controller.model", f"{kind} rejects these parameters ({detail})") \
-                from None
-        if not isinstance(model, NominalModel):
-            raise read.error("controller.model.kind", f"{kind} does not implement the nominal-"
-                             "model protocol: attributes b, c, natural_frequency and a(y)")
-        return model
+    if is_user_model_kind(kind):
+        return user_model(read, kind, parameters, folder)
     kind = read.choice(model_table, "kind", "controller.model", default_kind, tuple(MODELS))
     cls = MODELS[kind]
     fields = tuple(cls.__dataclass_fields__)
     read.table(model_table, "controller.model", ("kind",) + fields)
     signed = ("friction", "c1", "damping", "k")
     return cls(**{name: read.number(parameters, name, "controller.model",
-                                    positive=name not in signed) for name in parameters})
+                                    positive=name not in signed,
+                                    unit=parameter_unit(cls, name)) for name in parameters})
 
 
 def _gains(read: Reader, table: dict, model, integrals: int) -> tuple[float, ...]:
@@ -229,8 +237,11 @@ def _gains(read: Reader, table: dict, model, integrals: int) -> tuple[float, ...
                                   read.number(design, "wn", "controller.design", 2.0),
                                   read.number(design, "beta", "controller.design", 2.0),
                                   integrals)
-        if time == "normalized":
-            gains = to_physical_time(gains, model.natural_frequency)
+        # p(s) in both times: the margin is relative, but each rounds its own way
+        other = to_physical_time(gains, model.natural_frequency ** (1 if time == "normalized"
+                                                                    else -1))
+        both = {time: gains, "physical" if time == "normalized" else "normalized": other}
+        gains = both["physical"]
     except (OverflowError, ArithmeticError):
         raise read.error("controller.design", "the gains overflow; choose smaller values") \
             from None
@@ -238,7 +249,8 @@ def _gains(read: Reader, table: dict, model, integrals: int) -> tuple[float, ...
         raise read.error("controller.design", f"the gains {gains} are not finite; choose "
                          "smaller values")
     try:
-        require_hurwitz(gains)
+        for name, coefficients in both.items():
+            require_hurwitz(coefficients, time=name)
     except ScenarioError as error:
         raise ScenarioError(f"{read.source}: {error}") from None
     return gains
@@ -309,7 +321,8 @@ def _torque_limits(read: Reader, table: dict) -> tuple[float, float]:
     """``controller.torque_limit``: symmetric (a number) or ``[low, high]`` [N·m]."""
     limit = table.get("torque_limit", math.inf)
     if isinstance(limit, list) and len(limit) == 2:
-        limits = tuple(read.number(dict(enumerate(limit)), i, "controller.torque_limit")
+        limits = tuple(read.number(dict(enumerate(limit)), i, "controller.torque_limit",
+                                   unit=key_unit("controller.torque_limit"))
                        for i in range(2))
     else:
         limit = read.number(table, "torque_limit", "controller", math.inf, positive=True)
@@ -396,19 +409,47 @@ def load_scenario(source: str | Path | dict, name: str | None = None,
         label, data = label or "<dict>", copy.deepcopy(source)
     else:
         label, data, name, folder = _read_file(Path(source), name, label)
-    folder = Path(folder) if folder is not None else None
-    read = Reader(label)
+    return validate_data(data, name, Path(folder) if folder is not None else None, label)
+
+
+#: How :func:`validate_data` reads each part: ``cache(part, parts, read_part)`` returns
+#: ``read_part()``, or the value it remembers for the same part and inputs.
+PartCache = Callable[["ScenarioPart", dict, Callable[[], Any]], Any]
+
+
+def validate_data(data: dict, name: str | None, folder: Path | None, label: str,
+                  cache: PartCache | None = None) -> Scenario:
+    """Validate a scenario's raw ``data`` (not copied) part by part, in :data:`PARTS` order.
+
+    Parameters
+    ----------
+    data : dict
+        The raw scenario; kept (not copied) as :attr:`Scenario.data`.
+    name, folder, label : see :func:`load_scenario`.
+    cache : callable, optional
+        ``cache(part, parts, read_part) -> value``: how each :class:`ScenarioPart` is read,
+        given the parts read before it; ``read_part()`` by default. A sweep plan passes a
+        memo (one base scenario: ``name``, ``folder`` and ``label`` fixed), so that its runs
+        re-read only the parts their swept keys touch.
+
+    Raises
+    ------
+    ScenarioError
+        As :func:`load_scenario`, the same error for the same data, cache or not.
+    """
+    read = Reader(label, key_unit)
     read.table(data, "", TOP_LEVEL_KEYS)
-    name = _name(read, data, name)
-    simulation = _simulation(read, data)
-    plant = _plant(read, data, folder)
-    controller = _controller(read, data, plant, folder)
-    _check_run_length(read, simulation, controller)
-    reference = _reference(read, data, simulation.start_time)
-    return Scenario(name=name, source=label, data=data, folder=folder, plant=plant,
-                    reference=reference, controller=controller, simulation=simulation,
+    parts: dict[str, Any] = {}
+    for part in PARTS:
+        def read_part(part=part):
+            return part.read(read, data, folder, name, parts)
+
+        parts[part.name] = read_part() if cache is None else cache(part, parts, read_part)
+    return Scenario(name=parts["name"], source=label, data=data, folder=folder,
+                    plant=parts["plant"], reference=parts["reference"],
+                    controller=parts["controller"], simulation=parts["simulation"],
                     description=data.get("description", ""),
-                    perturbations=_perturbations(read, data, simulation),
+                    perturbations=parts["perturbations"],
                     sweep=read.table(data.get("sweep"), "sweep", None))
 
 
@@ -443,9 +484,10 @@ def _read_file(path: Path, name: str | None,
 def _name(read: Reader, data: dict, name: str | None) -> str:
     """The scenario's name (``name`` or its ``name`` key), checked with ``description``."""
     name = name or data.get("name", "scenario")
-    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", name):
-        raise read.error("name", f"must be a plain name (letters, digits, _ . -), as it names "
-                         f"result folders; got {name!r}")
+    for value in (data.get("name", name), name):  # a name key set by a sweep or --set too
+        if not isinstance(value, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", value):
+            raise read.error("name", f"must be a plain name (letters, digits, _ . -), as it "
+                             f"names result folders; got {value!r}")
     if not isinstance(data.get("description", ""), str):
         raise read.error("description", "must be a string")
     return name
@@ -468,3 +510,77 @@ def _check_run_length(read: Reader, simulation: SimulationSpec,
         raise read.error("simulation.stop_time", f"the run would take {steps:.3g} steps "
                          f"(limit {MAX_STEPS:.0e}); shorten the run, or raise "
                          "controller.sample_period or lower simulation.substeps")
+
+
+# --- the parts, in the order they are read ---------------------------------------------
+
+@dataclass(frozen=True)
+class ScenarioPart:
+    """One part of a scenario as :func:`validate_data` reads it.
+
+    Attributes
+    ----------
+    name : str
+        Its key in the parts (``"plant"``, ``"controller"``, …).
+    tables : tuple of str
+        The top-level keys of the raw data it reads (a swept key under one of them
+        touches this part).
+    read : callable
+        ``read(reader, data, folder, name, parts) -> value``, ``parts`` the parts read
+        before it.
+    reads : tuple of str
+        The parts before it that ``read`` uses.
+    inputs : callable
+        ``inputs(parts) -> hashable``: all that ``read`` uses of those parts. With the
+        same ``tables`` and ``inputs``, ``read`` returns an equal value.
+    """
+
+    name: str
+    tables: tuple[str, ...]
+    read: Callable[..., Any]
+    reads: tuple[str, ...] = ()
+    inputs: Callable[[dict], Hashable] = lambda parts: ()
+
+
+def _read_name(read, data, folder, name, parts):
+    return _name(read, data, name)
+
+
+def _read_simulation(read, data, folder, name, parts):
+    return _simulation(read, data)
+
+
+def _read_plant(read, data, folder, name, parts):
+    return _plant(read, data, folder)
+
+
+def _read_controller(read, data, folder, name, parts):
+    return _controller(read, data, parts["plant"], folder)
+
+
+def _read_run_length(read, data, folder, name, parts):
+    return _check_run_length(read, parts["simulation"], parts["controller"])
+
+
+def _read_reference(read, data, folder, name, parts):
+    return _reference(read, data, parts["simulation"].start_time)
+
+
+def _read_perturbations(read, data, folder, name, parts):
+    return _perturbations(read, data, parts["simulation"])
+
+
+#: Every part of a scenario, in the order :func:`validate_data` reads (and checks) them.
+PARTS = (
+    ScenarioPart("name", ("name", "description"), _read_name),
+    ScenarioPart("simulation", ("simulation",), _read_simulation),
+    ScenarioPart("plant", ("plant",), _read_plant),
+    ScenarioPart("controller", ("controller",), _read_controller, ("plant",),
+                 lambda parts: parts["plant"].roles),
+    ScenarioPart("run_length", (), _read_run_length, ("simulation", "controller"),
+                 lambda parts: (parts["simulation"], parts["controller"].sample_period)),
+    ScenarioPart("reference", ("reference",), _read_reference, ("simulation",),
+                 lambda parts: parts["simulation"].start_time),
+    ScenarioPart("perturbations", PERTURBATION_KEYS, _read_perturbations, ("simulation",),
+                 lambda parts: parts["simulation"]),
+)

@@ -4,13 +4,16 @@ A dotted key names any value of a scenario, ``controller.design.wn`` or
 ``events[0].time``. The command line's ``--set KEY=VALUE`` (:func:`parse_override`,
 :func:`apply_overrides`), a sweep's axes (:func:`set_dotted`) and the report's
 reproduce commands (:func:`toml_value`, the inverse of :func:`parse_override`) all
-go through here.
+go through here; :func:`with_overrides` sets keys in a copy that shares what they do not
+touch (a sweep's runs).
 
 Imports: errors.
 """
 
 from __future__ import annotations
 
+import copy
+import functools
 import json
 import re
 from collections.abc import Iterable
@@ -87,6 +90,74 @@ def apply_overrides(data: dict, pairs: Iterable[tuple[str, Any]], source: str) -
     for key, value in pairs:
         set_dotted(data, key, value, source)
     return data
+
+
+def with_overrides(data: dict, pairs: Iterable[tuple[str, Any]], source: str) -> dict:
+    """``data`` with each ``(dotted key, value)`` of ``pairs`` set, leaving ``data`` as it was.
+
+    Equal to :func:`apply_overrides` on a deep copy of ``data``, and as cheap as the keys
+    are short: only the tables and lists along each key's path are copied; the rest is
+    shared with ``data`` (treat the result as read-only). A value that is a table or a
+    list is copied.
+
+    Raises
+    ------
+    ScenarioError
+        As :func:`set_dotted`.
+
+    Examples
+    --------
+    >>> base = {"controller": {"delay": 0}, "plant": {"model": "X"}}
+    >>> new = with_overrides(base, [("controller.delay", 1)], "<test>")
+    >>> new, base["controller"], new["plant"] is base["plant"]
+    ({'controller': {'delay': 1}, 'plant': {'model': 'X'}}, {'delay': 0}, True)
+    """
+    root = dict(data)
+    copied = {id(root)}
+    for key, value in pairs:
+        if isinstance(value, (dict, list)):
+            value = copy.deepcopy(value)
+        _set_copying(root, key, value, source, copied)
+    return root
+
+
+def _owned(node: Any, copied: set) -> Any:
+    """``node`` itself if this call made it, else a shallow copy of a table or list."""
+    if id(node) in copied or not isinstance(node, (dict, list)):
+        return node
+    node = dict(node) if isinstance(node, dict) else list(node)
+    copied.add(id(node))
+    return node
+
+
+def _set_copying(root: dict, path: str, value: Any, source: str, copied: set) -> None:
+    """:func:`set_dotted` on ``root``, copying each table and list it passes through."""
+    parts = _parts(path)
+    if not parts:
+        raise ScenarioError(f"{source}: {path!r}: not a dotted key such as controller.design.wn")
+    node: Any = root
+    for position, (name, index) in enumerate(parts):
+        last = position == len(parts) - 1
+        key: Any = name if name else index
+        if isinstance(node, dict) and name or \
+                isinstance(node, list) and index is not None and index < len(node):
+            if last:
+                node[key] = value
+                return
+            if isinstance(node, dict) and key not in node:
+                node[key] = child = {}
+                copied.add(id(child))
+            else:
+                child = node[key] = _owned(node[key], copied)
+            node = child
+        else:
+            raise ScenarioError(f"{source}: {path}: no such table or list item in the scenario")
+
+
+@functools.lru_cache(maxsize=1024)
+def _parts(path: str) -> tuple[tuple[str, int | None], ...]:
+    return tuple((name, int(index) if index else None)
+                 for name, index in _PATH_PART.findall(path))
 
 
 def parse_override(text: str) -> tuple[str, Any]:

@@ -3,7 +3,9 @@
 :class:`Reader` is what every part of the scenario schema (config, the perturbation
 kinds, the controller kinds) uses to read its keys, so that every bad value gives the
 same kind of one-line :class:`~gpi_cosim.errors.ScenarioError`: ``FILE: KEY: problem;
-fix``. Angles may be written as multiples of pi (``"-pi/2"``).
+fix``. A number that is not a number says "must be a number", with the key's unit when
+it is known (``[s]``); only angle keys (``angle=True``) and FMU parameters, whose unit
+the scenario does not know (``pi=True``), accept multiples of pi (``"-pi/2"``).
 
 Imports: errors.
 """
@@ -13,6 +15,7 @@ from __future__ import annotations
 import difflib
 import math
 import re
+from collections.abc import Callable
 from typing import Any
 
 from gpi_cosim.errors import ScenarioError
@@ -21,11 +24,32 @@ _PI_EXPRESSION = re.compile(
     r"^\s*([+-]?(?:\d+\.?\d*|\.\d+)?)\s*\*?\s*pi\s*(?:/\s*(\d+\.?\d*|\.\d+))?\s*$")
 
 
-class Reader:
-    """Takes typed values out of a scenario table, naming the dotted key on error."""
+def parameter_unit(cls: type, name: str) -> str | None:
+    """The unit of ``cls``'s parameter ``name``: the first ``[...]`` of its numpydoc
+    description (``m : float`` / ``Link mass [kg].`` gives ``"kg"``), or None."""
+    try:
+        doc = cls.__doc__ or ""
+    except Exception:  # noqa: BLE001 - a user's class may do anything
+        return None
+    match = re.search(rf"^\s*{re.escape(name)} : [^\n]*\n[^\n\[]*\[([^\]\n]+)\]", doc, re.M)
+    return match.group(1) if match else None
 
-    def __init__(self, source: str):
+
+class Reader:
+    """Takes typed values out of a scenario table, naming the dotted key on error.
+
+    Parameters
+    ----------
+    source : str
+        The file (or ``"<dict>"``) errors name.
+    units : callable, optional
+        ``units(dotted_key) -> str or None``, the unit errors quote
+        (:func:`gpi_cosim.config.schema.key_unit`).
+    """
+
+    def __init__(self, source: str, units: Callable[[str], str | None] | None = None):
         self.source = source
+        self.units = units
 
     def error(self, key: str, message: str) -> ScenarioError:
         return ScenarioError(f"{self.source}: {key}: {message}")
@@ -45,17 +69,33 @@ class Reader:
         return data
 
     def number(self, table: dict, key: str, path: str, default: Any = ..., *,
-               positive: bool = False, angle: bool = False) -> float:
+               positive: bool = False, angle: bool = False, pi: bool = False,
+               unit: str | None = None) -> float:
+        """The number at ``table[key]`` (dotted ``path.key``), or ``default``.
+
+        Parameters
+        ----------
+        positive : bool
+            Require > 0.
+        angle : bool
+            An angle [rad]: a multiple of pi such as ``"-pi/2"`` is read too.
+        pi : bool
+            A number in a unit the scenario does not know (an FMU parameter): a multiple
+            of pi is read too, in case it is an angle.
+        unit : str, optional
+            The unit errors quote; by default the ``units`` of the reader, if any.
+        """
+        dotted = f"{path}.{key}"
         if key not in table:
             if default is ...:
-                raise self.error(f"{path}.{key}", "is required")
+                raise self.error(dotted, "is required")
             return default
         value = table[key]
-        if angle and isinstance(value, str):
-            value = self._pi(value, f"{path}.{key}")
+        if (angle or pi) and isinstance(value, str):
+            value = self._pi(value, dotted, angle)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            kind = "a number or a multiple of pi such as \"-pi/2\"" if angle else "a number"
-            raise self.error(f"{path}.{key}", f"must be {kind}, got {value!r}")
+            raise self.error(dotted, f"must be {self._kind(dotted, angle, pi, unit)}, got "
+                             f"{value!r}")
         try:
             value = float(value)
         except OverflowError:
@@ -66,11 +106,21 @@ class Reader:
             raise self.error(f"{path}.{key}", f"must be > 0, got {value}")
         return value
 
-    def _pi(self, text: str, key: str) -> float:
+    def _kind(self, dotted: str, angle: bool, pi: bool, unit: str | None) -> str:
+        """What the key takes, for messages: "a number [s]", "an angle ..."."""
+        if angle:
+            return "an angle: a number in rad or a multiple of pi such as \"-pi/2\""
+        if pi:
+            return ("a number in the FMU's unit (an angle may be a multiple of pi such as "
+                    "\"-pi/2\")")
+        unit = unit or (self.units(dotted) if self.units is not None else None)
+        return f"a number [{unit}]" if unit and unit != "-" else "a number"
+
+    def _pi(self, text: str, key: str, angle: bool = True) -> float:
         match = _PI_EXPRESSION.match(text)
         if not match:
-            raise self.error(key, f"cannot read {text!r} as an angle; write a number in rad "
-                             "or a multiple of pi such as \"-pi/2\"")
+            raise self.error(key, f"cannot read {text!r} as "
+                             f"{self._kind(key, angle, not angle, None)}")
         factor = match.group(1)
         factor = {"": 1.0, "+": 1.0, "-": -1.0}.get(factor) or float(factor)
         divisor = float(match.group(2)) if match.group(2) else 1.0
@@ -97,4 +147,4 @@ class Reader:
 
     def numbers(self, table: dict, key: str, path: str) -> dict[str, float]:
         values = self.table(table.get(key), f"{path}.{key}", None)
-        return {name: self.number(values, name, f"{path}.{key}", angle=True) for name in values}
+        return {name: self.number(values, name, f"{path}.{key}", pi=True) for name in values}

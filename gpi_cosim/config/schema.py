@@ -6,19 +6,23 @@ builds and everything downstream reads. The schema's constants live here too: th
 default divergence limit, the most steps a run may take, and the unit of every
 scenario key (:data:`KEY_UNITS`, :func:`key_unit`), which the report labels axes with.
 
-Imports: control (the registry, for each kind's options and their units), perturbations
+Imports: control (the registry, for each kind's options and their units), fmi.archive
+(the default unpacked-size limit), perturbations
 (the kinds' key units and value types) and trajectory.
 """
 
 from __future__ import annotations
 
 import math
+import pickle
 import re
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from gpi_cosim.control import CONTROLLERS
+from gpi_cosim.fmi.archive import DEFAULT_MAX_UNPACKED_SIZE
 from gpi_cosim.perturbations import KEY_UNITS as PERTURBATION_KEY_UNITS
 from gpi_cosim.perturbations import Disturbance, ParameterJump, Sensor
 from gpi_cosim.trajectory import SmoothStep
@@ -35,7 +39,7 @@ MAX_STEPS = 20_000_000
 #: kind's ``scenario_options`` and a perturbation kind's from its ``key_units``; a plant
 #: parameter's unit is the FMU's.
 KEY_UNITS: dict[str, str] = {
-    "plant.tolerance": "-",
+    "plant.tolerance": "-", "plant.max_unpacked_size": "bytes",
     "reference.initial": "rad", "reference.final": "rad",
     "reference.t_start": "s", "reference.t_end": "s",
     "controller.sample_period": "s", "controller.integrals": "count",
@@ -106,6 +110,9 @@ class PlantSpec:
         Parameter and start-value overrides by FMU name, in the FMU's own units.
     tolerance : float
         Relative tolerance of CVODE for Model Exchange.
+    max_unpacked_size : int
+        The most bytes the FMU archive's members may unpack to; 1 GiB by default
+        (:data:`gpi_cosim.fmi.archive.DEFAULT_MAX_UNPACKED_SIZE`).
     """
 
     model: str | None
@@ -115,6 +122,7 @@ class PlantSpec:
     roles: PlantRoles
     parameters: dict[str, float] = field(default_factory=dict)
     tolerance: float = 1e-11
+    max_unpacked_size: int = DEFAULT_MAX_UNPACKED_SIZE
 
 
 @dataclass(frozen=True)
@@ -164,6 +172,42 @@ class ControllerSpec:
             if name in kind.scenario_options:
                 return kind.scenario_options[name].default
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def __reduce_ex__(self, protocol):
+        """Pickle a spec whose model is a user's ``module:Class`` with the folder the
+        module was imported from, put on ``sys.path`` while the model unpickles (a sweep
+        worker, the check process or any other fresh process finds the module)."""
+        folder = _module_root(type(self.model))
+        if folder is None:
+            return super().__reduce_ex__(protocol)
+        return _unpickle_with_folder, (folder, pickle.dumps(dict(self.__dict__), protocol))
+
+
+def _module_root(cls: type) -> str | None:
+    """The ``sys.path`` folder a user's model class's module was imported from; None for
+    gpi-cosim's own models (and classes without a file)."""
+    module = sys.modules.get(cls.__module__)
+    file = getattr(module, "__file__", None)
+    if cls.__module__.split(".")[0] in ("gpi_cosim", "builtins") or not file:
+        return None
+    depth = cls.__module__.count(".") + (Path(file).name == "__init__.py")
+    return str(Path(file).resolve().parents[depth])
+
+
+def _unpickle_with_folder(folder: str, data: bytes) -> ControllerSpec:
+    """The spec whose fields ``data`` pickles, unpickled with ``folder`` on ``sys.path``
+    (which is left as it was)."""
+    added = folder not in sys.path
+    if added:
+        sys.path.append(folder)
+    try:
+        fields = pickle.loads(data)
+    finally:
+        if added and folder in sys.path:
+            sys.path.remove(folder)
+    spec = object.__new__(ControllerSpec)
+    spec.__dict__.update(fields)  # as pickle restores a frozen dataclass
+    return spec
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,13 @@ so its gains are the coefficients of ``p(s) = s^(m+2) + k_{m+1} s^(m+1) + … + 
 (2.9). Gains are stored highest power first, ``(k_{m+1}, …, k_0)``, in physical time
 [1/s, 1/s², …].
 
+The Hurwitz test has a margin: every root must lie left of the imaginary axis by more
+than :data:`HURWITZ_TOLERANCE` times the largest root's modulus, ``max Re(root) <
+-1e-6 · max|root|``. Roots on the axis (``(s+3)(s² + 1)``) would otherwise pass or fail
+as rounding decides, and scaling to physical time rounds differently; the margin is
+relative, so it is the same in normalized and physical time. It refuses only designs
+with a damping ratio below about 1e-6, which no loop could use anyway.
+
 Imports: errors.
 """
 
@@ -19,6 +26,11 @@ from collections.abc import Sequence
 import numpy as np
 
 from gpi_cosim.errors import ScenarioError
+
+#: Relative margin of the Hurwitz test [-]: each root's real part must be below
+#: ``-HURWITZ_TOLERANCE · max|root|``. Far above the rounding of the roots (~1e-15 for
+#: simple roots), far below any usable damping.
+HURWITZ_TOLERANCE = 1e-6
 
 
 def damped_design(chi: float, wn: float, beta: float, integrals: int = 1) -> tuple[float, ...]:
@@ -90,16 +102,28 @@ def to_physical_time(gains: Sequence[float], natural_frequency: float) -> tuple[
     return tuple(k * natural_frequency ** (j + 1) for j, k in enumerate(gains))
 
 
-def hurwitz_roots(gains: Sequence[float]) -> np.ndarray | None:
-    """The roots of ``p(s)`` when it is not Hurwitz, else ``None``.
+def hurwitz_roots(gains: Sequence[float],
+                  tolerance: float = HURWITZ_TOLERANCE) -> np.ndarray | None:
+    """The roots of ``p(s)`` when it is not Hurwitz with the margin, else ``None``.
 
     Parameters
     ----------
     gains : sequence of float
         ``(k_{n-1}, …, k_0)``.
+    tolerance : float
+        Relative margin [-]: ``p`` is Hurwitz when ``max Re(root) < -tolerance ·
+        max|root|``.
+
+    Examples
+    --------
+    >>> hurwitz_roots((6.0, 11.0, 6.0)) is None               # (s+1)(s+2)(s+3)
+    True
+    >>> hurwitz_roots((3.0, 1.0, 3.0)) is None                 # (s+3)(s²+1)
+    False
     """
     roots = np.roots(np.concatenate(([1.0], np.asarray(gains, dtype=float))))
-    return None if np.all(roots.real < 0) else roots
+    margin = tolerance * float(np.max(np.abs(roots))) if roots.size else 0.0
+    return None if np.all(roots.real < -margin) else roots
 
 
 def format_polynomial(gains: Sequence[float]) -> str:
@@ -113,8 +137,19 @@ def format_polynomial(gains: Sequence[float]) -> str:
     return " ".join(terms)
 
 
-def require_hurwitz(gains: Sequence[float], key: str = "controller.design") -> None:
-    """Raise :class:`ScenarioError` with the roots when ``p(s)`` is not Hurwitz.
+def require_hurwitz(gains: Sequence[float], key: str = "controller.design",
+                    time: str = "") -> None:
+    """Raise :class:`ScenarioError` with the roots when ``p(s)`` is not Hurwitz with the
+    margin :data:`HURWITZ_TOLERANCE`.
+
+    Parameters
+    ----------
+    gains : sequence of float
+        ``(k_{n-1}, …, k_0)``.
+    key : str
+        The scenario key the message names.
+    time : str
+        ``"normalized"`` or ``"physical"``: the time the gains are in, for the message.
 
     Raises
     ------
@@ -124,7 +159,10 @@ def require_hurwitz(gains: Sequence[float], key: str = "controller.design") -> N
     roots = hurwitz_roots(gains)
     if roots is not None:
         shown = ", ".join(f"{r.real:.4g}{r.imag:+.4g}j" for r in roots)
+        where = f" in {time} time" if time else ""
         raise ScenarioError(
-            f"{key}: p(s) = {format_polynomial(gains)} is not Hurwitz (roots {shown}); "
-            "choose gains or poles whose roots all have negative real parts"
+            f"{key}: p(s) = {format_polynomial(gains)}{where} is not Hurwitz (roots {shown}): "
+            f"a root lies right of, on or within {HURWITZ_TOLERANCE:g}·max|root| of the "
+            "imaginary axis; choose gains or poles whose roots all have real parts below "
+            f"-{HURWITZ_TOLERANCE:g}·max|root|"
         )

@@ -13,7 +13,7 @@ sample costs no allocation and no lookup by name. Their status codes compare wit
 
 The adapter classes and :class:`MessageLog` are re-exported here for older imports.
 
-Imports: errors, fmi.adapters, fmi.roles, and fmpy.
+Imports: errors, fmi.adapters, fmi.archive, fmi.roles, and fmpy.
 """
 
 from __future__ import annotations
@@ -40,19 +40,31 @@ from gpi_cosim.fmi.adapters import (
     new_fmu,
     platform_name,
 )
+from gpi_cosim.fmi.archive import check_archive, extract_archive, open_archive
 from gpi_cosim.fmi.roles import check_roles, require_tunable, si_conversion
 
 __all__ = ["FMI_FAILURE", "Plant", "read_description", "fmi_version", "MessageLog",
            "Fmi2CoSimulation", "Fmi2ModelExchange", "Fmi3CoSimulation", "Fmi3ModelExchange"]
 
 
-def read_description(path: Path) -> ModelDescription:
+def read_description(path: Path, max_unpacked_size: int | None = None) -> ModelDescription:
     """Read and check an FMU's model description, with one-line errors.
+
+    The archive's directory is checked first (:func:`gpi_cosim.fmi.archive.check_archive`),
+    so that nothing of an unsafe or oversized archive is read.
+
+    Parameters
+    ----------
+    path : Path
+        The ``.fmu`` file.
+    max_unpacked_size : int, optional
+        The most bytes its members may unpack to; 1 GiB for None.
 
     Raises
     ------
     FmuError
-        If the file is missing, not a zip, not an FMU, or its XML is invalid.
+        If the file is missing, not a zip, not an FMU, holds an unsafe member path or
+        members beyond the limit, or its XML is invalid.
     """
     if path.is_dir():
         raise FmuError(f"{path}: is a folder, not an .fmu file; name the FMU file itself")
@@ -62,7 +74,8 @@ def read_description(path: Path) -> ModelDescription:
     if not zipfile.is_zipfile(path):
         raise FmuError(f"{path}: not an FMU (not a zip archive); export the plant again as an "
                        "FMI 2.0 or 3.0 FMU")
-    with zipfile.ZipFile(path) as archive:
+    with open_archive(path) as archive:
+        check_archive(path, archive, max_unpacked_size)
         if "modelDescription.xml" not in archive.namelist():
             raise FmuError(f"{path}: not an FMU (the archive has no modelDescription.xml); "
                            "export the plant again as an FMI 2.0 or 3.0 FMU")
@@ -88,12 +101,16 @@ class Plant:
     tolerance : float
         Relative tolerance of CVODE for Model Exchange (absolute: this times each
         state's nominal value); unused for Co-Simulation.
+    max_unpacked_size : int, optional
+        The most bytes the archive's members may unpack to (``plant.max_unpacked_size``);
+        1 GiB for None.
 
     Raises
     ------
     FmuError
-        If the FMU is missing, corrupt, lacks the interface, or has no binary for this
-        platform.
+        If the FMU is missing, corrupt, holds an unsafe member path or members beyond
+        the limit, lacks the interface, or has no binary for this platform. Nothing is
+        left in ``$TMPDIR``.
 
     Examples
     --------
@@ -104,10 +121,10 @@ class Plant:
     """
 
     def __init__(self, path, interface: str = "auto", instance_name: str = "plant",
-                 tolerance: float = 1e-11):
+                 tolerance: float = 1e-11, max_unpacked_size: int | None = None):
         self.path = Path(path)
         self.tolerance = tolerance
-        self.description = read_description(self.path)
+        self.description = read_description(self.path, max_unpacked_size)
         md = self.description
         self.interface = self._pick_interface(interface)
         # fmpy names platforms the FMI 2 way ("linux64") for both versions.
@@ -118,7 +135,7 @@ class Plant:
                            f"{', '.join(platforms) or 'no binaries'}: export it for {here} "
                            "or as a source-code FMU")
         adapter_class, fmu_class = adapter_classes(md, self.interface)
-        self.unzip_dir = fmpy.extract(str(self.path))
+        self.unzip_dir = extract_archive(self.path, max_unpacked_size)
         self.log = MessageLog()
         try:
             if fmpy.platform not in platforms:

@@ -31,8 +31,8 @@ Examples
 True
 
 Imports: errors, batch.isolation, batch.plan (plan_sweep), fmi.plant, fmi.build,
-config.load, perturbations (the registry's checks), preflight.inspect, preflight.results,
-preflight.summary.
+perturbations (the registry's checks), preflight.inspect, preflight.plugin_load (the
+scenario), preflight.results, preflight.summary.
 """
 
 from __future__ import annotations
@@ -151,7 +151,8 @@ class _Checker:
             try:
                 if name in ("variables", "step") and self.plant is None:
                     self.plant = Plant(self.fmu, interface=self.options.interface,
-                                       instance_name="check")
+                                       instance_name="check",
+                                       max_unpacked_size=self.options.max_unpacked_size)
                     self.emit({"interface": self.plant.interface})
                 getattr(self, f"check_{name}")()
             except GpiCosimError as error:
@@ -290,7 +291,8 @@ class _Checker:
 
         self.plant.close()
         self.plant = None
-        self.plant = Plant(self.fmu, interface=self.options.interface, instance_name="check")
+        self.plant = Plant(self.fmu, interface=self.options.interface, instance_name="check",
+                           max_unpacked_size=self.options.max_unpacked_size)
         difference = _difference(self.base, self.trace())
         if difference != 0.0:
             self.result("determinism", "fail", f"a fresh instance differs from the first by "
@@ -431,15 +433,17 @@ def _run_child(fmu: Path, options: CheckOptions) -> tuple[list[CheckResult], str
     return out, session.interface
 
 
-def _validation(fmu: Path) -> tuple[CheckResult, bool]:
+def _validation(fmu: Path, max_unpacked_size: int | None = None) -> tuple[CheckResult, bool]:
     """fmpy's validation; ``(result, readable)`` where readable means Plant can open it."""
     from fmpy.validation import validate_fmu
 
+    from gpi_cosim.fmi.archive import check_archive_file
     from gpi_cosim.fmi.plant import read_description
 
+    check_archive_file(fmu, max_unpacked_size)  # FmuError before fmpy reads any of it
     problems = validate_fmu(str(fmu))
     try:
-        read_description(fmu)
+        read_description(fmu, max_unpacked_size)
         readable = True
     except FmuError:
         with zipfile.ZipFile(fmu) as archive:  # read_description checked it is a zip
@@ -483,8 +487,9 @@ def check_fmu(fmu, options: CheckOptions | None = None, target: str | None = Non
         failed check instead).
     """
     fmu = Path(fmu)
-    validation, readable = _validation(fmu)
-    description = describe_fmu(fmu) if readable else None
+    limit = options.max_unpacked_size if options is not None else None
+    validation, readable = _validation(fmu, limit)
+    description = describe_fmu(fmu, limit) if readable else None
     if options is None:
         options = default_options(description)
     checks = [validation]
@@ -547,6 +552,7 @@ def _scenario_options(scenario, extra: dict) -> CheckOptions:
         start_values=dict(spec.parameters),
         scenario=scenario,
         source=scenario.source,
+        max_unpacked_size=spec.max_unpacked_size,
         **extra,
     )
 
@@ -572,15 +578,15 @@ def check_target(target, timeout: float | None = None) -> CheckReport:
         BuildError if a built-in plant cannot be built; GpiCosimError for a timeout that
         is not a finite number of seconds in (0, 1e6].
     """
-    from gpi_cosim.config.load import load_scenario
     from gpi_cosim.fmi.build import fmu_path
+    from gpi_cosim.preflight.plugin_load import load_scenario_isolated
 
     check_timeout(timeout, "timeout")
     path = Path(target)
     extra = {} if timeout is None else {"timeout": timeout}
     if path.suffix.lower() != ".toml" and not _looks_like_scenario(path):
         return _check_lone_fmu(path, extra)
-    scenario = load_scenario(path)
+    scenario = load_scenario_isolated(path)  # a user's model may abort the process
     spec = scenario.plant
     fmu = spec.fmu if spec.fmu is not None else fmu_path(spec.model, spec.fmi_version)
     report = check_fmu(fmu, _scenario_options(scenario, extra), target=str(path))

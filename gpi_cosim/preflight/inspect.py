@@ -247,13 +247,15 @@ def _default_experiment(md) -> dict[str, float | None]:
                                    ("step_size", "stepSize"), ("tolerance", "tolerance"))}
 
 
-def describe_fmu(path) -> FmuDescription:
+def describe_fmu(path, max_unpacked_size: int | None = None) -> FmuDescription:
     """Read an FMU's model description into an :class:`FmuDescription`.
 
     Parameters
     ----------
     path : path-like
         The ``.fmu`` file.
+    max_unpacked_size : int, optional
+        The most bytes its members may unpack to; 1 GiB for None.
 
     Returns
     -------
@@ -270,7 +272,7 @@ def describe_fmu(path) -> FmuDescription:
     from gpi_cosim.fmi.plant import read_description
 
     path = Path(path)
-    md = read_description(path)
+    md = read_description(path, max_unpacked_size)
     version = "3.0" if md.fmiVersion.startswith("3") else "2.0"
     variables = [v for v in md.modelVariables if v.causality != "independent"]
     parameters = [v for v in variables if v.causality == "parameter"]

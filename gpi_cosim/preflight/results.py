@@ -55,6 +55,9 @@ class CheckOptions:
         Growth of the resident set size [bytes] per instance that fails the leak check.
     timeout : float
         Seconds one check may take before it is recorded as a hang.
+    max_unpacked_size : int or None
+        The most bytes the FMU archive may unpack to (the scenario's
+        ``plant.max_unpacked_size``); None for the default, 1 GiB.
     """
 
     interface: str = "auto"
@@ -67,6 +70,7 @@ class CheckOptions:
     leak_cycles: int = 100
     leak_limit: float = 50e3
     timeout: float = 60.0
+    max_unpacked_size: int | None = None
 
 
 class CheckCode(str, enum.Enum):

@@ -2,7 +2,8 @@
 
 - :mod:`gpi_cosim.report.data`: the result store read once, the summary tables;
 - :mod:`gpi_cosim.report.figures`: sensitivity, heatmap and response figures;
-- :mod:`gpi_cosim.report.html`: :func:`build_report`, the page.
+- :mod:`gpi_cosim.report.html`: :func:`build_report`, the page;
+- :mod:`gpi_cosim.report.publish`: the files moved in all or none.
 
 Imports: its own modules (which import errors, config, sim and batch), and
 config.overrides for ``toml_value``, re-exported at its old path. batch never imports
@@ -12,8 +13,11 @@ report.
 from gpi_cosim.config.overrides import toml_value
 from gpi_cosim.report.data import (
     CONTROLLER_KEYS,
+    Progress,
     Store,
+    journal_run_ids,
     load_store,
+    progress_of,
     reproduce_command,
     summary_table,
     winners,
@@ -25,15 +29,19 @@ from gpi_cosim.report.figures import (
     response_figure,
     sensitivity_figure,
 )
-from gpi_cosim.report.html import build_report
+from gpi_cosim.report.html import build_report, report_files
 
 __all__ = [
     "CONTROLLER_KEYS",
+    "Progress",
     "Store",
     "binned_statistics",
     "build_report",
     "heatmap_figure",
+    "journal_run_ids",
     "load_store",
+    "progress_of",
+    "report_files",
     "reproduce_command",
     "response_figure",
     "sensitivity_figure",

@@ -16,15 +16,23 @@ from __future__ import annotations
 
 import html
 import json
+import os
 import shlex
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from gpi_cosim.batch.plan import scenario_for
-from gpi_cosim.batch.store import RESULT_COLUMNS, read_manifest, read_runs
+from gpi_cosim.batch.store import (
+    RESULT_COLUMNS,
+    RETRIED,
+    Status,
+    read_manifest,
+    read_table,
+    row_problem,
+)
 from gpi_cosim.config.load import load_scenario
 from gpi_cosim.config.overrides import toml_value
 from gpi_cosim.config.schema import Scenario, key_unit
@@ -33,6 +41,98 @@ from gpi_cosim.sim.metrics import METRIC_KEYS, METRICS
 
 #: The swept keys that tell controllers apart.
 CONTROLLER_KEYS = ("controller.kind", "controller.integrals")
+#: The order statuses are listed in; any other status follows, as a failure.
+STATUS_ORDER = tuple(status.value for status in Status)
+
+
+@dataclass(frozen=True)
+class Progress:
+    """How far a sweep got: its planned runs against the finished ones.
+
+    Attributes
+    ----------
+    planned : int or None
+        The runs the sweep plans (manifest.json's ``runs``; None if it does not say).
+    stored : int
+        Distinct runs in runs.parquet: the runs the report shows.
+    journal_only : int
+        Finished runs in journal.jsonl that runs.parquet does not hold yet (a sweep
+        killed before it compacted its journal).
+    counts : dict of str to int
+        Runs of runs.parquet by status, every status (known or not) listed.
+    finish : str
+        The command that finishes the sweep: ``gpi-cosim sweep SCENARIO_FILE --out DIR``.
+    scenario_missing : bool
+        Whether the scenario file that command names is gone.
+    """
+
+    planned: int | None
+    stored: int
+    journal_only: int
+    counts: dict
+    finish: str
+    scenario_missing: bool = False
+
+    @property
+    def finished(self) -> int:
+        """Runs finished, in runs.parquet or only in the journal."""
+        return self.stored + self.journal_only
+
+    @property
+    def missing(self) -> int:
+        """Planned runs that have not finished (0 if the plan's size is unknown)."""
+        return 0 if self.planned is None else max(self.planned - self.finished, 0)
+
+    @property
+    def complete(self) -> bool:
+        """Whether the report shows every planned run."""
+        return self.missing == 0 and self.journal_only == 0
+
+    @property
+    def retried(self) -> int:
+        """Runs of the report that the finish command runs again (timeout, killed)."""
+        return sum(n for status, n in self.counts.items() if status in RETRIED)
+
+    @property
+    def not_ok(self) -> int:
+        """Runs of the report that did not finish ok (any other status is a failure)."""
+        return sum(n for status, n in self.counts.items() if status != "ok")
+
+    def counts_text(self, ok: bool = True) -> str:
+        """``"20 ok, 3 diverged, 2 failed, 1 timeout"``: every status with runs (without
+        ``ok`` if not ``ok``), the known ones first."""
+        order = sorted(self.counts, key=lambda s: (STATUS_ORDER.index(s)
+                                                   if s in STATUS_ORDER else 99, s))
+        return ", ".join(f"{self.counts[s]} {s}" for s in order
+                         if self.counts[s] and (ok or s != "ok"))
+
+    def finish_advice(self) -> str:
+        """``"run `gpi-cosim sweep S --out DIR`"``, saying first if S must be restored."""
+        restore = "restore the scenario file it names, then " if self.scenario_missing else ""
+        return f"{restore}run `{self.finish}`"
+
+    def summary(self) -> str:
+        """One line: the runs and their statuses, and if incomplete, what is missing and
+        the command that finishes the sweep."""
+        if self.complete:
+            line = f"{self.stored} runs: {self.counts_text()}"
+            if self.retried:
+                line += (f"; {self.retried} timed out or killed: to run them again, "
+                         f"{self.finish_advice()}")
+            return line
+        line = (f"INCOMPLETE sweep: {self.finished} of {self.planned} planned runs "
+                f"finished, {self.missing} missing; this report shows {self.stored} "
+                f"({self.counts_text()})")
+        if self.journal_only:
+            line += f", not the {self.journal_only} only in journal.jsonl"
+        return (line + f"; to finish the sweep, {self.finish_advice()} (it resumes), then "
+                f"run `{self.report_again}`")
+
+    @property
+    def report_again(self) -> str:
+        """The command that builds the report again: ``gpi-cosim report DIR``."""
+        return shlex.join(["gpi-cosim", "report", shlex.split(self.finish)[-1]])
+
 
 @dataclass
 class Store:
@@ -47,18 +147,21 @@ class Store:
     manifest : dict
     keys : list of str
         The swept dotted keys.
+    progress : Progress or None
+        Planned against finished runs (None for a store not read from a folder).
     """
 
     out: Path
     runs: pd.DataFrame
     manifest: dict
     keys: list[str]
+    progress: Progress | None = None
     _fmu_units: dict = field(default_factory=dict, repr=False)
     _scenario: list = field(default_factory=list, repr=False)  # [Scenario or its error]
 
     def subset(self, runs: pd.DataFrame) -> Store:
         """The same store restricted to ``runs``, sharing what was already read."""
-        return Store(self.out, runs, self.manifest, self.keys, self._fmu_units, self._scenario)
+        return replace(self, runs=runs)
 
     def color(self, controller: str) -> str:
         """The same matplotlib color for a controller in every figure."""
@@ -123,7 +226,10 @@ class Store:
 
 
 def load_store(out: str | Path) -> Store:
-    """Read a sweep's result store for a report.
+    """Read a sweep's result store for a report, and how far the sweep got.
+
+    Every error names a fix that exists: the ``gpi-cosim sweep`` command (with its
+    ``--out``) that makes, resumes or rebuilds the store, or what to delete first.
 
     Raises
     ------
@@ -131,35 +237,121 @@ def load_store(out: str | Path) -> Store:
         If ``out`` holds no sweep results, or a corrupt or empty store.
     """
     out = Path(out)
+    manifest = _read_manifest(out)
+    keys = manifest.get("keys", [])
+    progress = _progress(out, manifest, None)
+    fix = _table_fix(out, manifest, progress)
+    runs_path = out / "runs.parquet"
+    if os.path.lexists(runs_path) and not runs_path.is_file():
+        raise GpiCosimError(f"{runs_path}: is not a file; {fix}")
+    runs = read_table(out, (*RESULT_COLUMNS, *keys), fix=fix).to_pandas() \
+        if runs_path.exists() else None
+    if runs is None or runs.empty:
+        where = "no runs.parquet yet" if runs is None else "runs.parquet holds no run yet"
+        if progress.journal_only:
+            raise GpiCosimError(
+                f"{out}: {where}, though journal.jsonl holds {progress.journal_only} "
+                f"finished runs (the sweep stopped before it compacted them); "
+                f"{progress.finish_advice()} (it resumes) first")
+        raise GpiCosimError(f"{out}: the store holds no finished run yet; "
+                            f"{progress.finish_advice()} (it resumes) first")
+    # A status this version does not know (or none) is shown, as a failure.
+    runs["status"] = runs["status"].map(lambda v: v if isinstance(v, str) and v else "unknown")
+    for key, kind in manifest.get("column_types", {}).items():
+        if kind == "json" and key in runs:
+            runs[key] = runs[key].map(lambda v: json.loads(v) if isinstance(v, str) else v)
+    store = Store(out, runs, manifest, list(keys), _progress(out, manifest, runs))
+    runs["controller"] = _controller_labels(store)
+    runs["plant"] = _plant_labels(store)
+    return store
+
+
+def _sweep_again(out: Path, scenario: str = "SCENARIO") -> str:
+    """The fix for a store that cannot be read: delete it and sweep again."""
+    command = shlex.join(["gpi-cosim", "sweep", scenario, "--out", str(out)])
+    return (f"delete {out} and run `{command}` to sweep again (or give `gpi-cosim report` "
+            "the folder of another sweep)")
+
+
+def _read_manifest(out: Path) -> dict:
+    """``out/manifest.json``, checked; errors name the report's fixes."""
     manifest_path = out / "manifest.json"
-    if not manifest_path.exists():
-        raise GpiCosimError(f"{out}: no manifest.json; run `gpi-cosim sweep SCENARIO --out "
-                            f"{out}` first")
-    manifest = read_manifest(out)
+    if out.exists() and not out.is_dir():
+        raise GpiCosimError(f"{out}: is a file, not a sweep's result folder; give "
+                            "`gpi-cosim report` the folder a sweep wrote runs.parquet in")
+    if not os.path.lexists(manifest_path):
+        if any(os.path.lexists(out / n) for n in ("runs.parquet", "journal.jsonl")):
+            raise GpiCosimError(f"{out}: holds sweep results but no manifest.json; "
+                                f"{_sweep_again(out)}")
+        raise GpiCosimError(f"{out}: no manifest.json (no sweep results here); run "
+                            f"`gpi-cosim sweep SCENARIO --out {out}` first")
+    manifest = read_manifest(out, fix=_sweep_again(out))
     keys = manifest.get("keys", [])
     kinds = {"column_types": dict, "fmu_sha256": dict, "packages": dict, "fmu_paths": list,
              "scenario": str, "scenario_file": str, "scenario_sha256": str}
     bad = [k for k, kind in kinds.items() if not isinstance(manifest.get(k, kind()), kind)]
     if not isinstance(keys, list) or not all(isinstance(k, str) for k in keys):
         bad.insert(0, "keys")
+    planned = manifest.get("runs", 0)
+    if isinstance(planned, bool) or not isinstance(planned, int) or planned < 0:
+        bad.append("runs")
     if bad:
-        raise GpiCosimError(f"{manifest_path}: not a sweep manifest (bad {bad[0]}); pass a "
-                            f"new --out or delete {out}")
-    runs = read_runs(out)
-    missing = [c for c in (*RESULT_COLUMNS, *keys) if c not in runs]
-    if missing:
-        raise GpiCosimError(f"{out / 'runs.parquet'}: not this sweep's runs table (no "
-                            f"{missing[0]} column); pass a new --out or delete {out}")
-    if runs.empty:
-        raise GpiCosimError(f"{out}: the store holds no finished run yet; run `gpi-cosim "
-                            f"sweep SCENARIO --out {out}` (it resumes) first")
-    for key, kind in manifest.get("column_types", {}).items():
-        if kind == "json" and key in runs:
-            runs[key] = runs[key].map(lambda v: json.loads(v) if isinstance(v, str) else v)
-    store = Store(out, runs, manifest, list(keys))
-    runs["controller"] = _controller_labels(store)
-    runs["plant"] = _plant_labels(store)
-    return store
+        raise GpiCosimError(f"{manifest_path}: not a sweep manifest (bad {bad[0]}); "
+                            f"{_sweep_again(out)}")
+    return manifest
+
+
+def _table_fix(out: Path, manifest: dict, progress: Progress) -> str:
+    """The fix for a bad runs.parquet: rebuild it from the journal, or sweep again."""
+    if progress.finished:  # the journal holds rows: the sweep rebuilds runs.parquet
+        return (f"delete {out / 'runs.parquet'}, then {progress.finish_advice()}: it "
+                "rebuilds it from journal.jsonl")
+    return _sweep_again(out, manifest.get("scenario_file") or "SCENARIO")
+
+
+def _progress(out: Path, manifest: dict, runs: pd.DataFrame | None) -> Progress:
+    """The sweep's progress: ``runs`` (None: none read yet) against the plan and journal."""
+    stored = set() if runs is None else set(runs["run_id"])
+    journal = journal_run_ids(out, manifest.get("keys", []), manifest.get("column_types", {}))
+    counts = {} if runs is None else {str(k): int(v) for k, v in
+                                     runs["status"].value_counts().items()}
+    scenario_file = manifest.get("scenario_file") or "SCENARIO"
+    finish = shlex.join(["gpi-cosim", "sweep", scenario_file, "--out", os.path.abspath(out)])
+    return Progress(planned=manifest.get("runs"), stored=len(stored),
+                    journal_only=len(journal - stored), counts=counts, finish=finish,
+                    scenario_missing=not Path(scenario_file).is_file())
+
+
+def progress_of(store: Store) -> Progress:
+    """The progress of a store's sweep, from its runs, manifest and journal."""
+    return _progress(store.out, store.manifest, store.runs)
+
+
+def journal_run_ids(out: Path, keys, column_types: dict) -> set[str]:
+    """The ids of the runs ``out/journal.jsonl`` holds a valid finished row of.
+
+    Read only: a torn last line (a sweep killed while writing it, or writing it now)
+    and rows that do not match the row schema are skipped, as the sweep skips them.
+    """
+    try:
+        raw = (out / "journal.jsonl").read_bytes()
+    except OSError:
+        return set()
+    ids = set()
+    for line in raw[:raw.rfind(b"\n") + 1].splitlines():
+        try:
+            row = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(row, dict):  # without _wall_time, _worker, _plant_dir
+            row = {k: v for k, v in row.items() if not k.startswith("_")}
+        try:
+            valid = row_problem(row, keys, column_types) is None
+        except (KeyError, TypeError):  # a manifest whose column_types miss a key
+            valid = False
+        if valid:
+            ids.add(row["run_id"])
+    return ids
 
 
 def _base_or_none(store: Store) -> Scenario | None:

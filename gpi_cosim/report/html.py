@@ -14,12 +14,18 @@ figures as PNG and the tables as CSV:
   boundary drawn;
 - a sortable table of every run with its status and error text.
 
-One section per plant. The data and tables are :mod:`gpi_cosim.report.data`'s, the
-figures :mod:`gpi_cosim.report.figures`'; this module lays them out. The report is
-written into a staging folder and moved in, ``report.html`` last, so that a failure
-leaves nothing half written.
+A sweep that has not finished (fewer runs stored than its manifest plans) is said to
+be incomplete at the top of the page, with the number of missing runs and the
+``gpi-cosim sweep`` command that finishes it; runs that did not finish ok are counted
+there too.
 
-Imports: errors, sim.metrics, report.data, report.figures.
+One section per plant. The data and tables are :mod:`gpi_cosim.report.data`'s, the
+figures :mod:`gpi_cosim.report.figures`'; this module lays them out. Every file the
+report writes is checked before anything is drawn, the files are built in a staging
+folder and moved in, ``report.html`` last, all or none
+(:mod:`gpi_cosim.report.publish`), so that a failure leaves the folder as it was.
+
+Imports: errors, sim.metrics, report.data, report.figures, report.publish.
 """
 
 from __future__ import annotations
@@ -28,9 +34,7 @@ import base64
 import html
 import json
 import math
-import os
-import shutil
-import tempfile
+import shlex
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -39,14 +43,17 @@ import pandas as pd
 
 from gpi_cosim.errors import GpiCosimError
 from gpi_cosim.report.data import (
+    Progress,
     Store,
     load_store,
+    progress_of,
     reproduce_command,
     summary_table,
     winners,
     worst_runs,
 )
 from gpi_cosim.report.figures import heatmap_figure, response_figure, sensitivity_figure
+from gpi_cosim.report.publish import check_targets, publish, remove_staging, staging_folder
 from gpi_cosim.sim.metrics import METRIC_KEYS
 
 # --- the page ----------------------------------------------------------------------------
@@ -60,6 +67,10 @@ th { background: #f3f3f3; cursor: pointer; } td.text { text-align: left; }
 tr.bad td { background: #fdecea; } img { max-width: 100%; }
 code { font-size: .85em; word-break: break-all; } footer { color: #666; font-size: .8em; }
 div.wide { overflow-x: auto; }
+div.incomplete, div.failures { border: 2px solid #c0392b; background: #fdecea;
+  padding: .6em 1em; margin: 1em 0; } div.failures { border-color: #e67e22;
+  background: #fef5e7; } div.incomplete b { color: #c0392b; }
+div.incomplete code, div.failures code { word-break: normal; overflow-wrap: anywhere; }
 """
 
 _SORT_SCRIPT = """
@@ -113,7 +124,7 @@ def _plant_section(store: Store, plant: str, index: int, metric: str,
     the PNG files go to ``folder``."""
     summary = summary_table(store)
     summary.insert(0, "plant", plant)
-    stem = f"{index}_{''.join(c if c.isalnum() else '_' for c in plant)}"
+    stem = _stem(index, plant)
     response, _ = response_figure(store)
     figures = {
         "responses": _png(response, folder / f"responses_{stem}.png"),
@@ -144,13 +155,30 @@ def _plant_section(store: Store, plant: str, index: int, metric: str,
 """, summary
 
 
-def build_report(out: str | Path, metric: str = "max_abs_error") -> Path:
+def _stem(index: int, plant: str) -> str:
+    """The part of a plant's PNG file names after the figure's name."""
+    return f"{index}_{''.join(c if c.isalnum() else '_' for c in plant)}"
+
+
+def report_files(store: Store) -> list[str]:
+    """The names of the files the report of ``store`` writes, ``report.html`` last."""
+    plants = sorted(store.runs["plant"].unique())
+    figures = [f"{figure}_{_stem(index, plant)}.png" for index, plant in enumerate(plants)
+               for figure in ("responses", "sensitivity", "heatmap")]
+    return sorted([*figures, "summary.csv", "runs.csv"]) + ["report.html"]
+
+
+def build_report(out: str | Path | Store, metric: str = "max_abs_error") -> Path:
     """Write ``out/report.html`` (self-contained) and its PNG and CSV files beside it.
+
+    All the files or none: each target is checked before anything is drawn, and a
+    failure while moving them in puts back what was there.
 
     Parameters
     ----------
-    out : path
-        A sweep's result folder.
+    out : path or Store
+        A sweep's result folder (or the store :func:`~gpi_cosim.report.load_store`
+        read from it).
     metric : str
         The metric of the sensitivity plots and heatmaps (one of ``METRIC_KEYS``).
 
@@ -162,25 +190,26 @@ def build_report(out: str | Path, metric: str = "max_abs_error") -> Path:
     Raises
     ------
     GpiCosimError
-        If ``out`` holds no sweep results.
+        If ``out`` holds no sweep results, or a file of the report cannot be written.
     """
     if metric not in METRIC_KEYS:
         raise GpiCosimError(f"unknown metric {metric!r}; use one of {', '.join(METRIC_KEYS)}")
-    store = load_store(out)
+    store = out if isinstance(out, Store) else load_store(out)
+    names = report_files(store)
+    again = shlex.join(["gpi-cosim", "report", str(store.out)])
+    check_targets(store.out, names, again)
+    staging = staging_folder(store.out)
     try:
-        staging = Path(tempfile.mkdtemp(prefix=".report-", dir=store.out))
-    except OSError as error:
-        raise GpiCosimError(f"{store.out}: cannot write the report there "
-                            f"({error.strerror or error}); make the folder writable") from None
-    try:
-        _write_report(store, metric, staging)
-        # Everything is built: move it in, report.html last, so that a report.html
-        # beside the store is always a complete one.
-        names = sorted(p.name for p in staging.iterdir())
-        for name in sorted(names, key=lambda n: n == "report.html"):
-            os.replace(staging / name, store.out / name)
+        try:
+            _write_report(store, metric, staging)
+        except OSError as error:
+            raise GpiCosimError(f"{store.out}: cannot write the report "
+                                f"({error.strerror or error}); make room on the disk or "
+                                f"make the folder writable, then run `{again}` again") \
+                from None
+        publish(staging, store.out, names, again)
     finally:
-        shutil.rmtree(staging, ignore_errors=True)
+        remove_staging(staging)
     return store.out / "report.html"
 
 
@@ -196,19 +225,21 @@ def _write_report(store: Store, metric: str, folder: Path) -> None:
     table = store.runs[["run_id", *store.keys, "plant", "controller", "status", *METRIC_KEYS,
                         "diverged_at", "error"]]
     table.to_csv(folder / "runs.csv", index=False)
-    counts = store.runs["status"].value_counts().to_dict()
     manifest = store.manifest
     fmus = "".join(f"<br>{html.escape(Path(p).name)}: <code>{h}</code>"
                    for p, h in manifest.get("fmu_sha256", {}).items())
     packages = ", ".join(f"{k} {v}" for k, v in manifest.get("packages", {}).items())
     swept = ", ".join(f"<code>{html.escape(k)}</code>" for k in store.keys) or "nothing"
+    progress = store.progress or progress_of(store)
+    title = "" if progress.complete else " (incomplete sweep)"
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
-<title>gpi-cosim report: {html.escape(manifest.get('scenario', ''))}</title>
+<title>gpi-cosim report: {html.escape(manifest.get('scenario', ''))}{title}</title>
 <style>{_STYLE}</style></head><body>
-<h1>Robustness report: {html.escape(manifest.get('scenario', ''))}</h1>
+<h1>Robustness report: {html.escape(manifest.get('scenario', ''))}{title}</h1>
+{_banners(progress)}
 <p>{len(store.runs)} runs of <code>{html.escape(manifest.get('scenario_file', ''))}</code>:
-{", ".join(f"{v} {html.escape(k)}" for k, v in sorted(counts.items()))}. Swept: {swept}.
+{html.escape(progress.counts_text())}. Swept: {swept}.
 Metrics are over the runs that finished ok; the success rate counts the others.</p>
 {"".join(sections)}
 <h2>Every run</h2><p>Click a column to sort.</p>
@@ -220,3 +251,34 @@ by gpi-cosim</p></footer>
 </body></html>
 """
     (folder / "report.html").write_text(page, encoding="utf-8")
+
+
+def _banners(progress: Progress) -> str:
+    """The boxes at the top of the page: an incomplete sweep, runs that did not end ok."""
+    boxes = []
+    if not progress.complete:
+        lag = (f" The {progress.journal_only} finished runs that are only in journal.jsonl "
+               "(the sweep stopped before it wrote them to runs.parquet) are not shown."
+               if progress.journal_only else "")
+        restore = ("Restore the scenario file it names (it is gone), then finish"
+                   if progress.scenario_missing else "Finish")
+        boxes.append(
+            f'<div class="incomplete"><b>Incomplete sweep: {progress.missing} of the '
+            f"{progress.planned} planned runs are missing.</b> This report shows the "
+            f"{progress.stored} runs in runs.parquet ({html.escape(progress.counts_text())})"
+            f".{lag} {restore} the sweep with <code>{html.escape(progress.finish)}</code> "
+            "(it resumes: it runs only what is missing), then build this report again with "
+            f"<code>{html.escape(progress.report_again)}</code>.</div>")
+    if progress.not_ok:
+        bad = html.escape(progress.counts_text(ok=False))
+        retry = (f" The {progress.retried} that timed out or were killed from outside run "
+                 f"again with <code>{html.escape(progress.finish)}</code>."
+                 if progress.retried else "")
+        if progress.counts.get("failed"):
+            retry += (" The failed ones run again with <code>"
+                      f"{html.escape(progress.finish)} --retry-failed</code>.")
+        boxes.append(
+            f'<div class="failures"><b>{progress.not_ok} of the {progress.stored} runs '
+            f"shown did not finish ok: {bad}.</b> They count against the success rates, and "
+            f"are listed, in red, under Worst runs and Every run.{retry}</div>")
+    return "\n".join(boxes)

@@ -260,9 +260,10 @@ def open_plant(scenario: Scenario) -> Plant:
     spec = scenario.plant
     if spec.fmu is None:
         return Plant(fmu_path(spec.model, spec.fmi_version), interface=spec.interface,
-                     tolerance=spec.tolerance)
+                     tolerance=spec.tolerance, max_unpacked_size=spec.max_unpacked_size)
     try:
-        return Plant(spec.fmu, interface=spec.interface, tolerance=spec.tolerance)
+        return Plant(spec.fmu, interface=spec.interface, tolerance=spec.tolerance,
+                     max_unpacked_size=spec.max_unpacked_size)
     except FmuError as error:
         raise FmuError(f"{scenario.source}: plant.fmu: {error}") from None
 

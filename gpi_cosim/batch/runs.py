@@ -1,0 +1,298 @@
+"""The runs of a sweep plan, made when read: their ids and values, and their scenarios.
+
+A plan of 10⁶ runs must not hold 10⁶ scenarios, nor validate each from scratch (about
+1 ms each). Three pieces make a run only when it is read:
+
+- :class:`RunList`, the runs of a product of factors (each a list of value rows) as a
+  sequence: run ``i`` is the mixed-radix digits of ``i``, one level per factor, the
+  last factor fastest (:func:`itertools.product` order). Its id is the sha256 of the
+  canonical JSON of its values, joined from fragments made once per factor level.
+- :class:`PartMemo`, which validates a run part by part
+  (:data:`gpi_cosim.config.load.PARTS`): a part is read again only for a new
+  combination of the levels of the factors whose keys lie under its tables (and of the
+  parts it reads); the run's data is the base data with only the swept paths copied
+  (:func:`gpi_cosim.config.overrides.with_overrides`). The scenario is equal to
+  :func:`~gpi_cosim.load_scenario` of the base data with the run's values set.
+- :class:`OnDemand`, a sequence whose items are built when read, and a thread-safe
+  feed of them (:meth:`OnDemand.get_nowait`), for the executors' queues.
+
+Imports: errors, config (load, overrides), batch.store.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import queue
+import threading
+from array import array
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from gpi_cosim.batch.store import canonical_json
+from gpi_cosim.config.load import PARTS, Scenario, shared_roles, validate_data
+from gpi_cosim.config.overrides import with_overrides
+
+#: A factor of the product: its keys and one tuple of values per level.
+Factor = tuple[list[str], list[tuple]]
+#: Entries a part's memo keeps before it starts afresh (a bound on memory).
+MEMO_LIMIT = 50_000
+#: How the runs' scenarios name their source, as ``load_scenario`` of a dict does.
+RUN_LABEL = "<dict>"
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of a sweep.
+
+    Attributes
+    ----------
+    run_id : str
+        12 hex digits of the sha256 of :func:`canonical_json` of ``values``.
+    index : int
+        Position in the expansion order.
+    values : dict
+        Dotted key -> value, in the order of the axes.
+    """
+
+    run_id: str
+    index: int
+    values: dict
+
+
+def run_id(values: dict) -> str:
+    """The stable id of a run: 12 hex digits of the sha256 of its canonical JSON."""
+    return hashlib.sha256(canonical_json(values).encode()).hexdigest()[:12]
+
+
+class RunList(Sequence):
+    """The runs of the product of ``factors``, each made when read.
+
+    Parameters
+    ----------
+    factors : list of Factor
+        Every value must be plain data (checked by the plan before).
+    """
+
+    def __init__(self, factors: list[Factor]):
+        self.factors = factors
+        self.sizes = tuple(len(rows) for _, rows in factors)
+        self.strides = tuple(math.prod(self.sizes[f + 1:]) for f in range(len(factors)))
+        self._length = math.prod(self.sizes)
+        keys = sorted((key, f, j) for f, (names, _) in enumerate(factors)
+                      for j, key in enumerate(names))
+        # canonical_json of the values: '{' + sorted '"key":value' joined by ',' + '}'
+        self._order = tuple((f, j) for _, f, j in keys)
+        self._fragments = [[tuple(f"{json.dumps(key)}:{canonical_json(value)}"
+                                  for key, value in zip(names, row, strict=True))
+                            for row in rows] for names, rows in factors]
+
+    def __len__(self) -> int:
+        return self._length
+
+    def levels(self, index: int) -> tuple[int, ...]:
+        """Run ``index`` as one level per factor."""
+        return tuple(index // stride % size for stride, size in zip(self.strides, self.sizes,
+                                                                    strict=True))
+
+    def all_levels(self) -> Iterator[tuple[int, ...]]:
+        """Every run's levels, in order."""
+        return itertools.product(*(range(size) for size in self.sizes))
+
+    def identifier(self, levels: tuple[int, ...]) -> str:
+        """The run id of ``levels``: :func:`run_id` of its values, without building them."""
+        text = ",".join(self._fragments[f][levels[f]][j] for f, j in self._order)
+        return hashlib.sha256(f"{{{text}}}".encode()).hexdigest()[:12]
+
+    def all_identifiers(self, advance: Callable[[int], Any] | None = None) -> array:
+        """Every run's id as a 48-bit integer, in run order; ``advance(n)`` after n more.
+
+        When each factor's keys are adjacent in sorted order (one key per grid axis
+        always is), the canonical JSON is hashed factor by factor, each prefix once.
+        """
+        groups = [(f, [j for _, j in items])
+                  for f, items in itertools.groupby(self._order, key=lambda pair: pair[0])]
+        if len({f for f, _ in groups}) < len(groups):
+            return self._identifiers_run_by_run(advance)
+        pieces = [[("," if depth else "") + ",".join(self._fragments[f][level][j] for j in keys)
+                   + ("}" if depth == len(groups) - 1 else "") for level in range(self.sizes[f])]
+                  for depth, (f, keys) in enumerate(groups)]
+        pieces = [[piece.encode() for piece in levels] for levels in pieces]
+        strides = [self.strides[f] for f, _ in groups]
+        identifiers = array("q", bytes(8 * self._length))
+        from_bytes, last = int.from_bytes, len(groups) - 1
+
+        def walk(depth: int, prefix, start: int) -> None:
+            stride = strides[depth]
+            for level, piece in enumerate(pieces[depth]):
+                digest = prefix.copy()
+                digest.update(piece)
+                if depth == last:
+                    identifiers[start + level * stride] = from_bytes(digest.digest()[:6], "big")
+                else:
+                    walk(depth + 1, digest, start + level * stride)
+            if depth == last and advance is not None:
+                advance(len(pieces[depth]))
+
+        walk(0, hashlib.sha256(b"{"), 0)
+        return identifiers
+
+    def _identifiers_run_by_run(self, advance: Callable[[int], Any] | None) -> array:
+        fragments, order, step = self._fragments, self._order, 4096
+        identifiers = array("q")
+        sha256, from_bytes = hashlib.sha256, int.from_bytes
+        for count, levels in enumerate(self.all_levels(), 1):
+            text = ",".join([fragments[f][levels[f]][j] for f, j in order])
+            identifiers.append(from_bytes(sha256(f"{{{text}}}".encode()).digest()[:6], "big"))
+            if advance is not None and count % step == 0:
+                advance(step)
+        return identifiers
+
+    def values(self, levels: tuple[int, ...]) -> dict:
+        """Dotted key -> value of ``levels``, in the order of the axes."""
+        values = {}
+        for (names, rows), level in zip(self.factors, levels, strict=True):
+            values.update(zip(names, rows[level], strict=True))
+        return values
+
+    def run(self, index: int, levels: tuple[int, ...] | None = None) -> Run:
+        levels = self.levels(index) if levels is None else levels
+        return Run(self.identifier(levels), index, self.values(levels))
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return tuple(self.run(i) for i in range(*index.indices(self._length)))
+        if index < 0:
+            index += self._length
+        if not 0 <= index < self._length:
+            raise IndexError(f"run {index} of {self._length}")
+        return self.run(index)
+
+    def __iter__(self) -> Iterator[Run]:
+        for index, levels in enumerate(self.all_levels()):
+            yield self.run(index, levels)
+
+
+def _top_key(key: str) -> str:
+    """The top-level table of a dotted key: ``events`` for ``events[0].factor``."""
+    return key.split(".")[0].split("[")[0]
+
+
+class PartMemo:
+    """The validated parts of a plan's runs, each read once per distinct input.
+
+    A part's entry is found by the levels of the factors whose keys lie under its
+    tables, and of those that touch the parts it reads (fast), then by its tables'
+    levels and what it reads of the other parts (:attr:`ScenarioPart.inputs`), so that,
+    for instance, the controller is read once for all plants with the same roles.
+
+    Parameters
+    ----------
+    base : Scenario
+        The sweep's scenario; ``data`` is its raw data without ``[sweep]``.
+    data : dict
+    runs : RunList
+    """
+
+    def __init__(self, base: Scenario, data: dict, runs: RunList):
+        self.base, self.data, self.runs = base, data, runs
+        owner = {table: part.name for part in PARTS for table in part.tables}
+        own: dict[str, set] = {part.name: set() for part in PARTS}
+        for f, (names, _) in enumerate(runs.factors):
+            for key in names:
+                if _top_key(key) in owner:
+                    own[owner[_top_key(key)]].add(f)
+        closure: dict[str, set] = {}
+        for part in PARTS:  # the parts it reads come before it
+            closure[part.name] = set(own[part.name]).union(*(closure[r] for r in part.reads))
+        self.own = {name: tuple(sorted(factors)) for name, factors in own.items()}
+        self.closure = {name: tuple(sorted(factors)) for name, factors in closure.items()}
+        self.by_levels: dict[str, dict] = {part.name: {} for part in PARTS}
+        self.by_inputs: dict[str, dict] = {part.name: {} for part in PARTS}
+        self.roles: dict = {}  # the built-in plants' roles, read once for the plan
+
+    def known(self, levels: tuple[int, ...]) -> dict | None:
+        """``{part: key}`` of a run whose every part is in the memo, else None."""
+        keys = {}
+        for part in PARTS:
+            key = tuple(levels[f] for f in self.closure[part.name])
+            if key not in self.by_levels[part.name]:
+                return None
+            keys[part.name] = key
+        return keys
+
+    def scenario(self, levels: tuple[int, ...]) -> tuple[Scenario, dict]:
+        """The validated scenario of a run and its ``{part: key}``.
+
+        Raises
+        ------
+        ScenarioError
+            As :func:`~gpi_cosim.load_scenario` of the run's data (naming ``<dict>``).
+        """
+        keys: dict[str, tuple] = {}
+
+        def cache(part, parts: dict, read_part: Callable[[], Any]) -> Any:
+            key = keys[part.name] = tuple(levels[f] for f in self.closure[part.name])
+            found = self.by_levels[part.name]
+            if key not in found:
+                inputs = (tuple(levels[f] for f in self.own[part.name]), part.inputs(parts))
+                shared = self.by_inputs[part.name]
+                if inputs not in shared:
+                    _bounded(shared)[inputs] = read_part()
+                _bounded(found)[key] = shared[inputs]
+            return found[key]
+
+        values = self.runs.values(levels)
+        data = with_overrides(self.data, values.items(), self.base.source)
+        with shared_roles(self.roles):
+            scenario = validate_data(data, self.base.name, self.base.folder, RUN_LABEL, cache)
+        return scenario, keys
+
+
+def _bounded(memo: dict) -> dict:
+    if len(memo) >= MEMO_LIMIT:
+        memo.clear()
+    return memo
+
+
+class OnDemand(Sequence):
+    """A sequence whose items are built when read: ``build(key)`` for each of ``keys``.
+
+    :meth:`get_nowait` hands the items out once each, in order, to any number of
+    threads (as :class:`queue.SimpleQueue` does), building one at a time.
+    """
+
+    def __init__(self, keys: Sequence, build: Callable[[Any], Any]):
+        self.keys, self.build = keys, build
+        self._next = 0
+        self._lock = threading.Lock()
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return [self.build(key) for key in self.keys[index]]
+        return self.build(self.keys[index])
+
+    def __iter__(self) -> Iterator:
+        for key in self.keys:
+            yield self.build(key)
+
+    def get_nowait(self) -> Any:
+        """The next item not yet handed out.
+
+        Raises
+        ------
+        queue.Empty
+            When every item has been handed out.
+        """
+        with self._lock:
+            if self._next >= len(self.keys):
+                raise queue.Empty
+            key = self.keys[self._next]
+            self._next += 1
+            return self.build(key)

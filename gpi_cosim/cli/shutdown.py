@@ -1,0 +1,147 @@
+"""An orderly end of a ``gpi-cosim`` command on SIGINT (Ctrl-C) and on SIGTERM.
+
+:func:`run_command` runs a command so that
+
+- SIGTERM raises :class:`Terminated`, a :class:`KeyboardInterrupt`, wherever Ctrl-C
+  would raise KeyboardInterrupt: every ``finally`` runs, so open FMUs are closed, worker
+  processes are killed and the finished runs of a sweep stay in its store;
+- a second signal while it cleans up is ignored, so the cleanup finishes;
+- everything the command and its processes put in ``$TMPDIR`` (FMU extraction folders,
+  Dask's scratch space) lands in one private folder of ``$TMPDIR``, removed at the end
+  however the command ended, so that an interruption at any point leaves nothing;
+- the exit status is 130 after SIGINT and 143 after SIGTERM, with one line on stderr,
+  whatever the interruption became on its way up (an extension module being imported
+  turns it into an ImportError).
+
+Imports: nothing of gpi_cosim.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import signal
+import sys
+import tempfile
+import threading
+from collections.abc import Callable
+
+#: The signals handled, and the exit status each gives (128 + its number).
+EXIT_STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM: an interruption like Ctrl-C, told apart by its type."""
+
+
+_active = threading.Event()
+
+
+def _private_folder() -> tuple[str | None, dict]:
+    """Make the private temporary folder and point ``tempfile`` and ``TMPDIR`` at it.
+
+    Returns the folder (None if ``$TMPDIR`` is not writable) and what to restore.
+    """
+    saved = {"tempdir": tempfile.tempdir, "TMPDIR": os.environ.get("TMPDIR")}
+    try:
+        folder = tempfile.mkdtemp(prefix="gpi-cosim-")
+    except OSError:  # the command reports an unusable $TMPDIR where it needs one
+        return None, saved
+    tempfile.tempdir = folder
+    os.environ["TMPDIR"] = folder
+    return folder, saved
+
+
+def _restore(folder: str | None, saved: dict) -> None:
+    if folder is None:
+        return
+    shutil.rmtree(folder, ignore_errors=True)
+    tempfile.tempdir = saved["tempdir"]
+    if saved["TMPDIR"] is None:
+        os.environ.pop("TMPDIR", None)
+    else:
+        os.environ["TMPDIR"] = saved["TMPDIR"]
+
+
+@contextlib.contextmanager
+def orderly_shutdown(keep_handlers: bool = False):
+    """Handle SIGINT and SIGTERM as described in the module docstring, inside the block.
+
+    Parameters
+    ----------
+    keep_handlers : bool
+        Leave the handlers in place after the block (for the ``gpi-cosim`` process
+        itself, so that a signal during interpreter shutdown is ignored); otherwise the
+        previous ones are restored (for callers of :func:`gpi_cosim.cli.main`).
+
+    A no-op outside the main thread, and inside an active block.
+
+    Yields
+    ------
+    list of int
+        The signal received, once one is (empty before, and in a no-op block).
+    """
+    received: list[int] = []
+    if _active.is_set() or threading.current_thread() is not threading.main_thread():
+        yield received
+        return
+    stopping: list[int] = []
+
+    def handler(number, frame):
+        if stopping:
+            return  # cleaning up after the first one
+        stopping.append(number)
+        received.append(number)
+        raise Terminated() if number == signal.SIGTERM else KeyboardInterrupt()
+
+    handled = set(EXIT_STATUS)
+    signal.pthread_sigmask(signal.SIG_BLOCK, handled)  # nothing between these lines
+    previous = {number: signal.signal(number, handler) for number in handled}
+    folder, saved = _private_folder()
+    _active.set()
+    try:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, handled)
+        yield received
+    finally:
+        stopping.append(0)  # from here on, signals are ignored
+        _restore(folder, saved)
+        _active.clear()
+        if not keep_handlers:
+            for number, old in previous.items():
+                signal.signal(number, old)
+
+
+def run_command(command: Callable[[], int], keep_handlers: bool = False) -> int:
+    """``command()``'s exit status, or 130 after SIGINT and 143 after SIGTERM.
+
+    Parameters
+    ----------
+    command : callable
+        ``command() -> int``; it runs inside :func:`orderly_shutdown`.
+    keep_handlers : bool
+        See :func:`orderly_shutdown`.
+    """
+    received: list[int] = []
+    try:
+        with orderly_shutdown(keep_handlers) as received:
+            return command()
+    except BaseException:
+        if not received:  # no signal of ours (or an outer block handles it)
+            raise
+    _forget_keyboard_interrupt()
+    if received[0] == signal.SIGTERM:
+        print("gpi-cosim: terminated (SIGTERM); finished work is kept", file=sys.stderr)
+    else:
+        print("gpi-cosim: interrupted (SIGINT); finished work is kept", file=sys.stderr)
+    return EXIT_STATUS[received[0]]
+
+
+def _forget_keyboard_interrupt() -> None:
+    """Clear CPython's record of a KeyboardInterrupt that left code run by ``exec`` of a
+    string (as numpy and scipy do while they are imported).
+
+    CPython then ends the process by SIGINT, not with the status :func:`run_command`
+    returns; each ``exec`` of a string resets that record first.
+    """
+    exec("pass", {})  # noqa: S102 - a constant, for its side effect

@@ -1,0 +1,146 @@
+"""A user's own nominal model, ``controller.model.kind = "package.module:Class"``.
+
+:func:`user_model` imports the module (from ``sys.path``, else from the scenario's
+folder, which is put on ``sys.path`` for the import only: the module stays in
+``sys.modules`` and ``sys.path`` is left as it was), builds the class with the keys
+given beside ``kind``, and reads the protocol once as the controllers will: ``b``,
+``c``, ``natural_frequency`` and ``a(0)``, each a finite number.
+
+The user's code runs in this process. Whatever it raises at import, at construction or
+when first read — ``SystemExit`` included, anything but Ctrl-C — becomes one
+:class:`~gpi_cosim.errors.ScenarioError` line naming ``controller.model`` and the fix.
+Code that aborts the process (``os.abort()``, a crash in native code) cannot be caught:
+the message points to ``gpi-cosim check``, which loads the model in a process of its own.
+
+Imports: config.reader, errors.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import numbers
+import sys
+from pathlib import Path
+
+from gpi_cosim.config.reader import Reader, parameter_unit
+from gpi_cosim.errors import ScenarioError
+
+__all__ = ["user_model", "is_user_model_kind"]
+
+#: The protocol's attributes, read once after construction.
+PROTOCOL = ("b", "c", "natural_frequency")
+
+
+def is_user_model_kind(kind) -> bool:
+    """Whether ``controller.model.kind`` names a user's ``module:Class``."""
+    return isinstance(kind, str) and ":" in kind
+
+
+def _detail(error: BaseException) -> str:
+    return " ".join(f"{type(error).__name__}: {error}".split())[:300]
+
+
+def _hint(read: Reader) -> str:
+    scenario = read.source if read.source != "<dict>" else "SCENARIO"
+    return (f" (code that aborts the process takes `gpi-cosim run` down with it: "
+            f"`gpi-cosim check {scenario}` loads the model in a process of its own)")
+
+
+def _failure(read: Reader, key: str, message: str, error: BaseException) -> ScenarioError:
+    """The one-line error for a failure of the user's code; Ctrl-C goes through."""
+    if isinstance(error, KeyboardInterrupt):
+        raise error
+    return read.error(key, f"{message} ({_detail(error)}){_hint(read)}")
+
+
+def _import(module_name: str, folder: Path | None):
+    """The module, from sys.path or else from ``folder``, leaving sys.path as it was."""
+    try:
+        return importlib.import_module(module_name)
+    except ModuleNotFoundError as error:
+        if folder is None or str(folder) in sys.path or \
+                error.name not in _prefixes(module_name):
+            raise
+    sys.path.append(str(folder))  # a module beside the scenario file
+    try:
+        return importlib.import_module(module_name)
+    finally:
+        if str(folder) in sys.path:
+            sys.path.remove(str(folder))
+
+
+def _prefixes(module_name: str) -> set[str]:
+    """``a``, ``a.b``, ``a.b.c`` for ``a.b.c``: the names whose absence means "look in
+    the folder" (a module that fails to import one of its own dependencies does not)."""
+    parts = module_name.split(".")
+    return {".".join(parts[:i]) for i in range(1, len(parts) + 1)}
+
+
+def _import_class(read: Reader, kind: str, folder: Path | None) -> type:
+    module_name, _, class_name = kind.partition(":")
+    if not module_name or not class_name:
+        raise read.error("controller.model.kind", f"{kind!r} is not of the form "
+                         "package.module:Class")
+    try:
+        return getattr(_import(module_name, folder), class_name)
+    except BaseException as error:  # noqa: BLE001 - the user's code, SystemExit included
+        raise _failure(read, "controller.model.kind", f"cannot import {kind!r}; put the module "
+                       "on PYTHONPATH or beside the scenario file", error) from None
+
+
+def _check_protocol(read: Reader, kind: str, model) -> None:
+    """Read ``b``, ``c``, ``natural_frequency`` and ``a(0)`` once, as the controllers will."""
+    try:
+        values = {name: getattr(model, name) for name in PROTOCOL}
+        values["a(0)"] = model.a(0.0)
+    except AttributeError as error:
+        raise read.error("controller.model.kind", f"{kind} does not implement the nominal-"
+                         f"model protocol: attributes b, c, natural_frequency and a(y) "
+                         f"({_detail(error)})") from None
+    except BaseException as error:  # noqa: BLE001 - the user's code, SystemExit included
+        raise _failure(read, "controller.model", f"{kind} fails when its b, c, "
+                       "natural_frequency and a(0) are read", error) from None
+    for name, value in values.items():
+        if isinstance(value, bool) or not isinstance(value, numbers.Real) or \
+                not math.isfinite(value):
+            raise read.error("controller.model", f"{kind}: {name} must be a finite number, "
+                             f"got {value!r}{_hint(read)}")
+    if values["b"] == 0:
+        raise read.error("controller.model", f"{kind}: b must not be 0 (the controller "
+                         "divides by the input gain)")
+    if values["natural_frequency"] <= 0:
+        raise read.error("controller.model", f"{kind}: natural_frequency must be > 0 "
+                         f"[rad/s], got {values['natural_frequency']!r}")
+
+
+def user_model(read: Reader, kind: str, parameters: dict, folder: Path | None):
+    """The user's nominal model named ``kind``, built with ``parameters`` and checked.
+
+    Parameters
+    ----------
+    read : Reader
+    kind : str
+        ``package.module:Class``.
+    parameters : dict
+        The keys of ``[controller.model]`` beside ``kind``: numbers, the class's keyword
+        arguments.
+    folder : Path or None
+        The scenario's folder, where the module may lie.
+
+    Raises
+    ------
+    ScenarioError
+        For anything the user's code raises but Ctrl-C (one line), a parameter that is
+        not a number, or a model that does not implement the protocol.
+    """
+    cls = _import_class(read, kind, folder)
+    values = {name: read.number(parameters, name, "controller.model",
+                                unit=parameter_unit(cls, name)) for name in parameters}
+    try:
+        model = cls(**values)
+    except BaseException as error:  # noqa: BLE001 - the user's class says why, in one line
+        raise _failure(read, "controller.model", f"{kind} rejects these parameters",
+                       error) from None
+    _check_protocol(read, kind, model)
+    return model

@@ -1,0 +1,133 @@
+"""A user's ``module:Class`` nominal model that misbehaves, and what loading it leaves.
+
+Whatever the user's code raises — at import, at construction, or when its attributes
+and ``a(y)`` are first read — is one ``ScenarioError`` line naming
+``controller.model.kind`` (exit status 2 from the CLI), ``SystemExit`` included; only
+Ctrl-C goes through. Loading leaves ``sys.path`` as it was, and the scenario still
+unpickles in a fresh process (as sweep workers and the check process do).
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import subprocess
+import sys
+import time
+
+import pytest
+from paper import paper_data, write_scenario
+
+from gpi_cosim import load_scenario
+from gpi_cosim.cli import main
+from gpi_cosim.errors import ScenarioError
+
+GOOD = """
+from gpi_cosim.models.single_link import SingleLink
+
+
+class Link(SingleLink):
+    pass
+"""
+
+BAD = {
+    "exit-at-import": "import sys\nsys.exit(0)\n",
+    "base-exception-at-import": "class Odd(BaseException):\n    pass\nraise Odd('odd')\n",
+    "exit-at-construction": "import sys\n\nclass Link:\n    def __init__(self, **kw):\n"
+                            "        sys.exit(0)\n",
+    "exit-reading-b": GOOD + "\n    @property\n    def b(self):\n        raise SystemExit(3)\n",
+    "error-reading-natural-frequency": GOOD + "\n    @property\n    def natural_frequency(self):"
+                                       "\n        return 1 / 0\n",
+    "exit-in-a": GOOD + "\n    def a(self, y):\n        raise SystemExit(0)\n",
+}
+WRONG = {
+    "b-not-a-number": GOOD + "\n    b = 'fast'\n",
+    "a-not-a-number": GOOD + "\n    def a(self, y):\n        return None\n",
+    "b-zero": GOOD + "\n    b = 0.0\n",
+    "no-a": "class Link:\n    b = 1.0\n    c = 0.0\n    natural_frequency = 1.0\n"
+            "    def __init__(self, **kw):\n        pass\n",
+}
+
+
+def unique_module() -> str:
+    return f"plugin_{os.getpid()}_{time.monotonic_ns()}"  # importable nowhere else
+
+
+def plugin_scenario(folder, source: str, class_name: str = "Link"):
+    """A scenario beside a new module holding ``source``; returns (path, module name)."""
+    module = unique_module()
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / f"{module}.py").write_text(source)
+    data = paper_data("single_link", simulation__stop_time=0.3)
+    data["controller"]["model"] = {"kind": f"{module}:{class_name}", "m": 0.5, "l": 0.4,
+                                   "g": 9.8} if class_name == "Link" else \
+        {"kind": f"{module}:{class_name}"}
+    return write_scenario(folder, data, "plugin.toml"), module
+
+
+@pytest.mark.parametrize("case", list(BAD) + list(WRONG))
+def test_whatever_the_users_model_raises_is_one_scenario_error(case, tmp_path):
+    path, module = plugin_scenario(tmp_path, {**BAD, **WRONG}[case])
+    before = list(sys.path)
+    with pytest.raises(ScenarioError) as raised:
+        load_scenario(path)
+    message = str(raised.value)
+    assert "\n" not in message and str(path) in message and "controller.model" in message
+    if case in BAD:  # the user's code failed: check loads it in a process of its own
+        assert "gpi-cosim check" in message and "aborts the process" in message
+    assert sys.path == before
+
+
+def test_a_model_named_sys_exit_is_an_error_with_exit_2(tmp_path, capsys):
+    data = paper_data("single_link", simulation__stop_time=0.3)
+    data["controller"]["model"] = {"kind": "sys:exit"}
+    path = write_scenario(tmp_path, data, "exit.toml")
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "controller.model" in err[0] and "sys:exit" in err[0], err
+    assert not (tmp_path / "out").exists()
+
+
+def test_ctrl_c_in_the_users_model_is_not_swallowed(tmp_path):
+    path, _ = plugin_scenario(tmp_path, "raise KeyboardInterrupt\n")
+    with pytest.raises(KeyboardInterrupt):
+        load_scenario(path)
+
+
+def test_loading_leaves_sys_path_as_it_was_and_the_module_loaded(tmp_path):
+    path, module = plugin_scenario(tmp_path, GOOD)
+    before = list(sys.path)
+    scenario = load_scenario(path)
+    assert sys.path == before
+    assert module in sys.modules
+    assert type(scenario.controller.model).__module__ == module
+    load_scenario(path)  # again, from sys.modules
+    assert sys.path == before
+
+
+def test_the_scenario_unpickles_in_a_fresh_process(tmp_path):
+    """A fresh interpreter, with the scenario's folder nowhere on its path, unpickles the
+    scenario (its model's module is found beside the scenario) and leaves its path too."""
+    path, module = plugin_scenario(tmp_path / "s", GOOD)
+    blob = tmp_path / "scenario.pickle"
+    blob.write_bytes(pickle.dumps(load_scenario(path)))
+    code = ("import pickle, sys; before = list(sys.path); "
+            f"s = pickle.loads(open({str(blob)!r}, 'rb').read()); "
+            "print(type(s.controller.model).__module__, sys.path == before)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=tmp_path, check=True).stdout.split()
+    assert out == [module, "True"]
+
+
+def test_check_survives_a_model_that_aborts_the_process(tmp_path, capsys):
+    path, _ = plugin_scenario(tmp_path, "import os\nos.abort()\n")
+    assert main(["check", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "controller.model.kind" in err[0] and "SIGABRT" in err[0], err
+
+
+def test_check_runs_a_scenario_whose_model_lies_beside_it(tmp_path, capsys):
+    """The check process unpickles the scenario, model and all, with sys.path restored."""
+    path, _ = plugin_scenario(tmp_path, GOOD)
+    assert main(["check", str(path)]) == 0, capsys.readouterr()
+    assert "fail" not in capsys.readouterr().out.lower()

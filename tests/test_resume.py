@@ -1,0 +1,237 @@
+"""Resuming a sweep: runs killed from outside are retried, crashes only on request, a
+journal row that breaks the row schema is dropped and its run redone, and worker counts
+are capped at the cores."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import pandas as pd
+import psutil
+import pytest
+from paper import paper_data
+
+from gpi_cosim import load_scenario
+from gpi_cosim.batch.isolation import Child, Died, TimedOut, exit_reason
+from gpi_cosim.batch.plan import plan_sweep
+from gpi_cosim.batch.sweep import SweepOptions, check_options, run_sweep, usable_cores
+
+ROOT = Path(__file__).resolve().parents[1]
+SERIAL = SweepOptions(executor="serial", progress=False)
+
+
+def kill_myself(channel, init):
+    os.kill(os.getpid(), getattr(signal, init))
+
+
+def hang(channel, init):
+    time.sleep(60)
+
+
+@pytest.mark.parametrize("name, killed", [("SIGKILL", True), ("SIGTERM", True),
+                                          ("SIGSEGV", False), ("SIGABRT", False),
+                                          ("SIGBUS", False), ("SIGFPE", False)])
+def test_a_kill_from_outside_is_told_from_a_crash(name, killed):
+    child = Child(f"{__name__}:kill_myself", name)
+    child.start()
+    outcome = child.receive(30)
+    child.kill()
+    assert isinstance(outcome, Died) and outcome.signal == name
+    assert outcome.killed is killed
+    assert ("from outside" in outcome.reason) is killed
+    assert not exit_reason(3).killed
+
+
+def test_a_child_the_parent_kills_is_not_killed_from_outside():
+    child = Child(f"{__name__}:hang", None)
+    child.start()
+    assert isinstance(child.receive(0.5), TimedOut)
+    folder = child.temp_folder
+    assert os.path.isdir(folder)
+    child.process.kill()
+    child._killed = True  # as Child.kill marks it
+    outcome = child.receive(10)
+    assert outcome.signal == "SIGKILL" and not outcome.killed
+    child.kill()
+    assert not os.path.exists(folder), "the child's temporary folder outlived it"
+
+
+@pytest.fixture(scope="module")
+def faulty_fmu(tmp_path_factory):
+    """FaultyLink: SIGSEGV in doStep when m > crash_above, an endless loop when hang = 1."""
+    from gpi_cosim.fmi.build import build_plant
+
+    fmu, = build_plant(ROOT / "tests" / "fmus" / "FaultyLink",
+                       tmp_path_factory.mktemp("faulty"))
+    return fmu
+
+
+def faulty_sweep(fmu: Path, masses, hangs, name):
+    data = paper_data("single_link", simulation__stop_time=0.5)
+    data["plant"] = {"fmu": str(fmu), "input": "T", "output": "theta", "velocity": "omega",
+                     "parameters": {"m": 0.5, "l": 0.4, "g": 9.8, "theta0": "pi",
+                                    "crash_above": 0.55}}
+    data["sweep"] = {"zip": {"cases": {"plant.parameters.m": masses,
+                                       "plant.parameters.hang": hangs}}}
+    return plan_sweep(load_scenario(data, name=name))
+
+
+def statuses(out: Path) -> dict:
+    import pyarrow.parquet as pq
+
+    frame = pq.read_table(out / "runs.parquet").to_pandas()
+    return dict(zip(frame["plant.parameters.m"], frame["status"], strict=True))
+
+
+def worker_pids(busy: float) -> list[int]:
+    """The sweep's worker processes that have used more than ``busy`` seconds of CPU."""
+    found = []
+    for process in psutil.Process().children():
+        try:
+            times = process.cpu_times()
+            if "child_main" in " ".join(process.cmdline()) and \
+                    times.user + times.system > busy:
+                found.append(process.pid)
+        except psutil.Error:
+            continue
+    return found
+
+
+@pytest.mark.parametrize("number", [signal.SIGKILL, signal.SIGTERM])
+def test_a_worker_killed_from_outside_is_recorded_as_killed_and_retried(
+        tmp_path, faulty_fmu, number):
+    """The OOM killer's SIGKILL (or a SIGTERM the sweep did not send) says nothing about
+    the run: it is ``killed``, and a resumed sweep runs it again; a crash is ``failed``
+    and is run again only with retry_failed."""
+    plan = faulty_sweep(faulty_fmu, [0.4, 0.6, 0.45], [0.0, 0.0, 1.0], "killed")
+    out = tmp_path / "s"
+    done: dict = {}
+
+    def run() -> None:
+        try:
+            done["summary"] = run_sweep(plan, out, SweepOptions(workers=1, timeout=20,
+                                                                progress=False))
+        except BaseException as error:  # noqa: BLE001 - shown by the assertion
+            done["error"] = error
+
+    sweep = threading.Thread(target=run)
+    sweep.start()
+    journal = out / "journal.jsonl"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (
+            journal.exists() and journal.read_bytes().count(b"\n") == 2):
+        time.sleep(0.05)
+    # the (fresh) worker is in the endless loop of the third run once it has burnt more
+    # CPU time than a start takes
+    while time.monotonic() < deadline and not (pids := worker_pids(busy=1.5)):
+        time.sleep(0.05)
+    assert len(pids) == 1
+    os.kill(pids[0], number)
+    sweep.join(30)
+    assert "summary" in done, done
+    summary = done["summary"]
+    assert summary.counts["killed"] == 1 and summary.counts["failed"] == 1
+    assert statuses(out) == {0.4: "ok", 0.6: "failed", 0.45: "killed"}
+    error = json.loads(journal.read_text().splitlines()[-1])["error"]
+    assert f"killed by {signal.Signals(number).name} from outside" in error
+    # resumed: the killed run again (here it hangs again, past a short timeout)
+    again = run_sweep(plan, out, SweepOptions(workers=1, timeout=1.0, progress=False))
+    assert (again.ran, again.resumed) == (1, 2)
+    assert statuses(out) == {0.4: "ok", 0.6: "failed", 0.45: "timeout"}
+
+
+def test_retry_failed_reruns_the_crashed_runs_and_nothing_else(tmp_path, faulty_fmu, capsys):
+    plan = faulty_sweep(faulty_fmu, [0.4, 0.6, 0.7], [0.0, 0.0, 0.0], "retry")
+    out = tmp_path / "s"
+    first = run_sweep(plan, out, SweepOptions(workers=1, progress=False))
+    assert first.counts["failed"] == 2
+    again = run_sweep(plan, out, SweepOptions(workers=1, progress=False))
+    assert again.ran == 0
+    retried = run_sweep(plan, out, SweepOptions(workers=1, progress=False, retry_failed=True))
+    assert (retried.ran, retried.resumed) == (2, 1)
+    assert statuses(out) == {0.4: "ok", 0.6: "failed", 0.7: "failed"}
+    lines = [json.loads(line) for line in (out / "journal.jsonl").read_text().splitlines()]
+    assert len(lines) == 5  # 3 rows, then the two failed runs once more
+
+
+# --- the journal is validated on reopening ----------------------------------------------
+
+def small_plan():
+    data = paper_data("single_link", simulation__stop_time=0.3)
+    data["sweep"] = {"grid": {"controller.design.wn": [1.5, 2.0, 2.5, 3.0, 3.5, 4.0]}}
+    return plan_sweep(load_scenario(data, name="journal"))
+
+
+BREAKAGES = {
+    "ok without metrics": lambda row: {k: v for k, v in row.items() if k != "iae"},
+    "unknown status": lambda row: row | {"status": "fine"},
+    "no run_id": lambda row: {k: v for k, v in row.items() if k != "run_id"},
+    "a metric as text": lambda row: row | {"ise": "0.1"},
+    "a swept value of the wrong type": lambda row: row | {"controller.design.wn": "2"},
+    "failed with metrics": lambda row: row | {"status": "failed", "error": "x"},
+}
+
+
+def test_journal_rows_that_break_the_row_schema_are_dropped_and_their_runs_redone(
+        tmp_path, capsys):
+    plan = small_plan()
+    out = tmp_path / "s"
+    run_sweep(plan, out, SERIAL)
+    import pyarrow.parquet as pq
+
+    whole = pq.read_table(out / "runs.parquet").to_pandas()
+    lines = (out / "journal.jsonl").read_text().splitlines()
+    rows = [json.loads(line) for line in lines]
+    broken = [json.dumps(breakage(row)) for row, breakage in zip(rows, BREAKAGES.values(),
+                                                                 strict=True)]
+    (out / "journal.jsonl").write_text("\n".join(broken[:5] + [lines[5], "not json"]) + "\n")
+    (out / "runs.parquet").unlink()  # the journal is all there is
+    capsys.readouterr()
+    summary = run_sweep(plan, out, SERIAL)
+    assert (summary.ran, summary.resumed) == (5, 1)
+    warnings = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert len(warnings) == 1, warnings
+    assert "journal.jsonl: dropped 6 rows" in warnings[0]
+    pd.testing.assert_frame_equal(pq.read_table(out / "runs.parquet").to_pandas(), whole)
+    assert len((out / "journal.rejected.jsonl").read_text().splitlines()) == 6
+    # no second warning: the rejected lines left the journal
+    run_sweep(plan, out, SERIAL)
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_a_row_of_another_run_is_not_kept(tmp_path, capsys):
+    plan = small_plan()
+    out = tmp_path / "s"
+    run_sweep(plan, out, SERIAL)
+    row = json.loads((out / "journal.jsonl").read_text().splitlines()[0])
+    with open(out / "journal.jsonl", "a") as journal:
+        journal.write(json.dumps(row | {"run_id": "0123456789ab"}) + "\n")
+    capsys.readouterr()
+    summary = run_sweep(plan, out, SERIAL)
+    assert summary.ran == 0 and summary.total == 6
+    assert "not a run of this sweep" in capsys.readouterr().err
+
+
+# --- worker counts are capped at the cores -------------------------------------------------
+
+@pytest.mark.parametrize("field, flag", [("workers", "--workers"),
+                                         ("dask_local", "--dask-local")])
+def test_worker_counts_beyond_the_cores_are_capped_with_one_warning(field, flag, capsys):
+    executor = "processes" if field == "workers" else "dask"
+    built = check_options(SweepOptions(executor=executor, **{field: 100000}))
+    count = built.workers if field == "workers" else built.local_workers
+    assert count == usable_cores()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"gpi-cosim: warning: {flag} 100000 ")
+    assert "--oversubscribe" in err[0]
+    built = check_options(SweepOptions(executor=executor, oversubscribe=True,
+                                       **{field: 100000}))
+    assert (built.workers if field == "workers" else built.local_workers) == 100000
+    assert capsys.readouterr().err == ""
+    built = check_options(SweepOptions(executor=executor, **{field: 1}))
+    assert capsys.readouterr().err == ""

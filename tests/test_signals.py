@@ -1,0 +1,131 @@
+"""SIGINT and SIGTERM at any point leave nothing behind: no folder in $TMPDIR, no process.
+
+Each case starts the real command (``python -m gpi_cosim.cli ...``) with ``TMPDIR`` set to
+a fresh folder and a marker in its environment, which every process it starts inherits
+(worker processes, Dask workers and their children). The signal comes at a random point
+of the command's first seconds: while Python imports, while the sweep checks its FMUs
+(opened in the parent), while workers start and extract their FMUs, with runs in
+flight, or while the command writes its results. Afterwards, the folder must be empty
+and no process may carry the marker.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import psutil
+import pytest
+from paper import paper_data, write_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+REPETITIONS = 20
+MARKER = "GPI_COSIM_SIGNAL_TEST"
+#: command -> (arguments after the scenario, seconds within which the signal comes)
+COMMANDS = {
+    "run": (["--out", "{out}"], 1.2),
+    "sweep-processes": (["--out", "{out}", "--workers", "2"], 2.0),
+    "sweep-dask-local": (["--out", "{out}", "--dask-local", "1"], 2.6),
+}
+SIGNALS = {"SIGINT": (signal.SIGINT, 130), "SIGTERM": (signal.SIGTERM, 143)}
+
+
+@pytest.fixture(scope="module")
+def scenario_file(tmp_path_factory, fmu_cache) -> Path:
+    """Six short runs of the paper's single link (the FMU built before any case)."""
+    from gpi_cosim.fmi.build import fmu_path
+
+    fmu_path("SingleLinkManipulator", 2)
+    data = paper_data("single_link", simulation__stop_time=1.5)
+    data["sweep"] = {"grid": {"controller.design.wn": [1.5, 1.75, 2.0, 2.25, 2.5, 2.75]}}
+    return write_scenario(tmp_path_factory.mktemp("signals"), data, "signals.toml")
+
+
+def marked_processes(marker: str) -> list[psutil.Process]:
+    """The live processes whose environment carries ``marker``."""
+    found = []
+    for process in psutil.process_iter():
+        try:
+            if process.environ().get(MARKER) == marker and \
+                    process.status() != psutil.STATUS_ZOMBIE:
+                found.append(process)
+        except (psutil.Error, OSError):
+            continue
+    return found
+
+
+def interrupt_once(command: str, scenario: Path, folder: Path, signal_name: str,
+                   delay: float, to_group: bool) -> dict:
+    """Start ``command``, send it ``signal_name`` after ``delay`` [s] (to its process group
+    if ``to_group``, as a terminal's Ctrl-C), wait for its end; what was left behind."""
+    number = SIGNALS[signal_name][0]
+    temp, out = folder / "tmp", folder / "out"
+    temp.mkdir(parents=True)
+    marker = uuid.uuid4().hex
+    env = os.environ | {"TMPDIR": str(temp), MARKER: marker, "PYTHONPATH": str(ROOT)}
+    arguments = [part.format(out=out) for part in COMMANDS[command][0]]
+    verb = "run" if command == "run" else "sweep"
+    process = subprocess.Popen([sys.executable, "-m", "gpi_cosim.cli", verb, str(scenario),
+                                *arguments], env=env, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+    time.sleep(delay)
+    sent = process.poll() is None
+    if sent:
+        os.killpg(process.pid, number) if to_group else process.send_signal(number)
+    try:
+        _, err = process.communicate(timeout=90)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        _, err = process.communicate()
+        return {"returncode": "hung", "stderr": err, "sent": sent, "left": [], "alive": [],
+                "signal": signal_name}
+    deadline = time.monotonic() + 15
+    while (alive := marked_processes(marker)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return {"returncode": process.returncode, "stderr": err, "sent": sent, "delay": delay,
+            "signal": signal_name, "to_group": to_group,
+            "left": sorted(p.name for p in temp.iterdir()),
+            "alive": [" ".join(p.cmdline())[:120] for p in alive]}
+
+
+def check_results(results: list[dict]) -> None:
+    """Nothing left, and each signal that reached gpi-cosim gave its status and one line."""
+    for result in results:
+        assert result["left"] == [], result
+        assert result["alive"] == [], result
+        assert result["returncode"] != "hung", result
+    for name, (_, status) in SIGNALS.items():
+        mine = [r for r in results if r["signal"] == name]
+        interrupted = [r for r in mine if r["sent"] and r["returncode"] == status]
+        for result in interrupted:
+            lines = [line for line in result["stderr"].replace("\r", "\n").splitlines()
+                     if line.strip()]
+            assert lines == [lines[-1]] or "Traceback" not in result["stderr"], result
+            assert lines[-1].startswith("gpi-cosim: ") and f"({name})" in lines[-1], result
+        # The others came too late (the command had finished: 0) or too early (while
+        # Python started, before any gpi-cosim code ran: no gpi-cosim line).
+        for result in mine:
+            if result not in interrupted:
+                assert result["returncode"] == 0 or "gpi-cosim" not in result["stderr"], result
+        assert len(interrupted) >= len(mine) // 2, [r["returncode"] for r in mine]
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_a_signal_at_any_point_leaves_no_temp_folder_and_no_process(
+        command, scenario_file, tmp_path):
+    """20 times: SIGINT or SIGTERM (in turn), to the command or to its process group."""
+    rng = random.Random(command)
+    within = COMMANDS[command][1]
+    cases = [(tmp_path / f"case{i}", "SIGINT" if i % 2 else "SIGTERM",
+              rng.uniform(0.0, within), rng.random() < 0.5) for i in range(REPETITIONS)]
+    with ThreadPoolExecutor(2) as pool:
+        results = list(pool.map(lambda case: interrupt_once(command, scenario_file, *case),
+                                cases))
+    check_results(results)

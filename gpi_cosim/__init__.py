@@ -29,7 +29,7 @@ _LAZY = {
 }
 
 __all__ = ["BuildError", "FmuError", "GpiCosimError", "ScenarioError", *_LAZY]
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 
 def __getattr__(name: str):

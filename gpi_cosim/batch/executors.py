@@ -48,7 +48,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol
 
-from gpi_cosim.batch.dask_cluster import check_scheduler, dask_client  # noqa: F401
+from gpi_cosim.batch.dask_cluster import check_scheduler, dask_client
 from gpi_cosim.batch.isolation import Child, Message, TimedOut
 from gpi_cosim.batch.run import (
     WORKER_ENTRY,
@@ -350,9 +350,11 @@ class ProcessesExecutor:
             on_row: OnRow) -> None:
         """One thread per child; each keeps ``depth`` runs queued in its child's pipe, so
         the child never waits for this process between runs."""
-        todo = requests if hasattr(requests, "get_nowait") else queue.SimpleQueue()
-        for request in requests if todo is not requests else ():  # else built when taken
-            todo.put(request)
+        todo = requests  # an OnDemand feed: each request built when taken
+        if not hasattr(requests, "get_nowait"):
+            todo = queue.SimpleQueue()
+            for request in requests:
+                todo.put(request)
         results: queue.SimpleQueue = queue.SimpleQueue()
         stopping = threading.Event()
         count = max(1, min(self.workers or usable_cores(), len(requests)))
@@ -468,8 +470,9 @@ class DaskExecutor:
             on_row: OnRow) -> None:
         from distributed import as_completed
 
+        sweep = context.digest[:8]
         futures = {session.submit(dask_task, context, request.sealed(), pure=False,
-                                  key=f"gpi-cosim-run-{request.run_id}-{context.digest[:8]}"):
+                                  key=f"gpi-cosim-run-{request.run_id}-{sweep}"):
                    request for request in requests}
         try:
             for future in as_completed(futures):

@@ -37,7 +37,7 @@ of the sha256 of the canonical JSON of its values, so it does not depend on the 
 the runs, on the executor or on the worker count. Monte Carlo draws come from
 ``numpy.random.default_rng(seed)``, one key after the other in the order written.
 
-Imports: errors, config, batch.runs, batch.store.
+Imports: errors, config, batch.rows, batch.runs, batch.store.
 
 Examples
 --------
@@ -59,7 +59,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from gpi_cosim.batch.runs import Factor, OnDemand, PartMemo, Run, RunList, run_id
+from gpi_cosim.batch.rows import is_number
+from gpi_cosim.batch.runs import Factor, OnDemand, PartMemo, Run, RunList, run_id, top_key
 from gpi_cosim.batch.store import RESULT_COLUMNS, canonical_json
 from gpi_cosim.config.load import PARTS, Scenario, load_scenario
 from gpi_cosim.config.overrides import apply_overrides
@@ -75,10 +76,6 @@ PROGRESS_RUNS = 10_000
 CHECKED_PARTS = ("plant", "perturbations")
 
 
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
 def _axis_list(source: str, key: str, values: Any) -> list:
     if not isinstance(values, list) or not values:
         raise ScenarioError(f"{source}: {key}: must be a non-empty list of values, "
@@ -87,7 +84,7 @@ def _axis_list(source: str, key: str, values: Any) -> list:
 
 
 def _check_key(source: str, table: str, key: str, seen: dict) -> None:
-    if not isinstance(key, str) or not key or key.split(".")[0].split("[")[0] == "sweep":
+    if not isinstance(key, str) or not key or top_key(key) == "sweep":
         raise ScenarioError(f"{source}: {table}: {key!r} is not a dotted scenario key such as "
                             "\"controller.sample_period\"")
     if key in RESULT_COLUMNS:
@@ -105,7 +102,7 @@ def _draw_bounds(where: str, spec: Any) -> tuple[str, float, float]:
         raise ScenarioError(f"{where}: write one of {{ uniform = [low, high] }}, "
                             "{ normal = [mean, std] }, { log_uniform = [low, high] }")
     (kind, args), = spec.items()
-    if not isinstance(args, list) or len(args) != 2 or not all(_is_number(a) for a in args):
+    if not isinstance(args, list) or len(args) != 2 or not all(is_number(a) for a in args):
         raise ScenarioError(f"{where}.{kind}: must be a list of two numbers, got {args!r}")
     a, b = float(args[0]), float(args[1])
     if not (math.isfinite(a) and math.isfinite(b)):
@@ -221,7 +218,7 @@ def _column_type(values: list) -> str:
         return "bool"
     if all(isinstance(v, int) and not isinstance(v, bool) for v in values):
         return "int"
-    if all(_is_number(v) for v in values):
+    if all(is_number(v) for v in values):
         return "float"
     if all(isinstance(v, str) for v in values):
         return "str"
@@ -262,12 +259,9 @@ def run_error(scenario: Scenario, run: Run, error: BaseException | str) -> str:
     message mentions, else all of them)."""
     message = " ".join(str(error).split()).removeprefix("<dict>: ")
     message = message.removeprefix(f"{scenario.source}: ")
-    axes = ", ".join(f"{_axis_of(scenario, k)} = {canonical_json(v)}"
-                     for k, v in run.values.items()
-                     if k.split("[")[0] in message or k in message) or \
-        ", ".join(f"{_axis_of(scenario, k)} = {canonical_json(v)}"
-                  for k, v in run.values.items())
-    return f"{scenario.source}: {axes}: {message}"
+    axes = {k: f"{_axis_of(scenario, k)} = {canonical_json(v)}" for k, v in run.values.items()}
+    named = [text for k, text in axes.items() if k.split("[")[0] in message or k in message]
+    return f"{scenario.source}: {', '.join(named or axes.values())}: {message}"
 
 
 def _check_rows(scenario: Scenario, factors: list[Factor]) -> None:
@@ -330,6 +324,12 @@ class SweepPlan:
     progress : bool
         Show a progress bar on stderr while validating more than :data:`PROGRESS_RUNS`
         runs, when stderr is a terminal.
+    memo : PartMemo
+        The runs' validated parts (:class:`~gpi_cosim.batch.runs.PartMemo`).
+    state : dict
+        What :meth:`validate` found: ``checked`` (the runs :meth:`check_runs` yields),
+        ``identifiers`` (every run id as a 48-bit integer, in run order) and, once
+        :meth:`run_ids` is asked, ``run_ids``.
     """
 
     scenario: Scenario
@@ -362,16 +362,28 @@ class SweepPlan:
         """
         return self._build(index, self.runs.levels(index))[0]
 
+    def run_ids(self) -> list[str]:
+        """Every run's id, in the order of ``runs``: from the ids :meth:`validate` hashed
+        (made once, then kept), else hashed now."""
+        if "run_ids" not in self.state:
+            identifiers = self.state.get("identifiers")
+            if identifiers is None:
+                return [run.run_id for run in self.runs]
+            self.state["run_ids"] = [f"{identifier:012x}" for identifier in identifiers]
+        return self.state["run_ids"]
+
     def pending(self, needs_run: Callable[[str], bool],
                 request: Callable[[str, dict, Scenario], Any]) -> OnDemand:
         """``request(run_id, values, scenario)`` of every run for which ``needs_run(run_id)``,
         in order, each built (its scenario too) only when read or taken
         (:meth:`OnDemand.get_nowait`)."""
-        indices = [run.index for run in self.runs if needs_run(run.run_id)]
+        run_ids = self.run_ids()
+        indices = [index for index, run_id in enumerate(run_ids) if needs_run(run_id)]
 
         def build(index: int) -> Any:
-            run = self.runs[index]
-            return request(run.run_id, run.values, self.scenario_of(index))
+            levels = self.runs.levels(index)
+            scenario = self._build(index, levels)[0]
+            return request(run_ids[index], self.runs.values(levels), scenario)
 
         return OnDemand(indices, build)
 
@@ -428,6 +440,7 @@ class SweepPlan:
                 bar.update(len(firsts) % 1024)
             identifiers = runs.all_identifiers(None if bar is None else bar.update)
         _check_unique(self.scenario, identifiers)
+        self.state["identifiers"] = identifiers  # 8 bytes a run: for run_ids()
         checked = tuple(sorted(set().union(*(closure[part] for part in CHECKED_PARTS))))
         self.state["checked"] = tuple(sorted(_first_runs(runs, checked)))
 

@@ -109,7 +109,8 @@ def result_row(run_id: str, values: dict, status: Status, metrics: dict | None =
     return row
 
 
-def _is_number(value) -> bool:
+def is_number(value) -> bool:
+    """Whether ``value`` is an int or a float (a bool is not a number here)."""
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
@@ -157,6 +158,6 @@ def row_problem(row, keys, column_types: dict) -> str | None:
             verb = "hold" if value is None else "not hold"
             return f"a{'n' if row['status'][0] in 'aeiou' else ''} {row['status']} row must " \
                    f"{verb} {name}"
-        if not (_is_number(value) if kind == "float" else isinstance(value, str)):
+        if not (is_number(value) if kind == "float" else isinstance(value, str)):
             return f"{name} must be a {kind}, not {value!r}"
     return None

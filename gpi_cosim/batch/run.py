@@ -63,6 +63,7 @@ class RunContext:
 
     @property
     def digest(self) -> str:
+        """The sha256 of what tells this sweep's runs apart from another's (hex)."""
         return hashlib.sha256(canonical_json([self.scenario_sha256, self.name, self.folder,
                                               self.traces_dir, self.timeout]).encode()
                               ).hexdigest()
@@ -113,7 +114,7 @@ def one_line(error: BaseException) -> str:
 
 
 class PlantCache:
-    """The open plants of one worker, by FMU file and interface; each extracted once."""
+    """The open plants of one worker, by :meth:`key`; each FMU extracted once."""
 
     def __init__(self):
         self.plants: dict = {}
@@ -148,32 +149,30 @@ class PlantCache:
     def discard(self, key) -> None:
         plant = self.plants.pop(key, None)
         if plant is not None:
-            try:
-                plant.close()
-            except Exception:  # noqa: BLE001 - a broken instance must not stop the sweep
-                pass
+            _close_quietly(plant)
 
     def close(self) -> None:
         for key in list(self.plants):
             self.discard(key)
 
 
-def _close_all(plants: dict) -> None:
-    for plant in plants.values():
-        if plant is not None:
-            try:
-                plant.close()
-            except Exception:  # noqa: BLE001 - closing must not hide the real error
-                pass
+def _close_quietly(plant) -> None:
+    """Close a plant: a broken instance must not stop the sweep nor hide the real error."""
+    try:
+        plant.close()
+    except Exception:  # noqa: BLE001
+        pass
 
 
 def check_plan(plan: SweepPlan) -> list[Path]:
     """Check every planned run against its FMU, in this process, without simulating.
 
-    Each distinct (FMU file, interface, tolerance) is opened once with
-    :func:`gpi_cosim.sim.loop.open_plant`, and every run's scenario goes through
-    :func:`gpi_cosim.sim.loop.check_perturbations` (loop variables, units, disturbance
-    input, event and plant parameters). The plants are closed again.
+    The first run of each distinct plant and perturbations
+    (:meth:`~gpi_cosim.batch.plan.SweepPlan.check_runs`; the other runs share its checks)
+    goes through :func:`gpi_cosim.sim.loop.check_perturbations` (loop variables, units,
+    disturbance input, event and plant parameters), each distinct
+    :meth:`PlantCache.key` opened once with :func:`gpi_cosim.sim.loop.open_plant`. The
+    plants are closed again.
 
     Returns
     -------
@@ -197,7 +196,6 @@ def check_plan(plan: SweepPlan) -> list[Path]:
                 scenario = plan.scenario_of(index)
                 key = paths.key(scenario.plant)
                 if key not in plants:
-                    plants[key] = None
                     plants[key] = open_plant(scenario)
                 check_perturbations(plants[key], scenario)
             except GpiCosimError as error:
@@ -207,7 +205,8 @@ def check_plan(plan: SweepPlan) -> list[Path]:
                                          f"({one_line(error)}); run `gpi-cosim check` on "
                                          "the scenario")) from None
     finally:
-        _close_all(plants)
+        for plant in plants.values():
+            _close_quietly(plant)
     return sorted({Path(key[0]) for key in plants})
 
 

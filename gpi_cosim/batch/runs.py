@@ -16,7 +16,7 @@ A plan of 10⁶ runs must not hold 10⁶ scenarios, nor validate each from scrat
 - :class:`OnDemand`, a sequence whose items are built when read, and a thread-safe
   feed of them (:meth:`OnDemand.get_nowait`), for the executors' queues.
 
-Imports: errors, config (load, overrides), batch.store.
+Imports: config (load, overrides), batch.store.
 """
 
 from __future__ import annotations
@@ -176,7 +176,7 @@ class RunList(Sequence):
             yield self.run(index, levels)
 
 
-def _top_key(key: str) -> str:
+def top_key(key: str) -> str:
     """The top-level table of a dotted key: ``events`` for ``events[0].factor``."""
     return key.split(".")[0].split("[")[0]
 
@@ -203,8 +203,8 @@ class PartMemo:
         own: dict[str, set] = {part.name: set() for part in PARTS}
         for f, (names, _) in enumerate(runs.factors):
             for key in names:
-                if _top_key(key) in owner:
-                    own[owner[_top_key(key)]].add(f)
+                if top_key(key) in owner:
+                    own[owner[top_key(key)]].add(f)
         closure: dict[str, set] = {}
         for part in PARTS:  # the parts it reads come before it
             closure[part.name] = set(own[part.name]).union(*(closure[r] for r in part.reads))

@@ -200,6 +200,21 @@ def read_table(out: Path, columns=("run_id", "status"), fix: str | None = None):
     return table
 
 
+def journal_row(line: bytes):
+    """A journal line as a stored row: its JSON value without the ``_`` keys
+    (``_wall_time``, ``_worker``, ``_plant_dir``), to be checked by :func:`row_problem`.
+
+    Raises
+    ------
+    ValueError
+        If the line is not JSON.
+    """
+    row = json.loads(line)
+    if isinstance(row, dict):
+        row = {k: v for k, v in row.items() if not k.startswith("_")}
+    return row
+
+
 def _write_atomic(path: Path, text: str) -> None:
     partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
     partial.write_text(text)
@@ -330,12 +345,10 @@ class ResultStore:
             if not line.strip():
                 continue
             try:
-                row = json.loads(line)
+                row = journal_row(line)
             except ValueError:
                 problem = "not JSON"
             else:
-                if isinstance(row, dict):  # without _wall_time, _worker, _plant_dir
-                    row = {k: v for k, v in row.items() if not k.startswith("_")}
                 problem = self._keep(row)
             (rejected if problem else kept).append(line)
             if problem:

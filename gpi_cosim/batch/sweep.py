@@ -33,7 +33,8 @@ finished runs.
 This module owns :class:`SweepOptions`, :class:`SweepSummary` and :func:`run_sweep`,
 and re-exports the names that lived here before the split.
 
-Imports: errors, batch.executors, batch.isolation, batch.plan, batch.run, batch.store.
+Imports: errors, config.load, batch.executors, batch.isolation, batch.plan, batch.run,
+batch.store.
 """
 
 from __future__ import annotations
@@ -236,7 +237,7 @@ def run_sweep(plan: SweepPlan | Scenario | str | Path, out: str | Path,
     with executor.session() as session:  # before the store: a failure leaves nothing
         retry = RETRIED | ({Status.FAILED.value} if options.retry_failed else set())
         store = ResultStore.open(out, manifest, plan.keys, plan.column_types, retry=retry,
-                                 run_ids={run.run_id for run in plan.runs})
+                                 run_ids=plan.run_ids())
         for warning in store.warnings:
             print(f"gpi-cosim: warning: {warning}", file=sys.stderr)
         started = time.perf_counter()

@@ -36,7 +36,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``gpi-cosim`` console script; returns the exit status.
+    """Run the ``gpi-cosim`` command; returns the exit status.
+
+    The console script is :func:`gpi_cosim.cli.main`, which handles the signals before
+    this module is imported and then calls this (whose own handling is then a no-op);
+    ``python -m gpi_cosim.cli.app`` calls it directly.
 
     Parameters
     ----------

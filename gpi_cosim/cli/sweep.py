@@ -17,7 +17,7 @@ from gpi_cosim.batch.executors import DEFAULT_EXECUTOR, EXECUTORS
 from gpi_cosim.batch.isolation import check_timeout
 from gpi_cosim.batch.plan import SweepPlan, plan_sweep
 from gpi_cosim.batch.run import DEFAULT_TIMEOUT, check_plan
-from gpi_cosim.batch.store import canonical_json, check_out
+from gpi_cosim.batch.store import canonical_json
 from gpi_cosim.batch.sweep import SweepOptions, run_sweep
 from gpi_cosim.errors import GpiCosimError
 from gpi_cosim.folders import output_folder
@@ -109,8 +109,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     """``gpi-cosim sweep SCENARIO``: plan, check and run the sweep; 0 when it ran."""
     options = sweep_options(args)
     if args.out is not None:
-        output_folder(args.out)
-        check_out(args.out)
+        output_folder(args.out)  # also refuses what check_out would (a file in the way)
     plan = plan_sweep(args.scenario, validate=False)  # counted at once, validated below
     if args.dry_run:
         return _dry_run(plan)

@@ -8,6 +8,7 @@
   ``apply_overrides``, ``toml_value``);
 - :mod:`~gpi_cosim.config.reader`: typed values, each error naming the file and key.
 
-Imports: errors, models, control, perturbations, trajectory, fmi.build (the built-in
-plants' [loop] tables). Never sim, batch, report, preflight or cli.
+Imports: errors, models, control, perturbations, trajectory, fmi.archive (the default
+unpacked-size limit), fmi.build (the built-in plants' [loop] tables). Never sim, batch,
+report, preflight or cli.
 """

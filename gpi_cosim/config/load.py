@@ -8,7 +8,8 @@ the dotted key and the fix. Each part of the scenario has its reader here; a con
 kind's own keys come from its ``scenario_options`` in
 :data:`gpi_cosim.control.CONTROLLERS`, and the perturbations (``[[events]]``,
 ``[disturbance]``, ``[sensor]``, each a kind of :data:`gpi_cosim.perturbations.PERTURBATIONS`)
-are read by their kinds through :func:`_perturbations`. See the README's "Scenario format"
+are read by their kinds through
+:func:`gpi_cosim.perturbations.parse_all`. See the README's "Scenario format"
 section for every key. :func:`validate_data` reads the parts in :data:`PARTS` order, each
 through an optional cache, which is how a sweep plan validates its runs without re-reading
 what they share.
@@ -214,7 +215,7 @@ def _nominal_model(read: Reader, table: dict, default_kind: str, folder: Path | 
     cls = MODELS[kind]
     fields = tuple(cls.__dataclass_fields__)
     read.table(model_table, "controller.model", ("kind",) + fields)
-    signed = ("friction", "c1", "damping", "k")
+    signed = getattr(cls, "signed_parameters", ())
     return cls(**{name: read.number(parameters, name, "controller.model",
                                     positive=name not in signed,
                                     unit=parameter_unit(cls, name)) for name in parameters})
@@ -493,12 +494,6 @@ def _name(read: Reader, data: dict, name: str | None) -> str:
     return name
 
 
-def _perturbations(read: Reader, data: dict, simulation: SimulationSpec) -> dict[str, object]:
-    """Each perturbation kind's validated value by its top-level key (see
-    :attr:`Scenario.perturbations`)."""
-    return parse_all(read, data, simulation)
-
-
 def _check_run_length(read: Reader, simulation: SimulationSpec,
                       controller: ControllerSpec) -> None:
     duration = simulation.stop_time - simulation.start_time
@@ -567,7 +562,7 @@ def _read_reference(read, data, folder, name, parts):
 
 
 def _read_perturbations(read, data, folder, name, parts):
-    return _perturbations(read, data, parts["simulation"])
+    return parse_all(read, data, parts["simulation"])
 
 
 #: Every part of a scenario, in the order :func:`validate_data` reads (and checks) them.

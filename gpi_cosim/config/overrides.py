@@ -16,7 +16,7 @@ import copy
 import functools
 import json
 import re
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 try:
@@ -39,25 +39,30 @@ def set_dotted(data: dict, path: str, value: Any, source: str = "<override>") ->
     ScenarioError
         If the path is malformed or runs through a value that is not a table or list.
     """
-    parts = [(name, int(index) if index else None) for name, index in _PATH_PART.findall(path)]
+    _walk(data, path, value, source, _descend)
+
+
+def _descend(node: Any, key: Any) -> Any:
+    """The child of ``node`` at ``key``; a missing table is created."""
+    return node.setdefault(key, {}) if isinstance(node, dict) else node[key]
+
+
+def _walk(root: Any, path: str, value: Any, source: str,
+          descend: Callable[[Any, Any], Any]) -> None:
+    """Set ``root`` at the dotted ``path``, going down with ``descend(node, key)``."""
+    parts = _parts(path)
     if not parts:
         raise ScenarioError(f"{source}: {path!r}: not a dotted key such as controller.design.wn")
-    node: Any = data
+    node: Any = root
     for position, (name, index) in enumerate(parts):
-        last = position == len(parts) - 1
         key: Any = name if name else index
-        if isinstance(node, dict) and name:
-            if last:
-                node[key] = value
-                return
-            node = node.setdefault(key, {})
-        elif isinstance(node, list) and index is not None and index < len(node):
-            if last:
-                node[key] = value
-                return
-            node = node[key]
-        else:
+        if not (isinstance(node, dict) and name or
+                isinstance(node, list) and index is not None and index < len(node)):
             raise ScenarioError(f"{source}: {path}: no such table or list item in the scenario")
+        if position == len(parts) - 1:
+            node[key] = value
+            return
+        node = descend(node, key)
 
 
 def apply_overrides(data: dict, pairs: Iterable[tuple[str, Any]], source: str) -> dict:
@@ -132,26 +137,15 @@ def _owned(node: Any, copied: set) -> Any:
 
 def _set_copying(root: dict, path: str, value: Any, source: str, copied: set) -> None:
     """:func:`set_dotted` on ``root``, copying each table and list it passes through."""
-    parts = _parts(path)
-    if not parts:
-        raise ScenarioError(f"{source}: {path!r}: not a dotted key such as controller.design.wn")
-    node: Any = root
-    for position, (name, index) in enumerate(parts):
-        last = position == len(parts) - 1
-        key: Any = name if name else index
-        if isinstance(node, dict) and name or \
-                isinstance(node, list) and index is not None and index < len(node):
-            if last:
-                node[key] = value
-                return
-            if isinstance(node, dict) and key not in node:
-                node[key] = child = {}
-                copied.add(id(child))
-            else:
-                child = node[key] = _owned(node[key], copied)
-            node = child
-        else:
-            raise ScenarioError(f"{source}: {path}: no such table or list item in the scenario")
+    def descend(node: Any, key: Any) -> Any:
+        if isinstance(node, dict) and key not in node:
+            node[key] = child = {}
+            copied.add(id(child))
+            return child
+        child = node[key] = _owned(node[key], copied)
+        return child
+
+    _walk(root, path, value, source, descend)
 
 
 @functools.lru_cache(maxsize=1024)

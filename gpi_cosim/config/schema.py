@@ -7,8 +7,8 @@ default divergence limit, the most steps a run may take, and the unit of every
 scenario key (:data:`KEY_UNITS`, :func:`key_unit`), which the report labels axes with.
 
 Imports: control (the registry, for each kind's options and their units), fmi.archive
-(the default unpacked-size limit), perturbations
-(the kinds' key units and value types) and trajectory.
+(the default unpacked-size limit), perturbations (the kinds' key units and value types)
+and trajectory.
 """
 
 from __future__ import annotations
@@ -251,7 +251,7 @@ class Scenario:
         Each perturbation kind's validated value, by its top-level key: ``events``
         (tuple of ParameterJump), ``disturbance`` and ``sensor`` (or None).
     sweep : dict
-        The raw ``[sweep]`` table, expanded by :mod:`gpi_cosim.batch.sweep`.
+        The raw ``[sweep]`` table, expanded by :func:`gpi_cosim.batch.plan.plan_sweep`.
     """
 
     name: str

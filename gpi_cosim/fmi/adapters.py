@@ -271,6 +271,10 @@ class _ModelExchange:
     interface = "me"
     #: CVODE's relative tolerance; :class:`Plant` sets it per instance.
     relative_tolerance = 1e-11
+    #: The fmpy methods of this FMI version: state derivatives, and the discrete-state
+    #: update returning ``(needed, terminate, _, _, time_defined, next_time)``.
+    derivatives_method = ""
+    update_method = ""
 
     def start_run(self, start_time, description, tolerance):
         self.relative_tolerance = tolerance
@@ -282,8 +286,7 @@ class _ModelExchange:
         from fmpy.sundials import CVodeSolver
 
         fmu = self.fmu
-        get_dx = fmu.getContinuousStateDerivatives if self.fmi_version == "3.0" else \
-            fmu.getDerivatives
+        get_dx = getattr(fmu, self.derivatives_method)
         self._event_update()
         fmu.enterContinuousTimeMode()
         self.solver = CVodeSolver(
@@ -295,8 +298,7 @@ class _ModelExchange:
 
     def _event_update(self) -> float | None:
         """Iterate discrete states to a fixed point; return the next time event."""
-        update = self.fmu.updateDiscreteStates if self.fmi_version == "3.0" else \
-            self.fmu.newDiscreteStates
+        update = getattr(self.fmu, self.update_method)
         while True:
             needed, terminate, _, _, time_defined, next_time = self.call(
                 "updating discrete states", update)
@@ -356,9 +358,15 @@ class _ModelExchange:
 class Fmi2ModelExchange(_ModelExchange, _Fmi2):
     """FMI 2.0 Model Exchange, integrated by CVODE."""
 
+    derivatives_method = "getDerivatives"
+    update_method = "newDiscreteStates"
+
 
 class Fmi3ModelExchange(_ModelExchange, _Fmi3):
     """FMI 3.0 Model Exchange, integrated by CVODE."""
+
+    derivatives_method = "getContinuousStateDerivatives"
+    update_method = "updateDiscreteStates"
 
     def instantiate(self):
         self.call("instantiation", self.fmu.instantiate, False, False, self._log_message)

@@ -2,7 +2,8 @@
 
 ``MODELS`` is the only list of built-in models: ``controller.model.kind`` names one of
 its keys, or a user's ``package.module:Class``. Each model lives in its own module,
-with whatever it alone derives (e.g. the pendulum's flatness-based wheel nominal).
+with whatever it alone derives (e.g. the pendulum's flatness-based wheel nominal), and
+names in ``signed_parameters`` the parameters a scenario may set to zero or below.
 
 Imports: the model modules of this package only.
 """

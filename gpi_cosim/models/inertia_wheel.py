@@ -46,6 +46,9 @@ class InertiaWheelPendulum:
     g: float = 9.8
     c1: float = 0.0
 
+    #: Parameters that may be zero or negative; config requires the others to be > 0.
+    signed_parameters = ("c1",)
+
     @property
     def d11(self) -> float:
         """Total inertia about the pivot d11 [kg·m²]."""

@@ -29,6 +29,9 @@ class RigidInertia:
     damping: float = 0.0
     k: float = 1.0
 
+    #: Parameters that may be zero or negative; config requires the others to be > 0.
+    signed_parameters = ("damping", "k")
+
     @property
     def b(self) -> float:
         return self.k / self.J

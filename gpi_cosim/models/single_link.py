@@ -30,6 +30,9 @@ class SingleLink:
     g: float = 9.8
     friction: float = 0.0
 
+    #: Parameters that may be zero or negative; config requires the others to be > 0.
+    signed_parameters = ("friction",)
+
     @property
     def inertia(self) -> float:
         """Link inertia m l² [kg·m²]."""

@@ -10,8 +10,8 @@ the loop. A new kind is its module plus one line of :data:`PERTURBATIONS`.
 A perturbation that needs no code here: the controller's nominal model
 (``controller.model``) may differ from the plant's parameters.
 
-Imports: errors, perturbations.base and the kind modules of this package. Never sim,
-batch, report, preflight or cli.
+Imports: perturbations.base and the kind modules of this package (which import errors).
+Never sim, batch, report, preflight or cli.
 """
 
 from __future__ import annotations

@@ -68,8 +68,7 @@ class Disturbances:
         table = read.table(data["disturbance"], "disturbance",
                            ("kind", "amplitude", "start", "stop", "frequency"))
         start = read.number(table, "start", "disturbance", 0.0)
-        stop = read.number(table, "stop", "disturbance", math.inf) if "stop" in table \
-            else math.inf
+        stop = read.number(table, "stop", "disturbance", math.inf)
         if stop <= start:
             raise read.error("disturbance.stop", f"must be after disturbance.start ({start} s), "
                              f"got {stop} s")

@@ -3,6 +3,7 @@
 ``preflight.inspect`` describes an FMU from its model description;
 ``preflight.results`` holds the check options, coded results and report;
 ``preflight.checks`` runs the checks in a check process;
+``preflight.plugin_load`` loads a scenario naming a user's model in a process first;
 ``preflight.summary`` says what the sweep engine can do with the FMU.
 
 Imports: errors, config, fmi, perturbations, batch (plan, isolation). Never report or cli.

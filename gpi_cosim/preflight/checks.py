@@ -30,9 +30,9 @@ Examples
 >>> report.usable                                                       # doctest: +SKIP
 True
 
-Imports: errors, batch.isolation, batch.plan (plan_sweep), fmi.plant, fmi.build,
-perturbations (the registry's checks), preflight.inspect, preflight.plugin_load (the
-scenario), preflight.results, preflight.summary.
+Imports: errors, batch.isolation, batch.plan (plan_sweep), fmi.plant, fmi.archive (the
+archive's checks), fmi.build, perturbations (the registry's checks), preflight.inspect,
+preflight.plugin_load (the scenario), preflight.results, preflight.summary.
 """
 
 from __future__ import annotations

@@ -29,6 +29,7 @@ from gpi_cosim.batch.store import (
     RESULT_COLUMNS,
     RETRIED,
     Status,
+    journal_row,
     read_manifest,
     read_table,
     row_problem,
@@ -239,7 +240,8 @@ def load_store(out: str | Path) -> Store:
     out = Path(out)
     manifest = _read_manifest(out)
     keys = manifest.get("keys", [])
-    progress = _progress(out, manifest, None)
+    journal = journal_run_ids(out, keys, manifest.get("column_types", {}))  # read once
+    progress = _progress(out, manifest, None, journal)
     fix = _table_fix(out, manifest, progress)
     runs_path = out / "runs.parquet"
     if os.path.lexists(runs_path) and not runs_path.is_file():
@@ -260,7 +262,7 @@ def load_store(out: str | Path) -> Store:
     for key, kind in manifest.get("column_types", {}).items():
         if kind == "json" and key in runs:
             runs[key] = runs[key].map(lambda v: json.loads(v) if isinstance(v, str) else v)
-    store = Store(out, runs, manifest, list(keys), _progress(out, manifest, runs))
+    store = Store(out, runs, manifest, list(keys), _progress(out, manifest, runs, journal))
     runs["controller"] = _controller_labels(store)
     runs["plant"] = _plant_labels(store)
     return store
@@ -309,10 +311,11 @@ def _table_fix(out: Path, manifest: dict, progress: Progress) -> str:
     return _sweep_again(out, manifest.get("scenario_file") or "SCENARIO")
 
 
-def _progress(out: Path, manifest: dict, runs: pd.DataFrame | None) -> Progress:
-    """The sweep's progress: ``runs`` (None: none read yet) against the plan and journal."""
+def _progress(out: Path, manifest: dict, runs: pd.DataFrame | None,
+              journal: set[str]) -> Progress:
+    """The sweep's progress: ``runs`` (None: none read yet) against the plan and the ids
+    of the journal's rows (:func:`journal_run_ids`)."""
     stored = set() if runs is None else set(runs["run_id"])
-    journal = journal_run_ids(out, manifest.get("keys", []), manifest.get("column_types", {}))
     counts = {} if runs is None else {str(k): int(v) for k, v in
                                      runs["status"].value_counts().items()}
     scenario_file = manifest.get("scenario_file") or "SCENARIO"
@@ -324,7 +327,10 @@ def _progress(out: Path, manifest: dict, runs: pd.DataFrame | None) -> Progress:
 
 def progress_of(store: Store) -> Progress:
     """The progress of a store's sweep, from its runs, manifest and journal."""
-    return _progress(store.out, store.manifest, store.runs)
+    manifest = store.manifest
+    journal = journal_run_ids(store.out, manifest.get("keys", []),
+                              manifest.get("column_types", {}))
+    return _progress(store.out, manifest, store.runs, journal)
 
 
 def journal_run_ids(out: Path, keys, column_types: dict) -> set[str]:
@@ -340,11 +346,9 @@ def journal_run_ids(out: Path, keys, column_types: dict) -> set[str]:
     ids = set()
     for line in raw[:raw.rfind(b"\n") + 1].splitlines():
         try:
-            row = json.loads(line)
+            row = journal_row(line)
         except ValueError:
             continue
-        if isinstance(row, dict):  # without _wall_time, _worker, _plant_dir
-            row = {k: v for k, v in row.items() if not k.startswith("_")}
         try:
             valid = row_problem(row, keys, column_types) is None
         except (KeyError, TypeError):  # a manifest whose column_types miss a key

@@ -36,7 +36,8 @@ def _figure(rows: int = 1, cols: int = 1, size=(7.5, 4.2)):
     return fig, fig.subplots(rows, cols, squeeze=False)
 
 
-def _empty(fig, ax, message: str) -> None:
+def _empty(ax, message: str) -> None:
+    """Say in ``ax`` why it shows nothing, instead of leaving it blank."""
     ax.text(0.5, 0.5, message, ha="center", va="center", wrap=True, transform=ax.transAxes)
     ax.set_xticks([])
     ax.set_yticks([])
@@ -54,9 +55,9 @@ def sensitivity_figure(store: Store, metric: str = "max_abs_error"):
     for col, key in enumerate(axes_keys):
         top, bottom = axes[0][col], axes[1][col]
         if key is None:
-            _empty(fig, top, "no swept numeric axis with two or more values:\n"
+            _empty(top, "no swept numeric axis with two or more values:\n"
                    "nothing to plot against")
-            _empty(fig, bottom, "success rate: no swept numeric axis")
+            _empty(bottom, "success rate: no swept numeric axis")
             continue
         plotted = False
         for name, group in runs.groupby("controller", sort=True):
@@ -75,7 +76,7 @@ def sensitivity_figure(store: Store, metric: str = "max_abs_error"):
             top.legend(fontsize="small")
             top.grid(True, alpha=0.3, which="both")
         else:
-            _empty(fig, top, f"{METRICS[metric].label}: no run finished ok with a positive "
+            _empty(top, f"{METRICS[metric].label}: no run finished ok with a positive "
                    "value: nothing to plot" if (runs["status"] == "ok").any() else
                    "no run finished ok: nothing to plot")
         bottom.set_ylim(-0.05, 1.05)
@@ -133,13 +134,13 @@ def heatmap_figure(store: Store, metric: str = "max_abs_error"):
     controllers = sorted(store.runs["controller"].unique())
     if len(axes_keys) < 2:
         fig, axes = _figure()
-        _empty(fig, axes[0][0], "heatmap: needs two swept numeric axes with two or more "
+        _empty(axes[0][0], "heatmap: needs two swept numeric axes with two or more "
                f"values each; this sweep has {len(axes_keys)}")
         return fig
     x_key, y_key = axes_keys
     if not (store.runs["status"] == "ok").any():
         fig, axes = _figure()
-        _empty(fig, axes[0][0], "no run finished ok: nothing to plot")
+        _empty(axes[0][0], "no run finished ok: nothing to plot")
         return fig
     fig, axes = _figure(1, len(controllers), size=(5.0 * len(controllers), 4.4))
     xs = np.sort(store.runs[x_key].unique())
@@ -211,7 +212,7 @@ def response_figure(store: Store):
     fig, axes = _figure(3, 1, size=(7.5, 8.5))
     if shown.empty:
         for ax in axes[:, 0]:
-            _empty(fig, ax, "no run finished ok: no response to show")
+            _empty(ax, "no run finished ok: no response to show")
         return fig, shown
     try:
         event_times = [e.time for e in store.scenario_for(shown.iloc[0]).events]
@@ -220,7 +221,7 @@ def response_figure(store: Store):
         detail = error if isinstance(error, GpiCosimError) else \
             f"{type(error).__name__}: {error}"
         for ax in axes[:, 0]:
-            _empty(fig, ax, f"responses unavailable: the sweep saved no traces and the runs "
+            _empty(ax, f"responses unavailable: the sweep saved no traces and the runs "
                    f"cannot be repeated ({detail})")
         return fig, shown
     for index, ((_, row), trace) in enumerate(zip(shown.iterrows(), traces, strict=True)):

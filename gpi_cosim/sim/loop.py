@@ -9,11 +9,9 @@ writes into preallocated NumPy arrays (:mod:`gpi_cosim.sim.recorder`): no alloca
 arrays, no lookup by name. What the perturbations do is precomputed before the loop
 (:mod:`gpi_cosim.sim.schedule`), so the loop never asks which kinds there are.
 
-:func:`simulate` runs a scenario: it opens and checks the plant, builds the controller
-(:func:`build_controller`), runs :func:`run_loop`, adds the nominal model's derived
-signals and computes the metrics. It lives here, beside the loop, because
-:func:`build_controller` must: a module of its own would import this one and be
-re-exported by it, a cycle.
+:func:`simulate` runs a scenario: it opens (:func:`open_plant`) and checks
+(:func:`check_perturbations`) the plant, builds the controller (:func:`build_controller`),
+runs :func:`run_loop`, adds the nominal model's derived signals and computes the metrics.
 
 Imports: control, errors, models.base, perturbations, fmi.plant, config.schema,
 sim.metrics, sim.recorder, sim.result, sim.schedule; fmi.build (on first use).

@@ -131,3 +131,24 @@ def test_check_runs_a_scenario_whose_model_lies_beside_it(tmp_path, capsys):
     path, _ = plugin_scenario(tmp_path, GOOD)
     assert main(["check", str(path)]) == 0, capsys.readouterr()
     assert "fail" not in capsys.readouterr().out.lower()
+
+
+LATE = {  # the model passes validation (a(0) is read once), then fails mid-run
+    "exit-later": GOOD + "\n    calls = 0\n\n    def a(self, y):\n        Link.calls += 1\n"
+                  "        if Link.calls > 50:\n            raise SystemExit(0)\n"
+                  "        return super().a(y)\n",
+    "error-later": GOOD + "\n    calls = 0\n\n    def a(self, y):\n        Link.calls += 1\n"
+                   "        if Link.calls > 50:\n            raise ValueError('bad y')\n"
+                   "        return super().a(y)\n",
+}
+
+
+@pytest.mark.parametrize("case, shown", [("exit-later", "SystemExit"),
+                                         ("error-later", "ValueError: bad y")])
+def test_a_model_that_fails_mid_run_is_one_line_with_exit_2(case, shown, tmp_path, capsys):
+    path, _ = plugin_scenario(tmp_path, LATE[case])
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "controller.model.kind" in err[0] and shown in err[0], err
+    assert "gpi-cosim check" in err[0]
+    assert not (tmp_path / "out").exists()

@@ -28,8 +28,9 @@ import pandas as pd
 
 from gpi_cosim.config.schema import DIVERGENCE_LIMIT, PlantRoles, Scenario
 from gpi_cosim.control import Controller
-from gpi_cosim.errors import FmuError
+from gpi_cosim.errors import FmuError, GpiCosimError, ScenarioError
 from gpi_cosim.fmi.plant import FMI_FAILURE, Plant
+from gpi_cosim.models import MODELS
 from gpi_cosim.models.base import derived_signals
 from gpi_cosim.perturbations import LoopGrid
 from gpi_cosim.perturbations import check_perturbations as check_targets
@@ -287,6 +288,8 @@ def simulate(scenario: Scenario, plant: Plant | None = None) -> SimulationResult
     ------
     FmuError
         If the FMU is unusable or fails mid-run.
+    ScenarioError
+        If a user's ``module:Class`` model raises anything during the run.
     """
     own = plant is None
     plant = open_plant(scenario) if own else plant
@@ -296,14 +299,16 @@ def simulate(scenario: Scenario, plant: Plant | None = None) -> SimulationResult
         plant.start(scenario.plant.parameters, sim.start_time, sim.stop_time)
         options = LoopOptions(sim.start_time, sim.stop_time, scenario.controller.sample_period,
                               sim.substeps, sim.divergence_limit)
-        outcome = run_loop(plant, build_controller(scenario), scenario.reference, options,
-                           scenario.plant.roles, scenario.perturbations)
+        outcome = _plugin_guard(scenario, run_loop, plant, build_controller(scenario),
+                                scenario.reference, options, scenario.plant.roles,
+                                scenario.perturbations)
     finally:
         if own:
             plant.close()
     trace = pd.DataFrame(outcome.columns)
-    for name, values in derived_signals(scenario.controller.model, scenario.reference,
-                                        trace).items():
+    model = scenario.controller.model
+    for name, values in _plugin_guard(scenario, derived_signals, model, scenario.reference,
+                                      trace).items():
         trace[name] = values
     if outcome.status == "ok":
         metrics = trace_metrics(trace["time"], trace["error"], trace["control"])
@@ -312,3 +317,27 @@ def simulate(scenario: Scenario, plant: Plant | None = None) -> SimulationResult
     metrics["status"] = outcome.status
     metrics["diverged_at"] = outcome.diverged_at
     return SimulationResult(trace=trace, metrics=metrics, scenario=scenario)
+
+
+def _plugin_guard(scenario: Scenario, function, *args):
+    """``function(*args)``; if a user's ``module:Class`` model is in the loop, whatever
+    its code raises (``SystemExit`` included, Ctrl-C not) becomes one line.
+
+    With a built-in model an unexpected exception is a bug of ours and goes up as is.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``controller.model.kind``, the exception and the fix.
+    """
+    if type(scenario.controller.model) in MODELS.values():
+        return function(*args)
+    try:
+        return function(*args)
+    except (GpiCosimError, KeyboardInterrupt):
+        raise
+    except BaseException as error:  # noqa: BLE001 - a plug-in's SystemExit is a failure too
+        detail = " ".join(f"{type(error).__name__}: {error}".split())
+        raise ScenarioError(f"{scenario.source}: controller.model.kind: the model failed "
+                            f"during the run ({detail}); fix its code, or run `gpi-cosim "
+                            "check` on the scenario") from None

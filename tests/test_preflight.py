@@ -439,3 +439,35 @@ def test_every_test_fmu_folder_is_checked(reports, test_fmus):  # noqa: F811
     names = sorted(p.name for p in FOLDER.iterdir() if (p / "model.toml").is_file())
     assert sorted({key[0] for key in reports if isinstance(key, tuple)} - {
         p for p, _ in BUILT_IN}) == names
+
+
+def test_check_of_a_scenario_checks_its_plant_parameters_as_a_run_does(
+        test_fmus, tmp_path, capsys):  # noqa: F811
+    """check and run refuse the same plant.parameters: a name the FMU lacks fails the
+    variables check with the run's own message."""
+    fmu = test_fmus["DegreePendulum"][2]
+    shutil.copyfile(fmu, tmp_path / fmu.name)
+    path = write(tmp_path / "params.toml", f"""
+[plant]
+fmu = "{fmu.name}"
+input = "M_in"
+output = "phi_deg"
+[plant.parameters]
+nosuch = 1.0
+[reference]
+initial = "pi"
+final = 0.0
+t_end = 1.0
+[controller.model]
+kind = "single_link"
+[simulation]
+stop_time = 0.3
+""")
+    assert main(["check", str(path), "--json"]) == 1
+    data = json.loads(capsys.readouterr().out)
+    variables = next(c for c in data["checks"] if c["name"] == "variables")
+    assert variables["status"] == "fail" and variables["blocking"]
+    assert "plant.parameters.nosuch" in variables["reason"] and "has no variable 'nosuch'" \
+        in variables["reason"]
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert "plant.parameters.nosuch" in capsys.readouterr().err

@@ -22,7 +22,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.linalg import expm
 
 from gpi_cosim.control.base import ControllerOptions, ScenarioOption
 from gpi_cosim.control.linearizing import LinearizingController
@@ -31,6 +30,8 @@ from gpi_cosim.models import NominalModel
 
 def discretize(c: float, h: float) -> tuple[np.ndarray, np.ndarray]:
     """``(A, B)`` of ``x1' = x2, x2' = −c x2 + w`` with w held over a sample h [s]."""
+    from scipy.linalg import expm  # imported here: scipy.linalg costs 0.15 s at start-up
+
     augmented = np.array([[0.0, 1.0, 0.0], [0.0, -c, 1.0], [0.0, 0.0, 0.0]]) * h
     exponential = expm(augmented)
     return exponential[:2, :2], exponential[:2, 2]

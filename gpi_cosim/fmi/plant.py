@@ -41,7 +41,7 @@ from gpi_cosim.fmi.adapters import (
     platform_name,
 )
 from gpi_cosim.fmi.archive import check_archive, extract_archive, open_archive
-from gpi_cosim.fmi.roles import check_roles, require_tunable, si_conversion
+from gpi_cosim.fmi.roles import check_roles, check_settable, require_tunable, si_conversion
 
 __all__ = ["FMI_FAILURE", "Plant", "read_description", "fmi_version", "MessageLog",
            "Fmi2CoSimulation", "Fmi2ModelExchange", "Fmi3CoSimulation", "Fmi3ModelExchange"]
@@ -199,6 +199,10 @@ class Plant:
     def check_roles(self, roles, source: str) -> None:
         """Check the loop's variables; see :func:`gpi_cosim.fmi.roles.check_roles`."""
         check_roles(self, roles, source)
+
+    def check_settable(self, names, source: str) -> None:
+        """See :func:`gpi_cosim.fmi.roles.check_settable`."""
+        check_settable(self, names, source)
 
     def require_tunable(self, name: str, key: str) -> None:
         """Check ``name`` is tunable; see :func:`gpi_cosim.fmi.roles.require_tunable`."""

@@ -57,6 +57,36 @@ def check_roles(plant, roles, source: str) -> None:
             si_conversion(plant, name, quantity, f"{source}: plant.{key}")
 
 
+def check_settable(plant, names, source: str) -> None:
+    """Check that each of ``names`` (a scenario's ``plant.parameters``) may be set.
+
+    Parameters and start values may be set before a run; outputs, calculated
+    parameters, constants and the independent variable may not.
+
+    Parameters
+    ----------
+    plant : Plant
+        The opened FMU.
+    names : iterable of str
+        FMU variable names.
+    source : str
+        The scenario file, quoted in errors.
+
+    Raises
+    ------
+    FmuError
+        Naming ``plant.parameters.NAME``, what the variable is and the fix.
+    """
+    for name in names:
+        key = f"{source}: plant.parameters.{name}"
+        variable = plant.variable(name, key)
+        if variable.causality in ("output", "independent", "calculatedParameter") or \
+                variable.variability == "constant":
+            raise FmuError(f"{key}: '{name}' is a {variable.variability} "
+                           f"{variable.causality} of {plant.path.name}; plant.parameters sets "
+                           "parameters and start values")
+
+
 def require_tunable(plant, name: str, key: str) -> None:
     """Check that ``name`` is a tunable parameter, so it may change mid-run.
 

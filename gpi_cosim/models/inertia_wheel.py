@@ -11,7 +11,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import cumulative_simpson
 
 from gpi_cosim.models.base import ResponseStyle
 
@@ -156,6 +155,8 @@ def wheel_nominal(reference, model: InertiaWheelPendulum, t,
     q1, dq1, _ = reference.evaluate(fine)
     ddf = model.natural_frequency**2 * np.sin(q1) * (fine >= reference.t_start)
     eps = model.epsilon
+    from scipy.integrate import cumulative_simpson  # 0.4 s to import: only here
+
     df = cumulative_simpson(ddf, x=fine, initial=0.0)
     flat = q1[0] + eps * wheel_angle_start + cumulative_simpson(df, x=fine, initial=0.0)
     pick = slice(None, None, refine)

@@ -183,6 +183,7 @@ class _Checker:
         scenario = self.options.scenario
         roles = scenario.plant.roles
         self.plant.check_roles(roles, self.options.source)
+        self.plant.check_settable(scenario.plant.parameters, self.options.source)
         check_perturbations(self.plant, scenario)
         self.result("variables", "pass", f"input {roles.input}, output {roles.output}"
                     " found, with units convertible to SI", code=CheckCode.PASSED)

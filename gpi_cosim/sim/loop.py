@@ -236,14 +236,7 @@ def check_perturbations(plant: Plant, scenario: Scenario) -> None:
         Naming the scenario file, the key and the fix.
     """
     plant.check_roles(scenario.plant.roles, scenario.source)
-    for name in scenario.plant.parameters:
-        key = f"{scenario.source}: plant.parameters.{name}"
-        variable = plant.variable(name, key)
-        if variable.causality in ("output", "independent", "calculatedParameter") or \
-                variable.variability == "constant":
-            raise FmuError(f"{key}: '{name}' is a {variable.variability} "
-                           f"{variable.causality} of {plant.path.name}; plant.parameters sets "
-                           "parameters and start values")
+    plant.check_settable(scenario.plant.parameters, scenario.source)
     check_targets(plant, scenario)
 
 

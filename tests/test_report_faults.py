@@ -165,7 +165,7 @@ def test_journal_rows_the_sweep_would_reject_count_as_missing(finished, tmp_path
 def test_a_killed_sweep_is_reported_with_its_journal_counted(tmp_path, capsys):
     """A real sweep killed (SIGKILL) part-way: the report counts what the journal holds,
     and the command it names finishes the sweep."""
-    data = paper_data("single_link", simulation__stop_time=20.0)  # ~0.1 s per run
+    data = paper_data("single_link", simulation__stop_time=40.0)  # ~0.2 s per run
     data["sweep"] = {"grid": {"controller.kind": ["gpi", "observer"],
                               "plant.parameters.m": [0.5 + 0.01 * k for k in range(10)]}}
     scenario = write_scenario(tmp_path, data, "twenty.toml")
@@ -181,8 +181,7 @@ def test_a_killed_sweep_is_reported_with_its_journal_counted(tmp_path, capsys):
     child.send_signal(signal.SIGKILL)
     child.wait()
     finished_runs = journal.read_bytes().count(b"\n")
-    if finished_runs >= 20:
-        pytest.skip("the sweep finished before it could be killed")
+    assert 3 <= finished_runs < 20  # killed part-way: ~0.2 s a run, polled every 0.05 s
     assert main(["report", str(out)]) in (0, 2)
     captured = capsys.readouterr()
     text = (captured.out + captured.err).strip()

@@ -135,8 +135,15 @@ class Controller(abc.ABC):
 
     @classmethod
     def _from_spec(cls, spec: Any, options: ControllerOptions) -> Controller:
-        """Build this kind from ``spec`` and the shared ``options``; see :meth:`from_spec`."""
-        raise NotImplementedError(f"{cls.__name__} cannot be built from a scenario")
+        """``cls(model, gains, options, **kind options)``, each option by its argument.
+
+        Every kind's constructor takes the nominal model, the gains and the shared
+        :class:`ControllerOptions`, then its :attr:`scenario_options` by keyword; a kind
+        built differently overrides this.
+        """
+        arguments = {option.argument or key: spec.options[key]
+                     for key, option in cls.scenario_options.items()}
+        return cls(spec.model, spec.gains, options, **arguments)
 
     def reset(self) -> None:
         """Forget all state: the next :meth:`step` is the first sample of a run."""

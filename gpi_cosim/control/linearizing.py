@@ -109,13 +109,6 @@ class LinearizingController(Controller):
         self._integral_gains = self.gains[2:]
         super().__init__(options)
 
-    @classmethod
-    def _from_spec(cls, spec, options: ControllerOptions) -> LinearizingController:
-        """``cls(model, gains, options, **kind options)``, each option by its argument."""
-        arguments = {option.argument or key: spec.options[key]
-                     for key, option in cls.scenario_options.items()}
-        return cls(spec.model, spec.gains, options, **arguments)
-
     def _reset(self) -> None:
         self._y_previous = 0.0
         self._e_previous = 0.0

@@ -134,7 +134,25 @@ def run_command(command: Callable[[], int], keep_handlers: bool = False) -> int:
         print("gpi-cosim: terminated (SIGTERM); finished work is kept", file=sys.stderr)
     else:
         print("gpi-cosim: interrupted (SIGINT); finished work is kept", file=sys.stderr)
+    if keep_handlers:
+        _exit_now(EXIT_STATUS[received[0]])
     return EXIT_STATUS[received[0]]
+
+
+def _exit_now(status: int) -> None:
+    """End this process with ``status`` without the interpreter's finalization.
+
+    The cleanup is done by now (every ``finally`` ran, the private folder is gone). An
+    interruption can leave an extension module half imported, or a thread of a native
+    library mid-call, and finalizing the interpreter over it can abort the process
+    ("Fatal Python error: PyThreadState_Get") after the one line was printed.
+    """
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(status)
 
 
 def _forget_keyboard_interrupt() -> None:

@@ -23,7 +23,8 @@ from gpi_cosim.control.base import ControllerOptions, ScenarioOption
 from gpi_cosim.control.linearizing import LinearizingController
 from gpi_cosim.models import NominalModel
 
-RECONSTRUCTORS = ("euler", "trapezoid")
+#: The quadratures of the reconstructor, the default first.
+RECONSTRUCTORS = ("trapezoid", "euler")
 
 
 def reconstruct(w: float, a_previous: float, a_now: float, b_applied: float, h: float,
@@ -73,7 +74,7 @@ class GPIController(LinearizingController):
     scenario_options = {
         "reconstructor": ScenarioOption(
             "trapezoid", "quadrature of the drift and the error integrals", "",
-            choices=("trapezoid", "euler")),
+            choices=RECONSTRUCTORS),
     }
 
     def __init__(self, model: NominalModel, gains: Sequence[float], options: ControllerOptions,

@@ -5,7 +5,9 @@ The smooth step (paper eq. 2.14, corrected in NOTES.md) is
     φ(s) = s⁵ (252 − 1050 s + 1800 s² − 1575 s³ + 700 s⁴ − 126 s⁵),
 
 with s = (t − t1)/(t2 − t1) clipped to [0, 1]. Its derivative factors as
-φ'(s) = 1260 s⁴ (1 − s)⁵, so the first four derivatives vanish at both ends.
+φ'(s) = 1260 s⁴ (1 − s)⁵, so the first four derivatives vanish at both ends: the step is
+C⁴ (:data:`SMOOTH_STEP_SMOOTHNESS`), and serves plants of order n ≤ 4, whose controllers
+need y*, …, y*^(n). Its fifth derivative jumps at both ends.
 
 Imports: nothing of gpi_cosim.
 """
@@ -19,8 +21,11 @@ import numpy as np
 #: Coefficients of φ(s), lowest power first.
 SMOOTH_STEP_COEFFICIENTS = (0, 0, 0, 0, 0, 252, -1050, 1800, -1575, 700, -126)
 
+#: The highest derivative of the smooth step that is continuous.
+SMOOTH_STEP_SMOOTHNESS = 4
 
-def smooth_step(t, t_start: float, t_end: float):
+
+def smooth_step(t, t_start: float, t_end: float, order: int = 2):
     """The paper's smooth step φ and its time derivatives.
 
     Parameters
@@ -29,11 +34,14 @@ def smooth_step(t, t_start: float, t_end: float):
         Time [s].
     t_start, t_end : float
         Start t1 and end t2 of the transition [s], t_end > t_start.
+    order : int
+        The highest time derivative returned (0, 1, 2, …).
 
     Returns
     -------
-    phi, dphi, ddphi : ndarray
-        φ [-], dφ/dt [1/s] and d²φ/dt² [1/s²] at ``t``.
+    tuple of ndarray
+        φ [-], dφ/dt [1/s], …, d^order φ/dt^order [1/s^order] at ``t``; derivatives
+        above the second are zero outside (t1, t2).
 
     Examples
     --------
@@ -45,7 +53,16 @@ def smooth_step(t, t_start: float, t_end: float):
     phi = s**5 * (252 + s * (-1050 + s * (1800 + s * (-1575 + s * (700 - 126 * s)))))
     dphi = 1260 * s**4 * (1 - s) ** 5 / duration
     ddphi = 1260 * s**3 * (1 - s) ** 4 * (4 - 9 * s) / duration**2
-    return phi, dphi, ddphi
+    values = [phi, dphi, ddphi][:order + 1]
+    if order > 2:
+        from numpy.polynomial import polynomial
+
+        inside = (s > 0.0) & (s < 1.0)
+        coefficients = np.asarray(SMOOTH_STEP_COEFFICIENTS, dtype=float)
+        for j in range(3, order + 1):
+            derivative = polynomial.polyval(s, polynomial.polyder(coefficients, j))
+            values.append(np.where(inside, derivative, 0.0) / duration**j)
+    return tuple(values)
 
 
 @dataclass(frozen=True)
@@ -65,8 +82,11 @@ class SmoothStep:
     t_start: float
     t_end: float
 
-    def evaluate(self, t):
-        """Reference and its derivatives, ``(y*, y*', y*'')`` in rad, rad/s, rad/s²."""
-        phi, dphi, ddphi = smooth_step(t, self.t_start, self.t_end)
+    #: Continuous derivatives: a plant of order n needs n.
+    smoothness = SMOOTH_STEP_SMOOTHNESS
+
+    def evaluate(self, t, order: int = 2):
+        """Reference and its derivatives ``(y*, y*', …, y*^(order))`` [rad, rad/s, …]."""
+        phi, *rates = smooth_step(t, self.t_start, self.t_end, order)
         span = self.final - self.initial
-        return self.initial + span * phi, span * dphi, span * ddphi
+        return (self.initial + span * phi, *(span * rate for rate in rates))

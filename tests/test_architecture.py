@@ -36,7 +36,7 @@ LAYERS = {
     "config": {"errors", "models", "control", "perturbations", "trajectory", "fmi"},
     "sim": {"errors", "models", "control", "perturbations", "trajectory", "fmi", "config"},
     "batch": {"errors", "config", "sim", "fmi", "models", "control", "perturbations"},
-    "preflight": {"errors", "config", "sim", "fmi", "batch", "perturbations"},
+    "preflight": {"errors", "config", "sim", "fmi", "batch", "models", "perturbations"},
     "report": {"errors", "config", "sim", "fmi", "batch", "models", "control",
                "perturbations"},
     "export": {"errors", "config", "sim", "fmi", "models", "control", "trajectory",

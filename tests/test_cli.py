@@ -80,13 +80,15 @@ def test_a_diverged_run_exits_1_with_its_time(tmp_path, capsys):
     assert metrics["status"] == "diverged" and metrics["iae"] is None
 
 
-def test_fmus_build_writes_all_four_valid_fmus(tmp_path, capsys):
+def test_fmus_build_writes_every_plant_as_valid_fmus(tmp_path, capsys):
     from fmpy.validation import validate_fmu
 
     assert main(["fmus", "build", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out.split()
     names = sorted(p.rsplit("/", 1)[-1] for p in printed)
-    assert names == [f"{plant}_fmi{v}.fmu" for plant in ("InertiaWheelPendulum",
+    assert names == [f"{plant}_fmi{v}.fmu" for plant in ("DCMotorLink",
+                                                          "FlexibleJointManipulator",
+                                                          "InertiaWheelPendulum",
                                                           "SingleLinkManipulator")
                      for v in (2, 3)]
     for path in printed:

@@ -23,8 +23,8 @@ from gpi_cosim.control.design import (
     require_hurwitz,
     to_physical_time,
 )
-from gpi_cosim.control.gpi import reconstruct
-from gpi_cosim.control.linearizing import integrate_errors, linearizing_torque
+from gpi_cosim.control.linearizing import integrate_errors, linearizing_input
+from gpi_cosim.control.structural import Chain
 from gpi_cosim.errors import ScenarioError
 
 
@@ -44,9 +44,9 @@ def run_exact(controller, y0, v0, n, reference=lambda t: (0.0, 0.0, 0.0)):
     errors = []
     controller.reset()
     for k in range(n):
-        r, dr, ddr = reference(k * h)
-        u = controller.step(y, v, r, dr, ddr)
-        errors.append(y - r)
+        r = reference(k * h)
+        u = controller.step(y, (v,) if controller.needs_velocity else None, r)
+        errors.append(y - r[0])
         y, v = y + h * v + 0.5 * h * h * u, v + h * u
     return np.array(errors)
 
@@ -126,8 +126,11 @@ def test_reconstructor_is_exact_for_held_torque_and_linear_drift():
     # a(y(t)) = 2 t over [0, h] with u held: trapezoid is exact, Euler misses h² (slope)/2.
     h, b_u = 0.01, 3.0
     exact = b_u * h + h**2
-    assert reconstruct(0.0, 0.0, 2 * h, b_u, h, True) == pytest.approx(exact, rel=1e-14)
-    assert reconstruct(0.0, 0.0, 2 * h, b_u, h, False) == pytest.approx(exact - h**2)
+    for rule, expected in (("trapezoid", exact), ("quadratic", exact), ("euler", exact - h**2),
+                           ("hold", exact - h**2)):
+        chain = Chain(2, h, rule)
+        assert chain.advance([0.0, 0.0], [0.0, 0.0], [0.0, 2 * h], b_u)[1] == \
+            pytest.approx(expected, rel=1e-14), rule
 
 
 def test_iterated_integrals_of_a_ramp():
@@ -141,8 +144,10 @@ def test_iterated_integrals_of_a_ramp():
 
 def test_the_torque_linearizes_the_model():
     # y'' = a - c y' + b u with the GPI torque gives y'' = v.
-    a_y, b, c, velocity = 2.0, -4.0, 0.5, 1.5
-    u = linearizing_torque(0.1, 0.2, 3.0, 0.7, a_y, velocity, 10.0, 20.0, b, c)
+    a_y, b, c, velocity, y = 2.0, -4.0, 0.5, 1.5, 0.3
+    jets = ((a_y,), (-c * y, -c))
+    u = linearizing_input(y, (velocity,), (y - 0.1, velocity - 0.2, 3.0), 0.7, jets,
+                          (10.0, 20.0), b)
     v = 3.0 - 10.0 * 0.2 - 20.0 * 0.1 + 0.7
     assert a_y - c * velocity + b * u == pytest.approx(v)
 
@@ -158,7 +163,7 @@ def test_gpi_without_integral_settles_at_the_predicted_offset():
     assert errors[-1] == pytest.approx(gains[0] * 1.0 / gains[1], rel=1e-3)
 
 
-@pytest.mark.parametrize("reconstructor", ["trapezoid", "euler"])
+@pytest.mark.parametrize("reconstructor", ["auto", "trapezoid", "quadratic", "hold", "euler"])
 def test_gpi_with_integral_removes_the_offset(reconstructor):
     controller = GPIController(DoubleIntegrator(), GAINS, ControllerOptions(1e-3),
                                reconstructor=reconstructor)
@@ -171,9 +176,9 @@ def test_saturation_clips_and_counts_and_freezes_the_integral():
     options = ControllerOptions(1e-3, torque_limits=(-1.0, 1.0))
     controller = GPIController(DoubleIntegrator(), GAINS, options)
     controller.reset()
-    u = controller.step(1.0, 0.0, 0.0, 0.0, 0.0)
+    u = controller.step(1.0, None, (0.0, 0.0, 0.0))
     assert u == -1.0 and controller.saturated and controller.saturated_steps == 1
-    controller.step(1.0, 0.0, 0.0, 0.0, 0.0)
+    controller.step(1.0, None, (0.0, 0.0, 0.0))
     assert controller._error_integrals == (0.0,)  # frozen while saturated
 
 
@@ -182,9 +187,9 @@ def test_one_sample_delay_applies_the_previous_command():
     late = GPIController(DoubleIntegrator(), GAINS, ControllerOptions(1e-3, delay=1))
     plain.reset()
     late.reset()
-    first = plain.step(0.1, 0.0, 0.0, 0.0, 0.0)
-    assert late.step(0.1, 0.0, 0.0, 0.0, 0.0) == 0.0
-    assert late.step(0.1, 0.0, 0.0, 0.0, 0.0) == pytest.approx(first)
+    first = plain.step(0.1, None, (0.0, 0.0, 0.0))
+    assert late.step(0.1, None, (0.0, 0.0, 0.0)) == 0.0
+    assert late.step(0.1, None, (0.0, 0.0, 0.0)) == pytest.approx(first)
 
 
 def test_measured_velocity_baseline_tracks_exactly_from_any_initial_velocity():
@@ -199,17 +204,20 @@ def test_backward_difference_baseline_converges():
     assert abs(errors[-1]) < 1e-8
 
 
-def test_observer_gain_places_the_discrete_poles():
-    from gpi_cosim.control.observer import discretize, observer_gain
+@pytest.mark.parametrize("continuous", [[-20 + 5j, -20 - 5j], [-20, -30, -40 + 9j, -40 - 9j]])
+def test_observer_gain_places_the_discrete_poles(continuous):
+    from scipy.linalg import expm
 
-    A, B = discretize(0.3, 1e-2)
-    poles = np.exp(np.array([-20 + 5j, -20 - 5j]) * 1e-2)
+    from gpi_cosim.control.observer import chain_matrix, observer_gain
+
+    h, n = 1e-2, len(continuous)
+    A = chain_matrix(n, h)
+    assert A == pytest.approx(expm(np.eye(n, k=1) * h), abs=1e-15)  # exp(N h), N the shift
+    poles = np.exp(np.array(continuous) * h)
     L = observer_gain(A, poles)
-    eig = np.linalg.eigvals(A - np.outer(L, [1.0, 0.0]))
-    assert sorted(eig, key=lambda z: z.imag) == pytest.approx(sorted(poles, key=lambda z: z.imag))
-    # B is the exact held-input response of x2' = -c x2 + w
-    c, h = 0.3, 1e-2
-    assert B[1] == pytest.approx((1 - math.exp(-c * h)) / c)
+    eig = np.linalg.eigvals(A - np.outer(L, np.eye(n)[0]))
+    key = lambda z: (round(z.real, 9), z.imag)  # noqa: E731
+    assert sorted(eig, key=key) == pytest.approx(sorted(poles, key=key), abs=1e-9)
 
 
 def test_observer_with_exact_initial_state_equals_the_measured_velocity_law():
@@ -251,7 +259,7 @@ def test_gpi_with_friction_uses_the_measured_angle_in_the_reconstructor():
     controller.reset()
     state = np.array([0.3, 1.5])  # unknown initial velocity
     for _ in range(8000):
-        u = controller.step(state[0], math.nan, 0.0, 0.0, 0.0)
+        u = controller.step(state[0], None, (0.0, 0.0, 0.0))
         state = phi[:2, :2] @ state + phi[:2, 2] * u
     assert abs(state[0]) < 1e-8
     # the estimate is the true velocity less the unknown initial one
@@ -287,7 +295,7 @@ def test_from_spec_builds_each_registered_kind_with_its_options(kind):
     elif kind == "observer":  # another kind's key is read but only this one's are kept
         assert spec.options == {"observer_speed": 7.0, "observer_initial_velocity": 0.25}
         assert controller.initial_velocity == 0.25 and controller.trapezoid
-        assert spec.observer_speed == 7.0 and spec.reconstructor == "trapezoid"
+        assert spec.observer_speed == 7.0 and spec.reconstructor == "auto"
     else:
         assert spec.options == {}
 
@@ -305,8 +313,8 @@ def test_a_new_kind_needs_only_its_class_and_a_registry_line(monkeypatch):
             self.gain = gain
             super().__init__(model, gains, options)
 
-        def _velocity(self, y, velocity, a_y):
-            return self.gain
+        def _rates(self, y, measured, jets):
+            return (self.gain,)
 
     monkeypatch.setitem(CONTROLLERS, "toy", Toy)
     assert Controller.from_spec(scenario_with({"kind": "toy"}).controller).gain == 2.0

@@ -22,22 +22,46 @@ from gpi_cosim.fmi.build import (
     plant_names,
     source_root,
 )
+from gpi_cosim.fmi.units import UnitError, conversion
 from gpi_cosim.models import MODELS
 
-PLANTS = ["SingleLinkManipulator", "InertiaWheelPendulum"]
+PLANTS = ["SingleLinkManipulator", "InertiaWheelPendulum", "DCMotorLink",
+          "FlexibleJointManipulator"]
 VERSIONS = [2, 3]
 KINDS = ["cs", "me"]
 
-# Per plant: the measured angle, its start parameter, its torque input, a mass to change.
-ANGLE = {"SingleLinkManipulator": "theta", "InertiaWheelPendulum": "theta1"}
-ANGLE_START = {"SingleLinkManipulator": "theta0", "InertiaWheelPendulum": "theta1_0"}
-TORQUE = {"SingleLinkManipulator": "T", "InertiaWheelPendulum": "tau"}
-MASS = {"SingleLinkManipulator": "m", "InertiaWheelPendulum": "m2"}
-CONSTANT = {"SingleLinkManipulator": "theta_upright", "InertiaWheelPendulum": "theta1_upright"}
+# Per plant: the measured angle, its start parameter, the control input (a torque, or the
+# motor's voltage), a mass to change, a constant, the states and their start parameters.
+ANGLE = {"SingleLinkManipulator": "theta", "InertiaWheelPendulum": "theta1",
+         "DCMotorLink": "theta", "FlexibleJointManipulator": "q1"}
+ANGLE_START = {"SingleLinkManipulator": "theta0", "InertiaWheelPendulum": "theta1_0",
+               "DCMotorLink": "theta0", "FlexibleJointManipulator": "q1_0"}
+INPUT = {"SingleLinkManipulator": "T", "InertiaWheelPendulum": "tau", "DCMotorLink": "U",
+         "FlexibleJointManipulator": "tau"}
+MASS = {"SingleLinkManipulator": "m", "InertiaWheelPendulum": "m2", "DCMotorLink": "m",
+        "FlexibleJointManipulator": "m"}
+CONSTANT = {"SingleLinkManipulator": "theta_upright", "InertiaWheelPendulum": "theta1_upright",
+            "DCMotorLink": "theta_upright", "FlexibleJointManipulator": "q1_upright"}
 STATES = {
     "SingleLinkManipulator": ["theta", "omega"],
     "InertiaWheelPendulum": ["theta1", "omega1", "theta2", "omega2"],
+    "DCMotorLink": ["theta", "omega", "i"],
+    "FlexibleJointManipulator": ["q1", "w1", "q2", "w2"],
 }
+STATE_START = {
+    "SingleLinkManipulator": ["theta0", "omega0"],
+    "InertiaWheelPendulum": ["theta1_0", "omega1_0", "theta2_0", "omega2_0"],
+    "DCMotorLink": ["theta0", "omega0", "i0"],
+    "FlexibleJointManipulator": ["q1_0", "w1_0", "q2_0", "w2_0"],
+}
+# The start of a free swing from 1 rad; the flexible joint's motor starts with the link,
+# its spring relaxed.
+SWING = {plant: {ANGLE_START[plant]: 1.0} for plant in PLANTS}
+SWING["FlexibleJointManipulator"]["q2_0"] = 1.0
+# At rest upright (every state 0), the input drives this state's derivative alone.
+DRIVEN = {"SingleLinkManipulator": 1, "InertiaWheelPendulum": 1, "DCMotorLink": 2,
+          "FlexibleJointManipulator": 3}
+UPRIGHT = {plant: {name: 0.0 for name in STATE_START[plant]} for plant in PLANTS}
 
 
 # ---- the models, written independently of fmus/*/model.c ----------------------------------
@@ -67,7 +91,36 @@ def pendulum_rhs(p):
     return f
 
 
-RHS = {"SingleLinkManipulator": single_link_rhs, "InertiaWheelPendulum": pendulum_rhs}
+def dc_motor_rhs(p):
+    """(J + m l²) θ'' = m g l sin θ − b ω + k i + τ_d;  L i' = U − R i − k ω."""
+    def f(t, x):
+        theta, omega, current = x
+        torque = (p["m"] * p["g"] * p["l"] * math.sin(theta) - p["damping"] * omega
+                  + p["k"] * current + p["tau_dist"])
+        return [omega, torque / (p["J"] + p["m"] * p["l"] ** 2),
+                (p["U"] - p["R"] * current - p["k"] * omega) / p["L"]]
+
+    return f
+
+
+def flexible_joint_rhs(p):
+    """Spong: I q1'' − m g l sin q1 + K (q1 − q2) = τ_d;  J q2'' − K (q1 − q2) = τ."""
+    # diag(I, J) q'' = -S q + gravity(q1) + inputs, with the spring's stiffness matrix S
+    inertia = np.array([p["I"], p["J"]])
+    stiffness = p["K"] * np.array([[1.0, -1.0], [-1.0, 1.0]])
+
+    def f(t, x):
+        q = np.array([x[0], x[2]])
+        generalized = (-stiffness @ q
+                       + [p["m"] * p["g"] * p["l"] * math.sin(q[0]) + p["tau_dist"], p["tau"]])
+        a1, a2 = generalized / inertia
+        return [x[1], a1, x[3], a2]
+
+    return f
+
+
+RHS = {"SingleLinkManipulator": single_link_rhs, "InertiaWheelPendulum": pendulum_rhs,
+       "DCMotorLink": dc_motor_rhs, "FlexibleJointManipulator": flexible_joint_rhs}
 
 
 def start_values(model_description):
@@ -78,8 +131,7 @@ def start_values(model_description):
 def reference_solution(plant, model_description, overrides, t_eval):
     """DOP853 solution of the plant from the FMU's start values with ``overrides``."""
     p = start_values(model_description) | overrides
-    x0 = [p[f"{s}0"] if plant == "SingleLinkManipulator" else p[f"{s}_0"]
-          for s in STATES[plant]]
+    x0 = [p[name] for name in STATE_START[plant]]
     sol = solve_ivp(RHS[plant](p), (t_eval[0], t_eval[-1]), x0, method="DOP853",
                     rtol=1e-12, atol=1e-12, t_eval=t_eval)
     assert sol.success
@@ -229,6 +281,55 @@ def test_build_has_no_compiler_warnings(plant_fmus, plant, version):
     assert "warning" not in log.lower()
 
 
+# SI base-unit exponents of every unit the plants declare, written out here by hand.
+SI_EXPONENTS = {
+    "s": {"s": 1}, "kg": {"kg": 1}, "m": {"m": 1}, "m/s2": {"m": 1, "s": -2},
+    "rad": {"rad": 1}, "rad/s": {"rad": 1, "s": -1}, "rad/s2": {"rad": 1, "s": -2},
+    "rad/s3": {"rad": 1, "s": -3},
+    "kg.m2": {"kg": 1, "m": 2}, "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+    "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
+    "A": {"A": 1}, "A/s": {"A": 1, "s": -1}, "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
+    "Ohm": {"kg": 1, "m": 2, "s": -3, "A": -2}, "H": {"kg": 1, "m": 2, "s": -2, "A": -2},
+    "N.m/A": {"kg": 1, "m": 2, "s": -2, "A": -1},
+}
+# Units the new plants must declare.
+DECLARED_UNITS = {
+    "DCMotorLink": {"theta": "rad", "omega": "rad/s", "i": "A", "der(i)": "A/s", "U": "V",
+                    "tau_dist": "N.m", "J": "kg.m2", "damping": "N.m.s/rad", "R": "Ohm",
+                    "L": "H", "k": "N.m/A", "i0": "A"},
+    "FlexibleJointManipulator": {"q1": "rad", "w2": "rad/s", "der(w2)": "rad/s2",
+                                 "tau": "N.m", "tau_dist": "N.m", "I": "kg.m2",
+                                 "J": "kg.m2", "K": "N.m/rad"},
+}
+
+
+@plants_versions
+def test_model_description_units_are_defined_in_si(extracted_fmus, plant, version):
+    md, _ = extracted_fmus[plant, version]
+    definitions = {u.name: u for u in md.unitDefinitions}
+    units = {v.name: v.unit for v in md.modelVariables}
+    assert set(units.values()) - {None} == set(definitions)
+    for name, unit in definitions.items():
+        base = unit.baseUnit
+        exponents = {k: getattr(base, k) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+                     if getattr(base, k)}
+        assert (exponents, base.factor, base.offset) == (SI_EXPONENTS[name], 1.0, 0.0), name
+    assert units.items() >= DECLARED_UNITS.get(plant, {}).items()
+    angle = next(v for v in md.modelVariables if v.name == ANGLE[plant])
+    assert angle.displayUnit == "deg"
+
+
+def test_voltage_and_force_units_convert_to_si():
+    assert conversion("mV", {}, "voltage") == (1e-3, 0.0)
+    assert conversion("V", {}, "voltage") == (1.0, 0.0)
+    assert conversion("N", {}, "force") == (1.0, 0.0)
+    with pytest.raises(UnitError, match="'A' .* is not a voltage unit like V"):
+        conversion("A", {}, "voltage")
+    with pytest.raises(UnitError, match="'N.m' .* is not a force unit like N"):
+        conversion("N.m", {}, "force")
+
+
 def test_fmu_path_reuses_the_cache_and_names_unknown_plants(plant_fmus):
     path = fmu_path("SingleLinkManipulator", 2)
     assert path == plant_fmus["SingleLinkManipulator", 2]
@@ -239,9 +340,9 @@ def test_fmu_path_reuses_the_cache_and_names_unknown_plants(plant_fmus):
 @plants_versions
 def test_cs_free_swing_matches_scipy(driver, plant, version):
     d = driver(plant, version, "cs")
-    d.initialize(**{ANGLE_START[plant]: 1.0})
+    d.initialize(**SWING[plant])
     got, t = run_cs(d, STATES[plant], 1e-3, 2.0)
-    ref = reference_solution(plant, d.md, {ANGLE_START[plant]: 1.0}, t)
+    ref = reference_solution(plant, d.md, SWING[plant], t)
     assert np.max(np.abs(got[0] - ref[0])) < 1e-8
     assert np.max(np.abs(got - ref)) < 1e-7
 
@@ -253,8 +354,8 @@ def test_me_free_swing_with_cvode_matches_scipy(plant_fmus, extracted_fmus, plan
     md, unzip_dir = extracted_fmus[plant, version]
     result = simulate_fmu(unzip_dir, fmi_type="ModelExchange", stop_time=2.0,
                           output_interval=0.01, relative_tolerance=1e-10,
-                          start_values={ANGLE_START[plant]: 1.0}, output=STATES[plant])
-    ref = reference_solution(plant, md, {ANGLE_START[plant]: 1.0}, result["time"])
+                          start_values=SWING[plant], output=STATES[plant])
+    ref = reference_solution(plant, md, SWING[plant], result["time"])
     assert np.max(np.abs(result[ANGLE[plant]] - ref[0])) < 1e-6
 
 
@@ -269,6 +370,67 @@ def test_single_link_energy_is_conserved(driver, version):
     assert np.ptp(theta) > 1.0  # it really swung
 
 
+@pytest.mark.parametrize("version", VERSIONS)
+def test_flexible_joint_energy_is_conserved(driver, version):
+    d = driver("FlexibleJointManipulator", version, "cs")
+    d.initialize(q1_0=1.0, q2_0=1.2, w2_0=-2.0)
+    (q1, w1, q2, w2), _ = run_cs(d, ["q1", "w1", "q2", "w2"], 1e-3, 3.0)
+    inertia, rotor, stiffness, m, l, g = d.get("I", "J", "K", "m", "l", "g")
+    energy = (0.5 * inertia * w1**2 + 0.5 * rotor * w2**2 + 0.5 * stiffness * (q1 - q2) ** 2
+              + m * g * l * np.cos(q1))
+    assert np.max(np.abs(energy - energy[0])) / abs(energy[0]) < 1e-9
+    assert np.ptp(q1) > 1.0 and np.ptp(q1 - q2) > 0.1  # it swung and the spring worked
+
+
+# A forced response from a state off every equilibrium: constant input and disturbance,
+# friction in the motor.
+FORCED = {
+    "DCMotorLink": dict(theta0=2.5, omega0=-1.0, i0=0.3, U=1.5, tau_dist=0.05, damping=0.02),
+    "FlexibleJointManipulator": dict(q1_0=2.8, w1_0=0.5, q2_0=3.0, w2_0=-1.0, tau=0.2,
+                                     tau_dist=0.05),
+}
+
+
+def integrate_me(d, t_eval):
+    """DOP853 (rtol = atol = 1e-12) on the ME FMU's own derivatives, from its states."""
+    n = len(d.md.derivatives)
+    x = np.zeros(n)
+    dx = np.zeros(n)
+    x_ptr, dx_ptr = (a.ctypes.data_as(POINTER(c_double)) for a in (x, dx))
+    d.fmu.getContinuousStates(x_ptr, n)
+    get_derivatives = (d.fmu.getDerivatives if d.version == 2
+                       else d.fmu.getContinuousStateDerivatives)
+
+    def f(t, state):
+        d.fmu.setTime(t)
+        x[:] = state
+        d.fmu.setContinuousStates(x_ptr, n)
+        get_derivatives(dx_ptr, n)
+        return dx.copy()
+
+    sol = solve_ivp(f, (t_eval[0], t_eval[-1]), x.copy(), method="DOP853", rtol=1e-12,
+                    atol=1e-12, t_eval=t_eval)
+    assert sol.success
+    return sol.y
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("version", VERSIONS)
+@pytest.mark.parametrize("plant", list(FORCED))
+def test_forced_response_matches_scipy(driver, plant, version, kind):
+    d = driver(plant, version, kind)
+    d.initialize(**FORCED[plant])
+    if kind == "cs":
+        got, t = run_cs(d, STATES[plant], 1e-3, 2.0)
+    else:
+        assert [u.variable.derivative.name for u in d.md.derivatives] == STATES[plant]
+        t = np.linspace(0.0, 2.0, 201)
+        got = integrate_me(d, t)
+    ref = reference_solution(plant, d.md, FORCED[plant], t)
+    assert np.ptp(ref[0]) > 0.5  # it moved
+    assert np.max(np.abs(got - ref)) < 1e-8
+
+
 def predicted_acceleration(plant, d, overrides):
     p = start_values(d.md) | overrides
     x = d.get(*STATES[plant])
@@ -276,9 +438,9 @@ def predicted_acceleration(plant, d, overrides):
 
 
 @plants_versions
-def test_constant_torque_gives_the_predicted_acceleration(driver, plant, version):
-    torque = 2e-3 if plant == "InertiaWheelPendulum" else 0.3
-    values = {ANGLE_START[plant]: 0.0, TORQUE[plant]: torque}
+def test_constant_input_gives_the_predicted_acceleration(driver, plant, version):
+    torque = 2e-3 if plant == "InertiaWheelPendulum" else 0.3  # or the motor's voltage
+    values = UPRIGHT[plant] | {INPUT[plant]: torque}
     me = driver(plant, version, "me")
     me.initialize(**values)
     dx = me.derivatives(len(STATES[plant]))
@@ -288,17 +450,21 @@ def test_constant_torque_gives_the_predicted_acceleration(driver, plant, version
     p = start_values(me.md)
     if plant == "SingleLinkManipulator":
         assert dx[1] == pytest.approx(torque / (p["m"] * p["l"] ** 2), rel=1e-14)
-    else:
+    elif plant == "InertiaWheelPendulum":
         d11 = p["m1"] * p["lc1"] ** 2 + p["m2"] * p["l1"] ** 2 + p["I1"] + p["I2"]
         assert dx[1] == pytest.approx(-torque / (d11 - p["I2"]), rel=1e-13)
         assert dx[3] == pytest.approx(torque * d11 / (p["I2"] * (d11 - p["I2"])), rel=1e-13)
-    # CS: the velocity change over a tiny step is acceleration * h
+    elif plant == "DCMotorLink":  # no current yet: the voltage drives the current alone
+        assert list(dx) == [0.0, 0.0, pytest.approx(torque / p["L"], rel=1e-14)]
+    else:  # the spring is relaxed: the torque drives the motor alone
+        assert list(dx) == [0.0, 0.0, 0.0, pytest.approx(torque / p["J"], rel=1e-14)]
+    # CS: the change of the driven state over a tiny step is its derivative * h
     cs = driver(plant, version, "cs")
     cs.initialize(**values)
-    h = 1e-6
+    h = 1e-8
     cs.step(0.0, h)
-    omega = cs.get(STATES[plant][1])[0]
-    assert omega == pytest.approx(expected[1] * h, rel=1e-6)
+    driven = cs.get(STATES[plant][DRIVEN[plant]])[0]
+    assert driven == pytest.approx(expected[DRIVEN[plant]] * h, rel=1e-6)
 
 
 @plants_versions
@@ -306,7 +472,7 @@ def test_changing_a_mass_between_steps_changes_the_acceleration(driver, plant, v
     d = driver(plant, version, "cs")
     # in the single link gravity does not depend on m: only the torque term T/(m l²) does
     torque = 0.3 if plant == "SingleLinkManipulator" else 1e-3
-    values = {ANGLE_START[plant]: 1.0, TORQUE[plant]: torque}
+    values = {ANGLE_START[plant]: 1.0, INPUT[plant]: torque}
     d.initialize(**values)
     der = f"der({STATES[plant][1]})"
     d.step(0.0, 1e-3)
@@ -328,16 +494,16 @@ def test_changing_a_mass_between_steps_changes_the_acceleration(driver, plant, v
 def test_reset_restores_start_values(driver, plant, version, kind):
     d = driver(plant, version, kind)
     starts = start_values(d.md)
-    d.initialize(**{ANGLE_START[plant]: 0.5, TORQUE[plant]: 1e-3, MASS[plant]: 1.0})
+    d.initialize(**{ANGLE_START[plant]: 0.5, INPUT[plant]: 1e-3, MASS[plant]: 1.0})
     if kind == "cs":
         d.step(0.0, 0.01)
     else:
         d.fmu.setTime(0.01)
     d.fmu.reset()
     d.initialize()
-    names = STATES[plant] + [TORQUE[plant], MASS[plant]]
-    expected = [starts[ANGLE_START[plant]]] + [0.0] * (len(STATES[plant]) - 1)
-    expected += [starts[TORQUE[plant]], starts[MASS[plant]]]
+    names = STATES[plant] + [INPUT[plant], MASS[plant]]
+    expected = [starts[name] for name in STATE_START[plant]]
+    expected += [starts[INPUT[plant]], starts[MASS[plant]]]
     assert list(d.get(*names)) == expected
     assert d.get("time")[0] == 0.0
 
@@ -419,7 +585,7 @@ def test_fmi2_and_fmi3_give_identical_traces(driver, plant):
     traces = []
     for version in VERSIONS:
         d = driver(plant, version, "cs")
-        d.initialize(**{TORQUE[plant]: 2e-3, ANGLE_START[plant]: 2.0})
+        d.initialize(**{INPUT[plant]: 2e-3, ANGLE_START[plant]: 2.0})
         traces.append(run_cs(d, STATES[plant], 1e-3, 1.0)[0])
     np.testing.assert_allclose(traces[0], traces[1], rtol=0, atol=1e-12)
 
@@ -523,7 +689,7 @@ def test_build_errors_are_build_errors(tmp_path, monkeypatch):
 def test_the_loop_table_names_variables_fit_for_their_part(plant):
     roles = loop_roles(plant)
     by_name = {v.name: v for v in load_plant(source_root() / plant).variables}
-    assert (roles.output, roles.input) == (ANGLE[plant], TORQUE[plant])
+    assert (roles.output, roles.input) == (ANGLE[plant], INPUT[plant])
     assert by_name[roles.input].causality == by_name[roles.disturbance].causality == "input"
     assert {by_name[name].causality for name in (roles.output, roles.velocity, *roles.record)} \
         == {"output"}

@@ -54,7 +54,9 @@ def test_the_registry_gives_keys_units_labels_and_values():
     u = np.cos(T)
     values = metrics.trace_metrics(T, E, u)
     assert tuple(values) == metrics.METRIC_KEYS == tuple(metrics.METRICS)
-    assert metrics.METRIC_UNITS["iae"] == "rad·s" and metrics.METRIC_UNITS["rms_control"] == "N·m"
+    assert metrics.metric_unit("iae") == "rad·s" and metrics.metric_unit("rms_control") == "N·m"
+    assert metrics.metric_unit("iae", "V") == "rad·s"
+    assert metrics.metric_unit("peak_abs_control", "V") == "V"
     assert metrics.METRIC_LABELS["max_abs_error"] == "max |e|"
     assert values["iae"] == metrics.iae(T, E)
     assert values["max_abs_error"] == metrics.max_abs_error(E)

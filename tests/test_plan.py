@@ -75,14 +75,15 @@ def test_ids_of_interleaved_zipped_keys_are_the_canonical_ones():
 
 def test_the_shared_parts_are_read_once(monkeypatch):
     calls = {"plant": 0, "controller": 0}
+    readers = {"plant": "_plant", "controller": "read_controller"}
     for part in calls:
-        real = getattr(gpi_cosim.config.load, f"_{part}")
+        real = getattr(gpi_cosim.config.load, readers[part])
 
         def counting(*args, part=part, real=real):
             calls[part] += 1
             return real(*args)
 
-        monkeypatch.setattr(gpi_cosim.config.load, f"_{part}", counting)
+        monkeypatch.setattr(gpi_cosim.config.load, readers[part], counting)
     sweep = {"grid": {"events[0].factor": [0.5 + 0.05 * i for i in range(20)],
                       "plant.parameters.m": [0.4, 0.5],
                       "controller.sample_period": [1e-3 * (1 + i / 50) for i in range(50)]}}

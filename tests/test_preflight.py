@@ -30,9 +30,17 @@ from gpi_cosim.preflight.results import (
 from gpi_cosim.preflight.summary import sweep_summary
 
 ROOT = Path(__file__).resolve().parents[1]
-BUILT_IN = [(plant, version) for plant in ("SingleLinkManipulator", "InertiaWheelPendulum")
-            for version in (2, 3)]
-ANGLE = {"SingleLinkManipulator": ("theta", "T"), "InertiaWheelPendulum": ("theta1", "tau")}
+# `check` runs every built-in plant through the same FMI layer (fmus/common/); two plants
+# stand for all of them, tests/test_fmus.py covers each plant. `inspect` is cheap: all.
+CHECKED = [(plant, version) for plant in ("SingleLinkManipulator", "InertiaWheelPendulum")
+           for version in (2, 3)]
+BUILT_IN = CHECKED + [(plant, version) for plant in ("DCMotorLink", "FlexibleJointManipulator")
+                      for version in (2, 3)]
+# Per plant: the angle, the control input and the input's unit.
+ANGLE = {"SingleLinkManipulator": ("theta", "T", "N.m"),
+         "InertiaWheelPendulum": ("theta1", "tau", "N.m"),
+         "DCMotorLink": ("theta", "U", "V"),
+         "FlexibleJointManipulator": ("q1", "tau", "N.m")}
 HANG_TIMEOUT = 5.0  # s
 
 
@@ -68,7 +76,7 @@ def reports(test_fmus, tmp_path_factory):  # noqa: F811
     """Check reports by key, computed in parallel: (plant, version), (test FMU, version),
     and named scenario cases."""
     folder = tmp_path_factory.mktemp("preflight")
-    jobs = {key: (fmu_path(*key),) for key in BUILT_IN}
+    jobs = {key: (fmu_path(*key),) for key in CHECKED}
     jobs |= {(name, version): (path,) for name, versions in test_fmus.items()
              for version, path in versions.items()}
     jobs["paper scenario"] = (ROOT / "scenarios" / "paper_single_link.toml",)
@@ -96,7 +104,7 @@ def statuses(report: CheckReport) -> dict[str, str]:
 @pytest.mark.parametrize("plant, version", BUILT_IN)
 def test_inspect_describes_our_plants(plant, version):
     d = describe_fmu(fmu_path(plant, version))
-    angle, torque = ANGLE[plant]
+    angle, torque, torque_unit = ANGLE[plant]
     assert d.fmi_version == f"{version}.0"
     assert [i.kind for i in d.interfaces] == ["me", "cs"] or \
         sorted(i.kind for i in d.interfaces) == ["cs", "me"]
@@ -105,7 +113,7 @@ def test_inspect_describes_our_plants(plant, version):
     outputs = {v.name: v for v in d.outputs}
     assert outputs[angle].unit == "rad" and outputs[angle].display_unit == "deg"
     inputs = {v.name: v for v in d.inputs}
-    assert inputs[torque].unit == "N.m" and inputs[torque].start == 0.0
+    assert inputs[torque].unit == torque_unit and inputs[torque].start == 0.0
     tunable = {v.name for v in d.tunable_parameters}
     assert "g" in tunable and all(v.variability == "tunable" for v in d.tunable_parameters)
     assert {v.name for v in d.fixed_parameters} >= {"solver_max_substep"}
@@ -187,7 +195,7 @@ def test_inspect_of_a_file_that_is_not_an_fmu_is_one_line(tmp_path, capsys):
 # --- check -----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("plant, version", BUILT_IN)
+@pytest.mark.parametrize("plant, version", CHECKED)
 def test_check_passes_our_plants(plant, version, reports):
     report = reports[plant, version]
     assert report.usable, format_report(report)
@@ -438,7 +446,7 @@ def test_the_summary_decides_on_codes_not_on_reasons():
 def test_every_test_fmu_folder_is_checked(reports, test_fmus):  # noqa: F811
     names = sorted(p.name for p in FOLDER.iterdir() if (p / "model.toml").is_file())
     assert sorted({key[0] for key in reports if isinstance(key, tuple)} - {
-        p for p, _ in BUILT_IN}) == names
+        p for p, _ in CHECKED}) == names
 
 
 def test_check_of_a_scenario_checks_its_plant_parameters_as_a_run_does(

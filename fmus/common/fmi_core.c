@@ -214,6 +214,7 @@ CoreStatus core_get_real(Instance *inst, const char *function, const unsigned vr
     }
     update_states_from_start(inst);
     update_derivatives(inst);
+    model_outputs(inst->v);
     if (model_info.n_event_indicators > 0) update_event_indicators(inst, scratch_z(inst));
     for (i = 0; i < nvr; i++) values[i] = inst->v[vr[i]];
     return CORE_OK;

@@ -5,7 +5,8 @@
  *     `model_info` (variable tables) and the VR_* value-reference constants;
  *   - model.c, which defines model_derivatives() (the equations only) and, for a plant
  *     declaring `event_indicators` in model.toml, model_event_indicators() and
- *     model_event_update() (state events; without events model_gen.c supplies no-ops).
+ *     model_event_update() (state events; without events model_gen.c supplies no-ops), and,
+ *     for a plant declaring `computed = true` variables, model_outputs().
  * The FMI 2.0 (fmi2.c) and FMI 3.0 (fmi3.c) entry points are thin adapters over this core.
  * Nothing here is edited per plant.
  */
@@ -62,6 +63,11 @@ void model_derivatives(const double *v, double *dx);
  * reaction at such an event: it may change states and discrete locals in v. */
 void model_event_indicators(const double *v, double *z);
 void model_event_update(double *v);
+
+/* Outputs and locals declared `computed = true`: written into v from the states and the
+ * derivatives (v[VR_der_<state>] is current), before any value is read. Without such
+ * variables model_gen.c supplies a no-op. */
+void model_outputs(double *v);
 
 struct Instance;
 typedef void (*CoreLogger)(const struct Instance *inst, CoreStatus status,

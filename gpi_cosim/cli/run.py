@@ -40,12 +40,13 @@ def scenario_with_overrides(args: argparse.Namespace):
     return load_scenario(data, name=scenario.name, folder=scenario.folder, label=label)
 
 
-def metrics_table(metrics: dict) -> str:
-    """The metrics as aligned ``name  value unit`` lines."""
-    from gpi_cosim.sim.metrics import METRIC_UNITS
+def metrics_table(metrics: dict, input_unit: str = "N·m") -> str:
+    """The metrics as aligned ``name  value unit`` lines, the input's in ``input_unit``."""
+    from gpi_cosim.sim.metrics import METRIC_KEYS, metric_unit
 
     rows = [("status", metrics["status"])]
-    for key, unit in METRIC_UNITS.items():
+    for key in METRIC_KEYS:
+        unit = metric_unit(key, input_unit)
         value = metrics.get(key)
         rows.append((key, "n/a" if value is None or math.isnan(value) else f"{value:.4g} {unit}"))
     if metrics.get("diverged_at") is not None:
@@ -70,6 +71,7 @@ def run_command(args: argparse.Namespace) -> int:
         0 if the run is ``ok``, 1 if it diverged.
     """
     from gpi_cosim.sim.loop import simulate
+    from gpi_cosim.sim.result import input_unit
 
     out, anchor = output_folder(args.out)
     scenario = scenario_with_overrides(args)
@@ -89,5 +91,5 @@ def run_command(args: argparse.Namespace) -> int:
                             "folder") from None
     print(f"{scenario.name}: {len(result.trace)} rows, h = {scenario.controller.sample_period:g}"
           f" s -> {out}/")
-    print(metrics_table(result.metrics))
+    print(metrics_table(result.metrics, input_unit(result.scenario)))
     return 0 if result.metrics["status"] == "ok" else 1

@@ -4,11 +4,10 @@ A scenario says which plant to step, which reference to track, which controller 
 close the loop with, and for how long. :func:`load_scenario` turns a TOML file (or a
 dict of the same shape) into a frozen :class:`~gpi_cosim.config.schema.Scenario`, and
 every bad key or value raises :class:`~gpi_cosim.errors.ScenarioError` naming the file,
-the dotted key and the fix. Each part of the scenario has its reader here; a controller
-kind's own keys come from its ``scenario_options`` in
-:data:`gpi_cosim.control.CONTROLLERS`, and the perturbations (``[[events]]``,
-``[disturbance]``, ``[sensor]``, each a kind of :data:`gpi_cosim.perturbations.PERTURBATIONS`)
-are read by their kinds through
+the dotted key and the fix. Each part of the scenario has its reader here but the
+``[controller]`` table's (:mod:`gpi_cosim.config.controller`); the perturbations
+(``[[events]]``, ``[disturbance]``, ``[sensor]``, each a kind of
+:data:`gpi_cosim.perturbations.PERTURBATIONS`) are read by their kinds through
 :func:`gpi_cosim.perturbations.parse_all`. See the README's "Scenario format"
 section for every key. :func:`validate_data` reads the parts in :data:`PARTS` order, each
 through an optional cache, which is how a sweep plan validates its runs without re-reading
@@ -19,9 +18,8 @@ The schema's names (:class:`Scenario` and its parts, :data:`DIVERGENCE_LIMIT`,
 :func:`parse_override`) are re-exported from :mod:`gpi_cosim.config.schema` and
 :mod:`gpi_cosim.config.overrides`, where they live.
 
-Imports: config.reader, config.plugin (a user's ``module:Class`` model), config.schema,
-config.overrides, control (the registry and
-the gain design), errors, models, perturbations (the registry's keys and ``parse_all``),
+Imports: config.reader, config.controller (the ``[controller]`` table), config.schema,
+config.overrides, errors, perturbations (the registry's keys and ``parse_all``),
 trajectory, fmi.archive (the default unpacked-size limit), and fmi.build (the built-in
 plants' ``[loop]`` tables, on first use).
 """
@@ -31,7 +29,6 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import copy
-import math
 import re
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass, replace
@@ -43,9 +40,9 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from gpi_cosim.config.controller import read_controller
 from gpi_cosim.config.overrides import parse_override, set_dotted
-from gpi_cosim.config.plugin import is_user_model_kind, user_model
-from gpi_cosim.config.reader import Reader, parameter_unit
+from gpi_cosim.config.reader import Reader
 from gpi_cosim.config.schema import (
     DIVERGENCE_LIMIT,
     KEY_UNITS,
@@ -57,16 +54,8 @@ from gpi_cosim.config.schema import (
     SimulationSpec,
     key_unit,
 )
-from gpi_cosim.control import CONTROLLERS
-from gpi_cosim.control.design import (
-    damped_design,
-    poles_design,
-    require_hurwitz,
-    to_physical_time,
-)
 from gpi_cosim.errors import ScenarioError
 from gpi_cosim.fmi.archive import DEFAULT_MAX_UNPACKED_SIZE
-from gpi_cosim.models import MODELS
 from gpi_cosim.perturbations import PERTURBATION_KEYS, parse_all
 from gpi_cosim.trajectory import SmoothStep
 
@@ -100,8 +89,9 @@ def built_in_roles(model: str) -> PlantRoles:
 
     loop = loop_roles(model)
     return PlantRoles(input=loop.input, output=loop.output, velocity=loop.velocity,
-                      disturbance=loop.disturbance, record=loop.record,
-                      nominal_model=loop.nominal_model)
+                      derivatives=loop.derivatives, disturbance=loop.disturbance,
+                      record=loop.record, nominal_model=loop.nominal_model,
+                      nominal_parameters=loop.nominal_parameters)
 
 
 #: The built-in plants' roles by name, while :func:`shared_roles` is active.
@@ -135,7 +125,7 @@ def _roles_of(model: str) -> PlantRoles:
 # --- the parts ---------------------------------------------------------------------------
 
 def _plant(read: Reader, data: dict, folder: Path | None) -> PlantSpec:
-    role_keys = ("input", "output", "velocity", "disturbance", "record")
+    role_keys = ("input", "output", "velocity", "derivatives", "disturbance", "record")
     table = read.table(data.get("plant"), "plant", ("model", "fmu", "fmi_version", "interface",
                                                     "parameters", "tolerance",
                                                     "max_unpacked_size") + role_keys)
@@ -168,12 +158,13 @@ def _plant(read: Reader, data: dict, folder: Path | None) -> PlantSpec:
         if key not in table:
             continue
         value = table[key]
+        listed = key in ("record", "derivatives")
         ok = (all(isinstance(v, str) for v in value) if isinstance(value, list) else False) \
-            if key == "record" else isinstance(value, str)
+            if listed else isinstance(value, str)
         if not ok:
-            kind = "a list of FMU variable names" if key == "record" else "an FMU variable name"
+            kind = "a list of FMU variable names" if listed else "an FMU variable name"
             raise read.error(f"plant.{key}", f"must be {kind}, got {value!r}")
-        overrides[key] = tuple(value) if key == "record" else value
+        overrides[key] = tuple(value) if listed else value
     return PlantSpec(
         model=model,
         fmu=fmu,
@@ -200,159 +191,6 @@ def _reference(read: Reader, data: dict, start_time: float) -> SmoothStep:
     return SmoothStep(initial=read.number(table, "initial", "reference", angle=True),
                       final=read.number(table, "final", "reference", angle=True),
                       t_start=t_start, t_end=t_end)
-
-
-def _nominal_model(read: Reader, table: dict, default_kind: str, folder: Path | None):
-    model_table = read.table(table.get("model"), "controller.model", None)
-    if not default_kind and "kind" not in model_table:
-        raise read.error("controller.model.kind", "is required for a third-party FMU: one of "
-                         f"{', '.join(MODELS)}, or package.module:Class")
-    kind = model_table.get("kind", default_kind)
-    parameters = {k: v for k, v in model_table.items() if k != "kind"}
-    if is_user_model_kind(kind):
-        return user_model(read, kind, parameters, folder)
-    kind = read.choice(model_table, "kind", "controller.model", default_kind, tuple(MODELS))
-    cls = MODELS[kind]
-    fields = tuple(cls.__dataclass_fields__)
-    read.table(model_table, "controller.model", ("kind",) + fields)
-    signed = getattr(cls, "signed_parameters", ())
-    return cls(**{name: read.number(parameters, name, "controller.model",
-                                    positive=name not in signed,
-                                    unit=parameter_unit(cls, name)) for name in parameters})
-
-
-def _gains(read: Reader, table: dict, model, integrals: int) -> tuple[float, ...]:
-    design = read.table(table.get("design"), "controller.design",
-                        ("time", "chi", "wn", "beta", "gains", "poles"))
-    time = read.choice(design, "time", "controller.design", "normalized",
-                       ("normalized", "physical"))
-    given = [k for k in ("gains", "poles") if k in design]
-    order = integrals + 2
-    if len(given) > 1 or (given and any(k in design for k in ("chi", "wn", "beta"))):
-        raise read.error("controller.design", "give one of (chi, wn, beta), gains or poles")
-    try:
-        if given:
-            gains = _listed_design(read, given[0], design[given[0]], order, integrals)
-        else:
-            gains = damped_design(read.number(design, "chi", "controller.design", 0.85),
-                                  read.number(design, "wn", "controller.design", 2.0),
-                                  read.number(design, "beta", "controller.design", 2.0),
-                                  integrals)
-        # p(s) in both times: the margin is relative, but each rounds its own way
-        other = to_physical_time(gains, model.natural_frequency ** (1 if time == "normalized"
-                                                                    else -1))
-        both = {time: gains, "physical" if time == "normalized" else "normalized": other}
-        gains = both["physical"]
-    except (OverflowError, ArithmeticError):
-        raise read.error("controller.design", "the gains overflow; choose smaller values") \
-            from None
-    if not all(math.isfinite(k) for k in gains):
-        raise read.error("controller.design", f"the gains {gains} are not finite; choose "
-                         "smaller values")
-    try:
-        for name, coefficients in both.items():
-            require_hurwitz(coefficients, time=name)
-    except ScenarioError as error:
-        raise ScenarioError(f"{read.source}: {error}") from None
-    return gains
-
-
-def _listed_design(read: Reader, key: str, values: Any, order: int,
-                   integrals: int) -> tuple[float, ...]:
-    """Gains from ``design.gains``, or from ``design.poles`` (complex ones as "-1+2j")."""
-    path = f"controller.design.{key}"
-    if not isinstance(values, list) or len(values) != order:
-        raise read.error(path, f"must be a list of {order} values for {integrals} integral(s), "
-                         f"got {values!r}")
-    numbers = []
-    for value in values:
-        try:
-            if isinstance(value, bool) or not isinstance(value, (int, float, str)):
-                raise ValueError
-            number = complex(value.replace(" ", "")) if isinstance(value, str) else \
-                float(value)
-        except (ValueError, OverflowError):
-            raise read.error(path, f"{value!r} is not a number" + (
-                " (complex poles as strings, e.g. \"-1+2j\")" if key == "poles" else "")) \
-                from None
-        if not (math.isfinite(number.real) and math.isfinite(number.imag)):
-            raise read.error(path, f"{value!r} is not finite")
-        if key == "gains" and isinstance(number, complex):
-            raise read.error(path, f"gains are real numbers, got {value!r}")
-        numbers.append(number)
-    if key == "gains":
-        return tuple(float(v) for v in numbers)
-    try:
-        return poles_design(numbers)
-    except ValueError as error:
-        raise read.error(path, f"{error}, e.g. [\"-1+2j\", \"-1-2j\", -3]") from None
-
-
-#: The keys of the [controller] table that every kind reads.
-_CONTROLLER_KEYS = ("kind", "sample_period", "integrals", "delay", "torque_limit", "model",
-                    "design")
-
-
-def _option_keys() -> tuple[str, ...]:
-    """Every registered kind's own keys, in registry order: a sweep may zip kinds with
-    one shared table, so a key of another kind is allowed (validated, then unused)."""
-    keys = [key for kind in CONTROLLERS.values() for key in kind.scenario_options]
-    return tuple(dict.fromkeys(keys))
-
-
-def _kind_options(read: Reader, table: dict, kind: str) -> dict[str, Any]:
-    """The kind's ``scenario_options`` read from ``table``; given keys of other kinds
-    are checked the same way and dropped."""
-    values = {}
-    for name, cls in CONTROLLERS.items():
-        for key, option in cls.scenario_options.items():
-            if name != kind and key not in table:
-                continue
-            if option.choices is not None:
-                value = read.choice(table, key, "controller", option.default, option.choices)
-            else:
-                value = read.number(table, key, "controller", option.default,
-                                    positive=option.positive)
-            if name == kind:
-                values[key] = value
-    return values
-
-
-def _torque_limits(read: Reader, table: dict) -> tuple[float, float]:
-    """``controller.torque_limit``: symmetric (a number) or ``[low, high]`` [N·m]."""
-    limit = table.get("torque_limit", math.inf)
-    if isinstance(limit, list) and len(limit) == 2:
-        limits = tuple(read.number(dict(enumerate(limit)), i, "controller.torque_limit",
-                                   unit=key_unit("controller.torque_limit"))
-                       for i in range(2))
-    else:
-        limit = read.number(table, "torque_limit", "controller", math.inf, positive=True)
-        limits = (-limit, limit)
-    if not limits[0] < limits[1]:
-        raise read.error("controller.torque_limit", f"low must be below high, got {limits}")
-    return limits
-
-
-def _controller(read: Reader, data: dict, plant: PlantSpec,
-                folder: Path | None) -> ControllerSpec:
-    table = read.table(data.get("controller"), "controller", _CONTROLLER_KEYS + _option_keys())
-    kind = read.choice(table, "kind", "controller", "gpi", tuple(CONTROLLERS))
-    if CONTROLLERS[kind].needs_velocity and plant.roles.velocity is None:
-        raise read.error("controller.kind", f"{kind} reads the plant's velocity: set "
-                         "plant.velocity to the FMU output that gives it")
-    integrals = read.integer(table, "integrals", "controller", 1, range(0, 6))
-    model = _nominal_model(read, table, plant.roles.nominal_model, folder)
-    limits = _torque_limits(read, table)
-    return ControllerSpec(
-        kind=kind,
-        sample_period=read.number(table, "sample_period", "controller", 1e-3, positive=True),
-        integrals=integrals,
-        delay=read.integer(table, "delay", "controller", 0, (0, 1)),
-        torque_limits=limits,
-        model=model,
-        gains=_gains(read, table, model, integrals),
-        options=_kind_options(read, table, kind),
-    )
 
 
 def _simulation(read: Reader, data: dict) -> SimulationSpec:
@@ -550,7 +388,7 @@ def _read_plant(read, data, folder, name, parts):
 
 
 def _read_controller(read, data, folder, name, parts):
-    return _controller(read, data, parts["plant"], folder)
+    return read_controller(read, data, parts["plant"], folder)
 
 
 def _read_run_length(read, data, folder, name, parts):

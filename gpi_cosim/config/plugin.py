@@ -3,8 +3,10 @@
 :func:`user_model` imports the module (from ``sys.path``, else from the scenario's
 folder, which is put on ``sys.path`` for the import only: the module stays in
 ``sys.modules`` and ``sys.path`` is left as it was), builds the class with the keys
-given beside ``kind``, and reads the protocol once as the controllers will: ``b``,
-``c``, ``natural_frequency`` and ``a(0)``, each a finite number.
+given beside ``kind``, and reads the protocol once as the controllers will: ``order``,
+``b``, ``natural_frequency`` and ``terms(0)`` (n rows, row k with φ_k and its first k
+derivatives), or for a second-order model of the 0.2 protocol ``b``, ``c``,
+``natural_frequency`` and ``a(0)``: each a finite number.
 
 The user's code runs in this process. Whatever it raises at import, at construction or
 when first read — ``SystemExit`` included, anything but Ctrl-C — becomes one
@@ -28,8 +30,10 @@ from gpi_cosim.errors import ScenarioError
 
 __all__ = ["user_model", "is_user_model_kind"]
 
-#: The protocol's attributes, read once after construction.
-PROTOCOL = ("b", "c", "natural_frequency")
+#: The protocol's attributes, read once after construction: of order n, and of the
+#: second-order protocol of gpi-cosim 0.2 (a model without ``terms``).
+PROTOCOL = ("b", "natural_frequency")
+SECOND_ORDER_PROTOCOL = ("b", "c", "natural_frequency")
 
 
 def is_user_model_kind(kind) -> bool:
@@ -89,18 +93,36 @@ def _import_class(read: Reader, kind: str, folder: Path | None) -> type:
                        "on PYTHONPATH or beside the scenario file", error) from None
 
 
-def _check_protocol(read: Reader, kind: str, model) -> None:
-    """Read ``b``, ``c``, ``natural_frequency`` and ``a(0)`` once, as the controllers will."""
-    try:
-        values = {name: getattr(model, name) for name in PROTOCOL}
+def _read_protocol(model) -> dict:
+    """The values the controllers read of ``model``, by name (``terms(0)`` flattened)."""
+    if getattr(model, "terms", None) is None:
+        values = {name: getattr(model, name) for name in SECOND_ORDER_PROTOCOL}
         values["a(0)"] = model.a(0.0)
-    except AttributeError as error:
+        return values
+    values = {name: getattr(model, name) for name in PROTOCOL}
+    order = getattr(model, "order", 2)
+    rows = model.terms(0.0)
+    if isinstance(order, bool) or not isinstance(order, int) or len(rows) != order or \
+            any(len(rows[k]) < k + 1 for k in range(order)):
+        raise TypeError(f"terms(y) must give {order!r} rows, row k = (φ_k(y), φ_k'(y), …, "
+                        "φ_k^(k)(y)) for k = 0 … order − 1")
+    values.update({f"terms(0)[{k}][{j}]": rows[k][j] for k in range(order)
+                   for j in range(k + 1)})
+    return values
+
+
+def _check_protocol(read: Reader, kind: str, model) -> None:
+    """Read the protocol once, as the controllers will (:func:`_read_protocol`)."""
+    try:
+        values = _read_protocol(model)
+    except (AttributeError, TypeError) as error:
         raise read.error("controller.model.kind", f"{kind} does not implement the nominal-"
-                         f"model protocol: attributes b, c, natural_frequency and a(y) "
+                         "model protocol: order, input_quantity, b, natural_frequency and "
+                         "terms(y), or b, c, natural_frequency and a(y) for order 2 "
                          f"({_detail(error)})") from None
     except BaseException as error:  # noqa: BLE001 - the user's code, SystemExit included
-        raise _failure(read, "controller.model", f"{kind} fails when its b, c, "
-                       "natural_frequency and a(0) are read", error) from None
+        raise _failure(read, "controller.model", f"{kind} fails when its protocol "
+                       "(b, natural_frequency, terms(0) or a(0)) is read", error) from None
     for name, value in values.items():
         if isinstance(value, bool) or not isinstance(value, numbers.Real) or \
                 not math.isfinite(value):

@@ -35,9 +35,10 @@ DIVERGENCE_LIMIT = 2 * math.pi
 MAX_STEPS = 20_000_000
 
 #: The unit of each scenario key that has one, by dotted key (the items of an array of
-#: tables written ``events[].time``). A controller kind's own keys take theirs from the
-#: kind's ``scenario_options`` and a perturbation kind's from its ``key_units``; a plant
-#: parameter's unit is the FMU's.
+#: tables written ``events[].time``). ``controller.torque_limit`` is in the input's unit,
+#: N·m for a torque (V for a voltage, N for a force: config names the model's). A
+#: controller kind's own keys take theirs from the kind's ``scenario_options`` and a
+#: perturbation kind's from its ``key_units``; a plant parameter's unit is the FMU's.
 KEY_UNITS: dict[str, str] = {
     "plant.tolerance": "-", "plant.max_unpacked_size": "bytes",
     "reference.initial": "rad", "reference.final": "rad",
@@ -80,7 +81,27 @@ def key_unit(key: str) -> str | None:
 
 @dataclass(frozen=True)
 class PlantRoles:
-    """Which FMU variables play which part in the loop."""
+    """Which FMU variables play which part in the loop.
+
+    Attributes
+    ----------
+    input, output : str
+        The control input (torque, voltage or force) and the measured angle.
+    velocity : str or None
+        The angle's derivative y', if the FMU outputs it.
+    derivatives : tuple of str
+        The FMU outputs giving ``y', y'', …`` for the measured-derivatives baseline of
+        an order-n model; ``(velocity,)`` when empty.
+    disturbance : str or None
+        The disturbance torque input.
+    record : tuple of str
+        Further outputs recorded in the trace.
+    nominal_model : str
+        The controller's default nominal model (a key of ``gpi_cosim.models.MODELS``).
+    nominal_parameters : tuple of (str, float)
+        That model's parameters when the scenario gives no ``[controller.model]``: the
+        plant's declared values of the names its ``[loop]`` table lists.
+    """
 
     input: str
     output: str
@@ -88,6 +109,15 @@ class PlantRoles:
     disturbance: str | None = None
     record: tuple[str, ...] = ()
     nominal_model: str = "single_link"
+    derivatives: tuple[str, ...] = ()
+    nominal_parameters: tuple[tuple[str, float], ...] = ()
+
+    def measured_derivatives(self) -> tuple[tuple[str, str], ...]:
+        """``(scenario key, FMU name)`` of each measured derivative y', y'', …, in order."""
+        if self.derivatives:
+            return tuple((f"plant.derivatives[{i}]", name)
+                         for i, name in enumerate(self.derivatives))
+        return (("plant.velocity", self.velocity),) if self.velocity else ()
 
 
 @dataclass(frozen=True)

@@ -2,8 +2,9 @@
 
 A controller is a small class in the pattern of scipy's ``OdeSolver``: this base owns
 what every sampled controller shares, and a subclass writes one method,
-``_command(y, velocity, r, dr, ddr) -> torque``, that computes the unsaturated torque
-at a sample from its own state. The arithmetic of each law is a pure function beside
+``_command(y, measured, reference) -> input``, that computes the unsaturated input
+(a torque, a voltage or a force: the nominal model's input quantity) at a sample from
+its own state. The arithmetic of each law is a pure function beside
 its class, tested without any FMU.
 
 A kind declares its own keys of the scenario's ``[controller]`` table in
@@ -19,7 +20,7 @@ from __future__ import annotations
 
 import abc
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -34,9 +35,10 @@ class ControllerOptions:
         h [s], the period at which the controller samples the angle and updates the
         zero-order-held torque.
     torque_limits : tuple of float
-        Actuator saturation ``(low, high)`` [N·m]; ``(-inf, inf)`` for none.
+        Actuator saturation ``(low, high)`` in the input's SI unit (N·m, V or N);
+        ``(-inf, inf)`` for none.
     delay : int
-        Computation delay in samples: 0 applies the torque computed at t_k on
+        Computation delay in samples: 0 applies the input computed at t_k on
         [t_k, t_k+1); 1 applies it one sample later.
     """
 
@@ -83,17 +85,22 @@ class Controller(abc.ABC):
     saturated_steps : int
         Samples whose command was clipped by the torque limits.
     applied : float
-        Torque [N·m] applied over the interval that ends at the current sample; the
-        reconstructor and observers integrate this, the saturated and delayed value.
+        Input applied over the interval that ends at the current sample (N·m, V or
+        N); the reconstructor and observers integrate this, the saturated and delayed
+        value.
     saturated : bool
         Whether the last command was clipped (integrators freeze: anti-windup).
     velocity_estimate : float
-        The controller's latest angular-velocity estimate [rad/s], recorded in traces.
+        The controller's latest angular-velocity estimate ŷ' [rad/s], recorded in
+        traces.
     """
 
-    #: Whether :meth:`step` needs the measured velocity (only the ideal baseline); the
-    #: scenario must then name the plant's velocity output.
+    #: Whether :meth:`step` needs the measured derivatives of the angle (only the ideal
+    #: baseline); the scenario must then name the plant's outputs that give them.
     needs_velocity = False
+    #: The highest derivative of the reference :meth:`step` reads; the loop passes
+    #: ``y*, …, y*^(reference_order)``.
+    reference_order = 2
     #: The kind's own keys of the ``[controller]`` table, read by config.
     scenario_options: ClassVar[Mapping[str, ScenarioOption]] = {}
     #: ``controller.kind`` -> class, which :meth:`from_spec` dispatches through;
@@ -159,27 +166,30 @@ class Controller(abc.ABC):
         """Reset the subclass's own state."""
 
     @abc.abstractmethod
-    def _command(self, y: float, velocity: float, r: float, dr: float, ddr: float) -> float:
-        """Unsaturated torque [N·m] at this sample; see :meth:`step`."""
+    def _command(self, y: float, measured: Sequence[float] | None,
+                 reference: Sequence[float]) -> float:
+        """Unsaturated input at this sample; see :meth:`step`."""
 
-    def step(self, y: float, velocity: float, r: float, dr: float, ddr: float) -> float:
-        """Take one sample and return the torque to hold until the next one.
+    def step(self, y: float, measured: Sequence[float] | None,
+             reference: Sequence[float]) -> float:
+        """Take one sample and return the input to hold until the next one.
 
         Parameters
         ----------
         y : float
             Measured angle [rad].
-        velocity : float
-            Measured angular velocity [rad/s]; NaN unless :attr:`needs_velocity`.
-        r, dr, ddr : float
-            Reference y*, y*', y*'' at this sample [rad, rad/s, rad/s²].
+        measured : sequence of float or None
+            The plant's measured ``(y', …, y^(n−1))`` [rad/s, rad/s², …] if
+            :attr:`needs_velocity`, else None.
+        reference : sequence of float
+            ``(y*, y*', …, y*^(reference_order))`` at this sample [rad, rad/s, …].
 
         Returns
         -------
         float
-            The applied torque [N·m], after saturation and delay.
+            The applied input (N·m, V or N), after saturation and delay.
         """
-        command = self._command(y, velocity, r, dr, ddr)
+        command = self._command(y, measured, reference)
         low, high = self.options.torque_limits
         clipped = low if command < low else (high if command > high else command)
         self.saturated = clipped != command

@@ -1,13 +1,15 @@
 """Gain design: the closed-loop characteristic polynomial and its Hurwitz check.
 
-A GPI loop with ``m`` iterated error integrals has the error dynamics
+A GPI loop on a plant of order n with ``m`` iterated error integrals has the error
+dynamics
 
-    e^(m+2) + k_{m+1} e^(m+1) + … + k_1 e' + k_0 e = 0,
+    e^(n+m) + k_{n+m−1} e^(n+m−1) + … + k_1 e' + k_0 e = 0,
 
-so its gains are the coefficients of ``p(s) = s^(m+2) + k_{m+1} s^(m+1) + … + k_0``.
-``m = 1`` is the paper's law (k2, k1, k0); ``m = 0`` is the law without integral action
-(2.9). Gains are stored highest power first, ``(k_{m+1}, …, k_0)``, in physical time
-[1/s, 1/s², …].
+so its gains are the coefficients of ``p(s) = s^(n+m) + k_{n+m−1} s^(n+m−1) + … + k_0``.
+For the paper's n = 2, ``m = 1`` is its law (k2, k1, k0) and ``m = 0`` the law without
+integral action (2.9). Gains are stored highest power first, ``(k_{n+m−1}, …, k_0)``, in
+physical time [1/s, 1/s², …]. The damped design ``(χ, ωn, β)`` is the quadratic factor
+times ``(s + β)^(n+m−2)``: exactly the paper's polynomial for n = 2.
 
 The Hurwitz test has a margin: every root must lie left of the imaginary axis by more
 than :data:`HURWITZ_TOLERANCE` times the largest root's modulus, ``max Re(root) <
@@ -33,8 +35,9 @@ from gpi_cosim.errors import ScenarioError
 HURWITZ_TOLERANCE = 1e-6
 
 
-def damped_design(chi: float, wn: float, beta: float, integrals: int = 1) -> tuple[float, ...]:
-    """Coefficients of ``(s² + 2 χ ωn s + ωn²)(s + β)^m``.
+def damped_design(chi: float, wn: float, beta: float, integrals: int = 1,
+                  order: int = 2) -> tuple[float, ...]:
+    """Coefficients of ``(s² + 2 χ ωn s + ωn²)(s + β)^(n+m−2)``.
 
     Parameters
     ----------
@@ -43,14 +46,16 @@ def damped_design(chi: float, wn: float, beta: float, integrals: int = 1) -> tup
     wn : float
         Natural frequency ωn of the dominant pair [rad per time unit].
     beta : float
-        The real pole's distance β, repeated once per integral [rad per time unit].
+        The real pole's distance β, repeated n + m − 2 times [rad per time unit].
     integrals : int
         Number m of iterated error integrals (0, 1, 2, …).
+    order : int
+        The plant's order n (2 for the paper's plants).
 
     Returns
     -------
     tuple of float
-        ``(k_{m+1}, …, k_0)``, in the time unit of ``wn`` and ``beta``.
+        ``(k_{n+m−1}, …, k_0)``, in the time unit of ``wn`` and ``beta``.
 
     Examples
     --------
@@ -58,7 +63,7 @@ def damped_design(chi: float, wn: float, beta: float, integrals: int = 1) -> tup
     [5.4, 10.8, 8.0]
     """
     poly = np.array([1.0, 2 * chi * wn, wn**2])
-    for _ in range(integrals):
+    for _ in range(order + integrals - 2):
         poly = np.polymul(poly, [1.0, beta])
     return tuple(float(k) for k in poly[1:])
 

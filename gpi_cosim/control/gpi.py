@@ -1,18 +1,22 @@
-"""The Generalized PI controller with an integral velocity reconstructor.
+"""The Generalized PI controller with integral reconstructors of the angle's derivatives.
 
-For a nominal model ``y'' = a(y) - c y' + b u`` the GPI law (paper 2.11, 3.13 and
-NOTES.md) is
+For a nominal model of order n, ``y^(n) = Σ_k D^k φ_k(y) + b u``, the structural
+estimates ``ŷ', …, ŷ^(n−1)`` are the chain of :mod:`gpi_cosim.control.structural`
+integrated from rest at the first measured angle: iterated integrals of the applied
+input and of the ``φ_k(y)``, with no observer. For n = 2 (paper 2.11, 3.13, NOTES.md)
+that is ``ŷ' = ∫ (a(y) + b u) dt − c (y − y(0))``. The law is the exact linearization of
+:mod:`gpi_cosim.control.linearizing` on these estimates, with m iterated integrals of
+the error.
 
-    ŷ'  = ∫ (a(y) + b u) dt − c (y − y(0))          (structural velocity estimate)
-    v   = y*'' − k_{m+1} (ŷ' − y*') − k_m e + ξ,     e = y − y*
-    ξ   = −k_{m−1} ∫e − k_{m−2} ∫∫e − … − k_0 ∫…∫e   (m iterated integrals)
-    u   = (v − a(y) + c ŷ') / b
+From a state other than rest the estimates are wrong by polynomials in t of degree up
+to n − 2, coming from the unknown initial conditions; ``m = n − 1`` integrals (the
+default, 1 for the paper) absorb them. When some ``φ_k`` (k ≥ 1) is nonlinear, the law
+multiplies an estimate error by a function of y (the flexible joint's ``cos q1``
+times ŷ'), which is no longer polynomial: the integrals compensate an unknown initial
+velocity only approximately there. ``m = 0`` is the paper's law (2.9), whose error
+settles at ``k2 y'(0) / k1`` for n = 2.
 
-``ŷ'`` is wrong by the unknown initial velocity; the integral action removes the offset
-this causes. ``m = 0`` is the paper's law (2.9), whose error settles at
-``k2 y'(0) / k1``.
-
-Imports: models, control.base, control.linearizing.
+Imports: models, control.base, control.linearizing, control.structural.
 """
 
 from __future__ import annotations
@@ -21,80 +25,72 @@ from collections.abc import Sequence
 
 from gpi_cosim.control.base import ControllerOptions, ScenarioOption
 from gpi_cosim.control.linearizing import LinearizingController
+from gpi_cosim.control.structural import RULES, Chain, derivatives, rest_state
 from gpi_cosim.models import NominalModel
 
-#: The quadratures of the reconstructor, the default first.
-RECONSTRUCTORS = ("trapezoid", "euler")
+#: The reconstructors: how the chain integrates over a sample; ``"auto"`` is the
+#: trapezoid rule for n ≤ 2 (the paper's reconstructor) and the quadratic one above.
+RECONSTRUCTORS = ("auto", *RULES)
 
 
-def reconstruct(w: float, a_previous: float, a_now: float, b_applied: float, h: float,
-                trapezoid: bool) -> float:
-    """Advance the reconstructor ``w = ∫ (a(y) + b u) dt`` over one sample.
+def default_rule(order: int) -> str:
+    """The rule ``reconstructor = "auto"`` means for a model of order n.
 
-    The torque is held over the sample, so its part ``h b u`` is exact; ``a(y)`` is
-    integrated by forward Euler or by the trapezoid rule.
-
-    Parameters
-    ----------
-    w : float
-        Integral at the previous sample [rad/s].
-    a_previous, a_now : float
-        a(y) at the previous and current samples [rad/s²].
-    b_applied : float
-        b times the torque applied over the sample [rad/s²].
-    h : float
-        Sample period [s].
-    trapezoid : bool
-        Trapezoid rule if true, forward Euler otherwise.
-
-    Returns
-    -------
-    float
-        The integral at the current sample [rad/s].
+    For n ≤ 2 the trapezoid rule, the paper's. Above, the chain's integrators feed one
+    another and the model's large coefficients (a stiff joint's K/J, a motor's R/L)
+    multiply every integration error: the quadratic rule's O(h³) estimates leave the
+    loop's error to the zero-order hold alone, as if the derivatives were measured.
     """
-    drift = 0.5 * (a_previous + a_now) if trapezoid else a_previous
-    return w + h * (b_applied + drift)
+    return "trapezoid" if order <= 2 else "quadratic"
 
 
 class GPIController(LinearizingController):
-    """GPI control of ``y'' = a(y) - c y' + b u`` from the angle and the applied torque.
+    """GPI control of an order-n model from the angle and the applied input.
 
     Parameters
     ----------
     model : NominalModel
         The controller's nominal model.
     gains : sequence of float
-        ``(k_{m+1}, …, k_0)`` in physical time; ``m = len(gains) − 2`` integrals.
+        ``(k_{n+m−1}, …, k_0)`` in physical time; ``m = len(gains) − n`` integrals.
     options : ControllerOptions
-        Sample period, torque limits and delay.
-    reconstructor : {"trapezoid", "euler"}
-        Quadrature of the drift in the reconstructor and of the error integrals.
+        Sample period, input limits and delay.
+    reconstructor : {"auto", "trapezoid", "quadratic", "hold", "euler"}
+        How the reconstructor integrates the functions of y over a sample
+        (:mod:`gpi_cosim.control.structural`; ``"auto"``: :func:`default_rule`). The
+        held input is integrated exactly, except by ``"euler"``, which also integrates
+        the error by forward Euler; the others integrate it by the trapezoid rule.
     """
 
     scenario_options = {
         "reconstructor": ScenarioOption(
-            "trapezoid", "quadrature of the drift and the error integrals", "",
-            choices=RECONSTRUCTORS),
+            "auto", "how the reconstructor integrates the functions of y over a sample",
+            "", choices=RECONSTRUCTORS),
     }
 
     def __init__(self, model: NominalModel, gains: Sequence[float], options: ControllerOptions,
-                 reconstructor: str = "trapezoid"):
+                 reconstructor: str = "auto"):
         if reconstructor not in RECONSTRUCTORS:
             raise ValueError(f"reconstructor must be one of {RECONSTRUCTORS}")
-        super().__init__(model, gains, options, trapezoid=reconstructor == "trapezoid")
+        super().__init__(model, gains, options, trapezoid=reconstructor != "euler")
+        rule = default_rule(self.order) if reconstructor == "auto" else reconstructor
+        self.reconstructor = rule
+        self.chain = Chain(self.order, options.sample_period, rule, first=1)
 
     def _reset(self) -> None:
         super()._reset()
-        self._w = 0.0
-        self._y0 = 0.0
-        self._a_previous = 0.0
+        self._zeta: list[float] = []
+        self._forcing: list[float] = []
+        self._older: list[float] | None = None
 
-    def _velocity(self, y, velocity, a_y):
-        """The structural estimate ŷ' = w − c (y − y(0)), w = ∫ (a(y) + b u) dt."""
+    def _rates(self, y, measured, jets):
+        """The chain advanced from the previous sample, started at rest at y(0)."""
+        forcing = self.chain.forcing(jets)
         if self.steps:
-            self._w = reconstruct(self._w, self._a_previous, a_y, self._b * self.applied,
-                                  self.sample_period, self.trapezoid)
+            self._zeta = self.chain.advance(self._zeta, self._forcing, forcing,
+                                            self._b * self.applied, self._older)
+            self._older = self._forcing
         else:
-            self._y0 = y
-        self._a_previous = a_y
-        return self._w - self._c * (y - self._y0)
+            self._zeta = rest_state(y, jets)
+        self._forcing = forcing
+        return derivatives(self._zeta, jets)

@@ -1,16 +1,20 @@
 """Exact linearization with integral action: the law GPI and its baselines share.
 
-For the nominal model ``y'' = a(y) - c y' + b u`` and a velocity estimate ω̂,
+For the nominal model ``y^(n) = Σ_k D^k φ_k(y) + b u`` (:mod:`gpi_cosim.models.base`)
+and estimates ``ŷ', …, ŷ^(n−1)`` of the angle's derivatives,
 
-    v = y*'' − k_{m+1} (ω̂ − y*') − k_m e + ξ,   ξ = −k_{m−1} ∫e − … − k_0 ∫…∫e,
-    u = (v − a(y) + c ω̂) / b,
+    v = y*^(n) − Σ_{i<n} k_{m+i} (ŷ^(i) − y*^(i)) + ξ,   ξ = −k_{m−1} ∫e − … − k_0 ∫…∫e,
+    u = (v − Σ_k D^k φ_k(y)) / b,                             e = y − y*, ŷ^(0) = y,
 
-so that with a perfect ω̂ the error obeys ``p(s) = s^(m+2) + k_{m+1} s^(m+1) + … + k_0``.
-The controllers differ only in where ω̂ comes from: the GPI reconstructor, the
-plant's measured velocity, a backward difference or an observer. The error integrals
-freeze while the torque saturates (anti-windup).
+each ``D^k φ_k`` evaluated on the estimates (:func:`gpi_cosim.control.structural.drift`),
+so that with perfect estimates the error obeys
+``p(s) = s^(n+m) + k_{n+m−1} s^(n+m−1) + … + k_0``. For n = 2 this is
+``u = (y*'' − k_{m+1}(ŷ' − y*') − k_m e + ξ − a(y) + c ŷ') / b``. The controllers differ
+only in where the estimates come from: the GPI reconstructor, the plant's measured
+derivatives, backward differences or an observer. The error integrals freeze while the
+input saturates (anti-windup).
 
-Imports: models, control.base.
+Imports: models, control.base, control.structural.
 """
 
 from __future__ import annotations
@@ -19,7 +23,9 @@ import abc
 from collections.abc import Sequence
 
 from gpi_cosim.control.base import Controller, ControllerOptions
+from gpi_cosim.control.structural import time_derivative
 from gpi_cosim.models import NominalModel
+from gpi_cosim.models.base import model_order, terms_of
 
 
 def integrate_errors(integrals: tuple[float, ...], e_previous: float, e_now: float, h: float,
@@ -49,52 +55,55 @@ def integrate_errors(integrals: tuple[float, ...], e_previous: float, e_now: flo
     return tuple(advanced)
 
 
-def linearizing_torque(e: float, velocity_error: float, ddr: float, xi: float, a_y: float,
-                       velocity: float, k_velocity: float, k_position: float, b: float,
-                       c: float) -> float:
-    """The exactly linearizing torque.
+def linearizing_input(y: float, rates: Sequence[float], reference: Sequence[float],
+                      xi: float, jets: Sequence[Sequence[float]], gains: Sequence[float],
+                      b: float) -> float:
+    """The exactly linearizing input.
 
     Parameters
     ----------
-    e : float
-        Tracking error y − y* [rad].
-    velocity_error : float
-        ω̂ − y*' [rad/s].
-    ddr : float
-        Reference acceleration y*'' [rad/s²].
+    y : float
+        Measured angle [rad].
+    rates : sequence of float
+        Estimates ``(ŷ', …, ŷ^(n−1))`` [rad/s, …].
+    reference : sequence of float
+        ``(y*, y*', …, y*^(n))`` [rad, rad/s, …].
     xi : float
-        Integral action ξ [rad/s²].
-    a_y : float
-        Drift a(y) [rad/s²].
-    velocity : float
-        Velocity estimate ω̂ [rad/s], for the friction term.
-    k_velocity, k_position : float
-        k_{m+1} [1/s] and k_m [1/s²].
+        Integral action ξ [rad/s^n].
+    jets : sequence of sequence of float
+        The model's ``terms(y)``.
+    gains : sequence of float
+        ``(k_{n+m−1}, …, k_0)``; the first n multiply ``ŷ^(n−1) − y*^(n−1)``, …, ``e``.
     b : float
-        Input gain [rad/s² per N·m].
-    c : float
-        Viscous friction [1/s].
+        Input gain [rad/s^n per input unit].
 
     Returns
     -------
     float
-        Torque u [N·m] before saturation.
+        The input u before saturation (N·m, V or N).
     """
-    v = ddr - k_velocity * velocity_error - k_position * e + xi
-    return (v - a_y + c * velocity) / b
+    n = len(jets)
+    v = reference[n]
+    for i in range(n):
+        estimate = rates[n - 2 - i] if i < n - 1 else y
+        v -= gains[i] * (estimate - reference[n - 1 - i])
+    v += xi
+    for k, jet in enumerate(jets):
+        v -= time_derivative(jet, rates, k)
+    return v / b
 
 
 class LinearizingController(Controller):
-    """Exact linearization with integral action; a subclass supplies the velocity.
+    """Exact linearization with integral action; a subclass supplies the estimates.
 
     Parameters
     ----------
     model : NominalModel
-        The controller's nominal model.
+        The controller's nominal model, of order n.
     gains : sequence of float
-        ``(k_{m+1}, …, k_0)`` in physical time; ``m = len(gains) − 2`` integrals.
+        ``(k_{n+m−1}, …, k_0)`` in physical time; ``m = len(gains) − n`` integrals.
     options : ControllerOptions
-        Sample period, torque limits and delay.
+        Sample period, input limits and delay.
     trapezoid : bool
         Integrate the error by the trapezoid rule (else forward Euler).
     """
@@ -102,11 +111,17 @@ class LinearizingController(Controller):
     def __init__(self, model: NominalModel, gains: Sequence[float], options: ControllerOptions,
                  trapezoid: bool = True):
         self.model = model
+        self.order = model_order(model)
         self.gains = tuple(gains)
-        self.integrals = len(self.gains) - 2
+        self.integrals = len(self.gains) - self.order
+        if self.integrals < 0:
+            raise ValueError(f"an order-{self.order} model needs at least {self.order} gains, "
+                             f"got {len(self.gains)}")
         self.trapezoid = trapezoid
-        self._b, self._c = model.b, model.c  # read once: models may compute them
-        self._integral_gains = self.gains[2:]
+        self.reference_order = self.order
+        self._b = model.b  # read once: models may compute it
+        self._terms = terms_of(model)
+        self._integral_gains = self.gains[self.order:]
         super().__init__(options)
 
     def _reset(self) -> None:
@@ -115,21 +130,21 @@ class LinearizingController(Controller):
         self._error_integrals = (0.0,) * self.integrals
 
     @abc.abstractmethod
-    def _velocity(self, y: float, velocity: float, a_y: float) -> float:
-        """The velocity estimate ω̂ [rad/s] at this sample, given a(y) [rad/s²]."""
+    def _rates(self, y: float, measured: Sequence[float] | None,
+               jets: Sequence[Sequence[float]]) -> Sequence[float]:
+        """The estimates ``(ŷ', …, ŷ^(n−1))`` at this sample, given the model's
+        ``terms(y)``."""
 
-    def _command(self, y, velocity, r, dr, ddr):
-        a_y = self.model.a(y)
-        e = y - r
-        estimate = self._velocity(y, velocity, a_y)
+    def _command(self, y, measured, reference):
+        jets = self._terms(y)
+        e = y - reference[0]
+        rates = self._rates(y, measured, jets)
         if self.steps and not self.saturated:
             self._error_integrals = integrate_errors(self._error_integrals, self._e_previous, e,
                                                      self.sample_period, self.trapezoid)
         self._y_previous, self._e_previous = y, e
-        self.velocity_estimate = estimate
+        self.velocity_estimate = rates[0] if rates else 0.0
         xi = 0.0
         for gain, value in zip(self._integral_gains, self._error_integrals, strict=True):
             xi -= gain * value
-        gains = self.gains
-        return linearizing_torque(e, estimate - dr, ddr, xi, a_y, estimate, gains[0], gains[1],
-                                  self._b, self._c)
+        return linearizing_input(y, rates, reference, xi, jets, self.gains, self._b)

@@ -1,105 +1,111 @@
-"""Observer-based exact linearization: the paper's alternative to GPI.
+"""Observer-based exact linearization: the paper's alternative to GPI, of any order n.
 
-A Luenberger observer of (angle, velocity) on the nominal model
-``y'' = a(y) - c y' + b u`` uses the measured angle in the drift (a nonlinear output
-injection), so its error obeys linear dynamics. Discretized at the sample period with
-the drift and torque held over each sample, it is
+A Luenberger observer of the chain of :mod:`gpi_cosim.control.structural`, the
+nominal model ``y^(n) = Σ_k D^k φ_k(y) + b u`` in observer canonical form. The chain's
+nonlinear terms are functions of the measured angle (a nonlinear output injection), so
+the observer's error obeys linear dynamics. Discretized at the sample period with the
+functions of y and the input held over each sample, it is
 
-    x̂_{k+1} = A x̂_k + B (a(y_k) + b u_k) + L (y_k − x̂1_k),
+    ζ̂_{k+1} = Φ ζ̂_k + Γ(φ(y_k), b u_k) + L (y_k − ζ̂_0,k),
 
-with ``A = exp(F h)``, ``F = [[0, 1], [0, −c]]`` and ``B = ∫₀ʰ exp(F s) ds [0, 1]ᵀ``.
-``L`` places the eigenvalues of ``A − L C`` at ``exp(p h)``, where the continuous
-observer poles ``p`` are ``speed`` times the roots of ``s² + k_{m+1} s + k_m`` (the
-controller's velocity and position gains). The control law is the exact
-linearization with x̂2 for the velocity and the same gains and integral action as
-the GPI controller it is compared with.
+``Φ = exp(N h)`` for the shift matrix N (``Φ_ij = h^(j−i)/(j−i)!``) and Γ the held
+inputs' exact integrals (:class:`~gpi_cosim.control.structural.Chain` with rule
+``"hold"``). ``L`` places the eigenvalues of ``Φ − L C`` at ``exp(p h)``, where the
+continuous observer poles ``p`` are ``speed`` times the roots of
+``s^n + k_{n+m−1} s^(n−1) + … + k_m`` (the controller's gains on ``ŷ^(n−1), …, e``; for
+n = 2 its velocity and position gains). The control law is the exact linearization on
+the observer's derivatives, with the same gains and integral action as the GPI
+controller it is compared with. For n = 2 without friction the chain is (angle,
+velocity) and this is the observer of gpi-cosim 0.2.
 
-Imports: models, control.base, control.linearizing.
+Imports: models, errors, control.base, control.linearizing, control.structural.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
 
 from gpi_cosim.control.base import ControllerOptions, ScenarioOption
 from gpi_cosim.control.linearizing import LinearizingController
+from gpi_cosim.control.structural import Chain, derivatives, state_from
+from gpi_cosim.errors import ScenarioError
 from gpi_cosim.models import NominalModel
 
 
-def discretize(c: float, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(A, B)`` of ``x1' = x2, x2' = −c x2 + w`` with w held over a sample h [s]."""
-    from scipy.linalg import expm  # imported here: scipy.linalg costs 0.15 s at start-up
-
-    augmented = np.array([[0.0, 1.0, 0.0], [0.0, -c, 1.0], [0.0, 0.0, 0.0]]) * h
-    exponential = expm(augmented)
-    return exponential[:2, :2], exponential[:2, 2]
+def chain_matrix(order: int, h: float) -> np.ndarray:
+    """Φ = exp(N h) of the n-state chain: ``Φ_ij = h^(j−i)/(j−i)!`` for j ≥ i."""
+    return np.array([[h ** (j - i) / math.factorial(j - i) if j >= i else 0.0
+                      for j in range(order)] for i in range(order)])
 
 
 def observer_gain(A: np.ndarray, poles_z: Sequence[complex]) -> np.ndarray:
-    """Gain L placing the eigenvalues of ``A − L [1, 0]`` at ``poles_z`` (Ackermann).
+    """Gain L placing the eigenvalues of ``A − L C``, ``C = [1, 0, …]``, at ``poles_z``.
+
+    Ackermann's formula ``L = χ(A) O⁻¹ e_n``, O the observability matrix of (A, C).
 
     Parameters
     ----------
-    A : (2, 2) ndarray
+    A : (n, n) ndarray
         Discrete state matrix.
-    poles_z : two complex
-        Desired discrete-time observer eigenvalues (a conjugate pair or two reals).
+    poles_z : n complex
+        Desired discrete-time observer eigenvalues (real or in conjugate pairs).
 
     Returns
     -------
-    (2,) ndarray
+    (n,) ndarray
         The observer gain.
     """
-    z1, z2 = poles_z
-    char = A @ A - (z1 + z2).real * A + (z1 * z2).real * np.eye(2)
-    observability = np.array([[1.0, 0.0], A[0]])
-    return char @ np.linalg.solve(observability, np.array([0.0, 1.0]))
+    n = A.shape[0]
+    char = np.poly(np.asarray(poles_z, dtype=complex)).real
+    chi = sum(c * np.linalg.matrix_power(A, n - j) for j, c in enumerate(char))
+    rows = [np.eye(n)[0]]
+    for _ in range(n - 1):
+        rows.append(rows[-1] @ A)
+    unit = np.zeros(n)
+    unit[-1] = 1.0
+    return chi @ np.linalg.solve(np.array(rows), unit)
 
 
-def observer_step(x1: float, x2: float, y: float, drive: float, A: np.ndarray, B: np.ndarray,
-                  L: np.ndarray) -> tuple[float, float]:
-    """Advance the observer estimate over one sample.
+def observer_poles(gains: Sequence[float], order: int, speed: float) -> np.ndarray:
+    """``speed`` times the roots of ``s^n + k_{n+m−1} s^(n−1) + … + k_m`` [rad/s].
 
-    Parameters
-    ----------
-    x1, x2 : float
-        Estimate of angle [rad] and velocity [rad/s] at sample k.
-    y : float
-        Measured angle at sample k [rad].
-    drive : float
-        ``a(y_k) + b u_k`` [rad/s²], held over the sample.
-    A, B, L : ndarray
-        From :func:`discretize` and :func:`observer_gain`.
-
-    Returns
-    -------
-    tuple of float
-        The estimate at sample k + 1.
+    Raises
+    ------
+    ScenarioError
+        If that polynomial is not Hurwitz (possible for n ≥ 3: its coefficients are
+        the leading part of p(s), not a design of their own).
     """
-    innovation = y - x1
-    return (A[0, 0] * x1 + A[0, 1] * x2 + B[0] * drive + L[0] * innovation,
-            A[1, 0] * x1 + A[1, 1] * x2 + B[1] * drive + L[1] * innovation)
+    roots = np.roots([1.0, *gains[:order]])
+    if not np.all(roots.real < 0):
+        shown = ", ".join(f"{r.real:.4g}{r.imag:+.4g}j" for r in roots)
+        raise ScenarioError(
+            f"controller.kind: the observer's poles are observer_speed times the roots of "
+            f"s^{order} + k_{len(gains) - 1} s^{order - 1} + … + k_{len(gains) - order}, the "
+            f"leading part of p(s); here those roots ({shown}) are not all stable: choose "
+            "a design whose leading part is Hurwitz (a larger beta or chi)")
+    return speed * roots
 
 
 class ObserverController(LinearizingController):
-    """Exact linearization on the velocity of a discrete Luenberger observer.
+    """Exact linearization on the derivatives of a discrete Luenberger observer.
 
     Parameters
     ----------
     model : NominalModel
         The nominal model of both the observer and the control law.
     gains : sequence of float
-        ``(k_{m+1}, …, k_0)`` in physical time, as for the GPI controller.
+        ``(k_{n+m−1}, …, k_0)`` in physical time, as for the GPI controller.
     options : ControllerOptions
-        Sample period, torque limits and delay.
+        Sample period, input limits and delay.
     speed : float
-        How many times faster than the controller's velocity/position poles the
-        observer poles are.
+        How many times faster than the controller's leading poles the observer poles
+        are.
     initial_velocity : float
         The observer's initial velocity estimate [rad/s]; its initial angle is the
-        first measurement.
+        first measurement and its higher derivatives start at zero.
     """
 
     scenario_options = {
@@ -113,24 +119,30 @@ class ObserverController(LinearizingController):
 
     def __init__(self, model: NominalModel, gains: Sequence[float], options: ControllerOptions,
                  speed: float = 5.0, initial_velocity: float = 0.0):
-        h = options.sample_period
-        self.A, self.B = discretize(model.c, h)
-        poles = speed * np.roots([1.0, gains[0], gains[1]])
-        self.L = observer_gain(self.A, np.exp(poles * h))
-        self.initial_velocity = initial_velocity
         super().__init__(model, gains, options)
+        h = options.sample_period
+        self.A = chain_matrix(self.order, h)
+        poles = observer_poles(self.gains, self.order, speed)
+        self.L = [float(v) for v in observer_gain(self.A, np.exp(poles * h))]
+        self.chain = Chain(self.order, h, "hold" if self.order <= 2 else "quadratic", first=0)
+        self.initial_velocity = initial_velocity
 
     def _reset(self) -> None:
         super()._reset()
-        self._x1 = self._x2 = 0.0
-        self._drive = 0.0
+        self._zeta: list[float] = []
+        self._forcing: list[float] = []
+        self._older: list[float] | None = None
 
-    def _velocity(self, y, velocity, a_y):
+    def _rates(self, y, measured, jets):
+        forcing = self.chain.forcing(jets)
         if self.steps:
-            self._x1, self._x2 = observer_step(self._x1, self._x2, self._y_previous,
-                                               self._drive + self._b * self.applied,
-                                               self.A, self.B, self.L)
+            innovation = self._y_previous - self._zeta[0]
+            zeta = self.chain.advance(self._zeta, self._forcing, forcing,
+                                      self._b * self.applied, self._older)
+            self._zeta = [z + gain * innovation for z, gain in zip(zeta, self.L, strict=True)]
+            self._older = self._forcing
         else:
-            self._x1, self._x2 = y, self.initial_velocity
-        self._drive = a_y
-        return self._x2
+            start = [self.initial_velocity] + [0.0] * (self.order - 2)
+            self._zeta = state_from(y, start[:self.order - 1], jets)
+        self._forcing = forcing
+        return derivatives(self._zeta, jets)

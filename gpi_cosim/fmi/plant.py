@@ -196,9 +196,9 @@ class Plant:
                            f"{', '.join(close)} (`gpi-cosim inspect {self.path}` lists all)") \
                 from None
 
-    def check_roles(self, roles, source: str) -> None:
+    def check_roles(self, roles, source: str, input_quantity: str = "torque") -> None:
         """Check the loop's variables; see :func:`gpi_cosim.fmi.roles.check_roles`."""
-        check_roles(self, roles, source)
+        check_roles(self, roles, source, input_quantity)
 
     def check_settable(self, names, source: str) -> None:
         """See :func:`gpi_cosim.fmi.roles.check_settable`."""

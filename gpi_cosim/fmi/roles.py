@@ -16,10 +16,10 @@ Imports: errors, fmi.units.
 from __future__ import annotations
 
 from gpi_cosim.errors import FmuError
-from gpi_cosim.fmi.units import SI_UNIT, UnitError, conversion
+from gpi_cosim.fmi.units import DERIVATIVE_QUANTITIES, SI_UNIT, UnitError, conversion
 
 
-def check_roles(plant, roles, source: str) -> None:
+def check_roles(plant, roles, source: str, input_quantity: str = "torque") -> None:
     """Check that the loop's variables exist and have the causality their part needs.
 
     Parameters
@@ -27,19 +27,23 @@ def check_roles(plant, roles, source: str) -> None:
     plant : Plant
         The opened FMU.
     roles : PlantRoles
-        The input, output, velocity, disturbance and recorded variable names.
+        The input, output, velocity, derivatives, disturbance and recorded variable names.
     source : str
         The scenario file, quoted in errors.
+    input_quantity : {"torque", "voltage", "force"}
+        What the nominal model's input is; the FMU's input must have its dimension.
 
     Raises
     ------
     FmuError
         Naming the scenario key, the variable and the names that would fit.
     """
-    wanted = [("input", roles.input, "input", "torque"),
+    wanted = [("input", roles.input, "input", input_quantity),
               ("output", roles.output, "output", "angle"),
               ("velocity", roles.velocity, "output", "angular velocity"),
               ("disturbance", roles.disturbance, "input", "torque")]
+    wanted += [(f"derivatives[{i}]", name, "output", DERIVATIVE_QUANTITIES[i])
+               for i, name in enumerate(roles.derivatives[:len(DERIVATIVE_QUANTITIES)])]
     wanted += [("record", name, "output", None) for name in roles.record]
     for key, name, causality, quantity in wanted:
         if name is None:
@@ -123,8 +127,8 @@ def si_conversion(plant, name: str, quantity: str, key: str) -> tuple[float, flo
         The opened FMU.
     name : str
         FMU variable name.
-    quantity : {"angle", "angular velocity", "torque"}
-        What the loop uses it for.
+    quantity : str
+        What the loop uses it for, a key of :data:`gpi_cosim.fmi.units.QUANTITIES`.
     key : str
         Scenario key quoted in errors, e.g. ``"x.toml: plant.output"``.
 
@@ -140,5 +144,7 @@ def si_conversion(plant, name: str, quantity: str, key: str) -> tuple[float, flo
     try:
         return conversion(unit, definitions, quantity)
     except UnitError as error:
+        model = (f", or a controller.model whose input is not a {quantity}"
+                 if key.endswith("plant.input") else "")
         raise FmuError(f"{key}: '{name}' of {plant.path.name}: {error}; name a variable "
-                       f"in {SI_UNIT[quantity]} (or a unit convertible to it)") from None
+                       f"in {SI_UNIT[quantity]} (or a unit convertible to it){model}") from None

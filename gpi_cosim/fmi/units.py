@@ -27,6 +27,7 @@ UNITS: dict[str, tuple[dict[str, int], float]] = {
     "rad/s2": ({"rad": 1, "s": -2}, 1.0),
     "deg/s2": ({"rad": 1, "s": -2}, math.pi / 180.0),
     "rpm/s": ({"rad": 1, "s": -2}, 2.0 * math.pi / 60.0),
+    "rad/s3": ({"rad": 1, "s": -3}, 1.0),
     "kg": ({"kg": 1}, 1.0),
     "m": ({"m": 1}, 1.0),
     "m/s": ({"m": 1, "s": -1}, 1.0),
@@ -35,8 +36,19 @@ UNITS: dict[str, tuple[dict[str, int], float]] = {
     "N.m": ({"kg": 1, "m": 2, "s": -2}, 1.0),
     "mN.m": ({"kg": 1, "m": 2, "s": -2}, 1e-3),
     "N.m.s/rad": ({"kg": 1, "m": 2, "s": -1, "rad": -1}, 1.0),
+    "N.m/rad": ({"kg": 1, "m": 2, "s": -2, "rad": -1}, 1.0),
     "kg.m2": ({"kg": 1, "m": 2}, 1.0),
     "s": ({"s": 1}, 1.0),
+    "V": ({"kg": 1, "m": 2, "s": -3, "A": -1}, 1.0),
+    "mV": ({"kg": 1, "m": 2, "s": -3, "A": -1}, 1e-3),
+    "A": ({"A": 1}, 1.0),
+    "mA": ({"A": 1}, 1e-3),
+    "A/s": ({"s": -1, "A": 1}, 1.0),
+    "Ohm": ({"kg": 1, "m": 2, "s": -3, "A": -2}, 1.0),
+    "H": ({"kg": 1, "m": 2, "s": -2, "A": -2}, 1.0),
+    "mH": ({"kg": 1, "m": 2, "s": -2, "A": -2}, 1e-3),
+    "N.m/A": ({"kg": 1, "m": 2, "s": -2, "A": -1}, 1.0),
+    "V.s/rad": ({"kg": 1, "m": 2, "s": -2, "A": -1, "rad": -1}, 1.0),
 }
 
 #: Display units offered for a unit: name -> factor (display value = factor * value).
@@ -52,11 +64,30 @@ BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 QUANTITIES: dict[str, tuple[dict[str, int], ...]] = {
     "angle": ({"rad": 1}, {}),
     "angular velocity": ({"rad": 1, "s": -1}, {"s": -1}),
+    "angular acceleration": ({"rad": 1, "s": -2}, {"s": -2}),
+    "angular jerk": ({"rad": 1, "s": -3}, {"s": -3}),
     "torque": ({"kg": 1, "m": 2, "s": -2},),
+    "voltage": ({"kg": 1, "m": 2, "s": -3, "A": -1},),
+    "force": ({"kg": 1, "m": 1, "s": -2},),
 }
 
 #: The SI unit of each quantity, for messages.
-SI_UNIT = {"angle": "rad", "angular velocity": "rad/s", "torque": "N.m"}
+SI_UNIT = {"angle": "rad", "angular velocity": "rad/s", "angular acceleration": "rad/s2",
+           "angular jerk": "rad/s3", "torque": "N.m", "voltage": "V", "force": "N"}
+
+#: The quantity of the i-th derivative of the angle, i = 1, 2, 3 (index i − 1).
+DERIVATIVE_QUANTITIES = ("angular velocity", "angular acceleration", "angular jerk")
+
+
+def label_unit(quantity: str) -> str:
+    """The SI unit of ``quantity`` as figures and reports write it: ``N·m``, ``V``, ``rad/s²``.
+
+    Examples
+    --------
+    >>> label_unit("torque"), label_unit("angular acceleration")
+    ('N·m', 'rad/s²')
+    """
+    return SI_UNIT[quantity].replace(".", "·").replace("s2", "s²").replace("s3", "s³")
 
 
 class UnitError(ValueError):
@@ -83,8 +114,8 @@ def conversion(unit: str | None, definitions: dict, quantity: str) -> tuple[floa
 
     Examples
     --------
-    >>> round(conversion("deg", {}, "angle")[0], 12)
-    0.017453292519
+    >>> round(conversion("deg", {}, "angle")[0], 9)
+    0.017453293
     """
     if not unit:
         return 1.0, 0.0

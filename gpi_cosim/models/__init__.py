@@ -1,4 +1,4 @@
-"""Nominal models (``y'' = a(y) − c y' + b u``) and their registry.
+"""Nominal models (``y^(n) = Σ d^k/dt^k φ_k(y) + b u``) and their registry.
 
 ``MODELS`` is the only list of built-in models: ``controller.model.kind`` names one of
 its keys, or a user's ``package.module:Class``. Each model lives in its own module,
@@ -11,6 +11,8 @@ Imports: the model modules of this package only.
 from __future__ import annotations
 
 from gpi_cosim.models.base import NominalModel
+from gpi_cosim.models.dc_motor import DCMotor
+from gpi_cosim.models.flexible_joint import FlexibleJoint
 from gpi_cosim.models.inertia_wheel import InertiaWheelPendulum
 from gpi_cosim.models.rigid_inertia import RigidInertia
 from gpi_cosim.models.single_link import SingleLink
@@ -22,6 +24,9 @@ MODELS: dict[str, type] = {
     "single_link": SingleLink,
     "inertia_wheel_pendulum": InertiaWheelPendulum,
     "rigid_inertia": RigidInertia,
+    "dc_motor": DCMotor,
+    "flexible_joint": FlexibleJoint,
 }
 
-__all__ = ["MODELS", "InertiaWheelPendulum", "NominalModel", "RigidInertia", "SingleLink"]
+__all__ = ["MODELS", "DCMotor", "FlexibleJoint", "InertiaWheelPendulum", "NominalModel",
+           "RigidInertia", "SingleLink"]

@@ -1,15 +1,22 @@
-"""The nominal-model protocol the controllers are built on.
+"""The nominal-model protocol the controllers are built on, of any order n.
 
 Each plant, seen from its measured angle ``y``, is written as
 
-    y'' = a(y) - c y' + b u
+    y^(n) = Σ_{k=0}^{n-1} d^k/dt^k φ_k(y) + b u
 
-with ``u`` the applied torque [N·m] and ``b`` constant (see the paper notes). A
-controller knows only this nominal model; the plant FMU may differ from it, and that
-difference is the model mismatch a robustness study perturbs.
+with ``u`` the applied input (a torque [N·m], a voltage [V] or a force [N]), ``b``
+constant and each ``φ_k`` a function of the measured angle alone. This is the class the
+paper names in its introduction: every derivative of ``y`` up to ``n − 1`` is rebuilt
+from iterated integrals of ``u`` and of the ``φ_k(y)``, up to a polynomial in t set by
+the unknown initial conditions (:mod:`gpi_cosim.control.structural`). The paper's two
+plants are ``n = 2``: ``y'' = a(y) − c y' + b u`` is ``φ_0 = a(y)``, ``φ_1 = −c y``.
 
-A nominal model is any object with the attributes of :class:`NominalModel`: the
-controllers use nothing else. Third-party models implement the same protocol.
+A nominal model is any object with the attributes of :class:`NominalModel`; the
+controllers use nothing else. ``terms(y)`` gives, for each k, ``φ_k(y)`` and its first
+k derivatives with respect to y: the estimates need ``d^l/dt^l φ_k(y(t))``, which the
+chain rule (Faà di Bruno) builds from them. A second-order model may instead give only
+``a(y)``, ``b`` and ``c``, the protocol of gpi-cosim 0.2 (:class:`SecondOrder` derives
+the rest); :func:`model_order`, :func:`input_quantity` and :func:`terms_of` read either.
 
 A model may also carry two optional hooks, for what only it knows about its plant:
 
@@ -20,40 +27,100 @@ A model may also carry two optional hooks, for what only it knows about its plan
 
 :func:`derived_signals` and :func:`response_style` call them, with defaults for models
 (built-in or a user's ``package.module:Class``) that lack them, so that the sim code
-never needs to know which model it has.
+never needs to know which model it has. A built-in model refuses inconsistent
+parameters with :class:`ParameterError`, which config turns into one line naming the key.
 
 Imports: nothing of gpi_cosim.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
+
+#: What a model's input may be; ``fmi.units`` knows their dimensions and SI units.
+INPUT_QUANTITIES = ("torque", "voltage", "force")
+
+#: One row of :meth:`NominalModel.terms`: ``(φ_k(y), dφ_k/dy, …, d^kφ_k/dy^k)``.
+Jet = Sequence[float]
 
 
 @runtime_checkable
 class NominalModel(Protocol):
-    """The nominal-model protocol: ``y'' = a(y) - c y' + b u``.
+    """The nominal-model protocol: ``y^(n) = Σ_k d^k/dt^k φ_k(y) + b u``.
 
     Attributes
     ----------
+    order : int
+        n, the relative degree of the angle with respect to the input.
+    input_quantity : {"torque", "voltage", "force"}
+        What the input ``u`` is; the loop checks the FMU's input unit against it.
     b : float
-        Input gain [rad/s² per N·m].
-    c : float
-        Viscous friction coefficient of the output [1/s].
+        Input gain [rad/s^n per input unit].
     natural_frequency : float
         ω0 [rad/s], the time scale that normalizes time (τ = ω0 t). Gains designed
-        in normalized time scale by ω0, ω0², ω0³.
+        in normalized time scale by ω0, ω0², ω0³, ….
     """
 
+    order: int
+    input_quantity: str
     b: float
-    c: float
     natural_frequency: float
 
-    def a(self, y: float) -> float:
-        """Drift acceleration a(y) [rad/s²] at output angle y [rad]."""
+    def terms(self, y: float) -> Sequence[Jet]:
+        """For k = 0 … n−1, ``(φ_k(y), φ_k'(y), …, φ_k^(k)(y))`` [rad/s^(n−k) per rad^j]."""
         ...
+
+
+class ParameterError(ValueError):
+    """A built-in model's parameter is missing or inconsistent with the others.
+
+    Parameters
+    ----------
+    key : str
+        The parameter, as the scenario names it under ``[controller.model]``.
+    message : str
+        What is wrong and the fix.
+    """
+
+    def __init__(self, key: str, message: str):
+        super().__init__(message)
+        self.key = key
+
+
+class SecondOrder:
+    """The ``n = 2`` torque-driven models ``y'' = a(y) − c y' + b u`` as the protocol.
+
+    A subclass gives ``a(y)`` [rad/s²], ``b`` [rad/s² per N·m] and ``c`` [1/s].
+    """
+
+    order = 2
+    input_quantity = "torque"
+
+    def terms(self, y: float) -> tuple[Jet, Jet]:
+        c = self.c
+        return (self.a(y),), (-c * y, -c)
+
+
+def model_order(model: Any) -> int:
+    """n of ``model``: its ``order``, or 2 for a model of the ``a``, ``b``, ``c`` protocol."""
+    return getattr(model, "order", 2)
+
+
+def input_quantity(model: Any) -> str:
+    """What ``model``'s input is: its ``input_quantity``, or ``"torque"``."""
+    return getattr(model, "input_quantity", "torque")
+
+
+def terms_of(model: Any) -> Callable[[float], Sequence[Jet]]:
+    """``model.terms``, or :meth:`SecondOrder.terms` built from its ``a`` and ``c``."""
+    terms = getattr(model, "terms", None)
+    if terms is not None:
+        return terms
+    c = model.c
+    a = model.a
+    return lambda y: ((a(y),), (-c * y, -c))
 
 
 def draw_error_panel(ax, trace) -> None:
@@ -71,14 +138,15 @@ class ResponseStyle:
     angle : str
         Symbol of the measured angle, e.g. ``"θ1"``; its axis is labelled in rad.
     input_label : str
-        Name of the input on the bottom panel, before its unit ``[N·m]``.
+        Name of the input on the bottom panel, before its unit, e.g. ``"voltage U"``;
+        empty for the name of the model's input quantity.
     middle_panel : callable
         ``middle_panel(ax, trace) -> None`` draws the middle panel on a matplotlib
         ``Axes``, labelling its y axis with a unit; ``trace`` has the time [s] column.
     """
 
     angle: str = "θ"
-    input_label: str = "torque T"
+    input_label: str = ""
     middle_panel: Callable[[Any, Any], None] = draw_error_panel
 
 
@@ -90,7 +158,7 @@ def derived_signals(model: Any, reference: Any, trace: Any) -> dict:
     model : object
         The controller's nominal model.
     reference : object
-        ``reference.evaluate(t) -> (y*, y*', y*'')`` [rad, rad/s, rad/s²].
+        ``reference.evaluate(t, order) -> (y*, y*', …)`` [rad, rad/s, …].
     trace : mapping of str to array_like
         The run's columns (``time`` [s], ``output`` [rad], recorded variables).
 

@@ -12,11 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gpi_cosim.models.base import ResponseStyle
+from gpi_cosim.models.base import ResponseStyle, SecondOrder
 
 
 @dataclass(frozen=True)
-class InertiaWheelPendulum:
+class InertiaWheelPendulum(SecondOrder):
     """Inertia-wheel pendulum (Spong), seen from the pendulum angle θ1 (0 upright).
 
     ``d11 q1'' + I2 q2'' = m̄ g sin q1 - c1 q1'`` and ``I2 (q1'' + q2'') = τ`` give

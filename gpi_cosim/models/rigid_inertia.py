@@ -1,15 +1,17 @@
 """A linear drive: an inertia with a viscous damper, for third-party FMUs without gravity.
 
-Imports: nothing of gpi_cosim.
+Imports: models.base.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from gpi_cosim.models.base import SecondOrder
+
 
 @dataclass(frozen=True)
-class RigidInertia:
+class RigidInertia(SecondOrder):
     """A linear drive ``J y'' = -c_v y' + k u``: an inertia with a viscous damper.
 
     It has no gravity and so no natural time scale: ``natural_frequency`` is 1 rad/s,

@@ -1,6 +1,6 @@
 """The single-link manipulator, seen from its link angle.
 
-Imports: nothing of gpi_cosim.
+Imports: models.base.
 """
 
 from __future__ import annotations
@@ -8,9 +8,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from gpi_cosim.models.base import SecondOrder
+
 
 @dataclass(frozen=True)
-class SingleLink:
+class SingleLink(SecondOrder):
     """Single-link manipulator ``m l² θ'' = m g l sin θ - c_v θ' + T`` (θ = 0 upright).
 
     Parameters

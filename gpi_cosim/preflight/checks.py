@@ -31,7 +31,8 @@ Examples
 True
 
 Imports: errors, batch.isolation, batch.plan (plan_sweep), fmi.plant, fmi.archive (the
-archive's checks), fmi.build, perturbations (the registry's checks), preflight.inspect,
+archive's checks), fmi.build, models.base (the input quantity), perturbations (the
+registry's checks), preflight.inspect,
 preflight.plugin_load (the scenario), preflight.results, preflight.summary.
 """
 
@@ -45,6 +46,7 @@ from pathlib import Path
 
 from gpi_cosim.batch.isolation import Child, Died, TimedOut, check_timeout
 from gpi_cosim.errors import FmuError, GpiCosimError
+from gpi_cosim.models.base import input_quantity
 from gpi_cosim.preflight.inspect import FLOAT_TYPES, FmuDescription, as_number, describe_fmu
 from gpi_cosim.preflight.results import (
     CHECK_NAMES,
@@ -180,10 +182,10 @@ class _Checker:
         """The loop's variables, then every perturbation kind's targets (the registry)."""
         from gpi_cosim.perturbations import check_perturbations
 
-        scenario = self.options.scenario
+        scenario, source = self.options.scenario, self.options.source
         roles = scenario.plant.roles
-        self.plant.check_roles(roles, self.options.source)
-        self.plant.check_settable(scenario.plant.parameters, self.options.source)
+        self.plant.check_roles(roles, source, input_quantity(scenario.controller.model))
+        self.plant.check_settable(scenario.plant.parameters, source)
         check_perturbations(self.plant, scenario)
         self.result("variables", "pass", f"input {roles.input}, output {roles.output}"
                     " found, with units convertible to SI", code=CheckCode.PASSED)

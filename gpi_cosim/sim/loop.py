@@ -30,8 +30,9 @@ from gpi_cosim.config.schema import DIVERGENCE_LIMIT, PlantRoles, Scenario
 from gpi_cosim.control import Controller
 from gpi_cosim.errors import FmuError, GpiCosimError, ScenarioError
 from gpi_cosim.fmi.plant import FMI_FAILURE, Plant
+from gpi_cosim.fmi.units import DERIVATIVE_QUANTITIES
 from gpi_cosim.models import MODELS
-from gpi_cosim.models.base import derived_signals
+from gpi_cosim.models.base import derived_signals, input_quantity
 from gpi_cosim.perturbations import LoopGrid
 from gpi_cosim.perturbations import check_perturbations as check_targets
 from gpi_cosim.sim.metrics import METRIC_KEYS, trace_metrics
@@ -104,33 +105,39 @@ class LoopSignals:
     ----------
     names : list of str
         Variables read at every row: the angle first, then the recorded ones (and the
-        velocity if the controller needs it).
-    velocity_index : int or None
-        Position of the velocity in ``names``, if the controller needs it.
-    output, velocity : tuple of float
-        ``(scale, offset)`` to rad and rad/s: ``value_SI = scale * value + offset``.
+        measured derivatives if the controller needs them).
+    derivative_indices : tuple of int
+        Positions in ``names`` of the measured ``y', …, y^(n−1)``; empty unless the
+        controller needs them.
+    output : tuple of float
+        ``(scale, offset)`` to rad: ``value_SI = scale * value + offset``.
+    derivatives : tuple of tuple of float
+        ``(scale, offset)`` of each measured derivative to rad/s, rad/s², ….
     input : tuple of float
-        ``(gain, shift)`` from N·m to the FMU's unit: ``value = gain * u + shift``.
+        ``(gain, shift)`` from the input's SI unit (N·m, V or N) to the FMU's:
+        ``value = gain * u + shift``.
     """
 
     names: list[str]
-    velocity_index: int | None
+    derivative_indices: tuple[int, ...]
     output: tuple[float, float]
-    velocity: tuple[float, float]
+    derivatives: tuple[tuple[float, float], ...]
     input: tuple[float, float]
 
     @classmethod
-    def of(cls, plant: Plant, roles: PlantRoles, needs_velocity: bool) -> LoopSignals:
-        """The signals of ``roles`` on ``plant``; raises FmuError for a unit it cannot use."""
+    def of(cls, plant: Plant, roles: PlantRoles, controller: Controller) -> LoopSignals:
+        """The signals of ``roles`` on ``plant`` for ``controller``; raises FmuError for a
+        unit it cannot use."""
         names = [roles.output] + [v for v in roles.record if v != roles.output]
-        if needs_velocity and roles.velocity not in names:
-            names.append(roles.velocity)
-        velocity_index = names.index(roles.velocity) if needs_velocity else None
-        output = plant.si_conversion(roles.output, "angle", "plant.output")
-        velocity = (plant.si_conversion(roles.velocity, "angular velocity", "plant.velocity")
-                    if velocity_index is not None else (1.0, 0.0))
-        scale, offset = plant.si_conversion(roles.input, "torque", "plant.input")
-        return cls(names, velocity_index, output, velocity, (1.0 / scale, -offset / scale))
+        measured = roles.measured_derivatives() if controller.needs_velocity else ()
+        names += [name for key, name in measured if name not in names]
+        quantity = input_quantity(controller.model)
+        scale, offset = plant.si_conversion(roles.input, quantity, "plant.input")
+        return cls(names, tuple(names.index(name) for _, name in measured),
+                   plant.si_conversion(roles.output, "angle", "plant.output"),
+                   tuple(plant.si_conversion(name, DERIVATIVE_QUANTITIES[i], key)
+                         for i, (key, name) in enumerate(measured)),
+                   (1.0 / scale, -offset / scale))
 
 
 def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptions,
@@ -145,7 +152,8 @@ def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptio
     controller : Controller
         Reset by this function before the first sample.
     reference : object
-        ``reference.evaluate(t) -> (y*, y*', y*'')`` in rad, rad/s, rad/s², on arrays.
+        ``reference.evaluate(t, order) -> (y*, y*', …, y*^(order))`` in rad, rad/s, …,
+        on arrays; ``order`` is the controller's ``reference_order``.
     options : LoopOptions
         The time grid.
     roles : PlantRoles
@@ -164,10 +172,10 @@ def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptio
         If an FMI call fails; the message gives the time and the FMU's last message.
     """
     grid = options.grid()
-    signals = LoopSignals.of(plant, roles, controller.needs_velocity)
+    signals = LoopSignals.of(plant, roles, controller)
     schedule = PerturbationSchedule.build(perturbations or {}, plant, roles, grid)
     targets = tuple(np.broadcast_to(np.asarray(v, dtype=float), grid.times.shape)
-                    for v in reference.evaluate(grid.times))
+                    for v in reference.evaluate(grid.times, controller.reference_order))
     recorder = Recorder(grid.times, targets, signals.names, signals.output,
                         schedule.measure is not None, schedule.columns)
     last, status, diverged_at = _step_rows(plant, controller, grid, targets, signals, schedule,
@@ -184,43 +192,45 @@ def _step_rows(plant, controller, grid, targets, signals, schedule, recorder, in
     write, inp = plant.writer(inputs)
     step = plant.stepper()
     record = recorder.row_writer(np.ctypeslib.as_array(out))
-    (y_scale, y_offset), (v_scale, v_offset) = signals.output, signals.velocity
-    (u_gain, u_shift), velocity_index = signals.input, signals.velocity_index
+    y_scale, y_offset = signals.output
+    u_gain, u_shift = signals.input
+    derivatives = tuple(zip(signals.derivative_indices, signals.derivatives, strict=True))
     measure, extra = schedule.measure, schedule.input_values
     action_rows, actions, action = schedule.action_rows, schedule.actions, 0
     next_action = action_rows[0]
     controller.reset()
-    control_step, h, nan = controller.step, grid.step, math.nan
-    time_list, (r_list, dr_list, ddr_list) = grid.times.tolist(), (v.tolist() for v in targets)
+    control_step, h = controller.step, grid.step
+    time_list = grid.times.tolist()
+    rows = zip(time_list, zip(*(v.tolist() for v in targets), strict=True), strict=True)
     u = y_measured = 0.0
-    for j in range(n + 1):
+    measured = None
+    for j, (t, ref) in enumerate(rows):
         while j == next_action:
             actions[action](time_list[j])
             action += 1
             next_action = action_rows[action]
         if (code := read()) >= FMI_FAILURE:
-            raise plant.fail(f"reading outputs at t = {time_list[j]:.6g} s", code)
+            raise plant.fail(f"reading outputs at t = {t:.6g} s", code)
         if j % k == 0:
             y = out[0] * y_scale + y_offset
-            if not abs(y - r_list[j]) <= limit:  # also catches NaN
-                return j, "diverged", time_list[j]
+            if not abs(y - ref[0]) <= limit:  # also catches NaN
+                return j, "diverged", t
             if measure is not None:
                 y = y_measured = measure(y, j // k)
-            velocity = out[velocity_index] * v_scale + v_offset \
-                if velocity_index is not None else nan
-            u = control_step(y, velocity, r_list[j], dr_list[j], ddr_list[j])
+            if derivatives:
+                measured = tuple(out[i] * scale + offset for i, (scale, offset) in derivatives)
+            u = control_step(y, measured, ref)
             inp[0] = u * u_gain + u_shift
             if not extra and (code := write()) >= FMI_FAILURE:
-                raise plant.fail(f"writing {input_name} at t = {time_list[j]:.6g} s", code)
+                raise plant.fail(f"writing {input_name} at t = {t:.6g} s", code)
         if extra:
             for position, values in extra:
                 inp[position] = values[j]
             if (code := write()) >= FMI_FAILURE:
-                raise plant.fail(f"writing {', '.join(inputs)} at t = {time_list[j]:.6g} s",
-                                 code)
+                raise plant.fail(f"writing {', '.join(inputs)} at t = {t:.6g} s", code)
         record(j, u, controller.velocity_estimate, y_measured)
-        if j < n and (code := step(time_list[j], h)) >= FMI_FAILURE:
-            raise plant.fail(f"doStep at t = {time_list[j]:.6g} s", code)
+        if j < n and (code := step(t, h)) >= FMI_FAILURE:
+            raise plant.fail(f"doStep at t = {t:.6g} s", code)
     return n + 1, "ok", None
 
 
@@ -235,7 +245,8 @@ def check_perturbations(plant: Plant, scenario: Scenario) -> None:
     ScenarioError, FmuError
         Naming the scenario file, the key and the fix.
     """
-    plant.check_roles(scenario.plant.roles, scenario.source)
+    plant.check_roles(scenario.plant.roles, scenario.source,
+                      input_quantity(scenario.controller.model))
     plant.check_settable(scenario.plant.parameters, scenario.source)
     check_targets(plant, scenario)
 
@@ -274,8 +285,9 @@ def simulate(scenario: Scenario, plant: Plant | None = None) -> SimulationResult
     -------
     SimulationResult
         ``.trace`` with ``time`` [s], ``reference``, ``output``, ``error`` [rad],
-        ``control`` [N·m], the recorded variables and the nominal model's derived
-        signals (:func:`gpi_cosim.models.base.derived_signals`); ``.metrics``.
+        ``control`` (in the input's SI unit: N·m, V or N), the recorded variables and
+        the nominal model's derived signals
+        (:func:`gpi_cosim.models.base.derived_signals`); ``.metrics``.
 
     Raises
     ------

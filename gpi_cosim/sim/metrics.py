@@ -16,6 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: Stands for the input's unit (N·m, V or N) in a :attr:`Metric.unit`.
+INPUT = "{input}"
+
 
 @dataclass(frozen=True)
 class Metric:
@@ -26,9 +29,11 @@ class Metric:
     function : callable
         ``function(*signals) -> float``, on the trace's columns named by ``signals``.
     signals : tuple of str
-        Its arguments, among ``"time"`` [s], ``"error"`` [rad] and ``"control"`` [N·m].
+        Its arguments, among ``"time"`` [s], ``"error"`` [rad] and ``"control"`` (the
+        input, in its SI unit: N·m, V or N).
     unit : str
-        The unit of its value, e.g. ``"rad·s"``.
+        The unit of its value, e.g. ``"rad·s"``; :data:`INPUT` stands for the input's
+        unit (:func:`metric_unit`).
     label : str
         Its short name in figures and tables, e.g. ``"max |e|"``.
     """
@@ -66,12 +71,12 @@ def final_abs_error(e) -> float:
 
 
 def peak_abs_control(u) -> float:
-    """max |u| [N·m]."""
+    """max |u|, in the input's unit [N·m, V or N]."""
     return float(np.max(np.abs(u)))
 
 
 def rms_control(t, u) -> float:
-    """Root mean square torque over the run, sqrt(∫u² dt / T) [N·m]."""
+    """Root mean square input over the run, sqrt(∫u² dt / T) [N·m, V or N]."""
     t = np.asarray(t, dtype=float)
     return float(np.sqrt(np.trapezoid(np.square(u), t) / (t[-1] - t[0])))
 
@@ -112,16 +117,16 @@ def settling_time(t, e, band: float, after: float | None = None) -> float:
 
 
 def time_in_saturation(t, u, limits: tuple[float, float]) -> float:
-    """Time the held torque sits at a limit [s] (each sample holds until the next).
+    """Time the held input sits at a limit [s] (each sample holds until the next).
 
     Parameters
     ----------
     t : array_like
         Time [s].
     u : array_like
-        Applied torque [N·m], held from each time to the next.
+        Applied input [N·m, V or N], held from each time to the next.
     limits : tuple of float
-        (low, high) [N·m].
+        (low, high), in the input's unit.
     """
     t = np.asarray(t, dtype=float)
     u = np.asarray(u, dtype=float)[:-1]
@@ -141,13 +146,23 @@ METRICS: dict[str, Metric] = {
     "itae": Metric(itae, ("time", "error"), "rad·s²", "ITAE"),
     "max_abs_error": Metric(max_abs_error, ("error",), "rad", "max |e|"),
     "final_abs_error": Metric(final_abs_error, ("error",), "rad", "final |e|"),
-    "peak_abs_control": Metric(peak_abs_control, ("control",), "N·m", "peak |u|"),
-    "rms_control": Metric(rms_control, ("time", "control"), "N·m", "RMS u"),
+    "peak_abs_control": Metric(peak_abs_control, ("control",), INPUT, "peak |u|"),
+    "rms_control": Metric(rms_control, ("time", "control"), INPUT, "RMS u"),
 }
 #: The metric keys, in order.
 METRIC_KEYS: tuple[str, ...] = tuple(METRICS)
-#: The unit of each metric.
-METRIC_UNITS: dict[str, str] = {name: metric.unit for name, metric in METRICS.items()}
+
+
+def metric_unit(name: str, input_unit: str = "N·m") -> str:
+    """The unit of metric ``name`` for a loop whose input is in ``input_unit``.
+
+    Examples
+    --------
+    >>> metric_unit("peak_abs_control", "V"), metric_unit("iae", "V")
+    ('V', 'rad·s')
+    """
+    return METRICS[name].unit.replace(INPUT, input_unit)
+
 #: The label of each metric in figures and tables.
 METRIC_LABELS: dict[str, str] = {name: metric.label for name, metric in METRICS.items()}
 
@@ -162,7 +177,7 @@ def trace_metrics(t, e, u) -> dict[str, float]:
     e : array_like
         Tracking error [rad].
     u : array_like
-        Applied torque [N·m].
+        Applied input [N·m, V or N].
     """
     signals = {"time": t, "error": e, "control": u}
     return {name: metric.function(*(signals[s] for s in metric.signals))

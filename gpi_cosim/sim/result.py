@@ -1,6 +1,7 @@
 """The result of one closed-loop run, in the pattern of python-control's TimeResponseData.
 
-Imports: models.base (the model's figure hooks), config (the Scenario type only).
+Imports: models.base (the model's figure hooks and input quantity), fmi.units (unit
+labels), config (the Scenario type only).
 """
 
 from __future__ import annotations
@@ -11,10 +12,16 @@ from typing import TYPE_CHECKING
 
 import pandas as pd
 
-from gpi_cosim.models.base import response_style
+from gpi_cosim.fmi.units import label_unit
+from gpi_cosim.models.base import input_quantity, response_style
 
 if TYPE_CHECKING:
     from gpi_cosim.config.load import Scenario
+
+
+def input_unit(scenario: Scenario) -> str:
+    """The SI unit of the scenario's control input as labels write it: N·m, V or N."""
+    return label_unit(input_quantity(scenario.controller.model))
 
 
 @dataclass
@@ -25,7 +32,8 @@ class SimulationResult:
     ----------
     trace : pandas.DataFrame
         Columns ``time`` [s], ``reference`` [rad], ``output`` [rad], ``error`` = output −
-        reference [rad], ``control`` [N·m, after saturation], ``velocity_estimate``
+        reference [rad], ``control`` [the input after saturation, N·m, V or N:
+        :func:`input_unit`], ``velocity_estimate``
         [rad/s] and every recorded plant variable.
     metrics : dict
         ``iae``, ``ise``, ``itae``, ``max_abs_error``, ``final_abs_error``,
@@ -49,7 +57,10 @@ class SimulationResult:
         The middle panel is the error θ − θ* [rad], unless the controller's nominal
         model draws its own (:func:`gpi_cosim.models.base.response_style`): the
         inertia-wheel pendulum shows θ1 and θ1*, the wheel speed with its
-        flatness-based nominal, and the motor torque.
+        flatness-based nominal, and the motor torque; the flexible joint its motor angle
+        q2 and the DC motor its current i, each against its flatness nominal, and the
+        input against the flatness input u*. The input is labelled with its quantity and
+        unit, e.g. "voltage U [V]".
 
         Parameters
         ----------
@@ -72,8 +83,15 @@ class SimulationResult:
         axes[0].set_ylabel(f"{style.angle} [rad]")
         axes[0].legend(loc="best")
         style.middle_panel(axes[1], trace)
-        axes[2].plot(t, trace["control"], color="C2")
-        axes[2].set_ylabel(f"{style.input_label} [N·m]")
+        quantity = input_quantity(self.scenario.controller.model)
+        if "control_nominal" in trace:
+            axes[2].plot(t, trace["control"], color="C2", label="applied")
+            axes[2].plot(t, trace["control_nominal"], "--", color="k", lw=1,
+                         label="flatness nominal u*")
+            axes[2].legend(loc="best")
+        else:
+            axes[2].plot(t, trace["control"], color="C2")
+        axes[2].set_ylabel(f"{style.input_label or quantity + ' u'} [{label_unit(quantity)}]")
         axes[2].set_xlabel("time t [s]")
         for ax in axes:
             ax.grid(True, alpha=0.3)

@@ -19,7 +19,7 @@ Examples
 --------
 >>> from gpi_cosim.fmi.build import fmu_path, plant_names
 >>> plant_names()
-['InertiaWheelPendulum', 'SingleLinkManipulator']
+['DCMotorLink', 'FlexibleJointManipulator', 'InertiaWheelPendulum', 'SingleLinkManipulator']
 >>> fmu_path("SingleLinkManipulator", fmi_version=3).name
 'SingleLinkManipulator_fmi3.fmu'
 """

@@ -112,6 +112,14 @@ def _c_events(plant: PlantDeclaration) -> list[str]:
     ]
 
 
+def _c_outputs(plant: PlantDeclaration) -> list[str]:
+    """A no-op ``model_outputs()`` when the plant computes no outputs, so model.c need not
+    define it."""
+    if plant.computed_vrs:
+        return []
+    return ["void model_outputs(double *v) { (void)v; }", ""]
+
+
 def _c_model_info(plant: PlantDeclaration) -> list[str]:
     """The ``const ModelInfo model_info`` initializer (field order of fmi_core.h)."""
     flag = {True: "true", False: "false"}
@@ -145,6 +153,7 @@ def generate_c_tables(plant: PlantDeclaration) -> str:
     lines = [_generated_by(plant), '#include "model_gen.h"', ""]
     lines += _c_variable_tables(plant)
     lines += _c_events(plant)
+    lines += _c_outputs(plant)
     lines += _c_model_info(plant)
     return "\n".join(lines)
 

@@ -49,10 +49,11 @@ VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
 #: Keys a ``[[variables]]`` table may hold.
 VARIABLE_KEYS = frozenset({
     "name", "causality", "variability", "unit", "display_unit", "start", "description",
-    "state_start",
+    "state_start", "computed",
 })
 #: Keys a ``[loop]`` table may hold.
-LOOP_KEYS = frozenset({"input", "output", "velocity", "disturbance", "record", "nominal_model"})
+LOOP_KEYS = frozenset({"input", "output", "velocity", "derivatives", "disturbance", "record",
+                       "nominal_model", "nominal_parameters"})
 
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
@@ -117,6 +118,12 @@ class LoopRoles:
         Further outputs recorded in the trace.
     nominal_model : str
         The controller's nominal model (a key of ``gpi_cosim.models.MODELS``).
+    derivatives : tuple of str
+        Outputs giving the angle's derivatives y', y'', … (the measured-derivatives
+        baseline of a model of order above 2); empty for ``(velocity,)``.
+    nominal_parameters : tuple of (str, float)
+        The nominal model's parameters by default: these parameters' start values
+        (their names are the model's keys); empty for the model's own defaults.
     """
 
     input: str
@@ -125,6 +132,8 @@ class LoopRoles:
     disturbance: str | None
     record: tuple[str, ...]
     nominal_model: str
+    derivatives: tuple[str, ...] = ()
+    nominal_parameters: tuple[tuple[str, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -176,6 +185,15 @@ class PlantDeclaration:
     step_size: float | None
     token: str
     loop: LoopRoles | None = None
+
+    @property
+    def computed_vrs(self) -> tuple[int, ...]:
+        """Value references of the ``computed = true`` variables, which model.c's
+        ``model_outputs()`` computes."""
+        states = set(self.state_vrs)
+        return tuple(v.value_reference for v in self.variables
+                     if v.initial == "calculated" and v.value_reference not in states
+                     and v.derivative_of is None and v.event_indicator is None)
 
 
 def _error(toml_path: Path, key: str, message: str) -> BuildError:
@@ -258,6 +276,13 @@ def _other_initial(raw: dict, key: str, vname: str, kind: tuple, fail: Fail) -> 
     causality, variability = kind[:2]
     if "state_start" in raw:
         raise fail(f"{key}.state_start", f"{vname!r} is not listed in model.states")
+    computed = raw.get("computed", False)
+    if computed is not False:
+        if computed is not True or causality not in ("output", "local") or \
+                variability != "continuous" or "start" in raw:
+            raise fail(f"{key}.computed", "true marks a continuous output or local without "
+                       "a start, which model.c's model_outputs() computes from the states")
+        return "calculated"
     start = raw.get("start")
     discrete_local = causality == "local" and variability == "discrete"
     needs_start = (causality in ("parameter", "input") or variability == "constant"
@@ -265,9 +290,9 @@ def _other_initial(raw: dict, key: str, vname: str, kind: tuple, fail: Fail) -> 
     if needs_start and not isinstance(start, (int, float)):
         raise fail(f"{key}.start", f"{causality} {vname!r} needs a numeric start")
     if not needs_start:
-        raise fail(f"{key}.causality", f"{vname!r}: only states may be computed "
-                   "outputs or locals; make it a parameter, input, constant or a "
-                   "discrete local (changed by model_event_update)")
+        raise fail(f"{key}.causality", f"{vname!r}: only states and `computed = true` "
+                   "variables may be continuous outputs or locals; make it a parameter, "
+                   "input, constant or a discrete local (changed by model_event_update)")
     if variability == "constant" and causality not in ("output", "local"):
         raise fail(f"{key}.variability", "a constant must be an output or local")
     return "exact" if causality != "input" else None
@@ -393,17 +418,25 @@ def _loop_roles(raw: dict | None, by_name: dict, fail: Fail) -> LoopRoles | None
     for key in ("input", "output", "nominal_model"):
         if not isinstance(raw.get(key), str):
             raise fail(f"loop.{key}", f"give a name (got {raw.get(key)!r})")
-    record = raw.get("record", [])
-    if not isinstance(record, list):
-        raise fail("loop.record", f"give a list of variable names (got {record!r})")
+    lists = {key: raw.get(key, []) for key in ("record", "derivatives", "nominal_parameters")}
     named = [(key, raw.get(key)) for key in ("input", "output", "velocity", "disturbance")]
-    named += [(f"record[{i}]", name) for i, name in enumerate(record)]
+    for key, names in lists.items():
+        if not isinstance(names, list):
+            raise fail(f"loop.{key}", f"give a list of variable names (got {names!r})")
+        named += [(f"{key}[{i}]", name) for i, name in enumerate(names)]
     for key, name in named:
         if name is not None and (not isinstance(name, str) or name not in by_name):
             raise fail(f"loop.{key}", f"{name!r} is not declared in [[variables]]")
+    for i, name in enumerate(lists["nominal_parameters"]):
+        if by_name[name].causality != "parameter" or by_name[name].start is None:
+            raise fail(f"loop.nominal_parameters[{i}]", f"{name!r} is not a parameter with "
+                       "a start value")
     return LoopRoles(input=raw["input"], output=raw["output"], velocity=raw.get("velocity"),
-                     disturbance=raw.get("disturbance"), record=tuple(record),
-                     nominal_model=raw["nominal_model"])
+                     disturbance=raw.get("disturbance"), record=tuple(lists["record"]),
+                     nominal_model=raw["nominal_model"],
+                     derivatives=tuple(lists["derivatives"]),
+                     nominal_parameters=tuple((name, float(by_name[name].start))
+                                              for name in lists["nominal_parameters"]))
 
 
 def load_plant(plant_dir: Path) -> PlantDeclaration:

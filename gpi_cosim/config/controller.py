@@ -1,0 +1,260 @@
+"""Reading the ``[controller]`` table: the nominal model, its order, the gains and the kind.
+
+:func:`read_controller` builds the :class:`~gpi_cosim.config.schema.ControllerSpec` of a
+scenario. Its nominal model is a built-in one of :data:`gpi_cosim.models.MODELS` (the
+plant's own by default, with the plant's declared parameters when the plant names them
+in its ``[loop]`` table) or a user's ``package.module:Class``. The model's order n sets
+the rest: ``controller.integrals`` defaults to n − 1, the gains are those of a Hurwitz
+polynomial of degree n + m, the reference must be n times differentiable, and the
+measured-derivatives baseline needs n − 1 plant outputs. Every kind is built once here,
+so that what its constructor refuses is a one-line error at load, not mid-sweep.
+
+Imports: config.reader, config.plugin, config.schema, control (the registry and the
+gain design), errors, fmi.units (the input quantities), models, trajectory.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any
+
+from gpi_cosim.config.plugin import is_user_model_kind, user_model
+from gpi_cosim.config.reader import Reader, parameter_unit
+from gpi_cosim.config.schema import ControllerSpec, PlantSpec
+from gpi_cosim.control import CONTROLLERS, Controller
+from gpi_cosim.control.design import (
+    damped_design,
+    poles_design,
+    require_hurwitz,
+    to_physical_time,
+)
+from gpi_cosim.errors import ScenarioError
+from gpi_cosim.fmi.units import label_unit
+from gpi_cosim.models import MODELS
+from gpi_cosim.models.base import INPUT_QUANTITIES, ParameterError, input_quantity, model_order
+from gpi_cosim.trajectory import SMOOTH_STEP_SMOOTHNESS
+
+#: The keys of the [controller] table that every kind reads.
+CONTROLLER_KEYS = ("kind", "sample_period", "integrals", "delay", "torque_limit", "model",
+                   "design")
+
+
+def _built_in_model(read: Reader, kind: str, values: dict, given: bool):
+    """``MODELS[kind]`` built from ``values``: its int fields (``order``) as integers, the
+    others as numbers, required where the class has no default."""
+    cls = MODELS[kind]
+    fields = cls.__dataclass_fields__
+    read.table(values, "controller.model", ("kind",) + tuple(fields))
+    signed = getattr(cls, "signed_parameters", ())
+    arguments = {}
+    for name in values:
+        if name == "kind":
+            continue
+        if fields[name].type in ("int", int):
+            arguments[name] = read.integer(values, name, "controller.model",
+                                           fields[name].default, getattr(cls, "orders", None))
+        else:
+            arguments[name] = read.number(values, name, "controller.model",
+                                          positive=name not in signed,
+                                          unit=parameter_unit(cls, name))
+    for name, field in fields.items():
+        if name not in arguments and field.default is dataclasses.MISSING:
+            unit = parameter_unit(cls, name)
+            where = "" if given else " (the plant declares no nominal parameters)"
+            raise read.error(f"controller.model.{name}", f"is required by the {kind} model"
+                             f"{where}: give it{f' in {unit}' if unit else ''}")
+    try:
+        return cls(**arguments)
+    except ParameterError as error:
+        raise read.error(f"controller.model.{error.key}", str(error)) from None
+
+
+def _nominal_model(read: Reader, table: dict, plant: PlantSpec, folder: Path | None):
+    """The controller's nominal model; the plant's own, with its declared parameters,
+    when the scenario has no ``[controller.model]`` table."""
+    roles = plant.roles
+    given = "model" in table
+    model_table = read.table(table.get("model"), "controller.model", None)
+    if not roles.nominal_model and "kind" not in model_table:
+        raise read.error("controller.model.kind", "is required for a third-party FMU: one of "
+                         f"{', '.join(MODELS)}, or package.module:Class")
+    kind = model_table.get("kind", roles.nominal_model)
+    parameters = {k: v for k, v in model_table.items() if k != "kind"}
+    if is_user_model_kind(kind):
+        return user_model(read, kind, parameters, folder)
+    kind = read.choice(model_table, "kind", "controller.model", roles.nominal_model,
+                       tuple(MODELS))
+    if not given:
+        parameters = dict(roles.nominal_parameters)
+    return _built_in_model(read, kind, parameters, given)
+
+
+def _check_order(read: Reader, table: dict, model, plant: PlantSpec, kind: str) -> int:
+    """n of the model, checked against the reference, the input and the measured outputs."""
+    n = model_order(model)
+    key = "controller.model.order" if "order" in table.get("model", {}) else \
+        "controller.model.kind"
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise read.error(key, f"the model's order must be an integer >= 1, got {n!r}")
+    if n > SMOOTH_STEP_SMOOTHNESS:
+        raise read.error(key, f"an order-{n} model needs a reference {n} times "
+                         "differentiable, and the smooth step (reference.kind = "
+                         f"\"smooth_step\", paper 2.14) is only C{SMOOTH_STEP_SMOOTHNESS}: "
+                         f"use a model of order {SMOOTH_STEP_SMOOTHNESS} or less")
+    quantity = input_quantity(model)
+    if quantity not in INPUT_QUANTITIES:
+        raise read.error("controller.model.kind", f"the model's input_quantity must be one of "
+                         f"{', '.join(INPUT_QUANTITIES)}, got {quantity!r}")
+    if CONTROLLERS[kind].needs_velocity:
+        measured = plant.roles.measured_derivatives()
+        if len(measured) < n - 1:
+            raise read.error("plant.derivatives" if n > 2 else "plant.velocity",
+                             f"{kind} reads the plant's derivatives y', …, y^({n - 1}) of an "
+                             f"order-{n} model: name {n - 1} FMU output(s) in "
+                             "plant.derivatives (plant.velocity is the first)")
+    return n
+
+
+def _gains(read: Reader, table: dict, model, order: int, integrals: int) -> tuple[float, ...]:
+    design = read.table(table.get("design"), "controller.design",
+                        ("time", "chi", "wn", "beta", "gains", "poles"))
+    time = read.choice(design, "time", "controller.design", "normalized",
+                       ("normalized", "physical"))
+    given = [k for k in ("gains", "poles") if k in design]
+    if len(given) > 1 or (given and any(k in design for k in ("chi", "wn", "beta"))):
+        raise read.error("controller.design", "give one of (chi, wn, beta), gains or poles")
+    try:
+        if given:
+            gains = _listed_design(read, given[0], design[given[0]], order, integrals)
+        else:
+            gains = damped_design(read.number(design, "chi", "controller.design", 0.85),
+                                  read.number(design, "wn", "controller.design", 2.0),
+                                  read.number(design, "beta", "controller.design", 2.0),
+                                  integrals, order)
+        # p(s) in both times: the margin is relative, but each rounds its own way
+        other = to_physical_time(gains, model.natural_frequency ** (1 if time == "normalized"
+                                                                    else -1))
+        both = {time: gains, "physical" if time == "normalized" else "normalized": other}
+        gains = both["physical"]
+    except (OverflowError, ArithmeticError):
+        raise read.error("controller.design", "the gains overflow; choose smaller values") \
+            from None
+    if not all(math.isfinite(k) for k in gains):
+        raise read.error("controller.design", f"the gains {gains} are not finite; choose "
+                         "smaller values")
+    try:
+        for name, coefficients in both.items():
+            require_hurwitz(coefficients, time=name)
+    except ScenarioError as error:
+        raise ScenarioError(f"{read.source}: {error}") from None
+    return gains
+
+
+def _listed_design(read: Reader, key: str, values: Any, order: int,
+                   integrals: int) -> tuple[float, ...]:
+    """Gains from ``design.gains``, or from ``design.poles`` (complex ones as "-1+2j")."""
+    path = f"controller.design.{key}"
+    degree = order + integrals
+    if not isinstance(values, list) or len(values) != degree:
+        raise read.error(path, f"must be a list of {degree} values (p(s) of degree n + m = "
+                         f"{order} + {integrals}), got {values!r}")
+    numbers = []
+    for value in values:
+        try:
+            if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+                raise ValueError
+            number = complex(value.replace(" ", "")) if isinstance(value, str) else \
+                float(value)
+        except (ValueError, OverflowError):
+            raise read.error(path, f"{value!r} is not a number" + (
+                " (complex poles as strings, e.g. \"-1+2j\")" if key == "poles" else "")) \
+                from None
+        if not (math.isfinite(number.real) and math.isfinite(number.imag)):
+            raise read.error(path, f"{value!r} is not finite")
+        if key == "gains" and isinstance(number, complex):
+            raise read.error(path, f"gains are real numbers, got {value!r}")
+        numbers.append(number)
+    if key == "gains":
+        return tuple(float(v) for v in numbers)
+    try:
+        return poles_design(numbers)
+    except ValueError as error:
+        raise read.error(path, f"{error}, e.g. [\"-1+2j\", \"-1-2j\", -3]") from None
+
+
+def option_keys() -> tuple[str, ...]:
+    """Every registered kind's own keys, in registry order: a sweep may zip kinds with
+    one shared table, so a key of another kind is allowed (validated, then unused)."""
+    keys = [key for kind in CONTROLLERS.values() for key in kind.scenario_options]
+    return tuple(dict.fromkeys(keys))
+
+
+def _kind_options(read: Reader, table: dict, kind: str) -> dict[str, Any]:
+    """The kind's ``scenario_options`` read from ``table``; given keys of other kinds
+    are checked the same way and dropped."""
+    values = {}
+    for name, cls in CONTROLLERS.items():
+        for key, option in cls.scenario_options.items():
+            if name != kind and key not in table:
+                continue
+            if option.choices is not None:
+                value = read.choice(table, key, "controller", option.default, option.choices)
+            else:
+                value = read.number(table, key, "controller", option.default,
+                                    positive=option.positive)
+            if name == kind:
+                values[key] = value
+    return values
+
+
+def _torque_limits(read: Reader, table: dict, unit: str) -> tuple[float, float]:
+    """``controller.torque_limit``: symmetric (a number) or ``[low, high]``, in the
+    input's SI ``unit`` (N·m, V or N)."""
+    limit = table.get("torque_limit", math.inf)
+    if isinstance(limit, list) and len(limit) == 2:
+        limits = tuple(read.number(dict(enumerate(limit)), i, "controller.torque_limit",
+                                   unit=unit) for i in range(2))
+    else:
+        limit = read.number(table, "torque_limit", "controller", math.inf, positive=True,
+                            unit=unit)
+        limits = (-limit, limit)
+    if not limits[0] < limits[1]:
+        raise read.error("controller.torque_limit", f"low must be below high, got {limits}")
+    return limits
+
+
+def read_controller(read: Reader, data: dict, plant: PlantSpec,
+                    folder: Path | None) -> ControllerSpec:
+    """The scenario's validated ``[controller]`` table.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the file, the dotted key and the fix.
+    """
+    table = read.table(data.get("controller"), "controller", CONTROLLER_KEYS + option_keys())
+    kind = read.choice(table, "kind", "controller", "gpi", tuple(CONTROLLERS))
+    if CONTROLLERS[kind].needs_velocity and not plant.roles.measured_derivatives():
+        raise read.error("controller.kind", f"{kind} reads the plant's velocity: set "
+                         "plant.velocity (or plant.derivatives) to the FMU output(s) that "
+                         "give it")
+    model = _nominal_model(read, table, plant, folder)
+    order = _check_order(read, table, model, plant, kind)
+    integrals = read.integer(table, "integrals", "controller", order - 1, range(0, 6))
+    spec = ControllerSpec(
+        kind=kind,
+        sample_period=read.number(table, "sample_period", "controller", 1e-3, positive=True),
+        integrals=integrals,
+        delay=read.integer(table, "delay", "controller", 0, (0, 1)),
+        torque_limits=_torque_limits(read, table, label_unit(input_quantity(model))),
+        model=model,
+        gains=_gains(read, table, model, order, integrals),
+        options=_kind_options(read, table, kind),
+    )
+    try:
+        Controller.from_spec(spec)
+    except ScenarioError as error:
+        raise ScenarioError(f"{read.source}: {error}") from None
+    return spec

@@ -1,0 +1,222 @@
+"""Structural estimates of order n: the chain of integrators that GPI and the observer share.
+
+A nominal model of order n (:mod:`gpi_cosim.models.base`) is
+``y^(n) = Σ_{k<n} D^k φ_k(y) + b u``, ``D = d/dt``. In the observer canonical form,
+with ``ζ_0 = y``,
+
+    ζ_i' = ζ_{i+1} + φ_{n−1−i}(y)   (i < n − 1),     ζ_{n−1}' = φ_0(y) + b u,
+
+and the derivatives of y follow from the chain as
+
+    y^(i) = ζ_i + Σ_{r=1}^{i} D^{i−r} φ_{n−r}(y)                  (i = 1 … n − 1),
+
+each ``D^l φ(y(t))`` by Faà di Bruno from φ's y-derivatives and the lower derivatives
+of y (:func:`time_derivative`). The chain's input is known: the applied input ``u`` and
+functions of the measured ``y``. So the chain integrated from its value at rest is
+GPI's structural estimate (paper 2.11 for n = 2: ``ŷ' = ∫(a(y) + b u) − c (y − y(0))``),
+wrong only by a polynomial in t when the initial conditions are not those of rest;
+with an output injection it is an observer whose error obeys linear dynamics.
+
+Sampled, the chain advances over one sample by its exact solution for inputs that are
+polynomials on the sample (:class:`Chain`): the held input exactly (it is piecewise
+constant), and each φ_k(y) by its ``rule``:
+
+- ``"trapezoid"``: the linear interpolant of its samples at both ends of the sample;
+  for n = 2 this is the trapezoid rule;
+- ``"quadratic"``: the quadratic through its last three samples (the first sample of a
+  run takes the linear one); for the first integral, the Adams–Moulton rule
+  ``h (5 φ_k+1 + 8 φ_k − φ_k−1) / 12``;
+- ``"hold"``: held at its value at the start of the sample, as the input is;
+- ``"euler"``: every integrator of the chain by forward Euler, the input too.
+
+Forward Euler is the weak choice at high order: the chain's integrators feed each other,
+and large coefficients (a stiff joint's K/J) multiply every local error.
+
+Imports: nothing of gpi_cosim.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+#: The sampled integration rules of the chain.
+RULES = ("trapezoid", "quadratic", "hold", "euler")
+
+
+def interpolant_weights(q: int, rule: str) -> tuple[float, float, float]:
+    """Weights of ``(φ_k−1, φ_k, φ_k+1)`` in the q-fold integral over one sample, in units of
+    ``h^q/q!``, of the rule's interpolant of φ.
+
+    The q-fold integral of f over [0, h] from zero is ``∫_0^h (h − s)^(q−1)/(q−1)! f(s) ds``.
+
+    Examples
+    --------
+    >>> [round(w * 12, 12) for w in interpolant_weights(1, "quadratic")]
+    [-1.0, 8.0, 5.0]
+    """
+    if rule == "trapezoid":
+        return 0.0, q / (q + 1), 1 / (q + 1)
+    if rule != "quadratic":
+        return 0.0, 1.0, 0.0
+    # ∫_0^1 (1−x)^(q−1) x^j dx = (q−1)! j! / (q+j)!, so in units of 1/q!:
+    moment = [math.factorial(q) * math.factorial(j) / math.factorial(q + j) for j in range(3)]
+    # Lagrange basis on x = −1, 0, 1: x(x−1)/2, 1 − x², x(x+1)/2
+    return ((moment[2] - moment[1]) / 2, moment[0] - moment[2], (moment[2] + moment[1]) / 2)
+
+
+def time_derivative(jet: Sequence[float], rates: Sequence[float], order: int) -> float:
+    """``D^order φ(y(t))`` by Faà di Bruno.
+
+    Parameters
+    ----------
+    jet : sequence of float
+        ``(φ(y), φ'(y), …)``, at least ``order + 1`` entries (y-derivatives).
+    rates : sequence of float
+        ``(y', y'', …)``, at least ``order`` entries [rad/s, rad/s², …].
+    order : int
+        l ≥ 0.
+
+    Returns
+    -------
+    float
+        ``Σ_{r=1}^{l} φ^(r)(y) B_{l,r}(y', …, y^(l−r+1))``, B the partial Bell polynomials;
+        ``φ(y)`` for l = 0.
+
+    Examples
+    --------
+    >>> time_derivative((0.0, 2.0, 3.0), (5.0, 7.0), 2)   # φ'' y'² + φ' y''
+    89.0
+    """
+    if order == 0:
+        return jet[0]
+    if order == 1:
+        return jet[1] * rates[0]
+    bell = [[1.0]]  # bell[a][r] = B_{a,r}
+    for a in range(1, order + 1):
+        row = [0.0] * (a + 1)
+        for r in range(1, a + 1):
+            row[r] = sum(math.comb(a - 1, i - 1) * rates[i - 1] * bell[a - i][r - 1]
+                         for i in range(1, a - r + 2))
+        bell.append(row)
+    return sum(jet[r] * bell[order][r] for r in range(1, order + 1))
+
+
+def derivatives(zeta: Sequence[float], jets: Sequence[Sequence[float]]) -> list[float]:
+    """``(y', …, y^(n−1))`` from the chain: ``y^(i) = ζ_i + Σ_r D^{i−r} φ_{n−r}(y)``.
+
+    Parameters
+    ----------
+    zeta : sequence of float
+        ``(ζ_0, …, ζ_{n−1})``; ζ_0 is not used (y is measured).
+    jets : sequence of sequence of float
+        The model's ``terms(y)``: for each k, ``(φ_k(y), …, φ_k^(k)(y))``.
+    """
+    n = len(jets)
+    rates: list[float] = []
+    for i in range(1, n):
+        value = zeta[i]
+        for r in range(1, i + 1):
+            value += time_derivative(jets[n - r], rates, i - r)
+        rates.append(value)
+    return rates
+
+
+def drift(jets: Sequence[Sequence[float]], rates: Sequence[float]) -> list[float]:
+    """The terms ``D^k φ_k(y)`` of ``y^(n)``, k = 0 … n − 1 [rad/s^n], given
+    ``rates = (y', …, y^(n−1))``."""
+    return [time_derivative(jet, rates, k) for k, jet in enumerate(jets)]
+
+
+def rest_state(y: float, jets: Sequence[Sequence[float]]) -> list[float]:
+    """The chain at rest at angle y: ``ζ_0 = y``, ``ζ_i = −φ_{n−i}(y)`` (all y^(i) = 0)."""
+    n = len(jets)
+    return [y] + [-jets[n - i][0] for i in range(1, n)]
+
+
+def state_from(y: float, rates: Sequence[float], jets: Sequence[Sequence[float]]) -> list[float]:
+    """The chain whose derivatives are ``rates = (y', …, y^(n−1))`` at angle y."""
+    n = len(jets)
+    zeta = [y]
+    for i in range(1, n):
+        zeta.append(rates[i - 1] - sum(time_derivative(jets[n - r], rates, i - r)
+                                       for r in range(1, i + 1)))
+    return zeta
+
+
+class Chain:
+    """The chain of :mod:`this module <gpi_cosim.control.structural>` advanced over samples.
+
+    Parameters
+    ----------
+    order : int
+        n ≥ 1.
+    sample_period : float
+        h [s].
+    rule : {"trapezoid", "quadratic", "hold", "euler"}
+        How the functions of y are integrated over a sample (the input is held).
+    first : int
+        The first state advanced: 1 when ζ_0 = y is measured and not needed (GPI),
+        0 for an observer.
+    """
+
+    def __init__(self, order: int, sample_period: float, rule: str = "trapezoid",
+                 first: int = 1):
+        if rule not in RULES:
+            raise ValueError(f"rule must be one of {RULES}, got {rule!r}")
+        h, n = sample_period, order
+        self.order, self.rule, self.first, self.h = n, rule, first, h
+        #: h^q / q!: the state's own propagation, and q-fold integrals of a held value
+        self.powers = [h**q / math.factorial(q) for q in range(n + 1)]
+        self.weights = [interpolant_weights(q, rule) for q in range(n + 1)]
+        #: the first sample of a quadratic rule has no sample before it
+        self.first_weights = [interpolant_weights(q, "trapezoid" if rule == "quadratic"
+                                                  else rule) for q in range(n + 1)]
+
+    def forcing(self, jets: Sequence[Sequence[float]]) -> list[float]:
+        """The functions of y that drive each state: ``f_i = φ_{n−1−i}(y)``."""
+        n = self.order
+        return [jets[n - 1 - i][0] for i in range(n)]
+
+    def advance(self, zeta: list[float], before: Sequence[float], after: Sequence[float],
+                b_input: float, older: Sequence[float] | None = None) -> list[float]:
+        """The chain one sample later.
+
+        Parameters
+        ----------
+        zeta : list of float
+            ``(ζ_0, …, ζ_{n−1})`` at the start of the sample.
+        before, after : sequence of float
+            :meth:`forcing` at the start and the end of the sample.
+        b_input : float
+            b times the input held over the sample [rad/s^n].
+        older : sequence of float, optional
+            :meth:`forcing` one sample before ``before``, for the quadratic rule; None at
+            the first sample.
+
+        Returns
+        -------
+        list of float
+            The chain at the end of the sample (states below ``first`` unchanged).
+        """
+        n, h = self.order, self.h
+        new = list(zeta)
+        if self.rule == "euler":
+            for i in range(self.first, n):
+                drive = before[i] + (zeta[i + 1] if i < n - 1 else b_input)
+                new[i] = zeta[i] + h * drive
+            return new
+        powers = self.powers
+        weights = self.weights if older is not None else self.first_weights
+        older = older if older is not None else before
+        for i in range(self.first, n):
+            value = zeta[i]
+            last = n - 1 - i
+            for r in range(last + 1):
+                if r:
+                    value += powers[r] * zeta[i + r]
+                wm, w0, w1 = weights[r + 1]
+                driven = wm * older[i + r] + w0 * before[i + r] + w1 * after[i + r]
+                value += powers[r + 1] * (b_input + driven if r == last else driven)
+            new[i] = value
+        return new

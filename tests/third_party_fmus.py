@@ -11,6 +11,7 @@ MeOnlyLink         Model Exchange only (FMI 2); ``q``, ``qd``, ``tau_motor``
 NoResetLink        Co-Simulation without reset (fmiXReset returns fmiError); FMI 2 and 3
 LinearDrive        ``J y'' = -c y' + k u`` and a belt carriage ``carriage_position`` [m]
 PreflightSegfault  raises SIGSEGV in its equations once t > ``crash_time``
+MillivoltMotor     the DCMotorLink plant with its voltage ``U_mV`` in mV; FMI 2, CS
 ================== ================================================================
 
 Folders under tests/fmus/ that other test modules own (the sweep's crash and hang FMUs)
@@ -30,7 +31,7 @@ from gpi_cosim.fmi.build import build_plant
 
 FOLDER = Path(__file__).resolve().parent / "fmus"
 OURS = ("DegreePendulum", "Fmi3OnlyArm", "MeOnlyLink", "NoResetLink", "LinearDrive",
-        "PreflightSegfault")
+        "PreflightSegfault", "MillivoltMotor")
 
 _BUILT: dict[str, dict[int, Path]] = {}
 

@@ -1,9 +1,12 @@
-"""A user's own nominal model, the worked example of the nominal-model protocol.
+"""A user's own nominal models, the worked examples of the nominal-model protocol.
 
-A scenario names it by import path, ``controller.model.kind = "user_models:DampedInertia"``,
+A scenario names one by import path, ``controller.model.kind = "user_models:VoltageDrive"``,
 and gives its constructor's keyword arguments beside ``kind``; gpi-cosim imports the
-module from ``sys.path`` or from the scenario's folder. The controllers use only ``b``,
-``c``, ``natural_frequency`` and ``a(y)`` of the model ``y'' = a(y) - c y' + b u``.
+module from ``sys.path`` or from the scenario's folder. A model of order n,
+``y^(n) = Σ_k d^k/dt^k φ_k(y) + b u``, states ``order``, ``input_quantity``, ``b``,
+``natural_frequency`` and ``terms(y)`` (:class:`VoltageDrive`, order 3). A second-order
+model may keep the shorter protocol ``y'' = a(y) − c y' + b u``: ``b``, ``c``,
+``natural_frequency`` and ``a(y)`` (:class:`DampedInertia`).
 """
 
 from __future__ import annotations
@@ -51,3 +54,78 @@ class DampedInertia:
     def a(self, y: float) -> float:
         """No drift: a(y) = 0 [rad/s²]."""
         return 0.0
+
+
+@dataclass(frozen=True)
+class VoltageDrive:
+    """A DC motor driving an inertia through its voltage: order 3, no gravity.
+
+    ``J θ'' = −d θ' + k i`` and ``L i' = U − R i − k θ'`` seen from θ are
+    ``θ''' = −(d/J + R/L) θ'' − (R d + k²)/(L J) θ' + k/(L J) U``: two linear terms,
+    ``φ_2 = −(d/J + R/L) θ`` and ``φ_1 = −(R d + k²)/(L J) θ``, and ``φ_0 = 0``.
+
+    Parameters
+    ----------
+    J : float
+        Inertia on the shaft [kg·m²].
+    R : float
+        Armature resistance [Ω].
+    L : float
+        Armature inductance [H].
+    k : float
+        Torque (and back-emf) constant [N·m/A].
+    damping : float
+        d [N·m·s/rad].
+    bandwidth : float
+        The time scale ω0 [rad/s] that normalizes time.
+    """
+
+    J: float
+    R: float
+    L: float
+    k: float
+    damping: float = 0.0
+    bandwidth: float = 10.0
+
+    order = 3
+    input_quantity = "voltage"
+
+    @property
+    def b(self) -> float:
+        """Input gain k / (L J) [rad/s³ per V]."""
+        return self.k / (self.L * self.J)
+
+    @property
+    def natural_frequency(self) -> float:
+        """ω0 [rad/s]."""
+        return self.bandwidth
+
+    def terms(self, y: float):
+        """``(φ_k(y), …, φ_k^(k)(y))`` for k = 0, 1, 2: all linear in y."""
+        second = -(self.damping / self.J + self.R / self.L)
+        first = -(self.R * self.damping + self.k**2) / (self.L * self.J)
+        return (0.0,), (first * y, first), (second * y, second, 0.0)
+
+
+@dataclass(frozen=True)
+class ChainOfIntegrators:
+    """``y^(n) = u``, of any order n (a float from the scenario, made an integer).
+
+    Parameters
+    ----------
+    n : float
+        The order.
+    """
+
+    n: float = 5.0
+    natural_frequency = 1.0
+    b = 1.0
+
+    @property
+    def order(self) -> int:
+        """n as an integer."""
+        return int(self.n)
+
+    def terms(self, y: float):
+        """No drift: every φ_k is 0."""
+        return tuple((0.0,) * (k + 1) for k in range(self.order))

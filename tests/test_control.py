@@ -129,7 +129,8 @@ def test_reconstructor_is_exact_for_held_torque_and_linear_drift():
     for rule, expected in (("trapezoid", exact), ("quadratic", exact), ("euler", exact - h**2),
                            ("hold", exact - h**2)):
         chain = Chain(2, h, rule)
-        assert chain.advance([0.0, 0.0], [0.0, 0.0], [0.0, 2 * h], b_u)[1] == \
+        before, after = ((0.0,), (0.0, 0.0)), ((2 * h,), (0.0, 0.0))  # terms(y): a, −c y
+        assert chain.advance([0.0, 0.0], before, after, b_u)[1] == \
             pytest.approx(expected, rel=1e-14), rule
 
 

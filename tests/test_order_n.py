@@ -66,14 +66,16 @@ def _linear_plant_errors(rule: str, h: float) -> float:
         return ((0.0,), (0.0, 0.0), (-alpha * y, -alpha, 0.0), (0.0, 0.0, 0.0, 0.0))
 
     chain, x = Chain(4, h, rule), np.zeros(4)
-    zeta, before, older, worst = rest_state(0.0, jets(0.0)), chain.forcing(jets(0.0)), None, 0.0
+    zeta, before, older, worst = rest_state(0.0, jets(0.0)), jets(0.0), None, 0.0
     for k in range(int(round(1 / h))):
         u = math.sin(3 * k * h)
         x = step[:4, :4] @ x + step[:4, 4] * u
-        after = chain.forcing(jets(x[0]))
+        after = jets(x[0])
         zeta = chain.advance(zeta, before, after, b * u, older)
         older, before = before, after
-        worst = max(worst, float(np.max(np.abs(np.array(derivatives(zeta, jets(x[0]))) - x[1:]))))
+        rates = derivatives(zeta, after)
+        assert chain.rates(zeta, after) == rates  # the unrolled update, term for term
+        worst = max(worst, float(np.max(np.abs(np.array(rates) - x[1:]))))
     return worst
 
 
@@ -88,6 +90,12 @@ def test_the_chain_state_of_zero_derivatives_is_the_rest_state():
     jets = ((0.3,), (0.1, 2.0), (0.5, -1.0, 0.2))
     assert state_from(0.4, (0.0, 0.0), jets) == rest_state(0.4, jets)
     assert derivatives(state_from(0.4, (1.5, -2.0), jets), jets) == pytest.approx([1.5, -2.0])
+
+
+def test_the_unrolled_rates_are_the_reference_formula_with_nonlinear_terms():
+    jets = ((0.3,), (0.1, 2.0), (0.5, -1.0, 0.2), (0.7, 0.4, -0.3, 0.9))
+    zeta = [0.2, -1.1, 0.6, 2.5]
+    assert Chain(4, 1e-3).rates(zeta, jets) == derivatives(zeta, jets)
 
 
 @pytest.mark.parametrize(("order", "integrals"), [(2, 1), (3, 2), (4, 3), (4, 0)])

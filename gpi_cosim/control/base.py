@@ -110,6 +110,7 @@ class Controller(abc.ABC):
     def __init__(self, options: ControllerOptions):
         self.options = options
         self.sample_period = options.sample_period
+        self._limits, self._delay = options.torque_limits, options.delay  # read per sample
         self.reset()
 
     @classmethod
@@ -190,11 +191,11 @@ class Controller(abc.ABC):
             The applied input (N·m, V or N), after saturation and delay.
         """
         command = self._command(y, measured, reference)
-        low, high = self.options.torque_limits
+        low, high = self._limits
         clipped = low if command < low else (high if command > high else command)
         self.saturated = clipped != command
         self.saturated_steps += self.saturated
-        if self.options.delay:
+        if self._delay:
             clipped, self._pending = self._pending, clipped
         self.applied = clipped
         self.steps += 1

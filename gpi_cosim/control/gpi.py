@@ -25,7 +25,7 @@ from collections.abc import Sequence
 
 from gpi_cosim.control.base import ControllerOptions, ScenarioOption
 from gpi_cosim.control.linearizing import LinearizingController
-from gpi_cosim.control.structural import RULES, Chain, derivatives, rest_state
+from gpi_cosim.control.structural import RULES, Chain, rest_state
 from gpi_cosim.models import NominalModel
 
 #: The reconstructors: how the chain integrates over a sample; ``"auto"`` is the
@@ -80,17 +80,15 @@ class GPIController(LinearizingController):
     def _reset(self) -> None:
         super()._reset()
         self._zeta: list[float] = []
-        self._forcing: list[float] = []
-        self._older: list[float] | None = None
+        self._before = self._older = None
 
     def _rates(self, y, measured, jets):
         """The chain advanced from the previous sample, started at rest at y(0)."""
-        forcing = self.chain.forcing(jets)
         if self.steps:
-            self._zeta = self.chain.advance(self._zeta, self._forcing, forcing,
+            self._zeta = self.chain.advance(self._zeta, self._before, jets,
                                             self._b * self.applied, self._older)
-            self._older = self._forcing
+            self._older = self._before
         else:
             self._zeta = rest_state(y, jets)
-        self._forcing = forcing
-        return derivatives(self._zeta, jets)
+        self._before = jets
+        return self.chain.rates(self._zeta, jets)

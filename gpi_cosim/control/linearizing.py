@@ -84,12 +84,15 @@ def linearizing_input(y: float, rates: Sequence[float], reference: Sequence[floa
     """
     n = len(jets)
     v = reference[n]
-    for i in range(n):
-        estimate = rates[n - 2 - i] if i < n - 1 else y
-        v -= gains[i] * (estimate - reference[n - 1 - i])
+    for i in range(n - 1):
+        v -= gains[i] * (rates[n - 2 - i] - reference[n - 1 - i])
+    v -= gains[n - 1] * (y - reference[0])
     v += xi
-    for k, jet in enumerate(jets):
-        v -= time_derivative(jet, rates, k)
+    v -= jets[0][0]
+    if n > 1:
+        v -= jets[1][1] * rates[0]
+        for k in range(2, n):
+            v -= time_derivative(jets[k], rates, k)
     return v / b
 
 

@@ -30,7 +30,7 @@ import numpy as np
 
 from gpi_cosim.control.base import ControllerOptions, ScenarioOption
 from gpi_cosim.control.linearizing import LinearizingController
-from gpi_cosim.control.structural import Chain, derivatives, state_from
+from gpi_cosim.control.structural import Chain, state_from
 from gpi_cosim.errors import ScenarioError
 from gpi_cosim.models import NominalModel
 
@@ -130,19 +130,17 @@ class ObserverController(LinearizingController):
     def _reset(self) -> None:
         super()._reset()
         self._zeta: list[float] = []
-        self._forcing: list[float] = []
-        self._older: list[float] | None = None
+        self._before = self._older = None
 
     def _rates(self, y, measured, jets):
-        forcing = self.chain.forcing(jets)
         if self.steps:
             innovation = self._y_previous - self._zeta[0]
-            zeta = self.chain.advance(self._zeta, self._forcing, forcing,
-                                      self._b * self.applied, self._older)
+            zeta = self.chain.advance(self._zeta, self._before, jets, self._b * self.applied,
+                                      self._older)
             self._zeta = [z + gain * innovation for z, gain in zip(zeta, self.L, strict=True)]
-            self._older = self._forcing
+            self._older = self._before
         else:
             start = [self.initial_velocity] + [0.0] * (self.order - 2)
             self._zeta = state_from(y, start[:self.order - 1], jets)
-        self._forcing = forcing
-        return derivatives(self._zeta, jets)
+        self._before = jets
+        return self.chain.rates(self._zeta, jets)

@@ -43,6 +43,9 @@ from collections.abc import Sequence
 #: The sampled integration rules of the chain.
 RULES = ("trapezoid", "quadratic", "hold", "euler")
 
+#: A model's ``terms(y)``: for each k, ``(φ_k(y), φ_k'(y), …, φ_k^(k)(y))``.
+Jets = Sequence[Sequence[float]]
+
 
 def interpolant_weights(q: int, rule: str) -> tuple[float, float, float]:
     """Weights of ``(φ_k−1, φ_k, φ_k+1)`` in the q-fold integral over one sample, in units of
@@ -115,8 +118,8 @@ def derivatives(zeta: Sequence[float], jets: Sequence[Sequence[float]]) -> list[
     n = len(jets)
     rates: list[float] = []
     for i in range(1, n):
-        value = zeta[i]
-        for r in range(1, i + 1):
+        value = zeta[i] + jets[n - i][0]  # r = i: D^0 φ_{n−i}, the value
+        for r in range(1, i):
             value += time_derivative(jets[n - r], rates, i - r)
         rates.append(value)
     return rates
@@ -126,6 +129,16 @@ def drift(jets: Sequence[Sequence[float]], rates: Sequence[float]) -> list[float
     """The terms ``D^k φ_k(y)`` of ``y^(n)``, k = 0 … n − 1 [rad/s^n], given
     ``rates = (y', …, y^(n−1))``."""
     return [time_derivative(jet, rates, k) for k, jet in enumerate(jets)]
+
+
+def drift_sum(jets: Sequence[Sequence[float]], rates: Sequence[float]) -> float:
+    """``Σ_k D^k φ_k(y)`` [rad/s^n]: :func:`drift` summed in order (the hot path's)."""
+    total = jets[0][0]
+    if len(jets) > 1:
+        total += jets[1][1] * rates[0]
+        for k in range(2, len(jets)):
+            total += time_derivative(jets[k], rates, k)
+    return total
 
 
 def rest_state(y: float, jets: Sequence[Sequence[float]]) -> list[float]:
@@ -164,34 +177,67 @@ class Chain:
                  first: int = 1):
         if rule not in RULES:
             raise ValueError(f"rule must be one of {RULES}, got {rule!r}")
-        h, n = sample_period, order
-        self.order, self.rule, self.first, self.h = n, rule, first, h
-        #: h^q / q!: the state's own propagation, and q-fold integrals of a held value
-        self.powers = [h**q / math.factorial(q) for q in range(n + 1)]
-        self.weights = [interpolant_weights(q, rule) for q in range(n + 1)]
-        #: the first sample of a quadratic rule has no sample before it
-        self.first_weights = [interpolant_weights(q, "trapezoid" if rule == "quadratic"
-                                                  else rule) for q in range(n + 1)]
+        self.order, self.rule, self.first, self.h = order, rule, first, sample_period
+        #: The update's source, for the first sample and for the others: the formulas of
+        #: :meth:`advance` for this order, rule and h, unrolled (a run calls it at every
+        #: sample, and Python pays for every loop iteration).
+        self.sources = (self._source("trapezoid" if rule == "quadratic" else rule),
+                        self._source(rule))
+        self._first_update, self._update = (_compiled(source) for source in self.sources)
+        #: :func:`derivatives` for this order, unrolled the same way.
+        self.rates = _compiled(_rates_source(order), time_derivative=time_derivative)
 
-    def forcing(self, jets: Sequence[Sequence[float]]) -> list[float]:
-        """The functions of y that drive each state: ``f_i = φ_{n−1−i}(y)``."""
-        n = self.order
-        return [jets[n - 1 - i][0] for i in range(n)]
+    def _source(self, rule: str) -> str:
+        """``update(zeta, before, after, b_input, older) -> list`` as Python source.
 
-    def advance(self, zeta: list[float], before: Sequence[float], after: Sequence[float],
-                b_input: float, older: Sequence[float] | None = None) -> list[float]:
+        State i of n advances over h by its exact solution for polynomial inputs:
+        ``ζ_i + Σ_{r≥1} h^r/r! ζ_{i+r} + Σ_r h^(r+1)/(r+1)! (interpolant weights of
+        f_{i+r}) + h^(n−i)/(n−i)! b u``; forward Euler is ``ζ_i + h (ζ_{i+1} + f_i)``.
+        ``before`` and the others are the model's ``terms(y)``, ``f_i`` their
+        ``[n − 1 − i][0]``.
+        """
+        n, h = self.order, self.h
+        rows = []
+        for i in range(n):
+            if i < self.first:
+                rows.append(f"zeta[{i}]")
+            elif rule == "euler":
+                drive = f"zeta[{i + 1}]" if i < n - 1 else "b_input"
+                rows.append(f"zeta[{i}] + {h!r} * (before[{n - 1 - i}][0] + {drive})")
+            else:
+                rows.append(self._exact_row(i, rule))
+        return ("def update(zeta, before, after, b_input, older):\n"
+                f"    return [{', '.join(rows)}]\n")
+
+    def _exact_row(self, i: int, rule: str) -> str:
+        n, h = self.order, self.h
+        row, last = f"zeta[{i}]", n - 1 - i
+        for r in range(last + 1):
+            if r:
+                row += f" + {h**r / math.factorial(r)!r} * zeta[{i + r}]"
+            weights = zip(interpolant_weights(r + 1, rule), ("older", "before", "after"),
+                          strict=True)
+            driven = " + ".join(f"{w!r} * {name}[{n - 1 - i - r}][0]" for w, name in weights
+                                if w)
+            held = "b_input + " if r == last else ""
+            row += f" + {h ** (r + 1) / math.factorial(r + 1)!r} * ({held}({driven}))"
+        return row
+
+    def advance(self, zeta: list[float], before: Jets, after: Jets, b_input: float,
+                older: Jets | None = None) -> list[float]:
         """The chain one sample later.
 
         Parameters
         ----------
         zeta : list of float
             ``(ζ_0, …, ζ_{n−1})`` at the start of the sample.
-        before, after : sequence of float
-            :meth:`forcing` at the start and the end of the sample.
+        before, after : sequence of sequence of float
+            The model's ``terms(y)`` at the start and the end of the sample: the state
+            ``ζ_i`` is driven by ``f_i = φ_{n−1−i}(y)``.
         b_input : float
             b times the input held over the sample [rad/s^n].
-        older : sequence of float, optional
-            :meth:`forcing` one sample before ``before``, for the quadratic rule; None at
+        older : sequence of sequence of float, optional
+            ``terms(y)`` one sample before ``before``, for the quadratic rule; None at
             the first sample.
 
         Returns
@@ -199,24 +245,28 @@ class Chain:
         list of float
             The chain at the end of the sample (states below ``first`` unchanged).
         """
-        n, h = self.order, self.h
-        new = list(zeta)
-        if self.rule == "euler":
-            for i in range(self.first, n):
-                drive = before[i] + (zeta[i + 1] if i < n - 1 else b_input)
-                new[i] = zeta[i] + h * drive
-            return new
-        powers = self.powers
-        weights = self.weights if older is not None else self.first_weights
-        older = older if older is not None else before
-        for i in range(self.first, n):
-            value = zeta[i]
-            last = n - 1 - i
-            for r in range(last + 1):
-                if r:
-                    value += powers[r] * zeta[i + r]
-                wm, w0, w1 = weights[r + 1]
-                driven = wm * older[i + r] + w0 * before[i + r] + w1 * after[i + r]
-                value += powers[r + 1] * (b_input + driven if r == last else driven)
-            new[i] = value
-        return new
+        if older is None:
+            return self._first_update(zeta, before, after, b_input, before)
+        return self._update(zeta, before, after, b_input, older)
+
+
+def _rates_source(order: int) -> str:
+    """``update(zeta, jets) -> list``: :func:`derivatives` of order n as Python source."""
+    n, rows = order, []
+    for i in range(1, n):
+        row = f"zeta[{i}] + jets[{n - i}][0]"
+        for r in range(1, i):
+            l, k = i - r, n - r  # D^l φ_k, on the rates computed so far
+            row += f" + jets[{k}][1] * rates[0]" if l == 1 else \
+                f" + time_derivative(jets[{k}], rates, {l})"
+        rows.append(f"    rates.append({row})")
+    return "def update(zeta, jets):\n    rates = []\n" + "".join(f"{r}\n" for r in rows) + \
+        "    return rates\n"
+
+
+def _compiled(source: str, **names):
+    """The function ``update`` that ``source`` defines (our own generated text), with
+    ``names`` in its globals."""
+    namespace: dict = dict(names)
+    exec(compile(source, "<gpi_cosim.control.structural.Chain>", "exec"), namespace)  # noqa: S102
+    return namespace["update"]

@@ -114,12 +114,15 @@ def input_quantity(model: Any) -> str:
 
 
 def terms_of(model: Any) -> Callable[[float], Sequence[Jet]]:
-    """``model.terms``, or :meth:`SecondOrder.terms` built from its ``a`` and ``c``."""
+    """``model.terms``, or :meth:`SecondOrder.terms` built from its ``a`` and ``c``.
+
+    A second-order model's ``c`` is read once here (models may compute it), as the
+    controllers read ``b``.
+    """
     terms = getattr(model, "terms", None)
-    if terms is not None:
+    if terms is not None and getattr(type(model), "terms", None) is not SecondOrder.terms:
         return terms
-    c = model.c
-    a = model.a
+    c, a = model.c, model.a
     return lambda y: ((a(y),), (-c * y, -c))
 
 

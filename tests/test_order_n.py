@@ -155,7 +155,8 @@ def test_the_input_is_the_flatness_input(plant, plant_fmus):
     t = result.trace["time"].to_numpy()
     q, dq, ddq, d3q, d4q = result.scenario.reference.evaluate(t, 4)
     weight = p["m"] * p["g"] * p["l"]
-    if plant == "FlexibleJointManipulator":  # I q1'' = mgl sin q1 − K (q1 − q2); J q2'' = K (q1 − q2) + u
+    if plant == "FlexibleJointManipulator":
+        # I q1'' = mgl sin q1 − K (q1 − q2); J q2'' = K (q1 − q2) + u
         q2_acceleration = ddq + (p["I"] * d4q - weight * (np.cos(q) * ddq - np.sin(q) * dq**2)) \
             / p["K"]
         nominal = p["J"] * q2_acceleration + p["I"] * ddq - weight * np.sin(q)

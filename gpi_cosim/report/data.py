@@ -7,7 +7,8 @@ sweep's base scenario at most once, for labels and for repeating runs
 (:meth:`Store.scenario_for`). The tables: :func:`summary_table` (per controller),
 :func:`winners` (sentences), :func:`worst_runs` and :func:`reproduce_command`.
 
-Imports: errors, config (the base scenario, the keys' units, ``toml_value``), sim.metrics
+Imports: errors, config (the base scenario, the keys' units, ``toml_value``), sim.result
+(the input's unit), sim.metrics
 (the metrics' labels and units), batch (the store's files, ``scenario_for``). batch
 never imports report.
 """
@@ -38,7 +39,8 @@ from gpi_cosim.config.load import load_scenario
 from gpi_cosim.config.overrides import toml_value
 from gpi_cosim.config.schema import Scenario, key_unit
 from gpi_cosim.errors import GpiCosimError
-from gpi_cosim.sim.metrics import METRIC_KEYS, METRICS
+from gpi_cosim.sim.metrics import METRIC_KEYS, METRICS, metric_unit
+from gpi_cosim.sim.result import input_unit
 
 #: The swept keys that tell controllers apart.
 CONTROLLER_KEYS = ("controller.kind", "controller.integrals")
@@ -181,8 +183,25 @@ class Store:
                 axes.append(key)
         return axes
 
+    @property
+    def input_unit(self) -> str:
+        """The SI unit of the loop's input (N·m, V or N): its first run's (a store per plant
+        holds one plant), or the sweep scenario's."""
+        try:
+            if len(self.runs):
+                return input_unit(self.scenario_for(self.runs.iloc[0]))
+            return input_unit(self.base_scenario())
+        except Exception:  # noqa: BLE001 - a moved scenario: say what the unit is of
+            return "input unit"
+
+    def metric_unit(self, metric: str) -> str:
+        """The unit of ``metric`` in this sweep (the input's, for the input's metrics)."""
+        return metric_unit(metric, self.input_unit)
+
     def unit(self, key: str) -> str:
         """The unit of a swept key: the schema's, the FMU's for a plant parameter."""
+        if key == "controller.torque_limit":
+            return self.input_unit
         unit = key_unit(key)
         if unit is not None:
             return unit
@@ -412,8 +431,9 @@ def summary_table(store: Store) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def winners(summary: pd.DataFrame) -> list[str]:
-    """Sentences naming, for each metric, the controller with the lowest median."""
+def winners(summary: pd.DataFrame, input_unit: str = "N·m") -> list[str]:
+    """Sentences naming, for each metric, the controller with the lowest median; the
+    input's metrics in ``input_unit``."""
     sentences = []
     if len(summary) < 2:
         return ["only one controller was swept: nothing to compare"]
@@ -424,7 +444,7 @@ def winners(summary: pd.DataFrame) -> list[str]:
         ranked = summary.assign(v=column).dropna(subset=["v"]).sort_values("v")
         best, runner = ranked.iloc[0], ranked.iloc[1] if len(ranked) > 1 else None
         text = (f"{METRICS[metric].label}: <b>{html.escape(best['controller'])}</b> "
-                f"(median {best['v']:.3g} {METRICS[metric].unit}")
+                f"(median {best['v']:.3g} {metric_unit(metric, input_unit)}")
         if runner is not None:
             text += f" vs {html.escape(runner['controller'])} {runner['v']:.3g}"
         sentences.append(text + ")")

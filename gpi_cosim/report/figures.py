@@ -71,7 +71,7 @@ def sensitivity_figure(store: Store, metric: str = "max_abs_error"):
             bottom.plot(x, success, marker="o", ms=3, color=color, label=name)
         if plotted:
             top.set_yscale("log")
-            top.set_ylabel(f"{METRICS[metric].label} [{METRICS[metric].unit}] (ok runs)")
+            top.set_ylabel(f"{METRICS[metric].label} [{store.metric_unit(metric)}] (ok runs)")
             top.set_xlabel(_label(store, key))
             top.legend(fontsize="small")
             top.grid(True, alpha=0.3, which="both")
@@ -156,7 +156,8 @@ def heatmap_figure(store: Store, metric: str = "max_abs_error"):
             success[i, j] = (cell["status"] == "ok").mean()
         image = ax.pcolormesh(np.arange(len(xs) + 1), np.arange(len(ys) + 1), value,
                               cmap="viridis", shading="flat")
-        fig.colorbar(image, ax=ax, label=f"log10 {METRICS[metric].label} [{METRICS[metric].unit}]")
+        fig.colorbar(image, ax=ax,
+                     label=f"log10 {METRICS[metric].label} [{store.metric_unit(metric)}]")
         bad = np.argwhere(success < 1)
         for i, j in bad:
             ax.text(j + 0.5, i + 0.5, "×", ha="center", va="center", color="red", fontsize=14)
@@ -232,8 +233,8 @@ def response_figure(store: Store):
         axes[0][0].plot(t, trace["output"], **style)
         axes[1][0].plot(t, trace["error"], **style)
         axes[2][0].plot(t, trace["control"], **style)
-    for ax, label in zip(axes[:, 0], ("angle [rad]", "error [rad]", "torque [N·m]"),
-                         strict=True):
+    for ax, label in zip(axes[:, 0], ("angle [rad]", "error [rad]",
+                                      f"input u [{store.input_unit}]"), strict=True):
         for time in event_times:
             ax.axvline(time, color="red", ls=":", lw=1)
         ax.set_ylabel(label)

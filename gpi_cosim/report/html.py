@@ -146,7 +146,7 @@ def _plant_section(store: Store, plant: str, index: int, metric: str,
     html_summary = '<div class="wide">' + _table(summary[columns]) + "</div>"
     return f"""<h2>{html.escape(plant)}</h2>
 <h3>Summary</h3>
-<ul>{"".join(f"<li>{s}</li>" for s in winners(summary))}</ul>
+<ul>{"".join(f"<li>{s}</li>" for s in winners(summary, store.input_unit))}</ul>
 {html_summary}
 <h3>Worst runs, and how to repeat them</h3><ul>{worst_html}</ul>
 <h3>Responses</h3>{figures["responses"]}

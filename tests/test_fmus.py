@@ -710,3 +710,23 @@ def test_the_loop_table_is_optional_and_checked(tmp_path):
         load_plant(plant_dir)
     (plant_dir / "model.toml").write_text(TOY_TOML + loop.replace('"y"', '"x"'))
     assert load_plant(plant_dir).loop.output == "x"
+
+
+STIFF = {"DCMotorLink": dict(L=1e-3), "FlexibleJointManipulator": dict(K=1000.0)}
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+@pytest.mark.parametrize("plant", list(STIFF))
+def test_the_cs_solver_meets_its_tolerance_on_a_faster_plant(driver, plant, version):
+    """An electrical pole at R/L = 1000 rad/s, a spring mode at 250 rad/s: the substeps halve
+    until the error per doStep meets solver_tolerance; with it off, the fixed substeps miss."""
+    errors = {}
+    for tolerance in (None, 0.0):
+        d = driver(plant, version, "cs")
+        overrides = FORCED[plant] | STIFF[plant]
+        if tolerance is not None:
+            overrides = overrides | {"solver_tolerance": tolerance}
+        d.initialize(**overrides)
+        got, t = run_cs(d, STATES[plant], 1e-3, 2.0)
+        errors[tolerance] = np.max(np.abs(got - reference_solution(plant, d.md, overrides, t)))
+    assert errors[None] < 1e-8 < errors[0.0]

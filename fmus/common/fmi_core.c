@@ -380,6 +380,48 @@ static CoreStatus substeps_with_events(Instance *inst, const char *function, dou
     return CORE_OK;
 }
 
+/* RK4 of the step h with N, then 2N equal substeps, N doubling from the max_substep count
+ * until the two results agree within the tolerance: RK4's error of the 2N result is about
+ * (x_2N - x_N)/15, required below tolerance * (1 + |x|) in every state. The result is the
+ * Richardson extrapolation x_2N + (x_2N - x_N)/15, of fifth order. */
+static CoreStatus tolerance_substeps(Instance *inst, const char *function, double t, double h,
+                                     long substeps, double tolerance)
+{
+    const ModelInfo *mi = &model_info;
+    unsigned n = mi->n_states, i;
+    double *w = inst->work;
+    double *x = w + mi->n_vars;
+    double *k1 = x + n, *k2 = k1 + n, *k3 = k2 + n, *k4 = k3 + n, *xs = k4 + n;
+    double *x0 = xs + n, *coarse = x0 + n;
+    size_t bytes = sizeof(double) * n;
+    long count = substeps, j;
+
+    memcpy(x0, x, bytes);
+    for (j = 0; j < count; j++) {
+        rk4_substep(w, t + (double)j * (h / count), h / count, x, k1, k2, k3, k4, xs);
+    }
+    for (;;) {
+        double worst = 0.0;
+        memcpy(coarse, x, bytes);
+        memcpy(x, x0, bytes);
+        count *= 2;
+        if ((double)count > MAX_SUBSTEPS) {
+            return core_error(inst, function, "no substep meets %s = %g in the step from t = %g "
+                              "(stiff?)", mi->names[mi->vr_tolerance], tolerance, t);
+        }
+        for (j = 0; j < count; j++) {
+            rk4_substep(w, t + (double)j * (h / count), h / count, x, k1, k2, k3, k4, xs);
+        }
+        for (i = 0; i < n; i++) {
+            double error = fabs(x[i] - coarse[i]) / (15.0 * (1.0 + fabs(x[i])));
+            if (!(error <= worst)) worst = error;  /* NaN counts as too large */
+        }
+        if (worst <= tolerance) break;
+    }
+    for (i = 0; i < n; i++) x[i] += (x[i] - coarse[i]) / 15.0;
+    return CORE_OK;
+}
+
 CoreStatus core_do_step(Instance *inst, const char *function, double t, double h)
 {
     const ModelInfo *mi = &model_info;
@@ -420,6 +462,10 @@ CoreStatus core_do_step(Instance *inst, const char *function, double t, double h
     for (i = 0; i < n; i++) x[i] = inst->v[mi->state_vrs[i]];
     if (mi->n_event_indicators > 0) {
         if (substeps_with_events(inst, function, t, substeps, dt, h)) return CORE_ERROR;
+    } else if (mi->vr_tolerance < mi->n_vars && inst->v[mi->vr_tolerance] > 0.0) {
+        if (tolerance_substeps(inst, function, t, h, substeps, inst->v[mi->vr_tolerance])) {
+            return CORE_ERROR;
+        }
     } else {
         for (j = 0; j < substeps; j++) {
             rk4_substep(w, t + (double)j * dt, dt, x, k1, k2, k3, k4, xs);

@@ -48,6 +48,7 @@ typedef struct {
     const unsigned *state_start_vrs; /* VR of the parameter holding each state's initial value */
     unsigned vr_time;
     unsigned vr_max_substep;       /* fixed parameter: largest RK4 substep [s] */
+    unsigned vr_tolerance;         /* fixed parameter: error per doStep; n_vars: none */
     bool has_cs, has_me, can_reset;
     unsigned n_event_indicators;   /* number of event indicators z[] (0: no state events) */
     const unsigned *event_indicator_vrs; /* VR of the local variable mirroring each z[i] */

@@ -138,6 +138,7 @@ def _c_model_info(plant: PlantDeclaration) -> list[str]:
         "    state_start_vrs,",
         "    0,",
         f"    {plant.max_substep_vr},",
+        f"    {plant.tolerance_vr if plant.tolerance_vr is not None else 'N_VARIABLES'},",
         f"    {flag['cs' in plant.interfaces]},",
         f"    {flag['me' in plant.interfaces]},",
         f"    {flag[plant.can_reset]},",

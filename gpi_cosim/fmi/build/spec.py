@@ -42,6 +42,7 @@ else:  # pragma: no cover
 FMI_VERSIONS = (2, 3)
 INTERFACES = ("cs", "me")
 MAX_SUBSTEP_NAME = "solver_max_substep"
+TOLERANCE_NAME = "solver_tolerance"
 
 CAUSALITIES = ("independent", "parameter", "calculatedParameter", "input", "output", "local")
 VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
@@ -152,6 +153,8 @@ class PlantDeclaration:
         Per state: its value reference, that of its derivative, that of its start parameter.
     max_substep_vr : int
         Value reference of ``solver_max_substep`` [s].
+    tolerance_vr : int or None
+        Value reference of ``solver_tolerance`` [-], if ``[solver]`` gives a tolerance.
     event_indicator_vrs : tuple of int
         Value references of the event indicators, in ``z[]`` order.
     fmi_versions : tuple of int
@@ -185,6 +188,7 @@ class PlantDeclaration:
     step_size: float | None
     token: str
     loop: LoopRoles | None = None
+    tolerance_vr: int | None = None
 
     @property
     def computed_vrs(self) -> tuple[int, ...]:
@@ -228,7 +232,7 @@ def _check_name(raw: dict, key: str, names: list, fail: Fail) -> str:
     vname = raw.get("name")
     if not _is_identifier(vname):
         raise fail(f"{key}.name", f"{vname!r} is not an identifier")
-    if names.count(vname) > 1 or vname in ("time", MAX_SUBSTEP_NAME):
+    if names.count(vname) > 1 or vname in ("time", MAX_SUBSTEP_NAME, TOLERANCE_NAME):
         raise fail(f"{key}.name", f"{vname!r} is declared twice or reserved")
     unknown = set(raw) - VARIABLE_KEYS
     if unknown:
@@ -356,17 +360,31 @@ def _add_derivatives(variables: list[Variable], by_name: dict, state_names: list
     return derivative_vrs
 
 
-def _add_solver(variables: list[Variable], solver: dict, fail: Fail) -> int:
-    """Append the fixed parameter ``solver_max_substep`` [s]; return its value reference."""
+def _add_solver(variables: list[Variable], solver: dict, fail: Fail) -> tuple[int, int | None]:
+    """Append the fixed parameters ``solver_max_substep`` [s] and, when ``[solver]`` gives a
+    ``tolerance``, ``solver_tolerance`` [-]; return their value references."""
+    unknown = set(solver) - {"max_substep", "tolerance"}
+    if unknown:
+        raise fail("solver", f"unknown keys {sorted(unknown)}; allowed: max_substep, tolerance")
     max_substep = float(solver.get("max_substep", 1e-4))
     if not max_substep > 0:
         raise fail("solver.max_substep", "must be positive")
     max_substep_vr = len(variables)
     variables.append(Variable(
         MAX_SUBSTEP_NAME, max_substep_vr, "parameter", "fixed", "exact", max_substep, "s", None,
-        "largest substep of the fixed-step RK4 solver used by Co-Simulation doStep",
+        "largest substep of the RK4 solver used by Co-Simulation doStep",
     ))
-    return max_substep_vr
+    if "tolerance" not in solver:
+        return max_substep_vr, None
+    tolerance = solver["tolerance"]
+    if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or tolerance < 0:
+        raise fail("solver.tolerance", f"must be a number >= 0, got {tolerance!r}")
+    variables.append(Variable(
+        TOLERANCE_NAME, len(variables), "parameter", "fixed", "exact", float(tolerance), None,
+        None, "error per doStep of the CS solver, relative to 1 + |state|: the RK4 substeps "
+        "double until met (0: the substeps of solver_max_substep)",
+    ))
+    return max_substep_vr, len(variables) - 1
 
 
 def _add_event_indicators(variables: list[Variable], raw_events, fail: Fail) -> list[int]:
@@ -473,7 +491,7 @@ def load_plant(plant_dir: Path) -> PlantDeclaration:
     by_name = {v.name: v for v in variables}
     _check_states(by_name, state_names, state_start_names, fail)
     derivative_vrs = _add_derivatives(variables, by_name, state_names, fail)
-    max_substep_vr = _add_solver(variables, data.get("solver", {}), fail)
+    max_substep_vr, tolerance_vr = _add_solver(variables, data.get("solver", {}), fail)
     event_indicator_vrs = _add_event_indicators(variables, model.get("event_indicators", 0),
                                                 fail)
     versions, interfaces = _versions_and_interfaces(model, fail)
@@ -487,7 +505,8 @@ def load_plant(plant_dir: Path) -> PlantDeclaration:
         derivative_vrs=tuple(derivative_vrs),
         state_start_vrs=tuple(by_name[state_start_names[s]].value_reference
                               for s in state_names),
-        max_substep_vr=max_substep_vr, event_indicator_vrs=tuple(event_indicator_vrs),
+        max_substep_vr=max_substep_vr, tolerance_vr=tolerance_vr,
+        event_indicator_vrs=tuple(event_indicator_vrs),
         fmi_versions=versions, interfaces=interfaces,
         can_reset=bool(model.get("can_reset", True)),
         start_time=float(experiment.get("start_time", 0.0)),

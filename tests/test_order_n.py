@@ -328,3 +328,15 @@ def test_an_input_in_millivolts_is_converted_within_its_quantity(tmp_path, test_
         ours.metrics["peak_abs_control"], rel=1e-9)  # V, not mV
     assert theirs.metrics["max_abs_error"] == pytest.approx(ours.metrics["max_abs_error"],
                                                             rel=1e-6)
+
+
+@pytest.mark.parametrize(("plant", "middle", "bottom"), [
+    ("DCMotorLink", "current i [A]", "voltage U [V]"),
+    ("FlexibleJointManipulator", "joint deflection q2 − q1 [rad]", "motor torque u [N·m]")])
+def test_response_figure_names_the_motor_side_and_the_input_with_units(plant, middle, bottom):
+    figure = simulate(scenario(plant, 1e-3, stop=1.5)).plot()
+    axes = figure.get_axes()
+    assert [ax.get_ylabel() for ax in axes[1:]] == [middle, bottom]
+    plant_line, nominal_line = axes[1].get_lines()[:2]  # the plant against its nominal
+    assert np.max(np.abs(plant_line.get_ydata() - nominal_line.get_ydata())) < 0.05 * \
+        np.max(np.abs(nominal_line.get_ydata()))

@@ -101,15 +101,19 @@ class FlexibleJoint:
         return self.nominal(reference, trace["time"])
 
     def response_style(self, trace) -> ResponseStyle:
-        """q1, the motor torque, and the motor angle q2 [rad] against its nominal."""
+        """q1, the motor torque, and the motor angle q2 against its nominal (as the
+        joint's deflection q2 − q1 [rad])."""
         return ResponseStyle(angle="q1", input_label="motor torque u",
                              middle_panel=draw_motor_angle)
 
 
 def draw_motor_angle(ax, trace) -> None:
-    """The motor angle q2 [rad] of the plant (if recorded) and its flatness nominal."""
+    """The motor angle q2 of the plant (if recorded) against its flatness nominal q2*, as
+    the joint's deflection from the link, q2 − q1 and q2* − q1* [rad]: q2 itself is
+    drawn over q1 at this scale."""
     if "q2" in trace:
-        ax.plot(trace["time"], trace["q2"], label="motor angle q2 (plant)")
-    ax.plot(trace["time"], trace["motor_angle_nominal"], "--", label="flatness nominal q2*")
-    ax.set_ylabel("motor angle q2 [rad]")
+        ax.plot(trace["time"], trace["q2"] - trace["output"], label="q2 − q1 (plant)")
+    ax.plot(trace["time"], trace["motor_angle_nominal"] - trace["reference"], "--",
+            label="q2* − q1* (flatness nominal)")
+    ax.set_ylabel("joint deflection q2 − q1 [rad]")
     ax.legend(loc="best")

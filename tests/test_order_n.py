@@ -204,6 +204,8 @@ def _dc_offset(s) -> float:
 
 
 def test_an_unknown_initial_velocity_is_absorbed_by_n_minus_1_integrals():
+    """Over this run: the estimate error ramps, and cos θ times it (θ = −π/2 + e) grows,
+    so after some 30 s the loop is lost all the same (README, "Beyond the paper")."""
     full = simulate(scenario("DCMotorLink", 1e-3, stop=6.0, parameters={"omega0": 0.5}))
     assert full.scenario.controller.integrals == 2
     assert full.metrics["final_abs_error"] < 1e-4
@@ -252,6 +254,21 @@ def test_the_full_and_the_reduced_motor_model_each_hold_where_theory_says():
 
 
 # --- what the order brings to the scenario ----------------------------------------------------
+
+
+def test_the_default_model_is_the_plant_as_the_scenario_sets_it():
+    """plant.parameters move the plant's own nominal model; a [controller.model] table
+    without kind changes single keys of it; with kind it is the whole model."""
+    s = scenario("FlexibleJointManipulator", 1e-3, parameters={"K": 96.0})
+    assert s.controller.model.K == 96.0 and s.controller.model.I == 0.08
+    s = scenario("FlexibleJointManipulator", 1e-3, model={"K": 90.0})
+    assert s.controller.model.K == 90.0 and s.controller.model.J == 0.02
+    mismatch = scenario("FlexibleJointManipulator", 1e-3, parameters={"K": 96.0},
+                        model={"K": 100.0})
+    assert mismatch.controller.model.K == 100.0
+    s = scenario("DCMotorLink", 1e-3, model={"kind": "dc_motor", "J": 0.01, "R": 1.0,
+                                             "k": 0.5, "order": 2})
+    assert (s.controller.model.m, s.controller.model.order) == (0.0, 2)  # the table alone
 
 
 def test_the_defaults_follow_the_order():
@@ -340,3 +357,31 @@ def test_response_figure_names_the_motor_side_and_the_input_with_units(plant, mi
     plant_line, nominal_line = axes[1].get_lines()[:2]  # the plant against its nominal
     assert np.max(np.abs(plant_line.get_ydata() - nominal_line.get_ydata())) < 0.05 * \
         np.max(np.abs(nominal_line.get_ydata()))
+
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+
+
+@pytest.mark.parametrize(("name", "max_error", "limit"), [("flexible_joint", 5e-3, None),
+                                                          ("dc_motor_link", 2e-2, 12.0)])
+def test_the_order_n_scenarios_track_from_the_angle_alone(name, max_error, limit):
+    result = simulate(load_scenario(SCENARIOS / f"{name}.toml"))
+    assert result.metrics["status"] == "ok"
+    assert result.metrics["max_abs_error"] < max_error
+    assert result.metrics["final_abs_error"] < 1e-5
+    if limit is not None:  # the 12 V supply binds: u* asks for more
+        assert result.metrics["peak_abs_control"] == pytest.approx(limit)
+        assert np.max(np.abs(result.trace["control_nominal"])) > limit
+
+
+@pytest.mark.parametrize(("name", "runs", "parameter"), [("sweep_flexible_joint", 56, "K"),
+                                                         ("sweep_dc_motor", 60, "L")])
+def test_the_order_n_sweeps_plan_exact_models(name, runs, parameter):
+    from gpi_cosim.batch.plan import plan_sweep, scenario_for
+
+    base = load_scenario(SCENARIOS / f"{name}.toml")
+    plan = plan_sweep(base)
+    assert len(plan.runs) == runs
+    for run in list(plan.runs)[::7]:
+        s = scenario_for(base, run.values)
+        assert getattr(s.controller.model, parameter) == s.plant.parameters[parameter]

@@ -382,8 +382,10 @@ static CoreStatus substeps_with_events(Instance *inst, const char *function, dou
 
 /* RK4 of the step h with N, then 2N equal substeps, N doubling from the max_substep count
  * until the two results agree within the tolerance: RK4's error of the 2N result is about
- * (x_2N - x_N)/15, required below tolerance * (1 + |x|) in every state. The result is the
- * Richardson extrapolation x_2N + (x_2N - x_N)/15, of fifth order. */
+ * (x_2N - x_N)/15, required below tolerance * (1 + |x|) in every state. Once doubling no
+ * longer shrinks that estimate fourfold (RK4 shrinks it sixteenfold), it is round-off, not
+ * truncation, and the step is done. The result is the Richardson extrapolation
+ * x_2N + (x_2N - x_N)/15, of fifth order. */
 static CoreStatus tolerance_substeps(Instance *inst, const char *function, double t, double h,
                                      long substeps, double tolerance)
 {
@@ -394,6 +396,7 @@ static CoreStatus tolerance_substeps(Instance *inst, const char *function, doubl
     double *k1 = x + n, *k2 = k1 + n, *k3 = k2 + n, *k4 = k3 + n, *xs = k4 + n;
     double *x0 = xs + n, *coarse = x0 + n;
     size_t bytes = sizeof(double) * n;
+    double previous = INFINITY;
     long count = substeps, j;
 
     memcpy(x0, x, bytes);
@@ -416,7 +419,8 @@ static CoreStatus tolerance_substeps(Instance *inst, const char *function, doubl
             double error = fabs(x[i] - coarse[i]) / (15.0 * (1.0 + fabs(x[i])));
             if (!(error <= worst)) worst = error;  /* NaN counts as too large */
         }
-        if (worst <= tolerance) break;
+        if (worst <= tolerance || (worst > 0.25 * previous && isfinite(worst))) break;
+        previous = worst;
     }
     for (i = 0; i < n; i++) x[i] += (x[i] - coarse[i]) / 15.0;
     return CORE_OK;

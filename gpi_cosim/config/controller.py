@@ -2,8 +2,9 @@
 
 :func:`read_controller` builds the :class:`~gpi_cosim.config.schema.ControllerSpec` of a
 scenario. Its nominal model is a built-in one of :data:`gpi_cosim.models.MODELS` (the
-plant's own by default, with the plant's declared parameters when the plant names them
-in its ``[loop]`` table) or a user's ``package.module:Class``. The model's order n sets
+plant's own by default: for a plant whose ``[loop]`` table names its nominal parameters,
+the plant as the scenario sets it, ``plant.parameters`` included) or a user's
+``package.module:Class``. The model's order n sets
 the rest: ``controller.integrals`` defaults to n − 1, the gains are those of a Hurwitz
 polynomial of degree n + m, the reference must be n times differentiable, and the
 measured-derivatives baseline needs n − 1 plant outputs. Every kind is built once here,
@@ -41,7 +42,7 @@ CONTROLLER_KEYS = ("kind", "sample_period", "integrals", "delay", "torque_limit"
                    "design")
 
 
-def _built_in_model(read: Reader, kind: str, values: dict, given: bool):
+def _built_in_model(read: Reader, kind: str, values: dict):
     """``MODELS[kind]`` built from ``values``: its int fields (``order``) as integers, the
     others as numbers, required where the class has no default."""
     cls = MODELS[kind]
@@ -62,20 +63,30 @@ def _built_in_model(read: Reader, kind: str, values: dict, given: bool):
     for name, field in fields.items():
         if name not in arguments and field.default is dataclasses.MISSING:
             unit = parameter_unit(cls, name)
-            where = "" if given else " (the plant declares no nominal parameters)"
-            raise read.error(f"controller.model.{name}", f"is required by the {kind} model"
-                             f"{where}: give it{f' in {unit}' if unit else ''}")
+            raise read.error(f"controller.model.{name}", f"is required by the {kind} model: "
+                             f"give it{f' in {unit}' if unit else ''}")
     try:
         return cls(**arguments)
     except ParameterError as error:
         raise read.error(f"controller.model.{error.key}", str(error)) from None
 
 
+def plant_nominal_parameters(plant: PlantSpec) -> dict[str, float]:
+    """The plant's own nominal parameters: the values its ``[loop]`` table names
+    (``nominal_parameters``), with the scenario's ``plant.parameters`` applied; empty for a
+    plant that names none (its model's own defaults are used)."""
+    declared = dict(plant.roles.nominal_parameters)
+    return declared | {k: v for k, v in plant.parameters.items() if k in declared}
+
+
 def _nominal_model(read: Reader, table: dict, plant: PlantSpec, folder: Path | None):
-    """The controller's nominal model; the plant's own, with its declared parameters,
-    when the scenario has no ``[controller.model]`` table."""
+    """The controller's nominal model.
+
+    With ``controller.model.kind`` given, the ``[controller.model]`` table is the whole
+    model. Without it, the model is the plant's own kind, built from the plant's nominal
+    parameters (:func:`plant_nominal_parameters`) with the table's keys changed.
+    """
     roles = plant.roles
-    given = "model" in table
     model_table = read.table(table.get("model"), "controller.model", None)
     if not roles.nominal_model and "kind" not in model_table:
         raise read.error("controller.model.kind", "is required for a third-party FMU: one of "
@@ -86,9 +97,9 @@ def _nominal_model(read: Reader, table: dict, plant: PlantSpec, folder: Path | N
         return user_model(read, kind, parameters, folder)
     kind = read.choice(model_table, "kind", "controller.model", roles.nominal_model,
                        tuple(MODELS))
-    if not given:
-        parameters = dict(roles.nominal_parameters)
-    return _built_in_model(read, kind, parameters, given)
+    if "kind" not in model_table:
+        parameters = plant_nominal_parameters(plant) | parameters
+    return _built_in_model(read, kind, parameters)
 
 
 def _check_order(read: Reader, table: dict, model, plant: PlantSpec, kind: str) -> int:

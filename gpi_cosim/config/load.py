@@ -40,7 +40,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-from gpi_cosim.config.controller import read_controller
+from gpi_cosim.config.controller import plant_nominal_parameters, read_controller
 from gpi_cosim.config.overrides import parse_override, set_dotted
 from gpi_cosim.config.reader import Reader
 from gpi_cosim.config.schema import (
@@ -409,7 +409,8 @@ PARTS = (
     ScenarioPart("simulation", ("simulation",), _read_simulation),
     ScenarioPart("plant", ("plant",), _read_plant),
     ScenarioPart("controller", ("controller",), _read_controller, ("plant",),
-                 lambda parts: parts["plant"].roles),
+                 lambda parts: (parts["plant"].roles,
+                                tuple(plant_nominal_parameters(parts["plant"]).items()))),
     ScenarioPart("run_length", (), _read_run_length, ("simulation", "controller"),
                  lambda parts: (parts["simulation"], parts["controller"].sample_period)),
     ScenarioPart("reference", ("reference",), _read_reference, ("simulation",),

@@ -10,11 +10,13 @@ the error.
 
 From a state other than rest the estimates are wrong by polynomials in t of degree up
 to n − 2, coming from the unknown initial conditions; ``m = n − 1`` integrals (the
-default, 1 for the paper) absorb them. When some ``φ_k`` (k ≥ 1) is nonlinear, the law
-multiplies an estimate error by a function of y (the flexible joint's ``cos q1``
-times ŷ'), which is no longer polynomial: the integrals compensate an unknown initial
-velocity only approximately there. ``m = 0`` is the paper's law (2.9), whose error
-settles at ``k2 y'(0) / k1`` for n = 2.
+default, 1 for the paper) absorb them when every ``φ_k`` with k ≥ 1 is linear. When one
+is not (the DC motor's ``(m g l/Jt) sin θ`` in φ_1, the flexible joint's
+``(m g l/I) sin q1`` in φ_2), the law multiplies those growing estimate errors by
+functions of y (``cos θ``, ``cos q1``, ``sin q1``), which is no polynomial in t: an
+unknown initial velocity is then compensated only for a while, and the loop is lost
+once the product grows (README, "Beyond the paper"). ``m = 0`` is the paper's law
+(2.9), whose error settles at ``k2 y'(0) / k1`` for n = 2.
 
 Imports: models, control.base, control.linearizing, control.structural.
 """

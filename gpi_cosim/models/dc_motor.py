@@ -57,7 +57,7 @@ class DCMotor:
     damping: float = 0.0
     m: float = 0.0
     l: float = 0.0
-    g: float = 9.81
+    g: float = 9.8
     order: int = 3
 
     #: Parameters that may be zero or negative; config requires the others to be > 0.

@@ -45,7 +45,7 @@ class FlexibleJoint:
     K: float
     m: float = 0.0
     l: float = 0.0
-    g: float = 9.81
+    g: float = 9.8
 
     #: Parameters that may be zero or negative; config requires the others to be > 0.
     signed_parameters = ("m", "l")

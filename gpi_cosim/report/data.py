@@ -37,6 +37,7 @@ from gpi_cosim.batch.store import (
 )
 from gpi_cosim.config.load import load_scenario
 from gpi_cosim.config.overrides import toml_value
+from gpi_cosim.config.reader import parameter_unit
 from gpi_cosim.config.schema import Scenario, key_unit
 from gpi_cosim.errors import GpiCosimError
 from gpi_cosim.sim.metrics import METRIC_KEYS, METRICS, metric_unit
@@ -207,6 +208,12 @@ class Store:
             return unit
         if key.startswith("plant.parameters."):
             return self._fmu_unit(key.rsplit(".", 1)[1])
+        if key.startswith("controller.model."):
+            try:
+                model = type(self.base_scenario().controller.model)
+            except Exception:  # noqa: BLE001 - a moved scenario: no unit to give
+                return "as in the scenario"
+            return parameter_unit(model, key.rsplit(".", 1)[1]) or "as in the scenario"
         return "as in the scenario"
 
     def _fmu_unit(self, name: str) -> str:

@@ -37,8 +37,8 @@ LAYERS = {
     "sim": {"errors", "models", "control", "perturbations", "trajectory", "fmi", "config"},
     "batch": {"errors", "config", "sim", "fmi", "models", "control", "perturbations"},
     "preflight": {"errors", "config", "sim", "fmi", "batch", "models", "perturbations"},
-    "report": {"errors", "config", "sim", "fmi", "batch", "models", "control",
-               "perturbations"},
+    "report": {"errors", "config", "config.reader", "sim", "fmi", "batch", "models",
+               "control", "perturbations"},
     "export": {"errors", "config", "sim", "fmi", "models", "control", "trajectory",
                "perturbations"},
     "cli": None,  # the top: may import anything

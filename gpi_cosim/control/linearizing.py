@@ -6,7 +6,8 @@ and estimates ``ŷ', …, ŷ^(n−1)`` of the angle's derivatives,
     v = y*^(n) − Σ_{i<n} k_{m+i} (ŷ^(i) − y*^(i)) + ξ,   ξ = −k_{m−1} ∫e − … − k_0 ∫…∫e,
     u = (v − Σ_k D^k φ_k(y)) / b,                             e = y − y*, ŷ^(0) = y,
 
-each ``D^k φ_k`` evaluated on the estimates (:func:`gpi_cosim.control.structural.drift`),
+each ``D^k φ_k`` evaluated on the estimates by the chain rule
+(:func:`gpi_cosim.control.structural.time_derivative`),
 so that with perfect estimates the error obeys
 ``p(s) = s^(n+m) + k_{n+m−1} s^(n+m−1) + … + k_0``. For n = 2 this is
 ``u = (y*'' − k_{m+1}(ŷ' − y*') − k_m e + ξ − a(y) + c ŷ') / b``. The controllers differ

@@ -125,22 +125,6 @@ def derivatives(zeta: Sequence[float], jets: Sequence[Sequence[float]]) -> list[
     return rates
 
 
-def drift(jets: Sequence[Sequence[float]], rates: Sequence[float]) -> list[float]:
-    """The terms ``D^k φ_k(y)`` of ``y^(n)``, k = 0 … n − 1 [rad/s^n], given
-    ``rates = (y', …, y^(n−1))``."""
-    return [time_derivative(jet, rates, k) for k, jet in enumerate(jets)]
-
-
-def drift_sum(jets: Sequence[Sequence[float]], rates: Sequence[float]) -> float:
-    """``Σ_k D^k φ_k(y)`` [rad/s^n]: :func:`drift` summed in order (the hot path's)."""
-    total = jets[0][0]
-    if len(jets) > 1:
-        total += jets[1][1] * rates[0]
-        for k in range(2, len(jets)):
-            total += time_derivative(jets[k], rates, k)
-    return total
-
-
 def rest_state(y: float, jets: Sequence[Sequence[float]]) -> list[float]:
     """The chain at rest at angle y: ``ζ_0 = y``, ``ζ_i = −φ_{n−i}(y)`` (all y^(i) = 0)."""
     n = len(jets)

@@ -7,7 +7,8 @@ sweep's base scenario at most once, for labels and for repeating runs
 (:meth:`Store.scenario_for`). The tables: :func:`summary_table` (per controller),
 :func:`winners` (sentences), :func:`worst_runs` and :func:`reproduce_command`.
 
-Imports: errors, config (the base scenario, the keys' units, ``toml_value``), sim.result
+Imports: errors, config (the base scenario, the keys' units, ``toml_value``), config.reader
+(a model parameter's unit), sim.result
 (the input's unit), sim.metrics
 (the metrics' labels and units), batch (the store's files, ``scenario_for``). batch
 never imports report.

@@ -174,11 +174,11 @@ class ControllerSpec:
     delay : int
         Computation delay in samples (0 or 1).
     torque_limits : tuple of float
-        Saturation (low, high) [N·m].
+        Saturation (low, high), in the input's SI unit (N·m, V or N).
     model : object
         The nominal model the controller is built on.
     gains : tuple of float
-        ``(k_{m+1}, …, k_0)`` in physical time, Hurwitz.
+        ``(k_{n+m−1}, …, k_0)`` in physical time, Hurwitz; n the model's order.
     options : dict
         The kind's ``scenario_options``, key -> value (the default when not given).
     """

@@ -1,12 +1,14 @@
 """Units: the SI base-unit table and conversion of FMU values to the loop's SI units.
 
-The loop works in rad, rad/s and N·m. A third-party FMU may declare its angle in deg,
-its speed in rpm or its torque in mN·m; its ``UnitDefinitions`` (or, for a unit it
-names but does not define, :data:`UNITS`) give the factor to SI, and a unit of another
-dimension is refused. The same table writes the UnitDefinitions of our own FMUs.
+The loop works in SI: rad, rad/s (and rad/s², rad/s³ for measured derivatives), and
+the input's N·m, V or N. A third-party FMU may declare its angle in deg, its speed in
+rpm or its input in mN·m or mV; its ``UnitDefinitions`` (or, for a unit it names but
+does not define, :data:`UNITS`) give the factor to SI, and a unit of another dimension
+is refused. The same table writes the UnitDefinitions of our own FMUs.
 
 Owns :data:`UNITS`, :data:`DISPLAY_UNITS`, :data:`QUANTITIES`, :data:`SI_UNIT`,
-:class:`UnitError` and :func:`conversion`.
+:data:`DERIVATIVE_QUANTITIES`, :class:`UnitError`, :func:`conversion` and
+:func:`label_unit`.
 
 Imports: nothing from gpi_cosim (a leaf, layer 0).
 """

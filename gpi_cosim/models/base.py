@@ -69,7 +69,8 @@ class NominalModel(Protocol):
     natural_frequency: float
 
     def terms(self, y: float) -> Sequence[Jet]:
-        """For k = 0 … n−1, ``(φ_k(y), φ_k'(y), …, φ_k^(k)(y))`` [rad/s^(n−k) per rad^j]."""
+        """For k = 0 … n−1, ``(φ_k(y), φ_k'(y), …, φ_k^(k)(y))``: φ_k in rad/s^(n−k), its
+        j-th derivative in y in rad/s^(n−k) per rad^j."""
         ...
 
 

@@ -187,6 +187,8 @@ def _experiment(plant: PlantDeclaration) -> str:
         attrs += f' stopTime="{float(plant.stop_time)!r}"'
     if plant.step_size is not None:
         attrs += f' stepSize="{float(plant.step_size)!r}"'
+    if plant.tolerance is not None:
+        attrs += f' tolerance="{float(plant.tolerance)!r}"'
     return f"  <DefaultExperiment{attrs}/>"
 
 

@@ -165,6 +165,8 @@ class PlantDeclaration:
         Whether the FMU implements ``fmiXReset``.
     start_time, stop_time, step_size : float or None
         The default experiment [s].
+    tolerance : float or None
+        The default experiment's relative tolerance (what an importer's ME solver uses).
     token : str
         GUID / instantiation token, derived from the file's content.
     loop : LoopRoles or None
@@ -189,6 +191,7 @@ class PlantDeclaration:
     token: str
     loop: LoopRoles | None = None
     tolerance_vr: int | None = None
+    tolerance: float | None = None
 
     @property
     def computed_vrs(self) -> tuple[int, ...]:
@@ -511,5 +514,6 @@ def load_plant(plant_dir: Path) -> PlantDeclaration:
         can_reset=bool(model.get("can_reset", True)),
         start_time=float(experiment.get("start_time", 0.0)),
         stop_time=experiment.get("stop_time"), step_size=experiment.get("step_size"),
+        tolerance=experiment.get("tolerance"),
         token="{" + str(uuid.UUID(bytes=digest[:16])) + "}", loop=loop,
     )

@@ -18,8 +18,6 @@ Imports: control.linearizing.
 
 from __future__ import annotations
 
-import math
-
 from gpi_cosim.control.linearizing import LinearizingController
 
 
@@ -55,5 +53,5 @@ class BackwardDifferenceController(LinearizingController):
                 rates.append(0.0)
                 continue
             differences = [a - b for a, b in zip(differences[:-1], differences[1:], strict=True)]
-            rates.append(differences[0] / h if i == 1 else differences[0] / math.pow(h, i))
+            rates.append(differences[0] / h**i)
         return rates

@@ -4,19 +4,21 @@ A Luenberger observer of the chain of :mod:`gpi_cosim.control.structural`, the
 nominal model ``y^(n) = Σ_k D^k φ_k(y) + b u`` in observer canonical form. The chain's
 nonlinear terms are functions of the measured angle (a nonlinear output injection), so
 the observer's error obeys linear dynamics. Discretized at the sample period with the
-functions of y and the input held over each sample, it is
+input held over each sample, it is
 
-    ζ̂_{k+1} = Φ ζ̂_k + Γ(φ(y_k), b u_k) + L (y_k − ζ̂_0,k),
+    ζ̂_{k+1} = Φ ζ̂_k + Γ(φ(y), b u_k) + L (y_k − ζ̂_0,k),
 
-``Φ = exp(N h)`` for the shift matrix N (``Φ_ij = h^(j−i)/(j−i)!``) and Γ the held
-inputs' exact integrals (:class:`~gpi_cosim.control.structural.Chain` with rule
-``"hold"``). ``L`` places the eigenvalues of ``Φ − L C`` at ``exp(p h)``, where the
-continuous observer poles ``p`` are ``speed`` times the roots of
-``s^n + k_{n+m−1} s^(n−1) + … + k_m`` (the controller's gains on ``ŷ^(n−1), …, e``; for
-n = 2 its velocity and position gains). The control law is the exact linearization on
-the observer's derivatives, with the same gains and integral action as the GPI
-controller it is compared with. For n = 2 without friction the chain is (angle,
-velocity) and this is the observer of gpi-cosim 0.2.
+``Φ = exp(N h)`` for the shift matrix N (``Φ_ij = h^(j−i)/(j−i)!``) and Γ the inputs'
+exact integrals over the sample (:class:`~gpi_cosim.control.structural.Chain`): the
+functions of y held at y_k for n ≤ 2 (the observer of gpi-cosim 0.2), through their last
+three samples above (:func:`~gpi_cosim.control.gpi.default_rule`'s reason: the model's
+large coefficients multiply every integration error). ``L`` places the eigenvalues of
+``Φ − L C`` at ``exp(p h)``, where the continuous observer poles ``p`` are ``speed``
+times the roots of ``s^n + k_{n+m−1} s^(n−1) + … + k_m`` (the controller's gains on
+``ŷ^(n−1), …, e``; for n = 2 its velocity and position gains). The control law is the
+exact linearization on the observer's derivatives, with the same gains and integral
+action as the GPI controller it is compared with. For n = 2 without friction the chain
+is (angle, velocity) and this is the observer of gpi-cosim 0.2.
 
 Imports: models, errors, control.base, control.linearizing, control.structural.
 """
@@ -67,6 +69,11 @@ def observer_gain(A: np.ndarray, poles_z: Sequence[complex]) -> np.ndarray:
     unit = np.zeros(n)
     unit[-1] = 1.0
     return chi @ np.linalg.solve(np.array(rows), unit)
+
+
+def observer_rule(order: int) -> str:
+    """How the observer integrates the functions of y over a sample (see the module)."""
+    return "hold" if order <= 2 else "quadratic"
 
 
 def observer_poles(gains: Sequence[float], order: int, speed: float) -> np.ndarray:
@@ -124,7 +131,7 @@ class ObserverController(LinearizingController):
         self.A = chain_matrix(self.order, h)
         poles = observer_poles(self.gains, self.order, speed)
         self.L = [float(v) for v in observer_gain(self.A, np.exp(poles * h))]
-        self.chain = Chain(self.order, h, "hold" if self.order <= 2 else "quadratic", first=0)
+        self.chain = Chain(self.order, h, observer_rule(self.order), first=0)
         self.initial_velocity = initial_velocity
 
     def _reset(self) -> None:

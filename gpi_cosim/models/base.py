@@ -100,8 +100,12 @@ class SecondOrder:
     input_quantity = "torque"
 
     def terms(self, y: float) -> tuple[Jet, Jet]:
-        c = self.c
-        return (self.a(y),), (-c * y, -c)
+        return second_order_terms(self.a, self.c)(y)
+
+
+def second_order_terms(a: Callable[[float], float], c: float):
+    """``terms(y)`` of ``y'' = a(y) − c y' + b u``: φ_0 = a(y), φ_1 = −c y."""
+    return lambda y: ((a(y),), (-c * y, -c))
 
 
 def model_order(model: Any) -> int:
@@ -123,8 +127,7 @@ def terms_of(model: Any) -> Callable[[float], Sequence[Jet]]:
     terms = getattr(model, "terms", None)
     if terms is not None and getattr(type(model), "terms", None) is not SecondOrder.terms:
         return terms
-    c, a = model.c, model.a
-    return lambda y: ((a(y),), (-c * y, -c))
+    return second_order_terms(model.a, model.c)
 
 
 def draw_error_panel(ax, trace) -> None:

@@ -16,6 +16,7 @@ never imports report.
 
 from __future__ import annotations
 
+import functools
 import html
 import json
 import os
@@ -185,10 +186,10 @@ class Store:
                 axes.append(key)
         return axes
 
-    @property
+    @functools.cached_property
     def input_unit(self) -> str:
         """The SI unit of the loop's input (N·m, V or N): its first run's (a store per plant
-        holds one plant), or the sweep scenario's."""
+        holds one plant), or the sweep scenario's; found once per store."""
         try:
             if len(self.runs):
                 return input_unit(self.scenario_for(self.runs.iloc[0]))

@@ -7,7 +7,7 @@ worker's :class:`PlantCache`, so the rows are identical. This module also holds
 :func:`serve`, the program of an isolated worker process
 (:class:`gpi_cosim.batch.isolation.Child` entry ``gpi_cosim.batch.run:serve``).
 
-Imports: errors, config, fmi, sim, batch.plan, batch.store.
+Imports: errors, config, fmi, sim, system.master (on first use), batch.plan, batch.store.
 """
 
 from __future__ import annotations
@@ -132,9 +132,20 @@ class PlantCache:
         return self.paths[key]
 
     def key(self, spec: PlantSpec) -> tuple:
-        """(FMU file, interface, tolerance, unpacked-size limit): plants with the same key
-        are shared."""
+        """(FMU file, interface, tolerance, unpacked-size limit), and for a system its
+        description and coupling: plants with the same key are shared."""
+        if spec.system is not None:
+            return ("system", repr(spec.system), spec.interface, spec.tolerance,
+                    spec.max_unpacked_size, spec.coupling, spec.fmi_version)
         return str(self.path(spec)), spec.interface, spec.tolerance, spec.max_unpacked_size
+
+    def files(self, spec: PlantSpec) -> list[Path]:
+        """The FMU files of a plant: its own, or each component's of a system."""
+        if spec.system is None:
+            return [self.path(spec)]
+        from gpi_cosim.system.master import component_fmu
+
+        return [component_fmu(c, spec.fmi_version) for c in spec.system.components]
 
     def get(self, spec: PlantSpec):
         """``(key, plant)``: the open plant for ``spec``, opened on first use."""
@@ -142,8 +153,15 @@ class PlantCache:
 
         key = self.key(spec)
         if key not in self.plants:
-            self.plants[key] = Plant(key[0], interface=key[1], tolerance=key[2],
-                                     max_unpacked_size=key[3])
+            if spec.system is not None:
+                from gpi_cosim.system.master import SystemPlant
+
+                self.plants[key] = SystemPlant(spec.system, spec.interface, spec.tolerance,
+                                               spec.max_unpacked_size, spec.coupling,
+                                               spec.fmi_version)
+            else:
+                self.plants[key] = Plant(key[0], interface=key[1], tolerance=key[2],
+                                         max_unpacked_size=key[3])
         return key, self.plants[key]
 
     def discard(self, key) -> None:
@@ -190,6 +208,7 @@ def check_plan(plan: SweepPlan) -> list[Path]:
     base = plan.scenario
     paths = PlantCache()
     plants: dict = {}
+    files: set[Path] = set()
     try:
         for index, run in plan.check_runs():  # one run per distinct plant and perturbations
             try:
@@ -197,6 +216,7 @@ def check_plan(plan: SweepPlan) -> list[Path]:
                 key = paths.key(scenario.plant)
                 if key not in plants:
                     plants[key] = open_plant(scenario)
+                    files.update(paths.files(scenario.plant))
                 check_perturbations(plants[key], scenario)
             except GpiCosimError as error:
                 raise type(error)(run_error(base, run, error)) from None
@@ -207,7 +227,7 @@ def check_plan(plan: SweepPlan) -> list[Path]:
     finally:
         for plant in plants.values():
             _close_quietly(plant)
-    return sorted({Path(key[0]) for key in plants})
+    return sorted(files)
 
 
 def _save_trace(context: RunContext, run_id: str, trace) -> None:

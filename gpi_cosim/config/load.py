@@ -20,8 +20,9 @@ The schema's names (:class:`Scenario` and its parts, :data:`DIVERGENCE_LIMIT`,
 
 Imports: config.reader, config.controller (the ``[controller]`` table), config.schema,
 config.overrides, errors, perturbations (the registry's keys and ``parse_all``),
-trajectory, fmi.archive (the default unpacked-size limit), and fmi.build (the built-in
-plants' ``[loop]`` tables, on first use).
+trajectory, fmi.archive (the default unpacked-size limit), system (a system of FMUs:
+inline, or from SSP on first use), and fmi.build (the built-in plants' ``[loop]`` tables,
+on first use).
 """
 
 from __future__ import annotations
@@ -57,6 +58,8 @@ from gpi_cosim.config.schema import (
 from gpi_cosim.errors import ScenarioError
 from gpi_cosim.fmi.archive import DEFAULT_MAX_UNPACKED_SIZE
 from gpi_cosim.perturbations import PERTURBATION_KEYS, parse_all
+from gpi_cosim.system.inline import read_inline
+from gpi_cosim.system.model import COUPLINGS
 from gpi_cosim.trajectory import SmoothStep
 
 __all__ = [
@@ -126,22 +129,27 @@ def _roles_of(model: str) -> PlantRoles:
 
 def _plant(read: Reader, data: dict, folder: Path | None) -> PlantSpec:
     role_keys = ("input", "output", "velocity", "derivatives", "disturbance", "record")
-    table = read.table(data.get("plant"), "plant", ("model", "fmu", "fmi_version", "interface",
-                                                    "parameters", "tolerance",
+    table = read.table(data.get("plant"), "plant", ("model", "fmu", "system", "components",
+                                                    "connections", "coupling", "fmi_version",
+                                                    "interface", "parameters", "tolerance",
                                                     "max_unpacked_size") + role_keys)
-    fmu = None
+    fmu = system = None
+    sources = [k for k in ("model", "fmu", "system", "components") if k in table]
+    if len(sources) > 1:
+        raise read.error("plant", f"give one of model (a built-in plant), fmu (a file), "
+                         f"system (an .ssp or .ssd) or components; got {', '.join(sources)}")
     if "fmu" in table:
-        if "model" in table:
-            raise read.error("plant", "give either model (a built-in plant) or fmu (a file)")
         if not isinstance(table["fmu"], str):
             raise read.error("plant.fmu", f"must be a path to an .fmu file, got {table['fmu']!r}")
-        fmu = Path(table["fmu"]).expanduser()
-        if not fmu.is_absolute() and folder is not None:
-            fmu = folder / fmu
+        fmu = _relative(table["fmu"], folder)
+    elif "system" in table or "components" in table:
+        system = _system(read, table, folder)
+    if fmu is not None or system is not None:
         missing = [k for k in ("input", "output") if k not in table]
         if missing:
-            raise read.error(f"plant.{missing[0]}", "is required for a third-party FMU: name "
-                             "the FMU variable (`gpi-cosim inspect FMU` lists them)")
+            what = "FMU variable" if fmu is not None else "dotted variable of the system"
+            raise read.error(f"plant.{missing[0]}", f"is required for a third-party FMU or a "
+                             f"system: name the {what} (`gpi-cosim inspect` lists them)")
         roles = PlantRoles(input="", output="", nominal_model="")
         model = None
     else:
@@ -169,14 +177,41 @@ def _plant(read: Reader, data: dict, folder: Path | None) -> PlantSpec:
         model=model,
         fmu=fmu,
         fmi_version=read.integer(table, "fmi_version", "plant", 2, (2, 3)),
-        interface=read.choice(table, "interface", "plant", "auto" if fmu else "cs",
+        interface=read.choice(table, "interface", "plant",
+                              "auto" if fmu is not None or system is not None else "cs",
                               ("cs", "me", "auto")),
         roles=replace(roles, **overrides),
         parameters=read.numbers(table, "parameters", "plant"),
         tolerance=read.number(table, "tolerance", "plant", 1e-11, positive=True),
         max_unpacked_size=read.integer(table, "max_unpacked_size", "plant",
                                        DEFAULT_MAX_UNPACKED_SIZE, minimum=1),
+        system=system,
+        coupling=read.choice(table, "coupling", "plant", COUPLINGS[0], COUPLINGS),
     )
+
+
+def _relative(path: str, folder: Path | None) -> Path:
+    """``path`` from the scenario's folder (``~`` expanded)."""
+    path = Path(path).expanduser()
+    return path if path.is_absolute() or folder is None else folder / path
+
+
+def _system(read: Reader, table: dict, folder: Path | None):
+    """The system of ``plant.system`` (an .ssp or .ssd) or of ``plant.components``."""
+    if "connections" in table and "components" not in table:
+        raise read.error("plant.connections", "needs plant.components (or put the "
+                         "connections in the .ssd of plant.system)")
+    if "components" in table:
+        return read_inline(read, table, folder)
+    if not isinstance(table["system"], str):
+        raise read.error("plant.system", f"must be a path to an .ssp or .ssd file, got "
+                         f"{table['system']!r}")
+    from gpi_cosim.system.ssp import read_system
+
+    try:
+        return read_system(_relative(table["system"], folder))
+    except ScenarioError as error:
+        raise ScenarioError(f"{read.source}: plant.system: {error}") from None
 
 
 def _reference(read: Reader, data: dict, start_time: float) -> SmoothStep:

@@ -127,7 +127,7 @@ class PlantSpec:
     Attributes
     ----------
     model : str or None
-        Built-in plant name (a folder of ``fmus/``), or None for ``fmu``.
+        Built-in plant name (a folder of ``fmus/``), or None for ``fmu`` or ``system``.
     fmu : Path or None
         A third-party FMU file (resolved against the scenario's folder).
     fmi_version : int
@@ -143,6 +143,11 @@ class PlantSpec:
     max_unpacked_size : int
         The most bytes the FMU archive's members may unpack to; 1 GiB by default
         (:data:`gpi_cosim.fmi.archive.DEFAULT_MAX_UNPACKED_SIZE`).
+    system : System or None
+        A system of FMUs (``plant.system`` or ``plant.components``) instead of one FMU;
+        the roles and ``parameters`` name its variables by dotted path.
+    coupling : {"gauss-seidel", "jacobi"}
+        How a system's CS components are stepped.
     """
 
     model: str | None
@@ -153,6 +158,8 @@ class PlantSpec:
     parameters: dict[str, float] = field(default_factory=dict)
     tolerance: float = 1e-11
     max_unpacked_size: int = DEFAULT_MAX_UNPACKED_SIZE
+    system: Any = None
+    coupling: str = "gauss-seidel"
 
 
 @dataclass(frozen=True)

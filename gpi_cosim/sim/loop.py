@@ -14,7 +14,8 @@ arrays, no lookup by name. What the perturbations do is precomputed before the l
 runs :func:`run_loop`, adds the nominal model's derived signals and computes the metrics.
 
 Imports: control, errors, models.base, perturbations, fmi.plant, config.schema,
-sim.metrics, sim.recorder, sim.result, sim.schedule; fmi.build (on first use).
+sim.metrics, sim.recorder, sim.result, sim.schedule; fmi.build and system.master (on
+first use).
 """
 
 from __future__ import annotations
@@ -257,10 +258,17 @@ def build_controller(scenario: Scenario) -> Controller:
 
 
 def open_plant(scenario: Scenario) -> Plant:
-    """Open the scenario's plant FMU, building the built-in FMUs on first use."""
+    """Open the scenario's plant: its FMU (a built-in one built on first use), or its system
+    of FMUs (:class:`gpi_cosim.system.master.SystemPlant`)."""
     from gpi_cosim.fmi.build import fmu_path
 
     spec = scenario.plant
+    if spec.system is not None:
+        from gpi_cosim.system.master import SystemPlant
+
+        return SystemPlant(spec.system, interface=spec.interface, tolerance=spec.tolerance,
+                           max_unpacked_size=spec.max_unpacked_size, coupling=spec.coupling,
+                           fmi_version=spec.fmi_version)
     if spec.fmu is None:
         return Plant(fmu_path(spec.model, spec.fmi_version), interface=spec.interface,
                      tolerance=spec.tolerance, max_unpacked_size=spec.max_unpacked_size)

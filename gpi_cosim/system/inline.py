@@ -1,0 +1,102 @@
+"""A system declared in the scenario itself: ``[[plant.components]]`` and
+``[[plant.connections]]``, for systems without SSP tooling.
+
+::
+
+    [[plant.components]]
+    name = "motor"
+    model = "DCMotorElectrics"        # a built-in plant, or fmu = "plants/motor.fmu"
+    implementation = "any"            # "cs", "me" or "any" (the default)
+    parameters = { R = 1.0 }          # bindings, in the FMU's units
+
+    [[plant.connections]]
+    from = "arm.omega"                # component.variable
+    to = "motor.w"
+    factor = 1.0                      # to = factor · from + offset (defaults 1, 0)
+    offset = 0.0
+
+:func:`read_inline` gives the same :class:`~gpi_cosim.system.model.System` as an SSD
+would; whether the variables exist is checked when the system is opened.
+
+Imports: config.reader, errors, system.model.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from gpi_cosim.config.reader import Reader
+from gpi_cosim.system.model import IMPLEMENTATIONS, Component, Connection, System
+
+_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+
+def _component(read: Reader, raw, index: int, folder: Path | None) -> Component:
+    key = f"plant.components[{index}]"
+    table = read.table(raw, key, ("name", "fmu", "model", "implementation", "parameters"))
+    name = table.get("name")
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
+        raise read.error(f"{key}.name", f"must be a plain name (letters, digits, _), got "
+                         f"{name!r}")
+    if ("fmu" in table) == ("model" in table):
+        raise read.error(key, "give either model (a built-in plant) or fmu (a file)")
+    fmu = None
+    if "fmu" in table:
+        if not isinstance(table["fmu"], str):
+            raise read.error(f"{key}.fmu", f"must be a path to an .fmu file, got "
+                             f"{table['fmu']!r}")
+        fmu = Path(table["fmu"]).expanduser()
+        if not fmu.is_absolute() and folder is not None:
+            fmu = folder / fmu
+    elif not isinstance(table["model"], str):
+        raise read.error(f"{key}.model", f"must be a built-in plant's name, got "
+                         f"{table['model']!r}")
+    return Component(path=name, fmu=fmu, model=table.get("model"),
+                     implementation=read.choice(table, "implementation", key, "any",
+                                                IMPLEMENTATIONS),
+                     parameters=read.numbers(table, "parameters", key))
+
+
+def _connection(read: Reader, raw, index: int, components: set[str]) -> Connection:
+    key = f"plant.connections[{index}]"
+    table = read.table(raw, key, ("from", "to", "factor", "offset"))
+    ends = []
+    for end in ("from", "to"):
+        value = table.get(end)
+        head = value.split(".", 1)[0] if isinstance(value, str) else None
+        if not isinstance(value, str) or "." not in value or head not in components:
+            raise read.error(f"{key}.{end}", f"must be \"component.variable\" of a component "
+                             f"of plant.components ({', '.join(sorted(components))}), got "
+                             f"{value!r}")
+        ends.append(value)
+    return Connection(ends[0], ends[1], read.number(table, "factor", key, 1.0),
+                      read.number(table, "offset", key, 0.0), origin=f"{read.source}: {key}")
+
+
+def read_inline(read: Reader, table: dict, folder: Path | None) -> System:
+    """The system of ``plant.components`` and ``plant.connections``.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the dotted key: a component without a plain name or with neither (or both)
+        of ``fmu`` and ``model``, two components of one name, or a connection end that
+        is not ``component.variable`` of a declared component.
+    """
+    raws = table.get("components")
+    if not isinstance(raws, list) or not raws:
+        raise read.error("plant.components", "must be a list of tables ([[plant.components]])")
+    components = [_component(read, raw, i, folder) for i, raw in enumerate(raws)]
+    names = [c.path for c in components]
+    for name in names:
+        if names.count(name) > 1:
+            raise read.error("plant.components", f"two components are named {name!r}")
+    raw_connections = table.get("connections", [])
+    if not isinstance(raw_connections, list):
+        raise read.error("plant.connections", "must be a list of tables "
+                         "([[plant.connections]])")
+    connections = [_connection(read, raw, i, set(names))
+                   for i, raw in enumerate(raw_connections)]
+    return System(name="plant", components=tuple(components), connections=tuple(connections),
+                  source=f"{read.source}: plant.components")

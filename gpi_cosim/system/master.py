@@ -1,0 +1,427 @@
+"""A system of FMUs stepped as one plant: the multi-FMU master.
+
+:class:`SystemPlant` opens every component of a :class:`~gpi_cosim.system.model.System`
+as a :class:`~gpi_cosim.fmi.plant.Plant` and offers the same methods the loop, the
+perturbations and the checks use on one FMU: ``variable``, ``reader``, ``writer``,
+``stepper``, ``start``, ``set_parameters``, ``get``, ``fail``, ``close``, and the role
+checks of :mod:`gpi_cosim.fmi.roles` (its :attr:`~SystemPlant.description` lists every
+component variable under its dotted path). So a system is a plant like any other.
+
+Stepping (:meth:`SystemPlant.stepper`): each component is stepped by its own FMU over the
+communication step, its connected inputs set from its sources' outputs first:
+
+- ``"gauss-seidel"`` (the default) steps the components in :attr:`SystemPlant.order`, so
+  each reads what the ones before it reached at t + h;
+- ``"jacobi"`` sets every input from the outputs at t, then steps all.
+
+The order is the connection graph's topological order, a cycle broken at the component
+declared first. A cycle of direct feedthrough (an output that depends on an input at the
+same instant, by each FMU's ModelStructure, through connections back to that input) is
+an algebraic loop, refused before the run. An input that the loop itself drives
+(``plant.input``, ``plant.disturbance``) is no longer fed by its connection: the
+controller's signal replaces it.
+
+Imports: errors, fmi.adapters (the failure status), fmi.plant, fmi.build (built-in
+components, on first use), system.model.
+"""
+
+from __future__ import annotations
+
+import copy
+import ctypes
+import difflib
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+from gpi_cosim.errors import FmuError, ScenarioError
+from gpi_cosim.fmi.adapters import FMI_FAILURE
+from gpi_cosim.fmi.plant import Plant
+from gpi_cosim.system.model import Component, System
+
+
+@dataclass
+class SystemDescription:
+    """What :mod:`gpi_cosim.fmi.roles` reads of a plant's model description: every
+    component variable under its dotted path, and the components' unit definitions."""
+
+    modelVariables: list  # noqa: N815 - fmpy's name, read by the role checks
+    unitDefinitions: list  # noqa: N815
+
+
+def _article(word: str) -> str:
+    return f"{'an' if word[0] in 'aeiou' else 'a'} {word}"
+
+
+def component_fmu(component: Component, fmi_version: int = 2) -> Path:
+    """The FMU file of a component: its own, or a built-in plant's, built on first use."""
+    if component.fmu is not None:
+        return component.fmu
+    from gpi_cosim.fmi.build import fmu_path
+
+    return fmu_path(component.model, fmi_version)
+
+
+class SystemPlant:
+    """A :class:`System` opened as one plant.
+
+    Parameters
+    ----------
+    system : System
+        The flattened system.
+    interface : {"auto", "cs", "me"}
+        ``"auto"`` honours each component's ``implementation`` (CS when ``"any"`` and the
+        FMU offers it); ``"cs"`` or ``"me"`` forces all.
+    tolerance : float
+        CVODE's relative tolerance for ME components.
+    max_unpacked_size : int, optional
+        The most bytes each component archive may unpack to.
+    coupling : {"gauss-seidel", "jacobi"}
+        How the components are stepped.
+    fmi_version : int
+        The FMI version of built-in components.
+
+    Raises
+    ------
+    FmuError
+        Naming the component, if one cannot be opened (missing, corrupt, without the
+        requested interface); the ones already opened are closed.
+    ScenarioError
+        For a connection between variables that cannot be connected, or an algebraic loop.
+    """
+
+    def __init__(self, system: System, interface: str = "auto", tolerance: float = 1e-11,
+                 max_unpacked_size: int | None = None, coupling: str = "gauss-seidel",
+                 fmi_version: int = 2):
+        self.system, self.coupling = system, coupling
+        self.path = Path(system.source or system.name)
+        self.plants: dict[str, Plant] = {}
+        try:
+            for component in system.components:
+                self.plants[component.path] = self._open(component, interface, tolerance,
+                                                         max_unpacked_size, fmi_version)
+            self._variables = self._index_variables()
+            self.description = SystemDescription(
+                [variable for name, (_, variable) in self._variables.items()
+                 if name not in system.connectors],
+                [unit for plant in self.plants.values()
+                 for unit in plant.description.unitDefinitions])
+            self._check_connections()
+            self.order = self._step_order()
+        except BaseException:
+            self.close()
+            raise
+        self._loop_inputs: set[str] = set()
+        self._failed = system.components[0].path
+
+    def _open(self, component, interface, tolerance, max_unpacked_size, fmi_version) -> Plant:
+        wanted = interface if interface != "auto" else \
+            ("auto" if component.implementation == "any" else component.implementation)
+        try:
+            return Plant(component_fmu(component, fmi_version), interface=wanted,
+                         instance_name=component.path, tolerance=tolerance,
+                         max_unpacked_size=max_unpacked_size)
+        except FmuError as error:
+            raise FmuError(f"{self.system.source}: component {component.path!r}: {error}") \
+                from None
+
+    def _index_variables(self) -> dict[str, tuple[str, object]]:
+        """Dotted name -> (component path, the variable renamed to it); connectors too."""
+        index = {}
+        for path, plant in self.plants.items():
+            for variable in plant.description.modelVariables:
+                renamed = copy.copy(variable)
+                renamed.name = f"{path}.{variable.name}"
+                index[renamed.name] = (path, renamed)
+        for connector, target in self.system.connectors.items():
+            if target in index:
+                index[connector] = index[target]
+        return index
+
+    # --- variables -------------------------------------------------------------------------
+    def variable(self, name: str, key: str = "plant"):
+        """The component variable at the dotted ``name`` (a connector's path too).
+
+        Raises
+        ------
+        FmuError
+            Naming ``key`` and the closest dotted names.
+        """
+        try:
+            return self._variables[name][1]
+        except KeyError:
+            close = difflib.get_close_matches(name, list(self._variables), n=3, cutoff=0.0)
+            raise FmuError(f"{key}: the system {self.system.name!r} has no variable '{name}'; "
+                           f"closest: {', '.join(close)} (`gpi-cosim inspect "
+                           f"{self.path}` lists all)") from None
+
+    def _locate(self, name: str, key: str = "plant") -> tuple[str, int]:
+        """``(component path, value reference)`` of a dotted name."""
+        variable = self.variable(name, key)
+        return self._variables[name][0], variable.valueReference
+
+    def _local(self, name: str, key: str = "plant") -> tuple[str, str]:
+        """``(component path, the component's own name for the variable)``."""
+        variable = self.variable(name, key)
+        path = self._variables[name][0]
+        return path, variable.name[len(path) + 1:]
+
+    def _grouped(self, names, key: str) -> dict[str, list[tuple[int, int]]]:
+        """Component path -> [(position in ``names``, value reference)]."""
+        groups: dict[str, list[tuple[int, int]]] = defaultdict(list)
+        for position, name in enumerate(names):
+            path, reference = self._locate(name, key)
+            groups[path].append((position, reference))
+        return groups
+
+    def check_roles(self, roles, source: str, input_quantity: str = "torque") -> None:
+        """The role checks of one FMU, on dotted names."""
+        from gpi_cosim.fmi.roles import check_roles
+
+        check_roles(self, roles, source, input_quantity)
+
+    def check_settable(self, names, source: str) -> None:
+        """See :func:`gpi_cosim.fmi.roles.check_settable`."""
+        from gpi_cosim.fmi.roles import check_settable
+
+        check_settable(self, names, source)
+
+    def require_tunable(self, name: str, key: str) -> None:
+        """See :func:`gpi_cosim.fmi.roles.require_tunable`."""
+        from gpi_cosim.fmi.roles import require_tunable
+
+        require_tunable(self, name, key)
+
+    def si_conversion(self, name: str, quantity: str, key: str) -> tuple[float, float]:
+        """``(factor, offset)`` to SI, from the component's own unit definitions."""
+        path, local = self._local(name, key)
+        return self.plants[path].si_conversion(local, quantity, key)
+
+    # --- connections ------------------------------------------------------------------------
+    def _check_connections(self) -> None:
+        """Each connection joins an output or parameter to an input; one driver per input."""
+        drivers: dict[str, str] = {}
+        for connection in self.system.connections:
+            where = connection.origin or self.system.source
+            source = self.variable(connection.source, f"{where}: connection from")
+            target = self.variable(connection.target, f"{where}: connection to")
+            if source.causality not in ("output", "parameter", "calculatedParameter",
+                                        "structuralParameter"):
+                raise ScenarioError(f"{where}: connection from {connection.source!r}: it is "
+                                    f"{_article(source.causality)}, not an output; connect "
+                                    "an output")
+            if target.causality != "input":
+                raise ScenarioError(f"{where}: connection to {connection.target!r}: it is "
+                                    f"{_article(target.causality)}, not an input; connect to "
+                                    "an input")
+            if connection.target in drivers:
+                raise ScenarioError(f"{where}: {connection.target!r} is driven twice (from "
+                                    f"{drivers[connection.target]!r} and "
+                                    f"{connection.source!r}); keep one connection")
+            drivers[connection.target] = connection.source
+        cycle = self._feedthrough_cycle()
+        if cycle:
+            raise ScenarioError(f"{self.system.source}: algebraic loop {' → '.join(cycle)}: "
+                                "each of these outputs depends on an input at the same "
+                                "instant; break the cycle (an FMU with a state in between)")
+
+    def _feedthrough(self, path: str) -> dict[str, list[str]]:
+        """Within component ``path``: input name -> outputs that depend on it directly."""
+        description = self.plants[path].description
+        inputs = [v.name for v in description.modelVariables if v.causality == "input"]
+        edges: dict[str, list[str]] = defaultdict(list)
+        for unknown in description.outputs:
+            depends = unknown.dependencies
+            sources = inputs if depends is None else \
+                [v.name for v in depends if v.causality == "input"]
+            for name in sources:
+                edges[f"{path}.{name}"].append(f"{path}.{unknown.variable.name}")
+        return edges
+
+    def _feedthrough_cycle(self) -> list[str]:
+        """A cycle of connections and direct feedthrough, as dotted names; empty if none."""
+        graph: dict[str, list[str]] = defaultdict(list)
+        for path in self.plants:
+            for name, outputs in self._feedthrough(path).items():
+                graph[name] += outputs
+        for connection in self.system.connections:
+            graph[self.variable(connection.source).name].append(
+                self.variable(connection.target).name)
+        state: dict[str, int] = {}
+
+        def visit(node, trail):
+            state[node] = 1
+            for nxt in graph.get(node, ()):
+                if state.get(nxt) == 1:
+                    return trail[trail.index(nxt):] + [nxt] if nxt in trail else [node, nxt]
+                if nxt not in state and (found := visit(nxt, trail + [nxt])):
+                    return found
+            state[node] = 2
+            return []
+
+        for node in list(graph):
+            if node not in state and (found := visit(node, [node])):
+                return found
+        return []
+
+    def _step_order(self) -> list[str]:
+        """Components in topological order of the connections; a cycle is broken at the
+        component declared first."""
+        paths = list(self.plants)
+        feeds = {path: set() for path in paths}
+        for connection in self.system.connections:
+            source = self._variables[connection.source][0]
+            target = self._variables[connection.target][0]
+            if source != target:
+                feeds[target].add(source)
+        order: list[str] = []
+        while len(order) < len(paths):
+            ready = [p for p in paths if p not in order and feeds[p] <= set(order)]
+            order.append(ready[0] if ready else next(p for p in paths if p not in order))
+        return order
+
+    # --- running ----------------------------------------------------------------------------
+    def start(self, values: dict[str, float] | None = None, start_time: float = 0.0,
+              stop_time: float | None = None) -> None:
+        """(Re)initialize every component: its bindings, then the scenario's ``values``
+        (dotted names) over them; then the connected inputs from the outputs at start."""
+        own = {c.path: dict(c.parameters) for c in self.system.components}
+        for name, value in (values or {}).items():
+            path, local = self._local(name, "plant.parameters")
+            own[path][local] = value
+        for component in self.system.components:
+            self.plants[component.path].start(own[component.path], start_time, stop_time)
+        for feed in self._feeds(set()).values():
+            if (code := feed()) >= FMI_FAILURE:
+                raise self.fail(f"setting the connected inputs at t = {start_time:g} s", code)
+
+    def set_parameters(self, values: dict[str, float], time: float) -> None:
+        """Change tunable parameters (dotted names) mid-run at ``time`` [s]."""
+        own: dict[str, dict[str, float]] = defaultdict(dict)
+        for name, value in values.items():
+            path, local = self._local(name, "events")
+            own[path][local] = value
+        for path, local_values in own.items():
+            self.plants[path].set_parameters(local_values, time)
+
+    def get(self, names) -> list[float]:
+        """Current values of the named variables (slow path)."""
+        names = list(names)
+        out = [0.0] * len(names)
+        for path, group in self._grouped(names, "plant").items():
+            values = self.plants[path].adapter.get_values([r for _, r in group])
+            for (position, _), value in zip(group, values, strict=True):
+                out[position] = value
+        return out
+
+    def reader(self, names):
+        """``(read, values)``: ``read()`` fills ``values`` with the named outputs."""
+        return self._bound(list(names), "reader", True)
+
+    def writer(self, names):
+        """``(write, values)``: ``write()`` sends ``values`` to the named inputs; the loop
+        drives them, so their connections no longer do."""
+        names = list(names)
+        self._loop_inputs = {self.variable(name, "plant.input").name for name in names}
+        return self._bound(names, "writer", False)
+
+    def _bound(self, names, kind: str, reading: bool):
+        values = (ctypes.c_double * max(len(names), 1))()
+        parts = []
+        for path, group in self._grouped(names, "plant").items():
+            call, local = getattr(self.plants[path].adapter, kind)([r for _, r in group])
+            parts.append((path, call, local, [p for p, _ in group]))
+
+        def run() -> int:
+            for path, call, local, positions in parts:
+                if not reading:
+                    for i, position in enumerate(positions):
+                        local[i] = values[position]
+                if (code := call()) >= FMI_FAILURE:
+                    self._failed = path
+                    return code
+                if reading:
+                    for i, position in enumerate(positions):
+                        values[position] = local[i]
+            return 0
+        return run, values
+
+    def _feeds(self, skipped: set[str]) -> dict[str, object]:
+        """Component path -> ``feed() -> status`` setting its connected inputs from their
+        sources' current outputs (``target = factor · source + offset``)."""
+        feeds = {}
+        for path in self.plants:
+            connections = [c for c in self.system.connections
+                           if self._variables[c.target][0] == path
+                           and self.variable(c.target).name not in skipped]
+            if connections:
+                feeds[path] = self._feed(path, connections)
+        return feeds
+
+    def _feed(self, path: str, connections):
+        sources, plan = {}, []
+        for connection in connections:
+            source_path, reference = self._locate(connection.source)
+            sources.setdefault(source_path, []).append(reference)
+            plan.append((source_path, len(sources[source_path]) - 1, connection.factor,
+                         connection.offset))
+        reads = {p: self.plants[p].adapter.reader(refs) for p, refs in sources.items()}
+        write, inputs = self.plants[path].adapter.writer(
+            [self._locate(c.target)[1] for c in connections])
+        steps = [(reads[p][1], i, f, o) for p, i, f, o in plan]
+
+        def feed() -> int:
+            for source_path, (read, _) in reads.items():
+                if (code := read()) >= FMI_FAILURE:
+                    self._failed = source_path
+                    return code
+            for j, (values, i, factor, offset) in enumerate(steps):
+                inputs[j] = factor * values[i] + offset
+            if (code := write()) >= FMI_FAILURE:
+                self._failed = path
+            return code
+        return feed
+
+    def stepper(self):
+        """``step(t, h) -> status``: every component from t [s] by h [s], coupled as
+        :attr:`coupling` says."""
+        feeds = self._feeds(self._loop_inputs)
+        steps = [(path, feeds.get(path), self.plants[path].stepper()) for path in self.order]
+        jacobi = self.coupling == "jacobi"
+
+        def step(t: float, h: float) -> int:
+            if jacobi:
+                for _, feed, _ in steps:
+                    if feed is not None and (code := feed()) >= FMI_FAILURE:
+                        return code
+            for path, feed, advance in steps:
+                if not jacobi and feed is not None and (code := feed()) >= FMI_FAILURE:
+                    return code
+                if (code := advance(t, h)) >= FMI_FAILURE:
+                    self._failed = path
+                    return code
+            return 0
+        return step
+
+    @property
+    def unzip_dir(self) -> str:
+        """The first component's extraction folder (each is extracted once per worker)."""
+        return self.plants[self.system.components[0].path].unzip_dir
+
+    def fail(self, what: str, status: int) -> FmuError:
+        """An FmuError naming the component whose call failed."""
+        return self.plants[self._failed].fail(f"{what} (component {self._failed})", status)
+
+    def close(self) -> None:
+        """Close every open component."""
+        for plant in self.plants.values():
+            try:
+                plant.close()
+            except Exception:  # noqa: BLE001 - close the others all the same
+                pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

@@ -1,0 +1,137 @@
+"""A system of FMUs as one plant: its components, its connections and its names.
+
+A system is read from an SSP archive or ``.ssd`` file (:mod:`gpi_cosim.system.ssp`) or
+from the scenario's inline ``[[plant.components]]`` and ``[[plant.connections]]``
+(:mod:`gpi_cosim.system.inline`); both give a :class:`System`, already flattened:
+
+- each :class:`Component` has its dotted path from the top-level system (``SuT.motor``),
+  its FMU (a file, or a built-in plant name) and its parameter bindings;
+- each :class:`Connection` joins one component variable to another, with the unit
+  conversion and any ``LinearTransformation`` composed into ``target = factor · source +
+  offset``;
+- :attr:`System.connectors` maps each system connector's path (``SuT.U``) to the
+  component variable it stands for, so that every name a scenario gives resolves to
+  ``component path.variable`` (:meth:`System.resolve`).
+
+Imports: errors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from gpi_cosim.errors import ScenarioError
+
+#: What a component's ``implementation`` may be (SSP's CoSimulation, ModelExchange, any).
+IMPLEMENTATIONS = ("any", "cs", "me")
+
+#: How the components of a CS system are coupled (``plant.coupling``), the default first.
+COUPLINGS = ("gauss-seidel", "jacobi")
+
+
+@dataclass(frozen=True)
+class Component:
+    """One FMU of a system.
+
+    Attributes
+    ----------
+    path : str
+        Dotted path from the top-level system, e.g. ``"SuT.motor"``.
+    fmu : Path or None
+        The FMU file; None for a built-in plant.
+    model : str or None
+        A built-in plant (a folder of ``fmus/``), instead of ``fmu``.
+    implementation : {"any", "cs", "me"}
+        The interface the system asks for.
+    parameters : dict of str to float
+        Parameter bindings by variable name, in the FMU's units (SSD/SSV bindings,
+        converted from their own units).
+    """
+
+    path: str
+    fmu: Path | None = None
+    model: str | None = None
+    implementation: str = "any"
+    parameters: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Connection:
+    """``target = factor · source + offset``, both ``"component path.variable"``.
+
+    Attributes
+    ----------
+    source, target : str
+        Component variables (an output or a parameter; an input).
+    factor, offset : float
+        The unit conversion between their units composed with any linear
+        transformation of the connection.
+    origin : str
+        Where it was declared, for messages (``"file.ssd:12"`` or a scenario key).
+    """
+
+    source: str
+    target: str
+    factor: float = 1.0
+    offset: float = 0.0
+    origin: str = ""
+
+
+@dataclass(frozen=True)
+class System:
+    """A flattened system of FMUs.
+
+    Attributes
+    ----------
+    name : str
+        The top-level system's name.
+    components : tuple of Component
+    connections : tuple of Connection
+    connectors : dict of str to str
+        Each system connector's dotted path -> the component variable it resolves to.
+    source : str
+        The file (or scenario key) it came from, quoted in errors.
+    start_time, stop_time, step_size : float or None
+        The ``DefaultExperiment``, if any [s].
+    """
+
+    name: str
+    components: tuple[Component, ...]
+    connections: tuple[Connection, ...]
+    connectors: dict[str, str] = field(default_factory=dict)
+    source: str = ""
+    start_time: float | None = None
+    stop_time: float | None = None
+    step_size: float | None = None
+
+    def component(self, path: str) -> Component:
+        """The component at ``path``; ScenarioError naming the paths there are."""
+        for component in self.components:
+            if component.path == path:
+                return component
+        raise ScenarioError(f"{self.source}: no component {path!r}; components: "
+                            f"{', '.join(c.path for c in self.components)}")
+
+    def resolve(self, name: str, key: str) -> tuple[Component, str]:
+        """``(component, variable)`` that the dotted ``name`` denotes.
+
+        ``name`` is a system connector's path (``SuT.U``) or ``component path.variable``
+        (``SuT.motor.phi``, the longest component path that prefixes it).
+
+        Raises
+        ------
+        ScenarioError
+            Naming ``key``, if no component or connector matches.
+        """
+        target = self.connectors.get(name, name)
+        best = None
+        for component in self.components:
+            prefix = component.path + "."
+            if target.startswith(prefix) and (best is None or len(prefix) > len(best.path) + 1):
+                best = component
+        if best is None:
+            known = sorted(self.connectors) + [f"{c.path}.<variable>" for c in self.components]
+            raise ScenarioError(f"{key}: {name!r} names no connector or component of the "
+                                f"system {self.name!r}; one of {', '.join(known)}")
+        return best, target[len(best.path) + 1:]

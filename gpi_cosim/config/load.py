@@ -127,12 +127,9 @@ def _roles_of(model: str) -> PlantRoles:
 
 # --- the parts ---------------------------------------------------------------------------
 
-def _plant(read: Reader, data: dict, folder: Path | None) -> PlantSpec:
-    role_keys = ("input", "output", "velocity", "derivatives", "disturbance", "record")
-    table = read.table(data.get("plant"), "plant", ("model", "fmu", "system", "components",
-                                                    "connections", "coupling", "fmi_version",
-                                                    "interface", "parameters", "tolerance",
-                                                    "max_unpacked_size") + role_keys)
+def _plant_source(read: Reader, table: dict, folder: Path | None):
+    """``(fmu, system, model, roles)`` of the plant: a file, a system or a built-in plant
+    (whose ``[loop]`` table gives the roles)."""
     fmu = system = None
     sources = [k for k in ("model", "fmu", "system", "components") if k in table]
     if len(sources) > 1:
@@ -144,23 +141,30 @@ def _plant(read: Reader, data: dict, folder: Path | None) -> PlantSpec:
         fmu = _relative(table["fmu"], folder)
     elif "system" in table or "components" in table:
         system = _system(read, table, folder)
-    if fmu is not None or system is not None:
-        missing = [k for k in ("input", "output") if k not in table]
-        if missing:
-            what = "FMU variable" if fmu is not None else "dotted variable of the system"
-            raise read.error(f"plant.{missing[0]}", f"is required for a third-party FMU or a "
-                             f"system: name the {what} (`gpi-cosim inspect` lists them)")
-        roles = PlantRoles(input="", output="", nominal_model="")
-        model = None
-    else:
+    if fmu is None and system is None:
         model = table.get("model", "SingleLinkManipulator")
         try:
-            roles = _roles_of(model)
+            return None, None, model, _roles_of(model)
         except KeyError:
             from gpi_cosim.fmi.build import plant_names
 
             raise read.error("plant.model", f"unknown plant {model!r}; built-in plants: "
                              f"{', '.join(plant_names())}, or set plant.fmu to a file") from None
+    missing = [k for k in ("input", "output") if k not in table]
+    if missing:
+        what = "FMU variable" if fmu is not None else "dotted variable of the system"
+        raise read.error(f"plant.{missing[0]}", f"is required for a third-party FMU or a "
+                         f"system: name the {what} (`gpi-cosim inspect` lists them)")
+    return fmu, system, None, PlantRoles(input="", output="", nominal_model="")
+
+
+def _plant(read: Reader, data: dict, folder: Path | None) -> PlantSpec:
+    role_keys = ("input", "output", "velocity", "derivatives", "disturbance", "record")
+    table = read.table(data.get("plant"), "plant", ("model", "fmu", "system", "components",
+                                                    "connections", "coupling", "fmi_version",
+                                                    "interface", "parameters", "tolerance",
+                                                    "max_unpacked_size") + role_keys)
+    fmu, system, model, roles = _plant_source(read, table, folder)
     overrides = {}
     for key in role_keys:
         if key not in table:

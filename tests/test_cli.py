@@ -86,7 +86,7 @@ def test_fmus_build_writes_every_plant_as_valid_fmus(tmp_path, capsys):
     assert main(["fmus", "build", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out.split()
     names = sorted(p.rsplit("/", 1)[-1] for p in printed)
-    assert names == [f"{plant}_fmi{v}.fmu" for plant in ("DCMotorLink",
+    assert names == [f"{plant}_fmi{v}.fmu" for plant in ("DCMotorElectrics", "DCMotorLink",
                                                           "FlexibleJointManipulator",
                                                           "InertiaWheelPendulum",
                                                           "SingleLinkManipulator")

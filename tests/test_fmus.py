@@ -27,6 +27,9 @@ from gpi_cosim.models import MODELS
 
 PLANTS = ["SingleLinkManipulator", "InertiaWheelPendulum", "DCMotorLink",
           "FlexibleJointManipulator"]
+# Built-in components: plants of a system, not of the loop by themselves (no [loop] table,
+# no angle); tests/test_motor_electrics.py covers them.
+COMPONENTS = ["DCMotorElectrics"]
 VERSIONS = [2, 3]
 KINDS = ["cs", "me"]
 
@@ -258,23 +261,25 @@ def run_cs(d, names, h, t_end, t0=0.0):
 
 plants_versions = pytest.mark.parametrize(
     "plant,version", [(p, v) for p in PLANTS for v in VERSIONS])
+built_versions = pytest.mark.parametrize(
+    "plant,version", [(p, v) for p in PLANTS + COMPONENTS for v in VERSIONS])
 
 
 # ---- tests ---------------------------------------------------------------------------------
 
 
 def test_plant_names_lists_the_built_in_plants():
-    assert sorted(PLANTS) == plant_names()
+    assert sorted(PLANTS + COMPONENTS) == plant_names()
 
 
-@plants_versions
+@built_versions
 def test_fmu_validates(plant_fmus, plant, version):
     from fmpy.validation import validate_fmu
 
     assert validate_fmu(str(plant_fmus[plant, version])) == []
 
 
-@plants_versions
+@built_versions
 def test_build_has_no_compiler_warnings(plant_fmus, plant, version):
     log = plant_fmus[plant, version].with_suffix(".log").read_text()
     assert "Built target" in log
@@ -301,10 +306,12 @@ DECLARED_UNITS = {
     "FlexibleJointManipulator": {"q1": "rad", "w2": "rad/s", "der(w2)": "rad/s2",
                                  "tau": "N.m", "tau_dist": "N.m", "I": "kg.m2",
                                  "J": "kg.m2", "K": "N.m/rad"},
+    "DCMotorElectrics": {"i": "A", "der(i)": "A/s", "U": "V", "w": "rad/s", "tau": "N.m",
+                         "R": "Ohm", "L": "H", "k": "N.m/A", "i0": "A"},
 }
 
 
-@plants_versions
+@built_versions
 def test_model_description_units_are_defined_in_si(extracted_fmus, plant, version):
     md, _ = extracted_fmus[plant, version]
     definitions = {u.name: u for u in md.unitDefinitions}
@@ -316,8 +323,9 @@ def test_model_description_units_are_defined_in_si(extracted_fmus, plant, versio
                      if getattr(base, k)}
         assert (exponents, base.factor, base.offset) == (SI_EXPONENTS[name], 1.0, 0.0), name
     assert units.items() >= DECLARED_UNITS.get(plant, {}).items()
-    angle = next(v for v in md.modelVariables if v.name == ANGLE[plant])
-    assert angle.displayUnit == "deg"
+    if plant in ANGLE:
+        angle = next(v for v in md.modelVariables if v.name == ANGLE[plant])
+        assert angle.displayUnit == "deg"
 
 
 def test_voltage_and_force_units_convert_to_si():

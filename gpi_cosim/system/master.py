@@ -113,6 +113,11 @@ class SystemPlant:
             raise
         self._loop_inputs: set[str] = set()
         self._failed = system.components[0].path
+        self._tolerance = tolerance
+        #: The ME components integrated together (two or more; one steps on its own).
+        me = [p for p in self.order if self.plants[p].interface == "me"]
+        self.coupled = me if len(me) > 1 else []
+        self._group = None
 
     def _open(self, component, interface, tolerance, max_unpacked_size, fmi_version) -> Plant:
         wanted = interface if interface != "auto" else \
@@ -294,6 +299,14 @@ class SystemPlant:
         for feed in self._feeds(set()).values():
             if (code := feed()) >= FMI_FAILURE:
                 raise self.fail(f"setting the connected inputs at t = {start_time:g} s", code)
+        if self.coupled:
+            from gpi_cosim.system.coupled import CoupledModelExchange
+
+            inner = self._feeds(set(), within=True)
+            self._group = CoupledModelExchange(
+                {p: self.plants[p] for p in self.coupled},
+                [(p, inner[p]) for p in self.order if p in inner], self._tolerance,
+                start_time, self.system.source)
 
     def set_parameters(self, values: dict[str, float], time: float) -> None:
         """Change tunable parameters (dotted names) mid-run at ``time`` [s]."""
@@ -346,17 +359,27 @@ class SystemPlant:
             return 0
         return run, values
 
-    def _feeds(self, skipped: set[str]) -> dict[str, object]:
+    def _feeds(self, skipped: set[str], within: bool | None = None) -> dict[str, object]:
         """Component path -> ``feed() -> status`` setting its connected inputs from their
-        sources' current outputs (``target = factor · source + offset``)."""
+        sources' current outputs (``target = factor · source + offset``).
+
+        ``skipped`` are inputs the loop drives. ``within`` True keeps only connections
+        between two coupled ME components, False only the others, None all.
+        """
         feeds = {}
         for path in self.plants:
             connections = [c for c in self.system.connections
                            if self._variables[c.target][0] == path
-                           and self.variable(c.target).name not in skipped]
+                           and self.variable(c.target).name not in skipped
+                           and (within is None or within == self._internal(c))]
             if connections:
                 feeds[path] = self._feed(path, connections)
         return feeds
+
+    def _internal(self, connection) -> bool:
+        """Whether both ends are components of the coupled ME group."""
+        return {self._variables[connection.source][0],
+                self._variables[connection.target][0]} <= set(self.coupled)
 
     def _feed(self, path: str, connections):
         sources, plan = {}, []
@@ -385,18 +408,27 @@ class SystemPlant:
     def stepper(self):
         """``step(t, h) -> status``: every component from t [s] by h [s], coupled as
         :attr:`coupling` says."""
-        feeds = self._feeds(self._loop_inputs)
-        steps = [(path, feeds.get(path), self.plants[path].stepper()) for path in self.order]
+        feeds = self._feeds(self._loop_inputs, within=False if self.coupled else None)
+        steps = []
+        for path in self.order:
+            if path not in self.coupled:
+                steps.append((path, [feeds[path]] if path in feeds else [],
+                              self.plants[path].stepper()))
+            elif path == next(p for p in self.order if p in self.coupled):
+                steps.append((path, [feeds[p] for p in self.coupled if p in feeds],
+                              lambda t, h: self._group.step(t, h)))
         jacobi = self.coupling == "jacobi"
 
         def step(t: float, h: float) -> int:
             if jacobi:
-                for _, feed, _ in steps:
-                    if feed is not None and (code := feed()) >= FMI_FAILURE:
+                for _, component_feeds, _ in steps:
+                    for feed in component_feeds:
+                        if (code := feed()) >= FMI_FAILURE:
+                            return code
+            for path, component_feeds, advance in steps:
+                for feed in () if jacobi else component_feeds:
+                    if (code := feed()) >= FMI_FAILURE:
                         return code
-            for path, feed, advance in steps:
-                if not jacobi and feed is not None and (code := feed()) >= FMI_FAILURE:
-                    return code
                 if (code := advance(t, h)) >= FMI_FAILURE:
                     self._failed = path
                     return code

@@ -18,8 +18,9 @@ Imports: errors, fmi.build.spec, fmi.build.codegen, and fmpy.
 Examples
 --------
 >>> from gpi_cosim.fmi.build import fmu_path, plant_names
->>> plant_names()
-['DCMotorLink', 'FlexibleJointManipulator', 'InertiaWheelPendulum', 'SingleLinkManipulator']
+>>> plant_names()  # doctest: +NORMALIZE_WHITESPACE
+['DCMotorElectrics', 'DCMotorLink', 'FlexibleJointManipulator', 'InertiaWheelPendulum',
+ 'SingleLinkManipulator']
 >>> fmu_path("SingleLinkManipulator", fmi_version=3).name
 'SingleLinkManipulator_fmi3.fmu'
 """
@@ -377,7 +378,8 @@ def loop_roles(plant: str) -> LoopRoles:
     KeyError
         If ``plant`` is not a built-in plant.
     BuildError
-        If its model.toml is invalid or has no ``[loop]`` table.
+        If its model.toml is invalid or has no ``[loop]`` table (a component such as
+        ``DCMotorElectrics``).
 
     Examples
     --------
@@ -388,6 +390,8 @@ def loop_roles(plant: str) -> LoopRoles:
         raise KeyError(plant)
     declaration = load_plant(source_root() / plant)
     if declaration.loop is None:
-        raise BuildError(f"{declaration.directory / 'model.toml'}: loop: a built-in plant "
-                         "needs a [loop] table naming its input, output and nominal_model")
+        raise BuildError(f"{declaration.directory / 'model.toml'}: loop: {plant} has no "
+                         "[loop] table, so it is a component of a system, not a plant of the "
+                         "loop by itself (a loop plant's [loop] names its input, output and "
+                         "nominal_model)")
     return declaration.loop

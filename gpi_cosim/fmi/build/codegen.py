@@ -224,6 +224,15 @@ def _outputs(plant: PlantDeclaration) -> list[Variable]:
     return [v for v in plant.variables if v.causality == "output"]
 
 
+def _dependencies(v: Variable, fmi_version: int) -> str:
+    """The ``dependencies`` attribute of an output (ScalarVariable indices in FMI 2.0,
+    value references in 3.0), or none where it depends on every known."""
+    if v.depends_on is None:
+        return ""
+    shift = 1 if fmi_version == 2 else 0
+    return f' dependencies="{" ".join(str(vr + shift) for vr in v.depends_on)}"'
+
+
 def _head(plant: PlantDeclaration) -> str:
     """The attributes of ``<fmiModelDescription>`` both FMI versions share."""
     return (f'  modelName={quoteattr(plant.name)}\n'
@@ -265,7 +274,8 @@ def _fmi2_description(plant: PlantDeclaration) -> list[str]:
                        ("Derivatives", [plant.variables[vr] for vr in plant.derivative_vrs]),
                        ("InitialUnknowns", _initial_unknowns(plant))):
         lines.append(f"    <{tag}>")
-        lines += [f'      <Unknown index="{v.value_reference + 1}"/>' for v in items]
+        lines += [f'      <Unknown index="{v.value_reference + 1}"'
+                  f'{_dependencies(v, 2) if tag == "Outputs" else ""}/>' for v in items]
         lines.append(f"    </{tag}>")
     lines.append("  </ModelStructure>")
     return lines
@@ -289,7 +299,8 @@ def _fmi3_description(plant: PlantDeclaration) -> list[str]:
         lines.append(f"    <Float64 {_common_attributes(v)}{_type_attributes(v, 3)}/>")
     lines.append("  </ModelVariables>")
     lines.append("  <ModelStructure>")
-    lines += [f'    <Output valueReference="{v.value_reference}"/>' for v in _outputs(plant)]
+    lines += [f'    <Output valueReference="{v.value_reference}"{_dependencies(v, 3)}/>'
+              for v in _outputs(plant)]
     lines += [f'    <ContinuousStateDerivative valueReference="{vr}"/>'
               for vr in plant.derivative_vrs]
     lines += [f'    <InitialUnknown valueReference="{v.value_reference}"/>'

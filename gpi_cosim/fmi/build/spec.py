@@ -6,7 +6,10 @@ its value reference (``time`` is 0, declared variables follow in order, then
 ``der(<state>)`` for every state, then the solver's ``solver_max_substep`` and one local per
 event indicator), the FMI versions and interfaces to build, the default experiment, and
 the optional ``[loop]`` table as :class:`LoopRoles` (the parts variables play in
-gpi-cosim's loop, i.e. a scenario's defaults for a built-in plant).
+gpi-cosim's loop, i.e. a scenario's defaults for a built-in plant). Each output also gets
+the knowns it depends on (the ModelStructure's ``dependencies``): a state output its own
+state, a ``computed = true`` output the inputs and states its ``depends_on`` lists, and
+one without ``depends_on`` every known (no attribute in the XML).
 
 Every problem raises :class:`~gpi_cosim.errors.BuildError` naming the file and the key.
 
@@ -27,7 +30,7 @@ import re
 import sys
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 
@@ -50,7 +53,7 @@ VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
 #: Keys a ``[[variables]]`` table may hold.
 VARIABLE_KEYS = frozenset({
     "name", "causality", "variability", "unit", "display_unit", "start", "description",
-    "state_start", "computed",
+    "state_start", "computed", "depends_on",
 })
 #: Keys a ``[loop]`` table may hold.
 LOOP_KEYS = frozenset({"input", "output", "velocity", "derivatives", "disturbance", "record",
@@ -86,6 +89,9 @@ class Variable:
         Value reference of the state this is ``der()`` of.
     event_indicator : int or None
         Index in ``z[]`` when this is an event indicator.
+    depends_on : tuple of int or None
+        Value references of the knowns (inputs and states) an output depends on, sorted;
+        None for every known (and for a variable that is not an output).
     """
 
     name: str
@@ -99,6 +105,7 @@ class Variable:
     description: str
     derivative_of: int | None = None
     event_indicator: int | None = None
+    depends_on: tuple[int, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -345,6 +352,42 @@ def _check_states(by_name: dict, state_names: list, state_start_names: dict,
         raise fail("model.states", "list the continuous states, e.g. [\"theta\", \"omega\"]")
 
 
+def _is_known(name, by_name: dict, state_names: list) -> bool:
+    """Whether ``name`` is a known of the ModelStructure: a state or an input."""
+    return isinstance(name, str) and (
+        name in state_names or (name in by_name and by_name[name].causality == "input"))
+
+
+def _add_dependencies(variables: list[Variable], raw_vars: list, state_names: list,
+                      fail: Fail) -> None:
+    """Set ``depends_on`` of every output: a state its own state, a ``computed = true``
+    output the inputs and states its ``depends_on`` lists (None without the key)."""
+    by_name = {v.name: v for v in variables}
+    for i, raw in enumerate(raw_vars):
+        key, variable = f"variables[{i}].depends_on", variables[i + 1]
+        names = raw.get("depends_on")
+        if variable.causality != "output":
+            if names is not None:
+                raise fail(key, "only an output declares what it depends on")
+            continue
+        if variable.name in state_names:
+            if names is not None:
+                raise fail(key, "a state output depends on its own state alone: drop it")
+            depends_on = (variable.value_reference,)
+        elif names is None:
+            continue
+        elif variable.initial != "calculated":
+            raise fail(key, "only a `computed = true` output declares depends_on")
+        elif not isinstance(names, list) or not all(
+                _is_known(name, by_name, state_names) for name in names) or \
+                len(set(names)) != len(names):
+            raise fail(key, f"give a list of distinct inputs and states (got {names!r}); "
+                       "[] for none")
+        else:
+            depends_on = tuple(sorted(by_name[name].value_reference for name in names))
+        variables[i + 1] = replace(variable, depends_on=depends_on)
+
+
 def _add_derivatives(variables: list[Variable], by_name: dict, state_names: list,
                      fail: Fail) -> list[int]:
     """Append ``der(<state>)`` for every state; return their value references."""
@@ -491,6 +534,7 @@ def load_plant(plant_dir: Path) -> PlantDeclaration:
         raise fail("variables", "declare at least one [[variables]] table")
     state_names = list(model.get("states", []))
     variables, state_start_names = _declared_variables(raw_vars, state_names, fail)
+    _add_dependencies(variables, raw_vars, state_names, fail)
     by_name = {v.name: v for v in variables}
     _check_states(by_name, state_names, state_start_names, fail)
     derivative_vrs = _add_derivatives(variables, by_name, state_names, fail)

@@ -11,6 +11,7 @@ import pytest
 
 from gpi_cosim import load_scenario, simulate
 from gpi_cosim.errors import FmuError, ScenarioError
+from third_party_fmus import test_fmus  # noqa: F401 - the fixture
 
 BASE = {"reference": {"initial": "pi", "final": "-pi/2", "t_start": 0.4, "t_end": 1.2},
         "controller": {"sample_period": 1e-3, "model": {"kind": "single_link"}},
@@ -91,3 +92,84 @@ def test_a_connection_carries_its_factor_and_offset():
         assert plant.get(["arm.T_dist"])[0] == pytest.approx(-0.2 * omega + 0.05)
     finally:
         plant.close()
+
+
+# --- the motor + arm system against its monolithic twin ------------------------------------
+
+MOTOR_ARM = {"components": [{"name": "motor", "model": "DCMotorElectrics"},
+                            {"name": "arm", "model": "SingleLinkManipulator"}],
+             "connections": [{"from": "arm.omega", "to": "motor.w"},
+                             {"from": "motor.tau", "to": "arm.T"}],
+             "input": "motor.U", "output": "arm.theta"}
+
+
+def _open(plant):
+    from gpi_cosim.sim.loop import open_plant
+
+    return open_plant(load_scenario({
+        "plant": plant, "reference": {"initial": 1.0, "final": 1.0, "t_end": 1.0},
+        "controller": {"model": {"kind": "dc_motor", "J": 0.08, "R": 1.0, "k": 0.5,
+                                 "L": 0.04}},
+        "simulation": {"stop_time": 1.0}}))
+
+
+def _drive(plant, h, names, start, voltage=2.0, stop=0.5):
+    """The angle every h [s] under a constant voltage, from ``start``."""
+    plant.start(start, 0.0, stop)
+    write, values = plant.writer([names[0]])
+    values[0] = voltage
+    assert write() == 0
+    read, out = plant.reader([names[1]])
+    step, angles = plant.stepper(), []
+    for k in range(round(stop / h)):
+        assert step(k * h, h) == 0 and read() == 0
+        angles.append(out[0])
+    plant.close()
+    return np.array(angles)
+
+
+@pytest.fixture(scope="module")
+def monolithic():
+    """DCMotorLink with no rotor inertia: the same equations in one FMU, every 0.1 ms."""
+    from gpi_cosim.fmi.build import fmu_path
+    from gpi_cosim.fmi.plant import Plant
+
+    return _drive(Plant(fmu_path("DCMotorLink", 2), interface="me"), 1e-4, ["U", "theta"],
+                  {"J": 0.0, "theta0": 1.0})
+
+
+def test_model_exchange_components_integrate_as_one_ode(monolithic):
+    system = _drive(_open({**MOTOR_ARM, "interface": "me"}), 1e-4, ["motor.U", "arm.theta"],
+                    {"arm.theta0": 1.0})
+    assert np.ptp(system) > 0.1  # it moved
+    assert np.max(np.abs(system - monolithic)) < 1e-6
+
+
+def test_gauss_seidel_and_jacobi_converge_at_order_one_and_gauss_seidel_is_closer(monolithic):
+    errors = {}
+    for coupling in ("gauss-seidel", "jacobi"):
+        for h in (4e-4, 2e-4, 1e-4):
+            got = _drive(_open({**MOTOR_ARM, "interface": "cs", "coupling": coupling}), h,
+                         ["motor.U", "arm.theta"], {"arm.theta0": 1.0})
+            stride = round(h / 1e-4)
+            errors[coupling, h] = np.max(np.abs(got - monolithic[stride - 1::stride]))
+        for coarse, fine in ((4e-4, 2e-4), (2e-4, 1e-4)):
+            order = np.log2(errors[coupling, coarse] / errors[coupling, fine])
+            assert order == pytest.approx(1.0, abs=0.1), (coupling, order)
+    for h in (4e-4, 2e-4, 1e-4):
+        assert errors["gauss-seidel", h] < errors["jacobi", h]
+
+
+def test_an_algebraic_loop_is_refused_before_the_run_naming_the_cycle(test_fmus):  # noqa: F811
+    gain = str(test_fmus["FeedthroughGain"][2])
+    plant = {"components": [{"name": "a", "fmu": gain}, {"name": "b", "fmu": gain},
+                            {"name": "arm", "model": "SingleLinkManipulator"}],
+             "connections": [{"from": "a.y", "to": "b.u"}, {"from": "b.y", "to": "a.u"},
+                             {"from": "arm.omega", "to": "arm.T_dist", "factor": 0.0}],
+             "input": "arm.T", "output": "arm.theta"}
+    with pytest.raises(ScenarioError, match=r"algebraic loop (a\.y → b\.u → b\.y → a\.u → a\.y|"
+                       r"a\.u → a\.y → b\.u → b\.y → a\.u|b\.u → b\.y → a\.u → a\.y → b\.u|"
+                       r"b\.y → a\.u → a\.y → b\.u → b\.y)"):
+        _open(plant)
+    plant["connections"] = plant["connections"][:1]  # a chain, not a ring: fine
+    _open(plant).close()

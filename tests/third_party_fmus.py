@@ -12,6 +12,7 @@ NoResetLink        Co-Simulation without reset (fmiXReset returns fmiError); FMI
 LinearDrive        ``J y'' = -c y' + k u`` and a belt carriage ``carriage_position`` [m]
 PreflightSegfault  raises SIGSEGV in its equations once t > ``crash_time``
 MillivoltMotor     the DCMotorLink plant with its voltage ``U_mV`` in mV; FMI 2, CS
+FeedthroughGain    ``y = k u``, direct feedthrough, for algebraic loops; FMI 2, CS
 ================== ================================================================
 
 Folders under tests/fmus/ that other test modules own (the sweep's crash and hang FMUs)
@@ -31,7 +32,7 @@ from gpi_cosim.fmi.build import build_plant
 
 FOLDER = Path(__file__).resolve().parent / "fmus"
 OURS = ("DegreePendulum", "Fmi3OnlyArm", "MeOnlyLink", "NoResetLink", "LinearDrive",
-        "PreflightSegfault", "MillivoltMotor")
+        "PreflightSegfault", "MillivoltMotor", "FeedthroughGain")
 
 _BUILT: dict[str, dict[int, Path]] = {}
 

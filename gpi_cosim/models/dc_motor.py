@@ -31,7 +31,7 @@ class DCMotor:
     Parameters
     ----------
     J : float
-        Rotor (and gear) inertia [kg·m²].
+        Rotor (and gear) inertia [kg·m²]; may be 0 with a link (J + m l² > 0).
     R : float
         Armature resistance [Ω].
     k : float
@@ -61,7 +61,7 @@ class DCMotor:
     order: int = 3
 
     #: Parameters that may be zero or negative; config requires the others to be > 0.
-    signed_parameters = ("damping", "m", "l")
+    signed_parameters = ("damping", "m", "l", "J")
     #: The orders this model has, for ``controller.model.order``.
     orders = (2, 3)
     input_quantity = "voltage"
@@ -70,9 +70,12 @@ class DCMotor:
         if self.order == 3 and self.L is None:
             raise ParameterError("L", "is required for order = 3 (the full model): give the "
                                  "armature inductance [H], or set order = 2 to neglect it")
-        for name in ("m", "l"):
+        for name in ("m", "l", "J"):
             if getattr(self, name) < 0:
                 raise ParameterError(name, f"must be >= 0, got {getattr(self, name)}")
+        if not self.inertia > 0:
+            raise ParameterError("J", "J + m l² must be > 0: give the rotor inertia J [kg·m²], "
+                                 "or a link (m, l)")
 
     @property
     def inertia(self) -> float:

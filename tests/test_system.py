@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from third_party_fmus import test_fmus  # noqa: F401 - the fixture
 
 from gpi_cosim import load_scenario, simulate
 from gpi_cosim.errors import FmuError, ScenarioError
-from third_party_fmus import test_fmus  # noqa: F401 - the fixture
 
 BASE = {"reference": {"initial": "pi", "final": "-pi/2", "t_start": 0.4, "t_end": 1.2},
         "controller": {"sample_period": 1e-3, "model": {"kind": "single_link"}},

@@ -90,6 +90,11 @@ class System:
     connections : tuple of Connection
     connectors : dict of str to str
         Each system connector's dotted path -> the component variable it resolves to.
+    connector_scales : dict of str to (float, float)
+        Each connector of :attr:`connectors` -> ``(factor, offset)`` with ``connector value
+        = factor · variable value + offset``: the unit conversions and
+        ``LinearTransformation`` between the connector and its variable; ``(1, 0)`` if
+        absent.
     source : str
         The file (or scenario key) it came from, quoted in errors.
     start_time, stop_time, step_size : float or None
@@ -100,6 +105,7 @@ class System:
     components: tuple[Component, ...]
     connections: tuple[Connection, ...]
     connectors: dict[str, str] = field(default_factory=dict)
+    connector_scales: dict[str, tuple[float, float]] = field(default_factory=dict)
     source: str = ""
     start_time: float | None = None
     stop_time: float | None = None

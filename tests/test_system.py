@@ -173,3 +173,16 @@ def test_an_algebraic_loop_is_refused_before_the_run_naming_the_cycle(test_fmus)
         _open(plant)
     plant["connections"] = plant["connections"][:1]  # a chain, not a ring: fine
     _open(plant).close()
+
+
+def test_the_loop_replaces_a_connection_that_drives_its_input_and_says_so_once():
+    """A stimulus: the arm's speed drives its own torque input (a damper); the loop's
+    torque replaces it, so the run is the arm's alone."""
+    from gpi_cosim.system.master import ReplacedConnection
+
+    data = arm_system(connections=[{"from": "arm.omega", "to": "arm.T", "factor": -5.0}])
+    with pytest.warns(ReplacedConnection, match=r"'arm\.T' is driven by the loop") as said:
+        replaced = simulate(load_scenario(data)).trace
+    assert len(said) == 1
+    plain = simulate(load_scenario(arm_system())).trace
+    assert np.array_equal(replaced["output"], plain["output"])

@@ -30,6 +30,7 @@ from __future__ import annotations
 import copy
 import ctypes
 import difflib
+import warnings
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,6 +48,10 @@ class SystemDescription:
 
     modelVariables: list  # noqa: N815 - fmpy's name, read by the role checks
     unitDefinitions: list  # noqa: N815
+
+
+class ReplacedConnection(UserWarning):
+    """The loop drives an input that a connection of the system drove."""
 
 
 def _article(word: str) -> str:
@@ -112,6 +117,7 @@ class SystemPlant:
             self.close()
             raise
         self._loop_inputs: set[str] = set()
+        self._replaced: set[str] = set()  # said once per plant
         self._failed = system.components[0].path
         self._tolerance = tolerance
         #: The ME components integrated together (two or more; one steps on its own).
@@ -336,6 +342,13 @@ class SystemPlant:
         drives them, so their connections no longer do."""
         names = list(names)
         self._loop_inputs = {self.variable(name, "plant.input").name for name in names}
+        for connection in self.system.connections:
+            target = self.variable(connection.target).name
+            if target in self._loop_inputs and target not in self._replaced:
+                self._replaced.add(target)
+                warnings.warn(f"{self.system.source}: {target!r} is driven by the loop, so its "
+                              f"connection from {connection.source!r} is replaced",
+                              ReplacedConnection, stacklevel=2)
         return self._bound(names, "writer", False)
 
     def _bound(self, names, kind: str, reading: bool):

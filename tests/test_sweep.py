@@ -682,3 +682,36 @@ def test_serial_help_says_it_is_not_isolated(capsys):
     text = " ".join(capsys.readouterr().out.split())
     assert "without isolation" in text and "a crashing FMU ends the sweep" in text
     assert "a rerun without --serial resumes" in text
+
+
+def test_a_sweep_over_a_components_parameter_is_identical_in_processes_and_dask(
+        tmp_path, dask_cluster):
+    """The motor + arm system by voltage, its armature resistance swept: one system plant
+    per worker, reset between runs; the manifest names both component FMUs."""
+    data = {"name": "motor_arm_R",
+            "plant": {"components": [{"name": "motor", "model": "DCMotorElectrics"},
+                                     {"name": "arm", "model": "SingleLinkManipulator"}],
+                      "connections": [{"from": "arm.omega", "to": "motor.w"},
+                                      {"from": "motor.tau", "to": "arm.T"}],
+                      "input": "motor.U", "output": "arm.theta",
+                      "parameters": {"arm.theta0": "pi"}},
+            "reference": {"initial": "pi", "final": "-pi/2", "t_start": 0.2, "t_end": 1.0},
+            "controller": {"sample_period": 2e-3, "model": {
+                "kind": "dc_motor", "J": 0.0, "R": 1.0, "k": 0.5, "L": 0.04, "m": 0.5,
+                "l": 0.4, "g": 9.8}},
+            "simulation": {"stop_time": 1.5},
+            "sweep": {"grid": {"plant.parameters.motor.R": [0.8, 1.0, 1.2, 1.5]}}}
+    plan = plan_sweep(load_scenario(data))
+    run_sweep(plan, tmp_path / "processes",
+              SweepOptions(executor="processes", workers=2, progress=False))
+    run_sweep(plan, tmp_path / "dask", SweepOptions(
+        executor="dask", scheduler=dask_cluster.scheduler_address, progress=False))
+    frame = table(tmp_path / "processes")
+    assert (frame.status == "ok").all()
+    errors = frame.sort_values("plant.parameters.motor.R")["max_abs_error"].to_numpy()
+    assert errors[1] < min(errors[0], errors[2])  # the exact model (R = 1) tracks best
+    assert (tmp_path / "dask" / "runs.parquet").read_bytes() == \
+        (tmp_path / "processes" / "runs.parquet").read_bytes()
+    manifest = json.loads((tmp_path / "processes" / "manifest.json").read_text())
+    assert {Path(p).stem.split("_fmi")[0] for p in manifest["fmu_paths"]} == \
+        {"DCMotorElectrics", "SingleLinkManipulator"}

@@ -28,6 +28,10 @@ from gpi_cosim.errors import ScenarioError
 
 _PATH_PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
 
+#: Tables whose keys are FMU variable names, which may hold dots themselves (Modelica's
+#: ``inertia1.J``, a system's ``motor.R``): the rest of a dotted key below one is one key.
+FLAT_TABLES = ("plant.parameters.",)
+
 
 def set_dotted(data: dict, path: str, value: Any, source: str = "<override>") -> None:
     """Set ``data`` at a dotted path such as ``controller.design.wn`` or ``events[0].t``.
@@ -150,6 +154,9 @@ def _set_copying(root: dict, path: str, value: Any, source: str, copied: set) ->
 
 @functools.lru_cache(maxsize=1024)
 def _parts(path: str) -> tuple[tuple[str, int | None], ...]:
+    for table in FLAT_TABLES:
+        if path.startswith(table) and len(path) > len(table):
+            return _parts(table[:-1]) + ((path[len(table):], None),)
     return tuple((name, int(index) if index else None)
                  for name, index in _PATH_PART.findall(path))
 

@@ -209,7 +209,7 @@ class Store:
         if unit is not None:
             return unit
         if key.startswith("plant.parameters."):
-            return self._fmu_unit(key.rsplit(".", 1)[1])
+            return self._fmu_unit(key[len("plant.parameters."):])
         if key.startswith("controller.model."):
             try:
                 model = type(self.base_scenario().controller.model)
@@ -230,7 +230,9 @@ class Store:
                 for v in md.modelVariables:
                     unit = v.unit or (v.declaredType.unit if v.declaredType else None)
                     self._fmu_units.setdefault(v.name, unit or "-")
-        return self._fmu_units.get(name, "as in the FMU")
+        # a system's component variable (motor.R) is its component FMU's R
+        return self._fmu_units.get(name) or self._fmu_units.get(name.rsplit(".", 1)[-1],
+                                                                "as in the FMU")
 
     def base_scenario(self) -> Scenario:
         """The sweep's scenario file, loaded once per store (and its subsets).

@@ -210,14 +210,15 @@ class SystemPlant:
 
     # --- connections ------------------------------------------------------------------------
     def _check_connections(self) -> None:
-        """Each connection joins an output or parameter to an input; one driver per input."""
+        """Each connection joins an output or parameter (or a free input fanned out to
+        others) to an input; one driver per input."""
         drivers: dict[str, str] = {}
         for connection in self.system.connections:
             where = connection.origin or self.system.source
             source = self.variable(connection.source, f"{where}: connection from")
             target = self.variable(connection.target, f"{where}: connection to")
             if source.causality not in ("output", "parameter", "calculatedParameter",
-                                        "structuralParameter"):
+                                        "structuralParameter", "input"):
                 raise ScenarioError(f"{where}: connection from {connection.source!r}: it is "
                                     f"{_article(source.causality)}, not an output; connect "
                                     "an output")

@@ -1,0 +1,352 @@
+"""The SSP 1.0/2.0 reader (gpi_cosim.system.ssp): hand-written SSDs and SSVs in tmp_path.
+
+The FMUs are dummy files: the reader only checks that they exist.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+import zipfile
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from gpi_cosim.errors import ScenarioError
+from gpi_cosim.system.ssp import SchemaWarning, read_system
+
+HEAD = ('<?xml version="1.0" encoding="UTF-8"?>\n'
+        '<ssd:SystemStructureDescription '
+        'xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" '
+        'xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" '
+        'xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" '
+        'version="{version}" name="{name}">\n')
+SSV = ('<?xml version="1.0" encoding="UTF-8"?>\n'
+       '<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" '
+       'xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" version="2.0" name="arm">\n'
+       '<ssv:Parameters>\n'
+       '<ssv:Parameter name="m"><ssv:Real value="1200" unit="g"/></ssv:Parameter>\n'
+       '<ssv:Parameter name="phi0"><ssv:Real value="90" unit="deg"/></ssv:Parameter>\n'
+       '<ssv:Parameter name="n"><ssv:Integer value="3"/></ssv:Parameter>\n'
+       '<ssv:Parameter name="on"><ssv:Boolean value="true"/></ssv:Parameter>\n'
+       '</ssv:Parameters>\n'
+       '<ssv:Units><ssc:Unit name="g"><ssc:BaseUnit kg="1" factor="0.001"/></ssc:Unit>'
+       '</ssv:Units>\n'
+       '</ssv:ParameterSet>\n')
+
+
+def connector(name, kind, unit=None):
+    typed = f'<ssc:Real unit="{unit}"/>' if unit else "<ssc:Real/>"
+    return f'<ssd:Connector name="{name}" kind="{kind}">{typed}</ssd:Connector>\n'
+
+
+def connection(start, end, inner=""):
+    def ends(side, value):
+        element, _, name = value.rpartition(".")
+        at = f' {side}Element="{element}"' if element else ""
+        return f'{at} {side}Connector="{name}"'
+    return f"<ssd:Connection{ends('start', start)}{ends('end', end)}>{inner}</ssd:Connection>\n"
+
+
+def inline_set(*parameters):
+    body = "".join(f'<ssv:Parameter name="{n}"><ssv:Real value="{v}"'
+                   + (f' unit="{u}"' if u else "") + "/></ssv:Parameter>"
+                   for n, v, u in parameters)
+    return ('<ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterValues>'
+            '<ssv:ParameterSet version="2.0" name="p"><ssv:Parameters>'
+            f"{body}</ssv:Parameters></ssv:ParameterSet>"
+            "</ssd:ParameterValues></ssd:ParameterBinding></ssd:ParameterBindings>\n")
+
+
+MOTOR = ('<ssd:Component name="motor" source="resources/motor.fmu" '
+         'implementation="ModelExchange">\n<ssd:Connectors>\n'
+         + connector("U", "input", "V") + connector("w", "input", "rad/s")
+         + connector("tau", "output", "N.m") + connector("L", "parameter", "H")
+         + "</ssd:Connectors>\n"
+         + inline_set(("R", 2.0, "Ohm"), ("L", 1.5, "mH"), ("k", 0.1, ""))
+         + "</ssd:Component>\n")
+ARM = ('<ssd:Component name="arm" source="resources/arm.fmu" implementation="CoSimulation">\n'
+       "<ssd:Connectors>\n" + connector("tau", "input", "N.m")
+       + connector("omega", "output", "rpm") + connector("phi", "output", "rad")
+       + "</ssd:Connectors>\n</ssd:Component>\n")
+SUT = ('<ssd:System name="SuT">\n<ssd:Connectors>\n' + connector("U", "input", "V")
+       + connector("phi", "output", "rad") + "</ssd:Connectors>\n"
+       '<ssd:ParameterBindings><ssd:ParameterBinding source="resources/arm.ssv" prefix="arm."/>'
+       "</ssd:ParameterBindings>\n"
+       "<ssd:Elements>\n" + MOTOR + ARM + "</ssd:Elements>\n<ssd:Connections>\n"
+       + connection("U", "motor.U") + connection("arm.omega", "motor.w")
+       + connection("motor.tau", "arm.tau",
+                    '<ssc:LinearTransformation factor="0.5" offset="0.1"/>')
+       + connection("arm.phi", "phi") + "</ssd:Connections>\n</ssd:System>\n")
+TOP = ('<ssd:System name="Top">\n<ssd:Connectors>\n' + connector("U", "input", "V")
+       + connector("phi_deg", "output", "deg") + "</ssd:Connectors>\n"
+       + inline_set(("SuT.motor.R", 3.0, "Ohm"), ("SuT.arm.lever", 250, "mm"))
+       + "<ssd:Elements>\n" + SUT + "</ssd:Elements>\n<ssd:Connections>\n"
+       + connection("U", "SuT.U")
+       + connection("phi_deg", "SuT.phi")  # declared end -> start, and outward
+       + "</ssd:Connections>\n</ssd:System>\n")
+TAIL = ('<ssd:Units><ssc:Unit name="mm"><ssc:BaseUnit m="1" factor="0.001"/></ssc:Unit>'
+        "</ssd:Units>\n"
+        '<ssd:DefaultExperiment startTime="0.5" stopTime="3">'
+        '<ssd:Annotations><ssc:Annotation type="x.y"/></ssd:Annotations>'
+        "</ssd:DefaultExperiment>\n</ssd:SystemStructureDescription>\n")
+
+
+def write(folder: Path, system: str = TOP, version: str = "2.0", tail: str = TAIL,
+          name: str = "SystemStructure.ssd") -> Path:
+    """An SSD with dummy FMUs and arm.ssv in ``folder/resources``."""
+    (folder / "resources").mkdir(parents=True, exist_ok=True)
+    for fmu in ("motor.fmu", "arm.fmu"):
+        (folder / "resources" / fmu).write_bytes(b"dummy")
+    (folder / "resources" / "arm.ssv").write_text(SSV)
+    path = folder / name
+    path.write_text(HEAD.format(version=version, name="demo") + system + tail)
+    return path
+
+
+def read_quiet(path: Path, **options):
+    """read_system, failing on any warning."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        return read_system(path, **options)
+
+
+@pytest.fixture
+def system(tmp_path):
+    return read_quiet(write(tmp_path))
+
+
+def by_target(system):
+    return {c.target: c for c in system.connections}
+
+
+def test_nested_components_and_implementation(system, tmp_path):
+    assert system.name == "Top"
+    assert [(c.path, c.implementation) for c in system.components] == [
+        ("SuT.motor", "me"), ("SuT.arm", "cs")]
+    assert system.component("SuT.motor").fmu == tmp_path / "resources" / "motor.fmu"
+    assert system.source == str(tmp_path / "SystemStructure.ssd")
+
+
+def test_connections_flattened_with_units_and_transformation(system):
+    connections = by_target(system)
+    assert set(connections) == {"SuT.motor.w", "SuT.arm.tau"}
+    speed = connections["SuT.motor.w"]
+    assert speed.source == "SuT.arm.omega"
+    assert speed.factor == pytest.approx(2 * math.pi / 60, rel=1e-15)  # rpm -> rad/s
+    assert speed.offset == 0.0
+    torque = connections["SuT.arm.tau"]
+    assert (torque.source, torque.factor, torque.offset) == ("SuT.motor.tau", 0.5, 0.1)
+    assert torque.origin.endswith("SystemStructure.ssd:37")
+
+
+def test_connectors_resolve_through_chains_in_any_direction(system):
+    assert system.connectors == {"U": "SuT.motor.U", "phi_deg": "SuT.arm.phi",
+                                 "SuT.U": "SuT.motor.U", "SuT.phi": "SuT.arm.phi"}
+    factor, offset = system.connector_scales["phi_deg"]  # rad -> deg, outward
+    assert factor == pytest.approx(180 / math.pi, rel=1e-15) and offset == 0.0
+    assert system.connector_scales["U"] == (1.0, 0.0)
+    assert system.resolve("phi_deg", "output") == (system.component("SuT.arm"), "phi")
+
+
+def test_bindings_units_prefix_and_precedence(system):
+    motor = system.component("SuT.motor").parameters
+    # R: the top system's 3 Ohm beats the component's 2 Ohm; L: mH into the connector's H
+    assert motor == {"R": 3.0, "L": pytest.approx(1.5e-3, rel=1e-15), "k": 0.1}
+    arm = system.component("SuT.arm").parameters
+    assert arm == {"m": pytest.approx(1.2, rel=1e-15),  # g (the SSV's unit) -> kg
+                   "phi0": pytest.approx(math.pi / 2, rel=1e-15),  # deg -> rad
+                   "n": 3.0, "on": 1.0,
+                   "lever": pytest.approx(0.25, rel=1e-15)}  # mm of ssd:Units -> m
+
+
+def test_default_experiment(system):
+    assert (system.start_time, system.stop_time, system.step_size) == (0.5, 3.0, None)
+
+
+def test_ssp_archive_equals_the_ssd(tmp_path, system):
+    folder = tmp_path / "src"
+    ssd = write(folder)
+    archive = tmp_path / "demo.ssp"
+    with zipfile.ZipFile(archive, "w") as zipped:
+        for file in sorted(folder.rglob("*")):
+            zipped.write(file, file.relative_to(folder).as_posix())
+    packed = read_quiet(archive, unpack_dir=tmp_path / "unpacked")
+    from_ssd = read_quiet(ssd)
+    assert (tmp_path / "unpacked" / "resources" / "motor.fmu").read_bytes() == b"dummy"
+
+    def plain(s, root):
+        return replace(s, source="", components=tuple(
+            replace(c, fmu=c.fmu.relative_to(root)) for c in s.components),
+            connections=tuple(replace(c, origin=c.origin.rsplit(":", 1)[1])
+                              for c in s.connections))
+    assert plain(packed, tmp_path / "unpacked") == plain(from_ssd, folder)
+    assert packed.connections[0].origin.startswith(f"{archive}/SystemStructure.ssd:")
+
+
+SSD10 = ('<ssd:System name="S">\n<ssd:Elements>\n'
+         '<ssd:Component name="motor" source="resources/motor.fmu">\n<ssd:Connectors>\n'
+         + connector("w", "input", "rad/s") + "</ssd:Connectors>\n"
+         '<ssd:ParameterBindings><ssd:ParameterBinding source="resources/arm.ssv"/>'
+         "</ssd:ParameterBindings>\n</ssd:Component>\n"
+         '<ssd:Component name="arm" source="resources/arm.fmu">\n<ssd:Connectors>\n'
+         + connector("phi", "output", "deg") + connector("omega", "output", "rpm")
+         + "</ssd:Connectors>\n</ssd:Component>\n</ssd:Elements>\n<ssd:Connections>\n"
+         + connection("motor.w", "arm.omega")  # declared input -> output
+         + "</ssd:Connections>\n</ssd:System>\n")
+
+
+def test_ssp_1_0(tmp_path):
+    path = write(tmp_path, SSD10, version="1.0", tail="</ssd:SystemStructureDescription>\n")
+    (tmp_path / "resources" / "arm.ssv").write_text(SSV.replace('version="2.0"',
+                                                                'version="1.0"'))
+    system = read_quiet(path)
+    (speed,) = system.connections
+    assert (speed.source, speed.target) == ("arm.omega", "motor.w")
+    assert speed.factor == pytest.approx(2 * math.pi / 60, rel=1e-15)
+    assert system.component("motor").implementation == "any"
+    assert system.component("motor").parameters["phi0"] == pytest.approx(math.pi / 2)
+    assert system.start_time is None
+
+
+def test_deg_to_rad_connection(tmp_path):
+    body = SSD10.replace(connector("w", "input", "rad/s"), connector("w", "input", "rad"))
+    body = body.replace(connection("motor.w", "arm.omega"), connection("arm.phi", "motor.w"))
+    (angle,) = read_quiet(write(tmp_path, body)).connections
+    assert angle.factor == pytest.approx(math.pi / 180, rel=1e-15) and angle.offset == 0.0
+
+
+def test_free_input_fanning_out(tmp_path):
+    body = TOP.replace(connection("U", "SuT.U"), connection("U", "SuT.U")
+                       + connection("U", "SuT.phi"))
+    body = body.replace(connector("phi", "output", "rad"), connector("phi", "output", "rad")
+                        + connector("V2", "input", "mV"))
+    body = body.replace(connection("U", "SuT.phi"), connection("U", "SuT.V2"))
+    body = body.replace(connection("U", "motor.U"), connection("U", "motor.U")
+                        + connection("V2", "arm.tau", '<ssc:LinearTransformation factor="2"/>'))
+    body = body.replace(connector("tau", "input", "N.m"), connector("tau", "input", "N.m"), 1)
+    with pytest.raises(ScenarioError, match="cannot be converted"):  # mV into N.m
+        read_quiet(write(tmp_path, body))
+    body = body.replace('<ssd:Connection startElement="motor" startConnector="tau" '
+                        'endElement="arm" endConnector="tau">'
+                        '<ssc:LinearTransformation factor="0.5" offset="0.1"/>'
+                        "</ssd:Connection>\n", "")
+    body = body.replace(connector("tau", "input", "N.m"), connector("tau", "input", "V"))
+    system = read_quiet(write(tmp_path, body))
+    fan = by_target(system)["SuT.arm.tau"]  # tau = 2 · V2 [V], V2 [mV] = 1000 · U [V]
+    assert fan.source == "SuT.motor.U"
+    assert fan.factor == pytest.approx(2.0, rel=1e-15)
+    assert system.connectors["U"] == "SuT.motor.U"
+
+
+def test_schema_violation_warns_with_line_or_raises_if_strict(tmp_path):
+    body = TOP.replace('<ssd:Connector name="U" kind="input">',
+                       '<ssd:Connector name="U" kind="sideways">', 1)
+    path = write(tmp_path, body)
+    line = path.read_text().splitlines().index(
+        '<ssd:Connector name="U" kind="sideways"><ssc:Real unit="V"/></ssd:Connector>') + 1
+    with pytest.warns(SchemaWarning, match=rf"SystemStructure\.ssd:{line}: .*sideways"):
+        system = read_system(path)
+    assert system.connectors["SuT.U"] == "SuT.motor.U"
+    with pytest.raises(ScenarioError, match=rf"SystemStructure\.ssd:{line}: breaks the SSP 2\.0"):
+        read_system(path, strict=True)
+
+
+def test_schema_violation_in_an_ssv(tmp_path):
+    path = write(tmp_path)
+    (tmp_path / "resources" / "arm.ssv").write_text(SSV.replace("<ssv:Integer", "<ssv:Whole"))
+    with pytest.warns(SchemaWarning, match=r"arm\.ssv:6: "):
+        with pytest.warns(UserWarning, match="type Whole"):
+            read_system(path)
+
+
+def one_line_error(path, match):
+    with pytest.raises(ScenarioError, match=match) as error:
+        read_system(path)
+    assert "\n" not in str(error.value)
+    return str(error.value)
+
+
+@pytest.mark.parametrize("change, match", [
+    (('source="resources/arm.fmu"', 'source="resources/gone.fmu"'),
+     r"SystemStructure\.ssd:\d+: the FMU of component 'SuT\.arm' 'resources/gone\.fmu' is "
+     r"not in the folder"),
+    (('source="resources/arm.ssv"', 'source="resources/gone.ssv"'),
+     r"SystemStructure\.ssd:\d+: the parameter file 'resources/gone\.ssv'"),
+    (('startElement="arm" startConnector="omega"', 'startElement="leg" startConnector="omega"'),
+     r"SystemStructure\.ssd:36: startElement 'leg' is no element of system 'SuT'; one of "
+     r"motor, arm"),
+    (('startElement="arm" startConnector="omega"', 'startElement="arm" startConnector="rpm"'),
+     r"SystemStructure\.ssd:36: startConnector 'rpm' is no connector of element 'arm'"),
+    (('startConnector="phi_deg"', 'startConnector="nope"'), r"no connector of top system 'Top'"),
+    ((connector("w", "input", "rad/s"), connector("w", "input", "N.m")),
+     r"SystemStructure\.ssd:36: unit 'rpm' \(rad\^1\.s\^-1\) cannot be converted to 'N\.m'"),
+    ((connection("arm.phi", "phi"), connection("arm.phi", "phi") + connection("arm.tau", "phi")),
+     None),
+    ((connection("arm.omega", "motor.w"),
+      connection("arm.omega", "motor.w") + connection("arm.omega", "motor.w")),
+     r":37: 'SuT\.motor\.w' has two drivers, 'SuT\.arm\.omega' \(\S+:36\) and "
+     r"'SuT\.arm\.omega'; remove one of the connections"),
+    (('unit="rpm"', 'unit="furlong"'), r"unit 'furlong' is neither defined"),
+])
+def test_bad_input(tmp_path, change, match):
+    path = write(tmp_path, TOP.replace(*change))
+    if match is None:  # an input receiving from an input: both receive
+        match = r"which both receive"
+    one_line_error(path, match)
+
+
+def test_two_drivers_through_a_system_connector(tmp_path):
+    body = TOP.replace(connection("U", "SuT.U"), connection("U", "SuT.U")
+                       + connection("U2", "SuT.U"))
+    body = body.replace(connector("U", "input", "V"), connector("U", "input", "V")
+                        + connector("U2", "input", "V"), 1)
+    one_line_error(write(tmp_path, body), r"ssd:45: 'SuT\.U' has two drivers, 'U' \(\S+:44\) "
+                                          r"and 'U2'")
+
+
+def test_units_mismatch_volts_into_newton_metres(tmp_path):
+    body = TOP.replace(connector("U", "input", "V"), connector("U", "input", "N.m"), 1)
+    message = one_line_error(write(tmp_path, body), r"unit 'N\.m' .* cannot be converted to 'V'")
+    assert "connect connectors of one quantity" in message
+
+
+@pytest.mark.parametrize("text, match", [
+    ("this is not xml", r"demo\.ssd:1: not an XML file \(syntax error\)"),
+    ("", r"demo\.ssd:1: not an XML file"),
+    ('<?xml version="1.0"?>\n<fmiModelDescription/>', r"demo\.ssd:2: the root element is "
+                                                         r"<fmiModelDescription>"),
+    (HEAD.format(version="3.0", name="x") + TOP + TAIL, r"demo\.ssd:2: SSP version '3\.0'"),
+])
+def test_not_an_ssd(tmp_path, text, match):
+    path = tmp_path / "demo.ssd"
+    path.write_text(text)
+    one_line_error(path, match)
+
+
+def test_not_an_ssp_archive_or_no_ssd_inside(tmp_path):
+    (tmp_path / "a.ssp").write_text("plain text")
+    one_line_error(tmp_path / "a.ssp", r"a\.ssp: not an SSP archive")
+    with zipfile.ZipFile(tmp_path / "b.ssp", "w") as zipped:
+        zipped.writestr("other.ssd", "<x/>")
+    one_line_error(tmp_path / "b.ssp", r"the SSD 'SystemStructure\.ssd' is not in the archive")
+    one_line_error(tmp_path / "c.fmu", r"c\.fmu: not an \.ssp archive or \.ssd file")
+    one_line_error(tmp_path / "d.ssd", r"d\.ssd: no such file")
+
+
+def test_suppress_unit_conversion_keeps_the_transformation_alone(tmp_path):
+    body = TOP.replace('endElement="motor" endConnector="w">',
+                       'endElement="motor" endConnector="w" suppressUnitConversion="true">'
+                       '<ssc:LinearTransformation factor="3"/>')
+    assert by_target(read_quiet(write(tmp_path, body)))["SuT.motor.w"].factor == 3.0
+
+
+def test_binding_a_system_connector_and_an_unknown_name(tmp_path):
+    body = TOP.replace('("SuT.arm.lever", 250, "mm")', "")
+    body = body.replace(inline_set(("SuT.motor.R", 3.0, "Ohm"), ("SuT.arm.lever", 250, "mm")),
+                        inline_set(("SuT.U", 1500, "mV"), ("SuT.nothing", 1.0, "")))
+    with pytest.warns(UserWarning, match=r"ssd:8: parameter 'SuT\.nothing' names no component"):
+        system = read_system(write(tmp_path, body))
+    assert system.component("SuT.motor").parameters["U"] == pytest.approx(1.5, rel=1e-15)
+    assert system.component("SuT.motor").parameters["R"] == 2.0

@@ -188,3 +188,23 @@ def test_the_loop_replaces_a_connection_that_drives_its_input_and_says_so_once()
     assert len(said) == 1
     plain = simulate(load_scenario(arm_system())).trace
     assert np.array_equal(replaced["output"], plain["output"])
+
+
+def test_a_connection_converts_between_its_ends_units(test_fmus):  # noqa: F811
+    """deg/s into rad/s is converted; rad/s into V is refused, naming both."""
+    pendulum = str(test_fmus["DegreePendulum"][2])
+    plant = {"components": [{"name": "p", "fmu": pendulum},
+                            {"name": "motor", "model": "DCMotorElectrics"}],
+             "connections": [{"from": "p.phi_dot_deg", "to": "motor.w"}],
+             "input": "motor.U", "output": "p.phi_deg"}
+    system = _open(plant)
+    try:
+        system.start({"p.phi_dot_start": 90.0}, 0.0, 1.0)
+        assert system.get(["p.phi_dot_deg", "motor.w"]) == pytest.approx([90.0, np.pi / 2],
+                                                                          rel=1e-15)
+    finally:
+        system.close()
+    plant["connections"] = [{"from": "p.phi_dot_deg", "to": "motor.U"}]
+    with pytest.raises(ScenarioError, match=r"'p\.phi_dot_deg' \(deg/s\) cannot drive "
+                       r"'motor\.U' \(V\)"):
+        _open(plant)

@@ -7,8 +7,8 @@ does not define, :data:`UNITS`) give the factor to SI, and a unit of another dim
 is refused. The same table writes the UnitDefinitions of our own FMUs.
 
 Owns :data:`UNITS`, :data:`DISPLAY_UNITS`, :data:`QUANTITIES`, :data:`SI_UNIT`,
-:data:`DERIVATIVE_QUANTITIES`, :class:`UnitError`, :func:`conversion` and
-:func:`label_unit`.
+:data:`DERIVATIVE_QUANTITIES`, :class:`UnitError`, :func:`unit_scale`,
+:func:`conversion` and :func:`label_unit`.
 
 Imports: nothing from gpi_cosim (a leaf, layer 0).
 """
@@ -96,6 +96,31 @@ class UnitError(ValueError):
     """A unit that is unknown, or of the wrong dimension for its part in the loop."""
 
 
+def unit_scale(unit: str, definitions: dict) -> tuple[dict[str, int], float, float]:
+    """``(SI base exponents, factor, offset)`` of a unit: ``value_SI = factor * value +
+    offset``, from the FMU's UnitDefinitions, else from :data:`UNITS`.
+
+    Raises
+    ------
+    UnitError
+        If the unit is neither defined by the FMU nor known here.
+
+    Examples
+    --------
+    >>> unit_scale("rpm", {})[0], round(unit_scale("rpm", {})[1], 6)
+    ({'rad': 1, 's': -1}, 0.10472)
+    """
+    base = definitions.get(unit)
+    if base is not None:
+        exponents = {name: getattr(base, name) for name in BASE_UNITS if getattr(base, name)}
+        return exponents, base.factor, base.offset
+    if unit in UNITS:
+        exponents, factor = UNITS[unit]
+        return exponents, factor, 0.0
+    raise UnitError(f"unit {unit!r} is neither defined in the FMU's UnitDefinitions nor "
+                    f"known to gpi-cosim ({', '.join(UNITS)})")
+
+
 def conversion(unit: str | None, definitions: dict, quantity: str) -> tuple[float, float]:
     """``(factor, offset)`` with ``value_SI = factor * value + offset``.
 
@@ -121,16 +146,7 @@ def conversion(unit: str | None, definitions: dict, quantity: str) -> tuple[floa
     """
     if not unit:
         return 1.0, 0.0
-    base = definitions.get(unit)
-    if base is not None:
-        exponents = {name: getattr(base, name) for name in BASE_UNITS if getattr(base, name)}
-        factor, offset = base.factor, base.offset
-    elif unit in UNITS:
-        exponents, factor = UNITS[unit]
-        offset = 0.0
-    else:
-        raise UnitError(f"unit {unit!r} is neither defined in the FMU's UnitDefinitions nor "
-                        f"known to gpi-cosim ({', '.join(UNITS)})")
+    exponents, factor, offset = unit_scale(unit, definitions)
     if exponents not in QUANTITIES[quantity]:
         shown = ".".join(f"{k}^{v}" for k, v in exponents.items()) or "1"
         article = "an" if quantity[0] in "aeiou" else "a"

@@ -38,6 +38,7 @@ from pathlib import Path
 from gpi_cosim.errors import FmuError, ScenarioError
 from gpi_cosim.fmi.adapters import FMI_FAILURE
 from gpi_cosim.fmi.plant import Plant
+from gpi_cosim.fmi.units import UnitError, unit_scale
 from gpi_cosim.system.model import Component, System
 
 
@@ -231,11 +232,42 @@ class SystemPlant:
                                     f"{drivers[connection.target]!r} and "
                                     f"{connection.source!r}); keep one connection")
             drivers[connection.target] = connection.source
+        self.scales = {connection: self._scale(connection, source, target, where)
+                       for connection in self.system.connections}
         cycle = self._feedthrough_cycle()
         if cycle:
             raise ScenarioError(f"{self.system.source}: algebraic loop {' → '.join(cycle)}: "
                                 "each of these outputs depends on an input at the same "
                                 "instant; break the cycle (an FMU with a state in between)")
+
+    def _scale(self, connection, source, target, where: str) -> tuple[float, float]:
+        """``(factor, offset)`` with ``target = factor · source + offset`` in the two FMUs'
+        units: the connection's own, after the conversion between the variables' units
+        unless it holds it already (an SSD's)."""
+        if connection.units_applied:
+            return connection.factor, connection.offset
+        ends = []
+        for name, variable in ((connection.source, source), (connection.target, target)):
+            unit = variable.unit or (variable.declaredType.unit if variable.declaredType
+                                     else None)
+            definitions = {u.name: u.baseUnit for u in
+                           self.plants[self._variables[name][0]].description.unitDefinitions
+                           if u.baseUnit is not None}
+            try:
+                ends.append(unit_scale(unit, definitions) if unit else None)
+            except UnitError as error:
+                raise ScenarioError(f"{where}: {name!r}: {error}") from None
+        if None in ends:  # a variable without a unit takes the other's
+            return connection.factor, connection.offset
+        (exp_s, f_s, o_s), (exp_t, f_t, o_t) = ends
+        if exp_s != exp_t:
+            raise ScenarioError(f"{where}: {connection.source!r} ({source.unit or '?'}) "
+                                f"cannot drive {connection.target!r} ({target.unit or '?'}): "
+                                "their units are of different quantities; connect variables "
+                                "of one quantity")
+        # SI = f_s·x + o_s; the target's unit: (SI − o_t)/f_t; then factor·… + offset
+        factor = connection.factor * f_s / f_t
+        return factor, connection.factor * (o_s - o_t) / f_t + connection.offset
 
     def _feedthrough(self, path: str) -> dict[str, list[str]]:
         """Within component ``path``: input name -> outputs that depend on it directly."""
@@ -400,8 +432,8 @@ class SystemPlant:
         for connection in connections:
             source_path, reference = self._locate(connection.source)
             sources.setdefault(source_path, []).append(reference)
-            plan.append((source_path, len(sources[source_path]) - 1, connection.factor,
-                         connection.offset))
+            plan.append((source_path, len(sources[source_path]) - 1,
+                         *self.scales[connection]))
         reads = {p: self.plants[p].adapter.reader(refs) for p, refs in sources.items()}
         write, inputs = self.plants[path].adapter.writer(
             [self._locate(c.target)[1] for c in connections])

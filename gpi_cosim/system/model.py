@@ -69,6 +69,10 @@ class Connection:
         transformation of the connection.
     origin : str
         Where it was declared, for messages (``"file.ssd:12"`` or a scenario key).
+    units_applied : bool
+        Whether ``factor`` and ``offset`` already hold the unit conversion (an SSD's
+        connector units); if not, the master converts between the two variables' FMU
+        units first (an inline connection).
     """
 
     source: str
@@ -76,6 +80,7 @@ class Connection:
     factor: float = 1.0
     offset: float = 0.0
     origin: str = ""
+    units_applied: bool = False
 
 
 @dataclass(frozen=True)

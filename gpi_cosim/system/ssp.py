@@ -487,7 +487,7 @@ class _Reader:
                 continue
             root, factor, offset = self._root(target)
             if self.nodes[root].component:
-                connections.append(Connection(root, target, factor, offset, edge.where))
+                connections.append(Connection(root, target, factor, offset, edge.where, True))
             else:
                 free.setdefault(root, []).append((target, factor, offset, edge.where))
         for targets in free.values():  # a free input driving several: from the first
@@ -495,7 +495,7 @@ class _Reader:
             if f0 == 0.0:
                 raise ScenarioError(f"{where}: a LinearTransformation factor of 0 makes "
                                     f"{first!r} constant; remove it")
-            connections += [Connection(first, t, f / f0, o - f * o0 / f0, w)
+            connections += [Connection(first, t, f / f0, o - f * o0 / f0, w, True)
                             for t, f, o, w in targets[1:]]
         connectors, scales = {}, {}
         for node in self.nodes.values():

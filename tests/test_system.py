@@ -208,3 +208,139 @@ def test_a_connection_converts_between_its_ends_units(test_fmus):  # noqa: F811
     with pytest.raises(ScenarioError, match=r"'p\.phi_dot_deg' \(deg/s\) cannot drive "
                        r"'motor\.U' \(V\)"):
         _open(plant)
+
+
+# --- the same system from an SSD and an SSP archive ---------------------------------------
+
+SSD = """<?xml version="1.0" encoding="UTF-8"?>
+<ssd:SystemStructureDescription version="{version}" name="motor_arm"
+    xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
+    xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"
+    xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues">
+  <ssd:System name="SuT">
+    <ssd:Connectors>
+      <ssd:Connector name="U" kind="input"><ssc:Real unit="V"/></ssd:Connector>
+      <ssd:Connector name="theta" kind="output"><ssc:Real unit="rad"/></ssd:Connector>
+    </ssd:Connectors>
+    <ssd:ParameterBindings>
+      <ssd:ParameterBinding prefix="motor.">
+        <ssd:ParameterValues>
+          <ssv:ParameterSet version="{version}" name="electrics">
+            <ssv:Parameters>
+              <ssv:Parameter name="R"><ssv:Real value="1500" unit="mOhm"/></ssv:Parameter>
+              <ssv:Parameter name="k"><ssv:Real value="0.5"/></ssv:Parameter>
+            </ssv:Parameters>
+            <ssv:Units>
+              <ssc:Unit name="mOhm"><ssc:BaseUnit kg="1" m="2" s="-3" A="-2" factor="0.001"/>
+              </ssc:Unit>
+            </ssv:Units>
+          </ssv:ParameterSet>
+        </ssd:ParameterValues>
+      </ssd:ParameterBinding>
+    </ssd:ParameterBindings>
+    <ssd:Elements>
+      <ssd:Component name="motor" source="resources/motor.fmu" implementation="CoSimulation">
+        <ssd:Connectors>
+          <ssd:Connector name="U" kind="input"><ssc:Real unit="V"/></ssd:Connector>
+          <ssd:Connector name="w" kind="input"><ssc:Real unit="rad/s"/></ssd:Connector>
+          <ssd:Connector name="tau" kind="output"><ssc:Real unit="N.m"/></ssd:Connector>
+        </ssd:Connectors>
+      </ssd:Component>
+      <ssd:Component name="arm" source="resources/arm.fmu" implementation="CoSimulation">
+        <ssd:Connectors>
+          <ssd:Connector name="T" kind="input"><ssc:Real unit="N.m"/></ssd:Connector>
+          <ssd:Connector name="omega" kind="output"><ssc:Real unit="{omega}"/></ssd:Connector>
+          <ssd:Connector name="theta" kind="output"><ssc:Real unit="rad"/></ssd:Connector>
+        </ssd:Connectors>
+      </ssd:Component>
+    </ssd:Elements>
+    <ssd:Connections>
+      <ssd:Connection startConnector="U" endElement="motor" endConnector="U"/>
+      <ssd:Connection startElement="arm" startConnector="omega" endElement="motor"
+                      endConnector="w"/>
+      <ssd:Connection startElement="motor" startConnector="tau" endElement="arm"
+                      endConnector="T"/>
+      <ssd:Connection startElement="arm" startConnector="theta" endConnector="theta"/>
+    </ssd:Connections>
+  </ssd:System>
+</ssd:SystemStructureDescription>
+"""
+
+
+@pytest.fixture
+def motor_arm_ssd(tmp_path):
+    """``motor_arm.ssd`` with the built-in FMUs as its resources, and the .ssp of both."""
+    import shutil
+    import zipfile
+
+    from gpi_cosim.fmi.build import fmu_path
+
+    (tmp_path / "resources").mkdir()
+    shutil.copy(fmu_path("DCMotorElectrics", 2), tmp_path / "resources" / "motor.fmu")
+    shutil.copy(fmu_path("SingleLinkManipulator", 2), tmp_path / "resources" / "arm.fmu")
+
+    def write(version, omega="rad/s"):
+        ssd = tmp_path / f"motor_arm_{version}.ssd"
+        ssd.write_text(SSD.format(version=version, omega=omega))
+        archive = tmp_path / f"motor_arm_{version}.ssp"
+        with zipfile.ZipFile(archive, "w") as zf:
+            zf.writestr("SystemStructure.ssd", ssd.read_text())
+            for name in ("motor.fmu", "arm.fmu"):
+                zf.write(tmp_path / "resources" / name, f"resources/{name}")
+        return ssd, archive
+    return write
+
+
+def _voltage_loop(system, **plant):
+    return {"plant": {"system": str(system), "input": "U", "output": "theta",
+                      "parameters": {"arm.theta0": "pi"}, **plant},
+            "reference": {"initial": "pi", "final": "-pi/2", "t_start": 0.2, "t_end": 1.0},
+            "controller": {"sample_period": 2e-3, "model": {
+                "kind": "dc_motor", "J": 0.0, "R": 1.5, "k": 0.5, "L": 0.04, "m": 0.5,
+                "l": 0.4, "g": 9.8}},
+            "simulation": {"stop_time": 1.5}}
+
+
+@pytest.mark.parametrize("version", ["1.0", "2.0"])
+def test_an_ssd_an_ssp_and_inline_toml_give_the_same_loop(motor_arm_ssd, version):
+    ssd, archive = motor_arm_ssd(version)
+    traces = [simulate(load_scenario(_voltage_loop(path))).trace for path in (ssd, archive)]
+    inline = {**MOTOR_ARM, "parameters": {"arm.theta0": "pi", "motor.R": 1.5},
+              "connections": [{"from": "arm.omega", "to": "motor.w"},
+                              {"from": "motor.tau", "to": "arm.T"}]}
+    data = _voltage_loop("x")
+    data["plant"] = inline
+    traces.append(simulate(load_scenario(data)).trace)
+    assert traces[0]["error"].abs().max() < 0.1 and traces[0]["error"].abs().iloc[-1] < 1e-2
+    for other in traces[1:]:
+        assert np.array_equal(traces[0]["output"], other["output"])
+
+
+def test_scenario_parameters_beat_ssd_bindings_which_beat_fmu_starts(motor_arm_ssd):
+    from gpi_cosim.sim.loop import open_plant
+
+    ssd, _ = motor_arm_ssd("2.0")
+    for parameters, expected in (({}, 1.5), ({"motor.R": 3.0}, 3.0)):
+        plant = open_plant(load_scenario(_voltage_loop(ssd)))
+        try:
+            plant.start(parameters, 0.0, 1.0)
+            resistance, constant, inductance = plant.get(["motor.R", "motor.k", "motor.L"])
+        finally:
+            plant.close()
+        assert resistance == pytest.approx(expected)  # 1500 mΩ from the SSD, or the scenario's
+        assert (constant, inductance) == (0.5, 0.04)   # bound to its start value; the FMU's
+
+
+def test_an_rpm_connector_feeds_rad_per_second(motor_arm_ssd):
+    """The SSD declares the arm's omega connector in rpm: its connection converts rpm into
+    the motor's rad/s (the SSD's units rule; the master adds no second conversion)."""
+    from gpi_cosim.sim.loop import open_plant
+
+    ssd, _ = motor_arm_ssd("2.0", omega="rpm")
+    plant = open_plant(load_scenario(_voltage_loop(ssd)))
+    try:
+        plant.start({"arm.omega0": 2.0}, 0.0, 1.0)
+        speed, fed = plant.get(["theta", "arm.omega", "motor.w"])[1:]
+    finally:
+        plant.close()
+    assert speed == 2.0 and fed == pytest.approx(2.0 * 2 * np.pi / 60)

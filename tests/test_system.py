@@ -54,8 +54,10 @@ BAD = [
      r"connection to 'arm\.omega': it is an output, not an input"),
     ({"connections": [{"from": "arm.theta_upright", "to": "arm.T_dist"}]}, ScenarioError,
      r"connection from 'arm\.theta_upright': it is a local, not an output"),
-    ({"connections": [{"from": "arm.omega", "to": "arm.T_dist"},
-                      {"from": "arm.theta", "to": "arm.T_dist"}]}, ScenarioError,
+    ({"connections": [{"from": "arm.omega", "to": "arm.T_dist"}]}, ScenarioError,
+     r"'arm\.omega' \(rad/s\) cannot drive 'arm\.T_dist' \(N\.m\)"),
+    ({"connections": [{"from": "arm.T", "to": "arm.T_dist"},
+                      {"from": "arm.T", "to": "arm.T_dist"}]}, ScenarioError,
      r"'arm\.T_dist' is driven twice"),
     ({"components": [{"name": "arm", "model": "SingleLinkManipulator",
                       "implementation": "me"}], "interface": "auto",
@@ -76,22 +78,22 @@ def test_a_bad_system_is_one_line_naming_the_key(plant, error, message):
 
 
 def test_a_connection_carries_its_factor_and_offset():
-    """arm.omega [rad/s] into the disturbance input as −0.2·ω + 0.05 N·m (viscous friction
-    and a constant torque), set at the start and again before each step."""
+    """arm.omega [rad/s] into the motor's speed input as −0.2·ω + 0.05 rad/s, set at the
+    start and again before each step."""
     from gpi_cosim.sim.loop import open_plant
 
-    data = arm_system(connections=[{"from": "arm.omega", "to": "arm.T_dist", "factor": -0.2,
+    data = arm_system(connections=[{"from": "arm.omega", "to": "motor.w", "factor": -0.2,
                                     "offset": 0.05}])
-    del data["disturbance"], data["plant"]["disturbance"]
+    data["plant"]["components"].append({"name": "motor", "model": "DCMotorElectrics"})
     plant = open_plant(load_scenario(data))
     try:
         plant.start({"arm.theta0": 0.5, "arm.omega0": 2.0})
-        assert plant.get(["arm.T_dist"]) == pytest.approx([-0.2 * 2.0 + 0.05])
+        assert plant.get(["motor.w"]) == pytest.approx([-0.2 * 2.0 + 0.05])
         step = plant.stepper()
-        assert step(0.0, 1e-3) == 0
-        omega = plant.get(["arm.omega"])[0]
-        assert step(1e-3, 1e-3) == 0
-        assert plant.get(["arm.T_dist"])[0] == pytest.approx(-0.2 * omega + 0.05)
+        assert plant.order == ["arm", "motor"]  # the arm feeds the motor: it steps first
+        assert step(0.0, 1e-3) == 0            # Gauss-Seidel: the motor reads ω(t + h)
+        omega, speed = plant.get(["arm.omega", "motor.w"])
+        assert omega != 2.0 and speed == pytest.approx(-0.2 * omega + 0.05)
     finally:
         plant.close()
 
@@ -166,8 +168,7 @@ def test_an_algebraic_loop_is_refused_before_the_run_naming_the_cycle(test_fmus)
     gain = str(test_fmus["FeedthroughGain"][2])
     plant = {"components": [{"name": "a", "fmu": gain}, {"name": "b", "fmu": gain},
                             {"name": "arm", "model": "SingleLinkManipulator"}],
-             "connections": [{"from": "a.y", "to": "b.u"}, {"from": "b.y", "to": "a.u"},
-                             {"from": "arm.omega", "to": "arm.T_dist", "factor": 0.0}],
+             "connections": [{"from": "a.y", "to": "b.u"}, {"from": "b.y", "to": "a.u"}],
              "input": "arm.T", "output": "arm.theta"}
     with pytest.raises(ScenarioError, match=r"algebraic loop (a\.y → b\.u → b\.y → a\.u → a\.y|"
                        r"a\.u → a\.y → b\.u → b\.y → a\.u|b\.u → b\.y → a\.u → a\.y → b\.u|"
@@ -178,11 +179,13 @@ def test_an_algebraic_loop_is_refused_before_the_run_naming_the_cycle(test_fmus)
 
 
 def test_the_loop_replaces_a_connection_that_drives_its_input_and_says_so_once():
-    """A stimulus: the arm's speed drives its own torque input (a damper); the loop's
-    torque replaces it, so the run is the arm's alone."""
+    """The motor drives the arm's torque input; the loop's torque replaces it, so the arm
+    runs as it does alone (the motor, still fed the arm's speed, acts on nothing)."""
     from gpi_cosim.system.master import ReplacedConnection
 
-    data = arm_system(connections=[{"from": "arm.omega", "to": "arm.T", "factor": -5.0}])
+    data = arm_system(connections=[{"from": "motor.tau", "to": "arm.T"},
+                                   {"from": "arm.omega", "to": "motor.w"}])
+    data["plant"]["components"].append({"name": "motor", "model": "DCMotorElectrics"})
     with pytest.warns(ReplacedConnection, match=r"'arm\.T' is driven by the loop") as said:
         replaced = simulate(load_scenario(data)).trace
     assert len(said) == 1

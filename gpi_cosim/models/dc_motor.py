@@ -136,9 +136,11 @@ class DCMotor:
 
 
 def draw_current(ax, trace) -> None:
-    """The armature current [A] of the plant (if recorded) and its flatness nominal."""
-    if "i" in trace:
-        ax.plot(trace["time"], trace["i"], label="current i (plant)")
+    """The armature current [A] of the plant (if recorded: ``i``, or a system's
+    ``<component>.i``) and its flatness nominal."""
+    recorded = [name for name in trace if name == "i" or str(name).endswith(".i")]
+    if recorded:
+        ax.plot(trace["time"], trace[recorded[0]], label=f"current {recorded[0]} (plant)")
     ax.plot(trace["time"], trace["current_nominal"], "--", label="flatness nominal i*")
     ax.set_ylabel("current i [A]")
     ax.legend(loc="best")

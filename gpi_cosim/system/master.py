@@ -214,6 +214,7 @@ class SystemPlant:
         """Each connection joins an output or parameter (or a free input fanned out to
         others) to an input; one driver per input."""
         drivers: dict[str, str] = {}
+        self.scales = {}
         for connection in self.system.connections:
             where = connection.origin or self.system.source
             source = self.variable(connection.source, f"{where}: connection from")
@@ -232,8 +233,7 @@ class SystemPlant:
                                     f"{drivers[connection.target]!r} and "
                                     f"{connection.source!r}); keep one connection")
             drivers[connection.target] = connection.source
-        self.scales = {connection: self._scale(connection, source, target, where)
-                       for connection in self.system.connections}
+            self.scales[connection] = self._scale(connection, source, target, where)
         cycle = self._feedthrough_cycle()
         if cycle:
             raise ScenarioError(f"{self.system.source}: algebraic loop {' → '.join(cycle)}: "

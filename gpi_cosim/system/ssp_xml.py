@@ -1,0 +1,261 @@
+"""The XML layer of the SSP reader: files of an archive or folder, documents with line
+numbers, schema validation, typed attributes and units.
+
+:class:`Files` reads an ``.ssp`` archive's or an ``.ssd``'s folder's members; :func:`parse`
+builds an ElementTree with each element's line (:class:`Doc`); :func:`validate` checks an
+element against the official XSD of its version (``schemas/``), warning with
+:class:`SchemaWarning` or, if strict, raising; :func:`unit_definitions` and
+:func:`convert` read ``ssc:Unit`` definitions and convert between two units.
+
+Imports: errors, fmi.units.
+"""
+
+from __future__ import annotations
+
+import functools
+import posixpath
+import warnings
+import xml.etree.ElementTree as ET
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from urllib.parse import unquote, urlsplit
+from xml.parsers import expat
+
+from gpi_cosim.errors import ScenarioError
+from gpi_cosim.fmi.units import BASE_UNITS, UNITS
+
+_SSP = "http://ssp-standard.org/SSP1/SystemStructure"
+#: The namespaces of SSP 1.0 and 2.0 (2.0 keeps 1.0's).
+NS = {"ssd": _SSP + "Description", "ssc": _SSP + "Common", "ssv": _SSP + "ParameterValues",
+      "ssm": _SSP + "ParameterMapping", "ssb": _SSP + "SignalDictionary"}
+SCHEMAS = Path(__file__).resolve().parent / "schemas"
+VERSIONS = ("1.0", "2.0")
+FMU_TYPE = "application/x-fmu-sharedlibrary"
+IMPLEMENTATION = {"any": "any", "CoSimulation": "cs", "ModelExchange": "me"}
+REALS = ("Real", "Float64", "Float32")
+INTEGERS = ("Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64",
+            "UInt64")
+#: Connector kinds that send, seen from outside their element (from inside for the
+#: other set); the remaining kinds follow the connection's start -> end.
+SENDS = ("output", "calculatedParameter")
+RECEIVES = ("input", "parameter", "structuralParameter")
+
+
+class SchemaWarning(UserWarning):
+    """An SSD or SSV file breaks its SSP schema; the message names ``FILE:LINE``."""
+
+
+class Files:
+    """The SSD and its resources: in an ``.ssp`` archive, or in the ``.ssd``'s folder."""
+
+    def __init__(self, path: Path):
+        self.path, self.zip = path, None
+        suffix = path.suffix.lower()
+        if suffix not in (".ssp", ".ssd"):
+            raise ScenarioError(f"{path}: not an .ssp archive or .ssd file; name one of those")
+        if not path.is_file():
+            raise ScenarioError(f"{path}: no such file; fix the path")
+        if suffix == ".ssd":
+            self.ssd = path.name
+            return
+        self.ssd = "SystemStructure.ssd"
+        try:
+            self.zip = zipfile.ZipFile(path)
+            self.names = set(self.zip.namelist())
+        except (zipfile.BadZipFile, OSError) as error:
+            raise ScenarioError(f"{path}: not an SSP archive ({error}); an .ssp is a zip "
+                                "file with SystemStructure.ssd at its root") from None
+
+    def label(self, rel: str) -> str:  # how messages name the resource rel
+        return f"{self.path}/{rel}" if self.zip else str(self.path.parent / rel)
+
+    def exists(self, rel: str) -> bool:
+        return rel in self.names if self.zip else (self.path.parent / rel).is_file()
+
+    def check(self, rel: str, what: str, where: str = "") -> None:
+        """ScenarioError naming ``where`` if the resource ``rel`` is missing."""
+        if not self.exists(rel):
+            place = f"the archive {self.path}" if self.zip else f"the folder {self.path.parent}"
+            raise ScenarioError(f"{where or self.path}: {what} {rel!r} is not in {place}; "
+                                "add the file there or fix the source attribute")
+
+    def read(self, rel: str, what: str, where: str = "") -> bytes:
+        """The bytes of ``rel``; ScenarioError naming ``where`` if it is missing."""
+        self.check(rel, what, where)
+        return self.zip.read(rel) if self.zip else (self.path.parent / rel).read_bytes()
+
+    def resolve(self, source: str, where: str) -> str:
+        """The resource a ``source`` URI names, relative to the SSD."""
+        parts, rel = urlsplit(source), unquote(urlsplit(source).path)
+        if parts.scheme not in ("", "file") or parts.netloc or rel.startswith("/"):
+            raise ScenarioError(f"{where}: source {source!r} is not a relative path; give "
+                                "the resource's path relative to the SSD (resources/x.fmu)")
+        rel = posixpath.normpath(rel)
+        if self.zip and (rel == ".." or rel.startswith("../")):
+            raise ScenarioError(f"{where}: source {source!r} points outside the archive "
+                                f"{self.path}; put the resource inside it")
+        return rel
+
+    def unpack(self, rel: Path | None, folder: Path) -> Path:
+        """Write the archive member ``rel`` under ``folder`` (once) and return its path."""
+        target = folder / str(rel)
+        if not target.exists():
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(self.zip.read(str(rel)))
+        return target
+
+
+@dataclass
+class Doc:
+    """A parsed XML file with each element's line (ElementTree keeps none)."""
+
+    root: ET.Element
+    lines: dict[int, int]
+    label: str
+
+    def where(self, elem: ET.Element | None) -> str:
+        line = self.lines.get(id(elem)) if elem is not None else None
+        return f"{self.label}:{line}" if line else self.label
+
+
+def clark(name: str) -> str:
+    return "{" + name if "}" in name else name
+
+
+def parse(data: bytes, label: str) -> Doc:
+    """Parse ``data`` with expat into an ElementTree, noting each element's line."""
+    builder = ET.TreeBuilder()
+    parser = expat.ParserCreate(namespace_separator="}")
+    lines: dict[int, int] = {}
+
+    def start(tag, attributes):
+        elem = builder.start(clark(tag), {clark(k): v for k, v in attributes.items()})
+        lines[id(elem)] = parser.CurrentLineNumber
+
+    parser.StartElementHandler = start
+    parser.EndElementHandler = lambda tag: builder.end(clark(tag))
+    parser.CharacterDataHandler = builder.data
+    try:
+        parser.Parse(data, True)
+    except expat.ExpatError as error:
+        raise ScenarioError(f"{label}:{error.lineno}: not an XML file "
+                            f"({expat.ErrorString(error.code)}); export it again") from None
+    return Doc(builder.close(), lines, label)
+
+
+def shorten(text: str) -> str:
+    """``text`` with namespaces as prefixes, on one line."""
+    for prefix, uri in NS.items():
+        text = text.replace("{" + uri + "}", prefix + ":")
+    return " ".join(text.split())[:300]
+
+
+def document_version(doc: Doc, root: str) -> str:
+    """The ``version`` of ``doc``, whose root must be ``root``."""
+    prefix, name = root.split(":")
+    if doc.root.tag != f"{{{NS[prefix]}}}{name}":
+        raise ScenarioError(f"{doc.where(doc.root)}: the root element is "
+                            f"<{shorten(doc.root.tag)}>, not <{root}>; name an SSP file")
+    version = doc.root.get("version")
+    if version not in VERSIONS:
+        raise ScenarioError(f"{doc.where(doc.root)}: SSP version {version!r} is not one "
+                            f"gpi-cosim reads ({' or '.join(VERSIONS)}); export the file "
+                            "as SSP 1.0 or 2.0")
+    return version
+
+
+@functools.cache
+def schema(version: str, kind: str):
+    import xmlschema
+
+    return xmlschema.XMLSchema10(str(SCHEMAS / version / f"SystemStructure{kind}.xsd"))
+
+
+def validate(doc: Doc, elem: ET.Element, kind: str, version: str, strict: bool) -> None:
+    """Warn (raise if ``strict``) at each violation of the SSP ``version`` schema."""
+    for error in schema(version, kind).iter_errors(elem):
+        at, index = error.elem, getattr(error, "index", None)
+        if at is not None and isinstance(index, int) and 0 <= index < len(at):
+            at = at[index]
+        message = (f"{doc.where(at)}: breaks the SSP {version} schema "
+                   f"({shorten(error.reason or error.message)}); fix the file")
+        if strict:
+            raise ScenarioError(message)
+        warnings.warn(SchemaWarning(message), stacklevel=4)
+
+
+def find_all(elem: ET.Element | None, path: str) -> list[ET.Element]:
+    """The children of ``elem``'s child ``path`` (``[]`` if either is absent)."""
+    found = elem.find(path, NS) if elem is not None else None
+    return list(found) if found is not None else []
+
+
+def local_name(elem: ET.Element) -> str:
+    return elem.tag.rpartition("}")[2]
+
+
+def attribute(doc: Doc, elem: ET.Element, name: str) -> str:
+    value = elem.get(name)
+    if value is None:
+        raise ScenarioError(f"{doc.where(elem)}: <{shorten(elem.tag)}> has no {name} "
+                            "attribute; add it")
+    return value
+
+
+def attribute_float(doc: Doc, elem: ET.Element, name: str, default: float | None) -> float | None:
+    value = elem.get(name)
+    try:
+        return default if value is None else float(value)
+    except ValueError:
+        raise ScenarioError(f"{doc.where(elem)}: {name}={value!r} is not a number; "
+                            "fix it") from None
+
+
+#: A unit: (base-unit exponents, factor, offset) with SI = factor · value + offset.
+UnitScale = tuple[dict[str, int], float, float]
+
+
+def unit_definitions(doc: Doc, elems: list[ET.Element]) -> dict[str, UnitScale]:
+    """The ``ssc:Unit`` definitions of a ``Units`` block, by name."""
+    out = {}
+    for unit in elems:
+        base = unit.find("ssc:BaseUnit", NS)
+        base = base if base is not None else ET.Element("BaseUnit")
+        try:
+            exponents = {k: int(base.get(k, 0)) for k in BASE_UNITS if int(base.get(k, 0))}
+        except ValueError:
+            raise ScenarioError(f"{doc.where(base)}: a base-unit exponent is not an "
+                                "integer; fix it") from None
+        out[attribute(doc, unit, "name")] = (exponents, attribute_float(doc, base, "factor", 1.0),
+                                         attribute_float(doc, base, "offset", 0.0))
+    return out
+
+
+def unit_of(name: str, defined: dict[str, UnitScale], where: str) -> UnitScale:
+    if name in defined:
+        return defined[name]
+    if name in UNITS:
+        return UNITS[name][0], UNITS[name][1], 0.0
+    raise ScenarioError(f"{where}: unit {name!r} is neither defined in the file's Units nor "
+                        f"known to gpi-cosim ({', '.join(UNITS)}); define it in <ssd:Units>")
+
+
+def dimension(exponents: dict[str, int]) -> str:
+    return ".".join(f"{k}^{v}" for k, v in exponents.items()) or "1"
+
+
+def convert(unit: str | None, to: str | None, defined: dict[str, UnitScale],
+             where: str) -> tuple[float, float]:
+    """``(factor, offset)`` from a value in ``unit`` to one in ``to`` (None: no change)."""
+    if not unit or not to or unit == to:
+        return 1.0, 0.0
+    (e1, f1, o1), (e2, f2, o2) = unit_of(unit, defined, where), unit_of(to, defined, where)
+    if e1 != e2:
+        raise ScenarioError(f"{where}: unit {unit!r} ({dimension(e1)}) cannot be converted "
+                            f"to {to!r} ({dimension(e2)}); connect connectors of one "
+                            "quantity or fix their units")
+    return f1 / f2, (o1 - o2) / f2
+
+
+#: A connector: of a component (a variable) or of a system.

@@ -212,7 +212,8 @@ def test_a_sweep_worker_opens_its_plant_with_the_scenarios_limit(tmp_path, fresh
 
 
 def test_the_check_process_opens_its_plant_with_the_scenarios_limit(tmp_path, fresh_tmpdir):
-    from gpi_cosim.preflight.checks import _scenario_options, run_checks
+    from gpi_cosim.preflight.checks import run_checks
+    from gpi_cosim.preflight.target import _scenario_options
 
     scenario = load_scenario(bomb_scenario(tmp_path / "s", limit=4 * MIB))
     messages = []

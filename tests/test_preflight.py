@@ -18,7 +18,6 @@ from third_party_fmus import FOLDER, rewrite_zip, test_fmus  # noqa: F401 (fixtu
 
 from gpi_cosim.cli import main
 from gpi_cosim.fmi.build import fmu_path
-from gpi_cosim.preflight.checks import check_target
 from gpi_cosim.preflight.inspect import describe_fmu, format_description
 from gpi_cosim.preflight.results import (
     CHECK_NAMES,
@@ -28,6 +27,7 @@ from gpi_cosim.preflight.results import (
     format_report,
 )
 from gpi_cosim.preflight.summary import sweep_summary
+from gpi_cosim.preflight.target import check_target
 
 ROOT = Path(__file__).resolve().parents[1]
 # `check` runs every built-in plant through the same FMI layer (fmus/common/); two plants

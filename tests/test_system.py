@@ -6,6 +6,8 @@ bit; connections must carry values with their unit conversion; bad systems give 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from third_party_fmus import test_fmus  # noqa: F401 - the fixture
@@ -347,3 +349,27 @@ def test_an_rpm_connector_feeds_rad_per_second(motor_arm_ssd):
     finally:
         plant.close()
     assert speed == 2.0 and fed == pytest.approx(2.0 * 2 * np.pi / 60)
+
+
+def test_inspect_prints_the_tree_the_wiring_and_the_free_inputs(motor_arm_ssd, capsys):
+    from gpi_cosim.cli import main
+
+    ssd, _ = motor_arm_ssd("2.0")
+    assert main(["inspect", str(ssd)]) == 0
+    out = capsys.readouterr().out
+    assert "motor  motor.fmu  FMI 2.0, offers CS, ME, implementation cs" in out
+    assert "binding R = 1.5" in out
+    assert "U -> motor.U" in out and "arm.omega -> motor.w" in out
+    assert "motor.U  [V]  free" in out and "arm.T  [N.m]  driven by motor.tau" in out
+
+
+def test_check_runs_every_components_checks_then_the_systems(tmp_path):
+    from gpi_cosim.preflight.target import check_target
+
+    path = tmp_path / "motor_arm.toml"
+    path.write_text((Path(__file__).resolve().parents[1] / "scenarios" / "motor_arm.toml")
+                    .read_text())
+    report = check_target(path, timeout=60)
+    names = [c.name for c in report.checks]
+    assert "motor: step" in names and "arm: reset" in names and names[-1] == "system"
+    assert report.usable and report.result("system").status == "pass"

@@ -6,7 +6,7 @@ Each command family lives in its own module, which adds its subparser and its ha
 a traceback, and Ctrl-C to 130 and SIGTERM to 143, after the same orderly cleanup
 (:mod:`gpi_cosim.cli.shutdown`).
 
-Imports: errors, cli.shutdown, the command modules of cli.
+Imports: errors, cli.shutdown, the command modules of cli, system.ssp (``--strict``, on use).
 """
 
 from __future__ import annotations
@@ -51,8 +51,20 @@ def main(argv: list[str] | None = None) -> int:
     return run_command(lambda: _handle(argv), keep_handlers=argv is None)
 
 
+def _warn(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning as one line on stderr, as errors are."""
+    print(f"gpi-cosim: warning: {' '.join(str(message).split())}", file=sys.stderr)
+
+
 def _handle(argv: list[str] | None) -> int:
+    import warnings
+
     args = build_parser().parse_args(argv)
+    warnings.showwarning = _warn
+    if getattr(args, "strict", False):
+        from gpi_cosim.system.ssp import STRICT
+
+        STRICT.set(True)
     try:
         return args.handler(args)
     except GpiCosimError as error:

@@ -4,24 +4,25 @@ Each takes the parsed arguments, prints text (or JSON with ``--json``) and retur
 exit status; a :class:`~gpi_cosim.errors.GpiCosimError` goes up to
 :func:`gpi_cosim.cli.app.main`, which prints it as one line and exits 2.
 
-Imports: preflight.inspect, preflight.checks, preflight.results, batch.isolation
-(check_timeout).
+Imports: preflight.inspect, preflight.target, preflight.results, batch.isolation
+(check_timeout); config, system (a system to inspect, on use).
 """
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 from gpi_cosim.batch.isolation import check_timeout
-from gpi_cosim.preflight.checks import check_target
 from gpi_cosim.preflight.inspect import describe_fmu, format_description
 from gpi_cosim.preflight.results import format_report
+from gpi_cosim.preflight.target import check_target
 
 
 def add_parsers(commands) -> None:
     """Add ``inspect`` and ``check`` to the subcommands."""
-    inspect = commands.add_parser("inspect", help="describe an FMU")
-    inspect.add_argument("fmu", help=".fmu file")
+    inspect = commands.add_parser("inspect", help="describe an FMU or a system of FMUs")
+    inspect.add_argument("fmu", help=".fmu file, .ssp/.ssd file, or a scenario with a system")
     inspect.add_argument("--json", action="store_true", help="machine-readable output")
     inspect.set_defaults(handler=inspect_command)
     check = commands.add_parser("check", help="preflight-check an FMU or a scenario")
@@ -29,6 +30,9 @@ def add_parsers(commands) -> None:
     check.add_argument("--json", action="store_true", help="machine-readable output")
     check.add_argument("--timeout", type=float, default=60.0, metavar="SECONDS",
                        help="time one check may take before the FMU counts as hung (60)")
+    for parser in (inspect, check):
+        parser.add_argument("--strict", action="store_true",
+                            help="an SSP file that breaks its schema is an error, not a warning")
     check.set_defaults(handler=check_command)
 
 
@@ -50,12 +54,32 @@ def inspect_command(args) -> int:
     FmuError
         If the file is not a readable FMU.
     """
+    if Path(args.fmu).suffix.lower() in (".ssp", ".ssd", ".toml"):
+        print(_describe_system(Path(args.fmu)))
+        return 0
     description = describe_fmu(args.fmu)
     if args.json:
         print(json.dumps(description.to_dict(), indent=2))
     else:
         print(format_description(description))
     return 0
+
+
+def _describe_system(path: Path) -> str:
+    """An ``.ssp``/``.ssd`` file's system, or a scenario's plant system, as text."""
+    from gpi_cosim.errors import ScenarioError
+    from gpi_cosim.system.describe import describe_system
+
+    if path.suffix.lower() == ".toml":
+        from gpi_cosim.config.load import load_scenario
+
+        spec = load_scenario(path).plant
+        if spec.system is None:
+            raise ScenarioError(f"{path}: its plant is one FMU, not a system; inspect the FMU")
+        return describe_system(spec.system, spec.fmi_version)
+    from gpi_cosim.system.ssp import read_system
+
+    return describe_system(read_system(path))
 
 
 def check_command(args) -> int:

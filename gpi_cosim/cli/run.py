@@ -23,6 +23,8 @@ def add_parser(commands) -> None:
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--set", action="append", metavar="KEY=VALUE",
                      help="override a dotted scenario key, e.g. controller.sample_period=0.02")
+    run.add_argument("--strict", action="store_true",
+                     help="an SSP file that breaks its schema is an error, not a warning")
     run.set_defaults(handler=run_command)
 
 

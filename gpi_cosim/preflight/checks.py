@@ -20,13 +20,14 @@ or a hang in the FMU is reported as a failed check instead of killing ``check``.
 child receives ``{"fmu", "options"}`` and sends ``{"start": name}`` before each check,
 ``{"interface": "cs"}`` once the FMU is open, ``{"result": CheckResult}`` after each
 check and ``{"done": True}`` at the end. The parent (:func:`check_fmu`,
-:func:`check_target`) gives each check ``CheckOptions.timeout`` seconds from its start.
+:func:`gpi_cosim.preflight.target.check_target`) gives each check
+``CheckOptions.timeout`` seconds from its start.
 Each result carries a :class:`~gpi_cosim.preflight.results.CheckCode`; the report ends
 with :func:`gpi_cosim.preflight.summary.sweep_summary`.
 
 Examples
 --------
->>> report = check_target("scenarios/paper_single_link.toml")           # doctest: +SKIP
+>>> report = check_fmu("SingleLinkManipulator_fmi2.fmu")                # doctest: +SKIP
 >>> report.usable                                                       # doctest: +SKIP
 True
 
@@ -44,7 +45,7 @@ import zipfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from gpi_cosim.batch.isolation import Child, Died, TimedOut, check_timeout
+from gpi_cosim.batch.isolation import Child, Died, TimedOut
 from gpi_cosim.errors import FmuError, GpiCosimError
 from gpi_cosim.models.base import input_quantity
 from gpi_cosim.preflight.inspect import FLOAT_TYPES, FmuDescription, as_number, describe_fmu
@@ -57,7 +58,7 @@ from gpi_cosim.preflight.results import (
 )
 from gpi_cosim.preflight.summary import sweep_summary
 
-__all__ = ["CheckOptions", "CheckResult", "CheckReport", "check_fmu", "check_target",
+__all__ = ["CheckOptions", "CheckResult", "CheckReport", "check_fmu",
            "default_options", "run_checks"]
 
 #: The check process's entry point (see :class:`gpi_cosim.batch.isolation.Child`).
@@ -517,84 +518,3 @@ def default_options(description: FmuDescription | None, **changes) -> CheckOptio
     return CheckOptions(step_size=float(step) if isinstance(step, float) and step > 0 else 1e-3,
                         start_time=float(start) if isinstance(start, float) else 0.0,
                         source=description.path if description else "", **changes)
-
-
-def _smallest_step(scenario) -> float:
-    """The smallest communication step (sample_period / substeps) of a scenario's runs."""
-    steps = [scenario.controller.sample_period / scenario.simulation.substeps]
-    if scenario.sweep:
-        from gpi_cosim.batch.plan import plan_sweep
-
-        plan = plan_sweep(scenario, validate=True)
-        steps += [s.controller.sample_period / s.simulation.substeps for s in plan.scenarios
-                  if s.plant.fmu == scenario.plant.fmu and s.plant.model == scenario.plant.model]
-    return min(steps)
-
-
-def _check_lone_fmu(path: Path, extra: dict) -> CheckReport:
-    """Check an FMU named directly, with its default experiment's step and start."""
-    readable = True
-    try:
-        description = describe_fmu(path)
-    except FmuError:
-        if not (path.is_file() and zipfile.is_zipfile(path)):
-            raise
-        description, readable = None, False
-    options = default_options(description, **extra) if readable else CheckOptions(**extra)
-    return check_fmu(path, options)
-
-
-def _scenario_options(scenario, extra: dict) -> CheckOptions:
-    """Options from a scenario: its interface, smallest step, start values, and the
-    scenario itself (its loop variables and perturbations)."""
-    spec = scenario.plant
-    return CheckOptions(
-        interface=spec.interface,
-        step_size=_smallest_step(scenario),
-        start_time=scenario.simulation.start_time,
-        start_values=dict(spec.parameters),
-        scenario=scenario,
-        source=scenario.source,
-        max_unpacked_size=spec.max_unpacked_size,
-        **extra,
-    )
-
-
-def check_target(target, timeout: float | None = None) -> CheckReport:
-    """Check an FMU, or the FMU of a scenario with the scenario's variables and periods.
-
-    Parameters
-    ----------
-    target : path-like
-        A ``.fmu`` file or a scenario ``.toml`` file.
-    timeout : float, optional
-        Seconds a check may take before it counts as a hang (default 60).
-
-    Returns
-    -------
-    CheckReport
-
-    Raises
-    ------
-    GpiCosimError
-        ScenarioError for an invalid scenario; FmuError if the FMU is not an FMU at all;
-        BuildError if a built-in plant cannot be built; GpiCosimError for a timeout that
-        is not a finite number of seconds in (0, 1e6].
-    """
-    from gpi_cosim.fmi.build import fmu_path
-    from gpi_cosim.preflight.plugin_load import load_scenario_isolated
-
-    check_timeout(timeout, "timeout")
-    path = Path(target)
-    extra = {} if timeout is None else {"timeout": timeout}
-    if path.suffix.lower() != ".toml" and not _looks_like_scenario(path):
-        return _check_lone_fmu(path, extra)
-    scenario = load_scenario_isolated(path)  # a user's model may abort the process
-    spec = scenario.plant
-    fmu = spec.fmu if spec.fmu is not None else fmu_path(spec.model, spec.fmi_version)
-    report = check_fmu(fmu, _scenario_options(scenario, extra), target=str(path))
-    return replace(report, target=str(path))
-
-
-def _looks_like_scenario(path: Path) -> bool:
-    return path.is_file() and not zipfile.is_zipfile(path) and path.suffix.lower() != ".fmu"

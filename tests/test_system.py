@@ -6,6 +6,7 @@ bit; connections must carry values with their unit conversion; bad systems give 
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -373,3 +374,48 @@ def test_check_runs_every_components_checks_then_the_systems(tmp_path):
     names = [c.name for c in report.checks]
     assert "motor: step" in names and "arm: reset" in names and names[-1] == "system"
     assert report.usable and report.result("system").status == "pass"
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    (lambda ssd: ssd.replace("resources/arm.fmu", "resources/nothing.fmu"),
+     r"resources/nothing\.fmu"),
+    (lambda ssd: ssd.replace('endConnector="w"', 'endConnector="speed"'), r"speed"),
+    (lambda ssd: ssd.replace('startElement="arm" startConnector="omega"',
+                             'startElement="nobody" startConnector="omega"'), r"nobody"),
+    (lambda ssd: ssd.replace('<ssd:Connector name="w" kind="input"><ssc:Real unit="rad/s"/>',
+                             '<ssd:Connector name="w" kind="input"><ssc:Real unit="V"/>'),
+     r"V"),
+    (lambda ssd: ssd.replace('source="resources/arm.fmu" implementation="CoSimulation"',
+                             'source="resources/gain.fmu" implementation="ModelExchange"'),
+     r"component 'arm': .*offers no ME interface"),
+])
+def test_a_bad_ssd_is_one_line_with_exit_2_and_no_output(motor_arm_ssd, change, message,
+                                                         tmp_path, capsys, test_fmus):  # noqa: F811
+    import shutil
+
+    from gpi_cosim.cli import main
+
+    shutil.copy(test_fmus["FeedthroughGain"][2], tmp_path / "resources" / "gain.fmu")
+    ssd, _ = motor_arm_ssd("2.0")
+    ssd.write_text(change(ssd.read_text()))
+    scenario = tmp_path / "loop.toml"
+    scenario.write_text(f'[plant]\nsystem = "{ssd.name}"\ninput = "U"\noutput = "theta"\n'
+                        '[reference]\ninitial = 0.0\nfinal = 0.5\nt_end = 0.5\n'
+                        '[controller.model]\nkind = "dc_motor"\nJ = 0.0\nR = 1.5\nk = 0.5\n'
+                        'L = 0.04\nm = 0.5\nl = 0.4\n[simulation]\nstop_time = 0.6\n')
+    assert main(["run", str(scenario), "--out", str(tmp_path / "out")]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len([line for line in error if "error" in line]) == 1
+    assert re.search(message, error[-1]), error[-1]
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_mixed_system_steps_its_model_exchange_part_as_one_element(monolithic):
+    """The motor by Model Exchange, the arm by Co-Simulation ("auto" honours each
+    implementation): coupled by Gauss-Seidel, within the CS systems' error."""
+    components = [{"name": "motor", "model": "DCMotorElectrics", "implementation": "me"},
+                  {"name": "arm", "model": "SingleLinkManipulator", "implementation": "cs"}]
+    plant = _open({**MOTOR_ARM, "components": components, "interface": "auto"})
+    assert [plant.plants[p].interface for p in ("motor", "arm")] == ["me", "cs"]
+    mixed = _drive(plant, 1e-4, ["motor.U", "arm.theta"], {"arm.theta0": 1.0})
+    assert np.max(np.abs(mixed - monolithic)) < 2e-4

@@ -419,3 +419,31 @@ def test_a_mixed_system_steps_its_model_exchange_part_as_one_element(monolithic)
     assert [plant.plants[p].interface for p in ("motor", "arm")] == ["me", "cs"]
     mixed = _drive(plant, 1e-4, ["motor.U", "arm.theta"], {"arm.theta0": 1.0})
     assert np.max(np.abs(mixed - monolithic)) < 2e-4
+
+
+def test_the_motor_arm_scenarios_inline_and_from_ssd_give_one_loop():
+    scenarios = Path(__file__).resolve().parents[1] / "scenarios"
+    inline = simulate(load_scenario(scenarios / "motor_arm.toml"))
+    ssd = simulate(load_scenario(scenarios / "motor_arm_ssp.toml"))
+    assert inline.metrics["status"] == "ok" and inline.metrics["max_abs_error"] < 0.02
+    assert np.array_equal(inline.trace["output"], ssd.trace["output"])
+    assert np.array_equal(inline.trace["motor.i"], ssd.trace["motor.i"])
+
+
+def test_strict_turns_a_schema_warning_into_one_line(motor_arm_ssd, tmp_path, capsys):
+    from gpi_cosim.cli import main
+
+    ssd, _ = motor_arm_ssd("2.0")
+    ssd.write_text(ssd.read_text().replace('<ssd:System name="SuT">',
+                                           '<ssd:System name="SuT" colour="red">'))
+    scenario = tmp_path / "loop.toml"
+    scenario.write_text(f'[plant]\nsystem = "{ssd.name}"\ninput = "U"\noutput = "theta"\n'
+                        '[reference]\ninitial = 0.0\nfinal = 0.5\nt_end = 0.5\n'
+                        '[controller.model]\nkind = "dc_motor"\nJ = 0.0\nR = 1.5\nk = 0.5\n'
+                        'L = 0.04\nm = 0.5\nl = 0.4\n[simulation]\nstop_time = 0.6\n')
+    assert main(["run", str(scenario), "--out", str(tmp_path / "lax")]) == 0
+    warned = capsys.readouterr().err
+    assert "gpi-cosim: warning:" in warned and f"{ssd.name}:" in warned and "colour" in warned
+    assert main(["run", str(scenario), "--out", str(tmp_path / "strict"), "--strict"]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "colour" in error[0] and not (tmp_path / "strict").exists()

@@ -60,11 +60,12 @@ def _handle(argv: list[str] | None) -> int:
     import warnings
 
     args = build_parser().parse_args(argv)
-    warnings.showwarning = _warn
+    shown, warnings.showwarning = warnings.showwarning, _warn
+    strict = None
     if getattr(args, "strict", False):
         from gpi_cosim.system.ssp import STRICT
 
-        STRICT.set(True)
+        strict = (STRICT, STRICT.set(True))
     try:
         return args.handler(args)
     except GpiCosimError as error:
@@ -73,6 +74,10 @@ def _handle(argv: list[str] | None) -> int:
     except BrokenPipeError:  # the reader went away, e.g. `gpi-cosim inspect X | head`
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    finally:  # as it was, for a caller that runs more than one command
+        warnings.showwarning = shown
+        if strict is not None:
+            strict[0].reset(strict[1])
 
 
 if __name__ == "__main__":

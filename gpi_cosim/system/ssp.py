@@ -32,7 +32,8 @@ a violation is a :class:`SchemaWarning` naming ``FILE:LINE`` (a ScenarioError if
   opened, only found; an ``.ssp``'s are unpacked into ``unpack_dir`` (default: a new
   folder of ``$TMPDIR``) once the whole system has been read.
 
-Imports: errors, fmi.units, system.model, system.ssp_xml.
+Imports: errors, fmi.units, fmi.build (a built-in component, on use), system.model,
+system.ssp_xml.
 """
 
 from __future__ import annotations
@@ -110,8 +111,23 @@ def read_system(path: Path, strict: bool | None = None, *, unpack_dir: Path | No
     if files.zip is None:
         return system
     folder = Path(unpack_dir) if unpack_dir else Path(tempfile.mkdtemp(prefix="gpi-cosim-ssp-"))
-    return replace(system, components=tuple(replace(c, fmu=files.unpack(c.fmu, folder))
-                                            for c in system.components))
+    return replace(system, components=tuple(
+        c if c.fmu is None else replace(c, fmu=files.unpack(c.fmu, folder))
+        for c in system.components))
+
+
+#: A component ``source`` of this scheme names a built-in plant (``gpi-cosim:DCMotorElectrics``),
+#: built on first use: our own scenarios ship an SSD without FMU binaries.
+BUILT_IN = "gpi-cosim:"
+
+
+def _built_in(name: str, where: str) -> str:
+    from gpi_cosim.fmi.build import plant_names
+
+    if name not in plant_names():
+        raise ScenarioError(f"{where}: source {BUILT_IN}{name}: no such built-in plant; one of "
+                            f"{', '.join(plant_names())}")
+    return name
 
 
 _Node = namedtuple("_Node", "path kind unit component")
@@ -128,7 +144,7 @@ class _Reader:
         self.nodes: dict[str, _Node] = {}
         self.incoming: dict[str, _Edge] = {}
         self.outgoing: dict[str, list[_Edge]] = {}
-        self.components: dict[str, tuple[str, str]] = {}
+        self.components: dict[str, tuple[str | None, str, str | None]] = {}
         self.bindings: list[tuple[int, str, bool, ET.Element]] = []  # level, owner, ...
 
     def read(self) -> System:
@@ -140,8 +156,9 @@ class _Reader:
         connections, connectors, scales = self._flatten()
         parameters = self._parameters()
         base = Path() if self.files.zip else self.files.path.parent
-        components = tuple(Component(path, base / rel, None, impl, parameters.get(path, {}))
-                           for path, (rel, impl) in self.components.items())
+        components = tuple(Component(path, base / rel if rel else None, model, impl,
+                                     parameters.get(path, {}))
+                           for path, (rel, impl, model) in self.components.items())
         experiment = self.doc.root.find("ssd:DefaultExperiment", NS)
         times = [attribute_float(self.doc, experiment, k, None) if experiment is not None else None
                  for k in ("startTime", "stopTime")]
@@ -189,9 +206,14 @@ class _Reader:
         if implementation not in IMPLEMENTATION:
             raise ScenarioError(f"{where}: component {path!r} has implementation "
                                 f"{implementation!r}; use one of {', '.join(IMPLEMENTATION)}")
-        rel = self.files.resolve(attribute(self.doc, elem, "source"), where)
-        self.files.check(rel, f"the FMU of component {path!r}", where)
-        self.components[path] = (rel, IMPLEMENTATION[implementation])
+        source = attribute(self.doc, elem, "source")
+        if source.startswith(BUILT_IN):
+            self.components[path] = (None, IMPLEMENTATION[implementation],
+                                     _built_in(source[len(BUILT_IN):], where))
+        else:
+            rel = self.files.resolve(source, where)
+            self.files.check(rel, f"the FMU of component {path!r}", where)
+            self.components[path] = (rel, IMPLEMENTATION[implementation], None)
         self.bindings += [(level, path, True, b) for b in find_all(elem, "ssd:ParameterBindings")]
 
     def _connection(self, elem: ET.Element, own: dict[str, _Node],

@@ -20,6 +20,7 @@ import ctypes
 from collections.abc import Callable, Sequence
 
 from gpi_cosim.errors import FmuError, ScenarioError
+from gpi_cosim.fmi.adapters import FMI_FAILURE
 
 _DOUBLE = ctypes.sizeof(ctypes.c_double)
 
@@ -92,7 +93,7 @@ class CoupledModelExchange:
     def _set_x(self, x, nx):
         self._each(x, "setContinuousStates")
         for path, feed in self.feeds:
-            if feed() >= 2:  # FMI error or worse
+            if feed() >= FMI_FAILURE:
                 raise FmuError(f"{self.source}: component {path!r}: setting its connected "
                                "inputs failed inside the coupled integration")
 

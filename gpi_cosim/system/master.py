@@ -21,8 +21,8 @@ an algebraic loop, refused before the run. An input that the loop itself drives
 (``plant.input``, ``plant.disturbance``) is no longer fed by its connection: the
 controller's signal replaces it.
 
-Imports: errors, fmi.adapters (the failure status), fmi.plant, fmi.build (built-in
-components, on first use), system.model.
+Imports: errors, fmi.adapters (the failure status), fmi.plant, fmi.roles, fmi.units,
+fmi.build (built-in components, on first use), system.model, system.coupled (on use).
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ from pathlib import Path
 from gpi_cosim.errors import FmuError, ScenarioError
 from gpi_cosim.fmi.adapters import FMI_FAILURE
 from gpi_cosim.fmi.plant import Plant
+from gpi_cosim.fmi.roles import check_roles, check_settable, require_tunable
 from gpi_cosim.fmi.units import UnitError, unit_scale
 from gpi_cosim.system.model import Component, System
 
@@ -188,20 +189,14 @@ class SystemPlant:
 
     def check_roles(self, roles, source: str, input_quantity: str = "torque") -> None:
         """The role checks of one FMU, on dotted names."""
-        from gpi_cosim.fmi.roles import check_roles
-
         check_roles(self, roles, source, input_quantity)
 
     def check_settable(self, names, source: str) -> None:
         """See :func:`gpi_cosim.fmi.roles.check_settable`."""
-        from gpi_cosim.fmi.roles import check_settable
-
         check_settable(self, names, source)
 
     def require_tunable(self, name: str, key: str) -> None:
         """See :func:`gpi_cosim.fmi.roles.require_tunable`."""
-        from gpi_cosim.fmi.roles import require_tunable
-
         require_tunable(self, name, key)
 
     def si_conversion(self, name: str, quantity: str, key: str) -> tuple[float, float]:

@@ -715,3 +715,8 @@ def test_a_sweep_over_a_components_parameter_is_identical_in_processes_and_dask(
     manifest = json.loads((tmp_path / "processes" / "manifest.json").read_text())
     assert {Path(p).stem.split("_fmi")[0] for p in manifest["fmu_paths"]} == \
         {"DCMotorElectrics", "SingleLinkManipulator"}
+    from gpi_cosim.report import build_report, load_store
+
+    store = load_store(tmp_path / "processes")  # the report of a system sweep
+    assert store.unit("plant.parameters.motor.R") == "Ohm"  # the component FMU's unit
+    assert "plant.parameters.motor.R" in Path(build_report(tmp_path / "processes")).read_text()

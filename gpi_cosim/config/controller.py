@@ -130,14 +130,19 @@ def _check_order(read: Reader, table: dict, model, plant: PlantSpec, kind: str) 
 
 def _gains(read: Reader, table: dict, model, order: int, integrals: int) -> tuple[float, ...]:
     design = read.table(table.get("design"), "controller.design",
-                        ("time", "chi", "wn", "beta", "gains", "poles"))
+                        ("time", "chi", "wn", "beta", "gains", "poles", "bandwidth"))
     time = read.choice(design, "time", "controller.design", "normalized",
                        ("normalized", "physical"))
-    given = [k for k in ("gains", "poles") if k in design]
+    given = [k for k in ("gains", "poles", "bandwidth") if k in design]
     if len(given) > 1 or (given and any(k in design for k in ("chi", "wn", "beta"))):
-        raise read.error("controller.design", "give one of (chi, wn, beta), gains or poles")
+        raise read.error("controller.design", "give one of (chi, wn, beta), gains, poles or "
+                         "bandwidth")
     try:
-        if given:
+        if given == ["bandwidth"]:  # in physical time, whatever design.time says
+            bandwidth = read.number(design, "bandwidth", "controller.design", positive=True)
+            time = "physical"
+            gains = poles_design([-bandwidth] * (order + integrals))
+        elif given:
             gains = _listed_design(read, given[0], design[given[0]], order, integrals)
         else:
             gains = damped_design(read.number(design, "chi", "controller.design", 0.85),
@@ -253,7 +258,10 @@ def read_controller(read: Reader, data: dict, plant: PlantSpec,
                          "give it")
     model = _nominal_model(read, table, plant, folder)
     order = _check_order(read, table, model, plant, kind)
-    integrals = read.integer(table, "integrals", "controller", order - 1, range(0, 6))
+    integrals = read.integer(table, "integrals", "controller",
+                             CONTROLLERS[kind].default_integrals(order), range(0, 6))
+    design = table.get("design", {})
+    bandwidth = design.get("bandwidth") if isinstance(design, dict) else None
     spec = ControllerSpec(
         kind=kind,
         sample_period=read.number(table, "sample_period", "controller", 1e-3, positive=True),
@@ -263,6 +271,7 @@ def read_controller(read: Reader, data: dict, plant: PlantSpec,
         model=model,
         gains=_gains(read, table, model, order, integrals),
         options=_kind_options(read, table, kind),
+        bandwidth=float(bandwidth) if bandwidth is not None else None,
     )
     try:
         Controller.from_spec(spec)

@@ -46,7 +46,7 @@ KEY_UNITS: dict[str, str] = {
     "controller.sample_period": "s", "controller.integrals": "count",
     "controller.delay": "samples", "controller.torque_limit": "N·m",
     "controller.design.wn": "rad per time unit", "controller.design.beta": "rad per time unit",
-    "controller.design.chi": "-",
+    "controller.design.chi": "-", "controller.design.bandwidth": "rad/s",
     "simulation.start_time": "s", "simulation.stop_time": "s", "simulation.substeps": "count",
     "simulation.divergence_limit": "rad",
     **{f"controller.{key}": option.unit for kind in CONTROLLERS.values()
@@ -188,6 +188,9 @@ class ControllerSpec:
         ``(k_{n+m−1}, …, k_0)`` in physical time, Hurwitz; n the model's order.
     options : dict
         The kind's ``scenario_options``, key -> value (the default when not given).
+    bandwidth : float or None
+        ``controller.design.bandwidth`` [rad/s], when the design gave it: every tracking
+        pole at −bandwidth, and the observers' at −observer_speed · bandwidth.
     """
 
     kind: str
@@ -198,6 +201,7 @@ class ControllerSpec:
     model: Any
     gains: tuple[float, ...]
     options: dict[str, Any] = field(default_factory=dict)
+    bandwidth: float | None = None
 
     def __getattr__(self, name: str) -> Any:
         """A controller option as an attribute: this kind's value, else the default of

@@ -11,6 +11,7 @@ Imports: its own modules (control.base, the kinds; they import models and errors
 from gpi_cosim.control.base import Controller, ControllerOptions, ScenarioOption
 from gpi_cosim.control.baselines import BackwardDifferenceController, MeasuredVelocityController
 from gpi_cosim.control.gpi import GPIController
+from gpi_cosim.control.gpi_observer import GPIObserverController
 from gpi_cosim.control.observer import ObserverController
 
 CONTROLLERS: dict[str, type[Controller]] = {
@@ -18,6 +19,7 @@ CONTROLLERS: dict[str, type[Controller]] = {
     "measured_velocity": MeasuredVelocityController,
     "backward_difference": BackwardDifferenceController,
     "observer": ObserverController,
+    "gpi_observer": GPIObserverController,
 }
 Controller.registry = CONTROLLERS  # what Controller.from_spec dispatches through
 
@@ -27,6 +29,7 @@ __all__ = [
     "Controller",
     "ControllerOptions",
     "GPIController",
+    "GPIObserverController",
     "MeasuredVelocityController",
     "ObserverController",
     "ScenarioOption",

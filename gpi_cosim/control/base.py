@@ -40,11 +40,15 @@ class ControllerOptions:
     delay : int
         Computation delay in samples: 0 applies the input computed at t_k on
         [t_k, t_k+1); 1 applies it one sample later.
+    bandwidth : float, optional
+        The design's bandwidth [rad/s] (``controller.design.bandwidth``): observers put
+        their poles at −observer_speed · bandwidth; None when the design gave gains.
     """
 
     sample_period: float
     torque_limits: tuple[float, float] = (-math.inf, math.inf)
     delay: int = 0
+    bandwidth: float | None = None
 
 
 @dataclass(frozen=True)
@@ -139,7 +143,7 @@ class Controller(abc.ABC):
             raise ValueError(f"unknown controller kind {spec.kind!r}; one of "
                              f"{', '.join(cls.registry)}")
         return kind._from_spec(spec, ControllerOptions(spec.sample_period, spec.torque_limits,
-                                                       spec.delay))
+                                                       spec.delay, spec.bandwidth))
 
     @classmethod
     def _from_spec(cls, spec: Any, options: ControllerOptions) -> Controller:
@@ -152,6 +156,12 @@ class Controller(abc.ABC):
         arguments = {option.argument or key: spec.options[key]
                      for key, option in cls.scenario_options.items()}
         return cls(spec.model, spec.gains, options, **arguments)
+
+    @classmethod
+    def default_integrals(cls, order: int) -> int:
+        """``controller.integrals`` when the scenario does not say: n − 1, which absorb
+        the estimates' error from unknown initial conditions."""
+        return order - 1
 
     def reset(self) -> None:
         """Forget all state: the next :meth:`step` is the first sample of a run."""

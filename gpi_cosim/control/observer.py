@@ -129,7 +129,8 @@ class ObserverController(LinearizingController):
         super().__init__(model, gains, options)
         h = options.sample_period
         self.A = chain_matrix(self.order, h)
-        poles = observer_poles(self.gains, self.order, speed)
+        poles = np.full(self.order, -speed * options.bandwidth) if options.bandwidth else \
+            observer_poles(self.gains, self.order, speed)
         self.L = [float(v) for v in observer_gain(self.A, np.exp(poles * h))]
         self.chain = Chain(self.order, h, observer_rule(self.order), first=0)
         self.initial_velocity = initial_velocity

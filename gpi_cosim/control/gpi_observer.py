@@ -1,0 +1,132 @@
+"""The GPI observer: an extended-state observer of the total disturbance (flatness ADRC).
+
+For a nominal model of order n (:mod:`gpi_cosim.models.base`) the plant is written as
+
+    y^(n) = Σ_k D^k φ_k(y) + b u + ξ(t),
+
+where the total disturbance ξ gathers what the model misses: model error, load torques,
+parameter jumps. The GPI observer models ξ as a polynomial of degree p − 1 in t (its p-th
+derivative zero) and estimates it with the chain of :mod:`gpi_cosim.control.structural`
+extended by p states: n chain states ζ_0 … ζ_{n−1} (ζ_{n−1}' = φ_0(y) + b u + ξ), then
+ξ, ξ', …, ξ^(p−1). Its error obeys linear dynamics of order n + p, whose poles are all
+at ``−observer_bandwidth`` [rad/s]. The law cancels the estimate,
+
+    u = (y*^(n) − Σ_i k_i (ŷ^(i) − y*^(i)) − Σ_k D^k φ_k(y) − ξ̂) / b,
+
+with a tracking polynomial of degree n and no integrals of e: the observer does their
+work. It integrates the applied (saturated) input, so it does not wind up.
+
+Discretized at h as the Luenberger observer is (:func:`gpi_cosim.control.observer.
+observer_rule`): the extended chain's exact solution over each sample, the input held,
+the functions of y held (n ≤ 2) or through their last three samples, with the gain placed
+by Ackermann at ``exp(−observer_bandwidth · h)``.
+
+Imports: errors, models, control.base, control.linearizing, control.observer,
+control.structural.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from gpi_cosim.control.base import ControllerOptions, ScenarioOption
+from gpi_cosim.control.linearizing import LinearizingController
+from gpi_cosim.control.observer import chain_matrix, observer_gain, observer_rule
+from gpi_cosim.control.structural import Chain, derivatives, state_from
+from gpi_cosim.models import NominalModel
+
+
+class GPIObserverController(LinearizingController):
+    """Linearization on an extended-state observer of the total disturbance.
+
+    Parameters
+    ----------
+    model : NominalModel
+        The nominal model, of order n.
+    gains : sequence of float
+        ``(k_{n−1}, …, k_0)`` of the tracking polynomial in physical time (more, for
+        extra integrals of e, are allowed but not needed).
+    options : ControllerOptions
+        Sample period, input limits and delay.
+    disturbance_order : float
+        p ≥ 1: the disturbance is modeled as a polynomial of degree p − 1.
+    bandwidth : float
+        The observer's poles, all at −bandwidth [rad/s]; 0 for ``speed`` times the
+        design's bandwidth, or without one the largest tracking pole's modulus.
+    speed : float
+        How many times faster than the tracking poles the observer is, when
+        ``bandwidth`` is 0.
+    """
+
+    scenario_options = {
+        "disturbance_order": ScenarioOption(
+            1.0, "p: the total disturbance as a polynomial of degree p − 1", "count",
+            positive=True),
+        "observer_bandwidth": ScenarioOption(
+            0.0, "all observer poles at −observer_bandwidth (0: observer_speed × the "
+            "tracking poles)", "rad/s", argument="bandwidth"),
+        "observer_speed": ScenarioOption(
+            5.0, "observer poles this many times faster than the controller's",
+            "× controller poles", positive=True, argument="speed"),
+    }
+
+    @classmethod
+    def default_integrals(cls, order: int) -> int:
+        """0: the observer absorbs what integrals of e would."""
+        return 0
+
+    def __init__(self, model: NominalModel, gains: Sequence[float], options: ControllerOptions,
+                 disturbance_order: float = 1.0, bandwidth: float = 0.0, speed: float = 5.0):
+        super().__init__(model, gains, options)
+        p = int(disturbance_order)
+        if p != disturbance_order or p < 1:
+            raise ValueError(f"disturbance_order must be an integer >= 1, got "
+                             f"{disturbance_order}")
+        n, h = self.order, options.sample_period
+        if bandwidth <= 0 and options.bandwidth:
+            bandwidth = speed * options.bandwidth
+        elif bandwidth <= 0:
+            roots = np.roots([1.0, *self.gains[:n]])
+            bandwidth = speed * float(np.max(np.abs(roots)))
+        self.disturbance_order, self.observer_bandwidth = p, bandwidth
+        self.A = chain_matrix(n + p, h)
+        self.L = [float(v) for v in observer_gain(self.A, [math.exp(-bandwidth * h)] * (n + p))]
+        # the extended chain: its last p states (the disturbance) are driven by nothing
+        self.chain = Chain(n + p, h, observer_rule(n), first=0)
+
+    def _reset(self) -> None:
+        super()._reset()
+        self._x: list[float] = []
+        self._before = self._older = None
+        self.disturbance_estimate = 0.0
+
+    def _extended(self, jets, b_input: float):
+        """The extended chain's forcing as ``terms``: nothing on the p disturbance states,
+        φ_0(y) + b u (the input held over this sample) on state n − 1, φ_k on the others."""
+        return [(0.0,)] * self.disturbance_order + \
+            [(jets[0][0] + b_input,)] + [(jet[0],) for jet in jets[1:]]
+
+    def _rates(self, y, measured, jets):
+        n = self.order
+        if self.steps:
+            innovation = self._y_previous - self._x[0]
+            b_input = self._b * self.applied
+            older = self._extended(self._older, b_input) if self._older else None
+            x = self.chain.advance(self._x, self._extended(self._before, b_input),
+                                   self._extended(jets, b_input), 0.0, older)
+            self._x = [v + gain * innovation for v, gain in zip(x, self.L, strict=True)]
+            self._older = self._before
+        else:
+            self._x = state_from(y, [0.0] * (n - 1), jets) + [0.0] * self.disturbance_order
+        self._before = jets
+        self.disturbance_estimate = self._x[n]
+        return derivatives(self._x[:n], jets)
+
+    def _command(self, y, measured, reference):
+        """The linearizing input less the estimated disturbance over b."""
+        return super()._command(y, measured, reference) - self.disturbance_estimate / self._b
+
+

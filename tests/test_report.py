@@ -294,3 +294,48 @@ def test_a_store_without_rows_gives_one_line(tmp_path, capsys):
     assert not (out / "report.html").exists() and not list(out.glob("*.png"))
     with pytest.raises(GpiCosimError, match="unknown metric 'nosuch'"):
         build_report(out, metric="nosuch")
+
+
+def test_the_design_table_states_every_controller_and_its_poles_are_the_gains_roots(
+        tmp_path):
+    """One row per controller, from the scenario of one of its runs. Its tracking poles
+    are the roots of s^(n+m) + k_{n+m−1} s^(n+m−1) + … + k_0 (so their polynomial gives
+    the gains back); the observer's are observer_speed times the roots of the leading
+    part s^2 + k_{n+m−1} s + k_{n+m−2} (n = 2), the GPI observer's n + p = 3 all at
+    −observer_speed times its tracking poles' modulus wn (a complex pair: |root| = wn)."""
+    from gpi_cosim.report.data import design_table
+
+    data = paper_data("single_link", simulation__stop_time=0.3)
+    data["controller"]["torque_limit"] = 20.0
+    data["sweep"] = {"zip": {"controller": {
+        "controller.kind": ["gpi", "gpi", "observer", "backward_difference", "gpi_observer"],
+        "controller.integrals": [1, 2, 1, 1, 0]}},
+        "grid": {"controller.sample_period": [0.001, 0.002]}}
+    store = load_store(sweep(tmp_path, "designs", data))
+    designs = {d.controller: d for d in design_table(store)}
+    assert sorted(designs) == ["backward_difference m=1", "gpi m=1", "gpi m=2",
+                               "gpi_observer m=0", "observer m=1"]
+    speed = 5.0  # observer_speed's default
+    for d in designs.values():
+        assert d.sample_periods == (0.001, 0.002) and d.torque_limits == (-20.0, 20.0)
+        assert len(d.gains) == 2 + d.integrals and len(d.tracking_poles) == len(d.gains)
+        assert np.allclose(np.poly(d.tracking_poles)[1:], d.gains, rtol=1e-9)
+        assert np.all(d.tracking_poles.real < 0)
+    observer = designs["observer m=1"]
+    leading = np.roots([1.0, *observer.gains[:2]])
+    assert np.allclose(sorted(observer.observer_poles, key=lambda s: s.imag),
+                       sorted(speed * leading, key=lambda s: s.imag), rtol=1e-9)
+    gpi_observer = designs["gpi_observer m=0"]
+    wn = abs(gpi_observer.tracking_poles[0])  # the design's wn in physical time:
+    assert wn == pytest.approx(2.0 * (9.8 / 0.4) ** 0.5, rel=1e-12)  # 2 at ω0 = √(g/l)
+    assert gpi_observer.observer_bandwidth == pytest.approx(speed * wn, rel=1e-12)
+    assert len(gpi_observer.observer_poles) == 3  # n + p = 2 + 1
+    # a triple eigenvalue is computed to about eps^(1/3) of its size
+    assert np.allclose(gpi_observer.observer_poles, -speed * wn, rtol=1e-3)
+    for name in ("gpi m=1", "gpi m=2", "backward_difference m=1"):
+        assert designs[name].observer_poles is None
+    page = build_report(store).read_text()
+    table = page[page.index("<h3>Designs</h3>"):page.index("<h3>Worst runs")]
+    for name in designs:
+        assert f">{name}<" in table
+    assert "±20 N·m" in table and "observer_bandwidth" in table

@@ -6,6 +6,8 @@ figures as PNG and the tables as CSV:
 
 - a summary: which controller wins on which metric, with numbers, and the worst runs,
   each with a ``gpi-cosim run`` command that reproduces it;
+- the design of every controller in one table: kind, integrals, sample periods, gains,
+  tracking poles, observer poles and torque limit, from the scenario of one of its runs;
 - responses: the controllers' time responses overlaid on the same perturbation, with
   parameter jumps marked;
 - sensitivity: a metric against each swept numeric axis, one line per controller, with
@@ -45,6 +47,8 @@ from gpi_cosim.errors import GpiCosimError
 from gpi_cosim.report.data import (
     Progress,
     Store,
+    design_table,
+    format_poles,
     load_store,
     progress_of,
     reproduce_command,
@@ -118,6 +122,43 @@ def _table(frame: pd.DataFrame, css: str = "sortable", bad_status: bool = False)
             + "".join(body) + "</tbody></table>")
 
 
+def _limits_text(limits: tuple[float, float], unit: str) -> str:
+    low, high = limits
+    if math.isinf(low) and math.isinf(high):
+        return "none"
+    if low == -high:
+        return f"±{high:.4g} {unit}"
+    return f"[{low:.4g}, {high:.4g}] {unit}"
+
+
+def _designs_html(store: Store) -> str:
+    """The design table of ``store``'s controllers, or why it cannot be drawn."""
+    try:
+        designs = design_table(store)
+    except Exception as error:  # noqa: BLE001 - a moved scenario costs only this table
+        return (f"<p>The designs are read from the sweep's scenario file, which could not "
+                f"be loaded: {html.escape(str(error))}</p>")
+    rows = []
+    for d in designs:
+        if d.observer_poles is None:
+            observer = "–"
+        else:
+            observer = format_poles(d.observer_poles)
+            if d.observer_bandwidth is not None:
+                observer += f" (observer_bandwidth {d.observer_bandwidth:.4g} rad/s)"
+        rows.append({
+            "controller": d.controller, "kind": d.kind, "integrals m": str(d.integrals),
+            "h [s]": ", ".join(f"{h:g}" for h in d.sample_periods),
+            "gains k_{n+m−1} … k_0": ", ".join(f"{k:.4g}" for k in d.gains),
+            "tracking poles: roots of p(s) [rad/s]": format_poles(d.tracking_poles),
+            "observer poles [rad/s]": observer,
+            "torque limit": _limits_text(d.torque_limits, store.input_unit)})
+    return ('<div class="wide">' + _table(pd.DataFrame(rows), css="designs") + "</div>"
+            "<p>Gains in physical time, p(s) = s^(n+m) + k_{n+m−1} s^(n+m−1) + … + k_0; "
+            "observer poles are the eigenvalues z of the built observer's error matrix "
+            "A − L C at its run's h, as ln(z)/h.</p>")
+
+
 def _plant_section(store: Store, plant: str, index: int, metric: str,
                    folder: Path) -> tuple[str, pd.DataFrame]:
     """Summary, responses, sensitivity and heatmaps of one plant's runs: HTML and table;
@@ -148,6 +189,8 @@ def _plant_section(store: Store, plant: str, index: int, metric: str,
 <h3>Summary</h3>
 <ul>{"".join(f"<li>{s}</li>" for s in winners(summary, store.input_unit))}</ul>
 {html_summary}
+<h3>Designs</h3>
+{_designs_html(store)}
 <h3>Worst runs, and how to repeat them</h3><ul>{worst_html}</ul>
 <h3>Responses</h3>{figures["responses"]}
 <h3>Sensitivity</h3>{figures["sensitivity"]}

@@ -1,0 +1,216 @@
+"""``gpi-cosim tune``: a known optimum found within 2 %, determinism, resume, the mass-jump
+set, the outputs and one-line errors for bad input."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+from gpi_cosim.batch.sweep import SweepOptions
+from gpi_cosim.batch.tune import (
+    Parameter,
+    TuneOptions,
+    parse_over,
+    reduce_objective,
+    scenario_toml,
+    tune,
+)
+from gpi_cosim.cli.app import main
+from gpi_cosim.config.load import load_scenario
+from gpi_cosim.errors import GpiCosimError
+
+SERIAL = SweepOptions(executor="serial", progress=False)
+CHI, STOP = 0.3, 0.5  # [-], [s]
+
+#: An exact model (measured velocity, the link's own m, l, g) and no integral: the error
+#: obeys e'' + 2 chi wn e' + wn^2 e = 0 from e(0) = theta0, e'(0) = 0, the reference at 0.
+KNOWN = f"""
+name = "known_optimum"
+[plant]
+model = "SingleLinkManipulator"
+[plant.parameters]
+theta0 = 0.2
+[reference]
+kind = "smooth_step"
+initial = 0.0
+final = 0.0
+t_start = 0.4
+t_end = 0.45
+[controller]
+kind = "measured_velocity"
+sample_period = 2e-3
+integrals = 0
+[controller.design]
+time = "physical"
+chi = {CHI}
+wn = 10.0
+[simulation]
+stop_time = {STOP}
+"""
+
+MASS_JUMP = """
+name = "mass_jump"
+[plant]
+model = "SingleLinkManipulator"
+[plant.parameters]
+theta0 = "pi"
+[reference]
+initial = "pi"
+final = "-pi/2"
+t_start = 0.4
+t_end = 1.2
+[controller]
+kind = "gpi"
+sample_period = 2e-3
+integrals = 1
+[controller.design]
+time = "normalized"
+chi = 0.85
+wn = 2.0
+beta = 2.0
+[[events]]
+time = 0.8
+parameter = "m"
+factor = 1.0
+[simulation]
+stop_time = 2.0
+divergence_limit = 5.0
+[sweep.grid]
+"events[0].factor" = [0.5, 1.0, 1.5]
+"""
+
+
+def _scenario(tmp_path, text, name="s.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return load_scenario(path)
+
+
+def _known_options(n, **extra):
+    fields = dict(objective="final_abs_error", max_evaluations=n, seed=1,
+                  parameters=(Parameter("controller.design.wn", 2.0, 8.0),),
+                  over=(("plant.parameters.theta0", [0.1, 0.2]),), sweep=SERIAL,
+                  progress=False)
+    return TuneOptions(**(fields | extra))
+
+
+def test_known_optimum_within_two_percent(tmp_path):
+    """e(T) = e0 exp(-chi wn T) [cos(wd T) + chi / sqrt(1 - chi^2) sin(wd T)] is zero,
+    whatever e0, where wd T = pi - arccos(chi): the worst final |e| over two initial
+    errors is 0 there, the only zero in [2, 8] rad/s (the next is at wn = 10.5 rad/s)."""
+    wd = (math.pi - math.acos(CHI)) / STOP
+    optimum = wd / math.sqrt(1 - CHI ** 2)  # 3.93 rad/s
+    following = (2 * math.pi - math.acos(CHI)) / STOP / math.sqrt(1 - CHI ** 2)
+    assert 2.0 < optimum < 8.0 < following
+    result = tune(_scenario(tmp_path, KNOWN), tmp_path / "t", _known_options(80))
+    wn = result.best.values["controller.design.wn"]
+    assert abs(wn - optimum) / optimum < 0.02, (wn, optimum)
+    assert result.initial.values == {"controller.design.wn": 8.0}  # 10 clipped to the bound
+    assert result.best.objective < 1e-3 * result.initial.objective
+    assert len(result.evaluations) == 80
+    for name in ("best.toml", "designs.csv", "convergence.png", "tune.jsonl"):
+        assert (tmp_path / "t" / name).stat().st_size > 0
+    best = tomllib.loads((tmp_path / "t" / "best.toml").read_text())
+    assert best["controller"]["design"]["wn"] == wn
+    assert best["sweep"] == {"grid": {"plant.parameters.theta0": [0.1, 0.2]}}
+    assert load_scenario(tmp_path / "t" / "best.toml").controller.kind == "measured_velocity"
+
+
+def test_same_seed_same_result(tmp_path):
+    scenario = _scenario(tmp_path, KNOWN)
+    one = tune(scenario, tmp_path / "a", _known_options(12))
+    two = tune(scenario, tmp_path / "b", _known_options(12))
+    assert one.best.values == two.best.values and one.best.objective == two.best.objective
+    assert (tmp_path / "a" / "designs.csv").read_text() == \
+        (tmp_path / "b" / "designs.csv").read_text()
+    other = tune(scenario, tmp_path / "c", _known_options(12, seed=2))
+    assert [e.values for e in other.evaluations] != [e.values for e in one.evaluations]
+
+
+def test_an_interrupted_tune_resumes_from_its_journal(tmp_path):
+    scenario = _scenario(tmp_path, KNOWN)
+    whole = tune(scenario, tmp_path / "whole", _known_options(15))
+    tune(scenario, tmp_path / "cut", _known_options(6))
+    first = (tmp_path / "cut" / "evaluations" / "0" / "runs.parquet").stat().st_mtime_ns
+    resumed = tune(scenario, tmp_path / "cut", _known_options(15))
+    assert (tmp_path / "cut" / "evaluations" / "0" / "runs.parquet").stat().st_mtime_ns == first
+    assert len((tmp_path / "cut" / "tune.jsonl").read_text().splitlines()) == 15  # 6 + 9 new
+    assert resumed.best == whole.best
+    assert (tmp_path / "cut" / "designs.csv").read_text() == \
+        (tmp_path / "whole" / "designs.csv").read_text()
+    with pytest.raises(GpiCosimError, match="different tune"):
+        tune(scenario, tmp_path / "cut", _known_options(15, objective="max_abs_error"))
+
+
+def test_tuned_gpi_beats_the_paper_design_on_a_mass_jump_set(tmp_path, capsys):
+    options = TuneOptions(max_evaluations=15, sweep=SERIAL, progress=False)
+    result = tune(_scenario(tmp_path, MASS_JUMP), tmp_path / "t", options)
+    keys = [p.key for p in result.parameters]
+    assert keys == ["controller.design.chi", "controller.design.wn", "controller.design.beta"]
+    assert result.initial.values == {k: v for k, v in zip(keys, (0.85, 2.0, 2.0), strict=True)}
+    paper, tuned = result.initial.objective, result.best.objective
+    with capsys.disabled():
+        print(f"\nmass jump 0.5-1.5: worst max |e| paper {paper:.4g} rad, tuned {tuned:.4g} "
+              f"rad ({result.best.values})")
+    assert math.isfinite(paper) and tuned < paper
+
+
+def test_reduce_objective_counts_bad_runs_as_infinite():
+    assert reduce_objective([0.1, 0.2], ["ok", "diverged"]) == math.inf
+    assert reduce_objective([0.1, float("nan")], ["ok", "ok"]) == math.inf
+    values = [0.1 * k for k in range(1, 11)]
+    assert reduce_objective(values, ["ok"] * 10, 0.9) == pytest.approx(0.9)
+    assert reduce_objective(values, ["ok"] * 10, 1.0) == reduce_objective(values, ["ok"] * 10)
+
+
+def test_parse_over_and_the_toml_writer():
+    assert parse_over("events[0].factor=0.5:1.5:3") == ("events[0].factor", [0.5, 1.0, 1.5])
+    data = {"name": "x", "controller": {"design": {"wn": 2.0}, "kind": "gpi"},
+            "events": [{"time": 0.8, "factor": 1.0}],
+            "sweep": {"zip": {"p": {"plant.model": ["A", "B"]}}}}
+    assert tomllib.loads(scenario_toml(data, "a header")) == data
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--objective", "nope"], "unknown metric"),
+    (["--over", "events[0].factor=1:0.5:3"], "KEY=LOW:HIGH:N"),
+    (["--over", "events[0].factor=0.5:1.5"], "KEY=LOW:HIGH:N"),
+    (["--quantile", "1.5"], "(0, 1]"),
+    (["--param", "controller.design.wn=3"], "KEY=LOW:HIGH"),
+    ([], "no perturbation set"),
+])
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, flags, message):
+    path = tmp_path / "k.toml"
+    path.write_text(KNOWN)
+    assert main(["tune", str(path), "--out", str(tmp_path / "o"), "--serial", *flags]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1, err
+
+
+def test_the_command_prints_both_designs(tmp_path, capsys):
+    path = tmp_path / "k.toml"
+    path.write_text(KNOWN)
+    assert main(["tune", str(path), "--out", str(tmp_path / "o"), "--serial",
+                 "--over", "plant.parameters.theta0=0.1:0.2:2", "--max-evaluations", "4",
+                 "--param", "controller.design.wn=2:8", "--objective", "final_abs_error",
+                 "--set", "simulation.stop_time=0.3"]) == 0
+    out = capsys.readouterr().out
+    assert "scenario's design: wn = 8" in out and "best (design" in out
+    best = tomllib.loads((tmp_path / "o" / "best.toml").read_text())
+    assert best["simulation"]["stop_time"] == 0.3  # --set is kept
+
+
+def test_a_journal_line_cut_short_is_run_again(tmp_path):
+    scenario = _scenario(tmp_path, KNOWN)
+    whole = tune(scenario, tmp_path / "t", _known_options(4))
+    journal = tmp_path / "t" / "tune.jsonl"
+    journal.write_text(journal.read_text()[:-20])  # the last line cut by a crash
+    again = tune(scenario, tmp_path / "t", _known_options(4))
+    assert again.evaluations == whole.evaluations
+    assert len(journal.read_text().splitlines()) == 4

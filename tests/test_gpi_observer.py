@@ -99,3 +99,24 @@ def test_on_the_flexible_joint_it_absorbs_the_initial_velocity_gpi_cannot():
     observer, gpi = run("gpi_observer"), run("gpi")
     assert observer["status"] == "ok" and observer["final_abs_error"] < 1e-5
     assert observer["max_abs_error"] < gpi["max_abs_error"] / 10
+
+
+def test_observer_poles_in_full_are_placed_and_bad_ones_are_one_line():
+    poles = ["-40+10j", "-40-10j", -60]
+    scenario = single_link(observer_poles=poles)
+    controller = Controller.from_spec(scenario.controller)
+    h = scenario.controller.sample_period
+    eig = np.linalg.eigvals(np.array(controller.A) - np.outer(controller.L, np.eye(3)[0]))
+    expected = np.exp(np.array([complex(p) for p in poles]) * h)
+    key = lambda z: (round(z.real, 8), z.imag)  # noqa: E731
+    assert sorted(eig, key=key) == pytest.approx(sorted(expected, key=key), abs=1e-8)
+    assert simulate(scenario).metrics["status"] == "ok"
+    from gpi_cosim.errors import ScenarioError
+
+    for bad, message in (([-40, -50], r"give 3 poles"),
+                         ([-40, -50, 3], r"every pole must have a negative real"),
+                         (["-40+10j", -50, -60], r"complex poles must come in conjugate")):
+        with pytest.raises(ScenarioError, match=r"controller: observer_poles: " + message):
+            single_link(observer_poles=bad)
+    with pytest.raises(ScenarioError, match=r"disturbance_order: must be an integer"):
+        single_link(disturbance_order=1.5)

@@ -176,6 +176,17 @@ def _listed_design(read: Reader, key: str, values: Any, order: int,
     if not isinstance(values, list) or len(values) != degree:
         raise read.error(path, f"must be a list of {degree} values (p(s) of degree n + m = "
                          f"{order} + {integrals}), got {values!r}")
+    numbers = _numbers(read, path, values, complex_ok=key == "poles")
+    if key == "gains":
+        return tuple(float(v) for v in numbers)
+    try:
+        return poles_design(numbers)
+    except ValueError as error:
+        raise read.error(path, f"{error}, e.g. [\"-1+2j\", \"-1-2j\", -3]") from None
+
+
+def _numbers(read: Reader, path: str, values: list, complex_ok: bool) -> list:
+    """The finite numbers of a TOML list; complex ones as strings ("-1+2j") if allowed."""
     numbers = []
     for value in values:
         try:
@@ -185,19 +196,14 @@ def _listed_design(read: Reader, key: str, values: Any, order: int,
                 float(value)
         except (ValueError, OverflowError):
             raise read.error(path, f"{value!r} is not a number" + (
-                " (complex poles as strings, e.g. \"-1+2j\")" if key == "poles" else "")) \
+                " (complex poles as strings, e.g. \"-1+2j\")" if complex_ok else "")) \
                 from None
         if not (math.isfinite(number.real) and math.isfinite(number.imag)):
             raise read.error(path, f"{value!r} is not finite")
-        if key == "gains" and isinstance(number, complex):
+        if not complex_ok and isinstance(number, complex):
             raise read.error(path, f"gains are real numbers, got {value!r}")
         numbers.append(number)
-    if key == "gains":
-        return tuple(float(v) for v in numbers)
-    try:
-        return poles_design(numbers)
-    except ValueError as error:
-        raise read.error(path, f"{error}, e.g. [\"-1+2j\", \"-1-2j\", -3]") from None
+    return numbers
 
 
 def option_keys() -> tuple[str, ...]:
@@ -217,6 +223,12 @@ def _kind_options(read: Reader, table: dict, kind: str) -> dict[str, Any]:
                 continue
             if option.choices is not None:
                 value = read.choice(table, key, "controller", option.default, option.choices)
+            elif option.poles:
+                raw = table.get(key, [])
+                if not isinstance(raw, list):
+                    raise read.error(f"controller.{key}", f"must be a list of poles [rad/s], "
+                                     f"got {raw!r}")
+                value = tuple(_numbers(read, f"controller.{key}", raw, complex_ok=True))
             else:
                 value = read.number(table, key, "controller", option.default,
                                     positive=option.positive)
@@ -277,4 +289,6 @@ def read_controller(read: Reader, data: dict, plant: PlantSpec,
         Controller.from_spec(spec)
     except ScenarioError as error:
         raise ScenarioError(f"{read.source}: {error}") from None
+    except ValueError as error:  # a kind's constructor refusing its options: "key: ..."
+        raise read.error("controller", str(error)) from None
     return spec

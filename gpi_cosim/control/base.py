@@ -69,6 +69,9 @@ class ScenarioOption:
         A number must be > 0.
     argument : str, optional
         The keyword of the kind's constructor that takes the value; the key by default.
+    poles : bool
+        The value is a list of poles [rad/s] (complex ones as strings, "-1+2j"), a tuple
+        of complex; empty by default.
     """
 
     default: float | str
@@ -77,6 +80,7 @@ class ScenarioOption:
     choices: tuple[str, ...] | None = None
     positive: bool = False
     argument: str = ""
+    poles: bool = False
 
 
 class Controller(abc.ABC):

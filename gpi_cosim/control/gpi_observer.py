@@ -27,7 +27,6 @@ control.structural.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -37,6 +36,19 @@ from gpi_cosim.control.linearizing import LinearizingController
 from gpi_cosim.control.observer import chain_matrix, observer_gain, observer_rule
 from gpi_cosim.control.structural import Chain, derivatives, state_from
 from gpi_cosim.models import NominalModel
+
+
+def _checked_poles(poles: Sequence[complex], count: int) -> np.ndarray:
+    """``observer_poles`` as an array, checked: n + p stable poles, real or in pairs."""
+    values = np.asarray(poles, dtype=complex)
+    if len(values) != count:
+        raise ValueError(f"observer_poles: give {count} poles (n + p), got {len(values)}")
+    if not np.all(values.real < 0):
+        raise ValueError(f"observer_poles: every pole must have a negative real part, got "
+                         f"{list(poles)}")
+    if np.max(np.abs(np.poly(values).imag)) > 1e-9 * np.max(np.abs(np.poly(values))):
+        raise ValueError("observer_poles: complex poles must come in conjugate pairs")
+    return values
 
 
 class GPIObserverController(LinearizingController):
@@ -59,6 +71,9 @@ class GPIObserverController(LinearizingController):
     speed : float
         How many times faster than the tracking poles the observer is, when
         ``bandwidth`` is 0.
+    poles : sequence of complex, optional
+        The n + p observer poles in full [rad/s] (``observer_poles``), over
+        ``bandwidth``.
     """
 
     scenario_options = {
@@ -71,6 +86,9 @@ class GPIObserverController(LinearizingController):
         "observer_speed": ScenarioOption(
             5.0, "observer poles this many times faster than the controller's",
             "× controller poles", positive=True, argument="speed"),
+        "observer_poles": ScenarioOption(
+            (), "the n + p observer poles in full, instead of observer_bandwidth", "rad/s",
+            argument="poles", poles=True),
     }
 
     @classmethod
@@ -79,11 +97,12 @@ class GPIObserverController(LinearizingController):
         return 0
 
     def __init__(self, model: NominalModel, gains: Sequence[float], options: ControllerOptions,
-                 disturbance_order: float = 1.0, bandwidth: float = 0.0, speed: float = 5.0):
+                 disturbance_order: float = 1.0, bandwidth: float = 0.0, speed: float = 5.0,
+                 poles: Sequence[complex] = ()):
         super().__init__(model, gains, options)
         p = int(disturbance_order)
         if p != disturbance_order or p < 1:
-            raise ValueError(f"disturbance_order must be an integer >= 1, got "
+            raise ValueError(f"disturbance_order: must be an integer >= 1, got "
                              f"{disturbance_order}")
         n, h = self.order, options.sample_period
         if bandwidth <= 0 and options.bandwidth:
@@ -93,7 +112,10 @@ class GPIObserverController(LinearizingController):
             bandwidth = speed * float(np.max(np.abs(roots)))
         self.disturbance_order, self.observer_bandwidth = p, bandwidth
         self.A = chain_matrix(n + p, h)
-        self.L = [float(v) for v in observer_gain(self.A, [math.exp(-bandwidth * h)] * (n + p))]
+        continuous = np.full(n + p, -bandwidth, dtype=complex) if not len(poles) else \
+            _checked_poles(poles, n + p)
+        self.observer_poles = tuple(continuous)
+        self.L = [float(v) for v in observer_gain(self.A, np.exp(continuous * h))]
         # the extended chain: its last p states (the disturbance) are driven by nothing
         self.chain = Chain(n + p, h, observer_rule(n), first=0)
 

@@ -143,10 +143,17 @@ def _stage_sources(plant: PlantDeclaration, fmi_version: int, unzip_dir: Path) -
             generate_build_description(plant), encoding="utf-8")
 
 
+#: How a plant's binary is built, in a process of its own: fmpy's CMake build, with the C
+#: math library linked at the end of the link line (``CMAKE_C_STANDARD_LIBRARIES``), so
+#: that the shared library declares it and loads in any host, not only in a Python that
+#: has libm loaded already (MSVC has no separate libm).
 _BUILD_SCRIPT = (
     "import sys\n"
+    "import fmpy\n"
     "from fmpy.build import build_platform_binary\n"
-    "build_platform_binary(sys.argv[1], build_dir=sys.argv[2], all_warnings=True)\n"
+    "options = {} if fmpy.system == 'windows' else {'CMAKE_C_STANDARD_LIBRARIES': '-lm'}\n"
+    "build_platform_binary(sys.argv[1], build_dir=sys.argv[2], all_warnings=True,\n"
+    "                      cmake_options=options)\n"
 )
 
 

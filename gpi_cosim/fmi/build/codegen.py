@@ -341,6 +341,8 @@ def generate_build_description(plant: PlantDeclaration) -> str:
         '    <SourceFileSet language="C99">\n'
         f"{files}\n"
         "    </SourceFileSet>\n"
+        '    <Library name="m" external="true"\n'
+        '             description="the C math library (sin, cos, ceil)"/>\n'
         "  </BuildConfiguration>\n"
         "</fmiBuildDescription>\n"
     )

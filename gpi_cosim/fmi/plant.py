@@ -41,7 +41,7 @@ from gpi_cosim.fmi.adapters import (
     platform_name,
 )
 from gpi_cosim.fmi.archive import check_archive, extract_archive, open_archive
-from gpi_cosim.fmi.roles import check_roles, check_settable, require_tunable, si_conversion
+from gpi_cosim.fmi.roles import RoleChecks, si_conversion
 
 __all__ = ["FMI_FAILURE", "Plant", "read_description", "fmi_version", "MessageLog",
            "Fmi2CoSimulation", "Fmi2ModelExchange", "Fmi3CoSimulation", "Fmi3ModelExchange"]
@@ -87,7 +87,7 @@ def read_description(path: Path, max_unpacked_size: int | None = None) -> ModelD
                        "exporter's output or run `gpi-cosim check` on it") from None
 
 
-class Plant:
+class Plant(RoleChecks):
     """An FMU opened as a plant.
 
     Parameters
@@ -195,18 +195,6 @@ class Plant:
             raise FmuError(f"{key}: {self.path.name} has no variable '{name}'; closest: "
                            f"{', '.join(close)} (`gpi-cosim inspect {self.path}` lists all)") \
                 from None
-
-    def check_roles(self, roles, source: str, input_quantity: str = "torque") -> None:
-        """Check the loop's variables; see :func:`gpi_cosim.fmi.roles.check_roles`."""
-        check_roles(self, roles, source, input_quantity)
-
-    def check_settable(self, names, source: str) -> None:
-        """See :func:`gpi_cosim.fmi.roles.check_settable`."""
-        check_settable(self, names, source)
-
-    def require_tunable(self, name: str, key: str) -> None:
-        """Check ``name`` is tunable; see :func:`gpi_cosim.fmi.roles.require_tunable`."""
-        require_tunable(self, name, key)
 
     def si_conversion(self, name: str, quantity: str, key: str) -> tuple[float, float]:
         """``(factor, offset)`` to SI; see :func:`gpi_cosim.fmi.roles.si_conversion`."""

@@ -4,8 +4,8 @@ A scenario names the variables that act as the loop's input, output, velocity,
 disturbance and recorded outputs; a parameter event names tunable parameters. These
 functions check them against the FMU's model description (existence, causality,
 variability, unit) and raise one-line :class:`~gpi_cosim.errors.FmuError` messages
-naming the scenario key and the names that would fit. :class:`gpi_cosim.fmi.plant.Plant`
-delegates its ``check_roles``, ``require_tunable`` and ``si_conversion`` methods here.
+naming the scenario key and the names that would fit. a plant has them as methods through
+:class:`RoleChecks` (one FMU, or a system of them).
 
 ``plant`` below is a :class:`gpi_cosim.fmi.plant.Plant`, used only through
 ``plant.variable(name, key)``, ``plant.description`` and ``plant.path``.
@@ -148,3 +148,21 @@ def si_conversion(plant, name: str, quantity: str, key: str) -> tuple[float, flo
                  if key.endswith("plant.input") else "")
         raise FmuError(f"{key}: '{name}' of {plant.path.name}: {error}; name a variable "
                        f"in {SI_UNIT[quantity]} (or a unit convertible to it){model}") from None
+
+
+class RoleChecks:
+    """The role checks as methods, for a plant that has ``variable(name, key)``,
+    ``description`` and ``path``: one FMU (:class:`gpi_cosim.fmi.plant.Plant`) or a system
+    of them (:class:`gpi_cosim.system.master.SystemPlant`)."""
+
+    def check_roles(self, roles, source: str, input_quantity: str = "torque") -> None:
+        """Check the loop's variables; see :func:`check_roles`."""
+        check_roles(self, roles, source, input_quantity)
+
+    def check_settable(self, names, source: str) -> None:
+        """See :func:`check_settable`."""
+        check_settable(self, names, source)
+
+    def require_tunable(self, name: str, key: str) -> None:
+        """Check ``name`` is tunable; see :func:`require_tunable`."""
+        require_tunable(self, name, key)

@@ -38,7 +38,7 @@ from pathlib import Path
 from gpi_cosim.errors import FmuError, ScenarioError
 from gpi_cosim.fmi.adapters import FMI_FAILURE
 from gpi_cosim.fmi.plant import Plant
-from gpi_cosim.fmi.roles import check_roles, check_settable, require_tunable
+from gpi_cosim.fmi.roles import RoleChecks
 from gpi_cosim.fmi.units import UnitError, unit_scale
 from gpi_cosim.system.model import Component, System
 
@@ -69,7 +69,7 @@ def component_fmu(component: Component, fmi_version: int = 2) -> Path:
     return fmu_path(component.model, fmi_version)
 
 
-class SystemPlant:
+class SystemPlant(RoleChecks):
     """A :class:`System` opened as one plant.
 
     Parameters
@@ -186,18 +186,6 @@ class SystemPlant:
             path, reference = self._locate(name, key)
             groups[path].append((position, reference))
         return groups
-
-    def check_roles(self, roles, source: str, input_quantity: str = "torque") -> None:
-        """The role checks of one FMU, on dotted names."""
-        check_roles(self, roles, source, input_quantity)
-
-    def check_settable(self, names, source: str) -> None:
-        """See :func:`gpi_cosim.fmi.roles.check_settable`."""
-        check_settable(self, names, source)
-
-    def require_tunable(self, name: str, key: str) -> None:
-        """See :func:`gpi_cosim.fmi.roles.require_tunable`."""
-        require_tunable(self, name, key)
 
     def si_conversion(self, name: str, quantity: str, key: str) -> tuple[float, float]:
         """``(factor, offset)`` to SI, from the component's own unit definitions."""

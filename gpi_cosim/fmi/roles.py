@@ -4,10 +4,10 @@ A scenario names the variables that act as the loop's input, output, velocity,
 disturbance and recorded outputs; a parameter event names tunable parameters. These
 functions check them against the FMU's model description (existence, causality,
 variability, unit) and raise one-line :class:`~gpi_cosim.errors.FmuError` messages
-naming the scenario key and the names that would fit. a plant has them as methods through
+naming the scenario key and the names that would fit. A plant has them as methods through
 :class:`RoleChecks` (one FMU, or a system of them).
 
-``plant`` below is a :class:`gpi_cosim.fmi.plant.Plant`, used only through
+``plant`` below is a :class:`gpi_cosim.fmi.plant.Plant` or a system plant, used only through
 ``plant.variable(name, key)``, ``plant.description`` and ``plant.path``.
 
 Imports: errors, fmi.units.

@@ -50,9 +50,15 @@ def smooth_step(t, t_start: float, t_end: float, order: int = 2):
     """
     duration = t_end - t_start
     s = np.clip((np.asarray(t, dtype=float) - t_start) / duration, 0.0, 1.0)
-    phi = s**5 * (252 + s * (-1050 + s * (1800 + s * (-1575 + s * (700 - 126 * s)))))
-    dphi = 1260 * s**4 * (1 - s) ** 5 / duration
-    ddphi = 1260 * s**3 * (1 - s) ** 4 * (4 - 9 * s) / duration**2
+    # Integer powers by products, not NumPy's power: its SIMD pow differs from the C
+    # library's in the last bit on some CPUs, and the exported controller FMU
+    # (fmus/controller/gpi_controller.c) must compute the same bits in C.
+    s2, rest = s * s, 1 - s
+    s3, s4, rest2 = s2 * s, s2 * s2, rest * rest
+    rest4 = rest2 * rest2
+    phi = s4 * s * (252 + s * (-1050 + s * (1800 + s * (-1575 + s * (700 - 126 * s)))))
+    dphi = 1260 * s4 * (rest4 * rest) / duration
+    ddphi = 1260 * s3 * rest4 * (4 - 9 * s) / duration**2
     values = [phi, dphi, ddphi][:order + 1]
     if order > 2:
         from numpy.polynomial import polynomial

@@ -433,8 +433,7 @@ CoreStatus core_do_step(Instance *inst, const char *function, double t, double h
     double *w = inst->work;
     double *x = w + mi->n_vars;
     double *k1 = x + n, *k2 = k1 + n, *k3 = k2 + n, *k4 = k3 + n, *xs = k4 + n;
-    double max_substep = inst->v[mi->vr_max_substep];
-    double ratio, dt;
+    double max_substep, ratio, dt;
     long substeps, j;
 
     if (!inst->is_cs) return core_error(inst, function, "instance is not Co-Simulation");
@@ -448,6 +447,20 @@ CoreStatus core_do_step(Instance *inst, const char *function, double t, double h
         return core_error(inst, function, "communication step size must be positive and "
                           "finite, got %g", h);
     }
+    if (mi->vr_fixed_step < mi->n_vars) {
+        double period = inst->v[mi->vr_fixed_step];
+        if (!(fabs(h - period) <= 1e-9 * period)) {
+            return core_error(inst, function, "doStep of %.17g s at t = %g s: this FMU steps "
+                              "only by %s = %.17g s; set the host's communication step to "
+                              "it", h, t, mi->names[mi->vr_fixed_step], period);
+        }
+        model_sample(inst->v);
+    }
+    if (n == 0) {
+        inst->v[mi->vr_time] = t + h;
+        return CORE_OK;
+    }
+    max_substep = inst->v[mi->vr_max_substep];
     if (!(max_substep > 0.0) || !isfinite(max_substep)) {
         return core_error(inst, function, "%s must be positive, got %g",
                           mi->names[mi->vr_max_substep], max_substep);

@@ -6,7 +6,8 @@
  *   - model.c, which defines model_derivatives() (the equations only) and, for a plant
  *     declaring `event_indicators` in model.toml, model_event_indicators() and
  *     model_event_update() (state events; without events model_gen.c supplies no-ops), and,
- *     for a plant declaring `computed = true` variables, model_outputs().
+ *     for a plant declaring `computed = true` variables, model_outputs(), and, for a sampled
+ *     model (`model.fixed_step`: a discrete controller), model_sample().
  * The FMI 2.0 (fmi2.c) and FMI 3.0 (fmi3.c) entry points are thin adapters over this core.
  * Nothing here is edited per plant.
  */
@@ -49,6 +50,7 @@ typedef struct {
     unsigned vr_time;
     unsigned vr_max_substep;       /* fixed parameter: largest RK4 substep [s] */
     unsigned vr_tolerance;         /* fixed parameter: error per doStep; n_vars: none */
+    unsigned vr_fixed_step;        /* fixed parameter: the only doStep size [s]; n_vars: none */
     bool has_cs, has_me, can_reset;
     unsigned n_event_indicators;   /* number of event indicators z[] (0: no state events) */
     const unsigned *event_indicator_vrs; /* VR of the local variable mirroring each z[i] */
@@ -69,6 +71,12 @@ void model_event_update(double *v);
  * derivatives (v[VR_der_<state>] is current), before any value is read. Without such
  * variables model_gen.c supplies a no-op. */
 void model_outputs(double *v);
+
+/* A sampled model (model.fixed_step): take the sample of the communication point v[vr_time],
+ * from the inputs set there, into its discrete locals; called by every doStep, whose size
+ * the core has checked against the fixed step, before the time advances. Plants get a
+ * no-op from model_gen.c. */
+void model_sample(double *v);
 
 struct Instance;
 typedef void (*CoreLogger)(const struct Instance *inst, CoreStatus status,

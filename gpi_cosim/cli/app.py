@@ -15,14 +15,14 @@ import argparse
 import os
 import sys
 
-from gpi_cosim.cli import preflight, run, sweep, tools, tune
+from gpi_cosim.cli import export, preflight, run, sweep, tools, tune
 from gpi_cosim.cli.shutdown import run_command
 from gpi_cosim.errors import GpiCosimError
 
 #: The modules whose ``add_parser``/``add_parsers`` register the subcommands, in the
 #: order ``--help`` lists them.
-COMMANDS = (run.add_parser, sweep.add_parser, tune.add_parser, tools.add_parsers,
-            preflight.add_parsers)
+COMMANDS = (run.add_parser, sweep.add_parser, tune.add_parser, export.add_parser,
+            tools.add_parsers, preflight.add_parsers)
 
 
 def build_parser() -> argparse.ArgumentParser:

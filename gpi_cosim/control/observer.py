@@ -131,6 +131,8 @@ class ObserverController(LinearizingController):
         self.A = chain_matrix(self.order, h)
         poles = np.full(self.order, -speed * options.bandwidth) if options.bandwidth else \
             observer_poles(self.gains, self.order, speed)
+        #: The continuous observer poles [rad/s].
+        self.observer_poles = tuple(complex(p) for p in poles)
         self.L = [float(v) for v in observer_gain(self.A, np.exp(poles * h))]
         self.chain = Chain(self.order, h, observer_rule(self.order), first=0)
         self.initial_velocity = initial_velocity

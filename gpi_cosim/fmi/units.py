@@ -30,6 +30,7 @@ UNITS: dict[str, tuple[dict[str, int], float]] = {
     "deg/s2": ({"rad": 1, "s": -2}, math.pi / 180.0),
     "rpm/s": ({"rad": 1, "s": -2}, 2.0 * math.pi / 60.0),
     "rad/s3": ({"rad": 1, "s": -3}, 1.0),
+    "rad/s4": ({"rad": 1, "s": -4}, 1.0),
     "kg": ({"kg": 1}, 1.0),
     "m": ({"m": 1}, 1.0),
     "m/s": ({"m": 1, "s": -1}, 1.0),

@@ -18,7 +18,13 @@ chain rule (Faà di Bruno) builds from them. A second-order model may instead gi
 ``a(y)``, ``b`` and ``c``, the protocol of gpi-cosim 0.2 (:class:`SecondOrder` derives
 the rest); :func:`model_order`, :func:`input_quantity` and :func:`terms_of` read either.
 
-A model may also carry two optional hooks, for what only it knows about its plant:
+A model may also carry optional hooks, for what only it knows about its plant:
+
+- ``c_terms() -> str``: ``terms(y)`` as C statements, for the controller FMU that
+  ``gpi-cosim export`` writes: they set ``jets[k][j]`` (φ_k's j-th y-derivative, k < n,
+  j ≤ k; the rest is zero) from ``double y``, with ``<math.h>``, the parameters as
+  literals (:func:`c_literal`), the operations in the Python order so that both round
+  alike. A :class:`SecondOrder` model gives ``c_a()``, the C expression of a(y), instead;
 
 - ``derived_signals(reference, trace) -> dict of str to ndarray``: columns added to a
   run's trace after the run (the pendulum's flatness-based wheel nominal);
@@ -101,6 +107,24 @@ class SecondOrder:
 
     def terms(self, y: float) -> tuple[Jet, Jet]:
         return second_order_terms(self.a, self.c)(y)
+
+    def c_terms(self) -> str:
+        """:meth:`terms` in C (see the module): a(y) from the subclass's ``c_a()``."""
+        minus_c = c_literal(-self.c)
+        return (f"jets[0][0] = {self.c_a()};\n"
+                f"jets[1][0] = {minus_c} * y;\n"
+                f"jets[1][1] = {minus_c};\n")
+
+
+def c_literal(x: float) -> str:
+    """``x`` as a C double literal that parses back to the same double, in parentheses.
+
+    Examples
+    --------
+    >>> c_literal(-0.1)
+    '(-0.1)'
+    """
+    return f"({float(x)!r})"
 
 
 def second_order_terms(a: Callable[[float], float], c: float):

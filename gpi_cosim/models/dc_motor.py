@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gpi_cosim.models.base import ParameterError, ResponseStyle
+from gpi_cosim.models.base import ParameterError, ResponseStyle, c_literal
 
 
 @dataclass(frozen=True)
@@ -100,17 +100,36 @@ class DCMotor:
         return (self.damping + self.k**2 / self.R) / self.inertia
 
     def terms(self, y: float):
-        jt, s = self.inertia, math.sin(y)
-        weight = self.gravity / jt
+        s = math.sin(y)
+        weight, minus_c, gravity3, linear1, linear2 = self._coefficients()
         if self.order == 2:
-            c = (self.damping + self.k**2 / self.R) / jt
-            return (weight * s,), (-c * y, -c)
-        R, L, d, k = self.R, self.L, self.damping, self.k
-        linear1 = -(R * d + k * k) / (L * jt)
-        linear2 = -(d / jt + R / L)
-        return ((R / L * weight * s,),
+            return (weight * s,), (minus_c * y, minus_c)
+        return ((gravity3 * s,),
                 (linear1 * y + weight * s, linear1 + weight * math.cos(y)),
                 (linear2 * y, linear2, 0.0))
+
+    def _coefficients(self) -> tuple[float, ...]:
+        """The constants of :meth:`terms`: m g l/Jt, −(d + k²/R)/Jt, (R/L) m g l/Jt,
+        −(R d + k²)/(L Jt) and −(d/Jt + R/L) (the last three NaN for order 2)."""
+        jt = self.inertia
+        weight = self.gravity / jt
+        minus_c = -((self.damping + self.k**2 / self.R) / jt)
+        if self.order == 2:
+            return weight, minus_c, math.nan, math.nan, math.nan
+        R, L, d, k = self.R, self.L, self.damping, self.k
+        return (weight, minus_c, R / L * weight, -(R * d + k * k) / (L * jt),
+                -(d / jt + R / L))
+
+    def c_terms(self) -> str:
+        """:meth:`terms` in C (see :mod:`gpi_cosim.models.base`)."""
+        weight, minus_c, gravity3, linear1, linear2 = map(c_literal, self._coefficients())
+        if self.order == 2:
+            return (f"jets[0][0] = {weight} * sin(y);\n"
+                    f"jets[1][0] = {minus_c} * y;\njets[1][1] = {minus_c};\n")
+        return (f"jets[0][0] = {gravity3} * sin(y);\n"
+                f"jets[1][0] = {linear1} * y + {weight} * sin(y);\n"
+                f"jets[1][1] = {linear1} + {weight} * cos(y);\n"
+                f"jets[2][0] = {linear2} * y;\njets[2][1] = {linear2};\n")
 
     def nominal(self, reference, time) -> dict[str, np.ndarray]:
         """The current i* [A] and voltage U* [V] that make θ track θ* exactly (flatness).

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gpi_cosim.models.base import ParameterError, ResponseStyle
+from gpi_cosim.models.base import ParameterError, ResponseStyle, c_literal
 
 
 @dataclass(frozen=True)
@@ -75,12 +75,24 @@ class FlexibleJoint:
 
     def terms(self, y: float):
         s, c = math.sin(y), math.cos(y)
-        weight = self.gravity / self.I
-        spring = self.K * (1 / self.I + 1 / self.J)
-        return ((self.K / self.J * weight * s,),
+        weight, spring, gravity4 = self._coefficients()
+        return ((gravity4 * s,),
                 (0.0, 0.0),
                 (weight * s - spring * y, weight * c - spring, -weight * s),
                 (0.0, 0.0, 0.0, 0.0))
+
+    def _coefficients(self) -> tuple[float, float, float]:
+        """The constants of :meth:`terms`: m g l/I, K (1/I + 1/J) and (K/J) m g l/I."""
+        weight = self.gravity / self.I
+        return weight, self.K * (1 / self.I + 1 / self.J), self.K / self.J * weight
+
+    def c_terms(self) -> str:
+        """:meth:`terms` in C (see :mod:`gpi_cosim.models.base`)."""
+        weight, spring, gravity4 = map(c_literal, self._coefficients())
+        return (f"jets[0][0] = {gravity4} * sin(y);\n"
+                f"jets[2][0] = {weight} * sin(y) - {spring} * y;\n"
+                f"jets[2][1] = {weight} * cos(y) - {spring};\n"
+                f"jets[2][2] = -{weight} * sin(y);\n")
 
     def nominal(self, reference, time) -> dict[str, np.ndarray]:
         """Motor angle q2* [rad] and torque u* [N·m] that make q1 track q1* (flatness).

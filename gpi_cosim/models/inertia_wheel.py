@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gpi_cosim.models.base import ResponseStyle, SecondOrder
+from gpi_cosim.models.base import ResponseStyle, SecondOrder, c_literal
 
 
 @dataclass(frozen=True)
@@ -77,6 +77,11 @@ class InertiaWheelPendulum(SecondOrder):
 
     def a(self, y: float) -> float:
         return self.mass_moment * self.g * math.sin(y) / (self.d11 - self.I2)
+
+    def c_a(self) -> str:
+        """:meth:`a` in C."""
+        return (f"{c_literal(self.mass_moment)} * {c_literal(self.g)} * sin(y) / "
+                f"({c_literal(self.d11)} - {c_literal(self.I2)})")
 
     def derived_signals(self, reference, trace) -> dict[str, np.ndarray]:
         """The flatness-based wheel nominal on the trace's time grid, from its wheel angle.

@@ -46,3 +46,7 @@ class RigidInertia(SecondOrder):
 
     def a(self, y: float) -> float:
         return 0.0
+
+    def c_a(self) -> str:
+        """:meth:`a` in C."""
+        return "0.0"

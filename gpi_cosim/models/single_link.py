@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from gpi_cosim.models.base import SecondOrder
+from gpi_cosim.models.base import SecondOrder, c_literal
 
 
 @dataclass(frozen=True)
@@ -54,3 +54,7 @@ class SingleLink(SecondOrder):
 
     def a(self, y: float) -> float:
         return self.g / self.l * math.sin(y)
+
+    def c_a(self) -> str:
+        """:meth:`a` in C."""
+        return f"{c_literal(self.g)} / {c_literal(self.l)} * sin(y)"

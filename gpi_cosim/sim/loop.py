@@ -279,7 +279,8 @@ def open_plant(scenario: Scenario) -> Plant:
         raise FmuError(f"{scenario.source}: plant.fmu: {error}") from None
 
 
-def simulate(scenario: Scenario, plant: Plant | None = None) -> SimulationResult:
+def simulate(scenario: Scenario, plant: Plant | None = None,
+             controller: Controller | None = None) -> SimulationResult:
     """Run a scenario's closed loop once.
 
     Parameters
@@ -288,6 +289,10 @@ def simulate(scenario: Scenario, plant: Plant | None = None) -> SimulationResult
         From :func:`gpi_cosim.load_scenario`.
     plant : Plant, optional
         An open plant to reuse (it is re-started); opened and closed here if omitted.
+    controller : Controller, optional
+        The controller to close the loop with, e.g. an exported controller FMU
+        (:class:`gpi_cosim.export.fmu_controller.FMUController`); the scenario's by
+        default.
 
     Returns
     -------
@@ -312,7 +317,9 @@ def simulate(scenario: Scenario, plant: Plant | None = None) -> SimulationResult
         plant.start(scenario.plant.parameters, sim.start_time, sim.stop_time)
         options = LoopOptions(sim.start_time, sim.stop_time, scenario.controller.sample_period,
                               sim.substeps, sim.divergence_limit)
-        outcome = _plugin_guard(scenario, run_loop, plant, build_controller(scenario),
+        outcome = _plugin_guard(scenario, run_loop, plant,
+                                controller if controller is not None else
+                                build_controller(scenario),
                                 scenario.reference, options, scenario.plant.roles,
                                 scenario.perturbations)
     finally:

@@ -146,12 +146,15 @@ def _stage_sources(plant: PlantDeclaration, fmi_version: int, unzip_dir: Path) -
 #: How a plant's binary is built, in a process of its own: fmpy's CMake build, with the C
 #: math library linked at the end of the link line (``CMAKE_C_STANDARD_LIBRARIES``), so
 #: that the shared library declares it and loads in any host, not only in a Python that
-#: has libm loaded already (MSVC has no separate libm).
+#: has libm loaded already (MSVC has no separate libm), and without fused multiply-adds
+#: (``-ffp-contract=off``), so that C rounds as the same formulas in Python do (an
+#: exported controller equals its Python twin to round-off).
 _BUILD_SCRIPT = (
     "import sys\n"
     "import fmpy\n"
     "from fmpy.build import build_platform_binary\n"
-    "options = {} if fmpy.system == 'windows' else {'CMAKE_C_STANDARD_LIBRARIES': '-lm'}\n"
+    "options = {} if fmpy.system == 'windows' else {'CMAKE_C_STANDARD_LIBRARIES': '-lm',\n"
+    "                                               'CMAKE_C_FLAGS': '-ffp-contract=off'}\n"
     "build_platform_binary(sys.argv[1], build_dir=sys.argv[2], all_warnings=True,\n"
     "                      cmake_options=options)\n"
 )
@@ -160,8 +163,9 @@ _BUILD_SCRIPT = (
 def _log_summary(log_path: Path, max_lines: int = 8) -> str:
     """The compiler's error lines (else the last lines) of a build log, on one line."""
     text = log_path.read_text(encoding="utf-8", errors="replace")
-    text = text.split("Traceback (most recent call last)")[0]  # drop fmpy's traceback
-    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    before = text.split("Traceback (most recent call last)")[0]  # drop fmpy's traceback
+    lines = [line.strip() for line in (before if before.strip() else text).splitlines()
+             if line.strip()]
     errors = [line for line in lines if "error" in line.lower() and "gmake" not in line
               and "make[" not in line]
     return " | ".join((errors or lines)[-max_lines:])

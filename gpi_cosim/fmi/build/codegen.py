@@ -59,10 +59,12 @@ def generate_c_header(plant: PlantDeclaration) -> str:
         else:
             state = plant.variables[v.derivative_of].name
             lines.append(f"    VR_der_{state} = {v.value_reference},")
-    lines += ["};", "", "/* index of each state in x[] and dx[] */", "enum {"]
-    for i, vr in enumerate(plant.state_vrs):
-        lines.append(f"    STATE_{plant.variables[vr].name} = {i},")
     lines += ["};", ""]
+    if plant.state_vrs:
+        lines += ["/* index of each state in x[] and dx[] */", "enum {"]
+        for i, vr in enumerate(plant.state_vrs):
+            lines.append(f"    STATE_{plant.variables[vr].name} = {i},")
+        lines += ["};", ""]
     if plant.event_indicator_vrs:
         lines += ["/* index of each event indicator in z[] */", "enum {"]
         for i, vr in enumerate(plant.event_indicator_vrs):
@@ -73,6 +75,8 @@ def generate_c_header(plant: PlantDeclaration) -> str:
 
 
 def _c_table(ctype: str, name: str, items: list[str]) -> list[str]:
+    if not items:  # C has no empty arrays
+        return [f"static const {ctype} {name}[1] = {{0}}; /* none */", ""]
     out = [f"static const {ctype} {name}[] = {{"]
     out += [f"    {item}," for item in items]
     return out + ["};", ""]
@@ -113,11 +117,21 @@ def _c_events(plant: PlantDeclaration) -> list[str]:
 
 
 def _c_outputs(plant: PlantDeclaration) -> list[str]:
-    """A no-op ``model_outputs()`` when the plant computes no outputs, so model.c need not
-    define it."""
-    if plant.computed_vrs:
-        return []
-    return ["void model_outputs(double *v) { (void)v; }", ""]
+    """No-op ``model_outputs()``, ``model_sample()`` and ``model_derivatives()`` when the
+    model computes no outputs, takes no samples or has no states, so model.c need not
+    define them."""
+    lines = [] if plant.computed_vrs else ["void model_outputs(double *v) { (void)v; }", ""]
+    if not plant.state_vrs:
+        lines += ["void model_derivatives(const double *v, double *dx)", "{", "    (void)v;",
+                  "    (void)dx;", "}", ""]
+    if plant.fixed_step_vr is None:
+        lines += ["void model_sample(double *v) { (void)v; }", ""]
+    return lines
+
+
+def _vr_or_none(vr: int | None) -> str:
+    """A value reference in ``model_info``; ``N_VARIABLES`` (no variable) for None."""
+    return "N_VARIABLES" if vr is None else str(vr)
 
 
 def _c_model_info(plant: PlantDeclaration) -> list[str]:
@@ -137,8 +151,9 @@ def _c_model_info(plant: PlantDeclaration) -> list[str]:
         "    derivative_vrs,",
         "    state_start_vrs,",
         "    0,",
-        f"    {plant.max_substep_vr},",
-        f"    {plant.tolerance_vr if plant.tolerance_vr is not None else 'N_VARIABLES'},",
+        f"    {_vr_or_none(plant.max_substep_vr)},",
+        f"    {_vr_or_none(plant.tolerance_vr)},",
+        f"    {_vr_or_none(plant.fixed_step_vr)},",
         f"    {flag['cs' in plant.interfaces]},",
         f"    {flag['me' in plant.interfaces]},",
         f"    {flag[plant.can_reset]},",
@@ -159,9 +174,12 @@ def generate_c_tables(plant: PlantDeclaration) -> str:
     return "\n".join(lines)
 
 
-def source_files(fmi_version: int) -> list[str]:
-    """The C files an FMU of ``fmi_version`` compiles, in build order."""
-    return ["fmi_core.c", f"fmi{fmi_version}.c", "model_gen.c", "model.c"]
+def source_files(fmi_version: int, plant: PlantDeclaration) -> list[str]:
+    """The C files an FMU of ``fmi_version`` compiles, in build order: the FMI layer, the
+    generated tables, the plant folder's other C files (a controller's runtime) and
+    model.c."""
+    own = sorted(p.name for p in plant.directory.glob("*.c") if p.name != "model.c")
+    return ["fmi_core.c", f"fmi{fmi_version}.c", "model_gen.c", *own, "model.c"]
 
 
 def _unit_definitions(plant: PlantDeclaration) -> list[str]:
@@ -181,12 +199,20 @@ def _unit_definitions(plant: PlantDeclaration) -> list[str]:
     return lines
 
 
+def _fixed_step(plant: PlantDeclaration) -> float | None:
+    """The start of a sampled model's ``model.fixed_step`` parameter [s], or None."""
+    if plant.fixed_step_vr is None:
+        return None
+    return plant.variables[plant.fixed_step_vr].start
+
+
 def _experiment(plant: PlantDeclaration) -> str:
     attrs = f' startTime="{plant.start_time!r}"'
     if plant.stop_time is not None:
         attrs += f' stopTime="{float(plant.stop_time)!r}"'
-    if plant.step_size is not None:
-        attrs += f' stepSize="{float(plant.step_size)!r}"'
+    step = plant.step_size if plant.step_size is not None else _fixed_step(plant)
+    if step is not None:
+        attrs += f' stepSize="{float(step)!r}"'
     if plant.tolerance is not None:
         attrs += f' tolerance="{float(plant.tolerance)!r}"'
     return f"  <DefaultExperiment{attrs}/>"
@@ -244,11 +270,20 @@ def _head(plant: PlantDeclaration) -> str:
 _STATE_FLAGS = 'canGetAndSetFMUstate="true" canSerializeFMUstate="false"'
 
 
+def _step_flags(plant: PlantDeclaration, fmi_version: int) -> str:
+    """The CoSimulation step attributes: any step, or (a sampled model) its fixed step."""
+    step = _fixed_step(plant)
+    if step is None:
+        return 'canHandleVariableCommunicationStepSize="true"'
+    fixed = f' fixedInternalStepSize="{step!r}"' if fmi_version == 3 else ""
+    return f'canHandleVariableCommunicationStepSize="false"{fixed}'
+
+
 def _fmi2_description(plant: PlantDeclaration) -> list[str]:
     """The FMI 2.0 ``<fmiModelDescription>`` element, as lines."""
     model_id = plant.name
     sources = ["    <SourceFiles>"]
-    sources += [f'      <File name="{f}"/>' for f in source_files(2)]
+    sources += [f'      <File name="{f}"/>' for f in source_files(2, plant)]
     sources += ["    </SourceFiles>"]
     lines = [f'<fmiModelDescription\n  fmiVersion="2.0"\n{_head(plant)}\n'
              f'  guid="{plant.token}"\n'
@@ -258,7 +293,7 @@ def _fmi2_description(plant: PlantDeclaration) -> list[str]:
                   *sources, "  </ModelExchange>"]
     if "cs" in plant.interfaces:
         lines += [f'  <CoSimulation modelIdentifier="{model_id}" '
-                  f'canHandleVariableCommunicationStepSize="true" {_STATE_FLAGS}>',
+                  f'{_step_flags(plant, 2)} {_STATE_FLAGS}>',
                   *sources, "  </CoSimulation>"]
     lines += _unit_definitions(plant)
     lines.append(_experiment(plant))
@@ -273,6 +308,8 @@ def _fmi2_description(plant: PlantDeclaration) -> list[str]:
     for tag, items in (("Outputs", _outputs(plant)),
                        ("Derivatives", [plant.variables[vr] for vr in plant.derivative_vrs]),
                        ("InitialUnknowns", _initial_unknowns(plant))):
+        if not items:  # the schema wants no empty list
+            continue
         lines.append(f"    <{tag}>")
         lines += [f'      <Unknown index="{v.value_reference + 1}"'
                   f'{_dependencies(v, 2) if tag == "Outputs" else ""}/>' for v in items]
@@ -291,7 +328,7 @@ def _fmi3_description(plant: PlantDeclaration) -> list[str]:
         lines.append(f'  <ModelExchange modelIdentifier="{model_id}" {state_flags}/>')
     if "cs" in plant.interfaces:
         lines.append(f'  <CoSimulation modelIdentifier="{model_id}" '
-                     f'canHandleVariableCommunicationStepSize="true" {state_flags}/>')
+                     f'{_step_flags(plant, 3)} {state_flags}/>')
     lines += _unit_definitions(plant)
     lines.append(_experiment(plant))
     lines.append("  <ModelVariables>")
@@ -333,7 +370,7 @@ def generate_model_description(plant: PlantDeclaration, fmi_version: int) -> str
 
 def generate_build_description(plant: PlantDeclaration) -> str:
     """The FMI 3.0 ``sources/buildDescription.xml``."""
-    files = "\n".join(f'      <SourceFile name="{f}"/>' for f in source_files(3))
+    files = "\n".join(f'      <SourceFile name="{f}"/>' for f in source_files(3, plant))
     return (
         '<?xml version="1.0" encoding="UTF-8"?>\n'
         '<fmiBuildDescription fmiVersion="3.0">\n'

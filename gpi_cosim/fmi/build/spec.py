@@ -158,8 +158,8 @@ class PlantDeclaration:
         Every variable, indexed by value reference.
     state_vrs, derivative_vrs, state_start_vrs : tuple of int
         Per state: its value reference, that of its derivative, that of its start parameter.
-    max_substep_vr : int
-        Value reference of ``solver_max_substep`` [s].
+    max_substep_vr : int or None
+        Value reference of ``solver_max_substep`` [s]; None without continuous states.
     tolerance_vr : int or None
         Value reference of ``solver_tolerance`` [-], if ``[solver]`` gives a tolerance.
     event_indicator_vrs : tuple of int
@@ -178,6 +178,10 @@ class PlantDeclaration:
         GUID / instantiation token, derived from the file's content.
     loop : LoopRoles or None
         The ``[loop]`` table, or None if the file has none.
+    fixed_step_vr : int or None
+        Value reference of the fixed parameter ``model.fixed_step`` names: the one
+        communication step [s] of a sampled model, whose model.c supplies
+        ``model_sample()`` (a discrete controller); None for a plant.
     """
 
     name: str
@@ -187,7 +191,7 @@ class PlantDeclaration:
     state_vrs: tuple[int, ...]
     derivative_vrs: tuple[int, ...]
     state_start_vrs: tuple[int, ...]
-    max_substep_vr: int
+    max_substep_vr: int | None
     event_indicator_vrs: tuple[int, ...]
     fmi_versions: tuple[int, ...]
     interfaces: tuple[str, ...]
@@ -199,6 +203,7 @@ class PlantDeclaration:
     loop: LoopRoles | None = None
     tolerance_vr: int | None = None
     tolerance: float | None = None
+    fixed_step_vr: int | None = None
 
     @property
     def computed_vrs(self) -> tuple[int, ...]:
@@ -293,9 +298,10 @@ def _other_initial(raw: dict, key: str, vname: str, kind: tuple, fail: Fail) -> 
     computed = raw.get("computed", False)
     if computed is not False:
         if computed is not True or causality not in ("output", "local") or \
-                variability != "continuous" or "start" in raw:
-            raise fail(f"{key}.computed", "true marks a continuous output or local without "
-                       "a start, which model.c's model_outputs() computes from the states")
+                variability not in ("continuous", "discrete") or "start" in raw:
+            raise fail(f"{key}.computed", "true marks a continuous or discrete output or local "
+                       "without a start, which model.c's model_outputs() computes from the "
+                       "states, inputs and discrete locals")
         return "calculated"
     start = raw.get("start")
     discrete_local = causality == "local" and variability == "discrete"
@@ -339,8 +345,9 @@ def _declared_variables(raw_vars: list, state_names: list, fail: Fail
 
 
 def _check_states(by_name: dict, state_names: list, state_start_names: dict,
-                  fail: Fail) -> None:
-    """Every listed state is declared, and starts from a parameter."""
+                  fail: Fail, sampled: bool = False) -> None:
+    """Every listed state is declared, and starts from a parameter; a model without states
+    must be sampled."""
     for sname in state_names:
         if sname not in by_name:
             raise fail("model.states", f"state {sname!r} is not declared in [[variables]]")
@@ -348,8 +355,9 @@ def _check_states(by_name: dict, state_names: list, state_start_names: dict,
         if by_name[source].causality != "parameter":
             raise fail("variables.state_start", f"{source!r} (start of {sname!r}) must be a "
                        "parameter")
-    if not state_names:
-        raise fail("model.states", "list the continuous states, e.g. [\"theta\", \"omega\"]")
+    if not state_names and not sampled:
+        raise fail("model.states", "list the continuous states, e.g. [\"theta\", \"omega\"] "
+                   "(a model without any samples: give model.fixed_step)")
 
 
 def _is_known(name, by_name: dict, state_names: list) -> bool:
@@ -406,12 +414,18 @@ def _add_derivatives(variables: list[Variable], by_name: dict, state_names: list
     return derivative_vrs
 
 
-def _add_solver(variables: list[Variable], solver: dict, fail: Fail) -> tuple[int, int | None]:
+def _add_solver(variables: list[Variable], solver: dict, fail: Fail,
+                has_states: bool = True) -> tuple[int | None, int | None]:
     """Append the fixed parameters ``solver_max_substep`` [s] and, when ``[solver]`` gives a
-    ``tolerance``, ``solver_tolerance`` [-]; return their value references."""
+    ``tolerance``, ``solver_tolerance`` [-]; return their value references (None, None for
+    a model without continuous states, which has no solver)."""
     unknown = set(solver) - {"max_substep", "tolerance"}
     if unknown:
         raise fail("solver", f"unknown keys {sorted(unknown)}; allowed: max_substep, tolerance")
+    if not has_states:
+        if solver:
+            raise fail("solver", "a model without continuous states has no solver: drop it")
+        return None, None
     max_substep = float(solver.get("max_substep", 1e-4))
     if not max_substep > 0:
         raise fail("solver.max_substep", "must be positive")
@@ -458,6 +472,19 @@ def _add_event_indicators(variables: list[Variable], raw_events, fail: Fail) -> 
             event_indicator=i,
         ))
     return event_indicator_vrs
+
+
+def _fixed_step(name, by_name: dict, fail: Fail) -> int | None:
+    """The value reference of the parameter ``model.fixed_step`` names, checked: a fixed
+    parameter with a positive start [s]; None without the key."""
+    if name is None:
+        return None
+    variable = by_name.get(name) if isinstance(name, str) else None
+    if variable is None or variable.causality != "parameter" or \
+            variable.variability != "fixed" or not (variable.start or 0.0) > 0:
+        raise fail("model.fixed_step", f"name a fixed parameter with a positive start, the "
+                   f"step [s] of every doStep (got {name!r})")
+    return variable.value_reference
 
 
 def _versions_and_interfaces(model: dict, fail: Fail) -> tuple[tuple[int, ...], tuple[str, ...]]:
@@ -536,12 +563,17 @@ def load_plant(plant_dir: Path) -> PlantDeclaration:
     variables, state_start_names = _declared_variables(raw_vars, state_names, fail)
     _add_dependencies(variables, raw_vars, state_names, fail)
     by_name = {v.name: v for v in variables}
-    _check_states(by_name, state_names, state_start_names, fail)
+    fixed_step_vr = _fixed_step(model.get("fixed_step"), by_name, fail)
+    _check_states(by_name, state_names, state_start_names, fail, fixed_step_vr is not None)
     derivative_vrs = _add_derivatives(variables, by_name, state_names, fail)
-    max_substep_vr, tolerance_vr = _add_solver(variables, data.get("solver", {}), fail)
+    max_substep_vr, tolerance_vr = _add_solver(variables, data.get("solver", {}), fail,
+                                               bool(state_names))
     event_indicator_vrs = _add_event_indicators(variables, model.get("event_indicators", 0),
                                                 fail)
     versions, interfaces = _versions_and_interfaces(model, fail)
+    if fixed_step_vr is not None and interfaces != ("cs",):
+        raise fail("model.interfaces", "a sampled model (model.fixed_step) is Co-Simulation "
+                   "only: give [\"cs\"]")
     loop = _loop_roles(data.get("loop"), by_name, fail)
     experiment = data.get("default_experiment", {})
     digest = hashlib.sha256(text.encode("utf-8")).digest()
@@ -560,4 +592,5 @@ def load_plant(plant_dir: Path) -> PlantDeclaration:
         stop_time=experiment.get("stop_time"), step_size=experiment.get("step_size"),
         tolerance=experiment.get("tolerance"),
         token="{" + str(uuid.UUID(bytes=digest[:16])) + "}", loop=loop,
+        fixed_step_vr=fixed_step_vr,
     )

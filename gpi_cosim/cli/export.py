@@ -1,0 +1,60 @@
+"""``gpi-cosim export SCENARIO --out controller.fmu``: the controller as an FMU.
+
+The FMU is built from generated C (:mod:`gpi_cosim.export`), then, unless
+``--no-verify``, closed on the scenario's plant in place of the Python controller: the
+command prints the largest difference of the two loops, and fails (exit 1) if the angle
+differs by more than :data:`VERIFY_TOLERANCE`.
+
+Imports: errors, cli.run, export.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from gpi_cosim.cli.run import scenario_with_overrides
+
+#: The largest difference [rad] of the angle between the Python and the FMU loop that
+#: ``export`` accepts; both compute the same operations, so it is round-off at most.
+VERIFY_TOLERANCE = 1e-12
+
+
+def add_parser(commands) -> None:
+    """Add ``export`` to the subcommands."""
+    parser = commands.add_parser(
+        "export", help="write the scenario's controller as a Co-Simulation FMU (generated C)")
+    parser.add_argument("scenario", help="scenario TOML file")
+    parser.add_argument("--out", required=True, help="the FMU file to write, e.g. "
+                        "controller.fmu")
+    parser.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+                        help="FMI standard of the FMU (default 2)")
+    parser.add_argument("--external-reference", action="store_true",
+                        help="take y*, y*', …, y*^(n) as inputs instead of the scenario's "
+                        "smooth step")
+    parser.add_argument("--set", action="append", metavar="KEY=VALUE",
+                        help="override a dotted scenario key, e.g. controller.sample_period=0.002")
+    parser.add_argument("--no-verify", action="store_true",
+                        help="skip closing the scenario's loop with the FMU to compare it "
+                        "with the Python controller")
+    parser.add_argument("--strict", action="store_true",
+                        help="an SSP file that breaks its schema is an error, not a warning")
+    parser.set_defaults(handler=export_command)
+
+
+def export_command(args: argparse.Namespace) -> int:
+    """Export, then verify; 0 when the loops agree, 1 when they do not."""
+    from gpi_cosim.export import export_controller
+    from gpi_cosim.export.fmu_controller import compare_loops
+
+    scenario = scenario_with_overrides(args)
+    path = export_controller(scenario, args.out, args.fmi_version, args.external_reference)
+    print(f"{scenario.name}: {scenario.controller.kind} controller -> {path} "
+          f"(FMI {args.fmi_version}.0 Co-Simulation, step {scenario.controller.sample_period:g} s)")
+    if args.no_verify:
+        return 0
+    difference = compare_loops(scenario, path, args.external_reference)
+    agree = difference["output"] <= VERIFY_TOLERANCE
+    print(f"  verified on the scenario's plant over {difference['rows']} rows: max |Δy| = "
+          f"{difference['output']:.3g} rad, max |Δu| = {difference['control']:.3g} "
+          f"({'same loop' if agree else 'DIFFERENT from the Python controller'})")
+    return 0 if agree else 1

@@ -1,0 +1,176 @@
+"""The scenario's controller as a Co-Simulation FMU, in generated C (``gpi-cosim export``).
+
+:func:`export_controller` writes an FMU (FMI 2.0 or 3.0) whose doStep is one sample of
+the scenario's controller, built from C sources it carries: ``fmus/controller/
+gpi_controller.c`` (the runtime: every kind of :data:`gpi_cosim.control.CONTROLLERS`),
+the nominal model's terms from the model's ``c_terms()`` hook, and the FMI layer of
+``fmus/common/`` (:mod:`gpi_cosim.export.declaration` says what it declares).
+
+The FMU's contract, for a host such as Dymola, OpenModelica or an HIL rig:
+
+- every doStep is one sample period (``sample_period``); a step of any other size is
+  refused with an error logged through the host's logger;
+- at a communication point t_k the host sets ``y`` (and the other inputs) and reads
+  ``u``, which depends on them directly; the doStep from t_k takes that sample;
+- the sample times are ``start + k h``, k counted by the FMU, so a host's rounding of
+  time does not move them.
+
+:class:`gpi_cosim.export.fmu_controller.FMUController` runs such an FMU as the loop's
+controller, which is how the tests show it to be the same controller as the Python one.
+
+Imports: errors, folders, config, sim, fmi, models, control, trajectory.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import tempfile
+from pathlib import Path
+
+from gpi_cosim.control import Controller
+from gpi_cosim.errors import GpiCosimError, ScenarioError
+from gpi_cosim.export.declaration import (
+    PlantSignals,
+    check_exportable,
+    model_c,
+    model_toml,
+    variables,
+)
+from gpi_cosim.folders import output_folder
+from gpi_cosim.fmi.units import DERIVATIVE_QUANTITIES, SI_UNIT
+from gpi_cosim.models import MODELS
+from gpi_cosim.models.base import input_quantity
+
+__all__ = ["export_controller", "model_c_terms", "plant_signals"]
+
+#: The runtime's files, in ``fmus/controller/``.
+RUNTIME = ("gpi_controller.c", "gpi_controller.h")
+
+
+def model_c_terms(scenario) -> str:
+    """The nominal model's ``terms`` in C, from its ``c_terms()`` hook.
+
+    Raises
+    ------
+    ScenarioError
+        If the model gives no C (a user's ``module:Class`` without the hook): one line
+        naming ``controller.model.kind`` and the hook to add.
+    """
+    model = scenario.controller.model
+    try:
+        return model.c_terms()
+    except AttributeError as error:
+        if type(model) in MODELS.values():
+            raise
+        kind = f"{type(model).__module__}:{type(model).__qualname__}"
+        raise ScenarioError(
+            f"{scenario.source}: controller.model.kind: {kind} gives no C code ({error}), so "
+            "its controller cannot be exported; give the class a method c_terms() returning "
+            "C statements that set jets[k][j] from y (README, \"Export the controller\")"
+        ) from None
+
+
+def _unit(plant, name: str, quantity: str) -> str:
+    variable = plant.variable(name)
+    unit = variable.unit or (variable.declaredType.unit if variable.declaredType else None)
+    return unit or SI_UNIT[quantity]
+
+
+def plant_signals(scenario, controller: Controller) -> PlantSignals:
+    """The units and conversions of the scenario's plant signals, read from its FMU."""
+    from gpi_cosim.sim.loop import LoopSignals, open_plant
+
+    plant = open_plant(scenario)
+    try:
+        roles = scenario.plant.roles
+        plant.check_roles(roles, scenario.source, input_quantity(controller.model))
+        signals = LoopSignals.of(plant, roles, controller)
+        measured = roles.measured_derivatives() if controller.needs_velocity else ()
+        quantity = input_quantity(controller.model)
+        return PlantSignals(
+            output_unit=_unit(plant, roles.output, "angle"),
+            input_unit=_unit(plant, roles.input, quantity),
+            derivative_units=tuple(_unit(plant, name, DERIVATIVE_QUANTITIES[i])
+                                   for i, (_, name) in enumerate(measured)),
+            output=signals.output, derivatives=signals.derivatives, input=signals.input)
+    finally:
+        plant.close()
+
+
+def _identifier(out: Path) -> str:
+    """The FMU's model identifier: the file's stem if it is a C identifier."""
+    stem = out.stem
+    return stem if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", stem) else "GPIController"
+
+
+def _checked_out(out: str | Path) -> tuple[Path, Path]:
+    """``out`` and the folder to stage in, checked before any work."""
+    path = Path(out)
+    if path.is_dir():
+        raise GpiCosimError(f"--out {out}: is a folder; name the FMU file, e.g. "
+                            f"--out {path / 'controller.fmu'}")
+    if path.suffix.lower() != ".fmu":
+        raise GpiCosimError(f"--out {out}: an FMU file ends in .fmu; e.g. --out controller.fmu")
+    folder, anchor = output_folder(path.parent if str(path.parent) else ".", "--out")
+    return folder, anchor
+
+
+def export_controller(scenario, out: str | Path, fmi_version: int = 2,
+                      external_reference: bool = False) -> Path:
+    """Write the scenario's controller as a Co-Simulation FMU.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        From :func:`gpi_cosim.load_scenario`; its plant is opened for its units.
+    out : path-like
+        The FMU file to write (``.fmu``); its folder is created if missing.
+    fmi_version : {2, 3}
+        The FMI standard.
+    external_reference : bool
+        Take ``y*, y*', …, y*^(n)`` as inputs instead of the scenario's smooth step.
+
+    Returns
+    -------
+    pathlib.Path
+        ``out``, written atomically: nothing is left behind on failure.
+
+    Raises
+    ------
+    GpiCosimError
+        One line: a bad ``out``, a model without C, a plant unit the FMU cannot declare,
+        or a failed build (BuildError, with the compiler's lines).
+    """
+    from gpi_cosim.fmi.build.cache import build_plant, source_root
+
+    if fmi_version not in (2, 3):
+        raise GpiCosimError(f"--fmi-version {fmi_version}: give 2 or 3")
+    folder, anchor = _checked_out(out)
+    controller = Controller.from_spec(scenario.controller)
+    c_terms = model_c_terms(scenario)
+    signals = plant_signals(scenario, controller)
+    check_exportable(controller, scenario.reference, external_reference, signals,
+                     scenario.source)
+    quantity = SI_UNIT[input_quantity(controller.model)]
+    declared = variables(controller, scenario.reference, signals, external_reference, quantity)
+    name = _identifier(Path(out))
+    sim = scenario.simulation
+    with tempfile.TemporaryDirectory(prefix=".gpi-cosim-export-", dir=anchor) as tmp:
+        staged = Path(tmp, name)
+        staged.mkdir()
+        description = (f"{scenario.controller.kind} controller of {scenario.name} "
+                       f"(gpi-cosim export)")
+        (staged / "model.toml").write_text(
+            model_toml(name, description, fmi_version, declared,
+                       (sim.start_time, sim.stop_time)), encoding="utf-8")
+        (staged / "model.c").write_text(
+            model_c(controller, signals, external_reference, c_terms, declared,
+                    scenario.source), encoding="utf-8")
+        for file in RUNTIME:
+            shutil.copyfile(source_root() / "controller" / file, staged / file)
+        built = build_plant(staged, Path(tmp, "built"))[0]
+        folder.mkdir(parents=True, exist_ok=True)
+        os.replace(built, out)
+    return Path(out)

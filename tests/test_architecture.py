@@ -43,7 +43,7 @@ LAYERS = {
                   "system"},
     "report": {"errors", "config", "config.reader", "sim", "fmi", "batch", "models",
                "control", "perturbations"},
-    "export": {"errors", "config", "sim", "fmi", "models", "control", "trajectory",
+    "export": {"errors", "folders", "config", "sim", "fmi", "models", "control", "trajectory",
                "perturbations"},
     "cli": None,  # the top: may import anything
 }

@@ -1,6 +1,11 @@
 """The layout refactor changed no behaviour: outputs are bit-identical to those saved
 before it, in ``tests/data/`` (the paper scenarios' trace.csv and metrics.json from
-``gpi-cosim run``, and a small sweep's runs.parquet from ``gpi-cosim sweep``)."""
+``gpi-cosim run``, and a small sweep's runs.parquet from ``gpi-cosim sweep``).
+
+Saved again once, on purpose, when the smooth step's integer powers became products
+(issue 14: NumPy's SIMD ``pow`` differs from the C library's in the last bit on some
+CPUs, and the exported controller FMU computes them in C): every value moved by round-off
+only, at most 7e-12 of the sweep's table and 1.2e-12 of the traces."""
 
 from __future__ import annotations
 

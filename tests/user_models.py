@@ -106,6 +106,14 @@ class VoltageDrive:
         first = -(self.R * self.damping + self.k**2) / (self.L * self.J)
         return (0.0,), (first * y, first), (second * y, second, 0.0)
 
+    def c_terms(self) -> str:
+        """:meth:`terms` in C, for ``gpi-cosim export``: the same constants as literals
+        (``repr`` gives back the same double), the same operations."""
+        second = -(self.damping / self.J + self.R / self.L)
+        first = -(self.R * self.damping + self.k**2) / (self.L * self.J)
+        return (f"jets[1][0] = ({first!r}) * y;\njets[1][1] = {first!r};\n"
+                f"jets[2][0] = ({second!r}) * y;\njets[2][1] = {second!r};\n")
+
 
 @dataclass(frozen=True)
 class ChainOfIntegrators:

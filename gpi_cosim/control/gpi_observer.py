@@ -115,7 +115,7 @@ class GPIObserverController(LinearizingController):
         continuous = np.full(n + p, -bandwidth, dtype=complex) if not len(poles) else \
             _checked_poles(poles, n + p)
         self.observer_poles = tuple(continuous)
-        self.L = [float(v) for v in observer_gain(self.A, np.exp(continuous * h))]
+        self.L = observer_gain(self.A, self.observer_poles, h)
         # the extended chain: its last p states (the disturbance) are driven by nothing
         self.chain = Chain(n + p, h, observer_rule(n), first=0)
 

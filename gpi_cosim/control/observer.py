@@ -25,6 +25,7 @@ Imports: models, errors, control.base, control.linearizing, control.structural.
 
 from __future__ import annotations
 
+import cmath
 import math
 from collections.abc import Sequence
 
@@ -43,32 +44,74 @@ def chain_matrix(order: int, h: float) -> np.ndarray:
                       for j in range(order)] for i in range(order)])
 
 
-def observer_gain(A: np.ndarray, poles_z: Sequence[complex]) -> np.ndarray:
-    """Gain L placing the eigenvalues of ``A − L C``, ``C = [1, 0, …]``, at ``poles_z``.
+def observer_gain(A: np.ndarray, poles: Sequence[complex], h: float) -> list[float]:
+    """Gain L placing the eigenvalues of ``A − L C``, ``C = [1, 0, …]``, at ``exp(p h)``.
 
-    Ackermann's formula ``L = χ(A) O⁻¹ e_n``, O the observability matrix of (A, C).
+    Ackermann's formula ``L = χ(A) O⁻¹ e_n``, O the observability matrix of (A, C) and χ
+    the polynomial whose roots are ``exp(p h)``. Computed in plain floats, in the order of
+    the exported controller's C (``fmus/controller/gpi_controller.c``: the same bits on
+    every machine, which no LAPACK promises): χ(A) by Horner, O⁻¹ e_n by Gaussian
+    elimination with partial pivoting.
 
     Parameters
     ----------
     A : (n, n) ndarray
         Discrete state matrix.
-    poles_z : n complex
-        Desired discrete-time observer eigenvalues (real or in conjugate pairs).
+    poles : n complex
+        Continuous observer poles p [rad/s] (real or in conjugate pairs).
+    h : float
+        Sample period [s].
 
     Returns
     -------
-    (n,) ndarray
+    list of float
         The observer gain.
     """
-    n = A.shape[0]
-    char = np.poly(np.asarray(poles_z, dtype=complex)).real
-    chi = sum(c * np.linalg.matrix_power(A, n - j) for j, c in enumerate(char))
-    rows = [np.eye(n)[0]]
+    n, a = len(poles), [[float(v) for v in row] for row in A]
+    poly = [complex(1.0)]
+    for p in poles:
+        z = cmath.exp(complex(p) * h)
+        poly.append(0j)
+        for j in range(len(poly) - 1, 0, -1):
+            poly[j] = poly[j] - z * poly[j - 1]
+    chi = [[0.0] * n for _ in range(n)]
+    for coefficient in poly:
+        chi = [[sum_products(chi[i], [a[k][j] for k in range(n)]) +
+                (coefficient.real if i == j else 0.0) for j in range(n)] for i in range(n)]
+    power = [[1.0 if j == 0 else 0.0 for j in range(n)]]
     for _ in range(n - 1):
-        rows.append(rows[-1] @ A)
-    unit = np.zeros(n)
-    unit[-1] = 1.0
-    return chi @ np.linalg.solve(np.array(rows), unit)
+        power.append([sum_products(power[-1], [a[i][j] for i in range(n)]) for j in range(n)])
+    return [sum_products(row, _solve(power, n)) for row in chi]
+
+
+def sum_products(left: Sequence[float], right: Sequence[float]) -> float:
+    """``Σ left[k] right[k]``, summed from 0.0 in order (the C's loop)."""
+    total = 0.0
+    for x, y in zip(left, right, strict=True):
+        total += x * y
+    return total
+
+
+def _solve(rows: list[list[float]], n: int) -> list[float]:
+    """x with ``rows x = e_n``: elimination with partial pivoting, then back-substitution."""
+    m = [[*row, 1.0 if k == n - 1 else 0.0] for k, row in enumerate(rows)]
+    for k in range(n):
+        pivot = k
+        for i in range(k + 1, n):
+            if abs(m[i][k]) > abs(m[pivot][k]):
+                pivot = i
+        m[k], m[pivot] = m[pivot], m[k]
+        for i in range(k + 1, n):
+            factor = m[i][k] / m[k][k]
+            for j in range(k, n + 1):
+                m[i][j] -= factor * m[k][j]
+    x = [0.0] * n
+    for k in range(n - 1, -1, -1):
+        total = m[k][n]
+        for j in range(k + 1, n):
+            total -= m[k][j] * x[j]
+        x[k] = total / m[k][k]
+    return x
 
 
 def observer_rule(order: int) -> str:
@@ -133,7 +176,7 @@ class ObserverController(LinearizingController):
             observer_poles(self.gains, self.order, speed)
         #: The continuous observer poles [rad/s].
         self.observer_poles = tuple(complex(p) for p in poles)
-        self.L = [float(v) for v in observer_gain(self.A, np.exp(poles * h))]
+        self.L = observer_gain(self.A, self.observer_poles, h)
         self.chain = Chain(self.order, h, observer_rule(self.order), first=0)
         self.initial_velocity = initial_velocity
 

@@ -38,8 +38,8 @@ from gpi_cosim.export.declaration import (
     model_toml,
     variables,
 )
-from gpi_cosim.folders import output_folder
 from gpi_cosim.fmi.units import DERIVATIVE_QUANTITIES, SI_UNIT
+from gpi_cosim.folders import output_folder
 from gpi_cosim.models import MODELS
 from gpi_cosim.models.base import input_quantity
 

@@ -36,10 +36,12 @@ class FMUController:
         t0 [s] of the run.
     external_reference : bool
         Whether the FMU takes the reference as inputs (``y_ref, dy_ref, …``).
+    parameters : mapping of str to float, optional
+        FMU parameters to set before each run (``k0``, ``u_max``, ``sample_period``, …).
     """
 
     def __init__(self, path, twin: Controller, signals: PlantSignals, start_time: float,
-                 external_reference: bool = False):
+                 external_reference: bool = False, parameters=None):
         from fmpy import extract, read_model_description
 
         self.path = Path(path)
@@ -57,6 +59,11 @@ class FMUController:
                                   for i in range(1, n + 1)]
         self._inputs = [refs[name] for name in names]
         self._outputs = [refs["u"], refs["velocity_estimate"]]
+        unknown = sorted(set(parameters or {}) - set(refs))
+        if unknown:
+            raise FmuError(f"{self.path.name} has no parameter {', '.join(unknown)}")
+        self._parameters = ([refs[name] for name in parameters or {}],
+                            [float(value) for value in (parameters or {}).values()])
         self._external = external_reference
         self._fmu = self._instantiate()
         self._time = start_time
@@ -78,6 +85,8 @@ class FMUController:
         """Start the FMU again at t0: the next :meth:`step` is its sample 0."""
         fmu = self._fmu
         fmu.reset()
+        if self._parameters[0]:
+            (fmu.setFloat64 if self._v3 else fmu.setReal)(*self._parameters)
         if self._v3:
             fmu.enterInitializationMode(startTime=self.start_time)
         else:

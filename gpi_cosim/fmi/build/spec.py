@@ -487,8 +487,10 @@ def _fixed_step(name, by_name: dict, fail: Fail) -> int | None:
     return variable.value_reference
 
 
-def _versions_and_interfaces(model: dict, fail: Fail) -> tuple[tuple[int, ...], tuple[str, ...]]:
-    """The checked ``model.fmi_versions`` and ``model.interfaces``."""
+def _versions_and_interfaces(model: dict, fail: Fail, sampled: bool = False
+                             ) -> tuple[tuple[int, ...], tuple[str, ...]]:
+    """The checked ``model.fmi_versions`` and ``model.interfaces`` (Co-Simulation alone
+    for a ``sampled`` model)."""
     versions = tuple(int(x) for x in model.get("fmi_versions", FMI_VERSIONS))
     if not versions or not set(versions) <= set(FMI_VERSIONS):
         raise fail("model.fmi_versions", f"{list(versions)} must be a non-empty subset of [2, 3]")
@@ -496,6 +498,9 @@ def _versions_and_interfaces(model: dict, fail: Fail) -> tuple[tuple[int, ...], 
     if not interfaces or not set(interfaces) <= set(INTERFACES):
         raise fail("model.interfaces", f"{list(interfaces)} must be a non-empty subset of "
                    "[\"cs\", \"me\"]")
+    if sampled and interfaces != ("cs",):
+        raise fail("model.interfaces", "a sampled model (model.fixed_step) is Co-Simulation "
+                   "only: give [\"cs\"]")
     return versions, interfaces
 
 
@@ -567,16 +572,12 @@ def load_plant(plant_dir: Path) -> PlantDeclaration:
     _check_states(by_name, state_names, state_start_names, fail, fixed_step_vr is not None)
     derivative_vrs = _add_derivatives(variables, by_name, state_names, fail)
     max_substep_vr, tolerance_vr = _add_solver(variables, data.get("solver", {}), fail,
-                                               bool(state_names))
+                                               has_states=bool(state_names))
     event_indicator_vrs = _add_event_indicators(variables, model.get("event_indicators", 0),
                                                 fail)
-    versions, interfaces = _versions_and_interfaces(model, fail)
-    if fixed_step_vr is not None and interfaces != ("cs",):
-        raise fail("model.interfaces", "a sampled model (model.fixed_step) is Co-Simulation "
-                   "only: give [\"cs\"]")
+    versions, interfaces = _versions_and_interfaces(model, fail, fixed_step_vr is not None)
     loop = _loop_roles(data.get("loop"), by_name, fail)
-    experiment = data.get("default_experiment", {})
-    digest = hashlib.sha256(text.encode("utf-8")).digest()
+    experiment, digest = data.get("default_experiment", {}), hashlib.sha256(text.encode()).digest()
     return PlantDeclaration(
         name=name, description=str(model.get("description", "")), directory=plant_dir,
         variables=tuple(variables),

@@ -215,7 +215,7 @@ def test_observer_gain_places_the_discrete_poles(continuous):
     A = chain_matrix(n, h)
     assert A == pytest.approx(expm(np.eye(n, k=1) * h), abs=1e-15)  # exp(N h), N the shift
     poles = np.exp(np.array(continuous) * h)
-    L = observer_gain(A, poles)
+    L = np.array(observer_gain(A, continuous, h))
     eig = np.linalg.eigvals(A - np.outer(L, np.eye(n)[0]))
     key = lambda z: (round(z.real, 9), z.imag)  # noqa: E731
     assert sorted(eig, key=key) == pytest.approx(sorted(poles, key=key), abs=1e-9)

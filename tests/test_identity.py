@@ -2,10 +2,11 @@
 before it, in ``tests/data/`` (the paper scenarios' trace.csv and metrics.json from
 ``gpi-cosim run``, and a small sweep's runs.parquet from ``gpi-cosim sweep``).
 
-Saved again once, on purpose, when the smooth step's integer powers became products
-(issue 14: NumPy's SIMD ``pow`` differs from the C library's in the last bit on some
-CPUs, and the exported controller FMU computes them in C): every value moved by round-off
-only, at most 7e-12 of the sweep's table and 1.2e-12 of the traces."""
+Saved again once, on purpose, when the smooth step's integer powers became products and
+the observers' gains plain-float Ackermann (issue 14: NumPy's SIMD ``pow`` and LAPACK
+differ from the C library's arithmetic in the last bit on some CPUs, and the exported
+controller FMU computes the same in C): every value moved by round-off only, at most
+7e-12 of the sweep's table and 1.2e-12 of the traces."""
 
 from __future__ import annotations
 

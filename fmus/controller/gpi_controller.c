@@ -384,7 +384,7 @@ void gpi_sample(const GpiConfig *c, const double *v, double *next, double output
     Layout l = layout_of(c);
     const double *mem = v + c->vr_memory;
     Jets jets;
-    double reference[GPI_MAX_REFERENCE_ORDER + 1 > N_MAX ? GPI_MAX_REFERENCE_ORDER + 1 : N_MAX];
+    double reference[N_MAX + 1]; /* y*, ..., y*^(n), n <= N_MAX */
     double rates[N_MAX], h = v[c->vr_period], xi = 0.0, command, clipped, low, high, y, e;
     int n = c->order, m = c->gain_count - n, steps = (int)mem[M_STEPS], i;
     double t = steps ? mem[M_START_TIME] + h * (double)steps : v[c->vr_time];

@@ -16,9 +16,9 @@
 
 #include <stdbool.h>
 
-/* The largest chain (n + p states of an extended observer) and gain count. */
+/* The largest chain (n + p states of an extended observer) and the built-in reference's
+ * highest derivative. */
 #define GPI_MAX_CHAIN 10
-#define GPI_MAX_GAINS 16
 #define GPI_MAX_REFERENCE_ORDER 4
 
 typedef enum {
@@ -43,8 +43,8 @@ typedef struct {
     GpiTerms terms;
     double observer_initial_velocity; /* the observer's first velocity estimate [rad/s] */
     /* value references: */
-    unsigned vr_time, vr_y, vr_derivatives, vr_reference, vr_u, vr_velocity_estimate;
-    unsigned vr_disturbance_estimate, vr_gains, vr_limit_low, vr_limit_high, vr_period;
+    unsigned vr_time, vr_y, vr_derivatives, vr_reference;
+    unsigned vr_gains, vr_limit_low, vr_limit_high, vr_period;
     unsigned vr_reference_shape;  /* initial, final, t_start, t_end of the smooth step */
     unsigned vr_poles;            /* real part then imaginary part of each observer pole */
     unsigned vr_memory;           /* the first discrete local of the memory */

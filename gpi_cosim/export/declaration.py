@@ -200,11 +200,9 @@ def check_exportable(controller: Controller, reference, external: bool, signals:
     if type(controller) not in KINDS:
         raise ScenarioError(f"{source}: controller.kind: {type(controller).__name__} has no C "
                             f"runtime; export one of the built-in kinds")
-    chain = len(memory_names(controller))
-    if controller.order + getattr(controller, "disturbance_order", 0) > MAX_CHAIN or \
-            len(controller.gains) > 16 or chain > 200:
+    if controller.order + getattr(controller, "disturbance_order", 0) > MAX_CHAIN:
         raise ScenarioError(f"{source}: controller: the exported runtime takes chains of at "
-                            f"most {MAX_CHAIN} states and 16 gains")
+                            f"most {MAX_CHAIN} states (n, or n + p for gpi_observer)")
     if not external and not isinstance(reference, SmoothStep):
         raise ScenarioError(f"{source}: reference: only the smooth step is built into the "
                             "FMU; export with --external-reference")
@@ -270,7 +268,7 @@ def _config(controller: Controller, signals: PlantSignals, external: bool, names
         getattr(getattr(controller, "chain", None), "rule", "trapezoid")
     vr = {key: f"VR_{name}" if name in names else "0" for key, name in (
         ("derivatives", "dy"), ("reference", "y_ref"), ("reference_shape", "reference_initial"),
-        ("poles", "observer_pole_0_re"), ("disturbance_estimate", "disturbance_estimate"))}
+        ("poles", "observer_pole_0_re"))}
     scales = ", ".join(c_literal(s) for s, _ in signals.derivatives) or "0"
     offsets = ", ".join(c_literal(o) for _, o in signals.derivatives) or "0"
     fields = {
@@ -281,9 +279,7 @@ def _config(controller: Controller, signals: PlantSignals, external: bool, names
         "delay": controller.options.delay, "b": c_literal(controller.model.b), "terms": "terms",
         "observer_initial_velocity": c_literal(getattr(controller, "initial_velocity", 0.0)),
         "vr_time": "VR_time", "vr_y": "VR_y", "vr_derivatives": vr["derivatives"],
-        "vr_reference": vr["reference"], "vr_u": "VR_u",
-        "vr_velocity_estimate": "VR_velocity_estimate",
-        "vr_disturbance_estimate": vr["disturbance_estimate"],
+        "vr_reference": vr["reference"],
         "vr_gains": f"VR_k{len(controller.gains) - 1}", "vr_limit_low": "VR_u_min",
         "vr_limit_high": "VR_u_max", "vr_period": "VR_sample_period",
         "vr_reference_shape": vr["reference_shape"], "vr_poles": vr["poles"],

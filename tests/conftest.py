@@ -3,8 +3,15 @@
 from __future__ import annotations
 
 import os
+import shutil
+import subprocess
+from pathlib import Path
 
+import fmpy
 import pytest
+
+#: The plain C hosts' sources.
+HOSTS = Path(__file__).parent / "hosts"
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -43,3 +50,21 @@ def extracted_fmus(plant_fmus, tmp_path_factory):
         unzip_dir = extract(str(path), unzipdir=str(root / f"{plant}_fmi{version}"))
         out[plant, version] = (read_model_description(unzip_dir), unzip_dir)
     return out
+
+
+@pytest.fixture(scope="session")
+def hosts(tmp_path_factory):
+    """``{2: path, 3: path}``: the plain C hosts of ``tests/hosts/`` (FMI 2 and 3),
+    compiled without libm, for tests that load FMUs as fmuCheck or Dymola do."""
+    folder = tmp_path_factory.mktemp("hosts")
+    headers = Path(fmpy.__file__).parent / "c-code"
+    built = {}
+    for version in (2, 3):
+        out = folder / f"fmi{version}_host"
+        subprocess.run([shutil.which("cc") or "gcc", "-std=c99", "-Wall", "-Werror",
+                        f"-I{headers}", str(HOSTS / f"fmi{version}_host.c"), "-o", str(out),
+                        "-ldl"], check=True, capture_output=True, text=True)
+        assert "libm" not in subprocess.run(["ldd", str(out)], capture_output=True,
+                                            text=True).stdout
+        built[version] = out
+    return built

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import subprocess
 import zipfile
 from pathlib import Path
@@ -23,23 +22,6 @@ from gpi_cosim.fmi.plant import Plant
 
 HOSTS = Path(__file__).parent / "hosts"
 CASES = [(plant, version) for plant in plant_names() for version in (2, 3)]
-
-
-@pytest.fixture(scope="module")
-def hosts(tmp_path_factory):
-    """``{2: path, 3: path}`` of the two hosts, compiled without libm."""
-    folder = tmp_path_factory.mktemp("hosts")
-    headers = Path(fmpy.__file__).parent / "c-code"
-    built = {}
-    for version in (2, 3):
-        out = folder / f"fmi{version}_host"
-        subprocess.run([shutil.which("cc") or "gcc", "-std=c99", "-Wall", "-Werror",
-                        f"-I{headers}", str(HOSTS / f"fmi{version}_host.c"), "-o", str(out),
-                        "-ldl"], check=True, capture_output=True, text=True)
-        assert "libm" not in subprocess.run(["ldd", str(out)], capture_output=True,
-                                            text=True).stdout
-        built[version] = out
-    return built
 
 
 def _binary(plant: str, version: int, folder: Path) -> tuple[Path, Path, object]:

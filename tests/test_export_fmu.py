@@ -18,7 +18,6 @@ import argparse
 import ctypes
 import os
 import re
-import shutil
 import subprocess
 import zipfile
 from dataclasses import dataclass
@@ -95,23 +94,6 @@ def exported(tmp_path_factory) -> dict[tuple[str, int], Exported]:
         library = next((unzip / "binaries").rglob(f"{identifier}.so"))
         out[name, version] = Exported(path, scenario, description, unzip, library)
     return out
-
-
-@pytest.fixture(scope="module")
-def hosts(tmp_path_factory):
-    """``{2: path, 3: path}`` of the two hosts, compiled without libm (as test_c_host)."""
-    folder = tmp_path_factory.mktemp("hosts")
-    headers = Path(fmpy.__file__).parent / "c-code"
-    built = {}
-    for version in (2, 3):
-        out = folder / f"fmi{version}_host"
-        subprocess.run([shutil.which("cc") or "gcc", "-std=c99", "-Wall", "-Werror",
-                        f"-I{headers}", str(HOSTS / f"fmi{version}_host.c"), "-o", str(out),
-                        "-ldl"], check=True, capture_output=True, text=True)
-        assert "libm" not in subprocess.run(["ldd", str(out)], capture_output=True,
-                                            text=True).stdout
-        built[version] = out
-    return built
 
 
 @pytest.mark.parametrize(("name", "version"), CASES)

@@ -12,40 +12,6 @@
 #define N_MAX GPI_MAX_CHAIN
 typedef double Jets[N_MAX][N_MAX + 1];
 
-/* The memory: fixed slots, then the arrays (gpi_memory_size). */
-enum { M_STEPS, M_APPLIED, M_SATURATED, M_PENDING, M_Y_PREVIOUS, M_E_PREVIOUS, M_START_TIME,
-       M_ARRAYS };
-
-typedef struct {
-    int integrals, zeta, phi_before, phi_older, history, observer_gain, size;
-} Layout;
-
-static int chain_states(const GpiConfig *c)
-{
-    switch (c->kind) {
-    case GPI_KIND_GPI:
-    case GPI_KIND_OBSERVER: return c->order;
-    case GPI_KIND_GPI_OBSERVER: return c->order + c->disturbance_order;
-    default: return 0;
-    }
-}
-
-static Layout layout_of(const GpiConfig *c)
-{
-    Layout l;
-    int n = c->order, chain = chain_states(c);
-    l.integrals = M_ARRAYS;
-    l.zeta = l.integrals + (c->gain_count - n);
-    l.phi_before = l.zeta + chain;
-    l.phi_older = l.phi_before + n;
-    l.history = l.phi_older + n;
-    l.observer_gain = l.history + n;
-    l.size = l.observer_gain + chain;
-    return l;
-}
-
-int gpi_memory_size(const GpiConfig *config) { return layout_of(config).size; }
-
 static double factorial(int k)
 {
     double f = 1.0;
@@ -308,7 +274,7 @@ static void observer_gain(int states, double h, const double *poles, double *gai
  * its p disturbance states by nothing and state n-1 by phi_0 + b u. */
 static void forcing(const GpiConfig *c, const double *phi, double b_input, double *f)
 {
-    int n = c->order, p = c->disturbance_order, states = chain_states(c), i;
+    int n = c->order, p = c->disturbance_order, states = c->memory.chain, i;
     for (i = 0; i < states; i++) {
         int q = states - 1 - i;
         if (c->kind != GPI_KIND_GPI_OBSERVER) f[i] = phi[n - 1 - i];
@@ -318,10 +284,11 @@ static void forcing(const GpiConfig *c, const double *phi, double b_input, doubl
 
 /* The estimates (y', ..., y^(n-1)) of each kind (the _rates of the Python classes), with
  * the chain's next state in `next`. */
-static void estimates(const GpiConfig *c, const Layout *l, const double *v, const double *mem,
+static void estimates(const GpiConfig *c, const double *v, const double *mem,
                       double *next, double y, Jets jets, double *rates)
 {
-    int n = c->order, states = chain_states(c), steps = (int)mem[M_STEPS], i;
+    const GpiMemory *l = &c->memory;
+    int n = c->order, states = l->chain, steps = (int)mem[l->steps], i;
     double h = v[c->vr_period], phi[N_MAX], f_older[N_MAX], f_before[N_MAX], f_after[N_MAX];
     double *zeta = next + l->zeta;
     bool observer = c->kind == GPI_KIND_OBSERVER || c->kind == GPI_KIND_GPI_OBSERVER;
@@ -351,7 +318,7 @@ static void estimates(const GpiConfig *c, const Layout *l, const double *v, cons
         return;
     }
     if (steps) {
-        double b_input = c->b * mem[M_APPLIED];
+        double b_input = c->b * mem[l->applied];
         double chain_input = c->kind == GPI_KIND_GPI_OBSERVER ? 0.0 : b_input;
         forcing(c, mem + l->phi_before, b_input, f_before);
         forcing(c, phi, b_input, f_after);
@@ -359,7 +326,7 @@ static void estimates(const GpiConfig *c, const Layout *l, const double *v, cons
         chain_advance(states, c->kind == GPI_KIND_GPI ? 1 : 0, c->rule, h, mem + l->zeta,
                       steps >= 2 ? f_older : NULL, f_before, f_after, chain_input, zeta);
         if (observer) {
-            double innovation = mem[M_Y_PREVIOUS] - mem[l->zeta];
+            double innovation = mem[l->y_previous] - mem[l->zeta];
             for (i = 0; i < states; i++) zeta[i] = zeta[i] + mem[l->observer_gain + i] * innovation;
         }
         for (i = 0; i < n; i++) next[l->phi_older + i] = mem[l->phi_before + i];
@@ -381,16 +348,16 @@ static void estimates(const GpiConfig *c, const Layout *l, const double *v, cons
 /* Controller.step and LinearizingController._command */
 void gpi_sample(const GpiConfig *c, const double *v, double *next, double outputs[3])
 {
-    Layout l = layout_of(c);
+    const GpiMemory *l = &c->memory;
     const double *mem = v + c->vr_memory;
     Jets jets;
     double reference[N_MAX + 1]; /* y*, ..., y*^(n), n <= N_MAX */
     double rates[N_MAX], h = v[c->vr_period], xi = 0.0, command, clipped, low, high, y, e;
-    int n = c->order, m = c->gain_count - n, steps = (int)mem[M_STEPS], i;
-    double t = steps ? mem[M_START_TIME] + h * (double)steps : v[c->vr_time];
+    int n = c->order, m = c->gain_count - n, steps = (int)mem[l->steps], i;
+    double t = steps ? mem[l->start_time] + h * (double)steps : v[c->vr_time];
 
-    memcpy(next, mem, sizeof(double) * (size_t)l.size);
-    if (!steps) next[M_START_TIME] = t;
+    memcpy(next, mem, sizeof(double) * (size_t)l->size);
+    if (!steps) next[l->start_time] = t;
     y = v[c->vr_y] * c->y_scale + c->y_offset;
     if (c->external_reference) {
         for (i = 0; i <= n; i++) reference[i] = v[c->vr_reference + i];
@@ -400,30 +367,30 @@ void gpi_sample(const GpiConfig *c, const double *v, double *next, double output
     memset(jets, 0, sizeof jets);
     c->terms(y, jets);
     e = y - reference[0];
-    estimates(c, &l, v, mem, next, y, jets, rates);
-    if (steps && mem[M_SATURATED] == 0.0) {
-        integrate_errors(m, next + l.integrals, mem[M_E_PREVIOUS], e, h, c->trapezoid_errors);
+    estimates(c, v, mem, next, y, jets, rates);
+    if (steps && mem[l->saturated] == 0.0) {
+        integrate_errors(m, next + l->integrals, mem[l->e_previous], e, h, c->trapezoid_errors);
     }
-    next[M_Y_PREVIOUS] = y;
-    next[M_E_PREVIOUS] = e;
-    for (i = 0; i < m; i++) xi -= v[c->vr_gains + n + i] * next[l.integrals + i];
+    next[l->y_previous] = y;
+    next[l->e_previous] = e;
+    for (i = 0; i < m; i++) xi -= v[c->vr_gains + n + i] * next[l->integrals + i];
     command = linearizing_input(n, y, rates, reference, xi, jets, v + c->vr_gains, c->b);
     outputs[2] = 0.0;
     if (c->kind == GPI_KIND_GPI_OBSERVER) {
-        outputs[2] = next[l.zeta + n];
+        outputs[2] = next[l->zeta + n];
         command = command - outputs[2] / c->b;
     }
     low = v[c->vr_limit_low];
     high = v[c->vr_limit_high];
     clipped = command < low ? low : (command > high ? high : command);
-    next[M_SATURATED] = clipped != command ? 1.0 : 0.0;
+    next[l->saturated] = clipped != command ? 1.0 : 0.0;
     if (c->delay) {
-        double pending = mem[M_PENDING];
-        next[M_PENDING] = clipped;
+        double pending = mem[l->pending];
+        next[l->pending] = clipped;
         clipped = pending;
     }
-    next[M_APPLIED] = clipped;
-    next[M_STEPS] = (double)(steps + 1);
+    next[l->applied] = clipped;
+    next[l->steps] = (double)(steps + 1);
     outputs[0] = clipped * c->u_gain + c->u_shift;
     outputs[1] = n > 1 ? rates[0] : 0.0;
 }

@@ -31,6 +31,14 @@ typedef enum { GPI_RULE_TRAPEZOID, GPI_RULE_QUADRATIC, GPI_RULE_HOLD, GPI_RULE_E
 /* jets[k][j] = d^j phi_k / dy^j at y, k < n, j <= k (models/base.py: terms(y)). */
 typedef void (*GpiTerms)(double y, double jets[][GPI_MAX_CHAIN + 1]);
 
+/* Where each part of the memory lies, as offsets from the first discrete local (the
+ * declaration of gpi_cosim/export/declaration.py: memory_layout, the one source). */
+typedef struct {
+    unsigned steps, applied, saturated, pending, y_previous, e_previous, start_time;
+    unsigned integrals, zeta, phi_before, phi_older, history, observer_gain, size;
+    int chain;                /* states of the chain: n, n + p (gpi_observer), 0 (baselines) */
+} GpiMemory;
+
 typedef struct {
     GpiKind kind;
     int order;               /* n */
@@ -48,6 +56,7 @@ typedef struct {
     unsigned vr_reference_shape;  /* initial, final, t_start, t_end of the smooth step */
     unsigned vr_poles;            /* real part then imaginary part of each observer pole */
     unsigned vr_memory;           /* the first discrete local of the memory */
+    GpiMemory memory;
     bool external_reference;      /* y*, ..., y*^(n) are inputs at vr_reference */
     /* unit conversions of the plant's signals: value_SI = scale * value + offset */
     double y_scale, y_offset;
@@ -57,11 +66,8 @@ typedef struct {
     double step_derivatives[GPI_MAX_REFERENCE_ORDER + 1][11];
 } GpiConfig;
 
-/* Number of discrete locals the memory of `config` takes (the declaration reserves them). */
-int gpi_memory_size(const GpiConfig *config);
-
 /* One sample at the communication point of v: reads the committed memory and the inputs of
- * v, writes the memory after this sample into `next` (gpi_memory_size doubles) and the
+ * v, writes the memory after this sample into `next` (memory.size doubles) and the
  * outputs into `outputs` (u in the plant's unit, the velocity estimate [rad/s], the
  * disturbance estimate [rad/s^n]). */
 void gpi_sample(const GpiConfig *config, const double *v, double *next, double outputs[3]);

@@ -104,18 +104,48 @@ def _rate_unit(i: int) -> str:
     return "rad" if i == 0 else ("rad/s" if i == 1 else f"rad/s{i}")
 
 
+#: The memory's single slots, first, in their order.
+MEMORY_SLOTS = ("steps", "applied", "saturated", "pending", "y_previous", "e_previous",
+                "start_time")
+
+
+def chain_states(controller: Controller) -> int:
+    """States of the controller's chain: n (GPI, observer), n + p (GPI observer), 0."""
+    if isinstance(controller, GPIObserverController):
+        return controller.order + controller.disturbance_order
+    return controller.order if isinstance(controller, (GPIController, ObserverController)) \
+        else 0
+
+
+def memory_layout(controller: Controller) -> list[tuple[str, int]]:
+    """The memory's parts and their sizes, in order: the one source of the runtime's
+    ``GpiMemory`` offsets and of the FMU's discrete locals."""
+    n, chain = controller.order, chain_states(controller)
+    return [*((slot, 1) for slot in MEMORY_SLOTS), ("integral", controller.integrals),
+            ("zeta", chain), ("phi_before", n), ("phi_older", n), ("history", n),
+            ("observer_gain", chain)]
+
+
 def memory_names(controller: Controller) -> list[str]:
-    """The memory's discrete locals, in the runtime's layout (gpi_controller.c)."""
-    n = controller.order
-    chain = n + controller.disturbance_order if isinstance(controller, GPIObserverController) \
-        else (n if isinstance(controller, (GPIController, ObserverController)) else 0)
-    names = ["steps", "applied", "saturated", "pending", "y_previous", "e_previous",
-             "start_time"]
-    names += [f"integral_{j + 1}" for j in range(controller.integrals)]
-    names += [f"zeta_{i}" for i in range(chain)]
-    names += [f"phi_before_{k}" for k in range(n)] + [f"phi_older_{k}" for k in range(n)]
-    names += [f"history_{k}" for k in range(n)]
-    return names + [f"observer_gain_{i}" for i in range(chain)]
+    """The memory's discrete locals, in the order of :func:`memory_layout`."""
+    names = []
+    for part, size in memory_layout(controller):
+        if part in MEMORY_SLOTS:
+            names.append(part)
+        else:
+            first = 1 if part == "integral" else 0
+            names += [f"{part}_{i + first}" for i in range(size)]
+    return names
+
+
+def _memory_initializer(controller: Controller) -> str:
+    """The ``GpiMemory`` initializer: every part's offset, the size and the chain."""
+    fields, offset = [], 0
+    for part, size in memory_layout(controller):
+        fields.append(f".{'integrals' if part == 'integral' else part} = {offset}")
+        offset += size
+    fields += [f".size = {offset}", f".chain = {chain_states(controller)}"]
+    return "{" + ", ".join(fields) + "}"
 
 
 def _inputs(controller: Controller, signals: PlantSignals, external: bool) -> list[Var]:
@@ -200,7 +230,7 @@ def check_exportable(controller: Controller, reference, external: bool, signals:
     if type(controller) not in KINDS:
         raise ScenarioError(f"{source}: controller.kind: {type(controller).__name__} has no C "
                             f"runtime; export one of the built-in kinds")
-    if controller.order + getattr(controller, "disturbance_order", 0) > MAX_CHAIN:
+    if max(controller.order, chain_states(controller)) > MAX_CHAIN:
         raise ScenarioError(f"{source}: controller: the exported runtime takes chains of at "
                             f"most {MAX_CHAIN} states (n, or n + p for gpi_observer)")
     if not external and not isinstance(reference, SmoothStep):
@@ -283,7 +313,8 @@ def _config(controller: Controller, signals: PlantSignals, external: bool, names
         "vr_gains": f"VR_k{len(controller.gains) - 1}", "vr_limit_low": "VR_u_min",
         "vr_limit_high": "VR_u_max", "vr_period": "VR_sample_period",
         "vr_reference_shape": vr["reference_shape"], "vr_poles": vr["poles"],
-        "vr_memory": "VR_steps", "external_reference": "true" if external else "false",
+        "vr_memory": "VR_steps", "memory": _memory_initializer(controller),
+        "external_reference": "true" if external else "false",
         "y_scale": c_literal(signals.output[0]), "y_offset": c_literal(signals.output[1]),
         "derivative_scale": f"{{{scales}}}", "derivative_offset": f"{{{offsets}}}",
         "u_gain": c_literal(signals.input[0]), "u_shift": c_literal(signals.input[1]),

@@ -65,20 +65,19 @@ class FMUController:
         self._parameters = ([refs[name] for name in parameters or {}],
                             [float(value) for value in (parameters or {}).values()])
         self._external = external_reference
+        self._v3 = not self._description.fmiVersion.startswith("2")
         self._fmu = self._instantiate()
         self._time = start_time
 
     def _instantiate(self):
-        version = self._description.fmiVersion
         identifier = self._description.coSimulation.modelIdentifier
-        if version.startswith("2"):
-            from fmpy.fmi2 import FMU2Slave as Slave
-        else:
+        if self._v3:
             from fmpy.fmi3 import FMU3Slave as Slave
+        else:
+            from fmpy.fmi2 import FMU2Slave as Slave
         fmu = Slave(guid=self._description.guid, unzipDirectory=self._unzipped,
                     modelIdentifier=identifier, instanceName="controller")
         fmu.instantiate()
-        self._v3 = not version.startswith("2")
         return fmu
 
     def reset(self) -> None:

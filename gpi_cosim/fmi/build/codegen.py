@@ -116,7 +116,7 @@ def _c_events(plant: PlantDeclaration) -> list[str]:
     ]
 
 
-def _c_outputs(plant: PlantDeclaration) -> list[str]:
+def _c_default_hooks(plant: PlantDeclaration) -> list[str]:
     """No-op ``model_outputs()``, ``model_sample()`` and ``model_derivatives()`` when the
     model computes no outputs, takes no samples or has no states, so model.c need not
     define them."""
@@ -169,7 +169,7 @@ def generate_c_tables(plant: PlantDeclaration) -> str:
     lines = [_generated_by(plant), '#include "model_gen.h"', ""]
     lines += _c_variable_tables(plant)
     lines += _c_events(plant)
-    lines += _c_outputs(plant)
+    lines += _c_default_hooks(plant)
     lines += _c_model_info(plant)
     return "\n".join(lines)
 

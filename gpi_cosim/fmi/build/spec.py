@@ -3,10 +3,11 @@
 Each plant folder holds one ``model.toml``, the one declaration of the plant. This module
 reads and checks it into a frozen :class:`PlantDeclaration`: every :class:`Variable` with
 its value reference (``time`` is 0, declared variables follow in order, then
-``der(<state>)`` for every state, then the solver's ``solver_max_substep`` and one local per
-event indicator), the FMI versions and interfaces to build, the default experiment, and
-the optional ``[loop]`` table as :class:`LoopRoles` (the parts variables play in
-gpi-cosim's loop, i.e. a scenario's defaults for a built-in plant). Each output also gets
+``der(<state>)`` for every state, then the solver's ``solver_max_substep`` (none without
+states: a sampled model, ``model.fixed_step``) and one local per event indicator), the FMI
+versions and interfaces to build, the default experiment, and the optional ``[loop]``
+table as :class:`LoopRoles` (the parts variables play in gpi-cosim's loop, i.e. a
+scenario's defaults for a built-in plant). Each output also gets
 the knowns it depends on (the ModelStructure's ``dependencies``): a state output its own
 state, a ``computed = true`` output the inputs and states its ``depends_on`` lists, and
 one without ``depends_on`` every known (no attribute in the XML).

@@ -19,9 +19,13 @@ def fmu_cache(tmp_path_factory):
     """Point ``GPI_COSIM_CACHE`` at a fresh folder for the session; yield that folder.
 
     Autouse, so every ``fmu_path`` call in any test builds into (and reuses) this cache,
-    never the user's ``~/.cache/gpi-cosim``.
+    never the user's ``~/.cache/gpi-cosim``. ``$GPI_COSIM_TEST_CACHE``, when set, names a
+    folder kept across sessions instead (the cache is keyed by a hash of every source and
+    locked while building, so sessions and checkouts may share it).
     """
-    folder = tmp_path_factory.mktemp("gpi-cosim-cache")
+    shared = os.environ.get("GPI_COSIM_TEST_CACHE")
+    folder = Path(shared) if shared else tmp_path_factory.mktemp("gpi-cosim-cache")
+    folder.mkdir(parents=True, exist_ok=True)
     old = os.environ.get("GPI_COSIM_CACHE")
     os.environ["GPI_COSIM_CACHE"] = str(folder)
     yield folder

@@ -13,6 +13,7 @@ LinearDrive        ``J y'' = -c y' + k u`` and a belt carriage ``carriage_positi
 PreflightSegfault  raises SIGSEGV in its equations once t > ``crash_time``
 MillivoltMotor     the DCMotorLink plant with its voltage ``U_mV`` in mV; FMI 2, CS
 FeedthroughGain    ``y = k u``, direct feedthrough, for algebraic loops; FMI 2, CS
+ConstantSource     a 12 V stimulus ``y = level``, no input; FMI 2 and 3, CS and ME
 ================== ================================================================
 
 Folders under tests/fmus/ that other test modules own (the sweep's crash and hang FMUs)
@@ -32,7 +33,7 @@ from gpi_cosim.fmi.build import build_plant
 
 FOLDER = Path(__file__).resolve().parent / "fmus"
 OURS = ("DegreePendulum", "Fmi3OnlyArm", "MeOnlyLink", "NoResetLink", "LinearDrive",
-        "PreflightSegfault", "MillivoltMotor", "FeedthroughGain")
+        "PreflightSegfault", "MillivoltMotor", "FeedthroughGain", "ConstantSource")
 
 _BUILT: dict[str, dict[int, Path]] = {}
 

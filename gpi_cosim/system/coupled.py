@@ -41,6 +41,8 @@ class CoupledModelExchange:
     feeds : sequence of (str, callable)
         ``(path, feed)`` for the connections among them, in feedthrough order: ``feed()``
         sets that component's inputs from its ME sources' outputs and returns a status.
+        None of them may drive an input the loop drives; the master replaces
+        :attr:`feeds` when the loop's inputs become known.
     tolerance : float
         CVODE's relative tolerance (absolute: times each state's nominal).
     start_time : float

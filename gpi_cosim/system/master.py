@@ -18,8 +18,8 @@ The order is the connection graph's topological order, a cycle broken at the com
 declared first. A cycle of direct feedthrough (an output that depends on an input at the
 same instant, by each FMU's ModelStructure, through connections back to that input) is
 an algebraic loop, refused before the run. An input that the loop itself drives
-(``plant.input``, ``plant.disturbance``) is no longer fed by its connection: the
-controller's signal replaces it.
+(``plant.input``, ``plant.disturbance``) is no longer fed by its connection, neither
+before a step nor inside the coupled ME integration: the controller's signal replaces it.
 
 Imports: errors, fmi.adapters (the failure status), fmi.plant, fmi.roles, fmi.units,
 fmi.build (built-in components, on first use), system.model, system.coupled (on use).
@@ -324,11 +324,15 @@ class SystemPlant(RoleChecks):
         if self.coupled:
             from gpi_cosim.system.coupled import CoupledModelExchange
 
-            inner = self._feeds(set(), within=True)
             self._group = CoupledModelExchange(
-                {p: self.plants[p] for p in self.coupled},
-                [(p, inner[p]) for p in self.order if p in inner], self._tolerance,
-                start_time, self.system.source)
+                {p: self.plants[p] for p in self.coupled}, self._group_feeds(),
+                self._tolerance, start_time, self.system.source)
+
+    def _group_feeds(self) -> list[tuple[str, object]]:
+        """``(path, feed)`` of the connections inside the coupled ME group, in step order,
+        without those into an input the loop drives (its signal replaces them)."""
+        inner = self._feeds(self._loop_inputs, within=True)
+        return [(p, inner[p]) for p in self.order if p in inner]
 
     def set_parameters(self, values: dict[str, float], time: float) -> None:
         """Change tunable parameters (dotted names) mid-run at ``time`` [s]."""
@@ -365,6 +369,8 @@ class SystemPlant(RoleChecks):
                 warnings.warn(f"{self.system.source}: {target!r} is driven by the loop, so its "
                               f"connection from {connection.source!r} is replaced",
                               ReplacedConnection, stacklevel=2)
+        if self._group is not None:  # the joint ODE no longer applies them either
+            self._group.feeds = self._group_feeds()
         return self._bound(names, "writer", False)
 
     def _bound(self, names, kind: str, reading: bool):

@@ -6,7 +6,8 @@ Each command family lives in its own module, which adds its subparser and its ha
 a traceback, and Ctrl-C to 130 and SIGTERM to 143, after the same orderly cleanup
 (:mod:`gpi_cosim.cli.shutdown`).
 
-Imports: errors, cli.shutdown, the command modules of cli, system.ssp (``--strict``, on use).
+Imports: errors (and its ``STRICT``, which ``--strict`` sets), cli.shutdown, the command
+modules of cli.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import sys
 
 from gpi_cosim.cli import export, preflight, run, sweep, tools, tune
 from gpi_cosim.cli.shutdown import run_command
-from gpi_cosim.errors import GpiCosimError
+from gpi_cosim.errors import STRICT, GpiCosimError
 
 #: The modules whose ``add_parser``/``add_parsers`` register the subcommands, in the
 #: order ``--help`` lists them.
@@ -62,11 +63,7 @@ def _handle(argv: list[str] | None) -> int:
 
     args = build_parser().parse_args(argv)
     shown, warnings.showwarning = warnings.showwarning, _warn
-    strict = None
-    if getattr(args, "strict", False):
-        from gpi_cosim.system.ssp import STRICT
-
-        strict = (STRICT, STRICT.set(True))
+    strict = STRICT.set(True) if getattr(args, "strict", False) else None
     try:
         return args.handler(args)
     except GpiCosimError as error:
@@ -78,7 +75,7 @@ def _handle(argv: list[str] | None) -> int:
     finally:  # as it was, for a caller that runs more than one command
         warnings.showwarning = shown
         if strict is not None:
-            strict[0].reset(strict[1])
+            STRICT.reset(strict)
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 
 from gpi_cosim.cli.run import scenario_with_overrides
+from gpi_cosim.errors import STRICT_HELP
 
 #: The largest difference [rad] of the angle between the Python and the FMU loop that
 #: ``export`` accepts; both compute the same operations, so it is round-off at most.
@@ -36,8 +37,7 @@ def add_parser(commands) -> None:
     parser.add_argument("--no-verify", action="store_true",
                         help="skip closing the scenario's loop with the FMU to compare it "
                         "with the Python controller")
-    parser.add_argument("--strict", action="store_true",
-                        help="an SSP file that breaks its schema is an error, not a warning")
+    parser.add_argument("--strict", action="store_true", help=STRICT_HELP)
     parser.set_defaults(handler=export_command)
 
 

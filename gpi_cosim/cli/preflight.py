@@ -14,6 +14,7 @@ import json
 from pathlib import Path
 
 from gpi_cosim.batch.isolation import check_timeout
+from gpi_cosim.errors import STRICT_HELP
 from gpi_cosim.preflight.inspect import describe_fmu, format_description
 from gpi_cosim.preflight.results import format_report
 from gpi_cosim.preflight.target import check_target
@@ -31,8 +32,7 @@ def add_parsers(commands) -> None:
     check.add_argument("--timeout", type=float, default=60.0, metavar="SECONDS",
                        help="time one check may take before the FMU counts as hung (60)")
     for parser in (inspect, check):
-        parser.add_argument("--strict", action="store_true",
-                            help="an SSP file that breaks its schema is an error, not a warning")
+        parser.add_argument("--strict", action="store_true", help=STRICT_HELP)
     check.set_defaults(handler=check_command)
 
 

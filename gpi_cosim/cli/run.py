@@ -12,7 +12,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from gpi_cosim.errors import GpiCosimError
+from gpi_cosim.errors import STRICT_HELP, GpiCosimError
 from gpi_cosim.folders import output_folder
 
 
@@ -23,8 +23,7 @@ def add_parser(commands) -> None:
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--set", action="append", metavar="KEY=VALUE",
                      help="override a dotted scenario key, e.g. controller.sample_period=0.02")
-    run.add_argument("--strict", action="store_true",
-                     help="an SSP file that breaks its schema is an error, not a warning")
+    run.add_argument("--strict", action="store_true", help=STRICT_HELP)
     run.set_defaults(handler=run_command)
 
 

@@ -19,7 +19,7 @@ from gpi_cosim.batch.plan import SweepPlan, plan_sweep
 from gpi_cosim.batch.run import DEFAULT_TIMEOUT, check_plan
 from gpi_cosim.batch.store import canonical_json
 from gpi_cosim.batch.sweep import SweepOptions, run_sweep
-from gpi_cosim.errors import GpiCosimError
+from gpi_cosim.errors import STRICT_HELP, GpiCosimError
 from gpi_cosim.folders import output_folder
 
 #: Runs listed by ``--dry-run``.
@@ -38,8 +38,7 @@ def add_parser(commands) -> None:
 def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the arguments of ``gpi-cosim sweep`` to its subparser."""
     parser.add_argument("scenario", help="scenario TOML file with a [sweep] table")
-    parser.add_argument("--strict", action="store_true",
-                        help="an SSP file that breaks its schema is an error, not a warning")
+    parser.add_argument("--strict", action="store_true", help=STRICT_HELP)
     parser.add_argument("--out", help="result folder (runs.parquet, manifest.json)")
     parser.add_argument("--dry-run", action="store_true",
                         help="print the number of runs and the first few, check every run, "

@@ -17,6 +17,7 @@ from gpi_cosim.batch.executors import EXECUTORS
 from gpi_cosim.batch.tune import TuneOptions, parse_over, parse_param, tune
 from gpi_cosim.cli.run import scenario_with_overrides
 from gpi_cosim.cli.sweep import sweep_options
+from gpi_cosim.errors import STRICT_HELP
 from gpi_cosim.folders import output_folder
 from gpi_cosim.sim.metrics import metric_unit
 
@@ -52,8 +53,7 @@ def add_parser(commands) -> None:
                         help="seconds one run may take before it is recorded as timeout")
     parser.add_argument("--oversubscribe", action="store_true",
                         help="start --workers or --dask-local processes beyond the usable cores")
-    parser.add_argument("--strict", action="store_true",
-                        help="an SSP file that breaks its schema is an error, not a warning")
+    parser.add_argument("--strict", action="store_true", help=STRICT_HELP)
     parser.set_defaults(handler=tune_command, save_traces=False, retry_failed=False)
 
 

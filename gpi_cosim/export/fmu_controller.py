@@ -7,7 +7,8 @@ FMU's own interface, as a host does: set the inputs at t_k, read ``u``, doStep(t
 With it the loop is *controller FMU + plant FMU*, every perturbation of the scenario
 included, and its trace can be set beside the Python controller's.
 
-Imports: errors, control, models.base, export.declaration, and fmpy.
+Imports: errors, control, models.base, export.declaration, fmi.description (its model
+description, by the one policy), and fmpy.
 """
 
 from __future__ import annotations
@@ -42,13 +43,15 @@ class FMUController:
 
     def __init__(self, path, twin: Controller, signals: PlantSignals, start_time: float,
                  external_reference: bool = False, parameters=None):
-        from fmpy import extract, read_model_description
+        from fmpy import extract
+
+        from gpi_cosim.fmi.description import read_description
 
         self.path = Path(path)
         self.model, self.needs_velocity = twin.model, twin.needs_velocity
         self.reference_order, self.sample_period = twin.reference_order, twin.sample_period
         self.signals, self.start_time, self.velocity_estimate = signals, start_time, 0.0
-        self._description = read_model_description(str(self.path))
+        self._description = read_description(self.path)
         self._unzipped = extract(str(self.path))
         refs = {v.name: v.valueReference for v in self._description.modelVariables}
         n = twin.order

@@ -1,6 +1,8 @@
 """The FMI layer: FMUs opened as plants, their roles and units, building the built-in FMUs.
 
-- :mod:`~gpi_cosim.fmi.plant`: :class:`~gpi_cosim.fmi.plant.Plant`, ``read_description``;
+- :mod:`~gpi_cosim.fmi.plant`: :class:`~gpi_cosim.fmi.plant.Plant`;
+- :mod:`~gpi_cosim.fmi.description`: ``read_description``, the one reader of model
+  descriptions (strict, else lenient with one warning; ``--strict`` refuses);
 - :mod:`~gpi_cosim.fmi.adapters`: one adapter per FMI version × interface (the only
   place that reads ``fmiVersion`` or turns FMI status codes into ``FmuError``);
 - :mod:`~gpi_cosim.fmi.roles`: may a variable play its part in the loop (causality,

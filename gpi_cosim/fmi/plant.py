@@ -1,10 +1,11 @@
 """An FMU as a plant: open it through fmpy, look up variables, start, step and close it.
 
 :class:`Plant` is what the rest of gpi-cosim holds. It reads and checks the model
-description (:func:`read_description`), picks the interface, loads the binary (building
-a source-code FMU if there is no binary for this platform) and drives one of the four
-adapters of :mod:`gpi_cosim.fmi.adapters`, which keep every FMI detail; the role and unit
-checks live in :mod:`gpi_cosim.fmi.roles`, behind thin methods.
+description (:func:`gpi_cosim.fmi.description.read_description`, re-exported here),
+picks the interface, loads the binary (building a source-code FMU if there is no binary
+for this platform) and drives one of the four adapters of :mod:`gpi_cosim.fmi.adapters`,
+which keep every FMI detail; the role and unit checks live in :mod:`gpi_cosim.fmi.roles`,
+behind thin methods.
 
 The hot path of the master uses :meth:`Plant.reader`, :meth:`Plant.writer` and
 :meth:`Plant.stepper`: ctypes calls bound once to preallocated arrays, so that a
@@ -13,7 +14,7 @@ sample costs no allocation and no lookup by name. Their status codes compare wit
 
 The adapter classes and :class:`MessageLog` are re-exported here for older imports.
 
-Imports: errors, fmi.adapters, fmi.archive, fmi.roles, and fmpy.
+Imports: errors, fmi.adapters, fmi.archive, fmi.description, fmi.roles, and fmpy.
 """
 
 from __future__ import annotations
@@ -21,11 +22,10 @@ from __future__ import annotations
 import difflib
 import os
 import shutil
-import zipfile
 from pathlib import Path
 
 import fmpy
-from fmpy.model_description import ModelDescription, ScalarVariable
+from fmpy.model_description import ScalarVariable
 
 from gpi_cosim.errors import FmuError
 from gpi_cosim.fmi.adapters import (
@@ -40,51 +40,12 @@ from gpi_cosim.fmi.adapters import (
     new_fmu,
     platform_name,
 )
-from gpi_cosim.fmi.archive import check_archive, extract_archive, open_archive
+from gpi_cosim.fmi.archive import extract_archive
+from gpi_cosim.fmi.description import read_description
 from gpi_cosim.fmi.roles import RoleChecks, si_conversion
 
 __all__ = ["FMI_FAILURE", "Plant", "read_description", "fmi_version", "MessageLog",
            "Fmi2CoSimulation", "Fmi2ModelExchange", "Fmi3CoSimulation", "Fmi3ModelExchange"]
-
-
-def read_description(path: Path, max_unpacked_size: int | None = None) -> ModelDescription:
-    """Read and check an FMU's model description, with one-line errors.
-
-    The archive's directory is checked first (:func:`gpi_cosim.fmi.archive.check_archive`),
-    so that nothing of an unsafe or oversized archive is read.
-
-    Parameters
-    ----------
-    path : Path
-        The ``.fmu`` file.
-    max_unpacked_size : int, optional
-        The most bytes its members may unpack to; 1 GiB for None.
-
-    Raises
-    ------
-    FmuError
-        If the file is missing, not a zip, not an FMU, holds an unsafe member path or
-        members beyond the limit, or its XML is invalid.
-    """
-    if path.is_dir():
-        raise FmuError(f"{path}: is a folder, not an .fmu file; name the FMU file itself")
-    if not path.is_file():
-        raise FmuError(f"{path}: no such FMU file; check the path (a scenario's plant.fmu is "
-                       "relative to the scenario file)")
-    if not zipfile.is_zipfile(path):
-        raise FmuError(f"{path}: not an FMU (not a zip archive); export the plant again as an "
-                       "FMI 2.0 or 3.0 FMU")
-    with open_archive(path) as archive:
-        check_archive(path, archive, max_unpacked_size)
-        if "modelDescription.xml" not in archive.namelist():
-            raise FmuError(f"{path}: not an FMU (the archive has no modelDescription.xml); "
-                           "export the plant again as an FMI 2.0 or 3.0 FMU")
-    try:
-        return fmpy.read_model_description(str(path), validate=True)
-    except Exception as error:
-        detail = " ".join(str(error).split())
-        raise FmuError(f"{path}: invalid modelDescription.xml ({detail[:300]}); fix the "
-                       "exporter's output or run `gpi-cosim check` on it") from None
 
 
 class Plant(RoleChecks):
@@ -109,8 +70,14 @@ class Plant(RoleChecks):
     ------
     FmuError
         If the FMU is missing, corrupt, holds an unsafe member path or members beyond
-        the limit, lacks the interface, or has no binary for this platform. Nothing is
-        left in ``$TMPDIR``.
+        the limit, lacks the interface, or has no binary for this platform; with
+        ``--strict``, if its model description breaks the standard. Nothing is left in
+        ``$TMPDIR``.
+
+    Warns
+    -----
+    ConformanceWarning
+        If its model description breaks the standard yet can be read (not strict).
 
     Examples
     --------

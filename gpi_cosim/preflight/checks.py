@@ -31,8 +31,8 @@ Examples
 >>> report.usable                                                       # doctest: +SKIP
 True
 
-Imports: errors, batch.isolation, batch.plan (plan_sweep), fmi.plant, fmi.archive (the
-archive's checks), fmi.build, models.base (the input quantity), perturbations (the
+Imports: errors, batch.isolation, batch.plan (plan_sweep), fmi.plant, fmi.description,
+fmi.archive (the archive's checks), fmi.build, models.base (the input quantity), perturbations (the
 registry's checks), preflight.inspect,
 preflight.plugin_load (the scenario), preflight.results, preflight.summary.
 """
@@ -46,7 +46,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from gpi_cosim.batch.isolation import Child, Died, TimedOut
-from gpi_cosim.errors import FmuError, GpiCosimError
+from gpi_cosim.errors import STRICT, FmuError, GpiCosimError
 from gpi_cosim.models.base import input_quantity
 from gpi_cosim.preflight.inspect import FLOAT_TYPES, FmuDescription, as_number, describe_fmu
 from gpi_cosim.preflight.results import (
@@ -442,18 +442,24 @@ def _validation(fmu: Path, max_unpacked_size: int | None = None) -> tuple[CheckR
     from fmpy.validation import validate_fmu
 
     from gpi_cosim.fmi.archive import check_archive_file
-    from gpi_cosim.fmi.plant import read_description
+    from gpi_cosim.fmi.description import read_description
 
     check_archive_file(fmu, max_unpacked_size)  # FmuError before fmpy reads any of it
     problems = validate_fmu(str(fmu))
     try:
-        read_description(fmu, max_unpacked_size)
+        read_description(fmu, max_unpacked_size, strict=False)
         readable = True
     except FmuError:
         with zipfile.ZipFile(fmu) as archive:  # read_description checked it is a zip
             if "modelDescription.xml" not in archive.namelist():
                 raise
         readable = False
+    if readable and STRICT.get():
+        try:
+            read_description(fmu, max_unpacked_size)
+        except FmuError as error:  # readable, but it breaks the standard: refused
+            return CheckResult("validation", "fail", " ".join(str(error).split()), True,
+                               code=CheckCode.INVALID_DESCRIPTION), False
     if not problems and readable:
         return CheckResult("validation", "pass", "fmpy.validation.validate_fmu: no problems",
                            code=CheckCode.PASSED), True

@@ -11,7 +11,7 @@ Examples
 >>> description = describe_fmu("SingleLinkManipulator_fmi2.fmu")        # doctest: +SKIP
 >>> print(format_description(description))                             # doctest: +SKIP
 
-Imports: fmi.plant (read_description). Never batch, report or cli.
+Imports: fmi.description (read_description). Never batch, report or cli.
 """
 
 from __future__ import annotations
@@ -269,7 +269,7 @@ def describe_fmu(path, max_unpacked_size: int | None = None) -> FmuDescription:
     """
     import fmpy
 
-    from gpi_cosim.fmi.plant import read_description
+    from gpi_cosim.fmi.description import read_description
 
     path = Path(path)
     md = read_description(path, max_unpacked_size)

@@ -5,19 +5,21 @@ experiment; a scenario's FMU with the scenario's variables, periods and start va
 a scenario's system component by component, then as a whole
 (:mod:`gpi_cosim.preflight.system`).
 
-Imports: errors, fmi.build (a built-in plant, on use), preflight.checks,
-preflight.inspect, preflight.plugin_load, preflight.results, preflight.system,
-batch.isolation.
+Imports: errors, fmi.description (its warning), fmi.build (a built-in plant, on use),
+preflight.checks, preflight.inspect, preflight.plugin_load, preflight.results,
+preflight.system, batch.isolation.
 """
 
 from __future__ import annotations
 
+import warnings
 import zipfile
 from dataclasses import replace
 from pathlib import Path
 
 from gpi_cosim.batch.isolation import check_timeout
 from gpi_cosim.errors import FmuError
+from gpi_cosim.fmi.description import ModelDescriptionWarning
 from gpi_cosim.preflight.checks import CheckOptions, check_fmu, default_options
 from gpi_cosim.preflight.inspect import describe_fmu
 from gpi_cosim.preflight.results import CheckReport
@@ -82,14 +84,20 @@ def check_target(target, timeout: float | None = None) -> CheckReport:
     ------
     GpiCosimError
         For an invalid scenario, a file that is not an FMU at all, a built-in plant that
-        cannot be built, a timeout not a finite number of seconds in (0, 1e6].
+        cannot be built, a timeout not a finite number of seconds in (0, 1e6]; with
+        ``--strict``, an SSP file (or a system's FMU) that breaks its standard. Without,
+        the ``validation`` check reports an FMU's problems (and no warning is printed).
     """
+    check_timeout(timeout, "timeout")
+    with warnings.catch_warnings():  # the validation check reports them, every one
+        warnings.simplefilter("ignore", ModelDescriptionWarning)
+        return _check_target(Path(target), {} if timeout is None else {"timeout": timeout})
+
+
+def _check_target(path: Path, extra: dict) -> CheckReport:
     from gpi_cosim.fmi.build import fmu_path
     from gpi_cosim.preflight.plugin_load import load_scenario_isolated
 
-    check_timeout(timeout, "timeout")
-    path = Path(target)
-    extra = {} if timeout is None else {"timeout": timeout}
     if path.suffix.lower() != ".toml" and not _looks_like_scenario(path):
         return _check_lone_fmu(path, extra)
     scenario = load_scenario_isolated(path)  # a user's model may abort the process

@@ -12,7 +12,8 @@ Imports: errors, config (the base scenario, the keys' units, ``toml_value``), co
 (a model parameter's unit), sim.result
 (the input's unit), sim.metrics
 (the metrics' labels and units), batch (the store's files, ``scenario_for``), control
-(a run's controller, for its observer's poles). batch never imports report.
+(a run's controller, for its observer's poles), fmi.description (the FMUs' units). batch
+never imports report.
 """
 
 from __future__ import annotations
@@ -222,12 +223,12 @@ class Store:
 
     def _fmu_unit(self, name: str) -> str:
         if not self._fmu_units:
-            import fmpy
+            from gpi_cosim.fmi.description import read_description
 
             for path in self.manifest.get("fmu_paths", []):
                 try:
-                    md = fmpy.read_model_description(path)
-                except Exception:  # noqa: BLE001 - the FMU moved: a neutral label instead
+                    md = read_description(path)
+                except GpiCosimError:  # the FMU moved: a neutral label instead
                     continue
                 for v in md.modelVariables:
                     unit = v.unit or (v.declaredType.unit if v.declaredType else None)

@@ -6,13 +6,13 @@ connectors, the connections with their conversions, the parameter bindings, and 
 component inputs are free (a scenario's ``plant.input`` or ``plant.disturbance`` may
 drive them) and which a connection already drives.
 
-Imports: fmi.plant (``read_description``), system.master (``component_fmu``),
+Imports: fmi.description (``read_description``), system.master (``component_fmu``),
 system.model.
 """
 
 from __future__ import annotations
 
-from gpi_cosim.fmi.plant import read_description
+from gpi_cosim.fmi.description import read_description
 from gpi_cosim.system.master import component_fmu
 from gpi_cosim.system.model import System
 

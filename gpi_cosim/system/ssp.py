@@ -38,7 +38,6 @@ system.ssp_xml.
 
 from __future__ import annotations
 
-import contextvars
 import tempfile
 import warnings
 import xml.etree.ElementTree as ET
@@ -46,7 +45,7 @@ from collections import namedtuple
 from dataclasses import replace
 from pathlib import Path
 
-from gpi_cosim.errors import ScenarioError
+from gpi_cosim.errors import STRICT, ScenarioError
 from gpi_cosim.system.model import Component, Connection, System
 from gpi_cosim.system.ssp_xml import (
     FMU_TYPE,
@@ -74,9 +73,6 @@ from gpi_cosim.system.ssp_xml import (
 
 __all__ = ["SchemaWarning", "read_system"]
 
-#: Whether a schema violation is an error (``--strict``) when :func:`read_system` is not told.
-STRICT: contextvars.ContextVar[bool] = contextvars.ContextVar("ssp_strict", default=False)
-
 
 def read_system(path: Path, strict: bool | None = None, *, unpack_dir: Path | None = None
                 ) -> System:
@@ -87,7 +83,8 @@ def read_system(path: Path, strict: bool | None = None, *, unpack_dir: Path | No
     path : Path
         The ``.ssp`` (a zip with ``SystemStructure.ssd`` at its root) or ``.ssd`` file.
     strict : bool, optional
-        Raise on a schema violation instead of warning; :data:`STRICT` if None.
+        Raise on a schema violation instead of warning; :data:`gpi_cosim.errors.STRICT`
+        (``--strict``) if None.
     unpack_dir : Path, optional
         Where an ``.ssp``'s FMUs are unpacked; a new folder of ``$TMPDIR`` if None.
 

@@ -22,7 +22,7 @@ from pathlib import Path
 from urllib.parse import unquote, urlsplit
 from xml.parsers import expat
 
-from gpi_cosim.errors import ScenarioError
+from gpi_cosim.errors import ConformanceWarning, ScenarioError
 from gpi_cosim.fmi.units import BASE_UNITS, UNITS
 
 _SSP = "http://ssp-standard.org/SSP1/SystemStructure"
@@ -42,7 +42,7 @@ SENDS = ("output", "calculatedParameter")
 RECEIVES = ("input", "parameter", "structuralParameter")
 
 
-class SchemaWarning(UserWarning):
+class SchemaWarning(ConformanceWarning):
     """An SSD or SSV file breaks its SSP schema; the message names ``FILE:LINE``."""
 
 

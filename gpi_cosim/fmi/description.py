@@ -1,4 +1,4 @@
-"""An FMU's model description, read once by one policy: :func:`read_description`.
+"""An FMU's model description, read by one policy: :func:`read_description`.
 
 Every part of gpi-cosim that reads a model description (plants, system components,
 ``inspect``, ``check``, the export's verification, the report's units) reads it here:
@@ -7,15 +7,13 @@ Every part of gpi-cosim that reads a model description (plants, system component
    so nothing of an unsafe or oversized archive is read;
 2. fmpy reads it strictly (``validate=True``: the FMI XSD, then fmpy's rules: variability
    allowed for the type, start values required, legal causality × variability ×
-   initial, units defined, unique names and value references);
-3. if that fails, fmpy reads it leniently (``validate=False``). If that works too, the
-   violation does not stop the FMU from loading: it is one
-   :class:`~gpi_cosim.errors.ConformanceWarning` line naming the file and the first rule
-   broken (:class:`ModelDescriptionWarning`), or with ``--strict`` an
-   :class:`~gpi_cosim.errors.FmuError`
-   (:func:`gpi_cosim.errors.nonconformant`). If it fails, the XML is unreadable: an
-   FmuError naming what stops it. Two variables of one name are refused too, since
-   every name gpi-cosim is given would be ambiguous.
+   initial, units defined, unique names);
+3. if that fails, fmpy reads it leniently (``validate=False``). If that works, the
+   violation does not stop the FMU from loading: one :class:`ModelDescriptionWarning`
+   line names the file and the first rule broken, or with ``--strict`` an
+   :class:`~gpi_cosim.errors.FmuError` does (:func:`gpi_cosim.errors.nonconformant`).
+   If it fails too, the XML is unreadable: an FmuError names what stops it. Two
+   variables of one name are refused either way, since a name would not say which.
 
 Imports: errors, fmi.archive, and fmpy.
 """

@@ -265,7 +265,14 @@ def describe_fmu(path, max_unpacked_size: int | None = None) -> FmuDescription:
     ------
     FmuError
         If the file is missing, not an FMU, or its modelDescription.xml is invalid
-        (one line naming the file and the fix).
+        (one line naming the file and the fix); with ``--strict``, also if it breaks
+        the FMI standard yet can be read.
+
+    Warns
+    -----
+    ModelDescriptionWarning
+        Once, if it breaks the FMI standard yet can be read (not strict); see
+        :func:`gpi_cosim.fmi.description.read_description`.
     """
     import fmpy
 

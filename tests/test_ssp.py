@@ -1,6 +1,7 @@
 """The SSP 1.0/2.0 reader (gpi_cosim.system.ssp): hand-written SSDs and SSVs in tmp_path.
 
-The FMUs are dummy files: the reader only checks that they exist.
+The FMUs are stand-ins (tests/ssp_fmus.py): a model description and no binary, which is
+all the reader opens (for the units of bindings).
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+import ssp_fmus
+from ssp_fmus import stub_fmu
 
 from gpi_cosim.errors import ScenarioError
 from gpi_cosim.system.ssp import SchemaWarning, read_system
@@ -97,8 +100,9 @@ def write(folder: Path, system: str = TOP, version: str = "2.0", tail: str = TAI
           name: str = "SystemStructure.ssd") -> Path:
     """An SSD with dummy FMUs and arm.ssv in ``folder/resources``."""
     (folder / "resources").mkdir(parents=True, exist_ok=True)
-    for fmu in ("motor.fmu", "arm.fmu"):
-        (folder / "resources" / fmu).write_bytes(b"dummy")
+    # the motor takes the arm's parameters too: SSD10 binds arm.ssv to it
+    stub_fmu(folder / "resources" / "motor.fmu", ssp_fmus.MOTOR + ssp_fmus.ARM[3:])
+    stub_fmu(folder / "resources" / "arm.fmu", ssp_fmus.ARM)
     (folder / "resources" / "arm.ssv").write_text(SSV)
     path = folder / name
     path.write_text(HEAD.format(version=version, name="demo") + system + tail)
@@ -174,7 +178,8 @@ def test_ssp_archive_equals_the_ssd(tmp_path, system):
             zipped.write(file, file.relative_to(folder).as_posix())
     packed = read_quiet(archive, unpack_dir=tmp_path / "unpacked")
     from_ssd = read_quiet(ssd)
-    assert (tmp_path / "unpacked" / "resources" / "motor.fmu").read_bytes() == b"dummy"
+    assert (tmp_path / "unpacked" / "resources" / "motor.fmu").read_bytes() == \
+        (folder / "resources" / "motor.fmu").read_bytes()
 
     def plain(s, root):
         return replace(s, source="", components=tuple(

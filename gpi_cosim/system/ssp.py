@@ -22,23 +22,29 @@ a violation is a :class:`SchemaWarning` naming ``FILE:LINE`` (a ScenarioError if
   it drives, others to the one driving it (else the other way); ``connector_scales``
   keeps the conversion.
 - **Parameter bindings** (inline ``ssv:ParameterSet`` or an external ``.ssv``, names
-  after the binding's ``prefix``): a binding of a component names its variables; a
+  after the binding's ``prefix``, then through its parameter mapping if any:
+  :mod:`gpi_cosim.system.ssm`): a binding of a component names its variables; a
   binding of a system names ``element path.variable`` or a system connector (which
-  binds the variables it drives). A value with a unit goes to the unit of the variable's
-  connector if it declares one, else to SI (our FMUs are SI); one without is kept. Later
-  bindings of an element override earlier ones, an outer system's those of inner
-  elements (SSP's rule); names matching nothing are ignored with a warning (SSP: ignored).
-- ``DefaultExperiment``: start and stop time kept, annotations ignored. FMUs are not
-  opened, only found; an ``.ssp``'s are unpacked into ``unpack_dir`` (default: a new
-  folder of ``$TMPDIR``) once the whole system has been read.
+  binds the variables it drives). A value with a unit is converted to the unit of the
+  connector it names if that declares one, else to the unit the FMU declares for the
+  variable (:mod:`gpi_cosim.system.fmu_units`; SI if it declares none), and refused if
+  they are of different quantities; one without is kept. Later bindings of an element
+  override earlier ones, an outer system's those of inner elements (SSP's rule); names
+  matching nothing are ignored with a warning (SSP: ignored).
+- ``DefaultExperiment``: start and stop time kept, annotations ignored. FMUs are found,
+  and opened only for the units of bindings; an ``.ssp``'s are unpacked into
+  ``unpack_dir`` (default: a new folder of ``$TMPDIR``, removed if reading fails).
+- **Limits** (:class:`~gpi_cosim.system.ssp_files.SspLimits`): resource paths stay in the
+  folder or archive, members and documents are bounded in size, systems in depth.
 
-Imports: errors, fmi.units, fmi.build (a built-in component, on use), system.model,
-system.ssp_xml.
+Imports: errors, fmi.build (a built-in component, on use), system.fmu_units,
+system.model, system.ssm, system.ssp_files, system.ssp_xml, system.ssv.
 """
 
 from __future__ import annotations
 
 import contextvars
+import shutil
 import tempfile
 import warnings
 import xml.etree.ElementTree as ET
@@ -47,17 +53,18 @@ from dataclasses import replace
 from pathlib import Path
 
 from gpi_cosim.errors import ScenarioError
+from gpi_cosim.system.fmu_units import DeclaredUnits, declared_units
 from gpi_cosim.system.model import Component, Connection, System
+from gpi_cosim.system.ssm import MAPPING_TYPE, ParameterMapping, read_mapping
+from gpi_cosim.system.ssp_files import Files, SspLimits
 from gpi_cosim.system.ssp_xml import (
     FMU_TYPE,
     IMPLEMENTATION,
-    INTEGERS,
     NS,
     REALS,
     RECEIVES,
     SENDS,
     Doc,
-    Files,
     SchemaWarning,
     UnitScale,
     attribute,
@@ -71,15 +78,16 @@ from gpi_cosim.system.ssp_xml import (
     unit_of,
     validate,
 )
+from gpi_cosim.system.ssv import Parameter, parameter_values
 
-__all__ = ["SchemaWarning", "read_system"]
+__all__ = ["SchemaWarning", "SspLimits", "read_system"]
 
 #: Whether a schema violation is an error (``--strict``) when :func:`read_system` is not told.
 STRICT: contextvars.ContextVar[bool] = contextvars.ContextVar("ssp_strict", default=False)
 
 
-def read_system(path: Path, strict: bool | None = None, *, unpack_dir: Path | None = None
-                ) -> System:
+def read_system(path: Path, strict: bool | None = None, *, unpack_dir: Path | None = None,
+                limits: SspLimits | None = None) -> System:
     """Read an ``.ssp`` archive or an ``.ssd`` file (resources beside it) into a System.
 
     Parameters
@@ -90,6 +98,9 @@ def read_system(path: Path, strict: bool | None = None, *, unpack_dir: Path | No
         Raise on a schema violation instead of warning; :data:`STRICT` if None.
     unpack_dir : Path, optional
         Where an ``.ssp``'s FMUs are unpacked; a new folder of ``$TMPDIR`` if None.
+    limits : SspLimits, optional
+        Sizes [bytes] and depth allowed; the defaults (1 GiB unpacked, 64 MiB per
+        document, 32 systems deep) if None.
 
     Returns
     -------
@@ -100,20 +111,23 @@ def read_system(path: Path, strict: bool | None = None, *, unpack_dir: Path | No
     ------
     ScenarioError
         One line naming the file (and line) and the fix: not XML, not an SSD, an unknown
-        version, a missing resource, an unknown element or connector, a unit mismatch,
-        two drivers of one input; a schema violation if ``strict``.
+        version, a missing resource or one outside the folder or archive, a file beyond
+        a limit, an unknown element or connector, a unit mismatch (of a connection or a
+        binding), two drivers of one input; a schema violation if ``strict``.
     """
-    strict, files = STRICT.get() if strict is None else strict, Files(Path(path))
-    doc = parse(files.read(files.ssd, "the SSD"), files.label(files.ssd))
-    version = document_version(doc, "ssd:SystemStructureDescription")
-    validate(doc, doc.root, "Description", version, strict)
-    system = _Reader(files, doc, strict).read()
-    if files.zip is None:
-        return system
-    folder = Path(unpack_dir) if unpack_dir else Path(tempfile.mkdtemp(prefix="gpi-cosim-ssp-"))
-    return replace(system, components=tuple(
-        c if c.fmu is None else replace(c, fmu=files.unpack(c.fmu, folder))
-        for c in system.components))
+    strict = STRICT.get() if strict is None else strict
+    files = Files(Path(path), limits)
+    made = unpack_dir is None and files.zip is not None
+    folder = Path(tempfile.mkdtemp(prefix="gpi-cosim-ssp-")) if made else unpack_dir
+    try:
+        doc = parse(files.read(files.ssd, "the SSD"), files.label(files.ssd))
+        version = document_version(doc, "ssd:SystemStructureDescription")
+        validate(doc, doc.root, "Description", version, strict)
+        return _Reader(files, doc, strict, folder).read()
+    except BaseException:
+        if made:
+            shutil.rmtree(folder, ignore_errors=True)
+        raise
 
 
 #: A component ``source`` of this scheme names a built-in plant (``gpi-cosim:DCMotorElectrics``),
@@ -130,6 +144,10 @@ def _built_in(name: str, where: str) -> str:
     return name
 
 
+#: The MIME type of an SSP parameter set, the only one defined.
+PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
+_FIX = "give the value in a unit of the parameter's quantity"
+
 _Node = namedtuple("_Node", "path kind unit component")
 #: ``target = factor · source + offset``, declared at ``where``.
 _Edge = namedtuple("_Edge", "source target factor offset where")
@@ -138,8 +156,9 @@ _Edge = namedtuple("_Edge", "source target factor offset where")
 class _Reader:
     """Walks an SSD's systems, then flattens connections, connectors and bindings."""
 
-    def __init__(self, files: Files, doc: Doc, strict: bool):
-        self.files, self.doc, self.strict = files, doc, strict
+    def __init__(self, files: Files, doc: Doc, strict: bool, folder: Path | None):
+        self.files, self.doc, self.strict, self.folder = files, doc, strict, folder
+        self.declared: dict[str, DeclaredUnits] = {}
         self.units = unit_definitions(doc, find_all(doc.root, "ssd:Units"))
         self.nodes: dict[str, _Node] = {}
         self.incoming: dict[str, _Edge] = {}
@@ -155,8 +174,7 @@ class _Reader:
         self._system(top, "", 0)
         connections, connectors, scales = self._flatten()
         parameters = self._parameters()
-        base = Path() if self.files.zip else self.files.path.parent
-        components = tuple(Component(path, base / rel if rel else None, model, impl,
+        components = tuple(Component(path, self._fmu(rel) if rel else None, model, impl,
                                      parameters.get(path, {}))
                            for path, (rel, impl, model) in self.components.items())
         experiment = self.doc.root.find("ssd:DefaultExperiment", NS)
@@ -165,8 +183,17 @@ class _Reader:
         return System(attribute(self.doc, top, "name"), components, tuple(connections),
                       connectors, scales, str(self.files.path), times[0], times[1])
 
+    def _fmu(self, rel: str) -> Path:
+        """The FMU file of the resource ``rel``: beside the SSD, or unpacked."""
+        if self.files.zip is None:
+            return self.files.path.parent / rel
+        return self.files.unpack(rel, self.folder)
+
     def _system(self, elem: ET.Element, prefix: str, level: int) -> dict[str, _Node]:
         """Read the system ``elem`` at ``prefix`` (``""`` or ``"SuT."``); its connectors."""
+        if level >= (limit := self.files.limits.max_depth):
+            raise ScenarioError(f"{self.doc.where(elem)}: system {prefix[:-1]!r} is nested "
+                                f"more than {limit} systems deep; flatten the hierarchy")
         own = self._connectors(elem, prefix, component=False)
         children: dict[str, dict[str, _Node]] = {}
         for child in find_all(elem, "ssd:Elements"):
@@ -327,37 +354,68 @@ class _Reader:
         out: dict[str, dict[str, float]] = {}
         for _, owner, component, binding in sorted(self.bindings, key=lambda b: -b[0]):
             where = self.doc.where(binding)
-            if binding.get("sourceBase", "SSD") != "SSD" or \
-                    find_all(binding, "ssd:ParameterMapping"):
-                raise ScenarioError(f"{where}: parameter mappings and sources inside a "
-                                    "component are not supported; bind an .ssv of the "
-                                    "SSP with the FMU's variable names")
             doc, pset = self._parameter_set(binding, where)
+            mapping = self._mapping(binding, where)
             defined = {**self.units, **unit_definitions(doc, find_all(pset, "ssv:Units"))}
             prefix = binding.get("prefix", "")
-            for name, value, unit, at in _values(doc, pset):
-                self._bind(out, owner, component, prefix + name, value, unit, defined, at)
+            for parameter in parameter_values(doc, pset):
+                parameter = replace(parameter, name=prefix + parameter.name)
+                for bound in mapping.apply(parameter) if mapping else [parameter]:
+                    self._bind(out, owner, component, bound, defined)
         return out
+
+    def _supported(self, elem: ET.Element, kind: str, what: str, where: str) -> None:
+        """Refuse, in one line, a ``type`` other than SSP's own or ``sourceBase="component"``."""
+        if elem.get("type", kind) != kind:
+            raise ScenarioError(f"{where}: {what} of type {elem.get('type')!r} is not "
+                                f"supported; give an SSP {what} ({kind})")
+        if elem.get("sourceBase", "SSD") != "SSD":
+            raise ScenarioError(f"{where}: a {what} inside the component "
+                                f"(sourceBase={elem.get('sourceBase')!r}) is not supported; "
+                                "put the file in the SSP and name it relative to the SSD")
+
+    def _document(self, elem: ET.Element, root: str, kind: str, what: str, where: str
+                  ) -> tuple[Doc, ET.Element]:
+        """The document and root element ``root`` of ``elem``'s source (else inline),
+        validated against the schema ``kind``."""
+        if source := elem.get("source"):
+            rel = self.files.resolve(source, where)
+            doc = parse(self.files.read(rel, f"the {what}", where), self.files.label(rel))
+            top = doc.root
+        else:
+            doc, top = self.doc, elem.find(root, NS)
+            if top is None:
+                raise ScenarioError(f"{where}: the {what} has neither a source nor an inline "
+                                    f"<{root}>; add one")
+        version = document_version(Doc(top, doc.lines, doc.label), root)
+        validate(doc, top, kind, version, self.strict)
+        return doc, top
 
     def _parameter_set(self, binding: ET.Element, where: str) -> tuple[Doc, ET.Element]:
         """The document and ``ssv:ParameterSet`` of a binding (external or inline)."""
-        if source := binding.get("source"):
-            rel = self.files.resolve(source, where)
-            doc = parse(self.files.read(rel, "the parameter file", where),
-                         self.files.label(rel))
-            pset = doc.root
-        else:
-            doc, pset = self.doc, binding.find("ssd:ParameterValues/ssv:ParameterSet", NS)
-            if pset is None:
-                raise ScenarioError(f"{where}: the binding has neither a source nor an inline "
-                                    "<ssv:ParameterSet>; add one")
-        version = document_version(Doc(pset, doc.lines, doc.label), "ssv:ParameterSet")
-        validate(doc, pset, "ParameterValues", version, self.strict)
-        return doc, pset
+        self._supported(binding, PARAMETER_SET_TYPE, "parameter file", where)
+        if not binding.get("source"):
+            values = binding.find("ssd:ParameterValues", NS)
+            binding = values if values is not None else binding
+        return self._document(binding, "ssv:ParameterSet", "ParameterValues", "parameter file",
+                              where)
 
-    def _bind(self, out: dict, owner: str, component: bool, name: str, value: float,
-              unit: str | None, defined: dict[str, UnitScale], where: str) -> None:
-        """Bind ``name`` (relative to ``owner``) to ``value`` given in ``unit``."""
+    def _mapping(self, binding: ET.Element, where: str) -> ParameterMapping | None:
+        """The binding's parameter mapping (an .ssm or inline), or None."""
+        elem = binding.find("ssd:ParameterMapping", NS)
+        if elem is None:
+            return None
+        where = self.doc.where(elem)
+        self._supported(elem, MAPPING_TYPE, "parameter mapping", where)
+        doc, root = self._document(elem, "ssm:ParameterMapping", "ParameterMapping",
+                                   "parameter mapping", where)
+        return read_mapping(doc, root, self.strict)
+
+    def _bind(self, out: dict, owner: str, component: bool, parameter: Parameter,
+              defined: dict[str, UnitScale]) -> None:
+        """Bind ``parameter`` (its name relative to ``owner``), converted to its target's
+        unit, then transformed, then through the connections to the variables."""
+        name, where = parameter.name, parameter.where
         path = f"{owner}.{name}" if component else owner + name
         node = self.nodes.get(path)
         if component or self._owner(path):
@@ -366,16 +424,44 @@ class _Reader:
             targets = self._driven(path)
         else:
             warnings.warn(f"{where}: parameter {path!r} names no component variable or "
-                          "connector of the system; the binding is ignored", stacklevel=2)
+                          "connector of the system; the binding is ignored", stacklevel=3)
             return
-        if unit and node is not None and node.unit:  # to the connector's unit, else SI
-            factor, offset = convert(unit, node.unit, defined, where)
-        else:
-            factor, offset = unit_of(unit, defined, where)[1:] if unit else (1.0, 0.0)
+        at_node = parameter.unit and node is not None and node.unit
+        if at_node:  # to the connector's unit
+            scale = convert(parameter.unit, node.unit, defined, where, fix=_FIX)
         for target, f, o in targets:
             variable_of = owner if component else self._owner(target)
-            out.setdefault(variable_of, {})[target[len(variable_of) + 1:]] = \
-                f * (factor * value + offset) + o
+            variable = target[len(variable_of) + 1:]
+            if not at_node:
+                scale = self._to_variable(parameter, variable_of, variable, defined)
+                if scale is None:
+                    continue
+            value = parameter.factor * (scale[0] * parameter.value + scale[1]) + \
+                parameter.offset
+            out.setdefault(variable_of, {})[variable] = f * value + o
+
+    def _to_variable(self, parameter: Parameter, component: str, variable: str,
+                     defined: dict[str, UnitScale]) -> tuple[float, float] | None:
+        """``(factor, offset)`` from the parameter's unit to the one the FMU declares for
+        ``variable`` (SI if none; no change for a value without a unit); None if the FMU
+        has no such variable."""
+        if not parameter.unit:
+            return 1.0, 0.0
+        if component not in self.declared:
+            rel, _, model = self.components[component]
+            self.declared[component] = declared_units(
+                self._fmu(rel) if rel else None, model, self.files.limits.max_unpacked_size)
+        declared = self.declared[component]
+        if variable not in declared.units:
+            warnings.warn(f"{parameter.where}: parameter {parameter.name!r}: {declared.source} "
+                          f"has no variable {variable!r}; the binding is ignored", stacklevel=4)
+            return None
+        unit = declared.units[variable]
+        if unit is None:
+            return unit_of(parameter.unit, defined, parameter.where)[1:]
+        return convert(parameter.unit, unit, defined, f"{parameter.where}: parameter "
+                       f"{parameter.name!r} of {component}.{variable} ({declared.source})",
+                       declared.definitions, _FIX)
 
     def _owner(self, path: str) -> str | None:
         """The component whose variable ``path`` is (the longest prefix), or None."""
@@ -387,27 +473,3 @@ def _role(kind: str, inside: bool) -> str | None:
     """``"out"`` if a connector of ``kind`` sends, ``"in"`` if it receives, else None."""
     role = "out" if kind in SENDS else "in" if kind in RECEIVES else None
     return {"out": "in", "in": "out"}.get(role) if inside else role
-
-
-def _values(doc: Doc, pset: ET.Element):
-    """``(name, value, unit, where)`` of each scalar parameter of a ParameterSet."""
-    for parameter in find_all(pset, "ssv:Parameters"):
-        where, name = doc.where(parameter), attribute(doc, parameter, "name")
-        typed = next((c for c in parameter if local_name(c) != "Annotations"), None)
-        kind = local_name(typed) if typed is not None else "?"
-        if kind not in REALS + INTEGERS + ("Boolean",):
-            warnings.warn(f"{where}: parameter {name!r} is of type {kind}; gpi-cosim binds "
-                          "numbers and booleans only, so it is ignored", stacklevel=3)
-            continue
-        if len(raw := attribute(doc, typed, "value").split()) != 1:
-            raise ScenarioError(f"{where}: parameter {name!r} has {len(raw)} values; "
-                                "gpi-cosim binds scalars only")
-        booleans = {"true": 1.0, "1": 1.0, "false": 0.0, "0": 0.0}
-        try:
-            value = (booleans[raw[0]] if kind == "Boolean" else
-                     float(int(raw[0])) if kind in INTEGERS else float(raw[0]))
-        except (KeyError, ValueError):
-            raise ScenarioError(f"{where}: parameter {name!r} = {raw[0]!r} is not a "
-                                f"{kind}; fix the value") from None
-        yield name, value, typed.get("unit") if kind in REALS else None, where
-

@@ -1,29 +1,28 @@
-"""The XML layer of the SSP reader: files of an archive or folder, documents with line
-numbers, schema validation, typed attributes and units.
+"""The XML layer of the SSP reader: documents with line numbers, schema validation,
+typed attributes and units.
 
-:class:`Files` reads an ``.ssp`` archive's or an ``.ssd``'s folder's members; :func:`parse`
-builds an ElementTree with each element's line (:class:`Doc`); :func:`validate` checks an
-element against the official XSD of its version (``schemas/``), warning with
-:class:`SchemaWarning` or, if strict, raising; :func:`unit_definitions` and
+:func:`parse` builds an ElementTree with each element's line (:class:`Doc`), refusing
+XML nested deeper than :data:`~gpi_cosim.system.ssp_files.MAX_XML_DEPTH` elements;
+:func:`validate` checks an element against the official XSD of its version
+(``schemas/``), warning with :class:`SchemaWarning` or, if strict, raising (:func:`breach`,
+for the rules the schema cannot state too); :func:`unit_definitions` and
 :func:`convert` read ``ssc:Unit`` definitions and convert between two units.
 
-Imports: errors, fmi.units.
+Imports: errors, fmi.units, system.ssp_files.
 """
 
 from __future__ import annotations
 
 import functools
-import posixpath
 import warnings
 import xml.etree.ElementTree as ET
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from urllib.parse import unquote, urlsplit
 from xml.parsers import expat
 
 from gpi_cosim.errors import ScenarioError
 from gpi_cosim.fmi.units import BASE_UNITS, UNITS
+from gpi_cosim.system.ssp_files import MAX_XML_DEPTH
 
 _SSP = "http://ssp-standard.org/SSP1/SystemStructure"
 #: The namespaces of SSP 1.0 and 2.0 (2.0 keeps 1.0's).
@@ -46,66 +45,6 @@ class SchemaWarning(UserWarning):
     """An SSD or SSV file breaks its SSP schema; the message names ``FILE:LINE``."""
 
 
-class Files:
-    """The SSD and its resources: in an ``.ssp`` archive, or in the ``.ssd``'s folder."""
-
-    def __init__(self, path: Path):
-        self.path, self.zip = path, None
-        suffix = path.suffix.lower()
-        if suffix not in (".ssp", ".ssd"):
-            raise ScenarioError(f"{path}: not an .ssp archive or .ssd file; name one of those")
-        if not path.is_file():
-            raise ScenarioError(f"{path}: no such file; fix the path")
-        if suffix == ".ssd":
-            self.ssd = path.name
-            return
-        self.ssd = "SystemStructure.ssd"
-        try:
-            self.zip = zipfile.ZipFile(path)
-            self.names = set(self.zip.namelist())
-        except (zipfile.BadZipFile, OSError) as error:
-            raise ScenarioError(f"{path}: not an SSP archive ({error}); an .ssp is a zip "
-                                "file with SystemStructure.ssd at its root") from None
-
-    def label(self, rel: str) -> str:  # how messages name the resource rel
-        return f"{self.path}/{rel}" if self.zip else str(self.path.parent / rel)
-
-    def exists(self, rel: str) -> bool:
-        return rel in self.names if self.zip else (self.path.parent / rel).is_file()
-
-    def check(self, rel: str, what: str, where: str = "") -> None:
-        """ScenarioError naming ``where`` if the resource ``rel`` is missing."""
-        if not self.exists(rel):
-            place = f"the archive {self.path}" if self.zip else f"the folder {self.path.parent}"
-            raise ScenarioError(f"{where or self.path}: {what} {rel!r} is not in {place}; "
-                                "add the file there or fix the source attribute")
-
-    def read(self, rel: str, what: str, where: str = "") -> bytes:
-        """The bytes of ``rel``; ScenarioError naming ``where`` if it is missing."""
-        self.check(rel, what, where)
-        return self.zip.read(rel) if self.zip else (self.path.parent / rel).read_bytes()
-
-    def resolve(self, source: str, where: str) -> str:
-        """The resource a ``source`` URI names, relative to the SSD."""
-        parts, rel = urlsplit(source), unquote(urlsplit(source).path)
-        if parts.scheme not in ("", "file") or parts.netloc or rel.startswith("/"):
-            raise ScenarioError(f"{where}: source {source!r} is not a relative path; give "
-                                "the resource's path relative to the SSD (resources/x.fmu)")
-        rel = posixpath.normpath(rel)
-        if self.zip and (rel == ".." or rel.startswith("../")):
-            raise ScenarioError(f"{where}: source {source!r} points outside the archive "
-                                f"{self.path}; put the resource inside it")
-        return rel
-
-    def unpack(self, rel: Path | None, folder: Path) -> Path:
-        """Write the archive member ``rel`` under ``folder`` (once) and return its path."""
-        target = folder / str(rel)
-        if not target.exists():
-            target.parent.mkdir(parents=True, exist_ok=True)
-            target.write_bytes(self.zip.read(str(rel)))
-        return target
-
-
 @dataclass
 class Doc:
     """A parsed XML file with each element's line (ElementTree keeps none)."""
@@ -124,17 +63,32 @@ def clark(name: str) -> str:
 
 
 def parse(data: bytes, label: str) -> Doc:
-    """Parse ``data`` with expat into an ElementTree, noting each element's line."""
+    """Parse ``data`` with expat into an ElementTree, noting each element's line.
+
+    Raises
+    ------
+    ScenarioError
+        ``label:line``: not XML, or elements nested deeper than :data:`MAX_XML_DEPTH`
+        (which the schema validator could not recurse into).
+    """
     builder = ET.TreeBuilder()
     parser = expat.ParserCreate(namespace_separator="}")
     lines: dict[int, int] = {}
+    depth = [0]
 
     def start(tag, attributes):
+        depth[0] += 1
+        if depth[0] > MAX_XML_DEPTH:
+            raise ScenarioError(f"{label}:{parser.CurrentLineNumber}: elements nested more "
+                                f"than {MAX_XML_DEPTH} deep; flatten the file's hierarchy")
         elem = builder.start(clark(tag), {clark(k): v for k, v in attributes.items()})
         lines[id(elem)] = parser.CurrentLineNumber
 
-    parser.StartElementHandler = start
-    parser.EndElementHandler = lambda tag: builder.end(clark(tag))
+    def end(tag):
+        depth[0] -= 1
+        builder.end(clark(tag))
+
+    parser.StartElementHandler, parser.EndElementHandler = start, end
     parser.CharacterDataHandler = builder.data
     try:
         parser.Parse(data, True)
@@ -174,15 +128,25 @@ def schema(version: str, kind: str):
 
 def validate(doc: Doc, elem: ET.Element, kind: str, version: str, strict: bool) -> None:
     """Warn (raise if ``strict``) at each violation of the SSP ``version`` schema."""
-    for error in schema(version, kind).iter_errors(elem):
+    try:
+        errors = list(schema(version, kind).iter_errors(elem))
+    except RecursionError:  # parse() bounds the depth; this is the last guard
+        raise ScenarioError(f"{doc.where(elem)}: nested too deeply to check against the "
+                            "SSP schema; flatten the file's hierarchy") from None
+    for error in errors:
         at, index = error.elem, getattr(error, "index", None)
         if at is not None and isinstance(index, int) and 0 <= index < len(at):
             at = at[index]
-        message = (f"{doc.where(at)}: breaks the SSP {version} schema "
-                   f"({shorten(error.reason or error.message)}); fix the file")
-        if strict:
-            raise ScenarioError(message)
-        warnings.warn(SchemaWarning(message), stacklevel=4)
+        breach(f"{doc.where(at)}: breaks the SSP {version} schema "
+               f"({shorten(error.reason or error.message)}); fix the file", strict, 5)
+
+
+def breach(message: str, strict: bool, stacklevel: int = 3) -> None:
+    """A file breaking a rule of SSP: a :class:`SchemaWarning`, or a ScenarioError if
+    ``strict``."""
+    if strict:
+        raise ScenarioError(message)
+    warnings.warn(SchemaWarning(message), stacklevel=stacklevel)
 
 
 def find_all(elem: ET.Element | None, path: str) -> list[ET.Element]:
@@ -246,15 +210,22 @@ def dimension(exponents: dict[str, int]) -> str:
 
 
 def convert(unit: str | None, to: str | None, defined: dict[str, UnitScale],
-             where: str) -> tuple[float, float]:
-    """``(factor, offset)`` from a value in ``unit`` to one in ``to`` (None: no change)."""
-    if not unit or not to or unit == to:
+            where: str, to_defined: dict[str, UnitScale] | None = None,
+            fix: str = "connect connectors of one quantity or fix their units"
+            ) -> tuple[float, float]:
+    """``(factor, offset)`` from a value in ``unit`` to one in ``to`` (None: no change).
+
+    ``unit`` is looked up in ``defined``, ``to`` in ``to_defined`` (``defined`` if None),
+    then in :data:`~gpi_cosim.fmi.units.UNITS`. ScenarioError naming ``where`` and ``fix``
+    if they are of different quantities.
+    """
+    to_defined = defined if to_defined is None else to_defined
+    if not unit or not to or (unit == to and defined is to_defined):
         return 1.0, 0.0
-    (e1, f1, o1), (e2, f2, o2) = unit_of(unit, defined, where), unit_of(to, defined, where)
+    (e1, f1, o1), (e2, f2, o2) = unit_of(unit, defined, where), unit_of(to, to_defined, where)
     if e1 != e2:
         raise ScenarioError(f"{where}: unit {unit!r} ({dimension(e1)}) cannot be converted "
-                            f"to {to!r} ({dimension(e2)}); connect connectors of one "
-                            "quantity or fix their units")
+                            f"to {to!r} ({dimension(e2)}); {fix}")
     return f1 / f2, (o1 - o2) / f2
 
 

@@ -163,7 +163,8 @@ def _plant(read: Reader, data: dict, folder: Path | None) -> PlantSpec:
     table = read.table(data.get("plant"), "plant", ("model", "fmu", "system", "components",
                                                     "connections", "coupling", "fmi_version",
                                                     "interface", "parameters", "tolerance",
-                                                    "max_unpacked_size") + role_keys)
+                                                    "max_unpacked_size", "max_document_size")
+                       + role_keys)
     fmu, system, model, roles = _plant_source(read, table, folder)
     overrides = {}
     for key in role_keys:
@@ -210,10 +211,16 @@ def _system(read: Reader, table: dict, folder: Path | None):
     if not isinstance(table["system"], str):
         raise read.error("plant.system", f"must be a path to an .ssp or .ssd file, got "
                          f"{table['system']!r}")
-    from gpi_cosim.system.ssp import read_system
+    from gpi_cosim.system.ssp import SspLimits, read_system
+    from gpi_cosim.system.ssp_files import DEFAULT_MAX_DOCUMENT_SIZE
 
+    limits = SspLimits(
+        max_unpacked_size=read.integer(table, "max_unpacked_size", "plant",
+                                       DEFAULT_MAX_UNPACKED_SIZE, minimum=1),
+        max_document_size=read.integer(table, "max_document_size", "plant",
+                                       DEFAULT_MAX_DOCUMENT_SIZE, minimum=1))
     try:
-        return read_system(_relative(table["system"], folder))
+        return read_system(_relative(table["system"], folder), limits=limits)
     except ScenarioError as error:
         raise ScenarioError(f"{read.source}: plant.system: {error}") from None
 

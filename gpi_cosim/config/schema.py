@@ -41,6 +41,7 @@ MAX_STEPS = 20_000_000
 #: perturbation kind's from its ``key_units``; a plant parameter's unit is the FMU's.
 KEY_UNITS: dict[str, str] = {
     "plant.tolerance": "-", "plant.max_unpacked_size": "bytes",
+    "plant.max_document_size": "bytes",
     "reference.initial": "rad", "reference.final": "rad",
     "reference.t_start": "s", "reference.t_end": "s",
     "controller.sample_period": "s", "controller.integrals": "count",

@@ -28,8 +28,18 @@ def _variable(index: int, name: str, causality: str, kind: str, unit: str | None
             + ("" if causality == "output" else ' start="0"') + "/></ScalarVariable>")
 
 
-def model_description(variables) -> str:
-    """An FMI 2.0 Co-Simulation model description declaring ``variables``."""
+def _unit(name: str, definitions: dict) -> str:
+    if name not in definitions:
+        return f'<Unit name="{name}"/>'
+    exponents, factor, offset = definitions[name]
+    base = " ".join(f'{k}="{v}"' for k, v in exponents.items())
+    return (f'<Unit name="{name}"><BaseUnit {base} factor="{factor!r}" offset="{offset!r}"/>'
+            "</Unit>")
+
+
+def model_description(variables, definitions: dict | None = None) -> str:
+    """An FMI 2.0 Co-Simulation model description declaring ``variables``, and the units
+    of ``definitions`` (name -> (SI exponents, factor, offset)) with their BaseUnit."""
     units = sorted({unit for *_, unit in variables if unit})
     outputs = "".join(f'<Unknown index="{i}"/>' for i, v in enumerate(variables, 1)
                       if v[1] == "output")
@@ -37,16 +47,17 @@ def model_description(variables) -> str:
         if outputs else ""
     return ('<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVersion="2.0" '
             'modelName="stub" guid="{0}"><CoSimulation modelIdentifier="stub"/>'
-            + ("<UnitDefinitions>" + "".join(f'<Unit name="{u}"/>' for u in units)
+            + ("<UnitDefinitions>" + "".join(_unit(u, definitions or {}) for u in units)
                + "</UnitDefinitions>" if units else "")
             + "<ModelVariables>" + "".join(_variable(i, *v) for i, v in enumerate(variables, 1))
             + f"</ModelVariables><ModelStructure>{structure}</ModelStructure>"
             "</fmiModelDescription>")
 
 
-def stub_fmu(path: Path, variables) -> Path:
-    """Write an FMU at ``path`` that declares ``variables`` and holds no binary."""
+def stub_fmu(path: Path, variables, definitions: dict | None = None) -> Path:
+    """Write an FMU at ``path`` that declares ``variables`` (and ``definitions``, see
+    :func:`model_description`) and holds no binary."""
     path.parent.mkdir(parents=True, exist_ok=True)
     with zipfile.ZipFile(path, "w") as archive:
-        archive.writestr("modelDescription.xml", model_description(variables))
+        archive.writestr("modelDescription.xml", model_description(variables, definitions))
     return path

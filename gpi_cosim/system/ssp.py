@@ -30,10 +30,11 @@ a violation is a :class:`SchemaWarning` naming ``FILE:LINE`` (a ScenarioError if
   variable (:mod:`gpi_cosim.system.fmu_units`; SI if it declares none), and refused if
   they are of different quantities; one without is kept. Later bindings of an element
   override earlier ones, an outer system's those of inner elements (SSP's rule); names
-  matching nothing are ignored with a warning (SSP: ignored).
+  matching no connector or FMU variable are ignored with a warning (SSP: ignored).
 - ``DefaultExperiment``: start and stop time kept, annotations ignored. FMUs are found,
-  and opened only for the units of bindings; an ``.ssp``'s are unpacked into
-  ``unpack_dir`` (default: a new folder of ``$TMPDIR``, removed if reading fails).
+  and their model descriptions read only for the names and units of bindings; an
+  ``.ssp``'s are unpacked into ``unpack_dir`` (default: a new folder of ``$TMPDIR``,
+  removed if reading fails).
 - **Limits** (:class:`~gpi_cosim.system.ssp_files.SspLimits`): resource paths stay in the
   folder or archive, members and documents are bounded in size, systems in depth.
 
@@ -443,10 +444,8 @@ class _Reader:
     def _to_variable(self, parameter: Parameter, component: str, variable: str,
                      defined: dict[str, UnitScale]) -> tuple[float, float] | None:
         """``(factor, offset)`` from the parameter's unit to the one the FMU declares for
-        ``variable`` (SI if none; no change for a value without a unit); None if the FMU
-        has no such variable."""
-        if not parameter.unit:
-            return 1.0, 0.0
+        ``variable`` (SI if none; no change for a value without a unit); None, with a
+        warning, if the FMU has no such variable (SSP: the binding is ignored)."""
         if component not in self.declared:
             rel, _, model = self.components[component]
             self.declared[component] = declared_units(
@@ -457,6 +456,8 @@ class _Reader:
                           f"has no variable {variable!r}; the binding is ignored", stacklevel=4)
             return None
         unit = declared.units[variable]
+        if not parameter.unit:
+            return 1.0, 0.0
         if unit is None:
             return unit_of(parameter.unit, defined, parameter.where)[1:]
         return convert(parameter.unit, unit, defined, f"{parameter.where}: parameter "

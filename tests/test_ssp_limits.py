@@ -174,6 +174,26 @@ def test_a_member_is_never_read_whole_with_the_default_limit(tmp_path, monkeypat
     assert component.fmu.stat().st_size == 64 * LIMIT
 
 
+@pytest.mark.parametrize("declared_size", [0, 1, 4096, LIMIT - 1])
+def test_a_member_larger_than_it_declares_is_cut_and_refused(tmp_path, declared_size):
+    """The directory says ``declared_size`` bytes, the data holds LIMIT: unpacking stops at
+    the declared size and the CRC check fails, in one line; nothing is left behind."""
+    archive = bomb(tmp_path / "liar.ssp", LIMIT)
+    data = bytearray(archive.read_bytes())
+    central = data.rindex(b"PK\x01\x02")  # the FMU member's entry comes last
+    assert int.from_bytes(data[central + 24:central + 28], "little") in (LIMIT, 0xFFFFFFFF)
+    if data[central + 24:central + 28] == b"\xff" * 4:  # zip64: the size is in the extra
+        extra = central + 46 + int.from_bytes(data[central + 28:central + 30], "little")
+        at = data.index(LIMIT.to_bytes(8, "little"), extra)
+        data[at:at + 8] = declared_size.to_bytes(8, "little")
+    else:
+        data[central + 24:central + 28] = declared_size.to_bytes(4, "little")
+    archive.write_bytes(bytes(data))
+    one_line(archive, r"liar\.ssp/resources/motor\.fmu: cannot unpack it into .*Bad CRC",
+             unpack_dir=tmp_path / "out")
+    assert not (tmp_path / "out" / "resources" / "motor.fmu").exists()
+
+
 @pytest.mark.parametrize("excess", [-1000, -1, 0, 1, 1000, LIMIT])
 @pytest.mark.parametrize("where", ["ssd", "ssp", "ssv"])
 def test_documents_beyond_max_document_size_are_refused_before_parsing(tmp_path, excess,

@@ -278,3 +278,16 @@ def test_model_description_of_the_stand_in_is_valid():
     import fmpy.validation  # noqa: F401 - the stand-ins must pass fmpy's own checks
 
     assert "<ModelVariables>" in model_description(ssp_fmus.MOTOR)
+
+
+@pytest.mark.parametrize("source", ["../../outside/x", "/etc/passwd", "a\\b"])
+def test_the_command_line_says_it_in_one_line(deep, capsys, source):
+    from gpi_cosim.cli import main
+
+    folder, outside = deep
+    outside(2, "x", SSV)
+    (folder / "s.ssd").write_text(ssd(fmu=source))
+    assert main(["inspect", str(folder / "s.ssd")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("gpi-cosim: error: ") and err.count("\n") == 1
+    assert "Traceback" not in err and "s.ssd:" in err

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import random
 import warnings
+import zipfile
 
 import pytest
 from ssp_fmus import stub_fmu
@@ -204,10 +205,10 @@ def test_a_transformation_on_another_type_warns(tmp_path, inner, kind, applied):
 
 @pytest.mark.parametrize("attribute, match", [
     ('type="text/csv"', r"parameter mapping of type 'text/csv' is not supported"),
-    ('sourceBase="component"', r"a parameter mapping inside the component "
-                               r"\(sourceBase='component'\) is not supported"),
+    ('sourceBase="component"', r"the parameter mapping "
+     r"'resources/motor\.ssm' is not in the archive \S+motor\.fmu"),
 ])
-def test_unsupported_mappings_are_one_line(tmp_path, attribute, match):
+def test_mapping_errors_are_one_line(tmp_path, attribute, match):
     path = write(tmp_path, draw(0), placement="ssm")
     path.write_text(path.read_text().replace('<ssd:ParameterMapping source=',
                                              f"<ssd:ParameterMapping {attribute} source="))
@@ -222,4 +223,60 @@ def test_a_mapping_that_is_not_one(tmp_path):
         (tmp_path / "resources" / "motor.ssv").read_text())
     with pytest.raises(ScenarioError, match=r"motor\.ssm:2: the root element is "
                                             r"<ssv:ParameterSet>, not <ssm:ParameterMapping>"):
+        read_system(path)
+
+
+def into_the_fmu(tmp_path, *names):
+    """Move ``resources/<name>`` into the FMU archive, at the same path."""
+    with zipfile.ZipFile(tmp_path / "resources" / "motor.fmu", "a") as archive:
+        for name in names:
+            archive.write(tmp_path / "resources" / name, f"resources/{name}")
+            (tmp_path / "resources" / name).unlink()
+
+
+@pytest.mark.parametrize("packed", [False, True])
+def test_parameter_files_inside_the_component(tmp_path, packed):
+    """``sourceBase="component"``: the SSV and SSM are resolved inside the FMU."""
+    v = draw(4)
+    path = write(tmp_path, v, placement="ssm")
+    path.write_text(path.read_text().replace('source="resources/motor.ss',
+                                             'sourceBase="component" source="resources/motor.ss'))
+    into_the_fmu(tmp_path, "motor.ssv", "motor.ssm")
+    if packed:
+        archive = tmp_path / "s.ssp"
+        with zipfile.ZipFile(archive, "w") as zipped:
+            zipped.write(path, "SystemStructure.ssd")
+            zipped.write(tmp_path / "resources" / "motor.fmu", "resources/motor.fmu")
+        path = archive
+    bound = read_quiet(path, unpack_dir=tmp_path / "out").component("motor").parameters
+    want = expected(v, True)
+    assert bound == {k: pytest.approx(x, rel=1e-14, abs=1e-15) for k, x in want.items()}
+
+
+@pytest.mark.parametrize("change, match", [
+    (('<ssd:ParameterBinding sourceBase="component" source="resources/motor.ssv"',
+      '<ssd:ParameterBinding sourceBase="component" source="../motor.ssv"'),
+     r"source '\.\./motor\.ssv' points outside the archive \S+motor\.fmu"),
+    (('name="motor" source="resources/motor.fmu"', 'name="motor" source="gpi-cosim:'
+      'DCMotorElectrics"'), r"names a file inside the built-in plant of 'motor', which has "
+                            r"none"),
+])
+def test_parameter_files_inside_the_component_refused(tmp_path, change, match):
+    path = write(tmp_path, draw(0), placement="ssm")
+    path.write_text(path.read_text().replace('source="resources/motor.ss',
+                                             'sourceBase="component" source="resources/motor.ss'
+                                             ).replace(*change))
+    into_the_fmu(tmp_path, "motor.ssv", "motor.ssm")
+    with pytest.raises(ScenarioError, match=match) as error:
+        read_system(path)
+    assert "\n" not in str(error.value)
+
+
+def test_a_system_binding_has_no_component_to_look_in(tmp_path):
+    path = write(tmp_path, draw(0), level="system")
+    path.write_text(path.read_text().replace('<ssd:ParameterBinding source=',
+                                             '<ssd:ParameterBinding sourceBase="component" '
+                                             "source="))
+    with pytest.raises(ScenarioError, match=r"s\.ssd:2: sourceBase=\"component\" names a file "
+                                            r"inside a system, which has none"):
         read_system(path)

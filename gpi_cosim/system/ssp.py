@@ -23,7 +23,8 @@ a violation is a :class:`SchemaWarning` naming ``FILE:LINE`` (a ScenarioError if
   keeps the conversion.
 - **Parameter bindings** (inline ``ssv:ParameterSet`` or an external ``.ssv``, names
   after the binding's ``prefix``, then through its parameter mapping if any:
-  :mod:`gpi_cosim.system.ssm`): a binding of a component names its variables; a
+  :mod:`gpi_cosim.system.ssm`; files beside the SSD or, ``sourceBase="component"``,
+  inside the component's FMU; other MIME types refused): a binding of a component names its variables; a
   binding of a system names ``element path.variable`` or a system connector (which
   binds the variables it drives). A value with a unit is converted to the unit of the
   connector it names if that declares one, else to the unit the FMU declares for the
@@ -355,8 +356,9 @@ class _Reader:
         out: dict[str, dict[str, float]] = {}
         for _, owner, component, binding in sorted(self.bindings, key=lambda b: -b[0]):
             where = self.doc.where(binding)
-            doc, pset = self._parameter_set(binding, where)
-            mapping = self._mapping(binding, where)
+            at = owner if component else None
+            doc, pset = self._parameter_set(binding, where, at)
+            mapping = self._mapping(binding, where, at)
             defined = {**self.units, **unit_definitions(doc, find_all(pset, "ssv:Units"))}
             prefix = binding.get("prefix", "")
             for parameter in parameter_values(doc, pset):
@@ -365,23 +367,33 @@ class _Reader:
                     self._bind(out, owner, component, bound, defined)
         return out
 
-    def _supported(self, elem: ET.Element, kind: str, what: str, where: str) -> None:
-        """Refuse, in one line, a ``type`` other than SSP's own or ``sourceBase="component"``."""
+    @staticmethod
+    def _supported(elem: ET.Element, kind: str, what: str, where: str) -> None:
+        """Refuse, in one line, a ``type`` other than SSP's own (none other is defined)."""
         if elem.get("type", kind) != kind:
             raise ScenarioError(f"{where}: {what} of type {elem.get('type')!r} is not "
                                 f"supported; give an SSP {what} ({kind})")
-        if elem.get("sourceBase", "SSD") != "SSD":
-            raise ScenarioError(f"{where}: a {what} inside the component "
-                                f"(sourceBase={elem.get('sourceBase')!r}) is not supported; "
-                                "put the file in the SSP and name it relative to the SSD")
 
-    def _document(self, elem: ET.Element, root: str, kind: str, what: str, where: str
-                  ) -> tuple[Doc, ET.Element]:
+    def _files(self, elem: ET.Element, component: str | None, where: str) -> Files:
+        """Where ``elem``'s source is: beside the SSD, or (``sourceBase="component"``)
+        inside the FMU of ``component`` (None: a system's binding)."""
+        if elem.get("sourceBase", "SSD") != "component":
+            return self.files
+        rel = self.components[component][0] if component else None
+        if rel is None:
+            owner = f"the built-in plant of {component!r}" if component else "a system"
+            raise ScenarioError(f"{where}: sourceBase=\"component\" names a file inside "
+                                f"{owner}, which has none; name the file relative to the SSD")
+        return Files.inside(self._fmu(rel), self.files.limits)
+
+    def _document(self, elem: ET.Element, root: str, kind: str, what: str, where: str,
+                  component: str | None) -> tuple[Doc, ET.Element]:
         """The document and root element ``root`` of ``elem``'s source (else inline),
         validated against the schema ``kind``."""
         if source := elem.get("source"):
-            rel = self.files.resolve(source, where)
-            doc = parse(self.files.read(rel, f"the {what}", where), self.files.label(rel))
+            files = self._files(elem, component, where)
+            rel = files.resolve(source, where)
+            doc = parse(files.read(rel, f"the {what}", where), files.label(rel))
             top = doc.root
         else:
             doc, top = self.doc, elem.find(root, NS)
@@ -392,16 +404,18 @@ class _Reader:
         validate(doc, top, kind, version, self.strict)
         return doc, top
 
-    def _parameter_set(self, binding: ET.Element, where: str) -> tuple[Doc, ET.Element]:
+    def _parameter_set(self, binding: ET.Element, where: str, component: str | None
+                       ) -> tuple[Doc, ET.Element]:
         """The document and ``ssv:ParameterSet`` of a binding (external or inline)."""
         self._supported(binding, PARAMETER_SET_TYPE, "parameter file", where)
         if not binding.get("source"):
             values = binding.find("ssd:ParameterValues", NS)
             binding = values if values is not None else binding
         return self._document(binding, "ssv:ParameterSet", "ParameterValues", "parameter file",
-                              where)
+                              where, component)
 
-    def _mapping(self, binding: ET.Element, where: str) -> ParameterMapping | None:
+    def _mapping(self, binding: ET.Element, where: str, component: str | None
+                 ) -> ParameterMapping | None:
         """The binding's parameter mapping (an .ssm or inline), or None."""
         elem = binding.find("ssd:ParameterMapping", NS)
         if elem is None:
@@ -409,7 +423,7 @@ class _Reader:
         where = self.doc.where(elem)
         self._supported(elem, MAPPING_TYPE, "parameter mapping", where)
         doc, root = self._document(elem, "ssm:ParameterMapping", "ParameterMapping",
-                                   "parameter mapping", where)
+                                   "parameter mapping", where, component)
         return read_mapping(doc, root, self.strict)
 
     def _bind(self, out: dict, owner: str, component: bool, parameter: Parameter,

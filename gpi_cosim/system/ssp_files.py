@@ -6,10 +6,12 @@
   relative URI path (``resources/x.fmu``, or ``file:`` with one), refused when it is
   absolute (``/etc/x``, ``file:///x``, a drive ``C:/x``), has a host, climbs out with
   ``..`` (after normalization: ``a/../../x``), or holds a backslash or a NUL (percent-
-  encoded too). The same rules as FMU archives (:mod:`gpi_cosim.fmi.archive`).
+  encoded too). The same rules as FMU archives (:mod:`gpi_cosim.fmi.archive`), and
+  inside an FMU for ``sourceBase="component"`` (:meth:`Files.inside`).
 - **Sizes.** An archive whose members declare more than ``max_unpacked_size`` bytes in
   all (``plant.max_unpacked_size``, the FMU archives' key and default) is refused from
-  its directory; a member is unpacked by streaming, never read whole. An SSD, SSV or
+  its directory; a member is unpacked by streaming, never read whole, and no further
+  than it declares (:mod:`zipfile` stops there and fails its CRC check). An SSD, SSV or
   SSM larger than ``max_document_size`` (``plant.max_document_size``, 64 MiB) is refused
   before it is read.
 - **Depth.** Systems nested deeper than ``max_depth`` (32) are refused by the reader,
@@ -83,17 +85,30 @@ class Files:
             self.ssd = path.name
             return
         self.ssd = "SystemStructure.ssd"
+        self._open_archive("SSP", "an .ssp is a zip file with SystemStructure.ssd at its root")
+
+    @classmethod
+    def inside(cls, fmu: Path, limits: SspLimits) -> Files:
+        """The members of the FMU archive ``fmu``: where a ``sourceBase="component"``
+        source is (SSP: resolved against the component's source)."""
+        files = cls.__new__(cls)
+        files.path, files.limits, files.ssd = Path(fmu), limits, ""
+        files._open_archive("FMU", "export the FMU again")
+        return files
+
+    def _open_archive(self, kind: str, fix: str) -> None:
+        """Open :attr:`path` as a zip; refuse it if its members declare more than the limit."""
         try:
-            self.zip = zipfile.ZipFile(path)
+            self.zip = zipfile.ZipFile(self.path)
             self.members = {info.filename: info for info in self.zip.infolist()}
         except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, ValueError) as error:
-            raise ScenarioError(f"{path}: not an SSP archive ({error}); an .ssp is a zip "
-                                "file with SystemStructure.ssd at its root") from None
+            raise ScenarioError(f"{self.path}: not an {kind} archive ({error}); {fix}") \
+                from None
         total, limit = sum(i.file_size for i in self.members.values()), \
             self.limits.max_unpacked_size
         if total > limit:
-            raise ScenarioError(f"{path}: its members unpack to {_mib(total)}, more than the "
-                                f"limit of {_mib(limit)}; if you trust this SSP, raise "
+            raise ScenarioError(f"{self.path}: its members unpack to {_mib(total)}, more than "
+                                f"the limit of {_mib(limit)}; if you trust this {kind}, raise "
                                 "plant.max_unpacked_size [bytes], else export a smaller one")
 
     def label(self, rel: str) -> str:  # how messages name the resource rel

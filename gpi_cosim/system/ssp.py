@@ -24,14 +24,15 @@ a violation is a :class:`SchemaWarning` naming ``FILE:LINE`` (a ScenarioError if
 - **Parameter bindings** (inline ``ssv:ParameterSet`` or an external ``.ssv``, names
   after the binding's ``prefix``, then through its parameter mapping if any:
   :mod:`gpi_cosim.system.ssm`; files beside the SSD or, ``sourceBase="component"``,
-  inside the component's FMU; other MIME types refused): a binding of a component names its variables; a
-  binding of a system names ``element path.variable`` or a system connector (which
-  binds the variables it drives). A value with a unit is converted to the unit of the
-  connector it names if that declares one, else to the unit the FMU declares for the
-  variable (:mod:`gpi_cosim.system.fmu_units`; SI if it declares none), and refused if
-  they are of different quantities; one without is kept. Later bindings of an element
-  override earlier ones, an outer system's those of inner elements (SSP's rule); names
-  matching no connector or FMU variable are ignored with a warning (SSP: ignored).
+  inside the component's FMU; other MIME types refused): a binding of a component
+  names its variables; a binding of a system names ``element path.variable`` or a
+  system connector (which binds the variables it drives). A value with a unit is
+  converted to the unit of the connector it names if that declares one, else to the
+  unit the FMU declares for the variable (:mod:`gpi_cosim.system.fmu_units`; SI if it
+  declares none), and refused if they are of different quantities; one without is
+  kept. Later bindings of an element override earlier ones, an outer system's those of
+  inner elements (SSP's rule); names matching no connector or FMU variable are ignored
+  with a warning (SSP: ignored).
 - ``DefaultExperiment``: start and stop time kept, annotations ignored. FMUs are found,
   and their model descriptions read only for the names and units of bindings; an
   ``.ssp``'s are unpacked into ``unpack_dir`` (default: a new folder of ``$TMPDIR``,

@@ -6,11 +6,16 @@ Saved again once, on purpose, when the smooth step's integer powers became produ
 the observers' gains plain-float Ackermann (issue 14: NumPy's SIMD ``pow`` and LAPACK
 differ from the C library's arithmetic in the last bit on some CPUs, and the exported
 controller FMU computes the same in C): every value moved by round-off only, at most
-7e-12 of the sweep's table and 1.2e-12 of the traces."""
+7e-12 of the sweep's table and 1.2e-12 of the traces.
+
+The sweep's table saved again when runs gained their verdict (issue 19): the 8 runs that
+end far from the reference (torque-limited, 0.077 to 2.3 rad off) became ``lost``, with
+their reason in ``error``; every other value is bit-identical to the table before."""
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pandas as pd
@@ -39,5 +44,11 @@ def test_sweep_table_is_bit_identical(tmp_path):
     got = pd.read_parquet(out / "runs.parquet")
     saved = pd.read_parquet(DATA / "baseline_sweep.runs.parquet")
     assert list(got.columns) == list(saved.columns)
-    assert (got["status"] == "ok").all()
+    # ok exactly where the final |e| is inside 2 % of the maneuver: 3π/2 on the single
+    # link, π on the pendulum (none of these runs grows at the end)
+    amplitude = got["plant.model"].map({"SingleLinkManipulator": 1.5 * math.pi,
+                                        "InertiaWheelPendulum": math.pi})
+    inside = got["final_abs_error"] < 0.02 * amplitude
+    assert (got["status"] == inside.map({True: "ok", False: "lost"})).all()
+    assert inside.sum() == 2 and got.loc[~inside, "error"].str.contains("settle_tolerance").all()
     pd.testing.assert_frame_equal(got, saved, check_exact=True)

@@ -303,7 +303,7 @@ def test_the_design_table_states_every_controller_and_its_poles_are_the_gains_ro
     the gains back); the observer's are observer_speed times the roots of the leading
     part s^2 + k_{n+m−1} s + k_{n+m−2} (n = 2), the GPI observer's n + p = 3 all at
     −observer_speed times its tracking poles' modulus wn (a complex pair: |root| = wn)."""
-    from gpi_cosim.report.data import design_table
+    from gpi_cosim.report.designs import design_table
 
     data = paper_data("single_link", simulation__stop_time=0.3)
     data["controller"]["torque_limit"] = 20.0

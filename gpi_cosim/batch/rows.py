@@ -22,9 +22,15 @@ class Status(str, Enum):
     """How a run ended; its ``value`` is what runs.parquet and the journal hold.
 
     ``ok``
-        It ran to the stop time; its metrics are filled.
+        It ran to the stop time and tracks: its final |e| is below
+        ``simulation.settle_tolerance`` and no longer growing
+        (:func:`gpi_cosim.sim.verdict.verdict`); its metrics are filled.
+    ``lost``
+        It ran to the stop time without tracking; its metrics are filled, and ``error``
+        says why (final |e| not below the tolerance, or still growing).
     ``diverged``
-        The loop lost the link (``simulation.divergence_limit``); ``diverged_at`` [s].
+        The loop lost the link (``simulation.divergence_limit``): it stopped at
+        ``diverged_at`` [s], the time of its last row; the metrics are of the part it ran.
     ``failed``
         It raised an error, or its FMU crashed its worker (SIGSEGV, SIGBUS, SIGFPE,
         SIGILL, SIGABRT, or an exit); ``error`` says why. Rerun with ``--retry-failed``.
@@ -38,6 +44,7 @@ class Status(str, Enum):
     """
 
     OK = "ok"
+    LOST = "lost"
     DIVERGED = "diverged"
     FAILED = "failed"
     TIMEOUT = "timeout"
@@ -50,18 +57,21 @@ RESULT_SCHEMA = {"run_id": "str", **dict.fromkeys(METRIC_KEYS, "float"), "status
                  "error": "str", "diverged_at": "float"}
 RESULT_COLUMNS = tuple(RESULT_SCHEMA)
 #: The result columns, besides ``run_id`` and ``status``, that hold a value for each
-#: status; the others are null. An ``ok`` run has its metrics, a ``diverged`` one the
-#: time [s] it diverged at, a ``failed``, ``timeout`` or ``killed`` one the one-line reason.
+#: status; the others are null. An ``ok`` run has its metrics, a ``lost`` one its metrics
+#: and why it is lost, a ``diverged`` one the metrics of the part it ran and the time [s] it
+#: diverged at, a ``failed``, ``timeout`` or ``killed`` one the one-line reason.
 FILLED_COLUMNS = {
     Status.OK: METRIC_KEYS,
-    Status.DIVERGED: ("diverged_at",),
+    Status.LOST: (*METRIC_KEYS, "error"),
+    Status.DIVERGED: (*METRIC_KEYS, "diverged_at"),
     Status.FAILED: ("error",),
     Status.TIMEOUT: ("error",),
     Status.KILLED: ("error",),
 }
 #: The statuses a resumed sweep runs again; ``--retry-failed`` adds ``failed``.
 RETRIED = frozenset({Status.TIMEOUT.value, Status.KILLED.value})
-#: The statuses a later row of the same run may replace (never ``ok`` or ``diverged``).
+#: The statuses a later row of the same run may replace (never ``ok``, ``lost`` or
+#: ``diverged``: those are results).
 REPLACEABLE = RETRIED | {Status.FAILED.value}
 
 
@@ -81,9 +91,9 @@ def result_row(run_id: str, values: dict, status: Status, metrics: dict | None =
         Dotted key -> value, as planned (the store converts them to their column type).
     status : Status
     metrics : dict, optional
-        The run's metrics by name (``ok`` only).
+        The run's metrics by name (``ok``, ``lost`` and ``diverged``).
     error : str, optional
-        The one-line reason (``failed``, ``timeout`` and ``killed``).
+        The one-line reason (``lost``, ``failed``, ``timeout`` and ``killed``).
     diverged_at : float, optional
         [s] (``diverged`` only).
 

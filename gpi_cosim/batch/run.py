@@ -271,9 +271,8 @@ def execute_run(context: RunContext, request: RunRequest, plants: PlantCache) ->
         row["_wall_time"] = time.perf_counter() - started
         return row
     metrics = result.metrics
-    status = Status(metrics["status"])
-    row = result_row(request.run_id, request.values, status,
-                     metrics=metrics if status is Status.OK else None,
+    row = result_row(request.run_id, request.values, Status(metrics["status"]), metrics=metrics,
+                     error=None if result.verdict is None else result.verdict.reason,
                      diverged_at=metrics.get("diverged_at"))
     if context.traces_dir:
         _save_trace(context, request.run_id, result.trace)

@@ -14,9 +14,10 @@ A store is one folder ``DIR``::
 ``runs.parquet`` has the columns ``run_id``, one per swept dotted key (a value that is
 a table or list, or an axis of mixed types, is stored as canonical JSON text), the
 metrics ``iae``, ``ise``, ``itae``, ``max_abs_error``, ``final_abs_error``,
-``peak_abs_control``, ``rms_control`` (null unless ``status`` is ``ok``), ``status``
-(see :class:`Status`: ``ok``, ``diverged``, ``failed``, ``timeout`` or ``killed``),
-``error`` (the one-line reason, or null) and ``diverged_at`` [s, or null]. Its content
+``peak_abs_control``, ``rms_control`` (null unless ``status`` is ``ok``, ``lost`` or
+``diverged``: a diverged run's are of the part it ran), ``status`` (see :class:`Status`:
+``ok``, ``lost``, ``diverged``, ``failed``, ``timeout`` or ``killed``), ``error`` (the
+one-line reason, or null) and ``diverged_at`` [s, or null]. Its content
 depends only on the sweep, never on the executor, the worker count or interruptions.
 
 A killed sweep loses at most the runs in flight: at most the last journal line is torn,
@@ -373,7 +374,7 @@ class ResultStore:
         """Keep a valid row, unless its run already has a final one; else why it is invalid.
 
         A later row replaces a ``failed``, ``timeout`` or ``killed`` one (rows are only
-        appended for runs still to do), never an ``ok`` or ``diverged`` one.
+        appended for runs still to do), never an ``ok``, ``lost`` or ``diverged`` one.
         """
         problem = row_problem(row, self.keys, self.column_types)
         if problem is None and self.run_ids is not None and row["run_id"] not in self.run_ids:

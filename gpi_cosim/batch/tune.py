@@ -9,8 +9,8 @@ same executors (serial, processes, dask) into ``DIR/evaluations/<index>/``.
 The objective: a metric of :data:`gpi_cosim.sim.metrics.METRICS` (``max_abs_error``)
 over the set's runs: the worst (largest) by default, or the empirical ``quantile`` q (the
 value at rank ceil(q·N) of the N sorted runs, so q = 1 is the worst). A run that is not
-``ok`` (diverged, failed, timed out) counts as +inf, as does a design the scenario refuses
-(e.g. gains that overflow).
+``ok`` (lost: it does not track, however small its metric; diverged, failed, timed out)
+counts as +inf, as does a design the scenario refuses (e.g. gains that overflow).
 
 The search: over :class:`Parameter` s, by default ``controller.design.chi``, ``wn``
 (and ``beta`` when the tracking polynomial has degree > 2), ``controller.observer_bandwidth`` for
@@ -274,13 +274,13 @@ def default_parameters(scenario: Scenario) -> tuple[Parameter, ...]:
 
 def reduce_objective(values, statuses, quantile: float | None = None) -> float:
     """The worst (or the empirical ``quantile``) of a metric over runs; a run whose status
-    is not ``ok``, or whose value is NaN, counts as +inf.
+    is not ``ok`` (a lost or diverged one too), or whose value is NaN, counts as +inf.
 
     Examples
     --------
     >>> reduce_objective([0.1, 0.3, 0.2], ["ok"] * 3)
     0.3
-    >>> reduce_objective([0.1, 0.3, 0.2, 0.4], ["ok", "ok", "ok", "diverged"], 0.5)
+    >>> reduce_objective([0.1, 0.3, 0.2, 0.01], ["ok", "ok", "ok", "lost"], 0.5)
     0.2
     """
     scores = sorted(float(v) if status == "ok" and v is not None and not math.isnan(v)

@@ -234,7 +234,8 @@ def _reference(read: Reader, data: dict, start_time: float) -> SmoothStep:
 
 def _simulation(read: Reader, data: dict) -> SimulationSpec:
     table = read.table(data.get("simulation"), "simulation",
-                       ("start_time", "stop_time", "substeps", "divergence_limit"))
+                       ("start_time", "stop_time", "substeps", "divergence_limit",
+                        "settle_tolerance"))
     start = read.number(table, "start_time", "simulation", 0.0)
     stop = read.number(table, "stop_time", "simulation")
     if stop <= start:
@@ -245,7 +246,9 @@ def _simulation(read: Reader, data: dict) -> SimulationSpec:
         raise read.error("simulation.substeps", f"must be >= 1, got {substeps}")
     return SimulationSpec(start_time=start, stop_time=stop, substeps=substeps,
                           divergence_limit=read.number(table, "divergence_limit", "simulation",
-                                                       DIVERGENCE_LIMIT, positive=True))
+                                                       DIVERGENCE_LIMIT, positive=True),
+                          settle_tolerance=read.number(table, "settle_tolerance", "simulation",
+                                                       None, positive=True))
 
 
 def load_scenario(source: str | Path | dict, name: str | None = None,

@@ -48,7 +48,7 @@ KEY_UNITS: dict[str, str] = {
     "controller.design.wn": "rad per time unit", "controller.design.beta": "rad per time unit",
     "controller.design.chi": "-", "controller.design.bandwidth": "rad/s",
     "simulation.start_time": "s", "simulation.stop_time": "s", "simulation.substeps": "count",
-    "simulation.divergence_limit": "rad",
+    "simulation.divergence_limit": "rad", "simulation.settle_tolerance": "rad",
     **{f"controller.{key}": option.unit for kind in CONTROLLERS.values()
        for key, option in kind.scenario_options.items() if option.unit},
     **PERTURBATION_KEY_UNITS,
@@ -264,12 +264,19 @@ class SimulationSpec:
     divergence_limit : float
         A run whose |error| exceeds this [rad] stops early as ``diverged``; one turn
         (2π) by default.
+    settle_tolerance : float or None
+        [rad] A run that reaches its stop time is ``ok`` only if its final |error| is
+        below this and no longer growing, else ``lost``
+        (:func:`gpi_cosim.sim.verdict.verdict`); None: the default of
+        :func:`gpi_cosim.sim.verdict.default_settle_tolerance`, 2 % of the reference's
+        amplitude |final − initial|, at least 0.01 rad.
     """
 
     start_time: float
     stop_time: float
     substeps: int = 1
     divergence_limit: float = DIVERGENCE_LIMIT
+    settle_tolerance: float | None = None
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,7 @@
 """The robustness report of a sweep: data, figures and one self-contained HTML file.
 
 - :mod:`gpi_cosim.report.data`: the result store read once, the summary tables;
+- :mod:`gpi_cosim.report.designs`: every controller's design, for the design table;
 - :mod:`gpi_cosim.report.figures`: sensitivity, heatmap and response figures;
 - :mod:`gpi_cosim.report.html`: :func:`build_report`, the page;
 - :mod:`gpi_cosim.report.publish`: the files moved in all or none.

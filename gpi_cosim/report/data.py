@@ -5,14 +5,14 @@
 and ``controller.integrals`` when those are axes) and its plant. The store loads the
 sweep's base scenario at most once, for labels and for repeating runs
 (:meth:`Store.scenario_for`). The tables: :func:`summary_table` (per controller),
-:func:`winners` (sentences), :func:`worst_runs`, :func:`reproduce_command` and
-:func:`design_table` (every controller's design, from the scenario of one of its runs).
+:func:`winners` (sentences), :func:`worst_runs` and :func:`reproduce_command`; the
+design table is :mod:`gpi_cosim.report.designs`'.
 
 Imports: errors, config (the base scenario, the keys' units, ``toml_value``), config.reader
 (a model parameter's unit), sim.result
 (the input's unit), sim.metrics
-(the metrics' labels and units), batch (the store's files, ``scenario_for``), control
-(a run's controller, for its observer's poles). batch never imports report.
+(the metrics' labels and units), batch (the store's files, ``scenario_for``). batch never
+imports report.
 """
 
 from __future__ import annotations
@@ -42,7 +42,6 @@ from gpi_cosim.config.load import load_scenario
 from gpi_cosim.config.overrides import toml_value
 from gpi_cosim.config.reader import parameter_unit
 from gpi_cosim.config.schema import Scenario, key_unit
-from gpi_cosim.control import Controller
 from gpi_cosim.errors import GpiCosimError
 from gpi_cosim.sim.metrics import METRIC_KEYS, METRICS, metric_unit
 from gpi_cosim.sim.result import input_unit
@@ -51,6 +50,9 @@ from gpi_cosim.sim.result import input_unit
 CONTROLLER_KEYS = ("controller.kind", "controller.integrals")
 #: The order statuses are listed in; any other status follows, as a failure.
 STATUS_ORDER = tuple(status.value for status in Status)
+#: The statuses of a run that produced a trace: it tracks, it ran to the end without
+#: tracking, it stopped at the divergence limit.
+VERDICTS = (Status.OK.value, Status.LOST.value, Status.DIVERGED.value)
 
 
 @dataclass(frozen=True)
@@ -430,11 +432,14 @@ def plain(value):
 # --- tables ------------------------------------------------------------------------------
 
 def summary_table(store: Store) -> pd.DataFrame:
-    """Per controller: success rate and, over ok runs, median and worst of each metric."""
+    """Per controller: its runs, how many are ``ok``, ``lost`` and ``diverged``, the
+    success rate (the fraction ok) and, over the ok runs only, the median and worst of
+    each metric."""
     rows = []
     for name, group in store.runs.groupby("controller", sort=True):
         ok = group[group["status"] == "ok"]
         row = {"controller": name, "runs": len(group), "ok": len(ok),
+               **{s: int((group["status"] == s).sum()) for s in VERDICTS[1:]},
                "success_rate": len(ok) / len(group)}
         for metric in METRIC_KEYS:
             values = ok[metric].astype(float)
@@ -445,8 +450,9 @@ def summary_table(store: Store) -> pd.DataFrame:
 
 
 def winners(summary: pd.DataFrame, input_unit: str = "N·m") -> list[str]:
-    """Sentences naming, for each metric, the controller with the lowest median; the
-    input's metrics in ``input_unit``."""
+    """Sentences naming, for each metric, the controller with the lowest median over its
+    ``ok`` runs (a lost or diverged run never wins); the input's metrics in
+    ``input_unit``; then each controller's success rate, with its lost and diverged runs."""
     sentences = []
     if len(summary) < 2:
         return ["only one controller was swept: nothing to compare"]
@@ -461,10 +467,16 @@ def winners(summary: pd.DataFrame, input_unit: str = "N·m") -> list[str]:
         if runner is not None:
             text += f" vs {html.escape(runner['controller'])} {runner['v']:.3g}"
         sentences.append(text + ")")
-    rates = ", ".join(f"{html.escape(r.controller)} {r.success_rate:.0%}"
-                      for r in summary.itertuples())
+    rates = ", ".join(f"{html.escape(r['controller'])} {r['success_rate']:.0%}"
+                      + _not_ok_text(r) for _, r in summary.iterrows())
     sentences.append(f"success rate: {rates}")
     return sentences
+
+
+def _not_ok_text(row: pd.Series) -> str:
+    """`` (3 lost, 1 diverged)`` for a summary row with such runs, else ``""``."""
+    parts = [f"{row[s]} {s}" for s in VERDICTS[1:] if row.get(s, 0)]
+    return f" ({', '.join(parts)})" if parts else ""
 
 
 def reproduce_command(store: Store, row: pd.Series) -> str:
@@ -477,122 +489,12 @@ def reproduce_command(store: Store, row: pd.Series) -> str:
 
 
 def worst_runs(store: Store, count: int = 5) -> pd.DataFrame:
-    """Every run that did not finish ok, then the ok runs with the largest max |e|."""
+    """The first ``count`` runs that did not end ok (those without a result first, then the
+    diverged and the lost ones, the largest final |e| first), then the ``count`` ok runs
+    with the largest max |e|."""
     runs = store.runs
-    bad = runs[runs["status"] != "ok"]
+    rank = runs["status"].map({"diverged": 1, "lost": 2}).fillna(0)
+    bad = runs[runs["status"] != "ok"].assign(_rank=rank).sort_values(
+        ["_rank", "final_abs_error"], ascending=[True, False], kind="stable")
     ok = runs[runs["status"] == "ok"].sort_values("max_abs_error", ascending=False)
-    return pd.concat([bad.head(count), ok.head(count)])
-
-
-#: The swept keys that do not change a controller's design (its label's, and h: the
-#: design table lists a controller's sample periods in one row).
-_NOT_DESIGN = (*CONTROLLER_KEYS, "controller.sample_period")
-
-
-@dataclass(frozen=True)
-class Design:
-    """One controller's design, as one of its runs built it.
-
-    Attributes
-    ----------
-    controller : str
-        The report's label (``gpi m=1``).
-    kind : str
-    integrals : int
-    sample_periods : tuple of float
-        Every h [s] the controller ran at in the sweep (the design's gains do not
-        depend on h).
-    gains : tuple of float
-        ``(k_{n+m−1}, …, k_0)`` in physical time.
-    tracking_poles : ndarray of complex
-        The roots of ``p(s) = s^(n+m) + k_{n+m−1} s^(n+m−1) + … + k_0`` [rad/s].
-    observer_poles : ndarray of complex or None
-        The observer's error poles [rad/s] (None for a controller without one): the
-        eigenvalues z of the built controller's ``A − L C`` at the run's h, as
-        ``s = ln(z) / h``.
-    observer_bandwidth : float or None
-        The GPI observer's ``observer_bandwidth`` [rad/s] (all its poles at −it).
-    torque_limits : tuple of float
-        ``(low, high)`` in the input's unit; ``(-inf, inf)`` for none.
-    """
-
-    controller: str
-    kind: str
-    integrals: int
-    sample_periods: tuple[float, ...]
-    gains: tuple[float, ...]
-    tracking_poles: np.ndarray
-    observer_poles: np.ndarray | None
-    observer_bandwidth: float | None
-    torque_limits: tuple[float, float]
-
-
-def observer_error_poles(controller: Controller) -> np.ndarray | None:
-    """The continuous poles [rad/s] of a built controller's observer error, or None.
-
-    Both observers correct their prediction by ``L (y − x̂_0)``, so their error obeys
-    ``e_{k+1} = (A − L C) e_k`` with ``C = [1, 0, …]``; its eigenvalues z map to
-    ``s = ln(z) / h``.
-    """
-    A, L = getattr(controller, "A", None), getattr(controller, "L", None)
-    if A is None or L is None:
-        return None
-    C = np.eye(len(L))[:1]
-    z = np.linalg.eigvals(np.asarray(A) - np.asarray(L, dtype=float)[:, None] @ C)
-    return np.log(z.astype(complex)) / controller.sample_period
-
-
-def design_table(store: Store) -> list[Design]:
-    """Every controller's design: one per controller (and per value of any other swept
-    controller key, a design key), built from the scenario of its first run.
-
-    Raises
-    ------
-    Exception
-        What loading the sweep's scenario or building a controller raised.
-    """
-    keys = [k for k in store.keys if k.startswith("controller.") and k not in _NOT_DESIGN]
-    runs = store.runs
-    label = runs["controller"]
-    if keys:
-        label = label + runs[keys].apply(
-            lambda row: json.dumps([plain(v) for v in row], default=str), axis=1)
-    designs = []
-    for _, group in runs.groupby(label, sort=True):
-        row = group.iloc[0]
-        scenario = store.scenario_for(row)
-        spec = scenario.controller
-        controller = Controller.from_spec(spec)
-        periods = (sorted({float(v) for v in group["controller.sample_period"]})
-                   if "controller.sample_period" in group else [spec.sample_period])
-        designs.append(Design(
-            controller=str(row["controller"]), kind=spec.kind, integrals=spec.integrals,
-            sample_periods=tuple(periods), gains=tuple(spec.gains),
-            tracking_poles=np.roots([1.0, *spec.gains]),
-            observer_poles=observer_error_poles(controller),
-            observer_bandwidth=getattr(controller, "observer_bandwidth", None),
-            torque_limits=tuple(spec.torque_limits)))
-    return designs
-
-
-def format_poles(roots) -> str:
-    """Poles as text: conjugate pairs as ``a ± bj``, repeated ones (equal to 0.1 %, as a
-    computed multiple eigenvalue is) once with their multiplicity, e.g. ``−49.5 (×3)``."""
-    groups: list[list[complex]] = []  # each pole as a + |b|j: a pair's two poles together
-    for r in sorted(np.asarray(roots, dtype=complex), key=lambda r: (-r.real, abs(r.imag))):
-        r = complex(r.real, abs(r.imag))
-        for group in groups:
-            if abs(group[0] - r) <= 1e-3 * max(abs(r), 1e-12):
-                group.append(r)
-                break
-        else:
-            groups.append([r])
-    parts = []
-    for group in groups:
-        mean = complex(np.mean(group))
-        if mean.imag > 1e-3 * abs(mean):
-            text, count = f"{mean.real:.4g} ± {mean.imag:.4g}j", len(group) // 2
-        else:  # a real pole, computed with a tiny imaginary part or none
-            text, count = f"{abs(mean) * np.sign(mean.real):.4g}", len(group)
-        parts.append(text + (f" (×{count})" if count > 1 else ""))
-    return ", ".join(parts).replace("-", "−")
+    return pd.concat([bad.drop(columns="_rank").head(count), ok.head(count)])

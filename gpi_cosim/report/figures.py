@@ -5,11 +5,13 @@ Each function takes a :class:`~gpi_cosim.report.data.Store` and returns a matplo
 figure with nothing to show says so in its axes instead of going missing:
 
 - :func:`sensitivity_figure`: a metric against each swept numeric axis, one line per
-  controller, with its median and 10–90 % band and the success rate;
-- :func:`heatmap_figure`: the median metric over two swept axes, diverged or failed
-  cells marked and the stability boundary drawn;
+  controller, with its median and 10–90 % band over the ok runs, and the fractions of
+  runs ok and lost;
+- :func:`heatmap_figure`: the median metric over two swept axes, cells with lost (○) or
+  diverged or failed (×) runs marked and the boundary of the all-ok cells drawn;
 - :func:`response_figure`: the controllers' responses on the perturbation where the
-  worst run happened, from the sweep's saved traces or simulated again.
+  worst run happened (lost and diverged ones dashed, their status in the legend), from
+  the sweep's saved traces or simulated again.
 
 Imports: errors, sim.loop (``simulate``, to repeat a run), sim.metrics (labels, units),
 report.data.
@@ -23,7 +25,7 @@ import numpy as np
 import pandas as pd
 
 from gpi_cosim.errors import GpiCosimError
-from gpi_cosim.report.data import CONTROLLER_KEYS, Store, plain
+from gpi_cosim.report.data import CONTROLLER_KEYS, VERDICTS, Store, plain
 from gpi_cosim.sim.loop import simulate
 from gpi_cosim.sim.metrics import METRICS
 
@@ -68,7 +70,9 @@ def sensitivity_figure(store: Store, metric: str = "max_abs_error"):
                 top.plot(x, median, marker="o", ms=3, label=name, color=color)
                 top.fill_between(x, low, high, color=color, alpha=0.15)
                 plotted = True
-            bottom.plot(x, success, marker="o", ms=3, color=color, label=name)
+            bottom.plot(x, success, marker="o", ms=3, color=color, label=f"{name}: ok")
+            bottom.plot(x, status_fraction(group, key, "lost"), ls="--", marker="x", ms=4,
+                        color=color, label=f"{name}: lost")
         if plotted:
             top.set_yscale("log")
             top.set_ylabel(f"{METRICS[metric].label} [{store.metric_unit(metric)}] (ok runs)")
@@ -80,7 +84,8 @@ def sensitivity_figure(store: Store, metric: str = "max_abs_error"):
                    "value: nothing to plot" if (runs["status"] == "ok").any() else
                    "no run finished ok: nothing to plot")
         bottom.set_ylim(-0.05, 1.05)
-        bottom.set_ylabel("success rate [fraction ok]")
+        bottom.set_ylabel("fraction of runs ok (solid), lost (dashed)")
+        bottom.legend(fontsize="x-small", ncol=2)
         bottom.set_xlabel(_label(store, key))
         bottom.grid(True, alpha=0.3)
     fig.suptitle(f"Sensitivity of {METRICS[metric].label}: median, 10–90 % band")
@@ -109,15 +114,7 @@ def binned_statistics(group: pd.DataFrame, key: str, metric: str):
     success : list of float
         The fraction of ok runs in each bin.
     """
-    values = group[key].astype(float)
-    if values.nunique() > 25:
-        edges = np.unique(np.quantile(values, np.linspace(0, 1, 11)))
-        bins = pd.cut(values, edges, include_lowest=True)
-        grouped = group.groupby(bins, observed=True)
-        x = [interval.mid for interval in grouped.groups]
-    else:
-        grouped = group.groupby(values)
-        x = list(grouped.groups)
+    x, grouped = _bins(group, key)
     median, low, high, success = [], [], [], []
     for _, cell in grouped:
         ok = cell.loc[cell["status"] == "ok", metric].astype(float)
@@ -126,6 +123,30 @@ def binned_statistics(group: pd.DataFrame, key: str, metric: str):
         high.append(ok.quantile(0.9) if len(ok) else np.nan)
         success.append(float((cell["status"] == "ok").mean()))
     return np.asarray(x, dtype=float), median, low, high, success
+
+
+def _bins(group: pd.DataFrame, key: str):
+    """``(x, grouped)``: ``group`` by each value of ``key``, or by decile bin for over 25
+    values (x, the bins' midpoints)."""
+    values = group[key].astype(float)
+    if values.nunique() > 25:
+        edges = np.unique(np.quantile(values, np.linspace(0, 1, 11)))
+        bins = pd.cut(values, edges, include_lowest=True)
+        grouped = group.groupby(bins, observed=True)
+        return [interval.mid for interval in grouped.groups], grouped
+    grouped = group.groupby(values)
+    return list(grouped.groups), grouped
+
+
+def status_fraction(group: pd.DataFrame, key: str, status: str) -> list[float]:
+    """The fraction of runs of ``status`` per value (or bin) of ``key``, as
+    :func:`binned_statistics` bins them."""
+    _, grouped = _bins(group, key)
+    return [float((cell["status"] == status).mean()) for _, cell in grouped]
+
+
+#: How the heatmap marks a cell that is not all ok: the mark of its worst status.
+CELL_MARKS = {"lost": ("○", "darkorange"), "other": ("×", "red")}
 
 
 def heatmap_figure(store: Store, metric: str = "max_abs_error"):
@@ -149,26 +170,31 @@ def heatmap_figure(store: Store, metric: str = "max_abs_error"):
         runs = store.runs[store.runs["controller"] == name]
         value = np.full((len(ys), len(xs)), np.nan)
         success = np.full((len(ys), len(xs)), np.nan)
+        marks = {}
         for (xv, yv), cell in runs.groupby([x_key, y_key]):
             i, j = np.searchsorted(ys, yv), np.searchsorted(xs, xv)
             ok = cell.loc[cell["status"] == "ok", metric].astype(float)
             value[i, j] = np.log10(ok.median()) if len(ok) and ok.median() > 0 else np.nan
             success[i, j] = (cell["status"] == "ok").mean()
+            others = set(cell["status"]) - {"ok"}
+            if others:
+                marks[i, j] = "lost" if others == {"lost"} else "other"
         image = ax.pcolormesh(np.arange(len(xs) + 1), np.arange(len(ys) + 1), value,
                               cmap="viridis", shading="flat")
         fig.colorbar(image, ax=ax,
                      label=f"log10 {METRICS[metric].label} [{store.metric_unit(metric)}]")
-        bad = np.argwhere(success < 1)
-        for i, j in bad:
-            ax.text(j + 0.5, i + 0.5, "×", ha="center", va="center", color="red", fontsize=14)
+        for (i, j), mark in marks.items():
+            text, color = CELL_MARKS[mark]
+            ax.text(j + 0.5, i + 0.5, text, ha="center", va="center", color=color,
+                    fontsize=14)
         _stability_boundary(ax, success == 1)
         ax.set_xticks(np.arange(len(xs)) + 0.5, [f"{v:g}" for v in xs], rotation=45,
                       fontsize="small")
         ax.set_yticks(np.arange(len(ys)) + 0.5, [f"{v:g}" for v in ys], fontsize="small")
         ax.set_xlabel(_label(store, x_key))
         ax.set_ylabel(_label(store, y_key))
-        ax.set_title(f"{name}  (× diverged or failed, red line: stability boundary)",
-                     fontsize="small")
+        ax.set_title(f"{name}  (○ lost, × diverged or failed; red line: the boundary of "
+                     "the all-ok cells)", fontsize="small")
     return fig
 
 
@@ -185,14 +211,17 @@ def _stability_boundary(ax, stable: np.ndarray) -> None:
 
 
 def _shown_group(store: Store) -> pd.DataFrame:
-    """The runs of the perturbation where the worst ok run happened, one per controller."""
+    """The runs of the perturbation where the worst run that ran to its end (ok or lost,
+    the largest max |e|) happened, one per controller that has a trace there (ok, lost or
+    diverged)."""
     runs = store.runs
     others = [k for k in store.keys if k not in CONTROLLER_KEYS]
-    ok = runs[runs["status"] == "ok"]
-    if ok.empty:
-        return ok
-    worst = ok.loc[ok["max_abs_error"].astype(float).idxmax()]
-    same = ok
+    traced = runs[runs["status"].isin(VERDICTS)]
+    ended = traced[traced["status"] != "diverged"]
+    if ended.empty:
+        return ended
+    worst = ended.loc[ended["max_abs_error"].astype(float).idxmax()]
+    same = traced
     for key in others:
         same = same[same[key].map(lambda v: json.dumps(plain(v)))
                     == json.dumps(plain(worst[key]))]
@@ -213,7 +242,7 @@ def response_figure(store: Store):
     fig, axes = _figure(3, 1, size=(7.5, 8.5))
     if shown.empty:
         for ax in axes[:, 0]:
-            _empty(ax, "no run finished ok: no response to show")
+            _empty(ax, "no run ran to its stop time: no response to show")
         return fig, shown
     try:
         event_times = [e.time for e in store.scenario_for(shown.iloc[0]).events]
@@ -229,7 +258,9 @@ def response_figure(store: Store):
         t = trace["time"]
         if index == 0:
             axes[0][0].plot(t, trace["reference"], "k--", lw=1, label="reference")
-        style = {"label": row["controller"], "color": store.color(row["controller"])}
+        verdict = "" if row["status"] == "ok" else f" ({row['status']})"
+        style = {"label": row["controller"] + verdict, "color": store.color(row["controller"]),
+                 "ls": "-" if row["status"] == "ok" else "--"}
         axes[0][0].plot(t, trace["output"], **style)
         axes[1][0].plot(t, trace["error"], **style)
         axes[2][0].plot(t, trace["control"], **style)

@@ -12,9 +12,11 @@ figures as PNG and the tables as CSV:
   parameter jumps marked;
 - sensitivity: a metric against each swept numeric axis, one line per controller, with
   percentile bands and the success rate;
-- heatmaps over two swept axes with diverged or failed cells marked and the stability
-  boundary drawn;
-- a sortable table of every run with its status and error text.
+- heatmaps over two swept axes with lost and diverged or failed cells marked and the
+  boundary of the all-ok cells drawn;
+- a sortable table of every run with its status and error text, lost runs in orange and
+  the others that did not end ok in red;
+- the verdicts' criterion, :data:`gpi_cosim.sim.verdict.CRITERION`, as the legend.
 
 A sweep that has not finished (fewer runs stored than its manifest plans) is said to
 be incomplete at the top of the page, with the number of missing runs and the
@@ -27,7 +29,8 @@ report writes is checked before anything is drawn, the files are built in a stag
 folder and moved in, ``report.html`` last, all or none
 (:mod:`gpi_cosim.report.publish`), so that a failure leaves the folder as it was.
 
-Imports: errors, sim.metrics, report.data, report.figures, report.publish.
+Imports: errors, sim.metrics, sim.verdict, report.data, report.designs, report.figures,
+report.publish.
 """
 
 from __future__ import annotations
@@ -47,8 +50,6 @@ from gpi_cosim.errors import GpiCosimError
 from gpi_cosim.report.data import (
     Progress,
     Store,
-    design_table,
-    format_poles,
     load_store,
     progress_of,
     reproduce_command,
@@ -56,9 +57,11 @@ from gpi_cosim.report.data import (
     winners,
     worst_runs,
 )
+from gpi_cosim.report.designs import design_table, format_poles
 from gpi_cosim.report.figures import heatmap_figure, response_figure, sensitivity_figure
 from gpi_cosim.report.publish import check_targets, publish, remove_staging, staging_folder
 from gpi_cosim.sim.metrics import METRIC_KEYS
+from gpi_cosim.sim.verdict import CRITERION
 
 # --- the page ----------------------------------------------------------------------------
 
@@ -68,7 +71,8 @@ h1 { font-size: 1.6em; } h2 { border-bottom: 1px solid #ccc; padding-bottom: .2e
 table { border-collapse: collapse; font-size: .85em; }
 th, td { border: 1px solid #ddd; padding: .25em .5em; text-align: right; }
 th { background: #f3f3f3; cursor: pointer; } td.text { text-align: left; }
-tr.bad td { background: #fdecea; } img { max-width: 100%; }
+tr.bad td { background: #fdecea; } tr.lost td { background: #fef5e7; }
+img { max-width: 100%; }
 code { font-size: .85em; word-break: break-all; } footer { color: #666; font-size: .8em; }
 div.wide { overflow-x: auto; }
 div.incomplete, div.failures { border: 2px solid #c0392b; background: #fdecea;
@@ -116,7 +120,8 @@ def _table(frame: pd.DataFrame, css: str = "sortable", bad_status: bool = False)
     head = "".join(f"<th>{html.escape(str(c))}</th>" for c in frame.columns)
     body = []
     for _, row in frame.iterrows():
-        cls = ' class="bad"' if bad_status and row.get("status", "ok") != "ok" else ""
+        status = row.get("status", "ok") if bad_status else "ok"
+        cls = "" if status == "ok" else f' class="{"lost" if status == "lost" else "bad"}"'
         body.append(f"<tr{cls}>" + "".join(_cell(row[c]) for c in frame.columns) + "</tr>")
     return (f'<table class="{css}"><thead><tr>{head}</tr></thead><tbody>'
             + "".join(body) + "</tbody></table>")
@@ -173,15 +178,11 @@ def _plant_section(store: Store, plant: str, index: int, metric: str,
                             folder / f"sensitivity_{stem}.png"),
         "heatmap": _png(heatmap_figure(store, metric), folder / f"heatmap_{stem}.png"),
     }
-    worst = worst_runs(store)
     worst_html = "".join(
         f"<li><b>{html.escape(r['run_id'])}</b> {html.escape(r['controller'])}: "
-        f"{html.escape(r['status'])}"
-        + (f", max |e| = {r['max_abs_error']:.3g} rad" if r["status"] == "ok" else
-           f" — {html.escape(str(r['error'] or ''))}")
-        + f"<br><code>{html.escape(reproduce_command(store, r))}</code></li>"
-        for _, r in worst.iterrows())
-    columns = ["controller", "runs", "ok", "success_rate"] + [
+        f"{_outcome_text(r)}<br><code>{html.escape(reproduce_command(store, r))}</code></li>"
+        for _, r in worst_runs(store).iterrows())
+    columns = ["controller", "runs", "ok", "lost", "diverged", "success_rate"] + [
         f"{m}_{s}" for m in ("max_abs_error", "final_abs_error", "iae", "peak_abs_control")
         for s in ("median", "worst")]
     html_summary = '<div class="wide">' + _table(summary[columns]) + "</div>"
@@ -196,6 +197,21 @@ def _plant_section(store: Store, plant: str, index: int, metric: str,
 <h3>Sensitivity</h3>{figures["sensitivity"]}
 <h3>Heatmaps</h3>{figures["heatmap"]}
 """, summary
+
+
+def _outcome_text(row: pd.Series) -> str:
+    """A run's status as the worst-runs list gives it: ``lost, max |e| = 0.1 rad, final
+    |e| = 0.098 rad — why``, ``diverged at t = 1.2 s, …`` or ``failed — why``."""
+    status = row["status"]
+    text = html.escape(status)
+    if status == "diverged" and not pd.isna(row["diverged_at"]):
+        text += f" at t = {row['diverged_at']:.4g} s"
+    if not pd.isna(row["max_abs_error"]):
+        text += (f", max |e| = {row['max_abs_error']:.3g} rad, final |e| = "
+                 f"{row['final_abs_error']:.3g} rad")
+    if status != "ok" and isinstance(row["error"], str) and row["error"]:
+        text += f" — {html.escape(row['error'])}"
+    return text
 
 
 def _stem(index: int, plant: str) -> str:
@@ -284,6 +300,8 @@ def _write_report(store: Store, metric: str, folder: Path) -> None:
 <p>{len(store.runs)} runs of <code>{html.escape(manifest.get('scenario_file', ''))}</code>:
 {html.escape(progress.counts_text())}. Swept: {swept}.
 Metrics are over the runs that finished ok; the success rate counts the others.</p>
+<p class="legend"><b>Verdicts.</b> {html.escape(CRITERION)} Lost runs are marked in
+orange, the others that did not end ok in red.</p>
 {"".join(sections)}
 <h2>Every run</h2><p>Click a column to sort.</p>
 <div class="wide">{_table(table, bad_status=True)}</div>
@@ -323,5 +341,6 @@ def _banners(progress: Progress) -> str:
         boxes.append(
             f'<div class="failures"><b>{progress.not_ok} of the {progress.stored} runs '
             f"shown did not finish ok: {bad}.</b> They count against the success rates, and "
-            f"are listed, in red, under Worst runs and Every run.{retry}</div>")
+            f"are listed, lost ones in orange and the others in red, under Worst runs and "
+            f"Every run.{retry}</div>")
     return "\n".join(boxes)

@@ -11,10 +11,11 @@ arrays, no lookup by name. What the perturbations do is precomputed before the l
 
 :func:`simulate` runs a scenario: it opens (:func:`open_plant`) and checks
 (:func:`check_perturbations`) the plant, builds the controller (:func:`build_controller`),
-runs :func:`run_loop`, adds the nominal model's derived signals and computes the metrics.
+runs :func:`run_loop`, adds the nominal model's derived signals, computes the metrics and
+gives the verdict (:func:`judge`: ``ok``, ``lost`` or ``diverged``).
 
 Imports: control, errors, models.base, perturbations, fmi.plant, config.schema,
-sim.metrics, sim.recorder, sim.result, sim.schedule; fmi.build and system.master (on
+sim.metrics, sim.recorder, sim.result, sim.schedule, sim.verdict; fmi.build and system.master (on
 first use).
 """
 
@@ -36,10 +37,11 @@ from gpi_cosim.models import MODELS
 from gpi_cosim.models.base import derived_signals, input_quantity
 from gpi_cosim.perturbations import LoopGrid
 from gpi_cosim.perturbations import check_perturbations as check_targets
-from gpi_cosim.sim.metrics import METRIC_KEYS, trace_metrics
+from gpi_cosim.sim.metrics import trace_metrics
 from gpi_cosim.sim.recorder import Recorder
 from gpi_cosim.sim.result import SimulationResult
 from gpi_cosim.sim.schedule import PerturbationSchedule
+from gpi_cosim.sim.verdict import Verdict, default_settle_tolerance, verdict
 
 
 @dataclass(frozen=True)
@@ -88,9 +90,11 @@ class LoopOutcome:
         ``time``, ``reference``, ``output``, ``error``, ``control``,
         ``velocity_estimate`` and every recorded plant variable, up to the last row.
     status : str
-        ``"ok"`` or ``"diverged"``.
+        ``"ok"`` (it reached the stop time; :func:`simulate` then gives the verdict) or
+        ``"diverged"``.
     diverged_at : float or None
-        Time [s] at which |error| first exceeded the limit.
+        Time [s] of the sample at which |error| first exceeded the limit: the last row
+        of ``columns`` (recorded with the input held from the sample before).
     """
 
     columns: dict[str, np.ndarray]
@@ -215,7 +219,8 @@ def _step_rows(plant, controller, grid, targets, signals, schedule, recorder, in
         if j % k == 0:
             y = out[0] * y_scale + y_offset
             if not abs(y - ref[0]) <= limit:  # also catches NaN
-                return j, "diverged", t
+                record(j, u, controller.velocity_estimate, y_measured)  # the crossing row
+                return j + 1, "diverged", t
             if measure is not None:
                 y = y_measured = measure(y, j // k)
             if derivatives:
@@ -330,13 +335,53 @@ def simulate(scenario: Scenario, plant: Plant | None = None,
     for name, values in _plugin_guard(scenario, derived_signals, model, scenario.reference,
                                       trace).items():
         trace[name] = values
-    if outcome.status == "ok":
-        metrics = trace_metrics(trace["time"], trace["error"], trace["control"])
-    else:
-        metrics = dict.fromkeys(METRIC_KEYS, math.nan)
-    metrics["status"] = outcome.status
-    metrics["diverged_at"] = outcome.diverged_at
-    return SimulationResult(trace=trace, metrics=metrics, scenario=scenario)
+    metrics, run_verdict = judge(scenario, trace, outcome.status, outcome.diverged_at)
+    return SimulationResult(trace=trace, metrics=metrics, scenario=scenario,
+                            verdict=run_verdict)
+
+
+def settle_tolerance(scenario: Scenario) -> float:
+    """The scenario's settle tolerance [rad]: ``simulation.settle_tolerance``, or by default
+    :func:`~gpi_cosim.sim.verdict.default_settle_tolerance` of its reference's maneuver."""
+    tolerance = scenario.simulation.settle_tolerance
+    if tolerance is not None:
+        return tolerance
+    return default_settle_tolerance(scenario.reference.initial, scenario.reference.final)
+
+
+def judge(scenario: Scenario, trace: pd.DataFrame, status: str,
+          diverged_at: float | None) -> tuple[dict, Verdict | None]:
+    """The metrics and the status of a run's trace, and the verdict of one that ran to the end.
+
+    A run that reached its stop time (``status`` ``"ok"``) is ``ok`` or ``lost`` by
+    :func:`~gpi_cosim.sim.verdict.verdict` at :func:`settle_tolerance`; a ``diverged`` one
+    keeps ``diverged_at`` [s] and the metrics of the part it ran, up to its last finite
+    row (the crossing row, unless the plant's output was not a number there).
+
+    Returns
+    -------
+    (dict, Verdict or None)
+        :attr:`SimulationResult.metrics`; the verdict (None for a diverged run).
+
+    Raises
+    ------
+    FmuError
+        If a diverged run has no finite row (the plant's first output is not a number).
+    """
+    if status == "diverged":
+        finite = np.isfinite(trace["error"].to_numpy()) & np.isfinite(trace["control"].to_numpy())
+        part = trace.iloc[:int(np.argmin(finite)) if not finite.all() else len(trace)]
+        if part.empty:
+            raise FmuError(f"{scenario.source}: the plant's output "
+                           f"{scenario.plant.roles.output} is not a finite number at "
+                           f"t = {diverged_at:.6g} s; check the FMU and plant.parameters")
+        metrics = trace_metrics(part["time"], part["error"], part["control"])
+        metrics.update(status="diverged", diverged_at=diverged_at)
+        return metrics, None
+    metrics = trace_metrics(trace["time"], trace["error"], trace["control"])
+    run_verdict = verdict(trace["time"], trace["error"], settle_tolerance(scenario))
+    metrics.update(status=run_verdict.status, diverged_at=None)
+    return metrics, run_verdict
 
 
 def _plugin_guard(scenario: Scenario, function, *args):

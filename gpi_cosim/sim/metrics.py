@@ -76,8 +76,11 @@ def peak_abs_control(u) -> float:
 
 
 def rms_control(t, u) -> float:
-    """Root mean square input over the run, sqrt(∫u² dt / T) [N·m, V or N]."""
+    """Root mean square input over the run, sqrt(∫u² dt / T) [N·m, V or N]; over a single
+    instant (a run that diverged at its first sample), |u| there."""
     t = np.asarray(t, dtype=float)
+    if t[-1] == t[0]:
+        return float(np.abs(np.asarray(u, dtype=float)[-1]))
     return float(np.sqrt(np.trapezoid(np.square(u), t) / (t[-1] - t[0])))
 
 

@@ -1,7 +1,7 @@
 """The result of one closed-loop run, in the pattern of python-control's TimeResponseData.
 
 Imports: models.base (the model's figure hooks and input quantity), fmi.units (unit
-labels), config (the Scenario type only).
+labels), config (the Scenario type only), sim.verdict (the Verdict type only).
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from gpi_cosim.models.base import input_quantity, response_style
 
 if TYPE_CHECKING:
     from gpi_cosim.config.load import Scenario
+    from gpi_cosim.sim.verdict import Verdict
 
 
 def input_unit(scenario: Scenario) -> str:
@@ -37,15 +38,21 @@ class SimulationResult:
         [rad/s] and every recorded plant variable.
     metrics : dict
         ``iae``, ``ise``, ``itae``, ``max_abs_error``, ``final_abs_error``,
-        ``peak_abs_control``, ``rms_control`` (NaN unless ``status`` is ``"ok"``),
-        ``status`` and ``diverged_at`` [s or None].
+        ``peak_abs_control``, ``rms_control`` (of the part a ``diverged`` run ran),
+        ``status`` (``"ok"``: it tracks; ``"lost"``: it ran to the end without
+        tracking; ``"diverged"``: it stopped at the divergence limit) and ``diverged_at``
+        [s, the time of the trace's last row, or None].
     scenario : Scenario
         The scenario that produced it.
+    verdict : Verdict or None
+        Why a run that reached its stop time is ``ok`` or ``lost``
+        (:func:`gpi_cosim.sim.verdict.verdict`); None for a ``diverged`` run.
     """
 
     trace: pd.DataFrame
     metrics: dict
     scenario: Scenario
+    verdict: Verdict | None = None
 
     def to_pandas(self) -> pd.DataFrame:
         """The trace as a DataFrame."""
@@ -96,9 +103,11 @@ class SimulationResult:
         for ax in axes:
             ax.grid(True, alpha=0.3)
         m = self.metrics
-        status = m["status"] if m["status"] != "ok" else \
-            f"max |e| = {m['max_abs_error']:.2e} rad, final |e| = {m['final_abs_error']:.2e} rad"
-        fig.suptitle(f"{self.scenario.name}: {status}")
+        status = "" if m["status"] == "ok" else f"{m['status']}, "
+        if m.get("diverged_at") is not None:
+            status += f"at t = {m['diverged_at']:.4g} s, "
+        fig.suptitle(f"{self.scenario.name}: {status}max |e| = {m['max_abs_error']:.2e} rad, "
+                     f"final |e| = {m['final_abs_error']:.2e} rad")
         if path is not None:
             fig.savefig(path, dpi=120)
         return fig

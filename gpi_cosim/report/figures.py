@@ -70,9 +70,9 @@ def sensitivity_figure(store: Store, metric: str = "max_abs_error"):
                 top.plot(x, median, marker="o", ms=3, label=name, color=color)
                 top.fill_between(x, low, high, color=color, alpha=0.15)
                 plotted = True
-            bottom.plot(x, success, marker="o", ms=3, color=color, label=f"{name}: ok")
+            bottom.plot(x, success, marker="o", ms=3, color=color)
             bottom.plot(x, status_fraction(group, key, "lost"), ls="--", marker="x", ms=4,
-                        color=color, label=f"{name}: lost")
+                        color=color)
         if plotted:
             top.set_yscale("log")
             top.set_ylabel(f"{METRICS[metric].label} [{store.metric_unit(metric)}] (ok runs)")
@@ -84,12 +84,20 @@ def sensitivity_figure(store: Store, metric: str = "max_abs_error"):
                    "value: nothing to plot" if (runs["status"] == "ok").any() else
                    "no run finished ok: nothing to plot")
         bottom.set_ylim(-0.05, 1.05)
-        bottom.set_ylabel("fraction of runs ok (solid), lost (dashed)")
-        bottom.legend(fontsize="x-small", ncol=2)
+        bottom.set_ylabel("fraction of runs")
+        bottom.legend(handles=_status_handles(), fontsize="small")
         bottom.set_xlabel(_label(store, key))
         bottom.grid(True, alpha=0.3)
     fig.suptitle(f"Sensitivity of {METRICS[metric].label}: median, 10–90 % band")
     return fig
+
+
+def _status_handles():
+    """The legend of the fraction panels: solid ok, dashed lost (colours: controllers)."""
+    from matplotlib.lines import Line2D
+
+    return [Line2D([], [], color="k", marker="o", ms=3, label="ok (tracks)"),
+            Line2D([], [], color="k", ls="--", marker="x", ms=4, label="lost")]
 
 
 def binned_statistics(group: pd.DataFrame, key: str, metric: str):
@@ -193,8 +201,9 @@ def heatmap_figure(store: Store, metric: str = "max_abs_error"):
         ax.set_yticks(np.arange(len(ys)) + 0.5, [f"{v:g}" for v in ys], fontsize="small")
         ax.set_xlabel(_label(store, x_key))
         ax.set_ylabel(_label(store, y_key))
-        ax.set_title(f"{name}  (○ lost, × diverged or failed; red line: the boundary of "
-                     "the all-ok cells)", fontsize="small")
+        ax.set_title(name, fontsize="small")
+    fig.suptitle("Median over the ok runs; ○: a run lost, ×: a run diverged or failed; "
+                 "red line: the boundary of the all-ok cells", fontsize="small")
     return fig
 
 

@@ -77,7 +77,9 @@ def test_a_diverged_run_exits_1_with_its_time(tmp_path, capsys):
     path = write_scenario(tmp_path, paper_data("single_link", controller__sample_period=0.15))
     assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 1
     metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
-    assert metrics["status"] == "diverged" and metrics["iae"] is None
+    assert metrics["status"] == "diverged" and metrics["iae"] > 0  # of the part it ran
+    trace = pd.read_csv(tmp_path / "o" / "trace.csv")
+    assert metrics["diverged_at"] == trace["time"].iloc[-1]
 
 
 def test_fmus_build_writes_every_plant_as_valid_fmus(tmp_path, capsys):

@@ -146,8 +146,8 @@ def test_baselines_track_the_maneuver():
 def test_a_diverging_run_stops_early_with_its_time():
     result = simulate(scenario("single_link", controller__sample_period=0.15))
     assert result.metrics["status"] == "diverged"
-    assert 0 < result.metrics["diverged_at"] < 2.0
-    assert math.isnan(result.metrics["iae"])
+    assert 0 < result.metrics["diverged_at"] == result.trace["time"].iloc[-1] < 2.0
+    assert math.isfinite(result.metrics["iae"])  # of the part it ran
 
 
 def test_observer_baseline_on_the_fmu():

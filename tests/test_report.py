@@ -1,5 +1,6 @@
 """Robustness reports: complete in the awkward cases, and rendered by a real browser."""
 
+import html
 import re
 import shutil
 import subprocess
@@ -23,6 +24,7 @@ from gpi_cosim.report import (
     winners,
 )
 from gpi_cosim.sim.metrics import METRIC_KEYS
+from gpi_cosim.sim.verdict import CRITERION
 
 ROOT = Path(__file__).resolve().parents[1]
 SERIAL = SweepOptions(executor="serial", progress=False)
@@ -59,8 +61,10 @@ def awkward(tmp_path_factory):
 
 def test_awkward_sweep_still_yields_a_complete_report(awkward):
     statuses = set(pd.read_parquet(awkward / "runs.parquet")["status"])
-    assert {"ok", "diverged", "failed"} <= statuses
+    # GPI m = 1 ends 1.5 s with the offset of the heavier link: lost, not ok
+    assert {"lost", "diverged", "failed"} <= statuses
     page = build_report(awkward).read_text()
+    assert html.escape(CRITERION) in page and '<tr class="lost">' in page
     for heading in ("Summary", "Worst runs", "Responses", "Sensitivity", "Heatmaps",
                     "Every run"):
         assert f">{heading}" in page
@@ -90,14 +94,16 @@ def known_store(tmp_path):
 
     ``a``: 9 ok runs with max |e| = 1, …, 9 rad and IAE ten times that, and one
     diverged run with max |e| = 100 rad that no statistic may count; ``b``: 9 ok runs
-    with max |e| = 11, …, 19 rad and IAE = 1, …, 9 rad·s. So ``a`` wins on max |e|
-    (median 5 vs 15), ``b`` on IAE (median 5 vs 50), and 90 % and 100 % succeed.
+    with max |e| = 11, …, 19 rad and IAE = 1, …, 9 rad·s, and one lost run with the
+    smallest values of all, which must not win either. So ``a`` wins on max |e| (median
+    5 vs 15), ``b`` on IAE (median 5 vs 50), and 90 % of each succeed.
     """
     k = np.arange(1.0, 10.0)
     rows = [{"controller": "a", "status": "ok", "max_abs_error": v, "iae": 10 * v} for v in k]
     rows.append({"controller": "a", "status": "diverged", "max_abs_error": 100.0,
                  "iae": 0.01})
     rows += [{"controller": "b", "status": "ok", "max_abs_error": 10 + v, "iae": v} for v in k]
+    rows.append({"controller": "b", "status": "lost", "max_abs_error": 1e-3, "iae": 1e-3})
     runs = pd.DataFrame(rows)
     for metric in METRIC_KEYS:
         if metric not in runs:
@@ -109,15 +115,17 @@ def known_store(tmp_path):
 def test_summary_and_winners_follow_the_runs_by_construction(tmp_path):
     summary = summary_table(known_store(tmp_path)).set_index("controller")
     a, b = summary.loc["a"], summary.loc["b"]
-    assert (a["runs"], a["ok"], a["success_rate"]) == (10, 9, 0.9)
-    assert (b["runs"], b["ok"], b["success_rate"]) == (9, 9, 1.0)
+    assert (a["runs"], a["ok"], a["lost"], a["diverged"], a["success_rate"]) == \
+        (10, 9, 0, 1, 0.9)
+    assert (b["runs"], b["ok"], b["lost"], b["diverged"], b["success_rate"]) == \
+        (10, 9, 1, 0, 0.9)
     assert (a["max_abs_error_median"], a["max_abs_error_worst"]) == (5.0, 9.0)  # not 100
     assert (b["max_abs_error_median"], b["max_abs_error_worst"]) == (15.0, 19.0)
     assert (a["iae_median"], b["iae_median"]) == (50.0, 5.0)
     sentences = winners(summary.reset_index())
     assert sentences == ["IAE: <b>b</b> (median 5 rad·s vs a 50)",
                          "max |e|: <b>a</b> (median 5 rad vs b 15)",
-                         "success rate: a 90%, b 100%"]
+                         "success rate: a 90% (1 diverged), b 90% (1 lost)"]
     assert winners(summary.reset_index().iloc[:1]) == [
         "only one controller was swept: nothing to compare"]
 
@@ -141,17 +149,20 @@ def test_worst_run_command_reproduces_it(awkward, tmp_path):
     store = load_store(awkward)
     from gpi_cosim.report import reproduce_command, worst_runs
 
-    ok = worst_runs(store).query("status == 'ok'").iloc[0]
-    command = reproduce_command(store, ok).replace(f"out/{ok['run_id']}", str(tmp_path / "r"))
-    import shlex
+    for status in ("lost", "diverged"):  # the run and its verdict, repeated
+        run = worst_runs(store).query(f"status == '{status}'").iloc[0]
+        command = reproduce_command(store, run).replace(f"out/{run['run_id']}",
+                                                        str(tmp_path / status))
+        import shlex
 
-    from gpi_cosim.cli import main
+        from gpi_cosim.cli import main
 
-    assert main(shlex.split(command)[1:]) == 0
-    import json
+        assert main(shlex.split(command)[1:]) == 1  # not ok
+        import json
 
-    metrics = json.loads((tmp_path / "r" / "metrics.json").read_text())
-    assert metrics["max_abs_error"] == pytest.approx(ok["max_abs_error"], rel=1e-12)
+        metrics = json.loads((tmp_path / status / "metrics.json").read_text())
+        assert metrics["status"] == status
+        assert metrics["max_abs_error"] == pytest.approx(run["max_abs_error"], rel=1e-12)
 
 
 def chromium():

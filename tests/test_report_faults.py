@@ -198,7 +198,9 @@ def test_a_killed_sweep_is_reported_with_its_journal_counted(tmp_path, capsys):
     assert main(shlex.split(finish)[1:] + ["--serial"]) == 0
     capsys.readouterr()
     assert main(["report", str(out)]) == 0
-    assert one_line(capsys, "out").endswith(": 20 runs: 20 ok")
+    # GPI m = 1 against a heavier link than its model holds an offset that grows with the
+    # mismatch: 0.107 and 0.121 rad at m = 0.58 and 0.59 kg, past 2 % of 3π/2 (0.094 rad)
+    assert one_line(capsys, "out").endswith(": 20 runs: 18 ok, 2 lost")
 
 
 def test_a_store_with_no_plan_size_is_not_called_incomplete(finished, tmp_path, capsys):

@@ -194,11 +194,11 @@ def test_serial_processes_and_dask_give_bitwise_identical_tables(tmp_path, dask_
     workers = {r["_worker"] for r in rows}
     assert len(workers) == 2
     assert len({r["_plant_dir"] for r in rows}) == len(workers)
-    # diverged runs carry the time, not NaN metrics as if they were results
+    # diverged runs carry the time and the metrics of the part they ran
     frame = table(tmp_path / "serial")
     diverged = frame[frame.status == "diverged"]
     assert (diverged["controller.sample_period"] == 0.15).all()
-    assert diverged["iae"].isna().all() and diverged["diverged_at"].notna().all()
+    assert diverged["iae"].notna().all() and diverged["diverged_at"].notna().all()
     assert frame[frame.status == "ok"][["iae", "max_abs_error"]].notna().all().all()
 
 
@@ -286,7 +286,8 @@ def test_an_error_inside_a_run_is_recorded_as_failed_with_its_message(tmp_path, 
     data["events"] = [{"time": 0.3, "parameter": "m", "factor": 1.5}]
     data["sweep"] = {"grid": {"events[0].factor": [1.5, 2.0]}}
     summary = run_sweep(load_scenario(data, name="bad_step"), tmp_path / "s", SERIAL)
-    assert summary.counts == {"ok": 1, "diverged": 0, "failed": 1, "timeout": 0, "killed": 0}
+    assert summary.counts == {"ok": 1, "lost": 0, "diverged": 0, "failed": 1, "timeout": 0,
+                              "killed": 0}
     frame = table(tmp_path / "s").set_index("events[0].factor")
     assert frame.loc[2.0, "status"] == "failed"
     assert frame.loc[2.0, "error"] == "plant.fmu: doStep returned fmi2Error at t = 0.3 s (test)"

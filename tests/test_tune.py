@@ -52,6 +52,7 @@ chi = {CHI}
 wn = 10.0
 [simulation]
 stop_time = {STOP}
+settle_tolerance = 1.0  # every design's runs count: the test is of the search
 """
 
 MASS_JUMP = """
@@ -158,7 +159,10 @@ def test_tuned_gpi_beats_the_paper_design_on_a_mass_jump_set(tmp_path, capsys):
     with capsys.disabled():
         print(f"\nmass jump 0.5-1.5: worst max |e| paper {paper:.4g} rad, tuned {tuned:.4g} "
               f"rad ({result.best.values})")
-    assert math.isfinite(paper) and tuned < paper
+    # the paper's design leaves offsets past the tolerance after the jumps: lost, +inf;
+    # the tune finds a design that tracks every run
+    assert paper == math.inf and result.initial.counts["lost"] == 2
+    assert math.isfinite(tuned) and result.best.counts["ok"] == 3
 
 
 def test_reduce_objective_counts_bad_runs_as_infinite():

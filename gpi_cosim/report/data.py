@@ -493,8 +493,9 @@ def worst_runs(store: Store, count: int = 5) -> pd.DataFrame:
     diverged and the lost ones, the largest final |e| first), then the ``count`` ok runs
     with the largest max |e|."""
     runs = store.runs
-    rank = runs["status"].map({"diverged": 1, "lost": 2}).fillna(0)
-    bad = runs[runs["status"] != "ok"].assign(_rank=rank).sort_values(
-        ["_rank", "final_abs_error"], ascending=[True, False], kind="stable")
+    bad = runs[runs["status"] != "ok"]
+    rank = bad["status"].map({"diverged": 1, "lost": 2}).fillna(0).to_numpy()
+    final = bad["final_abs_error"].astype(float).fillna(-np.inf).to_numpy()
+    bad = bad.iloc[np.lexsort((-final, rank))]
     ok = runs[runs["status"] == "ok"].sort_values("max_abs_error", ascending=False)
-    return pd.concat([bad.drop(columns="_rank").head(count), ok.head(count)])
+    return pd.concat([bad.head(count), ok.head(count)])

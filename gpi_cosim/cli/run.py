@@ -70,7 +70,7 @@ def run_command(args: argparse.Namespace) -> int:
     Returns
     -------
     int
-        0 if the run is ``ok``, 1 if it diverged.
+        0 if the run is ``ok`` (it tracks), 1 if it is ``lost`` or ``diverged``.
     """
     from gpi_cosim.sim.loop import simulate
     from gpi_cosim.sim.result import input_unit
@@ -94,4 +94,6 @@ def run_command(args: argparse.Namespace) -> int:
     print(f"{scenario.name}: {len(result.trace)} rows, h = {scenario.controller.sample_period:g}"
           f" s -> {out}/")
     print(metrics_table(result.metrics, input_unit(result.scenario)))
+    if result.verdict is not None and result.verdict.reason:
+        print(f"  {result.metrics['status']}: {result.verdict.reason}")
     return 0 if result.metrics["status"] == "ok" else 1

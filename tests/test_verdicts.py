@@ -189,3 +189,22 @@ def test_a_lost_or_diverged_run_never_wins_the_tune_objective(seed):
 
 def test_the_readme_states_the_criterion():
     assert CRITERION in " ".join(README.read_text().split())
+
+
+@pytest.mark.parametrize("rows", [2, 10, 500])
+def test_a_run_that_diverged_on_a_not_a_number_keeps_the_metrics_before_it(rows):
+    from gpi_cosim.errors import FmuError
+    from gpi_cosim.sim.loop import judge
+
+    s = paper_scenario("single_link")
+    t = np.arange(rows) * 1e-3
+    e, u = np.linspace(0.0, 1.0, rows), np.full(rows, 2.0)
+    e[-1] = math.nan  # the plant's output was NaN at the crossing sample
+    trace = pd.DataFrame({"time": t, "error": e, "control": u})
+    metrics, verdict = judge(s, trace, "diverged", float(t[-1]))
+    assert verdict is None and metrics["diverged_at"] == t[-1]
+    assert metrics["max_abs_error"] == metrics["final_abs_error"] == e[-2]
+    assert metrics["iae"] == pytest.approx(e[-2] * t[-2] / 2)  # a ramp's triangle
+    assert metrics["rms_control"] == pytest.approx(2.0)
+    with pytest.raises(FmuError, match="not a finite number at t = 0 s"):
+        judge(s, trace.iloc[:1].assign(error=math.nan), "diverged", 0.0)

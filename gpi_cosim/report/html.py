@@ -200,18 +200,19 @@ def _plant_section(store: Store, plant: str, index: int, metric: str,
 
 
 def _outcome_text(row: pd.Series) -> str:
-    """A run's status as the worst-runs list gives it: ``lost, max |e| = 0.1 rad, final
-    |e| = 0.098 rad — why``, ``diverged at t = 1.2 s, …`` or ``failed — why``."""
+    """A run's status as the worst-runs list gives it: ``ok, max |e| = 0.1 rad, final
+    |e| = 0.01 rad``, ``lost, max |e| = 0.1 rad — why``, ``diverged at t = 1.2 s, …`` or
+    ``failed — why``."""
     status = row["status"]
     text = html.escape(status)
     if status == "diverged" and not pd.isna(row["diverged_at"]):
         text += f" at t = {row['diverged_at']:.4g} s"
+    reason = row["error"] if status != "ok" and isinstance(row["error"], str) else ""
     if not pd.isna(row["max_abs_error"]):
-        text += (f", max |e| = {row['max_abs_error']:.3g} rad, final |e| = "
-                 f"{row['final_abs_error']:.3g} rad")
-    if status != "ok" and isinstance(row["error"], str) and row["error"]:
-        text += f" — {html.escape(row['error'])}"
-    return text
+        text += f", max |e| = {row['max_abs_error']:.3g} rad"
+        if not reason:  # a lost run's reason gives its final |e| or its growth
+            text += f", final |e| = {row['final_abs_error']:.3g} rad"
+    return text + (f" — {html.escape(reason)}" if reason else "")
 
 
 def _stem(index: int, plant: str) -> str:

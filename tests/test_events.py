@@ -309,7 +309,8 @@ def test_gpi_driving_the_link_into_the_stop_holds_it_there(hard_stop, parameters
     """The reference ends 0.3 rad beyond the stop (4.3 rad against theta_stop = 4 rad).
 
     The stop bounds the error near that gap, far inside the divergence limit (2 pi), so
-    the run finishes ok with the link held against the stop. The GPI's structural
+    the run reaches its stop time with the link held against the stop: not diverged, but
+    lost, the gap far outside its settle tolerance (2 % of the maneuver). The GPI's structural
     velocity estimate integrates the nominal model, which knows no stop: with e held
     near -gap, v = w' = -k2 w - k1 e - k0 int(e) settles on the ramp w' = -k0 e / k2,
     so the estimate winds up at that rate while the link is at rest, and the torque
@@ -319,7 +320,8 @@ def test_gpi_driving_the_link_into_the_stop_holds_it_there(hard_stop, parameters
     s = load_scenario(scenario(tmp_path, hard_stop[2], kind, 4.3, "into-the-stop"))
     result = simulate(s)
     m = result.metrics
-    assert m["status"] == "ok", m
+    assert m["status"] == "lost" and result.verdict.tolerance == pytest.approx(
+        0.02 * (4.3 - math.pi)), m
     t, output, error, control, estimate = (result.trace[c].to_numpy() for c in (
         "time", "output", "error", "control", "velocity_estimate"))
     assert output.max() <= p["theta_stop"] + 1e-9

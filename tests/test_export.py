@@ -94,7 +94,9 @@ def test_the_exported_controller_closes_the_same_loop(name, variant, perturbed, 
     assert difference["control"] <= 1e-9 * peak
     if variant == "saturation":  # the limit did bind, in both
         assert peak == pytest.approx(LIMITS[name])
-    assert python.metrics["status"] == "ok"
+    # it reached its stop time; lost where GPI m = 1 keeps an offset after the perturbation
+    # or the saturated pendulum falls
+    assert python.metrics["status"] in ("ok", "lost")
 
 
 def test_fmi3_is_the_same_controller(exported):

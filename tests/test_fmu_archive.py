@@ -192,7 +192,8 @@ def test_a_raised_limit_reaches_every_path_that_opens_the_plant(command, tmp_pat
     argv = [command, str(scenario)]
     argv += ["--out", str(tmp_path / "out")] if command != "check" else []
     argv += ["--workers", "2"] if command == "sweep" else []
-    assert main(argv) == 0, capsys.readouterr().err
+    # run exits 1: the bomb's loop is lost (its link starts hanging, π from the reference)
+    assert main(argv) == (1 if command == "run" else 0), capsys.readouterr().err
     assert list(fresh_tmpdir.iterdir()) == []
 
 

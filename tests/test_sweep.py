@@ -183,7 +183,7 @@ def test_serial_processes_and_dask_give_bitwise_identical_tables(tmp_path, dask_
     assert serial.num_rows == 40 and serial.column("run_id").to_pylist() == \
         sorted(r.run_id for r in plan.runs)
     statuses = set(serial.column("status").to_pylist())
-    assert statuses == {"ok", "diverged"}
+    assert statuses == {"ok", "lost", "diverged"}  # lost: GPI m = 1's offsets after the jumps
     for name in ("processes", "dask"):
         other = pq.read_table(tmp_path / name / "runs.parquet")
         assert other.equals(serial), name
@@ -370,7 +370,8 @@ def faulty_scenario(fmu: Path, zipped: dict, name="faulty"):
 
 CASES = {"plant.parameters.m": [0.4, 0.5, 0.6, 0.45, 0.52, 0.7],
          "plant.parameters.hang": [0.0, 0.0, 0.0, 1.0, 0.0, 0.0]}
-EXPECTED = {0.4: "ok", 0.5: "ok", 0.6: "failed", 0.45: "timeout", 0.52: "ok", 0.7: "failed"}
+#: m = 0.4 kg against the model's 0.5: GPI m = 1 ends with an offset past its tolerance
+EXPECTED = {0.4: "lost", 0.5: "ok", 0.6: "failed", 0.45: "timeout", 0.52: "ok", 0.7: "failed"}
 
 
 def check_isolated(out, fmu):
@@ -394,7 +395,8 @@ def test_crashing_and_hanging_runs_are_recorded_and_the_sweep_goes_on(tmp_path, 
     summary = run_sweep(plan, tmp_path / "local",
                         SweepOptions(executor="processes", workers=2, timeout=3.0,
                                      progress=False))
-    assert summary.counts == {"ok": 3, "diverged": 0, "failed": 2, "timeout": 1, "killed": 0}
+    assert summary.counts == {"ok": 2, "lost": 1, "diverged": 0, "failed": 2, "timeout": 1,
+                              "killed": 0}
     check_isolated(tmp_path / "local", faulty_fmu)
     # resuming tries the timed-out run again (a larger --timeout may let it finish),
     # and only that one; the table keeps one row per run
@@ -708,7 +710,9 @@ def test_a_sweep_over_a_components_parameter_is_identical_in_processes_and_dask(
     run_sweep(plan, tmp_path / "dask", SweepOptions(
         executor="dask", scheduler=dask_cluster.scheduler_address, progress=False))
     frame = table(tmp_path / "processes")
-    assert (frame.status == "ok").all()
+    # only the exact model (R = 1) ends within tolerance: 0.34 to 0.96 rad off otherwise
+    assert frame.set_index("plant.parameters.motor.R")["status"].to_dict() == \
+        {0.8: "lost", 1.0: "ok", 1.2: "lost", 1.5: "lost"}
     errors = frame.sort_values("plant.parameters.motor.R")["max_abs_error"].to_numpy()
     assert errors[1] < min(errors[0], errors[2])  # the exact model (R = 1) tracks best
     assert (tmp_path / "dask" / "runs.parquet").read_bytes() == \

@@ -72,8 +72,8 @@ BAD = [
 def test_a_bad_system_is_one_line_naming_the_key(plant, error, message):
     def run():
         return simulate(load_scenario(arm_system(**plant)))
-    if error is None:
-        assert run().metrics["status"] == "ok"
+    if error is None:  # it runs; GPI m = 1 keeps an offset after the 50 % mass jump
+        assert run().metrics["status"] == "lost"
         return
     with pytest.raises(error, match=message) as raised:
         run()
@@ -441,7 +441,8 @@ def test_strict_turns_a_schema_warning_into_one_line(motor_arm_ssd, tmp_path, ca
                         '[reference]\ninitial = 0.0\nfinal = 0.5\nt_end = 0.5\n'
                         '[controller.model]\nkind = "dc_motor"\nJ = 0.0\nR = 1.5\nk = 0.5\n'
                         'L = 0.04\nm = 0.5\nl = 0.4\n[simulation]\nstop_time = 0.6\n')
-    assert main(["run", str(scenario), "--out", str(tmp_path / "lax")]) == 0
+    # it runs (exit 1: the loop is lost, 0.31 rad off its 0.5 rad maneuver); 2 would refuse
+    assert main(["run", str(scenario), "--out", str(tmp_path / "lax")]) == 1
     warned = capsys.readouterr().err
     assert "gpi-cosim: warning:" in warned and f"{ssd.name}:" in warned and "colour" in warned
     assert main(["run", str(scenario), "--out", str(tmp_path / "strict"), "--strict"]) == 2

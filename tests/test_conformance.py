@@ -210,6 +210,7 @@ l = 0.4
 g = 9.8
 [simulation]
 stop_time = 0.3
+settle_tolerance = 1.0  # rad: the trace is compared, not judged (0.3 s ends mid-maneuver)
 """
 
 

@@ -21,15 +21,18 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from gpi_cosim.config.plugin import is_user_model_kind, user_model
 from gpi_cosim.config.reader import Reader, parameter_unit
 from gpi_cosim.config.schema import ControllerSpec, PlantSpec
 from gpi_cosim.control import CONTROLLERS, Controller
 from gpi_cosim.control.design import (
-    damped_design,
+    damped_coefficients,
+    in_both_times,
     poles_design,
+    repeated_pole_coefficients,
     require_hurwitz,
-    to_physical_time,
 )
 from gpi_cosim.errors import ScenarioError
 from gpi_cosim.fmi.units import label_unit
@@ -137,29 +140,29 @@ def _gains(read: Reader, table: dict, model, order: int, integrals: int) -> tupl
     if len(given) > 1 or (given and any(k in design for k in ("chi", "wn", "beta"))):
         raise read.error("controller.design", "give one of (chi, wn, beta), gains, poles or "
                          "bandwidth")
+    degree = order + integrals
     try:
         if given == ["bandwidth"]:  # in physical time, whatever design.time says
             bandwidth = read.number(design, "bandwidth", "controller.design", positive=True)
             time = "physical"
-            gains = poles_design([-bandwidth] * (order + integrals))
+            own = repeated_pole_coefficients(bandwidth, degree)
         elif given:
-            gains = _listed_design(read, given[0], design[given[0]], order, integrals)
+            own = _listed_design(read, given[0], design[given[0]], order, integrals)
         else:
-            gains = damped_design(read.number(design, "chi", "controller.design", 0.85),
-                                  read.number(design, "wn", "controller.design", 2.0),
-                                  read.number(design, "beta", "controller.design", 2.0),
-                                  integrals, order)
+            own = damped_coefficients(read.number(design, "chi", "controller.design", 0.85),
+                                      read.number(design, "wn", "controller.design", 2.0),
+                                      read.number(design, "beta", "controller.design", 2.0),
+                                      integrals, order)
         # p(s) in both times: the margin is relative, but each rounds its own way
-        other = to_physical_time(gains, model.natural_frequency ** (1 if time == "normalized"
-                                                                    else -1))
-        both = {time: gains, "physical" if time == "normalized" else "normalized": other}
-        gains = both["physical"]
+        both = in_both_times(own, time, model.natural_frequency)
     except (OverflowError, ArithmeticError):
         raise read.error("controller.design", "the gains overflow; choose smaller values") \
             from None
-    if not all(math.isfinite(k) for k in gains):
-        raise read.error("controller.design", f"the gains {gains} are not finite; choose "
-                         "smaller values")
+    gains = tuple(float(k) for k in both["physical"])
+    for name, coefficients in both.items():
+        if not np.all(np.isfinite(coefficients)):
+            raise read.error("controller.design", f"the gains {tuple(coefficients.tolist())} "
+                             f"in {name} time are not finite; choose smaller values")
     try:
         for name, coefficients in both.items():
             require_hurwitz(coefficients, time=name)

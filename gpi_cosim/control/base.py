@@ -162,6 +162,34 @@ class Controller(abc.ABC):
         return cls(spec.model, spec.gains, options, **arguments)
 
     @classmethod
+    def gain_checks(cls, order: int,
+                    bandwidth: float | None) -> tuple[tuple[int, float], ...] | None:
+        """What the constructor refuses of valid, Hurwitz gains, as polynomial checks.
+
+        A sweep plan checks many designs at once
+        (:func:`gpi_cosim.control.design.hurwitz_refusals`) instead of building each
+        kind: it may only when the kind states every refusal of its constructor that
+        depends on the gains' values. Each ``(count, tolerance)`` says that
+        ``s^count + gains[0] s^(count−1) + … + gains[count−1]`` (physical time) must be
+        Hurwitz with that relative margin, or the constructor raises.
+
+        Parameters
+        ----------
+        order : int
+            The nominal model's order n.
+        bandwidth : float or None
+            ``controller.design.bandwidth`` [rad/s], if the design gives one.
+
+        Returns
+        -------
+        tuple of (int, float), or None
+            ``()``: no refusal depends on the gains; None (the default): not stated,
+            so each design is built alone. A subclass whose constructor refuses more
+            must say so here.
+        """
+        return None
+
+    @classmethod
     def default_integrals(cls, order: int) -> int:
         """``controller.integrals`` when the scenario does not say: n − 1, which absorb
         the estimates' error from unknown initial conditions."""

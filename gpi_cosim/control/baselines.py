@@ -26,6 +26,11 @@ class MeasuredVelocityController(LinearizingController):
 
     needs_velocity = True
 
+    @classmethod
+    def gain_checks(cls, order: int, bandwidth: float | None) -> tuple:
+        """None of the constructor's refusals depends on the gains' values."""
+        return ()
+
     def _rates(self, y, measured, jets):
         return measured
 
@@ -37,6 +42,11 @@ class BackwardDifferenceController(LinearizingController):
     A derivative whose difference needs more samples than have been taken is zero
     (the first sample takes zero velocity).
     """
+
+    @classmethod
+    def gain_checks(cls, order: int, bandwidth: float | None) -> tuple:
+        """None of the constructor's refusals depends on the gains' values."""
+        return ()
 
     def _reset(self) -> None:
         super()._reset()

@@ -35,6 +35,35 @@ from gpi_cosim.errors import ScenarioError
 HURWITZ_TOLERANCE = 1e-6
 
 
+def damped_coefficients(chi, wn, beta, integrals: int = 1, order: int = 2) -> np.ndarray:
+    """Coefficients of ``(s² + 2 χ ωn s + ωn²)(s + β)^(n+m−2)``, one row per design.
+
+    Each design's arithmetic is elementwise products and sums in a fixed order, so a
+    batch of designs gives the same bits, row by row, as each design alone
+    (:func:`damped_design`).
+
+    Parameters
+    ----------
+    chi, wn, beta : float or array_like
+        Damping ratio χ [-], natural frequency ωn and real pole β [rad per time unit];
+        arrays broadcast together (N designs).
+    integrals, order : int
+        m and n, as for :func:`damped_design`.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(..., max(n + m, 2))``: ``(k_{n+m−1}, …, k_0)`` of each design.
+    """
+    chi, wn, beta = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (chi, wn, beta)))
+    with np.errstate(over="ignore", invalid="ignore"):
+        poly = [np.ones_like(wn), 2 * chi * wn, wn * wn]
+        for _ in range(order + integrals - 2):  # times (s + β): c_i += β c_(i−1)
+            poly = [poly[0]] + [poly[i] + beta * poly[i - 1] for i in range(1, len(poly))] + \
+                [beta * poly[-1]]
+    return np.stack(poly[1:], axis=-1)
+
+
 def damped_design(chi: float, wn: float, beta: float, integrals: int = 1,
                   order: int = 2) -> tuple[float, ...]:
     """Coefficients of ``(s² + 2 χ ωn s + ωn²)(s + β)^(n+m−2)``.
@@ -55,17 +84,40 @@ def damped_design(chi: float, wn: float, beta: float, integrals: int = 1,
     Returns
     -------
     tuple of float
-        ``(k_{n+m−1}, …, k_0)``, in the time unit of ``wn`` and ``beta``.
+        ``(k_{n+m−1}, …, k_0)``, in the time unit of ``wn`` and ``beta`` (inf or nan
+        where they overflow).
 
     Examples
     --------
     >>> [round(k, 6) for k in damped_design(0.85, 2.0, 2.0)]
     [5.4, 10.8, 8.0]
     """
-    poly = np.array([1.0, 2 * chi * wn, wn**2])
-    for _ in range(order + integrals - 2):
-        poly = np.polymul(poly, [1.0, beta])
-    return tuple(float(k) for k in poly[1:])
+    return tuple(float(k) for k in damped_coefficients(chi, wn, beta, integrals, order))
+
+
+def repeated_pole_coefficients(bandwidth, degree: int) -> np.ndarray:
+    """Coefficients of ``(s + bandwidth)^degree``, one row per bandwidth, computed as
+    :func:`damped_coefficients` is (the same bits for a batch as for one).
+
+    Parameters
+    ----------
+    bandwidth : float or array_like
+        The repeated pole's distance [rad per time unit], N values.
+    degree : int
+        The polynomial's degree (>= 1).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(..., degree)``.
+    """
+    bandwidth = np.asarray(bandwidth, dtype=float)
+    with np.errstate(over="ignore", invalid="ignore"):
+        poly = [np.ones_like(bandwidth)]
+        for _ in range(degree):
+            poly = [poly[0]] + [poly[i] + bandwidth * poly[i - 1] for i in range(1, len(poly))] \
+                + [bandwidth * poly[-1]]
+    return np.stack(poly[1:], axis=-1)
 
 
 def poles_design(poles: Sequence[complex]) -> tuple[float, ...]:
@@ -107,6 +159,38 @@ def to_physical_time(gains: Sequence[float], natural_frequency: float) -> tuple[
     return tuple(k * natural_frequency ** (j + 1) for j, k in enumerate(gains))
 
 
+def in_both_times(coefficients, time: str, natural_frequency: float) -> dict:
+    """A design's coefficients in its own time and in the other one.
+
+    Parameters
+    ----------
+    coefficients : array_like
+        Shape ``(..., d)``: ``(k_{d−1}, …, k_0)`` in ``time``, one row per design.
+    time : str
+        ``"normalized"`` (τ = ω0 t) or ``"physical"``.
+    natural_frequency : float
+        ω0 [rad/s] of the nominal model.
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        ``{time: coefficients, other time: scaled}``, the design's own time first; the
+        coefficient of ``s^(d−j)`` scales by ``ω0^(±j)`` as :func:`to_physical_time`
+        does, with the same factors for every row (so the same bits as one design alone).
+
+    Raises
+    ------
+    OverflowError
+        If a factor ``ω0^(±j)`` overflows.
+    """
+    coefficients = np.asarray(coefficients, dtype=float)
+    base = natural_frequency ** (1 if time == "normalized" else -1)
+    factors = np.array([base ** (j + 1) for j in range(coefficients.shape[-1])])
+    with np.errstate(over="ignore", invalid="ignore"):
+        other = coefficients * factors
+    return {time: coefficients, "physical" if time == "normalized" else "normalized": other}
+
+
 def hurwitz_roots(gains: Sequence[float],
                   tolerance: float = HURWITZ_TOLERANCE) -> np.ndarray | None:
     """The roots of ``p(s)`` when it is not Hurwitz with the margin, else ``None``.
@@ -129,6 +213,52 @@ def hurwitz_roots(gains: Sequence[float],
     roots = np.roots(np.concatenate(([1.0], np.asarray(gains, dtype=float))))
     margin = tolerance * float(np.max(np.abs(roots))) if roots.size else 0.0
     return None if np.all(roots.real < -margin) else roots
+
+
+def hurwitz_refusals(coefficients, tolerance: float = HURWITZ_TOLERANCE,
+                     chunk: int = 4096) -> np.ndarray:
+    """Which of N polynomials :func:`hurwitz_roots` refuses, by stacked eigenvalue calls.
+
+    Row i is refused exactly when ``hurwitz_roots(coefficients[i], tolerance)`` is not
+    None: the roots are the eigenvalues of the same companion matrix that
+    :func:`numpy.roots` builds, from one :func:`numpy.linalg.eigvals` call per
+    ``chunk`` rows (memory bounded by ``chunk``·d²), and compared the same way. A
+    polynomial with a zero constant term has the root 0 (which numpy.roots splits off),
+    and is refused; a non-finite one is refused too (numpy.roots cannot take it).
+
+    Parameters
+    ----------
+    coefficients : array_like
+        Shape ``(N, d)``: ``(k_{d−1}, …, k_0)`` of each monic polynomial of degree d.
+    tolerance : float
+        Relative margin [-], as for :func:`hurwitz_roots`.
+    chunk : int
+        Rows per eigenvalue call.
+
+    Returns
+    -------
+    numpy.ndarray of bool
+        Shape ``(N,)``: True where the polynomial is not Hurwitz with the margin.
+
+    Examples
+    --------
+    >>> hurwitz_refusals([(6.0, 11.0, 6.0), (3.0, 1.0, 3.0), (1.0, 0.0, 0.0)]).tolist()
+    [False, True, True]
+    """
+    coefficients = np.asarray(coefficients, dtype=float)
+    count, degree = coefficients.shape
+    refused = ~np.all(np.isfinite(coefficients), axis=1) | (coefficients[:, -1] == 0)
+    for start in range(0, count, chunk):
+        rows = np.flatnonzero(~refused[start:start + chunk]) + start
+        if not rows.size:
+            continue
+        companion = np.zeros((rows.size, degree, degree))
+        companion[:, 0, :] = -coefficients[rows]
+        companion[:, np.arange(1, degree), np.arange(degree - 1)] = 1.0
+        roots = np.linalg.eigvals(companion)
+        margin = tolerance * np.max(np.abs(roots), axis=1)
+        refused[rows] = ~np.all(roots.real < -margin[:, None], axis=1)
+    return refused
 
 
 def format_polynomial(gains: Sequence[float]) -> str:

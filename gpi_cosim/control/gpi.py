@@ -70,6 +70,11 @@ class GPIController(LinearizingController):
             "", choices=RECONSTRUCTORS),
     }
 
+    @classmethod
+    def gain_checks(cls, order: int, bandwidth: float | None) -> tuple:
+        """None of the constructor's refusals depends on the gains' values."""
+        return ()
+
     def __init__(self, model: NominalModel, gains: Sequence[float], options: ControllerOptions,
                  reconstructor: str = "auto"):
         if reconstructor not in RECONSTRUCTORS:

@@ -92,6 +92,11 @@ class GPIObserverController(LinearizingController):
     }
 
     @classmethod
+    def gain_checks(cls, order: int, bandwidth: float | None) -> tuple:
+        """None of the constructor's refusals depends on the gains' values."""
+        return ()
+
+    @classmethod
     def default_integrals(cls, order: int) -> int:
         """0: the observer absorbs what integrals of e would."""
         return 0

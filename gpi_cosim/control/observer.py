@@ -167,6 +167,12 @@ class ObserverController(LinearizingController):
             argument="initial_velocity"),
     }
 
+    @classmethod
+    def gain_checks(cls, order: int, bandwidth: float | None) -> tuple:
+        """Without a design bandwidth, the leading ``order`` gains must be Hurwitz
+        (:func:`observer_poles`, no margin)."""
+        return () if bandwidth else ((order, 0.0),)
+
     def __init__(self, model: NominalModel, gains: Sequence[float], options: ControllerOptions,
                  speed: float = 5.0, initial_velocity: float = 0.0):
         super().__init__(model, gains, options)

@@ -110,7 +110,7 @@ def test_a_million_runs_are_counted_validated_and_checked():
     assert len(plan.runs) == 10 ** 6 and not plan.validated
     checked = check_plan(plan)
     assert plan.validated and len(checked) == 1
-    assert len(plan.state["checked"]) == 100 * 100  # one check per plant × perturbations
+    assert sum(1 for _ in plan.check_runs()) == 100 * 100  # one per plant × perturbations
     last = plan.runs[10 ** 6 - 1]
     assert plan.scenario_of(last.index) == scenario_for(plan.scenario, last.values)
 

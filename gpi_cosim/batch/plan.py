@@ -50,179 +50,39 @@ Examples
 from __future__ import annotations
 
 import copy
+import heapq
 import itertools
 import math
 import sys
-from array import array
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from gpi_cosim.batch.rows import is_number
-from gpi_cosim.batch.runs import Factor, OnDemand, PartMemo, Run, RunList, run_id, top_key
-from gpi_cosim.batch.store import RESULT_COLUMNS, canonical_json
+from gpi_cosim.batch.axes import DISTRIBUTIONS, Draws, column_type, sweep_factors
+from gpi_cosim.batch.designs import DesignBatch
+from gpi_cosim.batch.identity import first_shared_id
+from gpi_cosim.batch.runs import (
+    RUN_LIMIT,
+    Factor,
+    OnDemand,
+    PartMemo,
+    Run,
+    RunList,
+    run_id,
+)
+from gpi_cosim.batch.store import canonical_json
 from gpi_cosim.config.load import PARTS, Scenario, load_scenario
 from gpi_cosim.config.overrides import apply_overrides
 from gpi_cosim.errors import ScenarioError
 
-__all__ = ["DISTRIBUTIONS", "PROGRESS_RUNS", "Run", "SweepPlan", "base_data", "plan_sweep",
-           "run_error", "run_id", "scenario_for"]
+__all__ = ["DISTRIBUTIONS", "PROGRESS_RUNS", "RUN_LIMIT", "Run", "SweepPlan", "base_data",
+           "count_runs", "plan_sweep", "run_error", "run_id", "scenario_for"]
 
-DISTRIBUTIONS = ("uniform", "normal", "log_uniform")
 #: Plans of more runs show a progress bar while they are validated (on a terminal).
 PROGRESS_RUNS = 10_000
 #: The parts of a run that :func:`gpi_cosim.batch.run.check_plan` checks against its FMU.
 CHECKED_PARTS = ("plant", "perturbations")
-
-
-def _axis_list(source: str, key: str, values: Any) -> list:
-    if not isinstance(values, list) or not values:
-        raise ScenarioError(f"{source}: {key}: must be a non-empty list of values, "
-                            f"got {values!r}")
-    return values
-
-
-def _check_key(source: str, table: str, key: str, seen: dict) -> None:
-    if not isinstance(key, str) or not key or top_key(key) == "sweep":
-        raise ScenarioError(f"{source}: {table}: {key!r} is not a dotted scenario key such as "
-                            "\"controller.sample_period\"")
-    if key in RESULT_COLUMNS:
-        raise ScenarioError(f"{source}: {table}.{key}: the name is taken by a result column; "
-                            "sweep a dotted key such as \"controller.kind\"")
-    if key in seen:
-        raise ScenarioError(f"{source}: {table}.\"{key}\": already swept in {seen[key]}; "
-                            "sweep each key in one place")
-    seen[key] = table
-
-
-def _draw_bounds(where: str, spec: Any) -> tuple[str, float, float]:
-    """The distribution's kind and its two finite parameters."""
-    if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in DISTRIBUTIONS:
-        raise ScenarioError(f"{where}: write one of {{ uniform = [low, high] }}, "
-                            "{ normal = [mean, std] }, { log_uniform = [low, high] }")
-    (kind, args), = spec.items()
-    if not isinstance(args, list) or len(args) != 2 or not all(is_number(a) for a in args):
-        raise ScenarioError(f"{where}.{kind}: must be a list of two numbers, got {args!r}")
-    a, b = float(args[0]), float(args[1])
-    if not (math.isfinite(a) and math.isfinite(b)):
-        raise ScenarioError(f"{where}.{kind}: needs two finite numbers, got {args!r}; "
-                            "write the bounds as numbers, not inf or nan")
-    if kind == "uniform" and a < b and not math.isfinite(b - a):
-        raise ScenarioError(f"{where}.uniform: the range [{a}, {b}] is too wide for a "
-                            "float; narrow it")
-    return kind, a, b
-
-
-def _draw(source: str, key: str, spec: Any, rng, n: int) -> list[float]:
-    where = f"{source}: sweep.random.draws.\"{key}\""
-    kind, a, b = _draw_bounds(where, spec)
-    if kind == "normal":
-        if not b > 0:
-            raise ScenarioError(f"{where}.normal: the standard deviation must be > 0, got {b}")
-        values = rng.normal(a, b, n)
-    elif kind == "uniform":
-        if not a < b:
-            raise ScenarioError(f"{where}.uniform: needs low < high, got [{a}, {b}]")
-        values = rng.uniform(a, b, n)
-    else:
-        if not 0 < a < b:
-            raise ScenarioError(f"{where}.log_uniform: needs 0 < low < high, got [{a}, {b}]")
-        values = [math.exp(v) for v in rng.uniform(math.log(a), math.log(b), n)]
-    return [float(v) for v in values]
-
-
-def _grid_factors(source: str, grid: Any, seen: dict) -> list[tuple[Factor, str]]:
-    """One factor per ``[sweep.grid]`` key, with its part of the shape."""
-    if not isinstance(grid, dict):
-        raise ScenarioError(f"{source}: sweep.grid: must be a table of \"dotted.key\" = [values]")
-    factors = []
-    for key, values in grid.items():
-        _check_key(source, "sweep.grid", key, seen)
-        values = _axis_list(source, f"sweep.grid.\"{key}\"", values)
-        factors.append((([key], [(v,) for v in values]), str(len(values))))
-    return factors
-
-
-def _zip_factors(source: str, groups: Any, seen: dict) -> list[tuple[Factor, str]]:
-    """One factor per ``[sweep.zip.NAME]`` group, with its part of the shape."""
-    if not isinstance(groups, dict) or not all(isinstance(g, dict) for g in groups.values()):
-        raise ScenarioError(f"{source}: sweep.zip: must hold named groups, e.g. "
-                            "[sweep.zip.plant] \"plant.model\" = [...]")
-    factors = []
-    for group, table in groups.items():
-        if not table:
-            raise ScenarioError(f"{source}: sweep.zip.{group}: is empty; give it keys")
-        lengths = {}
-        for key, values in table.items():
-            _check_key(source, f"sweep.zip.{group}", key, seen)
-            lengths[key] = len(_axis_list(source, f"sweep.zip.{group}.\"{key}\"", values))
-        if len(set(lengths.values())) > 1:
-            detail = ", ".join(f"{k} has {n}" for k, n in lengths.items())
-            raise ScenarioError(f"{source}: sweep.zip.{group}: zipped keys need lists of equal "
-                                f"length ({detail}); make them equal or use sweep.grid")
-        factors.append(((list(table), list(zip(*table.values(), strict=True))),
-                         f"zip {next(iter(lengths.values()))}"))
-    return factors
-
-
-def _random_factor(source: str, table: Any, seen: dict) -> tuple[Factor, str]:
-    """The ``[sweep.random]`` factor (n seeded draws of every key) and its shape part."""
-    import numpy as np
-
-    if not isinstance(table, dict):
-        raise ScenarioError(f"{source}: sweep.random: must be a table with n, seed, draws")
-    extra = [k for k in table if k not in ("n", "seed", "draws")]
-    if extra:
-        raise ScenarioError(f"{source}: sweep.random.{extra[0]}: unknown key; put the "
-                            "distributions in [sweep.random.draws]")
-    n, seed = table.get("n"), table.get("seed", 0)
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ScenarioError(f"{source}: sweep.random.n: must be a positive integer (the "
-                            f"number of draws), got {n!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ScenarioError(f"{source}: sweep.random.seed: must be an integer >= 0, "
-                            f"got {seed!r}")
-    draws = table.get("draws")
-    if not isinstance(draws, dict) or not draws:
-        raise ScenarioError(f"{source}: sweep.random.draws: give at least one key, e.g. "
-                            "\"events[0].factor\" = { uniform = [0.5, 2.0] }")
-    rng = np.random.default_rng(seed)
-    columns = []
-    for key, spec in draws.items():
-        _check_key(source, "sweep.random.draws", key, seen)
-        columns.append(_draw(source, key, spec, rng, n))
-    return (list(draws), list(zip(*columns, strict=True))), f"random {n}"
-
-
-def _factors(scenario: Scenario) -> tuple[list[Factor], list[str]]:
-    """The sweep's factors: ``[(keys, [value tuples])]`` and their description."""
-    source, sweep = scenario.source, scenario.sweep
-    unknown = [k for k in sweep if k not in ("grid", "zip", "random")]
-    if unknown:
-        raise ScenarioError(f"{source}: sweep.{unknown[0]}: unknown key; the sweep table "
-                            "holds grid, zip and random (see gpi_cosim.batch.sweep)")
-    seen: dict[str, str] = {}
-    parts = _grid_factors(source, sweep.get("grid", {}), seen)
-    parts += _zip_factors(source, sweep.get("zip", {}), seen)
-    if "random" in sweep:
-        parts.append(_random_factor(source, sweep["random"], seen))
-    if not parts:
-        raise ScenarioError(f"{source}: sweep: no axes; add [sweep.grid] \"dotted.key\" = "
-                            "[values], [sweep.zip.NAME] or [sweep.random]")
-    return [factor for factor, _ in parts], [shape for _, shape in parts]
-
-
-def _column_type(values: list) -> str:
-    if all(isinstance(v, bool) for v in values):
-        return "bool"
-    if all(isinstance(v, int) and not isinstance(v, bool) for v in values):
-        return "int"
-    if all(is_number(v) for v in values):
-        return "float"
-    if all(isinstance(v, str) for v in values):
-        return "str"
-    return "json"
 
 
 def base_data(scenario: Scenario) -> dict:
@@ -342,6 +202,11 @@ class SweepPlan:
     state: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
+    def count(self) -> int:
+        """The number of runs, from the factors' sizes alone (nothing made)."""
+        return self.runs.count
+
+    @property
     def validated(self) -> bool:
         """Whether every run has been validated (:meth:`validate`)."""
         return "checked" in self.state
@@ -394,22 +259,30 @@ class SweepPlan:
             run = self.runs.run(index, levels)
             raise ScenarioError(run_error(self.scenario, run, error)) from None
 
-    def validate(self) -> SweepPlan:
+    def validate(self, keep_ids: bool = True) -> SweepPlan:
         """Validate every run (once), before anything runs; returns this plan.
+
+        Parameters
+        ----------
+        keep_ids : bool
+            Keep every run id (8 bytes a run) for :meth:`run_ids`, as a sweep needs;
+            without it (a dry run) the ids are streamed twice and memory stays flat
+            (:func:`~gpi_cosim.batch.identity.first_shared_id`).
 
         Raises
         ------
         ScenarioError
-            For the first run that does not validate, naming the axis and the value.
+            For a plan of more than :data:`RUN_LIMIT` runs, or the first run that does
+            not validate, naming the axis and the value.
         """
         if not self.validated:
-            self._validate_all()
+            self._validate_all(keep_ids)
         return self
 
     def check_runs(self) -> Iterator[tuple[int, Run]]:
         """``(index, run)`` of the first run of each distinct plant and perturbations:
         all that :func:`~gpi_cosim.batch.run.check_plan` opens and checks against an FMU
-        (the other runs share their checks). Validates the plan first.
+        (the other runs share their checks), made one at a time. Validates the plan first.
 
         Raises
         ------
@@ -417,53 +290,96 @@ class SweepPlan:
             For the first run that does not validate.
         """
         self.validate()
-        for index in self.state["checked"]:
+        for index in _first_runs(self.runs, self.state["checked"]):
             yield index, self.runs[index]
 
-    def _validate_all(self) -> None:
+    def _validate_all(self, keep_ids: bool) -> None:
         """Validate the first run of each combination of the levels each part depends on.
 
         A part fails for every run with the same levels of the factors that touch it; so
         the first of these runs that fails, in run order, is the first run that fails,
-        with the same error. Then every run id is checked to be unique.
+        with the same error. Swept design keys are left out of those levels and checked
+        in batches (:class:`~gpi_cosim.batch.designs.DesignBatch`). Then every run id is
+        checked to be unique.
         """
-        runs, closure = self.runs, self.memo.closure
-        firsts = sorted(set().union(*(_first_runs(runs, closure[part.name]) for part in PARTS)))
-        with _PlanningBar(self, len(firsts) + len(runs)) as bar:
-            for count, index in enumerate(firsts, 1):
-                levels = runs.levels(index)
-                if self.memo.known(levels) is None:
-                    self._build(index, levels)
-                if bar is not None and count % 1024 == 0:
-                    bar.update(1024)
-            if bar is not None:
-                bar.update(len(firsts) % 1024)
-            identifiers = runs.all_identifiers(None if bar is None else bar.update)
-        _check_unique(self.scenario, identifiers)
-        self.state["identifiers"] = identifiers  # 8 bytes a run: for run_ids()
-        checked = tuple(sorted(set().union(*(closure[part] for part in CHECKED_PARTS))))
-        self.state["checked"] = tuple(sorted(_first_runs(runs, checked)))
+        runs = self.runs
+        if runs.count > RUN_LIMIT:
+            raise ScenarioError(f"{self.scenario.source}: sweep: {runs.count} runs, more than "
+                                f"the {RUN_LIMIT} a sweep may have (their 48-bit run ids "
+                                "would collide); split it into smaller sweeps")
+        if any(isinstance(rows, Draws) for _, rows in runs.factors):
+            _check_rows(self.scenario, runs.factors)  # the draws, drawn now
+        designs = DesignBatch.of(runs, self.memo)
+        closures = (designs.reduced if designs else self.memo.closure)
+        bound = sum(math.prod(runs.sizes[f] for f in closures[part.name]) for part in PARTS)
+        if designs is not None:
+            bound += designs.combinations * math.prod(runs.sizes[f]
+                                                      for f in closures["controller"])
+        with _PlanningBar(self, bound + runs.count) as bar:
+            if not self._validate_parts(closures, designs, bar):  # the batch disagreed
+                self._validate_parts(self.memo.closure, None, bar)
+            identifiers = runs.all_identifiers(bar.update if bar else None) if keep_ids \
+                else None
+            shared = first_shared_id(runs.identifier_blocks, runs.count, identifiers,
+                                     None if bar is None or keep_ids else bar.update)
+        if shared is not None:
+            earlier, later, identifier = shared
+            raise ScenarioError(f"{self.scenario.source}: sweep: runs {earlier} and {later} "
+                                f"share the run id {identifier:012x}; change one of their "
+                                "values slightly")
+        if keep_ids:
+            self.state["identifiers"] = identifiers  # 8 bytes a run: for run_ids()
+        closure = self.memo.closure
+        self.state["checked"] = tuple(sorted(set().union(*(closure[p] for p in CHECKED_PARTS))))
+
+    def _validate_parts(self, closures: dict, designs: DesignBatch | None, bar) -> bool:
+        """Build the first run of each combination of ``closures``' levels, in run order,
+        and check the designs of each controller combination in batches; False if the
+        batch refused a run that its own build accepts.
+
+        Raises
+        ------
+        ScenarioError
+            For the first run, in run order, that does not validate.
+        """
+        runs, memo = self.runs, self.memo
+        for count, index in enumerate(_merged(runs, [closures[p.name] for p in PARTS]), 1):
+            if designs is not None and designs.first_refusal is not None and \
+                    designs.first_refusal < index:
+                break
+            levels = runs.levels(index)
+            if memo.known(levels) is None:
+                self._build(index, levels)
+            if designs is not None and designs.opens(levels):
+                checked = designs.checked
+                designs.check(index, levels, memo.scenario(levels)[0].controller)
+                if bar is not None:
+                    bar.update(designs.checked - checked)
+            if bar is not None and count % 1024 == 0:
+                bar.update(1024)
+        if designs is not None and designs.first_refusal is not None:
+            refused = designs.first_refusal
+            self._build(refused, runs.levels(refused))  # its own error
+            return False
+        return True
 
 
 def _first_runs(runs: RunList, factors: tuple[int, ...]) -> Iterator[int]:
-    """The index of the first run of each combination of the levels of ``factors``."""
+    """The index of the first run of each combination of the levels of ``factors``, in
+    increasing order."""
     for combination in itertools.product(*(range(runs.sizes[f]) for f in factors)):
         yield sum(level * runs.strides[f] for f, level in zip(factors, combination,
                                                               strict=True))
 
 
-def _check_unique(scenario: Scenario, identifiers: array) -> None:
-    """Refuse two runs whose different values hash to the same 48-bit run id."""
-    import numpy as np
-
-    ids = np.asarray(identifiers, dtype=np.int64)
-    unique, first = np.unique(ids, return_index=True)
-    if len(unique) < len(ids):
-        repeated = np.setdiff1d(np.arange(len(ids)), first)[0]
-        earlier = int(np.flatnonzero(ids == ids[repeated])[0])
-        raise ScenarioError(f"{scenario.source}: sweep: runs {earlier} and {repeated} share "
-                            f"the run id {int(ids[repeated]):012x}; change one of their "
-                            "values slightly")
+def _merged(runs: RunList, closures: list[tuple[int, ...]]) -> Iterator[int]:
+    """The first runs of every closure's combinations, once each, in increasing order,
+    streamed (:func:`heapq.merge`)."""
+    previous = None
+    for index in heapq.merge(*(_first_runs(runs, closure) for closure in closures)):
+        if index != previous:
+            yield index
+            previous = index
 
 
 class _PlanningBar:
@@ -472,7 +388,7 @@ class _PlanningBar:
     def __init__(self, plan: SweepPlan, total: int):
         isatty = getattr(sys.stderr, "isatty", None)
         self.bar = None
-        if plan.progress and len(plan.runs) > PROGRESS_RUNS and isatty is not None and \
+        if plan.progress and plan.count > PROGRESS_RUNS and isatty is not None and \
                 isatty():
             from tqdm import tqdm
 
@@ -486,6 +402,18 @@ class _PlanningBar:
     def __exit__(self, *exc_info) -> None:
         if self.bar is not None:
             self.bar.close()
+
+
+def count_runs(scenario: Scenario | str | Path) -> int:
+    """The number of runs of a scenario's ``[sweep]`` table, from its axes alone: the
+    product of the grid lengths, zip lengths and ``sweep.random.n``, nothing made.
+
+    Raises
+    ------
+    ScenarioError
+        For a malformed ``[sweep]`` table, or none.
+    """
+    return plan_sweep(scenario, validate=False).count
 
 
 def plan_sweep(scenario: Scenario | str | Path, validate: bool = True,
@@ -519,11 +447,12 @@ def plan_sweep(scenario: Scenario | str | Path, validate: bool = True,
     if not scenario.sweep:
         raise ScenarioError(f"{scenario.source}: has no [sweep] table; add e.g. [sweep.grid] "
                             "\"controller.sample_period\" = [0.001, 0.01]")
-    factors, shape = _factors(scenario)
-    _check_rows(scenario, factors)
+    factors, shape = sweep_factors(scenario)
+    if not any(isinstance(rows, Draws) for _, rows in factors):
+        _check_rows(scenario, factors)  # with draws: when validated (they are drawn then)
     runs = RunList(factors)
     keys = tuple(k for factor_keys, _ in factors for k in factor_keys)
-    column_types = {key: _column_type([row[j] for row in rows])
+    column_types = {key: column_type(rows, j)
                     for names, rows in factors for j, key in enumerate(names)}
     plan = SweepPlan(scenario=scenario, runs=runs, keys=keys, column_types=column_types,
                      shape=" × ".join(shape), progress=progress,

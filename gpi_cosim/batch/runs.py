@@ -21,6 +21,7 @@ Imports: config (load, overrides), batch.store.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import itertools
 import json
@@ -42,6 +43,12 @@ Factor = tuple[list[str], list[tuple]]
 MEMO_LIMIT = 50_000
 #: How the runs' scenarios name their source, as ``load_scenario`` of a dict does.
 RUN_LABEL = "<dict>"
+#: The most runs a sweep may have. A run id is 48 bits (12 hex digits), so n runs
+#: share an id with probability about n²/2⁴⁹: 0.2 % at 10⁶, 16 % at 10⁷ and certainly
+#: beyond (about 1800 pairs at 10⁹). A larger plan is counted, listed and refused.
+RUN_LIMIT = 10_000_000
+#: Run ids per block that :meth:`RunList.identifier_blocks` yields, at most.
+ID_BLOCK = 1 << 16
 
 
 @dataclass(frozen=True)
@@ -86,12 +93,22 @@ class RunList(Sequence):
                       for j, key in enumerate(names))
         # canonical_json of the values: '{' + sorted '"key":value' joined by ',' + '}'
         self._order = tuple((f, j) for _, f, j in keys)
-        self._fragments = [[tuple(f"{json.dumps(key)}:{canonical_json(value)}"
-                                  for key, value in zip(names, row, strict=True))
-                            for row in rows] for names, rows in factors]
+
+    @property
+    def count(self) -> int:
+        """The number of runs: the product of the factors' sizes (any size; ``len``
+        stops at ``sys.maxsize``)."""
+        return self._length
 
     def __len__(self) -> int:
         return self._length
+
+    @functools.cached_property
+    def _fragments(self) -> list:
+        """Each factor level's ``"key":value`` texts, made when an id is first asked."""
+        return [[tuple(f"{json.dumps(key)}:{canonical_json(value)}"
+                       for key, value in zip(names, row, strict=True))
+                 for row in rows] for names, rows in self.factors]
 
     def levels(self, index: int) -> tuple[int, ...]:
         """Run ``index`` as one level per factor."""
@@ -108,48 +125,68 @@ class RunList(Sequence):
         return hashlib.sha256(f"{{{text}}}".encode()).hexdigest()[:12]
 
     def all_identifiers(self, advance: Callable[[int], Any] | None = None) -> array:
-        """Every run's id as a 48-bit integer, in run order; ``advance(n)`` after n more.
+        """Every run's id as a 48-bit integer, in run order; ``advance(n)`` after n more
+        (8 bytes a run: for :meth:`~gpi_cosim.batch.plan.SweepPlan.run_ids`)."""
+        identifiers = array("q", bytes(8 * self._length))
+        for start, stride, block in self.identifier_blocks():
+            identifiers[start:start + stride * len(block):stride] = array("q", block)
+            if advance is not None:
+                advance(len(block))
+        return identifiers
+
+    def identifier_blocks(self) -> Iterator[tuple[int, int, list[int]]]:
+        """Every run's id as a 48-bit integer, in blocks ``(start, stride, ids)``: the
+        ids of runs ``start, start + stride, …``, at most :data:`ID_BLOCK` of them.
 
         When each factor's keys are adjacent in sorted order (one key per grid axis
-        always is), the canonical JSON is hashed factor by factor, each prefix once.
+        always is), the canonical JSON is hashed factor by factor, each prefix once,
+        and a block holds the last such factor's levels; otherwise run by run, in order.
+        Only the current prefixes are held.
         """
         groups = [(f, [j for _, j in items])
                   for f, items in itertools.groupby(self._order, key=lambda pair: pair[0])]
         if len({f for f, _ in groups}) < len(groups):
-            return self._identifiers_run_by_run(advance)
-        pieces = [[("," if depth else "") + ",".join(self._fragments[f][level][j] for j in keys)
-                   + ("}" if depth == len(groups) - 1 else "") for level in range(self.sizes[f])]
+            yield from self._blocks_run_by_run()
+            return
+        pieces = [[(("," if depth else "") + ",".join(self._fragments[f][level][j]
+                                                      for j in keys)
+                    + ("}" if depth == len(groups) - 1 else "")).encode()
+                   for level in range(self.sizes[f])]
                   for depth, (f, keys) in enumerate(groups)]
-        pieces = [[piece.encode() for piece in levels] for levels in pieces]
         strides = [self.strides[f] for f, _ in groups]
-        identifiers = array("q", bytes(8 * self._length))
         from_bytes, last = int.from_bytes, len(groups) - 1
 
-        def walk(depth: int, prefix, start: int) -> None:
-            stride = strides[depth]
+        def walk(depth: int, prefix, start: int):
+            if depth == last:
+                stride, copy = strides[depth], prefix.copy
+                for first in range(0, len(pieces[depth]), ID_BLOCK):
+                    block = []
+                    append = block.append
+                    for piece in pieces[depth][first:first + ID_BLOCK]:
+                        digest = copy()
+                        digest.update(piece)
+                        append(from_bytes(digest.digest()[:6], "big"))
+                    yield start + first * stride, stride, block
+                return
             for level, piece in enumerate(pieces[depth]):
                 digest = prefix.copy()
                 digest.update(piece)
-                if depth == last:
-                    identifiers[start + level * stride] = from_bytes(digest.digest()[:6], "big")
-                else:
-                    walk(depth + 1, digest, start + level * stride)
-            if depth == last and advance is not None:
-                advance(len(pieces[depth]))
+                yield from walk(depth + 1, digest, start + level * strides[depth])
 
-        walk(0, hashlib.sha256(b"{"), 0)
-        return identifiers
+        yield from walk(0, hashlib.sha256(b"{"), 0)
 
-    def _identifiers_run_by_run(self, advance: Callable[[int], Any] | None) -> array:
-        fragments, order, step = self._fragments, self._order, 4096
-        identifiers = array("q")
+    def _blocks_run_by_run(self) -> Iterator[tuple[int, int, list[int]]]:
+        fragments, order = self._fragments, self._order
         sha256, from_bytes = hashlib.sha256, int.from_bytes
-        for count, levels in enumerate(self.all_levels(), 1):
+        block, start = [], 0
+        for levels in self.all_levels():
             text = ",".join([fragments[f][levels[f]][j] for f, j in order])
-            identifiers.append(from_bytes(sha256(f"{{{text}}}".encode()).digest()[:6], "big"))
-            if advance is not None and count % step == 0:
-                advance(step)
-        return identifiers
+            block.append(from_bytes(sha256(f"{{{text}}}".encode()).digest()[:6], "big"))
+            if len(block) == ID_BLOCK:
+                yield start, 1, block
+                start, block = start + ID_BLOCK, []
+        if block:
+            yield start, 1, block
 
     def values(self, levels: tuple[int, ...]) -> dict:
         """Dotted key -> value of ``levels``, in the order of the axes."""

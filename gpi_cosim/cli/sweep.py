@@ -89,20 +89,24 @@ def _format_values(values: dict) -> str:
 
 
 def _dry_run(plan: SweepPlan) -> int:
-    """The count and the first runs at once, then every run validated and checked."""
-    print(f"{plan.scenario.name}: {len(plan.runs)} runs ({plan.shape})", flush=True)
+    """The count and the first runs at once (made from their levels alone), then every
+    run validated in flat memory (up to :data:`~gpi_cosim.batch.plan.RUN_LIMIT` runs;
+    more are refused) and checked against its FMU."""
+    print(f"{plan.scenario.name}: {plan.count} runs ({plan.shape})", flush=True)
     for run in plan.runs[:DRY_RUN_SHOWN]:
         print(f"  {run.run_id}  {_format_values(run.values)}")
-    if len(plan.runs) > DRY_RUN_SHOWN:
-        print(f"  … and {len(plan.runs) - DRY_RUN_SHOWN} more", flush=True)
+    if plan.count > DRY_RUN_SHOWN:
+        print(f"  … and {plan.count - DRY_RUN_SHOWN} more", flush=True)
+    plan.validate(keep_ids=False)
     check_plan(plan)
     return 0
 
 
 def _confirm(plan: SweepPlan, yes: bool) -> None:
-    """Refuse a sweep of more than :data:`CONFIRM_RUNS` runs without ``--yes``."""
-    if len(plan.runs) > CONFIRM_RUNS and not yes:
-        raise GpiCosimError(f"{plan.scenario.source}: the sweep has {len(plan.runs)} runs, "
+    """Refuse a sweep of more than :data:`CONFIRM_RUNS` runs without ``--yes``, from its
+    count alone (no run made)."""
+    if plan.count > CONFIRM_RUNS and not yes:
+        raise GpiCosimError(f"{plan.scenario.source}: the sweep has {plan.count} runs, "
                             f"more than {CONFIRM_RUNS}; pass --yes to run them all (or "
                             "--dry-run to list and check them)")
 

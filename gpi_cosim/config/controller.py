@@ -40,6 +40,9 @@ from gpi_cosim.models import MODELS
 from gpi_cosim.models.base import INPUT_QUANTITIES, ParameterError, input_quantity, model_order
 from gpi_cosim.trajectory import SMOOTH_STEP_SMOOTHNESS
 
+#: ``controller.design``'s damped design when a key is not given: χ [-], ωn and β [rad
+#: per time unit], the paper's.
+DAMPED_DEFAULTS = {"chi": 0.85, "wn": 2.0, "beta": 2.0}
 #: The keys of the [controller] table that every kind reads.
 CONTROLLER_KEYS = ("kind", "sample_period", "integrals", "delay", "torque_limit", "model",
                    "design")
@@ -149,9 +152,8 @@ def _gains(read: Reader, table: dict, model, order: int, integrals: int) -> tupl
         elif given:
             own = _listed_design(read, given[0], design[given[0]], order, integrals)
         else:
-            own = damped_coefficients(read.number(design, "chi", "controller.design", 0.85),
-                                      read.number(design, "wn", "controller.design", 2.0),
-                                      read.number(design, "beta", "controller.design", 2.0),
+            own = damped_coefficients(*(read.number(design, key, "controller.design", default)
+                                        for key, default in DAMPED_DEFAULTS.items()),
                                       integrals, order)
         # p(s) in both times: the margin is relative, but each rounds its own way
         both = in_both_times(own, time, model.natural_frequency)

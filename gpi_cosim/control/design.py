@@ -216,7 +216,7 @@ def hurwitz_roots(gains: Sequence[float],
 
 
 def hurwitz_refusals(coefficients, tolerance: float = HURWITZ_TOLERANCE,
-                     chunk: int = 4096) -> np.ndarray:
+                     chunk: int = 1 << 15) -> np.ndarray:
     """Which of N polynomials :func:`hurwitz_roots` refuses, by stacked eigenvalue calls.
 
     Row i is refused exactly when ``hurwitz_roots(coefficients[i], tolerance)`` is not

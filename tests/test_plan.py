@@ -6,6 +6,7 @@ import datetime
 import gc
 import io
 import itertools
+import math
 import queue
 
 import pytest
@@ -260,3 +261,346 @@ def test_executors_take_requests_built_one_at_a_time():
     pending.get_nowait()
     with pytest.raises(queue.Empty):
         pending.get_nowait()
+
+
+# --- sizes before work (issue 19.3): counts from the axes, flat dry runs, batched designs ---
+
+def huge_grid(rng, exponent: int) -> dict:
+    """Grid axes whose lengths multiply to at least 10**exponent (never materializable)."""
+    axes, product = {}, 1
+    keys = ["events[0].factor", "controller.sample_period", "plant.parameters.m",
+            "reference.t_end", "simulation.stop_time", "sensor.noise_std", "description"]
+    for i in itertools.count():
+        length = int(rng.integers(50, 400))
+        key = keys[i] if i < len(keys) else f"description_{i}"
+        axes[key] = [0.5 + j / length for j in range(length)]
+        product *= length
+        if product >= 10 ** exponent:
+            return axes
+
+
+class Untouchable:
+    """Patches what makes runs or scenarios so that a call fails the test."""
+
+    def __init__(self, monkeypatch):
+        from gpi_cosim.batch import runs
+
+        def never(*args, **kwargs):
+            raise AssertionError("a run was made, but only the count was asked")
+
+        for name in ("run", "levels", "all_levels", "values", "identifier",
+                     "identifier_blocks"):
+            monkeypatch.setattr(runs.RunList, name, never, raising=False)
+        monkeypatch.setattr(runs.PartMemo, "scenario", never)
+
+
+@pytest.mark.parametrize("exponent", [7, 15, 25, 40])
+@pytest.mark.parametrize("seed", [1, 2])
+def test_a_plan_is_counted_from_its_axes_alone(monkeypatch, exponent, seed):
+    import numpy as np
+
+    axes = huge_grid(np.random.default_rng(seed), exponent)
+    n = int(np.random.default_rng(seed).integers(2, 10 ** 6))
+    Untouchable(monkeypatch)
+    sweep = {"grid": axes, "random": {"n": n, "seed": seed,
+                                      "draws": {"plant.parameters.c": {"normal": [0, 0.01]}}}}
+    plan = plan_sweep(sweep_scenario(sweep), validate=False)
+    expected = math.prod(len(values) for values in axes.values()) * n
+    assert plan.count == expected >= 10 ** exponent
+    assert plan_module.count_runs(sweep_scenario(sweep)) == expected
+
+
+def test_counting_draws_nothing():
+    # a Monte Carlo table of 10^7 draws of three keys is counted without drawing them
+    import tracemalloc
+
+    sweep = {"grid": {"controller.delay": [0, 1]},
+             "random": {"n": 10 ** 7, "seed": 3, "draws": {
+                 "events[0].factor": {"uniform": [0.5, 2.0]},
+                 "plant.parameters.c": {"normal": [0.0, 0.01]},
+                 "sensor.noise_std": {"log_uniform": [1e-5, 1e-3]}}}}
+    scenario = sweep_scenario(sweep)
+    tracemalloc.start()
+    plan = plan_sweep(scenario, validate=False)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert plan.count == 2 * 10 ** 7 and peak < 2 ** 20  # 10^7 floats would be 80 MB
+
+
+def test_draws_are_those_drawn_at_once():
+    # drawn when read, the values (so the ids) are those of the seeded stream, key by key
+    import numpy as np
+
+    for seed, n in [(0, 1), (5, 7), (11, 40)]:
+        draws = {"events[0].factor": {"uniform": [0.5, 2.0]},
+                 "plant.parameters.c": {"normal": [0.0, 0.01]},
+                 "sensor.noise_std": {"log_uniform": [1e-5, 1e-3]}}
+        plan = plan_sweep(sweep_scenario({"random": {"n": n, "seed": seed, "draws": draws}}),
+                          validate=False)
+        rng = np.random.default_rng(seed)
+        columns = [rng.uniform(0.5, 2.0, n), rng.normal(0.0, 0.01, n),
+                   np.exp(rng.uniform(math.log(1e-5), math.log(1e-3), n))]
+        for index, run in enumerate(plan.runs):
+            assert list(run.values) == list(draws)
+            assert list(run.values.values()) == pytest.approx([c[index] for c in columns],
+                                                              rel=1e-15)
+
+
+@pytest.mark.parametrize("exponent", [7, 9, 20])
+def test_more_runs_than_confirmed_are_refused_from_the_count(tmp_path, capsys, monkeypatch,
+                                                             exponent):
+    import numpy as np
+
+    data = paper_data("single_link")
+    data["events"] = [{"time": 0.3, "parameter": "m", "factor": 1.0}]
+    data["sweep"] = {"grid": huge_grid(np.random.default_rng(exponent), exponent)}
+    path = write_scenario(tmp_path, data, name="huge.toml")
+    Untouchable(monkeypatch)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
+    line = one_error_line(capsys)
+    count = math.prod(len(v) for v in data["sweep"]["grid"].values())
+    assert f"{count} runs" in line and "--yes" in line
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("exponent", [8, 9, 20])
+def test_a_dry_run_beyond_the_limit_lists_its_first_runs_then_refuses(tmp_path, capsys,
+                                                                      monkeypatch, exponent):
+    import numpy as np
+
+    from gpi_cosim.batch import runs
+
+    data = paper_data("single_link")
+    data["events"] = [{"time": 0.3, "parameter": "m", "factor": 1.0}]
+    data["sweep"] = {"grid": huge_grid(np.random.default_rng(exponent), exponent)}
+    path = write_scenario(tmp_path, data, name="huge.toml")
+    built = []
+    monkeypatch.setattr(runs.PartMemo, "scenario", lambda *args: built.append(args))
+    for extra in ([], ["--yes"]):
+        assert main(["sweep", str(path), "--dry-run", *extra]) == 2
+        captured = capsys.readouterr()
+        out = captured.out.splitlines()
+        count = math.prod(len(v) for v in data["sweep"]["grid"].values())
+        shape = " × ".join(str(len(v)) for v in data["sweep"]["grid"].values())
+        assert out[0].endswith(f": {count} runs ({shape})")
+        first = plan_sweep(path, validate=False).runs[:10]
+        assert [line.split()[0] for line in out[1:11]] == [run.run_id for run in first]
+        assert out[11] == f"  … and {count - 10} more"
+        lines = captured.err.strip().splitlines()
+        assert len(lines) == 1 and f"more than the {plan_module.RUN_LIMIT}" in lines[0]
+    assert built == []  # refused before any run was validated
+
+
+def dry_run_peak(runs_per_design: int) -> int:
+    """tracemalloc's peak [bytes] while a dry run validates 1000 × runs_per_design runs."""
+    import tracemalloc
+
+    sweep = {"grid": {"events[0].factor": [0.5 + 0.001 * i for i in range(1000)],
+                      "controller.design.wn": [1.0 + 0.01 * i for i in range(runs_per_design)]}}
+    plan = plan_sweep(sweep_scenario(sweep), validate=False)
+    gc.collect()
+    tracemalloc.start()
+    plan.validate(keep_ids=False)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert plan.validated and plan.count == 1000 * runs_per_design
+    return peak
+
+
+def test_a_dry_run_validates_in_flat_memory():
+    small, large = dry_run_peak(100), dry_run_peak(1000)  # 10^5 and 10^6 runs
+    assert large < 1.3 * small  # 8 bytes a run would be 8 MB more
+
+
+def test_ids_streamed_find_the_same_shared_ids_as_all_at_once(monkeypatch):
+    # generated collisions: truncate the ids to a few bits so that runs share them
+    import numpy as np
+
+    from gpi_cosim.batch import identity
+
+    for seed, count, bits in [(0, 10, 3), (1, 1000, 12), (2, 70000, 40), (3, 70000, 14),
+                              (4, 200000, 48)]:
+        rng = np.random.default_rng(seed)
+        ids = rng.integers(0, 2 ** bits, count)
+        order = rng.permutation(count)  # blocks in any order, with any strides
+
+        def blocks(order=order, ids=ids):
+            for chunk in np.array_split(order, 7):
+                for run in chunk:
+                    yield int(run), 1, [int(ids[run])]
+
+        expected = identity._first_repeat(np.arange(count), ids)
+        monkeypatch.setattr(identity, "FILTER_BITS", 1 << 10)  # many false suspects too
+        assert identity.first_shared_id(blocks, count) == expected
+        assert identity.first_shared_id(blocks, count, identifiers=ids) == expected
+        if expected is not None:
+            earlier, later, shared = expected
+            assert ids[earlier] == ids[later] == shared and len(set(ids[:later])) == later
+
+
+def hurwitz_cases(rng, count: int):
+    """Generated monic polynomials of degree 1–7: stable, unstable, on the axis, at the
+    margin, with a zero root, repeated roots, tiny and huge scales."""
+    import numpy as np
+
+    from gpi_cosim.control.design import HURWITZ_TOLERANCE
+
+    for _ in range(count):
+        degree = int(rng.integers(1, 8))
+        scale = 10.0 ** rng.uniform(-3, 4)
+        kind = rng.integers(0, 6)
+        roots = []
+        while len(roots) < degree:
+            if len(roots) <= degree - 2 and rng.random() < 0.5:
+                modulus = scale * rng.uniform(0.2, 2)
+                if kind == 1:      # at the margin: Re = -tol |r| (1 ± δ)
+                    real = -HURWITZ_TOLERANCE * modulus * (1 + rng.choice([-1, 1]) * 1e-3)
+                elif kind == 2:    # on the axis
+                    real = 0.0
+                else:
+                    real = -modulus * rng.uniform(-0.3, 1)
+                imag = math.sqrt(max(modulus ** 2 - real ** 2, 0.0))
+                roots += [complex(real, imag), complex(real, -imag)]
+            else:
+                root = 0.0 if kind == 3 and not roots else -scale * rng.uniform(-0.2, 2)
+                roots += [root] * (int(rng.integers(1, 3)) if kind == 4 else 1)
+        coefficients = np.real(np.poly(roots[:degree]))[1:]
+        yield coefficients
+
+
+def test_stacked_hurwitz_checks_give_the_per_design_verdicts():
+    import numpy as np
+
+    from gpi_cosim.control.design import hurwitz_refusals, hurwitz_roots
+
+    rng = np.random.default_rng(19)
+    cases = list(hurwitz_cases(rng, 3000))
+    for degree in range(1, 8):
+        rows = np.array([c for c in cases if len(c) == degree])
+        for tolerance in (1e-6, 0.0, 1e-2):
+            expected = [hurwitz_roots(row, tolerance) is not None for row in rows]
+            assert hurwitz_refusals(rows, tolerance, chunk=97).tolist() == expected
+            assert 0 < sum(expected) < len(expected)  # both verdicts occur
+
+
+def test_the_observer_states_its_own_gain_check():
+    # observer_poles refuses exactly the gains whose leading part the stated check refuses
+    import numpy as np
+
+    from gpi_cosim.control import CONTROLLERS
+    from gpi_cosim.control.design import hurwitz_refusals
+    from gpi_cosim.control.observer import observer_poles
+
+    rng = np.random.default_rng(4)
+    for order in (2, 3, 4):
+        (count, tolerance), = CONTROLLERS["observer"].gain_checks(order, None)
+        assert CONTROLLERS["observer"].gain_checks(order, 10.0) == ()
+        gains = np.array([c[:order + 1] for c in hurwitz_cases(rng, 400) if len(c) > order])
+        expected = []
+        for row in gains:
+            try:
+                observer_poles(row, order, 5.0)
+                expected.append(False)
+            except ScenarioError:
+                expected.append(True)
+        assert count == order
+        assert hurwitz_refusals(gains[:, :count], tolerance).tolist() == expected
+
+
+def plain_verdicts(scenario: Scenario, plan) -> list:
+    """Each run's error line by the plain path (None if it validates)."""
+    verdicts = []
+    for run in plan.runs:
+        try:
+            scenario_for(scenario, run.values)
+            verdicts.append(None)
+        except ScenarioError as error:
+            verdicts.append(plan_module.run_error(scenario, run, error))
+    return verdicts
+
+
+def design_sweeps():
+    """Generated design sweeps (two or three swept design keys) with Hurwitz and
+    non-Hurwitz designs, some at the boundary; every first level valid."""
+    import numpy as np
+
+    rng = np.random.default_rng(7)
+    chi = [0.85, *rng.uniform(-0.3, 1.5, 6), 0.0, 1e-7, 1e-6, -1e-9]
+    wn = [2.0, *rng.uniform(0.3, 6, 5), 1e150, 1e-3]
+    beta = [2.0, *rng.uniform(-1, 4, 3), 0.0]
+    yield "gpi", {"controller.design.chi": chi, "controller.design.wn": wn}, {}
+    yield "observer", {"controller.design.wn": wn, "controller.design.beta": beta}, {}
+    yield "gpi", {"controller.design.chi": chi[:6], "controller.design.wn": wn[:5],
+                  "controller.design.beta": beta}, {}
+    # s^3 + k2 s^2 + k1 s + k0 with k1 = 11 is Hurwitz iff k2 > 0, k0 > 0 and 11 k2 > k0
+    k2 = [6.0, *rng.uniform(-1, 8, 5), 1.0, 2.0]
+    k0 = [6.0, 11.0, 11.0 * (1 - 1e-9), 11.0 * (1 - 1e-4), 22.0, 0.0, -1.0,
+          *rng.uniform(0, 40, 4)]
+    yield "gpi", {"controller.design.gains[0]": k2, "controller.design.gains[2]": k0}, \
+        {"controller.design": {"time": "physical", "gains": [6.0, 11.0, 6.0]}}
+    yield "measured_velocity", {"controller.design.gains[0]": k2,
+                                "controller.design.gains[2]": k0}, \
+        {"controller.design": {"gains": [6.0, 11.0, 6.0]}}
+    yield "gpi_observer", {"controller.design.bandwidth": [10.0, *rng.uniform(1, 50, 5),
+                                                           1e200, 1e-6]}, \
+        {"controller.design": {"bandwidth": 10.0}}
+
+
+@pytest.mark.parametrize("kind, grid, base", list(design_sweeps()))
+def test_batched_design_checks_give_the_per_design_verdicts(kind, grid, base):
+    from gpi_cosim.batch.designs import DesignBatch
+
+    overrides = {"controller__kind": kind, "plant__velocity": "omega"} | {
+        key.replace(".", "__"): value for key, value in base.items()}
+    scenario = sweep_scenario({"grid": grid}, **overrides)
+    plan = plan_sweep(scenario, validate=False)
+    batch = DesignBatch.of(plan.runs, plan.memo)
+    assert batch is not None
+    levels = plan.runs.levels(0)
+    verdicts = [None] * plan.count
+    for runs, refused in batch.refusals(0, levels, plan.memo.scenario(levels)[0].controller):
+        for run, no in zip(runs, refused, strict=True):
+            verdicts[run] = no
+    plain = plain_verdicts(scenario, plan)
+    assert verdicts == [line is not None for line in plain]
+    assert any(plain) and not all(plain)
+    with pytest.raises(ScenarioError) as raised:  # the first refused run, its own line
+        plan_sweep(scenario)
+    assert str(raised.value) == next(line for line in plain if line)
+
+
+@pytest.mark.parametrize("kind, grid, base", list(design_sweeps()))
+def test_a_design_sweep_is_refused_as_the_plain_path_refuses_it(kind, grid, base, monkeypatch):
+    # every order of the axes' values: the first refused run moves, and may be run 0
+    import numpy as np
+
+    overrides = {"controller__kind": kind, "plant__velocity": "omega"} | {
+        key.replace(".", "__"): value for key, value in base.items()}
+    rng = np.random.default_rng(len(grid))
+    for _ in range(3):
+        shuffled = {key: [values[i] for i in rng.permutation(len(values))]
+                    for key, values in grid.items()}
+        scenario = sweep_scenario({"grid": shuffled}, **overrides)
+        plain = plain_verdicts(scenario, plan_sweep(scenario, validate=False))
+        first = next((line for line in plain if line), None)
+        if first is None:
+            plan_sweep(scenario)
+            continue
+        with pytest.raises(ScenarioError) as raised:
+            plan_sweep(scenario)
+        assert str(raised.value) == first
+
+
+def test_swept_designs_are_not_built_one_by_one(monkeypatch):
+    calls = []
+    real = gpi_cosim.config.load.read_controller
+    monkeypatch.setattr(gpi_cosim.config.load, "read_controller",
+                        lambda *args: calls.append(1) or real(*args))
+    for sizes in [(40, 50), (7, 300), (1000, 3)]:
+        calls.clear()
+        sweep = {"grid": {"controller.design.wn": [1.0 + 0.001 * i for i in range(sizes[0])],
+                          "controller.design.chi": [0.5 + 0.001 * i for i in range(sizes[1])]}}
+        plan = plan_sweep(sweep_scenario(sweep))
+        assert len(plan.runs) == math.prod(sizes) and len(calls) <= 2  # base and run 0
+        last = plan.runs[-1]
+        assert plan.scenario_of(last.index) == scenario_for(plan.scenario, last.values)

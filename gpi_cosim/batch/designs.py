@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -138,34 +139,41 @@ class DesignBatch:
         """Check every design of the combination that run ``index`` (:meth:`opens`)
         starts, whose controller (built, with the design factors at level 0) is
         ``spec``; keep the first refused run in :attr:`first_refusal`."""
+        for runs, refused in self.refusals(index, levels, spec):
+            self.checked += len(runs)
+            if self.first_refusal is not None and runs[0] >= self.first_refusal:
+                return
+            if refused.any():
+                run = int(runs[np.flatnonzero(refused)[0]])
+                self.first_refusal = run if self.first_refusal is None else \
+                    min(run, self.first_refusal)
+                return
+
+    def refusals(self, index: int, levels: tuple[int, ...],
+                 spec) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """``(runs, refused)`` for every design of the combination that run ``index``
+        starts, :data:`CHUNK` designs at a time, in run order: the first run of each
+        design and whether the per-design path refuses it."""
         data = with_overrides(self.memo.data, self.runs.values(levels).items(),
                               self.memo.base.source)
         design = data["controller"].get("design", {})
         order = model_order(spec.model)
         time = "physical" if "bandwidth" in design else design.get("time", "normalized")
+        other = "normalized" if time == "physical" else "physical"
         checks = CONTROLLERS[spec.kind].gain_checks(order, spec.bandwidth)
-        strides = np.array([self.runs.strides[f] for f in self.factors], dtype=object)
+        strides = [self.runs.strides[f] for f in self.factors]
         sizes = [self.runs.sizes[f] for f in self.factors]
         for start in range(0, self.combinations, CHUNK):
             numbers = np.arange(start, min(start + CHUNK, self.combinations))
             digits = np.unravel_index(numbers, sizes)  # the design levels, last fastest
-            if self.first_refusal is not None and \
-                    index + int(np.dot([d[0] for d in digits], strides)) >= self.first_refusal:
-                return
+            runs = index + sum(level.astype(np.int64) * stride  # < RUN_LIMIT: int64
+                               for level, stride in zip(digits, strides, strict=True))
             own = self._coefficients(design, digits, order, spec.integrals, len(numbers))
             both = in_both_times(own, time, spec.model.natural_frequency)
-            refused = hurwitz_refusals(both[time]) | hurwitz_refusals(
-                both["normalized" if time == "physical" else "physical"])
+            refused = hurwitz_refusals(both[time]) | hurwitz_refusals(both[other])
             for count, tolerance in checks:
                 refused |= hurwitz_refusals(both["physical"][:, :count], tolerance)
-            self.checked += len(numbers)
-            if refused.any():
-                first = int(np.flatnonzero(refused)[0])
-                run = index + sum(int(d[first]) * int(s) for d, s in zip(digits, strides,
-                                                                          strict=True))
-                if self.first_refusal is None or run < self.first_refusal:
-                    self.first_refusal = run
-                return
+            yield runs, refused
 
     def _coefficients(self, design: dict, digits: tuple, order: int, integrals: int,
                       count: int) -> np.ndarray:

@@ -25,11 +25,15 @@ product (grid axes × zip groups × Monte Carlo draws)::
     "sensor.noise_std" = { log_uniform = [1e-5, 1e-3] }  # low, high (both > 0)
 
 Every run is the base scenario with its values set. :func:`plan_sweep` checks the
-``[sweep]`` table and counts the runs at once; then every run is validated, before
-anything runs (:meth:`SweepPlan.validate`, with a progress bar on a terminal for more
-than :data:`PROGRESS_RUNS` runs), through a memo of the scenario's parts, so that a run
-re-reads only the parts its swept keys touch (:mod:`gpi_cosim.batch.runs`). The plan
-holds no scenario: :meth:`SweepPlan.scenario_of` builds run ``i``'s
+``[sweep]`` table (:mod:`gpi_cosim.batch.axes`) and counts the runs at once, from the
+axes' lengths alone (:attr:`SweepPlan.count`, :func:`count_runs`; the Monte Carlo draws
+are made when runs are read): a refusal by count, or a dry run's first lines, never
+wait for the runs. Then every run is validated, before anything runs
+(:meth:`SweepPlan.validate`, with a progress bar on a terminal for more than
+:data:`PROGRESS_RUNS` runs), through a memo of the scenario's parts, so that a run
+re-reads only the parts its swept keys touch (:mod:`gpi_cosim.batch.runs`); swept
+design keys are checked in batches (:mod:`gpi_cosim.batch.designs`). The plan holds no
+scenario: :meth:`SweepPlan.scenario_of` builds run ``i``'s
 :class:`~gpi_cosim.config.load.Scenario` (equal to :func:`scenario_for`'s) when a check
 or a worker needs it. A bad value raises a :class:`~gpi_cosim.errors.ScenarioError`
 naming the file and the axis (:func:`run_error`). A run's id is the first 12 hex digits
@@ -37,13 +41,27 @@ of the sha256 of the canonical JSON of its values, so it does not depend on the 
 the runs, on the executor or on the worker count. Monte Carlo draws come from
 ``numpy.random.default_rng(seed)``, one key after the other in the order written.
 
-Imports: errors, config, batch.rows, batch.runs, batch.store.
+Sizes
+-----
+Validating every run is refused above :data:`RUN_LIMIT` (10⁷) runs, and not as a
+matter of time: with 48-bit run ids, n runs share one with probability about n²/2⁴⁹
+(16 % at 10⁷, about 1800 shared pairs at 10⁹), and the store keys rows by id. Checking
+the distinct values of each axis instead of every run would not do either: a
+controller design depends on the combination of its keys, hence the batched design
+check. Below the limit, a dry run (``validate(keep_ids=False)``) works in flat memory:
+the first runs of the parts' combinations are streamed in order, the memo is bounded
+(:data:`~gpi_cosim.batch.runs.MEMO_LIMIT`), the designs are checked in chunks and the
+ids are streamed through a fixed filter (:mod:`gpi_cosim.batch.identity`); a sweep
+keeps its ids (8 bytes a run) for its journal.
+
+Imports: errors, config, batch.axes, batch.designs, batch.identity, batch.runs,
+batch.store.
 
 Examples
 --------
 >>> from gpi_cosim.batch.plan import plan_sweep
 >>> plan = plan_sweep("scenarios/sweep_mass_jump.toml")        # doctest: +SKIP
->>> len(plan.runs), plan.runs[0].run_id                        # doctest: +SKIP
+>>> plan.count, plan.runs[0].run_id                             # doctest: +SKIP
 (21, '3f1c…')
 """
 

@@ -121,6 +121,10 @@ def sizes_before_work(folder: Path, base: float) -> None:
     print(f"count {count} runs: {counted * 1e3:.1f} ms; making them: {made:.0f} s "
           f"(extrapolated); count ÷ make = {counted / made:.1e}")
     path = write_scenario(folder, data, name="ten_million.toml")
+    started = time.perf_counter()
+    assert plan_sweep(path, validate=False).count == count
+    print(f"planned and counted from its file: {time.perf_counter() - started:.2f} s (the "
+          "refusal's own work, in this process)")
     _, refused, status = refusal(["sweep", str(path), "--out", str(folder / "out")])
     print(f"--yes refusal of {count} runs: {refused:.2f} s (exit {status}; goal < 1 s); "
           f"{refused / base:.1f}x the start-up")

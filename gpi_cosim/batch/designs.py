@@ -38,6 +38,7 @@ from gpi_cosim.config.controller import DAMPED_DEFAULTS
 from gpi_cosim.config.overrides import with_overrides
 from gpi_cosim.control import CONTROLLERS
 from gpi_cosim.control.design import (
+    HURWITZ_TOLERANCE,
     damped_coefficients,
     hurwitz_refusals,
     in_both_times,
@@ -170,9 +171,11 @@ class DesignBatch:
                                for level, stride in zip(digits, strides, strict=True))
             own = self._coefficients(design, digits, order, spec.integrals, len(numbers))
             both = in_both_times(own, time, spec.model.natural_frequency)
-            refused = hurwitz_refusals(both[time]) | hurwitz_refusals(both[other])
-            for count, tolerance in checks:
-                refused |= hurwitz_refusals(both["physical"][:, :count], tolerance)
+            refused = hurwitz_refusals(both[time])
+            for coefficients, tolerance in [(both[other], HURWITZ_TOLERANCE)] + [
+                    (both["physical"][:, :count], tolerance) for count, tolerance in checks]:
+                accepted = np.flatnonzero(~refused)  # the rest need not be checked again
+                refused[accepted] = hurwitz_refusals(coefficients[accepted], tolerance)
             yield runs, refused
 
     def _coefficients(self, design: dict, digits: tuple, order: int, integrals: int,

@@ -389,6 +389,9 @@ def test_a_dry_run_beyond_the_limit_lists_its_first_runs_then_refuses(tmp_path, 
         lines = captured.err.strip().splitlines()
         assert len(lines) == 1 and f"more than the {plan_module.RUN_LIMIT}" in lines[0]
     assert built == []  # refused before any run was validated
+    assert main(["sweep", str(path), "--yes", "--out", str(tmp_path / "out")]) == 2
+    assert f"more than the {plan_module.RUN_LIMIT}" in one_error_line(capsys)
+    assert built == [] and not (tmp_path / "out" / "runs.parquet").exists()
 
 
 def dry_run_peak(runs_per_design: int) -> int:

@@ -14,14 +14,15 @@ the same arithmetic as one design alone, so the same verdicts.
 The plan validates the rest as before, with the design factors at their first level:
 every check of ``read_controller`` that is not numeric reads each design value alone
 (here: a plain finite number, a bandwidth > 0) or the keys present, which all the
-combinations share. It applies when every swept key of the controller that lies under
+combinations share; and no other part reads the design (``run_length`` reads only the
+sample period). It applies when every swept key of the controller that lies under
 ``controller.design`` is ``controller.design.chi``, ``.wn``, ``.beta``, ``.bandwidth`` or
 ``.gains[i]`` (a factor of these keys only, its values plain finite numbers), and every
 controller kind the sweep may use states its gain checks; otherwise every design is
 built alone, as before. The error of the first refused run is the per-design path's own:
 the plan builds that run.
 
-Imports: config (controller, overrides), control, batch.rows, batch.runs.
+Imports: config (controller, overrides), control, models, batch.rows, batch.runs.
 """
 
 from __future__ import annotations

@@ -289,7 +289,7 @@ class Untouchable:
             raise AssertionError("a run was made, but only the count was asked")
 
         for name in ("run", "levels", "all_levels", "values", "identifier",
-                     "identifier_blocks"):
+                     "identifier_chunks"):
             monkeypatch.setattr(runs.RunList, name, never, raising=False)
         monkeypatch.setattr(runs.PartMemo, "scenario", never)
 
@@ -428,9 +428,8 @@ def test_ids_streamed_find_the_same_shared_ids_as_all_at_once(monkeypatch):
         order = rng.permutation(count)  # blocks in any order, with any strides
 
         def blocks(order=order, ids=ids):
-            for chunk in np.array_split(order, 7):
-                for run in chunk:
-                    yield int(run), 1, [int(ids[run])]
+            for runs in np.array_split(order, 7):
+                yield runs, ids[runs]
 
         expected = identity._first_repeat(np.arange(count), ids)
         monkeypatch.setattr(identity, "FILTER_BITS", 1 << 10)  # many false suspects too

@@ -24,24 +24,24 @@ FILTER_BITS = 1 << 27
 #: A plan of at most this many runs is checked in one pass, its ids in memory.
 DIRECT_IDS = 1 << 16
 
-#: ``(start, stride, ids)``: the ids of runs ``start, start + stride, …``.
-Blocks = Iterator[tuple[int, int, list[int]]]
+#: ``(runs, ids)``: numpy int64 arrays, the ids of those runs.
+Chunks = Iterator[tuple[np.ndarray, np.ndarray]]
 
 
-def first_shared_id(blocks: Callable[[], Blocks], count: int,
+def first_shared_id(chunks: Callable[[], Chunks], count: int,
                     identifiers: np.ndarray | None = None,
                     advance: Callable[[int], object] | None = None) -> tuple[int, int, int] | None:
     """``(earlier, later, id)``: the first run ``later`` whose id run ``earlier`` has too.
 
     Parameters
     ----------
-    blocks : callable
-        ``blocks()`` streams every run's id once, as ``(start, stride, ids)`` blocks
-        (:meth:`gpi_cosim.batch.runs.RunList.identifier_blocks`); called once or twice.
+    chunks : callable
+        ``chunks()`` streams every run's id once, as ``(runs, ids)`` arrays in any order
+        (:meth:`gpi_cosim.batch.runs.RunList.identifier_chunks`); called once or twice.
     count : int
         The number of runs.
     identifiers : numpy.ndarray, optional
-        Every run's id in run order, if the caller holds them (then ``blocks`` is unused).
+        Every run's id in run order, if the caller holds them (then ``chunks`` is unused).
     advance : callable, optional
         ``advance(n)`` after each n ids of the first pass.
 
@@ -51,41 +51,29 @@ def first_shared_id(blocks: Callable[[], Blocks], count: int,
         None when every id is unique.
     """
     if identifiers is None and count <= DIRECT_IDS:
-        runs, ids = map(np.concatenate, zip(*_chunks(blocks(), advance), strict=True))
+        runs, ids = map(np.concatenate, zip(*_advancing(chunks(), advance), strict=True))
         return _first_repeat(runs, ids)
     if identifiers is not None:
         return _first_repeat(np.arange(len(identifiers)), np.asarray(identifiers, np.int64))
-    suspects = _filtered(_chunks(blocks(), advance))
+    suspects = _filtered(_advancing(chunks(), advance))
     if not suspects.size:
         return None
-    found = [(runs[hits], ids[hits]) for runs, ids in _chunks(blocks(), None)
+    found = [(runs[hits], ids[hits]) for runs, ids in chunks()
              for hits in [np.isin(ids, suspects)]]
     return _first_repeat(*map(np.concatenate, zip(*found, strict=True)))
 
 
-def _chunks(blocks: Blocks, advance: Callable[[int], object] | None,
-            size: int = 1 << 16) -> Iterator[tuple[np.ndarray, np.ndarray]]:
-    """``(runs, ids)`` arrays of about ``size`` runs each, gathered from ``blocks``."""
-    runs: list[int] = []
-    ids: list[int] = []
-    for start, stride, block in blocks:
-        runs.extend(range(start, start + stride * len(block), stride))
-        ids.extend(block)
-        if len(ids) >= size:
-            yield np.array(runs, dtype=np.int64), np.array(ids, dtype=np.int64)
-            if advance is not None:
-                advance(len(ids))
-            runs, ids = [], []
-    if ids or not runs:
-        yield np.array(runs, dtype=np.int64), np.array(ids, dtype=np.int64)
+def _advancing(chunks: Chunks, advance: Callable[[int], object] | None) -> Chunks:
+    for runs, ids in chunks:
+        yield runs, ids
         if advance is not None:
             advance(len(ids))
 
 
-def _filtered(chunks: Iterator[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+def _filtered(chunks: Chunks) -> np.ndarray:
     """The distinct ids whose filter bit an earlier id (or one of the same chunk) set."""
     bitmap = np.zeros(FILTER_BITS // 8, dtype=np.uint8)
-    suspects = []
+    suspects = [np.empty(0, np.int64)]
     for _, block in chunks:
         slots = block & (FILTER_BITS - 1)
         byte, bit = slots >> 3, (1 << (slots & 7)).astype(np.uint8)

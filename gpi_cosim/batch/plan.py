@@ -252,7 +252,7 @@ class SweepPlan:
             identifiers = self.state.get("identifiers")
             if identifiers is None:
                 return [run.run_id for run in self.runs]
-            self.state["run_ids"] = [f"{identifier:012x}" for identifier in identifiers]
+            self.state["run_ids"] = [f"{int(identifier):012x}" for identifier in identifiers]
         return self.state["run_ids"]
 
     def pending(self, needs_run: Callable[[str], bool],
@@ -338,7 +338,7 @@ class SweepPlan:
                 self._validate_parts(self.memo.closure, None, bar)
             identifiers = runs.all_identifiers(bar.update if bar else None) if keep_ids \
                 else None
-            shared = first_shared_id(runs.identifier_blocks, runs.count, identifiers,
+            shared = first_shared_id(runs.identifier_chunks, runs.count, identifiers,
                                      None if bar is None or keep_ids else bar.update)
         if shared is not None:
             earlier, later, identifier = shared

@@ -28,7 +28,6 @@ import json
 import math
 import queue
 import threading
-from array import array
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -47,7 +46,7 @@ RUN_LABEL = "<dict>"
 #: share an id with probability about n²/2⁴⁹: 0.2 % at 10⁶, 16 % at 10⁷ and certainly
 #: beyond (about 1800 pairs at 10⁹). A larger plan is counted, listed and refused.
 RUN_LIMIT = 10_000_000
-#: Run ids per block that :meth:`RunList.identifier_blocks` yields, at most.
+#: Run ids per chunk that :meth:`RunList.identifier_chunks` yields, about.
 ID_BLOCK = 1 << 16
 
 
@@ -124,29 +123,52 @@ class RunList(Sequence):
         text = ",".join(self._fragments[f][levels[f]][j] for f, j in self._order)
         return hashlib.sha256(f"{{{text}}}".encode()).hexdigest()[:12]
 
-    def all_identifiers(self, advance: Callable[[int], Any] | None = None) -> array:
-        """Every run's id as a 48-bit integer, in run order; ``advance(n)`` after n more
-        (8 bytes a run: for :meth:`~gpi_cosim.batch.plan.SweepPlan.run_ids`)."""
-        identifiers = array("q", bytes(8 * self._length))
-        for start, stride, block in self.identifier_blocks():
-            identifiers[start:start + stride * len(block):stride] = array("q", block)
+    def all_identifiers(self, advance: Callable[[int], Any] | None = None):
+        """Every run's id as a 48-bit integer (a numpy int64 array), in run order;
+        ``advance(n)`` after n more (8 bytes a run: for
+        :meth:`~gpi_cosim.batch.plan.SweepPlan.run_ids`)."""
+        import numpy as np
+
+        identifiers = np.empty(self._length, dtype=np.int64)
+        for runs, ids in self.identifier_chunks():
+            identifiers[runs] = ids
             if advance is not None:
-                advance(len(block))
+                advance(len(ids))
         return identifiers
 
-    def identifier_blocks(self) -> Iterator[tuple[int, int, list[int]]]:
-        """Every run's id as a 48-bit integer, in blocks ``(start, stride, ids)``: the
-        ids of runs ``start, start + stride, …``, at most :data:`ID_BLOCK` of them.
+    def identifier_chunks(self) -> Iterator[tuple[Any, Any]]:
+        """Every run's id as a 48-bit integer, in chunks ``(runs, ids)`` of numpy int64
+        arrays (about :data:`ID_BLOCK` runs each, in no promised order).
 
         When each factor's keys are adjacent in sorted order (one key per grid axis
-        always is), the canonical JSON is hashed factor by factor, each prefix once,
-        and a block holds the last such factor's levels; otherwise run by run, in order.
-        Only the current prefixes are held.
+        always is), the canonical JSON is hashed factor by factor, each prefix once;
+        otherwise run by run. Only the current prefixes and one chunk are held.
         """
+        import numpy as np
+
+        runs: list[int] = []
+        digests: list[bytes] = []
+        def chunk():
+            # the first 6 of each digest's 32 bytes: its first 8, big-endian, >> 16
+            words = np.frombuffer(b"".join(digests), dtype=">u8").reshape(-1, 4)[:, 0]
+            return np.array(runs, dtype=np.int64), (words >> np.uint64(16)).astype(np.int64)
+
+        for start, stride, block in self._digest_blocks():
+            runs.extend(range(start, start + stride * len(block), stride))
+            digests.extend(block)
+            if len(digests) >= ID_BLOCK:
+                yield chunk()
+                runs, digests = [], []
+        if digests:
+            yield chunk()
+
+    def _digest_blocks(self) -> Iterator[tuple[int, int, list[bytes]]]:
+        """Every run's sha256 digest, in blocks ``(start, stride, digests)``: those of
+        runs ``start, start + stride, …``."""
         groups = [(f, [j for _, j in items])
                   for f, items in itertools.groupby(self._order, key=lambda pair: pair[0])]
         if len({f for f, _ in groups}) < len(groups):
-            yield from self._blocks_run_by_run()
+            yield from self._digests_run_by_run()
             return
         pieces = [[(("," if depth else "") + ",".join(self._fragments[f][level][j]
                                                       for j in keys)
@@ -154,7 +176,7 @@ class RunList(Sequence):
                    for level in range(self.sizes[f])]
                   for depth, (f, keys) in enumerate(groups)]
         strides = [self.strides[f] for f, _ in groups]
-        from_bytes, last = int.from_bytes, len(groups) - 1
+        last = len(groups) - 1
 
         def walk(depth: int, prefix, start: int):
             if depth == last:
@@ -165,7 +187,7 @@ class RunList(Sequence):
                     for piece in pieces[depth][first:first + ID_BLOCK]:
                         digest = copy()
                         digest.update(piece)
-                        append(from_bytes(digest.digest()[:6], "big"))
+                        append(digest.digest())
                     yield start + first * stride, stride, block
                 return
             for level, piece in enumerate(pieces[depth]):
@@ -175,13 +197,12 @@ class RunList(Sequence):
 
         yield from walk(0, hashlib.sha256(b"{"), 0)
 
-    def _blocks_run_by_run(self) -> Iterator[tuple[int, int, list[int]]]:
-        fragments, order = self._fragments, self._order
-        sha256, from_bytes = hashlib.sha256, int.from_bytes
+    def _digests_run_by_run(self) -> Iterator[tuple[int, int, list[bytes]]]:
+        fragments, order, sha256 = self._fragments, self._order, hashlib.sha256
         block, start = [], 0
         for levels in self.all_levels():
             text = ",".join([fragments[f][levels[f]][j] for f, j in order])
-            block.append(from_bytes(sha256(f"{{{text}}}".encode()).digest()[:6], "big"))
+            block.append(sha256(f"{{{text}}}".encode()).digest())
             if len(block) == ID_BLOCK:
                 yield start, 1, block
                 start, block = start + ID_BLOCK, []

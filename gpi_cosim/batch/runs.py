@@ -21,13 +21,13 @@ Imports: config (load, overrides), batch.store.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import itertools
 import json
 import math
 import queue
 import threading
-from array import array
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -42,6 +42,12 @@ Factor = tuple[list[str], list[tuple]]
 MEMO_LIMIT = 50_000
 #: How the runs' scenarios name their source, as ``load_scenario`` of a dict does.
 RUN_LABEL = "<dict>"
+#: The most runs a sweep may have. A run id is 48 bits (12 hex digits), so n runs
+#: share an id with probability about n²/2⁴⁹: 0.2 % at 10⁶, 16 % at 10⁷ and certainly
+#: beyond (about 1800 pairs at 10⁹). A larger plan is counted, listed and refused.
+RUN_LIMIT = 10_000_000
+#: Run ids per chunk that :meth:`RunList.identifier_chunks` yields, about.
+ID_BLOCK = 1 << 16
 
 
 @dataclass(frozen=True)
@@ -86,12 +92,22 @@ class RunList(Sequence):
                       for j, key in enumerate(names))
         # canonical_json of the values: '{' + sorted '"key":value' joined by ',' + '}'
         self._order = tuple((f, j) for _, f, j in keys)
-        self._fragments = [[tuple(f"{json.dumps(key)}:{canonical_json(value)}"
-                                  for key, value in zip(names, row, strict=True))
-                            for row in rows] for names, rows in factors]
+
+    @property
+    def count(self) -> int:
+        """The number of runs: the product of the factors' sizes (any size; ``len``
+        stops at ``sys.maxsize``)."""
+        return self._length
 
     def __len__(self) -> int:
         return self._length
+
+    @functools.cached_property
+    def _fragments(self) -> list:
+        """Each factor level's ``"key":value`` texts, made when an id is first asked."""
+        return [[tuple(f"{json.dumps(key)}:{canonical_json(value)}"
+                       for key, value in zip(names, row, strict=True))
+                 for row in rows] for names, rows in self.factors]
 
     def levels(self, index: int) -> tuple[int, ...]:
         """Run ``index`` as one level per factor."""
@@ -107,49 +123,91 @@ class RunList(Sequence):
         text = ",".join(self._fragments[f][levels[f]][j] for f, j in self._order)
         return hashlib.sha256(f"{{{text}}}".encode()).hexdigest()[:12]
 
-    def all_identifiers(self, advance: Callable[[int], Any] | None = None) -> array:
-        """Every run's id as a 48-bit integer, in run order; ``advance(n)`` after n more.
+    def all_identifiers(self, advance: Callable[[int], Any] | None = None):
+        """Every run's id as a 48-bit integer (a numpy int64 array), in run order;
+        ``advance(n)`` after n more (8 bytes a run: for
+        :meth:`~gpi_cosim.batch.plan.SweepPlan.run_ids`)."""
+        import numpy as np
+
+        identifiers = np.empty(self._length, dtype=np.int64)
+        for runs, ids in self.identifier_chunks():
+            identifiers[runs] = ids
+            if advance is not None:
+                advance(len(ids))
+        return identifiers
+
+    def identifier_chunks(self) -> Iterator[tuple[Any, Any]]:
+        """Every run's id as a 48-bit integer, in chunks ``(runs, ids)`` of numpy int64
+        arrays (about :data:`ID_BLOCK` runs each, in no promised order).
 
         When each factor's keys are adjacent in sorted order (one key per grid axis
-        always is), the canonical JSON is hashed factor by factor, each prefix once.
+        always is), the canonical JSON is hashed factor by factor, each prefix once;
+        otherwise run by run. Only the current prefixes and one chunk are held.
         """
+        import numpy as np
+
+        runs: list[int] = []
+        digests: list[bytes] = []
+        def chunk():
+            # the first 6 of each digest's 32 bytes: its first 8, big-endian, >> 16
+            words = np.frombuffer(b"".join(digests), dtype=">u8").reshape(-1, 4)[:, 0]
+            return np.array(runs, dtype=np.int64), (words >> np.uint64(16)).astype(np.int64)
+
+        for start, stride, block in self._digest_blocks():
+            runs.extend(range(start, start + stride * len(block), stride))
+            digests.extend(block)
+            if len(digests) >= ID_BLOCK:
+                yield chunk()
+                runs, digests = [], []
+        if digests:
+            yield chunk()
+
+    def _digest_blocks(self) -> Iterator[tuple[int, int, list[bytes]]]:
+        """Every run's sha256 digest, in blocks ``(start, stride, digests)``: those of
+        runs ``start, start + stride, …``."""
         groups = [(f, [j for _, j in items])
                   for f, items in itertools.groupby(self._order, key=lambda pair: pair[0])]
         if len({f for f, _ in groups}) < len(groups):
-            return self._identifiers_run_by_run(advance)
-        pieces = [[("," if depth else "") + ",".join(self._fragments[f][level][j] for j in keys)
-                   + ("}" if depth == len(groups) - 1 else "") for level in range(self.sizes[f])]
+            yield from self._digests_run_by_run()
+            return
+        pieces = [[(("," if depth else "") + ",".join(self._fragments[f][level][j]
+                                                      for j in keys)
+                    + ("}" if depth == len(groups) - 1 else "")).encode()
+                   for level in range(self.sizes[f])]
                   for depth, (f, keys) in enumerate(groups)]
-        pieces = [[piece.encode() for piece in levels] for levels in pieces]
         strides = [self.strides[f] for f, _ in groups]
-        identifiers = array("q", bytes(8 * self._length))
-        from_bytes, last = int.from_bytes, len(groups) - 1
+        last = len(groups) - 1
 
-        def walk(depth: int, prefix, start: int) -> None:
-            stride = strides[depth]
+        def walk(depth: int, prefix, start: int):
+            if depth == last:
+                stride, copy = strides[depth], prefix.copy
+                for first in range(0, len(pieces[depth]), ID_BLOCK):
+                    block = []
+                    append = block.append
+                    for piece in pieces[depth][first:first + ID_BLOCK]:
+                        digest = copy()
+                        digest.update(piece)
+                        append(digest.digest())
+                    yield start + first * stride, stride, block
+                return
             for level, piece in enumerate(pieces[depth]):
                 digest = prefix.copy()
                 digest.update(piece)
-                if depth == last:
-                    identifiers[start + level * stride] = from_bytes(digest.digest()[:6], "big")
-                else:
-                    walk(depth + 1, digest, start + level * stride)
-            if depth == last and advance is not None:
-                advance(len(pieces[depth]))
+                yield from walk(depth + 1, digest, start + level * strides[depth])
 
-        walk(0, hashlib.sha256(b"{"), 0)
-        return identifiers
+        yield from walk(0, hashlib.sha256(b"{"), 0)
 
-    def _identifiers_run_by_run(self, advance: Callable[[int], Any] | None) -> array:
-        fragments, order, step = self._fragments, self._order, 4096
-        identifiers = array("q")
-        sha256, from_bytes = hashlib.sha256, int.from_bytes
-        for count, levels in enumerate(self.all_levels(), 1):
+    def _digests_run_by_run(self) -> Iterator[tuple[int, int, list[bytes]]]:
+        fragments, order, sha256 = self._fragments, self._order, hashlib.sha256
+        block, start = [], 0
+        for levels in self.all_levels():
             text = ",".join([fragments[f][levels[f]][j] for f, j in order])
-            identifiers.append(from_bytes(sha256(f"{{{text}}}".encode()).digest()[:6], "big"))
-            if advance is not None and count % step == 0:
-                advance(step)
-        return identifiers
+            block.append(sha256(f"{{{text}}}".encode()).digest())
+            if len(block) == ID_BLOCK:
+                yield start, 1, block
+                start, block = start + ID_BLOCK, []
+        if block:
+            yield start, 1, block
 
     def values(self, levels: tuple[int, ...]) -> dict:
         """Dotted key -> value of ``levels``, in the order of the axes."""

@@ -58,3 +58,107 @@ def test_angle_keys_and_fmu_parameters_read_multiples_of_pi():
     assert scenario.plant.parameters["theta0"] == -math.pi / 2
     with pytest.raises(ScenarioError, match=r"reference\.final: cannot read 'up' as an angle"):
         load_scenario(paper_data("single_link", reference__final="up"))
+
+
+# Extreme values: every numeric key of the schema, refused at its key, never a traceback.
+
+from gpi_cosim import simulate  # noqa: E402
+from gpi_cosim.cli import main  # noqa: E402
+from gpi_cosim.config.overrides import set_dotted  # noqa: E402
+from gpi_cosim.config.schema import KEY_UNITS, key_limit  # noqa: E402
+from gpi_cosim.errors import GpiCosimError  # noqa: E402
+from gpi_cosim.models import MODELS  # noqa: E402
+
+#: Keys read as TOML integers (the others take floats).
+INTEGER_KEYS = ("plant.max_unpacked_size", "simulation.substeps", "controller.integrals",
+                "controller.delay", "sensor.counts_per_revolution", "sensor.seed")
+#: Keys that hold a list of numbers, not a number.
+LIST_KEYS = ("controller.observer_poles",)
+#: Controller kinds that read a key of their own (the first kind that declares it).
+KIND_OF_OPTION = {f"controller.{key}": name for name, cls in
+                  __import__("gpi_cosim.control", fromlist=["CONTROLLERS"]).CONTROLLERS.items()
+                  for key in cls.scenario_options}
+
+
+def numeric_keys() -> list[str]:
+    """Every numeric key: the schema's (units), the nominal model's parameters (its
+    dataclass fields), the plant's parameters and the numeric keys without a unit."""
+    keys = [key.replace("[]", "[0]") for key in KEY_UNITS if key not in LIST_KEYS]
+    paper = paper_data("single_link")
+    model = MODELS[paper["controller"]["model"]["kind"]]
+    keys += [f"controller.model.{name}" for name in model.__dataclass_fields__]
+    keys += [f"plant.parameters.{name}" for name in paper["plant"]["parameters"]]
+    return keys + ["events[0].value", "sensor.seed"]
+
+
+def context(key: str) -> dict:
+    """The paper scenario (0.05 s long) with what ``key`` needs beside it: its table, its
+    controller kind, no conflicting design keys."""
+    data = paper_data("single_link", simulation__stop_time=0.05)
+    if key.startswith("disturbance."):
+        data["disturbance"] = {"kind": "sine", "amplitude": 0.1, "frequency": 1.0}
+    if key.startswith("sensor."):
+        data["sensor"] = {"noise_std": 1e-3}
+    if key.startswith("events["):
+        data["events"] = [{"time": 0.01, "parameter": "m"} |
+                          ({"value": 0.6} if key.endswith("value") else {"factor": 1.1})]
+    if key in KIND_OF_OPTION:
+        data["controller"]["kind"] = KIND_OF_OPTION[key]
+    if key == "controller.design.bandwidth":
+        data["controller"]["design"] = {"bandwidth": 10.0}
+    return data
+
+
+def with_key(key: str, value) -> dict:
+    """:func:`context` with ``key`` set to ``value``."""
+    data = context(key)
+    set_dotted(data, key, value)
+    return data
+
+
+EXTREMES = (1e308, -1e308, math.inf, -math.inf, math.nan, 2 ** 70, -2 ** 70, 2 ** 1100)
+
+
+@pytest.mark.parametrize("key", numeric_keys())
+def test_an_extreme_value_is_refused_at_its_key_with_the_range(key):
+    """1e308, inf, nan, and integers too large for any unit are refused by the loader,
+    in one line naming the key (no OverflowError later, in the trajectory or the FMU)."""
+    for value in EXTREMES:
+        value = int(value) if key in INTEGER_KEYS and isinstance(value, float) and \
+            math.isfinite(value) else value
+        with pytest.raises(ScenarioError) as raised:
+            load_scenario(with_key(key, value))
+        message = str(raised.value)
+        assert "\n" not in message and f": {key}: " in message, (value, message)
+
+
+@pytest.mark.parametrize("key", numeric_keys())
+def test_at_its_limit_a_key_loads_or_is_refused_and_a_short_run_never_raises(key):
+    """The largest magnitude accepted (either sign) leaves the arithmetic finite: the
+    loader refuses it for a reason of its own or a 0.05 s run ends with a status."""
+    limit = key_limit(key)
+    for value in (limit, -limit):
+        value = int(value) if key in INTEGER_KEYS else value
+        try:
+            scenario = load_scenario(with_key(key, value))
+        except ScenarioError:
+            continue
+        try:
+            result = simulate(scenario)
+        except GpiCosimError:
+            continue  # e.g. the FMU refusing a parameter: one line
+        assert result.metrics["status"] in ("ok", "lost", "diverged"), (key, value)
+
+
+@pytest.mark.parametrize("key", numeric_keys())
+def test_set_with_an_extreme_value_is_one_line_exit_2_and_writes_nothing(key, tmp_path,
+                                                                         capsys):
+    from paper import write_scenario
+
+    path = write_scenario(tmp_path, context(key), "s.toml")
+    for text in ("1e308", "-1e308", "inf", "nan", str(2 ** 70)):
+        out = tmp_path / f"out-{text}"
+        code = main(["run", str(path), "--out", str(out), "--set", f"{key}={text}"])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and len(err) == 1 and key in err[0], (text, err)
+        assert not out.exists()

@@ -53,6 +53,7 @@ from gpi_cosim.config.schema import (
     PlantSpec,
     Scenario,
     SimulationSpec,
+    key_limit,
     key_unit,
 )
 from gpi_cosim.errors import ScenarioError
@@ -325,7 +326,7 @@ def validate_data(data: dict, name: str | None, folder: Path | None, label: str,
     ScenarioError
         As :func:`load_scenario`, the same error for the same data, cache or not.
     """
-    read = Reader(label, key_unit)
+    read = Reader(label, key_unit, key_limit)
     read.table(data, "", TOP_LEVEL_KEYS)
     parts: dict[str, Any] = {}
     for part in PARTS:

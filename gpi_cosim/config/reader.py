@@ -3,9 +3,12 @@
 :class:`Reader` is what every part of the scenario schema (config, the perturbation
 kinds, the controller kinds) uses to read its keys, so that every bad value gives the
 same kind of one-line :class:`~gpi_cosim.errors.ScenarioError`: ``FILE: KEY: problem;
-fix``. A number that is not a number says "must be a number", with the key's unit when
-it is known (``[s]``); only angle keys (``angle=True``) and FMU parameters, whose unit
-the scenario does not know (``pi=True``), accept multiples of pi (``"-pi/2"``).
+fix``. Every number and integer is bounded in magnitude by its key's limit
+(:func:`gpi_cosim.config.schema.key_limit`), so that 1e308, a 70-bit integer or inf is
+refused at its key, with the range it accepts, before arithmetic overflows on it. A
+number that is not a number says "must be a number", with the key's unit when it is
+known (``[s]``); only angle keys (``angle=True``) and FMU parameters, whose unit the
+scenario does not know (``pi=True``), accept multiples of pi (``"-pi/2"``).
 
 Imports: errors.
 """
@@ -45,11 +48,31 @@ class Reader:
     units : callable, optional
         ``units(dotted_key) -> str or None``, the unit errors quote
         (:func:`gpi_cosim.config.schema.key_unit`).
+    limits : callable, optional
+        ``limits(dotted_key) -> float``, the largest magnitude a number at that key may
+        have (:func:`gpi_cosim.config.schema.key_limit`); no bound but finiteness if None.
     """
 
-    def __init__(self, source: str, units: Callable[[str], str | None] | None = None):
+    def __init__(self, source: str, units: Callable[[str], str | None] | None = None,
+                 limits: Callable[[str], float] | None = None):
         self.source = source
         self.units = units
+        self.limits = limits
+
+    def limit(self, dotted: str) -> float:
+        """The largest magnitude accepted at ``dotted`` (inf without ``limits``)."""
+        return self.limits(dotted) if self.limits is not None else math.inf
+
+    def _range_error(self, dotted: str, value, positive: bool, minimum=None,
+                     unit: str | None = None) -> ScenarioError:
+        """"must be in [low, high] unit, got value", the range of the key's limit."""
+        limit = self.limit(dotted)
+        unit = unit or (self.units(dotted) if self.units is not None else None)
+        unit = f" {unit}" if unit and unit not in ("-", "count") else ""
+        low = "(0" if positive else f"[{minimum}" if minimum is not None else f"[{-limit:g}"
+        shown = f"{value:g}" if isinstance(value, float) else f"{value}" \
+            if abs(value) < 10 ** 15 else f"an integer of {len(str(abs(value)))} digits"
+        return self.error(dotted, f"must be in {low}, {limit:g}]{unit}, got {shown}")
 
     def error(self, key: str, message: str) -> ScenarioError:
         return ScenarioError(f"{self.source}: {key}: {message}")
@@ -99,11 +122,13 @@ class Reader:
         try:
             value = float(value)
         except OverflowError:
-            raise self.error(f"{path}.{key}", "is too large for a float") from None
+            raise self._range_error(dotted, value, positive, unit=unit) from None
         if not math.isfinite(value):
-            raise self.error(f"{path}.{key}", f"must be finite, got {value}")
+            raise self.error(dotted, f"must be finite, got {value}")
         if positive and value <= 0:
-            raise self.error(f"{path}.{key}", f"must be > 0, got {value}")
+            raise self.error(dotted, f"must be > 0, got {value}")
+        if abs(value) > self.limit(dotted):
+            raise self._range_error(dotted, value, positive, unit=unit)
         return value
 
     def _kind(self, dotted: str, angle: bool, pi: bool, unit: str | None) -> str:
@@ -137,6 +162,8 @@ class Reader:
             raise self.error(f"{path}.{key}", f"must be >= {minimum}, got {value}")
         if choices is not None and value not in choices:
             raise self.error(f"{path}.{key}", f"must be one of {list(choices)}, got {value}")
+        if abs(value) > self.limit(f"{path}.{key}"):
+            raise self._range_error(f"{path}.{key}", value, False, minimum)
         return value
 
     def choice(self, table: dict, key: str, path: str, default: Any, choices) -> str:

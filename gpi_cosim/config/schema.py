@@ -3,8 +3,9 @@
 :class:`Scenario` and its parts (:class:`PlantSpec` with :class:`PlantRoles`,
 :class:`ControllerSpec`, :class:`SimulationSpec`) are what :mod:`gpi_cosim.config.load`
 builds and everything downstream reads. The schema's constants live here too: the
-default divergence limit, the most steps a run may take, and the unit of every
-scenario key (:data:`KEY_UNITS`, :func:`key_unit`), which the report labels axes with.
+default divergence limit, the most steps a run may take, the unit of every
+scenario key (:data:`KEY_UNITS`, :func:`key_unit`), which the report labels axes with, and
+the largest magnitude of every number (:func:`key_limit`).
 
 Imports: control (the registry, for each kind's options and their units), fmi.archive
 (the default unpacked-size limit), perturbations (the kinds' key units and value types)
@@ -57,6 +58,25 @@ KEY_UNITS: dict[str, str] = {
 
 _ITEM_INDEX = re.compile(r"\[\d+\]")
 
+#: The largest magnitude a scenario number may have, where neither its key
+#: (:data:`KEY_LIMITS`) nor its unit (:data:`UNIT_LIMITS`) says otherwise: beyond any
+#: experiment this tool runs, and small enough that the squares and products of a few
+#: such numbers (a trajectory's duration², a model's m·l², a gain's ω0³) stay finite.
+NUMBER_LIMIT = 1e12
+
+#: The largest magnitude by unit: times within about 30 years, angles within about
+#: 160 000 turns.
+UNIT_LIMITS: dict[str, float] = {"s": 1e9, "rad": 1e6}
+
+#: The largest value of the keys whose own meaning bounds them tighter (or looser).
+KEY_LIMITS: dict[str, float] = {
+    "plant.tolerance": 1.0,                      # a relative tolerance
+    "plant.max_unpacked_size": 2.0 ** 50,        # 1 PiB
+    "controller.disturbance_order": 20,          # a polynomial of degree 19
+    "sensor.counts_per_revolution": 2.0 ** 32,   # a 32-bit encoder
+    "sensor.seed": 2.0 ** 64 - 1,                # numpy's seeds are 64-bit words
+}
+
 
 def key_unit(key: str) -> str | None:
     """The unit of a dotted scenario key, or None when the schema does not fix one.
@@ -78,6 +98,31 @@ def key_unit(key: str) -> str | None:
     ('s', '× nominal')
     """
     return KEY_UNITS.get(_ITEM_INDEX.sub("[]", key))
+
+
+def key_limit(key: str) -> float:
+    """The largest magnitude a dotted scenario key's number may have.
+
+    Parameters
+    ----------
+    key : str
+        A dotted key such as ``reference.t_end`` or ``controller.model.m``.
+
+    Returns
+    -------
+    float
+        :data:`KEY_LIMITS` of the key, else :data:`UNIT_LIMITS` of its unit, else
+        :data:`NUMBER_LIMIT`.
+
+    Examples
+    --------
+    >>> key_limit("reference.t_end"), key_limit("plant.tolerance"), key_limit("plant.parameters.m")
+    (1000000000.0, 1.0, 1000000000000.0)
+    """
+    key = _ITEM_INDEX.sub("[]", key)
+    if key in KEY_LIMITS:
+        return float(KEY_LIMITS[key])
+    return UNIT_LIMITS.get(KEY_UNITS.get(key), NUMBER_LIMIT)
 
 
 @dataclass(frozen=True)

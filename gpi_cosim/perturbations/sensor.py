@@ -67,10 +67,11 @@ class SensorModel:
         if noise < 0:
             raise read.error("sensor.noise_std", f"must be >= 0 rad, got {noise}")
         counts = table.get("counts_per_revolution")
+        most = read.limit("sensor.counts_per_revolution")
         if counts is not None and (isinstance(counts, bool) or not isinstance(counts, int)
-                                   or counts < 1):
-            raise read.error("sensor.counts_per_revolution",
-                             f"must be a positive integer (e.g. 4096), got {counts!r}")
+                                   or not 1 <= counts <= most):
+            raise read.error("sensor.counts_per_revolution", f"must be a positive integer "
+                             f"<= {most:.0f} (e.g. 4096), got {counts!r}")
         return Sensor(noise_std=noise, seed=read.integer(table, "seed", "sensor", 0, minimum=0),
                       counts_per_revolution=counts)
 

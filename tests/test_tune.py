@@ -218,3 +218,77 @@ def test_a_journal_line_cut_short_is_run_again(tmp_path):
     again = tune(scenario, tmp_path / "t", _known_options(4))
     assert again.evaluations == whole.evaluations
     assert len(journal.read_text().splitlines()) == 4
+
+
+# Bad tune flags: one line, exit 2, nothing written (generated from the schema).
+
+def _numeric_keys_of(data, prefix=""):
+    """The dotted keys of the scenario's numbers and of its words (two lists)."""
+    numbers, words = [], []
+    for key, value in data.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, dict):
+            more = _numeric_keys_of(value, f"{dotted}.")
+            numbers += more[0]
+            words += more[1]
+        elif isinstance(value, str):
+            words.append(dotted)
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            numbers.append(dotted)
+    return numbers, words
+
+
+def _bad_tune_flags():
+    from gpi_cosim.batch.tune_space import MAX_EVALUATIONS, MAX_SEED, MAX_SET_RUNS
+    from gpi_cosim.control import CONTROLLERS
+
+    data = tomllib.loads(KNOWN)
+    numbers, words = _numeric_keys_of(data)
+    numbers = [k for k in numbers if k != "name"]
+    cases = []
+    for seed in (-1, -2 ** 70, MAX_SEED + 1, 2 ** 70):
+        cases.append((["--seed", str(seed)], "--seed"))
+    for budget in (0, -1, MAX_EVALUATIONS + 1, 2 ** 70):
+        cases.append((["--max-evaluations", str(budget)], "--max-evaluations"))
+    for key in numbers:  # a letter dropped, or one added: a key the scenario does not have
+        for unknown in (key[:-1], key + "x"):
+            cases.append((["--param", f"{unknown}=1:2"], unknown))
+            cases.append((["--over", f"{unknown}=1:2:3"], unknown))
+    for key in words:  # not a number
+        cases.append((["--param", f"{key}=1:2"], key))
+    kind = data["controller"]["kind"]
+    for name, cls in CONTROLLERS.items():  # another kind's option: changes nothing (fixed)
+        for key, option in cls.scenario_options.items():
+            if name != kind and key not in CONTROLLERS[kind].scenario_options and \
+                    option.choices is None and not option.poles:
+                cases.append((["--param", f"controller.{key}=1:2"], f"controller.{key}"))
+    for low, high in ((2, 2), (3, 1), (-1, -5)):
+        cases.append((["--param", f"controller.design.wn={low}:{high}"], "--param"))
+        cases.append((["--over", f"plant.parameters.theta0={low}:{high}:3"], "--over"))
+    for n in (-3, 0, 1, MAX_SET_RUNS + 1, 10 ** 11, 10 ** 30):
+        cases.append((["--over", f"plant.parameters.theta0=0.1:0.2:{n}"], "--over"))
+    side = int(MAX_SET_RUNS ** 0.5) + 1  # each axis allowed, their product not
+    cases.append((["--over", f"plant.parameters.theta0=0.1:0.2:{side}",
+                   "--over", f"plant.parameters.omega0=0:1:{side}"], "--over"))
+    cases.append((["--over", "plant.parameters.theta0=0.1:0.2:2",
+                   "--over", "plant.parameters.theta0=0.1:0.3:2"], "given twice"))
+    for value in ("1e308", "-1e308", "1e13"):  # out of the key's own range
+        cases.append((["--param", f"controller.design.wn=1:{value}"], "controller.design.wn")
+                     if not value.startswith("-") else
+                     (["--param", f"controller.design.wn={value}:1"], "controller.design.wn"))
+    return cases
+
+
+@pytest.mark.parametrize("flags, named", _bad_tune_flags())
+def test_a_bad_tune_flag_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, flags,
+                                                              named):
+    path = tmp_path / "k.toml"
+    path.write_text(KNOWN)
+    out = tmp_path / "o"
+    default_set = [] if "--over" in flags else ["--over", "plant.parameters.theta0=0.1:0.2:2"]
+    assert main(["tune", str(path), "--out", str(out), "--serial", "--max-evaluations", "3",
+                 *default_set, *flags]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and named in err[0], err
+    assert "Traceback" not in err[0]
+    assert not out.exists()

@@ -34,7 +34,7 @@ the set as its ``[sweep]``), ``designs.csv`` (every design tried) and ``converge
 (best objective so far vs evaluation).
 
 Imports: errors, config (load, overrides), sim (metrics, result), control, batch (plan,
-store, sweep).
+store, sweep, tune_space).
 """
 
 from __future__ import annotations
@@ -54,56 +54,27 @@ from pathlib import Path
 from gpi_cosim.batch.plan import plan_sweep
 from gpi_cosim.batch.store import canonical_json, check_out, read_table, scenario_sha256
 from gpi_cosim.batch.sweep import STATUSES, SweepOptions, run_sweep
+from gpi_cosim.batch.tune_space import (
+    DIGITS,
+    Parameter,
+    check_counts,
+    check_keys,
+    parse_over,
+    parse_param,
+)
 from gpi_cosim.config.load import Scenario, load_scenario
 from gpi_cosim.config.overrides import toml_value, with_overrides
 from gpi_cosim.errors import GpiCosimError, ScenarioError
 from gpi_cosim.sim.metrics import METRIC_KEYS, metric_unit
 
-__all__ = ["DIGITS", "POPSIZE", "Evaluation", "Parameter", "TuneOptions", "TuneResult", "tune"]
+__all__ = ["DIGITS", "POPSIZE", "Evaluation", "Parameter", "TuneOptions", "TuneResult",
+           "parse_over", "parse_param", "tune"]
 
-#: Significant digits of every design value tried.
-DIGITS = 6
 #: differential_evolution's population, per parameter searched.
 POPSIZE = 8
 #: What the optimizer sees for an objective of +inf.
 PENALTY = 1e30
 _BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
-
-
-@dataclass(frozen=True)
-class Parameter:
-    """One design value searched: a dotted scenario key within [low, high].
-
-    Attributes
-    ----------
-    key : str
-        E.g. ``controller.design.wn``.
-    low, high : float
-        The bounds, in the key's unit (``wn`` in rad per time unit of ``design.time``).
-    """
-
-    key: str
-    low: float
-    high: float
-
-    @property
-    def log(self) -> bool:
-        """Searched in log space (the low bound is > 0)."""
-        return self.low > 0
-
-    def clip(self, value: float) -> float:
-        """``value`` within the bounds, rounded to :data:`DIGITS` digits."""
-        return float(f"{min(max(value, self.low), self.high):.{DIGITS}g}")
-
-    def to_search(self, value: float) -> float:
-        return math.log(self.clip(value)) if self.log else self.clip(value)
-
-    def from_search(self, x: float) -> float:
-        return self.clip(math.exp(x) if self.log else x)
-
-    @property
-    def bounds(self) -> tuple[float, float]:
-        return (self.to_search(self.low), self.to_search(self.high))
 
 
 @dataclass(frozen=True)
@@ -180,51 +151,6 @@ class TuneResult:
         return min(self.evaluations, key=lambda e: (e.objective, e.index))
 
 
-def parse_param(text: str) -> Parameter:
-    """``KEY=LOW:HIGH`` as a :class:`Parameter`.
-
-    Raises
-    ------
-    GpiCosimError
-        For a malformed text or bounds that are not finite with low < high.
-    """
-    key, sep, rest = text.partition("=")
-    parts = rest.split(":")
-    try:
-        low, high = (float(v) for v in parts) if sep and len(parts) == 2 else (None, None)
-    except ValueError:
-        low = high = None
-    if not key.strip() or low is None or not (math.isfinite(low) and math.isfinite(high)
-                                              and low < high):
-        raise GpiCosimError(f"--param {text!r}: write KEY=LOW:HIGH with finite LOW < HIGH, "
-                            "e.g. controller.design.wn=0.5:8")
-    return Parameter(key.strip(), low, high)
-
-
-def parse_over(text: str) -> tuple[str, list]:
-    """``KEY=LOW:HIGH:N`` as the key and its N values, evenly spaced from LOW to HIGH.
-
-    Raises
-    ------
-    GpiCosimError
-        For a malformed text, bounds that are not finite, or N not an integer >= 1 (N = 1
-        needs LOW = HIGH).
-    """
-    key, sep, rest = text.partition("=")
-    parts = rest.split(":")
-    try:
-        low, high, n = float(parts[0]), float(parts[1]), int(parts[2])
-        ok = sep and key.strip() and len(parts) == 3 and math.isfinite(low) and \
-            math.isfinite(high) and n >= 1 and low <= high and (n > 1 or low == high)
-    except (ValueError, IndexError):
-        ok = False
-    if not ok:
-        raise GpiCosimError(f"--over {text!r}: write KEY=LOW:HIGH:N with finite LOW <= HIGH "
-                            "and N >= 1 points, e.g. events[0].factor=0.5:2.0:4")
-    step = (high - low) / (n - 1) if n > 1 else 0.0
-    return key.strip(), [float(f"{low + i * step:.12g}") for i in range(n)]
-
-
 def _check_options(options: TuneOptions) -> None:
     if options.objective not in METRIC_KEYS:
         raise GpiCosimError(f"--objective {options.objective!r}: unknown metric; use one of "
@@ -232,9 +158,7 @@ def _check_options(options: TuneOptions) -> None:
     q = options.quantile
     if q is not None and not (isinstance(q, (int, float)) and 0 < q <= 1):
         raise GpiCosimError(f"--quantile {q!r}: must be in (0, 1], e.g. 0.9")
-    n = options.max_evaluations
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise GpiCosimError(f"--max-evaluations {n!r}: must be an integer >= 1")
+    check_counts(options.seed, options.max_evaluations, options.parameters, options.over)
 
 
 def _span(key: str, value: float, low: float | None = None,
@@ -433,7 +357,8 @@ def _start(scenario: Scenario, parameters) -> dict:
         except (KeyError, IndexError, TypeError, ValueError):
             value = defaults.get(p.key)
             if p.key == "controller.observer_bandwidth":
-                value = Controller.from_spec(scenario.controller).observer_bandwidth
+                value = getattr(Controller.from_spec(scenario.controller),
+                                "observer_bandwidth", None)  # None: not an observer kind
             if value is None:
                 value = math.sqrt(p.low * p.high) if p.log else (p.low + p.high) / 2
         values[p.key] = p.clip(value)
@@ -460,8 +385,10 @@ def tune(scenario: Scenario, out: str | Path, options: TuneOptions = TuneOptions
     Raises
     ------
     GpiCosimError
-        For bad options, no perturbation set, a parameter also swept by the set, or an
-        ``out`` that holds a different tune.
+        For bad options (:func:`~gpi_cosim.batch.tune_space.check_counts`), no
+        perturbation set, a parameter also swept by the set, a key the scenario refuses
+        or does not use (:func:`~gpi_cosim.batch.tune_space.check_keys`), or an ``out``
+        that holds a different tune; nothing is written then.
     """
     _check_options(options)
     data = _set_data(scenario, options.over)
@@ -473,6 +400,8 @@ def tune(scenario: Scenario, out: str | Path, options: TuneOptions = TuneOptions
     if clash:
         raise GpiCosimError(f"{scenario.source}: {clash[0]} is both tuned and swept by the "
                             "set; tune another key or drop it from the set")
+    start = _start(base, parameters)
+    check_keys(data, base, parameters, start, options.over)
     out = check_out(out)
     out.mkdir(parents=True, exist_ok=True)
     known = _open_journal(out, _settings(base, data, parameters, options))
@@ -485,7 +414,6 @@ def tune(scenario: Scenario, out: str | Path, options: TuneOptions = TuneOptions
                                            file=sys.stderr, desc=f"{base.name}: tune",
                                            dynamic_ncols=True))
         search = _Search(base, data, parameters, options, out, known, bar)
-        start = _start(base, parameters)
         search.evaluate(start)  # evaluation 0: the scenario's own design
         _search(search, list(start.values()), options.seed)
     result = TuneResult(out, search.evaluations, tuple(parameters))

@@ -27,6 +27,7 @@ import os
 import re
 import shutil
 import tempfile
+import warnings
 from pathlib import Path
 
 from gpi_cosim.control import Controller
@@ -47,6 +48,9 @@ __all__ = ["export_controller", "model_c_terms", "plant_signals"]
 
 #: The runtime's files, in ``fmus/controller/``.
 RUNTIME = ("gpi_controller.c", "gpi_controller.h")
+#: The longest model identifier [characters]: the FMU's C prefix and the name of its
+#: build folders, well within every file system's name limit.
+MAX_IDENTIFIER = 64
 
 
 def model_c_terms(scenario) -> str:
@@ -100,20 +104,43 @@ def plant_signals(scenario, controller: Controller) -> PlantSignals:
 
 
 def _identifier(out: Path) -> str:
-    """The FMU's model identifier: the file's stem if it is a C identifier."""
+    """The FMU's model identifier: the file's stem as a C identifier of at most
+    :data:`MAX_IDENTIFIER` characters (other characters as ``_``); a stem that needs
+    changing is said in one warning line naming ``--out``. The staging folder is named
+    by it, never by the stem."""
     stem = out.stem
-    return stem if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", stem) else "GPIController"
+    if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", stem) and len(stem) <= MAX_IDENTIFIER:
+        return stem
+    name = re.sub(r"[^A-Za-z0-9_]", "_", stem)[:MAX_IDENTIFIER]
+    if not re.search(r"[A-Za-z0-9]", name):
+        name = "GPIController"
+    elif name[0].isdigit():
+        name = f"_{name}"[:MAX_IDENTIFIER]
+    shown = stem if len(stem) <= 40 else f"{stem[:37]}..."
+    warnings.warn(f"--out {shown!r}: the FMU's modelIdentifier is {name!r} (a C "
+                  f"identifier of at most {MAX_IDENTIFIER} characters, as FMI "
+                  "requires); the file keeps its name", stacklevel=3)
+    return name
 
 
 def _checked_out(out: str | Path) -> tuple[Path, Path]:
     """``out`` and the folder to stage in, checked before any work."""
     path = Path(out)
+    folder, anchor = output_folder(path.parent if str(path.parent) else ".", "--out")
+    try:
+        longest = os.pathconf(anchor, "PC_NAME_MAX")
+    except (OSError, ValueError, AttributeError):  # not POSIX
+        longest = 255
+    size = len(os.fsencode(path.name))
+    if size > longest:
+        raise GpiCosimError(f"--out {path.name[:40]}...: the file name is {size} bytes, more "
+                            f"than the {longest} the file system allows; name a shorter file, "
+                            "e.g. --out controller.fmu")
     if path.is_dir():
         raise GpiCosimError(f"--out {out}: is a folder; name the FMU file, e.g. "
                             f"--out {path / 'controller.fmu'}")
     if path.suffix.lower() != ".fmu":
         raise GpiCosimError(f"--out {out}: an FMU file ends in .fmu; e.g. --out controller.fmu")
-    folder, anchor = output_folder(path.parent if str(path.parent) else ".", "--out")
     return folder, anchor
 
 

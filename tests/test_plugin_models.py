@@ -152,3 +152,103 @@ def test_a_model_that_fails_mid_run_is_one_line_with_exit_2(case, shown, tmp_pat
     assert len(err) == 1 and "controller.model.kind" in err[0] and shown in err[0], err
     assert "gpi-cosim check" in err[0]
     assert not (tmp_path / "out").exists()
+
+
+# A model whose loading hangs: one line within the timeout, from every command.
+
+HANG = "__import__('threading').Event().wait()"
+#: Where the user's code hangs -> (source, what the message says it was doing).
+HANGS = {
+    "import": (f"{HANG}\n" + GOOD, "importing"),
+    "constructor": (GOOD + f"\n    def __init__(self, **kw):\n        {HANG}\n", "constructing"),
+    **{name: (GOOD + f"\n    @property\n    def {name}(self):\n        {HANG}\n",
+              f"reading {name}") for name in ("b", "natural_frequency", "input_quantity")},
+    "a(y)": (GOOD + f"\n    def a(self, y):\n        {HANG}\n", "terms(0)"),  # terms uses a
+}
+SECOND_ORDER = """
+class Link:
+    def __init__(self, **kw):
+        pass
+    b = 1.0
+    natural_frequency = 1.0
+{body}
+"""
+HANGS |= {  # the second-order protocol's own members, and terms(y) of order n
+    "c": (SECOND_ORDER.format(body=f"    @property\n    def c(self):\n        {HANG}\n"
+                              "    def a(self, y):\n        return 0.0\n"), "reading c"),
+    "a(y) of order 2": (SECOND_ORDER.format(body="    c = 0.0\n    def a(self, y):\n"
+                                            f"        {HANG}\n"), "a(0)"),
+    "terms(y)": (SECOND_ORDER.format(body="    order = 2\n    def terms(self, y):\n"
+                                     f"        {HANG}\n"), "terms(0)"),
+}
+
+
+@pytest.fixture
+def short_load_timeout(monkeypatch):
+    """Commands without --timeout wait 2 s for a model's loading (60 s otherwise)."""
+    from gpi_cosim.preflight import plugin_load
+
+    monkeypatch.setattr(plugin_load, "DEFAULT_TIMEOUT", 2.0)
+
+
+def _hang_line(capsys, module: str, doing: str) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "controller.model.kind" in err[0], err
+    assert module in err[0] and doing in err[0] and "fix the model's module" in err[0], err
+    return err[0]
+
+
+@pytest.mark.parametrize("where", list(HANGS))
+def test_a_model_that_hangs_while_loading_does_not_hang_run(where, tmp_path, capsys,
+                                                            short_load_timeout):
+    source, doing = HANGS[where]
+    path, module = plugin_scenario(tmp_path, source)
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out)]) == 2
+    assert "took more than 2 s" in _hang_line(capsys, module, doing)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("command", ["sweep", "tune", "check", "export"])
+def test_every_command_loads_a_hanging_model_under_its_timeout(command, tmp_path, capsys,
+                                                              short_load_timeout):
+    path, module = plugin_scenario(tmp_path, HANGS["a(y)"][0])
+    text = path.read_text() + '\n[sweep.grid]\n"plant.parameters.theta0" = [3.0, 3.1]\n'
+    path.write_text(text)
+    out = tmp_path / ("out.fmu" if command == "export" else "out")
+    flags = {"sweep": ["--serial", "--timeout", "2"], "tune": ["--serial", "--timeout", "2"],
+             "check": ["--timeout", "2"], "export": []}[command]
+    argv = [command, str(path), *flags] + ([] if command == "check" else ["--out", str(out)])
+    assert main(argv) == 2
+    _hang_line(capsys, module, "terms(0)")
+    assert not out.exists()
+
+
+def test_a_model_that_hangs_for_one_swept_value_is_caught_before_the_sweep(tmp_path, capsys):
+    """Each distinct model is loaded once in the child: the value that hangs is found."""
+    source = GOOD + f"\n    def a(self, y):\n        if self.m > 0.6:\n            {HANG}\n" \
+        "        return super().a(y)\n"
+    path, module = plugin_scenario(tmp_path, source)
+    path.write_text(path.read_text() + '\n[sweep.grid]\n"controller.model.m" = [0.5, 0.7]\n')
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out), "--serial", "--timeout", "2"]) == 2
+    _hang_line(capsys, module, "terms(0)")
+    assert not out.exists()
+
+
+def test_the_checking_process_loads_each_model_once_and_passes_errors_on(tmp_path):
+    from gpi_cosim.config.plugin import ISOLATION
+    from gpi_cosim.preflight.plugin_load import isolated_models
+
+    path, _ = plugin_scenario(tmp_path / "good", GOOD)
+    bad, _ = plugin_scenario(tmp_path / "bad", BAD["exit-reading-b"])
+    with isolated_models(5.0) as checker:
+        assert ISOLATION.get() is checker
+        first = load_scenario(path)
+        load_scenario(path)
+        assert len(checker.passed) == 1
+        with pytest.raises(ScenarioError, match="controller.model") as raised:
+            load_scenario(bad)
+        assert "SystemExit" in str(raised.value)
+    assert ISOLATION.get() is None and checker.child is None
+    assert type(first.controller.model).__name__ == "Link"

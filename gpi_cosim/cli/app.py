@@ -1,13 +1,15 @@
 """The ``gpi-cosim`` command: its parser and the one place errors become exit codes.
 
 Each command family lives in its own module, which adds its subparser and its handler
-(:data:`COMMANDS`). The library raises; :func:`main` maps every
+(:data:`COMMANDS`). Every command loads a user's plug-in model first in a process of its
+own, under the command's ``--timeout`` (:func:`~gpi_cosim.preflight.plugin_load.isolated_models`).
+The library raises; :func:`main` maps every
 :class:`~gpi_cosim.errors.GpiCosimError` to one line on stderr and exit status 2, never
 a traceback, and Ctrl-C to 130 and SIGTERM to 143, after the same orderly cleanup
 (:mod:`gpi_cosim.cli.shutdown`).
 
-Imports: errors (and its ``STRICT``, which ``--strict`` sets), cli.shutdown, the command
-modules of cli.
+Imports: errors (and its ``STRICT``, which ``--strict`` sets), batch.isolation, cli.shutdown,
+the command modules of cli, preflight.plugin_load.
 """
 
 from __future__ import annotations
@@ -16,9 +18,11 @@ import argparse
 import os
 import sys
 
+from gpi_cosim.batch.isolation import check_timeout
 from gpi_cosim.cli import export, preflight, run, sweep, tools, tune
 from gpi_cosim.cli.shutdown import run_command
 from gpi_cosim.errors import STRICT, GpiCosimError
+from gpi_cosim.preflight.plugin_load import isolated_models
 
 #: The modules whose ``add_parser``/``add_parsers`` register the subcommands, in the
 #: order ``--help`` lists them.
@@ -58,6 +62,17 @@ def _warn(message, category, filename, lineno, file=None, line=None) -> None:
     print(f"gpi-cosim: warning: {' '.join(str(message).split())}", file=sys.stderr)
 
 
+def _timeout(args) -> float | None:
+    """The command's ``--timeout`` [s] if it has a valid one (its handler refuses a bad
+    one), which a user model's loading may take too; None for the default."""
+    timeout = getattr(args, "timeout", None)
+    try:
+        check_timeout(timeout)
+    except GpiCosimError:
+        return None
+    return timeout
+
+
 def _handle(argv: list[str] | None) -> int:
     import warnings
 
@@ -65,7 +80,8 @@ def _handle(argv: list[str] | None) -> int:
     shown, warnings.showwarning = warnings.showwarning, _warn
     strict = STRICT.set(True) if getattr(args, "strict", False) else None
     try:
-        return args.handler(args)
+        with isolated_models(_timeout(args)):
+            return args.handler(args)
     except GpiCosimError as error:
         print(f"gpi-cosim: error: {error}", file=sys.stderr)
         return 2

@@ -11,24 +11,38 @@ derivatives), or for a second-order model of the 0.2 protocol ``b``, ``c``,
 The user's code runs in this process. Whatever it raises at import, at construction or
 when first read — ``SystemExit`` included, anything but Ctrl-C — becomes one
 :class:`~gpi_cosim.errors.ScenarioError` line naming ``controller.model`` and the fix.
-Code that aborts the process (``os.abort()``, a crash in native code) cannot be caught:
-the message points to ``gpi-cosim check``, which loads the model in a process of its own.
+Code that hangs or aborts the process (``os.abort()``, a crash in native code) cannot be
+caught here: when :data:`ISOLATION` holds a checker (the command line sets one, see
+:mod:`gpi_cosim.preflight.plugin_load`), each distinct model is first loaded by it, in a
+child process under a timeout, and only then here.
 
 Imports: config.reader, errors.
 """
 
 from __future__ import annotations
 
+import contextvars
 import importlib
 import math
 import numbers
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from gpi_cosim.config.reader import Reader, parameter_unit
 from gpi_cosim.errors import ScenarioError
 
-__all__ = ["user_model", "is_user_model_kind"]
+__all__ = ["ISOLATION", "is_user_model_kind", "load_user_model", "user_model"]
+
+#: ``checker(read, kind, parameters, folder)``, called by :func:`user_model` before it
+#: runs the user's code here: it loads the model in a process of its own and raises
+#: ScenarioError if that hangs or dies. None (the library's default): no such check.
+ISOLATION: contextvars.ContextVar[Callable | None] = contextvars.ContextVar(
+    "user_model_isolation", default=None)
+
+
+def _quiet(stage: str) -> None:
+    """A stage callback that says nothing."""
 
 #: The protocol's attributes, read once after construction: of order n, and of the
 #: second-order protocol of gpi-cosim 0.2 (a model without ``terms``).
@@ -93,14 +107,24 @@ def _import_class(read: Reader, kind: str, folder: Path | None) -> type:
                        "on PYTHONPATH or beside the scenario file", error) from None
 
 
-def _read_protocol(model) -> dict:
-    """The values the controllers read of ``model``, by name (``terms(0)`` flattened)."""
+def _read(stage: Callable[[str], None], model, name: str):
+    stage(f"reading {name}")
+    return getattr(model, name)
+
+
+def _read_protocol(model, stage: Callable[[str], None] = _quiet) -> dict:
+    """The values the controllers read of ``model``, by name (``terms(0)`` flattened);
+    ``stage(what)`` is told what is read before it is."""
+    stage("reading terms")
     if getattr(model, "terms", None) is None:
-        values = {name: getattr(model, name) for name in SECOND_ORDER_PROTOCOL}
+        values = {name: _read(stage, model, name) for name in SECOND_ORDER_PROTOCOL}
+        stage("calling a(0)")
         values["a(0)"] = model.a(0.0)
         return values
-    values = {name: getattr(model, name) for name in PROTOCOL}
+    values = {name: _read(stage, model, name) for name in PROTOCOL}
+    stage("reading order")
     order = getattr(model, "order", 2)
+    stage("calling terms(0)")
     rows = model.terms(0.0)
     if isinstance(order, bool) or not isinstance(order, int) or len(rows) != order or \
             any(len(rows[k]) < k + 1 for k in range(order)):
@@ -111,10 +135,13 @@ def _read_protocol(model) -> dict:
     return values
 
 
-def _check_protocol(read: Reader, kind: str, model) -> None:
+def _check_protocol(read: Reader, kind: str, model,
+                    stage: Callable[[str], None] = _quiet) -> None:
     """Read the protocol once, as the controllers will (:func:`_read_protocol`)."""
     try:
-        values = _read_protocol(model)
+        values = _read_protocol(model, stage)
+        stage("reading input_quantity")
+        getattr(model, "input_quantity", None)
     except (AttributeError, TypeError) as error:
         raise read.error("controller.model.kind", f"{kind} does not implement the nominal-"
                          "model protocol: order, input_quantity, b, natural_frequency and "
@@ -139,6 +166,9 @@ def _check_protocol(read: Reader, kind: str, model) -> None:
 def user_model(read: Reader, kind: str, parameters: dict, folder: Path | None):
     """The user's nominal model named ``kind``, built with ``parameters`` and checked.
 
+    When :data:`ISOLATION` holds a checker, it loads the model first (in a process of its
+    own, under a timeout); then :func:`load_user_model` loads it here.
+
     Parameters
     ----------
     read : Reader
@@ -154,15 +184,34 @@ def user_model(read: Reader, kind: str, parameters: dict, folder: Path | None):
     ------
     ScenarioError
         For anything the user's code raises but Ctrl-C (one line), a parameter that is
-        not a number, or a model that does not implement the protocol.
+        not a number, a model that does not implement the protocol, or (with a checker)
+        a model whose loading hangs or ends its process.
     """
+    checker = ISOLATION.get()
+    if checker is not None:
+        checker(read, kind, parameters, folder)
+    return load_user_model(read, kind, parameters, folder)
+
+
+def load_user_model(read: Reader, kind: str, parameters: dict, folder: Path | None,
+                    stage: Callable[[str], None] = _quiet):
+    """:func:`user_model` in this process, whatever :data:`ISOLATION` holds.
+
+    ``stage(what)`` is told each step before it runs ("importing", "constructing",
+    "reading b", "calling a(0)", ...), and ``stage("module FILE")`` the module's file
+    once imported: a checker in another process names where a hang is.
+    """
+    stage("importing")
     cls = _import_class(read, kind, folder)
+    module = sys.modules.get(getattr(cls, "__module__", ""), None)
+    stage(f"module {getattr(module, '__file__', None) or kind.partition(':')[0]}")
     values = {name: read.number(parameters, name, "controller.model",
                                 unit=parameter_unit(cls, name)) for name in parameters}
+    stage("constructing")
     try:
         model = cls(**values)
     except BaseException as error:  # noqa: BLE001 - the user's class says why, in one line
         raise _failure(read, "controller.model", f"{kind} rejects these parameters",
                        error) from None
-    _check_protocol(read, kind, model)
+    _check_protocol(read, kind, model, stage)
     return model

@@ -100,7 +100,8 @@ def _check_target(path: Path, extra: dict) -> CheckReport:
 
     if path.suffix.lower() != ".toml" and not _looks_like_scenario(path):
         return _check_lone_fmu(path, extra)
-    scenario = load_scenario_isolated(path)  # a user's model may abort the process
+    # a user's model may hang or abort the process: loaded first in one of its own
+    scenario = load_scenario_isolated(path, **extra)
     spec = scenario.plant
     if spec.system is not None:
         return check_system(scenario, str(path), extra)

@@ -235,3 +235,90 @@ def test_worker_counts_beyond_the_cores_are_capped_with_one_warning(field, flag,
     assert capsys.readouterr().err == ""
     built = check_options(SweepOptions(executor=executor, **{field: 1}))
     assert capsys.readouterr().err == ""
+
+
+# A full disk: one line, exit 2, the journal intact, no partial file, and a resume on a
+# disk with room ends the sweep with the same results.
+
+#: The disk: room for the store's first files and a few traces (each about 40 kB).
+SMALL_DISK = "160k"
+
+
+@pytest.fixture
+def small_disk(tmp_path, monkeypatch):
+    """``(folder, grow)``: a tmpfs of :data:`SMALL_DISK` (as root, as CI runs), else a
+    folder whose trace writes fail with ENOSPC after three; ``grow()`` gives it room."""
+    import errno
+    import subprocess
+
+    folder = tmp_path / "disk"
+    folder.mkdir()
+    mounted = os.geteuid() == 0 and subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={SMALL_DISK}", "tmpfs", str(folder)],
+        capture_output=True).returncode == 0
+    if mounted:
+        def grow():
+            subprocess.run(["mount", "-o", "remount,size=64m", str(folder)], check=True)
+    else:  # not root: the writes themselves fail, as a full disk makes them
+        written = []
+        real = pd.DataFrame.to_parquet
+
+        def full(self, path, *args, **kwargs):
+            written.append(path)
+            if len(written) > 3:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            return real(self, path, *args, **kwargs)
+
+        monkeypatch.setattr(pd.DataFrame, "to_parquet", full)
+
+        def grow():
+            monkeypatch.setattr(pd.DataFrame, "to_parquet", real)
+    try:
+        yield folder, grow, mounted
+    finally:
+        if mounted:
+            subprocess.run(["umount", "-l", str(folder)], check=False)
+
+
+def _full_disk_scenario(tmp_path) -> Path:
+    from paper import write_scenario
+
+    data = paper_data("single_link", simulation__stop_time=1.0)
+    data["sweep"] = {"grid": {"controller.design.wn": [1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5,
+                                                       5.0, 5.5, 6.0, 6.5, 7.0]}}
+    return write_scenario(tmp_path, data, "full_disk.toml")
+
+
+@pytest.mark.parametrize("executor", [["--serial"], ["--workers", "2"]])
+def test_a_full_disk_is_one_line_keeps_the_journal_and_resumes(executor, tmp_path, capsys,
+                                                               small_disk):
+    from gpi_cosim.cli import main
+
+    folder, grow, mounted = small_disk
+    if not mounted:
+        executor = ["--serial"]  # the failing write is patched in this process only
+    path = _full_disk_scenario(tmp_path)
+    out = folder / "sweep"
+    argv = ["sweep", str(path), "--out", str(out), "--save-traces", *executor]
+    assert main(argv) == 2
+    text = capsys.readouterr().err
+    err = [line for line in text.replace("\r", "\n").splitlines()  # not the progress bar
+           if line.strip() and "run/s" not in line and "s/run" not in line]
+    assert len(err) == 1 and err[0].startswith("gpi-cosim: error: ") and str(out) in err[0]
+    assert "Traceback" not in text
+    assert "No space left on device" in err[0] and "resume" in err[0], err
+    assert not list(folder.rglob("*.partial"))
+    journal = [json.loads(line) for line in (out / "journal.jsonl").read_text().splitlines()]
+    assert journal and all(row["status"] == "ok" for row in journal)  # no run failed of it
+    assert all((out / "traces" / f"{row['run_id']}.parquet").is_file() for row in journal)
+    assert len(journal) < 12  # the disk was full before the end
+
+    grow()
+    assert main(argv) == 0, capsys.readouterr().err
+    resumed = pd.read_parquet(out / "runs.parquet")
+    reference = tmp_path / "reference"
+    assert main(["sweep", str(path), "--out", str(reference), "--serial"]) == 0
+    expected = pd.read_parquet(reference / "runs.parquet")
+    pd.testing.assert_frame_equal(resumed, expected)
+    assert sorted(p.stem for p in (out / "traces").iterdir()) == sorted(resumed["run_id"])
+    assert not list(folder.rglob("*.partial"))

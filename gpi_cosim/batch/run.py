@@ -12,6 +12,7 @@ Imports: errors, config, fmi, sim, system.master (on first use), batch.plan, bat
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import pickle
@@ -21,7 +22,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from gpi_cosim.batch.plan import SweepPlan, run_error
-from gpi_cosim.batch.store import Status, canonical_json, result_row
+from gpi_cosim.batch.store import WRITE_ERROR, Status, canonical_json, result_row
 from gpi_cosim.config.load import PlantSpec, Scenario
 from gpi_cosim.errors import FmuError, GpiCosimError
 
@@ -230,12 +231,27 @@ def check_plan(plan: SweepPlan) -> list[Path]:
     return sorted(files)
 
 
-def _save_trace(context: RunContext, run_id: str, trace) -> None:
+def _save_trace(context: RunContext, run_id: str, trace) -> str | None:
+    """Write ``traces/<run_id>.parquet`` (through a partial file, renamed when whole).
+
+    Returns
+    -------
+    str or None
+        None, or why the trace could not be written (a full disk), its partial file
+        removed: the run is then not stored (:meth:`ResultStore.append` stops the sweep),
+        so a resumed sweep runs it again and writes its trace.
+    """
     folder = Path(context.traces_dir)
-    folder.mkdir(parents=True, exist_ok=True)
     partial = folder / f".{run_id}.{os.getpid()}.partial"
-    trace.to_parquet(partial, index=False)
-    os.replace(partial, folder / f"{run_id}.parquet")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        trace.to_parquet(partial, index=False)
+        os.replace(partial, folder / f"{run_id}.parquet")
+    except OSError as error:
+        with contextlib.suppress(OSError):
+            partial.unlink(missing_ok=True)
+        return f"cannot write traces/{run_id}.parquet ({error.strerror or one_line(error)})"
+    return None
 
 
 def execute_run(context: RunContext, request: RunRequest, plants: PlantCache) -> dict:
@@ -275,7 +291,9 @@ def execute_run(context: RunContext, request: RunRequest, plants: PlantCache) ->
                      error=None if result.verdict is None else result.verdict.reason,
                      diverged_at=metrics.get("diverged_at"))
     if context.traces_dir:
-        _save_trace(context, request.run_id, result.trace)
+        problem = _save_trace(context, request.run_id, result.trace)
+        if problem is not None:
+            row[WRITE_ERROR] = problem
     row["_wall_time"] = time.perf_counter() - started
     row["_worker"] = os.getpid()
     row["_plant_dir"] = str(plant.unzip_dir)

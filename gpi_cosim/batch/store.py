@@ -63,6 +63,9 @@ from gpi_cosim.errors import FmuError, GpiCosimError, ScenarioError
 PACKAGES = ("gpi-cosim", "fmpy", "numpy", "scipy", "pandas", "pyarrow", "dask", "distributed")
 FORMAT = 1
 COMPACT_INTERVAL = 30.0
+#: The row key by which a run says its files could not be written (a full disk): such a
+#: row is not stored, and :meth:`ResultStore.append` ends the sweep.
+WRITE_ERROR = "_write_error"
 
 
 def file_sha256(path: Path) -> str:
@@ -216,10 +219,20 @@ def journal_row(line: bytes):
     return row
 
 
-def _write_atomic(path: Path, text: str) -> None:
+def _write_atomic(path: Path, text: str | None = None, write=None) -> None:
+    """Write ``text`` (or call ``write(partial)``) to a partial file, renamed to ``path``
+    when whole; on failure (a full disk) the partial file is removed and the error
+    raised."""
     partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
-    partial.write_text(text)
-    os.replace(partial, path)
+    try:
+        partial.write_text(text) if write is None else write(partial)
+        os.replace(partial, path)
+    except BaseException:
+        try:
+            partial.unlink(missing_ok=True)
+        except OSError:
+            pass
+        raise
 
 
 class ResultStore:
@@ -302,7 +315,7 @@ class ResultStore:
             store._load()
             _write_atomic(manifest_path, json.dumps(
                 {**manifest, "complete": False}, indent=2) + "\n")
-            store._journal = open(store.journal_path, "a", encoding="utf-8")
+            store._journal = open(store.journal_path, "ab", buffering=0)  # no buffer to lose
         except OSError as error:
             store.close()
             raise GpiCosimError(f"{out}: cannot write the result store "
@@ -326,6 +339,7 @@ class ResultStore:
             self._lock = None
             raise ScenarioError(f"{self.out}: another sweep is writing this store now; wait "
                                 "for it or pass a different --out") from None
+        self._remove_partials()  # left by a writer that was killed
 
     def _load(self) -> None:
         """Keep the stored rows that match the row schema; one warning per file of others.
@@ -358,9 +372,7 @@ class ResultStore:
             with open(self.out / "journal.rejected.jsonl", "ab") as handle:
                 handle.write(b"".join(rejected))
         if rejected or end < len(raw):
-            partial = self.journal_path.with_name(f".journal.jsonl.{os.getpid()}.partial")
-            partial.write_bytes(b"".join(kept))
-            os.replace(partial, self.journal_path)
+            _write_atomic(self.journal_path, write=lambda p: p.write_bytes(b"".join(kept)))
         self._warn(self.journal_path, problems, " (moved to journal.rejected.jsonl)")
 
     def _warn(self, path: Path, problems: list[str], moved: str = "") -> None:
@@ -411,14 +423,36 @@ class ResultStore:
         return out
 
     def append(self, row: dict) -> None:
-        """Journal one finished run (flushed at once) unless it is already stored."""
+        """Journal one finished run (written at once, whole or not at all) unless it is
+        already stored.
+
+        Raises
+        ------
+        GpiCosimError
+            If the run's trace (:data:`WRITE_ERROR`) or its journal line could not be
+            written (a full disk): one line; the journal keeps every run stored so far,
+            and a resumed sweep runs this one again.
+        """
+        if row.get(WRITE_ERROR):
+            raise self._write_failure(row[WRITE_ERROR])
         if not self.needs_run(row["run_id"]):
             return
         stored = self.stored(row)
         extra = {k: v for k, v in row.items() if k.startswith("_")}
-        line = json.dumps({**stored, **extra}, separators=(",", ":"))
-        self._journal.write(line + "\n")
-        self._journal.flush()
+        line = (json.dumps({**stored, **extra}, separators=(",", ":")) + "\n").encode()
+        fd = self._journal.fileno()
+        size = os.fstat(fd).st_size
+        try:
+            view = memoryview(line)
+            while view:
+                view = view[os.write(fd, view):]
+        except OSError as error:
+            try:
+                os.ftruncate(fd, size)  # no torn line: the journal stays as it was
+            except OSError:
+                pass
+            raise self._write_failure(f"cannot write journal.jsonl ("
+                                      f"{error.strerror or error})") from None
         self.done[row["run_id"]] = stored
         if time.monotonic() - self._last_compact > COMPACT_INTERVAL:
             self.compact()
@@ -449,25 +483,44 @@ class ResultStore:
         import pyarrow.parquet as pq
 
         table = self.table()
-        partial = self.runs_path.with_name(f".runs.parquet.{os.getpid()}.partial")
-        pq.write_table(table, partial)
-        os.replace(partial, self.runs_path)
-        self._last_compact = time.monotonic()
-        if complete:
-            counts = {}
-            for status in table.column("status").to_pylist():
-                counts[status] = counts.get(status, 0) + 1
-            _write_atomic(self.out / "manifest.json", json.dumps(
-                {**self.manifest, "complete": len(self.done) >= self.manifest["runs"],
-                 "counts": counts}, indent=2) + "\n")
+        try:
+            _write_atomic(self.runs_path, write=lambda partial: pq.write_table(table, partial))
+            self._last_compact = time.monotonic()
+            if complete:
+                counts = {}
+                for status in table.column("status").to_pylist():
+                    counts[status] = counts.get(status, 0) + 1
+                _write_atomic(self.out / "manifest.json", json.dumps(
+                    {**self.manifest, "complete": len(self.done) >= self.manifest["runs"],
+                     "counts": counts}, indent=2) + "\n")
+        except OSError as error:
+            raise self._write_failure(f"cannot write runs.parquet ("
+                                      f"{error.strerror or error})") from None
         return table.to_pandas()
 
+    def _write_failure(self, problem: str) -> GpiCosimError:
+        """The one line for a store that cannot be written to (a full disk)."""
+        return GpiCosimError(f"{self.out}: {problem}; the {len(self.done)} runs finished are "
+                             "kept in journal.jsonl: free space (or move the folder to a "
+                             "disk with room) and run the same command again to resume")
+
+    def _remove_partials(self) -> None:
+        """Remove the partial files of writers that are gone (under the store's lock, no
+        other writer is running): a killed worker's trace, a failed compaction."""
+        for folder in (self.out, self.out / "traces"):
+            for partial in folder.glob(".*.partial") if folder.is_dir() else ():
+                try:
+                    partial.unlink()
+                except OSError:
+                    pass
+
     def close(self) -> None:
-        """Close the journal and release the store."""
+        """Close the journal, remove partial files and release the store."""
         if self._journal is not None:
             self._journal.close()
             self._journal = None
         if self._lock is not None:
+            self._remove_partials()
             self._lock.close()
             self._lock = None
 
@@ -483,6 +536,7 @@ class ResultStore:
             self._journal = None
         removed = self.created and not self.done
         if removed:
+            self._remove_partials()
             for name in ("manifest.json", "journal.jsonl", "runs.parquet", ".lock"):
                 try:
                     (self.out / name).unlink()

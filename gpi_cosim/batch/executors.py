@@ -127,15 +127,20 @@ def capped_workers(requested: int | None, oversubscribe: bool, flag: str) -> int
     return cores
 
 
+#: The most worker processes one sweep may start, --oversubscribe or not.
+MAX_PROCESSES = 1024
+
+
 def _check_count(value, name: str) -> None:
     if value is not None and (isinstance(value, bool) or not isinstance(value, int)
-                              or value < 1):
-        raise GpiCosimError(f"{name} must be an integer >= 1, got {value!r}")
+                              or not 1 <= value <= MAX_PROCESSES):
+        raise GpiCosimError(f"{name} must be an integer from 1 to {MAX_PROCESSES}, got "
+                            f"{value!r}")
 
 
 def _check_flag_count(value, flag: str) -> None:
-    if value is not None and value < 1:
-        raise GpiCosimError(f"{flag} must be >= 1, got {value}")
+    if value is not None and not 1 <= value <= MAX_PROCESSES:
+        raise GpiCosimError(f"{flag} must be from 1 to {MAX_PROCESSES} processes, got {value}")
 
 
 # --- serial ------------------------------------------------------------------------------

@@ -30,9 +30,17 @@ COMMANDS = (run.add_parser, sweep.add_parser, tune.add_parser, export.add_parser
             tools.add_parsers, preflight.add_parsers)
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line, as every other error is."""
+
+    def error(self, message: str):
+        self.exit(2, f"gpi-cosim: error: {self.prog}: {' '.join(message.split())} (see "
+                     f"{self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every subcommand; each sets ``handler`` on its namespace."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="gpi-cosim",
         description="Co-simulate plant FMUs in closed loop with discrete GPI controllers.")
     commands = parser.add_subparsers(dest="command", required=True)

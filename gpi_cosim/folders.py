@@ -36,11 +36,13 @@ def output_folder(path: str | Path, flag: str = "--out") -> tuple[Path, Path]:
     Raises
     ------
     GpiCosimError
-        One line naming ``flag`` and the fix: an empty path, a file (or a path under
-        one), or a folder that cannot be written.
+        One line naming ``flag`` and the fix: an empty path, a name or path longer
+        than the file system takes (:func:`check_lengths`), a file (or a path under one),
+        or a folder that cannot be written.
     """
     if not str(path).strip():
         raise GpiCosimError(f"{flag}: the path is empty; name a folder, e.g. {flag} out/run")
+    check_lengths(path, flag)
     out = Path(path)
     anchor = Path.cwd()
     for part in (out, *out.parents):
@@ -57,3 +59,32 @@ def output_folder(path: str | Path, flag: str = "--out") -> tuple[Path, Path]:
                             f"({error.strerror or error}); name a folder on a writable "
                             "disk") from None
     return out, anchor
+
+
+def _limit(name: str, default: int) -> int:
+    try:
+        return os.pathconf(".", name)
+    except (OSError, ValueError, AttributeError):  # not POSIX
+        return default
+
+
+def check_lengths(path: str | Path, flag: str = "--out") -> None:
+    """Refuse a path with a name longer than the file system takes (255 bytes on most),
+    or longer as a whole (4096 bytes), before any file is looked at.
+
+    Raises
+    ------
+    GpiCosimError
+        One line naming ``flag``, the name's length and the limit.
+    """
+    longest_name, longest_path = _limit("PC_NAME_MAX", 255), _limit("PC_PATH_MAX", 4096)
+    size = len(os.fsencode(str(path)))
+    if size >= longest_path:
+        raise GpiCosimError(f"{flag} {str(path)[:40]}...: the path is {size} bytes, more than "
+                            f"the {longest_path} the system allows; name a shorter one")
+    for name in Path(path).parts:
+        size = len(os.fsencode(name))
+        if size > longest_name:
+            raise GpiCosimError(f"{flag} {str(path)[:40]}...: the name {name[:20]!r}... is "
+                                f"{size} bytes, more than the {longest_name} the file system "
+                                "allows; name a shorter one")

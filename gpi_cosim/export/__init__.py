@@ -40,7 +40,7 @@ from gpi_cosim.export.declaration import (
     variables,
 )
 from gpi_cosim.fmi.units import DERIVATIVE_QUANTITIES, SI_UNIT
-from gpi_cosim.folders import output_folder
+from gpi_cosim.folders import check_lengths, output_folder
 from gpi_cosim.models import MODELS
 from gpi_cosim.models.base import input_quantity
 
@@ -126,16 +126,8 @@ def _identifier(out: Path) -> str:
 def _checked_out(out: str | Path) -> tuple[Path, Path]:
     """``out`` and the folder to stage in, checked before any work."""
     path = Path(out)
+    check_lengths(path, "--out")
     folder, anchor = output_folder(path.parent if str(path.parent) else ".", "--out")
-    try:
-        longest = os.pathconf(anchor, "PC_NAME_MAX")
-    except (OSError, ValueError, AttributeError):  # not POSIX
-        longest = 255
-    size = len(os.fsencode(path.name))
-    if size > longest:
-        raise GpiCosimError(f"--out {path.name[:40]}...: the file name is {size} bytes, more "
-                            f"than the {longest} the file system allows; name a shorter file, "
-                            "e.g. --out controller.fmu")
     if path.is_dir():
         raise GpiCosimError(f"--out {out}: is a folder; name the FMU file, e.g. "
                             f"--out {path / 'controller.fmu'}")

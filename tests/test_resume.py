@@ -223,15 +223,15 @@ def test_a_row_of_another_run_is_not_kept(tmp_path, capsys):
                                          ("dask_local", "--dask-local")])
 def test_worker_counts_beyond_the_cores_are_capped_with_one_warning(field, flag, capsys):
     executor = "processes" if field == "workers" else "dask"
-    built = check_options(SweepOptions(executor=executor, **{field: 100000}))
+    built = check_options(SweepOptions(executor=executor, **{field: 4000}))
     count = built.workers if field == "workers" else built.local_workers
     assert count == usable_cores()
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith(f"gpi-cosim: warning: {flag} 100000 ")
+    assert len(err) == 1 and err[0].startswith(f"gpi-cosim: warning: {flag} 4000 ")
     assert "--oversubscribe" in err[0]
     built = check_options(SweepOptions(executor=executor, oversubscribe=True,
-                                       **{field: 100000}))
-    assert (built.workers if field == "workers" else built.local_workers) == 100000
+                                       **{field: 4000}))
+    assert (built.workers if field == "workers" else built.local_workers) == 4000
     assert capsys.readouterr().err == ""
     built = check_options(SweepOptions(executor=executor, **{field: 1}))
     assert capsys.readouterr().err == ""

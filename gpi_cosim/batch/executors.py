@@ -128,7 +128,7 @@ def capped_workers(requested: int | None, oversubscribe: bool, flag: str) -> int
 
 
 #: The most worker processes one sweep may start, --oversubscribe or not.
-MAX_PROCESSES = 1024
+MAX_PROCESSES = 4096
 
 
 def _check_count(value, name: str) -> None:

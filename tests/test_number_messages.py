@@ -69,9 +69,13 @@ from gpi_cosim.config.schema import KEY_UNITS, key_limit  # noqa: E402
 from gpi_cosim.errors import GpiCosimError  # noqa: E402
 from gpi_cosim.models import MODELS  # noqa: E402
 
-#: Keys read as TOML integers (the others take floats).
-INTEGER_KEYS = ("plant.max_unpacked_size", "simulation.substeps", "controller.integrals",
-                "controller.delay", "sensor.counts_per_revolution", "sensor.seed")
+#: Keys read as TOML integers (the others take floats): sizes in bytes, and these.
+INTEGER_KEYS = ("simulation.substeps", "controller.integrals", "controller.delay",
+                "sensor.counts_per_revolution", "sensor.seed",
+                *(key for key, unit in KEY_UNITS.items() if unit == "bytes"))
+#: Keys read only for a system of FMUs (``plant.system``).
+SYSTEM_KEYS = ("plant.max_document_size",)
+SCENARIOS = __import__("pathlib").Path(__file__).resolve().parents[1] / "scenarios"
 #: Keys that hold a list of numbers, not a number.
 LIST_KEYS = ("controller.observer_poles",)
 #: Controller kinds that read a key of their own (the first kind that declares it).
@@ -95,6 +99,12 @@ def context(key: str) -> dict:
     """The paper scenario (0.05 s long) with what ``key`` needs beside it: its table, its
     controller kind, no conflicting design keys."""
     data = paper_data("single_link", simulation__stop_time=0.05)
+    if key in SYSTEM_KEYS:  # the SSD scenario, its file named absolutely
+        from paper import tomllib
+
+        data = tomllib.loads((SCENARIOS / "motor_arm_ssp.toml").read_text())
+        data["plant"]["system"] = str(SCENARIOS / data["plant"]["system"])
+        data["simulation"]["stop_time"] = 0.05
     if key.startswith("disturbance."):
         data["disturbance"] = {"kind": "sine", "amplitude": 0.1, "frequency": 1.0}
     if key.startswith("sensor."):

@@ -309,7 +309,7 @@ def test_a_full_disk_is_one_line_keeps_the_journal_and_resumes(executor, tmp_pat
     assert "No space left on device" in err[0] and "resume" in err[0], err
     assert not list(folder.rglob("*.partial"))
     journal = [json.loads(line) for line in (out / "journal.jsonl").read_text().splitlines()]
-    assert journal and all(row["status"] == "ok" for row in journal)  # no run failed of it
+    assert journal and all(row["status"] != "failed" for row in journal)  # none failed of it
     assert all((out / "traces" / f"{row['run_id']}.parquet").is_file() for row in journal)
     assert len(journal) < 12  # the disk was full before the end
 

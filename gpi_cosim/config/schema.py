@@ -72,6 +72,7 @@ UNIT_LIMITS: dict[str, float] = {"s": 1e9, "rad": 1e6}
 KEY_LIMITS: dict[str, float] = {
     "plant.tolerance": 1.0,                      # a relative tolerance
     "plant.max_unpacked_size": 2.0 ** 50,        # 1 PiB
+    "plant.max_document_size": 2.0 ** 30,        # 1 GiB: a document is read whole
     "controller.disturbance_order": 20,          # a polynomial of degree 19
     "sensor.counts_per_revolution": 2.0 ** 32,   # a 32-bit encoder
     "sensor.seed": 2.0 ** 64 - 1,                # numpy's seeds are 64-bit words

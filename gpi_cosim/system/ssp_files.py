@@ -142,15 +142,16 @@ class Files:
             raise ScenarioError(f"{self.label(rel)}: {what} is {_mib(size)}, larger than "
                                 f"the limit of {_mib(limit)}; raise plant.max_document_size "
                                 "[bytes] if you trust it")
-        try:
+        try:  # one byte past the size it states: a file that lies or grew is caught
             with self._open(rel) as stream:
-                data = stream.read(limit + 1)
+                data = stream.read(size + 1)
         except (zipfile.BadZipFile, zlib.error, OSError, EOFError) as error:
             raise ScenarioError(f"{self.label(rel)}: cannot read {what} ({error}); export "
                                 "the SSP again") from None
-        if len(data) > limit:  # the file grew since its size was taken
-            raise ScenarioError(f"{self.label(rel)}: {what} is larger than the limit of "
-                                f"{_mib(limit)}; raise plant.max_document_size [bytes]")
+        if len(data) > size:
+            raise ScenarioError(f"{self.label(rel)}: {what} holds more than the {size} bytes "
+                                "its archive directory or file system states; export the SSP "
+                                "again")
         return data
 
     def _open(self, rel: str):

@@ -103,6 +103,54 @@ def test_sources_inside_the_folder_are_read(tmp_path, source):
     assert component.fmu == tmp_path / "resources" / "motor.fmu"
 
 
+@pytest.mark.parametrize("drive", ["C:/x/motor.fmu", "file:C:/x/motor.fmu", "file:///d:/x",
+                                   "z:motor.fmu"])
+def test_drive_sources_are_refused(tmp_path, drive):
+    stub_fmu(tmp_path / "resources" / "motor.fmu", ssp_fmus.MOTOR)
+    (tmp_path / "s.ssd").write_text(ssd(fmu=drive))
+    one_line(tmp_path / "s.ssd", r"s\.ssd:\d+: source .*(names a drive|not a relative path)")
+
+
+@pytest.mark.parametrize("levels", range(1, DEPTH + 1))
+@pytest.mark.parametrize("role", ["fmu", "ssv"])
+def test_links_inside_the_folder_that_lead_out_of_it_are_refused(deep, levels, role):
+    """A name that stays inside by its text, through a link (to a file or a folder)
+    that points out of the folder, is refused as a climb is."""
+    folder, outside = deep
+    outside(levels, "x", SSV)
+    stub_fmu(folder.parents[levels - 1] / "outside" / "motor.fmu", ssp_fmus.MOTOR)
+    (folder / "resources").mkdir()
+    (folder / "resources" / "out").symlink_to(folder.parents[levels - 1] / "outside")
+    source = "resources/out/motor.fmu" if role == "fmu" else "resources/out/x"
+    if role == "ssv":
+        stub_fmu(folder / "resources" / "motor.fmu", ssp_fmus.MOTOR)
+    (folder / "s.ssd").write_text(ssd(fmu=source) if role == "fmu" else ssd(binding=source))
+    one_line(folder / "s.ssd", r"s\.ssd:\d+: source .* points outside the folder")
+
+
+def test_an_archive_is_unpacked_once_into_a_folder_named_by_its_content(tmp_path):
+    """No unpack_dir: the FMUs go to the cache folder of the archive's sha256, so reading
+    it again unpacks nothing and leaves no new folder; another archive gets its own."""
+    import os
+    import tempfile
+
+    from gpi_cosim.system.ssp import unpack_cache
+
+    archives = [bomb(tmp_path / f"a{i}.ssp", 1000 + i) for i in range(2)]
+    def ours():  # other processes share $TMPDIR: count only what gpi-cosim makes
+        return {n for n in os.listdir(tempfile.gettempdir()) if n.startswith("gpi-cosim")}
+
+    before = ours()
+    first = read_system(archives[0]).components[0].fmu
+    stamp = first.stat().st_mtime_ns
+    again = read_system(archives[0]).components[0].fmu
+    assert again == first and again.stat().st_mtime_ns == stamp
+    assert first.is_relative_to(unpack_cache(archives[0]))
+    assert read_system(archives[1]).components[0].fmu.parent != first.parent
+    assert ours() == before  # nothing left in $TMPDIR
+    assert not list(first.parent.glob(".*.partial"))
+
+
 @pytest.mark.parametrize("source", [c[0] for c in CLIMBS[:DEPTH]] + REFUSED[:3])
 def test_archive_sources_stay_in_the_archive(tmp_path, source):
     archive = tmp_path / "a.ssp"

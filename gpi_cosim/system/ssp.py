@@ -35,8 +35,8 @@ a violation is a :class:`SchemaWarning` naming ``FILE:LINE`` (a ScenarioError if
   with a warning (SSP: ignored).
 - ``DefaultExperiment``: start and stop time kept, annotations ignored. FMUs are found,
   and their model descriptions read only for the names and units of bindings; an
-  ``.ssp``'s are unpacked into ``unpack_dir`` (default: a new folder of ``$TMPDIR``,
-  removed if reading fails).
+  ``.ssp``'s are unpacked into ``unpack_dir`` (default: :func:`unpack_cache`, a folder
+  of the FMU cache named by the archive's sha256).
 - **Limits** (:class:`~gpi_cosim.system.ssp_files.SspLimits`): resource paths stay in the
   folder or archive, members and documents are bounded in size, systems in depth.
 
@@ -46,8 +46,7 @@ system.model, system.ssm, system.ssp_files, system.ssp_xml, system.ssv.
 
 from __future__ import annotations
 
-import shutil
-import tempfile
+import hashlib
 import warnings
 import xml.etree.ElementTree as ET
 from collections import namedtuple
@@ -58,7 +57,7 @@ from gpi_cosim.errors import STRICT, ScenarioError
 from gpi_cosim.system.fmu_units import DeclaredUnits, declared_units
 from gpi_cosim.system.model import Component, Connection, System
 from gpi_cosim.system.ssm import MAPPING_TYPE, ParameterMapping, read_mapping
-from gpi_cosim.system.ssp_files import Files, SspLimits
+from gpi_cosim.system.ssp_files import CHUNK, Files, SspLimits
 from gpi_cosim.system.ssp_xml import (
     FMU_TYPE,
     IMPLEMENTATION,
@@ -97,7 +96,7 @@ def read_system(path: Path, strict: bool | None = None, *, unpack_dir: Path | No
         Raise on a schema violation instead of warning; :data:`gpi_cosim.errors.STRICT`
         (``--strict``) if None.
     unpack_dir : Path, optional
-        Where an ``.ssp``'s FMUs are unpacked; a new folder of ``$TMPDIR`` if None.
+        Where an ``.ssp``'s FMUs are unpacked; :func:`unpack_cache` if None.
     limits : SspLimits, optional
         Sizes [bytes] and depth allowed; the defaults (1 GiB unpacked, 64 MiB per
         document, 32 systems deep) if None.
@@ -116,18 +115,31 @@ def read_system(path: Path, strict: bool | None = None, *, unpack_dir: Path | No
         binding), two drivers of one input; a schema violation if ``strict``.
     """
     strict = STRICT.get() if strict is None else strict
-    files = Files(Path(path), limits)
-    made = unpack_dir is None and files.zip is not None
-    folder = Path(tempfile.mkdtemp(prefix="gpi-cosim-ssp-")) if made else unpack_dir
-    try:
+    with Files(Path(path), limits) as files:
+        folder = unpack_dir
+        if folder is None and files.zip is not None:
+            folder = unpack_cache(Path(path))
         doc = parse(files.read(files.ssd, "the SSD"), files.label(files.ssd))
         version = document_version(doc, "ssd:SystemStructureDescription")
         validate(doc, doc.root, "Description", version, strict)
         return _Reader(files, doc, strict, folder).read()
-    except BaseException:
-        if made:
-            shutil.rmtree(folder, ignore_errors=True)
-        raise
+
+
+def unpack_cache(archive: Path) -> Path:
+    """The folder an ``.ssp``'s FMUs are unpacked into when no ``unpack_dir`` is given.
+
+    ``$GPI_COSIM_CACHE/ssp/<sha256 of the archive>``: named by content, so reading one
+    archive again (every run of a sweep, every key a tune checks) unpacks nothing, and an
+    edited archive never meets a stale FMU. Members are renamed into place whole
+    (:meth:`Files.unpack`), so processes may share the folder.
+    """
+    from gpi_cosim.fmi.build import cache_root
+
+    digest = hashlib.sha256()
+    with open(archive, "rb") as stream:
+        while chunk := stream.read(CHUNK):
+            digest.update(chunk)
+    return cache_root() / "ssp" / digest.hexdigest()[:16]
 
 
 #: A component ``source`` of this scheme names a built-in plant (``gpi-cosim:DCMotorElectrics``),
@@ -390,8 +402,12 @@ class _Reader:
         validated against the schema ``kind``."""
         if source := elem.get("source"):
             files = self._files(elem, component, where)
-            rel = files.resolve(source, where)
-            doc = parse(files.read(rel, f"the {what}", where), files.label(rel))
+            try:
+                rel = files.resolve(source, where)
+                doc = parse(files.read(rel, f"the {what}", where), files.label(rel))
+            finally:
+                if files is not self.files:  # an FMU's archive, opened for this document
+                    files.close()
             top = doc.root
         else:
             doc, top = self.doc, elem.find(root, NS)

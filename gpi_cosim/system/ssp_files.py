@@ -25,6 +25,7 @@ Imports: errors, fmi.archive (the unpacked-size default).
 
 from __future__ import annotations
 
+import os
 import posixpath
 import shutil
 import zipfile
@@ -111,6 +112,17 @@ class Files:
                                 f"the limit of {_mib(limit)}; if you trust this {kind}, raise "
                                 "plant.max_unpacked_size [bytes], else export a smaller one")
 
+    def close(self) -> None:
+        """Close the archive, if one is open."""
+        if self.zip is not None:
+            self.zip.close()
+
+    def __enter__(self) -> Files:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
     def label(self, rel: str) -> str:  # how messages name the resource rel
         return f"{self.path}/{rel}" if self.zip else str(self.path.parent / rel)
 
@@ -175,8 +187,15 @@ class Files:
         if parts.scheme not in ("", "file") or parts.netloc or rel.startswith("/") or not rel:
             raise ScenarioError(f"{where}: source {source!r} is not a relative path; give "
                                 "the resource's path relative to the SSD (resources/x.fmu)")
+        if len(rel) > 1 and rel[1] == ":" and rel[0].isalpha():  # file:C:/x, a drive
+            raise ScenarioError(f"{where}: source {source!r} names a drive; give the "
+                                "resource's path relative to the SSD (resources/x.fmu)")
         rel = posixpath.normpath(rel)
-        if rel in (".", "..") or rel.startswith("../"):
+        outside = rel in (".", "..") or rel.startswith("../")
+        if not outside and self.zip is None:  # a link inside the folder may lead out of it
+            folder = self.path.parent.resolve()
+            outside = not (folder / rel).resolve().is_relative_to(folder)
+        if outside:
             raise ScenarioError(f"{where}: source {source!r} points outside {place}; put "
                                 "the resource inside it and name it relative to the SSD")
         return rel
@@ -190,14 +209,16 @@ class Files:
             If the member is corrupt or cannot be written; nothing partial is left.
         """
         target = folder / rel
-        if target.exists():
+        if target.exists():  # only ever complete: written beside it, then renamed
             return target
         target.parent.mkdir(parents=True, exist_ok=True)
+        partial = target.with_name(f".{target.name}.{os.getpid()}.partial")
         try:
-            with self.zip.open(rel) as source, open(target, "wb") as out:
+            with self.zip.open(rel) as source, open(partial, "wb") as out:
                 shutil.copyfileobj(source, out, CHUNK)  # zipfile stops at the declared size
+            os.replace(partial, target)
         except (zipfile.BadZipFile, zlib.error, OSError, EOFError) as error:
-            target.unlink(missing_ok=True)
+            partial.unlink(missing_ok=True)
             raise ScenarioError(f"{self.label(rel)}: cannot unpack it into {folder} "
                                 f"({error}); export the SSP again, or free space there") \
                 from None

@@ -172,3 +172,30 @@ def test_set_with_an_extreme_value_is_one_line_exit_2_and_writes_nothing(key, tm
         err = capsys.readouterr().err.strip().splitlines()
         assert code == 2 and len(err) == 1 and key in err[0], (text, err)
         assert not out.exists()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2 ** 31, 2 ** 32 - 1, 2 ** 32, 2 ** 64, -1])
+def test_every_seed_takes_one_range(tmp_path, seed):
+    """``sensor.seed``, ``sweep.random.seed`` and ``tune --seed`` accept the same integers,
+    0 to 2³² − 1: one value is a valid seed everywhere or nowhere."""
+    from gpi_cosim.batch.plan import plan_sweep
+    from gpi_cosim.batch.tune_space import check_counts
+    from gpi_cosim.config.schema import MAX_SEED
+    from gpi_cosim.errors import GpiCosimError
+
+    valid = 0 <= seed <= MAX_SEED
+    data = paper_data("single_link")
+    data["sensor"] = {"noise_std": 1e-4, "seed": seed}
+    data["sweep"] = {"random": {"n": 2, "seed": seed,
+                                "draws": {"controller.design.wn": {"uniform": [1.0, 2.0]}}}}
+    outcomes = []
+    for check in (lambda: load_scenario(data),
+                  lambda: plan_sweep(load_scenario({**data, "sensor": {}})),
+                  lambda: check_counts(seed, 10, [], [])):
+        try:
+            check()
+            outcomes.append(True)
+        except GpiCosimError as error:
+            assert "seed" in str(error) and "\n" not in str(error)
+            outcomes.append(False)
+    assert outcomes == [valid] * 3

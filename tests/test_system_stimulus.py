@@ -125,6 +125,36 @@ def test_the_loops_voltage_replaces_the_stimulus_whatever_the_coupling(stimulus,
         assert np.max(np.abs(got - alone)) < 1e-8
 
 
+@pytest.mark.parametrize("mix", [MIXES[0], MIXES[1], MIXES[2]], ids=_case_id)
+@pytest.mark.parametrize("order", ["stepper first", "writer twice"])
+def test_a_replaced_connection_stays_replaced_whatever_the_call_order(stimulus, mix, order):
+    """The loop's input is replaced however the plant's writers and stepper are made: a
+    stepper made before the writer, or a second writer of other names (a preflight's),
+    still moves the system as the single FMU under the loop's voltage."""
+    plant = _open(_plant(mix, 0, 2, stimulus[2]))
+    h, angles = 1e-3, []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ReplacedConnection)
+        try:
+            plant.start({"arm.theta0": 1.0}, 0.0, 0.2)
+            step = plant.stepper() if order == "stepper first" else None
+            write, values = plant.writer(["motor.U"])
+            if order == "writer twice":
+                plant.writer(["arm.T_dist"])  # another input, which no connection drives
+                step = plant.stepper()
+            values[0] = LOOP_VOLTAGE
+            assert write() == 0
+            read, out = plant.reader(["arm.theta"])
+            for k in range(200):
+                assert step(k * h, h) == 0 and read() == 0
+                angles.append(out[0])
+        finally:
+            plant.close()
+    coupled = "cs" not in mix[1:]
+    error = np.max(np.abs(np.array(angles) - _monolithic_drive(2)))
+    assert error < (1e-8 if coupled else 4e-3)
+
+
 # --- the closed loop of scenarios/motor_arm.toml, with the stimulus -------------------------
 
 def _loop(plant: dict, substeps: int = 1) -> str:

@@ -19,6 +19,7 @@ from gpi_cosim.batch.rows import is_number
 from gpi_cosim.batch.runs import RUN_LIMIT, Factor, top_key
 from gpi_cosim.batch.store import RESULT_COLUMNS
 from gpi_cosim.config.load import Scenario
+from gpi_cosim.config.schema import MAX_SEED
 from gpi_cosim.errors import ScenarioError
 
 __all__ = ["DISTRIBUTIONS", "Draws", "column_type", "sweep_factors"]
@@ -183,9 +184,9 @@ def _random_factor(source: str, table: Any, seen: dict) -> tuple[Factor, str]:
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ScenarioError(f"{source}: sweep.random.n: must be a positive integer (the "
                             f"number of draws), got {n!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ScenarioError(f"{source}: sweep.random.seed: must be an integer >= 0, "
-                            f"got {seed!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+        raise ScenarioError(f"{source}: sweep.random.seed: must be an integer from 0 to "
+                            f"{MAX_SEED}, got {seed!r}")
     draws = table.get("draws")
     if not isinstance(draws, dict) or not draws:
         raise ScenarioError(f"{source}: sweep.random.draws: give at least one key, e.g. "

@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass
 
 from gpi_cosim.config.overrides import with_overrides
+from gpi_cosim.config.schema import MAX_SEED
 from gpi_cosim.errors import GpiCosimError
 
 __all__ = ["MAX_EVALUATIONS", "MAX_SEED", "MAX_SET_RUNS", "Parameter", "check_counts",
@@ -25,8 +26,6 @@ __all__ = ["MAX_EVALUATIONS", "MAX_SEED", "MAX_SET_RUNS", "Parameter", "check_co
 
 #: Significant digits of every design value tried.
 DIGITS = 6
-#: The largest seed: differential_evolution seeds numpy's 32-bit Mersenne twister.
-MAX_SEED = 2 ** 32 - 1
 #: The most designs one tune may try.
 MAX_EVALUATIONS = 1_000_000
 #: The most runs of the perturbation set (the product of the --over counts): every

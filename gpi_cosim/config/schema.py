@@ -68,6 +68,11 @@ NUMBER_LIMIT = 1e12
 #: 160 000 turns.
 UNIT_LIMITS: dict[str, float] = {"s": 1e9, "rad": 1e6}
 
+#: The largest seed of any random stream (``sensor.seed``, ``sweep.random.seed``,
+#: ``tune --seed``): one range for every seed, the one numpy's legacy 32-bit Mersenne
+#: twister (which scipy's differential_evolution may seed) accepts.
+MAX_SEED = 2 ** 32 - 1
+
 #: The largest value of the keys whose own meaning bounds them tighter (or looser).
 KEY_LIMITS: dict[str, float] = {
     "plant.tolerance": 1.0,                      # a relative tolerance
@@ -75,7 +80,7 @@ KEY_LIMITS: dict[str, float] = {
     "plant.max_document_size": 2.0 ** 30,        # 1 GiB: a document is read whole
     "controller.disturbance_order": 20,          # a polynomial of degree 19
     "sensor.counts_per_revolution": 2.0 ** 32,   # a 32-bit encoder
-    "sensor.seed": 2.0 ** 64 - 1,                # numpy's seeds are 64-bit words
+    "sensor.seed": MAX_SEED,
 }
 
 
@@ -315,8 +320,8 @@ class SimulationSpec:
         [rad] A run that reaches its stop time is ``ok`` only if its final |error| is
         below this and no longer growing, else ``lost``
         (:func:`gpi_cosim.sim.verdict.verdict`); None: the default of
-        :func:`gpi_cosim.sim.verdict.default_settle_tolerance`, 2 % of the reference's
-        amplitude |final − initial|, at least 0.01 rad.
+        :func:`gpi_cosim.sim.verdict.default_settle_tolerance` (a fraction of the
+        reference's amplitude |final − initial|, with a floor).
     """
 
     start_time: float

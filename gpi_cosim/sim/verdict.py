@@ -40,11 +40,12 @@ GROWTH_FLOOR_FRACTION = 0.1
 #: The verdicts in one sentence, for the README and the report's legend.
 CRITERION = (
     "A run is ok if it reaches its stop time with its final |e| below "
-    "simulation.settle_tolerance (by default 2 % of the reference's amplitude "
-    "|final − initial|, at least 0.01 rad) and no longer growing (its max |e| over the "
-    "last 10 % of the run at most 1.1 times that over the 10 % before, or below a tenth "
-    "of the tolerance), lost if it reaches its stop time otherwise, and diverged if it "
-    "stops early at simulation.divergence_limit.")
+    f"simulation.settle_tolerance (by default {SETTLE_FRACTION:.0%} of the reference's "
+    f"amplitude |final − initial|, at least {SETTLE_FLOOR:g} rad) and no longer growing (its "
+    f"max |e| over the last {GROWTH_WINDOW:.0%} of the run at most {GROWTH_FACTOR:g} times "
+    f"that over the {GROWTH_WINDOW:.0%} before, or below {GROWTH_FLOOR_FRACTION:g} × the "
+    "tolerance), lost if it reaches its stop time otherwise, and diverged if it stops early "
+    "at simulation.divergence_limit.")
 
 
 @dataclass(frozen=True)

@@ -360,8 +360,8 @@ class SystemPlant(RoleChecks):
     def writer(self, names):
         """``(write, values)``: ``write()`` sends ``values`` to the named inputs; the loop
         drives them, so their connections no longer do."""
-        names = list(names)
-        self._loop_inputs = {self.variable(name, "plant.input").name for name in names}
+        names = list(names)  # added to those of earlier writers: a connection stays replaced
+        self._loop_inputs |= {self.variable(name, "plant.input").name for name in names}
         for connection in self.system.connections:
             target = self.variable(connection.target).name
             if target in self._loop_inputs and target not in self._replaced:
@@ -442,7 +442,20 @@ class SystemPlant(RoleChecks):
 
     def stepper(self):
         """``step(t, h) -> status``: every component from t [s] by h [s], coupled as
-        :attr:`coupling` says."""
+        :attr:`coupling` says; a writer made after it replaces its connections from the
+        next step on."""
+        built_for = set(self._loop_inputs)
+        current = self._stepper()
+
+        def step(t: float, h: float) -> int:
+            nonlocal built_for, current
+            if self._loop_inputs != built_for:
+                built_for, current = set(self._loop_inputs), self._stepper()
+            return current(t, h)
+        return step
+
+    def _stepper(self):
+        """:meth:`stepper`'s step for the loop's inputs as they are now."""
         feeds = self._feeds(self._loop_inputs, within=False if self.coupled else None)
         steps = []
         for path in self.order:

@@ -344,7 +344,8 @@ class SweepPlan:
             earlier, later, identifier = shared
             raise ScenarioError(f"{self.scenario.source}: sweep: runs {earlier} and {later} "
                                 f"share the run id {identifier:012x}; change one of their "
-                                "values slightly")
+                                "values slightly (for [sweep.random] draws: another "
+                                "sweep.random.seed)")
         if keep_ids:
             self.state["identifiers"] = identifiers  # 8 bytes a run: for run_ids()
         closure = self.memo.closure

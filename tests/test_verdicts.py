@@ -10,7 +10,6 @@ maneuver's amplitude: 3π/2 on the single link, π on the pendulum.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -21,13 +20,11 @@ from gpi_cosim import load_scenario, simulate
 from gpi_cosim.batch.plan import plan_sweep, scenario_for
 from gpi_cosim.batch.sweep import SweepOptions, run_sweep
 from gpi_cosim.batch.tune import reduce_objective
-from gpi_cosim.sim.verdict import CRITERION
 
 SERIAL = SweepOptions(executor="serial", progress=False)
 #: The maneuver's amplitude [rad], the run's end [s] and a disturbance start after the
 #: maneuver has settled [s], per paper plant.
 PLANTS = {"single_link": (1.5 * math.pi, 4.0, 1.5), "pendulum": (math.pi, 6.0, 2.5)}
-README = Path(__file__).resolve().parents[1] / "README.md"
 
 
 def offset_gain(s) -> float:
@@ -185,10 +182,6 @@ def test_a_lost_or_diverged_run_never_wins_the_tune_objective(seed):
     assert ranked  # the seeds give ok runs
     quantile = (len(ranked) - 0.5) / 12
     assert reduce_objective(values.tolist(), statuses.tolist(), quantile) == ranked[-1]
-
-
-def test_the_readme_states_the_criterion():
-    assert CRITERION in " ".join(README.read_text().split())
 
 
 @pytest.mark.parametrize("rows", [2, 10, 500])

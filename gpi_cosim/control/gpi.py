@@ -15,8 +15,8 @@ is not (the DC motor's ``(m g l/Jt) sin θ`` in φ_1, the flexible joint's
 ``(m g l/I) sin q1`` in φ_2), the law multiplies those growing estimate errors by
 functions of y (``cos θ``, ``cos q1``, ``sin q1``), which is no polynomial in t: an
 unknown initial velocity is then compensated only for a while, and the loop is lost
-once the product grows (README, "Beyond the paper"). ``m = 0`` is the paper's law
-(2.9), whose error settles at ``k2 y'(0) / k1`` for n = 2.
+once the product grows (docs/findings.md, "Unknown initial conditions"). ``m = 0`` is the
+paper's law (2.9), whose error settles at ``k2 y'(0) / k1`` for n = 2.
 
 Imports: models, control.base, control.linearizing, control.structural.
 """

@@ -37,7 +37,7 @@ GROWTH_FACTOR = 1.1
 #: The growth floor as a fraction of the tolerance: below it growth is not judged.
 GROWTH_FLOOR_FRACTION = 0.1
 
-#: The verdicts in one sentence, for the README and the report's legend.
+#: The verdicts in one sentence, for the docs' metrics page and the report's legend.
 CRITERION = (
     "A run is ok if it reaches its stop time with its final |e| below "
     "simulation.settle_tolerance (by default 2 % of the reference's amplitude "

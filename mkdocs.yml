@@ -1,0 +1,73 @@
+site_name: gpi-cosim
+site_description: Plant FMUs (FMI 2.0/3.0) in closed loop with discrete Generalized PI controllers
+docs_dir: docs
+strict: true
+validation:  # with strict, a broken link or anchor fails the build
+  links:
+    not_found: warn
+    absolute_links: warn
+    unrecognized_links: warn
+    anchors: warn
+
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - navigation.indexes
+    - navigation.top
+    - search.suggest
+    - search.highlight
+    - content.code.copy
+
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: numpy
+
+# docs-ref's build hook (generates the scenario and CLI references); it writes the file.
+hooks:
+  - docs/hooks.py
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - toc:
+      permalink: true
+  - tables
+  - pymdownx.highlight
+  - pymdownx.superfences
+  - pymdownx.details
+
+# Tutorials first, then reference, then explanation (Diátaxis). Every task is at most
+# two clicks deep: tests/test_docs_pages.py checks it.
+nav:
+  - Home: index.md
+  - Quick start: quickstart.md
+  - Tutorials:
+      - tutorials/index.md
+      - The paper's experiments: tutorials/paper.md
+      - Write a scenario: tutorials/scenario.md
+      - Bring your own FMU: tutorials/own-fmu.md
+      - Systems of FMUs: tutorials/systems.md
+      - Sweeps: tutorials/sweeps.md
+      - Robustness reports: tutorials/reports.md
+      - Robust gain tuning: tutorials/tuning.md
+      - Export the controller: tutorials/export.md
+  - Reference:
+      - Scenario keys: reference/scenario.md
+      - CLI: reference/cli.md
+      - Python API: reference/api/index.md
+      - Result files: result-files.md
+      - Metrics and verdicts: metrics.md
+  - Explanation:
+      - The GPI law: theory/gpi-law.md
+      - Plants of order n: theory/order-n.md
+      - Observers: theory/observers.md
+      - Results and findings: findings.md
+      - Architecture and extending: architecture.md
+      - Security: security.md
+      - Benchmarks: benchmarks.md

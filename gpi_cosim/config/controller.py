@@ -10,7 +10,8 @@ polynomial of degree n + m, the reference must be n times differentiable, and th
 measured-derivatives baseline needs n − 1 plant outputs. Every kind is built once here,
 so that what its constructor refuses is a one-line error at load, not mid-sweep.
 
-Imports: config.reader, config.plugin, config.schema, control (the registry and the
+Imports: config.keys (the keys each table accepts), config.reader, config.plugin,
+config.schema, control (the registry and the
 gain design), errors, fmi.units (the input quantities), models, trajectory.
 """
 
@@ -23,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from gpi_cosim.config.keys import KEYS, table_keys
 from gpi_cosim.config.plugin import is_user_model_kind, user_model
 from gpi_cosim.config.reader import Reader, parameter_unit
 from gpi_cosim.config.schema import ControllerSpec, PlantSpec
@@ -42,10 +44,10 @@ from gpi_cosim.trajectory import SMOOTH_STEP_SMOOTHNESS
 
 #: ``controller.design``'s damped design when a key is not given: χ [-], ωn and β [rad
 #: per time unit], the paper's.
-DAMPED_DEFAULTS = {"chi": 0.85, "wn": 2.0, "beta": 2.0}
-#: The keys of the [controller] table that every kind reads.
-CONTROLLER_KEYS = ("kind", "sample_period", "integrals", "delay", "torque_limit", "model",
-                   "design")
+DAMPED_DEFAULTS = {key: KEYS[f"controller.design.{key}"].default for key in ("chi", "wn", "beta")}
+#: The keys of the [controller] table that every kind reads
+#: (:data:`gpi_cosim.config.keys.KEYS`).
+CONTROLLER_KEYS = table_keys("controller")
 
 
 def _built_in_model(read: Reader, kind: str, values: dict):
@@ -136,7 +138,7 @@ def _check_order(read: Reader, table: dict, model, plant: PlantSpec, kind: str) 
 
 def _gains(read: Reader, table: dict, model, order: int, integrals: int) -> tuple[float, ...]:
     design = read.table(table.get("design"), "controller.design",
-                        ("time", "chi", "wn", "beta", "gains", "poles", "bandwidth"))
+                        table_keys("controller.design"))
     time = read.choice(design, "time", "controller.design", "normalized",
                        ("normalized", "physical"))
     given = [k for k in ("gains", "poles", "bandwidth") if k in design]

@@ -18,7 +18,8 @@ The schema's names (:class:`Scenario` and its parts, :data:`DIVERGENCE_LIMIT`,
 :func:`parse_override`) are re-exported from :mod:`gpi_cosim.config.schema` and
 :mod:`gpi_cosim.config.overrides`, where they live.
 
-Imports: config.reader, config.controller (the ``[controller]`` table), config.schema,
+Imports: config.reader, config.controller (the ``[controller]`` table), config.keys (the
+keys each table accepts), config.schema,
 config.overrides, errors, perturbations (the registry's keys and ``parse_all``),
 trajectory, fmi.archive (the default unpacked-size limit), system (a system of FMUs:
 inline, or from SSP on first use), and fmi.build (the built-in plants' ``[loop]`` tables,
@@ -42,6 +43,7 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 from gpi_cosim.config.controller import plant_nominal_parameters, read_controller
+from gpi_cosim.config.keys import table_keys
 from gpi_cosim.config.overrides import parse_override, set_dotted
 from gpi_cosim.config.reader import Reader
 from gpi_cosim.config.schema import (
@@ -68,9 +70,9 @@ __all__ = [
     "set_dotted", "PARTS", "ScenarioPart", "shared_roles", "validate_data",
 ]
 
-#: Every top-level key of a scenario: the perturbation kinds' keys are theirs.
-TOP_LEVEL_KEYS = ("name", "description", "plant", "reference", "controller", "simulation",
-                  *PERTURBATION_KEYS, "sweep")
+#: Every top-level key of a scenario (:data:`gpi_cosim.config.keys.KEYS`): the
+#: perturbation kinds' keys are theirs.
+TOP_LEVEL_KEYS = table_keys("")
 
 
 def built_in_roles(model: str) -> PlantRoles:
@@ -160,11 +162,7 @@ def _plant_source(read: Reader, table: dict, folder: Path | None):
 
 def _plant(read: Reader, data: dict, folder: Path | None) -> PlantSpec:
     role_keys = ("input", "output", "velocity", "derivatives", "disturbance", "record")
-    table = read.table(data.get("plant"), "plant", ("model", "fmu", "system", "components",
-                                                    "connections", "coupling", "fmi_version",
-                                                    "interface", "parameters", "tolerance",
-                                                    "max_unpacked_size", "max_document_size")
-                       + role_keys)
+    table = read.table(data.get("plant"), "plant", table_keys("plant"))
     fmu, system, model, roles = _plant_source(read, table, folder)
     overrides = {}
     for key in role_keys:
@@ -226,8 +224,7 @@ def _system(read: Reader, table: dict, folder: Path | None):
 
 
 def _reference(read: Reader, data: dict, start_time: float) -> SmoothStep:
-    table = read.table(data.get("reference"), "reference",
-                       ("kind", "initial", "final", "t_start", "t_end"))
+    table = read.table(data.get("reference"), "reference", table_keys("reference"))
     read.choice(table, "kind", "reference", "smooth_step", ("smooth_step",))
     t_start = read.number(table, "t_start", "reference", start_time)
     t_end = read.number(table, "t_end", "reference")
@@ -240,9 +237,7 @@ def _reference(read: Reader, data: dict, start_time: float) -> SmoothStep:
 
 
 def _simulation(read: Reader, data: dict) -> SimulationSpec:
-    table = read.table(data.get("simulation"), "simulation",
-                       ("start_time", "stop_time", "substeps", "divergence_limit",
-                        "settle_tolerance"))
+    table = read.table(data.get("simulation"), "simulation", table_keys("simulation"))
     start = read.number(table, "start_time", "simulation", 0.0)
     stop = read.number(table, "stop_time", "simulation")
     if stop <= start:

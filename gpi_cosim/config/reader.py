@@ -6,6 +6,9 @@ same kind of one-line :class:`~gpi_cosim.errors.ScenarioError`: ``FILE: KEY: pro
 fix``. A number that is not a number says "must be a number", with the key's unit when
 it is known (``[s]``); only angle keys (``angle=True``) and FMU parameters, whose unit
 the scenario does not know (``pi=True``), accept multiples of pi (``"-pi/2"``).
+:class:`KeyDoc` says what one key is, for the scenario reference
+(:mod:`gpi_cosim.config.keys`); the tables that declare keys with it are also the sets
+of keys their readers accept.
 
 Imports: errors.
 """
@@ -15,7 +18,8 @@ from __future__ import annotations
 import difflib
 import math
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 from gpi_cosim.errors import ScenarioError
@@ -24,15 +28,68 @@ _PI_EXPRESSION = re.compile(
     r"^\s*([+-]?(?:\d+\.?\d*|\.\d+)?)\s*\*?\s*pi\s*(?:/\s*(\d+\.?\d*|\.\d+))?\s*$")
 
 
-def parameter_unit(cls: type, name: str) -> str | None:
-    """The unit of ``cls``'s parameter ``name``: the first ``[...]`` of its numpydoc
-    description (``m : float`` / ``Link mass [kg].`` gives ``"kg"``), or None."""
+#: :attr:`KeyDoc.default` of a key that must be given.
+REQUIRED = "required"
+
+
+@dataclass(frozen=True)
+class KeyDoc:
+    """One scenario key, as the scenario reference documents it.
+
+    A unit the schema fixes is not here: :data:`gpi_cosim.config.schema.KEY_UNITS` (or
+    the kind's ``key_units``) holds it, as errors and reports quote it.
+
+    Parameters
+    ----------
+    meaning : str
+        One sentence: what the key sets.
+    type : str
+        What it takes: ``"number"``, ``"integer"``, ``"angle"`` (a number in rad or a
+        multiple of pi), ``"string"``, ``"path"``, ``"table"``, ``"list of ..."``, or
+        the allowed words as ``"a | b | c"``.
+    default : object
+        The value when the key is absent; :data:`REQUIRED` when it must be given, or
+        a sentence when it is derived (``"n − 1"``).
+    unit : str
+        The unit of a key whose unit the schema cannot fix (``"the FMU's"``); ``""``
+        otherwise.
+    """
+
+    meaning: str
+    type: str = "number"
+    default: Any = REQUIRED
+    unit: str = ""
+
+
+def names(keys: Mapping[str, KeyDoc]) -> tuple[str, ...]:
+    """The last part of each dotted key of ``keys``, in order: the keys a table accepts
+    (``{"plant.model": ..., "plant.fmu": ...}`` gives ``("model", "fmu")``)."""
+    return tuple(key.rsplit(".", 1)[-1] for key in keys)
+
+
+def parameter_doc(cls: type, name: str) -> tuple[str | None, str]:
+    """The unit and description of ``cls``'s parameter ``name`` in its numpydoc
+    docstring: ``m : float`` / ``Link mass [kg].`` gives ``("kg", "Link mass")``; a
+    shared entry (``m1, m2 : float``) serves each of its names. ``(None, "")`` when the
+    docstring does not describe it."""
     try:
         doc = cls.__doc__ or ""
     except Exception:  # noqa: BLE001 - a user's class may do anything
-        return None
-    match = re.search(rf"^\s*{re.escape(name)} : [^\n]*\n[^\n\[]*\[([^\]\n]+)\]", doc, re.M)
-    return match.group(1) if match else None
+        return None, ""
+    entry = re.search(rf"^([ \t]*)(?:\w+, )*{re.escape(name)}(?:, \w+)* : [^\n]*\n"
+                      rf"((?:\1[ \t]+\S[^\n]*\n?)+)", doc, re.M)
+    if not entry:
+        return None, ""
+    text = " ".join(entry.group(2).split())
+    unit = re.search(r"\[([^\]]+)\]", text)
+    return (unit.group(1) if unit else None,
+            re.sub(r"\s*\[[^\]]*\]", "", text).rstrip("."))
+
+
+def parameter_unit(cls: type, name: str) -> str | None:
+    """The unit of ``cls``'s parameter ``name``: the first ``[...]`` of its numpydoc
+    description (``m : float`` / ``Link mass [kg].`` gives ``"kg"``), or None."""
+    return parameter_doc(cls, name)[0]
 
 
 class Reader:

@@ -84,10 +84,15 @@ class PerturbationKind(Protocol):
     key_units : dict of str to str
         Units of its dotted keys for reports, e.g. ``{"disturbance.amplitude": "N·m"}``;
         the items of an array of tables are written ``events[].time``.
+    key_docs : dict of str to KeyDoc
+        Every key it reads, dotted as in ``key_units``, with its meaning, type and
+        default (:class:`gpi_cosim.config.reader.KeyDoc`): the keys its table accepts,
+        and the rows of the scenario reference.
     """
 
     key: str
     key_units: dict[str, str]
+    key_docs: dict[str, Any]
 
     def parse(self, read: Any, data: dict, simulation: Any) -> object:
         """The validated value from the raw scenario ``data`` (absent: None or ``()``).

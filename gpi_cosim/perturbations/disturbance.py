@@ -1,6 +1,6 @@
 """The disturbance (``[disturbance]``): a torque profile on the plant's disturbance input.
 
-Imports: errors, perturbations.base.
+Imports: config.reader (the keys' documentation), errors, perturbations.base.
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gpi_cosim.config.reader import KeyDoc, names
 from gpi_cosim.errors import ScenarioError
 from gpi_cosim.perturbations.base import LoopEffects, LoopGrid
 
@@ -60,13 +61,23 @@ class Disturbances:
     key = "disturbance"
     key_units = {"disturbance.amplitude": "N·m", "disturbance.start": "s",
                  "disturbance.stop": "s", "disturbance.frequency": "Hz"}
+    key_docs = {
+        "disturbance.kind": KeyDoc("the torque's shape: amplitude from start (step), "
+                                   "amplitude × (t − start) (ramp, amplitude in N·m/s) or "
+                                   "amplitude · sin(2π frequency (t − start)) (sine)",
+                                   " | ".join(DISTURBANCE_KINDS), DISTURBANCE_KINDS[0]),
+        "disturbance.amplitude": KeyDoc("the torque on the plant's disturbance input "
+                                        "(plant.disturbance); N·m/s for a ramp"),
+        "disturbance.start": KeyDoc("onset", default=0.0),
+        "disturbance.stop": KeyDoc("end: the torque is zero after it", default=math.inf),
+        "disturbance.frequency": KeyDoc("frequency of a sine", default=1.0),
+    }
 
     def parse(self, read, data: dict, simulation) -> Disturbance | None:
         """The ``[disturbance]`` table; None without it."""
         if "disturbance" not in data:
             return None
-        table = read.table(data["disturbance"], "disturbance",
-                           ("kind", "amplitude", "start", "stop", "frequency"))
+        table = read.table(data["disturbance"], "disturbance", names(self.key_docs))
         start = read.number(table, "start", "disturbance", 0.0)
         stop = read.number(table, "stop", "disturbance", math.inf)
         if stop <= start:

@@ -1,6 +1,6 @@
 """Parameter jumps (``[[events]]``): a tunable FMU parameter changes mid-run.
 
-Imports: perturbations.base.
+Imports: config.reader (the keys' documentation), perturbations.base.
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
+from gpi_cosim.config.reader import KeyDoc, names
 from gpi_cosim.perturbations.base import LoopEffects, LoopGrid
 
 
@@ -45,6 +46,15 @@ class ParameterJumps:
 
     key = "events"
     key_units = {"events[].time": "s", "events[].factor": "× nominal"}
+    key_docs = {
+        "events[].time": KeyDoc("when the parameter jumps; from the first communication "
+                                "point at or after it, within the run"),
+        "events[].parameter": KeyDoc("the tunable FMU parameter that jumps", "string"),
+        "events[].value": KeyDoc("its new value (give value or factor)", default="none",
+                                 unit="the FMU's"),
+        "events[].factor": KeyDoc("its new value as a multiple of its value at the start of "
+                                  "the run (give value or factor)", default="none"),
+    }
 
     def parse(self, read, data: dict, simulation) -> tuple[ParameterJump, ...]:
         """The jumps of ``data["events"]``, sorted by time; ``()`` without it."""
@@ -55,7 +65,7 @@ class ParameterJumps:
         events = []
         for index, item in enumerate(items):
             key = f"events[{index}]"
-            table = read.table(item, key, ("time", "parameter", "value", "factor"))
+            table = read.table(item, key, names(self.key_docs))
             if not isinstance(table.get("parameter"), str):
                 raise read.error(f"{key}.parameter",
                                  "must name a tunable FMU parameter, e.g. \"m\"")

@@ -1,6 +1,6 @@
 """The sensor model (``[sensor]``): noise and quantization of the angle the controller sees.
 
-Imports: perturbations.base.
+Imports: config.reader (the keys' documentation), perturbations.base.
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gpi_cosim.config.reader import KeyDoc, names
 from gpi_cosim.perturbations.base import LoopEffects, LoopGrid
 
 
@@ -56,13 +57,21 @@ class SensorModel:
 
     key = "sensor"
     key_units = {"sensor.noise_std": "rad", "sensor.counts_per_revolution": "counts/rev"}
+    key_docs = {
+        "sensor.noise_std": KeyDoc("standard deviation σ of Gaussian noise added to the "
+                                   "measured angle", default=0.0),
+        "sensor.seed": KeyDoc("seed of the noise, so that runs are reproducible", "integer",
+                              0, unit="-"),
+        "sensor.counts_per_revolution": KeyDoc(
+            "encoder resolution: the measured angle is rounded to multiples of 2π / counts",
+            "integer", "none"),
+    }
 
     def parse(self, read, data: dict, simulation) -> Sensor | None:
         """The ``[sensor]`` table; None without it."""
         if "sensor" not in data:
             return None
-        table = read.table(data["sensor"], "sensor",
-                           ("noise_std", "seed", "counts_per_revolution"))
+        table = read.table(data["sensor"], "sensor", names(self.key_docs))
         noise = read.number(table, "noise_std", "sensor", 0.0)
         if noise < 0:
             raise read.error("sensor.noise_std", f"must be >= 0 rad, got {noise}")

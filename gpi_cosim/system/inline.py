@@ -26,15 +26,39 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from gpi_cosim.config.reader import Reader
+from gpi_cosim.config.reader import KeyDoc, Reader, names
 from gpi_cosim.system.model import IMPLEMENTATIONS, Component, Connection, System
 
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
+#: The keys of each ``[[plant.components]]`` table: what it accepts, and its reference.
+COMPONENT_KEYS = {
+    "plant.components[].name": KeyDoc("the component's name, which dotted variables start "
+                                      "with (letters, digits, _)", "string"),
+    "plant.components[].fmu": KeyDoc("its FMU file, relative to the scenario (give fmu or "
+                                     "model)", "path", "none"),
+    "plant.components[].model": KeyDoc("a built-in plant (a folder of fmus/) instead of a "
+                                       "file", "string", "none"),
+    "plant.components[].implementation": KeyDoc(
+        "which interface of the FMU to step", " | ".join(IMPLEMENTATIONS), "any"),
+    "plant.components[].parameters": KeyDoc("parameter bindings by FMU name, in the FMU's "
+                                            "units", "table of numbers", "none"),
+}
+#: The keys of each ``[[plant.connections]]`` table.
+CONNECTION_KEYS = {
+    "plant.connections[].from": KeyDoc("the source, component.variable", "string"),
+    "plant.connections[].to": KeyDoc("the target, component.variable: to = factor · from "
+                                     "+ offset", "string"),
+    "plant.connections[].factor": KeyDoc("the linear map's gain", default=1.0,
+                                         unit="target unit per source unit"),
+    "plant.connections[].offset": KeyDoc("the linear map's offset", default=0.0,
+                                         unit="the target's"),
+}
+
 
 def _component(read: Reader, raw, index: int, folder: Path | None) -> Component:
     key = f"plant.components[{index}]"
-    table = read.table(raw, key, ("name", "fmu", "model", "implementation", "parameters"))
+    table = read.table(raw, key, names(COMPONENT_KEYS))
     name = table.get("name")
     if not isinstance(name, str) or not _NAME.fullmatch(name):
         raise read.error(f"{key}.name", f"must be a plain name (letters, digits, _), got "
@@ -60,7 +84,7 @@ def _component(read: Reader, raw, index: int, folder: Path | None) -> Component:
 
 def _connection(read: Reader, raw, index: int, components: set[str]) -> Connection:
     key = f"plant.connections[{index}]"
-    table = read.table(raw, key, ("from", "to", "factor", "offset"))
+    table = read.table(raw, key, names(CONNECTION_KEYS))
     ends = []
     for end in ("from", "to"):
         value = table.get(end)

@@ -197,7 +197,7 @@ def cli_page() -> str:
             walk(f"{prefix} {name}", sub)
 
     walk("gpi-cosim", parser)
-    for path, summary, sub in commands:
+    for path, summary, _ in commands:
         anchor = path.replace(" ", "-")
         lines.append(f"| [`{path}`](#{anchor}) | {cell(summary)} |")
     lines.append("")

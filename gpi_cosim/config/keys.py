@@ -158,8 +158,8 @@ KEYS: dict[str, KeyDoc] = {
     "sweep.zip": KeyDoc("named groups [sweep.zip.NAME] of lists of equal length, stepped "
                         "together", "table of tables", "none"),
     "sweep.random": KeyDoc("seeded random draws of dotted keys", "table", "none"),
-    "sweep.random.n": KeyDoc("the number of draws", "integer"),
-    "sweep.random.seed": KeyDoc("the draws' seed", "integer", 0),
+    "sweep.random.n": KeyDoc("the number of draws", "integer", unit="count"),
+    "sweep.random.seed": KeyDoc("the draws' seed", "integer", 0, unit="-"),
     "sweep.random.draws": KeyDoc("\"dotted.key\" = { uniform = [low, high] } and the like",
                                  "table of tables"),
 }
@@ -230,8 +230,7 @@ def controller_keys() -> list[ScenarioKey]:
     for key, option in options.items():
         doc = _option_doc(option)
         doc = dataclasses.replace(doc, meaning=f"{', '.join(readers[key])} only: {doc.meaning}")
-        rows.append(ScenarioKey(f"controller.{key}", doc,
-                                key_unit(f"controller.{key}", doc), "controller"))
+        rows.append(ScenarioKey(f"controller.{key}", doc, option.unit, "controller"))
     return rows
 
 

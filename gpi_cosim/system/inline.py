@@ -41,8 +41,8 @@ COMPONENT_KEYS = {
                                        "file", "string", "none"),
     "plant.components[].implementation": KeyDoc(
         "which interface of the FMU to step", " | ".join(IMPLEMENTATIONS), "any"),
-    "plant.components[].parameters": KeyDoc("parameter bindings by FMU name, in the FMU's "
-                                            "units", "table of numbers", "none"),
+    "plant.components[].parameters": KeyDoc("parameter bindings by FMU name",
+                                            "table of numbers", "none", unit="the FMU's"),
 }
 #: The keys of each ``[[plant.connections]]`` table.
 CONNECTION_KEYS = {

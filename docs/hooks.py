@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -44,6 +45,21 @@ def on_files(files, config):
             files.remove(existing)
         files.append(File.generated(config, path, content=globals()[page]()))
     return files
+
+
+#: A Sphinx role left in a rendered docstring: ``:func:<code>~pkg.mod.name</code>``.
+_SPHINX_ROLE = re.compile(r":(?:func|class|mod|meth|attr|data|exc|obj|const):"
+                          r"(<code>)(~?)([^<]*)(</code>)")
+
+
+def on_page_content(html, page, config, files):
+    """The docstrings' Sphinx roles (``:func:`name```) shown as the code they name
+    (``~pkg.mod.name`` as ``name``), since mkdocstrings renders Markdown, not reST."""
+    def plain(match):
+        name = match.group(3).rsplit(".", 1)[-1] if match.group(2) else match.group(3)
+        return f"{match.group(1)}{name}{match.group(4)}"
+
+    return _SPHINX_ROLE.sub(plain, html)
 
 
 # --- helpers -----------------------------------------------------------------------------

@@ -349,6 +349,9 @@ def test_the_references_build_strict(tmp_path):
     api = (tmp_path / "site" / "reference" / "api" / "scenarios" / "index.html").read_text(
         "utf-8")
     assert "load_scenario" in api and "ScenarioError" in api  # the docstring, rendered
+    for html in (tmp_path / "site" / "reference" / "api").rglob("*.html"):
+        text = html.read_text("utf-8")  # the docstrings' Sphinx roles are shown as code
+        assert not re.search(r":(func|class|mod|data|attr|meth):<code>", text), html
 
 
 def test_a_broken_link_fails_the_build(tmp_path):

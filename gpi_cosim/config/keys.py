@@ -8,16 +8,16 @@ cannot be read without being documented. :func:`scenario_keys` adds what the
 registries declare: each controller kind's ``scenario_options``, each built-in nominal
 model's parameters (``controller.model``), the system tables of
 :mod:`gpi_cosim.system.inline` and each perturbation kind's ``key_docs``; a new kind's
-keys appear with it. Units are not here: :func:`key_unit` gives the one
+keys appear with it. Units are not here: :func:`documented_unit` gives the one
 :mod:`gpi_cosim.config.schema` holds (or the model class's docstring states), and
 :attr:`~gpi_cosim.config.reader.KeyDoc.unit` names a unit the scenario cannot fix
 (the FMU's).
 
 The scenario reference of the documentation is rendered from :func:`scenario_keys`.
 
-Imports: config.reader, config.schema, control (the kinds' options), fmi.archive,
-models (the nominal models' parameters), perturbations (the kinds' keys),
-system (the inline system's keys, the couplings, the SSP document limit).
+Imports: config.reader, config.schema, control (the kinds' options), models (the nominal
+models' parameters), perturbations (the kinds' keys), system (the inline system's keys,
+the couplings, the SSP document limit).
 """
 
 from __future__ import annotations
@@ -106,7 +106,8 @@ KEYS: dict[str, KeyDoc] = {
     "reference.t_start": KeyDoc("when the step starts", default="simulation.start_time"),
     "reference.t_end": KeyDoc("when the step ends (after t_start)"),
     # [controller]: what every kind reads
-    "controller.kind": KeyDoc("the controller", " | ".join(CONTROLLERS), "gpi"),
+    "controller.kind": KeyDoc("the control law: a kind of the CONTROLLERS registry",
+                              " | ".join(CONTROLLERS), "gpi"),
     "controller.sample_period": KeyDoc("h, the controller's sample period", default=1e-3),
     "controller.integrals": KeyDoc("m, the iterated integrals of the error (0: law 2.9, 1: "
                                    "the paper's law)", "integer",
@@ -200,7 +201,7 @@ class ScenarioKey:
     section: str
 
 
-def key_unit(key: str, doc: KeyDoc) -> str:
+def documented_unit(key: str, doc: KeyDoc) -> str:
     """The unit of ``key``: the schema's (:data:`KEY_UNITS`), else the doc's, else ``""``."""
     return KEY_UNITS.get(key) or doc.unit or ""
 
@@ -257,7 +258,7 @@ def model_keys() -> list[ScenarioKey]:
 
 
 def _rows(keys: dict[str, KeyDoc], units: dict[str, str]) -> list[ScenarioKey]:
-    return [ScenarioKey(key, doc, units.get(key) or key_unit(key, doc), _section(key))
+    return [ScenarioKey(key, doc, units.get(key) or documented_unit(key, doc), _section(key))
             for key, doc in keys.items()]
 
 

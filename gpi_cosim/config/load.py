@@ -8,10 +8,11 @@ the dotted key and the fix. Each part of the scenario has its reader here but th
 ``[controller]`` table's (:mod:`gpi_cosim.config.controller`); the perturbations
 (``[[events]]``, ``[disturbance]``, ``[sensor]``, each a kind of
 :data:`gpi_cosim.perturbations.PERTURBATIONS`) are read by their kinds through
-:func:`gpi_cosim.perturbations.parse_all`. See the README's "Scenario format"
-section for every key. :func:`validate_data` reads the parts in :data:`PARTS` order, each
-through an optional cache, which is how a sweep plan validates its runs without re-reading
-what they share.
+:func:`gpi_cosim.perturbations.parse_all`. Every key is documented in
+:mod:`gpi_cosim.config.keys`, which the tables take the keys they accept from and the
+documentation's scenario reference is rendered from. :func:`validate_data` reads the
+parts in :data:`PARTS` order, each through an optional cache, which is how a sweep plan
+validates its runs without re-reading what they share.
 
 The schema's names (:class:`Scenario` and its parts, :data:`DIVERGENCE_LIMIT`,
 :data:`MAX_STEPS`) and the dotted-key helpers (:func:`set_dotted`,

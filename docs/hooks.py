@@ -154,10 +154,10 @@ def _subcommands(parser: argparse.ArgumentParser) -> list[tuple[str, str, argpar
 
 
 def _argument(action: argparse.Action) -> str:
-    """How an argument is written: ``--out DIR``, ``SCENARIO``, ``--kind {a,b}``."""
+    """How an argument is written: ``--out DIR``, ``scenario``, ``--kind {a,b}``."""
     formatter = argparse.HelpFormatter("gpi-cosim")
     if not action.option_strings:
-        return formatter._metavar_formatter(action, action.dest.upper())(1)[0]
+        return formatter._metavar_formatter(action, action.dest)(1)[0]  # as usage writes it
     if action.nargs == 0:
         return ", ".join(action.option_strings)
     metavar = formatter._format_args(action, action.dest.upper())
@@ -213,6 +213,7 @@ def cli_page() -> str:
             walk(f"{prefix} {name}", sub)
 
     walk("gpi-cosim", parser)
+    commands.insert(0, ("gpi-cosim", "the options before any command", parser))
     for path, summary, _ in commands:
         anchor = path.replace(" ", "-")
         lines.append(f"| [`{path}`](#{anchor}) | {cell(summary)} |")

@@ -262,8 +262,9 @@ def test_the_cli_reference_has_every_command_and_option():
     from gpi_cosim.cli.app import build_parser
 
     sections = _sections(hooks().cli_page())
-    commands = dict(_commands(build_parser()))
-    assert set(sections) == set(commands) and len(commands) >= 8
+    parser = build_parser()
+    commands = {"gpi-cosim": parser, **dict(_commands(parser))}
+    assert set(sections) == set(commands) and len(commands) >= 9
     for path, parser in commands.items():
         options = set(re.findall(r"(?<![\w-])(--[a-z][a-z0-9-]*)", parser.format_help()))
         options.discard("--help")

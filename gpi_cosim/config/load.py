@@ -8,17 +8,19 @@ the dotted key and the fix. Each part of the scenario has its reader here but th
 ``[controller]`` table's (:mod:`gpi_cosim.config.controller`); the perturbations
 (``[[events]]``, ``[disturbance]``, ``[sensor]``, each a kind of
 :data:`gpi_cosim.perturbations.PERTURBATIONS`) are read by their kinds through
-:func:`gpi_cosim.perturbations.parse_all`. See the docs' "Scenario keys" reference
-(docs/reference/scenario.md) for every key. :func:`validate_data` reads the parts in
-:data:`PARTS` order, each through an optional cache, which is how a sweep plan validates
-its runs without re-reading what they share.
+:func:`gpi_cosim.perturbations.parse_all`. Every key is documented in
+:mod:`gpi_cosim.config.keys`, which the tables take the keys they accept from and the
+documentation's scenario reference is rendered from. :func:`validate_data` reads the
+parts in :data:`PARTS` order, each through an optional cache, which is how a sweep plan
+validates its runs without re-reading what they share.
 
 The schema's names (:class:`Scenario` and its parts, :data:`DIVERGENCE_LIMIT`,
 :data:`MAX_STEPS`) and the dotted-key helpers (:func:`set_dotted`,
 :func:`parse_override`) are re-exported from :mod:`gpi_cosim.config.schema` and
 :mod:`gpi_cosim.config.overrides`, where they live.
 
-Imports: config.reader, config.controller (the ``[controller]`` table), config.schema,
+Imports: config.reader, config.controller (the ``[controller]`` table), config.keys (the
+keys each table accepts), config.schema,
 config.overrides, errors, perturbations (the registry's keys and ``parse_all``),
 trajectory, fmi.archive (the default unpacked-size limit), system (a system of FMUs:
 inline, or from SSP on first use), and fmi.build (the built-in plants' ``[loop]`` tables,
@@ -42,6 +44,7 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 from gpi_cosim.config.controller import plant_nominal_parameters, read_controller
+from gpi_cosim.config.keys import table_keys
 from gpi_cosim.config.overrides import parse_override, set_dotted
 from gpi_cosim.config.reader import Reader
 from gpi_cosim.config.schema import (
@@ -69,9 +72,9 @@ __all__ = [
     "set_dotted", "PARTS", "ScenarioPart", "shared_roles", "validate_data",
 ]
 
-#: Every top-level key of a scenario: the perturbation kinds' keys are theirs.
-TOP_LEVEL_KEYS = ("name", "description", "plant", "reference", "controller", "simulation",
-                  *PERTURBATION_KEYS, "sweep")
+#: Every top-level key of a scenario (:data:`gpi_cosim.config.keys.KEYS`): the
+#: perturbation kinds' keys are theirs.
+TOP_LEVEL_KEYS = table_keys("")
 
 
 def built_in_roles(model: str) -> PlantRoles:
@@ -161,11 +164,7 @@ def _plant_source(read: Reader, table: dict, folder: Path | None):
 
 def _plant(read: Reader, data: dict, folder: Path | None) -> PlantSpec:
     role_keys = ("input", "output", "velocity", "derivatives", "disturbance", "record")
-    table = read.table(data.get("plant"), "plant", ("model", "fmu", "system", "components",
-                                                    "connections", "coupling", "fmi_version",
-                                                    "interface", "parameters", "tolerance",
-                                                    "max_unpacked_size", "max_document_size")
-                       + role_keys)
+    table = read.table(data.get("plant"), "plant", table_keys("plant"))
     fmu, system, model, roles = _plant_source(read, table, folder)
     overrides = {}
     for key in role_keys:
@@ -227,8 +226,7 @@ def _system(read: Reader, table: dict, folder: Path | None):
 
 
 def _reference(read: Reader, data: dict, start_time: float) -> SmoothStep:
-    table = read.table(data.get("reference"), "reference",
-                       ("kind", "initial", "final", "t_start", "t_end"))
+    table = read.table(data.get("reference"), "reference", table_keys("reference"))
     read.choice(table, "kind", "reference", "smooth_step", ("smooth_step",))
     t_start = read.number(table, "t_start", "reference", start_time)
     t_end = read.number(table, "t_end", "reference")
@@ -241,9 +239,7 @@ def _reference(read: Reader, data: dict, start_time: float) -> SmoothStep:
 
 
 def _simulation(read: Reader, data: dict) -> SimulationSpec:
-    table = read.table(data.get("simulation"), "simulation",
-                       ("start_time", "stop_time", "substeps", "divergence_limit",
-                        "settle_tolerance"))
+    table = read.table(data.get("simulation"), "simulation", table_keys("simulation"))
     start = read.number(table, "start_time", "simulation", 0.0)
     stop = read.number(table, "stop_time", "simulation")
     if stop <= start:

@@ -27,8 +27,12 @@ plugins:
           paths: [.]
           options:
             docstring_style: numpy
+            show_source: false
+            show_root_heading: true
+            heading_level: 2
 
-# docs-ref's build hook (generates the scenario and CLI references); it writes the file.
+# Renders reference/scenario.md, reference/cli.md and reference/api/registries.md at
+# build time from the code (config.keys, the argparse parser, the registries).
 hooks:
   - docs/hooks.py
 
@@ -60,7 +64,13 @@ nav:
   - Reference:
       - Scenario keys: reference/scenario.md
       - CLI: reference/cli.md
-      - Python API: reference/api/index.md
+      - Python API:
+          - reference/api/index.md
+          - Scenarios: reference/api/scenarios.md
+          - Simulation: reference/api/simulation.md
+          - Registries: reference/api/registries.md
+          - Extending: reference/api/extending.md
+          - Errors: reference/api/errors.md
       - Result files: result-files.md
       - Metrics and verdicts: metrics.md
   - Explanation:

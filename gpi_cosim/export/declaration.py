@@ -181,7 +181,8 @@ def _parameters(controller: Controller, reference, external: bool, quantity_unit
                 ) -> list[Var]:
     count = len(controller.gains)
     out = [Var(f"k{count - 1 - i}", "parameter", "tunable", None,
-               f"gain on {_gain_signal(i, controller.order)} [1/s^{count - i}]", gain)
+               f"gain on {_gain_signal(i, controller.order)} "
+               f"[{gain_unit(count - 1 - i, count)}]", gain)
            for i, gain in enumerate(controller.gains)]
     low, high = controller.options.torque_limits
     out += [Var("u_min", "parameter", "tunable", quantity_unit,
@@ -203,6 +204,19 @@ def _parameters(controller: Controller, reference, external: bool, quantity_unit
                     f"{'real' if part == 're' else 'imaginary'} part of observer pole {i} "
                     "[rad/s]", value) for i, value in enumerate(values)]
     return out
+
+
+def gain_unit(j: int, degree: int) -> str:
+    """The unit of gain ``k_j`` of ``p(s) = s^N + k_{N−1} s^{N−1} + … + k_0`` (N = ``degree``).
+
+    Every term of p(s) has the unit of s^N, so ``k_j s^j`` does: k_j is in 1/s^(N−j).
+
+    Examples
+    --------
+    >>> gain_unit(2, 3), gain_unit(0, 3)
+    ('1/s^1', '1/s^3')
+    """
+    return f"1/s^{degree - j}"
 
 
 def _gain_signal(i: int, order: int) -> str:

@@ -17,6 +17,7 @@ from importlib import import_module
 
 from gpi_cosim import _renamed
 from gpi_cosim.errors import BuildError, FmuError, GpiCosimError, ScenarioError
+from gpi_cosim.version import __version__
 
 _renamed.install()  # the 0.1 module paths, for one release
 
@@ -28,8 +29,7 @@ _LAZY = {
     "run_sweep": "batch.sweep",
 }
 
-__all__ = ["BuildError", "FmuError", "GpiCosimError", "ScenarioError", *_LAZY]
-__version__ = "0.2.0"
+__all__ = ["BuildError", "FmuError", "GpiCosimError", "ScenarioError", "__version__", *_LAZY]
 
 
 def __getattr__(name: str):

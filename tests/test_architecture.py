@@ -25,6 +25,7 @@ PACKAGE = ROOT / "gpi_cosim"
 #: scenario -> plant + controller + perturbations -> loop -> result -> sweep -> report.
 LAYERS = {
     "errors": set(),
+    "version": set(),
     "folders": {"errors"},
     "_renamed": set(),
     "trajectory": set(),
@@ -37,7 +38,7 @@ LAYERS = {
     "config": {"errors", "models", "control", "perturbations", "trajectory", "fmi", "system"},
     "sim": {"errors", "models", "control", "perturbations", "trajectory", "fmi", "config",
             "system"},
-    "batch": {"errors", "config", "sim", "fmi", "models", "control", "perturbations",
+    "batch": {"errors", "version", "config", "sim", "fmi", "models", "control", "perturbations",
               "system"},
     "preflight": {"errors", "config", "sim", "fmi", "batch", "models", "perturbations",
                   "system"},

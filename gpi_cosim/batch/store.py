@@ -2,7 +2,8 @@
 
 A store is one folder ``DIR``::
 
-    DIR/manifest.json    scenario sha256, FMU sha256s, package versions, number of runs
+    DIR/manifest.json    gpi-cosim's version, scenario sha256, FMU sha256s, package
+                         versions, number of runs
     DIR/journal.jsonl    one JSON line per finished run, appended and flushed as it ends;
                          it also holds ``_wall_time`` [s], ``_worker`` (pid) and
                          ``_plant_dir``, which vary between executions and so are kept
@@ -58,6 +59,7 @@ from gpi_cosim.batch.rows import (  # noqa: F401 - the row schema, re-exported
     row_problem,
 )
 from gpi_cosim.errors import FmuError, GpiCosimError, ScenarioError
+from gpi_cosim.version import __version__
 
 #: Packages whose versions the manifest records.
 PACKAGES = ("gpi-cosim", "fmpy", "numpy", "scipy", "pandas", "pyarrow", "dask", "distributed")
@@ -106,6 +108,7 @@ def build_manifest(plan, fmus: list[Path]) -> dict:
     scenario = plan.scenario
     return {
         "format": FORMAT,
+        "gpi_cosim_version": __version__,
         "scenario": scenario.name,
         "scenario_file": str(Path(scenario.source).resolve())
         if Path(scenario.source).is_file() else scenario.source,

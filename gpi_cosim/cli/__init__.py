@@ -1,3 +1,4 @@
+# PYTHON_ARGCOMPLETE_OK
 """The ``gpi-cosim`` command line.
 
 Imports: anything of gpi_cosim; nothing imports it.

@@ -6,8 +6,12 @@ Each command family lives in its own module, which adds its subparser and its ha
 a traceback, and Ctrl-C to 130 and SIGTERM to 143, after the same orderly cleanup
 (:mod:`gpi_cosim.cli.shutdown`).
 
-Imports: errors (and its ``STRICT``, which ``--strict`` sets), cli.shutdown, the command
-modules of cli.
+``--version`` prints :data:`gpi_cosim.__version__`; with argcomplete's ``_ARGCOMPLETE``
+in the environment (the shell asking for completions), the parser answers it and exits
+(argcomplete is imported only then).
+
+Imports: version, errors (and its ``STRICT``, which ``--strict`` sets),
+cli.shutdown, cli.help, the command modules of cli.
 """
 
 from __future__ import annotations
@@ -16,21 +20,31 @@ import argparse
 import os
 import sys
 
-from gpi_cosim.cli import export, preflight, run, sweep, tools, tune
+from gpi_cosim.cli import export, listing, preflight, run, sweep, tools, tune
+from gpi_cosim.cli.help import COMPLETION, examples
 from gpi_cosim.cli.shutdown import run_command
 from gpi_cosim.errors import STRICT, GpiCosimError
+from gpi_cosim.version import __version__
 
 #: The modules whose ``add_parser``/``add_parsers`` register the subcommands, in the
 #: order ``--help`` lists them.
 COMMANDS = (run.add_parser, sweep.add_parser, tune.add_parser, export.add_parser,
-            tools.add_parsers, preflight.add_parsers)
+            tools.add_parsers, preflight.add_parsers, listing.add_parser)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every subcommand; each sets ``handler`` on its namespace."""
     parser = argparse.ArgumentParser(
         prog="gpi-cosim",
-        description="Co-simulate plant FMUs in closed loop with discrete GPI controllers.")
+        description="Co-simulate plant FMUs in closed loop with discrete GPI controllers.",
+        **examples(("gpi-cosim run scenarios/paper_single_link.toml --out out/single_link",
+                    "the paper's single-link maneuver: trace.csv, metrics.json, response.png"),
+                   ("gpi-cosim sweep scenarios/sweep_gains.toml --out out/gains --report",
+                    "a sweep, then its report.html"),
+                   ("gpi-cosim list controllers", "what controller.kind may be"),
+                   note=COMPLETION + "\n\n`gpi-cosim COMMAND --help` shows each command's "
+                   "examples."))
+    parser.add_argument("--version", action="version", version=f"gpi-cosim {__version__}")
     commands = parser.add_subparsers(dest="command", required=True)
     for add in COMMANDS:
         add(commands)
@@ -61,7 +75,12 @@ def _warn(message, category, filename, lineno, file=None, line=None) -> None:
 def _handle(argv: list[str] | None) -> int:
     import warnings
 
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    if "_ARGCOMPLETE" in os.environ:  # the shell asks for completions: answer and exit
+        import argcomplete
+
+        argcomplete.autocomplete(parser)
+    args = parser.parse_args(argv)
     shown, warnings.showwarning = warnings.showwarning, _warn
     strict = STRICT.set(True) if getattr(args, "strict", False) else None
     try:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 
+from gpi_cosim.cli.help import examples
 from gpi_cosim.cli.run import scenario_with_overrides
 from gpi_cosim.errors import STRICT_HELP
 
@@ -23,7 +24,12 @@ VERIFY_TOLERANCE = 1e-12
 def add_parser(commands) -> None:
     """Add ``export`` to the subcommands."""
     parser = commands.add_parser(
-        "export", help="write the scenario's controller as a Co-Simulation FMU (generated C)")
+        "export", help="write the scenario's controller as a Co-Simulation FMU (generated C)",
+        **examples(("gpi-cosim export scenarios/paper_single_link.toml --out controller.fmu",
+                    "an FMI 2.0 controller FMU, verified on the scenario's plant"),
+                   ("gpi-cosim export scenarios/paper_single_link.toml --out controller3.fmu "
+                    "--fmi-version 3 --external-reference",
+                    "FMI 3.0, the reference y*, y*', y*'' taken as inputs")))
     parser.add_argument("scenario", help="scenario TOML file")
     parser.add_argument("--out", required=True, help="the FMU file to write, e.g. "
                         "controller.fmu")

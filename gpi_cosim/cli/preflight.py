@@ -14,6 +14,7 @@ import json
 from pathlib import Path
 
 from gpi_cosim.batch.isolation import check_timeout
+from gpi_cosim.cli.help import examples
 from gpi_cosim.errors import STRICT_HELP
 from gpi_cosim.preflight.inspect import describe_fmu, format_description
 from gpi_cosim.preflight.results import format_report
@@ -22,11 +23,20 @@ from gpi_cosim.preflight.target import check_target
 
 def add_parsers(commands) -> None:
     """Add ``inspect`` and ``check`` to the subcommands."""
-    inspect = commands.add_parser("inspect", help="describe an FMU or a system of FMUs")
+    inspect = commands.add_parser("inspect", help="describe an FMU or a system of FMUs",
+                                  **examples(
+        ("gpi-cosim inspect plant.fmu", "its variables, units, causalities and capabilities"),
+        ("gpi-cosim inspect scenarios/motor_arm.ssd", "an SSP system: components, connections"),
+        ("gpi-cosim inspect scenarios/paper_single_link.toml --json",
+         "the FMU a scenario uses, as JSON")))
     inspect.add_argument("fmu", help=".fmu file, .ssp/.ssd file, or a scenario with a system")
     inspect.add_argument("--json", action="store_true", help="machine-readable output")
     inspect.set_defaults(handler=inspect_command)
-    check = commands.add_parser("check", help="preflight-check an FMU or a scenario")
+    check = commands.add_parser("check", help="preflight-check an FMU or a scenario", **examples(
+        ("gpi-cosim check plant.fmu", "is this FMU usable in the loop?"),
+        ("gpi-cosim check scenarios/paper_single_link.toml --timeout 10",
+         "a scenario's FMU, each check given 10 s"),
+        ("gpi-cosim check scenarios/motor_arm.ssd", "every FMU of an SSP system")))
     check.add_argument("target", help=".fmu file or scenario TOML file")
     check.add_argument("--json", action="store_true", help="machine-readable output")
     check.add_argument("--timeout", type=float, default=60.0, metavar="SECONDS",

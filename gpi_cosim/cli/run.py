@@ -12,13 +12,20 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from gpi_cosim.cli.help import examples
 from gpi_cosim.errors import STRICT_HELP, GpiCosimError
 from gpi_cosim.folders import output_folder
 
 
 def add_parser(commands) -> None:
     """Add ``run`` to the subcommands."""
-    run = commands.add_parser("run", help="run one scenario")
+    run = commands.add_parser("run", help="run one scenario", **examples(
+        ("gpi-cosim run scenarios/paper_single_link.toml --out out/single_link",
+         "the paper's maneuver: trace.csv, metrics.json, response.png in out/single_link"),
+        ("gpi-cosim run scenarios/paper_single_link.toml --out out/h20 "
+         "--set controller.sample_period=0.02", "the same with a 20 ms sample period"),
+        ("gpi-cosim run scenarios/motor_arm.toml --out out/motor_arm",
+         "a system of two FMUs (an SSP-style plant)")))
     run.add_argument("scenario", help="scenario TOML file")
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--set", action="append", metavar="KEY=VALUE",

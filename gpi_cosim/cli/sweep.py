@@ -19,6 +19,7 @@ from gpi_cosim.batch.plan import SweepPlan, plan_sweep
 from gpi_cosim.batch.run import DEFAULT_TIMEOUT, check_plan
 from gpi_cosim.batch.store import canonical_json
 from gpi_cosim.batch.sweep import SweepOptions, run_sweep
+from gpi_cosim.cli.help import examples
 from gpi_cosim.errors import STRICT_HELP, GpiCosimError
 from gpi_cosim.folders import output_folder
 
@@ -30,7 +31,13 @@ CONFIRM_RUNS = 100_000
 
 def add_parser(commands) -> None:
     """Add ``sweep`` to the subcommands."""
-    parser = commands.add_parser("sweep", help="run a scenario's [sweep] in batch")
+    parser = commands.add_parser("sweep", help="run a scenario's [sweep] in batch", **examples(
+        ("gpi-cosim sweep scenarios/sweep_gains.toml --dry-run",
+         "count and check the runs, run nothing"),
+        ("gpi-cosim sweep scenarios/sweep_gains.toml --out out/gains --workers 2 --report",
+         "run them on 2 processes (resumes if interrupted), then write report.html"),
+        ("gpi-cosim sweep scenarios/sweep_mass_jump.toml --out out/jump "
+         "--scheduler tcp://127.0.0.1:8786", "run them on a Dask cluster")))
     add_sweep_arguments(parser)
     parser.set_defaults(handler=run_sweep_command)
 

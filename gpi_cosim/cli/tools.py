@@ -7,18 +7,31 @@ from __future__ import annotations
 
 import argparse
 
+from gpi_cosim.cli.help import examples
 from gpi_cosim.folders import output_folder
+
+#: Where built FMUs go, as ``fmus build --help`` says.
+CACHE_NOTE = ("The cache is $GPI_COSIM_CACHE (default ~/.cache/gpi-cosim): FMUs are built "
+              "there on first use, in a folder named by a hash of their sources.")
 
 
 def add_parsers(commands) -> None:
     """Add ``report`` and ``fmus build`` to the subcommands."""
-    report = commands.add_parser("report", help="build DIR/report.html from a sweep")
+    report = commands.add_parser("report", help="build DIR/report.html from a sweep", **examples(
+        ("gpi-cosim report out/gains", "out/gains/report.html from that sweep's runs.parquet"),
+        ("gpi-cosim report results/sweep_sampling_period",
+         "the report of a sweep run without --out")))
     report.add_argument("dir", help="a sweep's result folder (holding runs.parquet)")
     report.set_defaults(handler=report_command)
 
-    fmus = commands.add_parser("fmus", help="the built-in plant FMUs")
+    fmus = commands.add_parser("fmus", help="the built-in plant FMUs", **examples(
+        ("gpi-cosim fmus build", "compile every plant into the cache ($GPI_COSIM_CACHE)"),
+        ("gpi-cosim fmus build --out fmus_built", "compile them into fmus_built/")))
     fmus_commands = fmus.add_subparsers(dest="fmus_command", required=True)
-    build = fmus_commands.add_parser("build", help="compile the plant FMUs from C")
+    build = fmus_commands.add_parser("build", help="compile the plant FMUs from C", **examples(
+        ("gpi-cosim fmus build", "compile every plant into the cache ($GPI_COSIM_CACHE)"),
+        ("gpi-cosim fmus build --out fmus_built", "compile them into fmus_built/"),
+        note=CACHE_NOTE))
     build.add_argument("--out", help="folder for the .fmu files (default: the cache)")
     build.set_defaults(handler=fmus_build_command)
 

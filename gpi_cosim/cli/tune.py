@@ -15,6 +15,7 @@ import dataclasses
 
 from gpi_cosim.batch.executors import EXECUTORS
 from gpi_cosim.batch.tune import TuneOptions, parse_over, parse_param, tune
+from gpi_cosim.cli.help import examples
 from gpi_cosim.cli.run import scenario_with_overrides
 from gpi_cosim.cli.sweep import sweep_options
 from gpi_cosim.errors import STRICT_HELP
@@ -25,7 +26,12 @@ from gpi_cosim.sim.metrics import metric_unit
 def add_parser(commands) -> None:
     """Add ``tune`` to the subcommands."""
     parser = commands.add_parser("tune", help="tune a controller's design for the best worst "
-                                 "case over a set of perturbed runs")
+                                 "case over a set of perturbed runs", **examples(
+        ("gpi-cosim tune scenarios/tune_single_link.toml --out out/tune",
+         "tune chi, wn, beta over the scenario's [sweep]"),
+        ("gpi-cosim tune scenarios/paper_single_link.toml --out out/tune_m "
+         "--over plant.parameters.m=0.4:0.6:5 --quantile 0.9",
+         "over 5 masses, minimizing the 90 % quantile of max |e|")))
     parser.add_argument("scenario", help="scenario TOML file (its [sweep] is the set)")
     parser.add_argument("--out", required=True, help="tune folder (best.toml, designs.csv, "
                         "convergence.png, tune.jsonl, evaluations/)")

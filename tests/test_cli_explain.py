@@ -171,3 +171,18 @@ def test_every_manifest_names_the_version():
     manifest = build_manifest(plan, [])
     assert manifest["gpi_cosim_version"] == gpi_cosim.__version__
     assert manifest["runs"] == plan.count
+
+
+@pytest.mark.parametrize("line, expected", [("gpi-cosim li", {"list"}),
+                                            ("gpi-cosim list p", {"perturbations", "plants"}),
+                                            ("gpi-cosim sweep x.toml --dry", {"--dry-run"})])
+def test_the_shell_completes_commands_and_flags(line, expected):
+    import os
+    import subprocess
+
+    env = {**os.environ, "_ARGCOMPLETE": "1", "_ARGCOMPLETE_IFS": "\n", "COMP_LINE": line,
+           "COMP_POINT": str(len(line)), "PYTHONPATH": str(ROOT)}
+    done = subprocess.run(["bash", "-c", f"{shlex.quote(sys.executable)} -m gpi_cosim.cli "
+                           "8>&1 9>/dev/null"], env=env, capture_output=True, text=True,
+                          timeout=120)
+    assert {word.strip() for word in done.stdout.split("\n") if word.strip()} == expected

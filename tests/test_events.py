@@ -150,8 +150,7 @@ def test_event_indicators_are_declared(hard_stop, plant_fmus):
         assert validate_fmu(str(path)) == []
         md = read_model_description(str(path))
         assert md.numberOfEventIndicators == 1
-        log = path.with_suffix(".log").read_text()
-        assert "Built target" in log and "warning" not in log.lower()
+        assert not path.with_suffix(".log").exists()  # kept only when a build warns
         if version == 3:
             assert [u.variable.name for u in md.eventIndicators] == ["stop_indicator"]
     for path in plant_fmus.values():  # the built-in plants have none

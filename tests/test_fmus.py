@@ -281,9 +281,8 @@ def test_fmu_validates(plant_fmus, plant, version):
 
 @built_versions
 def test_build_has_no_compiler_warnings(plant_fmus, plant, version):
-    log = plant_fmus[plant, version].with_suffix(".log").read_text()
-    assert "Built target" in log
-    assert "warning" not in log.lower()
+    # a build that warns keeps its log beside the FMU (one that does not, none)
+    assert not plant_fmus[plant, version].with_suffix(".log").exists()
 
 
 # SI base-unit exponents of every unit the plants declare, written out here by hand.

@@ -30,8 +30,11 @@ def add_parsers(commands) -> None:
     fmus_commands = fmus.add_subparsers(dest="fmus_command", required=True)
     build = fmus_commands.add_parser("build", help="compile the plant FMUs from C", **examples(
         ("gpi-cosim fmus build", "compile every plant into the cache ($GPI_COSIM_CACHE)"),
-        ("gpi-cosim fmus build --out fmus_built", "compile them into fmus_built/"),
+        ("gpi-cosim fmus build SingleLinkManipulator --out fmus_built",
+         "compile one plant into fmus_built/"),
         note=CACHE_NOTE))
+    build.add_argument("plants", nargs="*", metavar="PLANT",
+                       help="the plants to build (default: all; `gpi-cosim list plants`)")
     build.add_argument("--out", help="folder for the .fmu files (default: the cache)")
     build.set_defaults(handler=fmus_build_command)
 
@@ -50,9 +53,11 @@ def report_command(args: argparse.Namespace) -> int:
 
 
 def fmus_build_command(args: argparse.Namespace) -> int:
-    """Build the built-in plant FMUs into a folder (the cache by default)."""
+    """Build the built-in plant FMUs into a folder (the cache by default); each plant is
+    one line on stderr, each FMU file one line on stdout."""
     from gpi_cosim.fmi.build import build_fmus
 
-    for path in build_fmus(output_folder(args.out)[0] if args.out is not None else None):
+    out = output_folder(args.out)[0] if args.out is not None else None
+    for path in build_fmus(out, args.plants or None):
         print(path)
     return 0

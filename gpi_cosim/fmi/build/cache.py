@@ -11,7 +11,10 @@ This module owns the locations (:func:`source_root`, :func:`cache_root`,
 Built FMUs are cached under ``$GPI_COSIM_CACHE`` (default ``~/.cache/gpi-cosim``) in a folder
 named after a content hash of every input, so editing any source rebuilds on next use, and
 parallel processes never see a half-built FMU (each builds in a temporary folder that is
-renamed into place atomically).
+renamed into place atomically). Every build says on stderr what it builds and where (one
+line per plant, :func:`say`); a compiler's log is kept only when its build fails (in
+``<cache>/fmus/logs/``, or in the ``out_dir`` of :func:`build_plant`) or warns (beside
+the FMU, said on stderr).
 
 Imports: errors, fmi.build.spec, fmi.build.codegen, and fmpy.
 
@@ -160,6 +163,15 @@ _BUILD_SCRIPT = (
 )
 
 
+def say(text: str) -> None:
+    """One progress line on stderr, ``gpi-cosim: <text>`` (stdout is for results)."""
+    print(f"gpi-cosim: {text}", file=sys.stderr, flush=True)
+
+
+def _versions(plant: PlantDeclaration) -> str:
+    return " and ".join(f"FMI {v}" for v in plant.fmi_versions)
+
+
 def _log_summary(log_path: Path, max_lines: int = 8) -> str:
     """The compiler's error lines (else the last lines) of a build log, on one line."""
     text = log_path.read_text(encoding="utf-8", errors="replace")
@@ -183,7 +195,7 @@ def _start_build(plant: PlantDeclaration, version: int, tmp: str, out_dir: Path)
     build_dir = Path(tmp, f"fmi{version}", "build").resolve()
     build_dir.mkdir(parents=True)
     _stage_sources(plant, version, unzip_dir)
-    log_path = out_dir / f"{plant.name}_fmi{version}.log"
+    log_path = Path(tmp, f"fmi{version}", "build.log")
     log = open(log_path, "w", encoding="utf-8")
     proc = subprocess.Popen(
         [sys.executable, "-c", _BUILD_SCRIPT, str(unzip_dir), str(build_dir)],
@@ -201,9 +213,15 @@ def _finish_builds(plant: PlantDeclaration, jobs: list, out_dir: Path) -> list[P
         for version, unzip_dir, log_path, log, proc in jobs:
             code = proc.wait()
             log.close()
-            if code != 0:
+            kept = out_dir / f"{plant.name}_fmi{version}.log"
+            if code != 0:  # keep the log the message points to, beside the FMUs
+                shutil.copyfile(log_path, kept)
                 raise BuildError(f"building {plant.name} (FMI {version}) failed: "
-                                 f"{_log_summary(log_path)} (full log: {log_path})")
+                                 f"{_log_summary(log_path)} (full log: {kept})")
+            if "warning" in log_path.read_text(encoding="utf-8", errors="replace").lower():
+                shutil.copyfile(log_path, kept)
+                say(f"warning: {plant.name} (FMI {version}) compiled with warnings; "
+                    f"log: {kept}")
             fmu = out_dir / f"{plant.name}_fmi{version}.fmu"
             partial = out_dir / f".{fmu.name}.{os.getpid()}.partial"
             create_zip_archive(partial, unzip_dir)
@@ -227,8 +245,8 @@ def build_plant(plant_dir: Path, out_dir: Path) -> list[Path]:
         Folder with ``model.toml`` and ``model.c``; it may live outside ``fmus/``
         (the shared FMI layer always comes from ``fmus/common/``).
     out_dir : pathlib.Path
-        Destination; created if missing. A build log ``<Plant>_fmi<N>.log`` is kept beside
-        each FMU.
+        Destination; created if missing. Only a build that fails or warns leaves its log
+        there, ``<Plant>_fmi<N>.log``.
 
     Returns
     -------
@@ -284,9 +302,10 @@ def _cached_plant(plant: str) -> Path:
     with _lock(base / f".{final.name}.lock"):
         if final.is_dir():  # another process finished while we waited
             return final
-        if sys.stderr.isatty():  # a person is waiting: say why (scripts and tests see nothing)
-            print(f"gpi-cosim: building the {plant} FMUs from C into {base} (first use, a "
-                  "few seconds)", file=sys.stderr)
+        declaration = load_plant(plant_dir)
+        say(f"building {plant} ({_versions(declaration)}) from C into the cache {final} "
+            "(first use of these sources; the cache is $GPI_COSIM_CACHE, default "
+            "~/.cache/gpi-cosim)")
         tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}-", dir=base))
         try:
             try:
@@ -361,12 +380,19 @@ def build_fmus(out_dir: Path | None = None, plants: list[str] | None = None) -> 
     """
     names = plant_names() if plants is None else list(plants)
     paths: list[Path] = []
+    if out_dir is None:
+        say(f"FMU cache: {cache_root() / 'fmus'} ($GPI_COSIM_CACHE, default ~/.cache/gpi-cosim)")
     for name in names:
         plant_dir = _plant_dir(name)
         if out_dir is None:
+            cached = (cache_root() / "fmus" / f"{name}-{source_hash(plant_dir)}").is_dir()
             folder = _cached_plant(name)
+            if cached:
+                say(f"{name}: up to date in {folder}")
             paths += sorted(folder.glob(f"{name}_fmi*.fmu"))
         else:
+            say(f"building {name} ({_versions(load_plant(plant_dir))}) from C into "
+                f"{Path(out_dir).resolve()}")
             paths += build_plant(plant_dir, Path(out_dir))
     return paths
 

@@ -1,0 +1,53 @@
+"""Long work shows progress on stderr, results stay on stdout, and builds leave no logs
+unless they fail (or warn)."""
+
+import shutil
+
+import pytest
+
+from gpi_cosim.cli import main
+from gpi_cosim.errors import BuildError
+from gpi_cosim.fmi.build import build_plant, fmu_path, load_plant, plant_names, source_root
+
+
+@pytest.mark.parametrize("plant", ["SingleLinkManipulator", "DCMotorElectrics"])
+def test_fmus_build_says_what_and_where_and_leaves_only_fmus(plant, tmp_path, capsys):
+    out = tmp_path / "built"
+    assert main(["fmus", "build", plant, "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    versions = load_plant(source_root() / plant).fmi_versions
+    expected = sorted(f"{plant}_fmi{v}.fmu" for v in versions)
+    assert sorted(p.name for p in out.iterdir()) == expected  # no .log beside them
+    assert sorted(line.rsplit("/", 1)[1] for line in captured.out.splitlines()) == expected
+    (line,) = captured.err.splitlines()
+    assert plant in line and str(out.resolve()) in line
+    assert all(f"FMI {v}" in line for v in versions)
+
+
+def test_a_failed_build_keeps_its_log(tmp_path):
+    plant_dir = tmp_path / "SingleLinkManipulator"
+    shutil.copytree(source_root() / "SingleLinkManipulator", plant_dir)
+    model_c = plant_dir / "model.c"
+    model_c.write_text(model_c.read_text() + "\nint broken(void) { return undeclared_name; }\n")
+    out = tmp_path / "out"
+    with pytest.raises(BuildError, match="undeclared_name.*full log: ") as error:
+        build_plant(plant_dir, out)
+    logs = list(out.glob("*.log"))
+    assert len(logs) == 1 and str(logs[0]) in str(error.value)
+    assert "undeclared_name" in logs[0].read_text()
+    assert not list(out.glob("*.fmu"))
+
+
+def test_first_use_says_it_builds_into_the_cache(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("GPI_COSIM_CACHE", str(tmp_path / "cache"))
+    plant = "SingleLinkManipulator"
+    path = fmu_path(plant, 2)
+    (line,) = capsys.readouterr().err.splitlines()  # stderr is not a terminal here
+    assert plant in line and str(tmp_path / "cache") in line and "GPI_COSIM_CACHE" in line
+    assert not list(path.parent.glob("*.log"))
+    assert fmu_path(plant, 3).is_file()
+    assert capsys.readouterr().err == ""  # built once: nothing more to say
+    assert main(["fmus", "build", plant]) == 0
+    err = capsys.readouterr().err
+    assert str(tmp_path / "cache") in err and "up to date" in err
+    assert plant in plant_names()

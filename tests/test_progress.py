@@ -51,3 +51,24 @@ def test_first_use_says_it_builds_into_the_cache(tmp_path, monkeypatch, capsys):
     err = capsys.readouterr().err
     assert str(tmp_path / "cache") in err and "up to date" in err
     assert plant in plant_names()
+
+
+def test_building_a_report_shows_its_steps(tmp_path, capsys):
+    from paper import paper_data, write_scenario
+
+    data = paper_data("single_link", simulation__stop_time=0.5)
+    data["sweep"] = {"grid": {"controller.kind": ["gpi", "observer"],
+                              "plant.parameters.m": [0.5, 0.6]}}
+    out = tmp_path / "out"
+    assert main(["sweep", str(write_scenario(tmp_path, data)), "--out", str(out),
+                 "--serial"]) == 0
+    capsys.readouterr()
+    assert main(["report", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.strip().splitlines() == [f"{out}/report.html: 4 runs: 4 ok"]
+    steps = captured.err.strip().splitlines()
+    assert len(steps) >= 4 and all(s.startswith("gpi-cosim: report: ") for s in steps)
+    written = sorted(p.name for p in out.iterdir() if p.suffix in (".png", ".csv", ".html"))
+    assert f"4 runs of {out}, {len(written)} files to write" in steps[0]
+    assert any("SingleLinkManipulator" in s and "(4 runs)" in s for s in steps)
+    assert steps[-1].endswith(f"{len(written)} files written into {out}")

@@ -55,7 +55,8 @@ def snapshot(folder: Path) -> dict:
 
 def one_line(capsys, stream="err") -> str:
     text = getattr(capsys.readouterr(), stream)
-    lines = [line for line in text.replace("\r", "\n").splitlines() if line.strip()]
+    lines = [line for line in text.replace("\r", "\n").splitlines() if line.strip()
+             and not line.startswith("gpi-cosim: report: ")]  # the steps, then the error
     assert len(lines) == 1, text
     return lines[0]
 

@@ -46,7 +46,6 @@ def report_command(args: argparse.Namespace) -> int:
     finishes the sweep, when the store holds fewer runs than the sweep plans.
     """
     from gpi_cosim.report import build_report, load_store
-
     store = load_store(args.dir)
     print(f"{build_report(store)}: {store.progress.summary()}")
     return 0

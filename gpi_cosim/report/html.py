@@ -59,7 +59,13 @@ from gpi_cosim.report.data import (
 )
 from gpi_cosim.report.designs import design_table, format_poles
 from gpi_cosim.report.figures import heatmap_figure, response_figure, sensitivity_figure
-from gpi_cosim.report.publish import check_targets, publish, remove_staging, staging_folder
+from gpi_cosim.report.publish import (
+    check_targets,
+    publish,
+    remove_staging,
+    staging_folder,
+    step,
+)
 from gpi_cosim.sim.metrics import METRIC_KEYS
 from gpi_cosim.sim.verdict import CRITERION
 
@@ -258,6 +264,7 @@ def build_report(out: str | Path | Store, metric: str = "max_abs_error") -> Path
     names = report_files(store)
     again = shlex.join(["gpi-cosim", "report", str(store.out)])
     check_targets(store.out, names, again)
+    step(f"{len(store.runs)} runs of {store.out}, {len(names)} files to write")
     staging = staging_folder(store.out)
     try:
         try:
@@ -278,9 +285,11 @@ def _write_report(store: Store, metric: str, folder: Path) -> None:
     sections, summaries = [], []
     for index, (plant, runs) in enumerate(store.runs.groupby("plant", sort=True)):
         part = store.subset(runs)
+        step(f"figures and tables of {plant} ({len(runs)} runs)")
         section, summary = _plant_section(part, plant, index, metric, folder)
         sections.append(section)
         summaries.append(summary)
+    step("summary.csv, runs.csv and report.html")
     pd.concat(summaries).to_csv(folder / "summary.csv", index=False)
     table = store.runs[["run_id", *store.keys, "plant", "controller", "status", *METRIC_KEYS,
                         "diverged_at", "error"]]

@@ -5,7 +5,7 @@ checked before anything is drawn (:func:`check_targets`), built in a staging fol
 beside them (:func:`staging_folder`), then moved in by :func:`publish`: each file it
 replaces is first set aside in the staging folder, and if any move fails, the files
 already moved in are taken out again and the set-aside ones put back, so the folder is
-as it was before.
+as it was before. Each step of building a report is one line on stderr (:func:`step`).
 
 Imports: errors.
 """
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
@@ -21,6 +22,12 @@ from gpi_cosim.errors import GpiCosimError
 
 #: Name of the folder, inside the staging folder, that holds the replaced files.
 REPLACED = ".replaced"
+
+
+def step(text: str) -> None:
+    """One step of building a report, as a line on stderr (stdout is for results):
+    ``gpi-cosim: report: <text>``."""
+    print(f"gpi-cosim: report: {text}", file=sys.stderr, flush=True)
 
 
 def check_targets(folder: Path, names: list[str], again: str) -> None:
@@ -101,6 +108,7 @@ def publish(staging: Path, folder: Path, names: list[str], again: str) -> None:
                             f"nothing was changed; fix that path, then run `{again}` "
                             "again") from None
     shutil.rmtree(replaced, ignore_errors=True)  # published: the old files can go
+    step(f"{len(names)} files written into {folder}")
 
 
 def _roll_back(staging: Path, folder: Path, done: list[tuple[str, bool]]) -> list[str]:

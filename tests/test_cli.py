@@ -41,7 +41,7 @@ BAD = {
                           r"simulation.stop_time: must be after start_time"),
     "output the FMU lacks": (dict(plant__output="thetta"),
                              r"plant.output: SingleLinkManipulator_fmi2.fmu has no variable "
-                             r"'thetta'; closest: theta"),
+                             r"'thetta'; closest outputs: theta"),
     "unknown key": (dict(controller__sample_perod=1e-3),
                     r"controller.sample_perod: unknown key; did you mean 'sample_period'"),
     "table for a scalar": (dict(plant__parameters=5), r"plant.parameters: must be a table"),

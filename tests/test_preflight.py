@@ -311,7 +311,7 @@ stop_time = 0.3
     assert variables["status"] == "fail" and variables["blocking"]
     assert variables["code"] == "error"
     assert {c["name"]: c["code"] for c in data["checks"]}["validation"] == "passed"
-    assert "closest: phi_deg" in variables["reason"] and not data["usable"]
+    assert "closest outputs: phi_deg" in variables["reason"] and not data["usable"]
 
 
 def test_check_of_a_scenario_checks_its_perturbations(test_fmus, tmp_path, capsys):  # noqa: F811

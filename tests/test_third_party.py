@@ -176,8 +176,10 @@ def test_a_variable_the_fmu_lacks_lists_the_three_closest_names(test_fmus, tmp_p
     path = pendulum_scenario(tmp_path, test_fmus["DegreePendulum"][2], output="phi")
     line = run_cli(path, tmp_path, capfd)
     assert str(path) in line and "plant.output" in line and "'phi'" in line
-    closest = line.split("closest: ")[1].split(" (")[0].split(", ")
-    assert len(closest) == 3 and "phi_deg" in closest
+    outputs, _, others = line.split("closest outputs: ")[1].split(" (")[0].partition(
+        "; other names: ")
+    closest = outputs.split(", ") + (others.split(", ") if others else [])
+    assert len(closest) == 3 and closest[0] == "phi_deg"  # the outputs first
     assert "gpi-cosim inspect" in line
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 
 from gpi_cosim.cli.help import examples
-from gpi_cosim.cli.run import scenario_with_overrides
+from gpi_cosim.cli.run import scenario_warnings, scenario_with_overrides, warn
 from gpi_cosim.errors import STRICT_HELP
 
 #: The largest difference [rad] of the angle between the Python and the FMU loop that
@@ -54,6 +54,7 @@ def export_command(args: argparse.Namespace) -> int:
 
     scenario = scenario_with_overrides(args)
     path = export_controller(scenario, args.out, args.fmi_version, args.external_reference)
+    warn(scenario_warnings(scenario, "export"))
     print(f"{scenario.name}: {scenario.controller.kind} controller -> {path} "
           f"(FMI {args.fmi_version}.0 Co-Simulation, step {scenario.controller.sample_period:g} s)")
     if args.no_verify:

@@ -11,6 +11,7 @@ Imports: preflight.inspect, preflight.target, preflight.results, batch.isolation
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 from gpi_cosim.batch.isolation import check_timeout
@@ -47,7 +48,9 @@ def add_parsers(commands) -> None:
 
 
 def inspect_command(args) -> int:
-    """``gpi-cosim inspect FMU [--json]``: print the FMU's description.
+    """``gpi-cosim inspect FMU [--json]``: print the FMU's description (a scenario's FMU,
+    named on stderr, for a scenario whose plant is one FMU; a system's, for an ``.ssp``,
+    ``.ssd`` or a scenario whose plant is a system).
 
     Parameters
     ----------
@@ -64,10 +67,18 @@ def inspect_command(args) -> int:
     FmuError
         If the file is not a readable FMU.
     """
-    if Path(args.fmu).suffix.lower() in (".ssp", ".ssd", ".toml"):
-        print(_describe_system(Path(args.fmu)))
+    path = Path(args.fmu)
+    if path.suffix.lower() == ".toml":
+        fmu = _scenario_fmu(path)
+        if fmu is None:
+            print(_describe_system(path))
+            return 0
+        print(f"gpi-cosim: {path}: its plant is one FMU, {fmu}", file=sys.stderr)
+        path = fmu
+    elif path.suffix.lower() in (".ssp", ".ssd"):
+        print(_describe_system(path))
         return 0
-    description = describe_fmu(args.fmu)
+    description = describe_fmu(path)
     if args.json:
         print(json.dumps(description.to_dict(), indent=2))
     else:
@@ -75,17 +86,29 @@ def inspect_command(args) -> int:
     return 0
 
 
+def _scenario_fmu(path: Path) -> Path | None:
+    """The one FMU file of a scenario's plant (a built-in plant's is built on first use),
+    or None if its plant is a system."""
+    from gpi_cosim.config.load import load_scenario
+
+    spec = load_scenario(path).plant
+    if spec.system is not None:
+        return None
+    if spec.fmu is not None:
+        return Path(spec.fmu)
+    from gpi_cosim.fmi.build import fmu_path
+
+    return fmu_path(spec.model, spec.fmi_version)
+
+
 def _describe_system(path: Path) -> str:
     """An ``.ssp``/``.ssd`` file's system, or a scenario's plant system, as text."""
-    from gpi_cosim.errors import ScenarioError
     from gpi_cosim.system.describe import describe_system
 
     if path.suffix.lower() == ".toml":
         from gpi_cosim.config.load import load_scenario
 
         spec = load_scenario(path).plant
-        if spec.system is None:
-            raise ScenarioError(f"{path}: its plant is one FMU, not a system; inspect the FMU")
         return describe_system(spec.system, spec.fmi_version)
     from gpi_cosim.system.ssp import read_system
 

@@ -9,6 +9,7 @@ import argparse
 import json
 import math
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
@@ -48,6 +49,41 @@ def scenario_with_overrides(args: argparse.Namespace):
     return load_scenario(data, name=scenario.name, folder=scenario.folder, label=label)
 
 
+def scenario_warnings(scenario, command: str = "run") -> list[str]:
+    """What a command should say of a valid scenario that may not do what is meant.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The loaded scenario.
+    command : str
+        The command that runs it; ``run`` (and ``export``) run one loop, not a ``[sweep]``.
+
+    Returns
+    -------
+    list of str
+        One line each: a ``[sweep]`` that ``command`` does not run; a run that stops
+        before the reference's maneuver ends (``simulation.stop_time`` <
+        ``reference.t_end``), so it is judged mid-maneuver.
+    """
+    lines = []
+    if scenario.sweep and command in ("run", "export"):
+        lines.append(f"{scenario.source}: this scenario has a sweep; `gpi-cosim sweep "
+                     f"{scenario.source}` runs it (`{command}` uses the scenario without it)")
+    stop, end = scenario.simulation.stop_time, scenario.reference.t_end
+    if stop < end:
+        lines.append(f"{scenario.source}: simulation.stop_time ({stop:g} s) is before "
+                     f"reference.t_end ({end:g} s): the run ends mid-maneuver and is judged "
+                     f"there; set simulation.stop_time >= {end:g}")
+    return lines
+
+
+def warn(lines: list[str]) -> None:
+    """Each line as ``gpi-cosim: warning: <line>`` on stderr."""
+    for line in lines:
+        print(f"gpi-cosim: warning: {line}", file=sys.stderr)
+
+
 def metrics_table(metrics: dict, input_unit: str = "N·m") -> str:
     """The metrics as aligned ``name  value unit`` lines, the input's in ``input_unit``."""
     from gpi_cosim.sim.metrics import METRIC_KEYS, metric_unit
@@ -84,6 +120,7 @@ def run_command(args: argparse.Namespace) -> int:
     out, anchor = output_folder(args.out)
     scenario = scenario_with_overrides(args)
     result = simulate(scenario)
+    warn(scenario_warnings(scenario))  # after the run: an error stays one line
     try:
         with tempfile.TemporaryDirectory(prefix=".gpi-cosim-", dir=anchor) as tmp:
             staging = Path(tmp)

@@ -20,6 +20,7 @@ from gpi_cosim.batch.run import DEFAULT_TIMEOUT, check_plan
 from gpi_cosim.batch.store import canonical_json
 from gpi_cosim.batch.sweep import SweepOptions, run_sweep
 from gpi_cosim.cli.help import examples
+from gpi_cosim.cli.run import scenario_warnings, warn
 from gpi_cosim.errors import STRICT_HELP, GpiCosimError
 from gpi_cosim.folders import output_folder
 
@@ -127,6 +128,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         return _dry_run(plan)
     _confirm(plan, args.yes)
     plan.validate()
+    warn(scenario_warnings(plan.scenario, "sweep"))
     out = Path(args.out) if args.out is not None else Path("results") / plan.scenario.name
     summary = run_sweep(plan, out, options)
     counts = ", ".join(f"{n} {status}" for status, n in summary.counts.items() if n)

@@ -19,7 +19,6 @@ Imports: errors, fmi.adapters, fmi.archive, fmi.description, fmi.roles, and fmpy
 
 from __future__ import annotations
 
-import difflib
 import os
 import shutil
 from pathlib import Path
@@ -42,7 +41,7 @@ from gpi_cosim.fmi.adapters import (
 )
 from gpi_cosim.fmi.archive import extract_archive
 from gpi_cosim.fmi.description import read_description
-from gpi_cosim.fmi.roles import RoleChecks, si_conversion
+from gpi_cosim.fmi.roles import RoleChecks, closest_names, si_conversion
 
 __all__ = ["FMI_FAILURE", "Plant", "read_description", "fmi_version", "MessageLog",
            "Fmi2CoSimulation", "Fmi2ModelExchange", "Fmi3CoSimulation", "Fmi3ModelExchange"]
@@ -147,8 +146,18 @@ class Plant(RoleChecks):
                            f"failed ({error}); install a C compiler and cmake") from None
 
     # --- variables ---------------------------------------------------------------------
-    def variable(self, name: str, key: str = "plant") -> ScalarVariable:
+    def variable(self, name: str, key: str = "plant",
+                 causality: str | None = None) -> ScalarVariable:
         """The FMU variable called ``name``.
+
+        Parameters
+        ----------
+        name : str
+            The variable's name.
+        key : str
+            The scenario key quoted in errors.
+        causality : str, optional
+            The causality its part needs; a missing name's suggestions have it first.
 
         Raises
         ------
@@ -158,10 +167,10 @@ class Plant(RoleChecks):
         try:
             return self._variables[name]
         except KeyError:
-            close = difflib.get_close_matches(name, list(self._variables), n=3, cutoff=0.0)
-            raise FmuError(f"{key}: {self.path.name} has no variable '{name}'; closest: "
-                           f"{', '.join(close)} (`gpi-cosim inspect {self.path}` lists all)") \
-                from None
+            close = closest_names(name, {n: v.causality for n, v in self._variables.items()},
+                                  causality)
+            raise FmuError(f"{key}: {self.path.name} has no variable '{name}'; {close} "
+                           f"(`gpi-cosim inspect {self.path}` lists all)") from None
 
     def si_conversion(self, name: str, quantity: str, key: str) -> tuple[float, float]:
         """``(factor, offset)`` to SI; see :func:`gpi_cosim.fmi.roles.si_conversion`."""

@@ -8,15 +8,60 @@ naming the scenario key and the names that would fit. A plant has them as method
 :class:`RoleChecks` (one FMU, or a system of them).
 
 ``plant`` below is a :class:`gpi_cosim.fmi.plant.Plant` or a system plant, used only through
-``plant.variable(name, key)``, ``plant.description`` and ``plant.path``.
+``plant.variable(name, key, causality)``, ``plant.description`` and ``plant.path``.
 
 Imports: errors, fmi.units.
 """
 
 from __future__ import annotations
 
+import difflib
+
 from gpi_cosim.errors import FmuError
 from gpi_cosim.fmi.units import DERIVATIVE_QUANTITIES, SI_UNIT, UnitError, conversion
+
+
+def closest_names(name: str, causalities: dict[str, str], causality: str | None = None,
+                  count: int = 3) -> str:
+    """The names to suggest for a missing ``name``: of the wanted causality first.
+
+    Parameters
+    ----------
+    name : str
+        The name asked for.
+    causalities : dict of str to str
+        Every variable's name and causality.
+    causality : str, optional
+        What the name should be (``"input"``, ``"output"``, ``"parameter"``).
+    count : int
+        Names suggested at most.
+
+    Returns
+    -------
+    str
+        ``"closest inputs: T, T_dist; other names: theta"``: the closest of that
+        causality, then others up to ``count``; ``"closest: …"`` of every name when
+        none is wanted.
+
+    Examples
+    --------
+    >>> closest_names("tau", {"theta": "output", "theta0": "parameter", "T": "input"},
+    ...               "input", count=2)
+    'closest inputs: T; other names: theta'
+    """
+    def closest(pool: list[str], n: int) -> list[str]:
+        return difflib.get_close_matches(name, pool, n=n, cutoff=0.0) if n > 0 else []
+
+    if causality is None:
+        return f"closest: {', '.join(closest(list(causalities), count))}"
+    fitting = closest([n for n, c in causalities.items() if c == causality], count)
+    others = closest([n for n, c in causalities.items() if c != causality],
+                     count - len(fitting))
+    parts = [f"closest {causality}s: {', '.join(fitting)}" if fitting else
+             f"it has no {causality}s"]
+    if others:
+        parts.append(f"other names: {', '.join(others)}")
+    return "; ".join(parts)
 
 
 def check_roles(plant, roles, source: str, input_quantity: str = "torque") -> None:
@@ -48,7 +93,7 @@ def check_roles(plant, roles, source: str, input_quantity: str = "torque") -> No
     for key, name, causality, quantity in wanted:
         if name is None:
             continue
-        variable = plant.variable(name, f"{source}: plant.{key}")
+        variable = plant.variable(name, f"{source}: plant.{key}", causality)
         if variable.causality != causality:
             fitting = [v.name for v in plant.description.modelVariables
                        if v.causality == causality]
@@ -83,7 +128,7 @@ def check_settable(plant, names, source: str) -> None:
     """
     for name in names:
         key = f"{source}: plant.parameters.{name}"
-        variable = plant.variable(name, key)
+        variable = plant.variable(name, key, "parameter")
         if variable.causality in ("output", "independent", "calculatedParameter") or \
                 variable.variability == "constant":
             raise FmuError(f"{key}: '{name}' is a {variable.variability} "
@@ -108,7 +153,7 @@ def require_tunable(plant, name: str, key: str) -> None:
     FmuError
         Naming ``key`` and listing the FMU's tunable parameters.
     """
-    variable = plant.variable(name, key)
+    variable = plant.variable(name, key, "parameter")
     if variable.causality != "parameter" or variable.variability != "tunable":
         tunable = [v.name for v in plant.description.modelVariables
                    if v.causality == "parameter" and v.variability == "tunable"]

@@ -5,7 +5,9 @@ check_fmu`, in its check process), its results named ``component: check``; then 
 whole system gets one check of its own, ``system``: it is opened as the loop opens it
 (:class:`~gpi_cosim.system.master.SystemPlant`), its loop variables and perturbations are
 checked, and it is stepped from the scenario's start for a few samples with its inputs
-at their start values, every output read back finite.
+at their start values, every output read back finite. An ``.ssp`` or ``.ssd`` file named
+directly (:func:`check_system_file`) gets the components' checks, each with its own
+default experiment, and a ``system`` check that its structure reads.
 
 Imports: errors, fmi.adapters, preflight.checks, preflight.inspect, preflight.results,
 sim.loop, system.master.
@@ -39,23 +41,61 @@ def check_system(scenario, target: str, extra: dict) -> CheckReport:
     extra : dict
         Options of every component's check (``timeout``).
     """
+    spec = scenario.plant
+    checks, summary, fmus, _ = _component_checks(spec.system, spec.fmi_version,
+                                                 spec.interface, target, extra)
+    checks.append(_whole(scenario))
+    return CheckReport(target=target, fmu=", ".join(fmus), interface=spec.interface,
+                       step_size=scenario.controller.sample_period, checks=tuple(checks),
+                       summary=tuple(summary))
+
+
+def check_system_file(path: Path, extra: dict) -> CheckReport:
+    """An ``.ssp``/``.ssd`` file's components, each checked with its default experiment,
+    and a ``system`` check that its structure reads (a scenario wires it into the loop).
+
+    Parameters
+    ----------
+    path : Path
+        The ``.ssp`` or ``.ssd`` file.
+    extra : dict
+        Options of every component's check (``timeout``).
+
+    Raises
+    ------
+    ScenarioError
+        If the file is not a readable system structure (one line naming it).
+    """
+    from gpi_cosim.system.ssp import read_system
+
+    system = read_system(path)
+    checks, summary, fmus, steps = _component_checks(system, 2, "auto", str(path), extra)
+    checks.append(CheckResult(
+        "system", "pass", f"{len(system.components)} components and "
+        f"{len(system.connections)} connections read; a scenario's [plant] system = "
+        f"\"{path.name}\" closes the loop on it", code=CheckCode.PASSED))
+    return CheckReport(target=str(path), fmu=", ".join(fmus), interface="auto",
+                       step_size=min(steps), checks=tuple(checks), summary=tuple(summary))
+
+
+def _component_checks(system, fmi_version: int, interface: str, target: str,
+                      extra: dict) -> tuple[list, list, list, list]:
+    """Every component's checks and summary lines, named ``component: …``, the FMUs and
+    the steps [s] they were checked with."""
     from gpi_cosim.system.master import component_fmu
 
-    spec = scenario.plant
-    checks, summary = [], []
-    for component in spec.system.components:
-        fmu = Path(component_fmu(component, spec.fmi_version))
-        interface = component.implementation if spec.interface == "auto" else spec.interface
+    checks, summary, fmus, steps = [], [], [], []
+    for component in system.components:
+        fmu = Path(component_fmu(component, fmi_version))
+        fmus.append(str(fmu))
+        chosen = component.implementation if interface == "auto" else interface
         options = replace(default_options(describe_fmu(fmu), **extra),
-                          interface="auto" if interface == "any" else interface)
+                          interface="auto" if chosen == "any" else chosen)
         report = check_fmu(fmu, options, target=target)
         checks += [replace(c, name=f"{component.path}: {c.name}") for c in report.checks]
         summary += [f"{component.path}: {line}" for line in report.summary]
-    checks.append(_whole(scenario))
-    return CheckReport(target=target, fmu=", ".join(str(component_fmu(c, spec.fmi_version))
-                                                    for c in spec.system.components),
-                       interface=spec.interface, step_size=scenario.controller.sample_period,
-                       checks=tuple(checks), summary=tuple(summary))
+        steps.append(report.step_size)
+    return checks, summary, fmus, steps
 
 
 def _whole(scenario) -> CheckResult:

@@ -23,7 +23,7 @@ from gpi_cosim.fmi.description import ModelDescriptionWarning
 from gpi_cosim.preflight.checks import CheckOptions, check_fmu, default_options
 from gpi_cosim.preflight.inspect import describe_fmu
 from gpi_cosim.preflight.results import CheckReport
-from gpi_cosim.preflight.system import check_system
+from gpi_cosim.preflight.system import check_system, check_system_file
 
 __all__ = ["check_target"]
 
@@ -76,7 +76,7 @@ def check_target(target, timeout: float | None = None) -> CheckReport:
     Parameters
     ----------
     target : path-like
-        A ``.fmu`` file or a scenario ``.toml`` file.
+        A ``.fmu`` file, an ``.ssp``/``.ssd`` system, or a scenario ``.toml`` file.
     timeout : float, optional
         Seconds a check may take before it counts as a hang (default 60).
 
@@ -98,6 +98,8 @@ def _check_target(path: Path, extra: dict) -> CheckReport:
     from gpi_cosim.fmi.build import fmu_path
     from gpi_cosim.preflight.plugin_load import load_scenario_isolated
 
+    if path.suffix.lower() in (".ssp", ".ssd"):
+        return check_system_file(path, extra)
     if path.suffix.lower() != ".toml" and not _looks_like_scenario(path):
         return _check_lone_fmu(path, extra)
     scenario = load_scenario_isolated(path)  # a user's model may abort the process

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import copy
 import ctypes
-import difflib
 import warnings
 from collections import defaultdict
 from dataclasses import dataclass
@@ -38,7 +37,7 @@ from pathlib import Path
 from gpi_cosim.errors import FmuError, ScenarioError
 from gpi_cosim.fmi.adapters import FMI_FAILURE
 from gpi_cosim.fmi.plant import Plant
-from gpi_cosim.fmi.roles import RoleChecks
+from gpi_cosim.fmi.roles import RoleChecks, closest_names
 from gpi_cosim.fmi.units import UnitError, unit_scale
 from gpi_cosim.system.model import Component, System
 
@@ -152,21 +151,21 @@ class SystemPlant(RoleChecks):
         return index
 
     # --- variables -------------------------------------------------------------------------
-    def variable(self, name: str, key: str = "plant"):
+    def variable(self, name: str, key: str = "plant", causality: str | None = None):
         """The component variable at the dotted ``name`` (a connector's path too).
 
         Raises
         ------
         FmuError
-            Naming ``key`` and the closest dotted names.
+            Naming ``key`` and the closest dotted names (of ``causality`` first, if given).
         """
         try:
             return self._variables[name][1]
         except KeyError:
-            close = difflib.get_close_matches(name, list(self._variables), n=3, cutoff=0.0)
+            close = closest_names(name, {n: v.causality for n, (_, v) in
+                                         self._variables.items()}, causality)
             raise FmuError(f"{key}: the system {self.system.name!r} has no variable '{name}'; "
-                           f"closest: {', '.join(close)} (`gpi-cosim inspect "
-                           f"{self.path}` lists all)") from None
+                           f"{close} (`gpi-cosim inspect {self.path}` lists all)") from None
 
     def _locate(self, name: str, key: str = "plant") -> tuple[str, int]:
         """``(component path, value reference)`` of a dotted name."""

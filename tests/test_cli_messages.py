@@ -1,0 +1,123 @@
+"""Messages that misled: each says what is true, names the file, and suggests the right
+names (issue 20.6)."""
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+from paper import paper_data, write_scenario
+
+from gpi_cosim.cli import main
+from gpi_cosim.fmi.build import fmu_path, load_plant, plant_names, source_root
+
+ROOT = Path(__file__).resolve().parents[1]
+LOOP_PLANTS = [p for p in plant_names() if load_plant(source_root() / p).loop is not None]
+
+
+@pytest.mark.parametrize("scenario", ["paper_single_link.toml", "dc_motor_link.toml",
+                                      "flexible_joint.toml"])
+def test_inspect_of_a_one_fmu_scenario_describes_that_fmu_and_names_it(scenario, capsys):
+    path = ROOT / "scenarios" / scenario
+    assert main(["inspect", str(path), "--json"]) == 0
+    captured = capsys.readouterr()
+    from gpi_cosim.config.load import load_scenario
+
+    spec = load_scenario(path).plant
+    fmu = fmu_path(spec.model, spec.fmi_version)
+    assert str(fmu) in captured.err and str(path) in captured.err
+    assert main(["inspect", str(fmu), "--json"]) == 0
+    assert json.loads(captured.out) == json.loads(capsys.readouterr().out)
+
+
+def test_inspect_names_a_scenarios_own_fmu_file(tmp_path, capsys):
+    fmu = fmu_path("SingleLinkManipulator", 3)
+    data = paper_data("single_link")
+    del data["plant"]["model"]
+    data["plant"].update(fmu=str(fmu), input="T", output="theta")
+    path = write_scenario(tmp_path, data)
+    assert main(["inspect", str(path)]) == 0
+    captured = capsys.readouterr()
+    assert captured.err.strip() == f"gpi-cosim: {path}: its plant is one FMU, {fmu}"
+    assert "theta" in captured.out
+
+
+def test_check_accepts_an_ssd_as_inspect_does(capsys):
+    path = ROOT / "scenarios" / "motor_arm.ssd"
+    assert main(["inspect", str(path)]) == 0
+    components = re.findall(r"^    (\w+)  \S+\.fmu ", capsys.readouterr().out, re.M)
+    assert main(["check", str(path), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert "TOML" not in captured.err + captured.out
+    report = json.loads(captured.out)
+    assert report["usable"]
+    names = {check["name"].split(":")[0] for check in report["checks"]}
+    from gpi_cosim.system.ssp import read_system
+
+    system = read_system(path)
+    assert names == {c.path for c in system.components} | {"system"}
+    assert set(components) == {c.path for c in system.components}  # as inspect lists them
+    (whole,) = [c for c in report["checks"] if c["name"] == "system"]
+    assert whole["status"] == "pass"
+    assert f"{len(system.connections)} connections" in whole["reason"]
+
+
+def _misspelt(name: str) -> str:
+    """A name no FMU declares, closest to ``name``: its letters doubled, lowered."""
+    return "".join(c * 2 for c in name.lower()) + "_x"
+
+
+@pytest.mark.parametrize("plant", LOOP_PLANTS)
+@pytest.mark.parametrize("role, causality", [("input", "input"), ("output", "output")])
+def test_a_missing_loop_variable_suggests_names_of_its_causality(plant, role, causality,
+                                                                 tmp_path, capsys):
+    declaration = load_plant(source_root() / plant)
+    fitting = {v.name for v in declaration.variables if v.causality == causality}
+    data = paper_data("single_link")
+    data["plant"] = {"model": plant, role: _misspelt(getattr(declaration.loop, role))}
+    data.pop("controller")["model"] = None
+    data["controller"] = {"kind": "gpi", "sample_period": 1e-3}
+    path = write_scenario(tmp_path, {k: v for k, v in data.items() if v is not None})
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    match = re.search(rf"closest {causality}s: ([^;(]+)", line)
+    assert match, line
+    suggested = [n.strip() for n in match.group(1).split(",")]
+    assert set(suggested) <= fitting and len(suggested) == min(3, len(fitting))
+    assert getattr(declaration.loop, role) in suggested
+
+
+def test_the_issues_tau_suggests_the_inputs_not_theta(tmp_path, capsys):
+    path = write_scenario(tmp_path, paper_data("single_link", plant__input="tau"))
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
+    line = capsys.readouterr().err
+    inputs = re.search(r"closest inputs: ([^;(]+)", line).group(1)
+    assert sorted(n.strip() for n in inputs.split(",")) == ["T", "T_dist"]  # its inputs
+    assert "theta0" not in inputs and line.index(inputs) < line.find("theta")
+
+
+def test_run_says_a_sweep_is_not_run(tmp_path, capsys):
+    data = paper_data("single_link", simulation__stop_time=1.5, reference__t_end=1.2)
+    data["sweep"] = {"grid": {"controller.kind": ["gpi", "observer"]}}
+    path = write_scenario(tmp_path, data)
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 0
+    warnings = [line for line in capsys.readouterr().err.splitlines()
+                if line.startswith("gpi-cosim: warning: ")]
+    assert warnings == [f"gpi-cosim: warning: {path}: this scenario has a sweep; "
+                        f"`gpi-cosim sweep {path}` runs it (`run` uses the scenario without "
+                        "it)"]
+
+
+@pytest.mark.parametrize("stop, t_end", [(1.0, 1.2), (0.9, 1.6), (1.2, 1.2), (2.0, 1.2),
+                                         (1.5, 1.4)])
+def test_a_run_that_stops_before_the_maneuver_ends_is_warned_of(stop, t_end, tmp_path, capsys):
+    data = paper_data("single_link", simulation__stop_time=stop, reference__t_end=t_end)
+    path = write_scenario(tmp_path, data)
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) in (0, 1)
+    warnings = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    if stop < t_end:
+        (line,) = warnings
+        assert f"{path}: simulation.stop_time ({stop:g} s) is before reference.t_end " \
+               f"({t_end:g} s)" in line and f"stop_time >= {t_end:g}" in line
+    else:
+        assert warnings == []

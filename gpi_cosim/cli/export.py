@@ -5,7 +5,7 @@ The FMU is built from generated C (:mod:`gpi_cosim.export`), then, unless
 command prints the largest difference of the two loops, and fails (exit 1) if the angle
 differs by more than :data:`VERIFY_TOLERANCE`.
 
-Imports: errors, cli.run, export.
+Imports: errors, cli.help, cli.run, export.
 """
 
 from __future__ import annotations

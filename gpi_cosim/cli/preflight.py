@@ -5,7 +5,8 @@ exit status; a :class:`~gpi_cosim.errors.GpiCosimError` goes up to
 :func:`gpi_cosim.cli.app.main`, which prints it as one line and exits 2.
 
 Imports: preflight.inspect, preflight.target, preflight.results, batch.isolation
-(check_timeout); config, system (a system to inspect, on use).
+(check_timeout), cli.help; config, fmi.build, system (a scenario's FMU or system to
+inspect, on use).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """``gpi-cosim run SCENARIO --out DIR``: one closed loop, written as trace, metrics, figure.
 
-Imports: errors, folders, config (load, overrides), sim.
+Imports: errors, folders, cli.help, config (load, overrides), sim.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ adds its own and turns them into its fields of
 :class:`~gpi_cosim.batch.sweep.SweepOptions`; at most one executor's flags may be given
 (none: the default executor). Every flag is checked before anything is written.
 
-Imports: errors, folders, batch, report (for --report).
+Imports: errors, folders, batch, cli.help, cli.run (its warnings), report (for --report).
 """
 
 from __future__ import annotations

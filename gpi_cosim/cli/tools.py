@@ -1,6 +1,6 @@
 """``gpi-cosim report DIR`` and ``gpi-cosim fmus build``: the small commands.
 
-Imports: folders, report, fmi.build.
+Imports: folders, cli.help, report, fmi.build.
 """
 
 from __future__ import annotations

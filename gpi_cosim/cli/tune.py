@@ -5,7 +5,7 @@ objective (``--objective``, ``--worst`` or ``--quantile``), the search (``--para
 ``--max-evaluations``, ``--seed``) and the executors' own flags, as ``sweep`` has them.
 Every flag is checked before anything runs; a bad one is one line and exit status 2.
 
-Imports: errors, folders, batch (executors, tune), cli.run, cli.sweep, sim.metrics.
+Imports: errors, folders, batch (executors, tune), cli.help, cli.run, cli.sweep, sim.metrics.
 """
 
 from __future__ import annotations

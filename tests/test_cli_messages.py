@@ -121,3 +121,45 @@ def test_a_run_that_stops_before_the_maneuver_ends_is_warned_of(stop, t_end, tmp
                f"({t_end:g} s)" in line and f"stop_time >= {t_end:g}" in line
     else:
         assert warnings == []
+
+
+SHAPES = {
+    "grid 3 × 4": {"grid": {"controller.kind": ["gpi", "observer", "backward_difference"],
+                            "controller.sample_period": [0.001, 0.002, 0.003, 0.004]}},
+    "grid 2 × zip 3": {"grid": {"controller.kind": ["gpi", "observer"]},
+                       "zip": {"m": {"plant.parameters.m": [0.4, 0.5, 0.6],
+                                     "controller.model.m": [0.4, 0.5, 0.6]}}},
+    "grid 2 × random 5": {"grid": {"controller.kind": ["gpi", "observer"]},
+                          "random": {"n": 5, "seed": 7, "draws": {
+                              "plant.parameters.m": {"uniform": [0.4, 0.6]}}}},
+}
+
+
+@pytest.mark.parametrize("shape", SHAPES)
+@pytest.mark.parametrize("kept", [0.3, 0.7])
+def test_an_incomplete_report_counts_the_plans_runs(shape, kept, tmp_path, capsys):
+    import pyarrow.parquet as pq
+
+    from gpi_cosim.batch.plan import plan_sweep
+    from gpi_cosim.batch.sweep import SweepOptions, run_sweep
+
+    data = paper_data("single_link", simulation__stop_time=0.3, reference__t_end=0.3,
+                      reference__t_start=0.1)
+    data["sweep"] = SHAPES[shape]
+    path = write_scenario(tmp_path, data)
+    plan = plan_sweep(path)
+    out = tmp_path / "store"
+    run_sweep(plan, out, SweepOptions(executor="serial", progress=False))
+    table = pq.read_table(out / "runs.parquet")
+    stored = max(1, round(kept * plan.count))
+    pq.write_table(table.slice(0, stored), out / "runs.parquet")  # as if stopped there
+    (out / "journal.jsonl").unlink()
+    manifest = json.loads((out / "manifest.json").read_text())
+    (out / "manifest.json").write_text(json.dumps({**manifest, "complete": False}))
+    capsys.readouterr()
+    assert main(["report", str(out)]) == 0
+    line = capsys.readouterr().out
+    assert (f"INCOMPLETE sweep: {stored} of {plan.count} planned runs finished, "
+            f"{plan.count - stored} missing") in line
+    page = (out / "report.html").read_text()
+    assert f"{plan.count - stored} of the {plan.count} planned runs are missing" in page

@@ -116,7 +116,7 @@ def build_manifest(plan, fmus: list[Path]) -> dict:
         "fmu_sha256": {path.name: file_sha256(path) for path in fmus},
         "fmu_paths": [str(path) for path in fmus],
         "packages": package_versions(),
-        "runs": len(plan.runs),
+        "runs": plan.count,  # the plan's count, which the report's banner plans
         "shape": plan.shape,
         "keys": list(plan.keys),
         "column_types": dict(plan.column_types),

@@ -176,13 +176,14 @@ def test_every_manifest_names_the_version():
 @pytest.mark.parametrize("line, expected", [("gpi-cosim li", {"list"}),
                                             ("gpi-cosim list p", {"perturbations", "plants"}),
                                             ("gpi-cosim sweep x.toml --dry", {"--dry-run"})])
-def test_the_shell_completes_commands_and_flags(line, expected):
+def test_the_shell_completes_commands_and_flags(line, expected, tmp_path):
     import os
     import subprocess
 
     env = {**os.environ, "_ARGCOMPLETE": "1", "_ARGCOMPLETE_IFS": "\n", "COMP_LINE": line,
-           "COMP_POINT": str(len(line)), "PYTHONPATH": str(ROOT)}
+           "COMP_POINT": str(len(line)), "PYTHONPATH": str(ROOT), "TMPDIR": str(tmp_path)}
     done = subprocess.run(["bash", "-c", f"{shlex.quote(sys.executable)} -m gpi_cosim.cli "
                            "8>&1 9>/dev/null"], env=env, capture_output=True, text=True,
                           timeout=120)
     assert {word.strip() for word in done.stdout.split("\n") if word.strip()} == expected
+    assert done.returncode == 0 and list(tmp_path.iterdir()) == []  # nothing left behind

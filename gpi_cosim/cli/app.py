@@ -79,7 +79,7 @@ def _handle(argv: list[str] | None) -> int:
     if "_ARGCOMPLETE" in os.environ:  # the shell asks for completions: answer and exit
         import argcomplete
 
-        argcomplete.autocomplete(parser)
+        argcomplete.autocomplete(parser, exit_method=sys.exit)  # so the cleanup runs
     args = parser.parse_args(argv)
     shown, warnings.showwarning = warnings.showwarning, _warn
     strict = STRICT.set(True) if getattr(args, "strict", False) else None

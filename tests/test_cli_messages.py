@@ -163,3 +163,12 @@ def test_an_incomplete_report_counts_the_plans_runs(shape, kept, tmp_path, capsy
             f"{plan.count - stored} missing") in line
     page = (out / "report.html").read_text()
     assert f"{plan.count - stored} of the {plan.count} planned runs are missing" in page
+
+
+def test_sweep_warns_once_of_a_short_run_after_it_ran(tmp_path, capsys):
+    data = paper_data("single_link", simulation__stop_time=0.6, reference__t_end=0.8)
+    data["sweep"] = {"grid": {"controller.kind": ["gpi", "observer"]}}
+    path = write_scenario(tmp_path, data)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "o"), "--serial"]) == 0
+    warnings = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert len(warnings) == 1 and "simulation.stop_time (0.6 s) is before" in warnings[0]

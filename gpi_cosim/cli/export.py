@@ -54,14 +54,15 @@ def export_command(args: argparse.Namespace) -> int:
 
     scenario = scenario_with_overrides(args)
     path = export_controller(scenario, args.out, args.fmi_version, args.external_reference)
-    warn(scenario_warnings(scenario, "export"))
     print(f"{scenario.name}: {scenario.controller.kind} controller -> {path} "
           f"(FMI {args.fmi_version}.0 Co-Simulation, step {scenario.controller.sample_period:g} s)")
     if args.no_verify:
+        warn(scenario_warnings(scenario, "export"))
         return 0
     difference = compare_loops(scenario, path, args.external_reference)
     agree = difference["output"] <= VERIFY_TOLERANCE
     print(f"  verified on the scenario's plant over {difference['rows']} rows: max |Δy| = "
           f"{difference['output']:.3g} rad, max |Δu| = {difference['control']:.3g} "
           f"({'same loop' if agree else 'DIFFERENT from the Python controller'})")
+    warn(scenario_warnings(scenario, "export"))  # after the work: an error stays one line
     return 0 if agree else 1

@@ -128,13 +128,13 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         return _dry_run(plan)
     _confirm(plan, args.yes)
     plan.validate()
-    warn(scenario_warnings(plan.scenario, "sweep"))
     out = Path(args.out) if args.out is not None else Path("results") / plan.scenario.name
     summary = run_sweep(plan, out, options)
     counts = ", ".join(f"{n} {status}" for status, n in summary.counts.items() if n)
     resumed = f", {summary.resumed} resumed from the store" if summary.resumed else ""
     print(f"{plan.scenario.name}: {summary.total} runs ({counts}); ran {summary.ran} in "
           f"{summary.wall_time:.1f} s{resumed} -> {out}/runs.parquet")
+    warn(scenario_warnings(plan.scenario, "sweep"))  # after the runs: an error stays one line
     if args.report:
         from gpi_cosim.report import build_report
 

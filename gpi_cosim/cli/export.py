@@ -5,14 +5,15 @@ The FMU is built from generated C (:mod:`gpi_cosim.export`), then, unless
 command prints the largest difference of the two loops, and fails (exit 1) if the angle
 differs by more than :data:`VERIFY_TOLERANCE`.
 
-Imports: errors, cli.run, export.
+Imports: errors, cli.help, cli.run, export.
 """
 
 from __future__ import annotations
 
 import argparse
 
-from gpi_cosim.cli.run import scenario_with_overrides
+from gpi_cosim.cli.help import examples
+from gpi_cosim.cli.run import scenario_warnings, scenario_with_overrides, warn
 from gpi_cosim.errors import STRICT_HELP
 
 #: The largest difference [rad] of the angle between the Python and the FMU loop that
@@ -23,7 +24,12 @@ VERIFY_TOLERANCE = 1e-12
 def add_parser(commands) -> None:
     """Add ``export`` to the subcommands."""
     parser = commands.add_parser(
-        "export", help="write the scenario's controller as a Co-Simulation FMU (generated C)")
+        "export", help="write the scenario's controller as a Co-Simulation FMU (generated C)",
+        **examples(("gpi-cosim export scenarios/paper_single_link.toml --out controller.fmu",
+                    "an FMI 2.0 controller FMU, verified on the scenario's plant"),
+                   ("gpi-cosim export scenarios/paper_single_link.toml --out controller3.fmu "
+                    "--fmi-version 3 --external-reference",
+                    "FMI 3.0, the reference y*, y*', y*'' taken as inputs")))
     parser.add_argument("scenario", help="scenario TOML file")
     parser.add_argument("--out", required=True, help="the FMU file to write, e.g. "
                         "controller.fmu")
@@ -51,10 +57,12 @@ def export_command(args: argparse.Namespace) -> int:
     print(f"{scenario.name}: {scenario.controller.kind} controller -> {path} "
           f"(FMI {args.fmi_version}.0 Co-Simulation, step {scenario.controller.sample_period:g} s)")
     if args.no_verify:
+        warn(scenario_warnings(scenario, "export"))
         return 0
     difference = compare_loops(scenario, path, args.external_reference)
     agree = difference["output"] <= VERIFY_TOLERANCE
     print(f"  verified on the scenario's plant over {difference['rows']} rows: max |Δy| = "
           f"{difference['output']:.3g} rad, max |Δu| = {difference['control']:.3g} "
           f"({'same loop' if agree else 'DIFFERENT from the Python controller'})")
+    warn(scenario_warnings(scenario, "export"))  # after the work: an error stays one line
     return 0 if agree else 1

@@ -5,15 +5,18 @@ exit status; a :class:`~gpi_cosim.errors.GpiCosimError` goes up to
 :func:`gpi_cosim.cli.app.main`, which prints it as one line and exits 2.
 
 Imports: preflight.inspect, preflight.target, preflight.results, batch.isolation
-(check_timeout); config, system (a system to inspect, on use).
+(check_timeout), cli.help; config, fmi.build, system (a scenario's FMU or system to
+inspect, on use).
 """
 
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 from gpi_cosim.batch.isolation import check_timeout
+from gpi_cosim.cli.help import examples
 from gpi_cosim.errors import STRICT_HELP
 from gpi_cosim.preflight.inspect import describe_fmu, format_description
 from gpi_cosim.preflight.results import format_report
@@ -22,11 +25,20 @@ from gpi_cosim.preflight.target import check_target
 
 def add_parsers(commands) -> None:
     """Add ``inspect`` and ``check`` to the subcommands."""
-    inspect = commands.add_parser("inspect", help="describe an FMU or a system of FMUs")
+    inspect = commands.add_parser("inspect", help="describe an FMU or a system of FMUs",
+                                  **examples(
+        ("gpi-cosim inspect plant.fmu", "its variables, units, causalities and capabilities"),
+        ("gpi-cosim inspect scenarios/motor_arm.ssd", "an SSP system: components, connections"),
+        ("gpi-cosim inspect scenarios/paper_single_link.toml --json",
+         "the FMU a scenario uses, as JSON")))
     inspect.add_argument("fmu", help=".fmu file, .ssp/.ssd file, or a scenario with a system")
     inspect.add_argument("--json", action="store_true", help="machine-readable output")
     inspect.set_defaults(handler=inspect_command)
-    check = commands.add_parser("check", help="preflight-check an FMU or a scenario")
+    check = commands.add_parser("check", help="preflight-check an FMU or a scenario", **examples(
+        ("gpi-cosim check plant.fmu", "is this FMU usable in the loop?"),
+        ("gpi-cosim check scenarios/paper_single_link.toml --timeout 10",
+         "a scenario's FMU, each check given 10 s"),
+        ("gpi-cosim check scenarios/motor_arm.ssd", "every FMU of an SSP system")))
     check.add_argument("target", help=".fmu file or scenario TOML file")
     check.add_argument("--json", action="store_true", help="machine-readable output")
     check.add_argument("--timeout", type=float, default=60.0, metavar="SECONDS",
@@ -37,7 +49,9 @@ def add_parsers(commands) -> None:
 
 
 def inspect_command(args) -> int:
-    """``gpi-cosim inspect FMU [--json]``: print the FMU's description.
+    """``gpi-cosim inspect FMU [--json]``: print the FMU's description (a scenario's FMU,
+    named on stderr, for a scenario whose plant is one FMU; a system's, for an ``.ssp``,
+    ``.ssd`` or a scenario whose plant is a system).
 
     Parameters
     ----------
@@ -54,10 +68,18 @@ def inspect_command(args) -> int:
     FmuError
         If the file is not a readable FMU.
     """
-    if Path(args.fmu).suffix.lower() in (".ssp", ".ssd", ".toml"):
-        print(_describe_system(Path(args.fmu)))
+    path = Path(args.fmu)
+    if path.suffix.lower() == ".toml":
+        fmu = _scenario_fmu(path)
+        if fmu is None:
+            print(_describe_system(path))
+            return 0
+        print(f"gpi-cosim: {path}: its plant is one FMU, {fmu}", file=sys.stderr)
+        path = fmu
+    elif path.suffix.lower() in (".ssp", ".ssd"):
+        print(_describe_system(path))
         return 0
-    description = describe_fmu(args.fmu)
+    description = describe_fmu(path)
     if args.json:
         print(json.dumps(description.to_dict(), indent=2))
     else:
@@ -65,17 +87,29 @@ def inspect_command(args) -> int:
     return 0
 
 
+def _scenario_fmu(path: Path) -> Path | None:
+    """The one FMU file of a scenario's plant (a built-in plant's is built on first use),
+    or None if its plant is a system."""
+    from gpi_cosim.config.load import load_scenario
+
+    spec = load_scenario(path).plant
+    if spec.system is not None:
+        return None
+    if spec.fmu is not None:
+        return Path(spec.fmu)
+    from gpi_cosim.fmi.build import fmu_path
+
+    return fmu_path(spec.model, spec.fmi_version)
+
+
 def _describe_system(path: Path) -> str:
     """An ``.ssp``/``.ssd`` file's system, or a scenario's plant system, as text."""
-    from gpi_cosim.errors import ScenarioError
     from gpi_cosim.system.describe import describe_system
 
     if path.suffix.lower() == ".toml":
         from gpi_cosim.config.load import load_scenario
 
         spec = load_scenario(path).plant
-        if spec.system is None:
-            raise ScenarioError(f"{path}: its plant is one FMU, not a system; inspect the FMU")
         return describe_system(spec.system, spec.fmi_version)
     from gpi_cosim.system.ssp import read_system
 

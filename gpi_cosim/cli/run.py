@@ -1,6 +1,6 @@
 """``gpi-cosim run SCENARIO --out DIR``: one closed loop, written as trace, metrics, figure.
 
-Imports: errors, folders, config (load, overrides), sim.
+Imports: errors, folders, cli.help, config (load, overrides), sim.
 """
 
 from __future__ import annotations
@@ -9,16 +9,24 @@ import argparse
 import json
 import math
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
+from gpi_cosim.cli.help import examples
 from gpi_cosim.errors import STRICT_HELP, GpiCosimError
 from gpi_cosim.folders import output_folder
 
 
 def add_parser(commands) -> None:
     """Add ``run`` to the subcommands."""
-    run = commands.add_parser("run", help="run one scenario")
+    run = commands.add_parser("run", help="run one scenario", **examples(
+        ("gpi-cosim run scenarios/paper_single_link.toml --out out/single_link",
+         "the paper's maneuver: trace.csv, metrics.json, response.png in out/single_link"),
+        ("gpi-cosim run scenarios/paper_single_link.toml --out out/h20 "
+         "--set controller.sample_period=0.02", "the same with a 20 ms sample period"),
+        ("gpi-cosim run scenarios/motor_arm.toml --out out/motor_arm",
+         "a system of two FMUs (an SSP-style plant)")))
     run.add_argument("scenario", help="scenario TOML file")
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--set", action="append", metavar="KEY=VALUE",
@@ -39,6 +47,41 @@ def scenario_with_overrides(args: argparse.Namespace):
     label = f"{args.scenario} (with --set {' '.join(args.set)})"
     apply_overrides(data, (parse_override(text) for text in args.set), label)
     return load_scenario(data, name=scenario.name, folder=scenario.folder, label=label)
+
+
+def scenario_warnings(scenario, command: str = "run") -> list[str]:
+    """What a command should say of a valid scenario that may not do what is meant.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The loaded scenario.
+    command : str
+        The command that runs it; ``run`` (and ``export``) run one loop, not a ``[sweep]``.
+
+    Returns
+    -------
+    list of str
+        One line each: a ``[sweep]`` that ``command`` does not run; a run that stops
+        before the reference's maneuver ends (``simulation.stop_time`` <
+        ``reference.t_end``), so it is judged mid-maneuver.
+    """
+    lines = []
+    if scenario.sweep and command in ("run", "export"):
+        lines.append(f"{scenario.source}: this scenario has a sweep; `gpi-cosim sweep "
+                     f"{scenario.source}` runs it (`{command}` uses the scenario without it)")
+    stop, end = scenario.simulation.stop_time, scenario.reference.t_end
+    if stop < end:
+        lines.append(f"{scenario.source}: simulation.stop_time ({stop:g} s) is before "
+                     f"reference.t_end ({end:g} s): the run ends mid-maneuver and is judged "
+                     f"there; set simulation.stop_time >= {end:g}")
+    return lines
+
+
+def warn(lines: list[str]) -> None:
+    """Each line as ``gpi-cosim: warning: <line>`` on stderr."""
+    for line in lines:
+        print(f"gpi-cosim: warning: {line}", file=sys.stderr)
 
 
 def metrics_table(metrics: dict, input_unit: str = "N·m") -> str:
@@ -77,6 +120,7 @@ def run_command(args: argparse.Namespace) -> int:
     out, anchor = output_folder(args.out)
     scenario = scenario_with_overrides(args)
     result = simulate(scenario)
+    warn(scenario_warnings(scenario))  # after the run: an error stays one line
     try:
         with tempfile.TemporaryDirectory(prefix=".gpi-cosim-", dir=anchor) as tmp:
             staging = Path(tmp)

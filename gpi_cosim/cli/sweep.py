@@ -5,7 +5,7 @@ adds its own and turns them into its fields of
 :class:`~gpi_cosim.batch.sweep.SweepOptions`; at most one executor's flags may be given
 (none: the default executor). Every flag is checked before anything is written.
 
-Imports: errors, folders, batch, report (for --report).
+Imports: errors, folders, batch, cli.help, cli.run (its warnings), report (for --report).
 """
 
 from __future__ import annotations
@@ -19,6 +19,8 @@ from gpi_cosim.batch.plan import SweepPlan, plan_sweep
 from gpi_cosim.batch.run import DEFAULT_TIMEOUT, check_plan
 from gpi_cosim.batch.store import canonical_json
 from gpi_cosim.batch.sweep import SweepOptions, run_sweep
+from gpi_cosim.cli.help import examples
+from gpi_cosim.cli.run import scenario_warnings, warn
 from gpi_cosim.errors import STRICT_HELP, GpiCosimError
 from gpi_cosim.folders import output_folder
 
@@ -30,7 +32,13 @@ CONFIRM_RUNS = 100_000
 
 def add_parser(commands) -> None:
     """Add ``sweep`` to the subcommands."""
-    parser = commands.add_parser("sweep", help="run a scenario's [sweep] in batch")
+    parser = commands.add_parser("sweep", help="run a scenario's [sweep] in batch", **examples(
+        ("gpi-cosim sweep scenarios/sweep_gains.toml --dry-run",
+         "count and check the runs, run nothing"),
+        ("gpi-cosim sweep scenarios/sweep_gains.toml --out out/gains --workers 2 --report",
+         "run them on 2 processes (resumes if interrupted), then write report.html"),
+        ("gpi-cosim sweep scenarios/sweep_mass_jump.toml --out out/jump "
+         "--scheduler tcp://127.0.0.1:8786", "run them on a Dask cluster")))
     add_sweep_arguments(parser)
     parser.set_defaults(handler=run_sweep_command)
 
@@ -126,6 +134,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     resumed = f", {summary.resumed} resumed from the store" if summary.resumed else ""
     print(f"{plan.scenario.name}: {summary.total} runs ({counts}); ran {summary.ran} in "
           f"{summary.wall_time:.1f} s{resumed} -> {out}/runs.parquet")
+    warn(scenario_warnings(plan.scenario, "sweep"))  # after the runs: an error stays one line
     if args.report:
         from gpi_cosim.report import build_report
 

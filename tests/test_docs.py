@@ -258,7 +258,7 @@ def _sections(page: str) -> dict[str, str]:
 
 
 def test_the_cli_reference_has_every_command_and_option():
-    """Every command's options, as its own --help text prints them, are in its section."""
+    """Every command's options, as its parser declares them, are in its section."""
     from gpi_cosim.cli.app import build_parser
 
     sections = _sections(hooks().cli_page())
@@ -266,8 +266,8 @@ def test_the_cli_reference_has_every_command_and_option():
     commands = {"gpi-cosim": parser, **dict(_commands(parser))}
     assert set(sections) == set(commands) and len(commands) >= 9
     for path, parser in commands.items():
-        options = set(re.findall(r"(?<![\w-])(--[a-z][a-z0-9-]*)", parser.format_help()))
-        options.discard("--help")
+        options = {option for action in parser._actions for option in action.option_strings
+                   if option.startswith("--") and option != "--help"}
         listed = set(re.findall(r"`(--[a-z][a-z0-9-]*)", sections[path]))
         assert options <= listed, (path, options - listed)
         assert "--help" not in listed

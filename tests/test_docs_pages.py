@@ -233,7 +233,7 @@ def test_the_result_files_page_lists_every_derived_signal_of_the_built_in_models
 
 def test_the_result_files_page_lists_every_key_of_the_manifest():
     plan = SimpleNamespace(scenario=SimpleNamespace(name="s", source="<dict>", data={}),
-                           runs=range(3), shape="3", keys=("controller.sample_period",),
+                           runs=range(3), count=3, shape="3", keys=("controller.sample_period",),
                            column_types={"controller.sample_period": "float"})
     keys = set(build_manifest(plan, [])) | {"complete", "counts"}  # added when it ends
     rows = table_rows(page("result-files.md"), "### manifest.json")

@@ -84,9 +84,11 @@ def texts(fig):
 def test_empty_plots_are_labelled(awkward):
     store = load_store(awkward)
     assert store.axes == ["controller.sample_period"]
-    assert "needs two swept numeric axes" in texts(heatmap_figure(store))
+    line = heatmap_figure(store)  # one swept axis: a line plot, no placeholder
+    assert "needs" not in texts(line) and line.axes[0].get_lines()
     store.keys = ["controller.design.chi"]
     assert "no swept numeric axis" in texts(sensitivity_figure(store))
+    assert "needs a swept numeric axis" in texts(heatmap_figure(store))
 
 
 def known_store(tmp_path):

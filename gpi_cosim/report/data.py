@@ -431,15 +431,30 @@ def plain(value):
 
 # --- tables ------------------------------------------------------------------------------
 
+#: The verdicts every summary counts, present or not; ``timeout``, ``killed`` and any
+#: status this version does not know are counted where a run has them.
+COUNTED = (Status.OK.value, Status.LOST.value, Status.DIVERGED.value, Status.FAILED.value)
+
+
+def verdict_columns(runs: pd.DataFrame) -> list[str]:
+    """The status columns of a summary of ``runs``: :data:`COUNTED`, then every other
+    status a run has (``timeout`` and ``killed`` first, unknown ones after, by name)."""
+    present = set(runs["status"]) - set(COUNTED)
+    return [*COUNTED, *sorted(present, key=lambda s: (STATUS_ORDER.index(s)
+                                                      if s in STATUS_ORDER else 99, s))]
+
+
 def summary_table(store: Store) -> pd.DataFrame:
-    """Per controller: its runs, how many are ``ok``, ``lost`` and ``diverged``, the
-    success rate (the fraction ok) and, over the ok runs only, the median and worst of
-    each metric."""
+    """Per controller: its runs, how many ended with each verdict (:func:`verdict_columns`:
+    ``ok``, ``lost``, ``diverged``, ``failed``, and ``timeout`` or ``killed`` when a run
+    has them), the success rate (the fraction ok) and, over the ok runs only, the median
+    and worst of each metric."""
     rows = []
+    statuses = verdict_columns(store.runs)
     for name, group in store.runs.groupby("controller", sort=True):
         ok = group[group["status"] == "ok"]
-        row = {"controller": name, "runs": len(group), "ok": len(ok),
-               **{s: int((group["status"] == s).sum()) for s in VERDICTS[1:]},
+        row = {"controller": name, "runs": len(group),
+               **{s: int((group["status"] == s).sum()) for s in statuses},
                "success_rate": len(ok) / len(group)}
         for metric in METRIC_KEYS:
             values = ok[metric].astype(float)
@@ -474,8 +489,8 @@ def winners(summary: pd.DataFrame, input_unit: str = "N·m") -> list[str]:
 
 
 def _not_ok_text(row: pd.Series) -> str:
-    """`` (3 lost, 1 diverged)`` for a summary row with such runs, else ``""``."""
-    parts = [f"{row[s]} {s}" for s in VERDICTS[1:] if row.get(s, 0)]
+    """`` (3 lost, 1 diverged)`` for a summary row with runs not ok, else ``""``."""
+    parts = [f"{row[s]} {s}" for s in (*STATUS_ORDER[1:], "unknown") if row.get(s, 0)]
     return f" ({', '.join(parts)})" if parts else ""
 
 

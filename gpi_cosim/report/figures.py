@@ -8,13 +8,18 @@ figure with nothing to show says so in its axes instead of going missing:
   controller, with its median and 10–90 % band over the ok runs, and the fractions of
   runs ok and lost;
 - :func:`heatmap_figure`: the median metric over two swept axes, cells with lost (○) or
-  diverged or failed (×) runs marked and the boundary of the all-ok cells drawn;
+  diverged or failed (×) runs marked and the boundary of the all-ok cells drawn, the
+  controllers' panels in a grid on one shared colour scale with one colour bar; for a
+  sweep of one swept axis, :func:`line_figure` instead;
 - :func:`response_figure`: the controllers' responses on the perturbation where the
   worst run happened (lost and diverged ones dashed, their status in the legend), from
   the sweep's saved traces or simulated again.
 
+Their layout rules (grids, wrapped titles, log axes over more than a decade, readable
+ticks) are :mod:`gpi_cosim.report.layout`'s.
+
 Imports: errors, sim.loop (``simulate``, to repeat a run), sim.metrics (labels, units),
-report.data.
+report.data, report.layout.
 """
 
 from __future__ import annotations
@@ -26,6 +31,16 @@ import pandas as pd
 
 from gpi_cosim.errors import GpiCosimError
 from gpi_cosim.report.data import CONTROLLER_KEYS, VERDICTS, Store, plain
+from gpi_cosim.report.layout import (
+    PANEL_HEIGHT,
+    PANEL_WIDTH,
+    axis_scale,
+    category_ticks,
+    log_axis,
+    numeric_axis,
+    panel_grid,
+    wrap_title,
+)
 from gpi_cosim.sim.loop import simulate
 from gpi_cosim.sim.metrics import METRICS
 
@@ -43,10 +58,6 @@ def _empty(ax, message: str) -> None:
     ax.text(0.5, 0.5, message, ha="center", va="center", wrap=True, transform=ax.transAxes)
     ax.set_xticks([])
     ax.set_yticks([])
-
-
-def _label(store: Store, key: str) -> str:
-    return f"{key} [{store.unit(key)}]"
 
 
 def sensitivity_figure(store: Store, metric: str = "max_abs_error"):
@@ -76,7 +87,7 @@ def sensitivity_figure(store: Store, metric: str = "max_abs_error"):
         if plotted:
             top.set_yscale("log")
             top.set_ylabel(f"{METRICS[metric].label} [{store.metric_unit(metric)}] (ok runs)")
-            top.set_xlabel(_label(store, key))
+            numeric_axis(top, "x", key, store.unit(key), runs[key])
             top.legend(fontsize="small")
             top.grid(True, alpha=0.3, which="both")
         else:
@@ -86,7 +97,7 @@ def sensitivity_figure(store: Store, metric: str = "max_abs_error"):
         bottom.set_ylim(-0.05, 1.05)
         bottom.set_ylabel("fraction of runs")
         bottom.legend(handles=_status_handles(), fontsize="small")
-        bottom.set_xlabel(_label(store, key))
+        numeric_axis(bottom, "x", key, store.unit(key), runs[key])
         bottom.grid(True, alpha=0.3)
     fig.suptitle(f"Sensitivity of {METRICS[metric].label}: median, 10–90 % band")
     return fig
@@ -157,53 +168,162 @@ def status_fraction(group: pd.DataFrame, key: str, status: str) -> list[float]:
 CELL_MARKS = {"lost": ("○", "darkorange"), "other": ("×", "red")}
 
 
+def _mark(statuses) -> str | None:
+    """The :data:`CELL_MARKS` key of a cell's runs' statuses (None: all ok)."""
+    others = set(statuses) - {"ok"}
+    if not others:
+        return None
+    return "lost" if others == {"lost"} else "other"
+
+
 def heatmap_figure(store: Store, metric: str = "max_abs_error"):
-    """Median metric over the first two swept axes, per controller; failures marked."""
+    """Median metric over the first two swept axes, per controller; failures marked.
+
+    The panels (one per controller) wrap into a grid of at most
+    :data:`~gpi_cosim.report.layout.MAX_COLUMNS` columns and share one logarithmic colour
+    scale, so that their colours compare: one colour bar, labelled with the metric and
+    its unit. A sweep with one swept numeric axis gets a line plot of the metric against
+    it instead (:func:`line_figure`).
+    """
     axes_keys = [k for k in store.axes if store.runs[k].nunique() <= 40][:2]
-    controllers = sorted(store.runs["controller"].unique())
-    if len(axes_keys) < 2:
+    if not axes_keys:
         fig, axes = _figure()
-        _empty(axes[0][0], "heatmap: needs two swept numeric axes with two or more "
-               f"values each; this sweep has {len(axes_keys)}")
+        _empty(axes[0][0], "heatmap: needs a swept numeric axis with two or more values; "
+               "this sweep has none")
         return fig
+    if len(axes_keys) == 1:
+        return line_figure(store, axes_keys[0], metric)
     x_key, y_key = axes_keys
-    if not (store.runs["status"] == "ok").any():
-        fig, axes = _figure()
-        _empty(axes[0][0], "no run finished ok: nothing to plot")
-        return fig
-    fig, axes = _figure(1, len(controllers), size=(5.0 * len(controllers), 4.4))
     xs = np.sort(store.runs[x_key].unique())
     ys = np.sort(store.runs[y_key].unique())
-    for ax, name in zip(axes[0], controllers, strict=True):
-        runs = store.runs[store.runs["controller"] == name]
-        value = np.full((len(ys), len(xs)), np.nan)
-        success = np.full((len(ys), len(xs)), np.nan)
-        marks = {}
-        for (xv, yv), cell in runs.groupby([x_key, y_key]):
-            i, j = np.searchsorted(ys, yv), np.searchsorted(xs, xv)
-            ok = cell.loc[cell["status"] == "ok", metric].astype(float)
-            value[i, j] = np.log10(ok.median()) if len(ok) and ok.median() > 0 else np.nan
-            success[i, j] = (cell["status"] == "ok").mean()
-            others = set(cell["status"]) - {"ok"}
-            if others:
-                marks[i, j] = "lost" if others == {"lost"} else "other"
-        image = ax.pcolormesh(np.arange(len(xs) + 1), np.arange(len(ys) + 1), value,
-                              cmap="viridis", shading="flat")
-        fig.colorbar(image, ax=ax,
-                     label=f"log10 {METRICS[metric].label} [{store.metric_unit(metric)}]")
-        for (i, j), mark in marks.items():
-            text, color = CELL_MARKS[mark]
-            ax.text(j + 0.5, i + 0.5, text, ha="center", va="center", color=color,
-                    fontsize=14)
-        _stability_boundary(ax, success == 1)
-        ax.set_xticks(np.arange(len(xs)) + 0.5, [f"{v:g}" for v in xs], rotation=45,
-                      fontsize="small")
-        ax.set_yticks(np.arange(len(ys)) + 0.5, [f"{v:g}" for v in ys], fontsize="small")
-        ax.set_xlabel(_label(store, x_key))
-        ax.set_ylabel(_label(store, y_key))
-        ax.set_title(name, fontsize="small")
-    fig.suptitle("Median over the ok runs; ○: a run lost, ×: a run diverged or failed; "
-                 "red line: the boundary of the all-ok cells", fontsize="small")
+    controllers = sorted(store.runs["controller"].unique())
+    cells = {name: _cells(store.runs[store.runs["controller"] == name], x_key, xs, y_key,
+                          ys, metric) for name in controllers}
+    norm = shared_norm([value for value, _, _ in cells.values()])
+    if norm is None:
+        fig, axes = _figure()
+        _empty(axes[0][0], f"{METRICS[metric].label}: no run finished ok with a positive "
+               "value: nothing to plot" if (store.runs["status"] == "ok").any() else
+               "no run finished ok: nothing to plot")
+        return fig
+    rows, cols = panel_grid(len(controllers))
+    fig, axes = _figure(rows, cols, size=(PANEL_WIDTH * cols + 1.3, PANEL_HEIGHT * rows + 0.9))
+    used = list(axes.flat[:len(controllers)])
+    for ax in axes.flat[len(controllers):]:
+        ax.remove()
+    for ax, name in zip(used, controllers, strict=True):
+        image = _heatmap_panel(ax, cells[name], norm)
+        _category_axis(store, ax, "x", x_key, xs)
+        _category_axis(store, ax, "y", y_key, ys)
+        ax.set_title(wrap_title(name, PANEL_WIDTH, 9), fontsize="small")
+    fig.colorbar(image, ax=used, label=_metric_label(store, metric))
+    fig.suptitle(wrap_title(
+        "Median over the ok runs; ○: a run lost, ×: a run diverged or failed; red line: "
+        "the boundary of the all-ok cells", PANEL_WIDTH * cols, 9), fontsize="small")
+    return fig
+
+
+def _metric_label(store: Store, metric: str) -> str:
+    """``"max |e| [rad], median of the ok runs"``: a colour bar's or an axis' label."""
+    return f"{METRICS[metric].label} [{store.metric_unit(metric)}], median of the ok runs"
+
+
+def _cells(runs: pd.DataFrame, x_key: str, xs, y_key: str, ys, metric: str):
+    """``(value, success, marks)`` of one controller's heat map: the median metric of
+    each cell's ok runs (NaN if none, or not positive), the fraction ok, and the
+    :data:`CELL_MARKS` key of each cell with runs not ok, by ``(row, column)``."""
+    value = np.full((len(ys), len(xs)), np.nan)
+    success = np.full((len(ys), len(xs)), np.nan)
+    marks = {}
+    for (xv, yv), cell in runs.groupby([x_key, y_key]):
+        i, j = np.searchsorted(ys, yv), np.searchsorted(xs, xv)
+        ok = cell.loc[cell["status"] == "ok", metric].astype(float)
+        median = ok.median() if len(ok) else np.nan
+        value[i, j] = median if median > 0 else np.nan
+        success[i, j] = (cell["status"] == "ok").mean()
+        if (mark := _mark(cell["status"])) is not None:
+            marks[i, j] = mark
+    return value, success, marks
+
+
+def shared_norm(values):
+    """The logarithmic colour scale of heat maps ``values`` (arrays): from their smallest
+    to their largest positive finite value (a factor 2 each side if those are equal);
+    None if they hold none."""
+    from matplotlib.colors import LogNorm
+
+    finite = np.concatenate([np.ravel(v) for v in values])
+    finite = finite[np.isfinite(finite) & (finite > 0)]
+    if not len(finite):
+        return None
+    low, high = float(finite.min()), float(finite.max())
+    if low == high:
+        low, high = low / 2.0, high * 2.0
+    return LogNorm(vmin=low, vmax=high)
+
+
+def _heatmap_panel(ax, cells, norm):
+    """Draw one controller's cells on ``norm``, their marks and the all-ok boundary."""
+    value, success, marks = cells
+    rows, cols = value.shape
+    image = ax.pcolormesh(np.arange(cols + 1), np.arange(rows + 1), value, cmap="viridis",
+                          norm=norm, shading="flat")
+    for (i, j), mark in marks.items():
+        text, color = CELL_MARKS[mark]
+        ax.text(j + 0.5, i + 0.5, text, ha="center", va="center", color=color, fontsize=14)
+    _stability_boundary(ax, success == 1)
+    return image
+
+
+def _category_axis(store: Store, ax, which: str, key: str, values) -> None:
+    """Label a heat map's categorical axis: at most MAX_TICK_LABELS values, a sample
+    period in ms."""
+    factor, unit = axis_scale(key, store.unit(key))
+    positions, labels = category_ticks(values, factor)
+    if which == "x":
+        ax.set_xticks(positions, labels, rotation=45, fontsize="small")
+        ax.set_xlabel(f"{key} [{unit}]")
+    else:
+        ax.set_yticks(positions, labels, fontsize="small")
+        ax.set_ylabel(f"{key} [{unit}]")
+
+
+def line_figure(store: Store, key: str, metric: str = "max_abs_error"):
+    """The median metric of the ok runs against one swept axis, one line per controller.
+
+    What a heat map shows for a sweep with a single swept numeric axis: the values on
+    which a controller had runs that did not end ok are marked along the bottom (○ lost,
+    × diverged or failed). The axis is logarithmic when its values span more than a
+    decade (:func:`~gpi_cosim.report.layout.spans_decades`), as the metric's always is.
+    """
+    fig, axes = _figure(size=(7.5, 4.6))
+    ax = axes[0][0]
+    plotted = False
+    marks = ax.get_xaxis_transform()  # x in data, y in axes fractions
+    for name, group in store.runs.groupby("controller", sort=True):
+        x, median, _, _, _ = binned_statistics(group, key, metric)
+        color = store.color(name)
+        values = np.asarray(median, dtype=float)
+        if np.any(np.isfinite(values) & (values > 0)):
+            ax.plot(x, values, marker="o", ms=4, label=name, color=color)
+            plotted = True
+        _, grouped = _bins(group, key)
+        for xv, (_, cell) in zip(x, grouped, strict=True):
+            if (mark := _mark(cell["status"])) is not None:
+                text, mark_color = CELL_MARKS[mark]
+                ax.text(xv, 0.04, text, transform=marks, ha="center", va="center",
+                        color=mark_color, fontsize=12)
+    if not plotted:
+        _empty(ax, f"{METRICS[metric].label}: no run finished ok with a positive value: "
+               "nothing to plot")
+        return fig
+    log_axis(ax, "y")
+    numeric_axis(ax, "x", key, store.unit(key), store.runs[key])
+    ax.set_ylabel(wrap_title(_metric_label(store, metric), 4.0, 10))
+    ax.grid(True, alpha=0.3, which="both")
+    ax.legend(fontsize="small")
+    fig.suptitle(wrap_title(f"{METRICS[metric].label} against {key}; ○: a run lost, ×: a "
+                            "run diverged or failed", 7.0, 10), fontsize="small")
     return fig
 
 

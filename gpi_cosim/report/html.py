@@ -54,6 +54,7 @@ from gpi_cosim.report.data import (
     progress_of,
     reproduce_command,
     summary_table,
+    verdict_columns,
     winners,
     worst_runs,
 )
@@ -182,7 +183,7 @@ def _plant_section(store: Store, plant: str, index: int, metric: str,
         f"<li><b>{html.escape(r['run_id'])}</b> {html.escape(r['controller'])}: "
         f"{_outcome_text(r)}<br><code>{html.escape(reproduce_command(store, r))}</code></li>"
         for _, r in worst_runs(store).iterrows())
-    columns = ["controller", "runs", "ok", "lost", "diverged", "success_rate"] + [
+    columns = ["controller", "runs", *verdict_columns(store.runs), "success_rate"] + [
         f"{m}_{s}" for m in ("max_abs_error", "final_abs_error", "iae", "peak_abs_control")
         for s in ("median", "worst")]
     html_summary = '<div class="wide">' + _table(summary[columns]) + "</div>"

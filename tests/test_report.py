@@ -84,8 +84,8 @@ def texts(fig):
 def test_empty_plots_are_labelled(awkward):
     store = load_store(awkward)
     assert store.axes == ["controller.sample_period"]
-    line = heatmap_figure(store)  # one swept axis: a line plot, no placeholder
-    assert "needs" not in texts(line) and line.axes[0].get_lines()
+    line = heatmap_figure(store)  # one swept axis: a line plot (here none ok: its marks)
+    assert "needs" not in texts(line) and "×" in texts(line)
     store.keys = ["controller.design.chi"]
     assert "no swept numeric axis" in texts(sensitivity_figure(store))
     assert "needs a swept numeric axis" in texts(heatmap_figure(store))

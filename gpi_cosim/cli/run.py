@@ -64,7 +64,7 @@ def _publish(staging: Path, out: Path) -> None:
 
 
 def run_command(args: argparse.Namespace) -> int:
-    """Run one scenario and write trace.csv, metrics.json and response.png.
+    """Run one scenario and write trace.csv, metrics.json, units.json and response.png.
 
     Returns
     -------
@@ -84,6 +84,7 @@ def run_command(args: argparse.Namespace) -> int:
             metrics = {k: None if isinstance(v, float) and math.isnan(v) else v
                        for k, v in result.metrics.items()}  # strict JSON has no NaN
             (staging / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+            result.write_units(staging)  # units.json: the unit of every column and metric
             result.plot(staging / "response.png")
             _publish(staging, out)
     except OSError as error:  # e.g. the disk filled up after the check

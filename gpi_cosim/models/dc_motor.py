@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -144,6 +145,9 @@ class DCMotor:
         inductance = self.L if self.order == 3 else 0.0
         return {"current_nominal": current,
                 "control_nominal": inductance * current_rate + self.R * current + k * dr}
+
+    #: The unit of each column of :meth:`derived_signals`.
+    derived_units: ClassVar[dict[str, str]] = {"current_nominal": "A", "control_nominal": "V"}
 
     def derived_signals(self, reference, trace) -> dict[str, np.ndarray]:
         """:meth:`nominal` on the trace's time grid [s]."""

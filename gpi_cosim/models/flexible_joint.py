@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -107,6 +108,10 @@ class FlexibleJoint:
         motor_acceleration = ddq + (self.I * d4q - weight * sine_rate2) / self.K
         return {"motor_angle_nominal": motor,
                 "control_nominal": self.J * motor_acceleration + self.I * ddq - weight * s}
+
+    #: The unit of each column of :meth:`derived_signals`.
+    derived_units: ClassVar[dict[str, str]] = {"motor_angle_nominal": "rad",
+                                               "control_nominal": "N·m"}
 
     def derived_signals(self, reference, trace) -> dict[str, np.ndarray]:
         """:meth:`nominal` on the trace's time grid [s]."""

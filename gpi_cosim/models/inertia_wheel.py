@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -82,6 +83,10 @@ class InertiaWheelPendulum(SecondOrder):
         """:meth:`a` in C."""
         return (f"{c_literal(self.mass_moment)} * {c_literal(self.g)} * sin(y) / "
                 f"({c_literal(self.d11)} - {c_literal(self.I2)})")
+
+    #: The unit of each column of :meth:`derived_signals` (:func:`wheel_nominal`'s).
+    derived_units: ClassVar[dict[str, str]] = {"flat_output": "rad", "wheel_angle_nominal": "rad",
+                                               "wheel_speed_nominal": "rad/s"}
 
     def derived_signals(self, reference, trace) -> dict[str, np.ndarray]:
         """The flatness-based wheel nominal on the trace's time grid, from its wheel angle.

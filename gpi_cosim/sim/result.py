@@ -1,7 +1,8 @@
 """The result of one closed-loop run, in the pattern of python-control's TimeResponseData.
 
 Imports: models.base (the model's figure hooks and input quantity), fmi.units (unit
-labels), config (the Scenario type only), sim.verdict (the Verdict type only).
+labels), sim.units (the columns' and metrics' units), config (the Scenario type only),
+sim.verdict (the Verdict type only).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import pandas as pd
 
 from gpi_cosim.fmi.units import label_unit
 from gpi_cosim.models.base import input_quantity, response_style
+from gpi_cosim.sim.units import UNITS_FILE, metrics_units, trace_units
 
 if TYPE_CHECKING:
     from gpi_cosim.config.load import Scenario
@@ -57,6 +59,41 @@ class SimulationResult:
     def to_pandas(self) -> pd.DataFrame:
         """The trace as a DataFrame."""
         return self.trace
+
+    def units(self) -> dict[str, dict[str, str]]:
+        """The unit of every trace column and of every metric, as ``units.json`` holds them.
+
+        Returns
+        -------
+        dict
+            ``{"trace.csv": {column: unit}, "metrics.json": {key: unit}}``
+            (:mod:`gpi_cosim.sim.units`): ``control``, ``peak_abs_control`` and
+            ``rms_control`` in the input's unit (:func:`input_unit`), a recorded plant
+            variable in its FMU's unit, ``"-"`` where there is none.
+
+        Raises
+        ------
+        ScenarioError
+            If the plant's FMU can no longer be read for its variables' units.
+
+        Examples
+        --------
+        >>> result.units()["metrics.json"]["iae"]  # doctest: +SKIP
+        'rad·s'
+        """
+        unit = input_unit(self.scenario)
+        return {"trace.csv": trace_units(self.scenario, self.trace.columns, unit),
+                "metrics.json": metrics_units(unit)}
+
+    def write_units(self, folder: str | Path) -> Path:
+        """Write :meth:`units` as ``folder/units.json`` (UTF-8, ``·`` and ``²`` as
+        they are); the file's path."""
+        import json
+
+        path = Path(folder) / UNITS_FILE
+        path.write_text(json.dumps(self.units(), indent=2, ensure_ascii=False) + "\n",
+                        encoding="utf-8")
+        return path
 
     def plot(self, path: str | Path | None = None):
         """The paper's panels: angle and reference, the model's middle panel, and torque.

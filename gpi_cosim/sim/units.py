@@ -1,0 +1,124 @@
+"""The unit of every column of a run's trace and of every metric: what ``units.json`` holds.
+
+``gpi-cosim run`` writes ``trace.csv`` and ``metrics.json`` unchanged (so every reader
+of their columns and keys keeps working) and beside them ``units.json``::
+
+    {"trace.csv": {"time": "s", "reference": "rad", …, "control": "V", …},
+     "metrics.json": {"iae": "rad·s", …, "peak_abs_control": "V", "status": "-", …}}
+
+A sidecar rather than a second header row (which ``pandas.read_csv`` would read as the
+first data row) or a ``units`` key inside metrics.json (which a reader that takes every
+key of metrics.json for a metric would trip on): one small file states the units of
+both, and neither file changes shape.
+
+Units are written as figures label them (``N·m``, ``rad/s²``, :func:`metric_unit`),
+except a recorded plant variable's, which is the unit name its FMU declares (e.g.
+``N.m``, a name of its ``UnitDefinitions``), since the trace holds it in the FMU's
+units. :data:`NO_UNIT` (``"-"``) marks a value without one: the ``status`` label, or a
+variable whose FMU, or a plug-in model's derived signal, declares none.
+
+Imports: sim.metrics, system.fmu_units (an FMU's declared units, on use), config (the
+Scenario type only).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from gpi_cosim.sim.metrics import METRIC_KEYS, metric_unit
+
+if TYPE_CHECKING:
+    from gpi_cosim.config.load import Scenario
+
+#: The unit of a value that has none (a label), or whose source declares none.
+NO_UNIT = "-"
+#: The unit of every trace column the loop itself writes, besides ``control`` (the
+#: input's unit) and the plant's recorded variables (their FMU's units).
+LOOP_UNITS = {
+    "time": "s",
+    "reference": "rad",
+    "output": "rad",
+    "error": "rad",
+    "velocity_estimate": "rad/s",
+    "measured": "rad",
+    "disturbance": "N·m",
+}
+#: The name of the units file beside trace.csv and metrics.json.
+UNITS_FILE = "units.json"
+
+
+def metrics_units(input_unit: str) -> dict[str, str]:
+    """The unit of every key of :attr:`SimulationResult.metrics` (metrics.json).
+
+    Parameters
+    ----------
+    input_unit : str
+        The loop's input unit (N·m, V or N), of ``peak_abs_control`` and ``rms_control``.
+
+    Examples
+    --------
+    >>> metrics_units("V")["rms_control"], metrics_units("V")["diverged_at"]
+    ('V', 's')
+    """
+    units = {key: metric_unit(key, input_unit) for key in METRIC_KEYS}
+    return {**units, "status": NO_UNIT, "diverged_at": "s"}
+
+
+def trace_units(scenario: Scenario, columns, input_unit: str) -> dict[str, str]:
+    """The unit of every trace column in ``columns``, in their order.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run's scenario: its model's derived signals (``derived_units``) and its
+        plant's FMU (or built-in plant, or system of FMUs) for the recorded variables.
+    columns : iterable of str
+        The trace's columns.
+    input_unit : str
+        The unit of ``control`` (:func:`gpi_cosim.sim.result.input_unit`).
+
+    Returns
+    -------
+    dict of str to str
+        :data:`LOOP_UNITS`, ``control``: ``input_unit``, the model's derived signals'
+        units, and each recorded variable's FMU unit (:data:`NO_UNIT` if none).
+    """
+    derived = getattr(scenario.controller.model, "derived_units", {}) or {}
+    declared = _plant_units(scenario)
+    units = {}
+    for name in columns:
+        if name == "control":
+            units[name] = input_unit
+        elif name in LOOP_UNITS:
+            units[name] = LOOP_UNITS[name]
+        elif name in derived:
+            units[name] = derived[name]
+        else:
+            units[name] = declared(name) or NO_UNIT
+    return units
+
+
+def _plant_units(scenario: Scenario):
+    """``unit(name) -> str or None``: the unit the plant declares for variable ``name``
+    (a system's ``component.variable`` by its component's FMU), read on first use."""
+    from gpi_cosim.system.fmu_units import declared_units
+
+    spec = scenario.plant
+    cache: dict = {}
+
+    def units_of(key, fmu, model):
+        if key not in cache:
+            cache[key] = declared_units(fmu, model, spec.max_unpacked_size).units
+        return cache[key]
+
+    def unit(name: str) -> str | None:
+        if spec.system is None:
+            return units_of(None, spec.fmu, spec.model).get(name)
+        paths = [c for c in spec.system.components if name.startswith(c.path + ".")]
+        if not paths:
+            return None
+        component = max(paths, key=lambda c: len(c.path))
+        return units_of(component.path, component.fmu, component.model).get(
+            name[len(component.path) + 1:])
+
+    return unit

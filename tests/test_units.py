@@ -97,9 +97,14 @@ def field_units(path: Path) -> dict[str, str | None]:
     return {f.name: (f.metadata or {}).get(b"unit", b"").decode() or None for f in schema}
 
 
-@pytest.mark.parametrize(("name", "input_unit"), [("sweep_dc_motor.toml", "V"),
-                                                  ("sweep_flexible_joint.toml", "N·m")])
-def test_the_sweeps_parquet_files_carry_units_as_field_metadata(tmp_path, name, input_unit):
+@pytest.mark.parametrize(("name", "input_unit", "stated"), [
+    ("sweep_dc_motor.toml", "V", {"plant.parameters.L": "H", "controller.model.L": "H"}),
+    ("sweep_flexible_joint.toml", "N·m", {"plant.parameters.K": "N.m/rad",
+                                          "controller.model.K": "N·m/rad"})])
+def test_the_sweeps_parquet_files_carry_units_as_field_metadata(tmp_path, name, input_unit,
+                                                                 stated):
+    """Each swept key's unit as its source states it: the FMU's declaration (its own
+    spelling) for a plant parameter, the model's docstring for a model parameter."""
     import tomllib
 
     from gpi_cosim.batch.sweep import SweepOptions, run_sweep
@@ -107,9 +112,11 @@ def test_the_sweeps_parquet_files_carry_units_as_field_metadata(tmp_path, name, 
 
     data = tomllib.loads((SCENARIOS / name).read_text())
     data["simulation"]["stop_time"] = 0.2
-    grid = data["sweep"].setdefault("grid", {})
-    grid.clear()
-    grid["controller.sample_period"] = [0.001, 0.002]
+    sweep = data["sweep"]
+    sweep["grid"] = {"controller.sample_period": [0.001, 0.002]}
+    for table in sweep.get("zip", {}).values():  # two values of each zipped axis
+        for key in table:
+            table[key] = table[key][:2]
     scenario = write_scenario(tmp_path, data)
     out = tmp_path / "sweep"
     run_sweep(scenario, out, SweepOptions(executor="serial", progress=False,
@@ -119,11 +126,21 @@ def test_the_sweeps_parquet_files_carry_units_as_field_metadata(tmp_path, name, 
         assert units[key] == metric_unit(key, input_unit)
     assert units["controller.sample_period"] == key_unit("controller.sample_period") == "s"
     assert units["diverged_at"] == "s"
+    for key, unit in stated.items():
+        assert units[key] == unit
+    declared = fmu_declared_units(scenario)
+    for key in stated:
+        if key.startswith("plant.parameters."):
+            assert units[key] == declared[key.removeprefix("plant.parameters.")]
     assert all(units[c] for c in units), units
+    assert json.loads((out / "manifest.json").read_text())["units"] == units
     # the data read as before: pandas sees the same columns and values
     frame = pd.read_parquet(out / "runs.parquet")
     assert list(frame.columns) == list(units)
-    for trace in (out / "traces").glob("*.parquet"):
+    traces = sorted((out / "traces").glob("*.parquet"))
+    assert len(traces) == len(frame) >= 2
+    for trace in traces:
         trace_units = field_units(trace)
         assert trace_units["control"] == input_unit and trace_units["time"] == "s"
         assert all(trace_units.values()), trace_units
+        assert list(trace_units) == list(pd.read_parquet(trace).columns)

@@ -230,11 +230,14 @@ def check_plan(plan: SweepPlan) -> list[Path]:
     return sorted(files)
 
 
-def _save_trace(context: RunContext, run_id: str, trace) -> None:
+def _save_trace(context: RunContext, run_id: str, result) -> None:
+    """Write ``result``'s trace as ``<run_id>.parquet``, its units as field metadata."""
+    import pyarrow.parquet as pq
+
     folder = Path(context.traces_dir)
     folder.mkdir(parents=True, exist_ok=True)
     partial = folder / f".{run_id}.{os.getpid()}.partial"
-    trace.to_parquet(partial, index=False)
+    pq.write_table(result.to_arrow(), partial)
     os.replace(partial, folder / f"{run_id}.parquet")
 
 
@@ -275,7 +278,7 @@ def execute_run(context: RunContext, request: RunRequest, plants: PlantCache) ->
                      error=None if result.verdict is None else result.verdict.reason,
                      diverged_at=metrics.get("diverged_at"))
     if context.traces_dir:
-        _save_trace(context, request.run_id, result.trace)
+        _save_trace(context, request.run_id, result)
     row["_wall_time"] = time.perf_counter() - started
     row["_worker"] = os.getpid()
     row["_plant_dir"] = str(plant.unzip_dir)

@@ -2,7 +2,8 @@
 
 A store is one folder ``DIR``::
 
-    DIR/manifest.json    scenario sha256, FMU sha256s, package versions, number of runs
+    DIR/manifest.json    scenario sha256, FMU sha256s, package versions, number of runs,
+                         every column's unit
     DIR/journal.jsonl    one JSON line per finished run, appended and flushed as it ends;
                          it also holds ``_wall_time`` [s], ``_worker`` (pid) and
                          ``_plant_dir``, which vary between executions and so are kept
@@ -17,8 +18,11 @@ metrics ``iae``, ``ise``, ``itae``, ``max_abs_error``, ``final_abs_error``,
 ``peak_abs_control``, ``rms_control`` (null unless ``status`` is ``ok``, ``lost`` or
 ``diverged``: a diverged run's are of the part it ran), ``status`` (see :class:`Status`:
 ``ok``, ``lost``, ``diverged``, ``failed``, ``timeout`` or ``killed``), ``error`` (the
-one-line reason, or null) and ``diverged_at`` [s, or null]. Its content
-depends only on the sweep, never on the executor, the worker count or interruptions.
+one-line reason, or null) and ``diverged_at`` [s, or null]. Each field's metadata
+``unit`` states its unit (:mod:`gpi_cosim.batch.units`; ``"-"``: none), as
+manifest.json's ``units`` does; readers of the data see the same columns either way.
+Its content depends only on the sweep, never on the executor, the worker count or
+interruptions.
 
 A killed sweep loses at most the runs in flight: at most the last journal line is torn,
 and it is dropped on reopening. Reopening the store of the same scenario resumes it;
@@ -33,7 +37,7 @@ The row schema (:class:`Status`, :data:`RESULT_SCHEMA`, :data:`FILLED_COLUMNS`,
 :func:`result_row`, :func:`row_problem`) lives in :mod:`gpi_cosim.batch.rows` and is
 re-exported here.
 
-Imports: errors, batch.rows.
+Imports: errors, batch.rows, batch.units.
 """
 
 from __future__ import annotations
@@ -57,6 +61,7 @@ from gpi_cosim.batch.rows import (  # noqa: F401 - the row schema, re-exported
     result_row,
     row_problem,
 )
+from gpi_cosim.batch.units import column_units, field_metadata
 from gpi_cosim.errors import FmuError, GpiCosimError, ScenarioError
 
 #: Packages whose versions the manifest records.
@@ -117,6 +122,7 @@ def build_manifest(plan, fmus: list[Path]) -> dict:
         "shape": plan.shape,
         "keys": list(plan.keys),
         "column_types": dict(plan.column_types),
+        "units": column_units(scenario, plan.keys),
     }
 
 
@@ -424,16 +430,18 @@ class ResultStore:
             self.compact()
 
     def table(self):
-        """The stored rows as a pyarrow Table sorted by run id."""
+        """The stored rows as a pyarrow Table sorted by run id, each field's unit (the
+        manifest's ``units``, :func:`~gpi_cosim.batch.units.column_units`) in its
+        metadata ``unit``."""
         import pyarrow as pa
 
         types = {"bool": pa.bool_(), "int": pa.int64(), "float": pa.float64(),
                  "str": pa.string(), "json": pa.string()}
-        fields = [pa.field("run_id", pa.string())]
-        fields += [pa.field(k, types[self.column_types[k]]) for k in self.keys]
-        fields += [pa.field(name, types[kind]) for name, kind in RESULT_SCHEMA.items()
-                   if name != "run_id"]
-        schema = pa.schema(fields)
+        units = self.manifest.get("units") or {}
+        kinds = {"run_id": "str", **{k: self.column_types[k] for k in self.keys},
+                 **{name: kind for name, kind in RESULT_SCHEMA.items() if name != "run_id"}}
+        schema = pa.schema([pa.field(name, types[kind], metadata=field_metadata(units, name))
+                            for name, kind in kinds.items()])
         rows = [self.done[k] for k in sorted(self.done)]
         return pa.Table.from_pydict({f.name: [r.get(f.name) for r in rows] for f in schema},
                                     schema=schema)

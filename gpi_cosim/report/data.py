@@ -8,11 +8,10 @@ sweep's base scenario at most once, for labels and for repeating runs
 :func:`winners` (sentences), :func:`worst_runs` and :func:`reproduce_command`; the
 design table is :mod:`gpi_cosim.report.designs`.
 
-Imports: errors, config (the base scenario, the keys' units, ``toml_value``), config.reader
-(a model parameter's unit), sim.result
-(the input's unit), sim.metrics
-(the metrics' labels and units), batch (the store's files, ``scenario_for``), fmi.description
-(the FMUs' units, on use). batch never imports report.
+Imports: errors, config (the base scenario, ``toml_value``), sim.result (the input's
+unit), sim.units, sim.metrics (the metrics' labels and units), batch (the store's files,
+``scenario_for``, the keys' units), fmi.description (the FMUs' units, on use). batch
+never imports report.
 """
 
 from __future__ import annotations
@@ -38,13 +37,14 @@ from gpi_cosim.batch.store import (
     read_table,
     row_problem,
 )
+from gpi_cosim.batch.units import swept_key_unit
 from gpi_cosim.config.load import load_scenario
 from gpi_cosim.config.overrides import toml_value
-from gpi_cosim.config.reader import parameter_unit
-from gpi_cosim.config.schema import Scenario, key_unit
+from gpi_cosim.config.schema import Scenario
 from gpi_cosim.errors import GpiCosimError
 from gpi_cosim.sim.metrics import METRIC_KEYS, METRICS, metric_unit
 from gpi_cosim.sim.result import input_unit
+from gpi_cosim.sim.units import NO_UNIT
 
 #: The swept keys that tell controllers apart.
 CONTROLLER_KEYS = ("controller.kind", "controller.integrals")
@@ -206,23 +206,26 @@ class Store:
         return metric_unit(metric, self.input_unit)
 
     def unit(self, key: str) -> str:
-        """The unit of a swept key: the schema's, the FMU's for a plant parameter."""
-        if key == "controller.torque_limit":
-            return self.input_unit
-        unit = key_unit(key)
-        if unit is not None:
-            return unit
-        if key.startswith("plant.parameters."):
-            return self._fmu_unit(key[len("plant.parameters."):])
+        """The unit of a swept key: manifest.json's ``units`` (a sweep's since issue 20),
+        else :func:`~gpi_cosim.batch.units.swept_key_unit` (the schema's, the FMU's for a
+        plant parameter, the model's), else a neutral label."""
+        stated = (self.manifest.get("units") or {}).get(key)
+        if isinstance(stated, str) and stated and stated != NO_UNIT:
+            return stated
+        model = None
         if key.startswith("controller.model."):
             try:
                 model = type(self.base_scenario().controller.model)
             except Exception:  # noqa: BLE001 - a moved scenario: no unit to give
-                return "as in the scenario"
-            return parameter_unit(model, key.rsplit(".", 1)[1]) or "as in the scenario"
-        return "as in the scenario"
+                model = None
+        unit = swept_key_unit(key, self.input_unit, self._fmu_unit, model)
+        if unit is not None:
+            return unit
+        return "as in the FMU" if key.startswith("plant.parameters.") else "as in the scenario"
 
-    def _fmu_unit(self, name: str) -> str:
+    def _fmu_unit(self, name: str) -> str | None:
+        """The unit the sweep's FMUs declare for variable ``name`` (``"-"`` for none), or
+        None if no FMU that can still be read has it."""
         if not self._fmu_units:
             from gpi_cosim.fmi.description import read_description
 
@@ -233,10 +236,9 @@ class Store:
                     continue
                 for v in md.modelVariables:
                     unit = v.unit or (v.declaredType.unit if v.declaredType else None)
-                    self._fmu_units.setdefault(v.name, unit or "-")
+                    self._fmu_units.setdefault(v.name, unit or NO_UNIT)
         # a system's component variable (motor.R) is its component FMU's R
-        return self._fmu_units.get(name) or self._fmu_units.get(name.rsplit(".", 1)[-1],
-                                                                "as in the FMU")
+        return self._fmu_units.get(name) or self._fmu_units.get(name.rsplit(".", 1)[-1])
 
     def base_scenario(self) -> Scenario:
         """The sweep's scenario file, loaded once per store (and its subsets).

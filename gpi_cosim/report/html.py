@@ -4,8 +4,10 @@
 ``DIR/report.html`` with every figure embedded (nothing is fetched), and beside it the
 figures as PNG and the tables as CSV:
 
-- a summary: which controller wins on which metric, with numbers, and the worst runs,
-  each with a ``gpi-cosim run`` command that reproduces it;
+- a summary: which controller wins on which metric, with numbers, each controller's
+  verdict counts (ok, lost, diverged, failed, and timeout or killed when a run has them:
+  :func:`~gpi_cosim.report.data.verdict_columns`), and the worst runs, each with a
+  ``gpi-cosim run`` command that reproduces it;
 - the design of every controller in one table: kind, integrals, sample periods, gains,
   tracking poles, observer poles and torque limit, from the scenario of one of its runs;
 - responses: the controllers' time responses overlaid on the same perturbation, with
@@ -13,7 +15,8 @@ figures as PNG and the tables as CSV:
 - sensitivity: a metric against each swept numeric axis, one line per controller, with
   percentile bands and the success rate;
 - heatmaps over two swept axes with lost and diverged or failed cells marked and the
-  boundary of the all-ok cells drawn;
+  boundary of the all-ok cells drawn, the controllers' panels in a grid on one colour
+  scale (a line plot for a sweep of one axis);
 - a sortable table of every run with its status and error text, lost runs in orange and
   the others that did not end ok in red;
 - the verdicts' criterion, :data:`gpi_cosim.sim.verdict.CRITERION`, as the legend.

@@ -85,6 +85,18 @@ class SimulationResult:
         return {"trace.csv": trace_units(self.scenario, self.trace.columns, unit),
                 "metrics.json": metrics_units(unit)}
 
+    def to_arrow(self):
+        """The trace as a pyarrow Table, each field's unit (:meth:`units`) in its metadata
+        ``unit``: what a sweep's ``traces/<run_id>.parquet`` holds. ``pandas.read_parquet``
+        reads it as :attr:`trace`."""
+        import pyarrow as pa
+
+        table = pa.Table.from_pandas(self.trace, preserve_index=False)
+        units = self.units()["trace.csv"]
+        schema = pa.schema([field.with_metadata({"unit": units[field.name]})
+                            for field in table.schema], metadata=table.schema.metadata)
+        return table.cast(schema)
+
     def write_units(self, folder: str | Path) -> Path:
         """Write :meth:`units` as ``folder/units.json`` (UTF-8, ``·`` and ``²`` as
         they are); the file's path."""

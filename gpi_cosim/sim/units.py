@@ -84,7 +84,7 @@ def trace_units(scenario: Scenario, columns, input_unit: str) -> dict[str, str]:
         units, and each recorded variable's FMU unit (:data:`NO_UNIT` if none).
     """
     derived = getattr(scenario.controller.model, "derived_units", {}) or {}
-    declared = _plant_units(scenario)
+    declared = plant_units(scenario)
     units = {}
     for name in columns:
         if name == "control":
@@ -98,9 +98,15 @@ def trace_units(scenario: Scenario, columns, input_unit: str) -> dict[str, str]:
     return units
 
 
-def _plant_units(scenario: Scenario):
+def plant_units(scenario: Scenario):
     """``unit(name) -> str or None``: the unit the plant declares for variable ``name``
-    (a system's ``component.variable`` by its component's FMU), read on first use."""
+    (a system's ``component.variable`` by its component's FMU), read on first use.
+
+    Raises
+    ------
+    ScenarioError
+        When called, if the FMU cannot be read.
+    """
     from gpi_cosim.system.fmu_units import declared_units
 
     spec = scenario.plant

@@ -146,6 +146,18 @@ def test_runs_that_did_not_finish_ok_are_counted_at_the_top(finished, tmp_path, 
     assert page.count('<tr class="bad">') == 4
     summary = pd_read_csv(out / "summary.csv")
     assert summary["ok"].sum() == 2 and summary["runs"].sum() == 6
+    # every controller's verdict counts, as the store holds them (timeout, killed shown
+    # because runs have them)
+    labels = {"gpi": "gpi", "observer": "observer"}
+    stored = table.assign(status=table["status"].fillna("unknown"),
+                          controller=table["controller.kind"].map(labels))
+    counts = stored.groupby(["controller", "status"]).size()
+    summary = summary.set_index("controller")
+    for status in ("ok", "lost", "diverged", "failed", "timeout", "killed", "unknown"):
+        for name in labels.values():
+            assert summary.loc[name, status] == counts.get((name, status), 0), (name, status)
+    head = page[page.index("<h3>Summary"):page.index("<h3>Designs")]
+    assert all(f"<th>{s}</th>" in head for s in ("failed", "timeout", "killed"))
 
 
 def test_journal_rows_the_sweep_would_reject_count_as_missing(finished, tmp_path):

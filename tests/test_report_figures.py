@@ -137,7 +137,11 @@ def test_a_sample_period_axis_is_logarithmic_past_a_decade_with_readable_ticks(s
             for ax in plotted:
                 assert ax.get_xscale() == ("log" if decades > 1 else "linear")
                 labels = visible_tick_labels(ax, renderer)
-                assert len(labels) >= 1
+                assert len(labels) >= 2  # enough to read the scale by
+                if decades > 1:  # the labels are where they say: increasing, 1-2-5 steps
+                    values = [float(t.get_text().replace("−", "-")) for t in labels
+                              if "10^" not in t.get_text() and "$" not in t.get_text()]
+                    assert values == sorted(values)
                 assert_no_overlap(labels, renderer)
 
 

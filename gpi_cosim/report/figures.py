@@ -99,7 +99,8 @@ def sensitivity_figure(store: Store, metric: str = "max_abs_error"):
         bottom.legend(handles=_status_handles(), fontsize="small")
         numeric_axis(bottom, "x", key, store.unit(key), runs[key])
         bottom.grid(True, alpha=0.3)
-    fig.suptitle(f"Sensitivity of {METRICS[metric].label}: median, 10–90 % band")
+    fig.suptitle(wrap_title(f"Sensitivity of {METRICS[metric].label}: median, 10–90 % band",
+                            5.0 * len(axes_keys), 12))
     return fig
 
 
@@ -403,5 +404,6 @@ def response_figure(store: Store):
     axes[2][0].set_xlabel("time t [s]")
     values = ", ".join(f"{k} = {plain(shown.iloc[0][k])}" for k in store.axes)
     marked = " (red: parameter jump)" if event_times else ""
-    fig.suptitle(f"Responses where the worst run happened{marked}\n{values}", fontsize="small")
+    fig.suptitle(wrap_title(f"Responses where the worst run happened{marked}\n{values}", 7.0,
+                            9), fontsize="small")
     return fig, shown

@@ -8,7 +8,8 @@ The rules every figure of :mod:`gpi_cosim.report.figures` follows:
 - titles wrap to the width of their panel (:func:`wrap_title`), and the figures use
   matplotlib's constrained layout, so no title is cut;
 - a numeric axis whose positive values span more than a decade is logarithmic
-  (:func:`spans_decades`), labelled at the decades only (:func:`log_axis`), else linear
+  (:func:`spans_decades`), labelled at the decades (at 1, 2, 5 × 10ⁿ over fewer than
+  :data:`FEW_DECADES`: :func:`log_axis`), else linear
   with at most five short labels (:func:`linear_axis`); :func:`numeric_axis` picks;
 - a categorical axis (a heat map's cells) labels at most :data:`MAX_TICK_LABELS` of its
   values (:func:`category_ticks`), and a sample period there is written in ms
@@ -74,13 +75,19 @@ def spans_decades(values, decades: float = 1.0) -> bool:
     return bool(np.log10(values.max() / values.min()) > decades)
 
 
-def log_axis(ax, which: str = "x", factor: float = 1.0) -> None:
-    """Make the ``which`` (``"x"`` or ``"y"``) axis of ``ax`` logarithmic, labelled at
-    decades only.
+#: Below this many decades, a log axis labels 1, 2 and 5 × 10ⁿ, not only the decades.
+FEW_DECADES = 2.5
 
-    The major ticks are the powers of ten, written as 10ⁿ (or, with a ``factor`` other
-    than 1, as the value times ``factor``, e.g. a period in s written in ms: 0.1, 1, 10);
-    the minor ticks (2…9 × 10ⁿ) are drawn without labels, so labels never crowd.
+
+def log_axis(ax, which: str = "x", factor: float = 1.0, values=None) -> None:
+    """Make the ``which`` (``"x"`` or ``"y"``) axis of ``ax`` logarithmic with labels
+    that never crowd.
+
+    The labels are at the powers of ten, written as 10ⁿ, or, with a ``factor`` other
+    than 1 (a period in s written in ms) or positive ``values`` spanning fewer than
+    :data:`FEW_DECADES` decades (where the decades alone would leave one or two labels),
+    at 1, 2 and 5 × 10ⁿ, written as the value times ``factor`` (0.2, 0.5, 1, …); the
+    other minor ticks are drawn without labels.
     """
     from matplotlib.ticker import (
         FuncFormatter,
@@ -91,10 +98,14 @@ def log_axis(ax, which: str = "x", factor: float = 1.0) -> None:
 
     getattr(ax, f"set_{which}scale")("log")
     axis = getattr(ax, f"{which}axis")
-    axis.set_major_locator(LogLocator(base=10.0, numticks=12))
-    axis.set_major_formatter(LogFormatterSciNotation(base=10.0) if factor == 1.0 else
+    few = values is not None and not spans_decades(values, FEW_DECADES)
+    subs = (1.0, 2.0, 5.0) if few else (1.0,)
+    axis.set_major_locator(LogLocator(base=10.0, subs=subs, numticks=12))
+    axis.set_major_formatter(LogFormatterSciNotation(base=10.0)
+                             if factor == 1.0 and not few else
                              FuncFormatter(lambda v, _: f"{v * factor:.4g}"))
-    axis.set_minor_locator(LogLocator(base=10.0, subs=np.arange(2, 10) * 0.1, numticks=12))
+    minor = [s for s in range(2, 10) if s not in subs]
+    axis.set_minor_locator(LogLocator(base=10.0, subs=np.array(minor, float), numticks=12))
     axis.set_minor_formatter(NullFormatter())
 
 
@@ -114,7 +125,7 @@ def numeric_axis(ax, which: str, key: str, unit: str, values) -> None:
     else linear; a sample period written in ms (:func:`axis_scale`)."""
     factor, shown = axis_scale(key, unit)
     if spans_decades(values):
-        log_axis(ax, which, factor)
+        log_axis(ax, which, factor, values)
     else:
         linear_axis(ax, which, factor)
     getattr(ax, f"set_{which}label")(f"{key} [{shown}]")

@@ -184,6 +184,10 @@ class ResponseStyle:
 def derived_signals(model: Any, reference: Any, trace: Any) -> dict:
     """The model's extra trace columns after a run; none if it has no such hook.
 
+    A model states their units as its ``derived_units`` mapping, column name to unit
+    (e.g. ``{"current_nominal": "A"}``), which ``units.json`` reports
+    (:func:`gpi_cosim.sim.units.trace_units`).
+
     Parameters
     ----------
     model : object

@@ -2,7 +2,8 @@
 
 - :mod:`gpi_cosim.report.data`: the result store read once, the summary tables;
 - :mod:`gpi_cosim.report.designs`: every controller's design, for the design table;
-- :mod:`gpi_cosim.report.figures`: sensitivity, heatmap and response figures;
+- :mod:`gpi_cosim.report.figures`: sensitivity, heatmap (or line) and response figures;
+- :mod:`gpi_cosim.report.layout`: their grids, wrapped titles and log axes;
 - :mod:`gpi_cosim.report.html`: :func:`build_report`, the page;
 - :mod:`gpi_cosim.report.publish`: the files moved in all or none.
 
@@ -21,12 +22,14 @@ from gpi_cosim.report.data import (
     progress_of,
     reproduce_command,
     summary_table,
+    verdict_columns,
     winners,
     worst_runs,
 )
 from gpi_cosim.report.figures import (
     binned_statistics,
     heatmap_figure,
+    line_figure,
     response_figure,
     sensitivity_figure,
 )
@@ -40,6 +43,7 @@ __all__ = [
     "build_report",
     "heatmap_figure",
     "journal_run_ids",
+    "line_figure",
     "load_store",
     "progress_of",
     "report_files",
@@ -48,6 +52,7 @@ __all__ = [
     "sensitivity_figure",
     "summary_table",
     "toml_value",
+    "verdict_columns",
     "winners",
     "worst_runs",
 ]

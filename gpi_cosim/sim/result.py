@@ -49,6 +49,10 @@ class SimulationResult:
     verdict : Verdict or None
         Why a run that reached its stop time is ``ok`` or ``lost``
         (:func:`gpi_cosim.sim.verdict.verdict`); None for a ``diverged`` run.
+
+    The unit of every trace column and metric is :meth:`units`; ``gpi-cosim run`` writes
+    it as ``units.json`` beside trace.csv and metrics.json (:meth:`write_units`), a
+    sweep's saved traces as Parquet field metadata (:meth:`to_arrow`).
     """
 
     trace: pd.DataFrame

@@ -15,9 +15,10 @@ Units are written as figures label them (``N·m``, ``rad/s²``, :func:`metric_un
 except a recorded plant variable's, which is the unit name its FMU declares (e.g.
 ``N.m``, a name of its ``UnitDefinitions``), since the trace holds it in the FMU's
 units. :data:`NO_UNIT` (``"-"``) marks a value without one: the ``status`` label, or a
-variable whose FMU, or a plug-in model's derived signal, declares none.
+variable whose FMU (or a plug-in model's derived signal, without a ``derived_units``
+mapping) declares none, or whose FMU can no longer be read.
 
-Imports: sim.metrics, system.fmu_units (an FMU's declared units, on use), config (the
+Imports: errors, sim.metrics, system.fmu_units (an FMU's declared units, on use), config (the
 Scenario type only).
 """
 
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from gpi_cosim.errors import GpiCosimError
 from gpi_cosim.sim.metrics import METRIC_KEYS, metric_unit
 
 if TYPE_CHECKING:
@@ -82,6 +84,11 @@ def trace_units(scenario: Scenario, columns, input_unit: str) -> dict[str, str]:
     dict of str to str
         :data:`LOOP_UNITS`, ``control``: ``input_unit``, the model's derived signals'
         units, and each recorded variable's FMU unit (:data:`NO_UNIT` if none).
+
+    Examples
+    --------
+    A plug-in model states its derived signals' units as a class attribute
+    ``derived_units = {"current_nominal": "A"}`` beside its ``derived_signals``.
     """
     derived = getattr(scenario.controller.model, "derived_units", {}) or {}
     declared = plant_units(scenario)
@@ -94,7 +101,10 @@ def trace_units(scenario: Scenario, columns, input_unit: str) -> dict[str, str]:
         elif name in derived:
             units[name] = derived[name]
         else:
-            units[name] = declared(name) or NO_UNIT
+            try:
+                units[name] = declared(name) or NO_UNIT
+            except GpiCosimError:  # the FMU is gone since the run: say nothing wrong
+                units[name] = NO_UNIT
     return units
 
 

@@ -293,15 +293,16 @@ def line_figure(store: Store, key: str, metric: str = "max_abs_error"):
     """The median metric of the ok runs against one swept axis, one line per controller.
 
     What a heat map shows for a sweep with a single swept numeric axis: the values on
-    which a controller had runs that did not end ok are marked along the bottom (○ lost,
-    × diverged or failed). The axis is logarithmic when its values span more than a
-    decade (:func:`~gpi_cosim.report.layout.spans_decades`), as the metric's always is.
+    which a controller had runs that did not end ok are marked along the bottom, a row
+    per controller in its colour (○ lost, × diverged or failed). The axis is logarithmic
+    when its values span more than a decade
+    (:func:`~gpi_cosim.report.layout.spans_decades`), as the metric's always is.
     """
     fig, axes = _figure(size=(7.5, 4.6))
     ax = axes[0][0]
     plotted = False
     marks = ax.get_xaxis_transform()  # x in data, y in axes fractions
-    for name, group in store.runs.groupby("controller", sort=True):
+    for index, (name, group) in enumerate(store.runs.groupby("controller", sort=True)):
         x, median, _, _, _ = binned_statistics(group, key, metric)
         color = store.color(name)
         values = np.asarray(median, dtype=float)
@@ -310,10 +311,9 @@ def line_figure(store: Store, key: str, metric: str = "max_abs_error"):
             plotted = True
         _, grouped = _bins(group, key)
         for xv, (_, cell) in zip(x, grouped, strict=True):
-            if (mark := _mark(cell["status"])) is not None:
-                text, mark_color = CELL_MARKS[mark]
-                ax.text(xv, 0.04, text, transform=marks, ha="center", va="center",
-                        color=mark_color, fontsize=12)
+            if (mark := _mark(cell["status"])) is not None:  # a row per controller
+                ax.text(xv, 0.04 + 0.05 * index, CELL_MARKS[mark][0], transform=marks,
+                        ha="center", va="center", color=color, fontsize=12)
     if not plotted:
         _empty(ax, f"{METRICS[metric].label}: no run finished ok with a positive value: "
                "nothing to plot")

@@ -200,3 +200,23 @@ def test_verdict_counts_per_controller_are_the_stores(seed):
             expected = int(counts.loc[name, status]) if status in counts else 0
             assert summary.loc[name, status] == expected
         assert summary.loc[name, "runs"] == counts.loc[name].sum()
+
+
+@pytest.mark.parametrize("ok_at", [0, 1, 3])
+def test_a_line_plot_shows_every_swept_value_even_with_one_ok_run(ok_at):
+    """The marks of the runs not ok lie inside the axes, and the layout holds."""
+    import warnings
+
+    rs = [0.8, 1.0, 1.2, 1.5]
+    rows = [{"controller": "gpi m=2", "plant.parameters.motor.R": r,
+             "status": "ok" if i == ok_at else "lost", "max_abs_error": 0.01 + i}
+            for i, r in enumerate(rs)]
+    fig = heatmap_figure(make_store(rows, ["plant.parameters.motor.R"]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # "constrained_layout not applied" is a warning
+        render(fig)
+    ax = fig.axes[0]
+    low, high = ax.get_xlim()
+    marked = [t.get_position()[0] for t in ax.texts]
+    assert sorted(marked) == [r for i, r in enumerate(rs) if i != ok_at]
+    assert all(low < x < high for x in rs)

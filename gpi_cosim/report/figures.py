@@ -34,6 +34,7 @@ from gpi_cosim.report.data import CONTROLLER_KEYS, VERDICTS, Store, plain
 from gpi_cosim.report.layout import (
     PANEL_HEIGHT,
     PANEL_WIDTH,
+    axis_limits,
     axis_scale,
     category_ticks,
     log_axis,
@@ -313,13 +314,15 @@ def line_figure(store: Store, key: str, metric: str = "max_abs_error"):
         for xv, (_, cell) in zip(x, grouped, strict=True):
             if (mark := _mark(cell["status"])) is not None:  # a row per controller
                 ax.text(xv, 0.04 + 0.05 * index, CELL_MARKS[mark][0], transform=marks,
-                        ha="center", va="center", color=color, fontsize=12)
+                        ha="center", va="center", color=color, fontsize=12,
+                        in_layout=False)
     if not plotted:
         _empty(ax, f"{METRICS[metric].label}: no run finished ok with a positive value: "
                "nothing to plot")
         return fig
     log_axis(ax, "y")
     numeric_axis(ax, "x", key, store.unit(key), store.runs[key])
+    ax.set_xlim(*axis_limits(store.runs[key], ax.get_xscale() == "log"))  # every mark shown
     ax.set_ylabel(wrap_title(_metric_label(store, metric), 4.0, 10))
     ax.grid(True, alpha=0.3, which="both")
     ax.legend(fontsize="small")

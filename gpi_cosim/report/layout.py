@@ -131,6 +131,24 @@ def numeric_axis(ax, which: str, key: str, unit: str, values) -> None:
     getattr(ax, f"set_{which}label")(f"{key} [{shown}]")
 
 
+def axis_limits(values, log: bool, margin: float = 0.05) -> tuple[float, float]:
+    """Axis limits that show every one of ``values``, with ``margin`` of the span (of its
+    logarithm, on a ``log`` axis) each side; ±5 % (or ±0.5) around a single value.
+
+    Examples
+    --------
+    >>> axis_limits([1.0, 3.0], False), axis_limits([2.0], False)
+    ((0.9, 3.1), (1.9, 2.1))
+    """
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values) & ((values > 0) if log else True)]
+    low, high = (np.log10(values.min()), np.log10(values.max())) if log else \
+        (values.min(), values.max())
+    pad = margin * (high - low) if high > low else (0.05 * abs(low) or 0.5)
+    low, high = low - pad, high + pad
+    return (10.0 ** low, 10.0 ** high) if log else (float(low), float(high))
+
+
 def axis_scale(key: str, unit: str) -> tuple[float, str]:
     """``(factor, unit)`` a categorical axis writes ``key``'s values in: ms for a sample
     period in s, else the values as they are.

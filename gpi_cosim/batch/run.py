@@ -231,8 +231,9 @@ def check_plan(plan: SweepPlan) -> list[Path]:
     return sorted(files)
 
 
-def _save_trace(context: RunContext, run_id: str, trace) -> str | None:
-    """Write ``traces/<run_id>.parquet`` (through a partial file, renamed when whole).
+def _save_trace(context: RunContext, run_id: str, result) -> str | None:
+    """Write ``result``'s trace as ``traces/<run_id>.parquet``, its units as field metadata
+    (through a partial file, renamed when whole).
 
     Returns
     -------
@@ -241,11 +242,13 @@ def _save_trace(context: RunContext, run_id: str, trace) -> str | None:
         removed: the run is then not stored (:meth:`ResultStore.append` stops the sweep),
         so a resumed sweep runs it again and writes its trace.
     """
+    import pyarrow.parquet as pq
+
     folder = Path(context.traces_dir)
     partial = folder / f".{run_id}.{os.getpid()}.partial"
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        trace.to_parquet(partial, index=False)
+        pq.write_table(result.to_arrow(), partial)
         os.replace(partial, folder / f"{run_id}.parquet")
     except OSError as error:
         with contextlib.suppress(OSError):
@@ -291,7 +294,7 @@ def execute_run(context: RunContext, request: RunRequest, plants: PlantCache) ->
                      error=None if result.verdict is None else result.verdict.reason,
                      diverged_at=metrics.get("diverged_at"))
     if context.traces_dir:
-        problem = _save_trace(context, request.run_id, result.trace)
+        problem = _save_trace(context, request.run_id, result)
         if problem is not None:
             row[WRITE_ERROR] = problem
     row["_wall_time"] = time.perf_counter() - started

@@ -4,7 +4,6 @@ statuses, and the result-files page lists every column the code writes, with its
 
 import re
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -232,12 +231,16 @@ def test_the_result_files_page_lists_every_derived_signal_of_the_built_in_models
 
 
 def test_the_result_files_page_lists_every_key_of_the_manifest():
-    plan = SimpleNamespace(scenario=SimpleNamespace(name="s", source="<dict>", data={}),
-                           runs=range(3), count=3, shape="3", keys=("controller.sample_period",),
-                           column_types={"controller.sample_period": "float"})
-    keys = set(build_manifest(plan, [])) | {"complete", "counts"}  # added when it ends
-    rows = table_rows(page("result-files.md"), "### manifest.json")
-    listed = {name for row in rows for name in code_names(row[0])}
+    from paper import paper_data
+
+    from gpi_cosim import load_scenario
+    from gpi_cosim.batch.plan import plan_sweep
+
+    data = paper_data("single_link")
+    data["sweep"] = {"grid": {"controller.sample_period": [1e-3, 2e-3, 5e-3]}}
+    keys = set(build_manifest(plan_sweep(load_scenario(data)), [])) | {"complete", "counts"}
+    rows = table_rows(page("result-files.md"), "### manifest.json")  # complete, counts: at
+    listed = {name for row in rows for name in code_names(row[0])}    # the end
     assert keys == listed
 
 

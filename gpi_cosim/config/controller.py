@@ -54,7 +54,7 @@ def _built_in_model(read: Reader, kind: str, values: dict):
     """``MODELS[kind]`` built from ``values``: its int fields (``order``) as integers, the
     others as numbers, required where the class has no default."""
     cls = MODELS[kind]
-    fields = cls.__dataclass_fields__
+    fields = {field.name: field for field in dataclasses.fields(cls)}  # no ClassVars
     read.table(values, "controller.model", ("kind",) + tuple(fields))
     signed = getattr(cls, "signed_parameters", ())
     arguments = {}

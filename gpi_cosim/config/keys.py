@@ -245,7 +245,8 @@ def model_keys() -> list[ScenarioKey]:
         " | ".join(MODELS) + " | package.module:Class", "the plant's own"), "",
         "controller.model")]
     for kind, cls in MODELS.items():
-        for name, field in cls.__dataclass_fields__.items():
+        for field in dataclasses.fields(cls):  # not its ClassVars (derived_units)
+            name = field.name
             default = REQUIRED if field.default is dataclasses.MISSING else field.default
             integer = field.type in ("int", int)
             unit, meaning = parameter_doc(cls, name)

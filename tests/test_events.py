@@ -15,10 +15,10 @@ import shutil
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-from third_party_fmus import FOLDER
+from third_party_fmus import built
 
 from gpi_cosim import load_scenario, simulate
-from gpi_cosim.fmi.build import build_plant, fmu_path
+from gpi_cosim.fmi.build import fmu_path
 from gpi_cosim.fmi.plant import Plant
 
 VERSIONS = [2, 3]
@@ -35,10 +35,9 @@ RATIO_TOL = {"cs": 1e-9, "me": 1e-5}  # relative, energy ratio at the stop
 
 
 @pytest.fixture(scope="module")
-def hard_stop(tmp_path_factory):
+def hard_stop(fmu_cache):
     """``{fmi_version: path}`` of the HardStopLink FMUs, built once for this module."""
-    paths = build_plant(FOLDER / "HardStopLink", tmp_path_factory.mktemp("hard-stop"))
-    return {int(p.stem.rsplit("_fmi", 1)[1]): p for p in paths}
+    return built("HardStopLink")
 
 
 @pytest.fixture(scope="module")

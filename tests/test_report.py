@@ -2,14 +2,14 @@
 
 import html
 import re
-import shutil
-import subprocess
 from pathlib import Path
 
+import browser
 import numpy as np
 import pandas as pd
 import pytest
 from paper import paper_data, write_scenario
+from third_party_fmus import built
 
 from gpi_cosim.batch.sweep import SweepOptions, run_sweep
 from gpi_cosim.errors import GpiCosimError
@@ -41,10 +41,7 @@ def sweep(tmp_path, name, data, options=SERIAL):
 @pytest.fixture(scope="module")
 def awkward(tmp_path_factory):
     """A diverged run, a failed run (a crash in the FMU) and a single-valued axis."""
-    from gpi_cosim.fmi.build import build_plant
-
-    fmu, = build_plant(ROOT / "tests" / "fmus" / "FaultyLink",
-                       tmp_path_factory.mktemp("faulty"))
+    fmu = built("FaultyLink")[2]
     data = paper_data("single_link", simulation__stop_time=1.5)
     data["plant"] = {"fmu": str(fmu), "input": "T", "output": "theta", "velocity": "omega",
                      "parameters": {"m": 0.5, "l": 0.4, "g": 9.8, "theta0": "pi",
@@ -165,25 +162,12 @@ def test_worst_run_command_reproduces_it(awkward, tmp_path):
         assert metrics["max_abs_error"] == pytest.approx(run["max_abs_error"], rel=1e-12)
 
 
-def chromium():
-    """Paths of Debian's chromium and chromedriver, installing them if needed."""
-    if not (shutil.which("chromium") and shutil.which("chromedriver")):
-        if shutil.which("apt-get") is None:
-            pytest.skip("Chromium is not installed and this machine has no apt-get")
-        install = "apt-get update -qq && apt-get install -y -qq chromium chromium-driver"
-        done = subprocess.run(["sh", "-c", install], capture_output=True, text=True,
-                              env={"DEBIAN_FRONTEND": "noninteractive", "PATH": "/usr/sbin:"
-                                   "/usr/bin:/sbin:/bin"})
-        if done.returncode != 0:
-            pytest.skip(f"Chromium could not be installed: {done.stderr.strip()[-200:]}")
-    return shutil.which("chromium"), shutil.which("chromedriver")
-
-
+@pytest.mark.chromium
 def test_report_renders_in_headless_chromium(awkward):
     webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is a test extra")
     from selenium.webdriver.chrome.service import Service
 
-    binary, driver_path = chromium()
+    binary, driver_path = browser.chromium()
     path = build_report(awkward)
     options = webdriver.ChromeOptions()
     options.binary_location = binary

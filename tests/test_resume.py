@@ -15,6 +15,7 @@ import pandas as pd
 import psutil
 import pytest
 from paper import paper_data
+from third_party_fmus import built
 
 from gpi_cosim import load_scenario
 from gpi_cosim.batch.isolation import Child, Died, TimedOut, exit_reason
@@ -62,13 +63,9 @@ def test_a_child_the_parent_kills_is_not_killed_from_outside():
 
 
 @pytest.fixture(scope="module")
-def faulty_fmu(tmp_path_factory):
+def faulty_fmu(fmu_cache):
     """FaultyLink: SIGSEGV in doStep when m > crash_above, an endless loop when hang = 1."""
-    from gpi_cosim.fmi.build import build_plant
-
-    fmu, = build_plant(ROOT / "tests" / "fmus" / "FaultyLink",
-                       tmp_path_factory.mktemp("faulty"))
-    return fmu
+    return built("FaultyLink")[2]
 
 
 def faulty_sweep(fmu: Path, masses, hangs, name):

@@ -26,7 +26,9 @@ import pytest
 from paper import paper_data, write_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
-REPETITIONS = 20
+#: Cases per command: each signal, to the command and to its group, at early and late
+#: points of the window (every combination twice, the points spread over the window).
+REPETITIONS = 8
 MARKER = "GPI_COSIM_SIGNAL_TEST"
 #: command -> (arguments after the scenario, seconds within which the signal comes)
 COMMANDS = {
@@ -120,11 +122,13 @@ def check_results(results: list[dict]) -> None:
 @pytest.mark.parametrize("command", COMMANDS)
 def test_a_signal_at_any_point_leaves_no_temp_folder_and_no_process(
         command, scenario_file, tmp_path):
-    """20 times: SIGINT or SIGTERM (in turn), to the command or to its process group."""
+    """SIGINT and SIGTERM (in turn), to the command and (every other pair) to its process
+    group, each at a random point of its own slice of the window, the slices in order."""
     rng = random.Random(command)
     within = COMMANDS[command][1]
     cases = [(tmp_path / f"case{i}", "SIGINT" if i % 2 else "SIGTERM",
-              rng.uniform(0.0, within), rng.random() < 0.5) for i in range(REPETITIONS)]
+              within * (i + rng.random()) / REPETITIONS, i // 2 % 2 == 1)
+             for i in range(REPETITIONS)]
     with ThreadPoolExecutor(2) as pool:
         results = list(pool.map(lambda case: interrupt_once(command, scenario_file, *case),
                                 cases))

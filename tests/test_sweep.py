@@ -22,6 +22,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 from paper import SCENARIOS, paper_data, write_scenario
+from third_party_fmus import built
 
 from gpi_cosim import FmuError, GpiCosimError, ScenarioError, load_scenario, simulate
 from gpi_cosim.batch.plan import plan_sweep
@@ -350,13 +351,9 @@ def test_a_sweep_killed_halfway_resumes_to_the_uninterrupted_table(tmp_path):
 # --- isolation ---------------------------------------------------------------------------
 
 @pytest.fixture(scope="session")
-def faulty_fmu(tmp_path_factory):
+def faulty_fmu(fmu_cache):
     """FaultyLink: SIGSEGV in doStep when m > crash_above, an endless loop when hang = 1."""
-    from gpi_cosim.fmi.build import build_plant
-
-    fmu, = build_plant(ROOT / "tests" / "fmus" / "FaultyLink",
-                       tmp_path_factory.mktemp("faulty"))
-    return fmu
+    return built("FaultyLink")[2]
 
 
 def faulty_scenario(fmu: Path, zipped: dict, name="faulty"):

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from third_party_fmus import built
 
 try:
     import tomllib
@@ -27,7 +28,7 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 from gpi_cosim import load_scenario, simulate
-from gpi_cosim.fmi.build import build_plant, fmu_path
+from gpi_cosim.fmi.build import fmu_path
 from gpi_cosim.fmi.plant import Plant
 from gpi_cosim.sim.loop import open_plant
 from gpi_cosim.system.master import ReplacedConnection
@@ -42,10 +43,9 @@ MIXES = [("me", "me", "me"), ("cs", "cs", "cs"), ("me", "me", "cs"), ("cs", "me"
 
 
 @pytest.fixture(scope="module")
-def stimulus(tmp_path_factory) -> dict[int, Path]:
+def stimulus(fmu_cache) -> dict[int, Path]:
     """``{fmi_version: ConstantSource FMU}``, built once for the module."""
-    paths = build_plant(FOLDER, tmp_path_factory.mktemp("stimulus"))
-    return {int(p.stem.rsplit("_fmi", 1)[1]): p for p in paths}
+    return built("ConstantSource")
 
 
 def _components(mix, position, stimulus_fmu):

@@ -1,4 +1,4 @@
-"""Test FMUs in unfamiliar shapes, built once per session from tests/fmus/<Name>/.
+"""Test FMUs in unfamiliar shapes, built once per FMU cache from tests/fmus/<Name>/.
 
 Each folder is a plant in the format of ``fmus/<Plant>/`` (model.toml + model.c), built
 with :func:`gpi_cosim.fmi.build.build_plant`:
@@ -22,45 +22,62 @@ are built too, so that the preflight tests can check them.
 
 from __future__ import annotations
 
+import fcntl
 import io
+import os
+import tempfile
 import zipfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
 
-from gpi_cosim.fmi.build import build_plant
+from gpi_cosim.fmi.build import build_plant, cache_root
+from gpi_cosim.fmi.build.cache import source_hash
 
 FOLDER = Path(__file__).resolve().parent / "fmus"
 OURS = ("DegreePendulum", "Fmi3OnlyArm", "MeOnlyLink", "NoResetLink", "LinearDrive",
         "PreflightSegfault", "MillivoltMotor", "FeedthroughGain", "ConstantSource")
-
-_BUILT: dict[str, dict[int, Path]] = {}
-
 
 def folder_names() -> list[str]:
     """Every plant folder under tests/fmus/, sorted."""
     return sorted(p.name for p in FOLDER.iterdir() if (p / "model.toml").is_file())
 
 
-def build_all(out_dir: Path) -> dict[str, dict[int, Path]]:
-    """``{name: {fmi_version: fmu}}`` of every folder, built in parallel (once per process)."""
-    if not _BUILT:
-        names = folder_names()
+def built(name: str) -> dict[int, Path]:
+    """``{fmi_version: fmu}`` of ``tests/fmus/<name>/``, built once per FMU cache.
 
-        def build(name):
-            paths = build_plant(FOLDER / name, Path(out_dir))
-            return name, {int(p.stem.rsplit("_fmi", 1)[1]): p for p in paths}
+    The FMUs go to ``<cache>/test-fmus/<name>-<source hash>/`` (the cache of
+    :func:`gpi_cosim.fmi.build.cache_root`, which the ``fmu_cache`` fixture shares between
+    the workers of a run), under a lock: the first process builds, the others wait and
+    reuse the folder. Tests read these FMUs and never write beside them.
+    """
+    plant_dir = FOLDER / name
+    base = cache_root() / "test-fmus"
+    final = base / f"{name}-{source_hash(plant_dir)}"
+    if not final.is_dir():
+        base.mkdir(parents=True, exist_ok=True)
+        with open(base / f".{final.name}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if not final.is_dir():  # else another process built it while we waited
+                tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}-", dir=base))
+                build_plant(plant_dir, tmp)
+                tmp.chmod(0o755)
+                os.rename(tmp, final)
+    return {int(p.stem.rsplit("_fmi", 1)[1]): p for p in sorted(final.glob("*.fmu"))}
 
-        with ThreadPoolExecutor(max_workers=len(names)) as pool:
-            _BUILT.update(pool.map(build, names))
-    return _BUILT
+
+def build_all() -> dict[str, dict[int, Path]]:
+    """``{name: {fmi_version: fmu}}`` of every folder, built in parallel (see :func:`built`)."""
+    names = folder_names()
+    with ThreadPoolExecutor(max_workers=len(names)) as pool:
+        return dict(zip(names, pool.map(built, names), strict=True))
 
 
 @pytest.fixture(scope="session")
-def test_fmus(tmp_path_factory) -> dict[str, dict[int, Path]]:
+def test_fmus(fmu_cache) -> dict[str, dict[int, Path]]:
     """``{name: {fmi_version: path}}`` of the FMUs of tests/fmus/, built once."""
-    return build_all(tmp_path_factory.mktemp("third-party-fmus"))
+    return build_all()
 
 
 def rewrite_zip(source: Path, target: Path, rename=None, drop=(), replace=None) -> Path:

@@ -33,7 +33,8 @@ HOSTS = Path(__file__).parent / "hosts"
 
 def pytest_collection_finish(session):
     """Start installing Chromium in the background if a collected test needs it."""
-    if any(item.get_closest_marker("chromium") for item in session.items):
+    if not session.config.option.collectonly and any(
+            item.get_closest_marker("chromium") for item in session.items):
         import browser
 
         browser.start_install()

@@ -41,7 +41,7 @@ ANGLE = {"SingleLinkManipulator": ("theta", "T", "N.m"),
          "InertiaWheelPendulum": ("theta1", "tau", "N.m"),
          "DCMotorLink": ("theta", "U", "V"),
          "FlexibleJointManipulator": ("q1", "tau", "N.m")}
-HANG_TIMEOUT = 5.0  # s
+HANG_TIMEOUT = 10.0  # s: a hang is endless; the margin is for a loaded machine
 
 
 def write(path: Path, text: str) -> Path:

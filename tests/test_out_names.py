@@ -72,5 +72,5 @@ def test_a_name_with_odd_characters_is_just_a_name(tmp_path, capsys):
     for name in ODD:
         out = tmp_path / name / name
         assert main(["run", str(scenario), "--out", str(out)]) == 0, capsys.readouterr().err
-        assert {p.name for p in out.iterdir()} == {"trace.csv", "metrics.json",
+        assert {p.name for p in out.iterdir()} == {"trace.csv", "metrics.json", "units.json",
                                                    "response.png"}

@@ -369,8 +369,6 @@ def test_a_broken_link_fails_the_build(tmp_path):
 
 def test_the_site_builds_strict(tmp_path):
     """The documentation site as mkdocs.yml declares it."""
-    if not (ROOT / "mkdocs.yml").exists():
-        pytest.skip("no mkdocs.yml in this checkout (the site's configuration)")
     done = mkdocs_build(ROOT / "mkdocs.yml", tmp_path / "site")
     assert done.returncode == 0, done.stderr[-3000:]
     for page in ("reference/scenario", "reference/cli", "reference/api"):

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from system_drive import drive as _drive
 from third_party_fmus import test_fmus  # noqa: F401 - the fixture
 
 from gpi_cosim import load_scenario, simulate
@@ -118,21 +119,6 @@ def _open(plant):
         "controller": {"model": {"kind": "dc_motor", "J": 0.08, "R": 1.0, "k": 0.5,
                                  "L": 0.04}},
         "simulation": {"stop_time": 1.0}}))
-
-
-def _drive(plant, h, names, start, voltage=2.0, stop=0.5):
-    """The angle every h [s] under a constant voltage, from ``start``."""
-    plant.start(start, 0.0, stop)
-    write, values = plant.writer([names[0]])
-    values[0] = voltage
-    assert write() == 0
-    read, out = plant.reader([names[1]])
-    step, angles = plant.stepper(), []
-    for k in range(round(stop / h)):
-        assert step(k * h, h) == 0 and read() == 0
-        angles.append(out[0])
-    plant.close()
-    return np.array(angles)
 
 
 @pytest.fixture(scope="module")

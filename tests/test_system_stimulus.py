@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from system_drive import drive
 from third_party_fmus import built
 
 try:
@@ -71,19 +72,7 @@ def _plant(mix, position, version, stimulus_fmu, interface="auto"):
 
 def _drive(plant, start, h=1e-3, stop=0.2, names=("motor.U", "arm.theta")):
     """The angle every h [s] with the loop's input held at LOOP_VOLTAGE [V]."""
-    try:
-        plant.start(start, 0.0, stop)
-        write, values = plant.writer([names[0]])
-        values[0] = LOOP_VOLTAGE
-        assert write() == 0
-        read, out = plant.reader([names[1]])
-        step, angles = plant.stepper(), []
-        for k in range(round(stop / h)):
-            assert step(k * h, h) == 0 and read() == 0
-            angles.append(out[0])
-    finally:
-        plant.close()
-    return np.array(angles)
+    return drive(plant, h, names, start, LOOP_VOLTAGE, stop)
 
 
 def _open(plant):

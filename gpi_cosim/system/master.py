@@ -119,6 +119,7 @@ class SystemPlant(RoleChecks):
             raise
         self._loop_inputs: set[str] = set()
         self._replaced: set[str] = set()  # said once per plant
+        self._steppers: list[list] = []  # each stepper's step, rebuilt by a later writer
         self._failed = system.components[0].path
         self._tolerance = tolerance
         #: The ME components integrated together (two or more; one steps on its own).
@@ -370,6 +371,8 @@ class SystemPlant(RoleChecks):
                               ReplacedConnection, stacklevel=2)
         if self._group is not None:  # the joint ODE no longer applies them either
             self._group.feeds = self._group_feeds()
+        for cell in self._steppers:  # nor do steppers made before this writer
+            cell[0] = self._stepper()
         return self._bound(names, "writer", False)
 
     def _bound(self, names, kind: str, reading: bool):
@@ -443,15 +446,9 @@ class SystemPlant(RoleChecks):
         """``step(t, h) -> status``: every component from t [s] by h [s], coupled as
         :attr:`coupling` says; a writer made after it replaces its connections from the
         next step on."""
-        built_for = set(self._loop_inputs)
-        current = self._stepper()
-
-        def step(t: float, h: float) -> int:
-            nonlocal built_for, current
-            if self._loop_inputs != built_for:
-                built_for, current = set(self._loop_inputs), self._stepper()
-            return current(t, h)
-        return step
+        cell = [self._stepper()]
+        self._steppers.append(cell)
+        return lambda t, h: cell[0](t, h)
 
     def _stepper(self):
         """:meth:`stepper`'s step for the loop's inputs as they are now."""

@@ -18,8 +18,8 @@ units. :data:`NO_UNIT` (``"-"``) marks a value without one: the ``status`` label
 variable whose FMU (or a plug-in model's derived signal, without a ``derived_units``
 mapping) declares none, or whose FMU can no longer be read.
 
-Imports: errors, sim.metrics, system.fmu_units (an FMU's declared units, on use), config (the
-Scenario type only).
+Imports: errors, perturbations (the disturbance's unit), sim.metrics, system.fmu_units
+(an FMU's declared units, on use), config (the Scenario type only).
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from gpi_cosim.errors import GpiCosimError
+from gpi_cosim.perturbations import KEY_UNITS as PERTURBATION_KEY_UNITS
 from gpi_cosim.sim.metrics import METRIC_KEYS, metric_unit
 
 if TYPE_CHECKING:
@@ -43,7 +44,7 @@ LOOP_UNITS = {
     "error": "rad",
     "velocity_estimate": "rad/s",
     "measured": "rad",
-    "disturbance": "N·m",
+    "disturbance": PERTURBATION_KEY_UNITS["disturbance.amplitude"],  # the torque it adds
 }
 #: The name of the units file beside trace.csv and metrics.json.
 UNITS_FILE = "units.json"

@@ -2,9 +2,9 @@
 
 :func:`read_controller` builds the :class:`~gpi_cosim.config.schema.ControllerSpec` of a
 scenario. Its nominal model is a built-in one of :data:`gpi_cosim.models.MODELS` (the
-plant's own by default: for a plant whose ``[loop]`` table names its nominal parameters,
-the plant as the scenario sets it, ``plant.parameters`` included) or a user's
-``package.module:Class``. The model's order n sets
+plant's own by default: the plant as the scenario sets it, ``plant.parameters`` included,
+since a built-in model takes its plant's names; a ``[controller.model]`` key that differs
+is a stated mismatch) or a user's ``package.module:Class``. The model's order n sets
 the rest: ``controller.integrals`` defaults to n − 1, the gains are those of a Hurwitz
 polynomial of degree n + m, the reference must be n times differentiable, and the
 measured-derivatives baseline needs n − 1 plant outputs. Every kind is built once here,
@@ -39,7 +39,13 @@ from gpi_cosim.control.design import (
 from gpi_cosim.errors import ScenarioError
 from gpi_cosim.fmi.units import label_unit
 from gpi_cosim.models import MODELS
-from gpi_cosim.models.base import INPUT_QUANTITIES, ParameterError, input_quantity, model_order
+from gpi_cosim.models.base import (
+    INPUT_QUANTITIES,
+    RENAMED_IN,
+    ParameterError,
+    input_quantity,
+    model_order,
+)
 from gpi_cosim.trajectory import SMOOTH_STEP_SMOOTHNESS
 
 #: ``controller.design``'s damped design when a key is not given: χ [-], ωn and β [rad
@@ -52,8 +58,13 @@ CONTROLLER_KEYS = table_keys("controller")
 
 def _built_in_model(read: Reader, kind: str, values: dict):
     """``MODELS[kind]`` built from ``values``: its int fields (``order``) as integers, the
-    others as numbers, required where the class has no default."""
+    others as numbers, required where the class has no default. A parameter of an
+    earlier version (the class's ``renamed_parameters``) is refused with its new name."""
     cls = MODELS[kind]
+    for old, new in getattr(cls, "renamed_parameters", {}).items():
+        if old in values:
+            raise read.error(f"controller.model.{old}", f"renamed to {new} in {RENAMED_IN} "
+                             f"(the plant's name): write controller.model.{new}")
     fields = {field.name: field for field in dataclasses.fields(cls)}  # no ClassVars
     read.table(values, "controller.model", ("kind",) + tuple(fields))
     signed = getattr(cls, "signed_parameters", ())
@@ -79,20 +90,44 @@ def _built_in_model(read: Reader, kind: str, values: dict):
         raise read.error(f"controller.model.{error.key}", str(error)) from None
 
 
+def _model_parameters(kind: str) -> dict[str, Any]:
+    """The number parameters of the built-in model ``kind`` and their defaults (for a
+    plant's own model, the plant's start values: its model.toml)."""
+    return {field.name: field.default for field in dataclasses.fields(MODELS[kind])
+            if field.type not in ("int", int)}
+
+
 def plant_nominal_parameters(plant: PlantSpec) -> dict[str, float]:
-    """The plant's own nominal parameters: the values its ``[loop]`` table names
-    (``nominal_parameters``), with the scenario's ``plant.parameters`` applied; empty for a
-    plant that names none (its model's own defaults are used)."""
-    declared = dict(plant.roles.nominal_parameters)
-    return declared | {k: v for k, v in plant.parameters.items() if k in declared}
+    """What the scenario sets of the plant's own nominal model's parameters: the values of
+    ``plant.parameters`` under the model's names (which are the FMU's); empty for a plant
+    without a nominal model (a third-party FMU, a system)."""
+    if plant.roles.nominal_model not in MODELS:
+        return {}
+    names = _model_parameters(plant.roles.nominal_model)
+    return {name: value for name, value in plant.parameters.items() if name in names}
+
+
+def model_mismatch(kind: str, plant: PlantSpec, model) -> tuple[str, ...]:
+    """One line per parameter of the plant's own nominal ``model`` that differs from the
+    plant's value (``plant.parameters``, else its model.toml start value): a deliberate
+    nominal-model mismatch, which run, sweep, export and check state."""
+    lines = []
+    for name, default in _model_parameters(kind).items():
+        value, plant_value = getattr(model, name), plant.parameters.get(name, default)
+        if value != plant_value:
+            lines.append(f"controller.model.{name} = {value!r} differs from the plant's "
+                         f"{name} = {plant_value!r} (a nominal-model mismatch)")
+    return tuple(lines)
 
 
 def _nominal_model(read: Reader, table: dict, plant: PlantSpec, folder: Path | None):
-    """The controller's nominal model.
+    """The controller's nominal model and its stated mismatch with the plant.
 
-    With ``controller.model.kind`` given, the ``[controller.model]`` table is the whole
-    model. Without it, the model is the plant's own kind, built from the plant's nominal
-    parameters (:func:`plant_nominal_parameters`) with the table's keys changed.
+    Without ``controller.model.kind``, or with the plant's own kind, the model is the
+    plant's own, built from the plant as the scenario sets it
+    (:func:`plant_nominal_parameters`) with the table's keys changed
+    (:func:`model_mismatch` states each). With another kind, the ``[controller.model]``
+    table is the whole model.
     """
     roles = plant.roles
     model_table = read.table(table.get("model"), "controller.model", None)
@@ -102,12 +137,13 @@ def _nominal_model(read: Reader, table: dict, plant: PlantSpec, folder: Path | N
     kind = model_table.get("kind", roles.nominal_model)
     parameters = {k: v for k, v in model_table.items() if k != "kind"}
     if is_user_model_kind(kind):
-        return user_model(read, kind, parameters, folder)
+        return user_model(read, kind, parameters, folder), ()
     kind = read.choice(model_table, "kind", "controller.model", roles.nominal_model,
                        tuple(MODELS))
-    if "kind" not in model_table:
-        parameters = plant_nominal_parameters(plant) | parameters
-    return _built_in_model(read, kind, parameters)
+    if kind != roles.nominal_model:
+        return _built_in_model(read, kind, parameters), ()
+    model = _built_in_model(read, kind, plant_nominal_parameters(plant) | parameters)
+    return model, model_mismatch(kind, plant, model)
 
 
 def _check_order(read: Reader, table: dict, model, plant: PlantSpec, kind: str) -> int:
@@ -275,7 +311,7 @@ def read_controller(read: Reader, data: dict, plant: PlantSpec,
         raise read.error("controller.kind", f"{kind} reads the plant's velocity: set "
                          "plant.velocity (or plant.derivatives) to the FMU output(s) that "
                          "give it")
-    model = _nominal_model(read, table, plant, folder)
+    model, mismatch = _nominal_model(read, table, plant, folder)
     order = _check_order(read, table, model, plant, kind)
     integrals = read.integer(table, "integrals", "controller",
                              CONTROLLERS[kind].default_integrals(order), range(0, 6))
@@ -291,6 +327,7 @@ def read_controller(read: Reader, data: dict, plant: PlantSpec,
         gains=_gains(read, table, model, order, integrals),
         options=_kind_options(read, table, kind),
         bandwidth=float(bandwidth) if bandwidth is not None else None,
+        model_mismatch=mismatch,
     )
     try:
         Controller.from_spec(spec)

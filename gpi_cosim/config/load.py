@@ -97,8 +97,7 @@ def built_in_roles(model: str) -> PlantRoles:
     loop = loop_roles(model)
     return PlantRoles(input=loop.input, output=loop.output, velocity=loop.velocity,
                       derivatives=loop.derivatives, disturbance=loop.disturbance,
-                      record=loop.record, nominal_model=loop.nominal_model,
-                      nominal_parameters=loop.nominal_parameters)
+                      record=loop.record, nominal_model=loop.nominal_model)
 
 
 #: The built-in plants' roles by name, while :func:`shared_roles` is active.

@@ -150,9 +150,6 @@ class PlantRoles:
         Further outputs recorded in the trace.
     nominal_model : str
         The controller's default nominal model (a key of ``gpi_cosim.models.MODELS``).
-    nominal_parameters : tuple of (str, float)
-        That model's parameters when the scenario gives no ``[controller.model]``: the
-        plant's declared values of the names its ``[loop]`` table lists.
     """
 
     input: str
@@ -162,7 +159,6 @@ class PlantRoles:
     record: tuple[str, ...] = ()
     nominal_model: str = "single_link"
     derivatives: tuple[str, ...] = ()
-    nominal_parameters: tuple[tuple[str, float], ...] = ()
 
     def measured_derivatives(self) -> tuple[tuple[str, str], ...]:
         """``(scenario key, FMU name)`` of each measured derivative y', y'', …, in order."""
@@ -243,6 +239,10 @@ class ControllerSpec:
     bandwidth : float or None
         ``controller.design.bandwidth`` [rad/s], when the design gave it: every tracking
         pole at −bandwidth, and the observers' at −observer_speed · bandwidth.
+    model_mismatch : tuple of str
+        One line per parameter of the plant's own nominal model that the scenario sets
+        apart from the plant's value (``controller.model.m = 0.6 differs from the
+        plant's m = 0.5 (a nominal-model mismatch)``); run, sweep, export and check say them.
     """
 
     kind: str
@@ -254,6 +254,7 @@ class ControllerSpec:
     gains: tuple[float, ...]
     options: dict[str, Any] = field(default_factory=dict)
     bandwidth: float | None = None
+    model_mismatch: tuple[str, ...] = ()
 
     def __getattr__(self, name: str) -> Any:
         """A controller option as an attribute: this kind's value, else the default of

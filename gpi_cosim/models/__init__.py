@@ -2,8 +2,10 @@
 
 ``MODELS`` is the only list of built-in models: ``controller.model.kind`` names one of
 its keys, or a user's ``package.module:Class``. Each model lives in its own module,
-with whatever it alone derives (e.g. the pendulum's flatness-based wheel nominal), and
-names in ``signed_parameters`` the parameters a scenario may set to zero or below.
+stated as expressions (:mod:`gpi_cosim.models.expression`) with whatever it alone
+derives (e.g. the pendulum's flatness-based wheel nominal), takes its parameters, their
+units and defaults from its plant's model.toml (:mod:`gpi_cosim.models.plant_facts`),
+and names in ``signed_parameters`` the parameters a scenario may set to zero or below.
 
 Imports: the model modules of this package only.
 """
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 from gpi_cosim.models.base import NominalModel
 from gpi_cosim.models.dc_motor import DCMotor
+from gpi_cosim.models.expression import ExpressionModel
 from gpi_cosim.models.flexible_joint import FlexibleJoint
 from gpi_cosim.models.inertia_wheel import InertiaWheelPendulum
 from gpi_cosim.models.rigid_inertia import RigidInertia
@@ -28,5 +31,5 @@ MODELS: dict[str, type] = {
     "flexible_joint": FlexibleJoint,
 }
 
-__all__ = ["MODELS", "DCMotor", "FlexibleJoint", "InertiaWheelPendulum", "NominalModel",
+__all__ = ["MODELS", "DCMotor", "ExpressionModel", "FlexibleJoint", "InertiaWheelPendulum", "NominalModel",
            "RigidInertia", "SingleLink"]

@@ -47,6 +47,9 @@ from typing import Any, Protocol, runtime_checkable
 
 #: What a model's input may be; ``fmi.units`` knows their dimensions and SI units.
 INPUT_QUANTITIES = ("torque", "voltage", "force")
+#: The version whose built-in models took their plants' names (a model's
+#: ``renamed_parameters``: ``friction`` is the single link's ``c``).
+RENAMED_IN = "0.3"
 
 #: One row of :meth:`NominalModel.terms`: ``(φ_k(y), dφ_k/dy, …, d^kφ_k/dy^k)``.
 Jet = Sequence[float]

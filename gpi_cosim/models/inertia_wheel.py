@@ -2,87 +2,47 @@
 flatness-based wheel nominal (paper 3.5–3.7), and its model hooks: the wheel nominal
 as derived trace columns, and the wheel-speed panel of ``response.png``.
 
-Imports: models.base.
+Imports: models.base, models.expression.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
-from gpi_cosim.models.base import ResponseStyle, SecondOrder, c_literal
+from gpi_cosim.models.base import ResponseStyle
+from gpi_cosim.models.expression import ExpressionModel
 
 
-@dataclass(frozen=True)
-class InertiaWheelPendulum(SecondOrder):
+class InertiaWheelPendulum(ExpressionModel):
     """Inertia-wheel pendulum (Spong), seen from the pendulum angle θ1 (0 upright).
 
-    ``d11 q1'' + I2 q2'' = m̄ g sin q1 - c1 q1'`` and ``I2 (q1'' + q2'') = τ`` give
-    ``q1'' = (m̄ g sin q1 - c1 q1' - τ) / (d11 - I2)``.
-
-    Parameters
-    ----------
-    m1, m2 : float
-        Pendulum and wheel masses [kg].
-    l1, lc1 : float
-        Pendulum length and its centre-of-mass distance [m].
-    I1, I2 : float
-        Pendulum and wheel inertias [kg·m²].
-    g : float
-        Gravity [m/s²].
-    c1 : float
-        Viscous friction of the pendulum joint [N·m·s/rad].
+    ``d11 q1'' + I2 q2'' = m̄ g sin q1 − c1 q1'`` and ``I2 (q1'' + q2'') = τ`` give
+    ``q1'' = (m̄ g sin q1 − c1 q1' − τ) / (d11 − I2)``, with ``d11 = m1 lc1² + m2 l1² +
+    I1 + I2`` and ``m̄ = m1 lc1 + m2 l1``. The parameters are the plant's
+    (``fmus/InertiaWheelPendulum/model.toml``), under its names; the wheel bearing's
+    friction c2 acts on the wheel speed, which is no function of θ1, so the model has
+    none.
     """
 
-    m1: float = 0.02
-    m2: float = 0.063
-    l1: float = 0.125
-    lc1: float = 0.063
-    I1: float = 47e-6
-    I2: float = 32e-6
-    g: float = 9.8
-    c1: float = 0.0
-
+    plant = "InertiaWheelPendulum"
+    parameters = ("m1", "m2", "l1", "lc1", "I1", "I2", "g", "c1")
     #: Parameters that may be zero or negative; config requires the others to be > 0.
     signed_parameters = ("c1",)
 
-    @property
-    def d11(self) -> float:
-        """Total inertia about the pivot d11 [kg·m²]."""
-        return self.m1 * self.lc1**2 + self.m2 * self.l1**2 + self.I1 + self.I2
-
-    @property
-    def mass_moment(self) -> float:
-        """m̄ = m1 lc1 + m2 l1 [kg·m]."""
-        return self.m1 * self.lc1 + self.m2 * self.l1
-
-    @property
-    def epsilon(self) -> float:
-        """ε = I2 / d11, the paper's dimensionless wheel inertia."""
-        return self.I2 / self.d11
-
-    @property
-    def b(self) -> float:
-        return -1.0 / (self.d11 - self.I2)
-
-    @property
-    def c(self) -> float:
-        return self.c1 / (self.d11 - self.I2)
+    derived = {"d11": "m1 * lc1**2 + m2 * l1**2 + I1 + I2",   # inertia about the pivot [kg·m²]
+               "mass_moment": "m1 * lc1 + m2 * l1",           # m̄ [kg·m]
+               "epsilon": "I2 / d11",                         # the paper's ε [-]
+               "damping_rate": "c1 / (d11 - I2)"}             # [1/s]
+    input_gain = "-1 / (d11 - I2)"
+    phi = ("mass_moment * g * sin(y) / (d11 - I2)", "-damping_rate * y")
 
     @property
     def natural_frequency(self) -> float:
+        """√(m̄ g / d11) [rad/s]."""
         return math.sqrt(self.mass_moment * self.g / self.d11)
-
-    def a(self, y: float) -> float:
-        return self.mass_moment * self.g * math.sin(y) / (self.d11 - self.I2)
-
-    def c_a(self) -> str:
-        """:meth:`a` in C."""
-        return (f"{c_literal(self.mass_moment)} * {c_literal(self.g)} * sin(y) / "
-                f"({c_literal(self.d11)} - {c_literal(self.I2)})")
 
     #: The unit of each column of :meth:`derived_signals` (:func:`wheel_nominal`'s).
     derived_units: ClassVar[dict[str, str]] = {"flat_output": "rad", "wheel_angle_nominal": "rad",

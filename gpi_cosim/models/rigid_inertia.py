@@ -1,18 +1,18 @@
 """A linear drive: an inertia with a viscous damper, for third-party FMUs without gravity.
 
-Imports: models.base.
+It models no built-in plant, so its parameters are stated here (a user's model is
+written the same way): J has no default, since no plant gives one.
+
+Imports: models.expression.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-from gpi_cosim.models.base import SecondOrder
+from gpi_cosim.models.expression import ExpressionModel
 
 
-@dataclass(frozen=True)
-class RigidInertia(SecondOrder):
-    """A linear drive ``J y'' = -c_v y' + k u``: an inertia with a viscous damper.
+class RigidInertia(ExpressionModel):
+    """A linear drive ``J y'' = −c y' + k u``: an inertia with a viscous damper.
 
     It has no gravity and so no natural time scale: ``natural_frequency`` is 1 rad/s,
     which makes normalized-time gains equal physical-time gains.
@@ -21,32 +21,22 @@ class RigidInertia(SecondOrder):
     ----------
     J : float
         Inertia [kg·m²].
-    damping : float
-        Viscous damping c_v [N·m·s/rad].
+    c : float
+        Viscous damping coefficient [N·m·s/rad].
     k : float
         Input gain: torque per unit of the FMU's input [N·m per input unit].
     """
 
-    J: float = 0.01
-    damping: float = 0.0
+    J: float
+    c: float = 0.0
     k: float = 1.0
 
     #: Parameters that may be zero or negative; config requires the others to be > 0.
-    signed_parameters = ("damping", "k")
+    signed_parameters = ("c", "k")
+    #: Parameters of earlier versions, by their new names.
+    renamed_parameters = {"damping": "c"}
 
-    @property
-    def b(self) -> float:
-        return self.k / self.J
-
-    @property
-    def c(self) -> float:
-        return self.damping / self.J
-
+    derived = {"damping_rate": "c / J"}   # c/J [1/s]
+    input_gain = "k / J"
+    phi = ("0", "-damping_rate * y")
     natural_frequency = 1.0
-
-    def a(self, y: float) -> float:
-        return 0.0
-
-    def c_a(self) -> str:
-        """:meth:`a` in C."""
-        return "0.0"

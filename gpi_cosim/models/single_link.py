@@ -1,60 +1,36 @@
-"""The single-link manipulator, seen from its link angle.
+"""The single-link manipulator, seen from its link angle, stated as expressions.
 
-Imports: models.base.
+Imports: models.expression.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
-from gpi_cosim.models.base import SecondOrder, c_literal
+from gpi_cosim.models.expression import ExpressionModel
 
 
-@dataclass(frozen=True)
-class SingleLink(SecondOrder):
-    """Single-link manipulator ``m l² θ'' = m g l sin θ - c_v θ' + T`` (θ = 0 upright).
+class SingleLink(ExpressionModel):
+    """Single-link manipulator ``m l² θ'' = m g l sin θ − c θ' + T`` (θ = 0 upright).
 
-    Parameters
-    ----------
-    m : float
-        Link mass [kg].
-    l : float
-        Link length [m].
-    g : float
-        Gravity [m/s²].
-    friction : float
-        Viscous joint friction c_v [N·m·s/rad].
+    ``θ'' = (g/l) sin θ − (c/(m l²)) θ' + T/(m l²)``: φ_0 = (g/l) sin θ and
+    φ_1 = −(c/(m l²)) θ, b = 1/(m l²). The parameters are the plant's
+    (``fmus/SingleLinkManipulator/model.toml``), under its names.
     """
 
-    m: float = 0.5
-    l: float = 0.4
-    g: float = 9.8
-    friction: float = 0.0
-
+    plant = "SingleLinkManipulator"
+    parameters = ("m", "l", "g", "c")
     #: Parameters that may be zero or negative; config requires the others to be > 0.
-    signed_parameters = ("friction",)
+    signed_parameters = ("c",)
+    #: Parameters of earlier versions, by their new names.
+    renamed_parameters = {"friction": "c"}
 
-    @property
-    def inertia(self) -> float:
-        """Link inertia m l² [kg·m²]."""
-        return self.m * self.l**2
-
-    @property
-    def b(self) -> float:
-        return 1.0 / self.inertia
-
-    @property
-    def c(self) -> float:
-        return self.friction / self.inertia
+    derived = {"inertia": "m * l**2",            # the link's inertia [kg·m²]
+               "damping_rate": "c / inertia"}    # c/(m l²) [1/s]
+    input_gain = "1 / inertia"
+    phi = ("g / l * sin(y)", "-damping_rate * y")
 
     @property
     def natural_frequency(self) -> float:
+        """√(g/l) [rad/s]."""
         return math.sqrt(self.g / self.l)
-
-    def a(self, y: float) -> float:
-        return self.g / self.l * math.sin(y)
-
-    def c_a(self) -> str:
-        """:meth:`a` in C."""
-        return f"{c_literal(self.g)} / {c_literal(self.l)} * sin(y)"

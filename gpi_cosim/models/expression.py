@@ -1,0 +1,314 @@
+"""Nominal models stated once, as expressions: :class:`ExpressionModel`.
+
+A model of ``y^(n) = Σ_k d^k/dt^k φ_k(y) + b u`` (:mod:`gpi_cosim.models.base`) states
+its parameters, the quantities it derives from them, its input gain ``b`` and
+``φ_0 … φ_{n−1}`` as expressions in ``y`` and those names: strings that sympy parses
+with ``evaluate=False``, so that the written order is the order of evaluation
+(``"g / l * sin(y)"`` is ``(g / l) * sin(y)``, left to right). Everything else is
+derived from that one statement (:func:`derivation`):
+
+- ``terms(y)``: each φ_k and its y-derivatives up to k, by ``sympy.diff`` (no
+  hand-written derivatives), rendered as Python source by :mod:`gpi_cosim.codegen` and
+  compiled once per statement, with the parameters and derived quantities as arguments:
+  a sweep builds many models of one class and runs sympy once;
+- ``b`` and the derived quantities (``model.inertia``), evaluated once per model from the
+  same rendered source;
+- ``c_terms()``: the same trees rendered as C, the statements of the export's hook
+  (they set ``jets[k][j]`` from ``double y``), the values as exact literals
+  (:func:`gpi_cosim.models.base.c_literal`). One tree and one operation order in both
+  languages give the same doubles.
+
+A built-in model names its plant (``plant = "SingleLinkManipulator"``) and the
+parameters it takes from that plant's model.toml (``parameters = ("m", "l", "g", "c")``):
+their defaults, units and docstring entries come from there
+(:mod:`gpi_cosim.models.plant_facts`), under the FMU's names. A user's model declares
+its parameters as annotated class attributes with defaults, documented in its numpydoc
+docstring (``m : float`` / ``Link mass [kg].``). Either way the class is made a frozen
+dataclass; its ``derived_signals``, ``response_style`` and ``natural_frequency`` hooks
+are written as before (they are not φ).
+
+Imports: models.base, models.plant_facts, codegen (the renderers); sympy, when a
+statement is first derived.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from gpi_cosim.models.base import ParameterError, c_literal
+
+#: The measured angle's name in every expression [rad].
+ANGLE = "y"
+#: Names an expression may call: sympy's functions of the same names, rendered as C's and
+#: Python's ``<math.h>`` / :mod:`math` functions.
+FUNCTIONS = ("sin", "cos", "tan", "exp", "log", "sqrt", "sinh", "cosh", "tanh", "atan")
+
+
+@dataclass(frozen=True)
+class Statement:
+    """What an expression-defined model states, in the form :func:`derivation` caches.
+
+    Attributes
+    ----------
+    parameters : tuple of str
+        The parameter names, in the order of the model's fields.
+    derived : tuple of (str, str)
+        ``(name, expression)`` in order: each in the parameters and the names before it.
+    input_gain : str
+        The expression of b [rad/s^n per input unit].
+    phi : tuple of str
+        ``φ_0 … φ_{n−1}``, expressions in ``y`` and every name above.
+    """
+
+    parameters: tuple[str, ...]
+    derived: tuple[tuple[str, str], ...]
+    input_gain: str
+    phi: tuple[str, ...]
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The parameters, then the derived quantities: the arguments of ``terms``."""
+        return self.parameters + tuple(name for name, _ in self.derived)
+
+
+@dataclass(frozen=True)
+class Derivation:
+    """A statement's compiled Python and its C, derived once (:func:`derivation`).
+
+    Attributes
+    ----------
+    constants : callable
+        ``constants(*parameters) -> (*derived, b)``, floats.
+    terms : callable
+        ``terms(y, *names) -> ((φ_0,), (φ_1, φ_1'), …)`` for :attr:`Statement.names`.
+    c_jets : tuple of tuple of object
+        ``c_jets[k][j]``: the tree of the j-th y-derivative of φ_k (None where it is 0),
+        for :meth:`c_source`.
+    """
+
+    constants: Any
+    terms: Any
+    c_jets: tuple[tuple[Any, ...], ...]
+
+    def c_source(self, values: dict[str, float]) -> str:
+        """The C statements ``jets[k][j] = …;`` with every name as the literal of
+        ``values[name]`` (the zero entries are left out: the export zeroes the array)."""
+        from gpi_cosim.codegen import render_c
+
+        literals = {name: c_literal(value) for name, value in values.items()}
+        return "".join(f"jets[{k}][{j}] = {render_c(tree, literals)};\n"
+                       for k, row in enumerate(self.c_jets)
+                       for j, tree in enumerate(row) if tree is not None)
+
+
+def _parse(text: str, symbols: dict, where: str):
+    """``text`` as a sympy expression, unevaluated, over ``symbols`` and :data:`FUNCTIONS`."""
+    import sympy
+    from sympy.parsing.sympy_parser import parse_expr
+
+    allowed = {name: getattr(sympy, name) for name in FUNCTIONS} | symbols
+    try:
+        expression = sympy.sympify(text, evaluate=False) if not isinstance(text, str) else \
+            parse_expr(text, local_dict=allowed, global_dict={"Integer": sympy.Integer,
+                                                              "Float": sympy.Float,
+                                                              "Rational": sympy.Rational,
+                                                              "Symbol": sympy.Symbol},
+                       evaluate=False)
+    except Exception as error:  # noqa: BLE001 - sympy's parser raises anything
+        raise ValueError(f"{where}: cannot parse {text!r} ({error})") from None
+    unknown = sorted(str(s) for s in expression.free_symbols if str(s) not in symbols)
+    if unknown:
+        raise ValueError(f"{where}: {text!r} uses {', '.join(unknown)}, which the model "
+                         "does not state (its parameters, derived quantities and y)")
+    return expression
+
+
+def _python_function(name: str, arguments: tuple[str, ...], body: str) -> Any:
+    """Compile ``def name(arguments): body`` with :mod:`math`'s functions in scope."""
+    source = f"def {name}({', '.join(arguments)}):\n{body}"
+    scope = {function: getattr(math, function) for function in FUNCTIONS}
+    exec(compile(source, f"<{name} of an expression model>", "exec"), scope)  # noqa: S102
+    return scope[name]
+
+
+@functools.lru_cache(maxsize=256)
+def derivation(statement: Statement) -> Derivation:
+    """Derive, render and compile ``statement`` (once per statement in a process).
+
+    Raises
+    ------
+    ValueError
+        If an expression does not parse or uses a name the statement does not give.
+    """
+    import sympy
+
+    from gpi_cosim.codegen import from_sympy, render_python
+
+    for name in statement.names:
+        if name == ANGLE or name == "b" or name in FUNCTIONS or not name.isidentifier():
+            raise ValueError(f"{name!r} cannot name a parameter or derived quantity "
+                             f"({ANGLE}, b and {', '.join(FUNCTIONS)} are taken)")
+    symbols = {name: sympy.Symbol(name) for name in statement.parameters}
+    lines = []
+    for name, text in statement.derived + (("b", statement.input_gain),):
+        tree = from_sympy(_parse(text, symbols, name), tuple(symbols))
+        lines.append(f"    {name} = {render_python(tree)}\n")
+        symbols[name] = sympy.Symbol(name)
+    outputs = [name for name, _ in statement.derived] + ["b"]
+    constants = _python_function("constants", statement.parameters,
+                                 "".join(lines) + f"    return ({', '.join(outputs)},)\n")
+    del symbols["b"]
+    angle = sympy.Symbol(ANGLE)
+    names = tuple(symbols) + (ANGLE,)
+    jets = []
+    for k, text in enumerate(statement.phi):
+        phi = _parse(text, symbols | {ANGLE: angle}, f"phi[{k}]")
+        row = [phi] + [sympy.diff(phi, angle, j) for j in range(1, k + 1)]
+        jets.append(tuple(None if sympy.S(e).is_zero else from_sympy(e, names) for e in row))
+    rows = ", ".join("(" + "".join(f"{'0.0' if t is None else render_python(t)}, "
+                                   for t in row) + ")" for row in jets)
+    terms = _python_function("terms", (ANGLE,) + statement.names, f"    return ({rows},)\n")
+    return Derivation(constants=constants, terms=terms, c_jets=tuple(jets))
+
+
+def _docstring_entries(plant: str, names: tuple[str, ...]) -> str:
+    """The numpydoc entries of ``names``, from the plant's model.toml."""
+    from gpi_cosim.models.plant_facts import plant_parameters
+
+    facts = plant_parameters(plant)
+    entries = []
+    for name in names:
+        fact = facts[name]
+        unit = f" [{fact.unit}]" if fact.unit else ""
+        text = fact.description[:1].upper() + fact.description[1:]
+        entries.append(f"    {name} : float\n        {text}{unit}: the plant's {name}.\n")
+    return "".join(entries)
+
+
+def _plant_fields(cls: type) -> None:
+    """Give ``cls`` a float field per name of ``cls.parameters``, defaulting to its
+    plant's start value, and their docstring entries (before its own fields)."""
+    from gpi_cosim.models.plant_facts import plant_parameters
+
+    facts = plant_parameters(cls.plant)
+    missing = [name for name in cls.parameters if name not in facts]
+    if missing:
+        raise TypeError(f"{cls.__name__}: fmus/{cls.plant}/model.toml declares no "
+                        f"parameter {', '.join(missing)} with a start value")
+    own = dict(cls.__dict__.get("__annotations__", {}))
+    cls.__annotations__ = {name: "float" for name in cls.parameters} | own
+    for name in cls.parameters:
+        setattr(cls, name, facts[name].default)
+    doc = (cls.__doc__ or "").rstrip() + "\n"
+    if "Parameters\n" not in doc:
+        doc += "\n    Parameters\n    ----------\n"
+    cls.__doc__ = doc + _docstring_entries(cls.plant, cls.parameters)
+
+
+class ExpressionModel:
+    """Base of the nominal models stated as expressions (see the module).
+
+    A subclass gives, as class attributes:
+
+    - ``derived``: ``{name: expression}``, in order (e.g. ``{"inertia": "m * l**2"}``);
+    - ``input_gain``: the expression of b;
+    - ``phi``: ``(φ_0, …, φ_{n−1})``, expressions in ``y``; n is their number;
+    - ``input_quantity``: ``"torque"`` (the default), ``"voltage"`` or ``"force"``;
+    - ``natural_frequency``: ω0 [rad/s] (a number or a property);
+    - its parameters: for a built-in model ``plant`` and ``parameters`` (names of the
+      plant's model.toml), for a user's annotated class attributes with defaults.
+
+    A model whose statement depends on a discrete field (the DC motor's ``order``)
+    overrides :meth:`expressions`; one that refuses inconsistent parameters overrides
+    :meth:`check` and raises :class:`~gpi_cosim.models.base.ParameterError`.
+    """
+
+    plant: ClassVar[str | None] = None
+    parameters: ClassVar[tuple[str, ...]] = ()
+    derived: ClassVar[dict[str, str]] = {}
+    input_gain: ClassVar[str] = "1"
+    phi: ClassVar[tuple[str, ...]] = ()
+    input_quantity: ClassVar[str] = "torque"
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if cls.__dict__.get("plant"):
+            _plant_fields(cls)
+        if "__annotations__" in cls.__dict__:
+            dataclass(frozen=True)(cls)
+
+    def __post_init__(self):
+        self.check()
+        statement = self.statement()
+        found = derivation(statement)
+        parameters = tuple(getattr(self, name) for name in statement.parameters)
+        try:
+            values = found.constants(*parameters)
+        except ArithmeticError as error:
+            self.degenerate(error)
+            raise
+        derived = values[:-1]
+        object.__setattr__(self, "_derivation", found)
+        object.__setattr__(self, "_names", statement.names)
+        object.__setattr__(self, "_arguments", parameters + derived)
+        object.__setattr__(self, "_values", dict(zip(
+            [name for name, _ in statement.derived] + ["b"], values, strict=True)))
+
+    def __getstate__(self) -> dict:
+        return {field.name: getattr(self, field.name) for field in dataclasses.fields(self)}
+
+    def __setstate__(self, state: dict) -> None:
+        for name, value in state.items():
+            object.__setattr__(self, name, value)
+        self.__post_init__()
+
+    def __getattr__(self, name: str):
+        values = self.__dict__.get("_values") if not name.startswith("_") else None
+        if values is not None and name in values and name != "b":
+            return values[name]
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def check(self) -> None:
+        """Refuse inconsistent parameters (:class:`ParameterError`) before the derived
+        quantities are evaluated; none by default."""
+
+    def degenerate(self, error: ArithmeticError) -> None:
+        """Called when the derived quantities cannot be evaluated (a division by zero):
+        raise a :class:`ParameterError` naming the parameter at fault."""
+        raise ParameterError(self._names_of_fields()[0], f"these parameters make a derived "
+                             f"quantity of {type(self).__name__} undefined ({error})")
+
+    def _names_of_fields(self) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(self))
+
+    def expressions(self) -> tuple[dict[str, str], str, tuple[str, ...]]:
+        """``(derived, input_gain, phi)`` of this model: the class's by default."""
+        return self.derived, self.input_gain, self.phi
+
+    def statement(self) -> Statement:
+        """This model's :class:`Statement`: its parameters are its float fields."""
+        derived, input_gain, phi = self.expressions()
+        parameters = tuple(f.name for f in dataclasses.fields(self) if f.type not in ("int", int))
+        return Statement(parameters, tuple(derived.items()), input_gain, tuple(phi))
+
+    @property
+    def order(self) -> int:
+        """n, the number of φ_k."""
+        return len(self.expressions()[2])
+
+    @property
+    def b(self) -> float:
+        """The input gain [rad/s^n per input unit], from ``input_gain``."""
+        return self._values["b"]
+
+    def terms(self, y: float):
+        """``(φ_k(y), φ_k'(y), …, φ_k^(k)(y))`` for k = 0 … n−1 (the protocol's)."""
+        return self._derivation.terms(y, *self._arguments)
+
+    def c_terms(self) -> str:
+        """:meth:`terms` as C statements that set ``jets[k][j]`` from ``double y``."""
+        return self._derivation.c_source(dict(zip(self._names, self._arguments, strict=True)))

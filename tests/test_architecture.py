@@ -28,9 +28,10 @@ LAYERS = {
     "version": set(),
     "folders": {"errors"},
     "_renamed": set(),
-    "trajectory": set(),
-    "models": {"trajectory"},
-    "control": {"errors", "models"},
+    "codegen": set(),
+    "trajectory": {"codegen"},
+    "models": {"trajectory", "codegen"},
+    "control": {"errors", "models", "codegen", "trajectory"},
     "perturbations": {"errors", "config.reader"},
     "config.reader": {"errors"},
     "fmi": {"errors"},
@@ -45,7 +46,7 @@ LAYERS = {
     "report": {"errors", "config", "config.reader", "sim", "fmi", "batch", "models",
                "control", "perturbations"},
     "export": {"errors", "folders", "config", "sim", "fmi", "models", "control", "trajectory",
-               "perturbations"},
+               "perturbations", "codegen"},
     "cli": None,  # the top: may import anything
 }
 MAX_MODULE_LINES = 600

@@ -30,7 +30,7 @@ LAYERS = {
     "_renamed": set(),
     "codegen": set(),
     "trajectory": {"codegen"},
-    "models": {"trajectory", "codegen"},
+    "models": {"trajectory", "codegen", "fmi"},  # fmi: the plants' model.toml facts
     "control": {"errors", "models", "codegen", "trajectory"},
     "perturbations": {"errors", "config.reader"},
     "config.reader": {"errors"},

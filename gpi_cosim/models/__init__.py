@@ -31,5 +31,5 @@ MODELS: dict[str, type] = {
     "flexible_joint": FlexibleJoint,
 }
 
-__all__ = ["MODELS", "DCMotor", "ExpressionModel", "FlexibleJoint", "InertiaWheelPendulum", "NominalModel",
-           "RigidInertia", "SingleLink"]
+__all__ = ["MODELS", "DCMotor", "ExpressionModel", "FlexibleJoint", "InertiaWheelPendulum",
+           "NominalModel", "RigidInertia", "SingleLink"]

@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -43,9 +42,6 @@ from gpi_cosim.models.base import ParameterError, c_literal
 
 #: The measured angle's name in every expression [rad].
 ANGLE = "y"
-#: Names an expression may call: sympy's functions of the same names, rendered as C's and
-#: Python's ``<math.h>`` / :mod:`math` functions.
-FUNCTIONS = ("sin", "cos", "tan", "exp", "log", "sqrt", "sinh", "cosh", "tanh", "atan")
 
 
 @dataclass(frozen=True)
@@ -77,7 +73,7 @@ class Statement:
 
 @dataclass(frozen=True)
 class Derivation:
-    """A statement's compiled Python and its C, derived once (:func:`derivation`).
+    """A statement's compiled Python and its trees, derived once (:func:`derivation`).
 
     Attributes
     ----------
@@ -85,54 +81,52 @@ class Derivation:
         ``constants(*parameters) -> (*derived, b)``, floats.
     terms : callable
         ``terms(y, *names) -> ((φ_0,), (φ_1, φ_1'), …)`` for :attr:`Statement.names`.
-    c_jets : tuple of tuple of object
-        ``c_jets[k][j]``: the tree of the j-th y-derivative of φ_k (None where it is 0),
-        for :meth:`c_source`.
+    jets : tuple of tuple of Node or None
+        ``jets[k][j]``: the tree of the j-th y-derivative of φ_k, None where it is 0.
     """
 
     constants: Any
     terms: Any
-    c_jets: tuple[tuple[Any, ...], ...]
+    jets: tuple[tuple[Any, ...], ...]
 
     def c_source(self, values: dict[str, float]) -> str:
         """The C statements ``jets[k][j] = …;`` with every name as the literal of
         ``values[name]`` (the zero entries are left out: the export zeroes the array)."""
-        from gpi_cosim.codegen import render_c
+        from gpi_cosim.codegen import c_expression
 
         literals = {name: c_literal(value) for name, value in values.items()}
-        return "".join(f"jets[{k}][{j}] = {render_c(tree, literals)};\n"
-                       for k, row in enumerate(self.c_jets)
+        return "".join(f"jets[{k}][{j}] = {c_expression(tree, literals)};\n"
+                       for k, row in enumerate(self.jets)
                        for j, tree in enumerate(row) if tree is not None)
 
 
-def _parse(text: str, symbols: dict, where: str):
-    """``text`` as a sympy expression, unevaluated, over ``symbols`` and :data:`FUNCTIONS`."""
+def _check_names(statement: Statement) -> None:
+    from gpi_cosim.codegen.expr import FUNCTIONS
+
+    for name in statement.names:
+        if name in (ANGLE, "b") or name in FUNCTIONS or not name.isidentifier():
+            raise ValueError(f"{name!r} cannot name a parameter or derived quantity "
+                             f"({ANGLE}, b and the functions {', '.join(FUNCTIONS)} are taken)")
+
+
+def _jet(text: str, k: int, nodes: dict, where: str) -> tuple:
+    """φ_k as written (:func:`~gpi_cosim.codegen.text.from_text`, the author's order) and
+    its y-derivatives 1 … k by ``sympy.diff`` (in sympy's order), None for a zero."""
     import sympy
-    from sympy.parsing.sympy_parser import parse_expr
 
-    allowed = {name: getattr(sympy, name) for name in FUNCTIONS} | symbols
+    from gpi_cosim.codegen.sympy_bridge import from_sympy, parse
+    from gpi_cosim.codegen.text import from_text
+
+    symbols = {name: sympy.Symbol(name) for name in nodes}
     try:
-        expression = sympy.sympify(text, evaluate=False) if not isinstance(text, str) else \
-            parse_expr(text, local_dict=allowed, global_dict={"Integer": sympy.Integer,
-                                                              "Float": sympy.Float,
-                                                              "Rational": sympy.Rational,
-                                                              "Symbol": sympy.Symbol},
-                       evaluate=False)
-    except Exception as error:  # noqa: BLE001 - sympy's parser raises anything
-        raise ValueError(f"{where}: cannot parse {text!r} ({error})") from None
-    unknown = sorted(str(s) for s in expression.free_symbols if str(s) not in symbols)
-    if unknown:
-        raise ValueError(f"{where}: {text!r} uses {', '.join(unknown)}, which the model "
-                         "does not state (its parameters, derived quantities and y)")
-    return expression
-
-
-def _python_function(name: str, arguments: tuple[str, ...], body: str) -> Any:
-    """Compile ``def name(arguments): body`` with :mod:`math`'s functions in scope."""
-    source = f"def {name}({', '.join(arguments)}):\n{body}"
-    scope = {function: getattr(math, function) for function in FUNCTIONS}
-    exec(compile(source, f"<{name} of an expression model>", "exec"), scope)  # noqa: S102
-    return scope[name]
+        written = from_text(text, nodes)
+        phi = parse(text, symbols)
+        by_symbol = {symbols[name]: node for name, node in nodes.items()}
+        derivatives = [sympy.diff(phi, symbols[ANGLE], j) for j in range(1, k + 1)]
+        return (None if phi.is_zero else written,) + tuple(
+            None if d.is_zero else from_sympy(d, by_symbol) for d in derivatives)
+    except ValueError as error:
+        raise ValueError(f"{where}: {error}") from None
 
 
 @functools.lru_cache(maxsize=256)
@@ -142,37 +136,34 @@ def derivation(statement: Statement) -> Derivation:
     Raises
     ------
     ValueError
-        If an expression does not parse or uses a name the statement does not give.
+        If an expression does not parse, uses a name the statement does not give, or
+        has no exact rendering in both languages.
     """
-    import sympy
+    from gpi_cosim.codegen import name, python_expression
+    from gpi_cosim.codegen.render import compile_python
+    from gpi_cosim.codegen.text import from_text
 
-    from gpi_cosim.codegen import from_sympy, render_python
-
-    for name in statement.names:
-        if name == ANGLE or name == "b" or name in FUNCTIONS or not name.isidentifier():
-            raise ValueError(f"{name!r} cannot name a parameter or derived quantity "
-                             f"({ANGLE}, b and {', '.join(FUNCTIONS)} are taken)")
-    symbols = {name: sympy.Symbol(name) for name in statement.parameters}
+    _check_names(statement)
+    nodes = {parameter: name(parameter) for parameter in statement.parameters}
     lines = []
-    for name, text in statement.derived + (("b", statement.input_gain),):
-        tree = from_sympy(_parse(text, symbols, name), tuple(symbols))
-        lines.append(f"    {name} = {render_python(tree)}\n")
-        symbols[name] = sympy.Symbol(name)
-    outputs = [name for name, _ in statement.derived] + ["b"]
-    constants = _python_function("constants", statement.parameters,
-                                 "".join(lines) + f"    return ({', '.join(outputs)},)\n")
-    del symbols["b"]
-    angle = sympy.Symbol(ANGLE)
-    names = tuple(symbols) + (ANGLE,)
-    jets = []
-    for k, text in enumerate(statement.phi):
-        phi = _parse(text, symbols | {ANGLE: angle}, f"phi[{k}]")
-        row = [phi] + [sympy.diff(phi, angle, j) for j in range(1, k + 1)]
-        jets.append(tuple(None if sympy.S(e).is_zero else from_sympy(e, names) for e in row))
-    rows = ", ".join("(" + "".join(f"{'0.0' if t is None else render_python(t)}, "
-                                   for t in row) + ")" for row in jets)
-    terms = _python_function("terms", (ANGLE,) + statement.names, f"    return ({rows},)\n")
-    return Derivation(constants=constants, terms=terms, c_jets=tuple(jets))
+    for quantity, text in statement.derived + (("b", statement.input_gain),):
+        try:
+            lines.append(f"    {quantity} = {python_expression(from_text(text, nodes))}\n")
+        except ValueError as error:
+            raise ValueError(f"{quantity}: {error}") from None
+        nodes[quantity] = name(quantity)
+    outputs = ", ".join(quantity for quantity, _ in statement.derived + (("b", ""),))
+    constants = compile_python(
+        f"def constants({', '.join(statement.parameters)}):\n{''.join(lines)}"
+        f"    return ({outputs},)\n", "constants", filename="<an expression model>")
+    del nodes["b"]
+    nodes[ANGLE] = name(ANGLE)
+    jets = tuple(_jet(text, k, nodes, f"phi[{k}]") for k, text in enumerate(statement.phi))
+    rows = "".join("(" + "".join(("0.0" if tree is None else python_expression(tree)) + ", "
+                                 for tree in row) + "), " for row in jets)
+    terms = compile_python(f"def terms({', '.join((ANGLE,) + statement.names)}):\n"
+                           f"    return ({rows})\n", "terms", filename="<an expression model>")
+    return Derivation(constants=constants, terms=terms, jets=jets)
 
 
 def _docstring_entries(plant: str, names: tuple[str, ...]) -> str:

@@ -110,7 +110,7 @@ def test_fmi3_is_the_same_controller(exported):
     ("dc_motor_link", {"kind": "observer"}),
     ("flexible_joint", {}),                                  # order 4
     ("flexible_joint", {"kind": "gpi_observer"}),
-    ("paper_single_link", {"model": {"kind": "rigid_inertia", "J": 0.08, "damping": 0.01}}),
+    ("paper_single_link", {"model": {"kind": "rigid_inertia", "J": 0.08, "c": 0.01}}),
 ], ids=["dc_motor", "dc_motor observer", "flexible_joint", "flexible_joint gpi_observer",
         "rigid_inertia"])
 def test_every_built_in_model_exports_the_same_loop(plant_scenario, changes, tmp_path):

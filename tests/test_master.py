@@ -21,11 +21,13 @@ def continuous_loop(s, t_eval):
     k2, k1 = gains[0], gains[1]
     k0 = gains[2] if len(gains) > 2 else 0.0
     params = s.plant.parameters
-    y0 = params.get("theta0", params.get("theta1_0"))
-    v0 = params.get("omega0", params.get("omega1_0", 0.0))
+    single_link = s.plant.model == "SingleLinkManipulator"
+    # the plants' start: hanging down at rest, unless the scenario says otherwise
+    y0 = params.get("theta0" if single_link else "theta1_0", math.pi)
+    v0 = params.get("omega0" if single_link else "omega1_0", 0.0)
     ref = s.reference
     # Plant written from the physical equations, not from gpi_cosim.models.
-    if "theta0" in params:
+    if single_link:
         m, l, g = 0.5, 0.4, 9.8
         drift = lambda y: g / l * math.sin(y)  # noqa: E731
         gain = 1 / (m * l * l)
@@ -34,7 +36,10 @@ def continuous_loop(s, t_eval):
         d11 = m1 * lc1**2 + m2 * l1**2 + I1 + I2
         drift = lambda y: (m1 * lc1 + m2 * l1) * g * math.sin(y) / (d11 - I2)  # noqa: E731
         gain = -1 / (d11 - I2)
-    a_hat, b_hat = model.a, model.b
+    b_hat = model.b
+
+    def a_hat(y):
+        return model.terms(y)[0][0]  # φ_0, the drift a(y)
 
     def torque(t, x):
         y, _, w, integral = x
@@ -160,7 +165,7 @@ def test_observer_baseline_on_the_fmu():
 
 
 def test_viscous_friction_known_to_the_controller_is_compensated():
-    s = scenario("single_link", plant__parameters__c=0.05, controller__model__friction=0.05)
+    s = scenario("single_link", plant__parameters__c=0.05, controller__model__c=0.05)
     m = simulate(s).metrics
     assert m["max_abs_error"] < 5e-3 and m["final_abs_error"] < 1e-4
 

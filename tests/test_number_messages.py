@@ -68,6 +68,7 @@ from gpi_cosim.config.overrides import set_dotted  # noqa: E402
 from gpi_cosim.config.schema import KEY_UNITS, key_limit  # noqa: E402
 from gpi_cosim.errors import GpiCosimError  # noqa: E402
 from gpi_cosim.models import MODELS  # noqa: E402
+from gpi_cosim.models.plant_facts import plant_parameters  # noqa: E402
 
 #: Keys read as TOML integers (the others take floats): sizes in bytes, and these.
 INTEGER_KEYS = ("simulation.substeps", "controller.integrals", "controller.delay",
@@ -88,10 +89,9 @@ def numeric_keys() -> list[str]:
     """Every numeric key: the schema's (units), the nominal model's parameters (its
     dataclass fields), the plant's parameters and the numeric keys without a unit."""
     keys = [key.replace("[]", "[0]") for key in KEY_UNITS if key not in LIST_KEYS]
-    paper = paper_data("single_link")
-    model = MODELS[paper["controller"]["model"]["kind"]]
+    model = MODELS["single_link"]  # the paper scenario's: the plant's own
     keys += [f"controller.model.{name}" for name in model.__dataclass_fields__]
-    keys += [f"plant.parameters.{name}" for name in paper["plant"]["parameters"]]
+    keys += [f"plant.parameters.{name}" for name in plant_parameters("SingleLinkManipulator")]
     return keys + ["events[0].value", "sensor.seed"]
 
 

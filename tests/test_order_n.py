@@ -258,7 +258,8 @@ def test_the_full_and_the_reduced_motor_model_each_hold_where_theory_says():
 
 def test_the_default_model_is_the_plant_as_the_scenario_sets_it():
     """plant.parameters move the plant's own nominal model; a [controller.model] table
-    without kind changes single keys of it; with kind it is the whole model."""
+    without kind, or with the plant's own kind, changes single keys of it (a stated
+    mismatch where they differ from the plant's)."""
     s = scenario("FlexibleJointManipulator", 1e-3, parameters={"K": 96.0})
     assert s.controller.model.K == 96.0 and s.controller.model.I == 0.08
     s = scenario("FlexibleJointManipulator", 1e-3, model={"K": 90.0})
@@ -266,9 +267,13 @@ def test_the_default_model_is_the_plant_as_the_scenario_sets_it():
     mismatch = scenario("FlexibleJointManipulator", 1e-3, parameters={"K": 96.0},
                         model={"K": 100.0})
     assert mismatch.controller.model.K == 100.0
-    s = scenario("DCMotorLink", 1e-3, model={"kind": "dc_motor", "J": 0.01, "R": 1.0,
-                                             "k": 0.5, "order": 2})
-    assert (s.controller.model.m, s.controller.model.order) == (0.0, 2)  # the table alone
+    assert mismatch.controller.model_mismatch == (
+        "controller.model.K = 100.0 differs from the plant's K = 96.0 (a nominal-model "
+        "mismatch)",)
+    s = scenario("DCMotorLink", 1e-3, parameters={"m": 0.25},
+                 model={"kind": "dc_motor", "order": 2})
+    assert (s.controller.model.m, s.controller.model.order) == (0.25, 2)
+    assert s.controller.model_mismatch == ()
 
 
 def test_the_defaults_follow_the_order():
@@ -304,9 +309,9 @@ BAD = [
     ("dc_motor order 5", {"plant": {"model": "DCMotorLink"}, "controller": {
         "model": {"kind": "dc_motor", "J": 0.01, "R": 1, "k": 0.5, "L": 0.04, "order": 5}}},
      r"controller\.model\.order: must be one of \[2, 3\]"),
-    ("order 3 without L", {"plant": {"model": "DCMotorLink"}, "controller": {
-        "model": {"kind": "dc_motor", "J": 0.01, "R": 1, "k": 0.5}}},
-     r"controller\.model\.L: is required for order = 3"),
+    ("no rotor and no link", {"plant": {"model": "DCMotorLink"}, "controller": {
+        "model": {"J": 0.0, "m": 0.0}}},
+     r"controller\.model\.J: J \+ m l² must be > 0"),
     ("measured derivatives missing", {"plant": {"fmu": "x.fmu", "input": "U", "output": "th",
                                                 "velocity": "w"},
                                       "controller": {"kind": "measured_velocity", "model": {

@@ -22,11 +22,34 @@ from gpi_cosim import load_scenario
 from gpi_cosim.cli import main
 from gpi_cosim.errors import ScenarioError
 
+#: A user's model of the 0.2 protocol (a, b, c), which the tests below break in one place.
 GOOD = """
-from gpi_cosim.models.single_link import SingleLink
+import math
+from dataclasses import dataclass
+
+from gpi_cosim.models.base import SecondOrder
 
 
-class Link(SingleLink):
+@dataclass(frozen=True)
+class Pendulum(SecondOrder):
+    m: float
+    l: float
+    g: float
+    c = 0.0
+
+    @property
+    def b(self):
+        return 1.0 / (self.m * self.l * self.l)
+
+    @property
+    def natural_frequency(self):
+        return math.sqrt(self.g / self.l)
+
+    def a(self, y):
+        return self.g / self.l * math.sin(y)
+
+
+class Link(Pendulum):
     pass
 """
 

@@ -64,7 +64,7 @@ CASES = {
                           SINGLE_LINK, SWING, None),
     "fmi3-only-rpm": (("Fmi3OnlyArm", 3),
                       {"input": "u_motor", "output": "angle", "velocity": "speed"},
-                      {**SINGLE_LINK, "friction": 0.01}, SWING, None),
+                      {**SINGLE_LINK, "c": 0.01}, SWING, None),
     "me-only-auto": (("MeOnlyLink", 2), {"input": "tau_motor", "output": "q"},
                      SINGLE_LINK, SWING, None),
     "no-reset-fmi2": (("NoResetLink", 2), {"input": "torque_cmd", "output": "theta_link"},
@@ -73,7 +73,7 @@ CASES = {
                       SINGLE_LINK, SWING, None),
     "linear-drive-rigid-inertia": (
         ("LinearDrive", 2), {"input": "drive_torque", "output": "shaft_angle"},
-        {"kind": "rigid_inertia", "J": 0.01, "damping": 0.05, "k": 1.0}, DRIVE_STEP, PHYSICAL),
+        {"kind": "rigid_inertia", "J": 0.01, "c": 0.05, "k": 1.0}, DRIVE_STEP, PHYSICAL),
     "linear-drive-user-model": (
         ("LinearDrive", 2), {"input": "drive_torque", "output": "shaft_angle"},
         {"kind": "user_models:DampedInertia", "inertia": 0.01, "damping": 0.05, "gear": 1.0,
@@ -120,7 +120,7 @@ def test_a_measured_velocity_in_deg_s_or_rpm_is_converted(name, velocity, test_f
     """The measured-velocity baseline diverges unless deg/s and rpm become rad/s."""
     inputs = {"DegreePendulum": ("M_in", "phi_deg"), "Fmi3OnlyArm": ("u_motor", "angle")}
     version = 3 if name == "Fmi3OnlyArm" else 2
-    model = {**SINGLE_LINK, "friction": 0.01} if name == "Fmi3OnlyArm" else SINGLE_LINK
+    model = {**SINGLE_LINK, "c": 0.01} if name == "Fmi3OnlyArm" else SINGLE_LINK
     u, y = inputs[name]
     path = write_scenario(tmp_path, test_fmus[name][version],
                           {"input": u, "output": y, "velocity": velocity}, model, SWING,
@@ -199,7 +199,7 @@ def test_an_input_that_is_not_an_input(test_fmus, tmp_path, capfd):  # noqa: F81
 def test_an_incompatible_unit(test_fmus, tmp_path, capfd):  # noqa: F811
     path = write_scenario(tmp_path, test_fmus["LinearDrive"][2],
                           {"input": "drive_torque", "output": "carriage_position"},
-                          {"kind": "rigid_inertia", "J": 0.01, "damping": 0.05}, DRIVE_STEP)
+                          {"kind": "rigid_inertia", "J": 0.01, "c": 0.05}, DRIVE_STEP)
     line = run_cli(path, tmp_path, capfd)
     assert str(path) in line and "plant.output" in line and "carriage_position" in line
     assert "'m'" in line and "angle" in line and "rad" in line

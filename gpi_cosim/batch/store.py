@@ -3,7 +3,8 @@
 A store is one folder ``DIR``::
 
     DIR/manifest.json    gpi-cosim's version, scenario sha256, FMU sha256s, package
-                         versions, number of runs, every column's unit
+                         versions, number of runs, every column's unit, the stated
+                         nominal-model mismatch (``model_mismatch``, one line a parameter)
     DIR/journal.jsonl    one JSON line per finished run, appended and flushed as it ends;
                          it also holds ``_wall_time`` [s], ``_worker`` (pid) and
                          ``_plant_dir``, which vary between executions and so are kept
@@ -128,6 +129,7 @@ def build_manifest(plan, fmus: list[Path]) -> dict:
         "keys": list(plan.keys),
         "column_types": dict(plan.column_types),
         "units": column_units(scenario, plan.keys),
+        "model_mismatch": list(scenario.controller.model_mismatch),
     }
 
 

@@ -64,9 +64,10 @@ def scenario_warnings(scenario, command: str = "run") -> list[str]:
     list of str
         One line each: a ``[sweep]`` that ``command`` does not run; a run that stops
         before the reference's maneuver ends (``simulation.stop_time`` <
-        ``reference.t_end``), so it is judged mid-maneuver.
+        ``reference.t_end``), so it is judged mid-maneuver; each parameter of the
+        nominal model set apart from the plant's (a deliberate model mismatch, stated).
     """
-    lines = []
+    lines = [f"{scenario.source}: {line}" for line in scenario.controller.model_mismatch]
     if scenario.sweep and command in ("run", "export"):
         lines.append(f"{scenario.source}: this scenario has a sweep; `gpi-cosim sweep "
                      f"{scenario.source}` runs it (`{command}` uses the scenario without it)")

@@ -184,8 +184,8 @@ def toml_value(value) -> str:
 
     Examples
     --------
-    >>> toml_value({"theta0": "pi", "m": 0.5})
-    '{theta0 = "pi", m = 0.5}'
+    >>> toml_value({"theta0": "pi", "m": 0.75})
+    '{theta0 = "pi", m = 0.75}'
     """
     if isinstance(value, dict):
         return "{" + ", ".join(f"{json.dumps(k) if not k.isidentifier() else k} = "

@@ -241,8 +241,8 @@ class ControllerSpec:
         pole at −bandwidth, and the observers' at −observer_speed · bandwidth.
     model_mismatch : tuple of str
         One line per parameter of the plant's own nominal model that the scenario sets
-        apart from the plant's value (``controller.model.m = 0.6 differs from the
-        plant's m = 0.5 (a nominal-model mismatch)``); run, sweep, export and check say them.
+        apart from the plant's value (``controller.model.K = 90.0 differs from the
+        plant's K = 96.0 (a nominal-model mismatch)``); run, sweep, export and check say them.
     """
 
     kind: str

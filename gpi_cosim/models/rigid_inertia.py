@@ -1,7 +1,7 @@
 """A linear drive: an inertia with a viscous damper, for third-party FMUs without gravity.
 
 It models no built-in plant, so its parameters are stated here (a user's model is
-written the same way): J has no default, since no plant gives one.
+written the same way): J and c have no default, since no plant gives them.
 
 Imports: models.expression.
 """
@@ -28,7 +28,7 @@ class RigidInertia(ExpressionModel):
     """
 
     J: float
-    c: float = 0.0
+    c: float
     k: float = 1.0
 
     #: Parameters that may be zero or negative; config requires the others to be > 0.

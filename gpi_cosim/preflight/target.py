@@ -109,7 +109,8 @@ def _check_target(path: Path, extra: dict) -> CheckReport:
         return check_system(scenario, str(path), extra)
     fmu = spec.fmu if spec.fmu is not None else fmu_path(spec.model, spec.fmi_version)
     report = check_fmu(fmu, _scenario_options(scenario, extra), target=str(path))
-    return replace(report, target=str(path))
+    return replace(report, target=str(path),
+                   summary=report.summary + scenario.controller.model_mismatch)
 
 
 def _looks_like_scenario(path: Path) -> bool:

@@ -7,7 +7,7 @@
     name = "motor"
     model = "DCMotorElectrics"        # a built-in plant, or fmu = "plants/motor.fmu"
     implementation = "any"            # "cs", "me" or "any" (the default)
-    parameters = { R = 1.0 }          # bindings, in the FMU's units
+    parameters = { R = 1.5 }          # bindings, in the FMU's units
 
     [[plant.connections]]
     from = "arm.omega"                # component.variable

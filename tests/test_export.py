@@ -179,9 +179,8 @@ def _one_line_exit_2(argv, capsys) -> str:
 
 def test_a_users_model_without_c_is_one_line(tmp_path, capsys):
     case = tmp_path / "user.toml"
-    case.write_text((SCENARIOS / "paper_single_link.toml").read_text().replace(
-        'kind = "single_link"\nm = 0.5\nl = 0.4\ng = 9.8\n',
-        'kind = "user_models:DampedInertia"\ninertia = 0.08\n', 1))
+    case.write_text((SCENARIOS / "paper_single_link.toml").read_text() +
+                    '\n[controller.model]\nkind = "user_models:DampedInertia"\ninertia = 0.08\n')
     (tmp_path / "user_models.py").write_text((Path(__file__).parent / "user_models.py")
                                              .read_text())
     err = _one_line_exit_2(["export", str(case), "--out", str(tmp_path / "c.fmu")], capsys)

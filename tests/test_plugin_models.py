@@ -275,3 +275,26 @@ def test_the_checking_process_loads_each_model_once_and_passes_errors_on(tmp_pat
         assert "SystemExit" in str(raised.value)
     assert ISOLATION.get() is None and checker.child is None
     assert type(first.controller.model).__name__ == "Link"
+
+
+def test_a_users_expression_model_exports_with_no_c_written(tmp_path, monkeypatch):
+    """tests/user_models.py's CrankDrive states only its expressions; its controller FMU,
+    whose C terms are rendered from them, closes the same loop as its Python twin."""
+    from pathlib import Path
+
+    from gpi_cosim.export import export_controller
+    from gpi_cosim.export.fmu_controller import compare_loops
+
+    monkeypatch.syspath_prepend(str(Path(__file__).parent))
+    from user_models import CrankDrive
+
+    assert "c_terms" not in vars(CrankDrive) and "terms" not in vars(CrankDrive)
+    # DCMotorLink's motor and link, in the crank's names: the model is the plant
+    crank = {"J": 0.01, "M": 0.5, "r": 0.4, "R": 1.0, "L": 0.04, "k": 0.5, "d": 0.0, "g": 9.8}
+    data = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" /
+                         "dc_motor_link.toml").data
+    data["controller"]["model"] = {"kind": "user_models:CrankDrive", **crank}
+    data["simulation"]["stop_time"] = 2.0
+    case = load_scenario(data)
+    fmu = export_controller(case, tmp_path / "crank.fmu")
+    assert compare_loops(case, fmu)["output"] == 0.0

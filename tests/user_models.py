@@ -2,7 +2,10 @@
 
 A scenario names one by import path, ``controller.model.kind = "user_models:VoltageDrive"``,
 and gives its constructor's keyword arguments beside ``kind``; gpi-cosim imports the
-module from ``sys.path`` or from the scenario's folder. A model of order n,
+module from ``sys.path`` or from the scenario's folder. The short way states the model
+as expressions (:class:`CrankDrive`, an :class:`~gpi_cosim.models.ExpressionModel`):
+its ``terms``, their derivatives and the C for ``gpi-cosim export`` are derived. A model
+of order n, written by hand,
 ``y^(n) = Σ_k d^k/dt^k φ_k(y) + b u``, states ``order``, ``input_quantity``, ``b``,
 ``natural_frequency`` and ``terms(y)`` (:class:`VoltageDrive`, order 3). A second-order
 model may keep the shorter protocol ``y'' = a(y) − c y' + b u``: ``b``, ``c``,
@@ -11,7 +14,65 @@ model may keep the shorter protocol ``y'' = a(y) − c y' + b u``: ``b``, ``c``,
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+
+from gpi_cosim.models import ExpressionModel
+
+
+class CrankDrive(ExpressionModel):
+    """A voltage-driven motor turning a crank that carries a load: order 3.
+
+    The load M at radius r on the shaft gives a gravity torque M g r sin θ (θ = 0 up),
+    so ``Jt θ'' = M g r sin θ − d θ' + k i`` with ``Jt = J + M r²`` and
+    ``L i' = U − R i − k θ'``. Seen from θ, φ_0 = (R/L)(M g r/Jt) sin θ,
+    φ_1 = (M g r/Jt) sin θ − (R d + k²)/(L Jt) θ, φ_2 = −(d/Jt + R/L) θ and
+    b = k/(L Jt): written once below, exported with no C by hand.
+
+    Parameters
+    ----------
+    J : float
+        Rotor inertia [kg·m²].
+    M : float
+        Load mass [kg].
+    r : float
+        Crank radius [m].
+    R : float
+        Armature resistance [Ω].
+    L : float
+        Armature inductance [H].
+    k : float
+        Torque (and back-emf) constant [N·m/A].
+    d : float
+        Viscous friction [N·m·s/rad].
+    g : float
+        Gravity [m/s²].
+    """
+
+    J: float = 0.02
+    M: float = 1.0
+    r: float = 0.1
+    R: float = 2.0
+    L: float = 0.01
+    k: float = 0.6
+    d: float = 0.001
+    g: float = 9.81
+
+    input_quantity = "voltage"
+    derived = {"inertia": "J + M * r**2",
+               "weight": "M * g * r / inertia",
+               "velocity_rate": "(R * d + k**2) / (L * inertia)",
+               "acceleration_rate": "d / inertia + R / L"}
+    input_gain = "k / (L * inertia)"
+    phi = ("R / L * weight * sin(y)",
+           "weight * sin(y) - velocity_rate * y",
+           "-acceleration_rate * y")
+
+    @property
+    def natural_frequency(self) -> float:
+        """√(M g r / Jt) [rad/s]."""
+        return math.sqrt(self.weight)
+
 
 
 @dataclass(frozen=True)

@@ -45,6 +45,9 @@ markdown_extensions:
   - pymdownx.highlight
   - pymdownx.superfences
   - pymdownx.details
+  - pymdownx.snippets:  # docs/examples/*.py shown as they are (and tested as they are)
+      base_path: [.]
+      check_paths: true
 
 # Tutorials first, then reference, then explanation (Diátaxis). Every task is at most
 # two clicks deep: tests/test_docs_pages.py checks it.

@@ -9,7 +9,11 @@ with s = (t − t1)/(t2 − t1) clipped to [0, 1]. Its derivative factors as
 C⁴ (:data:`SMOOTH_STEP_SMOOTHNESS`), and serves plants of order n ≤ 4, whose controllers
 need y*, …, y*^(n). Its fifth derivative jumps at both ends.
 
-Imports: nothing of gpi_cosim.
+The step is plain arithmetic on its arguments (:mod:`gpi_cosim.codegen`): the loop
+evaluates it on a NumPy time grid, and an exported controller FMU runs the same
+operations, traced into C.
+
+Imports: codegen.
 """
 
 from __future__ import annotations
@@ -17,6 +21,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from gpi_cosim.codegen import clip, power, select
+from gpi_cosim.codegen.expr import traced
 
 #: Coefficients of φ(s), lowest power first.
 SMOOTH_STEP_COEFFICIENTS = (0, 0, 0, 0, 0, 252, -1050, 1800, -1575, 700, -126)
@@ -49,26 +56,35 @@ def smooth_step(t, t_start: float, t_end: float, order: int = 2):
     [0.623046875, 1.23046875, -1.23046875]
     """
     duration = t_end - t_start
-    s = np.clip((np.asarray(t, dtype=float) - t_start) / duration, 0.0, 1.0)
-    # Integer powers by products, not NumPy's power: its SIMD pow differs from the C
-    # library's in the last bit on some CPUs, and the exported controller FMU
-    # (fmus/controller/gpi_controller.c) must compute the same bits in C.
+    if not traced(t, t_start, t_end):
+        t = np.asarray(t, dtype=float)
+    s = clip((t - t_start) / duration, 0.0, 1.0)
+    # Integer powers by products (codegen.power): the C library's pow differs from a
+    # product in the last bit for some doubles, and NumPy's SIMD pow from both.
     s2, rest = s * s, 1 - s
     s3, s4, rest2 = s2 * s, s2 * s2, rest * rest
     rest4 = rest2 * rest2
     phi = s4 * s * (252 + s * (-1050 + s * (1800 + s * (-1575 + s * (700 - 126 * s)))))
     dphi = 1260 * s4 * (rest4 * rest) / duration
-    ddphi = 1260 * s3 * rest4 * (4 - 9 * s) / duration**2
+    ddphi = 1260 * s3 * rest4 * (4 - 9 * s) / power(duration, 2)
     values = [phi, dphi, ddphi][:order + 1]
-    if order > 2:
-        from numpy.polynomial import polynomial
-
-        inside = (s > 0.0) & (s < 1.0)
-        coefficients = np.asarray(SMOOTH_STEP_COEFFICIENTS, dtype=float)
-        for j in range(3, order + 1):
-            derivative = polynomial.polyval(s, polynomial.polyder(coefficients, j))
-            values.append(np.where(inside, derivative, 0.0) / duration**j)
+    for j in range(3, order + 1):
+        # d^j φ/ds^j by Horner's rule, lowest power first (as numpy.polynomial's polyval)
+        coefficients = _derivative_coefficients(j)
+        derivative = coefficients[-1]
+        for c in reversed(coefficients[:-1]):
+            derivative = c + derivative * s
+        inside = select(s > 0.0, select(s < 1.0, derivative, 0.0), 0.0)
+        values.append(inside / power(duration, j))
     return tuple(values)
+
+
+def _derivative_coefficients(j: int) -> list[float]:
+    """The coefficients of d^j φ/ds^j, lowest power first."""
+    from numpy.polynomial import polynomial
+
+    return [float(c) for c in
+            polynomial.polyder(np.asarray(SMOOTH_STEP_COEFFICIENTS, dtype=float), j)]
 
 
 @dataclass(frozen=True)

@@ -180,7 +180,7 @@ def test_saturation_clips_and_counts_and_freezes_the_integral():
     u = controller.step(1.0, None, (0.0, 0.0, 0.0))
     assert u == -1.0 and controller.saturated and controller.saturated_steps == 1
     controller.step(1.0, None, (0.0, 0.0, 0.0))
-    assert controller._error_integrals == (0.0,)  # frozen while saturated
+    assert controller.memory().integral == 0.0  # frozen while saturated
 
 
 def test_one_sample_delay_applies_the_previous_command():
@@ -314,8 +314,8 @@ def test_a_new_kind_needs_only_its_class_and_a_registry_line(monkeypatch):
             self.gain = gain
             super().__init__(model, gains, options)
 
-        def _rates(self, y, measured, jets):
-            return (self.gain,)
+        def derivative_estimates(self, memory, inputs, phase):
+            return [self.gain * 1.0]
 
     monkeypatch.setitem(CONTROLLERS, "toy", Toy)
     assert Controller.from_spec(scenario_with({"kind": "toy"}).controller).gain == 2.0

@@ -183,6 +183,11 @@ def c_expression(node: Node, spell: Spelling = None) -> str:
     return _Printer("c", spell, {}).text(node)
 
 
+def c_number(value: float) -> str:
+    """A double as a C literal that reads back to the same double."""
+    return _number(float(value), "c")
+
+
 def compile_python(source: str, function: str, namespace: Mapping[str, object] | None = None,
                    filename: str = "<gpi_cosim.codegen>"):
     """The function ``function`` that ``source`` (our own generated text) defines, with the

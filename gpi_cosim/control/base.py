@@ -1,18 +1,26 @@
 """The controller base class: sample time, saturation, delay, counters and reset.
 
 A controller is a small class in the pattern of scipy's ``OdeSolver``: this base owns
-what every sampled controller shares, and a subclass writes one method,
-``_command(y, measured, reference) -> input``, that computes the unsaturated input
-(a torque, a voltage or a force: the nominal model's input quantity) at a sample from
-its own state. The arithmetic of each law is a pure function beside
-its class, tested without any FMU.
+what every sampled controller shares (saturation, delay, counters, reset), and a kind
+writes its sample once, as plain arithmetic on its memory (:mod:`gpi_cosim.control.law`):
+
+- :meth:`Controller.memory_layout`: the slots its state needs between samples;
+- :attr:`Controller.phases`: how many start-up samples have a law of their own;
+- :meth:`Controller.command`: the unsaturated input (a torque, a voltage or a force:
+  the nominal model's input quantity) and the estimates, from the memory and the inputs;
+- :attr:`Controller.extra_outputs`: estimates beyond the velocity, with their units.
+
+That law is traced once per kind and configuration into generated Python, which
+:meth:`Controller.step` runs, and into the exported FMU's C: a kind written this way is
+exportable with nothing more. The arithmetic of each law is a pure function beside its
+class, tested without any FMU.
 
 A kind declares its own keys of the scenario's ``[controller]`` table in
 :attr:`Controller.scenario_options` (:class:`ScenarioOption`: default, allowed values,
 unit, doc), and :meth:`Controller.from_spec` builds the kind a validated controller
 spec names, through the registry ``gpi_cosim.control.CONTROLLERS``.
 
-Imports: nothing of gpi_cosim (the spec :meth:`Controller.from_spec` reads is duck-typed,
+Imports: codegen, control.law (the spec :meth:`Controller.from_spec` reads is duck-typed,
 so that control stays below config).
 """
 
@@ -23,6 +31,9 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
+
+from gpi_cosim.codegen import clip, select
+from gpi_cosim.control.law import LawInputs, LawProgram, Memory, Phase, symbolic_inputs
 
 
 @dataclass(frozen=True)
@@ -101,6 +112,8 @@ class Controller(abc.ABC):
     velocity_estimate : float
         The controller's latest angular-velocity estimate ŷ' [rad/s], recorded in
         traces.
+    estimates : dict of str to float
+        The latest value of each of :attr:`extra_outputs`.
     """
 
     #: Whether :meth:`step` needs the measured derivatives of the angle (only the ideal
@@ -114,11 +127,19 @@ class Controller(abc.ABC):
     #: ``controller.kind`` -> class, which :meth:`from_spec` dispatches through;
     #: :mod:`gpi_cosim.control` sets it to its ``CONTROLLERS``.
     registry: ClassVar[Mapping[str, type[Controller]]] = {}
+    #: Start-up samples with a law of their own: sample k runs phase min(k, phases − 1).
+    phases = 1
+    #: The outputs after the input and the velocity estimate: ``(name, unit, doc)``;
+    #: the unit may name the model's order n as ``{n}`` (e.g. ``"rad/s{n}"``).
+    extra_outputs: ClassVar[tuple[tuple[str, str, str], ...]] = ()
+    #: ``L``, the kind's constant vector in the law (the observer gain); a constant of
+    #: the generated C.
+    constants: tuple[float, ...] = ()
 
     def __init__(self, options: ControllerOptions):
         self.options = options
         self.sample_period = options.sample_period
-        self._limits, self._delay = options.torque_limits, options.delay  # read per sample
+        self._limits, self._delay = options.torque_limits, options.delay
         self.reset()
 
     @classmethod
@@ -202,16 +223,82 @@ class Controller(abc.ABC):
         self.applied = 0.0
         self.saturated = False
         self.velocity_estimate = 0.0
-        self._pending = 0.0
-        self._reset()
+        self.estimates = {output: 0.0 for output, _, _ in self.extra_outputs}
+        self._memory = (0.0,) * sum(size for _, size in self.memory_layout())
 
-    def _reset(self) -> None:  # noqa: B027 - optional hook, empty by default
-        """Reset the subclass's own state."""
+    def memory_layout(self) -> list[tuple[str, int]]:
+        """The memory's slots, ``(name, size)`` in order; a kind adds its own after these.
+
+        ``applied``: the input applied over the interval that ends at this sample;
+        ``saturated``: 1.0 if the last command was clipped; ``pending``: the command
+        held back by a one-sample delay.
+        """
+        return [("applied", 1), ("saturated", 1), ("pending", 1)]
+
+    def memory(self) -> Memory:
+        """The memory after the last sample, by slot (floats)."""
+        return Memory(self.memory_layout(), self._memory)
+
+    def law(self, memory: Memory, inputs: LawInputs, phase: int) -> list:
+        """One sample: the memory updated in place, the outputs returned.
+
+        The command of :meth:`command` clipped to the input limits, held back one
+        sample with a delay; ``[u, velocity estimate, *extra outputs]``. Plain
+        arithmetic: run on floats or traced (:mod:`gpi_cosim.control.law`).
+        """
+        command, estimates = self.command(memory, inputs, phase)
+        clipped = clip(command, inputs.low, inputs.high)
+        memory.saturated = select(clipped != command, 1.0, 0.0)
+        if self._delay:
+            clipped, memory.pending = memory.pending, clipped
+        memory.applied = clipped
+        return [clipped, *estimates]
 
     @abc.abstractmethod
-    def _command(self, y: float, measured: Sequence[float] | None,
-                 reference: Sequence[float]) -> float:
-        """Unsaturated input at this sample; see :meth:`step`."""
+    def command(self, memory: Memory, inputs: LawInputs, phase: int) -> tuple[Any, list]:
+        """The unsaturated input at this sample and the estimates
+        ``[velocity, *extra outputs]``, the memory updated in place."""
+
+    def law_inputs(self) -> tuple[int, int]:
+        """``(measured derivatives, gains)`` the law reads: the sizes of ``d`` and ``g``."""
+        return 0, 0
+
+    def trace(self) -> LawProgram:
+        """The law in each phase, on symbols: what the generated Python and C compute."""
+        layout = self.memory_layout()
+        measured, gains = self.law_inputs()
+        phases = []
+        for phase in range(self.phases):
+            inputs = symbolic_inputs(getattr(self, "order", 1), measured,
+                                     self.reference_order, gains, len(self.constants))
+            from gpi_cosim.codegen import name
+
+            memory = Memory(layout, [name(f"m[{i}]") for i in range(_size(layout))])
+            outputs = self.law(memory, inputs, phase)
+            phases.append(Phase(memory.flat(), outputs))
+        return LawProgram(phases, layout)
+
+    def law_key(self) -> tuple:
+        """What the traced law depends on besides its run-time arguments (the gains, the
+        limits, b, ``L``, the model's terms): the kind, the delay and every public
+        attribute that is a number, a word or a tuple of them (the order, the sample
+        period, the rule, …). A kind whose law depends on anything else overrides this.
+        """
+        plain = tuple(sorted((key, value) for key, value in vars(self).items()
+                             if not key.startswith("_") and key not in _RUNTIME and
+                             _is_plain(value)))
+        return (type(self), self._delay, plain)
+
+    @property
+    def law_program(self) -> LawProgram:
+        """The traced law of this controller (shared by every controller of its
+        :meth:`law_key`)."""
+        return _law_program(self)
+
+    def _arguments(self) -> tuple:
+        """``(g, low, high, b, L, terms)`` of the generated phases."""
+        low, high = self._limits
+        return (), low, high, 1.0, self.constants, _no_terms
 
     def step(self, y: float, measured: Sequence[float] | None,
              reference: Sequence[float]) -> float:
@@ -232,13 +319,65 @@ class Controller(abc.ABC):
         float
             The applied input (N·m, V or N), after saturation and delay.
         """
-        command = self._command(y, measured, reference)
-        low, high = self._limits
-        clipped = low if command < low else (high if command > high else command)
-        self.saturated = clipped != command
+        try:
+            runs, arguments = self._runs
+        except AttributeError:  # the first step of this controller
+            runs = self.law_program.run
+            self._runs = runs, arguments = runs, self._arguments()
+            self._saturated_slot = _slot_index(self.memory_layout(), "saturated")
+        self._memory, outputs = runs[min(self.steps, len(runs) - 1)](
+            self._memory, y, measured, reference, *arguments)
+        u = outputs[0]
+        self.saturated = self._memory[self._saturated_slot] != 0.0
         self.saturated_steps += self.saturated
-        if self._delay:
-            clipped, self._pending = self._pending, clipped
-        self.applied = clipped
+        self.applied = u
+        self.velocity_estimate = outputs[1]
+        if self.extra_outputs:
+            self.estimates = {output: value for (output, _, _), value in
+                              zip(self.extra_outputs, outputs[2:], strict=True)}
         self.steps += 1
-        return clipped
+        return u
+
+
+def _no_terms(y):
+    return ()
+
+
+#: Attributes that are run-time state or arguments, not configuration of the law.
+_RUNTIME = frozenset({"gains", "constants", "steps", "saturated_steps", "applied", "saturated",
+                      "velocity_estimate", "estimates", "options"})
+
+
+def _is_plain(value) -> bool:
+    if isinstance(value, tuple):
+        return all(_is_plain(v) for v in value)
+    return value is None or isinstance(value, (bool, int, float, complex, str))
+
+
+def _size(layout) -> int:
+    return sum(size for _, size in layout)
+
+
+def _slot_index(layout, slot: str) -> int:
+    at = 0
+    for name, size in layout:
+        if name == slot:
+            return at
+        at += size
+    raise ValueError(f"no slot {slot!r}")
+
+
+def _law_program(controller: Controller) -> LawProgram:
+    """The controller's traced law, shared by every controller of the same configuration
+    (:meth:`Controller.law_key`)."""
+    key = controller.law_key()
+    program = _PROGRAMS.get(key)
+    if program is None:
+        program = _PROGRAMS[key] = controller.trace()
+        if len(_PROGRAMS) > 256:
+            _PROGRAMS.pop(next(iter(_PROGRAMS)))
+    return program
+
+
+#: Traced laws by :meth:`Controller.law_key`.
+_PROGRAMS: dict[tuple, LawProgram] = {}

@@ -18,7 +18,7 @@ Imports: control.linearizing.
 
 from __future__ import annotations
 
-from gpi_cosim.control.linearizing import LinearizingController
+from gpi_cosim.control.linearizing import LinearizingController, _as_list
 
 
 class MeasuredVelocityController(LinearizingController):
@@ -31,8 +31,8 @@ class MeasuredVelocityController(LinearizingController):
         """None of the constructor's refusals depends on the gains' values."""
         return ()
 
-    def _rates(self, y, measured, jets):
-        return measured
+    def derivative_estimates(self, memory, inputs, phase):
+        return list(inputs.measured)
 
 
 class BackwardDifferenceController(LinearizingController):
@@ -48,17 +48,22 @@ class BackwardDifferenceController(LinearizingController):
         """None of the constructor's refusals depends on the gains' values."""
         return ()
 
-    def _reset(self) -> None:
-        super()._reset()
-        self._history: list[float] = []
+    @property
+    def phases(self) -> int:
+        """Samples 0 … n − 2 have fewer than n angles to difference; then every sample."""
+        return max(self.order, 2)
 
-    def _rates(self, y, measured, jets):
-        history = [y, *self._history][:self.order]
-        self._history = history
-        h = self.sample_period
-        rates = []
-        differences = history
-        for i in range(1, self.order):
+    def estimator_layout(self) -> list[tuple[str, int]]:
+        """The last n angles ``history``, newest first."""
+        return [("history", self.order)]
+
+    def derivative_estimates(self, memory, inputs, phase):
+        n, h = self.order, self.sample_period
+        kept = min(phase, n - 1)  # angles of earlier samples, up to n − 1
+        history = [inputs.y, *_as_list(memory.history)[:kept]]
+        memory.history = history + [0.0] * (n - len(history))
+        rates, differences = [], history
+        for i in range(1, n):
             if len(differences) < 2:
                 rates.append(0.0)
                 continue

@@ -26,8 +26,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from gpi_cosim.control.base import ControllerOptions, ScenarioOption
-from gpi_cosim.control.linearizing import LinearizingController
-from gpi_cosim.control.structural import RULES, Chain, rest_state
+from gpi_cosim.control.linearizing import LinearizingController, _as_list
+from gpi_cosim.control.structural import RULES, Chain, derivatives, rest_state
 from gpi_cosim.models import NominalModel
 
 #: The reconstructors: how the chain integrates over a sample; ``"auto"`` is the
@@ -84,18 +84,24 @@ class GPIController(LinearizingController):
         self.reconstructor = rule
         self.chain = Chain(self.order, options.sample_period, rule, first=1)
 
-    def _reset(self) -> None:
-        super()._reset()
-        self._zeta: list[float] = []
-        self._before = self._older = None
+    #: Sample 0 starts the chain at rest, sample 1 has no sample before the last one.
+    phases = 3
 
-    def _rates(self, y, measured, jets):
+    def estimator_layout(self) -> list[tuple[str, int]]:
+        """The chain ``zeta`` (n states) and the forcing φ_k(y) at the last sample and the
+        one before (``phi_before``, ``phi_older``)."""
+        n = self.order
+        return [("zeta", n), ("phi_before", n), ("phi_older", n)]
+
+    def derivative_estimates(self, memory, inputs, phase):
         """The chain advanced from the previous sample, started at rest at y(0)."""
-        if self.steps:
-            self._zeta = self.chain.advance(self._zeta, self._before, jets,
-                                            self._b * self.applied, self._older)
-            self._older = self._before
+        jets, phi = inputs.jets, [jet[0] for jet in inputs.jets]
+        if phase:
+            zeta = self.chain.step(_as_list(memory.zeta), _as_list(memory.phi_before), phi,
+                                   inputs.b * memory.applied,
+                                   _as_list(memory.phi_older) if phase >= 2 else None)
+            memory.phi_older = memory.phi_before
         else:
-            self._zeta = rest_state(y, jets)
-        self._before = jets
-        return self.chain.rates(self._zeta, jets)
+            zeta = rest_state(inputs.y, jets)
+        memory.zeta, memory.phi_before = zeta, phi
+        return derivatives(zeta, jets)

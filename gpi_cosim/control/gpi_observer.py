@@ -32,7 +32,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from gpi_cosim.control.base import ControllerOptions, ScenarioOption
-from gpi_cosim.control.linearizing import LinearizingController
+from gpi_cosim.control.linearizing import LinearizingController, _as_list
 from gpi_cosim.control.observer import chain_matrix, observer_gain, observer_rule
 from gpi_cosim.control.structural import Chain, derivatives, state_from
 from gpi_cosim.models import NominalModel
@@ -104,11 +104,12 @@ class GPIObserverController(LinearizingController):
     def __init__(self, model: NominalModel, gains: Sequence[float], options: ControllerOptions,
                  disturbance_order: float = 1.0, bandwidth: float = 0.0, speed: float = 5.0,
                  poles: Sequence[complex] = ()):
-        super().__init__(model, gains, options)
         p = int(disturbance_order)
         if p != disturbance_order or p < 1:
             raise ValueError(f"disturbance_order: must be an integer >= 1, got "
                              f"{disturbance_order}")
+        self.disturbance_order = p  # the memory's layout needs it
+        super().__init__(model, gains, options)
         n, h = self.order, options.sample_period
         if bandwidth <= 0 and options.bandwidth:
             bandwidth = speed * options.bandwidth
@@ -121,39 +122,52 @@ class GPIObserverController(LinearizingController):
             _checked_poles(poles, n + p)
         self.observer_poles = tuple(continuous)
         self.L = observer_gain(self.A, self.observer_poles, h)
+        self.constants = tuple(self.L)
         # the extended chain: its last p states (the disturbance) are driven by nothing
         self.chain = Chain(n + p, h, observer_rule(n), first=0)
 
-    def _reset(self) -> None:
-        super()._reset()
-        self._x: list[float] = []
-        self._before = self._older = None
-        self.disturbance_estimate = 0.0
+    #: Sample 0 starts the observer, sample 1 has no sample before the last one.
+    phases = 3
+    extra_outputs = (("disturbance_estimate", "rad/s{n}",
+                      "the estimated total disturbance ξ̂"),)
 
-    def _extended(self, jets, b_input: float):
-        """The extended chain's forcing as ``terms``: nothing on the p disturbance states,
-        φ_0(y) + b u (the input held over this sample) on state n − 1, φ_k on the others."""
-        return [(0.0,)] * self.disturbance_order + \
-            [(jets[0][0] + b_input,)] + [(jet[0],) for jet in jets[1:]]
-
-    def _rates(self, y, measured, jets):
+    def estimator_layout(self) -> list[tuple[str, int]]:
+        """The extended chain ``zeta`` (n + p states) and the forcing at the last two
+        samples."""
         n = self.order
-        if self.steps:
-            innovation = self._y_previous - self._x[0]
-            b_input = self._b * self.applied
-            older = self._extended(self._older, b_input) if self._older else None
-            x = self.chain.advance(self._x, self._extended(self._before, b_input),
-                                   self._extended(jets, b_input), 0.0, older)
-            self._x = [v + gain * innovation for v, gain in zip(x, self.L, strict=True)]
-            self._older = self._before
+        return [("zeta", n + self.disturbance_order), ("phi_before", n), ("phi_older", n)]
+
+    def _extended(self, phi, b_input) -> list:
+        """The extended chain's forcing: nothing on the p disturbance states, φ_0(y) + b u
+        (the input held over this sample) on state n − 1, φ_k on the others."""
+        return [0.0] * self.disturbance_order + [phi[0] + b_input] + list(phi[1:])
+
+    def derivative_estimates(self, memory, inputs, phase):
+        n, jets = self.order, inputs.jets
+        phi = [jet[0] for jet in jets]
+        if phase:
+            x = _as_list(memory.zeta)
+            innovation = memory.y_previous - x[0]
+            b_input = inputs.b * memory.applied
+            older = self._extended(_as_list(memory.phi_older), b_input) if phase >= 2 \
+                else None
+            x = self.chain.step(x, self._extended(_as_list(memory.phi_before), b_input),
+                                self._extended(phi, b_input), 0.0, older)
+            x = [v + gain * innovation for v, gain in zip(x, inputs.constants, strict=True)]
+            memory.phi_older = memory.phi_before
         else:
-            self._x = state_from(y, [0.0] * (n - 1), jets) + [0.0] * self.disturbance_order
-        self._before = jets
-        self.disturbance_estimate = self._x[n]
-        return derivatives(self._x[:n], jets)
+            x = state_from(inputs.y, [0.0] * (n - 1), jets) + [0.0] * self.disturbance_order
+        memory.zeta, memory.phi_before = x, phi
+        return derivatives(x[:n], jets)
 
-    def _command(self, y, measured, reference):
-        """The linearizing input less the estimated disturbance over b."""
-        return super()._command(y, measured, reference) - self.disturbance_estimate / self._b
+    def command(self, memory, inputs, phase):
+        """The linearizing input less the estimated disturbance (state n of the extended
+        chain just estimated) over b."""
+        command, estimates = super().command(memory, inputs, phase)
+        disturbance = _as_list(memory.zeta)[self.order]
+        return command - disturbance / inputs.b, [*estimates, disturbance]
 
-
+    @property
+    def disturbance_estimate(self) -> float:
+        """The latest estimate of the total disturbance ξ̂ [rad/s^n]."""
+        return self.estimates["disturbance_estimate"]

@@ -15,7 +15,7 @@ only in where the estimates come from: the GPI reconstructor, the plant's measur
 derivatives, backward differences or an observer. The error integrals freeze while the
 input saturates (anti-windup).
 
-Imports: models, control.base, control.structural.
+Imports: codegen, models, control.base, control.structural.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from __future__ import annotations
 import abc
 from collections.abc import Sequence
 
+from gpi_cosim.codegen import select
 from gpi_cosim.control.base import Controller, ControllerOptions
 from gpi_cosim.control.structural import time_derivative
 from gpi_cosim.models import NominalModel
@@ -112,6 +113,9 @@ class LinearizingController(Controller):
         Integrate the error by the trapezoid rule (else forward Euler).
     """
 
+    #: Sample 0 has no integral step; every later one has.
+    phases = 2
+
     def __init__(self, model: NominalModel, gains: Sequence[float], options: ControllerOptions,
                  trapezoid: bool = True):
         self.model = model
@@ -125,30 +129,53 @@ class LinearizingController(Controller):
         self.reference_order = self.order
         self._b = model.b  # read once: models may compute it
         self._terms = terms_of(model)
-        self._integral_gains = self.gains[self.order:]
         super().__init__(options)
 
-    def _reset(self) -> None:
-        self._y_previous = 0.0
-        self._e_previous = 0.0
-        self._error_integrals = (0.0,) * self.integrals
+    def memory_layout(self) -> list[tuple[str, int]]:
+        """The base's slots, then ``y_previous`` [rad], ``e_previous`` [rad] and the m
+        error integrals ``integral`` [rad·s, rad·s², …], then the estimator's
+        (:meth:`estimator_layout`)."""
+        return [*super().memory_layout(), ("y_previous", 1), ("e_previous", 1),
+                ("integral", self.integrals), *self.estimator_layout()]
+
+    def estimator_layout(self) -> list[tuple[str, int]]:
+        """The slots of the subclass's estimator; none by default."""
+        return []
+
+    def law_inputs(self) -> tuple[int, int]:
+        return (self.order - 1 if self.needs_velocity else 0), len(self.gains)
+
+    def _arguments(self) -> tuple:
+        low, high = self._limits
+        return self.gains, low, high, self._b, self.constants, self._terms
 
     @abc.abstractmethod
-    def _rates(self, y: float, measured: Sequence[float] | None,
-               jets: Sequence[Sequence[float]]) -> Sequence[float]:
-        """The estimates ``(ŷ', …, ŷ^(n−1))`` at this sample, given the model's
-        ``terms(y)``."""
+    def derivative_estimates(self, memory, inputs, phase: int) -> list:
+        """The estimates ``(ŷ', …, ŷ^(n−1))`` at this sample, the estimator's slots of
+        ``memory`` updated."""
 
-    def _command(self, y, measured, reference):
-        jets = self._terms(y)
+    def command(self, memory, inputs, phase):
+        """The linearizing input on the estimates, the error integrals frozen while the
+        last command saturated (anti-windup)."""
+        y, reference, h = inputs.y, inputs.reference, self.sample_period
         e = y - reference[0]
-        rates = self._rates(y, measured, jets)
-        if self.steps and not self.saturated:
-            self._error_integrals = integrate_errors(self._error_integrals, self._e_previous, e,
-                                                     self.sample_period, self.trapezoid)
-        self._y_previous, self._e_previous = y, e
-        self.velocity_estimate = rates[0] if rates else 0.0
+        rates = self.derivative_estimates(memory, inputs, phase)
+        if phase and self.integrals:
+            advanced = integrate_errors(_as_list(memory.integral), memory.e_previous, e, h,
+                                        self.trapezoid)
+            held = memory.saturated != 0.0
+            memory.integral = [select(held, old, new) for old, new in
+                               zip(_as_list(memory.integral), advanced, strict=True)]
+        memory.y_previous, memory.e_previous = y, e
         xi = 0.0
-        for gain, value in zip(self._integral_gains, self._error_integrals, strict=True):
+        for gain, value in zip(inputs.gains[self.order:], _as_list(memory.integral),
+                               strict=True):
             xi -= gain * value
-        return linearizing_input(y, rates, reference, xi, jets, self.gains, self._b)
+        command = linearizing_input(y, rates, reference, xi, inputs.jets, inputs.gains,
+                                    inputs.b)
+        return command, [rates[0] if rates else 0.0]
+
+
+def _as_list(value) -> list:
+    """A memory slot as a list (a slot of size 1 is its value)."""
+    return value if isinstance(value, list) else [value]

@@ -32,8 +32,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from gpi_cosim.control.base import ControllerOptions, ScenarioOption
-from gpi_cosim.control.linearizing import LinearizingController
-from gpi_cosim.control.structural import Chain, state_from
+from gpi_cosim.control.linearizing import LinearizingController, _as_list
+from gpi_cosim.control.structural import Chain, derivatives, state_from
 from gpi_cosim.errors import ScenarioError
 from gpi_cosim.models import NominalModel
 
@@ -183,23 +183,31 @@ class ObserverController(LinearizingController):
         #: The continuous observer poles [rad/s].
         self.observer_poles = tuple(complex(p) for p in poles)
         self.L = observer_gain(self.A, self.observer_poles, h)
+        self.constants = tuple(self.L)
         self.chain = Chain(self.order, h, observer_rule(self.order), first=0)
         self.initial_velocity = initial_velocity
 
-    def _reset(self) -> None:
-        super()._reset()
-        self._zeta: list[float] = []
-        self._before = self._older = None
+    #: Sample 0 starts the observer, sample 1 has no sample before the last one.
+    phases = 3
 
-    def _rates(self, y, measured, jets):
-        if self.steps:
-            innovation = self._y_previous - self._zeta[0]
-            zeta = self.chain.advance(self._zeta, self._before, jets, self._b * self.applied,
-                                      self._older)
-            self._zeta = [z + gain * innovation for z, gain in zip(zeta, self.L, strict=True)]
-            self._older = self._before
+    def estimator_layout(self) -> list[tuple[str, int]]:
+        """The observer's chain ``zeta`` and the forcing at the last two samples."""
+        n = self.order
+        return [("zeta", n), ("phi_before", n), ("phi_older", n)]
+
+    def derivative_estimates(self, memory, inputs, phase):
+        jets, phi = inputs.jets, [jet[0] for jet in inputs.jets]
+        if phase:
+            zeta = _as_list(memory.zeta)
+            innovation = memory.y_previous - zeta[0]
+            zeta = self.chain.step(zeta, _as_list(memory.phi_before), phi,
+                                   inputs.b * memory.applied,
+                                   _as_list(memory.phi_older) if phase >= 2 else None)
+            zeta = [z + gain * innovation for z, gain in
+                    zip(zeta, inputs.constants, strict=True)]
+            memory.phi_older = memory.phi_before
         else:
             start = [self.initial_velocity] + [0.0] * (self.order - 2)
-            self._zeta = state_from(y, start[:self.order - 1], jets)
-        self._before = jets
-        return self.chain.rates(self._zeta, jets)
+            zeta = state_from(inputs.y, start[:self.order - 1], jets)
+        memory.zeta, memory.phi_before = zeta, phi
+        return derivatives(zeta, jets)

@@ -32,13 +32,19 @@ constant), and each φ_k(y) by its ``rule``:
 Forward Euler is the weak choice at high order: the chain's integrators feed each other,
 and large coefficients (a stiff joint's K/J) multiply every local error.
 
-Imports: nothing of gpi_cosim.
+Every function here is plain arithmetic on its arguments, so the controllers trace it
+into their generated Python and C (:mod:`gpi_cosim.codegen`); sums are left folds from
+0.0 (:func:`~gpi_cosim.codegen.expr.total`), as a C loop adds, never the built-in ``sum``.
+
+Imports: codegen.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+
+from gpi_cosim.codegen import total
 
 #: The sampled integration rules of the chain.
 RULES = ("trapezoid", "quadratic", "hold", "euler")
@@ -99,10 +105,10 @@ def time_derivative(jet: Sequence[float], rates: Sequence[float], order: int) ->
     for a in range(1, order + 1):
         row = [0.0] * (a + 1)
         for r in range(1, a + 1):
-            row[r] = sum(math.comb(a - 1, i - 1) * rates[i - 1] * bell[a - i][r - 1]
-                         for i in range(1, a - r + 2))
+            row[r] = total((math.comb(a - 1, i - 1) * rates[i - 1] * bell[a - i][r - 1]
+                            for i in range(1, a - r + 2)), start=0.0)
         bell.append(row)
-    return sum(jet[r] * bell[order][r] for r in range(1, order + 1))
+    return total((jet[r] * bell[order][r] for r in range(1, order + 1)), start=0.0)
 
 
 def derivatives(zeta: Sequence[float], jets: Sequence[Sequence[float]]) -> list[float]:
@@ -136,8 +142,8 @@ def state_from(y: float, rates: Sequence[float], jets: Sequence[Sequence[float]]
     n = len(jets)
     zeta = [y]
     for i in range(1, n):
-        zeta.append(rates[i - 1] - sum(time_derivative(jets[n - r], rates, i - r)
-                                       for r in range(1, i + 1)))
+        zeta.append(rates[i - 1] - total((time_derivative(jets[n - r], rates, i - r)
+                                          for r in range(1, i + 1)), start=0.0))
     return zeta
 
 
@@ -162,95 +168,79 @@ class Chain:
         if rule not in RULES:
             raise ValueError(f"rule must be one of {RULES}, got {rule!r}")
         self.order, self.rule, self.first, self.h = order, rule, first, sample_period
-        #: The update's source, for the first sample and for the others: the formulas of
-        #: :meth:`advance` for this order, rule and h, unrolled (a run calls it at every
-        #: sample, and Python pays for every loop iteration).
-        self.sources = (self._source("trapezoid" if rule == "quadratic" else rule),
-                        self._source(rule))
-        self._first_update, self._update = (_compiled(source) for source in self.sources)
-        #: :func:`derivatives` for this order, unrolled the same way.
-        self.rates = _compiled(_rates_source(order), time_derivative=time_derivative)
+        #: ``h^q / q!`` for q = 0 … n, the weights of the held input and of ζ_{i+q}.
+        self.powers = [sample_period**q / math.factorial(q) for q in range(order + 1)]
 
-    def _source(self, rule: str) -> str:
-        """``update(zeta, before, after, b_input, older) -> list`` as Python source.
+    def step(self, zeta: Sequence, before: Sequence, after: Sequence, b_input,
+             older: Sequence | None = None) -> list:
+        """The chain one sample later, from the forcing values ``f_k`` (not jets).
 
-        State i of n advances over h by its exact solution for polynomial inputs:
-        ``ζ_i + Σ_{r≥1} h^r/r! ζ_{i+r} + Σ_r h^(r+1)/(r+1)! (interpolant weights of
-        f_{i+r}) + h^(n−i)/(n−i)! b u``; forward Euler is ``ζ_i + h (ζ_{i+1} + f_i)``.
-        ``before`` and the others are the model's ``terms(y)``, ``f_i`` their
-        ``[n − 1 − i][0]``.
+        State i advances over h by its exact solution for polynomial inputs:
+        ``ζ_i + Σ_{r≥1} h^r/r! ζ_{i+r} + Σ_r h^(r+1)/(r+1)! (interpolant of f_{n−1−i−r})
+        + h^(n−i)/(n−i)! b u``; forward Euler is ``ζ_i + h (f_{n−1−i} + ζ_{i+1})``.
+
+        Parameters
+        ----------
+        zeta : sequence
+            ``(ζ_0, …, ζ_{n−1})`` at the start of the sample.
+        before, after : sequence
+            ``(f_0, …, f_{n−1})`` at the start and the end of the sample; state i is
+            driven by ``f_{n−1−i}`` (for a model, ``f_k = φ_k(y)``).
+        b_input : float
+            b times the input held over the sample [rad/s^n].
+        older : sequence, optional
+            The forcing one sample before ``before`` (quadratic rule); None at the first
+            sample, where the quadratic rule takes the linear one.
         """
-        n, h = self.order, self.h
-        rows = []
+        rule = self.rule
+        if older is None:
+            older, rule = before, ("trapezoid" if rule == "quadratic" else rule)
+        n, out = self.order, []
         for i in range(n):
             if i < self.first:
-                rows.append(f"zeta[{i}]")
+                out.append(zeta[i])
             elif rule == "euler":
-                drive = f"zeta[{i + 1}]" if i < n - 1 else "b_input"
-                rows.append(f"zeta[{i}] + {h!r} * (before[{n - 1 - i}][0] + {drive})")
+                drive = zeta[i + 1] if i < n - 1 else b_input
+                out.append(zeta[i] + self.h * (before[n - 1 - i] + drive))
             else:
-                rows.append(self._exact_row(i, rule))
-        return ("def update(zeta, before, after, b_input, older):\n"
-                f"    return [{', '.join(rows)}]\n")
+                out.append(self._exact_row(i, rule, zeta, (older, before, after), b_input))
+        return out
 
-    def _exact_row(self, i: int, rule: str) -> str:
-        n, h = self.order, self.h
-        row, last = f"zeta[{i}]", n - 1 - i
+    def _exact_row(self, i: int, rule: str, zeta, forcing, b_input):
+        n, row, last = self.order, zeta[i], self.order - 1 - i
         for r in range(last + 1):
             if r:
-                row += f" + {h**r / math.factorial(r)!r} * zeta[{i + r}]"
-            weights = zip(interpolant_weights(r + 1, rule), ("older", "before", "after"),
-                          strict=True)
-            driven = " + ".join(f"{w!r} * {name}[{n - 1 - i - r}][0]" for w, name in weights
-                                if w)
-            held = "b_input + " if r == last else ""
-            row += f" + {h ** (r + 1) / math.factorial(r + 1)!r} * ({held}({driven}))"
+                row = row + self.powers[r] * zeta[i + r]
+            weights = interpolant_weights(r + 1, rule)
+            driven = total(w * f[n - 1 - i - r] for w, f in zip(weights, forcing, strict=True)
+                           if w)
+            row = row + self.powers[r + 1] * (b_input + driven if r == last else driven)
         return row
 
     def advance(self, zeta: list[float], before: Jets, after: Jets, b_input: float,
                 older: Jets | None = None) -> list[float]:
-        """The chain one sample later.
+        """:meth:`step` from the model's ``terms(y)`` (``f_k = φ_k(y) = jets[k][0]``).
 
         Parameters
         ----------
         zeta : list of float
             ``(ζ_0, …, ζ_{n−1})`` at the start of the sample.
         before, after : sequence of sequence of float
-            The model's ``terms(y)`` at the start and the end of the sample: the state
-            ``ζ_i`` is driven by ``f_i = φ_{n−1−i}(y)``.
+            The model's ``terms(y)`` at the start and the end of the sample.
         b_input : float
             b times the input held over the sample [rad/s^n].
         older : sequence of sequence of float, optional
-            ``terms(y)`` one sample before ``before``, for the quadratic rule; None at
-            the first sample.
+            ``terms(y)`` one sample before ``before``; None at the first sample.
 
         Returns
         -------
         list of float
             The chain at the end of the sample (states below ``first`` unchanged).
         """
-        if older is None:
-            return self._first_update(zeta, before, after, b_input, before)
-        return self._update(zeta, before, after, b_input, older)
+        values = [jet[0] for jet in before], [jet[0] for jet in after]
+        return self.step(zeta, *values, b_input,
+                         None if older is None else [jet[0] for jet in older])
 
-
-def _rates_source(order: int) -> str:
-    """``update(zeta, jets) -> list``: :func:`derivatives` of order n as Python source."""
-    n, rows = order, []
-    for i in range(1, n):
-        row = f"zeta[{i}] + jets[{n - i}][0]"
-        for r in range(1, i):
-            l, k = i - r, n - r  # D^l φ_k, on the rates computed so far
-            row += f" + jets[{k}][1] * rates[0]" if l == 1 else \
-                f" + time_derivative(jets[{k}], rates, {l})"
-        rows.append(f"    rates.append({row})")
-    return "def update(zeta, jets):\n    rates = []\n" + "".join(f"{r}\n" for r in rows) + \
-        "    return rates\n"
-
-
-def _compiled(source: str, **names):
-    """The function ``update`` that ``source`` defines (our own generated text), with
-    ``names`` in its globals."""
-    namespace: dict = dict(names)
-    exec(compile(source, "<gpi_cosim.control.structural.Chain>", "exec"), namespace)  # noqa: S102
-    return namespace["update"]
+    def rates(self, zeta: Sequence[float], jets: Jets) -> list[float]:
+        """:func:`derivatives` of the chain."""
+        return derivatives(zeta, jets)

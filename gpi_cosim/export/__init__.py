@@ -1,10 +1,12 @@
 """The scenario's controller as a Co-Simulation FMU, in generated C (``gpi-cosim export``).
 
 :func:`export_controller` writes an FMU (FMI 2.0 or 3.0) whose doStep is one sample of
-the scenario's controller, built from C sources it carries: ``fmus/controller/
-gpi_controller.c`` (the runtime: every kind of :data:`gpi_cosim.control.CONTROLLERS`),
-the nominal model's terms from the model's ``c_terms()`` hook, and the FMI layer of
-``fmus/common/`` (:mod:`gpi_cosim.export.declaration` says what it declares).
+the scenario's controller, built from C sources it carries: the controller's law traced
+into C (:mod:`gpi_cosim.export.law_c`: the same operations the Python loop runs, for
+every kind of :data:`gpi_cosim.control.CONTROLLERS`), the nominal model's terms from the
+model's ``c_terms()`` hook, the fixed FMI wrapper ``fmus/controller/gpi_controller.c``
+and the FMI layer of ``fmus/common/`` (:mod:`gpi_cosim.export.declaration` says what it
+declares).
 
 The FMU's contract, for a host such as Dymola, OpenModelica or an HIL rig:
 
@@ -32,13 +34,8 @@ from pathlib import Path
 
 from gpi_cosim.control import Controller
 from gpi_cosim.errors import GpiCosimError, ScenarioError
-from gpi_cosim.export.declaration import (
-    PlantSignals,
-    check_exportable,
-    model_c,
-    model_toml,
-    variables,
-)
+from gpi_cosim.export.declaration import PlantSignals, check_exportable, model_toml, variables
+from gpi_cosim.export.law_c import law_c, law_header
 from gpi_cosim.fmi.units import DERIVATIVE_QUANTITIES, SI_UNIT
 from gpi_cosim.folders import check_lengths, output_folder
 from gpi_cosim.models import MODELS
@@ -46,7 +43,7 @@ from gpi_cosim.models.base import input_quantity
 
 __all__ = ["export_controller", "model_c_terms", "plant_signals"]
 
-#: The runtime's files, in ``fmus/controller/``.
+#: The fixed FMI wrapper's files, in ``fmus/controller/``.
 RUNTIME = ("gpi_controller.c", "gpi_controller.h")
 #: The longest model identifier [characters]: the FMU's C prefix and the name of its
 #: build folders, well within every file system's name limit.
@@ -185,8 +182,9 @@ def export_controller(scenario, out: str | Path, fmi_version: int = 2,
             model_toml(name, description, fmi_version, declared,
                        (sim.start_time, sim.stop_time)), encoding="utf-8")
         (staged / "model.c").write_text(
-            model_c(controller, signals, external_reference, c_terms, declared,
-                    scenario.source), encoding="utf-8")
+            law_c(controller, signals, external_reference, c_terms, scenario.source),
+            encoding="utf-8")
+        (staged / "law_gen.h").write_text(law_header(controller), encoding="utf-8")
         for file in RUNTIME:
             shutil.copyfile(source_root() / "controller" / file, staged / file)
         built = build_plant(staged, Path(tmp, "built"))[0]

@@ -75,8 +75,8 @@ def user_model(order: int, rng: random.Random) -> ExpressionModel:
                    if rng.random() < 0.7 else "0")
     namespace |= {"derived": {"scale": "a0 * w0 + 1"}, "input_gain": "1 / scale",
                   "phi": tuple(phi), "natural_frequency": 1.0}
-    cls = type(f"Generated{order}", (ExpressionModel,), namespace)
-    return cls()
+    return dataclasses.dataclass(frozen=True)(type(f"Generated{order}", (ExpressionModel,),
+                                                   namespace))()
 
 
 USER_MODELS = [user_model(order, random.Random(order)) for order in range(1, 6)
@@ -252,8 +252,14 @@ def test_a_model_pickles_with_its_values():
 def test_a_statement_that_names_an_unknown_quantity_says_which():
     namespace = {"__annotations__": {"a": "float"}, "a": 1.0, "phi": ("a * sin(y) + q * y",),
                  "natural_frequency": 1.0}
-    cls = type("Unknown", (ExpressionModel,), namespace)
+    cls = dataclasses.dataclass(frozen=True)(type("Unknown", (ExpressionModel,), namespace))
     with pytest.raises(ValueError, match=r"phi\[0\].*'q'"):
+        cls()
+
+
+def test_an_expression_model_that_is_no_dataclass_says_so():
+    cls = type("Plain", (ExpressionModel,), {"phi": ("sin(y)",), "natural_frequency": 1.0})
+    with pytest.raises(TypeError, match=r"dataclass\(frozen=True\)"):
         cls()
 
 

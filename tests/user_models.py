@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from gpi_cosim.models import ExpressionModel
 
 
+@dataclass(frozen=True)
 class CrankDrive(ExpressionModel):
     """A voltage-driven motor turning a crank that carries a load: order 3.
 

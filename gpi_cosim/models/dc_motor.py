@@ -7,6 +7,7 @@ Imports: models.base, models.expression.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -15,6 +16,7 @@ from gpi_cosim.models.base import ParameterError, ResponseStyle
 from gpi_cosim.models.expression import ExpressionModel
 
 
+@dataclass(frozen=True)
 class DCMotor(ExpressionModel):
     """DC motor with a link on its shaft, driven by its armature voltage U (θ = 0 upright).
 

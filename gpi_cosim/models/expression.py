@@ -22,10 +22,10 @@ A built-in model names its plant (``plant = "SingleLinkManipulator"``) and the
 parameters it takes from that plant's model.toml (``parameters = ("m", "l", "g", "c")``):
 their defaults, units and docstring entries come from there
 (:mod:`gpi_cosim.models.plant_facts`), under the FMU's names. A user's model declares
-its parameters as annotated class attributes with defaults, documented in its numpydoc
-docstring (``m : float`` / ``Link mass [kg].``). Either way the class is made a frozen
-dataclass; its ``derived_signals``, ``response_style`` and ``natural_frequency`` hooks
-are written as before (they are not φ).
+its parameters as annotated fields with defaults, documented in its numpydoc
+docstring (``m : float`` / ``Link mass [kg].``). Either way the class is a frozen
+dataclass (``@dataclass(frozen=True)``); its ``derived_signals``, ``response_style`` and
+``natural_frequency`` hooks are written as before (they are not φ).
 
 Imports: models.base, models.plant_facts, codegen (the renderers); sympy, when a
 statement is first derived.
@@ -211,7 +211,8 @@ class ExpressionModel:
     - ``input_quantity``: ``"torque"`` (the default), ``"voltage"`` or ``"force"``;
     - ``natural_frequency``: ω0 [rad/s] (a number or a property);
     - its parameters: for a built-in model ``plant`` and ``parameters`` (names of the
-      plant's model.toml), for a user's annotated class attributes with defaults.
+      plant's model.toml, made fields before the decorator runs), for a user's
+      annotated fields with defaults; the class is a ``@dataclass(frozen=True)``.
 
     A model whose statement depends on a discrete field (the DC motor's ``order``)
     overrides :meth:`expressions`; one that refuses inconsistent parameters overrides
@@ -229,8 +230,10 @@ class ExpressionModel:
         super().__init_subclass__(**kwargs)
         if cls.__dict__.get("plant"):
             _plant_fields(cls)
-        if "__annotations__" in cls.__dict__:
-            dataclass(frozen=True)(cls)
+
+    def __init__(self, *args, **kwargs):
+        raise TypeError(f"{type(self).__name__} is not a dataclass: decorate it with "
+                        "@dataclasses.dataclass(frozen=True), its parameters its fields")
 
     def __post_init__(self):
         self.check()

@@ -8,6 +8,7 @@ Imports: models.base, models.expression.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -16,6 +17,7 @@ from gpi_cosim.models.base import ResponseStyle
 from gpi_cosim.models.expression import ExpressionModel
 
 
+@dataclass(frozen=True)
 class InertiaWheelPendulum(ExpressionModel):
     """Inertia-wheel pendulum (Spong), seen from the pendulum angle θ1 (0 upright).
 

@@ -8,9 +8,12 @@ Imports: models.expression.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from gpi_cosim.models.expression import ExpressionModel
 
 
+@dataclass(frozen=True)
 class RigidInertia(ExpressionModel):
     """A linear drive ``J y'' = −c y' + k u``: an inertia with a viscous damper.
 

@@ -6,10 +6,12 @@ Imports: models.expression.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from gpi_cosim.models.expression import ExpressionModel
 
 
+@dataclass(frozen=True)
 class SingleLink(ExpressionModel):
     """Single-link manipulator ``m l² θ'' = m g l sin θ − c θ' + T`` (θ = 0 upright).
 

@@ -30,8 +30,25 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def plant_folders() -> list[str]:
+    return sorted(p.parent.name for p in (ROOT / "fmus").glob("*/model.toml")
+                  if p.parent.name != "controller")
+
+
+def nominal_models() -> dict[str, str]:
+    """Each plant's nominal model (its model.toml's ``[loop] nominal_model``) -> the plant."""
+    out = {}
+    for plant in plant_folders():
+        loop = tomllib.loads((ROOT / "fmus" / plant / "model.toml").read_text()).get("loop")
+        if loop:
+            out[loop["nominal_model"]] = plant
+    return out
+
+
 #: Each built-in model that models a built-in plant, and that plant.
-PLANT_OF = {kind: cls.plant for kind, cls in MODELS.items() if getattr(cls, "plant", None)}
+PLANT_OF = nominal_models()
 NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 #: What the scan reads: the package, the scenarios and the plants (not tests, not docs).
 SCANNED = (".py", ".toml", ".c", ".h", ".ssd", ".ssv", ".xml", ".txt")
@@ -42,11 +59,6 @@ def declared(plant: str) -> dict[str, dict]:
     data = tomllib.loads((ROOT / "fmus" / plant / "model.toml").read_text())
     return {v["name"]: v for v in data["variables"]
             if v.get("causality") == "parameter" and "start" in v}
-
-
-def plant_folders() -> list[str]:
-    return sorted(p.parent.name for p in (ROOT / "fmus").glob("*/model.toml")
-                  if p.parent.name != "controller")
 
 
 def stated(name: str) -> re.Pattern:
@@ -70,16 +82,16 @@ def test_the_scan_finds_a_value_in_every_spelling():
     assert statements(text, "m", 0.5) == [1, 2, 3, 4, 5]
 
 
-def test_each_built_in_model_is_its_plants_nominal_model():
-    assert {PLANT_OF[kind]: kind for kind in PLANT_OF} == \
-        {plant: loop_roles(plant).nominal_model for plant in PLANT_OF.values()}
+def test_each_built_in_model_names_its_plant():
+    assert {kind: MODELS[kind].plant for kind in PLANT_OF} == PLANT_OF
+    assert all(loop_roles(plant).nominal_model == kind for kind, plant in PLANT_OF.items())
     assert set(MODELS) - set(PLANT_OF) == {"rigid_inertia"}  # a third-party drive's model
 
 
 @pytest.mark.parametrize("kind", sorted(PLANT_OF))
 def test_a_models_names_units_and_defaults_are_its_plants(kind):
     cls = MODELS[kind]
-    facts = declared(cls.plant)
+    facts = declared(PLANT_OF[kind])
     model = cls()
     numbers = [f for f in dataclasses.fields(cls) if f.type not in ("int", int)]
     assert numbers, kind
@@ -132,22 +144,22 @@ def plant_scenario(plant: str, parameters: dict, model: dict):
 
 @pytest.mark.parametrize("kind", sorted(PLANT_OF))
 def test_the_nominal_model_follows_the_plant_and_a_difference_is_stated(kind):
-    cls = MODELS[kind]
-    facts = declared(cls.plant)
+    cls, plant = MODELS[kind], PLANT_OF[kind]
+    facts = declared(plant)
     for field in dataclasses.fields(cls):
         if field.type in ("int", int):
             continue
         name, start = field.name, float(facts[field.name]["start"])
         value = changed(start)
-        follows = plant_scenario(cls.plant, {name: value}, {}).controller
+        follows = plant_scenario(plant, {name: value}, {}).controller
         assert getattr(follows.model, name) == value and follows.model_mismatch == ()
         for model in ({name: value}, {"kind": kind, name: value}):
-            mismatch = plant_scenario(cls.plant, {}, model).controller
+            mismatch = plant_scenario(plant, {}, model).controller
             assert getattr(mismatch.model, name) == value
             assert mismatch.model_mismatch == (
                 f"controller.model.{name} = {value!r} differs from the plant's {name} = "
                 f"{start!r} (a nominal-model mismatch)",)
-        same = plant_scenario(cls.plant, {name: value}, {name: value}).controller
+        same = plant_scenario(plant, {name: value}, {name: value}).controller
         assert same.model_mismatch == ()
 
 

@@ -12,7 +12,11 @@ the unknown initial conditions (:mod:`gpi_cosim.control.structural`). The paper'
 plants are ``n = 2``: ``y'' = a(y) − c y' + b u`` is ``φ_0 = a(y)``, ``φ_1 = −c y``.
 
 A nominal model is any object with the attributes of :class:`NominalModel`; the
-controllers use nothing else. ``terms(y)`` gives, for each k, ``φ_k(y)`` and its first
+controllers use nothing else. The built-in models, and any user's that wants its
+controller exported for free, state φ_k and b once as expressions
+(:class:`gpi_cosim.models.expression.ExpressionModel`), which derives ``terms``, its
+derivatives and ``c_terms`` from them; the hand-written protocol below still serves a
+user's Python-only model. ``terms(y)`` gives, for each k, ``φ_k(y)`` and its first
 k derivatives with respect to y: the estimates need ``d^l/dt^l φ_k(y(t))``, which the
 chain rule (Faà di Bruno) builds from them. A second-order model may instead give only
 ``a(y)``, ``b`` and ``c``, the protocol of gpi-cosim 0.2 (:class:`SecondOrder` derives

@@ -80,7 +80,8 @@ class Derivation:
     constants : callable
         ``constants(*parameters) -> (*derived, b)``, floats.
     terms : callable
-        ``terms(y, *names) -> ((φ_0,), (φ_1, φ_1'), …)`` for :attr:`Statement.names`.
+        ``terms(*names, y) -> ((φ_0,), (φ_1, φ_1'), …)`` for :attr:`Statement.names` (the
+        angle last, so that a model binds its values once with :func:`functools.partial`).
     jets : tuple of tuple of Node or None
         ``jets[k][j]``: the tree of the j-th y-derivative of φ_k, None where it is 0.
     """
@@ -161,7 +162,7 @@ def derivation(statement: Statement) -> Derivation:
     jets = tuple(_jet(text, k, nodes, f"phi[{k}]") for k, text in enumerate(statement.phi))
     rows = "".join("(" + "".join(("0.0" if tree is None else python_expression(tree)) + ", "
                                  for tree in row) + "), " for row in jets)
-    terms = compile_python(f"def terms({', '.join((ANGLE,) + statement.names)}):\n"
+    terms = compile_python(f"def terms({', '.join(statement.names + (ANGLE,))}):\n"
                            f"    return ({rows})\n", "terms", filename="<an expression model>")
     return Derivation(constants=constants, terms=terms, jets=jets)
 
@@ -249,6 +250,7 @@ class ExpressionModel:
         object.__setattr__(self, "_derivation", found)
         object.__setattr__(self, "_names", statement.names)
         object.__setattr__(self, "_arguments", parameters + derived)
+        object.__setattr__(self, "_terms", functools.partial(found.terms, *parameters, *derived))
         object.__setattr__(self, "_values", dict(zip(
             [name for name, _ in statement.derived] + ["b"], values, strict=True)))
 
@@ -301,7 +303,7 @@ class ExpressionModel:
 
     def terms(self, y: float):
         """``(φ_k(y), φ_k'(y), …, φ_k^(k)(y))`` for k = 0 … n−1 (the protocol's)."""
-        return self._derivation.terms(y, *self._arguments)
+        return self._terms(y)
 
     def c_terms(self) -> str:
         """:meth:`terms` as C statements that set ``jets[k][j]`` from ``double y``."""

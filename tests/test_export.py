@@ -4,9 +4,9 @@ with and without perturbations; and bad input is one line and exit status 2.
 
 Both loops run through :func:`gpi_cosim.sim.loop.simulate`, one with the Python
 controller and one with :class:`~gpi_cosim.export.fmu_controller.FMUController` (the
-plant FMU and the controller FMU, stepped by the master as a host steps them). The C
-runtime repeats the Python operations in their order, so the traces agree to round-off;
-the acceptance is 1e-12 rad.
+plant FMU and the controller FMU, stepped by the master as a host steps them). The C is
+the Python law traced (gpi_cosim/export/law_c.py): the same operations in the same order,
+so the traces agree to the last bit: every difference is exactly 0.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from gpi_cosim.fmi.build import load_plant
 from gpi_cosim.sim.loop import build_controller, simulate
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
-TOLERANCE = 1e-12  # rad: the issue's acceptance
+TOLERANCE = 0.0  # rad: the same doubles, not round-off
 
 #: The controllers of the acceptance: gpi (m = 1, 2), the observer, backward differences,
 #: saturation and delay; and the measured-velocity baseline and the GPI observer.
@@ -91,7 +91,7 @@ def test_the_exported_controller_closes_the_same_loop(name, variant, perturbed, 
     assert difference["rows"] == len(python.trace)
     assert difference["output"] <= TOLERANCE
     peak = float(np.max(np.abs(python.trace["control"])))
-    assert difference["control"] <= 1e-9 * peak
+    assert difference["control"] == 0.0 and difference["velocity_estimate"] == 0.0
     if variant == "saturation":  # the limit did bind, in both
         assert peak == pytest.approx(LIMITS[name])
     # it reached its stop time; lost where GPI m = 1 keeps an offset after the perturbation

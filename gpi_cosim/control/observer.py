@@ -48,10 +48,9 @@ def observer_gain(A: np.ndarray, poles: Sequence[complex], h: float) -> list[flo
     """Gain L placing the eigenvalues of ``A − L C``, ``C = [1, 0, …]``, at ``exp(p h)``.
 
     Ackermann's formula ``L = χ(A) O⁻¹ e_n``, O the observability matrix of (A, C) and χ
-    the polynomial whose roots are ``exp(p h)``. Computed in plain floats, in the order of
-    the exported controller's C (``fmus/controller/gpi_controller.c``: the same bits on
-    every machine, which no LAPACK promises): χ(A) by Horner, O⁻¹ e_n by Gaussian
-    elimination with partial pivoting.
+    the polynomial whose roots are ``exp(p h)``. Computed in plain floats (the same bits on
+    every machine, which no LAPACK promises; the exported controller compiles them in as
+    literals): χ(A) by Horner, O⁻¹ e_n by Gaussian elimination with partial pivoting.
 
     Parameters
     ----------

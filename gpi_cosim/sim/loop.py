@@ -30,6 +30,7 @@ import pandas as pd
 
 from gpi_cosim.config.schema import DIVERGENCE_LIMIT, PlantRoles, Scenario
 from gpi_cosim.control import Controller
+from gpi_cosim.control.law import affine, sample_time
 from gpi_cosim.errors import FmuError, GpiCosimError, ScenarioError
 from gpi_cosim.fmi.plant import FMI_FAILURE, Plant
 from gpi_cosim.fmi.units import DERIVATIVE_QUANTITIES
@@ -75,7 +76,7 @@ class LoopOptions:
         """The communication points ``t0 + j h/k`` [s], j = 0 … samples·k."""
         step = self.sample_period / self.substeps
         rows = self.samples * self.substeps
-        return LoopGrid(times=self.start_time + step * np.arange(rows + 1),
+        return LoopGrid(times=sample_time(self.start_time, step, np.arange(rows + 1)),
                         start_time=self.start_time, step=step, substeps=self.substeps,
                         sample_count=rows // self.substeps + 1)
 
@@ -217,16 +218,17 @@ def _step_rows(plant, controller, grid, targets, signals, schedule, recorder, in
         if (code := read()) >= FMI_FAILURE:
             raise plant.fail(f"reading outputs at t = {t:.6g} s", code)
         if j % k == 0:
-            y = out[0] * y_scale + y_offset
+            y = affine(out[0], y_scale, y_offset)
             if not abs(y - ref[0]) <= limit:  # also catches NaN
                 record(j, u, controller.velocity_estimate, y_measured)  # the crossing row
                 return j + 1, "diverged", t
             if measure is not None:
                 y = y_measured = measure(y, j // k)
             if derivatives:
-                measured = tuple(out[i] * scale + offset for i, (scale, offset) in derivatives)
+                measured = tuple(affine(out[i], scale, offset)
+                                 for i, (scale, offset) in derivatives)
             u = control_step(y, measured, ref)
-            inp[0] = u * u_gain + u_shift
+            inp[0] = affine(u, u_gain, u_shift)
             if not extra and (code := write()) >= FMI_FAILURE:
                 raise plant.fail(f"writing {input_name} at t = {t:.6g} s", code)
         if extra:

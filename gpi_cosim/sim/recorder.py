@@ -1,6 +1,6 @@
 """The recorder of one run: preallocated arrays, filled row by row, assembled into columns.
 
-Imports: nothing of gpi_cosim.
+Imports: control.law.
 """
 
 from __future__ import annotations
@@ -8,6 +8,8 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+
+from gpi_cosim.control.law import affine
 
 
 class Recorder:
@@ -73,7 +75,7 @@ class Recorder:
         rows = slice(0, last)
         scale, offset = self.output_conversion
         reference = self.reference[0]
-        output = self.recorded[rows, 0] * scale + offset
+        output = affine(self.recorded[rows, 0], scale, offset)
         columns = {
             "time": self.times[rows],
             "reference": reference[rows],

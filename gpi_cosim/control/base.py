@@ -32,7 +32,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from gpi_cosim.codegen import clip, select
+from gpi_cosim.codegen import clip, name, select
 from gpi_cosim.control.law import LawInputs, LawProgram, Memory, Phase, symbolic_inputs
 
 
@@ -271,8 +271,6 @@ class Controller(abc.ABC):
         for phase in range(self.phases):
             inputs = symbolic_inputs(getattr(self, "order", 1), measured,
                                      self.reference_order, gains, len(self.constants))
-            from gpi_cosim.codegen import name
-
             memory = Memory(layout, [name(f"m[{i}]") for i in range(_size(layout))])
             outputs = self.law(memory, inputs, phase)
             phases.append(Phase(memory.flat(), outputs))
@@ -360,8 +358,8 @@ def _size(layout) -> int:
 
 def _slot_index(layout, slot: str) -> int:
     at = 0
-    for name, size in layout:
-        if name == slot:
+    for part, size in layout:
+        if part == slot:
             return at
         at += size
     raise ValueError(f"no slot {slot!r}")

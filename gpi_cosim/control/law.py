@@ -34,6 +34,7 @@ from functools import lru_cache
 from typing import Any
 
 from gpi_cosim.codegen import Node, Program, name
+from gpi_cosim.codegen.expr import lift
 from gpi_cosim.codegen.render import compile_python
 
 #: The outputs every kind gives, first: the applied input and the velocity estimate.
@@ -178,8 +179,6 @@ class Phase:
 
 
 def _node(value) -> Node:
-    from gpi_cosim.codegen.expr import lift
-
     return lift(value)
 
 

@@ -79,8 +79,28 @@ def user_model(order: int, rng: random.Random) -> ExpressionModel:
                                                    namespace))()
 
 
+def sympy_model(order: int, rng: random.Random) -> ExpressionModel:
+    """A generated order-n model stated with sympy objects instead of strings."""
+    import sympy
+
+    y = sympy.Symbol("y")
+    namespace = {"__annotations__": {}, "__module__": __name__}
+    phi = []
+    for k in range(order):
+        a, w = sympy.symbols(f"a{k} w{k}")
+        namespace["__annotations__"] |= {f"a{k}": "float", f"w{k}": "float"}
+        namespace |= {f"a{k}": round(rng.uniform(0.2, 3.0), 3),
+                      f"w{k}": round(rng.uniform(0.2, 3.0), 3)}
+        phi.append(a * sympy.cos(w * y) - a * y**2 / (2 + y**2))
+    namespace |= {"input_gain": sympy.Symbol("a0") + 1, "phi": tuple(phi),
+                  "natural_frequency": 1.0}
+    return dataclasses.dataclass(frozen=True)(type(f"Sympy{order}", (ExpressionModel,),
+                                                   namespace))()
+
+
 USER_MODELS = [user_model(order, random.Random(order)) for order in range(1, 6)
-               for _ in range(2)]
+               for _ in range(2)] + [sympy_model(order, random.Random(order))
+                                     for order in (2, 4)]
 
 
 def angles(count: int, seed: int) -> list[float]:

@@ -163,7 +163,7 @@ def test_the_nominal_model_follows_the_plant_and_a_difference_is_stated(kind):
         assert same.model_mismatch == ()
 
 
-def test_a_mismatch_is_stated_by_run_and_in_a_sweeps_manifest(tmp_path, capsys):
+def test_a_mismatch_is_stated_by_run_check_and_in_a_sweeps_manifest(tmp_path, capsys):
     import json
 
     from paper import write_scenario
@@ -176,6 +176,8 @@ def test_a_mismatch_is_stated_by_run_and_in_a_sweeps_manifest(tmp_path, capsys):
     line = ("controller.model.m = 0.55 differs from the plant's m = 0.5 (a nominal-model "
             "mismatch)")
     assert capsys.readouterr().err.count(line) == 1
+    main(["check", str(path), "--json"])
+    assert line in json.loads(capsys.readouterr().out)["summary"]
     data["sweep"] = {"grid": {"controller.sample_period": [1e-3, 2e-3]}}
     path = write_scenario(tmp_path, data, "sweep.toml")
     assert main(["sweep", str(path), "--out", str(tmp_path / "sweep"), "--serial"]) == 0

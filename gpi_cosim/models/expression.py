@@ -52,12 +52,14 @@ class Statement:
     ----------
     parameters : tuple of str
         The parameter names, in the order of the model's fields.
-    derived : tuple of (str, str)
+    derived : tuple of (str, str or sympy.Expr)
         ``(name, expression)`` in order: each in the parameters and the names before it.
-    input_gain : str
+    input_gain : str or sympy.Expr
         The expression of b [rad/s^n per input unit].
-    phi : tuple of str
-        ``φ_0 … φ_{n−1}``, expressions in ``y`` and every name above.
+    phi : tuple of str or sympy.Expr
+        ``φ_0 … φ_{n−1}``, expressions in ``y`` and every name above. A string is
+        evaluated in its written order; a sympy expression in its own argument order
+        (sympy's, even unevaluated: write a string to choose the order).
     """
 
     parameters: tuple[str, ...]
@@ -110,22 +112,40 @@ def _check_names(statement: Statement) -> None:
                              f"({ANGLE}, b and the functions {', '.join(FUNCTIONS)} are taken)")
 
 
-def _jet(text: str, k: int, nodes: dict, where: str) -> tuple:
-    """φ_k as written (:func:`~gpi_cosim.codegen.text.from_text`, the author's order) and
-    its y-derivatives 1 … k by ``sympy.diff`` (in sympy's order), None for a zero."""
+def _by_symbol(expression, nodes: dict) -> dict:
+    """The node of each free symbol of the sympy ``expression`` that ``nodes`` names."""
+    return {s: nodes[s.name] for s in expression.free_symbols if s.name in nodes}
+
+
+def _written(expression, nodes: dict):
+    """The tree of ``expression`` in its own order: a string as written
+    (:func:`~gpi_cosim.codegen.text.from_text`), a sympy expression in its arguments'."""
+    from gpi_cosim.codegen.sympy_bridge import from_sympy
+    from gpi_cosim.codegen.text import from_text
+
+    if isinstance(expression, str):
+        return from_text(expression, nodes)
+    import sympy
+
+    expression = sympy.sympify(expression)  # a number too
+    return from_sympy(expression, _by_symbol(expression, nodes))
+
+
+def _jet(expression, k: int, nodes: dict, where: str) -> tuple:
+    """φ_k in its own order (:func:`_written`) and its y-derivatives 1 … k by
+    ``sympy.diff`` (in sympy's order), None for a zero."""
     import sympy
 
     from gpi_cosim.codegen.sympy_bridge import from_sympy, parse
-    from gpi_cosim.codegen.text import from_text
 
-    symbols = {name: sympy.Symbol(name) for name in nodes}
     try:
-        written = from_text(text, nodes)
-        phi = parse(text, symbols)
-        by_symbol = {symbols[name]: node for name, node in nodes.items()}
-        derivatives = [sympy.diff(phi, symbols[ANGLE], j) for j in range(1, k + 1)]
+        written = _written(expression, nodes)
+        phi = parse(expression, {name: sympy.Symbol(name) for name in nodes}) \
+            if isinstance(expression, str) else sympy.sympify(expression)
+        angle = next((s for s in phi.free_symbols if s.name == ANGLE), sympy.Symbol(ANGLE))
+        derivatives = [sympy.diff(phi, angle, j) for j in range(1, k + 1)]
         return (None if phi.is_zero else written,) + tuple(
-            None if d.is_zero else from_sympy(d, by_symbol) for d in derivatives)
+            None if d.is_zero else from_sympy(d, _by_symbol(d, nodes)) for d in derivatives)
     except ValueError as error:
         raise ValueError(f"{where}: {error}") from None
 
@@ -142,14 +162,13 @@ def derivation(statement: Statement) -> Derivation:
     """
     from gpi_cosim.codegen import name, python_expression
     from gpi_cosim.codegen.render import compile_python
-    from gpi_cosim.codegen.text import from_text
 
     _check_names(statement)
     nodes = {parameter: name(parameter) for parameter in statement.parameters}
     lines = []
     for quantity, text in statement.derived + (("b", statement.input_gain),):
         try:
-            lines.append(f"    {quantity} = {python_expression(from_text(text, nodes))}\n")
+            lines.append(f"    {quantity} = {python_expression(_written(text, nodes))}\n")
         except ValueError as error:
             raise ValueError(f"{quantity}: {error}") from None
         nodes[quantity] = name(quantity)
@@ -182,8 +201,8 @@ def _docstring_entries(plant: str, names: tuple[str, ...]) -> str:
 
 
 def _plant_fields(cls: type) -> None:
-    """Give ``cls`` a float field per name of ``cls.parameters``, defaulting to its
-    plant's start value, and their docstring entries (before its own fields)."""
+    """Give ``cls`` a float field per name of ``cls.parameters`` (before its own fields),
+    defaulting to its plant's start value, and their docstring entries."""
     from gpi_cosim.models.plant_facts import plant_parameters
 
     facts = plant_parameters(cls.plant)
@@ -207,6 +226,7 @@ class ExpressionModel:
     A subclass gives, as class attributes:
 
     - ``derived``: ``{name: expression}``, in order (e.g. ``{"inertia": "m * l**2"}``);
+      an expression is a string (evaluated as written) or a sympy expression;
     - ``input_gain``: the expression of b;
     - ``phi``: ``(φ_0, …, φ_{n−1})``, expressions in ``y``; n is their number;
     - ``input_quantity``: ``"torque"`` (the default), ``"voltage"`` or ``"force"``;

@@ -35,6 +35,7 @@ def test_inspect_names_a_scenarios_own_fmu_file(tmp_path, capsys):
     data = paper_data("single_link")
     del data["plant"]["model"]
     data["plant"].update(fmu=str(fmu), input="T", output="theta")
+    data["controller"]["model"] = {"kind": "single_link"}  # an FMU file names no model
     path = write_scenario(tmp_path, data)
     assert main(["inspect", str(path)]) == 0
     captured = capsys.readouterr()

@@ -90,7 +90,8 @@ def test_the_shared_parts_are_read_once(monkeypatch):
                       "controller.sample_period": [1e-3 * (1 + i / 50) for i in range(50)]}}
     plan = plan_sweep(sweep_scenario(sweep))
     assert len(plan.runs) == 2000
-    assert calls == {"plant": 2 + 1, "controller": 50 + 1}  # + the base scenario's own
+    # the nominal model follows the plant's m: one controller per m and sample period
+    assert calls == {"plant": 2 + 1, "controller": 2 * 50 + 1}  # + the base scenario's own
 
 
 def test_the_plan_holds_no_scenario_of_its_runs():

@@ -46,6 +46,7 @@ def awkward(tmp_path_factory):
     data["plant"] = {"fmu": str(fmu), "input": "T", "output": "theta", "velocity": "omega",
                      "parameters": {"m": 0.5, "l": 0.4, "g": 9.8, "theta0": "pi",
                                     "crash_above": 0.6}}
+    data["controller"]["model"] = {"kind": "single_link"}  # an FMU file names no model
     data["events"] = [{"time": 0.8, "parameter": "m", "factor": 1.5}]
     data["sweep"] = {"grid": {
         "controller.sample_period": [0.001, 0.2],       # 0.2 s diverges

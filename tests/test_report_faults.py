@@ -179,6 +179,7 @@ def test_a_killed_sweep_is_reported_with_its_journal_counted(tmp_path, capsys):
     """A real sweep killed (SIGKILL) part-way: the report counts what the journal holds,
     and the command it names finishes the sweep."""
     data = paper_data("single_link", simulation__stop_time=40.0)  # ~0.2 s per run
+    data["controller"]["model"] = {"m": 0.5}  # kept while the plant's m is swept: a mismatch
     data["sweep"] = {"grid": {"controller.kind": ["gpi", "observer"],
                               "plant.parameters.m": [0.5 + 0.01 * k for k in range(10)]}}
     scenario = write_scenario(tmp_path, data, "twenty.toml")

@@ -73,6 +73,7 @@ def faulty_sweep(fmu: Path, masses, hangs, name):
     data["plant"] = {"fmu": str(fmu), "input": "T", "output": "theta", "velocity": "omega",
                      "parameters": {"m": 0.5, "l": 0.4, "g": 9.8, "theta0": "pi",
                                     "crash_above": 0.55}}
+    data["controller"]["model"] = {"kind": "single_link"}  # an FMU file names no model
     data["sweep"] = {"zip": {"cases": {"plant.parameters.m": masses,
                                        "plant.parameters.hang": hangs}}}
     return plan_sweep(load_scenario(data, name=name))

@@ -361,6 +361,7 @@ def faulty_scenario(fmu: Path, zipped: dict, name="faulty"):
     data["plant"] = {"fmu": str(fmu), "input": "T", "output": "theta", "velocity": "omega",
                      "parameters": {"m": 0.5, "l": 0.4, "g": 9.8, "theta0": "pi",
                                     "crash_above": 0.55}}
+    data["controller"]["model"] = {"kind": "single_link"}  # an FMU file names no model
     data["sweep"] = {"zip": {"cases": zipped}}
     return load_scenario(data, name=name)
 
@@ -492,6 +493,7 @@ def fmu_sweep_file(folder: Path, fmu: str, grid=None, events=()) -> Path:
         data["events"] = list(events)
     data["plant"] = {"fmu": fmu, "input": "T", "output": "theta", "velocity": "omega",
                      "parameters": {"m": 0.5, "l": 0.4, "g": 9.8, "theta0": "pi"}}
+    data["controller"]["model"] = {"kind": "single_link"}  # an FMU file names no model
     data["sweep"] = {"grid": grid or {"controller.kind": ["gpi", "observer"]}}
     return write_scenario(folder, data, "bad_fmu.toml")
 

@@ -153,7 +153,7 @@ def _loop(plant: dict, substeps: int = 1) -> str:
             if k not in ("components", "connections", "interface", "record")}
     if "model" in plant:  # one FMU: its own names for the parameters
         kept["parameters"] = {"J": 0.0, **{name.split(".", 1)[1]: value
-                                           for name, value in kept["parameters"].items()}}
+                                           for name, value in kept.get("parameters", {}).items()}}
     scenario["plant"] = {**kept, **plant}
     scenario["simulation"] = {**scenario["simulation"], "stop_time": 1.8,
                               "substeps": substeps}

@@ -100,11 +100,13 @@ def field_units(path: Path) -> dict[str, str | None]:
 @pytest.mark.parametrize(("name", "input_unit", "stated"), [
     ("sweep_dc_motor.toml", "V", {"plant.parameters.L": "H", "controller.model.L": "H"}),
     ("sweep_flexible_joint.toml", "N·m", {"plant.parameters.K": "N.m/rad",
-                                          "controller.model.K": "N·m/rad"})])
+                                          "controller.model.K": "N.m/rad"})])
 def test_the_sweeps_parquet_files_carry_units_as_field_metadata(tmp_path, name, input_unit,
                                                                  stated):
     """Each swept key's unit as its source states it: the FMU's declaration (its own
-    spelling) for a plant parameter, the model's docstring for a model parameter."""
+    spelling) for a plant parameter, and for a built-in model's parameter too (the
+    model's docstring gives its plant's model.toml unit). The model's key is swept with
+    the plant's here (a model that follows the plant needs no sweep of its own)."""
     import tomllib
 
     from gpi_cosim.batch.sweep import SweepOptions, run_sweep
@@ -117,6 +119,9 @@ def test_the_sweeps_parquet_files_carry_units_as_field_metadata(tmp_path, name, 
     for table in sweep.get("zip", {}).values():  # two values of each zipped axis
         for key in table:
             table[key] = table[key][:2]
+        for key in stated:
+            if key.startswith("plant.parameters.") and key in table:
+                table[key.replace("plant.parameters.", "controller.model.")] = table[key]
     scenario = write_scenario(tmp_path, data)
     out = tmp_path / "sweep"
     run_sweep(scenario, out, SweepOptions(executor="serial", progress=False,

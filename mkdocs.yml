@@ -81,3 +81,4 @@ nav:
       - Architecture and extending: architecture.md
       - Security: security.md
       - Benchmarks: benchmarks.md
+  - Changelog: changelog.md

@@ -10,16 +10,13 @@ The names are imported on first use, so that ``import gpi_cosim.fmi.plant`` (as 
 sweep's and the preflight check's worker processes do) does not pay for pandas and
 matplotlib.
 
-Imports: errors and _renamed at import time; config, sim and batch on first use of a name.
+Imports: errors and version at import time; config, sim and batch on first use of a name.
 """
 
 from importlib import import_module
 
-from gpi_cosim import _renamed
 from gpi_cosim.errors import BuildError, FmuError, GpiCosimError, ScenarioError
 from gpi_cosim.version import __version__
-
-_renamed.install()  # the 0.1 module paths, for one release
 
 _LAZY = {
     "simulate": "sim.loop",

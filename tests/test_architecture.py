@@ -27,7 +27,6 @@ LAYERS = {
     "errors": set(),
     "version": set(),
     "folders": {"errors"},
-    "_renamed": set(),
     "trajectory": set(),
     "models": {"trajectory"},
     "control": {"errors", "models"},

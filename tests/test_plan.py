@@ -127,7 +127,7 @@ def test_the_first_bad_run_is_reported_as_by_the_plain_path():
         try:
             scenario_for(scenario, run.values)
         except ScenarioError as error:
-            plain = plan_module.run_error(scenario, run, error)
+            plain = str(plan_module.run_error(scenario, run, error))
             break
     with pytest.raises(ScenarioError) as raised:
         plan_sweep(scenario)
@@ -517,7 +517,7 @@ def plain_verdicts(scenario: Scenario, plan) -> list:
             scenario_for(scenario, run.values)
             verdicts.append(None)
         except ScenarioError as error:
-            verdicts.append(plan_module.run_error(scenario, run, error))
+            verdicts.append(str(plan_module.run_error(scenario, run, error)))
     return verdicts
 
 

@@ -22,8 +22,7 @@ import sys
 import tempfile
 import threading
 
-from gpi_cosim.batch.run import one_line
-from gpi_cosim.errors import GpiCosimError
+from gpi_cosim.errors import GpiCosimError, one_line
 
 #: Seconds to wait for a Dask scheduler to answer.
 _SCHEDULER_TIMEOUT = 30.0

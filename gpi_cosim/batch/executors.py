@@ -57,10 +57,9 @@ from gpi_cosim.batch.run import (
     RunRequest,
     execute_run,
     failure_row,
-    one_line,
 )
 from gpi_cosim.batch.store import Status
-from gpi_cosim.errors import GpiCosimError
+from gpi_cosim.errors import GpiCosimError, one_line
 
 #: The executor of a sweep given no executor flag.
 DEFAULT_EXECUTOR = "processes"

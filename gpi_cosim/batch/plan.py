@@ -92,7 +92,7 @@ from gpi_cosim.batch.runs import (
 from gpi_cosim.batch.store import canonical_json
 from gpi_cosim.config.load import PARTS, Scenario, load_scenario
 from gpi_cosim.config.overrides import apply_overrides
-from gpi_cosim.errors import ScenarioError
+from gpi_cosim.errors import GpiCosimError, ScenarioError
 
 __all__ = ["DISTRIBUTIONS", "PROGRESS_RUNS", "RUN_LIMIT", "Run", "SweepPlan", "base_data",
            "count_runs", "plan_sweep", "run_error", "run_id", "scenario_for"]
@@ -132,14 +132,31 @@ def _axis_of(scenario: Scenario, key: str) -> str:
     return f"sweep.random.draws.\"{key}\""
 
 
-def run_error(scenario: Scenario, run: Run, error: BaseException | str) -> str:
-    """``error`` as one line naming the sweep's file and the run's axis values (those the
-    message mentions, else all of them)."""
-    message = " ".join(str(error).split()).removeprefix("<dict>: ")
-    message = message.removeprefix(f"{scenario.source}: ")
+def _names(axis: str, key: str | None) -> bool:
+    """Whether the swept ``axis`` (``events[0].time``) is at, in or above the dotted
+    ``key`` an error names (``controller.design`` for the axis ``controller.design.wn``)."""
+    if not key:
+        return False
+    axis = axis.split("[")[0]
+    return any(a == b or a.startswith(f"{b}.") or a.startswith(f"{b}[")
+               for a, b in ((axis, key), (key, axis)))
+
+
+def run_error(scenario: Scenario, run: Run, error: GpiCosimError) -> GpiCosimError:
+    """``error`` (of a run's scenario) as the error of the sweep: of the sweep's file,
+    with the run's id and the swept values at or around the error's key (all of them if
+    none is), of ``error``'s class.
+
+    The key, problem and fix are ``error``'s; an error of another file (an FMU) is the
+    ``__cause__`` of one whose problem is that file's line
+    (:meth:`~gpi_cosim.errors.GpiCosimError.within`).
+    """
     axes = {k: f"{_axis_of(scenario, k)} = {canonical_json(v)}" for k, v in run.values.items()}
-    named = [text for k, text in axes.items() if k.split("[")[0] in message or k in message]
-    return f"{scenario.source}: {', '.join(named or axes.values())}: {message}"
+    named = [text for k, text in axes.items() if _names(k, error.key)]
+    if error.source not in (None, "<dict>", str(scenario.source)):
+        error = error.within(scenario.source)
+    return error.replace(source=scenario.source, run=run.run_id,
+                         axes=", ".join(named or axes.values()))
 
 
 def _check_rows(scenario: Scenario, factors: list[Factor]) -> None:
@@ -275,7 +292,7 @@ class SweepPlan:
             return self.memo.scenario(levels)
         except ScenarioError as error:
             run = self.runs.run(index, levels)
-            raise ScenarioError(run_error(self.scenario, run, error)) from None
+            raise run_error(self.scenario, run, error) from error
 
     def validate(self, keep_ids: bool = True) -> SweepPlan:
         """Validate every run (once), before anything runs; returns this plan.

@@ -24,7 +24,7 @@ from pathlib import Path
 from gpi_cosim.batch.plan import SweepPlan, run_error
 from gpi_cosim.batch.store import WRITE_ERROR, Status, canonical_json, result_row
 from gpi_cosim.config.load import PlantSpec, Scenario
-from gpi_cosim.errors import FmuError, GpiCosimError
+from gpi_cosim.errors import FmuError, GpiCosimError, one_line
 
 #: Seconds a run may take in an isolated worker, unless told otherwise.
 DEFAULT_TIMEOUT = 60.0
@@ -106,12 +106,6 @@ def failure_row(request: RunRequest, status: Status, error: str) -> dict:
     row = result_row(request.run_id, request.values, status, error=error)
     row["_wall_time"] = None
     return row
-
-
-def one_line(error: BaseException) -> str:
-    """An exception as one line; prefixed by its type unless it is one of ours."""
-    text = " ".join(str(error).split())
-    return text if isinstance(error, GpiCosimError) else f"{type(error).__name__}: {text}"
 
 
 class PlantCache:
@@ -220,11 +214,11 @@ def check_plan(plan: SweepPlan) -> list[Path]:
                     files.update(paths.files(scenario.plant))
                 check_perturbations(plants[key], scenario)
             except GpiCosimError as error:
-                raise type(error)(run_error(base, run, error)) from None
+                raise run_error(base, run, error) from error
             except Exception as error:  # noqa: BLE001 - an FMU misbehaving in an odd way
-                raise FmuError(run_error(base, run, f"the plant cannot be opened or checked "
-                                         f"({one_line(error)}); run `gpi-cosim check` on "
-                                         "the scenario")) from None
+                odd = FmuError(f"the plant cannot be opened or checked ({one_line(error)})",
+                               fix="run `gpi-cosim check` on the scenario")
+                raise run_error(base, run, odd) from None
     finally:
         for plant in plants.values():
             _close_quietly(plant)

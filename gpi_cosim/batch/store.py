@@ -62,7 +62,7 @@ from gpi_cosim.batch.rows import (  # noqa: F401 - the row schema, re-exported
     row_problem,
 )
 from gpi_cosim.batch.units import column_units, field_metadata
-from gpi_cosim.errors import FmuError, GpiCosimError, ScenarioError
+from gpi_cosim.errors import FmuError, GpiCosimError, ScenarioError, one_line
 from gpi_cosim.version import __version__
 
 #: Packages whose versions the manifest records.
@@ -169,7 +169,7 @@ def read_manifest(out: Path, fix: str | None = None) -> dict:
     try:
         manifest = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as error:
-        detail = getattr(error, "strerror", None) or " ".join(str(error).split())
+        detail = getattr(error, "strerror", None) or one_line(error)
         raise ScenarioError(f"{path}: unreadable ({detail}); {fix or _fix(out)}") from None
     if not isinstance(manifest, dict):
         raise ScenarioError(f"{path}: not a sweep manifest (a JSON object); "
@@ -202,7 +202,7 @@ def read_table(out: Path, columns=("run_id", "status"), fix: str | None = None):
     try:
         table = pq.read_table(path)
     except (OSError, pa.ArrowException) as error:
-        detail = " ".join(str(error).replace(f" '{path}'", "").split())[:300]
+        detail = getattr(error, "strerror", None) or one_line(error, 300)
         raise ScenarioError(f"{path}: unreadable ({detail}); {fix or _table_fix(out)}") \
             from None
     missing = [c for c in columns if c not in table.column_names]

@@ -272,7 +272,7 @@ def _evaluate(data: dict, scenario: Scenario, values: dict, index: int, out: Pat
         plan = plan_sweep(design, progress=False)
     except ScenarioError as error:
         counts = {status: 0 for status in STATUSES}
-        return Evaluation(index, values, math.inf, counts, " ".join(str(error).split()))
+        return Evaluation(index, values, math.inf, counts, error.line())
     store = out / "evaluations" / str(index)
     summary = run_sweep(plan, store, replace(options.sweep, progress=False))
     table = read_table(store, ("run_id", "status", options.objective)).to_pydict()

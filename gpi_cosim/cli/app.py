@@ -110,7 +110,7 @@ def _handle(argv: list[str] | None) -> int:
         with isolated_models(_timeout(args)):
             return args.handler(args)
     except GpiCosimError as error:
-        print(f"gpi-cosim: error: {error}", file=sys.stderr)
+        print(f"gpi-cosim: error: {error.line()}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # the reader went away, e.g. `gpi-cosim inspect X | head`
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

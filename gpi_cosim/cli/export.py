@@ -5,7 +5,7 @@ The FMU is built from generated C (:mod:`gpi_cosim.export`), then, unless
 command prints the largest difference of the two loops, and fails (exit 1) if the angle
 differs by more than :data:`VERIFY_TOLERANCE`.
 
-Imports: errors, cli.help, cli.run, export.
+Imports: errors, cli.help, cli.run, export, fmi.versions (the ``--fmi-version`` choices).
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import argparse
 from gpi_cosim.cli.help import examples
 from gpi_cosim.cli.run import scenario_warnings, scenario_with_overrides, warn
 from gpi_cosim.errors import STRICT_HELP
+from gpi_cosim.fmi.versions import NUMBERS
 
 #: The largest difference [rad] of the angle between the Python and the FMU loop that
 #: ``export`` accepts; both compute the same operations, so it is round-off at most.
@@ -33,7 +34,7 @@ def add_parser(commands) -> None:
     parser.add_argument("scenario", help="scenario TOML file")
     parser.add_argument("--out", required=True, help="the FMU file to write, e.g. "
                         "controller.fmu")
-    parser.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+    parser.add_argument("--fmi-version", type=int, choices=NUMBERS, default=2,
                         help="FMI standard of the FMU (default 2)")
     parser.add_argument("--external-reference", action="store_true",
                         help="take y*, y*', …, y*^(n) as inputs instead of the scenario's "

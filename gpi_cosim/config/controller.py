@@ -160,18 +160,18 @@ def _gains(read: Reader, table: dict, model, order: int, integrals: int) -> tupl
         # p(s) in both times: the margin is relative, but each rounds its own way
         both = in_both_times(own, time, model.natural_frequency)
     except (OverflowError, ArithmeticError):
-        raise read.error("controller.design", "the gains overflow; choose smaller values") \
+        raise read.error("controller.design", "the gains overflow", "choose smaller values") \
             from None
     gains = tuple(float(k) for k in both["physical"])
     for name, coefficients in both.items():
         if not np.all(np.isfinite(coefficients)):
             raise read.error("controller.design", f"the gains {tuple(coefficients.tolist())} "
-                             f"in {name} time are not finite; choose smaller values")
+                             f"in {name} time are not finite", "choose smaller values")
     try:
         for name, coefficients in both.items():
             require_hurwitz(coefficients, time=name)
     except ScenarioError as error:
-        raise ScenarioError(f"{read.source}: {error}") from None
+        raise error.replace(source=error.source or read.source) from None
     return gains
 
 
@@ -295,7 +295,7 @@ def read_controller(read: Reader, data: dict, plant: PlantSpec,
     try:
         Controller.from_spec(spec)
     except ScenarioError as error:
-        raise ScenarioError(f"{read.source}: {error}") from None
+        raise error.replace(source=error.source or read.source) from None
     except ValueError as error:  # a kind's constructor refusing its options: "key: ..."
         raise read.error("controller", str(error)) from None
     return spec

@@ -17,7 +17,7 @@ The scenario reference of the documentation is rendered from :func:`scenario_key
 
 Imports: config.reader, config.schema, control (the kinds' options), models (the nominal
 models' parameters), perturbations (the kinds' keys), system (the inline system's keys,
-the couplings, the SSP document limit).
+the couplings, the SSP document limit), fmi.versions (the FMI version numbers).
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from gpi_cosim.config.reader import REQUIRED, KeyDoc, names, parameter_doc
 from gpi_cosim.config.schema import KEY_UNITS, PlantSpec, SimulationSpec
 from gpi_cosim.control import CONTROLLERS
 from gpi_cosim.control.base import ScenarioOption
+from gpi_cosim.fmi.versions import NUMBERS as FMI_NUMBERS
 from gpi_cosim.models import MODELS
 from gpi_cosim.perturbations import PERTURBATION_KEYS, PERTURBATIONS
 from gpi_cosim.system.inline import COMPONENT_KEYS, CONNECTION_KEYS
@@ -71,7 +72,8 @@ KEYS: dict[str, KeyDoc] = {
                                 "array of tables", "none"),
     "plant.coupling": KeyDoc("how a system's co-simulation components are stepped",
                              " | ".join(COUPLINGS), _default(PlantSpec, "coupling")),
-    "plant.fmi_version": KeyDoc("FMI version of a built-in plant", "2 | 3", 2),
+    "plant.fmi_version": KeyDoc("FMI version of a built-in plant",
+                                " | ".join(map(str, FMI_NUMBERS)), 2),
     "plant.interface": KeyDoc("co-simulation, model exchange (fmpy's CVODE) or CS when "
                               "offered", "cs | me | auto",
                               "cs for a built-in plant, else auto"),

@@ -22,7 +22,8 @@ The schema's names (:class:`Scenario` and its parts, :data:`DIVERGENCE_LIMIT`,
 Imports: config.reader, config.controller (the ``[controller]`` table), config.keys (the
 keys each table accepts), config.schema,
 config.overrides, errors, perturbations (the registry's keys and ``parse_all``),
-trajectory, fmi.archive (the default unpacked-size limit), system (a system of FMUs:
+trajectory, fmi.archive (the default unpacked-size limit), fmi.versions (the FMI
+versions), system (a system of FMUs:
 inline, or from SSP on first use), and fmi.build (the built-in plants' ``[loop]`` tables,
 on first use).
 """
@@ -61,6 +62,7 @@ from gpi_cosim.config.schema import (
 )
 from gpi_cosim.errors import ScenarioError
 from gpi_cosim.fmi.archive import DEFAULT_MAX_UNPACKED_SIZE
+from gpi_cosim.fmi.versions import NUMBERS as FMI_NUMBERS
 from gpi_cosim.perturbations import PERTURBATION_KEYS, parse_all
 from gpi_cosim.system.inline import read_inline
 from gpi_cosim.system.model import COUPLINGS
@@ -152,13 +154,13 @@ def _plant_source(read: Reader, table: dict, folder: Path | None):
         except KeyError:
             from gpi_cosim.fmi.build import plant_names
 
-            raise read.error("plant.model", f"unknown plant {model!r}; built-in plants: "
+            raise read.error("plant.model", f"unknown plant {model!r}", "built-in plants: "
                              f"{', '.join(plant_names())}, or set plant.fmu to a file") from None
     missing = [k for k in ("input", "output") if k not in table]
     if missing:
         what = "FMU variable" if fmu is not None else "dotted variable of the system"
-        raise read.error(f"plant.{missing[0]}", f"is required for a third-party FMU or a "
-                         f"system: name the {what} (`gpi-cosim inspect` lists them)")
+        raise read.error(f"plant.{missing[0]}", "is required for a third-party FMU or a "
+                         "system", f"name the {what} (`gpi-cosim inspect` lists them)")
     return fmu, system, None, PlantRoles(input="", output="", nominal_model="")
 
 
@@ -181,7 +183,7 @@ def _plant(read: Reader, data: dict, folder: Path | None) -> PlantSpec:
     return PlantSpec(
         model=model,
         fmu=fmu,
-        fmi_version=read.integer(table, "fmi_version", "plant", 2, (2, 3)),
+        fmi_version=read.integer(table, "fmi_version", "plant", 2, FMI_NUMBERS),
         interface=read.choice(table, "interface", "plant",
                               "auto" if fmu is not None or system is not None else "cs",
                               ("cs", "me", "auto")),
@@ -222,7 +224,7 @@ def _system(read: Reader, table: dict, folder: Path | None):
     try:
         return read_system(_relative(table["system"], folder), limits=limits)
     except ScenarioError as error:
-        raise ScenarioError(f"{read.source}: plant.system: {error}") from None
+        raise error.within(read.source, "plant.system") from error
 
 
 def _reference(read: Reader, data: dict, start_time: float) -> SmoothStep:
@@ -351,16 +353,19 @@ def _read_file(path: Path, name: str | None,
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise ScenarioError(f"{label}: no such scenario file; check the path") from None
-    except IsADirectoryError:
-        raise ScenarioError(f"{label}: is a folder; name a scenario .toml file") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(f"{label}: not a UTF-8 text file; a scenario is TOML text") \
+        raise ScenarioError("no such scenario file", source=label, fix="check the path") \
             from None
+    except IsADirectoryError:
+        raise ScenarioError("is a folder", source=label, fix="name a scenario .toml file") \
+            from None
+    except UnicodeDecodeError:
+        raise ScenarioError("not a UTF-8 text file", source=label,
+                            fix="a scenario is TOML text") from None
     except OSError as error:
-        raise ScenarioError(f"{label}: cannot be read ({error.strerror})") from None
+        raise ScenarioError(f"cannot be read ({error.strerror})", source=label) from None
     except tomllib.TOMLDecodeError as error:
-        raise ScenarioError(f"{label}: not valid TOML ({error}); fix the syntax") from None
+        raise ScenarioError(f"not valid TOML ({error})", source=label, fix="fix the syntax") \
+            from None
     if not isinstance(data.get("name"), str):  # the file's stem, made a plain name
         name = name or re.sub(r"[^A-Za-z0-9_.-]", "_", path.stem).lstrip("._-") or None
     return label, data, name, path.resolve().parent
@@ -383,11 +388,11 @@ def _check_run_length(read: Reader, simulation: SimulationSpec,
     duration = simulation.stop_time - simulation.start_time
     if controller.sample_period > duration:
         raise read.error("controller.sample_period", f"{controller.sample_period} s is longer "
-                         f"than the run ({duration} s); shorten it or run longer")
+                         f"than the run ({duration} s)", "shorten it or run longer")
     steps = duration / controller.sample_period * simulation.substeps
     if steps > MAX_STEPS:
         raise read.error("simulation.stop_time", f"the run would take {steps:.3g} steps "
-                         f"(limit {MAX_STEPS:.0e}); shorten the run, or raise "
+                         f"(limit {MAX_STEPS:.0e})", "shorten the run, or raise "
                          "controller.sample_period or lower simulation.substeps")
 
 

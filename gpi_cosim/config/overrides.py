@@ -56,13 +56,15 @@ def _walk(root: Any, path: str, value: Any, source: str,
     """Set ``root`` at the dotted ``path``, going down with ``descend(node, key)``."""
     parts = _parts(path)
     if not parts:
-        raise ScenarioError(f"{source}: {path!r}: not a dotted key such as controller.design.wn")
+        raise ScenarioError("not a dotted key such as controller.design.wn", source=source,
+                            key=repr(path))
     node: Any = root
     for position, (name, index) in enumerate(parts):
         key: Any = name if name else index
         if not (isinstance(node, dict) and name or
                 isinstance(node, list) and index is not None and index < len(node)):
-            raise ScenarioError(f"{source}: {path}: no such table or list item in the scenario")
+            raise ScenarioError("no such table or list item in the scenario", source=source,
+                                key=path)
         if position == len(parts) - 1:
             node[key] = value
             return
@@ -171,7 +173,8 @@ def parse_override(text: str) -> tuple[str, Any]:
     """
     key, sep, raw = text.partition("=")
     if not sep or not key.strip():
-        raise ScenarioError(f"--set {text!r}: write KEY=VALUE, e.g. controller.sample_period=0.02")
+        raise ScenarioError("write KEY=VALUE, e.g. controller.sample_period=0.02",
+                            key=f"--set {text!r}")
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
     except tomllib.TOMLDecodeError:

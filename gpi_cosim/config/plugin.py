@@ -30,7 +30,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from gpi_cosim.config.reader import Reader, parameter_unit
-from gpi_cosim.errors import ScenarioError
+from gpi_cosim.errors import ScenarioError, one_line
 
 __all__ = ["ISOLATION", "is_user_model_kind", "load_user_model", "user_model"]
 
@@ -56,7 +56,7 @@ def is_user_model_kind(kind) -> bool:
 
 
 def _detail(error: BaseException) -> str:
-    return " ".join(f"{type(error).__name__}: {error}".split())[:300]
+    return one_line(error, 300)
 
 
 def _hint(read: Reader) -> str:

@@ -131,8 +131,19 @@ class Reader:
             if abs(value) < 10 ** 15 else f"an integer of {len(str(abs(value)))} digits"
         return self.error(dotted, f"must be in {low}, {limit:g}]{unit}, got {shown}")
 
-    def error(self, key: str, message: str) -> ScenarioError:
-        return ScenarioError(f"{self.source}: {key}: {message}")
+    def error(self, key: str, problem: str, fix: str | None = None) -> ScenarioError:
+        """A :class:`ScenarioError` of this reader's file at the dotted ``key``.
+
+        Parameters
+        ----------
+        key : str
+            The dotted key (``"controller.design.wn"``).
+        problem : str
+            What is wrong (``"must be > 0, got -1"``).
+        fix : str, optional
+            What to do, if the problem does not say it.
+        """
+        return ScenarioError(problem, source=self.source, key=key, fix=fix)
 
     def table(self, data: Any, key: str, allowed: tuple[str, ...] | None) -> dict:
         """``data`` as a table; ``allowed`` None takes any key."""
@@ -145,7 +156,7 @@ class Reader:
                 close = difflib.get_close_matches(name, allowed, n=1)
                 hint = f"did you mean '{close[0]}'?" if close else \
                     f"allowed keys: {', '.join(allowed)}"
-                raise self.error(f"{key}.{name}" if key else name, f"unknown key; {hint}")
+                raise self.error(f"{key}.{name}" if key else name, "unknown key", hint)
         return data
 
     def number(self, table: dict, key: str, path: str, default: Any = ..., *,

@@ -296,8 +296,7 @@ def require_hurwitz(gains: Sequence[float], key: str = "controller.design",
         shown = ", ".join(f"{r.real:.4g}{r.imag:+.4g}j" for r in roots)
         where = f" in {time} time" if time else ""
         raise ScenarioError(
-            f"{key}: p(s) = {format_polynomial(gains)}{where} is not Hurwitz (roots {shown}): "
+            f"p(s) = {format_polynomial(gains)}{where} is not Hurwitz (roots {shown}): "
             f"a root lies right of, on or within {HURWITZ_TOLERANCE:g}·max|root| of the "
-            "imaginary axis; choose gains or poles whose roots all have real parts below "
-            f"-{HURWITZ_TOLERANCE:g}·max|root|"
-        )
+            "imaginary axis", key=key, fix="choose gains or poles whose roots all have real "
+            f"parts below -{HURWITZ_TOLERANCE:g}·max|root|")

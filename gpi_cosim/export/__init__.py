@@ -163,9 +163,10 @@ def export_controller(scenario, out: str | Path, fmi_version: int = 2,
         or a failed build (BuildError, with the compiler's lines).
     """
     from gpi_cosim.fmi.build.cache import build_plant, source_root
+    from gpi_cosim.fmi.versions import NUMBERS
 
-    if fmi_version not in (2, 3):
-        raise GpiCosimError(f"--fmi-version {fmi_version}: give 2 or 3")
+    if fmi_version not in NUMBERS:
+        raise GpiCosimError(f"--fmi-version {fmi_version}: give one of {list(NUMBERS)}")
     folder, anchor = _checked_out(out)
     controller = Controller.from_spec(scenario.controller)
     c_terms = model_c_terms(scenario)

@@ -8,7 +8,7 @@ With it the loop is *controller FMU + plant FMU*, every perturbation of the scen
 included, and its trace can be set beside the Python controller's.
 
 Imports: errors, control, models.base, export.declaration, fmi.description (its model
-description, by the one policy), and fmpy.
+description, by the one policy), fmi.versions, and fmpy.
 """
 
 from __future__ import annotations
@@ -46,6 +46,7 @@ class FMUController:
         from fmpy import extract
 
         from gpi_cosim.fmi.description import read_description
+        from gpi_cosim.fmi.versions import fmi_version
 
         self.path = Path(path)
         self.model, self.needs_velocity = twin.model, twin.needs_velocity
@@ -68,7 +69,7 @@ class FMUController:
         self._parameters = ([refs[name] for name in parameters or {}],
                             [float(value) for value in (parameters or {}).values()])
         self._external = external_reference
-        self._v3 = not self._description.fmiVersion.startswith("2")
+        self._v3 = fmi_version(self._description, self.path).number == 3
         self._fmu = self._instantiate()
         self._time = start_time
 

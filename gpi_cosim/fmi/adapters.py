@@ -2,13 +2,14 @@
 
 FMI details stay here. All four adapters offer the same small interface (instantiate,
 initialize, reader, writer, step_call, set_tunable, reset, terminate, free), so no code
-above reads ``fmiVersion``; FMI status codes become :class:`~gpi_cosim.errors.FmuError`
+above reads ``fmiVersion``; which adapter opens which version is the table of
+:mod:`gpi_cosim.fmi.versions`. FMI status codes become :class:`~gpi_cosim.errors.FmuError`
 here and nowhere deeper. The hot path is :meth:`reader`, :meth:`writer` and
 :meth:`step_call`: ctypes calls bound once to preallocated arrays, which return the raw
 status for the caller to compare with :data:`FMI_FAILURE` (and turn into an error with
 :meth:`fail`). Model Exchange is stepped on the master's grid by fmpy's CVODE wrapper.
 
-Imports: errors, and fmpy.
+Imports: errors, fmi.versions, and fmpy.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from fmpy import fmi2, fmi3
 from fmpy.model_description import ModelDescription
 
 from gpi_cosim.errors import FmuError
+from gpi_cosim.fmi.versions import fmi_version
 
 #: FMI status codes at or above this are failures: discard (a step the FMU could not
 #: complete, or one after which it asks to terminate), error and fatal.
@@ -54,8 +56,9 @@ class _NoInput:
 class _Adapter(abc.ABC):
     """Base of the four FMI adapters: status checks and the fast bound calls."""
 
-    fmi_version = ""
+    #: The interface (``"cs"``, ``"me"``) and the fmpy class (``FMU2Slave`` ...) driven.
     interface = ""
+    fmu_class: type
 
     def __init__(self, fmu, log: MessageLog, label: str):
         self.fmu = fmu
@@ -157,8 +160,6 @@ class _Adapter(abc.ABC):
 
 
 class _Fmi2(_Adapter):
-    fmi_version = "2.0"
-
     def instantiate(self):
         callbacks = fmi2.fmi2CallbackFunctions()
         callbacks.logger = fmi2.fmi2CallbackLoggerTYPE(
@@ -194,8 +195,6 @@ class _Fmi2(_Adapter):
 
 
 class _Fmi3(_Adapter):
-    fmi_version = "3.0"
-
     def _log_message(self, env, status, category, message):
         self.log.add(status, message)
 
@@ -225,6 +224,7 @@ class Fmi2CoSimulation(_Fmi2):
     """FMI 2.0 Co-Simulation: the FMU's own solver steps it."""
 
     interface = "cs"
+    fmu_class = fmi2.FMU2Slave
 
     def step_call(self):
         do_step = partial(self.fmu._functions["fmi2DoStep"], self.component)
@@ -235,6 +235,7 @@ class Fmi3CoSimulation(_Fmi3):
     """FMI 3.0 Co-Simulation: the FMU's own solver steps it."""
 
     interface = "cs"
+    fmu_class = fmi3.FMU3Slave
 
     def instantiate(self):
         self.call("instantiation", self.fmu.instantiate, False, False, False, False,
@@ -358,12 +359,16 @@ class _ModelExchange:
 class Fmi2ModelExchange(_ModelExchange, _Fmi2):
     """FMI 2.0 Model Exchange, integrated by CVODE."""
 
+    fmu_class = fmi2.FMU2Model
+
     derivatives_method = "getDerivatives"
     update_method = "newDiscreteStates"
 
 
 class Fmi3ModelExchange(_ModelExchange, _Fmi3):
     """FMI 3.0 Model Exchange, integrated by CVODE."""
+
+    fmu_class = fmi3.FMU3Model
 
     derivatives_method = "getContinuousStateDerivatives"
     update_method = "updateDiscreteStates"
@@ -373,20 +378,8 @@ class Fmi3ModelExchange(_ModelExchange, _Fmi3):
         self.component = self.fmu.component
 
 
-_ADAPTERS = {
-    ("2.0", "cs"): (Fmi2CoSimulation, fmi2.FMU2Slave),
-    ("2.0", "me"): (Fmi2ModelExchange, fmi2.FMU2Model),
-    ("3.0", "cs"): (Fmi3CoSimulation, fmi3.FMU3Slave),
-    ("3.0", "me"): (Fmi3ModelExchange, fmi3.FMU3Model),
-}
-
-
-def fmi_version(description: ModelDescription) -> str:
-    """``"2.0"`` or ``"3.0"``: the FMI standard of a model description."""
-    return "3.0" if description.fmiVersion.startswith("3") else "2.0"
-
-
-def adapter_classes(description: ModelDescription, interface: str) -> tuple[type, type]:
+def adapter_classes(description: ModelDescription, interface: str,
+                    source=None) -> tuple[type, type]:
     """``(adapter_class, fmu_class)`` opening ``description`` through ``interface``.
 
     Parameters
@@ -395,18 +388,27 @@ def adapter_classes(description: ModelDescription, interface: str) -> tuple[type
         The FMU's model description.
     interface : {"cs", "me"}
         Co-Simulation or Model Exchange.
+    source : path-like, optional
+        The FMU an error names.
 
     Returns
     -------
     tuple of type
-        One of the four adapters and the fmpy class (``FMU2Slave`` ...) it drives.
+        One of the four adapters and the fmpy class (``FMU2Slave`` ...) it drives, as
+        :data:`gpi_cosim.fmi.versions.FMI_VERSIONS` pairs them.
+
+    Raises
+    ------
+    FmuError
+        If the description is of an unsupported FMI version.
     """
-    return _ADAPTERS[(fmi_version(description), interface)]
+    adapter = fmi_version(description, source).adapter(interface)
+    return adapter, adapter.fmu_class
 
 
-def platform_name(description: ModelDescription) -> str:
+def platform_name(description: ModelDescription, source=None) -> str:
     """This platform as the FMU's standard names it (``linux64`` or ``x86_64-linux``)."""
-    return fmpy.platform_tuple if fmi_version(description) == "3.0" else fmpy.platform
+    return fmi_version(description, source).platform()
 
 
 def new_fmu(fmu_class: type, description: ModelDescription, interface: str, unzip_dir: str,

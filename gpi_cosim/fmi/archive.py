@@ -25,7 +25,7 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-from gpi_cosim.errors import FmuError
+from gpi_cosim.errors import FmuError, one_line
 
 __all__ = ["DEFAULT_MAX_UNPACKED_SIZE", "check_archive", "check_archive_file", "extract_archive",
            "unpacked_size_limit"]
@@ -119,8 +119,7 @@ def open_archive(path: Path) -> zipfile.ZipFile:
 
 
 def _detail(error: BaseException) -> str:
-    text = " ".join(f"{type(error).__name__}: {error}".split())
-    return text[:300]
+    return one_line(error, 300)
 
 
 def extract_archive(path, max_unpacked_size: int | None = None) -> str:

@@ -5,31 +5,37 @@ Every part of gpi-cosim that reads a model description (plants, system component
 
 1. the archive's directory is checked first (:func:`gpi_cosim.fmi.archive.check_archive`),
    so nothing of an unsafe or oversized archive is read;
-2. fmpy reads it strictly (``validate=True``: the FMI XSD, then fmpy's rules: variability
+2. the root element's ``fmiVersion`` is read alone and must be a supported version
+   (:func:`gpi_cosim.fmi.versions.fmi_version_named`): FMI 1.0, ``"4.0"`` or none is
+   one FmuError naming the file and the fix, whatever fmpy would make of it;
+3. fmpy reads it strictly (``validate=True``: the FMI XSD, then fmpy's rules: variability
    allowed for the type, start values required, legal causality × variability ×
    initial, units defined, unique names);
-3. if that fails, fmpy reads it leniently (``validate=False``). If that works, the
+4. if that fails, fmpy reads it leniently (``validate=False``). If that works, the
    violation does not stop the FMU from loading: one :class:`ModelDescriptionWarning`
    line names the file and the first rule broken, or with ``--strict`` an
    :class:`~gpi_cosim.errors.FmuError` does (:func:`gpi_cosim.errors.nonconformant`).
    If it fails too, the XML is unreadable: an FmuError names what stops it. Two
    variables of one name are refused either way, since a name would not say which.
 
-Imports: errors, fmi.archive, and fmpy.
+Imports: errors, fmi.archive, fmi.versions, and fmpy.
 """
 
 from __future__ import annotations
 
 import zipfile
 from pathlib import Path
+from xml.etree import ElementTree
 
 import fmpy
 from fmpy.model_description import ModelDescription
 
 from gpi_cosim.errors import ConformanceWarning, FmuError, nonconformant
 from gpi_cosim.fmi.archive import check_archive, open_archive
+from gpi_cosim.fmi.versions import FIX as VERSION_FIX
+from gpi_cosim.fmi.versions import FmiVersion, fmi_version_named
 
-__all__ = ["ModelDescriptionWarning", "read_description"]
+__all__ = ["ModelDescriptionWarning", "fmu_version", "read_description"]
 
 
 class ModelDescriptionWarning(ConformanceWarning):
@@ -50,21 +56,44 @@ def _problems(error: Exception) -> list[str]:
     return [_one_line(p) for p in problems]
 
 
-def _check_file(path: Path, max_unpacked_size: int | None) -> None:
-    """FmuError unless ``path`` is a safe zip archive holding a modelDescription.xml."""
+def fmu_version(path, max_unpacked_size: int | None = None) -> FmiVersion:
+    """The FMU's FMI version, read from its archive before anything else (steps 1 and 2
+    of the module's policy).
+
+    Raises
+    ------
+    FmuError
+        Unless ``path`` is a safe zip archive holding a modelDescription.xml of a
+        supported version.
+    """
+    path = Path(path)
     if path.is_dir():
-        raise FmuError(f"{path}: is a folder, not an .fmu file; name the FMU file itself")
+        raise FmuError("is a folder, not an .fmu file", source=path,
+                       fix="name the FMU file itself")
     if not path.is_file():
-        raise FmuError(f"{path}: no such FMU file; check the path (a scenario's plant.fmu is "
-                       "relative to the scenario file)")
+        raise FmuError("no such FMU file", source=path, fix="check the path (a scenario's "
+                       "plant.fmu is relative to the scenario file)")
     if not zipfile.is_zipfile(path):
-        raise FmuError(f"{path}: not an FMU (not a zip archive); export the plant again as an "
-                       "FMI 2.0 or 3.0 FMU")
+        raise FmuError("not an FMU (not a zip archive)", source=path, fix=VERSION_FIX)
     with open_archive(path) as archive:
         check_archive(path, archive, max_unpacked_size)
         if "modelDescription.xml" not in archive.namelist():
-            raise FmuError(f"{path}: not an FMU (the archive has no modelDescription.xml); "
-                           "export the plant again as an FMI 2.0 or 3.0 FMU")
+            raise FmuError("not an FMU (the archive has no modelDescription.xml)",
+                           source=path, fix=VERSION_FIX)
+        return fmi_version_named(_stated_version(path, archive), path)
+
+
+def _stated_version(path: Path, archive: zipfile.ZipFile) -> str | None:
+    """The ``fmiVersion`` of the model description's root element (None if it has
+    none), read from the first tag alone."""
+    try:
+        with archive.open("modelDescription.xml") as member:
+            for _, element in ElementTree.iterparse(member, events=("start",)):
+                return element.get("fmiVersion")
+    except (ElementTree.ParseError, OSError, RuntimeError, zipfile.BadZipFile) as error:
+        raise FmuError(f"invalid modelDescription.xml ({_one_line(error)})", source=path,
+                       fix="fix the exporter's output or run `gpi-cosim check` on it") from None
+    return None
 
 
 def read_description(path, max_unpacked_size: int | None = None,
@@ -88,8 +117,8 @@ def read_description(path, max_unpacked_size: int | None = None,
     Raises
     ------
     FmuError
-        If the file is missing, not a zip, not an FMU, holds an unsafe member path or
-        members beyond the limit, or its XML cannot be read; if strict, also when it
+        If the file is missing, not a zip, not an FMU of FMI 2.0 or 3.0, holds an unsafe
+        member path or members beyond the limit, or its XML cannot be read; if strict, also when it
         breaks the standard (naming the file and the rule).
 
     Warns
@@ -98,7 +127,7 @@ def read_description(path, max_unpacked_size: int | None = None,
         When not strict, once for a description that breaks the standard yet can be read.
     """
     path = Path(path)
-    _check_file(path, max_unpacked_size)
+    version = fmu_version(path, max_unpacked_size)
     try:
         return fmpy.read_model_description(str(path), validate=True)
     except Exception as error:  # noqa: BLE001 - fmpy raises bare Exception too
@@ -106,12 +135,12 @@ def read_description(path, max_unpacked_size: int | None = None,
     try:
         description = fmpy.read_model_description(str(path), validate=False)
     except Exception as error:  # noqa: BLE001
-        raise FmuError(f"{path}: invalid modelDescription.xml ({_one_line(error)}); fix the "
-                       "exporter's output or run `gpi-cosim check` on it") from None
+        raise FmuError(f"invalid modelDescription.xml ({_one_line(error)})", source=path,
+                       fix="fix the exporter's output or run `gpi-cosim check` on it") from None
     _check_names(path, description)
     more = f"; and {len(problems) - 1} more" if len(problems) > 1 else ""
-    nonconformant(f"{path}: modelDescription.xml breaks the FMI {description.fmiVersion} "
-                  f"standard ({problems[0]}{more})", FmuError, strict=strict,
+    nonconformant(f"modelDescription.xml breaks the FMI {version.name} "
+                  f"standard ({problems[0]}{more})", FmuError, strict=strict, source=path,
                   category=ModelDescriptionWarning,
                   read_anyway="read anyway (`gpi-cosim check` lists every problem; --strict "
                   "refuses such an FMU)",
@@ -124,8 +153,8 @@ def _check_names(path: Path, description: ModelDescription) -> None:
     seen = {}
     for variable in description.modelVariables:
         if variable.name in seen:
-            raise FmuError(f"{path}: modelDescription.xml names two variables "
-                           f"{variable.name!r} (lines {seen[variable.name]} and "
-                           f"{variable.sourceline}), so the name is ambiguous; export the FMU "
-                           "again with unique variable names")
+            raise FmuError(f"modelDescription.xml names two variables {variable.name!r} "
+                           f"(lines {seen[variable.name]} and {variable.sourceline}), so the "
+                           "name is ambiguous", source=path, key=variable.name,
+                           fix="export the FMU again with unique variable names")
         seen[variable.name] = variable.sourceline

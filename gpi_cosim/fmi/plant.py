@@ -12,8 +12,6 @@ The hot path of the master uses :meth:`Plant.reader`, :meth:`Plant.writer` and
 sample costs no allocation and no lookup by name. Their status codes compare with
 :data:`FMI_FAILURE`, and :meth:`Plant.fail` turns a failed one into an FmuError.
 
-The adapter classes and :class:`MessageLog` are re-exported here for older imports.
-
 Imports: errors, fmi.adapters, fmi.archive, fmi.description, fmi.roles, and fmpy.
 """
 
@@ -29,13 +27,8 @@ from fmpy.model_description import ScalarVariable
 from gpi_cosim.errors import FmuError
 from gpi_cosim.fmi.adapters import (
     FMI_FAILURE,
-    Fmi2CoSimulation,
-    Fmi2ModelExchange,
-    Fmi3CoSimulation,
-    Fmi3ModelExchange,
     MessageLog,
     adapter_classes,
-    fmi_version,
     new_fmu,
     platform_name,
 )
@@ -43,8 +36,7 @@ from gpi_cosim.fmi.archive import extract_archive
 from gpi_cosim.fmi.description import read_description
 from gpi_cosim.fmi.roles import RoleChecks, closest_names, si_conversion
 
-__all__ = ["FMI_FAILURE", "Plant", "read_description", "fmi_version", "MessageLog",
-           "Fmi2CoSimulation", "Fmi2ModelExchange", "Fmi3CoSimulation", "Fmi3ModelExchange"]
+__all__ = ["FMI_FAILURE", "Plant", "read_description"]
 
 
 class Plant(RoleChecks):
@@ -95,12 +87,12 @@ class Plant(RoleChecks):
         self.interface = self._pick_interface(interface)
         # fmpy names platforms the FMI 2 way ("linux64") for both versions.
         platforms = fmpy.supported_platforms(str(self.path))
-        here = platform_name(md)
+        here = platform_name(md, self.path)
         if fmpy.platform not in platforms and "c-code" not in platforms:
             raise FmuError(f"{self.path}: no binary for this platform ({here}); the FMU has "
                            f"{', '.join(platforms) or 'no binaries'}: export it for {here} "
                            "or as a source-code FMU")
-        adapter_class, fmu_class = adapter_classes(md, self.interface)
+        adapter_class, fmu_class = adapter_classes(md, self.interface, self.path)
         self.unzip_dir = extract_archive(self.path, max_unpacked_size)
         self.log = MessageLog()
         try:
@@ -169,8 +161,8 @@ class Plant(RoleChecks):
         except KeyError:
             close = closest_names(name, {n: v.causality for n, v in self._variables.items()},
                                   causality)
-            raise FmuError(f"{key}: {self.path.name} has no variable '{name}'; {close} "
-                           f"(`gpi-cosim inspect {self.path}` lists all)") from None
+            raise FmuError(f"{self.path.name} has no variable '{name}'", key=key,
+                           fix=f"{close} (`gpi-cosim inspect {self.path}` lists all)") from None
 
     def si_conversion(self, name: str, quantity: str, key: str) -> tuple[float, float]:
         """``(factor, offset)`` to SI; see :func:`gpi_cosim.fmi.roles.si_conversion`."""

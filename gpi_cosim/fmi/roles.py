@@ -15,6 +15,7 @@ Imports: errors, fmi.units.
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 
 from gpi_cosim.errors import FmuError
@@ -64,6 +65,17 @@ def closest_names(name: str, causalities: dict[str, str], causality: str | None 
     return "; ".join(parts)
 
 
+@contextlib.contextmanager
+def _scenario(source: str):
+    """Errors raised inside, at a scenario key but of no file, as errors of ``source``."""
+    try:
+        yield
+    except FmuError as error:
+        if error.source is not None:
+            raise
+        raise error.replace(source=source) from None
+
+
 def check_roles(plant, roles, source: str, input_quantity: str = "torque") -> None:
     """Check that the loop's variables exist and have the causality their part needs.
 
@@ -90,20 +102,22 @@ def check_roles(plant, roles, source: str, input_quantity: str = "torque") -> No
     wanted += [(f"derivatives[{i}]", name, "output", DERIVATIVE_QUANTITIES[i])
                for i, name in enumerate(roles.derivatives[:len(DERIVATIVE_QUANTITIES)])]
     wanted += [("record", name, "output", None) for name in roles.record]
-    for key, name, causality, quantity in wanted:
-        if name is None:
-            continue
-        variable = plant.variable(name, f"{source}: plant.{key}", causality)
-        if variable.causality != causality:
-            fitting = [v.name for v in plant.description.modelVariables
-                       if v.causality == causality]
-            article = "an" if variable.causality[0] in "aeiou" else "a"
-            raise FmuError(f"{source}: plant.{key}: '{name}' is {article} "
-                           f"{variable.causality} of {plant.path.name}, not an {causality}; "
-                           f"set plant.{key} to one of its {causality}s: "
-                           f"{', '.join(fitting) or 'none'}")
-        if quantity is not None:
-            si_conversion(plant, name, quantity, f"{source}: plant.{key}")
+    with _scenario(source):
+        for key, name, causality, quantity in wanted:
+            if name is not None:
+                _check_role(plant, f"plant.{key}", name, causality, quantity)
+
+
+def _check_role(plant, key: str, name: str, causality: str, quantity: str | None) -> None:
+    variable = plant.variable(name, key, causality)
+    if variable.causality != causality:
+        fitting = [v.name for v in plant.description.modelVariables if v.causality == causality]
+        article = "an" if variable.causality[0] in "aeiou" else "a"
+        raise FmuError(f"'{name}' is {article} {variable.causality} of {plant.path.name}, "
+                       f"not an {causality}", key=key, fix=f"set {key} to one of its "
+                       f"{causality}s: {', '.join(fitting) or 'none'}")
+    if quantity is not None:
+        si_conversion(plant, name, quantity, key)
 
 
 def check_settable(plant, names, source: str) -> None:
@@ -126,14 +140,15 @@ def check_settable(plant, names, source: str) -> None:
     FmuError
         Naming ``plant.parameters.NAME``, what the variable is and the fix.
     """
-    for name in names:
-        key = f"{source}: plant.parameters.{name}"
-        variable = plant.variable(name, key, "parameter")
-        if variable.causality in ("output", "independent", "calculatedParameter") or \
-                variable.variability == "constant":
-            raise FmuError(f"{key}: '{name}' is a {variable.variability} "
-                           f"{variable.causality} of {plant.path.name}; plant.parameters sets "
-                           "parameters and start values")
+    with _scenario(source):
+        for name in names:
+            key = f"plant.parameters.{name}"
+            variable = plant.variable(name, key, "parameter")
+            if variable.causality in ("output", "independent", "calculatedParameter") or \
+                    variable.variability == "constant":
+                raise FmuError(f"'{name}' is a {variable.variability} {variable.causality} "
+                               f"of {plant.path.name}", key=key,
+                               fix="plant.parameters sets parameters and start values")
 
 
 def require_tunable(plant, name: str, key: str) -> None:
@@ -157,8 +172,8 @@ def require_tunable(plant, name: str, key: str) -> None:
     if variable.causality != "parameter" or variable.variability != "tunable":
         tunable = [v.name for v in plant.description.modelVariables
                    if v.causality == "parameter" and v.variability == "tunable"]
-        raise FmuError(f"{key}: '{name}' is not a tunable parameter of {plant.path.name}; "
-                       f"tunable: {', '.join(tunable) or 'none'}")
+        raise FmuError(f"'{name}' is not a tunable parameter of {plant.path.name}", key=key,
+                       fix=f"tunable: {', '.join(tunable) or 'none'}")
 
 
 def si_conversion(plant, name: str, quantity: str, key: str) -> tuple[float, float]:
@@ -175,7 +190,7 @@ def si_conversion(plant, name: str, quantity: str, key: str) -> tuple[float, flo
     quantity : str
         What the loop uses it for, a key of :data:`gpi_cosim.fmi.units.QUANTITIES`.
     key : str
-        Scenario key quoted in errors, e.g. ``"x.toml: plant.output"``.
+        Scenario key quoted in errors, e.g. ``"plant.output"``.
 
     Raises
     ------
@@ -191,8 +206,9 @@ def si_conversion(plant, name: str, quantity: str, key: str) -> tuple[float, flo
     except UnitError as error:
         model = (f", or a controller.model whose input is not a {quantity}"
                  if key.endswith("plant.input") else "")
-        raise FmuError(f"{key}: '{name}' of {plant.path.name}: {error}; name a variable "
-                       f"in {SI_UNIT[quantity]} (or a unit convertible to it){model}") from None
+        raise FmuError(f"'{name}' of {plant.path.name}: {error}", key=key,
+                       fix=f"name a variable in {SI_UNIT[quantity]} (or a unit convertible "
+                       f"to it){model}") from None
 
 
 class RoleChecks:

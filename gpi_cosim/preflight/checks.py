@@ -159,7 +159,7 @@ class _Checker:
                     self.emit({"interface": self.plant.interface})
                 getattr(self, f"check_{name}")()
             except GpiCosimError as error:
-                self.result(name, "fail", " ".join(str(error).split()), name in _BLOCKING,
+                self.result(name, "fail", error.line(), name in _BLOCKING,
                             code=CheckCode.ERROR)
                 if name in ("variables", "step"):
                     self.base = None
@@ -270,7 +270,7 @@ class _Checker:
             read_back = self.plant.get([name])[0]
         except FmuError as error:
             self.result("parameters", "fail", f"setting {name} mid-run failed: "
-                        f"{' '.join(str(error).split())}", parameter=name,
+                        f"{error.line()}", parameter=name,
                         code=CheckCode.PARAMETER_NOT_SET)
             return
         if read_back != new:
@@ -441,10 +441,9 @@ def _validation(fmu: Path, max_unpacked_size: int | None = None) -> tuple[CheckR
     """fmpy's validation; ``(result, readable)`` where readable means Plant can open it."""
     from fmpy.validation import validate_fmu
 
-    from gpi_cosim.fmi.archive import check_archive_file
-    from gpi_cosim.fmi.description import read_description
+    from gpi_cosim.fmi.description import fmu_version, read_description
 
-    check_archive_file(fmu, max_unpacked_size)  # FmuError before fmpy reads any of it
+    fmu_version(fmu, max_unpacked_size)  # FmuError before fmpy reads any of it
     problems = validate_fmu(str(fmu))
     try:
         read_description(fmu, max_unpacked_size, strict=False)
@@ -458,7 +457,7 @@ def _validation(fmu: Path, max_unpacked_size: int | None = None) -> tuple[CheckR
         try:
             read_description(fmu, max_unpacked_size)
         except FmuError as error:  # readable, but it breaks the standard: refused
-            return CheckResult("validation", "fail", " ".join(str(error).split()), True,
+            return CheckResult("validation", "fail", error.line(), True,
                                code=CheckCode.INVALID_DESCRIPTION), False
     if not problems and readable:
         return CheckResult("validation", "pass", "fmpy.validation.validate_fmu: no problems",

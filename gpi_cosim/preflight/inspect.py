@@ -11,7 +11,7 @@ Examples
 >>> description = describe_fmu("SingleLinkManipulator_fmi2.fmu")        # doctest: +SKIP
 >>> print(format_description(description))                             # doctest: +SKIP
 
-Imports: fmi.description (read_description). Never batch, report or cli.
+Imports: fmi.description (read_description), fmi.versions. Never batch, report or cli.
 """
 
 from __future__ import annotations
@@ -277,10 +277,11 @@ def describe_fmu(path, max_unpacked_size: int | None = None) -> FmuDescription:
     import fmpy
 
     from gpi_cosim.fmi.description import read_description
+    from gpi_cosim.fmi.versions import fmi_version
 
     path = Path(path)
     md = read_description(path, max_unpacked_size)
-    version = "3.0" if md.fmiVersion.startswith("3") else "2.0"
+    version = fmi_version(md, path).name
     variables = [v for v in md.modelVariables if v.causality != "independent"]
     parameters = [v for v in variables if v.causality == "parameter"]
     return FmuDescription(

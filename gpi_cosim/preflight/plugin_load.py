@@ -112,7 +112,7 @@ class ModelChecker:
             self._end()
             how = answer.reason if isinstance(answer, Died) else "it did not answer"
             raise read.error("controller.model.kind", "the process that loads the user's "
-                             f"model first could not start ({how}); run `gpi-cosim check` "
+                             f"model first could not start ({how})", "run `gpi-cosim check` "
                              "on the scenario")
 
     def _failure(self, read, kind: str, module: str, stage: str, answer) -> ScenarioError:
@@ -120,10 +120,10 @@ class ModelChecker:
         if isinstance(answer, Died):
             how = f"died of {answer.signal}" if answer.signal else answer.reason
             return read.error("controller.model.kind", f"loading {where} ended the process "
-                              f"while {stage} ({how}); fix the model's module: gpi-cosim "
+                              f"while {stage} ({how})", "fix the model's module: gpi-cosim "
                               "run would end the same way")
         return read.error("controller.model.kind", f"loading {where} took more than "
-                          f"{self.timeout:g} s: it hangs while {stage}; fix the model's "
+                          f"{self.timeout:g} s: it hangs while {stage}", "fix the model's "
                           "module so that the import, the constructor, b, "
                           "natural_frequency and terms(y) or a(y) return")
 

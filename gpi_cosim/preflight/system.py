@@ -121,7 +121,7 @@ def _whole(scenario) -> CheckResult:
         finally:
             plant.close()
     except GpiCosimError as error:
-        return CheckResult("system", "fail", " ".join(str(error).split()), True,
+        return CheckResult("system", "fail", error.line(), True,
                            code=CheckCode.ERROR)
     return CheckResult("system", "pass", f"{len(scenario.plant.system.components)} components "
                        f"opened, wired and stepped {SAMPLES} samples of {h:g} s",

@@ -30,7 +30,7 @@ import pandas as pd
 
 from gpi_cosim.config.schema import DIVERGENCE_LIMIT, PlantRoles, Scenario
 from gpi_cosim.control import Controller
-from gpi_cosim.errors import FmuError, GpiCosimError, ScenarioError
+from gpi_cosim.errors import FmuError, GpiCosimError, ScenarioError, one_line
 from gpi_cosim.fmi.plant import FMI_FAILURE, Plant
 from gpi_cosim.fmi.units import DERIVATIVE_QUANTITIES
 from gpi_cosim.models import MODELS
@@ -281,7 +281,7 @@ def open_plant(scenario: Scenario) -> Plant:
         return Plant(spec.fmu, interface=spec.interface, tolerance=spec.tolerance,
                      max_unpacked_size=spec.max_unpacked_size)
     except FmuError as error:
-        raise FmuError(f"{scenario.source}: plant.fmu: {error}") from None
+        raise error.within(scenario.source, "plant.fmu") from error
 
 
 def simulate(scenario: Scenario, plant: Plant | None = None,
@@ -402,7 +402,7 @@ def _plugin_guard(scenario: Scenario, function, *args):
     except (GpiCosimError, KeyboardInterrupt):
         raise
     except BaseException as error:  # noqa: BLE001 - a plug-in's SystemExit is a failure too
-        detail = " ".join(f"{type(error).__name__}: {error}".split())
-        raise ScenarioError(f"{scenario.source}: controller.model.kind: the model failed "
-                            f"during the run ({detail}); fix its code, or run `gpi-cosim "
-                            "check` on the scenario") from None
+        raise ScenarioError(f"the model failed during the run ({one_line(error)})",
+                            source=scenario.source, key="controller.model.kind",
+                            fix="fix its code, or run `gpi-cosim check` on the scenario") \
+            from None

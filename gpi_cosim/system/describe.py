@@ -6,13 +6,14 @@ connectors, the connections with their conversions, the parameter bindings, and 
 component inputs are free (a scenario's ``plant.input`` or ``plant.disturbance`` may
 drive them) and which a connection already drives.
 
-Imports: fmi.description (``read_description``), system.master (``component_fmu``),
+Imports: fmi.description (``read_description``), fmi.versions, system.master (``component_fmu``),
 system.model.
 """
 
 from __future__ import annotations
 
 from gpi_cosim.fmi.description import read_description
+from gpi_cosim.fmi.versions import fmi_version as version_of
 from gpi_cosim.system.master import component_fmu
 from gpi_cosim.system.model import System
 
@@ -33,7 +34,7 @@ def describe_system(system: System, fmi_version: int = 2) -> str:
     for component in system.components:
         fmu = component_fmu(component, fmi_version)
         description = read_description(fmu)
-        lines.append(f"    {component.path}  {fmu.name}  FMI {description.fmiVersion}, "
+        lines.append(f"    {component.path}  {fmu.name}  FMI {version_of(description, fmu).name}, "
                      f"offers {_interfaces(description)}, implementation "
                      f"{component.implementation}")
         for name, value in sorted(component.parameters.items()):

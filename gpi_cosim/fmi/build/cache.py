@@ -350,7 +350,8 @@ def fmu_path(plant: str, fmi_version: int = 2) -> Path:
         Unknown plant or FMI version, or the build failed.
     """
     if fmi_version not in FMI_VERSIONS:
-        raise BuildError(f"FMI version {fmi_version!r} is not supported; use 2 or 3")
+        raise BuildError(f"FMI version {fmi_version!r} is not supported; use "
+                         f"{' or '.join(map(str, FMI_VERSIONS))}")
     path = _cached_plant(plant) / f"{plant}_fmi{fmi_version}.fmu"
     if not path.is_file():
         raise BuildError(f"plant {plant!r} does not declare FMI {fmi_version} "

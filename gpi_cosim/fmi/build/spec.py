@@ -14,7 +14,7 @@ one without ``depends_on`` every known (no attribute in the XML).
 
 Every problem raises :class:`~gpi_cosim.errors.BuildError` naming the file and the key.
 
-Imports: errors, fmi.units.
+Imports: errors, fmi.units, fmi.versions.
 
 Examples
 --------
@@ -37,13 +37,13 @@ from pathlib import Path
 
 from gpi_cosim.errors import BuildError
 from gpi_cosim.fmi.units import DISPLAY_UNITS, UNITS
+from gpi_cosim.fmi.versions import NUMBERS as FMI_VERSIONS
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-FMI_VERSIONS = (2, 3)
 INTERFACES = ("cs", "me")
 MAX_SUBSTEP_NAME = "solver_max_substep"
 TOLERANCE_NAME = "solver_tolerance"
@@ -494,7 +494,8 @@ def _versions_and_interfaces(model: dict, fail: Fail, sampled: bool = False
     for a ``sampled`` model)."""
     versions = tuple(int(x) for x in model.get("fmi_versions", FMI_VERSIONS))
     if not versions or not set(versions) <= set(FMI_VERSIONS):
-        raise fail("model.fmi_versions", f"{list(versions)} must be a non-empty subset of [2, 3]")
+        raise fail("model.fmi_versions", f"{list(versions)} must be a non-empty subset of "
+                   f"{list(FMI_VERSIONS)}")
     interfaces = tuple(model.get("interfaces", INTERFACES))
     if not interfaces or not set(interfaces) <= set(INTERFACES):
         raise fail("model.interfaces", f"{list(interfaces)} must be a non-empty subset of "

@@ -116,20 +116,21 @@ class GpiCosimError(Exception):
         error's, and this error is its ``__cause__`` (with every attribute of its own):
         raise it ``from`` this error.
         """
-        outer = type(self)(self.replace(fix=None).line(), source=source, key=key,
+        outer = type(self)(self.copy_with(fix=None).line(), source=source, key=key,
                            fix=self.fix, run=self.run)
         outer.__cause__ = self
         return outer
 
-    def replace(self, **attributes) -> GpiCosimError:
+    def copy_with(self, **attributes) -> GpiCosimError:
         """A copy of this error (of its class) with some attributes changed.
 
         Parameters
         ----------
         **attributes
-            Any of ``problem``, ``source``, ``key``, ``fix``, ``run``, ``axes``.
+            Any of ``problem``, ``source``, ``key``, ``fix``, ``run``, ``axes`` (and a
+            subclass's own, such as :class:`BuildError`'s ``log``).
         """
-        unknown = set(attributes) - {"problem", "source", "key", "fix", "run", "axes"}
+        unknown = set(attributes) - set(vars(self))
         if unknown:
             raise TypeError(f"no error attribute {', '.join(sorted(unknown))}")
         new = copy.copy(self)
@@ -150,7 +151,18 @@ class FmuError(GpiCosimError):
 
 
 class BuildError(GpiCosimError):
-    """The plant FMUs could not be built from their C sources."""
+    """The plant FMUs could not be built from their C sources.
+
+    Parameters
+    ----------
+    log : path-like, optional
+        The compiler's log, when a compilation failed (the fix names it too); the other
+        parameters are :class:`GpiCosimError`'s.
+    """
+
+    def __init__(self, problem: str = "", *, log=None, **attributes):
+        super().__init__(problem, **attributes)
+        self.log = log
 
 
 def one_line(error: BaseException, limit: int | None = None) -> str:
@@ -219,4 +231,4 @@ def nonconformant(problem: str, error: type[GpiCosimError], *, read_anyway: str,
     found = error(problem, source=source, key=key, fix=fix)
     if STRICT.get() if strict is None else strict:
         raise found
-    warnings.warn(category(found.replace(fix=read_anyway).line()), stacklevel=stacklevel)
+    warnings.warn(category(found.copy_with(fix=read_anyway).line()), stacklevel=stacklevel)

@@ -29,52 +29,59 @@ DISTRIBUTIONS = ("uniform", "normal", "log_uniform")
 
 def _axis_list(source: str, key: str, values: Any) -> list:
     if not isinstance(values, list) or not values:
-        raise ScenarioError(f"{source}: {key}: must be a non-empty list of values, "
-                            f"got {values!r}")
+        raise ScenarioError(f"must be a non-empty list of values, got {values!r}",
+                            source=source, key=key)
     return values
 
 
 def _check_key(source: str, table: str, key: str, seen: dict) -> None:
     if not isinstance(key, str) or not key or top_key(key) == "sweep":
-        raise ScenarioError(f"{source}: {table}: {key!r} is not a dotted scenario key such as "
-                            "\"controller.sample_period\"")
+        raise ScenarioError(f"{key!r} is not a dotted scenario key such as "
+                            "\"controller.sample_period\"", source=source, key=table)
     if key in RESULT_COLUMNS:
-        raise ScenarioError(f"{source}: {table}.{key}: the name is taken by a result column; "
-                            "sweep a dotted key such as \"controller.kind\"")
+        raise ScenarioError("the name is taken by a result column", source=source,
+                            key=f"{table}.{key}",
+                            fix="sweep a dotted key such as \"controller.kind\"")
     if key in seen:
-        raise ScenarioError(f"{source}: {table}.\"{key}\": already swept in {seen[key]}; "
-                            "sweep each key in one place")
+        raise ScenarioError(f"already swept in {seen[key]}", source=source,
+                            key=f"{table}.\"{key}\"", fix="sweep each key in one place")
     seen[key] = table
 
 
-def _draw_bounds(where: str, spec: Any) -> tuple[str, float, float]:
+def _draw_bounds(source: str, where: str, spec: Any) -> tuple[str, float, float]:
     """The distribution's kind and its two finite parameters."""
     if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in DISTRIBUTIONS:
-        raise ScenarioError(f"{where}: write one of {{ uniform = [low, high] }}, "
-                            "{ normal = [mean, std] }, { log_uniform = [low, high] }")
+        raise ScenarioError("write one of { uniform = [low, high] }, "
+                            "{ normal = [mean, std] }, { log_uniform = [low, high] }",
+                            source=source, key=where)
     (kind, args), = spec.items()
     if not isinstance(args, list) or len(args) != 2 or not all(is_number(a) for a in args):
-        raise ScenarioError(f"{where}.{kind}: must be a list of two numbers, got {args!r}")
+        raise ScenarioError(f"must be a list of two numbers, got {args!r}", source=source,
+                            key=f"{where}.{kind}")
     a, b = float(args[0]), float(args[1])
     if not (math.isfinite(a) and math.isfinite(b)):
-        raise ScenarioError(f"{where}.{kind}: needs two finite numbers, got {args!r}; "
-                            "write the bounds as numbers, not inf or nan")
+        raise ScenarioError(f"needs two finite numbers, got {args!r}", source=source,
+                            key=f"{where}.{kind}", fix="write the bounds as numbers, not inf "
+                            "or nan")
     if kind == "uniform" and a < b and not math.isfinite(b - a):
-        raise ScenarioError(f"{where}.uniform: the range [{a}, {b}] is too wide for a "
-                            "float; narrow it")
+        raise ScenarioError(f"the range [{a}, {b}] is too wide for a float", source=source,
+                            key=f"{where}.uniform", fix="narrow it")
     return kind, a, b
 
 
 def _checked_draw(source: str, key: str, spec: Any) -> tuple[str, float, float]:
     """The distribution's kind and parameters, checked (nothing drawn)."""
-    where = f"{source}: sweep.random.draws.\"{key}\""
-    kind, a, b = _draw_bounds(where, spec)
+    where = f"sweep.random.draws.\"{key}\""
+    kind, a, b = _draw_bounds(source, where, spec)
     if kind == "normal" and not b > 0:
-        raise ScenarioError(f"{where}.normal: the standard deviation must be > 0, got {b}")
+        raise ScenarioError(f"the standard deviation must be > 0, got {b}", source=source,
+                            key=f"{where}.normal")
     if kind == "uniform" and not a < b:
-        raise ScenarioError(f"{where}.uniform: needs low < high, got [{a}, {b}]")
+        raise ScenarioError(f"needs low < high, got [{a}, {b}]", source=source,
+                            key=f"{where}.uniform")
     if kind == "log_uniform" and not 0 < a < b:
-        raise ScenarioError(f"{where}.log_uniform: needs 0 < low < high, got [{a}, {b}]")
+        raise ScenarioError(f"needs 0 < low < high, got [{a}, {b}]", source=source,
+                            key=f"{where}.log_uniform")
     return kind, a, b
 
 
@@ -112,9 +119,9 @@ class Draws(Sequence):
         """
         if self._columns is None:
             if self.n > RUN_LIMIT:
-                raise ScenarioError(f"{self.source}: sweep.random.n: {self.n} draws, more than "
-                                    f"the {RUN_LIMIT} runs a sweep may have; lower n, or "
-                                    "split the sweep")
+                raise ScenarioError(f"{self.n} draws, more than the {RUN_LIMIT} runs a sweep "
+                                    "may have", source=self.source, key="sweep.random.n",
+                                    fix="lower n, or split the sweep")
             import numpy as np
 
             rng, columns = np.random.default_rng(self.seed), []
@@ -140,7 +147,8 @@ class Draws(Sequence):
 def _grid_factors(source: str, grid: Any, seen: dict) -> list[tuple[Factor, str]]:
     """One factor per ``[sweep.grid]`` key, with its part of the shape."""
     if not isinstance(grid, dict):
-        raise ScenarioError(f"{source}: sweep.grid: must be a table of \"dotted.key\" = [values]")
+        raise ScenarioError("must be a table of \"dotted.key\" = [values]", source=source,
+                            key="sweep.grid")
     factors = []
     for key, values in grid.items():
         _check_key(source, "sweep.grid", key, seen)
@@ -152,20 +160,22 @@ def _grid_factors(source: str, grid: Any, seen: dict) -> list[tuple[Factor, str]
 def _zip_factors(source: str, groups: Any, seen: dict) -> list[tuple[Factor, str]]:
     """One factor per ``[sweep.zip.NAME]`` group, with its part of the shape."""
     if not isinstance(groups, dict) or not all(isinstance(g, dict) for g in groups.values()):
-        raise ScenarioError(f"{source}: sweep.zip: must hold named groups, e.g. "
-                            "[sweep.zip.plant] \"plant.model\" = [...]")
+        raise ScenarioError("must hold named groups, e.g. [sweep.zip.plant] \"plant.model\" "
+                            "= [...]", source=source, key="sweep.zip")
     factors = []
     for group, table in groups.items():
         if not table:
-            raise ScenarioError(f"{source}: sweep.zip.{group}: is empty; give it keys")
+            raise ScenarioError("is empty", source=source, key=f"sweep.zip.{group}",
+                                fix="give it keys")
         lengths = {}
         for key, values in table.items():
             _check_key(source, f"sweep.zip.{group}", key, seen)
             lengths[key] = len(_axis_list(source, f"sweep.zip.{group}.\"{key}\"", values))
         if len(set(lengths.values())) > 1:
             detail = ", ".join(f"{k} has {n}" for k, n in lengths.items())
-            raise ScenarioError(f"{source}: sweep.zip.{group}: zipped keys need lists of equal "
-                                f"length ({detail}); make them equal or use sweep.grid")
+            raise ScenarioError(f"zipped keys need lists of equal length ({detail})",
+                                source=source, key=f"sweep.zip.{group}",
+                                fix="make them equal or use sweep.grid")
         factors.append(((list(table), list(zip(*table.values(), strict=True))),
                          f"zip {next(iter(lengths.values()))}"))
     return factors
@@ -175,22 +185,23 @@ def _random_factor(source: str, table: Any, seen: dict) -> tuple[Factor, str]:
     """The ``[sweep.random]`` factor (n seeded draws of every key, drawn when read) and
     its shape part."""
     if not isinstance(table, dict):
-        raise ScenarioError(f"{source}: sweep.random: must be a table with n, seed, draws")
+        raise ScenarioError("must be a table with n, seed, draws", source=source,
+                            key="sweep.random")
     extra = [k for k in table if k not in ("n", "seed", "draws")]
     if extra:
-        raise ScenarioError(f"{source}: sweep.random.{extra[0]}: unknown key; put the "
-                            "distributions in [sweep.random.draws]")
+        raise ScenarioError("unknown key", source=source, key=f"sweep.random.{extra[0]}",
+                            fix="put the distributions in [sweep.random.draws]")
     n, seed = table.get("n"), table.get("seed", 0)
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ScenarioError(f"{source}: sweep.random.n: must be a positive integer (the "
-                            f"number of draws), got {n!r}")
+        raise ScenarioError(f"must be a positive integer (the number of draws), got {n!r}",
+                            source=source, key="sweep.random.n")
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
-        raise ScenarioError(f"{source}: sweep.random.seed: must be an integer from 0 to "
-                            f"{MAX_SEED}, got {seed!r}")
+        raise ScenarioError(f"must be an integer from 0 to {MAX_SEED}, got {seed!r}",
+                            source=source, key="sweep.random.seed")
     draws = table.get("draws")
     if not isinstance(draws, dict) or not draws:
-        raise ScenarioError(f"{source}: sweep.random.draws: give at least one key, e.g. "
-                            "\"events[0].factor\" = { uniform = [0.5, 2.0] }")
+        raise ScenarioError("give at least one key, e.g. \"events[0].factor\" = "
+                            "{ uniform = [0.5, 2.0] }", source=source, key="sweep.random.draws")
     specs = []
     for key, spec in draws.items():
         _check_key(source, "sweep.random.draws", key, seen)
@@ -203,16 +214,17 @@ def sweep_factors(scenario: Scenario) -> tuple[list[Factor], list[str]]:
     source, sweep = scenario.source, scenario.sweep
     unknown = [k for k in sweep if k not in ("grid", "zip", "random")]
     if unknown:
-        raise ScenarioError(f"{source}: sweep.{unknown[0]}: unknown key; the sweep table "
-                            "holds grid, zip and random (see gpi_cosim.batch.sweep)")
+        raise ScenarioError("unknown key", source=source, key=f"sweep.{unknown[0]}",
+                            fix="the sweep table holds grid, zip and random (see "
+                            "gpi_cosim.batch.sweep)")
     seen: dict[str, str] = {}
     parts = _grid_factors(source, sweep.get("grid", {}), seen)
     parts += _zip_factors(source, sweep.get("zip", {}), seen)
     if "random" in sweep:
         parts.append(_random_factor(source, sweep["random"], seen))
     if not parts:
-        raise ScenarioError(f"{source}: sweep: no axes; add [sweep.grid] \"dotted.key\" = "
-                            "[values], [sweep.zip.NAME] or [sweep.random]")
+        raise ScenarioError("no axes", source=source, key="sweep", fix="add [sweep.grid] "
+                            "\"dotted.key\" = [values], [sweep.zip.NAME] or [sweep.random]")
     return [factor for factor, _ in parts], [shape for _, shape in parts]
 
 

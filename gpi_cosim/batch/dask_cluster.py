@@ -40,8 +40,8 @@ def check_scheduler(address: str, flag: str = "--scheduler") -> str:
     """
     match = _ADDRESS.fullmatch(address) if isinstance(address, str) else None
     if match is None or not 0 < int(match.group(2)) < 65536:
-        raise GpiCosimError(f"{flag}: {address!r} is not a Dask scheduler address; write "
-                            "tcp://HOST:PORT or HOST:PORT, e.g. tcp://10.0.0.5:8786")
+        raise GpiCosimError(f"{address!r} is not a Dask scheduler address", key=flag,
+                            fix="write tcp://HOST:PORT or HOST:PORT, e.g. tcp://10.0.0.5:8786")
     return address
 
 

@@ -249,8 +249,9 @@ class WorkerProcess:
             if attempt == 2:
                 reason = "no answer" if isinstance(outcome, TimedOut) else \
                     outcome.value if isinstance(outcome, Message) else outcome.reason
-                raise GpiCosimError(f"{self.context.source}: a sweep worker process failed to "
-                                    f"start ({reason}); run with --serial to see the error")
+                raise GpiCosimError(f"a sweep worker process failed to start ({reason})",
+                                    source=self.context.source,
+                                    fix="run with --serial to see the error")
 
     def submit(self, request: RunRequest) -> None:
         """Queue a run in the child (which reads it when it is done with the previous)."""

@@ -155,8 +155,8 @@ def run_error(scenario: Scenario, run: Run, error: GpiCosimError) -> GpiCosimErr
     named = [text for k, text in axes.items() if _names(k, error.key)]
     if error.source not in (None, "<dict>", str(scenario.source)):
         error = error.within(scenario.source)
-    return error.replace(source=scenario.source, run=run.run_id,
-                         axes=", ".join(named or axes.values()))
+    return error.copy_with(source=scenario.source, run=run.run_id,
+                            axes=", ".join(named or axes.values()))
 
 
 def _check_rows(scenario: Scenario, factors: list[Factor]) -> None:
@@ -189,14 +189,14 @@ def _check_rows(scenario: Scenario, factors: list[Factor]) -> None:
                 break
             seen[text] = level
     if bad is not None and (repeat is None or bad[0] <= repeat[0]):
-        raise ScenarioError(f"{scenario.source}: sweep: run {bad[0]} has a value that is "
-                            f"not plain data ({bad[1]}); use numbers, strings, lists or "
-                            "tables")
+        raise ScenarioError(f"run {bad[0]} has a value that is not plain data ({bad[1]})",
+                            source=scenario.source, key="sweep",
+                            fix="use numbers, strings, lists or tables")
     if repeat is not None:
         values = RunList(factors)[repeat[0]].values
-        raise ScenarioError(f"{scenario.source}: sweep: runs {repeat[1]} and {repeat[0]} "
-                            f"have the same values {canonical_json(values)}; remove the "
-                            "repeated axis value")
+        raise ScenarioError(f"runs {repeat[1]} and {repeat[0]} have the same values "
+                            f"{canonical_json(values)}", source=scenario.source, key="sweep",
+                            fix="remove the repeated axis value")
 
 
 @dataclass(frozen=True)
@@ -339,9 +339,10 @@ class SweepPlan:
         """
         runs = self.runs
         if runs.count > RUN_LIMIT:
-            raise ScenarioError(f"{self.scenario.source}: sweep: {runs.count} runs, more than "
-                                f"the {RUN_LIMIT} a sweep may have (their 48-bit run ids "
-                                "would collide); split it into smaller sweeps")
+            raise ScenarioError(f"{runs.count} runs, more than the {RUN_LIMIT} a sweep may "
+                                "have (their 48-bit run ids would collide)",
+                                source=self.scenario.source, key="sweep",
+                                fix="split it into smaller sweeps")
         if any(isinstance(rows, Draws) for _, rows in runs.factors):
             _check_rows(self.scenario, runs.factors)  # the draws, drawn now
         designs = DesignBatch.of(runs, self.memo)
@@ -359,10 +360,10 @@ class SweepPlan:
                                      None if bar is None or keep_ids else bar.update)
         if shared is not None:
             earlier, later, identifier = shared
-            raise ScenarioError(f"{self.scenario.source}: sweep: runs {earlier} and {later} "
-                                f"share the run id {identifier:012x}; change one of their "
-                                "values slightly (for [sweep.random] draws: another "
-                                "sweep.random.seed)")
+            raise ScenarioError(f"runs {earlier} and {later} share the run id "
+                                f"{identifier:012x}", source=self.scenario.source, key="sweep",
+                                fix="change one of their values slightly (for [sweep.random] "
+                                "draws: another sweep.random.seed)")
         if keep_ids:
             self.state["identifiers"] = identifiers  # 8 bytes a run: for run_ids()
         closure = self.memo.closure
@@ -481,8 +482,9 @@ def plan_sweep(scenario: Scenario | str | Path, validate: bool = True,
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
     if not scenario.sweep:
-        raise ScenarioError(f"{scenario.source}: has no [sweep] table; add e.g. [sweep.grid] "
-                            "\"controller.sample_period\" = [0.001, 0.01]")
+        raise ScenarioError("has no [sweep] table", source=scenario.source,
+                            fix="add e.g. [sweep.grid] \"controller.sample_period\" = "
+                            "[0.001, 0.01]")
     factors, shape = sweep_factors(scenario)
     if not any(isinstance(rows, Draws) for _, rows in factors):
         _check_rows(scenario, factors)  # with draws: when validated (they are drawn then)

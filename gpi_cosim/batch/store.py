@@ -88,8 +88,8 @@ def file_sha256(path: Path) -> str:
             for block in iter(lambda: handle.read(1 << 20), b""):
                 digest.update(block)
     except OSError as error:
-        raise FmuError(f"{path}: cannot be read ({error.strerror or error}); check plant.fmu "
-                       "(relative to the scenario file)") from None
+        raise FmuError(f"cannot be read ({error.strerror or error})", source=path,
+                       fix="check plant.fmu (relative to the scenario file)") from None
     return digest.hexdigest()
 
 
@@ -147,8 +147,9 @@ def check_out(out: str | Path) -> Path:
     for folder in (out, *out.parents):
         if folder.exists() and not folder.is_dir():
             where = "is a file" if folder == out else f"is under {folder}, which is a file"
-            raise GpiCosimError(f"{out}: {where}, not a result folder; pass --out a folder "
-                                "(new or holding a store of this sweep)")
+            raise GpiCosimError(f"{where}, not a result folder", source=out,
+                                fix="pass --out a folder (new or holding a store of this "
+                                "sweep)")
         if folder.exists():
             break
     return out
@@ -170,10 +171,11 @@ def read_manifest(out: Path, fix: str | None = None) -> dict:
         manifest = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as error:
         detail = getattr(error, "strerror", None) or one_line(error)
-        raise ScenarioError(f"{path}: unreadable ({detail}); {fix or _fix(out)}") from None
+        raise ScenarioError(f"unreadable ({detail})", source=path, fix=fix or _fix(out)) \
+            from None
     if not isinstance(manifest, dict):
-        raise ScenarioError(f"{path}: not a sweep manifest (a JSON object); "
-                            f"{fix or _fix(out)}")
+        raise ScenarioError("not a sweep manifest (a JSON object)", source=path,
+                            fix=fix or _fix(out))
     return manifest
 
 
@@ -203,12 +205,12 @@ def read_table(out: Path, columns=("run_id", "status"), fix: str | None = None):
         table = pq.read_table(path)
     except (OSError, pa.ArrowException) as error:
         detail = getattr(error, "strerror", None) or one_line(error, 300)
-        raise ScenarioError(f"{path}: unreadable ({detail}); {fix or _table_fix(out)}") \
-            from None
+        raise ScenarioError(f"unreadable ({detail})", source=path,
+                            fix=fix or _table_fix(out)) from None
     missing = [c for c in columns if c not in table.column_names]
     if missing:
-        raise ScenarioError(f"{path}: not a sweep's runs table (no {missing[0]} column); "
-                            f"{fix or _table_fix(out)}")
+        raise ScenarioError(f"not a sweep's runs table (no {missing[0]} column)",
+                            source=path, fix=fix or _table_fix(out))
     return table
 
 
@@ -301,19 +303,20 @@ class ResultStore:
         if manifest_path.exists():
             old = read_manifest(out)
             if old.get("scenario_sha256") != manifest["scenario_sha256"]:
-                raise ScenarioError(f"{out}: holds the sweep of a different scenario "
-                                    f"({old.get('scenario_file', '?')}); {fix}")
+                raise ScenarioError("holds the sweep of a different scenario "
+                                    f"({old.get('scenario_file', '?')})", source=out, fix=fix)
             if old.get("fmu_sha256") != manifest["fmu_sha256"]:
-                raise ScenarioError(f"{out}: was swept with a different FMU build; {fix}")
+                raise ScenarioError("was swept with a different FMU build", source=out,
+                                    fix=fix)
         elif (out / "runs.parquet").exists() or (out / "journal.jsonl").exists():
-            raise ScenarioError(f"{out}: holds sweep results without a manifest.json; {fix}")
+            raise ScenarioError("holds sweep results without a manifest.json", source=out,
+                                fix=fix)
         made = [p for p in (out, *out.parents) if not p.exists()]
         try:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as error:
-            raise GpiCosimError(f"{out}: cannot create the result folder "
-                                f"({error.strerror or error}); pass --out a writable folder") \
-                from None
+            raise GpiCosimError(f"cannot create the result folder ({error.strerror or error})",
+                                source=out, fix="pass --out a writable folder") from None
         store = cls(out, manifest, keys, column_types, retry, run_ids)
         store.made_dirs = made
         try:
@@ -326,9 +329,8 @@ class ResultStore:
             store._journal = open(store.journal_path, "ab", buffering=0)  # no buffer to lose
         except OSError as error:
             store.close()
-            raise GpiCosimError(f"{out}: cannot write the result store "
-                                f"({error.strerror or error}); pass --out a writable "
-                                "folder") from None
+            raise GpiCosimError(f"cannot write the result store ({error.strerror or error})",
+                                source=out, fix="pass --out a writable folder") from None
         except BaseException:
             store.close()
             raise
@@ -345,8 +347,8 @@ class ResultStore:
         except OSError:
             self._lock.close()
             self._lock = None
-            raise ScenarioError(f"{self.out}: another sweep is writing this store now; wait "
-                                "for it or pass a different --out") from None
+            raise ScenarioError("another sweep is writing this store now", source=self.out,
+                                fix="wait for it or pass a different --out") from None
         self._remove_partials()  # left by a writer that was killed
 
     def _load(self) -> None:
@@ -510,9 +512,10 @@ class ResultStore:
 
     def _write_failure(self, problem: str) -> GpiCosimError:
         """The one line for a store that cannot be written to (a full disk)."""
-        return GpiCosimError(f"{self.out}: {problem}; the {len(self.done)} runs finished are "
-                             "kept in journal.jsonl: free space (or move the folder to a "
-                             "disk with room) and run the same command again to resume")
+        return GpiCosimError(problem, source=self.out, fix=f"the {len(self.done)} runs "
+                             "finished are kept in journal.jsonl: free space (or move the "
+                             "folder to a disk with room) and run the same command again to "
+                             "resume")
 
     def _remove_partials(self) -> None:
         """Remove the partial files of writers that are gone (under the store's lock, no
@@ -572,6 +575,6 @@ def read_runs(out: str | Path):
     out = Path(out)
     path = out / "runs.parquet"
     if not path.exists():
-        raise GpiCosimError(f"{out}: no runs.parquet; run `gpi-cosim sweep SCENARIO --out "
-                            f"{out}` first")
+        raise GpiCosimError("no runs.parquet", source=out,
+                            fix=f"run `gpi-cosim sweep SCENARIO --out {out}` first")
     return read_table(out).to_pandas()

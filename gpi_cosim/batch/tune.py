@@ -180,8 +180,9 @@ def default_parameters(scenario: Scenario) -> tuple[Parameter, ...]:
     if "bandwidth" in design:
         found = [_span("controller.design.bandwidth", float(design["bandwidth"]))]
     elif "gains" in design or "poles" in design:
-        raise GpiCosimError(f"{scenario.source}: controller.design gives gains or poles; "
-                            "name what to search with --param KEY=LOW:HIGH")
+        raise GpiCosimError("gives gains or poles", source=scenario.source,
+                            key="controller.design",
+                            fix="name what to search with --param KEY=LOW:HIGH")
     else:
         chi = float(design.get("chi", 0.85))
         found = [_span("controller.design.chi", chi, min(0.3, chi), max(2.0, chi)),
@@ -221,8 +222,8 @@ def _set_data(scenario: Scenario, over) -> dict:
     if over:
         data["sweep"] = {"grid": {key: list(values) for key, values in over}}
     if not data.get("sweep"):
-        raise GpiCosimError(f"{scenario.source}: no perturbation set: add a [sweep] table or "
-                            "give --over KEY=LOW:HIGH:N")
+        raise GpiCosimError("no perturbation set", source=scenario.source,
+                            fix="add a [sweep] table or give --over KEY=LOW:HIGH:N")
     return data
 
 
@@ -243,8 +244,8 @@ def _open_journal(out: Path, settings: dict) -> dict:
         except (OSError, ValueError):
             known = None
         if known != json.loads(json.dumps(settings)):
-            raise GpiCosimError(f"{out}: holds a different tune (other scenario, set, "
-                                "parameters, objective or seed); name another --out")
+            raise GpiCosimError("holds a different tune (other scenario, set, parameters, "
+                                "objective or seed)", source=out, fix="name another --out")
     else:
         manifest.write_text(json.dumps(settings, indent=2) + "\n")
     journal = out / "tune.jsonl"
@@ -398,8 +399,8 @@ def tune(scenario: Scenario, out: str | Path, options: TuneOptions = TuneOptions
     swept = set(plan_sweep(base, validate=False).keys)
     clash = [p.key for p in parameters if p.key in swept]
     if clash:
-        raise GpiCosimError(f"{scenario.source}: {clash[0]} is both tuned and swept by the "
-                            "set; tune another key or drop it from the set")
+        raise GpiCosimError("is both tuned and swept by the set", source=scenario.source,
+                            key=clash[0], fix="tune another key or drop it from the set")
     start = _start(base, parameters)
     check_keys(data, base, parameters, start, options.over)
     out = check_out(out)

@@ -113,8 +113,8 @@ def _confirm(plan: SweepPlan, yes: bool) -> None:
     """Refuse a sweep of more than :data:`CONFIRM_RUNS` runs without ``--yes``, from its
     count alone (no run made)."""
     if plan.count > CONFIRM_RUNS and not yes:
-        raise GpiCosimError(f"{plan.scenario.source}: the sweep has {plan.count} runs, "
-                            f"more than {CONFIRM_RUNS}; pass --yes to run them all (or "
+        raise GpiCosimError(f"the sweep has {plan.count} runs, more than {CONFIRM_RUNS}",
+                            source=plan.scenario.source, fix="pass --yes to run them all (or "
                             "--dry-run to list and check them)")
 
 

@@ -171,7 +171,7 @@ def _gains(read: Reader, table: dict, model, order: int, integrals: int) -> tupl
         for name, coefficients in both.items():
             require_hurwitz(coefficients, time=name)
     except ScenarioError as error:
-        raise error.replace(source=error.source or read.source) from None
+        raise error.copy_with(source=error.source or read.source) from None
     return gains
 
 
@@ -295,7 +295,7 @@ def read_controller(read: Reader, data: dict, plant: PlantSpec,
     try:
         Controller.from_spec(spec)
     except ScenarioError as error:
-        raise error.replace(source=error.source or read.source) from None
+        raise error.copy_with(source=error.source or read.source) from None
     except ValueError as error:  # a kind's constructor refusing its options: "key: ..."
         raise read.error("controller", str(error)) from None
     return spec

@@ -70,7 +70,7 @@ class _Adapter(abc.ABC):
     def fail(self, what: str, status: int | None = None) -> FmuError:
         """An :class:`FmuError` for a failed call, quoting the FMU's last message."""
         code = f" returned {_STATUS[status]}" if status is not None and status < 6 else " failed"
-        return FmuError(f"{self.label}: {what}{code}: {self.log.last()}")
+        return FmuError(f"{what}{code}: {self.log.last()}", source=self.label)
 
     def call(self, what: str, function, *args):
         """Call an fmpy method and turn its FMI failure into :class:`FmuError`."""
@@ -81,7 +81,7 @@ class _Adapter(abc.ABC):
         except FmuError:
             raise
         except Exception as error:  # fmpy raises bare Exception for some failures
-            raise FmuError(f"{self.label}: {what} failed: {error}") from None
+            raise FmuError(f"{what} failed: {error}", source=self.label) from None
 
     # --- the hot path --------------------------------------------------------------------
     def raw(self, name: str):
@@ -304,8 +304,8 @@ class _ModelExchange:
             needed, terminate, _, _, time_defined, next_time = self.call(
                 "updating discrete states", update)
             if terminate:
-                raise FmuError(f"{self.label}: the FMU requested termination: "
-                               f"{self.log.last()}")
+                raise FmuError(f"the FMU requested termination: {self.log.last()}",
+                               source=self.label)
             if not needed:
                 self.next_event = next_time if time_defined else None
                 return self.next_event
@@ -334,13 +334,13 @@ class _ModelExchange:
                 try:
                     state_event, _, t = solver.step(t, target)
                 except RuntimeError as error:
-                    raise FmuError(f"{self.label}: CVODE failed at t = {t:.6g} s: {error}") \
-                        from None
+                    raise FmuError(f"CVODE failed at t = {t:.6g} s: {error}",
+                                   source=self.label) from None
                 fmu.setTime(t)
                 step_event, terminate = completed()
                 if terminate:
-                    raise FmuError(f"{self.label}: the FMU requested termination at "
-                                   f"t = {t:.6g} s: {self.log.last()}")
+                    raise FmuError(f"the FMU requested termination at t = {t:.6g} s: "
+                                   f"{self.log.last()}", source=self.label)
                 time_event = self.next_event is not None and t >= self.next_event
                 if state_event or step_event or time_event:
                     self._handle_event(t)

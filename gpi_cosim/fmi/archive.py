@@ -76,16 +76,16 @@ def check_archive(path: Path, archive: zipfile.ZipFile,
     total = 0
     for info in archive.infolist():
         if _unsafe(info.filename):
-            raise FmuError(f"{path}: the archive holds a member with an unsafe path "
+            raise FmuError(f"the archive holds a member with an unsafe path "
                            f"{info.filename!r} (absolute, '..', a drive letter, a backslash "
-                           "or a NUL); export the FMU again, with every member a relative "
-                           "path with forward slashes")
+                           "or a NUL)", source=path, fix="export the FMU again, with every "
+                           "member a relative path with forward slashes")
         total += info.file_size
     if total > limit:
-        raise FmuError(f"{path}: its members unpack to {_mib(total)} ({total} bytes), more "
-                       f"than the limit of {_mib(limit)} ({limit} bytes); if you trust this "
-                       "FMU, raise plant.max_unpacked_size [bytes] in the scenario, else "
-                       "export a smaller FMU")
+        raise FmuError(f"its members unpack to {_mib(total)} ({total} bytes), more than the "
+                       f"limit of {_mib(limit)} ({limit} bytes)", source=path,
+                       fix="if you trust this FMU, raise plant.max_unpacked_size [bytes] in "
+                       "the scenario, else export a smaller FMU")
     return total
 
 
@@ -114,8 +114,8 @@ def open_archive(path: Path) -> zipfile.ZipFile:
     try:
         return zipfile.ZipFile(path)
     except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, ValueError) as error:
-        raise FmuError(f"{path}: cannot read the archive ({_detail(error)}); export the FMU "
-                       "again") from None
+        raise FmuError(f"cannot read the archive ({_detail(error)})", source=path,
+                       fix="export the FMU again") from None
 
 
 def _detail(error: BaseException) -> str:
@@ -156,9 +156,10 @@ def extract_archive(path, max_unpacked_size: int | None = None) -> str:
         if not isinstance(error, Exception):
             raise  # KeyboardInterrupt, SystemExit: the folder is gone, the signal goes on
         if isinstance(error, OSError):
-            raise FmuError(f"{path}: cannot unpack the archive ({_detail(error)}) into "
-                           f"{tempfile.gettempdir()}; it needs {_mib(size)}: free space "
-                           "there or set TMPDIR to a folder with room") from None
-        raise FmuError(f"{path}: cannot unpack the archive ({_detail(error)}); export the "
-                       "FMU again") from None
+            raise FmuError(f"cannot unpack the archive ({_detail(error)}) into "
+                           f"{tempfile.gettempdir()}", source=path, fix=f"it needs "
+                           f"{_mib(size)}: free space there or set TMPDIR to a folder with "
+                           "room") from None
+        raise FmuError(f"cannot unpack the archive ({_detail(error)})", source=path,
+                       fix="export the FMU again") from None
     return folder

@@ -89,9 +89,9 @@ class Plant(RoleChecks):
         platforms = fmpy.supported_platforms(str(self.path))
         here = platform_name(md, self.path)
         if fmpy.platform not in platforms and "c-code" not in platforms:
-            raise FmuError(f"{self.path}: no binary for this platform ({here}); the FMU has "
-                           f"{', '.join(platforms) or 'no binaries'}: export it for {here} "
-                           "or as a source-code FMU")
+            raise FmuError(f"no binary for this platform ({here})", source=self.path,
+                           fix=f"the FMU has {', '.join(platforms) or 'no binaries'}: export "
+                           f"it for {here} or as a source-code FMU")
         adapter_class, fmu_class = adapter_classes(md, self.interface, self.path)
         self.unzip_dir = extract_archive(self.path, max_unpacked_size)
         self.log = MessageLog()
@@ -102,8 +102,8 @@ class Plant(RoleChecks):
             try:               # stays there when loading fails
                 fmu = new_fmu(fmu_class, md, self.interface, self.unzip_dir, instance_name)
             except Exception as error:
-                raise FmuError(f"{self.path}: cannot load its binary ({error}); rebuild the "
-                               f"FMU for {here}") from None
+                raise FmuError(f"cannot load its binary ({error})", source=self.path,
+                               fix=f"rebuild the FMU for {here}") from None
             finally:
                 os.chdir(cwd)
             self.adapter = adapter_class(fmu, self.log, str(self.path))
@@ -123,9 +123,10 @@ class Plant(RoleChecks):
         if interface == "auto":
             interface = offered[0] if offered else "cs"
         if interface not in offered:
-            raise FmuError(f"{self.path}: the FMU offers no {interface.upper()} interface "
-                           f"(it offers {', '.join(offered) or 'none'}); set plant.interface "
-                           f"to one of {offered}")
+            raise FmuError(f"the FMU offers no {interface.upper()} interface (it offers "
+                           f"{', '.join(offered) or 'none'})", source=self.path,
+                           key="plant.interface",
+                           fix=f"set plant.interface to one of {offered}")
         return interface
 
     def _build_from_source(self) -> None:
@@ -134,8 +135,9 @@ class Plant(RoleChecks):
         try:
             build_platform_binary(os.path.abspath(self.unzip_dir))
         except Exception as error:
-            raise FmuError(f"{self.path}: no binary for this platform and building its sources "
-                           f"failed ({error}); install a C compiler and cmake") from None
+            raise FmuError(f"no binary for this platform and building its sources failed "
+                           f"({error})", source=self.path,
+                           fix="install a C compiler and cmake") from None
 
     # --- variables ---------------------------------------------------------------------
     def variable(self, name: str, key: str = "plant",

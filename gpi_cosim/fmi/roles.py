@@ -73,7 +73,7 @@ def _scenario(source: str):
     except FmuError as error:
         if error.source is not None:
             raise
-        raise error.replace(source=source) from None
+        raise error.copy_with(source=source) from None
 
 
 def check_roles(plant, roles, source: str, input_quantity: str = "torque") -> None:

@@ -82,7 +82,8 @@ def cache_root() -> Path:
     env = os.environ.get("GPI_COSIM_CACHE")
     root = Path(env).expanduser() if env else Path.home() / ".cache" / "gpi-cosim"
     if root.exists() and not root.is_dir():
-        raise BuildError(f"{root}: the FMU cache is a file; point GPI_COSIM_CACHE at a folder")
+        raise BuildError("the FMU cache is a file", source=root,
+                         fix="point GPI_COSIM_CACHE at a folder")
     return root
 
 
@@ -217,7 +218,8 @@ def _finish_builds(plant: PlantDeclaration, jobs: list, out_dir: Path) -> list[P
             if code != 0:  # keep the log the message points to, beside the FMUs
                 shutil.copyfile(log_path, kept)
                 raise BuildError(f"building {plant.name} (FMI {version}) failed: "
-                                 f"{_log_summary(log_path)} (full log: {kept})")
+                                 f"{_log_summary(log_path)}", fix=f"full log: {kept}",
+                                 log=kept)
             if "warning" in log_path.read_text(encoding="utf-8", errors="replace").lower():
                 shutil.copyfile(log_path, kept)
                 say(f"warning: {plant.name} (FMI {version}) compiled with warnings; "
@@ -315,7 +317,10 @@ def _cached_plant(plant: str) -> Path:
                 logs.mkdir(exist_ok=True)
                 for log in tmp.glob("*.log"):
                     shutil.copy2(log, logs / log.name)
-                raise BuildError(str(error).replace(str(tmp), str(logs))) from None
+                if error.log is None or Path(error.log).parent != tmp:
+                    raise
+                moved = logs / Path(error.log).name
+                raise error.copy_with(fix=f"full log: {moved}", log=moved) from None
             tmp.chmod(0o755)  # mkdtemp makes it private
             try:
                 os.rename(tmp, final)
@@ -428,8 +433,9 @@ def loop_roles(plant: str) -> LoopRoles:
         raise KeyError(plant)
     declaration = load_plant(source_root() / plant)
     if declaration.loop is None:
-        raise BuildError(f"{declaration.directory / 'model.toml'}: loop: {plant} has no "
+        raise BuildError(f"{plant} has no "
                          "[loop] table, so it is a component of a system, not a plant of the "
                          "loop by itself (a loop plant's [loop] names its input, output and "
-                         "nominal_model)")
+                         "nominal_model)", source=declaration.directory / "model.toml",
+                         key="loop")
     return declaration.loop

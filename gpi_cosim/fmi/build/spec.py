@@ -217,7 +217,7 @@ class PlantDeclaration:
 
 
 def _error(toml_path: Path, key: str, message: str) -> BuildError:
-    return BuildError(f"{toml_path}: {key}: {message}")
+    return BuildError(message, source=toml_path, key=key)
 
 
 def _is_identifier(name) -> bool:
@@ -238,9 +238,10 @@ def _read_toml(toml_path: Path) -> tuple[str, dict]:
         text = toml_path.read_text(encoding="utf-8")
         return text, tomllib.loads(text)
     except FileNotFoundError:
-        raise BuildError(f"{toml_path}: not found; a plant folder needs model.toml") from None
+        raise BuildError("not found", source=toml_path, fix="a plant folder needs model.toml") \
+            from None
     except tomllib.TOMLDecodeError as exc:
-        raise BuildError(f"{toml_path}: invalid TOML: {exc}") from None
+        raise BuildError(f"invalid TOML: {exc}", source=toml_path) from None
 
 
 def _check_name(raw: dict, key: str, names: list, fail: Fail) -> str:

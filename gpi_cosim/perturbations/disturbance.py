@@ -92,8 +92,9 @@ class Disturbances:
     def check(self, disturbance: Disturbance | None, plant, scenario) -> None:
         """The plant has a disturbance input (``plant.disturbance``), else ScenarioError."""
         if disturbance is not None and scenario.plant.roles.disturbance is None:
-            raise ScenarioError(f"{scenario.source}: disturbance: the plant has no disturbance "
-                                "input; set plant.disturbance to the FMU input that takes it")
+            raise ScenarioError("the plant has no disturbance input", source=scenario.source,
+                                key="disturbance",
+                                fix="set plant.disturbance to the FMU input that takes it")
 
     def effects(self, disturbance: Disturbance | None, plant, roles,
                 grid: LoopGrid) -> LoopEffects | None:

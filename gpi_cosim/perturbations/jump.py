@@ -85,7 +85,7 @@ class ParameterJumps:
     def check(self, events: tuple[ParameterJump, ...], plant, scenario) -> None:
         """Every jumped parameter is a tunable parameter of the plant (else FmuError)."""
         for index, event in enumerate(events):
-            plant.require_tunable(event.parameter, f"{scenario.source}: events[{index}].parameter")
+            plant.require_tunable(event.parameter, f"events[{index}].parameter")
 
     def effects(self, events: tuple[ParameterJump, ...], plant, roles: Any,
                 grid: LoopGrid) -> LoopEffects | None:

@@ -254,7 +254,12 @@ def check_perturbations(plant: Plant, scenario: Scenario) -> None:
     plant.check_roles(scenario.plant.roles, scenario.source,
                       input_quantity(scenario.controller.model))
     plant.check_settable(scenario.plant.parameters, scenario.source)
-    check_targets(plant, scenario)
+    try:
+        check_targets(plant, scenario)
+    except GpiCosimError as error:  # a kind's check names its key; the file is the scenario
+        if error.source is not None:
+            raise
+        raise error.copy_with(source=scenario.source) from None
 
 
 def build_controller(scenario: Scenario) -> Controller:

@@ -57,10 +57,9 @@ from gpi_cosim.batch.run import (
     RunRequest,
     execute_run,
     failure_row,
-    one_line,
 )
 from gpi_cosim.batch.store import Status
-from gpi_cosim.errors import GpiCosimError
+from gpi_cosim.errors import GpiCosimError, one_line
 
 #: The executor of a sweep given no executor flag.
 DEFAULT_EXECUTOR = "processes"
@@ -250,8 +249,9 @@ class WorkerProcess:
             if attempt == 2:
                 reason = "no answer" if isinstance(outcome, TimedOut) else \
                     outcome.value if isinstance(outcome, Message) else outcome.reason
-                raise GpiCosimError(f"{self.context.source}: a sweep worker process failed to "
-                                    f"start ({reason}); run with --serial to see the error")
+                raise GpiCosimError(f"a sweep worker process failed to start ({reason})",
+                                    source=self.context.source,
+                                    fix="run with --serial to see the error")
 
     def submit(self, request: RunRequest) -> None:
         """Queue a run in the child (which reads it when it is done with the previous)."""

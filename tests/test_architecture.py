@@ -27,7 +27,6 @@ LAYERS = {
     "errors": set(),
     "version": set(),
     "folders": {"errors"},
-    "_renamed": set(),
     "codegen": set(),
     "trajectory": {"codegen"},
     "models": {"trajectory", "codegen", "fmi"},  # fmi: the plants' model.toml facts

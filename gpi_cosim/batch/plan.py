@@ -92,7 +92,7 @@ from gpi_cosim.batch.runs import (
 from gpi_cosim.batch.store import canonical_json
 from gpi_cosim.config.load import PARTS, Scenario, load_scenario
 from gpi_cosim.config.overrides import apply_overrides
-from gpi_cosim.errors import ScenarioError
+from gpi_cosim.errors import GpiCosimError, ScenarioError
 
 __all__ = ["DISTRIBUTIONS", "PROGRESS_RUNS", "RUN_LIMIT", "Run", "SweepPlan", "base_data",
            "count_runs", "plan_sweep", "run_error", "run_id", "scenario_for"]
@@ -132,14 +132,31 @@ def _axis_of(scenario: Scenario, key: str) -> str:
     return f"sweep.random.draws.\"{key}\""
 
 
-def run_error(scenario: Scenario, run: Run, error: BaseException | str) -> str:
-    """``error`` as one line naming the sweep's file and the run's axis values (those the
-    message mentions, else all of them)."""
-    message = " ".join(str(error).split()).removeprefix("<dict>: ")
-    message = message.removeprefix(f"{scenario.source}: ")
+def _names(axis: str, key: str | None) -> bool:
+    """Whether the swept ``axis`` (``events[0].time``) is at, in or above the dotted
+    ``key`` an error names (``controller.design`` for the axis ``controller.design.wn``)."""
+    if not key:
+        return False
+    axis = axis.split("[")[0]
+    return any(a == b or a.startswith(f"{b}.") or a.startswith(f"{b}[")
+               for a, b in ((axis, key), (key, axis)))
+
+
+def run_error(scenario: Scenario, run: Run, error: GpiCosimError) -> GpiCosimError:
+    """``error`` (of a run's scenario) as the error of the sweep: of the sweep's file,
+    with the run's id and the swept values at or around the error's key (all of them if
+    none is), of ``error``'s class.
+
+    The key, problem and fix are ``error``'s; an error of another file (an FMU) is the
+    ``__cause__`` of one whose problem is that file's line
+    (:meth:`~gpi_cosim.errors.GpiCosimError.within`).
+    """
     axes = {k: f"{_axis_of(scenario, k)} = {canonical_json(v)}" for k, v in run.values.items()}
-    named = [text for k, text in axes.items() if k.split("[")[0] in message or k in message]
-    return f"{scenario.source}: {', '.join(named or axes.values())}: {message}"
+    named = [text for k, text in axes.items() if _names(k, error.key)]
+    if error.source not in (None, "<dict>", str(scenario.source)):
+        error = error.within(scenario.source)
+    return error.copy_with(source=scenario.source, run=run.run_id,
+                            axes=", ".join(named or axes.values()))
 
 
 def _check_rows(scenario: Scenario, factors: list[Factor]) -> None:
@@ -172,14 +189,14 @@ def _check_rows(scenario: Scenario, factors: list[Factor]) -> None:
                 break
             seen[text] = level
     if bad is not None and (repeat is None or bad[0] <= repeat[0]):
-        raise ScenarioError(f"{scenario.source}: sweep: run {bad[0]} has a value that is "
-                            f"not plain data ({bad[1]}); use numbers, strings, lists or "
-                            "tables")
+        raise ScenarioError(f"run {bad[0]} has a value that is not plain data ({bad[1]})",
+                            source=scenario.source, key="sweep",
+                            fix="use numbers, strings, lists or tables")
     if repeat is not None:
         values = RunList(factors)[repeat[0]].values
-        raise ScenarioError(f"{scenario.source}: sweep: runs {repeat[1]} and {repeat[0]} "
-                            f"have the same values {canonical_json(values)}; remove the "
-                            "repeated axis value")
+        raise ScenarioError(f"runs {repeat[1]} and {repeat[0]} have the same values "
+                            f"{canonical_json(values)}", source=scenario.source, key="sweep",
+                            fix="remove the repeated axis value")
 
 
 @dataclass(frozen=True)
@@ -275,7 +292,7 @@ class SweepPlan:
             return self.memo.scenario(levels)
         except ScenarioError as error:
             run = self.runs.run(index, levels)
-            raise ScenarioError(run_error(self.scenario, run, error)) from None
+            raise run_error(self.scenario, run, error) from error
 
     def validate(self, keep_ids: bool = True) -> SweepPlan:
         """Validate every run (once), before anything runs; returns this plan.
@@ -322,9 +339,10 @@ class SweepPlan:
         """
         runs = self.runs
         if runs.count > RUN_LIMIT:
-            raise ScenarioError(f"{self.scenario.source}: sweep: {runs.count} runs, more than "
-                                f"the {RUN_LIMIT} a sweep may have (their 48-bit run ids "
-                                "would collide); split it into smaller sweeps")
+            raise ScenarioError(f"{runs.count} runs, more than the {RUN_LIMIT} a sweep may "
+                                "have (their 48-bit run ids would collide)",
+                                source=self.scenario.source, key="sweep",
+                                fix="split it into smaller sweeps")
         if any(isinstance(rows, Draws) for _, rows in runs.factors):
             _check_rows(self.scenario, runs.factors)  # the draws, drawn now
         designs = DesignBatch.of(runs, self.memo)
@@ -342,10 +360,10 @@ class SweepPlan:
                                      None if bar is None or keep_ids else bar.update)
         if shared is not None:
             earlier, later, identifier = shared
-            raise ScenarioError(f"{self.scenario.source}: sweep: runs {earlier} and {later} "
-                                f"share the run id {identifier:012x}; change one of their "
-                                "values slightly (for [sweep.random] draws: another "
-                                "sweep.random.seed)")
+            raise ScenarioError(f"runs {earlier} and {later} share the run id "
+                                f"{identifier:012x}", source=self.scenario.source, key="sweep",
+                                fix="change one of their values slightly (for [sweep.random] "
+                                "draws: another sweep.random.seed)")
         if keep_ids:
             self.state["identifiers"] = identifiers  # 8 bytes a run: for run_ids()
         closure = self.memo.closure
@@ -464,8 +482,9 @@ def plan_sweep(scenario: Scenario | str | Path, validate: bool = True,
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
     if not scenario.sweep:
-        raise ScenarioError(f"{scenario.source}: has no [sweep] table; add e.g. [sweep.grid] "
-                            "\"controller.sample_period\" = [0.001, 0.01]")
+        raise ScenarioError("has no [sweep] table", source=scenario.source,
+                            fix="add e.g. [sweep.grid] \"controller.sample_period\" = "
+                            "[0.001, 0.01]")
     factors, shape = sweep_factors(scenario)
     if not any(isinstance(rows, Draws) for _, rows in factors):
         _check_rows(scenario, factors)  # with draws: when validated (they are drawn then)

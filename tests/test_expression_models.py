@@ -261,12 +261,22 @@ def test_a_statement_is_derived_once_for_all_its_values():
     assert after.misses == before.misses and after.hits > before.hits
 
 
-def test_a_model_pickles_with_its_values():
+def test_a_model_unpickles_in_a_worker_without_sympy():
+    """A sweep's worker gets its models pickled: their generated Python comes along, so
+    the worker neither imports sympy nor derives again (nor waits for it, in its timeout)."""
     import pickle
+    import subprocess
+    import sys
+    from pathlib import Path
 
     model = DCMotor(order=2, m=0.3)
-    copy = pickle.loads(pickle.dumps(model))
-    assert copy == model and copy.terms(0.7) == model.terms(0.7) and copy.b == model.b
+    code = ("import pickle, sys; m = pickle.loads(sys.stdin.buffer.read()); "
+            "print(repr((m.terms(0.7), m.b, m.inertia)), 'sympy' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], input=pickle.dumps(model), check=True,
+                         capture_output=True, cwd=Path(__file__).resolve().parents[1]).stdout
+    assert out.decode().split()[-1] == "False"
+    assert out.decode().rsplit(" ", 1)[0] == repr((model.terms(0.7), model.b, model.inertia))
+    assert pickle.loads(pickle.dumps(model)) == model
 
 
 def test_a_statement_that_names_an_unknown_quantity_says_which():

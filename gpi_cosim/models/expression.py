@@ -10,7 +10,8 @@ derived from that one statement (:func:`derivation`):
 - ``terms(y)``: each φ_k and its y-derivatives up to k, by ``sympy.diff`` (no
   hand-written derivatives), rendered as Python source by :mod:`gpi_cosim.codegen` and
   compiled once per statement, with the parameters and derived quantities as arguments:
-  a sweep builds many models of one class and runs sympy once;
+  a sweep builds many models of one class and runs sympy once, and a model pickles with
+  its source, so a sweep's worker process compiles it and never imports sympy;
 - ``b`` and the derived quantities (``model.inertia``), evaluated once per model from the
   same rendered source;
 - ``c_terms()``: the same trees rendered as C, the statements of the export's hook
@@ -75,21 +76,21 @@ class Statement:
 
 @dataclass(frozen=True)
 class Derivation:
-    """A statement's compiled Python and its trees, derived once (:func:`derivation`).
+    """A statement's Python source and its trees, derived once (:func:`derivation`).
 
     Attributes
     ----------
-    constants : callable
-        ``constants(*parameters) -> (*derived, b)``, floats.
-    terms : callable
+    source : str
+        The Python source of two functions (:func:`compiled` compiles it):
+        ``constants(*parameters) -> (*derived, b)`` and
         ``terms(*names, y) -> ((φ_0,), (φ_1, φ_1'), …)`` for :attr:`Statement.names` (the
         angle last, so that a model binds its values once with :func:`functools.partial`).
+        A model pickles with it, so that a sweep's worker needs no sympy.
     jets : tuple of tuple of Node or None
         ``jets[k][j]``: the tree of the j-th y-derivative of φ_k, None where it is 0.
     """
 
-    constants: Any
-    terms: Any
+    source: str
     jets: tuple[tuple[Any, ...], ...]
 
     def c_source(self, values: dict[str, float]) -> str:
@@ -151,6 +152,15 @@ def _jet(expression, k: int, nodes: dict, where: str) -> tuple:
 
 
 @functools.lru_cache(maxsize=256)
+def compiled(source: str) -> tuple[Any, Any]:
+    """``(constants, terms)``: the functions of a :attr:`Derivation.source`, compiled once."""
+    from gpi_cosim.codegen.render import compile_python
+
+    constants = compile_python(source, "constants", filename="<an expression model>")
+    return constants, compile_python(source, "terms", filename="<an expression model>")
+
+
+@functools.lru_cache(maxsize=256)
 def derivation(statement: Statement) -> Derivation:
     """Derive, render and compile ``statement`` (once per statement in a process).
 
@@ -161,7 +171,6 @@ def derivation(statement: Statement) -> Derivation:
         has no exact rendering in both languages.
     """
     from gpi_cosim.codegen import name, python_expression
-    from gpi_cosim.codegen.render import compile_python
 
     _check_names(statement)
     nodes = {parameter: name(parameter) for parameter in statement.parameters}
@@ -173,17 +182,15 @@ def derivation(statement: Statement) -> Derivation:
             raise ValueError(f"{quantity}: {error}") from None
         nodes[quantity] = name(quantity)
     outputs = ", ".join(quantity for quantity, _ in statement.derived + (("b", ""),))
-    constants = compile_python(
-        f"def constants({', '.join(statement.parameters)}):\n{''.join(lines)}"
-        f"    return ({outputs},)\n", "constants", filename="<an expression model>")
+    constants = (f"def constants({', '.join(statement.parameters)}):\n{''.join(lines)}"
+                 f"    return ({outputs},)\n")
     del nodes["b"]
     nodes[ANGLE] = name(ANGLE)
     jets = tuple(_jet(text, k, nodes, f"phi[{k}]") for k, text in enumerate(statement.phi))
     rows = "".join("(" + "".join(("0.0" if tree is None else python_expression(tree)) + ", "
                                  for tree in row) + "), " for row in jets)
-    terms = compile_python(f"def terms({', '.join(statement.names + (ANGLE,))}):\n"
-                           f"    return ({rows})\n", "terms", filename="<an expression model>")
-    return Derivation(constants=constants, terms=terms, jets=jets)
+    terms = f"def terms({', '.join(statement.names + (ANGLE,))}):\n    return ({rows})\n"
+    return Derivation(source=f"{constants}\n\n{terms}", jets=jets)
 
 
 def _docstring_entries(plant: str, names: tuple[str, ...]) -> str:
@@ -258,29 +265,37 @@ class ExpressionModel:
 
     def __post_init__(self):
         self.check()
+        self._bind(derivation(self.statement()).source)
+
+    def _bind(self, source: str) -> None:
+        """Evaluate the derived quantities and b, and bind them to ``terms``."""
         statement = self.statement()
-        found = derivation(statement)
+        constants, terms = compiled(source)
         parameters = tuple(getattr(self, name) for name in statement.parameters)
         try:
-            values = found.constants(*parameters)
+            values = constants(*parameters)
         except ArithmeticError as error:
             self.degenerate(error)
             raise
         derived = values[:-1]
-        object.__setattr__(self, "_derivation", found)
+        object.__setattr__(self, "_source", source)
         object.__setattr__(self, "_names", statement.names)
         object.__setattr__(self, "_arguments", parameters + derived)
-        object.__setattr__(self, "_terms", functools.partial(found.terms, *parameters, *derived))
+        object.__setattr__(self, "_terms", functools.partial(terms, *parameters, *derived))
         object.__setattr__(self, "_values", dict(zip(
             [name for name, _ in statement.derived] + ["b"], values, strict=True)))
 
     def __getstate__(self) -> dict:
-        return {field.name: getattr(self, field.name) for field in dataclasses.fields(self)}
+        """The fields and the generated Python: unpickling needs no sympy."""
+        return {**{field.name: getattr(self, field.name) for field in dataclasses.fields(self)},
+                "_source": self._source}
 
     def __setstate__(self, state: dict) -> None:
+        state = dict(state)
+        source = state.pop("_source")
         for name, value in state.items():
             object.__setattr__(self, name, value)
-        self.__post_init__()
+        self._bind(source)
 
     def __getattr__(self, name: str):
         values = self.__dict__.get("_values") if not name.startswith("_") else None
@@ -327,4 +342,5 @@ class ExpressionModel:
 
     def c_terms(self) -> str:
         """:meth:`terms` as C statements that set ``jets[k][j]`` from ``double y``."""
-        return self._derivation.c_source(dict(zip(self._names, self._arguments, strict=True)))
+        return derivation(self.statement()).c_source(
+            dict(zip(self._names, self._arguments, strict=True)))

@@ -1,0 +1,346 @@
+"""Nominal models stated once, as expressions: :class:`ExpressionModel`.
+
+A model of ``y^(n) = Σ_k d^k/dt^k φ_k(y) + b u`` (:mod:`gpi_cosim.models.base`) states
+its parameters, the quantities it derives from them, its input gain ``b`` and
+``φ_0 … φ_{n−1}`` as expressions in ``y`` and those names: strings that sympy parses
+with ``evaluate=False``, so that the written order is the order of evaluation
+(``"g / l * sin(y)"`` is ``(g / l) * sin(y)``, left to right). Everything else is
+derived from that one statement (:func:`derivation`):
+
+- ``terms(y)``: each φ_k and its y-derivatives up to k, by ``sympy.diff`` (no
+  hand-written derivatives), rendered as Python source by :mod:`gpi_cosim.codegen` and
+  compiled once per statement, with the parameters and derived quantities as arguments:
+  a sweep builds many models of one class and runs sympy once, and a model pickles with
+  its source, so a sweep's worker process compiles it and never imports sympy;
+- ``b`` and the derived quantities (``model.inertia``), evaluated once per model from the
+  same rendered source;
+- ``c_terms()``: the same trees rendered as C, the statements of the export's hook
+  (they set ``jets[k][j]`` from ``double y``), the values as exact literals
+  (:func:`gpi_cosim.models.base.c_literal`). One tree and one operation order in both
+  languages give the same doubles.
+
+A built-in model names its plant (``plant = "SingleLinkManipulator"``) and the
+parameters it takes from that plant's model.toml (``parameters = ("m", "l", "g", "c")``):
+their defaults, units and docstring entries come from there
+(:mod:`gpi_cosim.models.plant_facts`), under the FMU's names. A user's model declares
+its parameters as annotated fields with defaults, documented in its numpydoc
+docstring (``m : float`` / ``Link mass [kg].``). Either way the class is a frozen
+dataclass (``@dataclass(frozen=True)``); its ``derived_signals``, ``response_style`` and
+``natural_frequency`` hooks are written as before (they are not φ).
+
+Imports: models.base, models.plant_facts, codegen (the renderers); sympy, when a
+statement is first derived.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from gpi_cosim.models.base import ParameterError, c_literal
+
+#: The measured angle's name in every expression [rad].
+ANGLE = "y"
+
+
+@dataclass(frozen=True)
+class Statement:
+    """What an expression-defined model states, in the form :func:`derivation` caches.
+
+    Attributes
+    ----------
+    parameters : tuple of str
+        The parameter names, in the order of the model's fields.
+    derived : tuple of (str, str or sympy.Expr)
+        ``(name, expression)`` in order: each in the parameters and the names before it.
+    input_gain : str or sympy.Expr
+        The expression of b [rad/s^n per input unit].
+    phi : tuple of str or sympy.Expr
+        ``φ_0 … φ_{n−1}``, expressions in ``y`` and every name above. A string is
+        evaluated in its written order; a sympy expression in its own argument order
+        (sympy's, even unevaluated: write a string to choose the order).
+    """
+
+    parameters: tuple[str, ...]
+    derived: tuple[tuple[str, str], ...]
+    input_gain: str
+    phi: tuple[str, ...]
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The parameters, then the derived quantities: the arguments of ``terms``."""
+        return self.parameters + tuple(name for name, _ in self.derived)
+
+
+@dataclass(frozen=True)
+class Derivation:
+    """A statement's Python source and its trees, derived once (:func:`derivation`).
+
+    Attributes
+    ----------
+    source : str
+        The Python source of two functions (:func:`compiled` compiles it):
+        ``constants(*parameters) -> (*derived, b)`` and
+        ``terms(*names, y) -> ((φ_0,), (φ_1, φ_1'), …)`` for :attr:`Statement.names` (the
+        angle last, so that a model binds its values once with :func:`functools.partial`).
+        A model pickles with it, so that a sweep's worker needs no sympy.
+    jets : tuple of tuple of Node or None
+        ``jets[k][j]``: the tree of the j-th y-derivative of φ_k, None where it is 0.
+    """
+
+    source: str
+    jets: tuple[tuple[Any, ...], ...]
+
+    def c_source(self, values: dict[str, float]) -> str:
+        """The C statements ``jets[k][j] = …;`` with every name as the literal of
+        ``values[name]`` (the zero entries are left out: the export zeroes the array)."""
+        from gpi_cosim.codegen import c_expression
+
+        literals = {name: c_literal(value) for name, value in values.items()}
+        return "".join(f"jets[{k}][{j}] = {c_expression(tree, literals)};\n"
+                       for k, row in enumerate(self.jets)
+                       for j, tree in enumerate(row) if tree is not None)
+
+
+def _check_names(statement: Statement) -> None:
+    from gpi_cosim.codegen.expr import FUNCTIONS
+
+    for name in statement.names:
+        if name in (ANGLE, "b") or name in FUNCTIONS or not name.isidentifier():
+            raise ValueError(f"{name!r} cannot name a parameter or derived quantity "
+                             f"({ANGLE}, b and the functions {', '.join(FUNCTIONS)} are taken)")
+
+
+def _by_symbol(expression, nodes: dict) -> dict:
+    """The node of each free symbol of the sympy ``expression`` that ``nodes`` names."""
+    return {s: nodes[s.name] for s in expression.free_symbols if s.name in nodes}
+
+
+def _written(expression, nodes: dict):
+    """The tree of ``expression`` in its own order: a string as written
+    (:func:`~gpi_cosim.codegen.text.from_text`), a sympy expression in its arguments'."""
+    from gpi_cosim.codegen.sympy_bridge import from_sympy
+    from gpi_cosim.codegen.text import from_text
+
+    if isinstance(expression, str):
+        return from_text(expression, nodes)
+    import sympy
+
+    expression = sympy.sympify(expression)  # a number too
+    return from_sympy(expression, _by_symbol(expression, nodes))
+
+
+def _jet(expression, k: int, nodes: dict, where: str) -> tuple:
+    """φ_k in its own order (:func:`_written`) and its y-derivatives 1 … k by
+    ``sympy.diff`` (in sympy's order), None for a zero."""
+    import sympy
+
+    from gpi_cosim.codegen.sympy_bridge import from_sympy, parse
+
+    try:
+        written = _written(expression, nodes)
+        phi = parse(expression, {name: sympy.Symbol(name) for name in nodes}) \
+            if isinstance(expression, str) else sympy.sympify(expression)
+        angle = next((s for s in phi.free_symbols if s.name == ANGLE), sympy.Symbol(ANGLE))
+        derivatives = [sympy.diff(phi, angle, j) for j in range(1, k + 1)]
+        return (None if phi.is_zero else written,) + tuple(
+            None if d.is_zero else from_sympy(d, _by_symbol(d, nodes)) for d in derivatives)
+    except ValueError as error:
+        raise ValueError(f"{where}: {error}") from None
+
+
+@functools.lru_cache(maxsize=256)
+def compiled(source: str) -> tuple[Any, Any]:
+    """``(constants, terms)``: the functions of a :attr:`Derivation.source`, compiled once."""
+    from gpi_cosim.codegen.render import compile_python
+
+    constants = compile_python(source, "constants", filename="<an expression model>")
+    return constants, compile_python(source, "terms", filename="<an expression model>")
+
+
+@functools.lru_cache(maxsize=256)
+def derivation(statement: Statement) -> Derivation:
+    """Derive, render and compile ``statement`` (once per statement in a process).
+
+    Raises
+    ------
+    ValueError
+        If an expression does not parse, uses a name the statement does not give, or
+        has no exact rendering in both languages.
+    """
+    from gpi_cosim.codegen import name, python_expression
+
+    _check_names(statement)
+    nodes = {parameter: name(parameter) for parameter in statement.parameters}
+    lines = []
+    for quantity, text in statement.derived + (("b", statement.input_gain),):
+        try:
+            lines.append(f"    {quantity} = {python_expression(_written(text, nodes))}\n")
+        except ValueError as error:
+            raise ValueError(f"{quantity}: {error}") from None
+        nodes[quantity] = name(quantity)
+    outputs = ", ".join(quantity for quantity, _ in statement.derived + (("b", ""),))
+    constants = (f"def constants({', '.join(statement.parameters)}):\n{''.join(lines)}"
+                 f"    return ({outputs},)\n")
+    del nodes["b"]
+    nodes[ANGLE] = name(ANGLE)
+    jets = tuple(_jet(text, k, nodes, f"phi[{k}]") for k, text in enumerate(statement.phi))
+    rows = "".join("(" + "".join(("0.0" if tree is None else python_expression(tree)) + ", "
+                                 for tree in row) + "), " for row in jets)
+    terms = f"def terms({', '.join(statement.names + (ANGLE,))}):\n    return ({rows})\n"
+    return Derivation(source=f"{constants}\n\n{terms}", jets=jets)
+
+
+def _docstring_entries(plant: str, names: tuple[str, ...]) -> str:
+    """The numpydoc entries of ``names``, from the plant's model.toml."""
+    from gpi_cosim.models.plant_facts import plant_parameters
+
+    facts = plant_parameters(plant)
+    entries = []
+    for name in names:
+        fact = facts[name]
+        unit = f" [{fact.unit}]" if fact.unit else ""
+        text = fact.description[:1].upper() + fact.description[1:]
+        entries.append(f"    {name} : float\n        {text}{unit}: the plant's {name}.\n")
+    return "".join(entries)
+
+
+def _plant_fields(cls: type) -> None:
+    """Give ``cls`` a float field per name of ``cls.parameters`` (before its own fields),
+    defaulting to its plant's start value, and their docstring entries."""
+    from gpi_cosim.models.plant_facts import plant_parameters
+
+    facts = plant_parameters(cls.plant)
+    missing = [name for name in cls.parameters if name not in facts]
+    if missing:
+        raise TypeError(f"{cls.__name__}: fmus/{cls.plant}/model.toml declares no "
+                        f"parameter {', '.join(missing)} with a start value")
+    own = dict(cls.__dict__.get("__annotations__", {}))
+    cls.__annotations__ = {name: "float" for name in cls.parameters} | own
+    for name in cls.parameters:
+        setattr(cls, name, facts[name].default)
+    doc = (cls.__doc__ or "").rstrip() + "\n"
+    if "Parameters\n" not in doc:
+        doc += "\n    Parameters\n    ----------\n"
+    cls.__doc__ = doc + _docstring_entries(cls.plant, cls.parameters)
+
+
+class ExpressionModel:
+    """Base of the nominal models stated as expressions (see the module).
+
+    A subclass gives, as class attributes:
+
+    - ``derived``: ``{name: expression}``, in order (e.g. ``{"inertia": "m * l**2"}``);
+      an expression is a string (evaluated as written) or a sympy expression;
+    - ``input_gain``: the expression of b;
+    - ``phi``: ``(φ_0, …, φ_{n−1})``, expressions in ``y``; n is their number;
+    - ``input_quantity``: ``"torque"`` (the default), ``"voltage"`` or ``"force"``;
+    - ``natural_frequency``: ω0 [rad/s] (a number or a property);
+    - its parameters: for a built-in model ``plant`` and ``parameters`` (names of the
+      plant's model.toml, made fields before the decorator runs), for a user's
+      annotated fields with defaults; the class is a ``@dataclass(frozen=True)``.
+
+    A model whose statement depends on a discrete field (the DC motor's ``order``)
+    overrides :meth:`expressions`; one that refuses inconsistent parameters overrides
+    :meth:`check` and raises :class:`~gpi_cosim.models.base.ParameterError`.
+    """
+
+    plant: ClassVar[str | None] = None
+    parameters: ClassVar[tuple[str, ...]] = ()
+    derived: ClassVar[dict[str, str]] = {}
+    input_gain: ClassVar[str] = "1"
+    phi: ClassVar[tuple[str, ...]] = ()
+    input_quantity: ClassVar[str] = "torque"
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if cls.__dict__.get("plant"):
+            _plant_fields(cls)
+
+    def __init__(self, *args, **kwargs):
+        raise TypeError(f"{type(self).__name__} is not a dataclass: decorate it with "
+                        "@dataclasses.dataclass(frozen=True), its parameters its fields")
+
+    def __post_init__(self):
+        self.check()
+        self._bind(derivation(self.statement()).source)
+
+    def _bind(self, source: str) -> None:
+        """Evaluate the derived quantities and b, and bind them to ``terms``."""
+        statement = self.statement()
+        constants, terms = compiled(source)
+        parameters = tuple(getattr(self, name) for name in statement.parameters)
+        try:
+            values = constants(*parameters)
+        except ArithmeticError as error:
+            self.degenerate(error)
+            raise
+        derived = values[:-1]
+        object.__setattr__(self, "_source", source)
+        object.__setattr__(self, "_names", statement.names)
+        object.__setattr__(self, "_arguments", parameters + derived)
+        object.__setattr__(self, "_terms", functools.partial(terms, *parameters, *derived))
+        object.__setattr__(self, "_values", dict(zip(
+            [name for name, _ in statement.derived] + ["b"], values, strict=True)))
+
+    def __getstate__(self) -> dict:
+        """The fields and the generated Python: unpickling needs no sympy."""
+        return {**{field.name: getattr(self, field.name) for field in dataclasses.fields(self)},
+                "_source": self._source}
+
+    def __setstate__(self, state: dict) -> None:
+        state = dict(state)
+        source = state.pop("_source")
+        for name, value in state.items():
+            object.__setattr__(self, name, value)
+        self._bind(source)
+
+    def __getattr__(self, name: str):
+        values = self.__dict__.get("_values") if not name.startswith("_") else None
+        if values is not None and name in values and name != "b":
+            return values[name]
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def check(self) -> None:
+        """Refuse inconsistent parameters (:class:`ParameterError`) before the derived
+        quantities are evaluated; none by default."""
+
+    def degenerate(self, error: ArithmeticError) -> None:
+        """Called when the derived quantities cannot be evaluated (a division by zero):
+        raise a :class:`ParameterError` naming the parameter at fault."""
+        raise ParameterError(self._names_of_fields()[0], f"these parameters make a derived "
+                             f"quantity of {type(self).__name__} undefined ({error})")
+
+    def _names_of_fields(self) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(self))
+
+    def expressions(self) -> tuple[dict[str, str], str, tuple[str, ...]]:
+        """``(derived, input_gain, phi)`` of this model: the class's by default."""
+        return self.derived, self.input_gain, self.phi
+
+    def statement(self) -> Statement:
+        """This model's :class:`Statement`: its parameters are its float fields."""
+        derived, input_gain, phi = self.expressions()
+        parameters = tuple(f.name for f in dataclasses.fields(self) if f.type not in ("int", int))
+        return Statement(parameters, tuple(derived.items()), input_gain, tuple(phi))
+
+    @property
+    def order(self) -> int:
+        """n, the number of φ_k."""
+        return len(self.expressions()[2])
+
+    @property
+    def b(self) -> float:
+        """The input gain [rad/s^n per input unit], from ``input_gain``."""
+        return self._values["b"]
+
+    def terms(self, y: float):
+        """``(φ_k(y), φ_k'(y), …, φ_k^(k)(y))`` for k = 0 … n−1 (the protocol's)."""
+        return self._terms(y)
+
+    def c_terms(self) -> str:
+        """:meth:`terms` as C statements that set ``jets[k][j]`` from ``double y``."""
+        return derivation(self.statement()).c_source(
+            dict(zip(self._names, self._arguments, strict=True)))

@@ -36,7 +36,6 @@ Imports: nothing of gpi_cosim.
 from __future__ import annotations
 
 import contextvars
-import copy
 import warnings
 
 
@@ -133,7 +132,11 @@ class GpiCosimError(Exception):
         unknown = set(attributes) - set(vars(self))
         if unknown:
             raise TypeError(f"no error attribute {', '.join(sorted(unknown))}")
-        new = copy.copy(self)
+        # Not copy.copy: a library may register exception reducers with copyreg (tblib,
+        # which Dask's distributed installs, reduces to a shared state dict), and the
+        # "copy" would then share this error's attributes.
+        new = type(self).__new__(type(self))
+        new.__dict__.update(vars(self))
         if "source" in attributes and attributes["source"] is not None:
             attributes["source"] = str(attributes["source"])
         new.__dict__.update(attributes)

@@ -302,3 +302,30 @@ def test_no_module_reparses_error_text():
     found = {str(path.relative_to(PACKAGE)): lines for path in sorted(PACKAGE.rglob("*.py"))
              if "fmu_sources" not in path.parts and (lines := reparsing(path.read_text()))}
     assert found == {}
+
+
+def test_a_wrapped_error_keeps_its_fix_whatever_copyreg_holds():
+    """tblib's pickling support (installed by Dask's distributed in a process that ran a
+    Dask sweep) registers exception reducers that share the state dict: a copy made by
+    ``copy.copy`` then shared the inner error's attributes, and ``within`` lost the fix."""
+    import copyreg
+
+    from tblib import pickling_support
+
+    from gpi_cosim.errors import FmuError, ScenarioError
+
+    saved = dict(copyreg.dispatch_table)
+    try:
+        pickling_support.install(FmuError, ScenarioError)
+        for cls in (FmuError, ScenarioError):
+            try:
+                raise cls("no binary for this platform", source="a.fmu", fix="export it")
+            except cls as error:
+                outer = error.within("scenario.toml", "plant.fmu")
+                assert outer.line() == ("scenario.toml: plant.fmu: a.fmu: no binary for this "
+                                        "platform; export it")
+                assert error.fix == "export it"
+                assert error.copy_with(fix=None).fix is None and error.fix == "export it"
+    finally:
+        copyreg.dispatch_table.clear()
+        copyreg.dispatch_table.update(saved)

@@ -130,6 +130,8 @@ def test_the_add_a_controller_example_needs_its_module_an_import_and_a_registry_
     from gpi_cosim.errors import ScenarioError
 
     text = page("architecture.md").split("## Worked example: add a controller", 1)[1]
+    # the page includes its example file (pymdownx.snippets), as the site shows it
+    text = re.sub(r'--8<-- "([^"]+)"', lambda m: (ROOT / m.group(1)).read_text(), text)
     blocks = re.findall(r"```python\n(.*?)```", text, re.S)
     module_code, registry_code = blocks[0], blocks[1]
     path = module_code.splitlines()[0].lstrip("# ").strip()

@@ -128,7 +128,8 @@ def test_links_inside_the_folder_that_lead_out_of_it_are_refused(deep, levels, r
     one_line(folder / "s.ssd", r"s\.ssd:\d+: source .* points outside the folder")
 
 
-def test_an_archive_is_unpacked_once_into_a_folder_named_by_its_content(tmp_path):
+def test_an_archive_is_unpacked_once_into_a_folder_named_by_its_content(tmp_path,
+                                                                         monkeypatch):
     """No unpack_dir: the FMUs go to the cache folder of the archive's sha256, so reading
     it again unpacks nothing and leaves no new folder; another archive gets its own."""
     import os
@@ -137,7 +138,11 @@ def test_an_archive_is_unpacked_once_into_a_folder_named_by_its_content(tmp_path
     from gpi_cosim.system.ssp import unpack_cache
 
     archives = [bomb(tmp_path / f"a{i}.ssp", 1000 + i) for i in range(2)]
-    def ours():  # other processes share $TMPDIR: count only what gpi-cosim makes
+    private = tmp_path / "tmp"  # this process's $TMPDIR: other test processes share /tmp
+    private.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(private))
+
+    def ours():
         return {n for n in os.listdir(tempfile.gettempdir()) if n.startswith("gpi-cosim")}
 
     before = ours()

@@ -1,3 +1,4 @@
+# gpi_cosim/control/filtered_difference.py
 """Exact linearization with a first-order filtered backward difference: a controller kind
 written the one way, so it runs in the Python loop and exports as an FMU unchanged.
 

@@ -3,8 +3,10 @@ set, the outputs and one-line errors for bad input."""
 
 from __future__ import annotations
 
+import json
 import math
 
+import pandas as pd
 import pytest
 
 try:
@@ -134,19 +136,77 @@ def test_same_seed_same_result(tmp_path):
     assert [e.values for e in other.evaluations] != [e.values for e in one.evaluations]
 
 
+def _journal_rows(folder):
+    return [json.loads(line) for line in (folder / "evaluations" / "journal.jsonl")
+            .read_text().splitlines()]
+
+
 def test_an_interrupted_tune_resumes_from_its_journal(tmp_path):
     scenario = _scenario(tmp_path, KNOWN)
     whole = tune(scenario, tmp_path / "whole", _known_options(15))
     tune(scenario, tmp_path / "cut", _known_options(6))
-    first = (tmp_path / "cut" / "evaluations" / "0" / "runs.parquet").stat().st_mtime_ns
+    first = (tmp_path / "cut" / "evaluations" / "journal.jsonl").read_bytes()
     resumed = tune(scenario, tmp_path / "cut", _known_options(15))
-    assert (tmp_path / "cut" / "evaluations" / "0" / "runs.parquet").stat().st_mtime_ns == first
+    # the 6 designs journalled are not run again: their rows stay, 9 designs x 2 follow
+    journal = (tmp_path / "cut" / "evaluations" / "journal.jsonl").read_bytes()
+    assert journal.startswith(first) and len(journal.splitlines()) == 15 * 2
     assert len((tmp_path / "cut" / "tune.jsonl").read_text().splitlines()) == 15  # 6 + 9 new
     assert resumed.best == whole.best
     assert (tmp_path / "cut" / "designs.csv").read_text() == \
         (tmp_path / "whole" / "designs.csv").read_text()
+    assert (tmp_path / "cut" / "evaluations" / "runs.parquet").read_bytes() == \
+        (tmp_path / "whole" / "evaluations" / "runs.parquet").read_bytes()
     with pytest.raises(GpiCosimError, match="different tune"):
         tune(scenario, tmp_path / "cut", _known_options(15, objective="max_abs_error"))
+
+
+@pytest.mark.parametrize("stop_at", [1, 2, 5, 8])
+def test_a_tune_cut_inside_a_design_resumes_to_the_same_bytes(tmp_path, monkeypatch,
+                                                              stop_at):
+    """A tune stopped after any run (inside a design or between two) and run again gives
+    the uninterrupted tune's designs.csv, tune.jsonl and runs.parquet, and runs each run
+    once."""
+    import gpi_cosim.batch.executors
+
+    scenario = _scenario(tmp_path, KNOWN)
+    whole = tune(scenario, tmp_path / "whole", _known_options(5))
+    real, calls = gpi_cosim.batch.executors.execute_run, []
+
+    def stops(*args, **kwargs):
+        calls.append(1)
+        if len(calls) > stop_at:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(gpi_cosim.batch.executors, "execute_run", stops)
+    with pytest.raises(KeyboardInterrupt):
+        tune(scenario, tmp_path / "cut", _known_options(5))
+    monkeypatch.undo()
+    again = tune(scenario, tmp_path / "cut", _known_options(5))
+    assert again.evaluations == whole.evaluations
+    for name in ("designs.csv", "tune.jsonl", "evaluations/runs.parquet"):
+        assert (tmp_path / "cut" / name).read_bytes() == (tmp_path / "whole" / name).read_bytes()
+    ids = [row["run_id"] for row in _journal_rows(tmp_path / "cut")]
+    assert sorted(ids) == sorted(set(ids)) and len(ids) == 5 * 2
+
+
+def test_a_tune_keeps_one_worker_and_one_plant_for_all_its_designs(tmp_path):
+    """One session for the whole tune: every run of every design in the same worker
+    process, on the same extracted plant; one store whose rows hold each design's values
+    and the set's."""
+    options = _known_options(4, sweep=SweepOptions(executor="processes", workers=1,
+                                                   progress=False))
+    result = tune(_scenario(tmp_path, KNOWN), tmp_path / "t", options)
+    rows = _journal_rows(tmp_path / "t")
+    assert len(rows) == 4 * 2
+    assert len({row["_worker"] for row in rows}) == 1
+    assert len({row["_plant_dir"] for row in rows}) == 1
+    table = pd.read_parquet(tmp_path / "t" / "evaluations" / "runs.parquet")
+    for e in result.evaluations:
+        mine = table[table["run_id"].str.startswith(f"{e.index:06d}-")]
+        assert (mine["controller.design.wn"] == e.values["controller.design.wn"]).all()
+        assert sorted(mine["plant.parameters.theta0"]) == [0.1, 0.2]
+        assert reduce_objective(mine["final_abs_error"], mine["status"]) == e.objective
 
 
 def test_tuned_gpi_beats_the_paper_design_on_a_mass_jump_set(tmp_path, capsys):

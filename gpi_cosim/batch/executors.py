@@ -45,7 +45,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar, Protocol
 
 from gpi_cosim.batch.dask_cluster import check_scheduler, dask_client
@@ -62,7 +62,7 @@ from gpi_cosim.batch.store import Status
 from gpi_cosim.errors import GpiCosimError, one_line
 
 #: The executor of a sweep given no executor flag.
-DEFAULT_EXECUTOR = "processes"
+DEFAULT_EXECUTOR = "auto"
 _STARTUP_TIMEOUT = 120.0
 
 OnRow = Callable[[dict], None]
@@ -175,16 +175,35 @@ class SerialExecutor:
         return cls()
 
     def session(self) -> contextlib.AbstractContextManager:
-        return contextlib.nullcontext()
+        """A :class:`~gpi_cosim.batch.run.PlantCache` kept open for every plan of the
+        session (closed at its end)."""
+        return _plant_session()
 
-    def run(self, session, context: RunContext, requests: list[RunRequest],
+    def run(self, session: PlantCache, context: RunContext, requests: list[RunRequest],
             on_row: OnRow) -> None:
-        plants = PlantCache()
+        for request in _requests(requests):
+            on_row(execute_run(context, request, session))
+
+
+@contextlib.contextmanager
+def _plant_session():
+    plants = PlantCache()
+    try:
+        yield plants
+    finally:
+        plants.close()
+
+
+def _requests(requests):
+    """Iterate a list, or an OnDemand feed (each request built when taken)."""
+    if not hasattr(requests, "get_nowait"):
+        yield from requests
+        return
+    while True:
         try:
-            for request in requests:
-                on_row(execute_run(context, request, plants))
-        finally:
-            plants.close()
+            yield requests.get_nowait()
+        except queue.Empty:
+            return
 
 
 # --- isolated worker processes -----------------------------------------------------------
@@ -206,6 +225,15 @@ class WorkerProcess:
         self.unsent: list[RunRequest] = []
         self.head_started = 0.0
         self.stopped = False
+        self.sent: RunContext | None = None  # the context the running child holds
+
+    def use(self, context: RunContext) -> None:
+        """Run the next requests under ``context`` (another plan of the same session): a
+        running child is sent it before them and keeps its plants open."""
+        self.context = context
+        if self.child is not None and self.sent != context:
+            self.child.send(context)  # False if the child is dead: collect() reports it
+            self.sent = context
 
     def stop(self) -> None:
         """Kill the child for good: the sweep is ending, and no fresh one may start."""
@@ -239,6 +267,7 @@ class WorkerProcess:
             if self.child is None:
                 self.child = Child(WORKER_ENTRY, self.context, what="the worker process")
                 self.child.start()
+                self.sent = self.context
             if self.ready:
                 return
             outcome = self.child.receive(_STARTUP_TIMEOUT)
@@ -294,32 +323,135 @@ class WorkerProcess:
         return self.collect()
 
 
-def _drive(child: WorkerProcess, todo: queue.SimpleQueue, results: queue.SimpleQueue,
+def _drive(child: WorkerProcess, todo, results: queue.SimpleQueue,
            stopping: threading.Event, depth: int) -> None:
-    """One child's thread: keep ``depth`` runs queued in it, hand each row over."""
-    try:
-        while not stopping.is_set():
-            resend, child.unsent = child.unsent, []
-            for request in resend:
-                child.submit(request)
-            while len(child.inflight) < depth:
+    """One child's share of one plan: keep ``depth`` runs queued in it, hand each row
+    over, until ``todo`` is empty and nothing is in flight (the child stays open)."""
+    while not stopping.is_set():
+        resend, child.unsent = child.unsent, []
+        for request in resend:
+            child.submit(request)
+        while len(child.inflight) < depth:
+            try:
+                child.submit(todo.get_nowait())
+            except queue.Empty:
+                break
+        if not child.inflight:
+            return
+        results.put(("row", child.collect()))
+
+
+class _Driver(threading.Thread):
+    """The thread that owns one worker process for a whole session: it takes one job (a
+    plan's context, its feed of requests and the queue its rows go to) after the other,
+    and closes its child when the session ends. The child is started and closed from this
+    thread: its parent-death signal fires when the thread that started it ends."""
+
+    def __init__(self, stopping: threading.Event, depth: int):
+        super().__init__(daemon=True, name="gpi-sweep")
+        self.stopping, self.depth = stopping, depth
+        self.jobs: queue.SimpleQueue = queue.SimpleQueue()
+        self.worker: WorkerProcess | None = None
+
+    def run(self) -> None:
+        try:
+            while (job := self.jobs.get()) is not None:
+                context, todo, results = job
                 try:
-                    child.submit(todo.get_nowait())
-                except queue.Empty:
-                    break
-            if not child.inflight:
-                # Close it from this thread: the child's parent-death signal fires
-                # when the thread that started it ends.
-                child.close()
-                return
-            results.put(("row", child.collect()))
-    except BaseException as error:  # noqa: BLE001 - handed to the main thread
-        results.put(("error", error))
+                    if self.worker is None:
+                        self.worker = WorkerProcess(context)
+                    self.worker.use(context)
+                    _drive(self.worker, todo, results, self.stopping, self.depth)
+                except BaseException as error:  # noqa: BLE001 - handed to the main thread
+                    results.put(("error", error))
+                    return
+        finally:
+            if self.worker is not None:
+                self.worker.close()
+
+    def stop(self) -> None:
+        if self.worker is not None:
+            self.worker.stop()
+
+
+class WorkerPool:
+    """The worker processes of one session, started on first use and kept across plans:
+    each keeps its plants open, so a tune's designs share one pool and one set of plants.
+
+    Parameters
+    ----------
+    workers : int
+        The most child processes; a plan of fewer runs starts only as many.
+    depth : int
+        Runs queued in each child's pipe.
+    """
+
+    def __init__(self, workers: int, depth: int = 2):
+        self.workers, self.depth = max(1, workers), depth
+        self.drivers: list[_Driver] = []
+        self.stopping = threading.Event()
+
+    def run(self, context: RunContext, todo, count: int, on_row: OnRow) -> None:
+        """Execute ``count`` requests taken from ``todo`` (``get_nowait()``), calling
+        ``on_row`` in this thread as each finishes."""
+        if count <= 0:
+            return
+        results: queue.SimpleQueue = queue.SimpleQueue()
+        while len(self.drivers) < min(self.workers, count):
+            driver = _Driver(self.stopping, self.depth)
+            driver.start()
+            self.drivers.append(driver)
+        for driver in self.drivers:
+            driver.jobs.put((context, todo, results))
+        for _ in range(count):
+            kind, value = results.get()
+            if kind == "error":
+                raise value
+            on_row(value)
+
+    def close(self, finished: bool) -> None:
+        """End the session: idle children finish (freeing their FMUs) when ``finished``;
+        otherwise, and after 15 s, every child is killed."""
+        if finished:
+            for driver in self.drivers:
+                driver.jobs.put(None)
+            for driver in self.drivers:
+                driver.join(timeout=15)
+        self.stopping.set()
+        for driver in self.drivers:
+            driver.stop()
+            driver.jobs.put(None)
+        for driver in self.drivers:
+            driver.join(timeout=10)
+        for driver in self.drivers:  # a thread may have started one while we were stopping
+            driver.stop()
+
+
+@contextlib.contextmanager
+def pool_session(workers: int, depth: int = 2):
+    """A :class:`WorkerPool` for the length of a ``with`` block."""
+    pool = WorkerPool(workers, depth)
+    finished = False
+    try:
+        yield pool
+        finished = True
+    finally:
+        pool.close(finished)
+
+
+def _feed(requests):
+    """``requests`` as something with ``get_nowait()`` (an OnDemand feed already is)."""
+    if hasattr(requests, "get_nowait"):
+        return requests
+    todo = queue.SimpleQueue()
+    for request in requests:
+        todo.put(request)
+    return todo
 
 
 @dataclass(frozen=True)
 class ProcessesExecutor:
-    """Isolated worker processes on this machine (the default)."""
+    """Isolated worker processes on this machine."""
 
     name: ClassVar[str] = "processes"
     workers: int | None = None
@@ -349,50 +481,154 @@ class ProcessesExecutor:
                                           "--workers"))
 
     def session(self) -> contextlib.AbstractContextManager:
-        return contextlib.nullcontext()
+        """A :class:`WorkerPool` of ``workers`` (default: usable cores) for every plan."""
+        return pool_session(self.workers or usable_cores(), self.depth)
 
-    def run(self, session, context: RunContext, requests: list[RunRequest],
+    def run(self, session: WorkerPool, context: RunContext, requests: list[RunRequest],
             on_row: OnRow) -> None:
         """One thread per child; each keeps ``depth`` runs queued in its child's pipe, so
         the child never waits for this process between runs."""
-        todo = requests  # an OnDemand feed: each request built when taken
-        if not hasattr(requests, "get_nowait"):
-            todo = queue.SimpleQueue()
-            for request in requests:
-                todo.put(request)
-        results: queue.SimpleQueue = queue.SimpleQueue()
-        stopping = threading.Event()
-        count = max(1, min(self.workers or usable_cores(), len(requests)))
-        children = [WorkerProcess(context) for _ in range(count)]
-        threads = [threading.Thread(target=_drive, args=(c, todo, results, stopping,
-                                                          self.depth),
-                                    daemon=True, name="gpi-sweep") for c in children]
-        for thread in threads:
-            thread.start()
-        finished = False
-        try:
-            for _ in range(len(requests)):
-                kind, value = results.get()
-                if kind == "error":
-                    raise value
-                on_row(value)
-            finished = True
-        finally:
-            _stop(children, threads, stopping, finished)
+        session.run(context, _feed(requests), len(requests), on_row)
 
 
-def _stop(children: list[WorkerProcess], threads: list[threading.Thread],
-          stopping: threading.Event, finished: bool) -> None:
-    if finished:  # each thread closes its idle child and ends
-        for thread in threads:
-            thread.join(timeout=15)
-    stopping.set()
-    for child in children:
-        child.stop()
-    for thread in threads:
-        thread.join(timeout=10)
-    for child in children:  # a thread may have started one while we were stopping
-        child.stop()
+# --- auto: serial or processes, whichever is faster ---------------------------------------
+
+#: [s] Starting the worker pool until its first run can start (imports, plant opened),
+#: measured by ``bench/sweep_throughput.py`` on a 2-core machine: 0.9-1.3 s, here with
+#: a margin for a loaded machine.
+POOL_STARTUP = 1.5
+#: [-] What a run costs more in a worker than in this process (pipe, pickles, the
+#: parent's share of a core), as a fraction of the run.
+POOL_OVERHEAD = 0.1
+
+
+def pool_saving(runs: int, seconds: float, workers: int) -> float:
+    """[s] What a pool of ``workers`` saves against this process for ``runs`` runs of
+    ``seconds`` each: ``runs·seconds·(1 − (1 + POOL_OVERHEAD)/workers) − POOL_STARTUP``
+    (negative: the pool costs more than it saves).
+
+    Examples
+    --------
+    >>> round(pool_saving(12, 0.03, 2), 3)   # a small sweep: serial
+    -1.338
+    >>> round(pool_saving(2000, 0.03, 2), 1)  # a large one: processes
+    25.5
+    """
+    if workers <= 1:
+        return -POOL_STARTUP
+    return runs * seconds * (1 - (1 + POOL_OVERHEAD) / workers) - POOL_STARTUP
+
+
+class AutoSession:
+    """What :class:`AutoExecutor` holds for one command: this process's plants, and a
+    :class:`WorkerPool` once the rule chooses it (kept for the later plans)."""
+
+    def __init__(self, workers: int, expected: int | None, stack: contextlib.ExitStack):
+        self.workers, self.expected, self.stack = workers, expected, stack
+        self.plants: PlantCache = stack.enter_context(_plant_session())
+        self.pool: WorkerPool | None = None
+        self.choice: str | None = None
+
+    def run(self, context: RunContext, requests, on_row: OnRow) -> None:
+        todo, count = _feed(requests), len(requests)
+        if count and self.choice is None:
+            request = todo.get_nowait()
+            self.plants.get(request.scenario.plant)  # opened outside the timed run
+            row = execute_run(context, request, self.plants)
+            on_row(row)
+            count -= 1
+            self._choose(count if self.expected is None else max(0, self.expected - 1),
+                         row["_wall_time"])
+        if self.choice == "processes":
+            self.pool.run(context, todo, count, on_row)
+        else:
+            for request in _requests(todo):
+                on_row(execute_run(context, request, self.plants))
+
+    def _choose(self, remaining: int, seconds: float) -> None:
+        """Serial or processes for the ``remaining`` runs, from the first run's
+        ``seconds``; one line on stderr."""
+        saving = pool_saving(remaining, seconds, self.workers)
+        total = remaining + 1
+        if saving > 0:
+            self.choice = "processes"
+            self.pool = self.stack.enter_context(pool_session(min(self.workers, remaining)))
+            why = (f"{self.pool.workers} worker processes (a run takes "
+                   f"{seconds * 1e3:.0f} ms; the pool saves about {saving:.0f} s)")
+        else:
+            self.choice = "serial"
+            why = "serial (a pool would cost more than it saves)"
+        line = f"gpi-cosim: {total} run{'s' if total != 1 else ''}: {why}"
+        if "tqdm" in sys.modules:  # above a progress bar, which is drawn again below
+            sys.modules["tqdm"].tqdm.write(line, file=sys.stderr)
+        else:
+            print(line, file=sys.stderr)
+
+
+@contextlib.contextmanager
+def _auto_session(workers: int, expected: int | None):
+    with contextlib.ExitStack() as stack:
+        yield AutoSession(workers, expected, stack)
+
+
+@dataclass(frozen=True)
+class AutoExecutor:
+    """The faster of ``serial`` and ``processes`` (the default).
+
+    The first run executes in this process and is timed (its plant opened beforehand,
+    outside the time): with ``R`` runs left of ``c`` seconds each and ``W`` usable cores,
+    a pool saves ``R·c·(1 − 1.1/W) − 1.5 s`` (:func:`pool_saving`; 1.5 s is
+    :data:`POOL_STARTUP`, 0.1 :data:`POOL_OVERHEAD`). If that is positive the other runs
+    go to ``W`` isolated worker processes, else they run here one by one, as with
+    ``--serial`` (so without isolation: a crashing FMU ends the sweep, and ``--timeout``
+    is not enforced; the finished runs are kept). One line on stderr says the choice,
+    e.g. ``gpi-cosim: 12 runs: serial (a pool would cost more than it saves)``. On 2 cores
+    the pool pays from about 30 s of runs (1000 runs of 30 ms). ``tune`` decides once,
+    for all its designs' runs. ``--serial``, ``--workers N``, ``--scheduler`` and
+    ``--dask-local`` force an executor (so do the ``workers``, ``scheduler`` and
+    ``dask_local`` fields of SweepOptions).
+    """
+
+    name: ClassVar[str] = "auto"
+    workers: int | None = None
+    expected: int | None = None
+
+    @classmethod
+    def add_arguments(cls, parser) -> None:
+        pass
+
+    @classmethod
+    def chosen(cls, args) -> list[str]:
+        return []
+
+    @classmethod
+    def options_from_arguments(cls, args) -> dict:
+        return {}
+
+    @classmethod
+    def check_options(cls, options) -> None:
+        pass
+
+    @classmethod
+    def from_options(cls, options) -> Executor:
+        """This executor, or the one that a field of ``options`` forces."""
+        if options.workers is not None:
+            return ProcessesExecutor.from_options(options)
+        if options.scheduler is not None or options.dask_local is not None:
+            return DaskExecutor.from_options(options)
+        return cls(workers=usable_cores())
+
+    def expecting(self, runs: int) -> AutoExecutor:
+        """This executor for a command that will execute about ``runs`` runs in all (a
+        tune's designs × its set), which the rule then weighs instead of one plan's."""
+        return replace(self, expected=runs)
+
+    def session(self) -> contextlib.AbstractContextManager:
+        return _auto_session(self.workers or usable_cores(), self.expected)
+
+    def run(self, session: AutoSession, context: RunContext, requests: list[RunRequest],
+            on_row: OnRow) -> None:
+        session.run(context, requests, on_row)
 
 
 # --- Dask --------------------------------------------------------------------------------
@@ -504,6 +740,7 @@ def _dask_failure(request: RunRequest, error: Exception) -> dict:
 
 #: Every executor, by the name SweepOptions.executor gives; the order of the flags.
 EXECUTORS: dict[str, type[Executor]] = {
+    AutoExecutor.name: AutoExecutor,
     SerialExecutor.name: SerialExecutor,
     ProcessesExecutor.name: ProcessesExecutor,
     DaskExecutor.name: DaskExecutor,

@@ -142,8 +142,12 @@ class PlantCache:
 
         return [component_fmu(c, spec.fmi_version) for c in spec.system.components]
 
-    def get(self, spec: PlantSpec):
-        """``(key, plant)``: the open plant for ``spec``, opened on first use."""
+    def get(self, spec: PlantSpec, source: str | None = None):
+        """``(key, plant)``: the open plant for ``spec``, opened on first use.
+
+        ``source`` (the scenario's file) is named by the error of a ``plant.fmu`` that
+        cannot be opened, as :func:`gpi_cosim.sim.loop.open_plant` does.
+        """
         from gpi_cosim.fmi.plant import Plant
 
         key = self.key(spec)
@@ -155,8 +159,13 @@ class PlantCache:
                                                spec.max_unpacked_size, spec.coupling,
                                                spec.fmi_version)
             else:
-                self.plants[key] = Plant(key[0], interface=key[1], tolerance=key[2],
-                                         max_unpacked_size=key[3])
+                try:
+                    self.plants[key] = Plant(key[0], interface=key[1], tolerance=key[2],
+                                             max_unpacked_size=key[3])
+                except FmuError as error:
+                    if source is None or spec.fmu is None:
+                        raise
+                    raise error.within(source, "plant.fmu") from error
         return key, self.plants[key]
 
     def discard(self, key) -> None:
@@ -177,15 +186,21 @@ def _close_quietly(plant) -> None:
         pass
 
 
-def check_plan(plan: SweepPlan) -> list[Path]:
+def check_plan(plan: SweepPlan, plants: PlantCache | None = None) -> list[Path]:
     """Check every planned run against its FMU, in this process, without simulating.
 
     The first run of each distinct plant and perturbations
     (:meth:`~gpi_cosim.batch.plan.SweepPlan.check_runs`; the other runs share its checks)
     goes through :func:`gpi_cosim.sim.loop.check_perturbations` (loop variables, units,
     disturbance input, event and plant parameters), each distinct
-    :meth:`PlantCache.key` opened once with :func:`gpi_cosim.sim.loop.open_plant`. The
-    plants are closed again.
+    :meth:`PlantCache.key` opened once.
+
+    Parameters
+    ----------
+    plan : SweepPlan
+    plants : PlantCache, optional
+        Where the plants are opened and left open (a session's, whose runs then reuse
+        them); without one they are opened here and closed again.
 
     Returns
     -------
@@ -198,21 +213,18 @@ def check_plan(plan: SweepPlan) -> list[Path]:
         For the first run that cannot run: one line naming the sweep's file, the run's
         axis values, the key and the fix. Nothing is written.
     """
-    from gpi_cosim.sim.loop import check_perturbations, open_plant
+    from gpi_cosim.sim.loop import check_perturbations
 
     base = plan.scenario
-    paths = PlantCache()
-    plants: dict = {}
+    cache = plants if plants is not None else PlantCache()
     files: set[Path] = set()
     try:
         for index, run in plan.check_runs():  # one run per distinct plant and perturbations
             try:
                 scenario = plan.scenario_of(index)
-                key = paths.key(scenario.plant)
-                if key not in plants:
-                    plants[key] = open_plant(scenario)
-                    files.update(paths.files(scenario.plant))
-                check_perturbations(plants[key], scenario)
+                _, plant = cache.get(scenario.plant, scenario.source)
+                files.update(cache.files(scenario.plant))
+                check_perturbations(plant, scenario)
             except GpiCosimError as error:
                 raise run_error(base, run, error) from error
             except Exception as error:  # noqa: BLE001 - an FMU misbehaving in an odd way
@@ -220,8 +232,8 @@ def check_plan(plan: SweepPlan) -> list[Path]:
                                fix="run `gpi-cosim check` on the scenario")
                 raise run_error(base, run, odd) from None
     finally:
-        for plant in plants.values():
-            _close_quietly(plant)
+        if plants is None:
+            cache.close()
     return sorted(files)
 
 
@@ -302,22 +314,22 @@ def serve(channel, context: RunContext) -> None:
 
     Answers each :class:`RunRequest` read from ``channel`` with ``("done", row)`` until
     the parent closes the pipe, then closes its plants (freeing their extraction
-    folders). Plants and imports are warmed up before "ready", so that they do not
+    folders). A :class:`RunContext` read instead (the next plan of the same session, such
+    as a tune's next design) replaces the context of the requests after it; the plants
+    stay open. Plants and imports are warmed up before "ready", so that they do not
     count against the first run's timeout.
     """
-    if context.folder and context.folder not in sys.path:
-        sys.path.append(context.folder)  # a user's model module beside the scenario
     import gpi_cosim.sim.loop  # noqa: F401 - warm up
 
     plants = PlantCache()
-    try:
-        if context.warm_up is not None:
-            plants.get(context.warm_up)
-    except Exception:  # noqa: BLE001 - the first run that needs this plant reports it
-        pass
+    _enter(context, plants)
     channel.send(("ready", os.getpid()))
     try:
         while (request := channel.receive()) is not None:
+            if isinstance(request, RunContext):
+                context = request
+                _enter(context, plants)
+                continue
             try:
                 opened = request.opened()
             except Exception as error:  # noqa: BLE001 - e.g. the user's model is missing here
@@ -326,3 +338,15 @@ def serve(channel, context: RunContext) -> None:
             channel.send(("done", execute_run(context, opened, plants)))
     finally:
         plants.close()
+
+
+def _enter(context: RunContext, plants: PlantCache) -> None:
+    """Make a worker ready for ``context``'s runs: the scenario's folder on ``sys.path``
+    (a user's model module beside it), its plant open."""
+    if context.folder and context.folder not in sys.path:
+        sys.path.append(context.folder)
+    try:
+        if context.warm_up is not None:
+            plants.get(context.warm_up)
+    except Exception:  # noqa: BLE001 - the first run that needs this plant reports it
+        pass

@@ -192,7 +192,7 @@ def _progress(plan: SweepPlan, resumed: int, enabled: bool):
             bar.close()
 
 
-def _keep_finished(store: ResultStore) -> None:
+def keep_finished(store: ResultStore) -> None:
     """After an error: remove a store made now and still empty, else compact what finished
     (even on Ctrl-C)."""
     if not store.discard_if_empty():
@@ -200,6 +200,105 @@ def _keep_finished(store: ResultStore) -> None:
             store.compact()
         except Exception:  # noqa: BLE001 - the journal keeps the rows anyway
             pass
+
+
+class SweepSession:
+    """One executor session for the plans of one command: workers started once, plants
+    opened once per worker, then reset between runs.
+
+    ``run_sweep`` is one plan in its own session; ``tune`` runs every design's plan in
+    one session, into one store. Use as a context manager.
+
+    Parameters
+    ----------
+    options : SweepOptions
+    expected : int, optional
+        The runs the whole command will execute about (a tune's designs × its set), for
+        the ``auto`` executor's choice (:class:`~gpi_cosim.batch.executors.AutoExecutor`).
+
+    Raises
+    ------
+    GpiCosimError
+        For bad options (:func:`check_options`).
+    """
+
+    def __init__(self, options: SweepOptions = SweepOptions(), expected: int | None = None):
+        self.options = options
+        self.executor = check_options(options)
+        if expected is not None and hasattr(self.executor, "expecting"):
+            self.executor = self.executor.expecting(expected)
+        self.session = None
+        self._stack = contextlib.ExitStack()
+        #: Plants opened here to check plans, kept for the session (the serial and auto
+        #: executors run on them too).
+        self.checks = PlantCache()
+
+    def __enter__(self) -> SweepSession:
+        """Acquire the executor's session (a Dask client, a pool started on first use)."""
+        with self._stack as stack:
+            stack.callback(self.checks.close)
+            self.session = stack.enter_context(self.executor.session())
+            self._stack = stack.pop_all()
+        plants = getattr(self.session, "plants", self.session)
+        if isinstance(plants, PlantCache):  # runs in this process share the checked plants
+            self.checks.close()
+            self.checks = plants
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self._stack.__exit__(*exc_info)
+
+    def check(self, plan: SweepPlan) -> list[Path]:
+        """:func:`check_plan` on this session's plants; the plan's FMU files."""
+        return check_plan(plan, self.checks)
+
+    def run(self, plan: SweepPlan, store: ResultStore, out: Path, bar=None,
+            request=RunRequest) -> tuple[int, int]:
+        """Run the plan's runs that ``store`` still needs into it.
+
+        Parameters
+        ----------
+        plan : SweepPlan
+            Validated.
+        store : ResultStore
+            Open; rows go in as runs finish.
+        out : Path
+            The store's folder (its ``traces/``).
+        bar : tqdm or None
+            Updated once per row.
+        request : callable
+            ``request(run_id, values, scenario) -> RunRequest``, and ``request.run_id``
+            turns a plan's run id into the store's (a tune prefixes the design).
+
+        Returns
+        -------
+        (int, int)
+            Runs found done in the store, and runs executed now.
+        """
+        store_id = getattr(request, "run_id", lambda plan_id: plan_id)
+        missing = plan.pending(lambda plan_id: store.needs_run(store_id(plan_id)), request)
+        resumed = len(plan.runs) - len(missing)
+
+        def on_row(row: dict) -> None:
+            store.append(row)
+            if bar is not None:
+                bar.update(1)
+
+        if missing:
+            self.executor.run(self.session, _context(plan, out, self.options), missing,
+                              on_row)
+        return resumed, len(missing)
+
+
+def open_store(out: Path, manifest: dict, keys, column_types: dict, options: SweepOptions,
+               run_ids=None) -> ResultStore:
+    """Open the store at ``out`` with the retries ``options`` ask for; its warnings are
+    printed, one line each, on stderr."""
+    retry = RETRIED | ({Status.FAILED.value} if options.retry_failed else set())
+    store = ResultStore.open(out, manifest, keys, column_types, retry=retry, run_ids=run_ids)
+    for warning in store.warnings:
+        print(f"gpi-cosim: warning: {warning}", file=sys.stderr)
+    return store
 
 
 def run_sweep(plan: SweepPlan | Scenario | str | Path, out: str | Path,
@@ -231,34 +330,25 @@ def run_sweep(plan: SweepPlan | Scenario | str | Path, out: str | Path,
         it fails is removed again.
     """
     plan = plan.validate() if isinstance(plan, SweepPlan) else plan_sweep(plan)
-    executor = check_options(options)
+    session = SweepSession(options)
     out = check_out(out)
-    manifest = build_manifest(plan, check_plan(plan))
-    with executor.session() as session:  # before the store: a failure leaves nothing
-        retry = RETRIED | ({Status.FAILED.value} if options.retry_failed else set())
-        store = ResultStore.open(out, manifest, plan.keys, plan.column_types, retry=retry,
-                                 run_ids=plan.run_ids())
-        for warning in store.warnings:
-            print(f"gpi-cosim: warning: {warning}", file=sys.stderr)
+    with session:  # before the store: a failure leaves nothing
+        manifest = build_manifest(plan, session.check(plan))
+        store = open_store(out, manifest, plan.keys, plan.column_types, options,
+                           run_ids=plan.run_ids())
         started = time.perf_counter()
         try:
-            missing = plan.pending(store.needs_run, RunRequest)  # each built when taken
-            resumed = len(plan.runs) - len(missing)
-            with _progress(plan, resumed, options.progress and bool(missing)) as bar:
-                def on_row(row: dict) -> None:
-                    store.append(row)
-                    if bar is not None:
-                        bar.update(1)
-
-                if missing:
-                    executor.run(session, _context(plan, out, options), missing, on_row)
+            pending = sum(map(store.needs_run, plan.run_ids()))
+            with _progress(plan, len(plan.runs) - pending, options.progress and bool(pending)) \
+                    as bar:
+                resumed, ran = session.run(plan, store, out, bar)
             wall = time.perf_counter() - started
             table = store.compact(complete=True)
         except BaseException:
-            _keep_finished(store)
+            keep_finished(store)
             raise
         finally:
             store.close()
     counts = {status: int((table["status"] == status).sum()) for status in STATUSES}
-    return SweepSummary(out=out, total=len(plan.runs), resumed=resumed, ran=len(missing),
+    return SweepSummary(out=out, total=len(plan.runs), resumed=resumed, ran=ran,
                         counts=counts, wall_time=wall)

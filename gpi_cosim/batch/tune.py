@@ -52,8 +52,21 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from gpi_cosim.batch.plan import plan_sweep
-from gpi_cosim.batch.store import canonical_json, check_out, read_table, scenario_sha256
-from gpi_cosim.batch.sweep import STATUSES, SweepOptions, run_sweep
+from gpi_cosim.batch.run import RunRequest
+from gpi_cosim.batch.store import (
+    ResultStore,
+    build_manifest,
+    canonical_json,
+    check_out,
+    scenario_sha256,
+)
+from gpi_cosim.batch.sweep import (
+    STATUSES,
+    SweepOptions,
+    SweepSession,
+    keep_finished,
+    open_store,
+)
 from gpi_cosim.batch.tune_space import (
     DIGITS,
     Parameter,
@@ -62,6 +75,7 @@ from gpi_cosim.batch.tune_space import (
     parse_over,
     parse_param,
 )
+from gpi_cosim.batch.units import column_units
 from gpi_cosim.config.load import Scenario, load_scenario
 from gpi_cosim.config.overrides import toml_value, with_overrides
 from gpi_cosim.errors import GpiCosimError, ScenarioError
@@ -263,9 +277,24 @@ def _open_journal(out: Path, settings: dict) -> dict:
     return found
 
 
-def _evaluate(data: dict, scenario: Scenario, values: dict, index: int, out: Path,
-              options: TuneOptions) -> Evaluation:
-    """Run the set for one design into ``out/evaluations/<index>`` and reduce it."""
+@dataclass(frozen=True)
+class _DesignRuns:
+    """The requests of one design's runs in the tune's store: run id
+    ``<index:06d>-<run id>``, the design's values before the set's."""
+
+    index: int
+    values: dict
+
+    def run_id(self, run_id: str) -> str:
+        return f"{self.index:06d}-{run_id}"
+
+    def __call__(self, run_id: str, values: dict, scenario: Scenario) -> RunRequest:
+        return RunRequest(self.run_id(run_id), self.values | values, scenario)
+
+
+def _evaluate(data: dict, scenario: Scenario, values: dict, index: int,
+              runs: _TuneRuns, options: TuneOptions) -> Evaluation:
+    """Run the set for one design into the tune's store and reduce it."""
     label = f"{scenario.source} (design {index}: {canonical_json(values)})"
     try:
         design = load_scenario(with_overrides(data, values.items(), label),
@@ -274,11 +303,56 @@ def _evaluate(data: dict, scenario: Scenario, values: dict, index: int, out: Pat
     except ScenarioError as error:
         counts = {status: 0 for status in STATUSES}
         return Evaluation(index, values, math.inf, counts, error.line())
-    store = out / "evaluations" / str(index)
-    summary = run_sweep(plan, store, replace(options.sweep, progress=False))
-    table = read_table(store, ("run_id", "status", options.objective)).to_pydict()
-    objective = reduce_objective(table[options.objective], table["status"], options.quantile)
-    return Evaluation(index, values, objective, dict(summary.counts))
+    runs.session.check(plan)
+    design_runs = _DesignRuns(index, values)
+    runs.session.run(plan, runs.store, runs.out, request=design_runs)
+    rows = [runs.store.done[design_runs.run_id(run_id)] for run_id in plan.run_ids()]
+    statuses = [row["status"] for row in rows]
+    objective = reduce_objective([row[options.objective] for row in rows], statuses,
+                                 options.quantile)
+    return Evaluation(index, values, objective,
+                      {status: statuses.count(status) for status in STATUSES})
+
+
+@dataclass
+class _TuneRuns:
+    """Where every design's runs go: one session (its workers and plants) and one store,
+    ``DIR/evaluations/``, for the whole tune."""
+
+    session: SweepSession
+    store: ResultStore
+    out: Path
+    planned: int = 0  # rows the designs tried so far hold
+
+
+def _open_runs(stack: contextlib.ExitStack, base: Scenario, parameters, out: Path,
+               options: TuneOptions) -> _TuneRuns:
+    """The session and the store of a tune (the store resumed if it exists)."""
+    set_plan = plan_sweep(base, progress=False)
+    session = stack.enter_context(SweepSession(options.sweep, expected=set_plan.count *
+                                               options.max_evaluations))
+    keys = (*[p.key for p in parameters], *set_plan.keys)
+    column_types = {p.key: "float" for p in parameters} | dict(set_plan.column_types)
+    manifest = build_manifest(set_plan, session.check(set_plan)) | {
+        "runs": set_plan.count * options.max_evaluations,
+        "shape": f"{options.max_evaluations} designs × {set_plan.shape}",
+        "keys": list(keys), "column_types": column_types,
+        "units": column_units(base, keys)}
+    store = open_store(out / "evaluations", manifest, keys, column_types, options.sweep)
+    runs = _TuneRuns(session, store, out / "evaluations")
+
+    def close(*exc_info) -> None:
+        try:
+            if exc_info[0] is None:
+                store.manifest["runs"] = runs.planned
+                store.compact(complete=True)
+            else:
+                keep_finished(store)
+        finally:
+            store.close()
+
+    stack.push(close)
+    return runs
 
 
 class _BudgetSpentError(Exception):
@@ -289,9 +363,10 @@ class _Search:
     """The objective differential_evolution calls: a design's values from the search
     point, then the journal's evaluation or a new one (journalled), the progress bar."""
 
-    def __init__(self, scenario, data, parameters, options, out, known, bar):
+    def __init__(self, scenario, data, parameters, options, out, known, bar, runs):
         self.scenario, self.data, self.parameters = scenario, data, parameters
         self.options, self.out, self.known, self.bar = options, out, known, bar
+        self.runs = runs
         self.evaluations: list[Evaluation] = []
         self.seen: dict[str, Evaluation] = {}
 
@@ -310,12 +385,13 @@ class _Search:
         if evaluation is not None:
             evaluation = replace(evaluation, index=index)
         else:
-            evaluation = _evaluate(self.data, self.scenario, values, index, self.out,
+            evaluation = _evaluate(self.data, self.scenario, values, index, self.runs,
                                    self.options)
             with open(self.out / "tune.jsonl", "a") as journal:
                 journal.write(evaluation.line())
         self.evaluations.append(evaluation)
         self.seen[text] = evaluation
+        self.runs.planned += sum(evaluation.counts.values())
         if self.bar is not None:
             best = min(e.objective for e in self.evaluations)
             self.bar.set_postfix_str(f"best {self.options.objective} {best:.4g}")
@@ -414,7 +490,8 @@ def tune(scenario: Scenario, out: str | Path, options: TuneOptions = TuneOptions
             bar = stack.enter_context(tqdm(total=options.max_evaluations, unit="design",
                                            file=sys.stderr, desc=f"{base.name}: tune",
                                            dynamic_ncols=True))
-        search = _Search(base, data, parameters, options, out, known, bar)
+        runs = _open_runs(stack, base, parameters, out, options)
+        search = _Search(base, data, parameters, options, out, known, bar, runs)
         search.evaluate(start)  # evaluation 0: the scenario's own design
         _search(search, list(start.values()), options.seed)
     result = TuneResult(out, search.evaluations, tuple(parameters))

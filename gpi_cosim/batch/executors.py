@@ -391,9 +391,12 @@ class WorkerPool:
         self.drivers: list[_Driver] = []
         self.stopping = threading.Event()
 
-    def run(self, context: RunContext, todo, count: int, on_row: OnRow) -> None:
-        """Execute ``count`` requests taken from ``todo`` (``get_nowait()``), calling
-        ``on_row`` in this thread as each finishes."""
+    def run(self, context: RunContext, requests, on_row: OnRow,
+            count: int | None = None) -> None:
+        """Execute ``requests`` (a list, or a feed with ``get_nowait()`` of which
+        ``count`` are left), calling ``on_row`` in this thread as each finishes."""
+        todo = _feed(requests)
+        count = len(requests) if count is None else count
         if count <= 0:
             return
         results: queue.SimpleQueue = queue.SimpleQueue()
@@ -488,7 +491,7 @@ class ProcessesExecutor:
             on_row: OnRow) -> None:
         """One thread per child; each keeps ``depth`` runs queued in its child's pipe, so
         the child never waits for this process between runs."""
-        session.run(context, _feed(requests), len(requests), on_row)
+        session.run(context, requests, on_row)
 
 
 # --- auto: serial or processes, whichever is faster ---------------------------------------
@@ -540,7 +543,7 @@ class AutoSession:
             self._choose(count if self.expected is None else max(0, self.expected - 1),
                          row["_wall_time"])
         if self.choice == "processes":
-            self.pool.run(context, todo, count, on_row)
+            self.pool.run(context, todo, on_row, count)
         else:
             for request in _requests(todo):
                 on_row(execute_run(context, request, self.plants))

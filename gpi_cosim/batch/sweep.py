@@ -253,7 +253,7 @@ class SweepSession:
         return check_plan(plan, self.checks)
 
     def run(self, plan: SweepPlan, store: ResultStore, out: Path, bar=None,
-            request=RunRequest) -> tuple[int, int]:
+            request=RunRequest, store_id=None) -> tuple[int, int]:
         """Run the plan's runs that ``store`` still needs into it.
 
         Parameters
@@ -267,15 +267,17 @@ class SweepSession:
         bar : tqdm or None
             Updated once per row.
         request : callable
-            ``request(run_id, values, scenario) -> RunRequest``, and ``request.run_id``
-            turns a plan's run id into the store's (a tune prefixes the design).
+            ``request(run_id, values, scenario) -> RunRequest``.
+        store_id : callable, optional
+            ``store_id(run_id) -> str``: the store's id of a plan's run, which the
+            requests carry (a tune prefixes the design); the plan's own by default.
 
         Returns
         -------
         (int, int)
             Runs found done in the store, and runs executed now.
         """
-        store_id = getattr(request, "run_id", lambda plan_id: plan_id)
+        store_id = store_id or (lambda plan_id: plan_id)
         missing = plan.pending(lambda plan_id: store.needs_run(store_id(plan_id)), request)
         resumed = len(plan.runs) - len(missing)
 

@@ -305,7 +305,8 @@ def _evaluate(data: dict, scenario: Scenario, values: dict, index: int,
         return Evaluation(index, values, math.inf, counts, error.line())
     runs.session.check(plan)
     design_runs = _DesignRuns(index, values)
-    runs.session.run(plan, runs.store, runs.out, request=design_runs)
+    runs.session.run(plan, runs.store, runs.out, request=design_runs,
+                     store_id=design_runs.run_id)
     rows = [runs.store.done[design_runs.run_id(run_id)] for run_id in plan.run_ids()]
     statuses = [row["status"] for row in rows]
     objective = reduce_objective([row[options.objective] for row in rows], statuses,

@@ -375,18 +375,21 @@ def judge(scenario: Scenario, trace: pd.DataFrame, status: str,
     FmuError
         If a diverged run has no finite row (the plant's first output is not a number).
     """
+    # NumPy arrays, not Series: the same values and sums (np.trapezoid converts a
+    # Series to an array first), without pandas' dispatch on every ufunc
+    t, e, u = (trace[column].to_numpy() for column in ("time", "error", "control"))
     if status == "diverged":
-        finite = np.isfinite(trace["error"].to_numpy()) & np.isfinite(trace["control"].to_numpy())
-        part = trace.iloc[:int(np.argmin(finite)) if not finite.all() else len(trace)]
-        if part.empty:
+        finite = np.isfinite(e) & np.isfinite(u)
+        end = int(np.argmin(finite)) if not finite.all() else len(trace)
+        if end == 0:
             raise FmuError(f"{scenario.source}: the plant's output "
                            f"{scenario.plant.roles.output} is not a finite number at "
                            f"t = {diverged_at:.6g} s; check the FMU and plant.parameters")
-        metrics = trace_metrics(part["time"], part["error"], part["control"])
+        metrics = trace_metrics(t[:end], e[:end], u[:end])
         metrics.update(status="diverged", diverged_at=diverged_at)
         return metrics, None
-    metrics = trace_metrics(trace["time"], trace["error"], trace["control"])
-    run_verdict = verdict(trace["time"], trace["error"], settle_tolerance(scenario))
+    metrics = trace_metrics(t, e, u)
+    run_verdict = verdict(t, e, settle_tolerance(scenario))
     metrics.update(status=run_verdict.status, diverged_at=None)
     return metrics, run_verdict
 

@@ -1,26 +1,37 @@
-"""Sweep throughput: runs per second with 1 and 2 worker processes, and the per-run
-overhead of the sweep machinery outside stepping, measured side by side in one process.
+"""Sweep throughput: the per-run fixed cost of a processes sweep, the default executor
+against ``--serial`` on the shipped sweeps, and its speed-up on a 2000-run sweep.
 
-A 200-run sweep (ωn × β, 20 × 10) of the paper's single-link loop with h = 1 ms over 2 s,
-so 2000 controller steps per run. Printed:
+Every figure is measured in this run, beside its baseline (the machine is shared and
+noisy): each is the best of ``--repeat`` measurements (default 3), interleaved.
 
-- the bare loop: ``simulate(scenario, plant)`` on one reused plant, in this process;
-- the process pool with 1 and 2 workers: runs/s end to end (worker start-up included)
-  and in steady state (start-up, measured by a 1-run sweep, subtracted), and their ratio
-  (goal: >= 1.8 on 2 cores);
-- the per-run overhead outside stepping: (sweep time per run − bare time per run) / bare
-  time per run, with 1 worker and with the serial executor (goal: < 5 %).
+``fixed`` (issue 23, "Per-run fixed cost", goal <= 5 %)
+    A 200-run sweep (ωn × β, 20 × 10) of the paper's single-link loop with h = 1 ms over
+    2 s, so 2000 controller steps per run. The loop is :func:`gpi_cosim.sim.loop.run_loop`
+    alone, timed inside ``simulate()`` on one reused plant in this process; the fixed cost
+    is what a run costs beyond it: in ``simulate()`` (start, checks, metrics, verdict), in
+    the serial executor, and in a 1-worker processes sweep in steady state (its
+    start-up, a 1-run sweep's cost minus one run, subtracted), and inside that worker
+    (the journal's ``_wall_time`` of each run, which leaves out the pipe). Costs are CPU
+    time (this process's threads and, for the sweeps, the worker processes' too, as
+    ``getrusage`` counts them once reaped), which another load on the machine disturbs
+    less than wall time.
+``shipped`` (issue 23, "Small sweeps", goal: the default never slower than ``--serial``
+    by more than 10 %): the wall time of each ``scenarios/sweep_*.toml`` and
+    ``scenarios/robustness_paper.toml`` with the default executor (``auto``) ÷ with
+    ``serial``.
+``large`` (goal >= 1.8 on 2 cores): a 2000-run sweep of the same loop (200 × 10),
+    ``serial`` wall time ÷ the default executor's. Beside it, the machine's own parallel
+    capacity now: the throughput ratio of 2 to 1 processes of a pure CPU loop, which
+    bounds what any 2-worker sweep can reach (other work on the machine lowers it).
 
-Each figure is the best of ``--repeat`` measurements (default 3), interleaved. Beside
-them, the machine's own parallel capacity: the throughput ratio of 2 to 1 processes of a
-pure CPU loop, which bounds what any 2-worker sweep can reach here.
-
-Run: ``python bench/sweep_throughput.py`` (``--runs N`` to change the count).
+Run: ``python bench/sweep_throughput.py [--only fixed|shipped|large] [--repeat N]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import resource
 import subprocess
 import sys
 import tempfile
@@ -30,45 +41,85 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import gpi_cosim.sim.loop as loop  # noqa: E402
 from gpi_cosim import load_scenario  # noqa: E402
 from gpi_cosim.batch.plan import plan_sweep  # noqa: E402
 from gpi_cosim.batch.sweep import SweepOptions, run_sweep  # noqa: E402
-from gpi_cosim.sim.loop import open_plant, simulate  # noqa: E402
 
 try:
     import tomllib
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+SHIPPED = sorted((ROOT / "scenarios").glob("sweep_*.toml")) + \
+    [ROOT / "scenarios" / "robustness_paper.toml"]
+
 
 def scenario(runs: int):
+    """The paper single link's 2 s loop, swept over ``runs`` designs (ωn × β)."""
     data = tomllib.loads((ROOT / "scenarios" / "paper_single_link.toml").read_text())
     betas = 10 if runs >= 10 else runs
     wns = max(1, runs // betas)
     data["sweep"] = {"grid": {
-        "controller.design.wn": [1.0 + 0.1 * i for i in range(wns)],
+        "controller.design.wn": [1.0 + 0.01 * i for i in range(wns)],
         "controller.design.beta": [1.0 + 0.25 * i for i in range(betas)]}}
     data["name"] = "bench_sweep"
     return load_scenario(data)
 
 
-def bare(plan) -> float:
-    """Seconds per run of simulate() alone, on one reused plant."""
-    plant = open_plant(plan.scenarios[0])
+def in_process(plan) -> tuple[float, float]:
+    """CPU seconds per run of ``run_loop`` alone and of ``simulate()``, on one reused
+    plant, in this process."""
+    spent = [0.0]
+    real = loop.run_loop
+
+    def timed(*args, **kwargs):
+        started = time.thread_time()
+        try:
+            return real(*args, **kwargs)
+        finally:
+            spent[0] += time.thread_time() - started
+
+    scenarios = list(plan.scenarios)
+    plant = loop.open_plant(scenarios[0])
+    loop.run_loop = timed
     try:
-        simulate(plan.scenarios[0], plant)  # warm up
-        started = time.perf_counter()
-        for s in plan.scenarios:
-            simulate(s, plant)
-        return (time.perf_counter() - started) / len(plan.scenarios)
+        loop.simulate(scenarios[0], plant)  # warm up
+        spent[0] = 0.0
+        started = time.thread_time()
+        for s in scenarios:
+            loop.simulate(s, plant)
+        whole = time.thread_time() - started
     finally:
+        loop.run_loop = real
         plant.close()
+    return spent[0] / len(scenarios), whole / len(scenarios)
+
+
+def _children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def sweep(plan, out: Path, **options) -> float:
+    """Wall time [s] of the sweep (start-up included)."""
+    return sweep_cpu(plan, out, **options)[0]
+
+
+def sweep_cpu(plan, out: Path, **options) -> tuple[float, float]:
+    """Wall time and CPU time [s] of the sweep: this process's and its worker
+    processes' (reaped when the sweep ends), start-up included."""
+    children, mine = _children_cpu(), time.process_time()
     summary = run_sweep(plan, out, SweepOptions(progress=False, **options))
     assert summary.ran == len(plan.runs), summary
-    return summary.wall_time
+    return summary.wall_time, time.process_time() - mine + _children_cpu() - children
+
+
+def worker_time(out: Path) -> float:
+    """Mean ``_wall_time`` [s] of the runs in a store's journal (measured in the worker)."""
+    times = [json.loads(line)["_wall_time"] for line in
+             (out / "journal.jsonl").read_text().splitlines()]
+    return sum(times) / len(times)
 
 
 _SPIN = "import time; t = time.perf_counter(); sum(range(30_000_000)); " \
@@ -85,47 +136,80 @@ def parallel_capacity() -> float:
     return 2 * spin(1) / spin(2)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=200)
-    parser.add_argument("--repeat", type=int, default=3)
-    args = parser.parse_args()
-    plan = plan_sweep(scenario(args.runs))
+def fixed(tmp: Path, repeat: int, runs: int) -> None:
+    plan = plan_sweep(scenario(runs))
     one = plan_sweep(scenario(1))
     n = len(plan.runs)
     steps = round(plan.scenarios[0].simulation.stop_time
                   / plan.scenarios[0].controller.sample_period)
     best: dict[str, float] = {}
+    for r in range(repeat):
+        t_loop, t_simulate = in_process(plan)
+        serial_wall, serial_cpu = sweep_cpu(plan, tmp / f"serial{r}", executor="serial")
+        start_wall, start_cpu = sweep_cpu(one, tmp / f"startup{r}", workers=1)
+        wall, cpu = sweep_cpu(plan, tmp / f"w1-{r}", workers=1)
+        times = {"loop": t_loop, "simulate": t_simulate, "serial": serial_cpu / n,
+                 "startup": start_cpu - t_simulate, "startup_wall": start_wall - t_simulate,
+                 "steady": (cpu - (start_cpu - t_simulate)) / n,
+                 "worker": worker_time(tmp / f"w1-{r}")}
+        best = {k: min(v, best.get(k, v)) for k, v in times.items()}
+    t_loop = best["loop"]
+    print(f"fixed cost: {n} runs of {steps} steps (paper single link, 2 s, h = 1 ms), CPU "
+          f"time; pool start-up {best['startup']:.2f} s of CPU, {best['startup_wall']:.2f} s "
+          "of wall time")
+    print(f"  the loop (run_loop)                {t_loop * 1e3:7.2f} ms/run")
+    for label, key in (("simulate() on a reused plant", "simulate"),
+                       ("serial executor", "serial"),
+                       ("1-worker processes sweep", "steady"),
+                       ("  inside the worker (wall time)", "worker")):
+        print(f"  {label:<34} {best[key] * 1e3:7.2f} ms/run   fixed cost "
+              f"{(best[key] - t_loop) / t_loop:6.1%} of the loop")
+    print("  goal: the processes sweep's fixed cost <= 5% of the loop (its CPU per run, "
+          "this process's and the worker's, start-up subtracted)")
+
+
+def shipped(tmp: Path, repeat: int) -> None:
+    print("shipped sweeps: the default executor (auto) vs --serial (goal: ratio <= 1.10)")
+    for path in SHIPPED:
+        plan = plan_sweep(path, progress=False)
+        best: dict[str, float] = {}
+        for r in range(repeat):
+            times = {"serial": sweep(plan, tmp / f"{path.stem}-s{r}", executor="serial"),
+                     "auto": sweep(plan, tmp / f"{path.stem}-a{r}")}
+            best = {k: min(v, best.get(k, v)) for k, v in times.items()}
+        print(f"  {path.name:<28} {len(plan.runs):4d} runs  serial {best['serial']:6.2f} s  "
+              f"auto {best['auto']:6.2f} s  auto/serial {best['auto'] / best['serial']:.2f}")
+
+
+def large(tmp: Path, repeat: int, runs: int) -> None:
+    plan = plan_sweep(scenario(runs))
+    best: dict[str, float] = {}
+    for r in range(repeat):
+        times = {"serial": sweep(plan, tmp / f"large-s{r}", executor="serial"),
+                 "auto": sweep(plan, tmp / f"large-a{r}")}
+        best = {k: min(v, best.get(k, v)) for k, v in times.items()}
+    capacity = max(parallel_capacity() for _ in range(repeat))
+    print(f"large sweep: {len(plan.runs)} runs  serial {best['serial']:.1f} s  auto "
+          f"{best['auto']:.1f} s  speed-up {best['serial'] / best['auto']:.2f} (goal >= 1.8)")
+    print(f"  machine: 2 CPU-bound processes give {capacity:.2f}x the throughput of 1 "
+          "(the ceiling of the speed-up)")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", choices=("fixed", "shipped", "large"))
+    parser.add_argument("--runs", type=int, default=200, help="runs of the fixed-cost sweep")
+    parser.add_argument("--large", type=int, default=2000, help="runs of the large sweep")
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        for repeat in range(args.repeat):
-            times = {
-                "bare": bare(plan),
-                "serial": sweep(plan, tmp / f"serial{repeat}", executor="serial"),
-                "startup": sweep(one, tmp / f"startup{repeat}", workers=1),
-                "w1": sweep(plan, tmp / f"w1-{repeat}", workers=1),
-                "w2": sweep(plan, tmp / f"w2-{repeat}", workers=2),
-            }
-            best = {k: min(v, best.get(k, v)) for k, v in times.items()}
-    capacity = max(parallel_capacity() for _ in range(args.repeat))
-    t_bare, t_serial, t_1, t_2 = best["bare"], best["serial"], best["w1"], best["w2"]
-    startup = best["startup"] - t_bare
-    rate_1, rate_2 = n / t_1, n / t_2
-    steady_1, steady_2 = n / (t_1 - startup), n / (t_2 - startup)
-    print(f"{n} runs of {steps} steps each; worker start-up {startup:.2f} s")
-    print(f"bare simulate()      {t_bare * 1e3:8.2f} ms/run  {1 / t_bare:7.1f} runs/s")
-    print(f"serial executor      {t_serial / n * 1e3:8.2f} ms/run  {n / t_serial:7.1f} runs/s")
-    print(f"1 worker process     {t_1 / n * 1e3:8.2f} ms/run  {rate_1:7.1f} runs/s "
-          f"(steady {steady_1:.1f})")
-    print(f"2 worker processes   {t_2 / n * 1e3:8.2f} ms/run  {rate_2:7.1f} runs/s "
-          f"(steady {steady_2:.1f})")
-    print(f"ratio 2/1 workers    end to end {rate_2 / rate_1:.2f}, steady state "
-          f"{steady_2 / steady_1:.2f}   (goal >= 1.8 on 2 cores)")
-    print(f"machine              2 CPU-bound processes give {capacity:.2f}x the throughput "
-          "of 1 (the ceiling of the ratio above)")
-    print(f"overhead per run     1 worker {((t_1 - startup) / n - t_bare) / t_bare:6.1%} "
-          f"(end to end {(t_1 / n - t_bare) / t_bare:.1%}), serial "
-          f"{(t_serial / n - t_bare) / t_bare:.1%} of a {steps}-step run   (goal < 5%)")
+        if args.only in (None, "fixed"):
+            fixed(tmp, args.repeat, args.runs)
+        if args.only in (None, "shipped"):
+            shipped(tmp, args.repeat)
+        if args.only in (None, "large"):
+            large(tmp, max(1, args.repeat - 2), args.large)
 
 
 if __name__ == "__main__":

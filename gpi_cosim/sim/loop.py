@@ -22,6 +22,7 @@ first use).
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -325,7 +326,7 @@ def simulate(scenario: Scenario, plant: Plant | None = None,
     plant = open_plant(scenario) if own else plant
     try:
         sim = scenario.simulation
-        check_perturbations(plant, scenario)
+        _check_once(plant, scenario)
         plant.start(scenario.plant.parameters, sim.start_time, sim.stop_time)
         options = LoopOptions(sim.start_time, sim.stop_time, scenario.controller.sample_period,
                               sim.substeps, sim.divergence_limit)
@@ -337,14 +338,44 @@ def simulate(scenario: Scenario, plant: Plant | None = None,
     finally:
         if own:
             plant.close()
-    trace = pd.DataFrame(outcome.columns)
+    trace = _frame(outcome.columns)
     model = scenario.controller.model
     for name, values in _plugin_guard(scenario, derived_signals, model, scenario.reference,
                                       trace).items():
         trace[name] = values
-    metrics, run_verdict = judge(scenario, trace, outcome.status, outcome.diverged_at)
+    metrics, run_verdict = judge(scenario, outcome.columns, outcome.status,
+                                 outcome.diverged_at)
     return SimulationResult(trace=trace, metrics=metrics, scenario=scenario,
                             verdict=run_verdict)
+
+
+#: What each open plant has passed :func:`check_perturbations` for (see :func:`_check_once`).
+_CHECKED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _check_once(plant, scenario: Scenario) -> None:
+    """:func:`check_perturbations`, unless ``plant`` (kept open across runs) already passed
+    it for the same file, roles, input quantity, parameters and perturbations: the checks
+    read nothing else but the FMU's description."""
+    key = repr((scenario.source, scenario.plant.roles,
+                input_quantity(scenario.controller.model), scenario.plant.parameters,
+                scenario.perturbations))
+    try:
+        done = _CHECKED.setdefault(plant, set())
+    except TypeError:  # a plant that cannot be weakly referenced: check every run
+        done = set()
+    if key not in done:
+        check_perturbations(plant, scenario)
+        done.add(key)
+
+
+def _frame(columns: dict) -> pd.DataFrame:
+    """The trace as a DataFrame: one float block when every column is float64 (built
+    without pandas' per-column consolidation), else column by column."""
+    arrays = list(columns.values())
+    if arrays and all(a.dtype == np.float64 and a.ndim == 1 for a in arrays):
+        return pd.DataFrame(np.column_stack(arrays), columns=list(columns))
+    return pd.DataFrame(columns)
 
 
 def settle_tolerance(scenario: Scenario) -> float:
@@ -356,9 +387,12 @@ def settle_tolerance(scenario: Scenario) -> float:
     return default_settle_tolerance(scenario.reference.initial, scenario.reference.final)
 
 
-def judge(scenario: Scenario, trace: pd.DataFrame, status: str,
+def judge(scenario: Scenario, trace: pd.DataFrame | Mapping, status: str,
           diverged_at: float | None) -> tuple[dict, Verdict | None]:
     """The metrics and the status of a run's trace, and the verdict of one that ran to the end.
+
+    ``trace`` is the DataFrame, or its columns (``time``, ``error``, ``control`` at least)
+    as arrays.
 
     A run that reached its stop time (``status`` ``"ok"``) is ``ok`` or ``lost`` by
     :func:`~gpi_cosim.sim.verdict.verdict` at :func:`settle_tolerance`; a ``diverged`` one
@@ -377,10 +411,10 @@ def judge(scenario: Scenario, trace: pd.DataFrame, status: str,
     """
     # NumPy arrays, not Series: the same values and sums (np.trapezoid converts a
     # Series to an array first), without pandas' dispatch on every ufunc
-    t, e, u = (trace[column].to_numpy() for column in ("time", "error", "control"))
+    t, e, u = (np.asarray(trace[column]) for column in ("time", "error", "control"))
     if status == "diverged":
         finite = np.isfinite(e) & np.isfinite(u)
-        end = int(np.argmin(finite)) if not finite.all() else len(trace)
+        end = int(np.argmin(finite)) if not finite.all() else len(t)
         if end == 0:
             raise FmuError(f"{scenario.source}: the plant's output "
                            f"{scenario.plant.roles.output} is not a finite number at "

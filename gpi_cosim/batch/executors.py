@@ -1,13 +1,20 @@
 """Executors: how the missing runs of a sweep are executed, behind one protocol.
 
+``auto`` (the default)
+    ``serial`` or ``processes``, whichever the first runs' measured cost says is faster
+    (:class:`AutoExecutor` states the rule); one line on stderr says the choice.
 ``serial``
     In this process, one run after the other. No isolation: a crashing FMU takes the
-    sweep down, and ``timeout`` is not enforced. Meant for debugging.
-``processes`` (the default)
+    sweep down, and ``timeout`` is not enforced. The plants stay open for the whole
+    session (a tune's every design).
+``processes``
     ``workers`` child processes (default: the usable cores), each a
-    :class:`~gpi_cosim.batch.isolation.Child` started once and fed runs over its pipe,
-    ``depth`` runs queued at a time. Each keeps its plants open and re-starts them (FMI
-    reset) between runs; nothing is extracted twice. A child that dies (a segfault in
+    :class:`~gpi_cosim.batch.isolation.Child` started once per session
+    (:class:`WorkerPool`: a tune's designs share it) and fed runs over its pipe,
+    ``depth`` runs queued at a time; a new plan's :class:`~gpi_cosim.batch.run.RunContext`
+    is sent down the same pipe. Each keeps its plants open and re-starts them (FMI
+    reset, or a new instance from the same extracted folder where the reset fails)
+    between runs; nothing is extracted twice. A child that dies (a segfault in
     the FMU) or exceeds ``timeout`` is killed, its run is recorded as ``failed`` or
     ``timeout`` with the reason (``killed`` if a SIGKILL or SIGTERM from outside the
     sweep ended it), and a fresh child takes its place.
@@ -497,18 +504,32 @@ class ProcessesExecutor:
 # --- auto: serial or processes, whichever is faster ---------------------------------------
 
 #: [s] Starting the worker pool until its first run can start (imports, plant opened),
-#: measured by ``bench/sweep_throughput.py`` on a 2-core machine: 0.9-1.3 s, here with
-#: a margin for a loaded machine.
+#: measured by ``bench/sweep_throughput.py`` on a 2-core machine: 1.1-2.2 s of wall time.
 POOL_STARTUP = 1.5
 #: [-] What a run costs more in a worker than in this process (pipe, pickles, the
 #: parent's share of a core), as a fraction of the run.
 POOL_OVERHEAD = 0.1
+#: Runs timed in this process before the choice.
+PROBE_RUNS = 3
 
 
-def pool_saving(runs: int, seconds: float, workers: int) -> float:
+def idle_cores(workers: int) -> int:
+    """How many of ``workers`` cores are idle now: the usable cores less the 1-minute
+    load average beyond this process's own run (at least 1)."""
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):  # not POSIX
+        return workers
+    return max(1, min(workers, int(usable_cores() - max(0.0, load - 1.0))))
+
+
+def pool_saving(runs: int, seconds: float, workers: int, warm_up: float = 0.0) -> float:
     """[s] What a pool of ``workers`` saves against this process for ``runs`` runs of
-    ``seconds`` each: ``runs·seconds·(1 − (1 + POOL_OVERHEAD)/workers) − POOL_STARTUP``
-    (negative: the pool costs more than it saves).
+    ``seconds`` each: ``runs·seconds·(1 − (1 + POOL_OVERHEAD)/workers) − POOL_STARTUP −
+    warm_up`` (negative: the pool costs more than it saves).
+
+    ``warm_up`` [s] is what this process's first runs cost beyond ``seconds`` (imports,
+    a nominal model's derivatives): each worker pays it again, in parallel.
 
     Examples
     --------
@@ -516,48 +537,58 @@ def pool_saving(runs: int, seconds: float, workers: int) -> float:
     -1.338
     >>> round(pool_saving(2000, 0.03, 2), 1)  # a large one: processes
     25.5
+    >>> round(pool_saving(150, 0.08, 2, warm_up=2.1), 1)  # a model slow to derive
+    1.8
     """
     if workers <= 1:
-        return -POOL_STARTUP
-    return runs * seconds * (1 - (1 + POOL_OVERHEAD) / workers) - POOL_STARTUP
+        return -POOL_STARTUP - warm_up
+    return runs * seconds * (1 - (1 + POOL_OVERHEAD) / workers) - POOL_STARTUP - warm_up
 
 
 class AutoSession:
-    """What :class:`AutoExecutor` holds for one command: this process's plants, and a
-    :class:`WorkerPool` once the rule chooses it (kept for the later plans)."""
+    """What :class:`AutoExecutor` holds for one command: this process's plants, the times
+    of the first runs, and a :class:`WorkerPool` once the rule chooses it (kept for the
+    later plans)."""
 
     def __init__(self, workers: int, expected: int | None, stack: contextlib.ExitStack):
         self.workers, self.expected, self.stack = workers, expected, stack
         self.plants: PlantCache = stack.enter_context(_plant_session())
         self.pool: WorkerPool | None = None
         self.choice: str | None = None
+        self.times: list[float] = []  # [s] of the runs timed here
 
     def run(self, context: RunContext, requests, on_row: OnRow) -> None:
         todo, count = _feed(requests), len(requests)
-        if count and self.choice is None:
+        total = self.expected if self.expected is not None else count
+        while count and self.choice is None:
             request = todo.get_nowait()
             self.plants.get(request.scenario.plant)  # opened outside the timed run
             row = execute_run(context, request, self.plants)
             on_row(row)
             count -= 1
-            self._choose(count if self.expected is None else max(0, self.expected - 1),
-                         row["_wall_time"])
+            self.times.append(row["_wall_time"])
+            remaining = count if self.expected is None else total - len(self.times)
+            if len(self.times) >= PROBE_RUNS or remaining <= 0:
+                self._choose(max(0, remaining))
         if self.choice == "processes":
             self.pool.run(context, todo, on_row, count)
         else:
             for request in _requests(todo):
                 on_row(execute_run(context, request, self.plants))
 
-    def _choose(self, remaining: int, seconds: float) -> None:
-        """Serial or processes for the ``remaining`` runs, from the first run's
-        ``seconds``; one line on stderr."""
-        saving = pool_saving(remaining, seconds, self.workers)
-        total = remaining + 1
+    def _choose(self, remaining: int) -> None:
+        """Serial or processes for the ``remaining`` runs, from the runs timed here (their
+        median, and what they cost beyond it); one line on stderr."""
+        seconds = sorted(self.times)[len(self.times) // 2]
+        warm_up = sum(self.times) - seconds * len(self.times)
+        workers = idle_cores(min(self.workers, max(1, remaining)))
+        saving = pool_saving(remaining, seconds, workers, warm_up)
+        total = remaining + len(self.times)
         if saving > 0:
             self.choice = "processes"
-            self.pool = self.stack.enter_context(pool_session(min(self.workers, remaining)))
-            why = (f"{self.pool.workers} worker processes (a run takes "
-                   f"{seconds * 1e3:.0f} ms; the pool saves about {saving:.0f} s)")
+            self.pool = self.stack.enter_context(pool_session(workers))
+            why = (f"{workers} worker processes (a run takes {seconds * 1e3:.0f} ms; the "
+                   f"pool saves about {saving:.0f} s)")
         else:
             self.choice = "serial"
             why = "serial (a pool would cost more than it saves)"
@@ -578,18 +609,21 @@ def _auto_session(workers: int, expected: int | None):
 class AutoExecutor:
     """The faster of ``serial`` and ``processes`` (the default).
 
-    The first run executes in this process and is timed (its plant opened beforehand,
-    outside the time): with ``R`` runs left of ``c`` seconds each and ``W`` usable cores,
-    a pool saves ``R·c·(1 − 1.1/W) − 1.5 s`` (:func:`pool_saving`; 1.5 s is
+    The first :data:`PROBE_RUNS` (3) runs execute in this process and are timed, their
+    plants opened beforehand, outside the time. With ``c`` their median [s], ``w`` what
+    they cost beyond ``3c`` (a first run's imports, a nominal model's derivatives, which
+    each worker would pay again), ``R`` runs left and ``W`` idle cores (the usable cores
+    less the 1-minute load average beyond this process, :func:`idle_cores`), a pool saves
+    ``R·c·(1 − 1.1/W) − 1.5 s − w`` (:func:`pool_saving`; 1.5 s is
     :data:`POOL_STARTUP`, 0.1 :data:`POOL_OVERHEAD`). If that is positive the other runs
     go to ``W`` isolated worker processes, else they run here one by one, as with
     ``--serial`` (so without isolation: a crashing FMU ends the sweep, and ``--timeout``
     is not enforced; the finished runs are kept). One line on stderr says the choice,
-    e.g. ``gpi-cosim: 12 runs: serial (a pool would cost more than it saves)``. On 2 cores
-    the pool pays from about 30 s of runs (1000 runs of 30 ms). ``tune`` decides once,
-    for all its designs' runs. ``--serial``, ``--workers N``, ``--scheduler`` and
-    ``--dask-local`` force an executor (so do the ``workers``, ``scheduler`` and
-    ``dask_local`` fields of SweepOptions).
+    e.g. ``gpi-cosim: 12 runs: serial (a pool would cost more than it saves)``. On 2 idle
+    cores the pool pays from about 3.5 s of runs (e.g. 120 runs of 30 ms); on a machine
+    busy with other work, later. ``tune`` chooses once, for all its designs' runs.
+    ``--serial``, ``--workers N``, ``--scheduler`` and ``--dask-local`` force an executor
+    (so do the ``workers``, ``scheduler`` and ``dask_local`` fields of SweepOptions).
     """
 
     name: ClassVar[str] = "auto"

@@ -1,0 +1,98 @@
+"""The default executor, ``auto``: the first runs timed here, then serial or processes by
+:func:`~gpi_cosim.batch.executors.pool_saving`; the choice in one line; the same bytes
+either way; the flags still force an executor."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from paper import paper_data, write_scenario
+
+import gpi_cosim.batch.executors as executors
+from gpi_cosim.batch.executors import (
+    POOL_OVERHEAD,
+    POOL_STARTUP,
+    PROBE_RUNS,
+    AutoExecutor,
+    DaskExecutor,
+    ProcessesExecutor,
+    pool_saving,
+)
+from gpi_cosim.batch.sweep import SweepOptions
+from gpi_cosim.cli import main
+
+
+def _sweep_file(tmp_path, runs: int):
+    data = paper_data("single_link")
+    data["simulation"]["stop_time"] = 0.3
+    data["sweep"] = {"grid": {"controller.design.wn": [1.5 + 0.1 * i for i in range(runs)]}}
+    return write_scenario(tmp_path, data, "s.toml")
+
+
+def _notes(err: str) -> list[str]:
+    return [line for line in err.replace("\r", "\n").splitlines()
+            if line.startswith("gpi-cosim: ") and (" runs: " in line or " run: " in line)]
+
+
+@pytest.mark.parametrize("runs", [1, 2, 3, 4, 7])
+def test_a_small_sweep_runs_serially_says_so_once_and_gives_the_serial_bytes(tmp_path,
+                                                                            capsys, runs):
+    path = _sweep_file(tmp_path, runs)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "auto")]) == 0
+    notes = _notes(capsys.readouterr().err)
+    noun = "run" if runs == 1 else "runs"
+    assert notes == [f"gpi-cosim: {runs} {noun}: serial (a pool would cost more than it "
+                     "saves)"], notes
+    assert main(["sweep", str(path), "--out", str(tmp_path / "serial"), "--serial"]) == 0
+    assert _notes(capsys.readouterr().err) == []  # a forced executor says nothing
+    assert (tmp_path / "auto" / "runs.parquet").read_bytes() == \
+        (tmp_path / "serial" / "runs.parquet").read_bytes()
+    pids = {json.loads(line)["_worker"] for line in
+            (tmp_path / "auto" / "journal.jsonl").read_text().splitlines()}
+    assert len(pids) == 1  # all in this process
+
+
+def test_when_the_pool_pays_the_rest_goes_to_worker_processes(tmp_path, capsys, monkeypatch):
+    """With a free start-up and two idle cores, the runs after the timed ones go to two
+    workers; the bytes are still the serial ones."""
+    monkeypatch.setattr(executors, "POOL_STARTUP", -1e3)
+    monkeypatch.setattr(executors, "idle_cores", lambda workers: workers)
+    monkeypatch.setattr(executors, "usable_cores", lambda: 2)
+    path = _sweep_file(tmp_path, 8)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "auto")]) == 0
+    notes = _notes(capsys.readouterr().err)
+    assert len(notes) == 1 and notes[0].startswith("gpi-cosim: 8 runs: 2 worker processes ("), \
+        notes
+    monkeypatch.undo()
+    assert main(["sweep", str(path), "--out", str(tmp_path / "serial"), "--serial"]) == 0
+    assert (tmp_path / "auto" / "runs.parquet").read_bytes() == \
+        (tmp_path / "serial" / "runs.parquet").read_bytes()
+    rows = [json.loads(line) for line in
+            (tmp_path / "auto" / "journal.jsonl").read_text().splitlines()]
+    here = {row["_worker"] for row in rows[:PROBE_RUNS]}
+    there = {row["_worker"] for row in rows[PROBE_RUNS:]}
+    assert len(here) == 1 and len(there) == 2 and not here & there
+
+
+@pytest.mark.parametrize("runs, seconds, workers, warm_up", [
+    (r, c, w, u) for r in (0, 1, 10, 100, 2000) for c in (0.001, 0.03, 1.0)
+    for w in (1, 2, 4) for u in (0.0, 2.0)])
+def test_the_rule_weighs_what_the_pool_saves_against_its_start_up(runs, seconds, workers,
+                                                                   warm_up):
+    saving = pool_saving(runs, seconds, workers, warm_up)
+    serial = runs * seconds
+    pool = POOL_STARTUP + warm_up + runs * seconds * (1 + POOL_OVERHEAD) / workers
+    if workers == 1:
+        assert saving < 0  # one core: a pool never saves
+    else:
+        assert saving == pytest.approx(serial - pool)
+    assert (pool_saving(runs + 1, seconds, workers, warm_up) >= saving)  # more runs, more
+
+
+def test_the_flags_and_the_fields_still_force_an_executor():
+    assert isinstance(AutoExecutor.from_options(SweepOptions()), AutoExecutor)
+    assert isinstance(AutoExecutor.from_options(SweepOptions(workers=1)), ProcessesExecutor)
+    assert isinstance(AutoExecutor.from_options(SweepOptions(dask_local=1)), DaskExecutor)
+    assert isinstance(AutoExecutor.from_options(SweepOptions(scheduler="tcp://h:8786")),
+                      DaskExecutor)

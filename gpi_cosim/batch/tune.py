@@ -573,11 +573,9 @@ def _write_designs(result: TuneResult, path: Path) -> None:
 
 def _plot_convergence(result: TuneResult, scenario: Scenario, options: TuneOptions,
                       path: Path) -> None:
-    """Best objective so far vs evaluation, log y."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """Best objective so far vs evaluation, log y (drawn by Agg, without pyplot)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     from gpi_cosim.sim.result import input_unit
 
@@ -589,7 +587,11 @@ def _plot_convergence(result: TuneResult, scenario: Scenario, options: TuneOptio
             ys.append(best)
     reduction = "worst" if options.quantile is None else f"{options.quantile:g}-quantile"
     unit = metric_unit(options.objective, input_unit(scenario))
-    figure, axes = plt.subplots(figsize=(6, 4))
+    figure = Figure(figsize=(6, 4))
+    FigureCanvasAgg(figure)
+    axes = figure.subplots()
+    # fixed margins: tight_layout would measure every tick label of the log axis (~1 s)
+    figure.subplots_adjust(left=0.14, right=0.97, bottom=0.12, top=0.92)
     axes.step(xs, ys, where="post", label="best so far")
     shown = [e for e in result.evaluations if math.isfinite(e.objective) and e.objective > 0]
     axes.scatter([e.index for e in shown], [e.objective for e in shown], s=8, color="0.6",
@@ -601,7 +603,5 @@ def _plot_convergence(result: TuneResult, scenario: Scenario, options: TuneOptio
     axes.set_title(f"{scenario.name}: tuning convergence")
     axes.legend()
     axes.grid(True, which="both", alpha=0.3)
-    figure.tight_layout()
     figure.savefig(path, dpi=100)
-    plt.close(figure)
 

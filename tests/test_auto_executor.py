@@ -1,5 +1,5 @@
 """The default executor, ``auto``: the first runs timed here, then serial or processes by
-:func:`~gpi_cosim.batch.executors.pool_saving`; the choice in one line; the same bytes
+:func:`~gpi_cosim.batch.auto.pool_saving`; the choice in one line; the same bytes
 either way; the flags still force an executor."""
 
 from __future__ import annotations
@@ -9,16 +9,10 @@ import json
 import pytest
 from paper import paper_data, write_scenario
 
+import gpi_cosim.batch.auto as auto
 import gpi_cosim.batch.executors as executors
-from gpi_cosim.batch.executors import (
-    POOL_OVERHEAD,
-    POOL_STARTUP,
-    PROBE_RUNS,
-    AutoExecutor,
-    DaskExecutor,
-    ProcessesExecutor,
-    pool_saving,
-)
+from gpi_cosim.batch.auto import POOL_OVERHEAD, POOL_STARTUP, PROBE_RUNS, pool_saving
+from gpi_cosim.batch.executors import AutoExecutor, DaskExecutor, ProcessesExecutor
 from gpi_cosim.batch.sweep import SweepOptions
 from gpi_cosim.cli import main
 
@@ -56,8 +50,8 @@ def test_a_small_sweep_runs_serially_says_so_once_and_gives_the_serial_bytes(tmp
 def test_when_the_pool_pays_the_rest_goes_to_worker_processes(tmp_path, capsys, monkeypatch):
     """With a free start-up and two idle cores, the runs after the timed ones go to two
     workers; the bytes are still the serial ones."""
-    monkeypatch.setattr(executors, "POOL_STARTUP", -1e3)
-    monkeypatch.setattr(executors, "idle_cores", lambda workers: workers)
+    monkeypatch.setattr(auto, "POOL_STARTUP", -1e3)
+    monkeypatch.setattr(auto, "idle_cores", lambda workers: workers)
     monkeypatch.setattr(executors, "usable_cores", lambda: 2)
     path = _sweep_file(tmp_path, 8)
     assert main(["sweep", str(path), "--out", str(tmp_path / "auto")]) == 0

@@ -30,8 +30,10 @@ out, which a larger ``--timeout`` may let finish, or whose worker was killed fro
 outside; with ``retry_failed`` the failed ones too). Ctrl-C and SIGTERM keep the
 finished runs.
 
-This module owns :class:`SweepOptions`, :class:`SweepSummary` and :func:`run_sweep`,
-and re-exports the names that lived here before the split.
+This module owns :class:`SweepOptions`, :class:`SweepSummary`, :class:`SweepSession`
+(one executor session for every plan of a command: a tune's designs share its workers
+and their open plants) and :func:`run_sweep` (one plan in its own session), and
+re-exports the names that lived here before the split.
 
 Imports: errors, config.load, batch.executors, batch.isolation, batch.plan, batch.run,
 batch.store.

@@ -3,8 +3,10 @@
 The set: the perturbation set is the scenario's ``[sweep]`` table, or a grid given as
 ``over = [("events[0].factor", [0.5, 1.0, 1.5]), ...]`` (``--over KEY=LOW:HIGH:N``), which
 replaces it. Every design is ONE sweep over that set: the base scenario with the design's
-values set as dotted overrides, run by :func:`gpi_cosim.batch.sweep.run_sweep` through the
-same executors (serial, processes, dask) into ``DIR/evaluations/<index>/``.
+values set as dotted overrides. The whole tune is one
+:class:`~gpi_cosim.batch.sweep.SweepSession` of the same executors (auto, serial,
+processes, dask: workers started once, plants opened once per worker) and one store,
+``DIR/evaluations/`` (:mod:`gpi_cosim.batch.tune_runs`).
 
 The objective: a metric of :data:`gpi_cosim.sim.metrics.METRICS` (``max_abs_error``)
 over the set's runs: the worst (largest) by default, or the empirical ``quantile`` q (the
@@ -34,7 +36,7 @@ the set as its ``[sweep]``), ``designs.csv`` (every design tried) and ``converge
 (best objective so far vs evaluation).
 
 Imports: errors, config (load, overrides), sim (metrics, result), control, batch (plan,
-store, sweep, tune_space).
+store, sweep, tune_runs, tune_space).
 """
 
 from __future__ import annotations
@@ -52,21 +54,9 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from gpi_cosim.batch.plan import plan_sweep
-from gpi_cosim.batch.run import RunRequest
-from gpi_cosim.batch.store import (
-    ResultStore,
-    build_manifest,
-    canonical_json,
-    check_out,
-    scenario_sha256,
-)
-from gpi_cosim.batch.sweep import (
-    STATUSES,
-    SweepOptions,
-    SweepSession,
-    keep_finished,
-    open_store,
-)
+from gpi_cosim.batch.store import canonical_json, check_out, scenario_sha256
+from gpi_cosim.batch.sweep import STATUSES, SweepOptions
+from gpi_cosim.batch.tune_runs import DesignRuns, TuneRuns, open_runs
 from gpi_cosim.batch.tune_space import (
     DIGITS,
     Parameter,
@@ -75,7 +65,6 @@ from gpi_cosim.batch.tune_space import (
     parse_over,
     parse_param,
 )
-from gpi_cosim.batch.units import column_units
 from gpi_cosim.config.load import Scenario, load_scenario
 from gpi_cosim.config.overrides import toml_value, with_overrides
 from gpi_cosim.errors import GpiCosimError, ScenarioError
@@ -277,23 +266,8 @@ def _open_journal(out: Path, settings: dict) -> dict:
     return found
 
 
-@dataclass(frozen=True)
-class _DesignRuns:
-    """The requests of one design's runs in the tune's store: run id
-    ``<index:06d>-<run id>``, the design's values before the set's."""
-
-    index: int
-    values: dict
-
-    def run_id(self, run_id: str) -> str:
-        return f"{self.index:06d}-{run_id}"
-
-    def __call__(self, run_id: str, values: dict, scenario: Scenario) -> RunRequest:
-        return RunRequest(self.run_id(run_id), self.values | values, scenario)
-
-
 def _evaluate(data: dict, scenario: Scenario, values: dict, index: int,
-              runs: _TuneRuns, options: TuneOptions) -> Evaluation:
+              runs: TuneRuns, options: TuneOptions) -> Evaluation:
     """Run the set for one design into the tune's store and reduce it."""
     label = f"{scenario.source} (design {index}: {canonical_json(values)})"
     try:
@@ -304,7 +278,7 @@ def _evaluate(data: dict, scenario: Scenario, values: dict, index: int,
         counts = {status: 0 for status in STATUSES}
         return Evaluation(index, values, math.inf, counts, error.line())
     runs.session.check(plan)
-    design_runs = _DesignRuns(index, values)
+    design_runs = DesignRuns(index, values)
     runs.session.run(plan, runs.store, runs.out, request=design_runs,
                      store_id=design_runs.run_id)
     rows = [runs.store.done[design_runs.run_id(run_id)] for run_id in plan.run_ids()]
@@ -313,47 +287,6 @@ def _evaluate(data: dict, scenario: Scenario, values: dict, index: int,
                                  options.quantile)
     return Evaluation(index, values, objective,
                       {status: statuses.count(status) for status in STATUSES})
-
-
-@dataclass
-class _TuneRuns:
-    """Where every design's runs go: one session (its workers and plants) and one store,
-    ``DIR/evaluations/``, for the whole tune."""
-
-    session: SweepSession
-    store: ResultStore
-    out: Path
-    planned: int = 0  # rows the designs tried so far hold
-
-
-def _open_runs(stack: contextlib.ExitStack, base: Scenario, parameters, out: Path,
-               options: TuneOptions) -> _TuneRuns:
-    """The session and the store of a tune (the store resumed if it exists)."""
-    set_plan = plan_sweep(base, progress=False)
-    session = stack.enter_context(SweepSession(options.sweep, expected=set_plan.count *
-                                               options.max_evaluations))
-    keys = (*[p.key for p in parameters], *set_plan.keys)
-    column_types = {p.key: "float" for p in parameters} | dict(set_plan.column_types)
-    manifest = build_manifest(set_plan, session.check(set_plan)) | {
-        "runs": set_plan.count * options.max_evaluations,
-        "shape": f"{options.max_evaluations} designs × {set_plan.shape}",
-        "keys": list(keys), "column_types": column_types,
-        "units": column_units(base, keys)}
-    store = open_store(out / "evaluations", manifest, keys, column_types, options.sweep)
-    runs = _TuneRuns(session, store, out / "evaluations")
-
-    def close(*exc_info) -> None:
-        try:
-            if exc_info[0] is None:
-                store.manifest["runs"] = runs.planned
-                store.compact(complete=True)
-            else:
-                keep_finished(store)
-        finally:
-            store.close()
-
-    stack.push(close)
-    return runs
 
 
 class _BudgetSpentError(Exception):
@@ -491,7 +424,7 @@ def tune(scenario: Scenario, out: str | Path, options: TuneOptions = TuneOptions
             bar = stack.enter_context(tqdm(total=options.max_evaluations, unit="design",
                                            file=sys.stderr, desc=f"{base.name}: tune",
                                            dynamic_ncols=True))
-        runs = _open_runs(stack, base, parameters, out, options)
+        runs = open_runs(stack, base, parameters, out, options)
         search = _Search(base, data, parameters, options, out, known, bar, runs)
         search.evaluate(start)  # evaluation 0: the scenario's own design
         _search(search, list(start.values()), options.seed)

@@ -1,0 +1,119 @@
+"""Tune overhead: the wall time of a tune ÷ the wall time of its runs done alone in one
+process (issue 23, "Tune overhead", goal <= 1.3).
+
+The tune: the paper's single-link loop (2 s, h = 1 ms), its default parameters (χ, ωn,
+β), 20 designs (``max_evaluations``) over a set of 4 runs (the tip mass jump factor
+0.5, 0.8, 1.2, 1.5), with the default executor, and with ``--serial`` beside it. The
+baseline: the same 80 runs (each design's values and each set value written into the
+scenario) simulated one after the other in this process on one reused plant, with
+nothing else: no plan, no check, no store, no optimizer, no outputs. Each figure is the
+best of ``--repeat`` measurements (default 3), interleaved; the tune's time is given
+whole and without its output files (best.toml, designs.csv and the convergence figure).
+
+Run: ``python bench/tune_overhead.py [--designs N] [--repeat N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import gpi_cosim.batch.tune as tune_module  # noqa: E402
+from gpi_cosim import load_scenario  # noqa: E402
+from gpi_cosim.batch.sweep import SweepOptions  # noqa: E402
+from gpi_cosim.batch.tune import TuneOptions, tune  # noqa: E402
+from gpi_cosim.config.overrides import with_overrides  # noqa: E402
+from gpi_cosim.sim.loop import open_plant, simulate  # noqa: E402
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+SET = ("events[0].factor", [0.5, 0.8, 1.2, 1.5])
+
+
+def base():
+    """The paper single link with a tip mass jump at 0.8 s (the set's key)."""
+    data = tomllib.loads((ROOT / "scenarios" / "paper_single_link.toml").read_text())
+    data["events"] = [{"time": 0.8, "parameter": "m", "factor": 1.0}]
+    data["name"] = "bench_tune"
+    data.pop("sweep", None)
+    return data
+
+
+def timed_tune(data: dict, out: Path, designs: int, executor: str) -> tuple[float, float]:
+    """Wall time [s] of the tune, and of its output files."""
+    spent = [0.0]
+    real = tune_module._write_outputs
+
+    def outputs(*args, **kwargs):
+        started = time.perf_counter()
+        try:
+            return real(*args, **kwargs)
+        finally:
+            spent[0] += time.perf_counter() - started
+
+    tune_module._write_outputs = outputs
+    try:
+        started = time.perf_counter()
+        tune(load_scenario(data), out, TuneOptions(
+            max_evaluations=designs, over=(SET,), progress=False,
+            sweep=SweepOptions(executor=executor, progress=False)))
+        return time.perf_counter() - started, spent[0]
+    finally:
+        tune_module._write_outputs = real
+
+
+def alone(data: dict, out: Path) -> tuple[float, int]:
+    """Wall time [s] of the tune's runs done alone in this process, and their count."""
+    designs = [json.loads(line)["values"] for line in
+               (out / "tune.jsonl").read_text().splitlines()]
+    scenarios = [load_scenario(with_overrides(data, [*values.items(), (SET[0], factor)],
+                                              "bench"))
+                 for values in designs for factor in SET[1]]
+    plant = open_plant(scenarios[0])
+    try:
+        started = time.perf_counter()
+        for scenario in scenarios:
+            simulate(scenario, plant)
+        return time.perf_counter() - started, len(scenarios)
+    finally:
+        plant.close()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--designs", type=int, default=20)
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args()
+    data = base()
+    best: dict[str, float] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        timed_tune(data, tmp / "warm", 2, "serial")  # imports, the FMU built or found
+        for r in range(args.repeat):
+            auto, auto_out = timed_tune(data, tmp / f"auto{r}", args.designs, "auto")
+            serial, serial_out = timed_tune(data, tmp / f"serial{r}", args.designs, "serial")
+            runs_alone, runs = alone(data, tmp / f"auto{r}")
+            times = {"auto": auto, "auto_runs": auto - auto_out, "serial": serial,
+                     "serial_runs": serial - serial_out, "alone": runs_alone}
+            best = {k: min(v, best.get(k, v)) for k, v in times.items()}
+    t = best["alone"]
+    print(f"tune of {args.designs} designs x {len(SET[1])} runs ({runs} runs, paper single "
+          f"link 2 s): the runs alone in one process {t:.2f} s ({t / runs * 1e3:.1f} ms/run)")
+    for label, key in (("default executor", "auto"), ("--serial", "serial")):
+        print(f"  {label:<17} {best[key]:6.2f} s  = {best[key] / t:.2f}x the runs alone; "
+              f"without its output files {best[key + '_runs']:6.2f} s = "
+              f"{best[key + '_runs'] / t:.2f}x   (goal <= 1.3)")
+
+
+if __name__ == "__main__":
+    main()

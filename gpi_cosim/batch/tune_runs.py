@@ -1,0 +1,79 @@
+"""Where a tune's runs go: one :class:`~gpi_cosim.batch.sweep.SweepSession` (its workers
+and their open plants) and one result store, ``DIR/evaluations/``, for every design.
+
+A design's runs are the set's, each with the run id ``<design index, 6 digits>-<the
+set's run id>`` and the design's values as columns beside the set's
+(:class:`DesignRuns`); a resumed tune finds there the runs already done, even those of
+a design cut short.
+
+Imports: batch.plan, batch.run, batch.store, batch.sweep, batch.units, config.load.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass
+from pathlib import Path
+
+from gpi_cosim.batch.plan import plan_sweep
+from gpi_cosim.batch.run import RunRequest
+from gpi_cosim.batch.store import ResultStore, build_manifest
+from gpi_cosim.batch.sweep import SweepSession, keep_finished, open_store
+from gpi_cosim.batch.units import column_units
+from gpi_cosim.config.load import Scenario
+
+
+@dataclass(frozen=True)
+class DesignRuns:
+    """The requests of one design's runs in the tune's store: run id
+    ``<index:06d>-<run id>``, the design's values before the set's."""
+
+    index: int
+    values: dict
+
+    def run_id(self, run_id: str) -> str:
+        return f"{self.index:06d}-{run_id}"
+
+    def __call__(self, run_id: str, values: dict, scenario: Scenario) -> RunRequest:
+        return RunRequest(self.run_id(run_id), self.values | values, scenario)
+
+
+@dataclass
+class TuneRuns:
+    """Where every design's runs go: one session (its workers and plants) and one store,
+    ``DIR/evaluations/``, for the whole tune."""
+
+    session: SweepSession
+    store: ResultStore
+    out: Path
+    planned: int = 0  # rows the designs tried so far hold
+
+
+def open_runs(stack: contextlib.ExitStack, base: Scenario, parameters, out: Path,
+               options) -> TuneRuns:
+    """The session and the store of a tune (the store resumed if it exists)."""
+    set_plan = plan_sweep(base, progress=False)
+    session = stack.enter_context(SweepSession(options.sweep, expected=set_plan.count *
+                                               options.max_evaluations))
+    keys = (*[p.key for p in parameters], *set_plan.keys)
+    column_types = {p.key: "float" for p in parameters} | dict(set_plan.column_types)
+    manifest = build_manifest(set_plan, session.check(set_plan)) | {
+        "runs": set_plan.count * options.max_evaluations,
+        "shape": f"{options.max_evaluations} designs × {set_plan.shape}",
+        "keys": list(keys), "column_types": column_types,
+        "units": column_units(base, keys)}
+    store = open_store(out / "evaluations", manifest, keys, column_types, options.sweep)
+    runs = TuneRuns(session, store, out / "evaluations")
+
+    def close(*exc_info) -> None:
+        try:
+            if exc_info[0] is None:
+                store.manifest["runs"] = runs.planned
+                store.compact(complete=True)
+            else:
+                keep_finished(store)
+        finally:
+            store.close()
+
+    stack.push(close)
+    return runs

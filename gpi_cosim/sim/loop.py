@@ -369,12 +369,23 @@ def _check_once(plant, scenario: Scenario) -> None:
         done.add(key)
 
 
+#: The column labels of the traces built so far, by their names (an Index is immutable,
+#: so traces share it; building one costs more than the rest of a small trace).
+_COLUMN_LABELS: dict[tuple[str, ...], pd.Index] = {}
+
+
 def _frame(columns: dict) -> pd.DataFrame:
     """The trace as a DataFrame: one float block when every column is float64 (built
     without pandas' per-column consolidation), else column by column."""
     arrays = list(columns.values())
     if arrays and all(a.dtype == np.float64 and a.ndim == 1 for a in arrays):
-        return pd.DataFrame(np.column_stack(arrays), columns=list(columns))
+        names = tuple(columns)
+        labels = _COLUMN_LABELS.get(names)
+        if labels is None:
+            if len(_COLUMN_LABELS) >= 64:
+                _COLUMN_LABELS.clear()
+            labels = _COLUMN_LABELS[names] = pd.Index(names)
+        return pd.DataFrame(np.column_stack(arrays), columns=labels, copy=False)
     return pd.DataFrame(columns)
 
 

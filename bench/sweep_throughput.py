@@ -174,8 +174,10 @@ def shipped(tmp: Path, repeat: int) -> None:
         plan = plan_sweep(path, progress=False)
         best: dict[str, float] = {}
         for r in range(repeat):
-            times = {"serial": sweep(plan, tmp / f"{path.stem}-s{r}", executor="serial"),
-                     "auto": sweep(plan, tmp / f"{path.stem}-a{r}")}
+            order = ("serial", "auto") if r % 2 else ("auto", "serial")  # neither first always
+            times = {name: sweep(plan, tmp / f"{path.stem}-{name}{r}",
+                                 **({"executor": "serial"} if name == "serial" else {}))
+                     for name in order}
             best = {k: min(v, best.get(k, v)) for k, v in times.items()}
         print(f"  {path.name:<28} {len(plan.runs):4d} runs  serial {best['serial']:6.2f} s  "
               f"auto {best['auto']:6.2f} s  auto/serial {best['auto'] / best['serial']:.2f}")

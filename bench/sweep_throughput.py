@@ -20,7 +20,8 @@ noisy): each is the best of ``--repeat`` measurements (default 3), interleaved.
     ``scenarios/robustness_paper.toml`` with the default executor (``auto``) ÷ with
     ``serial``.
 ``large`` (goal >= 1.8 on 2 cores): a 2000-run sweep of the same loop (200 × 10),
-    ``serial`` wall time ÷ the default executor's. Beside it, the machine's own parallel
+    ``serial`` wall time ÷ the default executor's, and ÷ ``--workers 2``'s (the pool
+    forced, whatever the load). Beside it, the machine's own parallel
     capacity now: the throughput ratio of 2 to 1 processes of a pure CPU loop, which
     bounds what any 2-worker sweep can reach (other work on the machine lowers it).
 
@@ -188,11 +189,13 @@ def large(tmp: Path, repeat: int, runs: int) -> None:
     best: dict[str, float] = {}
     for r in range(repeat):
         times = {"serial": sweep(plan, tmp / f"large-s{r}", executor="serial"),
-                 "auto": sweep(plan, tmp / f"large-a{r}")}
+                 "auto": sweep(plan, tmp / f"large-a{r}"),
+                 "w2": sweep(plan, tmp / f"large-w{r}", workers=2)}
         best = {k: min(v, best.get(k, v)) for k, v in times.items()}
     capacity = max(parallel_capacity() for _ in range(repeat))
     print(f"large sweep: {len(plan.runs)} runs  serial {best['serial']:.1f} s  auto "
-          f"{best['auto']:.1f} s  speed-up {best['serial'] / best['auto']:.2f} (goal >= 1.8)")
+          f"{best['auto']:.1f} s  speed-up {best['serial'] / best['auto']:.2f} (goal >= 1.8); "
+          f"--workers 2 {best['w2']:.1f} s, {best['serial'] / best['w2']:.2f}")
     print(f"  machine: 2 CPU-bound processes give {capacity:.2f}x the throughput of 1 "
           "(the ceiling of the speed-up)")
 

@@ -97,9 +97,9 @@ class AutoSession:
 
     def _choose(self, remaining: int) -> None:
         """Serial or processes for the ``remaining`` runs, from the runs timed here (their
-        median, and what they cost beyond it); one line on stderr."""
+        median, and what those above it cost beyond it); one line on stderr."""
         seconds = sorted(self.times)[len(self.times) // 2]
-        warm_up = sum(self.times) - seconds * len(self.times)
+        warm_up = sum(max(0.0, t - seconds) for t in self.times)
         workers = idle_cores(min(self.workers, max(1, remaining)))
         saving = pool_saving(remaining, seconds, workers, warm_up)
         total = remaining + len(self.times)
@@ -120,5 +120,7 @@ class AutoSession:
 
 @contextlib.contextmanager
 def auto_session(workers: int, expected: int | None):
+    """An :class:`AutoSession` of ``workers`` cores at most, for a command of about
+    ``expected`` runs (None: each plan's own), for the length of a ``with`` block."""
     with contextlib.ExitStack() as stack:
         yield AutoSession(workers, expected, stack)

@@ -43,6 +43,8 @@ def usable_cores() -> int:
 
 @contextlib.contextmanager
 def plant_session():
+    """A :class:`~gpi_cosim.batch.run.PlantCache` for the length of a ``with`` block (its
+    plants closed, their folders removed, at the end)."""
     plants = PlantCache()
     try:
         yield plants

@@ -1,13 +1,20 @@
 """Executors: how the missing runs of a sweep are executed, behind one protocol.
 
+``auto`` (the default)
+    ``serial`` or ``processes``, whichever the first runs' measured cost says is faster
+    (:class:`AutoExecutor` states the rule); one line on stderr says the choice.
 ``serial``
     In this process, one run after the other. No isolation: a crashing FMU takes the
-    sweep down, and ``timeout`` is not enforced. Meant for debugging.
-``processes`` (the default)
+    sweep down, and ``timeout`` is not enforced. The plants stay open for the whole
+    session (a tune's every design).
+``processes``
     ``workers`` child processes (default: the usable cores), each a
-    :class:`~gpi_cosim.batch.isolation.Child` started once and fed runs over its pipe,
-    ``depth`` runs queued at a time. Each keeps its plants open and re-starts them (FMI
-    reset) between runs; nothing is extracted twice. A child that dies (a segfault in
+    :class:`~gpi_cosim.batch.isolation.Child` started once per session
+    (:class:`WorkerPool`: a tune's designs share it) and fed runs over its pipe,
+    ``depth`` runs queued at a time; a new plan's :class:`~gpi_cosim.batch.run.RunContext`
+    is sent down the same pipe. Each keeps its plants open and re-starts them (FMI
+    reset, or a new instance from the same extracted folder where the reset fails)
+    between runs; nothing is extracted twice. A child that dies (a segfault in
     the FMU) or exceeds ``timeout`` is killed, its run is recorded as ``failed`` or
     ``timeout`` with the reason (``killed`` if a SIGKILL or SIGTERM from outside the
     sweep ended it), and a fresh child takes its place.
@@ -31,41 +38,35 @@ checks those fields (:meth:`Executor.check_options`) and is built from them
 (:meth:`Executor.from_options`). Adding an executor is one class here and one line in
 :data:`EXECUTORS`.
 
-Imports: errors, batch.dask_cluster, batch.isolation, batch.run, batch.store.
+Imports: errors, batch.auto, batch.dask_cluster, batch.pool, batch.run, batch.store.
 """
 
 from __future__ import annotations
 
 import atexit
 import contextlib
-import os
-import queue
 import sys
 import threading
-import time
-from collections import deque
-from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar, Protocol
 
+from gpi_cosim.batch.auto import AutoSession, auto_session
 from gpi_cosim.batch.dask_cluster import check_scheduler, dask_client
-from gpi_cosim.batch.isolation import Child, Message, TimedOut
-from gpi_cosim.batch.run import (
-    WORKER_ENTRY,
-    PlantCache,
-    RunContext,
-    RunRequest,
-    execute_run,
-    failure_row,
+from gpi_cosim.batch.pool import (  # noqa: F401 - WorkerPool, pool_session re-exported
+    OnRow,
+    WorkerPool,
+    WorkerProcess,
+    each_request,
+    plant_session,
+    pool_session,
+    usable_cores,
 )
+from gpi_cosim.batch.run import PlantCache, RunContext, RunRequest, execute_run, failure_row
 from gpi_cosim.batch.store import Status
 from gpi_cosim.errors import GpiCosimError, one_line
 
 #: The executor of a sweep given no executor flag.
-DEFAULT_EXECUTOR = "processes"
-_STARTUP_TIMEOUT = 120.0
-
-OnRow = Callable[[dict], None]
+DEFAULT_EXECUTOR = "auto"
 
 
 class Executor(Protocol):
@@ -103,14 +104,6 @@ class Executor(Protocol):
 
     def run(self, session: Any, context: RunContext, requests: list[RunRequest],
             on_row: OnRow) -> None: ...
-
-
-def usable_cores() -> int:
-    """Cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 def capped_workers(requested: int | None, oversubscribe: bool, flag: str) -> int | None:
@@ -175,151 +168,22 @@ class SerialExecutor:
         return cls()
 
     def session(self) -> contextlib.AbstractContextManager:
-        return contextlib.nullcontext()
+        """A :class:`~gpi_cosim.batch.run.PlantCache` kept open for every plan of the
+        session (closed at its end)."""
+        return plant_session()
 
-    def run(self, session, context: RunContext, requests: list[RunRequest],
+    def run(self, session: PlantCache, context: RunContext, requests: list[RunRequest],
             on_row: OnRow) -> None:
-        plants = PlantCache()
-        try:
-            for request in requests:
-                on_row(execute_run(context, request, plants))
-        finally:
-            plants.close()
+        for request in each_request(requests):
+            on_row(execute_run(context, request, session))
 
 
-# --- isolated worker processes -----------------------------------------------------------
 
-class WorkerProcess:
-    """A child process that executes runs; killed and replaced on crash or timeout.
-
-    Parameters
-    ----------
-    context : RunContext
-        The child's ``init`` message.
-    """
-
-    def __init__(self, context: RunContext):
-        self.context = context
-        self.child: Child | None = None
-        self.ready = False
-        self.inflight: deque[RunRequest] = deque()
-        self.unsent: list[RunRequest] = []
-        self.head_started = 0.0
-        self.stopped = False
-
-    def stop(self) -> None:
-        """Kill the child for good: the sweep is ending, and no fresh one may start."""
-        self.stopped = True
-        self.kill()
-
-    def kill(self) -> None:
-        """Kill the child and close its pipes; the next run starts a fresh one."""
-        if self.child is not None:
-            self.child.kill()
-        self.child = None
-        self.ready = False
-
-    def close(self) -> None:
-        """Let an idle child finish (it frees its FMUs and their folders), else kill it."""
-        if self.child is not None and not self.inflight:
-            self.child.close()
-        self.kill()
-
-    def ensure_started(self) -> None:
-        """Start the child if needed and wait until it is ready.
-
-        Raises
-        ------
-        GpiCosimError
-            If three children in a row fail to start, or after :meth:`stop`.
-        """
-        for attempt in range(3):
-            if self.stopped:
-                raise GpiCosimError("the sweep is stopping")
-            if self.child is None:
-                self.child = Child(WORKER_ENTRY, self.context, what="the worker process")
-                self.child.start()
-            if self.ready:
-                return
-            outcome = self.child.receive(_STARTUP_TIMEOUT)
-            if isinstance(outcome, Message) and outcome.value[0] == "ready":
-                self.ready = True
-                return
-            self.kill()
-            if attempt == 2:
-                reason = "no answer" if isinstance(outcome, TimedOut) else \
-                    outcome.value if isinstance(outcome, Message) else outcome.reason
-                raise GpiCosimError(f"a sweep worker process failed to start ({reason})",
-                                    source=self.context.source,
-                                    fix="run with --serial to see the error")
-
-    def submit(self, request: RunRequest) -> None:
-        """Queue a run in the child (which reads it when it is done with the previous)."""
-        self.ensure_started()
-        if not self.inflight:
-            self.head_started = time.monotonic()
-        self.inflight.append(request)
-        self.child.send(request)  # False if the child is dead: collect() reports it
-
-    def collect(self) -> dict:
-        """The row of the oldest submitted run: its result, or ``failed``/``timeout``.
-
-        After a crash or a timeout the child is killed; the runs queued behind the
-        failed one stay in :attr:`unsent`, to be submitted to a fresh child.
-        """
-        request = self.inflight[0]
-        timeout = self.context.timeout
-        left = None if timeout is None else max(0.0, self.head_started + timeout -
-                                                time.monotonic())
-        outcome = self.child.receive(left)
-        self.inflight.popleft()
-        if isinstance(outcome, Message):
-            self.head_started = time.monotonic()
-            return outcome.value[1]
-        self.unsent = list(self.inflight)
-        self.inflight.clear()
-        self.kill()
-        if isinstance(outcome, TimedOut):
-            return failure_row(request, Status.TIMEOUT, f"the run took longer than "
-                               f"{timeout:g} s and its worker was killed; raise --timeout if "
-                               "it is only slow")
-        if outcome.killed:
-            return failure_row(request, Status.KILLED, f"{outcome.reason}; the sweep runs "
-                               "it again when resumed")
-        return failure_row(request, Status.FAILED, outcome.reason)
-
-    def run(self, request: RunRequest) -> dict:
-        """Execute a run in the child and return its row, or a failure row."""
-        self.submit(request)
-        return self.collect()
-
-
-def _drive(child: WorkerProcess, todo: queue.SimpleQueue, results: queue.SimpleQueue,
-           stopping: threading.Event, depth: int) -> None:
-    """One child's thread: keep ``depth`` runs queued in it, hand each row over."""
-    try:
-        while not stopping.is_set():
-            resend, child.unsent = child.unsent, []
-            for request in resend:
-                child.submit(request)
-            while len(child.inflight) < depth:
-                try:
-                    child.submit(todo.get_nowait())
-                except queue.Empty:
-                    break
-            if not child.inflight:
-                # Close it from this thread: the child's parent-death signal fires
-                # when the thread that started it ends.
-                child.close()
-                return
-            results.put(("row", child.collect()))
-    except BaseException as error:  # noqa: BLE001 - handed to the main thread
-        results.put(("error", error))
-
+# --- isolated worker processes (batch.pool) ----------------------------------------------
 
 @dataclass(frozen=True)
 class ProcessesExecutor:
-    """Isolated worker processes on this machine (the default)."""
+    """Isolated worker processes on this machine."""
 
     name: ClassVar[str] = "processes"
     workers: int | None = None
@@ -349,50 +213,81 @@ class ProcessesExecutor:
                                           "--workers"))
 
     def session(self) -> contextlib.AbstractContextManager:
-        return contextlib.nullcontext()
+        """A :class:`WorkerPool` of ``workers`` (default: usable cores) for every plan."""
+        return pool_session(self.workers or usable_cores(), self.depth)
 
-    def run(self, session, context: RunContext, requests: list[RunRequest],
+    def run(self, session: WorkerPool, context: RunContext, requests: list[RunRequest],
             on_row: OnRow) -> None:
         """One thread per child; each keeps ``depth`` runs queued in its child's pipe, so
         the child never waits for this process between runs."""
-        todo = requests  # an OnDemand feed: each request built when taken
-        if not hasattr(requests, "get_nowait"):
-            todo = queue.SimpleQueue()
-            for request in requests:
-                todo.put(request)
-        results: queue.SimpleQueue = queue.SimpleQueue()
-        stopping = threading.Event()
-        count = max(1, min(self.workers or usable_cores(), len(requests)))
-        children = [WorkerProcess(context) for _ in range(count)]
-        threads = [threading.Thread(target=_drive, args=(c, todo, results, stopping,
-                                                          self.depth),
-                                    daemon=True, name="gpi-sweep") for c in children]
-        for thread in threads:
-            thread.start()
-        finished = False
-        try:
-            for _ in range(len(requests)):
-                kind, value = results.get()
-                if kind == "error":
-                    raise value
-                on_row(value)
-            finished = True
-        finally:
-            _stop(children, threads, stopping, finished)
+        session.run(context, requests, on_row)
 
 
-def _stop(children: list[WorkerProcess], threads: list[threading.Thread],
-          stopping: threading.Event, finished: bool) -> None:
-    if finished:  # each thread closes its idle child and ends
-        for thread in threads:
-            thread.join(timeout=15)
-    stopping.set()
-    for child in children:
-        child.stop()
-    for thread in threads:
-        thread.join(timeout=10)
-    for child in children:  # a thread may have started one while we were stopping
-        child.stop()
+# --- auto: serial or processes, whichever is faster (batch.auto) -------------------------
+
+@dataclass(frozen=True)
+class AutoExecutor:
+    """The faster of ``serial`` and ``processes`` (the default).
+
+    The first :data:`~gpi_cosim.batch.auto.PROBE_RUNS` (3) runs execute in this process
+    and are timed, their plants opened beforehand, outside the time. With ``c`` their
+    median [s], ``w`` what they cost beyond ``3c`` (a first run's imports, a nominal
+    model's derivatives, which each worker would pay again), ``R`` runs left and ``W``
+    idle cores (the usable cores less the 1-minute load average beyond this process,
+    :func:`~gpi_cosim.batch.auto.idle_cores`), a pool saves ``R·c·(1 − 1.1/W) − 1.5 s −
+    w`` (:func:`~gpi_cosim.batch.auto.pool_saving`; 1.5 s is
+    :data:`~gpi_cosim.batch.auto.POOL_STARTUP`, 0.1
+    :data:`~gpi_cosim.batch.auto.POOL_OVERHEAD`). If that is positive the other runs
+    go to ``W`` isolated worker processes, else they run here one by one, as with
+    ``--serial`` (so without isolation: a crashing FMU ends the sweep, and ``--timeout``
+    is not enforced; the finished runs are kept). One line on stderr says the choice,
+    e.g. ``gpi-cosim: 12 runs: serial (a pool would cost more than it saves)``. On 2 idle
+    cores the pool pays from about 3.5 s of runs (e.g. 120 runs of 30 ms); on a machine
+    busy with other work, later. ``tune`` chooses once, for all its designs' runs.
+    ``--serial``, ``--workers N``, ``--scheduler`` and ``--dask-local`` force an executor
+    (so do the ``workers``, ``scheduler`` and ``dask_local`` fields of SweepOptions).
+    """
+
+    name: ClassVar[str] = "auto"
+    workers: int | None = None
+    expected: int | None = None
+
+    @classmethod
+    def add_arguments(cls, parser) -> None:
+        pass
+
+    @classmethod
+    def chosen(cls, args) -> list[str]:
+        return []
+
+    @classmethod
+    def options_from_arguments(cls, args) -> dict:
+        return {}
+
+    @classmethod
+    def check_options(cls, options) -> None:
+        pass
+
+    @classmethod
+    def from_options(cls, options) -> Executor:
+        """This executor, or the one that a field of ``options`` forces."""
+        if options.workers is not None:
+            return ProcessesExecutor.from_options(options)
+        if options.scheduler is not None or options.dask_local is not None:
+            return DaskExecutor.from_options(options)
+        return cls(workers=usable_cores())
+
+    def expecting(self, runs: int) -> AutoExecutor:
+        """This executor for a command that will execute about ``runs`` runs in all (a
+        tune's designs × its set), which the rule then weighs instead of one plan's."""
+        return replace(self, expected=runs)
+
+    def session(self) -> contextlib.AbstractContextManager:
+        return auto_session(self.workers or usable_cores(), self.expected)
+
+    def run(self, session: AutoSession, context: RunContext, requests: list[RunRequest],
+            on_row: OnRow) -> None:
+        session.run(context, requests, on_row)
 
 
 # --- Dask --------------------------------------------------------------------------------
@@ -504,6 +399,7 @@ def _dask_failure(request: RunRequest, error: Exception) -> dict:
 
 #: Every executor, by the name SweepOptions.executor gives; the order of the flags.
 EXECUTORS: dict[str, type[Executor]] = {
+    AutoExecutor.name: AutoExecutor,
     SerialExecutor.name: SerialExecutor,
     ProcessesExecutor.name: ProcessesExecutor,
     DaskExecutor.name: DaskExecutor,

@@ -3,8 +3,10 @@
 The set: the perturbation set is the scenario's ``[sweep]`` table, or a grid given as
 ``over = [("events[0].factor", [0.5, 1.0, 1.5]), ...]`` (``--over KEY=LOW:HIGH:N``), which
 replaces it. Every design is ONE sweep over that set: the base scenario with the design's
-values set as dotted overrides, run by :func:`gpi_cosim.batch.sweep.run_sweep` through the
-same executors (serial, processes, dask) into ``DIR/evaluations/<index>/``.
+values set as dotted overrides. The whole tune is one
+:class:`~gpi_cosim.batch.sweep.SweepSession` of the same executors (auto, serial,
+processes, dask: workers started once, plants opened once per worker) and one store,
+``DIR/evaluations/`` (:mod:`gpi_cosim.batch.tune_runs`).
 
 The objective: a metric of :data:`gpi_cosim.sim.metrics.METRICS` (``max_abs_error``)
 over the set's runs: the worst (largest) by default, or the empirical ``quantile`` q (the
@@ -34,7 +36,7 @@ the set as its ``[sweep]``), ``designs.csv`` (every design tried) and ``converge
 (best objective so far vs evaluation).
 
 Imports: errors, config (load, overrides), sim (metrics, result), control, batch (plan,
-store, sweep, tune_space).
+store, sweep, tune_runs, tune_space).
 """
 
 from __future__ import annotations
@@ -52,8 +54,9 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from gpi_cosim.batch.plan import plan_sweep
-from gpi_cosim.batch.store import canonical_json, check_out, read_table, scenario_sha256
-from gpi_cosim.batch.sweep import STATUSES, SweepOptions, run_sweep
+from gpi_cosim.batch.store import canonical_json, check_out, scenario_sha256
+from gpi_cosim.batch.sweep import STATUSES, SweepOptions
+from gpi_cosim.batch.tune_runs import DesignRuns, TuneRuns, open_runs
 from gpi_cosim.batch.tune_space import (
     DIGITS,
     Parameter,
@@ -263,9 +266,9 @@ def _open_journal(out: Path, settings: dict) -> dict:
     return found
 
 
-def _evaluate(data: dict, scenario: Scenario, values: dict, index: int, out: Path,
-              options: TuneOptions) -> Evaluation:
-    """Run the set for one design into ``out/evaluations/<index>`` and reduce it."""
+def _evaluate(data: dict, scenario: Scenario, values: dict, index: int,
+              runs: TuneRuns, options: TuneOptions) -> Evaluation:
+    """Run the set for one design into the tune's store and reduce it."""
     label = f"{scenario.source} (design {index}: {canonical_json(values)})"
     try:
         design = load_scenario(with_overrides(data, values.items(), label),
@@ -274,11 +277,16 @@ def _evaluate(data: dict, scenario: Scenario, values: dict, index: int, out: Pat
     except ScenarioError as error:
         counts = {status: 0 for status in STATUSES}
         return Evaluation(index, values, math.inf, counts, error.line())
-    store = out / "evaluations" / str(index)
-    summary = run_sweep(plan, store, replace(options.sweep, progress=False))
-    table = read_table(store, ("run_id", "status", options.objective)).to_pydict()
-    objective = reduce_objective(table[options.objective], table["status"], options.quantile)
-    return Evaluation(index, values, objective, dict(summary.counts))
+    runs.session.check(plan)
+    design_runs = DesignRuns(index, values)
+    runs.session.run(plan, runs.store, runs.out, request=design_runs,
+                     store_id=design_runs.run_id)
+    rows = [runs.store.done[design_runs.run_id(run_id)] for run_id in plan.run_ids()]
+    statuses = [row["status"] for row in rows]
+    objective = reduce_objective([row[options.objective] for row in rows], statuses,
+                                 options.quantile)
+    return Evaluation(index, values, objective,
+                      {status: statuses.count(status) for status in STATUSES})
 
 
 class _BudgetSpentError(Exception):
@@ -289,9 +297,10 @@ class _Search:
     """The objective differential_evolution calls: a design's values from the search
     point, then the journal's evaluation or a new one (journalled), the progress bar."""
 
-    def __init__(self, scenario, data, parameters, options, out, known, bar):
+    def __init__(self, scenario, data, parameters, options, out, known, bar, runs):
         self.scenario, self.data, self.parameters = scenario, data, parameters
         self.options, self.out, self.known, self.bar = options, out, known, bar
+        self.runs = runs
         self.evaluations: list[Evaluation] = []
         self.seen: dict[str, Evaluation] = {}
 
@@ -310,12 +319,13 @@ class _Search:
         if evaluation is not None:
             evaluation = replace(evaluation, index=index)
         else:
-            evaluation = _evaluate(self.data, self.scenario, values, index, self.out,
+            evaluation = _evaluate(self.data, self.scenario, values, index, self.runs,
                                    self.options)
             with open(self.out / "tune.jsonl", "a") as journal:
                 journal.write(evaluation.line())
         self.evaluations.append(evaluation)
         self.seen[text] = evaluation
+        self.runs.planned += sum(evaluation.counts.values())
         if self.bar is not None:
             best = min(e.objective for e in self.evaluations)
             self.bar.set_postfix_str(f"best {self.options.objective} {best:.4g}")
@@ -414,7 +424,8 @@ def tune(scenario: Scenario, out: str | Path, options: TuneOptions = TuneOptions
             bar = stack.enter_context(tqdm(total=options.max_evaluations, unit="design",
                                            file=sys.stderr, desc=f"{base.name}: tune",
                                            dynamic_ncols=True))
-        search = _Search(base, data, parameters, options, out, known, bar)
+        runs = open_runs(stack, base, parameters, out, options)
+        search = _Search(base, data, parameters, options, out, known, bar, runs)
         search.evaluate(start)  # evaluation 0: the scenario's own design
         _search(search, list(start.values()), options.seed)
     result = TuneResult(out, search.evaluations, tuple(parameters))
@@ -495,11 +506,9 @@ def _write_designs(result: TuneResult, path: Path) -> None:
 
 def _plot_convergence(result: TuneResult, scenario: Scenario, options: TuneOptions,
                       path: Path) -> None:
-    """Best objective so far vs evaluation, log y."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """Best objective so far vs evaluation, log y (drawn by Agg, without pyplot)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     from gpi_cosim.sim.result import input_unit
 
@@ -511,7 +520,11 @@ def _plot_convergence(result: TuneResult, scenario: Scenario, options: TuneOptio
             ys.append(best)
     reduction = "worst" if options.quantile is None else f"{options.quantile:g}-quantile"
     unit = metric_unit(options.objective, input_unit(scenario))
-    figure, axes = plt.subplots(figsize=(6, 4))
+    figure = Figure(figsize=(6, 4))
+    FigureCanvasAgg(figure)
+    axes = figure.subplots()
+    # fixed margins: tight_layout would measure every tick label of the log axis (~1 s)
+    figure.subplots_adjust(left=0.14, right=0.97, bottom=0.12, top=0.92)
     axes.step(xs, ys, where="post", label="best so far")
     shown = [e for e in result.evaluations if math.isfinite(e.objective) and e.objective > 0]
     axes.scatter([e.index for e in shown], [e.objective for e in shown], s=8, color="0.6",
@@ -523,7 +536,5 @@ def _plot_convergence(result: TuneResult, scenario: Scenario, options: TuneOptio
     axes.set_title(f"{scenario.name}: tuning convergence")
     axes.legend()
     axes.grid(True, which="both", alpha=0.3)
-    figure.tight_layout()
     figure.savefig(path, dpi=100)
-    plt.close(figure)
 

@@ -31,7 +31,9 @@ checks those fields (:meth:`Executor.check_options`) and is built from them
 (:meth:`Executor.from_options`). Adding an executor is one class here and one line in
 :data:`EXECUTORS`.
 
-Imports: errors, batch.dask_cluster, batch.isolation, batch.run, batch.store.
+Imports: errors, batch.dask_cluster, batch.isolation; batch.run and batch.store on use, so
+that the CLI's parser (which every executor adds its flags to) imports no numpy, pandas or
+fmpy.
 """
 
 from __future__ import annotations
@@ -46,20 +48,14 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, ClassVar, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 from gpi_cosim.batch.dask_cluster import check_scheduler, dask_client
 from gpi_cosim.batch.isolation import Child, Message, TimedOut
-from gpi_cosim.batch.run import (
-    WORKER_ENTRY,
-    PlantCache,
-    RunContext,
-    RunRequest,
-    execute_run,
-    failure_row,
-)
-from gpi_cosim.batch.store import Status
 from gpi_cosim.errors import GpiCosimError, one_line
+
+if TYPE_CHECKING:
+    from gpi_cosim.batch.run import RunContext, RunRequest
 
 #: The executor of a sweep given no executor flag.
 DEFAULT_EXECUTOR = "processes"
@@ -179,6 +175,8 @@ class SerialExecutor:
 
     def run(self, session, context: RunContext, requests: list[RunRequest],
             on_row: OnRow) -> None:
+        from gpi_cosim.batch.run import PlantCache, execute_run
+
         plants = PlantCache()
         try:
             for request in requests:
@@ -237,6 +235,8 @@ class WorkerProcess:
             if self.stopped:
                 raise GpiCosimError("the sweep is stopping")
             if self.child is None:
+                from gpi_cosim.batch.run import WORKER_ENTRY
+
                 self.child = Child(WORKER_ENTRY, self.context, what="the worker process")
                 self.child.start()
             if self.ready:
@@ -267,6 +267,9 @@ class WorkerProcess:
         After a crash or a timeout the child is killed; the runs queued behind the
         failed one stay in :attr:`unsent`, to be submitted to a fresh child.
         """
+        from gpi_cosim.batch.run import failure_row
+        from gpi_cosim.batch.store import Status
+
         request = self.inflight[0]
         timeout = self.context.timeout
         left = None if timeout is None else max(0.0, self.head_started + timeout -
@@ -495,6 +498,9 @@ class DaskExecutor:
 def _dask_failure(request: RunRequest, error: Exception) -> dict:
     """The row of a Dask task that raised: ``killed`` if its Dask worker died."""
     from distributed import KilledWorker
+
+    from gpi_cosim.batch.run import failure_row
+    from gpi_cosim.batch.store import Status
 
     if isinstance(error, KilledWorker):
         return failure_row(request, Status.KILLED, f"its Dask worker died "

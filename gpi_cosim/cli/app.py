@@ -13,7 +13,10 @@ in the environment (the shell asking for completions), the parser answers it and
 (argcomplete is imported only then).
 
 Imports: version, errors (and its ``STRICT``, which ``--strict`` sets), batch.isolation,
-cli.shutdown, cli.help, the command modules of cli, preflight.plugin_load.
+cli.shutdown, cli.help, the command modules of cli; preflight.plugin_load once the
+arguments are parsed. Building the parser imports no numpy, pandas, matplotlib, Dask or
+FMPy (each command imports what it needs in its handler), so that ``--help``, a bad
+flag and the shell's completions answer at once.
 """
 
 from __future__ import annotations
@@ -27,7 +30,6 @@ from gpi_cosim.cli import export, listing, preflight, run, sweep, tools, tune
 from gpi_cosim.cli.help import COMPLETION, examples
 from gpi_cosim.cli.shutdown import run_command
 from gpi_cosim.errors import STRICT, GpiCosimError
-from gpi_cosim.preflight.plugin_load import isolated_models
 from gpi_cosim.version import __version__
 
 #: The modules whose ``add_parser``/``add_parsers`` register the subcommands, in the
@@ -104,6 +106,8 @@ def _handle(argv: list[str] | None) -> int:
 
         argcomplete.autocomplete(parser, exit_method=sys.exit)  # so the cleanup runs
     args = parser.parse_args(argv)
+    from gpi_cosim.preflight.plugin_load import isolated_models
+
     shown, warnings.showwarning = warnings.showwarning, _warn
     strict = STRICT.set(True) if getattr(args, "strict", False) else None
     try:

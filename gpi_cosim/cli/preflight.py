@@ -4,9 +4,9 @@ Each takes the parsed arguments, prints text (or JSON with ``--json``) and retur
 exit status; a :class:`~gpi_cosim.errors.GpiCosimError` goes up to
 :func:`gpi_cosim.cli.app.main`, which prints it as one line and exits 2.
 
-Imports: preflight.inspect, preflight.target, preflight.results, batch.isolation
-(check_timeout), cli.help; config, fmi.build, system (a scenario's FMU or system to
-inspect, on use).
+Imports: batch.isolation (check_timeout), cli.help; preflight.inspect, preflight.target,
+preflight.results, config, fmi.build, system (a scenario's FMU or system to inspect) in
+the handlers.
 """
 
 from __future__ import annotations
@@ -18,9 +18,6 @@ from pathlib import Path
 from gpi_cosim.batch.isolation import check_timeout
 from gpi_cosim.cli.help import examples
 from gpi_cosim.errors import STRICT_HELP
-from gpi_cosim.preflight.inspect import describe_fmu, format_description
-from gpi_cosim.preflight.results import format_report
-from gpi_cosim.preflight.target import check_target
 
 
 def add_parsers(commands) -> None:
@@ -68,6 +65,8 @@ def inspect_command(args) -> int:
     FmuError
         If the file is not a readable FMU.
     """
+    from gpi_cosim.preflight.inspect import describe_fmu, format_description
+
     path = Path(args.fmu)
     if path.suffix.lower() == ".toml":
         fmu = _scenario_fmu(path)
@@ -135,6 +134,9 @@ def check_command(args) -> int:
         If the target cannot be checked at all (missing file, not an FMU, bad scenario),
         or ``--timeout`` is not a finite number of seconds in (0, 1e6].
     """
+    from gpi_cosim.preflight.results import format_report
+    from gpi_cosim.preflight.target import check_target
+
     timeout = getattr(args, "timeout", None)
     check_timeout(timeout, "--timeout")
     report = check_target(args.target, timeout=timeout)

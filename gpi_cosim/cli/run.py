@@ -1,6 +1,8 @@
 """``gpi-cosim run SCENARIO --out DIR``: one closed loop, written as trace, metrics, figure.
 
-Imports: errors, folders, cli.help, config (load, overrides), sim.
+``--no-plot`` skips the figure, and so the import of matplotlib.
+
+Imports: errors, folders, cli.help; config (load, overrides) and sim in the handlers.
 """
 
 from __future__ import annotations
@@ -25,12 +27,15 @@ def add_parser(commands) -> None:
          "the paper's maneuver: trace.csv, metrics.json, response.png in out/single_link"),
         ("gpi-cosim run scenarios/paper_single_link.toml --out out/h20 "
          "--set controller.sample_period=0.02", "the same with a 20 ms sample period"),
-        ("gpi-cosim run scenarios/motor_arm.toml --out out/motor_arm",
-         "a system of two FMUs (an SSP-style plant)")))
+        ("gpi-cosim run scenarios/motor_arm.toml --out out/motor_arm --no-plot",
+         "a system of two FMUs (an SSP-style plant), without response.png")))
     run.add_argument("scenario", help="scenario TOML file")
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--set", action="append", metavar="KEY=VALUE",
                      help="override a dotted scenario key, e.g. controller.sample_period=0.02")
+    run.add_argument("--no-plot", action="store_true",
+                     help="skip the figure response.png (matplotlib is then not imported); "
+                     "trace.csv, metrics.json and units.json are the same")
     run.add_argument("--strict", action="store_true", help=STRICT_HELP)
     run.set_defaults(handler=run_command)
 
@@ -107,7 +112,8 @@ def _publish(staging: Path, out: Path) -> None:
 
 
 def run_command(args: argparse.Namespace) -> int:
-    """Run one scenario and write trace.csv, metrics.json, units.json and response.png.
+    """Run one scenario and write trace.csv, metrics.json, units.json and, unless
+    ``--no-plot``, response.png.
 
     Returns
     -------
@@ -129,7 +135,8 @@ def run_command(args: argparse.Namespace) -> int:
                        for k, v in result.metrics.items()}  # strict JSON has no NaN
             (staging / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
             result.write_units(staging)  # units.json: the unit of every column and metric
-            result.plot(staging / "response.png")
+            if not args.no_plot:
+                result.plot(staging / "response.png")
             _publish(staging, out)
     except OSError as error:  # e.g. the disk filled up after the check
         raise GpiCosimError(f"--out {args.out}: cannot write the results "

@@ -5,24 +5,27 @@ adds its own and turns them into its fields of
 :class:`~gpi_cosim.batch.sweep.SweepOptions`; at most one executor's flags may be given
 (none: the default executor). Every flag is checked before anything is written.
 
-Imports: errors, folders, batch, cli.help, cli.run (its warnings), report (for --report).
+Imports: errors, folders, batch.executors and batch.isolation (the flags); batch.plan,
+batch.run, batch.store, batch.sweep in the handler; cli.help, cli.run (its warnings),
+report (for --report).
 """
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from gpi_cosim.batch.executors import DEFAULT_EXECUTOR, EXECUTORS
 from gpi_cosim.batch.isolation import check_timeout
-from gpi_cosim.batch.plan import SweepPlan, plan_sweep
-from gpi_cosim.batch.run import DEFAULT_TIMEOUT, check_plan
-from gpi_cosim.batch.store import canonical_json
-from gpi_cosim.batch.sweep import SweepOptions, run_sweep
 from gpi_cosim.cli.help import examples
 from gpi_cosim.cli.run import scenario_warnings, warn
 from gpi_cosim.errors import STRICT_HELP, GpiCosimError
 from gpi_cosim.folders import output_folder
+
+if TYPE_CHECKING:
+    from gpi_cosim.batch.plan import SweepPlan
+    from gpi_cosim.batch.sweep import SweepOptions
 
 #: Runs listed by ``--dry-run``.
 DRY_RUN_SHOWN = 10
@@ -76,6 +79,9 @@ def sweep_options(args: argparse.Namespace) -> SweepOptions:
     GpiCosimError
         One line naming the bad flag, or the flags of two executors.
     """
+    from gpi_cosim.batch.run import DEFAULT_TIMEOUT
+    from gpi_cosim.batch.sweep import SweepOptions
+
     chosen = {name: executor.chosen(args) for name, executor in EXECUTORS.items()}
     flags = [flag for given in chosen.values() for flag in given]
     if len(flags) > 1:
@@ -92,6 +98,8 @@ def sweep_options(args: argparse.Namespace) -> SweepOptions:
 
 
 def _format_values(values: dict) -> str:
+    from gpi_cosim.batch.store import canonical_json
+
     return ", ".join(f"{k} = {canonical_json(v)}" for k, v in values.items())
 
 
@@ -99,6 +107,8 @@ def _dry_run(plan: SweepPlan) -> int:
     """The count and the first runs at once (made from their levels alone), then every
     run validated in flat memory (up to :data:`~gpi_cosim.batch.plan.RUN_LIMIT` runs;
     more are refused) and checked against its FMU."""
+    from gpi_cosim.batch.run import check_plan
+
     print(f"{plan.scenario.name}: {plan.count} runs ({plan.shape})", flush=True)
     for run in plan.runs[:DRY_RUN_SHOWN]:
         print(f"  {run.run_id}  {_format_values(run.values)}")
@@ -120,6 +130,9 @@ def _confirm(plan: SweepPlan, yes: bool) -> None:
 
 def run_sweep_command(args: argparse.Namespace) -> int:
     """``gpi-cosim sweep SCENARIO``: plan, check and run the sweep; 0 when it ran."""
+    from gpi_cosim.batch.plan import plan_sweep
+    from gpi_cosim.batch.sweep import run_sweep
+
     options = sweep_options(args)
     if args.out is not None:
         output_folder(args.out)  # also refuses what check_out would (a file in the way)

@@ -5,22 +5,25 @@ objective (``--objective``, ``--worst`` or ``--quantile``), the search (``--para
 ``--max-evaluations``, ``--seed``) and the executors' own flags, as ``sweep`` has them.
 Every flag is checked before anything runs; a bad one is one line and exit status 2.
 
-Imports: errors, folders, batch (executors, tune), cli.help, cli.run, cli.sweep, sim.metrics.
+Imports: errors, folders, batch.executors (the flags), cli.help, cli.run, cli.sweep; batch.tune
+and sim in the handler.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+from typing import TYPE_CHECKING
 
 from gpi_cosim.batch.executors import EXECUTORS
-from gpi_cosim.batch.tune import TuneOptions, parse_over, parse_param, tune
 from gpi_cosim.cli.help import examples
 from gpi_cosim.cli.run import scenario_with_overrides
 from gpi_cosim.cli.sweep import sweep_options
 from gpi_cosim.errors import STRICT_HELP
 from gpi_cosim.folders import output_folder
-from gpi_cosim.sim.metrics import metric_unit
+
+if TYPE_CHECKING:
+    from gpi_cosim.batch.tune import TuneOptions
 
 
 def add_parser(commands) -> None:
@@ -65,6 +68,8 @@ def add_parser(commands) -> None:
 
 def tune_options(args: argparse.Namespace) -> TuneOptions:
     """The options the flags give, checked by :func:`gpi_cosim.batch.tune.tune`."""
+    from gpi_cosim.batch.tune import TuneOptions, parse_over, parse_param
+
     parameters = tuple(parse_param(text) for text in args.param) if args.param else None
     return TuneOptions(objective=args.objective, quantile=args.quantile,
                        max_evaluations=args.max_evaluations, seed=args.seed,
@@ -80,6 +85,8 @@ def _design(values: dict) -> str:
 def tune_command(args: argparse.Namespace) -> int:
     """``gpi-cosim tune``: tune, write the outputs, print the best design against the
     scenario's own; 0 when the best design's runs are all ok, 1 otherwise."""
+    from gpi_cosim.batch.tune import tune
+    from gpi_cosim.sim.metrics import metric_unit
     from gpi_cosim.sim.result import input_unit
 
     options = tune_options(args)

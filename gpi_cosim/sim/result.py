@@ -2,7 +2,8 @@
 
 Imports: models.base (the model's figure hooks and input quantity), fmi.units (unit
 labels), sim.units (the columns' and metrics' units), config (the Scenario type only),
-sim.verdict (the Verdict type only).
+sim.verdict (the Verdict type only). pandas (the trace's type) is the loop's import, and
+matplotlib is imported by :meth:`SimulationResult.plot` alone.
 """
 
 from __future__ import annotations
@@ -11,13 +12,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import pandas as pd
-
 from gpi_cosim.fmi.units import label_unit
 from gpi_cosim.models.base import input_quantity, response_style
 from gpi_cosim.sim.units import UNITS_FILE, metrics_units, trace_units
 
 if TYPE_CHECKING:
+    import pandas as pd
+
     from gpi_cosim.config.load import Scenario
     from gpi_cosim.sim.verdict import Verdict
 
@@ -130,13 +131,17 @@ class SimulationResult:
         Returns
         -------
         matplotlib.figure.Figure
+            On an Agg canvas (``fig.canvas``), made outside pyplot: no global state,
+            whatever backend the user has; matplotlib is imported here, on first use.
         """
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
 
         trace = self.trace
         t = trace["time"]
         style = response_style(self.scenario.controller.model, trace)
-        fig = Figure(figsize=(7.5, 8), layout="constrained")  # outside pyplot's global state
+        fig = Figure(figsize=(7.5, 8), layout="constrained")
+        FigureCanvasAgg(fig)  # PNG drawn by Agg, with no backend lookup at savefig
         axes = fig.subplots(3, 1, sharex=True)
         axes[0].plot(t, trace["output"], label=f"{style.angle} (plant)")
         axes[0].plot(t, trace["reference"], "--", label=f"{style.angle}* (reference)")

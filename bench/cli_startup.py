@@ -2,9 +2,9 @@
 
 Each command runs as a subprocess (``python -m gpi_cosim.cli``, as the console script
 does), best of ``--repeats``, on a warm cache: the plant's FMU built and the package's
-bytecode compiled before the first timing. Beside each wall time [s] it prints the
-CPU time of the same best run [s] (user + sys of the child), which a loaded machine
-inflates less. The baselines, measured in the same run:
+bytecode compiled before the first timing. Beside the best wall time [s] it prints the
+best CPU time [s] (user + sys of the child), which a loaded machine inflates less.
+The baselines, measured in the same run:
 
 - ``python -c pass``: the interpreter's own start-up;
 - the imports that ``run`` cannot avoid: ``import pandas, fmpy`` (the trace is a
@@ -36,8 +36,9 @@ GOALS = {"run": 1.0, "--help": 0.3}
 
 
 def timed(argv: list[str], env: dict, repeats: int, **kwargs) -> tuple[float, float]:
-    """The best wall time [s] of ``argv`` as a subprocess, and that run's CPU time [s]."""
-    best = (float("inf"), float("inf"))
+    """The best wall time [s] of ``argv`` as a subprocess, and its best CPU time [s] (each
+    the least of the repeats)."""
+    wall_best = cpu_best = float("inf")
     for _ in range(repeats):
         before = os.times()
         start = time.perf_counter()
@@ -46,8 +47,8 @@ def timed(argv: list[str], env: dict, repeats: int, **kwargs) -> tuple[float, fl
         after = os.times()
         cpu = (after.children_user - before.children_user
                + after.children_system - before.children_system)
-        best = min(best, (wall, cpu))
-    return best
+        wall_best, cpu_best = min(wall_best, wall), min(cpu_best, cpu)
+    return wall_best, cpu_best
 
 
 def best_time(call, repeats: int) -> float:
@@ -73,19 +74,13 @@ def in_process(scenario: Path, folder: Path, repeats: int) -> tuple[float, float
 
 
 def completion(env: dict, repeats: int) -> tuple[float, float]:
-    """``gpi-cosim sweep --<TAB>``: argcomplete answers on file descriptor 8."""
+    """``gpi-cosim sweep --<TAB>``: argcomplete answers on file descriptor 8 (the shell's
+    ``exec`` adds no process: the timed one is Python's)."""
     line = "gpi-cosim sweep --"
     shell = dict(env, _ARGCOMPLETE="1", COMP_LINE=line, COMP_POINT=str(len(line)),
                  _ARGCOMPLETE_IFS="\v")
-    with open(os.devnull, "wb") as sink:
-        os.dup2(sink.fileno(), 8)
-        os.dup2(sink.fileno(), 9)
-        try:
-            return timed([sys.executable, "-m", "gpi_cosim.cli"], shell, repeats,
-                         pass_fds=(8, 9))
-        finally:
-            os.close(8)
-            os.close(9)
+    command = 'exec "$0" -m gpi_cosim.cli 8>/dev/null 9>/dev/null'
+    return timed(["sh", "-c", command, sys.executable], shell, repeats)
 
 
 def main() -> None:

@@ -173,8 +173,9 @@ def test_an_output_folder_that_cannot_be_is_refused_before_any_work(
     sweep = write_scenario(tmp_path, paper_data(
         "single_link", simulation__stop_time=0.5,
         sweep={"grid": {"controller.sample_period": [0.001, 0.002]}}), name="sweep.toml")
-    monkeypatch.setattr("gpi_cosim.cli.sweep.run_sweep", never)
-    monkeypatch.setattr("gpi_cosim.cli.sweep.plan_sweep", never)
+    # where the sweep handler imports them from, when it runs (not at the CLI's import)
+    monkeypatch.setattr("gpi_cosim.batch.sweep.run_sweep", never)
+    monkeypatch.setattr("gpi_cosim.batch.plan.plan_sweep", never)
     argv = [a.format(scenario=scenario, file=file, sweep=sweep) for a in argv]
     before = sorted(tmp_path.iterdir())
     assert main(argv) == 2

@@ -203,7 +203,7 @@ def test_more_than_1e5_runs_need_yes_before_anything_runs(tmp_path, capsys, monk
     def never(*args, **kwargs):
         raise AssertionError("nothing may run or be validated")
 
-    monkeypatch.setattr("gpi_cosim.cli.sweep.run_sweep", never)
+    monkeypatch.setattr("gpi_cosim.batch.sweep.run_sweep", never)  # as the handler finds it
     monkeypatch.setattr(plan_module.SweepPlan, "validate", never)
     path = big_sweep_file(tmp_path)  # 216 000 runs
     assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2

@@ -12,9 +12,9 @@ The baselines, measured in the same run:
 - the bare loop: ``gpi_cosim.simulate(scenario)`` in this process, best of the repeats,
   after a first run; beside it the figure alone, ``result.plot(png)`` (Agg, savefig).
 
-Ratios: ``--help`` ÷ start-up, ``run`` ÷ the bare loop, and ``run`` minus the imports
-it cannot avoid (what gpi-cosim itself adds). The goals of issue 23 are ``run`` under
-1.0 s and ``--help`` under 0.3 s of wall time.
+Ratios: ``--help`` ÷ start-up, ``run`` ÷ the bare loop, and the CPU time of ``run``
+minus that of the imports it cannot avoid (what gpi-cosim itself adds). The goals of
+issue 23 are ``run`` under 1.0 s and ``--help`` under 0.3 s of wall time.
 
 Usage: python bench/cli_startup.py [--repeats N] [--scenario TOML]
 """
@@ -42,7 +42,8 @@ def timed(argv: list[str], env: dict, repeats: int, **kwargs) -> tuple[float, fl
     for _ in range(repeats):
         before = os.times()
         start = time.perf_counter()
-        subprocess.run(argv, env=env, check=True, stdout=subprocess.DEVNULL, **kwargs)
+        subprocess.run(argv, env=env, check=True, stdout=subprocess.DEVNULL, cwd=ROOT,
+                       **kwargs)  # cwd: `-m` puts it first on sys.path
         wall = time.perf_counter() - start
         after = os.times()
         cpu = (after.children_user - before.children_user
@@ -64,7 +65,9 @@ def best_time(call, repeats: int) -> float:
 
 def in_process(scenario: Path, folder: Path, repeats: int) -> tuple[float, float]:
     """The bare loop, ``simulate(scenario)``, and its figure, ``result.plot(png)``
-    (drawn on Agg and saved), each in this process: best wall times [s]."""
+    (drawn on Agg and saved), each in this process: best wall times [s]. The package is
+    this checkout's, as in the subprocesses."""
+    sys.path.insert(0, str(ROOT))
     import gpi_cosim
 
     loaded = gpi_cosim.load_scenario(scenario)
@@ -96,7 +99,7 @@ def main() -> None:
     python, cli = sys.executable, [sys.executable, "-m", "gpi_cosim.cli"]
     with tempfile.TemporaryDirectory(prefix="gpi-cosim-bench-") as tmp:
         run = [*cli, "run", str(args.scenario), "--out", str(Path(tmp) / "out")]
-        subprocess.run(run, env=env, check=True, capture_output=True)  # warm: FMU built
+        subprocess.run(run, env=env, check=True, capture_output=True, cwd=ROOT)  # FMU built
         rows = {
             "python -c pass": timed([python, "-c", "pass"], env, args.repeats),
             "import pandas, fmpy": timed([python, "-c", "import pandas, fmpy"], env,
@@ -115,20 +118,21 @@ def main() -> None:
         print(f"  {name:<26} {wall:7.3f}  {cpu:7.3f}")
     print(f"  {'bare loop (simulate)':<26} {loop:7.3f}")
     print(f"  {'result.plot (Agg, savefig)':<26} {figure_alone:7.3f}")
-    start = rows["python -c pass"][0]
-    help_wall = rows["gpi-cosim --help"][0]
-    print(f"--help ÷ python start-up: {help_wall / start:.2f} "
-          f"(goal {GOALS['--help']} s: {'met' if help_wall < GOALS['--help'] else 'not met'})")
+    start = rows["python -c pass"]
+    help_wall, help_cpu = rows["gpi-cosim --help"]
+    print(f"--help ÷ python start-up: {help_wall / start[0]:.2f} wall, "
+          f"{help_cpu / start[1]:.2f} cpu (goal {GOALS['--help']} s of wall: "
+          f"{'met' if help_wall < GOALS['--help'] else 'not met'})")
     for name, floor in (("gpi-cosim run --no-plot", "import pandas, fmpy"),
                         ("gpi-cosim run", "  + matplotlib.figure")):
-        wall = rows[name][0]
-        print(f"{name.removeprefix('gpi-cosim ')} ÷ bare loop: {wall / loop:.1f}; minus its "
-              f"unavoidable imports: {wall - rows[floor][0]:.3f} s "
-              f"(goal {GOALS['run']} s: {'met' if wall < GOALS['run'] else 'not met'})")
-    figure = rows["gpi-cosim run"][0] - rows["gpi-cosim run --no-plot"][0]
-    print(f"the figure in run (import matplotlib, first draw, savefig): {figure:.3f} s; "
-          f"drawn again in one process: {figure_alone:.3f} s")
-
+        wall, cpu = rows[name]
+        print(f"{name.removeprefix('gpi-cosim ')} ÷ bare loop: {wall / loop:.1f}; beyond the "
+              f"imports it cannot avoid: {cpu - rows[floor][1]:.3f} s cpu "
+              f"(goal {GOALS['run']} s of wall: {'met' if wall < GOALS['run'] else 'not met'})")
+    figure = [a - b for a, b in zip(rows["gpi-cosim run"], rows["gpi-cosim run --no-plot"],
+                                    strict=True)]
+    print(f"the figure in run (import matplotlib, first draw, savefig): {figure[0]:.3f} s "
+          f"wall, {figure[1]:.3f} s cpu; drawn again in one process: {figure_alone:.3f} s")
 
 if __name__ == "__main__":
     main()

@@ -33,6 +33,7 @@ def imported(argv: list[str], env: dict | None = None, **kwargs) -> tuple[set[st
     environment = dict(os.environ, **(env or {}))
     environment["PYTHONPATH"] = os.pathsep.join([str(ROOT), environment.get("PYTHONPATH", "")])
     command = 'exec "$0" -X importtime -m gpi_cosim.cli "$@" 8>&1 9>/dev/null'
+    kwargs.setdefault("cwd", ROOT)  # `-m` puts the working folder first on sys.path
     process = subprocess.run(["sh", "-c", command, sys.executable, *argv], env=environment,
                              capture_output=True, text=True, **kwargs)
     modules = {line.rpartition("|")[2].strip() for line in process.stderr.splitlines()
@@ -75,7 +76,7 @@ def test_help_of_every_command_imports_no_heavy_library():
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT),
                                                        os.environ.get("PYTHONPATH", "")]))
     process = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
-                             text=True, timeout=120)
+                             text=True, timeout=120, cwd=ROOT)
     assert process.returncode == 0, process.stderr[-2000:]
     assert process.stdout.splitlines()[-1] == "[]"
     modules, text = imported(["--help"])  # and through `python -m`, as the command runs

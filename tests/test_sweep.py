@@ -594,7 +594,9 @@ def test_an_error_during_a_sweep_closes_the_bar_and_removes_the_empty_store(
     assert not (tmp_path / "new").exists()  # the folders it made go too
     # an error after some runs finished keeps them, and the rerun resumes
     monkeypatch.undo()
-    real, calls = gpi_cosim.batch.executors.execute_run, []
+    import gpi_cosim.batch.run
+
+    real, calls = gpi_cosim.batch.run.execute_run, []  # the serial executor's, at run time
 
     def second_fails(*args, **kwargs):
         calls.append(1)
@@ -602,7 +604,7 @@ def test_an_error_during_a_sweep_closes_the_bar_and_removes_the_empty_store(
             raise GpiCosimError("test: stopped at the second run")
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(gpi_cosim.batch.executors, "execute_run", second_fails)
+    monkeypatch.setattr(gpi_cosim.batch.run, "execute_run", second_fails)
     assert main(["sweep", str(path), "--out", str(out), "--serial"]) == 2
     err = capsys.readouterr().err
     last = [line for line in err.replace("\r", "\n").splitlines() if line.strip()][-1]

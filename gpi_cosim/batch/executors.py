@@ -48,22 +48,26 @@ import contextlib
 import sys
 import threading
 from dataclasses import dataclass, replace
-from typing import Any, ClassVar, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
-from gpi_cosim.batch.auto import AutoSession, auto_session
 from gpi_cosim.batch.dask_cluster import check_scheduler, dask_client
-from gpi_cosim.batch.pool import (  # noqa: F401 - WorkerPool, pool_session re-exported
-    OnRow,
-    WorkerPool,
-    WorkerProcess,
-    each_request,
-    plant_session,
-    pool_session,
-    usable_cores,
-)
-from gpi_cosim.batch.run import PlantCache, RunContext, RunRequest, execute_run, failure_row
-from gpi_cosim.batch.store import Status
 from gpi_cosim.errors import GpiCosimError, one_line
+
+if TYPE_CHECKING:  # imported where used: the CLI's parser imports this module
+    from gpi_cosim.batch.auto import AutoSession
+    from gpi_cosim.batch.pool import OnRow, WorkerPool
+    from gpi_cosim.batch.run import PlantCache, RunContext, RunRequest
+
+
+def __getattr__(name: str):
+    """``pool_session``, ``plant_session`` and ``WorkerPool`` of :mod:`gpi_cosim.batch.pool`,
+    imported on first use (re-exported for the executors' callers)."""
+    if name in ("pool_session", "plant_session", "WorkerPool", "WorkerProcess",
+                "usable_cores"):
+        from gpi_cosim.batch import pool
+
+        return getattr(pool, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 #: The executor of a sweep given no executor flag.
 DEFAULT_EXECUTOR = "auto"
@@ -111,6 +115,8 @@ def capped_workers(requested: int | None, oversubscribe: bool, flag: str) -> int
 
     A capped count prints one warning line on stderr naming ``flag``.
     """
+    from gpi_cosim.batch.pool import usable_cores
+
     cores = usable_cores()
     if requested is None or requested <= cores or oversubscribe:
         return requested
@@ -170,10 +176,15 @@ class SerialExecutor:
     def session(self) -> contextlib.AbstractContextManager:
         """A :class:`~gpi_cosim.batch.run.PlantCache` kept open for every plan of the
         session (closed at its end)."""
+        from gpi_cosim.batch.pool import plant_session
+
         return plant_session()
 
     def run(self, session: PlantCache, context: RunContext, requests: list[RunRequest],
             on_row: OnRow) -> None:
+        from gpi_cosim.batch.pool import each_request
+        from gpi_cosim.batch.run import execute_run
+
         for request in each_request(requests):
             on_row(execute_run(context, request, session))
 
@@ -214,6 +225,8 @@ class ProcessesExecutor:
 
     def session(self) -> contextlib.AbstractContextManager:
         """A :class:`WorkerPool` of ``workers`` (default: usable cores) for every plan."""
+        from gpi_cosim.batch.pool import pool_session, usable_cores
+
         return pool_session(self.workers or usable_cores(), self.depth)
 
     def run(self, session: WorkerPool, context: RunContext, requests: list[RunRequest],
@@ -275,6 +288,8 @@ class AutoExecutor:
             return ProcessesExecutor.from_options(options)
         if options.scheduler is not None or options.dask_local is not None:
             return DaskExecutor.from_options(options)
+        from gpi_cosim.batch.pool import usable_cores
+
         return cls(workers=usable_cores())
 
     def expecting(self, runs: int) -> AutoExecutor:
@@ -283,6 +298,9 @@ class AutoExecutor:
         return replace(self, expected=runs)
 
     def session(self) -> contextlib.AbstractContextManager:
+        from gpi_cosim.batch.auto import auto_session
+        from gpi_cosim.batch.pool import usable_cores
+
         return auto_session(self.workers or usable_cores(), self.expected)
 
     def run(self, session: AutoSession, context: RunContext, requests: list[RunRequest],
@@ -321,6 +339,8 @@ def dask_task(context: RunContext, request: RunRequest) -> dict:
         if child is None:
             for other in [k for k in _DASK_CHILDREN if k[0] == key[0]]:
                 _DASK_CHILDREN.pop(other).kill()  # a previous sweep's child
+            from gpi_cosim.batch.pool import WorkerProcess
+
             child = _DASK_CHILDREN[key] = WorkerProcess(context)
     return child.run(request)
 
@@ -364,6 +384,8 @@ class DaskExecutor:
             options.dask_local, options.oversubscribe, "--dask-local"))
 
     def session(self) -> contextlib.AbstractContextManager:
+        from gpi_cosim.batch.pool import usable_cores
+
         return dask_client(self.scheduler, self.local_workers or usable_cores())
 
     def run(self, session, context: RunContext, requests: list[RunRequest],
@@ -390,6 +412,9 @@ class DaskExecutor:
 def _dask_failure(request: RunRequest, error: Exception) -> dict:
     """The row of a Dask task that raised: ``killed`` if its Dask worker died."""
     from distributed import KilledWorker
+
+    from gpi_cosim.batch.run import failure_row
+    from gpi_cosim.batch.store import Status
 
     if isinstance(error, KilledWorker):
         return failure_row(request, Status.KILLED, f"its Dask worker died "

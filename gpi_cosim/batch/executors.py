@@ -31,39 +31,35 @@ checks those fields (:meth:`Executor.check_options`) and is built from them
 (:meth:`Executor.from_options`). Adding an executor is one class here and one line in
 :data:`EXECUTORS`.
 
-Imports: errors, batch.dask_cluster, batch.isolation, batch.run, batch.store.
+The Dask executor lives in :mod:`gpi_cosim.batch.dask_executor`, and
+:class:`WorkerProcess` with the worker counts in :mod:`gpi_cosim.batch.worker_process`.
+
+Imports: batch.dask_cluster, batch.dask_executor, batch.run, batch.worker_process.
 """
 
 from __future__ import annotations
 
-import atexit
 import contextlib
-import os
 import queue
-import sys
 import threading
-import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol
 
-from gpi_cosim.batch.dask_cluster import check_scheduler, dask_client
-from gpi_cosim.batch.isolation import Child, Message, TimedOut
-from gpi_cosim.batch.run import (
-    WORKER_ENTRY,
-    PlantCache,
-    RunContext,
-    RunRequest,
-    execute_run,
-    failure_row,
+from gpi_cosim.batch.dask_cluster import check_scheduler  # noqa: F401 - re-exported
+from gpi_cosim.batch.dask_executor import DaskExecutor
+from gpi_cosim.batch.run import PlantCache, RunContext, RunRequest, execute_run
+from gpi_cosim.batch.worker_process import (  # noqa: F401 - re-exported
+    MAX_PROCESSES,
+    WorkerProcess,
+    capped_workers,
+    check_count,
+    check_flag_count,
+    usable_cores,
 )
-from gpi_cosim.batch.store import Status
-from gpi_cosim.errors import GpiCosimError, one_line
 
 #: The executor of a sweep given no executor flag.
 DEFAULT_EXECUTOR = "processes"
-_STARTUP_TIMEOUT = 120.0
 
 OnRow = Callable[[dict], None]
 
@@ -103,43 +99,6 @@ class Executor(Protocol):
 
     def run(self, session: Any, context: RunContext, requests: list[RunRequest],
             on_row: OnRow) -> None: ...
-
-
-def usable_cores() -> int:
-    """Cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
-
-
-def capped_workers(requested: int | None, oversubscribe: bool, flag: str) -> int | None:
-    """``requested`` workers, capped at :func:`usable_cores` unless ``oversubscribe``.
-
-    A capped count prints one warning line on stderr naming ``flag``.
-    """
-    cores = usable_cores()
-    if requested is None or requested <= cores or oversubscribe:
-        return requested
-    print(f"gpi-cosim: warning: {flag} {requested} is more than the {cores} usable cores; "
-          f"starting {cores} (add --oversubscribe to start {requested})", file=sys.stderr)
-    return cores
-
-
-#: The most worker processes one sweep may start, --oversubscribe or not.
-MAX_PROCESSES = 4096
-
-
-def _check_count(value, name: str) -> None:
-    if value is not None and (isinstance(value, bool) or not isinstance(value, int)
-                              or not 1 <= value <= MAX_PROCESSES):
-        raise GpiCosimError(f"{name} must be an integer from 1 to {MAX_PROCESSES}, got "
-                            f"{value!r}")
-
-
-def _check_flag_count(value, flag: str) -> None:
-    if value is not None and not 1 <= value <= MAX_PROCESSES:
-        raise GpiCosimError(f"{flag} must be from 1 to {MAX_PROCESSES} processes, got {value}")
 
 
 # --- serial ------------------------------------------------------------------------------
@@ -187,113 +146,6 @@ class SerialExecutor:
             plants.close()
 
 
-# --- isolated worker processes -----------------------------------------------------------
-
-class WorkerProcess:
-    """A child process that executes runs; killed and replaced on crash or timeout.
-
-    Parameters
-    ----------
-    context : RunContext
-        The child's ``init`` message.
-    """
-
-    def __init__(self, context: RunContext):
-        self.context = context
-        self.child: Child | None = None
-        self.ready = False
-        self.inflight: deque[RunRequest] = deque()
-        self.unsent: list[RunRequest] = []
-        self.head_started = 0.0
-        self.stopped = False
-
-    def stop(self) -> None:
-        """Kill the child for good: the sweep is ending, and no fresh one may start."""
-        self.stopped = True
-        self.kill()
-
-    def kill(self) -> None:
-        """Kill the child and close its pipes; the next run starts a fresh one."""
-        if self.child is not None:
-            self.child.kill()
-        self.child = None
-        self.ready = False
-
-    def close(self) -> None:
-        """Let an idle child finish (it frees its FMUs and their folders), else kill it."""
-        if self.child is not None and not self.inflight:
-            self.child.close()
-        self.kill()
-
-    def ensure_started(self) -> None:
-        """Start the child if needed and wait until it is ready.
-
-        Raises
-        ------
-        GpiCosimError
-            If three children in a row fail to start, or after :meth:`stop`.
-        """
-        for attempt in range(3):
-            if self.stopped:
-                raise GpiCosimError("the sweep is stopping")
-            if self.child is None:
-                self.child = Child(WORKER_ENTRY, self.context, what="the worker process")
-                self.child.start()
-            if self.ready:
-                return
-            outcome = self.child.receive(_STARTUP_TIMEOUT)
-            if isinstance(outcome, Message) and outcome.value[0] == "ready":
-                self.ready = True
-                return
-            self.kill()
-            if attempt == 2:
-                reason = "no answer" if isinstance(outcome, TimedOut) else \
-                    outcome.value if isinstance(outcome, Message) else outcome.reason
-                raise GpiCosimError(f"a sweep worker process failed to start ({reason})",
-                                    source=self.context.source,
-                                    fix="run with --serial to see the error")
-
-    def submit(self, request: RunRequest) -> None:
-        """Queue a run in the child (which reads it when it is done with the previous)."""
-        self.ensure_started()
-        if not self.inflight:
-            self.head_started = time.monotonic()
-        self.inflight.append(request)
-        self.child.send(request)  # False if the child is dead: collect() reports it
-
-    def collect(self) -> dict:
-        """The row of the oldest submitted run: its result, or ``failed``/``timeout``.
-
-        After a crash or a timeout the child is killed; the runs queued behind the
-        failed one stay in :attr:`unsent`, to be submitted to a fresh child.
-        """
-        request = self.inflight[0]
-        timeout = self.context.timeout
-        left = None if timeout is None else max(0.0, self.head_started + timeout -
-                                                time.monotonic())
-        outcome = self.child.receive(left)
-        self.inflight.popleft()
-        if isinstance(outcome, Message):
-            self.head_started = time.monotonic()
-            return outcome.value[1]
-        self.unsent = list(self.inflight)
-        self.inflight.clear()
-        self.kill()
-        if isinstance(outcome, TimedOut):
-            return failure_row(request, Status.TIMEOUT, f"the run took longer than "
-                               f"{timeout:g} s and its worker was killed; raise --timeout if "
-                               "it is only slow")
-        if outcome.killed:
-            return failure_row(request, Status.KILLED, f"{outcome.reason}; the sweep runs "
-                               "it again when resumed")
-        return failure_row(request, Status.FAILED, outcome.reason)
-
-    def run(self, request: RunRequest) -> dict:
-        """Execute a run in the child and return its row, or a failure row."""
-        self.submit(request)
-        return self.collect()
-
-
 def _drive(child: WorkerProcess, todo: queue.SimpleQueue, results: queue.SimpleQueue,
            stopping: threading.Event, depth: int) -> None:
     """One child's thread: keep ``depth`` runs queued in it, hand each row over."""
@@ -336,12 +188,12 @@ class ProcessesExecutor:
 
     @classmethod
     def options_from_arguments(cls, args) -> dict:
-        _check_flag_count(args.workers, "--workers")
+        check_flag_count(args.workers, "--workers")
         return {"workers": args.workers}
 
     @classmethod
     def check_options(cls, options) -> None:
-        _check_count(options.workers, "workers")
+        check_count(options.workers, "workers")
 
     @classmethod
     def from_options(cls, options) -> ProcessesExecutor:
@@ -393,113 +245,6 @@ def _stop(children: list[WorkerProcess], threads: list[threading.Thread],
         thread.join(timeout=10)
     for child in children:  # a thread may have started one while we were stopping
         child.stop()
-
-
-# --- Dask --------------------------------------------------------------------------------
-
-_DASK_CHILDREN: dict = {}
-_DASK_LOCK = threading.Lock()
-
-
-def close_dask_children() -> None:
-    """Kill this Dask worker's child processes and remove their FMUs (at the end of a
-    sweep, and when the Dask worker exits)."""
-    with _DASK_LOCK:
-        children = list(_DASK_CHILDREN.values())
-        _DASK_CHILDREN.clear()
-    for child in children:
-        child.kill()
-
-
-def dask_task(context: RunContext, request: RunRequest) -> dict:
-    """A Dask task: execute a run in this Dask worker thread's isolated child process.
-
-    ``request`` comes sealed (its scenario pickled), so that the Dask worker never
-    needs to import a user's nominal model; the child opens it.
-    """
-    key = (threading.get_ident(), context.digest)
-    with _DASK_LOCK:
-        if not _DASK_CHILDREN:  # once per worker process (and again after a close)
-            atexit.unregister(close_dask_children)
-            atexit.register(close_dask_children)
-        child = _DASK_CHILDREN.get(key)
-        if child is None:
-            for other in [k for k in _DASK_CHILDREN if k[0] == key[0]]:
-                _DASK_CHILDREN.pop(other).kill()  # a previous sweep's child
-            child = _DASK_CHILDREN[key] = WorkerProcess(context)
-    return child.run(request)
-
-
-@dataclass(frozen=True)
-class DaskExecutor:
-    """Dask tasks, each run in an isolated child of its Dask worker."""
-
-    name: ClassVar[str] = "dask"
-    scheduler: str | None = None
-    local_workers: int | None = None
-
-    @classmethod
-    def add_arguments(cls, parser) -> None:
-        parser.add_argument("--scheduler", metavar="ADDRESS",
-                            help="a Dask scheduler, e.g. tcp://HOST:8786")
-        parser.add_argument("--dask-local", type=int, metavar="N",
-                            help="start a Dask LocalCluster with N workers")
-
-    @classmethod
-    def chosen(cls, args) -> list[str]:
-        return [flag for flag, on in (("--scheduler", args.scheduler),
-                                      ("--dask-local", args.dask_local is not None)) if on]
-
-    @classmethod
-    def options_from_arguments(cls, args) -> dict:
-        _check_flag_count(args.dask_local, "--dask-local")
-        if args.scheduler is not None:
-            check_scheduler(args.scheduler, "--scheduler")
-        return {"scheduler": args.scheduler, "dask_local": args.dask_local}
-
-    @classmethod
-    def check_options(cls, options) -> None:
-        _check_count(options.dask_local, "dask_local")
-        if options.scheduler is not None:
-            check_scheduler(options.scheduler, "scheduler")
-
-    @classmethod
-    def from_options(cls, options) -> DaskExecutor:
-        return cls(scheduler=options.scheduler, local_workers=capped_workers(
-            options.dask_local, options.oversubscribe, "--dask-local"))
-
-    def session(self) -> contextlib.AbstractContextManager:
-        return dask_client(self.scheduler, self.local_workers or usable_cores())
-
-    def run(self, session, context: RunContext, requests: list[RunRequest],
-            on_row: OnRow) -> None:
-        from distributed import as_completed
-
-        sweep = context.digest[:8]
-        futures = {session.submit(dask_task, context, request.sealed(), pure=False,
-                                  key=f"gpi-cosim-run-{request.run_id}-{sweep}"):
-                   request for request in requests}
-        try:
-            for future in as_completed(futures):
-                try:
-                    row = future.result()
-                except Exception as error:  # noqa: BLE001 - e.g. a lost Dask worker
-                    row = _dask_failure(futures[future], error)
-                on_row(row)
-        finally:
-            session.cancel(list(futures))
-            with contextlib.suppress(Exception):  # best effort: free the workers' FMUs
-                session.run(close_dask_children)
-
-
-def _dask_failure(request: RunRequest, error: Exception) -> dict:
-    """The row of a Dask task that raised: ``killed`` if its Dask worker died."""
-    from distributed import KilledWorker
-
-    if isinstance(error, KilledWorker):
-        return failure_row(request, Status.KILLED, f"its Dask worker died "
-                           f"({one_line(error)}); the sweep runs it again when resumed")
-    return failure_row(request, Status.FAILED, f"the Dask task failed: {one_line(error)}")
 
 
 #: Every executor, by the name SweepOptions.executor gives; the order of the flags.

@@ -1,27 +1,52 @@
-"""The ``dask`` executor: runs as Dask tasks, each in an isolated child of its Dask worker.
+"""The ``dask`` executor: batches of runs as Dask tasks, on a cluster without a shared disk.
 
-Runs are Dask tasks (``scheduler`` address, or ``dask_local`` workers of a LocalCluster
-on 127.0.0.1). Inside each Dask worker thread the run goes to the same kind of child
-process as the ``processes`` executor's, so a crash or a hang never kills the Dask
-worker.
+Runs go to a Dask scheduler (``scheduler``), or to ``dask_local`` workers of a
+LocalCluster on 127.0.0.1, as Dask's own best practices ask:
 
-Imports: errors, batch.dask_cluster, batch.run, batch.store, batch.worker_process.
+- **Batches.** A task holds many runs, about :data:`BATCH_SECONDS` of work: the first
+  batches are sized from the plan (``stop_time / sample_period`` steps at an assumed cost
+  per step, :class:`BatchSize`), the next ones from the measured wall time of the runs
+  that came back.
+- **Bounded work in flight.** At most :data:`BATCHES_PER_THREAD` batches per worker
+  thread are submitted at a time; the next is submitted as one finishes, and runs (and
+  their scenarios) are built only then. The client's and the scheduler's memory stay
+  flat whatever the sweep's size.
+- **By content, never by path.** Every FMU of a run's plant and a user's plug-in model
+  module travel as bytes keyed by sha256 (:mod:`gpi_cosim.batch.content`): scattered
+  once, fetched once per worker and cached in its ``local_directory``. Traces come back
+  in the rows and this process writes them. A worker needs gpi-cosim and its
+  dependencies installed, and nothing else of the client's.
+- **Lost workers.** A batch whose worker dies is run again by Dask on another worker
+  (the rows of a batch reach this process only when the batch is whole, so nothing is
+  duplicated); the rows already received are journalled run by run, as always. A batch
+  Dask gives up on (``KilledWorker``) records its runs as ``killed``, which a resumed
+  sweep runs again.
+
+Inside a Dask worker each thread runs its batches in an isolated child process
+(:mod:`gpi_cosim.batch.dask_worker`), so a crash or a hang never kills the Dask worker.
+
+Imports: errors, batch.dask_cluster, batch.dask_worker, batch.content, batch.run,
+batch.store, batch.worker_process.
 """
 
 from __future__ import annotations
 
-import atexit
 import contextlib
-import threading
-from collections.abc import Callable
+import itertools
+import math
+import os
+import uuid
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from pathlib import Path
 from typing import ClassVar
 
+from gpi_cosim.batch.content import Shipment
 from gpi_cosim.batch.dask_cluster import check_scheduler, dask_client
+from gpi_cosim.batch.dask_worker import TRACE, close_dask_children, run_batch
 from gpi_cosim.batch.run import RunContext, RunRequest, failure_row
-from gpi_cosim.batch.store import Status
+from gpi_cosim.batch.store import WRITE_ERROR, Status
 from gpi_cosim.batch.worker_process import (
-    WorkerProcess,
     capped_workers,
     check_count,
     check_flag_count,
@@ -29,37 +54,140 @@ from gpi_cosim.batch.worker_process import (
 )
 from gpi_cosim.errors import one_line
 
-_DASK_CHILDREN: dict = {}
-_DASK_LOCK = threading.Lock()
+#: Seconds of work a batch should hold (Dask's advice: tasks of a second or more).
+BATCH_SECONDS = 1.0
+#: Batches in flight per Dask worker thread: one running, the next ones waiting there.
+BATCHES_PER_THREAD = 3
+#: The most runs in one batch.
+MAX_BATCH = 2000
+#: The assumed cost of a run before any has been measured: fixed [s] and per step [s].
+_RUN_COST, _STEP_COST = 5e-3, 5e-6
 
 
-def close_dask_children() -> None:
-    """Kill this Dask worker's child processes and remove their FMUs (at the end of a
-    sweep, and when the Dask worker exits)."""
-    with _DASK_LOCK:
-        children = list(_DASK_CHILDREN.values())
-        _DASK_CHILDREN.clear()
-    for child in children:
-        child.kill()
+@dataclass
+class BatchSize:
+    """How many runs make a batch of about :data:`BATCH_SECONDS`.
 
-
-def dask_task(context: RunContext, request: RunRequest) -> dict:
-    """A Dask task: execute a run in this Dask worker thread's isolated child process.
-
-    ``request`` comes sealed (its scenario pickled), so that the Dask worker never
-    needs to import a user's nominal model; the child opens it.
+    Attributes
+    ----------
+    per_run : float
+        The estimated wall time of one run [s]: from the plan, then measured.
     """
-    key = (threading.get_ident(), context.digest)
-    with _DASK_LOCK:
-        if not _DASK_CHILDREN:  # once per worker process (and again after a close)
-            atexit.unregister(close_dask_children)
-            atexit.register(close_dask_children)
-        child = _DASK_CHILDREN.get(key)
-        if child is None:
-            for other in [k for k in _DASK_CHILDREN if k[0] == key[0]]:
-                _DASK_CHILDREN.pop(other).kill()  # a previous sweep's child
-            child = _DASK_CHILDREN[key] = WorkerProcess(context)
-    return child.run(request)
+
+    per_run: float
+
+    @classmethod
+    def of(cls, scenario) -> BatchSize:
+        """The plan's estimate: a fixed cost plus ``stop_time / sample_period`` steps."""
+        steps = scenario.simulation.stop_time / scenario.controller.sample_period
+        return cls(_RUN_COST + _STEP_COST * steps)
+
+    @property
+    def runs(self) -> int:
+        """Runs in the next batch, from 1 to :data:`MAX_BATCH`."""
+        return max(1, min(MAX_BATCH, round(BATCH_SECONDS / self.per_run)))
+
+    def measured(self, rows: list[dict]) -> None:
+        """Learn from a finished batch: the mean wall time of its runs."""
+        walls = [row["_wall_time"] for row in rows if row.get("_wall_time")]
+        if walls:
+            self.per_run = max(sum(walls) / len(walls), 1e-6)
+
+
+class _Flight:
+    """The batches in flight of one sweep, and the blobs scattered for them.
+
+    Attributes
+    ----------
+    window : int
+        Batches kept in flight: :data:`BATCHES_PER_THREAD` per Dask worker thread.
+    """
+
+    def __init__(self, client, context: RunContext, size: BatchSize,
+                 feed: Iterator[RunRequest], total: int):
+        self.client, self.context, self.size, self.feed = client, context, size, feed
+        self.window = BATCHES_PER_THREAD * max(1, sum(client.nthreads().values()))
+        #: So that a small sweep still gives every batch of the window some runs.
+        self.spread = max(1, math.ceil(total / self.window))
+        self.shipment = Shipment()
+        self.scattered: dict = {}  # sha256 -> future of its bytes
+        self.batches: dict = {}  # future -> its requests
+        self.tag = f"{context.digest[:8]}-{uuid.uuid4().hex[:8]}"
+        self.count = 0
+
+    def _blobs(self, digests) -> dict:
+        for digest in digests:
+            if digest not in self.scattered:
+                self.scattered[digest] = self.client.scatter(self.shipment.blobs[digest],
+                                                             hash=False)
+        return {digest: self.scattered[digest] for digest in digests}
+
+    def submit(self, done) -> None:
+        """Submit the next batch (none when the runs are all out) and add it to ``done``."""
+        batch = list(itertools.islice(self.feed, min(self.size.runs, self.spread)))
+        if not batch:
+            return
+        fmus, modules = {}, set()
+        for request in batch:
+            files, archives = self.shipment.needs(request.scenario)
+            fmus.update(files)
+            modules.update(archives)
+        sealed = [request.sealed() for request in batch]
+        self.count += 1
+        future = self.client.submit(
+            run_batch, self.context, fmus, tuple(sorted(modules)),
+            self._blobs([*fmus.values(), *sorted(modules)]), sealed, pure=False,
+            key=f"gpi-cosim-batch-{self.tag}-{self.count}")
+        self.batches[future] = batch
+        done.add(future)
+
+    def rows(self, future) -> list[dict]:
+        """The rows of a finished batch: its runs', or ``killed``/``failed`` rows."""
+        batch = self.batches.pop(future)
+        try:
+            rows = future.result()
+        except Exception as error:  # noqa: BLE001 - e.g. a Dask worker lost too often
+            return [_dask_failure(request, error) for request in batch]
+        self.size.measured(rows)
+        return rows
+
+    def close(self) -> None:
+        """Cancel what is still in flight, release the blobs, free the workers' FMUs."""
+        with contextlib.suppress(Exception):
+            self.client.cancel([*self.batches, *self.scattered.values()])
+        with contextlib.suppress(Exception):  # best effort
+            self.client.run(close_dask_children)
+
+
+def _received(context: RunContext, row: dict) -> dict:
+    """A row from a worker, its trace (if any) written to ``traces_dir`` here."""
+    data = row.pop(TRACE, None)
+    if data is not None and context.traces_dir:
+        problem = write_trace(Path(context.traces_dir), row["run_id"], data)
+        if problem is not None:
+            row[WRITE_ERROR] = problem
+    return row
+
+
+def write_trace(folder: Path, run_id: str, data: bytes) -> str | None:
+    """Write a trace's Parquet bytes as ``folder/<run_id>.parquet`` (through a partial
+    file, renamed when whole).
+
+    Returns
+    -------
+    str or None
+        None, or why it could not be written (a full disk), its partial file removed.
+    """
+    partial = folder / f".{run_id}.{os.getpid()}.partial"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        partial.write_bytes(data)
+        os.replace(partial, folder / f"{run_id}.parquet")
+    except OSError as error:
+        with contextlib.suppress(OSError):
+            partial.unlink(missing_ok=True)
+        return f"cannot write traces/{run_id}.parquet ({error.strerror or one_line(error)})"
+    return None
 
 
 @dataclass(frozen=True)
@@ -105,23 +233,26 @@ class DaskExecutor:
 
     def run(self, session, context: RunContext, requests: list[RunRequest],
             on_row: Callable[[dict], None]) -> None:
+        """Batches of runs as Dask tasks, at most :data:`BATCHES_PER_THREAD` per worker
+        thread in flight; each row (its trace written here) goes to ``on_row``."""
         from distributed import as_completed
 
-        sweep = context.digest[:8]
-        futures = {session.submit(dask_task, context, request.sealed(), pure=False,
-                                  key=f"gpi-cosim-run-{request.run_id}-{sweep}"):
-                   request for request in requests}
+        feed = iter(requests)
+        first = next(feed, None)
+        if first is None:
+            return
+        flight = _Flight(session, context, BatchSize.of(first.scenario),
+                         itertools.chain([first], feed), len(requests))
+        done = as_completed()
         try:
-            for future in as_completed(futures):
-                try:
-                    row = future.result()
-                except Exception as error:  # noqa: BLE001 - e.g. a lost Dask worker
-                    row = _dask_failure(futures[future], error)
-                on_row(row)
+            for _ in range(flight.window):
+                flight.submit(done)
+            for future in done:
+                for row in flight.rows(future):
+                    on_row(_received(context, row))
+                flight.submit(done)
         finally:
-            session.cancel(list(futures))
-            with contextlib.suppress(Exception):  # best effort: free the workers' FMUs
-                session.run(close_dask_children)
+            flight.close()
 
 
 def _dask_failure(request: RunRequest, error: Exception) -> dict:

@@ -1,0 +1,212 @@
+"""Dask as a real cluster uses it: no shared disk, batches, bounded work in flight, lost
+workers.
+
+The cluster is a real ``dask scheduler`` and two ``dask worker`` processes
+(:mod:`dask_processes`), run as a user who cannot read the client's scenario, FMU or
+plug-in module (mode 0700 under a root-only folder): whatever a run needs travels by
+content, and the traces come back. The sweeps must give the bytes of ``--serial``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from dask_processes import dask_cluster, missing_requirement
+from paper import paper_data, write_scenario
+
+from gpi_cosim.batch import dask_executor
+from gpi_cosim.batch.content import Shipment, module_archive, sha256_hex
+from gpi_cosim.batch.plan import plan_sweep
+from gpi_cosim.batch.sweep import SweepOptions, run_sweep
+from gpi_cosim.fmi.build import fmu_path
+
+pytest.importorskip("distributed")
+SERIAL = SweepOptions(executor="serial", progress=False)
+
+USER_MODEL = """
+from dataclasses import dataclass
+
+from gpi_cosim.models import SingleLink
+
+
+@dataclass(frozen=True)
+class PrivateLink(SingleLink):
+    \"\"\"The built-in single link, as a module only the client can read.\"\"\"
+"""
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    reason = missing_requirement()
+    if reason is not None:
+        pytest.skip(reason)
+    with dask_cluster(workers=2) as running:
+        yield running
+
+
+def private_sweep(folder: Path, module: str, runs: int, stop_time: float) -> Path:
+    """A sweep whose scenario, FMU copy and plug-in model lie in a 0700 folder of root's:
+    2 controllers × ``runs // 2`` Monte Carlo mass jumps."""
+    folder.mkdir(mode=0o700)
+    (folder / "fmus").mkdir(mode=0o700)
+    shutil.copy(fmu_path("SingleLinkManipulator", 2), folder / "fmus" / "link.fmu")
+    (folder / f"{module}.py").write_text(USER_MODEL)
+    data = paper_data("single_link", simulation__stop_time=stop_time)
+    data["plant"] = {**data["plant"], "fmu": "fmus/link.fmu", "input": "T", "output": "theta",
+                     "velocity": "omega"}
+    data["plant"].pop("model", None)
+    data["controller"]["model"] = {"kind": f"{module}:PrivateLink", "m": 0.5, "l": 0.4,
+                                   "g": 9.8}
+    data["events"] = [{"time": stop_time / 2, "parameter": "m", "factor": 1.0}]
+    data["sweep"] = {"grid": {"controller.kind": ["gpi", "observer"]},
+                     "random": {"n": runs // 2, "seed": 3,
+                                "draws": {"events[0].factor": {"uniform": [0.6, 1.6]}}}}
+    return write_scenario(folder, data, "private.toml")
+
+
+def unreadable_by(cluster, path: Path) -> bool:
+    """Whether the cluster's user cannot read ``path``."""
+    probe = subprocess.run(["runuser", "-u", cluster.user, "--", "cat", str(path)],
+                           capture_output=True)
+    return probe.returncode != 0
+
+
+def journal(out: Path) -> list[dict]:
+    return [json.loads(line) for line in (out / "journal.jsonl").read_text().splitlines()]
+
+
+def traces(out: Path) -> dict[str, bytes]:
+    return {p.stem: p.read_bytes() for p in sorted((out / "traces").glob("*.parquet"))}
+
+
+def test_a_cluster_without_the_clients_files_gives_the_bytes_of_serial(tmp_path, cluster):
+    module = f"private_link_{os.getpid()}_{time.monotonic_ns()}"
+    scenario = private_sweep(tmp_path / "private", module, runs=24, stop_time=0.6)
+    for path in (scenario, tmp_path / "private" / "fmus" / "link.fmu",
+                 tmp_path / "private" / f"{module}.py"):
+        assert unreadable_by(cluster, path), path
+    plan = plan_sweep(scenario)
+    run_sweep(plan, tmp_path / "serial", SweepOptions(executor="serial", save_traces=True,
+                                                      progress=False))
+    summary = run_sweep(plan, tmp_path / "dask", SweepOptions(
+        executor="dask", scheduler=cluster.address, save_traces=True, progress=False))
+    assert summary.ran == 24 and summary.counts["failed"] == 0, \
+        [r["error"] for r in journal(tmp_path / "dask")]
+    assert (tmp_path / "dask" / "runs.parquet").read_bytes() == \
+        (tmp_path / "serial" / "runs.parquet").read_bytes()
+    assert traces(tmp_path / "dask") == traces(tmp_path / "serial")
+    assert len(traces(tmp_path / "dask")) == 24
+    # each worker keeps the FMU and the module archive once, by sha256, in its own folder
+    fmu_digest = sha256_hex((tmp_path / "private" / "fmus" / "link.fmu").read_bytes())
+    for name in ("worker-0", "worker-1"):
+        cached = sorted(p.name for p in (cluster.base / name).rglob("gpi-cosim-cache/*"))
+        assert f"{fmu_digest}.fmu" in cached, cached
+        assert len([c for c in cached if c.endswith(".zip")]) == 1, cached
+    # the client wrote the traces: nothing of a worker's went by a path of the client's
+    assert not list((cluster.base).rglob("*.parquet"))
+
+
+def test_a_lost_workers_batch_is_rerun_and_nothing_is_lost_or_duplicated(tmp_path, cluster):
+    module = f"private_link_{os.getpid()}_{time.monotonic_ns()}"
+    plan = plan_sweep(private_sweep(tmp_path / "private", module, runs=160, stop_time=0.5))
+    run_sweep(plan, tmp_path / "serial", SERIAL)
+    out = tmp_path / "dask"
+    outcome = {}
+
+    def sweep():
+        try:
+            outcome["summary"] = run_sweep(plan, out, SweepOptions(
+                executor="dask", scheduler=cluster.address, progress=False))
+        except BaseException as error:  # noqa: BLE001 - reported below
+            outcome["error"] = error
+
+    thread = threading.Thread(target=sweep)
+    thread.start()
+    from distributed import Client
+
+    with Client(cluster.address, timeout=30) as client:
+        deadline = time.monotonic() + 120
+        victim = None
+        while victim is None and time.monotonic() < deadline and thread.is_alive():
+            rows = len(journal(out)) if (out / "journal.jsonl").exists() else 0
+            info = client.scheduler_info()["workers"]
+            busy = {info[a]["name"]: keys for a, keys in client.processing().items()
+                    if keys and a in info}
+            if rows >= 10 and "worker-1" in busy:
+                victim = busy["worker-1"]
+                cluster.kill("worker-1")
+            time.sleep(0.05)
+    thread.join(timeout=600)
+    assert victim, "worker-1 never held a batch while the sweep ran"
+    assert "error" not in outcome, outcome.get("error")
+    rows = journal(out)
+    assert len(rows) == len({r["run_id"] for r in rows}) == 160  # nothing duplicated, or lost
+    assert {r["status"] for r in rows} <= {"ok", "lost", "diverged"}
+    assert (out / "runs.parquet").read_bytes() == \
+        (tmp_path / "serial" / "runs.parquet").read_bytes()
+
+
+# --- what travels, without a cluster ---------------------------------------------------
+
+def test_a_module_archive_depends_only_on_the_files(tmp_path, monkeypatch):
+    """The archive of a user's package holds its .py files and nothing of when they were
+    written; gpi-cosim's own models and installed distributions do not travel."""
+    import importlib
+    import sys
+
+    from gpi_cosim.models import SingleLink
+
+    package = tmp_path / f"pkg_{os.getpid()}_{time.monotonic_ns()}"
+    (package / "sub").mkdir(parents=True)
+    (package / "__init__.py").write_text("")
+    (package / "sub" / "__init__.py").write_text("")
+    (package / "sub" / "model.py").write_text(USER_MODEL)
+    (package / "sub" / "__pycache__").mkdir()
+    (package / "sub" / "__pycache__" / "junk.pyc").write_bytes(b"x")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    cls = importlib.import_module(f"{package.name}.sub.model").PrivateLink
+    top, first = module_archive(cls)
+    os.utime(package / "sub" / "model.py", (1, 1))
+    assert top == package.name and module_archive(cls)[1] == first
+    import io
+    import zipfile
+
+    names = zipfile.ZipFile(io.BytesIO(first)).namelist()
+    assert names == sorted(f"{package.name}/{n}" for n in
+                           ("__init__.py", "sub/__init__.py", "sub/model.py"))
+    assert module_archive(SingleLink) is None
+    assert module_archive(type(pytest.importorskip("numpy").float64(1))) is None
+    assert sys.modules[cls.__module__]
+
+
+def test_each_blob_is_read_once_per_sweep_and_keyed_by_its_sha256(tmp_path):
+    module = f"private_link_{os.getpid()}_{time.monotonic_ns()}"
+    plan = plan_sweep(private_sweep(tmp_path / "private", module, runs=8, stop_time=0.2))
+    shipment = Shipment()
+    needs = [shipment.needs(request.scenario)
+             for request in plan.pending(lambda run_id: True, lambda *a: _Request(*a))]
+    assert len(shipment.blobs) == 2  # the FMU and the module archive
+    assert all(sha256_hex(data) == digest for digest, data in shipment.blobs.items())
+    assert all(n == needs[0] for n in needs)
+
+
+class _Request:
+    def __init__(self, run_id, values, scenario):
+        self.run_id, self.values, self.scenario = run_id, values, scenario
+
+
+@pytest.mark.parametrize("per_run", [1e-5, 1e-3, 0.02, 0.4, 3.0])
+def test_a_batch_holds_about_a_second_of_runs(per_run):
+    size = dask_executor.BatchSize(per_run)
+    assert 1 <= size.runs <= dask_executor.MAX_BATCH
+    if 1 < size.runs < dask_executor.MAX_BATCH:
+        assert abs(size.runs * per_run - dask_executor.BATCH_SECONDS) <= per_run
+    size.measured([{"_wall_time": per_run * 2}] * 3 + [{"_wall_time": None}])
+    assert size.per_run == pytest.approx(per_run * 2)

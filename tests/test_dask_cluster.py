@@ -210,3 +210,111 @@ def test_a_batch_holds_about_a_second_of_runs(per_run):
         assert abs(size.runs * per_run - dask_executor.BATCH_SECONDS) <= per_run
     size.measured([{"_wall_time": per_run * 2}] * 3 + [{"_wall_time": None}])
     assert size.per_run == pytest.approx(per_run * 2)
+
+
+def test_a_system_of_built_in_components_reaches_workers_without_a_build_cache(tmp_path,
+                                                                                cluster):
+    """The workers' build cache is empty: each component FMU of a system comes by content."""
+    data = {"name": "motor_arm_R",
+            "plant": {"components": [{"name": "motor", "model": "DCMotorElectrics"},
+                                     {"name": "arm", "model": "SingleLinkManipulator"}],
+                      "connections": [{"from": "arm.omega", "to": "motor.w"},
+                                      {"from": "motor.tau", "to": "arm.T"}],
+                      "input": "motor.U", "output": "arm.theta",
+                      "parameters": {"arm.theta0": "pi"}},
+            "reference": {"initial": "pi", "final": "-pi/2", "t_start": 0.1, "t_end": 0.4},
+            "controller": {"sample_period": 2e-3, "model": {
+                "kind": "dc_motor", "J": 0.0, "R": 1.0, "k": 0.5, "L": 0.04, "m": 0.5,
+                "l": 0.4, "g": 9.8}},
+            "simulation": {"stop_time": 0.5},
+            "sweep": {"grid": {"plant.parameters.motor.R": [0.8, 1.0, 1.2, 1.5]}}}
+    from gpi_cosim import load_scenario
+
+    plan = plan_sweep(load_scenario(data))
+    run_sweep(plan, tmp_path / "serial", SERIAL)
+    run_sweep(plan, tmp_path / "dask", SweepOptions(executor="dask", scheduler=cluster.address,
+                                                    progress=False))
+    assert {r["status"] for r in journal(tmp_path / "dask")} <= {"ok", "lost"}
+    assert (tmp_path / "dask" / "runs.parquet").read_bytes() == \
+        (tmp_path / "serial" / "runs.parquet").read_bytes()
+    cached = {p.name for p in cluster.base.rglob("gpi-cosim-cache/*.fmu")}
+    for model in ("DCMotorElectrics", "SingleLinkManipulator"):
+        assert f"{sha256_hex(fmu_path(model, 2).read_bytes())}.fmu" in cached
+
+
+class _Future:
+    def __init__(self, rows):
+        self._rows = rows
+
+    def result(self):
+        return self._rows
+
+
+class _Client:
+    """Records what a sweep keeps in flight; each batch 'runs' at once, 1 ms a run."""
+
+    def __init__(self, threads: int):
+        self.threads, self.inflight, self.most, self.scattered = threads, 0, 0, 0
+        self.sizes: list[int] = []
+
+    def nthreads(self):
+        return {f"w{i}": 1 for i in range(self.threads)}
+
+    def scatter(self, data, hash=True):
+        self.scattered += 1
+        return data
+
+    def submit(self, function, context, fmus, modules, blobs, requests, pure, key):
+        assert function is dask_executor.run_batch and set(blobs) == set(fmus.values())
+        self.inflight += 1
+        self.most = max(self.most, self.inflight)
+        self.sizes.append(len(requests))
+        return _Future([{"run_id": r.run_id, "_wall_time": 1e-3} for r in requests])
+
+    def cancel(self, futures):
+        pass
+
+    def run(self, function):
+        pass
+
+
+class _Completed:
+    def __init__(self, client):
+        self.client, self.queue = client, []
+
+    def add(self, future):
+        self.queue.append(future)
+
+    def __iter__(self):
+        while self.queue:
+            self.client.inflight -= 1
+            yield self.queue.pop(0)
+
+
+@pytest.mark.parametrize("runs, threads", [(1, 1), (50, 2), (300, 3), (4000, 1)])
+def test_work_in_flight_is_bounded_whatever_the_sweeps_size(monkeypatch, runs, threads):
+    distributed = pytest.importorskip("distributed")
+    data = paper_data("single_link", simulation__stop_time=0.01)
+    data["sweep"] = {"random": {"n": runs, "seed": 1,
+                                "draws": {"controller.design.wn": {"uniform": [1.0, 3.0]}}}}
+    from gpi_cosim import load_scenario
+    from gpi_cosim.batch.run import RunContext, RunRequest
+
+    plan = plan_sweep(load_scenario(data))
+    client = _Client(threads)
+    monkeypatch.setattr(distributed, "as_completed", lambda: _Completed(client))
+    rows = []
+    context = RunContext(name="x", source="<dict>", folder=None)
+    dask_executor.DaskExecutor().run(client, context, plan.pending(lambda r: True, RunRequest),
+                                     rows.append)
+    window = dask_executor.BATCHES_PER_THREAD * threads
+    assert client.most <= window  # batches in flight, never more
+    assert sorted(r["run_id"] for r in rows) == sorted(plan.run_ids())  # each once
+    assert client.scattered == 1  # the FMU, once
+    # a small sweep still spreads over the whole window; the first batches are sized
+    # from the plan (stop_time / sample_period), the next from the measured 1 ms a run
+    assert max(client.sizes) <= max(1, -(-runs // window))
+    if runs == 4000:
+        estimate = dask_executor.BatchSize.of(plan.scenario).runs
+        assert client.sizes[:window] == [estimate] * window
+        assert client.sizes[window] == round(dask_executor.BATCH_SECONDS / 1e-3)

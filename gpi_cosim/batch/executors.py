@@ -12,13 +12,14 @@
     ``timeout`` with the reason (``killed`` if a SIGKILL or SIGTERM from outside the
     sweep ended it), and a fresh child takes its place.
 ``dask``
-    Runs are Dask tasks (``scheduler`` address, or ``dask_local`` workers of a
-    LocalCluster on 127.0.0.1). Inside each Dask worker thread the run goes to the
-    same kind of child process, so a crash or a hang never kills the Dask worker.
-    Dask workers need the same environment and, with ``save_traces``, the same
-    filesystem as this process. A LocalCluster's workers keep their files (Dask's
-    scratch space, their children's FMUs) in one temporary folder that this process
-    removes when the cluster is closed, even after a kill.
+    Batches of runs as Dask tasks (``scheduler`` address, or ``dask_local`` workers of a
+    LocalCluster on 127.0.0.1), a bounded number in flight; each Dask worker thread
+    runs them in the same kind of child process, so a crash or a hang never kills the
+    Dask worker. FMUs and a user's model module travel by content (sha256), traces come
+    back: the workers share no disk with this process
+    (:mod:`gpi_cosim.batch.dask_executor`). A LocalCluster's workers keep their files in
+    one temporary folder that this process removes when the cluster is closed, even
+    after a kill.
 
 ``workers`` and ``dask_local`` are capped at the usable cores, with one warning line on
 stderr, unless ``oversubscribe`` is set (:func:`capped_workers`).

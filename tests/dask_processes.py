@@ -124,6 +124,7 @@ def dask_cluster(workers: int = 2):
     from distributed import Client
 
     user = f"gpidask{os.getpid() % 100000}"
+    subprocess.run(["userdel", user], capture_output=True)  # left by a run killed mid-way
     subprocess.run(["useradd", "--system", "--no-create-home", "--shell",
                     "/usr/sbin/nologin", "--user-group", user], check=True,
                    capture_output=True)

@@ -4,7 +4,9 @@ For each size a fresh real cluster is started (``dask scheduler`` and two single
 ``dask worker`` processes without a nanny, the CLIs of ``distributed``, each in its own
 folder of a temporary directory), and the sweep runs from a client process of its own:
 
-- the client's peak RSS (``ru_maxrss`` of the client process) [MB], goal < 500 MB at 10⁵;
+- the client's peak RSS (``ru_maxrss`` of the client process) [MB], goal < 500 MB at 10⁵,
+  beside the peak RSS of the same sweep's ``--serial`` process (the store's share: it
+  keeps every row until it compacts runs.parquet, whatever the executor);
 - the scheduler's peak RSS (``VmHWM`` of ``/proc/PID/status``, read before it stops) [MB];
 - the sweep's wall time [s] and runs per second;
 - whether ``runs.parquet`` has the same bytes as the same sweep run with ``--serial``
@@ -134,10 +136,12 @@ def main() -> None:
             result["same_bytes"] = (folder / "dask" / "runs.parquet").read_bytes() == \
                 (folder / "serial" / "runs.parquet").read_bytes()
             result["serial_wall"] = serial["wall"]
+            result["serial_mb"] = serial["rss_mb"]
         finally:
             shutil.rmtree(folder, ignore_errors=True)
         results[runs] = result
-        print(f"{runs:>7} runs: client {result['rss_mb']:6.0f} MB, scheduler "
+        print(f"{runs:>7} runs: client {result['rss_mb']:6.0f} MB (a --serial sweep's process: "
+              f"{result['serial_mb']:.0f} MB), scheduler "
               f"{result['scheduler_mb']:6.0f} MB, dask {result['wall']:7.1f} s "
               f"({runs / result['wall']:.0f} runs/s), serial {result['serial_wall']:7.1f} s, "
               f"runs.parquet same bytes as serial: {result['same_bytes']}", flush=True)

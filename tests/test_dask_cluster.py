@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import shutil
 import subprocess
 import threading
 import time
+import zlib
 from pathlib import Path
 
 import pytest
@@ -264,8 +266,10 @@ class _Client:
         self.scattered += 1
         return data
 
-    def submit(self, function, context, fmus, modules, blobs, requests, pure, key):
+    def submit(self, function, context, fmus, modules, blobs, batch, pure, key):
         assert function is dask_executor.run_batch and set(blobs) == set(fmus.values())
+        requests = pickle.loads(zlib.decompress(batch))
+        assert all(isinstance(r.scenario, bytes) for r in requests)  # sealed
         self.inflight += 1
         self.most = max(self.most, self.inflight)
         self.sizes.append(len(requests))

@@ -16,6 +16,10 @@ LocalCluster on 127.0.0.1, as Dask's own best practices ask:
   once, fetched once per worker and cached in its ``local_directory``. Traces come back
   in the rows and this process writes them. A worker needs gpi-cosim and its
   dependencies installed, and nothing else of the client's.
+- **Small tasks on the scheduler.** A batch's sealed runs travel as one zlib-compressed
+  pickle (:func:`~gpi_cosim.batch.dask_worker.seal_batch`): the runs of a sweep differ
+  in a few values, so it is some 40 times smaller than the runs' own pickles, and the
+  scheduler, through which every task passes, holds little per task.
 - **Lost workers.** A batch whose worker dies is run again by Dask on another worker
   (the rows of a batch reach this process only when the batch is whole, so nothing is
   duplicated); the rows already received are journalled run by run, as always. A batch
@@ -43,7 +47,7 @@ from typing import ClassVar
 
 from gpi_cosim.batch.content import Shipment
 from gpi_cosim.batch.dask_cluster import check_scheduler, dask_client
-from gpi_cosim.batch.dask_worker import TRACE, close_dask_children, run_batch
+from gpi_cosim.batch.dask_worker import TRACE, close_dask_children, run_batch, seal_batch
 from gpi_cosim.batch.run import RunContext, RunRequest, failure_row
 from gpi_cosim.batch.store import WRITE_ERROR, Status
 from gpi_cosim.batch.worker_process import (
@@ -132,11 +136,10 @@ class _Flight:
             files, archives = self.shipment.needs(request.scenario)
             fmus.update(files)
             modules.update(archives)
-        sealed = [request.sealed() for request in batch]
         self.count += 1
         future = self.client.submit(
             run_batch, self.context, fmus, tuple(sorted(modules)),
-            self._blobs([*fmus.values(), *sorted(modules)]), sealed, pure=False,
+            self._blobs([*fmus.values(), *sorted(modules)]), seal_batch(batch), pure=False,
             key=f"gpi-cosim-batch-{self.tag}-{self.count}")
         self.batches[future] = batch
         done.add(future)

@@ -15,9 +15,11 @@ Imports: batch.content, batch.run, batch.worker_process.
 from __future__ import annotations
 
 import atexit
+import pickle
 import sys
 import tempfile
 import threading
+import zlib
 from collections import deque
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -95,8 +97,15 @@ def _execute(child: WorkerProcess, requests: list[RunRequest]) -> list[dict]:
     return rows
 
 
+def seal_batch(requests: list[RunRequest]) -> bytes:
+    """A batch's requests, sealed (:meth:`~gpi_cosim.batch.run.RunRequest.sealed`),
+    pickled together and compressed (zlib level 1): what a task carries."""
+    sealed = [request.sealed() for request in requests]
+    return zlib.compress(pickle.dumps(sealed, pickle.HIGHEST_PROTOCOL), 1)
+
+
 def run_batch(context: RunContext, fmus: dict[str, str], modules: tuple[str, ...],
-              blobs: dict[str, bytes], requests: list[RunRequest]) -> list[dict]:
+              blobs: dict[str, bytes], batch: bytes) -> list[dict]:
     """A Dask task: run a batch of sealed runs in this worker thread's isolated child.
 
     Parameters
@@ -109,14 +118,16 @@ def run_batch(context: RunContext, fmus: dict[str, str], modules: tuple[str, ...
         sha256 of the module archives the batch needs.
     blobs : dict of str to bytes
         sha256 -> bytes (Dask futures of the client's scatter, resolved here).
-    requests : list of RunRequest
-        Sealed.
+    batch : bytes
+        The batch's requests (:func:`seal_batch`): unpickled here, their scenarios
+        sealed still (the child opens them).
 
     Returns
     -------
     list of dict
         One row per request, a trace's bytes under :data:`TRACE`.
     """
+    requests = pickle.loads(zlib.decompress(batch))
     folder = cache_folder()
     files = {key: str(store_blob(folder, digest, blobs[digest], ".fmu"))
              for key, digest in fmus.items()}

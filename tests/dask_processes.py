@@ -124,7 +124,7 @@ def dask_cluster(workers: int = 2):
     from distributed import Client
 
     user = f"gpidask{os.getpid() % 100000}"
-    subprocess.run(["userdel", user], capture_output=True)  # left by a run killed mid-way
+    _remove_user(user)  # left by a run killed mid-way
     subprocess.run(["useradd", "--system", "--no-create-home", "--shell",
                     "/usr/sbin/nologin", "--user-group", user], check=True,
                    capture_output=True)
@@ -147,5 +147,17 @@ def dask_cluster(workers: int = 2):
         yield cluster
     finally:
         cluster.close()
-        subprocess.run(["userdel", user], capture_output=True)
+        _remove_user(user)
         shutil.rmtree(base, ignore_errors=True)
+
+
+def _remove_user(user: str) -> None:
+    """``userdel``, again until the user's last process (a killed worker's child) is gone."""
+    deadline = time.monotonic() + 30
+    while subprocess.run(["userdel", user], capture_output=True).returncode == 8 and \
+            time.monotonic() < deadline:  # 8: the user is logged in / has processes
+        for pid in subprocess.run(["pgrep", "-u", user], capture_output=True,
+                                  text=True).stdout.split():
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(int(pid), signal.SIGKILL)
+        time.sleep(0.2)

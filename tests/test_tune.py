@@ -170,7 +170,7 @@ def test_a_tune_cut_inside_a_design_resumes_to_the_same_bytes(tmp_path, monkeypa
 
     scenario = _scenario(tmp_path, KNOWN)
     whole = tune(scenario, tmp_path / "whole", _known_options(5))
-    real, calls = gpi_cosim.batch.executors.execute_run, []
+    real, calls = gpi_cosim.batch.run.execute_run, []
 
     def stops(*args, **kwargs):
         calls.append(1)
@@ -178,7 +178,7 @@ def test_a_tune_cut_inside_a_design_resumes_to_the_same_bytes(tmp_path, monkeypa
             raise KeyboardInterrupt
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(gpi_cosim.batch.executors, "execute_run", stops)
+    monkeypatch.setattr(gpi_cosim.batch.run, "execute_run", stops)  # imported where used
     with pytest.raises(KeyboardInterrupt):
         tune(scenario, tmp_path / "cut", _known_options(5))
     monkeypatch.undo()

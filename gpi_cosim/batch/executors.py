@@ -43,15 +43,12 @@ Imports: errors, batch.auto, batch.dask_cluster, batch.pool, batch.run, batch.st
 
 from __future__ import annotations
 
-import atexit
 import contextlib
-import sys
-import threading
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
-from gpi_cosim.batch.dask_cluster import check_scheduler, dask_client
-from gpi_cosim.errors import GpiCosimError, one_line
+from gpi_cosim.batch.counts import capped_workers, check_count, check_flag_count, usable_cores
+from gpi_cosim.batch.dask_executor import DaskExecutor
 
 if TYPE_CHECKING:  # imported where used: the CLI's parser imports this module
     from gpi_cosim.batch.auto import AutoSession
@@ -62,8 +59,7 @@ if TYPE_CHECKING:  # imported where used: the CLI's parser imports this module
 def __getattr__(name: str):
     """``pool_session``, ``plant_session`` and ``WorkerPool`` of :mod:`gpi_cosim.batch.pool`,
     imported on first use (re-exported for the executors' callers)."""
-    if name in ("pool_session", "plant_session", "WorkerPool", "WorkerProcess",
-                "usable_cores"):
+    if name in ("pool_session", "plant_session", "WorkerPool", "WorkerProcess"):
         from gpi_cosim.batch import pool
 
         return getattr(pool, name)
@@ -108,37 +104,6 @@ class Executor(Protocol):
 
     def run(self, session: Any, context: RunContext, requests: list[RunRequest],
             on_row: OnRow) -> None: ...
-
-
-def capped_workers(requested: int | None, oversubscribe: bool, flag: str) -> int | None:
-    """``requested`` workers, capped at :func:`usable_cores` unless ``oversubscribe``.
-
-    A capped count prints one warning line on stderr naming ``flag``.
-    """
-    from gpi_cosim.batch.pool import usable_cores
-
-    cores = usable_cores()
-    if requested is None or requested <= cores or oversubscribe:
-        return requested
-    print(f"gpi-cosim: warning: {flag} {requested} is more than the {cores} usable cores; "
-          f"starting {cores} (add --oversubscribe to start {requested})", file=sys.stderr)
-    return cores
-
-
-#: The most worker processes one sweep may start, --oversubscribe or not.
-MAX_PROCESSES = 4096
-
-
-def _check_count(value, name: str) -> None:
-    if value is not None and (isinstance(value, bool) or not isinstance(value, int)
-                              or not 1 <= value <= MAX_PROCESSES):
-        raise GpiCosimError(f"{name} must be an integer from 1 to {MAX_PROCESSES}, got "
-                            f"{value!r}")
-
-
-def _check_flag_count(value, flag: str) -> None:
-    if value is not None and not 1 <= value <= MAX_PROCESSES:
-        raise GpiCosimError(f"{flag} must be from 1 to {MAX_PROCESSES} processes, got {value}")
 
 
 # --- serial ------------------------------------------------------------------------------
@@ -211,12 +176,12 @@ class ProcessesExecutor:
 
     @classmethod
     def options_from_arguments(cls, args) -> dict:
-        _check_flag_count(args.workers, "--workers")
+        check_flag_count(args.workers, "--workers")
         return {"workers": args.workers}
 
     @classmethod
     def check_options(cls, options) -> None:
-        _check_count(options.workers, "workers")
+        check_count(options.workers, "workers")
 
     @classmethod
     def from_options(cls, options) -> ProcessesExecutor:
@@ -225,7 +190,7 @@ class ProcessesExecutor:
 
     def session(self) -> contextlib.AbstractContextManager:
         """A :class:`WorkerPool` of ``workers`` (default: usable cores) for every plan."""
-        from gpi_cosim.batch.pool import pool_session, usable_cores
+        from gpi_cosim.batch.pool import pool_session
 
         return pool_session(self.workers or usable_cores(), self.depth)
 
@@ -288,8 +253,6 @@ class AutoExecutor:
             return ProcessesExecutor.from_options(options)
         if options.scheduler is not None or options.dask_local is not None:
             return DaskExecutor.from_options(options)
-        from gpi_cosim.batch.pool import usable_cores
-
         return cls(workers=usable_cores())
 
     def expecting(self, runs: int) -> AutoExecutor:
@@ -299,127 +262,11 @@ class AutoExecutor:
 
     def session(self) -> contextlib.AbstractContextManager:
         from gpi_cosim.batch.auto import auto_session
-        from gpi_cosim.batch.pool import usable_cores
-
         return auto_session(self.workers or usable_cores(), self.expected)
 
     def run(self, session: AutoSession, context: RunContext, requests: list[RunRequest],
             on_row: OnRow) -> None:
         session.run(context, requests, on_row)
-
-
-# --- Dask --------------------------------------------------------------------------------
-
-_DASK_CHILDREN: dict = {}
-_DASK_LOCK = threading.Lock()
-
-
-def close_dask_children() -> None:
-    """Kill this Dask worker's child processes and remove their FMUs (at the end of a
-    sweep, and when the Dask worker exits)."""
-    with _DASK_LOCK:
-        children = list(_DASK_CHILDREN.values())
-        _DASK_CHILDREN.clear()
-    for child in children:
-        child.kill()
-
-
-def dask_task(context: RunContext, request: RunRequest) -> dict:
-    """A Dask task: execute a run in this Dask worker thread's isolated child process.
-
-    ``request`` comes sealed (its scenario pickled), so that the Dask worker never
-    needs to import a user's nominal model; the child opens it.
-    """
-    key = (threading.get_ident(), context.digest)
-    with _DASK_LOCK:
-        if not _DASK_CHILDREN:  # once per worker process (and again after a close)
-            atexit.unregister(close_dask_children)
-            atexit.register(close_dask_children)
-        child = _DASK_CHILDREN.get(key)
-        if child is None:
-            for other in [k for k in _DASK_CHILDREN if k[0] == key[0]]:
-                _DASK_CHILDREN.pop(other).kill()  # a previous sweep's child
-            from gpi_cosim.batch.pool import WorkerProcess
-
-            child = _DASK_CHILDREN[key] = WorkerProcess(context)
-    return child.run(request)
-
-
-@dataclass(frozen=True)
-class DaskExecutor:
-    """Dask tasks, each run in an isolated child of its Dask worker."""
-
-    name: ClassVar[str] = "dask"
-    scheduler: str | None = None
-    local_workers: int | None = None
-
-    @classmethod
-    def add_arguments(cls, parser) -> None:
-        parser.add_argument("--scheduler", metavar="ADDRESS",
-                            help="a Dask scheduler, e.g. tcp://HOST:8786")
-        parser.add_argument("--dask-local", type=int, metavar="N",
-                            help="start a Dask LocalCluster with N workers")
-
-    @classmethod
-    def chosen(cls, args) -> list[str]:
-        return [flag for flag, on in (("--scheduler", args.scheduler),
-                                      ("--dask-local", args.dask_local is not None)) if on]
-
-    @classmethod
-    def options_from_arguments(cls, args) -> dict:
-        _check_flag_count(args.dask_local, "--dask-local")
-        if args.scheduler is not None:
-            check_scheduler(args.scheduler, "--scheduler")
-        return {"scheduler": args.scheduler, "dask_local": args.dask_local}
-
-    @classmethod
-    def check_options(cls, options) -> None:
-        _check_count(options.dask_local, "dask_local")
-        if options.scheduler is not None:
-            check_scheduler(options.scheduler, "scheduler")
-
-    @classmethod
-    def from_options(cls, options) -> DaskExecutor:
-        return cls(scheduler=options.scheduler, local_workers=capped_workers(
-            options.dask_local, options.oversubscribe, "--dask-local"))
-
-    def session(self) -> contextlib.AbstractContextManager:
-        from gpi_cosim.batch.pool import usable_cores
-
-        return dask_client(self.scheduler, self.local_workers or usable_cores())
-
-    def run(self, session, context: RunContext, requests: list[RunRequest],
-            on_row: OnRow) -> None:
-        from distributed import as_completed
-
-        sweep = context.digest[:8]
-        futures = {session.submit(dask_task, context, request.sealed(), pure=False,
-                                  key=f"gpi-cosim-run-{request.run_id}-{sweep}"):
-                   request for request in requests}
-        try:
-            for future in as_completed(futures):
-                try:
-                    row = future.result()
-                except Exception as error:  # noqa: BLE001 - e.g. a lost Dask worker
-                    row = _dask_failure(futures[future], error)
-                on_row(row)
-        finally:
-            session.cancel(list(futures))
-            with contextlib.suppress(Exception):  # best effort: free the workers' FMUs
-                session.run(close_dask_children)
-
-
-def _dask_failure(request: RunRequest, error: Exception) -> dict:
-    """The row of a Dask task that raised: ``killed`` if its Dask worker died."""
-    from distributed import KilledWorker
-
-    from gpi_cosim.batch.run import failure_row
-    from gpi_cosim.batch.store import Status
-
-    if isinstance(error, KilledWorker):
-        return failure_row(request, Status.KILLED, f"its Dask worker died "
-                           f"({one_line(error)}); the sweep runs it again when resumed")
-    return failure_row(request, Status.FAILED, f"the Dask task failed: {one_line(error)}")
 
 
 #: Every executor, by the name SweepOptions.executor gives; the order of the flags.

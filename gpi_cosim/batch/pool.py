@@ -16,13 +16,13 @@ Imports: errors, batch.isolation, batch.run, batch.store.
 from __future__ import annotations
 
 import contextlib
-import os
 import queue
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
 
+from gpi_cosim.batch.counts import usable_cores  # noqa: F401 - re-exported
 from gpi_cosim.batch.isolation import Child, Message, TimedOut
 from gpi_cosim.batch.run import WORKER_ENTRY, PlantCache, RunContext, RunRequest, failure_row
 from gpi_cosim.batch.store import Status
@@ -31,14 +31,6 @@ from gpi_cosim.errors import GpiCosimError
 _STARTUP_TIMEOUT = 120.0
 
 OnRow = Callable[[dict], None]
-
-
-def usable_cores() -> int:
-    """Cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 @contextlib.contextmanager
@@ -71,10 +63,15 @@ class WorkerProcess:
     ----------
     context : RunContext
         The child's ``init`` message.
+    entry : str
+        The child's program (a :class:`~gpi_cosim.batch.isolation.Child` entry):
+        :data:`~gpi_cosim.batch.run.WORKER_ENTRY` unless the host needs its own (a Dask
+        worker's, :mod:`gpi_cosim.batch.dask_worker`).
     """
 
-    def __init__(self, context: RunContext):
+    def __init__(self, context: RunContext, entry: str = WORKER_ENTRY):
         self.context = context
+        self.entry = entry
         self.child: Child | None = None
         self.ready = False
         self.inflight: deque[RunRequest] = deque()
@@ -121,7 +118,7 @@ class WorkerProcess:
             if self.stopped:
                 raise GpiCosimError("the sweep is stopping")
             if self.child is None:
-                self.child = Child(WORKER_ENTRY, self.context, what="the worker process")
+                self.child = Child(self.entry, self.context, what="the worker process")
                 self.child.start()
                 self.sent = self.context
             if self.ready:

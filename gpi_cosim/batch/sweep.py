@@ -47,16 +47,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from gpi_cosim.batch.executors import (  # noqa: F401 - re-exported
-    DEFAULT_EXECUTOR,
-    EXECUTORS,
-    Executor,
-    WorkerProcess,
-    check_scheduler,
-    usable_cores,
-)
+from gpi_cosim.batch.counts import usable_cores  # noqa: F401 - re-exported
+from gpi_cosim.batch.dask_cluster import check_scheduler  # noqa: F401 - re-exported
+from gpi_cosim.batch.executors import DEFAULT_EXECUTOR, EXECUTORS, Executor  # noqa: F401
 from gpi_cosim.batch.isolation import MAX_TIMEOUT, check_timeout  # noqa: F401 - re-exported
 from gpi_cosim.batch.plan import Run, SweepPlan, plan_sweep, run_id, scenario_for  # noqa: F401
+from gpi_cosim.batch.pool import WorkerProcess  # noqa: F401 - re-exported
 from gpi_cosim.batch.run import (  # noqa: F401 - re-exported
     DEFAULT_TIMEOUT,
     PlantCache,

@@ -40,12 +40,18 @@ def missing_requirement() -> str | None:
     return None
 
 
-def _hidden_top() -> Path | None:
-    """The folder under /root that holds the interpreter, if the interpreter is there."""
-    prefix = Path(sys.prefix).resolve()
-    if prefix.parts[:2] != ("/", "root"):
-        return None
-    return Path("/root") / prefix.parts[2]
+def _hidden_tops() -> list[Path]:
+    """The folders under /root that hold the interpreter: its environment (a virtualenv's
+    prefix) and the interpreter itself (a virtualenv's python links to pyenv's, which CI
+    and this machine keep under /root)."""
+    tops = []
+    for place in (sys.prefix, sys.base_prefix, sys.executable):
+        path = Path(place).resolve()
+        if path.parts[:2] == ("/", "root") and len(path.parts) > 2:
+            top = Path("/root") / path.parts[2]
+            if top not in tops:
+                tops.append(top)
+    return tops
 
 
 @dataclass
@@ -69,13 +75,18 @@ class Cluster:
         run = ["runuser", "-u", self.user, "--", "env", "-i",
                *(f"{k}={v}" for k, v in env.items()), sys.executable, "-m", "dask",
                *arguments]
-        top = _hidden_top()
-        if top is None:
+        tops = _hidden_tops()
+        if not tops:
             return run
-        stash = self.base / ".interpreter"
-        stash.mkdir(exist_ok=True)
-        script = (f"mount --bind {top} {stash} && mount -t tmpfs -o mode=755 tmpfs /root && "
-                  f"mkdir {top} && mount --bind {stash} {top} && exec \"$@\"")
+        stashes = [self.base / f".interpreter{i}" for i in range(len(tops))]
+        for stash in stashes:
+            stash.mkdir(exist_ok=True)
+        keep = " && ".join(f"mount --bind {top} {stash}" for top, stash in zip(tops, stashes,
+                                                                               strict=True))
+        back = " && ".join(f"mkdir {top} && mount --bind {stash} {top}"
+                           for top, stash in zip(tops, stashes, strict=True))
+        script = (f"{keep} && mount -t tmpfs -o mode=755 tmpfs /root && {back} && "
+                  "exec \"$@\"")
         return ["unshare", "-m", "--propagation", "private", "sh", "-c", script, "sh", *run]
 
     def start(self, name: str, arguments: list[str]) -> subprocess.Popen:

@@ -38,7 +38,6 @@ from __future__ import annotations
 import contextlib
 import itertools
 import math
-import os
 import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -166,35 +165,16 @@ class _Flight:
 def _received(context: RunContext, row: dict) -> dict:
     """A row from a worker, its trace (if any) written to ``traces_dir`` here."""
     from gpi_cosim.batch.dask_worker import TRACE
+    from gpi_cosim.batch.run import write_trace
     from gpi_cosim.batch.store import WRITE_ERROR
 
     data = row.pop(TRACE, None)
     if data is not None and context.traces_dir:
-        problem = write_trace(Path(context.traces_dir), row["run_id"], data)
+        problem = write_trace(Path(context.traces_dir), row["run_id"],
+                              lambda partial: partial.write_bytes(data))
         if problem is not None:
             row[WRITE_ERROR] = problem
     return row
-
-
-def write_trace(folder: Path, run_id: str, data: bytes) -> str | None:
-    """Write a trace's Parquet bytes as ``folder/<run_id>.parquet`` (through a partial
-    file, renamed when whole).
-
-    Returns
-    -------
-    str or None
-        None, or why it could not be written (a full disk), its partial file removed.
-    """
-    partial = folder / f".{run_id}.{os.getpid()}.partial"
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        partial.write_bytes(data)
-        os.replace(partial, folder / f"{run_id}.parquet")
-    except OSError as error:
-        with contextlib.suppress(OSError):
-            partial.unlink(missing_ok=True)
-        return f"cannot write traces/{run_id}.parquet ({error.strerror or one_line(error)})"
-    return None
 
 
 @dataclass(frozen=True)

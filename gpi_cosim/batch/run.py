@@ -237,9 +237,9 @@ def check_plan(plan: SweepPlan, plants: PlantCache | None = None) -> list[Path]:
     return sorted(files)
 
 
-def _save_trace(context: RunContext, run_id: str, result) -> str | None:
-    """Write ``result``'s trace as ``traces/<run_id>.parquet``, its units as field metadata
-    (through a partial file, renamed when whole).
+def write_trace(folder: Path, run_id: str, write) -> str | None:
+    """Write a run's trace as ``folder/<run_id>.parquet``: ``write(path)`` writes it to a
+    partial file, renamed when whole.
 
     Returns
     -------
@@ -248,19 +248,24 @@ def _save_trace(context: RunContext, run_id: str, result) -> str | None:
         removed: the run is then not stored (:meth:`ResultStore.append` stops the sweep),
         so a resumed sweep runs it again and writes its trace.
     """
-    import pyarrow.parquet as pq
-
-    folder = Path(context.traces_dir)
     partial = folder / f".{run_id}.{os.getpid()}.partial"
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        pq.write_table(result.to_arrow(), partial)
+        write(partial)
         os.replace(partial, folder / f"{run_id}.parquet")
     except OSError as error:
         with contextlib.suppress(OSError):
             partial.unlink(missing_ok=True)
         return f"cannot write traces/{run_id}.parquet ({error.strerror or one_line(error)})"
     return None
+
+
+def _save_trace(context: RunContext, run_id: str, result) -> str | None:
+    """:func:`write_trace` of ``result``'s trace, its units as field metadata."""
+    import pyarrow.parquet as pq
+
+    return write_trace(Path(context.traces_dir), run_id,
+                       lambda partial: pq.write_table(result.to_arrow(), partial))
 
 
 def execute_run(context: RunContext, request: RunRequest, plants: PlantCache) -> dict:

@@ -106,9 +106,6 @@ class Channel:
     def __init__(self, read_fd: int, write_fd: int):
         self.read_fd = read_fd
         self.write_fd = write_fd
-        # A pool's driver thread and the main thread (stopping the sweep) may close one
-        # child's pipes at once: each descriptor is closed once, under this lock.
-        self._closing = threading.Lock()
 
     def send(self, message: Any) -> None:
         """Write one message (blocks while the pipe is full)."""
@@ -143,18 +140,16 @@ class Channel:
 
     def close_write(self) -> None:
         """Close the writing end: the other side reads end of file."""
-        with self._closing:
-            fd, self.write_fd = self.write_fd, -1
-        if fd >= 0:
-            os.close(fd)
+        if self.write_fd >= 0:
+            os.close(self.write_fd)
+            self.write_fd = -1
 
     def close(self) -> None:
         """Close both ends (each once: a file descriptor number is soon reused)."""
         self.close_write()
-        with self._closing:
-            fd, self.read_fd = self.read_fd, -1
-        if fd >= 0:
-            os.close(fd)
+        if self.read_fd >= 0:
+            os.close(self.read_fd)
+            self.read_fd = -1
 
 
 def check_timeout(timeout: float | None, flag: str = "--timeout") -> None:
@@ -335,9 +330,9 @@ class Child:
                 self._killed = True
                 self.process.kill()
             self.process.wait()
-        channel, self.channel = self.channel, None  # another thread may be closing it too
-        if channel is not None:
-            channel.close()
+        if self.channel is not None:
+            self.channel.close()
+            self.channel = None
         self._remove_temp_folder()
 
     def _remove_temp_folder(self) -> None:
@@ -351,10 +346,9 @@ class Child:
 
         The child's entry reads None (end of its input) and returns.
         """
-        channel = self.channel
-        if self.alive and channel is not None:
+        if self.alive and self.channel is not None:
             try:
-                channel.close_write()
+                self.channel.close_write()
                 self.process.wait(timeout=grace)
             except (OSError, subprocess.TimeoutExpired):
                 pass

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 from dask_processes import dask_cluster, missing_requirement
+from motor_arm import motor_arm_sweep
 from paper import paper_data, write_scenario
 
 from gpi_cosim.batch import dask_executor, dask_worker
@@ -179,19 +180,7 @@ def test_a_batch_holds_about_a_second_of_runs(per_run):
 def test_a_system_of_built_in_components_reaches_workers_without_a_build_cache(tmp_path,
                                                                                 cluster):
     """The workers' build cache is empty: each component FMU of a system comes by content."""
-    data = {"name": "motor_arm_R",
-            "plant": {"components": [{"name": "motor", "model": "DCMotorElectrics"},
-                                     {"name": "arm", "model": "SingleLinkManipulator"}],
-                      "connections": [{"from": "arm.omega", "to": "motor.w"},
-                                      {"from": "motor.tau", "to": "arm.T"}],
-                      "input": "motor.U", "output": "arm.theta",
-                      "parameters": {"arm.theta0": "pi"}},
-            "reference": {"initial": "pi", "final": "-pi/2", "t_start": 0.1, "t_end": 0.4},
-            "controller": {"sample_period": 2e-3, "model": {
-                "kind": "dc_motor", "J": 0.0, "R": 1.0, "k": 0.5, "L": 0.04, "m": 0.5,
-                "l": 0.4, "g": 9.8}},
-            "simulation": {"stop_time": 0.5},
-            "sweep": {"grid": {"plant.parameters.motor.R": [0.8, 1.0, 1.2, 1.5]}}}
+    data = motor_arm_sweep(0.1, 0.4, 0.5)
     from gpi_cosim import load_scenario
 
     plan = plan_sweep(load_scenario(data))

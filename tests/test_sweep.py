@@ -21,6 +21,7 @@ from pathlib import Path
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from motor_arm import motor_arm_sweep
 from paper import SCENARIOS, paper_data, write_scenario
 from third_party_fmus import built
 
@@ -692,19 +693,7 @@ def test_a_sweep_over_a_components_parameter_is_identical_in_processes_and_dask(
         tmp_path, dask_cluster):
     """The motor + arm system by voltage, its armature resistance swept: one system plant
     per worker, reset between runs; the manifest names both component FMUs."""
-    data = {"name": "motor_arm_R",
-            "plant": {"components": [{"name": "motor", "model": "DCMotorElectrics"},
-                                     {"name": "arm", "model": "SingleLinkManipulator"}],
-                      "connections": [{"from": "arm.omega", "to": "motor.w"},
-                                      {"from": "motor.tau", "to": "arm.T"}],
-                      "input": "motor.U", "output": "arm.theta",
-                      "parameters": {"arm.theta0": "pi"}},
-            "reference": {"initial": "pi", "final": "-pi/2", "t_start": 0.2, "t_end": 1.0},
-            "controller": {"sample_period": 2e-3, "model": {
-                "kind": "dc_motor", "J": 0.0, "R": 1.0, "k": 0.5, "L": 0.04, "m": 0.5,
-                "l": 0.4, "g": 9.8}},
-            "simulation": {"stop_time": 1.5},
-            "sweep": {"grid": {"plant.parameters.motor.R": [0.8, 1.0, 1.2, 1.5]}}}
+    data = motor_arm_sweep(0.2, 1.0, 1.5)
     plan = plan_sweep(load_scenario(data))
     run_sweep(plan, tmp_path / "processes",
               SweepOptions(executor="processes", workers=2, progress=False))

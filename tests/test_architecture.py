@@ -46,6 +46,9 @@ LAYERS = {
                "control", "perturbations"},
     "export": {"errors", "folders", "config", "sim", "fmi", "models", "control", "trajectory",
                "perturbations", "codegen"},
+    # beside sim: reads plants and controllers (identify, analyze); nothing below imports it
+    "analysis": {"errors", "fmi", "system", "config", "config.reader", "sim", "models",
+                 "control", "trajectory", "codegen"},
     "cli": None,  # the top: may import anything
 }
 MAX_MODULE_LINES = 600

@@ -348,6 +348,32 @@ class _ModelExchange:
                     return 0
         return step
 
+    # --- the right-hand side, for linearization -------------------------------------------
+    def states(self, count: int) -> list[float]:
+        """The ``count`` continuous states, in the FMU's order and units."""
+        buffer = (ctypes.c_double * max(count, 1))()
+        self.call("getting the continuous states", self.fmu.getContinuousStates, buffer, count)
+        return list(buffer[:count])
+
+    def set_states(self, values: list[float]) -> None:
+        """Set the continuous states (continuous-time mode)."""
+        buffer = (ctypes.c_double * max(len(values), 1))(*values)
+        self.call("setting the continuous states", self.fmu.setContinuousStates, buffer,
+                  len(values))
+
+    def derivatives(self, count: int) -> list[float]:
+        """The ``count`` state derivatives at the current states and inputs."""
+        buffer = (ctypes.c_double * max(count, 1))()
+        self.call("getting the state derivatives", getattr(self.fmu, self.derivatives_method),
+                  buffer, count)
+        return list(buffer[:count])
+
+    def directional_derivative(self, unknowns: list[int], knowns: list[int],
+                               seed: list[float]) -> list[float]:
+        """``Σ_j ∂unknown_i/∂known_j · seed_j`` for each unknown, from the FMU itself."""
+        return self.call("getting a directional derivative", self.fmu.getDirectionalDerivative,
+                         unknowns, knowns, seed)
+
     def set_tunable(self, references, values):
         self.call("enterEventMode", self.fmu.enterEventMode)
         self.set_values(references, values)

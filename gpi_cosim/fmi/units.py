@@ -72,11 +72,13 @@ QUANTITIES: dict[str, tuple[dict[str, int], ...]] = {
     "torque": ({"kg": 1, "m": 2, "s": -2},),
     "voltage": ({"kg": 1, "m": 2, "s": -3, "A": -1},),
     "force": ({"kg": 1, "m": 1, "s": -2},),
+    "position": ({"m": 1},),
 }
 
 #: The SI unit of each quantity, for messages.
 SI_UNIT = {"angle": "rad", "angular velocity": "rad/s", "angular acceleration": "rad/s2",
-           "angular jerk": "rad/s3", "torque": "N.m", "voltage": "V", "force": "N"}
+           "angular jerk": "rad/s3", "torque": "N.m", "voltage": "V", "force": "N",
+           "position": "m"}
 
 #: The quantity of the i-th derivative of the angle, i = 1, 2, 3 (index i − 1).
 DERIVATIVE_QUANTITIES = ("angular velocity", "angular acceleration", "angular jerk")

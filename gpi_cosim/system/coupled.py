@@ -106,6 +106,40 @@ class CoupledModelExchange:
         for fmu, _, _ in self.sizes:
             fmu.setTime(t)
 
+    # --- the joint right-hand side, for linearization -------------------------------------
+    @property
+    def size(self) -> int:
+        """The number of joint states."""
+        return sum(n for _, n, _ in self.sizes)
+
+    def states(self) -> list[float]:
+        """The joint state vector (the components' states in order, their own units)."""
+        buffer = (ctypes.c_double * max(self.size, 1))()
+        self._get_x(buffer, self.size)
+        return list(buffer[:self.size])
+
+    def set_states(self, values) -> None:
+        """Set the joint states, then the connections among the components."""
+        self._set_x((ctypes.c_double * max(self.size, 1))(*values), self.size)
+
+    def derivatives(self) -> list[float]:
+        """The joint state derivatives at the current states and inputs.
+
+        Raises
+        ------
+        FmuError
+            If a component's derivatives fail (an FMI error status).
+        """
+        buffer = (ctypes.c_double * max(self.size, 1))()
+        try:
+            self._get_dx(buffer, self.size)
+        except FmuError:
+            raise
+        except Exception as error:  # fmpy's FMICallException of a component
+            raise FmuError(f"{self.source}: the coupled Model Exchange components' "
+                           f"derivatives failed: {error}") from None
+        return list(buffer[:self.size])
+
     def step(self, t: float, h: float) -> int:
         """Advance the group from t [s] to t + h [s]; 0, or raises FmuError."""
         self.solver.reset(t)

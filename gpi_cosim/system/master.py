@@ -173,6 +173,16 @@ class SystemPlant(RoleChecks):
         variable = self.variable(name, key)
         return self._variables[name][0], variable.valueReference
 
+    def locate(self, name: str, key: str = "plant") -> tuple[str, int]:
+        """``(component path, value reference)`` of the dotted ``name``."""
+        return self._locate(name, key)
+
+    @property
+    def group(self):
+        """The coupled ME components (a :class:`~gpi_cosim.system.coupled.CoupledModelExchange`)
+        once started, or None when fewer than two components are ME."""
+        return self._group
+
     def _local(self, name: str, key: str = "plant") -> tuple[str, str]:
         """``(component path, the component's own name for the variable)``."""
         variable = self.variable(name, key)

@@ -1,0 +1,86 @@
+"""Linearization from Model Exchange: A, B, C, D against the plants' own equations.
+
+Each plant's equations are written out here (the model.c of its folder), so the Jacobian
+at a generated operating point is known in closed form; the FMU's answer must match it
+in the loop's units (rad, N·m, V) whatever units the FMU declares.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gpi_cosim.analysis import linearize, linearize_scenario
+from gpi_cosim.errors import FmuError
+from third_party_fmus import test_fmus  # noqa: F401 (fixture)
+
+ANGLES = (-math.pi, -1.0, 0.0, 0.3, math.pi / 2, 2.5)
+
+
+def single_link_jacobian(theta, m=0.5, l=0.4, g=9.8, c=0.0):
+    """(A, B) of m l² θ'' = m g l sin θ − c ω + T at rest."""
+    inertia = m * l * l
+    return (np.array([[0.0, 1.0], [m * g * l * math.cos(theta) / inertia, -c / inertia]]),
+            np.array([[0.0], [1.0 / inertia]]))
+
+
+@pytest.mark.parametrize("version", [2, 3])
+@pytest.mark.parametrize("theta", ANGLES)
+def test_single_link_matches_its_equations(plant_fmus, version, theta):
+    params = {"m": 0.7 + 0.1 * version, "l": 0.35, "c": 0.02 * (1 + theta ** 2)}
+    lin = linearize(plant_fmus["SingleLinkManipulator", version], "T", "theta", at=theta,
+                    parameters=params)
+    a, b = single_link_jacobian(theta, params["m"], params["l"], 9.8, params["c"])
+    assert lin.states == ("theta", "omega")
+    np.testing.assert_allclose(lin.A, a, rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(lin.B, b, rtol=1e-8)
+    np.testing.assert_array_equal(lin.C, [[1.0, 0.0]])
+    np.testing.assert_array_equal(lin.D, [[0.0]])
+    assert lin.operating_point == {"theta": theta, "omega": 0.0, "T": 0.0}
+    assert (lin.input_unit, lin.output_unit) == ("N.m", "rad")
+    assert lin.markov(0) == 0.0
+    assert lin.markov(1) == pytest.approx(1 / (params["m"] * params["l"] ** 2), rel=1e-8)
+
+
+@pytest.mark.parametrize("version", [2, 3])
+@pytest.mark.parametrize("theta", (0.0, 1.0, math.pi))
+def test_an_output_in_degrees_is_linearized_in_radians(test_fmus, version, theta):  # noqa: F811
+    lin = linearize(test_fmus["DegreePendulum"][version], "M_in", "phi_deg", at=theta,
+                    parameters={"mass": 0.6})
+    assert lin.operating_point["phi_deg"] == pytest.approx(math.degrees(theta))
+    # the state is in deg, the output in rad: only C A^k B is unit-free
+    assert lin.markov(0) == 0.0
+    assert lin.markov(1) == pytest.approx(1 / (0.6 * 0.4 ** 2), rel=1e-8)
+    poles = np.sort_complex(np.linalg.eigvals(lin.A))
+    expected = np.sort_complex(np.roots([1.0, 0.0, -9.8 / 0.4 * math.cos(theta)]) + 0j)
+    np.testing.assert_allclose(poles, expected, atol=1e-6)
+
+
+@pytest.mark.parametrize("L,k", [(0.04, 0.5), (0.01, 0.8)])
+def test_the_motor_arm_system_has_order_three(L, k):
+    from gpi_cosim import load_scenario
+
+    scenario = load_scenario({**_scenario_dict(), "plant": {
+        **_scenario_dict()["plant"], "parameters": {"motor.L": L, "motor.k": k}}})
+    lin = linearize_scenario(scenario, at=1.0)
+    j_total = 0.5 * 0.4 ** 2
+    assert [lin.markov(i) for i in (0, 1)] == [0.0, 0.0]
+    assert lin.markov(2) == pytest.approx(k / (L * j_total), rel=1e-6)
+    assert lin.input_unit == "V" and lin.states[0] == "motor.i"
+
+
+def _scenario_dict():
+    import tomllib
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scenarios" / "motor_arm.toml"
+    data = tomllib.loads(path.read_text())
+    data["plant"]["interface"] = "me"
+    return data
+
+
+def test_an_unknown_output_names_the_closest(plant_fmus):
+    with pytest.raises(FmuError, match="theta"):
+        linearize(plant_fmus["SingleLinkManipulator", 2], "T", "thetta")

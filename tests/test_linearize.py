@@ -11,10 +11,10 @@ import math
 
 import numpy as np
 import pytest
+from third_party_fmus import test_fmus  # noqa: F401 (fixture)
 
 from gpi_cosim.analysis import linearize, linearize_scenario
 from gpi_cosim.errors import FmuError
-from third_party_fmus import test_fmus  # noqa: F401 (fixture)
 
 ANGLES = (-math.pi, -1.0, 0.0, 0.3, math.pi / 2, 2.5)
 
@@ -72,8 +72,9 @@ def test_the_motor_arm_system_has_order_three(L, k):
 
 
 def _scenario_dict():
-    import tomllib
     from pathlib import Path
+
+    import tomllib
 
     path = Path(__file__).resolve().parents[1] / "scenarios" / "motor_arm.toml"
     data = tomllib.loads(path.read_text())

@@ -85,3 +85,39 @@ def _scenario_dict():
 def test_an_unknown_output_names_the_closest(plant_fmus):
     with pytest.raises(FmuError, match="theta"):
         linearize(plant_fmus["SingleLinkManipulator", 2], "T", "thetta")
+
+
+SPRINGS = [(0.5, 200.0, 1.0), (0.3, 120.0, 0.7), (2.0, 5.0, 0.0), (1e-2, 1e3, 3.0)]
+
+
+@pytest.mark.parametrize("version", [2, 3])
+@pytest.mark.parametrize("m,k,d", SPRINGS)
+def test_a_local_state_output_and_both_methods_agree(test_fmus, version, m, k, d):  # noqa: F811
+    """SpringMass: the output is the local mass.s; its directional derivatives (model.c)
+    and central differences both give the companion matrix of m s'' + d s' + k s = F."""
+    path = test_fmus["SpringMass"][version]
+    expected_a = np.array([[0.0, 1.0], [-k / m, -d / m]])
+    for at in (0.0, 0.05, -1.5):
+        both = [linearize(path, "F", "mass.s", at=at, parameters={"m": m, "k": k, "d": d},
+                          method=method) for method in ("auto", "central")]
+        assert [lin.method for lin in both] == ["directional derivatives",
+                                                "central differences, relative step 1e-05"]
+        # central differences lose about 1e-16 |f| / step to rounding: |f| = k |s| / m
+        rounding = 1e-16 * k * abs(at) / m / 1e-5
+        for lin in both:
+            assert lin.states == ("mass.s", "mass.v")
+            assert (lin.output_quantity, lin.input_quantity) == ("position", "force")
+            np.testing.assert_allclose(lin.A, expected_a, rtol=1e-8, atol=1e-9 * k / m)
+            np.testing.assert_allclose(lin.B, [[0.0], [1.0 / m]], rtol=1e-9, atol=10 * rounding)
+            assert lin.operating_point["mass.s"] == at
+        np.testing.assert_array_equal(both[0].A, expected_a)  # exact: no step at all
+
+
+def test_derivatives_that_fail_at_the_operating_point_name_the_fmu_and_the_state(test_fmus):  # noqa: F811
+    path = test_fmus["BoundedLink"][2]
+    linearize(path, "T", "theta", at=1.9)  # inside its domain
+    with pytest.raises(FmuError) as caught:
+        linearize(path, "T", "theta", at=2.1)
+    line = str(caught.value)
+    assert str(path) in line and "theta = 2.1" in line and "theta_max" in line
+    assert caught.value.fix and "--at" in caught.value.fix

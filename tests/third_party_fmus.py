@@ -14,6 +14,10 @@ PreflightSegfault  raises SIGSEGV in its equations once t > ``crash_time``
 MillivoltMotor     the DCMotorLink plant with its voltage ``U_mV`` in mV; FMI 2, CS
 FeedthroughGain    ``y = k u``, direct feedthrough, for algebraic loops; FMI 2, CS
 ConstantSource     a 12 V stimulus ``y = level``, no input; FMI 2 and 3, CS and ME
+SpringMass         Dymola-style ``m s'' = F − k s − d s'``: the position ``mass.s`` [m]
+                   and velocity ``mass.v`` are local states, no output; input ``F`` [N];
+                   directional derivatives; FMI 2 and 3, CS and ME
+BoundedLink        a link whose derivatives return an error for |theta| > theta_max
 ================== ================================================================
 
 Folders under tests/fmus/ that other test modules own (the sweep's crash and hang FMUs)
@@ -37,7 +41,8 @@ from gpi_cosim.fmi.build.cache import source_hash
 
 FOLDER = Path(__file__).resolve().parent / "fmus"
 OURS = ("DegreePendulum", "Fmi3OnlyArm", "MeOnlyLink", "NoResetLink", "LinearDrive",
-        "PreflightSegfault", "MillivoltMotor", "FeedthroughGain", "ConstantSource")
+        "PreflightSegfault", "MillivoltMotor", "FeedthroughGain", "ConstantSource",
+        "SpringMass", "BoundedLink")
 
 def folder_names() -> list[str]:
     """Every plant folder under tests/fmus/, sorted."""

@@ -211,14 +211,9 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
                                         size_t nKnown, const fmi2Real dvKnown[],
                                         fmi2Real dvUnknown[])
 {
-    (void)vUnknown_ref;
-    (void)nUnknown;
-    (void)vKnown_ref;
-    (void)nKnown;
-    (void)dvKnown;
-    (void)dvUnknown;
     CHECK_INSTANCE(c);
-    return status2(core_unsupported(CORE(c), "fmi2GetDirectionalDerivative"));
+    return status2(core_get_directional(CORE(c), "fmi2GetDirectionalDerivative", vUnknown_ref,
+                                        nUnknown, vKnown_ref, nKnown, dvKnown, dvUnknown));
 }
 
 /* ---- Model Exchange ---- */

@@ -362,15 +362,15 @@ fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueRe
                                         size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
                                         fmi3Float64 sensitivity[], size_t nSensitivity)
 {
-    (void)unknowns;
-    (void)nUnknowns;
-    (void)knowns;
-    (void)nKnowns;
-    (void)seed;
-    (void)nSeed;
-    (void)sensitivity;
-    (void)nSensitivity;
-    UNSUPPORTED("fmi3GetDirectionalDerivative");
+    if (!instance) return fmi3Error;
+    if (nSeed != nKnowns || nSensitivity != nUnknowns) {
+        return status3(core_error(CORE(instance), "fmi3GetDirectionalDerivative",
+                                  "nSeed and nSensitivity must equal nKnowns and nUnknowns "
+                                  "(scalar variables)"));
+    }
+    return status3(core_get_directional(CORE(instance), "fmi3GetDirectionalDerivative",
+                                        unknowns, nUnknowns, knowns, nKnowns, seed,
+                                        sensitivity));
 }
 
 fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],

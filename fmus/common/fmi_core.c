@@ -545,8 +545,69 @@ CoreStatus core_get_derivatives(Instance *inst, const char *function, double dx[
     if (check_me(inst, function, nx, true)) return CORE_ERROR;
     if (nx > 0 && !dx) return core_error(inst, function, "NULL argument");
     update_states_from_start(inst);
+    if (model_info.domain_error) {
+        const char *why = model_info.domain_error(inst->v);
+        if (why) return core_error(inst, function, "%s", why);
+    }
     update_derivatives(inst);
     for (i = 0; i < model_info.n_states; i++) dx[i] = inst->v[model_info.derivative_vrs[i]];
+    return CORE_OK;
+}
+
+/* Whether vr is a continuous state. */
+static bool is_state(unsigned vr)
+{
+    unsigned i;
+    for (i = 0; i < model_info.n_states; i++) {
+        if (model_info.state_vrs[i] == vr) return true;
+    }
+    return false;
+}
+
+/* The index of the state whose derivative has value reference vr, or n_states. */
+static unsigned derivative_index(unsigned vr)
+{
+    unsigned i;
+    for (i = 0; i < model_info.n_states; i++) {
+        if (model_info.derivative_vrs[i] == vr) break;
+    }
+    return i;
+}
+
+/* Directional derivatives of the state derivatives (and of the knowns themselves) along
+ * seed, from the plant's model_directional_derivatives(): dv holds the seed at the knowns
+ * and 0 elsewhere (the first n_vars of work), ddx the result (the next n_states). */
+CoreStatus core_get_directional(Instance *inst, const char *function, const unsigned unknowns[],
+                                size_t n_unknowns, const unsigned knowns[], size_t n_knowns,
+                                const double seed[], double sensitivity[])
+{
+    const ModelInfo *mi = &model_info;
+    double *dv = inst->work, *ddx = inst->work + mi->n_vars;
+    size_t i;
+    if (!mi->directional_derivatives) return core_unsupported(inst, function);
+    if ((n_unknowns > 0 && (!unknowns || !sensitivity)) || (n_knowns > 0 && (!knowns || !seed)))
+        return core_error(inst, function, "NULL argument");
+    for (i = 0; i < n_unknowns; i++) {
+        if (check_vr(inst, function, unknowns[i])) return CORE_ERROR;
+    }
+    for (i = 0; i < n_knowns; i++) {
+        if (check_vr(inst, function, knowns[i])) return CORE_ERROR;
+    }
+    update_states_from_start(inst);
+    memset(dv, 0, sizeof(double) * mi->n_vars);
+    for (i = 0; i < n_knowns; i++) dv[knowns[i]] += seed[i];
+    mi->directional_derivatives(inst->v, dv, ddx);
+    for (i = 0; i < n_unknowns; i++) {
+        unsigned vr = unknowns[i], state = derivative_index(vr);
+        if (state < mi->n_states) {
+            sensitivity[i] = ddx[state];
+        } else if (is_state(vr) || mi->causality[vr] == CAUSALITY_INPUT) {
+            sensitivity[i] = dv[vr];
+        } else {
+            return core_error(inst, function, "no directional derivative of '%s' (only of the "
+                              "states' derivatives, the states and the inputs)", mi->names[vr]);
+        }
+    }
     return CORE_OK;
 }
 

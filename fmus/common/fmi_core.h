@@ -7,7 +7,10 @@
  *     declaring `event_indicators` in model.toml, model_event_indicators() and
  *     model_event_update() (state events; without events model_gen.c supplies no-ops), and,
  *     for a plant declaring `computed = true` variables, model_outputs(), and, for a sampled
- *     model (`model.fixed_step`: a discrete controller), model_sample().
+ *     model (`model.fixed_step`: a discrete controller), model_sample(); and two optional
+ *     hooks a plant declares in model.toml's [model] table (model_gen.c points model_info
+ *     at them, NULL otherwise): `directional_derivatives = true` for
+ *     model_directional_derivatives(), `domain_check = true` for model_domain_error().
  * The FMI 2.0 (fmi2.c) and FMI 3.0 (fmi3.c) entry points are thin adapters over this core.
  * Nothing here is edited per plant.
  */
@@ -54,6 +57,12 @@ typedef struct {
     bool has_cs, has_me, can_reset;
     unsigned n_event_indicators;   /* number of event indicators z[] (0: no state events) */
     const unsigned *event_indicator_vrs; /* VR of the local variable mirroring each z[i] */
+    /* Optional: ddx = (∂dx/∂v) dv, the directional derivative of the state derivatives
+     * along a seed dv over every variable (0 but at the knowns); NULL: not provided. */
+    void (*directional_derivatives)(const double *v, const double *dv, double *ddx);
+    /* Optional: NULL where the derivatives are defined at v, else why not (a message);
+     * fmiXGetDerivatives then returns an error. NULL: defined everywhere. */
+    const char *(*domain_error)(const double *v);
 } ModelInfo;
 
 extern const ModelInfo model_info;
@@ -77,6 +86,10 @@ void model_outputs(double *v);
  * the core has checked against the fixed step, before the time advances. Plants get a
  * no-op from model_gen.c. */
 void model_sample(double *v);
+
+/* The optional hooks (see ModelInfo): defined by the plants that declare them. */
+void model_directional_derivatives(const double *v, const double *dv, double *ddx);
+const char *model_domain_error(const double *v);
 
 struct Instance;
 typedef void (*CoreLogger)(const struct Instance *inst, CoreStatus status,
@@ -131,6 +144,9 @@ CoreStatus core_set_time(Instance *inst, const char *function, double t);
 CoreStatus core_set_states(Instance *inst, const char *function, const double x[], size_t nx);
 CoreStatus core_get_states(Instance *inst, const char *function, double x[], size_t nx);
 CoreStatus core_get_derivatives(Instance *inst, const char *function, double dx[], size_t nx);
+CoreStatus core_get_directional(Instance *inst, const char *function, const unsigned unknowns[],
+                                size_t n_unknowns, const unsigned knowns[], size_t n_knowns,
+                                const double seed[], double sensitivity[]);
 CoreStatus core_get_nominals(Instance *inst, const char *function, double x[], size_t nx);
 CoreStatus core_get_event_indicators(Instance *inst, const char *function, double z[],
                                      size_t nz);

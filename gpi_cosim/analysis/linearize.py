@@ -30,7 +30,7 @@ from gpi_cosim.errors import FmuError, GpiCosimError
 from gpi_cosim.fmi.units import SI_UNIT
 
 #: The central differences' step, relative to max(|value|, 1) of each state and the input.
-RELATIVE_STEP = 1e-6
+RELATIVE_STEP = 1e-5
 
 #: The quantities the loop's output and input may be, the default first.
 OUTPUT_QUANTITIES = ("angle", "position")
@@ -55,7 +55,7 @@ class Linearization:
     operating_point : dict of str to float
         Each state's value (the FMU's units) and the input's (its SI unit).
     method : str
-        ``"directional derivatives"`` or ``"central differences, relative step 1e-06"``.
+        ``"directional derivatives"`` or ``"central differences, relative step 1e-05"``.
     input_quantity, output_quantity : str
         ``"torque"``, ``"voltage"`` or ``"force"``; ``"angle"`` or ``"position"``.
     source : str
@@ -125,7 +125,7 @@ def _rhs(plant, input: str, output: str):
 
 def linearize(target, input: str, output: str, *, at: float | None = None,
               parameters: dict | None = None, strict: bool | None = None,
-              start_time: float = 0.0) -> Linearization:
+              start_time: float = 0.0, method: str = "auto") -> Linearization:
     """Linearize an FMU or a system of FMUs at an operating point.
 
     Parameters
@@ -145,6 +145,9 @@ def linearize(target, input: str, output: str, *, at: float | None = None,
         Refuse a system file that breaks its schema (``--strict``).
     start_time : float
         The time the plant is initialized at [s].
+    method : {"auto", "central"}
+        ``"auto"``: the FMU's directional derivatives where it provides them, else central
+        differences; ``"central"``: central differences always.
 
     Returns
     -------
@@ -160,7 +163,7 @@ def linearize(target, input: str, output: str, *, at: float | None = None,
     plant = _open(target, strict)
     try:
         return linearize_plant(plant, input, output, at=at, parameters=parameters,
-                               start_time=start_time)
+                               start_time=start_time, method=method)
     finally:
         plant.close()
 
@@ -189,8 +192,8 @@ def linearize_scenario(scenario, at: float | None = None) -> Linearization:
 
 
 def linearize_plant(plant, input: str, output: str, *, at: float | None = None,
-                    parameters: dict | None = None, start_time: float = 0.0
-                    ) -> Linearization:
+                    parameters: dict | None = None, start_time: float = 0.0,
+                    method: str = "auto") -> Linearization:
     """:func:`linearize` on a plant already opened for Model Exchange (not started)."""
     output_quantity, out_factor, out_offset = quantity_of(plant, output, OUTPUT_QUANTITIES,
                                                           "--output")
@@ -208,13 +211,12 @@ def linearize_plant(plant, input: str, output: str, *, at: float | None = None,
     u0 = rhs.input_value()
     point = dict(zip(rhs.states_names, map(float, x0), strict=True))
     _evaluate(rhs, x0, u0, point)
-    if rhs.provides_directional:
+    matrices = None
+    if rhs.provides_directional and method == "auto":
         try:
             matrices, method = _directional(rhs, x0, u0), "directional derivatives"
         except GpiCosimError:  # lenient: a flag the FMU does not honour
-            matrices, method = None, ""
-    else:
-        matrices = None
+            matrices = None
     if matrices is None:
         matrices = _central(rhs, x0, u0)
         method = f"central differences, relative step {RELATIVE_STEP:g}"

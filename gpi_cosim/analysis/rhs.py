@@ -7,7 +7,7 @@ answer them: :class:`FmuRhs` for one FMU (which may also give directional deriva
 :class:`~gpi_cosim.system.coupled.CoupledModelExchange`. Values are in the FMU's own units;
 :mod:`gpi_cosim.analysis.linearize` converts to the loop's.
 
-Imports: errors, system.coupled.
+Imports: errors, fmi.description, system.coupled.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from gpi_cosim.errors import FmuError
+from gpi_cosim.fmi.description import provides_directional_derivatives
 
 
 def state_name(derivative) -> str:
@@ -38,15 +39,6 @@ def _reference(plant, name: str) -> int | None:
         return None
 
 
-def _provides_directional(description) -> bool:
-    """Whether the FMU's Model Exchange part says it provides directional derivatives
-    (FMI 2 names the flag in the singular, FMI 3 in the plural)."""
-    part = description.modelExchange
-    return bool(getattr(part, "providesDirectionalDerivative", False) or
-                str(getattr(part, "providesDirectionalDerivatives", "false")).lower()
-                in ("true", "1"))
-
-
 class FmuRhs:
     """One FMU opened with ``interface = "me"`` and started.
 
@@ -68,7 +60,8 @@ class FmuRhs:
         self.state_vrs = [_reference(plant, name) for name in self.states_names]
         self.input_vr = plant.variable(input, "--input", "input").valueReference
         self.output_vr = plant.variable(output, "--output", "output").valueReference
-        self.provides_directional = _provides_directional(md) and None not in self.state_vrs
+        self.provides_directional = provides_directional_derivatives(plant.unzip_dir) and \
+            None not in self.state_vrs
         self.label = str(plant.path)
 
     def output_state(self) -> int | None:

@@ -32,10 +32,14 @@ def add_parsers(commands) -> None:
         ("gpi-cosim fmus build", "compile every plant into the cache ($GPI_COSIM_CACHE)"),
         ("gpi-cosim fmus build SingleLinkManipulator --out fmus_built",
          "compile one plant into fmus_built/"),
+        ("gpi-cosim fmus build my_plants/SpringMass --out fmus_built",
+         "compile a plant folder of your own (model.toml + model.c) into fmus_built/"),
         note=CACHE_NOTE))
     build.add_argument("plants", nargs="*", metavar="PLANT",
-                       help="the plants to build (default: all; `gpi-cosim list plants`)")
-    build.add_argument("--out", help="folder for the .fmu files (default: the cache)")
+                       help="the plants to build (default: all; `gpi-cosim list plants`), "
+                       "or plant folders of your own (holding model.toml and model.c)")
+    build.add_argument("--out", help="folder for the .fmu files (default: the cache; the "
+                       "current folder for a plant folder)")
     build.set_defaults(handler=fmus_build_command)
 
 
@@ -54,9 +58,17 @@ def report_command(args: argparse.Namespace) -> int:
 def fmus_build_command(args: argparse.Namespace) -> int:
     """Build the built-in plant FMUs into a folder (the cache by default); each plant is
     one line on stderr, each FMU file one line on stdout."""
-    from gpi_cosim.fmi.build import build_fmus
+    from pathlib import Path
+
+    from gpi_cosim.fmi.build import build_fmus, build_plant
 
     out = output_folder(args.out)[0] if args.out is not None else None
-    for path in build_fmus(out, args.plants or None):
-        print(path)
+    folders = [name for name in args.plants if (Path(name) / "model.toml").is_file()]
+    names = [name for name in args.plants if name not in folders]
+    for folder in folders:  # a plant folder of one's own: model.toml + model.c
+        for path in build_plant(Path(folder), out or Path(".")):
+            print(path)
+    if names or not folders:
+        for path in build_fmus(out, names or None):
+            print(path)
     return 0

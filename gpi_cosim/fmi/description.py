@@ -158,3 +158,25 @@ def _check_names(path: Path, description: ModelDescription) -> None:
                            "name is ambiguous", source=path, key=variable.name,
                            fix="export the FMU again with unique variable names")
         seen[variable.name] = variable.sourceline
+
+
+def provides_directional_derivatives(unzip_dir) -> bool:
+    """Whether the extracted FMU's Model Exchange interface provides directional derivatives.
+
+    FMI 2.0 spells the flag ``providesDirectionalDerivative``, FMI 3.0
+    ``providesDirectionalDerivatives`` (which fmpy does not keep); either is accepted.
+
+    Parameters
+    ----------
+    unzip_dir : path-like
+        The folder the FMU was extracted into.
+    """
+    try:
+        root = ElementTree.parse(Path(unzip_dir) / "modelDescription.xml").getroot()
+    except (OSError, ElementTree.ParseError):
+        return False
+    element = root.find("ModelExchange")
+    if element is None:
+        return False
+    return any(element.get(flag) in ("true", "1") for flag in
+               ("providesDirectionalDerivative", "providesDirectionalDerivatives"))

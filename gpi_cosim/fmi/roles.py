@@ -5,7 +5,9 @@ disturbance and recorded outputs; a parameter event names tunable parameters. Th
 functions check them against the FMU's model description (existence, causality,
 variability, unit) and raise one-line :class:`~gpi_cosim.errors.FmuError` messages
 naming the scenario key and the names that would fit. A plant has them as methods through
-:class:`RoleChecks` (one FMU, or a system of them).
+:class:`RoleChecks` (one FMU, or a system of them). A local variable may play an output's
+part (some tools expose a position only as a local state): it is read like an output, with
+a one-line :class:`LocalOutput` note.
 
 ``plant`` below is a :class:`gpi_cosim.fmi.plant.Plant` or a system plant, used only through
 ``plant.variable(name, key, causality)``, ``plant.description`` and ``plant.path``.
@@ -17,9 +19,15 @@ from __future__ import annotations
 
 import contextlib
 import difflib
+import warnings
 
 from gpi_cosim.errors import FmuError
 from gpi_cosim.fmi.units import DERIVATIVE_QUANTITIES, SI_UNIT, UnitError, conversion
+
+
+class LocalOutput(UserWarning):
+    """A loop's output role played by a local variable (Dymola's ``mass.s``): readable, so
+    accepted, with a one-line note."""
 
 
 def closest_names(name: str, causalities: dict[str, str], causality: str | None = None,
@@ -110,7 +118,10 @@ def check_roles(plant, roles, source: str, input_quantity: str = "torque") -> No
 
 def _check_role(plant, key: str, name: str, causality: str, quantity: str | None) -> None:
     variable = plant.variable(name, key, causality)
-    if variable.causality != causality:
+    if causality == "output" and variable.causality == "local":
+        warnings.warn(f"{key} = '{name}' is a local variable of {plant.path.name}, not an "
+                      "output: read all the same", LocalOutput, stacklevel=4)
+    elif variable.causality != causality:
         fitting = [v.name for v in plant.description.modelVariables if v.causality == causality]
         article = "an" if variable.causality[0] in "aeiou" else "a"
         raise FmuError(f"'{name}' is {article} {variable.causality} of {plant.path.name}, "

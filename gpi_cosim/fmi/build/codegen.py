@@ -17,7 +17,13 @@ from __future__ import annotations
 
 from xml.sax.saxutils import quoteattr
 
-from gpi_cosim.fmi.build.spec import CAUSALITIES, VARIABILITIES, PlantDeclaration, Variable
+from gpi_cosim.fmi.build.spec import (
+    CAUSALITIES,
+    VARIABILITIES,
+    PlantDeclaration,
+    Variable,
+    c_name,
+)
 from gpi_cosim.fmi.units import DISPLAY_UNITS, UNITS
 
 #: The ``generationTool`` of our model descriptions (and the C files' header comment).
@@ -55,20 +61,20 @@ def generate_c_header(plant: PlantDeclaration) -> str:
     ]
     for v in plant.variables:
         if v.event_indicator is not None or v.derivative_of is None:
-            lines.append(f"    VR_{v.name} = {v.value_reference},")
+            lines.append(f"    VR_{c_name(v.name)} = {v.value_reference},")
         else:
-            state = plant.variables[v.derivative_of].name
+            state = c_name(plant.variables[v.derivative_of].name)
             lines.append(f"    VR_der_{state} = {v.value_reference},")
     lines += ["};", ""]
     if plant.state_vrs:
         lines += ["/* index of each state in x[] and dx[] */", "enum {"]
         for i, vr in enumerate(plant.state_vrs):
-            lines.append(f"    STATE_{plant.variables[vr].name} = {i},")
+            lines.append(f"    STATE_{c_name(plant.variables[vr].name)} = {i},")
         lines += ["};", ""]
     if plant.event_indicator_vrs:
         lines += ["/* index of each event indicator in z[] */", "enum {"]
         for i, vr in enumerate(plant.event_indicator_vrs):
-            lines.append(f"    EVENT_{plant.variables[vr].name} = {i},")
+            lines.append(f"    EVENT_{c_name(plant.variables[vr].name)} = {i},")
         lines += ["};", ""]
     lines += ["#endif", ""]
     return "\n".join(lines)
@@ -159,6 +165,8 @@ def _c_model_info(plant: PlantDeclaration) -> list[str]:
         f"    {flag[plant.can_reset]},",
         f"    {len(plant.event_indicator_vrs)},",
         "    event_indicator_vrs," if plant.event_indicator_vrs else "    NULL,",
+        "    model_directional_derivatives," if plant.directional_derivatives else "    NULL,",
+        "    model_domain_error," if plant.domain_check else "    NULL,",
         "};",
         "",
     ]
@@ -270,6 +278,18 @@ def _head(plant: PlantDeclaration) -> str:
 _STATE_FLAGS = 'canGetAndSetFMUstate="true" canSerializeFMUstate="false"'
 
 
+def _state_flags(plant: PlantDeclaration, fmi_version: int) -> str:
+    """The FMU-state flags of an interface element, and the directional-derivative flag
+    of a plant that provides them (singular in FMI 2.0, plural in 3.0)."""
+    if fmi_version == 2:
+        flags = _STATE_FLAGS
+        directional = ' providesDirectionalDerivative="true"'
+    else:
+        flags = _STATE_FLAGS.replace("FMUstate", "FMUState")
+        directional = ' providesDirectionalDerivatives="true"'
+    return flags + (directional if plant.directional_derivatives else "")
+
+
 def _step_flags(plant: PlantDeclaration, fmi_version: int) -> str:
     """The CoSimulation step attributes: any step, or (a sampled model) its fixed step."""
     step = _fixed_step(plant)
@@ -289,11 +309,11 @@ def _fmi2_description(plant: PlantDeclaration) -> list[str]:
              f'  guid="{plant.token}"\n'
              f'  numberOfEventIndicators="{len(plant.event_indicator_vrs)}">']
     if "me" in plant.interfaces:
-        lines += [f'  <ModelExchange modelIdentifier="{model_id}" {_STATE_FLAGS}>',
+        lines += [f'  <ModelExchange modelIdentifier="{model_id}" {_state_flags(plant, 2)}>',
                   *sources, "  </ModelExchange>"]
     if "cs" in plant.interfaces:
         lines += [f'  <CoSimulation modelIdentifier="{model_id}" '
-                  f'{_step_flags(plant, 2)} {_STATE_FLAGS}>',
+                  f'{_step_flags(plant, 2)} {_state_flags(plant, 2)}>',
                   *sources, "  </CoSimulation>"]
     lines += _unit_definitions(plant)
     lines.append(_experiment(plant))
@@ -321,7 +341,7 @@ def _fmi2_description(plant: PlantDeclaration) -> list[str]:
 def _fmi3_description(plant: PlantDeclaration) -> list[str]:
     """The FMI 3.0 ``<fmiModelDescription>`` element, as lines."""
     model_id = plant.name
-    state_flags = _STATE_FLAGS.replace("FMUstate", "FMUState")
+    state_flags = _state_flags(plant, 3)
     lines = [f'<fmiModelDescription\n  fmiVersion="3.0"\n{_head(plant)}\n'
              f'  instantiationToken="{plant.token}">']
     if "me" in plant.interfaces:

@@ -61,6 +61,9 @@ LOOP_KEYS = frozenset({"input", "output", "velocity", "derivatives", "disturbanc
                        "nominal_model", "nominal_parameters"})
 
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+#: A variable's name: an identifier, or dotted identifiers as other tools name the
+#: variables of their components (``mass.s``); C spells it with ``_`` (:func:`c_name`).
+_VARIABLE_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
 
 #: ``fail(key, message) -> BuildError`` naming the model.toml file.
 Fail = Callable[[str, str], BuildError]
@@ -183,6 +186,12 @@ class PlantDeclaration:
         Value reference of the fixed parameter ``model.fixed_step`` names: the one
         communication step [s] of a sampled model, whose model.c supplies
         ``model_sample()`` (a discrete controller); None for a plant.
+    directional_derivatives : bool
+        ``model.directional_derivatives``: model.c supplies
+        ``model_directional_derivatives()``, and the FMUs provide directional derivatives.
+    domain_check : bool
+        ``model.domain_check``: model.c supplies ``model_domain_error()``, and the
+        derivatives return an error where it says they are undefined.
     """
 
     name: str
@@ -205,6 +214,8 @@ class PlantDeclaration:
     tolerance_vr: int | None = None
     tolerance: float | None = None
     fixed_step_vr: int | None = None
+    directional_derivatives: bool = False
+    domain_check: bool = False
 
     @property
     def computed_vrs(self) -> tuple[int, ...]:
@@ -222,6 +233,18 @@ def _error(toml_path: Path, key: str, message: str) -> BuildError:
 
 def _is_identifier(name) -> bool:
     return isinstance(name, str) and _IDENTIFIER.fullmatch(name) is not None
+
+
+def c_name(name: str) -> str:
+    """A variable's name as a C identifier: dots become underscores (``mass.s`` →
+    ``mass_s``, so model.c reads ``v[VR_mass_s]``).
+
+    Examples
+    --------
+    >>> c_name("mass.s"), c_name("theta")
+    ('mass_s', 'theta')
+    """
+    return name.replace(".", "_")
 
 
 def _derivative_unit(unit: str | None) -> str | None:
@@ -247,10 +270,12 @@ def _read_toml(toml_path: Path) -> tuple[str, dict]:
 def _check_name(raw: dict, key: str, names: list, fail: Fail) -> str:
     """The checked ``name`` of one ``[[variables]]`` table and its keys."""
     vname = raw.get("name")
-    if not _is_identifier(vname):
-        raise fail(f"{key}.name", f"{vname!r} is not an identifier")
-    if names.count(vname) > 1 or vname in ("time", MAX_SUBSTEP_NAME, TOLERANCE_NAME):
-        raise fail(f"{key}.name", f"{vname!r} is declared twice or reserved")
+    if not (isinstance(vname, str) and _VARIABLE_NAME.fullmatch(vname)):
+        raise fail(f"{key}.name", f"{vname!r} is not an identifier (or dotted identifiers)")
+    spelled = [c_name(n) for n in names if isinstance(n, str)]
+    if spelled.count(c_name(vname)) > 1 or vname in ("time", MAX_SUBSTEP_NAME, TOLERANCE_NAME):
+        raise fail(f"{key}.name", f"{vname!r} is declared twice (in C: {c_name(vname)}) or "
+                   "reserved")
     unknown = set(raw) - VARIABLE_KEYS
     if unknown:
         raise fail(key, f"unknown keys {sorted(unknown)}; allowed: {sorted(VARIABLE_KEYS)}")
@@ -538,6 +563,14 @@ def _loop_roles(raw: dict | None, by_name: dict, fail: Fail) -> LoopRoles | None
                                               for name in lists["nominal_parameters"]))
 
 
+def _flag(model: dict, key: str, fail: Fail) -> bool:
+    """The checked boolean ``model.<key>`` (False without it)."""
+    value = model.get(key, False)
+    if not isinstance(value, bool):
+        raise fail(f"model.{key}", f"give true or false (got {value!r})")
+    return value
+
+
 def load_plant(plant_dir: Path) -> PlantDeclaration:
     """Read and check ``plant_dir/model.toml``.
 
@@ -597,4 +630,6 @@ def load_plant(plant_dir: Path) -> PlantDeclaration:
         tolerance=experiment.get("tolerance"),
         token="{" + str(uuid.UUID(bytes=digest[:16])) + "}", loop=loop,
         fixed_step_vr=fixed_step_vr,
+        directional_derivatives=_flag(model, "directional_derivatives", fail),
+        domain_check=_flag(model, "domain_check", fail),
     )

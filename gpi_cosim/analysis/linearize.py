@@ -11,7 +11,8 @@ N or V, by the FMU's declared units); the states keep the FMU's own units, which
 poles, the zeros, the relative degree and ``C A^k B`` do not depend on.
 
 Owns :class:`Linearization`, :func:`linearize`, :func:`linearize_scenario`,
-:func:`quantity_of` and :data:`RELATIVE_STEP`.
+:func:`linearize_plant`, :func:`plant_rhs`, :func:`quantity_of` and
+:data:`RELATIVE_STEP`.
 
 Imports: errors, fmi.plant, fmi.units, system.ssp, system.master, sim.loop (open_plant),
 analysis.rhs.
@@ -118,7 +119,8 @@ def _open(target, strict: bool | None):
     return Plant(path, interface="me")
 
 
-def _rhs(plant, input: str, output: str):
+def plant_rhs(plant, input: str, output: str):
+    """The right-hand side view of a started plant: :class:`FmuRhs` or :class:`SystemRhs`."""
     return SystemRhs(plant, input, output) if hasattr(plant, "plants") else \
         FmuRhs(plant, input, output)
 
@@ -199,7 +201,7 @@ def linearize_plant(plant, input: str, output: str, *, at: float | None = None,
                                                           "--output")
     input_quantity, in_factor, _ = quantity_of(plant, input, INPUT_QUANTITIES, "--input")
     plant.start(dict(parameters or {}), start_time=start_time)
-    rhs = _rhs(plant, input, output)
+    rhs = plant_rhs(plant, input, output)
     x0 = rhs.states()
     if at is not None:
         index = rhs.output_state()

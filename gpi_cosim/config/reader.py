@@ -31,6 +31,22 @@ _PI_EXPRESSION = re.compile(
     r"^\s*([+-]?(?:\d+\.?\d*|\.\d+)?)\s*\*?\s*pi\s*(?:/\s*(\d+\.?\d*|\.\d+))?\s*$")
 
 
+def pi_multiple(text: str) -> float | None:
+    """The value of a multiple of pi written as a scenario writes it (``"-pi/2"``,
+    ``"2*pi"``), or None if ``text`` is not one.
+
+    Examples
+    --------
+    >>> pi_multiple("-pi/2") == -math.pi / 2, pi_multiple("0.5")
+    (True, None)
+    """
+    match = _PI_EXPRESSION.match(text)
+    if not match or (match.group(2) and float(match.group(2)) == 0):
+        return None
+    factor = {"": 1.0, "+": 1.0, "-": -1.0}.get(match.group(1)) or float(match.group(1))
+    return factor * math.pi / (float(match.group(2)) if match.group(2) else 1.0)
+
+
 #: :attr:`KeyDoc.default` of a key that must be given.
 REQUIRED = "required"
 

@@ -14,7 +14,7 @@ one without ``depends_on`` every known (no attribute in the XML).
 
 Every problem raises :class:`~gpi_cosim.errors.BuildError` naming the file and the key.
 
-Imports: errors, fmi.units, fmi.versions.
+Imports: errors, fmi.units, fmi.versions, fmi.build.loop (the ``[loop]`` table).
 
 Examples
 --------
@@ -36,6 +36,7 @@ from functools import partial
 from pathlib import Path
 
 from gpi_cosim.errors import BuildError
+from gpi_cosim.fmi.build.loop import LoopRoles, read_loop_roles
 from gpi_cosim.fmi.units import DISPLAY_UNITS, UNITS
 from gpi_cosim.fmi.versions import NUMBERS as FMI_VERSIONS
 
@@ -56,10 +57,6 @@ VARIABLE_KEYS = frozenset({
     "name", "causality", "variability", "unit", "display_unit", "start", "description",
     "state_start", "computed", "depends_on",
 })
-#: Keys a ``[loop]`` table may hold.
-LOOP_KEYS = frozenset({"input", "output", "velocity", "derivatives", "disturbance", "record",
-                       "nominal_model", "nominal_parameters"})
-
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 #: A variable's name: an identifier, or dotted identifiers as other tools name the
 #: variables of their components (``mass.s``); C spells it with ``_`` (:func:`c_name`).
@@ -110,42 +107,6 @@ class Variable:
     derivative_of: int | None = None
     event_indicator: int | None = None
     depends_on: tuple[int, ...] | None = None
-
-
-@dataclass(frozen=True)
-class LoopRoles:
-    """The ``[loop]`` table: which variables play which part in gpi-cosim's loop.
-
-    Attributes
-    ----------
-    input : str
-        The control input (torque, voltage or force).
-    output : str
-        The measured angle [rad].
-    velocity : str or None
-        The measured angular velocity [rad/s], if any.
-    disturbance : str or None
-        The disturbance input, if any.
-    record : tuple of str
-        Further outputs recorded in the trace.
-    nominal_model : str
-        The controller's nominal model (a key of ``gpi_cosim.models.MODELS``).
-    derivatives : tuple of str
-        Outputs giving the angle's derivatives y', y'', … (the measured-derivatives
-        baseline of a model of order above 2); empty for ``(velocity,)``.
-    nominal_parameters : tuple of (str, float)
-        The nominal model's parameters by default: these parameters' start values
-        (their names are the model's keys); empty for the model's own defaults.
-    """
-
-    input: str
-    output: str
-    velocity: str | None
-    disturbance: str | None
-    record: tuple[str, ...]
-    nominal_model: str
-    derivatives: tuple[str, ...] = ()
-    nominal_parameters: tuple[tuple[str, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -532,43 +493,15 @@ def _versions_and_interfaces(model: dict, fail: Fail, sampled: bool = False
     return versions, interfaces
 
 
-def _loop_roles(raw: dict | None, by_name: dict, fail: Fail) -> LoopRoles | None:
-    """The checked ``[loop]`` table, or None if there is none."""
-    if raw is None:
-        return None
-    unknown = set(raw) - LOOP_KEYS
-    if unknown:
-        raise fail("loop", f"unknown keys {sorted(unknown)}; allowed: {sorted(LOOP_KEYS)}")
-    for key in ("input", "output", "nominal_model"):
-        if not isinstance(raw.get(key), str):
-            raise fail(f"loop.{key}", f"give a name (got {raw.get(key)!r})")
-    lists = {key: raw.get(key, []) for key in ("record", "derivatives", "nominal_parameters")}
-    named = [(key, raw.get(key)) for key in ("input", "output", "velocity", "disturbance")]
-    for key, names in lists.items():
-        if not isinstance(names, list):
-            raise fail(f"loop.{key}", f"give a list of variable names (got {names!r})")
-        named += [(f"{key}[{i}]", name) for i, name in enumerate(names)]
-    for key, name in named:
-        if name is not None and (not isinstance(name, str) or name not in by_name):
-            raise fail(f"loop.{key}", f"{name!r} is not declared in [[variables]]")
-    for i, name in enumerate(lists["nominal_parameters"]):
-        if by_name[name].causality != "parameter" or by_name[name].start is None:
-            raise fail(f"loop.nominal_parameters[{i}]", f"{name!r} is not a parameter with "
-                       "a start value")
-    return LoopRoles(input=raw["input"], output=raw["output"], velocity=raw.get("velocity"),
-                     disturbance=raw.get("disturbance"), record=tuple(lists["record"]),
-                     nominal_model=raw["nominal_model"],
-                     derivatives=tuple(lists["derivatives"]),
-                     nominal_parameters=tuple((name, float(by_name[name].start))
-                                              for name in lists["nominal_parameters"]))
-
-
-def _flag(model: dict, key: str, fail: Fail) -> bool:
-    """The checked boolean ``model.<key>`` (False without it)."""
-    value = model.get(key, False)
-    if not isinstance(value, bool):
-        raise fail(f"model.{key}", f"give true or false (got {value!r})")
-    return value
+def _hooks(model: dict, fail: Fail) -> dict[str, bool]:
+    """The optional model hooks model.c supplies: ``model.directional_derivatives`` and
+    ``model.domain_check``, checked booleans (False without them)."""
+    hooks = {}
+    for key in ("directional_derivatives", "domain_check"):
+        hooks[key] = model.get(key, False)
+        if not isinstance(hooks[key], bool):
+            raise fail(f"model.{key}", f"give true or false (got {hooks[key]!r})")
+    return hooks
 
 
 def load_plant(plant_dir: Path) -> PlantDeclaration:
@@ -612,7 +545,7 @@ def load_plant(plant_dir: Path) -> PlantDeclaration:
     event_indicator_vrs = _add_event_indicators(variables, model.get("event_indicators", 0),
                                                 fail)
     versions, interfaces = _versions_and_interfaces(model, fail, fixed_step_vr is not None)
-    loop = _loop_roles(data.get("loop"), by_name, fail)
+    loop = read_loop_roles(data.get("loop"), by_name, fail)
     experiment, digest = data.get("default_experiment", {}), hashlib.sha256(text.encode()).digest()
     return PlantDeclaration(
         name=name, description=str(model.get("description", "")), directory=plant_dir,
@@ -629,7 +562,4 @@ def load_plant(plant_dir: Path) -> PlantDeclaration:
         stop_time=experiment.get("stop_time"), step_size=experiment.get("step_size"),
         tolerance=experiment.get("tolerance"),
         token="{" + str(uuid.UUID(bytes=digest[:16])) + "}", loop=loop,
-        fixed_step_vr=fixed_step_vr,
-        directional_derivatives=_flag(model, "directional_derivatives", fail),
-        domain_check=_flag(model, "domain_check", fail),
-    )
+        fixed_step_vr=fixed_step_vr, **_hooks(model, fail))

@@ -1,0 +1,200 @@
+"""identify: relative degree, b, zeros and the proposed models, from maths and from FMUs.
+
+The pure parts (relative degree, invariant zeros, the linear normal form, the Chebyshev
+sampling) are checked on generated systems whose answers are known in closed form; the
+FMU parts on plants whose equations are written out here.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from third_party_fmus import test_fmus  # noqa: F401 (fixture)
+
+from gpi_cosim.analysis.identify import (
+    identify,
+    invariant_zeros,
+    linear_model,
+    relative_degree,
+)
+from gpi_cosim.analysis.linearize import Linearization
+from gpi_cosim.analysis.tabulate import TOLERANCE, chebyshev_points, sample_a
+from gpi_cosim.cli import main
+from gpi_cosim.errors import FmuError
+
+
+def companion(den: np.ndarray, num: np.ndarray) -> Linearization:
+    """num(s)/den(s) (den monic, highest power first) in controllable canonical form,
+    then a random change of state coordinates (which n, b, zeros, a_k must not see)."""
+    n = len(den) - 1
+    a = np.zeros((n, n))
+    a[:-1, 1:] = np.eye(n - 1)
+    a[-1, :] = -den[1:][::-1]
+    b = np.zeros((n, 1))
+    b[-1, 0] = 1.0
+    c = np.zeros((1, n))
+    c[0, :len(num)] = num[::-1]
+    t = np.random.default_rng(n).normal(size=(n, n)) + 3 * np.eye(n)
+    ti = np.linalg.inv(t)
+    return Linearization(A=t @ a @ ti, B=t @ b, C=c @ ti, D=np.zeros((1, 1)),
+                         states=tuple(f"x{i}" for i in range(n)), input="u", output="y",
+                         input_unit="N.m", output_unit="rad", operating_point={},
+                         method="test")
+
+
+CASES = [  # (poles, zeros, gain)
+    ([-1.0, -2.0], [], 3.0),
+    ([-1.0, -2.0, -30.0], [], -0.5),
+    ([-0.5 + 2j, -0.5 - 2j, 4.0], [-3.0], 2.0),
+    ([-1.0, -2.0, -3.0, -4.0], [-5.0, 0.5], 7.0),
+    ([0.0, 0.0, -10.0], [], 156.25),
+]
+
+
+@pytest.mark.parametrize("poles,zeros,gain", CASES)
+def test_relative_degree_gain_zeros_and_normal_form(poles, zeros, gain):
+    den = np.real(np.poly(poles))
+    num = gain * np.real(np.poly(zeros)) if zeros else np.array([gain])
+    lin = companion(den, num)
+    order = relative_degree(lin)
+    assert order == len(poles) - len(zeros)
+    assert lin.markov(order - 1) == pytest.approx(gain, rel=1e-9)
+    np.testing.assert_allclose(np.sort_complex(invariant_zeros(lin)),
+                               np.sort_complex(np.array(zeros, dtype=complex)), atol=1e-8)
+    if not zeros:  # y^(n) = Σ a_k y^(k) + b u: a_k = −(den's coefficient of s^k)
+        model = linear_model(lin, order, gain)
+        np.testing.assert_allclose(model["a"], -den[1:][::-1], rtol=1e-8, atol=1e-9)
+
+
+def test_an_output_the_input_cannot_reach_has_no_relative_degree():
+    lin = companion(np.real(np.poly([-1.0, -2.0])), np.array([1.0]))
+    unreachable = Linearization(
+        A=np.block([[lin.A, np.zeros((2, 1))], [np.zeros((1, 2)), -np.ones((1, 1))]]),
+        B=np.vstack([lin.B, [[0.0]]]), C=np.array([[0.0, 0.0, 1.0]]), D=np.zeros((1, 1)),
+        states=("x0", "x1", "z"), input="u", output="z", input_unit="N.m",
+        output_unit="rad", operating_point={}, method="test")
+    with pytest.raises(FmuError, match="infinite relative degree"):
+        relative_degree(unreachable)
+
+
+@pytest.mark.parametrize("function,low,high", [
+    (lambda y: 24.5 * np.sin(y), -math.pi, math.pi),
+    (lambda y: -400.0 * y, -0.1, 0.2),
+    (lambda y: np.exp(y) - 2.0 * y ** 3, -2.0, 1.0),
+])
+def test_a_is_sampled_until_its_interpolant_is_accurate(function, low, high):
+    table = sample_a(function, low, high)
+    assert table.converged and table.accuracy <= TOLERANCE
+    assert table.y[0] == low and table.y[-1] == high and np.all(np.diff(table.y) > 0)
+    np.testing.assert_array_equal(table.a, [function(y) for y in table.y])
+    check = np.linspace(low, high, 1001)
+    fit = np.polynomial.Chebyshev.fit(table.y, table.a, len(table.y) - 1, domain=[low, high])
+    scale = np.max(np.abs(function(check)))
+    assert np.max(np.abs(fit(check) - function(check))) <= 1e-10 * scale
+    coarser = chebyshev_points(low, high, (len(table.y) + 1) // 2)
+    np.testing.assert_array_equal(coarser, table.y[0::2])  # nested: no sample taken twice
+
+
+SPRINGS = [(0.5, 200.0, 1.0), (0.3, 120.0, 0.7), (2.0, 5.0, 0.0), (0.05, 3e3, 4.0)]
+
+
+@pytest.mark.parametrize("version", [2, 3])
+@pytest.mark.parametrize("m,k,d", SPRINGS)
+def test_the_spring_mass_gives_its_linear_model(test_fmus, version, m, k, d):  # noqa: F811
+    found = identify(test_fmus["SpringMass"][version], "F", "mass.s",
+                     parameters={"m": m, "k": k, "d": d}, span=(-0.05, 0.05))
+    assert found.order == 2
+    assert found.b == pytest.approx(1 / m, rel=1e-8)
+    assert [model["kind"] for model in found.models] == ["linear", "tabulated", "chain"]
+    linear = found.model("linear")
+    np.testing.assert_allclose(linear["a"], [-k / m, -d / m], rtol=1e-8, atol=1e-12)
+    tabulated = found.model("tabulated")
+    np.testing.assert_allclose(tabulated["a"], -k / m * np.array(tabulated["y"]),
+                               rtol=1e-8, atol=1e-12 * k / m)
+    assert tabulated["c"] == pytest.approx(d / m, rel=1e-8, abs=1e-12)
+    assert linear["output_quantity"] == "position" and linear["input_quantity"] == "force"
+
+
+@pytest.mark.parametrize("version", [2, 3])
+@pytest.mark.parametrize("m,l", [(0.5, 0.4), (1.3, 0.25)])
+def test_the_single_link_tabulated_a_is_the_built_in_model(plant_fmus, version, m, l):
+    from gpi_cosim.models.single_link import SingleLink
+
+    found = identify(plant_fmus["SingleLinkManipulator", version], "T", "theta",
+                     parameters={"m": m, "l": l}, span=(-math.pi, math.pi))
+    assert found.order == 2 and found.b == pytest.approx(1 / (m * l * l), rel=1e-8)
+    assert found.models[0]["kind"] == "tabulated"  # a(y) is not a line: the best model
+    model = SingleLink(m=m, l=l)
+    table = found.model("tabulated")
+    fit = np.polynomial.Chebyshev.fit(table["y"], table["a"], len(table["y"]) - 1,
+                                      domain=[-math.pi, math.pi])
+    check = np.linspace(-math.pi, math.pi, 2001)
+    expected = np.array([model.terms(y)[0][0] for y in check])
+    scale = model.g / model.l
+    assert np.max(np.abs(fit(check) - expected)) <= 1e-6 * scale
+    assert np.max(np.abs(fit.deriv()(check) - scale * np.cos(check))) <= 1e-6 * scale
+
+
+def test_a_co_simulation_fmu_gets_an_estimate_from_steps(test_fmus):  # noqa: F811
+    found = identify(test_fmus["MillivoltMotor"][2], "U_mV", "theta")
+    assert found.linearization is None and found.estimate is not None
+    assert found.order == 3
+    exact = 0.5 / (0.04 * (0.01 + 0.5 * 0.4 ** 2))  # k / (L (J + m l²)), in rad/s³ per V
+    assert found.b == pytest.approx(exact, rel=1e-2)
+    low, high = found.estimate.spread
+    assert low <= exact * 1.001 and high >= low
+    assert [model["kind"] for model in found.models] == ["chain"]
+    with pytest.raises(FmuError, match="Co-Simulation-only"):
+        found.model("tabulated")
+
+
+def cli(capfd, *argv) -> tuple[int, str, str]:
+    status = main([str(a) for a in argv])
+    out, err = capfd.readouterr()
+    return status, out, err
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_write_gives_a_model_table_and_json_the_numbers(test_fmus, tmp_path, capfd, version):  # noqa: F811
+    import tomllib
+
+    target = tmp_path / "model.toml"
+    status, out, _ = cli(capfd, "identify", test_fmus["SpringMass"][version], "--input", "F",
+                         "--output", "mass.s", "--set", "m=0.25", "--json", "--write", target)
+    assert status == 0
+    data = json.loads(out)
+    assert data["order"] == 2 and data["b"] == pytest.approx(4.0, rel=1e-12)
+    assert data["linearization"]["states"] == ["mass.s", "mass.v"]
+    assert data["zeros"] == [] and len(data["poles"]) == 2
+    written = tomllib.loads(target.read_text())["controller"]["model"]
+    assert written == data["models"][0] and written["kind"] == "linear"
+    assert target.read_text().startswith("# gpi-cosim identify")
+
+
+def bad(capfd, *argv) -> str:
+    status, out, err = cli(capfd, *argv)
+    lines = err.strip().splitlines()
+    assert status == 2 and len(lines) == 1 and lines[0].startswith("gpi-cosim: error: "), err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+def test_bad_input_is_one_line_and_exit_2(test_fmus, plant_fmus, capfd):  # noqa: F811
+    link = plant_fmus["SingleLinkManipulator", 2]
+    line = bad(capfd, "identify", link, "--input", "Tq", "--output", "theta")
+    assert "'Tq'" in line and "closest inputs: T" in line
+    line = bad(capfd, "identify", link, "--input", "T", "--output", "thetaa")
+    assert "closest outputs: theta" in line
+    bounded = test_fmus["BoundedLink"][2]
+    line = bad(capfd, "identify", bounded, "--input", "T_aux", "--output", "theta")
+    assert "infinite relative degree" in line and "--output" in line
+    line = bad(capfd, "identify", bounded, "--input", "T", "--output", "theta", "--at", "2.5")
+    assert str(bounded) in line and "theta = 2.5" in line and "--at" in line
+    line = bad(capfd, "identify", test_fmus["NoResetLink"][2], "--input", "torque_cmd",
+               "--output", "theta_link", "--model", "tabulated", "--write", "x.toml")
+    assert "tabulated" in line and "Co-Simulation-only" in line
+    line = bad(capfd, "identify", link, "--input", "T", "--output", "theta", "--range", "1:0")
+    assert "--range" in line

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from gpi_cosim.config.keys import KEYS, table_keys
+from gpi_cosim.config.keys import KEYS, model_field_type, table_keys
 from gpi_cosim.config.plugin import is_user_model_kind, user_model
 from gpi_cosim.config.reader import Reader, parameter_unit
 from gpi_cosim.config.schema import ControllerSpec, PlantSpec
@@ -57,8 +57,9 @@ CONTROLLER_KEYS = table_keys("controller")
 
 
 def _built_in_model(read: Reader, kind: str, values: dict):
-    """``MODELS[kind]`` built from ``values``: its int fields (``order``) as integers, the
-    others as numbers, required where the class has no default. A parameter of an
+    """``MODELS[kind]`` built from ``values``: its int fields (``order``) as integers, its
+    string fields as one of the class's ``choices``, its tuple fields as lists of
+    numbers, the others as numbers, required where the class has no default. A parameter of an
     earlier version (the class's ``renamed_parameters``) is refused with its new name."""
     cls = MODELS[kind]
     for old, new in getattr(cls, "renamed_parameters", {}).items():
@@ -72,9 +73,16 @@ def _built_in_model(read: Reader, kind: str, values: dict):
     for name in values:
         if name == "kind":
             continue
-        if fields[name].type in ("int", int):
+        value_type = model_field_type(cls, fields[name])
+        if value_type == "integer":
             arguments[name] = read.integer(values, name, "controller.model",
                                            fields[name].default, getattr(cls, "orders", None))
+        elif value_type == "string":
+            arguments[name] = read.choice(values, name, "controller.model",
+                                          fields[name].default, cls.choices[name])
+        elif value_type == "list of numbers":
+            arguments[name] = _number_list(read, values[name], f"controller.model.{name}",
+                                           parameter_unit(cls, name))
         else:
             arguments[name] = read.number(values, name, "controller.model",
                                           positive=name not in signed,
@@ -88,6 +96,14 @@ def _built_in_model(read: Reader, kind: str, values: dict):
         return cls(**arguments)
     except ParameterError as error:
         raise read.error(f"controller.model.{error.key}", str(error)) from None
+
+
+def _number_list(read: Reader, values: Any, path: str, unit: str | None) -> tuple[float, ...]:
+    """A model's list-valued key (``controller.model.a``): finite numbers, as a tuple."""
+    if not isinstance(values, list):
+        shown = f" [{unit}]" if unit else ""
+        raise read.error(path, f"must be a list of numbers{shown}, got {values!r}")
+    return tuple(_numbers(read, path, values, complex_ok=False))
 
 
 def _model_parameters(kind: str) -> dict[str, Any]:

@@ -250,14 +250,31 @@ def model_keys() -> list[ScenarioKey]:
         for field in dataclasses.fields(cls):  # not its ClassVars (derived_units)
             name = field.name
             default = REQUIRED if field.default is dataclasses.MISSING else field.default
-            integer = field.type in ("int", int)
+            value_type = model_field_type(cls, field)
             unit, meaning = parameter_doc(cls, name)
-            doc = KeyDoc(meaning or name, "integer" if integer else "number",
+            if value_type == "string":
+                value_type = " | ".join(f'"{choice}"' for choice in cls.choices[name])
+            doc = KeyDoc(meaning or name, value_type,
                          "none" if default is None else default)
             rows.append(ScenarioKey(f"controller.model.{name}", doc,
-                                    unit or ("-" if integer else ""),
+                                    unit or ("-" if value_type != "number" else ""),
                                     f"controller.model (kind = \"{kind}\")"))
     return rows
+
+
+def model_field_type(cls: type, field: dataclasses.Field) -> str:
+    """How a built-in model's field is read: ``"integer"`` (an int field, such as
+    ``order``), ``"string"`` (one of the class's ``choices[name]``, such as
+    ``output_quantity``), ``"list of numbers"`` (a tuple field, such as a table's
+    samples) or ``"number"``."""
+    text = field.type if isinstance(field.type, str) else getattr(field.type, "__name__", "")
+    if text == "int":
+        return "integer"
+    if field.name in getattr(cls, "choices", {}):
+        return "string"
+    if text.startswith("tuple"):
+        return "list of numbers"
+    return "number"
 
 
 def _rows(keys: dict[str, KeyDoc], units: dict[str, str]) -> list[ScenarioKey]:

@@ -51,6 +51,9 @@ from typing import Any, Protocol, runtime_checkable
 
 #: What a model's input may be; ``fmi.units`` knows their dimensions and SI units.
 INPUT_QUANTITIES = ("torque", "voltage", "force")
+#: What a model's output may be: an angle [rad] or a position [m]; ``fmi.units`` knows
+#: the dimensions and SI units of each and of its derivatives.
+OUTPUT_QUANTITIES = ("angle", "position")
 #: The version whose built-in models took their plants' names (a model's
 #: ``renamed_parameters``: ``friction`` is the single link's ``c``).
 RENAMED_IN = "0.3"
@@ -147,6 +150,12 @@ def model_order(model: Any) -> int:
 def input_quantity(model: Any) -> str:
     """What ``model``'s input is: its ``input_quantity``, or ``"torque"``."""
     return getattr(model, "input_quantity", "torque")
+
+
+def output_quantity(model: Any) -> str:
+    """What ``model``'s output y is: its ``output_quantity`` (``"angle"`` [rad] or
+    ``"position"`` [m]), or ``"angle"``."""
+    return getattr(model, "output_quantity", "angle")
 
 
 def terms_of(model: Any) -> Callable[[float], Sequence[Jet]]:

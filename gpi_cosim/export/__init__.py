@@ -36,10 +36,10 @@ from gpi_cosim.control import Controller
 from gpi_cosim.errors import GpiCosimError, ScenarioError
 from gpi_cosim.export.declaration import PlantSignals, check_exportable, model_toml, variables
 from gpi_cosim.export.law_c import law_c, law_header
-from gpi_cosim.fmi.units import DERIVATIVE_QUANTITIES, SI_UNIT
+from gpi_cosim.fmi.units import OUTPUT_RATES, SI_UNIT
 from gpi_cosim.folders import check_lengths, output_folder
 from gpi_cosim.models import MODELS
-from gpi_cosim.models.base import input_quantity
+from gpi_cosim.models.base import input_quantity, output_quantity
 
 __all__ = ["export_controller", "model_c_terms", "plant_signals"]
 
@@ -86,16 +86,18 @@ def plant_signals(scenario, controller: Controller) -> PlantSignals:
     plant = open_plant(scenario)
     try:
         roles = scenario.plant.roles
-        plant.check_roles(roles, scenario.source, input_quantity(controller.model))
+        quantity, output = input_quantity(controller.model), output_quantity(controller.model)
+        plant.check_roles(roles, scenario.source, quantity, output)
         signals = LoopSignals.of(plant, roles, controller)
         measured = roles.measured_derivatives() if controller.needs_velocity else ()
-        quantity = input_quantity(controller.model)
+        rates = OUTPUT_RATES[output]
         return PlantSignals(
-            output_unit=_unit(plant, roles.output, "angle"),
+            output_unit=_unit(plant, roles.output, rates[0]),
             input_unit=_unit(plant, roles.input, quantity),
-            derivative_units=tuple(_unit(plant, name, DERIVATIVE_QUANTITIES[i])
+            derivative_units=tuple(_unit(plant, name, rates[i + 1])
                                    for i, (_, name) in enumerate(measured)),
-            output=signals.output, derivatives=signals.derivatives, input=signals.input)
+            output=signals.output, derivatives=signals.derivatives, input=signals.input,
+            output_si=SI_UNIT[rates[0]])
     finally:
         plant.close()
 

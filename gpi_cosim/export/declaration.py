@@ -12,6 +12,9 @@ writes both files from a scenario's controller:
 - the **outputs**: the input ``u`` in the plant input's unit, depending directly on the
   inputs (a sampled controller's output at t_k is computed from y(t_k)), the velocity
   estimate [rad/s] and, for ``gpi_observer``, the disturbance estimate [rad/s^n];
+
+  (for a nominal model whose output is a position, m, m/s, … in place of rad, rad/s, …:
+  :attr:`PlantSignals.output_si`);
 - the **parameters**: the gains ``k{n+m−1} … k0`` and the input limits ``u_min``,
   ``u_max`` (tunable), the ``sample_period`` (fixed: the only step; the law's weights
   are built for it) and the smooth step's ``reference_*`` (fixed);
@@ -54,6 +57,9 @@ class PlantSignals:
         ``(scale, offset)`` of each measured derivative to rad/s, rad/s², ….
     input : tuple of float
         ``(gain, shift)`` from the input's SI unit to the plant's.
+    output_si : str
+        The loop's SI unit of the output: ``"rad"``, or ``"m"`` for a model whose output
+        is a position; its rates are this unit per s, s2, ….
     """
 
     output_unit: str
@@ -62,6 +68,7 @@ class PlantSignals:
     output: tuple[float, float]
     derivatives: tuple[tuple[float, float], ...]
     input: tuple[float, float]
+    output_si: str = "rad"
 
 
 @dataclass(frozen=True)
@@ -97,9 +104,16 @@ def derivative_name(i: int, base: str = "y") -> str:
     return base if i == 0 else ("d" if i == 1 else f"d{i}") + base
 
 
-def _rate_unit(i: int) -> str:
-    """rad, rad/s, rad/s2, …: the SI unit of the angle's i-th derivative."""
-    return "rad" if i == 0 else ("rad/s" if i == 1 else f"rad/s{i}")
+def _rate_unit(i: int, base: str = "rad") -> str:
+    """rad, rad/s, rad/s2, … (m, m/s, … for ``base`` m): the SI unit of the output's i-th
+    derivative."""
+    return base if i == 0 else (f"{base}/s" if i == 1 else f"{base}/s{i}")
+
+
+def _in_output_unit(unit: str, signals: PlantSignals) -> str:
+    """A controller's estimate unit, which its class states for an angle (``rad/s2``), in
+    the loop's output unit (``m/s2`` for a position)."""
+    return signals.output_si + unit[3:] if unit.startswith("rad") else unit
 
 
 def _inputs(controller: Controller, signals: PlantSignals, external: bool) -> list[Var]:
@@ -110,7 +124,8 @@ def _inputs(controller: Controller, signals: PlantSignals, external: bool) -> li
                 f"measured derivative {i + 1} of the angle, in the plant's unit", 0.0)
             for i, unit in enumerate(signals.derivative_units)]
     if external:
-        out += [Var(derivative_name(i, "y_ref"), "input", "continuous", _rate_unit(i),
+        out += [Var(derivative_name(i, "y_ref"), "input", "continuous",
+                    _rate_unit(i, signals.output_si),
                     f"reference y*^({i}) [SI]", 0.0) for i in range(n + 1)]
     return out
 
@@ -120,18 +135,20 @@ def _outputs(controller: Controller, signals: PlantSignals, inputs: list[Var]) -
     out = [Var("u", "output", "discrete", signals.input_unit,
                "the plant's input, held until the next sample, in the plant's unit",
                computed=True, depends_on=knowns),
-           Var("velocity_estimate", "output", "discrete", "rad/s",
+           Var("velocity_estimate", "output", "discrete", _rate_unit(1, signals.output_si),
                "the controller's estimate of the angle's velocity", computed=True,
                depends_on=knowns)]
     n = controller.order
-    out += [Var(output, "output", "discrete", unit.format(n=n),
-                f"{doc} [{unit.format(n=n)}]", computed=True, depends_on=knowns)
-            for output, unit, doc in controller.extra_outputs]
+    units = [_in_output_unit(unit.format(n=n), signals) for _, unit, _ in
+             controller.extra_outputs]
+    out += [Var(output, "output", "discrete", unit, f"{doc} [{unit}]", computed=True,
+                depends_on=knowns)
+            for (output, _, doc), unit in zip(controller.extra_outputs, units, strict=True)]
     return out
 
 
-def _parameters(controller: Controller, reference, external: bool, quantity_unit: str
-                ) -> list[Var]:
+def _parameters(controller: Controller, reference, external: bool, quantity_unit: str,
+                output_si: str = "rad") -> list[Var]:
     count = len(controller.gains)
     out = [Var(f"k{count - 1 - i}", "parameter", "tunable", None,
                f"gain on {_gain_signal(i, controller.order)} "
@@ -146,8 +163,9 @@ def _parameters(controller: Controller, reference, external: bool, quantity_unit
                 "the sample period: the only communication step (the law's weights are "
                 "built for this value: re-export to change it)", controller.sample_period)]
     if not external:
-        shape = (("initial", reference.initial, "rad", "angle before the maneuver"),
-                 ("final", reference.final, "rad", "angle after the maneuver"),
+        word = "angle" if output_si == "rad" else "position"
+        shape = (("initial", reference.initial, output_si, f"{word} before the maneuver"),
+                 ("final", reference.final, output_si, f"{word} after the maneuver"),
                  ("t_start", reference.t_start, "s", "start of the smooth step"),
                  ("t_end", reference.t_end, "s", "end of the smooth step"))
         out += [Var(f"reference_{name}", "parameter", "fixed", unit, doc, value)
@@ -184,7 +202,8 @@ def variables(controller: Controller, reference, signals: PlantSignals, external
     memory = [Var(name, "local", "discrete", None, "controller memory (model.c)", 0.0)
               for name in memory_names(controller)]
     return [*inputs, *_outputs(controller, signals, inputs),
-            *_parameters(controller, reference, external, quantity_unit), *memory]
+            *_parameters(controller, reference, external, quantity_unit, signals.output_si),
+            *memory]
 
 
 def check_exportable(controller: Controller, reference, external: bool, signals: PlantSignals,

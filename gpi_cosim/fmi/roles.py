@@ -19,7 +19,7 @@ import contextlib
 import difflib
 
 from gpi_cosim.errors import FmuError
-from gpi_cosim.fmi.units import DERIVATIVE_QUANTITIES, SI_UNIT, UnitError, conversion
+from gpi_cosim.fmi.units import OUTPUT_RATES, SI_UNIT, UnitError, conversion
 
 
 def closest_names(name: str, causalities: dict[str, str], causality: str | None = None,
@@ -76,7 +76,8 @@ def _scenario(source: str):
         raise error.copy_with(source=source) from None
 
 
-def check_roles(plant, roles, source: str, input_quantity: str = "torque") -> None:
+def check_roles(plant, roles, source: str, input_quantity: str = "torque",
+                output_quantity: str = "angle") -> None:
     """Check that the loop's variables exist and have the causality their part needs.
 
     Parameters
@@ -89,18 +90,22 @@ def check_roles(plant, roles, source: str, input_quantity: str = "torque") -> No
         The scenario file, quoted in errors.
     input_quantity : {"torque", "voltage", "force"}
         What the nominal model's input is; the FMU's input must have its dimension.
+    output_quantity : {"angle", "position"}
+        What the nominal model's output is; the FMU's output must have its dimension,
+        and the velocity and derivatives those of its derivatives.
 
     Raises
     ------
     FmuError
         Naming the scenario key, the variable and the names that would fit.
     """
+    rates = OUTPUT_RATES[output_quantity]
     wanted = [("input", roles.input, "input", input_quantity),
-              ("output", roles.output, "output", "angle"),
-              ("velocity", roles.velocity, "output", "angular velocity"),
+              ("output", roles.output, "output", rates[0]),
+              ("velocity", roles.velocity, "output", rates[1]),
               ("disturbance", roles.disturbance, "input", "torque")]
-    wanted += [(f"derivatives[{i}]", name, "output", DERIVATIVE_QUANTITIES[i])
-               for i, name in enumerate(roles.derivatives[:len(DERIVATIVE_QUANTITIES)])]
+    wanted += [(f"derivatives[{i}]", name, "output", rates[i + 1])
+               for i, name in enumerate(roles.derivatives[:len(rates) - 1])]
     wanted += [("record", name, "output", None) for name in roles.record]
     with _scenario(source):
         for key, name, causality, quantity in wanted:
@@ -204,11 +209,29 @@ def si_conversion(plant, name: str, quantity: str, key: str) -> tuple[float, flo
     try:
         return conversion(unit, definitions, quantity)
     except UnitError as error:
-        model = (f", or a controller.model whose input is not a {quantity}"
-                 if key.endswith("plant.input") else "")
+        if key.endswith("plant.input"):
+            model = f", or a controller.model whose input is not a {quantity}"
+        else:
+            model = _other_output_quantity(unit, definitions, quantity)
         raise FmuError(f"'{name}' of {plant.path.name}: {error}", key=key,
                        fix=f"name a variable in {SI_UNIT[quantity]} (or a unit convertible "
                        f"to it){model}") from None
+
+
+def _other_output_quantity(unit: str | None, definitions: dict, quantity: str) -> str:
+    """The fix's tail when ``unit`` is the same rate of the other output quantity (an m
+    where the model wants rad, an rad/s where it wants m/s): a model of that quantity."""
+    for own in (rates for rates in OUTPUT_RATES.values() if quantity in rates):
+        i = own.index(quantity)
+        for other, rates in OUTPUT_RATES.items():
+            if rates is own or i >= len(rates):
+                continue
+            try:
+                conversion(unit, definitions, rates[i])
+            except UnitError:
+                continue
+            return f", or a controller.model with output_quantity = \"{other}\""
+    return ""
 
 
 class RoleChecks:
@@ -216,9 +239,10 @@ class RoleChecks:
     ``description`` and ``path``: one FMU (:class:`gpi_cosim.fmi.plant.Plant`) or a system
     of them (:class:`gpi_cosim.system.master.SystemPlant`)."""
 
-    def check_roles(self, roles, source: str, input_quantity: str = "torque") -> None:
+    def check_roles(self, roles, source: str, input_quantity: str = "torque",
+                    output_quantity: str = "angle") -> None:
         """Check the loop's variables; see :func:`check_roles`."""
-        check_roles(self, roles, source, input_quantity)
+        check_roles(self, roles, source, input_quantity, output_quantity)
 
     def check_settable(self, names, source: str) -> None:
         """See :func:`check_settable`."""

@@ -1,14 +1,16 @@
 """Units: the SI base-unit table and conversion of FMU values to the loop's SI units.
 
-The loop works in SI: rad, rad/s (and rad/s², rad/s³ for measured derivatives), and
-the input's N·m, V or N. A third-party FMU may declare its angle in deg, its speed in
-rpm or its input in mN·m or mV; its ``UnitDefinitions`` (or, for a unit it names but
-does not define, :data:`UNITS`) give the factor to SI, and a unit of another dimension
-is refused. The same table writes the UnitDefinitions of our own FMUs.
+The loop works in SI: its output an angle in rad (rad/s, rad/s², rad/s³ for measured
+derivatives) or, for a nominal model whose ``output_quantity`` is ``"position"``, a
+position in m (m/s, m/s², m/s³), and the input's N·m, V or N. A third-party FMU may
+declare its angle in deg, its speed in rpm, its position in mm or its input in mN·m or
+mV; its ``UnitDefinitions`` (or, for a unit it names but does not define, :data:`UNITS`)
+give the factor to SI, and a unit of another dimension is refused. The same table writes
+the UnitDefinitions of our own FMUs.
 
 Owns :data:`UNITS`, :data:`DISPLAY_UNITS`, :data:`QUANTITIES`, :data:`SI_UNIT`,
-:data:`DERIVATIVE_QUANTITIES`, :class:`UnitError`, :func:`unit_scale`,
-:func:`conversion` and :func:`label_unit`.
+:data:`OUTPUT_RATES`, :data:`DERIVATIVE_QUANTITIES`, :class:`UnitError`,
+:func:`unit_scale`, :func:`conversion`, :func:`label_unit` and :func:`output_unit`.
 
 Imports: nothing from gpi_cosim (a leaf, layer 0).
 """
@@ -33,8 +35,15 @@ UNITS: dict[str, tuple[dict[str, int], float]] = {
     "rad/s4": ({"rad": 1, "s": -4}, 1.0),
     "kg": ({"kg": 1}, 1.0),
     "m": ({"m": 1}, 1.0),
+    "mm": ({"m": 1}, 1e-3),
+    "cm": ({"m": 1}, 1e-2),
     "m/s": ({"m": 1, "s": -1}, 1.0),
+    "mm/s": ({"m": 1, "s": -1}, 1e-3),
+    "cm/s": ({"m": 1, "s": -1}, 1e-2),
     "m/s2": ({"m": 1, "s": -2}, 1.0),
+    "mm/s2": ({"m": 1, "s": -2}, 1e-3),
+    "m/s3": ({"m": 1, "s": -3}, 1.0),
+    "m/s4": ({"m": 1, "s": -4}, 1.0),
     "N": ({"kg": 1, "m": 1, "s": -2}, 1.0),
     "N.m": ({"kg": 1, "m": 2, "s": -2}, 1.0),
     "mN.m": ({"kg": 1, "m": 2, "s": -2}, 1e-3),
@@ -69,6 +78,10 @@ QUANTITIES: dict[str, tuple[dict[str, int], ...]] = {
     "angular velocity": ({"rad": 1, "s": -1}, {"s": -1}),
     "angular acceleration": ({"rad": 1, "s": -2}, {"s": -2}),
     "angular jerk": ({"rad": 1, "s": -3}, {"s": -3}),
+    "position": ({"m": 1},),
+    "velocity": ({"m": 1, "s": -1},),
+    "acceleration": ({"m": 1, "s": -2},),
+    "jerk": ({"m": 1, "s": -3},),
     "torque": ({"kg": 1, "m": 2, "s": -2},),
     "voltage": ({"kg": 1, "m": 2, "s": -3, "A": -1},),
     "force": ({"kg": 1, "m": 1, "s": -2},),
@@ -76,10 +89,17 @@ QUANTITIES: dict[str, tuple[dict[str, int], ...]] = {
 
 #: The SI unit of each quantity, for messages.
 SI_UNIT = {"angle": "rad", "angular velocity": "rad/s", "angular acceleration": "rad/s2",
-           "angular jerk": "rad/s3", "torque": "N.m", "voltage": "V", "force": "N"}
+           "angular jerk": "rad/s3", "position": "m", "velocity": "m/s",
+           "acceleration": "m/s2", "jerk": "m/s3", "torque": "N.m", "voltage": "V",
+           "force": "N"}
 
+#: The quantity of the loop's output y (index 0) and of its i-th derivative (index i),
+#: by the nominal model's ``output_quantity``.
+OUTPUT_RATES = {"angle": ("angle", "angular velocity", "angular acceleration",
+                          "angular jerk"),
+                "position": ("position", "velocity", "acceleration", "jerk")}
 #: The quantity of the i-th derivative of the angle, i = 1, 2, 3 (index i − 1).
-DERIVATIVE_QUANTITIES = ("angular velocity", "angular acceleration", "angular jerk")
+DERIVATIVE_QUANTITIES = OUTPUT_RATES["angle"][1:]
 
 
 def label_unit(quantity: str) -> str:
@@ -91,6 +111,24 @@ def label_unit(quantity: str) -> str:
     ('N·m', 'rad/s²')
     """
     return SI_UNIT[quantity].replace(".", "·").replace("s2", "s²").replace("s3", "s³")
+
+
+def output_unit(output_quantity: str, i: int = 0) -> str:
+    """The SI unit of the loop's output (``i = 0``) or of its i-th derivative, as labels
+    write it, for a model whose output is ``output_quantity`` (``"angle"`` or
+    ``"position"``); past the named rates, ``rad/s^i`` or ``m/s^i``.
+
+    Examples
+    --------
+    >>> output_unit("angle"), output_unit("position", 1), output_unit("position", 2)
+    ('rad', 'm/s', 'm/s²')
+    >>> output_unit("angle", 5)
+    'rad/s^5'
+    """
+    rates = OUTPUT_RATES[output_quantity]
+    if i < len(rates):
+        return label_unit(rates[i])
+    return f"{SI_UNIT[rates[0]]}/s^{i}"
 
 
 class UnitError(ValueError):

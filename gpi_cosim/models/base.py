@@ -170,10 +170,11 @@ def terms_of(model: Any) -> Callable[[float], Sequence[Jet]]:
     return second_order_terms(model.a, model.c)
 
 
-def draw_error_panel(ax, trace) -> None:
-    """The default middle panel of ``response.png``: the error θ − θ* [rad] over time."""
+def draw_error_panel(ax, trace, symbol: str = "θ", unit: str = "rad") -> None:
+    """The default middle panel of ``response.png``: the error θ − θ* [rad] over time
+    (``symbol`` and ``unit`` those of the output: x [m] for a position)."""
     ax.plot(trace["time"], trace["error"], color="C3")
-    ax.set_ylabel("error θ − θ* [rad]")
+    ax.set_ylabel(f"error {symbol} − {symbol}* [{unit}]")
 
 
 @dataclass(frozen=True)
@@ -183,7 +184,8 @@ class ResponseStyle:
     Attributes
     ----------
     angle : str
-        Symbol of the measured angle, e.g. ``"θ1"``; its axis is labelled in rad.
+        Symbol of the measured output, e.g. ``"θ1"`` (``"x"`` for a position); its axis
+        is labelled in the output's unit (rad, or m).
     input_label : str
         Name of the input on the bottom panel, before its unit, e.g. ``"voltage U"``;
         empty for the name of the model's input quantity.
@@ -226,4 +228,6 @@ def response_style(model: Any, trace: Any) -> ResponseStyle:
     """How ``response.png`` draws this model's run; the generic style by default."""
     hook = getattr(model, "response_style", None)
     style = hook(trace) if hook is not None else None
-    return style if style is not None else ResponseStyle()
+    if style is not None:
+        return style
+    return ResponseStyle(angle="x") if output_quantity(model) == "position" else ResponseStyle()

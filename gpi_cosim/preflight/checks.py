@@ -47,7 +47,7 @@ from pathlib import Path
 
 from gpi_cosim.batch.isolation import Child, Died, TimedOut
 from gpi_cosim.errors import STRICT, FmuError, GpiCosimError
-from gpi_cosim.models.base import input_quantity
+from gpi_cosim.models.base import input_quantity, output_quantity
 from gpi_cosim.preflight.inspect import FLOAT_TYPES, FmuDescription, as_number, describe_fmu
 from gpi_cosim.preflight.results import (
     CHECK_NAMES,
@@ -185,7 +185,8 @@ class _Checker:
 
         scenario, source = self.options.scenario, self.options.source
         roles = scenario.plant.roles
-        self.plant.check_roles(roles, source, input_quantity(scenario.controller.model))
+        model = scenario.controller.model
+        self.plant.check_roles(roles, source, input_quantity(model), output_quantity(model))
         self.plant.check_settable(scenario.plant.parameters, source)
         check_perturbations(self.plant, scenario)
         self.result("variables", "pass", f"input {roles.input}, output {roles.output}"

@@ -34,9 +34,9 @@ from gpi_cosim.control import Controller
 from gpi_cosim.control.law import affine, sample_time
 from gpi_cosim.errors import FmuError, GpiCosimError, ScenarioError, one_line
 from gpi_cosim.fmi.plant import FMI_FAILURE, Plant
-from gpi_cosim.fmi.units import DERIVATIVE_QUANTITIES
+from gpi_cosim.fmi.units import OUTPUT_RATES
 from gpi_cosim.models import MODELS
-from gpi_cosim.models.base import derived_signals, input_quantity
+from gpi_cosim.models.base import derived_signals, input_quantity, output_quantity
 from gpi_cosim.perturbations import LoopGrid
 from gpi_cosim.perturbations import check_perturbations as check_targets
 from gpi_cosim.sim.metrics import trace_metrics
@@ -117,9 +117,10 @@ class LoopSignals:
         Positions in ``names`` of the measured ``y', …, y^(n−1)``; empty unless the
         controller needs them.
     output : tuple of float
-        ``(scale, offset)`` to rad: ``value_SI = scale * value + offset``.
+        ``(scale, offset)`` to rad (to m for a model whose ``output_quantity`` is
+        ``"position"``): ``value_SI = scale * value + offset``.
     derivatives : tuple of tuple of float
-        ``(scale, offset)`` of each measured derivative to rad/s, rad/s², ….
+        ``(scale, offset)`` of each measured derivative to rad/s, rad/s², … (m/s, …).
     input : tuple of float
         ``(gain, shift)`` from the input's SI unit (N·m, V or N) to the FMU's:
         ``value = gain * u + shift``.
@@ -139,10 +140,11 @@ class LoopSignals:
         measured = roles.measured_derivatives() if controller.needs_velocity else ()
         names += [name for key, name in measured if name not in names]
         quantity = input_quantity(controller.model)
+        rates = OUTPUT_RATES[output_quantity(controller.model)]
         scale, offset = plant.si_conversion(roles.input, quantity, "plant.input")
         return cls(names, tuple(names.index(name) for _, name in measured),
-                   plant.si_conversion(roles.output, "angle", "plant.output"),
-                   tuple(plant.si_conversion(name, DERIVATIVE_QUANTITIES[i], key)
+                   plant.si_conversion(roles.output, rates[0], "plant.output"),
+                   tuple(plant.si_conversion(name, rates[i + 1], key)
                          for i, (key, name) in enumerate(measured)),
                    (1.0 / scale, -offset / scale))
 
@@ -254,8 +256,9 @@ def check_perturbations(plant: Plant, scenario: Scenario) -> None:
     ScenarioError, FmuError
         Naming the scenario file, the key and the fix.
     """
-    plant.check_roles(scenario.plant.roles, scenario.source,
-                      input_quantity(scenario.controller.model))
+    model = scenario.controller.model
+    plant.check_roles(scenario.plant.roles, scenario.source, input_quantity(model),
+                      output_quantity(model))
     plant.check_settable(scenario.plant.parameters, scenario.source)
     try:
         check_targets(plant, scenario)
@@ -358,7 +361,8 @@ def _check_once(plant, scenario: Scenario) -> None:
     it for the same file, roles, input quantity, parameters and perturbations: the checks
     read nothing else but the FMU's description."""
     key = repr((scenario.source, scenario.plant.roles,
-                input_quantity(scenario.controller.model), scenario.plant.parameters,
+                input_quantity(scenario.controller.model),
+                output_quantity(scenario.controller.model), scenario.plant.parameters,
                 scenario.perturbations))
     try:
         done = _CHECKED.setdefault(plant, set())

@@ -18,6 +18,8 @@ import numpy as np
 
 #: Stands for the input's unit (N·m, V or N) in a :attr:`Metric.unit`.
 INPUT = "{input}"
+#: Stands for the output's unit (rad, or m for a position) in a :attr:`Metric.unit`.
+OUTPUT = "{output}"
 
 
 @dataclass(frozen=True)
@@ -29,11 +31,11 @@ class Metric:
     function : callable
         ``function(*signals) -> float``, on the trace's columns named by ``signals``.
     signals : tuple of str
-        Its arguments, among ``"time"`` [s], ``"error"`` [rad] and ``"control"`` (the
-        input, in its SI unit: N·m, V or N).
+        Its arguments, among ``"time"`` [s], ``"error"`` (in the output's SI unit: rad,
+        or m) and ``"control"`` (the input, in its SI unit: N·m, V or N).
     unit : str
-        The unit of its value, e.g. ``"rad·s"``; :data:`INPUT` stands for the input's
-        unit (:func:`metric_unit`).
+        The unit of its value, e.g. ``"{output}·s"``; :data:`INPUT` and :data:`OUTPUT`
+        stand for the input's and the output's units (:func:`metric_unit`).
     label : str
         Its short name in figures and tables, e.g. ``"max |e|"``.
     """
@@ -144,11 +146,11 @@ def peak_abs(x) -> float:
 
 #: The metrics of :attr:`SimulationResult.metrics` (besides ``status``), in order.
 METRICS: dict[str, Metric] = {
-    "iae": Metric(iae, ("time", "error"), "rad·s", "IAE"),
-    "ise": Metric(ise, ("time", "error"), "rad²·s", "ISE"),
-    "itae": Metric(itae, ("time", "error"), "rad·s²", "ITAE"),
-    "max_abs_error": Metric(max_abs_error, ("error",), "rad", "max |e|"),
-    "final_abs_error": Metric(final_abs_error, ("error",), "rad", "final |e|"),
+    "iae": Metric(iae, ("time", "error"), f"{OUTPUT}·s", "IAE"),
+    "ise": Metric(ise, ("time", "error"), f"{OUTPUT}²·s", "ISE"),
+    "itae": Metric(itae, ("time", "error"), f"{OUTPUT}·s²", "ITAE"),
+    "max_abs_error": Metric(max_abs_error, ("error",), OUTPUT, "max |e|"),
+    "final_abs_error": Metric(final_abs_error, ("error",), OUTPUT, "final |e|"),
     "peak_abs_control": Metric(peak_abs_control, ("control",), INPUT, "peak |u|"),
     "rms_control": Metric(rms_control, ("time", "control"), INPUT, "RMS u"),
 }
@@ -156,15 +158,18 @@ METRICS: dict[str, Metric] = {
 METRIC_KEYS: tuple[str, ...] = tuple(METRICS)
 
 
-def metric_unit(name: str, input_unit: str = "N·m") -> str:
-    """The unit of metric ``name`` for a loop whose input is in ``input_unit``.
+def metric_unit(name: str, input_unit: str = "N·m", output_unit: str = "rad") -> str:
+    """The unit of metric ``name`` for a loop whose input is in ``input_unit`` and whose
+    output (the angle, or a position) is in ``output_unit``.
 
     Examples
     --------
     >>> metric_unit("peak_abs_control", "V"), metric_unit("iae", "V")
     ('V', 'rad·s')
+    >>> metric_unit("ise", "N", "m")
+    'm²·s'
     """
-    return METRICS[name].unit.replace(INPUT, input_unit)
+    return METRICS[name].unit.replace(INPUT, input_unit).replace(OUTPUT, output_unit)
 
 #: The label of each metric in figures and tables.
 METRIC_LABELS: dict[str, str] = {name: metric.label for name, metric in METRICS.items()}

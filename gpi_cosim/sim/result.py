@@ -12,8 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from gpi_cosim.fmi.units import label_unit
-from gpi_cosim.models.base import input_quantity, response_style
+from gpi_cosim.fmi.units import label_unit, output_unit
+from gpi_cosim.models.base import draw_error_panel, input_quantity, output_quantity, response_style
 from gpi_cosim.sim.units import UNITS_FILE, metrics_units, trace_units
 
 if TYPE_CHECKING:
@@ -28,6 +28,12 @@ def input_unit(scenario: Scenario) -> str:
     return label_unit(input_quantity(scenario.controller.model))
 
 
+def loop_output_unit(scenario: Scenario) -> str:
+    """The SI unit of the scenario's output (its reference and error) as labels write it:
+    rad, or m for a model whose ``output_quantity`` is ``"position"``."""
+    return output_unit(output_quantity(scenario.controller.model))
+
+
 @dataclass
 class SimulationResult:
     """One run's trace and metrics.
@@ -38,7 +44,8 @@ class SimulationResult:
         Columns ``time`` [s], ``reference`` [rad], ``output`` [rad], ``error`` = output −
         reference [rad], ``control`` [the input after saturation, N·m, V or N:
         :func:`input_unit`], ``velocity_estimate``
-        [rad/s] and every recorded plant variable.
+        [rad/s] and every recorded plant variable; for a model whose output is a
+        position, m and m/s in place of rad and rad/s (:func:`loop_output_unit`).
     metrics : dict
         ``iae``, ``ise``, ``itae``, ``max_abs_error``, ``final_abs_error``,
         ``peak_abs_control``, ``rms_control`` (of the part a ``diverged`` run ran),
@@ -88,7 +95,7 @@ class SimulationResult:
         """
         unit = input_unit(self.scenario)
         return {"trace.csv": trace_units(self.scenario, self.trace.columns, unit),
-                "metrics.json": metrics_units(unit)}
+                "metrics.json": metrics_units(unit, loop_output_unit(self.scenario))}
 
     def to_arrow(self):
         """The trace as a pyarrow Table, each field's unit (:meth:`units`) in its metadata
@@ -145,9 +152,13 @@ class SimulationResult:
         axes = fig.subplots(3, 1, sharex=True)
         axes[0].plot(t, trace["output"], label=f"{style.angle} (plant)")
         axes[0].plot(t, trace["reference"], "--", label=f"{style.angle}* (reference)")
-        axes[0].set_ylabel(f"{style.angle} [rad]")
+        unit = loop_output_unit(self.scenario)
+        axes[0].set_ylabel(f"{style.angle} [{unit}]")
         axes[0].legend(loc="best")
-        style.middle_panel(axes[1], trace)
+        if style.middle_panel is draw_error_panel:
+            draw_error_panel(axes[1], trace, style.angle, unit)
+        else:
+            style.middle_panel(axes[1], trace)
         quantity = input_quantity(self.scenario.controller.model)
         if "control_nominal" in trace:
             axes[2].plot(t, trace["control"], color="C2", label="applied")
@@ -164,8 +175,8 @@ class SimulationResult:
         status = "" if m["status"] == "ok" else f"{m['status']}, "
         if m.get("diverged_at") is not None:
             status += f"at t = {m['diverged_at']:.4g} s, "
-        fig.suptitle(f"{self.scenario.name}: {status}max |e| = {m['max_abs_error']:.2e} rad, "
-                     f"final |e| = {m['final_abs_error']:.2e} rad")
+        fig.suptitle(f"{self.scenario.name}: {status}max |e| = {m['max_abs_error']:.2e} "
+                     f"{unit}, final |e| = {m['final_abs_error']:.2e} {unit}")
         if path is not None:
             fig.savefig(path, dpi=120)
         return fig

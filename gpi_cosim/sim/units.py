@@ -18,7 +18,8 @@ units. :data:`NO_UNIT` (``"-"``) marks a value without one: the ``status`` label
 variable whose FMU (or a plug-in model's derived signal, without a ``derived_units``
 mapping) declares none, or whose FMU can no longer be read.
 
-Imports: errors, perturbations (the disturbance's unit), sim.metrics, system.fmu_units
+Imports: errors, fmi.units (the output's units), models.base (the output quantity),
+perturbations (the disturbance's unit), sim.metrics, system.fmu_units
 (an FMU's declared units, on use), config (the Scenario type only).
 """
 
@@ -27,6 +28,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from gpi_cosim.errors import GpiCosimError
+from gpi_cosim.fmi.units import output_unit
+from gpi_cosim.models.base import output_quantity
 from gpi_cosim.perturbations import KEY_UNITS as PERTURBATION_KEY_UNITS
 from gpi_cosim.sim.metrics import METRIC_KEYS, metric_unit
 
@@ -36,7 +39,8 @@ if TYPE_CHECKING:
 #: The unit of a value that has none (a label), or whose source declares none.
 NO_UNIT = "-"
 #: The unit of every trace column the loop itself writes, besides ``control`` (the
-#: input's unit) and the plant's recorded variables (their FMU's units).
+#: input's unit) and the plant's recorded variables (their FMU's units), for a loop
+#: whose output is an angle; :func:`loop_units` gives them for either output quantity.
 LOOP_UNITS = {
     "time": "s",
     "reference": "rad",
@@ -46,24 +50,44 @@ LOOP_UNITS = {
     "measured": "rad",
     "disturbance": PERTURBATION_KEY_UNITS["disturbance.amplitude"],  # the torque it adds
 }
+#: The columns of :data:`LOOP_UNITS` in the output's unit (0) or its rate's (1).
+_OUTPUT_COLUMNS = {"reference": 0, "output": 0, "error": 0, "measured": 0,
+                   "velocity_estimate": 1}
+
+
+def loop_units(quantity: str = "angle") -> dict[str, str]:
+    """:data:`LOOP_UNITS` for a loop whose output is ``quantity`` (``"angle"`` or
+    ``"position"``, the nominal model's ``output_quantity``).
+
+    Examples
+    --------
+    >>> loop_units("position")["error"], loop_units("position")["velocity_estimate"]
+    ('m', 'm/s')
+    """
+    return {name: output_unit(quantity, _OUTPUT_COLUMNS[name]) if name in _OUTPUT_COLUMNS
+            else unit for name, unit in LOOP_UNITS.items()}
 #: The name of the units file beside trace.csv and metrics.json.
 UNITS_FILE = "units.json"
 
 
-def metrics_units(input_unit: str) -> dict[str, str]:
+def metrics_units(input_unit: str, output_unit: str = "rad") -> dict[str, str]:
     """The unit of every key of :attr:`SimulationResult.metrics` (metrics.json).
 
     Parameters
     ----------
     input_unit : str
         The loop's input unit (N·m, V or N), of ``peak_abs_control`` and ``rms_control``.
+    output_unit : str
+        The loop's output unit (rad, or m for a position), of the error metrics.
 
     Examples
     --------
     >>> metrics_units("V")["rms_control"], metrics_units("V")["diverged_at"]
     ('V', 's')
+    >>> metrics_units("N", "m")["iae"]
+    'm·s'
     """
-    units = {key: metric_unit(key, input_unit) for key in METRIC_KEYS}
+    units = {key: metric_unit(key, input_unit, output_unit) for key in METRIC_KEYS}
     return {**units, "status": NO_UNIT, "diverged_at": "s"}
 
 
@@ -83,8 +107,9 @@ def trace_units(scenario: Scenario, columns, input_unit: str) -> dict[str, str]:
     Returns
     -------
     dict of str to str
-        :data:`LOOP_UNITS`, ``control``: ``input_unit``, the model's derived signals'
-        units, and each recorded variable's FMU unit (:data:`NO_UNIT` if none).
+        :func:`loop_units` of the model's output quantity, ``control``: ``input_unit``,
+        the model's derived signals' units, and each recorded variable's FMU unit
+        (:data:`NO_UNIT` if none).
 
     Examples
     --------
@@ -93,12 +118,13 @@ def trace_units(scenario: Scenario, columns, input_unit: str) -> dict[str, str]:
     """
     derived = getattr(scenario.controller.model, "derived_units", {}) or {}
     declared = plant_units(scenario)
+    loop = loop_units(output_quantity(scenario.controller.model))
     units = {}
     for name in columns:
         if name == "control":
             units[name] = input_unit
-        elif name in LOOP_UNITS:
-            units[name] = LOOP_UNITS[name]
+        elif name in loop:
+            units[name] = loop[name]
         elif name in derived:
             units[name] = derived[name]
         else:

@@ -39,11 +39,15 @@ MAX_ORDER = 6  # the C array's side in this test
 
 
 def generated_models(seed: int, count: int = 3) -> list:
-    """Each built-in model (the DC motor at both orders) with its own values and
-    ``count`` generated ones: each parameter scaled by 0.5-2, a zero one set in (0, 0.1)."""
+    """Each built-in model stated as expressions (the DC motor at both orders) with its
+    own values and ``count`` generated ones: each parameter scaled by 0.5-2, a zero one
+    set in (0, 0.1). (The identified kinds, written on the codegen, are
+    test_identified_models.py's.)"""
     rng = random.Random(seed)
     models = []
     for kind, cls in MODELS.items():
+        if not issubclass(cls, ExpressionModel):
+            continue
         base = cls(J=0.01, c=0.05) if kind == "rigid_inertia" else cls()
         for order in getattr(cls, "orders", (None,)):
             extra = {} if order is None else {"order": order}

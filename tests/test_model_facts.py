@@ -85,7 +85,8 @@ def test_the_scan_finds_a_value_in_every_spelling():
 def test_each_built_in_model_names_its_plant():
     assert {kind: MODELS[kind].plant for kind in PLANT_OF} == PLANT_OF
     assert all(loop_roles(plant).nominal_model == kind for kind, plant in PLANT_OF.items())
-    assert set(MODELS) - set(PLANT_OF) == {"rigid_inertia"}  # a third-party drive's model
+    # a third-party drive's model, and the kinds `gpi-cosim identify` proposes
+    assert set(MODELS) - set(PLANT_OF) == {"rigid_inertia", "chain", "linear", "tabulated"}
 
 
 @pytest.mark.parametrize("kind", sorted(PLANT_OF))

@@ -23,7 +23,7 @@ from gpi_cosim.config.reader import parameter_unit
 from gpi_cosim.config.schema import key_unit
 from gpi_cosim.errors import GpiCosimError
 from gpi_cosim.sim.metrics import METRIC_KEYS, metric_unit
-from gpi_cosim.sim.result import input_unit
+from gpi_cosim.sim.result import input_unit, loop_output_unit
 from gpi_cosim.sim.units import NO_UNIT, plant_units
 
 if TYPE_CHECKING:
@@ -68,7 +68,7 @@ def swept_key_unit(key: str, input_unit: str, fmu_unit: Callable[[str], str | No
 def column_units(scenario: Scenario, keys) -> dict[str, str]:
     """``{column: unit}`` of the runs.parquet of a sweep of ``scenario`` over ``keys``,
     in the table's column order (``run_id``, the keys, the result columns)."""
-    unit = input_unit(scenario)
+    unit, output = input_unit(scenario), loop_output_unit(scenario)
     declared = plant_units(scenario)
 
     def fmu_unit(name: str) -> str | None:
@@ -82,7 +82,7 @@ def column_units(scenario: Scenario, keys) -> dict[str, str]:
     for key in keys:
         units[key] = swept_key_unit(key, unit, fmu_unit, model) or NO_UNIT
     for name in RESULT_COLUMNS[1:]:
-        units[name] = metric_unit(name, unit) if name in METRIC_KEYS else \
+        units[name] = metric_unit(name, unit, output) if name in METRIC_KEYS else \
             "s" if name == "diverged_at" else NO_UNIT
     return units
 

@@ -90,13 +90,14 @@ def warn(lines: list[str]) -> None:
         print(f"gpi-cosim: warning: {line}", file=sys.stderr)
 
 
-def metrics_table(metrics: dict, input_unit: str = "N·m") -> str:
-    """The metrics as aligned ``name  value unit`` lines, the input's in ``input_unit``."""
+def metrics_table(metrics: dict, input_unit: str = "N·m", output_unit: str = "rad") -> str:
+    """The metrics as aligned ``name  value unit`` lines, the input's in ``input_unit``,
+    the error's in ``output_unit`` (rad, or m for a position)."""
     from gpi_cosim.sim.metrics import METRIC_KEYS, metric_unit
 
     rows = [("status", metrics["status"])]
     for key in METRIC_KEYS:
-        unit = metric_unit(key, input_unit)
+        unit = metric_unit(key, input_unit, output_unit)
         value = metrics.get(key)
         rows.append((key, "n/a" if value is None or math.isnan(value) else f"{value:.4g} {unit}"))
     if metrics.get("diverged_at") is not None:
@@ -122,7 +123,7 @@ def run_command(args: argparse.Namespace) -> int:
         0 if the run is ``ok`` (it tracks), 1 if it is ``lost`` or ``diverged``.
     """
     from gpi_cosim.sim.loop import simulate
-    from gpi_cosim.sim.result import input_unit
+    from gpi_cosim.sim.result import input_unit, loop_output_unit
 
     out, anchor = output_folder(args.out)
     scenario = scenario_with_overrides(args)
@@ -145,7 +146,8 @@ def run_command(args: argparse.Namespace) -> int:
                             "folder") from None
     print(f"{scenario.name}: {len(result.trace)} rows, h = {scenario.controller.sample_period:g}"
           f" s -> {out}/")
-    print(metrics_table(result.metrics, input_unit(result.scenario)))
+    print(metrics_table(result.metrics, input_unit(result.scenario),
+                        loop_output_unit(result.scenario)))
     if result.verdict is not None and result.verdict.reason:
         print(f"  {result.metrics['status']}: {result.verdict.reason}")
     return 0 if result.metrics["status"] == "ok" else 1

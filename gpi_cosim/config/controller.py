@@ -41,10 +41,12 @@ from gpi_cosim.fmi.units import label_unit
 from gpi_cosim.models import MODELS
 from gpi_cosim.models.base import (
     INPUT_QUANTITIES,
+    OUTPUT_QUANTITIES,
     RENAMED_IN,
     ParameterError,
     input_quantity,
     model_order,
+    output_quantity,
 )
 from gpi_cosim.trajectory import SMOOTH_STEP_SMOOTHNESS
 
@@ -178,6 +180,10 @@ def _check_order(read: Reader, table: dict, model, plant: PlantSpec, kind: str) 
     if quantity not in INPUT_QUANTITIES:
         raise read.error("controller.model.kind", f"the model's input_quantity must be one of "
                          f"{', '.join(INPUT_QUANTITIES)}, got {quantity!r}")
+    output = output_quantity(model)
+    if output not in OUTPUT_QUANTITIES:
+        raise read.error("controller.model.kind", f"the model's output_quantity must be one "
+                         f"of {', '.join(OUTPUT_QUANTITIES)}, got {output!r}")
     if CONTROLLERS[kind].needs_velocity:
         measured = plant.roles.measured_derivatives()
         if len(measured) < n - 1:

@@ -142,6 +142,8 @@ def _check_protocol(read: Reader, kind: str, model,
         values = _read_protocol(model, stage)
         stage("reading input_quantity")
         getattr(model, "input_quantity", None)
+        stage("reading output_quantity")
+        getattr(model, "output_quantity", None)
     except (AttributeError, TypeError) as error:
         raise read.error("controller.model.kind", f"{kind} does not implement the nominal-"
                          "model protocol: order, input_quantity, b, natural_frequency and "

@@ -77,6 +77,10 @@ class NominalModel(Protocol):
     natural_frequency : float
         ω0 [rad/s], the time scale that normalizes time (τ = ω0 t). Gains designed
         in normalized time scale by ω0, ω0², ω0³, ….
+
+    A model may also state ``output_quantity``, ``"angle"`` (the default: y in rad) or
+    ``"position"`` (y in m, its derivatives in m/s, m/s², …; b in m/s^n per input unit,
+    φ_k in m/s^(n−k)): the loop converts the FMU's output to it (:func:`output_quantity`).
     """
 
     order: int

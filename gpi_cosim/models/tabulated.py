@@ -70,7 +70,7 @@ class Tabulated(TracedModel):
         The input gain [output unit/s² per input unit]: rad/s² or m/s² per N·m, V or N;
         any sign, not 0.
     c : float
-        The viscous rate: y'' has the term −c y' [1/s].
+        The viscous rate: y'' has the term −c y' [1/s]; 0 for none.
     input_quantity : str
         What the input u is: a torque (N·m), a voltage (V) or a force (N).
     output_quantity : str
@@ -83,7 +83,7 @@ class Tabulated(TracedModel):
     y: tuple[float, ...]
     a: tuple[float, ...]
     b: float
-    c: float = 0.0
+    c: float
     input_quantity: str = "torque"
     output_quantity: str = "angle"
     natural_frequency: float | None = None

@@ -155,10 +155,8 @@ class SimulationResult:
         unit = loop_output_unit(self.scenario)
         axes[0].set_ylabel(f"{style.angle} [{unit}]")
         axes[0].legend(loc="best")
-        if style.middle_panel is draw_error_panel:
-            draw_error_panel(axes[1], trace, style.angle, unit)
-        else:
-            style.middle_panel(axes[1], trace)
+        middle = style.middle_panel  # the default one in the output's symbol and unit
+        middle(axes[1], trace, *((style.angle, unit) if middle is draw_error_panel else ()))
         quantity = input_quantity(self.scenario.controller.model)
         if "control_nominal" in trace:
             axes[2].plot(t, trace["control"], color="C2", label="applied")

@@ -23,6 +23,8 @@ from gpi_cosim.models.traced import TracedModel, coefficients, finite
 
 #: The fewest samples a table may have.
 MIN_SAMPLES = 3
+#: The spacing of doubles at 1.
+EPSILON = 2.0**-52
 
 
 def clenshaw(series: Sequence[float], x: Any) -> Any:
@@ -118,12 +120,19 @@ class Tabulated(TracedModel):
         object.__setattr__(self, "_slope_series", tuple(float(v) for v in fit.deriv().coef))
         if self.natural_frequency is None:
             steepest = max(abs(self.slope_at(point)) for point in points)
-            frequency = math.sqrt(steepest) if steepest > 0 else 1.0
+            frequency = math.sqrt(steepest) if steepest > self._slope_noise() else 1.0
         else:
             frequency = finite("natural_frequency", self.natural_frequency)
         if not frequency > 0:
             raise ParameterError("natural_frequency", f"must be > 0, got {frequency}")
         object.__setattr__(self, "natural_frequency", frequency)
+
+    def _slope_noise(self) -> float:
+        """The round-off of a'(y) [1/s²]: the derivative of a degree-N Chebyshev sum
+        amplifies the values' rounding by up to N² per half-span; a steepest slope below
+        it is a flat table's (ω0 is then 1, not √ of rounding noise)."""
+        half_span = (self.y[-1] - self.y[0]) / 2
+        return 16 * len(self.y) ** 2 * EPSILON * max(abs(v) for v in self.a) / half_span
 
     def _argument(self, y: Any) -> Any:
         """y clipped to the table, mapped onto [−1, 1]."""

@@ -51,6 +51,9 @@ from typing import Any, Protocol, runtime_checkable
 
 #: What a model's input may be; ``fmi.units`` knows their dimensions and SI units.
 INPUT_QUANTITIES = ("torque", "voltage", "force")
+#: What a model's output may be: an angle [rad] or a position [m]; ``fmi.units`` knows
+#: the dimensions and SI units of each and of its derivatives.
+OUTPUT_QUANTITIES = ("angle", "position")
 #: The version whose built-in models took their plants' names (a model's
 #: ``renamed_parameters``: ``friction`` is the single link's ``c``).
 RENAMED_IN = "0.3"
@@ -74,6 +77,10 @@ class NominalModel(Protocol):
     natural_frequency : float
         ω0 [rad/s], the time scale that normalizes time (τ = ω0 t). Gains designed
         in normalized time scale by ω0, ω0², ω0³, ….
+
+    A model may also state ``output_quantity``, ``"angle"`` (the default: y in rad) or
+    ``"position"`` (y in m, its derivatives in m/s, m/s², …; b in m/s^n per input unit,
+    φ_k in m/s^(n−k)): the loop converts the FMU's output to it (:func:`output_quantity`).
     """
 
     order: int
@@ -149,6 +156,12 @@ def input_quantity(model: Any) -> str:
     return getattr(model, "input_quantity", "torque")
 
 
+def output_quantity(model: Any) -> str:
+    """What ``model``'s output y is: its ``output_quantity`` (``"angle"`` [rad] or
+    ``"position"`` [m]), or ``"angle"``."""
+    return getattr(model, "output_quantity", "angle")
+
+
 def terms_of(model: Any) -> Callable[[float], Sequence[Jet]]:
     """``model.terms``, or :meth:`SecondOrder.terms` built from its ``a`` and ``c``.
 
@@ -161,10 +174,11 @@ def terms_of(model: Any) -> Callable[[float], Sequence[Jet]]:
     return second_order_terms(model.a, model.c)
 
 
-def draw_error_panel(ax, trace) -> None:
-    """The default middle panel of ``response.png``: the error θ − θ* [rad] over time."""
+def draw_error_panel(ax, trace, symbol: str = "θ", unit: str = "rad") -> None:
+    """The default middle panel of ``response.png``: the error θ − θ* [rad] over time
+    (``symbol`` and ``unit`` those of the output: x [m] for a position)."""
     ax.plot(trace["time"], trace["error"], color="C3")
-    ax.set_ylabel("error θ − θ* [rad]")
+    ax.set_ylabel(f"error {symbol} − {symbol}* [{unit}]")
 
 
 @dataclass(frozen=True)
@@ -174,7 +188,8 @@ class ResponseStyle:
     Attributes
     ----------
     angle : str
-        Symbol of the measured angle, e.g. ``"θ1"``; its axis is labelled in rad.
+        Symbol of the measured output, e.g. ``"θ1"`` (``"x"`` for a position); its axis
+        is labelled in the output's unit (rad, or m).
     input_label : str
         Name of the input on the bottom panel, before its unit, e.g. ``"voltage U"``;
         empty for the name of the model's input quantity.
@@ -217,4 +232,6 @@ def response_style(model: Any, trace: Any) -> ResponseStyle:
     """How ``response.png`` draws this model's run; the generic style by default."""
     hook = getattr(model, "response_style", None)
     style = hook(trace) if hook is not None else None
-    return style if style is not None else ResponseStyle()
+    if style is not None:
+        return style
+    return ResponseStyle(angle="x") if output_quantity(model) == "position" else ResponseStyle()

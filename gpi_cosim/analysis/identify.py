@@ -177,7 +177,7 @@ def tabulated_model(lin: Linearization, table: Table, b: float) -> tuple[dict, s
     rows = np.vstack([lin.C, lin.C @ lin.A])
     target = (lin.C @ lin.A @ lin.A).ravel()
     weights, *_ = np.linalg.lstsq(rows.T, target, rcond=None)
-    c = float(-weights[1])
+    c = float(-weights[1]) + 0.0  # no "-0.0" in the table
     fit = np.polynomial.Chebyshev.fit(table.y, table.a, len(table.y) - 1,
                                       domain=[table.y[0], table.y[-1]])
     steepest = float(np.max(np.abs(fit.deriv()(table.y))))

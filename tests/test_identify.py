@@ -198,3 +198,18 @@ def test_bad_input_is_one_line_and_exit_2(test_fmus, plant_fmus, capfd):  # noqa
     assert "tabulated" in line and "Co-Simulation-only" in line
     line = bad(capfd, "identify", link, "--input", "T", "--output", "theta", "--range", "1:0")
     assert "--range" in line
+
+
+@pytest.mark.parametrize("friction", [0.0, 0.01, 0.3])
+def test_an_fmi3_arm_with_its_speed_in_rpm(test_fmus, friction):  # noqa: F811
+    """Fmi3OnlyArm (FMI 3 ME): its speed state in rpm changes none of n, b, c or a(y)."""
+    found = identify(test_fmus["Fmi3OnlyArm"][3], "u_motor", "angle",
+                     parameters={"friction": friction, "arm_mass": 0.7}, at=0.4,
+                     span=(-2.0, 2.5))
+    inertia = 0.7 * 0.4 ** 2
+    assert found.order == 2 and found.b == pytest.approx(1 / inertia, rel=1e-8)
+    tabulated = found.model("tabulated")
+    assert tabulated["c"] == pytest.approx(friction / inertia, rel=1e-7, abs=1e-9)
+    np.testing.assert_allclose(tabulated["a"], 9.8 / 0.4 * np.sin(tabulated["y"]),
+                               rtol=1e-8, atol=1e-9)
+    assert found.linearization.operating_point["angle"] == 0.4

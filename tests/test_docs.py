@@ -203,8 +203,11 @@ def test_the_documented_model_defaults_are_the_models(kind):
     parameters are refused when left out."""
     rows = [row for row in scenario_keys() if row.section.endswith(f'"{kind}")')]
     assert rows
-    required = {row.key.rsplit(".", 1)[1] for row in rows if row.doc.default == REQUIRED}
-    table = {"kind": kind, **{name: 1.0 for name in required}}
+    required = {row.key.rsplit(".", 1)[1]: row.doc.type for row in rows
+                if row.doc.default == REQUIRED}
+    given = {"integer": 1, "list of numbers": [1.0, 2.0, 3.0]}
+    table = {"kind": kind, **{name: given.get(kind_of, 1.0)
+                              for name, kind_of in required.items()}}
     while True:  # a parameter required with the default of another (dc_motor's L)
         try:
             model = load_scenario({**base(), "controller": {"model": table}}).controller.model

@@ -13,7 +13,7 @@ from paper import paper_scenario
 
 from gpi_cosim.batch.rows import FILLED_COLUMNS, RESULT_SCHEMA, Status
 from gpi_cosim.batch.store import build_manifest
-from gpi_cosim.sim.metrics import INPUT, METRIC_KEYS, METRICS
+from gpi_cosim.sim.metrics import INPUT, METRIC_KEYS, METRICS, OUTPUT
 from gpi_cosim.sim.recorder import Recorder
 from gpi_cosim.sim.verdict import CRITERION
 
@@ -126,8 +126,15 @@ def test_every_relative_link_between_hand_written_pages_resolves():
 
 # --- the metrics page --------------------------------------------------------------------
 
+def page_unit(name: str) -> str:
+    """A metric's unit as the result-files page writes it (a position loop's m is stated
+    once, above its tables)."""
+    return METRICS[name].unit.replace(INPUT, INPUT_UNIT).replace(OUTPUT, "rad")
+
+
 def expected_unit(name: str) -> str:
-    return METRICS[name].unit.replace(INPUT, f"{INPUT_UNIT} (N·m, V or N)")
+    return METRICS[name].unit.replace(INPUT, f"{INPUT_UNIT} (N·m, V or N)").replace(
+        OUTPUT, "rad")  # the page states a position loop's m once, above the table
 
 
 def test_the_metrics_page_defines_exactly_the_registered_metrics_with_units_and_labels():
@@ -172,7 +179,7 @@ def test_the_result_files_page_lists_every_column_of_the_row_schema_with_its_uni
     for name, kind in RESULT_SCHEMA.items():
         assert table[name][1] == {"str": "string", "float": "float"}[kind], name
     for name in METRIC_KEYS:
-        assert table[name][2] == METRICS[name].unit.replace(INPUT, INPUT_UNIT), name
+        assert table[name][2] == page_unit(name), name
     assert table["diverged_at"][2] == "s"
     assert set(table) - set(RESULT_SCHEMA) == {"controller.sample_period"}  # the example key
 
@@ -188,7 +195,7 @@ def test_the_result_files_page_lists_every_key_of_metrics_json_with_its_unit():
     table = result_table("### metrics.json")
     assert set(table) == set(metrics)
     for name in METRIC_KEYS:
-        assert table[name][1] == METRICS[name].unit.replace(INPUT, INPUT_UNIT), name
+        assert table[name][1] == page_unit(name), name
     assert table["diverged_at"][1] == "s"
 
 

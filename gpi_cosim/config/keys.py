@@ -255,7 +255,7 @@ def model_keys() -> list[ScenarioKey]:
             if value_type == "string":
                 value_type = " | ".join(f'"{choice}"' for choice in cls.choices[name])
             doc = KeyDoc(meaning or name, value_type,
-                         "none" if default is None else default)
+                         "from the other keys" if default is None else default)
             rows.append(ScenarioKey(f"controller.model.{name}", doc,
                                     unit or ("-" if value_type != "number" else ""),
                                     f"controller.model (kind = \"{kind}\")"))

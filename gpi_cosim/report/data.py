@@ -43,7 +43,7 @@ from gpi_cosim.config.overrides import toml_value
 from gpi_cosim.config.schema import Scenario
 from gpi_cosim.errors import GpiCosimError
 from gpi_cosim.sim.metrics import METRIC_KEYS, METRICS, metric_unit
-from gpi_cosim.sim.result import input_unit
+from gpi_cosim.sim.result import input_unit, loop_output_unit
 from gpi_cosim.sim.units import NO_UNIT
 
 #: The swept keys that tell controllers apart.
@@ -201,9 +201,21 @@ class Store:
         except Exception:  # noqa: BLE001 - a moved scenario: say what the unit is of
             return "input unit"
 
+    @functools.cached_property
+    def output_unit(self) -> str:
+        """The SI unit of the loop's output (rad, or m for a position model), as
+        :attr:`input_unit` finds it."""
+        try:
+            if len(self.runs):
+                return loop_output_unit(self.scenario_for(self.runs.iloc[0]))
+            return loop_output_unit(self.base_scenario())
+        except Exception:  # noqa: BLE001 - a moved scenario: the angle's, as before
+            return "rad"
+
     def metric_unit(self, metric: str) -> str:
-        """The unit of ``metric`` in this sweep (the input's, for the input's metrics)."""
-        return metric_unit(metric, self.input_unit)
+        """The unit of ``metric`` in this sweep (the input's for the input's metrics, the
+        output's for the error's)."""
+        return metric_unit(metric, self.input_unit, self.output_unit)
 
     def unit(self, key: str) -> str:
         """The unit of a swept key: manifest.json's ``units`` (a sweep's since issue 20),

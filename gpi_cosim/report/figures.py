@@ -397,7 +397,9 @@ def response_figure(store: Store):
         axes[0][0].plot(t, trace["output"], **style)
         axes[1][0].plot(t, trace["error"], **style)
         axes[2][0].plot(t, trace["control"], **style)
-    for ax, label in zip(axes[:, 0], ("angle [rad]", "error [rad]",
+    output = "angle" if store.output_unit == "rad" else "position"
+    for ax, label in zip(axes[:, 0], (f"{output} [{store.output_unit}]",
+                                      f"error [{store.output_unit}]",
                                       f"input u [{store.input_unit}]"), strict=True):
         for time in event_times:
             ax.axvline(time, color="red", ls=":", lw=1)

@@ -114,8 +114,8 @@ class SystemRhs:
         self._write, self._input = plant.writer([input])
         self._read, self._output = plant.reader([output])
         group = plant.group
-        if group is None:  # one component: a group of one
-            group = CoupledModelExchange(dict(plant.plants), [], plant._tolerance, 0.0,
+        if group is None:  # one component: a group of one (never stepped: any tolerance)
+            group = CoupledModelExchange(dict(plant.plants), [], 1e-10, 0.0,
                                          plant.system.source)
         self.group = group
         self.size = group.size

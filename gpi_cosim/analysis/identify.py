@@ -21,7 +21,7 @@ Owns :class:`Identification`, :func:`identify`, :func:`identify_scenario`,
 :data:`SCALE_TOLERANCE`; the reports (text, JSON, the TOML table) are in
 :mod:`gpi_cosim.analysis.report_identify`.
 
-Imports: errors, fmi.plant, fmi.description, system.ssp, system.master, sim.loop,
+Imports: errors, fmi.units, fmi.plant, fmi.build, system.ssp, system.master, sim.loop,
 analysis.linearize, analysis.tabulate, analysis.steps.
 """
 
@@ -46,6 +46,7 @@ from gpi_cosim.analysis.linearize import (
 from gpi_cosim.analysis.steps import StepEstimate, estimate_from_steps
 from gpi_cosim.analysis.tabulate import TOLERANCE, Table, acceleration_at_rest, sample_a
 from gpi_cosim.errors import FmuError
+from gpi_cosim.fmi.units import UnitError, conversion
 
 #: A Markov parameter C A^(k−1) B counts as zero below this, relative to ‖C‖‖A‖^(k−1)‖B‖.
 SCALE_TOLERANCE = 1e-8
@@ -346,8 +347,6 @@ def declared_span(description, output: str) -> tuple[float, float] | None:
             low, high = float(variable.min), float(variable.max)
             unit = variable.unit or (variable.declaredType.unit if variable.declaredType
                                      else None)
-            from gpi_cosim.fmi.units import UnitError, conversion
-
             definitions = {u.name: u.baseUnit for u in description.unitDefinitions
                            if u.baseUnit is not None}
             for quantity in OUTPUT_QUANTITIES:

@@ -97,7 +97,8 @@ def test_the_motor_arm_system_has_order_three_and_chain_tracks_it(capfd, tmp_pat
     data["plant"]["parameters"] = {"motor.L": L, "motor.k": k, "arm.m": m}
     data["controller"] = {"kind": "gpi_observer", "sample_period": 1e-3,
                           "torque_limit": 12.0, "model": model,
-                          "design": {"time": "physical", "chi": 0.85, "wn": 8.0,
-                                     "beta": 8.0}}
-    result = simulate(load_scenario(data))
+                          "design": {"time": "physical", "chi": 0.85, "wn": 30.0,
+                                     "beta": 30.0}}
+    result = simulate(load_scenario(data))  # the 12 V supply saturates it in the maneuver
     assert result.metrics["status"] == "ok", result.metrics
+    assert result.metrics["final_abs_error"] < 1e-6

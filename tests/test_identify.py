@@ -213,3 +213,19 @@ def test_an_fmi3_arm_with_its_speed_in_rpm(test_fmus, friction):  # noqa: F811
     np.testing.assert_allclose(tabulated["a"], 9.8 / 0.4 * np.sin(tabulated["y"]),
                                rtol=1e-8, atol=1e-9)
     assert found.linearization.operating_point["angle"] == 0.4
+
+
+def test_a_system_with_a_co_simulation_only_component_is_refused(test_fmus, tmp_path, capfd):  # noqa: F811
+    from pathlib import Path
+
+    import tomllib
+    from paper import write_scenario
+
+    root = Path(__file__).resolve().parents[1]
+    data = tomllib.loads((root / "scenarios" / "motor_arm.toml").read_text())
+    data["plant"]["components"][1] = {"name": "arm", "fmu": str(test_fmus["NoResetLink"][2])}
+    data["plant"]["connections"] = [{"from": "arm.omega_link", "to": "motor.w"},
+                                    {"from": "motor.tau", "to": "arm.torque_cmd"}]
+    data["plant"]["output"] = "arm.theta_link"
+    line = bad(capfd, "identify", write_scenario(tmp_path, data))
+    assert "Model Exchange in every component" in line and "'arm'" in line

@@ -245,7 +245,7 @@ def identify_plant(open_plant, input: str, output: str, *, at: float | None = No
     label : str
         The target, for notes and errors.
     """
-    plant = open_plant("me")
+    plant = _open_me(open_plant, label)
     if plant is None:
         return _identify_by_steps(open_plant("cs"), input, output, parameters, label)
     try:
@@ -268,6 +268,20 @@ def identify_plant(open_plant, input: str, output: str, *, at: float | None = No
                           zeros=zeros, models=tuple(models), table=table,
                           notes=tuple(notes + more), source=label or lin.source,
                           input=input, output=output)
+
+
+def _open_me(open_plant, label: str):
+    """``open_plant("me")``; a system with a component lacking Model Exchange is refused
+    in one line saying so."""
+    try:
+        return open_plant("me")
+    except FmuError as error:
+        if "component" not in error.problem or "offers no ME" not in error.problem:
+            raise
+        raise FmuError(f"linearizing a system needs Model Exchange in every component: "
+                       f"{error.problem}", source=label,
+                       fix="use components exported with Model Exchange (the step "
+                       "estimate is for one Co-Simulation FMU)") from None
 
 
 def _sample(plant, lin: Linearization, input: str, output: str, span) -> Table:

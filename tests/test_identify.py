@@ -228,4 +228,4 @@ def test_a_system_with_a_co_simulation_only_component_is_refused(test_fmus, tmp_
                                     {"from": "motor.tau", "to": "arm.torque_cmd"}]
     data["plant"]["output"] = "arm.theta_link"
     line = bad(capfd, "identify", write_scenario(tmp_path, data))
-    assert "Model Exchange in every component" in line and "'arm'" in line
+    assert "Model Exchange in every component" in line and "'arm' offer" in line

@@ -245,7 +245,7 @@ def identify_plant(open_plant, input: str, output: str, *, at: float | None = No
     label : str
         The target, for notes and errors.
     """
-    plant = _open_me(open_plant, label)
+    plant = open_plant("me")
     if plant is None:
         return _identify_by_steps(open_plant("cs"), input, output, parameters, label)
     try:
@@ -270,18 +270,18 @@ def identify_plant(open_plant, input: str, output: str, *, at: float | None = No
                           input=input, output=output)
 
 
-def _open_me(open_plant, label: str):
-    """``open_plant("me")``; a system with a component lacking Model Exchange is refused
-    in one line saying so."""
-    try:
-        return open_plant("me")
-    except FmuError as error:
-        if "component" not in error.problem or "offers no ME" not in error.problem:
-            raise
-        raise FmuError(f"linearizing a system needs Model Exchange in every component: "
-                       f"{error.problem}", source=label,
-                       fix="use components exported with Model Exchange (the step "
-                       "estimate is for one Co-Simulation FMU)") from None
+def _require_me(system, label: str) -> None:
+    """Refuse, in one line, a system with a component lacking Model Exchange."""
+    from gpi_cosim.fmi.plant import read_description
+    from gpi_cosim.system.master import component_fmu
+
+    lacking = [c.path for c in system.components
+               if read_description(component_fmu(c)).modelExchange is None]
+    if lacking:
+        raise FmuError(f"linearizing a system needs Model Exchange in every component; "
+                       f"{', '.join(repr(p) for p in lacking)} offer(s) only Co-Simulation",
+                       source=label, fix="use components exported with Model Exchange too "
+                       "(the step estimate is for one Co-Simulation FMU)")
 
 
 def _sample(plant, lin: Linearization, input: str, output: str, span) -> Table:
@@ -337,6 +337,7 @@ def identify(target, input: str, output: str, *, at: float | None = None,
         from gpi_cosim.system.ssp import read_system
 
         system = read_system(path, strict)
+        _require_me(system, str(path))
         return identify_plant(lambda interface: SystemPlant(system, interface=interface),
                               input, output, at=at, parameters=parameters, span=span,
                               label=str(path))
@@ -387,6 +388,8 @@ def identify_scenario(scenario, *, at: float | None = None,
         width = max(high - low, 1e-3 * max(abs(low), abs(high), 1.0))
         span = (low - WIDENING * width, high + WIDENING * width)
 
+    if spec.system is not None:
+        _require_me(spec.system, str(scenario.source))
     me_offered = spec.system is not None or _description(spec).modelExchange is not None
 
     def open_plant(interface: str):

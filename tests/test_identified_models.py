@@ -345,6 +345,42 @@ def test_a_position_runs_units_and_figure_are_in_metres(test_fmus, tmp_path):  #
     assert (tmp_path / "out" / "response.png").stat().st_size > 0
 
 
+SLIDER = {v.name: float(v.start) for v in load_plant(FOLDER / "MillimetreSlider").variables
+          if v.causality == "parameter" and v.start is not None}
+
+
+def slider(fmu, kind: str) -> dict:
+    """The millimetre slider (m x'' = −d x' + F, x in mm) moved 20 mm: a loop in m, N."""
+    mass, damping = SLIDER["mass"], SLIDER["d"]
+    model = {"kind": "chain", "order": 2, "b": 1 / mass} if kind == "gpi_observer" else \
+        {"kind": "linear", "a": [0.0, -damping / mass], "b": 1 / mass}
+    return {"name": "slider",
+            "plant": {"fmu": str(fmu), "input": "push", "output": "position_mm",
+                      "velocity": "speed_mm", "record": ["speed_mm"]},
+            "reference": {**STEP, "final": 0.02},
+            "controller": {"kind": kind, "sample_period": 1e-3, "design": DESIGN,
+                           "model": {**model, "input_quantity": "force",
+                                     "output_quantity": "position"}},
+            "simulation": {"stop_time": STOP_TIME}}
+
+
+@pytest.mark.parametrize("kind", ["gpi", "measured_velocity", "gpi_observer", "observer"])
+def test_a_slider_in_millimetres_is_a_loop_in_metres(kind, test_fmus):  # noqa: F811
+    """The FMU's mm and mm/s are the loop's m and m/s: the measured speed is the velocity
+    estimate × 1000 exactly, and GPI's estimate, rebuilt from the position in m, matches
+    it (a loop that took mm for m would rebuild a speed 1000 times too small)."""
+    result = simulate(load_scenario(slider(test_fmus["MillimetreSlider"][2], kind)))
+    trace = result.trace
+    assert result.metrics["status"] == "ok" and result.metrics["final_abs_error"] < 1e-6
+    measured = 1e-3 * trace["speed_mm"]
+    if kind == "measured_velocity":
+        assert (trace["velocity_estimate"] == measured).all()
+    elif kind == "gpi":
+        assert np.max(np.abs(trace["velocity_estimate"] - measured)) < 1e-9
+    assert result.units()["trace.csv"]["speed_mm"] == "mm/s"
+    assert result.units()["trace.csv"]["control"] == "N"
+
+
 def test_position_units_convert_to_metres():
     assert conversion("mm", {}, "position") == (1e-3, 0.0)
     assert conversion("cm", {}, "position") == (1e-2, 0.0)
@@ -418,6 +454,23 @@ def test_the_exported_controller_closes_the_same_loop(model, kind, output, test_
     assert difference["rows"] == round(STOP_TIME / 1e-3) + 1
     assert difference["output"] == 0.0 and difference["control"] == 0.0
     assert difference["velocity_estimate"] == 0.0
+
+
+@pytest.mark.parametrize("kind", ["gpi", "measured_velocity", "gpi_observer"])
+def test_the_slider_exports_with_its_millimetres(kind, test_fmus, tmp_path):  # noqa: F811
+    from gpi_cosim.fmi.description import read_description
+
+    case = load_scenario(slider(test_fmus["MillimetreSlider"][2], kind))
+    fmu = export_controller(case, tmp_path / "slider.fmu", 2)
+    units = {v.name: v.unit for v in read_description(fmu).modelVariables}
+    assert units["y"] == "mm" and units["u"] == "N" and units["velocity_estimate"] == "m/s"
+    assert units["reference_final"] == "m"
+    if kind == "measured_velocity":
+        assert units["dy"] == "mm/s"
+    if kind == "gpi_observer":
+        assert units["disturbance_estimate"] == "m/s2"
+    difference = compare_loops(case, fmu)
+    assert difference["output"] == 0.0 and difference["control"] == 0.0
 
 
 def test_the_table_and_the_coefficients_are_literals_of_the_generated_c(test_fmus, tmp_path):  # noqa: F811

@@ -14,6 +14,8 @@ PreflightSegfault  raises SIGSEGV in its equations once t > ``crash_time``
 MillivoltMotor     the DCMotorLink plant with its voltage ``U_mV`` in mV; FMI 2, CS
 FeedthroughGain    ``y = k u``, direct feedthrough, for algebraic loops; FMI 2, CS
 ConstantSource     a 12 V stimulus ``y = level``, no input; FMI 2 and 3, CS and ME
+MillimetreSlider   ``m x'' = -d x' + F``: ``position_mm`` [mm], ``speed_mm`` [mm/s], force
+                   ``push`` [N]; FMI 2, CS and ME
 ================== ================================================================
 
 Folders under tests/fmus/ that other test modules own (the sweep's crash and hang FMUs)
@@ -37,7 +39,8 @@ from gpi_cosim.fmi.build.cache import source_hash
 
 FOLDER = Path(__file__).resolve().parent / "fmus"
 OURS = ("DegreePendulum", "Fmi3OnlyArm", "MeOnlyLink", "NoResetLink", "LinearDrive",
-        "PreflightSegfault", "MillivoltMotor", "FeedthroughGain", "ConstantSource")
+        "PreflightSegfault", "MillivoltMotor", "FeedthroughGain", "ConstantSource",
+        "MillimetreSlider")
 
 def folder_names() -> list[str]:
     """Every plant folder under tests/fmus/, sorted."""

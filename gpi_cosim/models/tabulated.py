@@ -67,7 +67,7 @@ class Tabulated(TracedModel):
     y : list of float
         The sample points [output unit: rad or m], strictly increasing, at least 3.
     a : list of float
-        a(y[i]) at each sample point [output unit/s²].
+        The value of a at each sample point [output unit/s²]: a_i = a(y_i).
     b : float
         The input gain [output unit/s² per input unit]: rad/s² or m/s² per N·m, V or N;
         any sign, not 0.

@@ -119,6 +119,22 @@ def test_the_tabulated_single_link_is_the_single_link():
                                                          abs=1e-10 * weight)
 
 
+def test_the_paper_loop_on_the_tabulated_single_link_is_the_paper_loop():
+    """The built-in single link's a(y) at 33 Chebyshev points, c and b: GPI on that table
+    reproduces the paper loop's max |e| (identify's acceptance asks 1 %)."""
+    from gpi_cosim.models import SingleLink
+
+    link = SingleLink()
+    y = lobatto(-math.pi, math.pi, 33)
+    table = {"kind": "tabulated", "y": list(y), "a": [link.terms(v)[0][0] for v in y],
+             "c": link.damping_rate, "b": link.b}
+    paper = simulate(load_scenario(paper_data("single_link")))
+    tabulated = simulate(load_scenario(paper_data("single_link", controller__model=table)))
+    assert tabulated.metrics["status"] == paper.metrics["status"] == "ok"
+    assert tabulated.metrics["max_abs_error"] == pytest.approx(paper.metrics["max_abs_error"],
+                                                               rel=1e-9)
+
+
 def generated_models(seed: int) -> list:
     """Chains and linear models of orders 1 to 5 (zero, negative and positive a_k, either
     quantity), and tables of 3 to 40 generated samples."""

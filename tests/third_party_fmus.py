@@ -18,6 +18,8 @@ SpringMass         Dymola-style ``m s'' = F − k s − d s'``: the position ``m
                    and velocity ``mass.v`` are local states, no output; input ``F`` [N];
                    directional derivatives; FMI 2 and 3, CS and ME
 BoundedLink        a link whose derivatives return an error for |theta| > theta_max
+MillimetreSlider   ``m x'' = -d x' + F``: ``position_mm`` [mm], ``speed_mm`` [mm/s], force
+                   ``push`` [N]; FMI 2, CS and ME
 ================== ================================================================
 
 Folders under tests/fmus/ that other test modules own (the sweep's crash and hang FMUs)
@@ -42,7 +44,7 @@ from gpi_cosim.fmi.build.cache import source_hash
 FOLDER = Path(__file__).resolve().parent / "fmus"
 OURS = ("DegreePendulum", "Fmi3OnlyArm", "MeOnlyLink", "NoResetLink", "LinearDrive",
         "PreflightSegfault", "MillivoltMotor", "FeedthroughGain", "ConstantSource",
-        "SpringMass", "BoundedLink")
+        "SpringMass", "BoundedLink", "MillimetreSlider")
 
 def folder_names() -> list[str]:
     """Every plant folder under tests/fmus/, sorted."""

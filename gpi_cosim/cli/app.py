@@ -26,7 +26,7 @@ import os
 import sys
 
 from gpi_cosim.batch.isolation import check_timeout
-from gpi_cosim.cli import export, listing, preflight, run, sweep, tools, tune
+from gpi_cosim.cli import analyze, export, listing, preflight, run, sweep, tools, tune
 from gpi_cosim.cli.help import COMPLETION, examples
 from gpi_cosim.cli.shutdown import run_command
 from gpi_cosim.errors import STRICT, GpiCosimError
@@ -35,7 +35,7 @@ from gpi_cosim.version import __version__
 #: The modules whose ``add_parser``/``add_parsers`` register the subcommands, in the
 #: order ``--help`` lists them.
 COMMANDS = (run.add_parser, sweep.add_parser, tune.add_parser, export.add_parser,
-            tools.add_parsers, preflight.add_parsers, listing.add_parser)
+            analyze.add_parser, tools.add_parsers, preflight.add_parsers, listing.add_parser)
 
 
 class _Parser(argparse.ArgumentParser):

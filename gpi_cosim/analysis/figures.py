@@ -1,0 +1,103 @@
+"""The analysis drawn: the loop's Bode plot with its margins marked, and the pole map.
+
+Both figures are made outside pyplot (no global state, whatever backend the user has)
+and drawn by Agg. The frequency response is python-control's
+(``control.frequency_response`` of ``L(z) = −K(z) P(z)``, up to the Nyquist frequency
+π/h); the margins are the :class:`~gpi_cosim.analysis.analyze.PointAnalysis`'s.
+
+Imports: analysis.analyze.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from gpi_cosim.analysis.analyze import Analysis
+
+
+def _figure(rows: int, cols: int, size):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=size, layout="constrained")
+    FigureCanvasAgg(figure)
+    return figure, figure.subplots(rows, cols, squeeze=False)
+
+
+def bode_figure(analysis: Analysis):
+    """Magnitude [dB] and phase [deg] of L against ω [rad/s], one line per point, the
+    gain crossover (phase margin) and the phase crossover (gain margin) marked."""
+    import control
+
+    figure, axes = _figure(2, 1, (7.5, 6.0))
+    magnitude, phase = axes[0][0], axes[1][0]
+    nyquist = math.pi / analysis.sample_period
+    omega = np.logspace(math.log10(nyquist) - 5, math.log10(nyquist), 2000)
+    for index, (point, loop) in enumerate(zip(analysis.points, analysis.loops, strict=True)):
+        system = control.ss(*loop.open_loop, dt=loop.sample_period)
+        response = control.frequency_response(system, omega)
+        gain = 20 * np.log10(np.maximum(np.abs(response.complex.ravel()), 1e-300))
+        angle = np.degrees(np.unwrap(np.angle(response.complex.ravel())))
+        colour = f"C{index}"
+        label = f"{point.label}: {analysis.output} = {point.angle:.4g} {analysis.output_unit}"
+        magnitude.semilogx(omega, gain, color=colour, label=label)
+        phase.semilogx(omega, angle, color=colour)
+        if math.isfinite(point.gain_crossover) and point.gain_crossover > 0:
+            magnitude.axvline(point.gain_crossover, color=colour, ls=":", lw=0.8)
+            phase.axvline(point.gain_crossover, color=colour, ls=":", lw=0.8)
+            phase.annotate(f"PM {point.phase_margin:.3g}°", (point.gain_crossover,
+                           float(np.interp(point.gain_crossover, omega, angle))),
+                           color=colour, fontsize=8, xytext=(4, 4),
+                           textcoords="offset points")
+        if math.isfinite(point.phase_crossover) and point.phase_crossover > 0 and \
+                math.isfinite(point.gain_margin):
+            magnitude.annotate(f"GM {20 * math.log10(point.gain_margin):+.3g} dB",
+                               (point.phase_crossover, -20 * math.log10(point.gain_margin)),
+                               color=colour, fontsize=8, xytext=(4, -12),
+                               textcoords="offset points")
+            magnitude.plot([point.phase_crossover], [-20 * math.log10(point.gain_margin)],
+                           "o", color=colour, ms=4)
+    magnitude.axhline(0.0, color="0.5", lw=0.8)
+    for level in (-180.0, 180.0):
+        phase.axhline(level, color="0.5", lw=0.8)
+    magnitude.set_ylabel("|L| [dB]")
+    phase.set_ylabel("phase of L [deg]")
+    phase.set_xlabel("angular frequency ω [rad/s] (up to π/h)")
+    magnitude.legend(fontsize=8)
+    magnitude.set_title(f"{analysis.kind}: the loop broken at the plant input "
+                        f"{analysis.input}, h = {analysis.sample_period * 1e3:g} ms",
+                        fontsize=10)
+    return figure
+
+
+def pole_figure(analysis: Analysis):
+    """The closed-loop poles in the z-plane against the unit circle, one marker per point."""
+    figure, axes = _figure(1, 1, (5.5, 5.5))
+    ax = axes[0][0]
+    circle = np.linspace(0.0, 2 * math.pi, 400)
+    ax.plot(np.cos(circle), np.sin(circle), color="0.5", lw=0.8, label="unit circle")
+    for index, (point, marker) in enumerate(zip(analysis.points, "xo+", strict=False)):
+        poles = np.asarray(point.poles, dtype=complex)
+        ax.plot(poles.real, poles.imag, marker, color=f"C{index}", ls="none",
+                label=f"{point.label}: ρ = {point.spectral_radius:.4f}")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("Re z [-]")
+    ax.set_ylabel("Im z [-]")
+    ax.axhline(0.0, color="0.85", lw=0.6)
+    ax.axvline(0.0, color="0.85", lw=0.6)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{analysis.kind}: closed-loop poles, h = "
+                 f"{analysis.sample_period * 1e3:g} ms", fontsize=10)
+    return figure
+
+
+def write_figures(analysis: Analysis, folder: Path) -> list[Path]:
+    """``folder/bode.png`` and ``folder/poles.png``; returns their paths."""
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = [folder / "bode.png", folder / "poles.png"]
+    for path, draw in zip(paths, (bode_figure, pole_figure), strict=True):
+        draw(analysis).savefig(path, dpi=120)
+    return paths

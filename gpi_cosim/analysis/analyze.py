@@ -19,6 +19,7 @@ analysis.linearize (the plant's linearization) on first use.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
@@ -50,7 +51,8 @@ class PointAnalysis:
     label : str
         ``"initial"`` or ``"final"`` (of the reference).
     angle : float
-        y = r there [rad or m]; ``input`` the input holding the plant at rest (its unit).
+        y = r there [rad or m]; ``input`` the input holding the plant at rest there by
+        the nominal model (its unit), ``−φ_0(y)/b``.
     plant_poles : list of complex
         The linearized plant's continuous poles [rad/s].
     poles : list of complex
@@ -170,8 +172,10 @@ def margins(loop: SampledLoop) -> dict:
     import control
 
     system = control.ss(*loop.open_loop, dt=loop.sample_period)
-    gm, pm, _, wpc, wgc, _ = control.stability_margins(system)
-    _, phases, _, _, crossings, _ = control.stability_margins(system, returnall=True)
+    with warnings.catch_warnings():  # its fallback to the frequency response is no error
+        warnings.simplefilter("ignore", UserWarning)
+        gm, pm, _, wpc, wgc, _ = control.stability_margins(system)
+        _, phases, _, _, crossings, _ = control.stability_margins(system, returnall=True)
     delays = [math.radians(p) / w for p, w in zip(phases, crossings, strict=True)
               if w > 0 and p >= 0]
     delay = min(delays) if delays else (math.inf if not len(crossings) else 0.0)
@@ -234,16 +238,18 @@ def largest_stable_period(radius: Callable[[float], float], stop: float,
     return stable
 
 
-def analyze_point(spec, plant, label: str, angle: float
+def analyze_point(spec, plant, label: str, angle: float, scan: bool = True
                   ) -> tuple[PointAnalysis, SampledLoop, str]:
-    """The loop at one operating point: ``(PointAnalysis, the loop, the model's method)``."""
+    """The loop at one operating point: ``(PointAnalysis, the loop, the model's method)``;
+    without ``scan``, no largest stable period (None)."""
     h = spec.sample_period
-    input_value = float(plant.operating_point.get(plant.input, 0.0))
-    law = linearize_controller(controller_at(spec, h), angle, input_value)
+    law = linearize_controller(controller_at(spec, h), angle)
+    input_value = law.input
     loop = sampled_loop(plant.A, plant.B, plant.C, plant.D, law, h)
     stop = max(SCAN_SPAN * h, 10.0)
     limit = largest_stable_period(
-        lambda period: spectral_radius_at(spec, plant, angle, input_value, period), stop)
+        lambda period: spectral_radius_at(spec, plant, angle, input_value, period),
+        stop) if scan else None
     plant_poles = list(np.linalg.eigvals(np.atleast_2d(plant.A)))
     point = PointAnalysis(
         label=label, angle=angle, input=law.input, plant_poles=plant_poles,
@@ -261,7 +267,8 @@ def _linearizer():
     return linearize_scenario
 
 
-def analyze_scenario(scenario, linearize: Callable | None = None) -> Analysis:
+def analyze_scenario(scenario, linearize: Callable | None = None,
+                     scan: bool = True) -> Analysis:
     """Analyze a loaded scenario's sampled loop at the reference's initial and final values.
 
     Parameters
@@ -273,6 +280,9 @@ def analyze_scenario(scenario, linearize: Callable | None = None) -> Analysis:
         at ``at`` (:func:`gpi_cosim.analysis.linearize.linearize_scenario` by default):
         ``A, B, C, D`` in the loop's SI units, ``input``, ``output``, their units,
         ``operating_point`` (with the input's value) and ``method``.
+    scan : bool
+        Search the largest stable sample period (the slow part: the loop is rebuilt at
+        about a hundred periods); False leaves it None.
 
     Returns
     -------
@@ -287,7 +297,7 @@ def analyze_scenario(scenario, linearize: Callable | None = None) -> Analysis:
     spec, points, loops, plant, model_method = scenario.controller, [], [], None, ""
     for label, angle in operating_points(scenario):
         plant = linearize(scenario, angle)
-        point, loop, model_method = analyze_point(spec, plant, label, angle)
+        point, loop, model_method = analyze_point(spec, plant, label, angle, scan)
         points.append(point)
         loops.append(loop)
     return Analysis(

@@ -215,7 +215,7 @@ def _dead_states(Am: np.ndarray, Cm: np.ndarray) -> list[int]:
 
 
 def linearize_controller(controller: Controller, angle: float,
-                         input_value: float = 0.0) -> ControllerLinearization:
+                         input_value: float | None = None) -> ControllerLinearization:
     """The controller's steady law linearized at rest at ``y = r = angle``.
 
     Parameters
@@ -224,15 +224,17 @@ def linearize_controller(controller: Controller, angle: float,
         Any kind whose law is traced (every kind of ``CONTROLLERS``).
     angle : float
         The operating angle y = r [rad, or m for a position].
-    input_value : float
-        The input that holds the plant at rest there (N·m, N or V): the plant's
-        operating point.
+    input_value : float, optional
+        The input that holds the plant at rest there (N·m, N or V); by default the
+        nominal model's, ``−φ_0(y)/b`` (at rest every ``D^k φ_k`` with k ≥ 1 vanishes).
 
     Returns
     -------
     ControllerLinearization
     """
     point = _LawPoint(controller, angle)
+    if input_value is None:
+        input_value = -point.jets["jets[0][0]"][0] / point.fixed["b"] if point.jets else 0.0
     memory, values, jac = _equilibrium(point, input_value)
     M, measured = point.memory_size, point.measured
     rows, u_row = jac[:M], jac[M]
@@ -279,9 +281,11 @@ class SampledLoop:
     sample_period : float
         h [s].
     equilibrium_modes : int
-        Poles at exactly z = 1 whose eigenvectors leave the plant at rest: a family of
-        equilibria of the controller's memory (GPI's reconstructor is wrong by a
-        constant its integral absorbs), which a perturbation shifts but never grows.
+        Poles at exactly z = 1 whose eigenvectors leave the measured output unmoved: a
+        family of equilibria, which a perturbation shifts but never grows (GPI's
+        reconstructor is wrong by a constant its integral absorbs; a plant state the
+        output does not see, such as a carriage driven by the shaft, comes to rest
+        anywhere). They are left out of the spectral radius.
     """
 
     matrix: np.ndarray
@@ -330,7 +334,7 @@ def sampled_loop(A, B, C, D, law: ControllerLinearization, h: float) -> SampledL
     matrix = open_a - open_b @ open_c
     poles = np.linalg.eigvals(matrix)
     poles = poles[np.argsort(-np.abs(poles), kind="stable")]
-    modes = equilibrium_modes(matrix, n)
+    modes = equilibrium_modes(matrix, np.concatenate([C[0], np.zeros(M)]))
     rest = np.delete(poles, np.argsort(np.abs(poles - 1.0), kind="stable")[:modes])
     return SampledLoop(matrix, (open_a, open_b, open_c, np.zeros((1, 1))), poles,
                        float(np.max(np.abs(rest))) if len(rest) else 0.0, h, modes)
@@ -340,15 +344,20 @@ def sampled_loop(A, B, C, D, law: ControllerLinearization, h: float) -> SampledL
 EQUILIBRIUM_TOLERANCE = 1e-10
 
 
-def equilibrium_modes(matrix: np.ndarray, plant_states: int) -> int:
-    """How many independent directions of ``[x; m]`` are equilibria with the plant's
-    states unmoved (x = 0): the null space of ``matrix − I`` restricted to x = 0."""
-    size = len(matrix)
-    memory = (matrix - np.eye(size))[:, plant_states:]
-    if memory.shape[1] == 0:
-        return 0
-    singular = np.linalg.svd(memory, compute_uv=False)
-    scale = max(1.0, float(np.max(np.abs(matrix))))
+def equilibrium_modes(matrix: np.ndarray, output: np.ndarray) -> int:
+    """How many independent directions of ``[x; m]`` are equilibria of the loop that leave
+    the measured output where it is: the null space of ``[matrix − I; output]``.
+
+    Parameters
+    ----------
+    matrix : (N, N) ndarray
+        The closed-loop matrix.
+    output : (N,) ndarray
+        The measured output's row on ``[x; m]``.
+    """
+    stacked = np.vstack([matrix - np.eye(len(matrix)), np.reshape(output, (1, -1))])
+    singular = np.linalg.svd(stacked, compute_uv=False)
+    scale = max(1.0, float(np.max(np.abs(stacked))))
     return int(np.sum(singular <= EQUILIBRIUM_TOLERANCE * scale))
 
 

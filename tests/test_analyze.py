@@ -1,0 +1,259 @@
+"""The sampled-loop analysis against an independent computation and against the real loop.
+
+- The forward-mode Jacobian of every kind's traced law equals central differences of the
+  compiled law the loop runs, at generated points (a nonlinear model, so that the
+  model's own derivatives matter).
+- On the linear LinearDrive FMU (``J y'' = −c y' + k u``, a carriage ``x' = R y'`` the
+  angle does not see), ``analyze``'s closed-loop poles equal those of a loop written out
+  here: the plant's exact ZOH (scipy ``expm``), and for gpi, observer and gpi_observer
+  the law's recursion by hand (paper eq. 2.11 and NOTES.md: the reconstructor, the
+  trapezoid integral of e, the discrete Luenberger / extended-state observer with its
+  gain by Ackermann's formula in NumPy).
+- The predicted largest stable h matches the real loop (the FMU in the loop): just
+  below it the error decays, just above it grows (see :func:`growth`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import shutil
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+from third_party_fmus import test_fmus  # noqa: F401 (fixture)
+
+from gpi_cosim import load_scenario, simulate
+from gpi_cosim.analysis.analyze import analyze_scenario, largest_stable_period
+from gpi_cosim.analysis.sampled import _LawPoint, slot_names
+from gpi_cosim.codegen.derivative import evaluate_with_gradients
+from gpi_cosim.control import CONTROLLERS, Controller
+
+J, C_DAMP, K_GAIN, RADIUS = 0.01, 0.05, 1.0, 0.02  # LinearDrive's model.toml starts
+
+
+def drive_scenario(fmu, folder, kind, h, wn=10.0, chi=0.85, beta=10.0, final=1.0,
+                   **simulation):
+    """The LinearDrive FMU with a rigid_inertia model of its exact parameters."""
+    shutil.copyfile(fmu, folder / fmu.name)
+    controller = {"kind": kind, "sample_period": h,
+                  "model": {"kind": "rigid_inertia", "J": J, "c": C_DAMP},
+                  "design": {"time": "physical", "chi": chi, "wn": wn, "beta": beta}}
+    if kind == "gpi_observer":
+        controller["design"] = {"time": "physical", "chi": chi, "wn": wn}
+    return load_scenario({
+        "name": "drive", "plant": {"fmu": fmu.name, "input": "drive_torque",
+                                   "output": "shaft_angle", **simulation.pop("plant", {})},
+        "reference": {"kind": "smooth_step", "initial": 0.0, "final": final,
+                      "t_start": 0.0, "t_end": 1.0},
+        "controller": controller, "simulation": {"stop_time": 2.0, **simulation}},
+        folder=folder)
+
+
+# ---------------------------------------------------------------- the hand-written loop
+
+def plant_zoh(h):
+    """The LinearDrive's exact ZOH on (angle, speed, carriage)."""
+    a = np.array([[0.0, 1.0, 0.0], [0.0, -C_DAMP / J, 0.0], [0.0, RADIUS, 0.0]])
+    b = np.array([[0.0], [K_GAIN / J], [0.0]])
+    block = np.zeros((4, 4))
+    block[:3, :3], block[:3, 3:] = a * h, b * h
+    full = expm(block)
+    return full[:3, :3], full[:3, 3]
+
+
+def ackermann(phi, poles, h):
+    """L with eig(Φ − L C) = exp(p h), C = e_0: χ(Φ) O⁻¹ e_n."""
+    n = len(phi)
+    chi = np.real(np.poly(np.exp(np.asarray(poles, dtype=complex) * h)))
+    chi_phi = sum(c * np.linalg.matrix_power(phi, n - i) for i, c in enumerate(chi))
+    observability = np.array([np.linalg.matrix_power(phi, i)[0] for i in range(n)])
+    return chi_phi @ np.linalg.solve(observability, np.eye(n)[:, -1])
+
+
+def chain(n, h):
+    return np.array([[h ** (j - i) / math.factorial(j - i) if j >= i else 0.0
+                      for j in range(n)] for i in range(n)])
+
+
+def hand_loop(kind, gains, h, speed=5.0):
+    """The closed-loop matrix of the loop written out (deviations, constant reference)."""
+    Phi, Gamma = plant_zoh(h)
+    b, gamma = K_GAIN / J, C_DAMP / J
+
+    def gpi(s):
+        x, zeta1, integral, e_prev, u_prev = s[:3], s[3], s[4], s[5], s[6]
+        y = x[0]
+        zeta1 = zeta1 + h * b * u_prev                      # ∫ (a(y) + b u), a = 0
+        integral = integral + 0.5 * h * (e_prev + y)        # trapezoid ∫ e
+        velocity = zeta1 - gamma * y                        # ŷ' = ζ1 + φ1(y)
+        u = (-gains[0] * velocity - gains[1] * y - gains[2] * integral
+             + gamma * velocity) / b                        # − φ1'(y) ŷ' = + γ ŷ'
+        return [*(Phi @ x + Gamma * u), zeta1, integral, y, u]
+
+    L2 = ackermann(chain(2, h), speed * np.roots([1.0, *gains[:2]]), h)
+
+    def observer(s):
+        x, z, y_prev, integral, e_prev, u_prev = s[:3], s[3:5], s[5], s[6], s[7], s[8]
+        y = x[0]
+        innovation = y_prev - z[0]
+        z = np.array([z[0] + h * z[1] + h * (-gamma * y_prev) + h * h / 2 * b * u_prev,
+                      z[1] + h * b * u_prev]) + L2 * innovation   # hold: φ at y_k−1
+        integral = integral + 0.5 * h * (e_prev + y)
+        velocity = z[1] - gamma * y
+        u = (-gains[0] * velocity - gains[1] * y - gains[2] * integral
+             + gamma * velocity) / b
+        return [*(Phi @ x + Gamma * u), *z, y, integral, y, u]
+
+    bandwidth = speed * np.max(np.abs(np.roots([1.0, *gains[:2]])))
+    L3 = ackermann(chain(3, h), [-bandwidth] * 3, h)
+
+    def extended(s):
+        x, z, y_prev, u_prev = s[:3], s[3:6], s[6], s[7]
+        y = x[0]
+        innovation = y_prev - z[0]
+        f2, f1 = -gamma * y_prev, b * u_prev                # φ1(y), b u; f0 = 0
+        z = np.array([z[0] + h * z[1] + h * h / 2 * z[2] + h * f2 + h * h / 2 * f1,
+                      z[1] + h * z[2] + h * f1, z[2]]) + L3 * innovation
+        velocity = z[1] - gamma * y
+        u = (-gains[0] * velocity - gains[1] * y + gamma * velocity) / b - z[2] / b
+        return [*(Phi @ x + Gamma * u), *z, y, u]
+
+    step, size = {"gpi": (gpi, 7), "observer": (observer, 9),
+                  "gpi_observer": (extended, 8)}[kind]
+    return np.column_stack([step(column) for column in np.eye(size)])
+
+
+def assert_same_poles(found, expected, tolerance=1e-9):
+    """The nonzero poles agree one to one (the analysis keeps memory slots whose pole is
+    0, e.g. φ_0 = 0 at the last sample, that the hand-written loop leaves out)."""
+    found = [z for z in found if abs(z) > 1e-12]
+    expected = [z for z in np.linalg.eigvals(expected) if abs(z) > 1e-12]
+    assert len(found) == len(expected), (found, expected)
+    for z in expected:
+        distance = [abs(z - w) for w in found]
+        i = int(np.argmin(distance))
+        assert distance[i] <= tolerance, (z, found[i], distance[i])
+        found.pop(i)
+
+
+# ---------------------------------------------------------------------------- the tests
+
+KINDS = ("gpi", "observer", "gpi_observer")
+
+
+@pytest.mark.parametrize("kind", sorted(CONTROLLERS))
+@pytest.mark.parametrize("seed", range(3))
+def test_forward_mode_jacobian_is_the_compiled_laws(kind, seed, tmp_path):
+    scenario = load_scenario("scenarios/paper_single_link.toml")
+    spec = scenario.controller
+    options = {key: option.default for key, option in CONTROLLERS[kind].scenario_options.items()}
+    spec = dataclasses.replace(spec, kind=kind, options=options,
+                               sample_period=[1e-3, 0.01, 0.05][seed])
+    controller = Controller.from_spec(spec)
+    rng = np.random.default_rng(seed)
+    angle = float(rng.uniform(-3, 3))
+    point = _LawPoint(controller, angle)
+    memory = rng.normal(size=point.memory_size)
+    memory[slot_names(point.layout).index("saturated")] = 0.0
+    values, jacobian = point.evaluate(memory)
+    run = controller.law_program.run[-1]
+    arguments = controller._arguments()
+
+    def law(m, y):
+        reference = [y] + [0.0] * controller.reference_order
+        memory_out, outputs = run(tuple(m), y, [0.0] * point.measured, reference, *arguments)
+        return np.array([*memory_out, *outputs])
+
+    np.testing.assert_array_equal(values, law(memory, angle))
+    for j in range(point.memory_size):  # the memory columns, by central differences
+        step = 1e-6 * max(1.0, abs(memory[j]))
+        up, down = memory.copy(), memory.copy()
+        up[j] += step
+        down[j] -= step
+        np.testing.assert_allclose(jacobian[:, j], (law(up, angle) - law(down, angle))
+                                   / (2 * step), rtol=1e-5, atol=1e-5 * np.max(np.abs(
+                                       jacobian)))
+    # y and r[0] move together here (y = r), through the model's φ_k(y) too
+    step = 1e-6
+    total = jacobian[:, point.memory_size] + jacobian[:, point.memory_size + 1 + point.measured]
+    np.testing.assert_allclose(total, (law(memory, angle + step) - law(memory, angle - step))
+                               / (2 * step), rtol=1e-5, atol=1e-5 * np.max(np.abs(jacobian)))
+
+
+def test_forward_mode_of_a_tree():
+    from gpi_cosim.codegen import math_function, name, select
+
+    x, y = name("x"), name("y")
+    tree = select(x > y, math_function("sin", x) * y / (x - 3.0), -x * x)
+    leaves = {"x": (0.7, np.array([1.0, 0.0])), "y": (0.2, np.array([0.0, 1.0]))}
+    values, jac = evaluate_with_gradients([tree], leaves, 2)
+    assert values[0] == math.sin(0.7) * 0.2 / (0.7 - 3.0)
+    expected = [(math.cos(0.7) * 0.2 * (0.7 - 3.0) - math.sin(0.7) * 0.2) / (0.7 - 3.0) ** 2,
+                math.sin(0.7) / (0.7 - 3.0)]
+    np.testing.assert_allclose(jac[0], expected, rtol=1e-14)
+    leaves["y"] = (0.9, np.array([0.0, 1.0]))  # the other branch
+    np.testing.assert_allclose(evaluate_with_gradients([tree], leaves, 2)[1][0], [-1.4, 0.0])
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("h", [0.002, 0.02, 0.06])
+@pytest.mark.parametrize("design", [(10.0, 0.85, 10.0), (4.0, 0.6, 3.0)])
+def test_closed_loop_poles_match_the_loop_written_out(kind, h, design, test_fmus,  # noqa: F811
+                                                      tmp_path):
+    wn, chi, beta = design
+    scenario = drive_scenario(test_fmus["LinearDrive"][2], tmp_path, kind, h, wn, chi, beta)
+    analysis = analyze_scenario(scenario, scan=False)
+    expected = hand_loop(kind, scenario.controller.gains, h)
+    assert len(analysis.points) == 2  # at 0 and at 1 rad: a linear plant, the same loop
+    for point in analysis.points:
+        assert_same_poles(list(point.poles), expected)
+    # the carriage (and GPI's reconstructor offset) leave the angle at rest
+    assert analysis.points[0].equilibrium_modes == (2 if kind == "gpi" else 1)
+
+
+def growth(scenario, h):
+    """max |e| over the last quarter of the run over max |e| over its second quarter:
+    > 1 when the loop grows, < 1 when it decays (or inf when it diverged)."""
+    data = dict(scenario.data)
+    data["controller"] = {**data["controller"], "sample_period": h}
+    result = simulate(load_scenario(data, folder=scenario.folder))
+    if result.metrics["status"] == "diverged":
+        return math.inf
+    error = np.abs(result.trace["error"].to_numpy())
+    quarter = len(error) // 4
+    return float(np.max(error[3 * quarter:]) / np.max(error[quarter:2 * quarter]))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_the_largest_stable_period_is_the_real_loops(kind, test_fmus, tmp_path):  # noqa: F811
+    """The run: 400 samples at the predicted limit h*, the plant started 0.1 rad off a
+    constant reference (nothing else excites it). One grid step (1 % of h*) either side,
+    the error's envelope changes over the 100 samples between the two quarters by a
+    factor far from 1 (measured: below 0.05 and above 2 even at 0.5 %): the criterion
+    (growth above or below 1) is decisive.
+    """
+    scenario = drive_scenario(test_fmus["LinearDrive"][2], tmp_path, kind, 0.01, final=0.0,
+                              plant={"parameters": {"shaft_angle_start": 0.1}})
+    analysis = analyze_scenario(scenario)
+    (point,) = analysis.points
+    limit = point.largest_stable_period
+    assert limit is not None and 0.0 < limit
+    grid_step = 0.01 * limit
+    data = dict(scenario.data)
+    data["simulation"] = {**data["simulation"], "stop_time": 400 * limit,
+                          "divergence_limit": 1e3}
+    long_run = load_scenario(data, folder=scenario.folder)
+    assert growth(long_run, limit - grid_step) < 1.0
+    assert growth(long_run, limit + grid_step) > 1.0
+
+
+def test_largest_stable_period_brackets_the_first_crossing():
+    # stable below 0.05, unstable on (0.05, 0.2), stable again above: the first crossing
+    def radius(h):
+        return 1.5 if 0.05 <= h < 0.2 else 0.5
+
+    assert largest_stable_period(radius, 1.0) == pytest.approx(0.05, rel=1e-5)
+    assert largest_stable_period(lambda h: 0.5, 1.0) is None
+    assert largest_stable_period(lambda h: 2.0, 1.0) == 0.0

@@ -43,7 +43,7 @@ LAYERS = {
     "preflight": {"errors", "config", "sim", "fmi", "batch", "models", "perturbations",
                   "system"},
     "report": {"errors", "config", "config.reader", "sim", "fmi", "batch", "models",
-               "control", "perturbations"},
+               "control", "perturbations", "analysis"},
     "export": {"errors", "folders", "config", "sim", "fmi", "models", "control", "trajectory",
                "perturbations", "codegen"},
     # beside sim: reads plants and controllers (identify, analyze); nothing below imports it

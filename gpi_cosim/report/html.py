@@ -10,6 +10,9 @@ figures as PNG and the tables as CSV:
   ``gpi-cosim run`` command that reproduces it;
 - the design of every controller in one table: kind, integrals, sample periods, gains,
   tracking poles, observer poles and torque limit, from the scenario of one of its runs;
+- the analysis of every controller's sampled loop on the nominal plant, linearized
+  (:mod:`gpi_cosim.report.loop_analysis`): spectral radius, margins, delay margin and
+  the largest stable h at the reference's ends;
 - responses: the controllers' time responses overlaid on the same perturbation, with
   parameter jumps marked;
 - sensitivity: a metric against each swept numeric axis, one line per controller, with
@@ -33,7 +36,7 @@ folder and moved in, ``report.html`` last, all or none
 (:mod:`gpi_cosim.report.publish`), so that a failure leaves the folder as it was.
 
 Imports: errors, sim.metrics, sim.verdict, report.data, report.designs, report.figures,
-report.publish.
+report.loop_analysis, report.publish.
 """
 
 from __future__ import annotations
@@ -63,6 +66,7 @@ from gpi_cosim.report.data import (
 )
 from gpi_cosim.report.designs import design_table, format_poles
 from gpi_cosim.report.figures import heatmap_figure, response_figure, sensitivity_figure
+from gpi_cosim.report.loop_analysis import analysis_html
 from gpi_cosim.report.publish import (
     check_targets,
     publish,
@@ -202,6 +206,8 @@ def _plant_section(store: Store, plant: str, index: int, metric: str,
 {html_summary}
 <h3>Designs</h3>
 {_designs_html(store)}
+<h3>The sampled loop, linearized (nominal plant)</h3>
+{analysis_html(store, lambda frame: _table(frame, css="designs"))}
 <h3>Worst runs, and how to repeat them</h3><ul>{worst_html}</ul>
 <h3>Responses</h3>{figures["responses"]}
 <h3>Sensitivity</h3>{figures["sensitivity"]}

@@ -78,6 +78,7 @@ nav:
       - Metrics and verdicts: metrics.md
   - Explanation:
       - The GPI law: theory/gpi-law.md
+      - The sampled loop, linearized: theory/sampled-loop.md
       - Plants of order n: theory/order-n.md
       - Observers: theory/observers.md
       - Results and findings: findings.md

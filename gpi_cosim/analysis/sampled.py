@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
+from gpi_cosim.codegen import name
 from gpi_cosim.codegen.derivative import evaluate_with_gradients
 from gpi_cosim.control import Controller
 from gpi_cosim.models.base import terms_of
@@ -98,24 +99,22 @@ def slot_names(layout: Sequence[tuple[str, int]]) -> list[str]:
 
 def _model_jets(model, y: float, size: int, at: int) -> tuple[dict, str]:
     """``jets[k][j]`` of the nominal model at y as dual numbers (value, gradient along
-    direction ``at`` of ``size``): on the model's expression trees when it has them,
-    else by central differences of its ``terms``."""
+    direction ``at`` of ``size``): forward mode on the model's own trees when it has them
+    (:func:`_model_trees`), else central differences of its ``terms``."""
     unit = np.zeros(size)
     unit[at] = 1.0
-    trees = _expression_trees(model)
+    found = _model_trees(model)
     out = {}
-    if trees is not None:
-        jets, values = trees
+    if found is not None:
+        rows, values, method = found
         leaves = {name: (value, np.zeros(1)) for name, value in values.items()}
         leaves["y"] = (y, np.ones(1))
-        for k, row in enumerate(jets):
+        for k, row in enumerate(rows):
             for j, tree in enumerate(row):
-                if tree is None:
-                    out[f"jets[{k}][{j}]"] = (0.0, np.zeros(size))
-                    continue
-                value, slope = evaluate_with_gradients([tree], leaves, 1)
+                value, slope = evaluate_with_gradients([0.0 if tree is None else tree],
+                                                       leaves, 1)
                 out[f"jets[{k}][{j}]"] = (float(value[0]), float(slope[0, 0]) * unit)
-        return out, "the model's expression trees, forward mode (exact)"
+        return out, method
     terms = terms_of(model)
     step = MODEL_STEP * max(1.0, abs(y))
     here, up, down = terms(y), terms(y + step), terms(y - step)
@@ -126,16 +125,27 @@ def _model_jets(model, y: float, size: int, at: int) -> tuple[dict, str]:
     return out, f"central differences of the model's terms, step {MODEL_STEP:g}·max(1, |y|)"
 
 
-def _expression_trees(model):
-    """``(jets trees, {name: value})`` of an expression-defined model, else None."""
+def _model_trees(model):
+    """``(jets trees, {name: value}, method)`` of a model whose φ_k are trees in y: an
+    expression-defined model (its sympy-derived trees) or one whose ``jets(y)`` is plain
+    arithmetic that runs on a traced y (the ``chain``, ``linear``, ``tabulated`` kinds);
+    None for any other."""
     statement = getattr(model, "statement", None)
-    if statement is None:
-        return None
-    from gpi_cosim.models.expression import derivation
+    if statement is not None:
+        from gpi_cosim.models.expression import derivation
 
-    stated = statement()
-    names = stated.names
-    return derivation(stated).jets, {name: float(getattr(model, name)) for name in names}
+        stated = statement()
+        values = {name: float(getattr(model, name)) for name in stated.names}
+        return (derivation(stated).jets, values,
+                "the model's expression trees, forward mode (exact)")
+    jets = getattr(model, "jets", None)
+    if callable(jets):
+        try:
+            rows = jets(name("y"))
+        except (TypeError, ValueError):  # arithmetic that leaves the trace
+            return None
+        return rows, {}, "the model's traced jets, forward mode (exact)"
+    return None
 
 
 class _LawPoint:

@@ -11,7 +11,8 @@ N or V, by the FMU's declared units); the states keep the FMU's own units, which
 poles, the zeros, the relative degree and ``C A^k B`` do not depend on.
 
 Owns :class:`Linearization`, :func:`linearize`, :func:`linearize_scenario`,
-:func:`quantity_of` and :data:`RELATIVE_STEP`.
+:func:`linearize_plant`, :func:`plant_rhs`, :func:`quantity_of` and
+:data:`RELATIVE_STEP`.
 
 Imports: errors, fmi.plant, fmi.units, system.ssp, system.master, sim.loop (open_plant),
 analysis.rhs.
@@ -30,7 +31,7 @@ from gpi_cosim.errors import FmuError, GpiCosimError
 from gpi_cosim.fmi.units import SI_UNIT
 
 #: The central differences' step, relative to max(|value|, 1) of each state and the input.
-RELATIVE_STEP = 1e-6
+RELATIVE_STEP = 1e-5
 
 #: The quantities the loop's output and input may be, the default first.
 OUTPUT_QUANTITIES = ("angle", "position")
@@ -55,7 +56,7 @@ class Linearization:
     operating_point : dict of str to float
         Each state's value (the FMU's units) and the input's (its SI unit).
     method : str
-        ``"directional derivatives"`` or ``"central differences, relative step 1e-06"``.
+        ``"directional derivatives"`` or ``"central differences, relative step 1e-05"``.
     input_quantity, output_quantity : str
         ``"torque"``, ``"voltage"`` or ``"force"``; ``"angle"`` or ``"position"``.
     source : str
@@ -118,14 +119,15 @@ def _open(target, strict: bool | None):
     return Plant(path, interface="me")
 
 
-def _rhs(plant, input: str, output: str):
+def plant_rhs(plant, input: str, output: str):
+    """The right-hand side view of a started plant: :class:`FmuRhs` or :class:`SystemRhs`."""
     return SystemRhs(plant, input, output) if hasattr(plant, "plants") else \
         FmuRhs(plant, input, output)
 
 
 def linearize(target, input: str, output: str, *, at: float | None = None,
               parameters: dict | None = None, strict: bool | None = None,
-              start_time: float = 0.0) -> Linearization:
+              start_time: float = 0.0, method: str = "auto") -> Linearization:
     """Linearize an FMU or a system of FMUs at an operating point.
 
     Parameters
@@ -145,6 +147,9 @@ def linearize(target, input: str, output: str, *, at: float | None = None,
         Refuse a system file that breaks its schema (``--strict``).
     start_time : float
         The time the plant is initialized at [s].
+    method : {"auto", "central"}
+        ``"auto"``: the FMU's directional derivatives where it provides them, else central
+        differences; ``"central"``: central differences always.
 
     Returns
     -------
@@ -160,7 +165,7 @@ def linearize(target, input: str, output: str, *, at: float | None = None,
     plant = _open(target, strict)
     try:
         return linearize_plant(plant, input, output, at=at, parameters=parameters,
-                               start_time=start_time)
+                               start_time=start_time, method=method)
     finally:
         plant.close()
 
@@ -189,14 +194,14 @@ def linearize_scenario(scenario, at: float | None = None) -> Linearization:
 
 
 def linearize_plant(plant, input: str, output: str, *, at: float | None = None,
-                    parameters: dict | None = None, start_time: float = 0.0
-                    ) -> Linearization:
+                    parameters: dict | None = None, start_time: float = 0.0,
+                    method: str = "auto") -> Linearization:
     """:func:`linearize` on a plant already opened for Model Exchange (not started)."""
     output_quantity, out_factor, out_offset = quantity_of(plant, output, OUTPUT_QUANTITIES,
                                                           "--output")
     input_quantity, in_factor, _ = quantity_of(plant, input, INPUT_QUANTITIES, "--input")
     plant.start(dict(parameters or {}), start_time=start_time)
-    rhs = _rhs(plant, input, output)
+    rhs = plant_rhs(plant, input, output)
     x0 = rhs.states()
     if at is not None:
         index = rhs.output_state()
@@ -208,13 +213,12 @@ def linearize_plant(plant, input: str, output: str, *, at: float | None = None,
     u0 = rhs.input_value()
     point = dict(zip(rhs.states_names, map(float, x0), strict=True))
     _evaluate(rhs, x0, u0, point)
-    if rhs.provides_directional:
+    matrices = None
+    if rhs.provides_directional and method == "auto":
         try:
             matrices, method = _directional(rhs, x0, u0), "directional derivatives"
         except GpiCosimError:  # lenient: a flag the FMU does not honour
-            matrices, method = None, ""
-    else:
-        matrices = None
+            matrices = None
     if matrices is None:
         matrices = _central(rhs, x0, u0)
         method = f"central differences, relative step {RELATIVE_STEP:g}"

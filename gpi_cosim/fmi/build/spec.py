@@ -14,7 +14,7 @@ one without ``depends_on`` every known (no attribute in the XML).
 
 Every problem raises :class:`~gpi_cosim.errors.BuildError` naming the file and the key.
 
-Imports: errors, fmi.units, fmi.versions.
+Imports: errors, fmi.units, fmi.versions, fmi.build.loop (the ``[loop]`` table).
 
 Examples
 --------
@@ -36,6 +36,7 @@ from functools import partial
 from pathlib import Path
 
 from gpi_cosim.errors import BuildError
+from gpi_cosim.fmi.build.loop import LoopRoles, read_loop_roles
 from gpi_cosim.fmi.units import DISPLAY_UNITS, UNITS
 from gpi_cosim.fmi.versions import NUMBERS as FMI_VERSIONS
 
@@ -56,11 +57,10 @@ VARIABLE_KEYS = frozenset({
     "name", "causality", "variability", "unit", "display_unit", "start", "description",
     "state_start", "computed", "depends_on",
 })
-#: Keys a ``[loop]`` table may hold.
-LOOP_KEYS = frozenset({"input", "output", "velocity", "derivatives", "disturbance", "record",
-                       "nominal_model", "nominal_parameters"})
-
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+#: A variable's name: an identifier, or dotted identifiers as other tools name the
+#: variables of their components (``mass.s``); C spells it with ``_`` (:func:`c_name`).
+_VARIABLE_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
 
 #: ``fail(key, message) -> BuildError`` naming the model.toml file.
 Fail = Callable[[str, str], BuildError]
@@ -110,42 +110,6 @@ class Variable:
 
 
 @dataclass(frozen=True)
-class LoopRoles:
-    """The ``[loop]`` table: which variables play which part in gpi-cosim's loop.
-
-    Attributes
-    ----------
-    input : str
-        The control input (torque, voltage or force).
-    output : str
-        The measured angle [rad].
-    velocity : str or None
-        The measured angular velocity [rad/s], if any.
-    disturbance : str or None
-        The disturbance input, if any.
-    record : tuple of str
-        Further outputs recorded in the trace.
-    nominal_model : str
-        The controller's nominal model (a key of ``gpi_cosim.models.MODELS``).
-    derivatives : tuple of str
-        Outputs giving the angle's derivatives y', y'', … (the measured-derivatives
-        baseline of a model of order above 2); empty for ``(velocity,)``.
-    nominal_parameters : tuple of (str, float)
-        The nominal model's parameters by default: these parameters' start values
-        (their names are the model's keys); empty for the model's own defaults.
-    """
-
-    input: str
-    output: str
-    velocity: str | None
-    disturbance: str | None
-    record: tuple[str, ...]
-    nominal_model: str
-    derivatives: tuple[str, ...] = ()
-    nominal_parameters: tuple[tuple[str, float], ...] = ()
-
-
-@dataclass(frozen=True)
 class PlantDeclaration:
     """A parsed and checked ``model.toml``.
 
@@ -183,6 +147,12 @@ class PlantDeclaration:
         Value reference of the fixed parameter ``model.fixed_step`` names: the one
         communication step [s] of a sampled model, whose model.c supplies
         ``model_sample()`` (a discrete controller); None for a plant.
+    directional_derivatives : bool
+        ``model.directional_derivatives``: model.c supplies
+        ``model_directional_derivatives()``, and the FMUs provide directional derivatives.
+    domain_check : bool
+        ``model.domain_check``: model.c supplies ``model_domain_error()``, and the
+        derivatives return an error where it says they are undefined.
     """
 
     name: str
@@ -205,6 +175,8 @@ class PlantDeclaration:
     tolerance_vr: int | None = None
     tolerance: float | None = None
     fixed_step_vr: int | None = None
+    directional_derivatives: bool = False
+    domain_check: bool = False
 
     @property
     def computed_vrs(self) -> tuple[int, ...]:
@@ -222,6 +194,18 @@ def _error(toml_path: Path, key: str, message: str) -> BuildError:
 
 def _is_identifier(name) -> bool:
     return isinstance(name, str) and _IDENTIFIER.fullmatch(name) is not None
+
+
+def c_name(name: str) -> str:
+    """A variable's name as a C identifier: dots become underscores (``mass.s`` →
+    ``mass_s``, so model.c reads ``v[VR_mass_s]``).
+
+    Examples
+    --------
+    >>> c_name("mass.s"), c_name("theta")
+    ('mass_s', 'theta')
+    """
+    return name.replace(".", "_")
 
 
 def _derivative_unit(unit: str | None) -> str | None:
@@ -247,10 +231,12 @@ def _read_toml(toml_path: Path) -> tuple[str, dict]:
 def _check_name(raw: dict, key: str, names: list, fail: Fail) -> str:
     """The checked ``name`` of one ``[[variables]]`` table and its keys."""
     vname = raw.get("name")
-    if not _is_identifier(vname):
-        raise fail(f"{key}.name", f"{vname!r} is not an identifier")
-    if names.count(vname) > 1 or vname in ("time", MAX_SUBSTEP_NAME, TOLERANCE_NAME):
-        raise fail(f"{key}.name", f"{vname!r} is declared twice or reserved")
+    if not (isinstance(vname, str) and _VARIABLE_NAME.fullmatch(vname)):
+        raise fail(f"{key}.name", f"{vname!r} is not an identifier (or dotted identifiers)")
+    spelled = [c_name(n) for n in names if isinstance(n, str)]
+    if spelled.count(c_name(vname)) > 1 or vname in ("time", MAX_SUBSTEP_NAME, TOLERANCE_NAME):
+        raise fail(f"{key}.name", f"{vname!r} is declared twice (in C: {c_name(vname)}) or "
+                   "reserved")
     unknown = set(raw) - VARIABLE_KEYS
     if unknown:
         raise fail(key, f"unknown keys {sorted(unknown)}; allowed: {sorted(VARIABLE_KEYS)}")
@@ -507,35 +493,15 @@ def _versions_and_interfaces(model: dict, fail: Fail, sampled: bool = False
     return versions, interfaces
 
 
-def _loop_roles(raw: dict | None, by_name: dict, fail: Fail) -> LoopRoles | None:
-    """The checked ``[loop]`` table, or None if there is none."""
-    if raw is None:
-        return None
-    unknown = set(raw) - LOOP_KEYS
-    if unknown:
-        raise fail("loop", f"unknown keys {sorted(unknown)}; allowed: {sorted(LOOP_KEYS)}")
-    for key in ("input", "output", "nominal_model"):
-        if not isinstance(raw.get(key), str):
-            raise fail(f"loop.{key}", f"give a name (got {raw.get(key)!r})")
-    lists = {key: raw.get(key, []) for key in ("record", "derivatives", "nominal_parameters")}
-    named = [(key, raw.get(key)) for key in ("input", "output", "velocity", "disturbance")]
-    for key, names in lists.items():
-        if not isinstance(names, list):
-            raise fail(f"loop.{key}", f"give a list of variable names (got {names!r})")
-        named += [(f"{key}[{i}]", name) for i, name in enumerate(names)]
-    for key, name in named:
-        if name is not None and (not isinstance(name, str) or name not in by_name):
-            raise fail(f"loop.{key}", f"{name!r} is not declared in [[variables]]")
-    for i, name in enumerate(lists["nominal_parameters"]):
-        if by_name[name].causality != "parameter" or by_name[name].start is None:
-            raise fail(f"loop.nominal_parameters[{i}]", f"{name!r} is not a parameter with "
-                       "a start value")
-    return LoopRoles(input=raw["input"], output=raw["output"], velocity=raw.get("velocity"),
-                     disturbance=raw.get("disturbance"), record=tuple(lists["record"]),
-                     nominal_model=raw["nominal_model"],
-                     derivatives=tuple(lists["derivatives"]),
-                     nominal_parameters=tuple((name, float(by_name[name].start))
-                                              for name in lists["nominal_parameters"]))
+def _hooks(model: dict, fail: Fail) -> dict[str, bool]:
+    """The optional model hooks model.c supplies: ``model.directional_derivatives`` and
+    ``model.domain_check``, checked booleans (False without them)."""
+    hooks = {}
+    for key in ("directional_derivatives", "domain_check"):
+        hooks[key] = model.get(key, False)
+        if not isinstance(hooks[key], bool):
+            raise fail(f"model.{key}", f"give true or false (got {hooks[key]!r})")
+    return hooks
 
 
 def load_plant(plant_dir: Path) -> PlantDeclaration:
@@ -579,7 +545,7 @@ def load_plant(plant_dir: Path) -> PlantDeclaration:
     event_indicator_vrs = _add_event_indicators(variables, model.get("event_indicators", 0),
                                                 fail)
     versions, interfaces = _versions_and_interfaces(model, fail, fixed_step_vr is not None)
-    loop = _loop_roles(data.get("loop"), by_name, fail)
+    loop = read_loop_roles(data.get("loop"), by_name, fail)
     experiment, digest = data.get("default_experiment", {}), hashlib.sha256(text.encode()).digest()
     return PlantDeclaration(
         name=name, description=str(model.get("description", "")), directory=plant_dir,
@@ -596,5 +562,4 @@ def load_plant(plant_dir: Path) -> PlantDeclaration:
         stop_time=experiment.get("stop_time"), step_size=experiment.get("step_size"),
         tolerance=experiment.get("tolerance"),
         token="{" + str(uuid.UUID(bytes=digest[:16])) + "}", loop=loop,
-        fixed_step_vr=fixed_step_vr,
-    )
+        fixed_step_vr=fixed_step_vr, **_hooks(model, fail))

@@ -34,10 +34,10 @@ J, C_DAMP, K_GAIN, RADIUS = 0.01, 0.05, 1.0, 0.02  # LinearDrive's model.toml st
 
 
 def drive_scenario(fmu, folder, kind, h, wn=10.0, chi=0.85, beta=10.0, final=1.0,
-                   **simulation):
+                   delay=0, **simulation):
     """The LinearDrive FMU with a rigid_inertia model of its exact parameters."""
     shutil.copyfile(fmu, folder / fmu.name)
-    controller = {"kind": kind, "sample_period": h,
+    controller = {"kind": kind, "sample_period": h, "delay": delay,
                   "model": {"kind": "rigid_inertia", "J": J, "c": C_DAMP},
                   "design": {"time": "physical", "chi": chi, "wn": wn, "beta": beta}}
     if kind == "gpi_observer":
@@ -53,14 +53,19 @@ def drive_scenario(fmu, folder, kind, h, wn=10.0, chi=0.85, beta=10.0, final=1.0
 
 # ---------------------------------------------------------------- the hand-written loop
 
-def plant_zoh(h):
-    """The LinearDrive's exact ZOH on (angle, speed, carriage)."""
-    a = np.array([[0.0, 1.0, 0.0], [0.0, -C_DAMP / J, 0.0], [0.0, RADIUS, 0.0]])
-    b = np.array([[0.0], [K_GAIN / J], [0.0]])
-    block = np.zeros((4, 4))
-    block[:3, :3], block[:3, 3:] = a * h, b * h
+#: LinearDrive on (angle, speed, carriage): its A, B, and its model's φ_0 = a0 y,
+#: φ_1 = a1 y and b (rigid_inertia: y'' = −(c/J) y' + (k/J) u).
+DRIVE = (np.array([[0.0, 1.0, 0.0], [0.0, -C_DAMP / J, 0.0], [0.0, RADIUS, 0.0]]),
+         np.array([0.0, K_GAIN / J, 0.0]), (0.0, -C_DAMP / J, K_GAIN / J))
+
+
+def plant_zoh(a, b, h):
+    """The exact ZOH (Φ, Γ) of x' = a x + b u."""
+    n = len(a)
+    block = np.zeros((n + 1, n + 1))
+    block[:n, :n], block[:n, n] = a * h, b * h
     full = expm(block)
-    return full[:3, :3], full[:3, 3]
+    return full[:n, :n], full[:n, n]
 
 
 def ackermann(phi, poles, h):
@@ -77,52 +82,68 @@ def chain(n, h):
                       for j in range(n)] for i in range(n)])
 
 
-def hand_loop(kind, gains, h, speed=5.0):
-    """The closed-loop matrix of the loop written out (deviations, constant reference)."""
-    Phi, Gamma = plant_zoh(h)
-    b, gamma = K_GAIN / J, C_DAMP / J
+def hand_laws(gains, h, model, speed=5.0):
+    """Each kind's sample, written out: ``law(y, memory, u_applied) -> (memory, command)``
+    in deviations at a constant reference, for y'' = a1 y' + a0 y + b u (φ_0 = a0 y,
+    φ_1 = a1 y, φ_1' = a1); ``u_applied`` is the input held over the last interval."""
+    a0, a1, b = model
 
-    def gpi(s):
-        x, zeta1, integral, e_prev, u_prev = s[:3], s[3], s[4], s[5], s[6]
-        y = x[0]
-        zeta1 = zeta1 + h * b * u_prev                      # ∫ (a(y) + b u), a = 0
-        integral = integral + 0.5 * h * (e_prev + y)        # trapezoid ∫ e
-        velocity = zeta1 - gamma * y                        # ŷ' = ζ1 + φ1(y)
-        u = (-gains[0] * velocity - gains[1] * y - gains[2] * integral
-             + gamma * velocity) / b                        # − φ1'(y) ŷ' = + γ ŷ'
-        return [*(Phi @ x + Gamma * u), zeta1, integral, y, u]
+    def linearizing(y, velocity, integral):
+        # v − φ_0(y) − φ_1'(y) ŷ', v = −k_{m+1} ŷ' − k_m e − k_{m−1} ∫e
+        return (-gains[0] * velocity - gains[1] * y - gains[2] * integral - a0 * y
+                - a1 * velocity) / b
+
+    def gpi(y, memory, u_applied):
+        zeta1, integral, y_prev = memory
+        zeta1 = zeta1 + h * b * u_applied + 0.5 * h * (a0 * y_prev + a0 * y)  # trapezoid
+        integral = integral + 0.5 * h * (y_prev + y)       # trapezoid ∫ e
+        velocity = zeta1 + a1 * y                           # ŷ' = ζ1 + φ1(y)
+        return [zeta1, integral, y], linearizing(y, velocity, integral)
 
     L2 = ackermann(chain(2, h), speed * np.roots([1.0, *gains[:2]]), h)
 
-    def observer(s):
-        x, z, y_prev, integral, e_prev, u_prev = s[:3], s[3:5], s[5], s[6], s[7], s[8]
-        y = x[0]
-        innovation = y_prev - z[0]
-        z = np.array([z[0] + h * z[1] + h * (-gamma * y_prev) + h * h / 2 * b * u_prev,
-                      z[1] + h * b * u_prev]) + L2 * innovation   # hold: φ at y_k−1
-        integral = integral + 0.5 * h * (e_prev + y)
-        velocity = z[1] - gamma * y
-        u = (-gains[0] * velocity - gains[1] * y - gains[2] * integral
-             + gamma * velocity) / b
-        return [*(Phi @ x + Gamma * u), *z, y, integral, y, u]
+    def observer(y, memory, u_applied):
+        z0, z1, integral, y_prev = memory
+        innovation = y_prev - z0
+        f1, f0 = a1 * y_prev, a0 * y_prev                   # hold: φ at y_k−1
+        z0, z1 = (z0 + h * z1 + h * f1 + h * h / 2 * (b * u_applied + f0) + L2[0] * innovation,
+                  z1 + h * (b * u_applied + f0) + L2[1] * innovation)
+        integral = integral + 0.5 * h * (y_prev + y)
+        return [z0, z1, integral, y], linearizing(y, z1 + a1 * y, integral)
 
     bandwidth = speed * np.max(np.abs(np.roots([1.0, *gains[:2]])))
     L3 = ackermann(chain(3, h), [-bandwidth] * 3, h)
 
-    def extended(s):
-        x, z, y_prev, u_prev = s[:3], s[3:6], s[6], s[7]
-        y = x[0]
-        innovation = y_prev - z[0]
-        f2, f1 = -gamma * y_prev, b * u_prev                # φ1(y), b u; f0 = 0
-        z = np.array([z[0] + h * z[1] + h * h / 2 * z[2] + h * f2 + h * h / 2 * f1,
-                      z[1] + h * z[2] + h * f1, z[2]]) + L3 * innovation
-        velocity = z[1] - gamma * y
-        u = (-gains[0] * velocity - gains[1] * y + gamma * velocity) / b - z[2] / b
-        return [*(Phi @ x + Gamma * u), *z, y, u]
+    def extended(y, memory, u_applied):
+        z0, z1, z2, y_prev = memory
+        innovation = y_prev - z0
+        f2, f1 = a1 * y_prev, a0 * y_prev + b * u_applied  # φ1(y), φ0(y) + b u; f0 = 0
+        z = np.array([z0 + h * z1 + h * h / 2 * z2 + h * f2 + h * h / 2 * f1,
+                      z1 + h * z2 + h * f1, z2]) + L3 * innovation
+        velocity = z[1] + a1 * y
+        command = (-gains[0] * velocity - gains[1] * y - a0 * y - a1 * velocity) / b \
+            - z[2] / b
+        return [*z, y], command
 
-    step, size = {"gpi": (gpi, 7), "observer": (observer, 9),
-                  "gpi_observer": (extended, 8)}[kind]
-    return np.column_stack([step(column) for column in np.eye(size)])
+    return {"gpi": (gpi, 3), "observer": (observer, 4), "gpi_observer": (extended, 4)}
+
+
+def hand_loop(kind, gains, h, plant=DRIVE, speed=5.0, delay=0):
+    """The closed-loop matrix on [x; memory; u_applied (; pending)] of the loop written
+    out: y_k read, the command computed, applied at once or (delay 1) one sample later."""
+    a, b_plant, model = plant
+    Phi, Gamma = plant_zoh(a, b_plant, h)
+    law, size = hand_laws(gains, h, model, speed)[kind]
+    n = len(a)
+
+    def step(s):
+        x, memory, u_applied = s[:n], s[n:n + size], s[n + size]
+        memory, command = law(x[0], memory, u_applied)
+        u = s[n + size + 1] if delay else command
+        return [*(Phi @ x + Gamma * u), *memory, u, *([command] if delay else [])]
+
+    total = n + size + 1 + delay
+    return np.column_stack([step(column) for column in np.eye(total)])
 
 
 def assert_same_poles(found, expected, tolerance=1e-9):
@@ -200,12 +221,15 @@ def test_forward_mode_of_a_tree():
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("h", [0.002, 0.02, 0.06])
 @pytest.mark.parametrize("design", [(10.0, 0.85, 10.0), (4.0, 0.6, 3.0)])
-def test_closed_loop_poles_match_the_loop_written_out(kind, h, design, test_fmus,  # noqa: F811
-                                                      tmp_path):
+@pytest.mark.parametrize("delay", [0, 1])
+def test_closed_loop_poles_match_the_loop_written_out(kind, h, design, delay,
+                                                      test_fmus, tmp_path):  # noqa: F811
     wn, chi, beta = design
-    scenario = drive_scenario(test_fmus["LinearDrive"][2], tmp_path, kind, h, wn, chi, beta)
+    scenario = drive_scenario(test_fmus["LinearDrive"][2], tmp_path, kind, h, wn, chi, beta,
+                              delay=delay)
     analysis = analyze_scenario(scenario, scan=False)
-    expected = hand_loop(kind, scenario.controller.gains, h)
+    assert analysis.delay == delay
+    expected = hand_loop(kind, scenario.controller.gains, h, delay=delay)
     assert len(analysis.points) == 2  # at 0 and at 1 rad: a linear plant, the same loop
     for point in analysis.points:
         assert_same_poles(list(point.poles), expected)
@@ -257,3 +281,39 @@ def test_largest_stable_period_brackets_the_first_crossing():
     assert largest_stable_period(radius, 1.0) == pytest.approx(0.05, rel=1e-5)
     assert largest_stable_period(lambda h: 0.5, 1.0) is None
     assert largest_stable_period(lambda h: 2.0, 1.0) == 0.0
+
+
+SPRING = {"m": 0.5, "k": 200.0, "d": 1.0}  # SpringMass's model.toml starts
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("h", [0.002, 0.01])
+def test_poles_on_a_spring_mass_whose_position_is_a_local(kind, h, test_fmus,  # noqa: F811
+                                                           tmp_path):
+    """The Dymola-style SpringMass (position the local mass.s [m], force F [N]) with the
+    ``linear`` model y'' = −(d/m) y' − (k/m) y + F/m (the identified model)."""
+    from gpi_cosim.models import MODELS
+
+    if "linear" not in MODELS or "SpringMass" not in test_fmus:
+        pytest.skip("needs the linear model kind and the SpringMass test FMU")
+    m, k, d = SPRING["m"], SPRING["k"], SPRING["d"]
+    fmu = test_fmus["SpringMass"][2]
+    shutil.copyfile(fmu, tmp_path / fmu.name)
+    design = {"time": "physical", "chi": 0.85, "wn": 20.0}
+    if kind != "gpi_observer":
+        design["beta"] = 20.0
+    scenario = load_scenario({
+        "name": "spring", "plant": {"fmu": fmu.name, "input": "F", "output": "mass.s"},
+        "reference": {"kind": "smooth_step", "initial": 0.0, "final": 0.01, "t_start": 0.0,
+                      "t_end": 0.5},
+        "controller": {"kind": kind, "sample_period": h, "design": design,
+                       "model": {"kind": "linear", "a": [-k / m, -d / m], "b": 1 / m,
+                                 "input_quantity": "force", "output_quantity": "position"}},
+        "simulation": {"stop_time": 1.0}}, folder=tmp_path)
+    analysis = analyze_scenario(scenario, scan=False)
+    assert (analysis.input_unit, analysis.output_unit) == ("N", "m")
+    plant = (np.array([[0.0, 1.0], [-k / m, -d / m]]), np.array([0.0, 1 / m]),
+             (-k / m, -d / m, 1 / m))
+    expected = hand_loop(kind, scenario.controller.gains, h, plant=plant)
+    for point in analysis.points:
+        assert_same_poles(list(point.poles), expected)

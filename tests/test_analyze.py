@@ -317,3 +317,62 @@ def test_poles_on_a_spring_mass_whose_position_is_a_local(kind, h, test_fmus,  #
     expected = hand_loop(kind, scenario.controller.gains, h, plant=plant)
     for point in analysis.points:
         assert_same_poles(list(point.poles), expected)
+
+
+@pytest.mark.parametrize("gain", [0.5, 3.0, 12.0])
+@pytest.mark.parametrize("h", [0.01, 0.1])
+def test_margins_of_a_sampled_integrator(gain, h):
+    """L(z) = k h / (z − 1): |L| = k h / (2 sin(ωh/2)) and arg L = −(90° + ωh/2), so the
+    gain crossover is ω = (2/h) asin(k h / 2), the phase margin 90° − ωh/2, the delay
+    margin its lag over ω, and the gain margin 2 / (k h) at the Nyquist frequency."""
+    from gpi_cosim.analysis.margins import margins
+
+    found = margins((np.array([[1.0]]), np.array([[1.0]]), np.array([[gain * h]]),
+                     np.array([[0.0]])), h)
+    crossover = 2 / h * math.asin(gain * h / 2)
+    phase = 90.0 - math.degrees(crossover * h / 2)
+    assert found.gain_crossover == pytest.approx(crossover, rel=1e-10)
+    assert found.phase_margin == pytest.approx(phase, rel=1e-10)
+    assert found.delay_margin == pytest.approx(math.radians(phase) / crossover, rel=1e-10)
+    assert found.gain_margin == pytest.approx(2 / (gain * h), rel=1e-12)
+    assert found.phase_crossover == pytest.approx(math.pi / h, rel=1e-12)
+    assert found.lower_gain_margin == 0.0
+
+
+def radius_with_delay(loop, samples: int, equilibrium_modes: int) -> float:
+    """The spectral radius of the loop with ``samples`` more unit delays at the plant
+    input, the equilibrium modes (poles at 1) left out."""
+    A, B, C, _ = loop.open_loop
+    n = len(A)
+    size = n + samples
+    closed = np.zeros((size, size))
+    closed[:n, :n] = A
+    if samples:
+        closed[:n, size - 1] = B[:, 0]                 # the plant gets the oldest input
+        closed[n, :n] = -C[0]                          # u = −(C x) enters the line
+        for i in range(1, samples):
+            closed[n + i, n + i - 1] = 1.0
+    else:
+        closed[:n, :n] -= B @ C
+    poles = np.linalg.eigvals(closed)
+    poles = np.delete(poles, np.argsort(np.abs(poles - 1.0))[:equilibrium_modes])
+    return float(np.max(np.abs(poles)))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("h", [0.002, 0.01])
+def test_the_delay_margin_is_the_delay_the_loop_tolerates(kind, h):
+    """On the single link at both ends: with ⌊delay margin⌋ samples of extra delay the loop
+    is stable, with ⌈delay margin⌉ it is not (z^−k adds exactly the lag ωkh)."""
+    from paper import paper_scenario
+
+    integrals = {"controller__integrals": 0} if kind == "gpi_observer" else {}
+    scenario = paper_scenario("single_link", controller__kind=kind,
+                              controller__sample_period=h, **integrals)
+    analysis = analyze_scenario(scenario, scan=False)
+    for point, loop in zip(analysis.points, analysis.loops, strict=True):
+        samples = point.delay_margin_samples
+        assert 1.0 < samples < 100.0
+        modes = point.equilibrium_modes
+        assert radius_with_delay(loop, math.floor(samples), modes) < 1.0
+        assert radius_with_delay(loop, math.ceil(samples), modes) > 1.0

@@ -4,27 +4,27 @@
 initial value and, when it differs, at its final one (the plant is nonlinear; the
 controller's law is linearized there too), closes the sampled loop
 (:mod:`gpi_cosim.analysis.sampled`) and reports, at each point, what
-:class:`PointAnalysis` lists. The margins are python-control's
-(``control.stability_margins`` of ``L(z) = −K(z) P(z)``, the loop broken at the plant
-input); the delay margin is the smallest ``phase margin / gain crossover`` over every
-gain crossover. The largest stable sample period rebuilds the controller at each h (its
-law depends on h) and the plant's hold: a geometric scan from :data:`SCAN_START` [s]
-by the ratio :data:`SCAN_RATIO` brackets the first h whose spectral radius reaches 1,
-then bisection narrows it to :data:`PERIOD_TOLERANCE` relative.
+:class:`PointAnalysis` lists. The margins are those of ``L(z) = −K(z) P(z)``, the loop
+broken at the plant input, from its exact frequency response
+(:mod:`gpi_cosim.analysis.margins`). The largest stable sample period rebuilds the
+controller at each h (its law depends on h) and the plant's hold: a geometric scan
+from :data:`SCAN_START` [s] by the ratio :data:`SCAN_RATIO` brackets the first h whose
+spectral radius reaches 1, then bisection narrows it to :data:`PERIOD_TOLERANCE`
+relative.
 
-Imports: errors, control, models, codegen (through analysis.sampled), analysis.sampled;
-analysis.linearize (the plant's linearization) on first use.
+Imports: errors, analysis.sampled, analysis.margins; analysis.linearize (the plant's
+linearization) on first use.
 """
 
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from gpi_cosim.analysis.margins import margins
 from gpi_cosim.analysis.sampled import (
     CONTROLLER_METHOD,
     SampledLoop,
@@ -63,9 +63,14 @@ class PointAnalysis:
     stable : bool
     equilibrium_modes : int
     gain_margin : float
-        python-control's gain margin (a ratio; inf when the phase never crosses −180°).
+        The factor by which the loop gain may grow before instability (> 1; inf when no
+        phase crossover allows it), at ``phase_crossover`` [rad/s].
+    lower_gain_margin : float
+        The factor it may shrink to (< 1; 0.0 when none): a loop around an unstable or
+        integrating plant is unstable below it too, at ``lower_phase_crossover`` [rad/s].
     phase_margin : float
-        [deg]; with ``gain_crossover`` and ``phase_crossover`` [rad/s].
+        [deg]: the smallest phase change, lag or lead, that puts L on −1 at one of its
+        gain crossovers (``gain_crossover`` [rad/s]).
     delay_margin : float
         [s] (inf with no gain crossover); ``delay_margin_samples`` = delay_margin / h.
     largest_stable_period : float or None
@@ -85,9 +90,11 @@ class PointAnalysis:
     stable: bool
     equilibrium_modes: int
     gain_margin: float
+    phase_crossover: float
+    lower_gain_margin: float
+    lower_phase_crossover: float
     phase_margin: float
     gain_crossover: float
-    phase_crossover: float
     delay_margin: float
     delay_margin_samples: float
     largest_stable_period: float | None
@@ -167,21 +174,16 @@ def operating_points(scenario) -> list[tuple[str, float]]:
     return points
 
 
-def margins(loop: SampledLoop) -> dict:
-    """Gain and phase margins, crossovers and the delay margin of the loop's ``L(z)``."""
-    import control
-
-    system = control.ss(*loop.open_loop, dt=loop.sample_period)
-    with warnings.catch_warnings():  # its fallback to the frequency response is no error
-        warnings.simplefilter("ignore", UserWarning)
-        gm, pm, _, wpc, wgc, _ = control.stability_margins(system)
-        _, phases, _, _, crossings, _ = control.stability_margins(system, returnall=True)
-    delays = [math.radians(p) / w for p, w in zip(phases, crossings, strict=True)
-              if w > 0 and p >= 0]
-    delay = min(delays) if delays else (math.inf if not len(crossings) else 0.0)
-    return {"gain_margin": float(gm), "phase_margin": float(pm),
-            "gain_crossover": float(wgc), "phase_crossover": float(wpc),
-            "delay_margin": delay, "delay_margin_samples": delay / loop.sample_period}
+def loop_margins(loop: SampledLoop) -> dict:
+    """The margins of the loop's ``L(z)`` (:func:`gpi_cosim.analysis.margins.margins`), and
+    the delay margin in samples too."""
+    found = margins(loop.open_loop, loop.sample_period)
+    return {"gain_margin": found.gain_margin, "phase_crossover": found.phase_crossover,
+            "lower_gain_margin": found.lower_gain_margin,
+            "lower_phase_crossover": found.lower_phase_crossover,
+            "phase_margin": found.phase_margin, "gain_crossover": found.gain_crossover,
+            "delay_margin": found.delay_margin,
+            "delay_margin_samples": found.delay_margin / loop.sample_period}
 
 
 def spectral_radius_at(spec, plant, angle: float, input_value: float, h: float) -> float:
@@ -254,7 +256,7 @@ def analyze_point(spec, plant, label: str, angle: float, scan: bool = True
     point = PointAnalysis(
         label=label, angle=angle, input=law.input, plant_poles=plant_poles,
         poles=list(loop.poles), spectral_radius=loop.spectral_radius, stable=loop.stable,
-        equilibrium_modes=loop.equilibrium_modes, **margins(loop),
+        equilibrium_modes=loop.equilibrium_modes, **loop_margins(loop),
         largest_stable_period=limit, scan_stop=stop,
         controller_states=list(law.states), removed_states=[name for name, _ in law.removed],
         saturated=law.saturated)

@@ -1,11 +1,11 @@
 """The analysis drawn: the loop's Bode plot with its margins marked, and the pole map.
 
 Both figures are made outside pyplot (no global state, whatever backend the user has)
-and drawn by Agg. The frequency response is python-control's
-(``control.frequency_response`` of ``L(z) = −K(z) P(z)``, up to the Nyquist frequency
-π/h); the margins are the :class:`~gpi_cosim.analysis.analyze.PointAnalysis`'s.
+and drawn by Agg. The frequency response of ``L(z) = −K(z) P(z)``, up to the Nyquist
+frequency π/h, is :func:`gpi_cosim.analysis.margins.frequency_response`; the margins are
+the :class:`~gpi_cosim.analysis.analyze.PointAnalysis`'s.
 
-Imports: analysis.analyze.
+Imports: analysis.analyze, analysis.margins.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from gpi_cosim.analysis.analyze import Analysis
+from gpi_cosim.analysis.margins import frequency_response
 
 
 def _figure(rows: int, cols: int, size):
@@ -30,17 +31,14 @@ def _figure(rows: int, cols: int, size):
 def bode_figure(analysis: Analysis):
     """Magnitude [dB] and phase [deg] of L against ω [rad/s], one line per point, the
     gain crossover (phase margin) and the phase crossover (gain margin) marked."""
-    import control
-
     figure, axes = _figure(2, 1, (7.5, 6.0))
     magnitude, phase = axes[0][0], axes[1][0]
     nyquist = math.pi / analysis.sample_period
     omega = np.logspace(math.log10(nyquist) - 5, math.log10(nyquist), 2000)
     for index, (point, loop) in enumerate(zip(analysis.points, analysis.loops, strict=True)):
-        system = control.ss(*loop.open_loop, dt=loop.sample_period)
-        response = control.frequency_response(system, omega)
-        gain = 20 * np.log10(np.maximum(np.abs(response.complex.ravel()), 1e-300))
-        angle = np.degrees(np.unwrap(np.angle(response.complex.ravel())))
+        response = frequency_response(loop.open_loop, loop.sample_period, omega)
+        gain = 20 * np.log10(np.maximum(np.abs(response), 1e-300))
+        angle = np.degrees(np.unwrap(np.angle(response)))
         colour = f"C{index}"
         label = f"{point.label}: {analysis.output} = {point.angle:.4g} {analysis.output_unit}"
         magnitude.semilogx(omega, gain, color=colour, label=label)
@@ -52,14 +50,13 @@ def bode_figure(analysis: Analysis):
                            float(np.interp(point.gain_crossover, omega, angle))),
                            color=colour, fontsize=8, xytext=(4, 4),
                            textcoords="offset points")
-        if math.isfinite(point.phase_crossover) and point.phase_crossover > 0 and \
-                math.isfinite(point.gain_margin):
-            magnitude.annotate(f"GM {20 * math.log10(point.gain_margin):+.3g} dB",
-                               (point.phase_crossover, -20 * math.log10(point.gain_margin)),
-                               color=colour, fontsize=8, xytext=(4, -12),
-                               textcoords="offset points")
-            magnitude.plot([point.phase_crossover], [-20 * math.log10(point.gain_margin)],
-                           "o", color=colour, ms=4)
+        for margin, where in ((point.gain_margin, point.phase_crossover),
+                              (point.lower_gain_margin, point.lower_phase_crossover)):
+            if math.isfinite(where) and where > 0 and 0 < margin < math.inf:
+                level = -20 * math.log10(margin)
+                magnitude.plot([where], [level], "o", color=colour, ms=4)
+                magnitude.annotate(f"GM {-level:+.3g} dB", (where, level), color=colour,
+                                   fontsize=8, xytext=(4, -12), textcoords="offset points")
     magnitude.axhline(0.0, color="0.5", lw=0.8)
     for level in (-180.0, 180.0):
         phase.axhline(level, color="0.5", lw=0.8)

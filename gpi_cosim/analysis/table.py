@@ -29,6 +29,7 @@ def _period(value: float | None, stop: float) -> str:
 
 
 def _gain(value: float) -> str:
+    """A gain margin as a factor and in dB."""
     if math.isinf(value) or value <= 0:
         return _number(value)
     return f"{value:.4g} ({20 * math.log10(value):+.3g} dB)"
@@ -48,7 +49,9 @@ def analysis_rows(analysis: Analysis) -> list[tuple[str, list[str]]]:
             lambda p: f"{p.input:.6g}" + (" (at its limit)" if p.saturated else "")),
         row("spectral radius", lambda p: f"{p.spectral_radius:.6f} "
             f"({'stable' if p.stable else 'UNSTABLE'})"),
-        row("gain margin", lambda p: _gain(p.gain_margin)),
+        row("gain margin (increase)", lambda p: _gain(p.gain_margin)),
+        row("gain margin (decrease)", lambda p: _gain(p.lower_gain_margin)
+            if p.lower_gain_margin > 0 else "none"),
         row("phase margin [deg]", lambda p: _number(p.phase_margin)),
         row("gain crossover [rad/s]", lambda p: _number(p.gain_crossover)),
         row("delay margin [ms]", lambda p: _number(p.delay_margin * 1e3)),

@@ -376,3 +376,22 @@ def test_the_delay_margin_is_the_delay_the_loop_tolerates(kind, h):
         modes = point.equilibrium_modes
         assert radius_with_delay(loop, math.floor(samples), modes) < 1.0
         assert radius_with_delay(loop, math.ceil(samples), modes) > 1.0
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("h", [0.002, 0.05])
+def test_the_gain_margin_is_the_gain_the_loop_tolerates(kind, h):
+    """The loop gain times (1 ∓ 1e-6) × the gain margin: stable below, unstable above."""
+    from paper import paper_scenario
+
+    integrals = {"controller__integrals": 0} if kind == "gpi_observer" else {}
+    scenario = paper_scenario("single_link", controller__kind=kind,
+                              controller__sample_period=h, **integrals)
+    analysis = analyze_scenario(scenario, scan=False)
+    for point, loop in zip(analysis.points, analysis.loops, strict=True):
+        A, B, C, _ = loop.open_loop
+        assert 1.0 < point.gain_margin < math.inf
+        for factor, stable in ((1 - 1e-6, True), (1 + 1e-6, False)):
+            poles = np.linalg.eigvals(A - factor * point.gain_margin * B @ C)
+            poles = np.delete(poles, np.argsort(np.abs(poles - 1.0))[:point.equilibrium_modes])
+            assert (np.max(np.abs(poles)) < 1.0) == stable, (point.label, factor)

@@ -71,23 +71,34 @@ def bode_figure(analysis: Analysis):
 
 
 def pole_figure(analysis: Analysis):
-    """The closed-loop poles in the z-plane against the unit circle, one marker per point."""
-    figure, axes = _figure(1, 1, (5.5, 5.5))
-    ax = axes[0][0]
-    circle = np.linspace(0.0, 2 * math.pi, 400)
-    ax.plot(np.cos(circle), np.sin(circle), color="0.5", lw=0.8, label="unit circle")
-    for index, (point, marker) in enumerate(zip(analysis.points, "xo+", strict=False)):
-        poles = np.asarray(point.poles, dtype=complex)
-        ax.plot(poles.real, poles.imag, marker, color=f"C{index}", ls="none",
-                label=f"{point.label}: ρ = {point.spectral_radius:.4f}")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("Re z [-]")
-    ax.set_ylabel("Im z [-]")
-    ax.axhline(0.0, color="0.85", lw=0.6)
-    ax.axvline(0.0, color="0.85", lw=0.6)
-    ax.legend(fontsize=8)
-    ax.set_title(f"{analysis.kind}: closed-loop poles, h = "
-                 f"{analysis.sample_period * 1e3:g} ms", fontsize=10)
+    """The closed-loop poles in the z-plane against the unit circle, one marker per point:
+    the whole circle, and beside it the poles near the circle (|z| > 0.5) enlarged."""
+    figure, axes = _figure(1, 2, (10.0, 5.0))
+    circle = np.linspace(0.0, 2 * math.pi, 2000)
+    near = np.array([z for point in analysis.points for z in point.poles if abs(z) > 0.5],
+                    dtype=complex)
+    for ax in axes[0]:
+        ax.plot(np.cos(circle), np.sin(circle), color="0.5", lw=0.8, label="unit circle")
+        for index, (point, marker) in enumerate(zip(analysis.points, "xo+", strict=False)):
+            poles = np.asarray(point.poles, dtype=complex)
+            ax.plot(poles.real, poles.imag, marker, color=f"C{index}", ls="none",
+                    fillstyle="none", label=f"{point.label}: ρ = {point.spectral_radius:.4f}")
+        ax.set_xlabel("Re z [-]")
+        ax.set_ylabel("Im z [-]")
+        ax.axhline(0.0, color="0.85", lw=0.6)
+        ax.axvline(0.0, color="0.85", lw=0.6)
+    whole, zoom = axes[0]
+    whole.set_aspect("equal", adjustable="datalim")
+    whole.legend(fontsize=8, loc="lower left")
+    whole.set_title(f"{analysis.kind}: closed-loop poles, h = "
+                    f"{analysis.sample_period * 1e3:g} ms", fontsize=10)
+    if len(near):
+        span = max(float(np.ptp(near.real)), float(np.ptp(near.imag)), 1e-3)
+        centre = complex(float(np.mean([near.real.min(), near.real.max()])),
+                         float(np.mean([near.imag.min(), near.imag.max()])))
+        zoom.set_xlim(centre.real - 0.6 * span, centre.real + 0.6 * span)
+        zoom.set_ylim(centre.imag - 0.6 * span, centre.imag + 0.6 * span)
+    zoom.set_title("the poles near the circle (|z| > 0.5), enlarged", fontsize=10)
     return figure
 
 

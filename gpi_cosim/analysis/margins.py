@@ -100,7 +100,8 @@ def margins(system: tuple, h: float) -> Margins:
             continue
         w = brentq(lambda x: response(x).imag, omega[i], omega[i + 1], xtol=1e-14, rtol=1e-13)
         point = response(w)
-        if point.real < 0.0:
+        # a true crossing, not Im L jumping through infinity at a pole on the circle
+        if point.real < 0.0 and abs(point.imag) <= 1e-6 * abs(point):
             factor = 1.0 / abs(point)
             (upper if factor > 1.0 else lower).append((factor, w))
     end = response(nyquist)

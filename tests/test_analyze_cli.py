@@ -64,7 +64,7 @@ def test_a_co_simulation_only_fmu_is_one_line(tmp_path, capsys):
     path = write_scenario(tmp_path, data)
     assert main(["analyze", str(path)]) == 2
     line = one_error_line(capsys)
-    assert fmu.name in line and "ME" in line
+    assert fmu.name in line and "Model Exchange" in line and "inspect" in line
 
 
 @pytest.mark.parametrize("bad", ["controller.kind=nothing", "controller.sample_period=-1"])
@@ -92,3 +92,16 @@ def test_the_report_has_the_analysis_of_every_controller(tmp_path):
             _, values = next(row for row in rows if row[0] == quantity)
             for value in values:
                 assert f">{value}<" in table, (quantity, value)
+
+
+def test_derivatives_that_fail_at_an_operating_point_are_one_line(tmp_path, capsys):
+    """BoundedLink's derivatives fail outside |θ| <= theta_max: the final point is outside."""
+    fmu = built("BoundedLink")[2]
+    data = paper_data("single_link")
+    data["plant"] = {"fmu": str(fmu), "input": "T", "output": "theta",
+                     "parameters": {"theta_max": 2.0, "theta0": 0.5}}
+    data["reference"].update(initial=0.5, final=2.5)
+    data["controller"]["model"] = {"kind": "single_link"}
+    path = write_scenario(tmp_path, data)
+    assert main(["analyze", str(path)]) == 2
+    assert fmu.name in one_error_line(capsys)

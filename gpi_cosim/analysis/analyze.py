@@ -32,7 +32,7 @@ from gpi_cosim.analysis.sampled import (
     linearize_controller,
     sampled_loop,
 )
-from gpi_cosim.errors import ScenarioError
+from gpi_cosim.errors import FmuError, ScenarioError
 
 #: The first sample period of the scan [s], and the scan's ratio between periods.
 SCAN_START, SCAN_RATIO = 1e-4, 1.1
@@ -263,6 +263,24 @@ def analyze_point(spec, plant, label: str, angle: float, scan: bool = True
     return point, loop, law.model_method
 
 
+#: The fix of a plant without Model Exchange, for this command.
+MODEL_EXCHANGE_FIX = ("analyze linearizes the plant through its Model Exchange interface: "
+                      "use an FMU that offers ME too (`gpi-cosim inspect` lists its "
+                      "interfaces)")
+
+
+def _linearized(linearize: Callable, scenario, angle: float):
+    """``linearize(scenario, angle)``; a plant without Model Exchange says what analyze
+    needs instead of the loop's ``plant.interface`` fix."""
+    try:
+        return linearize(scenario, angle)
+    except FmuError as error:
+        causes = [error, error.__cause__]
+        if any(getattr(c, "key", None) == "plant.interface" for c in causes):
+            raise error.copy_with(fix=MODEL_EXCHANGE_FIX) from error
+        raise
+
+
 def _linearizer():
     from gpi_cosim.analysis.linearize import linearize_scenario
 
@@ -298,7 +316,7 @@ def analyze_scenario(scenario, linearize: Callable | None = None,
     linearize = linearize or _linearizer()
     spec, points, loops, plant, model_method = scenario.controller, [], [], None, ""
     for label, angle in operating_points(scenario):
-        plant = linearize(scenario, angle)
+        plant = _linearized(linearize, scenario, angle)
         point, loop, model_method = analyze_point(spec, plant, label, angle, scan)
         points.append(point)
         loops.append(loop)

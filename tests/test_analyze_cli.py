@@ -104,4 +104,5 @@ def test_derivatives_that_fail_at_an_operating_point_are_one_line(tmp_path, caps
     data["controller"]["model"] = {"kind": "single_link"}
     path = write_scenario(tmp_path, data)
     assert main(["analyze", str(path)]) == 2
-    assert fmu.name in one_error_line(capsys)
+    line = one_error_line(capsys)
+    assert fmu.name in line and "reference.final" in line and "--at" not in line

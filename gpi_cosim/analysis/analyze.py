@@ -269,15 +269,25 @@ MODEL_EXCHANGE_FIX = ("analyze linearizes the plant through its Model Exchange i
                       "interfaces)")
 
 
-def _linearized(linearize: Callable, scenario, angle: float):
-    """``linearize(scenario, angle)``; a plant without Model Exchange says what analyze
-    needs instead of the loop's ``plant.interface`` fix."""
+#: The fix of a linearization that fails at an operating point, for this command.
+OPERATING_POINT_FIX = ("analyze linearizes the plant at rest at the reference's initial "
+                       "and final values: choose them where the plant is defined, or "
+                       "change plant.parameters")
+
+
+def _linearized(linearize: Callable, scenario, label: str, angle: float):
+    """``linearize(scenario, angle)``, its errors in this command's terms: a plant without
+    Model Exchange says what analyze needs (not the loop's ``plant.interface`` fix), and
+    one whose derivatives fail there names the scenario key of the operating point."""
     try:
         return linearize(scenario, angle)
     except FmuError as error:
         causes = [error, error.__cause__]
         if any(getattr(c, "key", None) == "plant.interface" for c in causes):
             raise error.copy_with(fix=MODEL_EXCHANGE_FIX) from error
+        if error.key is None:  # the operating point itself
+            raise error.copy_with(fix=OPERATING_POINT_FIX).within(
+                scenario.source, f"reference.{label}") from error
         raise
 
 
@@ -316,7 +326,7 @@ def analyze_scenario(scenario, linearize: Callable | None = None,
     linearize = linearize or _linearizer()
     spec, points, loops, plant, model_method = scenario.controller, [], [], None, ""
     for label, angle in operating_points(scenario):
-        plant = _linearized(linearize, scenario, angle)
+        plant = _linearized(linearize, scenario, label, angle)
         point, loop, model_method = analyze_point(spec, plant, label, angle, scan)
         points.append(point)
         loops.append(loop)

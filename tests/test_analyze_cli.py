@@ -106,3 +106,13 @@ def test_derivatives_that_fail_at_an_operating_point_are_one_line(tmp_path, caps
     assert main(["analyze", str(path)]) == 2
     line = one_error_line(capsys)
     assert fmu.name in line and "reference.final" in line and "--at" not in line
+
+
+def test_an_input_at_its_limit_at_rest_is_stated(capsys):
+    """1 N·m cannot hold the link at −π/2 (it needs m g l = 1.96 N·m): the linearized law is
+    saturated there, the loop open, its plant's double integrator at z = 1."""
+    assert main(["analyze", PAPER, "--set", "controller.torque_limit=1.0"]) == 1
+    captured = capsys.readouterr()
+    assert "(at its limit)" in captured.out and "UNSTABLE" in captured.out
+    assert "saturation [-1, 1] N.m, assumed inactive" in captured.out
+    assert captured.err == ""

@@ -89,7 +89,9 @@ def margins(system: tuple, h: float) -> Margins:
 
     values = frequency_response(system, h, omega)
     gains = []
-    for i in _brackets(np.log(np.abs(values))):
+    with np.errstate(divide="ignore"):  # |L| = 0 (a loop the saturation opens): no crossing
+        logs = np.log(np.abs(values))
+    for i in _brackets(logs):
         w = brentq(lambda x: math.log(abs(response(x))), omega[i], omega[i + 1], xtol=1e-14,
                    rtol=1e-13)
         lag = (math.degrees(np.angle(response(w))) + 180.0) % 360.0  # to reach −1

@@ -335,7 +335,7 @@ def sampled_loop(A, B, C, D, law: ControllerLinearization, h: float) -> SampledL
         Gamma = np.vstack([Gamma, [[1.0]]])
         C = np.hstack([C, [[feedthrough]]])
         measured = np.hstack([measured, np.zeros((len(measured), 1))])
-    into_memory = np.outer(law.By, C[0]) + law.Bd.reshape(len(law.By), -1) @ measured
+    into_memory = np.outer(law.By, C[0]) + law.Bd @ measured
     into_input = law.Dy * C[0] + law.Dd @ measured
     n, M = len(Phi), len(law.Ac)
     open_a = np.block([[Phi, np.zeros((n, M))], [into_memory, law.Ac]])

@@ -15,7 +15,7 @@ from gpi_cosim.analysis.analyze import Analysis, PointAnalysis
 
 
 def _number(value: float | None, digits: int = 4) -> str:
-    if value is None:
+    if value is None or math.isnan(value):
         return "—"
     if math.isinf(value):
         return "inf"
@@ -61,12 +61,18 @@ def analysis_rows(analysis: Analysis) -> list[tuple[str, list[str]]]:
     ]
 
 
+def limits_text(analysis: Analysis) -> str:
+    """The input's limits, and that the linearization assumes them inactive."""
+    low, high = analysis.torque_limits
+    if math.isinf(low) and math.isinf(high):
+        return "none"
+    return (f"[{low:g}, {high:g}] {analysis.input_unit}, assumed inactive (the "
+            f"linearization is the unsaturated law)")
+
+
 def settings_lines(analysis: Analysis) -> list[str]:
     """What the analysis assumed: the period, the delay, the saturation, the methods."""
-    low, high = analysis.torque_limits
-    limits = "none" if math.isinf(low) and math.isinf(high) else \
-        f"[{low:g}, {high:g}] {analysis.input_unit}, assumed inactive (the linearization " \
-        f"is the unsaturated law)"
+    limits = limits_text(analysis)
     removed = sorted({name for p in analysis.points for name in p.removed_states})
     return [
         f"{analysis.kind}: h = {analysis.sample_period * 1e3:g} ms, delay "

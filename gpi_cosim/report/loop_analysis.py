@@ -6,7 +6,7 @@ analyze_scenario` on the nominal plant: the run's swept values without the ones 
 perturb the plant (``plant.parameters.*``, parameter jumps, disturbances, the sensor)
 and without its sample period (the scenario's h is analyzed, and the largest stable h
 reported). The rows are :func:`gpi_cosim.analysis.table.analysis_rows`', one per
-controller and operating point.
+controller and operating point, after its sample period, delay and saturation.
 
 Imports: analysis.analyze, analysis.table, report.data.
 """
@@ -18,7 +18,7 @@ import html
 import pandas as pd
 
 from gpi_cosim.analysis.analyze import analyze_scenario
-from gpi_cosim.analysis.table import analysis_rows
+from gpi_cosim.analysis.table import analysis_rows, limits_text
 from gpi_cosim.report.data import Store, plain
 
 #: The prefixes of the swept keys that describe the loop, not a perturbation of it.
@@ -49,7 +49,8 @@ def analysis_frame(store: Store) -> pd.DataFrame:
         table = analysis_rows(analysis)
         for index, point in enumerate(analysis.points):
             row = {"controller": str(label), "h [ms]": f"{analysis.sample_period * 1e3:g}",
-                   "point": point.label}
+                   "delay [samples]": str(analysis.delay),
+                   "saturation": limits_text(analysis), "point": point.label}
             row.update({quantity: values[index] for quantity, values in table})
             rows.append(row)
     return pd.DataFrame(rows)

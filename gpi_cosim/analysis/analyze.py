@@ -8,9 +8,9 @@ controller's law is linearized there too), closes the sampled loop
 broken at the plant input, from its exact frequency response
 (:mod:`gpi_cosim.analysis.margins`). The largest stable sample period rebuilds the
 controller at each h (its law depends on h) and the plant's hold: a geometric scan
-from :data:`SCAN_START` [s] by the ratio :data:`SCAN_RATIO` brackets the first h whose
-spectral radius reaches 1, then bisection narrows it to :data:`PERIOD_TOLERANCE`
-relative.
+from :data:`SCAN_START` [s] (or h/10) by the ratio :data:`SCAN_RATIO` brackets the first
+h whose spectral radius reaches 1, then bisection narrows it to
+:data:`PERIOD_TOLERANCE` relative.
 
 Imports: errors, analysis.sampled, analysis.margins; analysis.linearize (the plant's
 linearization) on first use.
@@ -34,7 +34,8 @@ from gpi_cosim.analysis.sampled import (
 )
 from gpi_cosim.errors import FmuError, ScenarioError
 
-#: The first sample period of the scan [s], and the scan's ratio between periods.
+#: The first sample period of the scan [s] (or a tenth of the scenario's, if smaller),
+#: and the scan's ratio between periods.
 SCAN_START, SCAN_RATIO = 1e-4, 1.1
 #: The scan's last period, in multiples of the scenario's (and at least 10 s).
 SCAN_SPAN = 1000.0
@@ -251,7 +252,7 @@ def analyze_point(spec, plant, label: str, angle: float, scan: bool = True
     stop = max(SCAN_SPAN * h, 10.0)
     limit = largest_stable_period(
         lambda period: spectral_radius_at(spec, plant, angle, input_value, period),
-        stop) if scan else None
+        stop, start=min(SCAN_START, h / 10)) if scan else None
     plant_poles = list(np.linalg.eigvals(np.atleast_2d(plant.A)))
     point = PointAnalysis(
         label=label, angle=angle, input=law.input, plant_poles=plant_poles,

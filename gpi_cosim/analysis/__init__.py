@@ -14,6 +14,8 @@ and nothing below it imports it.
 - :mod:`~gpi_cosim.analysis.tabulate`: a(y) sampled at Chebyshev points;
 - :mod:`~gpi_cosim.analysis.sampled`: the controller's discrete state-space from its
   traced law, and the sampled loop on the plant's exact zero-order hold;
+- :mod:`~gpi_cosim.analysis.margins`: gain, phase and delay margins from a loop's exact
+  frequency response;
 - :mod:`~gpi_cosim.analysis.analyze`: one scenario's loop at the reference's ends (poles,
   margins, delay margin, the largest stable sample period), printed by
   :mod:`~gpi_cosim.analysis.table` and drawn by :mod:`~gpi_cosim.analysis.figures`.

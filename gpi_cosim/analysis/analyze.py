@@ -187,12 +187,15 @@ def loop_margins(loop: SampledLoop) -> dict:
             "delay_margin_samples": found.delay_margin / loop.sample_period}
 
 
-def spectral_radius_at(spec, plant, angle: float, input_value: float, h: float) -> float:
-    """The loop's spectral radius with the controller rebuilt at period h [s]; inf when
+def spectral_radius_at(spec, plant, angle: float, input_value: float, h: float,
+                       equilibrium: int | None = None) -> float:
+    """The loop's spectral radius with the controller rebuilt at period h [s], without
+    ``equilibrium`` modes (:func:`~gpi_cosim.analysis.sampled.sampled_loop`); inf when
     the controller cannot be built there (its observer gain undefined)."""
     try:
         law = linearize_controller(controller_at(spec, h), angle, input_value)
-        return sampled_loop(plant.A, plant.B, plant.C, plant.D, law, h).spectral_radius
+        return sampled_loop(plant.A, plant.B, plant.C, plant.D, law, h,
+                            equilibrium).spectral_radius
     except (ArithmeticError, ValueError, np.linalg.LinAlgError, ScenarioError):
         return math.inf
 
@@ -251,7 +254,8 @@ def analyze_point(spec, plant, label: str, angle: float, scan: bool = True
     loop = sampled_loop(plant.A, plant.B, plant.C, plant.D, law, h)
     stop = max(SCAN_SPAN * h, 10.0)
     limit = largest_stable_period(
-        lambda period: spectral_radius_at(spec, plant, angle, input_value, period),
+        lambda period: spectral_radius_at(spec, plant, angle, input_value, period,
+                                          loop.equilibrium_modes),
         stop, start=min(SCAN_START, h / 10)) if scan else None
     plant_poles = list(np.linalg.eigvals(np.atleast_2d(plant.A)))
     point = PointAnalysis(

@@ -33,6 +33,7 @@ Imports: codegen, control, models.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -174,16 +175,19 @@ class _LawPoint:
         unit[at] = 1.0
         return unit
 
-    def evaluate(self, memory: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Values and Jacobian of ``(next memory, outputs)`` at memory, y = r, rest."""
+    def evaluate(self, memory: np.ndarray, limits: bool = True
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """Values and Jacobian of ``(next memory, outputs)`` at memory, y = r, rest;
+        without ``limits``, of the law with its input limits at ±inf."""
         M, zero = self.memory_size, np.zeros(self.size)
+        fixed = self.fixed if limits else {**self.fixed, "low": -math.inf, "high": math.inf}
         leaves = {**{f"m[{i}]": (float(memory[i]), self._direction(i)) for i in range(M)},
                   "y": (self.angle, self._direction(M)),
                   **{f"d[{i}]": (0.0, self._direction(M + 1 + i)) for i in range(self.measured)},
                   **{f"r[{i}]": (self.angle if i == 0 else 0.0,
                                  self._direction(M + 1 + self.measured + i))
                      for i in range(self.references)},
-                  **{key: (float(value), zero) for key, value in self.fixed.items()},
+                  **{key: (float(value), zero) for key, value in fixed.items()},
                   **self.jets}
         return evaluate_with_gradients([*self.phase.memory, *self.phase.outputs], leaves,
                                        self.size)
@@ -193,20 +197,23 @@ def _equilibrium(point: _LawPoint, u_eq: float) -> tuple[np.ndarray, np.ndarray,
     """The memory at rest at y = r whose input is ``u_eq`` (Gauss–Newton, least squares:
     the slots nothing fixes are left at zero), its values and Jacobian.
 
-    The solution is then sampled twice more by the law itself, as the loop would: the
-    slots the law sets outright (the ``saturated`` flag) take their exact values, not
-    the least-squares round-off, which a ``select`` on them would magnify."""
+    The search runs on the law without its input limits (from zero memory the command
+    may be far outside them, where the clipped law has no slope to follow); the values
+    and the Jacobian returned are the limited law's, at the memory found. The solution
+    is sampled twice more by the law itself, as the loop would: the slots the law sets
+    outright (the ``saturated`` flag) take their exact values, not the least-squares
+    round-off, which a ``select`` on them would magnify."""
     M = point.memory_size
     memory = np.zeros(M)
     for _ in range(8):
-        values, jac = point.evaluate(memory)
+        values, jac = point.evaluate(memory, limits=False)
         residual = np.concatenate([values[:M] - memory, [values[M] - u_eq]])
         if np.max(np.abs(residual)) <= 1e-13 * max(1.0, abs(u_eq), np.max(np.abs(memory))):
             break
         J = np.vstack([jac[:M, :M] - np.eye(M), jac[M:M + 1, :M]])
         memory = memory - np.linalg.lstsq(J, residual, rcond=None)[0]
     for _ in range(2):
-        memory = point.evaluate(memory)[0][:M]
+        memory = point.evaluate(memory, limits=False)[0][:M]
     return memory, *point.evaluate(memory)
 
 
@@ -321,9 +328,14 @@ def derivative_outputs(A: np.ndarray, C: np.ndarray, count: int) -> np.ndarray:
     return np.array(rows).reshape(count, A.shape[0])
 
 
-def sampled_loop(A, B, C, D, law: ControllerLinearization, h: float) -> SampledLoop:
+def sampled_loop(A, B, C, D, law: ControllerLinearization, h: float,
+                 equilibrium: int | None = None) -> SampledLoop:
     """Close the discretized plant ``(A, B, C, D)`` (one input, one output, the loop's SI
-    units) with the linearized controller at period h [s] (see the module)."""
+    units) with the linearized controller at period h [s] (see the module).
+
+    ``equilibrium`` is the number of equilibrium modes to leave out of the spectral
+    radius; by default :func:`count_equilibrium_modes` of this loop (a structural
+    number: a scan over h computes it once, at the scenario's h, and passes it on)."""
     A = np.atleast_2d(np.asarray(A, float))
     B, C = np.asarray(B, float).reshape(-1, 1), np.asarray(C, float).reshape(1, -1)
     feedthrough = float(np.asarray(D, float).reshape(-1)[0]) if np.size(D) else 0.0
@@ -344,7 +356,8 @@ def sampled_loop(A, B, C, D, law: ControllerLinearization, h: float) -> SampledL
     matrix = open_a - open_b @ open_c
     poles = np.linalg.eigvals(matrix)
     poles = poles[np.argsort(-np.abs(poles), kind="stable")]
-    modes = equilibrium_modes(matrix, np.concatenate([C[0], np.zeros(M)]))
+    modes = count_equilibrium_modes(matrix, np.concatenate([C[0], np.zeros(M)]), poles) \
+        if equilibrium is None else equilibrium
     rest = np.delete(poles, np.argsort(np.abs(poles - 1.0), kind="stable")[:modes])
     return SampledLoop(matrix, (open_a, open_b, open_c, np.zeros((1, 1))), poles,
                        float(np.max(np.abs(rest))) if len(rest) else 0.0, h, modes)
@@ -352,6 +365,26 @@ def sampled_loop(A, B, C, D, law: ControllerLinearization, h: float) -> SampledL
 
 #: Relative size of a singular value of ``matrix − I`` that counts as zero.
 EQUILIBRIUM_TOLERANCE = 1e-10
+#: How close to z = 1 the poles of a Jordan block at 1 are computed (a block of size q
+#: splits by about eps^(1/q): 1e-5 holds q ≤ 3 with room).
+CLUSTER_RADIUS = 1e-5
+
+
+def count_equilibrium_modes(matrix: np.ndarray, output: np.ndarray, poles: np.ndarray) -> int:
+    """The equilibrium modes of a loop: its :func:`equilibrium_modes`, and when there is
+    one, every pole of the cluster at z = 1 (within :data:`CLUSTER_RADIUS`).
+
+    GPI's reconstructor of order n is wrong by a polynomial in t of degree up to n − 2
+    when it starts away from rest; its integrals of e absorb it, so the output tracks
+    while the controller's memory drifts along it: a Jordan block at z = 1 of size
+    n − 1, of which only one eigenvector is an equilibrium. Its poles are computed
+    about eps^(1/(n−1)) apart, on either side of the circle; they are one family, not
+    a pole that grows.
+    """
+    geometric = equilibrium_modes(matrix, output)
+    if not geometric:
+        return 0
+    return max(geometric, int(np.sum(np.abs(poles - 1.0) <= CLUSTER_RADIUS)))
 
 
 def equilibrium_modes(matrix: np.ndarray, output: np.ndarray) -> int:

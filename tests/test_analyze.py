@@ -395,3 +395,19 @@ def test_the_gain_margin_is_the_gain_the_loop_tolerates(kind, h):
             poles = np.linalg.eigvals(A - factor * point.gain_margin * B @ C)
             poles = np.delete(poles, np.argsort(np.abs(poles - 1.0))[:point.equilibrium_modes])
             assert (np.max(np.abs(poles)) < 1.0) == stable, (point.label, factor)
+
+
+@pytest.mark.parametrize("integrals", [2, 3])
+def test_an_order_3_reconstructor_is_one_equilibrium_family(integrals):
+    """GPI on the DC motor + link (n = 3): its reconstructor's error is a polynomial of
+    degree n − 2 = 1, a Jordan block of size 2 at z = 1 that the output does not see; the
+    loop's spectral radius is that of the other poles, well inside the circle."""
+    from paper import SCENARIOS
+
+    data = load_scenario(SCENARIOS / "dc_motor_link.toml").data
+    data["controller"] = {**data["controller"], "integrals": integrals}
+    analysis = analyze_scenario(load_scenario(data, folder=SCENARIOS), scan=False)
+    for point in analysis.points:
+        poles = np.asarray(point.poles)
+        assert np.sum(np.abs(poles - 1.0) <= 1e-5) == point.equilibrium_modes == 2
+        assert point.stable and point.spectral_radius < 0.999

@@ -11,9 +11,17 @@ and nothing below it imports it.
   and the proposed nominal models (``chain``, ``linear``, ``tabulated``) as
   ``[controller.model]`` tables;
 - :mod:`~gpi_cosim.analysis.steps`: n and b estimated from input steps (a CS-only FMU);
-- :mod:`~gpi_cosim.analysis.tabulate`: a(y) sampled at Chebyshev points.
+- :mod:`~gpi_cosim.analysis.tabulate`: a(y) sampled at Chebyshev points;
+- :mod:`~gpi_cosim.analysis.sampled`: the controller's discrete state-space from its
+  traced law, and the sampled loop on the plant's exact zero-order hold;
+- :mod:`~gpi_cosim.analysis.margins`: gain, phase and delay margins from a loop's exact
+  frequency response;
+- :mod:`~gpi_cosim.analysis.analyze`: one scenario's loop at the reference's ends (poles,
+  margins, delay margin, the largest stable sample period), printed by
+  :mod:`~gpi_cosim.analysis.table` and drawn by :mod:`~gpi_cosim.analysis.figures`.
 
-Imports: errors, fmi, system, config, sim, models (the submodules, each on its own).
+Imports: errors, fmi, system, config, sim, models, control, codegen (the submodules, each
+on its own).
 """
 
 from gpi_cosim.analysis.linearize import Linearization, linearize, linearize_scenario

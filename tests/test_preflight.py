@@ -185,6 +185,20 @@ def test_inspect_describes_the_test_fmus(name, version, fmi, kinds, signals,
     assert all(k in text for k in signals)
 
 
+@pytest.mark.parametrize("version", [2, 3])
+def test_inspect_lists_the_states_local_ones_too(version, test_fmus):  # noqa: F811
+    # SpringMass declares no output: its position and velocity are local states, which
+    # the loop and identify may read, so inspect must show them, units and all
+    d = describe_fmu(test_fmus["SpringMass"][version])
+    assert d.outputs == ()
+    assert [(v.name, v.causality, v.unit) for v in d.states] == [
+        ("mass.s", "local", "m"), ("mass.v", "local", "m/s")]
+    assert "mass.s  m" in format_description(d)
+    assert [s["name"] for s in d.to_dict()["states"]] == ["mass.s", "mass.v"]
+    single = describe_fmu(fmu_path("SingleLinkManipulator", version))
+    assert [v.name for v in single.states] == ["theta", "omega"]  # outputs that are states
+
+
 def test_inspect_of_a_file_that_is_not_an_fmu_is_one_line(tmp_path, capsys):
     fake = write(tmp_path / "x.fmu", "not a zip")
     assert main(["inspect", str(fake)]) == 2

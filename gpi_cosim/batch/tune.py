@@ -510,7 +510,7 @@ def _plot_convergence(result: TuneResult, scenario: Scenario, options: TuneOptio
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from gpi_cosim.sim.result import input_unit
+    from gpi_cosim.sim.result import input_unit, loop_output_unit
 
     best, xs, ys = math.inf, [], []
     for e in result.evaluations:
@@ -519,7 +519,8 @@ def _plot_convergence(result: TuneResult, scenario: Scenario, options: TuneOptio
             xs.append(e.index)
             ys.append(best)
     reduction = "worst" if options.quantile is None else f"{options.quantile:g}-quantile"
-    unit = metric_unit(options.objective, input_unit(scenario))
+    unit = metric_unit(options.objective, input_unit(scenario),
+                       loop_output_unit(scenario))
     figure = Figure(figsize=(6, 4))
     FigureCanvasAgg(figure)
     axes = figure.subplots()

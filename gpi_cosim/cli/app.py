@@ -82,9 +82,15 @@ def main(argv: list[str] | None = None) -> int:
     return run_command(lambda: _handle(argv), keep_handlers=argv is None)
 
 
-def _warn(message, category, filename, lineno, file=None, line=None) -> None:
-    """A warning as one line on stderr, as errors are."""
-    print(f"gpi-cosim: warning: {' '.join(str(message).split())}", file=sys.stderr)
+def _warner(seen: set[str]):
+    """``warnings.showwarning`` for one command: each warning as one line on stderr, as
+    errors are, and each distinct line once (a sweep's runs repeat their plant's)."""
+    def warn(message, category, filename, lineno, file=None, line=None) -> None:
+        text = f"gpi-cosim: warning: {' '.join(str(message).split())}"
+        if text not in seen:
+            seen.add(text)
+            print(text, file=sys.stderr)
+    return warn
 
 
 def _timeout(args) -> float | None:
@@ -109,7 +115,7 @@ def _handle(argv: list[str] | None) -> int:
     args = parser.parse_args(argv)
     from gpi_cosim.preflight.plugin_load import isolated_models
 
-    shown, warnings.showwarning = warnings.showwarning, _warn
+    shown, warnings.showwarning = warnings.showwarning, _warner(set())
     strict = STRICT.set(True) if getattr(args, "strict", False) else None
     try:
         with isolated_models(_timeout(args)):

@@ -87,13 +87,14 @@ def tune_command(args: argparse.Namespace) -> int:
     scenario's own; 0 when the best design's runs are all ok, 1 otherwise."""
     from gpi_cosim.batch.tune import tune
     from gpi_cosim.sim.metrics import metric_unit
-    from gpi_cosim.sim.result import input_unit
+    from gpi_cosim.sim.result import input_unit, loop_output_unit
 
     options = tune_options(args)
     output_folder(args.out)
     scenario = scenario_with_overrides(args)
     result = tune(scenario, args.out, options)
-    unit = metric_unit(options.objective, input_unit(scenario))
+    unit = metric_unit(options.objective, input_unit(scenario),
+                       loop_output_unit(scenario))
     reduction = "worst" if options.quantile is None else f"{options.quantile:g}-quantile"
     initial, best = result.initial, result.best
     print(f"{scenario.name}: {len(result.evaluations)} designs, {reduction} "

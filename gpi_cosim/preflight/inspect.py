@@ -153,6 +153,9 @@ class FmuDescription:
     platforms : tuple of str
         fmpy's names of the binaries the FMU carries, ``"c-code"`` for sources.
     inputs, outputs : tuple of VariableInfo
+    states : tuple of VariableInfo
+        The continuous states (``modelDescription.derivatives``), whatever their
+        causality: a local one (Dymola's ``mass.s``) may play the loop's output too.
     tunable_parameters, fixed_parameters : tuple of VariableInfo
         Parameters that can change mid-run, and those set only before initialization.
     units : dict
@@ -183,6 +186,7 @@ class FmuDescription:
     continuous_states: int
     event_indicators: int
     reset: str = RESET_NOTE
+    states: tuple[VariableInfo, ...] = ()
 
     def interface(self, kind: str) -> InterfaceInfo | None:
         """The interface ``"cs"`` or ``"me"``, or None."""
@@ -192,7 +196,7 @@ class FmuDescription:
         """Plain data for ``--json``: lists, dicts, strings, numbers and None."""
         data = asdict(self)
         for key in ("interfaces", "platforms", "inputs", "outputs", "tunable_parameters",
-                    "fixed_parameters"):
+                    "fixed_parameters", "states"):
             data[key] = list(data[key])
         return data
 
@@ -304,6 +308,8 @@ def describe_fmu(path, max_unpacked_size: int | None = None) -> FmuDescription:
         default_experiment=_default_experiment(md),
         continuous_states=int(md.numberOfContinuousStates or 0),
         event_indicators=int(md.numberOfEventIndicators or 0),
+        states=tuple(_variable_info(d.variable.derivative) for d in md.derivatives
+                     if getattr(d.variable, "derivative", None) is not None),
     )
 
 
@@ -362,6 +368,7 @@ def format_description(description: FmuDescription) -> str:
                            for key, value in d.default_experiment.items() if value is not None)
     lines.append(f"  experiment       {experiment or 'none'} (default)")
     for title, variables in (("inputs", d.inputs), ("outputs", d.outputs),
+                             ("states (readable, a local one too)", d.states),
                              ("tunable parameters", d.tunable_parameters),
                              ("fixed parameters (start values only)", d.fixed_parameters)):
         lines.append(f"  {title}:")

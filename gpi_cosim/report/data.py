@@ -478,10 +478,11 @@ def summary_table(store: Store) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def winners(summary: pd.DataFrame, input_unit: str = "N·m") -> list[str]:
+def winners(summary: pd.DataFrame, input_unit: str = "N·m",
+            output_unit: str = "rad") -> list[str]:
     """Sentences naming, for each metric, the controller with the lowest median over its
-    ``ok`` runs (a lost or diverged run never wins); the input's metrics in
-    ``input_unit``; then each controller's success rate, with its lost and diverged runs."""
+    ``ok`` runs (a lost or diverged run never wins), in ``input_unit`` and
+    ``output_unit``; then each controller's success rate, with its lost and diverged runs."""
     sentences = []
     if len(summary) < 2:
         return ["only one controller was swept: nothing to compare"]
@@ -492,7 +493,7 @@ def winners(summary: pd.DataFrame, input_unit: str = "N·m") -> list[str]:
         ranked = summary.assign(v=column).dropna(subset=["v"]).sort_values("v")
         best, runner = ranked.iloc[0], ranked.iloc[1] if len(ranked) > 1 else None
         text = (f"{METRICS[metric].label}: <b>{html.escape(best['controller'])}</b> "
-                f"(median {best['v']:.3g} {metric_unit(metric, input_unit)}")
+                f"(median {best['v']:.3g} {metric_unit(metric, input_unit, output_unit)}")
         if runner is not None:
             text += f" vs {html.escape(runner['controller'])} {runner['v']:.3g}"
         sentences.append(text + ")")

@@ -202,7 +202,8 @@ def _plant_section(store: Store, plant: str, index: int, metric: str,
     html_summary = '<div class="wide">' + _table(summary[columns]) + "</div>"
     return f"""<h2>{html.escape(plant)}</h2>
 <h3>Summary</h3>
-<ul>{"".join(f"<li>{s}</li>" for s in winners(summary, store.input_unit))}</ul>
+<ul>{"".join(f"<li>{s}</li>" for s in winners(summary, store.input_unit,
+                                                              store.output_unit))}</ul>
 {html_summary}
 <h3>Designs</h3>
 {_designs_html(store)}

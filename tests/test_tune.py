@@ -352,3 +352,27 @@ def test_a_bad_tune_flag_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys,
     assert len(err) == 1 and named in err[0], err
     assert "Traceback" not in err[0]
     assert not out.exists()
+
+
+def test_best_toml_finds_a_third_party_fmu_from_its_own_folder(tmp_path, capsys):
+    """best.toml lives in the tune's folder, not the scenario's: a plant.fmu written
+    relative to the scenario must still name the same file there (made absolute)."""
+    from gpi_cosim.fmi.build import fmu_path
+
+    (tmp_path / "plants").mkdir()
+    fmu = tmp_path / "plants" / "link.fmu"
+    fmu.write_bytes(fmu_path("SingleLinkManipulator", 2).read_bytes())
+    text = KNOWN.replace('model = "SingleLinkManipulator"',
+                         'fmu = "plants/link.fmu"\ninput = "T"\noutput = "theta"\n'
+                         'velocity = "omega"')
+    text += '[controller.model]\nkind = "single_link"\n'  # a third-party FMU names one
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    out = tmp_path / "elsewhere" / "o"
+    assert main(["tune", str(path), "--out", str(out), "--serial", "--max-evaluations", "2",
+                 "--over", "plant.parameters.theta0=0.1:0.2:2",
+                 "--param", "controller.design.wn=2:8"]) == 0
+    capsys.readouterr()
+    best = tomllib.loads((out / "best.toml").read_text())
+    assert best["plant"]["fmu"] == str(fmu)
+    assert load_scenario(out / "best.toml").plant.fmu == fmu

@@ -66,7 +66,7 @@ from gpi_cosim.batch.tune_space import (
     parse_param,
 )
 from gpi_cosim.config.load import Scenario, load_scenario
-from gpi_cosim.config.overrides import toml_value, with_overrides
+from gpi_cosim.config.overrides import anchored, toml_value, with_overrides
 from gpi_cosim.errors import GpiCosimError, ScenarioError
 from gpi_cosim.sim.metrics import METRIC_KEYS, metric_unit
 
@@ -486,7 +486,8 @@ def _write_outputs(result: TuneResult, scenario: Scenario, data: dict,
               f"= {best.objective:.6g} over the [sweep] set (evaluation {best.index}; the "
               f"scenario's own design: {result.initial.objective:.6g})\n"
               f"  gpi-cosim sweep {out / 'best.toml'}")
-    tuned = with_overrides(data, best.values.items(), str(out / "best.toml"))
+    tuned = anchored(with_overrides(data, best.values.items(), str(out / "best.toml")),
+                     scenario.folder)
     (out / "best.toml").write_text(scenario_toml(tuned, header))
     _write_designs(result, out / "designs.csv")
     _plot_convergence(result, scenario, options, out / "convergence.png")

@@ -200,3 +200,33 @@ def toml_value(value) -> str:
     if isinstance(value, str):
         return json.dumps(value)
     return repr(float(value)) if isinstance(value, float) else repr(value)
+
+
+def anchored(data: dict, folder) -> dict:
+    """``data`` with its file paths made absolute against ``folder``, the scenario's, so
+    that a copy of it written elsewhere (``tune``'s ``best.toml``) still finds its files.
+
+    The paths are the plant's ``fmu`` and ``system`` and each inline component's ``fmu``;
+    ``data`` is left as it was, and a scenario with no folder (a dict) is returned as is.
+
+    Examples
+    --------
+    >>> anchored({"plant": {"fmu": "plants/arm.fmu"}}, "/work")
+    {'plant': {'fmu': '/work/plants/arm.fmu'}}
+    """
+    from pathlib import Path
+
+    if folder is None:
+        return data
+    plant = data.get("plant")
+    if not isinstance(plant, dict):
+        return data
+    pairs = [(f"plant.{key}", plant[key]) for key in ("fmu", "system")
+             if isinstance(plant.get(key), str)]
+    components = plant.get("components")
+    if isinstance(components, list):
+        pairs += [(f"plant.components[{i}].fmu", c["fmu"]) for i, c in enumerate(components)
+                  if isinstance(c, dict) and isinstance(c.get("fmu"), str)]
+    absolute = [(key, str(Path(folder) / Path(path).expanduser())) for key, path in pairs
+                if not Path(path).expanduser().is_absolute()]
+    return with_overrides(data, absolute, "<anchored>") if absolute else data

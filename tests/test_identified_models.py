@@ -217,6 +217,15 @@ def test_the_default_natural_frequencies():
     assert flat.natural_frequency == 1.0
 
 
+def test_a_model_built_from_numpy_arrays_is_the_model_of_the_lists():
+    """identify builds its proposals from arrays: the same model as a scenario's lists."""
+    y = lobatto(-1.0, 1.0, 7)
+    from_arrays = Tabulated(y=y, a=np.sin(y), b=np.float64(2.0), c=0.0)
+    assert from_arrays == Tabulated(y=list(y), a=list(np.sin(y)), b=2.0, c=0.0)
+    assert all(type(v) is float for v in from_arrays.y + from_arrays.a)
+    assert Linear(a=np.array([-4.0, -1.0]), b=1.0) == Linear(a=[-4.0, -1.0], b=1.0)
+
+
 def test_a_model_survives_pickling_as_a_sweep_sends_it():
     import pickle
 

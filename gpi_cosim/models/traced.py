@@ -23,7 +23,7 @@ Imports: models.base, codegen.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable
 from typing import Any, ClassVar
 
 from gpi_cosim.codegen import Node, Program, name
@@ -105,8 +105,21 @@ class TracedModel:
         return "".join(line + "\n" for line in lines) + "".join(constants)
 
 
-def coefficients(key: str, values: Sequence[float]) -> tuple[float, ...]:
-    """``values`` as a tuple of finite floats, refusing others naming ``key[i]``."""
-    if isinstance(values, (str, bytes)) or not isinstance(values, Sequence):
-        raise ParameterError(key, f"must be a list of numbers, got {values!r}")
-    return tuple(finite(f"{key}[{i}]", value) for i, value in enumerate(values))
+def coefficients(key: str, values: Iterable[float]) -> tuple[float, ...]:
+    """``values`` (a list, a tuple, a NumPy array) as a tuple of finite floats, refusing
+    others naming ``key`` or ``key[i]``."""
+    try:
+        if isinstance(values, (str, bytes)):
+            raise TypeError
+        items = tuple(values)
+    except TypeError:
+        raise ParameterError(key, f"must be a list of numbers, got {values!r}") from None
+    numbers = []
+    for i, value in enumerate(items):
+        try:
+            numbers.append(finite(f"{key}[{i}]", value))
+        except (TypeError, ValueError) as error:
+            if isinstance(error, ParameterError):
+                raise
+            raise ParameterError(f"{key}[{i}]", f"must be a number, got {value!r}") from None
+    return tuple(numbers)

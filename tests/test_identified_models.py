@@ -20,6 +20,7 @@ import ctypes
 import json
 import math
 import random
+import re
 import shutil
 import struct
 import zipfile
@@ -354,6 +355,23 @@ def test_the_carriage_position_is_a_loop_of_its_own(model, kind, test_fmus):  # 
     assert np.allclose(trace["output"], R * trace["shaft_angle"], rtol=1e-6, atol=1e-9)
 
 
+def test_a_position_loops_verdict_and_swept_keys_are_in_metres(test_fmus):  # noqa: F811
+    """The default settle band is 2 % of the step or 1 mm (not the angle's 0.01, a fifth
+    of a 5 cm step), and a sweep's reference and limit columns are in m, not rad."""
+    from gpi_cosim.batch.units import column_units
+    from gpi_cosim.sim.loop import settle_tolerance
+
+    for final, band in ((0.05, 1e-3), (0.1, 2e-3), (0.0, 1e-3)):
+        scenario = load_scenario(drive(test_fmus["LinearDrive"][2], POSITION_MODELS["linear"],
+                                       output="carriage_position", final=final))
+        assert settle_tolerance(scenario) == pytest.approx(band, rel=1e-12)
+    keys = ("reference.final", "simulation.divergence_limit", "controller.sample_period")
+    assert [column_units(scenario, keys)[k] for k in keys] == ["m", "m", "s"]
+    angle = load_scenario(drive(test_fmus["LinearDrive"][2], ANGLE_MODELS["linear"], final=0.0))
+    assert settle_tolerance(angle) == 0.01
+    assert column_units(angle, keys)["reference.final"] == "rad"
+
+
 def test_a_position_runs_units_and_figure_are_in_metres(test_fmus, tmp_path):  # noqa: F811
     shutil.copyfile(test_fmus["LinearDrive"][2], tmp_path / "drive.fmu")
     data = drive("drive.fmu", POSITION_MODELS["linear"], output="carriage_position",
@@ -512,3 +530,21 @@ def test_the_table_and_the_coefficients_are_literals_of_the_generated_c(test_fmu
             literals = list(model.a)
         assert all(c_number(value) in source for value in literals)
         assert compare_loops(case, out)["output"] == 0.0
+
+
+def test_a_position_sweeps_report_states_metres(test_fmus, tmp_path):  # noqa: F811
+    """The report of a position loop: its worst runs, winners and axes in m, never rad."""
+    shutil.copyfile(test_fmus["LinearDrive"][2], tmp_path / "drive.fmu")
+    data = drive("drive.fmu", POSITION_MODELS["linear"], output="carriage_position",
+                 final=0.1)
+    data["simulation"]["stop_time"] = 1.5
+    data["sweep"] = {"grid": {"controller.kind": ["gpi", "observer"],
+                              "reference.final": [0.05, 0.1]}}
+    scenario = write_toml(tmp_path, data, "drive.toml")
+    assert main(["sweep", str(scenario), "--out", str(tmp_path / "s"), "--serial",
+                 "--report"]) == 0
+    page = (tmp_path / "s" / "report.html").read_text()
+    assert "max |e| = " in page
+    criterion = "at least 0.01 rad or 1 mm"  # the legend names both floors
+    assert criterion in page and not re.search(r"\d rad\b", page.replace(criterion, ""))
+    assert re.search(r"max \|e\| = [0-9.e+-]+ m,", page)

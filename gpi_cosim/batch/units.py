@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 
 from gpi_cosim.batch.rows import RESULT_COLUMNS
 from gpi_cosim.config.reader import parameter_unit
-from gpi_cosim.config.schema import key_unit
+from gpi_cosim.config.schema import OUTPUT_UNIT_KEYS, key_unit
 from gpi_cosim.errors import GpiCosimError
 from gpi_cosim.sim.metrics import METRIC_KEYS, metric_unit
 from gpi_cosim.sim.result import input_unit, loop_output_unit
@@ -31,7 +31,7 @@ if TYPE_CHECKING:
 
 
 def swept_key_unit(key: str, input_unit: str, fmu_unit: Callable[[str], str | None],
-                   model: type | None) -> str | None:
+                   model: type | None, output_unit: str) -> str | None:
     """The unit of a swept dotted key, or None where nothing states one.
 
     Parameters
@@ -46,6 +46,9 @@ def swept_key_unit(key: str, input_unit: str, fmu_unit: Callable[[str], str | No
     model : type or None
         The nominal model's class, whose docstring states its parameters' units, for a
         ``controller.model.*`` key.
+    output_unit : str
+        The loop's output unit (rad, or m), of the reference's values and the limits
+        (:data:`~gpi_cosim.config.schema.OUTPUT_UNIT_KEYS`).
 
     Returns
     -------
@@ -55,6 +58,8 @@ def swept_key_unit(key: str, input_unit: str, fmu_unit: Callable[[str], str | No
     """
     if key == "controller.torque_limit":
         return input_unit
+    if key in OUTPUT_UNIT_KEYS:
+        return output_unit
     unit = key_unit(key)
     if unit is not None:
         return unit
@@ -80,7 +85,7 @@ def column_units(scenario: Scenario, keys) -> dict[str, str]:
     model = type(scenario.controller.model)
     units = {"run_id": NO_UNIT}
     for key in keys:
-        units[key] = swept_key_unit(key, unit, fmu_unit, model) or NO_UNIT
+        units[key] = swept_key_unit(key, unit, fmu_unit, model, output) or NO_UNIT
     for name in RESULT_COLUMNS[1:]:
         units[name] = metric_unit(name, unit, output) if name in METRIC_KEYS else \
             "s" if name == "diverged_at" else NO_UNIT

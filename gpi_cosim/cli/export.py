@@ -52,6 +52,7 @@ def export_command(args: argparse.Namespace) -> int:
     """Export, then verify; 0 when the loops agree, 1 when they do not."""
     from gpi_cosim.export import export_controller
     from gpi_cosim.export.fmu_controller import compare_loops
+    from gpi_cosim.sim.result import input_unit, loop_output_unit
 
     scenario = scenario_with_overrides(args)
     path = export_controller(scenario, args.out, args.fmi_version, args.external_reference)
@@ -63,7 +64,8 @@ def export_command(args: argparse.Namespace) -> int:
     difference = compare_loops(scenario, path, args.external_reference)
     agree = difference["output"] <= VERIFY_TOLERANCE
     print(f"  verified on the scenario's plant over {difference['rows']} rows: max |Δy| = "
-          f"{difference['output']:.3g} rad, max |Δu| = {difference['control']:.3g} "
+          f"{difference['output']:.3g} {loop_output_unit(scenario)}, max |Δu| = "
+          f"{difference['control']:.3g} {input_unit(scenario)} "
           f"({'same loop' if agree else 'DIFFERENT from the Python controller'})")
     warn(scenario_warnings(scenario, "export"))  # after the work: an error stays one line
     return 0 if agree else 1

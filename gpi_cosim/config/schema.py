@@ -56,6 +56,11 @@ KEY_UNITS: dict[str, str] = {
     **PERTURBATION_KEY_UNITS,
 }
 
+#: The keys in the loop's output unit: the schema says rad, which is m for a model whose
+#: ``output_quantity`` is ``"position"`` (:func:`gpi_cosim.batch.units.swept_key_unit`).
+OUTPUT_UNIT_KEYS = frozenset({"reference.initial", "reference.final",
+                              "simulation.divergence_limit", "simulation.settle_tolerance"})
+
 _ITEM_INDEX = re.compile(r"\[\d+\]")
 
 #: The largest magnitude a scenario number may have, where neither its key

@@ -230,7 +230,8 @@ class Store:
                 model = type(self.base_scenario().controller.model)
             except Exception:  # noqa: BLE001 - a moved scenario: no unit to give
                 model = None
-        unit = swept_key_unit(key, self.input_unit, self._fmu_unit, model)
+        unit = swept_key_unit(key, self.input_unit, self._fmu_unit, model,
+                              self.output_unit)
         if unit is not None:
             return unit
         return "as in the FMU" if key.startswith("plant.parameters.") else "as in the scenario"

@@ -194,7 +194,7 @@ def _plant_section(store: Store, plant: str, index: int, metric: str,
     }
     worst_html = "".join(
         f"<li><b>{html.escape(r['run_id'])}</b> {html.escape(r['controller'])}: "
-        f"{_outcome_text(r)}<br><code>{html.escape(reproduce_command(store, r))}</code></li>"
+        f"{_outcome_text(r, store.output_unit)}<br><code>{html.escape(reproduce_command(store, r))}</code></li>"
         for _, r in worst_runs(store).iterrows())
     columns = ["controller", "runs", *verdict_columns(store.runs), "success_rate"] + [
         f"{m}_{s}" for m in ("max_abs_error", "final_abs_error", "iae", "peak_abs_control")
@@ -216,19 +216,19 @@ def _plant_section(store: Store, plant: str, index: int, metric: str,
 """, summary
 
 
-def _outcome_text(row: pd.Series) -> str:
+def _outcome_text(row: pd.Series, unit: str) -> str:
     """A run's status as the worst-runs list gives it: ``ok, max |e| = 0.1 rad, final
     |e| = 0.01 rad``, ``lost, max |e| = 0.1 rad — why``, ``diverged at t = 1.2 s, …`` or
-    ``failed — why``."""
+    ``failed — why``, the errors in the loop's output ``unit`` (rad or m)."""
     status = row["status"]
     text = html.escape(status)
     if status == "diverged" and not pd.isna(row["diverged_at"]):
         text += f" at t = {row['diverged_at']:.4g} s"
     reason = row["error"] if status != "ok" and isinstance(row["error"], str) else ""
     if not pd.isna(row["max_abs_error"]):
-        text += f", max |e| = {row['max_abs_error']:.3g} rad"
+        text += f", max |e| = {row['max_abs_error']:.3g} {unit}"
         if not reason:  # a lost run's reason gives its final |e| or its growth
-            text += f", final |e| = {row['final_abs_error']:.3g} rad"
+            text += f", final |e| = {row['final_abs_error']:.3g} {unit}"
     return text + (f" — {html.escape(reason)}" if reason else "")
 
 

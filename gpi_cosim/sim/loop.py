@@ -394,12 +394,14 @@ def _frame(columns: dict) -> pd.DataFrame:
 
 
 def settle_tolerance(scenario: Scenario) -> float:
-    """The scenario's settle tolerance [rad]: ``simulation.settle_tolerance``, or by default
-    :func:`~gpi_cosim.sim.verdict.default_settle_tolerance` of its reference's maneuver."""
+    """The scenario's settle tolerance [rad or m]: ``simulation.settle_tolerance``, or by
+    default :func:`~gpi_cosim.sim.verdict.default_settle_tolerance` of its reference's
+    maneuver and its model's output quantity."""
     tolerance = scenario.simulation.settle_tolerance
     if tolerance is not None:
         return tolerance
-    return default_settle_tolerance(scenario.reference.initial, scenario.reference.final)
+    return default_settle_tolerance(scenario.reference.initial, scenario.reference.final,
+                                    output_quantity(scenario.controller.model))
 
 
 def judge(scenario: Scenario, trace: pd.DataFrame | Mapping, status: str,

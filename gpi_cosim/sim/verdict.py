@@ -15,7 +15,8 @@ one count, 1.5e-3 rad, and its window peaks then vary by a factor of 2 or more.
 
 The default tolerance (:func:`default_settle_tolerance`) is the settling band of control
 engineering, 2 % of the maneuver's amplitude ``|final − initial|`` of the reference, and
-at least :data:`SETTLE_FLOOR` (0.01 rad) so that a regulation task (no maneuver) has one.
+at least :data:`SETTLE_FLOOR` (0.01 rad, or 1 mm for a position output) so that a
+regulation task (no maneuver) has one.
 
 Imports: nothing of gpi_cosim.
 """
@@ -30,6 +31,9 @@ import numpy as np
 SETTLE_FRACTION = 0.02
 #: The least default settle tolerance [rad].
 SETTLE_FLOOR = 0.01
+#: The least default settle tolerance of a position output [m] (0.01 m would be a fifth of
+#: a 5 cm step, where 0.01 rad is a three-hundredth of the paper's maneuver).
+SETTLE_FLOOR_POSITION = 1e-3
 #: The length of each of the two windows the growth test compares, as a fraction of the run.
 GROWTH_WINDOW = 0.1
 #: How much larger the last window's peak |e| may be than the window's before it.
@@ -41,7 +45,7 @@ GROWTH_FLOOR_FRACTION = 0.1
 CRITERION = (
     "A run is ok if it reaches its stop time with its final |e| below "
     f"simulation.settle_tolerance (by default {SETTLE_FRACTION:.0%} of the reference's "
-    f"amplitude |final − initial|, at least {SETTLE_FLOOR:g} rad) and no longer growing (its "
+    f"amplitude |final − initial|, at least {SETTLE_FLOOR:g} rad or {SETTLE_FLOOR_POSITION * 1e3:g} mm) and no longer growing (its "
     f"max |e| over the last {GROWTH_WINDOW:.0%} of the run at most {GROWTH_FACTOR:g} times "
     f"that over the {GROWTH_WINDOW:.0%} before, or below {GROWTH_FLOOR_FRACTION:g} × the "
     "tolerance), lost if it reaches its stop time otherwise, and diverged if it stops early "
@@ -75,20 +79,23 @@ class Verdict:
     reason: str | None = None
 
 
-def default_settle_tolerance(initial: float, final: float) -> float:
-    """The settle tolerance [rad] of a maneuver from ``initial`` to ``final`` [rad].
+def default_settle_tolerance(initial: float, final: float,
+                             output_quantity: str = "angle") -> float:
+    """The settle tolerance [rad or m] of a maneuver from ``initial`` to ``final``.
 
-    ``max(SETTLE_FRACTION · |final − initial|, SETTLE_FLOOR)``: the 2 % settling band of the
-    maneuver's amplitude, at least 0.01 rad.
+    ``max(SETTLE_FRACTION · |final − initial|, floor)``: the 2 % settling band of the
+    maneuver's amplitude, at least :data:`SETTLE_FLOOR` (0.01 rad), or for an
+    ``output_quantity`` of ``"position"`` :data:`SETTLE_FLOOR_POSITION` (1 mm).
 
     Examples
     --------
     >>> round(default_settle_tolerance(3.141592653589793, 0.0), 6)
     0.062832
-    >>> default_settle_tolerance(0.0, 0.0)
-    0.01
+    >>> default_settle_tolerance(0.0, 0.0), default_settle_tolerance(0.0, 0.0, "position")
+    (0.01, 0.001)
     """
-    return max(SETTLE_FRACTION * abs(final - initial), SETTLE_FLOOR)
+    floor = SETTLE_FLOOR_POSITION if output_quantity == "position" else SETTLE_FLOOR
+    return max(SETTLE_FRACTION * abs(final - initial), floor)
 
 
 def tail_peaks(t, e, window: float = GROWTH_WINDOW) -> tuple[float, float]:

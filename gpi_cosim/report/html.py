@@ -194,7 +194,8 @@ def _plant_section(store: Store, plant: str, index: int, metric: str,
     }
     worst_html = "".join(
         f"<li><b>{html.escape(r['run_id'])}</b> {html.escape(r['controller'])}: "
-        f"{_outcome_text(r, store.output_unit)}<br><code>{html.escape(reproduce_command(store, r))}</code></li>"
+        f"{_outcome_text(r, store.output_unit)}<br>"
+        f"<code>{html.escape(reproduce_command(store, r))}</code></li>"
         for _, r in worst_runs(store).iterrows())
     columns = ["controller", "runs", *verdict_columns(store.runs), "success_rate"] + [
         f"{m}_{s}" for m in ("max_abs_error", "final_abs_error", "iae", "peak_abs_control")

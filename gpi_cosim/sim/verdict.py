@@ -45,7 +45,8 @@ GROWTH_FLOOR_FRACTION = 0.1
 CRITERION = (
     "A run is ok if it reaches its stop time with its final |e| below "
     f"simulation.settle_tolerance (by default {SETTLE_FRACTION:.0%} of the reference's "
-    f"amplitude |final − initial|, at least {SETTLE_FLOOR:g} rad or {SETTLE_FLOOR_POSITION * 1e3:g} mm) and no longer growing (its "
+    f"amplitude |final − initial|, at least {SETTLE_FLOOR:g} rad or "
+    f"{SETTLE_FLOOR_POSITION * 1e3:g} mm) and no longer growing (its "
     f"max |e| over the last {GROWTH_WINDOW:.0%} of the run at most {GROWTH_FACTOR:g} times "
     f"that over the {GROWTH_WINDOW:.0%} before, or below {GROWTH_FLOOR_FRACTION:g} × the "
     "tolerance), lost if it reaches its stop time otherwise, and diverged if it stops early "

@@ -59,6 +59,7 @@ nav:
       - The paper's experiments: tutorials/paper.md
       - Write a scenario: tutorials/scenario.md
       - Bring your own FMU: tutorials/own-fmu.md
+      - From an FMU to a controller: tutorials/identify.md
       - Systems of FMUs: tutorials/systems.md
       - Sweeps: tutorials/sweeps.md
       - Robustness reports: tutorials/reports.md

@@ -25,6 +25,7 @@ INPUT_UNIT = "input unit"
 TASKS = {
     "run the paper": "tutorials/paper.md",
     "bring an FMU": "tutorials/own-fmu.md",
+    "identify a model": "tutorials/identify.md",
     "sweep": "tutorials/sweeps.md",
     "report": "tutorials/reports.md",
     "tune": "tutorials/tuning.md",

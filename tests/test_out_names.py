@@ -34,7 +34,7 @@ def argv(command: str, scenario, out) -> list[str]:
     return [command, str(scenario), "--out", str(out), *flags]
 
 
-COMMANDS = ["run", "sweep", "tune", "export", "fmus build"]
+COMMANDS = ["run", "sweep", "tune", "export", "analyze", "fmus build"]
 
 
 def test_every_command_with_out_is_covered():

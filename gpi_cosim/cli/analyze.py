@@ -7,7 +7,7 @@ delay margin and the largest stable sample period. ``--json`` prints the analysi
 JSON; ``--out DIR`` writes ``analysis.json``, ``bode.png`` and ``poles.png``. The exit
 status is 0 when the loop is stable at every point, 1 when it is not.
 
-Imports: cli.help, cli.run (the scenario with its overrides); analysis on use.
+Imports: folders, cli.help, cli.run (the scenario with its overrides); analysis on use.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import argparse
 
 from gpi_cosim.cli.help import examples
 from gpi_cosim.cli.run import scenario_with_overrides
+from gpi_cosim.folders import output_folder
 
 
 def add_parser(commands) -> None:
@@ -45,6 +46,8 @@ def analyze_command(args: argparse.Namespace) -> int:
     from gpi_cosim.analysis.analyze import analyze_scenario
     from gpi_cosim.analysis.table import analysis_text
 
+    if args.out:  # checked before any work: nothing is computed that cannot be written
+        output_folder(args.out)
     scenario = scenario_with_overrides(args)
     analysis = analyze_scenario(scenario)
     data = analysis.to_dict()

@@ -7,7 +7,8 @@ measured derivatives d (the ``measured_velocity`` kind only) and the reference r
 next memory and the outputs. :func:`linearize_controller` takes the exact Jacobian of
 that recorded tree (:mod:`gpi_cosim.codegen.derivative`: forward mode, the nominal
 model's ``φ_k`` differentiated on their own trees) at the equilibrium the loop reaches at
-rest at y = r, with the input that holds the plant there:
+rest at y = r, with the input that holds the nominal model there, ``u = −φ_0(y)/b``
+(found on the law without its limits, then linearized with them):
 
     m⁺ = Ac m + By y + Bd d + Br r,      u = Cc m + Dy y + Dd d + Dr r,
 

@@ -292,10 +292,6 @@ def test_poles_on_a_spring_mass_whose_position_is_a_local(kind, h, test_fmus,  #
                                                            tmp_path):
     """The Dymola-style SpringMass (position the local mass.s [m], force F [N]) with the
     ``linear`` model y'' = −(d/m) y' − (k/m) y + F/m (the identified model)."""
-    from gpi_cosim.models import MODELS
-
-    if "linear" not in MODELS or "SpringMass" not in test_fmus:
-        pytest.skip("needs the linear model kind and the SpringMass test FMU")
     m, k, d = SPRING["m"], SPRING["k"], SPRING["d"]
     fmu = test_fmus["SpringMass"][2]
     shutil.copyfile(fmu, tmp_path / fmu.name)

@@ -18,6 +18,8 @@ from gpi_cosim.analysis.identify import (
     identify,
     invariant_zeros,
     linear_model,
+    minimal_realization,
+    propose,
     relative_degree,
 )
 from gpi_cosim.analysis.linearize import Linearization
@@ -67,6 +69,60 @@ def test_relative_degree_gain_zeros_and_normal_form(poles, zeros, gain):
     if not zeros:  # y^(n) = Σ a_k y^(k) + b u: a_k = −(den's coefficient of s^k)
         model = linear_model(lin, order, gain)
         np.testing.assert_allclose(model["a"], -den[1:][::-1], rtol=1e-8, atol=1e-9)
+
+
+@pytest.mark.parametrize("poles,gain", [([-1.0, -2.0], 3.0), ([0.0, -5.0], 2.0),
+                                        ([-0.5 + 2j, -0.5 - 2j, -7.0], -1.5)])
+@pytest.mark.parametrize("hidden", ["unseen", "unmoved"])
+def test_a_mode_the_loop_cannot_see_or_move_does_not_hide_the_linear_model(poles, gain,
+                                                                          hidden):
+    """A plant with an extra mode (at 0: a drifting angle nobody measures) has a zero on
+    that pole; its minimal realization is the plant, so ``linear`` is still proposed, with
+    the plant's own a_k (and a_0 exactly 0 for a free integrator, not rounding)."""
+    den = np.real(np.poly(poles))
+    lin = companion(den, np.array([gain]))
+    n = len(poles)
+    extra = np.zeros((n + 1, n + 1))
+    extra[:n, :n] = lin.A
+    if hidden == "unseen":   # driven by the plant, invisible to the output
+        extra[n, :n] = 0.3 * lin.C[0]
+        B, C = np.vstack([lin.B, [[0.0]]]), np.hstack([lin.C, [[0.0]]])
+    else:                    # seen by nobody's input: a free mode of its own
+        B, C = np.vstack([lin.B, [[0.0]]]), np.hstack([lin.C, [[0.0]]])
+    t = np.random.default_rng(7).normal(size=(n + 1, n + 1)) + 3 * np.eye(n + 1)
+    ti = np.linalg.inv(t)
+    bigger = Linearization(A=t @ extra @ ti, B=t @ B, C=C @ ti, D=np.zeros((1, 1)),
+                           states=tuple(f"x{i}" for i in range(n + 1)), input="u",
+                           output="y", input_unit="N.m", output_unit="rad",
+                           operating_point={}, method="test")
+    assert len(invariant_zeros(bigger)) == 1  # the zero on the extra pole at 0
+    assert len(minimal_realization(bigger).states) == n
+    order = relative_degree(bigger)
+    models, notes = propose(bigger, order, bigger.markov(order - 1),
+                            invariant_zeros(bigger), None)
+    assert [m["kind"] for m in models] == ["linear", "chain"]
+    np.testing.assert_allclose(models[0]["a"], -den[1:][::-1], rtol=1e-8, atol=1e-9)
+    if poles[0] == 0.0:
+        assert models[0]["a"][0] == 0.0 and models[0]["natural_frequency"] == 1.0
+    assert any("minimal realization" in note for note in notes)
+    assert minimal_realization(lin) is lin  # a minimal plant is left as it is
+
+
+def test_the_drives_carriage_gets_its_linear_model(test_fmus):  # noqa: F811
+    """LinearDrive seen from its carriage x = r y: the shaft angle is a third state the
+    output does not see; the carriage obeys x'' = −(c/J) x' + (r k/J) u."""
+    from third_party_fmus import FOLDER
+
+    from gpi_cosim.fmi.build import load_plant
+
+    drive = {v.name: float(v.start) for v in load_plant(FOLDER / "LinearDrive").variables
+             if v.causality == "parameter" and v.start is not None}
+    found = identify(test_fmus["LinearDrive"][2], "drive_torque", "carriage_position")
+    model = found.model("linear")
+    J, c, k, r = drive["J"], drive["c"], drive["k"], drive["pulley_radius"]
+    assert found.order == 2 and found.b == pytest.approx(r * k / J, rel=1e-6)
+    assert model["a"][0] == 0.0 and model["a"][1] == pytest.approx(-c / J, rel=1e-6)
+    assert model["output_quantity"] == "position"
 
 
 def test_an_output_the_input_cannot_reach_has_no_relative_degree():

@@ -138,15 +138,55 @@ def relative_degree(lin: Linearization) -> int:
                    key="--output", fix="name an output that the input drives")
 
 
-def invariant_zeros(lin: Linearization) -> np.ndarray:
-    """The finite invariant zeros: s where [[sI − A, −B], [C, D]] loses rank [1/s]."""
+def invariant_zeros(lin: Linearization, order: int | None = None) -> np.ndarray:
+    """The finite invariant zeros: s where [[sI − A, −B], [C, D]] loses rank [1/s].
+
+    A SISO plant of relative degree n (``order``, found when None) has exactly
+    ``len(states) − n`` of them: the pencil's other n eigenvalues are infinite, and in
+    floating point they come out as a cluster of huge finite ones (about ‖A‖/ε^(1/n)), so
+    the zeros are the ``len(states) − n`` generalized eigenvalues of least magnitude.
+    """
     n = len(lin.states)
+    order = relative_degree(lin) if order is None else order
     pencil = np.block([[lin.A, lin.B], [lin.C, lin.D]])
     identity = np.zeros_like(pencil)
     identity[:n, :n] = np.eye(n)
     values = scipy.linalg.eigvals(pencil, identity)
     finite = values[np.isfinite(values)]
-    return finite[np.abs(finite) < 1e12 * max(1.0, np.linalg.norm(lin.A, 2))]
+    return finite[np.argsort(np.abs(finite))][:n - order]
+
+
+def minimal_realization(lin: Linearization, tolerance: float = 1e-9) -> Linearization:
+    """``lin`` without the modes the input cannot move or the output cannot see.
+
+    The controllable subspace (the span of B, A B, …) and then, within it, the observable
+    one (of C, C A, …), each from the singular values of its normalized Krylov matrix
+    above ``tolerance`` times the largest; ``lin`` itself when it is minimal. A mode left
+    out is an invariant zero that cancels a pole (a carriage's position measured while
+    the shaft angle drifts unseen); the rest has the same transfer function.
+
+    Returns
+    -------
+    Linearization
+        With states ``z0, z1, …`` (combinations of the FMU's) when any mode is left out.
+    """
+    def basis(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        vectors = [b[:, 0] / np.linalg.norm(b)]
+        for _ in range(a.shape[0] - 1):
+            v = a @ vectors[-1]
+            size = np.linalg.norm(v)
+            vectors.append(v / size if size > 0 else v)
+        u, sv, _ = np.linalg.svd(np.column_stack(vectors))
+        return u[:, :int(np.sum(sv > tolerance * sv[0]))]
+
+    reach = basis(lin.A, lin.B)
+    a, b, c = reach.T @ lin.A @ reach, reach.T @ lin.B, lin.C @ reach
+    seen = basis(a.T, c.T)
+    if seen.shape[1] == len(lin.states):
+        return lin
+    a, b, c = seen.T @ a @ seen, seen.T @ b, c @ seen
+    return dataclasses.replace(lin, A=a, B=b, C=c,
+                               states=tuple(f"z{i}" for i in range(a.shape[0])))
 
 
 def _frame(lin: Linearization) -> dict:
@@ -167,7 +207,11 @@ def linear_model(lin: Linearization, order: int, b: float) -> dict:
         rows.append(rows[-1] @ lin.A)
     observability = np.vstack(rows[:order])
     solution = np.linalg.solve(observability.T, rows[order].ravel())
-    a = [float(value) for value in solution]
+    # a_k has the units of rate^(n−k): below SCALE_TOLERANCE · ρ^(n−k) (ρ the fastest
+    # pole) it is rounding, not a term (a free integrator's a_0 = 0, not 1e-17)
+    rate = max(float(np.max(np.abs(np.linalg.eigvals(lin.A)))), 1e-300)
+    a = [0.0 if abs(value) <= SCALE_TOLERANCE * rate ** (order - k) else float(value)
+         for k, value in enumerate(solution)]
     frequency = math.sqrt(abs(a[0])) if a[0] != 0 else 1.0
     return {"kind": "linear", "a": a, "b": b, **_frame(lin), "natural_frequency": frequency}
 
@@ -200,8 +244,19 @@ def _affine(table: Table) -> bool:
 
 def propose(lin: Linearization, order: int, b: float, zeros: np.ndarray,
             table: Table | None) -> tuple[list[dict], list[str]]:
-    """The models best first, and a note for each kind left out."""
+    """The models best first, and a note for each kind left out.
+
+    ``linear`` is read from the minimal realization (:func:`minimal_realization`), so a
+    mode the output cannot see (a zero on a pole) does not hide it.
+    """
     notes, linear, tabulated = [], None, None
+    reduced = minimal_realization(lin)
+    if reduced is not lin:
+        zeros = invariant_zeros(reduced, order)
+        notes.append(f"minimal realization: {len(reduced.states)} of {len(lin.states)} "
+                     f"states (the others the input cannot move or the output cannot "
+                     f"see: a zero on a pole)")
+        lin = reduced
     if len(zeros):
         notes.append(f"linear: the linearization has finite zeros ({_complex_list(zeros)})")
     elif order != len(lin.states):
@@ -262,7 +317,7 @@ def identify_plant(open_plant, input: str, output: str, *, at: float | None = No
             notes.append(f"tabulated: n = {order}, not 2")
     finally:
         plant.close()
-    zeros = invariant_zeros(lin)
+    zeros = invariant_zeros(lin, order)
     models, more = propose(lin, order, b, zeros, table)
     return Identification(order=order, b=b, linearization=lin, poles=np.linalg.eigvals(lin.A),
                           zeros=zeros, models=tuple(models), table=table,

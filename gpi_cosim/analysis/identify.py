@@ -28,7 +28,6 @@ analysis.linearize, analysis.tabulate, analysis.steps.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -193,9 +192,18 @@ def _frame(lin: Linearization) -> dict:
     return {"input_quantity": lin.input_quantity, "output_quantity": lin.output_quantity}
 
 
+def _with_frequency(model: dict) -> dict:
+    """``model`` with the natural frequency its kind's class gives it by default (one
+    rule, :mod:`gpi_cosim.models`), written out so the table states it."""
+    from gpi_cosim.models import MODELS
+
+    fields = {key: value for key, value in model.items() if key != "kind"}
+    return {**model, "natural_frequency": MODELS[model["kind"]](**fields).natural_frequency}
+
+
 def chain_model(order: int, b: float, quantities: dict) -> dict:
     """The ``chain`` table: y^(n) = b u (+ the total disturbance)."""
-    return {"kind": "chain", "order": order, "b": b, **quantities, "natural_frequency": 1.0}
+    return _with_frequency({"kind": "chain", "order": order, "b": b, **quantities})
 
 
 def linear_model(lin: Linearization, order: int, b: float) -> dict:
@@ -212,8 +220,7 @@ def linear_model(lin: Linearization, order: int, b: float) -> dict:
     rate = max(float(np.max(np.abs(np.linalg.eigvals(lin.A)))), 1e-300)
     a = [0.0 if abs(value) <= SCALE_TOLERANCE * rate ** (order - k) else float(value)
          for k, value in enumerate(solution)]
-    frequency = math.sqrt(abs(a[0])) if a[0] != 0 else 1.0
-    return {"kind": "linear", "a": a, "b": b, **_frame(lin), "natural_frequency": frequency}
+    return _with_frequency({"kind": "linear", "a": a, "b": b, **_frame(lin)})
 
 
 def tabulated_model(lin: Linearization, table: Table, b: float) -> tuple[dict, str]:
@@ -223,12 +230,9 @@ def tabulated_model(lin: Linearization, table: Table, b: float) -> tuple[dict, s
     target = (lin.C @ lin.A @ lin.A).ravel()
     weights, *_ = np.linalg.lstsq(rows.T, target, rcond=None)
     c = float(-weights[1]) + 0.0  # no "-0.0" in the table
-    fit = np.polynomial.Chebyshev.fit(table.y, table.a, len(table.y) - 1,
-                                      domain=[table.y[0], table.y[-1]])
-    steepest = float(np.max(np.abs(fit.deriv()(table.y))))
-    model = {"kind": "tabulated", "y": [float(v) for v in table.y],
-             "a": [float(v) for v in table.a], "c": c, "b": b, **_frame(lin),
-             "natural_frequency": math.sqrt(steepest) if steepest > 0 else 1.0}
+    model = _with_frequency({"kind": "tabulated", "y": [float(v) for v in table.y],
+                             "a": [float(v) for v in table.a], "c": c, "b": b,
+                             **_frame(lin)})
     reached = "" if table.converged else f", short of {TOLERANCE:g}"
     return model, (f"tabulated: a(y) at {len(table.y)} Chebyshev points on "
                    f"[{table.y[0]:.6g}, {table.y[-1]:.6g}] {lin.output_unit}, interpolant "

@@ -9,9 +9,15 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
 from third_party_fmus import test_fmus  # noqa: F401 (fixture)
 
 from gpi_cosim.analysis.identify import (
@@ -285,3 +291,21 @@ def test_a_system_with_a_co_simulation_only_component_is_refused(test_fmus, tmp_
     data["plant"]["output"] = "arm.theta_link"
     line = bad(capfd, "identify", write_scenario(tmp_path, data))
     assert "Model Exchange in every component" in line and "'arm' offer" in line
+
+
+@pytest.mark.parametrize("stiffness", [100.0, 1e4, 1e6])
+def test_a_stiff_flexible_joint_has_relative_degree_four(stiffness):
+    """q1 from the motor torque through a spring of stiffness K: n = 4 and
+    b = K/(I J), the built-in model's b, however stiff the joint (unbalanced, ‖A‖³ made
+    the real C A³ B look like rounding at the default K already)."""
+    from gpi_cosim.analysis.identify import identify_scenario
+    from gpi_cosim.config.load import load_scenario
+    from gpi_cosim.config.overrides import with_overrides
+
+    path = Path(__file__).resolve().parents[1] / "scenarios" / "flexible_joint.toml"
+    data = with_overrides(tomllib.loads(path.read_text()),
+                          [("plant.parameters.K", stiffness)], "<test>")
+    scenario = load_scenario(data, folder=path.parent)
+    found = identify_scenario(scenario)
+    assert found.order == 4
+    assert found.b == pytest.approx(scenario.controller.model.b, rel=1e-6)

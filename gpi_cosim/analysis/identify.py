@@ -116,13 +116,21 @@ class Identification:
 def relative_degree(lin: Linearization) -> int:
     """The first k with ``C A^(k−1) B`` nonzero relative to ‖C‖ ‖A‖^(k−1) ‖B‖.
 
+    The norms are those of the balanced realization (``scipy.linalg.matrix_balance``: a
+    diagonal change of state units, which leaves every C A^k B as it is). Unbalanced, a
+    stiff plant's ‖A‖ is far above its rates (a flexible joint's 5000 against 80 rad/s),
+    and ‖A‖^(n−1) makes its real C A^(n−1) B look like rounding.
+
     Raises
     ------
     FmuError
         If the output has direct feedthrough (D ≠ 0: degree 0) or does not depend on the
         input (no such k up to the state dimension: infinite relative degree).
     """
-    norm_a, norm_b, norm_c = (np.linalg.norm(m, 2) for m in (lin.A, lin.B, lin.C))
+    balanced, scaling = scipy.linalg.matrix_balance(lin.A, permute=False, separate=True)
+    units = scaling[0]
+    norm_a, norm_b, norm_c = (np.linalg.norm(m, 2) for m in (balanced, lin.B / units[:, None],
+                                                            lin.C * units[None, :]))
     if abs(lin.D[0, 0]) > SCALE_TOLERANCE * max(norm_c * norm_b, abs(lin.D[0, 0]) * 1e-3):
         raise FmuError(f"'{lin.output}' depends on '{lin.input}' directly (D = "
                        f"{lin.D[0, 0]:.6g}): relative degree 0", source=lin.source,
@@ -133,7 +141,8 @@ def relative_degree(lin: Linearization) -> int:
         if scale > 0 and abs(lin.markov(k - 1)) > SCALE_TOLERANCE * scale:
             return k
     raise FmuError(f"'{lin.output}' does not depend on '{lin.input}' (C A^k B = 0 for every "
-                   f"k < {len(lin.states)}: infinite relative degree)", source=lin.source,
+                   f"k < {len(lin.states)}, to {SCALE_TOLERANCE:g} of its scale: infinite "
+                   "relative degree)", source=lin.source,
                    key="--output", fix="name an output that the input drives")
 
 

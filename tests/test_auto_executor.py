@@ -51,7 +51,8 @@ def test_when_the_pool_pays_the_rest_goes_to_worker_processes(tmp_path, capsys, 
     """With a free start-up and two idle cores, the runs after the timed ones go to two
     workers; the bytes are still the serial ones."""
     monkeypatch.setattr(auto, "POOL_STARTUP", -1e3)
-    monkeypatch.setattr(auto, "idle_cores", lambda workers: workers)
+    monkeypatch.setattr(auto, "PROBE_SECONDS", 0.0)  # exactly PROBE_RUNS timed here
+    monkeypatch.setattr(auto, "idle_cores", lambda workers, others: workers)
     monkeypatch.setattr(executors, "usable_cores", lambda: 2)
     path = _sweep_file(tmp_path, 8)
     assert main(["sweep", str(path), "--out", str(tmp_path / "auto")]) == 0
@@ -90,3 +91,43 @@ def test_the_flags_and_the_fields_still_force_an_executor():
     assert isinstance(AutoExecutor.from_options(SweepOptions(dask_local=1)), DaskExecutor)
     assert isinstance(AutoExecutor.from_options(SweepOptions(scheduler="tcp://h:8786")),
                       DaskExecutor)
+
+
+def test_short_runs_are_timed_here_for_at_least_the_probe_window(tmp_path, capsys,
+                                                                 monkeypatch):
+    """Three runs of a 0.3 s loop (a few ms each) cannot fill a 0.5 s window (the CPU
+    counters' ticks need one): more runs execute here first, then the rest in the pool."""
+    monkeypatch.setattr(auto, "POOL_STARTUP", -1e3)
+    monkeypatch.setattr(auto, "PROBE_SECONDS", 0.5)
+    monkeypatch.setattr(auto, "idle_cores", lambda workers, others: workers)
+    monkeypatch.setattr(executors, "usable_cores", lambda: 2)
+    data = paper_data("single_link")
+    data["simulation"]["stop_time"] = 0.3
+    data["sweep"] = {"grid": {"controller.design.wn": [1.5 + 0.01 * i for i in range(400)]}}
+    path = write_scenario(tmp_path, data, "s.toml")
+    assert main(["sweep", str(path), "--out", str(tmp_path / "auto")]) == 0
+    capsys.readouterr()
+    workers = [json.loads(line)["_worker"] for line in
+               (tmp_path / "auto" / "journal.jsonl").read_text().splitlines()]
+    here = workers[0]
+    timed = workers.index(next(w for w in workers if w != here))
+    assert timed > PROBE_RUNS and here not in workers[timed:]
+
+
+def test_the_idle_cores_are_the_usable_ones_less_what_others_keep_busy(monkeypatch):
+    monkeypatch.setattr(auto, "usable_cores", lambda: 4)
+    assert [auto.idle_cores(4, others) for others in (0.0, 0.4, 0.6, 1.4, 2.6, 9.0)] == \
+        [4, 4, 3, 3, 1, 1]
+    assert auto.idle_cores(2, 0.0) == 2 and auto.idle_cores(1, 0.0) == 1
+
+
+def test_the_cpu_window_sees_another_process_burn_a_core():
+    """A child spinning for 0.8 s is at least a third of a core of others' load, however
+    busy the machine is otherwise (more load only adds to it)."""
+    import subprocess
+    import sys
+
+    window = auto.CpuWindow()
+    subprocess.run([sys.executable, "-c", "import time\nend = time.time() + 0.8\n"
+                    "while time.time() < end: pass"], check=True)
+    assert window.elapsed() >= 0.8 and window.other_cores() >= 0.33

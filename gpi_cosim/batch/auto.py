@@ -2,14 +2,19 @@
 serial or a :class:`~gpi_cosim.batch.pool.WorkerPool`, whichever is faster
 (:func:`pool_saving`); :class:`~gpi_cosim.batch.executors.AutoExecutor` is its executor.
 
+The idle cores are measured while the first runs are timed (:class:`CpuWindow`): the
+machine's busy CPU time over that window, less this process's own. The 1-minute load
+average, used before, lags by a minute and counts this process's own earlier work: right
+after a burst it found one idle core of two and ran a 2000-run sweep serially.
+
 Imports: batch.pool, batch.run.
 """
 
 from __future__ import annotations
 
 import contextlib
-import os
 import sys
+import time
 
 from gpi_cosim.batch.pool import (
     OnRow,
@@ -28,18 +33,54 @@ POOL_STARTUP = 1.5
 #: [-] What a run costs more in a worker than in this process (pipe, pickles, the
 #: parent's share of a core), as a fraction of the run.
 POOL_OVERHEAD = 0.1
-#: Runs timed in this process before the choice.
+#: Runs timed in this process before the choice, at least.
 PROBE_RUNS = 3
+#: [s] How long the first runs are timed, at least (more of them, if they are short):
+#: the kernel counts CPU time in 10 ms ticks, so a shorter window cannot say how busy
+#: the other cores are.
+PROBE_SECONDS = 0.25
 
 
-def idle_cores(workers: int) -> int:
-    """How many of ``workers`` cores are idle now: the usable cores less the 1-minute
-    load average beyond this process's own run (at least 1)."""
-    try:
-        load = os.getloadavg()[0]
-    except (AttributeError, OSError):  # not POSIX
-        return workers
-    return max(1, min(workers, int(usable_cores() - max(0.0, load - 1.0))))
+def busy_seconds() -> float:
+    """[s] The CPU time all cores have been busy since boot (``psutil.cpu_times``: user,
+    nice, system, irq, softirq and steal; guest time is already in user)."""
+    import psutil
+
+    times = psutil.cpu_times()
+    return sum(getattr(times, name, 0.0) for name in
+               ("user", "nice", "system", "irq", "softirq", "steal"))
+
+
+class CpuWindow:
+    """How many cores other processes keep busy, measured from now until asked."""
+
+    def __init__(self):
+        self.wall, self.busy, self.own = time.monotonic(), busy_seconds(), time.process_time()
+
+    def elapsed(self) -> float:
+        """[s] Wall time since the window opened."""
+        return time.monotonic() - self.wall
+
+    def other_cores(self) -> float:
+        """The machine's busy CPU time in the window less this process's, per second
+        of the window: the cores others used (0 for an empty window)."""
+        wall = self.elapsed()
+        if wall <= 0:
+            return 0.0
+        others = (busy_seconds() - self.busy) - (time.process_time() - self.own)
+        return max(0.0, others / wall)
+
+
+def idle_cores(workers: int, others: float) -> int:
+    """How many of ``workers`` cores are idle: the usable cores less the ``others`` that
+    other processes kept busy (:meth:`CpuWindow.other_cores`, rounded), at least 1.
+
+    Examples
+    --------
+    >>> idle_cores(2, 0.3) == min(2, usable_cores()), idle_cores(2, 5.0)
+    (True, 1)
+    """
+    return max(1, min(workers, usable_cores() - round(others)))
 
 
 def pool_saving(runs: int, seconds: float, workers: int, warm_up: float = 0.0) -> float:
@@ -75,6 +116,7 @@ class AutoSession:
         self.pool: WorkerPool | None = None
         self.choice: str | None = None
         self.times: list[float] = []  # [s] of the runs timed here
+        self.window = CpuWindow()
 
     def run(self, context: RunContext, requests, on_row: OnRow) -> None:
         todo, count = feed(requests), len(requests)
@@ -87,7 +129,8 @@ class AutoSession:
             count -= 1
             self.times.append(row["_wall_time"])
             remaining = count if self.expected is None else total - len(self.times)
-            if len(self.times) >= PROBE_RUNS or remaining <= 0:
+            probed = len(self.times) >= PROBE_RUNS and self.window.elapsed() >= PROBE_SECONDS
+            if probed or remaining <= 0:
                 self._choose(max(0, remaining))
         if self.choice == "processes":
             self.pool.run(context, todo, on_row, count)
@@ -100,7 +143,7 @@ class AutoSession:
         median, and what those above it cost beyond it); one line on stderr."""
         seconds = sorted(self.times)[len(self.times) // 2]
         warm_up = sum(max(0.0, t - seconds) for t in self.times)
-        workers = idle_cores(min(self.workers, max(1, remaining)))
+        workers = idle_cores(min(self.workers, max(1, remaining)), self.window.other_cores())
         saving = pool_saving(remaining, seconds, workers, warm_up)
         total = remaining + len(self.times)
         if saving > 0:

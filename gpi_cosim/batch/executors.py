@@ -207,11 +207,12 @@ class ProcessesExecutor:
 class AutoExecutor:
     """The faster of ``serial`` and ``processes`` (the default).
 
-    The first :data:`~gpi_cosim.batch.auto.PROBE_RUNS` (3) runs execute in this process
-    and are timed, their plants opened beforehand, outside the time. With ``c`` their
-    median [s], ``w`` what they cost beyond ``3c`` (a first run's imports, a nominal
+    The first runs execute in this process and are timed, their plants opened
+    beforehand, outside the time: :data:`~gpi_cosim.batch.auto.PROBE_RUNS` (3) of them
+    and at least :data:`~gpi_cosim.batch.auto.PROBE_SECONDS` (0.25 s). With ``c`` their
+    median [s], ``w`` what they cost beyond ``c`` each (a first run's imports, a nominal
     model's derivatives, which each worker would pay again), ``R`` runs left and ``W``
-    idle cores (the usable cores less the 1-minute load average beyond this process,
+    idle cores (the usable cores less those other processes kept busy meanwhile,
     :func:`~gpi_cosim.batch.auto.idle_cores`), a pool saves ``R·c·(1 − 1.1/W) − 1.5 s −
     w`` (:func:`~gpi_cosim.batch.auto.pool_saving`; 1.5 s is
     :data:`~gpi_cosim.batch.auto.POOL_STARTUP`, 0.1

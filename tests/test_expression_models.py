@@ -255,14 +255,63 @@ def test_the_model_is_its_plant_seen_from_the_angle(model):
 
 def test_a_statement_is_derived_once_for_all_its_values():
     """A sweep builds many models of one class: sympy runs once per statement."""
-    from gpi_cosim.models.expression import derivation
+    from gpi_cosim.models.expression import derivation, python_source
 
     DCMotor(order=3)
-    before = derivation.cache_info()
+    before, derived = python_source.cache_info(), derivation.cache_info()
     for scale in (0.5, 1.5, 2.5):
         DCMotor(order=3, m=scale).terms(0.1)
-    after = derivation.cache_info()
+    after = python_source.cache_info()
     assert after.misses == before.misses and after.hits > before.hits
+    assert derivation.cache_info().misses == derived.misses
+
+
+def _fresh_process(cache, code: str) -> str:
+    """stdout of ``code`` in a new interpreter whose FMU (and model) cache is ``cache``."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    environment = {**os.environ, "GPI_COSIM_CACHE": str(cache)}
+    return subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                          text=True, env=environment,
+                          cwd=Path(__file__).resolve().parents[1]).stdout
+
+
+SINGLE_LINK = ("import sys; from gpi_cosim.models import SingleLink; m = SingleLink(l=0.7); "
+               "print(repr((m.terms(0.3), m.b)), 'sympy' in sys.modules)")
+
+
+def test_a_later_process_builds_a_model_from_the_disk_without_sympy(tmp_path):
+    """The first process derives (sympy) and writes the source; the next compiles it and
+    never imports sympy (``gpi-cosim run`` saves its 0.5 s), with the same doubles."""
+    first = _fresh_process(tmp_path, SINGLE_LINK).split()
+    second = _fresh_process(tmp_path, SINGLE_LINK).split()
+    assert first[-1] == "True" and second[-1] == "False"
+    assert first[:-1] == second[:-1]
+    assert first[:-1] == repr((SingleLink(l=0.7).terms(0.3), SingleLink(l=0.7).b)).split()
+    assert len(list((tmp_path / "models").glob("*.py"))) == 1
+
+
+@pytest.mark.parametrize("damage", ["", "# another statement\ndef terms(): pass\n",
+                                    "garbage ((("])
+def test_a_damaged_cache_file_is_derived_again_and_repaired(tmp_path, damage):
+    _fresh_process(tmp_path, SINGLE_LINK)
+    (cached,) = (tmp_path / "models").glob("*.py")
+    good = cached.read_text()
+    cached.write_text(damage)
+    out = _fresh_process(tmp_path, SINGLE_LINK).split()
+    assert out[-1] == "True"  # derived again
+    assert out[:-1] == repr((SingleLink(l=0.7).terms(0.3), SingleLink(l=0.7).b)).split()
+    assert cached.read_text() == good
+
+
+def test_each_statement_has_its_own_cache_file(tmp_path):
+    for code in (SINGLE_LINK, SINGLE_LINK.replace("SingleLink", "RigidInertia").replace(
+            "(l=0.7)", "(J=0.1, c=0.2)")):
+        _fresh_process(tmp_path, code)
+    assert len(list((tmp_path / "models").glob("*.py"))) == 2
 
 
 def test_a_model_unpickles_in_a_worker_without_sympy():

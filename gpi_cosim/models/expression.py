@@ -11,7 +11,9 @@ derived from that one statement (:func:`derivation`):
   hand-written derivatives), rendered as Python source by :mod:`gpi_cosim.codegen` and
   compiled once per statement, with the parameters and derived quantities as arguments:
   a sweep builds many models of one class and runs sympy once, and a model pickles with
-  its source, so a sweep's worker process compiles it and never imports sympy;
+  its source, so a sweep's worker process compiles it and never imports sympy; the
+  source is also kept on disk (:func:`python_source`), so a later process (``gpi-cosim
+  run``) compiles it without sympy's 0.5 s import;
 - ``b`` and the derived quantities (``model.inertia``), evaluated once per model from the
   same rendered source;
 - ``c_terms()``: the same trees rendered as C, the statements of the export's hook
@@ -28,15 +30,19 @@ docstring (``m : float`` / ``Link mass [kg].``). Either way the class is a froze
 dataclass (``@dataclass(frozen=True)``); its ``derived_signals``, ``response_style`` and
 ``natural_frequency`` hooks are written as before (they are not φ).
 
-Imports: models.base, models.plant_facts, codegen (the renderers); sympy, when a
-statement is first derived.
+Imports: models.base, models.plant_facts, codegen (the renderers), fmi.build.cache (the
+cache folder); sympy, when a statement is first derived.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
+import os
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar
 
 from gpi_cosim.models.base import ParameterError, c_literal
@@ -193,6 +199,65 @@ def derivation(statement: Statement) -> Derivation:
     return Derivation(source=f"{constants}\n\n{terms}", jets=jets)
 
 
+@functools.lru_cache(maxsize=1)
+def _renderer_fingerprint() -> str:
+    """What a derived source depends on beyond its statement: this module, the renderers
+    (:mod:`gpi_cosim.codegen`) and sympy's version."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    import gpi_cosim.codegen as codegen
+
+    digest = hashlib.sha256()
+    for path in [Path(__file__), *sorted(Path(codegen.__file__).parent.glob("*.py"))]:
+        digest.update(path.read_bytes())
+    try:
+        digest.update(version("sympy").encode())
+    except PackageNotFoundError:
+        pass
+    return digest.hexdigest()
+
+
+def _cache_file(statement: Statement) -> Path:
+    """Where :func:`python_source` keeps ``statement``'s source: the FMU cache's
+    ``models/`` folder, by the sha256 of the statement and the renderers."""
+    from gpi_cosim.fmi.build.cache import cache_root
+
+    key = hashlib.sha256(f"{_renderer_fingerprint()}\n{statement!r}".encode()).hexdigest()
+    return cache_root() / "models" / f"{key[:32]}.py"
+
+
+@functools.lru_cache(maxsize=256)
+def python_source(statement: Statement) -> str:
+    """:attr:`Derivation.source` of ``statement``, derived once per machine.
+
+    It is read from the cache file of the statement (:func:`_cache_file`) when a process
+    before this one derived it, and checked there: the file names its statement on its
+    first line and must compile. Otherwise it is derived (:func:`derivation`, sympy) and
+    written, whole or not at all. A cache that cannot be read or written is skipped.
+    """
+    header = f"# {statement!r}\n"
+    try:
+        path = _cache_file(statement)
+        text = path.read_text(encoding="utf-8")
+        if text.startswith(header):
+            compiled(text[len(header):])
+            return text[len(header):]
+    except Exception:  # noqa: BLE001 - absent, unreadable or damaged: derive it again
+        pass
+    source = derivation(statement).source
+    partial = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle, partial = tempfile.mkstemp(dir=path.parent, suffix=".partial")
+        with os.fdopen(handle, "w", encoding="utf-8") as file:
+            file.write(header + source)
+        os.replace(partial, path)
+    except Exception:  # noqa: BLE001 - a read-only or full cache: derived each time
+        if partial is not None:
+            Path(partial).unlink(missing_ok=True)
+    return source
+
+
 def _docstring_entries(plant: str, names: tuple[str, ...]) -> str:
     """The numpydoc entries of ``names``, from the plant's model.toml."""
     from gpi_cosim.models.plant_facts import plant_parameters
@@ -265,7 +330,7 @@ class ExpressionModel:
 
     def __post_init__(self):
         self.check()
-        self._bind(derivation(self.statement()).source)
+        self._bind(python_source(self.statement()))
 
     def _bind(self, source: str) -> None:
         """Evaluate the derived quantities and b, and bind them to ``terms``."""

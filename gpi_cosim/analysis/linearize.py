@@ -14,8 +14,8 @@ Owns :class:`Linearization`, :func:`linearize`, :func:`linearize_scenario`,
 :func:`linearize_plant`, :func:`plant_rhs`, :func:`quantity_of` and
 :data:`RELATIVE_STEP`.
 
-Imports: errors, fmi.plant, fmi.units, system.ssp, system.master, sim.loop (open_plant),
-analysis.rhs.
+Imports: errors, fmi.plant, fmi.units, models.base (the quantities), system.ssp,
+system.master, sim.loop (open_plant), analysis.rhs.
 """
 
 from __future__ import annotations
@@ -29,13 +29,11 @@ import numpy as np
 from gpi_cosim.analysis.rhs import FmuRhs, SystemRhs
 from gpi_cosim.errors import FmuError, GpiCosimError
 from gpi_cosim.fmi.units import SI_UNIT
+from gpi_cosim.models.base import INPUT_QUANTITIES, OUTPUT_QUANTITIES  # the default first
 
 #: The central differences' step, relative to max(|value|, 1) of each state and the input.
 RELATIVE_STEP = 1e-5
 
-#: The quantities the loop's output and input may be, the default first.
-OUTPUT_QUANTITIES = ("angle", "position")
-INPUT_QUANTITIES = ("torque", "voltage", "force")
 
 
 @dataclass(frozen=True)

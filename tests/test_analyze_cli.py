@@ -38,7 +38,7 @@ def test_analyze_prints_the_table_and_writes_its_files(tmp_path, capsys):
     for name in ("bode.png", "poles.png"):
         assert (tmp_path / "a" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     library = analyze_scenario(paper_scenario("single_link")).to_dict()
-    assert [p["angle"] for p in printed["points"]] == [p["angle"] for p in library["points"]]
+    assert [p["y"] for p in printed["points"]] == [p["y"] for p in library["points"]]
     for ours, theirs in zip(printed["points"], library["points"], strict=True):
         assert ours["spectral_radius"] == theirs["spectral_radius"]
         assert ours["largest_stable_period"] == theirs["largest_stable_period"]

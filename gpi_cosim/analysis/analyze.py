@@ -51,8 +51,8 @@ class PointAnalysis:
     ----------
     label : str
         ``"initial"`` or ``"final"`` (of the reference).
-    angle : float
-        y = r there [rad or m]; ``input`` the input holding the plant at rest there by
+    y : float
+        The output there, y = r [rad or m]; ``input`` the input holding the plant at rest there by
         the nominal model (its unit), ``−φ_0(y)/b``.
     plant_poles : list of complex
         The linearized plant's continuous poles [rad/s].
@@ -83,7 +83,7 @@ class PointAnalysis:
     """
 
     label: str
-    angle: float
+    y: float
     input: float
     plant_poles: list
     poles: list
@@ -259,7 +259,7 @@ def analyze_point(spec, plant, label: str, angle: float, scan: bool = True
         stop, start=min(SCAN_START, h / 10)) if scan else None
     plant_poles = list(np.linalg.eigvals(np.atleast_2d(plant.A)))
     point = PointAnalysis(
-        label=label, angle=angle, input=law.input, plant_poles=plant_poles,
+        label=label, y=angle, input=law.input, plant_poles=plant_poles,
         poles=list(loop.poles), spectral_radius=loop.spectral_radius, stable=loop.stable,
         equilibrium_modes=loop.equilibrium_modes, **loop_margins(loop),
         largest_stable_period=limit, scan_stop=stop,

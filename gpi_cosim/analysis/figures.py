@@ -40,7 +40,7 @@ def bode_figure(analysis: Analysis):
         gain = 20 * np.log10(np.maximum(np.abs(response), 1e-300))
         angle = np.degrees(np.unwrap(np.angle(response)))
         colour = f"C{index}"
-        label = f"{point.label}: {analysis.output} = {point.angle:.4g} {analysis.output_unit}"
+        label = f"{point.label}: {analysis.output} = {point.y:.4g} {analysis.output_unit}"
         magnitude.semilogx(omega, gain, color=colour, label=label)
         phase.semilogx(omega, angle, color=colour)
         if math.isfinite(point.gain_crossover) and point.gain_crossover > 0:

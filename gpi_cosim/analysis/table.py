@@ -44,7 +44,7 @@ def analysis_rows(analysis: Analysis) -> list[tuple[str, list[str]]]:
         return label, [text(p) for p in points]
 
     return [
-        row(f"operating point {analysis.output} [{unit}]", lambda p: f"{p.angle:.6g}"),
+        row(f"operating point {analysis.output} [{unit}]", lambda p: f"{p.y:.6g}"),
         row(f"input at rest {analysis.input} [{analysis.input_unit}]",
             lambda p: f"{p.input:.6g}" + (" (at its limit)" if p.saturated else "")),
         row("spectral radius", lambda p: f"{p.spectral_radius:.6f} "

@@ -42,13 +42,20 @@ PROBE_SECONDS = 0.25
 
 
 def busy_seconds() -> float:
-    """[s] The CPU time all cores have been busy since boot (``psutil.cpu_times``: user,
-    nice, system, irq, softirq and steal; guest time is already in user)."""
+    """[s] The CPU time the cores this process may run on have been busy since boot
+    (``psutil.cpu_times`` of each: user, nice, system, irq, softirq and steal; guest time
+    is already in user). Only those cores: on a host whose other cores are busy with
+    others' work (a container's cpuset, ``taskset``), theirs is not this sweep's loss."""
+    import os
+
     import psutil
 
-    times = psutil.cpu_times()
-    return sum(getattr(times, name, 0.0) for name in
-               ("user", "nice", "system", "irq", "softirq", "steal"))
+    cores = psutil.cpu_times(percpu=True)
+    mine = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+    if mine is not None and max(mine) < len(cores):
+        cores = [cores[i] for i in mine]
+    return sum(getattr(times, name, 0.0) for times in cores
+               for name in ("user", "nice", "system", "irq", "softirq", "steal"))
 
 
 class CpuWindow:

@@ -155,6 +155,3 @@ class SystemRhs:
         if self._read() >= 2:
             raise FmuError(f"{self.label}: reading the output failed")
         return self._output[0]
-
-    def directional(self, unknowns, known):  # pragma: no cover - provides_directional False
-        raise NotImplementedError

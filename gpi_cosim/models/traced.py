@@ -22,6 +22,7 @@ Imports: models.base, codegen.
 
 from __future__ import annotations
 
+import abc
 import math
 from collections.abc import Iterable
 from typing import Any, ClassVar
@@ -42,7 +43,7 @@ def finite(key: str, value: float) -> float:
     return number
 
 
-class TracedModel:
+class TracedModel(abc.ABC):
     """Base of the nominal models written as plain arithmetic (see the module).
 
     A subclass is a frozen dataclass with the fields ``b``, ``input_quantity`` and
@@ -73,13 +74,13 @@ class TracedModel:
                                      f"{getattr(self, key)!r}")
         self.check()
 
-    def check(self) -> None:
+    def check(self) -> None:  # noqa: B027 - an optional hook: a kind without checks skips it
         """Refuse this kind's inconsistent fields (:class:`ParameterError`); none here."""
 
+    @abc.abstractmethod
     def jets(self, y: Any) -> tuple[tuple[Any, ...], ...]:
         """``(φ_k(y), φ_k'(y), …, φ_k^(k)(y))`` for k = 0 … n−1, as plain arithmetic on a
         float or a traced :class:`~gpi_cosim.codegen.Node` ``y``."""
-        raise NotImplementedError
 
     def terms(self, y: float) -> tuple[tuple[float, ...], ...]:
         """:meth:`jets` at the measured output ``y`` [rad or m] (the protocol's)."""

@@ -133,3 +133,24 @@ def test_a_signal_at_any_point_leaves_no_temp_folder_and_no_process(
         results = list(pool.map(lambda case: interrupt_once(command, scenario_file, *case),
                                 cases))
     check_results(results)
+
+
+def test_after_its_work_the_command_leaves_its_signals_to_the_kernel_to_ignore():
+    """The interpreter's finalization resets Python signal handlers to the default, so a
+    Ctrl-C in the last moments of a finished ``gpi-cosim`` killed it (status −2). After
+    its work the command sets SIG_IGN, which finalization leaves alone; a caller of
+    ``main(argv)`` gets its own handlers back."""
+    code = ("import signal, sys\n"
+            "from gpi_cosim.cli import main\n"
+            "sys.argv = ['gpi-cosim', 'list', 'models']\n"
+            "status = main()\n"
+            "ours = [signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)]\n"
+            "print('RESULT', status, ours == [signal.SIG_IGN] * 2)\n"
+            "mine = signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+            "main(['list', 'models'])\n"
+            "print('RESULT', signal.getsignal(signal.SIGINT) is signal.default_int_handler)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=os.environ | {"PYTHONPATH": str(ROOT)}, check=True)
+    results = [line.split()[1:] for line in done.stdout.splitlines()
+               if line.startswith("RESULT ")]
+    assert results == [["0", "True"], ["True"]], done.stdout[-500:]

@@ -71,9 +71,9 @@ def orderly_shutdown(keep_handlers: bool = False):
     Parameters
     ----------
     keep_handlers : bool
-        Leave the handlers in place after the block (for the ``gpi-cosim`` process
+        Ignore the signals after the block (``SIG_IGN``: for the ``gpi-cosim`` process
         itself, so that a signal during interpreter shutdown is ignored); otherwise the
-        previous ones are restored (for callers of :func:`gpi_cosim.cli.main`).
+        previous handlers are restored (for callers of :func:`gpi_cosim.cli.main`).
 
     A no-op outside the main thread, and inside an active block.
 
@@ -107,9 +107,11 @@ def orderly_shutdown(keep_handlers: bool = False):
         stopping.append(0)  # from here on, signals are ignored
         _restore(folder, saved)
         _active.clear()
-        if not keep_handlers:
-            for number, old in previous.items():
-                signal.signal(number, old)
+        for number, old in previous.items():
+            # kept: ignored by the kernel, not by our handler, which the interpreter's
+            # finalization resets to the default (a late Ctrl-C then killed the process
+            # after its work was done); SIG_IGN it leaves alone
+            signal.signal(number, signal.SIG_IGN if keep_handlers else old)
 
 
 def run_command(command: Callable[[], int], keep_handlers: bool = False) -> int:

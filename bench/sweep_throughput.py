@@ -6,15 +6,14 @@ noisy): each is the best of ``--repeat`` measurements (default 3), interleaved.
 
 ``fixed`` (issue 23, "Per-run fixed cost", goal <= 5 %)
     A 200-run sweep (ωn × β, 20 × 10) of the paper's single-link loop with h = 1 ms over
-    2 s, so 2000 controller steps per run. The loop is :func:`gpi_cosim.sim.loop.run_loop`
-    alone, timed inside ``simulate()`` on one reused plant in this process; the fixed cost
-    is what a run costs beyond it: in ``simulate()`` (start, checks, metrics, verdict), in
-    the serial executor, and in a 1-worker processes sweep in steady state (its
-    start-up, a 1-run sweep's cost minus one run, subtracted), and inside that worker
-    (the journal's ``_wall_time`` of each run, which leaves out the pipe). Costs are CPU
-    time (this process's threads and, for the sweeps, the worker processes' too, as
-    ``getrusage`` counts them once reaped), which another load on the machine disturbs
-    less than wall time.
+    2 s, so 2000 controller steps per run, with ``--serial`` and in a 1-worker processes
+    sweep. The fixed cost is the CPU time a run costs beyond its loop
+    (:func:`gpi_cosim.sim.loop.run_loop`), both measured in the same runs, so that the
+    machine's speed, which drifts on a shared host, cancels: from the end of the first
+    run to the end of the last (start-up and wind-down left out), the CPU time of this
+    process (planning each run's scenario, the pipe, the store) and of the worker (its
+    own CPU clock, noted by a ``sitecustomize`` hook when each run ends), less the
+    loops' thread CPU time.
 ``shipped`` (issue 23, "Small sweeps", goal: the default never slower than ``--serial``
     by more than 10 %): the wall time of each ``scenarios/sweep_*.toml`` and
     ``scenarios/robustness_paper.toml`` with the default executor (``auto``) ÷ with
@@ -32,7 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
+import os
 import subprocess
 import sys
 import tempfile
@@ -42,9 +41,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import gpi_cosim.batch.run as run_module  # noqa: E402
 import gpi_cosim.sim.loop as loop  # noqa: E402
 from gpi_cosim import load_scenario  # noqa: E402
 from gpi_cosim.batch.plan import plan_sweep  # noqa: E402
+from gpi_cosim.batch.store import ResultStore  # noqa: E402
 from gpi_cosim.batch.sweep import SweepOptions, run_sweep  # noqa: E402
 
 try:
@@ -68,59 +69,11 @@ def scenario(runs: int):
     return load_scenario(data)
 
 
-def in_process(plan) -> tuple[float, float]:
-    """CPU seconds per run of ``run_loop`` alone and of ``simulate()``, on one reused
-    plant, in this process."""
-    spent = [0.0]
-    real = loop.run_loop
-
-    def timed(*args, **kwargs):
-        started = time.thread_time()
-        try:
-            return real(*args, **kwargs)
-        finally:
-            spent[0] += time.thread_time() - started
-
-    scenarios = list(plan.scenarios)
-    plant = loop.open_plant(scenarios[0])
-    loop.run_loop = timed
-    try:
-        loop.simulate(scenarios[0], plant)  # warm up
-        spent[0] = 0.0
-        started = time.thread_time()
-        for s in scenarios:
-            loop.simulate(s, plant)
-        whole = time.thread_time() - started
-    finally:
-        loop.run_loop = real
-        plant.close()
-    return spent[0] / len(scenarios), whole / len(scenarios)
-
-
-def _children_cpu() -> float:
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return usage.ru_utime + usage.ru_stime
-
-
 def sweep(plan, out: Path, **options) -> float:
     """Wall time [s] of the sweep (start-up included)."""
-    return sweep_cpu(plan, out, **options)[0]
-
-
-def sweep_cpu(plan, out: Path, **options) -> tuple[float, float]:
-    """Wall time and CPU time [s] of the sweep: this process's and its worker
-    processes' (reaped when the sweep ends), start-up included."""
-    children, mine = _children_cpu(), time.process_time()
     summary = run_sweep(plan, out, SweepOptions(progress=False, **options))
     assert summary.ran == len(plan.runs), summary
-    return summary.wall_time, time.process_time() - mine + _children_cpu() - children
-
-
-def worker_time(out: Path) -> float:
-    """Mean ``_wall_time`` [s] of the runs in a store's journal (measured in the worker)."""
-    times = [json.loads(line)["_wall_time"] for line in
-             (out / "journal.jsonl").read_text().splitlines()]
-    return sum(times) / len(times)
+    return summary.wall_time
 
 
 _SPIN = "import time; t = time.perf_counter(); sum(range(30_000_000)); " \
@@ -137,36 +90,134 @@ def parallel_capacity() -> float:
     return 2 * spin(1) / spin(2)
 
 
+#: Installed as ``sitecustomize`` in the worker processes of :func:`fixed` (the folder is
+#: on the parent's ``sys.path``, which a worker's ``PYTHONPATH`` copies): it times each
+#: run's loop (``run_loop``, thread CPU) and notes the worker's CPU when each run ends,
+#: then writes both, at exit, as ``<pid>.json`` in ``$GPI_BENCH_MARKS``.
+_MARKS_HOOK = """
+import atexit, json, os, time
+if os.environ.get("GPI_BENCH_MARKS"):
+    import gpi_cosim.batch.run as _run
+    import gpi_cosim.sim.loop as _loop
+    _marks = []
+    _real_loop, _real_execute = _loop.run_loop, _run.execute_run
+
+    def _timed_loop(*args, **kwargs):
+        started = time.thread_time()
+        try:
+            return _real_loop(*args, **kwargs)
+        finally:
+            _marks.append([time.thread_time() - started])
+
+    def _timed_execute(*args, **kwargs):
+        try:
+            return _real_execute(*args, **kwargs)
+        finally:
+            _marks[-1].append(time.process_time())
+
+    def _write():
+        path = os.path.join(os.environ["GPI_BENCH_MARKS"], f"{os.getpid()}.json")
+        with open(path, "w") as file:
+            json.dump(_marks, file)
+
+    _loop.run_loop, _run.execute_run = _timed_loop, _timed_execute
+    atexit.register(_write)
+"""
+
+
+class Marks:
+    """The same hooks in this process (``serial``), and the CPU time [s] of this process
+    when each row reaches the store."""
+
+    def __init__(self):
+        self.runs: list[list[float]] = []
+        self.rows: list[float] = []
+
+    def __enter__(self):
+        self.saved = loop.run_loop, run_module.execute_run, ResultStore.append
+        real_loop, real_execute, real_append = self.saved
+
+        def timed_loop(*args, **kwargs):
+            started = time.thread_time()
+            try:
+                return real_loop(*args, **kwargs)
+            finally:
+                self.runs.append([time.thread_time() - started])
+
+        def timed_execute(*args, **kwargs):
+            try:
+                return real_execute(*args, **kwargs)
+            finally:
+                self.runs[-1].append(time.process_time())
+
+        def timed_append(store, row):
+            try:
+                return real_append(store, row)
+            finally:
+                self.rows.append(time.process_time())
+
+        loop.run_loop, run_module.execute_run, ResultStore.append = \
+            timed_loop, timed_execute, timed_append
+        return self
+
+    def __exit__(self, *exc_info):
+        loop.run_loop, run_module.execute_run, ResultStore.append = self.saved
+
+
+def steady(rows: list[float], runs: list[list[float]], parent_runs: bool) -> tuple[float, float]:
+    """(CPU per run, loop per run) [s] in steady state: from the end of the first run to
+    the end of the last, in the worker (``runs``: [loop, CPU at the run's end]) and, for
+    a pool, in this process (``rows``: its CPU when each row is stored)."""
+    n = len(runs) - 1
+    loop_time = sum(r[0] for r in runs[1:]) / n
+    if parent_runs:  # serial: the runs are in this process, between its rows
+        return (rows[-1] - rows[0]) / n, loop_time
+    worker = (runs[-1][1] - runs[0][1]) / n
+    parent = (rows[-1] - rows[0]) / (len(rows) - 1)
+    if os.environ.get("BENCH_DEBUG"):
+        print(f"    worker beyond the loop {(worker - loop_time) * 1e6:.0f} us, parent "
+              f"{parent * 1e6:.0f} us")
+    return worker + parent, loop_time
+
+
 def fixed(tmp: Path, repeat: int, runs: int) -> None:
     plan = plan_sweep(scenario(runs))
-    one = plan_sweep(scenario(1))
     n = len(plan.runs)
     steps = round(plan.scenarios[0].simulation.stop_time
                   / plan.scenarios[0].controller.sample_period)
+    hook = tmp / "hook"
+    hook.mkdir()
+    (hook / "sitecustomize.py").write_text(_MARKS_HOOK)
+    sys.path.append(str(hook))
     best: dict[str, float] = {}
     for r in range(repeat):
-        t_loop, t_simulate = in_process(plan)
-        serial_wall, serial_cpu = sweep_cpu(plan, tmp / f"serial{r}", executor="serial")
-        start_wall, start_cpu = sweep_cpu(one, tmp / f"startup{r}", workers=1)
-        wall, cpu = sweep_cpu(plan, tmp / f"w1-{r}", workers=1)
-        times = {"loop": t_loop, "simulate": t_simulate, "serial": serial_cpu / n,
-                 "startup": start_cpu - t_simulate, "startup_wall": start_wall - t_simulate,
-                 "steady": (cpu - (start_cpu - t_simulate)) / n,
-                 "worker": worker_time(tmp / f"w1-{r}")}
-        best = {k: min(v, best.get(k, v)) for k, v in times.items()}
-    t_loop = best["loop"]
+        with Marks() as serial:
+            sweep(plan, tmp / f"serial{r}", executor="serial")
+        marks = tmp / f"marks{r}"
+        marks.mkdir()
+        os.environ["GPI_BENCH_MARKS"] = str(marks)
+        try:
+            with Marks() as parent:
+                sweep(plan, tmp / f"w1-{r}", workers=1)
+        finally:
+            del os.environ["GPI_BENCH_MARKS"]
+        (worker,) = [json.loads(f.read_text()) for f in marks.glob("*.json")]
+        assert len(worker) == n and len(parent.rows) == n, (len(worker), len(parent.rows))
+        for name, (cpu, loop_time) in (("serial", steady(serial.rows, serial.runs, True)),
+                                       ("processes", steady(parent.rows, worker, False))):
+            fraction = (cpu - loop_time) / loop_time
+            best[name] = min(fraction, best.get(name, fraction))
+            best[name + " loop"] = loop_time if best[name] == fraction else \
+                best.get(name + " loop", loop_time)
     print(f"fixed cost: {n} runs of {steps} steps (paper single link, 2 s, h = 1 ms), CPU "
-          f"time; pool start-up {best['startup']:.2f} s of CPU, {best['startup_wall']:.2f} s "
-          "of wall time")
-    print(f"  the loop (run_loop)                {t_loop * 1e3:7.2f} ms/run")
-    for label, key in (("simulate() on a reused plant", "simulate"),
-                       ("serial executor", "serial"),
-                       ("1-worker processes sweep", "steady"),
-                       ("  inside the worker (wall time)", "worker")):
-        print(f"  {label:<34} {best[key] * 1e3:7.2f} ms/run   fixed cost "
-              f"{(best[key] - t_loop) / t_loop:6.1%} of the loop")
-    print("  goal: the processes sweep's fixed cost <= 5% of the loop (its CPU per run, "
-          "this process's and the worker's, start-up subtracted)")
+          "time per run in steady state (first run to last), beyond the loop (run_loop) "
+          "measured in the same runs; best of "
+          f"{repeat}")
+    for name, label in (("serial", "serial executor"),
+                        ("processes", "1-worker processes sweep (this process + worker)")):
+        print(f"  {label:<50} loop {best[name + ' loop'] * 1e3:6.2f} ms/run   fixed cost "
+              f"{best[name]:6.1%} of the loop")
+    print("  goal: the processes sweep's fixed cost <= 5% of the loop")
 
 
 def shipped(tmp: Path, repeat: int) -> None:

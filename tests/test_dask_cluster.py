@@ -154,16 +154,11 @@ def test_each_blob_is_read_once_per_sweep_and_keyed_by_its_sha256(tmp_path):
     module = f"private_link_{os.getpid()}_{time.monotonic_ns()}"
     plan = plan_sweep(private_sweep(tmp_path / "private", module, runs=8, stop_time=0.2))
     shipment = Shipment()
-    needs = [shipment.needs(request.scenario)
-             for request in plan.pending(lambda run_id: True, lambda *a: _Request(*a))]
+    needs = [shipment.needs(plan.scenario_of(index))
+             for _, _, index in plan.pending(lambda run_id: True, lambda *fields: fields)]
     assert len(shipment.blobs) == 2  # the FMU and the module archive
     assert all(sha256_hex(data) == digest for digest, data in shipment.blobs.items())
     assert all(n == needs[0] for n in needs)
-
-
-class _Request:
-    def __init__(self, run_id, values, scenario):
-        self.run_id, self.values, self.scenario = run_id, values, scenario
 
 
 @pytest.mark.parametrize("per_run", [1e-5, 1e-3, 0.02, 0.4, 3.0])
@@ -207,17 +202,17 @@ class _Client:
     """Records what a sweep keeps in flight; each batch 'runs' at once, 1 ms a run."""
 
     def __init__(self, threads: int):
-        self.threads, self.inflight, self.most, self.scattered = threads, 0, 0, 0
+        self.threads, self.inflight, self.most, self.blobs = threads, 0, 0, 0
         self.sizes: list[int] = []
 
     def nthreads(self):
         return {f"w{i}": 1 for i in range(self.threads)}
 
-    def scatter(self, data, hash=True):
-        self.scattered += 1
-        return data
-
-    def submit(self, function, context, fmus, modules, blobs, batch, pure, key):
+    def submit(self, function, *arguments, pure, key):
+        if function is dask_worker.blob:
+            self.blobs += 1
+            return arguments[0]
+        context, fmus, modules, blobs, batch = arguments
         assert function is dask_worker.run_batch and set(blobs) == set(fmus.values())
         requests = pickle.loads(zlib.decompress(batch))
         assert all(isinstance(r.scenario, bytes) for r in requests)  # sealed
@@ -259,13 +254,14 @@ def test_work_in_flight_is_bounded_whatever_the_sweeps_size(monkeypatch, runs, t
     client = _Client(threads)
     monkeypatch.setattr(distributed, "as_completed", lambda: _Completed(client))
     rows = []
-    context = RunContext(name="x", source="<dict>", folder=None)
-    dask_executor.DaskExecutor().run(client, context, plan.pending(lambda r: True, RunRequest),
+    context = RunContext.of_plan(plan.memo, name="x", source="<dict>", folder=None)
+    dask_executor.DaskExecutor().run(client, context,
+                                     plan.pending(lambda r: True, RunRequest.planned),
                                      rows.append)
     window = dask_executor.BATCHES_PER_THREAD * threads
     assert client.most <= window  # batches in flight, never more
     assert sorted(r["run_id"] for r in rows) == sorted(plan.run_ids())  # each once
-    assert client.scattered == 1  # the FMU, once
+    assert client.blobs == 1  # the FMU, once
     # a small sweep still spreads over the whole window; the first batches are sized
     # from the plan (stop_time / sample_period), the next from the measured 1 ms a run
     assert max(client.sizes) <= max(1, -(-runs // window))

@@ -258,7 +258,7 @@ def test_executors_take_requests_built_one_at_a_time():
                            lambda *fields: built.append(fields) or fields)
     assert len(pending) == 3 and built == []
     taken = list(itertools.islice(iter(pending.get_nowait, None), 2))
-    assert len(built) == 2 and taken[0][2] == plan.scenario_of(0)
+    assert len(built) == 2 and [fields[2] for fields in taken] == [0, 2]  # the indices
     pending.get_nowait()
     with pytest.raises(queue.Empty):
         pending.get_nowait()

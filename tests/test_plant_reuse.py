@@ -149,12 +149,11 @@ def _plans(kind: str):
 
 
 def _rows(plan, execute) -> dict:
-    context = RunContext(name=plan.scenario.name, source=plan.scenario.source,
-                         folder=str(SCENARIOS), warm_up=plan.scenario.plant)
+    context = RunContext.of_plan(plan.memo, name=plan.scenario.name,
+                                 source=plan.scenario.source, folder=str(SCENARIOS),
+                                 warm_up=plan.scenario.plant)
     rows = {}
-    requests = [RunRequest(run_id, values, scenario) for run_id, values, scenario in
-                zip(plan.run_ids(), (r.values for r in plan.runs), plan.scenarios,
-                    strict=True)]
+    requests = list(plan.pending(lambda run_id: True, RunRequest.planned))
     execute(context, requests, lambda row: rows.__setitem__(row["run_id"], row))
     return rows
 

@@ -129,7 +129,7 @@ class AutoSession:
         todo, count = feed(requests), len(requests)
         total = self.expected if self.expected is not None else count
         while count and self.choice is None:
-            request = todo.get_nowait()
+            request = todo.get_nowait().resolved(context)
             self.plants.get(request.scenario.plant)  # opened outside the timed run
             row = execute_run(context, request, self.plants)
             on_row(row)

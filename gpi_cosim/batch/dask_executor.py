@@ -12,8 +12,12 @@ LocalCluster on 127.0.0.1, as Dask's own best practices ask:
   their scenarios) are built only then. The client's and the scheduler's memory stay
   flat whatever the sweep's size.
 - **By content, never by path.** Every FMU of a run's plant and a user's plug-in model
-  module travel as bytes keyed by sha256 (:mod:`gpi_cosim.batch.content`): scattered
-  once, fetched once per worker and cached in its ``local_directory``. Traces come back
+  module travel as bytes keyed by sha256 (:mod:`gpi_cosim.batch.content`): each is
+  the result of a task that holds the bytes (:func:`~gpi_cosim.batch.dask_worker.blob`),
+  submitted once, fetched once per worker and cached in its ``local_directory``. Not
+  scattered: scattered data dies with the one worker that holds it, and the batches
+  that need it then wait for ever (dask/distributed#3149); a task's result the
+  scheduler computes again. Traces come back
   in the rows and this process writes them. A worker needs gpi-cosim and its
   dependencies installed, and nothing else of the client's.
 - **Small tasks on the scheduler.** A batch's sealed runs travel as one zlib-compressed
@@ -93,7 +97,7 @@ class BatchSize:
 
 
 class _Flight:
-    """The batches in flight of one sweep, and the blobs scattered for them.
+    """The batches in flight of one sweep, and the blobs' tasks they depend on.
 
     Attributes
     ----------
@@ -110,23 +114,32 @@ class _Flight:
         from gpi_cosim.batch.content import Shipment
 
         self.shipment = Shipment()
-        self.scattered: dict = {}  # sha256 -> future of its bytes
+        self.blobs: dict = {}  # sha256 -> future of its bytes
         self.batches: dict = {}  # future -> its requests
         self.tag = f"{context.digest[:8]}-{uuid.uuid4().hex[:8]}"
         self.count = 0
 
     def _blobs(self, digests) -> dict:
+        import dask
+
+        from gpi_cosim.batch.dask_worker import blob
+
         for digest in digests:
-            if digest not in self.scattered:
-                self.scattered[digest] = self.client.scatter(self.shipment.blobs[digest],
-                                                             hash=False)
-        return {digest: self.scattered[digest] for digest in digests}
+            if digest not in self.blobs:
+                # once per file and sweep, on purpose: not the warning of a big graph
+                with dask.config.set({"distributed.admin.large-graph-warning-threshold":
+                                      "1 TiB"}):
+                    self.blobs[digest] = self.client.submit(
+                        blob, self.shipment.blobs[digest], pure=False,
+                        key=f"gpi-cosim-blob-{self.tag}-{digest[:16]}")
+        return {digest: self.blobs[digest] for digest in digests}
 
     def submit(self, done) -> None:
         """Submit the next batch (none when the runs are all out) and add it to ``done``."""
         from gpi_cosim.batch.dask_worker import run_batch, seal_batch
 
-        batch = list(itertools.islice(self.feed, min(self.size.runs, self.spread)))
+        batch = [request.resolved(self.context) for request in
+                 itertools.islice(self.feed, min(self.size.runs, self.spread))]
         if not batch:
             return
         fmus, modules = {}, set()
@@ -136,7 +149,7 @@ class _Flight:
             modules.update(archives)
         self.count += 1
         future = self.client.submit(
-            run_batch, self.context, fmus, tuple(sorted(modules)),
+            run_batch, self.context.without_plan(), fmus, tuple(sorted(modules)),
             self._blobs([*fmus.values(), *sorted(modules)]), seal_batch(batch), pure=False,
             key=f"gpi-cosim-batch-{self.tag}-{self.count}")
         self.batches[future] = batch
@@ -155,7 +168,7 @@ class _Flight:
     def close(self) -> None:
         """Cancel what is still in flight, release the blobs, free the workers' FMUs."""
         with contextlib.suppress(Exception):
-            self.client.cancel([*self.batches, *self.scattered.values()])
+            self.client.cancel([*self.batches, *self.blobs.values()])
         from gpi_cosim.batch.dask_worker import close_dask_children
 
         with contextlib.suppress(Exception):  # best effort
@@ -228,6 +241,7 @@ class DaskExecutor:
         first = next(feed, None)
         if first is None:
             return
+        first = first.resolved(context)
         flight = _Flight(session, context, BatchSize.of(first.scenario),
                          itertools.chain([first], feed), len(requests))
         done = as_completed()

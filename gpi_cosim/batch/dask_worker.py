@@ -97,6 +97,12 @@ def _execute(child: WorkerProcess, requests: list[RunRequest]) -> list[dict]:
     return rows
 
 
+def blob(data: bytes) -> bytes:
+    """A Dask task whose result is the bytes it holds (an FMU or a module archive): the
+    scheduler computes it again if the worker that held the result dies."""
+    return data
+
+
 def seal_batch(requests: list[RunRequest]) -> bytes:
     """A batch's requests, sealed (:meth:`~gpi_cosim.batch.run.RunRequest.sealed`),
     pickled together and compressed (zlib level 1): what a task carries."""
@@ -117,7 +123,7 @@ def run_batch(context: RunContext, fmus: dict[str, str], modules: tuple[str, ...
     modules : tuple of str
         sha256 of the module archives the batch needs.
     blobs : dict of str to bytes
-        sha256 -> bytes (Dask futures of the client's scatter, resolved here).
+        sha256 -> bytes (the results of the client's :func:`blob` tasks, resolved here).
     batch : bytes
         The batch's requests (:func:`seal_batch`): unpickled here, their scenarios
         sealed still (the child opens them).
@@ -133,8 +139,8 @@ def run_batch(context: RunContext, fmus: dict[str, str], modules: tuple[str, ...
              for key, digest in fmus.items()}
     archives = tuple(str(store_blob(folder, digest, blobs[digest], ".zip"))
                      for digest in modules)
-    located = [LocatedRequest(r.run_id, r.values, r.scenario, tuple(files.items()), archives)
-               for r in requests]
+    located = [LocatedRequest(r.run_id, r.values, r.scenario, files=tuple(files.items()),
+                              modules=archives) for r in requests]
     return _execute(_child(context, files), located)
 
 

@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 import os
 import pickle
-import selectors
+import select
 import shutil
 import signal
 import struct
@@ -106,6 +106,7 @@ class Channel:
     def __init__(self, read_fd: int, write_fd: int):
         self.read_fd = read_fd
         self.write_fd = write_fd
+        self._poll: select.poll | None = None  # of read_fd, made on first wait
 
     def send(self, message: Any) -> None:
         """Write one message (blocks while the pipe is full)."""
@@ -124,9 +125,13 @@ class Channel:
 
     def ready(self, timeout: float | None) -> bool:
         """Whether a message (or end of file) can be read within ``timeout`` [s]."""
-        with selectors.DefaultSelector() as selector:
-            selector.register(self.read_fd, selectors.EVENT_READ)
-            return bool(selector.select(timeout))
+        fd, poll = self.read_fd, self._poll  # another thread may close the channel
+        if fd < 0:
+            raise ValueError("the channel is closed")
+        if poll is None:
+            poll = self._poll = select.poll()
+            poll.register(fd, select.POLLIN)
+        return bool(poll.poll(None if timeout is None else 1000.0 * timeout))
 
     def _read_exactly(self, size: int) -> bytes | None:
         chunks, left = [], size
@@ -148,6 +153,7 @@ class Channel:
         """Close both ends (each once: a file descriptor number is soon reused)."""
         self.close_write()
         if self.read_fd >= 0:
+            self._poll = None  # its fd number is soon another file's
             os.close(self.read_fd)
             self.read_fd = -1
 

@@ -273,17 +273,16 @@ class SweepPlan:
         return self.state["run_ids"]
 
     def pending(self, needs_run: Callable[[str], bool],
-                request: Callable[[str, dict, Scenario], Any]) -> OnDemand:
-        """``request(run_id, values, scenario)`` of every run for which ``needs_run(run_id)``,
-        in order, each built (its scenario too) only when read or taken
-        (:meth:`OnDemand.get_nowait`)."""
+                request: Callable[[str, dict, int], Any]) -> OnDemand:
+        """``request(run_id, values, index)`` of every run for which ``needs_run(run_id)``,
+        in order, each made only when read or taken (:meth:`OnDemand.get_nowait`); the
+        run's scenario is built where it executes
+        (:func:`~gpi_cosim.batch.run.run_scenario`)."""
         run_ids = self.run_ids()
         indices = [index for index, run_id in enumerate(run_ids) if needs_run(run_id)]
 
         def build(index: int) -> Any:
-            levels = self.runs.levels(index)
-            scenario = self._build(index, levels)[0]
-            return request(run_ids[index], self.runs.values(levels), scenario)
+            return request(run_ids[index], self.runs.values(self.runs.levels(index)), index)
 
         return OnDemand(indices, build)
 
@@ -354,6 +353,8 @@ class SweepPlan:
         with _PlanningBar(self, bound + runs.count) as bar:
             if not self._validate_parts(closures, designs, bar):  # the batch disagreed
                 self._validate_parts(self.memo.closure, None, bar)
+            elif designs is not None:
+                self.memo.checked_designs = frozenset(designs.factors)
             identifiers = runs.all_identifiers(bar.update if bar else None) if keep_ids \
                 else None
             shared = first_shared_id(runs.identifier_chunks, runs.count, identifiers,

@@ -1,8 +1,13 @@
 """One run of a sweep, wherever it executes: its request, its row, its worker's program.
 
 Whatever the executor, a run is a :class:`RunRequest` (its id, its swept values and its
-scenario, validated once by the plan) executed by :func:`execute_run` against the
-worker's :class:`PlantCache`, so the rows are identical. This module also holds
+index in the plan, or its scenario) executed by :func:`execute_run` against the
+worker's :class:`PlantCache`, so the rows are identical. The plan travels once, in the
+:class:`RunContext` of its runs (:attr:`RunContext.plan`, its
+:class:`~gpi_cosim.batch.runs.PartMemo` without its memo), and each process that
+executes a run builds its scenario from it (:func:`run_scenario`): a request is a few
+dozen bytes, and the planning process, which a pool's workers wait for, does not build
+nor pickle a scenario per run. This module also holds
 :func:`check_plan` (every run against its FMU, before anything runs) and
 :func:`serve`, the program of an isolated worker process
 (:class:`gpi_cosim.batch.isolation.Child` entry ``gpi_cosim.batch.run:serve``).
@@ -18,13 +23,17 @@ import os
 import pickle
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from gpi_cosim.batch.plan import SweepPlan, run_error
 from gpi_cosim.batch.store import WRITE_ERROR, Status, canonical_json, result_row
 from gpi_cosim.config.load import PlantSpec, Scenario
 from gpi_cosim.errors import FmuError, GpiCosimError, one_line
+
+if TYPE_CHECKING:
+    from gpi_cosim.batch.runs import PartMemo
 
 #: Seconds a run may take in an isolated worker, unless told otherwise.
 DEFAULT_TIMEOUT = 60.0
@@ -52,6 +61,12 @@ class RunContext:
         Folder for ``<run_id>.parquet`` traces, or None.
     timeout : float or None
         Seconds a run may take in an isolated worker.
+    plan : bytes or None
+        The pickled :class:`~gpi_cosim.batch.runs.PartMemo` of the plan (its base
+        scenario and runs, not its memo), from which a request of a run's index is built
+        (:func:`run_scenario`); None where every request carries its scenario (Dask).
+    plan_sha256 : str
+        Of ``plan`` (tells the plans apart; a process keeps a few by it).
     """
 
     name: str
@@ -61,13 +76,62 @@ class RunContext:
     warm_up: PlantSpec | None = None
     traces_dir: str | None = None
     timeout: float | None = DEFAULT_TIMEOUT
+    plan: bytes | None = field(default=None, repr=False, compare=False)
+    plan_sha256: str = ""
 
     @property
     def digest(self) -> str:
         """The sha256 of what tells this sweep's runs apart from another's (hex)."""
         return hashlib.sha256(canonical_json([self.scenario_sha256, self.name, self.folder,
-                                              self.traces_dir, self.timeout]).encode()
-                              ).hexdigest()
+                                              self.traces_dir, self.timeout,
+                                              self.plan_sha256]).encode()).hexdigest()
+
+    @classmethod
+    def of_plan(cls, memo: PartMemo, **fields) -> RunContext:
+        """The context of a plan's runs, ``memo`` its :class:`~gpi_cosim.batch.runs.PartMemo`
+        (pickled into :attr:`plan`, and remembered in this process, whose runs then
+        share its memo)."""
+        plan = pickle.dumps(memo, pickle.HIGHEST_PROTOCOL)
+        context = cls(**fields, plan=plan, plan_sha256=hashlib.sha256(plan).hexdigest())
+        _remember(context.plan_sha256, memo)
+        return context
+
+    def without_plan(self) -> RunContext:
+        """This context for requests that carry their scenario (a Dask task's)."""
+        return replace(self, plan=None, plan_sha256="")
+
+
+#: The plans whose runs this process builds, by :attr:`RunContext.plan_sha256`, the
+#: latest last: a tune's designs come one after the other.
+_PLANS: dict[str, PartMemo] = {}
+_PLANS_KEPT = 4
+
+
+def _remember(key: str, memo: PartMemo) -> PartMemo:
+    _PLANS.pop(key, None)
+    _PLANS[key] = memo
+    while len(_PLANS) > _PLANS_KEPT:
+        del _PLANS[next(iter(_PLANS))]
+    return memo
+
+
+def run_scenario(context: RunContext, request: RunRequest) -> Scenario:
+    """The scenario of a request: its own, or that of its run in the context's plan.
+
+    Raises
+    ------
+    GpiCosimError
+        If the context has no plan, or the run's scenario does not build (a plan that
+        validated builds every run).
+    """
+    if request.scenario is not None:
+        return request.opened().scenario
+    if not context.plan:
+        raise GpiCosimError(f"run {request.run_id} has neither its scenario nor a plan")
+    memo = _PLANS.get(context.plan_sha256)
+    if memo is None:
+        memo = _remember(context.plan_sha256, pickle.loads(context.plan))
+    return memo.scenario_of(request.index)
 
 
 @dataclass(frozen=True)
@@ -79,17 +143,32 @@ class RunRequest:
     run_id : str
     values : dict
         Dotted key -> value, as planned.
-    scenario : Scenario or bytes
+    scenario : Scenario or bytes or None
         The run's validated scenario, or its pickle (:meth:`sealed`) for a host that
-        may not import a user's nominal model, such as a Dask worker.
+        may not import a user's nominal model, such as a Dask worker; None for a run
+        that the executing process builds from its plan (:func:`run_scenario`).
+    index : int or None
+        The run's index in its plan (``plan.runs``).
     """
 
     run_id: str
     values: dict
-    scenario: Scenario | bytes
+    scenario: Scenario | bytes | None = None
+    index: int | None = None
+
+    @classmethod
+    def planned(cls, run_id: str, values: dict, index: int) -> RunRequest:
+        """The request of run ``index`` of a plan, built where it executes."""
+        return cls(run_id, values, index=index)
+
+    def resolved(self, context: RunContext) -> RunRequest:
+        """This request with its scenario (:func:`run_scenario`)."""
+        if self.scenario is not None:
+            return self
+        return replace(self, scenario=run_scenario(context, self))
 
     def sealed(self) -> RunRequest:
-        """This request with its scenario pickled."""
+        """This request with its scenario pickled (it must have one: :meth:`resolved`)."""
         if isinstance(self.scenario, bytes):
             return self
         return replace(self, scenario=pickle.dumps(self.scenario, pickle.HIGHEST_PROTOCOL))
@@ -275,7 +354,7 @@ def execute_run(context: RunContext, request: RunRequest, plants: PlantCache) ->
     ----------
     context : RunContext
     request : RunRequest
-        With its scenario opened.
+        With its scenario opened, or its plan's index (:func:`run_scenario`).
     plants : PlantCache
         The worker's open plants; reused (reset) across runs.
 
@@ -292,8 +371,9 @@ def execute_run(context: RunContext, request: RunRequest, plants: PlantCache) ->
     started = time.perf_counter()
     key = None
     try:
-        key, plant = plants.get(request.scenario.plant)
-        result = simulate(request.scenario, plant)
+        scenario = run_scenario(context, request)
+        key, plant = plants.get(scenario.plant)
+        result = simulate(scenario, plant)
     except Exception as error:  # noqa: BLE001 - every failure is recorded, none stops the sweep
         if key is not None:
             plants.discard(key)

@@ -12,11 +12,13 @@ A plan of 10⁶ runs must not hold 10⁶ scenarios, nor validate each from scrat
   combination of the levels of the factors whose keys lie under its tables (and of the
   parts it reads); the run's data is the base data with only the swept paths copied
   (:func:`gpi_cosim.config.overrides.with_overrides`). The scenario is equal to
-  :func:`~gpi_cosim.load_scenario` of the base data with the run's values set.
+  :func:`~gpi_cosim.load_scenario` of the base data with the run's values set. Once the
+  plan has checked its swept designs in batches, a run's controller is its design's
+  gains on its template's (:meth:`PartMemo.redesigned`), not read and checked again.
 - :class:`OnDemand`, a sequence whose items are built when read, and a thread-safe
   feed of them (:meth:`OnDemand.get_nowait`), for the executors' queues.
 
-Imports: config (load, overrides), batch.store.
+Imports: config (controller, load, overrides), batch.store.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from gpi_cosim.batch.store import canonical_json
+from gpi_cosim.config.controller import with_design
 from gpi_cosim.config.load import PARTS, Scenario, shared_roles, validate_data
 from gpi_cosim.config.overrides import with_overrides
 
@@ -271,6 +274,25 @@ class PartMemo:
         self.by_levels: dict[str, dict] = {part.name: {} for part in PARTS}
         self.by_inputs: dict[str, dict] = {part.name: {} for part in PARTS}
         self.roles: dict = {}  # the built-in plants' roles, read once for the plan
+        #: The design factors whose every combination the plan has checked in batches
+        #: (:class:`~gpi_cosim.batch.designs.DesignBatch`), once it has: a run's controller
+        #: is then its design's gains on the controller of its run with these factors at
+        #: level 0 (:func:`~gpi_cosim.config.controller.with_design`), not read again.
+        self.checked_designs: frozenset[int] = frozenset()
+
+    def __getstate__(self) -> dict:
+        """What rebuilds the memo elsewhere (a worker process): the base scenario and
+        data, the runs and the checked designs; not the parts read so far."""
+        return {"base": self.base, "data": self.data, "runs": self.runs,
+                "checked_designs": self.checked_designs}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["base"], state["data"], state["runs"])
+        self.checked_designs = state["checked_designs"]
+
+    def scenario_of(self, index: int) -> Scenario:
+        """Run ``index``'s validated scenario (:meth:`scenario`)."""
+        return self.scenario(self.runs.levels(index))[0]
 
     def known(self, levels: tuple[int, ...]) -> dict | None:
         """``{part: key}`` of a run whose every part is in the memo, else None."""
@@ -295,6 +317,10 @@ class PartMemo:
         def cache(part, parts: dict, read_part: Callable[[], Any]) -> Any:
             key = keys[part.name] = tuple(levels[f] for f in self.closure[part.name])
             found = self.by_levels[part.name]
+            if key not in found and part.name == "controller" and self.checked_designs:
+                checked = self.redesigned(levels, data)
+                if checked is not None:
+                    return checked
             if key not in found:
                 inputs = (tuple(levels[f] for f in self.own[part.name]), part.inputs(parts))
                 shared = self.by_inputs[part.name]
@@ -308,6 +334,20 @@ class PartMemo:
         with shared_roles(self.roles):
             scenario = validate_data(data, self.base.name, self.base.folder, RUN_LABEL, cache)
         return scenario, keys
+
+
+    def redesigned(self, levels: tuple[int, ...], data: dict):
+        """The run's controller from the one of its run with the checked design factors at
+        level 0 (read once); None for that run itself, which is read in full."""
+        template = tuple(0 if f in self.checked_designs else level
+                         for f, level in enumerate(levels))
+        if template == levels:
+            return None
+        key = tuple(template[f] for f in self.closure["controller"])
+        spec = self.by_levels["controller"].get(key)
+        if spec is None:  # in a worker, the first of its runs on this template
+            spec = self.scenario(template)[0].controller
+        return with_design(data, spec, RUN_LABEL)
 
 
 def _bounded(memo: dict) -> dict:

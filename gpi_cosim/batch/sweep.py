@@ -162,11 +162,12 @@ def check_options(options: SweepOptions) -> Executor:
 
 def _context(plan: SweepPlan, out: Path, options: SweepOptions) -> RunContext:
     scenario = plan.scenario
-    return RunContext(name=scenario.name, source=scenario.source,
-                      folder=str(scenario.folder) if scenario.folder else None,
-                      scenario_sha256=scenario_sha256(scenario.data), warm_up=scenario.plant,
-                      traces_dir=str((out / "traces").resolve()) if options.save_traces
-                      else None, timeout=options.timeout)
+    return RunContext.of_plan(plan.memo, name=scenario.name, source=scenario.source,
+                              folder=str(scenario.folder) if scenario.folder else None,
+                              scenario_sha256=scenario_sha256(scenario.data),
+                              warm_up=scenario.plant,
+                              traces_dir=str((out / "traces").resolve())
+                              if options.save_traces else None, timeout=options.timeout)
 
 
 @contextlib.contextmanager
@@ -251,7 +252,7 @@ class SweepSession:
         return check_plan(plan, self.checks)
 
     def run(self, plan: SweepPlan, store: ResultStore, out: Path, bar=None,
-            request=RunRequest, store_id=None) -> tuple[int, int]:
+            request=RunRequest.planned, store_id=None) -> tuple[int, int]:
         """Run the plan's runs that ``store`` still needs into it.
 
         Parameters
@@ -265,7 +266,7 @@ class SweepSession:
         bar : tqdm or None
             Updated once per row.
         request : callable
-            ``request(run_id, values, scenario) -> RunRequest``.
+            ``request(run_id, values, index) -> RunRequest`` (:meth:`RunRequest.planned`).
         store_id : callable, optional
             ``store_id(run_id) -> str``: the store's id of a plan's run, which the
             requests carry (a tune prefixes the design); the plan's own by default.

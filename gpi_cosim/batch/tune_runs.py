@@ -34,8 +34,8 @@ class DesignRuns:
     def run_id(self, run_id: str) -> str:
         return f"{self.index:06d}-{run_id}"
 
-    def __call__(self, run_id: str, values: dict, scenario: Scenario) -> RunRequest:
-        return RunRequest(self.run_id(run_id), self.values | values, scenario)
+    def __call__(self, run_id: str, values: dict, index: int) -> RunRequest:
+        return RunRequest.planned(self.run_id(run_id), self.values | values, index)
 
 
 @dataclass

@@ -27,7 +27,7 @@ import numpy as np
 from gpi_cosim.config.keys import KEYS, model_field_type, table_keys
 from gpi_cosim.config.plugin import is_user_model_kind, user_model
 from gpi_cosim.config.reader import Reader, parameter_unit
-from gpi_cosim.config.schema import ControllerSpec, PlantSpec
+from gpi_cosim.config.schema import ControllerSpec, PlantSpec, key_limit, key_unit
 from gpi_cosim.control import CONTROLLERS, Controller
 from gpi_cosim.control.design import (
     damped_coefficients,
@@ -195,6 +195,30 @@ def _check_order(read: Reader, table: dict, model, plant: PlantSpec, kind: str) 
 
 
 def _gains(read: Reader, table: dict, model, order: int, integrals: int) -> tuple[float, ...]:
+    gains, both = design_gains(read, table, model, order, integrals)
+    try:
+        for name, coefficients in both.items():
+            require_hurwitz(coefficients, time=name)
+    except ScenarioError as error:
+        raise error.copy_with(source=error.source or read.source) from None
+    return gains
+
+
+def design_gains(read: Reader, table: dict, model, order: int,
+                 integrals: int) -> tuple[tuple[float, ...], dict]:
+    """The gains of a ``[controller]`` table's design, before their Hurwitz test.
+
+    Returns
+    -------
+    (tuple of float, dict)
+        The gains k_{n+m-1} … k_0 in physical time, and p(s)'s coefficients in each time
+        (``{"normalized": …, "physical": …}``, :func:`~gpi_cosim.control.design.in_both_times`).
+
+    Raises
+    ------
+    ScenarioError
+        For a design that is not one, or gains that overflow or are not finite.
+    """
     design = read.table(table.get("design"), "controller.design",
                         table_keys("controller.design"))
     time = read.choice(design, "time", "controller.design", "normalized",
@@ -225,12 +249,7 @@ def _gains(read: Reader, table: dict, model, order: int, integrals: int) -> tupl
         if not np.all(np.isfinite(coefficients)):
             raise read.error("controller.design", f"the gains {tuple(coefficients.tolist())} "
                              f"in {name} time are not finite", "choose smaller values")
-    try:
-        for name, coefficients in both.items():
-            require_hurwitz(coefficients, time=name)
-    except ScenarioError as error:
-        raise error.copy_with(source=error.source or read.source) from None
-    return gains
+    return gains, both
 
 
 def _listed_design(read: Reader, key: str, values: Any, order: int,
@@ -337,8 +356,6 @@ def read_controller(read: Reader, data: dict, plant: PlantSpec,
     order = _check_order(read, table, model, plant, kind)
     integrals = read.integer(table, "integrals", "controller",
                              CONTROLLERS[kind].default_integrals(order), range(0, 6))
-    design = table.get("design", {})
-    bandwidth = design.get("bandwidth") if isinstance(design, dict) else None
     spec = ControllerSpec(
         kind=kind,
         sample_period=read.number(table, "sample_period", "controller", 1e-3, positive=True),
@@ -348,7 +365,7 @@ def read_controller(read: Reader, data: dict, plant: PlantSpec,
         model=model,
         gains=_gains(read, table, model, order, integrals),
         options=_kind_options(read, table, kind),
-        bandwidth=float(bandwidth) if bandwidth is not None else None,
+        bandwidth=_bandwidth(table),
         model_mismatch=mismatch,
     )
     try:
@@ -358,3 +375,35 @@ def read_controller(read: Reader, data: dict, plant: PlantSpec,
     except ValueError as error:  # a kind's constructor refusing its options: "key: ..."
         raise read.error("controller", str(error)) from None
     return spec
+
+
+def _bandwidth(table: dict) -> float | None:
+    """``controller.design.bandwidth`` [rad/s] of a ``[controller]`` table, or None."""
+    design = table.get("design", {})
+    bandwidth = design.get("bandwidth") if isinstance(design, dict) else None
+    return float(bandwidth) if bandwidth is not None else None
+
+
+def with_design(data: dict, spec: ControllerSpec, label: str) -> ControllerSpec:
+    """``spec``, validated, with the design of ``data``'s ``[controller]`` table instead:
+    what :func:`read_controller` gives for ``data``, without its checks.
+
+    For a sweep's runs that differ from ``spec``'s run only in the numbers of
+    ``controller.design`` and whose Hurwitz and gain checks are done already, many
+    designs at a time (:class:`gpi_cosim.batch.designs.DesignBatch`): the gains are
+    those same numbers' (:func:`design_gains`, the arithmetic of :func:`read_controller`),
+    the rest of the controller is ``spec``'s.
+
+    Parameters
+    ----------
+    data : dict
+        The run's raw scenario.
+    spec : ControllerSpec
+        The validated controller of a run with the same keys.
+    label : str
+        The scenario's name in an error (the source).
+    """
+    table = data["controller"]
+    gains, _ = design_gains(Reader(label, key_unit, key_limit), table, spec.model,
+                            model_order(spec.model), spec.integrals)
+    return dataclasses.replace(spec, gains=gains, bandwidth=_bandwidth(table))

@@ -23,6 +23,7 @@ the couplings, the SSP document limit), fmi.versions (the FMI version numbers).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 
 from gpi_cosim.config.reader import REQUIRED, KeyDoc, names, parameter_doc
@@ -168,6 +169,7 @@ KEYS: dict[str, KeyDoc] = {
 }
 
 
+@functools.cache  # a few dozen tables; KEYS is fixed
 def table_keys(table: str) -> tuple[str, ...]:
     """The keys the table ``table`` (dotted; ``""`` the top level) accepts, in order.
 

@@ -25,9 +25,9 @@ import math
 import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from gpi_cosim.config.schema import DIVERGENCE_LIMIT, PlantRoles, Scenario
 from gpi_cosim.control import Controller
@@ -44,6 +44,9 @@ from gpi_cosim.sim.recorder import Recorder
 from gpi_cosim.sim.result import SimulationResult
 from gpi_cosim.sim.schedule import PerturbationSchedule
 from gpi_cosim.sim.verdict import Verdict, default_settle_tolerance, verdict
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 @dataclass(frozen=True)
@@ -341,56 +344,39 @@ def simulate(scenario: Scenario, plant: Plant | None = None,
     finally:
         if own:
             plant.close()
-    trace = _frame(outcome.columns)
-    model = scenario.controller.model
-    for name, values in _plugin_guard(scenario, derived_signals, model, scenario.reference,
-                                      trace).items():
-        trace[name] = values
-    metrics, run_verdict = judge(scenario, outcome.columns, outcome.status,
-                                 outcome.diverged_at)
-    return SimulationResult(trace=trace, metrics=metrics, scenario=scenario,
+    columns = outcome.columns
+    columns.update(_plugin_guard(scenario, derived_signals, scenario.controller.model,
+                                 scenario.reference, columns))
+    metrics, run_verdict = judge(scenario, columns, outcome.status, outcome.diverged_at)
+    return SimulationResult(columns=columns, metrics=metrics, scenario=scenario,
                             verdict=run_verdict)
 
 
-#: What each open plant has passed :func:`check_perturbations` for (see :func:`_check_once`).
+#: What each open plant has passed :func:`check_perturbations` for (see :func:`_check_once`):
+#: the keys, and the objects of the last scenario checked.
 _CHECKED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def _check_once(plant, scenario: Scenario) -> None:
     """:func:`check_perturbations`, unless ``plant`` (kept open across runs) already passed
     it for the same file, roles, input quantity, parameters and perturbations: the checks
-    read nothing else but the FMU's description."""
-    key = repr((scenario.source, scenario.plant.roles,
-                input_quantity(scenario.controller.model),
-                output_quantity(scenario.controller.model), scenario.plant.parameters,
-                scenario.perturbations))
+    read nothing else but the FMU's description. A sweep's runs share these objects, so
+    a run whose objects are the last run's own is not compared by value."""
+    model = scenario.controller.model
+    objects = (scenario.source, scenario.plant.roles, input_quantity(model),
+               output_quantity(model), scenario.plant.parameters, scenario.perturbations)
     try:
-        done = _CHECKED.setdefault(plant, set())
+        done = _CHECKED.setdefault(plant, [set(), ()])
     except TypeError:  # a plant that cannot be weakly referenced: check every run
-        done = set()
-    if key not in done:
+        done = [set(), ()]
+    keys, last = done
+    if len(last) == len(objects) and all(a is b for a, b in zip(last, objects, strict=True)):
+        return
+    key = repr(objects)
+    if key not in keys:
         check_perturbations(plant, scenario)
-        done.add(key)
-
-
-#: The column labels of the traces built so far, by their names (an Index is immutable,
-#: so traces share it; building one costs more than the rest of a small trace).
-_COLUMN_LABELS: dict[tuple[str, ...], pd.Index] = {}
-
-
-def _frame(columns: dict) -> pd.DataFrame:
-    """The trace as a DataFrame: one float block when every column is float64 (built
-    without pandas' per-column consolidation), else column by column."""
-    arrays = list(columns.values())
-    if arrays and all(a.dtype == np.float64 and a.ndim == 1 for a in arrays):
-        names = tuple(columns)
-        labels = _COLUMN_LABELS.get(names)
-        if labels is None:
-            if len(_COLUMN_LABELS) >= 64:
-                _COLUMN_LABELS.clear()
-            labels = _COLUMN_LABELS[names] = pd.Index(names)
-        return pd.DataFrame(np.column_stack(arrays), columns=labels, copy=False)
-    return pd.DataFrame(columns)
+        keys.add(key)
+    done[1] = objects
 
 
 def settle_tolerance(scenario: Scenario) -> float:

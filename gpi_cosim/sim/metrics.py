@@ -29,7 +29,9 @@ class Metric:
     Attributes
     ----------
     function : callable
-        ``function(*signals) -> float``, on the trace's columns named by ``signals``.
+        ``function(*signals) -> float``, on the trace's columns named by ``signals``; one
+        that takes ``"time"`` integrates over it and also takes the steps ``dt=diff(t)``
+        [s] by keyword (:func:`trace_metrics` computes them once for all).
     signals : tuple of str
         Its arguments, among ``"time"`` [s], ``"error"`` (in the output's SI unit: rad,
         or m) and ``"control"`` (the input, in its SI unit: N·m, V or N).
@@ -46,25 +48,33 @@ class Metric:
     label: str
 
 
-def iae(t, e) -> float:
+def trapezoid(y, t, dt=None) -> float:
+    """∫y dt by the trapezoid rule on the grid ``t`` [s], with the arithmetic of
+    ``np.trapezoid`` (the same bits); ``dt = diff(t)`` if the caller has it already."""
+    y = np.asarray(y, dtype=float)
+    dt = np.diff(np.asarray(t, dtype=float)) if dt is None else dt
+    return float((dt * (y[1:] + y[:-1]) / 2.0).sum())
+
+
+def iae(t, e, *, dt=None) -> float:
     """Integral of the absolute error, ∫|e| dt [rad·s]."""
-    return float(np.trapezoid(np.abs(e), t))
+    return trapezoid(np.abs(e), t, dt)
 
 
-def ise(t, e) -> float:
+def ise(t, e, *, dt=None) -> float:
     """Integral of the squared error, ∫e² dt [rad²·s]."""
-    return float(np.trapezoid(np.square(e), t))
+    return trapezoid(np.square(e), t, dt)
 
 
-def itae(t, e) -> float:
+def itae(t, e, *, dt=None) -> float:
     """Time-weighted absolute error, ∫(t − t0)|e| dt [rad·s²], t0 the first time."""
     t = np.asarray(t, dtype=float)
-    return float(np.trapezoid((t - t[0]) * np.abs(e), t))
+    return trapezoid((t - t[0]) * np.abs(e), t, dt)
 
 
 def max_abs_error(e) -> float:
     """max |e| [rad]."""
-    return float(np.max(np.abs(e)))
+    return float(np.abs(e).max())
 
 
 def final_abs_error(e) -> float:
@@ -74,16 +84,16 @@ def final_abs_error(e) -> float:
 
 def peak_abs_control(u) -> float:
     """max |u|, in the input's unit [N·m, V or N]."""
-    return float(np.max(np.abs(u)))
+    return float(np.abs(u).max())
 
 
-def rms_control(t, u) -> float:
+def rms_control(t, u, *, dt=None) -> float:
     """Root mean square input over the run, sqrt(∫u² dt / T) [N·m, V or N]; over a single
     instant (a run that diverged at its first sample), |u| there."""
     t = np.asarray(t, dtype=float)
     if t[-1] == t[0]:
         return float(np.abs(np.asarray(u, dtype=float)[-1]))
-    return float(np.sqrt(np.trapezoid(np.square(u), t) / (t[-1] - t[0])))
+    return float(np.sqrt(trapezoid(np.square(u), t, dt) / (t[-1] - t[0])))
 
 
 def settling_time(t, e, band: float, after: float | None = None) -> float:
@@ -187,6 +197,8 @@ def trace_metrics(t, e, u) -> dict[str, float]:
     u : array_like
         Applied input [N·m, V or N].
     """
-    signals = {"time": t, "error": e, "control": u}
-    return {name: metric.function(*(signals[s] for s in metric.signals))
+    t, e, u = (np.asarray(x, dtype=float) for x in (t, e, u))
+    signals, steps = {"time": t, "error": e, "control": u}, {"dt": np.diff(t)}
+    return {name: metric.function(*(signals[s] for s in metric.signals),
+                                  **(steps if "time" in metric.signals else {}))
             for name, metric in METRICS.items()}

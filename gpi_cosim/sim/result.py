@@ -2,13 +2,15 @@
 
 Imports: models.base (the model's figure hooks and input quantity), fmi.units (unit
 labels), sim.units (the columns' and metrics' units), config (the Scenario type only),
-sim.verdict (the Verdict type only). pandas (the trace's type) is the loop's import, and
-matplotlib is imported by :meth:`SimulationResult.plot` alone.
+sim.verdict (the Verdict type only). pandas is imported when the trace is first read
+(:attr:`SimulationResult.trace`: a sweep that keeps no trace never builds it), and
+matplotlib by :meth:`SimulationResult.plot` alone.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -34,16 +36,41 @@ def loop_output_unit(scenario: Scenario) -> str:
     return output_unit(output_quantity(scenario.controller.model))
 
 
+#: The column labels of the traces built so far, by their names (an Index is immutable,
+#: so traces share it; building one costs more than the rest of a small trace).
+_COLUMN_LABELS: dict = {}
+
+
+def trace_frame(columns: dict) -> pd.DataFrame:
+    """A trace's columns as a DataFrame: one float block when every column is float64
+    (built without pandas' per-column consolidation), else column by column."""
+    import numpy as np
+    import pandas as pd
+
+    arrays = list(columns.values())
+    if arrays and all(a.dtype == np.float64 and a.ndim == 1 for a in arrays):
+        names = tuple(columns)
+        labels = _COLUMN_LABELS.get(names)
+        if labels is None:
+            if len(_COLUMN_LABELS) >= 64:
+                _COLUMN_LABELS.clear()
+            labels = _COLUMN_LABELS[names] = pd.Index(names)
+        return pd.DataFrame(np.column_stack(arrays), columns=labels, copy=False)
+    return pd.DataFrame(columns)
+
+
 @dataclass
 class SimulationResult:
     """One run's trace and metrics.
 
     Attributes
     ----------
+    columns : dict of str to ndarray
+        The trace's columns, in its order (what :attr:`trace` is built from).
     trace : pandas.DataFrame
-        Columns ``time`` [s], ``reference`` [rad], ``output`` [rad], ``error`` = output −
-        reference [rad], ``control`` [the input after saturation, N·m, V or N:
-        :func:`input_unit`], ``velocity_estimate``
+        Built from ``columns`` when first read: ``time`` [s], ``reference`` [rad],
+        ``output`` [rad], ``error`` = output − reference [rad], ``control`` [the input
+        after saturation, N·m, V or N: :func:`input_unit`], ``velocity_estimate``
         [rad/s] and every recorded plant variable; for a model whose output is a
         position, m and m/s in place of rad and rad/s (:func:`loop_output_unit`).
     metrics : dict
@@ -63,10 +90,15 @@ class SimulationResult:
     sweep's saved traces as Parquet field metadata (:meth:`to_arrow`).
     """
 
-    trace: pd.DataFrame
+    columns: dict
     metrics: dict
     scenario: Scenario
     verdict: Verdict | None = None
+
+    @cached_property
+    def trace(self) -> pd.DataFrame:
+        """The trace as a DataFrame (built once, on first read)."""
+        return trace_frame(self.columns)
 
     def to_pandas(self) -> pd.DataFrame:
         """The trace as a DataFrame."""
@@ -94,7 +126,7 @@ class SimulationResult:
         'rad·s'
         """
         unit = input_unit(self.scenario)
-        return {"trace.csv": trace_units(self.scenario, self.trace.columns, unit),
+        return {"trace.csv": trace_units(self.scenario, list(self.columns), unit),
                 "metrics.json": metrics_units(unit, loop_output_unit(self.scenario))}
 
     def to_arrow(self):

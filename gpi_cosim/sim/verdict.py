@@ -118,11 +118,11 @@ def tail_peaks(t, e, window: float = GROWTH_WINDOW) -> tuple[float, float]:
     t = np.asarray(t, dtype=float)
     e = np.abs(np.asarray(e, dtype=float))
     width = window * (t[-1] - t[0])
-    last = t > t[-1] - width
-    previous = (t > t[-1] - 2 * width) & ~last
-    if not last.any() or not previous.any():
+    # t increases: the windows are slices, from the first t > T − w and > T − 2w on
+    last, previous = np.searchsorted(t, (t[-1] - width, t[-1] - 2 * width), side="right")
+    if last == len(t) or previous == last:
         return float("nan"), float("nan")
-    return float(e[last].max()), float(e[previous].max())
+    return float(e[last:].max()), float(e[previous:last].max())
 
 
 def verdict(t, e, tolerance: float, *, window: float = GROWTH_WINDOW,

@@ -205,6 +205,8 @@ class _Client:
         self.threads, self.inflight, self.most, self.blobs = threads, 0, 0, 0
         self.sizes: list[int] = []
 
+    loop = None
+
     def nthreads(self):
         return {f"w{i}": 1 for i in range(self.threads)}
 
@@ -252,7 +254,7 @@ def test_work_in_flight_is_bounded_whatever_the_sweeps_size(monkeypatch, runs, t
 
     plan = plan_sweep(load_scenario(data))
     client = _Client(threads)
-    monkeypatch.setattr(distributed, "as_completed", lambda: _Completed(client))
+    monkeypatch.setattr(distributed, "as_completed", lambda loop: _Completed(client))
     rows = []
     context = RunContext.of_plan(plan.memo, name="x", source="<dict>", folder=None)
     dask_executor.DaskExecutor().run(client, context,
@@ -271,13 +273,44 @@ def test_work_in_flight_is_bounded_whatever_the_sweeps_size(monkeypatch, runs, t
         assert client.sizes[window] == round(dask_executor.BATCH_SECONDS / 1e-3)
 
 
+@pytest.mark.timeout(240)
+def test_a_sweep_ends_when_a_later_client_of_the_caller_closes(tmp_path, cluster,
+                                                              monkeypatch):
+    """The sweep waits on its own client's loop: another client made after it (the
+    process's default client then) and closed mid-sweep must not stall it."""
+    from distributed import Client
+
+    from gpi_cosim.batch.run import RunContext, RunRequest
+
+    monkeypatch.setattr(dask_executor, "BATCH_SECONDS", 0.01)  # batches of a run or two
+    data = paper_data("single_link", simulation__stop_time=0.05)
+    data["sweep"] = {"grid": {"controller.design.wn": [1.0 + 0.05 * i for i in range(40)]}}
+    plan = plan_sweep(write_scenario(tmp_path, data, "later_client.toml"))
+    context = RunContext.of_plan(plan.memo, name=plan.scenario.name,
+                                 source=plan.scenario.source, folder=None)
+    rows = []
+    # neither is the current client of a ``with`` block: the default is the latest made
+    session = Client(cluster.address, timeout=30, set_as_default=False)
+    later = Client(cluster.address, timeout=30)
+    try:
+        def on_row(row: dict) -> None:
+            rows.append(row)
+            if later.status == "running":
+                later.close()
+
+        dask_executor.DaskExecutor().run(session, context,
+                                         plan.pending(lambda run_id: True, RunRequest.planned),
+                                         on_row)
+    finally:
+        later.close()
+        session.close()
+    assert sorted(row["run_id"] for row in rows) == sorted(plan.run_ids())
+    assert {row["status"] for row in rows} == {"ok"}
+
+
 # --- last: it kills one of the module's workers -------------------------------------------
 
 @pytest.mark.timeout(240)  # a stall must not hold the suite for pytest's 900 s
-@pytest.mark.xfail(strict=False, reason="guard (issue 23, open): the sweep stalled after "
-                   "the kill (27 of 160 runs, the surviving worker idle) in 3 of 5 runs "
-                   "while the child pipes' close was under a lock (reverted); a stall must "
-                   "fail this test alone, not hang the suite")
 def test_a_lost_workers_batch_is_rerun_and_nothing_is_lost_or_duplicated(tmp_path, cluster):
     module = f"private_link_{os.getpid()}_{time.monotonic_ns()}"
     plan = plan_sweep(private_sweep(tmp_path / "private", module, runs=160, stop_time=0.5))

@@ -244,7 +244,10 @@ class DaskExecutor:
         first = first.resolved(context)
         flight = _Flight(session, context, BatchSize.of(first.scenario),
                          itertools.chain([first], feed), len(requests))
-        done = as_completed()
+        # on this sweep's client's loop: by default as_completed takes the process's
+        # default client, another one if the caller made one since (and its futures
+        # then never complete once that client closes)
+        done = as_completed(loop=session.loop)
         try:
             for _ in range(flight.window):
                 flight.submit(done)

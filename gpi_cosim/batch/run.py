@@ -18,6 +18,7 @@ Imports: errors, config, fmi, sim, system.master (on first use), batch.plan, bat
 from __future__ import annotations
 
 import contextlib
+import gc
 import hashlib
 import os
 import pickle
@@ -155,6 +156,11 @@ class RunRequest:
     values: dict
     scenario: Scenario | bytes | None = None
     index: int | None = None
+
+    def __reduce__(self):
+        # its fields as the constructor's arguments: a fifth of a dataclass's pickle,
+        # and every request crosses a pipe
+        return type(self), tuple(self.__dict__.values())
 
     @classmethod
     def planned(cls, run_id: str, values: dict, index: int) -> RunRequest:
@@ -408,6 +414,7 @@ def serve(channel, context: RunContext) -> None:
 
     plants = PlantCache()
     _enter(context, plants)
+    gc.freeze()  # what is loaded now lives as long as the worker: no collection walks it
     channel.send(("ready", os.getpid()))
     try:
         while (request := channel.receive()) is not None:

@@ -13,8 +13,8 @@ A plan of 10⁶ runs must not hold 10⁶ scenarios, nor validate each from scrat
   parts it reads); the run's data is the base data with only the swept paths copied
   (:func:`gpi_cosim.config.overrides.with_overrides`). The scenario is equal to
   :func:`~gpi_cosim.load_scenario` of the base data with the run's values set. Once the
-  plan has checked its swept designs in batches, a run's controller is its design's
-  gains on its template's (:meth:`PartMemo.redesigned`), not read and checked again.
+  plan has checked its swept designs in batches, a run is its template's scenario with
+  its design's gains (:meth:`PartMemo.scenario`), not read and checked again.
 - :class:`OnDemand`, a sequence whose items are built when read, and a thread-safe
   feed of them (:meth:`OnDemand.get_nowait`), for the executors' queues.
 
@@ -31,7 +31,7 @@ import math
 import queue
 import threading
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from gpi_cosim.batch.store import canonical_json
@@ -275,10 +275,10 @@ class PartMemo:
         self.by_inputs: dict[str, dict] = {part.name: {} for part in PARTS}
         self.roles: dict = {}  # the built-in plants' roles, read once for the plan
         #: The design factors whose every combination the plan has checked in batches
-        #: (:class:`~gpi_cosim.batch.designs.DesignBatch`), once it has: a run's controller
-        #: is then its design's gains on the controller of its run with these factors at
-        #: level 0 (:func:`~gpi_cosim.config.controller.with_design`), not read again.
+        #: (:class:`~gpi_cosim.batch.designs.DesignBatch`), once it has: a run is then its
+        #: template's scenario with its design (:meth:`scenario`), not read again.
         self.checked_designs: frozenset[int] = frozenset()
+        self.templates: dict[tuple[int, ...], tuple[Scenario, dict]] = {}
 
     def __getstate__(self) -> dict:
         """What rebuilds the memo elsewhere (a worker process): the base scenario and
@@ -307,20 +307,34 @@ class PartMemo:
     def scenario(self, levels: tuple[int, ...]) -> tuple[Scenario, dict]:
         """The validated scenario of a run and its ``{part: key}``.
 
+        Once the plan has checked its swept designs (:attr:`checked_designs`), a run that
+        differs from its template (the run with those factors at level 0) only in them
+        is its template's scenario with its data and its design's controller
+        (:func:`~gpi_cosim.config.controller.with_design`): no other part reads the
+        design (:mod:`gpi_cosim.batch.designs`), and the checks are done.
+
         Raises
         ------
         ScenarioError
             As :func:`~gpi_cosim.load_scenario` of the run's data (naming ``<dict>``).
         """
+        if self.checked_designs:
+            template = tuple(0 if f in self.checked_designs else level
+                             for f, level in enumerate(levels))
+            if template != levels:
+                found = self.templates.get(template)
+                if found is None:
+                    found = _bounded(self.templates)[template] = self.scenario(template)
+                scenario, keys = found
+                data = with_overrides(self.data, self.runs.values(levels).items(),
+                                      self.base.source)
+                return replace(scenario, data=data, controller=with_design(
+                    data, scenario.controller, RUN_LABEL)), keys
         keys: dict[str, tuple] = {}
 
         def cache(part, parts: dict, read_part: Callable[[], Any]) -> Any:
             key = keys[part.name] = tuple(levels[f] for f in self.closure[part.name])
             found = self.by_levels[part.name]
-            if key not in found and part.name == "controller" and self.checked_designs:
-                checked = self.redesigned(levels, data)
-                if checked is not None:
-                    return checked
             if key not in found:
                 inputs = (tuple(levels[f] for f in self.own[part.name]), part.inputs(parts))
                 shared = self.by_inputs[part.name]
@@ -334,20 +348,6 @@ class PartMemo:
         with shared_roles(self.roles):
             scenario = validate_data(data, self.base.name, self.base.folder, RUN_LABEL, cache)
         return scenario, keys
-
-
-    def redesigned(self, levels: tuple[int, ...], data: dict):
-        """The run's controller from the one of its run with the checked design factors at
-        level 0 (read once); None for that run itself, which is read in full."""
-        template = tuple(0 if f in self.checked_designs else level
-                         for f, level in enumerate(levels))
-        if template == levels:
-            return None
-        key = tuple(template[f] for f in self.closure["controller"])
-        spec = self.by_levels["controller"].get(key)
-        if spec is None:  # in a worker, the first of its runs on this template
-            spec = self.scenario(template)[0].controller
-        return with_design(data, spec, RUN_LABEL)
 
 
 def _bounded(memo: dict) -> dict:

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from gpi_cosim.batch.isolation import Child, Died, Message, TimedOut, check_timeout
+from gpi_cosim.batch.isolation import Channel, Child, Died, Message, TimedOut, check_timeout
 from gpi_cosim.errors import GpiCosimError
 
 
@@ -71,3 +71,26 @@ def test_a_hang_times_out_and_kill_ends_it():
 def test_bad_timeouts_are_one_line(value):
     with pytest.raises(GpiCosimError, match="--timeout must be a finite number"):
         check_timeout(value)
+
+
+@pytest.mark.parametrize("sizes", [[3, 5], [1, 20_000, 2], [0, 0, 0], [40_000, 7]])
+def test_frames_that_arrive_together_are_each_read_and_ready(sizes):
+    """Frames sent before the reader reads (its first read then takes them all) come
+    out whole and in order, each ready at once though the pipe is empty by then; then
+    nothing is ready until the writer closes: end of file."""
+    to_reader, from_writer = os.pipe()
+    reader, writer = Channel(to_reader, -1), Channel(-1, from_writer)
+    messages = [os.urandom(size) for size in sizes]
+    try:
+        for message in messages:  # less than a pipe's 64 KiB: none blocks
+            writer.send(message)
+        for message in messages:
+            assert reader.ready(0.0)  # after the first, from the buffer: the pipe is empty
+            assert reader.receive() == message
+        assert not reader.ready(0.0)
+        writer.close_write()
+        assert reader.ready(0.0)  # end of file
+        assert reader.receive() is None
+    finally:
+        reader.close()
+        writer.close()

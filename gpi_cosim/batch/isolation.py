@@ -48,6 +48,8 @@ from gpi_cosim.errors import GpiCosimError
 #: The largest accepted timeout [s] (about 11.6 days).
 MAX_TIMEOUT = 1e6
 _HEADER = struct.Struct(">I")
+#: Bytes a channel asks the pipe for at a time (a pipe holds 64 KiB).
+_READ_SIZE = 1 << 16
 #: Seconds :meth:`Child.receive` waits at a time before it looks again.
 _POLL = 0.25
 _CHILD_CODE = "from gpi_cosim.batch.isolation import child_main; child_main()"
@@ -101,12 +103,17 @@ Outcome = Message | Died | TimedOut
 
 
 class Channel:
-    """Length-prefixed pickle frames over two pipe file descriptors."""
+    """Length-prefixed pickle frames over two pipe file descriptors.
+
+    Reads take what the pipe holds, up to :data:`_READ_SIZE` bytes, into a buffer: one
+    system call per frame, or none for a frame that came with the one before.
+    """
 
     def __init__(self, read_fd: int, write_fd: int):
         self.read_fd = read_fd
         self.write_fd = write_fd
         self._poll: select.poll | None = None  # of read_fd, made on first wait
+        self._buffer = bytearray()
 
     def send(self, message: Any) -> None:
         """Write one message (blocks while the pipe is full)."""
@@ -117,14 +124,21 @@ class Channel:
 
     def receive(self) -> Any:
         """The next message, or None when the other side closed its end."""
-        header = self._read_exactly(_HEADER.size)
-        if header is None:
+        if not self._fill(_HEADER.size):
             return None
-        payload = self._read_exactly(_HEADER.unpack(header)[0])
-        return None if payload is None else pickle.loads(payload)
+        end = _HEADER.size + _HEADER.unpack_from(self._buffer)[0]
+        if not self._fill(end):
+            return None
+        payload = bytes(memoryview(self._buffer)[_HEADER.size:end])
+        del self._buffer[:end]
+        return pickle.loads(payload)
 
     def ready(self, timeout: float | None) -> bool:
         """Whether a message (or end of file) can be read within ``timeout`` [s]."""
+        buffered = self._buffer
+        if len(buffered) >= _HEADER.size and \
+                len(buffered) >= _HEADER.size + _HEADER.unpack_from(buffered)[0]:
+            return True  # a whole frame came with the one before
         fd, poll = self.read_fd, self._poll  # another thread may close the channel
         if fd < 0:
             raise ValueError("the channel is closed")
@@ -133,15 +147,14 @@ class Channel:
             poll.register(fd, select.POLLIN)
         return bool(poll.poll(None if timeout is None else 1000.0 * timeout))
 
-    def _read_exactly(self, size: int) -> bytes | None:
-        chunks, left = [], size
-        while left:
-            chunk = os.read(self.read_fd, left)
+    def _fill(self, size: int) -> bool:
+        """Read until the buffer holds ``size`` bytes; False at end of file."""
+        while len(self._buffer) < size:
+            chunk = os.read(self.read_fd, max(_READ_SIZE, size - len(self._buffer)))
             if not chunk:
-                return None
-            chunks.append(chunk)
-            left -= len(chunk)
-        return b"".join(chunks)
+                return False
+            self._buffer += chunk
+        return True
 
     def close_write(self) -> None:
         """Close the writing end: the other side reads end of file."""

@@ -264,6 +264,40 @@ def test_executors_take_requests_built_one_at_a_time():
         pending.get_nowait()
 
 
+@pytest.mark.parametrize("sweep, design", [
+    ({"grid": {"controller.design.wn": [1.0, 1.5, 2.25], "controller.design.beta": [1.0, 3.0]}},
+     None),
+    ({"grid": {"controller.design.bandwidth": [2.0, 4.0], "plant.parameters.m": [0.5, 0.7]}},
+     {"bandwidth": 3.0}),
+    ({"grid": {"controller.design.wn": [1.0, 2.0], "controller.sample_period": [1e-3, 2e-3]},
+      "random": {"n": 3, "seed": 4, "draws": {"events[0].factor": {"uniform": [0.5, 2.0]}}}},
+     None),
+    ({"zip": {"d": {"controller.design.gains[0]": [5.0, 6.0],
+                    "controller.kind": ["gpi", "observer"]}}}, {"gains": [5.0, 20.0, 30.0]}),
+])
+def test_a_worker_builds_each_run_as_the_plan_does(sweep, design):
+    """A pool's request is a run's index: a worker, from the plan's pickle alone, builds
+    each run's scenario equal to the plan's own, and to a load of the run's data."""
+    import pickle
+
+    from gpi_cosim.batch import run as run_module
+
+    plan = plan_sweep(sweep_scenario(sweep, **({"controller__design": design} if design
+                                               else {})))
+    # the designs' batch checks apply unless a controller's kind is swept with them:
+    # its runs are then built from their template, without reading the controller again
+    assert bool(plan.memo.checked_designs) == ("controller.kind" not in str(sweep))
+    context = run_module.RunContext.of_plan(plan.memo, name="plan", source="<dict>",
+                                            folder=None)
+    requests = list(plan.pending(lambda run_id: True, run_module.RunRequest.planned))
+    assert all(r.scenario is None and len(pickle.dumps(r)) < 300 for r in requests)
+    run_module._PLANS.clear()  # as in a worker: only the context's bytes
+    for index, request in enumerate(requests):
+        built = run_module.run_scenario(context, request)
+        assert built == plan.scenario_of(index)
+        assert built == scenario_for(plan.scenario, plan.runs[index].values)
+
+
 # --- sizes before work (issue 19.3): counts from the axes, flat dry runs, batched designs ---
 
 def huge_grid(rng, exponent: int) -> dict:

@@ -329,8 +329,7 @@ class ResultStore:
             store._load()
             _write_atomic(manifest_path, json.dumps(
                 {**manifest, "complete": False}, indent=2) + "\n")
-            store._journal = open(store.journal_path, "ab", buffering=0)  # no buffer to lose
-            store._journal_size = os.fstat(store._journal.fileno()).st_size
+            store._open_journal()
         except OSError as error:
             store.close()
             raise GpiCosimError(f"cannot write the result store ({error.strerror or error})",
@@ -435,6 +434,10 @@ class ResultStore:
         for name in RESULT_COLUMNS[1:]:
             out[name] = row.get(name)
         return out
+
+    def _open_journal(self) -> None:
+        self._journal = open(self.journal_path, "ab", buffering=0)  # no buffer to lose
+        self._journal_size = os.fstat(self._journal.fileno()).st_size
 
     def append(self, row: dict) -> None:
         """Journal one finished run (written at once, whole or not at all) unless it is

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, BinaryIO
 
 from gpi_cosim.fmi.units import label_unit, output_unit
 from gpi_cosim.models.base import draw_error_panel, input_quantity, output_quantity, response_style
@@ -21,6 +21,53 @@ if TYPE_CHECKING:
 
     from gpi_cosim.config.load import Scenario
     from gpi_cosim.sim.verdict import Verdict
+
+
+#: The size of ``response.png`` [in] (width, height) and its resolution [dots per inch].
+FIGURE_SIZE = (7.5, 8.0)
+FIGURE_DPI = 120
+#: The figure's margins around its three panels [in]: room for the y tick labels and
+#: label (left), the x tick labels and label (bottom), between panels for an axis's
+#: offset text (1e−3), and above the panels per line of the title, at matplotlib's
+#: default font sizes (10 pt, the title 12 pt).
+MARGINS = {"left": 1.0, "right": 0.15, "bottom": 0.5, "top": 0.3, "gap": 0.22,
+           "title_line": 0.22}
+
+
+def panel_margins(size: tuple[float, float], title_lines: int = 1,
+                  panels: int = 3) -> dict[str, float]:
+    """``Figure.subplots_adjust``'s arguments for ``panels`` stacked panels that leave
+    :data:`MARGINS` [in] around them on a figure of ``size`` [in], whatever the data.
+
+    A layout fixed by the figure's size, instead of matplotlib's constrained layout,
+    which measures every text with a draw of its own before the figure's draw.
+
+    Parameters
+    ----------
+    size : tuple of float
+        The figure's (width, height) [in].
+    title_lines : int
+        Lines of the figure's title.
+    panels : int
+        Panels stacked in one column, sharing their x axis.
+
+    Returns
+    -------
+    dict
+        ``left``, ``right``, ``bottom``, ``top`` (fractions of the figure) and
+        ``hspace`` (the gap as a fraction of a panel's height).
+
+    Examples
+    --------
+    >>> {k: round(v, 3) for k, v in panel_margins((7.5, 8.0)).items()}
+    {'left': 0.133, 'right': 0.98, 'bottom': 0.062, 'top': 0.935, 'hspace': 0.101}
+    """
+    width, height = size
+    top = MARGINS["top"] + MARGINS["title_line"] * title_lines
+    panel = (height - top - MARGINS["bottom"] - (panels - 1) * MARGINS["gap"]) / panels
+    return {"left": MARGINS["left"] / width, "right": 1 - MARGINS["right"] / width,
+            "bottom": MARGINS["bottom"] / height, "top": 1 - top / height,
+            "hspace": MARGINS["gap"] / panel}
 
 
 def input_unit(scenario: Scenario) -> str:
@@ -119,7 +166,7 @@ class SimulationResult:
                         encoding="utf-8")
         return path
 
-    def plot(self, path: str | Path | None = None):
+    def plot(self, path: str | Path | BinaryIO | None = None):
         """The paper's panels: angle and reference, the model's middle panel, and torque.
 
         The middle panel is the error θ − θ* [rad], unless the controller's nominal
@@ -132,8 +179,8 @@ class SimulationResult:
 
         Parameters
         ----------
-        path : path-like, optional
-            Where to save the figure as PNG.
+        path : path-like or binary file, optional
+            Where to save the figure as PNG (:data:`FIGURE_SIZE` at :data:`FIGURE_DPI`).
 
         Returns
         -------
@@ -147,8 +194,10 @@ class SimulationResult:
         trace = self.trace
         t = trace["time"]
         style = response_style(self.scenario.controller.model, trace)
-        fig = Figure(figsize=(7.5, 8), layout="constrained")
+        title = self._title()
+        fig = Figure(figsize=FIGURE_SIZE)
         FigureCanvasAgg(fig)  # PNG drawn by Agg, with no backend lookup at savefig
+        fig.subplots_adjust(**panel_margins(FIGURE_SIZE, title.count("\n") + 1))
         axes = fig.subplots(3, 1, sharex=True)
         axes[0].plot(t, trace["output"], label=f"{style.angle} (plant)")
         axes[0].plot(t, trace["reference"], "--", label=f"{style.angle}* (reference)")
@@ -169,12 +218,19 @@ class SimulationResult:
         axes[2].set_xlabel("time t [s]")
         for ax in axes:
             ax.grid(True, alpha=0.3)
-        m = self.metrics
-        status = "" if m["status"] == "ok" else f"{m['status']}, "
-        if m.get("diverged_at") is not None:
-            status += f"at t = {m['diverged_at']:.4g} s, "
-        fig.suptitle(f"{self.scenario.name}: {status}max |e| = {m['max_abs_error']:.2e} "
-                     f"{unit}, final |e| = {m['final_abs_error']:.2e} {unit}")
+        fig.suptitle(title)
         if path is not None:
-            fig.savefig(path, dpi=120)
+            fig.savefig(path, format="png", dpi=FIGURE_DPI)
         return fig
+
+    def _title(self) -> str:
+        """The figure's title: the scenario, the status unless ``ok`` (on a line of its
+        own, so that the title fits the figure's width), and the errors in its unit."""
+        m, unit = self.metrics, loop_output_unit(self.scenario)
+        status = "" if m["status"] == "ok" else m["status"]
+        if m.get("diverged_at") is not None:
+            status += f" at t = {m['diverged_at']:.4g} s"
+        errors = f"max |e| = {m['max_abs_error']:.2e} {unit}, " \
+            f"final |e| = {m['final_abs_error']:.2e} {unit}"
+        return f"{self.scenario.name}: {status}\n{errors}" if status else \
+            f"{self.scenario.name}: {errors}"

@@ -355,7 +355,7 @@ class Child:
         self.kill()
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
     """Ask Linux to SIGKILL this process when its parent dies (best effort)."""
     try:
         import ctypes
@@ -369,7 +369,7 @@ def child_main() -> None:
     """The child's program: ``python -c ... READ_FD WRITE_FD module:function``."""
     import importlib
 
-    _die_with_parent()
+    die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
     read_fd, write_fd, entry = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
     channel = Channel(read_fd, write_fd)

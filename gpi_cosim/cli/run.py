@@ -1,8 +1,11 @@
 """``gpi-cosim run SCENARIO --out DIR``: one closed loop, written as trace, metrics, figure.
 
-``--no-plot`` skips the figure, and so the import of matplotlib.
+``--no-plot`` skips the figure, and so the import of matplotlib; otherwise the figure is
+drawn by a process forked before the loop (:mod:`gpi_cosim.cli.drawing`), which imports
+matplotlib while this one runs the loop.
 
-Imports: errors, folders, cli.help; config (load, overrides) and sim in the handlers.
+Imports: errors, folders, cli.help; cli.drawing, config (load, overrides) and sim in the
+handlers.
 """
 
 from __future__ import annotations
@@ -122,28 +125,32 @@ def run_command(args: argparse.Namespace) -> int:
     int
         0 if the run is ``ok`` (it tracks), 1 if it is ``lost`` or ``diverged``.
     """
-    from gpi_cosim.sim.loop import simulate
-    from gpi_cosim.sim.result import input_unit, loop_output_unit
+    from gpi_cosim.cli.drawing import figure_drawer
 
     out, anchor = output_folder(args.out)
     scenario = scenario_with_overrides(args)
-    result = simulate(scenario)
-    warn(scenario_warnings(scenario))  # after the run: an error stays one line
-    try:
-        with tempfile.TemporaryDirectory(prefix=".gpi-cosim-", dir=anchor) as tmp:
-            staging = Path(tmp)
-            result.trace.to_csv(staging / "trace.csv", index=False)
-            metrics = {k: None if isinstance(v, float) and math.isnan(v) else v
-                       for k, v in result.metrics.items()}  # strict JSON has no NaN
-            (staging / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-            result.write_units(staging)  # units.json: the unit of every column and metric
-            if not args.no_plot:
-                result.plot(staging / "response.png")
-            _publish(staging, out)
-    except OSError as error:  # e.g. the disk filled up after the check
-        raise GpiCosimError(f"--out {args.out}: cannot write the results "
-                            f"({error.strerror or error}); free space or name another "
-                            "folder") from None
+    with figure_drawer(scenario, enabled=not args.no_plot) as draw:  # before the loop
+        from gpi_cosim.sim.loop import simulate
+        from gpi_cosim.sim.result import input_unit, loop_output_unit
+
+        result = simulate(scenario)
+        warn(scenario_warnings(scenario))  # after the run: an error stays one line
+        try:
+            with tempfile.TemporaryDirectory(prefix=".gpi-cosim-", dir=anchor) as tmp:
+                staging = Path(tmp)
+                figure = draw(result, staging / "response.png") if draw else None
+                result.trace.to_csv(staging / "trace.csv", index=False)
+                metrics = {k: None if isinstance(v, float) and math.isnan(v) else v
+                           for k, v in result.metrics.items()}  # strict JSON has no NaN
+                (staging / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+                result.write_units(staging)  # units.json: each column's and metric's unit
+                if figure is not None:
+                    figure()  # drawn meanwhile by the figure process, or here
+                _publish(staging, out)
+        except OSError as error:  # e.g. the disk filled up after the check
+            raise GpiCosimError(f"--out {args.out}: cannot write the results "
+                                f"({error.strerror or error}); free space or name another "
+                                "folder") from None
     print(f"{scenario.name}: {len(result.trace)} rows, h = {scenario.controller.sample_period:g}"
           f" s -> {out}/")
     print(metrics_table(result.metrics, input_unit(result.scenario),

@@ -1,0 +1,198 @@
+"""``response.png``: its fixed layout keeps every text inside the figure, and ``run``'s
+figure process draws the library's figure, bit for bit, or leaves it to this process.
+
+The figure process is forked from this test process, as ``run`` forks it from its own;
+a test that needs it is skipped when this process has other threads (a fork copies only
+the calling thread, and :func:`~gpi_cosim.cli.drawing.figure_drawer` then draws here).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from matplotlib.text import Text
+from paper import paper_data, paper_scenario, write_scenario
+
+from gpi_cosim import load_scenario, simulate
+from gpi_cosim.cli import drawing
+from gpi_cosim.cli.drawing import FigureProcess, can_fork, figure_drawer
+from gpi_cosim.sim.result import FIGURE_DPI, FIGURE_SIZE, SimulationResult
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "scenarios"
+#: The shipped runs whose figures differ: the generic panels, a model's own middle panel,
+#: a nominal input, a system of two FMUs.
+SHIPPED = ["paper_single_link", "paper_inertia_wheel", "dc_motor_link", "flexible_joint",
+           "motor_arm"]
+
+
+def shipped(name: str, stop_time: float = 1.3):
+    scenario = load_scenario(SCENARIOS / f"{name}.toml")
+    return load_scenario(dict(scenario.data, simulation={**scenario.data["simulation"],
+                                                         "stop_time": stop_time}),
+                         name=scenario.name, folder=scenario.folder)
+
+
+def diverged():
+    """The paper's single link at h = 0.1 s: it diverges, and its title has two lines."""
+    return paper_scenario("single_link", controller__sample_period=0.1)
+
+
+def drawn_texts(figure) -> list[Text]:
+    """The texts Agg drew at :data:`FIGURE_DPI`: visible, not empty, and for a tick
+    label, of a tick inside the axis's view (matplotlib draws no other)."""
+    figure.set_dpi(FIGURE_DPI)
+    figure.canvas.draw()
+    texts = []
+    for ax in figure.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            low, high = sorted(axis.get_view_interval())
+            for tick in axis.get_major_ticks():
+                if not low <= tick.get_loc() <= high:
+                    tick.label1.set_visible(False)
+    for text in figure.findobj(Text):
+        if text.get_visible() and text.get_text().strip():
+            texts.append(text)
+    return texts
+
+
+@pytest.mark.parametrize("name", [*SHIPPED, "diverged"])
+def test_every_text_of_the_figure_lies_inside_it_and_the_panels_apart(name):
+    result = simulate(diverged() if name == "diverged" else shipped(name))
+    figure = result.plot()
+    assert tuple(figure.get_size_inches()) == FIGURE_SIZE
+    texts = drawn_texts(figure)
+    renderer = figure.canvas.get_renderer()
+    width, height = figure.bbox.width, figure.bbox.height  # [px] at FIGURE_DPI
+    labels = {text.get_text() for text in texts}
+    assert {ax.get_ylabel() for ax in figure.axes} <= labels and "time t [s]" in labels
+    for text in texts:
+        box = text.get_window_extent(renderer)
+        assert box.x0 >= 0 and box.y0 >= 0 and box.x1 <= width and box.y1 <= height, \
+            (text.get_text(), box.bounds)
+    top, middle, bottom = (ax.get_window_extent(renderer) for ax in figure.axes)
+    assert top.y0 > middle.y1 and middle.y0 > bottom.y1  # stacked, none over another
+    title = figure.get_suptitle()
+    title_box = figure._suptitle.get_window_extent(renderer)
+    assert title_box.y0 > top.y1  # above the panels, not over them
+    if name == "diverged":
+        assert result.metrics["status"] == "diverged"
+        assert title.splitlines()[0].endswith(f"diverged at t = "
+                                              f"{result.metrics['diverged_at']:.4g} s")
+        assert "max |e| = " in title.splitlines()[1]  # the errors on a line of their own
+
+
+def needs_fork() -> None:
+    if not can_fork():
+        pytest.skip("this process has other threads: no figure process is forked")
+
+
+@pytest.mark.parametrize("name", ["paper_single_link", "paper_inertia_wheel", "dc_motor_link",
+                                  "diverged"])
+def test_the_figure_process_draws_the_library_figure_bit_for_bit(name, tmp_path):
+    needs_fork()
+    scenario = diverged() if name == "diverged" else shipped(name)
+    result = simulate(scenario)
+    process = FigureProcess(scenario)
+    pid = process.pid
+    process.send(result)
+    png = process.done()
+    result.plot(tmp_path / "here.png")
+    assert png == (tmp_path / "here.png").read_bytes()
+    with pytest.raises(ChildProcessError):  # it ended and was reaped
+        os.waitpid(pid, os.WNOHANG)
+
+
+def test_run_writes_the_library_figure(tmp_path):
+    """``gpi-cosim run`` in a process of its own (so with its figure process): the figure
+    is the one :meth:`SimulationResult.plot` saves."""
+    scenario = paper_data("single_link", simulation__stop_time=1.3)
+    result = simulate(load_scenario(scenario))
+    result.plot(tmp_path / "here.png")
+    path = write_scenario(tmp_path, scenario)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT),
+                                                       os.environ.get("PYTHONPATH", "")]))
+    process = subprocess.run([sys.executable, "-m", "gpi_cosim.cli", "run", str(path),
+                              "--out", str(tmp_path / "out")], env=env, cwd=ROOT,
+                             capture_output=True, text=True, timeout=300)
+    assert process.returncode == 0, process.stderr
+    assert process.stderr == ""
+    assert (tmp_path / "out" / "response.png").read_bytes() == \
+        (tmp_path / "here.png").read_bytes()
+
+
+class _Killed(FigureProcess):
+    """A figure process killed as soon as it is forked (as the OOM killer might)."""
+
+    def __init__(self, scenario):
+        super().__init__(scenario)
+        os.kill(self.pid, signal.SIGKILL)
+
+
+def test_a_figure_process_that_died_leaves_the_figure_to_this_process(tmp_path,
+                                                                      monkeypatch):
+    needs_fork()
+    scenario = shipped("paper_single_link")
+    result = simulate(scenario)
+    monkeypatch.setattr(drawing, "FigureProcess", _Killed)
+    with figure_drawer(scenario) as draw:
+        draw(result, tmp_path / "response.png")()
+    result.plot(tmp_path / "here.png")
+    assert (tmp_path / "response.png").read_bytes() == (tmp_path / "here.png").read_bytes()
+
+
+@pytest.mark.parametrize("fork", [True, False])
+def test_an_error_in_the_figure_is_raised_here_as_without_the_figure_process(fork, tmp_path,
+                                                                            monkeypatch):
+    """A trace without its ``control`` column: the figure process cannot draw it, and the
+    error is the one ``plot`` raises in this process, with no file left."""
+    if fork:
+        needs_fork()
+    else:  # as on a system without fork
+        monkeypatch.setattr(drawing, "can_fork", lambda: False)
+    scenario = shipped("paper_single_link")
+    good = simulate(scenario)
+    bad = SimulationResult(good.trace.drop(columns="control"), good.metrics, scenario,
+                           good.verdict)
+    with pytest.raises(KeyError, match="control") as direct:
+        bad.plot()
+    with figure_drawer(scenario) as draw:
+        finish = draw(bad, tmp_path / "response.png")
+        with pytest.raises(type(direct.value), match="control"):
+            finish()
+    assert not (tmp_path / "response.png").exists()
+
+
+def test_the_figure_process_ends_with_the_block_however_it_ends(monkeypatch):
+    needs_fork()
+    forked = []
+
+    class Recorded(FigureProcess):
+        def __init__(self, scenario):
+            super().__init__(scenario)
+            forked.append(self.pid)
+
+    monkeypatch.setattr(drawing, "FigureProcess", Recorded)
+    with pytest.raises(RuntimeError), figure_drawer(shipped("paper_single_link")):
+        raise RuntimeError("the loop failed")  # before any run was sent
+    with pytest.raises(ProcessLookupError):
+        os.kill(forked[0], 0)  # killed and reaped: no process, not even a zombie
+    with figure_drawer(None, enabled=False) as draw:
+        assert draw is None  # --no-plot: nothing forked
+    assert len(forked) == 1
+
+
+def test_no_figure_process_without_fork_or_with_threads(monkeypatch):
+    """Where a fork is not safe, the figure is drawn in this process."""
+    monkeypatch.setattr(sys, "platform", "darwin")
+    assert not can_fork()
+    monkeypatch.setattr(sys, "platform", "linux")
+    monkeypatch.setattr(drawing.threading, "active_count", lambda: 2)
+    assert not can_fork()
+    monkeypatch.setattr(drawing.threading, "active_count", lambda: 1)
+    assert can_fork()

@@ -11,6 +11,8 @@ handlers.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import gc
 import json
 import math
 import shutil
@@ -116,6 +118,30 @@ def _publish(staging: Path, out: Path) -> None:
         shutil.move(str(item), out / item.name)
 
 
+@contextlib.contextmanager
+def _loop_imported():
+    """Yield :func:`~gpi_cosim.sim.loop.simulate`, imported with the collector off and
+    then frozen (:func:`gc.freeze`) for the block.
+
+    The objects of the modules the loop imports (pandas, FMPy) live as long as the
+    process; collections during the import, and after it, would traverse them again and
+    again (0.07 s of the paper's run). :func:`gc.unfreeze` when the block ends gives a
+    caller's process (``main(argv)`` in a test) its collector back as it was.
+    """
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        from gpi_cosim.sim.loop import simulate
+    finally:
+        gc.freeze()
+        if enabled:
+            gc.enable()
+    try:
+        yield simulate
+    finally:
+        gc.unfreeze()
+
+
 def run_command(args: argparse.Namespace) -> int:
     """Run one scenario and write trace.csv, metrics.json, units.json and, unless
     ``--no-plot``, response.png.
@@ -129,8 +155,8 @@ def run_command(args: argparse.Namespace) -> int:
 
     out, anchor = output_folder(args.out)
     scenario = scenario_with_overrides(args)
-    with figure_drawer(scenario, enabled=not args.no_plot) as draw:  # before the loop
-        from gpi_cosim.sim.loop import simulate
+    with figure_drawer(scenario, enabled=not args.no_plot) as draw, \
+            _loop_imported() as simulate:  # the figure process is forked before the loop
         from gpi_cosim.sim.result import input_unit, loop_output_unit
 
         result = simulate(scenario)

@@ -10,11 +10,17 @@ The baselines, measured in the same run:
 - the imports that ``run`` cannot avoid: ``import pandas, fmpy`` (the trace is a
   DataFrame; the plant an FMPy FMU), and with ``matplotlib.figure`` for the figure;
 - the bare loop: ``gpi_cosim.simulate(scenario)`` in this process, best of the repeats,
-  after a first run; beside it the figure alone, ``result.plot(png)`` (Agg, savefig).
+  after a first run; beside it the figure alone, ``result.plot(png)`` (Agg, savefig);
+- ``run`` with its figure drawn in its own process after the loop, as on a system
+  without ``fork`` (:func:`gpi_cosim.cli.drawing.can_fork` false), against ``run``,
+  whose figure process imports matplotlib while the loop's libraries are imported.
 
 Ratios: ``--help`` ÷ start-up, ``run`` ÷ the bare loop, and the CPU time of ``run``
-minus that of the imports it cannot avoid (what gpi-cosim itself adds). The goals of
-issue 23 are ``run`` under 1.0 s and ``--help`` under 0.3 s of wall time.
+minus that of the imports it cannot avoid (what gpi-cosim itself adds); what the figure
+adds to ``run --no-plot``, with and without the figure process. The goals of issue 23
+are ``run`` under 1.0 s and ``--help`` under 0.3 s of wall time. The figure process
+needs a second core: on a machine whose other jobs keep both busy, wall times approach
+the in-process ones, and CPU times are the fairer comparison.
 
 Usage: python bench/cli_startup.py [--repeats N] [--scenario TOML]
 """
@@ -33,6 +39,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 #: Issue 23's goals [s of wall time].
 GOALS = {"run": 1.0, "--help": 0.3}
+#: ``run`` with the figure drawn in its own process: no figure process is forked.
+IN_PROCESS = ("import sys\nimport gpi_cosim.cli.drawing as drawing\n"
+              "drawing.can_fork = lambda: False\nfrom gpi_cosim.cli import main\n"
+              "sys.exit(main(sys.argv[1:]))\n")
 
 
 def timed(argv: list[str], env: dict, repeats: int, **kwargs) -> tuple[float, float]:
@@ -110,6 +120,8 @@ def main() -> None:
             "completion (sweep --)": completion(env, args.repeats),
             "gpi-cosim run --no-plot": timed([*run, "--no-plot"], env, args.repeats),
             "gpi-cosim run": timed(run, env, args.repeats),
+            "  figure in-process": timed([python, "-c", IN_PROCESS, *run[3:]], env,
+                                         args.repeats),
         }
         loop, figure_alone = in_process(args.scenario, Path(tmp), args.repeats)
 
@@ -129,10 +141,13 @@ def main() -> None:
         print(f"{name.removeprefix('gpi-cosim ')} ÷ bare loop: {wall / loop:.1f}; beyond the "
               f"imports it cannot avoid: {cpu - rows[floor][1]:.3f} s cpu "
               f"(goal {GOALS['run']} s of wall: {'met' if wall < GOALS['run'] else 'not met'})")
-    figure = [a - b for a, b in zip(rows["gpi-cosim run"], rows["gpi-cosim run --no-plot"],
-                                    strict=True)]
-    print(f"the figure in run (import matplotlib, first draw, savefig): {figure[0]:.3f} s "
-          f"wall, {figure[1]:.3f} s cpu; drawn again in one process: {figure_alone:.3f} s")
+    bare = rows["gpi-cosim run --no-plot"]
+    for name, how in (("gpi-cosim run", "by the figure process"),
+                      ("  figure in-process", "in run's own process")):
+        wall, cpu = (a - b for a, b in zip(rows[name], bare, strict=True))
+        print(f"the figure (import matplotlib, first draw, savefig) {how} adds {wall:.3f} s "
+              f"wall, {cpu:.3f} s cpu to run --no-plot")
+    print(f"the figure drawn again in one process: {figure_alone:.3f} s wall")
 
 if __name__ == "__main__":
     main()

@@ -146,6 +146,23 @@ def test_a_figure_process_that_died_leaves_the_figure_to_this_process(tmp_path,
     assert (tmp_path / "response.png").read_bytes() == (tmp_path / "here.png").read_bytes()
 
 
+def test_a_failed_fork_leaves_the_figure_to_this_process(tmp_path, monkeypatch):
+    needs_fork()
+    scenario = shipped("paper_single_link")
+    result = simulate(scenario)
+    open_before = len(os.listdir("/proc/self/fd"))
+
+    def no_process():
+        raise BlockingIOError(11, "Resource temporarily unavailable")
+
+    monkeypatch.setattr(drawing.os, "fork", no_process)
+    with figure_drawer(scenario) as draw:
+        draw(result, tmp_path / "response.png")()
+    assert len(os.listdir("/proc/self/fd")) == open_before  # its pipes closed
+    result.plot(tmp_path / "here.png")
+    assert (tmp_path / "response.png").read_bytes() == (tmp_path / "here.png").read_bytes()
+
+
 @pytest.mark.parametrize("fork", [True, False])
 def test_an_error_in_the_figure_is_raised_here_as_without_the_figure_process(fork, tmp_path,
                                                                             monkeypatch):

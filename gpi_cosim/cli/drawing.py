@@ -10,11 +10,16 @@ process writes.
 
 Nothing is lost and no error changes: if the figure process cannot be used (no
 ``fork``: not Linux; a thread of this process could hold a lock the copy needs; the
-figure process died, timed out or raised), :func:`figure_drawer`'s ``draw`` draws in this
-process, exactly as without a figure process, and so raises what that raises. The
-figure process talks over a :class:`~gpi_cosim.batch.isolation.Channel`, ignores Ctrl-C
-(this process handles it), dies with this process, never writes to stdout, and ends by
-``os._exit``: it runs none of this process's clean-up, which stays this process's.
+fork failed; the figure process died, timed out or raised), :func:`figure_drawer`'s
+``finish`` draws in this process, exactly as without a figure process, and so raises
+what that raises. The figure process talks over a
+:class:`~gpi_cosim.batch.isolation.Channel`, ignores Ctrl-C (this process handles it),
+dies with this process, writes no file and nothing to stdout, and ends by ``os._exit``:
+it runs none of this process's clean-up, which stays this process's.
+
+The trace reaches ``plot`` there as a mapping of column names to arrays, not a
+DataFrame: a plug-in model's ``middle_panel`` that needs DataFrame methods fails in the
+figure process, and its figure is then drawn here.
 
 Imports: batch.isolation (its Channel and die_with_parent), sim.result.
 """
@@ -64,10 +69,16 @@ class FigureProcess:
         from_child, to_parent = os.pipe()
         for stream in (sys.stdout, sys.stderr):  # nothing buffered is written twice
             stream.flush()
-        with warnings.catch_warnings():  # Python 3.12+ counts native threads too: the
-            # BLAS pool numpy starts, which is idle and handles a fork (pthread_atfork)
-            warnings.filterwarnings("ignore", ".*multi-threaded.*fork", DeprecationWarning)
-            self.pid = os.fork()
+        try:
+            with warnings.catch_warnings():  # Python 3.12+ counts native threads too: the
+                # BLAS pool numpy starts, which is idle and handles a fork (pthread_atfork)
+                warnings.filterwarnings("ignore", ".*multi-threaded.*fork",
+                                        DeprecationWarning)
+                self.pid = os.fork()
+        except OSError:  # no process to spare (EAGAIN, ENOMEM): the caller draws
+            for fd in (from_parent, to_child, from_child, to_parent):
+                os.close(fd)
+            raise
         if self.pid == 0:
             try:
                 os.close(to_child)
@@ -162,7 +173,10 @@ def figure_drawer(scenario, enabled: bool = True) -> Iterator[Draw | None]:
     if not enabled:
         yield None
         return
-    process = FigureProcess(scenario) if can_fork() else None
+    try:
+        process = FigureProcess(scenario) if can_fork() else None
+    except OSError:  # the fork failed: this process draws
+        process = None
 
     def draw(result: SimulationResult, path: Path) -> Callable[[], None]:
         if process is not None:

@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 from matplotlib.text import Text
@@ -213,3 +214,24 @@ def test_no_figure_process_without_fork_or_with_threads(monkeypatch):
     assert not can_fork()
     monkeypatch.setattr(drawing.threading, "active_count", lambda: 1)
     assert can_fork()
+
+
+class _OwnFigure:
+    """A plug-in model with a figure hook of its own, which may read the trace as a
+    DataFrame."""
+
+    def response_style(self, trace):
+        return None
+
+
+def test_a_model_with_its_own_figure_hook_is_drawn_in_this_process(monkeypatch):
+    assert drawing.drawn_by_the_package(shipped("paper_inertia_wheel"))  # a built-in hook
+    assert drawing.drawn_by_the_package(shipped("paper_single_link"))  # no hook
+    plugin = SimpleNamespace(controller=SimpleNamespace(model=_OwnFigure()))
+    assert not drawing.drawn_by_the_package(plugin)
+    forked = []
+    monkeypatch.setattr(drawing, "can_fork", lambda: True)
+    monkeypatch.setattr(drawing, "FigureProcess", forked.append)
+    with figure_drawer(plugin) as draw:
+        assert draw is not None and forked == []
+

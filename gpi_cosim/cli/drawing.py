@@ -18,8 +18,9 @@ dies with this process, writes no file and nothing to stdout, and ends by ``os._
 it runs none of this process's clean-up, which stays this process's.
 
 The trace reaches ``plot`` there as a mapping of column names to arrays, not a
-DataFrame: a plug-in model's ``middle_panel`` that needs DataFrame methods fails in the
-figure process, and its figure is then drawn here.
+DataFrame, which the built-in models' figure hooks read as such; a run whose model has
+a hook of its own (a plug-in's ``response_style``) is drawn here
+(:func:`drawn_by_the_package`).
 
 Imports: batch.isolation (its Channel and die_with_parent), sim.result.
 """
@@ -47,6 +48,18 @@ ANSWER_TIMEOUT = 120.0
 
 #: ``draw(result, path) -> finish`` (:func:`figure_drawer`).
 Draw = Callable[[SimulationResult, Path], Callable[[], None]]
+
+
+def drawn_by_the_package(scenario) -> bool:
+    """Whether the scenario's figure is drawn by gpi-cosim's own code alone: its model's
+    ``response_style`` hook, if it has one, is a built-in model's.
+
+    The figure process hands ``plot`` the trace as a mapping of columns; a plug-in
+    model's hook may read it as a DataFrame (``len``, ``.iloc``), so its figure is drawn
+    in this process, as it always was.
+    """
+    hook = getattr(type(scenario.controller.model), "response_style", None)
+    return hook is None or getattr(hook, "__module__", "").startswith("gpi_cosim.")
 
 
 def can_fork() -> bool:
@@ -156,7 +169,8 @@ def figure_drawer(scenario, enabled: bool = True) -> Iterator[Draw | None]:
     ``result``'s figure is saved as ``path`` [PNG]; None if not ``enabled``
     (``--no-plot``).
 
-    Entered before the loop runs: where a fork is safe (:func:`can_fork`), a
+    Entered before the loop runs: where a fork is safe (:func:`can_fork`) and the figure
+    is the package's own (:func:`drawn_by_the_package`), a
     :class:`FigureProcess` imports matplotlib meanwhile, and draws between ``draw`` and
     ``finish`` while the caller writes its other files; otherwise, or if it fails,
     ``finish`` calls :meth:`~gpi_cosim.sim.result.SimulationResult.plot` in this process
@@ -174,7 +188,8 @@ def figure_drawer(scenario, enabled: bool = True) -> Iterator[Draw | None]:
         yield None
         return
     try:
-        process = FigureProcess(scenario) if can_fork() else None
+        forked = can_fork() and drawn_by_the_package(scenario)
+        process = FigureProcess(scenario) if forked else None
     except OSError:  # the fork failed: this process draws
         process = None
 

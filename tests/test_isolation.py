@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from gpi_cosim.batch.isolation import Child, Died, Message, TimedOut, check_timeout
+from gpi_cosim.batch.isolation import Channel, Child, Died, Message, TimedOut, check_timeout
 from gpi_cosim.errors import GpiCosimError
 
 
@@ -71,3 +71,31 @@ def test_a_hang_times_out_and_kill_ends_it():
 def test_bad_timeouts_are_one_line(value):
     with pytest.raises(GpiCosimError, match="--timeout must be a finite number"):
         check_timeout(value)
+
+
+def test_a_send_with_a_timeout_ends_when_nothing_reads_and_arrives_whole_when_read():
+    """A message larger than the pipe: unread, the send gives up after its timeout;
+    read meanwhile, it arrives whole, and the pipe is left blocking as it was."""
+    import threading
+
+    message = b"x" * 500_000
+    read_fd, write_fd = os.pipe()
+    try:
+        with pytest.raises(TimeoutError):
+            Channel(-1, write_fd).send(message, timeout=0.2)
+        assert os.get_blocking(write_fd)
+    finally:
+        os.close(read_fd)
+        os.close(write_fd)
+    read_fd, write_fd = os.pipe()
+    received = []
+    reader = threading.Thread(target=lambda: received.append(Channel(read_fd, -1).receive()))
+    reader.start()
+    try:
+        Channel(-1, write_fd).send(message, timeout=60)
+        reader.join(60)
+        assert received == [message]
+    finally:
+        os.close(read_fd)
+        os.close(write_fd)
+

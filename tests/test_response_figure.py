@@ -147,6 +147,38 @@ def test_a_figure_process_that_died_leaves_the_figure_to_this_process(tmp_path,
     assert (tmp_path / "response.png").read_bytes() == (tmp_path / "here.png").read_bytes()
 
 
+class _Stopped(FigureProcess):
+    """A figure process that hangs (stopped) before it reads anything."""
+
+    def __init__(self, scenario):
+        super().__init__(scenario)
+        os.kill(self.pid, signal.SIGSTOP)
+
+
+def test_a_hung_figure_process_is_killed_and_the_figure_drawn_here(tmp_path, monkeypatch):
+    """The run (more than a pipe holds) is never read: sending it times out, as waiting
+    for an answer would, and the process is killed."""
+    needs_fork()
+    scenario = shipped("paper_single_link")
+    result = simulate(scenario)
+    assert result.trace.to_numpy().nbytes > 65536  # more than a Linux pipe's buffer
+    forked = []
+
+    class Recorded(_Stopped):
+        def __init__(self, scenario):
+            super().__init__(scenario)
+            forked.append(self.pid)
+
+    monkeypatch.setattr(drawing, "FigureProcess", Recorded)
+    monkeypatch.setattr(drawing, "ANSWER_TIMEOUT", 0.5)
+    with figure_drawer(scenario) as draw:
+        draw(result, tmp_path / "response.png")()
+    result.plot(tmp_path / "here.png")
+    assert (tmp_path / "response.png").read_bytes() == (tmp_path / "here.png").read_bytes()
+    with pytest.raises(ProcessLookupError):
+        os.kill(forked[0], 0)
+
+
 def test_a_failed_fork_leaves_the_figure_to_this_process(tmp_path, monkeypatch):
     needs_fork()
     scenario = shipped("paper_single_link")

@@ -107,12 +107,29 @@ class Channel:
         self.read_fd = read_fd
         self.write_fd = write_fd
 
-    def send(self, message: Any) -> None:
-        """Write one message (blocks while the pipe is full)."""
+    def send(self, message: Any, timeout: float | None = None) -> None:
+        """Write one message: it blocks while the pipe is full, for at most ``timeout``
+        [s] in all if given (then :class:`TimeoutError`, with part of it written)."""
         payload = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
         data = memoryview(_HEADER.pack(len(payload)) + payload)
-        while data:
-            data = data[os.write(self.write_fd, data):]
+        if timeout is None:
+            while data:
+                data = data[os.write(self.write_fd, data):]
+            return
+        deadline = time.monotonic() + timeout
+        os.set_blocking(self.write_fd, False)  # a blocking write waits for all of it
+        try:
+            with selectors.DefaultSelector() as selector:
+                selector.register(self.write_fd, selectors.EVENT_WRITE)
+                while data:
+                    if not selector.select(max(0.0, deadline - time.monotonic())):
+                        raise TimeoutError(f"the other side read nothing for {timeout:g} s")
+                    try:
+                        data = data[os.write(self.write_fd, data):]
+                    except BlockingIOError:  # writable by select, yet full: wait again
+                        continue
+        finally:
+            os.set_blocking(self.write_fd, True)
 
     def receive(self) -> Any:
         """The next message, or None when the other side closed its end."""

@@ -41,9 +41,9 @@ from pathlib import Path
 from gpi_cosim.batch.isolation import Channel, die_with_parent
 from gpi_cosim.sim.result import SimulationResult
 
-#: Seconds this process waits for the figure process's answer before it kills it and
-#: draws itself [s]: a first figure takes under a second; matplotlib's font cache, built
-#: once per user, can take tens of seconds.
+#: Seconds this process waits for the figure process to read the run, and then for its
+#: answer, before it kills it and draws itself [s]: a first figure takes under a second;
+#: matplotlib's font cache, built once per user, can take tens of seconds.
 ANSWER_TIMEOUT = 120.0
 
 #: ``draw(result, path) -> finish`` (:func:`figure_drawer`).
@@ -108,9 +108,9 @@ class FigureProcess:
         draws meanwhile (:meth:`done` returns the figure)."""
         columns = {name: result.trace[name].to_numpy() for name in result.trace.columns}
         try:
-            self.channel.send((columns, result.metrics, result.verdict))
+            self.channel.send((columns, result.metrics, result.verdict), ANSWER_TIMEOUT)
             self.channel.close_write()
-        except OSError:  # it died before it read everything: a broken pipe
+        except OSError:  # it died (a broken pipe) or hangs (TimeoutError) before reading
             self.close()
 
     def done(self) -> bytes | None:

@@ -94,3 +94,31 @@ def test_frames_that_arrive_together_are_each_read_and_ready(sizes):
     finally:
         reader.close()
         writer.close()
+
+
+def test_a_send_with_a_timeout_ends_when_nothing_reads_and_arrives_whole_when_read():
+    """A message larger than the pipe: unread, the send gives up after its timeout;
+    read meanwhile, it arrives whole, and the pipe is left blocking as it was."""
+    import threading
+
+    message = b"x" * 500_000
+    read_fd, write_fd = os.pipe()
+    try:
+        with pytest.raises(TimeoutError):
+            Channel(-1, write_fd).send(message, timeout=0.2)
+        assert os.get_blocking(write_fd)
+    finally:
+        os.close(read_fd)
+        os.close(write_fd)
+    read_fd, write_fd = os.pipe()
+    received = []
+    reader = threading.Thread(target=lambda: received.append(Channel(read_fd, -1).receive()))
+    reader.start()
+    try:
+        Channel(-1, write_fd).send(message, timeout=60)
+        reader.join(60)
+        assert received == [message]
+    finally:
+        os.close(read_fd)
+        os.close(write_fd)
+

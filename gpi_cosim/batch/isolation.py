@@ -115,12 +115,29 @@ class Channel:
         self._poll: select.poll | None = None  # of read_fd, made on first wait
         self._buffer = bytearray()
 
-    def send(self, message: Any) -> None:
-        """Write one message (blocks while the pipe is full)."""
+    def send(self, message: Any, timeout: float | None = None) -> None:
+        """Write one message: it blocks while the pipe is full, for at most ``timeout``
+        [s] in all if given (then :class:`TimeoutError`, with part of it written)."""
         payload = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
         data = memoryview(_HEADER.pack(len(payload)) + payload)
-        while data:
-            data = data[os.write(self.write_fd, data):]
+        if timeout is None:
+            while data:
+                data = data[os.write(self.write_fd, data):]
+            return
+        deadline = time.monotonic() + timeout
+        os.set_blocking(self.write_fd, False)  # a blocking write waits for all of it
+        try:
+            poll = select.poll()
+            poll.register(self.write_fd, select.POLLOUT)
+            while data:
+                if not poll.poll(1000.0 * max(0.0, deadline - time.monotonic())):
+                    raise TimeoutError(f"the other side read nothing for {timeout:g} s")
+                try:
+                    data = data[os.write(self.write_fd, data):]
+                except BlockingIOError:  # writable by poll, yet full: wait again
+                    continue
+        finally:
+            os.set_blocking(self.write_fd, True)
 
     def receive(self) -> Any:
         """The next message, or None when the other side closed its end."""
@@ -374,7 +391,7 @@ class Child:
         self.kill()
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
     """Ask Linux to SIGKILL this process when its parent dies (best effort)."""
     try:
         import ctypes
@@ -388,7 +405,7 @@ def child_main() -> None:
     """The child's program: ``python -c ... READ_FD WRITE_FD module:function``."""
     import importlib
 
-    _die_with_parent()
+    die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
     read_fd, write_fd, entry = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
     channel = Channel(read_fd, write_fd)

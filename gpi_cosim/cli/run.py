@@ -1,13 +1,18 @@
 """``gpi-cosim run SCENARIO --out DIR``: one closed loop, written as trace, metrics, figure.
 
-``--no-plot`` skips the figure, and so the import of matplotlib.
+``--no-plot`` skips the figure, and so the import of matplotlib; otherwise the figure is
+drawn by a process forked before the loop (:mod:`gpi_cosim.cli.drawing`), which imports
+matplotlib while this one runs the loop.
 
-Imports: errors, folders, cli.help; config (load, overrides) and sim in the handlers.
+Imports: errors, folders, cli.help; cli.drawing, config (load, overrides) and sim in the
+handlers.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import gc
 import json
 import math
 import shutil
@@ -113,6 +118,30 @@ def _publish(staging: Path, out: Path) -> None:
         shutil.move(str(item), out / item.name)
 
 
+@contextlib.contextmanager
+def _loop_imported():
+    """Yield :func:`~gpi_cosim.sim.loop.simulate`, imported with the collector off and
+    then frozen (:func:`gc.freeze`) for the block.
+
+    The objects of the modules the loop imports (pandas, FMPy) live as long as the
+    process; collections during the import, and after it, would traverse them again and
+    again (0.07 s of the paper's run). :func:`gc.unfreeze` when the block ends gives a
+    caller's process (``main(argv)`` in a test) its collector back as it was.
+    """
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        from gpi_cosim.sim.loop import simulate
+    finally:
+        gc.freeze()
+        if enabled:
+            gc.enable()
+    try:
+        yield simulate
+    finally:
+        gc.unfreeze()
+
+
 def run_command(args: argparse.Namespace) -> int:
     """Run one scenario and write trace.csv, metrics.json, units.json and, unless
     ``--no-plot``, response.png.
@@ -122,28 +151,32 @@ def run_command(args: argparse.Namespace) -> int:
     int
         0 if the run is ``ok`` (it tracks), 1 if it is ``lost`` or ``diverged``.
     """
-    from gpi_cosim.sim.loop import simulate
-    from gpi_cosim.sim.result import input_unit, loop_output_unit
+    from gpi_cosim.cli.drawing import figure_drawer
 
     out, anchor = output_folder(args.out)
     scenario = scenario_with_overrides(args)
-    result = simulate(scenario)
-    warn(scenario_warnings(scenario))  # after the run: an error stays one line
-    try:
-        with tempfile.TemporaryDirectory(prefix=".gpi-cosim-", dir=anchor) as tmp:
-            staging = Path(tmp)
-            result.trace.to_csv(staging / "trace.csv", index=False)
-            metrics = {k: None if isinstance(v, float) and math.isnan(v) else v
-                       for k, v in result.metrics.items()}  # strict JSON has no NaN
-            (staging / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-            result.write_units(staging)  # units.json: the unit of every column and metric
-            if not args.no_plot:
-                result.plot(staging / "response.png")
-            _publish(staging, out)
-    except OSError as error:  # e.g. the disk filled up after the check
-        raise GpiCosimError(f"--out {args.out}: cannot write the results "
-                            f"({error.strerror or error}); free space or name another "
-                            "folder") from None
+    with figure_drawer(scenario, enabled=not args.no_plot) as draw, \
+            _loop_imported() as simulate:  # the figure process is forked before the loop
+        from gpi_cosim.sim.result import input_unit, loop_output_unit
+
+        result = simulate(scenario)
+        warn(scenario_warnings(scenario))  # after the run: an error stays one line
+        try:
+            with tempfile.TemporaryDirectory(prefix=".gpi-cosim-", dir=anchor) as tmp:
+                staging = Path(tmp)
+                figure = draw(result, staging / "response.png") if draw else None
+                result.trace.to_csv(staging / "trace.csv", index=False)
+                metrics = {k: None if isinstance(v, float) and math.isnan(v) else v
+                           for k, v in result.metrics.items()}  # strict JSON has no NaN
+                (staging / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+                result.write_units(staging)  # units.json: each column's and metric's unit
+                if figure is not None:
+                    figure()  # drawn meanwhile by the figure process, or here
+                _publish(staging, out)
+        except OSError as error:  # e.g. the disk filled up after the check
+            raise GpiCosimError(f"--out {args.out}: cannot write the results "
+                                f"({error.strerror or error}); free space or name another "
+                                "folder") from None
     print(f"{scenario.name}: {len(result.trace)} rows, h = {scenario.controller.sample_period:g}"
           f" s -> {out}/")
     print(metrics_table(result.metrics, input_unit(result.scenario),

@@ -93,15 +93,30 @@ def test_every_text_of_the_figure_lies_inside_it_and_the_panels_apart(name):
         assert "max |e| = " in title.splitlines()[1]  # the errors on a line of their own
 
 
-def needs_fork() -> None:
-    if not can_fork():
-        pytest.skip("this process has other threads: no figure process is forked")
+#: Set in the pytest process that :func:`forks_here` starts.
+_FRESH = "GPI_COSIM_TEST_FRESH_PROCESS"
+
+
+def forks_here(request) -> bool:
+    """Whether this test runs here: this process may fork (it has no thread but its
+    own). Otherwise (a pytest-xdist worker has its channel's thread) the test has just
+    run in a fresh pytest process of one thread, and passed there: False."""
+    if can_fork():
+        return True
+    assert not os.environ.get(_FRESH), "the fresh pytest process has other threads"
+    done = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-p",
+                           "no:cacheprovider", request.node.nodeid], cwd=ROOT,
+                          env={**os.environ, _FRESH: "1"}, capture_output=True, text=True,
+                          timeout=600)
+    assert done.returncode == 0 and "1 passed" in done.stdout, (done.stdout + done.stderr)[-4000:]
+    return False
 
 
 @pytest.mark.parametrize("name", ["paper_single_link", "paper_inertia_wheel", "dc_motor_link",
                                   "diverged"])
-def test_the_figure_process_draws_the_library_figure_bit_for_bit(name, tmp_path):
-    needs_fork()
+def test_the_figure_process_draws_the_library_figure_bit_for_bit(request, name, tmp_path):
+    if not forks_here(request):
+        return
     scenario = diverged() if name == "diverged" else shipped(name)
     result = simulate(scenario)
     process = FigureProcess(scenario)
@@ -140,9 +155,10 @@ class _Killed(FigureProcess):
         os.kill(self.pid, signal.SIGKILL)
 
 
-def test_a_figure_process_that_died_leaves_the_figure_to_this_process(tmp_path,
+def test_a_figure_process_that_died_leaves_the_figure_to_this_process(request, tmp_path,
                                                                       monkeypatch):
-    needs_fork()
+    if not forks_here(request):
+        return
     scenario = shipped("paper_single_link")
     result = simulate(scenario)
     monkeypatch.setattr(drawing, "FigureProcess", _Killed)
@@ -160,10 +176,11 @@ class _Stopped(FigureProcess):
         os.kill(self.pid, signal.SIGSTOP)
 
 
-def test_a_hung_figure_process_is_killed_and_the_figure_drawn_here(tmp_path, monkeypatch):
+def test_a_hung_figure_process_is_killed_and_the_figure_drawn_here(request, tmp_path, monkeypatch):
     """The run (more than a pipe holds) is never read: sending it times out, as waiting
     for an answer would, and the process is killed."""
-    needs_fork()
+    if not forks_here(request):
+        return
     scenario = shipped("paper_single_link")
     result = simulate(scenario)
     assert result.trace.to_numpy().nbytes > 65536  # more than a Linux pipe's buffer
@@ -184,8 +201,9 @@ def test_a_hung_figure_process_is_killed_and_the_figure_drawn_here(tmp_path, mon
         os.kill(forked[0], 0)
 
 
-def test_a_failed_fork_leaves_the_figure_to_this_process(tmp_path, monkeypatch):
-    needs_fork()
+def test_a_failed_fork_leaves_the_figure_to_this_process(request, tmp_path, monkeypatch):
+    if not forks_here(request):
+        return
     scenario = shipped("paper_single_link")
     result = simulate(scenario)
     open_before = len(os.listdir("/proc/self/fd"))
@@ -202,12 +220,13 @@ def test_a_failed_fork_leaves_the_figure_to_this_process(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("fork", [True, False])
-def test_an_error_in_the_figure_is_raised_here_as_without_the_figure_process(fork, tmp_path,
-                                                                            monkeypatch):
+def test_an_error_in_the_figure_is_raised_here_as_without_the_figure_process(
+        request, fork, tmp_path, monkeypatch):
     """A trace without its ``control`` column: the figure process cannot draw it, and the
     error is the one ``plot`` raises in this process, with no file left."""
     if fork:
-        needs_fork()
+        if not forks_here(request):
+            return
     else:  # as on a system without fork
         monkeypatch.setattr(drawing, "can_fork", lambda: False)
     scenario = shipped("paper_single_link")
@@ -223,8 +242,9 @@ def test_an_error_in_the_figure_is_raised_here_as_without_the_figure_process(for
     assert not (tmp_path / "response.png").exists()
 
 
-def test_the_figure_process_ends_with_the_block_however_it_ends(monkeypatch):
-    needs_fork()
+def test_the_figure_process_ends_with_the_block_however_it_ends(request, monkeypatch):
+    if not forks_here(request):
+        return
     forked = []
 
     class Recorded(FigureProcess):

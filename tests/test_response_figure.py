@@ -206,6 +206,7 @@ def test_a_failed_fork_leaves_the_figure_to_this_process(request, tmp_path, monk
         return
     scenario = shipped("paper_single_link")
     result = simulate(scenario)
+    result.plot(tmp_path / "here.png")  # first: matplotlib keeps its font files open
     open_before = len(os.listdir("/proc/self/fd"))
 
     def no_process():
@@ -215,7 +216,6 @@ def test_a_failed_fork_leaves_the_figure_to_this_process(request, tmp_path, monk
     with figure_drawer(scenario) as draw:
         draw(result, tmp_path / "response.png")()
     assert len(os.listdir("/proc/self/fd")) == open_before  # its pipes closed
-    result.plot(tmp_path / "here.png")
     assert (tmp_path / "response.png").read_bytes() == (tmp_path / "here.png").read_bytes()
 
 

@@ -168,6 +168,17 @@ def test_a_figure_process_that_died_leaves_the_figure_to_this_process(request, t
     assert (tmp_path / "response.png").read_bytes() == (tmp_path / "here.png").read_bytes()
 
 
+def recorded(base: type, forked: list) -> type:
+    """``base``, each of its processes' pid noted in ``forked``."""
+
+    class Recorded(base):
+        def __init__(self, scenario):
+            super().__init__(scenario)
+            forked.append(self.pid)
+
+    return Recorded
+
+
 class _Stopped(FigureProcess):
     """A figure process that hangs (stopped) before it reads anything."""
 
@@ -185,13 +196,7 @@ def test_a_hung_figure_process_is_killed_and_the_figure_drawn_here(request, tmp_
     result = simulate(scenario)
     assert result.trace.to_numpy().nbytes > 65536  # more than a Linux pipe's buffer
     forked = []
-
-    class Recorded(_Stopped):
-        def __init__(self, scenario):
-            super().__init__(scenario)
-            forked.append(self.pid)
-
-    monkeypatch.setattr(drawing, "FigureProcess", Recorded)
+    monkeypatch.setattr(drawing, "FigureProcess", recorded(_Stopped, forked))
     monkeypatch.setattr(drawing, "ANSWER_TIMEOUT", 0.5)
     with figure_drawer(scenario) as draw:
         draw(result, tmp_path / "response.png")()
@@ -246,13 +251,7 @@ def test_the_figure_process_ends_with_the_block_however_it_ends(request, monkeyp
     if not forks_here(request):
         return
     forked = []
-
-    class Recorded(FigureProcess):
-        def __init__(self, scenario):
-            super().__init__(scenario)
-            forked.append(self.pid)
-
-    monkeypatch.setattr(drawing, "FigureProcess", Recorded)
+    monkeypatch.setattr(drawing, "FigureProcess", recorded(FigureProcess, forked))
     with pytest.raises(RuntimeError), figure_drawer(shipped("paper_single_link")):
         raise RuntimeError("the loop failed")  # before any run was sent
     with pytest.raises(ProcessLookupError):

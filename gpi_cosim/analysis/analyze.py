@@ -178,13 +178,9 @@ def operating_points(scenario) -> list[tuple[str, float]]:
 def loop_margins(loop: SampledLoop) -> dict:
     """The margins of the loop's ``L(z)`` (:func:`gpi_cosim.analysis.margins.margins`), and
     the delay margin in samples too."""
-    found = margins(loop.open_loop, loop.sample_period)
-    return {"gain_margin": found.gain_margin, "phase_crossover": found.phase_crossover,
-            "lower_gain_margin": found.lower_gain_margin,
-            "lower_phase_crossover": found.lower_phase_crossover,
-            "phase_margin": found.phase_margin, "gain_crossover": found.gain_crossover,
-            "delay_margin": found.delay_margin,
-            "delay_margin_samples": found.delay_margin / loop.sample_period}
+    found = asdict(margins(loop.open_loop, loop.sample_period))
+    del found["gain_crossovers"]  # a point keeps the one that sets the phase margin
+    return found | {"delay_margin_samples": found["delay_margin"] / loop.sample_period}
 
 
 def spectral_radius_at(spec, plant, angle: float, input_value: float, h: float,

@@ -271,7 +271,6 @@ class ResultStore:
         self.journal_path = out / "journal.jsonl"
         self.runs_path = out / "runs.parquet"
         self._journal = None
-        self._journal_size = 0  # its bytes: where a failed write is cut back to
         self._lock = None
         self._last_compact = time.monotonic()
         self.created = False  # this invocation wrote the manifest first
@@ -329,7 +328,7 @@ class ResultStore:
             store._load()
             _write_atomic(manifest_path, json.dumps(
                 {**manifest, "complete": False}, indent=2) + "\n")
-            store._open_journal()
+            store._journal = open(store.journal_path, "ab", buffering=0)  # no buffer to lose
         except OSError as error:
             store.close()
             raise GpiCosimError(f"cannot write the result store ({error.strerror or error})",
@@ -435,10 +434,6 @@ class ResultStore:
             out[name] = row.get(name)
         return out
 
-    def _open_journal(self) -> None:
-        self._journal = open(self.journal_path, "ab", buffering=0)  # no buffer to lose
-        self._journal_size = os.fstat(self._journal.fileno()).st_size
-
     def append(self, row: dict) -> None:
         """Journal one finished run (written at once, whole or not at all) unless it is
         already stored.
@@ -458,18 +453,18 @@ class ResultStore:
         extra = {k: v for k, v in row.items() if k.startswith("_")}
         line = (json.dumps({**stored, **extra}, separators=(",", ":")) + "\n").encode()
         fd = self._journal.fileno()
+        size = os.fstat(fd).st_size
         try:
             view = memoryview(line)
             while view:
                 view = view[os.write(fd, view):]
         except OSError as error:
             try:
-                os.ftruncate(fd, self._journal_size)  # no torn line: the journal as it was
+                os.ftruncate(fd, size)  # no torn line: the journal stays as it was
             except OSError:
                 pass
             raise self._write_failure(f"cannot write journal.jsonl ("
                                       f"{error.strerror or error})") from None
-        self._journal_size += len(line)
         self.done[row["run_id"]] = stored
         if time.monotonic() - self._last_compact > COMPACT_INTERVAL:
             self.compact()

@@ -164,20 +164,18 @@ class Marks:
         loop.run_loop, run_module.execute_run, ResultStore.append = self.saved
 
 
-def steady(rows: list[float], runs: list[list[float]], parent_runs: bool) -> tuple[float, float]:
-    """(CPU per run, loop per run) [s] in steady state: from the end of the first run to
-    the end of the last, in the worker (``runs``: [loop, CPU at the run's end]) and, for
-    a pool, in this process (``rows``: its CPU when each row is stored)."""
+def steady(rows: list[float], runs: list[list[float]],
+           parent_runs: bool) -> tuple[float, float, float]:
+    """(CPU per run, loop per run, this process's share of the CPU) [s] in steady state:
+    from the end of the first run to the end of the last, in the worker (``runs``:
+    [loop, CPU at the run's end]) and, for a pool, in this process (``rows``: its CPU when
+    each row is stored)."""
     n = len(runs) - 1
     loop_time = sum(r[0] for r in runs[1:]) / n
-    if parent_runs:  # serial: the runs are in this process, between its rows
-        return (rows[-1] - rows[0]) / n, loop_time
-    worker = (runs[-1][1] - runs[0][1]) / n
     parent = (rows[-1] - rows[0]) / (len(rows) - 1)
-    if os.environ.get("BENCH_DEBUG"):
-        print(f"    worker beyond the loop {(worker - loop_time) * 1e6:.0f} us, parent "
-              f"{parent * 1e6:.0f} us")
-    return worker + parent, loop_time
+    if parent_runs:  # serial: the runs are in this process, between its rows
+        return parent, loop_time, parent
+    return (runs[-1][1] - runs[0][1]) / n + parent, loop_time, parent
 
 
 def fixed(tmp: Path, repeat: int, runs: int) -> None:
@@ -189,7 +187,7 @@ def fixed(tmp: Path, repeat: int, runs: int) -> None:
     hook.mkdir()
     (hook / "sitecustomize.py").write_text(_MARKS_HOOK)
     sys.path.append(str(hook))
-    best: dict[str, float] = {}
+    best: dict[str, tuple[float, float, float]] = {}  # (fraction, loop, this process)
     for r in range(repeat):
         with Marks() as serial:
             sweep(plan, tmp / f"serial{r}", executor="serial")
@@ -203,20 +201,22 @@ def fixed(tmp: Path, repeat: int, runs: int) -> None:
             del os.environ["GPI_BENCH_MARKS"]
         (worker,) = [json.loads(f.read_text()) for f in marks.glob("*.json")]
         assert len(worker) == n and len(parent.rows) == n, (len(worker), len(parent.rows))
-        for name, (cpu, loop_time) in (("serial", steady(serial.rows, serial.runs, True)),
-                                       ("processes", steady(parent.rows, worker, False))):
-            fraction = (cpu - loop_time) / loop_time
-            best[name] = min(fraction, best.get(name, fraction))
-            best[name + " loop"] = loop_time if best[name] == fraction else \
-                best.get(name + " loop", loop_time)
+        for name, (cpu, loop_time, mine) in (
+                ("serial", steady(serial.rows, serial.runs, True)),
+                ("processes", steady(parent.rows, worker, False))):
+            measured = ((cpu - loop_time) / loop_time, loop_time, mine)
+            best[name] = min(measured, best.get(name, measured))
     print(f"fixed cost: {n} runs of {steps} steps (paper single link, 2 s, h = 1 ms), CPU "
           "time per run in steady state (first run to last), beyond the loop (run_loop) "
-          "measured in the same runs; best of "
-          f"{repeat}")
+          f"measured in the same runs; best of {repeat}")
     for name, label in (("serial", "serial executor"),
                         ("processes", "1-worker processes sweep (this process + worker)")):
-        print(f"  {label:<50} loop {best[name + ' loop'] * 1e3:6.2f} ms/run   fixed cost "
-              f"{best[name]:6.1%} of the loop")
+        fraction, loop_time, _ = best[name]
+        print(f"  {label:<50} loop {loop_time * 1e3:6.2f} ms/run   fixed cost "
+              f"{fraction:6.1%} of the loop")
+    fraction, loop_time, mine = best["processes"]
+    print(f"    of which this process {mine * 1e6:.0f} us/run, the worker beyond its loop "
+          f"{(fraction * loop_time - mine) * 1e6:.0f} us/run")
     print("  goal: the processes sweep's fixed cost <= 5% of the loop")
 
 

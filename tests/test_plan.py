@@ -7,6 +7,7 @@ import gc
 import io
 import itertools
 import math
+import os
 import queue
 
 import pytest
@@ -296,6 +297,31 @@ def test_a_worker_builds_each_run_as_the_plan_does(sweep, design):
         built = run_module.run_scenario(context, request)
         assert built == plan.scenario_of(index)
         assert built == scenario_for(plan.scenario, plan.runs[index].values)
+    # a worker's inbox builds the runs queued behind the one it hands out (those made
+    # from a built template), the same scenarios and controllers as each run alone
+    from gpi_cosim.batch.isolation import Channel
+    from gpi_cosim.sim.loop import build_controller
+
+    run_module._PLANS.clear()
+    read_fd, write_fd = os.pipe()
+    sender, inbox = Channel(-1, write_fd), run_module.Inbox(Channel(read_fd, -1))
+    for request in requests:
+        sender.send(request)
+    sender.close_write()
+    taken, ahead = [], 0
+    while (request := inbox.take(context)) is not None:
+        ahead += request.scenario is not None
+        taken.append(request.run_id)
+        built = run_module.run_scenario(context, request)
+        assert built == plan.scenario_of(request.index)
+        controller = inbox.controllers.pop(request.run_id, None)
+        if controller is not None:
+            alone = build_controller(built)
+            assert type(controller) is type(alone) and (controller.gains, controller.options,
+                    controller.sample_period) == (alone.gains, alone.options, alone.sample_period)
+    inbox.channel.close()
+    assert taken == [r.run_id for r in requests] and not inbox.controllers
+    assert (ahead > 0) == bool(plan.memo.checked_designs)  # only from built templates
 
 
 # --- sizes before work (issue 19.3): counts from the axes, flat dry runs, batched designs ---
@@ -503,6 +529,27 @@ def hurwitz_cases(rng, count: int):
                 roots += [root] * (int(rng.integers(1, 3)) if kind == 4 else 1)
         coefficients = np.real(np.poly(roots[:degree]))[1:]
         yield coefficients
+
+
+def test_one_design_has_the_bits_of_its_row_in_a_batch():
+    # the plan checks designs in batches (arrays) and a run computes its own (floats):
+    # the same gains to the last bit, or a verdict could differ from its run's
+    import numpy as np
+
+    from gpi_cosim.control.design import damped_coefficients
+
+    rng = np.random.default_rng(23)
+    for order, integrals in ((2, 1), (2, 0), (1, 1), (3, 2), (4, 3)):
+        chi, wn, beta = (rng.uniform(0.05, 3.0, 300), 10.0 ** rng.uniform(-3, 3, 300),
+                         10.0 ** rng.uniform(-3, 3, 300))
+        rows = damped_coefficients(chi, wn, beta, integrals, order)
+        for i in range(300):
+            one = damped_coefficients(float(chi[i]), float(wn[i]), float(beta[i]),
+                                      integrals, order)
+            assert one.shape == rows[i].shape and np.array_equal(one, rows[i])
+    huge = damped_coefficients(1e200, 1e200, 1e200)  # overflows to inf, as an array does
+    assert np.array_equal(huge, damped_coefficients(np.array([1e200]), 1e200, 1e200)[0])
+    assert np.isinf(huge).all()
 
 
 def test_stacked_hurwitz_checks_give_the_per_design_verdicts():

@@ -158,6 +158,13 @@ def _rows(plan, execute) -> dict:
     return rows
 
 
+def _alone(context, requests, on_row) -> None:
+    """Execute each request on a fresh plant."""
+    for request in requests:
+        on_row(execute_run(context, request, cache := PlantCache()))
+        cache.close()
+
+
 def _stored(rows: dict) -> dict:
     return {k: {c: v for c, v in row.items() if not c.startswith("_")}
             for k, row in rows.items()}
@@ -168,14 +175,7 @@ def test_one_session_over_two_plans_gives_the_rows_of_fresh_plants(kind):
     """The serial executor's session and a one-worker pool, each kept across two plans,
     give the rows of runs on fresh plants; the pool's worker is one process throughout."""
     plans = _plans(kind)
-    expected = []
-    for plan in plans:
-        def alone(context, requests, on_row):
-            for request in requests:
-                on_row(execute_run(context, request, cache := PlantCache()))
-                cache.close()
-
-        expected.append(_stored(_rows(plan, alone)))
+    expected = [_stored(_rows(plan, _alone)) for plan in plans]
     serial = SerialExecutor()
     with serial.session() as plants:
         got = [_rows(plan, lambda c, r, o: serial.run(plants, c, r, o)) for plan in plans]
@@ -184,3 +184,22 @@ def test_one_session_over_two_plans_gives_the_rows_of_fresh_plants(kind):
         got = [_rows(plan, pool.run) for plan in plans]
     assert [_stored(rows) for rows in got] == expected
     assert len({row["_worker"] for rows in got for row in rows.values()}) == 1
+
+
+def test_a_two_worker_pool_shares_out_each_small_plan():
+    """A tune's plans are a few runs each. Once the pool knows how long a run takes, it
+    queues many in each worker (enough for its looks at the pipes to be rare), yet each
+    plan's runs still go to both workers, and the rows are those of fresh plants."""
+    base = _base("cs-fmi2")
+    plans = []
+    for wn in (2.0, 2.5, 3.0):
+        data = with_overrides(base, [("controller.design.wn", wn)], "cs-fmi2")
+        data["sweep"] = {"grid": {"plant.parameters.m": [0.5, 0.6, 0.45, 0.55]}}
+        plans.append(plan_sweep(load_scenario(data, folder=SCENARIOS), progress=False))
+    expected = [_stored(_rows(plan, _alone)) for plan in plans]
+    with pool_session(2) as pool:
+        got = [_rows(plan, pool.run) for plan in plans]
+        assert pool.depth_for() > len(plans[0].runs)  # it would queue a whole plan in one
+    assert [_stored(rows) for rows in got] == expected
+    for rows in got:
+        assert len({row["_worker"] for row in rows.values()}) == 2

@@ -278,10 +278,10 @@ def test_an_error_inside_a_run_is_recorded_as_failed_with_its_message(tmp_path, 
 
     real = gpi_cosim.sim.loop.simulate
 
-    def simulate(scenario, plant=None):
+    def simulate(scenario, plant=None, controller=None):
         if scenario.events[0].factor == 2.0:
             raise FmuError("plant.fmu: doStep returned fmi2Error at t = 0.3 s (test)")
-        return real(scenario, plant)
+        return real(scenario, plant, controller)
 
     monkeypatch.setattr(gpi_cosim.sim.loop, "simulate", simulate)
     data = paper_data("single_link", simulation__stop_time=0.5)

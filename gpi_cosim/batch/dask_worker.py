@@ -166,6 +166,10 @@ class _Locating:
         plant = localized(scenario.plant, dict(request.files)) or scenario.plant
         return RunRequest(opened.run_id, opened.values, replace(scenario, plant=plant))
 
+    def ready(self, timeout: float | None) -> bool:
+        """Whether a request (or end of file) can be read within ``timeout`` [s]."""
+        return self.channel.ready(timeout)
+
     def send(self, message) -> None:
         kind, row = message
         if kind == "done" and self.traces is not None:

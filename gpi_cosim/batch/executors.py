@@ -10,8 +10,8 @@
 ``processes``
     ``workers`` child processes (default: the usable cores), each a
     :class:`~gpi_cosim.batch.isolation.Child` started once per session
-    (:class:`WorkerPool`: a tune's designs share it) and fed runs over its pipe,
-    ``depth`` runs queued at a time; a new plan's :class:`~gpi_cosim.batch.run.RunContext`
+    (:class:`WorkerPool`: a tune's designs share it) and fed runs over its pipe, at
+    least ``depth`` runs queued at a time; a new plan's :class:`~gpi_cosim.batch.run.RunContext`
     is sent down the same pipe. Each keeps its plants open and re-starts them (FMI
     reset, or a new instance from the same extracted folder where the reset fails)
     between runs; nothing is extracted twice. A child that dies (a segfault in
@@ -196,8 +196,8 @@ class ProcessesExecutor:
 
     def run(self, session: WorkerPool, context: RunContext, requests: list[RunRequest],
             on_row: OnRow) -> None:
-        """One thread per child; each keeps ``depth`` runs queued in its child's pipe, so
-        the child never waits for this process between runs."""
+        """This thread drives every child, keeping runs queued in each child's pipe (at
+        least ``depth``), so that no child waits for this process between runs."""
         session.run(context, requests, on_row)
 
 

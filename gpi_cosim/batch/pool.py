@@ -2,13 +2,13 @@
 kept for every plan of a command, each worker a :class:`WorkerProcess`.
 
 A :class:`WorkerProcess` is an isolated :class:`~gpi_cosim.batch.isolation.Child`
-running :func:`gpi_cosim.batch.run.serve`, fed runs over its pipe, ``depth`` at a time,
-killed and replaced on a crash or a timeout; a new plan's
+running :func:`gpi_cosim.batch.run.serve`, fed runs over its pipe, several queued at a
+time, killed and replaced on a crash or a timeout; a new plan's
 :class:`~gpi_cosim.batch.run.RunContext` goes down the same pipe, and the child keeps its
-plants open. Each child belongs to one driver thread for the whole session (its
-parent-death signal fires when the thread that started it ends). This module also holds
-:func:`usable_cores` and the helpers that turn a list or an on-demand feed of requests
-into what the executors take.
+plants open. The thread that runs a plan drives every child (no thread per child, no
+hand-over between threads), and looks at the pipes once per several rows
+(:data:`GATHER`). This module also holds :func:`usable_cores` and the helpers that turn a
+list or an on-demand feed of requests into what the executors take.
 
 Imports: errors, batch.isolation, batch.run, batch.store.
 """
@@ -16,7 +16,9 @@ Imports: errors, batch.isolation, batch.run, batch.store.
 from __future__ import annotations
 
 import contextlib
+import math
 import queue
+import select
 import threading
 import time
 from collections import deque
@@ -106,6 +108,14 @@ class WorkerProcess:
             self.child.close()
         self.kill()
 
+    def launch(self) -> None:
+        """Start the child if there is none, without waiting for it to be ready (so that
+        several start at once); :meth:`ensure_started` waits."""
+        if self.child is None and not self.stopped:
+            self.child = Child(self.entry, self.context, what="the worker process")
+            self.child.start()
+            self.sent = self.context
+
     def ensure_started(self) -> None:
         """Start the child if needed and wait until it is ready.
 
@@ -117,10 +127,7 @@ class WorkerProcess:
         for attempt in range(3):
             if self.stopped:
                 raise GpiCosimError("the sweep is stopping")
-            if self.child is None:
-                self.child = Child(self.entry, self.context, what="the worker process")
-                self.child.start()
-                self.sent = self.context
+            self.launch()
             if self.ready:
                 return
             outcome = self.child.receive(_STARTUP_TIMEOUT)
@@ -142,6 +149,26 @@ class WorkerProcess:
             self.head_started = time.monotonic()
         self.inflight.append(request)
         self.child.send(request)  # False if the child is dead: collect() reports it
+
+    @property
+    def deadline(self) -> float | None:
+        """[s, ``time.monotonic``] When the oldest submitted run times out, if it can."""
+        if not self.inflight or self.context.timeout is None:
+            return None
+        return self.head_started + self.context.timeout
+
+    def answered(self) -> bool:
+        """Whether :meth:`collect` would return at once with an answer: the oldest run's
+        row, or the end of file of a child that died."""
+        try:
+            return self.child.channel.ready(0.0)
+        except (AttributeError, OSError, ValueError):  # no child, or its pipes closed
+            return True
+
+    def overdue(self) -> bool:
+        """Whether the oldest run has outlived its timeout (:meth:`collect` says so)."""
+        deadline = self.deadline
+        return deadline is not None and time.monotonic() >= deadline
 
     def collect(self) -> dict:
         """The row of the oldest submitted run: its result, or ``failed``/``timeout``.
@@ -176,73 +203,39 @@ class WorkerProcess:
         return self.collect()
 
 
-def _drive(child: WorkerProcess, todo, results: queue.SimpleQueue,
-           stopping: threading.Event, depth: int) -> None:
-    """One child's share of one plan: keep ``depth`` runs queued in it, hand each row
-    over, until ``todo`` is empty and nothing is in flight (the child stays open)."""
-    while not stopping.is_set():
-        resend, child.unsent = child.unsent, []
-        for request in resend:
-            child.submit(request)
-        while len(child.inflight) < depth:
-            try:
-                child.submit(todo.get_nowait())
-            except queue.Empty:
-                break
-        if not child.inflight:
-            return
-        results.put(("row", child.collect()))
-
-
-class _Driver(threading.Thread):
-    """The thread that owns one worker process for a whole session: it takes one job (a
-    plan's context, its feed of requests and the queue its rows go to) after the other,
-    and closes its child when the session ends. The child is started and closed from this
-    thread: its parent-death signal fires when the thread that started it ends."""
-
-    def __init__(self, stopping: threading.Event, depth: int):
-        super().__init__(daemon=True, name="gpi-sweep")
-        self.stopping, self.depth = stopping, depth
-        self.jobs: queue.SimpleQueue = queue.SimpleQueue()
-        self.worker: WorkerProcess | None = None
-
-    def run(self) -> None:
-        try:
-            while (job := self.jobs.get()) is not None:
-                context, todo, results = job
-                try:
-                    if self.worker is None:
-                        self.worker = WorkerProcess(context)
-                    self.worker.use(context)
-                    _drive(self.worker, todo, results, self.stopping, self.depth)
-                except BaseException as error:  # noqa: BLE001 - handed to the main thread
-                    results.put(("error", error))
-                    return
-        finally:
-            if self.worker is not None:
-                self.worker.close()
-
-    def stop(self) -> None:
-        if self.worker is not None:
-            self.worker.stop()
+#: [s] The longest the pool lets rows gather in its children's pipes between two looks,
+#: while every busy child has that much work queued: one wake-up of this process for
+#: several rows, not one per row (a wake-up costs about 0.1 ms of CPU on a virtual
+#: machine, and the code after it runs with cold caches).
+GATHER = 0.2
+#: The most runs queued in one child.
+MAX_DEPTH = 64
 
 
 class WorkerPool:
     """The worker processes of one session, started on first use and kept across plans:
     each keeps its plants open, so a tune's designs share one pool and one set of plants.
 
+    The thread that calls :meth:`run` drives every child itself (there is no thread per
+    child): it keeps each child's pipe stocked with runs, ``depth`` of them or enough for
+    :data:`GATHER` seconds of work, whichever is more (:meth:`depth_for`), and reads the
+    rows that gathered in the pipes, sleeping between looks while every busy child has
+    work queued. The children die with that thread (their parent-death signal); a call
+    from another thread starts fresh children.
+
     Parameters
     ----------
     workers : int
-        The most child processes; a plan of fewer runs starts only as many.
+        The most child processes; a plan of fewer runs uses only as many.
     depth : int
-        Runs queued in each child's pipe.
+        The fewest runs queued in each child's pipe.
     """
 
     def __init__(self, workers: int, depth: int = 2):
-        self.workers, self.depth = max(1, workers), depth
-        self.drivers: list[_Driver] = []
-        self.stopping = threading.Event()
+        self.workers, self.depth = max(1, workers), max(1, depth)
+        self.children: list[WorkerProcess] = []
+        self.owner: int | None = None  # the thread that started the children
+        self.run_seconds: float | None = None  # [s] a run's wall time, smoothed
 
     def run(self, context: RunContext, requests, on_row: OnRow,
             count: int | None = None) -> None:
@@ -252,35 +245,76 @@ class WorkerPool:
         count = len(requests) if count is None else count
         if count <= 0:
             return
-        results: queue.SimpleQueue = queue.SimpleQueue()
-        while len(self.drivers) < min(self.workers, count):
-            driver = _Driver(self.stopping, self.depth)
-            driver.start()
-            self.drivers.append(driver)
-        for driver in self.drivers:
-            driver.jobs.put((context, todo, results))
+        if self.owner not in (None, threading.get_ident()):
+            self.close(finished=True)  # they would die with the thread that started them
+        self.owner = threading.get_ident()
+        while len(self.children) < min(self.workers, count):
+            self.children.append(WorkerProcess(context))
+        busy = self.children[:min(self.workers, count)]
+        for child in busy:
+            child.use(context)
+            child.launch()  # every child starts at once; then each is waited for
         for _ in range(count):
-            kind, value = results.get()
-            if kind == "error":
-                raise value
-            on_row(value)
+            child = self._next_row(busy, todo)
+            row = child.collect()
+            wall = row.get("_wall_time")
+            if wall is not None:
+                self.run_seconds = wall if self.run_seconds is None else \
+                    0.8 * self.run_seconds + 0.2 * wall
+            on_row(row)
+
+    def depth_for(self) -> int:
+        """Runs to keep queued in each child: :attr:`depth`, or enough for the child to
+        stay busy for :data:`GATHER` seconds besides the run it is executing."""
+        if not self.run_seconds:
+            return self.depth
+        return min(MAX_DEPTH, max(self.depth, 2 + math.ceil(GATHER / self.run_seconds)))
+
+    def _next_row(self, busy: list[WorkerProcess], todo) -> WorkerProcess:
+        """The child whose oldest run has finished or timed out, once every child's pipe
+        has been stocked."""
+        depth = self.depth_for()
+        for child in busy:
+            resend, child.unsent = child.unsent, []
+            for request in resend:
+                child.submit(request)
+        try:  # one run each in turn, so that a plan of a few runs is shared out
+            while hungry := [child for child in busy if len(child.inflight) < depth]:
+                for child in hungry:
+                    child.submit(todo.get_nowait())
+        except queue.Empty:
+            pass
+        waiting = [child for child in busy if child.inflight]
+        if not waiting:
+            raise GpiCosimError("the sweep's feed of runs ended before its count")
+        while True:
+            for child in waiting:
+                if child.answered() or child.overdue():
+                    return child
+            queued = min(len(child.inflight) for child in waiting) - 1
+            gather = min(GATHER, queued * (self.run_seconds or 0.0))
+            deadline = min((c.deadline for c in waiting if c.deadline is not None),
+                           default=None)
+            if deadline is not None:
+                gather = min(gather, deadline - time.monotonic())
+            if gather >= 1e-3:
+                time.sleep(gather)  # every child is busy meanwhile
+                continue
+            poll = select.poll()
+            for child in waiting:
+                poll.register(child.child.channel.read_fd, select.POLLIN)
+            wait = 1.0 if deadline is None else min(1.0, deadline - time.monotonic())
+            poll.poll(max(0.0, wait) * 1000.0)  # a row, a death (end of file) or 1 s
 
     def close(self, finished: bool) -> None:
         """End the session: idle children finish (freeing their FMUs) when ``finished``;
-        otherwise, and after 15 s, every child is killed."""
-        if finished:
-            for driver in self.drivers:
-                driver.jobs.put(None)
-            for driver in self.drivers:
-                driver.join(timeout=15)
-        self.stopping.set()
-        for driver in self.drivers:
-            driver.stop()
-            driver.jobs.put(None)
-        for driver in self.drivers:
-            driver.join(timeout=10)
-        for driver in self.drivers:  # a thread may have started one while we were stopping
-            driver.stop()
+        otherwise every child is killed."""
+        for child in self.children:
+            if finished:
+                child.close()
+            child.stop()
+        self.children = []
+        self.owner = None
 
 
 @contextlib.contextmanager

@@ -24,6 +24,7 @@ import os
 import pickle
 import sys
 import time
+from collections import deque
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -129,10 +130,15 @@ def run_scenario(context: RunContext, request: RunRequest) -> Scenario:
         return request.opened().scenario
     if not context.plan:
         raise GpiCosimError(f"run {request.run_id} has neither its scenario nor a plan")
+    return _plan_of(context).scenario_of(request.index)
+
+
+def _plan_of(context: RunContext) -> PartMemo:
+    """The plan of a context's runs, unpickled once per process (the latest few kept)."""
     memo = _PLANS.get(context.plan_sha256)
     if memo is None:
         memo = _remember(context.plan_sha256, pickle.loads(context.plan))
-    return memo.scenario_of(request.index)
+    return memo
 
 
 @dataclass(frozen=True)
@@ -353,7 +359,8 @@ def _save_trace(context: RunContext, run_id: str, result) -> str | None:
                        lambda partial: pq.write_table(result.to_arrow(), partial))
 
 
-def execute_run(context: RunContext, request: RunRequest, plants: PlantCache) -> dict:
+def execute_run(context: RunContext, request: RunRequest, plants: PlantCache,
+                controller=None) -> dict:
     """Execute one run and return its row.
 
     Parameters
@@ -363,6 +370,8 @@ def execute_run(context: RunContext, request: RunRequest, plants: PlantCache) ->
         With its scenario opened, or its plan's index (:func:`run_scenario`).
     plants : PlantCache
         The worker's open plants; reused (reset) across runs.
+    controller : Controller, optional
+        The scenario's controller, built already (:class:`Inbox`); built here if omitted.
 
     Returns
     -------
@@ -379,7 +388,7 @@ def execute_run(context: RunContext, request: RunRequest, plants: PlantCache) ->
     try:
         scenario = run_scenario(context, request)
         key, plant = plants.get(scenario.plant)
-        result = simulate(scenario, plant)
+        result = simulate(scenario, plant, controller)
     except Exception as error:  # noqa: BLE001 - every failure is recorded, none stops the sweep
         if key is not None:
             plants.discard(key)
@@ -416,8 +425,9 @@ def serve(channel, context: RunContext) -> None:
     _enter(context, plants)
     gc.freeze()  # what is loaded now lives as long as the worker: no collection walks it
     channel.send(("ready", os.getpid()))
+    inbox = Inbox(channel)
     try:
-        while (request := channel.receive()) is not None:
+        while (request := inbox.take(context)) is not None:
             if isinstance(request, RunContext):
                 context = request
                 _enter(context, plants)
@@ -427,9 +437,76 @@ def serve(channel, context: RunContext) -> None:
             except Exception as error:  # noqa: BLE001 - e.g. the user's model is missing here
                 channel.send(("done", failure_row(request, Status.FAILED, one_line(error))))
                 continue
-            channel.send(("done", execute_run(context, opened, plants)))
+            channel.send(("done", execute_run(context, opened, plants,
+                                              inbox.controllers.pop(request.run_id, None))))
     finally:
         plants.close()
+
+
+#: The most messages a worker reads ahead of the run it executes (:class:`Inbox`).
+AHEAD = 64
+
+
+class Inbox:
+    """What a worker has read from its pipe and not yet handled, oldest first.
+
+    Each :meth:`take` reads every message already in the pipe, then builds together
+    the scenarios (and, for a built-in model, the controllers) of the runs queued
+    behind the one it hands out: one after the other their code is warm in the caches,
+    where each built alone after a loop would run cold. Only the runs that their plan
+    makes from a template already built
+    (:meth:`~gpi_cosim.batch.runs.PartMemo.from_built_template`: arithmetic on checked
+    numbers) are built ahead, so no code of a user's runs ahead of its turn, and a hang
+    or a crash is still its own run's; the others are built when they execute.
+
+    Attributes
+    ----------
+    controllers : dict
+        The controllers built ahead, by run id, until their run takes them.
+    """
+
+    def __init__(self, channel):
+        self.channel = channel
+        self.queued: deque = deque()
+        self.controllers: dict = {}
+        self.ended = False  # the parent closed the pipe
+
+    def take(self, context: RunContext) -> RunRequest | RunContext | None:
+        """The next message (``context`` is the one in force), or None at the end."""
+        if not self.queued and not self._read():
+            return None
+        while len(self.queued) < AHEAD and not self.ended and self.channel.ready(0.0):
+            self._read()
+        message = self.queued.popleft()
+        if isinstance(message, RunRequest) and context.plan:
+            self._build_ahead(context)
+        return message
+
+    def _read(self) -> bool:
+        """Queue the pipe's next message (waiting for it); False at the end."""
+        if not self.ended:
+            message = self.channel.receive()
+            if message is not None:
+                self.queued.append(message)
+                return True
+            self.ended = True
+        return False
+
+    def _build_ahead(self, context: RunContext) -> None:
+        from gpi_cosim.sim.loop import build_controller, built_in_model
+
+        memo = _plan_of(context)
+        for i, request in enumerate(self.queued):
+            if isinstance(request, RunContext):
+                return  # the runs behind it are another plan's
+            if request.scenario is None and memo.from_built_template(request.index):
+                try:
+                    scenario = memo.scenario_of(request.index)
+                    if built_in_model(scenario):
+                        self.controllers[request.run_id] = build_controller(scenario)
+                except Exception:  # noqa: BLE001 - its run builds it again and says why
+                    continue
+                self.queued[i] = replace(request, scenario=scenario)
 
 
 def _enter(context: RunContext, plants: PlantCache) -> None:

@@ -294,6 +294,21 @@ class PartMemo:
         """Run ``index``'s validated scenario (:meth:`scenario`)."""
         return self.scenario(self.runs.levels(index))[0]
 
+    def template_of(self, levels: tuple[int, ...]) -> tuple[int, ...] | None:
+        """The levels of a run's template (its checked design factors at level 0), or
+        None for a run that is its own template or where the designs are not checked."""
+        if not self.checked_designs:
+            return None
+        template = tuple(0 if f in self.checked_designs else level
+                         for f, level in enumerate(levels))
+        return None if template == levels else template
+
+    def from_built_template(self, index: int) -> bool:
+        """Whether run ``index``'s scenario is a template's already built, with another
+        design (:meth:`scenario`): arithmetic on checked numbers, reading nothing and
+        running no plug-in code."""
+        return self.template_of(self.runs.levels(index)) in self.templates
+
     def known(self, levels: tuple[int, ...]) -> dict | None:
         """``{part: key}`` of a run whose every part is in the memo, else None."""
         keys = {}
@@ -318,18 +333,16 @@ class PartMemo:
         ScenarioError
             As :func:`~gpi_cosim.load_scenario` of the run's data (naming ``<dict>``).
         """
-        if self.checked_designs:
-            template = tuple(0 if f in self.checked_designs else level
-                             for f, level in enumerate(levels))
-            if template != levels:
-                found = self.templates.get(template)
-                if found is None:
-                    found = _bounded(self.templates)[template] = self.scenario(template)
-                scenario, keys = found
-                data = with_overrides(self.data, self.runs.values(levels).items(),
-                                      self.base.source)
-                return replace(scenario, data=data, controller=with_design(
-                    data, scenario.controller, RUN_LABEL)), keys
+        template = self.template_of(levels)
+        if template is not None:
+            found = self.templates.get(template)
+            if found is None:
+                found = _bounded(self.templates)[template] = self.scenario(template)
+            scenario, keys = found
+            data = with_overrides(self.data, self.runs.values(levels).items(),
+                                  self.base.source)
+            return replace(scenario, data=data, controller=with_design(
+                data, scenario.controller, RUN_LABEL)), keys
         keys: dict[str, tuple] = {}
 
         def cache(part, parts: dict, read_part: Callable[[], Any]) -> Any:
@@ -347,6 +360,8 @@ class PartMemo:
         data = with_overrides(self.data, values.items(), self.base.source)
         with shared_roles(self.roles):
             scenario = validate_data(data, self.base.name, self.base.folder, RUN_LABEL, cache)
+        if self.checked_designs and all(levels[f] == 0 for f in self.checked_designs):
+            _bounded(self.templates)[levels] = scenario, keys  # the template of its designs
         return scenario, keys
 
 

@@ -70,6 +70,8 @@ from gpi_cosim.version import __version__
 PACKAGES = ("gpi-cosim", "fmpy", "numpy", "scipy", "pandas", "pyarrow", "dask", "distributed")
 FORMAT = 1
 COMPACT_INTERVAL = 30.0
+#: A journal line's encoder (``json.dumps`` with these separators makes one per call).
+_JOURNAL_LINE = json.JSONEncoder(separators=(",", ":"))
 #: The row key by which a run says its files could not be written (a full disk): such a
 #: row is not stored, and :meth:`ResultStore.append` ends the sweep.
 WRITE_ERROR = "_write_error"
@@ -451,7 +453,7 @@ class ResultStore:
             return
         stored = self.stored(row)
         extra = {k: v for k, v in row.items() if k.startswith("_")}
-        line = (json.dumps({**stored, **extra}, separators=(",", ":")) + "\n").encode()
+        line = (_JOURNAL_LINE.encode({**stored, **extra}) + "\n").encode()
         fd = self._journal.fileno()
         size = os.fstat(fd).st_size
         try:

@@ -55,13 +55,23 @@ def damped_coefficients(chi, wn, beta, integrals: int = 1, order: int = 2) -> np
     numpy.ndarray
         Shape ``(..., max(n + m, 2))``: ``(k_{n+m−1}, …, k_0)`` of each design.
     """
+    if all(type(v) is float for v in (chi, wn, beta)):  # one design: Python floats are
+        return np.array(_damped(1.0, chi, wn, beta, order + integrals))  # doubles too
     chi, wn, beta = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (chi, wn, beta)))
     with np.errstate(over="ignore", invalid="ignore"):
-        poly = [np.ones_like(wn), 2 * chi * wn, wn * wn]
-        for _ in range(order + integrals - 2):  # times (s + β): c_i += β c_(i−1)
-            poly = [poly[0]] + [poly[i] + beta * poly[i - 1] for i in range(1, len(poly))] + \
-                [beta * poly[-1]]
-    return np.stack(poly[1:], axis=-1)
+        poly = _damped(np.ones_like(wn), chi, wn, beta, order + integrals)
+    return np.stack(poly, axis=-1)
+
+
+def _damped(one, chi, wn, beta, degree: int) -> list:
+    """``(k_{d−1}, …, k_0)`` of :func:`damped_coefficients`, on floats or arrays alike: the
+    same operations in the same order, so the same bits (a float's product overflows to
+    inf as an array's does, with no error)."""
+    poly = [one, 2 * chi * wn, wn * wn]
+    for _ in range(degree - 2):  # times (s + β): c_i += β c_(i−1)
+        poly = [poly[0]] + [poly[i] + beta * poly[i - 1] for i in range(1, len(poly))] + \
+            [beta * poly[-1]]
+    return poly[1:]
 
 
 def damped_design(chi: float, wn: float, beta: float, integrals: int = 1,

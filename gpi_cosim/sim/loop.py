@@ -431,6 +431,12 @@ def judge(scenario: Scenario, trace: pd.DataFrame | Mapping, status: str,
     return metrics, run_verdict
 
 
+def built_in_model(scenario: Scenario) -> bool:
+    """Whether the scenario's nominal model is one of ours (:data:`~gpi_cosim.models.MODELS`),
+    not a user's ``module:Class``."""
+    return type(scenario.controller.model) in MODELS.values()
+
+
 def _plugin_guard(scenario: Scenario, function, *args):
     """``function(*args)``; if a user's ``module:Class`` model is in the loop, whatever
     its code raises (``SystemExit`` included, Ctrl-C not) becomes one line.
@@ -442,7 +448,7 @@ def _plugin_guard(scenario: Scenario, function, *args):
     ScenarioError
         Naming ``controller.model.kind``, the exception and the fix.
     """
-    if type(scenario.controller.model) in MODELS.values():
+    if built_in_model(scenario):
         return function(*args)
     try:
         return function(*args)

@@ -6,9 +6,12 @@ The tune: the paper's single-link loop (2 s, h = 1 ms), its default parameters (
 0.5, 0.8, 1.2, 1.5), with the default executor, and with ``--serial`` beside it. The
 baseline: the same 80 runs (each design's values and each set value written into the
 scenario) simulated one after the other in this process on one reused plant, with
-nothing else: no plan, no check, no store, no optimizer, no outputs. Each figure is the
-best of ``--repeat`` measurements (default 3), interleaved; the tune's time is given
-whole and without its output files (best.toml, designs.csv and the convergence figure).
+nothing else: no plan, no check, no store, no optimizer, no outputs. The host's speed
+drifts by a third from one minute to the next on a shared machine, so each tune is
+divided by the runs alone measured just before and just after it (their mean), and the
+ratios of ``--repeat`` rounds (default 5) are summarized by their median and range; the
+tune's time is given whole and without its output files (best.toml, designs.csv and the
+convergence figure).
 
 Run: ``python bench/tune_overhead.py [--designs N] [--repeat N]``.
 """
@@ -16,7 +19,9 @@ Run: ``python bench/tune_overhead.py [--designs N] [--repeat N]``.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
+import statistics
 import sys
 import tempfile
 import time
@@ -92,27 +97,36 @@ def alone(data: dict, out: Path) -> tuple[float, int]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--designs", type=int, default=20)
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
     data = base()
-    best: dict[str, float] = {}
+    ratios: dict[str, list[float]] = {"auto": [], "auto_runs": [], "serial": [],
+                                      "serial_runs": []}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         timed_tune(data, tmp / "warm", 2, "serial")  # imports, the FMU built or found
+        timed_tune(data, tmp / "designs", args.designs, "serial")  # the designs it tries
+        gc.collect()
+        before, runs = alone(data, tmp / "designs")
         for r in range(args.repeat):
-            auto, auto_out = timed_tune(data, tmp / f"auto{r}", args.designs, "auto")
-            serial, serial_out = timed_tune(data, tmp / f"serial{r}", args.designs, "serial")
-            runs_alone, runs = alone(data, tmp / f"auto{r}")
-            times = {"auto": auto, "auto_runs": auto - auto_out, "serial": serial,
-                     "serial_runs": serial - serial_out, "alone": runs_alone}
-            best = {k: min(v, best.get(k, v)) for k, v in times.items()}
-    t = best["alone"]
+            for executor in ("auto", "serial") if r % 2 == 0 else ("serial", "auto"):
+                gc.collect()  # the last measurement's garbage is not collected in this one
+                whole, outputs = timed_tune(data, tmp / f"{executor}{r}", args.designs,
+                                            executor)
+                gc.collect()
+                after, _ = alone(data, tmp / "designs")
+                runs_alone = (before + after) / 2
+                ratios[executor].append(whole / runs_alone)
+                ratios[executor + "_runs"].append((whole - outputs) / runs_alone)
+                before = after
     print(f"tune of {args.designs} designs x {len(SET[1])} runs ({runs} runs, paper single "
-          f"link 2 s): the runs alone in one process {t:.2f} s ({t / runs * 1e3:.1f} ms/run)")
+          f"link 2 s), each ÷ its {runs} runs alone in one process (measured just before "
+          f"and after it, {after:.2f} s last); median [range] of {args.repeat} rounds")
     for label, key in (("default executor", "auto"), ("--serial", "serial")):
-        print(f"  {label:<17} {best[key]:6.2f} s  = {best[key] / t:.2f}x the runs alone; "
-              f"without its output files {best[key + '_runs']:6.2f} s = "
-              f"{best[key + '_runs'] / t:.2f}x   (goal <= 1.3)")
+        whole, bare = sorted(ratios[key]), sorted(ratios[key + "_runs"])
+        print(f"  {label:<17} {statistics.median(whole):.2f}x [{whole[0]:.2f}-{whole[-1]:.2f}]"
+              f"; without its output files {statistics.median(bare):.2f}x "
+              f"[{bare[0]:.2f}-{bare[-1]:.2f}]   (goal <= 1.3)")
 
 
 if __name__ == "__main__":

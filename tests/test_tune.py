@@ -376,3 +376,38 @@ def test_best_toml_finds_a_third_party_fmu_from_its_own_folder(tmp_path, capsys)
     best = tomllib.loads((out / "best.toml").read_text())
     assert best["plant"]["fmu"] == str(fmu)
     assert load_scenario(out / "best.toml").plant.fmu == fmu
+
+
+@pytest.mark.parametrize(("low", "high"), [(1e-4, 3e-1), (0.12, 0.26)])
+def test_the_convergence_axis_labels_each_tick_in_plain_text(low, high):
+    # matplotlib labels the same ticks; decades read 10⁻³, others 0.15 (no mathtext)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from gpi_cosim.batch.tune import _decade_labels
+
+    figure = Figure()
+    FigureCanvasAgg(figure)
+    axes = figure.subplots()
+    axes.plot([0, 1], [low, high])
+    axes.set_yscale("log")
+    axes.yaxis.set_major_formatter(_decade_labels(labelOnlyBase=True))
+    axes.yaxis.set_minor_formatter(_decade_labels(labelOnlyBase=False))
+    figure.canvas.draw()
+    shown = {}
+    for tick in axes.yaxis.get_major_ticks() + axes.yaxis.get_minor_ticks():
+        text = tick.label1.get_text()
+        if text and low <= tick.get_loc() <= high:
+            shown[tick.get_loc()] = text
+    assert shown and not any("$" in text for text in shown.values())
+    for value, text in shown.items():
+        exponent = round(math.log10(value))
+        if math.isclose(value, 10.0 ** exponent):
+            assert text == "10" + str(exponent).translate(str.maketrans("-0123456789",
+                                                                        "⁻⁰¹²³⁴⁵⁶⁷⁸⁹"))
+        else:
+            assert float(text) == pytest.approx(value, rel=5e-3)
+    if high / low > 100:
+        assert {"10⁻³", "10⁻²", "10⁻¹"} <= set(shown.values())
+    else:  # less than a decade: the minor ticks are labelled
+        assert len(shown) >= 3

@@ -505,6 +505,27 @@ def _write_designs(result: TuneResult, path: Path) -> None:
                              *(e.counts.get(s, 0) for s in STATUSES), e.error or ""])
 
 
+_SUPERSCRIPTS = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _decade_labels(labelOnlyBase: bool):  # noqa: N803 - matplotlib's name
+    """matplotlib's log-axis labels (the same ticks labelled) as plain text: a decade as
+    10⁻², another tick to 3 digits (0.15). Its own are mathtext, whose parser costs about
+    5 ms per new label, a third of the figure."""
+    from matplotlib.ticker import LogFormatter
+
+    class DecadeLabels(LogFormatter):
+        def __call__(self, x, pos=None):
+            if not super().__call__(x, pos) or not x > 0:  # a tick left unlabelled
+                return ""
+            exponent = round(math.log10(x))
+            if math.isclose(x, 10.0 ** exponent, rel_tol=1e-9):
+                return "10" + str(exponent).translate(_SUPERSCRIPTS)
+            return f"{x:.3g}"
+
+    return DecadeLabels(10, labelOnlyBase=labelOnlyBase)
+
+
 def _plot_convergence(result: TuneResult, scenario: Scenario, options: TuneOptions,
                       path: Path) -> None:
     """Best objective so far vs evaluation, log y (drawn by Agg, without pyplot)."""
@@ -533,6 +554,8 @@ def _plot_convergence(result: TuneResult, scenario: Scenario, options: TuneOptio
                  label="each design")
     if ys:
         axes.set_yscale("log")
+        axes.yaxis.set_major_formatter(_decade_labels(labelOnlyBase=True))
+        axes.yaxis.set_minor_formatter(_decade_labels(labelOnlyBase=False))
     axes.set_xlabel("evaluation (design tried) [-]")
     axes.set_ylabel(f"best {reduction} {options.objective} so far [{unit}]")
     axes.set_title(f"{scenario.name}: tuning convergence")

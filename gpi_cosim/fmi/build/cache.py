@@ -31,6 +31,7 @@ Examples
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import os
 import shutil
@@ -56,8 +57,9 @@ __all__ = ["plant_names", "fmu_path", "build_plant", "build_fmus", "source_root"
 # Locations
 
 
+@functools.cache
 def source_root() -> Path:
-    """Folder holding ``common/`` and one folder per built-in plant.
+    """Folder holding ``common/`` and one folder per built-in plant (found once).
 
     Returns
     -------
@@ -89,10 +91,12 @@ def cache_root() -> Path:
 
 def plant_names() -> list[str]:
     """Names of the built-in plants (folders of ``fmus/`` with a ``model.toml``), sorted."""
-    root = source_root()
-    return sorted(
-        p.name for p in root.iterdir() if p.name != "common" and (p / "model.toml").is_file()
-    )
+    return sorted(p.name for p in source_root().iterdir() if _is_plant(p))
+
+
+def _is_plant(folder: Path) -> bool:
+    """Whether a folder of ``fmus/`` is a built-in plant's (:func:`plant_names`)."""
+    return folder.name != "common" and (folder / "model.toml").is_file()
 
 
 # ----------------------------------------------------------------------------------------
@@ -403,6 +407,18 @@ def build_fmus(out_dir: Path | None = None, plants: list[str] | None = None) -> 
     return paths
 
 
+def _declaration(folder: Path) -> PlantDeclaration:
+    """:func:`load_plant` of ``folder``, read again only when its model.toml changes (a
+    tune validates its plant's roles for every design)."""
+    stat = (folder / "model.toml").stat()
+    return _read_declaration(folder, stat.st_mtime_ns, stat.st_size, stat.st_ino)
+
+
+@functools.lru_cache(maxsize=64)
+def _read_declaration(folder: Path, *version) -> PlantDeclaration:
+    return load_plant(folder)
+
+
 def loop_roles(plant: str) -> LoopRoles:
     """The ``[loop]`` table of a built-in plant: which variable plays which part.
 
@@ -429,9 +445,10 @@ def loop_roles(plant: str) -> LoopRoles:
     >>> loop_roles("SingleLinkManipulator").nominal_model
     'single_link'
     """
-    if plant not in plant_names():
-        raise KeyError(plant)
-    declaration = load_plant(source_root() / plant)
+    if not isinstance(plant, str) or plant in ("", ".", "..") or Path(plant).name != plant \
+            or not _is_plant(folder := source_root() / plant):
+        raise KeyError(plant)  # not one of plant_names()
+    declaration = _declaration(folder)
     if declaration.loop is None:
         raise BuildError(f"{plant} has no "
                          "[loop] table, so it is a component of a system, not a plant of the "

@@ -207,7 +207,7 @@ class WorkerProcess:
 #: while every busy child has that much work queued: one wake-up of this process for
 #: several rows, not one per row (a wake-up costs about 0.1 ms of CPU on a virtual
 #: machine, and the code after it runs with cold caches).
-GATHER = 0.2
+GATHER = 0.5
 #: The most runs queued in one child.
 MAX_DEPTH = 64
 

@@ -205,6 +205,7 @@ class PlantCache:
     def __init__(self):
         self.plants: dict = {}
         self.paths: dict = {}
+        self._last: tuple = (None, None)  # (spec, its key): a sweep's runs share one spec
 
     def path(self, spec: PlantSpec) -> Path:
         """The FMU file of a plant (a built-in one is built or found in the cache)."""
@@ -241,7 +242,10 @@ class PlantCache:
         """
         from gpi_cosim.fmi.plant import Plant
 
-        key = self.key(spec)
+        last, key = self._last
+        if spec is not last:
+            key = self.key(spec)
+            self._last = spec, key
         if key not in self.plants:
             if spec.system is not None:
                 from gpi_cosim.system.master import SystemPlant

@@ -318,6 +318,12 @@ class ExpressionModel:
     input_gain: ClassVar[str] = "1"
     phi: ClassVar[tuple[str, ...]] = ()
     input_quantity: ClassVar[str] = "torque"
+    output_quantity: ClassVar[str] = "angle"
+    #: The optional hooks of :mod:`gpi_cosim.models.base`, none unless a subclass defines
+    #: them: found here, where a miss would go through :meth:`__getattr__` and raise (after
+    #: every run of a sweep).
+    derived_signals = None
+    response_style = None
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)

@@ -116,13 +116,13 @@ def tail_peaks(t, e, window: float = GROWTH_WINDOW) -> tuple[float, float]:
         NaN for both if either window holds no sample.
     """
     t = np.asarray(t, dtype=float)
-    e = np.abs(np.asarray(e, dtype=float))
     width = window * (t[-1] - t[0])
     # t increases: the windows are slices, from the first t > T − w and > T − 2w on
     last, previous = np.searchsorted(t, (t[-1] - width, t[-1] - 2 * width), side="right")
     if last == len(t) or previous == last:
         return float("nan"), float("nan")
-    return float(e[last:].max()), float(e[previous:last].max())
+    tail = np.abs(np.asarray(e, dtype=float)[previous:])  # both windows, and only them
+    return float(tail[last - previous:].max()), float(tail[:last - previous].max())
 
 
 def verdict(t, e, tolerance: float, *, window: float = GROWTH_WINDOW,

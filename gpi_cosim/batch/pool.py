@@ -205,8 +205,10 @@ class WorkerProcess:
 
 #: [s] The longest the pool lets rows gather in its children's pipes between two looks,
 #: while every busy child has that much work queued: one wake-up of this process for
-#: several rows, not one per row (a wake-up costs about 0.1 ms of CPU on a virtual
-#: machine, and the code after it runs with cold caches).
+#: many rows, not one per row (on a virtual machine a wake-up costs 0.05–0.15 ms of CPU,
+#: and the code after it runs with cold caches: 0.73 ms a row with a wake per row,
+#: 0.1 ms with this). A run's timeout counts from when the row before it is read, so a
+#: hung run is stopped up to this much later than its timeout.
 GATHER = 0.5
 #: The most runs queued in one child.
 MAX_DEPTH = 64

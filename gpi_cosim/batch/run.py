@@ -460,13 +460,14 @@ class Inbox:
     where each built alone after a loop would run cold. Only the runs that their plan
     makes from a template already built
     (:meth:`~gpi_cosim.batch.runs.PartMemo.from_built_template`: arithmetic on checked
-    numbers) are built ahead, so no code of a user's runs ahead of its turn, and a hang
-    or a crash is still its own run's; the others are built when they execute.
+    numbers) are built ahead, so that no user code runs before its own run's turn and a
+    hang or a crash is still that run's; the others are built when they execute.
 
     Attributes
     ----------
     controllers : dict
-        The controllers built ahead, by run id, until their run takes them.
+        The controllers built ahead, by run id, until their run takes them (cleared at
+        each new plan: the runs of a plan are all taken before the next plan's context).
     """
 
     def __init__(self, channel):
@@ -482,7 +483,9 @@ class Inbox:
         while len(self.queued) < AHEAD and not self.ended and self.channel.ready(0.0):
             self._read()
         message = self.queued.popleft()
-        if isinstance(message, RunRequest) and context.plan:
+        if isinstance(message, RunContext):
+            self.controllers.clear()
+        elif context.plan:
             self._build_ahead(context)
         return message
 

@@ -459,7 +459,7 @@ class Inbox:
     behind the one it hands out: one after the other their code is warm in the caches,
     where each built alone after a loop would run cold. Only the runs that their plan
     makes from a template already built
-    (:meth:`~gpi_cosim.batch.runs.PartMemo.from_built_template`: arithmetic on checked
+    (:meth:`~gpi_cosim.batch.runs.PartMemo.template_built`: arithmetic on checked
     numbers) are built ahead, so that no user code runs before its own run's turn and a
     hang or a crash is still that run's; the others are built when they execute.
 
@@ -473,6 +473,7 @@ class Inbox:
     def __init__(self, channel):
         self.channel = channel
         self.queued: deque = deque()
+        self.seen = 0  # the queued messages, from the oldest, looked at to build ahead
         self.controllers: dict = {}
         self.ended = False  # the parent closed the pipe
 
@@ -483,6 +484,7 @@ class Inbox:
         while len(self.queued) < AHEAD and not self.ended and self.channel.ready(0.0):
             self._read()
         message = self.queued.popleft()
+        self.seen = max(0, self.seen - 1)
         if isinstance(message, RunContext):
             self.controllers.clear()
         elif context.plan:
@@ -503,10 +505,15 @@ class Inbox:
         from gpi_cosim.sim.loop import build_controller, built_in_model
 
         memo = _plan_of(context)
-        for i, request in enumerate(self.queued):
+        while self.seen < len(self.queued):  # each message once, in order
+            i, request = self.seen, self.queued[self.seen]
             if isinstance(request, RunContext):
-                return  # the runs behind it are another plan's
-            if request.scenario is None and memo.from_built_template(request.index):
+                return  # the runs behind it are another plan's: looked at under it
+            built = memo.template_built(request.index) if request.scenario is None else None
+            if built is False:
+                return  # the first run of its template to execute here builds it
+            self.seen += 1
+            if built:
                 try:
                     scenario = memo.scenario_of(request.index)
                     if built_in_model(scenario):

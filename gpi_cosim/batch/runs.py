@@ -303,11 +303,13 @@ class PartMemo:
                          for f, level in enumerate(levels))
         return None if template == levels else template
 
-    def from_built_template(self, index: int) -> bool:
-        """Whether run ``index``'s scenario is a template's already built, with another
-        design (:meth:`scenario`): arithmetic on checked numbers, reading nothing and
-        running no plug-in code."""
-        return self.template_of(self.runs.levels(index)) in self.templates
+    def template_built(self, index: int) -> bool | None:
+        """Whether run ``index``'s template is built, so that its scenario is the
+        template's with another design (:meth:`scenario`: arithmetic on checked numbers,
+        reading nothing and running no plug-in code); None for a run without a template
+        (its own, or where the designs are not checked in batches)."""
+        template = self.template_of(self.runs.levels(index))
+        return None if template is None else template in self.templates
 
     def known(self, levels: tuple[int, ...]) -> dict | None:
         """``{part: key}`` of a run whose every part is in the memo, else None."""

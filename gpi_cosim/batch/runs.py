@@ -362,7 +362,7 @@ class PartMemo:
         data = with_overrides(self.data, values.items(), self.base.source)
         with shared_roles(self.roles):
             scenario = validate_data(data, self.base.name, self.base.folder, RUN_LABEL, cache)
-        if self.checked_designs and all(levels[f] == 0 for f in self.checked_designs):
+        if self.checked_designs and self.template_of(levels) is None:
             _bounded(self.templates)[levels] = scenario, keys  # the template of its designs
         return scenario, keys
 

@@ -386,7 +386,7 @@ def _bandwidth(table: dict) -> float | None:
 
 def with_design(data: dict, spec: ControllerSpec, label: str) -> ControllerSpec:
     """``spec``, validated, with the design of ``data``'s ``[controller]`` table instead:
-    what :func:`read_controller` gives for ``data``, without its checks.
+    what :func:`read_controller` gives for ``data``, without its Hurwitz and gain checks.
 
     For a sweep's runs that differ from ``spec``'s run only in the numbers of
     ``controller.design`` and whose Hurwitz and gain checks are done already, many

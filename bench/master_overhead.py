@@ -1,68 +1,109 @@
-"""Per-step cost of the closed-loop master against a bare fmpy loop on the same FMU.
+"""Per-step cost of the closed loop, native and Python, against the FMU's own doStep.
 
-Both loops step the single-link FMU (FMI 2.0 CS) for 2000 samples of 1 ms:
+For the paper's single link and inertia-wheel pendulum (FMI 2.0 Co-Simulation, h = 1 ms,
+2 s: 2000 steps), measured alternately in one run, best of ``--repeat``:
 
-- baseline: fmpy's own wrappers, ``getReal``, ``setReal`` and ``doStep`` per step;
-- master: :func:`gpi_cosim.sim.loop.run_loop` with the GPI controller, which also
-  evaluates the law and records the trace.
+- the FMU's doStep called from C, 2000 times in a row and nothing else (``step_only`` of
+  ``fmus/native/closed_loop.c``): the floor of any master;
+- the native loop: :func:`gpi_cosim.sim.loop.run_loop` with ``engine = "native"``, its
+  set-up and the assembly of the trace included;
+- the Python loop: the same with ``engine = "python"``;
+- a bare fmpy loop (getReal, setReal and doStep through fmpy's wrappers, no controller).
 
-The two are measured alternately in the same run, best of several repeats, and the
-ratio master / baseline is printed (goal: at or below 1.0).
+It prints each per step and the ratios native ÷ doStep (issue 24's goal: at most 1.5)
+and Python ÷ doStep.
 
-Run: ``python bench/master_overhead.py``
+Run: ``python bench/master_overhead.py [--repeat N]``
 """
 
 from __future__ import annotations
 
+import argparse
+import ctypes
+import sys
 import time
+from dataclasses import replace
+from pathlib import Path
 
-from gpi_cosim import load_scenario
-from gpi_cosim.sim.loop import LoopOptions, build_controller, open_plant, run_loop
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-SCENARIO = {
-    "plant": {"model": "SingleLinkManipulator", "parameters": {"theta0": "pi"}},
-    "reference": {"initial": "pi", "final": "-pi/2", "t_start": 0.4, "t_end": 1.2},
-    "controller": {"sample_period": 1e-3},
-    "simulation": {"stop_time": 2.0},
-}
+from gpi_cosim import load_scenario  # noqa: E402
+from gpi_cosim.fmi.plant import FMI_FAILURE  # noqa: E402
+from gpi_cosim.sim import native  # noqa: E402
+from gpi_cosim.sim.loop import LoopOptions, build_controller, open_plant, run_loop  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+PLANTS = ("paper_single_link", "paper_inertia_wheel")
 
 
-def bare_fmpy(plant, steps: int, h: float) -> float:
-    """Seconds for ``steps`` rounds of getReal, setReal and doStep through fmpy."""
-    fmu = plant.adapter.fmu
-    theta, torque = plant.references(["theta"]), plant.references(["T"])
-    plant.start({"theta0": 3.141592653589793})
+def step_only(plant, library, steps: int, h: float) -> float:
+    """Seconds for ``steps`` doSteps of the FMU called from C."""
+    handles = plant.native_handles()
+    loop = native._Loop(fmi_version=handles.version, instance=handles.instance,
+                        do_step=handles.functions["step"], failure=FMI_FAILURE)
     start = time.perf_counter()
-    for k in range(steps):
-        y = fmu.getReal(theta)[0]
-        fmu.setReal(torque, [0.0 * y])
-        fmu.doStep(k * h, h)
-    return time.perf_counter() - start
+    done = library.step_only(ctypes.byref(loop), 0.0, h, steps)
+    elapsed = time.perf_counter() - start
+    assert done == steps, plant.log.last()
+    return elapsed
 
 
-def master(plant, scenario) -> float:
-    """Seconds for one closed-loop run of the master with the GPI controller."""
+def closed_loop(plant, scenario, engine: str) -> float:
+    """Seconds for one closed-loop run by ``engine``, from a started plant."""
     sim = scenario.simulation
-    options = LoopOptions(sim.start_time, sim.stop_time, scenario.controller.sample_period)
+    options = LoopOptions(sim.start_time, sim.stop_time, scenario.controller.sample_period,
+                          engine=engine)
     controller = build_controller(scenario)
-    plant.start(scenario.plant.parameters)
+    plant.start(scenario.plant.parameters, sim.start_time, sim.stop_time)
     start = time.perf_counter()
     run_loop(plant, controller, scenario.reference, options, scenario.plant.roles)
     return time.perf_counter() - start
 
 
-def main(repeats: int = 15) -> None:
-    scenario = load_scenario(SCENARIO)
-    steps = LoopOptions(0.0, 2.0, 1e-3).samples
+def bare_fmpy(plant, steps: int, h: float, output: str, torque: str) -> float:
+    """Seconds for ``steps`` rounds of getReal, setReal and doStep through fmpy."""
+    fmu = plant.adapter.fmu
+    out, inp = plant.references([output]), plant.references([torque])
+    start = time.perf_counter()
+    for k in range(steps):
+        y = fmu.getReal(out)[0]
+        fmu.setReal(inp, [0.0 * y])
+        fmu.doStep(k * h, h)
+    return time.perf_counter() - start
+
+
+def measure(name: str, repeat: int) -> None:
+    scenario = load_scenario(ROOT / "scenarios" / f"{name}.toml")
+    scenario = replace(scenario, simulation=replace(scenario.simulation, stop_time=2.0))
+    h = scenario.controller.sample_period
+    steps = LoopOptions(0.0, 2.0, h).samples
+    roles = scenario.plant.roles
     with open_plant(scenario) as plant:
-        bare, loop = [], []
-        for _ in range(repeats):
-            bare.append(bare_fmpy(plant, steps, 1e-3) / steps)
-            loop.append(master(plant, scenario) / (steps + 1))
-    b, m = min(bare), min(loop)
-    print(f"bare fmpy loop (getReal + setReal + doStep): {b * 1e6:7.2f} µs/step")
-    print(f"gpi-cosim master + GPI controller + record:  {m * 1e6:7.2f} µs/step")
-    print(f"ratio master / bare fmpy: {m / b:.2f}  (goal <= 1.0)")
+        library = native._library(build_controller(scenario))
+        best = {"doStep from C": [], "native loop": [], "Python loop": [], "bare fmpy": []}
+        for _ in range(repeat):
+            plant.start(scenario.plant.parameters)
+            best["doStep from C"].append(step_only(plant, library, steps, h) / steps)
+            best["native loop"].append(closed_loop(plant, scenario, "native") / (steps + 1))
+            best["Python loop"].append(closed_loop(plant, scenario, "python") / (steps + 1))
+            plant.start(scenario.plant.parameters)
+            best["bare fmpy"].append(bare_fmpy(plant, steps, h, roles.output, roles.input)
+                                     / steps)
+    floor = min(best["doStep from C"])
+    print(f"{name} ({steps} steps of {h * 1e3:g} ms, FMI 2.0 CS), best of {repeat}:")
+    for label, values in best.items():
+        print(f"  {label:<14} {min(values) * 1e6:7.2f} µs/step   {min(values) / floor:5.2f}× "
+              "the doStep from C")
+    print(f"  native ÷ doStep from C: {min(best['native loop']) / floor:.2f}  (goal <= 1.5); "
+          f"Python ÷ native: {min(best['Python loop']) / min(best['native loop']):.1f}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=15)
+    args = parser.parse_args()
+    for name in PLANTS:
+        measure(name, args.repeat)
 
 
 if __name__ == "__main__":

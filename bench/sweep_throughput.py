@@ -13,14 +13,18 @@ noisy): each is the best of ``--repeat`` measurements (default 3), interleaved.
     run to the end of the last (start-up and wind-down left out), the CPU time of this
     process (planning each run's scenario, the pipe, the store) and of the worker (its
     own CPU clock, noted by a ``sitecustomize`` hook when each run ends), less the
-    loops' thread CPU time.
+    loops' thread CPU time. Measured for the Python loop (``simulation.engine =
+    "python"``, issue 23's measure), then for the loop in C, which is about 5 times
+    shorter, so that the same fixed cost is a larger fraction of it.
 ``shipped`` (issue 23, "Small sweeps", goal: the default never slower than ``--serial``
     by more than 10 %): the wall time of each ``scenarios/sweep_*.toml`` and
     ``scenarios/robustness_paper.toml`` with the default executor (``auto``) ÷ with
     ``serial``.
 ``large`` (goal >= 1.8 on 2 cores): a 2000-run sweep of the same loop (200 × 10),
     ``serial`` wall time ÷ the default executor's, and ÷ ``--workers 2``'s (the pool
-    forced, whatever the load). Beside it, the machine's own parallel
+    forced, whatever the load), for the loop in C and for the Python loop; then the runs
+    per second of the loop in C ÷ the Python loop's in each executor (issue 24, "Sweep
+    throughput", goal >= 2). Beside it, the machine's own parallel
     capacity now: the throughput ratio of 2 to 1 processes of a pure CPU loop, which
     bounds what any 2-worker sweep can reach (other work on the machine lowers it).
 
@@ -57,9 +61,11 @@ SHIPPED = sorted((ROOT / "scenarios").glob("sweep_*.toml")) + \
     [ROOT / "scenarios" / "robustness_paper.toml"]
 
 
-def scenario(runs: int):
-    """The paper single link's 2 s loop, swept over ``runs`` designs (ωn × β)."""
+def scenario(runs: int, engine: str = "auto"):
+    """The paper single link's 2 s loop, swept over ``runs`` designs (ωn × β), its loop
+    run by ``engine`` (``simulation.engine``)."""
     data = tomllib.loads((ROOT / "scenarios" / "paper_single_link.toml").read_text())
+    data["simulation"]["engine"] = engine
     betas = 10 if runs >= 10 else runs
     wns = max(1, runs // betas)
     data["sweep"] = {"grid": {
@@ -178,8 +184,8 @@ def steady(rows: list[float], runs: list[list[float]],
     return (runs[-1][1] - runs[0][1]) / n + parent, loop_time, parent
 
 
-def fixed(tmp: Path, repeat: int, runs: int) -> None:
-    plan = plan_sweep(scenario(runs))
+def fixed(tmp: Path, repeat: int, runs: int, engine: str = "python") -> None:
+    plan = plan_sweep(scenario(runs, engine))
     n = len(plan.runs)
     steps = round(plan.scenarios[0].simulation.stop_time
                   / plan.scenarios[0].controller.sample_period)
@@ -190,13 +196,13 @@ def fixed(tmp: Path, repeat: int, runs: int) -> None:
     best: dict[str, tuple[float, float, float]] = {}  # (fraction, loop, this process)
     for r in range(repeat):
         with Marks() as serial:
-            sweep(plan, tmp / f"serial{r}", executor="serial")
-        marks = tmp / f"marks{r}"
+            sweep(plan, tmp / f"serial{engine}{r}", executor="serial")
+        marks = tmp / f"marks{engine}{r}"
         marks.mkdir()
         os.environ["GPI_BENCH_MARKS"] = str(marks)
         try:
             with Marks() as parent:
-                sweep(plan, tmp / f"w1-{r}", workers=1)
+                sweep(plan, tmp / f"w1-{engine}{r}", workers=1)
         finally:
             del os.environ["GPI_BENCH_MARKS"]
         (worker,) = [json.loads(f.read_text()) for f in marks.glob("*.json")]
@@ -206,9 +212,9 @@ def fixed(tmp: Path, repeat: int, runs: int) -> None:
                 ("processes", steady(parent.rows, worker, False))):
             measured = ((cpu - loop_time) / loop_time, loop_time, mine)
             best[name] = min(measured, best.get(name, measured))
-    print(f"fixed cost: {n} runs of {steps} steps (paper single link, 2 s, h = 1 ms), CPU "
-          "time per run in steady state (first run to last), beyond the loop (run_loop) "
-          f"measured in the same runs; best of {repeat}")
+    print(f"fixed cost, {engine} loop: {n} runs of {steps} steps (paper single link, 2 s, "
+          "h = 1 ms), CPU time per run in steady state (first run to last), beyond the loop "
+          f"(run_loop) measured in the same runs; best of {repeat}")
     for name, label in (("serial", "serial executor"),
                         ("processes", "1-worker processes sweep (this process + worker)")):
         fraction, loop_time, _ = best[name]
@@ -217,7 +223,9 @@ def fixed(tmp: Path, repeat: int, runs: int) -> None:
     fraction, loop_time, mine = best["processes"]
     print(f"    of which this process {mine * 1e6:.0f} us/run, the worker beyond its loop "
           f"{(fraction * loop_time - mine) * 1e6:.0f} us/run")
-    print("  goal: the processes sweep's fixed cost <= 5% of the loop")
+    if engine == "python":
+        print("  goal (issue 23, the Python loop): the processes sweep's fixed cost <= 5% of "
+              "the loop")
 
 
 def shipped(tmp: Path, repeat: int) -> None:
@@ -236,17 +244,24 @@ def shipped(tmp: Path, repeat: int) -> None:
 
 
 def large(tmp: Path, repeat: int, runs: int) -> None:
-    plan = plan_sweep(scenario(runs))
     best: dict[str, float] = {}
-    for r in range(repeat):
-        times = {"serial": sweep(plan, tmp / f"large-s{r}", executor="serial"),
-                 "auto": sweep(plan, tmp / f"large-a{r}"),
-                 "w2": sweep(plan, tmp / f"large-w{r}", workers=2)}
-        best = {k: min(v, best.get(k, v)) for k, v in times.items()}
+    for engine in ("native", "python"):
+        plan = plan_sweep(scenario(runs, engine))
+        for r in range(repeat):
+            times = {f"serial {engine}": sweep(plan, tmp / f"large-s{engine}{r}",
+                                               executor="serial"),
+                     f"auto {engine}": sweep(plan, tmp / f"large-a{engine}{r}"),
+                     f"w2 {engine}": sweep(plan, tmp / f"large-w{engine}{r}", workers=2)}
+            best = {k: min(v, best.get(k, v)) for k, v in {**best, **times}.items()}
     capacity = max(parallel_capacity() for _ in range(repeat))
-    print(f"large sweep: {len(plan.runs)} runs  serial {best['serial']:.1f} s  auto "
-          f"{best['auto']:.1f} s  speed-up {best['serial'] / best['auto']:.2f} (goal >= 1.8); "
-          f"--workers 2 {best['w2']:.1f} s, {best['serial'] / best['w2']:.2f}")
+    for engine in ("native", "python"):
+        serial, auto, w2 = (best[f"{name} {engine}"] for name in ("serial", "auto", "w2"))
+        print(f"large sweep, {engine} loop: {runs} runs  serial {serial:.1f} s  auto "
+              f"{auto:.1f} s  speed-up {serial / auto:.2f} (goal >= 1.8); --workers 2 "
+              f"{w2:.1f} s, {serial / w2:.2f}")
+    print("  runs per second, native loop ÷ Python loop, same executor: "
+          + ", ".join(f"{name} {best[f'{name} python'] / best[f'{name} native']:.2f}"
+                      for name in ("serial", "auto", "w2")) + " (issue 24's goal: >= 2)")
     print(f"  machine: 2 CPU-bound processes give {capacity:.2f}x the throughput of 1 "
           "(the ceiling of the speed-up)")
 
@@ -261,7 +276,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         if args.only in (None, "fixed"):
-            fixed(tmp, args.repeat, args.runs)
+            fixed(tmp, args.repeat, args.runs, "python")
+            fixed(tmp, args.repeat, args.runs, "native")
         if args.only in (None, "shipped"):
             shipped(tmp, args.repeat)
         if args.only in (None, "large"):

@@ -37,12 +37,18 @@ def test_paper_run_is_bit_identical(name, tmp_path):
     assert (tmp_path / "trace.csv").read_text() == (saved / "trace.csv").read_text()
 
 
-def test_sweep_table_is_bit_identical(tmp_path):
+@pytest.fixture(scope="module")
+def saved_sweep():
+    return pd.read_parquet(DATA / "baseline_sweep.runs.parquet")
+
+
+def test_sweep_table_is_bit_identical(tmp_path, saved_sweep):
+    """By the Python loop, the reference (its Model Exchange runs integrated as saved)."""
     out = tmp_path / "sweep"
     assert main(["sweep", str(DATA / "baseline_sweep.toml"), "--out", str(out),
-                 "--workers", "2"]) == 0
+                 "--workers", "2", "--engine", "python"]) == 0
     got = pd.read_parquet(out / "runs.parquet")
-    saved = pd.read_parquet(DATA / "baseline_sweep.runs.parquet")
+    saved = saved_sweep
     assert list(got.columns) == list(saved.columns)
     # ok exactly where the final |e| is inside 2 % of the maneuver: 3π/2 on the single
     # link, π on the pendulum (none of these runs grows at the end)
@@ -52,3 +58,16 @@ def test_sweep_table_is_bit_identical(tmp_path):
     assert (got["status"] == inside.map({True: "ok", False: "lost"})).all()
     assert inside.sum() == 2 and got.loc[~inside, "error"].str.contains("settle_tolerance").all()
     pd.testing.assert_frame_equal(got, saved, check_exact=True)
+
+
+def test_the_loop_in_c_gives_the_saved_table(tmp_path, saved_sweep):
+    """By the default engine (C): the Co-Simulation runs bit for bit; the Model Exchange
+    ones (CVODE kept warm while the torque holds) within its tolerance's round-off."""
+    out = tmp_path / "sweep"
+    assert main(["sweep", str(DATA / "baseline_sweep.toml"), "--out", str(out),
+                 "--workers", "2"]) == 0
+    got = pd.read_parquet(out / "runs.parquet")
+    cs = got["plant.interface"] == "cs"
+    assert cs.sum() == (~cs).sum() == 5
+    pd.testing.assert_frame_equal(got[cs], saved_sweep[cs], check_exact=True)
+    pd.testing.assert_frame_equal(got[~cs], saved_sweep[~cs], check_exact=False, rtol=1e-9)

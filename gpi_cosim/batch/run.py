@@ -309,6 +309,7 @@ def check_plan(plan: SweepPlan, plants: PlantCache | None = None) -> list[Path]:
         axis values, the key and the fix. Nothing is written.
     """
     from gpi_cosim.sim.loop import check_perturbations
+    from gpi_cosim.sim.native import prepare
 
     base = plan.scenario
     cache = plants if plants is not None else PlantCache()
@@ -320,6 +321,7 @@ def check_plan(plan: SweepPlan, plants: PlantCache | None = None) -> list[Path]:
                 _, plant = cache.get(scenario.plant, scenario.source)
                 files.update(cache.files(scenario.plant))
                 check_perturbations(plant, scenario)
+                prepare(plant, scenario)
             except GpiCosimError as error:
                 raise run_error(base, run, error) from error
             except Exception as error:  # noqa: BLE001 - an FMU misbehaving in an odd way

@@ -42,20 +42,32 @@ def add_parser(commands) -> None:
                      help="skip the figure response.png (matplotlib is then not imported); "
                      "trace.csv, metrics.json and units.json are the same")
     run.add_argument("--strict", action="store_true", help=STRICT_HELP)
+    add_engine_argument(run)
     run.set_defaults(handler=run_command)
 
 
+def add_engine_argument(parser) -> None:
+    """``--engine``: the scenario's ``simulation.engine`` for this command."""
+    parser.add_argument("--engine", choices=("auto", "native", "python"), default=None,
+                        help="what runs the loop: C (native), Python, or C where it can "
+                        "(auto); sets simulation.engine, whose default is auto")
+
+
 def scenario_with_overrides(args: argparse.Namespace):
-    """``args.scenario`` loaded, with every ``--set KEY=VALUE`` applied and validated."""
+    """``args.scenario`` loaded, with every ``--set KEY=VALUE`` (and ``--engine``) applied
+    and validated."""
     from gpi_cosim.config.load import load_scenario
     from gpi_cosim.config.overrides import apply_overrides, parse_override
 
     scenario = load_scenario(args.scenario)
-    if not getattr(args, "set", None):
+    texts = list(getattr(args, "set", None) or [])
+    if getattr(args, "engine", None):
+        texts.append(f"simulation.engine={args.engine}")
+    if not texts:
         return scenario
     data = scenario.data
-    label = f"{args.scenario} (with --set {' '.join(args.set)})"
-    apply_overrides(data, (parse_override(text) for text in args.set), label)
+    label = f"{args.scenario} (with --set {' '.join(texts)})"
+    apply_overrides(data, (parse_override(text) for text in texts), label)
     return load_scenario(data, name=scenario.name, folder=scenario.folder, label=label)
 
 
@@ -177,8 +189,9 @@ def run_command(args: argparse.Namespace) -> int:
             raise GpiCosimError(f"--out {args.out}: cannot write the results "
                                 f"({error.strerror or error}); free space or name another "
                                 "folder") from None
+    engine = "C" if result.engine == "native" else "Python"
     print(f"{scenario.name}: {len(result.trace)} rows, h = {scenario.controller.sample_period:g}"
-          f" s -> {out}/")
+          f" s, loop in {engine} -> {out}/")
     print(metrics_table(result.metrics, input_unit(result.scenario),
                         loop_output_unit(result.scenario)))
     if result.verdict is not None and result.verdict.reason:

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 from gpi_cosim.batch.executors import DEFAULT_EXECUTOR, EXECUTORS
 from gpi_cosim.batch.isolation import check_timeout
 from gpi_cosim.cli.help import examples
-from gpi_cosim.cli.run import scenario_warnings, warn
+from gpi_cosim.cli.run import add_engine_argument, scenario_warnings, scenario_with_overrides, warn
 from gpi_cosim.errors import STRICT_HELP, GpiCosimError
 from gpi_cosim.folders import output_folder
 
@@ -69,6 +69,7 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start --workers or --dask-local processes beyond the usable "
                         "cores (capped there otherwise, with a warning)")
     parser.add_argument("--report", action="store_true", help="build DIR/report.html after")
+    add_engine_argument(parser)
 
 
 def sweep_options(args: argparse.Namespace) -> SweepOptions:
@@ -136,7 +137,8 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     options = sweep_options(args)
     if args.out is not None:
         output_folder(args.out)  # also refuses what check_out would (a file in the way)
-    plan = plan_sweep(args.scenario, validate=False)  # counted at once, validated below
+    scenario = scenario_with_overrides(args) if args.engine else args.scenario
+    plan = plan_sweep(scenario, validate=False)  # counted at once, validated below
     if args.dry_run:
         return _dry_run(plan)
     _confirm(plan, args.yes)

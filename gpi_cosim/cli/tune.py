@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 
 from gpi_cosim.batch.executors import EXECUTORS
 from gpi_cosim.cli.help import examples
-from gpi_cosim.cli.run import scenario_with_overrides
+from gpi_cosim.cli.run import add_engine_argument, scenario_with_overrides
 from gpi_cosim.cli.sweep import sweep_options
 from gpi_cosim.errors import STRICT_HELP
 from gpi_cosim.folders import output_folder
@@ -63,6 +63,7 @@ def add_parser(commands) -> None:
     parser.add_argument("--oversubscribe", action="store_true",
                         help="start --workers or --dask-local processes beyond the usable cores")
     parser.add_argument("--strict", action="store_true", help=STRICT_HELP)
+    add_engine_argument(parser)
     parser.set_defaults(handler=tune_command, save_traces=False, retry_failed=False)
 
 

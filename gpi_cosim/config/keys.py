@@ -27,7 +27,7 @@ import functools
 from dataclasses import dataclass
 
 from gpi_cosim.config.reader import REQUIRED, KeyDoc, names, parameter_doc
-from gpi_cosim.config.schema import KEY_UNITS, PlantSpec, SimulationSpec
+from gpi_cosim.config.schema import ENGINES, KEY_UNITS, PlantSpec, SimulationSpec
 from gpi_cosim.control import CONTROLLERS
 from gpi_cosim.control.base import ScenarioOption
 from gpi_cosim.fmi.versions import NUMBERS as FMI_NUMBERS
@@ -156,6 +156,9 @@ KEYS: dict[str, KeyDoc] = {
                                           "to be ok (else lost)",
                                           default="2 % of |final − initial|, at least "
                                                   "0.01 rad"),
+    "simulation.engine": KeyDoc("what runs the loop: C (a co-simulation plant, a model and a "
+                                "controller with generated C), Python, or C where it can",
+                                " | ".join(ENGINES), _default(SimulationSpec, "engine")),
     # [sweep]: read when the sweep is planned (gpi_cosim.batch.axes)
     "sweep.grid": KeyDoc("\"dotted.key\" = [values]: every combination of the lists",
                          "table of lists", "none"),

@@ -50,6 +50,7 @@ from gpi_cosim.config.overrides import parse_override, set_dotted
 from gpi_cosim.config.reader import Reader
 from gpi_cosim.config.schema import (
     DIVERGENCE_LIMIT,
+    ENGINES,
     KEY_UNITS,
     MAX_STEPS,
     ControllerSpec,
@@ -253,7 +254,8 @@ def _simulation(read: Reader, data: dict) -> SimulationSpec:
                           divergence_limit=read.number(table, "divergence_limit", "simulation",
                                                        DIVERGENCE_LIMIT, positive=True),
                           settle_tolerance=read.number(table, "settle_tolerance", "simulation",
-                                                       None, positive=True))
+                                                       None, positive=True),
+                          engine=read.choice(table, "engine", "simulation", "auto", ENGINES))
 
 
 def load_scenario(source: str | Path | dict, name: str | None = None,

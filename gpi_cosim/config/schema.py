@@ -31,6 +31,9 @@ from gpi_cosim.trajectory import SmoothStep
 #: Default |error| [rad] that stops a run as diverged: a whole turn means the loop has
 #: lost the link, however large the maneuver.
 DIVERGENCE_LIMIT = 2 * math.pi
+#: ``simulation.engine``: what runs the loop (:mod:`gpi_cosim.sim.native`); ``auto`` (the
+#: default) takes the loop in C wherever the plant, the controller and the model allow it.
+ENGINES = ("auto", "native", "python")
 
 #: The most communication steps one run may take: its trace is held in memory.
 MAX_STEPS = 20_000_000
@@ -328,6 +331,9 @@ class SimulationSpec:
         (:func:`gpi_cosim.sim.verdict.verdict`); None: the default of
         :func:`gpi_cosim.sim.verdict.default_settle_tolerance` (a fraction of the
         reference's amplitude |final − initial|, with a floor).
+    engine : {"auto", "native", "python"}
+        What runs the loop (:data:`ENGINES`, :mod:`gpi_cosim.sim.native`): the loop in C, the
+        Python loop, or C wherever the plant, the controller and the model allow it.
     """
 
     start_time: float
@@ -335,6 +341,7 @@ class SimulationSpec:
     substeps: int = 1
     divergence_limit: float = DIVERGENCE_LIMIT
     settle_tolerance: float | None = None
+    engine: str = "auto"
 
 
 @dataclass(frozen=True)

@@ -290,8 +290,12 @@ class Controller(abc.ABC):
     @property
     def law_program(self) -> LawProgram:
         """The traced law of this controller (shared by every controller of its
-        :meth:`law_key`)."""
-        return _law_program(self)
+        :meth:`law_key`; looked up once per controller, whose configuration is fixed)."""
+        try:
+            return self._program
+        except AttributeError:
+            self._program = _law_program(self)
+            return self._program
 
     def _arguments(self) -> tuple:
         """``(g, low, high, b, L, terms)`` of the generated phases."""

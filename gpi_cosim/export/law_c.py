@@ -11,7 +11,8 @@ holds no arithmetic of its own.
 The memory of the FMU's discrete locals is ``steps`` and ``start_time``, then the
 controller's :meth:`~gpi_cosim.control.base.Controller.memory_layout`.
 
-Imports: codegen, control, trajectory, export.declaration.
+Imports: codegen, control (the law's C functions: control.law_c), trajectory,
+export.declaration.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from gpi_cosim.codegen import Program, name, select
 from gpi_cosim.codegen.render import c_number
 from gpi_cosim.control import Controller
 from gpi_cosim.control.law import affine, sample_time
+from gpi_cosim.control.law_c import law_functions as c_law_functions
 from gpi_cosim.export.declaration import derivative_name, memory_names
 from gpi_cosim.trajectory import SmoothStep
 
@@ -44,16 +46,6 @@ def _spelling(controller: Controller) -> dict[str, str]:
                 "b": c_number(getattr(controller, "_b", 1.0))}
     spelled |= {f"L[{i}]": c_number(value) for i, value in enumerate(controller.constants)}
     return spelled
-
-
-def _phase_function(k: int, program: Program, spell: dict[str, str], order: int) -> str:
-    lines = "".join(f"    {line}\n" for line in program.c_lines(spell))
-    return (f"static void phase_{k}(const double *m, double y, const double *d, const double "
-            f"*r, const double *v, double *next, double *out)\n{{\n"
-            f"    double jets[{order}][{order + 1}];\n"
-            "    (void)d;\n    (void)r;\n    (void)v;\n"
-            "    memset(jets, 0, sizeof jets);\n    terms(y, jets);\n"
-            f"{lines}}}\n")
 
 
 def _statements(results: Sequence[tuple[str, object]], prefix: str) -> str:
@@ -87,18 +79,10 @@ def law_c(controller: Controller, signals, external: bool, c_terms: str, source:
 
 
 def law_functions(controller: Controller, c_terms: str, terms: bool = True) -> str:
-    """The model's ``terms`` (from ``c_terms``; a prototype only if not ``terms``) and
-    ``phase_k(m, y, d, r, v, next, out)`` for each phase of the traced law, the gains and
-    limits read from ``v`` at ``VR_k…``, ``VR_u_min`` and ``VR_u_max``."""
-    order = getattr(controller, "order", 1)
-    spell = _spelling(controller)
-    phases = [_phase_function(k, phase.program(), spell, order)
-              for k, phase in enumerate(controller.law_program.phases)]
-    body = "".join(f"    {line}\n" for line in c_terms.strip().splitlines())
-    signature = f"static void terms(double y, double jets[][{order + 1}])"
-    model = (f"{signature}\n{{\n    (void)y;\n{body}}}\n" if terms else f"{signature};\n")
-    return ("/* the nominal model's terms(y): jets[k][j] = d^j phi_k / dy^j */\n" + model +
-            "\n" + "\n".join(phases))
+    """The model's ``terms`` and the law's phases (:func:`gpi_cosim.control.law_c.
+    law_functions`), the gains and limits read from the FMU's values ``v`` at ``VR_k…``,
+    ``VR_u_min`` and ``VR_u_max``, ``b`` and ``L`` as literals."""
+    return c_law_functions(controller, c_terms, _spelling(controller), terms)
 
 
 def _sample(controller: Controller, signals, external: bool, phases: int) -> str:

@@ -17,7 +17,9 @@ from __future__ import annotations
 import abc
 import ctypes
 from collections import deque
+from dataclasses import dataclass, replace
 from functools import partial
+from typing import ClassVar
 
 import fmpy
 from fmpy import fmi2, fmi3
@@ -44,6 +46,62 @@ class MessageLog:
 
     def last(self) -> str:
         return self.messages[-1] if self.messages else "no message logged"
+
+
+@dataclass(frozen=True)
+class NativeHandles:
+    """An FMU instance as the loop in C calls it (:mod:`gpi_cosim.sim.native`).
+
+    Attributes
+    ----------
+    version : int
+        The FMI version number (2 or 3).
+    interface : {"cs", "me"}
+    instance : int
+        The instance's address.
+    functions : dict of str to int
+        The addresses of the FMU's own functions, by role: ``get``, ``set``, ``step``
+        (Co-Simulation), or ``get``, ``set`` and the Model Exchange calls of
+        ``fmus/native/me_stepper.c``.
+    states : int
+        The continuous states of a Model Exchange FMU.
+    tolerance : float
+        CVODE's relative tolerance for a Model Exchange FMU (``plant.tolerance``).
+    refused : str or None
+        Why the C cannot run this FMU, if so.
+    """
+
+    version: int
+    interface: str
+    instance: int
+    functions: dict[str, int]
+    states: int = 0
+    tolerance: float = 0.0
+    refused: str | None = None
+
+
+def event_indicator_refusal(count: int) -> str | None:
+    """Why the loop in C does not integrate a Model Exchange FMU with ``count`` event
+    indicators (it does not locate state events); None for none."""
+    if not count:
+        return None
+    return (f"the model-exchange FMU has {count} event indicator{'s' if count > 1 else ''}, "
+            "which the loop in C does not locate")
+
+
+def _address(pointer) -> int:
+    """A ctypes function or a pointer value as an address."""
+    return ctypes.cast(pointer, ctypes.c_void_p).value or 0
+
+
+def _me_functions(prefix: str, get: str, put: str, derivatives: str, update: str) -> dict:
+    """The Model Exchange functions of ``fmus/native/me_stepper.c`` by role."""
+    names = {"get": get, "set": put, "set_time": "SetTime", "set_states": "SetContinuousStates",
+             "get_derivatives": derivatives, "get_states": "GetContinuousStates",
+             "get_nominals": "GetNominalsOfContinuousStates",
+             "completed_step": "CompletedIntegratorStep", "enter_event_mode": "EnterEventMode",
+             "update_discrete": update, "enter_continuous": "EnterContinuousTimeMode"}
+    return {role: prefix + name for role, name in names.items()}
 
 
 class _NoInput:
@@ -124,6 +182,18 @@ class _Adapter(abc.ABC):
     def step_call(self):
         """A callable ``step(t, h) -> status`` advancing the plant from t by h [s]."""
 
+    #: The FMI version number, and the FMU's functions the loop in C calls by their role
+    #: (:meth:`native_handles`).
+    version = 0
+    native_functions: ClassVar[dict[str, str]] = {}
+
+    def native_handles(self) -> NativeHandles:
+        """What the loop in C (:mod:`gpi_cosim.sim.native`) calls: the instance and the
+        addresses of the FMU's own functions by role."""
+        return NativeHandles(self.version, self.interface, _address(self.component),
+                             {role: _address(self.raw(name))
+                              for role, name in self.native_functions.items()})
+
     # --- setup ---------------------------------------------------------------------------
     def set_values(self, references: list[int], values: list[float]) -> None:
         call, buffer = self.writer(references)
@@ -160,6 +230,8 @@ class _Adapter(abc.ABC):
 
 
 class _Fmi2(_Adapter):
+    version = 2
+
     def instantiate(self):
         callbacks = fmi2.fmi2CallbackFunctions()
         callbacks.logger = fmi2.fmi2CallbackLoggerTYPE(
@@ -195,6 +267,8 @@ class _Fmi2(_Adapter):
 
 
 class _Fmi3(_Adapter):
+    version = 3
+
     def _log_message(self, env, status, category, message):
         self.log.add(status, message)
 
@@ -225,6 +299,7 @@ class Fmi2CoSimulation(_Fmi2):
 
     interface = "cs"
     fmu_class = fmi2.FMU2Slave
+    native_functions = {"get": "fmi2GetReal", "set": "fmi2SetReal", "step": "fmi2DoStep"}
 
     def step_call(self):
         do_step = partial(self.fmu._functions["fmi2DoStep"], self.component)
@@ -236,6 +311,7 @@ class Fmi3CoSimulation(_Fmi3):
 
     interface = "cs"
     fmu_class = fmi3.FMU3Slave
+    native_functions = {"get": "fmi3GetFloat64", "set": "fmi3SetFloat64", "step": "fmi3DoStep"}
 
     def instantiate(self):
         self.call("instantiation", self.fmu.instantiate, False, False, False, False,
@@ -254,10 +330,14 @@ class Fmi3CoSimulation(_Fmi3):
         def step(t: float, h: float) -> int:
             status = bound(t, h, True, event, terminate, early, last)
             if status < FMI_FAILURE and terminate_flag.value:
-                self.log.add(2, b"the FMU set terminateSimulation in fmi3DoStep")
-                return FMI_FAILURE
+                return self.terminated()
             return status
         return step
+
+    def terminated(self) -> int:
+        """Log that doStep asked to terminate, and return the status that fails the step."""
+        self.log.add(2, b"the FMU set terminateSimulation in fmi3DoStep")
+        return FMI_FAILURE
 
 
 class _ModelExchange:
@@ -276,6 +356,18 @@ class _ModelExchange:
     #: update returning ``(needed, terminate, _, _, time_defined, next_time)``.
     derivatives_method = ""
     update_method = ""
+
+    def native_handles(self) -> NativeHandles:
+        """:meth:`_Adapter.native_handles`, with the states, CVODE's relative tolerance,
+        and why the C cannot integrate this FMU (event indicators or a time event, which
+        it does not locate), if so."""
+        handles = super().native_handles()
+        refused = event_indicator_refusal(self.solver.nz)
+        if refused is None and self.next_event is not None:
+            refused = "the model-exchange FMU schedules time events, which the loop in C " \
+                      "does not handle"
+        return replace(handles, states=self.solver.nx if not self.solver.discrete else 0,
+                       tolerance=self.relative_tolerance, refused=refused)
 
     def start_run(self, start_time, description, tolerance):
         self.relative_tolerance = tolerance
@@ -389,6 +481,8 @@ class Fmi2ModelExchange(_ModelExchange, _Fmi2):
 
     derivatives_method = "getDerivatives"
     update_method = "newDiscreteStates"
+    native_functions = _me_functions("fmi2", "GetReal", "SetReal", "GetDerivatives",
+                                     "NewDiscreteStates")
 
 
 class Fmi3ModelExchange(_ModelExchange, _Fmi3):
@@ -398,6 +492,8 @@ class Fmi3ModelExchange(_ModelExchange, _Fmi3):
 
     derivatives_method = "getContinuousStateDerivatives"
     update_method = "updateDiscreteStates"
+    native_functions = _me_functions("fmi3", "GetFloat64", "SetFloat64",
+                                     "GetContinuousStateDerivatives", "UpdateDiscreteStates")
 
     def instantiate(self):
         self.call("instantiation", self.fmu.instantiate, False, False, self._log_message)

@@ -238,6 +238,19 @@ class Plant(RoleChecks):
         """``step(t, h) -> status``: advance the plant from t [s] by h [s]."""
         return self.adapter.step_call()
 
+    def native_handles(self):
+        """The instance and the FMU's functions for the loop in C
+        (:class:`gpi_cosim.fmi.adapters.NativeHandles`); before :meth:`start`, a Model
+        Exchange plant's say what the C could do, from its model description alone."""
+        if self.interface == "me" and not self._running:
+            from gpi_cosim.fmi.adapters import NativeHandles, event_indicator_refusal
+
+            md = self.description
+            return NativeHandles(self.adapter.version, "me", 0, {},
+                                 md.numberOfContinuousStates, self.tolerance,
+                                 event_indicator_refusal(md.numberOfEventIndicators))
+        return self.adapter.native_handles()
+
     def fail(self, what: str, status: int) -> FmuError:
         """An :class:`FmuError` for a failed hot-path call."""
         return self.adapter.fail(what, status)

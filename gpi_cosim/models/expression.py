@@ -99,15 +99,28 @@ class Derivation:
     source: str
     jets: tuple[tuple[Any, ...], ...]
 
-    def c_source(self, values: dict[str, float]) -> str:
-        """The C statements ``jets[k][j] = …;`` with every name as the literal of
-        ``values[name]`` (the zero entries are left out: the export zeroes the array)."""
+    def c_template(self, names: tuple[str, ...]) -> str:
+        """The C statements ``jets[k][j] = …;`` with each of ``names`` spelled ``@name@``
+        (:func:`fill_c_template` puts in the values; the zero entries are left out: the
+        export zeroes the array)."""
         from gpi_cosim.codegen import c_expression
 
-        literals = {name: c_literal(value) for name, value in values.items()}
-        return "".join(f"jets[{k}][{j}] = {c_expression(tree, literals)};\n"
+        named = set(names)
+
+        def spell(text: str) -> str:
+            return f"@{text}@" if text in named else text
+
+        return "".join(f"jets[{k}][{j}] = {c_expression(tree, spell)};\n"
                        for k, row in enumerate(self.jets)
                        for j, tree in enumerate(row) if tree is not None)
+
+
+def fill_c_template(template: str, values: dict[str, float]) -> str:
+    """A :meth:`Derivation.c_template` with each name as the exact literal of its value
+    (:func:`gpi_cosim.models.base.c_literal`)."""
+    for name, value in values.items():
+        template = template.replace(f"@{name}@", c_literal(value))
+    return template
 
 
 def _check_names(statement: Statement) -> None:
@@ -217,13 +230,14 @@ def _renderer_fingerprint() -> str:
     return digest.hexdigest()
 
 
-def _cache_file(statement: Statement) -> Path:
-    """Where :func:`python_source` keeps ``statement``'s source: the FMU cache's
-    ``models/`` folder, by the sha256 of the statement and the renderers."""
+def _cache_file(statement: Statement, suffix: str = ".py") -> Path:
+    """Where :func:`python_source` (``.py``) and :func:`c_template` (``.c``) keep what
+    they derive of ``statement``: the FMU cache's ``models/`` folder, by the sha256 of
+    the statement and the renderers."""
     from gpi_cosim.fmi.build.cache import cache_root
 
     key = hashlib.sha256(f"{_renderer_fingerprint()}\n{statement!r}".encode()).hexdigest()
-    return cache_root() / "models" / f"{key[:32]}.py"
+    return cache_root() / "models" / f"{key[:32]}{suffix}"
 
 
 @functools.lru_cache(maxsize=256)
@@ -235,16 +249,32 @@ def python_source(statement: Statement) -> str:
     first line and must compile. Otherwise it is derived (:func:`derivation`, sympy) and
     written, whole or not at all. A cache that cannot be read or written is skipped.
     """
+    return _kept(statement, ".py", lambda: derivation(statement).source, compiled)
+
+
+@functools.lru_cache(maxsize=256)
+def c_template(statement: Statement) -> str:
+    """:meth:`Derivation.c_template` of ``statement``, derived once per machine and kept
+    as :func:`python_source` is: the loop in C (:mod:`gpi_cosim.sim.native`) of a sweep's
+    worker needs no sympy either."""
+    return _kept(statement, ".c", lambda: derivation(statement).c_template(statement.names),
+                 None)
+
+
+def _kept(statement: Statement, suffix: str, derive, check) -> str:
+    """``derive()``, or the text a process before this one wrote for ``statement`` in
+    its cache file of ``suffix`` (passing ``check(text)``, if given)."""
     header = f"# {statement!r}\n"
     try:
-        path = _cache_file(statement)
+        path = _cache_file(statement, suffix)
         text = path.read_text(encoding="utf-8")
         if text.startswith(header):
-            compiled(text[len(header):])
+            if check is not None:
+                check(text[len(header):])
             return text[len(header):]
     except Exception:  # noqa: BLE001 - absent, unreadable or damaged: derive it again
         pass
-    source = derivation(statement).source
+    source = derive()
     partial = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -413,5 +443,5 @@ class ExpressionModel:
 
     def c_terms(self) -> str:
         """:meth:`terms` as C statements that set ``jets[k][j]`` from ``double y``."""
-        return derivation(self.statement()).c_source(
-            dict(zip(self._names, self._arguments, strict=True)))
+        return fill_c_template(c_template(self.statement()),
+                               dict(zip(self._names, self._arguments, strict=True)))

@@ -52,6 +52,34 @@ def quantize(y: float, resolution: float) -> float:
     return resolution * math.floor(y / resolution + 0.5)
 
 
+class Reading:
+    """The measurement of one run: ``reading(y, sample)`` is the angle the controller
+    sees at controller sample ``sample`` when the plant's is ``y`` [rad], the sample's
+    noise added, then quantized.
+
+    Its data are public so that the loop in C (:mod:`gpi_cosim.sim.native`) applies
+    the same operations to the same numbers.
+
+    Attributes
+    ----------
+    noise : list of float
+        The noise of each sample [rad].
+    resolution : float
+        The quantization step [rad]; 0 for none.
+    """
+
+    __slots__ = ("noise", "resolution")
+
+    def __init__(self, noise: list[float], resolution: float):
+        self.noise, self.resolution = noise, resolution
+
+    def __call__(self, y: float, sample: int) -> float:
+        y = y + self.noise[sample]
+        if self.resolution:
+            y = quantize(y, self.resolution)
+        return y
+
+
 class SensorModel:
     """The ``[sensor]`` kind: a :class:`Sensor`, or None."""
 
@@ -92,13 +120,5 @@ class SensorModel:
         """The measurement: the angle plus the seeded noise of the sample, quantized."""
         if sensor is None:
             return None
-        noise = sensor.noise(grid.sample_count).tolist()
-        resolution = sensor.resolution
-
-        def measure(y: float, sample: int) -> float:
-            y = y + noise[sample]
-            if resolution:
-                y = quantize(y, resolution)
-            return y
-
-        return LoopEffects(measure=measure)
+        return LoopEffects(measure=Reading(sensor.noise(grid.sample_count).tolist(),
+                                           sensor.resolution))

@@ -40,6 +40,7 @@ from gpi_cosim.models.base import derived_signals, input_quantity, output_quanti
 from gpi_cosim.perturbations import LoopGrid
 from gpi_cosim.perturbations import check_perturbations as check_targets
 from gpi_cosim.sim.metrics import trace_metrics
+from gpi_cosim.sim.native import NativeUnavailable, rows_function
 from gpi_cosim.sim.recorder import Recorder
 from gpi_cosim.sim.result import SimulationResult
 from gpi_cosim.sim.schedule import PerturbationSchedule
@@ -63,6 +64,8 @@ class LoopOptions:
         Communication steps per sample; the plant is recorded every h/k.
     divergence_limit : float
         |error| [rad] above which the run stops as ``diverged``.
+    engine : {"auto", "native", "python"}
+        What runs the rows (:mod:`gpi_cosim.sim.native`).
     """
 
     start_time: float
@@ -70,6 +73,7 @@ class LoopOptions:
     sample_period: float
     substeps: int = 1
     divergence_limit: float = DIVERGENCE_LIMIT
+    engine: str = "auto"
 
     @property
     def samples(self) -> int:
@@ -100,11 +104,14 @@ class LoopOutcome:
     diverged_at : float or None
         Time [s] of the sample at which |error| first exceeded the limit: the last row
         of ``columns`` (recorded with the input held from the sample before).
+    engine : {"native", "python"}
+        What ran the rows.
     """
 
     columns: dict[str, np.ndarray]
     status: str
     diverged_at: float | None
+    engine: str = "python"
 
 
 @dataclass(frozen=True)
@@ -182,17 +189,48 @@ def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptio
     ------
     FmuError
         If an FMI call fails; the message gives the time and the FMU's last message.
+    NativeUnavailable
+        If ``options.engine`` is ``"native"`` and the loop cannot run in C (the reason
+        and the fix in one line).
     """
-    grid = options.grid()
+    grid, targets = _on_grid(options, reference, controller.reference_order)
     signals = LoopSignals.of(plant, roles, controller)
     schedule = PerturbationSchedule.build(perturbations or {}, plant, roles, grid)
-    targets = tuple(np.broadcast_to(np.asarray(v, dtype=float), grid.times.shape)
-                    for v in reference.evaluate(grid.times, controller.reference_order))
     recorder = Recorder(grid.times, targets, signals.names, signals.output,
                         schedule.measure is not None, schedule.columns)
-    last, status, diverged_at = _step_rows(plant, controller, grid, targets, signals, schedule,
-                                           recorder, roles.input, options.divergence_limit)
-    return LoopOutcome(recorder.columns(last), status, diverged_at)
+    native = rows_function(options.engine, plant, controller, schedule)
+    last, status, diverged_at = (native or _step_rows)(
+        plant, controller, grid, targets, signals, schedule, recorder, roles.input,
+        options.divergence_limit)
+    return LoopOutcome(recorder.columns(last), status, diverged_at,
+                       "python" if native is None else "native")
+
+
+def _on_grid(options: LoopOptions, reference, order: int):
+    """``(grid, targets)``: the grid of ``options`` and ``reference.evaluate`` on it up to
+    ``order``, read-only, and kept for the next runs of the same grid and reference (the
+    designs of a sweep share them)."""
+    key = (options, reference, order)
+    try:
+        found = _GRIDS.get(key)
+    except TypeError:  # a reference that cannot be hashed: evaluated each run
+        found, key = None, None
+    if found is None:
+        grid = options.grid()
+        grid.times.flags.writeable = False
+        found = grid, tuple(np.broadcast_to(np.asarray(v, dtype=float), grid.times.shape)
+                            for v in reference.evaluate(grid.times, order))
+        for target in found[1]:
+            target.flags.writeable = False
+        if key is not None:
+            _GRIDS[key] = found
+            if len(_GRIDS) > 16:
+                _GRIDS.pop(next(iter(_GRIDS)))
+    return found
+
+
+#: The grids and targets of the last runs (:func:`_on_grid`).
+_GRIDS: dict = {}
 
 
 def _step_rows(plant, controller, grid, targets, signals, schedule, recorder, input_name,
@@ -335,12 +373,14 @@ def simulate(scenario: Scenario, plant: Plant | None = None,
         _check_once(plant, scenario)
         plant.start(scenario.plant.parameters, sim.start_time, sim.stop_time)
         options = LoopOptions(sim.start_time, sim.stop_time, scenario.controller.sample_period,
-                              sim.substeps, sim.divergence_limit)
+                              sim.substeps, sim.divergence_limit, sim.engine)
         outcome = _plugin_guard(scenario, run_loop, plant,
                                 controller if controller is not None else
                                 build_controller(scenario),
                                 scenario.reference, options, scenario.plant.roles,
                                 scenario.perturbations)
+    except NativeUnavailable as error:
+        raise error.copy_with(source=scenario.source) from None
     finally:
         if own:
             plant.close()
@@ -349,7 +389,7 @@ def simulate(scenario: Scenario, plant: Plant | None = None,
                                  scenario.reference, columns))
     metrics, run_verdict = judge(scenario, columns, outcome.status, outcome.diverged_at)
     return SimulationResult(columns=columns, metrics=metrics, scenario=scenario,
-                            verdict=run_verdict)
+                            verdict=run_verdict, engine=outcome.engine)
 
 
 #: What each open plant has passed :func:`check_perturbations` for (see :func:`_check_once`):

@@ -140,6 +140,8 @@ class SimulationResult:
     verdict : Verdict or None
         Why a run that reached its stop time is ``ok`` or ``lost``
         (:func:`gpi_cosim.sim.verdict.verdict`); None for a ``diverged`` run.
+    engine : {"native", "python"}
+        What ran the loop (``simulation.engine``, :mod:`gpi_cosim.sim.native`).
 
     The unit of every trace column and metric is :meth:`units`; ``gpi-cosim run`` writes
     it as ``units.json`` beside trace.csv and metrics.json (:meth:`write_units`), a
@@ -150,6 +152,7 @@ class SimulationResult:
     metrics: dict
     scenario: Scenario
     verdict: Verdict | None = None
+    engine: str = "python"
 
     @cached_property
     def trace(self) -> pd.DataFrame:

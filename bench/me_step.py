@@ -1,0 +1,100 @@
+"""Cost of one Model Exchange sample, native and Python, against the CS twin's sample.
+
+For the paper's single link (2 s) and the flexible joint (4 s) at h = 1 ms, the same
+closed loop on each plant's FMU three ways, measured alternately in one run, best of
+``--repeat`` (each run's set-up and trace included, the plant started outside the timer):
+
+- the CS twin: the Co-Simulation FMU (its own RK4), by the native engine;
+- native ME: the Model Exchange FMU integrated by CVODE from C (``engine = "native"``);
+- Python ME: the same FMU integrated by fmpy's CVODE, called back into Python at every
+  right-hand side (``engine = "python"``, the path before the native engine).
+
+It prints each per sample, the ratios ÷ the CS twin (issue 24's goal for native ME: at
+most 3) and max |e| of each ME run against the CS twin's (goal: within 1e-7 rad). The
+flexible joint runs at ``plant.tolerance = 1e-13``: its twin's RK4 is met within 1e-7 rad
+from there (at the default 1e-11 CVODE is 9e-6 rad from it, and so is fmpy's).
+
+Run: ``python bench/me_step.py [--repeat N]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from gpi_cosim import load_scenario  # noqa: E402
+from gpi_cosim.sim.loop import LoopOptions, build_controller, open_plant, run_loop  # noqa: E402
+from gpi_cosim.sim.loop import judge  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+#: scenario file -> plant.tolerance of its ME runs.
+CASES = {"paper_single_link": 1e-11, "flexible_joint": 1e-13}
+#: label -> (interface, engine).
+WAYS = {"CS twin": ("cs", "native"), "native ME": ("me", "native"),
+        "Python ME": ("me", "python")}
+
+
+def one_run(plant, scenario) -> tuple[float, float]:
+    """(seconds of the loop, its max |e| [rad]) for one run on a started plant."""
+    sim = scenario.simulation
+    options = LoopOptions(sim.start_time, sim.stop_time, scenario.controller.sample_period,
+                          sim.substeps, sim.divergence_limit, sim.engine)
+    controller = build_controller(scenario)
+    plant.start(scenario.plant.parameters, sim.start_time, sim.stop_time)
+    start = time.perf_counter()
+    outcome = run_loop(plant, controller, scenario.reference, options, scenario.plant.roles)
+    elapsed = time.perf_counter() - start
+    metrics, _ = judge(scenario, outcome.columns, outcome.status, outcome.diverged_at)
+    return elapsed, metrics["max_abs_error"]
+
+
+def measure(name: str, tolerance: float, repeat: int) -> None:
+    base = load_scenario(ROOT / "scenarios" / f"{name}.toml")
+    scenarios = {}
+    for label, (interface, engine) in WAYS.items():
+        plant = replace(base.plant, interface=interface,
+                        tolerance=tolerance if interface == "me" else base.plant.tolerance)
+        scenarios[label] = replace(base, plant=plant,
+                                   simulation=replace(base.simulation, engine=engine))
+    samples = LoopOptions(base.simulation.start_time, base.simulation.stop_time,
+                          base.controller.sample_period).samples + 1
+    plants = {label: open_plant(s) for label, s in scenarios.items()}
+    try:
+        best = {label: float("inf") for label in WAYS}
+        errors = {}
+        for r in range(repeat):
+            for label, scenario in scenarios.items():
+                if label == "Python ME" and r >= max(1, repeat // 5):
+                    continue  # 20× slower: a few runs are enough for its best
+                elapsed, errors[label] = one_run(plants[label], scenario)
+                best[label] = min(best[label], elapsed / samples)
+    finally:
+        for plant in plants.values():
+            plant.close()
+    twin = best["CS twin"]
+    print(f"{name} ({samples} samples of {base.controller.sample_period * 1e3:g} ms; ME at "
+          f"plant.tolerance = {tolerance:g}), best of {repeat}:")
+    for label in WAYS:
+        drift = "" if label == "CS twin" else \
+            f"   max |e| − the twin's: {abs(errors[label] - errors['CS twin']):.1e} rad"
+        print(f"  {label:<10} {best[label] * 1e6:8.2f} µs/sample  {best[label] / twin:6.2f}× "
+              f"the CS twin{drift}")
+    print(f"  native ME ÷ CS twin: {best['native ME'] / twin:.2f} (goal <= 3); Python ME ÷ "
+          f"native ME: {best['Python ME'] / best['native ME']:.1f}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=10)
+    args = parser.parse_args()
+    for name, tolerance in CASES.items():
+        measure(name, tolerance, args.repeat)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,255 @@
+/* me_stepper.c - a Model Exchange FMU integrated between communication points by CVODE,
+ * called from C: the native engine's plant for ME (gpi_cosim/sim/native.py).
+ *
+ * The FMU's own functions are called directly: set time, set the continuous states, get
+ * their derivatives. CVODE (BDF, dense Newton, relative tolerance rtol and absolute
+ * tolerance rtol times each state's nominal value: plant.tolerance, as the Python path)
+ * comes from the SUNDIALS 7 libraries that fmpy ships, loaded by fmpy before this one;
+ * its few functions are declared here from SUNDIALS 7's headers.
+ *
+ * The integrator stays warm across communication points while the inputs hold: it is
+ * re-initialized only when an input was written with a new value, after an event, or
+ * when the caller marks it (a parameter jump), as CVODE's documentation advises for
+ * piecewise-constant inputs. Step events (fmiXCompletedIntegratorStep asking for event
+ * mode) are iterated as fmpy does. Event indicators and time events are not located
+ * here: native.py refuses such FMUs and leaves them to the Python path.
+ */
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <stdlib.h>
+
+/* --- SUNDIALS 7 (sundials_types.h, nvector_serial.h, cvode.h, ...) ------------------- */
+typedef double sunrealtype;
+typedef int64_t sunindextype;
+typedef int SUNComm;
+typedef struct SUNContext_ *SUNContext;
+typedef struct _generic_N_Vector *N_Vector;
+typedef struct _generic_SUNMatrix *SUNMatrix;
+typedef struct _generic_SUNLinearSolver *SUNLinearSolver;
+typedef int (*CVRhsFn)(sunrealtype t, N_Vector y, N_Vector ydot, void *user_data);
+int SUNContext_Create(SUNComm comm, SUNContext *context);
+int SUNContext_Free(SUNContext *context);
+N_Vector N_VNew_Serial(sunindextype length, SUNContext context);
+void N_VDestroy(N_Vector v);
+sunrealtype *N_VGetArrayPointer(N_Vector v);
+SUNMatrix SUNDenseMatrix(sunindextype rows, sunindextype columns, SUNContext context);
+void SUNMatDestroy(SUNMatrix matrix);
+SUNLinearSolver SUNLinSol_Dense(N_Vector y, SUNMatrix matrix, SUNContext context);
+int SUNLinSolFree(SUNLinearSolver solver);
+void *CVodeCreate(int lmm, SUNContext context);
+int CVodeInit(void *memory, CVRhsFn f, sunrealtype t0, N_Vector y0);
+int CVodeReInit(void *memory, sunrealtype t0, N_Vector y0);
+int CVodeSVtolerances(void *memory, sunrealtype reltol, N_Vector abstol);
+int CVodeSetLinearSolver(void *memory, SUNLinearSolver solver, SUNMatrix matrix);
+int CVodeSetUserData(void *memory, void *user_data);
+int CVodeSetMaxNumSteps(void *memory, long steps);
+int CVode(void *memory, sunrealtype tout, N_Vector yout, sunrealtype *tret, int task);
+void CVodeFree(void **memory);
+#define CV_BDF 2
+#define CV_NORMAL 1
+
+/* --- the FMU's functions (FMI 2.0 and 3.0 Model Exchange) ---------------------------- */
+typedef int (*SetTime)(void *, double);
+typedef int (*SetStates)(void *, const double *, size_t);
+typedef int (*GetStates)(void *, double *, size_t);   /* also derivatives, nominals */
+typedef int (*Completed2)(void *, int, int *, int *);
+typedef int (*Completed3)(void *, bool, bool *, bool *);
+typedef int (*Instance)(void *);                        /* enterEventMode, ...TimeMode */
+typedef struct {
+    int newDiscreteStatesNeeded, terminateSimulation, nominalsOfContinuousStatesChanged,
+        valuesOfContinuousStatesChanged, nextEventTimeDefined;
+    double nextEventTime;
+} EventInfo2;
+typedef int (*NewDiscrete2)(void *, EventInfo2 *);
+typedef int (*Update3)(void *, bool *, bool *, bool *, bool *, bool *, double *);
+
+/* Why me_step failed (MeStepper.failed). */
+enum { ME_OK = 0, ME_CVODE = 1, ME_FMU = 2, ME_TERMINATED = 3, ME_TIME_EVENT = 4 };
+
+/* One ME plant. native.py's _MeStepper mirrors the fields up to `memory`. */
+typedef struct {
+    int64_t fmi_version;
+    void *instance;
+    void *set_time, *set_states, *get_derivatives, *get_states, *get_nominals,
+        *completed_step, *enter_event_mode, *update_discrete, *enter_continuous;
+    int64_t states;
+    double rtol;
+    int64_t max_steps;
+    int64_t failure;
+    /* set here */
+    int64_t dirty;        /* re-initialize before the next step */
+    int64_t failed;       /* ME_*: why the last step failed */
+    int64_t status;       /* the failed call's FMI status or CVODE flag */
+    double time;          /* the time reached */
+    int64_t rhs_calls;    /* right-hand sides evaluated (the bench's count) */
+    void *memory;         /* CVODE's */
+    SUNContext context;
+    N_Vector x, abstol;
+    SUNMatrix matrix;
+    SUNLinearSolver solver;
+    int64_t fmu_failed;   /* a right-hand side's FMI call failed */
+} MeStepper;
+
+static int rhs(sunrealtype t, N_Vector y, N_Vector ydot, void *data)
+{
+    MeStepper *m = (MeStepper *)data;
+    int code;
+    m->rhs_calls += 1;
+    if ((code = ((SetTime)m->set_time)(m->instance, t)) >= m->failure ||
+        (code = ((SetStates)m->set_states)(m->instance, N_VGetArrayPointer(y),
+                                           (size_t)m->states)) >= m->failure ||
+        (code = ((GetStates)m->get_derivatives)(m->instance, N_VGetArrayPointer(ydot),
+                                                (size_t)m->states)) >= m->failure) {
+        m->fmu_failed = 1;
+        m->status = code;
+        return -1;
+    }
+    return 0;
+}
+
+static int64_t fail(MeStepper *m, int64_t why, int64_t status)
+{
+    m->failed = why;
+    m->status = status;
+    return m->failure;
+}
+
+/* the states and their absolute tolerances (rtol times each nominal) from the FMU */
+static int load_states(MeStepper *m)
+{
+    int code;
+    double *x = N_VGetArrayPointer(m->x), *atol = N_VGetArrayPointer(m->abstol);
+    if ((code = ((GetStates)m->get_states)(m->instance, x, (size_t)m->states)) >= m->failure ||
+        (code = ((GetStates)m->get_nominals)(m->instance, atol, (size_t)m->states)) >= m->failure)
+        return code;
+    for (int64_t i = 0; i < m->states; i++)
+        atol[i] = m->rtol * atol[i];
+    return 0;
+}
+
+/* Create CVODE for the FMU's current states; 0, or the failing status (m->failed). */
+int64_t me_open(MeStepper *m, double t0)
+{
+    int code;
+    m->memory = NULL;
+    m->failed = ME_OK;
+    if (SUNContext_Create(0, &m->context) != 0)
+        return fail(m, ME_CVODE, -1);
+    m->x = N_VNew_Serial(m->states, m->context);
+    m->abstol = N_VNew_Serial(m->states, m->context);
+    m->matrix = SUNDenseMatrix(m->states, m->states, m->context);
+    m->solver = SUNLinSol_Dense(m->x, m->matrix, m->context);
+    m->memory = CVodeCreate(CV_BDF, m->context);
+    if (!m->x || !m->abstol || !m->matrix || !m->solver || !m->memory)
+        return fail(m, ME_CVODE, -1);
+    if ((code = load_states(m)) != 0)
+        return fail(m, ME_FMU, code);
+    if ((code = CVodeInit(m->memory, rhs, t0, m->x)) != 0 ||
+        (code = CVodeSVtolerances(m->memory, m->rtol, m->abstol)) != 0 ||
+        (code = CVodeSetLinearSolver(m->memory, m->solver, m->matrix)) != 0 ||
+        (code = CVodeSetUserData(m->memory, m)) != 0 ||
+        (code = CVodeSetMaxNumSteps(m->memory, (long)m->max_steps)) != 0)
+        return fail(m, ME_CVODE, code);
+    m->time = t0;
+    m->dirty = 0;
+    return 0;
+}
+
+void me_close(MeStepper *m)
+{
+    if (m->memory)
+        CVodeFree(&m->memory);
+    if (m->solver)
+        SUNLinSolFree(m->solver);
+    if (m->matrix)
+        SUNMatDestroy(m->matrix);
+    if (m->x)
+        N_VDestroy(m->x);
+    if (m->abstol)
+        N_VDestroy(m->abstol);
+    if (m->context)
+        SUNContext_Free(&m->context);
+    m->memory = NULL;
+    m->solver = NULL;
+    m->matrix = NULL;
+    m->x = m->abstol = NULL;
+    m->context = NULL;
+}
+
+/* Event mode, discrete states to a fixed point, continuous-time mode; then re-initialize. */
+static int64_t event_iteration(MeStepper *m)
+{
+    int code;
+    if ((code = ((Instance)m->enter_event_mode)(m->instance)) >= m->failure)
+        return fail(m, ME_FMU, code);
+    for (;;) {
+        bool needed, terminate, time_defined;
+        if (m->fmi_version == 3) {
+            bool nominals, values;
+            double next;
+            code = ((Update3)m->update_discrete)(m->instance, &needed, &terminate, &nominals,
+                                                 &values, &time_defined, &next);
+        } else {
+            EventInfo2 info = {0, 0, 0, 0, 0, 0.0};
+            code = ((NewDiscrete2)m->update_discrete)(m->instance, &info);
+            needed = info.newDiscreteStatesNeeded;
+            terminate = info.terminateSimulation;
+            time_defined = info.nextEventTimeDefined;
+        }
+        if (code >= m->failure)
+            return fail(m, ME_FMU, code);
+        if (terminate)
+            return fail(m, ME_TERMINATED, 0);
+        if (time_defined)
+            return fail(m, ME_TIME_EVENT, 0);
+        if (!needed)
+            break;
+    }
+    if ((code = ((Instance)m->enter_continuous)(m->instance)) >= m->failure)
+        return fail(m, ME_FMU, code);
+    m->dirty = 1;
+    return 0;
+}
+
+/* Integrate from t to t + h: 0, or m->failure (m->failed and m->status say why). */
+int64_t me_step(MeStepper *m, double t, double h)
+{
+    double end = t + h, reached = t, *x = N_VGetArrayPointer(m->x);
+    int code;
+    if (m->dirty) {
+        if ((code = load_states(m)) != 0)
+            return fail(m, ME_FMU, code);
+        if ((code = CVodeReInit(m->memory, t, m->x)) != 0)
+            return fail(m, ME_CVODE, code);
+        m->dirty = 0;
+    }
+    m->fmu_failed = 0;
+    code = CVode(m->memory, end, m->x, &reached, CV_NORMAL);
+    if (code < 0)
+        return m->fmu_failed ? fail(m, ME_FMU, m->status) : fail(m, ME_CVODE, code);
+    m->time = reached;
+    if ((code = ((SetTime)m->set_time)(m->instance, reached)) >= m->failure ||
+        (code = ((SetStates)m->set_states)(m->instance, x, (size_t)m->states)) >= m->failure)
+        return fail(m, ME_FMU, code);
+    if (m->fmi_version == 3) {
+        bool enter = false, terminate = false;
+        code = ((Completed3)m->completed_step)(m->instance, true, &enter, &terminate);
+        if (code >= m->failure)
+            return fail(m, ME_FMU, code);
+        if (terminate)
+            return fail(m, ME_TERMINATED, 0);
+        if (enter)
+            return event_iteration(m);
+    } else {
+        int enter = 0, terminate = 0;
+        code = ((Completed2)m->completed_step)(m->instance, 1, &enter, &terminate);
+        if (code >= m->failure)
+            return fail(m, ME_FMU, code);
+        if (terminate)
+            return fail(m, ME_TERMINATED, 0);
+        if (enter)
+            return event_iteration(m);
+    }
+    return 0;
+}

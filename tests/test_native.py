@@ -1,0 +1,332 @@
+"""The loop in C (``simulation.engine = "native"``) records the Python loop's traces, bit
+for bit, and says in one line when it cannot run.
+
+The Python loop (``engine = "python"``) is the reference. Each case runs the same
+scenario through both engines and compares every trace column as 64-bit patterns, every
+metric, and the controller's state after its last sample: every controller kind, every
+perturbation kind (a parameter jump, a disturbance input, sensor noise and
+quantization), a computation delay, saturation, several communication steps per
+sample, FMI 2.0 and 3.0, models of order 2 and 4, and a run that diverges.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+import numpy as np
+import pytest
+from paper import PAPER, SCENARIOS, paper_data
+
+from gpi_cosim import load_scenario, simulate
+from gpi_cosim.config.overrides import set_dotted
+from gpi_cosim.errors import FmuError, GpiCosimError
+from gpi_cosim.sim import native
+from gpi_cosim.sim.loop import build_controller, open_plant
+
+JUMP = [{"time": 0.9, "parameter": "m", "factor": 1.5}]
+DISTURBANCE = {"kind": "step", "amplitude": 0.4, "start": 1.1}
+SENSOR = {"noise_std": 2e-4, "seed": 3, "counts_per_revolution": 8192}
+
+#: id -> (paper plant, dotted overrides).
+CASES = {
+    "gpi, FMI 2": ("single_link", {}),
+    "gpi, FMI 3": ("single_link", {"plant.fmi_version": 3}),
+    "gpi, jump, disturbance, sensor": ("single_link", {
+        "events": JUMP, "disturbance": DISTURBANCE, "sensor": SENSOR}),
+    "gpi, FMI 3, jump, sensor": ("single_link", {
+        "plant.fmi_version": 3, "events": JUMP, "sensor": SENSOR}),
+    "gpi, delay, saturation, 3 substeps": ("single_link", {
+        "controller.delay": 1, "controller.torque_limit": 4.0, "simulation.substeps": 3}),
+    "gpi, euler": ("single_link", {"controller.reconstructor": "euler"}),
+    "measured velocity": ("single_link", {"controller.kind": "measured_velocity",
+                                          "plant.velocity": "omega"}),
+    "backward difference": ("single_link", {"controller.kind": "backward_difference"}),
+    "observer": ("single_link", {"controller.kind": "observer", "sensor": SENSOR}),
+    "gpi observer, pendulum": ("pendulum", {"controller.kind": "gpi_observer"}),
+    "gpi, pendulum, FMI 3, disturbance": ("pendulum", {
+        "plant.fmi_version": 3, "disturbance": {"kind": "sine", "amplitude": 1e-4,
+                                                "frequency": 3.0}}),
+}
+
+
+def scenario(plant: str, overrides: dict, engine: str):
+    """A paper scenario (``single_link``, ``pendulum``) or a file of scenarios/ by stem,
+    with dotted overrides and the engine."""
+    data = paper_data(plant) if plant in PAPER else \
+        tomllib.loads((SCENARIOS / f"{plant}.toml").read_text())
+    for key, value in {**overrides, "simulation.engine": engine}.items():
+        set_dotted(data, key, value)
+    return load_scenario(data)
+
+
+def same_bits(a, b) -> bool:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return a.shape == b.shape and np.array_equal(a.view(np.int64), b.view(np.int64))
+
+
+def state(controller) -> tuple:
+    return (controller.steps, controller.saturated_steps, controller._memory,
+            controller.applied, controller.saturated, controller.velocity_estimate,
+            controller.estimates)
+
+
+def both(plant: str, overrides: dict):
+    """The result and the controller's end state, by Python then by C, on one plant."""
+    out = []
+    python = scenario(plant, overrides, "python")
+    with open_plant(python) as fmu:
+        for engine in ("python", "native"):
+            s = scenario(plant, overrides, engine)
+            controller = build_controller(s)
+            out.append((simulate(s, fmu, controller), state(controller)))
+    return out
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_the_loop_in_c_records_the_python_traces_bit_for_bit(case):
+    (python, python_state), (c, c_state) = both(*CASES[case])
+    assert list(python.columns) == list(c.columns)
+    different = [column for column in python.columns
+                 if not same_bits(python.columns[column], c.columns[column])]
+    assert different == []
+    assert python.metrics == c.metrics
+    assert python_state == c_state
+    assert python.metrics["status"] != "diverged"  # every row compared
+    assert (python.engine, c.engine) == ("python", "native")
+
+
+def test_a_run_that_diverges_stops_at_the_same_row_in_both():
+    overrides = {"simulation.divergence_limit": 0.05, "controller.design.wn": 0.3,
+                 "events": [{"time": 0.5, "parameter": "m", "factor": 4.0}]}
+    (python, _), (c, _) = both("single_link", overrides)
+    assert python.metrics["status"] == "diverged"
+    assert c.metrics["diverged_at"] == python.metrics["diverged_at"]
+    assert all(same_bits(python.columns[k], c.columns[k]) for k in python.columns)
+
+
+def test_one_library_serves_every_design_of_a_sweep():
+    """The gains are arguments: designs of one law share the compiled loop."""
+    sources = {native.law_source(build_controller(scenario(
+        "single_link", {"controller.design.wn": wn, "controller.design.beta": beta},
+        "native"))) for wn in (1.0, 2.0) for beta in (1.0, 3.0)}
+    assert len(sources) == 1
+
+
+def test_native_refuses_a_system_in_one_line_and_auto_runs_python():
+    short = {"simulation.stop_time": 0.3}
+    with pytest.raises(GpiCosimError) as refused:
+        simulate(scenario("motor_arm", short, "native"))
+    line = str(refused.value)
+    assert "\n" not in line and "simulation.engine" in line and "system of FMUs" in line
+    assert 'simulation.engine = "auto"' in line  # the fix
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # auto's rule, not a fallback: nothing to say
+        chosen = simulate(scenario("motor_arm", short, "auto"))
+    reference = simulate(scenario("motor_arm", short, "python"))
+    assert chosen.engine == reference.engine == "python"
+    assert all(same_bits(chosen.columns[k], reference.columns[k]) for k in reference.columns)
+
+
+def test_without_a_compiler_native_fails_naming_the_fix_and_auto_runs_python(
+        monkeypatch, tmp_path):
+    short = {"simulation.stop_time": 0.2}
+    with open_plant(scenario("single_link", short, "python")) as plant:
+        monkeypatch.setattr(native, "_compiler", lambda: None)
+        monkeypatch.setattr(native, "_LOADED", {})
+        monkeypatch.setattr(native, "_NOTED", set())
+        monkeypatch.setattr(native, "library_folder", lambda: tmp_path)
+        with pytest.raises(GpiCosimError) as refused:
+            simulate(scenario("single_link", short, "native"), plant)
+        line = str(refused.value)
+        assert "\n" not in line and "no C compiler" in line and "install gcc" in line
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            ran = simulate(scenario("single_link", short, "auto"), plant)
+            simulate(scenario("single_link", short, "auto"), plant)
+        notes = [str(w.message) for w in caught if w.category is native.EngineNote]
+        assert len(notes) == 1 and "no C compiler" in notes[0] and "install gcc" in notes[0]
+        assert ran.metrics["status"] == "ok" and ran.engine == "python"
+        assert list(tmp_path.iterdir()) == []  # nothing half-built is left
+
+
+def test_the_cli_exits_2_for_native_on_a_system(tmp_path, capsys):
+    from gpi_cosim.cli import main
+
+    code = main(["run", str(SCENARIOS / "motor_arm.toml"), "--out", str(tmp_path / "out"),
+                 "--engine", "native", "--no-plot", "--set", "simulation.stop_time=0.2"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1 and "simulation.engine" in err[0] and "system of FMUs" in err[0]
+    assert "motor_arm.toml" in err[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_failed_fmi_call_gives_the_python_loops_error(monkeypatch):
+    """A doStep that fails mid-run: the same one-line FmuError from both engines."""
+    messages = []
+    for engine, version in (("python", 2), ("native", 2), ("python", 3), ("native", 3)):
+        s = scenario("single_link", {"simulation.stop_time": 0.5,
+                                     "plant.fmi_version": version}, engine)
+        with open_plant(s) as plant:
+            handles = plant.native_handles
+
+            def failing_after(plant=plant, handles=handles):
+                real = handles()
+                step = _failing_step(real.version, real.functions["step"])
+                return dataclasses.replace(real, functions={**real.functions, "step": step})
+
+            step = plant.stepper()
+            monkeypatch.setattr(plant, "native_handles", failing_after)
+            monkeypatch.setattr(plant, "stepper", lambda step=step: _python_failing(step))
+            with pytest.raises(FmuError) as failed:
+                simulate(s, plant)
+        messages.append(str(failed.value))
+    assert messages[0] == messages[1] and messages[2] == messages[3]
+    assert "doStep at t = 0.25 s returned" in messages[0]
+
+
+#: The doStep replacement's state: C callbacks that fail from t = 0.25 s on.
+_KEEP = []
+
+
+def _failing_step(version: int, real: int) -> int:
+    """A doStep (of FMI ``version``) that calls the FMU's own at ``real`` until 0.25 s."""
+    import ctypes
+
+    if version == 3:
+        kind = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
+                                ctypes.c_bool, *(ctypes.c_void_p,) * 4)
+    else:
+        kind = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
+                                ctypes.c_int)
+    own = kind(real)
+    callback = kind(lambda instance, t, h, *rest: 3 if t >= 0.25 - 1e-12 else
+                    own(instance, t, h, *rest))
+    _KEEP.append(callback)
+    return ctypes.cast(callback, ctypes.c_void_p).value
+
+
+def _python_failing(step):
+    return lambda t, h: 3 if t >= 0.25 - 1e-12 else step(t, h)
+
+
+# --- Model Exchange: CVODE from C ------------------------------------------------------------
+
+#: id -> (scenario, overrides): ME plants the C integrates. The flexible joint's CS twin
+#: (adaptive RK4 to 1e-13 per step) is met within 1e-7 rad from plant.tolerance = 1e-13.
+ME_CASES = {
+    "single link, FMI 2": ("single_link", {}),
+    "single link, FMI 3, jump, disturbance, sensor": ("single_link", {
+        "plant.fmi_version": 3, "events": JUMP, "disturbance": DISTURBANCE, "sensor": SENSOR}),
+    "single link, 3 substeps, delay": ("single_link", {"simulation.substeps": 3,
+                                                       "controller.delay": 1}),
+    "pendulum, gpi observer": ("pendulum", {"controller.kind": "gpi_observer"}),
+    "flexible joint, order 4": ("flexible_joint", {"plant.tolerance": 1e-13}),
+}
+
+
+@pytest.mark.parametrize("case", list(ME_CASES))
+def test_a_model_exchange_plant_in_c_agrees_with_cvode_from_python_and_the_cs_twin(case):
+    name, overrides = ME_CASES[case]
+    me = {**overrides, "plant.interface": "me"}
+    c = simulate(scenario(name, me, "native"))
+    python = simulate(scenario(name, me, "python"))
+    twin = simulate(scenario(name, {**overrides, "plant.interface": "cs"}, "python"))
+    assert (c.engine, python.engine) == ("native", "python")
+    assert len(c.columns["time"]) == len(python.columns["time"]) == len(twin.columns["time"])
+    # the same CVODE at the same tolerance (warm across the steps a torque holds, where
+    # the Python path restarts): apart by its own errors
+    assert np.max(np.abs(c.columns["output"] - python.columns["output"])) < 1e-7
+    assert np.max(np.abs(c.columns["control"] - python.columns["control"])) < 1e-3
+    assert abs(c.metrics["max_abs_error"] - twin.metrics["max_abs_error"]) < 1e-7
+    assert c.metrics["status"] == twin.metrics["status"]
+
+
+def test_the_integrator_stays_warm_while_the_inputs_hold(monkeypatch):
+    """CVODE is re-initialized when the torque jumps, once per sample, not at every
+    communication step: with 4 steps per sample it evaluates about as many right-hand
+    sides as with 1 (a restart at every step, as the Python path does, costs 2-4 times
+    as many)."""
+    calls = []
+    real_close = native._close_stepper
+
+    def counting(library, stepper):
+        calls.append(stepper.rhs_calls)
+        real_close(library, stepper)
+
+    monkeypatch.setattr(native, "_close_stepper", counting)
+    for substeps in (1, 4):
+        simulate(scenario("single_link", {"plant.interface": "me", "simulation.stop_time": 0.5,
+                                          "simulation.substeps": substeps}, "native"))
+    one, four = calls
+    assert four < 1.3 * one, (one, four)
+
+
+@pytest.fixture(scope="module")
+def hard_stop(fmu_cache):
+    from third_party_fmus import built
+
+    return built("HardStopLink")
+
+
+def test_an_fmu_with_event_indicators_is_refused_in_one_line_and_auto_says_so(
+        hard_stop, monkeypatch):
+    def with_engine(engine):
+        data = paper_data("single_link")
+        del data["plant"]["model"]
+        data["plant"] |= {"fmu": str(hard_stop[2]), "interface": "me", "input": "T",
+                          "output": "theta"}
+        data["controller"]["model"] = {"kind": "single_link", "m": 0.5, "l": 0.4, "g": 9.8}
+        data["simulation"] |= {"stop_time": 0.3, "engine": engine}
+        return load_scenario(data)
+
+    with pytest.raises(GpiCosimError) as refused:
+        simulate(with_engine("native"))
+    line = str(refused.value)
+    assert "\n" not in line and "1 event indicator" in line and "simulation.engine" in line
+    monkeypatch.setattr(native, "_NOTED", set())
+    with pytest.warns(native.EngineNote, match="1 event indicator"):
+        ran = simulate(with_engine("auto"))
+    assert ran.engine == "python" and ran.metrics["status"] != "diverged"
+
+
+def test_the_cli_without_a_compiler_native_exits_2_and_auto_notes_it_once(tmp_path):
+    """A fresh cache (the plants' FMUs copied, no compiled loop) and no cc on the PATH."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    from gpi_cosim.fmi.build import cache_root
+
+    cache = tmp_path / "cache"
+    shutil.copytree(cache_root() / "fmus", cache / "fmus")
+    bare = tmp_path / "bin"  # a PATH with no compiler on it
+    bare.mkdir()
+    environment = {**os.environ, "GPI_COSIM_CACHE": str(cache), "PATH": str(bare)}
+    environment.pop("GPI_COSIM_TEST_CACHE", None)
+
+    def run(engine):
+        return subprocess.run(
+            [sys.executable, "-m", "gpi_cosim.cli", "run",
+             str(SCENARIOS / "paper_single_link.toml"), "--out", str(tmp_path / engine),
+             "--no-plot", "--engine", engine],
+            capture_output=True, text=True, env=environment, timeout=300)
+
+    native_run = run("native")
+    assert native_run.returncode == 2, native_run.stderr
+    lines = native_run.stderr.strip().splitlines()
+    assert len(lines) == 1 and "no C compiler" in lines[0] and "install gcc" in lines[0]
+    assert not (tmp_path / "native").exists()
+    auto = run("auto")
+    assert auto.returncode == 0, auto.stderr
+    notes = auto.stderr.strip().splitlines()
+    assert len(notes) == 1 and "runs in Python" in notes[0] and "no C compiler" in notes[0]
+    assert "loop in Python" in auto.stdout
+    assert not (cache / "native").exists() or not any((cache / "native").glob("*.so"))

@@ -4,13 +4,15 @@ For the paper's single link (2 s) and the flexible joint (4 s) at h = 1 ms, the 
 closed loop on each plant's FMU three ways, measured alternately in one run, best of
 ``--repeat`` (each run's set-up and trace included, the plant started outside the timer):
 
-- the CS twin: the Co-Simulation FMU (its own RK4), by the native engine;
+- the CS twin: the Co-Simulation FMU (its own RK4), by the native engine, and by the
+  Python loop (the CS sample of the issue's "today": 18× for Python ME);
 - native ME: the Model Exchange FMU integrated by CVODE from C (``engine = "native"``);
 - Python ME: the same FMU integrated by fmpy's CVODE, called back into Python at every
   right-hand side (``engine = "python"``, the path before the native engine).
 
-It prints each per sample, the ratios ÷ the CS twin (issue 24's goal for native ME: at
-most 3) and max |e| of each ME run against the CS twin's (goal: within 1e-7 rad). The
+It prints each per sample, the ratios ÷ the CS twin by the same engine (issue 24's goal
+for native ME: at most 3) and ÷ the CS twin by the Python loop, and max |e| of each ME
+run against the CS twin's (goal: within 1e-7 rad). The
 flexible joint runs at ``plant.tolerance = 1e-13``: its twin's RK4 is met within 1e-7 rad
 from there (at the default 1e-11 CVODE is 9e-6 rad from it, and so is fmpy's).
 
@@ -28,15 +30,20 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gpi_cosim import load_scenario  # noqa: E402
-from gpi_cosim.sim.loop import LoopOptions, build_controller, open_plant, run_loop  # noqa: E402
-from gpi_cosim.sim.loop import judge  # noqa: E402
+from gpi_cosim.sim.loop import (  # noqa: E402
+    LoopOptions,
+    build_controller,
+    judge,
+    open_plant,
+    run_loop,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 #: scenario file -> plant.tolerance of its ME runs.
 CASES = {"paper_single_link": 1e-11, "flexible_joint": 1e-13}
 #: label -> (interface, engine).
-WAYS = {"CS twin": ("cs", "native"), "native ME": ("me", "native"),
-        "Python ME": ("me", "python")}
+WAYS = {"CS twin": ("cs", "native"), "CS twin, Python": ("cs", "python"),
+        "native ME": ("me", "native"), "Python ME": ("me", "python")}
 
 
 def one_run(plant, scenario) -> tuple[float, float]:
@@ -80,12 +87,15 @@ def measure(name: str, tolerance: float, repeat: int) -> None:
     print(f"{name} ({samples} samples of {base.controller.sample_period * 1e3:g} ms; ME at "
           f"plant.tolerance = {tolerance:g}), best of {repeat}:")
     for label in WAYS:
-        drift = "" if label == "CS twin" else \
+        drift = "" if label.startswith("CS twin") else \
             f"   max |e| − the twin's: {abs(errors[label] - errors['CS twin']):.1e} rad"
-        print(f"  {label:<10} {best[label] * 1e6:8.2f} µs/sample  {best[label] / twin:6.2f}× "
+        print(f"  {label:<15} {best[label] * 1e6:8.2f} µs/sample  {best[label] / twin:6.2f}× "
               f"the CS twin{drift}")
-    print(f"  native ME ÷ CS twin: {best['native ME'] / twin:.2f} (goal <= 3); Python ME ÷ "
-          f"native ME: {best['Python ME'] / best['native ME']:.1f}")
+    python_twin = best["CS twin, Python"]
+    print(f"  native ME ÷ CS twin: {best['native ME'] / twin:.2f} by the same engine (goal "
+          f"<= 3), {best['native ME'] / python_twin:.2f} by the Python loop; Python ME ÷ "
+          f"CS twin by the Python loop: {best['Python ME'] / python_twin:.1f} (the issue's "
+          f"18); Python ME ÷ native ME: {best['Python ME'] / best['native ME']:.1f}")
 
 
 def main() -> None:

@@ -190,9 +190,10 @@ def fixed(tmp: Path, repeat: int, runs: int, engine: str = "python") -> None:
     steps = round(plan.scenarios[0].simulation.stop_time
                   / plan.scenarios[0].controller.sample_period)
     hook = tmp / "hook"
-    hook.mkdir()
-    (hook / "sitecustomize.py").write_text(_MARKS_HOOK)
-    sys.path.append(str(hook))
+    if not hook.is_dir():
+        hook.mkdir()
+        (hook / "sitecustomize.py").write_text(_MARKS_HOOK)
+        sys.path.append(str(hook))
     best: dict[str, tuple[float, float, float]] = {}  # (fraction, loop, this process)
     for r in range(repeat):
         with Marks() as serial:

@@ -102,7 +102,7 @@ def test_short_runs_are_timed_here_for_at_least_the_probe_window(tmp_path, capsy
     monkeypatch.setattr(auto, "idle_cores", lambda workers, others: workers)
     monkeypatch.setattr(executors, "usable_cores", lambda: 2)
     data = paper_data("single_link")
-    data["simulation"]["stop_time"] = 0.3
+    data["simulation"] |= {"stop_time": 0.3, "engine": "python"}  # C would run all 400 in it
     data["sweep"] = {"grid": {"controller.design.wn": [1.5 + 0.01 * i for i in range(400)]}}
     path = write_scenario(tmp_path, data, "s.toml")
     assert main(["sweep", str(path), "--out", str(tmp_path / "auto")]) == 0

@@ -330,3 +330,32 @@ def test_the_cli_without_a_compiler_native_exits_2_and_auto_notes_it_once(tmp_pa
     assert len(notes) == 1 and "runs in Python" in notes[0] and "no C compiler" in notes[0]
     assert "loop in Python" in auto.stdout
     assert not (cache / "native").exists() or not any((cache / "native").glob("*.so"))
+
+
+DEGREES = {"input": "M_in", "output": "phi_deg"}
+
+
+@pytest.mark.parametrize(("name", "version", "roles"), [
+    ("DegreePendulum", 2, DEGREES), ("DegreePendulum", 3, DEGREES),  # in degrees
+    ("MeOnlyLink", 2, {"input": "tau_motor", "output": "q"}),        # Model Exchange only
+])
+def test_a_third_party_model_exchange_fmu_in_c_matches_fmpys_cvode(name, version, roles):
+    """FMUs in other tools' shapes (tests/fmus/, their own names and units), in closed loop:
+    the C path within 1e-6 rad of fmpy's CVODE path."""
+    from third_party_fmus import built
+
+    fmus = built(name)
+    runs = {}
+    for engine in ("native", "python"):
+        data = {"plant": {"fmu": str(fmus[version]), "interface": "me", **roles},
+                "reference": {"initial": "pi", "final": "-pi/2", "t_start": 0.4,
+                              "t_end": 1.2},
+                "controller": {"kind": "gpi", "sample_period": 1e-3,
+                               "model": {"kind": "single_link", "m": 0.5, "l": 0.4,
+                                         "g": 9.8}},
+                "simulation": {"stop_time": 2.0, "engine": engine}}
+        runs[engine] = simulate(load_scenario(data))
+    c, python = runs["native"], runs["python"]
+    assert (c.engine, python.engine) == ("native", "python")
+    assert np.max(np.abs(c.columns["output"] - python.columns["output"])) < 1e-6
+    assert c.metrics["status"] == python.metrics["status"] == "ok"

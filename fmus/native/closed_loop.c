@@ -211,3 +211,10 @@ int64_t step_only(Loop *s, double t0, double h, int64_t count)
             return k;
     return count;
 }
+
+/* sizeof(Loop) and sizeof(MeStepper), which native.py checks against its mirrors */
+void layout_sizes(int64_t *sizes)
+{
+    sizes[0] = (int64_t)sizeof(Loop);
+    sizes[1] = (int64_t)sizeof(MeStepper);
+}

@@ -75,7 +75,7 @@ KEYS: dict[str, KeyDoc] = {
                              " | ".join(COUPLINGS), _default(PlantSpec, "coupling")),
     "plant.fmi_version": KeyDoc("FMI version of a built-in plant",
                                 " | ".join(map(str, FMI_NUMBERS)), 2),
-    "plant.interface": KeyDoc("co-simulation, model exchange (fmpy's CVODE) or CS when "
+    "plant.interface": KeyDoc("co-simulation, model exchange (CVODE) or CS when "
                               "offered", "cs | me | auto",
                               "cs for a built-in plant, else auto"),
     "plant.parameters": KeyDoc("FMU parameters and start values by FMU name; an angle may "

@@ -189,10 +189,13 @@ class _Adapter(abc.ABC):
 
     def native_handles(self) -> NativeHandles:
         """What the loop in C (:mod:`gpi_cosim.sim.native`) calls: the instance and the
-        addresses of the FMU's own functions by role."""
-        return NativeHandles(self.version, self.interface, _address(self.component),
-                             {role: _address(self.raw(name))
-                              for role, name in self.native_functions.items()})
+        addresses of the FMU's own functions by role (looked up once per instance)."""
+        handles = getattr(self, "_handles", None)
+        if handles is None or handles.instance != _address(self.component):
+            handles = self._handles = NativeHandles(
+                self.version, self.interface, _address(self.component),
+                {role: _address(self.raw(name)) for role, name in self.native_functions.items()})
+        return handles
 
     # --- setup ---------------------------------------------------------------------------
     def set_values(self, references: list[int], values: list[float]) -> None:

@@ -112,8 +112,9 @@ def sweep_summary(description: FmuDescription | None, interface: str,
     fatal = [c for c in checks if c.status == "fail" and c.code in _FATAL]
     lines = _fatal_lines(fatal)
     if interface == "me":
-        lines.append("Model Exchange: runs are integrated by fmpy's CVODE on the controller's "
-                     "grid")
+        lines.append("Model Exchange: runs are integrated by CVODE on the controller's grid "
+                     "(from C by the native engine; through fmpy with event indicators or "
+                     "simulation.engine = \"python\")")
     elif interface == "cs":
         lines.append("Co-Simulation: the FMU's own solver steps it")
     lines += _reset_lines(by.get("reset"), fatal)

@@ -7,7 +7,9 @@ sample. The hot path (read outputs, controller step, write input, doStep, record
 uses ctypes calls bound once to preallocated arrays (see :mod:`gpi_cosim.fmi.plant`) and
 writes into preallocated NumPy arrays (:mod:`gpi_cosim.sim.recorder`): no allocation of
 arrays, no lookup by name. What the perturbations do is precomputed before the loop
-(:mod:`gpi_cosim.sim.schedule`), so the loop never asks which kinds there are.
+(:mod:`gpi_cosim.sim.schedule`), so the loop never asks which kinds there are. The same
+rows run in C where ``simulation.engine`` allows (:mod:`gpi_cosim.sim.native`), with
+the same traces; this loop is the reference.
 
 :func:`simulate` runs a scenario: it opens (:func:`open_plant`) and checks
 (:func:`check_perturbations`) the plant, builds the controller (:func:`build_controller`),
@@ -15,8 +17,8 @@ runs :func:`run_loop`, adds the nominal model's derived signals, computes the me
 gives the verdict (:func:`judge`: ``ok``, ``lost`` or ``diverged``).
 
 Imports: control, errors, models.base, perturbations, fmi.plant, config.schema,
-sim.metrics, sim.recorder, sim.result, sim.schedule, sim.verdict; fmi.build and system.master (on
-first use).
+sim.metrics, sim.native, sim.recorder, sim.result, sim.schedule, sim.verdict; fmi.build
+and system.master (on first use).
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ from gpi_cosim.models.base import derived_signals, input_quantity, output_quanti
 from gpi_cosim.perturbations import LoopGrid
 from gpi_cosim.perturbations import check_perturbations as check_targets
 from gpi_cosim.sim.metrics import trace_metrics
-from gpi_cosim.sim.native import NativeUnavailable, rows_function
+from gpi_cosim.sim.native import NativeUnavailableError, rows_function
 from gpi_cosim.sim.recorder import Recorder
 from gpi_cosim.sim.result import SimulationResult
 from gpi_cosim.sim.schedule import PerturbationSchedule
@@ -189,7 +191,7 @@ def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptio
     ------
     FmuError
         If an FMI call fails; the message gives the time and the FMU's last message.
-    NativeUnavailable
+    NativeUnavailableError
         If ``options.engine`` is ``"native"`` and the loop cannot run in C (the reason
         and the fix in one line).
     """
@@ -379,7 +381,7 @@ def simulate(scenario: Scenario, plant: Plant | None = None,
                                 build_controller(scenario),
                                 scenario.reference, options, scenario.plant.roles,
                                 scenario.perturbations)
-    except NativeUnavailable as error:
+    except NativeUnavailableError as error:
         raise error.copy_with(source=scenario.source) from None
     finally:
         if own:

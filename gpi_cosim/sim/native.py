@@ -2,7 +2,8 @@
 
 ``simulation.engine`` (``--engine``) chooses what runs :func:`gpi_cosim.sim.loop.run_loop`'s
 rows: ``python`` (the reference), ``native`` (C, or exit 2 saying why not) or ``auto``
-(the default: C wherever it can, else Python with a one-line note).
+(the default: C wherever it can, else Python; with a one-line note where the C was
+expected and cannot run, :func:`rows_function`).
 
 The C is the fixed loop ``fmus/native/closed_loop.c`` (the rows of
 :func:`gpi_cosim.sim.loop._step_rows`, operation for operation) included by a generated
@@ -14,8 +15,10 @@ It is compiled on first use with the FMUs' flags (``-O3 -ffp-contract=off``: C t
 rounds as Python does) into the cache, ``$GPI_COSIM_CACHE/native/<sha256>.so``, keyed
 by its source.
 
-The loop in C calls the plant FMU's own FMI 2.0 or 3.0 functions (a Co-Simulation FMU;
-Model Exchange plants and systems of FMUs stay in Python). The perturbations are what
+The loop in C calls the plant FMU's own FMI 2.0 or 3.0 functions: a Co-Simulation FMU's
+doStep, or a Model Exchange FMU integrated by CVODE (``fmus/native/me_stepper.c``, linked
+against the SUNDIALS 7 libraries fmpy ships and loads: :func:`_sundials`). Systems of
+FMUs, and Model Exchange FMUs with event indicators, stay in Python. The perturbations are what
 :mod:`gpi_cosim.sim.schedule` precomputed: the sensor's noise and quantization and the
 disturbance inputs are arrays handed to C, so the random streams stay numpy's, and the
 parameter jumps run in Python between calls of ``loop_rows``. The trace is recorded
@@ -46,7 +49,7 @@ from gpi_cosim.config.schema import ENGINES
 from gpi_cosim.errors import BuildError, FmuError, GpiCosimError, one_line
 from gpi_cosim.models import MODELS
 
-__all__ = ["ENGINES", "EngineNote", "NativeUnavailable", "native_loop", "rows_function",
+__all__ = ["ENGINES", "EngineNote", "NativeUnavailableError", "native_loop", "rows_function",
            "unavailable"]
 
 #: The compiler's flags: the FMUs' (optimized, no fused multiply-adds), a shared library.
@@ -57,7 +60,7 @@ LOOP_SOURCE = "closed_loop.c"
 NO_COMPILER = "no C compiler (cc or gcc) on the PATH"
 
 
-class NativeUnavailable(GpiCosimError):
+class NativeUnavailableError(GpiCosimError):
     """``simulation.engine = "native"`` for a run that C cannot run; names the reason
     and the fix."""
 
@@ -192,7 +195,7 @@ def rows_function(engine: str, plant, controller, schedule):
 
     Raises
     ------
-    NativeUnavailable
+    NativeUnavailableError
         For ``engine = "native"`` when C cannot run it: the reason and the fix.
     """
     if engine == "python":
@@ -210,7 +213,7 @@ def prepare(plant, scenario) -> None:
 
     Raises
     ------
-    NativeUnavailable
+    NativeUnavailableError
         For ``simulation.engine = "native"``, naming the scenario, the key and the fix.
     """
     from gpi_cosim.control import Controller
@@ -221,7 +224,7 @@ def prepare(plant, scenario) -> None:
     handles = plant.native_handles() if hasattr(plant, "native_handles") else None
     try:
         _choose(engine, handles, Controller.from_spec(scenario.controller), None)
-    except NativeUnavailable as error:
+    except NativeUnavailableError as error:
         raise error.copy_with(source=scenario.source) from None
 
 
@@ -235,7 +238,7 @@ def _choose(engine: str, handles, controller, measure):
         except BuildError as error:
             refusal = Refusal(error.problem, error.fix or ENGINE_FIX, noted=True)
     if engine == "native":
-        raise NativeUnavailable(f"\"native\" cannot run this loop: {refusal.reason}",
+        raise NativeUnavailableError(f"\"native\" cannot run this loop: {refusal.reason}",
                                 key="simulation.engine", fix=refusal.fix)
     if refusal.noted:
         note_fallback(f"{refusal.reason}; {refusal.fix}" if refusal.fix != ENGINE_FIX
@@ -519,6 +522,12 @@ def _load(source: str) -> ctypes.CDLL:
             if not target.is_file():
                 _compile(compiler, source, folder, sundials, target)
     library = ctypes.CDLL(str(target))
+    sizes = (ctypes.c_int64 * 2)()
+    library.layout_sizes(sizes)
+    if tuple(sizes) != (ctypes.sizeof(_Loop), ctypes.sizeof(_MeStepper)):  # a stale build
+        raise BuildError(f"the native loop {target} does not match this gpi-cosim "
+                         f"(structures of {tuple(sizes)} bytes)",
+                         fix=f"delete {target.parent} and run again")
     for function in ("me_open", "me_step"):
         getattr(library, function).restype = ctypes.c_int64
     library.me_open.argtypes = [ctypes.POINTER(_MeStepper), ctypes.c_double]

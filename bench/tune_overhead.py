@@ -13,7 +13,11 @@ ratios of ``--repeat`` rounds (default 5) are summarized by their median and ran
 tune's time is given whole and without its output files (best.toml, designs.csv and the
 convergence figure).
 
-Run: ``python bench/tune_overhead.py [--designs N] [--repeat N]``.
+It measures the Python loop (``simulation.engine = "python"``: issue 23's measure and
+goal), then the loop in C, whose runs are 5 times shorter, so that the tune's own costs
+(per design, and the output files once) are a larger part.
+
+Run: ``python bench/tune_overhead.py [--designs N] [--repeat N] [--engine E]``.
 """
 
 from __future__ import annotations
@@ -98,8 +102,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--designs", type=int, default=20)
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--engine", choices=("python", "native"), action="append")
     args = parser.parse_args()
+    for engine in args.engine or ("python", "native"):
+        measure(engine, args)
+
+
+def measure(engine: str, args) -> None:
+    """The rounds of one engine, printed."""
     data = base()
+    data["simulation"]["engine"] = engine
     ratios: dict[str, list[float]] = {"auto": [], "auto_runs": [], "serial": [],
                                       "serial_runs": []}
     with tempfile.TemporaryDirectory() as tmp:
@@ -119,14 +131,16 @@ def main() -> None:
                 ratios[executor].append(whole / runs_alone)
                 ratios[executor + "_runs"].append((whole - outputs) / runs_alone)
                 before = after
-    print(f"tune of {args.designs} designs x {len(SET[1])} runs ({runs} runs, paper single "
-          f"link 2 s), each ÷ its {runs} runs alone in one process (measured just before "
-          f"and after it, {after:.2f} s last); median [range] of {args.repeat} rounds")
+    print(f"{engine} loop: tune of {args.designs} designs x {len(SET[1])} runs ({runs} runs, "
+          f"paper single link 2 s), each ÷ its {runs} runs alone in one process (measured "
+          f"just before and after it, {after:.2f} s last); median [range] of {args.repeat} "
+          "rounds")
+    goal = "   (goal <= 1.3)" if engine == "python" else ""
     for label, key in (("default executor", "auto"), ("--serial", "serial")):
         whole, bare = sorted(ratios[key]), sorted(ratios[key + "_runs"])
         print(f"  {label:<17} {statistics.median(whole):.2f}x [{whole[0]:.2f}-{whole[-1]:.2f}]"
               f"; without its output files {statistics.median(bare):.2f}x "
-              f"[{bare[0]:.2f}-{bare[-1]:.2f}]   (goal <= 1.3)")
+              f"[{bare[0]:.2f}-{bare[-1]:.2f}]{goal}")
 
 
 if __name__ == "__main__":

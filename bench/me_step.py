@@ -13,8 +13,10 @@ closed loop on each plant's FMU three ways, measured alternately in one run, bes
 It prints each per sample, the ratios ÷ the CS twin by the same engine (issue 24's goal
 for native ME: at most 3) and ÷ the CS twin by the Python loop, and max |e| of each ME
 run against the CS twin's (goal: within 1e-7 rad). The
-flexible joint runs at ``plant.tolerance = 1e-13``: its twin's RK4 is met within 1e-7 rad
-from there (at the default 1e-11 CVODE is 9e-6 rad from it, and so is fmpy's).
+single link runs at the default ``plant.tolerance`` (1e-11) and at 1e-9, the loosest
+that meets its twin within 1e-7 rad; the flexible joint at 1e-13, where its twin's RK4
+(itself adaptive to 1e-13 a step) is met within 1e-7 rad (at the default CVODE is 9e-6
+rad from it, and so is fmpy's).
 
 Run: ``python bench/me_step.py [--repeat N]``
 """
@@ -39,8 +41,9 @@ from gpi_cosim.sim.loop import (  # noqa: E402
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-#: scenario file -> plant.tolerance of its ME runs.
-CASES = {"paper_single_link": 1e-11, "flexible_joint": 1e-13}
+#: (scenario file, plant.tolerance of its ME runs): the default, and the loosest that
+#: meets the CS twin within 1e-7 rad (the single link's 1e-9; the flexible joint's 1e-13).
+CASES = (("paper_single_link", 1e-11), ("paper_single_link", 1e-9), ("flexible_joint", 1e-13))
 #: label -> (interface, engine).
 WAYS = {"CS twin": ("cs", "native"), "CS twin, Python": ("cs", "python"),
         "native ME": ("me", "native"), "Python ME": ("me", "python")}
@@ -102,7 +105,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=10)
     args = parser.parse_args()
-    for name, tolerance in CASES.items():
+    for name, tolerance in CASES:
         measure(name, tolerance, args.repeat)
 
 

@@ -359,3 +359,45 @@ def test_a_third_party_model_exchange_fmu_in_c_matches_fmpys_cvode(name, version
     assert (c.engine, python.engine) == ("native", "python")
     assert np.max(np.abs(c.columns["output"] - python.columns["output"])) < 1e-6
     assert c.metrics["status"] == python.metrics["status"] == "ok"
+
+
+def test_a_step_event_is_iterated_and_the_run_goes_on(monkeypatch):
+    """An FMU that asks for event mode after some integrator steps (as Dymola's do on a
+    change of dynamic state selection): the C iterates its discrete states, restarts
+    CVODE and goes on; the trace stays that of fmpy's path."""
+    import ctypes
+
+    kind = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_int,
+                            ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int))
+    asked = []
+
+    def asking(real):
+        own = kind(real)
+
+        def completed(instance, no_set_state, enter, terminate):
+            status = own(instance, no_set_state, enter, terminate)
+            asked.append(1)
+            if len(asked) % 50 == 0:
+                enter[0] = 1
+            return status
+        callback = kind(completed)
+        _KEEP.append(callback)
+        return ctypes.cast(callback, ctypes.c_void_p).value
+
+    s = scenario("single_link", {"plant.interface": "me"}, "native")
+    with open_plant(s) as plant:
+        handles = plant.native_handles
+
+        def with_events(handles=handles):
+            real = handles()
+            if real.interface != "me" or not real.instance:
+                return real
+            step = asking(real.functions["completed_step"])
+            return dataclasses.replace(real, functions={**real.functions,
+                                                        "completed_step": step})
+
+        monkeypatch.setattr(plant, "native_handles", with_events)
+        c = simulate(s, plant)
+    python = simulate(scenario("single_link", {"plant.interface": "me"}, "python"))
+    assert len(asked) > 1000 and c.engine == "native"
+    assert np.max(np.abs(c.columns["output"] - python.columns["output"])) < 1e-7

@@ -99,7 +99,8 @@ class LoopOutcome:
     ----------
     columns : dict of str to ndarray
         ``time``, ``reference``, ``output``, ``error``, ``control``,
-        ``velocity_estimate`` and every recorded plant variable, up to the last row.
+        ``velocity_estimate`` and every recorded plant variable, up to the last row;
+        ``time`` and ``reference`` are read-only (shared by the runs of one grid).
     status : str
         ``"ok"`` (it reached the stop time; :func:`simulate` then gives the verdict) or
         ``"diverged"``.

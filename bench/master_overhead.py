@@ -7,8 +7,7 @@ For the paper's single link and inertia-wheel pendulum (FMI 2.0 Co-Simulation, h
   ``fmus/native/closed_loop.c``): the floor of any master;
 - the native loop: :func:`gpi_cosim.sim.loop.run_loop` with ``engine = "native"``, its
   set-up and the assembly of the trace included;
-- the Python loop: the same with ``engine = "python"``;
-- a bare fmpy loop (getReal, setReal and doStep through fmpy's wrappers, no controller).
+- the Python loop: the same with ``engine = "python"``.
 
 It prints each per step and the ratios native ÷ doStep (issue 24's goal: at most 1.5)
 and Python ÷ doStep.
@@ -60,35 +59,19 @@ def closed_loop(plant, scenario, engine: str) -> float:
     return time.perf_counter() - start
 
 
-def bare_fmpy(plant, steps: int, h: float, output: str, torque: str) -> float:
-    """Seconds for ``steps`` rounds of getReal, setReal and doStep through fmpy."""
-    fmu = plant.adapter.fmu
-    out, inp = plant.references([output]), plant.references([torque])
-    start = time.perf_counter()
-    for k in range(steps):
-        y = fmu.getReal(out)[0]
-        fmu.setReal(inp, [0.0 * y])
-        fmu.doStep(k * h, h)
-    return time.perf_counter() - start
-
-
 def measure(name: str, repeat: int) -> None:
     scenario = load_scenario(ROOT / "scenarios" / f"{name}.toml")
     scenario = replace(scenario, simulation=replace(scenario.simulation, stop_time=2.0))
     h = scenario.controller.sample_period
     steps = LoopOptions(0.0, 2.0, h).samples
-    roles = scenario.plant.roles
     with open_plant(scenario) as plant:
         library = native._library(build_controller(scenario))
-        best = {"doStep from C": [], "native loop": [], "Python loop": [], "bare fmpy": []}
+        best = {"doStep from C": [], "native loop": [], "Python loop": []}
         for _ in range(repeat):
             plant.start(scenario.plant.parameters)
             best["doStep from C"].append(step_only(plant, library, steps, h) / steps)
             best["native loop"].append(closed_loop(plant, scenario, "native") / (steps + 1))
             best["Python loop"].append(closed_loop(plant, scenario, "python") / (steps + 1))
-            plant.start(scenario.plant.parameters)
-            best["bare fmpy"].append(bare_fmpy(plant, steps, h, roles.output, roles.input)
-                                     / steps)
     floor = min(best["doStep from C"])
     print(f"{name} ({steps} steps of {h * 1e3:g} ms, FMI 2.0 CS), best of {repeat}:")
     for label, values in best.items():

@@ -232,24 +232,20 @@ int64_t me_step(MeStepper *m, double t, double h)
     if ((code = ((SetTime)m->set_time)(m->instance, reached)) >= m->failure ||
         (code = ((SetStates)m->set_states)(m->instance, x, (size_t)m->states)) >= m->failure)
         return fail(m, ME_FMU, code);
+    int enter = 0, terminate = 0;
     if (m->fmi_version == 3) {
-        bool enter = false, terminate = false;
-        code = ((Completed3)m->completed_step)(m->instance, true, &enter, &terminate);
-        if (code >= m->failure)
-            return fail(m, ME_FMU, code);
-        if (terminate)
-            return fail(m, ME_TERMINATED, 0);
-        if (enter)
-            return event_iteration(m);
+        bool enter3 = false, terminate3 = false;
+        code = ((Completed3)m->completed_step)(m->instance, true, &enter3, &terminate3);
+        enter = enter3;
+        terminate = terminate3;
     } else {
-        int enter = 0, terminate = 0;
         code = ((Completed2)m->completed_step)(m->instance, 1, &enter, &terminate);
-        if (code >= m->failure)
-            return fail(m, ME_FMU, code);
-        if (terminate)
-            return fail(m, ME_TERMINATED, 0);
-        if (enter)
-            return event_iteration(m);
     }
+    if (code >= m->failure)
+        return fail(m, ME_FMU, code);
+    if (terminate)
+        return fail(m, ME_TERMINATED, 0);
+    if (enter)
+        return event_iteration(m);
     return 0;
 }

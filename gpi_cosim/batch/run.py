@@ -287,8 +287,9 @@ def check_plan(plan: SweepPlan, plants: PlantCache | None = None) -> list[Path]:
     The first run of each distinct plant and perturbations
     (:meth:`~gpi_cosim.batch.plan.SweepPlan.check_runs`; the other runs share its checks)
     goes through :func:`gpi_cosim.sim.loop.check_perturbations` (loop variables, units,
-    disturbance input, event and plant parameters), each distinct
-    :meth:`PlantCache.key` opened once.
+    disturbance input, event and plant parameters) and
+    :func:`gpi_cosim.sim.native.prepare` (``simulation.engine``: the loop in C built once
+    here, or refused), each distinct :meth:`PlantCache.key` opened once.
 
     Parameters
     ----------

@@ -17,8 +17,9 @@ derived from that one statement (:func:`derivation`):
 - ``b`` and the derived quantities (``model.inertia``), evaluated once per model from the
   same rendered source;
 - ``c_terms()``: the same trees rendered as C, the statements of the export's hook
-  (they set ``jets[k][j]`` from ``double y``), the values as exact literals
-  (:func:`gpi_cosim.models.base.c_literal`). One tree and one operation order in both
+  and of the loop in C (they set ``jets[k][j]`` from ``double y``), the values as exact
+  literals (:func:`gpi_cosim.models.base.c_literal`), from a template kept on disk as
+  the Python source is (:func:`c_template`). One tree and one operation order in both
   languages give the same doubles.
 
 A built-in model names its plant (``plant = "SingleLinkManipulator"``) and the

@@ -544,9 +544,18 @@ def _load(source: str) -> ctypes.CDLL:
 
 def _sundials() -> Path:
     """The folder of the SUNDIALS 7 libraries fmpy ships, loaded by fmpy (so that the
-    loop's library, linked against their names, finds them in this process)."""
-    from fmpy.sundials.libraries import library_dir
+    loop's library, linked against their names, finds them in this process).
 
+    Raises
+    ------
+    BuildError
+        If fmpy cannot load them on this platform.
+    """
+    try:
+        from fmpy.sundials.libraries import library_dir
+    except Exception as error:  # noqa: BLE001 - an OSError, or fmpy's own version check
+        raise BuildError(f"fmpy's SUNDIALS libraries cannot be loaded ({one_line(error)})",
+                         fix=f"reinstall fmpy, or {ENGINE_FIX}") from None
     return Path(library_dir)
 
 

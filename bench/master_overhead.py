@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gpi_cosim import load_scenario  # noqa: E402
 from gpi_cosim.fmi.plant import FMI_FAILURE  # noqa: E402
-from gpi_cosim.sim import native  # noqa: E402
+from gpi_cosim.sim import native_library  # noqa: E402
 from gpi_cosim.sim.loop import LoopOptions, build_controller, open_plant, run_loop  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,7 +38,7 @@ PLANTS = ("paper_single_link", "paper_inertia_wheel")
 def step_only(plant, library, steps: int, h: float) -> float:
     """Seconds for ``steps`` doSteps of the FMU called from C."""
     handles = plant.native_handles()
-    loop = native._Loop(fmi_version=handles.version, instance=handles.instance,
+    loop = native_library.Loop(fmi_version=handles.version, instance=handles.instance,
                         do_step=handles.functions["step"], failure=FMI_FAILURE)
     start = time.perf_counter()
     done = library.step_only(ctypes.byref(loop), 0.0, h, steps)
@@ -65,7 +65,7 @@ def measure(name: str, repeat: int) -> None:
     h = scenario.controller.sample_period
     steps = LoopOptions(0.0, 2.0, h).samples
     with open_plant(scenario) as plant:
-        library = native._library(build_controller(scenario))
+        library = native_library.compiled_loop(build_controller(scenario))
         best = {"doStep from C": [], "native loop": [], "Python loop": []}
         for _ in range(repeat):
             plant.start(scenario.plant.parameters)

@@ -26,7 +26,7 @@ from paper import PAPER, SCENARIOS, paper_data
 from gpi_cosim import load_scenario, simulate
 from gpi_cosim.config.overrides import set_dotted
 from gpi_cosim.errors import FmuError, GpiCosimError
-from gpi_cosim.sim import native
+from gpi_cosim.sim import native, native_library
 from gpi_cosim.sim.loop import build_controller, open_plant
 
 JUMP = [{"time": 0.9, "parameter": "m", "factor": 1.5}]
@@ -52,6 +52,15 @@ CASES = {
     "gpi, pendulum, FMI 3, disturbance": ("pendulum", {
         "plant.fmi_version": 3, "disturbance": {"kind": "sine", "amplitude": 1e-4,
                                                 "frequency": 3.0}}),
+    "system, Gauss-Seidel": ("motor_arm", {}),
+    "system, Jacobi, FMI 3": ("motor_arm", {"plant.coupling": "jacobi",
+                                            "plant.fmi_version": 3}),
+    "system from an SSP": ("motor_arm_ssp", {}),
+    "system, jump, disturbance, sensor, 2 substeps": ("motor_arm", {
+        "events": [{"time": 0.8, "parameter": "arm.m", "factor": 1.5}],
+        "plant.disturbance": "arm.T_dist",
+        "disturbance": {"kind": "step", "amplitude": 0.05, "start": 1.0},
+        "sensor": {"noise_std": 1e-4, "seed": 2}, "simulation.substeps": 2}),
 }
 
 
@@ -62,7 +71,7 @@ def scenario(plant: str, overrides: dict, engine: str):
         tomllib.loads((SCENARIOS / f"{plant}.toml").read_text())
     for key, value in {**overrides, "simulation.engine": engine}.items():
         set_dotted(data, key, value)
-    return load_scenario(data)
+    return load_scenario(data, folder=SCENARIOS)  # a system's SSD beside its scenario
 
 
 def same_bits(a, b) -> bool:
@@ -112,18 +121,18 @@ def test_a_run_that_diverges_stops_at_the_same_row_in_both():
 
 def test_one_library_serves_every_design_of_a_sweep():
     """The gains are arguments: designs of one law share the compiled loop."""
-    sources = {native.law_source(build_controller(scenario(
+    sources = {native_library.law_source(build_controller(scenario(
         "single_link", {"controller.design.wn": wn, "controller.design.beta": beta},
         "native"))) for wn in (1.0, 2.0) for beta in (1.0, 3.0)}
     assert len(sources) == 1
 
 
-def test_native_refuses_a_system_in_one_line_and_auto_runs_python():
-    short = {"simulation.stop_time": 0.3}
+def test_native_refuses_a_system_of_model_exchange_fmus_in_one_line_and_auto_runs_python():
+    short = {"simulation.stop_time": 0.3, "plant.interface": "me"}
     with pytest.raises(GpiCosimError) as refused:
         simulate(scenario("motor_arm", short, "native"))
     line = str(refused.value)
-    assert "\n" not in line and "simulation.engine" in line and "system of FMUs" in line
+    assert "\n" not in line and "simulation.engine" in line and "model exchange" in line
     assert 'simulation.engine = "auto"' in line  # the fix
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # auto's rule, not a fallback: nothing to say
@@ -137,10 +146,10 @@ def test_without_a_compiler_native_fails_naming_the_fix_and_auto_runs_python(
         monkeypatch, tmp_path):
     short = {"simulation.stop_time": 0.2}
     with open_plant(scenario("single_link", short, "python")) as plant:
-        monkeypatch.setattr(native, "_compiler", lambda: None)
-        monkeypatch.setattr(native, "_LOADED", {})
+        monkeypatch.setattr(native_library, "find_compiler", lambda: None)
+        monkeypatch.setattr(native_library, "LOADED", {})
         monkeypatch.setattr(native, "_NOTED", set())
-        monkeypatch.setattr(native, "library_folder", lambda: tmp_path)
+        monkeypatch.setattr(native_library, "library_folder", lambda: tmp_path)
         with pytest.raises(GpiCosimError) as refused:
             simulate(scenario("single_link", short, "native"), plant)
         line = str(refused.value)
@@ -155,14 +164,15 @@ def test_without_a_compiler_native_fails_naming_the_fix_and_auto_runs_python(
         assert list(tmp_path.iterdir()) == []  # nothing half-built is left
 
 
-def test_the_cli_exits_2_for_native_on_a_system(tmp_path, capsys):
+def test_the_cli_exits_2_for_native_on_a_system_of_model_exchange_fmus(tmp_path, capsys):
     from gpi_cosim.cli import main
 
     code = main(["run", str(SCENARIOS / "motor_arm.toml"), "--out", str(tmp_path / "out"),
-                 "--engine", "native", "--no-plot", "--set", "simulation.stop_time=0.2"])
+                 "--engine", "native", "--no-plot", "--set", "simulation.stop_time=0.2",
+                 "--set", 'plant.interface="me"'])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2
-    assert len(err) == 1 and "simulation.engine" in err[0] and "system of FMUs" in err[0]
+    assert len(err) == 1 and "simulation.engine" in err[0] and "model exchange" in err[0]
     assert "motor_arm.toml" in err[0]
     assert not (tmp_path / "out").exists()
 
@@ -189,6 +199,28 @@ def test_a_failed_fmi_call_gives_the_python_loops_error(monkeypatch):
         messages.append(str(failed.value))
     assert messages[0] == messages[1] and messages[2] == messages[3]
     assert "doStep at t = 0.25 s returned" in messages[0]
+
+
+def test_a_failed_call_of_a_systems_component_names_it_in_both_engines(monkeypatch):
+    messages = []
+    for engine in ("python", "native"):
+        s = scenario("motor_arm", {"simulation.stop_time": 0.5}, engine)
+        with open_plant(s) as system:
+            arm = system.plants["arm"]
+            handles, step = arm.native_handles, arm.stepper()
+
+            def failing_after(handles=handles):
+                real = handles()
+                failing = _failing_step(real.version, real.functions["step"])
+                return dataclasses.replace(real, functions={**real.functions, "step": failing})
+
+            monkeypatch.setattr(arm, "native_handles", failing_after)
+            monkeypatch.setattr(arm, "stepper", lambda step=step: _python_failing(step))
+            with pytest.raises(FmuError) as failed:
+                simulate(s, system)
+        messages.append(str(failed.value))
+    assert messages[0] == messages[1]
+    assert "doStep at t = 0.25 s" in messages[0] and "(component arm)" in messages[0]
 
 
 #: The doStep replacement's state: C callbacks that fail from t = 0.25 s on.

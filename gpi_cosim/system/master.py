@@ -22,7 +22,8 @@ an algebraic loop, refused before the run. An input that the loop itself drives
 before a step nor inside the coupled ME integration: the controller's signal replaces it.
 
 Imports: errors, fmi.adapters (the failure status), fmi.plant, fmi.roles, fmi.units,
-fmi.build (built-in components, on first use), system.model, system.coupled (on use).
+fmi.build (built-in components, on first use), system.model, system.coupled and
+system.native_program (on use).
 """
 
 from __future__ import annotations
@@ -413,31 +414,43 @@ class SystemPlant(RoleChecks):
         ``skipped`` are inputs the loop drives. ``within`` True keeps only connections
         between two coupled ME components, False only the others, None all.
         """
-        feeds = {}
+        return {path: self._feed(path, connections)
+                for path, connections in self._fed(skipped, within).items()}
+
+    def _fed(self, skipped: set[str], within: bool | None = None) -> dict[str, list]:
+        """Component path -> the connections into its inputs (see :meth:`_feeds`)."""
+        fed = {}
         for path in self.plants:
             connections = [c for c in self.system.connections
                            if self._variables[c.target][0] == path
                            and self.variable(c.target).name not in skipped
                            and (within is None or within == self._internal(c))]
             if connections:
-                feeds[path] = self._feed(path, connections)
-        return feeds
+                fed[path] = connections
+        return fed
 
     def _internal(self, connection) -> bool:
         """Whether both ends are components of the coupled ME group."""
         return {self._variables[connection.source][0],
                 self._variables[connection.target][0]} <= set(self.coupled)
 
-    def _feed(self, path: str, connections):
-        sources, plan = {}, []
+    def _feed_layout(self, connections) -> tuple[dict[str, list[int]], list[tuple], list[int]]:
+        """``(sources, plan, targets)`` of a feed: the value references read of each source
+        component (in order of first use), ``(source path, index there, factor, offset)``
+        of each connection, and the target component's value references."""
+        sources: dict[str, list[int]] = {}
+        plan = []
         for connection in connections:
             source_path, reference = self._locate(connection.source)
             sources.setdefault(source_path, []).append(reference)
             plan.append((source_path, len(sources[source_path]) - 1,
                          *self.scales[connection]))
+        return sources, plan, [self._locate(c.target)[1] for c in connections]
+
+    def _feed(self, path: str, connections):
+        sources, plan, targets = self._feed_layout(connections)
         reads = {p: self.plants[p].adapter.reader(refs) for p, refs in sources.items()}
-        write, inputs = self.plants[path].adapter.writer(
-            [self._locate(c.target)[1] for c in connections])
+        write, inputs = self.plants[path].adapter.writer(targets)
         steps = [(reads[p][1], i, f, o) for p, i, f, o in plan]
 
         def feed() -> int:
@@ -451,6 +464,21 @@ class SystemPlant(RoleChecks):
                 self._failed = path
             return code
         return feed
+
+    # --- the loop in C ---------------------------------------------------------------------
+    def native_handles(self):
+        """The system as the loop in C sees it before a run
+        (:func:`gpi_cosim.system.native_program.system_handles`)."""
+        from gpi_cosim.system.native_program import system_handles
+
+        return system_handles(self)
+
+    def native_program(self, read_names, write_names):
+        """The calls of :meth:`reader`, :meth:`writer` and :meth:`stepper` for the loop in
+        C (:func:`gpi_cosim.system.native_program.system_program`)."""
+        from gpi_cosim.system.native_program import system_program
+
+        return system_program(self, read_names, write_names)
 
     def stepper(self):
         """``step(t, h) -> status``: every component from t [s] by h [s], coupled as

@@ -144,9 +144,11 @@ def test_native_refuses_a_system_of_model_exchange_fmus_in_one_line_and_auto_run
 
 def test_without_a_compiler_native_fails_naming_the_fix_and_auto_runs_python(
         monkeypatch, tmp_path):
+    from gpi_cosim.fmi.build import cache
+
     short = {"simulation.stop_time": 0.2}
     with open_plant(scenario("single_link", short, "python")) as plant:
-        monkeypatch.setattr(native_library, "find_compiler", lambda: None)
+        monkeypatch.setattr(cache, "c_compiler", lambda: None)
         monkeypatch.setattr(native_library, "LOADED", {})
         monkeypatch.setattr(native, "_NOTED", set())
         monkeypatch.setattr(native_library, "library_folder", lambda: tmp_path)

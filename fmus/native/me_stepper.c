@@ -67,7 +67,7 @@ typedef int (*Update3)(void *, bool *, bool *, bool *, bool *, bool *, double *)
 /* Why me_step failed (MeStepper.failed). */
 enum { ME_OK = 0, ME_CVODE = 1, ME_FMU = 2, ME_TERMINATED = 3, ME_TIME_EVENT = 4 };
 
-/* One ME plant. native.py's _MeStepper mirrors the fields up to `memory`. */
+/* One ME plant. native_library.py's MeStepper mirrors this layout field by field. */
 typedef struct {
     int64_t fmi_version;
     void *instance;

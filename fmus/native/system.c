@@ -23,7 +23,7 @@ typedef struct {
 /* The operations of a program: five int64 each, (op, part, count, refs, slot). */
 enum { OP_GET = 1, OP_SET = 2, OP_CONVERT = 3, OP_STEP = 4 };
 
-/* native.py's _System mirrors this layout. */
+/* native_library.py's System mirrors this layout. */
 typedef struct {
     const Part *parts;
     const int64_t *read, *write, *step;   /* programs: OP_* rows, ended by op 0 */

@@ -20,7 +20,7 @@ streams stay numpy's, and the parameter jumps run in Python between calls of
 ``loop_rows``. The trace is recorded into the recorder's own arrays; the metrics are
 computed from them as for Python.
 
-Imports: config.schema, errors, models, control.base, perturbations.sensor,
+Imports: config.schema, errors, fmi.adapters, models, control.base, perturbations.sensor,
 sim.native_library.
 """
 
@@ -35,6 +35,7 @@ import numpy as np
 
 from gpi_cosim.config.schema import ENGINES
 from gpi_cosim.errors import BuildError, FmuError, GpiCosimError, one_line
+from gpi_cosim.fmi.adapters import FMI_FAILURE
 from gpi_cosim.models import MODELS
 from gpi_cosim.sim.native_library import (
     ENGINE_FIX,
@@ -132,8 +133,7 @@ def rows_function(engine: str, plant, controller, schedule):
     """
     if engine == "python":
         return None
-    handles = plant.native_handles() if hasattr(plant, "native_handles") else None
-    return _choose(engine, handles, controller, schedule.measure)
+    return _choose(engine, _handles(plant), controller, schedule.measure)
 
 
 def prepare(plant, scenario) -> None:
@@ -153,11 +153,15 @@ def prepare(plant, scenario) -> None:
     engine = scenario.simulation.engine
     if engine == "python" or type(scenario.controller.model) not in MODELS.values():
         return
-    handles = plant.native_handles() if hasattr(plant, "native_handles") else None
     try:
-        _choose(engine, handles, Controller.from_spec(scenario.controller), None)
+        _choose(engine, _handles(plant), Controller.from_spec(scenario.controller), None)
     except NativeUnavailableError as error:
         raise error.copy_with(source=scenario.source) from None
+
+
+def _handles(plant):
+    """The plant's :class:`~gpi_cosim.fmi.adapters.NativeHandles`, or None if it has none."""
+    return plant.native_handles() if hasattr(plant, "native_handles") else None
 
 
 def _choose(engine: str, handles, controller, measure):
@@ -239,8 +243,6 @@ def native_loop(plant, controller, grid, targets, signals, schedule, recorder, i
 def _loop_of(plant, controller, grid, targets, signals, schedule, recorder, limit, handles,
              inputs: list[str]) -> tuple[Loop, dict[str, np.ndarray]]:
     """The :class:`Loop` of one run, and the arrays it points into (keep them alive)."""
-    from gpi_cosim.fmi.plant import FMI_FAILURE
-
     measure = schedule.measure
     derivatives = signals.derivatives or ((0.0, 0.0),)
     g, low, high, b, constants, _ = controller._arguments()
@@ -303,8 +305,6 @@ def _keep_state(controller, loop: Loop, memory: np.ndarray, outputs: np.ndarray)
 
 def _open_stepper(library, handles, start_time: float, plant) -> MeStepper:
     """A started :class:`MeStepper` of a Model Exchange plant, at ``start_time`` [s]."""
-    from gpi_cosim.fmi.plant import FMI_FAILURE
-
     stepper = MeStepper(fmi_version=handles.version, instance=handles.instance,
                          states=handles.states, rtol=handles.tolerance,
                          max_steps=ME_MAX_STEPS, failure=FMI_FAILURE,
@@ -338,8 +338,6 @@ def _me_failure(plant, stepper: MeStepper, t: float, what: str):
 def _system_of(library, plant, read_names, write_names, loop: Loop):
     """The system's program (:meth:`~gpi_cosim.system.master.SystemPlant.native_program`)
     as a :class:`System`, put in ``loop`` in place of an FMU; and what it points into."""
-    from gpi_cosim.fmi.plant import FMI_FAILURE
-
     program = plant.native_program(read_names, write_names)
     parts = (Part * len(program.parts))(*(
         Part(h.version, h.instance, h.functions["get"], h.functions["set"],
@@ -357,7 +355,7 @@ def _system_of(library, plant, read_names, write_names, loop: Loop):
     library.system_functions(functions)
     loop.fmi_version, loop.instance = 2, ctypes.addressof(system)
     loop.get_real, loop.set_real, loop.do_step = functions
-    return system, (parts, kept, list(plant.plants))
+    return system, (parts, kept)
 
 
 def _failure(plant, loop: Loop, t: float, inputs: list[str], stepper=None, system=None):
@@ -371,8 +369,7 @@ def _failure(plant, loop: Loop, t: float, inputs: list[str], stepper=None, syste
     if loop.failed == _FAILED_READ:
         return plant.fail(f"reading outputs at t = {t:.6g} s", loop.status)
     if loop.failed == _FAILED_WRITE:
-        return plant.fail(f"writing {', '.join(inputs) if len(inputs) > 1 else inputs[0]} "
-                          f"at t = {t:.6g} s", loop.status)
+        return plant.fail(f"writing {', '.join(inputs)} at t = {t:.6g} s", loop.status)
     if loop.failed == _FAILED_TERMINATED:
         plant.adapter.terminated()
     return plant.fail(f"doStep at t = {t:.6g} s", loop.status)

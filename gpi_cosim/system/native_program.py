@@ -12,7 +12,7 @@ and step order) through the plant it is given.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from gpi_cosim.fmi.adapters import NativeHandles
 
@@ -28,10 +28,8 @@ class SystemProgram:
     ----------
     parts : list of NativeHandles
         Each component's, in the system's order (the rows' ``part``).
-    rows : list of list of int
-        The program being written: ``(op, part, count, refs, slot)`` each.
     programs : dict of str to list of list of int
-        ``read``, ``write`` and ``step``, each its rows.
+        ``read``, ``write`` and ``step``: rows ``(op, part, count, refs, slot)`` each.
     refs : list of int
         The value references the rows index.
     factors : list of float
@@ -43,27 +41,26 @@ class SystemProgram:
     """
 
     parts: list
-    rows: list = None
-    programs: dict = None
-    refs: list = None
-    factors: list = None
+    programs: dict = field(default_factory=dict)
+    refs: list = field(default_factory=list)
+    factors: list = field(default_factory=list)
     buffer_size: int = 0
-    read_slots: list = None
-    write_slots: list = None
-
-    def __post_init__(self):
-        self.rows, self.programs, self.refs, self.factors = [], {}, [], []
+    read_slots: list = field(default_factory=list)
+    write_slots: list = field(default_factory=list)
 
     def slots(self, count: int) -> int:
         """``count`` new slots of the buffer; the first."""
         first, self.buffer_size = self.buffer_size, self.buffer_size + count
         return first
 
-    def end(self, name: str, slots: list[int] | None = None) -> None:
-        """The rows written so far are the program ``name``."""
-        self.programs[name], self.rows = self.rows, []
-        if slots is not None:
-            setattr(self, f"{name}_slots", slots)
+    def access(self, rows: list, op: int, part: int, references: list[int],
+               slot: int | None = None) -> int:
+        """Append to ``rows`` a GET or SET of ``references`` of ``part`` at ``slot`` (new
+        slots if None); the first slot."""
+        slot = self.slots(len(references)) if slot is None else slot
+        rows.append([op, part, len(references), len(self.refs), slot])
+        self.refs += references
+        return slot
 
 
 def system_handles(plant) -> NativeHandles:
@@ -82,51 +79,40 @@ def system_program(plant, read_names, write_names) -> SystemProgram:
     component's through its own functions. ``write_names`` are the loop's inputs,
     registered as ``writer`` registers them."""
     plant.writer(write_names)  # the loop drives them: their connections are replaced
-    paths = list(plant.plants)
-    program = SystemProgram([plant.plants[p].native_handles() for p in paths])
-
-    def access(op: int, path: str, references: list[int]) -> int:
-        """A GET or SET row of ``references``; their first slot."""
-        slot = program.slots(len(references))
-        program.rows.append([op, paths.index(path), len(references),
-                             len(program.refs), slot])
-        program.refs += references
-        return slot
-
-    for kind, names in (("read", read_names), ("write", write_names)):
-        slots = [0] * len(names)
+    part = {path: index for index, path in enumerate(plant.plants)}
+    program = SystemProgram([component.native_handles() for component in plant.plants.values()])
+    for kind, op, names in (("read", OP_GET, read_names), ("write", OP_SET, write_names)):
+        rows, slots = [], [0] * len(names)
         for path, group in plant._grouped(list(names), "plant").items():
-            first = access(OP_GET if kind == "read" else OP_SET, path,
-                           [r for _, r in group])
+            first = program.access(rows, op, part[path], [r for _, r in group])
             for i, (position, _) in enumerate(group):
                 slots[position] = first + i
-        program.end(kind, slots)
+        program.programs[kind] = rows
+        setattr(program, f"{kind}_slots", slots)
     fed = plant._fed(plant._loop_inputs)
-    feeds = {path: _feed_rows(plant, program, access, paths, path, fed[path])
+    feeds = {path: _feed_rows(plant, program, part, path, fed[path])
              for path in plant.order if path in fed}
-    if plant.coupling == "jacobi":
-        program.rows += [row for path in plant.order for row in feeds.get(path, [])]
+    jacobi, rows = plant.coupling == "jacobi", []
+    if jacobi:  # every input set from the outputs at t, then every component stepped
+        rows += [row for path in plant.order for row in feeds.get(path, [])]
     for path in plant.order:
-        if plant.coupling != "jacobi":
-            program.rows += feeds.get(path, [])
-        program.rows.append([OP_STEP, paths.index(path), 0, 0, 0])
-    program.end("step")
+        if not jacobi:  # each component fed from what the ones before it reached
+            rows += feeds.get(path, [])
+        rows.append([OP_STEP, part[path], 0, 0, 0])
+    program.programs["step"] = rows
     return program
 
 
-def _feed_rows(plant, program, access, paths, path: str, connections) -> list[list]:
+def _feed_rows(plant, program: SystemProgram, part: dict, path: str, connections) -> list:
     """The rows of one feed (the system's ``_feed``): each source's outputs got, each
     connection converted, the target's inputs set."""
     sources, plan, targets = plant._feed_layout(connections)
-    rows, program.rows = program.rows, []
-    first = {p: access(OP_GET, p, refs) for p, refs in sources.items()}
+    rows: list = []
+    first = {p: program.access(rows, OP_GET, part[p], refs) for p, refs in sources.items()}
     slot = program.slots(len(targets))
     for j, (source_path, i, factor, offset) in enumerate(plan):
-        program.rows.append([OP_CONVERT, paths.index(path), first[source_path] + i,
-                             len(program.factors) // 2, slot + j])
+        rows.append([OP_CONVERT, part[path], first[source_path] + i,
+                     len(program.factors) // 2, slot + j])
         program.factors += [factor, offset]
-    program.rows.append([OP_SET, paths.index(path), len(targets), len(program.refs),
-                         slot])
-    program.refs += targets
-    feed, program.rows = program.rows, rows
-    return feed
+    program.access(rows, OP_SET, part[path], targets, slot)
+    return rows

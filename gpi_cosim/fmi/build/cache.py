@@ -125,8 +125,13 @@ def source_hash(plant_dir: Path) -> str:
     return h.hexdigest()[:16]
 
 
+def c_compiler() -> str | None:
+    """The C compiler on the PATH (``cc``, ``gcc`` or ``clang``), or None."""
+    return next(filter(None, map(shutil.which, ("cc", "gcc", "clang"))), None)
+
+
 def _find_compiler() -> None:
-    if not any(shutil.which(cc) for cc in ("cc", "gcc", "clang")):
+    if c_compiler() is None:
         raise BuildError("no C compiler found on PATH: install gcc (Debian/Ubuntu: apt-get "
                          "install build-essential) and retry")
     if not shutil.which("cmake"):

@@ -6,17 +6,17 @@ closed loop on each plant's FMU three ways, measured alternately in one run, bes
 
 - the CS twin: the Co-Simulation FMU (its own RK4), by the native engine, and by the
   Python loop (the CS sample of the issue's "today": 18× for Python ME);
-- native ME: the Model Exchange FMU integrated by CVODE from C (``engine = "native"``);
-- Python ME: the same FMU integrated by fmpy's CVODE, called back into Python at every
-  right-hand side (``engine = "python"``, the path before the native engine).
+- native ME: the Model Exchange FMU integrated by CVODE from C (``engine = "native"``:
+  Adams, BDF if the plant is stiff);
+- Python ME: the same FMU integrated by fmpy's CVODE (BDF), called back into Python at
+  every right-hand side (``engine = "python"``, the path before the native engine).
 
 It prints each per sample, the ratios ÷ the CS twin by the same engine (issue 24's goal
 for native ME: at most 3) and ÷ the CS twin by the Python loop, and max |e| of each ME
-run against the CS twin's (goal: within 1e-7 rad). The
-single link runs at the default ``plant.tolerance`` (1e-11) and at 1e-9, the loosest
-that meets its twin within 1e-7 rad; the flexible joint at 1e-13, where its twin's RK4
-(itself adaptive to 1e-13 a step) is met within 1e-7 rad (at the default CVODE is 9e-6
-rad from it, and so is fmpy's).
+run against the CS twin's (goal: within 1e-7 rad). The single link and the DC motor and
+link run at the default ``plant.tolerance`` (1e-11); the flexible joint at 1e-13, where
+its twin's RK4 (itself adaptive to 1e-13 a step) is met within 1e-7 rad (at the default
+CVODE is 3e-6 rad from it by Adams, 9e-6 rad by BDF, fmpy's too).
 
 Run: ``python bench/me_step.py [--repeat N]``
 """
@@ -41,9 +41,9 @@ from gpi_cosim.sim.loop import (  # noqa: E402
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-#: (scenario file, plant.tolerance of its ME runs): the default, and the loosest that
-#: meets the CS twin within 1e-7 rad (the single link's 1e-9; the flexible joint's 1e-13).
-CASES = (("paper_single_link", 1e-11), ("paper_single_link", 1e-9), ("flexible_joint", 1e-13))
+#: (scenario file, plant.tolerance of its ME runs): the default, or for the flexible joint
+#: the loosest that meets the CS twin within 1e-7 rad.
+CASES = (("paper_single_link", 1e-11), ("flexible_joint", 1e-13), ("dc_motor_link", 1e-11))
 #: label -> (interface, engine).
 WAYS = {"CS twin": ("cs", "native"), "CS twin, Python": ("cs", "python"),
         "native ME": ("me", "native"), "Python ME": ("me", "python")}

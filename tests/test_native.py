@@ -282,24 +282,53 @@ def test_a_model_exchange_plant_in_c_agrees_with_cvode_from_python_and_the_cs_tw
     assert c.metrics["status"] == twin.metrics["status"]
 
 
-def test_the_integrator_stays_warm_while_the_inputs_hold(monkeypatch):
+@pytest.fixture
+def steppers(monkeypatch):
+    """(right-hand sides, switched to BDF) of each ME run's stepper, as it closes."""
+    seen = []
+    real_close = native._close_stepper
+
+    def counting(library, stepper):
+        seen.append((stepper.rhs_calls, bool(stepper.stiff)))
+        real_close(library, stepper)
+
+    monkeypatch.setattr(native, "_close_stepper", counting)
+    return seen
+
+
+def test_the_integrator_stays_warm_while_the_inputs_hold(steppers):
     """CVODE is re-initialized when the torque jumps, once per sample, not at every
     communication step: with 4 steps per sample it evaluates about as many right-hand
     sides as with 1 (a restart at every step, as the Python path does, costs 2-4 times
     as many)."""
-    calls = []
-    real_close = native._close_stepper
-
-    def counting(library, stepper):
-        calls.append(stepper.rhs_calls)
-        real_close(library, stepper)
-
-    monkeypatch.setattr(native, "_close_stepper", counting)
     for substeps in (1, 4):
         simulate(scenario("single_link", {"plant.interface": "me", "simulation.stop_time": 0.5,
                                           "simulation.substeps": substeps}, "native"))
-    one, four = calls
+    (one, _), (four, _) = steppers
     assert four < 1.3 * one, (one, four)
+
+
+@pytest.mark.parametrize("inductance", [1e-5, 1e-8])
+def test_a_stiff_plant_is_handed_from_adams_to_bdf(steppers, inductance):
+    """The mechanical plants run on Adams (not stiff: they keep it). A stiff one moves to
+    BDF once the fixed-point iteration stops converging: the DC motor and link with an
+    armature L/R of 10 µs, or 10 ns, against its 1 ms samples (under the order-2 law, which
+    neglects the inductance). At 10 µs Adams finishes the step where it fails to converge;
+    at 10 ns it cannot finish the first step (CVODE's step budget), which BDF redoes from
+    its start. Then the run costs BDF's right-hand sides (about 120 a sample at 10 µs,
+    where Adams alone needs about 540) and agrees with fmpy's BDF to its tolerance."""
+    simulate(scenario("single_link", {"plant.interface": "me", "simulation.stop_time": 0.1},
+                      "native"))
+    stiff = {"plant.interface": "me", "plant.parameters.L": inductance,
+             "controller.model.order": 2, "simulation.stop_time": 0.8}
+    c = simulate(scenario("dc_motor_link", stiff, "native"))
+    python = simulate(scenario("dc_motor_link", stiff, "python"))
+    (_, mechanical_stiff), (calls, switched) = steppers
+    assert not mechanical_stiff and switched
+    if inductance == 1e-5:
+        assert calls / len(c.columns["time"]) < 200
+    assert c.metrics["status"] == python.metrics["status"] == "ok"
+    assert np.max(np.abs(c.columns["output"] - python.columns["output"])) < 1e-7
 
 
 @pytest.fixture(scope="module")

@@ -100,13 +100,14 @@ static int write_inputs(Loop *s)
                                s->write_values);
 }
 
-/* doStep from t by h; FAILED_TERMINATED if an FMI 3.0 FMU asks to terminate */
-static int do_step(Loop *s, double t, double h, int64_t *failed)
+/* doStep from t by h; FAILED_TERMINATED if an FMI 3.0 FMU asks to terminate. An ME
+ * plant's integrator does not step past `stop`, the next time an input may jump. */
+static int do_step(Loop *s, double t, double h, double stop, int64_t *failed)
 {
     int code;
     if (s->me) {
         *failed = FAILED_STEP;
-        return (int)me_step(s->me, t, h);
+        return (int)me_step(s->me, t, h, stop);
     }
     if (s->fmi_version == 3) {
         bool event = false, terminate = false, early = false;
@@ -162,6 +163,14 @@ static void sample(Loop *s, int64_t j, double y)
     s->write_values[0] = s->u * s->u_gain + s->u_shift;
 }
 
+/* The time of the next row after j at which an input may jump: the next sample's, or the
+ * next row's when the extra inputs (a disturbance) are written at every row. */
+static double next_jump(const Loop *s, int64_t j)
+{
+    int64_t next = s->n_write > 1 ? j + 1 : (j / s->substeps + 1) * s->substeps;
+    return s->times[next < s->rows ? next : s->rows - 1];
+}
+
 /* Rows from ... to - 1: ROWS_DONE, ROWS_DIVERGED (s->row the crossing row, recorded) or
  * ROWS_FAILED (s->row, s->failed and s->status say which call). */
 int64_t loop_rows(Loop *s, int64_t from, int64_t to)
@@ -198,7 +207,8 @@ int64_t loop_rows(Loop *s, int64_t from, int64_t to)
                 return stop(s, j, FAILED_WRITE, code);
         }
         record(s, j);
-        if (j < s->rows - 1 && (code = do_step(s, t, s->step, &failed)) >= s->failure)
+        if (j < s->rows - 1 && (code = do_step(s, t, s->step, next_jump(s, j), &failed)) >=
+                                   s->failure)
             return stop(s, j, failed, code);
     }
     s->row = to;
@@ -210,7 +220,8 @@ int64_t step_only(Loop *s, double t0, double h, int64_t count)
 {
     int64_t failed;
     for (int64_t k = 0; k < count; k++)
-        if (do_step(s, t0 + (double)k * h, h, &failed) >= s->failure)
+        if (do_step(s, t0 + (double)k * h, h, t0 + (double)(k + 1) * h, &failed) >=
+            s->failure)
             return k;
     return count;
 }

@@ -2,17 +2,27 @@
  * called from C: the native engine's plant for ME (gpi_cosim/sim/native.py).
  *
  * The FMU's own functions are called directly: set time, set the continuous states, get
- * their derivatives. CVODE (BDF, dense Newton, relative tolerance rtol and absolute
- * tolerance rtol times each state's nominal value: plant.tolerance, as the Python path)
- * comes from the SUNDIALS 7 libraries that fmpy ships, loaded by fmpy before this one;
- * its few functions are declared here from SUNDIALS 7's headers.
+ * their derivatives. CVODE comes from the SUNDIALS 7 libraries that fmpy ships, loaded by
+ * fmpy before this one; its few functions are declared here from SUNDIALS 7's headers.
+ * Its tolerances are plant.tolerance's, as the Python path's: relative tolerance rtol,
+ * absolute tolerance rtol times each state's nominal value.
+ *
+ * The method suits a sampled loop's plant, which restarts at every sample:
+ * - Adams-Moulton with fixed-point iteration while the plant is not stiff. A restart costs
+ *   it fewer right-hand sides than BDF's (no difference Jacobian, higher orders), and the
+ *   mechanical plants here are not stiff.
+ * - BDF with dense Newton (fmpy's method) from the first communication step on which the
+ *   fixed-point iteration failed to converge more than STIFF_FAILURES times, the sign of a
+ *   stiff plant (a fast current, a stiff spring). A step that CVODE could not finish with
+ *   Adams is redone with BDF from its start. BDF then stays for the run.
  *
  * The integrator stays warm across communication points while the inputs hold: it is
  * re-initialized only when an input was written with a new value, after an event, or
  * when the caller marks it (a parameter jump), as CVODE's documentation advises for
- * piecewise-constant inputs. Step events (fmiXCompletedIntegratorStep asking for event
- * mode) are iterated as fmpy does. Event indicators and time events are not located
- * here: native.py refuses such FMUs and leaves them to the Python path.
+ * piecewise-constant inputs. CVODE does not step past the next time an input may jump
+ * (its stop time, given by the caller), so no work is thrown away at a restart. Step events (fmiXCompletedIntegratorStep
+ * asking for event mode) are iterated as fmpy does. Event indicators and time events are
+ * not located here: native.py refuses such FMUs and leaves them to the Python path.
  */
 #include <stdbool.h>
 #include <stddef.h>
@@ -27,25 +37,33 @@ typedef struct SUNContext_ *SUNContext;
 typedef struct _generic_N_Vector *N_Vector;
 typedef struct _generic_SUNMatrix *SUNMatrix;
 typedef struct _generic_SUNLinearSolver *SUNLinearSolver;
+typedef struct _generic_SUNNonlinearSolver *SUNNonlinearSolver;
 typedef int (*CVRhsFn)(sunrealtype t, N_Vector y, N_Vector ydot, void *user_data);
 int SUNContext_Create(SUNComm comm, SUNContext *context);
 int SUNContext_Free(SUNContext *context);
 N_Vector N_VNew_Serial(sunindextype length, SUNContext context);
+int N_VEnableFusedOps_Serial(N_Vector v, int enable);
 void N_VDestroy(N_Vector v);
 sunrealtype *N_VGetArrayPointer(N_Vector v);
 SUNMatrix SUNDenseMatrix(sunindextype rows, sunindextype columns, SUNContext context);
 void SUNMatDestroy(SUNMatrix matrix);
 SUNLinearSolver SUNLinSol_Dense(N_Vector y, SUNMatrix matrix, SUNContext context);
 int SUNLinSolFree(SUNLinearSolver solver);
+SUNNonlinearSolver SUNNonlinSol_FixedPoint(N_Vector y, int accelerated, SUNContext context);
+int SUNNonlinSolFree(SUNNonlinearSolver solver);
 void *CVodeCreate(int lmm, SUNContext context);
 int CVodeInit(void *memory, CVRhsFn f, sunrealtype t0, N_Vector y0);
 int CVodeReInit(void *memory, sunrealtype t0, N_Vector y0);
 int CVodeSVtolerances(void *memory, sunrealtype reltol, N_Vector abstol);
 int CVodeSetLinearSolver(void *memory, SUNLinearSolver solver, SUNMatrix matrix);
+int CVodeSetNonlinearSolver(void *memory, SUNNonlinearSolver solver);
+int CVodeSetStopTime(void *memory, sunrealtype stop);
+int CVodeGetNumNonlinSolvConvFails(void *memory, long *failures);
 int CVodeSetUserData(void *memory, void *user_data);
 int CVodeSetMaxNumSteps(void *memory, long steps);
 int CVode(void *memory, sunrealtype tout, N_Vector yout, sunrealtype *tret, int task);
 void CVodeFree(void **memory);
+#define CV_ADAMS 1
 #define CV_BDF 2
 #define CV_NORMAL 1
 
@@ -63,6 +81,10 @@ typedef struct {
 } EventInfo2;
 typedef int (*NewDiscrete2)(void *, EventInfo2 *);
 typedef int (*Update3)(void *, bool *, bool *, bool *, bool *, bool *, double *);
+
+/* Convergence failures of the fixed-point iteration in one communication step beyond which
+ * the plant counts as stiff (none in a non-stiff plant's run; hundreds a step in a stiff one) */
+#define STIFF_FAILURES 10
 
 /* Why me_step failed (MeStepper.failed). */
 enum { ME_OK = 0, ME_CVODE = 1, ME_FMU = 2, ME_TERMINATED = 3, ME_TIME_EVENT = 4 };
@@ -83,11 +105,14 @@ typedef struct {
     int64_t status;       /* the failed call's FMI status or CVODE flag */
     double time;          /* the time reached */
     int64_t rhs_calls;    /* right-hand sides evaluated (the bench's count) */
-    void *memory;         /* CVODE's */
+    int64_t stiff;        /* 1 once BDF took over from Adams */
+    void *memory;         /* CVODE's in use: adams, then bdf */
+    void *adams, *bdf;
     SUNContext context;
-    N_Vector x, abstol;
+    N_Vector x, x0, abstol; /* the states, those at the step's start, the tolerances */
     SUNMatrix matrix;
     SUNLinearSolver solver;
+    SUNNonlinearSolver fixed_point;
     int64_t fmu_failed;   /* a right-hand side's FMI call failed */
 } MeStepper;
 
@@ -128,29 +153,54 @@ static int load_states(MeStepper *m)
     return 0;
 }
 
+/* One CVODE of the method lmm from (t0, m->x), Adams with fixed-point iteration, BDF with
+ * dense Newton: NULL if it cannot be made (m->failed and m->status say why). */
+static void *integrator(MeStepper *m, int lmm, double t0)
+{
+    int code;
+    void *memory = CVodeCreate(lmm, m->context);
+    if (!memory) {
+        fail(m, ME_CVODE, -1);
+        return NULL;
+    }
+    if ((code = CVodeInit(memory, rhs, t0, m->x)) != 0 ||
+        (code = CVodeSVtolerances(memory, m->rtol, m->abstol)) != 0 ||
+        (code = lmm == CV_ADAMS ? CVodeSetNonlinearSolver(memory, m->fixed_point)
+                                : CVodeSetLinearSolver(memory, m->solver, m->matrix)) != 0 ||
+        (code = CVodeSetUserData(memory, m)) != 0 ||
+        (code = CVodeSetMaxNumSteps(memory, (long)m->max_steps)) != 0) {
+        CVodeFree(&memory);
+        fail(m, ME_CVODE, code);
+        return NULL;
+    }
+    return memory;
+}
+
 /* Create CVODE for the FMU's current states; 0, or the failing status (m->failed). */
 int64_t me_open(MeStepper *m, double t0)
 {
     int code;
-    m->memory = NULL;
+    m->memory = m->adams = m->bdf = NULL;
     m->failed = ME_OK;
+    m->stiff = 0;
     if (SUNContext_Create(0, &m->context) != 0)
         return fail(m, ME_CVODE, -1);
     m->x = N_VNew_Serial(m->states, m->context);
+    m->x0 = N_VNew_Serial(m->states, m->context);
     m->abstol = N_VNew_Serial(m->states, m->context);
     m->matrix = SUNDenseMatrix(m->states, m->states, m->context);
+    if (!m->x || !m->x0 || !m->abstol || !m->matrix)
+        return fail(m, ME_CVODE, -1);
+    N_VEnableFusedOps_Serial(m->x, 1);  /* CVODE's vectors are clones of x: fewer calls */
     m->solver = SUNLinSol_Dense(m->x, m->matrix, m->context);
-    m->memory = CVodeCreate(CV_BDF, m->context);
-    if (!m->x || !m->abstol || !m->matrix || !m->solver || !m->memory)
+    m->fixed_point = SUNNonlinSol_FixedPoint(m->x, 0, m->context);
+    if (!m->solver || !m->fixed_point)
         return fail(m, ME_CVODE, -1);
     if ((code = load_states(m)) != 0)
         return fail(m, ME_FMU, code);
-    if ((code = CVodeInit(m->memory, rhs, t0, m->x)) != 0 ||
-        (code = CVodeSVtolerances(m->memory, m->rtol, m->abstol)) != 0 ||
-        (code = CVodeSetLinearSolver(m->memory, m->solver, m->matrix)) != 0 ||
-        (code = CVodeSetUserData(m->memory, m)) != 0 ||
-        (code = CVodeSetMaxNumSteps(m->memory, (long)m->max_steps)) != 0)
-        return fail(m, ME_CVODE, code);
+    if (!(m->adams = integrator(m, CV_ADAMS, t0)) || !(m->bdf = integrator(m, CV_BDF, t0)))
+        return m->failure;
+    m->memory = m->adams;
     m->time = t0;
     m->dirty = 0;
     return 0;
@@ -158,22 +208,28 @@ int64_t me_open(MeStepper *m, double t0)
 
 void me_close(MeStepper *m)
 {
-    if (m->memory)
-        CVodeFree(&m->memory);
+    if (m->adams)
+        CVodeFree(&m->adams);
+    if (m->bdf)
+        CVodeFree(&m->bdf);
+    if (m->fixed_point)
+        SUNNonlinSolFree(m->fixed_point);
     if (m->solver)
         SUNLinSolFree(m->solver);
     if (m->matrix)
         SUNMatDestroy(m->matrix);
-    if (m->x)
-        N_VDestroy(m->x);
-    if (m->abstol)
-        N_VDestroy(m->abstol);
+    N_Vector *vectors[] = {&m->x, &m->x0, &m->abstol};
+    for (int i = 0; i < 3; i++)
+        if (*vectors[i]) {
+            N_VDestroy(*vectors[i]);
+            *vectors[i] = NULL;
+        }
     if (m->context)
         SUNContext_Free(&m->context);
-    m->memory = NULL;
+    m->memory = m->adams = m->bdf = NULL;
+    m->fixed_point = NULL;
     m->solver = NULL;
     m->matrix = NULL;
-    m->x = m->abstol = NULL;
     m->context = NULL;
 }
 
@@ -212,8 +268,45 @@ static int64_t event_iteration(MeStepper *m)
     return 0;
 }
 
-/* Integrate from t to t + h: 0, or m->failure (m->failed and m->status say why). */
-int64_t me_step(MeStepper *m, double t, double h)
+static void copy_states(MeStepper *m, N_Vector from, N_Vector to)
+{
+    double *a = N_VGetArrayPointer(from), *b = N_VGetArrayPointer(to);
+    for (int64_t i = 0; i < m->states; i++)
+        b[i] = a[i];
+}
+
+/* CVODE from t to end in m->memory, not stepping past stop: its flag. Adams that fails to converge more than
+ * STIFF_FAILURES times, or cannot finish, hands over to BDF (which redoes the step). */
+static int integrate(MeStepper *m, double t, double end, double stop, double *reached)
+{
+    long before = 0, after = 0;
+    int code;
+    copy_states(m, m->x, m->x0);
+    CVodeGetNumNonlinSolvConvFails(m->memory, &before);
+    CVodeSetStopTime(m->memory, stop);
+    m->fmu_failed = 0;
+    code = CVode(m->memory, end, m->x, reached, CV_NORMAL);
+    if (m->stiff || m->fmu_failed)
+        return code;
+    CVodeGetNumNonlinSolvConvFails(m->memory, &after);
+    if (code >= 0 && after - before <= STIFF_FAILURES)
+        return code;
+    m->stiff = 1;
+    m->memory = m->bdf;
+    if (code >= 0) {      /* the step is done, to tolerance: BDF from the next one */
+        m->dirty = 1;
+        return code;
+    }
+    copy_states(m, m->x0, m->x);
+    if ((code = CVodeReInit(m->memory, t, m->x)) != 0)
+        return code;
+    CVodeSetStopTime(m->memory, stop);
+    return CVode(m->memory, end, m->x, reached, CV_NORMAL);
+}
+
+/* Integrate from t to t + h, not stepping past stop (>= t + h), the next time an input
+ * may jump: 0, or m->failure (m->failed and m->status say why). */
+int64_t me_step(MeStepper *m, double t, double h, double stop)
 {
     double end = t + h, reached = t, *x = N_VGetArrayPointer(m->x);
     int code;
@@ -224,8 +317,7 @@ int64_t me_step(MeStepper *m, double t, double h)
             return fail(m, ME_CVODE, code);
         m->dirty = 0;
     }
-    m->fmu_failed = 0;
-    code = CVode(m->memory, end, m->x, &reached, CV_NORMAL);
+    code = integrate(m, t, end, stop, &reached);
     if (code < 0)
         return m->fmu_failed ? fail(m, ME_FMU, m->status) : fail(m, ME_CVODE, code);
     m->time = reached;

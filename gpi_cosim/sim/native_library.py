@@ -86,8 +86,10 @@ class MeStepper(ctypes.Structure):
         ("failure", ctypes.c_int64),
         ("dirty", ctypes.c_int64), ("failed", ctypes.c_int64), ("status", ctypes.c_int64),
         ("time", ctypes.c_double), ("rhs_calls", ctypes.c_int64),
-        ("memory", ctypes.c_void_p), ("context", ctypes.c_void_p), ("x", ctypes.c_void_p),
-        ("abstol", ctypes.c_void_p), ("matrix", ctypes.c_void_p), ("solver", ctypes.c_void_p),
+        ("stiff", ctypes.c_int64),
+        *((name, ctypes.c_void_p) for name in (
+            "memory", "adams", "bdf", "context", "x", "x0", "abstol", "matrix", "solver",
+            "fixed_point")),
         ("fmu_failed", ctypes.c_int64),
     ]
 
@@ -226,7 +228,8 @@ def _load(source: str) -> ctypes.CDLL:
     for function in ("me_open", "me_step"):
         getattr(library, function).restype = ctypes.c_int64
     library.me_open.argtypes = [ctypes.POINTER(MeStepper), ctypes.c_double]
-    library.me_step.argtypes = [ctypes.POINTER(MeStepper), ctypes.c_double, ctypes.c_double]
+    library.me_step.argtypes = [ctypes.POINTER(MeStepper), ctypes.c_double, ctypes.c_double,
+                                ctypes.c_double]
     library.me_close.restype = None
     library.me_close.argtypes = [ctypes.POINTER(MeStepper)]
     library.loop_rows.restype = ctypes.c_int64

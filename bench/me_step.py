@@ -18,6 +18,9 @@ link run at the default ``plant.tolerance`` (1e-11); the flexible joint at 1e-13
 its twin's RK4 (itself adaptive to 1e-13 a step) is met within 1e-7 rad (at the default
 CVODE is 3e-6 rad from it by Adams, 9e-6 rad by BDF, fmpy's too).
 
+Then a system: ``motor_arm.toml`` (3 s) with both FMUs Model Exchange, one ODE, native and
+Python, against its Co-Simulation run by the native engine.
+
 Run: ``python bench/me_step.py [--repeat N]``
 """
 
@@ -101,12 +104,38 @@ def measure(name: str, tolerance: float, repeat: int) -> None:
           f"18); Python ME ÷ native ME: {best['Python ME'] / best['native ME']:.1f}")
 
 
+def measure_system(repeat: int) -> None:
+    """The coupled ME system, native and Python, ÷ its CS run (native)."""
+    base = load_scenario(ROOT / "scenarios" / "motor_arm.toml")
+    ways = {"CS system": ("cs", "native"), "native ME": ("me", "native"),
+            "Python ME": ("me", "python")}
+    best, errors = {}, {}
+    for label, (interface, engine) in ways.items():
+        scenario = replace(base, plant=replace(base.plant, interface=interface),
+                           simulation=replace(base.simulation, engine=engine))
+        plant = open_plant(scenario)
+        try:
+            runs = [one_run(plant, scenario)
+                    for _ in range(repeat if engine == "native" else max(1, repeat // 5))]
+        finally:
+            plant.close()
+        best[label] = min(elapsed for elapsed, _ in runs)
+        errors[label] = runs[-1][1]
+    print(f"motor_arm (two FMUs), one run, best of {repeat}:")
+    for label in ways:
+        print(f"  {label:<10} {best[label] * 1e3:8.1f} ms  {best[label] / best['CS system']:5.2f}× "
+              f"the CS system   max |e| {errors[label]:.4e} rad")
+    print(f"  Python ME ÷ native ME: {best['Python ME'] / best['native ME']:.1f}; max |e| apart "
+          f"{abs(errors['Python ME'] - errors['native ME']):.1e} rad")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=10)
     args = parser.parse_args()
     for name, tolerance in CASES:
         measure(name, tolerance, args.repeat)
+    measure_system(args.repeat)
 
 
 if __name__ == "__main__":

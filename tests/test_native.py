@@ -127,19 +127,118 @@ def test_one_library_serves_every_design_of_a_sweep():
     assert len(sources) == 1
 
 
-def test_native_refuses_a_system_of_model_exchange_fmus_in_one_line_and_auto_runs_python():
-    short = {"simulation.stop_time": 0.3, "plant.interface": "me"}
+def motor_arm(overrides: dict, engine: str, implementations=None, arm_fmu=None):
+    """scenarios/motor_arm.toml with dotted overrides, each component's implementation,
+    and another FMU for the arm."""
+    data = tomllib.loads((SCENARIOS / "motor_arm.toml").read_text())
+    for key, value in {**overrides, "simulation.engine": engine}.items():
+        set_dotted(data, key, value)
+    for component, implementation in zip(data["plant"]["components"], implementations or (),
+                                         strict=False):
+        component["implementation"] = implementation
+    if arm_fmu is not None:
+        del data["plant"]["components"][1]["model"]
+        data["plant"]["components"][1]["fmu"] = str(arm_fmu)
+    return load_scenario(data, folder=SCENARIOS)
+
+
+#: Systems with Model Exchange components: the coupled group (both), or one of the two.
+ME_SYSTEMS = {
+    "coupled group, Gauss-Seidel": ({"plant.interface": "me"}, None),
+    "coupled group, Jacobi, FMI 3": ({"plant.interface": "me", "plant.coupling": "jacobi",
+                                      "plant.fmi_version": 3}, None),
+    "ME motor, CS arm": ({"plant.interface": "auto"}, ["me", "cs"]),
+    "CS motor, ME arm, jump, disturbance": ({
+        "plant.interface": "auto", "plant.disturbance": "arm.T_dist",
+        "events": [{"time": 0.8, "parameter": "arm.m", "factor": 1.5}],
+        "disturbance": {"kind": "step", "amplitude": 0.05, "start": 1.0}}, ["cs", "me"]),
+}
+
+
+@pytest.mark.parametrize("case", list(ME_SYSTEMS))
+def test_a_system_with_model_exchange_components_runs_in_c_as_the_python_master(case):
+    """The Model Exchange components integrated by CVODE from C, together when coupled
+    (their connections applied at every right-hand side): within 1e-7 rad of the Python
+    master's fmpy CVODE. The coupled group is one ODE, so it also meets the monolithic
+    DCMotorLink (the same equations, J = 0), which the split CS system misses by its
+    coupling error (7.8e-3 rad)."""
+    overrides, implementations = ME_SYSTEMS[case]
+    overrides = {**overrides, "simulation.stop_time": 1.2}
+    c = simulate(motor_arm(overrides, "native", implementations))
+    python = simulate(motor_arm(overrides, "python", implementations))
+    assert (c.engine, python.engine) == ("native", "python")
+    assert np.max(np.abs(c.columns["output"] - python.columns["output"])) < 1e-7
+    assert np.max(np.abs(c.columns["motor.i"] - python.columns["motor.i"])) < 1e-6  # A
+    assert c.metrics["status"] == python.metrics["status"]
+    if implementations is None:
+        twin = simulate(scenario("dc_motor_link", {"plant.parameters.J": 0.0,
+                                                   "simulation.stop_time": 1.2}, "native"))
+        assert np.max(np.abs(c.columns["output"] - twin.columns["output"])) < 1e-7
+
+
+def test_a_failing_model_exchange_component_of_a_system_is_named(monkeypatch):
+    """The arm's derivatives fail mid-run inside the coupled integration: one line, naming
+    the group and the arm."""
+    import ctypes
+
+    kind = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(ctypes.c_double),
+                            ctypes.c_size_t)
+    s = motor_arm({"plant.interface": "me", "simulation.stop_time": 0.5}, "native")
+    with open_plant(s) as system:
+        arm = system.plants["arm"]
+        handles, calls = arm.native_handles, []
+
+        def failing_after(handles=handles):
+            real = handles()
+            own = kind(real.functions["get_derivatives"])
+
+            def derivatives(instance, values, count):
+                calls.append(1)
+                return 3 if len(calls) > 2000 else own(instance, values, count)  # fmi2Error
+
+            _KEEP.append(kind(derivatives))
+            address = ctypes.cast(_KEEP[-1], ctypes.c_void_p).value
+            return dataclasses.replace(real, functions={**real.functions,
+                                                        "get_derivatives": address})
+
+        monkeypatch.setattr(arm, "native_handles", failing_after)
+        with pytest.raises(FmuError) as failed:
+            simulate(s, system)
+    line = str(failed.value)
+    assert "\n" not in line and len(calls) == 2001
+    assert "integrating the model-exchange components motor, arm (component arm)" in line
+    assert "SingleLinkManipulator" in line  # the arm's FMU
+
+
+def test_a_system_component_with_event_indicators_is_refused_and_auto_says_so(
+        hard_stop, monkeypatch, tmp_path, capsys):
+    """An ME component the C cannot integrate (a hard stop's event indicator): ``native``
+    refuses in one line naming it, from the API and with exit 2 from the CLI; ``auto``
+    says so once and runs the Python master."""
+    short = {"simulation.stop_time": 0.3, "plant.interface": "auto"}
     with pytest.raises(GpiCosimError) as refused:
-        simulate(scenario("motor_arm", short, "native"))
+        simulate(motor_arm(short, "native", ["cs", "me"], hard_stop[2]))
     line = str(refused.value)
-    assert "\n" not in line and "simulation.engine" in line and "model exchange" in line
-    assert 'simulation.engine = "auto"' in line  # the fix
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # auto's rule, not a fallback: nothing to say
-        chosen = simulate(scenario("motor_arm", short, "auto"))
-    reference = simulate(scenario("motor_arm", short, "python"))
-    assert chosen.engine == reference.engine == "python"
-    assert all(same_bits(chosen.columns[k], reference.columns[k]) for k in reference.columns)
+    assert "\n" not in line and "simulation.engine" in line
+    assert "component 'arm'" in line and "1 event indicator" in line
+    monkeypatch.setattr(native, "_NOTED", set())
+    with pytest.warns(native.EngineNote, match="component 'arm'"):
+        ran = simulate(motor_arm(short, "auto", ["cs", "me"], hard_stop[2]))
+    assert ran.engine == "python"
+
+    from gpi_cosim.cli import main
+
+    scenario_file = tmp_path / "hard_stop_arm.toml"
+    text = (SCENARIOS / "motor_arm.toml").read_text().replace(
+        'model = "SingleLinkManipulator"', f'fmu = "{hard_stop[2]}"\nimplementation = "me"')
+    scenario_file.write_text(text.replace('interface = "cs"', 'interface = "auto"'))
+    code = main(["run", str(scenario_file), "--out", str(tmp_path / "out"), "--engine",
+                 "native", "--no-plot", "--set", "simulation.stop_time=0.2"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1 and "simulation.engine" in err[0] and "component 'arm'" in err[0]
+    assert "hard_stop_arm.toml" in err[0]
+    assert not (tmp_path / "out").exists()
 
 
 def test_without_a_compiler_native_fails_naming_the_fix_and_auto_runs_python(
@@ -164,19 +263,6 @@ def test_without_a_compiler_native_fails_naming_the_fix_and_auto_runs_python(
         assert len(notes) == 1 and "no C compiler" in notes[0] and "install gcc" in notes[0]
         assert ran.metrics["status"] == "ok" and ran.engine == "python"
         assert list(tmp_path.iterdir()) == []  # nothing half-built is left
-
-
-def test_the_cli_exits_2_for_native_on_a_system_of_model_exchange_fmus(tmp_path, capsys):
-    from gpi_cosim.cli import main
-
-    code = main(["run", str(SCENARIOS / "motor_arm.toml"), "--out", str(tmp_path / "out"),
-                 "--engine", "native", "--no-plot", "--set", "simulation.stop_time=0.2",
-                 "--set", 'plant.interface="me"'])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2
-    assert len(err) == 1 and "simulation.engine" in err[0] and "model exchange" in err[0]
-    assert "motor_arm.toml" in err[0]
-    assert not (tmp_path / "out").exists()
 
 
 def test_a_failed_fmi_call_gives_the_python_loops_error(monkeypatch):

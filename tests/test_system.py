@@ -32,17 +32,17 @@ def arm_system(**plant):
         "record": ["arm.omega"], "parameters": {"arm.theta0": "pi"}, **plant}}
 
 
+@pytest.mark.parametrize("engine", ["python", "native"])
 @pytest.mark.parametrize("interface", ["cs", "me"])
-def test_a_system_of_one_component_is_bit_identical_to_its_fmu(interface):
-    """A system runs in Python; its FMU alone by the default engine: C, the same bits for
-    Co-Simulation; for Model Exchange the Python path (CVODE from C is warm where the
-    Python path restarts, so it agrees within its tolerance: tests/test_native.py)."""
-    engine = {"engine": "python"} if interface == "me" else {}
-    direct = simulate(load_scenario({**BASE, "simulation": {**BASE["simulation"], **engine},
+def test_a_system_of_one_component_is_bit_identical_to_its_fmu(interface, engine):
+    """A system of one FMU runs as the FMU alone, by either engine."""
+    simulation = {**BASE["simulation"], "engine": engine}
+    direct = simulate(load_scenario({**BASE, "simulation": simulation,
                                      "plant": {"model": "SingleLinkManipulator",
                                                "interface": interface,
                                                "parameters": {"theta0": "pi"}}})).trace
-    system = simulate(load_scenario(arm_system(interface=interface))).trace
+    system = simulate(load_scenario({**arm_system(interface=interface),
+                                     "simulation": simulation})).trace
     assert np.array_equal(direct["output"], system["output"])
     assert np.array_equal(direct["control"], system["control"])
     assert np.array_equal(direct["omega"], system["arm.omega"])

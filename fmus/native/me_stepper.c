@@ -2,7 +2,10 @@
  * called from C: the native engine's plant for ME (gpi_cosim/sim/native.py).
  *
  * The FMU's own functions are called directly: set time, set the continuous states, get
- * their derivatives. CVODE comes from the SUNDIALS 7 libraries that fmpy ships, loaded by
+ * their derivatives. Several FMUs (the coupled Model Exchange components of a system,
+ * system.c) integrate as one ODE: their states are one vector, and at every right-hand
+ * side the connections among them are applied (the stepper's feed) after the states are
+ * set, before the derivatives are got. CVODE comes from the SUNDIALS 7 libraries that fmpy ships, loaded by
  * fmpy before this one; its few functions are declared here from SUNDIALS 7's headers.
  * Its tolerances are plant.tolerance's, as the Python path's: relative tolerance rtol,
  * absolute tolerance rtol times each state's nominal value.
@@ -89,20 +92,31 @@ typedef int (*Update3)(void *, bool *, bool *, bool *, bool *, bool *, double *)
 /* Why me_step failed (MeStepper.failed). */
 enum { ME_OK = 0, ME_CVODE = 1, ME_FMU = 2, ME_TERMINATED = 3, ME_TIME_EVENT = 4 };
 
-/* One ME plant. native_library.py's MeStepper mirrors this layout field by field. */
+/* One Model Exchange FMU. native_library.py's MeMember mirrors this layout. */
 typedef struct {
     int64_t fmi_version;
     void *instance;
     void *set_time, *set_states, *get_derivatives, *get_states, *get_nominals,
         *completed_step, *enter_event_mode, *update_discrete, *enter_continuous;
-    int64_t states;
+    int64_t states;       /* its continuous states */
+} MeMember;
+
+/* One ME plant: an FMU, or several integrated together. native_library.py's MeStepper
+ * mirrors this layout field by field. */
+typedef struct {
+    const MeMember *members;
+    int64_t n_members;
+    int64_t states;       /* the members' states, in order */
     double rtol;
     int64_t max_steps;
     int64_t failure;
+    int (*feed)(void *);  /* the connections among the members (NULL: none); a status */
+    void *feed_data;
     /* set here */
     int64_t dirty;        /* re-initialize before the next step */
     int64_t failed;       /* ME_*: why the last step failed */
     int64_t status;       /* the failed call's FMI status or CVODE flag */
+    int64_t member;       /* the member of the failed call, -1 for the feed */
     double time;          /* the time reached */
     int64_t rhs_calls;    /* right-hand sides evaluated (the bench's count) */
     int64_t stiff;        /* 1 once BDF took over from Adams */
@@ -116,21 +130,47 @@ typedef struct {
     int64_t fmu_failed;   /* a right-hand side's FMI call failed */
 } MeStepper;
 
+/* Each member's time and states from x (its slice), then the feed: 0, or the failing
+ * status (m->member says whose). */
+static int put_states(MeStepper *m, double t, const double *x)
+{
+    int code;
+    for (int64_t k = 0; k < m->n_members; k++) {
+        const MeMember *p = &m->members[k];
+        m->member = k;
+        if ((code = ((SetTime)p->set_time)(p->instance, t)) >= m->failure ||
+            (code = ((SetStates)p->set_states)(p->instance, x, (size_t)p->states)) >=
+                m->failure)
+            return code;
+        x += p->states;
+    }
+    m->member = -1;
+    if (m->feed && (code = m->feed(m->feed_data)) >= m->failure)
+        return code;
+    return 0;
+}
+
 static int rhs(sunrealtype t, N_Vector y, N_Vector ydot, void *data)
 {
     MeStepper *m = (MeStepper *)data;
+    double *dx = N_VGetArrayPointer(ydot);
     int code;
     m->rhs_calls += 1;
-    if ((code = ((SetTime)m->set_time)(m->instance, t)) >= m->failure ||
-        (code = ((SetStates)m->set_states)(m->instance, N_VGetArrayPointer(y),
-                                           (size_t)m->states)) >= m->failure ||
-        (code = ((GetStates)m->get_derivatives)(m->instance, N_VGetArrayPointer(ydot),
-                                                (size_t)m->states)) >= m->failure) {
-        m->fmu_failed = 1;
-        m->status = code;
-        return -1;
+    if ((code = put_states(m, t, N_VGetArrayPointer(y))) != 0)
+        goto failed;
+    for (int64_t k = 0; k < m->n_members; k++) {
+        const MeMember *p = &m->members[k];
+        m->member = k;
+        if ((code = ((GetStates)p->get_derivatives)(p->instance, dx, (size_t)p->states)) >=
+            m->failure)
+            goto failed;
+        dx += p->states;
     }
     return 0;
+failed:
+    m->fmu_failed = 1;
+    m->status = code;
+    return -1;
 }
 
 static int64_t fail(MeStepper *m, int64_t why, int64_t status)
@@ -140,14 +180,23 @@ static int64_t fail(MeStepper *m, int64_t why, int64_t status)
     return m->failure;
 }
 
-/* the states and their absolute tolerances (rtol times each nominal) from the FMU */
+/* the states and their absolute tolerances (rtol times each nominal) from the members */
 static int load_states(MeStepper *m)
 {
     int code;
     double *x = N_VGetArrayPointer(m->x), *atol = N_VGetArrayPointer(m->abstol);
-    if ((code = ((GetStates)m->get_states)(m->instance, x, (size_t)m->states)) >= m->failure ||
-        (code = ((GetStates)m->get_nominals)(m->instance, atol, (size_t)m->states)) >= m->failure)
-        return code;
+    for (int64_t k = 0; k < m->n_members; k++) {
+        const MeMember *p = &m->members[k];
+        m->member = k;
+        if ((code = ((GetStates)p->get_states)(p->instance, x, (size_t)p->states)) >=
+                m->failure ||
+            (code = ((GetStates)p->get_nominals)(p->instance, atol, (size_t)p->states)) >=
+                m->failure)
+            return code;
+        x += p->states;
+        atol += p->states;
+    }
+    atol = N_VGetArrayPointer(m->abstol);
     for (int64_t i = 0; i < m->states; i++)
         atol[i] = m->rtol * atol[i];
     return 0;
@@ -233,22 +282,23 @@ void me_close(MeStepper *m)
     m->context = NULL;
 }
 
-/* Event mode, discrete states to a fixed point, continuous-time mode; then re-initialize. */
-static int64_t event_iteration(MeStepper *m)
+/* A member's event mode, discrete states to a fixed point, continuous-time mode; then
+ * re-initialize. */
+static int64_t event_iteration(MeStepper *m, const MeMember *p)
 {
     int code;
-    if ((code = ((Instance)m->enter_event_mode)(m->instance)) >= m->failure)
+    if ((code = ((Instance)p->enter_event_mode)(p->instance)) >= m->failure)
         return fail(m, ME_FMU, code);
     for (;;) {
         bool needed, terminate, time_defined;
-        if (m->fmi_version == 3) {
+        if (p->fmi_version == 3) {
             bool nominals, values;
             double next;
-            code = ((Update3)m->update_discrete)(m->instance, &needed, &terminate, &nominals,
+            code = ((Update3)p->update_discrete)(p->instance, &needed, &terminate, &nominals,
                                                  &values, &time_defined, &next);
         } else {
             EventInfo2 info = {0, 0, 0, 0, 0, 0.0};
-            code = ((NewDiscrete2)m->update_discrete)(m->instance, &info);
+            code = ((NewDiscrete2)p->update_discrete)(p->instance, &info);
             needed = info.newDiscreteStatesNeeded;
             terminate = info.terminateSimulation;
             time_defined = info.nextEventTimeDefined;
@@ -262,9 +312,34 @@ static int64_t event_iteration(MeStepper *m)
         if (!needed)
             break;
     }
-    if ((code = ((Instance)m->enter_continuous)(m->instance)) >= m->failure)
+    if ((code = ((Instance)p->enter_continuous)(p->instance)) >= m->failure)
         return fail(m, ME_FMU, code);
     m->dirty = 1;
+    return 0;
+}
+
+/* Each member's completed integrator step; a step event iterated: 0, or m->failure. */
+static int64_t completed_steps(MeStepper *m)
+{
+    for (int64_t k = 0; k < m->n_members; k++) {
+        const MeMember *p = &m->members[k];
+        int enter = 0, terminate = 0, code;
+        m->member = k;
+        if (p->fmi_version == 3) {
+            bool enter3 = false, terminate3 = false;
+            code = ((Completed3)p->completed_step)(p->instance, true, &enter3, &terminate3);
+            enter = enter3;
+            terminate = terminate3;
+        } else {
+            code = ((Completed2)p->completed_step)(p->instance, 1, &enter, &terminate);
+        }
+        if (code >= m->failure)
+            return fail(m, ME_FMU, code);
+        if (terminate)
+            return fail(m, ME_TERMINATED, 0);
+        if (enter && event_iteration(m, p) != 0)
+            return m->failure;
+    }
     return 0;
 }
 
@@ -321,23 +396,7 @@ int64_t me_step(MeStepper *m, double t, double h, double stop)
     if (code < 0)
         return m->fmu_failed ? fail(m, ME_FMU, m->status) : fail(m, ME_CVODE, code);
     m->time = reached;
-    if ((code = ((SetTime)m->set_time)(m->instance, reached)) >= m->failure ||
-        (code = ((SetStates)m->set_states)(m->instance, x, (size_t)m->states)) >= m->failure)
+    if ((code = put_states(m, reached, x)) != 0)
         return fail(m, ME_FMU, code);
-    int enter = 0, terminate = 0;
-    if (m->fmi_version == 3) {
-        bool enter3 = false, terminate3 = false;
-        code = ((Completed3)m->completed_step)(m->instance, true, &enter3, &terminate3);
-        enter = enter3;
-        terminate = terminate3;
-    } else {
-        code = ((Completed2)m->completed_step)(m->instance, 1, &enter, &terminate);
-    }
-    if (code >= m->failure)
-        return fail(m, ME_FMU, code);
-    if (terminate)
-        return fail(m, ME_TERMINATED, 0);
-    if (enter)
-        return event_iteration(m);
-    return 0;
+    return completed_steps(m);
 }

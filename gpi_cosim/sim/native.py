@@ -9,10 +9,11 @@ The C (:mod:`gpi_cosim.sim.native_library`: the fixed ``fmus/native/closed_loop.
 rows of :func:`gpi_cosim.sim.loop._step_rows` operation for operation, around the
 controller's traced law) calls the plant FMU's own FMI 2.0 or 3.0 functions: a
 Co-Simulation FMU's doStep, a Model Exchange FMU integrated by CVODE
-(``fmus/native/me_stepper.c``), or a system of Co-Simulation FMUs, each component's own
-functions in the master's order (``fmus/native/system.c``, its program from
-:meth:`~gpi_cosim.system.master.SystemPlant.native_program`). A system with Model
-Exchange components, and a Model Exchange FMU with event indicators, stay in Python.
+(``fmus/native/me_stepper.c``), or a system of FMUs, each component's own functions in
+the master's order (``fmus/native/system.c``, its program from
+:meth:`~gpi_cosim.system.master.SystemPlant.native_program`), its Model Exchange
+components integrated together by CVODE. A Model Exchange FMU with event indicators or
+time events stays in Python.
 
 The perturbations are what :mod:`gpi_cosim.sim.schedule` precomputed: the sensor's
 noise and quantization and the disturbance inputs are arrays handed to C, so the random
@@ -41,6 +42,7 @@ from gpi_cosim.sim.native_library import (
     ENGINE_FIX,
     ME_ROLES,
     Loop,
+    MeMember,
     MeStepper,
     Part,
     System,
@@ -82,8 +84,8 @@ class Refusal:
     noted : bool
         ``auto`` says it (:func:`note_fallback`) when it runs the loop in Python: the C
         was expected to run it (an FMU it cannot integrate, no compiler). A loop that
-        ``auto`` leaves to Python by its rule (a system with Model Exchange components, a
-        model without C) is not noted.
+        ``auto`` leaves to Python by its rule (a controller FMU, a model without C) is
+        not noted.
     """
 
     reason: str
@@ -97,8 +99,8 @@ def unavailable(handles, controller, measure) -> Refusal | None:
     controller and a measurement (the schedule's, or None); None if it can."""
     if handles is None:
         return Refusal("the plant gives the C no FMI functions")
-    if handles.refused is not None:  # a system's ME components: auto's rule, not noted
-        return Refusal(handles.refused, noted=handles.interface != "system")
+    if handles.refused is not None:  # an FMU the C cannot integrate
+        return Refusal(handles.refused, noted=True)
     if not hasattr(controller, "law_program"):
         return Refusal(f"the controller {type(controller).__name__} has no generated law")
     model = getattr(controller, "model", None)
@@ -214,26 +216,30 @@ def native_loop(plant, controller, grid, targets, signals, schedule, recorder, i
                             limit, handles, inputs)
     times, rows = grid.times, len(grid.times)
     action_rows, actions = schedule.action_rows, schedule.actions
-    done, action, stepper, system = 0, 0, None, None
+    done, action, steppers, system = 0, 0, [], None
     try:
         if handles.interface == "me":
-            stepper = _open_stepper(library, handles, float(times[0]), plant)
-            loop.me, loop.written = ctypes.addressof(stepper), arrays["written"].ctypes.data
+            steppers.append(_open_stepper(library, [handles], handles.tolerance,
+                                          float(times[0]), plant))
+            loop.me, loop.written = ctypes.addressof(steppers[0]), arrays["written"].ctypes.data
         elif handles.interface == "system":
-            system, arrays["system"] = _system_of(library, plant, signals.names, inputs, loop)
+            system, arrays["system"] = _system_of(library, plant, signals.names, inputs, loop,
+                                                  float(times[0]), steppers)
         for stop in sorted({row for row in action_rows if 0 <= row < rows}) + [rows]:
             while action_rows[action] == done:  # the actions of this row, before its read
                 actions[action](float(times[done]))
                 action += 1
+            for stepper in steppers:  # an action may have changed a parameter
+                stepper.dirty = 1
             code = library.loop_rows(ctypes.byref(loop), done, stop)
             if code == _DIVERGED:
                 return loop.row + 1, "diverged", float(times[loop.row])
             if code != _DONE:
-                raise _failure(plant, loop, float(times[loop.row]), inputs, stepper, system)
+                raise _failure(plant, loop, float(times[loop.row]), inputs, steppers, system)
             done = stop
         return rows, "ok", None
     finally:
-        if stepper is not None:
+        for stepper in steppers:
             _close_stepper(library, stepper)
         memory = arrays["memory"] if loop.memory == arrays["memory"].ctypes.data \
             else arrays["spare"]
@@ -303,12 +309,23 @@ def _keep_state(controller, loop: Loop, memory: np.ndarray, outputs: np.ndarray)
                                 zip(controller.extra_outputs, outputs[2:].tolist(), strict=True)}
 
 
-def _open_stepper(library, handles, start_time: float, plant) -> MeStepper:
-    """A started :class:`MeStepper` of a Model Exchange plant, at ``start_time`` [s]."""
-    stepper = MeStepper(fmi_version=handles.version, instance=handles.instance,
-                         states=handles.states, rtol=handles.tolerance,
-                         max_steps=ME_MAX_STEPS, failure=FMI_FAILURE,
-                         **{role: handles.functions[role] for role in ME_ROLES})
+def _open_stepper(library, members, tolerance: float, start_time: float, plant,
+                  feed: int | None = None, feed_data: int | None = None,
+                  stepper: MeStepper | None = None) -> MeStepper:
+    """A started :class:`MeStepper` (``stepper``, or a new one) at ``start_time`` [s] of
+    Model Exchange FMUs (their :class:`~gpi_cosim.fmi.adapters.NativeHandles`) integrated
+    together at the relative ``tolerance``; ``feed(feed_data)`` applies the connections
+    among them."""
+    parts = (MeMember * len(members))(*(
+        MeMember(fmi_version=h.version, instance=h.instance, states=h.states,
+                 **{role: h.functions[role] for role in ME_ROLES}) for h in members))
+    stepper = MeStepper() if stepper is None else stepper
+    for name, value in (("members", ctypes.addressof(parts)), ("n_members", len(members)),
+                        ("states", sum(h.states for h in members)), ("rtol", tolerance),
+                        ("max_steps", ME_MAX_STEPS), ("failure", FMI_FAILURE),
+                        ("feed", feed), ("feed_data", feed_data)):
+        setattr(stepper, name, value)
+    stepper.parts = parts  # kept alive with it
     if library.me_open(ctypes.byref(stepper), start_time) != 0:
         library.me_close(ctypes.byref(stepper))
         raise _me_failure(plant, stepper, start_time, "starting CVODE")
@@ -335,33 +352,56 @@ def _me_failure(plant, stepper: MeStepper, t: float, what: str):
     return plant.fail(f"{what} at t = {t:.6g} s", stepper.status)
 
 
-def _system_of(library, plant, read_names, write_names, loop: Loop):
+def _system_of(library, plant, read_names, write_names, loop: Loop, start_time: float,
+               steppers: list):
     """The system's program (:meth:`~gpi_cosim.system.master.SystemPlant.native_program`)
-    as a :class:`System`, put in ``loop`` in place of an FMU; and what it points into."""
+    as a :class:`System`, put in ``loop`` in place of an FMU, its Model Exchange
+    components' steppers started at ``start_time`` [s] and appended to ``steppers``; and
+    what it points into."""
     program = plant.native_program(read_names, write_names)
+    stepper_of = {i: k for k, members in enumerate(program.groups) for i in members}
     parts = (Part * len(program.parts))(*(
         Part(h.version, h.instance, h.functions["get"], h.functions["set"],
-              h.functions["step"]) for h in program.parts))
+             h.functions.get("step"), stepper_of.get(i, -1))
+        for i, h in enumerate(program.parts)))
     kept = {name: np.array([*program.programs[name], [0] * 5], dtype=np.int64).ravel()
-            for name in ("read", "write", "step")}
+            for name in ("read", "write", "step", "group")}
     kept |= {"refs": np.array(program.refs or [0], dtype=np.uint32),
              "factors": np.array(program.factors or [0.0], dtype=float),
              "buffer": np.zeros(max(program.buffer_size, 1)),
+             "written": np.full(max(program.buffer_size, 1), np.nan),  # none set yet
              "read_slots": np.array(program.read_slots or [0], dtype=np.int64),
              "write_slots": np.array(program.write_slots or [0], dtype=np.int64)}
-    system = System(parts=ctypes.addressof(parts), failure=FMI_FAILURE,
+    groups = (MeStepper * max(len(program.groups), 1))()
+    system = System(parts=ctypes.addressof(parts), failure=FMI_FAILURE, failed_stepper=-1,
+                     steppers=ctypes.addressof(groups),
                      **{name: array.ctypes.data for name, array in kept.items()})
-    functions = (ctypes.c_void_p * 3)()
+    functions = (ctypes.c_void_p * 4)()
     library.system_functions(functions)
+    paths = list(plant.plants)
+    system.members = [[paths[i] for i in members] for members in program.groups]
+    for k, members in enumerate(program.groups):
+        feed = functions[3] if program.programs["group"] else None
+        steppers.append(_open_stepper(
+            library, [program.parts[i] for i in members], program.tolerance, start_time,
+            plant.plants[system.members[k][0]], feed, ctypes.addressof(system), groups[k]))
     loop.fmi_version, loop.instance = 2, ctypes.addressof(system)
-    loop.get_real, loop.set_real, loop.do_step = functions
-    return system, (parts, kept)
+    loop.get_real, loop.set_real, loop.do_step = functions[:3]
+    return system, (parts, kept, groups)
 
 
-def _failure(plant, loop: Loop, t: float, inputs: list[str], stepper=None, system=None):
+def _failure(plant, loop: Loop, t: float, inputs: list[str], steppers=(), system=None):
     """The FmuError the Python loop raises for the same failed call."""
-    if stepper is not None and loop.failed == _FAILED_STEP:
-        return _me_failure(plant, stepper, t, "integrating the model-exchange FMU")
+    if system is None and steppers and loop.failed == _FAILED_STEP:
+        return _me_failure(plant, steppers[0], t, "integrating the model-exchange FMU")
+    if system is not None and system.failed_stepper >= 0 and loop.failed == _FAILED_STEP:
+        stepper = steppers[system.failed_stepper]
+        members = system.members[system.failed_stepper]
+        path = members[stepper.member] if stepper.member >= 0 else \
+            list(plant.plants)[system.failed_part]  # a connection among them
+        return _me_failure(plant.plants[path], stepper, t,
+                           f"integrating the model-exchange components "
+                           f"{', '.join(members)} (component {path})")
     if system is not None:  # the component whose call failed
         plant._failed = list(plant.plants)[system.failed_part]
         if system.terminated:

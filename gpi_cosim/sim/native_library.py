@@ -74,18 +74,27 @@ class Loop(ctypes.Structure):
     ]
 
 
-class MeStepper(ctypes.Structure):
-    """``MeStepper`` of ``me_stepper.c``, field by field."""
+class MeMember(ctypes.Structure):
+    """``MeMember`` of ``me_stepper.c``: one Model Exchange FMU of a :class:`MeStepper`."""
 
     _fields_ = [
         ("fmi_version", ctypes.c_int64), ("instance", ctypes.c_void_p),
         *((role, ctypes.c_void_p) for role in (
             "set_time", "set_states", "get_derivatives", "get_states", "get_nominals",
             "completed_step", "enter_event_mode", "update_discrete", "enter_continuous")),
+        ("states", ctypes.c_int64),
+    ]
+
+
+class MeStepper(ctypes.Structure):
+    """``MeStepper`` of ``me_stepper.c``, field by field."""
+
+    _fields_ = [
+        ("members", ctypes.c_void_p), ("n_members", ctypes.c_int64),
         ("states", ctypes.c_int64), ("rtol", ctypes.c_double), ("max_steps", ctypes.c_int64),
-        ("failure", ctypes.c_int64),
+        ("failure", ctypes.c_int64), ("feed", ctypes.c_void_p), ("feed_data", ctypes.c_void_p),
         ("dirty", ctypes.c_int64), ("failed", ctypes.c_int64), ("status", ctypes.c_int64),
-        ("time", ctypes.c_double), ("rhs_calls", ctypes.c_int64),
+        ("member", ctypes.c_int64), ("time", ctypes.c_double), ("rhs_calls", ctypes.c_int64),
         ("stiff", ctypes.c_int64),
         *((name, ctypes.c_void_p) for name in (
             "memory", "adams", "bdf", "context", "x", "x0", "abstol", "matrix", "solver",
@@ -99,7 +108,7 @@ class Part(ctypes.Structure):
 
     _fields_ = [("fmi_version", ctypes.c_int64), ("instance", ctypes.c_void_p),
                 ("get_real", ctypes.c_void_p), ("set_real", ctypes.c_void_p),
-                ("do_step", ctypes.c_void_p)]
+                ("do_step", ctypes.c_void_p), ("stepper", ctypes.c_int64)]
 
 
 class System(ctypes.Structure):
@@ -107,14 +116,17 @@ class System(ctypes.Structure):
 
     _fields_ = [("parts", ctypes.c_void_p), ("read", ctypes.c_void_p),
                 ("write", ctypes.c_void_p), ("step", ctypes.c_void_p),
+                ("group", ctypes.c_void_p), ("steppers", ctypes.c_void_p),
                 ("refs", ctypes.c_void_p), ("factors", ctypes.c_void_p),
-                ("buffer", ctypes.c_void_p), ("read_slots", ctypes.c_void_p),
+                ("buffer", ctypes.c_void_p), ("written", ctypes.c_void_p),
+                ("read_slots", ctypes.c_void_p),
                 ("write_slots", ctypes.c_void_p), ("failure", ctypes.c_int64),
-                ("failed_part", ctypes.c_int64), ("terminated", ctypes.c_int64)]
+                ("failed_part", ctypes.c_int64), ("failed_stepper", ctypes.c_int64),
+                ("terminated", ctypes.c_int64)]
 
 
-#: The roles of a Model Exchange FMU's functions in :class:`MeStepper`.
-ME_ROLES = tuple(name for name, _ in MeStepper._fields_[2:11])
+#: The roles of a Model Exchange FMU's functions in :class:`MeMember`.
+ME_ROLES = tuple(name for name, _ in MeMember._fields_[2:11])
 
 
 def law_source(controller) -> str:
@@ -218,9 +230,9 @@ def _load(source: str) -> ctypes.CDLL:
             if not target.is_file():
                 _compile(compiler, source, folder, sundials, target)
     library = ctypes.CDLL(str(target))
-    sizes = (ctypes.c_int64 * 4)()
+    mirrors = (Loop, MeStepper, System, Part, MeMember)
+    sizes = (ctypes.c_int64 * len(mirrors))()
     library.layout_sizes(sizes)
-    mirrors = (Loop, MeStepper, System, Part)
     if tuple(sizes) != tuple(map(ctypes.sizeof, mirrors)):  # a stale build
         raise BuildError(f"the native loop {target} does not match this gpi-cosim "
                          f"(structures of {tuple(sizes)} bytes)",

@@ -1,10 +1,12 @@
-"""A system of Co-Simulation FMUs as a program for the loop in C (``fmus/native/system.c``).
+"""A system of FMUs as a program for the loop in C (``fmus/native/system.c``).
 
 :func:`system_program` writes the calls the Python master (:mod:`gpi_cosim.system.master`)
 makes for the loop's reads, its writes and a communication step, in the same order, as
 rows ``(op, part, count, refs, slot)``: get a component's variables into a buffer, set
 them from it, convert a connection's value (``target = factor · source + offset``), step
-a component. The C then calls each component's own functions.
+a Co-Simulation component, or step the Model Exchange components (one, or the coupled
+group) as one ODE, whose connections among them (the ``group`` program) the C applies at
+every right-hand side. The C then calls each component's own functions.
 
 Imports: fmi.adapters (the handles); it reads a SystemPlant's layout (its feeds, groups
 and step order) through the plant it is given.
@@ -17,7 +19,7 @@ from dataclasses import dataclass, field
 from gpi_cosim.fmi.adapters import NativeHandles
 
 #: The operations of a :class:`SystemProgram`'s rows (``fmus/native/system.c``).
-OP_GET, OP_SET, OP_CONVERT, OP_STEP = 1, 2, 3, 4
+OP_GET, OP_SET, OP_CONVERT, OP_STEP, OP_STEP_ME = 1, 2, 3, 4, 5
 
 
 @dataclass
@@ -29,7 +31,13 @@ class SystemProgram:
     parts : list of NativeHandles
         Each component's, in the system's order (the rows' ``part``).
     programs : dict of str to list of list of int
-        ``read``, ``write`` and ``step``: rows ``(op, part, count, refs, slot)`` each.
+        ``read``, ``write``, ``step`` and ``group`` (the connections among the Model
+        Exchange components): rows ``(op, part, count, refs, slot)`` each.
+    groups : list of list of int
+        The parts integrated together by each ``OP_STEP_ME`` (its ``count``): none, or
+        every Model Exchange component, as the master couples them.
+    tolerance : float
+        CVODE's relative tolerance for them (the system's).
     refs : list of int
         The value references the rows index.
     factors : list of float
@@ -42,6 +50,8 @@ class SystemProgram:
 
     parts: list
     programs: dict = field(default_factory=dict)
+    groups: list = field(default_factory=list)
+    tolerance: float = 0.0
     refs: list = field(default_factory=list)
     factors: list = field(default_factory=list)
     buffer_size: int = 0
@@ -66,11 +76,14 @@ class SystemProgram:
 def system_handles(plant) -> NativeHandles:
     """The system as the loop in C sees it before a run: handles of interface
     ``"system"`` (its program comes per run from :func:`system_program`), refused if a
-    component is Model Exchange."""
-    me = [path for path, component in plant.plants.items() if component.interface != "cs"]
-    refused = (f"the system's component {me[0]!r} is model exchange (a system runs in C "
-               "with co-simulation components only)") if me else None
-    return NativeHandles(2, "system", 0, {}, refused=refused)
+    Model Exchange component is one the C cannot integrate (event indicators, time
+    events)."""
+    for path, component in plant.plants.items():
+        refused = component.native_handles().refused if component.interface == "me" else None
+        if refused is not None:
+            return NativeHandles(2, "system", 0, {},
+                                 refused=f"the system's component {path!r}: {refused}")
+    return NativeHandles(2, "system", 0, {})
 
 
 def system_program(plant, read_names, write_names) -> SystemProgram:
@@ -80,7 +93,8 @@ def system_program(plant, read_names, write_names) -> SystemProgram:
     registered as ``writer`` registers them."""
     plant.writer(write_names)  # the loop drives them: their connections are replaced
     part = {path: index for index, path in enumerate(plant.plants)}
-    program = SystemProgram([component.native_handles() for component in plant.plants.values()])
+    program = SystemProgram([component.native_handles() for component in plant.plants.values()],
+                            tolerance=plant._tolerance)
     for kind, op, names in (("read", OP_GET, read_names), ("write", OP_SET, write_names)):
         rows, slots = [], [0] * len(names)
         for path, group in plant._grouped(list(names), "plant").items():
@@ -89,16 +103,28 @@ def system_program(plant, read_names, write_names) -> SystemProgram:
                 slots[position] = first + i
         program.programs[kind] = rows
         setattr(program, f"{kind}_slots", slots)
-    fed = plant._fed(plant._loop_inputs)
+    me = [path for path in plant.order if plant.plants[path].interface == "me"]
+    program.groups = [[part[path] for path in me]] if me else []
+    inner = plant._fed(plant._loop_inputs, within=True) if plant.coupled else {}
+    program.programs["group"] = [row for path in plant.order if path in inner
+                                 for row in _feed_rows(plant, program, part, path, inner[path])]
+    fed = plant._fed(plant._loop_inputs, within=False if plant.coupled else None)
     feeds = {path: _feed_rows(plant, program, part, path, fed[path])
              for path in plant.order if path in fed}
+    steps = []  # (the feeds before it, the step), as the master's stepper
+    for path in plant.order:
+        if path not in me:
+            steps.append((feeds.get(path, []), [OP_STEP, part[path], 0, 0, 0]))
+        elif path == me[0]:  # the ME components as one, fed first
+            steps.append(([row for p in me for row in feeds.get(p, [])],
+                          [OP_STEP_ME, part[path], 0, 0, 0]))
     jacobi, rows = plant.coupling == "jacobi", []
     if jacobi:  # every input set from the outputs at t, then every component stepped
-        rows += [row for path in plant.order for row in feeds.get(path, [])]
-    for path in plant.order:
+        rows += [row for feed, _ in steps for row in feed]
+    for feed, step in steps:
         if not jacobi:  # each component fed from what the ones before it reached
-            rows += feeds.get(path, [])
-        rows.append([OP_STEP, part[path], 0, 0, 0])
+            rows += feed
+        rows.append(step)
     program.programs["step"] = rows
     return program
 

@@ -19,7 +19,10 @@ its twin's RK4 (itself adaptive to 1e-13 a step) is met within 1e-7 rad (at the 
 CVODE is 3e-6 rad from it by Adams, 9e-6 rad by BDF, fmpy's too).
 
 Then a system: ``motor_arm.toml`` (3 s) with both FMUs Model Exchange, one ODE, native and
-Python, against its Co-Simulation run by the native engine.
+Python, against its Co-Simulation run by the native engine. Last, the test FMUs in other
+tools' shapes (``tests/fmus``: DegreePendulum in degrees, FMI 2 and 3; MeOnlyLink, Model
+Exchange only, in its own names), closed by the paper's law: native ME ÷ fmpy's CVODE
+path (issue 24's goal for a third-party ME FMU: at least 5 times faster, within 1e-6 rad).
 
 Run: ``python bench/me_step.py [--repeat N]``
 """
@@ -129,6 +132,41 @@ def measure_system(repeat: int) -> None:
           f"{abs(errors['Python ME'] - errors['native ME']):.1e} rad")
 
 
+#: (test FMU, FMI version, its input and output): as tests/test_native.py runs them.
+SHAPES = (("DegreePendulum", 2, {"input": "M_in", "output": "phi_deg"}),
+          ("DegreePendulum", 3, {"input": "M_in", "output": "phi_deg"}),
+          ("MeOnlyLink", 2, {"input": "tau_motor", "output": "q"}))
+
+
+def measure_shapes(repeat: int) -> None:
+    """The test FMUs in other tools' shapes: native ME ÷ Python ME, and how far apart."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from third_party_fmus import built
+
+    print(f"test FMUs in other tools' shapes (2 s, 1 ms samples), best of {repeat}:")
+    for name, version, roles in SHAPES:
+        best, outputs = {}, {}
+        for engine in ("native", "python"):
+            scenario = load_scenario({
+                "plant": {"fmu": str(built(name)[version]), "interface": "me", **roles},
+                "reference": {"initial": "pi", "final": "-pi/2", "t_start": 0.4,
+                              "t_end": 1.2},
+                "controller": {"kind": "gpi", "sample_period": 1e-3,
+                               "model": {"kind": "single_link", "m": 0.5, "l": 0.4, "g": 9.8}},
+                "simulation": {"stop_time": 2.0, "engine": engine}})
+            plant = open_plant(scenario)
+            try:
+                runs = [one_run(plant, scenario)
+                        for _ in range(repeat if engine == "native" else max(1, repeat // 5))]
+            finally:
+                plant.close()
+            best[engine] = min(elapsed for elapsed, _ in runs)
+            outputs[engine] = runs[-1][1]
+        print(f"  {name} FMI {version}: native {best['native'] * 1e3:6.1f} ms, Python "
+              f"{best['python'] * 1e3:7.1f} ms: {best['python'] / best['native']:5.1f}× (goal >= 5);"
+              f" max |e| apart {abs(outputs['native'] - outputs['python']):.1e} rad")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=10)
@@ -136,6 +174,7 @@ def main() -> None:
     for name, tolerance in CASES:
         measure(name, tolerance, args.repeat)
     measure_system(args.repeat)
+    measure_shapes(args.repeat)
 
 
 if __name__ == "__main__":

@@ -163,7 +163,8 @@ def measure_shapes(repeat: int) -> None:
             best[engine] = min(elapsed for elapsed, _ in runs)
             outputs[engine] = runs[-1][1]
         print(f"  {name} FMI {version}: native {best['native'] * 1e3:6.1f} ms, Python "
-              f"{best['python'] * 1e3:7.1f} ms: {best['python'] / best['native']:5.1f}× (goal >= 5);"
+              f"{best['python'] * 1e3:7.1f} ms: {best['python'] / best['native']:5.1f}×"
+              " (goal >= 5);"
               f" max |e| apart {abs(outputs['native'] - outputs['python']):.1e} rad")
 
 

@@ -210,35 +210,15 @@ def test_a_failing_model_exchange_component_of_a_system_is_named(monkeypatch):
     assert "SingleLinkManipulator" in line  # the arm's FMU
 
 
-def test_a_system_component_with_event_indicators_is_refused_and_auto_says_so(
-        hard_stop, monkeypatch, tmp_path, capsys):
-    """An ME component the C cannot integrate (a hard stop's event indicator): ``native``
-    refuses in one line naming it, from the API and with exit 2 from the CLI; ``auto``
-    says so once and runs the Python master."""
-    short = {"simulation.stop_time": 0.3, "plant.interface": "auto"}
-    with pytest.raises(GpiCosimError) as refused:
-        simulate(motor_arm(short, "native", ["cs", "me"], hard_stop[2]))
-    line = str(refused.value)
-    assert "\n" not in line and "simulation.engine" in line
-    assert "component 'arm'" in line and "1 event indicator" in line
-    monkeypatch.setattr(native, "_NOTED", set())
-    with pytest.warns(native.EngineNote, match="component 'arm'"):
-        ran = simulate(motor_arm(short, "auto", ["cs", "me"], hard_stop[2]))
-    assert ran.engine == "python"
-
-    from gpi_cosim.cli import main
-
-    scenario_file = tmp_path / "hard_stop_arm.toml"
-    text = (SCENARIOS / "motor_arm.toml").read_text().replace(
-        'model = "SingleLinkManipulator"', f'fmu = "{hard_stop[2]}"\nimplementation = "me"')
-    scenario_file.write_text(text.replace('interface = "cs"', 'interface = "auto"'))
-    code = main(["run", str(scenario_file), "--out", str(tmp_path / "out"), "--engine",
-                 "native", "--no-plot", "--set", "simulation.stop_time=0.2"])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2
-    assert len(err) == 1 and "simulation.engine" in err[0] and "component 'arm'" in err[0]
-    assert "hard_stop_arm.toml" in err[0]
-    assert not (tmp_path / "out").exists()
+def test_a_system_component_with_event_indicators_runs_in_c(hard_stop):
+    """An ME component with an event indicator (the hard stop) among CS ones: CVODE
+    locates its events from C, within 1e-7 rad of the Python master's fmpy path."""
+    runs = {engine: simulate(motor_arm({"plant.interface": "auto", "simulation.stop_time": 1.2},
+                                       engine, ["cs", "me"], hard_stop[2]))
+            for engine in ("native", "python")}
+    assert [r.engine for r in runs.values()] == ["native", "python"]
+    apart = runs["native"].columns["output"] - runs["python"].columns["output"]
+    assert np.max(np.abs(apart)) < 1e-7
 
 
 def test_without_a_compiler_native_fails_naming_the_fix_and_auto_runs_python(
@@ -424,25 +404,81 @@ def hard_stop(fmu_cache):
     return built("HardStopLink")
 
 
-def test_an_fmu_with_event_indicators_is_refused_in_one_line_and_auto_says_so(
-        hard_stop, monkeypatch):
-    def with_engine(engine):
-        data = paper_data("single_link")
-        del data["plant"]["model"]
-        data["plant"] |= {"fmu": str(hard_stop[2]), "interface": "me", "input": "T",
-                          "output": "theta"}
-        data["controller"]["model"] = {"kind": "single_link", "m": 0.5, "l": 0.4, "g": 9.8}
-        data["simulation"] |= {"stop_time": 0.3, "engine": engine}
-        return load_scenario(data)
+def hard_stop_link(fmu: str, final, engine: str):
+    """The paper's single-link loop on HardStopLink (a stop at 4 rad) as Model Exchange."""
+    data = paper_data("single_link")
+    del data["plant"]["model"]
+    data["plant"] |= {"fmu": fmu, "interface": "me", "input": "T", "output": "theta"}
+    data["controller"]["model"] = {"kind": "single_link", "m": 0.5, "l": 0.4, "g": 9.8}
+    data["reference"]["final"] = final
+    data["simulation"]["engine"] = engine
+    return load_scenario(data)
 
-    with pytest.raises(GpiCosimError) as refused:
-        simulate(with_engine("native"))
-    line = str(refused.value)
-    assert "\n" not in line and "1 event indicator" in line and "simulation.engine" in line
-    monkeypatch.setattr(native, "_NOTED", set())
-    with pytest.warns(native.EngineNote, match="1 event indicator"):
-        ran = simulate(with_engine("auto"))
-    assert ran.engine == "python" and ran.metrics["status"] != "diverged"
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_state_events_are_located_from_c_as_fmpy_does(hard_stop, version):
+    """Driven 0.3 rad past the hard stop, the link bounces into it and is held there:
+    CVODE's root finding from C locates each crossing of the event indicator, the FMU's
+    event iteration reverses the velocity, and the trace stays within 1e-7 rad of fmpy's
+    path; the stop is never passed."""
+    c, python = (simulate(hard_stop_link(str(hard_stop[version]), 4.3, engine))
+                 for engine in ("native", "python"))
+    assert (c.engine, python.engine) == ("native", "python")
+    theta = c.columns["output"]
+    assert 4.0 - 1e-3 < theta.max() <= 4.0 + 1e-9  # at the stop, never past it
+    assert np.max(np.abs(theta - python.columns["output"])) < 1e-7
+    assert c.metrics["status"] == python.metrics["status"] == "lost"  # held off its target
+
+
+def test_time_events_end_the_integration_there(monkeypatch):
+    """An FMU that schedules a time event every 13.7 ms (off the 1 ms grid), as a Dymola
+    FMU's sampled parts do: the C integrates to each one, runs the event iteration there
+    (which schedules the next), and restarts; the trace stays within 1e-7 rad of fmpy's
+    path on the same FMU without them."""
+    import ctypes
+
+    class EventInfo(ctypes.Structure):
+        _fields_ = [(name, ctypes.c_int) for name in (
+            "needed", "terminate", "nominals", "values", "time_defined")] + [
+            ("next", ctypes.c_double)]
+
+    period, now, at = 0.0137, [0.0], []
+    set_time = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double)
+    update = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(EventInfo))
+
+    def scheduling(real):
+        real_set, real_update = set_time(real["set_time"]), update(real["update_discrete"])
+
+        def timed(instance, t):
+            now[0] = t
+            return real_set(instance, t)
+
+        def updating(instance, info):
+            status = real_update(instance, info)
+            at.append(now[0])
+            info[0].time_defined, info[0].next = 1, (round(now[0] / period) + 1) * period
+            return status
+        _KEEP.extend([set_time(timed), update(updating)])
+        return {**real, "set_time": ctypes.cast(_KEEP[-2], ctypes.c_void_p).value,
+                "update_discrete": ctypes.cast(_KEEP[-1], ctypes.c_void_p).value}
+
+    s = scenario("single_link", {"plant.interface": "me"}, "native")
+    with open_plant(s) as plant:
+        handles = plant.native_handles
+
+        def with_events(handles=handles):
+            real = handles()
+            if real.interface != "me" or not real.instance:
+                return real
+            return dataclasses.replace(real, next_event=period,
+                                       functions=scheduling(real.functions))
+
+        monkeypatch.setattr(plant, "native_handles", with_events)
+        c = simulate(s, plant)
+    python = simulate(scenario("single_link", {"plant.interface": "me"}, "python"))
+    expected = period * np.arange(1, int(2.0 / period) + 1)
+    assert len(at) == len(expected) and np.allclose(at, expected, rtol=0, atol=1e-12), at[:12]
+    assert np.max(np.abs(c.columns["output"] - python.columns["output"])) < 1e-7
 
 
 def test_the_cli_without_a_compiler_native_exits_2_and_auto_notes_it_once(tmp_path):

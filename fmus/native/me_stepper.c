@@ -23,13 +23,20 @@
  * re-initialized only when an input was written with a new value, after an event, or
  * when the caller marks it (a parameter jump), as CVODE's documentation advises for
  * piecewise-constant inputs. CVODE does not step past the next time an input may jump
- * (its stop time, given by the caller), so no work is thrown away at a restart. Step events (fmiXCompletedIntegratorStep
- * asking for event mode) are iterated as fmpy does. Event indicators and time events are
- * not located here: native.py refuses such FMUs and leaves them to the Python path.
+ * (its stop time, given by the caller), so no work is thrown away at a restart.
+ *
+ * Events, as fmpy's path handles them (gpi_cosim/fmi/adapters.py): CVODE locates the
+ * zero crossings of a single FMU's event indicators (its root finding); a time event
+ * the FMU schedules ends the integration there; a completed integrator step may ask for
+ * event mode. Each is followed by the event iteration (event mode, the discrete states to
+ * a fixed point, which also gives the next time event, continuous-time mode) and a
+ * restart. With event indicators, an input that jumps is an event too: the iteration
+ * runs before the restart, as fmpy's path does at every step.
  */
 #include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
+#include <math.h>
 #include <stdlib.h>
 
 /* --- SUNDIALS 7 (sundials_types.h, nvector_serial.h, cvode.h, ...) ------------------- */
@@ -42,6 +49,7 @@ typedef struct _generic_SUNMatrix *SUNMatrix;
 typedef struct _generic_SUNLinearSolver *SUNLinearSolver;
 typedef struct _generic_SUNNonlinearSolver *SUNNonlinearSolver;
 typedef int (*CVRhsFn)(sunrealtype t, N_Vector y, N_Vector ydot, void *user_data);
+typedef int (*CVRootFn)(sunrealtype t, N_Vector y, sunrealtype *gout, void *user_data);
 int SUNContext_Create(SUNComm comm, SUNContext *context);
 int SUNContext_Free(SUNContext *context);
 N_Vector N_VNew_Serial(sunindextype length, SUNContext context);
@@ -63,12 +71,15 @@ int CVodeSetNonlinearSolver(void *memory, SUNNonlinearSolver solver);
 int CVodeSetStopTime(void *memory, sunrealtype stop);
 int CVodeGetNumNonlinSolvConvFails(void *memory, long *failures);
 int CVodeSetUserData(void *memory, void *user_data);
+int CVodeRootInit(void *memory, int functions, CVRootFn g);
+int CVodeSetNoInactiveRootWarn(void *memory);
 int CVodeSetMaxNumSteps(void *memory, long steps);
 int CVode(void *memory, sunrealtype tout, N_Vector yout, sunrealtype *tret, int task);
 void CVodeFree(void **memory);
 #define CV_ADAMS 1
 #define CV_BDF 2
 #define CV_NORMAL 1
+#define CV_ROOT_RETURN 2
 
 /* --- the FMU's functions (FMI 2.0 and 3.0 Model Exchange) ---------------------------- */
 typedef int (*SetTime)(void *, double);
@@ -90,14 +101,15 @@ typedef int (*Update3)(void *, bool *, bool *, bool *, bool *, bool *, double *)
 #define STIFF_FAILURES 10
 
 /* Why me_step failed (MeStepper.failed). */
-enum { ME_OK = 0, ME_CVODE = 1, ME_FMU = 2, ME_TERMINATED = 3, ME_TIME_EVENT = 4 };
+enum { ME_OK = 0, ME_CVODE = 1, ME_FMU = 2, ME_TERMINATED = 3 };
 
 /* One Model Exchange FMU. native_library.py's MeMember mirrors this layout. */
 typedef struct {
     int64_t fmi_version;
     void *instance;
     void *set_time, *set_states, *get_derivatives, *get_states, *get_nominals,
-        *completed_step, *enter_event_mode, *update_discrete, *enter_continuous;
+        *completed_step, *enter_event_mode, *update_discrete, *enter_continuous,
+        *get_event_indicators;
     int64_t states;       /* its continuous states */
 } MeMember;
 
@@ -112,6 +124,8 @@ typedef struct {
     int64_t failure;
     int (*feed)(void *);  /* the connections among the members (NULL: none); a status */
     void *feed_data;
+    int64_t indicators;   /* the event indicators of a single member (0 for a group) */
+    double next_event;    /* the next time event [s], NaN for none; updated here */
     /* set here */
     int64_t dirty;        /* re-initialize before the next step */
     int64_t failed;       /* ME_*: why the last step failed */
@@ -173,6 +187,22 @@ failed:
     return -1;
 }
 
+/* The event indicators at (t, y), for CVODE's root finding. */
+static int roots(sunrealtype t, N_Vector y, sunrealtype *z, void *data)
+{
+    MeStepper *m = (MeStepper *)data;
+    const MeMember *p = &m->members[0];
+    int code;
+    if ((code = put_states(m, t, N_VGetArrayPointer(y))) != 0 ||
+        (code = ((GetStates)p->get_event_indicators)(p->instance, z,
+                                                      (size_t)m->indicators)) >= m->failure) {
+        m->fmu_failed = 1;
+        m->status = code;
+        return -1;
+    }
+    return 0;
+}
+
 static int64_t fail(MeStepper *m, int64_t why, int64_t status)
 {
     m->failed = why;
@@ -217,7 +247,9 @@ static void *integrator(MeStepper *m, int lmm, double t0)
         (code = lmm == CV_ADAMS ? CVodeSetNonlinearSolver(memory, m->fixed_point)
                                 : CVodeSetLinearSolver(memory, m->solver, m->matrix)) != 0 ||
         (code = CVodeSetUserData(memory, m)) != 0 ||
-        (code = CVodeSetMaxNumSteps(memory, (long)m->max_steps)) != 0) {
+        (code = CVodeSetMaxNumSteps(memory, (long)m->max_steps)) != 0 ||
+        (m->indicators > 0 && ((code = CVodeRootInit(memory, (int)m->indicators, roots)) != 0 ||
+                               (code = CVodeSetNoInactiveRootWarn(memory)) != 0))) {
         CVodeFree(&memory);
         fail(m, ME_CVODE, code);
         return NULL;
@@ -282,18 +314,31 @@ void me_close(MeStepper *m)
     m->context = NULL;
 }
 
-/* A member's event mode, discrete states to a fixed point, continuous-time mode; then
- * re-initialize. */
+/* The states read back from the members and CVODE re-initialized at t: 0, or m->failure. */
+static int64_t restart(MeStepper *m, double t)
+{
+    int code;
+    if ((code = load_states(m)) != 0)
+        return fail(m, ME_FMU, code);
+    if ((code = CVodeReInit(m->memory, t, m->x)) != 0)
+        return fail(m, ME_CVODE, code);
+    m->dirty = 0;
+    return 0;
+}
+
+/* A member's event mode, discrete states to a fixed point (the next time event with
+ * them), continuous-time mode. */
 static int64_t event_iteration(MeStepper *m, const MeMember *p)
 {
+    double next = NAN;
+    bool time_defined = false;
     int code;
     if ((code = ((Instance)p->enter_event_mode)(p->instance)) >= m->failure)
         return fail(m, ME_FMU, code);
     for (;;) {
-        bool needed, terminate, time_defined;
+        bool needed, terminate;
         if (p->fmi_version == 3) {
             bool nominals, values;
-            double next;
             code = ((Update3)p->update_discrete)(p->instance, &needed, &terminate, &nominals,
                                                  &values, &time_defined, &next);
         } else {
@@ -302,24 +347,36 @@ static int64_t event_iteration(MeStepper *m, const MeMember *p)
             needed = info.newDiscreteStatesNeeded;
             terminate = info.terminateSimulation;
             time_defined = info.nextEventTimeDefined;
+            next = info.nextEventTime;
         }
         if (code >= m->failure)
             return fail(m, ME_FMU, code);
         if (terminate)
             return fail(m, ME_TERMINATED, 0);
-        if (time_defined)
-            return fail(m, ME_TIME_EVENT, 0);
         if (!needed)
             break;
     }
+    m->next_event = time_defined ? next : NAN;
     if ((code = ((Instance)p->enter_continuous)(p->instance)) >= m->failure)
         return fail(m, ME_FMU, code);
-    m->dirty = 1;
     return 0;
 }
 
-/* Each member's completed integrator step; a step event iterated: 0, or m->failure. */
-static int64_t completed_steps(MeStepper *m)
+/* The event iteration of every member (`only`: of those that asked), then the states
+ * read back and CVODE restarted at t: 0, or m->failure. */
+static int64_t after_events(MeStepper *m, double t, const bool *only)
+{
+    for (int64_t k = 0; k < m->n_members; k++) {
+        m->member = k;
+        if ((!only || only[k]) && event_iteration(m, &m->members[k]) != 0)
+            return m->failure;
+    }
+    return restart(m, t);
+}
+
+/* Each member's completed integrator step; asked[k] if it asks for event mode: 0, or
+ * m->failure. */
+static int64_t completed_steps(MeStepper *m, bool *asked)
 {
     for (int64_t k = 0; k < m->n_members; k++) {
         const MeMember *p = &m->members[k];
@@ -337,8 +394,7 @@ static int64_t completed_steps(MeStepper *m)
             return fail(m, ME_FMU, code);
         if (terminate)
             return fail(m, ME_TERMINATED, 0);
-        if (enter && event_iteration(m, p) != 0)
-            return m->failure;
+        asked[k] = enter;
     }
     return 0;
 }
@@ -380,23 +436,44 @@ static int integrate(MeStepper *m, double t, double end, double stop, double *re
 }
 
 /* Integrate from t to t + h, not stepping past stop (>= t + h), the next time an input
- * may jump: 0, or m->failure (m->failed and m->status say why). */
+ * may jump, through the events on the way: 0, or m->failure (m->failed and m->status say
+ * why). */
 int64_t me_step(MeStepper *m, double t, double h, double stop)
 {
     double end = t + h, reached = t, *x = N_VGetArrayPointer(m->x);
+    bool asked[m->n_members > 0 ? m->n_members : 1];
     int code;
-    if (m->dirty) {
-        if ((code = load_states(m)) != 0)
-            return fail(m, ME_FMU, code);
-        if ((code = CVodeReInit(m->memory, t, m->x)) != 0)
-            return fail(m, ME_CVODE, code);
-        m->dirty = 0;
+    if (m->dirty) {   /* the inputs jumped, or a parameter: with indicators, an event */
+        if (m->indicators > 0 ? after_events(m, t, NULL) != 0 : restart(m, t) != 0)
+            return m->failure;
     }
-    code = integrate(m, t, end, stop, &reached);
-    if (code < 0)
-        return m->fmu_failed ? fail(m, ME_FMU, m->status) : fail(m, ME_CVODE, code);
-    m->time = reached;
-    if ((code = put_states(m, reached, x)) != 0)
-        return fail(m, ME_FMU, code);
-    return completed_steps(m);
+    for (;;) {
+        double slack = 1e-12 * fmax(1.0, fabs(end));   /* a time event this close is at end */
+        bool timed = m->next_event > t && m->next_event < end - slack;   /* false for NaN */
+        double target = timed ? m->next_event : end;
+        code = integrate(m, t, target, timed ? target : stop, &reached);
+        if (code < 0)
+            return m->fmu_failed ? fail(m, ME_FMU, m->status) : fail(m, ME_CVODE, code);
+        m->time = reached;
+        if ((code = put_states(m, reached, x)) != 0)
+            return fail(m, ME_FMU, code);
+        if (completed_steps(m, asked) != 0)
+            return m->failure;
+        bool any = false;
+        for (int64_t k = 0; k < m->n_members; k++)
+            any = any || asked[k];
+        if (code == CV_ROOT_RETURN || m->next_event <= reached + slack)   /* a time event */
+            code = (int)after_events(m, reached, NULL);
+        else if (any)
+            code = (int)after_events(m, reached, asked);
+        else if (m->dirty)   /* Adams handed over to BDF */
+            code = (int)restart(m, reached);
+        else
+            code = 0;
+        if (code != 0)
+            return m->failure;
+        if (end - reached <= slack)
+            return 0;
+        t = reached;
+    }
 }

@@ -156,8 +156,8 @@ KEYS: dict[str, KeyDoc] = {
                                           "to be ok (else lost)",
                                           default="2 % of |final − initial|, at least "
                                                   "0.01 rad"),
-    "simulation.engine": KeyDoc("what runs the loop: C (one FMU, CS or ME without event "
-                                "indicators, and a model with C), Python, or C where it can",
+    "simulation.engine": KeyDoc("what runs the loop: C (an FMU or a system, CS or ME, and a "
+                                "model with C), Python, or C where it can",
                                 " | ".join(ENGINES), _default(SimulationSpec, "engine")),
     # [sweep]: read when the sweep is planned (gpi_cosim.batch.axes)
     "sweep.grid": KeyDoc("\"dotted.key\" = [values]: every combination of the lists",

@@ -67,6 +67,10 @@ class NativeHandles:
         The continuous states of a Model Exchange FMU.
     tolerance : float
         CVODE's relative tolerance for a Model Exchange FMU (``plant.tolerance``).
+    indicators : int
+        Its event indicators.
+    next_event : float or None
+        The time event it scheduled [s], if any.
     refused : str or None
         Why the C cannot run this FMU, if so.
     """
@@ -77,16 +81,9 @@ class NativeHandles:
     functions: dict[str, int]
     states: int = 0
     tolerance: float = 0.0
+    indicators: int = 0
+    next_event: float | None = None
     refused: str | None = None
-
-
-def event_indicator_refusal(count: int) -> str | None:
-    """Why the loop in C does not integrate a Model Exchange FMU with ``count`` event
-    indicators (it does not locate state events); None for none."""
-    if not count:
-        return None
-    return (f"the model-exchange FMU has {count} event indicator{'s' if count > 1 else ''}, "
-            "which the loop in C does not locate")
 
 
 def _address(pointer) -> int:
@@ -100,7 +97,8 @@ def _me_functions(prefix: str, get: str, put: str, derivatives: str, update: str
              "get_derivatives": derivatives, "get_states": "GetContinuousStates",
              "get_nominals": "GetNominalsOfContinuousStates",
              "completed_step": "CompletedIntegratorStep", "enter_event_mode": "EnterEventMode",
-             "update_discrete": update, "enter_continuous": "EnterContinuousTimeMode"}
+             "update_discrete": update, "enter_continuous": "EnterContinuousTimeMode",
+             "get_event_indicators": "GetEventIndicators"}
     return {role: prefix + name for role, name in names.items()}
 
 
@@ -362,15 +360,11 @@ class _ModelExchange:
 
     def native_handles(self) -> NativeHandles:
         """:meth:`_Adapter.native_handles`, with the states, CVODE's relative tolerance,
-        and why the C cannot integrate this FMU (event indicators or a time event, which
-        it does not locate), if so."""
+        the event indicators and the scheduled time event."""
         handles = super().native_handles()
-        refused = event_indicator_refusal(self.solver.nz)
-        if refused is None and self.next_event is not None:
-            refused = "the model-exchange FMU schedules time events, which the loop in C " \
-                      "does not handle"
         return replace(handles, states=self.solver.nx if not self.solver.discrete else 0,
-                       tolerance=self.relative_tolerance, refused=refused)
+                       tolerance=self.relative_tolerance, indicators=self.solver.nz,
+                       next_event=self.next_event)
 
     def start_run(self, start_time, description, tolerance):
         self.relative_tolerance = tolerance

@@ -243,12 +243,12 @@ class Plant(RoleChecks):
         (:class:`gpi_cosim.fmi.adapters.NativeHandles`); before :meth:`start`, a Model
         Exchange plant's say what the C could do, from its model description alone."""
         if self.interface == "me" and not self._running:
-            from gpi_cosim.fmi.adapters import NativeHandles, event_indicator_refusal
+            from gpi_cosim.fmi.adapters import NativeHandles
 
             md = self.description
             return NativeHandles(self.adapter.version, "me", 0, {},
                                  md.numberOfContinuousStates, self.tolerance,
-                                 event_indicator_refusal(md.numberOfEventIndicators))
+                                 md.numberOfEventIndicators)
         return self.adapter.native_handles()
 
     def fail(self, what: str, status: int) -> FmuError:

@@ -113,8 +113,8 @@ def sweep_summary(description: FmuDescription | None, interface: str,
     lines = _fatal_lines(fatal)
     if interface == "me":
         lines.append("Model Exchange: runs are integrated by CVODE on the controller's grid "
-                     "(from C by the native engine; through fmpy with event indicators or "
-                     "simulation.engine = \"python\")")
+                     "(from C by the native engine, events located there too; through fmpy "
+                     "with simulation.engine = \"python\")")
     elif interface == "cs":
         lines.append("Co-Simulation: the FMU's own solver steps it")
     lines += _reset_lines(by.get("reset"), fatal)

@@ -12,8 +12,7 @@ Co-Simulation FMU's doStep, a Model Exchange FMU integrated by CVODE
 (``fmus/native/me_stepper.c``), or a system of FMUs, each component's own functions in
 the master's order (``fmus/native/system.c``, its program from
 :meth:`~gpi_cosim.system.master.SystemPlant.native_program`), its Model Exchange
-components integrated together by CVODE. A Model Exchange FMU with event indicators or
-time events stays in Python.
+components integrated together by CVODE, through their state, time and step events.
 
 The perturbations are what :mod:`gpi_cosim.sim.schedule` precomputed: the sensor's
 noise and quantization and the disturbance inputs are arrays handed to C, so the random
@@ -36,7 +35,7 @@ import numpy as np
 
 from gpi_cosim.config.schema import ENGINES
 from gpi_cosim.errors import BuildError, FmuError, GpiCosimError, one_line
-from gpi_cosim.fmi.adapters import FMI_FAILURE
+from gpi_cosim.fmi.adapters import FMI_FAILURE, NativeHandles
 from gpi_cosim.models import MODELS
 from gpi_cosim.sim.native_library import (
     ENGINE_FIX,
@@ -66,7 +65,7 @@ class EngineNote(UserWarning):
 #: CVODE's most internal steps per communication step (the Python path's).
 ME_MAX_STEPS = 100000
 # The codes of me_stepper.c.
-_ME_CVODE, _ME_FMU, _ME_TERMINATED, _ME_TIME_EVENT = 1, 2, 3, 4
+_ME_CVODE, _ME_FMU, _ME_TERMINATED = 1, 2, 3
 
 # The codes of closed_loop.c.
 _DONE, _DIVERGED = 0, 1
@@ -320,10 +319,15 @@ def _open_stepper(library, members, tolerance: float, start_time: float, plant,
         MeMember(fmi_version=h.version, instance=h.instance, states=h.states,
                  **{role: h.functions[role] for role in ME_ROLES}) for h in members))
     stepper = MeStepper() if stepper is None else stepper
+    # the events of one FMU; a coupled group has none (the master refuses them)
+    alone = members[0] if len(members) == 1 else NativeHandles(0, "me", 0, {})
     for name, value in (("members", ctypes.addressof(parts)), ("n_members", len(members)),
                         ("states", sum(h.states for h in members)), ("rtol", tolerance),
                         ("max_steps", ME_MAX_STEPS), ("failure", FMI_FAILURE),
-                        ("feed", feed), ("feed_data", feed_data)):
+                        ("feed", feed), ("feed_data", feed_data),
+                        ("indicators", alone.indicators),
+                        ("next_event", alone.next_event if alone.next_event is not None
+                         else float("nan"))):
         setattr(stepper, name, value)
     stepper.parts = parts  # kept alive with it
     if library.me_open(ctypes.byref(stepper), start_time) != 0:
@@ -345,10 +349,6 @@ def _me_failure(plant, stepper: MeStepper, t: float, what: str):
     if stepper.failed == _ME_TERMINATED:
         return FmuError(f"the FMU requested termination at t = {stepper.time:.6g} s: "
                         f"{plant.log.last()}", source=plant.path)
-    if stepper.failed == _ME_TIME_EVENT:
-        return FmuError(f"the FMU scheduled a time event at t = {stepper.time:.6g} s, which "
-                        "the loop in C does not handle", source=plant.path,
-                        key="simulation.engine", fix="set simulation.engine = \"python\"")
     return plant.fail(f"{what} at t = {t:.6g} s", stepper.status)
 
 

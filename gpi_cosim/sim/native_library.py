@@ -81,7 +81,8 @@ class MeMember(ctypes.Structure):
         ("fmi_version", ctypes.c_int64), ("instance", ctypes.c_void_p),
         *((role, ctypes.c_void_p) for role in (
             "set_time", "set_states", "get_derivatives", "get_states", "get_nominals",
-            "completed_step", "enter_event_mode", "update_discrete", "enter_continuous")),
+            "completed_step", "enter_event_mode", "update_discrete", "enter_continuous",
+            "get_event_indicators")),
         ("states", ctypes.c_int64),
     ]
 
@@ -93,6 +94,7 @@ class MeStepper(ctypes.Structure):
         ("members", ctypes.c_void_p), ("n_members", ctypes.c_int64),
         ("states", ctypes.c_int64), ("rtol", ctypes.c_double), ("max_steps", ctypes.c_int64),
         ("failure", ctypes.c_int64), ("feed", ctypes.c_void_p), ("feed_data", ctypes.c_void_p),
+        ("indicators", ctypes.c_int64), ("next_event", ctypes.c_double),
         ("dirty", ctypes.c_int64), ("failed", ctypes.c_int64), ("status", ctypes.c_int64),
         ("member", ctypes.c_int64), ("time", ctypes.c_double), ("rhs_calls", ctypes.c_int64),
         ("stiff", ctypes.c_int64),
@@ -126,7 +128,7 @@ class System(ctypes.Structure):
 
 
 #: The roles of a Model Exchange FMU's functions in :class:`MeMember`.
-ME_ROLES = tuple(name for name, _ in MeMember._fields_[2:11])
+ME_ROLES = tuple(name for name, _ in MeMember._fields_[2:12])
 
 
 def law_source(controller) -> str:

@@ -75,14 +75,7 @@ class SystemProgram:
 
 def system_handles(plant) -> NativeHandles:
     """The system as the loop in C sees it before a run: handles of interface
-    ``"system"`` (its program comes per run from :func:`system_program`), refused if a
-    Model Exchange component is one the C cannot integrate (event indicators, time
-    events)."""
-    for path, component in plant.plants.items():
-        refused = component.native_handles().refused if component.interface == "me" else None
-        if refused is not None:
-            return NativeHandles(2, "system", 0, {},
-                                 refused=f"the system's component {path!r}: {refused}")
+    ``"system"``; its program comes per run from :func:`system_program`."""
     return NativeHandles(2, "system", 0, {})
 
 

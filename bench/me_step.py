@@ -21,7 +21,8 @@ CVODE is 3e-6 rad from it by Adams, 9e-6 rad by BDF, fmpy's too).
 Then a system: ``motor_arm.toml`` (3 s) with both FMUs Model Exchange, one ODE, native and
 Python, against its Co-Simulation run by the native engine. Last, the test FMUs in other
 tools' shapes (``tests/fmus``: DegreePendulum in degrees, FMI 2 and 3; MeOnlyLink, Model
-Exchange only, in its own names), closed by the paper's law: native ME ÷ fmpy's CVODE
+Exchange only, in its own names; HardStopLink, with an event indicator that CVODE
+watches), closed by the paper's law: native ME ÷ fmpy's CVODE
 path (issue 24's goal for a third-party ME FMU: at least 5 times faster, within 1e-6 rad).
 
 Run: ``python bench/me_step.py [--repeat N]``
@@ -135,7 +136,8 @@ def measure_system(repeat: int) -> None:
 #: (test FMU, FMI version, its input and output): as tests/test_native.py runs them.
 SHAPES = (("DegreePendulum", 2, {"input": "M_in", "output": "phi_deg"}),
           ("DegreePendulum", 3, {"input": "M_in", "output": "phi_deg"}),
-          ("MeOnlyLink", 2, {"input": "tau_motor", "output": "q"}))
+          ("MeOnlyLink", 2, {"input": "tau_motor", "output": "q"}),
+          ("HardStopLink", 2, {"input": "T", "output": "theta"}))  # an event indicator
 
 
 def measure_shapes(repeat: int) -> None:

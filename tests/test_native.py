@@ -416,13 +416,46 @@ def hard_stop_link(fmu: str, final, engine: str):
 
 
 @pytest.mark.parametrize("version", [2, 3])
-def test_state_events_are_located_from_c_as_fmpy_does(hard_stop, version):
+def test_state_events_are_located_from_c_as_fmpy_does(hard_stop, version, monkeypatch):
     """Driven 0.3 rad past the hard stop, the link bounces into it and is held there:
     CVODE's root finding from C locates each crossing of the event indicator, the FMU's
     event iteration reverses the velocity, and the trace stays within 1e-7 rad of fmpy's
-    path; the stop is never passed."""
-    c, python = (simulate(hard_stop_link(str(hard_stop[version]), 4.3, engine))
-                 for engine in ("native", "python"))
+    path; the stop is never passed. The FMU's completed integrator step is made never
+    to ask for event mode (this one asks once it sees the crossing; many FMUs do not), so
+    the root finding alone finds the events."""
+    import ctypes
+
+    argument = ctypes.c_int if version == 2 else ctypes.c_bool
+    kind = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, argument,
+                            ctypes.POINTER(argument), ctypes.POINTER(argument))
+    roots = []
+
+    def silent(real):
+        own = kind(real)
+
+        def completed(instance, no_set_state, enter, terminate):
+            status = own(instance, no_set_state, enter, terminate)
+            roots.append(bool(enter[0]))
+            enter[0] = 0
+            return status
+        _KEEP.append(kind(completed))
+        return ctypes.cast(_KEEP[-1], ctypes.c_void_p).value
+
+    s = hard_stop_link(str(hard_stop[version]), 4.3, "native")
+    with open_plant(s) as plant:
+        handles = plant.native_handles
+
+        def without_step_events(handles=handles):
+            real = handles()
+            if not real.instance:
+                return real
+            return dataclasses.replace(real, functions={
+                **real.functions, "completed_step": silent(real.functions["completed_step"])})
+
+        monkeypatch.setattr(plant, "native_handles", without_step_events)
+        c = simulate(s, plant)
+    python = simulate(hard_stop_link(str(hard_stop[version]), 4.3, "python"))
+    assert sum(roots) > 3  # the FMU saw crossings, which the C found by its roots
     assert (c.engine, python.engine) == ("native", "python")
     theta = c.columns["output"]
     assert 4.0 - 1e-3 < theta.max() <= 4.0 + 1e-9  # at the stop, never past it

@@ -406,8 +406,9 @@ static void copy_states(MeStepper *m, N_Vector from, N_Vector to)
         b[i] = a[i];
 }
 
-/* CVODE from t to end in m->memory, not stepping past stop: its flag. Adams that fails to converge more than
- * STIFF_FAILURES times, or cannot finish, hands over to BDF (which redoes the step). */
+/* CVODE from t to end in m->memory, not stepping past stop: its flag. Adams that fails to
+ * converge more than STIFF_FAILURES times, or cannot finish, hands over to BDF (which
+ * redoes the step). */
 static int integrate(MeStepper *m, double t, double end, double stop, double *reached)
 {
     long before = 0, after = 0;
@@ -451,9 +452,9 @@ int64_t me_step(MeStepper *m, double t, double h, double stop)
         double slack = 1e-12 * fmax(1.0, fabs(end));   /* a time event this close is at end */
         bool timed = m->next_event > t && m->next_event < end - slack;   /* false for NaN */
         double target = timed ? m->next_event : end;
-        code = integrate(m, t, target, timed ? target : stop, &reached);
-        if (code < 0)
-            return m->fmu_failed ? fail(m, ME_FMU, m->status) : fail(m, ME_CVODE, code);
+        int flag = integrate(m, t, target, timed ? target : stop, &reached);
+        if (flag < 0)
+            return m->fmu_failed ? fail(m, ME_FMU, m->status) : fail(m, ME_CVODE, flag);
         m->time = reached;
         if ((code = put_states(m, reached, x)) != 0)
             return fail(m, ME_FMU, code);
@@ -462,7 +463,7 @@ int64_t me_step(MeStepper *m, double t, double h, double stop)
         bool any = false;
         for (int64_t k = 0; k < m->n_members; k++)
             any = any || asked[k];
-        if (code == CV_ROOT_RETURN || m->next_event <= reached + slack)   /* a time event */
+        if (flag == CV_ROOT_RETURN || m->next_event <= reached + slack)   /* or a time event */
             code = (int)after_events(m, reached, NULL);
         else if (any)
             code = (int)after_events(m, reached, asked);

@@ -71,8 +71,6 @@ class NativeHandles:
         Its event indicators.
     next_event : float or None
         The time event it scheduled [s], if any.
-    refused : str or None
-        Why the C cannot run this FMU, if so.
     """
 
     version: int
@@ -83,7 +81,6 @@ class NativeHandles:
     tolerance: float = 0.0
     indicators: int = 0
     next_event: float | None = None
-    refused: str | None = None
 
 
 def _address(pointer) -> int:

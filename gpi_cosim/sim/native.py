@@ -82,7 +82,7 @@ class Refusal:
         One clause each.
     noted : bool
         ``auto`` says it (:func:`note_fallback`) when it runs the loop in Python: the C
-        was expected to run it (an FMU it cannot integrate, no compiler). A loop that
+        was expected to run it (no compiler, a library that cannot be built). A loop that
         ``auto`` leaves to Python by its rule (a controller FMU, a model without C) is
         not noted.
     """
@@ -98,8 +98,6 @@ def unavailable(handles, controller, measure) -> Refusal | None:
     controller and a measurement (the schedule's, or None); None if it can."""
     if handles is None:
         return Refusal("the plant gives the C no FMI functions")
-    if handles.refused is not None:  # an FMU the C cannot integrate
-        return Refusal(handles.refused, noted=True)
     if not hasattr(controller, "law_program"):
         return Refusal(f"the controller {type(controller).__name__} has no generated law")
     model = getattr(controller, "model", None)

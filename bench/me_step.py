@@ -108,6 +108,18 @@ def measure(name: str, tolerance: float, repeat: int) -> None:
           f"18); Python ME ÷ native ME: {best['Python ME'] / best['native ME']:.1f}")
 
 
+def best_of(scenario, repeat: int) -> tuple[float, float]:
+    """(the best seconds of its loop, its max |e| [rad]) of ``repeat`` runs of a scenario
+    on one plant (a fifth as many by the Python engine, 20 to 100 times slower)."""
+    plant = open_plant(scenario)
+    try:
+        runs = [one_run(plant, scenario) for _ in range(
+            repeat if scenario.simulation.engine == "native" else max(1, repeat // 5))]
+    finally:
+        plant.close()
+    return min(elapsed for elapsed, _ in runs), runs[-1][1]
+
+
 def measure_system(repeat: int) -> None:
     """The coupled ME system, native and Python, ÷ its CS run (native)."""
     base = load_scenario(ROOT / "scenarios" / "motor_arm.toml")
@@ -115,16 +127,9 @@ def measure_system(repeat: int) -> None:
             "Python ME": ("me", "python")}
     best, errors = {}, {}
     for label, (interface, engine) in ways.items():
-        scenario = replace(base, plant=replace(base.plant, interface=interface),
-                           simulation=replace(base.simulation, engine=engine))
-        plant = open_plant(scenario)
-        try:
-            runs = [one_run(plant, scenario)
-                    for _ in range(repeat if engine == "native" else max(1, repeat // 5))]
-        finally:
-            plant.close()
-        best[label] = min(elapsed for elapsed, _ in runs)
-        errors[label] = runs[-1][1]
+        best[label], errors[label] = best_of(
+            replace(base, plant=replace(base.plant, interface=interface),
+                    simulation=replace(base.simulation, engine=engine)), repeat)
     print(f"motor_arm (two FMUs), one run, best of {repeat}:")
     for label in ways:
         print(f"  {label:<10} {best[label] * 1e3:8.1f} ms  {best[label] / best['CS system']:5.2f}× "
@@ -149,21 +154,13 @@ def measure_shapes(repeat: int) -> None:
     for name, version, roles in SHAPES:
         best, outputs = {}, {}
         for engine in ("native", "python"):
-            scenario = load_scenario({
+            best[engine], outputs[engine] = best_of(load_scenario({
                 "plant": {"fmu": str(built(name)[version]), "interface": "me", **roles},
                 "reference": {"initial": "pi", "final": "-pi/2", "t_start": 0.4,
                               "t_end": 1.2},
                 "controller": {"kind": "gpi", "sample_period": 1e-3,
                                "model": {"kind": "single_link", "m": 0.5, "l": 0.4, "g": 9.8}},
-                "simulation": {"stop_time": 2.0, "engine": engine}})
-            plant = open_plant(scenario)
-            try:
-                runs = [one_run(plant, scenario)
-                        for _ in range(repeat if engine == "native" else max(1, repeat // 5))]
-            finally:
-                plant.close()
-            best[engine] = min(elapsed for elapsed, _ in runs)
-            outputs[engine] = runs[-1][1]
+                "simulation": {"stop_time": 2.0, "engine": engine}}), repeat)
         print(f"  {name} FMI {version}: native {best['native'] * 1e3:6.1f} ms, Python "
               f"{best['python'] * 1e3:7.1f} ms: {best['python'] / best['native']:5.1f}×"
               " (goal >= 5);"

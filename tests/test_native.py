@@ -404,6 +404,20 @@ def hard_stop(fmu_cache):
     return built("HardStopLink")
 
 
+def simulate_with(monkeypatch, s, change):
+    """``s`` simulated on a plant whose started Model Exchange handles (its
+    :class:`~gpi_cosim.fmi.adapters.NativeHandles`) are ``change(handles)``."""
+    with open_plant(s) as plant:
+        handles = plant.native_handles
+
+        def changed(handles=handles):
+            real = handles()
+            return real if real.interface != "me" or not real.instance else change(real)
+
+        monkeypatch.setattr(plant, "native_handles", changed)
+        return simulate(s, plant)
+
+
 def hard_stop_link(fmu: str, final, engine: str):
     """The paper's single-link loop on HardStopLink (a stop at 4 rad) as Model Exchange."""
     data = paper_data("single_link")
@@ -441,19 +455,10 @@ def test_state_events_are_located_from_c_as_fmpy_does(hard_stop, version, monkey
         _KEEP.append(kind(completed))
         return ctypes.cast(_KEEP[-1], ctypes.c_void_p).value
 
-    s = hard_stop_link(str(hard_stop[version]), 4.3, "native")
-    with open_plant(s) as plant:
-        handles = plant.native_handles
-
-        def without_step_events(handles=handles):
-            real = handles()
-            if not real.instance:
-                return real
-            return dataclasses.replace(real, functions={
-                **real.functions, "completed_step": silent(real.functions["completed_step"])})
-
-        monkeypatch.setattr(plant, "native_handles", without_step_events)
-        c = simulate(s, plant)
+    c = simulate_with(monkeypatch, hard_stop_link(str(hard_stop[version]), 4.3, "native"),
+                      lambda real: dataclasses.replace(real, functions={
+                          **real.functions,
+                          "completed_step": silent(real.functions["completed_step"])}))
     python = simulate(hard_stop_link(str(hard_stop[version]), 4.3, "python"))
     assert sum(roots) > 3  # the FMU saw crossings, which the C found by its roots
     assert (c.engine, python.engine) == ("native", "python")
@@ -495,19 +500,9 @@ def test_time_events_end_the_integration_there(monkeypatch):
         return {**real, "set_time": ctypes.cast(_KEEP[-2], ctypes.c_void_p).value,
                 "update_discrete": ctypes.cast(_KEEP[-1], ctypes.c_void_p).value}
 
-    s = scenario("single_link", {"plant.interface": "me"}, "native")
-    with open_plant(s) as plant:
-        handles = plant.native_handles
-
-        def with_events(handles=handles):
-            real = handles()
-            if real.interface != "me" or not real.instance:
-                return real
-            return dataclasses.replace(real, next_event=period,
-                                       functions=scheduling(real.functions))
-
-        monkeypatch.setattr(plant, "native_handles", with_events)
-        c = simulate(s, plant)
+    c = simulate_with(monkeypatch, scenario("single_link", {"plant.interface": "me"}, "native"),
+                      lambda real: dataclasses.replace(real, next_event=period,
+                                                       functions=scheduling(real.functions)))
     python = simulate(scenario("single_link", {"plant.interface": "me"}, "python"))
     expected = period * np.arange(1, int(2.0 / period) + 1)
     assert len(at) == len(expected) and np.allclose(at, expected, rtol=0, atol=1e-12), at[:12]
@@ -602,20 +597,10 @@ def test_a_step_event_is_iterated_and_the_run_goes_on(monkeypatch):
         _KEEP.append(callback)
         return ctypes.cast(callback, ctypes.c_void_p).value
 
-    s = scenario("single_link", {"plant.interface": "me"}, "native")
-    with open_plant(s) as plant:
-        handles = plant.native_handles
-
-        def with_events(handles=handles):
-            real = handles()
-            if real.interface != "me" or not real.instance:
-                return real
-            step = asking(real.functions["completed_step"])
-            return dataclasses.replace(real, functions={**real.functions,
-                                                        "completed_step": step})
-
-        monkeypatch.setattr(plant, "native_handles", with_events)
-        c = simulate(s, plant)
+    c = simulate_with(monkeypatch, scenario("single_link", {"plant.interface": "me"}, "native"),
+                      lambda real: dataclasses.replace(real, functions={
+                          **real.functions,
+                          "completed_step": asking(real.functions["completed_step"])}))
     python = simulate(scenario("single_link", {"plant.interface": "me"}, "python"))
     assert len(asked) > 1000 and c.engine == "native"
     assert np.max(np.abs(c.columns["output"] - python.columns["output"])) < 1e-7

@@ -160,8 +160,8 @@ def test_a_system_with_model_exchange_components_runs_in_c_as_the_python_master(
     """The Model Exchange components integrated by CVODE from C, together when coupled
     (their connections applied at every right-hand side): within 1e-7 rad of the Python
     master's fmpy CVODE. The coupled group is one ODE, so it also meets the monolithic
-    DCMotorLink (the same equations, J = 0), which the split CS system misses by its
-    coupling error (7.8e-3 rad)."""
+    DCMotorLink (the same equations, J = 0) within 1e-7 rad (9.5e-10 rad), which the
+    split CS system misses by its coupling error (4.7e-3 rad)."""
     overrides, implementations = ME_SYSTEMS[case]
     overrides = {**overrides, "simulation.stop_time": 1.2}
     c = simulate(motor_arm(overrides, "native", implementations))
@@ -211,8 +211,9 @@ def test_a_failing_model_exchange_component_of_a_system_is_named(monkeypatch):
 
 
 def test_a_system_component_with_event_indicators_runs_in_c(hard_stop):
-    """An ME component with an event indicator (the hard stop) among CS ones: CVODE
-    locates its events from C, within 1e-7 rad of the Python master's fmpy path."""
+    """An ME component with an event indicator (the hard stop, out of reach of this
+    maneuver) among CS ones: CVODE watches it from C, within 1e-7 rad of the Python
+    master's fmpy path (tests/test_events.py drives a lone one into its stop)."""
     runs = {engine: simulate(motor_arm({"plant.interface": "auto", "simulation.stop_time": 1.2},
                                        engine, ["cs", "me"], hard_stop[2]))
             for engine in ("native", "python")}

@@ -155,6 +155,15 @@ ME_SYSTEMS = {
 }
 
 
+def test_an_ssp_system_of_model_exchange_fmus_runs_in_c_as_the_python_master():
+    """The same system read from its SSD (motor_arm_ssp.toml), both FMUs Model Exchange."""
+    short = {"plant.interface": "me", "simulation.stop_time": 1.2}
+    c, python = (simulate(scenario("motor_arm_ssp", short, engine))
+                 for engine in ("native", "python"))
+    assert (c.engine, python.engine) == ("native", "python")
+    assert np.max(np.abs(c.columns["output"] - python.columns["output"])) < 1e-7
+
+
 @pytest.mark.parametrize("case", list(ME_SYSTEMS))
 def test_a_system_with_model_exchange_components_runs_in_c_as_the_python_master(case):
     """The Model Exchange components integrated by CVODE from C, together when coupled

@@ -314,6 +314,17 @@ void me_close(MeStepper *m)
     m->context = NULL;
 }
 
+/* The values just set into the stepper's FMUs, against those last set (`written`, kept
+ * here): one that changed is an input jump, so CVODE re-initializes before the next step. */
+static void me_watch(MeStepper *m, double *written, const double *values, int64_t count)
+{
+    for (int64_t i = 0; i < count; i++)
+        if (written[i] != values[i]) {
+            m->dirty = 1;
+            written[i] = values[i];
+        }
+}
+
 /* The states read back from the members and CVODE re-initialized at t: 0, or m->failure. */
 static int64_t restart(MeStepper *m, double t)
 {
@@ -374,10 +385,11 @@ static int64_t after_events(MeStepper *m, double t, const bool *only)
     return restart(m, t);
 }
 
-/* Each member's completed integrator step; asked[k] if it asks for event mode: 0, or
- * m->failure. */
-static int64_t completed_steps(MeStepper *m, bool *asked)
+/* Each member's completed integrator step; asked[k] if it asks for event mode, *any if
+ * one does: 0, or m->failure. */
+static int64_t completed_steps(MeStepper *m, bool *asked, bool *any)
 {
+    *any = false;
     for (int64_t k = 0; k < m->n_members; k++) {
         const MeMember *p = &m->members[k];
         int enter = 0, terminate = 0, code;
@@ -395,6 +407,7 @@ static int64_t completed_steps(MeStepper *m, bool *asked)
         if (terminate)
             return fail(m, ME_TERMINATED, 0);
         asked[k] = enter;
+        *any = *any || enter;
     }
     return 0;
 }
@@ -407,8 +420,8 @@ static void copy_states(MeStepper *m, N_Vector from, N_Vector to)
 }
 
 /* CVODE from t to end in m->memory, not stepping past stop: its flag. Adams that fails to
- * converge more than STIFF_FAILURES times, or cannot finish, hands over to BDF (which
- * redoes the step). */
+ * converge more than STIFF_FAILURES times hands over to BDF, restarted where the step
+ * ended; a step Adams cannot finish is redone by BDF from its start. */
 static int integrate(MeStepper *m, double t, double end, double stop, double *reached)
 {
     long before = 0, after = 0;
@@ -426,8 +439,8 @@ static int integrate(MeStepper *m, double t, double end, double stop, double *re
     m->stiff = 1;
     m->memory = m->bdf;
     if (code >= 0) {      /* the step is done, to tolerance: BDF from the next one */
-        m->dirty = 1;
-        return code;
+        int restarted = CVodeReInit(m->memory, *reached, m->x);
+        return restarted != 0 ? restarted : code;
     }
     copy_states(m, m->x0, m->x);
     if ((code = CVodeReInit(m->memory, t, m->x)) != 0)
@@ -458,21 +471,15 @@ int64_t me_step(MeStepper *m, double t, double h, double stop)
         m->time = reached;
         if ((code = put_states(m, reached, x)) != 0)
             return fail(m, ME_FMU, code);
-        if (completed_steps(m, asked) != 0)
+        bool any;
+        if (completed_steps(m, asked, &any) != 0)
             return m->failure;
-        bool any = false;
-        for (int64_t k = 0; k < m->n_members; k++)
-            any = any || asked[k];
-        if (flag == CV_ROOT_RETURN || m->next_event <= reached + slack)   /* or a time event */
-            code = (int)after_events(m, reached, NULL);
-        else if (any)
-            code = (int)after_events(m, reached, asked);
-        else if (m->dirty)   /* Adams handed over to BDF */
-            code = (int)restart(m, reached);
-        else
-            code = 0;
-        if (code != 0)
+        if (flag == CV_ROOT_RETURN || m->next_event <= reached + slack) {  /* or a time event */
+            if (after_events(m, reached, NULL) != 0)
+                return m->failure;
+        } else if (any && after_events(m, reached, asked) != 0) {
             return m->failure;
+        }
         if (end - reached <= slack)
             return 0;
         t = reached;

@@ -82,17 +82,6 @@ static int part_step(System *s, const Part *p, double t, double h)
     return ((int (*)(void *, double, double, int))p->do_step)(p->instance, t, h, 1);
 }
 
-/* A set into an ME member: its stepper re-initializes before its next step if a value
- * changed. */
-static void mark_jumps(System *s, const Part *p, const int64_t *op)
-{
-    for (int64_t k = op[4]; k < op[4] + op[2]; k++)
-        if (s->written[k] != s->buffer[k]) {
-            s->steppers[p->stepper].dirty = 1;
-            s->written[k] = s->buffer[k];
-        }
-}
-
 /* Run a program from t by h (h used by OP_STEP only); 0, or the failing status. The sets
  * into ME members are watched for jumps unless `inner` (the group's own connections). */
 static int run(System *s, const int64_t *op, double t, double h, bool inner)
@@ -103,8 +92,9 @@ static int run(System *s, const int64_t *op, double t, double h, bool inner)
         if (op[0] == OP_GET)
             code = part_get(p, &s->refs[op[3]], (size_t)op[2], &s->buffer[op[4]]);
         else if (op[0] == OP_SET) {
-            if (p->stepper >= 0 && !inner)
-                mark_jumps(s, p, op);
+            if (p->stepper >= 0 && !inner)   /* an input jump re-initializes its stepper */
+                me_watch(&s->steppers[p->stepper], &s->written[op[4]], &s->buffer[op[4]],
+                         op[2]);
             code = part_set(p, &s->refs[op[3]], (size_t)op[2], &s->buffer[op[4]]);
         }
         else if (op[0] == OP_CONVERT)   /* buffer[slot] = factor * buffer[count] + offset */

@@ -241,14 +241,11 @@ class Plant(RoleChecks):
     def native_handles(self):
         """The instance and the FMU's functions for the loop in C
         (:class:`gpi_cosim.fmi.adapters.NativeHandles`); before :meth:`start`, a Model
-        Exchange plant's say what the C could do, from its model description alone."""
+        Exchange plant's have no functions yet (its integration starts with the run)."""
         if self.interface == "me" and not self._running:
             from gpi_cosim.fmi.adapters import NativeHandles
 
-            md = self.description
-            return NativeHandles(self.adapter.version, "me", 0, {},
-                                 md.numberOfContinuousStates, self.tolerance,
-                                 md.numberOfEventIndicators)
+            return NativeHandles(self.adapter.version, "me", 0, {})
         return self.adapter.native_handles()
 
     def fail(self, what: str, status: int) -> FmuError:

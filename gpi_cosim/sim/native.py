@@ -122,8 +122,8 @@ def rows_function(engine: str, plant, controller, schedule):
     (the Python rows).
 
     ``auto`` takes C whenever :func:`unavailable` finds nothing against it; where the C
-    was expected and cannot run (an FMU it cannot integrate, no compiler), it runs
-    Python and says so once (:func:`note_fallback`).
+    was expected and cannot be built (no compiler), it runs Python and says so once
+    (:func:`note_fallback`).
 
     Raises
     ------

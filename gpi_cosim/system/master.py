@@ -467,11 +467,11 @@ class SystemPlant(RoleChecks):
 
     # --- the loop in C ---------------------------------------------------------------------
     def native_handles(self):
-        """The system as the loop in C sees it before a run
-        (:func:`gpi_cosim.system.native_program.system_handles`)."""
-        from gpi_cosim.system.native_program import system_handles
+        """The system as the loop in C sees it: handles of interface ``"system"``, whose
+        calls come per run from :meth:`native_program`."""
+        from gpi_cosim.fmi.adapters import NativeHandles
 
-        return system_handles(self)
+        return NativeHandles(2, "system", 0, {})
 
     def native_program(self, read_names, write_names):
         """The calls of :meth:`reader`, :meth:`writer` and :meth:`stepper` for the loop in

@@ -8,15 +8,13 @@ a Co-Simulation component, or step the Model Exchange components (one, or the co
 group) as one ODE, whose connections among them (the ``group`` program) the C applies at
 every right-hand side. The C then calls each component's own functions.
 
-Imports: fmi.adapters (the handles); it reads a SystemPlant's layout (its feeds, groups
-and step order) through the plant it is given.
+Imports: nothing of the project; it reads a SystemPlant's layout (its feeds, groups and
+step order, each component's handles) through the plant it is given.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-
-from gpi_cosim.fmi.adapters import NativeHandles
 
 #: The operations of a :class:`SystemProgram`'s rows (``fmus/native/system.c``).
 OP_GET, OP_SET, OP_CONVERT, OP_STEP, OP_STEP_ME = 1, 2, 3, 4, 5
@@ -28,7 +26,7 @@ class SystemProgram:
 
     Attributes
     ----------
-    parts : list of NativeHandles
+    parts : list of gpi_cosim.fmi.adapters.NativeHandles
         Each component's, in the system's order (the rows' ``part``).
     programs : dict of str to list of list of int
         ``read``, ``write``, ``step`` and ``group`` (the connections among the Model
@@ -71,12 +69,6 @@ class SystemProgram:
         rows.append([op, part, len(references), len(self.refs), slot])
         self.refs += references
         return slot
-
-
-def system_handles(plant) -> NativeHandles:
-    """The system as the loop in C sees it before a run: handles of interface
-    ``"system"``; its program comes per run from :func:`system_program`."""
-    return NativeHandles(2, "system", 0, {})
 
 
 def system_program(plant, read_names, write_names) -> SystemProgram:

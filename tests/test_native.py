@@ -255,6 +255,16 @@ def test_without_a_compiler_native_fails_naming_the_fix_and_auto_runs_python(
         assert list(tmp_path.iterdir()) == []  # nothing half-built is left
 
 
+@pytest.mark.parametrize("command", ["run", "sweep", "tune"])
+def test_engine_choices_of_the_cli_are_the_schemas(command):
+    from gpi_cosim.cli.app import build_parser
+    from gpi_cosim.config.schema import ENGINES
+
+    commands = next(a for a in build_parser()._actions if a.choices and command in a.choices)
+    engine = next(a for a in commands.choices[command]._actions if a.dest == "engine")
+    assert tuple(engine.choices) == ENGINES
+
+
 def test_a_failed_fmi_call_gives_the_python_loops_error(monkeypatch):
     """A doStep that fails mid-run: the same one-line FmuError from both engines."""
     messages = []

@@ -47,7 +47,9 @@ def add_parser(commands) -> None:
 
 
 def add_engine_argument(parser) -> None:
-    """``--engine``: the scenario's ``simulation.engine`` for this command."""
+    """``--engine``: the scenario's ``simulation.engine`` for this command. Its choices are
+    :data:`gpi_cosim.config.schema.ENGINES`, spelled here so that ``--help`` need not
+    import the schema (and numpy); tests/test_native.py checks that they agree."""
     parser.add_argument("--engine", choices=("auto", "native", "python"), default=None,
                         help="what runs the loop: C (native), Python, or C where it can "
                         "(auto); sets simulation.engine, whose default is auto")

@@ -1,13 +1,18 @@
 """The ``auto`` executor's rule and session: the first runs timed in this process, then
-serial or a :class:`~gpi_cosim.batch.pool.WorkerPool`, whichever is faster
-(:func:`pool_saving`); :class:`~gpi_cosim.batch.executors.AutoExecutor` is its executor.
+a :class:`~gpi_cosim.batch.pool.WorkerPool` where it saves time (:func:`pool_saving`),
+else threads where the runs' loop in C lets them share the cores (:func:`thread_saving`,
+:mod:`gpi_cosim.batch.threads`), else serial;
+:class:`~gpi_cosim.batch.executors.AutoExecutor` is its executor.
+
+While the pool's workers start (imports, plants), this process goes on running runs:
+the start-up is hidden behind them.
 
 The idle cores are measured while the first runs are timed (:class:`CpuWindow`): the
 machine's busy CPU time over that window, less this process's own. The 1-minute load
 average, used before, lags by a minute and counts this process's own earlier work: right
 after a burst it found one idle core of two and ran a 2000-run sweep serially.
 
-Imports: batch.pool, batch.run.
+Imports: batch.pool, batch.run, batch.threads, sim.native.
 """
 
 from __future__ import annotations
@@ -26,6 +31,8 @@ from gpi_cosim.batch.pool import (
     usable_cores,
 )
 from gpi_cosim.batch.run import PlantCache, RunContext, execute_run
+from gpi_cosim.batch.threads import ThreadSession, single_instance
+from gpi_cosim.sim.native import released_seconds
 
 #: [s] Starting the worker pool until its first run can start (imports, plant opened),
 #: measured by ``bench/sweep_throughput.py`` on a 2-core machine: 1.1-2.2 s of wall time.
@@ -33,6 +40,11 @@ POOL_STARTUP = 1.5
 #: [-] What a run costs more in a worker than in this process (pipe, pickles, the
 #: parent's share of a core), as a fraction of the run.
 POOL_OVERHEAD = 0.1
+#: [-] What a run costs more in threads than alone (the GIL handed over between them),
+#: as a fraction of the run.
+THREAD_OVERHEAD = 0.15
+#: [s] A thread's plants opened (its own copy of each FMU extracted and loaded).
+THREAD_STARTUP = 0.03
 #: Runs timed in this process before the choice, at least.
 PROBE_RUNS = 3
 #: [s] How long the first runs are timed, at least (more of them, if they are short):
@@ -112,52 +124,103 @@ def pool_saving(runs: int, seconds: float, workers: int, warm_up: float = 0.0) -
     return runs * seconds * (1 - (1 + POOL_OVERHEAD) / workers) - POOL_STARTUP - warm_up
 
 
+def thread_saving(runs: int, seconds: float, released: float, threads: int) -> float:
+    """[s] What ``threads`` threads save against one for ``runs`` runs of ``seconds``
+    each, of which the share ``released`` [-] runs in C without the GIL: the GIL-held
+    rest of every run is done one at a time, so the runs take ``runs·seconds·max(1 −
+    released, 1/threads)·(1 + THREAD_OVERHEAD)``, and each thread but the first opens its
+    plants (:data:`THREAD_STARTUP`).
+
+    Examples
+    --------
+    >>> round(thread_saving(80, 0.0034, 0.8, 2), 3)  # a tune's runs of the loop in C
+    0.086
+    >>> thread_saving(80, 0.014, 0.0, 2) < 0  # the Python loop: the GIL all along
+    True
+    """
+    if threads <= 1:
+        return -THREAD_STARTUP
+    spent = runs * seconds * max(1.0 - released, 1.0 / threads) * (1 + THREAD_OVERHEAD)
+    return runs * seconds - spent - THREAD_STARTUP * (threads - 1)
+
+
 class AutoSession:
     """What :class:`AutoExecutor` holds for one command: this process's plants, the times
-    of the first runs, and a :class:`WorkerPool` once the rule chooses it (kept for the
-    later plans)."""
+    of the first runs, and a :class:`WorkerPool` or a :class:`ThreadSession` once the rule
+    chooses one (kept for the later plans)."""
 
     def __init__(self, workers: int, expected: int | None, stack: contextlib.ExitStack):
         self.workers, self.expected, self.stack = workers, expected, stack
         self.plants: PlantCache = stack.enter_context(plant_session())
-        self.pool: WorkerPool | None = None
+        self.pool: WorkerPool | ThreadSession | None = None
         self.choice: str | None = None
         self.times: list[float] = []  # [s] of the runs timed here
+        self.released: list[float] = []  # [s] of each, in the loop in C (the GIL released)
+        self.single = False  # a plant that may be instantiated once per process was run
         self.window = CpuWindow()
 
     def run(self, context: RunContext, requests, on_row: OnRow) -> None:
         todo, count = feed(requests), len(requests)
         total = self.expected if self.expected is not None else count
         while count and self.choice is None:
-            request = todo.get_nowait().resolved(context)
-            self.plants.get(request.scenario.plant)  # opened outside the timed run
-            row = execute_run(context, request, self.plants)
-            on_row(row)
-            count -= 1
-            self.times.append(row["_wall_time"])
+            count -= self._probe(context, todo.get_nowait(), on_row)
             remaining = count if self.expected is None else total - len(self.times)
             probed = len(self.times) >= PROBE_RUNS and self.window.elapsed() >= PROBE_SECONDS
-            if probed or remaining <= 0:
+            small = len(self.times) >= PROBE_RUNS and self._pool_saving(remaining, None) <= 0
+            if probed or small or remaining <= 0:
                 self._choose(max(0, remaining))
-        if self.choice == "processes":
+        if isinstance(self.pool, WorkerPool):
+            self.pool.launch(context, count)
+            while count and self.pool.starting():  # its start-up behind runs here
+                count -= self._probe(context, todo.get_nowait(), on_row)
+        if self.pool is not None:
             self.pool.run(context, todo, on_row, count)
         else:
             for request in each_request(todo):
                 on_row(execute_run(context, request, self.plants))
 
-    def _choose(self, remaining: int) -> None:
-        """Serial or processes for the ``remaining`` runs, from the runs timed here (their
-        median, and what those above it cost beyond it); one line on stderr."""
+    def _probe(self, context: RunContext, request, on_row: OnRow) -> int:
+        """Run ``request`` here, timed (its plant opened outside the time); 1."""
+        request = request.resolved(context)
+        plant = self.plants.get(request.scenario.plant)[1]
+        self.single = self.single or single_instance(plant)
+        released = released_seconds()
+        row = execute_run(context, request, self.plants)
+        on_row(row)
+        self.times.append(row["_wall_time"])
+        self.released.append(released_seconds() - released)
+        return 1
+
+    def _pool_saving(self, remaining: int, others: float | None) -> float:
+        """:func:`pool_saving` from the runs timed so far, on the cores idle while they
+        ran (all of them if ``others`` is None: the best a pool could do)."""
         seconds = sorted(self.times)[len(self.times) // 2]
         warm_up = sum(max(0.0, t - seconds) for t in self.times)
+        workers = idle_cores(min(self.workers, max(1, remaining)), others or 0.0)
+        return pool_saving(remaining, seconds, workers, warm_up)
+
+    def _choose(self, remaining: int) -> None:
+        """Processes, threads or serial for the ``remaining`` runs, from the runs timed
+        here (their median, what those above it cost beyond it, and the share of each in
+        C); one line on stderr."""
+        seconds = sorted(self.times)[len(self.times) // 2]
+        shares = sorted(r / t for r, t in zip(self.released, self.times, strict=True) if t > 0)
+        released = shares[len(shares) // 2] if shares else 0.0
         workers = idle_cores(min(self.workers, max(1, remaining)), self.window.other_cores())
-        saving = pool_saving(remaining, seconds, workers, warm_up)
+        saving = self._pool_saving(remaining, self.window.other_cores())
+        threaded = thread_saving(remaining, seconds, released, workers)
         total = remaining + len(self.times)
         if saving > 0:
             self.choice = "processes"
             self.pool = self.stack.enter_context(pool_session(workers))
             why = (f"{workers} worker processes (a run takes {seconds * 1e3:.0f} ms; the "
                    f"pool saves about {saving:.0f} s)")
+        elif threaded > 0 and not self.single:
+            self.choice = "threads"
+            self.pool = ThreadSession(workers, self.plants)
+            self.stack.callback(self.pool.close)
+            why = (f"{workers} threads (a run takes {seconds * 1e3:.1f} ms, "
+                   f"{released:.0%} of it in C; they save about {threaded:.2g} s)")
         else:
             self.choice = "serial"
             why = "serial (a pool would cost more than it saves)"

@@ -1,8 +1,10 @@
 """Executors: how the missing runs of a sweep are executed, behind one protocol.
 
 ``auto`` (the default)
-    ``serial`` or ``processes``, whichever the first runs' measured cost says is faster
-    (:class:`AutoExecutor` states the rule); one line on stderr says the choice.
+    ``processes``, threads of this process (where the runs' loop is in C,
+    :mod:`~gpi_cosim.batch.threads`) or ``serial``, whichever the first runs' measured
+    cost says is fastest (:class:`AutoExecutor` states the rule); one line on stderr says
+    the choice.
 ``serial``
     In this process, one run after the other. No isolation: a crashing FMU takes the
     sweep down, and ``timeout`` is not enforced. The plants stay open for the whole
@@ -201,30 +203,38 @@ class ProcessesExecutor:
         session.run(context, requests, on_row)
 
 
-# --- auto: serial or processes, whichever is faster (batch.auto) -------------------------
+# --- auto: processes, threads or serial, whichever is fastest (batch.auto) --------------
 
 @dataclass(frozen=True)
 class AutoExecutor:
-    """The faster of ``serial`` and ``processes`` (the default).
+    """The fastest of ``processes``, threads and ``serial`` (the default).
 
     The first runs execute in this process and are timed, their plants opened
     beforehand, outside the time: :data:`~gpi_cosim.batch.auto.PROBE_RUNS` (3) of them
-    and at least :data:`~gpi_cosim.batch.auto.PROBE_SECONDS` (0.25 s). With ``c`` their
-    median [s], ``w`` what they cost beyond ``c`` each (a first run's imports, a nominal
-    model's derivatives, which each worker would pay again), ``R`` runs left and ``W``
-    idle cores (the usable cores less those other processes kept busy meanwhile,
+    and at least :data:`~gpi_cosim.batch.auto.PROBE_SECONDS` (0.25 s), unless the first
+    three already show that no pool could pay. With ``c`` their median [s], ``w`` what
+    they cost beyond ``c`` each (a first run's imports, a nominal model's derivatives,
+    which each worker would pay again), ``R`` runs left and ``W`` idle cores (the usable
+    cores less those other processes kept busy meanwhile,
     :func:`~gpi_cosim.batch.auto.idle_cores`), a pool saves ``R·c·(1 − 1.1/W) − 1.5 s −
     w`` (:func:`~gpi_cosim.batch.auto.pool_saving`; 1.5 s is
     :data:`~gpi_cosim.batch.auto.POOL_STARTUP`, 0.1
     :data:`~gpi_cosim.batch.auto.POOL_OVERHEAD`). If that is positive the other runs
-    go to ``W`` isolated worker processes, else they run here one by one, as with
-    ``--serial`` (so without isolation: a crashing FMU ends the sweep, and ``--timeout``
-    is not enforced; the finished runs are kept). One line on stderr says the choice,
-    e.g. ``gpi-cosim: 12 runs: serial (a pool would cost more than it saves)``. On 2 idle
-    cores the pool pays from about 3.5 s of runs (e.g. 120 runs of 30 ms); on a machine
-    busy with other work, later. ``tune`` chooses once, for all its designs' runs.
-    ``--serial``, ``--workers N``, ``--scheduler`` and ``--dask-local`` force an executor
-    (so do the ``workers``, ``scheduler`` and ``dask_local`` fields of SweepOptions).
+    go to ``W`` isolated worker processes (this process runs on while they start).
+    Else, if the runs' loop is in C for a share ``r`` of each (its GIL released) and
+    ``W`` threads would save ``R·c·(1 − max(1 − r, 1/W)·1.15) − 0.03 s·(W − 1)``
+    (:func:`~gpi_cosim.batch.auto.thread_saving`), they run in ``W`` threads of this
+    process (:mod:`~gpi_cosim.batch.threads`); otherwise here one by one, as with
+    ``--serial``. Threads and serial have no isolation: a crashing FMU ends the sweep,
+    and ``--timeout`` is not enforced; the finished runs are kept. An FMU that may be
+    instantiated only once per process never runs in threads. One line on stderr says
+    the choice, e.g. ``gpi-cosim: 12 runs: serial (a pool would cost more than it
+    saves)`` or ``gpi-cosim: 80 runs: 2 threads (a run takes 3.0 ms, 84% of it in C;
+    they save about 0.068 s)``. On 2 idle cores the pool pays from about 3.5 s of runs
+    (e.g. 120 runs of 30 ms); on a machine busy with other work, later. ``tune``
+    chooses once, for all its designs' runs. ``--serial``, ``--workers N``,
+    ``--scheduler`` and ``--dask-local`` force an executor (so do the ``workers``,
+    ``scheduler`` and ``dask_local`` fields of SweepOptions).
     """
 
     name: ClassVar[str] = "auto"

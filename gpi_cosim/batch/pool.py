@@ -210,6 +210,13 @@ class WorkerProcess:
 #: 0.1 ms with this). A run's timeout counts from when the row before it is read, so a
 #: hung run is stopped up to this much later than its timeout.
 GATHER = 0.5
+#: [-] The share of its queued work a child is left to drain while this process sleeps
+#: (:meth:`WorkerPool._next_row`), reckoned at the fastest run seen: the rest is the
+#: margin to stock it again before it idles.
+DRAIN = 0.5
+#: Rows seen, per child, before the pool sleeps between looks: a child's first runs are
+#: slow (cold caches), and a sleep sized by them outlasts the queue they stock.
+WARM_ROWS = 2
 #: The most runs queued in one child.
 MAX_DEPTH = 64
 
@@ -238,6 +245,8 @@ class WorkerPool:
         self.children: list[WorkerProcess] = []
         self.owner: int | None = None  # the thread that started the children
         self.run_seconds: float | None = None  # [s] a run's wall time, smoothed
+        self.fastest: float | None = None  # [s] the shortest run's wall time
+        self.rows = 0  # rows read
 
     def run(self, context: RunContext, requests, on_row: OnRow,
             count: int | None = None) -> None:
@@ -247,6 +256,21 @@ class WorkerPool:
         count = len(requests) if count is None else count
         if count <= 0:
             return
+        busy = self.launch(context, count)
+        for _ in range(count):
+            child = self._next_row(busy, todo)
+            row = child.collect()
+            wall = row.get("_wall_time")
+            if wall is not None:
+                self.run_seconds = wall if self.run_seconds is None else \
+                    0.8 * self.run_seconds + 0.2 * wall
+                self.fastest = wall if self.fastest is None else min(self.fastest, wall)
+            self.rows += 1
+            on_row(row)
+
+    def launch(self, context: RunContext, count: int) -> list[WorkerProcess]:
+        """Start the children that ``count`` runs under ``context`` use, without waiting
+        for them (every child starts at once; :meth:`run` waits for each); those children."""
         if self.owner not in (None, threading.get_ident()):
             self.close(finished=True)  # they would die with the thread that started them
         self.owner = threading.get_ident()
@@ -255,15 +279,14 @@ class WorkerPool:
         busy = self.children[:min(self.workers, count)]
         for child in busy:
             child.use(context)
-            child.launch()  # every child starts at once; then each is waited for
-        for _ in range(count):
-            child = self._next_row(busy, todo)
-            row = child.collect()
-            wall = row.get("_wall_time")
-            if wall is not None:
-                self.run_seconds = wall if self.run_seconds is None else \
-                    0.8 * self.run_seconds + 0.2 * wall
-            on_row(row)
+            child.launch()
+        return busy
+
+    def starting(self) -> bool:
+        """Whether a launched child has not answered yet (it is still importing and
+        opening its plants): meanwhile this process can run runs itself."""
+        return any(child.child is not None and not child.ready and not child.answered()
+                   for child in self.children)
 
     def depth_for(self) -> int:
         """Runs to keep queued in each child: :attr:`depth`, or enough for the child to
@@ -294,7 +317,8 @@ class WorkerPool:
                 if child.answered() or child.overdue():
                     return child
             queued = min(len(child.inflight) for child in waiting) - 1
-            gather = min(GATHER, queued * (self.run_seconds or 0.0))
+            warm = self.rows >= WARM_ROWS * len(busy)
+            gather = min(GATHER, DRAIN * queued * (self.fastest or 0.0)) if warm else 0.0
             deadline = min((c.deadline for c in waiting if c.deadline is not None),
                            default=None)
             if deadline is not None:

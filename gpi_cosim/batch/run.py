@@ -309,7 +309,7 @@ def check_plan(plan: SweepPlan, plants: PlantCache | None = None) -> list[Path]:
         For the first run that cannot run: one line naming the sweep's file, the run's
         axis values, the key and the fix. Nothing is written.
     """
-    from gpi_cosim.sim.loop import check_perturbations
+    from gpi_cosim.sim.loop import check_once
     from gpi_cosim.sim.native import prepare
 
     base = plan.scenario
@@ -321,7 +321,7 @@ def check_plan(plan: SweepPlan, plants: PlantCache | None = None) -> list[Path]:
                 scenario = plan.scenario_of(index)
                 _, plant = cache.get(scenario.plant, scenario.source)
                 files.update(cache.files(scenario.plant))
-                check_perturbations(plant, scenario)
+                check_once(plant, scenario)  # a tune's designs: the same checks, once
                 prepare(plant, scenario)
             except GpiCosimError as error:
                 raise run_error(base, run, error) from error

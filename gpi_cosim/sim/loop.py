@@ -373,7 +373,7 @@ def simulate(scenario: Scenario, plant: Plant | None = None,
     plant = open_plant(scenario) if own else plant
     try:
         sim = scenario.simulation
-        _check_once(plant, scenario)
+        check_once(plant, scenario)
         plant.start(scenario.plant.parameters, sim.start_time, sim.stop_time)
         options = LoopOptions(sim.start_time, sim.stop_time, scenario.controller.sample_period,
                               sim.substeps, sim.divergence_limit, sim.engine)
@@ -395,12 +395,12 @@ def simulate(scenario: Scenario, plant: Plant | None = None,
                             verdict=run_verdict, engine=outcome.engine)
 
 
-#: What each open plant has passed :func:`check_perturbations` for (see :func:`_check_once`):
+#: What each open plant has passed :func:`check_perturbations` for (see :func:`check_once`):
 #: the keys, and the objects of the last scenario checked.
 _CHECKED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def _check_once(plant, scenario: Scenario) -> None:
+def check_once(plant, scenario: Scenario) -> None:
     """:func:`check_perturbations`, unless ``plant`` (kept open across runs) already passed
     it for the same file, roles, input quantity, parameters and perturbations: the checks
     read nothing else but the FMU's description. A sweep's runs share these objects, so

@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import threading
+import time
 import warnings
 from dataclasses import dataclass
 
@@ -50,7 +52,7 @@ from gpi_cosim.sim.native_library import (
 )
 
 __all__ = ["ENGINES", "EngineNote", "NativeUnavailableError", "native_loop", "prepare",
-           "rows_function", "unavailable"]
+           "released_seconds", "rows_function", "unavailable"]
 
 
 class NativeUnavailableError(GpiCosimError):
@@ -190,6 +192,16 @@ def note_fallback(reason: str) -> None:
 
 
 _NOTED: set[str] = set()
+#: This thread's seconds in ``loop_rows``, which ctypes runs without the GIL
+#: (:func:`released_seconds`).
+_RELEASED = threading.local()
+
+
+def released_seconds() -> float:
+    """[s] The wall time this thread has spent in the loop in C since it started: while
+    there, other threads run Python (``ctypes`` releases the GIL around the call), so the
+    ``auto`` executor weighs runs in threads by it (:mod:`gpi_cosim.batch.auto`)."""
+    return getattr(_RELEASED, "seconds", 0.0)
 
 
 def native_loop(plant, controller, grid, targets, signals, schedule, recorder, input_name,
@@ -228,7 +240,9 @@ def native_loop(plant, controller, grid, targets, signals, schedule, recorder, i
                 action += 1
             for stepper in steppers:  # an action may have changed a parameter
                 stepper.dirty = 1
+            entered = time.perf_counter()
             code = library.loop_rows(ctypes.byref(loop), done, stop)
+            _RELEASED.seconds = released_seconds() + time.perf_counter() - entered
             if code == _DIVERGED:
                 return loop.row + 1, "diverged", float(times[loop.row])
             if code != _DONE:

@@ -101,19 +101,23 @@ def test_a_plant_instantiated_once_per_process_is_not_run_in_threads(tmp_path, c
 
 
 def test_single_instance_reads_the_flag_of_the_fmu_and_of_each_component(fmu_cache):
+    from types import SimpleNamespace
+
     from gpi_cosim.fmi.build import fmu_path
 
     plant = Plant(fmu_path("SingleLinkManipulator", 2), interface="cs")
     try:
-        assert not single_instance(plant)
-        plant.description.coSimulation.canBeInstantiatedOnlyOncePerProcess = True
-        assert single_instance(plant)
-
-        class System:  # a system's open components, by path
-            plants = {"arm": plant}
-        assert single_instance(System())
+        assert not single_instance(plant)  # our FMUs say false
     finally:
         plant.close()
+    for interface in ("coSimulation", "modelExchange"):
+        once = SimpleNamespace(description=SimpleNamespace(**{
+            interface: SimpleNamespace(canBeInstantiatedOnlyOncePerProcess=True)}))
+        assert single_instance(once)
+        assert single_instance(SimpleNamespace(plants={"arm": once}))  # a system's component
+    many = SimpleNamespace(description=SimpleNamespace(coSimulation=SimpleNamespace(
+        canBeInstantiatedOnlyOncePerProcess=False)))
+    assert not single_instance(SimpleNamespace(plants={"arm": many, "motor": many}))
 
 
 def test_the_loop_in_c_is_timed_as_released_per_thread(tmp_path):
@@ -193,3 +197,23 @@ def test_a_tune_of_the_loop_in_c_runs_its_designs_in_threads(tmp_path, capsys, t
     assert [e.objective for e in serial.evaluations] == [e.objective for e in result.evaluations]
     assert (tmp_path / "tune" / "evaluations" / "runs.parquet").read_bytes() == \
         (tmp_path / "serial" / "evaluations" / "runs.parquet").read_bytes()
+
+
+def test_the_threads_flag_forces_threads_silently_and_refuses_a_bad_count(tmp_path, capsys):
+    path = _sweep(tmp_path, "cs-fmi2")
+    assert main(["sweep", str(path), "--out", str(tmp_path / "threads"), "--threads", "2"]) == 0
+    assert _notes(capsys.readouterr().err) == []  # a forced executor says nothing
+    assert main(["sweep", str(path), "--out", str(tmp_path / "serial"), "--serial"]) == 0
+    assert (tmp_path / "threads" / "runs.parquet").read_bytes() == \
+        (tmp_path / "serial" / "runs.parquet").read_bytes()
+    rows = [json.loads(line) for line in
+            (tmp_path / "threads" / "journal.jsonl").read_text().splitlines()]
+    assert len({row["_plant_dir"] for row in rows}) == 2
+    capsys.readouterr()
+    assert main(["sweep", str(path), "--out", str(tmp_path / "bad"), "--threads", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--threads must be from 1 to" in err[0], err
+    assert main(["sweep", str(path), "--out", str(tmp_path / "bad"), "--threads", "2",
+                 "--serial"]) == 2
+    assert "choose one executor: --serial and --threads exclude each other" in \
+        capsys.readouterr().err

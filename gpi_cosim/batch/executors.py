@@ -9,6 +9,11 @@
     In this process, one run after the other. No isolation: a crashing FMU takes the
     sweep down, and ``timeout`` is not enforced. The plants stay open for the whole
     session (a tune's every design).
+``threads``
+    ``threads`` threads of this process (default: the usable cores), each with its own
+    plants, kept for the session (:class:`~gpi_cosim.batch.threads.ThreadSession`): the
+    loop in C runs without the GIL, so its runs share the cores with no worker to start.
+    No isolation, as ``serial``.
 ``processes``
     ``workers`` child processes (default: the usable cores), each a
     :class:`~gpi_cosim.batch.isolation.Child` started once per session
@@ -29,7 +34,7 @@
     scratch space, their children's FMUs) in one temporary folder that this process
     removes when the cluster is closed, even after a kill.
 
-``workers`` and ``dask_local`` are capped at the usable cores, with one warning line on
+``workers``, ``threads`` and ``dask_local`` are capped at the usable cores, with one warning line on
 stderr, unless ``oversubscribe`` is set (:func:`capped_workers`).
 
 :data:`EXECUTORS` is the only list of executors. An executor is a frozen dataclass of
@@ -40,7 +45,8 @@ checks those fields (:meth:`Executor.check_options`) and is built from them
 (:meth:`Executor.from_options`). Adding an executor is one class here and one line in
 :data:`EXECUTORS`.
 
-Imports: errors, batch.auto, batch.dask_cluster, batch.pool, batch.run, batch.store.
+Imports: errors, batch.auto, batch.dask_cluster, batch.pool, batch.run, batch.store,
+batch.threads.
 """
 
 from __future__ import annotations
@@ -157,6 +163,51 @@ class SerialExecutor:
 
 
 
+# --- threads of this process (batch.threads) ---------------------------------------------
+
+@dataclass(frozen=True)
+class ThreadsExecutor:
+    """Threads of this process, each with its own plants: for runs whose loop is in C."""
+
+    name: ClassVar[str] = "threads"
+    threads: int | None = None
+
+    @classmethod
+    def add_arguments(cls, parser) -> None:
+        parser.add_argument("--threads", type=int,
+                            help="threads of this process, each with its own copy of the "
+                            "FMUs (default: cores): runs whose loop is in C share the cores "
+                            "(its GIL released); no isolation, as with --serial")
+
+    @classmethod
+    def chosen(cls, args) -> list[str]:
+        return ["--threads"] if getattr(args, "threads", None) is not None else []
+
+    @classmethod
+    def options_from_arguments(cls, args) -> dict:
+        check_flag_count(args.threads, "--threads")
+        return {"threads": args.threads}
+
+    @classmethod
+    def check_options(cls, options) -> None:
+        check_count(options.threads, "threads")
+
+    @classmethod
+    def from_options(cls, options) -> ThreadsExecutor:
+        return cls(threads=capped_workers(options.threads, options.oversubscribe,
+                                          "--threads"))
+
+    def session(self) -> contextlib.AbstractContextManager:
+        """A :class:`~gpi_cosim.batch.threads.ThreadSession` for every plan."""
+        from gpi_cosim.batch.threads import thread_session
+
+        return thread_session(self.threads or usable_cores())
+
+    def run(self, session, context: RunContext, requests: list[RunRequest],
+            on_row: OnRow) -> None:
+        session.run(context, requests, on_row)
+
+
 # --- isolated worker processes (batch.pool) ----------------------------------------------
 
 @dataclass(frozen=True)
@@ -233,8 +284,8 @@ class AutoExecutor:
     they save about 0.068 s)``. On 2 idle cores the pool pays from about 3.5 s of runs
     (e.g. 120 runs of 30 ms); on a machine busy with other work, later. ``tune``
     chooses once, for all its designs' runs. ``--serial``, ``--workers N``,
-    ``--scheduler`` and ``--dask-local`` force an executor (so do the ``workers``,
-    ``scheduler`` and ``dask_local`` fields of SweepOptions).
+    ``--threads N``, ``--scheduler`` and ``--dask-local`` force an executor (so do the
+    ``workers``, ``threads``, ``scheduler`` and ``dask_local`` fields of SweepOptions).
     """
 
     name: ClassVar[str] = "auto"
@@ -262,6 +313,8 @@ class AutoExecutor:
         """This executor, or the one that a field of ``options`` forces."""
         if options.workers is not None:
             return ProcessesExecutor.from_options(options)
+        if options.threads is not None:
+            return ThreadsExecutor.from_options(options)
         if options.scheduler is not None or options.dask_local is not None:
             return DaskExecutor.from_options(options)
         return cls(workers=usable_cores())
@@ -284,6 +337,7 @@ class AutoExecutor:
 EXECUTORS: dict[str, type[Executor]] = {
     AutoExecutor.name: AutoExecutor,
     SerialExecutor.name: SerialExecutor,
+    ThreadsExecutor.name: ThreadsExecutor,
     ProcessesExecutor.name: ProcessesExecutor,
     DaskExecutor.name: DaskExecutor,
 }

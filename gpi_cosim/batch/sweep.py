@@ -84,10 +84,12 @@ class SweepOptions:
     Attributes
     ----------
     executor : str
-        A name of :data:`~gpi_cosim.batch.executors.EXECUTORS`: ``"processes"``,
-        ``"serial"`` or ``"dask"``.
+        A name of :data:`~gpi_cosim.batch.executors.EXECUTORS`: ``"auto"``,
+        ``"serial"``, ``"threads"``, ``"processes"`` or ``"dask"``.
     workers : int or None
         Child processes for ``processes`` (default: usable cores).
+    threads : int or None
+        Threads of this process for ``threads`` (default: usable cores).
     scheduler : str or None
         Dask scheduler address, e.g. ``tcp://10.0.0.5:8786``.
     dask_local : int or None
@@ -107,6 +109,7 @@ class SweepOptions:
 
     executor: str = DEFAULT_EXECUTOR
     workers: int | None = None
+    threads: int | None = None
     scheduler: str | None = None
     dask_local: int | None = None
     timeout: float | None = DEFAULT_TIMEOUT

@@ -66,7 +66,7 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
                         help="on resume, also run again the runs stored as failed (timeout "
                         "and killed runs always are)")
     parser.add_argument("--oversubscribe", action="store_true",
-                        help="start --workers or --dask-local processes beyond the usable "
+                        help="start --workers, --threads or --dask-local beyond the usable "
                         "cores (capped there otherwise, with a warning)")
     parser.add_argument("--report", action="store_true", help="build DIR/report.html after")
     add_engine_argument(parser)

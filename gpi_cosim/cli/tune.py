@@ -61,7 +61,7 @@ def add_parser(commands) -> None:
     parser.add_argument("--timeout", type=float, default=None,
                         help="seconds one run may take before it is recorded as timeout")
     parser.add_argument("--oversubscribe", action="store_true",
-                        help="start --workers or --dask-local processes beyond the usable cores")
+                        help="start --workers, --threads or --dask-local beyond the usable cores")
     parser.add_argument("--strict", action="store_true", help=STRICT_HELP)
     add_engine_argument(parser)
     parser.set_defaults(handler=tune_command, save_traces=False, retry_failed=False)

@@ -89,10 +89,11 @@ def test_the_python_loop_is_not_run_in_threads(tmp_path, capsys, monkeypatch):
         "gpi-cosim: 40 runs: serial (a pool would cost more than it saves)"]
 
 
-def test_a_plant_instantiated_once_per_process_is_not_run_in_threads(tmp_path, capsys,
-                                                                     threads_pay,
-                                                                     monkeypatch):
-    monkeypatch.setattr(auto, "single_instance", lambda plant: True)
+@pytest.mark.parametrize("reason", ["single_instance", "built_in_model"])
+def test_a_plant_instantiated_once_per_process_or_a_users_model_is_not_run_in_threads(
+        tmp_path, capsys, threads_pay, monkeypatch, reason):
+    """A user's model may keep state that two runs at once would share."""
+    monkeypatch.setattr(auto, reason, lambda thing: reason == "single_instance")
     path = _sweep(tmp_path, "cs-fmi2")
     assert main(["sweep", str(path), "--out", str(tmp_path / "auto")]) == 0
     notes = _notes(capsys.readouterr().err)

@@ -12,7 +12,7 @@ machine's busy CPU time over that window, less this process's own. The 1-minute 
 average, used before, lags by a minute and counts this process's own earlier work: right
 after a burst it found one idle core of two and ran a 2000-run sweep serially.
 
-Imports: batch.pool, batch.run, batch.threads, sim.native.
+Imports: batch.pool, batch.run, batch.threads, sim.loop, sim.native.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ from gpi_cosim.batch.pool import (
 )
 from gpi_cosim.batch.run import PlantCache, RunContext, execute_run
 from gpi_cosim.batch.threads import ThreadSession, single_instance
+from gpi_cosim.sim.loop import built_in_model
 from gpi_cosim.sim.native import released_seconds
 
 #: [s] Starting the worker pool until its first run can start (imports, plant opened),
@@ -156,7 +157,9 @@ class AutoSession:
         self.choice: str | None = None
         self.times: list[float] = []  # [s] of the runs timed here
         self.released: list[float] = []  # [s] of each, in the loop in C (the GIL released)
-        self.single = False  # a plant that may be instantiated once per process was run
+        #: a run's plant may be instantiated once per process, or a user's model runs:
+        #: its code may not expect two runs at once
+        self.one_at_a_time = False
         self.window = CpuWindow()
 
     def run(self, context: RunContext, requests, on_row: OnRow) -> None:
@@ -183,7 +186,8 @@ class AutoSession:
         """Run ``request`` here, timed (its plant opened outside the time); 1."""
         request = request.resolved(context)
         plant = self.plants.get(request.scenario.plant)[1]
-        self.single = self.single or single_instance(plant)
+        self.one_at_a_time = self.one_at_a_time or single_instance(plant) or \
+            not built_in_model(request.scenario)
         released = released_seconds()
         row = execute_run(context, request, self.plants)
         on_row(row)
@@ -215,7 +219,7 @@ class AutoSession:
             self.pool = self.stack.enter_context(pool_session(workers))
             why = (f"{workers} worker processes (a run takes {seconds * 1e3:.0f} ms; the "
                    f"pool saves about {saving:.0f} s)")
-        elif threaded > 0 and not self.single:
+        elif threaded > 0 and not self.one_at_a_time:
             self.choice = "threads"
             self.pool = ThreadSession(workers, self.plants)
             self.stack.callback(self.pool.close)

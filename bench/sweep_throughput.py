@@ -18,11 +18,13 @@ noisy): each is the best of ``--repeat`` measurements (default 3), interleaved.
     shorter, so that the same fixed cost is a larger fraction of it.
 ``shipped`` (issue 23, "Small sweeps", goal: the default never slower than ``--serial``
     by more than 10 %): the wall time of each ``scenarios/sweep_*.toml`` and
-    ``scenarios/robustness_paper.toml`` with the default executor (``auto``) ÷ with
-    ``serial``.
+    ``scenarios/robustness_paper.toml`` with the default executor (``auto``: processes,
+    threads or serial, its choice printed) ÷ with ``serial``.
 ``large`` (goal >= 1.8 on 2 cores): a 2000-run sweep of the same loop (200 × 10),
-    ``serial`` wall time ÷ the default executor's, and ÷ ``--workers 2``'s (the pool
-    forced, whatever the load), for the loop in C and for the Python loop; then the runs
+    ``serial`` wall time ÷ the default executor's, ÷ ``--workers 2``'s (the pool
+    forced, whatever the load) and ÷ ``--threads 2``'s (which a pool's start-up does not
+    burden, but the GIL-held part of each run does), for the loop in C and for the
+    Python loop (which gains nothing in threads); then the runs
     per second of the loop in C ÷ the Python loop's in each executor (issue 24, "Sweep
     throughput", goal >= 2). Beside it, the machine's own parallel
     capacity now: the throughput ratio of 2 to 1 processes of a pure CPU loop, which
@@ -224,9 +226,7 @@ def fixed(tmp: Path, repeat: int, runs: int, engine: str = "python") -> None:
     fraction, loop_time, mine = best["processes"]
     print(f"    of which this process {mine * 1e6:.0f} us/run, the worker beyond its loop "
           f"{(fraction * loop_time - mine) * 1e6:.0f} us/run")
-    if engine == "python":
-        print("  goal (issue 23, the Python loop): the processes sweep's fixed cost <= 5% of "
-              "the loop")
+    print("  goal (issue 23): the processes sweep's fixed cost <= 5% of the loop")
 
 
 def shipped(tmp: Path, repeat: int) -> None:
@@ -252,14 +252,16 @@ def large(tmp: Path, repeat: int, runs: int) -> None:
             times = {f"serial {engine}": sweep(plan, tmp / f"large-s{engine}{r}",
                                                executor="serial"),
                      f"auto {engine}": sweep(plan, tmp / f"large-a{engine}{r}"),
-                     f"w2 {engine}": sweep(plan, tmp / f"large-w{engine}{r}", workers=2)}
+                     f"w2 {engine}": sweep(plan, tmp / f"large-w{engine}{r}", workers=2),
+                     f"t2 {engine}": sweep(plan, tmp / f"large-t{engine}{r}", threads=2)}
             best = {k: min(v, best.get(k, v)) for k, v in {**best, **times}.items()}
     capacity = max(parallel_capacity() for _ in range(repeat))
     for engine in ("native", "python"):
-        serial, auto, w2 = (best[f"{name} {engine}"] for name in ("serial", "auto", "w2"))
+        serial, auto, w2, t2 = (best[f"{name} {engine}"]
+                                for name in ("serial", "auto", "w2", "t2"))
         print(f"large sweep, {engine} loop: {runs} runs  serial {serial:.1f} s  auto "
               f"{auto:.1f} s  speed-up {serial / auto:.2f} (goal >= 1.8); --workers 2 "
-              f"{w2:.1f} s, {serial / w2:.2f}")
+              f"{w2:.1f} s, {serial / w2:.2f}; --threads 2 {t2:.1f} s, {serial / t2:.2f}")
     print("  runs per second, native loop ÷ Python loop, same executor: "
           + ", ".join(f"{name} {best[f'{name} python'] / best[f'{name} native']:.2f}"
                       for name in ("serial", "auto", "w2")) + " (issue 24's goal: >= 2)")

@@ -15,7 +15,9 @@ convergence figure).
 
 It measures the Python loop (``simulation.engine = "python"``: issue 23's measure and
 goal), then the loop in C, whose runs are 5 times shorter, so that the tune's own costs
-(per design, and the output files once) are a larger part.
+(per design, and the output files once: the convergence figure alone is 50–100 ms) are
+a larger part. The default executor runs the loop in C's runs in 2 threads (the
+``auto`` rule's choice, printed), the runs alone stay one after the other.
 
 Run: ``python bench/tune_overhead.py [--designs N] [--repeat N] [--engine E]``.
 """
@@ -135,7 +137,7 @@ def measure(engine: str, args) -> None:
           f"paper single link 2 s), each ÷ its {runs} runs alone in one process (measured "
           f"just before and after it, {after:.2f} s last); median [range] of {args.repeat} "
           "rounds")
-    goal = "   (goal <= 1.3)" if engine == "python" else ""
+    goal = "   (goal <= 1.3)"
     for label, key in (("default executor", "auto"), ("--serial", "serial")):
         whole, bare = sorted(ratios[key]), sorted(ratios[key + "_runs"])
         print(f"  {label:<17} {statistics.median(whole):.2f}x [{whole[0]:.2f}-{whole[-1]:.2f}]"

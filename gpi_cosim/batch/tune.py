@@ -4,7 +4,7 @@ The set: the perturbation set is the scenario's ``[sweep]`` table, or a grid giv
 ``over = [("events[0].factor", [0.5, 1.0, 1.5]), ...]`` (``--over KEY=LOW:HIGH:N``), which
 replaces it. Every design is ONE sweep over that set: the base scenario with the design's
 values set as dotted overrides. The whole tune is one
-:class:`~gpi_cosim.batch.sweep.SweepSession` of the same executors (auto, serial,
+:class:`~gpi_cosim.batch.sweep.SweepSession` of the same executors (auto, serial, threads,
 processes, dask: workers started once, plants opened once per worker) and one store,
 ``DIR/evaluations/`` (:mod:`gpi_cosim.batch.tune_runs`).
 

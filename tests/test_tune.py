@@ -411,3 +411,72 @@ def test_the_convergence_axis_labels_each_tick_in_plain_text(low, high):
         assert {"10⁻³", "10⁻²", "10⁻¹"} <= set(shown.values())
     else:  # less than a decade: the minor ticks are labelled
         assert len(shown) >= 3
+
+
+# --- the initial population in one batch (batch.tune_batch) ------------------------------
+
+def _tune_bytes(folder) -> dict:
+    return {name: (folder / name).read_bytes()
+            for name in ("tune.jsonl", "designs.csv", "evaluations/runs.parquet")}
+
+
+@pytest.mark.parametrize("refuse", [False, True])
+def test_the_initial_population_runs_in_one_batch_to_the_bytes_of_one_design_at_a_time(
+        tmp_path, monkeypatch, refuse):
+    """Its designs do not depend on the objective, so their runs go out as one plan; the
+    search then finds them done, in its own order: the journal, the table and the outputs
+    are those of the tune without the batch, designs the scenario refuses included (here
+    every wn in (4, 6) rad/s, as a scenario refuses gains that overflow)."""
+    import gpi_cosim.batch.sweep as sweep
+    import gpi_cosim.batch.tune as tune_module
+    import gpi_cosim.batch.tune_batch as tune_batch
+    from gpi_cosim.errors import ScenarioError
+
+    real_load = load_scenario
+
+    def loads(data, *args, **kwargs):
+        wn = data["controller"]["design"]["wn"]
+        if refuse and 4.0 < wn < 6.0:
+            raise ScenarioError(f"wn = {wn} refused", key="controller.design.wn")
+        return real_load(data, *args, **kwargs)
+
+    for module in (tune_module, tune_batch):
+        monkeypatch.setattr(module, "load_scenario", loads)
+    options = _known_options(12)
+    scenario = _scenario(tmp_path, KNOWN)
+    real, sizes = sweep.SweepSession.run, []
+
+    def counted(self, plan, *args, **kwargs):
+        sizes.append(len(plan.runs))
+        return real(self, plan, *args, **kwargs)
+
+    monkeypatch.setattr(sweep.SweepSession, "run", counted)
+    batched = tune(scenario, tmp_path / "batch", options)
+    members = tune_module.POPSIZE  # one parameter: 8 members, the first the scenario's
+    refused = [e for e in batched.evaluations[:members] if e.error]
+    assert (len(refused) > 0) == refuse
+    assert all("refused" in e.error and e.objective == math.inf for e in refused)
+    # design 0 alone, then the rest of the population at once, then one design at a time
+    later = [e for e in batched.evaluations[members:] if not e.error]
+    assert sizes == [2, 2 * (members - 1 - len(refused))] + [2] * len(later), sizes
+    monkeypatch.setattr(tune_module, "run_first_designs", lambda search, designs: None)
+    plain = tune(scenario, tmp_path / "plain", options)
+    assert plain.evaluations == batched.evaluations
+    assert _tune_bytes(tmp_path / "batch") == _tune_bytes(tmp_path / "plain")
+
+
+def test_a_batch_the_scenario_refuses_whole_leaves_each_design_to_run_alone(tmp_path,
+                                                                             monkeypatch):
+    import gpi_cosim.batch.tune_batch as tune_batch
+    from gpi_cosim.errors import ScenarioError
+
+    scenario = _scenario(tmp_path, KNOWN)
+    whole = tune(scenario, tmp_path / "whole", _known_options(10))
+
+    def refused(*args, **kwargs):
+        raise ScenarioError("refused")
+
+    monkeypatch.setattr(tune_batch, "plan_sweep", refused)
+    alone = tune(scenario, tmp_path / "alone", _known_options(10))
+    assert alone.evaluations == whole.evaluations
+    assert _tune_bytes(tmp_path / "alone") == _tune_bytes(tmp_path / "whole")

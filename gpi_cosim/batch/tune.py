@@ -36,7 +36,7 @@ the set as its ``[sweep]``), ``designs.csv`` (every design tried) and ``converge
 (best objective so far vs evaluation).
 
 Imports: errors, config (load, overrides), sim (metrics, result), control, batch (plan,
-store, sweep, tune_runs, tune_space).
+store, sweep, tune_batch, tune_runs, tune_space).
 """
 
 from __future__ import annotations
@@ -56,7 +56,8 @@ from pathlib import Path
 from gpi_cosim.batch.plan import plan_sweep
 from gpi_cosim.batch.store import canonical_json, check_out, scenario_sha256
 from gpi_cosim.batch.sweep import STATUSES, SweepOptions
-from gpi_cosim.batch.tune_runs import DesignRuns, TuneRuns, open_runs
+from gpi_cosim.batch.tune_batch import PopulationKnownError, first_designs, run_first_designs
+from gpi_cosim.batch.tune_runs import DesignRuns, TuneRuns, design_label, open_runs
 from gpi_cosim.batch.tune_space import (
     DIGITS,
     Parameter,
@@ -268,8 +269,14 @@ def _open_journal(out: Path, settings: dict) -> dict:
 
 def _evaluate(data: dict, scenario: Scenario, values: dict, index: int,
               runs: TuneRuns, options: TuneOptions) -> Evaluation:
-    """Run the set for one design into the tune's store and reduce it."""
-    label = f"{scenario.source} (design {index}: {canonical_json(values)})"
+    """Run the set for one design into the tune's store and reduce it (a design of the
+    initial population's batch is reduced from the rows it stored, planned and checked
+    there already)."""
+    design_runs = DesignRuns(index, values)
+    if runs.batched.get(canonical_json(values)) == index and \
+            all(design_runs.run_id(i) in runs.store.done for i in runs.set_ids):
+        return _reduced(design_runs, runs, runs.set_ids, options)
+    label = design_label(scenario, index, values)
     try:
         design = load_scenario(with_overrides(data, values.items(), label),
                                name=scenario.name, folder=scenario.folder, label=label)
@@ -278,14 +285,19 @@ def _evaluate(data: dict, scenario: Scenario, values: dict, index: int,
         counts = {status: 0 for status in STATUSES}
         return Evaluation(index, values, math.inf, counts, error.line())
     runs.session.check(plan)
-    design_runs = DesignRuns(index, values)
     runs.session.run(plan, runs.store, runs.out, request=design_runs,
                      store_id=design_runs.run_id)
-    rows = [runs.store.done[design_runs.run_id(run_id)] for run_id in plan.run_ids()]
+    return _reduced(design_runs, runs, plan.run_ids(), options)
+
+
+def _reduced(design_runs: DesignRuns, runs: TuneRuns, set_ids, options: TuneOptions) \
+        -> Evaluation:
+    """A design's evaluation from its stored rows."""
+    rows = [runs.store.done[design_runs.run_id(run_id)] for run_id in set_ids]
     statuses = [row["status"] for row in rows]
     objective = reduce_objective([row[options.objective] for row in rows], statuses,
                                  options.quantile)
-    return Evaluation(index, values, objective,
+    return Evaluation(design_runs.index, design_runs.values, objective,
                       {status: statuses.count(status) for status in STATUSES})
 
 
@@ -338,19 +350,27 @@ class _Search:
 
 
 def _search(search: _Search, start: list, seed: int) -> None:
-    """differential_evolution over the parameters until it converges or the budget ends."""
-    from scipy.optimize import differential_evolution
+    """differential_evolution over the parameters until it converges or the budget ends;
+    the designs of its initial population run first, in one batch
+    (:mod:`~gpi_cosim.batch.tune_batch`)."""
+    def evolve(objective) -> None:
+        from scipy.optimize import differential_evolution
 
-    bounds = [p.bounds for p in search.parameters]
-    x0 = [p.to_search(v) for p, v in zip(search.parameters, start, strict=True)]
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            differential_evolution(search, bounds, x0=x0, seed=seed, polish=False,
-                                   popsize=POPSIZE, maxiter=100_000, updating="immediate",
-                                   init="latinhypercube", tol=1e-8, workers=1)
-    except _BudgetSpentError:
-        pass
+        bounds = [p.bounds for p in search.parameters]
+        x0 = [p.to_search(v) for p, v in zip(search.parameters, start, strict=True)]
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                differential_evolution(objective, bounds, x0=x0, seed=seed, polish=False,
+                                       popsize=POPSIZE, maxiter=100_000,
+                                       updating="immediate", init="latinhypercube",
+                                       tol=1e-8, workers=1)
+        except (_BudgetSpentError, PopulationKnownError):
+            pass
+
+    run_first_designs(search, first_designs(search, evolve,
+                                            POPSIZE * len(search.parameters)))
+    evolve(search)
 
 
 def _start(scenario: Scenario, parameters) -> dict:

@@ -12,15 +12,20 @@ Imports: batch.plan, batch.run, batch.store, batch.sweep, batch.units, config.lo
 from __future__ import annotations
 
 import contextlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from gpi_cosim.batch.plan import plan_sweep
 from gpi_cosim.batch.run import RunRequest
-from gpi_cosim.batch.store import ResultStore, build_manifest
+from gpi_cosim.batch.store import ResultStore, build_manifest, canonical_json
 from gpi_cosim.batch.sweep import SweepSession, keep_finished, open_store
 from gpi_cosim.batch.units import column_units
 from gpi_cosim.config.load import Scenario
+
+
+def design_label(scenario: Scenario, index: int, values: dict) -> str:
+    """How an error names design ``index`` of a tune of ``scenario``."""
+    return f"{scenario.source} (design {index}: {canonical_json(values)})"
 
 
 @dataclass(frozen=True)
@@ -41,11 +46,23 @@ class DesignRuns:
 @dataclass
 class TuneRuns:
     """Where every design's runs go: one session (its workers and plants) and one store,
-    ``DIR/evaluations/``, for the whole tune."""
+    ``DIR/evaluations/``, for the whole tune.
+
+    Attributes
+    ----------
+    set_ids : list of str
+        The set's run ids, in order: a design's runs are ``<index>-<set run id>``.
+    batched : dict
+        ``{canonical JSON of a design's values: its index}`` of the designs whose runs
+        ran in the batch of the initial population (:mod:`gpi_cosim.batch.tune_batch`),
+        planned and checked there.
+    """
 
     session: SweepSession
     store: ResultStore
     out: Path
+    set_ids: list = field(default_factory=list)
+    batched: dict = field(default_factory=dict)
     planned: int = 0  # rows the designs tried so far hold
 
 
@@ -63,7 +80,7 @@ def open_runs(stack: contextlib.ExitStack, base: Scenario, parameters, out: Path
         "keys": list(keys), "column_types": column_types,
         "units": column_units(base, keys)}
     store = open_store(out / "evaluations", manifest, keys, column_types, options.sweep)
-    runs = TuneRuns(session, store, out / "evaluations")
+    runs = TuneRuns(session, store, out / "evaluations", set_plan.run_ids())
 
     def close(*exc_info) -> None:
         try:

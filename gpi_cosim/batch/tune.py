@@ -6,7 +6,8 @@ replaces it. Every design is ONE sweep over that set: the base scenario with the
 values set as dotted overrides. The whole tune is one
 :class:`~gpi_cosim.batch.sweep.SweepSession` of the same executors (auto, serial, threads,
 processes, dask: workers started once, plants opened once per worker) and one store,
-``DIR/evaluations/`` (:mod:`gpi_cosim.batch.tune_runs`).
+``DIR/evaluations/`` (:mod:`gpi_cosim.batch.tune_runs`). The designs of the initial
+population run first, as one plan (:mod:`gpi_cosim.batch.tune_batch`): the same results.
 
 The objective: a metric of :data:`gpi_cosim.sim.metrics.METRICS` (``max_abs_error``)
 over the set's runs: the worst (largest) by default, or the empirical ``quantile`` q (the

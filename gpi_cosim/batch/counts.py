@@ -49,4 +49,4 @@ def check_count(value, name: str) -> None:
 def check_flag_count(value, flag: str) -> None:
     """Refuse a worker count given on the command line outside 1 … MAX."""
     if value is not None and not 1 <= value <= MAX_PROCESSES:
-        raise GpiCosimError(f"{flag} must be from 1 to {MAX_PROCESSES} processes, got {value}")
+        raise GpiCosimError(f"{flag} must be from 1 to {MAX_PROCESSES}, got {value}")

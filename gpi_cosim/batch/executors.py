@@ -162,14 +162,43 @@ class SerialExecutor:
             on_row(execute_run(context, request, session))
 
 
+# --- local threads or processes: a count flag ------------------------------------------
+
+class _CountFlag:
+    """An executor of N local threads or processes: its flag ``--FLAG N`` is its
+    SweepOptions field (``workers`` or ``threads``), capped at the usable cores."""
+
+    field: ClassVar[str]
+    flag: ClassVar[str]
+
+    @classmethod
+    def chosen(cls, args) -> list[str]:
+        return [cls.flag] if getattr(args, cls.field, None) is not None else []
+
+    @classmethod
+    def options_from_arguments(cls, args) -> dict:
+        check_flag_count(getattr(args, cls.field), cls.flag)
+        return {cls.field: getattr(args, cls.field)}
+
+    @classmethod
+    def check_options(cls, options) -> None:
+        check_count(getattr(options, cls.field), cls.field)
+
+    @classmethod
+    def from_options(cls, options):
+        return cls(**{cls.field: capped_workers(getattr(options, cls.field),
+                                                options.oversubscribe, cls.flag)})
+
 
 # --- threads of this process (batch.threads) ---------------------------------------------
 
 @dataclass(frozen=True)
-class ThreadsExecutor:
+class ThreadsExecutor(_CountFlag):
     """Threads of this process, each with its own plants: for runs whose loop is in C."""
 
     name: ClassVar[str] = "threads"
+    field: ClassVar[str] = "threads"
+    flag: ClassVar[str] = "--threads"
     threads: int | None = None
 
     @classmethod
@@ -178,24 +207,6 @@ class ThreadsExecutor:
                             help="threads of this process, each with its own copy of the "
                             "FMUs (default: cores): runs whose loop is in C share the cores "
                             "(its GIL released); no isolation, as with --serial")
-
-    @classmethod
-    def chosen(cls, args) -> list[str]:
-        return ["--threads"] if getattr(args, "threads", None) is not None else []
-
-    @classmethod
-    def options_from_arguments(cls, args) -> dict:
-        check_flag_count(args.threads, "--threads")
-        return {"threads": args.threads}
-
-    @classmethod
-    def check_options(cls, options) -> None:
-        check_count(options.threads, "threads")
-
-    @classmethod
-    def from_options(cls, options) -> ThreadsExecutor:
-        return cls(threads=capped_workers(options.threads, options.oversubscribe,
-                                          "--threads"))
 
     def session(self) -> contextlib.AbstractContextManager:
         """A :class:`~gpi_cosim.batch.threads.ThreadSession` for every plan."""
@@ -211,10 +222,12 @@ class ThreadsExecutor:
 # --- isolated worker processes (batch.pool) ----------------------------------------------
 
 @dataclass(frozen=True)
-class ProcessesExecutor:
+class ProcessesExecutor(_CountFlag):
     """Isolated worker processes on this machine."""
 
     name: ClassVar[str] = "processes"
+    field: ClassVar[str] = "workers"
+    flag: ClassVar[str] = "--workers"
     workers: int | None = None
     depth: int = 2
 
@@ -222,24 +235,6 @@ class ProcessesExecutor:
     def add_arguments(cls, parser) -> None:
         parser.add_argument("--workers", type=int,
                             help="local worker processes (default: cores)")
-
-    @classmethod
-    def chosen(cls, args) -> list[str]:
-        return ["--workers"] if args.workers is not None else []
-
-    @classmethod
-    def options_from_arguments(cls, args) -> dict:
-        check_flag_count(args.workers, "--workers")
-        return {"workers": args.workers}
-
-    @classmethod
-    def check_options(cls, options) -> None:
-        check_count(options.workers, "workers")
-
-    @classmethod
-    def from_options(cls, options) -> ProcessesExecutor:
-        return cls(workers=capped_workers(options.workers, options.oversubscribe,
-                                          "--workers"))
 
     def session(self) -> contextlib.AbstractContextManager:
         """A :class:`WorkerPool` of ``workers`` (default: usable cores) for every plan."""

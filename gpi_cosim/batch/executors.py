@@ -60,7 +60,7 @@ from gpi_cosim.batch.dask_executor import DaskExecutor
 
 if TYPE_CHECKING:  # imported where used: the CLI's parser imports this module
     from gpi_cosim.batch.auto import AutoSession
-    from gpi_cosim.batch.pool import OnRow, WorkerPool
+    from gpi_cosim.batch.pool import OnRow
     from gpi_cosim.batch.run import PlantCache, RunContext, RunRequest
 
 
@@ -166,10 +166,17 @@ class SerialExecutor:
 
 class _CountFlag:
     """An executor of N local threads or processes: its flag ``--FLAG N`` is its
-    SweepOptions field (``workers`` or ``threads``), capped at the usable cores."""
+    SweepOptions field (``workers`` or ``threads``), capped at the usable cores; its
+    session (a :class:`WorkerPool` or a ThreadSession, kept for every plan) runs the
+    requests, the calling thread driving them."""
 
     field: ClassVar[str]
     flag: ClassVar[str]
+    help: ClassVar[str]
+
+    @classmethod
+    def add_arguments(cls, parser) -> None:
+        parser.add_argument(cls.flag, type=int, help=cls.help)
 
     @classmethod
     def chosen(cls, args) -> list[str]:
@@ -189,6 +196,10 @@ class _CountFlag:
         return cls(**{cls.field: capped_workers(getattr(options, cls.field),
                                                 options.oversubscribe, cls.flag)})
 
+    def run(self, session, context: RunContext, requests: list[RunRequest],
+            on_row: OnRow) -> None:
+        session.run(context, requests, on_row)
+
 
 # --- threads of this process (batch.threads) ---------------------------------------------
 
@@ -199,24 +210,16 @@ class ThreadsExecutor(_CountFlag):
     name: ClassVar[str] = "threads"
     field: ClassVar[str] = "threads"
     flag: ClassVar[str] = "--threads"
+    help: ClassVar[str] = ("threads of this process, each with its own copy of the FMUs "
+                           "(default: cores): runs whose loop is in C share the cores (its "
+                           "GIL released); no isolation, as with --serial")
     threads: int | None = None
-
-    @classmethod
-    def add_arguments(cls, parser) -> None:
-        parser.add_argument("--threads", type=int,
-                            help="threads of this process, each with its own copy of the "
-                            "FMUs (default: cores): runs whose loop is in C share the cores "
-                            "(its GIL released); no isolation, as with --serial")
 
     def session(self) -> contextlib.AbstractContextManager:
         """A :class:`~gpi_cosim.batch.threads.ThreadSession` for every plan."""
         from gpi_cosim.batch.threads import thread_session
 
         return thread_session(self.threads or usable_cores())
-
-    def run(self, session, context: RunContext, requests: list[RunRequest],
-            on_row: OnRow) -> None:
-        session.run(context, requests, on_row)
 
 
 # --- isolated worker processes (batch.pool) ----------------------------------------------
@@ -228,25 +231,17 @@ class ProcessesExecutor(_CountFlag):
     name: ClassVar[str] = "processes"
     field: ClassVar[str] = "workers"
     flag: ClassVar[str] = "--workers"
+    help: ClassVar[str] = "local worker processes (default: cores)"
     workers: int | None = None
     depth: int = 2
 
-    @classmethod
-    def add_arguments(cls, parser) -> None:
-        parser.add_argument("--workers", type=int,
-                            help="local worker processes (default: cores)")
-
     def session(self) -> contextlib.AbstractContextManager:
-        """A :class:`WorkerPool` of ``workers`` (default: usable cores) for every plan."""
+        """A :class:`WorkerPool` of ``workers`` (default: usable cores) for every plan: the
+        calling thread drives every child, keeping runs queued in each child's pipe (at
+        least ``depth``), so that no child waits for this process between runs."""
         from gpi_cosim.batch.pool import pool_session
 
         return pool_session(self.workers or usable_cores(), self.depth)
-
-    def run(self, session: WorkerPool, context: RunContext, requests: list[RunRequest],
-            on_row: OnRow) -> None:
-        """This thread drives every child, keeping runs queued in each child's pipe (at
-        least ``depth``), so that no child waits for this process between runs."""
-        session.run(context, requests, on_row)
 
 
 # --- auto: processes, threads or serial, whichever is fastest (batch.auto) --------------

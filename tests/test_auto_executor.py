@@ -47,22 +47,25 @@ def test_a_small_sweep_runs_serially_says_so_once_and_gives_the_serial_bytes(tmp
     assert len(pids) == 1  # all in this process
 
 
-def test_when_the_pool_pays_the_rest_goes_to_worker_processes(tmp_path, capsys, monkeypatch):
+@pytest.mark.parametrize("behind", [0, 5])
+def test_when_the_pool_pays_the_rest_goes_to_worker_processes(tmp_path, capsys, monkeypatch,
+                                                              behind):
     """With a free start-up and two idle cores, the runs after the timed ones go to two
-    workers, once they have started (meanwhile runs go on here); the bytes are still the
-    serial ones."""
+    workers, once they have started: meanwhile runs go on here (``behind`` of them, the
+    start-up's length made exact); the bytes are still the serial ones."""
+    import gpi_cosim.batch.pool as pool
+
     monkeypatch.setattr(auto, "POOL_STARTUP", -1e3)
     monkeypatch.setattr(auto, "PROBE_SECONDS", 0.0)  # exactly PROBE_RUNS timed here
     monkeypatch.setattr(auto, "idle_cores", lambda workers, others: workers)
     monkeypatch.setattr(executors, "usable_cores", lambda: 2)
-    data = paper_data("single_link")
-    data["simulation"] |= {"stop_time": 0.3, "engine": "python"}  # runs that outlast a start
-    data["sweep"] = {"grid": {"controller.design.wn": [1.5 + 0.01 * i for i in range(150)]}}
-    path = write_scenario(tmp_path, data, "s.toml")
+    looks = iter([True] * behind)
+    monkeypatch.setattr(pool.WorkerPool, "starting", lambda self: next(looks, False))
+    path = _sweep_file(tmp_path, 24)
     assert main(["sweep", str(path), "--out", str(tmp_path / "auto")]) == 0
     notes = _notes(capsys.readouterr().err)
     assert len(notes) == 1 and \
-        notes[0].startswith("gpi-cosim: 150 runs: 2 worker processes ("), notes
+        notes[0].startswith("gpi-cosim: 24 runs: 2 worker processes ("), notes
     monkeypatch.undo()
     assert main(["sweep", str(path), "--out", str(tmp_path / "serial"), "--serial"]) == 0
     assert (tmp_path / "auto" / "runs.parquet").read_bytes() == \
@@ -70,9 +73,9 @@ def test_when_the_pool_pays_the_rest_goes_to_worker_processes(tmp_path, capsys, 
     workers = [json.loads(line)["_worker"] for line in
                (tmp_path / "auto" / "journal.jsonl").read_text().splitlines()]
     here = workers[0]
-    handed = workers.index(next(w for w in workers if w != here))
-    assert handed >= PROBE_RUNS and here not in workers[handed:]
-    assert len(set(workers[handed:])) == 2
+    assert workers[:PROBE_RUNS + behind] == [here] * (PROBE_RUNS + behind)
+    there = workers[PROBE_RUNS + behind:]
+    assert here not in there and len(set(there)) == 2
 
 
 @pytest.mark.parametrize("runs, seconds, workers, warm_up", [

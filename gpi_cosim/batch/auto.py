@@ -210,8 +210,9 @@ class AutoSession:
         seconds = sorted(self.times)[len(self.times) // 2]
         shares = sorted(r / t for r, t in zip(self.released, self.times, strict=True) if t > 0)
         released = shares[len(shares) // 2] if shares else 0.0
-        workers = idle_cores(min(self.workers, max(1, remaining)), self.window.other_cores())
-        saving = self._pool_saving(remaining, self.window.other_cores())
+        others = self.window.other_cores()
+        workers = idle_cores(min(self.workers, max(1, remaining)), others)
+        saving = self._pool_saving(remaining, others)
         threaded = thread_saving(remaining, seconds, released, workers)
         total = remaining + len(self.times)
         if saving > 0:

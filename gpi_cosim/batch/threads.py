@@ -60,7 +60,7 @@ class ThreadSession:
         self.plants = [plants if plants is not None else PlantCache()] + \
             [PlantCache() for _ in range(self.threads - 1)]
         self._build = threading.Lock()  # one scenario built at a time: the memo is shared
-        self._work: queue.SimpleQueue = queue.SimpleQueue()  # (context, request, rows)
+        self._work: queue.SimpleQueue = queue.SimpleQueue()  # (context, request, rows, cancelled)
         self._started: list[threading.Thread] = []
 
     def run(self, context: RunContext, requests, on_row: OnRow,

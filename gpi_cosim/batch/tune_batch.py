@@ -11,10 +11,10 @@ all their runs go to the executor as one plan (:func:`run_first_designs`): the s
 ``[sweep]`` table with one more zip group, the designs. Their rows are stored under
 each design's own run ids, ``<index>-<set run id>``, so the search, asking for the same
 designs in the same order, finds them done and reduces them
-(:func:`~gpi_cosim.batch.tune_runs.TuneRuns.batched`); the journal, the store and
+(:attr:`~gpi_cosim.batch.tune_runs.TuneRuns.batched`); the journal, the store and
 every output are those of the tune without the batch, bit for bit.
 
-Imports: batch.plan, batch.store, batch.tune_runs, config, errors.
+Imports: batch.plan, batch.runs, batch.store, batch.tune_runs, config, errors.
 """
 
 from __future__ import annotations
@@ -48,11 +48,11 @@ def first_designs(search, evolve, members: int) -> list[tuple[int, dict]]:
     ``members`` of the initial population have been asked for or the budget is spent:
     beyond them a design depends on the objective's values.
     """
-    seen, designs, asked = set(search.seen), [], [0]
-    index = len(search.evaluations)
+    seen, designs = set(search.seen), []
+    index, asked = len(search.evaluations), 0
 
     def record(x) -> float:
-        nonlocal index
+        nonlocal index, asked
         values = search.values(x)
         text = canonical_json(values)
         if text not in seen and index < search.options.max_evaluations:
@@ -60,8 +60,8 @@ def first_designs(search, evolve, members: int) -> list[tuple[int, dict]]:
             if text not in search.known:
                 designs.append((index, values))
             index += 1
-        asked[0] += 1
-        if asked[0] >= members or index >= search.options.max_evaluations:
+        asked += 1
+        if asked >= members or index >= search.options.max_evaluations:
             raise PopulationKnownError
         return 0.0
 

@@ -218,3 +218,29 @@ def test_the_threads_flag_forces_threads_silently_and_refuses_a_bad_count(tmp_pa
                  "--serial"]) == 2
     assert "choose one executor: --serial and --threads exclude each other" in \
         capsys.readouterr().err
+
+
+@pytest.mark.parametrize("ours", [True, False])
+def test_where_threads_save_more_than_a_pool_a_built_in_plant_takes_them(
+        tmp_path, capsys, monkeypatch, fmu_cache, ours):
+    """Our own FMUs need no isolation, so the faster wins; an FMU file keeps the pool,
+    which survives its crashes and enforces --timeout."""
+    from gpi_cosim.fmi.build import fmu_path
+
+    monkeypatch.setattr(auto, "pool_saving", lambda *args: 1.0)
+    monkeypatch.setattr(auto, "thread_saving", lambda *args: 2.0)
+    monkeypatch.setattr(auto, "PROBE_SECONDS", 0.0)  # the choice after 3 runs, 9 left
+    monkeypatch.setattr(auto, "idle_cores", lambda workers, others: workers)
+    monkeypatch.setattr(executors, "usable_cores", lambda: 2)
+    data = _base("cs-fmi2")
+    if not ours:
+        model = data["plant"].pop("model")
+        data["plant"] |= {"fmu": str(fmu_path(model, 2)), "input": "T", "output": "theta",
+                          "velocity": "omega"}
+        data["controller"]["model"] = {"kind": "single_link"}
+    data["sweep"] = {"grid": {"controller.design.wn": [1.5 + 0.1 * i for i in range(12)]}}
+    path = write_scenario(tmp_path, data, "s.toml")
+    assert main(["sweep", str(path), "--out", str(tmp_path / "auto")]) == 0
+    notes = _notes(capsys.readouterr().err)
+    chosen = ": 2 threads (" if ours else ": 2 worker processes ("
+    assert len(notes) == 1 and chosen in notes[0], notes

@@ -1,8 +1,8 @@
 """The ``auto`` executor's rule and session: the first runs timed in this process, then
 a :class:`~gpi_cosim.batch.pool.WorkerPool` where it saves time (:func:`pool_saving`),
 else threads where the runs' loop in C lets them share the cores (:func:`thread_saving`,
-:mod:`gpi_cosim.batch.threads`), else serial;
-:class:`~gpi_cosim.batch.executors.AutoExecutor` is its executor.
+:mod:`gpi_cosim.batch.threads`), else serial; for built-in plants, threads where they
+save more than a pool; :class:`~gpi_cosim.batch.executors.AutoExecutor` is its executor.
 
 While the pool's workers start (imports, plants), this process goes on running runs:
 the start-up is hidden behind them.
@@ -160,6 +160,9 @@ class AutoSession:
         #: a run's plant may be instantiated once per process, or a user's model runs:
         #: its code may not expect two runs at once
         self.one_at_a_time = False
+        #: every run's plant is a built-in one, built from our sources (no plant.fmu, no
+        #: system of FMU files): isolation in worker processes buys nothing there
+        self.ours = True
         self.window = CpuWindow()
 
     def run(self, context: RunContext, requests, on_row: OnRow) -> None:
@@ -188,6 +191,8 @@ class AutoSession:
         plant = self.plants.get(request.scenario.plant)[1]
         self.one_at_a_time = self.one_at_a_time or single_instance(plant) or \
             not built_in_model(request.scenario)
+        spec = request.scenario.plant
+        self.ours = self.ours and spec.fmu is None and spec.system is None
         released = released_seconds()
         row = execute_run(context, request, self.plants)
         on_row(row)
@@ -204,9 +209,10 @@ class AutoSession:
         return pool_saving(remaining, seconds, workers, warm_up)
 
     def _choose(self, remaining: int) -> None:
-        """Processes, threads or serial for the ``remaining`` runs, from the runs timed
+        """Threads, processes or serial for the ``remaining`` runs, from the runs timed
         here (their median, what those above it cost beyond it, and the share of each in
-        C); one line on stderr."""
+        C); one line on stderr. Threads where no pool pays, or, for built-in plants (our
+        own FMUs, which need no isolation), where they save more than a pool."""
         seconds = sorted(self.times)[len(self.times) // 2]
         shares = sorted(r / t for r, t in zip(self.released, self.times, strict=True) if t > 0)
         released = shares[len(shares) // 2] if shares else 0.0
@@ -215,17 +221,18 @@ class AutoSession:
         saving = self._pool_saving(remaining, others)
         threaded = thread_saving(remaining, seconds, released, workers)
         total = remaining + len(self.times)
-        if saving > 0:
-            self.choice = "processes"
-            self.pool = self.stack.enter_context(pool_session(workers))
-            why = (f"{workers} worker processes (a run takes {seconds * 1e3:.0f} ms; the "
-                   f"pool saves about {saving:.0f} s)")
-        elif threaded > 0 and not self.one_at_a_time:
+        threads = threaded > 0 and not self.one_at_a_time
+        if threads and (saving <= 0 or (self.ours and threaded > saving)):
             self.choice = "threads"
             self.pool = ThreadSession(workers, self.plants)
             self.stack.callback(self.pool.close)
             why = (f"{workers} threads (a run takes {seconds * 1e3:.1f} ms, "
                    f"{released:.0%} of it in C; they save about {threaded:.2g} s)")
+        elif saving > 0:
+            self.choice = "processes"
+            self.pool = self.stack.enter_context(pool_session(workers))
+            why = (f"{workers} worker processes (a run takes {seconds * 1e3:.0f} ms; the "
+                   f"pool saves about {saving:.0f} s)")
         else:
             self.choice = "serial"
             why = "serial (a pool would cost more than it saves)"

@@ -267,12 +267,14 @@ class AutoExecutor:
     (:func:`~gpi_cosim.batch.auto.thread_saving`), they run in ``W`` threads of this
     process (:mod:`~gpi_cosim.batch.threads`); otherwise here one by one, as with
     ``--serial``. Threads and serial have no isolation: a crashing FMU ends the sweep,
-    and ``--timeout`` is not enforced; the finished runs are kept. An FMU that may be
-    instantiated only once per process, or a user's model, never runs in threads. One
-    line on stderr says the choice, e.g. ``gpi-cosim: 12 runs: serial (a pool would cost
-    more than it saves)`` or ``gpi-cosim: 80 runs: 2 threads (a run takes 3.0 ms, 84% of
-    it in C; they save about 0.068 s)``. On 2 idle cores the pool pays from about 3.5 s of runs
-    (e.g. 120 runs of 30 ms); on a machine busy with other work, later. ``tune``
+    and ``--timeout`` is not enforced; the finished runs are kept. A built-in plant (our
+    own FMU: no ``plant.fmu``, no system) needs none, and takes threads whenever they
+    save more than the pool. An FMU that may be instantiated only once per process, or a
+    user's model, never runs in threads. One line on stderr says the choice, e.g.
+    ``gpi-cosim: 12 runs: serial (a pool would cost more than it saves)`` or
+    ``gpi-cosim: 80 runs: 2 threads (a run takes 3.0 ms, 84% of it in C; they save about
+    0.068 s)``. On 2 idle cores the pool pays from about 3.5 s of runs (e.g. 120 runs of
+    30 ms); on a machine busy with other work, later. ``tune``
     chooses once, for all its designs' runs. ``--serial``, ``--workers N``,
     ``--threads N``, ``--scheduler`` and ``--dask-local`` force an executor (so do the
     ``workers``, ``threads``, ``scheduler`` and ``dask_local`` fields of SweepOptions).

@@ -244,3 +244,23 @@ def test_where_threads_save_more_than_a_pool_a_built_in_plant_takes_them(
     notes = _notes(capsys.readouterr().err)
     chosen = ": 2 threads (" if ours else ": 2 worker processes ("
     assert len(notes) == 1 and chosen in notes[0], notes
+
+
+def test_threads_are_chosen_without_waiting_for_the_probe_window(tmp_path, capsys,
+                                                                 monkeypatch):
+    """Only the pool's choice needs the busy cores measured over the window; a window
+    shorter than the CPU counters' ticks says nothing (here it would say 5 busy cores)."""
+    monkeypatch.setattr(auto, "POOL_STARTUP", 1e6)
+    monkeypatch.setattr(auto, "THREAD_STARTUP", -1e3)
+    monkeypatch.setattr(auto, "PROBE_SECONDS", 60.0)
+    monkeypatch.setattr(auto.CpuWindow, "other_cores", lambda self: 5.0)
+    monkeypatch.setattr(auto, "usable_cores", lambda: 2)
+    monkeypatch.setattr(executors, "usable_cores", lambda: 2)
+    path = _sweep(tmp_path, "cs-fmi2", 24)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "auto")]) == 0
+    notes = _notes(capsys.readouterr().err)
+    assert len(notes) == 1 and ": 2 threads (" in notes[0], notes
+    rows = [json.loads(line) for line in
+            (tmp_path / "auto" / "journal.jsonl").read_text().splitlines()]
+    assert len({row["_plant_dir"] for row in rows[:auto.PROBE_RUNS]}) == 1
+    assert len({row["_plant_dir"] for row in rows}) == 2

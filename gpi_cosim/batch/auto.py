@@ -172,8 +172,11 @@ class AutoSession:
             count -= self._probe(context, todo.get_nowait(), on_row)
             remaining = count if self.expected is None else total - len(self.times)
             probed = len(self.times) >= PROBE_RUNS and self.window.elapsed() >= PROBE_SECONDS
-            small = len(self.times) >= PROBE_RUNS and self._pool_saving(remaining, None) <= 0
-            if probed or small or remaining <= 0:
+            # no pool could pay, or threads win even if one did: waiting for the window
+            # (which only the pool's choice needs) would leave the cores idle
+            early = len(self.times) >= PROBE_RUNS and \
+                self._rule(remaining, 0.0)[0] != "processes"
+            if probed or early or remaining <= 0:
                 self._choose(max(0, remaining))
         if isinstance(self.pool, WorkerPool):
             self.pool.launch(context, count)
@@ -200,42 +203,44 @@ class AutoSession:
         self.released.append(released_seconds() - released)
         return 1
 
-    def _pool_saving(self, remaining: int, others: float | None) -> float:
-        """:func:`pool_saving` from the runs timed so far, on the cores idle while they
-        ran (all of them if ``others`` is None: the best a pool could do)."""
+    def _rule(self, remaining: int, others: float) -> tuple[str, int, str]:
+        """``(choice, cores, why)`` for the ``remaining`` runs, from the runs timed here
+        (their median, what those above it cost beyond it, and the share of each in C)
+        with ``others`` cores kept busy by other processes: threads where no pool pays,
+        or, for built-in plants (our own FMUs, which need no isolation), where they save
+        more than a pool; else the pool where it pays; else serial."""
         seconds = sorted(self.times)[len(self.times) // 2]
         warm_up = sum(max(0.0, t - seconds) for t in self.times)
-        workers = idle_cores(min(self.workers, max(1, remaining)), others or 0.0)
-        return pool_saving(remaining, seconds, workers, warm_up)
-
-    def _choose(self, remaining: int) -> None:
-        """Threads, processes or serial for the ``remaining`` runs, from the runs timed
-        here (their median, what those above it cost beyond it, and the share of each in
-        C); one line on stderr. Threads where no pool pays, or, for built-in plants (our
-        own FMUs, which need no isolation), where they save more than a pool."""
-        seconds = sorted(self.times)[len(self.times) // 2]
         shares = sorted(r / t for r, t in zip(self.released, self.times, strict=True) if t > 0)
         released = shares[len(shares) // 2] if shares else 0.0
-        others = self.window.other_cores()
         workers = idle_cores(min(self.workers, max(1, remaining)), others)
-        saving = self._pool_saving(remaining, others)
+        saving = pool_saving(remaining, seconds, workers, warm_up)
         threaded = thread_saving(remaining, seconds, released, workers)
-        total = remaining + len(self.times)
-        threads = threaded > 0 and not self.one_at_a_time
-        if threads and (saving <= 0 or (self.ours and threaded > saving)):
-            self.choice = "threads"
+        if threaded > 0 and not self.one_at_a_time and \
+                (saving <= 0 or (self.ours and threaded > saving)):
+            return "threads", workers, (f"{workers} threads (a run takes {seconds * 1e3:.1f} "
+                                        f"ms, {released:.0%} of it in C; they save about "
+                                        f"{threaded:.2g} s)")
+        if saving > 0:
+            return "processes", workers, (f"{workers} worker processes (a run takes "
+                                          f"{seconds * 1e3:.0f} ms; the pool saves about "
+                                          f"{saving:.0f} s)")
+        return "serial", workers, "serial (a pool would cost more than it saves)"
+
+    def _choose(self, remaining: int) -> None:
+        """The :meth:`_rule`'s choice, the pool or the threads started; one line on
+        stderr. The cores other processes keep busy are measured over the window of the
+        timed runs, if it is long enough for the CPU counters' ticks; else taken as none
+        (a shorter window is an early choice of threads or serial, which a busy core
+        does not make worse than serial)."""
+        others = self.window.other_cores() if self.window.elapsed() >= PROBE_SECONDS else 0.0
+        self.choice, workers, why = self._rule(remaining, others)
+        if self.choice == "threads":
             self.pool = ThreadSession(workers, self.plants)
             self.stack.callback(self.pool.close)
-            why = (f"{workers} threads (a run takes {seconds * 1e3:.1f} ms, "
-                   f"{released:.0%} of it in C; they save about {threaded:.2g} s)")
-        elif saving > 0:
-            self.choice = "processes"
+        elif self.choice == "processes":
             self.pool = self.stack.enter_context(pool_session(workers))
-            why = (f"{workers} worker processes (a run takes {seconds * 1e3:.0f} ms; the "
-                   f"pool saves about {saving:.0f} s)")
-        else:
-            self.choice = "serial"
-            why = "serial (a pool would cost more than it saves)"
+        total = remaining + len(self.times)
         line = f"gpi-cosim: {total} run{'s' if total != 1 else ''}: {why}"
         if "tqdm" in sys.modules:  # above a progress bar, which is drawn again below
             sys.modules["tqdm"].tqdm.write(line, file=sys.stderr)

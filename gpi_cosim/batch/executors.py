@@ -253,7 +253,8 @@ class AutoExecutor:
     The first runs execute in this process and are timed, their plants opened
     beforehand, outside the time: :data:`~gpi_cosim.batch.auto.PROBE_RUNS` (3) of them
     and at least :data:`~gpi_cosim.batch.auto.PROBE_SECONDS` (0.25 s), unless the first
-    three already show that no pool could pay. With ``c`` their median [s], ``w`` what
+    three already show that no pool could pay, or that threads would beat it (the window
+    measures the busy cores, which only the pool's choice needs). With ``c`` their median [s], ``w`` what
     they cost beyond ``c`` each (a first run's imports, a nominal model's derivatives,
     which each worker would pay again), ``R`` runs left and ``W`` idle cores (the usable
     cores less those other processes kept busy meanwhile,

@@ -254,11 +254,11 @@ class AutoExecutor:
     beforehand, outside the time: :data:`~gpi_cosim.batch.auto.PROBE_RUNS` (3) of them
     and at least :data:`~gpi_cosim.batch.auto.PROBE_SECONDS` (0.25 s), unless the first
     three already show that no pool could pay, or that threads would beat it (the window
-    measures the busy cores, which only the pool's choice needs). With ``c`` their median [s], ``w`` what
-    they cost beyond ``c`` each (a first run's imports, a nominal model's derivatives,
-    which each worker would pay again), ``R`` runs left and ``W`` idle cores (the usable
-    cores less those other processes kept busy meanwhile,
-    :func:`~gpi_cosim.batch.auto.idle_cores`), a pool saves ``R·c·(1 − 1.1/W) − 1.5 s −
+    measures the busy cores, which only the pool's choice needs). With ``c`` their
+    median [s], ``w`` what they cost beyond ``c`` each (a first run's imports, a
+    nominal model's derivatives, which each worker would pay again), ``R`` runs left
+    and ``W`` idle cores (the usable cores less those other processes kept busy
+    meanwhile, :func:`~gpi_cosim.batch.auto.idle_cores`), a pool saves ``R·c·(1 − 1.1/W) − 1.5 s −
     w`` (:func:`~gpi_cosim.batch.auto.pool_saving`; 1.5 s is
     :data:`~gpi_cosim.batch.auto.POOL_STARTUP`, 0.1
     :data:`~gpi_cosim.batch.auto.POOL_OVERHEAD`). If that is positive the other runs

@@ -104,9 +104,13 @@ def test_the_flags_and_the_fields_still_force_an_executor():
 def test_short_runs_are_timed_here_for_at_least_the_probe_window(tmp_path, capsys,
                                                                  monkeypatch):
     """Three runs of a 0.3 s loop (a few ms each) cannot fill a 0.5 s window (the CPU
-    counters' ticks need one): more runs execute here first, then the rest in the pool."""
+    counters' ticks need one): more runs execute here first, then the rest in the pool
+    (the runs here while it starts left out: their number is the machine's)."""
+    import gpi_cosim.batch.pool as pool
+
     monkeypatch.setattr(auto, "POOL_STARTUP", -1e3)
     monkeypatch.setattr(auto, "PROBE_SECONDS", 0.5)
+    monkeypatch.setattr(pool.WorkerPool, "starting", lambda self: False)
     monkeypatch.setattr(auto, "idle_cores", lambda workers, others: workers)
     monkeypatch.setattr(executors, "usable_cores", lambda: 2)
     data = paper_data("single_link")

@@ -1,7 +1,9 @@
 """Runs in threads (:mod:`gpi_cosim.batch.threads`), which ``auto`` chooses where the loop in
-C lets them share the cores and a pool would not pay: the same bytes as ``--serial``
-over every plant kind, the choice said in one line, never for the Python loop or an FMU
-that may be instantiated once per process, and an error of the caller's stops them."""
+C lets them share the cores and a pool would not pay (for a built-in plant, also where
+they beat the pool), after three runs: the same bytes as ``--serial`` over every plant
+kind, the choice said in one line, never for the Python loop, an FMU that may be
+instantiated once per process or a user's model; the flag; an error of the caller's
+stops them; a tune's initial population in them."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The default executor, ``auto``: the first runs timed here, then serial or processes by
-:func:`~gpi_cosim.batch.auto.pool_saving`; the choice in one line; the same bytes
-either way; the flags still force an executor."""
+:func:`~gpi_cosim.batch.auto.pool_saving` (its threads are ``test_threads.py``'s); the
+choice in one line; the same bytes either way; the flags still force an executor."""
 
 from __future__ import annotations
 

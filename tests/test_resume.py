@@ -126,9 +126,10 @@ def test_a_worker_killed_from_outside_is_recorded_as_killed_and_retried(
         time.sleep(0.05)
     # the (fresh) worker is in the endless loop of the third run once it has burnt more
     # CPU time than a start takes
+    pids: list[int] = []
     while time.monotonic() < deadline and not (pids := worker_pids(busy=1.5)):
         time.sleep(0.05)
-    assert len(pids) == 1
+    assert len(pids) == 1, (pids, done)
     os.kill(pids[0], number)
     sweep.join(30)
     assert "summary" in done, done

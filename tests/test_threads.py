@@ -8,6 +8,7 @@ stops them; a tune's initial population in them."""
 from __future__ import annotations
 
 import json
+import os
 import threading
 
 import pytest
@@ -121,6 +122,32 @@ def test_single_instance_reads_the_flag_of_the_fmu_and_of_each_component(fmu_cac
     many = SimpleNamespace(description=SimpleNamespace(coSimulation=SimpleNamespace(
         canBeInstantiatedOnlyOncePerProcess=False)))
     assert not single_instance(SimpleNamespace(plants={"arm": many, "motor": many}))
+
+
+def test_fmus_opened_in_threads_leave_the_working_folder_where_it_was(tmp_path, monkeypatch,
+                                                                     fmu_cache):
+    """fmpy changes into an FMU's binary folder to load it: four threads each opening and
+    closing (so removing its extracted copy) plants over and over leave the process in the
+    folder it was in, which still exists; relative paths keep their meaning."""
+    from gpi_cosim.fmi.build import fmu_path
+
+    monkeypatch.chdir(tmp_path)
+    errors: list[BaseException] = []
+
+    def open_close(version):
+        try:
+            for _ in range(20):
+                Plant(fmu_path("SingleLinkManipulator", version), interface="cs").close()
+        except BaseException as error:  # noqa: BLE001 - reported below
+            errors.append(error)
+
+    workers = [threading.Thread(target=open_close, args=(2 + i % 2,)) for i in range(4)]
+    for worker in workers:
+        worker.start()
+    for worker in workers:
+        worker.join()
+    assert not errors
+    assert os.getcwd() == str(tmp_path)
 
 
 def test_the_loop_in_c_is_timed_as_released_per_thread(tmp_path):

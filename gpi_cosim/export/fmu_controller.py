@@ -8,7 +8,8 @@ With it the loop is *controller FMU + plant FMU*, every perturbation of the scen
 included, and its trace can be set beside the Python controller's.
 
 Imports: errors, control, models.base, export.declaration, fmi.description (its model
-description, by the one policy), fmi.versions, and fmpy.
+description, by the one policy), fmi.adapters (the one way to load a binary), fmi.versions,
+and fmpy.
 """
 
 from __future__ import annotations
@@ -74,13 +75,13 @@ class FMUController:
         self._time = start_time
 
     def _instantiate(self):
-        identifier = self._description.coSimulation.modelIdentifier
+        from gpi_cosim.fmi.adapters import new_fmu
+
         if self._v3:
             from fmpy.fmi3 import FMU3Slave as Slave
         else:
             from fmpy.fmi2 import FMU2Slave as Slave
-        fmu = Slave(guid=self._description.guid, unzipDirectory=self._unzipped,
-                    modelIdentifier=identifier, instanceName="controller")
+        fmu = new_fmu(Slave, self._description, "cs", self._unzipped, "controller")
         fmu.instantiate()
         return fmu
 

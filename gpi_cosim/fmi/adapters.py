@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import abc
 import ctypes
+import os
+import threading
 from collections import deque
 from dataclasses import dataclass, replace
 from functools import partial
@@ -527,9 +529,21 @@ def platform_name(description: ModelDescription, source=None) -> str:
     return fmi_version(description, source).platform()
 
 
+#: fmpy changes the process's working folder into the binary's to load it (and stays
+#: there when loading fails): loads in threads of one process (:mod:`gpi_cosim.batch.threads`)
+#: take this lock, so that none saves another's binary folder as "the working folder".
+_LOADING = threading.Lock()
+
+
 def new_fmu(fmu_class: type, description: ModelDescription, interface: str, unzip_dir: str,
             instance_name: str):
-    """An fmpy FMU object (binary loaded, not instantiated) of ``description``."""
+    """An fmpy FMU object (binary loaded, not instantiated) of ``description``; the
+    working folder is the same after it, whether the binary loaded or not."""
     part = description.coSimulation if interface == "cs" else description.modelExchange
-    return fmu_class(guid=description.guid, unzipDirectory=unzip_dir,
-                     modelIdentifier=part.modelIdentifier, instanceName=instance_name)
+    with _LOADING:
+        cwd = os.getcwd()
+        try:
+            return fmu_class(guid=description.guid, unzipDirectory=unzip_dir,
+                             modelIdentifier=part.modelIdentifier, instanceName=instance_name)
+        finally:
+            os.chdir(cwd)

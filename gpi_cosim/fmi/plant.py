@@ -98,14 +98,11 @@ class Plant(RoleChecks):
         try:
             if fmpy.platform not in platforms:
                 self._build_from_source()
-            cwd = os.getcwd()  # fmpy changes into the binary's folder to load it, and
-            try:               # stays there when loading fails
+            try:
                 fmu = new_fmu(fmu_class, md, self.interface, self.unzip_dir, instance_name)
             except Exception as error:
                 raise FmuError(f"cannot load its binary ({error})", source=self.path,
                                fix=f"rebuild the FMU for {here}") from None
-            finally:
-                os.chdir(cwd)
             self.adapter = adapter_class(fmu, self.log, str(self.path))
             self.adapter.instantiate()
         except BaseException:

@@ -143,3 +143,26 @@ def test_the_cpu_window_sees_another_process_burn_a_core():
     subprocess.run([sys.executable, "-c", "import time\nend = time.time() + 0.8\n"
                     "while time.time() < end: pass"], check=True)
     assert window.elapsed() >= 0.8 and window.other_cores() >= 0.33
+
+
+def test_the_cores_of_this_sweeps_own_workers_are_not_counted_as_others():
+    """A worker's CPU time (live, then waited for) is the sweep's own: the window's
+    ``others`` leaves it out, so that one busy worker does not read as a busy core."""
+    import subprocess
+    import sys
+    import time
+
+    before, own = auto.own_seconds(), time.process_time()
+    child = subprocess.Popen([sys.executable, "-c", "import time\nt = time.process_time()\n"
+                              "while time.process_time() - t < 0.4: pass\ninput()"],
+                             stdin=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 30
+        while auto.own_seconds() - before < 0.4 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        live = auto.own_seconds() - before - (time.process_time() - own)
+    finally:
+        child.communicate(b"\n")
+    ended = auto.own_seconds() - before - (time.process_time() - own)
+    assert 0.4 <= live < 3.0
+    assert live <= ended < 3.0  # waited for: counted once, in the children's usage

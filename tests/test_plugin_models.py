@@ -9,6 +9,7 @@ unpickles in a fresh process (as sweep workers and the check process do).
 
 from __future__ import annotations
 
+import json
 import os
 import pickle
 import subprocess
@@ -298,3 +299,17 @@ def test_a_users_expression_model_exports_with_no_c_written(tmp_path, monkeypatc
     case = load_scenario(data)
     fmu = export_controller(case, tmp_path / "crank.fmu")
     assert compare_loops(case, fmu)["output"] == 0.0
+
+
+def test_by_default_a_sweep_runs_a_users_model_in_a_worker(tmp_path, capsys):
+    """Its code may hang or abort the process mid-run: the default executor runs every run
+    in a worker process, where --timeout holds and a crash is one run's."""
+    path, _ = plugin_scenario(tmp_path, GOOD)
+    path.write_text(path.read_text() + '\n[sweep.grid]\n"controller.model.m" = [0.5, 0.6]\n')
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "gpi-cosim: 2 runs: 1 worker process (the runs execute code not ours" in err
+    rows = [json.loads(line) for line in (out / "journal.jsonl").read_text().splitlines()]
+    assert len(rows) == 2 and all(row["status"] == "ok" for row in rows)
+    assert all(row["_worker"] != os.getpid() for row in rows)

@@ -406,6 +406,23 @@ def test_crashing_and_hanging_runs_are_recorded_and_the_sweep_goes_on(tmp_path, 
     assert len(table(tmp_path / "local")) == len(CASES["plant.parameters.m"])
 
 
+def test_by_default_the_runs_of_an_fmu_file_are_isolated_in_a_worker(tmp_path, capsys,
+                                                                     faulty_fmu):
+    """The default executor (``auto``) runs no run of code not ours in its own process,
+    not even the first ones it times: a crash or a hang is that run's row, and the sweep
+    goes on and says so in one line."""
+    path = write_scenario(tmp_path, faulty_scenario(faulty_fmu, CASES).data, "faulty.toml")
+    out = tmp_path / "auto"
+    assert main(["sweep", str(path), "--out", str(out), "--timeout", "3"]) == 0
+    notes = [line for line in capsys.readouterr().err.replace("\r", "\n").splitlines()
+             if line.startswith("gpi-cosim: 6 runs: ")]
+    assert len(notes) == 1 and "1 worker process (the runs execute code not ours" in \
+        notes[0], notes
+    check_isolated(out, faulty_fmu)
+    rows = [json.loads(line) for line in (out / "journal.jsonl").read_text().splitlines()]
+    assert all(row.get("_worker") != os.getpid() for row in rows)
+
+
 def test_dask_workers_survive_crashing_and_hanging_runs(tmp_path, faulty_fmu, dask_cluster):
     plan = plan_sweep(faulty_scenario(faulty_fmu, CASES, name="faulty_dask"))
     run_sweep(plan, tmp_path / "dask", SweepOptions(

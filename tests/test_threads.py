@@ -1,9 +1,9 @@
 """Runs in threads (:mod:`gpi_cosim.batch.threads`), which ``auto`` chooses where the loop in
-C lets them share the cores and a pool would not pay (for a built-in plant, also where
-they beat the pool), after three runs: the same bytes as ``--serial`` over every plant
-kind, the choice said in one line, never for the Python loop, an FMU that may be
-instantiated once per process or a user's model; the flag; an error of the caller's
-stops them; a tune's initial population in them."""
+C lets them share the cores and they save more than a pool would, after three runs: the
+same bytes as ``--serial`` over every plant kind, the choice said in one line, never for
+the Python loop or an FMU that may be instantiated once per process; FMUs loaded in
+threads; the flag; an error of the caller's stops them; a tune's initial population in
+them."""
 
 from __future__ import annotations
 
@@ -92,11 +92,11 @@ def test_the_python_loop_is_not_run_in_threads(tmp_path, capsys, monkeypatch):
         "gpi-cosim: 40 runs: serial (a pool would cost more than it saves)"]
 
 
-@pytest.mark.parametrize("reason", ["single_instance", "built_in_model"])
-def test_a_plant_instantiated_once_per_process_or_a_users_model_is_not_run_in_threads(
-        tmp_path, capsys, threads_pay, monkeypatch, reason):
-    """A user's model may keep state that two runs at once would share."""
-    monkeypatch.setattr(auto, reason, lambda thing: reason == "single_instance")
+def test_a_plant_instantiated_once_per_process_is_not_run_in_threads(tmp_path, capsys,
+                                                                   threads_pay, monkeypatch):
+    """(A user's model is not either: its runs go to a worker process,
+    ``test_plugin_models.py``.)"""
+    monkeypatch.setattr(auto, "single_instance", lambda plant: True)
     path = _sweep(tmp_path, "cs-fmi2")
     assert main(["sweep", str(path), "--out", str(tmp_path / "auto")]) == 0
     notes = _notes(capsys.readouterr().err)
@@ -252,8 +252,8 @@ def test_the_threads_flag_forces_threads_silently_and_refuses_a_bad_count(tmp_pa
 @pytest.mark.parametrize("ours", [True, False])
 def test_where_threads_save_more_than_a_pool_a_built_in_plant_takes_them(
         tmp_path, capsys, monkeypatch, fmu_cache, ours):
-    """Our own FMUs need no isolation, so the faster wins; an FMU file keeps the pool,
-    which survives its crashes and enforces --timeout."""
+    """Our own FMUs need no isolation, so the faster wins; an FMU file's runs go to the
+    pool, which survives their crashes and enforces --timeout."""
     from gpi_cosim.fmi.build import fmu_path
 
     monkeypatch.setattr(auto, "pool_saving", lambda *args: 1.0)

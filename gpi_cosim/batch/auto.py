@@ -1,18 +1,22 @@
 """The ``auto`` executor's rule and session: the first runs timed in this process, then
-a :class:`~gpi_cosim.batch.pool.WorkerPool` where it saves time (:func:`pool_saving`),
-else threads where the runs' loop in C lets them share the cores (:func:`thread_saving`,
-:mod:`gpi_cosim.batch.threads`), else serial; for built-in plants, threads where they
-save more than a pool; :class:`~gpi_cosim.batch.executors.AutoExecutor` is its executor.
+threads where the runs' loop in C lets them share the cores and they save more than a
+pool would (:func:`thread_saving`, :mod:`gpi_cosim.batch.threads`), else a
+:class:`~gpi_cosim.batch.pool.WorkerPool` where it saves time (:func:`pool_saving`),
+else serial; :class:`~gpi_cosim.batch.executors.AutoExecutor` is its executor.
 
 While the pool's workers start (imports, plants), this process goes on running runs:
-the start-up is hidden behind them.
+the start-up is hidden behind them. Runs that execute code not ours (an FMU file, a
+user's model: :func:`~gpi_cosim.sim.loop.runs_user_code`), which may crash or hang,
+never run in this process: the first are timed in one worker, and the rule grows the
+pool or keeps that one worker.
 
 The idle cores are measured while the first runs are timed (:class:`CpuWindow`): the
-machine's busy CPU time over that window, less this process's own. The 1-minute load
-average, used before, lags by a minute and counts this process's own earlier work: right
-after a burst it found one idle core of two and ran a 2000-run sweep serially.
+machine's busy CPU time over that window, less that of this process and its workers.
+The 1-minute load average, used before, lags by a minute and counts this process's own
+earlier work: right after a burst it found one idle core of two and ran a 2000-run sweep
+serially.
 
-Imports: batch.pool, batch.run, batch.threads, sim.loop, sim.native.
+Imports: batch.pool, batch.run, batch.threads, sim.native.
 """
 
 from __future__ import annotations
@@ -32,7 +36,6 @@ from gpi_cosim.batch.pool import (
 )
 from gpi_cosim.batch.run import PlantCache, RunContext, execute_run
 from gpi_cosim.batch.threads import ThreadSession, single_instance
-from gpi_cosim.sim.loop import built_in_model
 from gpi_cosim.sim.native import released_seconds
 
 #: [s] Starting the worker pool until its first run can start (imports, plant opened),
@@ -71,11 +74,30 @@ def busy_seconds() -> float:
                for name in ("user", "nice", "system", "irq", "softirq", "steal"))
 
 
+def own_seconds() -> float:
+    """[s] The CPU time of this process and of its children, the live ones (the worker a
+    sweep isolates its first runs in) and those waited for."""
+    import resource
+
+    import psutil
+
+    ended = resource.getrusage(resource.RUSAGE_CHILDREN)
+    total = time.process_time() + ended.ru_utime + ended.ru_stime
+    for child in psutil.Process().children(recursive=True):
+        try:
+            times = child.cpu_times()
+        except psutil.Error:  # it ended meanwhile: counted once waited for
+            continue
+        total += times.user + times.system
+    return total
+
+
 class CpuWindow:
-    """How many cores other processes keep busy, measured from now until asked."""
+    """How many cores other processes keep busy, measured from now until asked: this
+    sweep's own processes (this one, its workers) are not others."""
 
     def __init__(self):
-        self.wall, self.busy, self.own = time.monotonic(), busy_seconds(), time.process_time()
+        self.wall, self.busy, self.own = time.monotonic(), busy_seconds(), own_seconds()
 
     def elapsed(self) -> float:
         """[s] Wall time since the window opened."""
@@ -87,7 +109,7 @@ class CpuWindow:
         wall = self.elapsed()
         if wall <= 0:
             return 0.0
-        others = (busy_seconds() - self.busy) - (time.process_time() - self.own)
+        others = (busy_seconds() - self.busy) - (own_seconds() - self.own)
         return max(0.0, others / wall)
 
 
@@ -157,16 +179,15 @@ class AutoSession:
         self.choice: str | None = None
         self.times: list[float] = []  # [s] of the runs timed here
         self.released: list[float] = []  # [s] of each, in the loop in C (the GIL released)
-        #: a run's plant may be instantiated once per process, or a user's model runs:
-        #: its code may not expect two runs at once
+        #: a run's plant may be instantiated only once per process: no threads
         self.one_at_a_time = False
-        #: every run's plant is a built-in one, built from our sources (no plant.fmu, no
-        #: system of FMU files): isolation in worker processes buys nothing there
-        self.ours = True
         self.window = CpuWindow()
 
     def run(self, context: RunContext, requests, on_row: OnRow) -> None:
         todo, count = feed(requests), len(requests)
+        if context.user_code:
+            self._isolated(context, todo, count, on_row)
+            return
         total = self.expected if self.expected is not None else count
         while count and self.choice is None:
             count -= self._probe(context, todo.get_nowait(), on_row)
@@ -188,14 +209,32 @@ class AutoSession:
             for request in each_request(todo):
                 on_row(execute_run(context, request, self.plants))
 
+    def _isolated(self, context: RunContext, todo, count: int, on_row: OnRow) -> None:
+        """Every run in a worker process, since the runs execute code not ours that may
+        crash or hang (``context.user_code``): the first ones in one worker, timed by
+        their rows, then the rest on as many workers as the rule says pay."""
+        def timed(row: dict) -> None:
+            if row.get("_wall_time") is not None:
+                self.times.append(row["_wall_time"])
+                self.released.append(0.0)  # never threads: their share in C is moot
+            on_row(row)
+
+        if not isinstance(self.pool, WorkerPool):
+            self.pool = self.stack.enter_context(pool_session(1))
+        pool, total = self.pool, self.expected if self.expected is not None else count
+        if self.choice is None:
+            first = min(count, PROBE_RUNS)
+            pool.run(context, todo, timed, first)
+            count -= first
+            if self.times:  # else every run so far failed: one worker still
+                self._choose(max(0, total - len(self.times)), isolated=True)
+        pool.run(context, todo, on_row, count)
+
     def _probe(self, context: RunContext, request, on_row: OnRow) -> int:
         """Run ``request`` here, timed (its plant opened outside the time); 1."""
         request = request.resolved(context)
         plant = self.plants.get(request.scenario.plant)[1]
-        self.one_at_a_time = self.one_at_a_time or single_instance(plant) or \
-            not built_in_model(request.scenario)
-        spec = request.scenario.plant
-        self.ours = self.ours and spec.fmu is None and spec.system is None
+        self.one_at_a_time = self.one_at_a_time or single_instance(plant)
         released = released_seconds()
         row = execute_run(context, request, self.plants)
         on_row(row)
@@ -203,12 +242,14 @@ class AutoSession:
         self.released.append(released_seconds() - released)
         return 1
 
-    def _rule(self, remaining: int, others: float) -> tuple[str, int, str]:
-        """``(choice, cores, why)`` for the ``remaining`` runs, from the runs timed here
-        (their median, what those above it cost beyond it, and the share of each in C)
-        with ``others`` cores kept busy by other processes: threads where no pool pays,
-        or, for built-in plants (our own FMUs, which need no isolation), where they save
-        more than a pool; else the pool where it pays; else serial."""
+    def _rule(self, remaining: int, others: float,
+              isolated: bool = False) -> tuple[str, int, str]:
+        """``(choice, cores, why)`` for the ``remaining`` runs, from the runs timed so
+        far (their median, what those above it cost beyond it, and the share of each in
+        C) with ``others`` cores kept busy by other processes: threads where they save
+        more than a pool (runs of our own code need no isolation); else the pool where it
+        pays; else serial. ``isolated`` runs (code not ours, which may crash or hang) have
+        neither threads nor serial: the pool, or one worker."""
         seconds = sorted(self.times)[len(self.times) // 2]
         warm_up = sum(max(0.0, t - seconds) for t in self.times)
         shares = sorted(r / t for r, t in zip(self.released, self.times, strict=True) if t > 0)
@@ -216,8 +257,7 @@ class AutoSession:
         workers = idle_cores(min(self.workers, max(1, remaining)), others)
         saving = pool_saving(remaining, seconds, workers, warm_up)
         threaded = thread_saving(remaining, seconds, released, workers)
-        if threaded > 0 and not self.one_at_a_time and \
-                (saving <= 0 or (self.ours and threaded > saving)):
+        if threaded > max(0.0, saving) and not isolated and not self.one_at_a_time:
             return "threads", workers, (f"{workers} threads (a run takes {seconds * 1e3:.1f} "
                                         f"ms, {released:.0%} of it in C; they save about "
                                         f"{threaded:.2g} s)")
@@ -225,17 +265,25 @@ class AutoSession:
             return "processes", workers, (f"{workers} worker processes (a run takes "
                                           f"{seconds * 1e3:.0f} ms; the pool saves about "
                                           f"{saving:.0f} s)")
+        if isolated:
+            return "processes", 1, ("1 worker process (the runs execute code not ours, an "
+                                    "FMU file or a user's model: in a worker a crash or a "
+                                    "hang is one run's; more workers would cost more than "
+                                    "they save)")
         return "serial", workers, "serial (a pool would cost more than it saves)"
 
-    def _choose(self, remaining: int) -> None:
-        """The :meth:`_rule`'s choice, the pool or the threads started; one line on
-        stderr. The cores other processes keep busy are measured over the window of the
-        timed runs, if it is long enough for the CPU counters' ticks; else taken as none
-        (a shorter window is an early choice of threads or serial, which a busy core
-        does not make worse than serial)."""
+    def _choose(self, remaining: int, isolated: bool = False) -> None:
+        """The :meth:`_rule`'s choice, the pool or the threads started (for ``isolated``
+        runs, the pool of one worker they started in grown); one line on stderr. The
+        cores other processes keep busy are measured over the window of the timed runs,
+        if it is long enough for the CPU counters' ticks; else taken as none (a shorter
+        window is an early choice of threads or serial, which a busy core does not make
+        worse than serial)."""
         others = self.window.other_cores() if self.window.elapsed() >= PROBE_SECONDS else 0.0
-        self.choice, workers, why = self._rule(remaining, others)
-        if self.choice == "threads":
+        self.choice, workers, why = self._rule(remaining, others, isolated)
+        if isolated:
+            self.pool.workers = workers
+        elif self.choice == "threads":
             self.pool = ThreadSession(workers, self.plants)
             self.stack.callback(self.pool.close)
         elif self.choice == "processes":

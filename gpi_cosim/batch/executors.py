@@ -3,8 +3,9 @@
 ``auto`` (the default)
     ``processes``, threads of this process (where the runs' loop is in C,
     :mod:`~gpi_cosim.batch.threads`) or ``serial``, whichever the first runs' measured
-    cost says is fastest (:class:`AutoExecutor` states the rule); one line on stderr says
-    the choice.
+    cost says is fastest (:class:`AutoExecutor` states the rule), but always processes
+    for runs of code not ours (an FMU file, a user's model), which may crash or hang;
+    one line on stderr says the choice.
 ``serial``
     In this process, one run after the other. No isolation: a crashing FMU takes the
     sweep down, and ``timeout`` is not enforced. The plants stay open for the whole
@@ -267,11 +268,14 @@ class AutoExecutor:
     ``W`` threads would save ``R·c·(1 − max(1 − r, 1/W)·1.15) − 0.03 s·(W − 1)``
     (:func:`~gpi_cosim.batch.auto.thread_saving`), they run in ``W`` threads of this
     process (:mod:`~gpi_cosim.batch.threads`); otherwise here one by one, as with
-    ``--serial``. Threads and serial have no isolation: a crashing FMU ends the sweep,
-    and ``--timeout`` is not enforced; the finished runs are kept. A built-in plant (our
-    own FMU: no ``plant.fmu``, no system) needs none, and takes threads whenever they
-    save more than the pool. An FMU that may be instantiated only once per process, or a
-    user's model, never runs in threads. One line on stderr says the choice, e.g.
+    ``--serial``; threads win over the pool wherever they save more. Threads and serial
+    have no isolation (a crashing FMU would end the sweep, and ``--timeout`` is not
+    enforced), which our own code does not need; so runs that execute code not ours (a
+    ``plant.fmu``, a system with one, a user's model:
+    :func:`~gpi_cosim.sim.loop.runs_user_code`) never run in this process: the first
+    three are timed in one worker process, and the rest go to ``W`` workers if the pool
+    rule says they pay, else on in that one worker. An FMU that may be instantiated only
+    once per process never runs in threads. One line on stderr says the choice, e.g.
     ``gpi-cosim: 12 runs: serial (a pool would cost more than it saves)`` or
     ``gpi-cosim: 80 runs: 2 threads (a run takes 3.0 ms, 84% of it in C; they save about
     0.068 s)``. On 2 idle cores the pool pays from about 3.5 s of runs (e.g. 120 runs of

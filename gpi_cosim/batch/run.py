@@ -69,6 +69,10 @@ class RunContext:
         (:func:`run_scenario`); None where every request carries its scenario (Dask).
     plan_sha256 : str
         Of ``plan`` (tells the plans apart; a process keeps a few by it).
+    user_code : bool
+        Whether a run executes code that is not ours
+        (:func:`~gpi_cosim.sim.loop.runs_user_code`): the ``auto`` executor then runs
+        every run in a worker process, where a crash or a hang is that run's alone.
     """
 
     name: str
@@ -80,6 +84,7 @@ class RunContext:
     timeout: float | None = DEFAULT_TIMEOUT
     plan: bytes | None = field(default=None, repr=False, compare=False)
     plan_sha256: str = ""
+    user_code: bool = False
 
     @property
     def digest(self) -> str:

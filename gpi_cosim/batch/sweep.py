@@ -36,7 +36,7 @@ and their open plants) and :func:`run_sweep` (one plan in its own session), and
 re-exports the names that lived here before the split.
 
 Imports: errors, config.load, batch.executors, batch.isolation, batch.plan, batch.run,
-batch.store.
+batch.store, sim.loop.
 """
 
 from __future__ import annotations
@@ -164,13 +164,21 @@ def check_options(options: SweepOptions) -> Executor:
 
 
 def _context(plan: SweepPlan, out: Path, options: SweepOptions) -> RunContext:
+    """The plan's :class:`RunContext`; whether its runs execute code not ours is read from
+    its scenario and, in a validated plan, from the runs that the checks open, one per
+    distinct plant and perturbations (a tune's designs, not validated, share one plant)."""
+    from gpi_cosim.sim.loop import runs_user_code
+
     scenario = plan.scenario
+    user_code = runs_user_code(scenario) or plan.validated and \
+        any(runs_user_code(plan.scenario_of(index)) for index, _ in plan.check_runs())
     return RunContext.of_plan(plan.memo, name=scenario.name, source=scenario.source,
                               folder=str(scenario.folder) if scenario.folder else None,
                               scenario_sha256=scenario_sha256(scenario.data),
                               warm_up=scenario.plant,
                               traces_dir=str((out / "traces").resolve())
-                              if options.save_traces else None, timeout=options.timeout)
+                              if options.save_traces else None, timeout=options.timeout,
+                              user_code=user_code)
 
 
 @contextlib.contextmanager

@@ -474,6 +474,16 @@ def judge(scenario: Scenario, trace: pd.DataFrame | Mapping, status: str,
     return metrics, run_verdict
 
 
+def runs_user_code(scenario: Scenario) -> bool:
+    """Whether a run of the scenario executes code that is not ours, which may crash the
+    process or hang: an FMU file (``plant.fmu``, or a component's of a system) or a user's
+    ``module:Class`` model. The ``auto`` executor runs such runs in worker processes."""
+    spec = scenario.plant
+    if spec.fmu is not None or not built_in_model(scenario):
+        return True
+    return spec.system is not None and any(c.fmu is not None for c in spec.system.components)
+
+
 def built_in_model(scenario: Scenario) -> bool:
     """Whether the scenario's nominal model is one of ours (:data:`~gpi_cosim.models.MODELS`),
     not a user's ``module:Class``."""

@@ -15,7 +15,10 @@ noisy): each is the best of ``--repeat`` measurements (default 3), interleaved.
     own CPU clock, noted by a ``sitecustomize`` hook when each run ends), less the
     loops' thread CPU time. Measured for the Python loop (``simulation.engine =
     "python"``, issue 23's measure), then for the loop in C, which is about 5 times
-    shorter, so that the same fixed cost is a larger fraction of it.
+    shorter, so that the same fixed cost is a larger fraction of it. Then the host's
+    caches: the same Python work back to back, right after each run's loop in C, and
+    after sleeping as long (on a shared host it runs several times slower after a few
+    milliseconds away, whatever ran meanwhile: most of the fixed cost is that).
 ``shipped`` (issue 23, "Small sweeps", goal: the default never slower than ``--serial``
     by more than 10 %): the wall time of each ``scenarios/sweep_*.toml`` and
     ``scenarios/robustness_paper.toml`` with the default executor (``auto``: processes,
@@ -229,6 +232,46 @@ def fixed(tmp: Path, repeat: int, runs: int, engine: str = "python") -> None:
     print("  goal (issue 23): the processes sweep's fixed cost <= 5% of the loop")
 
 
+def cold_caches(repeat: int, runs: int = 200) -> None:
+    """The same Python work (building a run's scenario from its plan, as a worker does
+    between runs) back to back, right after each run, and after sleeping as long: on a
+    shared host the caches are cold again after a few milliseconds, whatever this process
+    did meanwhile, and the fixed cost above is mostly that."""
+    plan = plan_sweep(scenario(runs, "native"))
+    first = plan.scenario_of(0)
+    plant = loop.open_plant(first)
+
+    def built(index: int) -> tuple[float, object]:
+        started = time.perf_counter()
+        scenario_ = plan.scenario_of(index)
+        return time.perf_counter() - started, scenario_
+
+    try:
+        loop.simulate(first, plant)
+        hot = after_run = after_sleep = pause = float("inf")
+        for _ in range(repeat):
+            hot = min(hot, sum(built(i)[0] for i in range(runs)) / runs)
+            spent, ran = 0.0, 0.0
+            for index in range(runs):
+                seconds, scenario_ = built(index)
+                spent += seconds
+                started = time.perf_counter()
+                loop.simulate(scenario_, plant)
+                ran += time.perf_counter() - started
+            after_run, pause = min(after_run, spent / runs), min(pause, ran / runs)
+            spent = 0.0
+            for index in range(runs):
+                time.sleep(pause)
+                spent += built(index)[0]
+            after_sleep = min(after_sleep, spent / runs)
+    finally:
+        plant.close()
+    print(f"host caches: a run's scenario built from the plan in {hot * 1e6:.0f} us back to "
+          f"back, {after_run * 1e6:.0f} us right after a run ({pause * 1e3:.1f} ms, its loop "
+          f"in C), {after_sleep * 1e6:.0f} us after sleeping as long: {after_run / hot:.1f}x "
+          f"and {after_sleep / hot:.1f}x")
+
+
 def shipped(tmp: Path, repeat: int) -> None:
     print("shipped sweeps: the default executor (auto) vs --serial (goal: ratio <= 1.10)")
     for path in SHIPPED:
@@ -281,6 +324,7 @@ def main() -> None:
         if args.only in (None, "fixed"):
             fixed(tmp, args.repeat, args.runs, "python")
             fixed(tmp, args.repeat, args.runs, "native")
+            cold_caches(args.repeat)
         if args.only in (None, "shipped"):
             shipped(tmp, args.repeat)
         if args.only in (None, "large"):

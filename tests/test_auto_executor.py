@@ -158,9 +158,10 @@ def test_the_cores_of_this_sweeps_own_workers_are_not_counted_as_others():
                              stdin=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 30
-        while auto.own_seconds() - before < 0.4 and time.monotonic() < deadline:
+        live = 0.0
+        while live < 0.4 and time.monotonic() < deadline:
             time.sleep(0.05)
-        live = auto.own_seconds() - before - (time.process_time() - own)
+            live = auto.own_seconds() - before - (time.process_time() - own)
     finally:
         child.communicate(b"\n")
     ended = auto.own_seconds() - before - (time.process_time() - own)

@@ -40,6 +40,7 @@ preflight.plugin_load (the scenario), preflight.results, preflight.summary.
 from __future__ import annotations
 
 import math
+import threading
 import time
 import zipfile
 from dataclasses import dataclass, field, replace
@@ -438,6 +439,13 @@ def _run_child(fmu: Path, options: CheckOptions) -> tuple[list[CheckResult], str
     return out, session.interface
 
 
+#: fmpy's validation compiles a grammar (lark) with the ``ast`` module, whose recursion
+#: count CPython 3.11 shares between threads (python/cpython#106905): checks run in
+#: threads of one process validate one at a time, else one fails with "AST constructor
+#: recursion depth mismatch".
+_VALIDATING = threading.Lock()
+
+
 def _validation(fmu: Path, max_unpacked_size: int | None = None) -> tuple[CheckResult, bool]:
     """fmpy's validation; ``(result, readable)`` where readable means Plant can open it."""
     from fmpy.validation import validate_fmu
@@ -445,7 +453,8 @@ def _validation(fmu: Path, max_unpacked_size: int | None = None) -> tuple[CheckR
     from gpi_cosim.fmi.description import fmu_version, read_description
 
     fmu_version(fmu, max_unpacked_size)  # FmuError before fmpy reads any of it
-    problems = validate_fmu(str(fmu))
+    with _VALIDATING:
+        problems = validate_fmu(str(fmu))
     try:
         read_description(fmu, max_unpacked_size, strict=False)
         readable = True

@@ -20,9 +20,11 @@ noisy): each is the best of ``--repeat`` measurements (default 3), interleaved.
     after sleeping as long (on a shared host it runs several times slower after a few
     milliseconds away, whatever ran meanwhile: most of the fixed cost is that).
 ``shipped`` (issue 23, "Small sweeps", goal: the default never slower than ``--serial``
-    by more than 10 %): the wall time of each ``scenarios/sweep_*.toml`` and
-    ``scenarios/robustness_paper.toml`` with the default executor (``auto``: processes,
-    threads or serial, its choice printed) ÷ with ``serial``.
+    by more than 10 %): first the start-up of a pool of 2 workers (until both are
+    ready: the ``POOL_STARTUP`` that ``auto`` weighs), then the wall time of each
+    ``scenarios/sweep_*.toml`` and ``scenarios/robustness_paper.toml`` with the default
+    executor (``auto``: processes, threads or serial, its choice printed) ÷ with
+    ``serial``.
 ``large`` (goal >= 1.8 on 2 cores): a 2000-run sweep of the same loop (200 × 10),
     ``serial`` wall time ÷ the default executor's, ÷ ``--workers 2``'s (the pool
     forced, whatever the load) and ÷ ``--threads 2``'s (which a pool's start-up does not
@@ -272,7 +274,36 @@ def cold_caches(repeat: int, runs: int = 200) -> None:
           f"and {after_sleep / hot:.1f}x")
 
 
+def pool_start(tmp: Path, repeat: int) -> None:
+    """The wall time from starting a pool of 2 workers until both are ready (imports,
+    plant opened), and their CPU time: what ``auto`` weighs as ``POOL_STARTUP``."""
+    import resource
+
+    from gpi_cosim.batch.auto import POOL_STARTUP
+    from gpi_cosim.batch.pool import WorkerPool
+    from gpi_cosim.batch.sweep import _context
+
+    plan = plan_sweep(scenario(40, "native"))
+    context = _context(plan, tmp / "pool", SweepOptions(progress=False))
+    walls, cpus = [], []
+    for _ in range(max(3, repeat)):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        pool = WorkerPool(2)
+        started = time.perf_counter()
+        busy = pool.launch(context, 2)
+        for child in busy:
+            child.ensure_started()
+        walls.append(time.perf_counter() - started)
+        pool.close(finished=True)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpus.append((after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime) / 2)
+    print(f"pool start: 2 workers ready in {min(walls):.2f}-{max(walls):.2f} s of wall time, "
+          f"{min(cpus):.2f}-{max(cpus):.2f} s of CPU each (auto weighs POOL_STARTUP = "
+          f"{POOL_STARTUP} s)")
+
+
 def shipped(tmp: Path, repeat: int) -> None:
+    pool_start(tmp, repeat)
     print("shipped sweeps: the default executor (auto) vs --serial (goal: ratio <= 1.10)")
     for path in SHIPPED:
         plan = plan_sweep(path, progress=False)

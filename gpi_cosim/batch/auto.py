@@ -38,9 +38,11 @@ from gpi_cosim.batch.run import PlantCache, RunContext, execute_run
 from gpi_cosim.batch.threads import ThreadSession, single_instance
 from gpi_cosim.sim.native import released_seconds
 
-#: [s] Starting the worker pool until its first run can start (imports, plant opened),
-#: measured by ``bench/sweep_throughput.py`` on a 2-core machine: 1.1-2.2 s of wall time.
-POOL_STARTUP = 1.5
+#: [s] Starting the worker pool until its runs can start (imports, plant opened): 2
+#: workers are ready in 0.41-0.52 s of wall time on a 2-core machine, 0.4 s of CPU each
+#: (``bench/sweep_throughput.py --only shipped``), which this process's runs meanwhile
+#: share the cores with.
+POOL_STARTUP = 0.6
 #: [-] What a run costs more in a worker than in this process (pipe, pickles, the
 #: parent's share of a core), as a fraction of the run.
 POOL_OVERHEAD = 0.1
@@ -136,11 +138,11 @@ def pool_saving(runs: int, seconds: float, workers: int, warm_up: float = 0.0) -
     Examples
     --------
     >>> round(pool_saving(12, 0.03, 2), 3)   # a small sweep: serial
-    -1.338
+    -0.438
     >>> round(pool_saving(2000, 0.03, 2), 1)  # a large one: processes
-    25.5
+    26.4
     >>> round(pool_saving(150, 0.08, 2, warm_up=2.1), 1)  # a model slow to derive
-    1.8
+    2.7
     """
     if workers <= 1:
         return -POOL_STARTUP - warm_up

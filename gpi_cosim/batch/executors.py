@@ -259,8 +259,8 @@ class AutoExecutor:
     median [s], ``w`` what they cost beyond ``c`` each (a first run's imports, a
     nominal model's derivatives, which each worker would pay again), ``R`` runs left
     and ``W`` idle cores (the usable cores less those other processes kept busy
-    meanwhile, :func:`~gpi_cosim.batch.auto.idle_cores`), a pool saves ``R·c·(1 − 1.1/W) − 1.5 s −
-    w`` (:func:`~gpi_cosim.batch.auto.pool_saving`; 1.5 s is
+    meanwhile, :func:`~gpi_cosim.batch.auto.idle_cores`), a pool saves ``R·c·(1 − 1.1/W) − 0.6 s −
+    w`` (:func:`~gpi_cosim.batch.auto.pool_saving`; 0.6 s is
     :data:`~gpi_cosim.batch.auto.POOL_STARTUP`, 0.1
     :data:`~gpi_cosim.batch.auto.POOL_OVERHEAD`). If that is positive the other runs
     go to ``W`` isolated worker processes (this process runs on while they start).
@@ -278,7 +278,7 @@ class AutoExecutor:
     once per process never runs in threads. One line on stderr says the choice, e.g.
     ``gpi-cosim: 12 runs: serial (a pool would cost more than it saves)`` or
     ``gpi-cosim: 80 runs: 2 threads (a run takes 3.0 ms, 84% of it in C; they save about
-    0.068 s)``. On 2 idle cores the pool pays from about 3.5 s of runs (e.g. 120 runs of
+    0.068 s)``. On 2 idle cores the pool pays from about 1.4 s of runs (e.g. 45 runs of
     30 ms); on a machine busy with other work, later. ``tune``
     chooses once, for all its designs' runs. ``--serial``, ``--workers N``,
     ``--threads N``, ``--scheduler`` and ``--dask-local`` force an executor (so do the

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import io
 import json
 import math
 import os
@@ -421,6 +422,32 @@ def test_by_default_the_runs_of_an_fmu_file_are_isolated_in_a_worker(tmp_path, c
     check_isolated(out, faulty_fmu)
     rows = [json.loads(line) for line in (out / "journal.jsonl").read_text().splitlines()]
     assert all(row.get("_worker") != os.getpid() for row in rows)
+
+
+def test_run_of_an_fmu_file_is_the_run_here_and_a_crash_there_is_one_line(tmp_path, capsys,
+                                                                           faulty_fmu):
+    """``run`` executes an FMU file's loop in a process of its own: the same trace and
+    metrics, to the bit, as the run in this process; a segfault in it is one line naming
+    the FMU and the fix (exit 2), and nothing is written."""
+    data = copy.deepcopy(faulty_scenario(faulty_fmu, CASES).data)
+    data.pop("sweep")
+    data["plant"]["parameters"] |= {"m": 0.5, "hang": 0.0}
+    path = write_scenario(tmp_path, data, "fine.toml")
+    assert main(["run", str(path), "--out", str(tmp_path / "fine"), "--no-plot"]) == 0
+    here = simulate(load_scenario(path))
+    trace = pd.read_csv(tmp_path / "fine" / "trace.csv")
+    assert trace.equals(pd.read_csv(io.StringIO(here.trace.to_csv(index=False))))
+    metrics = json.loads((tmp_path / "fine" / "metrics.json").read_text())
+    assert metrics["iae"] == here.metrics["iae"]
+    capsys.readouterr()
+    data["plant"]["parameters"]["m"] = 0.6  # above crash_above: SIGSEGV in doStep
+    path = write_scenario(tmp_path, data, "crash.toml")
+    assert main(["run", str(path), "--out", str(tmp_path / "crash"), "--no-plot"]) == 2
+    err = [line for line in capsys.readouterr().err.strip().splitlines()
+           if "warning" not in line]
+    assert len(err) == 1 and str(faulty_fmu) in err[0] and "plant.fmu" in err[0], err
+    assert "died of SIGSEGV" in err[0] and "gpi-cosim check" in err[0]
+    assert not (tmp_path / "crash").exists()
 
 
 def test_dask_workers_survive_crashing_and_hanging_runs(tmp_path, faulty_fmu, dask_cluster):

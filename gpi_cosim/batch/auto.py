@@ -39,7 +39,7 @@ from gpi_cosim.batch.threads import ThreadSession, single_instance
 from gpi_cosim.sim.native import released_seconds
 
 #: [s] Starting the worker pool until its runs can start (imports, plant opened): 2
-#: workers are ready in 0.41-0.52 s of wall time on a 2-core machine, 0.4 s of CPU each
+#: workers are ready in 0.39-0.52 s of wall time on a 2-core machine, 0.4 s of CPU each
 #: (``bench/sweep_throughput.py --only shipped``), which this process's runs meanwhile
 #: share the cores with.
 POOL_STARTUP = 0.6

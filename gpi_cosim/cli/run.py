@@ -2,10 +2,12 @@
 
 ``--no-plot`` skips the figure, and so the import of matplotlib; otherwise the figure is
 drawn by a process forked before the loop (:mod:`gpi_cosim.cli.drawing`), which imports
-matplotlib while this one runs the loop.
+matplotlib while this one runs the loop. A run of code not ours (an FMU file, a user's
+model) runs in a process of its own (:mod:`gpi_cosim.cli.isolated_run`), so that a
+crash there is one line.
 
-Imports: errors, folders, cli.help; cli.drawing, config (load, overrides) and sim in the
-handlers.
+Imports: errors, folders, cli.help; cli.drawing, cli.isolated_run, config (load,
+overrides) and sim in the handlers.
 """
 
 from __future__ import annotations
@@ -171,8 +173,11 @@ def run_command(args: argparse.Namespace) -> int:
     scenario = scenario_with_overrides(args)
     with figure_drawer(scenario, enabled=not args.no_plot) as draw, \
             _loop_imported() as simulate:  # the figure process is forked before the loop
+        from gpi_cosim.sim.loop import runs_user_code
         from gpi_cosim.sim.result import input_unit, loop_output_unit
 
+        if runs_user_code(scenario):  # an FMU file or a user's model: a crash is one line
+            from gpi_cosim.cli.isolated_run import simulate_isolated as simulate
         result = simulate(scenario)
         warn(scenario_warnings(scenario))  # after the run: an error stays one line
         try:

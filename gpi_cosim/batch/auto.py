@@ -266,7 +266,7 @@ class AutoSession:
         if saving > 0:
             return "processes", workers, (f"{workers} worker processes (a run takes "
                                           f"{seconds * 1e3:.0f} ms; the pool saves about "
-                                          f"{saving:.0f} s)")
+                                          f"{saving:.2g} s)")
         if isolated:
             return "processes", 1, ("1 worker process (the runs execute code not ours, an "
                                     "FMU file or a user's model: in a worker a crash or a "

@@ -251,38 +251,40 @@ class ProcessesExecutor(_CountFlag):
 class AutoExecutor:
     """The fastest of ``processes``, threads and ``serial`` (the default).
 
-    The first runs execute in this process and are timed, their plants opened
-    beforehand, outside the time: :data:`~gpi_cosim.batch.auto.PROBE_RUNS` (3) of them
-    and at least :data:`~gpi_cosim.batch.auto.PROBE_SECONDS` (0.25 s), unless the first
-    three already show that no pool could pay, or that threads would beat it (the window
-    measures the busy cores, which only the pool's choice needs). With ``c`` their
-    median [s], ``w`` what they cost beyond ``c`` each (a first run's imports, a
-    nominal model's derivatives, which each worker would pay again), ``R`` runs left
-    and ``W`` idle cores (the usable cores less those other processes kept busy
-    meanwhile, :func:`~gpi_cosim.batch.auto.idle_cores`), a pool saves ``R·c·(1 − 1.1/W) − 0.6 s −
-    w`` (:func:`~gpi_cosim.batch.auto.pool_saving`; 0.6 s is
-    :data:`~gpi_cosim.batch.auto.POOL_STARTUP`, 0.1
-    :data:`~gpi_cosim.batch.auto.POOL_OVERHEAD`). If that is positive the other runs
-    go to ``W`` isolated worker processes (this process runs on while they start).
-    Else, if the runs' loop is in C for a share ``r`` of each (its GIL released) and
-    ``W`` threads would save ``R·c·(1 − max(1 − r, 1/W)·1.15) − 0.03 s·(W − 1)``
-    (:func:`~gpi_cosim.batch.auto.thread_saving`), they run in ``W`` threads of this
-    process (:mod:`~gpi_cosim.batch.threads`); otherwise here one by one, as with
-    ``--serial``; threads win over the pool wherever they save more. Threads and serial
-    have no isolation (a crashing FMU would end the sweep, and ``--timeout`` is not
-    enforced), which our own code does not need; so runs that execute code not ours (a
-    ``plant.fmu``, a system with one, a user's model:
-    :func:`~gpi_cosim.sim.loop.runs_user_code`) never run in this process: the first
-    three are timed in one worker process, and the rest go to ``W`` workers if the pool
-    rule says they pay, else on in that one worker. An FMU that may be instantiated only
-    once per process never runs in threads. One line on stderr says the choice, e.g.
-    ``gpi-cosim: 12 runs: serial (a pool would cost more than it saves)`` or
-    ``gpi-cosim: 80 runs: 2 threads (a run takes 3.0 ms, 84% of it in C; they save about
-    0.068 s)``. On 2 idle cores the pool pays from about 1.4 s of runs (e.g. 45 runs of
-    30 ms); on a machine busy with other work, later. ``tune``
-    chooses once, for all its designs' runs. ``--serial``, ``--workers N``,
-    ``--threads N``, ``--scheduler`` and ``--dask-local`` force an executor (so do the
-    ``workers``, ``threads``, ``scheduler`` and ``dask_local`` fields of SweepOptions).
+    The first runs are timed, their plants opened beforehand, outside the time:
+    :data:`~gpi_cosim.batch.auto.PROBE_RUNS` (3) of them and at least
+    :data:`~gpi_cosim.batch.auto.PROBE_SECONDS` (0.25 s), unless the first three already
+    show that no pool could pay, or that threads would beat it (the window measures the
+    busy cores, which only the pool's choice needs). With ``c`` their median [s], ``w``
+    what they cost beyond ``c`` each (a first run's imports, a nominal model's
+    derivatives, which each worker would pay again), ``R`` runs left and ``W`` idle cores
+    (the usable cores less those other processes kept busy meanwhile,
+    :func:`~gpi_cosim.batch.auto.idle_cores`):
+
+    - a pool saves ``R·c·(1 − 1.1/W) − 0.6 s − w``
+      (:func:`~gpi_cosim.batch.auto.pool_saving`; 0.6 s is
+      :data:`~gpi_cosim.batch.auto.POOL_STARTUP`, 0.1
+      :data:`~gpi_cosim.batch.auto.POOL_OVERHEAD`);
+    - if the runs' loop is in C for a share ``r`` of each (its GIL released), ``W``
+      threads of this process (:mod:`~gpi_cosim.batch.threads`) save
+      ``R·c·(1 − max(1 − r, 1/W)·1.15) − 0.03 s·(W − 1)``
+      (:func:`~gpi_cosim.batch.auto.thread_saving`).
+
+    The runs go to whichever saves more (this process runs on while the workers start),
+    else on here one by one, as with ``--serial``. Threads and serial have no isolation
+    (a crashing FMU would end the sweep, and ``--timeout`` is not enforced), which our
+    own code does not need; runs that execute code not ours (a ``plant.fmu``, a system
+    with one, a user's model: :func:`~gpi_cosim.sim.loop.runs_user_code`) never run in
+    this process: the first three are timed in one worker process, and the rest go to
+    ``W`` workers if the pool pays, else on in that one worker. An FMU that may be
+    instantiated only once per process never runs in threads. One line on stderr says
+    the choice, e.g. ``gpi-cosim: 12 runs: serial (a pool would cost more than it
+    saves)`` or ``gpi-cosim: 80 runs: 2 threads (a run takes 3.0 ms, 84% of it in C; they
+    save about 0.068 s)``. On 2 idle cores the pool pays from about 1.4 s of runs (e.g.
+    45 runs of 30 ms); on a machine busy with other work, later. ``tune`` chooses once,
+    for all its designs' runs. ``--serial``, ``--workers N``, ``--threads N``,
+    ``--scheduler`` and ``--dask-local`` force an executor (so do the ``workers``,
+    ``threads``, ``scheduler`` and ``dask_local`` fields of SweepOptions).
     """
 
     name: ClassVar[str] = "auto"

@@ -71,7 +71,8 @@ def _misspelt(name: str) -> str:
 @pytest.mark.parametrize("plant", LOOP_PLANTS)
 @pytest.mark.parametrize("role, causality", [("input", "input"), ("output", "output")])
 def test_a_missing_loop_variable_suggests_names_of_its_causality(plant, role, causality,
-                                                                 tmp_path, capsys):
+                                                                 plant_fmus, tmp_path, capsys):
+    """(``plant_fmus``: built before the test, so that its stderr is the error alone.)"""
     declaration = load_plant(source_root() / plant)
     fitting = {v.name for v in declaration.variables if v.causality == causality}
     data = paper_data("single_link")
@@ -88,7 +89,7 @@ def test_a_missing_loop_variable_suggests_names_of_its_causality(plant, role, ca
     assert getattr(declaration.loop, role) in suggested
 
 
-def test_the_issues_tau_suggests_the_inputs_not_theta(tmp_path, capsys):
+def test_the_issues_tau_suggests_the_inputs_not_theta(plant_fmus, tmp_path, capsys):
     path = write_scenario(tmp_path, paper_data("single_link", plant__input="tau"))
     assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
     line = capsys.readouterr().err

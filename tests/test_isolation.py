@@ -1,15 +1,18 @@
-"""The child-process protocol: answers, crashes, exits and hangs, told apart by type."""
+"""The child-process protocol: answers, crashes, exits and hangs, told apart by type; and
+the calls made through it (:class:`~gpi_cosim.batch.child_calls.ChildCalls`)."""
 
 from __future__ import annotations
 
 import os
 import signal
 import time
+import warnings
 
 import pytest
 
+from gpi_cosim.batch.child_calls import ChildCalls, ChildFailedError
 from gpi_cosim.batch.isolation import Channel, Child, Died, Message, TimedOut, check_timeout
-from gpi_cosim.errors import GpiCosimError
+from gpi_cosim.errors import STRICT, ConformanceWarning, GpiCosimError, ScenarioError
 
 
 def echo(channel, init):
@@ -122,3 +125,48 @@ def test_a_send_with_a_timeout_ends_when_nothing_reads_and_arrives_whole_when_re
         os.close(read_fd)
         os.close(write_fd)
 
+
+
+def warned(text):
+    warnings.warn(text, ConformanceWarning, stacklevel=1)
+    return text.upper()
+
+
+def refused(key):
+    raise ScenarioError("bad value", source="s.toml", key=key, fix="set it right")
+
+
+def strict_there():
+    return STRICT.get(), os.getpid()
+
+
+def test_child_calls_return_raise_and_warn_as_here_in_one_kept_child():
+    """A call's value, its GpiCosimError (every attribute: the same one line) and its
+    warnings come back; the child is kept between calls; --strict holds there."""
+    token = STRICT.set(True)
+    calls = ChildCalls(None, "the check process")
+    try:
+        with pytest.warns(ConformanceWarning, match="an odd file"):
+            assert calls.call(f"{__name__}:warned", "an odd file") == "AN ODD FILE"
+        with pytest.raises(ScenarioError) as raised:
+            calls.call(f"{__name__}:refused", "plant.input")
+        assert (raised.value.source, raised.value.key, raised.value.fix) == \
+            ("s.toml", "plant.input", "set it right")
+        strict, pid = calls.call(f"{__name__}:strict_there")
+        assert strict is True and pid != os.getpid()
+        assert calls.call(f"{__name__}:strict_there")[1] == pid  # the same child
+    finally:
+        calls.close()
+        STRICT.reset(token)
+
+
+def test_child_calls_tell_a_crash_and_a_hang_and_start_afresh():
+    calls = ChildCalls(None, "the check process")
+    try:
+        with pytest.raises(ChildFailedError, match="the check process died of SIGSEGV"):
+            calls.call(f"{__name__}:crash", None, None)
+        with pytest.raises(ChildFailedError, match="gave no answer within 0.5 s"):
+            calls.call("time:sleep", 30, timeout=0.5)
+        assert calls.call("math:sqrt", 4.0) == 2.0
+    finally:
+        calls.close()

@@ -424,6 +424,35 @@ def test_by_default_the_runs_of_an_fmu_file_are_isolated_in_a_worker(tmp_path, c
     assert all(row.get("_worker") != os.getpid() for row in rows)
 
 
+def test_by_default_no_command_opens_an_fmu_file_in_its_own_process(tmp_path, capsys,
+                                                                    monkeypatch, faulty_fmu):
+    """Neither the checks before a sweep (its dry run too) or a tune, nor their runs, nor
+    ``run`` open a user's FMU in the command's process, where its crash would end the
+    command; ``--serial`` does (so the watch below is live)."""
+    import gpi_cosim.fmi.plant as plant_module
+
+    real = plant_module.Plant.__init__
+
+    def watched(self, path, *args, **kwargs):
+        assert Path(path) != faulty_fmu, "the FMU file was opened in the command's process"
+        real(self, path, *args, **kwargs)
+
+    monkeypatch.setattr(plant_module.Plant, "__init__", watched)
+    cases = {"plant.parameters.m": [0.4, 0.5], "plant.parameters.hang": [0.0, 0.0]}
+    path = write_scenario(tmp_path, faulty_scenario(faulty_fmu, cases).data, "s.toml")
+    assert main(["sweep", str(path), "--out", str(tmp_path / "sweep")]) == 0
+    assert main(["sweep", str(path), "--out", str(tmp_path / "dry"), "--dry-run"]) == 0
+    assert main(["tune", str(path), "--out", str(tmp_path / "tune"),
+                 "--max-evaluations", "2"]) == 0
+    data = faulty_scenario(faulty_fmu, cases).data
+    data.pop("sweep")
+    assert main(["run", str(write_scenario(tmp_path, data, "r.toml")), "--out",
+                 str(tmp_path / "run"), "--no-plot"]) == 0
+    capsys.readouterr()
+    assert main(["sweep", str(path), "--out", str(tmp_path / "serial"), "--serial"]) == 2
+    assert "opened in the command's process" in capsys.readouterr().err
+
+
 def test_run_of_an_fmu_file_is_the_run_here_and_a_crash_there_is_one_line(tmp_path, capsys,
                                                                            faulty_fmu):
     """``run`` executes an FMU file's loop in a process of its own: the same trace and

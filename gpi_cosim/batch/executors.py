@@ -87,6 +87,9 @@ class Executor(Protocol):
     """
 
     name: ClassVar[str]
+    #: Whether its runs of code not ours (an FMU file, a user's model) execute in this
+    #: process (serial, threads): then so do the checks before them.
+    in_process: ClassVar[bool] = False
 
     @classmethod
     def add_arguments(cls, parser) -> None:
@@ -122,6 +125,7 @@ class SerialExecutor:
     """In this process, one run after the other, without isolation (for debugging)."""
 
     name: ClassVar[str] = "serial"
+    in_process: ClassVar[bool] = True
 
     @classmethod
     def add_arguments(cls, parser) -> None:
@@ -209,6 +213,7 @@ class ThreadsExecutor(_CountFlag):
     """Threads of this process, each with its own plants: for runs whose loop is in C."""
 
     name: ClassVar[str] = "threads"
+    in_process: ClassVar[bool] = True
     field: ClassVar[str] = "threads"
     flag: ClassVar[str] = "--threads"
     help: ClassVar[str] = ("threads of this process, each with its own copy of the FMUs "

@@ -36,7 +36,7 @@ and their open plants) and :func:`run_sweep` (one plan in its own session), and
 re-exports the names that lived here before the split.
 
 Imports: errors, config.load, batch.executors, batch.isolation, batch.plan, batch.run,
-batch.store, sim.loop.
+batch.store, batch.child_calls.
 """
 
 from __future__ import annotations
@@ -164,21 +164,18 @@ def check_options(options: SweepOptions) -> Executor:
 
 
 def _context(plan: SweepPlan, out: Path, options: SweepOptions) -> RunContext:
-    """The plan's :class:`RunContext`; whether its runs execute code not ours is read from
-    its scenario and, in a validated plan, from the runs that the checks open, one per
-    distinct plant and perturbations (a tune's designs, not validated, share one plant)."""
-    from gpi_cosim.sim.loop import runs_user_code
+    """The plan's :class:`RunContext` (whether its runs execute code not ours:
+    :func:`~gpi_cosim.batch.child_calls.runs_user_code`)."""
+    from gpi_cosim.batch.child_calls import runs_user_code
 
     scenario = plan.scenario
-    user_code = runs_user_code(scenario) or plan.validated and \
-        any(runs_user_code(plan.scenario_of(index)) for index, _ in plan.check_runs())
     return RunContext.of_plan(plan.memo, name=scenario.name, source=scenario.source,
                               folder=str(scenario.folder) if scenario.folder else None,
                               scenario_sha256=scenario_sha256(scenario.data),
                               warm_up=scenario.plant,
                               traces_dir=str((out / "traces").resolve())
                               if options.save_traces else None, timeout=options.timeout,
-                              user_code=user_code)
+                              user_code=runs_user_code(plan))
 
 
 @contextlib.contextmanager
@@ -242,6 +239,7 @@ class SweepSession:
         #: Plants opened here to check plans, kept for the session (the serial and auto
         #: executors run on them too).
         self.checks = PlantCache()
+        self._calls = None  # the check process of plans of code not ours, once needed
 
     def __enter__(self) -> SweepSession:
         """Acquire the executor's session (a Dask client, a pool started on first use)."""
@@ -259,8 +257,19 @@ class SweepSession:
         self._stack.__exit__(*exc_info)
 
     def check(self, plan: SweepPlan) -> list[Path]:
-        """:func:`check_plan` on this session's plants; the plan's FMU files."""
-        return check_plan(plan, self.checks)
+        """:func:`check_plan` on this session's plants, or, for runs of code not ours
+        that the executor isolates, in the session's check process (its plants kept
+        there for the next plans): the plan's FMU files."""
+        from gpi_cosim.batch.child_calls import ChildCalls, check_isolated, runs_user_code
+
+        if getattr(self.executor, "in_process", False) or not runs_user_code(plan):
+            return check_plan(plan, self.checks)
+        if self._calls is None:
+            scenario = plan.scenario
+            self._calls = ChildCalls(str(scenario.folder) if scenario.folder else None,
+                                     "the check process")
+            self._stack.callback(self._calls.close)
+        return check_isolated(plan, self._calls, self.options.timeout)
 
     def run(self, plan: SweepPlan, store: ResultStore, out: Path, bar=None,
             request=RunRequest.planned, store_id=None) -> tuple[int, int]:

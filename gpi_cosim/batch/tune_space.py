@@ -9,7 +9,7 @@ HIGH: a key the scenario does not have, one that takes no number, one that chang
 nothing (another kind's option: fixed) or whose range the scenario refuses is one line
 naming the flag, before the tune's folder exists.
 
-Imports: errors, config (load, overrides), batch (plan, run).
+Imports: errors, config (load, overrides), batch (plan, child_calls).
 """
 
 from __future__ import annotations
@@ -201,12 +201,12 @@ def check_keys(data: dict, scenario, parameters, start: dict, over) -> None:
     GpiCosimError
         One line naming the flag, the key and the fix; nothing is written.
     """
+    from gpi_cosim.batch.child_calls import checked_plan
     from gpi_cosim.batch.plan import plan_sweep
-    from gpi_cosim.batch.run import check_plan
 
     for p in parameters:
         _check_key(data, scenario, "--param", p.key, (p.low, p.high), start)
     for key, values in over:
         _check_key(data, scenario, "--over", key, (values[0], values[-1]), start)
     design, _ = _validated(data, scenario, start, scenario.source)
-    check_plan(plan_sweep(design, validate=False, progress=False))
+    checked_plan(plan_sweep(design, validate=False, progress=False))

@@ -3,10 +3,10 @@
 ``--no-plot`` skips the figure, and so the import of matplotlib; otherwise the figure is
 drawn by a process forked before the loop (:mod:`gpi_cosim.cli.drawing`), which imports
 matplotlib while this one runs the loop. A run of code not ours (an FMU file, a user's
-model) runs in a process of its own (:mod:`gpi_cosim.cli.isolated_run`), so that a
+model) runs in a process of its own (:mod:`gpi_cosim.batch.child_calls`), so that a
 crash there is one line.
 
-Imports: errors, folders, cli.help; cli.drawing, cli.isolated_run, config (load,
+Imports: errors, folders, cli.help; cli.drawing, batch.child_calls, config (load,
 overrides) and sim in the handlers.
 """
 
@@ -177,7 +177,7 @@ def run_command(args: argparse.Namespace) -> int:
         from gpi_cosim.sim.result import input_unit, loop_output_unit
 
         if runs_user_code(scenario):  # an FMU file or a user's model: a crash is one line
-            from gpi_cosim.cli.isolated_run import simulate_isolated as simulate
+            from gpi_cosim.batch.child_calls import simulate_isolated as simulate
         result = simulate(scenario)
         warn(scenario_warnings(scenario))  # after the run: an error stays one line
         try:

@@ -6,8 +6,8 @@ adds its own and turns them into its fields of
 (none: the default executor). Every flag is checked before anything is written.
 
 Imports: errors, folders, batch.executors and batch.isolation (the flags); batch.plan,
-batch.run, batch.store, batch.sweep in the handler; cli.help, cli.run (its warnings),
-report (for --report).
+batch.run, batch.child_calls, batch.store, batch.sweep in the handler; cli.help, cli.run
+(its warnings), report (for --report).
 """
 
 from __future__ import annotations
@@ -108,7 +108,7 @@ def _dry_run(plan: SweepPlan) -> int:
     """The count and the first runs at once (made from their levels alone), then every
     run validated in flat memory (up to :data:`~gpi_cosim.batch.plan.RUN_LIMIT` runs;
     more are refused) and checked against its FMU."""
-    from gpi_cosim.batch.run import check_plan
+    from gpi_cosim.batch.child_calls import checked_plan
 
     print(f"{plan.scenario.name}: {plan.count} runs ({plan.shape})", flush=True)
     for run in plan.runs[:DRY_RUN_SHOWN]:
@@ -116,7 +116,7 @@ def _dry_run(plan: SweepPlan) -> int:
     if plan.count > DRY_RUN_SHOWN:
         print(f"  … and {plan.count - DRY_RUN_SHOWN} more", flush=True)
     plan.validate(keep_ids=False)
-    check_plan(plan)
+    checked_plan(plan)
     return 0
 
 

@@ -1,0 +1,208 @@
+"""Code not ours, called in a process of its own: :class:`ChildCalls`.
+
+An FMU file (or a system with one) and a user's ``module:Class`` model run code that may
+crash the process (a segfault in ``fmi2Instantiate`` or ``fmi2DoStep``) or hang. Their
+runs go to worker processes (:mod:`gpi_cosim.batch.auto`); what the command itself would
+otherwise do with them goes here:
+
+- :func:`simulate_isolated`, the loop of ``gpi-cosim run``;
+- :func:`check_isolated`, the checks before a sweep or a tune (each distinct FMU opened
+  and checked against the runs' variables, :func:`~gpi_cosim.batch.run.check_plan`);
+  :func:`checked_plan` chooses, here or there.
+
+A :class:`ChildCalls` is a :class:`~gpi_cosim.batch.isolation.Child` (the protocol of the
+sweeps' workers and of ``check``) that calls ``module:function(*args)`` for this process
+and answers with what the call returned or raised (a :class:`GpiCosimError` stays one
+line) and the warnings it raised (a non-conformant FMU read anyway), which this process
+then shows as its own; ``--strict`` holds there. A crash or a hang past the timeout is
+:class:`ChildFailedError`, which the callers turn into one line naming the FMU and the fix.
+
+Imports: errors, batch.isolation; batch.run and sim.loop lazily and in the child.
+"""
+
+from __future__ import annotations
+
+import sys
+import traceback
+import warnings
+
+from gpi_cosim.batch.isolation import Child, Died, TimedOut
+from gpi_cosim.errors import STRICT, FmuError, GpiCosimError
+
+#: The child's program.
+ENTRY = "gpi_cosim.batch.child_calls:serve"
+#: The fix of a plant that crashed or hung the child.
+FIX = ("run `gpi-cosim check` on the scenario: it tries each FMI call in a process of its "
+       "own and says which one fails")
+
+
+class ChildFailedError(Exception):
+    """The child died or did not answer in time; ``reason`` is one line saying which."""
+
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
+class ChildCalls:
+    """A child process making calls for this one, started on first use and kept until
+    :meth:`close` (a tune checks each design's plan in the same one, its plants open).
+
+    Parameters
+    ----------
+    folder : str or None
+        The scenario's folder, put on the child's ``sys.path`` (a user's model module
+        beside the scenario then unpickles there).
+    what : str
+        How messages name the child, e.g. "the run's process".
+    """
+
+    def __init__(self, folder: str | None, what: str):
+        self.folder, self.what = folder, what
+        self.child: Child | None = None
+
+    def call(self, function: str, *args, timeout: float | None = None):
+        """``function(*args)`` in the child (``"module:function"``); its value.
+
+        Raises
+        ------
+        GpiCosimError
+            Whatever the call raised there.
+        ChildFailedError
+            If the child died, or gave no answer within ``timeout`` [s] (it is killed).
+        """
+        if self.child is None or not self.child.alive:
+            self.child = Child(ENTRY, (self.folder, STRICT.get()), what=self.what)
+            self.child.start()
+        self.child.send((function, args))
+        outcome = self.child.receive(timeout)
+        if isinstance(outcome, Died | TimedOut):
+            self.child.kill()
+            self.child = None
+            raise ChildFailedError(outcome.reason if isinstance(outcome, Died) else
+                              f"{self.what} gave no answer within {outcome.seconds:g} s "
+                              "(a hang in the FMU?)")
+        kind, value, caught = outcome.value
+        for warning in caught:  # shown as this process's own, once each
+            warnings.warn(warning, stacklevel=2)
+        if kind == "bug":
+            raise RuntimeError(f"{function} failed in {self.what}:\n{value}")
+        if kind == "error":
+            raise value
+        return value
+
+    def close(self) -> None:
+        """End the child (it closes its plants), or kill it."""
+        if self.child is not None:
+            self.child.close()
+            self.child = None
+
+
+def serve(channel, init) -> None:
+    """The child: ``init`` is (the scenario's folder, ``--strict``); then each message
+    ``(function, args)`` is answered ``(kind, value, warnings)``: ``("done", value, …)``,
+    ``("error", GpiCosimError, …)`` or ``("bug", traceback text, …)``, until the parent
+    closes the pipe."""
+    import importlib
+
+    folder, strict = init
+    if folder and folder not in sys.path:
+        sys.path.append(folder)
+    STRICT.set(strict)
+    try:
+        while (message := channel.receive()) is not None:
+            name, args = message
+            module, _, function = name.partition(":")
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                try:
+                    answer = ("done", getattr(importlib.import_module(module), function)(*args))
+                except GpiCosimError as error:
+                    answer = ("error", error)
+                except Exception:  # noqa: BLE001 - a bug of ours: its traceback, there
+                    answer = ("bug", traceback.format_exc())
+            channel.send((*answer, [w.message for w in caught]))
+    finally:
+        if _PLANTS:
+            _PLANTS.pop().close()
+
+
+def simulate_isolated(scenario):
+    """:func:`gpi_cosim.sim.loop.simulate` of ``scenario`` in a child process, for a run
+    of code not ours (no timeout: a hang ends with Ctrl-C, as a run here).
+
+    Raises
+    ------
+    FmuError
+        If the child dies (a crash in the FMU or the user's code), naming the plant.
+    """
+    calls = ChildCalls(str(scenario.folder) if scenario.folder else None, "the run's process")
+    try:
+        return calls.call("gpi_cosim.sim.loop:simulate", scenario)
+    except ChildFailedError as failed:
+        raise _plant_error(scenario, f"{failed.reason} during the run") from None
+    finally:
+        calls.close()
+
+
+def check_isolated(plan, calls: ChildCalls | None = None, timeout: float | None = None):
+    """:func:`~gpi_cosim.batch.run.check_plan` of ``plan`` in a child process (``calls``,
+    kept by the caller, or one for this check); the plan's FMU files.
+
+    Raises
+    ------
+    FmuError
+        If the child dies or hangs past ``timeout`` [s] while it opens and checks the
+        FMUs, naming the plant.
+    """
+    scenario = plan.scenario
+    own = calls is None
+    calls = calls or ChildCalls(str(scenario.folder) if scenario.folder else None,
+                                "the check process")
+    try:
+        return calls.call("gpi_cosim.batch.child_calls:check_here", plan, timeout=timeout)
+    except ChildFailedError as failed:
+        raise _plant_error(scenario, f"{failed.reason} while its FMU was opened and "
+                                     "checked") from None
+    finally:
+        if own:
+            calls.close()
+
+
+def checked_plan(plan):
+    """:func:`~gpi_cosim.batch.run.check_plan` of ``plan`` here, or in a child process of
+    its own for runs of code not ours (:func:`check_isolated`); the plan's FMU files."""
+    from gpi_cosim.batch.run import check_plan
+
+    return check_isolated(plan) if runs_user_code(plan) else check_plan(plan)
+
+
+#: The child's plants, opened by :func:`check_here` and kept for the next plans.
+_PLANTS: list = []
+
+
+def check_here(plan):
+    """:func:`~gpi_cosim.batch.run.check_plan` on this (child) process's plants."""
+    from gpi_cosim.batch.run import PlantCache, check_plan
+
+    if not _PLANTS:
+        _PLANTS.append(PlantCache())
+    return check_plan(plan, _PLANTS[0])
+
+
+def runs_user_code(plan) -> bool:
+    """Whether a plan's runs execute code not ours (:func:`gpi_cosim.sim.loop.runs_user_code`):
+    its scenario's, or in a validated plan any of those the checks open (one per distinct
+    plant and perturbations; a tune's designs, not validated, share one plant)."""
+    from gpi_cosim.sim.loop import runs_user_code as scenario_runs_user_code
+
+    return scenario_runs_user_code(plan.scenario) or plan.validated and any(
+        scenario_runs_user_code(plan.scenario_of(index)) for index, _ in plan.check_runs())
+
+
+def _plant_error(scenario, problem: str) -> FmuError:
+    """The one line of a plant that crashed or hung a child: the FMU's file and key."""
+    spec = scenario.plant
+    key, source = ("plant.fmu", spec.fmu) if spec.fmu is not None else \
+        ("plant.system", None) if spec.system is not None else ("controller.model", None)
+    return FmuError(problem, source=source or scenario.source, key=key, fix=FIX)

@@ -174,7 +174,7 @@ def checked_plan(plan):
     its own for runs of code not ours (:func:`check_isolated`); the plan's FMU files."""
     from gpi_cosim.batch.run import check_plan
 
-    return check_isolated(plan) if runs_user_code(plan) else check_plan(plan)
+    return check_isolated(plan) if plan_runs_user_code(plan) else check_plan(plan)
 
 
 #: The child's plants, opened by :func:`check_here` and kept for the next plans.
@@ -190,14 +190,14 @@ def check_here(plan):
     return check_plan(plan, _PLANTS[0])
 
 
-def runs_user_code(plan) -> bool:
+def plan_runs_user_code(plan) -> bool:
     """Whether a plan's runs execute code not ours (:func:`gpi_cosim.sim.loop.runs_user_code`):
     its scenario's, or in a validated plan any of those the checks open (one per distinct
     plant and perturbations; a tune's designs, not validated, share one plant)."""
-    from gpi_cosim.sim.loop import runs_user_code as scenario_runs_user_code
+    from gpi_cosim.sim.loop import runs_user_code
 
-    return scenario_runs_user_code(plan.scenario) or plan.validated and any(
-        scenario_runs_user_code(plan.scenario_of(index)) for index, _ in plan.check_runs())
+    return runs_user_code(plan.scenario) or plan.validated and any(
+        runs_user_code(plan.scenario_of(index)) for index, _ in plan.check_runs())
 
 
 def _plant_error(scenario, problem: str) -> FmuError:

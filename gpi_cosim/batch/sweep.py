@@ -165,8 +165,8 @@ def check_options(options: SweepOptions) -> Executor:
 
 def _context(plan: SweepPlan, out: Path, options: SweepOptions) -> RunContext:
     """The plan's :class:`RunContext` (whether its runs execute code not ours:
-    :func:`~gpi_cosim.batch.child_calls.runs_user_code`)."""
-    from gpi_cosim.batch.child_calls import runs_user_code
+    :func:`~gpi_cosim.batch.child_calls.plan_runs_user_code`)."""
+    from gpi_cosim.batch.child_calls import plan_runs_user_code
 
     scenario = plan.scenario
     return RunContext.of_plan(plan.memo, name=scenario.name, source=scenario.source,
@@ -175,7 +175,7 @@ def _context(plan: SweepPlan, out: Path, options: SweepOptions) -> RunContext:
                               warm_up=scenario.plant,
                               traces_dir=str((out / "traces").resolve())
                               if options.save_traces else None, timeout=options.timeout,
-                              user_code=runs_user_code(plan))
+                              user_code=plan_runs_user_code(plan))
 
 
 @contextlib.contextmanager
@@ -260,9 +260,9 @@ class SweepSession:
         """:func:`check_plan` on this session's plants, or, for runs of code not ours
         that the executor isolates, in the session's check process (its plants kept
         there for the next plans): the plan's FMU files."""
-        from gpi_cosim.batch.child_calls import ChildCalls, check_isolated, runs_user_code
+        from gpi_cosim.batch.child_calls import ChildCalls, check_isolated, plan_runs_user_code
 
-        if getattr(self.executor, "in_process", False) or not runs_user_code(plan):
+        if getattr(self.executor, "in_process", False) or not plan_runs_user_code(plan):
             return check_plan(plan, self.checks)
         if self._calls is None:
             scenario = plan.scenario

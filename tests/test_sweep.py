@@ -453,6 +453,22 @@ def test_by_default_no_command_opens_an_fmu_file_in_its_own_process(tmp_path, ca
     assert "opened in the command's process" in capsys.readouterr().err
 
 
+def test_the_first_worker_starts_beside_the_check_process(faulty_fmu):
+    """For runs of code not ours the checks and the runs each have a process of their own;
+    the worker is launched before the check waits, so the two start side by side."""
+    from gpi_cosim.batch.pool import WorkerPool
+    from gpi_cosim.batch.sweep import SweepSession
+
+    cases = {"plant.parameters.m": [0.4, 0.5], "plant.parameters.hang": [0.0, 0.0]}
+    plan = plan_sweep(faulty_scenario(faulty_fmu, cases))
+    with SweepSession(SweepOptions(progress=False)) as session:
+        assert session.check(plan) == [faulty_fmu]
+        pool = session.session.pool
+        assert isinstance(pool, WorkerPool) and len(pool.children) == 1
+        assert pool.children[0].child is not None and pool.children[0].child.alive
+        assert session._calls.child.process.pid != pool.children[0].child.process.pid
+
+
 def test_run_of_an_fmu_file_is_the_run_here_and_a_crash_there_is_one_line(tmp_path, capsys,
                                                                            faulty_fmu):
     """``run`` executes an FMU file's loop in a process of its own: the same trace and

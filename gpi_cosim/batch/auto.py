@@ -211,6 +211,14 @@ class AutoSession:
             for request in each_request(todo):
                 on_row(execute_run(context, request, self.plants))
 
+    def start_isolated(self, context: RunContext) -> None:
+        """Start the worker that the runs of code not ours will first run in (its
+        imports, its plant opened) now, while the command checks their plan in a process
+        of its own: the two start side by side, not one after the other. Once only."""
+        if self.pool is None:
+            self.pool = self.stack.enter_context(pool_session(1))
+            self.pool.launch(context, 1)
+
     def _isolated(self, context: RunContext, todo, count: int, on_row: OnRow) -> None:
         """Every run in a worker process, since the runs execute code not ours that may
         crash or hang (``context.user_code``): the first ones in one worker, timed by

@@ -44,7 +44,7 @@ from __future__ import annotations
 import contextlib
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from gpi_cosim.batch.counts import usable_cores  # noqa: F401 - re-exported
@@ -269,6 +269,9 @@ class SweepSession:
             self._calls = ChildCalls(str(scenario.folder) if scenario.folder else None,
                                      "the check process")
             self._stack.callback(self._calls.close)
+            start = getattr(self.session, "start_isolated", None)
+            if start is not None:  # the first worker starts beside the check process
+                start(_context(plan, Path("."), replace(self.options, save_traces=False)))
         return check_isolated(plan, self._calls, self.options.timeout)
 
     def run(self, plan: SweepPlan, store: ResultStore, out: Path, bar=None,

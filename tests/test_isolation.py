@@ -170,3 +170,22 @@ def test_child_calls_tell_a_crash_and_a_hang_and_start_afresh():
         assert calls.call("math:sqrt", 4.0) == 2.0
     finally:
         calls.close()
+
+
+def test_a_call_abandoned_by_ctrl_c_kills_its_child_at_once():
+    """Ctrl-C while the child works (a hang, say) kills it: no wait for it to finish."""
+    import _thread
+    import threading
+
+    calls = ChildCalls(None, "the run's process")
+    try:
+        assert calls.call("math:sqrt", 1.0) == 1.0
+        child = calls.child
+        threading.Timer(0.5, _thread.interrupt_main).start()
+        started = time.monotonic()
+        with pytest.raises(KeyboardInterrupt):
+            calls.call("time:sleep", 30)
+        assert time.monotonic() - started < 5
+        assert calls.child is None and not child.alive
+    finally:
+        calls.close()

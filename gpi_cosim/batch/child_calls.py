@@ -26,7 +26,7 @@ import sys
 import traceback
 import warnings
 
-from gpi_cosim.batch.isolation import Child, Died, TimedOut
+from gpi_cosim.batch.isolation import Child, Died, Message, TimedOut
 from gpi_cosim.errors import STRICT, FmuError, GpiCosimError
 
 #: The child's program.
@@ -75,13 +75,17 @@ class ChildCalls:
             self.child = Child(ENTRY, (self.folder, STRICT.get()), what=self.what)
             self.child.start()
         self.child.send((function, args))
-        outcome = self.child.receive(timeout)
+        outcome = None
+        try:
+            outcome = self.child.receive(timeout)
+        finally:  # a death, a hang or Ctrl-C: the call is abandoned, and so is the child
+            if not isinstance(outcome, Message):
+                self.child.kill()
+                self.child = None
         if isinstance(outcome, Died | TimedOut):
-            self.child.kill()
-            self.child = None
             raise ChildFailedError(outcome.reason if isinstance(outcome, Died) else
-                              f"{self.what} gave no answer within {outcome.seconds:g} s "
-                              "(a hang in the FMU?)")
+                                   f"{self.what} gave no answer within "
+                                   f"{outcome.seconds:g} s (a hang in the FMU?)")
         kind, value, caught = outcome.value
         for warning in caught:  # shown as this process's own, once each
             warnings.warn(warning, stacklevel=2)

@@ -164,11 +164,16 @@ LATE = {  # the model passes validation (a(0) is read once), then fails mid-run
     "error-later": GOOD + "\n    calls = 0\n\n    def a(self, y):\n        Link.calls += 1\n"
                    "        if Link.calls > 50:\n            raise ValueError('bad y')\n"
                    "        return super().a(y)\n",
+    "crash-later": GOOD + "\n    calls = 0\n\n    def a(self, y):\n        Link.calls += 1\n"
+                   "        if Link.calls > 50:\n            import os, signal\n"
+                   "            os.kill(os.getpid(), signal.SIGSEGV)\n"
+                   "        return super().a(y)\n",
 }
 
 
 @pytest.mark.parametrize("case, shown", [("exit-later", "SystemExit"),
-                                         ("error-later", "ValueError: bad y")])
+                                         ("error-later", "ValueError: bad y"),
+                                         ("crash-later", "died of SIGSEGV")])
 def test_a_model_that_fails_mid_run_is_one_line_with_exit_2(case, shown, tmp_path, capsys):
     path, _ = plugin_scenario(tmp_path, LATE[case])
     assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2

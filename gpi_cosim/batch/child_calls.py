@@ -27,7 +27,7 @@ import traceback
 import warnings
 
 from gpi_cosim.batch.isolation import Child, Died, Message, TimedOut
-from gpi_cosim.errors import STRICT, FmuError, GpiCosimError
+from gpi_cosim.errors import STRICT, FmuError, GpiCosimError, ScenarioError
 
 #: The child's program.
 ENTRY = "gpi_cosim.batch.child_calls:serve"
@@ -137,8 +137,9 @@ def simulate_isolated(scenario):
 
     Raises
     ------
-    FmuError
-        If the child dies (a crash in the FMU or the user's code), naming the plant.
+    FmuError, ScenarioError
+        If the child dies (a crash in the FMU or the user's model), naming the FMU or
+        the model.
     """
     calls = ChildCalls(str(scenario.folder) if scenario.folder else None, "the run's process")
     try:
@@ -204,9 +205,14 @@ def plan_runs_user_code(plan) -> bool:
         runs_user_code(plan.scenario_of(index)) for index, _ in plan.check_runs())
 
 
-def _plant_error(scenario, problem: str) -> FmuError:
-    """The one line of a plant that crashed or hung a child: the FMU's file and key."""
+def _plant_error(scenario, problem: str) -> GpiCosimError:
+    """The one line of code not ours that crashed or hung a child: the FMU's file and
+    key, or the scenario's user model."""
     spec = scenario.plant
-    key, source = ("plant.fmu", spec.fmu) if spec.fmu is not None else \
-        ("plant.system", None) if spec.system is not None else ("controller.model", None)
-    return FmuError(problem, source=source or scenario.source, key=key, fix=FIX)
+    if spec.fmu is not None:
+        return FmuError(problem, source=spec.fmu, key="plant.fmu", fix=FIX)
+    if spec.system is not None:
+        return FmuError(problem, source=scenario.source, key="plant.system", fix=FIX)
+    return ScenarioError(problem, source=scenario.source, key="controller.model.kind",
+                         fix="run `gpi-cosim check` on the scenario, and fix the model's "
+                         "module")

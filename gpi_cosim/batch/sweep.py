@@ -259,7 +259,8 @@ class SweepSession:
     def check(self, plan: SweepPlan) -> list[Path]:
         """:func:`check_plan` on this session's plants, or, for runs of code not ours
         that the executor isolates, in the session's check process (its plants kept
-        there for the next plans): the plan's FMU files."""
+        there for the next plans), which may take the runs' timeout but at least
+        :data:`~gpi_cosim.batch.run.DEFAULT_TIMEOUT`: the plan's FMU files."""
         from gpi_cosim.batch.child_calls import ChildCalls, check_isolated, plan_runs_user_code
 
         if getattr(self.executor, "in_process", False) or not plan_runs_user_code(plan):
@@ -272,7 +273,10 @@ class SweepSession:
             start = getattr(self.session, "start_isolated", None)
             if start is not None:  # the first worker starts beside the check process
                 start(_context(plan, Path("."), replace(self.options, save_traces=False)))
-        return check_isolated(plan, self._calls, self.options.timeout)
+        timeout = self.options.timeout  # a run's; the check also starts its process,
+        if timeout is not None:          # opens each FMU and may build the loop in C
+            timeout = max(timeout, DEFAULT_TIMEOUT)
+        return check_isolated(plan, self._calls, timeout)
 
     def run(self, plan: SweepPlan, store: ResultStore, out: Path, bar=None,
             request=RunRequest.planned, store_id=None) -> tuple[int, int]:

@@ -61,6 +61,11 @@ class ChildCalls:
         self.folder, self.what = folder, what
         self.child: Child | None = None
 
+    @classmethod
+    def of(cls, scenario, what: str) -> ChildCalls:
+        """The calls for ``scenario``'s code (its folder on the child's ``sys.path``)."""
+        return cls(str(scenario.folder) if scenario.folder else None, what)
+
     def call(self, function: str, *args, timeout: float | None = None):
         """``function(*args)`` in the child (``"module:function"``); its value.
 
@@ -141,7 +146,7 @@ def simulate_isolated(scenario):
         If the child dies (a crash in the FMU or the user's model), naming the FMU or
         the model.
     """
-    calls = ChildCalls(str(scenario.folder) if scenario.folder else None, "the run's process")
+    calls = ChildCalls.of(scenario, "the run's process")
     try:
         return calls.call("gpi_cosim.sim.loop:simulate", scenario)
     except ChildFailedError as failed:
@@ -162,8 +167,7 @@ def check_isolated(plan, calls: ChildCalls | None = None, timeout: float | None 
     """
     scenario = plan.scenario
     own = calls is None
-    calls = calls or ChildCalls(str(scenario.folder) if scenario.folder else None,
-                                "the check process")
+    calls = calls or ChildCalls.of(scenario, "the check process")
     try:
         return calls.call("gpi_cosim.batch.child_calls:check_here", plan, timeout=timeout)
     except ChildFailedError as failed:

@@ -266,9 +266,7 @@ class SweepSession:
         if getattr(self.executor, "in_process", False) or not plan_runs_user_code(plan):
             return check_plan(plan, self.checks)
         if self._calls is None:
-            scenario = plan.scenario
-            self._calls = ChildCalls(str(scenario.folder) if scenario.folder else None,
-                                     "the check process")
+            self._calls = ChildCalls.of(plan.scenario, "the check process")
             self._stack.callback(self._calls.close)
             start = getattr(self.session, "start_isolated", None)
             if start is not None:  # the first worker starts beside the check process

@@ -56,10 +56,10 @@ def test_a_missing_scenario_is_one_line(tmp_path, capsys):
 
 
 def test_a_co_simulation_only_fmu_is_one_line(tmp_path, capsys):
-    fmu = built("FaultyLink")[2]
+    fmu = built("NoResetLink")[2]  # Co-Simulation only
     data = paper_data("single_link")
-    data["plant"] = {"fmu": str(fmu), "input": "T", "output": "theta",
-                     "parameters": {"theta0": "pi", "crash_above": 10.0}}
+    data["plant"] = {"fmu": str(fmu), "input": "torque_cmd", "output": "theta_link",
+                     "parameters": {"theta_link_start": "pi"}}
     data["controller"]["model"] = {"kind": "single_link"}
     path = write_scenario(tmp_path, data)
     assert main(["analyze", str(path)]) == 2

@@ -6,6 +6,8 @@ runs go to worker processes (:mod:`gpi_cosim.batch.auto`); what the command itse
 otherwise do with them goes here:
 
 - :func:`simulate_isolated`, the loop of ``gpi-cosim run``;
+- :class:`Isolated`, the plant's part of ``identify``, ``analyze``, ``export`` and
+  ``report`` (identified, linearized, the export verified, a trace simulated again);
 - :func:`check_isolated`, the checks before a sweep or a tune (each distinct FMU opened
   and checked against the runs' variables, :func:`~gpi_cosim.batch.run.check_plan`);
   :func:`checked_plan` chooses, here or there.
@@ -22,6 +24,8 @@ Imports: errors, batch.isolation; batch.run and sim.loop lazily and in the child
 
 from __future__ import annotations
 
+import importlib
+import os
 import sys
 import traceback
 import warnings
@@ -34,6 +38,8 @@ ENTRY = "gpi_cosim.batch.child_calls:serve"
 #: The fix of a plant that crashed or hung the child.
 FIX = ("run `gpi-cosim check` on the scenario: it tries each FMI call in a process of its "
        "own and says which one fails")
+#: The same fix for an FMU or a system named on the command line.
+FIX_FILE = FIX.replace("on the scenario", "on it")
 
 
 class ChildFailedError(Exception):
@@ -66,8 +72,8 @@ class ChildCalls:
         """The calls for ``scenario``'s code (its folder on the child's ``sys.path``)."""
         return cls(str(scenario.folder) if scenario.folder else None, what)
 
-    def call(self, function: str, *args, timeout: float | None = None):
-        """``function(*args)`` in the child (``"module:function"``); its value.
+    def call(self, function: str, *args, timeout: float | None = None, **kwargs):
+        """``function(*args, **kwargs)`` in the child (``"module:function"``); its value.
 
         Raises
         ------
@@ -79,7 +85,7 @@ class ChildCalls:
         if self.child is None or not self.child.alive:
             self.child = Child(ENTRY, (self.folder, STRICT.get()), what=self.what)
             self.child.start()
-        self.child.send((function, args))
+        self.child.send((function, args, kwargs))
         outcome = None
         try:
             outcome = self.child.receive(timeout)
@@ -109,23 +115,20 @@ class ChildCalls:
 
 def serve(channel, init) -> None:
     """The child: ``init`` is (the scenario's folder, ``--strict``); then each message
-    ``(function, args)`` is answered ``(kind, value, warnings)``: ``("done", value, …)``,
+    ``(function, args, kwargs)`` is answered ``(kind, value, warnings)``: ``("done", value, …)``,
     ``("error", GpiCosimError, …)`` or ``("bug", traceback text, …)``, until the parent
     closes the pipe."""
-    import importlib
-
     folder, strict = init
     if folder and folder not in sys.path:
         sys.path.append(folder)
     STRICT.set(strict)
     try:
         while (message := channel.receive()) is not None:
-            name, args = message
-            module, _, function = name.partition(":")
+            name, args, kwargs = message
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 try:
-                    answer = ("done", getattr(importlib.import_module(module), function)(*args))
+                    answer = ("done", named(name)(*args, **kwargs))
                 except GpiCosimError as error:
                     answer = ("error", error)
                 except Exception:  # noqa: BLE001 - a bug of ours: its traceback, there
@@ -134,6 +137,69 @@ def serve(channel, init) -> None:
     finally:
         if _PLANTS:
             _PLANTS.pop().close()
+
+
+def named(function: str):
+    """The function ``"module:function"``, imported."""
+    module, _, name = function.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+class Isolated:
+    """The calls of one command into a plant: made in one kept child process when the
+    plant runs code not ours, else here (a context manager, which ends the child).
+
+    Parameters
+    ----------
+    code : Scenario or path-like
+        A scenario, whose calls are isolated if it runs code not ours
+        (:func:`gpi_cosim.sim.loop.runs_user_code`), or an FMU or system file named on
+        the command line (always isolated).
+    what : str
+        How messages name the child, e.g. "the identification's process".
+
+    Examples
+    --------
+    >>> with Isolated(scenario, "the analysis's process") as isolated:  # doctest: +SKIP
+    ...     lin = isolated("gpi_cosim.analysis.linearize:linearize_scenario", scenario, 0.0,
+    ...                    during="while the plant was linearized")
+    """
+
+    def __init__(self, code, what: str):
+        from gpi_cosim.sim.loop import runs_user_code
+
+        self.code = code
+        if isinstance(code, str | os.PathLike):
+            self.calls: ChildCalls | None = ChildCalls(None, what)
+        else:
+            self.calls = ChildCalls.of(code, what) if runs_user_code(code) else None
+
+    def __call__(self, function: str, *args, during: str, **kwargs):
+        """``function(*args, **kwargs)`` (``"module:function"``), there or here.
+
+        Raises
+        ------
+        FmuError, ScenarioError
+            If the child dies or hangs ``during`` the call (e.g. "during the run"),
+            naming the FMU file or the scenario's key and the fix; whatever the call
+            raised.
+        """
+        if self.calls is None:
+            return named(function)(*args, **kwargs)
+        try:
+            return self.calls.call(function, *args, **kwargs)
+        except ChildFailedError as failed:
+            problem = f"{failed.reason} {during}"
+            if isinstance(self.code, str | os.PathLike):
+                raise FmuError(problem, source=self.code, fix=FIX_FILE) from None
+            raise _plant_error(self.code, problem) from None
+
+    def __enter__(self) -> Isolated:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        if self.calls is not None:
+            self.calls.close()
 
 
 def simulate_isolated(scenario):
@@ -146,13 +212,8 @@ def simulate_isolated(scenario):
         If the child dies (a crash in the FMU or the user's model), naming the FMU or
         the model.
     """
-    calls = ChildCalls.of(scenario, "the run's process")
-    try:
-        return calls.call("gpi_cosim.sim.loop:simulate", scenario)
-    except ChildFailedError as failed:
-        raise _plant_error(scenario, f"{failed.reason} during the run") from None
-    finally:
-        calls.close()
+    with Isolated(scenario, "the run's process") as isolated:
+        return isolated("gpi_cosim.sim.loop:simulate", scenario, during="during the run")
 
 
 def check_isolated(plan, calls: ChildCalls | None = None, timeout: float | None = None):

@@ -7,7 +7,11 @@ delay margin and the largest stable sample period. ``--json`` prints the analysi
 JSON; ``--out DIR`` writes ``analysis.json``, ``bode.png`` and ``poles.png``. The exit
 status is 0 when the loop is stable at every point, 1 when it is not.
 
-Imports: folders, cli.help, cli.run (the scenario with its overrides); analysis on use.
+The plant is linearized in a process of its own when it runs code not ours (an FMU
+file, a system with one, a user's model): a crash there is one line naming the FMU.
+
+Imports: folders, cli.help, cli.run (the scenario with its overrides); analysis and
+batch.child_calls on use.
 """
 
 from __future__ import annotations
@@ -43,13 +47,15 @@ def analyze_command(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
-    from gpi_cosim.analysis.analyze import analyze_scenario
     from gpi_cosim.analysis.table import analysis_text
+    from gpi_cosim.batch.child_calls import Isolated
 
     if args.out:  # checked before any work: nothing is computed that cannot be written
         output_folder(args.out)
     scenario = scenario_with_overrides(args)
-    analysis = analyze_scenario(scenario)
+    with Isolated(scenario, "the analysis's process") as isolated:
+        analysis = isolated("gpi_cosim.analysis.analyze:analyze_scenario", scenario,
+                            during="while the plant was linearized and the loop analyzed")
     data = analysis.to_dict()
     if args.json:
         print(json.dumps(data, indent=2))

@@ -5,7 +5,8 @@ The FMU is built from generated C (:mod:`gpi_cosim.export`), then, unless
 command prints the largest difference of the two loops, and fails (exit 1) if the angle
 differs by more than :data:`VERIFY_TOLERANCE`.
 
-Imports: errors, cli.help, cli.run, export, fmi.versions (the ``--fmi-version`` choices).
+Imports: errors, cli.help, cli.run, fmi.versions (the ``--fmi-version`` choices);
+batch.child_calls, export and sim.result in the handler.
 """
 
 from __future__ import annotations
@@ -49,23 +50,33 @@ def add_parser(commands) -> None:
 
 
 def export_command(args: argparse.Namespace) -> int:
-    """Export, then verify; 0 when the loops agree, 1 when they do not."""
-    from gpi_cosim.export import export_controller
-    from gpi_cosim.export.fmu_controller import compare_loops
-    from gpi_cosim.sim.result import input_unit, loop_output_unit
+    """Export, then verify; 0 when the loops agree, 1 when they do not. The plant is
+    opened in a process of its own when it runs code not ours (a crash is one line)."""
+    from gpi_cosim.batch.child_calls import Isolated
 
     scenario = scenario_with_overrides(args)
-    path = export_controller(scenario, args.out, args.fmi_version, args.external_reference)
-    print(f"{scenario.name}: {scenario.controller.kind} controller -> {path} "
-          f"(FMI {args.fmi_version}.0 Co-Simulation, step {scenario.controller.sample_period:g} s)")
-    if args.no_verify:
-        warn(scenario_warnings(scenario, "export"))
-        return 0
-    difference = compare_loops(scenario, path, args.external_reference)
+    with Isolated(scenario, "the export's process") as isolated:
+        path = isolated("gpi_cosim.export:export_controller", scenario, args.out,
+                        args.fmi_version, args.external_reference,
+                        during="while the plant's signals were read for the export")
+        print(f"{scenario.name}: {scenario.controller.kind} controller -> {path} (FMI "
+              f"{args.fmi_version}.0 Co-Simulation, step {scenario.controller.sample_period:g} s)")
+        agree = args.no_verify or _verified(scenario, path, args.external_reference, isolated)
+    warn(scenario_warnings(scenario, "export"))  # after the work: an error stays one line
+    return 0 if agree else 1
+
+
+def _verified(scenario, path, external_reference: bool, isolated) -> bool:
+    """Print the largest difference of the exported controller's loop from the Python
+    controller's, on the scenario's plant; whether they agree."""
+    from gpi_cosim.sim.result import input_unit, loop_output_unit
+
+    difference = isolated("gpi_cosim.export.fmu_controller:compare_loops", scenario, path,
+                          external_reference,
+                          during="while the exported controller was verified on the plant")
     agree = difference["output"] <= VERIFY_TOLERANCE
     print(f"  verified on the scenario's plant over {difference['rows']} rows: max |Δy| = "
           f"{difference['output']:.3g} {loop_output_unit(scenario)}, max |Δu| = "
           f"{difference['control']:.3g} {input_unit(scenario)} "
           f"({'same loop' if agree else 'DIFFERENT from the Python controller'})")
-    warn(scenario_warnings(scenario, "export"))  # after the work: an error stays one line
-    return 0 if agree else 1
+    return agree

@@ -4,8 +4,8 @@ TARGET is an FMU, an SSP/SSD system or a scenario (its plant, input, output and
 parameters). The work is :mod:`gpi_cosim.analysis.identify`; this module parses the
 arguments, prints the table (or ``--json``) and writes ``--write FILE``.
 
-Imports: errors, cli.help, config.reader (multiples of pi); analysis, config.load (in the
-handler).
+Imports: errors, cli.help, config.reader (multiples of pi); analysis, batch.child_calls,
+config.load (in the handler).
 """
 
 from __future__ import annotations
@@ -94,12 +94,14 @@ def _span(text: str | None) -> tuple[float, float] | None:
 
 
 def _found(args):
-    """The :class:`~gpi_cosim.analysis.identify.Identification` the arguments ask for."""
-    from gpi_cosim.analysis.identify import identify, identify_scenario
+    """The :class:`~gpi_cosim.analysis.identify.Identification` the arguments ask for,
+    found in a process of its own for code not ours (a crash there is one line)."""
+    from gpi_cosim.batch.child_calls import Isolated
 
     parameters, span = _parameters(args.set), _span(args.range)
     at = None if args.at is None else _number(args.at, "--at")
     target = Path(args.target)
+    during = "while the plant was identified"
     if target.suffix.lower() == ".toml":
         from gpi_cosim.config.load import load_scenario
 
@@ -108,12 +110,16 @@ def _found(args):
             raise ScenarioError("a scenario names its plant's input and output", key="--input",
                                 source=target, fix="drop --input/--output, or set "
                                 "plant.input/plant.output in the scenario")
-        return identify_scenario(scenario, at=at, span=span, parameters=parameters)
+        with Isolated(scenario, "the identification's process") as isolated:
+            return isolated("gpi_cosim.analysis.identify:identify_scenario", scenario,
+                            during=during, at=at, span=span, parameters=parameters)
     if not (args.input and args.output):
         raise ScenarioError("an FMU or a system needs --input and --output", source=target,
                             key="--input", fix="name the loop's input and output (`gpi-cosim "
                             f"inspect {target}` lists the variables)")
-    return identify(target, args.input, args.output, at=at, parameters=parameters, span=span)
+    with Isolated(target, "the identification's process") as isolated:
+        return isolated("gpi_cosim.analysis.identify:identify", target, args.input,
+                        args.output, during=during, at=at, parameters=parameters, span=span)
 
 
 def identify_command(args: argparse.Namespace) -> int:

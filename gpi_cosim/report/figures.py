@@ -18,7 +18,7 @@ figure with nothing to show says so in its axes instead of going missing:
 Their layout rules (grids, wrapped titles, log axes over more than a decade, readable
 ticks) are :mod:`gpi_cosim.report.layout`'s.
 
-Imports: errors, sim.loop (``simulate``, to repeat a run), sim.metrics (labels, units),
+Imports: errors, batch.child_calls (to repeat a run), sim.metrics (labels, units),
 report.data, report.layout.
 """
 
@@ -29,6 +29,7 @@ import json
 import numpy as np
 import pandas as pd
 
+from gpi_cosim.batch.child_calls import Isolated
 from gpi_cosim.errors import GpiCosimError
 from gpi_cosim.report.data import CONTROLLER_KEYS, VERDICTS, Store, plain
 from gpi_cosim.report.layout import (
@@ -42,7 +43,6 @@ from gpi_cosim.report.layout import (
     panel_grid,
     wrap_title,
 )
-from gpi_cosim.sim.loop import simulate
 from gpi_cosim.sim.metrics import METRICS
 
 
@@ -362,11 +362,15 @@ def _shown_group(store: Store) -> pd.DataFrame:
 
 
 def _trace(store: Store, row: pd.Series) -> pd.DataFrame:
-    """A run's trace: saved by the sweep in ``traces/``, or simulated again."""
+    """A run's trace: saved by the sweep in ``traces/``, or simulated again (in a process
+    of its own for code not ours: a crash is an error naming the FMU)."""
     path = store.out / "traces" / f"{row['run_id']}.parquet"
     if path.is_file():
         return pd.read_parquet(path)
-    return simulate(store.scenario_for(row)).trace
+    scenario = store.scenario_for(row)
+    with Isolated(scenario, "the report's process") as isolated:
+        return isolated("gpi_cosim.sim.loop:simulate", scenario,
+                        during=f"while run {row['run_id']} was simulated again").trace
 
 
 def response_figure(store: Store):

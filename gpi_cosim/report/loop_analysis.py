@@ -8,7 +8,7 @@ and without its sample period (the scenario's h is analyzed, and the largest sta
 reported). The rows are :func:`gpi_cosim.analysis.table.analysis_rows`', one per
 controller and operating point, after its sample period, delay and saturation.
 
-Imports: analysis.analyze, analysis.table, report.data.
+Imports: analysis.table, batch.child_calls (analysis.analyze there or here), report.data.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ import html
 
 import pandas as pd
 
-from gpi_cosim.analysis.analyze import analyze_scenario
 from gpi_cosim.analysis.table import analysis_rows, limits_text
+from gpi_cosim.batch.child_calls import Isolated
 from gpi_cosim.report.data import Store, plain
 
 #: The prefixes of the swept keys that describe the loop, not a perturbation of it.
@@ -45,7 +45,9 @@ def analysis_frame(store: Store) -> pd.DataFrame:
     for label, group in store.runs.groupby("controller", sort=True):
         first = group.iloc[0]
         scenario = scenario_for(store.base_scenario(), {k: plain(first[k]) for k in keys})
-        analysis = analyze_scenario(scenario)
+        with Isolated(scenario, "the report's process") as isolated:  # code not ours: there
+            analysis = isolated("gpi_cosim.analysis.analyze:analyze_scenario", scenario,
+                                during="while the plant was linearized and the loop analyzed")
         table = analysis_rows(analysis)
         for index, point in enumerate(analysis.points):
             row = {"controller": str(label), "h [ms]": f"{analysis.sample_period * 1e3:g}",

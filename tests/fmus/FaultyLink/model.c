@@ -1,5 +1,5 @@
 /* FaultyLink: m l² θ'' = m g l sin θ + T, crashing (m > crash_above) or hanging (hang = 1)
- * in doStep on purpose, to test the isolation of sweep runs. */
+ * in its equations on purpose, to test the isolation of code not ours. */
 #include <math.h>
 #include <signal.h>
 

@@ -13,7 +13,7 @@ from pathlib import Path
 MOTOR = (("U", "input", "Real", "V"), ("w", "input", "Real", "rad/s"),
          ("tau", "output", "Real", "N.m"), ("L", "parameter", "Real", "H"),
          ("R", "parameter", "Real", "Ohm"), ("k", "parameter", "Real", None))
-ARM = (("tau", "input", "Real", "N.m"), ("omega", "output", "Real", "rad/s"),
+ARM = (("tau", "input", "Real", "N.m"), ("omega", "output", "Real", "rpm"),
        ("phi", "output", "Real", "rad"), ("m", "parameter", "Real", "kg"),
        ("phi0", "parameter", "Real", "rad"), ("lever", "parameter", "Real", "m"),
        ("n", "parameter", "Integer", None), ("on", "parameter", "Boolean", None))

@@ -109,6 +109,13 @@ def write(folder: Path, system: str = TOP, version: str = "2.0", tail: str = TAI
     return path
 
 
+def with_units(variables, **units) -> tuple:
+    """The stand-in's ``variables`` with some declared in other units, as a connector
+    that the test declares so says (a contradiction would be a warning)."""
+    return tuple((name, causality, kind, units.get(name, unit))
+                 for name, causality, kind, unit in variables)
+
+
 def read_quiet(path: Path, **options):
     """read_system, failing on any warning."""
     with warnings.catch_warnings():
@@ -218,7 +225,11 @@ def test_ssp_1_0(tmp_path):
 def test_deg_to_rad_connection(tmp_path):
     body = SSD10.replace(connector("w", "input", "rad/s"), connector("w", "input", "rad"))
     body = body.replace(connection("motor.w", "arm.omega"), connection("arm.phi", "motor.w"))
-    (angle,) = read_quiet(write(tmp_path, body)).connections
+    path = write(tmp_path, body)
+    stub_fmu(tmp_path / "resources" / "arm.fmu", with_units(ssp_fmus.ARM, phi="deg"))
+    stub_fmu(tmp_path / "resources" / "motor.fmu",
+             with_units(ssp_fmus.MOTOR, w="rad") + ssp_fmus.ARM[3:])
+    (angle,) = read_quiet(path).connections
     assert angle.factor == pytest.approx(math.pi / 180, rel=1e-15) and angle.offset == 0.0
 
 
@@ -238,7 +249,9 @@ def test_free_input_fanning_out(tmp_path):
                         '<ssc:LinearTransformation factor="0.5" offset="0.1"/>'
                         "</ssd:Connection>\n", "")
     body = body.replace(connector("tau", "input", "N.m"), connector("tau", "input", "V"))
-    system = read_quiet(write(tmp_path, body))
+    path = write(tmp_path, body)
+    stub_fmu(tmp_path / "resources" / "arm.fmu", with_units(ssp_fmus.ARM, tau="V"))
+    system = read_quiet(path)
     fan = by_target(system)["SuT.arm.tau"]  # tau = 2 · V2 [V], V2 [mV] = 1000 · U [V]
     assert fan.source == "SuT.motor.U"
     assert fan.factor == pytest.approx(2.0, rel=1e-15)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import random
 import warnings
+from pathlib import Path
 
 import pytest
 from ssp_fmus import stub_fmu
@@ -148,3 +149,69 @@ def test_the_issue_example_kg_on_an_ohm_parameter(tmp_path):
 def test_a_variable_without_a_unit_takes_the_value_in_si(tmp_path):
     stub_fmu(tmp_path / "c.fmu", FMU, FMU_UNITS)
     assert bind(ssd(tmp_path, "c.fmu", [("x", 250.0, "g")])) == {"x": pytest.approx(0.25)}
+
+
+MOTOR_ARM = Path(__file__).resolve().parents[1] / "scenarios" / "motor_arm.ssd"
+OMEGA = '<ssd:Connector name="omega" kind="output"><ssc:Real unit="rad/s"/>'
+
+
+def motor_arm_variant(tmp_path, unit: str, definition: str = "") -> Path:
+    """scenarios/motor_arm.ssd with the arm's ``omega`` connector declared in ``unit``
+    (``definition``: an ``ssc:Unit`` added to the file's ``ssd:Units``); its FMU, the
+    built-in SingleLinkManipulator, declares omega in rad/s."""
+    text = MOTOR_ARM.read_text()
+    assert OMEGA in text
+    text = text.replace(OMEGA, OMEGA.replace('"rad/s"', f'"{unit}"'))
+    if definition:  # after the top system, as the schema orders it
+        assert "<ssd:Units>" not in text
+        head, _, tail = text.rpartition("</ssd:System>")
+        text = f"{head}</ssd:System>\n  <ssd:Units>{definition}</ssd:Units>{tail}"
+    path = tmp_path / f"variant_{len(list(tmp_path.iterdir()))}.ssd"
+    path.write_text(text)
+    return path
+
+
+def connections(system) -> dict:
+    return {(c.source, c.target): (c.factor, c.offset) for c in system.connections}
+
+
+#: rad/s per unit of each connector unit tried below
+RAD_PER_S = {"rpm": 2 * math.pi / 60, "deg/s": math.pi / 180}
+
+
+@pytest.mark.parametrize("unit, definition", [
+    ("rpm", '<ssc:Unit name="rpm"><ssc:BaseUnit rad="1" s="-1" '
+            'factor="0.10471975511965977"/></ssc:Unit>'),
+    ("rpm", ""),           # not defined in the file: the common rpm
+    ("deg/s", ""),
+])
+def test_a_connector_unit_that_contradicts_its_fmu_is_a_one_line_warning(tmp_path, unit,
+                                                                         definition):
+    """A component's connector declaring another unit than its FMU declares for the
+    variable is a one-line warning (an error with strict); the connection converts from
+    the connector's unit, as SSP reads it (the unit of the entity)."""
+    expected = connections(read_system(MOTOR_ARM, strict=True))
+    path = motor_arm_variant(tmp_path, unit, definition)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        system = read_system(path, strict=False)
+    lines = [str(w.message) for w in caught if "arm.omega" in str(w.message)]
+    assert len(lines) == 1 and "\n" not in lines[0], [str(w.message) for w in caught]
+    assert f"declares unit {unit!r}, but the FMU of component 'arm'" in lines[0]
+    assert "declares 'rad/s'" in lines[0]
+    factor, offset = expected.pop(("arm.omega", "motor.w"))
+    assert connections(system).pop(("arm.omega", "motor.w")) == pytest.approx(
+        (factor * RAD_PER_S[unit], offset), rel=1e-15)
+    assert {k: v for k, v in connections(system).items() if k != ("arm.omega", "motor.w")} \
+        == expected
+    with pytest.raises(ScenarioError, match="declare the FMU's unit on the connector"):
+        read_system(path, strict=True)
+
+
+def test_another_name_of_the_fmus_unit_is_no_contradiction(tmp_path):
+    path = motor_arm_variant(tmp_path, "radps", '<ssc:Unit name="radps"><ssc:BaseUnit '
+                                                'rad="1" s="-1"/></ssc:Unit>')
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        system = read_system(path, strict=True)
+    assert connections(system) == connections(read_system(MOTOR_ARM, strict=True))

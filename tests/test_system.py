@@ -330,11 +330,16 @@ def test_scenario_parameters_beat_ssd_bindings_which_beat_fmu_starts(motor_arm_s
 
 def test_an_rpm_connector_feeds_rad_per_second(motor_arm_ssd):
     """The SSD declares the arm's omega connector in rpm: its connection converts rpm into
-    the motor's rad/s (the SSD's units rule; the master adds no second conversion)."""
+    the motor's rad/s (the SSD's units rule; the master adds no second conversion), and
+    says in one warning that the arm's FMU declares rad/s."""
+    from gpi_cosim.errors import ConformanceWarning
     from gpi_cosim.sim.loop import open_plant
 
     ssd, _ = motor_arm_ssd("2.0", omega="rpm")
-    plant = open_plant(load_scenario(_voltage_loop(ssd)))
+    with pytest.warns(ConformanceWarning, match="connector 'arm.omega' declares unit 'rpm', "
+                      "but the FMU of component 'arm'"):
+        scenario = load_scenario(_voltage_loop(ssd))
+    plant = open_plant(scenario)
     try:
         plant.start({"arm.omega0": 2.0}, 0.0, 1.0)
         speed, fed = plant.get(["theta", "arm.omega", "motor.w"])[1:]

@@ -47,13 +47,14 @@ system.model, system.ssm, system.ssp_files, system.ssp_xml, system.ssv.
 from __future__ import annotations
 
 import hashlib
+import math
 import warnings
 import xml.etree.ElementTree as ET
 from collections import namedtuple
 from dataclasses import replace
 from pathlib import Path
 
-from gpi_cosim.errors import STRICT, ScenarioError
+from gpi_cosim.errors import STRICT, ScenarioError, nonconformant
 from gpi_cosim.system.fmu_units import DeclaredUnits, declared_units
 from gpi_cosim.system.model import Component, Connection, System
 from gpi_cosim.system.ssm import MAPPING_TYPE, ParameterMapping, read_mapping
@@ -293,7 +294,11 @@ class _Reader:
                                     f"<{local_name(transformation)}> is not supported; map the "
                                     "values in a component")
         suppress = elem.get("suppressUnitConversion", "false").strip() in ("true", "1")
-        units = (1.0, 0.0) if suppress else convert(source.unit, target.unit, self.units, where)
+        if suppress:
+            units = (1.0, 0.0)
+        else:
+            units = convert(self._end_unit(source, where), self._end_unit(target, where),
+                            self.units, where)
         if target.path in self.incoming:
             first = self.incoming[target.path]
             raise ScenarioError(f"{where}: {target.path!r} has two drivers, {first.source!r} "
@@ -303,6 +308,40 @@ class _Reader:
                      where)
         self.incoming[target.path] = edge
         self.outgoing.setdefault(source.path, []).append(edge)
+
+    def _end_unit(self, node: _Node, where: str) -> str | None:
+        """The unit a connection's end carries its value in: its connector's (SSP: "the
+        unit of the entity"). A component's connector that declares another unit than its
+        FMU declares for the variable is a one-line warning (an error with ``--strict``):
+        the connection converts from the connector's unit, so one of the two is wrong."""
+        if not node.component or not node.unit:
+            return node.unit
+        component = self._owner(node.path)
+        declared = self._declared(component)
+        unit = declared.units.get(node.path[len(component) + 1:])
+        if unit is None or unit == node.unit:
+            return node.unit
+        ssd, fmu = (unit_of(u, d, where) for u, d in ((node.unit, self.units),
+                                                         (unit, declared.definitions)))
+        if ssd[0] == fmu[0] and all(math.isclose(a, b, rel_tol=1e-12, abs_tol=1e-15)
+                                    for a, b in zip(ssd[1:], fmu[1:], strict=True)):
+            return node.unit  # another name of the same unit
+        rel, _, model = self.components[component]
+        nonconformant(f"{where}: connector {node.path!r} declares unit {node.unit!r}, but the "
+                      f"FMU of component {component!r} ({rel or 'built-in ' + model}) "
+                      f"declares {unit!r} for that variable", ScenarioError,
+                      read_anyway=f"the connection converts from the connector's {node.unit!r}",
+                      fix="declare the FMU's unit on the connector, or none", strict=self.strict,
+                      stacklevel=4)
+        return node.unit
+
+    def _declared(self, component: str) -> DeclaredUnits:
+        """The variables and units a component's FMU declares (read once)."""
+        if component not in self.declared:
+            rel, _, model = self.components[component]
+            self.declared[component] = declared_units(
+                self._fmu(rel) if rel else None, model, self.files.limits.max_unpacked_size)
+        return self.declared[component]
 
     def _root(self, path: str) -> tuple[str, float, float]:
         """``(root, factor, offset)``: the connector driving ``path``, through chains."""
@@ -474,11 +513,7 @@ class _Reader:
         """``(factor, offset)`` from the parameter's unit to the one the FMU declares for
         ``variable`` (SI if none; no change for a value without a unit); None, with a
         warning, if the FMU has no such variable (SSP: the binding is ignored)."""
-        if component not in self.declared:
-            rel, _, model = self.components[component]
-            self.declared[component] = declared_units(
-                self._fmu(rel) if rel else None, model, self.files.limits.max_unpacked_size)
-        declared = self.declared[component]
+        declared = self._declared(component)
         if variable not in declared.units:
             warnings.warn(f"{parameter.where}: parameter {parameter.name!r}: {declared.source} "
                           f"has no variable {variable!r}; the binding is ignored", stacklevel=4)

@@ -61,6 +61,55 @@ def output_folder(path: str | Path, flag: str = "--out") -> tuple[Path, Path]:
     return out, anchor
 
 
+def output_file(path: str | Path, flag: str, example: str) -> Path:
+    """Check that ``path`` names a file this process can write (its folder as
+    :func:`output_folder` checks it), before any work.
+
+    Raises
+    ------
+    GpiCosimError
+        One line naming ``flag`` and the fix: an empty path, a folder, a path under a
+        file, or a folder that cannot be written.
+    """
+    if not str(path).strip():
+        raise GpiCosimError(f"{flag}: the path is empty; name a file, e.g. {flag} {example}")
+    out = Path(path)
+    check_lengths(out, flag)
+    if out.is_dir():
+        raise GpiCosimError(f"{flag} {path}: is a folder; name a file in it, e.g. "
+                            f"{flag} {out / example}")
+    for part in out.parents:
+        if part.exists() and not part.is_dir():
+            raise GpiCosimError(f"{flag} {path}: is under {part}, which is a file; name a "
+                                "file in a folder")
+    output_folder(out.parent, flag)
+    return out
+
+
+def write_file(path: Path, text: str, flag: str) -> None:
+    """Write ``text`` to ``path`` whole or not at all (beside it, then renamed), its
+    folder made if needed.
+
+    Raises
+    ------
+    GpiCosimError
+        One line naming ``flag``, if the disk refuses (full, or changed since the check).
+    """
+    partial = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle, partial = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial",
+                                           dir=path.parent)
+        with os.fdopen(handle, "w", encoding="utf-8") as file:
+            file.write(text)
+        os.replace(partial, path)
+    except OSError as error:
+        if partial is not None:
+            Path(partial).unlink(missing_ok=True)
+        raise GpiCosimError(f"{flag} {path}: cannot write it ({error.strerror or error}); "
+                            "free space or name another file") from None
+
+
 def _limit(name: str, default: int) -> int:
     try:
         return os.pathconf(".", name)

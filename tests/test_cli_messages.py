@@ -174,3 +174,38 @@ def test_sweep_warns_once_of_a_short_run_after_it_ran(tmp_path, capsys):
     assert main(["sweep", str(path), "--out", str(tmp_path / "o"), "--serial"]) == 0
     warnings = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
     assert len(warnings) == 1 and "simulation.stop_time (0.6 s) is before" in warnings[0]
+
+
+PAPER_SCENARIO = str(Path(__file__).resolve().parents[1] / "scenarios" / "paper_single_link.toml")
+
+
+@pytest.mark.parametrize("where, says", [
+    ("", "--write: the path is empty; name a file"),
+    ("folder", "is a folder; name a file in it"),
+    ("file/m.toml", "which is a file; name a file in a folder"),
+])
+def test_identify_write_to_a_path_it_cannot_write_is_one_line_before_any_work(
+        tmp_path, capsys, monkeypatch, where, says):
+    import gpi_cosim.analysis.identify as identify_module
+
+    (tmp_path / "folder").mkdir()
+    (tmp_path / "file").write_text("a file")
+    target = "" if not where else str(tmp_path / where)
+    monkeypatch.setattr(identify_module, "identify_scenario", None)  # no work may start
+    assert main(["identify", PAPER_SCENARIO, "--write", target]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and err.startswith("gpi-cosim: error: --write") and says in err
+
+
+def test_identify_write_makes_its_folder_and_writes_the_whole_file(tmp_path, capsys):
+    path = tmp_path / "new" / "deeper" / "model.toml"
+    assert main(["identify", PAPER_SCENARIO, "--model", "chain", "--write", str(path)]) == 0
+    text = path.read_text()
+    assert "[controller.model]" in text and 'kind = "chain"' in text
+    assert "b = 12.5" in text  # 1/(m l²) of the paper's link, m = 0.5 kg, l = 0.4 m
+    assert [p.name for p in path.parent.iterdir()] == ["model.toml"]  # no partial left
+
+
+def test_analyze_out_empty_is_one_line(capsys):
+    assert main(["analyze", PAPER_SCENARIO, "--out", ""]) == 2
+    assert "--out: the path is empty" in capsys.readouterr().err

@@ -50,7 +50,7 @@ def analyze_command(args: argparse.Namespace) -> int:
     from gpi_cosim.analysis.table import analysis_text
     from gpi_cosim.batch.child_calls import Isolated
 
-    if args.out:  # checked before any work: nothing is computed that cannot be written
+    if args.out is not None:  # checked first: nothing is computed that cannot be written
         output_folder(args.out)
     scenario = scenario_with_overrides(args)
     with Isolated(scenario, "the analysis's process") as isolated:
@@ -61,7 +61,7 @@ def analyze_command(args: argparse.Namespace) -> int:
         print(json.dumps(data, indent=2))
     else:
         print(analysis_text(analysis), end="")
-    if args.out:
+    if args.out is not None:
         from gpi_cosim.analysis.figures import write_figures
 
         folder = Path(args.out)

@@ -4,7 +4,7 @@ TARGET is an FMU, an SSP/SSD system or a scenario (its plant, input, output and
 parameters). The work is :mod:`gpi_cosim.analysis.identify`; this module parses the
 arguments, prints the table (or ``--json``) and writes ``--write FILE``.
 
-Imports: errors, cli.help, config.reader (multiples of pi); analysis, batch.child_calls,
+Imports: errors, folders, cli.help, config.reader (multiples of pi); analysis, batch.child_calls,
 config.load (in the handler).
 """
 
@@ -17,6 +17,7 @@ from pathlib import Path
 
 from gpi_cosim.cli.help import examples
 from gpi_cosim.errors import STRICT_HELP, ScenarioError
+from gpi_cosim.folders import output_file, write_file
 
 #: The model kinds ``--model`` may choose (:data:`gpi_cosim.analysis.identify.KINDS`).
 KINDS = ("tabulated", "linear", "chain")
@@ -131,8 +132,10 @@ def identify_command(args: argparse.Namespace) -> int:
         units_of,
     )
 
+    if args.write is not None:  # checked before any work: nothing found is lost
+        output_file(args.write, "--write", "model.toml")
     found = _found(args)
-    chosen = found.model(args.model) if (args.write or args.model) else None
+    chosen = found.model(args.model) if (args.write is not None or args.model) else None
     if args.json:
         out = identify_json(found)
         if chosen is not None:
@@ -140,7 +143,7 @@ def identify_command(args: argparse.Namespace) -> int:
         print(json.dumps(out, indent=2))
     else:
         print(identify_text(found))
-    if args.write:
+    if args.write is not None:
         lin = found.linearization
         how = lin.method if lin else "estimated from input steps"
         point = f" at {lin.output} = {lin.operating_point.get(lin.output, 'start')}" \
@@ -148,7 +151,7 @@ def identify_command(args: argparse.Namespace) -> int:
         origin = (f"gpi-cosim identify {args.target}: {chosen['kind']} model, n = "
                   f"{found.order}{point}, {how}")
         path = Path(args.write)
-        path.write_text(model_toml(chosen, origin, *units_of(found)), encoding="utf-8")
+        write_file(path, model_toml(chosen, origin, *units_of(found)), "--write")
         if not args.json:
             print(f"wrote the {chosen['kind']} model to {path}")
     return 0

@@ -227,7 +227,7 @@ def _load(source: str) -> ctypes.CDLL:
         if compiler is None:
             raise BuildError(f"cannot build the native loop: {NO_COMPILER}",
                              fix=f"install gcc, or {ENGINE_FIX}")
-        target.parent.mkdir(parents=True, exist_ok=True)
+        cache.writable(target.parent)
         with cache._lock(target.with_suffix(".lock")):
             if not target.is_file():
                 _compile(compiler, source, folder, sundials, target)

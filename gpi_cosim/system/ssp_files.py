@@ -211,9 +211,9 @@ class Files:
         target = folder / rel
         if target.exists():  # only ever complete: written beside it, then renamed
             return target
-        target.parent.mkdir(parents=True, exist_ok=True)
         partial = target.with_name(f".{target.name}.{os.getpid()}.partial")
         try:
+            target.parent.mkdir(parents=True, exist_ok=True)
             with self.zip.open(rel) as source, open(partial, "wb") as out:
                 shutil.copyfileobj(source, out, CHUNK)  # zipfile stops at the declared size
             os.replace(partial, target)

@@ -89,6 +89,25 @@ def cache_root() -> Path:
     return root
 
 
+def writable(folder: Path) -> Path:
+    """``folder``, a folder of the cache that a build is about to write in, made if needed.
+
+    Raises
+    ------
+    BuildError
+        One line naming the folder and the fix, if it cannot be made or written in (a
+        read-only ``$GPI_COSIM_CACHE``: what is built there already is still read).
+    """
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        os.rmdir(tempfile.mkdtemp(prefix=".gpi-cosim-probe-", dir=folder))
+    except OSError as error:
+        raise BuildError(f"the cache cannot be written ({error.strerror or error})",
+                         source=folder, fix="point GPI_COSIM_CACHE at a writable folder, or "
+                         "make this one writable") from None
+    return folder
+
+
 def plant_names() -> list[str]:
     """Names of the built-in plants (folders of ``fmus/`` with a ``model.toml``), sorted."""
     return sorted(p.name for p in source_root().iterdir() if _is_plant(p))
@@ -309,7 +328,7 @@ def _cached_plant(plant: str) -> Path:
     final = base / f"{plant}-{source_hash(plant_dir)}"
     if final.is_dir():
         return final
-    base.mkdir(parents=True, exist_ok=True)
+    writable(base)
     with _lock(base / f".{final.name}.lock"):
         if final.is_dir():  # another process finished while we waited
             return final

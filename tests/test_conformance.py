@@ -87,6 +87,12 @@ UNREADABLE = {
     "two variables of one name": (_edit_variable("i0", lambda e: e.replace('name="i0"',
                                                                            'name="L"')),
                                   r"names two variables 'L'.*ambiguous"),
+    # named by what the file gets wrong, not by the exception inside fmpy's reader
+    "an output naming no variable": (
+        lambda xml, v: xml.replace('<Unknown index="2"', '<Unknown index="99"', 1) if v == 2
+        else xml.replace('<Output valueReference="1"', '<Output valueReference="77"', 1),
+        r"invalid modelDescription\.xml \((an index \(a ModelStructure index|it refers to "
+        r"77, which it does not define)"),
 }
 VERSIONS = (2, 3)
 
@@ -314,3 +320,49 @@ def test_check_reports_the_violation_in_its_validation_row_and_strict_makes_it_u
     out = capsys.readouterr().out
     row = next(line for line in out.splitlines() if "validation" in line)
     assert "breaks the FMI 3.0 standard" in row and "NOT usable" in out
+
+
+def test_an_fmi3_guid_is_its_instantiation_token_with_a_warning(tmp_path):
+    """FMI 2.0's ``guid`` on an FMI 3.0 description (an exporter's slip) is the token the
+    binary is instantiated with: a warning, and strict refuses it."""
+    from gpi_cosim.fmi.plant import Plant
+
+    source = fmu_path("DCMotorElectrics", 3)
+    with zipfile.ZipFile(source) as archive:
+        xml = archive.read("modelDescription.xml").decode()
+    token = re.search(r'instantiationToken="([^"]*)"', xml).group(1)
+    path = rewrite_zip(source, tmp_path / "guid.fmu", replace={
+        "modelDescription.xml": xml.replace("instantiationToken=", "guid=").encode()})
+    with pytest.warns(ModelDescriptionWarning) as said:
+        description = read_description(path)
+    assert description.guid == token
+    assert any("its guid is used as the instantiationToken" in str(w.message) for w in said)
+    with pytest.raises(FmuError, match="names its instantiationToken 'guid'"):
+        read_description(path, strict=True)
+    with pytest.warns(ModelDescriptionWarning):
+        plant = Plant(path)  # instantiated with the token
+    try:
+        plant.start({}, 0.0, 1.0)
+        assert plant.get(["U"]) == [0.0]
+    finally:
+        plant.close()
+
+
+def test_check_survives_a_start_value_it_cannot_read(tmp_path, capsys):
+    """A locale's decimal comma in a parameter's start ("1,0") is a validation problem,
+    and the other checks run, with no traceback in the report."""
+    path = _broken_with(tmp_path, 2, _edit_variable("R", lambda e: e.replace(
+        'start="1.0"', 'start="1,0"')))
+    main(["check", str(path)])
+    out = capsys.readouterr().out
+    assert "Traceback" not in out and "exited with status" not in out
+    assert re.search(r"fail +validation .*'1,0'", out)
+    assert re.search(r"(pass|fail) +parameters", out)
+
+
+def _broken_with(folder: Path, version: int, rewrite) -> Path:
+    source = fmu_path("DCMotorElectrics", version)
+    with zipfile.ZipFile(source) as archive:
+        xml = archive.read("modelDescription.xml").decode()
+    return rewrite_zip(source, folder / "motor.fmu",
+                       replace={"modelDescription.xml": rewrite(xml, version).encode()})

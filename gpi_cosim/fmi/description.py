@@ -51,9 +51,23 @@ def _one_line(text: str) -> str:
 
 
 def _problems(error: Exception) -> list[str]:
-    """What fmpy's strict reader found: its ValidationError's problems, else its message."""
-    problems = getattr(error, "problems", None) or [str(error)]
+    """What fmpy's strict reader found: its ValidationError's problems, else
+    :func:`_described` of the error."""
+    problems = getattr(error, "problems", None) or [_described(error)]
     return [_one_line(p) for p in problems]
+
+
+def _described(error: Exception) -> str:
+    """An error raised inside fmpy's reader, as a reader of the file would say it: a
+    lookup that failed is something the file refers to and does not define."""
+    if isinstance(error, KeyError) and error.args:
+        return (f"it refers to {error.args[0]!r}, which it does not define (a unit, a type, "
+                "a valueReference or a variable's index)")
+    if isinstance(error, IndexError):
+        return "an index (a ModelStructure index or a derivative's) names no variable"
+    if isinstance(error, TypeError | AttributeError | ValueError):
+        return f"an element lacks what it needs or has a malformed value ({error})"
+    return str(error)
 
 
 def fmu_version(path, max_unpacked_size: int | None = None) -> FmiVersion:
@@ -134,10 +148,15 @@ def read_description(path, max_unpacked_size: int | None = None,
         problems = _problems(error)
     try:
         description = fmpy.read_model_description(str(path), validate=False)
-    except Exception as error:  # noqa: BLE001
-        raise FmuError(f"invalid modelDescription.xml ({_one_line(error)})", source=path,
+    except Exception as error:  # noqa: BLE001 - the validation's words say it best, if any
+        found = problems if problems[0] != _one_line(_described(error)) or len(problems) > 1 \
+            else [_one_line(_described(error))]
+        more = f"; and {len(found) - 1} more" if len(found) > 1 else ""
+        raise FmuError(f"invalid modelDescription.xml ({found[0]}{more})", source=path,
                        fix="fix the exporter's output or run `gpi-cosim check` on it") from None
     _check_names(path, description)
+    if version.number == 3 and description.guid is None:
+        _token_from_guid(path, description, strict)
     more = f"; and {len(problems) - 1} more" if len(problems) > 1 else ""
     nonconformant(f"modelDescription.xml breaks the FMI {version.name} "
                   f"standard ({problems[0]}{more})", FmuError, strict=strict, source=path,
@@ -146,6 +165,25 @@ def read_description(path, max_unpacked_size: int | None = None,
                   "refuses such an FMU)",
                   fix="fix the exporter's output, or drop --strict to read it with a warning")
     return description
+
+
+def _token_from_guid(path: Path, description: ModelDescription, strict: bool | None) -> None:
+    """An FMI 3.0 description without ``instantiationToken``: its FMI 2.0 ``guid``, if it
+    has one, is the token (a warning; refused if strict), else FmuError: the binary is
+    instantiated with it."""
+    with open_archive(path) as archive, archive.open("modelDescription.xml") as member:
+        for _, element in ElementTree.iterparse(member, events=("start",)):
+            guid = element.get("guid")
+            break
+    if guid is None:
+        raise FmuError("modelDescription.xml has no instantiationToken, which FMI 3.0 "
+                       "instantiates the binary with", source=path, key="instantiationToken",
+                       fix="export the FMU again")
+    nonconformant("modelDescription.xml names its instantiationToken 'guid', as FMI 2.0 does",
+                  FmuError, strict=strict, source=path, category=ModelDescriptionWarning,
+                  read_anyway="its guid is used as the instantiationToken",
+                  fix="rename the attribute instantiationToken, or drop --strict")
+    description.guid = guid
 
 
 def _check_names(path: Path, description: ModelDescription) -> None:

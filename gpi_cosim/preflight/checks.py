@@ -244,15 +244,15 @@ class _Checker:
         tunable = [v for v in self.plant.description.modelVariables
                    if v.causality == "parameter" and v.variability == "tunable"
                    and v.type in FLOAT_TYPES]
-        nonzero = [v for v in tunable if as_number(v.start) not in (None, 0.0)]
+        nonzero = [v for v in tunable if _readable(v.start) not in (None, 0.0)]
         chosen = (nonzero or tunable or [None])[0]
         return chosen.name if chosen is not None else None
 
     def _parameter_change(self, name: str) -> tuple[float, float]:
         """``(start, new)``: the parameter's value before and after the mid-run change."""
         start = self.options.start_values.get(name)
-        if start is None:
-            start = as_number(self.plant.variable(name).start) or 0.0
+        if start is None:  # an unreadable start ("0,5") counts as none
+            start = _readable(self.plant.variable(name).start) or 0.0
         new = 1.5 * start if start else 0.1
         if self._jump() is not None:
             new = self._jump().new_value(start)
@@ -533,3 +533,10 @@ def default_options(description: FmuDescription | None, **changes) -> CheckOptio
     return CheckOptions(step_size=float(step) if isinstance(step, float) and step > 0 else 1e-3,
                         start_time=float(start) if isinstance(start, float) else 0.0,
                         source=description.path if description else "", **changes)
+
+
+def _readable(start) -> float | None:
+    """A start value as a number, or None where it has none or is not one (a
+    locale's "0,5")."""
+    value = as_number(start)
+    return value if isinstance(value, float) else None

@@ -108,6 +108,23 @@ def test_run_says_a_sweep_is_not_run(tmp_path, capsys):
     assert warnings == [f"gpi-cosim: warning: {path}: this scenario has a sweep; "
                         f"`gpi-cosim sweep {path}` runs it (`run` uses the scenario without "
                         "it)"]
+    # with --set, the warning says so, and the command it suggests names the file alone
+    assert main(["run", str(path), "--out", str(tmp_path / "o2"), "--no-plot",
+                 "--set", "simulation.stop_time=1.4"]) == 0
+    warnings = [line for line in capsys.readouterr().err.splitlines()
+                if line.startswith("gpi-cosim: warning: ")]
+    assert warnings == [f"gpi-cosim: warning: {path} (with --set simulation.stop_time=1.4): "
+                        f"this scenario has a sweep; `gpi-cosim sweep {path}` runs it (`run` "
+                        "uses the scenario without it)"]
+
+
+def test_a_missing_variable_of_an_inline_system_suggests_a_command_that_runs(tmp_path,
+                                                                            capsys):
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "motor_arm.toml"
+    assert main(["run", str(scenario), "--out", str(tmp_path / "o"), "--no-plot",
+                 "--set", "plant.output=arm.thetax"]) == 2
+    err = capsys.readouterr().err
+    assert f"`gpi-cosim inspect {scenario}` lists all" in err, err
 
 
 @pytest.mark.parametrize("stop, t_end", [(1.0, 1.2), (0.9, 1.6), (1.2, 1.2), (2.0, 1.2),
@@ -209,3 +226,27 @@ def test_identify_write_makes_its_folder_and_writes_the_whole_file(tmp_path, cap
 def test_analyze_out_empty_is_one_line(capsys):
     assert main(["analyze", PAPER_SCENARIO, "--out", ""]) == 2
     assert "--out: the path is empty" in capsys.readouterr().err
+
+
+def test_an_unknown_built_in_plant_of_a_system_names_its_key(tmp_path, capsys):
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "motor_arm.toml"
+    assert main(["run", str(scenario), "--out", str(tmp_path / "o"), "--no-plot",
+                 "--set", "plant.components[1].model=Nope"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "plant.components[1].model: unknown plant 'Nope'" in err
+    assert "SingleLinkManipulator" in err and "plant.components[1].fmu" in err
+
+
+def test_a_run_into_a_used_folder_leaves_one_runs_files(tmp_path, capsys):
+    """A second run with --no-plot removes the first run's figure, which would no longer
+    match the trace beside it."""
+    data = paper_data("single_link", simulation__stop_time=1.3, reference__t_end=1.2)
+    path = write_scenario(tmp_path, data)
+    out = tmp_path / "o"
+    assert main(["run", str(path), "--out", str(out)]) == 0
+    assert (out / "response.png").is_file()
+    assert main(["run", str(path), "--out", str(out), "--no-plot",
+                 "--set", "simulation.stop_time=1.25"]) == 0
+    assert not (out / "response.png").exists()
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "trace.csv", "units.json"]
+    assert (out / "trace.csv").read_text().splitlines()[-1].startswith("1.25")

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import re
 import subprocess
 import sys
 import time
@@ -97,8 +98,9 @@ def test_whatever_the_users_model_raises_is_one_scenario_error(case, tmp_path):
         load_scenario(path)
     message = str(raised.value)
     assert "\n" not in message and str(path) in message and "controller.model" in message
-    if case in BAD:  # the user's code failed: check loads it in a process of its own
-        assert "gpi-cosim check" in message and "aborts the process" in message
+    if case in BAD:  # what the user's code raised, by name, and no hint beside the point
+        assert re.search(r"\((SystemExit|Odd|ZeroDivisionError)\b", message), message
+        assert "aborts the process" not in message
     assert sys.path == before
 
 

@@ -132,6 +132,10 @@ def test_grid_zip_and_random_give_the_product_of_their_counts_with_stable_ids():
     ({"random": {"n": 2, "draws": {"plant.parameters.m": {"uniform": [-1e308, 1e308]}}}},
      r"sweep.random.draws.\"plant.parameters.m\".uniform: the range .* is too wide"),
     ({"grid": {"controller.kind": []}}, r"must be a non-empty list"),
+    ({"grid": {"controller.design.wn": [1.0, math.nan]}},
+     r"sweep.grid.\"controller.design.wn\": = nan: a swept value must be finite"),
+    ({"zip": {"m": {"plant.parameters.m": [0.5, math.inf], "plant.parameters.l": [1, 2]}}},
+     r"sweep.zip.m.\"plant.parameters.m\": = inf: a swept value must be finite"),
 ])
 def test_bad_sweeps_are_refused_before_anything_runs_naming_file_and_axis(sweep, match):
     data = paper_data("single_link")

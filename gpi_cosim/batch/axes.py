@@ -31,6 +31,11 @@ def _axis_list(source: str, key: str, values: Any) -> list:
     if not isinstance(values, list) or not values:
         raise ScenarioError(f"must be a non-empty list of values, got {values!r}",
                             source=source, key=key)
+    for value in values:
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ScenarioError(f"= {value}: a swept value must be finite", source=source,
+                                key=key, fix="give finite numbers (a run's id and its row "
+                                "are made of them)")
     return values
 
 

@@ -62,6 +62,7 @@ def scenario_with_overrides(args: argparse.Namespace):
     and validated."""
     from gpi_cosim.config.load import load_scenario
     from gpi_cosim.config.overrides import apply_overrides, parse_override
+    from gpi_cosim.config.reader import overridden
 
     scenario = load_scenario(args.scenario)
     texts = list(getattr(args, "set", None) or [])
@@ -70,7 +71,7 @@ def scenario_with_overrides(args: argparse.Namespace):
     if not texts:
         return scenario
     data = scenario.data
-    label = f"{args.scenario} (with --set {' '.join(texts)})"
+    label = overridden(args.scenario, texts)
     apply_overrides(data, (parse_override(text) for text in texts), label)
     return load_scenario(data, name=scenario.name, folder=scenario.folder, label=label)
 
@@ -93,10 +94,13 @@ def scenario_warnings(scenario, command: str = "run") -> list[str]:
         ``reference.t_end``), so it is judged mid-maneuver; each parameter of the
         nominal model set apart from the plant's (a deliberate model mismatch, stated).
     """
+    from gpi_cosim.config.reader import file_of
+
     lines = [f"{scenario.source}: {line}" for line in scenario.controller.model_mismatch]
     if scenario.sweep and command in ("run", "export"):
         lines.append(f"{scenario.source}: this scenario has a sweep; `gpi-cosim sweep "
-                     f"{scenario.source}` runs it (`{command}` uses the scenario without it)")
+                     f"{file_of(scenario.source)}` runs it (`{command}` uses the scenario "
+                     "without it)")
     stop, end = scenario.simulation.stop_time, scenario.reference.t_end
     if stop < end:
         lines.append(f"{scenario.source}: simulation.stop_time ({stop:g} s) is before "
@@ -127,9 +131,18 @@ def metrics_table(metrics: dict, input_unit: str = "N·m", output_unit: str = "r
     return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
 
 
+#: The files a run writes; ``response.png`` unless ``--no-plot``.
+RUN_FILES = ("trace.csv", "metrics.json", "units.json", "response.png")
+
+
 def _publish(staging: Path, out: Path) -> None:
-    """Move finished files from ``staging`` into ``out``, so failures leave nothing."""
+    """Move finished files from ``staging`` into ``out``, so failures leave nothing; a
+    run's file that this run did not write (an earlier run's figure, under ``--no-plot``)
+    is removed, so that what is in ``out`` is one run's."""
     out.mkdir(parents=True, exist_ok=True)
+    for name in RUN_FILES:
+        if not (staging / name).exists():
+            (out / name).unlink(missing_ok=True)
     for item in staging.iterdir():
         shutil.move(str(item), out / item.name)
 

@@ -59,17 +59,11 @@ def _detail(error: BaseException) -> str:
     return one_line(error, 300)
 
 
-def _hint(read: Reader) -> str:
-    scenario = read.source if read.source != "<dict>" else "SCENARIO"
-    return (f" (code that aborts the process takes `gpi-cosim run` down with it: "
-            f"`gpi-cosim check {scenario}` loads the model in a process of its own)")
-
-
 def _failure(read: Reader, key: str, message: str, error: BaseException) -> ScenarioError:
     """The one-line error for a failure of the user's code; Ctrl-C goes through."""
     if isinstance(error, KeyboardInterrupt):
         raise error
-    return read.error(key, f"{message} ({_detail(error)}){_hint(read)}")
+    return read.error(key, f"{message} ({_detail(error)})")
 
 
 def _import(module_name: str, folder: Path | None):
@@ -156,7 +150,7 @@ def _check_protocol(read: Reader, kind: str, model,
         if isinstance(value, bool) or not isinstance(value, numbers.Real) or \
                 not math.isfinite(value):
             raise read.error("controller.model", f"{kind}: {name} must be a finite number, "
-                             f"got {value!r}{_hint(read)}")
+                             f"got {value!r}")
     if values["b"] == 0:
         raise read.error("controller.model", f"{kind}: b must not be 0 (the controller "
                          "divides by the input gain)")

@@ -27,6 +27,22 @@ from typing import Any
 
 from gpi_cosim.errors import ScenarioError
 
+#: How a scenario's label lists the ``--set`` overrides applied to its file, e.g.
+#: ``paper.toml (with --set simulation.stop_time=0.3)``: errors say them, commands
+#: suggested to the user name the file alone (:func:`file_of`).
+WITH_OVERRIDES = " (with --set "
+
+
+def overridden(path, texts: list[str]) -> str:
+    """The label of the scenario file ``path`` with the overrides ``texts`` applied."""
+    return f"{path}{WITH_OVERRIDES}{' '.join(texts)})"
+
+
+def file_of(label) -> str:
+    """The file of a scenario's label (:func:`overridden`), as a command would name it."""
+    return str(label).split(WITH_OVERRIDES, 1)[0]
+
+
 _PI_EXPRESSION = re.compile(
     r"^\s*([+-]?(?:\d+\.?\d*|\.\d+)?)\s*\*?\s*pi\s*(?:/\s*(\d+\.?\d*|\.\d+))?\s*$")
 

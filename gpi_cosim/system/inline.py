@@ -18,7 +18,7 @@
 :func:`read_inline` gives the same :class:`~gpi_cosim.system.model.System` as an SSD
 would; whether the variables exist is checked when the system is opened.
 
-Imports: config.reader, errors, system.model.
+Imports: config.reader, errors, fmi.build (the built-in plants' names), system.model.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ import re
 from pathlib import Path
 
 from gpi_cosim.config.reader import KeyDoc, Reader, names
+from gpi_cosim.fmi.build.cache import plant_names
 from gpi_cosim.system.model import IMPLEMENTATIONS, Component, Connection, System
 
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
@@ -76,6 +77,9 @@ def _component(read: Reader, raw, index: int, folder: Path | None) -> Component:
     elif not isinstance(table["model"], str):
         raise read.error(f"{key}.model", f"must be a built-in plant's name, got "
                          f"{table['model']!r}")
+    elif table["model"] not in (known := plant_names()):
+        raise read.error(f"{key}.model", f"unknown plant {table['model']!r}",
+                         f"built-in plants: {', '.join(known)}, or set {key}.fmu to a file")
     return Component(path=name, fmu=fmu, model=table.get("model"),
                      implementation=read.choice(table, "implementation", key, "any",
                                                 IMPLEMENTATIONS),

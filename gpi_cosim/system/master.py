@@ -21,9 +21,9 @@ an algebraic loop, refused before the run. An input that the loop itself drives
 (``plant.input``, ``plant.disturbance``) is no longer fed by its connection, neither
 before a step nor inside the coupled ME integration: the controller's signal replaces it.
 
-Imports: errors, fmi.adapters (the failure status), fmi.plant, fmi.roles, fmi.units,
-fmi.build (built-in components, on first use), system.model, system.coupled and
-system.native_program (on use).
+Imports: errors, config.reader (file_of), fmi.adapters (the failure status), fmi.plant,
+fmi.roles, fmi.units, fmi.build (built-in components, on first use), system.model,
+system.coupled and system.native_program (on use).
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
+from gpi_cosim.config.reader import file_of
 from gpi_cosim.errors import FmuError, ScenarioError
 from gpi_cosim.fmi.adapters import FMI_FAILURE
 from gpi_cosim.fmi.plant import Plant
@@ -101,7 +102,7 @@ class SystemPlant(RoleChecks):
                  max_unpacked_size: int | None = None, coupling: str = "gauss-seidel",
                  fmi_version: int = 2):
         self.system, self.coupling = system, coupling
-        self.path = Path(system.source or system.name)
+        self.path = Path(file_of(system.source or system.name))  # as commands name it
         self.plants: dict[str, Plant] = {}
         try:
             for component in system.components:

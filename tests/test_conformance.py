@@ -366,3 +366,20 @@ def _broken_with(folder: Path, version: int, rewrite) -> Path:
         xml = archive.read("modelDescription.xml").decode()
     return rewrite_zip(source, folder / "motor.fmu",
                        replace={"modelDescription.xml": rewrite(xml, version).encode()})
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_a_failed_instantiation_quotes_what_the_fmu_logged(tmp_path, version):
+    """A description whose guid (instantiationToken) is not its binary's: fmpy says only
+    "failed to instantiate"; the error adds the FMU's own message."""
+    from gpi_cosim.fmi.plant import Plant
+
+    attribute = "guid" if version == 2 else "instantiationToken"
+    path = _broken_with(tmp_path, version, lambda xml, v: re.sub(
+        rf'{attribute}="[^"]*"', f'{attribute}="{{00000000-1111-2222-3333-444444444444}}"',
+        xml, count=1))
+    with pytest.raises(FmuError) as failed:
+        Plant(path)
+    line = str(failed.value)
+    assert "\n" not in line and line.startswith(f"{path}: instantiation failed")
+    assert "{00000000-1111-2222-3333-444444444444}' does not match" in line

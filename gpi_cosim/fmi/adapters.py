@@ -136,7 +136,8 @@ class _Adapter(abc.ABC):
         except FmuError:
             raise
         except Exception as error:  # fmpy raises bare Exception for some failures
-            raise FmuError(f"{what} failed: {error}", source=self.label) from None
+            said = f": {self.log.messages[-1]}" if self.log.messages else ""
+            raise FmuError(f"{what} failed ({error}){said}", source=self.label) from None
 
     # --- the hot path --------------------------------------------------------------------
     def raw(self, name: str):

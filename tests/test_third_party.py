@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import math
 import shutil
+import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -223,6 +225,30 @@ def test_an_fmu_with_no_binary_for_this_platform_lists_its_platforms(test_fmus, 
     line = run_cli(path, tmp_path / "run", capfd)
     assert built.name in line and "no binary for this platform" in line
     assert "darwin64" in line
+
+
+def test_a_source_fmu_is_built_and_its_compile_error_is_one_line(test_fmus, tmp_path,  # noqa: F811
+                                                                  capfd):
+    """An FMU with sources and no binary is built on opening (the same run as with its
+    binary); sources that do not compile are one line with the compiler's first error
+    and the full log, which holds the compiler's output."""
+
+    built = test_fmus["DegreePendulum"][2]
+    (tmp_path / "src").mkdir()
+    sources = rewrite_zip(built, tmp_path / "src" / built.name, drop=("binaries/",))
+    here = simulate(load_scenario(pendulum_scenario(tmp_path / "a", built))).metrics
+    there = simulate(load_scenario(pendulum_scenario(tmp_path / "b", sources))).metrics
+    assert here == there
+    with zipfile.ZipFile(built) as archive:
+        model = archive.read("sources/model.c")
+    (tmp_path / "broken").mkdir()
+    broken = rewrite_zip(built, tmp_path / "broken" / built.name, drop=("binaries/",),
+                         replace={"sources/model.c": b"#error broken on purpose\n" + model})
+    line = run_cli(pendulum_scenario(tmp_path / "run", broken), tmp_path / "run", capfd)
+    assert "building its sources failed (sources/model.c:1:2: error: #error broken on " \
+           "purpose)" in line, line
+    log = Path(line.rpartition("full log: ")[2])
+    assert "#error broken on purpose" in log.read_text()
 
 
 def test_a_zip_that_is_not_an_fmu(tmp_path, capfd):

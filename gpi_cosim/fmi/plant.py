@@ -17,14 +17,17 @@ Imports: errors, fmi.adapters, fmi.archive, fmi.description, fmi.roles, and fmpy
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
+import sys
+import tempfile
 from pathlib import Path
 
 import fmpy
 from fmpy.model_description import ScalarVariable
 
-from gpi_cosim.errors import FmuError
+from gpi_cosim.errors import FmuError, GpiCosimError
 from gpi_cosim.fmi.adapters import (
     FMI_FAILURE,
     MessageLog,
@@ -127,14 +130,30 @@ class Plant(RoleChecks):
         return interface
 
     def _build_from_source(self) -> None:
+        """Build the FMU's sources for this platform (fmpy's CMake project), the
+        compiler's output in a log: on failure, its first error line and the log's path."""
         from fmpy.build import build_platform_binary
 
+        missing = [tool for tool in ("cmake", "cc") if shutil.which(tool) is None]
+        if missing:
+            raise FmuError(f"no binary for this platform, and its sources cannot be built "
+                           f"here ({' and '.join(missing)} not found)", source=self.path,
+                           fix="install a C compiler and cmake, or use an FMU with a binary "
+                           f"for {fmpy.platform}")
+        handle, log = tempfile.mkstemp(prefix=f"{self.path.stem}-", suffix=".log",
+                                       dir=_log_folder())
         try:
-            build_platform_binary(os.path.abspath(self.unzip_dir))
-        except Exception as error:
-            raise FmuError(f"no binary for this platform and building its sources failed "
-                           f"({error})", source=self.path,
-                           fix="install a C compiler and cmake") from None
+            with _output_to(handle):
+                build_platform_binary(os.path.abspath(self.unzip_dir))
+        except Exception as error:  # noqa: BLE001 - CalledProcessError, or CMake's own
+            first = next((line.strip() for line in Path(log).read_text(errors="replace")
+                          .splitlines() if "error" in line.lower()), str(error)).replace(
+                f"{os.path.abspath(self.unzip_dir)}{os.sep}", "")  # sources/model.c:1:2: …
+            raise FmuError(f"no binary for this platform, and building its sources failed "
+                           f"({first[:300]})", source=self.path,
+                           fix=f"fix the FMU's sources or export it with a binary for "
+                           f"{fmpy.platform}; full log: {log}") from None
+        os.unlink(log)
 
     # --- variables ---------------------------------------------------------------------
     def variable(self, name: str, key: str = "plant",
@@ -266,3 +285,32 @@ class Plant(RoleChecks):
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _log_folder() -> Path | None:
+    """Where a source FMU's build log is kept: the cache's ``logs/`` (as the built-in
+    plants' are), else the temporary folder."""
+    from gpi_cosim.fmi.build.cache import cache_root, writable
+
+    try:
+        return writable(cache_root() / "logs")
+    except GpiCosimError:  # a read-only cache
+        return None
+
+
+@contextlib.contextmanager
+def _output_to(handle: int):
+    """This process's stdout and stderr (and its children's) to the open file ``handle``,
+    which is closed after."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(1), os.dup(2)
+    try:
+        os.dup2(handle, 1)
+        os.dup2(handle, 2)
+        yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, handle):
+            os.close(fd)

@@ -170,6 +170,7 @@ def test_every_manifest_names_the_version():
     plan = plan_sweep(ROOT / "scenarios/sweep_gains.toml", validate=False)
     manifest = build_manifest(plan, [])
     assert manifest["gpi_cosim_version"] == gpi_cosim.__version__
+    assert manifest["packages"]["gpi-cosim"] == gpi_cosim.__version__  # not a stale install's
     assert manifest["runs"] == plan.count
 
 
@@ -187,3 +188,21 @@ def test_the_shell_completes_commands_and_flags(line, expected, tmp_path):
                           timeout=120)
     assert {word.strip() for word in done.stdout.split("\n") if word.strip()} == expected
     assert done.returncode == 0 and list(tmp_path.iterdir()) == []  # nothing left behind
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["run", "s.toml", "--out", "o", "--bogus"],
+     "gpi-cosim: error: run: unrecognized arguments: --bogus (see gpi-cosim run --help)"),
+    (["fmus", "build", "--nope"], "gpi-cosim: error: fmus build: unrecognized arguments: "
+                                  "--nope (see gpi-cosim fmus build --help)"),
+    (["fmus"], "gpi-cosim: error: fmus: name a command: build (see gpi-cosim fmus --help)"),
+    ([], "gpi-cosim: error: gpi-cosim: name a command: run, sweep, tune, export, identify, "
+         "analyze, report, fmus, inspect, check, list (see gpi-cosim --help)"),
+    (["sweep", "s.toml", "--workers", "x"], "gpi-cosim: error: sweep: argument --workers: "
+                                            "invalid int value: 'x' (see gpi-cosim sweep --help)"),
+])
+def test_a_bad_command_line_is_one_line_naming_the_command_and_its_help(argv, says, capsys):
+    with pytest.raises(SystemExit) as exited:  # argparse's own refusal
+        main(argv)
+    assert exited.value.code == 2
+    assert capsys.readouterr().err.strip() == says

@@ -106,6 +106,9 @@ def package_versions() -> dict[str, str]:
     """Versions of python and of the packages a sweep's results depend on."""
     versions = {"python": platform.python_version()}
     for name in PACKAGES:
+        if name == "gpi-cosim":  # the code that runs, not an installed copy's metadata
+            versions[name] = __version__
+            continue
         try:
             versions[name] = metadata.version(name)
         except metadata.PackageNotFoundError:

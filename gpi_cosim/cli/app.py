@@ -40,11 +40,33 @@ COMMANDS = (run.add_parser, sweep.add_parser, tune.add_parser, export.add_parser
 
 
 class _Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line, as every other error is."""
+    """An argument parser whose errors are one line, as every other error is, naming the
+    (sub)command and its ``--help``."""
+
+    def parse_args(self, args=None, namespace=None):
+        """As argparse's, but an argument no parser knows is refused by the subcommand's
+        words (argparse refuses it at the top, whose help does not list it)."""
+        parsed, extras = self.parse_known_args(args, namespace)
+        if extras:
+            command = getattr(parsed, "command", None)
+            words = [command, getattr(parsed, f"{command}_command", None)]
+            where = " ".join([self.prog, *(w for w in words if w)])
+            self.exit(2, f"gpi-cosim: error: {_named(where)}: unrecognized arguments: "
+                         f"{' '.join(extras)} (see {where} --help)\n")
+        return parsed
 
     def error(self, message: str):
-        self.exit(2, f"gpi-cosim: error: {self.prog}: {' '.join(message.split())} (see "
-                     f"{self.prog} --help)\n")
+        message = " ".join(message.split())
+        commands = [a for a in self._actions if isinstance(a, argparse._SubParsersAction)]
+        if commands and message.startswith("the following arguments are required: "):
+            message = f"name a command: {', '.join(commands[0].choices)}"
+        self.exit(2, f"gpi-cosim: error: {_named(self.prog)}: {message} (see {self.prog} "
+                     "--help)\n")
+
+
+def _named(prog: str) -> str:
+    """How an error names the command ``prog``: ``fmus build``, or ``gpi-cosim`` itself."""
+    return prog.removeprefix("gpi-cosim").strip() or "gpi-cosim"
 
 
 def build_parser() -> argparse.ArgumentParser:

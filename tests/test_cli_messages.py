@@ -250,3 +250,15 @@ def test_a_run_into_a_used_folder_leaves_one_runs_files(tmp_path, capsys):
     assert not (out / "response.png").exists()
     assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "trace.csv", "units.json"]
     assert (out / "trace.csv").read_text().splitlines()[-1].startswith("1.25")
+
+
+@pytest.mark.parametrize("kind, says", [("folder", "the folder holds no model.toml"),
+                                        ("missing/plant", "no such plant folder")])
+def test_fmus_build_of_a_path_that_is_no_plant_folder_says_why(tmp_path, capsys, kind, says):
+    (tmp_path / "folder").mkdir()
+    assert main(["fmus", "build", str(tmp_path / kind), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"gpi-cosim: error: {tmp_path / kind}: {says}; " + (
+        "name a plant folder (model.toml and model.c), or a built-in plant (`gpi-cosim list "
+        "plants`)" if kind == "folder" else
+        "check the path, or name a built-in plant (`gpi-cosim list plants`)")

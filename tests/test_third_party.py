@@ -268,7 +268,22 @@ def test_a_file_that_is_not_a_zip(tmp_path, capfd):
     fake.parent.mkdir()
     fake.write_text("hello")
     line = run_cli(pendulum_scenario(tmp_path / "run", fake), tmp_path / "run", capfd)
-    assert "plant.fmu" in line and "not a zip archive" in line
+    assert "plant.fmu" in line and "not a zip archive" in line and "export the FMU again" \
+        in line and "FMI 2.0 or 3.0" not in line  # a damaged file, not a version's matter
+    fake.write_bytes(b"")
+    line = run_cli(pendulum_scenario(tmp_path / "run", fake), tmp_path / "run", capfd)
+    assert "not an FMU (an empty file)" in line
+
+
+def test_an_fmu_zipped_as_its_folder_says_to_zip_the_contents(test_fmus, tmp_path,  # noqa: F811
+                                                              capfd):
+    built = test_fmus["DegreePendulum"][2]
+    (tmp_path / "src").mkdir()
+    nested = rewrite_zip(built, tmp_path / "src" / built.name,
+                         rename=lambda name: f"DegreePendulum/{name}")
+    line = run_cli(pendulum_scenario(tmp_path / "run", nested), tmp_path / "run", capfd)
+    assert "the archive holds DegreePendulum/modelDescription.xml, not modelDescription.xml " \
+           "at its root; zip the folder's contents, not the folder" in line
 
 
 @pytest.mark.parametrize("damage", ["broken XML", "missing valueReference"])

@@ -60,11 +60,20 @@ def fmus_build_command(args: argparse.Namespace) -> int:
     one line on stderr, each FMU file one line on stdout."""
     from pathlib import Path
 
+    from gpi_cosim.errors import BuildError
     from gpi_cosim.fmi.build import build_fmus, build_plant
 
     out = output_folder(args.out)[0] if args.out is not None else None
     folders = [name for name in args.plants if (Path(name) / "model.toml").is_file()]
     names = [name for name in args.plants if name not in folders]
+    for name in names:  # a path, not a plant's name: say what is wrong with it
+        if Path(name).is_dir():
+            raise BuildError("the folder holds no model.toml", source=name, fix="name a plant "
+                             "folder (model.toml and model.c), or a built-in plant (`gpi-cosim "
+                             "list plants`)")
+        if "/" in name or Path(name).exists():
+            raise BuildError("no such plant folder", source=name, fix="check the path, or "
+                             "name a built-in plant (`gpi-cosim list plants`)")
     for folder in folders:  # a plant folder of one's own: model.toml + model.c
         for path in build_plant(Path(folder), out or Path(".")):
             print(path)

@@ -88,10 +88,20 @@ def fmu_version(path, max_unpacked_size: int | None = None) -> FmiVersion:
         raise FmuError("no such FMU file", source=path, fix="check the path (a scenario's "
                        "plant.fmu is relative to the scenario file)")
     if not zipfile.is_zipfile(path):
-        raise FmuError("not an FMU (not a zip archive)", source=path, fix=VERSION_FIX)
+        empty = path.stat().st_size == 0
+        raise FmuError(f"not an FMU ({'an empty file' if empty else 'not a zip archive'})",
+                       source=path, fix="export the FMU again (a copy cut short or another "
+                       "kind of file?)")
     with open_archive(path) as archive:
         check_archive(path, archive, max_unpacked_size)
-        if "modelDescription.xml" not in archive.namelist():
+        names = archive.namelist()
+        if "modelDescription.xml" not in names:
+            nested = sorted((n for n in names if n.endswith("/modelDescription.xml")),
+                            key=len)
+            if nested:
+                raise FmuError(f"the archive holds {nested[0]}, not modelDescription.xml at "
+                               "its root", source=path, fix="zip the folder's contents, not "
+                               "the folder")
             raise FmuError("not an FMU (the archive has no modelDescription.xml)",
                            source=path, fix=VERSION_FIX)
         return fmi_version_named(_stated_version(path, archive), path)

@@ -251,6 +251,40 @@ def test_a_source_fmu_is_built_and_its_compile_error_is_one_line(test_fmus, tmp_
     assert "#error broken on purpose" in log.read_text()
 
 
+def test_a_binary_not_named_after_the_model_identifier_is_one_line(test_fmus, tmp_path,  # noqa: F811
+                                                                    capfd):
+    built = test_fmus["DegreePendulum"][2]
+    (tmp_path / "src").mkdir()
+    renamed = rewrite_zip(built, tmp_path / "src" / built.name, drop=("sources/",),
+                          rename=lambda n: n.replace("DegreePendulum.so", "DP.so"))
+    line = run_cli(pendulum_scenario(tmp_path / "run", renamed), tmp_path / "run", capfd)
+    assert "its binary should be binaries/linux64/DegreePendulum.so (the modelIdentifier " \
+           "'DegreePendulum'), but binaries/ holds linux64/DP.so" in line
+
+
+@pytest.mark.parametrize("version, folder", [(2, "x86_64-linux"), (3, "linux64")])
+def test_a_binary_in_the_other_standards_folder_is_used_with_a_warning(
+        test_fmus, tmp_path, capfd, version, folder):  # noqa: F811
+    """FMI 2.0 names the folder linux64, FMI 3.0 x86_64-linux: an FMU with the other's
+    name runs as the conformant one, with one warning; --strict refuses it."""
+    built = test_fmus["DegreePendulum"][version]
+    own = "linux64" if version == 2 else "x86_64-linux"
+    (tmp_path / "src").mkdir()
+    moved = rewrite_zip(built, tmp_path / "src" / built.name, drop=("sources/",),
+                        rename=lambda n: n.replace(f"binaries/{own}/", f"binaries/{folder}/"))
+    path = pendulum_scenario(tmp_path / "run", moved)
+    assert main(["run", str(path), "--out", str(tmp_path / "o"), "--no-plot"]) in (0, 1)
+    warned = [line for line in capfd.readouterr().err.splitlines() if "warning" in line]
+    copied = tmp_path / "run" / built.name  # the scenario's copy of the FMU
+    assert warned == [f"gpi-cosim: warning: {copied}: its binary is in binaries/{folder}/, "
+                      f"which FMI {version}.0 names binaries/{own}/; loaded from there"]
+    here = simulate(load_scenario(pendulum_scenario(tmp_path / "a", built))).metrics
+    assert simulate(load_scenario(path)).metrics == here
+    assert main(["run", str(path), "--out", str(tmp_path / "s"), "--no-plot",
+                 "--strict"]) == 2
+    assert f"move the binary to binaries/{own}/" in capfd.readouterr().err
+
+
 def test_a_zip_that_is_not_an_fmu(tmp_path, capfd):
     import zipfile
 

@@ -12,7 +12,8 @@ The hot path of the master uses :meth:`Plant.reader`, :meth:`Plant.writer` and
 sample costs no allocation and no lookup by name. Their status codes compare with
 :data:`FMI_FAILURE`, and :meth:`Plant.fail` turns a failed one into an FmuError.
 
-Imports: errors, fmi.adapters, fmi.archive, fmi.description, fmi.roles, and fmpy.
+Imports: errors, fmi.adapters, fmi.archive, fmi.description, fmi.roles, fmi.versions,
+fmi.build (a source FMU's build log, on use), and fmpy.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from pathlib import Path
 import fmpy
 from fmpy.model_description import ScalarVariable
 
-from gpi_cosim.errors import FmuError, GpiCosimError
+from gpi_cosim.errors import FmuError, GpiCosimError, nonconformant
 from gpi_cosim.fmi.adapters import (
     FMI_FAILURE,
     MessageLog,
@@ -36,8 +37,9 @@ from gpi_cosim.fmi.adapters import (
     platform_name,
 )
 from gpi_cosim.fmi.archive import extract_archive
-from gpi_cosim.fmi.description import read_description
+from gpi_cosim.fmi.description import ModelDescriptionWarning, read_description
 from gpi_cosim.fmi.roles import RoleChecks, closest_names, si_conversion
+from gpi_cosim.fmi.versions import FMI_VERSIONS, fmi_version
 
 __all__ = ["FMI_FAILURE", "Plant", "read_description"]
 
@@ -101,6 +103,8 @@ class Plant(RoleChecks):
         try:
             if fmpy.platform not in platforms:
                 self._build_from_source()
+            else:
+                _find_binary(md, self.interface, Path(self.unzip_dir), self.path, here)
             try:
                 fmu = new_fmu(fmu_class, md, self.interface, self.unzip_dir, instance_name)
             except Exception as error:
@@ -285,6 +289,40 @@ class Plant(RoleChecks):
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _find_binary(md, interface: str, unzip_dir: Path, source: Path, here: str) -> None:
+    """Check that the extracted FMU has its binary where its standard puts it,
+    ``binaries/<platform>/<modelIdentifier>.so``; one in the other FMI version's folder
+    (``x86_64-linux`` in an FMI 2.0 FMU) is used with a warning.
+
+    Raises
+    ------
+    FmuError
+        Naming what the archive holds instead, if the binary is not there.
+    """
+    part = md.coSimulation if interface == "cs" else md.modelExchange
+    name = f"{part.modelIdentifier}{fmpy.sharedLibraryExtension}"
+    binaries = unzip_dir / "binaries"
+    wanted = binaries / here / name
+    if wanted.is_file():
+        return
+    other = next((binaries / v.platform() / name for v in FMI_VERSIONS.values()
+                  if v.platform() != here and (binaries / v.platform() / name).is_file()), None)
+    if other is not None:
+        nonconformant(f"its binary is in binaries/{other.parent.name}/, which FMI "
+                      f"{fmi_version(md, source).name} names binaries/{here}/", FmuError,
+                      source=source,
+                      category=ModelDescriptionWarning, read_anyway="loaded from there",
+                      fix=f"move the binary to binaries/{here}/, or drop --strict")
+        wanted.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(other, wanted)
+        return
+    held = sorted(str(f.relative_to(binaries)) for f in binaries.rglob("*") if f.is_file())
+    raise FmuError(f"its binary should be binaries/{here}/{name} (the modelIdentifier "
+                   f"{part.modelIdentifier!r}), but binaries/ holds "
+                   f"{', '.join(held[:4]) or 'nothing'}", source=source,
+                   fix="name the binary after the modelIdentifier, or export the FMU again")
 
 
 def _log_folder() -> Path | None:

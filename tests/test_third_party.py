@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from paper import paper_scenario
+from paper import paper_data, paper_scenario
 from paper import write_scenario as write_toml
 from third_party_fmus import rewrite_zip, test_fmus  # noqa: F401 (fixture)
 
@@ -345,3 +345,20 @@ def test_an_unknown_user_model_is_a_scenario_error(test_fmus, tmp_path, capfd): 
                           {"kind": "user_models:NoSuchModel", "inertia": 0.01}, DRIVE_STEP)
     line = run_cli(path, tmp_path, capfd)
     assert str(path) in line and "controller.model.kind" in line
+
+
+@pytest.mark.parametrize("engine", ["python", "native"])
+def test_a_derivative_the_fmu_refuses_mid_run_is_one_line_with_its_message(
+        test_fmus, tmp_path, capfd, engine):  # noqa: F811
+    """BoundedLink's derivatives fail once |θ| > theta_max: both loops say so in one line
+    quoting the FMU, without the solver library's build paths."""
+    fmu = test_fmus["BoundedLink"][2]
+    data = paper_data("single_link", simulation__stop_time=0.3, simulation__engine=engine,
+                      reference__initial=0.0, reference__final=1.0, reference__t_start=0.1,
+                      reference__t_end=0.2)
+    data["plant"] = {"fmu": str(fmu), "input": "T", "output": "theta", "interface": "me",
+                     "parameters": {"theta_max": 0.5}}
+    data["controller"]["model"] = {"kind": "single_link", "m": 0.5, "l": 0.4}
+    line = run_cli(write_toml(tmp_path, data, "bounded.toml"), tmp_path, capfd)
+    assert "fmi2GetDerivatives: theta is outside [-theta_max, theta_max]" in line, line
+    assert "/home/" not in line and "sundials" not in line

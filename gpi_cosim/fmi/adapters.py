@@ -17,6 +17,7 @@ from __future__ import annotations
 import abc
 import ctypes
 import os
+import re
 import threading
 from collections import deque
 from dataclasses import dataclass, replace
@@ -405,6 +406,14 @@ class _ModelExchange:
         self.fmu.enterContinuousTimeMode()
         self.solver.reset(time)
 
+    def solver_failure(self, t: float, error: Exception) -> FmuError:
+        """CVODE's failure in a step from ``t`` [s], in its own words without fmpy's build
+        paths, and the FMU's last logged message (a derivative it refused, say)."""
+        said = _CVODE_PLACE.sub("", str(error))
+        logged = f"; the FMU logged {self.log.messages[-1]}" if self.log.messages else ""
+        return FmuError(f"integrating the model-exchange FMU from t = {t:.6g} s failed "
+                        f"({said}){logged}", source=self.label)
+
     def step_call(self):
         fmu, solver = self.fmu, self.solver
         completed = fmu.completedIntegratorStep
@@ -423,8 +432,7 @@ class _ModelExchange:
                 try:
                     state_event, _, t = solver.step(t, target)
                 except RuntimeError as error:
-                    raise FmuError(f"CVODE failed at t = {t:.6g} s: {error}",
-                                   source=self.label) from None
+                    raise self.solver_failure(t, error) from None
                 fmu.setTime(t)
                 step_event, terminate = completed()
                 if terminate:
@@ -529,6 +537,9 @@ def platform_name(description: ModelDescription, source=None) -> str:
     """This platform as the FMU's standard names it (``linux64`` or ``x86_64-linux``)."""
     return fmi_version(description, source).platform()
 
+
+#: Where fmpy's CVODE errors say they were raised (a path on fmpy's build machine).
+_CVODE_PLACE = re.compile(r" in module \w+, function \S+:")
 
 #: fmpy changes the process's working folder into the binary's to load it (and stays
 #: there when loading fails): loads in threads of one process (:mod:`gpi_cosim.batch.threads`)

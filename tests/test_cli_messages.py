@@ -262,3 +262,13 @@ def test_fmus_build_of_a_path_that_is_no_plant_folder_says_why(tmp_path, capsys,
         "name a plant folder (model.toml and model.c), or a built-in plant (`gpi-cosim list "
         "plants`)" if kind == "folder" else
         "check the path, or name a built-in plant (`gpi-cosim list plants`)")
+
+
+def test_a_parameter_that_is_the_loops_input_is_refused(tmp_path, capsys):
+    """The controller writes plant.input at every sample: a start value for it would be
+    silently overwritten."""
+    assert main(["run", PAPER_SCENARIO, "--out", str(tmp_path / "o"), "--no-plot",
+                 "--set", "plant.parameters.T=0.1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "plant.parameters.T: 'T' is the loop's input" in err
+    assert not (tmp_path / "o").exists()

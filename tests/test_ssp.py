@@ -190,11 +190,29 @@ def test_ssp_archive_equals_the_ssd(tmp_path, system):
 
     def plain(s, root):
         return replace(s, source="", components=tuple(
-            replace(c, fmu=c.fmu.relative_to(root)) for c in s.components),
+            replace(c, fmu=c.fmu.relative_to(root), named=None) for c in s.components),
             connections=tuple(replace(c, origin=c.origin.rsplit(":", 1)[1])
                               for c in s.connections))
     assert plain(packed, tmp_path / "unpacked") == plain(from_ssd, folder)
     assert packed.connections[0].origin.startswith(f"{archive}/SystemStructure.ssd:")
+    # messages name a component's FMU as the archive's member, not the unpacked copy
+    assert [c.shown for c in packed.components] == [
+        f"{archive}/resources/{c.fmu.name}" for c in packed.components]
+    assert [c.shown for c in from_ssd.components] == [str(c.fmu) for c in from_ssd.components]
+
+
+def test_an_unreadable_member_of_an_ssp_is_named_as_the_archives(tmp_path):
+    folder = tmp_path / "src"
+    write(folder)
+    (folder / "resources" / "arm.fmu").write_text("not an FMU")  # its bindings need its units
+    archive = tmp_path / "demo.ssp"
+    with zipfile.ZipFile(archive, "w") as zipped:
+        for file in sorted(folder.rglob("*")):
+            zipped.write(file, file.relative_to(folder).as_posix())
+    with pytest.raises(ScenarioError) as refused:
+        read_quiet(archive, unpack_dir=tmp_path / "unpacked")
+    assert f"{archive}/resources/arm.fmu: not an FMU" in str(refused.value)
+    assert str(tmp_path / "unpacked") not in str(refused.value)
 
 
 SSD10 = ('<ssd:System name="S">\n<ssd:Elements>\n'

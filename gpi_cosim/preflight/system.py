@@ -87,7 +87,7 @@ def _component_checks(system, fmi_version: int, interface: str, target: str,
     checks, summary, fmus, steps = [], [], [], []
     for component in system.components:
         fmu = Path(component_fmu(component, fmi_version))
-        fmus.append(str(fmu))
+        fmus.append(component.named or str(fmu))  # an .ssp's member: as the archive's
         chosen = component.implementation if interface == "auto" else interface
         options = replace(default_options(describe_fmu(fmu), **extra),
                           interface="auto" if chosen == "any" else chosen)

@@ -304,6 +304,13 @@ def check_perturbations(plant: Plant, scenario: Scenario) -> None:
     plant.check_roles(scenario.plant.roles, scenario.source, input_quantity(model),
                       output_quantity(model))
     plant.check_settable(scenario.plant.parameters, scenario.source)
+    loop_input = scenario.plant.roles.input
+    if loop_input in scenario.plant.parameters:
+        raise ScenarioError(f"{loop_input!r} is the loop's input (plant.input), which the "
+                            "controller sets at every sample", source=scenario.source,
+                            key=f"plant.parameters.{loop_input}",
+                            fix="remove it (a torque beside the controller's is a "
+                            "[disturbance])")
     try:
         check_targets(plant, scenario)
     except GpiCosimError as error:  # a kind's check names its key; the file is the scenario

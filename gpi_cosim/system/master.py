@@ -136,8 +136,10 @@ class SystemPlant(RoleChecks):
             return Plant(component_fmu(component, fmi_version), interface=wanted,
                          instance_name=component.path, tolerance=tolerance,
                          max_unpacked_size=max_unpacked_size)
-        except FmuError as error:
-            raise FmuError(f"{self.system.source}: component {component.path!r}: {error}") \
+        except FmuError as error:  # an .ssp's member named as the archive's, not the cache's
+            text = str(error).replace(str(component.fmu), component.shown) if component.fmu \
+                else str(error)
+            raise FmuError(f"{self.system.source}: component {component.path!r}: {text}") \
                 from None
 
     def _index_variables(self) -> dict[str, tuple[str, object]]:

@@ -47,6 +47,9 @@ class Component:
     parameters : dict of str to float
         Parameter bindings by variable name, in the FMU's units (SSD/SSV bindings,
         converted from their own units).
+    named : str or None
+        How messages name ``fmu`` where it is an .ssp archive's member unpacked into
+        the cache: ``"plant.ssp/resources/arm.fmu"``; None for a file of the user's.
     """
 
     path: str
@@ -54,6 +57,12 @@ class Component:
     model: str | None = None
     implementation: str = "any"
     parameters: dict[str, float] = field(default_factory=dict)
+    named: str | None = None
+
+    @property
+    def shown(self) -> str:
+        """The component's FMU as messages name it (:attr:`named`, else the file)."""
+        return self.named or str(self.fmu)
 
 
 @dataclass(frozen=True)

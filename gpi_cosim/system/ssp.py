@@ -187,8 +187,10 @@ class _Reader:
         self._system(top, "", 0)
         connections, connectors, scales = self._flatten()
         parameters = self._parameters()
+        archive = self.files.zip is not None
         components = tuple(Component(path, self._fmu(rel) if rel else None, model, impl,
-                                     parameters.get(path, {}))
+                                     parameters.get(path, {}),
+                                     f"{self.files.path}/{rel}" if rel and archive else None)
                            for path, (rel, impl, model) in self.components.items())
         experiment = self.doc.root.find("ssd:DefaultExperiment", NS)
         times = [attribute_float(self.doc, experiment, k, None) if experiment is not None else None
@@ -339,8 +341,15 @@ class _Reader:
         """The variables and units a component's FMU declares (read once)."""
         if component not in self.declared:
             rel, _, model = self.components[component]
-            self.declared[component] = declared_units(
-                self._fmu(rel) if rel else None, model, self.files.limits.max_unpacked_size)
+            fmu = self._fmu(rel) if rel else None
+            try:
+                self.declared[component] = declared_units(
+                    fmu, model, self.files.limits.max_unpacked_size)
+            except ScenarioError as error:  # named as the archive's member, not the cache's
+                if fmu is None or self.files.zip is None:
+                    raise
+                raise ScenarioError(str(error).replace(str(fmu), f"{self.files.path}/{rel}")) \
+                    from None
         return self.declared[component]
 
     def _root(self, path: str) -> tuple[str, float, float]:

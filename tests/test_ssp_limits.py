@@ -13,7 +13,7 @@ import pytest
 import ssp_fmus
 from ssp_fmus import model_description, stub_fmu
 
-from gpi_cosim.errors import ScenarioError
+from gpi_cosim.errors import ConformanceWarning, ScenarioError
 from gpi_cosim.system.ssp import SspLimits, read_system
 from gpi_cosim.system.ssp_files import DEFAULT_MAX_DEPTH, MAX_XML_DEPTH
 
@@ -55,7 +55,7 @@ CLIMBS = [("../" * n + "outside/x", n) for n in range(1, DEPTH + 1)] + \
     [("file:" + "../" * n + "outside/x", n) for n in (1, DEPTH)] + \
     [("%2e%2e/" * n + "outside/x", n) for n in (1, DEPTH)]
 REFUSED = ["/{outside}/x", "file://{outside}/x", "file:/{outside}/x", "file://host/share/x",
-           "http://example.com/x", "C:/Windows/x", "..\\outside\\x", "resources\\x",
+           "http://example.com/x", "C:/Windows/x", "..\\outside\\x", "..\\..\\x",
            "resources/x%00.txt", "resources%5cx", "", "."]
 
 
@@ -91,6 +91,18 @@ def test_absolute_backslash_nul_and_url_sources_are_refused(deep, form):
     (folder / "s.ssd").write_text(ssd(fmu=source))
     one_line(folder / "s.ssd", r"s\.ssd:\d+: source .*(not a relative path|backslash or a "
                                r"NUL|points outside)")
+
+
+def test_a_windows_path_is_read_with_a_warning_and_refused_if_strict(tmp_path):
+    """``resources\\motor.fmu`` (a path written on Windows) is resources/motor.fmu, with
+    one warning; strict refuses it; the rules on climbing out still hold after."""
+    stub_fmu(tmp_path / "resources" / "motor.fmu", ssp_fmus.MOTOR)
+    (tmp_path / "s.ssd").write_text(ssd(fmu="resources\\motor.fmu"))
+    with pytest.warns(ConformanceWarning, match=r"s\.ssd:\d+: source 'resources\\motor\.fmu' "
+                      r"writes its path with backslashes.*read as 'resources/motor\.fmu'"):
+        system = read_system(tmp_path / "s.ssd")
+    assert system.components[0].fmu == tmp_path / "resources" / "motor.fmu"
+    one_line(tmp_path / "s.ssd", "write the path with forward slashes", strict=True)
 
 
 @pytest.mark.parametrize("source", ["resources/motor.fmu", "./resources/motor.fmu",
@@ -333,7 +345,7 @@ def test_model_description_of_the_stand_in_is_valid():
     assert "<ModelVariables>" in model_description(ssp_fmus.MOTOR)
 
 
-@pytest.mark.parametrize("source", ["../../outside/x", "/etc/passwd", "a\\b"])
+@pytest.mark.parametrize("source", ["../../outside/x", "/etc/passwd", "a%5Cb"])
 def test_the_command_line_says_it_in_one_line(deep, capsys, source):
     from gpi_cosim.cli import main
 

@@ -248,7 +248,7 @@ class _Reader:
         if implementation not in IMPLEMENTATION:
             raise ScenarioError(f"{where}: component {path!r} has implementation "
                                 f"{implementation!r}; use one of {', '.join(IMPLEMENTATION)}")
-        source = attribute(self.doc, elem, "source")
+        source = self._forward(attribute(self.doc, elem, "source"), where)
         if source.startswith(BUILT_IN):
             self.components[path] = (None, IMPLEMENTATION[implementation],
                                      _built_in(source[len(BUILT_IN):], where))
@@ -257,6 +257,18 @@ class _Reader:
             self.files.check(rel, f"the FMU of component {path!r}", where)
             self.components[path] = (rel, IMPLEMENTATION[implementation], None)
         self.bindings += [(level, path, True, b) for b in find_all(elem, "ssd:ParameterBindings")]
+
+    def _forward(self, source: str, where: str) -> str:
+        """``source`` with a Windows path's backslashes as '/' (the intent is clear: a
+        one-line warning, an error with ``--strict``); the path rules apply after."""
+        if "\\" not in source or "\x00" in source:
+            return source
+        forward = source.replace("\\", "/")
+        nonconformant(f"{where}: source '{source}' writes its path with backslashes, but "
+                      "SSP's are URIs, with '/'", ScenarioError,
+                      read_anyway=f"read as '{forward}'", fix="write the path with forward "
+                      "slashes", strict=self.strict, stacklevel=5)
+        return forward
 
     def _connection(self, elem: ET.Element, own: dict[str, _Node],
                     children: dict[str, dict[str, _Node]], label: str) -> None:
@@ -451,7 +463,7 @@ class _Reader:
         if source := elem.get("source"):
             files = self._files(elem, component, where)
             try:
-                rel = files.resolve(source, where)
+                rel = files.resolve(self._forward(source, where), where)
                 doc = parse(files.read(rel, f"the {what}", where), files.label(rel))
             finally:
                 if files is not self.files:  # an FMU's archive, opened for this document

@@ -6,8 +6,10 @@
   relative URI path (``resources/x.fmu``, or ``file:`` with one), refused when it is
   absolute (``/etc/x``, ``file:///x``, a drive ``C:/x``), has a host, climbs out with
   ``..`` (after normalization: ``a/../../x``), or holds a backslash or a NUL (percent-
-  encoded too). The same rules as FMU archives (:mod:`gpi_cosim.fmi.archive`), and
-  inside an FMU for ``sourceBase="component"`` (:meth:`Files.inside`).
+  encoded too; a literal backslash in an SSD's ``source``, a Windows path, is read as '/'
+  with a warning first, :mod:`gpi_cosim.system.ssp`). The same rules as FMU archives
+  (:mod:`gpi_cosim.fmi.archive`), and inside an FMU for ``sourceBase="component"``
+  (:meth:`Files.inside`).
 - **Sizes.** An archive whose members declare more than ``max_unpacked_size`` bytes in
   all (``plant.max_unpacked_size``, the FMU archives' key and default) is refused from
   its directory; a member is unpacked by streaming, never read whole, and no further
@@ -182,7 +184,7 @@ class Files:
         rel = unquote(parts.path)
         place = f"the archive {self.path}" if self.zip else f"the folder {self.path.parent}"
         if "\\" in source + rel or "\x00" in source + rel:
-            raise ScenarioError(f"{where}: source {source!r} holds a backslash or a NUL; "
+            raise ScenarioError(f"{where}: source '{source}' holds a backslash or a NUL; "
                                 "write the path relative to the SSD with forward slashes")
         if parts.scheme not in ("", "file") or parts.netloc or rel.startswith("/") or not rel:
             raise ScenarioError(f"{where}: source {source!r} is not a relative path; give "

@@ -120,7 +120,10 @@ def test_grid_zip_and_random_give_the_product_of_their_counts_with_stable_ids():
      r"sweep.random.draws.\"plant.parameters.m\".uniform: needs low < high"),
     ({"random": {"n": 0, "draws": {"plant.parameters.m": {"uniform": [0.4, 0.5]}}}},
      r"sweep.random.n: must be a positive integer"),
-    ({"grids": {}}, r"sweep.grids: unknown key"),
+    ({"grids": {}}, r"sweep.grids: unknown key; did you mean 'grid'\? \(\[sweep\] holds "
+                    r"grid, zip and random tables\)"),
+    ({"random": {"n": 2, "sede": 3, "draws": {"plant.parameters.m": {"uniform": [0.4, 0.5]}}}},
+     r"sweep.random.sede: unknown key; did you mean 'seed'\?"),
     ({"random": {"n": 2, "draws": {"sensor.noise_std": {"uniform": [0.01, math.inf]}}}},
      r"sweep.random.draws.\"sensor.noise_std\".uniform: needs two finite numbers"),
     ({"random": {"n": 2, "draws": {"sensor.noise_std": {"log_uniform": [1e-3, math.inf]}}}},

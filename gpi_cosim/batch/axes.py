@@ -11,6 +11,7 @@ Imports: errors, batch.rows, batch.runs, batch.store.
 
 from __future__ import annotations
 
+import difflib
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -195,7 +196,8 @@ def _random_factor(source: str, table: Any, seen: dict) -> tuple[Factor, str]:
     extra = [k for k in table if k not in ("n", "seed", "draws")]
     if extra:
         raise ScenarioError("unknown key", source=source, key=f"sweep.random.{extra[0]}",
-                            fix="put the distributions in [sweep.random.draws]")
+                            fix=_known(extra[0], ("n", "seed", "draws"), "[sweep.random] "
+                                       "holds n, seed and draws, the distributions"))
     n, seed = table.get("n"), table.get("seed", 0)
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ScenarioError(f"must be a positive integer (the number of draws), got {n!r}",
@@ -214,14 +216,21 @@ def _random_factor(source: str, table: Any, seen: dict) -> tuple[Factor, str]:
     return (list(draws), Draws(source, specs, n, seed)), f"random {n}"
 
 
+def _known(name: str, keys: tuple[str, ...], holds: str) -> str:
+    """The fix of an unknown key ``name`` of a table of ``keys`` (``holds`` says which):
+    the closest key first, if one is close."""
+    close = difflib.get_close_matches(name, keys, n=1)
+    return f"did you mean '{close[0]}'? ({holds})" if close else holds
+
+
 def sweep_factors(scenario: Scenario) -> tuple[list[Factor], list[str]]:
     """The sweep's factors: ``[(keys, [value tuples])]`` and their description."""
     source, sweep = scenario.source, scenario.sweep
     unknown = [k for k in sweep if k not in ("grid", "zip", "random")]
     if unknown:
         raise ScenarioError("unknown key", source=source, key=f"sweep.{unknown[0]}",
-                            fix="the sweep table holds grid, zip and random (see "
-                            "gpi_cosim.batch.sweep)")
+                            fix=_known(unknown[0], ("grid", "zip", "random"), "[sweep] "
+                                       "holds grid, zip and random tables"))
     seen: dict[str, str] = {}
     parts = _grid_factors(source, sweep.get("grid", {}), seen)
     parts += _zip_factors(source, sweep.get("zip", {}), seen)

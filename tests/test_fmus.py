@@ -335,6 +335,10 @@ def test_voltage_and_force_units_convert_to_si():
         conversion("A", {}, "voltage")
     with pytest.raises(UnitError, match="'N.m' .* is not a force unit like N"):
         conversion("N.m", {}, "force")
+    for spelling in ("N.m", "Nm", "N*m"):  # exporters' spellings of the newton metre
+        assert conversion(spelling, {}, "torque") == (1.0, 0.0)
+    with pytest.raises(UnitError):  # not the nanometre, whatever its case
+        conversion("Nm", {}, "position")
 
 
 def test_fmu_path_reuses_the_cache_and_names_unknown_plants(plant_fmus):

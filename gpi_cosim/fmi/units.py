@@ -48,6 +48,8 @@ UNITS: dict[str, tuple[dict[str, int], float]] = {
     "N/m": ({"kg": 1, "s": -2}, 1.0),
     "N.s/m": ({"kg": 1, "s": -1}, 1.0),
     "N.m": ({"kg": 1, "m": 2, "s": -2}, 1.0),
+    "Nm": ({"kg": 1, "m": 2, "s": -2}, 1.0),  # how several exporters spell N.m
+    "N*m": ({"kg": 1, "m": 2, "s": -2}, 1.0),
     "mN.m": ({"kg": 1, "m": 2, "s": -2}, 1e-3),
     "N.m.s/rad": ({"kg": 1, "m": 2, "s": -1, "rad": -1}, 1.0),
     "N.m/rad": ({"kg": 1, "m": 2, "s": -2, "rad": -1}, 1.0),

@@ -16,7 +16,7 @@ import pytest
 import ssp_fmus
 from ssp_fmus import stub_fmu
 
-from gpi_cosim.errors import ScenarioError
+from gpi_cosim.errors import ConformanceWarning, ScenarioError
 from gpi_cosim.system.ssp import SchemaWarning, read_system
 
 HEAD = ('<?xml version="1.0" encoding="UTF-8"?>\n'
@@ -255,7 +255,7 @@ def test_free_input_fanning_out(tmp_path):
     body = TOP.replace(connection("U", "SuT.U"), connection("U", "SuT.U")
                        + connection("U", "SuT.phi"))
     body = body.replace(connector("phi", "output", "rad"), connector("phi", "output", "rad")
-                        + connector("V2", "input", "mV"))
+                        + connector("V2", "input", "mV"), 1)  # SuT's, not the arm's
     body = body.replace(connection("U", "SuT.phi"), connection("U", "SuT.V2"))
     body = body.replace(connection("U", "motor.U"), connection("U", "motor.U")
                         + connection("V2", "arm.tau", '<ssc:LinearTransformation factor="2"/>'))
@@ -386,3 +386,20 @@ def test_binding_a_system_connector_and_an_unknown_name(tmp_path):
         system = read_system(write(tmp_path, body))
     assert system.component("SuT.motor").parameters["U"] == pytest.approx(1.5, rel=1e-15)
     assert system.component("SuT.motor").parameters["R"] == 2.0
+
+
+def test_a_connector_its_fmu_lacks_is_a_warning_or_refused_if_strict(tmp_path):
+    """An unconnected connector naming no variable of its component's FMU (a stale one,
+    a typo) is one warning line; strict refuses it."""
+    body = TOP.replace(connector("tau", "output", "N.m"), connector("tau", "output", "N.m")
+                       + connector("ghost", "output", "A"), 1)
+    path = write(tmp_path, body)
+    with pytest.warns(ConformanceWarning, match=r"connector 'SuT.motor.ghost' names no "
+                      r"variable of the FMU of component 'SuT.motor' \(resources/motor.fmu\); "
+                      r"it is ignored"):
+        system = read_system(path)
+    def wiring(s):  # the connections, not where they are declared
+        return [(c.source, c.target, c.factor, c.offset) for c in s.connections]
+    assert wiring(system) == wiring(read_quiet(write(tmp_path / "plain")))
+    with pytest.raises(ScenarioError, match="remove the connector or name one of the FMU"):
+        read_system(path, strict=True)

@@ -161,7 +161,7 @@ def _built_in(name: str, where: str) -> str:
 PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
 _FIX = "give the value in a unit of the parameter's quantity"
 
-_Node = namedtuple("_Node", "path kind unit component")
+_Node = namedtuple("_Node", "path kind unit component where")
 #: ``target = factor · source + offset``, declared at ``where``.
 _Edge = namedtuple("_Edge", "source target factor offset where")
 
@@ -185,6 +185,7 @@ class _Reader:
             raise ScenarioError(f"{self.doc.where(self.doc.root)}: the SSD has no <ssd:System>; "
                                 "add the top-level system")
         self._system(top, "", 0)
+        self._check_unconnected()
         connections, connectors, scales = self._flatten()
         parameters = self._parameters()
         archive = self.files.zip is not None
@@ -236,7 +237,8 @@ class _Reader:
                 if local_name(typed) in REALS and typed.get("unit"):
                     unit = typed.get("unit")
             out[name] = self.nodes[prefix + name] = _Node(
-                prefix + name, connector.get("kind", "unspecified"), unit, component)
+                prefix + name, connector.get("kind", "unspecified"), unit, component,
+                self.doc.where(connector))
         return out
 
     def _component(self, elem: ET.Element, path: str, level: int) -> None:
@@ -348,6 +350,23 @@ class _Reader:
                       fix="declare the FMU's unit on the connector, or none", strict=self.strict,
                       stacklevel=4)
         return node.unit
+
+    def _check_unconnected(self) -> None:
+        """A component's connector that nothing connects and that names no variable of
+        its FMU (a stale connector, a typo): a one-line warning (an error with
+        ``--strict``); one that is connected fails when the system is opened."""
+        for node in self.nodes.values():
+            if not node.component or node.path in self.incoming or node.path in self.outgoing:
+                continue
+            component = self._owner(node.path)
+            if node.path[len(component) + 1:] in self._declared(component).units:
+                continue
+            rel, _, model = self.components[component]
+            nonconformant(f"{node.where}: connector {node.path!r} names no variable of the "
+                          f"FMU of component {component!r} ({rel or 'built-in ' + model})",
+                          ScenarioError, read_anyway="it is ignored", fix="remove the "
+                          "connector or name one of the FMU's variables", strict=self.strict,
+                          stacklevel=4)
 
     def _declared(self, component: str) -> DeclaredUnits:
         """The variables and units a component's FMU declares (read once)."""

@@ -272,3 +272,10 @@ def test_a_parameter_that_is_the_loops_input_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "plant.parameters.T: 'T' is the loop's input" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_identify_set_of_an_output_is_one_line_naming_it(tmp_path, capsys):
+    assert main(["identify", PAPER_SCENARIO, "--set", "theta=1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--set theta: 'theta' is a continuous output" in err
+    assert "--set gives parameters and start values" in err

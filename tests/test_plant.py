@@ -74,3 +74,4 @@ def test_close_deletes_the_extracted_fmu():
     plant.start()
     plant.close()
     assert not os.path.exists(folder)
+    plant.close()  # a second close frees nothing twice (which crashes many FMUs)

@@ -315,8 +315,15 @@ def identify_plant(open_plant, input: str, output: str, *, at: float | None = No
     """
     plant = open_plant("me")
     if plant is None:
-        return _identify_by_steps(open_plant("cs"), input, output, parameters, label)
+        plant = open_plant("cs")
+        try:
+            _check_settable(plant, parameters, label)
+        except FmuError:
+            plant.close()
+            raise
+        return _identify_by_steps(plant, input, output, parameters, label)
     try:
+        _check_settable(plant, parameters, label)
         lin = linearize_plant(plant, input, output, at=at, parameters=parameters,
                               start_time=start_time)
         order = relative_degree(lin)
@@ -336,6 +343,16 @@ def identify_plant(open_plant, input: str, output: str, *, at: float | None = No
                           zeros=zeros, models=tuple(models), table=table,
                           notes=tuple(notes + more), source=label or lin.source,
                           input=input, output=output)
+
+
+def _check_settable(plant, parameters: dict | None, label: str) -> None:
+    """Refuse, in one line, a parameter that is no parameter or start value (an output,
+    say) before any is set: the FMU's own refusal names no variable's role."""
+    try:
+        plant.check_settable(parameters or {}, label)
+    except FmuError as error:
+        raise error.copy_with(key=error.key.replace("plant.parameters.", "--set ", 1),
+                              fix="--set gives parameters and start values") from None
 
 
 def _require_me(system, label: str) -> None:

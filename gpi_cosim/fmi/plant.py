@@ -273,7 +273,11 @@ class Plant(RoleChecks):
         return self.adapter.fail(what, status)
 
     def close(self) -> None:
-        """Terminate and free the instance, and delete the extracted files."""
+        """Terminate and free the instance, and delete the extracted files; once (a
+        second free of an instance crashes many FMUs)."""
+        if self.__dict__.get("_closed"):
+            return
+        self._closed = True
         try:
             if self._running:
                 try:

@@ -72,3 +72,26 @@ def test_building_a_report_shows_its_steps(tmp_path, capsys):
     assert f"4 runs of {out}, {len(written)} files to write" in steps[0]
     assert any("SingleLinkManipulator" in s and "(4 runs)" in s for s in steps)
     assert steps[-1].endswith(f"{len(written)} files written into {out}")
+
+
+def test_off_a_terminal_a_sweep_writes_whole_progress_lines(tmp_path, capsys, monkeypatch):
+    """A log file gets lines, not a bar's carriage returns: one every EVERY seconds (0
+    here: one per run) and one at the end unless the last said it, counting the runs."""
+    from paper import paper_data
+
+    import gpi_cosim.batch.progress as progress
+    from gpi_cosim import load_scenario
+    from gpi_cosim.batch.plan import plan_sweep
+    from gpi_cosim.batch.sweep import SweepOptions, run_sweep
+
+    data = paper_data("single_link", simulation__stop_time=0.5, reference__t_end=0.5)
+    data["sweep"] = {"grid": {"controller.design.wn": [1.5, 2.0, 2.5]}}
+    monkeypatch.setattr(progress, "EVERY", 0.0)
+    run_sweep(plan_sweep(load_scenario(data, name="lines")), tmp_path / "out",
+              SweepOptions(executor="serial", progress=True))
+    err = capsys.readouterr().err
+    assert "\r" not in err
+    lines = [line for line in err.splitlines() if line.startswith("lines: ")]
+    assert [line.split(",")[0] for line in lines] == [
+        "lines: 1/3 runs (33%)", "lines: 2/3 runs (67%)", "lines: 3/3 runs (100%)"]
+    assert all(" run/s, " in line for line in lines)

@@ -180,14 +180,14 @@ def _context(plan: SweepPlan, out: Path, options: SweepOptions) -> RunContext:
 
 @contextlib.contextmanager
 def _progress(plan: SweepPlan, resumed: int, enabled: bool):
-    """A tqdm bar on stderr (or None), erased if an error ends the sweep."""
+    """A progress bar on stderr (:func:`~gpi_cosim.batch.progress.progress_bar`; or
+    None), erased if an error ends the sweep."""
     bar = None
     if enabled:
-        from tqdm import tqdm
+        from gpi_cosim.batch.progress import progress_bar
 
-        tqdm.monitor_interval = 0
-        bar = tqdm(total=len(plan.runs), initial=resumed, unit="run", file=sys.stderr,
-                   desc=plan.scenario.name, dynamic_ncols=True, smoothing=0.1)
+        bar = progress_bar(total=len(plan.runs), initial=resumed, unit="run",
+                           desc=plan.scenario.name, dynamic_ncols=True, smoothing=0.1)
     try:
         yield bar
     except BaseException:

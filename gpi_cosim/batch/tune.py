@@ -48,7 +48,6 @@ import dataclasses
 import json
 import math
 import re
-import sys
 import textwrap
 import warnings
 from dataclasses import dataclass, field, replace
@@ -440,11 +439,11 @@ def tune(scenario: Scenario, out: str | Path, options: TuneOptions = TuneOptions
     with contextlib.ExitStack() as stack:
         bar = None
         if options.progress:
-            from tqdm import tqdm
+            from gpi_cosim.batch.progress import progress_bar
 
-            bar = stack.enter_context(tqdm(total=options.max_evaluations, unit="design",
-                                           file=sys.stderr, desc=f"{base.name}: tune",
-                                           dynamic_ncols=True))
+            bar = stack.enter_context(progress_bar(total=options.max_evaluations,
+                                                   unit="design", desc=f"{base.name}: tune",
+                                                   dynamic_ncols=True))
         runs = open_runs(stack, base, parameters, out, options)
         search = _Search(base, data, parameters, options, out, known, bar, runs)
         search.evaluate(start)  # evaluation 0: the scenario's own design

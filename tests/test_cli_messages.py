@@ -279,3 +279,15 @@ def test_identify_set_of_an_output_is_one_line_naming_it(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "--set theta: 'theta' is a continuous output" in err
     assert "--set gives parameters and start values" in err
+
+
+def test_a_value_the_fmu_refuses_mid_run_names_the_scenario_and_its_plant(tmp_path, capsys):
+    assert main(["run", PAPER_SCENARIO, "--out", str(tmp_path / "o"), "--no-plot",
+                 "--set", "plant.parameters.solver_max_substep=0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0
+    assert err.startswith(f"gpi-cosim: error: {PAPER_SCENARIO} (with --set plant.parameters."
+                          "solver_max_substep=0): plant.model: ")
+    assert "solver_max_substep must be positive" in err and err.endswith(
+        "check plant.parameters, or run `gpi-cosim check` on the scenario")
+    assert not (tmp_path / "o").exists()

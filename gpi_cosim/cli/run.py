@@ -171,6 +171,23 @@ def _loop_imported():
         gc.unfreeze()
 
 
+def _of_the_scenario(simulate, scenario):
+    """``simulate(scenario)``; an FMU's refusal during the run (a parameter it rejects,
+    an equation that fails) names the scenario and its plant key, which the FMU's own
+    message does not."""
+    from gpi_cosim.errors import FmuError
+
+    try:
+        return simulate(scenario)
+    except FmuError as error:
+        spec = scenario.plant
+        if str(error.source) == str(scenario.source) or error.fix is not None:
+            raise  # the scenario's already, or an error that says what to do
+        key = "plant.fmu" if spec.fmu else "plant.system" if spec.system else "plant.model"
+        raise error.within(scenario.source, key).copy_with(
+            fix="check plant.parameters, or run `gpi-cosim check` on the scenario") from None
+
+
 def run_command(args: argparse.Namespace) -> int:
     """Run one scenario and write trace.csv, metrics.json, units.json and, unless
     ``--no-plot``, response.png.
@@ -191,7 +208,7 @@ def run_command(args: argparse.Namespace) -> int:
 
         if runs_user_code(scenario):  # an FMU file or a user's model: a crash is one line
             from gpi_cosim.batch.child_calls import simulate_isolated as simulate
-        result = simulate(scenario)
+        result = _of_the_scenario(simulate, scenario)
         warn(scenario_warnings(scenario))  # after the run: an error stays one line
         try:
             with tempfile.TemporaryDirectory(prefix=".gpi-cosim-", dir=anchor) as tmp:

@@ -16,6 +16,8 @@ The drive's values are read from its model.toml, the one source.
 
 from __future__ import annotations
 
+import dataclasses
+
 import ctypes
 import json
 import math
@@ -370,6 +372,14 @@ def test_a_position_loops_verdict_and_swept_keys_are_in_metres(test_fmus):  # no
     angle = load_scenario(drive(test_fmus["LinearDrive"][2], ANGLE_MODELS["linear"], final=0.0))
     assert settle_tolerance(angle) == 0.01
     assert column_units(angle, keys)["reference.final"] == "rad"
+    # a run that misses the band says so in metres
+    moving = load_scenario(drive(test_fmus["LinearDrive"][2], POSITION_MODELS["linear"],
+                                 output="carriage_position", final=0.1))
+    lost = dataclasses.replace(moving, simulation=dataclasses.replace(
+        moving.simulation, settle_tolerance=1e-15))
+    reason = simulate(lost).verdict.reason
+    assert reason.startswith("final |e| = ") and reason.endswith(" m is not below "
+                                                                 "settle_tolerance = 1e-15 m")
 
 
 def test_a_position_runs_units_and_figure_are_in_metres(test_fmus, tmp_path):  # noqa: F811

@@ -126,7 +126,8 @@ def tail_peaks(t, e, window: float = GROWTH_WINDOW) -> tuple[float, float]:
 
 
 def verdict(t, e, tolerance: float, *, window: float = GROWTH_WINDOW,
-            factor: float = GROWTH_FACTOR, floor: float | None = None) -> Verdict:
+            factor: float = GROWTH_FACTOR, floor: float | None = None,
+            unit: str = "rad") -> Verdict:
     """Whether a run that reached its stop time tracks: ``ok`` or ``lost``.
 
     A run is ``ok`` if its final |e| is below ``tolerance`` and its error is not growing
@@ -146,6 +147,8 @@ def verdict(t, e, tolerance: float, *, window: float = GROWTH_WINDOW,
     floor : float, optional
         [rad] A last peak at or below it is not growth (sensor resolution, round-off);
         ``GROWTH_FLOOR_FRACTION · tolerance`` (a tenth) by default.
+    unit : str
+        The error's unit, as the reason writes it: rad, or m for a position loop.
 
     Returns
     -------
@@ -160,16 +163,19 @@ def verdict(t, e, tolerance: float, *, window: float = GROWTH_WINDOW,
     'final |e| = 0.02 rad is not below settle_tolerance = 0.01 rad'
     >>> verdict(t, 1e-3 * np.exp(t / 2), 1.0).status  # small, but growing
     'lost'
+    >>> verdict(t, 0.02 + 0 * t, 0.01, unit="m").reason  # a position loop's
+    'final |e| = 0.02 m is not below settle_tolerance = 0.01 m'
     """
     final = float(abs(np.asarray(e, dtype=float)[-1]))
     floor = GROWTH_FLOOR_FRACTION * tolerance if floor is None else floor
     last, previous = tail_peaks(t, e, window)
     reason = None
     if not final < tolerance:
-        reason = f"final |e| = {final:.3g} rad is not below settle_tolerance = " \
-                 f"{tolerance:.3g} rad"
+        reason = f"final |e| = {final:.3g} {unit} is not below settle_tolerance = " \
+                 f"{tolerance:.3g} {unit}"
     elif last > floor and last > factor * previous:
-        reason = (f"|e| still growing at the end: max |e| = {last:.3g} rad over the last "
-                  f"{window:.0%} of the run, {previous:.3g} rad over the {window:.0%} before")
+        reason = (f"|e| still growing at the end: max |e| = {last:.3g} {unit} over the last "
+                  f"{window:.0%} of the run, {previous:.3g} {unit} over the {window:.0%} "
+                  "before")
     return Verdict("ok" if reason is None else "lost", final, tolerance, last, previous,
                    reason)

@@ -16,9 +16,8 @@ The drive's values are read from its model.toml, the one source.
 
 from __future__ import annotations
 
-import dataclasses
-
 import ctypes
+import dataclasses
 import json
 import math
 import random

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -480,3 +481,27 @@ def test_a_batch_the_scenario_refuses_whole_leaves_each_design_to_run_alone(tmp_
     alone = tune(scenario, tmp_path / "alone", _known_options(10))
     assert alone.evaluations == whole.evaluations
     assert _tune_bytes(tmp_path / "alone") == _tune_bytes(tmp_path / "whole")
+
+
+def test_the_convergence_figure_says_how_many_designs_it_leaves_out(tmp_path):
+    """Designs whose objective is +inf have no point on the log axis: a note says how
+    many, so that an empty start of the curve is not a mystery."""
+    from types import SimpleNamespace
+
+    from gpi_cosim.batch.tune import _plot_convergence
+
+    evaluations = [SimpleNamespace(index=i, objective=math.inf if i < 3 else 1.0 / i)
+                   for i in range(8)]
+    scenario = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" /
+                             "tune_single_link.toml")
+    options = TuneOptions()
+    figure = _plot_convergence(SimpleNamespace(evaluations=evaluations), scenario, options,
+                               tmp_path / "convergence.png")
+    notes = [t.get_text() for t in figure.axes[0].texts]
+    assert notes == ["3 of 8 designs not shown: objective +inf (a run of theirs was not "
+                     "ok, or refused)"]
+    finite = [SimpleNamespace(index=i, objective=1.0 / (i + 1)) for i in range(4)]
+    figure = _plot_convergence(SimpleNamespace(evaluations=finite), scenario, options,
+                               tmp_path / "all.png")
+    assert len(figure.axes[0].texts) == 0
+    assert (tmp_path / "convergence.png").stat().st_size > 0

@@ -547,8 +547,9 @@ def _decade_labels(labelOnlyBase: bool):  # noqa: N803 - matplotlib's name
 
 
 def _plot_convergence(result: TuneResult, scenario: Scenario, options: TuneOptions,
-                      path: Path) -> None:
-    """Best objective so far vs evaluation, log y (drawn by Agg, without pyplot)."""
+                      path: Path):
+    """Best objective so far vs evaluation, log y (drawn by Agg, without pyplot); the
+    figure, written to ``path``."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -579,7 +580,13 @@ def _plot_convergence(result: TuneResult, scenario: Scenario, options: TuneOptio
     axes.set_xlabel("evaluation (design tried) [-]")
     axes.set_ylabel(f"best {reduction} {options.objective} so far [{unit}]")
     axes.set_title(f"{scenario.name}: tuning convergence")
+    hidden = len(result.evaluations) - len(shown)
+    if hidden:  # a design with a run not ok has no point on a log axis: say so
+        axes.text(0.01, 0.01, f"{hidden} of {len(result.evaluations)} designs not shown: "
+                  "objective +inf (a run of theirs was not ok, or refused)",
+                  transform=axes.transAxes, fontsize=8, color="0.35", va="bottom")
     axes.legend()
     axes.grid(True, which="both", alpha=0.3)
     figure.savefig(path, dpi=100)
+    return figure
 

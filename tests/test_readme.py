@@ -113,8 +113,7 @@ def test_the_sweep_example_expands_to_the_count_the_page_states():
     data = paper_data("single_link")
     data["sweep"] = tomllib.loads(code_block(text, "toml", "## The [sweep] table"))["sweep"]
     data["events"] = [{"time": 0.8, "parameter": "m", "factor": 1.0}]
-    data["plant"] = {"model": "SingleLinkManipulator"}  # the zip switches plants
-    plan = plan_sweep(load_scenario(data), validate=False)
+    plan = plan_sweep(load_scenario(data))  # every run validated: the example is valid
     assert len(plan.runs) == 3 * 3 * 2 * 20
     stated = re.search(r"expands to 3 × 3 × 2 × 20 = (\d+) runs", text)
     assert stated and int(stated.group(1)) == len(plan.runs)

@@ -142,10 +142,16 @@ def test_list_perturbations_executors_and_plants_are_the_registries(capsys):
     from gpi_cosim.perturbations import PERTURBATIONS
 
     perturbations = _listed(capsys, "perturbations")
-    assert list(perturbations) == [f"[{kind.key}]" for kind in PERTURBATIONS]
-    for kind in PERTURBATIONS:
-        assert perturbations[f"[{kind.key}]"][1:] == [f"{k} [{u}]"
-                                                      for k, u in kind.key_units.items()]
+    tables = ["[[events]]", "[disturbance]", "[sensor]"]  # events is an array of tables
+    assert list(perturbations) == tables == [
+        f"[[{k.key}]]" if k.key == "events" else f"[{k.key}]" for k in PERTURBATIONS]
+    for table, kind in zip(tables, PERTURBATIONS, strict=True):
+        lines = perturbations[table]
+        assert ":class:" not in lines[0]  # the summary as plain text
+        assert [line.split(":")[0].split(" [")[0] for line in lines[1:]] == \
+            list(kind.key_docs)  # every key it reads, not only those with a unit
+        for key, unit in kind.key_units.items():
+            assert any(line.startswith(f"{key} [{unit}]: ") for line in lines[1:])
     executors = _listed(capsys, "executors")
     assert list(executors) == list(EXECUTORS)
     for name, cls in EXECUTORS.items():

@@ -37,9 +37,11 @@ def add_parser(commands) -> None:
 
 
 def summary(thing) -> str:
-    """The first line of a docstring (a class's or a function's)."""
+    """The first line of a docstring (a class's or a function's), as plain text: a
+    cross-reference (:class:`~pkg.Name`) as its name."""
     doc = inspect.getdoc(thing) or ""
-    return doc.split("\n\n")[0].replace("\n", " ").replace("``", "").strip()
+    first = doc.split("\n\n")[0].replace("\n", " ").replace("``", "").strip()
+    return re.sub(r":\w+:`~?(?:[\w.]+\.)?([\w]+)`", r"\1", first)
 
 
 def parameter_units(cls) -> dict[str, str]:
@@ -103,9 +105,16 @@ def _metrics() -> list[tuple[str, str, list[str]]]:
 def _perturbations() -> list[tuple[str, str, list[str]]]:
     from gpi_cosim.perturbations import PERTURBATIONS
 
-    return [(f"[{kind.key}]", summary(type(kind)),
-             [f"{key} [{unit}]" for key, unit in kind.key_units.items()])
-            for kind in PERTURBATIONS]
+    rows = []
+    for kind in PERTURBATIONS:
+        table = f"[[{kind.key}]]" if any("[]" in key for key in kind.key_docs) \
+            else f"[{kind.key}]"
+        keys = []
+        for key, doc in kind.key_docs.items():
+            unit = kind.key_units.get(key) or doc.unit
+            keys.append(f"{key}{f' [{unit}]' if unit else ''}: {doc.meaning}")
+        rows.append((table, summary(type(kind)), keys))
+    return rows
 
 
 def _executors() -> list[tuple[str, str, list[str]]]:

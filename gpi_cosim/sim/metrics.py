@@ -88,8 +88,8 @@ def peak_abs_control(u) -> float:
 
 
 def rms_control(t, u, *, dt=None) -> float:
-    """Root mean square input over the run, sqrt(∫u² dt / T) [N·m, V or N]; over a single
-    instant (a run that diverged at its first sample), |u| there."""
+    """Root mean square input over the run, sqrt(∫u² dt / (T − t0)) [N·m, V or N]; over a
+    single instant (a run that diverged at its first sample), |u| there."""
     t = np.asarray(t, dtype=float)
     if t[-1] == t[0]:
         return float(np.abs(np.asarray(u, dtype=float)[-1]))

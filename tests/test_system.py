@@ -370,6 +370,9 @@ def test_check_runs_every_components_checks_then_the_systems(tmp_path):
     names = [c.name for c in report.checks]
     assert "motor: step" in names and "arm: reset" in names and names[-1] == "system"
     assert report.usable and report.result("system").status == "pass"
+    # a component alone has no loop: its variables row says where they are matched
+    assert report.result("arm: variables").reason == \
+        "the loop's variables are the system's: matched in the system row"
 
 
 @pytest.mark.parametrize(("change", "message"), [

@@ -44,6 +44,9 @@ def check_system(scenario, target: str, extra: dict) -> CheckReport:
     spec = scenario.plant
     checks, summary, fmus, _ = _component_checks(spec.system, spec.fmi_version,
                                                  spec.interface, target, extra)
+    checks = [replace(c, reason="the loop's variables are the system's: matched in the "
+                      "system row") if c.name.endswith(": variables") and c.status == "skip"
+              else c for c in checks]  # a component alone has no loop to match
     checks.append(_whole(scenario))
     return CheckReport(target=target, fmu=", ".join(fmus), interface=spec.interface,
                        step_size=scenario.controller.sample_period, checks=tuple(checks),

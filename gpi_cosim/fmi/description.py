@@ -158,11 +158,9 @@ def read_description(path, max_unpacked_size: int | None = None,
         problems = _problems(error)
     try:
         description = fmpy.read_model_description(str(path), validate=False)
-    except Exception as error:  # noqa: BLE001 - the validation's words say it best, if any
-        found = problems if problems[0] != _one_line(_described(error)) or len(problems) > 1 \
-            else [_one_line(_described(error))]
-        more = f"; and {len(found) - 1} more" if len(found) > 1 else ""
-        raise FmuError(f"invalid modelDescription.xml ({found[0]}{more})", source=path,
+    except Exception:  # noqa: BLE001 - the strict reader's words say it best
+        more = f"; and {len(problems) - 1} more" if len(problems) > 1 else ""
+        raise FmuError(f"invalid modelDescription.xml ({problems[0]}{more})", source=path,
                        fix="fix the exporter's output or run `gpi-cosim check` on it") from None
     _check_names(path, description)
     if version.number == 3 and description.guid is None:

@@ -321,3 +321,40 @@ def test_a_full_disk_is_one_line_keeps_the_journal_and_resumes(executor, tmp_pat
     pd.testing.assert_frame_equal(resumed, expected)
     assert sorted(p.stem for p in (out / "traces").iterdir()) == sorted(resumed["run_id"])
     assert not list(folder.rglob("*.partial"))
+
+
+@pytest.mark.parametrize("number", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_ends_a_serial_sweep_stuck_in_a_hung_fmu(tmp_path, faulty_fmu, number):
+    """Python runs a signal's handler between bytecodes only, so a run hung inside the
+    FMU (in this process: --serial, where no timeout holds) never let Ctrl-C end the
+    command. The watchdog does: exit 130 (143) and its one line within seconds, the runs
+    finished before it kept, the private temporary folder removed."""
+    import subprocess
+    import sys
+
+    from paper import write_scenario
+
+    plan = faulty_sweep(faulty_fmu, [0.5, 0.51, 0.52], [0.0, 0.0, 1.0], "stuck")
+    path = write_scenario(tmp_path, plan.scenario.data, "stuck.toml")
+    out, scratch = tmp_path / "out", tmp_path / "tmp"
+    scratch.mkdir()
+    process = subprocess.Popen(
+        [sys.executable, "-m", "gpi_cosim.cli", "sweep", str(path), "--out", str(out),
+         "--serial"], stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "TMPDIR": str(scratch)})
+    journal = out / "journal.jsonl"
+    deadline = time.monotonic() + 120
+    while not (journal.is_file() and len(journal.read_text().splitlines()) >= 2):
+        assert process.poll() is None and time.monotonic() < deadline, "no two runs"
+        time.sleep(0.1)
+    time.sleep(1.0)  # the third run is in the FMU's endless loop by now
+    sent = time.monotonic()
+    process.send_signal(number)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == {signal.SIGINT: 130, signal.SIGTERM: 143}[number]
+    assert time.monotonic() - sent < 30
+    assert err.strip().splitlines()[-1].endswith(
+        "inside native code that did not return (a hung FMU?); finished work is kept")
+    assert [json.loads(line)["status"] for line in journal.read_text().splitlines()] == \
+        ["ok", "ok"]
+    assert list(scratch.iterdir()) == []

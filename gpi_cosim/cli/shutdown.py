@@ -11,7 +11,13 @@
   however the command ended, so that an interruption at any point leaves nothing;
 - the exit status is 130 after SIGINT and 143 after SIGTERM, with one line on stderr,
   whatever the interruption became on its way up (an extension module being imported
-  turns it into an ImportError).
+  turns it into an ImportError);
+- a signal that finds this process inside native code that does not return (an FMU that
+  hangs in a run of ``--serial``, where no worker's timeout holds) still ends it: Python
+  runs a signal's handler only between bytecodes, so :class:`_Watchdog` sees the signal
+  through :func:`signal.set_wakeup_fd` and, if the handler has not run within
+  :data:`GRACE` seconds, removes the private folder and exits with the same status and
+  line (the runs finished so far are in the store's journal already).
 
 Imports: nothing of gpi_cosim.
 """
@@ -25,6 +31,7 @@ import signal
 import sys
 import tempfile
 import threading
+import time
 from collections.abc import Callable
 
 #: The signals handled, and the exit status each gives (128 + its number).
@@ -36,6 +43,56 @@ class Terminated(KeyboardInterrupt):
 
 
 _active = threading.Event()
+#: Seconds a signal's handler has to run before :class:`_Watchdog` ends the process.
+GRACE = 2.0
+
+
+class _Watchdog:
+    """Ends the process when a signal's Python handler does not run within :data:`GRACE`
+    seconds: the main thread is then in native code that does not return.
+
+    Parameters
+    ----------
+    handled : list
+        Filled by the handler when it runs (it is the handler's ``stopping``).
+    folder : str or None
+        The private temporary folder, removed before the exit.
+    """
+
+    def __init__(self, handled: list, folder: str | None):
+        self.handled, self.folder = handled, folder
+        self.read, self.write = os.pipe()
+        os.set_blocking(self.write, False)
+        self.previous = signal.set_wakeup_fd(self.write, warn_on_full_buffer=False)
+        self.thread = threading.Thread(target=self._watch, name="gpi-cosim-signals",
+                                       daemon=True)
+        self.thread.start()
+
+    def _watch(self) -> None:
+        try:
+            while data := os.read(self.read, 64):  # empty at the end: the pipe is closed
+                number = next((n for n in data if n in EXIT_STATUS), None)
+                if number is None or self._handled_within(GRACE):
+                    continue
+                name = "terminated (SIGTERM)" if number == signal.SIGTERM else \
+                    "interrupted (SIGINT)"
+                print(f"gpi-cosim: {name} inside native code that did not return (a hung "
+                      "FMU?); finished work is kept", file=sys.stderr)
+                if self.folder is not None:
+                    shutil.rmtree(self.folder, ignore_errors=True)
+                _exit_now(EXIT_STATUS[number])
+        finally:
+            os.close(self.read)
+
+    def _handled_within(self, seconds: float) -> bool:
+        deadline = time.monotonic() + seconds
+        while not self.handled and time.monotonic() < deadline:
+            time.sleep(0.02)
+        return bool(self.handled)
+
+    def stop(self) -> None:
+        signal.set_wakeup_fd(self.previous)
+        os.close(self.write)  # the watching thread reads the end, and stops
 
 
 def _private_folder() -> tuple[str | None, dict]:
@@ -99,12 +156,14 @@ def orderly_shutdown(keep_handlers: bool = False):
     signal.pthread_sigmask(signal.SIG_BLOCK, handled)  # nothing between these lines
     previous = {number: signal.signal(number, handler) for number in handled}
     folder, saved = _private_folder()
+    watchdog = _Watchdog(stopping, folder)
     _active.set()
     try:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, handled)
         yield received
     finally:
         stopping.append(0)  # from here on, signals are ignored
+        watchdog.stop()
         _restore(folder, saved)
         _active.clear()
         for number, old in previous.items():

@@ -13,6 +13,7 @@ batch.run, batch.child_calls, batch.store, batch.sweep in the handler; cli.help,
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -92,6 +93,10 @@ def sweep_options(args: argparse.Namespace) -> SweepOptions:
     for executor in EXECUTORS.values():
         fields.update(executor.options_from_arguments(args))
     check_timeout(args.timeout, "--timeout")
+    if args.timeout is not None and EXECUTORS[name].in_process:
+        print(f"gpi-cosim: warning: --timeout holds in worker processes only: with "
+              f"{' '.join(flags)} the runs are in this process, where a run that hangs is "
+              "stopped by Ctrl-C alone", file=sys.stderr)
     return SweepOptions(executor=name, **fields,
                         timeout=args.timeout if args.timeout is not None else DEFAULT_TIMEOUT,
                         save_traces=args.save_traces, retry_failed=args.retry_failed,

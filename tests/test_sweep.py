@@ -431,6 +431,22 @@ def test_by_default_the_runs_of_an_fmu_file_are_isolated_in_a_worker(tmp_path, c
     assert all(row.get("_worker") != os.getpid() for row in rows)
 
 
+def test_runs_that_crash_first_still_let_auto_choose_and_say_so(tmp_path, capsys,
+                                                                faulty_fmu):
+    """The first runs timed crash (no time): auto times the next ones, then chooses and
+    says so in its one line, rather than staying on one worker without a word."""
+    cases = {"plant.parameters.m": [0.6, 0.65, 0.7, 0.5, 0.51, 0.52],
+             "plant.parameters.hang": [0.0] * 6}
+    path = write_scenario(tmp_path, faulty_scenario(faulty_fmu, cases).data, "first.toml")
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 0
+    notes = [line for line in capsys.readouterr().err.replace("\r", "\n").splitlines()
+             if line.startswith("gpi-cosim: 6 runs: ")]
+    assert len(notes) == 1, notes
+    frame = table(tmp_path / "out").set_index("plant.parameters.m")
+    assert frame["status"].to_dict() == {0.6: "failed", 0.65: "failed", 0.7: "failed",
+                                         0.5: "ok", 0.51: "ok", 0.52: "ok"}
+
+
 def test_by_default_no_command_opens_an_fmu_file_in_its_own_process(tmp_path, capsys,
                                                                     monkeypatch, faulty_fmu):
     """Neither the checks before a sweep (its dry run too) or a tune, nor their runs, nor

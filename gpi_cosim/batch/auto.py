@@ -222,7 +222,8 @@ class AutoSession:
     def _isolated(self, context: RunContext, todo, count: int, on_row: OnRow) -> None:
         """Every run in a worker process, since the runs execute code not ours that may
         crash or hang (``context.user_code``): the first ones in one worker, timed by
-        their rows, then the rest on as many workers as the rule says pay."""
+        their rows (more of them while every one crashed or hung, which gives no time),
+        then the rest on as many workers as the rule says pay."""
         def timed(row: dict) -> None:
             if row.get("_wall_time") is not None:
                 self.times.append(row["_wall_time"])
@@ -233,10 +234,11 @@ class AutoSession:
             self.pool = self.stack.enter_context(pool_session(1))
         pool, total = self.pool, self.expected if self.expected is not None else count
         if self.choice is None:
-            first = min(count, PROBE_RUNS)
-            pool.run(context, todo, timed, first)
-            count -= first
-            if self.times:  # else every run so far failed: one worker still
+            while count and not self.times:  # runs that crashed or hung give no time
+                first = min(count, PROBE_RUNS)
+                pool.run(context, todo, timed, first)
+                count -= first
+            if self.times:  # else every run failed: they all ran in the one worker
                 self._choose(max(0, total - len(self.times)), isolated=True)
         pool.run(context, todo, on_row, count)
 

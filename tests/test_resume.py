@@ -358,3 +358,21 @@ def test_a_signal_ends_a_serial_sweep_stuck_in_a_hung_fmu(tmp_path, faulty_fmu, 
     assert [json.loads(line)["status"] for line in journal.read_text().splitlines()] == \
         ["ok", "ok"]
     assert list(scratch.iterdir()) == []
+
+
+def test_save_traces_on_a_resume_says_which_runs_have_none(tmp_path, capsys):
+    """Runs finished without --save-traces are not run again by a resume that asks for
+    traces: one line says how many have none and how to get them all."""
+    data = paper_data("single_link", simulation__stop_time=1.3, reference__t_end=1.2)
+    data["sweep"] = {"grid": {"controller.design.wn": [1.5, 2.0, 2.5]}}
+    plan = plan_sweep(load_scenario(data, name="traces"))
+    out, keep = tmp_path / "out", len(plan.runs)
+    run_sweep(plan, out, SweepOptions(executor="serial", progress=False))
+    capsys.readouterr()
+    again = run_sweep(plan, out, SweepOptions(executor="serial", progress=False,
+                                              save_traces=True))
+    assert (again.resumed, again.ran) == (keep, 0)
+    warned = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert warned == [f"gpi-cosim: warning: {out}: {keep} runs finished before have no "
+                      "trace (they ran without --save-traces), and a resume does not run "
+                      "them again; sweep into a new --out for every trace"]

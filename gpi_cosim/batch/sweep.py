@@ -304,6 +304,8 @@ class SweepSession:
         store_id = store_id or (lambda plan_id: plan_id)
         missing = plan.pending(lambda plan_id: store.needs_run(store_id(plan_id)), request)
         resumed = len(plan.runs) - len(missing)
+        if resumed and self.options.save_traces:
+            _say_untraced(plan, out, store, store_id)
 
         def on_row(row: dict) -> None:
             store.append(row)
@@ -314,6 +316,20 @@ class SweepSession:
             self.executor.run(self.session, _context(plan, out, self.options), missing,
                               on_row)
         return resumed, len(missing)
+
+
+def _say_untraced(plan: SweepPlan, out: Path, store: ResultStore, store_id) -> None:
+    """One line if runs finished before are resumed without a trace in ``traces/``
+    (they ran without ``--save-traces``): a resume does not run them again."""
+    folder = out / "traces"
+    have = {p.stem for p in folder.glob("*.parquet")} if folder.is_dir() else set()
+    traced = (Status.OK.value, Status.LOST.value, Status.DIVERGED.value)  # a trace each
+    untraced = sum(1 for plan_id in plan.run_ids() if store_id(plan_id) not in have
+                   and store.done.get(store_id(plan_id), {}).get("status") in traced)
+    if untraced:
+        print(f"gpi-cosim: warning: {out}: {untraced} runs finished before have no trace "
+              "(they ran without --save-traces), and a resume does not run them again; "
+              "sweep into a new --out for every trace", file=sys.stderr)
 
 
 def open_store(out: Path, manifest: dict, keys, column_types: dict, options: SweepOptions,

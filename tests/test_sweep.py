@@ -271,8 +271,9 @@ def test_the_store_refuses_another_scenario_and_reruns_nothing(tmp_path, capsys)
     other = sweep_scenario({"grid": {"controller.design.wn": [1.5, 2.5]}},
                            simulation__stop_time=1.0)
     with pytest.raises(ScenarioError, match=f"^{out}: holds the sweep of a different "
-                       f"scenario .*; pass a new --out or delete {out}$"):
-        run_sweep(other, out, SERIAL)
+                       r"scenario \(<dict>; its sweep.grid.\"controller.design.wn\"\[1\] was 2.0, "
+                       f"now 2.5\\); pass a new --out or delete {out}$"):
+        run_sweep(other, out, SERIAL)  # the first key that differs, both its values
     # through the command line: one line, exit status 2
     path = tmp_path / "other.toml"
     path.write_text((SCENARIOS / "sweep_gains.toml").read_text())

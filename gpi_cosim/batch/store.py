@@ -126,6 +126,7 @@ def build_manifest(plan, fmus: list[Path]) -> dict:
         "scenario_file": str(Path(scenario.source).resolve())
         if Path(scenario.source).is_file() else scenario.source,
         "scenario_sha256": scenario_sha256(scenario.data),
+        "scenario_data": json.loads(json.dumps(scenario.data, default=str)),  # what differs
         "fmu_sha256": {path.name: file_sha256(path) for path in fmus},
         "fmu_paths": [str(path) for path in fmus],
         "packages": package_versions(),
@@ -140,6 +141,15 @@ def build_manifest(plan, fmus: list[Path]) -> dict:
 
 def _fix(out: Path) -> str:
     return f"pass a new --out or delete {out}"
+
+
+def _changed(old: dict, manifest: dict) -> str:
+    """``; its KEY was A, now B`` of two manifests' scenarios ("" for an older store)."""
+    from gpi_cosim.config.overrides import first_difference
+    found = first_difference(old.get("scenario_data"), manifest["scenario_data"]) \
+        if "scenario_data" in old else None
+    was, now = ("unset" if v is None else repr(v) for v in (found or (None, None, None))[1:])
+    return f"; its {found[0]} was {was}, now {now}" if found else ""
 
 
 def check_out(out: str | Path) -> Path:
@@ -311,10 +321,13 @@ class ResultStore:
             old = read_manifest(out)
             if old.get("scenario_sha256") != manifest["scenario_sha256"]:
                 raise ScenarioError("holds the sweep of a different scenario "
-                                    f"({old.get('scenario_file', '?')})", source=out, fix=fix)
+                                    f"({old.get('scenario_file', '?')}{_changed(old, manifest)})",
+                                    source=out, fix=fix)
             if old.get("fmu_sha256") != manifest["fmu_sha256"]:
-                raise ScenarioError("was swept with a different FMU build", source=out,
-                                    fix=fix)
+                was, now = old.get("fmu_sha256", {}), manifest["fmu_sha256"]
+                names = sorted(n for n in {**was, **now} if was.get(n) != now.get(n))
+                raise ScenarioError(f"was swept with a different build of {', '.join(names)}",
+                                    source=out, fix=fix)
         elif (out / "runs.parquet").exists() or (out / "journal.jsonl").exists():
             raise ScenarioError("holds sweep results without a manifest.json", source=out,
                                 fix=fix)

@@ -181,8 +181,8 @@ def _of_the_scenario(simulate, scenario):
         return simulate(scenario)
     except FmuError as error:
         spec = scenario.plant
-        if str(error.source) == str(scenario.source) or error.fix is not None:
-            raise  # the scenario's already, or an error that says what to do
+        if error.fix is not None or not str(error.source).endswith(".fmu"):
+            raise  # an error that says what to do, or not the FMU's own (a system's)
         key = "plant.fmu" if spec.fmu else "plant.system" if spec.system else "plant.model"
         raise error.within(scenario.source, key).copy_with(
             fix="check plant.parameters, or run `gpi-cosim check` on the scenario") from None

@@ -230,3 +230,21 @@ def anchored(data: dict, folder) -> dict:
     absolute = [(key, str(Path(folder) / Path(path).expanduser())) for key, path in pairs
                 if not Path(path).expanduser().is_absolute()]
     return with_overrides(data, absolute, "<anchored>") if absolute else data
+
+
+def first_difference(old: Any, new: Any, path: str = "") -> tuple[str, Any, Any] | None:
+    """The first dotted key (``controller.design.chi``, ``events[0].factor``) whose value
+    differs between two scenario data, with both values (``None`` for a key one lacks);
+    None if they are equal."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        for key in sorted(set(old) | set(new), key=str):
+            part = f'"{key}"' if "." in str(key) else str(key)  # a swept key, as TOML quotes it
+            found = first_difference(old.get(key), new.get(key),
+                                     f"{path}.{part}" if path else part)
+            if found:
+                return found
+        return None
+    if isinstance(old, list) and isinstance(new, list) and len(old) == len(new):
+        return next((found for i, (a, b) in enumerate(zip(old, new, strict=True))
+                     if (found := first_difference(a, b, f"{path}[{i}]"))), None)
+    return None if old == new else (path, old, new)

@@ -39,8 +39,10 @@ class DeclaredUnits:
 
 
 def declared_units(fmu: Path | None, model: str | None,
-                   max_unpacked_size: int | None = None) -> DeclaredUnits:
-    """The variables and units of the FMU file ``fmu``, or of the built-in plant ``model``.
+                   max_unpacked_size: int | None = None,
+                   named: str | None = None) -> DeclaredUnits:
+    """The variables and units of the FMU file ``fmu``, or of the built-in plant ``model``;
+    ``named`` is how errors name ``fmu`` (an .ssp's member: as the archive's).
 
     Raises
     ------
@@ -59,6 +61,8 @@ def declared_units(fmu: Path | None, model: str | None,
     try:
         description = read_description(Path(fmu), max_unpacked_size)
     except FmuError as error:
+        if named and str(error.source) == str(fmu):
+            error = error.copy_with(source=named)
         raise ScenarioError(f"{error} (needed for the units of its parameter bindings)") \
             from None
     units = {v.name: v.unit or (v.declaredType.unit if v.declaredType else None)

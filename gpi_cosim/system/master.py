@@ -137,9 +137,9 @@ class SystemPlant(RoleChecks):
                          instance_name=component.path, tolerance=tolerance,
                          max_unpacked_size=max_unpacked_size)
         except FmuError as error:  # an .ssp's member named as the archive's, not the cache's
-            text = str(error).replace(str(component.fmu), component.shown) if component.fmu \
-                else str(error)
-            raise FmuError(f"{self.system.source}: component {component.path!r}: {text}") \
+            if component.named and str(error.source) == str(component.fmu):
+                error = error.copy_with(source=component.named)
+            raise FmuError(f"{self.system.source}: component {component.path!r}: {error}") \
                 from None
 
     def _index_variables(self) -> dict[str, tuple[str, object]]:

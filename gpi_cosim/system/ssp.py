@@ -333,8 +333,8 @@ class _Reader:
         if not node.component or not node.unit:
             return node.unit
         component = self._owner(node.path)
-        declared = self._declared(component)
-        unit = declared.units.get(node.path[len(component) + 1:])
+        declared = self._declared_if_readable(component)
+        unit = declared.units.get(node.path[len(component) + 1:]) if declared else None
         if unit is None or unit == node.unit:
             return node.unit
         ssd, fmu = (unit_of(u, d, where) for u, d in ((node.unit, self.units),
@@ -359,7 +359,8 @@ class _Reader:
             if not node.component or node.path in self.incoming or node.path in self.outgoing:
                 continue
             component = self._owner(node.path)
-            if node.path[len(component) + 1:] in self._declared(component).units:
+            declared = self._declared_if_readable(component)
+            if declared is None or node.path[len(component) + 1:] in declared.units:
                 continue
             rel, _, model = self.components[component]
             nonconformant(f"{node.where}: connector {node.path!r} names no variable of the "
@@ -372,16 +373,18 @@ class _Reader:
         """The variables and units a component's FMU declares (read once)."""
         if component not in self.declared:
             rel, _, model = self.components[component]
-            fmu = self._fmu(rel) if rel else None
-            try:
-                self.declared[component] = declared_units(
-                    fmu, model, self.files.limits.max_unpacked_size)
-            except ScenarioError as error:  # named as the archive's member, not the cache's
-                if fmu is None or self.files.zip is None:
-                    raise
-                raise ScenarioError(str(error).replace(str(fmu), f"{self.files.path}/{rel}")) \
-                    from None
+            self.declared[component] = declared_units(
+                self._fmu(rel) if rel else None, model, self.files.limits.max_unpacked_size,
+                f"{self.files.path}/{rel}" if rel and self.files.zip is not None else None)
         return self.declared[component]
+
+    def _declared_if_readable(self, component: str) -> DeclaredUnits | None:
+        """:meth:`_declared`, or None for an FMU whose description cannot be read: the
+        checks of connectors leave it to the opening of the plant to say why."""
+        try:
+            return self._declared(component)
+        except ScenarioError:
+            return None
 
     def _root(self, path: str) -> tuple[str, float, float]:
         """``(root, factor, offset)``: the connector driving ``path``, through chains."""

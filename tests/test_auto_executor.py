@@ -153,17 +153,19 @@ def test_the_cores_of_this_sweeps_own_workers_are_not_counted_as_others():
     import time
 
     before, own = auto.own_seconds(), time.process_time()
+    # it spins 0.6 s by its own clock; the kernel's count, in ticks, may read a little
+    # less, so the wait is for 0.5 s of it
     child = subprocess.Popen([sys.executable, "-c", "import time\nt = time.process_time()\n"
-                              "while time.process_time() - t < 0.4: pass\ninput()"],
+                              "while time.process_time() - t < 0.6: pass\ninput()"],
                              stdin=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 30
         live = 0.0
-        while live < 0.4 and time.monotonic() < deadline:
+        while live < 0.5 and time.monotonic() < deadline:
             time.sleep(0.05)
             live = auto.own_seconds() - before - (time.process_time() - own)
     finally:
         child.communicate(b"\n")
     ended = auto.own_seconds() - before - (time.process_time() - own)
-    assert 0.4 <= live < 3.0
+    assert 0.5 <= live < 3.0
     assert live <= ended < 3.0  # waited for: counted once, in the children's usage

@@ -295,10 +295,12 @@ def test_a_value_the_fmu_refuses_mid_run_names_the_scenario_and_its_plant(tmp_pa
 
 @pytest.mark.parametrize("flags", [["--serial"], ["--threads", "2"]])
 def test_a_timeout_an_in_process_executor_cannot_hold_is_warned_of(tmp_path, capsys, flags):
+    """Given with --serial or --threads, --timeout still bounds the checks (a model's
+    loading, each FMU's opening), not the runs: one line says so."""
     sweep = str(Path(PAPER_SCENARIO).parent / "sweep_gains.toml")
     assert main(["sweep", sweep, "--out", str(tmp_path / "o"), "--dry-run", "--timeout", "5",
                  *flags]) == 0
     warned = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
-    assert warned == [f"gpi-cosim: warning: --timeout holds in worker processes only: with "
-                      f"{flags[0]} the runs are in this process, where a run that "
-                      "hangs is stopped by Ctrl-C alone"]
+    assert warned == [f"gpi-cosim: warning: --timeout bounds the checks, but a run only in "
+                      f"a worker process: with {flags[0]} the runs are in this process, where "
+                      "a run that hangs is stopped by Ctrl-C alone"]

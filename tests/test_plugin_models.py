@@ -223,7 +223,8 @@ def short_load_timeout(monkeypatch):
 
 
 def _hang_line(capsys, module: str, doing: str) -> str:
-    err = capsys.readouterr().err.strip().splitlines()
+    err = [line for line in capsys.readouterr().err.strip().splitlines()  # --serial's
+           if not line.startswith("gpi-cosim: warning: --timeout bounds the checks")]
     assert len(err) == 1 and "controller.model.kind" in err[0], err
     assert module in err[0] and doing in err[0] and "fix the model's module" in err[0], err
     return err[0]

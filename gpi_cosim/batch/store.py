@@ -38,19 +38,25 @@ The row schema (:class:`Status`, :data:`RESULT_SCHEMA`, :data:`FILLED_COLUMNS`,
 :func:`result_row`, :func:`row_problem`) lives in :mod:`gpi_cosim.batch.rows` and is
 re-exported here.
 
-Imports: errors, batch.rows, batch.units.
+Imports: errors, batch.manifest, batch.rows, batch.units.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
-import platform
 import time
-from importlib import metadata
 from pathlib import Path
 
+from gpi_cosim.batch.manifest import (  # noqa: F401 - re-exported at their old path
+    FORMAT,
+    PACKAGES,
+    build_manifest,
+    file_sha256,
+    package_versions,
+    refuse_another,
+    scenario_sha256,
+)
 from gpi_cosim.batch.rows import (  # noqa: F401 - the row schema, re-exported
     FILLED_COLUMNS,
     REPLACEABLE,
@@ -62,13 +68,9 @@ from gpi_cosim.batch.rows import (  # noqa: F401 - the row schema, re-exported
     result_row,
     row_problem,
 )
-from gpi_cosim.batch.units import column_units, field_metadata
-from gpi_cosim.errors import FmuError, GpiCosimError, ScenarioError, one_line
-from gpi_cosim.version import __version__
+from gpi_cosim.batch.units import field_metadata
+from gpi_cosim.errors import GpiCosimError, ScenarioError, one_line
 
-#: Packages whose versions the manifest records.
-PACKAGES = ("gpi-cosim", "fmpy", "numpy", "scipy", "pandas", "pyarrow", "dask", "distributed")
-FORMAT = 1
 COMPACT_INTERVAL = 30.0
 #: A journal line's encoder (``json.dumps`` with these separators makes one per call).
 _JOURNAL_LINE = json.JSONEncoder(separators=(",", ":"))
@@ -77,79 +79,8 @@ _JOURNAL_LINE = json.JSONEncoder(separators=(",", ":"))
 WRITE_ERROR = "_write_error"
 
 
-def file_sha256(path: Path) -> str:
-    """The sha256 of a file's bytes, in hex.
-
-    Raises
-    ------
-    FmuError
-        If the file is missing or unreadable.
-    """
-    digest = hashlib.sha256()
-    try:
-        with open(path, "rb") as handle:
-            for block in iter(lambda: handle.read(1 << 20), b""):
-                digest.update(block)
-    except OSError as error:
-        raise FmuError(f"cannot be read ({error.strerror or error})", source=path,
-                       fix="check plant.fmu (relative to the scenario file)") from None
-    return digest.hexdigest()
-
-
-def scenario_sha256(data: dict) -> str:
-    """The sha256 of a scenario's raw data (its ``[sweep]`` table included)."""
-    text = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
-def package_versions() -> dict[str, str]:
-    """Versions of python and of the packages a sweep's results depend on."""
-    versions = {"python": platform.python_version()}
-    for name in PACKAGES:
-        if name == "gpi-cosim":  # the code that runs, not an installed copy's metadata
-            versions[name] = __version__
-            continue
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            versions[name] = "not installed"
-    return versions
-
-
-def build_manifest(plan, fmus: list[Path]) -> dict:
-    """The manifest of a sweep plan whose runs use the FMU files ``fmus``."""
-    scenario = plan.scenario
-    return {
-        "format": FORMAT,
-        "gpi_cosim_version": __version__,
-        "scenario": scenario.name,
-        "scenario_file": str(Path(scenario.source).resolve())
-        if Path(scenario.source).is_file() else scenario.source,
-        "scenario_sha256": scenario_sha256(scenario.data),
-        "scenario_data": json.loads(json.dumps(scenario.data, default=str)),  # what differs
-        "fmu_sha256": {path.name: file_sha256(path) for path in fmus},
-        "fmu_paths": [str(path) for path in fmus],
-        "packages": package_versions(),
-        "runs": plan.count,  # the plan's count, which the report's banner plans
-        "shape": plan.shape,
-        "keys": list(plan.keys),
-        "column_types": dict(plan.column_types),
-        "units": column_units(scenario, plan.keys),
-        "model_mismatch": list(scenario.controller.model_mismatch),
-    }
-
-
 def _fix(out: Path) -> str:
     return f"pass a new --out or delete {out}"
-
-
-def _changed(old: dict, manifest: dict) -> str:
-    """``; its KEY was A, now B`` of two manifests' scenarios ("" for an older store)."""
-    from gpi_cosim.config.overrides import first_difference
-    found = first_difference(old.get("scenario_data"), manifest["scenario_data"]) \
-        if "scenario_data" in old else None
-    was, now = ("unset" if v is None else repr(v) for v in (found or (None, None, None))[1:])
-    return f"; its {found[0]} was {was}, now {now}" if found else ""
 
 
 def check_out(out: str | Path) -> Path:
@@ -318,16 +249,7 @@ class ResultStore:
         manifest_path = out / "manifest.json"
         fix = _fix(out)
         if manifest_path.exists():
-            old = read_manifest(out)
-            if old.get("scenario_sha256") != manifest["scenario_sha256"]:
-                raise ScenarioError("holds the sweep of a different scenario "
-                                    f"({old.get('scenario_file', '?')}{_changed(old, manifest)})",
-                                    source=out, fix=fix)
-            if old.get("fmu_sha256") != manifest["fmu_sha256"]:
-                was, now = old.get("fmu_sha256", {}), manifest["fmu_sha256"]
-                names = sorted(n for n in {**was, **now} if was.get(n) != now.get(n))
-                raise ScenarioError(f"was swept with a different build of {', '.join(names)}",
-                                    source=out, fix=fix)
+            refuse_another(read_manifest(out), manifest, out, fix)
         elif (out / "runs.parquet").exists() or (out / "journal.jsonl").exists():
             raise ScenarioError("holds sweep results without a manifest.json", source=out,
                                 fix=fix)

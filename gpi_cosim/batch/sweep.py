@@ -387,6 +387,7 @@ def run_sweep(plan: SweepPlan | Scenario | str | Path, out: str | Path,
             wall = time.perf_counter() - started
             table = store.compact(complete=True)
         except BaseException:
+            session.__exit__(*sys.exc_info())  # workers end first: no trace after the close
             keep_finished(store)
             raise
         finally:

@@ -93,10 +93,10 @@ def sweep_options(args: argparse.Namespace) -> SweepOptions:
     for executor in EXECUTORS.values():
         fields.update(executor.options_from_arguments(args))
     check_timeout(args.timeout, "--timeout")
-    if args.timeout is not None and EXECUTORS[name].in_process:
-        print(f"gpi-cosim: warning: --timeout holds in worker processes only: with "
-              f"{' '.join(flags)} the runs are in this process, where a run that hangs is "
-              "stopped by Ctrl-C alone", file=sys.stderr)
+    if args.timeout is not None and getattr(EXECUTORS[name], "in_process", False):
+        print(f"gpi-cosim: warning: --timeout bounds the checks, but a run only in a "
+              f"worker process: with {flags[0]} the runs are in this process, where a run "
+              "that hangs is stopped by Ctrl-C alone", file=sys.stderr)
     return SweepOptions(executor=name, **fields,
                         timeout=args.timeout if args.timeout is not None else DEFAULT_TIMEOUT,
                         save_traces=args.save_traces, retry_failed=args.retry_failed,

@@ -304,3 +304,10 @@ def test_a_timeout_an_in_process_executor_cannot_hold_is_warned_of(tmp_path, cap
     assert warned == [f"gpi-cosim: warning: --timeout bounds the checks, but a run only in "
                       f"a worker process: with {flags[0]} the runs are in this process, where "
                       "a run that hangs is stopped by Ctrl-C alone"]
+
+
+@pytest.mark.parametrize("flag, value", [("--at", "1e300"), ("--range", "-1e9:1")])
+def test_identify_refuses_an_output_value_no_plant_has(flag, value, capsys):
+    assert main(["identify", PAPER_SCENARIO, f"{flag}={value}"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and f"{flag}: " in err and "is beyond ±1e+06 (rad or m)" in err

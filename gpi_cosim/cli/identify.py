@@ -57,6 +57,20 @@ def add_parser(commands) -> None:
     parser.set_defaults(handler=identify_command)
 
 
+#: The largest |value| of ``--at`` and ``--range`` [rad or m]: beyond it the operating
+#: point is no plant's (and the linearization's steps lose every digit).
+OUTPUT_LIMIT = 1e6
+
+
+def _output_value(text: str, option: str) -> float:
+    """:func:`_number` of an output's value, within :data:`OUTPUT_LIMIT`."""
+    value = _number(text, option)
+    if abs(value) > OUTPUT_LIMIT:
+        raise ScenarioError(f"{text} is beyond ±{OUTPUT_LIMIT:g} (rad or m)", key=option,
+                            fix="give the output's value at the operating point")
+    return value
+
+
 def _number(text: str, option: str) -> float:
     """A float or a multiple of pi (``-pi/2``), or a one-line error naming ``option``."""
     from gpi_cosim.config.reader import pi_multiple
@@ -87,7 +101,7 @@ def _span(text: str | None) -> tuple[float, float] | None:
     if text is None:
         return None
     low, sign, high = text.partition(":")
-    span = (_number(low, "--range"), _number(high, "--range")) if sign else None
+    span = (_output_value(low, "--range"), _output_value(high, "--range")) if sign else None
     if span is None or not span[0] < span[1]:
         raise ScenarioError(f"{text!r} is not LOW:HIGH with LOW < HIGH", key="--range",
                             fix="e.g. --range=-pi:pi (rad) or --range=-0.1:0.1 (m)")
@@ -100,7 +114,7 @@ def _found(args):
     from gpi_cosim.batch.child_calls import Isolated
 
     parameters, span = _parameters(args.set), _span(args.range)
-    at = None if args.at is None else _number(args.at, "--at")
+    at = None if args.at is None else _output_value(args.at, "--at")
     target = Path(args.target)
     during = "while the plant was identified"
     if target.suffix.lower() == ".toml":

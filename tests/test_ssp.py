@@ -403,3 +403,14 @@ def test_a_connector_its_fmu_lacks_is_a_warning_or_refused_if_strict(tmp_path):
     assert wiring(system) == wiring(read_quiet(write(tmp_path / "plain")))
     with pytest.raises(ScenarioError, match="remove the connector or name one of the FMU"):
         read_system(path, strict=True)
+
+
+def test_a_unit_its_fmu_does_not_define_leaves_the_connectors_unit_alone(tmp_path):
+    """The FMU declares omega in a unit no file defines: nothing to compare the
+    connector's rpm with, so the connection is the one its connectors give, no warning."""
+    path = write(tmp_path)
+    stub_fmu(tmp_path / "resources" / "arm.fmu", with_units(ssp_fmus.ARM,
+                                                            omega="furlong/fortnight"))
+    system = read_quiet(path)
+    speed = next(c for c in system.connections if c.source == "SuT.arm.omega")
+    assert speed.factor == pytest.approx(2 * math.pi / 60, rel=1e-15)  # rpm -> rad/s

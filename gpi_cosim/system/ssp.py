@@ -337,8 +337,11 @@ class _Reader:
         unit = declared.units.get(node.path[len(component) + 1:]) if declared else None
         if unit is None or unit == node.unit:
             return node.unit
-        ssd, fmu = (unit_of(u, d, where) for u, d in ((node.unit, self.units),
-                                                         (unit, declared.definitions)))
+        try:
+            ssd, fmu = (unit_of(u, d, where) for u, d in ((node.unit, self.units),
+                                                             (unit, declared.definitions)))
+        except ScenarioError:  # a unit neither file defines: the connection says so, if used
+            return node.unit
         if ssd[0] == fmu[0] and all(math.isclose(a, b, rel_tol=1e-12, abs_tol=1e-15)
                                     for a, b in zip(ssd[1:], fmu[1:], strict=True)):
             return node.unit  # another name of the same unit

@@ -86,26 +86,35 @@ def output_file(path: str | Path, flag: str, example: str) -> Path:
     return out
 
 
+def write_whole(path: Path, text: str | None = None, write=None) -> None:
+    """Write ``text`` (or call ``write(partial)``) to a partial file beside ``path``,
+    renamed to it when whole; on failure (a full disk) the partial file is removed and
+    the error raised."""
+    partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    try:
+        partial.write_text(text, encoding="utf-8") if write is None else write(partial)
+        os.replace(partial, path)
+    except BaseException:
+        try:
+            partial.unlink(missing_ok=True)
+        except OSError:
+            pass
+        raise
+
+
 def write_file(path: Path, text: str, flag: str) -> None:
-    """Write ``text`` to ``path`` whole or not at all (beside it, then renamed), its
-    folder made if needed.
+    """:func:`write_whole` of ``text`` to a file named on the command line, its folder
+    made if needed.
 
     Raises
     ------
     GpiCosimError
         One line naming ``flag``, if the disk refuses (full, or changed since the check).
     """
-    partial = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        handle, partial = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial",
-                                           dir=path.parent)
-        with os.fdopen(handle, "w", encoding="utf-8") as file:
-            file.write(text)
-        os.replace(partial, path)
+        write_whole(path, text)
     except OSError as error:
-        if partial is not None:
-            Path(partial).unlink(missing_ok=True)
         raise GpiCosimError(f"{flag} {path}: cannot write it ({error.strerror or error}); "
                             "free space or name another file") from None
 

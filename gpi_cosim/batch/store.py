@@ -38,7 +38,7 @@ The row schema (:class:`Status`, :data:`RESULT_SCHEMA`, :data:`FILLED_COLUMNS`,
 :func:`result_row`, :func:`row_problem`) lives in :mod:`gpi_cosim.batch.rows` and is
 re-exported here.
 
-Imports: errors, batch.manifest, batch.rows, batch.units.
+Imports: errors, folders (write_whole), batch.manifest, batch.rows, batch.units.
 """
 
 from __future__ import annotations
@@ -70,6 +70,7 @@ from gpi_cosim.batch.rows import (  # noqa: F401 - the row schema, re-exported
 )
 from gpi_cosim.batch.units import field_metadata
 from gpi_cosim.errors import GpiCosimError, ScenarioError, one_line
+from gpi_cosim.folders import write_whole
 
 COMPACT_INTERVAL = 30.0
 #: A journal line's encoder (``json.dumps`` with these separators makes one per call).
@@ -177,22 +178,6 @@ def journal_row(line: bytes):
     return row
 
 
-def _write_atomic(path: Path, text: str | None = None, write=None) -> None:
-    """Write ``text`` (or call ``write(partial)``) to a partial file, renamed to ``path``
-    when whole; on failure (a full disk) the partial file is removed and the error
-    raised."""
-    partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
-    try:
-        partial.write_text(text) if write is None else write(partial)
-        os.replace(partial, path)
-    except BaseException:
-        try:
-            partial.unlink(missing_ok=True)
-        except OSError:
-            pass
-        raise
-
-
 class ResultStore:
     """The open store of one sweep; use :meth:`open`.
 
@@ -266,7 +251,7 @@ class ResultStore:
             # Under the lock: whether this invocation is the one that creates the store.
             store.created = not manifest_path.exists()
             store._load()
-            _write_atomic(manifest_path, json.dumps(
+            write_whole(manifest_path, json.dumps(
                 {**manifest, "complete": False}, indent=2) + "\n")
             store._journal = open(store.journal_path, "ab", buffering=0)  # no buffer to lose
         except OSError as error:
@@ -324,7 +309,7 @@ class ResultStore:
             with open(self.out / "journal.rejected.jsonl", "ab") as handle:
                 handle.write(b"".join(rejected))
         if rejected or end < len(raw):
-            _write_atomic(self.journal_path, write=lambda p: p.write_bytes(b"".join(kept)))
+            write_whole(self.journal_path, write=lambda p: p.write_bytes(b"".join(kept)))
         self._warn(self.journal_path, problems, " (moved to journal.rejected.jsonl)")
 
     def _warn(self, path: Path, problems: list[str], moved: str = "") -> None:
@@ -438,13 +423,13 @@ class ResultStore:
 
         table = self.table()
         try:
-            _write_atomic(self.runs_path, write=lambda partial: pq.write_table(table, partial))
+            write_whole(self.runs_path, write=lambda partial: pq.write_table(table, partial))
             self._last_compact = time.monotonic()
             if complete:
                 counts = {}
                 for status in table.column("status").to_pylist():
                     counts[status] = counts.get(status, 0) + 1
-                _write_atomic(self.out / "manifest.json", json.dumps(
+                write_whole(self.out / "manifest.json", json.dumps(
                     {**self.manifest, "complete": len(self.done) >= self.manifest["runs"],
                      "counts": counts}, indent=2) + "\n")
         except OSError as error:

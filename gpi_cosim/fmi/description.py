@@ -104,16 +104,16 @@ def fmu_version(path, max_unpacked_size: int | None = None) -> FmiVersion:
                                "the folder")
             raise FmuError("not an FMU (the archive has no modelDescription.xml)",
                            source=path, fix=VERSION_FIX)
-        return fmi_version_named(_stated_version(path, archive), path)
+        return fmi_version_named(_root_attribute(path, archive, "fmiVersion"), path)
 
 
-def _stated_version(path: Path, archive: zipfile.ZipFile) -> str | None:
-    """The ``fmiVersion`` of the model description's root element (None if it has
+def _root_attribute(path: Path, archive: zipfile.ZipFile, name: str) -> str | None:
+    """The attribute ``name`` of the model description's root element (None if it has
     none), read from the first tag alone."""
     try:
         with archive.open("modelDescription.xml") as member:
             for _, element in ElementTree.iterparse(member, events=("start",)):
-                return element.get("fmiVersion")
+                return element.get(name)
     except (ElementTree.ParseError, OSError, RuntimeError, zipfile.BadZipFile) as error:
         raise FmuError(f"invalid modelDescription.xml ({_one_line(error)})", source=path,
                        fix="fix the exporter's output or run `gpi-cosim check` on it") from None
@@ -179,10 +179,8 @@ def _token_from_guid(path: Path, description: ModelDescription, strict: bool | N
     """An FMI 3.0 description without ``instantiationToken``: its FMI 2.0 ``guid``, if it
     has one, is the token (a warning; refused if strict), else FmuError: the binary is
     instantiated with it."""
-    with open_archive(path) as archive, archive.open("modelDescription.xml") as member:
-        for _, element in ElementTree.iterparse(member, events=("start",)):
-            guid = element.get("guid")
-            break
+    with open_archive(path) as archive:
+        guid = _root_attribute(path, archive, "guid")
     if guid is None:
         raise FmuError("modelDescription.xml has no instantiationToken, which FMI 3.0 "
                        "instantiates the binary with", source=path, key="instantiationToken",

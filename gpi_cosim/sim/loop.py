@@ -36,7 +36,7 @@ from gpi_cosim.control import Controller
 from gpi_cosim.control.law import affine, sample_time
 from gpi_cosim.errors import FmuError, GpiCosimError, ScenarioError, one_line
 from gpi_cosim.fmi.plant import FMI_FAILURE, Plant
-from gpi_cosim.fmi.units import OUTPUT_RATES, output_unit
+from gpi_cosim.fmi.units import OUTPUT_RATES
 from gpi_cosim.models import MODELS
 from gpi_cosim.models.base import derived_signals, input_quantity, output_quantity
 from gpi_cosim.perturbations import LoopGrid
@@ -44,7 +44,7 @@ from gpi_cosim.perturbations import check_perturbations as check_targets
 from gpi_cosim.sim.metrics import trace_metrics
 from gpi_cosim.sim.native import NativeUnavailableError, rows_function
 from gpi_cosim.sim.recorder import Recorder
-from gpi_cosim.sim.result import SimulationResult
+from gpi_cosim.sim.result import SimulationResult, loop_output_unit
 from gpi_cosim.sim.schedule import PerturbationSchedule
 from gpi_cosim.sim.verdict import Verdict, default_settle_tolerance, verdict
 
@@ -476,8 +476,7 @@ def judge(scenario: Scenario, trace: pd.DataFrame | Mapping, status: str,
         metrics.update(status="diverged", diverged_at=diverged_at)
         return metrics, None
     metrics = trace_metrics(t, e, u)
-    run_verdict = verdict(t, e, settle_tolerance(scenario),
-                          unit=output_unit(output_quantity(scenario.controller.model)))
+    run_verdict = verdict(t, e, settle_tolerance(scenario), unit=loop_output_unit(scenario))
     metrics.update(status=run_verdict.status, diverged_at=None)
     return metrics, run_verdict
 

@@ -137,8 +137,8 @@ class SystemPlant(RoleChecks):
                          instance_name=component.path, tolerance=tolerance,
                          max_unpacked_size=max_unpacked_size)
         except FmuError as error:  # an .ssp's member named as the archive's, not the cache's
-            if component.named and str(error.source) == str(component.fmu):
-                error = error.copy_with(source=component.named)
+            if str(error.source) == str(component.fmu):
+                error = error.copy_with(source=component.shown)
             raise FmuError(f"{self.system.source}: component {component.path!r}: {error}") \
                 from None
 

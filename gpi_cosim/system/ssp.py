@@ -172,6 +172,7 @@ class _Reader:
     def __init__(self, files: Files, doc: Doc, strict: bool, folder: Path | None):
         self.files, self.doc, self.strict, self.folder = files, doc, strict, folder
         self.declared: dict[str, DeclaredUnits] = {}
+        self.unreadable: set[str] = set()  # components whose FMU description cannot be read
         self.units = unit_definitions(doc, find_all(doc.root, "ssd:Units"))
         self.nodes: dict[str, _Node] = {}
         self.incoming: dict[str, _Edge] = {}
@@ -384,9 +385,12 @@ class _Reader:
     def _declared_if_readable(self, component: str) -> DeclaredUnits | None:
         """:meth:`_declared`, or None for an FMU whose description cannot be read: the
         checks of connectors leave it to the opening of the plant to say why."""
+        if component in self.unreadable:
+            return None
         try:
             return self._declared(component)
         except ScenarioError:
+            self.unreadable.add(component)
             return None
 
     def _root(self, path: str) -> tuple[str, float, float]:

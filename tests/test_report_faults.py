@@ -86,20 +86,24 @@ def test_an_interrupted_sweep_says_so_and_how_to_finish_it(finished, tmp_path, c
     scenario, _ = finished
     out = copy_store(finished, tmp_path)
     ids = run_ids(out)
+    full = pd_read_csv_of_report(out, tmp_path)
+    capsys.readouterr()
     interrupt(out, parquet_ids=ids[:2], journal_ids=ids[:3])  # 1 run only in the journal
     assert main(["report", str(out)]) == 0
     line = one_line(capsys, "out")
     finish = f"gpi-cosim sweep {scenario.resolve()} --out {out.resolve()}"
     assert line == (f"{out}/report.html: INCOMPLETE sweep: 3 of 6 planned runs finished, "
-                    "3 missing; this report shows 2 (2 ok), not the 1 only in journal.jsonl; "
+                    "3 missing; this report shows 3 (3 ok); "
                     f"to finish the sweep, run `{finish}` (it resumes), then run "
                     f"`gpi-cosim report {out.resolve()}`")
     page = (out / "report.html").read_text()
     top = page[:page.index("<h2>")]  # before the first section: at the top
     assert "<title>gpi-cosim report: paper_single_link (incomplete sweep)</title>" in top
     assert "Incomplete sweep: 3 of the 6 planned runs are missing." in top
-    assert f"<code>{finish}</code>" in top and "The 1 finished runs that are only" in top
-    assert len(pd_read_csv(out / "runs.csv")) == 2
+    assert f"<code>{finish}</code>" in top and "shows the 3 finished runs (3 ok)" in top
+    # the run only in the journal is shown, with the values the whole store gives it
+    shown = pd_read_csv(out / "runs.csv")
+    assert shown.equals(full[full["run_id"].isin(ids[:3])].reset_index(drop=True))
 
     # the command it names finishes the sweep, and the report is then complete
     assert main(shlex.split(finish)[1:] + ["--serial"]) == 0
@@ -118,6 +122,14 @@ def pd_read_csv(path):
     return pd.read_csv(path)
 
 
+def pd_read_csv_of_report(out: Path, tmp_path: Path):
+    """runs.csv of the report of a copy of the store ``out`` as it is now."""
+    copy = tmp_path / "whole"
+    shutil.copytree(out, copy)
+    assert main(["report", str(copy)]) == 0
+    return pd_read_csv(copy / "runs.csv")
+
+
 def test_runs_that_did_not_finish_ok_are_counted_at_the_top(finished, tmp_path, capsys):
     """Failed, timed-out and unknown statuses (a later version's, or none) are counted,
     shown as failures, and the report neither hides them nor crashes."""
@@ -130,6 +142,7 @@ def test_runs_that_did_not_finish_ok_are_counted_at_the_top(finished, tmp_path, 
     for row in (0, 1, 2, 3):
         table.loc[row, ["iae", "max_abs_error"]] = float("nan")
     pq.write_table(pa.Table.from_pandas(table, preserve_index=False), out / "runs.parquet")
+    (out / "journal.jsonl").unlink()  # whose rows of these runs are ok: they would be shown
     assert main(["report", str(out)]) == 0
     line = one_line(capsys, "out")
     assert line.startswith(f"{out}/report.html: 6 runs: 2 ok, 1 failed, 1 timeout, 1 killed, "
@@ -162,6 +175,8 @@ def test_runs_that_did_not_finish_ok_are_counted_at_the_top(finished, tmp_path, 
 
 
 def test_journal_rows_the_sweep_would_reject_count_as_missing(finished, tmp_path):
+    """A journal row the sweep rejects on resuming (its run runs again) is not shown; the
+    valid row beside it, not yet in runs.parquet, is."""
     out = copy_store(finished, tmp_path)
     ids = run_ids(out)
     interrupt(out, parquet_ids=ids[:2], journal_ids=ids[:4])
@@ -171,8 +186,45 @@ def test_journal_rows_the_sweep_would_reject_count_as_missing(finished, tmp_path
     bad["iae"] = None  # "ok" without a metric: the sweep rejects it and redoes the run
     (out / "journal.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     progress = load_store(out).progress
-    assert (progress.planned, progress.stored, progress.journal_only) == (6, 2, 1)
+    assert (progress.planned, progress.stored) == (6, 3)
     assert (progress.finished, progress.missing, progress.complete) == (3, 3, False)
+    assert sorted(load_store(out).runs["run_id"]) == [ids[0], ids[1], ids[3]]
+
+
+@pytest.mark.parametrize("table", ["none", "empty"])
+def test_a_store_not_yet_compacted_is_reported_from_its_journal(finished, tmp_path, capsys,
+                                                               table):
+    """A sweep killed before its first compaction (30 s) left only its journal: the
+    report is the one of the whole store, table for table."""
+    out = copy_store(finished, tmp_path)
+    whole = pd_read_csv_of_report(out, tmp_path)
+    summary = pd_read_csv(tmp_path / "whole" / "summary.csv")
+    if table == "none":
+        (out / "runs.parquet").unlink()
+    else:
+        pq.write_table(pq.read_table(out / "runs.parquet").slice(0, 0), out / "runs.parquet")
+    capsys.readouterr()
+    assert main(["report", str(out)]) == 0
+    assert one_line(capsys, "out") == f"{out}/report.html: 6 runs: 6 ok"
+    assert pd_read_csv(out / "runs.csv").equals(whole)
+    assert pd_read_csv(out / "summary.csv").equals(summary)
+
+
+def test_a_journal_row_replaces_a_failed_one_never_a_verdict(finished, tmp_path):
+    """As a resumed sweep keeps them: a run failed in runs.parquet and ok in the journal
+    since is ok; a verdict in runs.parquet stays, whatever the journal says after it."""
+    out = copy_store(finished, tmp_path)
+    ids = run_ids(out)
+    table = pq.read_table(out / "runs.parquet").to_pandas()
+    table.loc[table["run_id"] == ids[0], "status"] = "failed"
+    pq.write_table(pa.Table.from_pandas(table, preserve_index=False), out / "runs.parquet")
+    lines = (out / "journal.jsonl").read_text().splitlines(keepends=True)
+    later = json.loads(next(line for line in lines if json.loads(line)["run_id"] == ids[1]))
+    later.update(status="failed", error="a later row of a run already judged")
+    (out / "journal.jsonl").write_text("".join(lines) + json.dumps(later) + "\n")
+    runs = load_store(out).runs.set_index("run_id")
+    assert runs.loc[ids[0], "status"] == "ok" and runs.loc[ids[1], "status"] == "ok"
+    assert list(runs.index) == ids
 
 
 def test_a_killed_sweep_is_reported_with_its_journal_counted(tmp_path, capsys):
@@ -201,14 +253,10 @@ def test_a_killed_sweep_is_reported_with_its_journal_counted(tmp_path, capsys):
     text = (captured.out + captured.err).strip()
     finish = f"gpi-cosim sweep {scenario.resolve()} --out {out.resolve()}"
     assert f"`{finish}`" in text, text
-    if (out / "runs.parquet").exists():  # compacted once before the kill
-        stored = len(run_ids(out))
-        assert (f"INCOMPLETE sweep: {finished_runs} of 20 planned runs finished, "
-                f"{20 - finished_runs} missing; this report shows {stored}") in text
-    else:
-        assert text == (f"gpi-cosim: error: {out}: no runs.parquet yet, though journal.jsonl "
-                        f"holds {finished_runs} finished runs (the sweep stopped before it "
-                        f"compacted them); run `{finish}` (it resumes) first")
+    # killed before its first compaction (30 s): the report is built from the journal
+    assert not (out / "runs.parquet").exists()
+    assert (f"INCOMPLETE sweep: {finished_runs} of 20 planned runs finished, "
+            f"{20 - finished_runs} missing; this report shows {finished_runs} ") in text
     assert main(shlex.split(finish)[1:] + ["--serial"]) == 0
     capsys.readouterr()
     assert main(["report", str(out)]) == 0
@@ -403,14 +451,10 @@ FAULTS = {
                                                (out / "journal.jsonl").unlink()), "unreadable"),
     "table without status": (drop_column, "no status column"),
     "table a folder": (make_folder("runs.parquet"), "is not a file"),
-    "no table": (lambda out: (out / "runs.parquet").unlink(), "no runs.parquet yet"),
     "no table, no journal": (lambda out: ((out / "runs.parquet").unlink(),
                                           (out / "journal.jsonl").unlink()),
                              "no finished run yet"),
     "an empty table": (empty_table, "no finished run yet"),
-    "an empty table, a journal": (lambda out: pq.write_table(
-        pq.read_table(out / "runs.parquet").slice(0, 0), out / "runs.parquet"),
-        "runs.parquet holds no run yet, though journal.jsonl holds 6 finished runs"),
     "report.html a folder": (make_folder("report.html"), "is a folder"),
     "a PNG a folder": (png_folder, "is a folder"),
     "summary.csv a folder": (make_folder("summary.csv"), "is a folder"),

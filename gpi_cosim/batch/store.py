@@ -178,6 +178,53 @@ def journal_row(line: bytes):
     return row
 
 
+def read_journal(out: Path, keys, column_types: dict) -> list[dict]:
+    """The valid rows of ``out/journal.jsonl``, in order, read only (a sweep may be
+    writing it now): a torn last line (a sweep killed while writing it, or writing it now)
+    and the rows that do not match the row schema are skipped, as the sweep skips them."""
+    try:
+        raw = (out / "journal.jsonl").read_bytes()
+    except OSError:
+        return []
+    rows = []
+    for line in raw[:raw.rfind(b"\n") + 1].splitlines():
+        try:
+            row = journal_row(line)
+            valid = row_problem(row, keys, column_types) is None
+        except (ValueError, KeyError, TypeError):  # not JSON; a manifest short of a key
+            continue
+        if valid:
+            rows.append(row)
+    return rows
+
+
+def keep_latest(done: dict, row: dict) -> None:
+    """Keep ``row`` in ``done`` (rows by run id) as a store does: a later row replaces a
+    ``failed``, ``timeout`` or ``killed`` one (rows are only appended for runs still to
+    do), never an ``ok``, ``lost`` or ``diverged`` one."""
+    old = done.get(row["run_id"])
+    if old is None or old["status"] in REPLACEABLE:
+        done[row["run_id"]] = row
+
+
+def rows_table(done: dict, manifest: dict, keys, column_types: dict):
+    """Stored rows (by run id) as runs.parquet holds them: a pyarrow Table sorted by run
+    id, one column per swept key and result, each field's unit (the manifest's
+    ``units``, :func:`~gpi_cosim.batch.units.column_units`) in its metadata ``unit``."""
+    import pyarrow as pa
+
+    types = {"bool": pa.bool_(), "int": pa.int64(), "float": pa.float64(),
+             "str": pa.string(), "json": pa.string()}
+    units = manifest.get("units") or {}
+    kinds = {"run_id": "str", **{k: column_types[k] for k in keys},
+             **{name: kind for name, kind in RESULT_SCHEMA.items() if name != "run_id"}}
+    schema = pa.schema([pa.field(name, types[kind], metadata=field_metadata(units, name))
+                        for name, kind in kinds.items()])
+    rows = [done[k] for k in sorted(done)]
+    return pa.Table.from_pydict({f.name: [r.get(f.name) for r in rows] for f in schema},
+                                schema=schema)
+
+
 class ResultStore:
     """The open store of one sweep; use :meth:`open`.
 
@@ -329,9 +376,7 @@ class ResultStore:
         if problem is None and self.run_ids is not None and row["run_id"] not in self.run_ids:
             problem = f"run_id {row['run_id']!r} is not a run of this sweep"
         if problem is None:
-            old = self.done.get(row["run_id"])
-            if old is None or old["status"] in REPLACEABLE:
-                self.done[row["run_id"]] = row
+            keep_latest(self.done, row)
         return problem
 
     def needs_run(self, run_id: str) -> bool:
@@ -398,18 +443,7 @@ class ResultStore:
         """The stored rows as a pyarrow Table sorted by run id, each field's unit (the
         manifest's ``units``, :func:`~gpi_cosim.batch.units.column_units`) in its
         metadata ``unit``."""
-        import pyarrow as pa
-
-        types = {"bool": pa.bool_(), "int": pa.int64(), "float": pa.float64(),
-                 "str": pa.string(), "json": pa.string()}
-        units = self.manifest.get("units") or {}
-        kinds = {"run_id": "str", **{k: self.column_types[k] for k in self.keys},
-                 **{name: kind for name, kind in RESULT_SCHEMA.items() if name != "run_id"}}
-        schema = pa.schema([pa.field(name, types[kind], metadata=field_metadata(units, name))
-                            for name, kind in kinds.items()])
-        rows = [self.done[k] for k in sorted(self.done)]
-        return pa.Table.from_pydict({f.name: [r.get(f.name) for r in rows] for f in schema},
-                                    schema=schema)
+        return rows_table(self.done, self.manifest, self.keys, self.column_types)
 
     def compact(self, complete: bool = False):
         """Write runs.parquet from every stored row; with ``complete``, mark the manifest.

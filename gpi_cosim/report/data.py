@@ -32,10 +32,11 @@ from gpi_cosim.batch.store import (
     RESULT_COLUMNS,
     RETRIED,
     Status,
-    journal_row,
+    keep_latest,
+    read_journal,
     read_manifest,
     read_table,
-    row_problem,
+    rows_table,
 )
 from gpi_cosim.batch.units import swept_key_unit
 from gpi_cosim.config.load import load_scenario
@@ -64,12 +65,10 @@ class Progress:
     planned : int or None
         The runs the sweep plans (manifest.json's ``runs``; None if it does not say).
     stored : int
-        Distinct runs in runs.parquet: the runs the report shows.
-    journal_only : int
-        Finished runs in journal.jsonl that runs.parquet does not hold yet (a sweep
-        killed before it compacted its journal).
+        Distinct finished runs: those the report shows (in runs.parquet, or journalled
+        since its last compaction).
     counts : dict of str to int
-        Runs of runs.parquet by status, every status (known or not) listed.
+        The finished runs by status, every status (known or not) listed.
     finish : str
         The command that finishes the sweep: ``gpi-cosim sweep SCENARIO_FILE --out DIR``.
     scenario_missing : bool
@@ -78,15 +77,14 @@ class Progress:
 
     planned: int | None
     stored: int
-    journal_only: int
     counts: dict
     finish: str
     scenario_missing: bool = False
 
     @property
     def finished(self) -> int:
-        """Runs finished, in runs.parquet or only in the journal."""
-        return self.stored + self.journal_only
+        """Runs finished: those the report shows."""
+        return self.stored
 
     @property
     def missing(self) -> int:
@@ -96,7 +94,7 @@ class Progress:
     @property
     def complete(self) -> bool:
         """Whether the report shows every planned run."""
-        return self.missing == 0 and self.journal_only == 0
+        return self.missing == 0
 
     @property
     def retried(self) -> int:
@@ -133,8 +131,6 @@ class Progress:
         line = (f"INCOMPLETE sweep: {self.finished} of {self.planned} planned runs "
                 f"finished, {self.missing} missing; this report shows {self.stored} "
                 f"({self.counts_text()})")
-        if self.journal_only:
-            line += f", not the {self.journal_only} only in journal.jsonl"
         return (line + f"; to finish the sweep, {self.finish_advice()} (it resumes), then "
                 f"run `{self.report_again}`")
 
@@ -278,8 +274,11 @@ class Store:
 def load_store(out: str | Path) -> Store:
     """Read a sweep's result store for a report, and how far the sweep got.
 
-    Every error names a fix that exists: the ``gpi-cosim sweep`` command (with its
-    ``--out``) that makes, resumes or rebuilds the store, or what to delete first.
+    The report shows every finished run: those of runs.parquet and those journalled since
+    its last compaction (all of them, for a sweep killed in its first 30 s), kept as the
+    sweep keeps them (:func:`~gpi_cosim.batch.store.keep_latest`). Every error names a
+    fix that exists: the ``gpi-cosim sweep`` command (with its ``--out``) that makes,
+    resumes or rebuilds the store, or what to delete first.
 
     Raises
     ------
@@ -289,21 +288,15 @@ def load_store(out: str | Path) -> Store:
     out = Path(out)
     manifest = _read_manifest(out)
     keys = manifest.get("keys", [])
-    journal = journal_run_ids(out, keys, manifest.get("column_types", {}))  # read once
-    progress = _progress(out, manifest, None, journal)
-    fix = _table_fix(out, manifest, progress)
+    journal = read_journal(out, keys, manifest.get("column_types", {}))
+    progress = _progress(out, manifest, None)
+    fix = _table_fix(out, manifest, progress, bool(journal))
     runs_path = out / "runs.parquet"
     if os.path.lexists(runs_path) and not runs_path.is_file():
         raise GpiCosimError(f"{runs_path}: is not a file; {fix}")
-    runs = read_table(out, (*RESULT_COLUMNS, *keys), fix=fix).to_pandas() \
-        if runs_path.exists() else None
-    if runs is None or runs.empty:
-        where = "no runs.parquet yet" if runs is None else "runs.parquet holds no run yet"
-        if progress.journal_only:
-            raise GpiCosimError(
-                f"{out}: {where}, though journal.jsonl holds {progress.journal_only} "
-                f"finished runs (the sweep stopped before it compacted them); "
-                f"{progress.finish_advice()} (it resumes) first")
+    table = read_table(out, (*RESULT_COLUMNS, *keys), fix=fix) if runs_path.exists() else None
+    runs = _with_journal(table, journal, manifest)
+    if runs.empty:
         raise GpiCosimError(f"{out}: the store holds no finished run yet; "
                             f"{progress.finish_advice()} (it resumes) first")
     # A status this version does not know (or none) is shown, as a failure.
@@ -311,10 +304,33 @@ def load_store(out: str | Path) -> Store:
     for key, kind in manifest.get("column_types", {}).items():
         if kind == "json" and key in runs:
             runs[key] = runs[key].map(lambda v: json.loads(v) if isinstance(v, str) else v)
-    store = Store(out, runs, manifest, list(keys), _progress(out, manifest, runs, journal))
+    store = Store(out, runs, manifest, list(keys), _progress(out, manifest, runs))
     runs["controller"] = _controller_labels(store)
     runs["plant"] = _plant_labels(store)
     return store
+
+
+def _with_journal(table, journal: list[dict], manifest: dict) -> pd.DataFrame:
+    """The rows of runs.parquet (``table``, or None) with the ``journal``'s rows that it
+    does not hold yet, as a DataFrame sorted by run id."""
+    shown = {} if table is None else dict(zip(table.column("run_id").to_pylist(),
+                                              table.column("status").to_pylist(),
+                                              strict=True))
+    stubs = {run_id: {"run_id": run_id, "status": status} for run_id, status in shown.items()}
+    done = dict(stubs)
+    for row in journal:
+        keep_latest(done, row)
+    newer = {run_id: row for run_id, row in done.items() if row is not stubs.get(run_id)}
+    if table is not None and not newer:
+        return table.to_pandas()
+    added = rows_table(newer, manifest, manifest.get("keys", []),
+                       manifest.get("column_types", {})).to_pandas()
+    if table is None:
+        return added
+    kept = table.to_pandas()
+    kept = kept[~kept["run_id"].isin(list(newer))]
+    return pd.concat([kept, added[[c for c in kept.columns if c in added]]],
+                     ignore_index=True).sort_values("run_id", ignore_index=True)
 
 
 def _sweep_again(out: Path, scenario: str = "SCENARIO") -> str:
@@ -352,59 +368,30 @@ def _read_manifest(out: Path) -> dict:
     return manifest
 
 
-def _table_fix(out: Path, manifest: dict, progress: Progress) -> str:
-    """The fix for a bad runs.parquet: rebuild it from the journal, or sweep again."""
-    if progress.finished:  # the journal holds rows: the sweep rebuilds runs.parquet
+def _table_fix(out: Path, manifest: dict, progress: Progress, journal: bool) -> str:
+    """The fix for a bad runs.parquet: rebuild it from the journal (if it holds rows), or
+    sweep again."""
+    if journal:
         return (f"delete {out / 'runs.parquet'}, then {progress.finish_advice()}: it "
                 "rebuilds it from journal.jsonl")
     return _sweep_again(out, manifest.get("scenario_file") or "SCENARIO")
 
 
-def _progress(out: Path, manifest: dict, runs: pd.DataFrame | None,
-              journal: set[str]) -> Progress:
-    """The sweep's progress: ``runs`` (None: none read yet) against the plan and the ids
-    of the journal's rows (:func:`journal_run_ids`)."""
-    stored = set() if runs is None else set(runs["run_id"])
+def _progress(out: Path, manifest: dict, runs: pd.DataFrame | None) -> Progress:
+    """The sweep's progress: its finished ``runs`` (None: none read yet) against the
+    plan."""
     counts = {} if runs is None else {str(k): int(v) for k, v in
                                      runs["status"].value_counts().items()}
     scenario_file = manifest.get("scenario_file") or "SCENARIO"
     finish = shlex.join(["gpi-cosim", "sweep", scenario_file, "--out", os.path.abspath(out)])
-    return Progress(planned=manifest.get("runs"), stored=len(stored),
-                    journal_only=len(journal - stored), counts=counts, finish=finish,
-                    scenario_missing=not Path(scenario_file).is_file())
+    return Progress(planned=manifest.get("runs"),
+                    stored=0 if runs is None else runs["run_id"].nunique(), counts=counts,
+                    finish=finish, scenario_missing=not Path(scenario_file).is_file())
 
 
 def progress_of(store: Store) -> Progress:
-    """The progress of a store's sweep, from its runs, manifest and journal."""
-    manifest = store.manifest
-    journal = journal_run_ids(store.out, manifest.get("keys", []),
-                              manifest.get("column_types", {}))
-    return _progress(store.out, manifest, store.runs, journal)
-
-
-def journal_run_ids(out: Path, keys, column_types: dict) -> set[str]:
-    """The ids of the runs ``out/journal.jsonl`` holds a valid finished row of.
-
-    Read only: a torn last line (a sweep killed while writing it, or writing it now)
-    and rows that do not match the row schema are skipped, as the sweep skips them.
-    """
-    try:
-        raw = (out / "journal.jsonl").read_bytes()
-    except OSError:
-        return set()
-    ids = set()
-    for line in raw[:raw.rfind(b"\n") + 1].splitlines():
-        try:
-            row = journal_row(line)
-        except ValueError:
-            continue
-        try:
-            valid = row_problem(row, keys, column_types) is None
-        except (KeyError, TypeError):  # a manifest whose column_types miss a key
-            valid = False
-        if valid:
-            ids.add(row["run_id"])
-    return ids
+    """The progress of a store's sweep, from its runs and manifest."""
+    return _progress(store.out, store.manifest, store.runs)
 
 
 def _base_or_none(store: Store) -> Scenario | None:

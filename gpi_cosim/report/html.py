@@ -340,16 +340,13 @@ def _banners(progress: Progress) -> str:
     """The boxes at the top of the page: an incomplete sweep, runs that did not end ok."""
     boxes = []
     if not progress.complete:
-        lag = (f" The {progress.journal_only} finished runs that are only in journal.jsonl "
-               "(the sweep stopped before it wrote them to runs.parquet) are not shown."
-               if progress.journal_only else "")
         restore = ("Restore the scenario file it names (it is gone), then finish"
                    if progress.scenario_missing else "Finish")
         boxes.append(
             f'<div class="incomplete"><b>Incomplete sweep: {progress.missing} of the '
             f"{progress.planned} planned runs are missing.</b> This report shows the "
-            f"{progress.stored} runs in runs.parquet ({html.escape(progress.counts_text())})"
-            f".{lag} {restore} the sweep with <code>{html.escape(progress.finish)}</code> "
+            f"{progress.stored} finished runs ({html.escape(progress.counts_text())})"
+            f". {restore} the sweep with <code>{html.escape(progress.finish)}</code> "
             "(it resumes: it runs only what is missing), then build this report again with "
             f"<code>{html.escape(progress.report_again)}</code>.</div>")
     if progress.not_ok:

@@ -161,6 +161,18 @@ def test_an_interrupted_tune_resumes_from_its_journal(tmp_path):
         tune(scenario, tmp_path / "cut", _known_options(15, objective="max_abs_error"))
 
 
+def test_a_resumed_tune_weighs_only_the_runs_of_the_designs_left(tmp_path, capsys):
+    """The default executor's line counts the runs still to do: 9 designs x 2 runs after
+    6 of 15 journalled, not all 15 designs' 30."""
+    scenario = _scenario(tmp_path, KNOWN)
+    auto = SweepOptions(progress=False)
+    tune(scenario, tmp_path / "cut", _known_options(6, sweep=auto))
+    assert "gpi-cosim: 12 runs: " in capsys.readouterr().err
+    tune(scenario, tmp_path / "cut", _known_options(15, sweep=auto))
+    notes = [line for line in capsys.readouterr().err.splitlines() if " runs: " in line]
+    assert len(notes) == 1 and notes[0].startswith("gpi-cosim: 18 runs: "), notes
+
+
 @pytest.mark.parametrize("stop_at", [1, 2, 5, 8])
 def test_a_tune_cut_inside_a_design_resumes_to_the_same_bytes(tmp_path, monkeypatch,
                                                               stop_at):

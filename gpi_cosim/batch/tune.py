@@ -444,7 +444,7 @@ def tune(scenario: Scenario, out: str | Path, options: TuneOptions = TuneOptions
             bar = stack.enter_context(progress_bar(total=options.max_evaluations,
                                                    unit="design", desc=f"{base.name}: tune",
                                                    dynamic_ncols=True))
-        runs = open_runs(stack, base, parameters, out, options)
+        runs = open_runs(stack, base, parameters, out, options, len(known))
         search = _Search(base, data, parameters, options, out, known, bar, runs)
         search.evaluate(start)  # evaluation 0: the scenario's own design
         _search(search, list(start.values()), options.seed)

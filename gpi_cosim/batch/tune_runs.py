@@ -67,11 +67,14 @@ class TuneRuns:
 
 
 def open_runs(stack: contextlib.ExitStack, base: Scenario, parameters, out: Path,
-               options) -> TuneRuns:
-    """The session and the store of a tune (the store resumed if it exists)."""
+              options, designs_done: int = 0) -> TuneRuns:
+    """The session and the store of a tune (the store resumed if it exists); the
+    session expects the runs of the designs still to try (``designs_done`` are in the
+    tune's journal), which its executor's choice weighs."""
     set_plan = plan_sweep(base, progress=False)
-    session = stack.enter_context(SweepSession(options.sweep, expected=set_plan.count *
-                                               options.max_evaluations))
+    designs = max(1, options.max_evaluations - designs_done)
+    session = stack.enter_context(SweepSession(options.sweep,
+                                               expected=set_plan.count * designs))
     keys = (*[p.key for p in parameters], *set_plan.keys)
     column_types = {p.key: "float" for p in parameters} | dict(set_plan.column_types)
     manifest = build_manifest(set_plan, session.check(set_plan)) | {

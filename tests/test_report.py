@@ -119,15 +119,42 @@ def test_summary_and_winners_follow_the_runs_by_construction(tmp_path):
         (10, 9, 0, 1, 0.9)
     assert (b["runs"], b["ok"], b["lost"], b["diverged"], b["success_rate"]) == \
         (10, 9, 1, 0, 0.9)
-    assert (a["max_abs_error_median"], a["max_abs_error_worst"]) == (5.0, 9.0)  # not 100
+    # the median is over the ok runs; the worst over every run: a diverged run is +inf,
+    # a lost one (which ran to its stop time) counts with its value
+    assert (a["max_abs_error_median"], a["max_abs_error_worst"]) == (5.0, np.inf)
     assert (b["max_abs_error_median"], b["max_abs_error_worst"]) == (15.0, 19.0)
     assert (a["iae_median"], b["iae_median"]) == (50.0, 5.0)
     sentences = winners(summary.reset_index())
-    assert sentences == ["IAE: <b>b</b> (median 5 rad·s vs a 50)",
-                         "max |e|: <b>a</b> (median 5 rad vs b 15)",
+    assert sentences == ["IAE: <b>b</b> (median 5 rad·s, 9 of 10 runs ok; a 50, 9 of 10 "
+                         "runs ok)",
+                         "max |e|: <b>a</b> (median 5 rad, 9 of 10 runs ok; b 15, 9 of 10 "
+                         "runs ok)",
                          "success rate: a 90% (1 diverged), b 90% (1 lost)"]
     assert winners(summary.reset_index().iloc[:1]) == [
         "only one controller was swept: nothing to compare"]
+
+
+def test_a_controller_that_tracks_in_fewer_runs_never_wins_on_the_runs_it_kept(tmp_path):
+    """A robustness sweep: ``fragile`` is ok only without the jump, where its error is the
+    smallest of all, and lost in the 6 jumped runs (up to 1.28 rad); ``robust`` is ok in
+    all 7. ``robust`` wins every metric, and ``fragile``'s worst is its lost runs'."""
+    rows = [{"controller": "fragile", "status": "ok", "max_abs_error": 0.002, "iae": 7e-4}]
+    rows += [{"controller": "fragile", "status": "lost", "max_abs_error": v, "iae": 2 * v}
+             for v in (0.2, 0.4, 0.6, 0.8, 1.0, 1.28)]
+    rows += [{"controller": "robust", "status": "ok", "max_abs_error": 0.01 * (k + 1),
+              "iae": 0.04} for k in range(7)]
+    runs = pd.DataFrame(rows)
+    for metric in METRIC_KEYS:
+        if metric not in runs:
+            runs[metric] = np.nan
+    runs["run_id"] = [f"r{i}" for i in range(len(runs))]
+    summary = summary_table(Store(tmp_path, runs, {}, []))
+    worst = summary.set_index("controller")["max_abs_error_worst"]
+    assert (worst["fragile"], worst["robust"]) == (1.28, 0.07)
+    sentences = winners(summary)
+    assert sentences[0].startswith("IAE: <b>robust</b> (median 0.04 rad·s, 7 of 7 runs ok; "
+                                   "fragile 0.0007, 1 of 7 runs ok)"), sentences
+    assert sentences[1].startswith("max |e|: <b>robust</b>"), sentences
 
 
 def test_percentile_bands_are_the_ok_runs_deciles():

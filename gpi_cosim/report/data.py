@@ -449,8 +449,8 @@ def verdict_columns(runs: pd.DataFrame) -> list[str]:
 def summary_table(store: Store) -> pd.DataFrame:
     """Per controller: its runs, how many ended with each verdict (:func:`verdict_columns`:
     ``ok``, ``lost``, ``diverged``, ``failed``, and ``timeout`` or ``killed`` when a run
-    has them), the success rate (the fraction ok) and, over the ok runs only, the median
-    and worst of each metric."""
+    has them), the success rate (the fraction ok), and of each metric the median over the
+    ok runs and the worst over every run (:func:`worst_value`)."""
     rows = []
     statuses = verdict_columns(store.runs)
     for name, group in store.runs.groupby("controller", sort=True):
@@ -461,16 +461,37 @@ def summary_table(store: Store) -> pd.DataFrame:
         for metric in METRIC_KEYS:
             values = ok[metric].astype(float)
             row[f"{metric}_median"] = values.median() if len(values) else np.nan
-            row[f"{metric}_worst"] = values.max() if len(values) else np.nan
+            row[f"{metric}_worst"] = worst_value(group[metric], group["status"])
         rows.append(row)
     return pd.DataFrame(rows)
 
 
+def worst_value(values: pd.Series, statuses: pd.Series) -> float:
+    """The worst (largest) of a metric over a controller's runs: over those that reached
+    their stop time (``ok`` and ``lost``, whose metrics are of the whole run), and +inf
+    if a run diverged or has no result (its metric is of the part it ran, or none).
+
+    Examples
+    --------
+    >>> worst_value(pd.Series([0.1, 1.3]), pd.Series(["ok", "lost"]))
+    1.3
+    >>> worst_value(pd.Series([0.1, 0.01]), pd.Series(["ok", "diverged"]))
+    inf
+    """
+    whole = statuses.isin([Status.OK.value, Status.LOST.value])
+    if not whole.all():
+        return float("inf")
+    values = values.astype(float)
+    return float(values.max()) if len(values) and not values.isna().any() else np.nan
+
+
 def winners(summary: pd.DataFrame, input_unit: str = "N·m",
             output_unit: str = "rad") -> list[str]:
-    """Sentences naming, for each metric, the controller with the lowest median over its
-    ``ok`` runs (a lost or diverged run never wins), in ``input_unit`` and
-    ``output_unit``; then each controller's success rate, with its lost and diverged runs."""
+    """Sentences naming, for each metric, the best controller: of those with the highest
+    success rate, the one with the lowest median over its ``ok`` runs, so that a
+    controller that tracks in fewer runs never wins on the few it kept; in ``input_unit``
+    and ``output_unit``. Then each controller's success rate, with its lost and diverged
+    runs."""
     sentences = []
     if len(summary) < 2:
         return ["only one controller was swept: nothing to compare"]
@@ -478,17 +499,24 @@ def winners(summary: pd.DataFrame, input_unit: str = "N·m",
         column = summary[f"{metric}_median"]
         if column.isna().all():
             continue
-        ranked = summary.assign(v=column).dropna(subset=["v"]).sort_values("v")
+        ranked = summary.assign(v=column).dropna(subset=["v"]).sort_values(
+            ["success_rate", "v"], ascending=[False, True], kind="stable")
         best, runner = ranked.iloc[0], ranked.iloc[1] if len(ranked) > 1 else None
         text = (f"{METRICS[metric].label}: <b>{html.escape(best['controller'])}</b> "
-                f"(median {best['v']:.3g} {metric_unit(metric, input_unit, output_unit)}")
+                f"(median {best['v']:.3g} {metric_unit(metric, input_unit, output_unit)}"
+                f"{_ok_share(best)}")
         if runner is not None:
-            text += f" vs {html.escape(runner['controller'])} {runner['v']:.3g}"
+            text += f"; {html.escape(runner['controller'])} {runner['v']:.3g}{_ok_share(runner)}"
         sentences.append(text + ")")
     rates = ", ".join(f"{html.escape(r['controller'])} {r['success_rate']:.0%}"
                       + _not_ok_text(r) for _, r in summary.iterrows())
     sentences.append(f"success rate: {rates}")
     return sentences
+
+
+def _ok_share(row: pd.Series) -> str:
+    """``", 9 of 10 runs ok"``: how many runs a summary row's median is over."""
+    return f", {row['ok']} of {row['runs']} runs ok"
 
 
 def _not_ok_text(row: pd.Series) -> str:

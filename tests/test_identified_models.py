@@ -139,7 +139,8 @@ def test_the_paper_loop_on_the_tabulated_single_link_is_the_paper_loop():
 
 def generated_models(seed: int) -> list:
     """Chains and linear models of orders 1 to 5 (zero, negative and positive a_k, either
-    quantity), and tables of 3 to 40 generated samples."""
+    quantity, about y = 0 or an operating point), and tables of 3 to 40 generated
+    samples."""
     rng = random.Random(seed)
     models = []
     for order in range(1, 6):
@@ -148,6 +149,8 @@ def generated_models(seed: int) -> list:
                                                                             "position"])))
         a = [rng.choice([0.0, rng.uniform(-50, 50)]) for _ in range(order)]
         models.append(Linear(a=a, b=b, input_quantity="force", output_quantity="position"))
+        models.append(Linear(a=a, b=b, y0=rng.uniform(-4, 4),  # about an operating point
+                             u0=rng.choice([0.0, rng.uniform(-2, 2)])))
     for count in (3, 5, 12, 40):
         low = rng.uniform(-3, 0)
         y = sorted({low + rng.uniform(0, 4) for _ in range(count - 1)} | {low})
@@ -162,11 +165,13 @@ IDS = [f"{type(m).__name__}-{m.order}-{i}" for i, m in enumerate(MODELS_UNDER_TE
 
 def own_rate(model, y: float, rates: list[float], u: float) -> float:
     """y^(n) from the model's own equation, written here: b u for a chain,
-    Σ a_k y^(k) + b u for a linear model, a(y) − c y' + b u for a table."""
+    a_0 (y − y0) + Σ_{k≥1} a_k y^(k) + b (u − u0) for a linear model, a(y) − c y' + b u for
+    a table."""
     if isinstance(model, Chain):
         return model.b * u
     if isinstance(model, Linear):
-        return sum(a * x for a, x in zip(model.a, [y, *rates], strict=True)) + model.b * u
+        return sum(a * x for a, x in zip(model.a, [y - model.y0, *rates], strict=True)) \
+            + model.b * (u - model.u0)
     return model.a_at(y) - model.c * rates[0] + model.b * u
 
 
@@ -211,7 +216,13 @@ def test_the_c_terms_are_the_python_terms_to_the_last_bit(model, tmp_path):
 
 
 def test_the_default_natural_frequencies():
+    """ω0 = |a_0|^(1/n), the geometric mean of the open-loop poles' magnitudes: a_0 is
+    in 1/s^n (n = 3: 1/s³, so the cube root, not the square root, is a rate)."""
     assert Linear(a=[-400.0, -2.0], b=2.0).natural_frequency == 20.0
+    third = Linear(a=[-8000.0, 0.0, -3.0], b=1.0)
+    assert third.natural_frequency == pytest.approx(20.0, rel=1e-15)
+    poles = np.roots([1.0, 3.0, 0.0, 8000.0])  # s³ − a_2 s² − a_1 s − a_0
+    assert np.prod(np.abs(poles)) ** (1 / 3) == pytest.approx(third.natural_frequency)
     assert Linear(a=[0.0, -5.0], b=2.0).natural_frequency == 1.0
     assert Linear(a=[0.0], b=2.0, natural_frequency=3.0).natural_frequency == 3.0
     assert Chain(order=3, b=1.0).natural_frequency == 1.0

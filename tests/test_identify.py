@@ -309,3 +309,36 @@ def test_a_stiff_flexible_joint_has_relative_degree_four(stiffness):
     found = identify_scenario(scenario)
     assert found.order == 4
     assert found.b == pytest.approx(scenario.controller.model.b, rel=1e-6)
+
+
+@pytest.mark.parametrize("scenario_file", ["paper_single_link.toml", "dc_motor_link.toml"])
+def test_the_identified_linear_model_holds_its_operating_point(scenario_file, tmp_path):
+    """Linearized at the start angle π (the link hanging, an equilibrium with u0 = 0): the
+    linear model is about y0 = π, so its φ_0 = a_0 (y − π) is the built-in model's
+    (g/l) sin y to third order in y − π, and a loop held at π with it stays at rest
+    (no control, no error). Its ω0 is the scenario's model's, so the design's physical
+    gains are the scenario's own."""
+    from gpi_cosim import load_scenario, simulate
+    from gpi_cosim.analysis.identify import identify_scenario
+
+    path = Path(__file__).resolve().parents[1] / "scenarios" / scenario_file
+    scenario = load_scenario(path)
+    table = identify_scenario(scenario).model("linear")
+    assert table["y0"] == pytest.approx(math.pi, abs=1e-12) and "u0" not in table
+    data = tomllib.loads(path.read_text())
+    data["controller"]["model"] = table
+    data["reference"].update(final="pi")
+    data["simulation"].update(stop_time=1.0)
+    identified = load_scenario(data, folder=path.parent)
+    own, linear = scenario.controller.model, identified.controller.model
+    assert linear.natural_frequency == own.natural_frequency
+    assert identified.controller.gains == scenario.controller.gains
+    for delta in (1e-3, 1e-2, -0.05):
+        y = math.pi + delta
+        truth = own.terms(y)[0][0]
+        slope = abs(linear.a[0])  # (g/l)-like: the sine's remainder is slope·|δ|³/6
+        assert linear.terms(y)[0][0] == pytest.approx(
+            truth, abs=slope * (abs(delta) ** 3 / 5 + 1e-8 * abs(delta)))
+    result = simulate(identified)
+    assert result.metrics["status"] == "ok"
+    assert result.metrics["peak_abs_control"] < 1e-9 and result.metrics["max_abs_error"] < 1e-9

@@ -229,7 +229,9 @@ def linear_model(lin: Linearization, order: int, b: float) -> dict:
     rate = max(float(np.max(np.abs(np.linalg.eigvals(lin.A)))), 1e-300)
     a = [0.0 if abs(value) <= SCALE_TOLERANCE * rate ** (order - k) else float(value)
          for k, value in enumerate(solution)]
-    return _with_frequency({"kind": "linear", "a": a, "b": b, **_frame(lin)})
+    point = {"y0": lin.output_value + 0.0, "u0": lin.operating_point.get(lin.input, 0.0) + 0.0}
+    return _with_frequency({"kind": "linear", "a": a, "b": b, **_frame(lin),
+                            **{key: value for key, value in point.items() if value}})
 
 
 def tabulated_model(lin: Linearization, table: Table, b: float) -> tuple[dict, str]:
@@ -482,9 +484,24 @@ def identify_scenario(scenario, *, at: float | None = None,
             return None
         return open_scenario_plant(dataclasses.replace(
             scenario, plant=dataclasses.replace(spec, interface=interface)))
-    return identify_plant(open_plant, spec.roles.input, spec.roles.output,
-                          at=at, parameters=values, span=span,
-                          start_time=scenario.simulation.start_time, label=str(scenario.source))
+    found = identify_plant(open_plant, spec.roles.input, spec.roles.output,
+                           at=at, parameters=values, span=span,
+                           start_time=scenario.simulation.start_time,
+                           label=str(scenario.source))
+    return _keeping_time_scale(found, scenario.controller.model)
+
+
+def _keeping_time_scale(found: Identification, model) -> Identification:
+    """``found`` with its models' ω0 (``natural_frequency``) the scenario's nominal
+    model's, so that a design in normalized time keeps its physical gains when the
+    identified model replaces that model; and a note saying so."""
+    frequency = getattr(model, "natural_frequency", None)
+    if not frequency:
+        return found
+    models = tuple({**m, "natural_frequency": float(frequency)} for m in found.models)
+    note = (f"natural_frequency: {float(frequency):.6g} rad/s, the scenario's model's "
+            "(a design in normalized time keeps its physical gains)")
+    return dataclasses.replace(found, models=models, notes=(*found.notes, note))
 
 
 def _description(spec):

@@ -53,6 +53,8 @@ class Linearization:
         ``"N.m"``, ``"N"`` or ``"V"``; ``"rad"`` or ``"m"``.
     operating_point : dict of str to float
         Each state's value (the FMU's units) and the input's (its SI unit).
+    output_value : float
+        The output at the operating point, in :attr:`output_unit` (y0).
     method : str
         ``"directional derivatives"`` or ``"central differences, relative step 1e-05"``.
     input_quantity, output_quantity : str
@@ -75,6 +77,7 @@ class Linearization:
     input_quantity: str = "torque"
     output_quantity: str = "angle"
     source: str = ""
+    output_value: float = 0.0
 
     def markov(self, k: int) -> float:
         """``C A^k B`` [output unit / s^(k+1) per input unit]."""
@@ -211,6 +214,7 @@ def linearize_plant(plant, input: str, output: str, *, at: float | None = None,
     u0 = rhs.input_value()
     point = dict(zip(rhs.states_names, map(float, x0), strict=True))
     _evaluate(rhs, x0, u0, point)
+    y0 = float(rhs.output_value() * out_factor + out_offset)
     matrices = None
     if rhs.provides_directional and method == "auto":
         try:
@@ -227,7 +231,7 @@ def linearize_plant(plant, input: str, output: str, *, at: float | None = None,
         states=rhs.states_names, input=input, output=output,
         input_unit=SI_UNIT[input_quantity], output_unit=SI_UNIT[output_quantity],
         operating_point=point, method=method, input_quantity=input_quantity,
-        output_quantity=output_quantity, source=rhs.label)
+        output_quantity=output_quantity, source=rhs.label, output_value=y0)
 
 
 def _evaluate(rhs, x, u, point) -> np.ndarray:

@@ -110,7 +110,8 @@ def _key_units(model: dict, y_unit: str, u_unit: str) -> dict:
     n = model.get("order", len(model.get("a", [])) if model["kind"] == "linear" else 2)
     return {"b": f"{y_unit}/s^{n} per {u_unit}", "natural_frequency": "rad/s",
             "y": y_unit, "a": f"{y_unit}/s^2" if model["kind"] == "tabulated" else
-            "1/s^(n-k), a_0 first", "c": "1/s"}
+            "1/s^(n-k), a_0 first", "c": "1/s", "y0": f"{y_unit}, the operating point",
+            "u0": f"{u_unit}, holding it there"}
 
 
 def model_toml(model: dict, origin: str, y_unit: str, u_unit: str) -> str:

@@ -6,7 +6,6 @@ Imports: models.traced.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from gpi_cosim.models.base import ParameterError

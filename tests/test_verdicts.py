@@ -201,3 +201,29 @@ def test_a_run_that_diverged_on_a_not_a_number_keeps_the_metrics_before_it(rows)
     assert metrics["rms_control"] == pytest.approx(2.0)
     with pytest.raises(FmuError, match="not a finite number at t = 0 s"):
         judge(s, trace.iloc[:1].assign(error=math.nan), "diverged", 0.0)
+
+
+def test_a_limit_cycle_is_lost_though_its_final_sample_is_inside_tolerance():
+    """The DC motor link sampled at 115 ms, beyond its largest stable period (analyze:
+    about 106 ms), settles into a limit cycle against its 12 V limit: |e| swings to about
+    0.3-0.4 rad for good. Every stop time is lost, by the peak |e| over the last 10 % of
+    the run (computed here from the trace), also those whose final sample happens to fall
+    near a zero crossing, inside the tolerance."""
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scenarios" / "dc_motor_link.toml"
+    data = load_scenario(path).data
+    data["controller"]["sample_period"] = 0.115
+    finals_inside = 0
+    for stop in (40.0, 45.0, 50.0, 55.0, 60.0):
+        data["simulation"]["stop_time"] = stop
+        result = simulate(load_scenario(data, folder=path.parent))
+        t, e = result.trace["time"].to_numpy(), np.abs(result.trace["error"].to_numpy())
+        tolerance = result.verdict.tolerance
+        window = e[t > t[-1] - 0.1 * (t[-1] - t[0])]
+        assert window.max() > 2 * tolerance, stop
+        assert result.metrics["status"] == "lost", stop
+        if e[-1] < tolerance:
+            finals_inside += 1
+            assert "over the last 10% of the run" in result.verdict.reason
+    assert finals_inside >= 1  # the case a final-sample test called ok

@@ -22,12 +22,12 @@ class Status(str, Enum):
     """How a run ended; its ``value`` is what runs.parquet and the journal hold.
 
     ``ok``
-        It ran to the stop time and tracks: its final |e| is below
-        ``simulation.settle_tolerance`` and no longer growing
+        It ran to the stop time and tracks: its |e| is below
+        ``simulation.settle_tolerance`` over the last 10 % of the run and no longer growing
         (:func:`gpi_cosim.sim.verdict.verdict`); its metrics are filled.
     ``lost``
         It ran to the stop time without tracking; its metrics are filled, and ``error``
-        says why (final |e| not below the tolerance, or still growing).
+        says why (|e| not below the tolerance at the end, or still growing).
     ``diverged``
         The loop lost the link (``simulation.divergence_limit``): it stopped at
         ``diverged_at`` [s], the time of its last row; the metrics are of the part it ran.

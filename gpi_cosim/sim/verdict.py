@@ -1,7 +1,9 @@
 """The verdict of a run that reached its stop time: does the loop track?
 
-A run is ``ok`` when its final |e| is below the settle tolerance and its error is no
-longer growing at the end; otherwise it is ``lost``. (A run that stops early at the
+A run is ``ok`` when its |e| is below the settle tolerance over the last
+:data:`GROWTH_WINDOW` (10 %) of the run (not only at its final sample, which a limit
+cycle may cross near zero) and its error is no longer growing at the end; otherwise it is
+``lost``. (A run that stops early at the
 divergence limit is ``diverged``: :mod:`gpi_cosim.sim.loop` says so before any verdict.)
 
 "No longer growing" is judged on the envelope of |e|: the largest |e| over the last
@@ -23,6 +25,7 @@ Imports: nothing of gpi_cosim.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,8 +46,9 @@ GROWTH_FLOOR_FRACTION = 0.1
 
 #: The verdicts in one sentence, for the docs' metrics page and the report's legend.
 CRITERION = (
-    "A run is ok if it reaches its stop time with its final |e| below "
-    f"simulation.settle_tolerance (by default {SETTLE_FRACTION:.0%} of the reference's "
+    "A run is ok if it reaches its stop time with its |e| below "
+    f"simulation.settle_tolerance over the last {GROWTH_WINDOW:.0%} of the run "
+    f"(by default {SETTLE_FRACTION:.0%} of the reference's "
     f"amplitude |final − initial|, at least {SETTLE_FLOOR:g} rad or "
     f"{SETTLE_FLOOR_POSITION * 1e3:g} mm) and no longer growing (its "
     f"max |e| over the last {GROWTH_WINDOW:.0%} of the run at most {GROWTH_FACTOR:g} times "
@@ -130,7 +134,8 @@ def verdict(t, e, tolerance: float, *, window: float = GROWTH_WINDOW,
             unit: str = "rad") -> Verdict:
     """Whether a run that reached its stop time tracks: ``ok`` or ``lost``.
 
-    A run is ``ok`` if its final |e| is below ``tolerance`` and its error is not growing
+    A run is ``ok`` if its |e| is below ``tolerance`` over its last ``window`` (at its
+    final sample if the run is too short for two windows) and its error is not growing
     at the end: the max |e| over its last ``window`` is at most ``factor`` times the max
     |e| over the ``window`` before (:func:`tail_peaks`), or at most ``floor``.
 
@@ -165,6 +170,9 @@ def verdict(t, e, tolerance: float, *, window: float = GROWTH_WINDOW,
     'lost'
     >>> verdict(t, 0.02 + 0 * t, 0.01, unit="m").reason  # a position loop's
     'final |e| = 0.02 m is not below settle_tolerance = 0.01 m'
+    >>> cycle = verdict(t, np.round(0.4 * np.sin(np.pi * t), 9), 0.1)  # 0 at the end
+    >>> cycle.status, cycle.final_abs_error, cycle.reason[:46]
+    ('lost', 0.0, 'max |e| = 0.4 rad over the last 10% of the run')
     """
     final = float(abs(np.asarray(e, dtype=float)[-1]))
     floor = GROWTH_FLOOR_FRACTION * tolerance if floor is None else floor
@@ -173,6 +181,10 @@ def verdict(t, e, tolerance: float, *, window: float = GROWTH_WINDOW,
     if not final < tolerance:
         reason = f"final |e| = {final:.3g} {unit} is not below settle_tolerance = " \
                  f"{tolerance:.3g} {unit}"
+    elif not last < tolerance and not math.isnan(last):
+        reason = (f"max |e| = {last:.3g} {unit} over the last {window:.0%} of the run is not "
+                  f"below settle_tolerance = {tolerance:.3g} {unit} (final |e| = "
+                  f"{final:.2g} {unit}: a limit cycle, or a transient not over)")
     elif last > floor and last > factor * previous:
         reason = (f"|e| still growing at the end: max |e| = {last:.3g} {unit} over the last "
                   f"{window:.0%} of the run, {previous:.3g} {unit} over the {window:.0%} "

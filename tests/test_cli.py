@@ -60,6 +60,9 @@ BAD = {
     "disturbance stop before start": (dict(disturbance={"amplitude": 1.0, "start": 0.5,
                                                         "stop": 0.1}),
                                       r"disturbance.stop: must be after"),
+    "disturbance after the run": (dict(disturbance={"amplitude": 1.0, "start": 5.0}),
+                                  r"disturbance.start: must be before simulation.stop_time "
+                                  r"\(2.0 s\), got 5.0 s: it would never act"),
     "bad name": (dict(name="a/b"), r"name: must be a plain name"),
     "bad user model": (dict(controller__model={"kind": ":Foo"}), r"package.module:Class"),
     "unknown parameter": (dict(plant__parameters__nosuch=1.0),

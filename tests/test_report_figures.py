@@ -220,3 +220,36 @@ def test_a_line_plot_shows_every_swept_value_even_with_one_ok_run(ok_at):
     marked = [t.get_position()[0] for t in ax.texts]
     assert sorted(marked) == [r for i, r in enumerate(rs) if i != ok_at]
     assert all(low < x < high for x in rs)
+
+
+def test_a_heatmap_of_two_drawn_axes_bins_them_by_deciles_and_names_merged_keys():
+    """60 Monte Carlo draws of a jump's time and factor (60 distinct values each, more
+    than a heat map can give a cell each) and a third key: 10 × 10 decile cells, each
+    cell's median the median of the runs it holds (computed here), the axes saying so,
+    and the title naming the key the cells merge."""
+    rng = np.random.default_rng(4)
+    times, factors = rng.uniform(0.5, 1.5, 60), rng.uniform(0.5, 2.0, 60)
+    rows = [{"controller": "gpi", "events[0].time": t, "events[0].factor": f,
+             "events[0].parameter": "m" if k % 2 else "l", "status": "ok",
+             "max_abs_error": 0.01 * f * (1 + t)}
+            for k, (t, f) in enumerate(zip(times, factors, strict=True))]
+    store = make_store(rows, ["events[0].time", "events[0].factor", "events[0].parameter"])
+    fig = heatmap_figure(store)
+    (image,) = meshes(fig)
+    values = np.asarray(image.get_array()).reshape(10, 10)
+    t_edges = np.quantile(times, np.linspace(0, 1, 11))
+    f_edges = np.quantile(factors, np.linspace(0, 1, 11))
+    i = np.clip(np.searchsorted(f_edges, factors, side="left") - 1, 0, 9)  # y: factor
+    j = np.clip(np.searchsorted(t_edges, times, side="left") - 1, 0, 9)    # x: time
+    for row in range(10):
+        for col in range(10):
+            inside = (i == row) & (j == col)
+            expected = np.median([r["max_abs_error"] for r, keep in zip(rows, inside,
+                                                                           strict=True)
+                                  if keep]) if inside.any() else np.nan
+            assert values[row, col] == pytest.approx(expected, nan_ok=True), (row, col)
+    panel = next(ax for ax in fig.axes if ax not in colorbars(fig))
+    assert panel.get_xlabel().endswith("decile bins (midpoints)")
+    assert panel.get_ylabel().endswith("decile bins (midpoints)")
+    assert "each cell holds every value of events[0].parameter" in \
+        " ".join(fig._suptitle.get_text().split())

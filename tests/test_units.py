@@ -149,3 +149,18 @@ def test_the_sweeps_parquet_files_carry_units_as_field_metadata(tmp_path, name, 
         assert trace_units["control"] == input_unit and trace_units["time"] == "s"
         assert all(trace_units.values()), trace_units
         assert list(trace_units) == list(pd.read_parquet(trace).columns)
+
+
+@pytest.mark.parametrize(("kinds", "unit"), [(["step"], "N·m"), (["sine"], "N·m"),
+                                             (["ramp"], "N·m/s"),
+                                             (["step", "ramp"], "N·m, or N·m/s for a ramp")])
+def test_a_ramps_amplitude_is_a_rate(kinds, unit):
+    """A ramp's amplitude is the torque's slope (N·m/s), where a step's or a sine's is a
+    torque: the swept column says so, and both when the kind is swept too."""
+    from gpi_cosim import load_scenario
+    from gpi_cosim.batch.units import column_units
+
+    data = paper_data("single_link")
+    data["disturbance"] = {"kind": kinds[0], "amplitude": 0.1, "start": 1.0}
+    keys = ["disturbance.amplitude"] + (["disturbance.kind"] if len(kinds) > 1 else [])
+    assert column_units(load_scenario(data), keys)["disturbance.amplitude"] == unit

@@ -86,6 +86,10 @@ def column_units(scenario: Scenario, keys) -> dict[str, str]:
     units = {"run_id": NO_UNIT}
     for key in keys:
         units[key] = swept_key_unit(key, unit, fmu_unit, model, output) or NO_UNIT
+    disturbance = scenario.perturbations.get("disturbance")
+    if "disturbance.amplitude" in units and disturbance is not None:  # a ramp's is a rate
+        units["disturbance.amplitude"] = "N·m, or N·m/s for a ramp" \
+            if "disturbance.kind" in units else disturbance.amplitude_unit
     for name in RESULT_COLUMNS[1:]:
         units[name] = metric_unit(name, unit, output) if name in METRIC_KEYS else \
             "s" if name == "diverged_at" else NO_UNIT

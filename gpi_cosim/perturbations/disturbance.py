@@ -42,6 +42,11 @@ class Disturbance:
     stop: float = math.inf
     frequency: float = 1.0
 
+    @property
+    def amplitude_unit(self) -> str:
+        """The unit of :attr:`amplitude`: N·m, or N·m/s for a ramp."""
+        return "N·m/s" if self.kind == "ramp" else "N·m"
+
     def evaluate(self, t) -> np.ndarray:
         """The disturbance torque [N·m] at times ``t`` [s]."""
         t = np.asarray(t, dtype=float)
@@ -79,6 +84,9 @@ class Disturbances:
             return None
         table = read.table(data["disturbance"], "disturbance", names(self.key_docs))
         start = read.number(table, "start", "disturbance", 0.0)
+        if not start < simulation.stop_time:
+            raise read.error("disturbance.start", f"must be before simulation.stop_time "
+                             f"({simulation.stop_time} s), got {start} s: it would never act")
         stop = read.number(table, "stop", "disturbance", math.inf)
         if stop <= start:
             raise read.error("disturbance.stop", f"must be after disturbance.start ({start} s), "

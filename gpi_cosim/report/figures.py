@@ -146,16 +146,27 @@ def binned_statistics(group: pd.DataFrame, key: str, metric: str):
     return np.asarray(x, dtype=float), median, low, high, success
 
 
+#: An axis of more distinct values than this is binned by deciles (a Monte Carlo
+#: draw's, a fine grid's): on a sensitivity curve, and as a heat map's cells.
+BINNED_ABOVE = 25
+HEATMAP_CELLS = 40
+
+
+def binned(values: pd.Series, above: int = BINNED_ABOVE) -> tuple[pd.Series, bool]:
+    """``values`` as floats, or for over ``above`` distinct values each one's decile bin
+    midpoint; and whether they were binned."""
+    values = values.astype(float)
+    if values.nunique() <= above:
+        return values, False
+    edges = np.unique(np.quantile(values, np.linspace(0, 1, 11)))
+    bins = pd.cut(values, edges, include_lowest=True)
+    return bins.map(lambda interval: interval.mid).astype(float), True
+
+
 def _bins(group: pd.DataFrame, key: str):
-    """``(x, grouped)``: ``group`` by each value of ``key``, or by decile bin for over 25
-    values (x, the bins' midpoints)."""
-    values = group[key].astype(float)
-    if values.nunique() > 25:
-        edges = np.unique(np.quantile(values, np.linspace(0, 1, 11)))
-        bins = pd.cut(values, edges, include_lowest=True)
-        grouped = group.groupby(bins, observed=True)
-        return [interval.mid for interval in grouped.groups], grouped
-    grouped = group.groupby(values)
+    """``(x, grouped)``: ``group`` by each value of ``key``, or by decile bin for over
+    :data:`BINNED_ABOVE` values (x, the bins' midpoints)."""
+    grouped = group.groupby(binned(group[key])[0])
     return list(grouped.groups), grouped
 
 
@@ -187,7 +198,7 @@ def heatmap_figure(store: Store, metric: str = "max_abs_error"):
     its unit. A sweep with one swept numeric axis gets a line plot of the metric against
     it instead (:func:`line_figure`).
     """
-    axes_keys = [k for k in store.axes if store.runs[k].nunique() <= 40][:2]
+    axes_keys = store.axes[:2]
     if not axes_keys:
         fig, axes = _figure()
         _empty(axes[0][0], "heatmap: needs a swept numeric axis with two or more values; "
@@ -196,11 +207,14 @@ def heatmap_figure(store: Store, metric: str = "max_abs_error"):
     if len(axes_keys) == 1:
         return line_figure(store, axes_keys[0], metric)
     x_key, y_key = axes_keys
-    xs = np.sort(store.runs[x_key].unique())
-    ys = np.sort(store.runs[y_key].unique())
-    controllers = sorted(store.runs["controller"].unique())
-    cells = {name: _cells(store.runs[store.runs["controller"] == name], x_key, xs, y_key,
-                          ys, metric) for name in controllers}
+    runs = store.runs.copy()
+    decile = {}
+    for key in axes_keys:  # an axis of many values, in decile bins: cells that hold runs
+        runs[key], decile[key] = binned(runs[key], HEATMAP_CELLS)
+    xs, ys = np.sort(runs[x_key].unique()), np.sort(runs[y_key].unique())
+    controllers = sorted(runs["controller"].unique())
+    cells = {name: _cells(runs[runs["controller"] == name], x_key, xs, y_key, ys, metric)
+             for name in controllers}
     norm = shared_norm([value for value, _, _ in cells.values()])
     if norm is None:
         fig, axes = _figure()
@@ -215,14 +229,23 @@ def heatmap_figure(store: Store, metric: str = "max_abs_error"):
         ax.remove()
     for ax, name in zip(used, controllers, strict=True):
         image = _heatmap_panel(ax, cells[name], norm)
-        _category_axis(store, ax, "x", x_key, xs)
-        _category_axis(store, ax, "y", y_key, ys)
+        _category_axis(store, ax, "x", x_key, xs, decile[x_key])
+        _category_axis(store, ax, "y", y_key, ys, decile[y_key])
         ax.set_title(wrap_title(name, PANEL_WIDTH, 9), fontsize="small")
     fig.colorbar(image, ax=used, label=_metric_label(store, metric))
     fig.suptitle(wrap_title(
         "Median over the ok runs; ○: a run lost, ×: a run diverged or failed; red line: "
-        "the boundary of the all-ok cells", PANEL_WIDTH * cols, 9), fontsize="small")
+        f"the boundary of the all-ok cells{merged_note(store, axes_keys)}",
+        PANEL_WIDTH * cols, 9), fontsize="small")
     return fig
+
+
+def merged_note(store: Store, shown) -> str:
+    """``"; each cell holds every value of k1, k2"``: the swept keys a figure drawn over
+    the keys ``shown`` (and the controllers) merges, or ``""``."""
+    merged = [k for k in store.keys if k not in CONTROLLER_KEYS and k not in shown
+              and store.runs[k].map(lambda v: json.dumps(plain(v))).nunique() > 1]
+    return f"; each cell holds every value of {', '.join(merged)}" if merged else ""
 
 
 def _metric_label(store: Store, metric: str) -> str:
@@ -277,17 +300,19 @@ def _heatmap_panel(ax, cells, norm):
     return image
 
 
-def _category_axis(store: Store, ax, which: str, key: str, values) -> None:
+def _category_axis(store: Store, ax, which: str, key: str, values,
+                   decile: bool = False) -> None:
     """Label a heat map's categorical axis: at most MAX_TICK_LABELS values, a sample
-    period in ms."""
+    period in ms; an axis in decile bins labelled by their midpoints, and says so."""
     factor, unit = axis_scale(key, store.unit(key))
     positions, labels = category_ticks(values, factor)
+    label = f"{key} [{unit}]" + (", decile bins (midpoints)" if decile else "")
     if which == "x":
         ax.set_xticks(positions, labels, rotation=45, fontsize="small")
-        ax.set_xlabel(f"{key} [{unit}]")
+        ax.set_xlabel(label)
     else:
         ax.set_yticks(positions, labels, fontsize="small")
-        ax.set_ylabel(f"{key} [{unit}]")
+        ax.set_ylabel(label)
 
 
 def line_figure(store: Store, key: str, metric: str = "max_abs_error"):
@@ -327,7 +352,8 @@ def line_figure(store: Store, key: str, metric: str = "max_abs_error"):
     ax.grid(True, alpha=0.3, which="both")
     ax.legend(fontsize="small")
     fig.suptitle(wrap_title(f"{METRICS[metric].label} against {key}; ○: a run lost, ×: a "
-                            "run diverged or failed", 7.0, 10), fontsize="small")
+                            f"run diverged or failed{merged_note(store, [key])}", 7.0, 10),
+                 fontsize="small")
     return fig
 
 
@@ -411,7 +437,8 @@ def response_figure(store: Store):
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize="small")
     axes[2][0].set_xlabel("time t [s]")
-    values = ", ".join(f"{k} = {plain(shown.iloc[0][k])}" for k in store.axes)
+    values = ", ".join(f"{k} = {plain(shown.iloc[0][k])}" for k in store.keys
+                       if k not in CONTROLLER_KEYS)  # a text axis's too (which parameter)
     marked = " (red: parameter jump)" if event_times else ""
     fig.suptitle(wrap_title(f"Responses where the worst run happened{marked}\n{values}", 7.0,
                             9), fontsize="small")

@@ -123,6 +123,7 @@ def test_list_models_gives_every_parameter_and_its_unit(capsys):
     import dataclasses
 
     from gpi_cosim.models import MODELS
+    from gpi_cosim.models.plant_facts import plant_parameters
 
     listed = _listed(capsys, "models")
     assert list(listed) == list(MODELS)
@@ -134,6 +135,14 @@ def test_list_models_gives_every_parameter_and_its_unit(capsys):
             if "[" in text:
                 unit = text[text.index("[") + 1:-1]
                 assert f"[{unit}]" in doc
+        # a parameter of the plant's model.toml is listed with the unit it declares there
+        # (on every Python: 3.13 compiles docstrings dedented)
+        facts = plant_parameters(cls.plant) if getattr(cls, "plant", None) else {}
+        shown = {text.split()[0]: text for text in fields}
+        for parameter in getattr(cls, "parameters", ()):
+            if facts[parameter].unit:
+                assert shown[parameter].endswith(f"[{facts[parameter].unit}]"), shown
+        assert "[" not in shown.get("order", "")  # an integer, no unit
 
 
 def test_list_perturbations_executors_and_plants_are_the_registries(capsys):

@@ -216,9 +216,10 @@ class ThreadsExecutor(_CountFlag):
     in_process: ClassVar[bool] = True
     field: ClassVar[str] = "threads"
     flag: ClassVar[str] = "--threads"
-    help: ClassVar[str] = ("threads of this process, each with its own copy of the FMUs "
-                           "(default: cores): runs whose loop is in C share the cores (its "
-                           "GIL released); no isolation, as with --serial")
+    help: ClassVar[str] = ("N threads of this process, each with its own copy of the FMUs "
+                           "(at most the usable cores, unless --oversubscribe): runs whose "
+                           "loop is in C share the cores (its GIL released); no isolation, as "
+                           "with --serial")
     threads: int | None = None
 
     def session(self) -> contextlib.AbstractContextManager:
@@ -237,7 +238,8 @@ class ProcessesExecutor(_CountFlag):
     name: ClassVar[str] = "processes"
     field: ClassVar[str] = "workers"
     flag: ClassVar[str] = "--workers"
-    help: ClassVar[str] = "local worker processes (default: cores)"
+    help: ClassVar[str] = ("N local worker processes (at most the usable cores, unless "
+                           "--oversubscribe); without an executor flag, auto chooses")
     workers: int | None = None
     depth: int = 2
 

@@ -36,7 +36,7 @@ def add_parsers(commands) -> None:
         ("gpi-cosim check scenarios/paper_single_link.toml --timeout 10",
          "a scenario's FMU, each check given 10 s"),
         ("gpi-cosim check scenarios/motor_arm.ssd", "every FMU of an SSP system")))
-    check.add_argument("target", help=".fmu file or scenario TOML file")
+    check.add_argument("target", help=".fmu file, .ssp/.ssd file, or scenario TOML file")
     check.add_argument("--json", action="store_true", help="machine-readable output")
     check.add_argument("--timeout", type=float, default=60.0, metavar="SECONDS",
                        help="time one check may take before the FMU counts as hung (60)")

@@ -51,7 +51,8 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the arguments of ``gpi-cosim sweep`` to its subparser."""
     parser.add_argument("scenario", help="scenario TOML file with a [sweep] table")
     parser.add_argument("--strict", action="store_true", help=STRICT_HELP)
-    parser.add_argument("--out", help="result folder (runs.parquet, manifest.json)")
+    parser.add_argument("--out", help="result folder (runs.parquet, manifest.json); default "
+                        "results/NAME, NAME the scenario's name")
     parser.add_argument("--dry-run", action="store_true",
                         help="print the number of runs and the first few, check every run, "
                         "run nothing")

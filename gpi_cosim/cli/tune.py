@@ -59,7 +59,8 @@ def add_parser(commands) -> None:
     for executor in EXECUTORS.values():
         executor.add_arguments(parser)
     parser.add_argument("--timeout", type=float, default=None,
-                        help="seconds one run may take before it is recorded as timeout")
+                        help="seconds one run may take before it is recorded as timeout "
+                        "(finite, > 0 and <= 1e6; default 60)")
     parser.add_argument("--oversubscribe", action="store_true",
                         help="start --workers, --threads or --dask-local beyond the usable cores")
     parser.add_argument("--strict", action="store_true", help=STRICT_HELP)

@@ -68,8 +68,8 @@ class ScenarioOption:
 
     Parameters
     ----------
-    default : float or str
-        The value when the key is not given.
+    default : float, int or str
+        The value when the key is not given; an int for a count (read as an integer).
     doc : str
         One line for the scenario format, e.g. "observer poles over the controller's".
     unit : str
@@ -85,7 +85,7 @@ class ScenarioOption:
         of complex; empty by default.
     """
 
-    default: float | str
+    default: float | int | str
     doc: str
     unit: str = ""
     choices: tuple[str, ...] | None = None

@@ -63,7 +63,7 @@ class GPIObserverController(LinearizingController):
         extra integrals of e, are allowed but not needed).
     options : ControllerOptions
         Sample period, input limits and delay.
-    disturbance_order : float
+    disturbance_order : int
         p ≥ 1: the disturbance is modeled as a polynomial of degree p − 1.
     bandwidth : float
         The observer's poles, all at −bandwidth [rad/s]; 0 for ``speed`` times the
@@ -78,7 +78,7 @@ class GPIObserverController(LinearizingController):
 
     scenario_options = {
         "disturbance_order": ScenarioOption(
-            1.0, "p: the total disturbance as a polynomial of degree p − 1", "count",
+            1, "p: the total disturbance as a polynomial of degree p − 1", "count",
             positive=True),
         "observer_bandwidth": ScenarioOption(
             0.0, "all observer poles at −observer_bandwidth (0: observer_speed × the "
@@ -102,7 +102,7 @@ class GPIObserverController(LinearizingController):
         return 0
 
     def __init__(self, model: NominalModel, gains: Sequence[float], options: ControllerOptions,
-                 disturbance_order: float = 1.0, bandwidth: float = 0.0, speed: float = 5.0,
+                 disturbance_order: int = 1, bandwidth: float = 0.0, speed: float = 5.0,
                  poles: Sequence[complex] = ()):
         p = int(disturbance_order)
         if p != disturbance_order or p < 1:

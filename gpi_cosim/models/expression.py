@@ -40,6 +40,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import inspect
 import os
 import tempfile
 from dataclasses import dataclass
@@ -299,7 +300,7 @@ def _docstring_entries(plant: str, names: tuple[str, ...]) -> str:
         fact = facts[name]
         unit = f" [{fact.unit}]" if fact.unit else ""
         text = fact.description[:1].upper() + fact.description[1:]
-        entries.append(f"    {name} : float\n        {text}{unit}: the plant's {name}.\n")
+        entries.append(f"{name} : float\n    {text}{unit}: the plant's {name}.\n")
     return "".join(entries)
 
 
@@ -317,9 +318,11 @@ def _plant_fields(cls: type) -> None:
     cls.__annotations__ = {name: "float" for name in cls.parameters} | own
     for name in cls.parameters:
         setattr(cls, name, facts[name].default)
-    doc = (cls.__doc__ or "").rstrip() + "\n"
+    # cleaned, as Python 3.13 compiles docstrings and inspect.getdoc reads them: the
+    # entries appended unindented line up with the class's own in every version
+    doc = inspect.cleandoc(cls.__doc__ or "") + "\n"
     if "Parameters\n" not in doc:
-        doc += "\n    Parameters\n    ----------\n"
+        doc += "\nParameters\n----------\n"
     cls.__doc__ = doc + _docstring_entries(cls.plant, cls.parameters)
 
 

@@ -41,7 +41,8 @@ class Linear(TracedModel):
     y0 : float
         The output at the operating point [rad or m]; 0 by default.
     u0 : float
-        The input that holds the plant at rest there [N·m, V or N]; 0 by default.
+        The input that holds the plant at rest there [input unit] (N·m, V or N); 0 by
+        default.
     """
 
     a: tuple[float, ...]

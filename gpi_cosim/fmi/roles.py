@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import contextlib
 import difflib
+import math
 import warnings
+from collections.abc import Mapping
 
 from gpi_cosim.errors import FmuError
 from gpi_cosim.fmi.units import OUTPUT_RATES, SI_UNIT, UnitError, conversion
@@ -165,6 +167,41 @@ def check_settable(plant, names, source: str) -> None:
                 raise FmuError(f"'{name}' is a {variable.variability} {variable.causality} "
                                f"of {plant.path.name}", key=key,
                                fix="plant.parameters sets parameters and start values")
+            if isinstance(names, Mapping):
+                check_in_range(plant, name, names[name], key)
+
+
+def declared_range(variable) -> tuple[float, float]:
+    """``(min, max)`` an FMU declares for a variable: its own attributes, else its declared
+    type's; -inf and +inf where it declares none (or one that is not a number)."""
+    bounds = []
+    for attribute, missing in (("min", -math.inf), ("max", math.inf)):
+        value = getattr(variable, attribute, None)
+        if value is None:
+            value = getattr(getattr(variable, "declaredType", None), attribute, None)
+        try:
+            bounds.append(missing if value is None else float(value))
+        except (TypeError, ValueError):
+            bounds.append(missing)
+    return bounds[0], bounds[1]
+
+
+def check_in_range(plant, name: str, value: float, key: str) -> None:
+    """Refuse ``value`` for variable ``name`` outside the range its FMU declares (FMI
+    forbids setting one there: a negative mass, say), naming ``key``.
+
+    Raises
+    ------
+    FmuError
+        Naming ``key``, the value, the declared range and its unit.
+    """
+    variable = plant.variable(name, key, "parameter")
+    low, high = declared_range(variable)
+    if not low <= value <= high:
+        unit = f" {variable.unit}" if getattr(variable, "unit", None) else ""
+        raise FmuError(f"{value:g}{unit} is outside [{low:g}, {high:g}]{unit}, the range "
+                       f"{plant.path.name} declares for '{name}'", key=key,
+                       fix="choose a value inside it (FMI forbids setting one outside)")
 
 
 def require_tunable(plant, name: str, key: str) -> None:
@@ -262,3 +299,7 @@ class RoleChecks:
     def require_tunable(self, name: str, key: str) -> None:
         """Check ``name`` is tunable; see :func:`require_tunable`."""
         require_tunable(self, name, key)
+
+    def check_in_range(self, name: str, value: float, key: str) -> None:
+        """Check ``value`` is inside ``name``'s declared range; see :func:`check_in_range`."""
+        check_in_range(self, name, value, key)

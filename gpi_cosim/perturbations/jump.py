@@ -6,7 +6,7 @@ Imports: config.reader (the keys' documentation), perturbations.base.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import partial
 from typing import Any
 
@@ -29,12 +29,15 @@ class ParameterJump:
         The new value, in the unit the FMU declares for the parameter.
     factor : float, optional
         The new value as a multiple of the value at the start of the run.
+    index : int
+        Its place in the scenario's ``[[events]]`` (``events[index]``), which errors name.
     """
 
     time: float
     parameter: str
     value: float | None = None
     factor: float | None = None
+    index: int = field(default=0, compare=False)
 
     def new_value(self, nominal: float) -> float:
         """The value after the jump, given the parameter's value at the start."""
@@ -76,16 +79,31 @@ class ParameterJumps:
             if not simulation.start_time <= time <= simulation.stop_time:
                 raise read.error(f"{key}.time", f"must lie in the run [{simulation.start_time}, "
                                  f"{simulation.stop_time}] s, got {time}")
+            same = [e for e in events if (e.time, e.parameter) == (time, table["parameter"])]
+            if same:
+                raise read.error(f"{key}.time", f"events[{same[0].index}] sets "
+                                 f"{table['parameter']} at the same time ({time} s): one of "
+                                 "the two would be lost; keep one event")
             events.append(ParameterJump(
                 time=time, parameter=table["parameter"],
                 value=read.number(table, "value", key, None),
-                factor=read.number(table, "factor", key, None)))
+                factor=read.number(table, "factor", key, None), index=index))
         return tuple(sorted(events, key=lambda e: e.time))
 
     def check(self, events: tuple[ParameterJump, ...], plant, scenario) -> None:
-        """Every jumped parameter is a tunable parameter of the plant (else FmuError)."""
-        for index, event in enumerate(events):
-            plant.require_tunable(event.parameter, f"events[{index}].parameter")
+        """Every jumped parameter is a tunable parameter of the plant, and its new value
+        (from its value at the start: ``plant.parameters``' or the FMU's start) inside the
+        range the FMU declares (else FmuError)."""
+        for event in events:
+            key = f"events[{event.index}]"
+            plant.require_tunable(event.parameter, f"{key}.parameter")
+            start = scenario.plant.parameters.get(event.parameter)
+            if start is None:
+                declared = plant.variable(event.parameter, f"{key}.parameter", "parameter").start
+                start = None if declared is None else float(declared)
+            if start is not None or event.value is not None:
+                plant.check_in_range(event.parameter, event.new_value(start),
+                                     f"{key}.{'value' if event.value is not None else 'factor'}")
 
     def effects(self, events: tuple[ParameterJump, ...], plant, roles: Any,
                 grid: LoopGrid) -> LoopEffects | None:

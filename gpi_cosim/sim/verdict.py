@@ -177,17 +177,23 @@ def verdict(t, e, tolerance: float, *, window: float = GROWTH_WINDOW,
     final = float(abs(np.asarray(e, dtype=float)[-1]))
     floor = GROWTH_FLOOR_FRACTION * tolerance if floor is None else floor
     last, previous = tail_peaks(t, e, window)
-    reason = None
-    if not final < tolerance:
-        reason = f"final |e| = {final:.3g} {unit} is not below settle_tolerance = " \
-                 f"{tolerance:.3g} {unit}"
-    elif not last < tolerance and not math.isnan(last):
-        reason = (f"max |e| = {last:.3g} {unit} over the last {window:.0%} of the run is not "
-                  f"below settle_tolerance = {tolerance:.3g} {unit} (final |e| = "
-                  f"{final:.2g} {unit}: a limit cycle, or a transient not over)")
-    elif last > floor and last > factor * previous:
-        reason = (f"|e| still growing at the end: max |e| = {last:.3g} {unit} over the last "
-                  f"{window:.0%} of the run, {previous:.3g} {unit} over the {window:.0%} "
-                  "before")
+    reason = _lost_because(final, last, previous, tolerance, window, factor, floor, unit)
     return Verdict("ok" if reason is None else "lost", final, tolerance, last, previous,
                    reason)
+
+
+def _lost_because(final: float, last: float, previous: float, tolerance: float,
+                  window: float, factor: float, floor: float, unit: str) -> str | None:
+    """Why a run with these final |e| and window peaks (:func:`verdict`) is lost, or None."""
+    if not final < tolerance:
+        return f"final |e| = {final:.3g} {unit} is not below settle_tolerance = " \
+               f"{tolerance:.3g} {unit}"
+    if not last < tolerance and not math.isnan(last):
+        return (f"max |e| = {last:.3g} {unit} over the last {window:.0%} of the run is not "
+                f"below settle_tolerance = {tolerance:.3g} {unit} (final |e| = "
+                f"{final:.2g} {unit}: a limit cycle, or a transient not over)")
+    if last > floor and last > factor * previous:
+        return (f"|e| still growing at the end: max |e| = {last:.3g} {unit} over the last "
+                f"{window:.0%} of the run, {previous:.3g} {unit} over the {window:.0%} "
+                "before")
+    return None

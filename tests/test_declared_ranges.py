@@ -1,0 +1,92 @@
+"""Values outside the range an FMU declares for a parameter (its ``min`` and ``max``) are
+refused before a run, as FMI forbids setting them: a ``plant.parameters`` value, and the
+new value of a parameter jump (``events[i].value``, or ``factor`` × its start value),
+each in one line naming its key, the range and its unit. Inside the range the run is the
+one without the declaration, bit for bit."""
+
+from __future__ import annotations
+
+import re
+import zipfile
+
+import pytest
+from paper import paper_data
+from third_party_fmus import rewrite_zip
+
+from gpi_cosim import load_scenario, simulate
+from gpi_cosim.errors import FmuError
+from gpi_cosim.fmi.build import fmu_path
+
+LOW, HIGH = 0.1, 2.0  # [kg], the link mass's declared range
+
+
+@pytest.fixture(scope="module", params=[2, 3])
+def bounded(request, tmp_path_factory):
+    """The single link (FMI 2 or 3) whose mass declares min = 0.1 kg and max = 2 kg, as a
+    Dymola export declares a mass's."""
+    source = fmu_path("SingleLinkManipulator", request.param)
+    with zipfile.ZipFile(source) as archive:
+        xml = archive.read("modelDescription.xml").decode()
+    if request.param == 2:
+        pattern = r'(<ScalarVariable name="m"[^>]*>\s*<Real )'
+    else:
+        pattern = r'(<Float64 name="m" )'
+    xml, count = re.subn(pattern, rf'\1min="{LOW}" max="{HIGH}" ', xml)
+    assert count == 1
+    folder = tmp_path_factory.mktemp(f"bounded{request.param}")
+    return rewrite_zip(source, folder / "link.fmu",
+                       replace={"modelDescription.xml": xml.encode()})
+
+
+def scenario(fmu, **changes):
+    data = paper_data("single_link", simulation__stop_time=1.0)
+    data["plant"] = {"fmu": str(fmu), "input": "T", "output": "theta", "velocity": "omega",
+                     "parameters": changes.pop("parameters", {})}
+    data["controller"]["model"] = {"kind": "single_link"}
+    data.update(changes)
+    return load_scenario(data)
+
+
+@pytest.mark.parametrize(("changes", "key", "value"), [
+    ({"parameters": {"m": -0.5}}, "plant.parameters.m", "-0.5 kg"),
+    ({"parameters": {"m": 2.5}}, "plant.parameters.m", "2.5 kg"),
+    ({"events": [{"time": 0.5, "parameter": "m", "factor": -1.0}]}, "events[0].factor",
+     "-0.5 kg"),
+    ({"events": [{"time": 0.5, "parameter": "m", "factor": 0.0}]}, "events[0].factor",
+     "0 kg"),
+    ({"parameters": {"m": 1.5}, "events": [{"time": 0.5, "parameter": "m", "factor": 2.0}]},
+     "events[0].factor", "3 kg"),  # of the start value plant.parameters gives
+    ({"events": [{"time": 0.5, "parameter": "m", "value": 0.05}]}, "events[0].value",
+     "0.05 kg"),
+])
+def test_a_value_outside_the_declared_range_is_refused_naming_its_key(bounded, changes, key,
+                                                                    value):
+    with pytest.raises(FmuError) as raised:
+        simulate(scenario(bounded, **changes))
+    error = raised.value
+    assert error.key == key, str(error)
+    assert f"{value} is outside [{LOW:g}, {HIGH:g}] kg" in str(error)
+    assert error.fix and "inside" in error.fix
+
+
+def test_inside_the_range_the_run_is_the_undeclared_ones(bounded):
+    jump = {"events": [{"time": 0.5, "parameter": "m", "factor": 3.0}]}  # 0.5 → 1.5 kg
+    declared = simulate(scenario(bounded, **jump))
+    plain = simulate(scenario(fmu_path("SingleLinkManipulator", 2 if "2" in str(bounded)
+                                       else 3), **jump))
+    assert declared.metrics == plain.metrics
+
+
+def test_errors_name_the_event_as_the_file_numbers_it_and_refuse_a_clash(bounded):
+    """Events are applied in time order, but an error names the one of the file: the
+    second, earlier one here. Two jumps of one parameter at one time would lose one."""
+    later, earlier = ({"time": 0.8, "parameter": "m", "factor": 1.5},
+                      {"time": 0.3, "parameter": "m", "factor": -2.0})
+    with pytest.raises(FmuError) as raised:
+        simulate(scenario(bounded, events=[later, earlier]))
+    assert raised.value.key == "events[1].factor"
+    from gpi_cosim.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match=r"events\[1\].time: events\[0\] sets m at the "
+                                            r"same time \(0.8 s\)"):
+        scenario(bounded, events=[later, {**later, "factor": 0.5}])

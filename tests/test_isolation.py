@@ -175,8 +175,12 @@ def test_child_calls_tell_a_crash_and_a_hang_and_start_afresh():
 def test_a_call_abandoned_by_ctrl_c_kills_its_child_at_once():
     """Ctrl-C while the child works (a hang, say) kills it: no wait for it to finish."""
     import _thread
+    import signal
     import threading
 
+    # Python's own Ctrl-C, whatever handler a test before this one on the worker left
+    # (a command's graceful stop turns SIGINT into a flag)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     calls = ChildCalls(None, "the run's process")
     try:
         assert calls.call("math:sqrt", 1.0) == 1.0
@@ -189,3 +193,4 @@ def test_a_call_abandoned_by_ctrl_c_kills_its_child_at_once():
         assert calls.child is None and not child.alive
     finally:
         calls.close()
+        signal.signal(signal.SIGINT, previous)

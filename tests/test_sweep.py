@@ -462,7 +462,7 @@ def test_by_default_no_command_opens_an_fmu_file_in_its_own_process(tmp_path, ca
         real(self, path, *args, **kwargs)
 
     monkeypatch.setattr(plant_module.Plant, "__init__", watched)
-    cases = {"plant.parameters.m": [0.4, 0.5], "plant.parameters.hang": [0.0, 0.0]}
+    cases = {"plant.parameters.m": [0.5, 0.52], "plant.parameters.hang": [0.0, 0.0]}
     path = write_scenario(tmp_path, faulty_scenario(faulty_fmu, cases).data, "s.toml")
     assert main(["sweep", str(path), "--out", str(tmp_path / "sweep")]) == 0
     assert main(["sweep", str(path), "--out", str(tmp_path / "dry"), "--dry-run"]) == 0

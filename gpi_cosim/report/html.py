@@ -35,8 +35,8 @@ report writes is checked before anything is drawn, the files are built in a stag
 folder and moved in, ``report.html`` last, all or none
 (:mod:`gpi_cosim.report.publish`), so that a failure leaves the folder as it was.
 
-Imports: errors, sim.metrics, sim.verdict, report.data, report.designs, report.figures,
-report.loop_analysis, report.publish.
+Imports: errors, sim.metrics, sim.units, sim.verdict, report.data, report.designs,
+report.figures, report.loop_analysis, report.publish.
 """
 
 from __future__ import annotations
@@ -75,6 +75,7 @@ from gpi_cosim.report.publish import (
     step,
 )
 from gpi_cosim.sim.metrics import METRIC_KEYS
+from gpi_cosim.sim.units import NO_UNIT
 from gpi_cosim.sim.verdict import CRITERION
 
 # --- the page ----------------------------------------------------------------------------
@@ -130,8 +131,14 @@ def _cell(value) -> str:
     return f'<td class="text">{html.escape(str(value))}</td>'
 
 
-def _table(frame: pd.DataFrame, css: str = "sortable", bad_status: bool = False) -> str:
-    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in frame.columns)
+def _table(frame: pd.DataFrame, css: str = "sortable", bad_status: bool = False,
+           store: Store | None = None) -> str:
+    """``frame`` as an HTML table; with ``store``, each header with its column's unit
+    (:func:`_column_unit`)."""
+    units = {c: _column_unit(store, str(c)) for c in frame.columns} if store else {}
+    head = "".join(f"<th>{html.escape(str(c))}"
+                   + (f" [{html.escape(units[c])}]" if units.get(c) else "") + "</th>"
+                   for c in frame.columns)
     body = []
     for _, row in frame.iterrows():
         status = row.get("status", "ok") if bad_status else "ok"
@@ -139,6 +146,20 @@ def _table(frame: pd.DataFrame, css: str = "sortable", bad_status: bool = False)
         body.append(f"<tr{cls}>" + "".join(_cell(row[c]) for c in frame.columns) + "</tr>")
     return (f'<table class="{css}"><thead><tr>{head}</tr></thead><tbody>'
             + "".join(body) + "</tbody></table>")
+
+
+def _column_unit(store: Store, column: str) -> str | None:
+    """The unit of a report table's column: a metric's (or its ``_median``, ``_worst``), a
+    swept key's, ``diverged_at``'s s; None for counts, labels and text."""
+    metric = column.rsplit("_", 1)[0] if column.endswith(("_median", "_worst")) else column
+    if metric in METRIC_KEYS:
+        return store.metric_unit(metric)
+    if column == "diverged_at":
+        return "s"
+    if column in store.keys:
+        unit = store.unit(column)
+        return None if unit in (NO_UNIT, "as in the scenario") else unit
+    return None
 
 
 def _limits_text(limits: tuple[float, float], unit: str) -> str:
@@ -200,7 +221,7 @@ def _plant_section(store: Store, plant: str, index: int, metric: str,
     columns = ["controller", "runs", *verdict_columns(store.runs), "success_rate"] + [
         f"{m}_{s}" for m in ("max_abs_error", "final_abs_error", "iae", "peak_abs_control")
         for s in ("median", "worst")]
-    html_summary = '<div class="wide">' + _table(summary[columns]) + "</div>"
+    html_summary = '<div class="wide">' + _table(summary[columns], store=store) + "</div>"
     return f"""<h2>{html.escape(plant)}</h2>
 <h3>Summary</h3>
 <ul>{"".join(f"<li>{s}</li>" for s in winners(summary, store.input_unit,
@@ -326,7 +347,7 @@ Metrics are over the runs that finished ok; the success rate counts the others.<
 orange, the others that did not end ok in red.</p>
 {"".join(sections)}
 <h2>Every run</h2><p>Click a column to sort.</p>
-<div class="wide">{_table(table, bad_status=True)}</div>
+<div class="wide">{_table(table, bad_status=True, store=store)}</div>
 <footer><p>scenario sha256 <code>{manifest.get('scenario_sha256', '?')}</code>{fmus}<br>
 {html.escape(packages)}<br>generated {datetime.now(timezone.utc):%Y-%m-%d %H:%M UTC}
 by gpi-cosim</p></footer>

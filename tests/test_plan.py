@@ -688,3 +688,29 @@ def test_swept_designs_are_not_built_one_by_one(monkeypatch):
         assert len(plan.runs) == math.prod(sizes) and len(calls) <= 2  # base and run 0
         last = plan.runs[-1]
         assert plan.scenario_of(last.index) == scenario_for(plan.scenario, last.values)
+
+
+@pytest.mark.parametrize(("key", "value"), [("controller.design.bandwidth", 10.0),
+                                            ("controller.design.gains", [30.0, 300.0, 1e3]),
+                                            ("controller.design.poles", [-5.0, -6.0, -7.0])])
+def test_an_override_of_one_design_form_replaces_the_files_other_form(key, value):
+    """The paper scenario gives (chi, wn, beta); a --set (or a sweep's axis) of another
+    design form is that form alone, as a design table holding only it would be: the same
+    gains, by --set, by a sweep's run, and by the table written whole."""
+    base = paper_data("single_link")
+    name = key.rsplit(".", 1)[1]
+    whole = copy.deepcopy(base)
+    whole["controller"]["design"] = {"time": base["controller"]["design"].get(
+        "time", "normalized"), name: value}
+    expected = load_scenario(whole).controller.gains
+    assert load_scenario(apply_overrides(copy.deepcopy(base), [(key, value)], "<test>")) \
+        .controller.gains == expected
+    assert load_scenario(with_overrides(base, [(key, value)], "<test>")).controller.gains \
+        == expected
+    swept = copy.deepcopy(base)
+    swept["sweep"] = {"grid": {key: [value]}}
+    (run,) = plan_sweep(load_scenario(swept)).runs
+    assert scenario_for(load_scenario(swept), run.values).controller.gains == expected
+    # a key of the same form keeps the others of its form
+    kept = apply_overrides(copy.deepcopy(base), [("controller.design.wn", 3.0)], "<test>")
+    assert {"chi", "wn", "beta"} <= set(kept["controller"]["design"])

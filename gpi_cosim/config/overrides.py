@@ -31,6 +31,11 @@ _PATH_PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
 #: Tables whose keys are FMU variable names, which may hold dots themselves (Modelica's
 #: ``inertia1.J``, a system's ``motor.R``): the rest of a dotted key below one is one key.
 FLAT_TABLES = ("plant.parameters.",)
+#: Tables whose keys come in alternative groups, one of which a scenario gives: a key set
+#: by an override (``--set``, a sweep's axis) drops the keys of the other groups that the
+#: file gives, so that ``--set controller.design.bandwidth=10`` replaces (chi, wn, beta).
+ALTERNATIVES = {("controller", "design"): (("chi", "wn", "beta"), ("gains",), ("poles",),
+                                           ("bandwidth",))}
 
 
 def set_dotted(data: dict, path: str, value: Any, source: str = "<override>") -> None:
@@ -66,6 +71,12 @@ def _walk(root: Any, path: str, value: Any, source: str,
             raise ScenarioError("no such table or list item in the scenario", source=source,
                                 key=path)
         if position == len(parts) - 1:
+            groups = ALTERNATIVES.get(tuple(n for n, _ in parts[:-1]))
+            if groups and isinstance(node, dict):
+                for group in groups:
+                    if key not in group:
+                        for other in group:
+                            node.pop(other, None)
             node[key] = value
             return
         node = descend(node, key)

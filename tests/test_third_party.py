@@ -237,7 +237,11 @@ def test_a_source_fmu_is_built_and_its_compile_error_is_one_line(test_fmus, tmp_
     (tmp_path / "src").mkdir()
     sources = rewrite_zip(built, tmp_path / "src" / built.name, drop=("binaries/",))
     here = simulate(load_scenario(pendulum_scenario(tmp_path / "a", built))).metrics
-    there = simulate(load_scenario(pendulum_scenario(tmp_path / "b", sources))).metrics
+    from gpi_cosim.fmi.plant import SourceBuilt
+
+    with pytest.warns(SourceBuilt, match=r"compiled from its sources for linux64 \(its "
+                                         r"binaries are for no platform\)"):
+        there = simulate(load_scenario(pendulum_scenario(tmp_path / "b", sources))).metrics
     assert here == there
     with zipfile.ZipFile(built) as archive:
         model = archive.read("sources/model.c")

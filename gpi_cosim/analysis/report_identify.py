@@ -80,8 +80,9 @@ def identify_text(found) -> str:
         lines += [f"  poles [1/s]       {_number_list(found.poles)}",
                   f"  zeros [1/s]       {_number_list(found.zeros)}"]
     lines += [f"  relative degree   n = {found.order}{estimated}",
-              f"  b = C A^(n-1) B   {found.b:.10g} {y_unit}/s^{found.order} per {u_unit}"
-              f"{estimated}"]
+              (f"  b (step estimate) {found.b:.10g} {y_unit}/s^{found.order} per {u_unit} "
+               "(extrapolated to a step of 0 s)" if found.estimate is not None else
+               f"  b = C A^(n-1) B   {found.b:.10g} {y_unit}/s^{found.order} per {u_unit}")]
     if found.estimate is not None:
         low, high = found.estimate.spread
         lines.append(f"  b spread          {low:.6g} … {high:.6g} over steps of "

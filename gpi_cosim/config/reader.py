@@ -211,7 +211,9 @@ class Reader:
         dotted = f"{path}.{key}"
         if key not in table:
             if default is ...:
-                raise self.error(dotted, "is required")
+                unit = unit or (self.units(dotted) if self.units else None)
+                raise self.error(dotted, "is required", fix=f"give {dotted} a number"
+                                 + (f" [{unit}]" if unit else ""))
             return default
         value = table[key]
         if (angle or pi) and isinstance(value, str):

@@ -23,6 +23,7 @@ import os
 import shutil
 import sys
 import tempfile
+import warnings
 from pathlib import Path
 
 import fmpy
@@ -42,6 +43,11 @@ from gpi_cosim.fmi.roles import RoleChecks, closest_names, si_conversion
 from gpi_cosim.fmi.versions import FMI_VERSIONS, fmi_version
 
 __all__ = ["FMI_FAILURE", "Plant", "read_description"]
+
+
+class SourceBuilt(UserWarning):
+    """An FMU without a binary for this platform, compiled from its ``sources/`` (a
+    one-line note: its code is then this machine's build of the exporter's C)."""
 
 
 class Plant(RoleChecks):
@@ -103,6 +109,10 @@ class Plant(RoleChecks):
         try:
             if fmpy.platform not in platforms:
                 self._build_from_source()
+                others = sorted(set(platforms) - {"c-code"})
+                warnings.warn(f"{self.path}: compiled from its sources for {fmpy.platform} "
+                              f"(its binaries are for {', '.join(others) or 'no platform'})",
+                              SourceBuilt, stacklevel=2)
             else:
                 _find_binary(md, self.interface, Path(self.unzip_dir), self.path, here)
             try:

@@ -116,6 +116,17 @@ def test_run_says_a_sweep_is_not_run(tmp_path, capsys):
     assert warnings == [f"gpi-cosim: warning: {path} (with --set simulation.stop_time=1.4): "
                         f"this scenario has a sweep; `gpi-cosim sweep {path}` runs it (`run` "
                         "uses the scenario without it)"]
+    # every swept key set (a report's command that repeats one run): that run, no warning
+    assert main(["run", str(path), "--out", str(tmp_path / "o3"), "--no-plot",
+                 "--set", "controller.kind=observer"]) == 0
+    assert not [line for line in capsys.readouterr().err.splitlines()
+                if line.startswith("gpi-cosim: warning: ")]
+    observer = json.loads((tmp_path / "o3" / "metrics.json").read_text())
+    data["controller"]["kind"] = "observer"
+    del data["sweep"]
+    alone = write_scenario(tmp_path, data, "alone.toml")
+    assert main(["run", str(alone), "--out", str(tmp_path / "o4"), "--no-plot"]) == 0
+    assert json.loads((tmp_path / "o4" / "metrics.json").read_text()) == observer
 
 
 def test_a_missing_variable_of_an_inline_system_suggests_a_command_that_runs(tmp_path,

@@ -6,7 +6,7 @@ matplotlib while this one runs the loop. A run of code not ours (an FMU file, a 
 model) runs in a process of its own (:mod:`gpi_cosim.batch.child_calls`), so that a
 crash there is one line.
 
-Imports: errors, folders, cli.help; cli.drawing, batch.child_calls, config (load,
+Imports: errors, folders, cli.help; cli.drawing, batch.child_calls, batch.axes, config (load,
 overrides) and sim in the handlers.
 """
 
@@ -72,8 +72,23 @@ def scenario_with_overrides(args: argparse.Namespace):
         return scenario
     data = scenario.data
     label = overridden(args.scenario, texts)
-    apply_overrides(data, (parse_override(text) for text in texts), label)
+    pairs = [parse_override(text) for text in texts]
+    apply_overrides(data, pairs, label)
+    if scenario.sweep and _swept_keys(scenario) <= {key for key, _ in pairs}:
+        data.pop("sweep")  # one run of the sweep, every swept key set (a report's repeat)
     return load_scenario(data, name=scenario.name, folder=scenario.folder, label=label)
+
+
+def _swept_keys(scenario) -> set[str]:
+    """The dotted keys a scenario's ``[sweep]`` sets (none if it is not a valid one)."""
+    from gpi_cosim.batch.axes import sweep_factors
+    from gpi_cosim.errors import GpiCosimError
+
+    try:
+        factors, _ = sweep_factors(scenario)
+    except GpiCosimError:
+        return {""}  # never a subset of the --set keys: the sweep stays, and its warning
+    return {key for keys, _ in factors for key in keys}
 
 
 def scenario_warnings(scenario, command: str = "run") -> list[str]:

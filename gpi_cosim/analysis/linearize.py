@@ -55,6 +55,9 @@ class Linearization:
         Each state's value (the FMU's units) and the input's (its SI unit).
     output_value : float
         The output at the operating point, in :attr:`output_unit` (y0).
+    point_units : dict of str to str
+        The unit of each value of :attr:`operating_point` (the FMU's for a state, "" where
+        it declares none; the SI unit for the input).
     method : str
         ``"directional derivatives"`` or ``"central differences, relative step 1e-05"``.
     input_quantity, output_quantity : str
@@ -78,6 +81,7 @@ class Linearization:
     output_quantity: str = "angle"
     source: str = ""
     output_value: float = 0.0
+    point_units: dict[str, str] = dataclasses.field(default_factory=dict)
 
     def markov(self, k: int) -> float:
         """``C A^k B`` [output unit / s^(k+1) per input unit]."""
@@ -226,12 +230,26 @@ def linearize_plant(plant, input: str, output: str, *, at: float | None = None,
         method = f"central differences, relative step {RELATIVE_STEP:g}"
     a, b, c, d = matrices
     point[input] = float(u0 * in_factor)
+    units = {name: _declared_unit(plant, name) for name in rhs.states_names}
+    units[input] = SI_UNIT[input_quantity]
     return Linearization(
         A=a, B=b / in_factor, C=c * out_factor, D=d * out_factor / in_factor,
         states=rhs.states_names, input=input, output=output,
         input_unit=SI_UNIT[input_quantity], output_unit=SI_UNIT[output_quantity],
         operating_point=point, method=method, input_quantity=input_quantity,
-        output_quantity=output_quantity, source=rhs.label, output_value=y0)
+        output_quantity=output_quantity, source=rhs.label, output_value=y0,
+        point_units=units)
+
+
+def _declared_unit(plant, name: str) -> str:
+    """The unit ``plant`` declares for variable ``name`` (its own, else its type's), or
+    "" where it declares none."""
+    try:
+        variable = plant.variable(name)
+    except GpiCosimError:
+        return ""
+    declared = getattr(variable, "declaredType", None)
+    return variable.unit or (declared.unit if declared is not None else None) or ""
 
 
 def _evaluate(rhs, x, u, point) -> np.ndarray:

@@ -70,7 +70,9 @@ def identify_text(found) -> str:
     estimated = " (an estimate from input steps)" if found.estimate is not None else ""
     lines = [f"{found.source}: {found.input} → {found.output}"]
     if lin is not None:
-        point = ", ".join(f"{k} = {v:.6g}" for k, v in lin.operating_point.items())
+        units = lin.point_units
+        point = ", ".join(f"{k} = {v:.6g}" + (f" {units[k]}" if units.get(k) else "")
+                          for k, v in lin.operating_point.items())
         lines += [f"  operating point   {point}", f"  method            {lin.method}",
                   f"  states            {', '.join(lin.states)}"]
         for name, matrix in (("A", lin.A), ("B", lin.B.T), ("C", lin.C), ("D", lin.D)):

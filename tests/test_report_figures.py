@@ -166,8 +166,12 @@ def test_a_one_axis_sweep_gets_a_line_plot_of_the_medians(count):
     store = make_store(rows, [H])
     fig = heatmap_figure(store)
     text = " ".join(t.get_text() for ax in fig.axes for t in ax.texts)
-    assert "needs" not in text and "○" in text  # the lost runs at h = 0.02 s are marked
+    assert "needs" not in text
     ax = fig.axes[0]
+    # the lost runs at h = 0.02 s, at their true metric 100·k·h, inside the axis
+    marks = sorted(t.get_position() for t in ax.texts if t.get_text() == "○")
+    assert marks == sorted((0.02, 100.0 * (c + 1) * 0.02) for c in range(count))
+    assert ax.get_ylim()[1] >= max(y for _, y in marks)
     lines = {line.get_label(): line for line in ax.get_lines()}
     assert sorted(lines) == [f"c{c}" for c in range(count)]
     for c in range(count):

@@ -318,15 +318,16 @@ def _category_axis(store: Store, ax, which: str, key: str, values,
 def line_figure(store: Store, key: str, metric: str = "max_abs_error"):
     """The median metric of the ok runs against one swept axis, one line per controller.
 
-    What a heat map shows for a sweep with a single swept numeric axis: the values on
-    which a controller had runs that did not end ok are marked along the bottom, a row
-    per controller in its colour (○ lost, × diverged or failed). The axis is logarithmic
-    when its values span more than a decade
-    (:func:`~gpi_cosim.report.layout.spans_decades`), as the metric's always is.
+    What a heat map shows for a sweep with a single swept numeric axis. Where a
+    controller had lost runs, ○ in its colour marks their median metric at its true value
+    (a lost run ran to its stop time); where it had runs that diverged or failed, × marks
+    the value along the top, a row per controller. The axis is logarithmic when its
+    values span more than a decade (:func:`~gpi_cosim.report.layout.spans_decades`), as
+    the metric's always is.
     """
     fig, axes = _figure(size=(7.5, 4.6))
     ax = axes[0][0]
-    plotted = False
+    plotted, lost = False, []
     marks = ax.get_xaxis_transform()  # x in data, y in axes fractions
     for index, (name, group) in enumerate(store.runs.groupby("controller", sort=True)):
         x, median, _, _, _ = binned_statistics(group, key, metric)
@@ -337,24 +338,38 @@ def line_figure(store: Store, key: str, metric: str = "max_abs_error"):
             plotted = True
         _, grouped = _bins(group, key)
         for xv, (_, cell) in zip(x, grouped, strict=True):
-            if (mark := _mark(cell["status"])) is not None:  # a row per controller
-                ax.text(xv, 0.04 + 0.05 * index, CELL_MARKS[mark][0], transform=marks,
+            value = cell.loc[cell["status"] == "lost", metric].astype(float).median()
+            if value > 0:
+                lost.append((xv, value, color))
+            if set(cell["status"]) - {"ok", "lost"}:  # a row per controller, at the top
+                ax.text(xv, 0.96 - 0.05 * index, CELL_MARKS["other"][0], transform=marks,
                         ha="center", va="center", color=color, fontsize=12,
                         in_layout=False)
     if not plotted:
         _empty(ax, f"{METRICS[metric].label}: no run finished ok with a positive value: "
                "nothing to plot")
         return fig
+    _lost_marks(ax, lost)
     log_axis(ax, "y")
     numeric_axis(ax, "x", key, store.unit(key), store.runs[key])
     ax.set_xlim(*axis_limits(store.runs[key], ax.get_xscale() == "log"))  # every mark shown
     ax.set_ylabel(wrap_title(_metric_label(store, metric), 4.0, 10))
     ax.grid(True, alpha=0.3, which="both")
     ax.legend(fontsize="small")
-    fig.suptitle(wrap_title(f"{METRICS[metric].label} against {key}; ○: a run lost, ×: a "
-                            f"run diverged or failed{merged_note(store, [key])}", 7.0, 10),
-                 fontsize="small")
+    fig.suptitle(wrap_title(f"{METRICS[metric].label} against {key}; ○: the median of the "
+                            "lost runs there, ×: a run diverged or failed"
+                            f"{merged_note(store, [key])}", 7.0, 10), fontsize="small")
     return fig
+
+
+def _lost_marks(ax, lost: list[tuple[float, float, str]]) -> None:
+    """○ at each ``(x, metric, colour)`` of ``lost``, the metric axis widened to them."""
+    for x, value, color in lost:
+        ax.text(x, value, CELL_MARKS["lost"][0], ha="center", va="center", color=color,
+                fontsize=12)
+    if lost:
+        ax.update_datalim([(x, value) for x, value, _ in lost])
+        ax.autoscale_view()
 
 
 def _stability_boundary(ax, stable: np.ndarray) -> None:

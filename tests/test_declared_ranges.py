@@ -7,6 +7,7 @@ one without the declaration, bit for bit."""
 from __future__ import annotations
 
 import re
+import warnings
 import zipfile
 
 import pytest
@@ -90,3 +91,14 @@ def test_errors_name_the_event_as_the_file_numbers_it_and_refuse_a_clash(bounded
     with pytest.raises(ScenarioError, match=r"events\[1\].time: events\[0\] sets m at the "
                                             r"same time \(0.8 s\)"):
         scenario(bounded, events=[later, {**later, "factor": 0.5}])
+
+
+def test_a_factor_of_a_parameter_that_starts_at_zero_is_warned_of(bounded):
+    """The link's friction c starts at 0: a factor changes nothing, and one line says so
+    and names value; a value jump is not warned of."""
+    with pytest.warns(UserWarning, match=r"events\[0\].factor: c is 0 at the start, so "
+                                         r"1.5 × 0 changes nothing; give events\[0\].value"):
+        simulate(scenario(bounded, events=[{"time": 0.5, "parameter": "c", "factor": 1.5}]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        simulate(scenario(bounded, events=[{"time": 0.5, "parameter": "c", "value": 0.01}]))

@@ -6,6 +6,7 @@ Imports: config.reader (the keys' documentation), perturbations.base.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 from functools import partial
 from typing import Any
@@ -104,6 +105,10 @@ class ParameterJumps:
             if start is not None or event.value is not None:
                 plant.check_in_range(event.parameter, event.new_value(start),
                                      f"{key}.{'value' if event.value is not None else 'factor'}")
+            if event.value is None and start == 0.0 and event.factor != 1.0:
+                warnings.warn(f"{scenario.source}: {key}.factor: {event.parameter} is 0 at "
+                              f"the start, so {event.factor:g} × 0 changes nothing; give "
+                              f"{key}.value (the new value) instead", stacklevel=2)
 
     def effects(self, events: tuple[ParameterJump, ...], plant, roles: Any,
                 grid: LoopGrid) -> LoopEffects | None:

@@ -23,8 +23,8 @@ LOW, HIGH = 0.1, 2.0  # [kg], the link mass's declared range
 
 @pytest.fixture(scope="module", params=[2, 3])
 def bounded(request, tmp_path_factory):
-    """The single link (FMI 2 or 3) whose mass declares min = 0.1 kg and max = 2 kg, as a
-    Dymola export declares a mass's."""
+    """``(path, FMI version)`` of the single link (FMI 2 or 3) whose mass declares
+    min = 0.1 kg and max = 2 kg, as a Dymola export declares a mass's."""
     source = fmu_path("SingleLinkManipulator", request.param)
     with zipfile.ZipFile(source) as archive:
         xml = archive.read("modelDescription.xml").decode()
@@ -36,7 +36,7 @@ def bounded(request, tmp_path_factory):
     assert count == 1
     folder = tmp_path_factory.mktemp(f"bounded{request.param}")
     return rewrite_zip(source, folder / "link.fmu",
-                       replace={"modelDescription.xml": xml.encode()})
+                       replace={"modelDescription.xml": xml.encode()}), request.param
 
 
 def scenario(fmu, **changes):
@@ -63,18 +63,18 @@ def scenario(fmu, **changes):
 def test_a_value_outside_the_declared_range_is_refused_naming_its_key(bounded, changes, key,
                                                                     value):
     with pytest.raises(FmuError) as raised:
-        simulate(scenario(bounded, **changes))
+        simulate(scenario(bounded[0], **changes))
     error = raised.value
     assert error.key == key, str(error)
-    assert f"{value} is outside [{LOW:g}, {HIGH:g}] kg" in str(error)
+    assert f"{value} is outside [{LOW:g}, {HIGH:g}] kg, the range its FMU declares for 'm'" \
+        in str(error)
     assert error.fix and "inside" in error.fix
 
 
 def test_inside_the_range_the_run_is_the_undeclared_ones(bounded):
     jump = {"events": [{"time": 0.5, "parameter": "m", "factor": 3.0}]}  # 0.5 → 1.5 kg
-    declared = simulate(scenario(bounded, **jump))
-    plain = simulate(scenario(fmu_path("SingleLinkManipulator", 2 if "2" in str(bounded)
-                                       else 3), **jump))
+    declared = simulate(scenario(bounded[0], **jump))
+    plain = simulate(scenario(fmu_path("SingleLinkManipulator", bounded[1]), **jump))
     assert declared.metrics == plain.metrics
 
 
@@ -84,13 +84,13 @@ def test_errors_name_the_event_as_the_file_numbers_it_and_refuse_a_clash(bounded
     later, earlier = ({"time": 0.8, "parameter": "m", "factor": 1.5},
                       {"time": 0.3, "parameter": "m", "factor": -2.0})
     with pytest.raises(FmuError) as raised:
-        simulate(scenario(bounded, events=[later, earlier]))
+        simulate(scenario(bounded[0], events=[later, earlier]))
     assert raised.value.key == "events[1].factor"
     from gpi_cosim.errors import ScenarioError
 
     with pytest.raises(ScenarioError, match=r"events\[1\].time: events\[0\] sets m at the "
                                             r"same time \(0.8 s\)"):
-        scenario(bounded, events=[later, {**later, "factor": 0.5}])
+        scenario(bounded[0], events=[later, {**later, "factor": 0.5}])
 
 
 def test_a_factor_of_a_parameter_that_starts_at_zero_is_warned_of(bounded):
@@ -98,7 +98,19 @@ def test_a_factor_of_a_parameter_that_starts_at_zero_is_warned_of(bounded):
     and names value; a value jump is not warned of."""
     with pytest.warns(UserWarning, match=r"events\[0\].factor: c is 0 at the start, so "
                                          r"1.5 × 0 changes nothing; give events\[0\].value"):
-        simulate(scenario(bounded, events=[{"time": 0.5, "parameter": "c", "factor": 1.5}]))
+        simulate(scenario(bounded[0], events=[{"time": 0.5, "parameter": "c", "factor": 1.5}]))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        simulate(scenario(bounded, events=[{"time": 0.5, "parameter": "c", "value": 0.01}]))
+        simulate(scenario(bounded[0], events=[{"time": 0.5, "parameter": "c", "value": 0.01}]))
+
+
+def test_two_jumps_on_one_communication_point_are_refused(bounded):
+    """0.9996 s and 1.0 s both land on the sample at 1.0 s (h = 1 ms): the second would
+    overwrite the first."""
+    from gpi_cosim.errors import ScenarioError
+
+    events = [{"time": 0.9996, "parameter": "m", "factor": 1.5},
+              {"time": 1.0, "parameter": "m", "factor": 0.8}]
+    with pytest.raises(ScenarioError, match=r"events\[1\].time: lands on the communication "
+                                            r"point of events\[0\] \(t = 1 s\)"):
+        simulate(scenario(bounded[0], events=events))

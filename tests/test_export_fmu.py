@@ -261,3 +261,24 @@ def test_a_step_other_than_the_sample_period_is_refused_naming_it(name, version,
     errors = [message for status, message in log if status >= 3]  # fmi2Error / fmi3Error
     assert errors and "sample_period" in errors[-1], log
     assert repr(h) in errors[-1] or f"{h:.17g}" in errors[-1]
+
+
+@pytest.mark.parametrize(("name", "version"), CASES)
+def test_another_sample_period_is_refused_before_initialization_too(name, version, exported):
+    """A host may set a fixed parameter before initialization, but the law's weights are
+    built for the exported period: another one is refused there, naming both, and the
+    exported one itself is taken."""
+    case = exported[name, version]
+    log = []
+    slave = _slave(case, lambda status, message: log.append((status, message)))
+    put = slave.setFloat64 if version == 3 else slave.setReal
+    vr, h = [case.refs["sample_period"]], case.sample_period
+    try:
+        put(vr, [h])  # the exported period: accepted
+        with pytest.raises(fmpy.fmi1.FMICallException):
+            put(vr, [2 * h])
+    finally:
+        slave.freeInstance()
+    errors = [message for status, message in log if status >= 3]
+    assert errors and f"'sample_period' = {h:.17g} s is built into this FMU" in errors[-1]
+    assert f"{2 * h:.17g} s cannot be set" in errors[-1], log

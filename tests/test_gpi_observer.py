@@ -118,5 +118,7 @@ def test_observer_poles_in_full_are_placed_and_bad_ones_are_one_line():
                          (["-40+10j", -50, -60], r"complex poles must come in conjugate")):
         with pytest.raises(ScenarioError, match=r"controller: observer_poles: " + message):
             single_link(observer_poles=bad)
-    with pytest.raises(ScenarioError, match=r"disturbance_order: must be an integer"):
+    with pytest.raises(ScenarioError, match=r"controller.disturbance_order: must be an "
+                                            r"integer, got 1.5"):
         single_link(disturbance_order=1.5)
+    assert single_link(disturbance_order=2.0).controller.options["disturbance_order"] == 2

@@ -342,3 +342,24 @@ def test_the_identified_linear_model_holds_its_operating_point(scenario_file, tm
     result = simulate(identified)
     assert result.metrics["status"] == "ok"
     assert result.metrics["peak_abs_control"] < 1e-9 and result.metrics["max_abs_error"] < 1e-9
+
+
+@pytest.mark.parametrize("at", [1.0, -0.4, 2.5])
+def test_the_linear_model_away_from_an_equilibrium_is_the_plants_there(at):
+    """Linearized at a link angle no torque holds (gravity pulls it): the model's y'' at
+    y0 is the plant's (g/l) sin y0 with no input, through u0 = −(g/l) sin y0 / b, the
+    torque that holds it there; and its slope is the plant's, (g/l) cos y0."""
+    from gpi_cosim import load_scenario
+    from gpi_cosim.analysis.identify import identify_scenario
+    from gpi_cosim.models import Linear
+
+    path = Path(__file__).resolve().parents[1] / "scenarios" / "paper_single_link.toml"
+    scenario = load_scenario(path)
+    table = identify_scenario(scenario, at=at).model("linear")
+    model = Linear(**{k: v for k, v in table.items() if k != "kind"})
+    own = scenario.controller.model
+    weight = own.g / own.l
+    assert model.y0 == at
+    assert model.u0 == pytest.approx(-weight * math.sin(at) / own.b, rel=1e-6)
+    assert model.terms(at)[0][0] == pytest.approx(weight * math.sin(at), rel=1e-6)
+    assert model.a[0] == pytest.approx(weight * math.cos(at), rel=1e-6)

@@ -110,6 +110,9 @@ class FakePlant:
     def set_parameters(self, values, time):
         self.set.append((time, values))
 
+    def check_in_range(self, name, value, key):
+        """No range declared: every value is in it."""
+
 
 def test_the_registry_is_the_one_list_of_kinds():
     from gpi_cosim.config.load import TOP_LEVEL_KEYS
@@ -136,13 +139,19 @@ def test_schedule_puts_each_perturbation_on_the_grid():
     roles = PlantRoles(input="T", output="theta", disturbance="T_dist")
     sensor = Sensor(noise_std=1e-3, seed=3, counts_per_revolution=4096)
     schedule = PerturbationSchedule.build(
-        {"events": (ParameterJump(0.26, "m", factor=2.0), ParameterJump(0.3, "m", value=0.1)),
+        {"events": (ParameterJump(0.26, "m", factor=2.0),
+                    ParameterJump(0.36, "m", value=0.1, index=1)),
          "disturbance": Disturbance("step", 0.2, start=0.5), "sensor": sensor},
         plant, roles, grid)
-    assert schedule.action_rows == [6, 6, -1]  # 0.26 s -> 0.30 s; sentinel
-    for action in schedule.actions:
-        action(0.3)
-    assert plant.set == [(0.3, {"m": 1.0}), (0.3, {"m": 0.1})]
+    assert schedule.action_rows == [6, 8, -1]  # 0.26 s -> 0.30 s, 0.36 s -> 0.40 s; sentinel
+    for row, action in zip(schedule.action_rows, schedule.actions, strict=False):
+        action(round(row * 0.05, 12))
+    assert plant.set == [(0.3, {"m": 1.0}), (0.4, {"m": 0.1})]  # the factor of the start's
+    with pytest.raises(ScenarioError, match=r"events\[1\].time: lands on the communication "
+                                            r"point of events\[0\] \(t = 0.3 s\)"):
+        PerturbationSchedule.build({"events": (ParameterJump(0.26, "m", factor=2.0),
+                                               ParameterJump(0.3, "m", value=0.1, index=1))},
+                                   plant, roles, grid)
     assert schedule.inputs == ("T_dist",)
     (position, values), = schedule.input_values
     assert position == 1 and values[9] == 0.0 and values[10] == pytest.approx(200.0)

@@ -714,3 +714,11 @@ def test_an_override_of_one_design_form_replaces_the_files_other_form(key, value
     # a key of the same form keeps the others of its form
     kept = apply_overrides(copy.deepcopy(base), [("controller.design.wn", 3.0)], "<test>")
     assert {"chi", "wn", "beta"} <= set(kept["controller"]["design"])
+    # two forms among the overrides, or wn alone over another form, are still refused
+    both = copy.deepcopy(base)
+    both["sweep"] = {"grid": {key: [value], "controller.design.wn": [2.0, 3.0]}}
+    with pytest.raises(ScenarioError, match="give one of"):
+        plan_sweep(load_scenario(both))
+    other = load_scenario(whole).data
+    with pytest.raises(ScenarioError, match="give one of"):
+        load_scenario(apply_overrides(other, [("controller.design.wn", 3.0)], "<test>"))

@@ -215,3 +215,31 @@ def test_another_name_of_the_fmus_unit_is_no_contradiction(tmp_path):
         warnings.simplefilter("error")
         system = read_system(path, strict=True)
     assert connections(system) == connections(read_system(MOTOR_ARM, strict=True))
+
+
+@pytest.mark.parametrize(("connection", "transformation", "key"), [
+    ('<ssd:Connection startElement="arm" startConnector="theta" endConnector="theta"/>',
+     '<ssd:Connection startElement="arm" startConnector="theta" endConnector="theta">'
+     '<ssc:LinearTransformation factor="1" offset="0.1"/></ssd:Connection>', "plant.output"),
+    ('<ssd:Connection startConnector="U" endElement="motor" endConnector="U"/>',
+     '<ssd:Connection startConnector="U" endElement="motor" endConnector="U">'
+     '<ssc:LinearTransformation factor="0.5"/></ssd:Connection>', "plant.input"),
+])
+def test_a_transformation_between_a_loop_connector_and_its_variable_is_refused(
+        tmp_path, connection, transformation, key):
+    """The loop reads and writes the component variable a system connector resolves to;
+    a LinearTransformation on that connection would be silently lost (a sensor's 0.1 rad
+    bias, a gear of 0.5): one line naming the key, the connector and the fix."""
+    from gpi_cosim import load_scenario, simulate
+    from gpi_cosim.errors import ScenarioError
+
+    scenarios = Path(__file__).resolve().parents[1] / "scenarios"
+    ssd = (scenarios / "motor_arm.ssd").read_text()
+    assert connection in ssd
+    (tmp_path / "motor_arm.ssd").write_text(ssd.replace(connection, transformation))
+    toml = (scenarios / "motor_arm_ssp.toml").read_text()
+    (tmp_path / "s.toml").write_text(toml)
+    with pytest.raises(ScenarioError) as raised:
+        simulate(load_scenario(tmp_path / "s.toml"))
+    assert raised.value.key == key, str(raised.value)
+    assert "has a LinearTransformation, which gpi-cosim does not apply" in str(raised.value)

@@ -264,6 +264,13 @@ CoreStatus core_set_real(Instance *inst, const char *function, const unsigned vr
             return core_error(inst, function, "value of '%s' is not finite",
                               model_info.names[vr[i]]);
         }
+        if (vr[i] == model_info.vr_fixed_step && values[i] != model_info.start[vr[i]]) {
+            /* a sampled law's weights are built for its period: another is another build */
+            return core_error(inst, function, "'%s' = %.17g s is built into this FMU (its "
+                              "weights are for that period), so %.17g s cannot be set: "
+                              "build it again for that period", model_info.names[vr[i]],
+                              model_info.start[vr[i]], values[i]);
+        }
     }
     for (i = 0; i < nvr; i++) inst->v[vr[i]] = values[i];
     return CORE_OK;

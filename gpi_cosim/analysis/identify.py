@@ -193,7 +193,7 @@ def minimal_realization(lin: Linearization, tolerance: float = 1e-9) -> Lineariz
     if seen.shape[1] == len(lin.states):
         return lin
     a, b, c = seen.T @ a @ seen, seen.T @ b, c @ seen
-    return dataclasses.replace(lin, A=a, B=b, C=c,
+    return dataclasses.replace(lin, A=a, B=b, C=c, rates=None,  # x' is of the FMU's states
                                states=tuple(f"z{i}" for i in range(a.shape[0])))
 
 
@@ -215,10 +215,13 @@ def chain_model(order: int, b: float, quantities: dict) -> dict:
     return _with_frequency({"kind": "chain", "order": order, "b": b, **quantities})
 
 
-def linear_model(lin: Linearization, order: int, b: float) -> dict:
+def linear_model(lin: Linearization, order: int, b: float,
+                 full: Linearization | None = None) -> dict:
     """The ``linear`` table, y^(n) = Σ a_k y^(k) + b u, from the relative-degree normal form
     with n the state dimension: y^(k) = C A^k x for k < n, so C A^n = Σ a_k C A^k gives
-    the a_k (the characteristic polynomial's coefficients, negated: Cayley–Hamilton)."""
+    the a_k (the characteristic polynomial's coefficients, negated: Cayley–Hamilton);
+    about the operating point (y0, u0) of ``full``, the linearization ``lin`` is the
+    minimal realization of (``lin`` itself by default)."""
     rows = [lin.C]
     for _ in range(order):
         rows.append(rows[-1] @ lin.A)
@@ -229,9 +232,34 @@ def linear_model(lin: Linearization, order: int, b: float) -> dict:
     rate = max(float(np.max(np.abs(np.linalg.eigvals(lin.A)))), 1e-300)
     a = [0.0 if abs(value) <= SCALE_TOLERANCE * rate ** (order - k) else float(value)
          for k, value in enumerate(solution)]
-    point = {"y0": lin.output_value + 0.0, "u0": lin.operating_point.get(lin.input, 0.0) + 0.0}
+    point = {"y0": lin.output_value + 0.0, "u0": rest_input(full or lin, order, b) + 0.0}
     return _with_frequency({"kind": "linear", "a": a, "b": b, **_frame(lin),
                             **{key: value for key, value in point.items() if value}})
+
+
+def output_rates(lin: Linearization, order: int) -> list[float]:
+    """y', …, y^(n) at the operating point, ``C A^k f(x0, u0)`` for k < n (the output's
+    unit per s^(k+1)): all 0 at an equilibrium; y^(n) alone when only the input is off
+    the one that holds it (a link held at an angle by no torque)."""
+    if lin.rates is None:
+        return [0.0] * order
+    rows, rates = lin.C, lin.rates.reshape(-1, 1)
+    out = []
+    for _ in range(order):
+        out.append(float((rows @ rates).item()))
+        rows = rows @ lin.A
+    return out
+
+
+def rest_input(lin: Linearization, order: int, b: float) -> float:
+    """The input that holds the output at rest at the operating point (to first order):
+    the input there less y^(n)/b (:func:`output_rates`); a y^(n) below SCALE_TOLERANCE ·
+    ρ^n · max(|y0|, 1) (ρ the fastest pole) is rounding (sin π is 1.2e-16, not 0)."""
+    rate = max(float(np.max(np.abs(np.linalg.eigvals(lin.A)))), 1e-300) if lin.A.size else 0.0
+    y_n = output_rates(lin, order)[-1]
+    if abs(y_n) <= SCALE_TOLERANCE * rate ** order * max(abs(lin.output_value), 1.0):
+        y_n = 0.0
+    return lin.operating_point.get(lin.input, 0.0) - y_n / b
 
 
 def tabulated_model(lin: Linearization, table: Table, b: float) -> tuple[dict, str]:
@@ -264,7 +292,7 @@ def propose(lin: Linearization, order: int, b: float, zeros: np.ndarray,
     ``linear`` is read from the minimal realization (:func:`minimal_realization`), so a
     mode the output cannot see (a zero on a pole) does not hide it.
     """
-    notes, linear, tabulated = [], None, None
+    notes, linear, tabulated, full = [], None, None, lin
     reduced = minimal_realization(lin)
     if reduced is not lin:
         zeros = invariant_zeros(reduced, order)
@@ -277,7 +305,7 @@ def propose(lin: Linearization, order: int, b: float, zeros: np.ndarray,
     elif order != len(lin.states):
         notes.append(f"linear: n = {order} is below the state dimension {len(lin.states)}")
     else:
-        linear = linear_model(lin, order, b)
+        linear = linear_model(lin, order, b, full)
     if table is not None:
         tabulated, note = tabulated_model(lin, table, b)
         notes.append(note)

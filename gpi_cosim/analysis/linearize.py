@@ -58,6 +58,9 @@ class Linearization:
     point_units : dict of str to str
         The unit of each value of :attr:`operating_point` (the FMU's for a state, "" where
         it declares none; the SI unit for the input).
+    rates : numpy.ndarray
+        The states' derivatives there, x' = f(x0, u0) (the FMU's units per second): zero
+        at an equilibrium.
     method : str
         ``"directional derivatives"`` or ``"central differences, relative step 1e-05"``.
     input_quantity, output_quantity : str
@@ -82,6 +85,7 @@ class Linearization:
     source: str = ""
     output_value: float = 0.0
     point_units: dict[str, str] = dataclasses.field(default_factory=dict)
+    rates: np.ndarray | None = None
 
     def markov(self, k: int) -> float:
         """``C A^k B`` [output unit / s^(k+1) per input unit]."""
@@ -217,7 +221,7 @@ def linearize_plant(plant, input: str, output: str, *, at: float | None = None,
         x0[index] = (at - out_offset) / out_factor
     u0 = rhs.input_value()
     point = dict(zip(rhs.states_names, map(float, x0), strict=True))
-    _evaluate(rhs, x0, u0, point)
+    rates = np.array(_evaluate(rhs, x0, u0, point), dtype=float)
     y0 = float(rhs.output_value() * out_factor + out_offset)
     matrices = None
     if rhs.provides_directional and method == "auto":
@@ -238,7 +242,7 @@ def linearize_plant(plant, input: str, output: str, *, at: float | None = None,
         input_unit=SI_UNIT[input_quantity], output_unit=SI_UNIT[output_quantity],
         operating_point=point, method=method, input_quantity=input_quantity,
         output_quantity=output_quantity, source=rhs.label, output_value=y0,
-        point_units=units)
+        point_units=units, rates=rates)
 
 
 def _declared_unit(plant, name: str) -> str:

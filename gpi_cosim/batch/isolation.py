@@ -47,6 +47,11 @@ from gpi_cosim.errors import GpiCosimError
 
 #: The largest accepted timeout [s] (about 11.6 days).
 MAX_TIMEOUT = 1e6
+#: Seconds a run may take in an isolated worker, unless told otherwise.
+DEFAULT_TIMEOUT = 60.0
+#: The ``--timeout`` option's help, of the commands that run sweeps.
+TIMEOUT_HELP = (f"seconds one run may take before it is recorded as timeout (finite, > 0 and "
+                f"<= {MAX_TIMEOUT:.0f}; default {DEFAULT_TIMEOUT:g})")
 _HEADER = struct.Struct(">I")
 #: Bytes a channel asks the pipe for at a time (a pipe holds 64 KiB).
 _READ_SIZE = 1 << 16

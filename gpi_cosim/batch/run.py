@@ -12,7 +12,8 @@ nor pickle a scenario per run. This module also holds
 :func:`serve`, the program of an isolated worker process
 (:class:`gpi_cosim.batch.isolation.Child` entry ``gpi_cosim.batch.run:serve``).
 
-Imports: errors, config, fmi, sim, system.master (on first use), batch.plan, batch.store.
+Imports: errors, config, fmi, sim, system.master (on first use), batch.isolation,
+batch.plan, batch.store.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from gpi_cosim.batch.isolation import DEFAULT_TIMEOUT
 from gpi_cosim.batch.plan import SweepPlan, run_error
 from gpi_cosim.batch.store import WRITE_ERROR, Status, canonical_json, result_row
 from gpi_cosim.config.load import PlantSpec, Scenario
@@ -37,8 +39,6 @@ from gpi_cosim.errors import FmuError, GpiCosimError, one_line
 if TYPE_CHECKING:
     from gpi_cosim.batch.runs import PartMemo
 
-#: Seconds a run may take in an isolated worker, unless told otherwise.
-DEFAULT_TIMEOUT = 60.0
 #: The :class:`~gpi_cosim.batch.isolation.Child` entry of a worker process.
 WORKER_ENTRY = "gpi_cosim.batch.run:serve"
 

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from gpi_cosim.batch.executors import DEFAULT_EXECUTOR, EXECUTORS
-from gpi_cosim.batch.isolation import check_timeout
+from gpi_cosim.batch.isolation import TIMEOUT_HELP, check_timeout
 from gpi_cosim.cli.help import examples
 from gpi_cosim.cli.run import add_engine_argument, scenario_warnings, scenario_with_overrides, warn
 from gpi_cosim.errors import STRICT_HELP, GpiCosimError
@@ -60,9 +60,7 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"run a sweep of more than {CONFIRM_RUNS} runs")
     for executor in EXECUTORS.values():
         executor.add_arguments(parser)
-    parser.add_argument("--timeout", type=float, default=None,
-                        help="seconds one run may take before it is recorded as timeout "
-                        "(finite, > 0 and <= 1e6; default 60)")
+    parser.add_argument("--timeout", type=float, default=None, help=TIMEOUT_HELP)
     parser.add_argument("--save-traces", action="store_true", help="keep every run's trace")
     parser.add_argument("--retry-failed", action="store_true",
                         help="on resume, also run again the runs stored as failed (timeout "

@@ -5,7 +5,8 @@ objective (``--objective``, ``--worst`` or ``--quantile``), the search (``--para
 ``--max-evaluations``, ``--seed``) and the executors' own flags, as ``sweep`` has them.
 Every flag is checked before anything runs; a bad one is one line and exit status 2.
 
-Imports: errors, folders, batch.executors (the flags), cli.help, cli.run, cli.sweep; batch.tune
+Imports: errors, folders, batch.executors (the flags), batch.isolation (the timeout's help),
+cli.help, cli.run, cli.sweep; batch.tune
 and sim in the handler.
 """
 
@@ -16,6 +17,7 @@ import dataclasses
 from typing import TYPE_CHECKING
 
 from gpi_cosim.batch.executors import EXECUTORS
+from gpi_cosim.batch.isolation import TIMEOUT_HELP
 from gpi_cosim.cli.help import examples
 from gpi_cosim.cli.run import add_engine_argument, scenario_with_overrides
 from gpi_cosim.cli.sweep import sweep_options
@@ -58,9 +60,7 @@ def add_parser(commands) -> None:
     parser.add_argument("--seed", type=int, default=0, help="the optimizer's seed (default 0)")
     for executor in EXECUTORS.values():
         executor.add_arguments(parser)
-    parser.add_argument("--timeout", type=float, default=None,
-                        help="seconds one run may take before it is recorded as timeout "
-                        "(finite, > 0 and <= 1e6; default 60)")
+    parser.add_argument("--timeout", type=float, default=None, help=TIMEOUT_HELP)
     parser.add_argument("--oversubscribe", action="store_true",
                         help="start --workers, --threads or --dask-local beyond the usable cores")
     parser.add_argument("--strict", action="store_true", help=STRICT_HELP)

@@ -313,8 +313,11 @@ def _kind_options(read: Reader, table: dict, kind: str) -> dict[str, Any]:
                     raise read.error(f"controller.{key}", f"must be a list of poles [rad/s], "
                                      f"got {raw!r}")
                 value = tuple(_numbers(read, f"controller.{key}", raw, complex_ok=True))
-            elif type(option.default) is int:  # a count (disturbance_order)
-                value = read.integer(table, key, "controller", option.default,
+            elif type(option.default) is int:  # a count (disturbance_order); 2.0 is 2
+                given = table.get(key)
+                whole = {key: int(given)} if isinstance(given, float) and given.is_integer() \
+                    else table
+                value = read.integer(whole, key, "controller", option.default,
                                      minimum=1 if option.positive else None)
             else:
                 value = read.number(table, key, "controller", option.default,

@@ -31,11 +31,13 @@ _PATH_PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
 #: Tables whose keys are FMU variable names, which may hold dots themselves (Modelica's
 #: ``inertia1.J``, a system's ``motor.R``): the rest of a dotted key below one is one key.
 FLAT_TABLES = ("plant.parameters.",)
-#: Tables whose keys come in alternative groups, one of which a scenario gives: a key set
-#: by an override (``--set``, a sweep's axis) drops the keys of the other groups that the
-#: file gives, so that ``--set controller.design.bandwidth=10`` replaces (chi, wn, beta).
-ALTERNATIVES = {("controller", "design"): (("chi", "wn", "beta"), ("gains",), ("poles",),
-                                           ("bandwidth",))}
+#: The design forms a whole key replaces: an override (``--set``, a sweep's axes) of
+#: exactly one of them drops the file's other forms, so that ``--set
+#: controller.design.bandwidth=10`` replaces (chi, wn, beta). Overrides of two forms, or
+#: of chi, wn or beta alone over another form, are left for the scenario's check to refuse.
+WHOLE_FORMS = {"controller.design": ("gains", "poles", "bandwidth")}
+#: Every design form's keys, of which a scenario gives one form.
+FORM_KEYS = {"controller.design": ("chi", "wn", "beta", "gains", "poles", "bandwidth")}
 
 
 def set_dotted(data: dict, path: str, value: Any, source: str = "<override>") -> None:
@@ -71,12 +73,6 @@ def _walk(root: Any, path: str, value: Any, source: str,
             raise ScenarioError("no such table or list item in the scenario", source=source,
                                 key=path)
         if position == len(parts) - 1:
-            groups = ALTERNATIVES.get(tuple(n for n, _ in parts[:-1]))
-            if groups and isinstance(node, dict):
-                for group in groups:
-                    if key not in group:
-                        for other in group:
-                            node.pop(other, None)
             node[key] = value
             return
         node = descend(node, key)
@@ -109,9 +105,35 @@ def apply_overrides(data: dict, pairs: Iterable[tuple[str, Any]], source: str) -
     >>> apply_overrides({"controller": {}}, [("controller.delay", 1)], "<test>")
     {'controller': {'delay': 1}}
     """
+    pairs = list(pairs)
+    for table, drop in _replaced(tuple(key for key, _ in pairs)):
+        node = _table_at(data, table)
+        for key in drop:
+            node.pop(key, None)
     for key, value in pairs:
         set_dotted(data, key, value, source)
     return data
+
+
+@functools.lru_cache(maxsize=256)
+def _replaced(keys: tuple[str, ...]) -> tuple[tuple[str, tuple[str, ...]], ...]:
+    """``((table, keys to drop), …)``: the other design forms of each table of
+    :data:`WHOLE_FORMS` whose forms ``keys`` set exactly one whole form of."""
+    out = []
+    for table, whole in WHOLE_FORMS.items():
+        forms = {key[len(table) + 1:] for key in keys if key.startswith(table + ".")}
+        forms &= set(FORM_KEYS[table])
+        if len(forms) == 1 and forms <= set(whole):
+            out.append((table, tuple(k for k in FORM_KEYS[table] if k not in forms)))
+    return tuple(out)
+
+
+def _table_at(data: dict, table: str) -> dict:
+    """The table at a dotted path of plain keys, or an empty one if it is not there."""
+    node: Any = data
+    for part in table.split("."):
+        node = node.get(part) if isinstance(node, dict) else None
+    return node if isinstance(node, dict) else {}
 
 
 def with_overrides(data: dict, pairs: Iterable[tuple[str, Any]], source: str) -> dict:
@@ -136,6 +158,14 @@ def with_overrides(data: dict, pairs: Iterable[tuple[str, Any]], source: str) ->
     """
     root = dict(data)
     copied = {id(root)}
+    pairs = pairs if isinstance(pairs, (list, tuple)) else list(pairs)
+    for table, drop in _replaced(tuple(key for key, _ in pairs)):
+        if any(key in _table_at(root, table) for key in drop):
+            node = root
+            for part in table.split("."):  # copied along the path, as a key's own set is
+                node[part] = node = _owned(node[part], copied)
+            for key in drop:
+                node.pop(key, None)
     for key, value in pairs:
         if isinstance(value, (dict, list)):
             value = copy.deepcopy(value)

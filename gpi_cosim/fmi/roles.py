@@ -200,7 +200,7 @@ def check_in_range(plant, name: str, value: float, key: str) -> None:
     if not low <= value <= high:
         unit = f" {variable.unit}" if getattr(variable, "unit", None) else ""
         raise FmuError(f"{value:g}{unit} is outside [{low:g}, {high:g}]{unit}, the range "
-                       f"{plant.path.name} declares for '{name}'", key=key,
+                       f"its FMU declares for '{name}'", key=key,
                        fix="choose a value inside it (FMI forbids setting one outside)")
 
 

@@ -1,6 +1,6 @@
 """Parameter jumps (``[[events]]``): a tunable FMU parameter changes mid-run.
 
-Imports: config.reader (the keys' documentation), perturbations.base.
+Imports: config.reader (the keys' documentation), errors, perturbations.base.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from functools import partial
 from typing import Any
 
 from gpi_cosim.config.reader import KeyDoc, names
+from gpi_cosim.errors import ScenarioError
 from gpi_cosim.perturbations.base import LoopEffects, LoopGrid
 
 
@@ -92,34 +93,51 @@ class ParameterJumps:
         return tuple(sorted(events, key=lambda e: e.time))
 
     def check(self, events: tuple[ParameterJump, ...], plant, scenario) -> None:
-        """Every jumped parameter is a tunable parameter of the plant, and its new value
-        (from its value at the start: ``plant.parameters``' or the FMU's start) inside the
-        range the FMU declares (else FmuError)."""
+        """Every jumped parameter is a tunable parameter of the plant, and a new ``value``
+        inside the range the FMU declares (else FmuError); a ``factor``'s is checked
+        when the run starts (:meth:`effects`), from the value the plant then holds."""
         for event in events:
             key = f"events[{event.index}]"
             plant.require_tunable(event.parameter, f"{key}.parameter")
-            start = scenario.plant.parameters.get(event.parameter)
-            if start is None:
-                declared = plant.variable(event.parameter, f"{key}.parameter", "parameter").start
-                start = None if declared is None else float(declared)
-            if start is not None or event.value is not None:
-                plant.check_in_range(event.parameter, event.new_value(start),
-                                     f"{key}.{'value' if event.value is not None else 'factor'}")
-            if event.value is None and start == 0.0 and event.factor != 1.0:
-                warnings.warn(f"{scenario.source}: {key}.factor: {event.parameter} is 0 at "
-                              f"the start, so {event.factor:g} × 0 changes nothing; give "
-                              f"{key}.value (the new value) instead", stacklevel=2)
+            if event.value is not None:
+                plant.check_in_range(event.parameter, event.value, f"{key}.value")
 
     def effects(self, events: tuple[ParameterJump, ...], plant, roles: Any,
                 grid: LoopGrid) -> LoopEffects | None:
         """Each jump as an action at the first row at or after its time.
 
-        The new values are computed from the parameters' values at the start of the run.
+        The new values are computed from the parameters' values at the start of the run
+        (after ``plant.parameters`` and a system's bindings): a factor's must lie in the
+        range the FMU declares, and a factor of a parameter that starts at 0 is warned
+        of (it changes nothing). Two jumps of one parameter on one row would lose one.
+
+        Raises
+        ------
+        FmuError
+            Naming ``events[i].factor``, for a new value outside the declared range.
+        ScenarioError
+            Naming ``events[i].time``, for two jumps of one parameter on one row.
         """
         if not events:
             return None
         rows = [int(math.ceil((e.time - grid.start_time) / grid.step - 1e-9)) for e in events]
         starts = plant.get([e.parameter for e in events])
+        landed: dict = {}
+        for row, event, start in zip(rows, events, starts, strict=True):
+            key = f"events[{event.index}]"
+            if (row, event.parameter) in landed:
+                raise ScenarioError(f"lands on the communication point of "
+                                    f"events[{landed[row, event.parameter]}] "
+                                    f"(t = {grid.start_time + row * grid.step:.6g} s), which "
+                                    f"also sets {event.parameter}: one would be lost",
+                                    key=f"{key}.time", fix="keep one of the two events")
+            landed[row, event.parameter] = event.index
+            if event.value is None:
+                plant.check_in_range(event.parameter, event.new_value(start), f"{key}.factor")
+                if start == 0.0 and event.factor != 1.0:
+                    warnings.warn(f"{key}.factor: {event.parameter} is 0 at the start, so "
+                                  f"{event.factor:g} × 0 changes nothing; give {key}.value "
+                                  "(the new value) instead", stacklevel=2)
         return LoopEffects(actions=tuple(
             (row, partial(plant.set_parameters, {event.parameter: event.new_value(start)}))
             for row, event, start in zip(rows, events, starts, strict=True)))

@@ -323,6 +323,8 @@ def _with_journal(table, journal: list[dict], manifest: dict) -> pd.DataFrame:
     newer = {run_id: row for run_id, row in done.items() if row is not stubs.get(run_id)}
     if table is not None and not newer:
         return table.to_pandas()
+    if not newer:  # no runs.parquet, no journal row: an empty store
+        return pd.DataFrame(columns=["run_id", "status"])
     added = rows_table(newer, manifest, manifest.get("keys", []),
                        manifest.get("column_types", {})).to_pandas()
     if table is None:

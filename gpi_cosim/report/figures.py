@@ -114,7 +114,8 @@ def _status_handles():
 
 
 def binned_statistics(group: pd.DataFrame, key: str, metric: str):
-    """Per value of ``key`` (or per decile bin, for over 25 values): the metric's bands.
+    """Per value of ``key`` (or per decile bin, for over :data:`BINNED_ABOVE` values): the
+    metric's bands.
 
     Parameters
     ----------
@@ -146,9 +147,10 @@ def binned_statistics(group: pd.DataFrame, key: str, metric: str):
     return np.asarray(x, dtype=float), median, low, high, success
 
 
-#: An axis of more distinct values than this is binned by deciles (a Monte Carlo
-#: draw's, a fine grid's): on a sensitivity curve, and as a heat map's cells.
+#: A sensitivity curve's axis of more distinct values than this is binned by deciles (a
+#: Monte Carlo draw's, a fine grid's).
 BINNED_ABOVE = 25
+#: A heat map's axis of more distinct values than this is binned by deciles too.
 HEATMAP_CELLS = 40
 
 

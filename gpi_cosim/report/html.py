@@ -342,7 +342,8 @@ def _write_report(store: Store, metric: str, folder: Path) -> None:
 {_banners(progress)}
 <p>{len(store.runs)} runs of <code>{html.escape(manifest.get('scenario_file', ''))}</code>:
 {html.escape(progress.counts_text())}. Swept: {swept}.
-Metrics are over the runs that finished ok; the success rate counts the others.</p>
+Medians are over the runs that finished ok, the worst over every run
+(a diverged or failed one as +inf); the success rate counts the runs not ok.</p>
 <p class="legend"><b>Verdicts.</b> {html.escape(CRITERION)} Lost runs are marked in
 orange, the others that did not end ok in red.</p>
 {"".join(sections)}

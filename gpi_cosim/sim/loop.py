@@ -391,6 +391,10 @@ def simulate(scenario: Scenario, plant: Plant | None = None,
                                 scenario.perturbations)
     except NativeUnavailableError as error:
         raise error.copy_with(source=scenario.source) from None
+    except GpiCosimError as error:  # a key of the scenario (events[0].factor) names its file
+        if error.source is not None or error.key is None:
+            raise
+        raise error.copy_with(source=scenario.source) from None
     finally:
         if own:
             plant.close()

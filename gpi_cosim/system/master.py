@@ -156,6 +156,24 @@ class SystemPlant(RoleChecks):
         return index
 
     # --- variables -------------------------------------------------------------------------
+    def check_roles(self, roles, source: str, input_quantity: str = "torque",
+                    output_quantity: str = "angle") -> None:
+        """:meth:`RoleChecks.check_roles`, after refusing a role on a system connector whose
+        connection has a ``LinearTransformation``: the loop reads and writes the
+        component's variable, so the transformation would be silently lost."""
+        named = {"plant.input": roles.input, "plant.output": roles.output,
+                 "plant.velocity": roles.velocity, "plant.disturbance": roles.disturbance,
+                 **{f"plant.record[{i}]": name for i, name in enumerate(roles.record)}}
+        for key, name in named.items():
+            if name in self.system.transformed_connectors:
+                raise ScenarioError(
+                    f"{self.system.source}: the connection of system connector {name!r} has a "
+                    "LinearTransformation, which gpi-cosim does not apply to the loop's "
+                    "signals", source=source, key=key,
+                    fix=f"name its component variable ({self.system.connectors[name]}) and "
+                    "put the transformation in the controller's model, or remove it")
+        super().check_roles(roles, source, input_quantity, output_quantity)
+
     def variable(self, name: str, key: str = "plant", causality: str | None = None):
         """The component variable at the dotted ``name`` (a connector's path too).
 

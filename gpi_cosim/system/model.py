@@ -113,6 +113,9 @@ class System:
         The file (or scenario key) it came from, quoted in errors.
     start_time, stop_time, step_size : float or None
         The ``DefaultExperiment``, if any [s].
+    transformed_connectors : frozenset of str
+        The connectors of :attr:`connectors` whose connection to their variable has a
+        ``LinearTransformation`` (not the identity): the loop's roles may not name them.
     """
 
     name: str
@@ -124,6 +127,7 @@ class System:
     start_time: float | None = None
     stop_time: float | None = None
     step_size: float | None = None
+    transformed_connectors: frozenset[str] = frozenset()
 
     def component(self, path: str) -> Component:
         """The component at ``path``; ScenarioError naming the paths there are."""

@@ -76,6 +76,7 @@ from gpi_cosim.system.ssp_xml import (
     find_all,
     local_name,
     parse,
+    transformed,
     unit_definitions,
     unit_of,
     validate,
@@ -162,8 +163,9 @@ PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
 _FIX = "give the value in a unit of the parameter's quantity"
 
 _Node = namedtuple("_Node", "path kind unit component where")
-#: ``target = factor · source + offset``, declared at ``where``.
-_Edge = namedtuple("_Edge", "source target factor offset where")
+#: ``target = factor · source + offset``, declared at ``where``; ``linear``: with a
+#: LinearTransformation that is not the identity.
+_Edge = namedtuple("_Edge", "source target factor offset where linear", defaults=(False,))
 
 
 class _Reader:
@@ -188,6 +190,8 @@ class _Reader:
         self._system(top, "", 0)
         self._check_unconnected()
         connections, connectors, scales = self._flatten()
+        linear = frozenset(c for c in connectors
+                           if transformed(self.incoming, self.outgoing, c))
         parameters = self._parameters()
         archive = self.files.zip is not None
         components = tuple(Component(path, self._fmu(rel) if rel else None, model, impl,
@@ -198,7 +202,8 @@ class _Reader:
         times = [attribute_float(self.doc, experiment, k, None) if experiment is not None else None
                  for k in ("startTime", "stopTime")]
         return System(attribute(self.doc, top, "name"), components, tuple(connections),
-                      connectors, scales, str(self.files.path), times[0], times[1])
+                      connectors, scales, str(self.files.path), times[0], times[1],
+                      transformed_connectors=linear)
 
     def _fmu(self, rel: str) -> Path:
         """The FMU file of the resource ``rel``: beside the SSD, or unpacked."""
@@ -322,7 +327,7 @@ class _Reader:
                                 f"({first.where}) and {source.path!r}; remove one of the "
                                 "connections")
         edge = _Edge(source.path, target.path, factor * units[0], factor * units[1] + offset,
-                     where)
+                     where, (factor, offset) != (1.0, 0.0))
         self.incoming[target.path] = edge
         self.outgoing.setdefault(source.path, []).append(edge)
 

@@ -230,3 +230,19 @@ def convert(unit: str | None, to: str | None, defined: dict[str, UnitScale],
 
 
 #: A connector: of a component (a variable) or of a system.
+
+
+def transformed(incoming: dict, outgoing: dict, path: str) -> bool:
+    """Whether a LinearTransformation lies between connector ``path`` and the variable it
+    resolves to: on the chain of connections driving it, or on a chain of single
+    connections down from it (``incoming``: target -> edge; ``outgoing``: source -> edges;
+    an edge's ``linear`` says whether it has one that is not the identity)."""
+    at, edges = path, []
+    while (edge := incoming.get(at)) is not None and edge.source != path:
+        edges.append(edge)
+        at = edge.source
+    at = path
+    while len(down := outgoing.get(at, [])) == 1 and down[0].target != path:
+        edges.append(down[0])
+        at = down[0].target
+    return any(edge.linear for edge in edges)

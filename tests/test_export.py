@@ -210,3 +210,16 @@ def test_the_command_verifies_its_fmu(tmp_path, capsys):
                  "--fmi-version", "3", "--set", "controller.kind=backward_difference"]) == 0
     printed = capsys.readouterr().out
     assert "same loop" in printed and out.is_file()
+
+
+@pytest.mark.parametrize("scenario", ["paper_single_link.toml", "motor_arm.toml"])
+def test_the_verification_of_a_model_exchange_plant_is_the_same_loop(scenario, tmp_path,
+                                                                     capsys):
+    """On a Model Exchange plant the loop in C integrates with its own CVODE, not fmpy's
+    that the FMU's loop steps: the verification runs both loops the same way, so a
+    correct FMU is the same loop to the bit (it was 'DIFFERENT' by 1e-9 rad, exit 1)."""
+    out = tmp_path / "me.fmu"
+    assert main(["export", str(SCENARIOS / scenario), "--out", str(out),
+                 "--set", "plant.interface=me"]) == 0
+    printed = capsys.readouterr().out
+    assert "max |Δy| = 0 rad" in printed and "(same loop)" in printed, printed

@@ -14,6 +14,7 @@ and fmpy.
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 from pathlib import Path
 
@@ -161,6 +162,10 @@ def compare_loops(scenario, fmu, external_reference: bool = False) -> dict[str, 
     twin = build_controller(scenario)
     controller = FMUController(fmu, twin, plant_signals(scenario, twin),
                                scenario.simulation.start_time, external_reference)
+    # both loops in Python, the one that can drive an FMU controller: the same plant
+    # stepping (the loop in C integrates a Model Exchange plant with its own CVODE)
+    scenario = dataclasses.replace(scenario, simulation=dataclasses.replace(
+        scenario.simulation, engine="python"))
     try:
         python, exported = simulate(scenario).trace, simulate(scenario, controller=controller).trace
     finally:

@@ -116,3 +116,26 @@ def test_an_input_at_its_limit_at_rest_is_stated(capsys):
     assert "(at its limit)" in captured.out and "UNSTABLE" in captured.out
     assert "saturation [-1, 1] N.m, assumed inactive" in captured.out
     assert captured.err == ""
+
+
+@pytest.mark.parametrize(("period", "stable"), [(0.05, True), (0.076, False)])
+def test_an_unstable_loop_shows_no_margins(period, stable):
+    """Beyond the largest stable period (74.8 ms) the loop is unstable: margins counted
+    from crossings alone looked healthy there (phase margin 59°); they are not shown."""
+    analysis = analyze_scenario(paper_scenario("single_link",
+                                               controller__sample_period=period))
+    assert all(p.stable == stable for p in analysis.points)
+    rows = dict(analysis_rows(analysis))
+    for quantity in ("gain margin (increase)", "phase margin [deg]",
+                     "delay margin [samples]"):
+        shown = rows[quantity]
+        assert all((value == "— (unstable)") != stable for value in shown), (quantity, shown)
+
+
+def test_the_plant_poles_are_complex_in_the_json_at_every_point(tmp_path):
+    """[re, im] pairs at both points: the real poles at −π/2 too (a real array of eigvals
+    was written as bare numbers, one pole indistinguishable from a pair)."""
+    assert main(["analyze", PAPER, "--out", str(tmp_path / "a")]) == 0
+    data = json.loads((tmp_path / "a" / "analysis.json").read_text())
+    for point in data["points"]:
+        assert all(isinstance(pole, list) and len(pole) == 2 for pole in point["plant_poles"])

@@ -223,3 +223,42 @@ def test_the_verification_of_a_model_exchange_plant_is_the_same_loop(scenario, t
                  "--set", "plant.interface=me"]) == 0
     printed = capsys.readouterr().out
     assert "max |Δy| = 0 rad" in printed and "(same loop)" in printed, printed
+
+
+@pytest.mark.parametrize("delay", [0, 1])
+def test_the_model_structure_states_a_delays_missing_feedthrough(delay, tmp_path):
+    """With a sample of delay, u at t_k was computed at t_(k−1): it does not depend on
+    the y given at t_k (checked on the FMU: two y give one u), and the ModelStructure
+    says so, so a host sees no algebraic loop; without, u depends on y."""
+    import re
+    import shutil
+    import zipfile
+
+    import fmpy
+    from fmpy.fmi2 import FMU2Slave
+
+    out = tmp_path / "c.fmu"
+    assert main(["export", str(SCENARIOS / "paper_single_link.toml"), "--out", str(out),
+                 "--set", f"controller.delay={delay}"]) == 0
+    xml = zipfile.ZipFile(out).read("modelDescription.xml").decode()
+    md = fmpy.read_model_description(str(out))
+    index = {v.name: i + 1 for i, v in enumerate(md.modelVariables)}
+    refs = {v.name: v.valueReference for v in md.modelVariables}
+    (u_deps,) = re.findall(rf'<Unknown index="{index["u"]}" dependencies="([^"]*)"', xml)
+    assert u_deps == ("" if delay else str(index["y"]))
+    unzipped = fmpy.extract(str(out))
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="c")
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    slave.doStep(0.0, 1e-3)
+    values = []
+    for y in (2.0, 3.0):  # two y given at t = 1 ms, before u is read there
+        slave.setReal([refs["y"]], [y])
+        values.append(slave.getReal([refs["u"]])[0])
+    slave.terminate()
+    slave.freeInstance()
+    shutil.rmtree(unzipped, ignore_errors=True)
+    assert (values[0] == values[1]) == bool(delay), values

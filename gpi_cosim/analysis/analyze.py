@@ -253,7 +253,7 @@ def analyze_point(spec, plant, label: str, angle: float, scan: bool = True
         lambda period: spectral_radius_at(spec, plant, angle, input_value, period,
                                           loop.equilibrium_modes),
         stop, start=min(SCAN_START, h / 10)) if scan else None
-    plant_poles = list(np.linalg.eigvals(np.atleast_2d(plant.A)))
+    plant_poles = list(np.linalg.eigvals(np.atleast_2d(plant.A)).astype(complex))  # [re, im]
     point = PointAnalysis(
         label=label, y=angle, input=law.input, plant_poles=plant_poles,
         poles=list(loop.poles), spectral_radius=loop.spectral_radius, stable=loop.stable,

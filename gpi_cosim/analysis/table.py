@@ -43,19 +43,22 @@ def analysis_rows(analysis: Analysis) -> list[tuple[str, list[str]]]:
     def row(label, text):
         return label, [text(p) for p in points]
 
+    def margin(label, text):  # a margin of an unstable loop is no margin: not shown
+        return label, [text(p) if p.stable else "— (unstable)" for p in points]
+
     return [
         row(f"operating point {analysis.output} [{unit}]", lambda p: f"{p.y:.6g}"),
         row(f"input at rest {analysis.input} [{analysis.input_unit}]",
             lambda p: f"{p.input:.6g}" + (" (at its limit)" if p.saturated else "")),
         row("spectral radius", lambda p: f"{p.spectral_radius:.6f} "
             f"({'stable' if p.stable else 'UNSTABLE'})"),
-        row("gain margin (increase)", lambda p: _gain(p.gain_margin)),
-        row("gain margin (decrease)", lambda p: _gain(p.lower_gain_margin)
-            if p.lower_gain_margin > 0 else "none"),
-        row("phase margin [deg]", lambda p: _number(p.phase_margin)),
+        margin("gain margin (increase)", lambda p: _gain(p.gain_margin)),
+        margin("gain margin (decrease)", lambda p: _gain(p.lower_gain_margin)
+               if p.lower_gain_margin > 0 else "none"),
+        margin("phase margin [deg]", lambda p: _number(p.phase_margin)),
         row("gain crossover [rad/s]", lambda p: _number(p.gain_crossover)),
-        row("delay margin [ms]", lambda p: _number(p.delay_margin * 1e3)),
-        row("delay margin [samples]", lambda p: _number(p.delay_margin_samples)),
+        margin("delay margin [ms]", lambda p: _number(p.delay_margin * 1e3)),
+        margin("delay margin [samples]", lambda p: _number(p.delay_margin_samples)),
         row("largest stable h [ms]",
             lambda p: _period(p.largest_stable_period, p.scan_stop)),
     ]

@@ -132,9 +132,11 @@ def _inputs(controller: Controller, signals: PlantSignals, external: bool) -> li
 
 def _outputs(controller: Controller, signals: PlantSignals, inputs: list[Var]) -> list[Var]:
     knowns = tuple(v.name for v in inputs)
+    # with a sample of delay, u at t_k was computed at t_(k-1): no direct feedthrough
+    u_knowns = () if controller.options.delay else knowns
     out = [Var("u", "output", "discrete", signals.input_unit,
                "the plant's input, held until the next sample, in the plant's unit",
-               computed=True, depends_on=knowns),
+               computed=True, depends_on=u_knowns),
            Var("velocity_estimate", "output", "discrete", _rate_unit(1, signals.output_si),
                "the controller's estimate of the angle's velocity", computed=True,
                depends_on=knowns)]

@@ -157,7 +157,8 @@ def test_an_interrupted_tune_resumes_from_its_journal(tmp_path):
         (tmp_path / "whole" / "designs.csv").read_text()
     assert (tmp_path / "cut" / "evaluations" / "runs.parquet").read_bytes() == \
         (tmp_path / "whole" / "evaluations" / "runs.parquet").read_bytes()
-    with pytest.raises(GpiCosimError, match="different tune"):
+    with pytest.raises(GpiCosimError, match="different tune .*: its objective was "
+                                            "'final_abs_error', now 'max_abs_error'"):
         tune(scenario, tmp_path / "cut", _known_options(15, objective="max_abs_error"))
 
 

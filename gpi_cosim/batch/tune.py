@@ -67,7 +67,7 @@ from gpi_cosim.batch.tune_space import (
     parse_param,
 )
 from gpi_cosim.config.load import Scenario, load_scenario
-from gpi_cosim.config.overrides import anchored, toml_value, with_overrides
+from gpi_cosim.config.overrides import anchored, first_difference, toml_value, with_overrides
 from gpi_cosim.errors import GpiCosimError, ScenarioError
 from gpi_cosim.sim.metrics import METRIC_KEYS, metric_unit
 
@@ -247,9 +247,14 @@ def _open_journal(out: Path, settings: dict) -> dict:
             known = json.loads(manifest.read_text())
         except (OSError, ValueError):
             known = None
-        if known != json.loads(json.dumps(settings)):
-            raise GpiCosimError("holds a different tune (other scenario, set, parameters, "
-                                "objective or seed)", source=out, fix="name another --out")
+        wanted = json.loads(json.dumps(settings))
+        if known != wanted:
+            found = first_difference(known, wanted) if isinstance(known, dict) else None
+            said = "" if found is None else (f": its {found[0]} was {found[1]!r}, now "
+                                             f"{found[2]!r}")
+            raise GpiCosimError(f"holds a different tune (other scenario, set, parameters, "
+                                f"objective or seed){said}", source=out,
+                                fix="name another --out")
     else:
         manifest.write_text(json.dumps(settings, indent=2) + "\n")
     journal = out / "tune.jsonl"

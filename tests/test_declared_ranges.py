@@ -6,6 +6,7 @@ one without the declaration, bit for bit."""
 
 from __future__ import annotations
 
+import math
 import re
 import warnings
 import zipfile
@@ -29,10 +30,10 @@ def bounded(request, tmp_path_factory):
     with zipfile.ZipFile(source) as archive:
         xml = archive.read("modelDescription.xml").decode()
     if request.param == 2:
-        pattern = r'(<ScalarVariable name="m"[^>]*>\s*<Real )'
+        pattern = r'(<ScalarVariable name="m"[^>]*>\s*<Real [^>]*?)min="0.0" '
     else:
-        pattern = r'(<Float64 name="m" )'
-    xml, count = re.subn(pattern, rf'\1min="{LOW}" max="{HIGH}" ', xml)
+        pattern = r'(<Float64 name="m" [^>]*?)min="0.0" '
+    xml, count = re.subn(pattern, rf'\1min="{LOW}" max="{HIGH}" ', xml)  # ours: [0, inf)
     assert count == 1
     folder = tmp_path_factory.mktemp(f"bounded{request.param}")
     return rewrite_zip(source, folder / "link.fmu",
@@ -114,3 +115,48 @@ def test_two_jumps_on_one_communication_point_are_refused(bounded):
     with pytest.raises(ScenarioError, match=r"events\[1\].time: lands on the communication "
                                             r"point of events\[0\] \(t = 1 s\)"):
         simulate(scenario(bounded[0], events=events))
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_our_plants_declare_their_physical_parameters_nonnegative(version):
+    """Masses, lengths, inertias, g, friction, resistance, inductance, the motor and
+    spring constants are ≥ 0 in every built-in plant's description (model.toml's min),
+    so that a jump to a negative mass is refused on our plants too; angles are not."""
+    from gpi_cosim.fmi.build import fmu_path, plant_names
+    from gpi_cosim.fmi.description import read_description
+    from gpi_cosim.fmi.roles import declared_range
+
+    physical = {"kg", "m", "kg.m2", "N.m.s/rad", "Ohm", "H", "N.m/A", "N.m/rad", "m/s2"}
+    for name in plant_names():
+        for variable in read_description(fmu_path(name, version)).modelVariables:
+            if variable.causality != "parameter":
+                continue
+            low, high = declared_range(variable)
+            assert (low, high) == ((0.0 if variable.unit in physical else -math.inf),
+                                   math.inf), (name, variable.name, variable.unit)
+    data = paper_data("single_link", simulation__stop_time=1.0)
+    data["plant"]["fmi_version"] = version
+    data["events"] = [{"time": 0.5, "parameter": "m", "factor": -1.0}]
+    with pytest.raises(FmuError, match=r"events\[0\].factor: -0.5 kg is outside \[0, inf\] "):
+        simulate(load_scenario(data))
+
+
+@pytest.mark.parametrize(("bounds", "says"), [
+    ({"min": 1.0}, r"start.*0.5 is outside \[min, max\] = \[1.0, None\]"),
+    ({"min": 2.0, "max": 1.0}, r"min.*2.0 is above max 1.0"),
+    ({"max": "big"}, r"max.*must be a number"),
+])
+def test_a_bad_declared_range_in_model_toml_is_one_build_error(tmp_path, bounds, says):
+    import shutil
+
+    from gpi_cosim.errors import BuildError
+    from gpi_cosim.fmi.build import load_plant, source_root
+
+    folder = tmp_path / "SingleLinkManipulator"
+    shutil.copytree(source_root() / "SingleLinkManipulator", folder)
+    toml = (folder / "model.toml").read_text()
+    extra = "".join(f"{k} = {v!r}\n".replace("'", '"') for k, v in bounds.items())
+    toml = toml.replace('unit = "kg"\nmin = 0.0\n', 'unit = "kg"\n' + extra, 1)
+    (folder / "model.toml").write_text(toml)
+    with pytest.raises(BuildError, match=says):
+        load_plant(folder)

@@ -245,6 +245,9 @@ def _type_attributes(v: Variable, fmi_version: int) -> str:
     if v.derivative_of is not None:
         ref = v.derivative_of + 1 if fmi_version == 2 else v.derivative_of
         attrs += f' derivative="{ref}"'
+    for bound in ("min", "max"):  # the range a host may set (check_in_range reads it)
+        if getattr(v, bound) is not None:
+            attrs += f' {bound}="{getattr(v, bound)!r}"'
     if v.start is not None:
         attrs += f' start="{v.start!r}"'
     return attrs

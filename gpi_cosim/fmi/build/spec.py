@@ -55,7 +55,7 @@ VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
 #: Keys a ``[[variables]]`` table may hold.
 VARIABLE_KEYS = frozenset({
     "name", "causality", "variability", "unit", "display_unit", "start", "description",
-    "state_start", "computed", "depends_on",
+    "state_start", "computed", "depends_on", "min", "max",
 })
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 #: A variable's name: an identifier, or dotted identifiers as other tools name the
@@ -107,6 +107,8 @@ class Variable:
     derivative_of: int | None = None
     event_indicator: int | None = None
     depends_on: tuple[int, ...] | None = None
+    min: float | None = None
+    max: float | None = None
 
 
 @dataclass(frozen=True)
@@ -324,12 +326,31 @@ def _declared_variables(raw_vars: list, state_names: list, fail: Fail
             initial = _other_initial(raw, key, vname, kind, fail)
         start = raw.get("start")
         causality, variability, unit, display = kind
+        low, high = _range(raw, key, start, fail)
         variables.append(Variable(
             vname, len(variables), causality, variability, initial,
             None if start is None else float(start), unit, display,
-            str(raw.get("description", "")),
+            str(raw.get("description", "")), min=low, max=high,
         ))
     return variables, state_start_names
+
+
+def _range(raw: dict, key: str, start, fail: Fail) -> tuple[float | None, float | None]:
+    """A variable's declared ``min`` and ``max`` (None where not given), checked: numbers,
+    min <= max, and the start value inside them."""
+    bounds = []
+    for bound in ("min", "max"):
+        value = raw.get(bound)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+            raise fail(f"{key}.{bound}", f"must be a number, got {value!r}")
+        bounds.append(None if value is None else float(value))
+    low, high = bounds
+    if low is not None and high is not None and low > high:
+        raise fail(f"{key}.min", f"{low} is above max {high}")
+    if isinstance(start, (int, float)) and not ((low is None or low <= start) and
+                                                (high is None or start <= high)):
+        raise fail(f"{key}.start", f"{start} is outside [min, max] = [{low}, {high}]")
+    return low, high
 
 
 def _check_states(by_name: dict, state_names: list, state_start_names: dict,

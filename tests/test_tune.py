@@ -518,3 +518,17 @@ def test_the_convergence_figure_says_how_many_designs_it_leaves_out(tmp_path):
                                tmp_path / "all.png")
     assert len(figure.axes[0].texts) == 0
     assert (tmp_path / "convergence.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("key", ["controller.integrals", "controller.delay"])
+def test_an_integer_key_given_to_param_says_it_cannot_be_tuned_and_what_can(tmp_path,
+                                                                             capsys, key):
+    """The search is over real numbers: an integer key is refused as one, naming --over
+    (it said "must be an integer, got 0.0", though 0 is one)."""
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "tune_single_link.toml"
+    assert main(["tune", str(scenario), "--out", str(tmp_path / "t"), "--param",
+                 f"{key}=0:1"]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines[-1].startswith(f"gpi-cosim: error: --param {key}: an integer key, which the "
+                                "search (over real numbers) cannot tune; give its values to "
+                                f"--over {key}=LOW:HIGH:N"), lines

@@ -170,6 +170,10 @@ def _check_key(data: dict, scenario, flag: str, key: str, ends: tuple, start: di
             parts.append(_validated(data, scenario, start | {key: value},
                                     f"{scenario.source} ({flag} {key} = {value:g})")[1])
         except GpiCosimError as error:
+            if flag == "--param" and _takes_integers(data, scenario, key, value, start):
+                raise GpiCosimError(f"--param {key}: an integer key, which the search (over "
+                                    "real numbers) cannot tune; give its values to --over "
+                                    f"{key}=LOW:HIGH:N or a [sweep] instead") from None
             raise GpiCosimError(f"{flag} {key}: the scenario refuses {value:g} ({error}); "
                                 "name a numeric key of the scenario within the range it "
                                 "accepts") from None
@@ -178,6 +182,17 @@ def _check_key(data: dict, scenario, flag: str, key: str, ends: tuple, start: di
                             f"nothing in the runs of {scenario.source} (a key the scenario "
                             "does not use, or another controller kind's); name a key that "
                             "the runs depend on")
+
+
+def _takes_integers(data: dict, scenario, key: str, value: float, start: dict) -> bool:
+    """Whether ``key`` refuses the real ``value`` but takes it as an integer."""
+    if not float(value).is_integer():
+        return False
+    try:
+        _validated(data, scenario, start | {key: int(value)}, str(scenario.source))
+    except GpiCosimError:
+        return False
+    return True
 
 
 def check_keys(data: dict, scenario, parameters, start: dict, over) -> None:

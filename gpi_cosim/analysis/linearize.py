@@ -28,7 +28,7 @@ import numpy as np
 
 from gpi_cosim.analysis.rhs import FmuRhs, SystemRhs
 from gpi_cosim.errors import FmuError, GpiCosimError
-from gpi_cosim.fmi.units import SI_UNIT
+from gpi_cosim.fmi.units import SI_UNIT, declared_unit
 from gpi_cosim.models.base import INPUT_QUANTITIES, OUTPUT_QUANTITIES  # the default first
 
 #: The central differences' step, relative to max(|value|, 1) of each state and the input.
@@ -249,11 +249,9 @@ def _declared_unit(plant, name: str) -> str:
     """The unit ``plant`` declares for variable ``name`` (its own, else its type's), or
     "" where it declares none."""
     try:
-        variable = plant.variable(name)
+        return declared_unit(plant.variable(name)) or ""
     except GpiCosimError:
         return ""
-    declared = getattr(variable, "declaredType", None)
-    return variable.unit or (declared.unit if declared is not None else None) or ""
 
 
 def _evaluate(rhs, x, u, point) -> np.ndarray:

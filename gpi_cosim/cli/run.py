@@ -74,20 +74,22 @@ def scenario_with_overrides(args: argparse.Namespace):
     label = overridden(args.scenario, texts)
     pairs = [parse_override(text) for text in texts]
     apply_overrides(data, pairs, label)
-    if scenario.sweep and _swept_keys(scenario) <= {key for key, _ in pairs}:
+    swept = _swept_keys(scenario) if scenario.sweep else None
+    if swept is not None and swept <= {key for key, _ in pairs}:
         data.pop("sweep")  # one run of the sweep, every swept key set (a report's repeat)
     return load_scenario(data, name=scenario.name, folder=scenario.folder, label=label)
 
 
-def _swept_keys(scenario) -> set[str]:
-    """The dotted keys a scenario's ``[sweep]`` sets (none if it is not a valid one)."""
+def _swept_keys(scenario) -> set[str] | None:
+    """The dotted keys a scenario's ``[sweep]`` sets; None if it is not a valid one (the
+    sweep then stays, and its warning)."""
     from gpi_cosim.batch.axes import sweep_factors
     from gpi_cosim.errors import GpiCosimError
 
     try:
         factors, _ = sweep_factors(scenario)
     except GpiCosimError:
-        return {""}  # never a subset of the --set keys: the sweep stays, and its warning
+        return None
     return {key for keys, _ in factors for key in keys}
 
 

@@ -36,7 +36,7 @@ from gpi_cosim.control import Controller
 from gpi_cosim.errors import GpiCosimError, ScenarioError
 from gpi_cosim.export.declaration import PlantSignals, check_exportable, model_toml, variables
 from gpi_cosim.export.law_c import law_c, law_header
-from gpi_cosim.fmi.units import OUTPUT_RATES, SI_UNIT
+from gpi_cosim.fmi.units import OUTPUT_RATES, SI_UNIT, declared_unit
 from gpi_cosim.folders import check_lengths, output_folder
 from gpi_cosim.models import MODELS
 from gpi_cosim.models.base import input_quantity, output_quantity
@@ -74,9 +74,7 @@ def model_c_terms(scenario) -> str:
 
 
 def _unit(plant, name: str, quantity: str) -> str:
-    variable = plant.variable(name)
-    unit = variable.unit or (variable.declaredType.unit if variable.declaredType else None)
-    return unit or SI_UNIT[quantity]
+    return declared_unit(plant.variable(name)) or SI_UNIT[quantity]
 
 
 def plant_signals(scenario, controller: Controller) -> PlantSignals:

@@ -24,7 +24,7 @@ import warnings
 from collections.abc import Mapping
 
 from gpi_cosim.errors import FmuError
-from gpi_cosim.fmi.units import OUTPUT_RATES, SI_UNIT, UnitError, conversion
+from gpi_cosim.fmi.units import OUTPUT_RATES, SI_UNIT, UnitError, conversion, declared_unit
 
 
 class LocalOutput(UserWarning):
@@ -251,7 +251,7 @@ def si_conversion(plant, name: str, quantity: str, key: str) -> tuple[float, flo
         If the unit is unknown or of another dimension.
     """
     variable = plant.variable(name, key)
-    unit = variable.unit or (variable.declaredType.unit if variable.declaredType else None)
+    unit = declared_unit(variable)
     definitions = {u.name: u.baseUnit for u in plant.description.unitDefinitions
                    if u.baseUnit is not None}
     try:

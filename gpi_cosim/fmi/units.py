@@ -139,6 +139,13 @@ class UnitError(ValueError):
     """A unit that is unknown, or of the wrong dimension for its part in the loop."""
 
 
+def declared_unit(variable) -> str | None:
+    """The unit a model variable declares (fmpy's ``ScalarVariable``): its own, else its
+    declared type's; None where neither gives one."""
+    declared = getattr(variable, "declaredType", None)
+    return variable.unit or (declared.unit if declared is not None else None)
+
+
 def unit_scale(unit: str, definitions: dict) -> tuple[dict[str, int], float, float]:
     """``(SI base exponents, factor, offset)`` of a unit: ``value_SI = factor * value +
     offset``, from the FMU's UnitDefinitions, else from :data:`UNITS`.

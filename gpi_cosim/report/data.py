@@ -10,8 +10,8 @@ design table is :mod:`gpi_cosim.report.designs`.
 
 Imports: errors, config (the base scenario, ``toml_value``), sim.result (the input's
 unit), sim.units, sim.metrics (the metrics' labels and units), batch (the store's files,
-``scenario_for``, the keys' units), fmi.description (the FMUs' units, on use). batch
-never imports report.
+``scenario_for``, the keys' units), fmi.units (a variable's unit), fmi.description (the
+FMUs' units, on use). batch never imports report.
 """
 
 from __future__ import annotations
@@ -43,6 +43,7 @@ from gpi_cosim.config.load import load_scenario
 from gpi_cosim.config.overrides import toml_value
 from gpi_cosim.config.schema import Scenario
 from gpi_cosim.errors import GpiCosimError
+from gpi_cosim.fmi.units import declared_unit
 from gpi_cosim.sim.metrics import METRIC_KEYS, METRICS, metric_unit
 from gpi_cosim.sim.result import input_unit, loop_output_unit
 from gpi_cosim.sim.units import NO_UNIT
@@ -214,9 +215,16 @@ class Store:
         return metric_unit(metric, self.input_unit, self.output_unit)
 
     def unit(self, key: str) -> str:
+        """The unit of a swept key (:meth:`known_unit`), else a neutral label."""
+        unit = self.known_unit(key)
+        if unit is not None:
+            return unit
+        return "as in the FMU" if key.startswith("plant.parameters.") else "as in the scenario"
+
+    def known_unit(self, key: str) -> str | None:
         """The unit of a swept key: manifest.json's ``units`` (a sweep's since issue 20),
         else :func:`~gpi_cosim.batch.units.swept_key_unit` (the schema's, the FMU's for a
-        plant parameter, the model's), else a neutral label."""
+        plant parameter, the model's); None where nothing states one."""
         stated = (self.manifest.get("units") or {}).get(key)
         if isinstance(stated, str) and stated and stated != NO_UNIT:
             return stated
@@ -226,11 +234,7 @@ class Store:
                 model = type(self.base_scenario().controller.model)
             except Exception:  # noqa: BLE001 - a moved scenario: no unit to give
                 model = None
-        unit = swept_key_unit(key, self.input_unit, self._fmu_unit, model,
-                              self.output_unit)
-        if unit is not None:
-            return unit
-        return "as in the FMU" if key.startswith("plant.parameters.") else "as in the scenario"
+        return swept_key_unit(key, self.input_unit, self._fmu_unit, model, self.output_unit)
 
     def _fmu_unit(self, name: str) -> str | None:
         """The unit the sweep's FMUs declare for variable ``name`` (``"-"`` for none), or
@@ -244,7 +248,7 @@ class Store:
                 except GpiCosimError:  # the FMU moved: a neutral label instead
                     continue
                 for v in md.modelVariables:
-                    unit = v.unit or (v.declaredType.unit if v.declaredType else None)
+                    unit = declared_unit(v)
                     self._fmu_units.setdefault(v.name, unit or NO_UNIT)
         # a system's component variable (motor.R) is its component FMU's R
         return self._fmu_units.get(name) or self._fmu_units.get(name.rsplit(".", 1)[-1])

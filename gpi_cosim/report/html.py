@@ -157,8 +157,8 @@ def _column_unit(store: Store, column: str) -> str | None:
     if column == "diverged_at":
         return "s"
     if column in store.keys:
-        unit = store.unit(column)
-        return None if unit in (NO_UNIT, "as in the scenario") else unit
+        unit = store.known_unit(column)
+        return None if unit == NO_UNIT else unit
     return None
 
 

@@ -40,7 +40,7 @@ from gpi_cosim.errors import FmuError, ScenarioError
 from gpi_cosim.fmi.adapters import FMI_FAILURE
 from gpi_cosim.fmi.plant import Plant
 from gpi_cosim.fmi.roles import RoleChecks, closest_names
-from gpi_cosim.fmi.units import UnitError, unit_scale
+from gpi_cosim.fmi.units import UnitError, declared_unit, unit_scale
 from gpi_cosim.system.model import Component, System
 
 
@@ -263,8 +263,7 @@ class SystemPlant(RoleChecks):
             return connection.factor, connection.offset
         ends = []
         for name, variable in ((connection.source, source), (connection.target, target)):
-            unit = variable.unit or (variable.declaredType.unit if variable.declaredType
-                                     else None)
+            unit = declared_unit(variable)
             definitions = {u.name: u.baseUnit for u in
                            self.plants[self._variables[name][0]].description.unitDefinitions
                            if u.baseUnit is not None}

@@ -154,3 +154,54 @@ def test_after_its_work_the_command_leaves_its_signals_to_the_kernel_to_ignore()
     results = [line.split()[1:] for line in done.stdout.splitlines()
                if line.startswith("RESULT ")]
     assert results == [["0", "True"], ["True"]], done.stdout[-500:]
+
+
+#: A command that holds SIGINT and SIGTERM back in its main thread for ``HOLD`` seconds
+#: with file descriptor 2 pointed at a log, as a starting Dask LocalCluster does, while
+#: another thread (started before, the signals open in it) is the one the kernel hands a
+#: signal to; then it lets them through and sleeps.
+HELD_BACK = """\
+import os, signal, sys, threading, time
+from gpi_cosim.cli import shutdown
+shutdown.DEFERRED = float(sys.argv[2])
+def command():
+    threading.Thread(target=time.sleep, args=(60,), daemon=True).start()
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    saved, log = os.dup(2), os.open(sys.argv[1], os.O_WRONLY | os.O_CREAT, 0o600)
+    os.dup2(log, 2)
+    print("held", flush=True)
+    time.sleep(4.0)
+    os.dup2(saved, 2)
+    signal.pthread_sigmask(signal.SIG_SETMASK, held)
+    time.sleep(30.0)
+    return 0
+sys.exit(shutdown.run_command(command, keep_handlers=True))
+"""
+
+
+@pytest.mark.parametrize("deferred, line", [
+    (60.0, "gpi-cosim: terminated (SIGTERM); finished work is kept"),
+    (0.5, "gpi-cosim: terminated (SIGTERM) inside native code that did not return (a hung "
+          "FMU?); finished work is kept")])
+def test_a_signal_held_back_on_purpose_is_handled_after_and_its_line_is_seen(
+        tmp_path, deferred, line):
+    """A signal the main thread holds back (a LocalCluster starting, 4 s here, longer than
+    the watchdog's 2 s grace) is handled when it is let through: status 143 and the
+    handler's line, not the watchdog's exit meanwhile, whose line went to the log fd 2
+    pointed at (an exit with 143 and nothing on stderr, seen once in CI). Held back for
+    longer than DEFERRED (0.5 s here), the watchdog ends it after its grace, its line on
+    the stderr the command started with."""
+    log = tmp_path / "workers.log"
+    process = subprocess.Popen([sys.executable, "-c", HELD_BACK, str(log), str(deferred)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env=os.environ | {"PYTHONPATH": str(ROOT)})
+    assert process.stdout.readline() == "held\n"
+    sent = time.monotonic()
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=60)
+    took = time.monotonic() - sent
+    assert process.returncode == 143, err
+    assert err.strip().splitlines() == [line], err
+    assert log.read_text() == ""
+    # let through at 4 s, or the watchdog's 0.5 s + 2 s; both long before the 30 s sleep
+    assert (took > 3.0) == (deferred > 4.0) and took < 25.0, took

@@ -6,6 +6,10 @@
   would raise KeyboardInterrupt: every ``finally`` runs, so open FMUs are closed, worker
   processes are killed and the finished runs of a sweep stay in its store;
 - a second signal while it cleans up is ignored, so the cleanup finishes;
+- a signal that comes while the main thread holds it back (``pthread_sigmask``: a Dask
+  LocalCluster starting) waits for the hold's end, even when the kernel gave it to
+  another thread (whose C-level handler has Python run the handler in the main thread
+  at once, mask or not);
 - everything the command and its processes put in ``$TMPDIR`` (FMU extraction folders,
   Dask's scratch space) lands in one private folder of ``$TMPDIR``, removed at the end
   however the command ended, so that an interruption at any point leaves nothing;
@@ -17,7 +21,10 @@
   runs a signal's handler only between bytecodes, so :class:`_Watchdog` sees the signal
   through :func:`signal.set_wakeup_fd` and, if the handler has not run within
   :data:`GRACE` seconds, removes the private folder and exits with the same status and
-  line (the runs finished so far are in the store's journal already).
+  line (the runs finished so far are in the store's journal already). The grace does
+  not run while the main thread holds the signal back on purpose (a Dask LocalCluster
+  starting), up to :data:`DEFERRED` seconds, and the line goes to the stderr the command
+  started with, wherever file descriptor 2 points meanwhile.
 
 Imports: nothing of gpi_cosim.
 """
@@ -45,6 +52,8 @@ class Terminated(KeyboardInterrupt):
 _active = threading.Event()
 #: Seconds a signal's handler has to run before :class:`_Watchdog` ends the process.
 GRACE = 2.0
+#: Seconds the main thread may hold a signal back (blocked) before the grace runs anyway.
+DEFERRED = 60.0
 
 
 class _Watchdog:
@@ -61,6 +70,8 @@ class _Watchdog:
 
     def __init__(self, handled: list, folder: str | None):
         self.handled, self.folder = handled, folder
+        self.stderr = os.dup(2)  # where the line goes, should fd 2 be pointed elsewhere
+        self.main = threading.main_thread().native_id
         self.read, self.write = os.pipe()
         os.set_blocking(self.write, False)
         self.previous = signal.set_wakeup_fd(self.write, warn_on_full_buffer=False)
@@ -72,27 +83,48 @@ class _Watchdog:
         try:
             while data := os.read(self.read, 64):  # empty at the end: the pipe is closed
                 number = next((n for n in data if n in EXIT_STATUS), None)
-                if number is None or self._handled_within(GRACE):
+                if number is None or self._handled_in_time(number):
                     continue
                 name = "terminated (SIGTERM)" if number == signal.SIGTERM else \
                     "interrupted (SIGINT)"
-                print(f"gpi-cosim: {name} inside native code that did not return (a hung "
-                      "FMU?); finished work is kept", file=sys.stderr)
+                line = (f"gpi-cosim: {name} inside native code that did not return (a hung "
+                        "FMU?); finished work is kept\n")
+                with contextlib.suppress(OSError):
+                    os.write(self.stderr, line.encode())
                 if self.folder is not None:
                     shutil.rmtree(self.folder, ignore_errors=True)
                 _exit_now(EXIT_STATUS[number])
         finally:
             os.close(self.read)
 
-    def _handled_within(self, seconds: float) -> bool:
-        deadline = time.monotonic() + seconds
-        while not self.handled and time.monotonic() < deadline:
+    def _handled_in_time(self, number: int) -> bool:
+        """Whether the handler runs within :data:`GRACE` seconds of the main thread not
+        holding signal ``number`` back (held back, the grace waits, up to :data:`DEFERRED`)."""
+        start = last = time.monotonic()
+        graced = 0.0
+        while not self.handled and graced < GRACE:
             time.sleep(0.02)
+            now = time.monotonic()
+            if not (now - start < DEFERRED and _blocked_in(self.main, number)):
+                graced += now - last
+            last = now
         return bool(self.handled)
 
     def stop(self) -> None:
         signal.set_wakeup_fd(self.previous)
         os.close(self.write)  # the watching thread reads the end, and stops
+        os.close(self.stderr)
+
+
+def _blocked_in(thread: int | None, number: int) -> bool:
+    """Whether native thread ``thread`` blocks signal ``number`` (its ``SigBlk`` mask in
+    ``/proc``; False where there is no ``/proc``)."""
+    try:
+        with open(f"/proc/self/task/{thread}/status", encoding="ascii") as status:
+            mask = next(line for line in status if line.startswith("SigBlk:"))
+    except (OSError, StopIteration):
+        return False
+    return bool(int(mask.split()[1], 16) >> (number - 1) & 1)
 
 
 def _private_folder() -> tuple[str | None, dict]:
@@ -148,6 +180,11 @@ def orderly_shutdown(keep_handlers: bool = False):
     def handler(number, frame):
         if stopping:
             return  # cleaning up after the first one
+        if number in signal.pthread_sigmask(signal.SIG_BLOCK, ()):
+            # another thread took it while this one holds it back on purpose: sent to
+            # this thread, it waits (pending) until the hold ends, and comes back here
+            signal.pthread_kill(threading.get_ident(), number)
+            return
         stopping.append(number)
         received.append(number)
         raise Terminated() if number == signal.SIGTERM else KeyboardInterrupt()

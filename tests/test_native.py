@@ -127,6 +127,61 @@ def test_one_library_serves_every_design_of_a_sweep():
     assert len(sources) == 1
 
 
+#: Every controller kind, by its overrides of the paper single link (or pendulum).
+KIND_CASES = {
+    "gpi": ("single_link", {}),
+    "gpi, euler, delay": ("single_link", {"controller.reconstructor": "euler",
+                                          "controller.delay": 1}),
+    "measured velocity": ("single_link", {"controller.kind": "measured_velocity",
+                                          "plant.velocity": "omega"}),
+    "backward difference": ("single_link", {"controller.kind": "backward_difference"}),
+    "observer": ("single_link", {"controller.kind": "observer"}),
+    "gpi observer, pendulum": ("pendulum", {"controller.kind": "gpi_observer"}),
+}
+
+
+@pytest.mark.parametrize("case", list(KIND_CASES))
+def test_one_library_serves_every_sample_period_and_records_the_python_bits(case):
+    """The law's constants that the sample period makes (h/2, h²/2, an observer's
+    discretization) are arguments, not literals: a sweep over h compiles its loop once,
+    and at each h the C still records the Python loop's traces bit for bit."""
+    plant, overrides = KIND_CASES[case]
+    periods = (1e-3, 2e-3, 5e-3)
+    controllers = [build_controller(scenario(plant, {**overrides,
+                                                     "controller.sample_period": h},
+                                             "native")) for h in periods]
+    assert len({native_library.law_source(c) for c in controllers}) == 1
+    literals = [native_library.law_literals(c) for c in controllers]
+    assert len({len(values) for values in literals}) == 1 and len(set(literals)) == 3
+    for h in periods[1:]:
+        (python, python_state), (c, c_state) = both(plant, {
+            **overrides, "controller.sample_period": h, "simulation.stop_time": 1.0})
+        assert all(same_bits(python.columns[k], c.columns[k]) for k in python.columns)
+        assert python.metrics == c.metrics and python_state == c_state
+        assert c.engine == "native"
+
+
+def test_the_cache_keeps_the_most_recently_used_libraries(tmp_path, monkeypatch):
+    """A build evicts the least recently used libraries beyond KEPT; a library loaded
+    from the cache counts as used."""
+    import os
+
+    monkeypatch.setattr(native_library, "library_folder", lambda: tmp_path)
+    monkeypatch.setattr(native_library, "LOADED", {})
+    monkeypatch.setattr(native_library, "KEPT", 4)
+    for i in range(6):
+        for suffix in (".so", ".lock"):
+            (tmp_path / f"old{i}{suffix}").write_bytes(b"")
+        os.utime(tmp_path / f"old{i}.so", (1e9 + i, 1e9 + i))
+    os.utime(tmp_path / "old0.so")  # used now
+    native_library.compiled_loop(build_controller(scenario("single_link", {}, "native")))
+    kept = sorted(p.name for p in tmp_path.iterdir())
+    built = [name for name in kept if not name.startswith("old")]
+    assert len(built) == 2 and built[0].endswith(".lock") and built[1].endswith(".so")
+    assert kept == sorted([*built, "old0.lock", "old0.so", "old4.lock", "old4.so",
+                           "old5.lock", "old5.so"])
+
+
 def motor_arm(overrides: dict, engine: str, implementations=None, arm_fmu=None):
     """scenarios/motor_arm.toml with dotted overrides, each component's implementation,
     and another FMU for the arm."""

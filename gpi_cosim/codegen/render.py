@@ -25,6 +25,8 @@ PYTHON_NAMESPACE: dict[str, object] = {name: getattr(math, python_name)
                                        for name, python_name in FUNCTIONS.items()}
 
 Spelling = Callable[[str], str] | Mapping[str, str] | None
+#: How a rendering spells each numeric constant it prints (None: its literal).
+NumberSpelling = Callable[[float], str] | None
 
 
 def _speller(spell: Spelling) -> Callable[[str], str]:
@@ -48,9 +50,10 @@ def _number(value: float, language: str) -> str:
 class _Printer:
     """Prints trees in one language, with shared nodes spelled by their temporaries."""
 
-    def __init__(self, language: str, spell: Spelling, temporaries: Mapping[int, str]):
+    def __init__(self, language: str, spell: Spelling, temporaries: Mapping[int, str],
+                 number: NumberSpelling = None):
         self.language, self.spell = language, _speller(spell)
-        self.temporaries = temporaries
+        self.temporaries, self.number = temporaries, number
 
     def text(self, node: Node, top: bool = True) -> str:
         bound = self.temporaries.get(id(node))
@@ -58,7 +61,8 @@ class _Printer:
             return bound
         op, args = node.op, node.args
         if op == "num":
-            return _number(args[0], self.language)
+            text = _number(args[0], self.language)  # refuses a NaN
+            return text if self.number is None else self.number(args[0])
         if op == "name":
             return self.spell(args[0])
         if op == "call":
@@ -151,9 +155,9 @@ class Program:
         self._temporaries = {id(node): f"{prefix}{i}" for i, node in enumerate(shared)}
         self._shared = shared
 
-    def _lines(self, language: str, spell: Spelling, declare: Callable[[Node], str]
-               ) -> list[str]:
-        printer = _Printer(language, spell, self._temporaries)
+    def _lines(self, language: str, spell: Spelling, declare: Callable[[Node], str],
+               number: NumberSpelling = None) -> list[str]:
+        printer = _Printer(language, spell, self._temporaries, number)
         end = ";" if language == "c" else ""
         lines = [f"{declare(node)}{self._temporaries[id(node)]} = {printer.text(node)}{end}"
                  for node in self._shared]
@@ -166,11 +170,13 @@ class Program:
         :data:`PYTHON_NAMESPACE`)."""
         return self._lines("python", spell, lambda node: "")
 
-    def c_lines(self, spell: Spelling = None) -> list[str]:
+    def c_lines(self, spell: Spelling = None, number: NumberSpelling = None) -> list[str]:
         """The statements in C99, each temporary a ``const double`` (``const int`` for a
-        condition), with ``<math.h>``."""
+        condition), with ``<math.h>``; ``number(value)`` spells each numeric constant where
+        it is printed, in the order printed (e.g. as an element of an argument array, so
+        that the text does not depend on the values), its literal by default."""
         return self._lines("c", spell, lambda node: "const int " if _is_condition(node)
-                           else "const double ")
+                           else "const double ", number)
 
 
 def python_expression(node: Node, spell: Spelling = None) -> str:

@@ -12,12 +12,14 @@ Imports: codegen, control.base.
 from __future__ import annotations
 
 from gpi_cosim.codegen import Program
+from gpi_cosim.codegen.render import NumberSpelling
 from gpi_cosim.control.base import Controller
 
 
-def _phase_function(k: int, program: Program, spell: dict[str, str], order: int) -> str:
+def _phase_function(k: int, program: Program, spell: dict[str, str], order: int,
+                    number: NumberSpelling) -> str:
     """``phase_k(m, y, d, r, v, next, out)``: one phase as straight-line C."""
-    lines = "".join(f"    {line}\n" for line in program.c_lines(spell))
+    lines = "".join(f"    {line}\n" for line in program.c_lines(spell, number))
     return (f"static void phase_{k}(const double *m, double y, const double *d, const double "
             f"*r, const double *v, double *next, double *out)\n{{\n"
             f"    double jets[{order}][{order + 1}];\n"
@@ -27,16 +29,18 @@ def _phase_function(k: int, program: Program, spell: dict[str, str], order: int)
 
 
 def law_functions(controller: Controller, c_terms: str, spelling: dict[str, str],
-                  terms: bool = True) -> str:
+                  terms: bool = True, number: NumberSpelling = None) -> str:
     """The model's ``terms`` (from ``c_terms``; a prototype only if not ``terms``) and
     ``phase_k(m, y, d, r, v, next, out)`` for each phase of the traced law.
 
     ``spelling`` spells the law's run-time inputs (``g[i]``, ``low``, ``high``, ``b``,
     ``L[i]``) as C expressions, e.g. ``v[VR_k0]`` or a literal; the memory ``m``, the
     angle ``y``, the measured derivatives ``d`` and the reference ``r`` are the phase's
-    arguments."""
+    arguments. ``number`` spells the law's numeric constants (those the sample period
+    makes, h/2 and the like), phase after phase (:meth:`Program.c_lines
+    <gpi_cosim.codegen.Program.c_lines>`), their literals by default."""
     order = getattr(controller, "order", 1)
-    phases = [_phase_function(k, phase.program(), spelling, order)
+    phases = [_phase_function(k, phase.program(), spelling, order, number)
               for k, phase in enumerate(controller.law_program.phases)]
     body = "".join(f"    {line}\n" for line in c_terms.strip().splitlines())
     signature = f"static void terms(double y, double jets[][{order + 1}])"

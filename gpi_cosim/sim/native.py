@@ -48,6 +48,7 @@ from gpi_cosim.sim.native_library import (
     Part,
     System,
     compiled_loop,
+    law_literals,
     model_terms,
 )
 
@@ -277,7 +278,8 @@ def _loop_of(plant, controller, grid, targets, signals, schedule, recorder, limi
         "noise": np.array(measure.noise if measure is not None else [0.0], dtype=float),
         "extra_inputs": np.ascontiguousarray(
             [values for _, values in schedule.input_values] or [[0.0]], dtype=float),
-        "arguments": np.array([*g, low, high, b, *constants], dtype=float),
+        "arguments": np.array([*g, low, high, b, *constants, *law_literals(controller)],
+                              dtype=float),
         "memory": memory, "spare": np.empty_like(memory),
         "outputs": np.zeros(2 + len(controller.extra_outputs)),
         "read_values": np.empty(len(signals.names)), "write_values": np.zeros(len(inputs)),

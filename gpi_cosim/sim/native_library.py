@@ -4,12 +4,12 @@ its build on first use and its loading.
 The generated source holds the controller's law (the traced phases printed by
 :func:`gpi_cosim.control.law_c.law_functions`, every run-time input and every numeric
 constant read from an argument array, so that one library serves every design and every
-sample period of a sweep; the nominal model's ``c_terms()``) and includes the fixed ``fmus/native/closed_loop.c`` (which includes
-``me_stepper.c`` and ``system.c``). It is compiled with the FMUs' flags (``-O3
--ffp-contract=off``: C then rounds as Python does) into the cache,
-``$GPI_COSIM_CACHE/native/<sha256>.so``, keyed by its source, the fixed C and the
-SUNDIALS libraries it links: those fmpy ships, which fmpy loads first (:func:`sundials_folder`);
-the :data:`KEPT` most recently used are kept.
+sample period of a sweep; the nominal model's ``c_terms()``) and includes the fixed
+``fmus/native/closed_loop.c`` (which includes ``me_stepper.c`` and ``system.c``). It is
+compiled with the FMUs' flags (``-O3 -ffp-contract=off``: C then rounds as Python does)
+into the cache, ``$GPI_COSIM_CACHE/native/<sha256>.so``, keyed by its source, the fixed C
+and the SUNDIALS libraries it links: those fmpy ships, which fmpy loads first
+(:func:`sundials_folder`); the :data:`KEPT` most recently used are kept.
 :mod:`gpi_cosim.sim.native` runs it.
 
 Imports: errors, models, control (base, law_c), fmi.build.cache, and fmpy (its SUNDIALS

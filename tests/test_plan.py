@@ -21,7 +21,7 @@ from gpi_cosim.batch.run import check_plan
 from gpi_cosim.cli import main
 from gpi_cosim.config.overrides import apply_overrides, with_overrides
 from gpi_cosim.config.schema import Scenario
-from gpi_cosim.errors import ScenarioError
+from gpi_cosim.errors import GpiCosimError, ScenarioError
 
 
 def one_error_line(capsys) -> str:
@@ -116,6 +116,43 @@ def test_a_million_runs_are_counted_validated_and_checked():
     assert sum(1 for _ in plan.check_runs()) == 100 * 100  # one per plant × perturbations
     last = plan.runs[10 ** 6 - 1]
     assert plan.scenario_of(last.index) == scenario_for(plan.scenario, last.values)
+
+
+def test_monte_carlo_draws_of_a_jump_check_the_loop_once_and_each_draw_against_the_fmu(
+        monkeypatch):
+    """Draws of a jump's factor share the loop's checks (roles, units, parameters), the
+    engine's preparation and the question whether code not ours runs: each is done once,
+    not once a draw (10⁵ draws spent most of their planning there); each draw's own
+    targets are still checked against the FMU, so a drawn new mass below its declared
+    minimum (0 kg) is refused, naming its run."""
+    from gpi_cosim.batch import child_calls
+    from gpi_cosim.sim import loop, native
+
+    calls = {"check_loop": 0, "_check_targets": 0, "prepare": 0, "runs_user_code": 0}
+    for module, name in ((loop, "check_loop"), (loop, "_check_targets"),
+                         (native, "prepare"), (loop, "runs_user_code")):
+        real = getattr(module, name)
+
+        def counting(*args, name=name, real=real):
+            calls[name] += 1
+            return real(*args)
+
+        monkeypatch.setattr(module, name, counting)
+    draws = {"n": 200, "seed": 4, "draws": {"events[0].factor": {"uniform": [0.5, 2.0]}}}
+    plan = plan_sweep(sweep_scenario({"random": draws}, name="draws"))
+    assert not child_calls.plan_runs_user_code(plan)
+    check_plan(plan)
+    assert calls == {"check_loop": 1, "_check_targets": 200, "prepare": 1,
+                     "runs_user_code": 2}  # the base scenario's, and the one plant's
+    data = paper_data("single_link")
+    data["events"] = [{"time": 0.3, "parameter": "m", "value": 0.5}]
+    data["sweep"] = {"random": {"n": 200, "seed": 4, "draws": {
+        "events[0].value": {"uniform": [-1.0, 2.0]}}}}
+    plan = plan_sweep(load_scenario(data, name="negative"))
+    first = next(run for run in plan.runs if run.values["events[0].value"] < 0)
+    with pytest.raises(GpiCosimError, match=r"events\[0\]\.value") as caught:
+        check_plan(plan)
+    assert f"{first.values['events[0].value']}" in str(caught.value)
 
 
 def test_the_first_bad_run_is_reported_as_by_the_plain_path():

@@ -262,12 +262,13 @@ def check_here(plan):
 
 def plan_runs_user_code(plan) -> bool:
     """Whether a plan's runs execute code not ours (:func:`gpi_cosim.sim.loop.runs_user_code`):
-    its scenario's, or in a validated plan any of those the checks open (one per distinct
-    plant and perturbations; a tune's designs, not validated, share one plant)."""
+    its scenario's, or in a validated plan any of those of a distinct plant and nominal
+    model (a tune's designs, not validated, share one plant)."""
     from gpi_cosim.sim.loop import runs_user_code
 
     return runs_user_code(plan.scenario) or plan.validated and any(
-        runs_user_code(plan.scenario_of(index)) for index, _ in plan.check_runs())
+        runs_user_code(plan.scenario_of(index))
+        for index in plan.first_runs_of(("plant", "controller")))
 
 
 def _plant_error(scenario, problem: str) -> GpiCosimError:

@@ -327,6 +327,14 @@ class SweepPlan:
         for index in _first_runs(self.runs, self.state["checked"]):
             yield index, self.runs[index]
 
+    def first_runs_of(self, parts: tuple[str, ...]) -> Iterator[int]:
+        """The index of the first run of each distinct combination of ``parts`` (names
+        of :data:`PARTS`) but their swept designs (checked in batches: they change only
+        the gains), in increasing order, of a validated plan."""
+        closure, designs = self.memo.closure, self.memo.checked_designs or ()
+        factors = set().union(*(closure[p] for p in parts)) - set(designs)
+        return _first_runs(self.runs, tuple(sorted(factors)))
+
     def _validate_all(self, keep_ids: bool) -> None:
         """Validate the first run of each combination of the levels each part depends on.
 

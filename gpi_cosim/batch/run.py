@@ -320,14 +320,17 @@ def check_plan(plan: SweepPlan, plants: PlantCache | None = None) -> list[Path]:
     base = plan.scenario
     cache = plants if plants is not None else PlantCache()
     files: set[Path] = set()
+    prepared = (None, None)  # the plant and the controller the engine was prepared for
     try:
         for index, run in plan.check_runs():  # one run per distinct plant and perturbations
             try:
                 scenario = plan.scenario_of(index)
-                _, plant = cache.get(scenario.plant, scenario.source)
+                key, plant = cache.get(scenario.plant, scenario.source)
                 files.update(cache.files(scenario.plant))
                 check_once(plant, scenario)  # a tune's designs: the same checks, once
-                prepare(plant, scenario)
+                if prepared[0] != key or prepared[1] is not scenario.controller:
+                    prepare(plant, scenario)  # Monte Carlo draws of a jump share it
+                    prepared = key, scenario.controller
             except GpiCosimError as error:
                 raise run_error(base, run, error) from error
             except Exception as error:  # noqa: BLE001 - an FMU misbehaving in an odd way

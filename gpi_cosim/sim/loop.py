@@ -23,6 +23,7 @@ and system.master (on first use).
 
 from __future__ import annotations
 
+import hashlib
 import math
 import weakref
 from collections.abc import Mapping
@@ -292,14 +293,22 @@ def _step_rows(plant, controller, grid, targets, signals, schedule, recorder, in
 def check_perturbations(plant: Plant, scenario: Scenario) -> None:
     """Check the loop's variables and the perturbations' targets before a run.
 
-    The loop's roles and units, the ``plant.parameters`` overrides, then every
-    perturbation kind's targets (:func:`gpi_cosim.perturbations.check_perturbations`).
+    The loop's roles and units, the ``plant.parameters`` overrides (:func:`check_loop`),
+    then every perturbation kind's targets
+    (:func:`gpi_cosim.perturbations.check_perturbations`).
 
     Raises
     ------
     ScenarioError, FmuError
         Naming the scenario file, the key and the fix.
     """
+    check_loop(plant, scenario)
+    _check_targets(plant, scenario)
+
+
+def check_loop(plant: Plant, scenario: Scenario) -> None:
+    """The first half of :func:`check_perturbations`: the loop's roles and units, and the
+    ``plant.parameters`` overrides."""
     model = scenario.controller.model
     plant.check_roles(scenario.plant.roles, scenario.source, input_quantity(model),
                       output_quantity(model))
@@ -311,6 +320,10 @@ def check_perturbations(plant: Plant, scenario: Scenario) -> None:
                             key=f"plant.parameters.{loop_input}",
                             fix="remove it (a torque beside the controller's is a "
                             "[disturbance])")
+
+
+def _check_targets(plant: Plant, scenario: Scenario) -> None:
+    """The second half of :func:`check_perturbations`: every perturbation kind's targets."""
     try:
         check_targets(plant, scenario)
     except GpiCosimError as error:  # a kind's check names its key; the file is the scenario
@@ -414,11 +427,14 @@ _CHECKED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 def check_once(plant, scenario: Scenario) -> None:
     """:func:`check_perturbations`, unless ``plant`` (kept open across runs) already passed
     it for the same file, roles, input quantity, parameters and perturbations: the checks
-    read nothing else but the FMU's description. A sweep's runs share these objects, so
-    a run whose objects are the last run's own is not compared by value."""
+    read nothing else but the FMU's description. The loop's own checks (roles, units,
+    parameters) are done once for all perturbations (Monte Carlo draws of a jump's
+    factor share them). A sweep's runs share these objects, so a run whose objects are
+    the last run's own is not compared by value."""
     model = scenario.controller.model
-    objects = (scenario.source, scenario.plant.roles, input_quantity(model),
-               output_quantity(model), scenario.plant.parameters, scenario.perturbations)
+    loop = (scenario.source, scenario.plant.roles, input_quantity(model),
+            output_quantity(model), scenario.plant.parameters)
+    objects = (*loop, scenario.perturbations)
     try:
         done = _CHECKED.setdefault(plant, [set(), ()])
     except TypeError:  # a plant that cannot be weakly referenced: check every run
@@ -426,11 +442,21 @@ def check_once(plant, scenario: Scenario) -> None:
     keys, last = done
     if len(last) == len(objects) and all(a is b for a, b in zip(last, objects, strict=True)):
         return
-    key = repr(objects)
+    loop_key = _digest(loop)
+    if loop_key not in keys:
+        check_loop(plant, scenario)
+        keys.add(loop_key)
+    key = _digest(objects)
     if key not in keys:
-        check_perturbations(plant, scenario)
+        _check_targets(plant, scenario)
         keys.add(key)
     done[1] = objects
+
+
+def _digest(objects: tuple) -> bytes:
+    """16 bytes of the objects' text: what :func:`check_once` keeps of each distinct set
+    (10⁵ Monte Carlo draws keep 1.6 MB, not their whole text)."""
+    return hashlib.blake2b(repr(objects).encode(), digest_size=16).digest()
 
 
 def settle_tolerance(scenario: Scenario) -> float:

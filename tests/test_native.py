@@ -161,6 +161,31 @@ def test_one_library_serves_every_sample_period_and_records_the_python_bits(case
         assert c.engine == "native"
 
 
+@pytest.mark.parametrize("plant, model", [
+    ("single_link", {"kind": "single_link", "m": 0.6, "l": 0.45}),
+    ("pendulum", {"kind": "inertia_wheel_pendulum", "m1": 0.022}),
+    ("single_link", {"kind": "linear", "a": [24.0, -0.3], "b": 6.0, "y0": 3.14}),
+])
+def test_one_library_serves_every_nominal_parameter_and_records_the_python_bits(plant,
+                                                                               model):
+    """A built-in nominal model's parameters are arguments of the loop in C too: a
+    model-mismatch sweep compiles its loop once, and the C still records the Python
+    loop's traces bit for bit with the other values."""
+    base = build_controller(scenario(plant, {}, "native"))
+    other = scenario(plant, {"controller.model": {**model}}, "native")
+    assert native_library.law_source(build_controller(other)) == \
+        native_library.law_source(base) or model["kind"] == "linear"
+    (python, python_state), (c, c_state) = both(plant, {"controller.model": model,
+                                                        "simulation.stop_time": 1.0})
+    assert all(same_bits(python.columns[k], c.columns[k]) for k in python.columns)
+    assert python.metrics == c.metrics and python_state == c_state
+    if model["kind"] == "linear":  # two linear models of other coefficients share one
+        again = {**model, "a": [20.0, -0.1], "b": 5.0}
+        assert native_library.law_source(build_controller(scenario(
+            plant, {"controller.model": again}, "native"))) == \
+            native_library.law_source(build_controller(other))
+
+
 def test_the_cache_keeps_the_most_recently_used_libraries(tmp_path, monkeypatch):
     """A build evicts the least recently used libraries beyond KEPT; a library loaded
     from the cache counts as used."""

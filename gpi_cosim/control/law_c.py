@@ -24,7 +24,7 @@ def _phase_function(k: int, program: Program, spell: dict[str, str], order: int,
             f"*r, const double *v, double *next, double *out)\n{{\n"
             f"    double jets[{order}][{order + 1}];\n"
             "    (void)d;\n    (void)r;\n    (void)v;\n"
-            "    memset(jets, 0, sizeof jets);\n    terms(y, jets);\n"
+            "    memset(jets, 0, sizeof jets);\n    terms(y, jets, v);\n"
             f"{lines}}}\n")
 
 
@@ -36,14 +36,16 @@ def law_functions(controller: Controller, c_terms: str, spelling: dict[str, str]
     ``spelling`` spells the law's run-time inputs (``g[i]``, ``low``, ``high``, ``b``,
     ``L[i]``) as C expressions, e.g. ``v[VR_k0]`` or a literal; the memory ``m``, the
     angle ``y``, the measured derivatives ``d`` and the reference ``r`` are the phase's
-    arguments. ``number`` spells the law's numeric constants (those the sample period
+    arguments, and ``terms(y, jets, v)`` may read ``v`` too. ``number`` spells the law's
+    numeric constants (those the sample period
     makes, h/2 and the like), phase after phase (:meth:`Program.c_lines
     <gpi_cosim.codegen.Program.c_lines>`), their literals by default."""
     order = getattr(controller, "order", 1)
     phases = [_phase_function(k, phase.program(), spelling, order, number)
               for k, phase in enumerate(controller.law_program.phases)]
     body = "".join(f"    {line}\n" for line in c_terms.strip().splitlines())
-    signature = f"static void terms(double y, double jets[][{order + 1}])"
-    model = (f"{signature}\n{{\n    (void)y;\n{body}}}\n" if terms else f"{signature};\n")
+    signature = f"static void terms(double y, double jets[][{order + 1}], const double *v)"
+    model = (f"{signature}\n{{\n    (void)y;\n    (void)v;\n{body}}}\n" if terms
+             else f"{signature};\n")
     return ("/* the nominal model's terms(y): jets[k][j] = d^j phi_k / dy^j */\n" + model +
             "\n" + "\n".join(phases))

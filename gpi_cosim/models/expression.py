@@ -117,11 +117,13 @@ class Derivation:
                        for j, tree in enumerate(row) if tree is not None)
 
 
-def fill_c_template(template: str, values: dict[str, float]) -> str:
+def fill_c_template(template: str, values: dict[str, float], number=None) -> str:
     """A :meth:`Derivation.c_template` with each name as the exact literal of its value
-    (:func:`gpi_cosim.models.base.c_literal`)."""
+    (:func:`gpi_cosim.models.base.c_literal`), or as ``number(value)`` spells it (an
+    element of the loop in C's argument array)."""
     for name, value in values.items():
-        template = template.replace(f"@{name}@", c_literal(value))
+        template = template.replace(f"@{name}@", c_literal(value) if number is None
+                                    else number(float(value)))
     return template
 
 
@@ -445,7 +447,9 @@ class ExpressionModel:
         """``(φ_k(y), φ_k'(y), …, φ_k^(k)(y))`` for k = 0 … n−1 (the protocol's)."""
         return self._terms(y)
 
-    def c_terms(self) -> str:
-        """:meth:`terms` as C statements that set ``jets[k][j]`` from ``double y``."""
+    def c_terms(self, number=None) -> str:
+        """:meth:`terms` as C statements that set ``jets[k][j]`` from ``double y``; each
+        parameter as ``number(value)`` spells it if given (the loop in C reads them from
+        its argument array), else as its literal."""
         return fill_c_template(c_template(self.statement()),
-                               dict(zip(self._names, self._arguments, strict=True)))
+                               dict(zip(self._names, self._arguments, strict=True)), number)

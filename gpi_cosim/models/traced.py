@@ -86,12 +86,14 @@ class TracedModel(abc.ABC):
         """:meth:`jets` at the measured output ``y`` [rad or m] (the protocol's)."""
         return self.jets(float(y))
 
-    def c_terms(self) -> str:
+    def c_terms(self, number=None) -> str:
         """:meth:`jets` as C statements that set ``jets[k][j]`` from ``double y``.
 
         A constant entry is its literal (none for a +0.0, which the export's zeroed array
         holds); the others are their traced trees, each value that several operations
         share (the Clenshaw recurrence's) computed once into a ``const double _m<i>``.
+        ``number(value)``, if given, spells each number instead of its literal (the loop
+        in C reads them from its argument array).
         """
         rows = self.jets(name(OUTPUT))
         traced, constants = [], []
@@ -101,8 +103,10 @@ class TracedModel(abc.ABC):
                 if isinstance(entry, Node):
                     traced.append((target, entry))
                 elif float(entry) != 0.0 or math.copysign(1.0, float(entry)) < 0:
-                    constants.append(f"{target} = {c_number(float(entry))};\n")
-        lines = Program(traced, prefix="_m").c_lines() if traced else []
+                    spelled = c_number(float(entry)) if number is None else \
+                        number(float(entry))
+                    constants.append(f"{target} = {spelled};\n")
+        lines = Program(traced, prefix="_m").c_lines(number=number) if traced else []
         return "".join(line + "\n" for line in lines) + "".join(constants)
 
 

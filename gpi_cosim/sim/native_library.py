@@ -137,17 +137,19 @@ def law_source(controller) -> str:
 
     Every run-time input of the law is read from ``v``: the gains ``g[i]`` at ``v[i]``,
     then the input limits, ``b``, the constant vector ``L``
-    (:meth:`~gpi_cosim.control.base.Controller._arguments`' order) and the law's numeric
-    constants (:func:`law_literals`), so that the text depends on the law's operations
-    only: the designs and the sample periods of a sweep share it. Rendered once per
-    traced law, model terms and argument sizes.
+    (:meth:`~gpi_cosim.control.base.Controller._arguments`' order), then the numbers of
+    a built-in nominal model's terms (its parameters) and the law's numeric constants
+    (:func:`law_literals`), so that the text depends on the operations only: the
+    designs, the sample periods and the nominal parameters of a sweep share it.
+    Rendered once per traced law, model terms and argument sizes.
     """
     return _rendered(controller)[0]
 
 
 def law_literals(controller) -> tuple[float, ...]:
-    """The numeric constants of the controller's traced law (h/2, h², …, 0.5), in the
-    order :func:`law_source` reads them from ``v``, after the run-time inputs."""
+    """The numbers of a built-in nominal model's terms, then the numeric constants of
+    the controller's traced law (h/2, h², …, 0.5), in the order :func:`law_source` reads
+    them from ``v``, after the run-time inputs."""
     return _rendered(controller)[1]
 
 
@@ -185,6 +187,7 @@ def _render(controller, c_terms: str, count: int, constant_count: int
     """:func:`law_source` and :func:`law_literals`, rendered."""
     from gpi_cosim.control.base import _slot_index
     from gpi_cosim.control.law_c import law_functions
+    from gpi_cosim.models import MODELS
 
     spelling = {f"g[{i}]": f"v[{i}]" for i in range(count)}
     spelling |= {"low": f"v[{count}]", "high": f"v[{count + 1}]", "b": f"v[{count + 2}]"}
@@ -195,6 +198,9 @@ def _render(controller, c_terms: str, count: int, constant_count: int
         literals.append(value)        # (a period equal to another constant) merges two
         return f"v[{count + 3 + constant_count + len(literals) - 1}]"
 
+    model = controller.model
+    if type(model) in MODELS.values():  # ours: its parameters read from v too
+        c_terms = model.c_terms(number=number)
     program = controller.law_program
     phases = len(program.phases)
     dispatch = "".join(f"    {'else ' if k else ''}if (phase == {k}) "

@@ -494,6 +494,7 @@ def identify_scenario(scenario, *, at: float | None = None,
     """Identify a loaded scenario's plant, input and output, with its parameters (and
     ``parameters`` over them); a(y) over ``span``, else the reference's span widened by
     :data:`WIDENING` on each side."""
+    from gpi_cosim.sim.loop import check_perturbations
     from gpi_cosim.sim.loop import open_plant as open_scenario_plant
 
     spec = scenario.plant
@@ -510,8 +511,14 @@ def identify_scenario(scenario, *, at: float | None = None,
     def open_plant(interface: str):
         if interface == "me" and not me_offered:
             return None
-        return open_scenario_plant(dataclasses.replace(
+        plant = open_scenario_plant(dataclasses.replace(
             scenario, plant=dataclasses.replace(spec, interface=interface)))
+        try:  # the scenario's keys (plant.input, plant.parameters.m) named as a run names them
+            check_perturbations(plant, scenario)
+        except BaseException:
+            plant.close()
+            raise
+        return plant
     found = identify_plant(open_plant, spec.roles.input, spec.roles.output,
                            at=at, parameters=values, span=span,
                            start_time=scenario.simulation.start_time,

@@ -189,12 +189,13 @@ def linearize_scenario(scenario, at: float | None = None) -> Linearization:
     at : float, optional
         The output's value [rad or m]; None for the plant's start.
     """
-    from gpi_cosim.sim.loop import open_plant
+    from gpi_cosim.sim.loop import check_perturbations, open_plant
 
     spec = scenario.plant
     me = dataclasses.replace(scenario, plant=dataclasses.replace(spec, interface="me"))
     plant = open_plant(me)
     try:
+        check_perturbations(plant, scenario)  # a key at fault named as a run names it
         return linearize_plant(plant, spec.roles.input, spec.roles.output, at=at,
                                parameters=spec.parameters,
                                start_time=scenario.simulation.start_time)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from gpi_cosim.batch.isolation import check_timeout
 from gpi_cosim.cli.help import examples
-from gpi_cosim.errors import STRICT_HELP
+from gpi_cosim.errors import STRICT_HELP, GpiCosimError
 
 
 def add_parsers(commands) -> None:
@@ -67,18 +67,23 @@ def inspect_command(args) -> int:
     """
     from gpi_cosim.preflight.inspect import describe_fmu, format_description
 
-    path = Path(args.fmu)
+    path, scenario = Path(args.fmu), None
     if path.suffix.lower() == ".toml":
-        fmu = _scenario_fmu(path)
-        if fmu is None:
-            print(_describe_system(path))
+        scenario, path = path, _scenario_fmu(path)
+        if path is None:
+            print(_describe_system(scenario))
             return 0
-        print(f"gpi-cosim: {path}: its plant is one FMU, {fmu}", file=sys.stderr)
-        path = fmu
     elif path.suffix.lower() in (".ssp", ".ssd"):
         print(_describe_system(path))
         return 0
-    description = describe_fmu(path)
+    try:
+        description = describe_fmu(path)
+    except GpiCosimError as error:  # a scenario's FMU at fault: one line naming its key
+        if scenario is None:
+            raise
+        raise error.within(str(scenario), "plant.fmu") from error
+    if scenario is not None:  # after the FMU is read: an error stays the one line
+        print(f"gpi-cosim: {scenario}: its plant is one FMU, {path}", file=sys.stderr)
     if args.json:
         print(json.dumps(description.to_dict(), indent=2))
     else:

@@ -73,7 +73,7 @@ class FMUController:
         self._external = external_reference
         self._v3 = fmi_version(self._description, self.path).number == 3
         self._fmu = self._instantiate()
-        self._time = start_time
+        self._time, self._initialized = start_time, False
 
     def _instantiate(self):
         from gpi_cosim.fmi.adapters import new_fmu
@@ -98,7 +98,7 @@ class FMUController:
             fmu.setupExperiment(startTime=self.start_time)
             fmu.enterInitializationMode()
         fmu.exitInitializationMode()
-        self._time, self._steps = self.start_time, 0
+        self._time, self._steps, self._initialized = self.start_time, 0, True
 
     def step(self, y: float, measured, reference) -> float:
         """One sample through the FMU; the applied input in SI (N·m, V or N)."""
@@ -127,9 +127,12 @@ class FMUController:
         return (u - u_shift) / u_gain
 
     def close(self) -> None:
-        """Free the instance and its unzipped folder."""
+        """Free the instance and its unzipped folder; terminated first only if it was
+        initialized (FMI refuses fmi2Terminate on an instance never initialized, which
+        a run stopped by a bad scenario before its first sample leaves)."""
         try:
-            self._fmu.terminate()
+            if self._initialized:
+                self._fmu.terminate()
             self._fmu.freeInstance()
         finally:
             shutil.rmtree(self._unzipped, ignore_errors=True)

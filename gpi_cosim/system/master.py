@@ -187,8 +187,8 @@ class SystemPlant(RoleChecks):
         except KeyError:
             close = closest_names(name, {n: v.causality for n, (_, v) in
                                          self._variables.items()}, causality)
-            raise FmuError(f"{key}: the system {self.system.name!r} has no variable '{name}'; "
-                           f"{close} (`gpi-cosim inspect {self.path}` lists all)") from None
+            raise FmuError(f"the system {self.system.name!r} has no variable '{name}'", key=key,
+                           fix=f"{close} (`gpi-cosim inspect {self.path}` lists all)") from None
 
     def _locate(self, name: str, key: str = "plant") -> tuple[str, int]:
         """``(component path, value reference)`` of a dotted name."""

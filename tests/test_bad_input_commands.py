@@ -1,0 +1,120 @@
+"""Bad input to the commands beyond run and sweep (analyze, identify, export, inspect) is
+the one line a run gives: it names the scenario file and the scenario key at fault (not a
+flag the user did not give, nor an internal name), says the fix, and exits 2.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import pytest
+from paper import paper_data, write_scenario
+
+from gpi_cosim import load_scenario, simulate
+from gpi_cosim.cli import main
+from gpi_cosim.errors import FmuError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: A bad value of each plant variable key: (dotted key, the value, the key the line names).
+BAD_VARIABLES = {
+    "input": ({"plant.input": "TT"}, "plant.input"),
+    "output": ({"plant.output": "thetaa"}, "plant.output"),
+    "parameter": ({"plant.parameters.mm": 1.0}, "plant.parameters.mm"),
+    "disturbance": ({"plant.disturbance": "nope", "disturbance": {"amplitude": 0.1}},
+                    "plant.disturbance"),
+    "event": ({"events": [{"time": 0.8, "parameter": "mm", "factor": 1.2}]},
+              "events[0].parameter"),
+    "record": ({"plant.record": ["nope"]}, "plant.record"),
+}
+
+
+def bad_scenario(folder: Path, changes: dict) -> Path:
+    data = paper_data("single_link", simulation__stop_time=1.5)
+    for key, value in changes.items():
+        table, _, name = key.rpartition(".")
+        node = data
+        for part in table.split(".") if table else []:
+            node = node.setdefault(part, {})
+        node[name] = value
+    return write_scenario(folder, data)
+
+
+def error_line(argv, capsys) -> str:
+    """The command's one stderr line; it exits 2."""
+    status = main(argv)
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert "Traceback" not in err and len(lines) == 1, err
+    assert status == 2, err
+    assert lines[0].startswith("gpi-cosim: error: "), lines[0]
+    return lines[0]
+
+
+@pytest.mark.parametrize("command", ["analyze", "identify"])
+@pytest.mark.parametrize("case", sorted(BAD_VARIABLES))
+def test_a_variable_the_fmu_lacks_names_the_scenario_and_its_key(command, case, plant_fmus,
+                                                                 tmp_path, capsys):
+    changes, key = BAD_VARIABLES[case]
+    path = bad_scenario(tmp_path, changes)
+    line = error_line([command, str(path)], capsys)
+    assert line.startswith(f"gpi-cosim: error: {path}: {key}: "), line
+    assert "has no variable" in line and "lists all" in line  # the fix: the closest names
+    assert "--input" not in line and "--set" not in line and "plant.start" not in line
+
+
+@pytest.mark.parametrize("changes, key", [
+    ({"plant.parameters.mm": 1.0}, "plant.parameters.mm"),
+    ({"events": [{"time": 0.8, "parameter": "mm", "factor": 1.2}]}, "events[0].parameter"),
+    ({"events": [{"time": 0.8, "parameter": "m", "factor": -1.0}]}, "events[0].factor"),
+])
+def test_export_verifying_on_a_plant_the_scenario_gets_wrong_is_one_line(
+        changes, key, plant_fmus, tmp_path, capsys):
+    """The verification stops before the controller FMU's first sample: closing that FMU
+    must not replace the scenario's error by fmi2Terminate's refusal."""
+    path = bad_scenario(tmp_path, changes)
+    line = error_line(["export", str(path), "--out", str(tmp_path / "c.fmu")], capsys)
+    assert line.startswith(f"gpi-cosim: error: {path}: {key}: "), line
+    assert "fmi2Terminate" not in line
+
+
+def test_inspect_of_a_scenario_whose_fmu_is_missing_is_one_line(tmp_path, capsys):
+    data = paper_data("single_link")
+    data["plant"] = {"fmu": "missing.fmu", "input": "T", "output": "theta"}
+    data["controller"]["model"] = {"kind": "single_link"}
+    path = write_scenario(tmp_path, data)
+    line = error_line(["inspect", str(path)], capsys)
+    assert line.startswith(f"gpi-cosim: error: {path}: plant.fmu: "), line
+    assert "no such FMU file; check the path" in line
+    assert "its plant is one FMU" not in line
+
+
+SSP = ROOT / "scenarios" / "motor_arm_ssp.toml"
+
+
+def ssp_scenario(**plant):
+    data = tomllib.loads(SSP.read_text())
+    data["plant"].update(plant)
+    return load_scenario(data, folder=SSP.parent, label="motor_arm_ssp.toml")
+
+
+@pytest.mark.parametrize("plant, key", [({"input": "UU"}, "plant.input"),
+                                        ({"output": "thetaa"}, "plant.output"),
+                                        ({"parameters": {"motor.RR": 1.0}},
+                                         "plant.parameters.motor.RR")])
+def test_a_system_lacking_a_variable_carries_the_key_as_an_attribute(plant, key):
+    with pytest.raises(FmuError) as raised:
+        simulate(ssp_scenario(**plant))
+    error = raised.value
+    assert (error.source, error.key) == ("motor_arm_ssp.toml", key), vars(error)
+    assert error.problem.startswith("the system 'motor_arm' has no variable")
+    assert "lists all" in error.fix
+    assert str(error).startswith(f"motor_arm_ssp.toml: {key}: the system")
+
+
+def test_analyze_of_a_system_lacking_the_input_names_plant_input(capsys):
+    line = error_line(["analyze", str(SSP), "--set", "plant.input=UU"], capsys)
+    assert line.startswith(f"gpi-cosim: error: {SSP} (with --set plant.input=UU): plant.input: "
+                           "the system 'motor_arm' has no variable 'UU'"), line
+    assert "reference.initial" not in line and line.count(str(SSP)) == 1

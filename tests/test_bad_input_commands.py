@@ -5,7 +5,6 @@ flag the user did not give, nor an internal name), says the fix, and exits 2.
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 import pytest
@@ -14,6 +13,11 @@ from paper import paper_data, write_scenario
 from gpi_cosim import load_scenario, simulate
 from gpi_cosim.cli import main
 from gpi_cosim.errors import FmuError
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -79,12 +83,14 @@ def test_export_verifying_on_a_plant_the_scenario_gets_wrong_is_one_line(
     assert "fmi2Terminate" not in line
 
 
-def test_inspect_of_a_scenario_whose_fmu_is_missing_is_one_line(tmp_path, capsys):
+@pytest.mark.parametrize("command", ["inspect", "identify"])
+def test_a_scenario_whose_fmu_is_missing_is_one_line_naming_plant_fmu(command, tmp_path,
+                                                                      capsys):
     data = paper_data("single_link")
     data["plant"] = {"fmu": "missing.fmu", "input": "T", "output": "theta"}
     data["controller"]["model"] = {"kind": "single_link"}
     path = write_scenario(tmp_path, data)
-    line = error_line(["inspect", str(path)], capsys)
+    line = error_line([command, str(path)], capsys)
     assert line.startswith(f"gpi-cosim: error: {path}: plant.fmu: "), line
     assert "no such FMU file; check the path" in line
     assert "its plant is one FMU" not in line
@@ -118,3 +124,53 @@ def test_analyze_of_a_system_lacking_the_input_names_plant_input(capsys):
     assert line.startswith(f"gpi-cosim: error: {SSP} (with --set plant.input=UU): plant.input: "
                            "the system 'motor_arm' has no variable 'UU'"), line
     assert "reference.initial" not in line and line.count(str(SSP)) == 1
+
+
+MOTOR_ARM = ROOT / "scenarios" / "motor_arm.toml"
+
+
+def inline_system(folder: Path, motor: str = 'model = "DCMotorElectrics"',
+                  extra: str = "") -> Path:
+    """scenarios/motor_arm.toml (a system declared inline, made short) with its motor
+    component's table ``motor`` and the TOML ``extra`` at the end."""
+    text = MOTOR_ARM.read_text().replace("stop_time = 3.0", "stop_time = 1.0") \
+        .replace("t_end = 1.6", "t_end = 0.9")
+    assert 'name = "motor"\nmodel = "DCMotorElectrics"' in text
+    text = text.replace('name = "motor"\nmodel = "DCMotorElectrics"', f'name = "motor"\n{motor}')
+    path = folder / "motor_arm.toml"
+    path.write_text(f"{text}\n{extra}")
+    return path
+
+
+@pytest.mark.parametrize("command", ["run", "analyze", "identify", "export"])
+def test_an_inline_components_binding_its_fmu_lacks_names_its_key(command, tmp_path, capsys):
+    path = inline_system(tmp_path, 'model = "DCMotorElectrics"\nparameters = { RR = 1.0 }')
+    argv = {"run": ["run", str(path), "--out", str(tmp_path / "out"), "--no-plot"],
+            "export": ["export", str(path), "--out", str(tmp_path / "c.fmu")]}
+    line = error_line(argv.get(command, [command, str(path)]), capsys)
+    assert line.startswith(f"gpi-cosim: error: {path}: plant.components[0].parameters.RR: "
+                           "the system 'plant' has no variable 'motor.RR'; closest "
+                           "parameters: motor.R"), line
+    assert line.endswith(f"(`gpi-cosim inspect {path}` lists all)"), line  # a command that runs
+    assert "plant.start" not in line
+
+
+def test_a_sweep_of_an_inline_binding_is_refused_before_any_run(tmp_path, capsys):
+    path = inline_system(tmp_path, extra='[sweep.grid]\n'
+                         '"plant.components[0].parameters.RR" = [1.0, 2.0]\n')
+    line = error_line(["sweep", str(path), "--dry-run"], capsys)
+    assert line.startswith(f"gpi-cosim: error: {path}: sweep.grid."
+                           "\"plant.components[0].parameters.RR\" = 1.0: "
+                           "plant.components[0].parameters.RR: the system 'plant' has no "
+                           "variable 'motor.RR'"), line
+
+
+@pytest.mark.parametrize("command", ["run", "analyze"])
+def test_an_inline_component_whose_fmu_is_missing_names_it(command, tmp_path, capsys):
+    path = inline_system(tmp_path, 'fmu = "nope.fmu"')
+    argv = ["run", str(path), "--out", str(tmp_path / "out")] if command == "run" else \
+        ["analyze", str(path)]
+    line = error_line(argv, capsys)
+    assert line == (f"gpi-cosim: error: {path}: plant.components: component 'motor': "
+                    f"{tmp_path / 'nope.fmu'}: no such FMU file; check the path (a scenario's "
+                    "plant.fmu is relative to the scenario file)"), line

@@ -506,7 +506,8 @@ def identify_scenario(scenario, *, at: float | None = None,
 
     if spec.system is not None:
         _require_me(spec.system, str(scenario.source))
-    me_offered = spec.system is not None or _description(spec).modelExchange is not None
+    me_offered = spec.system is not None or \
+        _description(spec, scenario.source).modelExchange is not None
 
     def open_plant(interface: str):
         if interface == "me" and not me_offered:
@@ -539,9 +540,15 @@ def _keeping_time_scale(found: Identification, model) -> Identification:
     return dataclasses.replace(found, models=models, notes=(*found.notes, note))
 
 
-def _description(spec):
-    """The model description of a scenario's one FMU (a built-in plant's, built on use)."""
+def _description(spec, source):
+    """The model description of a scenario's one FMU (a built-in plant's, built on use);
+    an FMU file at fault is named as the scenario's ``plant.fmu``, as a run names it."""
     from gpi_cosim.fmi.build import fmu_path
     from gpi_cosim.fmi.plant import read_description
 
-    return read_description(spec.fmu or fmu_path(spec.model, spec.fmi_version))
+    if spec.fmu is None:
+        return read_description(fmu_path(spec.model, spec.fmi_version))
+    try:
+        return read_description(spec.fmu)
+    except FmuError as error:
+        raise error.within(source, "plant.fmu") from error

@@ -138,7 +138,7 @@ def _check_role(plant, key: str, name: str, causality: str, quantity: str | None
         si_conversion(plant, name, quantity, key)
 
 
-def check_settable(plant, names, source: str) -> None:
+def check_settable(plant, names, source: str, keys=None) -> None:
     """Check that each of ``names`` (a scenario's ``plant.parameters``) may be set.
 
     Parameters and start values may be set before a run; outputs, calculated
@@ -152,6 +152,9 @@ def check_settable(plant, names, source: str) -> None:
         FMU variable names.
     source : str
         The scenario file, quoted in errors.
+    keys : mapping of str to str, optional
+        The scenario key of each name, where it is not ``plant.parameters.NAME`` (an
+        inline system's binding: ``plant.components[0].parameters.R``).
 
     Raises
     ------
@@ -160,7 +163,7 @@ def check_settable(plant, names, source: str) -> None:
     """
     with _scenario(source):
         for name in names:
-            key = f"plant.parameters.{name}"
+            key = (keys or {}).get(name, f"plant.parameters.{name}")
             variable = plant.variable(name, key, "parameter")
             if variable.causality in ("output", "independent", "calculatedParameter") or \
                     variable.variability == "constant":
@@ -292,9 +295,9 @@ class RoleChecks:
         """Check the loop's variables; see :func:`check_roles`."""
         check_roles(self, roles, source, input_quantity, output_quantity)
 
-    def check_settable(self, names, source: str) -> None:
+    def check_settable(self, names, source: str, keys=None) -> None:
         """See :func:`check_settable`."""
-        check_settable(self, names, source)
+        check_settable(self, names, source, keys)
 
     def require_tunable(self, name: str, key: str) -> None:
         """Check ``name`` is tunable; see :func:`require_tunable`."""

@@ -83,7 +83,7 @@ def _component(read: Reader, raw, index: int, folder: Path | None) -> Component:
     return Component(path=name, fmu=fmu, model=table.get("model"),
                      implementation=read.choice(table, "implementation", key, "any",
                                                 IMPLEMENTATIONS),
-                     parameters=read.numbers(table, "parameters", key))
+                     parameters=read.numbers(table, "parameters", key), key=key)
 
 
 def _connection(read: Reader, raw, index: int, components: set[str]) -> Connection:
@@ -127,4 +127,4 @@ def read_inline(read: Reader, table: dict, folder: Path | None) -> System:
     connections = [_connection(read, raw, i, set(names))
                    for i, raw in enumerate(raw_connections)]
     return System(name="plant", components=tuple(components), connections=tuple(connections),
-                  source=f"{read.source}: plant.components")
+                  source=f"{read.source}: plant.components", scenario=str(read.source))

@@ -102,7 +102,8 @@ class SystemPlant(RoleChecks):
                  max_unpacked_size: int | None = None, coupling: str = "gauss-seidel",
                  fmi_version: int = 2):
         self.system, self.coupling = system, coupling
-        self.path = Path(file_of(system.source or system.name))  # as commands name it
+        self.path = Path(file_of(system.scenario or system.source or system.name))  # as
+        # commands name it: an .ssp or .ssd file, or the scenario declaring it inline
         self.plants: dict[str, Plant] = {}
         try:
             for component in system.components:
@@ -139,8 +140,8 @@ class SystemPlant(RoleChecks):
         except FmuError as error:  # an .ssp's member named as the archive's, not the cache's
             if str(error.source) == str(component.fmu):
                 error = error.copy_with(source=component.shown)
-            raise FmuError(f"{self.system.source}: component {component.path!r}: {error}") \
-                from None
+            raise error.within(self.system.source, f"component {component.path!r}") \
+                from error
 
     def _index_variables(self) -> dict[str, tuple[str, object]]:
         """Dotted name -> (component path, the variable renamed to it); connectors too."""
@@ -173,6 +174,18 @@ class SystemPlant(RoleChecks):
                     fix=f"name its component variable ({self.system.connectors[name]}) and "
                     "put the transformation in the controller's model, or remove it")
         super().check_roles(roles, source, input_quantity, output_quantity)
+
+    def check_settable(self, names, source: str, keys=None) -> None:
+        """:meth:`RoleChecks.check_settable` of ``names`` (the scenario's dotted
+        ``plant.parameters``), after the bindings of the components declared inline
+        (``plant.components[i].parameters``), each named by its own key."""
+        bindings = {f"{c.path}.{name}": f"{c.key}.parameters.{name}"
+                    for c in self.system.components if c.key is not None
+                    for name in c.parameters}
+        values = {f"{c.path}.{name}": value for c in self.system.components
+                  if c.key is not None for name, value in c.parameters.items()}
+        super().check_settable(values, source, bindings)
+        super().check_settable(names, source, keys)
 
     def variable(self, name: str, key: str = "plant", causality: str | None = None):
         """The component variable at the dotted ``name`` (a connector's path too).

@@ -50,6 +50,9 @@ class Component:
     named : str or None
         How messages name ``fmu`` where it is an .ssp archive's member unpacked into
         the cache: ``"plant.ssp/resources/arm.fmu"``; None for a file of the user's.
+    key : str or None
+        The scenario key that declares it, for a system declared inline
+        (``"plant.components[0]"``); None for a component of an SSP file.
     """
 
     path: str
@@ -58,6 +61,7 @@ class Component:
     implementation: str = "any"
     parameters: dict[str, float] = field(default_factory=dict)
     named: str | None = None
+    key: str | None = None
 
     @property
     def shown(self) -> str:
@@ -116,6 +120,10 @@ class System:
     transformed_connectors : frozenset of str
         The connectors of :attr:`connectors` whose connection to their variable has a
         ``LinearTransformation`` (not the identity): the loop's roles may not name them.
+    scenario : str or None
+        The scenario that declares the system inline (``plant.components``), as errors
+        name it; None for an SSP file's. Commands are pointed at it
+        (``gpi-cosim inspect SCENARIO``), not at :attr:`source`.
     """
 
     name: str
@@ -128,6 +136,7 @@ class System:
     stop_time: float | None = None
     step_size: float | None = None
     transformed_connectors: frozenset[str] = frozenset()
+    scenario: str | None = None
 
     def component(self, path: str) -> Component:
         """The component at ``path``; ScenarioError naming the paths there are."""

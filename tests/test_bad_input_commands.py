@@ -174,3 +174,18 @@ def test_an_inline_component_whose_fmu_is_missing_names_it(command, tmp_path, ca
     assert line == (f"gpi-cosim: error: {path}: plant.components: component 'motor': "
                     f"{tmp_path / 'nope.fmu'}: no such FMU file; check the path (a scenario's "
                     "plant.fmu is relative to the scenario file)"), line
+
+
+def test_a_sweep_run_of_an_inline_system_names_the_sweeps_file_not_the_runs_label(
+        tmp_path, capsys):
+    """A run's scenario is read from its data (labelled ``<dict>``); what an inline
+    system writes of its source into its errors is the sweep's file."""
+    path = inline_system(tmp_path, extra='[sweep.grid]\n'
+                         '"plant.connections[0].from" = ["arm.omega", "arm.omegaa"]\n')
+    line = error_line(["sweep", str(path), "--dry-run"], capsys)
+    assert line.startswith(f"gpi-cosim: error: {path}: sweep.grid."
+                           "\"plant.connections[0].from\" = \"arm.omegaa\": "
+                           "plant.connections[0]: connection from: the system 'plant' has "
+                           "no variable 'arm.omegaa'"), line
+    assert line.endswith(f"(`gpi-cosim inspect {path}` lists all)"), line
+    assert "<dict>" not in line

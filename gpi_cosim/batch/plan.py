@@ -81,6 +81,7 @@ from gpi_cosim.batch.axes import DISTRIBUTIONS, Draws, column_type, sweep_factor
 from gpi_cosim.batch.designs import DesignBatch
 from gpi_cosim.batch.identity import first_shared_id
 from gpi_cosim.batch.runs import (
+    RUN_LABEL,
     RUN_LIMIT,
     Factor,
     OnDemand,
@@ -151,12 +152,27 @@ def run_error(scenario: Scenario, run: Run, error: GpiCosimError) -> GpiCosimErr
     ``__cause__`` of one whose problem is that file's line
     (:meth:`~gpi_cosim.errors.GpiCosimError.within`).
     """
+    error = _unlabelled(error, str(scenario.source))
     axes = {k: f"{_axis_of(scenario, k)} = {canonical_json(v)}" for k, v in run.values.items()}
     named = [text for k, text in axes.items() if _names(k, error.key)]
-    if error.source not in (None, "<dict>", str(scenario.source)):
+    if error.source not in (None, RUN_LABEL, str(scenario.source)):
         error = error.within(scenario.source)
     return error.copy_with(source=scenario.source, run=run.run_id,
                             axes=", ".join(named or axes.values()))
+
+
+def _unlabelled(error: GpiCosimError, source: str) -> GpiCosimError:
+    """``error`` without the run's label (:data:`~gpi_cosim.batch.runs.RUN_LABEL`, the
+    "file" of a run's data) where a part of the scenario wrote it into its text (an
+    inline system's ``<dict>: plant.connections[0]``): a leading one dropped, any other
+    the sweep's file (``gpi-cosim inspect FILE``)."""
+    changed = {}
+    for name in ("source", "key", "problem", "fix"):
+        text = getattr(error, name, None)
+        if isinstance(text, str) and RUN_LABEL in text and text != RUN_LABEL:
+            text = text.removeprefix(f"{RUN_LABEL}: ")
+            changed[name] = text.replace(RUN_LABEL, source)
+    return error.copy_with(**changed) if changed else error
 
 
 def _check_rows(scenario: Scenario, factors: list[Factor]) -> None:

@@ -284,6 +284,23 @@ def test_the_command_prints_both_designs(tmp_path, capsys):
     assert best["simulation"]["stop_time"] == 0.3  # --set is kept
 
 
+def test_a_tune_whose_every_design_fails_says_why_in_one_line(tmp_path, capsys):
+    """Exit 1, and one line: no design has every run ok, what their runs ended as, and
+    what to do (it printed only "best ... inf")."""
+    path = tmp_path / "k.toml"
+    path.write_text(KNOWN)
+    assert main(["tune", str(path), "--out", str(tmp_path / "o"), "--serial",
+                 "--over", "plant.parameters.theta0=0.1:0.2:2", "--max-evaluations", "3",
+                 "--param", "controller.design.wn=2:8", "--set", "simulation.stop_time=0.3",
+                 "--set", "simulation.settle_tolerance=1e-15"]) == 1
+    err = [line for line in capsys.readouterr().err.splitlines()
+           if line.startswith("gpi-cosim: ")]  # not the progress line
+    assert len(err) == 1, err
+    assert err[0].startswith("gpi-cosim: no design of the 3 tried has every run of the set ok "
+                             "(their runs: 6 lost); see "), err
+    assert "designs.csv" in err[0] and "settle_tolerance" in err[0]
+
+
 def test_a_journal_line_cut_short_is_run_again(tmp_path):
     scenario = _scenario(tmp_path, KNOWN)
     whole = tune(scenario, tmp_path / "t", _known_options(4))

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 from typing import TYPE_CHECKING
 
 from gpi_cosim.batch.executors import EXECUTORS
@@ -104,4 +105,23 @@ def tune_command(args: argparse.Namespace) -> int:
     print(f"  scenario's design: {_design(initial.values)}: {initial.objective:.4g} {unit}")
     print(f"  best (design {best.index}): {_design(best.values)}: {best.objective:.4g} {unit}")
     print(f"-> {result.out}/best.toml, designs.csv, convergence.png")
-    return 0 if best.objective != float("inf") else 1
+    if best.objective != float("inf"):
+        return 0
+    print(f"gpi-cosim: no design of the {len(result.evaluations)} tried has every run of the "
+          f"set ok ({_why(result.evaluations)}); see {result.out}/designs.csv, widen the "
+          "search (--param KEY=LOW:HIGH) or set simulation.settle_tolerance", file=sys.stderr)
+    return 1
+
+
+def _why(evaluations) -> str:
+    """What the designs' runs ended as, all together (``312 lost, 8 diverged``), and the
+    first refusal's reason."""
+    totals: dict[str, int] = {}
+    for evaluation in evaluations:
+        for status, count in evaluation.counts.items():
+            if status != "ok" and count:
+                totals[status] = totals.get(status, 0) + count
+    refused = next((e.error for e in evaluations if e.error), None)
+    parts = ", ".join(f"{count} {status}" for status, count in sorted(totals.items()))
+    text = f"their runs: {parts}" if parts else "no run ended"
+    return text + (f"; a design refused: {refused}" if refused else "")

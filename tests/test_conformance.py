@@ -77,6 +77,12 @@ READABLE = {
     "undefined display unit": (_edit_variable("w", lambda e: e.replace(
         'unit="rad/s"', 'unit="rad/s" displayUnit="furlong/fortnight"')),
         r'display unit "furlong/fortnight"'),
+    # Dymola-style: the unit given as a displayUnit alone; fmpy's check fails on the unit
+    # None, which the message must not quote
+    "display unit without a unit": (_edit_variable("w", lambda e: e.replace(
+        'unit="rad/s"', 'displayUnit="rpm"')),
+        r'variable "w" \(line \d+\) declares displayUnit "rpm" but no unit, so its value is '
+        r"read as SI"),
 }
 #: name -> (rewrite, what the error says): these stop the FMU from being read.
 UNREADABLE = {
@@ -383,3 +389,31 @@ def test_a_failed_instantiation_quotes_what_the_fmu_logged(tmp_path, version):
     line = str(failed.value)
     assert "\n" not in line and line.startswith(f"{path}: instantiation failed")
     assert "{00000000-1111-2222-3333-444444444444}' does not match" in line
+
+
+def test_check_names_the_variable_whose_display_unit_has_no_unit(tmp_path, capsys):
+    path = _broken(tmp_path, "display unit without a unit", 2)
+    assert main(["check", str(path)]) == 0
+    row = next(line for line in capsys.readouterr().out.splitlines() if "validation" in line)
+    assert re.search(READABLE["display unit without a unit"][1], row)
+    assert "None" not in row
+
+
+@pytest.mark.parametrize(("version", "stated"), [(2, "2.0 "), (3, " 3.0")])
+def test_an_fmi_version_with_spaces_is_read_with_a_warning_and_runs(tmp_path, version, stated):
+    """fmpy takes ``"2.0 "`` for an unknown version; the standard's intent is plain."""
+    from gpi_cosim.fmi.plant import Plant
+
+    source = fmu_path("DCMotorElectrics", version)
+    with zipfile.ZipFile(source) as archive:
+        xml = archive.read("modelDescription.xml").decode()
+    xml = xml.replace(f'fmiVersion="{version}.0"', f'fmiVersion="{stated}"', 1)
+    path = rewrite_zip(source, tmp_path / "motor.fmu", replace={"modelDescription.xml":
+                                                                 xml.encode()})
+    with pytest.warns(ModelDescriptionWarning) as said:
+        with Plant(path) as plant:
+            plant.start({"U": 1.0})
+            assert plant.description.fmiVersion == f"{version}.0"
+    assert len(said) == 1 and f"fmiVersion {stated!r}" in str(said[0].message)
+    with pytest.raises(FmuError, match=rf'fmiVersion {stated!r}.*write fmiVersion="{version}.0"'):
+        read_description(path, strict=True)

@@ -37,6 +37,11 @@ FMI_FAILURE = 2
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
 
+#: ``(FMI version, variable type) -> the fmpy setter's type`` where they differ: FMI 2.0
+#: sets an Enumeration as an Integer, FMI 3.0 as an Int64.
+_TYPED_CALLS = {(2, "Enumeration"): "Integer", (3, "Enumeration"): "Int64"}
+
+
 class MessageLog:
     """The last log messages of an FMU instance, to quote in errors."""
 
@@ -210,6 +215,16 @@ class _Adapter(abc.ABC):
         if status >= FMI_FAILURE:
             raise self.fail("reading variables", status)
         return list(buffer)
+
+    def set_typed(self, kind: str, references: list[int], values: list[float]) -> None:
+        """Set start values of variables of type ``kind`` (not Float64: ``Integer``,
+        ``Boolean``, ``Float32``, ``Int32``, ...) by that type's own FMI call; in FMI 2.0
+        each type has its own value references, so the Real call would set another
+        variable."""
+        setter = f"set{_TYPED_CALLS.get((self.version, kind), kind)}"
+        cast = bool if kind == "Boolean" else float if kind == "Float32" else int
+        self.call(f"setting start values or parameters of type {kind}",
+                  getattr(self.fmu, setter), list(references), [cast(v) for v in values])
 
     def set_tunable(self, references: list[int], values: list[float]) -> None:
         """Change tunable parameters between steps (CS) or in event mode (ME)."""

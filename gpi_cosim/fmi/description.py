@@ -18,11 +18,13 @@ Every part of gpi-cosim that reads a model description (plants, system component
    If it fails too, the XML is unreadable: an FmuError names what stops it. Two
    variables of one name are refused either way, since a name would not say which.
 
-Imports: errors, fmi.archive, fmi.versions, and fmpy.
+Imports: errors, fmi.archive, fmi.units, fmi.versions, and fmpy.
 """
 
 from __future__ import annotations
 
+import io
+import re
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
@@ -32,10 +34,11 @@ from fmpy.model_description import ModelDescription
 
 from gpi_cosim.errors import ConformanceWarning, FmuError, nonconformant
 from gpi_cosim.fmi.archive import check_archive, open_archive
+from gpi_cosim.fmi.units import declared_unit
 from gpi_cosim.fmi.versions import FIX as VERSION_FIX
 from gpi_cosim.fmi.versions import FmiVersion, fmi_version_named
 
-__all__ = ["ModelDescriptionWarning", "fmu_version", "read_description"]
+__all__ = ["ModelDescriptionWarning", "fmu_version", "read_description", "validation_problems"]
 
 
 class ModelDescriptionWarning(ConformanceWarning):
@@ -68,6 +71,73 @@ def _described(error: Exception) -> str:
     if isinstance(error, TypeError | AttributeError | ValueError):
         return f"an element lacks what it needs or has a malformed value ({error})"
     return str(error)
+
+
+def _refined(error: Exception, description: ModelDescription | None) -> list[str]:
+    """What the lenient reading tells of a failure the strict reader could not put in
+    words (a display unit looked up for the unit None); empty if nothing."""
+    if description is None or not (isinstance(error, KeyError) and error.args == (None,)):
+        return []
+    return _display_units_without_unit(description)
+
+
+def _version_trimmed(path: Path):
+    """``(source, padded)``: ``source()`` is what fmpy reads, the file itself or, when its
+    ``fmiVersion`` has spaces around it (``padded``, which fmpy takes for an unknown
+    version), a copy of its description with the attribute trimmed; ``padded`` is None
+    when the file states its version plainly."""
+    with open_archive(path) as archive:
+        text = _root_attribute(path, archive, "fmiVersion")
+        if text is None or text == text.strip():
+            return (lambda: str(path)), None
+        xml = archive.read("modelDescription.xml")
+    trimmed = re.sub(rb"""fmiVersion\s*=\s*(["'])\s*([^"']*?)\s*\1""", rb'fmiVersion="\2"',
+                     xml, count=1)
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as copy:
+        copy.writestr("modelDescription.xml", trimmed)
+    return (lambda: io.BytesIO(buffer.getvalue())), text
+
+
+def _source(path: Path, version: FmiVersion, strict: bool | None):
+    """What fmpy reads (see :func:`_version_trimmed`); an ``fmiVersion`` with spaces around
+    it is a warning, refused if strict."""
+    source, padded = _version_trimmed(path)
+    if padded is not None:
+        nonconformant(f"modelDescription.xml states fmiVersion {padded!r}, with spaces the "
+                      "standard does not allow", FmuError, strict=strict, source=path,
+                      key="fmiVersion", category=ModelDescriptionWarning,
+                      read_anyway=f"read as FMI {version.name}",
+                      fix=f'write fmiVersion="{padded.strip()}", or drop --strict')
+    return source
+
+
+def validation_problems(path) -> list[str]:
+    """Every problem fmpy's full validation finds in the FMU's model description (names,
+    model structure too), in words a reader of the file understands (:func:`_described`),
+    as ``gpi-cosim check`` lists them; the archive is checked first (:func:`fmu_version`).
+    """
+    source, padded = _version_trimmed(Path(path))
+    problems = [f"fmiVersion {padded!r} has spaces around it"] if padded is not None else []
+    try:
+        fmpy.read_model_description(source(), validate=True, validate_variable_names=True,
+                                    validate_model_structure=True)
+    except Exception as error:  # noqa: BLE001 - fmpy raises bare Exception too
+        try:
+            lenient = fmpy.read_model_description(source(), validate=False)
+        except Exception:  # noqa: BLE001 - unreadable: the strict reader's words
+            lenient = None
+        problems += _refined(error, lenient) or _problems(error)
+    return problems
+
+
+def _display_units_without_unit(description: ModelDescription) -> list[str]:
+    """The variables that declare a ``displayUnit`` but no ``unit`` (FMI defines a display
+    unit only as another view of the unit; fmpy's validation stops at the first)."""
+    return [f'variable "{v.name}" (line {v.sourceline}) declares displayUnit '
+            f'"{v.displayUnit}" but no unit, so its value is read as SI, not in '
+            f'{v.displayUnit}' for v in description.modelVariables
+            if v.displayUnit and not declared_unit(v)]
 
 
 def fmu_version(path, max_unpacked_size: int | None = None) -> FmiVersion:
@@ -152,17 +222,20 @@ def read_description(path, max_unpacked_size: int | None = None,
     """
     path = Path(path)
     version = fmu_version(path, max_unpacked_size)
+    source = _source(path, version, strict)
     try:
-        return fmpy.read_model_description(str(path), validate=True)
+        return fmpy.read_model_description(source(), validate=True)
     except Exception as error:  # noqa: BLE001 - fmpy raises bare Exception too
-        problems = _problems(error)
+        refused = error
+    problems = _problems(refused)
     try:
-        description = fmpy.read_model_description(str(path), validate=False)
+        description = fmpy.read_model_description(source(), validate=False)
     except Exception:  # noqa: BLE001 - the strict reader's words say it best
         more = f"; and {len(problems) - 1} more" if len(problems) > 1 else ""
         raise FmuError(f"invalid modelDescription.xml ({problems[0]}{more})", source=path,
                        fix="fix the exporter's output or run `gpi-cosim check` on it") from None
     _check_names(path, description)
+    problems = _refined(refused, description) or problems
     if version.number == 3 and description.guid is None:
         _token_from_guid(path, description, strict)
     more = f"; and {len(problems) - 1} more" if len(problems) > 1 else ""

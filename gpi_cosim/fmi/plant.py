@@ -39,7 +39,13 @@ from gpi_cosim.fmi.adapters import (
 )
 from gpi_cosim.fmi.archive import extract_archive
 from gpi_cosim.fmi.description import ModelDescriptionWarning, read_description
-from gpi_cosim.fmi.roles import RoleChecks, closest_names, si_conversion
+from gpi_cosim.fmi.roles import (
+    FLOAT64_TYPES,
+    RoleChecks,
+    closest_names,
+    si_conversion,
+    start_type,
+)
 from gpi_cosim.fmi.versions import FMI_VERSIONS, fmi_version
 
 __all__ = ["FMI_FAILURE", "Plant", "read_description"]
@@ -219,19 +225,34 @@ class Plant(RoleChecks):
         start_time, stop_time : float
             The experiment interval [s].
         """
-        values = values or {}
-        references = self.references(values, "plant.start")
+        grouped = self._start_values(values or {})
         if self._running:
             self._restart()
         adapter = self.adapter
         self._running = True
 
         def set_start():
-            if references:
-                adapter.set_values(references, [float(v) for v in values.values()])
+            for kind, (references, typed) in grouped.items():
+                if kind in FLOAT64_TYPES:
+                    adapter.set_values(references, typed)
+                else:
+                    adapter.set_typed(kind, references, typed)
 
         adapter.initialize(start_time, stop_time, set_start)
         adapter.start_run(start_time, self.description, self.tolerance)
+
+    def _start_values(self, values: dict[str, float]) -> dict[str, tuple[list, list]]:
+        """``{type: (value references, values)}`` of the start values, each type set by its
+        own call (:func:`gpi_cosim.fmi.roles.start_type`); Float64's under ``"Real"``."""
+        grouped: dict[str, tuple[list, list]] = {}
+        for name, value in values.items():
+            variable = self.variable(name, "plant.start")
+            kind = start_type(self, variable, name, value, "plant.start")
+            references, typed = grouped.setdefault("Real" if kind in FLOAT64_TYPES else kind,
+                                                   ([], []))
+            references.append(variable.valueReference)
+            typed.append(float(value))
+        return grouped
 
     def _restart(self) -> None:
         if self.can_reset:

@@ -4,7 +4,11 @@ A scenario names the variables that act as the loop's input, output, velocity,
 disturbance and recorded outputs; a parameter event names tunable parameters. These
 functions check them against the FMU's model description (existence, causality,
 variability, unit) and raise one-line :class:`~gpi_cosim.errors.FmuError` messages
-naming the scenario key and the names that would fit. A plant has them as methods through
+naming the scenario key and the names that would fit. The loop's signals and parameter
+events are read and written by Float64 calls, so they must be scalar ``Real`` (FMI 2.0) or
+``Float64`` (FMI 3.0) variables (:func:`require_float64`); a start value may also go to a
+scalar Integer, Boolean, Enumeration or FMI 3.0 Float32 variable, which the adapter sets by
+its own type's call (:func:`start_type`). A plant has them as methods through
 :class:`RoleChecks` (one FMU, or a system of them). A local variable may play an output's
 part (some tools expose a position only as a local state): it is read like an output, with
 a one-line :class:`LocalOutput` note.
@@ -25,6 +29,12 @@ from collections.abc import Mapping
 
 from gpi_cosim.errors import FmuError
 from gpi_cosim.fmi.units import OUTPUT_RATES, SI_UNIT, UnitError, conversion, declared_unit
+
+#: The variable types the loop's Float64 calls read and write.
+FLOAT64_TYPES = ("Real", "Float64")
+#: The other types a start value may be set for, each by its own FMI call.
+OTHER_START_TYPES = ("Float32", "Integer", "Enumeration", "Boolean", "Int8", "UInt8", "Int16",
+                     "UInt16", "Int32", "UInt32", "Int64", "UInt64")
 
 
 class LocalOutput(UserWarning):
@@ -125,6 +135,7 @@ def check_roles(plant, roles, source: str, input_quantity: str = "torque",
 
 def _check_role(plant, key: str, name: str, causality: str, quantity: str | None) -> None:
     variable = plant.variable(name, key, causality)
+    require_float64(plant, variable, name, key)
     if causality == "output" and variable.causality == "local":
         warnings.warn(f"{key} = '{name}' is a local variable of {plant.path.name}, not an "
                       "output: read all the same", LocalOutput, stacklevel=4)
@@ -171,7 +182,75 @@ def check_settable(plant, names, source: str, keys=None) -> None:
                                f"of {plant.path.name}", key=key,
                                fix="plant.parameters sets parameters and start values")
             if isinstance(names, Mapping):
+                start_type(plant, variable, name, names[name], key)
+            if isinstance(names, Mapping):
                 check_in_range(plant, name, names[name], key)
+
+
+def _dimensions(variable) -> list:
+    """An FMI 3.0 array's ``Dimension`` elements; empty for a scalar."""
+    return list(getattr(variable, "dimensions", None) or ())
+
+
+def variable_kind(variable) -> str:
+    """``"an Integer variable"``, ``"an array (3 values) of Float64"``: what a variable is,
+    for messages."""
+    kind = getattr(variable, "type", None) or "?"
+    sizes = [getattr(d, "start", None) for d in _dimensions(variable)]
+    if sizes:
+        shape = " x ".join(str(s) if s is not None else "?" for s in sizes)
+        return f"{'an' if kind[0] in 'AEIOU' else 'a'} {kind} array ({shape} values)"
+    return f"{'an' if kind[0] in 'AEIOU' else 'a'} {kind} variable"
+
+
+def is_float64(variable) -> bool:
+    """Whether the loop's Float64 calls read and write ``variable``: a scalar of
+    :data:`FLOAT64_TYPES`."""
+    return getattr(variable, "type", None) in FLOAT64_TYPES and not _dimensions(variable)
+
+
+def require_float64(plant, variable, name: str, key: str) -> None:
+    """Refuse a variable the loop cannot read or write by its Float64 calls: one of another
+    type (an FMI 2.0 Integer or Boolean would be read as the Real of the same value
+    reference, a wrong variable), or an array.
+
+    Raises
+    ------
+    FmuError
+        Naming ``key``, the variable, its type and the FMU's fitting variables.
+    """
+    if is_float64(variable):
+        return
+    raise FmuError(f"'{name}' is {variable_kind(variable)} of {plant.path.name}; the loop "
+                   "reads and writes scalar Real (FMI 2.0) or Float64 (FMI 3.0) variables only",
+                   key=key, fix=f"name a scalar Real or Float64 variable (`gpi-cosim inspect "
+                   f"{plant.path}` lists each variable's type)")
+
+
+def start_type(plant, variable, name: str, value: float, key: str) -> str:
+    """The type of a variable a start value or parameter ``value`` is set for: a scalar of
+    :data:`FLOAT64_TYPES` or :data:`OTHER_START_TYPES`, an integral ``value`` for an integer
+    type, 0 or 1 for a Boolean.
+
+    Raises
+    ------
+    FmuError
+        Naming ``key``, for a String, Binary, Clock or array variable, or a value its
+        type cannot hold.
+    """
+    kind = getattr(variable, "type", None)
+    if kind not in FLOAT64_TYPES + OTHER_START_TYPES or _dimensions(variable):
+        raise FmuError(f"'{name}' is {variable_kind(variable)} of {plant.path.name}; gpi-cosim "
+                       "sets scalar numbers and Booleans only", key=key,
+                       fix="leave it out of the values set")
+    number = float(value)
+    if kind == "Boolean" and number not in (0.0, 1.0):
+        raise FmuError(f"'{name}' of {plant.path.name} is a Boolean, and {value!r} is "
+                       "neither 0 nor 1", key=key, fix="give 0 (false) or 1 (true)")
+    if kind not in FLOAT64_TYPES + ("Float32", "Boolean") and not number.is_integer():
+        raise FmuError(f"'{name}' of {plant.path.name} is {variable_kind(variable)}, and {value!r} "
+                       "is not a whole number", key=key, fix="give a whole number")
+    return kind
 
 
 def declared_range(variable) -> tuple[float, float]:
@@ -230,6 +309,7 @@ def require_tunable(plant, name: str, key: str) -> None:
                    if v.causality == "parameter" and v.variability == "tunable"]
         raise FmuError(f"'{name}' is not a tunable parameter of {plant.path.name}", key=key,
                        fix=f"tunable: {', '.join(tunable) or 'none'}")
+    require_float64(plant, variable, name, key)
 
 
 def si_conversion(plant, name: str, quantity: str, key: str) -> tuple[float, float]:

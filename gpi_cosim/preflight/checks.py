@@ -3,7 +3,8 @@
 The checks run the FMU through :class:`gpi_cosim.fmi.plant.Plant`:
 
 =============  ===========================================================================
-validation     ``fmpy.validation.validate_fmu``
+validation     fmpy's full validation (``fmpy.validation.validate_fmu``), in the words of
+               :func:`gpi_cosim.fmi.description.validation_problems`
 variables      (scenario only) the loop's variables exist, have the right causality and a
                unit convertible to SI; every perturbation kind checks its targets
                (:func:`gpi_cosim.perturbations.check_perturbations`)
@@ -31,7 +32,7 @@ Examples
 >>> report.usable                                                       # doctest: +SKIP
 True
 
-Imports: errors, batch.isolation, batch.plan (plan_sweep), fmi.plant, fmi.description,
+Imports: errors, batch.isolation, batch.plan (plan_sweep), fmi.plant, fmi.description, fmi.roles,
 fmi.archive (the archive's checks), fmi.build, models.base (the input quantity), perturbations (the
 registry's checks), preflight.inspect,
 preflight.plugin_load (the scenario), preflight.results, preflight.summary.
@@ -48,8 +49,9 @@ from pathlib import Path
 
 from gpi_cosim.batch.isolation import Child, Died, TimedOut
 from gpi_cosim.errors import STRICT, FmuError, GpiCosimError
+from gpi_cosim.fmi.roles import is_float64
 from gpi_cosim.models.base import input_quantity, output_quantity
-from gpi_cosim.preflight.inspect import FLOAT_TYPES, FmuDescription, as_number, describe_fmu
+from gpi_cosim.preflight.inspect import FmuDescription, as_number, describe_fmu
 from gpi_cosim.preflight.results import (
     CHECK_NAMES,
     CheckCode,
@@ -170,7 +172,7 @@ class _Checker:
     # --- the checks ---------------------------------------------------------------------
     def _signals(self):
         md = self.plant.description
-        floats = [v for v in md.modelVariables if v.type in FLOAT_TYPES]
+        floats = [v for v in md.modelVariables if is_float64(v)]  # what Float64 calls reach
         self.outputs = [v.name for v in floats if v.causality == "output"]
         self.inputs = [v.name for v in floats if v.causality == "input"]
         self.input_starts = [float(v.start) if v.start is not None else 0.0
@@ -243,7 +245,7 @@ class _Checker:
             return self._jump().parameter
         tunable = [v for v in self.plant.description.modelVariables
                    if v.causality == "parameter" and v.variability == "tunable"
-                   and v.type in FLOAT_TYPES]
+                   and is_float64(v)]
         nonzero = [v for v in tunable if _readable(v.start) not in (None, 0.0)]
         chosen = (nonzero or tunable or [None])[0]
         return chosen.name if chosen is not None else None
@@ -448,13 +450,11 @@ _VALIDATING = threading.Lock()
 
 def _validation(fmu: Path, max_unpacked_size: int | None = None) -> tuple[CheckResult, bool]:
     """fmpy's validation; ``(result, readable)`` where readable means Plant can open it."""
-    from fmpy.validation import validate_fmu
-
-    from gpi_cosim.fmi.description import fmu_version, read_description
+    from gpi_cosim.fmi.description import fmu_version, read_description, validation_problems
 
     fmu_version(fmu, max_unpacked_size)  # FmuError before fmpy reads any of it
     with _VALIDATING:
-        problems = validate_fmu(str(fmu))
+        problems = validation_problems(fmu)
     try:
         read_description(fmu, max_unpacked_size, strict=False)
         readable = True

@@ -39,7 +39,7 @@ from gpi_cosim.config.reader import file_of
 from gpi_cosim.errors import FmuError, ScenarioError
 from gpi_cosim.fmi.adapters import FMI_FAILURE
 from gpi_cosim.fmi.plant import Plant
-from gpi_cosim.fmi.roles import RoleChecks, closest_names
+from gpi_cosim.fmi.roles import RoleChecks, closest_names, is_float64, variable_kind
 from gpi_cosim.fmi.units import UnitError, declared_unit, unit_scale
 from gpi_cosim.system.model import Component, System
 
@@ -59,6 +59,15 @@ class ReplacedConnection(UserWarning):
 
 def _article(word: str) -> str:
     return f"{'an' if word[0] in 'aeiou' else 'a'} {word}"
+
+
+def _require_float64(variable, name: str, where: str) -> None:
+    """Refuse a connection end the master's Float64 calls cannot pass: another type (an FMI
+    2.0 Integer would be read as the Real of its value reference) or an array."""
+    if not is_float64(variable):
+        raise ScenarioError(f"{where}: connection of {name!r}: it is {variable_kind(variable)}; "
+                            "gpi-cosim passes scalar Real (FMI 2.0) or Float64 (FMI 3.0) "
+                            "signals only; connect such variables, or remove the connection")
 
 
 def component_fmu(component: Component, fmi_version: int = 2) -> Path:
@@ -256,6 +265,8 @@ class SystemPlant(RoleChecks):
                 raise ScenarioError(f"{where}: connection to {connection.target!r}: it is "
                                     f"{_article(target.causality)}, not an input; connect to "
                                     "an input")
+            for name, variable in ((connection.source, source), (connection.target, target)):
+                _require_float64(variable, name, where)
             if connection.target in drivers:
                 raise ScenarioError(f"{where}: {connection.target!r} is driven twice (from "
                                     f"{drivers[connection.target]!r} and "

@@ -447,3 +447,16 @@ def test_strict_turns_a_schema_warning_into_one_line(motor_arm_ssd, tmp_path, ca
     assert main(["run", str(scenario), "--out", str(tmp_path / "strict"), "--strict"]) == 2
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and "colour" in error[0] and not (tmp_path / "strict").exists()
+
+
+@pytest.mark.parametrize("engine", ["python", "native"])
+def test_a_failure_mid_run_names_an_ssp_component_as_the_archives_member(motor_arm_ssd,
+                                                                         engine):
+    """Not the cache folder it was unpacked into: the user's .ssp and the member."""
+    _, archive = motor_arm_ssd("2.0")
+    data = _voltage_loop(archive, parameters={"arm.theta0": "pi", "arm.l": 0.0},
+                         interface="cs")
+    data["simulation"] = {**data["simulation"], "engine": engine}
+    with pytest.raises(FmuError, match=r"non-finite") as failed:
+        simulate(load_scenario(data))
+    assert str(failed.value.source) == f"{archive}/resources/arm.fmu"

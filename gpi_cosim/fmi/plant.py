@@ -73,6 +73,9 @@ class Plant(RoleChecks):
     max_unpacked_size : int, optional
         The most bytes the archive's members may unpack to (``plant.max_unpacked_size``);
         1 GiB for None.
+    label : str, optional
+        How the errors of the running FMU name it; ``path`` if None (an .ssp's member,
+        unpacked into the cache, is named as the archive's: ``plant.ssp/resources/arm.fmu``).
 
     Raises
     ------
@@ -96,8 +99,10 @@ class Plant(RoleChecks):
     """
 
     def __init__(self, path, interface: str = "auto", instance_name: str = "plant",
-                 tolerance: float = 1e-11, max_unpacked_size: int | None = None):
+                 tolerance: float = 1e-11, max_unpacked_size: int | None = None,
+                 label: str | None = None):
         self.path = Path(path)
+        self.label = label or str(self.path)
         self.tolerance = tolerance
         self.description = read_description(self.path, max_unpacked_size)
         md = self.description
@@ -126,7 +131,7 @@ class Plant(RoleChecks):
             except Exception as error:
                 raise FmuError(f"cannot load its binary ({error})", source=self.path,
                                fix=f"rebuild the FMU for {here}") from None
-            self.adapter = adapter_class(fmu, self.log, str(self.path))
+            self.adapter = adapter_class(fmu, self.log, self.label)
             self.adapter.instantiate()
         except BaseException:
             shutil.rmtree(self.unzip_dir, ignore_errors=True)
@@ -264,7 +269,7 @@ class Plant(RoleChecks):
         self.adapter.free()
         fmu = new_fmu(type(self.adapter.fmu), self.description, self.interface,
                       self.unzip_dir, self.adapter.fmu.instanceName)
-        self.adapter = type(self.adapter)(fmu, self.log, str(self.path))
+        self.adapter = type(self.adapter)(fmu, self.log, self.label)
         self.adapter.instantiate()
 
     def get(self, names) -> list[float]:

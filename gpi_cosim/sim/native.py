@@ -359,10 +359,11 @@ def _me_failure(plant, stepper: MeStepper, t: float, what: str):
     """The FmuError of a failed Model Exchange step from ``t`` [s]."""
     if stepper.failed == _ME_CVODE:
         return FmuError(f"CVODE failed at t = {t:.6g} s (flag {stepper.status}) {what}",
-                        source=plant.path, fix="loosen plant.tolerance, or check the FMU")
+                        source=getattr(plant, "label", plant.path),
+                        fix="loosen plant.tolerance, or check the FMU")
     if stepper.failed == _ME_TERMINATED:
         return FmuError(f"the FMU requested termination at t = {stepper.time:.6g} s: "
-                        f"{plant.log.last()}", source=plant.path)
+                        f"{plant.log.last()}", source=getattr(plant, "label", plant.path))
     return plant.fail(f"{what} at t = {t:.6g} s", stepper.status)
 
 

@@ -145,7 +145,7 @@ class SystemPlant(RoleChecks):
         try:
             return Plant(component_fmu(component, fmi_version), interface=wanted,
                          instance_name=component.path, tolerance=tolerance,
-                         max_unpacked_size=max_unpacked_size)
+                         max_unpacked_size=max_unpacked_size, label=component.named)
         except FmuError as error:  # an .ssp's member named as the archive's, not the cache's
             if str(error.source) == str(component.fmu):
                 error = error.copy_with(source=component.shown)

@@ -366,3 +366,21 @@ def test_a_derivative_the_fmu_refuses_mid_run_is_one_line_with_its_message(
     line = run_cli(write_toml(tmp_path, data, "bounded.toml"), tmp_path, capfd)
     assert "fmi2GetDerivatives: theta is outside [-theta_max, theta_max]" in line, line
     assert "/home/" not in line and "sundials" not in line
+
+
+def test_inspect_keeps_a_multi_line_description_on_its_row(test_fmus, tmp_path, capsys):  # noqa: F811
+    """Simulink writes descriptions with line breaks and tabs: each row stays one line."""
+    built = test_fmus["DegreePendulum"][2]
+    with zipfile.ZipFile(built) as archive:
+        xml = archive.read("modelDescription.xml").decode()
+    xml = xml.replace('description="torque at the pivot"',
+                      'description="torque&#10;at the&#9;pivot&#13;&#10;(N.m)"')
+    xml = xml.replace('description="Pendulum with', 'description="Pendulum&#10;with', 1)
+    path = rewrite_zip(built, tmp_path / "simulink.fmu",
+                       replace={"modelDescription.xml": xml.encode()})
+    assert main(["inspect", str(path)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert all(line.startswith("  ") for line in lines[1:])  # no row broken off
+    assert any(line.split()[:1] == ["M_in"] and line.endswith("torque at the pivot (N.m)")
+               for line in lines)
+    assert "DegreePendulum: Pendulum with its angle" in lines[1]

@@ -321,6 +321,12 @@ def _format_start(value: Any) -> str:
     return str(value)
 
 
+def _flat(text: str | None) -> str:
+    """``text`` on one line: a description's newlines and tabs (Simulink writes them) as
+    single spaces, so that every row of the table stays one line."""
+    return " ".join(str(text).split()) if text else ""
+
+
 def _format_flag(value: Any) -> str:
     return str(value).lower() if isinstance(value, bool) else _format_start(value)
 
@@ -330,7 +336,7 @@ def _variable_table(variables: tuple[VariableInfo, ...]) -> list[str]:
         return ["    (none)"]
     rows = [(v.name, v.unit or "-", f"[display {v.display_unit}]" if v.display_unit else "",
              _format_start(v.start) and f"start {_format_start(v.start)}", v.type,
-             v.description) for v in variables]
+             _flat(v.description)) for v in variables]
     widths = [max(len(row[i]) for row in rows) for i in range(5)]
     return ["    " + "  ".join(cell.ljust(widths[i]) if i < 5 else cell
                                for i, cell in enumerate(row)).rstrip() for row in rows]
@@ -352,12 +358,13 @@ def format_description(description: FmuDescription) -> str:
     kinds = {"cs": "Co-Simulation", "me": "Model Exchange"}
     lines = [
         f"{d.path}",
-        f"  model            {d.model_name}" + (f": {d.description}" if d.description else ""),
+        f"  model            {d.model_name}" + (f": {_flat(d.description)}" if d.description
+                                                    else ""),
         f"  FMI version      {d.fmi_version}",
         "  interfaces       " + (", ".join(f"{kinds[i.kind]} (modelIdentifier "
                                            f"{i.model_identifier})" for i in d.interfaces)
                                  or "none"),
-        f"  generation tool  {d.generation_tool or 'not given'}"
+        f"  generation tool  {_flat(d.generation_tool) or 'not given'}"
         + (f", {d.generation_date}" if d.generation_date else ""),
         f"  platforms        {', '.join(d.platforms) or 'none'}",
         f"  states           {d.continuous_states} continuous, "

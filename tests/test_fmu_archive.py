@@ -244,3 +244,35 @@ def test_the_cli_reports_an_unsafe_member_in_one_line(tmp_path, capsys, fresh_tm
     line = one_error_line(capsys)
     assert "'/etc/gpi-cosim-evil'" in line and "plant.fmu" in line
     assert list(fresh_tmpdir.iterdir()) == []
+
+
+def deflate64(target, member: str):
+    """An FMU whose ``member`` says it is compressed with Deflate64 (method 9), as the
+    zipping of Windows' Explorer writes large files."""
+    with_member(target, "resources/extra.txt")
+    raw = bytearray(target.read_bytes())
+    encoded = member.encode()
+    for signature, method_at, name_at in ((b"PK\x03\x04", 8, 30), (b"PK\x01\x02", 10, 46)):
+        start = 0
+        while (start := raw.find(signature, start)) >= 0:
+            if raw[start + name_at:start + name_at + len(encoded)] == encoded:
+                struct.pack_into("<H", raw, start + method_at, 9)
+            start += 4
+    target.write_bytes(bytes(raw))
+    return target
+
+
+@pytest.mark.parametrize("member", ["modelDescription.xml",
+                                    "binaries/linux64/SingleLinkManipulator.so"])
+def test_a_member_zipfile_cannot_unpack_is_named_before_anything_is_read(member, tmp_path,
+                                                                         fresh_tmpdir,
+                                                                         capsys):
+    path = deflate64(tmp_path / "windows.fmu", member)
+    for opening in (read_description, Plant):
+        with pytest.raises(FmuError, match=rf"member '{member}' is compressed with method "
+                           r"9 \(Deflate64\).*zip the FMU's files again with Deflate") as said:
+            opening(path)
+        assert str(said.value.source) == str(path)
+    assert not list(fresh_tmpdir.iterdir())
+    assert main(["inspect", str(path)]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1

@@ -6,6 +6,8 @@ is written, :func:`check_archive` reads the archive's directory and refuses
 - a member whose path is not a plain relative path with forward slashes: absolute
   (``/etc/x``), climbing out (``../x``), a drive or device (``C:/x``), a backslash or a
   NUL (fmpy refuses the same, as a bare ``Exception``);
+- a member compressed by a method :mod:`zipfile` cannot unpack (Deflate64, which
+  Windows writes for large files; Zstandard; AES encryption);
 - members whose declared sizes add up to more than the limit, 1 GiB by default
   (:data:`DEFAULT_MAX_UNPACKED_SIZE`; a scenario raises it with
   ``plant.max_unpacked_size`` [bytes]). A member cannot unpack to more than it declares:
@@ -36,6 +38,15 @@ DEFAULT_MAX_UNPACKED_SIZE = 1 << 30
 
 #: The prefix of extraction folders in ``$TMPDIR``.
 FOLDER_PREFIX = "gpi-cosim-fmu-"
+
+
+#: The zip compression methods :mod:`zipfile` unpacks: stored, Deflate, bzip2, LZMA.
+_READABLE_METHODS = (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED, zipfile.ZIP_BZIP2,
+                     zipfile.ZIP_LZMA)
+#: Names of the others for messages: Deflate64 is what Windows' own zipping writes for
+#: large files.
+_METHODS = {9: "9 (Deflate64)", 6: "6 (Implode)", 93: "93 (Zstandard)", 98: "98 (PPMd)",
+            99: "99 (AES encryption)"}
 
 
 def unpacked_size_limit(max_unpacked_size: int | None) -> int:
@@ -70,7 +81,8 @@ def check_archive(path: Path, archive: zipfile.ZipFile,
     Raises
     ------
     FmuError
-        For an unsafe member path, or members beyond the limit.
+        For an unsafe member path, a member compressed by a method zipfile cannot unpack,
+        or members beyond the limit.
     """
     limit = unpacked_size_limit(max_unpacked_size)
     total = 0
@@ -80,6 +92,12 @@ def check_archive(path: Path, archive: zipfile.ZipFile,
                            f"{info.filename!r} (absolute, '..', a drive letter, a backslash "
                            "or a NUL)", source=path, fix="export the FMU again, with every "
                            "member a relative path with forward slashes")
+        if info.compress_type not in _READABLE_METHODS:
+            raise FmuError(f"the archive's member {info.filename!r} is compressed with method "
+                           f"{_METHODS.get(info.compress_type, info.compress_type)}, which "
+                           "Python's zipfile cannot unpack", source=path,
+                           fix="zip the FMU's files again with Deflate (`zip -r`, or the "
+                           "exporter)")
         total += info.file_size
     if total > limit:
         raise FmuError(f"its members unpack to {_mib(total)} ({total} bytes), more than the "

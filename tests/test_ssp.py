@@ -354,6 +354,9 @@ def test_units_mismatch_volts_into_newton_metres(tmp_path):
     ('<?xml version="1.0"?>\n<fmiModelDescription/>', r"demo\.ssd:2: the root element is "
                                                          r"<fmiModelDescription>"),
     (HEAD.format(version="3.0", name="x") + TOP + TAIL, r"demo\.ssd:2: SSP version '3\.0'"),
+    (HEAD.replace('version="{version}" ', "").format(name="x") + TOP + TAIL,
+     r"demo\.ssd:2: <ssd:SystemStructureDescription> has no version attribute, .*add "
+     r'version="2\.0"'),
 ])
 def test_not_an_ssd(tmp_path, text, match):
     path = tmp_path / "demo.ssd"

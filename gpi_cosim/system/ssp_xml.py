@@ -112,6 +112,10 @@ def document_version(doc: Doc, root: str) -> str:
         raise ScenarioError(f"{doc.where(doc.root)}: the root element is "
                             f"<{shorten(doc.root.tag)}>, not <{root}>; name an SSP file")
     version = doc.root.get("version")
+    if version is None:
+        raise ScenarioError(f"{doc.where(doc.root)}: <{root}> has no version attribute, "
+                            "which says whether it is SSP 1.0 or 2.0; add version=\"2.0\" "
+                            "(or \"1.0\", as the file was written)")
     if version not in VERSIONS:
         raise ScenarioError(f"{doc.where(doc.root)}: SSP version {version!r} is not one "
                             f"gpi-cosim reads ({' or '.join(VERSIONS)}); export the file "

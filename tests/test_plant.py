@@ -75,3 +75,29 @@ def test_close_deletes_the_extracted_fmu():
     plant.close()
     assert not os.path.exists(folder)
     plant.close()  # a second close frees nothing twice (which crashes many FMUs)
+
+
+@pytest.mark.parametrize(("version", "interface"), CASES)
+def test_each_instance_quotes_its_own_log_however_many_are_open(version, interface):
+    """fmpy's FMI 2.0 logger proxy keeps one logger per process, the last registered: a
+    system's first component logged into the last one's log (its error said "no message
+    logged", the other quoted a message not its own)."""
+    from gpi_cosim.errors import FmuError
+
+    first = Plant(fmu_path("SingleLinkManipulator", version), interface=interface,
+                  instance_name="first")
+    second = Plant(fmu_path("SingleLinkManipulator", version), interface=interface,
+                   instance_name="second")
+    try:
+        for plant in (first, second):
+            plant.start()
+        reference = first.references(["T"])
+        with pytest.raises(FmuError, match=r"value of 'T' is not finite"):
+            first.adapter.set_values(reference, [math.nan])
+        assert not second.log.messages
+        second.close()  # its logger freed: the first must still log safely
+        with pytest.raises(FmuError, match=r"value of 'T' is not finite"):
+            first.adapter.set_values(reference, [math.inf])
+    finally:
+        first.close()
+        second.close()

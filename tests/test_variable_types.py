@@ -118,7 +118,8 @@ def test_an_array_parameter_is_refused_at_its_key(test_fmus, tmp_path):  # noqa:
 
 def test_a_parameter_event_on_an_integer_is_refused(test_fmus, tmp_path):  # noqa: F811
     path = _typed(test_fmus, tmp_path, 2)
-    xml = zipfile.ZipFile(path).read("modelDescription.xml").decode()
+    with zipfile.ZipFile(path) as archive:
+        xml = archive.read("modelDescription.xml").decode()
     xml = re.sub(r'(name="segments" valueReference="4" causality="parameter" )'
                  r'variability="fixed"', r'\1variability="tunable"', xml)
     path = rewrite_zip(path, tmp_path / "tunable.fmu", replace={"modelDescription.xml":

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import abc
 import ctypes
+import itertools
 import os
 import re
 import threading
@@ -246,13 +247,24 @@ class _Adapter(abc.ABC):
         return None
 
 
+#: Each FMI 2.0 instance's log by the id its callbacks give as ``componentEnvironment``.
+#: fmpy's logger proxy (it formats the variadic message) calls one logger for the whole
+#: process, the last registered: one logger, never freed, routes every message by that id.
+_FMI2_LOGS: dict[int, MessageLog] = {}
+_FMI2_IDS = itertools.count(1)
+_FMI2_LOGGER = fmi2.fmi2CallbackLoggerTYPE(
+    lambda env, name, status, category, message:
+    _FMI2_LOGS[env].add(status, message) if env in _FMI2_LOGS else None)
+
+
 class _Fmi2(_Adapter):
     version = 2
 
     def instantiate(self):
         callbacks = fmi2.fmi2CallbackFunctions()
-        callbacks.logger = fmi2.fmi2CallbackLoggerTYPE(
-            lambda env, name, status, category, message: self.log.add(status, message))
+        self._log_id = next(_FMI2_IDS)
+        _FMI2_LOGS[self._log_id] = self.log
+        callbacks.logger, callbacks.componentEnvironment = _FMI2_LOGGER, self._log_id
         callbacks.allocateMemory = fmi2.fmi2CallbackAllocateMemoryTYPE(fmi2.calloc)
         callbacks.freeMemory = fmi2.fmi2CallbackFreeMemoryTYPE(fmi2.free)
         from fmpy.logging import addLoggerProxy
@@ -281,6 +293,7 @@ class _Fmi2(_Adapter):
 
     def free(self):
         self.fmu.freeInstance()
+        _FMI2_LOGS.pop(getattr(self, "_log_id", None), None)
 
 
 class _Fmi3(_Adapter):

@@ -73,12 +73,11 @@ def _described(error: Exception) -> str:
     return str(error)
 
 
-def _refined(error: Exception, description: ModelDescription | None) -> list[str]:
-    """What the lenient reading tells of a failure the strict reader could not put in
-    words (a display unit looked up for the unit None); empty if nothing."""
-    if description is None or not (isinstance(error, KeyError) and error.args == (None,)):
-        return []
-    return _display_units_without_unit(description)
+def _unit_none(error: Exception) -> bool:
+    """Whether fmpy's strict reader failed looking up the display units of the unit None:
+    a failure it cannot put in words, which the lenient reading can
+    (:func:`_display_units_without_unit`)."""
+    return isinstance(error, KeyError) and error.args == (None,)
 
 
 def _version_trimmed(path: Path):
@@ -127,7 +126,8 @@ def validation_problems(path) -> list[str]:
             lenient = fmpy.read_model_description(source(), validate=False)
         except Exception:  # noqa: BLE001 - unreadable: the strict reader's words
             lenient = None
-        problems += _refined(error, lenient) or _problems(error)
+        problems += (lenient is not None and _unit_none(error)
+                     and _display_units_without_unit(lenient)) or _problems(error)
     return problems
 
 
@@ -226,8 +226,8 @@ def read_description(path, max_unpacked_size: int | None = None,
     try:
         return fmpy.read_model_description(source(), validate=True)
     except Exception as error:  # noqa: BLE001 - fmpy raises bare Exception too
-        refused = error
-    problems = _problems(refused)
+        problems, unit_none = _problems(error), _unit_none(error)  # not `error` itself:
+        # kept, its traceback would hold fmpy's open member of the archive until a GC
     try:
         description = fmpy.read_model_description(source(), validate=False)
     except Exception:  # noqa: BLE001 - the strict reader's words say it best
@@ -235,7 +235,7 @@ def read_description(path, max_unpacked_size: int | None = None,
         raise FmuError(f"invalid modelDescription.xml ({problems[0]}{more})", source=path,
                        fix="fix the exporter's output or run `gpi-cosim check` on it") from None
     _check_names(path, description)
-    problems = _refined(refused, description) or problems
+    problems = (unit_none and _display_units_without_unit(description)) or problems
     if version.number == 3 and description.guid is None:
         _token_from_guid(path, description, strict)
     more = f"; and {len(problems) - 1} more" if len(problems) > 1 else ""

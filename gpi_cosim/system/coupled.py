@@ -97,7 +97,14 @@ class CoupledModelExchange:
         for path, feed in self.feeds:
             if feed() >= FMI_FAILURE:
                 raise FmuError(f"{self.source}: component {path!r}: setting its connected "
-                               "inputs failed inside the coupled integration")
+                               f"inputs failed inside the coupled integration{self._logged()}")
+
+    def _logged(self) -> str:
+        """What the components logged last (``" (arm: [error] ...)"``), for a failure
+        whose FMI call alone does not say which component failed or why."""
+        said = [f"{path}: {plant.log.last()}" for path, plant in self.plants.items()
+                if plant.log.messages]
+        return f" ({'; '.join(said)})" if said else ""
 
     def _get_dx(self, dx, nx):
         self._each(dx, None)

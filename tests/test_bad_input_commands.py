@@ -189,3 +189,11 @@ def test_a_sweep_run_of_an_inline_system_names_the_sweeps_file_not_the_runs_labe
                            "no variable 'arm.omegaa'"), line
     assert line.endswith(f"(`gpi-cosim inspect {path}` lists all)"), line
     assert "<dict>" not in line
+
+
+def test_identify_takes_a_scenario_whose_model_does_not_fit_the_plant(tmp_path, capsys):
+    """identify checks the scenario's variables, not its nominal model's quantities: a
+    voltage model on a torque plant is what identify exists to replace."""
+    path = bad_scenario(tmp_path, {"controller.model": {"kind": "dc_motor"}})
+    assert main(["identify", str(path)]) == 0, capsys.readouterr().err
+    assert "models (best first)" in capsys.readouterr().out

@@ -144,8 +144,8 @@ def _harness(controller) -> str:
     return ("#include <math.h>\n#include <string.h>\n#define VR_u_min 0\n#define VR_u_max 1\n"
             + defines + law_functions(controller, "", terms=False) +
             f"\nstatic double stub[{n}][{n + 1}];\n"
-            f"static void terms(double y, double jets[][{n + 1}], const double *v)\n"
-            "{\n    (void)y;\n    (void)v;\n    memcpy(jets, stub, sizeof stub);\n}\n"
+            f"static void terms(double y, double jets[][{n + 1}], const double *gpi_cosim_v)\n"
+            "{\n    (void)y;\n    (void)gpi_cosim_v;\n    memcpy(jets, stub, sizeof stub);\n}\n"
             "void set_jets(const double *values) { memcpy(stub, values, sizeof stub); }\n"
             "void run(int phase, const double *m, double y, const double *d, const double *r,"
             " const double *v, double *next, double *out)\n{\n    switch (phase) {\n"

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
+from pathlib import Path
 
 try:
     import tomllib
@@ -186,6 +187,27 @@ def test_one_library_serves_every_nominal_parameter_and_records_the_python_bits(
             native_library.law_source(build_controller(other))
 
 
+def test_a_users_c_terms_may_name_its_locals_v():
+    """``terms`` gets the argument array under a name of ours: a user's ``c_terms()``,
+    C statements setting ``jets`` from ``y``, may declare its own ``v``."""
+    from gpi_cosim.models import SingleLink
+    from gpi_cosim.sim.loop import simulate
+
+    class MyLink(SingleLink):
+        def c_terms(self):
+            return "const double v = y;\n" + super().c_terms().replace("sin(y)", "sin(v)")
+
+    base = scenario("single_link", {"simulation.stop_time": 0.5}, "native")
+    model = base.controller.model
+    mine = MyLink(**{f.name: getattr(model, f.name) for f in dataclasses.fields(model)})
+    spec = dataclasses.replace(base.controller, model=mine)
+    controller = build_controller(dataclasses.replace(base, controller=spec))
+    native_library.compiled_loop(controller)  # it compiles
+    with open_plant(base) as fmu:
+        result = simulate(dataclasses.replace(base, controller=spec), fmu, controller)
+    assert result.engine == "native" and result.metrics["status"] == "ok"
+
+
 def test_the_cache_keeps_the_most_recently_used_libraries(tmp_path, monkeypatch):
     """A build evicts the least recently used libraries beyond KEPT; a library loaded
     from the cache counts as used."""
@@ -205,6 +227,31 @@ def test_the_cache_keeps_the_most_recently_used_libraries(tmp_path, monkeypatch)
     assert len(built) == 2 and built[0].endswith(".lock") and built[1].endswith(".so")
     assert kept == sorted([*built, "old0.lock", "old0.so", "old4.lock", "old4.so",
                            "old5.lock", "old5.so"])
+
+
+def test_a_library_evicted_between_its_check_and_its_load_is_built_again(tmp_path,
+                                                                         monkeypatch):
+    """Another process's eviction may remove the library this one just found: the load
+    builds it again instead of failing."""
+    import ctypes
+
+    monkeypatch.setattr(native_library, "library_folder", lambda: tmp_path)
+    monkeypatch.setattr(native_library, "LOADED", {})
+    controller = build_controller(scenario("single_link", {}, "native"))
+    native_library.compiled_loop(controller)  # built into tmp_path
+    monkeypatch.setattr(native_library, "LOADED", {})
+    real, calls = ctypes.CDLL, []
+
+    def evicted_first(path, *args, **kwargs):
+        calls.append(path)
+        if len(calls) == 1:
+            Path(path).unlink()  # as another process's _evict would
+            raise OSError(f"{path}: cannot open shared object file")
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(native_library.ctypes, "CDLL", evicted_first)
+    assert native_library.compiled_loop(controller).loop_rows is not None
+    assert len(calls) == 2 and Path(calls[1]).is_file()
 
 
 def motor_arm(overrides: dict, engine: str, implementations=None, arm_fmu=None):

@@ -155,6 +155,22 @@ def test_monte_carlo_draws_of_a_jump_check_the_loop_once_and_each_draw_against_t
     assert f"{first.values['events[0].value']}" in str(caught.value)
 
 
+def test_each_engine_of_a_sweep_is_prepared(monkeypatch):
+    """The engine is prepared once per plant, controller and ``simulation.engine``: a
+    sweep over the engine still refuses ``native`` where C cannot be built."""
+    from gpi_cosim.errors import BuildError
+    from gpi_cosim.sim import native
+
+    def no_compiler(controller):
+        raise BuildError("cannot build the native loop: no C compiler", fix="install gcc")
+
+    monkeypatch.setattr(native, "compiled_loop", no_compiler)
+    plan = plan_sweep(sweep_scenario({"grid": {"simulation.engine": ["python", "native"]}},
+                                     name="engines"))
+    with pytest.raises(GpiCosimError, match='"native" cannot run this loop: cannot build'):
+        check_plan(plan)
+
+
 def test_the_first_bad_run_is_reported_as_by_the_plain_path():
     # runs 2 and 3 have low > high; the plain path validates run after run and stops at 2
     sweep = {"grid": {"plant.parameters.m": [0.4, 0.5, 0.6],

@@ -205,3 +205,13 @@ def test_a_signal_held_back_on_purpose_is_handled_after_and_its_line_is_seen(
     assert log.read_text() == ""
     # let through at 4 s, or the watchdog's 0.5 s + 2 s; both long before the 30 s sleep
     assert (took > 3.0) == (deferred > 4.0) and took < 25.0, took
+
+
+def test_the_command_runs_with_its_stderr_closed():
+    """A caller that closed file descriptor 2 (``2>&-``) still gets the command's work and
+    status: the watchdog has no stderr to keep then (it failed before anything ran)."""
+    done = subprocess.run([sys.executable, "-m", "gpi_cosim.cli", "--version"],
+                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                          env=os.environ | {"PYTHONPATH": str(ROOT)},
+                          preexec_fn=lambda: os.close(2), check=False)
+    assert done.returncode == 0 and done.stdout.startswith("gpi-cosim "), done

@@ -515,7 +515,8 @@ def identify_scenario(scenario, *, at: float | None = None,
         plant = open_scenario_plant(dataclasses.replace(
             scenario, plant=dataclasses.replace(spec, interface=interface)))
         try:  # the scenario's keys (plant.input, plant.parameters.m) named as a run names them
-            check_perturbations(plant, scenario)
+            check_perturbations(plant, scenario, quantities=False)  # not the model's
+            # quantities: identify proposes models, the scenario's may not fit the plant
         except BaseException:
             plant.close()
             raise

@@ -320,7 +320,7 @@ def check_plan(plan: SweepPlan, plants: PlantCache | None = None) -> list[Path]:
     base = plan.scenario
     cache = plants if plants is not None else PlantCache()
     files: set[Path] = set()
-    prepared = (None, None)  # the plant and the controller the engine was prepared for
+    prepared = None  # the plant, controller and engine prepared last
     try:
         for index, run in plan.check_runs():  # one run per distinct plant and perturbations
             try:
@@ -328,9 +328,11 @@ def check_plan(plan: SweepPlan, plants: PlantCache | None = None) -> list[Path]:
                 key, plant = cache.get(scenario.plant, scenario.source)
                 files.update(cache.files(scenario.plant))
                 check_once(plant, scenario)  # a tune's designs: the same checks, once
-                if prepared[0] != key or prepared[1] is not scenario.controller:
+                this = (key, scenario.controller, scenario.simulation.engine)
+                if prepared is None or prepared[0] != this[0] or \
+                        any(a is not b for a, b in zip(prepared[1:], this[1:], strict=True)):
                     prepare(plant, scenario)  # Monte Carlo draws of a jump share it
-                    prepared = key, scenario.controller
+                    prepared = this
             except GpiCosimError as error:
                 raise run_error(base, run, error) from error
             except Exception as error:  # noqa: BLE001 - an FMU misbehaving in an odd way

@@ -70,7 +70,10 @@ class _Watchdog:
 
     def __init__(self, handled: list, folder: str | None):
         self.handled, self.folder = handled, folder
-        self.stderr = os.dup(2)  # where the line goes, should fd 2 be pointed elsewhere
+        try:  # where the line goes, should fd 2 be pointed elsewhere
+            self.stderr: int | None = os.dup(2)
+        except OSError:  # no stderr at all (closed by the caller)
+            self.stderr = None
         self.main = threading.main_thread().native_id
         self.read, self.write = os.pipe()
         os.set_blocking(self.write, False)
@@ -89,7 +92,7 @@ class _Watchdog:
                     "interrupted (SIGINT)"
                 line = (f"gpi-cosim: {name} inside native code that did not return (a hung "
                         "FMU?); finished work is kept\n")
-                with contextlib.suppress(OSError):
+                with contextlib.suppress(OSError, TypeError):  # TypeError: no stderr
                     os.write(self.stderr, line.encode())
                 if self.folder is not None:
                     shutil.rmtree(self.folder, ignore_errors=True)
@@ -113,7 +116,8 @@ class _Watchdog:
     def stop(self) -> None:
         signal.set_wakeup_fd(self.previous)
         os.close(self.write)  # the watching thread reads the end, and stops
-        os.close(self.stderr)
+        if self.stderr is not None:
+            os.close(self.stderr)
 
 
 def _blocked_in(thread: int | None, number: int) -> bool:
@@ -192,17 +196,20 @@ def orderly_shutdown(keep_handlers: bool = False):
     handled = set(EXIT_STATUS)
     signal.pthread_sigmask(signal.SIG_BLOCK, handled)  # nothing between these lines
     previous = {number: signal.signal(number, handler) for number in handled}
-    folder, saved = _private_folder()
-    watchdog = _Watchdog(stopping, folder)
-    _active.set()
+    folder, saved, watchdog = None, {}, None
     try:
+        folder, saved = _private_folder()
+        watchdog = _Watchdog(stopping, folder)
+        _active.set()
         signal.pthread_sigmask(signal.SIG_UNBLOCK, handled)
         yield received
     finally:
         stopping.append(0)  # from here on, signals are ignored
-        watchdog.stop()
+        if watchdog is not None:
+            watchdog.stop()
         _restore(folder, saved)
         _active.clear()
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, handled)  # a set-up that failed
         for number, old in previous.items():
             # kept: ignored by the kernel, not by our handler, which the interpreter's
             # finalization resets to the default (a late Ctrl-C then killed the process

@@ -15,6 +15,10 @@ from gpi_cosim.codegen import Program
 from gpi_cosim.codegen.render import NumberSpelling
 from gpi_cosim.control.base import Controller
 
+#: The name of the argument array ``v`` inside ``terms(y, jets, …)``, where a built-in
+#: nominal model's parameters are read in the loop in C.
+TERMS_ARGUMENTS = "gpi_cosim_v"
+
 
 def _phase_function(k: int, program: Program, spell: dict[str, str], order: int,
                     number: NumberSpelling) -> str:
@@ -36,7 +40,8 @@ def law_functions(controller: Controller, c_terms: str, spelling: dict[str, str]
     ``spelling`` spells the law's run-time inputs (``g[i]``, ``low``, ``high``, ``b``,
     ``L[i]``) as C expressions, e.g. ``v[VR_k0]`` or a literal; the memory ``m``, the
     angle ``y``, the measured derivatives ``d`` and the reference ``r`` are the phase's
-    arguments, and ``terms(y, jets, v)`` may read ``v`` too. ``number`` spells the law's
+    arguments, and ``terms`` gets ``v`` as :data:`TERMS_ARGUMENTS` (a name no model's
+    ``c_terms()`` declares: its own locals may be called ``v``). ``number`` spells the law's
     numeric constants (those the sample period
     makes, h/2 and the like), phase after phase (:meth:`Program.c_lines
     <gpi_cosim.codegen.Program.c_lines>`), their literals by default."""
@@ -44,8 +49,9 @@ def law_functions(controller: Controller, c_terms: str, spelling: dict[str, str]
     phases = [_phase_function(k, phase.program(), spelling, order, number)
               for k, phase in enumerate(controller.law_program.phases)]
     body = "".join(f"    {line}\n" for line in c_terms.strip().splitlines())
-    signature = f"static void terms(double y, double jets[][{order + 1}], const double *v)"
-    model = (f"{signature}\n{{\n    (void)y;\n    (void)v;\n{body}}}\n" if terms
-             else f"{signature};\n")
+    signature = (f"static void terms(double y, double jets[][{order + 1}], "
+                 f"const double *{TERMS_ARGUMENTS})")
+    model = (f"{signature}\n{{\n    (void)y;\n    (void){TERMS_ARGUMENTS};\n{body}}}\n"
+             if terms else f"{signature};\n")
     return ("/* the nominal model's terms(y): jets[k][j] = d^j phi_k / dy^j */\n" + model +
             "\n" + "\n".join(phases))

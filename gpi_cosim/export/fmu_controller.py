@@ -90,6 +90,7 @@ class FMUController:
         """Start the FMU again at t0: the next :meth:`step` is its sample 0."""
         fmu = self._fmu
         fmu.reset()
+        self._initialized = False  # instantiated again, until initialized below
         if self._parameters[0]:
             (fmu.setFloat64 if self._v3 else fmu.setReal)(*self._parameters)
         if self._v3:

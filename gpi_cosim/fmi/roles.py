@@ -108,18 +108,20 @@ def check_roles(plant, roles, source: str, input_quantity: str = "torque",
         The input, output, velocity, derivatives, disturbance and recorded variable names.
     source : str
         The scenario file, quoted in errors.
-    input_quantity : {"torque", "voltage", "force"}
-        What the nominal model's input is; the FMU's input must have its dimension.
-    output_quantity : {"angle", "position"}
+    input_quantity : {"torque", "voltage", "force"} or None
+        What the nominal model's input is; the FMU's input must have its dimension (any,
+        if None: ``identify`` reads it from the FMU).
+    output_quantity : {"angle", "position"} or None
         What the nominal model's output is; the FMU's output must have its dimension,
-        and the velocity and derivatives those of its derivatives.
+        and the velocity and derivatives those of its derivatives (any, if None).
 
     Raises
     ------
     FmuError
         Naming the scenario key, the variable and the names that would fit.
     """
-    rates = OUTPUT_RATES[output_quantity]
+    rates = OUTPUT_RATES[output_quantity] if output_quantity is not None else \
+        (None,) * len(OUTPUT_RATES["angle"])
     wanted = [("input", roles.input, "input", input_quantity),
               ("output", roles.output, "output", rates[0]),
               ("velocity", roles.velocity, "output", rates[1]),

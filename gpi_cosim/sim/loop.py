@@ -290,28 +290,31 @@ def _step_rows(plant, controller, grid, targets, signals, schedule, recorder, in
     return n + 1, "ok", None
 
 
-def check_perturbations(plant: Plant, scenario: Scenario) -> None:
+def check_perturbations(plant: Plant, scenario: Scenario, quantities: bool = True) -> None:
     """Check the loop's variables and the perturbations' targets before a run.
 
     The loop's roles and units, the ``plant.parameters`` overrides (:func:`check_loop`),
     then every perturbation kind's targets
-    (:func:`gpi_cosim.perturbations.check_perturbations`).
+    (:func:`gpi_cosim.perturbations.check_perturbations`). Without ``quantities`` the
+    input's and output's units are not checked against the nominal model's quantities
+    (``identify``, which proposes the models).
 
     Raises
     ------
     ScenarioError, FmuError
         Naming the scenario file, the key and the fix.
     """
-    check_loop(plant, scenario)
+    check_loop(plant, scenario, quantities)
     _check_targets(plant, scenario)
 
 
-def check_loop(plant: Plant, scenario: Scenario) -> None:
+def check_loop(plant: Plant, scenario: Scenario, quantities: bool = True) -> None:
     """The first half of :func:`check_perturbations`: the loop's roles and units, and the
     ``plant.parameters`` overrides."""
     model = scenario.controller.model
-    plant.check_roles(scenario.plant.roles, scenario.source, input_quantity(model),
-                      output_quantity(model))
+    plant.check_roles(scenario.plant.roles, scenario.source,
+                      input_quantity(model) if quantities else None,
+                      output_quantity(model) if quantities else None)
     plant.check_settable(scenario.plant.parameters, scenario.source)
     loop_input = scenario.plant.roles.input
     if loop_input in scenario.plant.parameters:

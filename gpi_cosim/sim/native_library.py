@@ -159,7 +159,12 @@ def _rendered(controller) -> tuple[str, tuple[float, ...]]:
     key = (model_terms(controller.model), len(g), len(constants))
     rendered = _SOURCES.setdefault(program, {})
     if key not in rendered:
-        rendered[key] = _render(controller, *key)
+        source, literals = _render(controller, *key)
+        if len(rendered) >= _RENDERED_KEPT:  # a Monte Carlo over a model's parameters
+            rendered.pop(next(iter(rendered)))
+        if len(_TEXTS) >= _RENDERED_KEPT:
+            _TEXTS.clear()
+        rendered[key] = _TEXTS.setdefault(source, source), literals  # one text, shared
     return rendered[key]
 
 
@@ -178,15 +183,18 @@ def model_terms(model) -> str:
 
 _TERMS: dict = {}
 #: The rendered sources and their literals by traced law
-#: (:class:`~gpi_cosim.control.law.LawProgram`), then by model terms and argument sizes.
+#: (:class:`~gpi_cosim.control.law.LawProgram`), then by model terms and argument sizes
+#: (the latest :data:`_RENDERED_KEPT` of each law); each distinct text once in _TEXTS.
 _SOURCES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_TEXTS: dict[str, str] = {}
+_RENDERED_KEPT = 64
 
 
 def _render(controller, c_terms: str, count: int, constant_count: int
             ) -> tuple[str, tuple[float, ...]]:
     """:func:`law_source` and :func:`law_literals`, rendered."""
     from gpi_cosim.control.base import _slot_index
-    from gpi_cosim.control.law_c import law_functions
+    from gpi_cosim.control.law_c import TERMS_ARGUMENTS, law_functions
     from gpi_cosim.models import MODELS
 
     spelling = {f"g[{i}]": f"v[{i}]" for i in range(count)}
@@ -194,13 +202,13 @@ def _render(controller, c_terms: str, count: int, constant_count: int
     spelling |= {f"L[{i}]": f"v[{count + 3 + i}]" for i in range(constant_count)}
     literals: list[float] = []
 
-    def number(value: float) -> str:  # each printed constant its own slot: no value
-        literals.append(value)        # (a period equal to another constant) merges two
-        return f"v[{count + 3 + constant_count + len(literals) - 1}]"
+    def number(value: float, array: str = "v") -> str:  # each printed constant its own
+        literals.append(value)  # slot: no value (a period equal to another) merges two
+        return f"{array}[{count + 3 + constant_count + len(literals) - 1}]"
 
     model = controller.model
     if type(model) in MODELS.values():  # ours: its parameters read from v too
-        c_terms = model.c_terms(number=number)
+        c_terms = model.c_terms(number=lambda value: number(value, TERMS_ARGUMENTS))
     program = controller.law_program
     phases = len(program.phases)
     dispatch = "".join(f"    {'else ' if k else ''}if (phase == {k}) "
@@ -256,6 +264,25 @@ def library_folder() -> Path:
     return cache_root() / "native"
 
 
+def _built(target: Path, source: str, folder: Path, sundials) -> None:
+    """Compile ``source`` into ``target`` unless it is there (then mark it used now)."""
+    from gpi_cosim.fmi.build import cache
+
+    if target.is_file():
+        with contextlib.suppress(OSError):
+            os.utime(target)  # used now: the last to be evicted
+        return
+    compiler = cache.c_compiler()
+    if compiler is None:
+        raise BuildError(f"cannot build the native loop: {NO_COMPILER}",
+                         fix=f"install gcc, or {ENGINE_FIX}")
+    cache.writable(target.parent)
+    with cache._lock(target.with_suffix(".lock")):
+        if not target.is_file():
+            _compile(compiler, source, folder, sundials, target)
+    _evict(target.parent, KEPT)
+
+
 def _load(source: str) -> ctypes.CDLL:
     from gpi_cosim.fmi.build import cache
 
@@ -266,20 +293,14 @@ def _load(source: str) -> ctypes.CDLL:
         key.update(b"\0" + path.read_bytes())
     key.update(f"\0{' '.join(FLAGS)}\0{sundials}".encode())
     target = library_folder() / f"{key.hexdigest()[:24]}.so"
-    if not target.is_file():
-        compiler = cache.c_compiler()
-        if compiler is None:
-            raise BuildError(f"cannot build the native loop: {NO_COMPILER}",
-                             fix=f"install gcc, or {ENGINE_FIX}")
-        cache.writable(target.parent)
-        with cache._lock(target.with_suffix(".lock")):
-            if not target.is_file():
-                _compile(compiler, source, folder, sundials, target)
-        _evict(target.parent, KEPT)
-    else:
-        with contextlib.suppress(OSError):
-            os.utime(target)  # used now: the last to be evicted
-    library = ctypes.CDLL(str(target))
+    _built(target, source, folder, sundials)
+    try:
+        library = ctypes.CDLL(str(target))
+    except OSError:
+        if target.is_file():
+            raise
+        _built(target, source, folder, sundials)  # another process evicted it meanwhile
+        library = ctypes.CDLL(str(target))
     mirrors = (Loop, MeStepper, System, Part, MeMember)
     sizes = (ctypes.c_int64 * len(mirrors))()
     library.layout_sizes(sizes)

@@ -80,6 +80,9 @@ def test_the_fmus_refusal_of_an_integer_is_one_line_naming_its_call(test_fmus, t
 @pytest.mark.parametrize(("name", "value", "message"), [
     ("segments", 2.5, r"'segments' .* is an Integer variable, and 2\.5 is not a whole number"),
     ("damped", 2.0, r"'damped' .* is a Boolean, and 2\.0 is neither 0 nor 1"),
+    # a C int: 2^31 would wrap to -2^31 in the FMU's call, silently
+    ("segments", 2.0**31, r"'segments' .* is an Integer variable, and 2147483648\.0 is "
+                          r"outside what it holds \[-2147483648, 2147483647\]"),
 ])
 def test_a_value_its_type_cannot_hold_is_refused_at_its_key(test_fmus, tmp_path, name, value,  # noqa: F811
                                                            message):
@@ -88,6 +91,37 @@ def test_a_value_its_type_cannot_hold_is_refused_at_its_key(test_fmus, tmp_path,
     with pytest.raises(FmuError, match=message) as said:
         simulate(scenario)
     assert said.value.key == f"plant.parameters.{name}"
+
+
+def test_a_boolean_parameter_may_be_written_true(test_fmus, tmp_path, monkeypatch):  # noqa: F811
+    """``damped = true`` in plant.parameters, as a Modelica user writes a Boolean, sets it
+    (it was refused as not a number)."""
+    scenario = load_scenario(_scenario(_typed(test_fmus, tmp_path, 2),
+                                       parameters={"damped": True, "segments": 2}))
+    assert scenario.plant.parameters == {"damped": 1.0, "segments": 2.0}
+    calls = []
+    with Plant(scenario.plant.fmu) as plant:
+        monkeypatch.setattr(plant.adapter.fmu, "setBoolean",
+                            lambda vr, values: calls.append((vr, values)))
+        monkeypatch.setattr(plant.adapter.fmu, "setInteger", lambda vr, values: None)
+        plant.start(scenario.plant.parameters)
+    assert calls == [([5], [True])]
+
+
+def test_a_reused_plant_checks_each_runs_value_of_an_integer(test_fmus, tmp_path,  # noqa: F811
+                                                            monkeypatch):
+    """A plant kept open across a sweep's runs looks each start value's type up once, and
+    still checks every run's value of a non-Float64 one."""
+    calls = []
+    with Plant(_typed(test_fmus, tmp_path, 2)) as plant:
+        monkeypatch.setattr(plant.adapter.fmu, "setInteger",
+                            lambda vr, values: calls.append((vr, values)))
+        plant.start({"segments": 3, "mass": 0.6})
+        plant.start({"segments": 4, "mass": 0.7})
+        assert plant.get(["mass"]) == [0.7]
+        with pytest.raises(FmuError, match="not a whole number"):
+            plant.start({"segments": 2.5, "mass": 0.5})
+    assert calls == [([4], [3]), ([4], [4])]
 
 
 @pytest.mark.parametrize(("version", "plant", "key", "kind"), [
@@ -148,3 +182,46 @@ def test_check_steps_an_fmu_with_a_float32_output_on_its_float64_ones(test_fmus,
     rows = {line.split()[1]: line.split()[0] for line in capfd.readouterr().out.splitlines()
             if line.split()[:1] in (["pass"], ["fail"], ["skip"])}
     assert rows["step"] == "pass" and rows["reset"] == "pass"
+
+
+SSD_BINDING = """<?xml version="1.0" encoding="UTF-8"?>
+<ssd:SystemStructureDescription version="2.0" name="one"
+    xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
+    xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"
+    xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues">
+  <ssd:System name="SuT">
+    <ssd:ParameterBindings><ssd:ParameterBinding prefix="p."><ssd:ParameterValues>
+      <ssv:ParameterSet version="2.0" name="ps"><ssv:Parameters>
+        <ssv:Parameter name="segments"><ssv:Real value="2.5"/></ssv:Parameter>
+      </ssv:Parameters></ssv:ParameterSet>
+    </ssd:ParameterValues></ssd:ParameterBinding></ssd:ParameterBindings>
+    <ssd:Elements>
+      <ssd:Component name="p" source="resources/p.fmu" implementation="CoSimulation">
+        <ssd:Connectors>
+          <ssd:Connector name="M_in" kind="input"><ssc:Real/></ssd:Connector>
+          <ssd:Connector name="phi_deg" kind="output"><ssc:Real/></ssd:Connector>
+        </ssd:Connectors>
+      </ssd:Component>
+    </ssd:Elements>
+  </ssd:System>
+</ssd:SystemStructureDescription>
+"""
+
+
+def test_an_ssd_binding_its_type_cannot_hold_is_refused_before_the_run_naming_it(
+        test_fmus, tmp_path):  # noqa: F811
+    """An SSV binding of 2.5 to an Integer is refused by the checks before any run, naming
+    the SSD and the binding (it was refused at the run's start, as plant.start)."""
+    _typed(test_fmus, tmp_path / "resources", 2).rename(tmp_path / "resources" / "p.fmu")
+    (tmp_path / "one.ssd").write_text(SSD_BINDING)
+    data = _scenario(None, input="p.M_in", output="p.phi_deg")
+    data["plant"] = {"system": str(tmp_path / "one.ssd"), "input": "p.M_in",
+                     "output": "p.phi_deg"}
+    from gpi_cosim.sim.loop import check_perturbations, open_plant
+
+    scenario = load_scenario(data)
+    with open_plant(scenario) as plant, pytest.raises(FmuError) as said:
+        check_perturbations(plant, scenario)
+    assert (said.value.source, said.value.key) == (str(tmp_path / "one.ssd"),
+                                                   "the parameter binding of p.segments")
+    assert "is an Integer variable, and 2.5 is not a whole number" in str(said.value)

@@ -275,5 +275,8 @@ class Reader:
         return value
 
     def numbers(self, table: dict, key: str, path: str) -> dict[str, float]:
+        """A table of numbers (``plant.parameters``); ``true`` and ``false`` read as 1 and
+        0, as a Boolean FMU parameter is set (how Modelica users write them)."""
         values = self.table(table.get(key), f"{path}.{key}", None)
-        return {name: self.number(values, name, f"{path}.{key}", pi=True) for name in values}
+        return {name: float(values[name]) if isinstance(values[name], bool) else
+                self.number(values, name, f"{path}.{key}", pi=True) for name in values}

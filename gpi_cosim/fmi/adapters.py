@@ -254,7 +254,7 @@ _FMI2_LOGS: dict[int, MessageLog] = {}
 _FMI2_IDS = itertools.count(1)
 _FMI2_LOGGER = fmi2.fmi2CallbackLoggerTYPE(
     lambda env, name, status, category, message:
-    _FMI2_LOGS[env].add(status, message) if env in _FMI2_LOGS else None)
+    log.add(status, message) if (log := _FMI2_LOGS.get(env)) is not None else None)
 
 
 class _Fmi2(_Adapter):
@@ -270,7 +270,11 @@ class _Fmi2(_Adapter):
         from fmpy.logging import addLoggerProxy
 
         addLoggerProxy(ctypes.byref(callbacks))
-        self.call("instantiation", self.fmu.instantiate, False, callbacks, False)
+        try:
+            self.call("instantiation", self.fmu.instantiate, False, callbacks, False)
+        except BaseException:
+            _FMI2_LOGS.pop(self._log_id, None)  # no instance to free later
+            raise
         self.component = self.fmu.component
 
     def initialize(self, start_time: float, stop_time: float, set_start) -> None:
@@ -292,8 +296,10 @@ class _Fmi2(_Adapter):
         self.call("fmi2Terminate", self.fmu.terminate)
 
     def free(self):
-        self.fmu.freeInstance()
-        _FMI2_LOGS.pop(getattr(self, "_log_id", None), None)
+        try:
+            self.fmu.freeInstance()
+        finally:
+            _FMI2_LOGS.pop(getattr(self, "_log_id", None), None)
 
 
 class _Fmi3(_Adapter):

@@ -49,6 +49,16 @@ _METHODS = {9: "9 (Deflate64)", 6: "6 (Implode)", 93: "93 (Zstandard)", 98: "98 
             99: "99 (AES encryption)"}
 
 
+def unreadable_member(info: zipfile.ZipInfo) -> str | None:
+    """Why Python's zipfile cannot unpack an archive's member (its compression method),
+    or None if it can: an FMU's, or an SSP's."""
+    if info.compress_type in _READABLE_METHODS:
+        return None
+    return (f"the archive's member {info.filename!r} is compressed with method "
+            f"{_METHODS.get(info.compress_type, info.compress_type)}, which Python's "
+            "zipfile cannot unpack")
+
+
 def unpacked_size_limit(max_unpacked_size: int | None) -> int:
     """The limit in bytes: ``max_unpacked_size``, or the default for None."""
     return DEFAULT_MAX_UNPACKED_SIZE if max_unpacked_size is None else int(max_unpacked_size)
@@ -92,12 +102,9 @@ def check_archive(path: Path, archive: zipfile.ZipFile,
                            f"{info.filename!r} (absolute, '..', a drive letter, a backslash "
                            "or a NUL)", source=path, fix="export the FMU again, with every "
                            "member a relative path with forward slashes")
-        if info.compress_type not in _READABLE_METHODS:
-            raise FmuError(f"the archive's member {info.filename!r} is compressed with method "
-                           f"{_METHODS.get(info.compress_type, info.compress_type)}, which "
-                           "Python's zipfile cannot unpack", source=path,
-                           fix="zip the FMU's files again with Deflate (`zip -r`, or the "
-                           "exporter)")
+        if (problem := unreadable_member(info)) is not None:
+            raise FmuError(problem, source=path, fix="zip the FMU's files again with Deflate "
+                           "(`zip -r`, or the exporter)")
         total += info.file_size
     if total > limit:
         raise FmuError(f"its members unpack to {_mib(total)} ({total} bytes), more than the "

@@ -139,6 +139,7 @@ class Plant(RoleChecks):
         self._variables = {v.name: v for v in md.modelVariables}
         self._running = False
         self.can_reset = True
+        self._start_kinds: dict = {}  # name -> (type, variable) of each start value set
 
     def _pick_interface(self, interface: str) -> str:
         """The interface to open: ``interface``, or the first offered for ``"auto"``."""
@@ -250,9 +251,14 @@ class Plant(RoleChecks):
         """``{type: (value references, values)}`` of the start values, each type set by its
         own call (:func:`gpi_cosim.fmi.roles.start_type`); Float64's under ``"Real"``."""
         grouped: dict[str, tuple[list, list]] = {}
+        known = self._start_kinds  # the description never changes: looked up once a name
         for name, value in values.items():
-            variable = self.variable(name, "plant.start")
-            kind = start_type(self, variable, name, value, "plant.start")
+            if name not in known:
+                variable = self.variable(name, "plant.start")
+                known[name] = start_type(self, variable, name, value, "plant.start"), variable
+            elif known[name][0] not in FLOAT64_TYPES:  # the value must fit its type
+                start_type(self, known[name][1], name, value, "plant.start")
+            kind, variable = known[name]
             references, typed = grouped.setdefault("Real" if kind in FLOAT64_TYPES else kind,
                                                    ([], []))
             references.append(variable.valueReference)

@@ -201,8 +201,14 @@ def variable_kind(variable) -> str:
     sizes = [getattr(d, "start", None) for d in _dimensions(variable)]
     if sizes:
         shape = " x ".join(str(s) if s is not None else "?" for s in sizes)
-        return f"{'an' if kind[0] in 'AEIOU' else 'a'} {kind} array ({shape} values)"
-    return f"{'an' if kind[0] in 'AEIOU' else 'a'} {kind} variable"
+        return f"{_article(kind)} {kind} array ({shape} values)"
+    return f"{_article(kind)} {kind} variable"
+
+
+def _article(kind: str) -> str:
+    """"an" before Int8, Integer, Enumeration; "a" before UInt8 (said "you-int") and the
+    rest."""
+    return "an" if kind[0] in "AEIO" else "a"
 
 
 def is_float64(variable) -> bool:
@@ -252,7 +258,25 @@ def start_type(plant, variable, name: str, value: float, key: str) -> str:
     if kind not in FLOAT64_TYPES + ("Float32", "Boolean") and not number.is_integer():
         raise FmuError(f"'{name}' of {plant.path.name} is {variable_kind(variable)}, and {value!r} "
                        "is not a whole number", key=key, fix="give a whole number")
+    low, high = _TYPE_RANGES.get(kind, (-math.inf, math.inf))
+    if not low <= number <= high or (kind in ("Int64", "UInt64") and abs(number) > 2**53):
+        shown = f"[{low:g}, {high:g}]" if kind == "Float32" else f"[{low}, {high}]"
+        raise FmuError(f"'{name}' of {plant.path.name} is {variable_kind(variable)}, and "
+                       f"{value!r} is outside what it holds {shown}"
+                       + (" exactly (a scenario's number holds ±2^53)"
+                          if kind in ("Int64", "UInt64") else ""), key=key,
+                       fix="give a value inside that range (the FMU's call would wrap it)")
     return kind
+
+
+#: The values each integer type (and Float32) holds; FMI 2.0's Integer and Enumeration
+#: are C ints (32 bits), as FMI 3.0's Enumeration is taken here too.
+_TYPE_RANGES = {
+    **{f"{sign}Int{bits}": ((0, 2**bits - 1) if sign else (-2**(bits - 1), 2**(bits - 1) - 1))
+       for sign in ("", "U") for bits in (8, 16, 32, 64)},
+    "Integer": (-2**31, 2**31 - 1), "Enumeration": (-2**31, 2**31 - 1),
+    "Float32": (-3.4028234663852886e38, 3.4028234663852886e38),
+}
 
 
 def declared_range(variable) -> tuple[float, float]:

@@ -186,14 +186,19 @@ class SystemPlant(RoleChecks):
 
     def check_settable(self, names, source: str, keys=None) -> None:
         """:meth:`RoleChecks.check_settable` of ``names`` (the scenario's dotted
-        ``plant.parameters``), after the bindings of the components declared inline
-        (``plant.components[i].parameters``), each named by its own key."""
-        bindings = {f"{c.path}.{name}": f"{c.key}.parameters.{name}"
-                    for c in self.system.components if c.key is not None
-                    for name in c.parameters}
-        values = {f"{c.path}.{name}": value for c in self.system.components
-                  if c.key is not None for name, value in c.parameters.items()}
-        super().check_settable(values, source, bindings)
+        ``plant.parameters``), after the components' own bindings: those declared inline
+        (``plant.components[i].parameters``), each named by its own key, and an SSP
+        file's (SSD or SSV), named by the system's file (a value its variable's type
+        cannot hold, before any run)."""
+        for inline in (True, False):
+            parts = [c for c in self.system.components if (c.key is not None) == inline]
+            bindings = {f"{c.path}.{name}": f"{c.key}.parameters.{name}" if inline else
+                        f"the parameter binding of {c.path}.{name}"
+                        for c in parts for name in c.parameters}
+            values = {f"{c.path}.{name}": value for c in parts
+                      for name, value in c.parameters.items()}
+            super().check_settable(values, source if inline else self.system.source,
+                                   bindings)
         super().check_settable(names, source, keys)
 
     def variable(self, name: str, key: str = "plant", causality: str | None = None):

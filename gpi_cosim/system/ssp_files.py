@@ -37,7 +37,7 @@ from pathlib import Path
 from urllib.parse import unquote, urlsplit
 
 from gpi_cosim.errors import ScenarioError
-from gpi_cosim.fmi.archive import DEFAULT_MAX_UNPACKED_SIZE
+from gpi_cosim.fmi.archive import DEFAULT_MAX_UNPACKED_SIZE, unreadable_member
 
 #: The largest SSD, SSV or SSM file read, unless ``plant.max_document_size`` says: 64 MiB.
 DEFAULT_MAX_DOCUMENT_SIZE = 64 << 20
@@ -107,6 +107,10 @@ class Files:
         except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, ValueError) as error:
             raise ScenarioError(f"{self.path}: not an {kind} archive ({error}); {fix}") \
                 from None
+        for info in self.members.values():
+            if (problem := unreadable_member(info)) is not None:
+                raise ScenarioError(f"{self.path}: {problem}; zip the {kind}'s files again "
+                                    "with Deflate (`zip -r`, or the exporter)")
         total, limit = sum(i.file_size for i in self.members.values()), \
             self.limits.max_unpacked_size
         if total > limit:

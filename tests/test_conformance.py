@@ -399,9 +399,12 @@ def test_check_names_the_variable_whose_display_unit_has_no_unit(tmp_path, capsy
     assert "None" not in row
 
 
+@pytest.mark.parametrize("binaries", [True, False])
 @pytest.mark.parametrize(("version", "stated"), [(2, "2.0 "), (3, " 3.0")])
-def test_an_fmi_version_with_spaces_is_read_with_a_warning_and_runs(tmp_path, version, stated):
-    """fmpy takes ``"2.0 "`` for an unknown version; the standard's intent is plain."""
+def test_an_fmi_version_with_spaces_is_read_with_a_warning_and_runs(tmp_path, version, stated,
+                                                                   binaries):
+    """fmpy takes ``"2.0 "`` for an unknown version; the standard's intent is plain. A
+    source FMU builds too (fmpy's build reads the unpacked description again)."""
     from gpi_cosim.fmi.plant import Plant
 
     source = fmu_path("DCMotorElectrics", version)
@@ -409,11 +412,15 @@ def test_an_fmi_version_with_spaces_is_read_with_a_warning_and_runs(tmp_path, ve
         xml = archive.read("modelDescription.xml").decode()
     xml = xml.replace(f'fmiVersion="{version}.0"', f'fmiVersion="{stated}"', 1)
     path = rewrite_zip(source, tmp_path / "motor.fmu", replace={"modelDescription.xml":
-                                                                 xml.encode()})
+                                                                 xml.encode()},
+                       drop=() if binaries else ("binaries/",))
     with pytest.warns(ModelDescriptionWarning) as said:
         with Plant(path) as plant:
             plant.start({"U": 1.0})
             assert plant.description.fmiVersion == f"{version}.0"
-    assert len(said) == 1 and f"fmiVersion {stated!r}" in str(said[0].message)
+    ours = [w for w in said if issubclass(w.category, ModelDescriptionWarning)]  # not the
+    # build's (SourceBuilt, fmpy's temporary folder)
+    assert len(ours) == 1 and f"fmiVersion {stated!r}" in str(ours[0].message), \
+        [str(w.message) for w in said]
     with pytest.raises(FmuError, match=rf'fmiVersion {stated!r}.*write fmiVersion="{version}.0"'):
         read_description(path, strict=True)

@@ -38,7 +38,8 @@ from gpi_cosim.fmi.units import declared_unit
 from gpi_cosim.fmi.versions import FIX as VERSION_FIX
 from gpi_cosim.fmi.versions import FmiVersion, fmi_version_named
 
-__all__ = ["ModelDescriptionWarning", "fmu_version", "read_description", "validation_problems"]
+__all__ = ["ModelDescriptionWarning", "fmu_version", "read_description", "trim_version_in",
+           "validation_problems"]
 
 
 class ModelDescriptionWarning(ConformanceWarning):
@@ -83,19 +84,37 @@ def _unit_none(error: Exception) -> bool:
 def _version_trimmed(path: Path):
     """``(source, padded)``: ``source()`` is what fmpy reads, the file itself or, when its
     ``fmiVersion`` has spaces around it (``padded``, which fmpy takes for an unknown
-    version), a copy of its description with the attribute trimmed; ``padded`` is None
-    when the file states its version plainly."""
+    version), a copy of its description with the attribute trimmed (and of its
+    ``sources/buildDescription.xml``, which fmpy reads too); ``padded`` is None when the
+    file states its version plainly."""
+    build = "sources/buildDescription.xml"
     with open_archive(path) as archive:
         text = _root_attribute(path, archive, "fmiVersion")
         if text is None or text == text.strip():
             return (lambda: str(path)), None
         xml = archive.read("modelDescription.xml")
-    trimmed = re.sub(rb"""fmiVersion\s*=\s*(["'])\s*([^"']*?)\s*\1""", rb'fmiVersion="\2"',
-                     xml, count=1)
+        sources = archive.read(build) if build in archive.namelist() else None
     buffer = io.BytesIO()
     with zipfile.ZipFile(buffer, "w") as copy:
-        copy.writestr("modelDescription.xml", trimmed)
+        copy.writestr("modelDescription.xml", _trimmed(xml))
+        if sources is not None:
+            copy.writestr(build, sources)
     return (lambda: io.BytesIO(buffer.getvalue())), text
+
+
+def _trimmed(xml: bytes) -> bytes:
+    """A model description's bytes with its ``fmiVersion`` stripped of spaces."""
+    return re.sub(rb"""fmiVersion\s*=\s*(["'])\s*([^"']*?)\s*\1""", rb'fmiVersion="\2"',
+                  xml, count=1)
+
+
+def trim_version_in(folder) -> None:
+    """Strip the spaces around ``fmiVersion`` in an unpacked FMU's model description, which
+    fmpy's source build reads again from ``folder`` (read with a warning before)."""
+    path = Path(folder) / "modelDescription.xml"
+    xml = path.read_bytes()
+    if (trimmed := _trimmed(xml)) != xml:
+        path.write_bytes(trimmed)
 
 
 def _source(path: Path, version: FmiVersion, strict: bool | None):

@@ -38,7 +38,11 @@ from gpi_cosim.fmi.adapters import (
     platform_name,
 )
 from gpi_cosim.fmi.archive import extract_archive
-from gpi_cosim.fmi.description import ModelDescriptionWarning, read_description
+from gpi_cosim.fmi.description import (
+    ModelDescriptionWarning,
+    read_description,
+    trim_version_in,
+)
 from gpi_cosim.fmi.roles import (
     FLOAT64_TYPES,
     RoleChecks,
@@ -169,6 +173,7 @@ class Plant(RoleChecks):
         handle, log = tempfile.mkstemp(prefix=f"{self.path.stem}-", suffix=".log",
                                        dir=_log_folder())
         try:
+            trim_version_in(self.unzip_dir)  # a padded fmiVersion, read with a warning
             with _output_to(handle):
                 build_platform_binary(os.path.abspath(self.unzip_dir))
         except Exception as error:  # noqa: BLE001 - CalledProcessError, or CMake's own

@@ -14,6 +14,7 @@ import zipfile
 
 import pytest
 from paper import write_scenario
+from third_party_fmus import mark_compressed
 
 from gpi_cosim import load_scenario
 from gpi_cosim.cli import main
@@ -250,16 +251,7 @@ def deflate64(target, member: str):
     """An FMU whose ``member`` says it is compressed with Deflate64 (method 9), as the
     zipping of Windows' Explorer writes large files."""
     with_member(target, "resources/extra.txt")
-    raw = bytearray(target.read_bytes())
-    encoded = member.encode()
-    for signature, method_at, name_at in ((b"PK\x03\x04", 8, 30), (b"PK\x01\x02", 10, 46)):
-        start = 0
-        while (start := raw.find(signature, start)) >= 0:
-            if raw[start + name_at:start + name_at + len(encoded)] == encoded:
-                struct.pack_into("<H", raw, start + method_at, 9)
-            start += 4
-    target.write_bytes(bytes(raw))
-    return target
+    return mark_compressed(target, member)
 
 
 @pytest.mark.parametrize("member", ["modelDescription.xml",

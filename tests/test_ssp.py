@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 import ssp_fmus
 from ssp_fmus import stub_fmu
+from third_party_fmus import mark_compressed
 
 from gpi_cosim.errors import ConformanceWarning, ScenarioError
 from gpi_cosim.system.ssp import SchemaWarning, read_system
@@ -219,22 +220,13 @@ def test_an_unreadable_member_of_an_ssp_is_named_as_the_archives(tmp_path):
 def test_an_ssp_member_zipfile_cannot_unpack_is_one_line_naming_it(tmp_path, member):
     """Windows' own zipping writes large files with Deflate64 (method 9), which zipfile
     cannot unpack: the SSP's member is named, not a NotImplementedError traceback."""
-    import struct
-
     folder = tmp_path / "src"
     write(folder)
     archive = tmp_path / "windows.ssp"
     with zipfile.ZipFile(archive, "w") as zipped:
         for file in sorted(folder.rglob("*")):
             zipped.write(file, file.relative_to(folder).as_posix())
-    raw, encoded = bytearray(archive.read_bytes()), member.encode()
-    for signature, method_at, name_at in ((b"PK\x03\x04", 8, 30), (b"PK\x01\x02", 10, 46)):
-        start = 0
-        while (start := raw.find(signature, start)) >= 0:
-            if raw[start + name_at:start + name_at + len(encoded)] == encoded:
-                struct.pack_into("<H", raw, start + method_at, 9)
-            start += 4
-    archive.write_bytes(bytes(raw))
+    mark_compressed(archive, member)
     one_line_error(archive, rf"windows\.ssp: the archive's member '{member}' is compressed "
                    r"with method 9 \(Deflate64\).*zip the SSP's files again with Deflate")
 

@@ -31,6 +31,7 @@ from __future__ import annotations
 import fcntl
 import io
 import os
+import struct
 import tempfile
 import zipfile
 from concurrent.futures import ThreadPoolExecutor
@@ -110,3 +111,17 @@ def rewrite_zip(source: Path, target: Path, rename=None, drop=(), replace=None) 
             new.writestr(name, data)
     target.write_bytes(buffer.getvalue())
     return target
+
+
+def mark_compressed(archive: Path, member: str, method: int = 9) -> Path:
+    """Say in ``archive``'s headers that ``member`` is compressed with ``method`` (9:
+    Deflate64, as Windows' Explorer zips large files), which zipfile cannot unpack."""
+    raw, encoded = bytearray(archive.read_bytes()), member.encode()
+    for signature, method_at, name_at in ((b"PK\x03\x04", 8, 30), (b"PK\x01\x02", 10, 46)):
+        start = 0
+        while (start := raw.find(signature, start)) >= 0:
+            if raw[start + name_at:start + name_at + len(encoded)] == encoded:
+                struct.pack_into("<H", raw, start + method_at, method)
+            start += 4
+    archive.write_bytes(bytes(raw))
+    return archive

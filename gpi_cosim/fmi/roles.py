@@ -185,7 +185,6 @@ def check_settable(plant, names, source: str, keys=None) -> None:
                                fix="plant.parameters sets parameters and start values")
             if isinstance(names, Mapping):
                 start_type(plant, variable, name, names[name], key)
-            if isinstance(names, Mapping):
                 check_in_range(plant, name, names[name], key)
 
 

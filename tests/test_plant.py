@@ -101,3 +101,19 @@ def test_each_instance_quotes_its_own_log_however_many_are_open(version, interfa
     finally:
         first.close()
         second.close()
+
+
+@pytest.mark.parametrize(("version", "interface"), CASES)
+def test_an_error_of_a_run_quotes_no_message_of_an_earlier_run(version, interface):
+    """A plant is kept open across a sweep's runs: what the FMU logged in one run must not
+    be quoted by the error of the next, which logged nothing of its own."""
+    from gpi_cosim.errors import FmuError
+
+    with Plant(fmu_path("SingleLinkManipulator", version), interface=interface) as plant:
+        plant.start()
+        reference = plant.references(["T"])
+        with pytest.raises(FmuError, match=r"value of 'T' is not finite"):
+            plant.adapter.set_values(reference, [math.nan])
+        plant.start()  # the next run
+        assert not plant.log.messages
+        assert plant.fail("reading outputs", 3).problem.endswith("no message logged")

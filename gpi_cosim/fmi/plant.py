@@ -227,7 +227,8 @@ class Plant(RoleChecks):
         """(Re)initialize the plant at ``start_time`` with start values and parameters.
 
         A second call resets the instance (``fmiXReset``) or, where the FMU cannot
-        reset, frees and instantiates it again.
+        reset, frees and instantiates it again. The FMU's log is emptied first, so that an
+        error of this run never quotes a message of an earlier one.
 
         Parameters
         ----------
@@ -237,6 +238,7 @@ class Plant(RoleChecks):
             The experiment interval [s].
         """
         grouped = self._start_values(values or {})
+        self.log.messages.clear()
         if self._running:
             self._restart()
         adapter = self.adapter

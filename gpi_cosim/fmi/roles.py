@@ -200,14 +200,14 @@ def variable_kind(variable) -> str:
     sizes = [getattr(d, "start", None) for d in _dimensions(variable)]
     if sizes:
         shape = " x ".join(str(s) if s is not None else "?" for s in sizes)
-        return f"{_article(kind)} {kind} array ({shape} values)"
-    return f"{_article(kind)} {kind} variable"
+        return f"{with_article(kind)} array ({shape} values)"
+    return f"{with_article(kind)} variable"
 
 
-def _article(kind: str) -> str:
-    """"an" before Int8, Integer, Enumeration; "a" before UInt8 (said "you-int") and the
-    rest."""
-    return "an" if kind[0] in "AEIO" else "a"
+def with_article(word: str) -> str:
+    """``word`` after its indefinite article: "an Int8", "an output", "a parameter", and
+    "a UInt8" (said "you-int")."""
+    return f"{'an' if word[0] in 'aeiouAEIO' else 'a'} {word}"
 
 
 def is_float64(variable) -> bool:

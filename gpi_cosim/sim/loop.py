@@ -445,21 +445,22 @@ def check_once(plant, scenario: Scenario) -> None:
     keys, last = done
     if len(last) == len(objects) and all(a is b for a, b in zip(last, objects, strict=True)):
         return
-    loop_key = _digest(loop)
+    loop_text = repr(loop)
+    loop_key = _digest(loop_text)
     if loop_key not in keys:
         check_loop(plant, scenario)
         keys.add(loop_key)
-    key = _digest(objects)
+    key = _digest(loop_text + repr(scenario.perturbations))
     if key not in keys:
         _check_targets(plant, scenario)
         keys.add(key)
     done[1] = objects
 
 
-def _digest(objects: tuple) -> bytes:
-    """16 bytes of the objects' text: what :func:`check_once` keeps of each distinct set
+def _digest(text: str) -> bytes:
+    """16 bytes of a checked set's text: what :func:`check_once` keeps of each distinct set
     (10⁵ Monte Carlo draws keep 1.6 MB, not their whole text)."""
-    return hashlib.blake2b(repr(objects).encode(), digest_size=16).digest()
+    return hashlib.blake2b(text.encode(), digest_size=16).digest()
 
 
 def settle_tolerance(scenario: Scenario) -> float:

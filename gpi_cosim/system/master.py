@@ -39,7 +39,13 @@ from gpi_cosim.config.reader import file_of
 from gpi_cosim.errors import FmuError, ScenarioError
 from gpi_cosim.fmi.adapters import FMI_FAILURE
 from gpi_cosim.fmi.plant import Plant
-from gpi_cosim.fmi.roles import RoleChecks, closest_names, is_float64, variable_kind
+from gpi_cosim.fmi.roles import (
+    RoleChecks,
+    closest_names,
+    is_float64,
+    variable_kind,
+    with_article,
+)
 from gpi_cosim.fmi.units import UnitError, declared_unit, unit_scale
 from gpi_cosim.system.model import Component, System
 
@@ -55,10 +61,6 @@ class SystemDescription:
 
 class ReplacedConnection(UserWarning):
     """The loop drives an input that a connection of the system drove."""
-
-
-def _article(word: str) -> str:
-    return f"{'an' if word[0] in 'aeiou' else 'a'} {word}"
 
 
 def _require_float64(variable, name: str, where: str) -> None:
@@ -264,11 +266,11 @@ class SystemPlant(RoleChecks):
             if source.causality not in ("output", "parameter", "calculatedParameter",
                                         "structuralParameter", "input"):
                 raise ScenarioError(f"{where}: connection from {connection.source!r}: it is "
-                                    f"{_article(source.causality)}, not an output; connect "
+                                    f"{with_article(source.causality)}, not an output; connect "
                                     "an output")
             if target.causality != "input":
                 raise ScenarioError(f"{where}: connection to {connection.target!r}: it is "
-                                    f"{_article(target.causality)}, not an input; connect to "
+                                    f"{with_article(target.causality)}, not an input; connect to "
                                     "an input")
             for name, variable in ((connection.source, source), (connection.target, target)):
                 _require_float64(variable, name, where)

@@ -21,6 +21,7 @@
 
 #include "me_stepper.c"
 #include "system.c"
+#include "trace_metrics.c"
 
 typedef int (*Get2)(void *, const uint32_t *, size_t, double *);
 typedef int (*Set2)(void *, const uint32_t *, size_t, const double *);

@@ -17,8 +17,8 @@ runs :func:`run_loop`, adds the nominal model's derived signals, computes the me
 gives the verdict (:func:`judge`: ``ok``, ``lost`` or ``diverged``).
 
 Imports: control, errors, models.base, perturbations, fmi.plant, config.schema,
-sim.metrics, sim.native, sim.recorder, sim.result, sim.schedule, sim.verdict; fmi.build
-and system.master (on first use).
+sim.metrics, sim.native, sim.native_metrics, sim.recorder, sim.result, sim.schedule,
+sim.verdict; fmi.build and system.master (on first use).
 """
 
 from __future__ import annotations
@@ -44,6 +44,7 @@ from gpi_cosim.perturbations import LoopGrid
 from gpi_cosim.perturbations import check_perturbations as check_targets
 from gpi_cosim.sim.metrics import trace_metrics
 from gpi_cosim.sim.native import NativeUnavailableError, rows_function
+from gpi_cosim.sim.native_metrics import MetricsKernel, metrics_kernel
 from gpi_cosim.sim.recorder import Recorder
 from gpi_cosim.sim.result import SimulationResult, loop_output_unit
 from gpi_cosim.sim.schedule import PerturbationSchedule
@@ -110,12 +111,15 @@ class LoopOutcome:
         of ``columns`` (recorded with the input held from the sample before).
     engine : {"native", "python"}
         What ran the rows.
+    metrics : MetricsKernel or None
+        The loop library's metrics in C, for :func:`judge` (None: NumPy computes them).
     """
 
     columns: dict[str, np.ndarray]
     status: str
     diverged_at: float | None
     engine: str = "python"
+    metrics: MetricsKernel | None = None
 
 
 @dataclass(frozen=True)
@@ -206,8 +210,10 @@ def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptio
     last, status, diverged_at = (native or _step_rows)(
         plant, controller, grid, targets, signals, schedule, recorder, roles.input,
         options.divergence_limit)
-    return LoopOutcome(recorder.columns(last), status, diverged_at,
-                       "python" if native is None else "native")
+    if native is None:
+        return LoopOutcome(recorder.columns(last), status, diverged_at)
+    return LoopOutcome(recorder.columns(last), status, diverged_at, "native",
+                       metrics_kernel(native.keywords["library"]))
 
 
 def _on_grid(options: LoopOptions, reference, order: int):
@@ -417,7 +423,8 @@ def simulate(scenario: Scenario, plant: Plant | None = None,
     columns = outcome.columns
     columns.update(_plugin_guard(scenario, derived_signals, scenario.controller.model,
                                  scenario.reference, columns))
-    metrics, run_verdict = judge(scenario, columns, outcome.status, outcome.diverged_at)
+    metrics, run_verdict = judge(scenario, columns, outcome.status, outcome.diverged_at,
+                                 outcome.metrics)
     return SimulationResult(columns=columns, metrics=metrics, scenario=scenario,
                             verdict=run_verdict, engine=outcome.engine)
 
@@ -475,11 +482,14 @@ def settle_tolerance(scenario: Scenario) -> float:
 
 
 def judge(scenario: Scenario, trace: pd.DataFrame | Mapping, status: str,
-          diverged_at: float | None) -> tuple[dict, Verdict | None]:
+          diverged_at: float | None, kernel: MetricsKernel | None = None
+          ) -> tuple[dict, Verdict | None]:
     """The metrics and the status of a run's trace, and the verdict of one that ran to the end.
 
     ``trace`` is the DataFrame, or its columns (``time``, ``error``, ``control`` at least)
-    as arrays.
+    as arrays. ``kernel`` computes the metrics and the verdict's window peaks in C, with
+    the same bits (a loop library's, :mod:`gpi_cosim.sim.native_metrics`); NumPy does
+    without it.
 
     A run that reached its stop time (``status`` ``"ok"``) is ``ok`` or ``lost`` by
     :func:`~gpi_cosim.sim.verdict.verdict` at :func:`settle_tolerance`; a ``diverged`` one
@@ -506,11 +516,13 @@ def judge(scenario: Scenario, trace: pd.DataFrame | Mapping, status: str,
             raise FmuError(f"{scenario.source}: the plant's output "
                            f"{scenario.plant.roles.output} is not a finite number at "
                            f"t = {diverged_at:.6g} s; check the FMU and plant.parameters")
-        metrics = trace_metrics(t[:end], e[:end], u[:end])
+        metrics = trace_metrics(t[:end], e[:end], u[:end]) if kernel is None else \
+            kernel(t[:end], e[:end], u[:end])[0]
         metrics.update(status="diverged", diverged_at=diverged_at)
         return metrics, None
-    metrics = trace_metrics(t, e, u)
-    run_verdict = verdict(t, e, settle_tolerance(scenario), unit=loop_output_unit(scenario))
+    metrics, peaks = (trace_metrics(t, e, u), None) if kernel is None else kernel(t, e, u)
+    run_verdict = verdict(t, e, settle_tolerance(scenario), unit=loop_output_unit(scenario),
+                          peaks=peaks)
     metrics.update(status=run_verdict.status, diverged_at=None)
     return metrics, run_verdict
 

@@ -131,7 +131,7 @@ def tail_peaks(t, e, window: float = GROWTH_WINDOW) -> tuple[float, float]:
 
 def verdict(t, e, tolerance: float, *, window: float = GROWTH_WINDOW,
             factor: float = GROWTH_FACTOR, floor: float | None = None,
-            unit: str = "rad") -> Verdict:
+            unit: str = "rad", peaks: tuple[float, float] | None = None) -> Verdict:
     """Whether a run that reached its stop time tracks: ``ok`` or ``lost``.
 
     A run is ``ok`` if its |e| is below ``tolerance`` over its last ``window`` (at its
@@ -154,6 +154,9 @@ def verdict(t, e, tolerance: float, *, window: float = GROWTH_WINDOW,
         ``GROWTH_FLOOR_FRACTION · tolerance`` (a tenth) by default.
     unit : str
         The error's unit, as the reason writes it: rad, or m for a position loop.
+    peaks : (float, float), optional
+        ``tail_peaks(t, e, window)`` if the caller has them already (computed in C,
+        :mod:`gpi_cosim.sim.native_metrics`).
 
     Returns
     -------
@@ -176,7 +179,7 @@ def verdict(t, e, tolerance: float, *, window: float = GROWTH_WINDOW,
     """
     final = float(abs(np.asarray(e, dtype=float)[-1]))
     floor = GROWTH_FLOOR_FRACTION * tolerance if floor is None else floor
-    last, previous = tail_peaks(t, e, window)
+    last, previous = tail_peaks(t, e, window) if peaks is None else peaks
     reason = _lost_because(final, last, previous, tolerance, window, factor, floor, unit)
     return Verdict("ok" if reason is None else "lost", final, tolerance, last, previous,
                    reason)

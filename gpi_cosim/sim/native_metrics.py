@@ -1,0 +1,106 @@
+"""The metrics of a run whose loop ran in C, computed by the loop's library.
+
+After the loop in C, computing the metrics (:func:`~gpi_cosim.sim.metrics.trace_metrics`)
+and the verdict's window peaks (:func:`~gpi_cosim.sim.verdict.tail_peaks`) in NumPy was the
+largest part of a sweep run's fixed cost: some thirty small array operations, each slow
+again on caches the loop has just cooled. ``trace_metrics.c``, in every loop library,
+computes the same values in one call, in NumPy's arithmetic (its pairwise sum). Python's
+functions stay the definition: :class:`MetricsKernel` is used only once it has given
+their bits on a probe trace in this process, and with the metric keys they have.
+
+Imports: sim.metrics, sim.verdict.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import threading
+import weakref
+
+import numpy as np
+
+from gpi_cosim.sim.metrics import METRIC_KEYS, trace_metrics
+from gpi_cosim.sim.verdict import GROWTH_WINDOW, tail_peaks
+
+#: The kernel of each library, once its probe has run (None where it failed).
+_KERNELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_LOCK = threading.Lock()
+
+
+class MetricsKernel:
+    """``trace_metrics`` of a loop library: a trace's metrics and its window peaks.
+
+    Parameters
+    ----------
+    library : ctypes.CDLL
+        A loop library (:func:`gpi_cosim.sim.native_library.compiled_loop`).
+    """
+
+    def __init__(self, library: ctypes.CDLL):
+        self._function = library.trace_metrics
+        self._function.restype = ctypes.c_int64
+        self._function.argtypes = [ctypes.c_void_p] * 3 + [ctypes.c_int64, ctypes.c_double,
+                                                           ctypes.c_void_p]
+        self.keys = tuple(ctypes.c_char_p.in_dll(library, "trace_metric_keys").value
+                          .decode().split())
+
+    def __call__(self, t: np.ndarray, e: np.ndarray, u: np.ndarray,
+                 window: float = GROWTH_WINDOW) -> tuple[dict[str, float], tuple[float, float]]:
+        """The metrics of samples 0 … n − 1 (n ≥ 1) and ``tail_peaks(t, e, window)``.
+
+        Parameters
+        ----------
+        t, e, u : ndarray
+            Time [s], error [rad or m] and input [N·m, V or N], float64, of one length.
+        window : float
+            The verdict's window, as a fraction of the run.
+
+        Returns
+        -------
+        (dict, (float, float))
+            As :func:`~gpi_cosim.sim.metrics.trace_metrics` and
+            :func:`~gpi_cosim.sim.verdict.tail_peaks` give them.
+
+        Raises
+        ------
+        MemoryError
+            If the C has no memory for its two work arrays.
+        """
+        t, e, u = (np.ascontiguousarray(x, dtype=float) for x in (t, e, u))
+        out = np.empty(len(self.keys) + 2)
+        if self._function(t.ctypes.data, e.ctypes.data, u.ctypes.data, len(t), window,
+                          out.ctypes.data) != 0:
+            raise MemoryError(f"trace_metrics in C: no memory for {len(t)} samples")
+        values = out.tolist()
+        return dict(zip(self.keys, values, strict=False)), (values[-2], values[-1])
+
+
+def metrics_kernel(library: ctypes.CDLL) -> MetricsKernel | None:
+    """The library's :class:`MetricsKernel`, or None if it does not give the metric keys
+    and the bits of :func:`~gpi_cosim.sim.metrics.trace_metrics` and
+    :func:`~gpi_cosim.sim.verdict.tail_peaks` (this NumPy sums otherwise, or a metric was
+    added in Python only): then NumPy computes them. Probed once per library."""
+    try:
+        return _KERNELS[library]
+    except KeyError:
+        with _LOCK:
+            if library not in _KERNELS:
+                _KERNELS[library] = _probed(MetricsKernel(library))
+            return _KERNELS[library]
+
+
+def _probed(kernel: MetricsKernel) -> MetricsKernel | None:
+    """``kernel`` if it agrees bit for bit with NumPy on probe traces, else None."""
+    if kernel.keys != METRIC_KEYS:
+        return None
+    rng = np.random.default_rng(23)
+    for n in (1, 2, 7, 129, 1001, 4097):  # each branch of the pairwise sum
+        t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, n))
+        e = rng.standard_normal(n) * 10.0 ** rng.uniform(-9.0, 1.0, n)
+        u = rng.standard_normal(n) * 10.0 ** rng.uniform(-3.0, 3.0, n)
+        metrics, peaks = kernel(t, e, u)
+        expected = trace_metrics(t, e, u), tail_peaks(t, e)
+        if np.array([*metrics.values(), *peaks]).tobytes() != \
+                np.array([*expected[0].values(), *expected[1]]).tobytes():
+            return None
+    return kernel

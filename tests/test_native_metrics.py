@@ -1,0 +1,141 @@
+"""The metrics in C (``trace_metrics.c``) give NumPy's bits, and are used only where they do.
+
+A run whose loop ran in C is judged by its library's ``trace_metrics``: the metrics of
+:data:`~gpi_cosim.sim.metrics.METRICS` and the verdict's window peaks. Each value is
+compared with :func:`~gpi_cosim.sim.metrics.trace_metrics` and
+:func:`~gpi_cosim.sim.verdict.tail_peaks` as 64-bit patterns, on traces of every length
+the pairwise sum splits differently (1 to 300 samples, then long ones), on uneven grids,
+with values over twenty decades, exact zeros and NaN. Where the C would not give the same
+bits (another metric list, another summation), NumPy computes them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from paper import paper_scenario
+
+from gpi_cosim import simulate
+from gpi_cosim.sim import native_metrics
+from gpi_cosim.sim.loop import build_controller, judge, open_plant
+from gpi_cosim.sim.metrics import METRIC_KEYS, trace_metrics
+from gpi_cosim.sim.native_library import compiled_loop
+from gpi_cosim.sim.verdict import tail_peaks
+
+
+@pytest.fixture(scope="module")
+def library():
+    return compiled_loop(build_controller(paper_scenario("single_link")))
+
+
+@pytest.fixture(scope="module")
+def kernel(library):
+    found = native_metrics.metrics_kernel(library)
+    assert found is not None, "the C metrics disagree with this NumPy's on the probe traces"
+    return found
+
+
+def bits(values) -> list[int]:
+    """Each value's 64-bit pattern; every NaN as one pattern (their payloads may differ)."""
+    values = np.array(values, dtype=float)
+    values[np.isnan(values)] = np.nan
+    return values.view(np.int64).tolist()
+
+
+def numpy_values(t, e, u, window=0.1):
+    return [*trace_metrics(t, e, u).values(), *tail_peaks(t, e, window)]
+
+
+def c_values(kernel, t, e, u, window=0.1):
+    metrics, peaks = kernel(t, e, u, window)
+    assert tuple(metrics) == METRIC_KEYS
+    return [*metrics.values(), *peaks]
+
+
+def trace(rng, n: int, zeros: bool = False, nan: bool = False):
+    t = np.cumsum(rng.uniform(0.2e-3, 1.8e-3, n)) - 0.5
+    e = rng.standard_normal(n) * 10.0 ** rng.uniform(-12.0, 8.0, n)
+    u = rng.standard_normal(n) * 10.0 ** rng.uniform(-6.0, 4.0, n)
+    if zeros:
+        e[rng.random(n) < 0.3] = 0.0
+        u[: n // 2] = -0.0
+    if nan:
+        e[rng.integers(n)] = np.nan
+    return t, e, u
+
+
+@pytest.mark.parametrize("lengths", [range(1, 151), range(151, 301),
+                                     [511, 1000, 2001, 4097, 8193, 20001, 100001]],
+                         ids=["1-150", "151-300", "long"])
+def test_the_c_metrics_are_numpys_bits_at_every_length(kernel, lengths):
+    rng = np.random.default_rng(len(lengths))
+    for n in lengths:
+        for zeros in (False, True):
+            t, e, u = trace(rng, n, zeros)
+            assert bits(c_values(kernel, t, e, u)) == bits(numpy_values(t, e, u)), (n, zeros)
+
+
+def test_a_nan_and_other_windows_give_numpys_values(kernel):
+    rng = np.random.default_rng(5)
+    for n in (2, 9, 130, 3000):
+        t, e, u = trace(rng, n, nan=True)
+        for window in (0.0, 0.05, 0.1, 0.5, 0.6):
+            assert bits(c_values(kernel, t, e, u, window)) == \
+                bits(numpy_values(t, e, u, window)), (n, window)
+
+
+def test_a_single_sample_has_zero_integrals_and_no_windows(kernel):
+    values = c_values(kernel, np.array([0.25]), np.array([-0.5]), np.array([3.0]))
+    assert values[:7] == [0.0, 0.0, 0.0, 0.5, 0.5, 3.0, 3.0]
+    assert np.isnan(values[7:]).all()
+
+
+@pytest.mark.parametrize("factor", [1.1, 1.5], ids=["ok", "lost"])
+def test_a_run_in_c_is_judged_by_its_library_with_the_python_runs_verdict(factor,
+                                                                           monkeypatch):
+    calls = []
+    real = native_metrics.MetricsKernel.__call__
+    monkeypatch.setattr(native_metrics.MetricsKernel, "__call__",
+                        lambda *args: calls.append(1) or real(*args))
+    python, c = (paper_scenario("single_link", **{"simulation.engine": engine,
+                                                  "events": [{"time": 0.9, "parameter": "m",
+                                                              "factor": factor}]})
+                 for engine in ("python", "native"))
+    with open_plant(python) as plant:
+        by_python = simulate(python, plant)
+        assert calls == []
+        by_c = simulate(c, plant)
+    assert by_c.engine == "native" and calls == [1]
+    assert bits([by_c.metrics[k] for k in METRIC_KEYS]) == \
+        bits([by_python.metrics[k] for k in METRIC_KEYS])
+    assert by_c.verdict == by_python.verdict
+    assert by_c.verdict.status == ("ok" if factor < 1.2 else "lost")
+
+
+def test_judge_with_the_kernel_gives_numpys_metrics_and_verdict(kernel):
+    scenario = paper_scenario("single_link")
+    t = np.linspace(0.0, 2.0, 2001)
+    for e in (0.3 * np.exp(-3.0 * t), 1e-4 * np.exp(2.0 * t), 0.02 + 0.0 * t):
+        columns = {"time": t, "error": e, "control": np.cos(t)}
+        assert judge(scenario, columns, "ok", None, kernel) == \
+            judge(scenario, columns, "ok", None)
+    columns["error"] = np.where(t < 1.0, 0.1, np.nan)  # a diverged run: up to its last finite row
+    assert judge(scenario, columns, "diverged", 1.0, kernel) == \
+        judge(scenario, columns, "diverged", 1.0)
+
+
+def test_numpy_computes_them_where_the_c_has_other_metrics(library, monkeypatch):
+    monkeypatch.setattr(native_metrics, "_KERNELS", native_metrics.weakref.WeakKeyDictionary())
+    monkeypatch.setattr(native_metrics, "METRIC_KEYS", (*METRIC_KEYS, "overshoot"))
+    assert native_metrics.metrics_kernel(library) is None
+
+
+def test_numpy_computes_them_where_the_c_sums_otherwise(library, monkeypatch):
+    def other_sum(t, e, u):  # a NumPy that sums in another order: the last bit differs
+        metrics = trace_metrics(t, e, u)
+        metrics["iae"] = np.nextafter(metrics["iae"], np.inf)
+        return metrics
+
+    monkeypatch.setattr(native_metrics, "_KERNELS", native_metrics.weakref.WeakKeyDictionary())
+    monkeypatch.setattr(native_metrics, "trace_metrics", other_sum)
+    assert native_metrics.metrics_kernel(library) is None

@@ -17,8 +17,9 @@ components integrated together by CVODE, through their state, time and step even
 The perturbations are what :mod:`gpi_cosim.sim.schedule` precomputed: the sensor's
 noise and quantization and the disturbance inputs are arrays handed to C, so the random
 streams stay numpy's, and the parameter jumps run in Python between calls of
-``loop_rows``. The trace is recorded into the recorder's own arrays; the metrics are
-computed from them as for Python.
+``loop_rows``. The trace is recorded into the recorder's own arrays; the metrics and the
+verdict's window peaks are computed from them by the library's ``trace_metrics``, with
+NumPy's bits (:mod:`gpi_cosim.sim.native_metrics`).
 
 Imports: config.schema, errors, fmi.adapters, models, control.base, perturbations.sensor,
 sim.native_library.

@@ -94,6 +94,18 @@ def test_s_plus_3_times_s2_plus_1_is_refused_in_either_time(time, l):
         load_scenario(data)
 
 
+def test_gains_that_overflow_in_the_other_time_are_refused_naming_them():
+    """1e308 in normalized time is ω0^j times more in physical time: inf, not a gain."""
+    from gpi_cosim import load_scenario
+
+    data = {**MARGINAL, "controller": {"design": {"gains": [1e308] * 3,
+                                                  "time": "normalized"},
+                                       "model": {"kind": "single_link", "l": 0.3}}}
+    with pytest.raises(ScenarioError, match=r"controller\.design: the gains \(inf, inf, inf\) "
+                       r"in physical time are not finite; choose smaller values"):
+        load_scenario(data)
+
+
 @pytest.mark.parametrize("gains", [
     (3.0, 1.0, 3.0),                                  # (s+3)(s²+1)
     tuple(np.poly([1j, -1j, 1j, -1j, -2]).real[1:]),  # (s²+1)²(s+2): a double pair

@@ -22,8 +22,6 @@ import math
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from gpi_cosim.config.keys import KEYS, model_field_type, table_keys
 from gpi_cosim.config.plugin import is_user_model_kind, user_model
 from gpi_cosim.config.reader import Reader, parameter_unit
@@ -244,12 +242,11 @@ def design_gains(read: Reader, table: dict, model, order: int,
     except (OverflowError, ArithmeticError):
         raise read.error("controller.design", "the gains overflow", "choose smaller values") \
             from None
-    gains = tuple(float(k) for k in both["physical"])
-    for name, coefficients in both.items():
-        if not np.all(np.isfinite(coefficients)):
-            raise read.error("controller.design", f"the gains {tuple(coefficients.tolist())} "
+    for name, coefficients in both.items():  # a few numbers: math, not NumPy, is quick
+        if not all(map(math.isfinite, listed := coefficients.tolist())):
+            raise read.error("controller.design", f"the gains {tuple(listed)} "
                              f"in {name} time are not finite", "choose smaller values")
-    return gains, both
+    return tuple(both["physical"].tolist()), both
 
 
 def _listed_design(read: Reader, key: str, values: Any, order: int,

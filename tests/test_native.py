@@ -105,7 +105,7 @@ def test_the_loop_in_c_records_the_python_traces_bit_for_bit(case):
     different = [column for column in python.columns
                  if not same_bits(python.columns[column], c.columns[column])]
     assert different == []
-    assert python.metrics == c.metrics
+    assert python.metrics == c.metrics and python.verdict == c.verdict
     assert python_state == c_state
     assert python.metrics["status"] != "diverged"  # every row compared
     assert (python.engine, c.engine) == ("python", "native")
@@ -116,7 +116,7 @@ def test_a_run_that_diverges_stops_at_the_same_row_in_both():
                  "events": [{"time": 0.5, "parameter": "m", "factor": 4.0}]}
     (python, _), (c, _) = both("single_link", overrides)
     assert python.metrics["status"] == "diverged"
-    assert c.metrics["diverged_at"] == python.metrics["diverged_at"]
+    assert c.metrics == python.metrics  # those of the rows it ran, by C and by NumPy
     assert all(same_bits(python.columns[k], c.columns[k]) for k in python.columns)
 
 

@@ -139,3 +139,12 @@ def test_numpy_computes_them_where_the_c_sums_otherwise(library, monkeypatch):
     monkeypatch.setattr(native_metrics, "_KERNELS", native_metrics.weakref.WeakKeyDictionary())
     monkeypatch.setattr(native_metrics, "trace_metrics", other_sum)
     assert native_metrics.metrics_kernel(library) is None
+
+
+def test_numpy_computes_them_for_a_library_without_them(monkeypatch):
+    class Stale:  # a library built before trace_metrics.c
+        def __getattr__(self, name):
+            raise AttributeError(name)
+
+    monkeypatch.setattr(native_metrics, "_KERNELS", native_metrics.weakref.WeakKeyDictionary())
+    assert native_metrics.metrics_kernel(Stale()) is None

@@ -85,7 +85,11 @@ def metrics_kernel(library: ctypes.CDLL) -> MetricsKernel | None:
     except KeyError:
         with _LOCK:
             if library not in _KERNELS:
-                _KERNELS[library] = _probed(MetricsKernel(library))
+                try:
+                    kernel = _probed(MetricsKernel(library))
+                except (AttributeError, ValueError):  # a library without trace_metrics
+                    kernel = None
+                _KERNELS[library] = kernel
             return _KERNELS[library]
 
 

@@ -584,7 +584,8 @@ def _plot_convergence(result: TuneResult, scenario: Scenario, options: TuneOptio
         axes.yaxis.set_minor_formatter(_decade_labels(labelOnlyBase=False))
     axes.set_xlabel("evaluation (design tried) [-]")
     axes.set_ylabel(f"best {reduction} {options.objective} so far [{unit}]")
-    axes.set_title(f"{scenario.name}: tuning convergence")
+    # at a set height: matplotlib places a title over the tick labels by measuring them (15 ms)
+    axes.set_title(f"{scenario.name}: tuning convergence", y=1.0, pad=6.0)
     hidden = len(result.evaluations) - len(shown)
     if hidden:  # a design with a run not ok has no point on a log axis: say so
         axes.text(0.01, 0.01, f"{hidden} of {len(result.evaluations)} designs not shown: "

@@ -4,4 +4,4 @@ manifest.json print it).
 Imports: nothing.
 """
 
-__version__ = "0.8.1"
+__version__ = "0.8.2"

@@ -20,7 +20,8 @@ a violation is a :class:`SchemaWarning` naming ``FILE:LINE`` (a ScenarioError if
   no component) fanning out to several inputs: connections from the first of them.
 - **Connectors** resolve to a component variable: an input or parameter to the first one
   it drives, others to the one driving it (else the other way); ``connector_scales``
-  keeps the conversion.
+  keeps the conversion. Connectors and connections are read and flattened by
+  :class:`~gpi_cosim.system.ssp_connections.Wiring`.
 - **Parameter bindings** (inline ``ssv:ParameterSet`` or an external ``.ssv``, names
   after the binding's ``prefix``, then through its parameter mapping if any:
   :mod:`gpi_cosim.system.ssm`; files beside the SSD or, ``sourceBase="component"``,
@@ -41,31 +42,28 @@ a violation is a :class:`SchemaWarning` naming ``FILE:LINE`` (a ScenarioError if
   folder or archive, members and documents are bounded in size, systems in depth.
 
 Imports: errors, fmi.build (a built-in component, on use), system.fmu_units,
-system.model, system.ssm, system.ssp_files, system.ssp_xml, system.ssv.
+system.model, system.ssm, system.ssp_connections, system.ssp_files, system.ssp_xml,
+system.ssv.
 """
 
 from __future__ import annotations
 
 import hashlib
-import math
 import warnings
 import xml.etree.ElementTree as ET
-from collections import namedtuple
 from dataclasses import replace
 from pathlib import Path
 
 from gpi_cosim.errors import STRICT, ScenarioError, nonconformant
 from gpi_cosim.system.fmu_units import DeclaredUnits, declared_units
-from gpi_cosim.system.model import Component, Connection, System
+from gpi_cosim.system.model import Component, System
 from gpi_cosim.system.ssm import MAPPING_TYPE, ParameterMapping, read_mapping
+from gpi_cosim.system.ssp_connections import Node, Wiring
 from gpi_cosim.system.ssp_files import CHUNK, Files, SspLimits
 from gpi_cosim.system.ssp_xml import (
     FMU_TYPE,
     IMPLEMENTATION,
     NS,
-    REALS,
-    RECEIVES,
-    SENDS,
     Doc,
     SchemaWarning,
     UnitScale,
@@ -162,10 +160,6 @@ def _built_in(name: str, where: str) -> str:
 PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
 _FIX = "give the value in a unit of the parameter's quantity"
 
-_Node = namedtuple("_Node", "path kind unit component where")
-#: ``target = factor · source + offset``, declared at ``where``; ``linear``: with a
-#: LinearTransformation that is not the identity.
-_Edge = namedtuple("_Edge", "source target factor offset where linear", defaults=(False,))
 
 
 class _Reader:
@@ -176,9 +170,7 @@ class _Reader:
         self.declared: dict[str, DeclaredUnits] = {}
         self.unreadable: set[str] = set()  # components whose FMU description cannot be read
         self.units = unit_definitions(doc, find_all(doc.root, "ssd:Units"))
-        self.nodes: dict[str, _Node] = {}
-        self.incoming: dict[str, _Edge] = {}
-        self.outgoing: dict[str, list[_Edge]] = {}
+        self.wiring = Wiring(doc, self.units, strict, self)
         self.components: dict[str, tuple[str | None, str, str | None]] = {}
         self.bindings: list[tuple[int, str, bool, ET.Element]] = []  # level, owner, ...
 
@@ -188,10 +180,10 @@ class _Reader:
             raise ScenarioError(f"{self.doc.where(self.doc.root)}: the SSD has no <ssd:System>; "
                                 "add the top-level system")
         self._system(top, "", 0)
-        self._check_unconnected()
-        connections, connectors, scales = self._flatten()
+        self.wiring.check_unconnected()
+        connections, connectors, scales = self.wiring.flatten()
         linear = frozenset(c for c in connectors
-                           if transformed(self.incoming, self.outgoing, c))
+                           if transformed(self.wiring.incoming, self.wiring.outgoing, c))
         parameters = self._parameters()
         archive = self.files.zip is not None
         components = tuple(Component(path, self._fmu(rel) if rel else None, model, impl,
@@ -211,20 +203,21 @@ class _Reader:
             return self.files.path.parent / rel
         return self.files.unpack(rel, self.folder)
 
-    def _system(self, elem: ET.Element, prefix: str, level: int) -> dict[str, _Node]:
+    def _system(self, elem: ET.Element, prefix: str, level: int) -> dict[str, Node]:
         """Read the system ``elem`` at ``prefix`` (``""`` or ``"SuT."``); its connectors."""
         if level >= (limit := self.files.limits.max_depth):
             raise ScenarioError(f"{self.doc.where(elem)}: system {prefix[:-1]!r} is nested "
                                 f"more than {limit} systems deep; flatten the hierarchy")
-        own = self._connectors(elem, prefix, component=False)
-        children: dict[str, dict[str, _Node]] = {}
+        own = self.wiring.connectors(elem, prefix, component=False)
+        children: dict[str, dict[str, Node]] = {}
         for child in find_all(elem, "ssd:Elements"):
             name, kind = attribute(self.doc, child, "name"), local_name(child)
             if name in children:
                 raise ScenarioError(f"{self.doc.where(child)}: a second element {name!r} in "
                                     f"one system; rename one")
             if kind == "Component":
-                children[name] = self._connectors(child, f"{prefix}{name}.", component=True)
+                children[name] = self.wiring.connectors(child, f"{prefix}{name}.",
+                                                        component=True)
                 self._component(child, prefix + name, level + 1)
             elif kind == "System":
                 children[name] = self._system(child, f"{prefix}{name}.", level + 1)
@@ -232,20 +225,9 @@ class _Reader:
                           for b in find_all(elem, "ssd:ParameterBindings")]
         label = f"system {prefix[:-1]!r}" if prefix else f"top system {elem.get('name')!r}"
         for connection in find_all(elem, "ssd:Connections"):
-            self._connection(connection, own, children, label)
+            self.wiring.connection(connection, own, children, label)
         return own
 
-    def _connectors(self, elem: ET.Element, prefix: str, component: bool) -> dict[str, _Node]:
-        out = {}
-        for connector in find_all(elem, "ssd:Connectors"):
-            name, unit = attribute(self.doc, connector, "name"), connector.get("unit")
-            for typed in connector:
-                if local_name(typed) in REALS and typed.get("unit"):
-                    unit = typed.get("unit")
-            out[name] = self.nodes[prefix + name] = _Node(
-                prefix + name, connector.get("kind", "unspecified"), unit, component,
-                self.doc.where(connector))
-        return out
 
     def _component(self, elem: ET.Element, path: str, level: int) -> None:
         where, kind = self.doc.where(elem), elem.get("type", FMU_TYPE)
@@ -278,106 +260,6 @@ class _Reader:
                       "slashes", strict=self.strict, stacklevel=5)
         return forward
 
-    def _connection(self, elem: ET.Element, own: dict[str, _Node],
-                    children: dict[str, dict[str, _Node]], label: str) -> None:
-        """Add the edge of one ``ssd:Connection``, from the sender to the receiver."""
-        where = self.doc.where(elem)
-        ends = []
-        for side in ("start", "end"):
-            element = elem.get(side + "Element")
-            name = attribute(self.doc, elem, side + "Connector")
-            if element and element not in children:
-                raise ScenarioError(f"{where}: {side}Element {element!r} is no element of "
-                                    f"{label}; one of {', '.join(children) or '(none)'}")
-            table, owner = (children[element], f"element {element!r}") if element else (own, label)
-            if name not in table:
-                raise ScenarioError(f"{where}: {side}Connector {name!r} is no connector of "
-                                    f"{owner} (its connectors: {', '.join(table) or 'none'}); "
-                                    "declare it in its <ssd:Connectors>")
-            ends.append((table[name], _role(table[name].kind, inside=not element)))
-        (a, role_a), (b, role_b) = ends
-        if role_a is not None and role_a == role_b:
-            raise ScenarioError(f"{where}: the connection joins {a.path!r} ({a.kind}) and "
-                                f"{b.path!r} ({b.kind}), which both "
-                                f"{'send' if role_a == 'out' else 'receive'}; connect a "
-                                "sender to a receiver")
-        if role_a == "in" or role_b == "out":
-            a, b = b, a
-        self._add_edge(elem, a, b, where)
-
-    def _add_edge(self, elem: ET.Element, source: _Node, target: _Node, where: str) -> None:
-        factor, offset = 1.0, 0.0
-        for transformation in elem:
-            if local_name(transformation) == "LinearTransformation":
-                factor = attribute_float(self.doc, transformation, "factor", 1.0)
-                offset = attribute_float(self.doc, transformation, "offset", 0.0)
-            elif local_name(transformation).endswith("MappingTransformation"):
-                raise ScenarioError(f"{self.doc.where(transformation)}: "
-                                    f"<{local_name(transformation)}> is not supported; map the "
-                                    "values in a component")
-        suppress = elem.get("suppressUnitConversion", "false").strip() in ("true", "1")
-        if suppress:
-            units = (1.0, 0.0)
-        else:
-            units = convert(self._end_unit(source, where), self._end_unit(target, where),
-                            self.units, where)
-        if target.path in self.incoming:
-            first = self.incoming[target.path]
-            raise ScenarioError(f"{where}: {target.path!r} has two drivers, {first.source!r} "
-                                f"({first.where}) and {source.path!r}; remove one of the "
-                                "connections")
-        edge = _Edge(source.path, target.path, factor * units[0], factor * units[1] + offset,
-                     where, (factor, offset) != (1.0, 0.0))
-        self.incoming[target.path] = edge
-        self.outgoing.setdefault(source.path, []).append(edge)
-
-    def _end_unit(self, node: _Node, where: str) -> str | None:
-        """The unit a connection's end carries its value in: its connector's (SSP: "the
-        unit of the entity"). A component's connector that declares another unit than its
-        FMU declares for the variable is a one-line warning (an error with ``--strict``):
-        the connection converts from the connector's unit, so one of the two is wrong."""
-        if not node.component or not node.unit:
-            return node.unit
-        component = self._owner(node.path)
-        declared = self._declared_if_readable(component)
-        unit = declared.units.get(node.path[len(component) + 1:]) if declared else None
-        if unit is None or unit == node.unit:
-            return node.unit
-        try:
-            ssd, fmu = (unit_of(u, d, where) for u, d in ((node.unit, self.units),
-                                                             (unit, declared.definitions)))
-        except ScenarioError:  # a unit neither file defines: the connection says so, if used
-            return node.unit
-        if ssd[0] == fmu[0] and all(math.isclose(a, b, rel_tol=1e-12, abs_tol=1e-15)
-                                    for a, b in zip(ssd[1:], fmu[1:], strict=True)):
-            return node.unit  # another name of the same unit
-        rel, _, model = self.components[component]
-        nonconformant(f"{where}: connector {node.path!r} declares unit {node.unit!r}, but the "
-                      f"FMU of component {component!r} ({rel or 'built-in ' + model}) "
-                      f"declares {unit!r} for that variable", ScenarioError,
-                      read_anyway=f"the connection converts from the connector's {node.unit!r}",
-                      fix="declare the FMU's unit on the connector, or none", strict=self.strict,
-                      stacklevel=4)
-        return node.unit
-
-    def _check_unconnected(self) -> None:
-        """A component's connector that nothing connects and that names no variable of
-        its FMU (a stale connector, a typo): a one-line warning (an error with
-        ``--strict``); one that is connected fails when the system is opened."""
-        for node in self.nodes.values():
-            if not node.component or node.path in self.incoming or node.path in self.outgoing:
-                continue
-            component = self._owner(node.path)
-            declared = self._declared_if_readable(component)
-            if declared is None or node.path[len(component) + 1:] in declared.units:
-                continue
-            rel, _, model = self.components[component]
-            nonconformant(f"{node.where}: connector {node.path!r} names no variable of the "
-                          f"FMU of component {component!r} ({rel or 'built-in ' + model})",
-                          ScenarioError, read_anyway="it is ignored", fix="remove the "
-                          "connector or name one of the FMU's variables", strict=self.strict,
-                          stacklevel=4)
-
     def _declared(self, component: str) -> DeclaredUnits:
         """The variables and units a component's FMU declares (read once)."""
         if component not in self.declared:
@@ -387,7 +269,7 @@ class _Reader:
                 f"{self.files.path}/{rel}" if rel and self.files.zip is not None else None)
         return self.declared[component]
 
-    def _declared_if_readable(self, component: str) -> DeclaredUnits | None:
+    def declared_if_readable(self, component: str) -> DeclaredUnits | None:
         """:meth:`_declared`, or None for an FMU whose description cannot be read: the
         checks of connectors leave it to the opening of the plant to say why."""
         if component in self.unreadable:
@@ -397,63 +279,6 @@ class _Reader:
         except ScenarioError:
             self.unreadable.add(component)
             return None
-
-    def _root(self, path: str) -> tuple[str, float, float]:
-        """``(root, factor, offset)``: the connector driving ``path``, through chains."""
-        factor, offset, seen = 1.0, 0.0, [path]
-        while path in self.incoming:
-            edge = self.incoming[path]
-            factor, offset, path = factor * edge.factor, factor * edge.offset + offset, edge.source
-            if path in seen:
-                raise ScenarioError(f"{edge.where}: the connections form a loop through "
-                                    f"{', '.join(seen)}; remove one")
-            seen.append(path)
-        return path, factor, offset
-
-    def _driven(self, path: str) -> list[tuple[str, float, float]]:
-        """The component variables ``path`` drives, with ``variable = f · path + o``."""
-        out, stack, seen = [], [(path, 1.0, 0.0)], set()
-        while stack:
-            at, factor, offset = stack.pop()
-            seen.add(at)
-            if self.nodes[at].component and at != path:
-                out.append((at, factor, offset))
-                continue
-            for edge in reversed(self.outgoing.get(at, [])):
-                if edge.target not in seen:
-                    stack.append((edge.target, edge.factor * factor,
-                                  edge.factor * offset + edge.offset))
-        return out
-
-    def _flatten(self) -> tuple[list[Connection], dict[str, str], dict[str, tuple]]:
-        connections, free = [], {}
-        for target, edge in self.incoming.items():
-            if not self.nodes[target].component:
-                continue
-            root, factor, offset = self._root(target)
-            if self.nodes[root].component:
-                connections.append(Connection(root, target, factor, offset, edge.where, True))
-            else:
-                free.setdefault(root, []).append((target, factor, offset, edge.where))
-        for targets in free.values():  # a free input driving several: from the first
-            first, f0, o0, where = targets[0]
-            if f0 == 0.0:
-                raise ScenarioError(f"{where}: a LinearTransformation factor of 0 makes "
-                                    f"{first!r} constant; remove it")
-            connections += [Connection(first, t, f / f0, o - f * o0 / f0, w, True)
-                            for t, f, o, w in targets[1:]]
-        connectors, scales = {}, {}
-        for node in self.nodes.values():
-            if node.component:
-                continue
-            root, factor, offset = self._root(node.path)
-            up = (root, factor, offset) if self.nodes[root].component else None
-            down = [(v, 1.0 / f, -o / f) for v, f, o in self._driven(node.path)[:1] if f]
-            down = down[0] if down else None
-            found = (down or up) if node.kind in RECEIVES else (up or down)
-            if found:
-                connectors[node.path], scales[node.path] = found[0], found[1:]
-        return connections, connectors, scales
 
     def _parameters(self) -> dict[str, dict[str, float]]:
         """Each component's bound values: inner levels first, so outer ones win."""
@@ -540,11 +365,11 @@ class _Reader:
         unit, then transformed, then through the connections to the variables."""
         name, where = parameter.name, parameter.where
         path = f"{owner}.{name}" if component else owner + name
-        node = self.nodes.get(path)
-        if component or self._owner(path):
+        node = self.wiring.nodes.get(path)
+        if component or self.owner(path):
             targets = [(path, 1.0, 0.0)]
         elif node is not None:  # a system connector: the variables it drives
-            targets = self._driven(path)
+            targets = self.wiring.driven(path)
         else:
             warnings.warn(f"{where}: parameter {path!r} names no component variable or "
                           "connector of the system; the binding is ignored", stacklevel=3)
@@ -553,7 +378,7 @@ class _Reader:
         if at_node:  # to the connector's unit
             scale = convert(parameter.unit, node.unit, defined, where, fix=_FIX)
         for target, f, o in targets:
-            variable_of = owner if component else self._owner(target)
+            variable_of = owner if component else self.owner(target)
             variable = target[len(variable_of) + 1:]
             if not at_node:
                 scale = self._to_variable(parameter, variable_of, variable, defined)
@@ -582,13 +407,12 @@ class _Reader:
                        f"{parameter.name!r} of {component}.{variable} ({declared.source})",
                        declared.definitions, _FIX)
 
-    def _owner(self, path: str) -> str | None:
+    def owner(self, path: str) -> str | None:
         """The component whose variable ``path`` is (the longest prefix), or None."""
         owners = [c for c in self.components if path.startswith(c + ".")]
         return max(owners, key=len) if owners else None
 
-
-def _role(kind: str, inside: bool) -> str | None:
-    """``"out"`` if a connector of ``kind`` sends, ``"in"`` if it receives, else None."""
-    role = "out" if kind in SENDS else "in" if kind in RECEIVES else None
-    return {"out": "in", "in": "out"}.get(role) if inside else role
+    def shown(self, component: str) -> str:
+        """How messages name the FMU of ``component``: its resource, or its built-in plant."""
+        rel, _, model = self.components[component]
+        return rel or f"built-in {model}"

@@ -433,3 +433,40 @@ def test_a_unit_its_fmu_does_not_define_leaves_the_connectors_unit_alone(tmp_pat
     system = read_quiet(path)
     speed = next(c for c in system.connections if c.source == "SuT.arm.omega")
     assert speed.factor == pytest.approx(2 * math.pi / 60, rel=1e-15)  # rpm -> rad/s
+
+
+def test_an_inout_connector_of_an_fmu_is_read_as_its_causality_or_refused_if_strict(tmp_path):
+    """SSP: an FMU's connectors are of its variables' causalities, and "inout" is none of
+    them (it is a signal dictionary's). The intent is clear from the FMU: one warning line
+    naming the file, the component, the connector and the fix; strict refuses it."""
+    body = TOP.replace(connector("omega", "output", "rpm"), connector("omega", "inout", "rpm"))
+    body = body.replace(connection("arm.omega", "motor.w"), connection("motor.w", "arm.omega"))
+    path = write(tmp_path, body)
+    at = path.read_text().splitlines().index(connector("omega", "inout", "rpm").strip()) + 1
+    with pytest.warns(ConformanceWarning) as warned:
+        system = read_system(path)
+    (line,) = [str(w.message) for w in warned]
+    assert line.startswith(f"{path}:{at}: connector 'SuT.arm.omega' of component 'SuT.arm' "
+                           "(resources/arm.fmu) is of kind \"inout\"")
+    assert line.endswith('read as kind="output", its FMU variable\'s causality: write that')
+    speed = by_target(system)["SuT.motor.w"]  # declared input -> inout: from the output
+    assert speed.source == "SuT.arm.omega"
+    assert speed.factor == pytest.approx(2 * math.pi / 60, rel=1e-15)
+    with pytest.raises(ScenarioError) as refused:
+        read_system(path, strict=True)
+    assert str(refused.value).startswith(f"{path}:{at}: connector 'SuT.arm.omega' ")
+    assert str(refused.value).endswith('; write kind="output", its FMU variable\'s causality')
+    assert "\n" not in str(refused.value)
+
+
+def test_an_inout_connector_driven_where_its_fmu_has_an_output_is_refused(tmp_path):
+    """Read as the FMU's output, the inout connector cannot receive another output: the
+    connection is refused (it drove the FMU's output, silently)."""
+    body = TOP.replace(connector("omega", "output", "rpm"), connector("omega", "inout", "rpm"))
+    body = body.replace(connection("arm.omega", "motor.w"), connection("motor.tau", "arm.omega"))
+    with pytest.warns(ConformanceWarning, match="inout"):
+        message = one_line_error(write(tmp_path, body), r"ssd:36: the connection joins "
+                                 r"'SuT\.motor\.tau' \(output\) and 'SuT\.arm\.omega' "
+                                 r"\(inout, read as output\), which both send; connect a "
+                                 r"sender to a receiver")
+    assert "\n" not in message

@@ -1,4 +1,5 @@
-"""The units a component's FMU declares for its variables: what SSV bindings convert to.
+"""The units a component's FMU declares for its variables: what SSV bindings convert to;
+and their causalities, which an SSD's connectors of the component must state.
 
 :func:`declared_units` reads them from a built-in plant's declaration (``model.toml``,
 no build) or from an FMU file's model description
@@ -11,7 +12,7 @@ Imports: errors, fmi.build and fmi.description (on use), fmi.units, system.ssp_x
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from gpi_cosim.errors import FmuError, ScenarioError
@@ -21,7 +22,7 @@ from gpi_cosim.system.ssp_xml import UnitScale
 
 @dataclass(frozen=True)
 class DeclaredUnits:
-    """A component's variables and their units.
+    """A component's variables, their units and causalities.
 
     Attributes
     ----------
@@ -31,11 +32,14 @@ class DeclaredUnits:
         The FMU's unit definitions, ``(exponents, factor, offset)`` to SI by name.
     source : str
         The FMU file or built-in plant, for messages.
+    causalities : dict of str to str
+        Each variable's causality (``"input"``, ``"output"``, ``"parameter"``, …).
     """
 
     units: dict[str, str | None]
     definitions: dict[str, UnitScale]
     source: str
+    causalities: dict[str, str] = field(default_factory=dict)
 
 
 def declared_units(fmu: Path | None, model: str | None,
@@ -55,7 +59,8 @@ def declared_units(fmu: Path | None, model: str | None,
 
         plant = load_plant(source_root() / model)
         return DeclaredUnits({v.name: v.unit for v in plant.variables}, {},
-                             f"built-in plant {model}")
+                             f"built-in plant {model}",
+                             {v.name: v.causality for v in plant.variables})
     from gpi_cosim.fmi.description import read_description
 
     try:
@@ -73,4 +78,5 @@ def declared_units(fmu: Path | None, model: str | None,
         definitions = {name: unit_scale(name, bases) for name in bases}
     except UnitError as error:
         raise ScenarioError(f"{fmu}: {error}") from None
-    return DeclaredUnits(units, definitions, str(fmu))
+    return DeclaredUnits(units, definitions, str(fmu),
+                         {v.name: v.causality for v in description.modelVariables})

@@ -11,9 +11,10 @@ a violation is a :class:`SchemaWarning` naming ``FILE:LINE`` (a ScenarioError if
 - **Connections** go from the connector that sends to the one that receives, whatever
   their start and end: a component's (or subsystem's) output or calculatedParameter
   sends, its input or parameter receives; a system's own connector, seen from inside,
-  the other way round (other kinds: start sends). Chains through system connectors are
-  followed to component variables, each step's conversion composed into
-  ``target = factor · source + offset``. One step is the unit conversion between the
+  the other way round (other kinds: start sends; a component's ``inout``, which SSP
+  does not allow an FMU, as its variable's causality, with a warning). Chains through
+  system connectors are followed to component variables, each step's conversion
+  composed into ``target = factor · source + offset``. One step is the unit conversion between the
   two connectors' units (SI = factor · value + offset of each unit, from ``ssd:Units``,
   else :data:`gpi_cosim.fmi.units.UNITS`), then the ``LinearTransformation``; with
   ``suppressUnitConversion="true"`` the transformation alone. A free input (driven by
@@ -215,10 +216,10 @@ class _Reader:
             if name in children:
                 raise ScenarioError(f"{self.doc.where(child)}: a second element {name!r} in "
                                     f"one system; rename one")
-            if kind == "Component":
+            if kind == "Component":  # its FMU first: an "inout" connector is read by it
+                self._component(child, prefix + name, level + 1)
                 children[name] = self.wiring.connectors(child, f"{prefix}{name}.",
                                                         component=True)
-                self._component(child, prefix + name, level + 1)
             elif kind == "System":
                 children[name] = self._system(child, f"{prefix}{name}.", level + 1)
         self.bindings += [(level, prefix, False, b)

@@ -11,7 +11,9 @@
   to component variables (:meth:`Wiring.flatten`).
 - **Slips the schema cannot catch**, each a one-line warning (an error if strict): a
   component's connector declaring another unit than its FMU declares for the variable,
-  and an unconnected one naming no variable of its FMU.
+  an unconnected one naming no variable of its FMU, and one of kind ``inout``, which
+  SSP allows a signal dictionary's connectors only: an FMU's connector is of its
+  variable's causality, so it is read as that (:meth:`Wiring.connectors`).
 
 What it needs of the components (their FMU's variables, how messages name them) comes
 through :class:`ComponentFmus`, which the SSP reader implements.
@@ -44,9 +46,9 @@ from gpi_cosim.system.ssp_xml import (
 )
 
 #: A connector: its dotted ``path``, ``kind`` (as read), ``unit`` (None: none declared),
-#: ``component`` (True: of a component, so a variable of its FMU) and ``where`` it is
-#: declared (``FILE:LINE``).
-Node = namedtuple("Node", "path kind unit component where")
+#: ``component`` (True: of a component, so a variable of its FMU), ``where`` it is
+#: declared (``FILE:LINE``) and the kind it is ``written`` as, if not the one read.
+Node = namedtuple("Node", "path kind unit component where written", defaults=(None,))
 #: ``target = factor · source + offset``, declared at ``where``; ``linear``: with a
 #: LinearTransformation that is not the identity.
 Edge = namedtuple("Edge", "source target factor offset where linear", defaults=(False,))
@@ -88,17 +90,46 @@ class Wiring:
         self.outgoing: dict[str, list[Edge]] = {}
 
     def connectors(self, elem: ET.Element, prefix: str, component: bool) -> dict[str, Node]:
-        """The connectors of the element ``elem`` at ``prefix`` (``"SuT.motor."``)."""
+        """The connectors of the element ``elem`` at ``prefix`` (``"SuT.motor."``); a
+        component's connector of kind ``inout`` as its FMU variable's causality (read
+        the component first)."""
         out = {}
         for connector in find_all(elem, "ssd:Connectors"):
             name, unit = attribute(self.doc, connector, "name"), connector.get("unit")
             for typed in connector:
                 if local_name(typed) in REALS and typed.get("unit"):
                     unit = typed.get("unit")
+            written = connector.get("kind", "unspecified")
+            kind = self._inout(connector, prefix + name, prefix[:-1]) \
+                if component and written == "inout" else written
             out[name] = self.nodes[prefix + name] = Node(
-                prefix + name, connector.get("kind", "unspecified"), unit, component,
-                self.doc.where(connector))
+                prefix + name, kind, unit, component, self.doc.where(connector),
+                written if kind != written else None)
         return out
+
+    def _inout(self, connector: ET.Element, path: str, component: str) -> str:
+        """The kind an FMU component's ``inout`` connector is read as: its variable's
+        causality if that is a kind connections use, else ``inout`` (start to end).
+
+        SSP: "for referenced FMUs it must match the [...] causality", "the kind inout not
+        being valid for either FMI 3.0, 2.0, or 1.0". The intent is clear from the FMU:
+        a one-line warning, a ScenarioError if strict.
+        """
+        declared = self.fmus.declared_if_readable(component)
+        causality = declared.causalities.get(path[len(component) + 1:]) if declared else None
+        kind = causality if causality in SENDS + RECEIVES else None
+        if kind:
+            anyway, fix = (f'read as kind="{kind}", its FMU variable\'s causality: write that',
+                           f'write kind="{kind}", its FMU variable\'s causality')
+        else:
+            anyway, fix = ("its connections are read from start to end", "write the kind of "
+                           "the FMU variable it names (input, output, parameter, ...)")
+        nonconformant(f"{self.doc.where(connector)}: connector {path!r} of component "
+                      f"{component!r} ({self.fmus.shown(component)}) is of kind \"inout\", "
+                      "which SSP allows a signal dictionary's connectors, not an FMU's (whose "
+                      "kinds are its variables' causalities)", ScenarioError,
+                      read_anyway=anyway, fix=fix, strict=self.strict, stacklevel=5)
+        return kind or "inout"
 
     def connection(self, elem: ET.Element, own: dict[str, Node],
                    children: dict[str, dict[str, Node]], label: str) -> None:
@@ -119,8 +150,8 @@ class Wiring:
             ends.append((table[name], role(table[name].kind, inside=not element)))
         (a, role_a), (b, role_b) = ends
         if role_a is not None and role_a == role_b:
-            raise ScenarioError(f"{where}: the connection joins {a.path!r} ({a.kind}) and "
-                                f"{b.path!r} ({b.kind}), which both "
+            raise ScenarioError(f"{where}: the connection joins {a.path!r} ({_kind(a)}) and "
+                                f"{b.path!r} ({_kind(b)}), which both "
                                 f"{'send' if role_a == 'out' else 'receive'}; connect a "
                                 "sender to a receiver")
         if role_a == "in" or role_b == "out":
@@ -264,3 +295,8 @@ def role(kind: str, inside: bool) -> str | None:
     (seen from inside its system if ``inside``: the other way round)."""
     sent = "out" if kind in SENDS else "in" if kind in RECEIVES else None
     return {"out": "in", "in": "out"}.get(sent) if inside else sent
+
+
+def _kind(node: Node) -> str:
+    """A connector's kind for messages: ``output``, ``inout, read as output``."""
+    return f"{node.written}, read as {node.kind}" if node.written else node.kind

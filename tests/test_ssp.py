@@ -370,9 +370,6 @@ def test_units_mismatch_volts_into_newton_metres(tmp_path):
     ('<?xml version="1.0"?>\n<fmiModelDescription/>', r"demo\.ssd:2: the root element is "
                                                          r"<fmiModelDescription>"),
     (HEAD.format(version="3.0", name="x") + TOP + TAIL, r"demo\.ssd:2: SSP version '3\.0'"),
-    (HEAD.replace('version="{version}" ', "").format(name="x") + TOP + TAIL,
-     r"demo\.ssd:2: <ssd:SystemStructureDescription> has no version attribute, .*add "
-     r'version="2\.0"'),
 ])
 def test_not_an_ssd(tmp_path, text, match):
     path = tmp_path / "demo.ssd"
@@ -407,6 +404,11 @@ def test_binding_a_system_connector_and_an_unknown_name(tmp_path):
     assert system.component("SuT.motor").parameters["R"] == 2.0
 
 
+def wiring(system):
+    """The connections, not where they are declared."""
+    return [(c.source, c.target, c.factor, c.offset) for c in system.connections]
+
+
 def test_a_connector_its_fmu_lacks_is_a_warning_or_refused_if_strict(tmp_path):
     """An unconnected connector naming no variable of its component's FMU (a stale one,
     a typo) is one warning line; strict refuses it."""
@@ -417,8 +419,6 @@ def test_a_connector_its_fmu_lacks_is_a_warning_or_refused_if_strict(tmp_path):
                       r"variable of the FMU of component 'SuT.motor' \(resources/motor.fmu\); "
                       r"it is ignored"):
         system = read_system(path)
-    def wiring(s):  # the connections, not where they are declared
-        return [(c.source, c.target, c.factor, c.offset) for c in s.connections]
     assert wiring(system) == wiring(read_quiet(write(tmp_path / "plain")))
     with pytest.raises(ScenarioError, match="remove the connector or name one of the FMU"):
         read_system(path, strict=True)
@@ -470,3 +470,53 @@ def test_an_inout_connector_driven_where_its_fmu_has_an_output_is_refused(tmp_pa
                                  r"\(inout, read as output\), which both send; connect a "
                                  r"sender to a receiver")
     assert "\n" not in message
+
+
+def _without_version(text: str) -> str:
+    return text.replace(' version="2.0"', "", 1)
+
+
+@pytest.mark.parametrize("connectors, version", [("Real", "1.0"), ("Float64", "2.0")])
+def test_an_ssd_without_version_is_read_as_the_version_whose_schema_it_meets(
+        tmp_path, connectors, version):
+    """SSP 1.0 and 2.0 share their namespaces, so the file is SSP's; which one it is, its
+    schema says: ssc:Float64 connectors are 2.0's. One warning line; strict refuses it."""
+    path = write(tmp_path, TOP.replace("<ssc:Real", f"<ssc:{connectors}"))
+    path.write_text(_without_version(path.read_text()))
+    with pytest.warns(SchemaWarning) as warned:
+        system = read_system(path)
+    assert [str(w.message) for w in warned] == [
+        f"{path}:2: <ssd:SystemStructureDescription> has no version attribute, which SSP "
+        f"requires (1.0 and 2.0 share their namespaces); read as SSP {version}, the first "
+        "version whose schema it meets"]
+    versioned = read_quiet(write(tmp_path / "versioned", TOP.replace("<ssc:Real",
+                                                                     f"<ssc:{connectors}")))
+    assert wiring(system) == wiring(versioned) and system.connectors == versioned.connectors
+    assert [c.parameters for c in system.components] == \
+        [c.parameters for c in versioned.components]
+    with pytest.raises(ScenarioError) as refused:
+        read_system(path, strict=True)
+    assert str(refused.value) == (
+        f"{path}:2: <ssd:SystemStructureDescription> has no version attribute, which SSP "
+        "requires (1.0 and 2.0 share their namespaces); add version=\"2.0\" (or \"1.0\", "
+        "as the file was written)")
+
+
+def test_an_ssv_without_version_is_one_warning_inline_or_in_its_file(tmp_path):
+    path = write(tmp_path)
+    (tmp_path / "resources" / "arm.ssv").write_text(_without_version(SSV))
+    path.write_text(path.read_text().replace('<ssv:ParameterSet version="2.0"',
+                                             "<ssv:ParameterSet", 1))
+    with pytest.warns(SchemaWarning) as warned:
+        system = read_system(path)
+    lines = [str(w.message) for w in warned]
+    assert len(lines) == 2  # the inline set's (not a violation of the SSD too) and the file's
+    assert lines[0].startswith(f"{path}:")
+    assert lines[1].startswith(f"{tmp_path / 'resources' / 'arm.ssv'}:2: <ssv:ParameterSet> "
+                               "has no version attribute")
+    assert all(line.endswith("read as SSP 1.0, the first version whose schema it meets")
+               for line in lines)
+    assert system.component("SuT.arm").parameters["m"] == pytest.approx(1.2, rel=1e-15)
+    assert system.component("SuT.motor").parameters["R"] == 3.0
+    with pytest.raises(ScenarioError, match=r"<ssv:ParameterSet> has no version attribute"):
+        read_system(path, strict=True)

@@ -2,9 +2,10 @@
 
 The XML is parsed by :mod:`xml.parsers.expat` into an ElementTree, noting each element's
 line (:class:`Doc`), and validated with ``xmlschema`` against the official XSDs of its
-``version`` (``schemas/1.0`` from fmpy, ``schemas/2.0`` from the Modelica Association):
-a violation is a :class:`SchemaWarning` naming ``FILE:LINE`` (a ScenarioError if
-``strict``). The system is flattened into a :class:`~gpi_cosim.system.model.System`:
+``version`` (``schemas/1.0`` from fmpy, ``schemas/2.0`` from the Modelica Association;
+for a file without one, the first whose schema it meets, with a warning): a violation
+is a :class:`SchemaWarning` naming ``FILE:LINE`` (a ScenarioError if ``strict``). The
+system is flattened into a :class:`~gpi_cosim.system.model.System`:
 
 - **Paths** are dotted from the top-level system (its name left out): ``SuT.motor``,
   ``SuT.U`` (connector U of subsystem SuT), ``U`` (of the top-level system).
@@ -73,6 +74,7 @@ from gpi_cosim.system.ssp_xml import (
     convert,
     document_version,
     find_all,
+    inline_versions,
     local_name,
     parse,
     transformed,
@@ -121,7 +123,9 @@ def read_system(path: Path, strict: bool | None = None, *, unpack_dir: Path | No
         if folder is None and files.zip is not None:
             folder = unpack_cache(Path(path))
         doc = parse(files.read(files.ssd, "the SSD"), files.label(files.ssd))
-        version = document_version(doc, "ssd:SystemStructureDescription")
+        inline_versions(doc, strict)
+        version = document_version(doc, "ssd:SystemStructureDescription", "Description",
+                                   strict)
         validate(doc, doc.root, "Description", version, strict)
         return _Reader(files, doc, strict, folder).read()
 
@@ -334,7 +338,7 @@ class _Reader:
             if top is None:
                 raise ScenarioError(f"{where}: the {what} has neither a source nor an inline "
                                     f"<{root}>; add one")
-        version = document_version(Doc(top, doc.lines, doc.label), root)
+        version = document_version(Doc(top, doc.lines, doc.label), root, kind, self.strict)
         validate(doc, top, kind, version, self.strict)
         return doc, top
 

@@ -4,8 +4,9 @@ typed attributes and units.
 :func:`parse` builds an ElementTree with each element's line (:class:`Doc`), refusing
 XML nested deeper than :data:`~gpi_cosim.system.ssp_files.MAX_XML_DEPTH` elements;
 :func:`validate` checks an element against the official XSD of its version
-(``schemas/``), warning with :class:`SchemaWarning` or, if strict, raising (:func:`breach`,
-for the rules the schema cannot state too); :func:`unit_definitions` and
+(``schemas/``; :func:`document_version`, inferred from the schemas for a file without
+one), warning with :class:`SchemaWarning` or, if strict, raising (:func:`breach`, for
+the rules the schema cannot state too); :func:`unit_definitions` and
 :func:`convert` read ``ssc:Unit`` definitions and convert between two units.
 
 Imports: errors, fmi.units, system.ssp_files.
@@ -20,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.parsers import expat
 
-from gpi_cosim.errors import ConformanceWarning, ScenarioError
+from gpi_cosim.errors import ConformanceWarning, ScenarioError, nonconformant
 from gpi_cosim.fmi.units import BASE_UNITS, UNITS
 from gpi_cosim.system.ssp_files import MAX_XML_DEPTH
 
@@ -105,22 +106,72 @@ def shorten(text: str) -> str:
     return " ".join(text.split())[:300]
 
 
-def document_version(doc: Doc, root: str) -> str:
-    """The ``version`` of ``doc``, whose root must be ``root``."""
+def document_version(doc: Doc, root: str, kind: str, strict: bool) -> str:
+    """The ``version`` of ``doc``, whose root must be ``root`` (of the schema ``kind``).
+
+    A root in SSP's namespace without ``version`` (OMSimulator reads such files) is SSP
+    1.0 or 2.0, which share their namespaces: it is read as the first of
+    :data:`VERSIONS` whose schema it meets (else the last), with a one-line warning (a
+    ScenarioError if ``strict``), and given that version, so that its schema check does
+    not report the attribute again.
+
+    Raises
+    ------
+    ScenarioError
+        ``FILE:LINE``: another root element, a version gpi-cosim does not read, or (if
+        ``strict``) none.
+    """
     prefix, name = root.split(":")
     if doc.root.tag != f"{{{NS[prefix]}}}{name}":
         raise ScenarioError(f"{doc.where(doc.root)}: the root element is "
                             f"<{shorten(doc.root.tag)}>, not <{root}>; name an SSP file")
     version = doc.root.get("version")
     if version is None:
-        raise ScenarioError(f"{doc.where(doc.root)}: <{root}> has no version attribute, "
-                            "which says whether it is SSP 1.0 or 2.0; add version=\"2.0\" "
-                            "(or \"1.0\", as the file was written)")
+        version, met = inferred_version(doc.root, kind)
+        nonconformant(f"{doc.where(doc.root)}: <{root}> has no version attribute, which SSP "
+                      "requires (1.0 and 2.0 share their namespaces)", ScenarioError,
+                      read_anyway=f"read as SSP {version}, "
+                      + ("the first version whose schema it meets" if met else
+                         "the later version (it meets neither schema)"),
+                      fix='add version="2.0" (or "1.0", as the file was written)',
+                      category=SchemaWarning, strict=strict, stacklevel=4)
+        doc.root.set("version", version)
     if version not in VERSIONS:
         raise ScenarioError(f"{doc.where(doc.root)}: SSP version {version!r} is not one "
                             f"gpi-cosim reads ({' or '.join(VERSIONS)}); export the file "
                             "as SSP 1.0 or 2.0")
     return version
+
+
+def inferred_version(elem: ET.Element, kind: str) -> tuple[str, bool]:
+    """``(version, met)``: the first of :data:`VERSIONS` whose schema ``kind`` the SSP
+    document ``elem`` (its ``version`` left out) meets, and True; else the last, False."""
+    for version in VERSIONS:
+        elem.set("version", version)
+        try:
+            met = next(iter(schema(version, kind).iter_errors(elem)), None) is None
+        except RecursionError:  # validate() says so
+            met = False
+        finally:
+            elem.attrib.pop("version")
+        if met:
+            return version, True
+    return VERSIONS[-1], False
+
+
+#: The SSP documents an SSD may hold inline, and their schemas.
+INLINE = {"ssv:ParameterSet": "ParameterValues", "ssm:ParameterMapping": "ParameterMapping"}
+
+
+def inline_versions(doc: Doc, strict: bool) -> None:
+    """Settle the version of each document held inline in the SSD ``doc`` (a parameter
+    set, a mapping) before the SSD's schema check: one without is then one warning, not
+    a schema violation of the SSD too (:func:`document_version`)."""
+    for root, kind in INLINE.items():
+        prefix, name = root.split(":")
+        for elem in doc.root.iter(f"{{{NS[prefix]}}}{name}"):
+            if elem is not doc.root and elem.get("version") is None:
+                document_version(Doc(elem, doc.lines, doc.label), root, kind, strict)
 
 
 @functools.cache

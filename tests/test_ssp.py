@@ -520,3 +520,24 @@ def test_an_ssv_without_version_is_one_warning_inline_or_in_its_file(tmp_path):
     assert system.component("SuT.motor").parameters["R"] == 3.0
     with pytest.raises(ScenarioError, match=r"<ssv:ParameterSet> has no version attribute"):
         read_system(path, strict=True)
+
+
+def test_an_enumeration_binding_is_skipped_with_a_warning_or_refused_if_strict(tmp_path):
+    """gpi-cosim binds numbers and booleans; an ssv:Enumeration (an item's name) is left
+    out with one warning line, and strict refuses it in one line naming the SSV file, the
+    parameter and the fix."""
+    path = write(tmp_path)
+    ssv = tmp_path / "resources" / "arm.ssv"
+    ssv.write_text(SSV.replace('<ssv:Integer value="3"/>', '<ssv:Enumeration value="fast"/>'))
+    with pytest.warns(UserWarning) as warned:
+        system = read_system(path)
+    (line,) = [str(w.message) for w in warned]
+    assert line == (f"{ssv}:6: parameter 'n' is an ssv:Enumeration, which gpi-cosim does not "
+                    "bind (it binds numbers and booleans); it is ignored")
+    assert "n" not in system.component("SuT.arm").parameters
+    with pytest.raises(ScenarioError) as refused:
+        read_system(path, strict=True)
+    assert str(refused.value) == (
+        f"{ssv}:6: parameter 'n' is an ssv:Enumeration, which gpi-cosim does not bind (it "
+        "binds numbers and booleans); give the item's value as an ssv:Integer, or leave the "
+        "parameter out")

@@ -295,7 +295,7 @@ class _Reader:
             mapping = self._mapping(binding, where, at)
             defined = {**self.units, **unit_definitions(doc, find_all(pset, "ssv:Units"))}
             prefix = binding.get("prefix", "")
-            for parameter in parameter_values(doc, pset):
+            for parameter in parameter_values(doc, pset, self.strict):
                 parameter = replace(parameter, name=prefix + parameter.name)
                 for bound in mapping.apply(parameter) if mapping else [parameter]:
                     self._bind(out, owner, component, bound, defined)

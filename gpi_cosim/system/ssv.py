@@ -1,8 +1,9 @@
 """The values of an SSV parameter set (``ssv:ParameterSet``), as the SSP reader binds them.
 
 :func:`parameter_values` yields one :class:`Parameter` per scalar number or boolean of a
-set; other types (strings, enumerations, binaries) are ignored with a one-line warning,
-array values refused.
+set; other types (strings, enumerations, binaries) are ignored with a one-line warning
+(an enumeration, which may set an FMU's mode, is refused if strict), array values
+refused.
 
 Imports: errors, system.ssp_xml.
 """
@@ -14,7 +15,7 @@ import xml.etree.ElementTree as ET
 from collections.abc import Iterator
 from dataclasses import dataclass
 
-from gpi_cosim.errors import ScenarioError
+from gpi_cosim.errors import ScenarioError, nonconformant
 from gpi_cosim.system.ssp_xml import INTEGERS, REALS, Doc, attribute, find_all, local_name
 
 #: The values an ``xs:boolean`` may be written as.
@@ -50,18 +51,35 @@ class Parameter:
     offset: float = 0.0
 
 
-def parameter_values(doc: Doc, pset: ET.Element) -> Iterator[Parameter]:
+def parameter_values(doc: Doc, pset: ET.Element, strict: bool = False) -> Iterator[Parameter]:
     """Each scalar number or boolean of the ParameterSet ``pset``.
+
+    Parameters
+    ----------
+    doc : Doc
+        The document of ``pset``, for ``FILE:LINE`` in messages.
+    pset : Element
+        The ``ssv:ParameterSet``.
+    strict : bool
+        Refuse an ``ssv:Enumeration`` instead of ignoring it with a warning.
 
     Raises
     ------
     ScenarioError
-        For an array value or one that is not of its type (``FILE:LINE``).
+        For an array value or one that is not of its type (``FILE:LINE``); an
+        ``ssv:Enumeration`` if ``strict``.
     """
     for parameter in find_all(pset, "ssv:Parameters"):
         where, name = doc.where(parameter), attribute(doc, parameter, "name")
         typed = next((c for c in parameter if local_name(c) != "Annotations"), None)
         kind = local_name(typed) if typed is not None else "?"
+        if kind == "Enumeration":
+            nonconformant(f"{where}: parameter {name!r} is an ssv:Enumeration, which "
+                          "gpi-cosim does not bind (it binds numbers and booleans)",
+                          ScenarioError, read_anyway="it is ignored", fix="give the item's "
+                          "value as an ssv:Integer, or leave the parameter out",
+                          category=UserWarning, strict=strict, stacklevel=4)
+            continue
         if kind not in REALS + INTEGERS + ("Boolean",):
             warnings.warn(f"{where}: parameter {name!r} is of type {kind}; gpi-cosim binds "
                           "numbers and booleans only, so it is ignored", stacklevel=3)

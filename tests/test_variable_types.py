@@ -225,3 +225,75 @@ def test_an_ssd_binding_its_type_cannot_hold_is_refused_before_the_run_naming_it
     assert (said.value.source, said.value.key) == (str(tmp_path / "one.ssd"),
                                                    "the parameter binding of p.segments")
     assert "is an Integer variable, and 2.5 is not a whole number" in str(said.value)
+
+
+#: An Enumeration type of three items (values 1, 2, 5: 3 and 4 are none) and a parameter
+#: of it, for FMI 2.0 (valueReference 7: Integer's numbering) and FMI 3.0.
+MODE_TYPES = {2: '<TypeDefinitions><SimpleType name="Mode"><Enumeration>'
+                 '<Item name="run" value="1"/><Item name="hold" value="2"/>'
+                 '<Item name="off" value="5"/></Enumeration></SimpleType></TypeDefinitions>',
+              3: '<TypeDefinitions><EnumerationType name="Mode"><Item name="run" value="1"/>'
+                 '<Item name="hold" value="2"/><Item name="off" value="5"/>'
+                 "</EnumerationType></TypeDefinitions>"}
+MODE = {2: '<ScalarVariable name="mode" valueReference="7" causality="parameter" '
+           'variability="fixed" initial="exact"><Enumeration declaredType="Mode" start="1"/>'
+           "</ScalarVariable>",
+        3: '<Enumeration name="mode" valueReference="43" causality="parameter" '
+           'variability="fixed" declaredType="Mode" start="1"/>'}
+MODE_ITEMS = "1 (run), 2 (hold), 5 (off)"
+
+
+def _enumerated(test_fmus, folder, version: int):  # noqa: F811
+    """DegreePendulum with the Enumeration parameter ``mode`` of :data:`MODE_TYPES`."""
+    source = test_fmus["DegreePendulum"][version]
+    with zipfile.ZipFile(source) as archive:
+        xml = archive.read("modelDescription.xml").decode()
+    xml = xml.replace("</UnitDefinitions>", "</UnitDefinitions>" + MODE_TYPES[version])
+    xml = xml.replace("</ModelVariables>", MODE[version] + "</ModelVariables>")
+    folder.mkdir(parents=True, exist_ok=True)
+    return rewrite_zip(source, folder / f"modes{version}.fmu",
+                       replace={"modelDescription.xml": xml.encode()})
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_an_enumeration_value_none_of_its_items_is_refused_before_the_run(test_fmus, tmp_path,  # noqa: F811
+                                                                         version):
+    """3 lies inside the items' range (1 to 5) and is no item: refused by the checks
+    before any run, in one line naming the key, the value and the items; 5 is set."""
+    from gpi_cosim.sim.loop import check_perturbations, open_plant
+
+    fmu = _enumerated(test_fmus, tmp_path, version)
+    scenario = load_scenario(_scenario(fmu, parameters={"mode": 3}))
+    with open_plant(scenario) as plant:
+        with pytest.raises(FmuError) as said:
+            check_perturbations(plant, scenario)
+        with pytest.raises(FmuError, match="is none of its items"):
+            plant.start({"mode": 3})  # the run's own start refuses it too
+    assert said.value.key == "plant.parameters.mode"
+    assert str(said.value) == (
+        f"{scenario.source}: plant.parameters.mode: 'mode' of {fmu.name} is an Enumeration "
+        f"variable of type 'Mode', and 3 is none of its items: {MODE_ITEMS}; give the value "
+        "of one of them")
+    scenario = load_scenario(_scenario(fmu, parameters={"mode": 5}))
+    with open_plant(scenario) as plant:
+        check_perturbations(plant, scenario)
+
+
+def test_an_ssv_integer_none_of_an_enumerations_items_is_refused_naming_the_binding(
+        test_fmus, tmp_path):  # noqa: F811
+    _enumerated(test_fmus, tmp_path / "resources", 2).rename(tmp_path / "resources" / "p.fmu")
+    (tmp_path / "one.ssd").write_text(SSD_BINDING.replace(
+        '<ssv:Parameter name="segments"><ssv:Real value="2.5"/>',
+        '<ssv:Parameter name="mode"><ssv:Integer value="4"/>'))
+    data = _scenario(None)
+    data["plant"] = {"system": str(tmp_path / "one.ssd"), "input": "p.M_in",
+                     "output": "p.phi_deg"}
+    from gpi_cosim.sim.loop import check_perturbations, open_plant
+
+    scenario = load_scenario(data)
+    with open_plant(scenario) as plant, pytest.raises(FmuError) as said:
+        check_perturbations(plant, scenario)
+    assert (said.value.source, said.value.key) == (str(tmp_path / "one.ssd"),
+                                                   "the parameter binding of p.mode")
+    assert f"and 4 is none of its items: {MODE_ITEMS}" in str(said.value)
+    assert "\n" not in str(said.value)

@@ -7,11 +7,11 @@ variability, unit) and raise one-line :class:`~gpi_cosim.errors.FmuError` messag
 naming the scenario key and the names that would fit. The loop's signals and parameter
 events are read and written by Float64 calls, so they must be scalar ``Real`` (FMI 2.0) or
 ``Float64`` (FMI 3.0) variables (:func:`require_float64`); a start value may also go to a
-scalar Integer, Boolean, Enumeration or FMI 3.0 Float32 variable, which the adapter sets by
-its own type's call (:func:`start_type`). A plant has them as methods through
-:class:`RoleChecks` (one FMU, or a system of them). A local variable may play an output's
-part (some tools expose a position only as a local state): it is read like an output, with
-a one-line :class:`LocalOutput` note.
+scalar Integer, Boolean, Enumeration (the value of one of its type's items) or FMI 3.0
+Float32 variable, which the adapter sets by its own type's call (:func:`start_type`). A
+plant has them as methods through :class:`RoleChecks` (one FMU, or a system of them). A
+local variable may play an output's part (some tools expose a position only as a local
+state): it is read like an output, with a one-line :class:`LocalOutput` note.
 
 ``plant`` below is a :class:`gpi_cosim.fmi.plant.Plant` or a system plant, used only through
 ``plant.variable(name, key, causality)``, ``plant.description`` and ``plant.path``.
@@ -237,7 +237,7 @@ def require_float64(plant, variable, name: str, key: str) -> None:
 def start_type(plant, variable, name: str, value: float, key: str) -> str:
     """The type of a variable a start value or parameter ``value`` is set for: a scalar of
     :data:`FLOAT64_TYPES` or :data:`OTHER_START_TYPES`, an integral ``value`` for an integer
-    type, 0 or 1 for a Boolean.
+    type, 0 or 1 for a Boolean, the value of one of its items for an Enumeration.
 
     Raises
     ------
@@ -265,7 +265,28 @@ def start_type(plant, variable, name: str, value: float, key: str) -> str:
                        + (" exactly (a scenario's number holds ±2^53)"
                           if kind in ("Int64", "UInt64") else ""), key=key,
                        fix="give a value inside that range (the FMU's call would wrap it)")
+    if kind == "Enumeration" and (items := enumeration_items(variable)) and number not in items:
+        listed = ", ".join(f"{v} ({n})" for v, n in list(items.items())[:_ITEMS_SHOWN])
+        more = f", ... ({len(items)} in all)" if len(items) > _ITEMS_SHOWN else ""
+        raise FmuError(f"'{name}' of {plant.path.name} is an Enumeration variable of type "
+                       f"'{variable.declaredType.name}', and {number:g} is none of its items: "
+                       f"{listed}{more}", key=key, fix="give the value of one of them")
     return kind
+
+
+#: The most items of an Enumeration type a message lists.
+_ITEMS_SHOWN = 12
+
+
+def enumeration_items(variable) -> dict[int, str]:
+    """``{value: name}`` of the items of an Enumeration variable's declared type, in the
+    order declared; empty if it declares none (or none with an integer value)."""
+    items = getattr(getattr(variable, "declaredType", None), "items", None) or ()
+    out = {}
+    for item in items:
+        with contextlib.suppress(TypeError, ValueError):
+            out.setdefault(int(item.value), item.name)
+    return out
 
 
 #: The values each integer type (and Float32) holds; FMI 2.0's Integer and Enumeration

@@ -36,6 +36,7 @@ Imports: nothing of gpi_cosim.
 from __future__ import annotations
 
 import contextvars
+import reprlib
 import warnings
 
 
@@ -183,6 +184,39 @@ def one_line(error: BaseException, limit: int | None = None) -> str:
     if isinstance(error, GpiCosimError):
         return error.line()
     return _collapsed(f"{type(error).__name__}: {error}")[:limit]
+
+
+#: How :func:`argument_error` shows what a function got: shortened, on one line.
+_SHOWN = reprlib.Repr()
+_SHOWN.maxstring = _SHOWN.maxother = 40
+
+
+def argument_error(call: str, value, takes: str, error: type[GpiCosimError] = GpiCosimError,
+                   fix: str | None = None) -> GpiCosimError:
+    """The error of a public function given an argument of a type it does not take, as
+    one line naming the argument, what it got and what it takes.
+
+    Parameters
+    ----------
+    call : str
+        The function and its argument, ``"load_scenario(source)"``: the error's ``key``.
+    value : object
+        What the argument got; the message shows it shortened, with its type.
+    takes : str
+        What the argument takes, as the message says it after "must be".
+    error : type
+        The error's class: :class:`ScenarioError` for a scenario (or its file), else
+        :class:`GpiCosimError`.
+    fix : str, optional
+        What to do, when "must be ..." does not say it.
+
+    Examples
+    --------
+    >>> str(argument_error("load_scenario(source)", 123, "a path or a dict", ScenarioError))
+    'load_scenario(source): must be a path or a dict, got 123 (int)'
+    """
+    return error(f"must be {takes}, got {_SHOWN.repr(value)} ({type(value).__name__})",
+                 key=call, fix=fix)
 
 
 class ConformanceWarning(UserWarning):

@@ -71,6 +71,7 @@ import copy
 import heapq
 import itertools
 import math
+import os
 import sys
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -93,7 +94,7 @@ from gpi_cosim.batch.runs import (
 from gpi_cosim.batch.store import canonical_json
 from gpi_cosim.config.load import PARTS, Scenario, load_scenario
 from gpi_cosim.config.overrides import apply_overrides
-from gpi_cosim.errors import GpiCosimError, ScenarioError
+from gpi_cosim.errors import GpiCosimError, ScenarioError, argument_error
 
 __all__ = ["DISTRIBUTIONS", "PROGRESS_RUNS", "RUN_LIMIT", "Run", "SweepPlan", "base_data",
            "count_runs", "plan_sweep", "run_error", "run_id", "scenario_for"]
@@ -475,7 +476,31 @@ def count_runs(scenario: Scenario | str | Path) -> int:
     ScenarioError
         For a malformed ``[sweep]`` table, or none.
     """
-    return plan_sweep(scenario, validate=False).count
+    return plan_sweep(scenario_argument("count_runs(scenario)", scenario),
+                      validate=False).count
+
+
+def scenario_argument(call: str, scenario) -> Scenario:
+    """``scenario`` as a validated :class:`Scenario`: itself, or loaded from its file or
+    dict.
+
+    Parameters
+    ----------
+    call : str
+        The public function and argument that took it (``"plan_sweep(scenario)"``), which
+        the error of another type names.
+
+    Raises
+    ------
+    ScenarioError
+        If it is none of these (naming ``call``), or as :func:`load_scenario`.
+    """
+    if isinstance(scenario, Scenario):
+        return scenario
+    if not isinstance(scenario, (str, os.PathLike, dict)):
+        raise argument_error(call, scenario, "a Scenario, a scenario file's path (str or "
+                             "os.PathLike) or a dict of its tables", ScenarioError)
+    return load_scenario(scenario)
 
 
 def plan_sweep(scenario: Scenario | str | Path, validate: bool = True,
@@ -484,8 +509,8 @@ def plan_sweep(scenario: Scenario | str | Path, validate: bool = True,
 
     Parameters
     ----------
-    scenario : Scenario or path
-        A validated scenario, or its TOML file.
+    scenario : Scenario, path or dict
+        A validated scenario, or its TOML file, or a dict of its tables.
     validate : bool
         Validate every run now (default). Without it the plan is ready at once (its
         count, ids and values, the ``[sweep]`` table checked); :meth:`SweepPlan.validate`
@@ -502,10 +527,15 @@ def plan_sweep(scenario: Scenario | str | Path, validate: bool = True,
     ScenarioError
         For a malformed ``[sweep]`` table (the message names the file and the axis),
         zipped lists of unequal length, two runs with the same values, or a run whose
-        scenario does not validate (naming the axis and the value).
+        scenario does not validate (naming the axis and the value); for a ``scenario``
+        of another type (naming ``plan_sweep(scenario)``).
+    GpiCosimError
+        If ``validate`` or ``progress`` is not a bool.
     """
-    if not isinstance(scenario, Scenario):
-        scenario = load_scenario(scenario)
+    scenario = scenario_argument("plan_sweep(scenario)", scenario)
+    for argument, value in (("validate", validate), ("progress", progress)):
+        if not isinstance(value, bool):
+            raise argument_error(f"plan_sweep({argument})", value, "True or False")
     if not scenario.sweep:
         raise ScenarioError("has no [sweep] table", source=scenario.source,
                             fix="add e.g. [sweep.grid] \"controller.sample_period\" = "

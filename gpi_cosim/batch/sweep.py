@@ -42,6 +42,7 @@ batch.store, batch.child_calls.
 from __future__ import annotations
 
 import contextlib
+import os
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -51,7 +52,14 @@ from gpi_cosim.batch.counts import usable_cores  # noqa: F401 - re-exported
 from gpi_cosim.batch.dask_cluster import check_scheduler  # noqa: F401 - re-exported
 from gpi_cosim.batch.executors import DEFAULT_EXECUTOR, EXECUTORS, Executor  # noqa: F401
 from gpi_cosim.batch.isolation import MAX_TIMEOUT, check_timeout  # noqa: F401 - re-exported
-from gpi_cosim.batch.plan import Run, SweepPlan, plan_sweep, run_id, scenario_for  # noqa: F401
+from gpi_cosim.batch.plan import (  # noqa: F401 - re-exported
+    Run,
+    SweepPlan,
+    plan_sweep,
+    run_id,
+    scenario_argument,
+    scenario_for,
+)
 from gpi_cosim.batch.pool import WorkerProcess  # noqa: F401 - re-exported
 from gpi_cosim.batch.run import (  # noqa: F401 - re-exported
     DEFAULT_TIMEOUT,
@@ -71,7 +79,7 @@ from gpi_cosim.batch.store import (
     scenario_sha256,
 )
 from gpi_cosim.config.load import Scenario
-from gpi_cosim.errors import GpiCosimError
+from gpi_cosim.errors import GpiCosimError, argument_error
 
 #: The stored status strings, in the order of :attr:`SweepSummary.counts`.
 STATUSES = tuple(status.value for status in Status)
@@ -349,7 +357,7 @@ def run_sweep(plan: SweepPlan | Scenario | str | Path, out: str | Path,
 
     Parameters
     ----------
-    plan : SweepPlan, Scenario or path
+    plan : SweepPlan, Scenario, path or dict
         The sweep (expanded and validated here when not a validated plan).
     out : path
         The store folder (created). A store of the same sweep is resumed.
@@ -362,16 +370,23 @@ def run_sweep(plan: SweepPlan | Scenario | str | Path, out: str | Path,
     Raises
     ------
     ScenarioError
-        If ``out`` holds the store of a different scenario or FMU, or a corrupt store.
+        If ``out`` holds the store of a different scenario or FMU, or a corrupt store; if
+        ``plan`` is of another type (naming ``run_sweep(plan)``).
     FmuError
         If a run's FMU cannot be opened or lacks a variable a run needs (checked by
         :func:`check_plan` before anything is written).
     GpiCosimError
-        For bad options or ``out``, or if worker processes cannot start or the Dask
-        scheduler cannot be reached. A store created by this call and still empty when
-        it fails is removed again.
+        For bad options or ``out`` (or either of another type), or if worker processes
+        cannot start or the Dask scheduler cannot be reached. A store created by this call
+        and still empty when it fails is removed again.
     """
-    plan = plan.validate() if isinstance(plan, SweepPlan) else plan_sweep(plan)
+    if not isinstance(out, (str, os.PathLike)):
+        raise argument_error("run_sweep(out)", out, "the store's folder (str or os.PathLike)")
+    if not isinstance(options, SweepOptions):
+        raise argument_error("run_sweep(options)", options, "a SweepOptions",
+                             fix="pass SweepOptions(...) of gpi_cosim.batch.sweep")
+    plan = plan.validate() if isinstance(plan, SweepPlan) else \
+        plan_sweep(scenario_argument("run_sweep(plan)", plan))
     session = SweepSession(options)
     out = check_out(out)
     with session:  # before the store: a failure leaves nothing

@@ -33,6 +33,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import copy
+import os
 import re
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass, replace
@@ -61,7 +62,7 @@ from gpi_cosim.config.schema import (
     key_limit,
     key_unit,
 )
-from gpi_cosim.errors import ScenarioError
+from gpi_cosim.errors import ScenarioError, argument_error
 from gpi_cosim.fmi.archive import DEFAULT_MAX_UNPACKED_SIZE
 from gpi_cosim.fmi.versions import NUMBERS as FMI_NUMBERS
 from gpi_cosim.perturbations import PERTURBATION_KEYS, parse_all
@@ -283,7 +284,8 @@ def load_scenario(source: str | Path | dict, name: str | None = None,
     ScenarioError
         For a missing or unreadable file, an unknown key, a wrong type or value, or a
         gain design that is not Hurwitz; the message names the file, the dotted key
-        and the fix.
+        and the fix. For an argument of a type it does not take, the message names the
+        argument (``load_scenario(source)``), what it got and what it takes.
 
     Examples
     --------
@@ -293,11 +295,26 @@ def load_scenario(source: str | Path | dict, name: str | None = None,
     >>> round(s.controller.gains[0], 3)   # k2 = 5.4 ω0 for the paper's design
     26.729
     """
+    _check_arguments(source, name, folder, label)
     if isinstance(source, dict):
         label, data = label or "<dict>", copy.deepcopy(source)
     else:
         label, data, name, folder = _read_file(Path(source), name, label)
     return validate_data(data, name, Path(folder) if folder is not None else None, label)
+
+
+def _check_arguments(source, name, folder, label) -> None:
+    """Refuse an argument of :func:`load_scenario` of a type it does not take."""
+    if not isinstance(source, (str, os.PathLike, dict)):
+        raise argument_error("load_scenario(source)", source, "a scenario file's path (str "
+                             "or os.PathLike) or a dict of its tables", ScenarioError)
+    for argument, value, takes in (("name", name, "a str"),
+                                   ("folder", folder, "a path (str or os.PathLike)"),
+                                   ("label", label, "a str")):
+        kinds = (str, os.PathLike) if argument == "folder" else str
+        if value is not None and not isinstance(value, kinds):
+            raise argument_error(f"load_scenario({argument})", value, f"{takes} or None",
+                                 ScenarioError)
 
 
 #: How :func:`validate_data` reads each part: ``cache(part, parts, read_part)`` returns

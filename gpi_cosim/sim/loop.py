@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -35,7 +36,13 @@ import numpy as np
 from gpi_cosim.config.schema import DIVERGENCE_LIMIT, PlantRoles, Scenario
 from gpi_cosim.control import Controller
 from gpi_cosim.control.law import affine, sample_time
-from gpi_cosim.errors import FmuError, GpiCosimError, ScenarioError, one_line
+from gpi_cosim.errors import (
+    FmuError,
+    GpiCosimError,
+    ScenarioError,
+    argument_error,
+    one_line,
+)
 from gpi_cosim.fmi.plant import FMI_FAILURE, Plant
 from gpi_cosim.fmi.units import OUTPUT_RATES
 from gpi_cosim.models import MODELS
@@ -396,8 +403,12 @@ def simulate(scenario: Scenario, plant: Plant | None = None,
     FmuError
         If the FMU is unusable or fails mid-run.
     ScenarioError
-        If a user's ``module:Class`` model raises anything during the run.
+        If a user's ``module:Class`` model raises anything during the run, or if
+        ``scenario`` is no :class:`~gpi_cosim.config.schema.Scenario` (load a file first).
+    GpiCosimError
+        If ``plant`` has no ``start`` or ``controller`` no ``step`` method.
     """
+    _check_arguments(scenario, plant, controller)
     own = plant is None
     plant = open_plant(scenario) if own else plant
     try:
@@ -406,11 +417,9 @@ def simulate(scenario: Scenario, plant: Plant | None = None,
         plant.start(scenario.plant.parameters, sim.start_time, sim.stop_time)
         options = LoopOptions(sim.start_time, sim.stop_time, scenario.controller.sample_period,
                               sim.substeps, sim.divergence_limit, sim.engine)
-        outcome = _plugin_guard(scenario, run_loop, plant,
-                                controller if controller is not None else
-                                build_controller(scenario),
-                                scenario.reference, options, scenario.plant.roles,
-                                scenario.perturbations)
+        controller = build_controller(scenario) if controller is None else controller
+        outcome = _plugin_guard(scenario, run_loop, plant, controller, scenario.reference,
+                                options, scenario.plant.roles, scenario.perturbations)
     except NativeUnavailableError as error:
         raise error.copy_with(source=scenario.source) from None
     except GpiCosimError as error:  # a key of the scenario (events[0].factor) names its file
@@ -427,6 +436,24 @@ def simulate(scenario: Scenario, plant: Plant | None = None,
                                  outcome.metrics)
     return SimulationResult(columns=columns, metrics=metrics, scenario=scenario,
                             verdict=run_verdict, engine=outcome.engine)
+
+
+def _check_arguments(scenario, plant, controller) -> None:
+    """Refuse an argument of :func:`simulate` of a type it does not take."""
+    if not isinstance(scenario, Scenario):
+        fix = f"load it first: simulate(gpi_cosim.load_scenario({str(scenario)!r}))" \
+            if isinstance(scenario, (str, os.PathLike)) else \
+            "load it first: simulate(gpi_cosim.load_scenario(data))" \
+            if isinstance(scenario, dict) else None
+        raise argument_error("simulate(scenario)", scenario, "a Scenario (from "
+                             "gpi_cosim.load_scenario)", ScenarioError, fix)
+    if plant is not None and not callable(getattr(plant, "start", None)):
+        raise argument_error("simulate(plant)", plant, "an open plant (a Plant or a "
+                             "SystemPlant, as open_plant(scenario) gives) or None")
+    if controller is not None and not callable(getattr(controller, "step", None)):
+        raise argument_error("simulate(controller)", controller, "a controller (a "
+                             "Controller, or an exported controller FMU's FMUController) "
+                             "or None")
 
 
 #: What each open plant has passed :func:`check_perturbations` for (see :func:`check_once`):

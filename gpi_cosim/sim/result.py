@@ -1,7 +1,7 @@
 """The result of one closed-loop run, in the pattern of python-control's TimeResponseData.
 
-Imports: models.base (the model's figure hooks and input quantity), fmi.units (unit
-labels), sim.units (the columns' and metrics' units), config (the Scenario type only),
+Imports: errors, models.base (the model's figure hooks and input quantity), fmi.units
+(unit labels), sim.units (the columns' and metrics' units), config (the Scenario type only),
 sim.verdict (the Verdict type only). pandas is imported when the trace is first read
 (:attr:`SimulationResult.trace`: a sweep that keeps no trace never builds it), and
 matplotlib by :meth:`SimulationResult.plot` alone.
@@ -9,11 +9,13 @@ matplotlib by :meth:`SimulationResult.plot` alone.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, BinaryIO
 
+from gpi_cosim.errors import argument_error
 from gpi_cosim.fmi.units import label_unit, output_unit
 from gpi_cosim.models.base import draw_error_panel, input_quantity, output_quantity, response_style
 from gpi_cosim.sim.units import UNITS_FILE, metrics_units, trace_units
@@ -231,7 +233,13 @@ class SimulationResult:
         matplotlib.figure.Figure
             On an Agg canvas (``fig.canvas``), made outside pyplot: no global state,
             whatever backend the user has; matplotlib is imported here, on first use.
+
+        Raises
+        ------
+        GpiCosimError
+            If ``path`` is none of these, before anything is drawn.
         """
+        _check_path(path)
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
 
@@ -252,15 +260,8 @@ class SimulationResult:
         middle = style.middle_panel  # the default one in the output's symbol and unit
         middle(axes[1], trace, *((style.angle, unit) if middle is draw_error_panel else ()))
         quantity = input_quantity(self.scenario.controller.model)
-        if "control_nominal" in trace:
-            axes[2].plot(t, trace["control"], color="C2", label="applied")
-            axes[2].plot(t, trace["control_nominal"], "--", color="k", lw=1,
-                         label="flatness nominal u*")
-            axes[2].legend(loc="best")
-        else:
-            axes[2].plot(t, trace["control"], color="C2")
-        axes[2].set_ylabel(f"{style.input_label or quantity + ' u'} [{label_unit(quantity)}]")
-        axes[2].set_xlabel("time t [s]")
+        _draw_input(axes[2], trace, f"{style.input_label or quantity + ' u'} "
+                    f"[{label_unit(quantity)}]")
         for ax in axes:
             ax.grid(True, alpha=0.3)
         fig.suptitle(title)
@@ -279,3 +280,26 @@ class SimulationResult:
             f"final |e| = {m['final_abs_error']:.2e} {unit}"
         return f"{self.scenario.name}: {status}\n{errors}" if status else \
             f"{self.scenario.name}: {errors}"
+
+
+def _check_path(path) -> None:
+    """Refuse a ``path`` of :meth:`SimulationResult.plot` of a type it does not take."""
+    if path is not None and not isinstance(path, (str, os.PathLike)) and \
+            not callable(getattr(path, "write", None)):
+        raise argument_error("SimulationResult.plot(path)", path, "a path (str or "
+                             "os.PathLike), a binary file or None")
+
+
+def _draw_input(axes, trace, label: str) -> None:
+    """The figure's lowest panel: the applied input (and its flatness nominal, if the
+    trace has it) against time, labelled ``label``."""
+    t = trace["time"]
+    if "control_nominal" in trace:
+        axes.plot(t, trace["control"], color="C2", label="applied")
+        axes.plot(t, trace["control_nominal"], "--", color="k", lw=1,
+                  label="flatness nominal u*")
+        axes.legend(loc="best")
+    else:
+        axes.plot(t, trace["control"], color="C2")
+    axes.set_ylabel(label)
+    axes.set_xlabel("time t [s]")

@@ -48,7 +48,7 @@ except ModuleNotFoundError:  # Python 3.10
 from gpi_cosim.config.controller import plant_nominal_parameters, read_controller
 from gpi_cosim.config.keys import table_keys
 from gpi_cosim.config.overrides import parse_override, set_dotted
-from gpi_cosim.config.reader import Reader
+from gpi_cosim.config.reader import Reader, plain_numbers
 from gpi_cosim.config.schema import (
     DIVERGENCE_LIMIT,
     ENGINES,
@@ -266,7 +266,8 @@ def load_scenario(source: str | Path | dict, name: str | None = None,
     Parameters
     ----------
     source : path or dict
-        A TOML file, or a dict of the same shape.
+        A TOML file, or a dict of the same shape; a numpy scalar in the dict is read as
+        the Python number it is (:func:`~gpi_cosim.config.reader.plain_numbers`).
     name : str, optional
         The scenario's name; defaults to its ``name`` key or the file's stem.
     folder : path, optional
@@ -297,7 +298,7 @@ def load_scenario(source: str | Path | dict, name: str | None = None,
     """
     _check_arguments(source, name, folder, label)
     if isinstance(source, dict):
-        label, data = label or "<dict>", copy.deepcopy(source)
+        label, data = label or "<dict>", plain_numbers(copy.deepcopy(source))
     else:
         label, data, name, folder = _read_file(Path(source), name, label)
     return validate_data(data, name, Path(folder) if folder is not None else None, label)

@@ -8,7 +8,9 @@ fix``. Every number and integer is bounded in magnitude by its key's limit
 refused at its key, with the range it accepts, before arithmetic overflows on it. A
 number that is not a number says "must be a number", with the key's unit when it is
 known (``[s]``); only angle keys (``angle=True``) and FMU parameters, whose unit the
-scenario does not know (``pi=True``), accept multiples of pi (``"-pi/2"``).
+scenario does not know (``pi=True``), accept multiples of pi (``"-pi/2"``). A scenario
+given as a dict may hold numpy scalars: :func:`plain_numbers` makes each the Python
+number it is, once, before any reader sees it.
 :class:`KeyDoc` says what one key is, for the scenario reference
 (:mod:`gpi_cosim.config.keys`); the tables that declare keys with it are also the sets
 of keys their readers accept.
@@ -21,6 +23,7 @@ from __future__ import annotations
 import difflib
 import math
 import re
+import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -61,6 +64,43 @@ def pi_multiple(text: str) -> float | None:
         return None
     factor = {"": 1.0, "+": 1.0, "-": -1.0}.get(match.group(1)) or float(match.group(1))
     return factor * math.pi / (float(match.group(2)) if match.group(2) else 1.0)
+
+
+#: The numpy dtype kinds :func:`plain_numbers` converts: bool, signed and unsigned
+#: integers, floats.
+_NUMPY_KINDS = "biuf"
+
+
+def plain_numbers(data: Any) -> Any:
+    """``data`` (a scenario given as a dict) with every numpy scalar replaced by the
+    Python number it is, in place in its dicts and lists: ``np.int64(3)`` by ``3``,
+    ``np.float32(0.5)`` by ``0.5``, ``np.bool_(True)`` by ``True``.
+
+    The readers then take it as TOML's own value of that kind, and nothing more: an
+    integer where an integer is required, a float where a number is, a bool neither
+    (but where a table of numbers reads true as 1, as ``plant.parameters`` does); an
+    integer-valued float is no integer, and a float of more than 64 bits
+    (``np.longdouble``) or another numpy scalar is left as it is, and refused.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> plain_numbers({"simulation": {"substeps": np.int64(3), "stop_time": np.float32(2)}})
+    {'simulation': {'substeps': 3, 'stop_time': 2.0}}
+    """
+    numpy = sys.modules.get("numpy")  # a numpy scalar exists only once numpy is imported
+    if numpy is None:
+        return data
+    if isinstance(data, numpy.generic):
+        plain = data.item() if data.dtype.kind in _NUMPY_KINDS else data
+        return plain if isinstance(plain, (bool, int, float)) else data
+    items = data.items() if isinstance(data, dict) else \
+        enumerate(data) if isinstance(data, list) else ()
+    for key, value in list(items):
+        data[key] = plain_numbers(value)
+    if isinstance(data, tuple):
+        return tuple(plain_numbers(value) for value in data)
+    return data
 
 
 #: :attr:`KeyDoc.default` of a key that must be given.

@@ -18,7 +18,7 @@ A plan of 10⁶ runs must not hold 10⁶ scenarios, nor validate each from scrat
 - :class:`OnDemand`, a sequence whose items are built when read, and a thread-safe
   feed of them (:meth:`OnDemand.get_nowait`), for the executors' queues.
 
-Imports: config (controller, load, overrides), batch.store.
+Imports: cache_keys, config (controller, load, overrides), batch.store.
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from gpi_cosim.batch.store import canonical_json
+from gpi_cosim.cache_keys import exact_key
 from gpi_cosim.config.controller import with_design
 from gpi_cosim.config.load import PARTS, Scenario, shared_roles, validate_data
 from gpi_cosim.config.overrides import with_overrides
@@ -274,6 +275,9 @@ class PartMemo:
         self.by_levels: dict[str, dict] = {part.name: {} for part in PARTS}
         self.by_inputs: dict[str, dict] = {part.name: {} for part in PARTS}
         self.roles: dict = {}  # the built-in plants' roles, read once for the plan
+        #: Each part's last inputs and their exact key (a run's parts are often the last
+        #: run's objects: a Monte Carlo draw's simulation part).
+        self.input_keys: dict[str, tuple[Any, Any]] = {}
         #: The design factors whose every combination the plan has checked in batches
         #: (:class:`~gpi_cosim.batch.designs.DesignBatch`), once it has: a run is then its
         #: template's scenario with its design (:meth:`scenario`), not read again.
@@ -351,7 +355,8 @@ class PartMemo:
             key = keys[part.name] = tuple(levels[f] for f in self.closure[part.name])
             found = self.by_levels[part.name]
             if key not in found:
-                inputs = (tuple(levels[f] for f in self.own[part.name]), part.inputs(parts))
+                inputs = (tuple(levels[f] for f in self.own[part.name]),
+                          self._exact_inputs(part.name, part.inputs(parts)))
                 shared = self.by_inputs[part.name]
                 if inputs not in shared:
                     _bounded(shared)[inputs] = read_part()
@@ -365,6 +370,15 @@ class PartMemo:
         if self.checked_designs and self.template_of(levels) is None:
             _bounded(self.templates)[levels] = scenario, keys  # the template of its designs
         return scenario, keys
+
+
+    def _exact_inputs(self, part: str, inputs) -> Any:
+        """:func:`~gpi_cosim.cache_keys.exact_key` of a part's inputs (a plant parameter of
+        -0.0 is not 0.0's), kept for the same object."""
+        last = self.input_keys.get(part)
+        if last is None or last[0] is not inputs:
+            last = self.input_keys[part] = inputs, exact_key(inputs)
+        return last[1]
 
 
 def _bounded(memo: dict) -> dict:

@@ -20,8 +20,8 @@ A kind declares its own keys of the scenario's ``[controller]`` table in
 unit, doc), and :meth:`Controller.from_spec` builds the kind a validated controller
 spec names, through the registry ``gpi_cosim.control.CONTROLLERS``.
 
-Imports: codegen, control.law (the spec :meth:`Controller.from_spec` reads is duck-typed,
-so that control stays below config).
+Imports: cache_keys, codegen, control.law (the spec :meth:`Controller.from_spec` reads is
+duck-typed, so that control stays below config).
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+from gpi_cosim.cache_keys import exact_key
 from gpi_cosim.codegen import clip, name, select
 from gpi_cosim.control.law import LawInputs, LawProgram, Memory, Phase, symbolic_inputs
 
@@ -372,7 +373,7 @@ def _slot_index(layout, slot: str) -> int:
 def _law_program(controller: Controller) -> LawProgram:
     """The controller's traced law, shared by every controller of the same configuration
     (:meth:`Controller.law_key`)."""
-    key = controller.law_key()
+    key = exact_key(controller.law_key())  # a -0.0 traces its own law
     program = _PROGRAMS.get(key)
     if program is None:
         program = _PROGRAMS[key] = controller.trace()
@@ -381,5 +382,6 @@ def _law_program(controller: Controller) -> LawProgram:
     return program
 
 
-#: Traced laws by :meth:`Controller.law_key`.
+#: Traced laws by the :func:`~gpi_cosim.cache_keys.exact_key` of
+#: :meth:`Controller.law_key`.
 _PROGRAMS: dict[tuple, LawProgram] = {}

@@ -16,7 +16,7 @@ the same traces; this loop is the reference.
 runs :func:`run_loop`, adds the nominal model's derived signals, computes the metrics and
 gives the verdict (:func:`judge`: ``ok``, ``lost`` or ``diverged``).
 
-Imports: control, errors, models.base, perturbations, fmi.plant, config.schema,
+Imports: cache_keys, control, errors, models.base, perturbations, fmi.plant, config.schema,
 sim.metrics, sim.native, sim.native_metrics, sim.recorder, sim.result, sim.schedule,
 sim.verdict; fmi.build and system.master (on first use).
 """
@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gpi_cosim.cache_keys import exact_key
 from gpi_cosim.config.schema import DIVERGENCE_LIMIT, PlantRoles, Scenario
 from gpi_cosim.control import Controller
 from gpi_cosim.control.law import affine, sample_time
@@ -227,8 +228,8 @@ def _on_grid(options: LoopOptions, reference, order: int):
     """``(grid, targets)``: the grid of ``options`` and ``reference.evaluate`` on it up to
     ``order``, read-only, and kept for the next runs of the same grid and reference (the
     designs of a sweep share them)."""
-    key = (options, reference, order)
-    try:
+    try:  # by exact_key: a reference from -0.0 has its own targets
+        key = exact_key((options, reference, order))
         found = _GRIDS.get(key)
     except TypeError:  # a reference that cannot be hashed: evaluated each run
         found, key = None, None

@@ -12,8 +12,8 @@ and the SUNDIALS libraries it links: those fmpy ships, which fmpy loads first
 (:func:`sundials_folder`); the :data:`KEPT` most recently used are kept.
 :mod:`gpi_cosim.sim.native` runs it.
 
-Imports: errors, models, control (base, law_c), fmi.build.cache, and fmpy (its SUNDIALS
-libraries).
+Imports: cache_keys, errors, models, control (base, law_c), fmi.build.cache, and fmpy (its
+SUNDIALS libraries).
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ import tempfile
 import weakref
 from pathlib import Path
 
+from gpi_cosim.cache_keys import exact_key
 from gpi_cosim.errors import BuildError, one_line
 
 #: The compiler's flags: the FMUs' (optimized, no fused multiply-adds), a shared library.
@@ -169,11 +170,14 @@ def _rendered(controller) -> tuple[str, tuple[float, ...]]:
 
 
 def model_terms(model) -> str:
-    """The model's ``c_terms()``, once per model (a frozen dataclass, so hashable)."""
+    """The model's ``c_terms()``, once per model (a frozen dataclass, so hashable), keyed
+    by :func:`~gpi_cosim.cache_keys.exact_key`: a parameter of -0.0 prints its own C,
+    not that of an equal model with 0.0."""
     try:
-        return _TERMS[model]
+        key = exact_key(model)
+        return _TERMS[key]
     except KeyError:
-        terms = _TERMS[model] = model.c_terms()
+        terms = _TERMS[key] = model.c_terms()
         if len(_TERMS) > 256:
             _TERMS.pop(next(iter(_TERMS)))
         return terms
@@ -181,6 +185,7 @@ def model_terms(model) -> str:
         return model.c_terms()
 
 
+#: Each model's ``c_terms()`` by its :func:`~gpi_cosim.cache_keys.exact_key`.
 _TERMS: dict = {}
 #: The rendered sources and their literals by traced law
 #: (:class:`~gpi_cosim.control.law.LawProgram`), then by model terms and argument sizes

@@ -1,11 +1,13 @@
 """Resuming a sweep: runs killed from outside are retried, crashes only on request, a
-journal row that breaks the row schema is dropped and its run redone, and worker counts
-are capped at the cores."""
+journal row that breaks the row schema is dropped and its run redone, worker counts
+are capped at the cores, and a store is resumed by its own scenario, whose description
+alone may have changed."""
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import threading
 import time
@@ -14,13 +16,14 @@ from pathlib import Path
 import pandas as pd
 import psutil
 import pytest
-from paper import paper_data
+from paper import paper_data, write_scenario
 from third_party_fmus import built
 
-from gpi_cosim import load_scenario
+from gpi_cosim import ScenarioError, load_scenario
 from gpi_cosim.batch.isolation import Child, Died, TimedOut, exit_reason
 from gpi_cosim.batch.plan import plan_sweep
 from gpi_cosim.batch.sweep import SweepOptions, check_options, run_sweep, usable_cores
+from gpi_cosim.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 SERIAL = SweepOptions(executor="serial", progress=False)
@@ -376,3 +379,68 @@ def test_save_traces_on_a_resume_says_which_runs_have_none(tmp_path, capsys):
     assert warned == [f"gpi-cosim: warning: {out}: {keep} runs finished before have no "
                       "trace (they ran without --save-traces), and a resume does not run "
                       "them again; sweep into a new --out for every trace"]
+
+
+# --- what a resume must match: every key that can change a run's result -----------------
+
+def described_sweep(folder: Path, description: str, chi: float = 0.85,
+                    name: str = "described") -> Path:
+    """A scenario file of a two-run sweep, with its description and design's chi."""
+    data = paper_data("single_link", simulation__stop_time=0.3, controller__design__chi=chi,
+                      name=name, description=description)
+    data["sweep"] = {"grid": {"controller.design.wn": [1.5, 2.5]}}
+    return write_scenario(folder, data, f"{name}.toml")
+
+
+def test_a_changed_description_resumes_the_store_and_keeps_its_runs(tmp_path, capsys):
+    out = tmp_path / "s"
+    path = described_sweep(tmp_path, "first words")
+    assert main(["sweep", str(path), "--out", str(out), "--serial"]) == 0
+    journal = (out / "journal.jsonl").read_bytes()
+    path = described_sweep(tmp_path, "other words, same runs")
+    capsys.readouterr()
+    assert main(["sweep", str(path), "--out", str(out), "--serial"]) == 0
+    assert "ran 0" in capsys.readouterr().out
+    assert (out / "journal.jsonl").read_bytes() == journal  # no run was run again
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["scenario_data"]["description"] == "other words, same runs"
+    summary = run_sweep(load_scenario(path), out, SERIAL)  # the API, as the command
+    assert (summary.ran, summary.resumed, summary.counts["ok"]) == (0, 2, 2)
+
+
+@pytest.mark.parametrize("change, key, was, now", [
+    ({"chi": 0.9}, "controller.design.chi", "0.85", "0.9"),
+    ({"name": "renamed"}, "name", "'described'", "'renamed'"),  # it names the results
+])
+def test_a_change_of_a_run_is_refused_in_one_line_naming_it(change, key, was, now, tmp_path,
+                                                            capsys):
+    out = tmp_path / "s"
+    path = described_sweep(tmp_path, "first words")
+    assert main(["sweep", str(path), "--out", str(out), "--serial"]) == 0
+    journal = (out / "journal.jsonl").read_bytes()
+    path = described_sweep(tmp_path, "changed as well", **change)  # not the first named
+    capsys.readouterr()
+    assert main(["sweep", str(path), "--out", str(out), "--serial"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "holds the sweep of a different scenario" in err
+    assert f"its {key} was {was}, now {now}" in err and "description" not in err
+    assert (out / "journal.jsonl").read_bytes() == journal
+    with pytest.raises(ScenarioError, match=re.escape(f"its {key} was {was}, now {now}")):
+        run_sweep(load_scenario(path), out, SERIAL)
+
+
+def test_a_store_of_an_older_manifest_without_scenario_data_is_matched_whole(tmp_path):
+    """A store written before manifest.json held ``scenario_data`` resumes by the whole
+    scenario's sha256, as it did."""
+    out = tmp_path / "s"
+    path = described_sweep(tmp_path, "first words")
+    run_sweep(load_scenario(path), out, SERIAL)
+    manifest = json.loads((out / "manifest.json").read_text())
+    del manifest["scenario_data"]
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    assert run_sweep(load_scenario(path), out, SERIAL).resumed == 2
+    manifest = json.loads((out / "manifest.json").read_text())
+    del manifest["scenario_data"]
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ScenarioError, match="holds the sweep of a different scenario"):
+        run_sweep(load_scenario(described_sweep(tmp_path, "other words")), out, SERIAL)

@@ -2,7 +2,11 @@
 (:func:`build_manifest`), and the refusal of a store of another sweep
 (:func:`refuse_another`), which names the first key of the scenario that differs.
 
-Imports: errors, version, batch.units, config.overrides (on use).
+A store is resumed by a sweep whose runs give its results: the same scenario but for its
+descriptive keys (:data:`~gpi_cosim.config.schema.DESCRIPTIVE_KEYS`: ``description``),
+and the same FMU builds (:func:`results_sha256`).
+
+Imports: errors, version, batch.units, config.schema and config.overrides (on use).
 """
 
 from __future__ import annotations
@@ -48,6 +52,32 @@ def scenario_sha256(data: dict) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def results_sha256(data: dict) -> str:
+    """The sha256 of what a sweep's results depend on in a scenario's raw data: the data
+    without its descriptive keys (:data:`~gpi_cosim.config.schema.DESCRIPTIVE_KEYS`),
+    hashed as :func:`scenario_sha256` hashes it. Two scenarios of the same runs, told
+    apart only by their ``description``, have the same."""
+    return scenario_sha256(_without_descriptive_keys(data))
+
+
+def _without_descriptive_keys(data):
+    from gpi_cosim.config.schema import DESCRIPTIVE_KEYS
+
+    if not isinstance(data, dict):
+        return data
+    return {key: value for key, value in data.items() if key not in DESCRIPTIVE_KEYS}
+
+
+def _same_results(old: dict, manifest: dict) -> bool:
+    """Whether the store's manifest ``old`` is of a scenario whose runs give the results
+    of ``manifest``'s: their ``scenario_data`` hash alike without the descriptive keys
+    (the same scenario, for a store whose manifest holds no ``scenario_data``)."""
+    if isinstance(old.get("scenario_data"), dict):
+        return results_sha256(old["scenario_data"]) == \
+            results_sha256(manifest["scenario_data"])
+    return old.get("scenario_sha256") == manifest["scenario_sha256"]
+
+
 def package_versions() -> dict[str, str]:
     """Versions of python and of the packages a sweep's results depend on."""
     versions = {"python": platform.python_version()}
@@ -86,8 +116,9 @@ def build_manifest(plan, fmus: list[Path]) -> dict:
 
 
 def refuse_another(old: dict, manifest: dict, out: Path, fix: str) -> None:
-    """ScenarioError if the store's manifest ``old`` is of another scenario or FMU build."""
-    if old.get("scenario_sha256") != manifest["scenario_sha256"]:
+    """ScenarioError if the store's manifest ``old`` is of another scenario (but for its
+    descriptive keys: :func:`results_sha256`) or FMU build."""
+    if not _same_results(old, manifest):
         raise ScenarioError("holds the sweep of a different scenario "
                             f"({old.get('scenario_file', '?')}{_changed(old, manifest)})",
                             source=out, fix=fix)
@@ -102,7 +133,8 @@ def _changed(old: dict, manifest: dict) -> str:
     """``; its KEY was A, now B`` of two manifests' scenarios ("" for an older store)."""
     from gpi_cosim.config.overrides import first_difference
 
-    found = first_difference(old.get("scenario_data"), manifest["scenario_data"]) \
+    found = first_difference(_without_descriptive_keys(old.get("scenario_data")),
+                             _without_descriptive_keys(manifest["scenario_data"])) \
         if "scenario_data" in old else None
     was, now = ("unset" if v is None else repr(v) for v in (found or (None, None, None))[1:])
     return f"; its {found[0]} was {was}, now {now}" if found else ""

@@ -35,6 +35,14 @@ DIVERGENCE_LIMIT = 2 * math.pi
 #: default) takes the loop in C wherever the plant, the controller and the model allow it.
 ENGINES = ("auto", "native", "python")
 
+#: The top-level scenario keys that change no run's result, only how the scenario is
+#: shown: a sweep's store leaves them out of what a resumed sweep must match
+#: (:func:`gpi_cosim.batch.manifest.results_sha256`), so that a resume after an edit of
+#: the ``description`` keeps the finished runs. ``name`` is not one: it names the
+#: sweep's results (the default ``--out`` folder ``results/NAME``, manifest.json's
+#: ``scenario``, the report's title), so a renamed scenario is another sweep.
+DESCRIPTIVE_KEYS = ("description",)
+
 #: The most communication steps one run may take: its trace is held in memory.
 MAX_STEPS = 20_000_000
 

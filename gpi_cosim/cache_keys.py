@@ -21,6 +21,8 @@ from collections.abc import Hashable, Mapping
 from numbers import Integral, Number
 
 _DOUBLE = struct.Struct("<d")
+#: The compared fields of each hashable dataclass type :func:`exact_key` has keyed.
+_FIELDS: dict[type, tuple[str, ...]] = {}
 
 
 def exact_key(value) -> Hashable:
@@ -57,6 +59,24 @@ def exact_key(value) -> Hashable:
     >>> exact_key((1, 1.0)) == exact_key((1.0, 1))
     False
     """
+    kind = type(value)  # the common types first, by identity: a key is made every run
+    if kind is float:
+        return float, _DOUBLE.pack(value)
+    if kind is str or value is None:
+        return value
+    if kind is int or kind is bool:
+        return kind, value
+    if kind is tuple:
+        return tuple, tuple(map(exact_key, value))
+    fields = _FIELDS.get(kind)
+    if fields is not None:  # a frozen dataclass seen before
+        return kind, tuple(exact_key(getattr(value, name)) for name in fields)
+    return _general_key(value)
+
+
+def _general_key(value) -> Hashable:
+    """:func:`exact_key` of a value of any other type (the fields of a frozen dataclass's
+    type kept in :data:`_FIELDS` for the next)."""
     if isinstance(value, float):
         return type(value), _DOUBLE.pack(value)
     if isinstance(value, complex):
@@ -77,7 +97,8 @@ def exact_key(value) -> Hashable:
             value.__dataclass_params__.eq:  # compared by its fields
         if type(value).__hash__ is None:
             raise TypeError(f"unhashable type: {type(value).__name__!r}")
-        return type(value), tuple(exact_key(getattr(value, field.name))
-                                  for field in dataclasses.fields(value) if field.compare)
+        fields = _FIELDS[type(value)] = tuple(field.name for field in
+                                              dataclasses.fields(value) if field.compare)
+        return type(value), tuple(exact_key(getattr(value, name)) for name in fields)
     hash(value)
     return value

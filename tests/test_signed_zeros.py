@@ -196,3 +196,21 @@ def test_a_sweep_run_of_a_negative_zero_plant_parameter_is_the_run_alone():
         alone = load_scenario(planned.data)
         assert exact_key(planned.controller.model) == exact_key(alone.controller.model)
     assert math.copysign(1.0, plan.scenario_of(1).controller.model.c) == -1.0
+
+
+@dataclass(frozen=True)
+class _Point:
+    x: float
+    tag: str = "p"
+
+
+@pytest.mark.parametrize("value, other", [
+    (_Point(0.0), _Point(-0.0)), ((0.0, "a"), (-0.0, "a")), ([1, 0.0], [1, -0.0]),
+    ({"k": 0.0}, {"k": -0.0}), (1, 1.0), (True, 1), (np.float64(0.0), 0.0),
+    ((_Point(1.0), (0.0,)), (_Point(1.0), (-0.0,)))], ids=str)
+def test_exact_keys_differ_each_time_they_are_made(value, other):
+    """The first key of a type and the next (its fields remembered, the common types
+    taken by identity) tell the same values apart."""
+    for _ in range(3):
+        assert exact_key(value) != exact_key(other)
+        assert exact_key(value) == exact_key(value) and hash(exact_key(other))

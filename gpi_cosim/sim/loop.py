@@ -404,8 +404,8 @@ def simulate(scenario: Scenario, plant: Plant | None = None,
     FmuError
         If the FMU is unusable or fails mid-run.
     ScenarioError
-        If a user's ``module:Class`` model raises anything during the run, or if
-        ``scenario`` is no :class:`~gpi_cosim.config.schema.Scenario` (load a file first).
+        If a user's ``module:Class`` model raises during the run, or ``scenario`` is no
+        :class:`~gpi_cosim.config.schema.Scenario` (:func:`gpi_cosim.load_scenario` first).
     GpiCosimError
         If ``plant`` has no ``start`` or ``controller`` no ``step`` method.
     """
@@ -435,8 +435,7 @@ def simulate(scenario: Scenario, plant: Plant | None = None,
                                  scenario.reference, columns))
     metrics, run_verdict = judge(scenario, columns, outcome.status, outcome.diverged_at,
                                  outcome.metrics)
-    return SimulationResult(columns=columns, metrics=metrics, scenario=scenario,
-                            verdict=run_verdict, engine=outcome.engine)
+    return SimulationResult(columns, metrics, scenario, run_verdict, outcome.engine)
 
 
 def _check_arguments(scenario, plant, controller) -> None:

@@ -371,7 +371,6 @@ class PartMemo:
             _bounded(self.templates)[levels] = scenario, keys  # the template of its designs
         return scenario, keys
 
-
     def _exact_inputs(self, part: str, inputs) -> Any:
         """:func:`~gpi_cosim.cache_keys.exact_key` of a part's inputs (a plant parameter of
         -0.0 is not 0.0's), kept for the same object."""

@@ -149,5 +149,6 @@ def main() -> None:
               f"wall, {cpu:.3f} s cpu to run --no-plot")
     print(f"the figure drawn again in one process: {figure_alone:.3f} s wall")
 
+
 if __name__ == "__main__":
     main()

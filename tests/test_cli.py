@@ -101,9 +101,6 @@ def test_fmus_build_writes_every_plant_as_valid_fmus(tmp_path, capsys):
         assert validate_fmu(path) == []
 
 
-
-
-
 @pytest.mark.parametrize("case", list(BAD))
 def test_bad_input_gives_one_line_and_exit_2(tmp_path, capsys, case):
     overrides, message = BAD[case]

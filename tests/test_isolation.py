@@ -126,7 +126,6 @@ def test_a_send_with_a_timeout_ends_when_nothing_reads_and_arrives_whole_when_re
         os.close(write_fd)
 
 
-
 def warned(text):
     warnings.warn(text, ConformanceWarning, stacklevel=1)
     return text.upper()

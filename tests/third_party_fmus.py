@@ -47,6 +47,7 @@ OURS = ("DegreePendulum", "Fmi3OnlyArm", "MeOnlyLink", "NoResetLink", "LinearDri
         "PreflightSegfault", "MillivoltMotor", "FeedthroughGain", "ConstantSource",
         "SpringMass", "BoundedLink", "MillimetreSlider")
 
+
 def folder_names() -> list[str]:
     """Every plant folder under tests/fmus/, sorted."""
     return sorted(p.name for p in FOLDER.iterdir() if (p / "model.toml").is_file())

@@ -75,7 +75,6 @@ class CrankDrive(ExpressionModel):
         return math.sqrt(self.weight)
 
 
-
 @dataclass(frozen=True)
 class DampedInertia:
     """An inertia with a viscous damper and a gear, ``J y'' = -d y' + n u``.

@@ -35,7 +35,6 @@ from gpi_cosim.models.base import INPUT_QUANTITIES, OUTPUT_QUANTITIES  # the def
 RELATIVE_STEP = 1e-5
 
 
-
 @dataclass(frozen=True)
 class Linearization:
     """``x' = A x + B u``, ``y = C x + D u`` about an operating point.

@@ -74,6 +74,7 @@ def __getattr__(name: str):
         return getattr(pool, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
+
 #: The executor of a sweep given no executor flag.
 DEFAULT_EXECUTOR = "auto"
 

@@ -44,6 +44,7 @@ ISOLATION: contextvars.ContextVar[Callable | None] = contextvars.ContextVar(
 def _quiet(stage: str) -> None:
     """A stage callback that says nothing."""
 
+
 #: The protocol's attributes, read once after construction: of order n, and of the
 #: second-order protocol of gpi-cosim 0.2 (a model without ``terms``).
 PROTOCOL = ("b", "natural_frequency")

@@ -181,6 +181,7 @@ def metric_unit(name: str, input_unit: str = "N·m", output_unit: str = "rad") -
     """
     return METRICS[name].unit.replace(INPUT, input_unit).replace(OUTPUT, output_unit)
 
+
 #: The label of each metric in figures and tables.
 METRIC_LABELS: dict[str, str] = {name: metric.label for name, metric in METRICS.items()}
 

@@ -66,6 +66,8 @@ def loop_units(quantity: str = "angle") -> dict[str, str]:
     """
     return {name: output_unit(quantity, _OUTPUT_COLUMNS[name]) if name in _OUTPUT_COLUMNS
             else unit for name, unit in LOOP_UNITS.items()}
+
+
 #: The name of the units file beside trace.csv and metrics.json.
 UNITS_FILE = "units.json"
 

@@ -166,7 +166,6 @@ PARAMETER_SET_TYPE = "application/x-ssp-parameter-set"
 _FIX = "give the value in a unit of the parameter's quantity"
 
 
-
 class _Reader:
     """Walks an SSD's systems, then flattens connections, connectors and bindings."""
 
@@ -232,7 +231,6 @@ class _Reader:
         for connection in find_all(elem, "ssd:Connections"):
             self.wiring.connection(connection, own, children, label)
         return own
-
 
     def _component(self, elem: ET.Element, path: str, level: int) -> None:
         where, kind = self.doc.where(elem), elem.get("type", FMU_TYPE)

@@ -16,6 +16,7 @@ import pytest
 from paper import paper_scenario
 
 from gpi_cosim import simulate
+from gpi_cosim.sim import metrics as metrics_module
 from gpi_cosim.sim import native_metrics
 from gpi_cosim.sim.loop import build_controller, judge, open_plant
 from gpi_cosim.sim.metrics import METRIC_KEYS, trace_metrics
@@ -148,3 +149,39 @@ def test_numpy_computes_them_for_a_library_without_them(monkeypatch):
 
     monkeypatch.setattr(native_metrics, "_KERNELS", native_metrics.weakref.WeakKeyDictionary())
     assert native_metrics.metrics_kernel(Stale()) is None
+
+
+def test_numpy_computes_them_where_numpy_sums_in_blocks_of_its_buffer(library, monkeypatch):
+    """NumPy before 2.3 summed a long array 8192 terms at a time (its buffer), each block
+    pairwise, the blocks one after the other: the probe must see a trace that long."""
+    def blocked(y, t, dt=None):
+        y = np.asarray(y, dtype=float)
+        dt = np.diff(np.asarray(t, dtype=float)) if dt is None else dt
+        terms, total = dt * (y[1:] + y[:-1]) / 2.0, 0.0
+        for start in range(0, len(terms), 8192):
+            total += terms[start:start + 8192].sum()
+        return float(total)
+
+    monkeypatch.setattr(native_metrics, "_KERNELS", native_metrics.weakref.WeakKeyDictionary())
+    monkeypatch.setattr(metrics_module, "trapezoid", blocked)
+    assert native_metrics.metrics_kernel(library) is None
+
+
+def test_a_time_that_is_not_increasing_gives_numpys_values(kernel):
+    """Outside the loop's grid: -0.0 terms (dt < 0) sum to NumPy's +0.0, and the windows
+    are searchsorted's own (its second search starts from the first one's answer)."""
+    t = np.linspace(1.0, 0.0, 20)
+    zero = np.zeros(20)
+    assert bits(c_values(kernel, t, zero, zero)) == bits(numpy_values(t, zero, zero))
+    rng = np.random.default_rng(3)
+    t, e, u = rng.uniform(0.0, 1.0, 30), rng.standard_normal(30), rng.standard_normal(30)
+    assert bits(c_values(kernel, t, e, u)) == bits(numpy_values(t, e, u))
+
+
+def test_arrays_of_other_lengths_are_refused_as_numpy_refuses_them(kernel):
+    """Not read past their ends by the C: NumPy's error, as without the kernel."""
+    t = np.linspace(0.0, 1.0, 10)
+    with pytest.raises(ValueError, match="broadcast"):
+        kernel(t, t[:5], t)
+    with pytest.raises(IndexError):
+        kernel(t[:0], t[:0], t[:0])

@@ -4,8 +4,10 @@
  * (trace_metrics) and gpi_cosim/sim/verdict.py's tail_peaks, in their order and in
  * NumPy's arithmetic, so that the values are the same bits (NumPy's sum is pairwise:
  * pairwise_sum below is its algorithm). Python uses these only after checking, once per
- * process, that they give the same bits as its own on a probe trace
- * (gpi_cosim/sim/native_library.py, MetricsKernel); it computes them itself otherwise.
+ * process, that they give the same bits as its own on probe traces
+ * (gpi_cosim/sim/native_metrics.py, MetricsKernel); it computes them itself otherwise,
+ * and for a t that is not increasing (the loop's t_k = t0 + k h always is), where
+ * numpy.searchsorted's answer depends on its own search.
  * Build with -ffp-contract=off, as the loop.
  */
 #include <math.h>
@@ -38,6 +40,11 @@ static double pairwise_sum(const double *a, int64_t n) {
     return pairwise_sum(a, half) + pairwise_sum(a + half, n - half);
 }
 
+/* numpy's sum: the reduction starts from add's identity, +0.0 (so -0.0 terms sum to +0.0). */
+static double numpy_sum(const double *a, int64_t n) {
+    return 0.0 + pairwise_sum(a, n);
+}
+
 /* max |x[i]| over [from, to), NaN if any is (as numpy's max); to > from. */
 static double peak_abs(const double *x, int64_t from, int64_t to) {
     double peak = fabs(x[from]);
@@ -48,7 +55,7 @@ static double peak_abs(const double *x, int64_t from, int64_t to) {
     return peak;
 }
 
-/* numpy.searchsorted(t[:n], value, side="right") of an increasing t. */
+/* numpy.searchsorted(t[:n], value, side="right") of a non-decreasing t. */
 static int64_t after(const double *t, int64_t n, double value) {
     int64_t low = 0, high = n;
     while (low < high) {
@@ -59,9 +66,10 @@ static int64_t after(const double *t, int64_t n, double value) {
 }
 
 /* The n >= 1 samples' metrics, out[0 ... 6] in trace_metric_keys' order, then
- * tail_peaks(t, e, window) in out[7] (last) and out[8] (previous); 0, or -1 without
- * memory. Each integral is metrics.trapezoid's: the pairwise sum of the terms
- * dt (y[i+1] + y[i]) / 2 (a halving is exact: * 0.5 rounds as / 2.0 does). */
+ * tail_peaks(t, e, window) in out[7] (last) and out[8] (previous); 0, -1 without
+ * memory, or 1 (nothing computed) if t decreases somewhere or holds a NaN. Each
+ * integral is metrics.trapezoid's: NumPy's sum of the terms dt (y[i+1] + y[i]) / 2
+ * (a halving is exact: * 0.5 rounds as / 2.0 does). */
 int64_t trace_metrics(const double *t, const double *e, const double *u, int64_t n,
                       double window, double *out) {
     int64_t m = n - 1;
@@ -71,18 +79,22 @@ int64_t trace_metrics(const double *t, const double *e, const double *u, int64_t
     double span = t[m] - t[0];
     for (int64_t i = 0; i < m; i++) {
         double dt = t[i + 1] - t[i], a = fabs(e[i]), b = fabs(e[i + 1]);
+        if (!(dt >= 0.0)) {
+            free(terms);
+            return 1;
+        }
         iae[i] = dt * (b + a) * 0.5;
         ise[i] = dt * (e[i + 1] * e[i + 1] + e[i] * e[i]) * 0.5;
         itae[i] = dt * ((t[i + 1] - t[0]) * b + (t[i] - t[0]) * a) * 0.5;
         u2[i] = dt * (u[i + 1] * u[i + 1] + u[i] * u[i]) * 0.5;
     }
-    out[0] = pairwise_sum(iae, m);
-    out[1] = pairwise_sum(ise, m);
-    out[2] = pairwise_sum(itae, m);
+    out[0] = numpy_sum(iae, m);
+    out[1] = numpy_sum(ise, m);
+    out[2] = numpy_sum(itae, m);
     out[3] = peak_abs(e, 0, n);
     out[4] = fabs(e[m]);
     out[5] = peak_abs(u, 0, n);
-    out[6] = span == 0.0 ? fabs(u[m]) : sqrt(pairwise_sum(u2, m) / span);
+    out[6] = span == 0.0 ? fabs(u[m]) : sqrt(numpy_sum(u2, m) / span);
     free(terms);
     double width = window * span;
     int64_t last = after(t, n, t[m] - width), previous = after(t, n, t[m] - 2 * width);

@@ -6,7 +6,8 @@ largest part of a sweep run's fixed cost: some thirty small array operations, ea
 again on caches the loop has just cooled. ``trace_metrics.c``, in every loop library,
 computes the same values in one call, in NumPy's arithmetic (its pairwise sum). Python's
 functions stay the definition: :class:`MetricsKernel` is used only once it has given
-their bits on a probe trace in this process, and with the metric keys they have.
+their bits on probe traces in this process, and with the metric keys they have; NumPy
+computes them still for a ``t`` that is not increasing (a loop's always is).
 
 Imports: sim.metrics, sim.verdict.
 """
@@ -64,13 +65,18 @@ class MetricsKernel:
         Raises
         ------
         MemoryError
-            If the C has no memory for its two work arrays.
+            If the C has no memory for its work array.
         """
         t, e, u = (np.ascontiguousarray(x, dtype=float) for x in (t, e, u))
         out = np.empty(len(self.keys) + 2)
-        if self._function(t.ctypes.data, e.ctypes.data, u.ctypes.data, len(t), window,
-                          out.ctypes.data) != 0:
+        if len(t) == 0 or not len(t) == len(e) == len(u):  # NumPy raises, as it would
+            return trace_metrics(t, e, u), tail_peaks(t, e, window)
+        code = self._function(t.ctypes.data, e.ctypes.data, u.ctypes.data, len(t), window,
+                              out.ctypes.data)
+        if code < 0:
             raise MemoryError(f"trace_metrics in C: no memory for {len(t)} samples")
+        if code > 0:  # t decreases or is NaN somewhere: searchsorted is NumPy's own then
+            return trace_metrics(t, e, u), tail_peaks(t, e, window)
         values = out.tolist()
         return dict(zip(self.keys, values, strict=False)), (values[-2], values[-1])
 
@@ -98,7 +104,9 @@ def _probed(kernel: MetricsKernel) -> MetricsKernel | None:
     if kernel.keys != METRIC_KEYS:
         return None
     rng = np.random.default_rng(23)
-    for n in (1, 2, 7, 129, 1001, 4097):  # each branch of the pairwise sum
+    # each branch of the pairwise sum, and more than two of the 8192-term blocks NumPy
+    # before 2.3 summed one after the other (its buffer), so that such a NumPy fails here
+    for n in (1, 2, 7, 129, 1001, 4097, 20001):
         t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, n))
         e = rng.standard_normal(n) * 10.0 ** rng.uniform(-9.0, 1.0, n)
         u = rng.standard_normal(n) * 10.0 ** rng.uniform(-3.0, 3.0, n)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import re
 import zipfile
+from pathlib import Path
 
 import pytest
 from third_party_fmus import rewrite_zip, test_fmus  # noqa: F401 (fixture)
@@ -297,3 +298,20 @@ def test_an_ssv_integer_none_of_an_enumerations_items_is_refused_naming_the_bind
                                                    "the parameter binding of p.mode")
     assert f"and 4 is none of its items: {MODE_ITEMS}" in str(said.value)
     assert "\n" not in str(said.value)
+
+
+def test_an_enumeration_value_of_seven_digits_is_named_exactly():
+    """The value is a whole number (checked before): the message writes all its digits,
+    not ``1.23457e+06``, which would also be the name of the item 1234567."""
+    from types import SimpleNamespace
+
+    from gpi_cosim.fmi.roles import start_type
+
+    items = [SimpleNamespace(name="fast", value="1234567")]
+    variable = SimpleNamespace(type="Enumeration", dimensions=None,
+                               declaredType=SimpleNamespace(name="Mode", items=items))
+    plant = SimpleNamespace(path=Path("modes.fmu"))
+    assert start_type(plant, variable, "mode", 1234567, "plant.parameters.mode") == \
+        "Enumeration"
+    with pytest.raises(FmuError, match=r"and 1234568 is none of its items: 1234567 \(fast\)"):
+        start_type(plant, variable, "mode", 1234568.0, "plant.parameters.mode")

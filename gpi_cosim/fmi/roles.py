@@ -269,7 +269,7 @@ def start_type(plant, variable, name: str, value: float, key: str) -> str:
         listed = ", ".join(f"{v} ({n})" for v, n in list(items.items())[:_ITEMS_SHOWN])
         more = f", ... ({len(items)} in all)" if len(items) > _ITEMS_SHOWN else ""
         raise FmuError(f"'{name}' of {plant.path.name} is an Enumeration variable of type "
-                       f"'{variable.declaredType.name}', and {number:g} is none of its items: "
+                       f"'{variable.declaredType.name}', and {int(number)} is none of its items: "
                        f"{listed}{more}", key=key, fix="give the value of one of them")
     return kind
 

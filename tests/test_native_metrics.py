@@ -151,9 +151,16 @@ def test_numpy_computes_them_for_a_library_without_them(monkeypatch):
     assert native_metrics.metrics_kernel(Stale()) is None
 
 
-def test_numpy_computes_them_where_numpy_sums_in_blocks_of_its_buffer(library, monkeypatch):
+def test_the_c_sums_as_this_numpy_does(kernel):
+    """NumPy 2.3 on sums an array pairwise whole; before, 8192 terms at a time."""
+    major, minor = (int(part) for part in np.__version__.split(".")[:2])
+    assert kernel.block == (0 if (major, minor) >= (2, 3) else 8192)
+
+
+def test_the_c_sums_in_blocks_where_numpy_does(library, monkeypatch):
     """NumPy before 2.3 summed a long array 8192 terms at a time (its buffer), each block
-    pairwise, the blocks one after the other: the probe must see a trace that long."""
+    pairwise, the blocks one after the other: the probe sees a trace that long, and the
+    C then sums so."""
     def blocked(y, t, dt=None):
         y = np.asarray(y, dtype=float)
         dt = np.diff(np.asarray(t, dtype=float)) if dt is None else dt
@@ -164,7 +171,12 @@ def test_numpy_computes_them_where_numpy_sums_in_blocks_of_its_buffer(library, m
 
     monkeypatch.setattr(native_metrics, "_KERNELS", native_metrics.weakref.WeakKeyDictionary())
     monkeypatch.setattr(metrics_module, "trapezoid", blocked)
-    assert native_metrics.metrics_kernel(library) is None
+    kernel = native_metrics.metrics_kernel(library)
+    assert kernel is not None and kernel.block == 8192
+    rng = np.random.default_rng(8)
+    for n in (8193, 16385, 30000):
+        t, e, u = trace(rng, n)
+        assert bits(c_values(kernel, t, e, u)) == bits(numpy_values(t, e, u)), n
 
 
 def test_a_time_that_is_not_increasing_gives_numpys_values(kernel):

@@ -459,6 +459,21 @@ def test_an_inout_connector_of_an_fmu_is_read_as_its_causality_or_refused_if_str
     assert "\n" not in str(refused.value)
 
 
+def test_an_inout_connector_naming_no_variable_of_its_fmu_says_to_name_one(tmp_path):
+    """An inout connector of a name its FMU lacks has no causality to be read as: the fix
+    is the name (a second warning says the FMU lacks it)."""
+    body = TOP.replace(ARM, ARM.replace(connector("phi", "output", "rad"),
+                                        connector("phi", "output", "rad")
+                                        + connector("ghost", "inout")))
+    path = write(tmp_path, body)
+    with pytest.raises(ScenarioError) as refused:
+        read_system(path, strict=True)
+    message = str(refused.value)
+    assert "connector 'SuT.arm.ghost' of component 'SuT.arm'" in message
+    assert message.endswith("; name a variable of its FMU, and write that variable's "
+                            "causality as its kind") and "\n" not in message
+
+
 def test_an_inout_connector_driven_where_its_fmu_has_an_output_is_refused(tmp_path):
     """Read as the FMU's output, the inout connector cannot receive another output: the
     connection is refused (it drove the FMU's output, silently)."""

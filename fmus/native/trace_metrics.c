@@ -40,9 +40,15 @@ static double pairwise_sum(const double *a, int64_t n) {
     return pairwise_sum(a, half) + pairwise_sum(a + half, n - half);
 }
 
-/* numpy's sum: the reduction starts from add's identity, +0.0 (so -0.0 terms sum to +0.0). */
-static double numpy_sum(const double *a, int64_t n) {
-    return 0.0 + pairwise_sum(a, n);
+/* NumPy's sum of a[0] ... a[n - 1]: from add's identity, +0.0 (so -0.0 terms sum to
+ * +0.0), the pairwise sum of the whole array (NumPy 2.3 on, block 0), or of each `block`
+ * terms in turn, added one after the other (before 2.3: its 8192-double buffer). */
+static double numpy_sum(const double *a, int64_t n, int64_t block) {
+    if (block <= 0) return 0.0 + pairwise_sum(a, n);
+    double sum = 0.0;
+    for (int64_t start = 0; start < n; start += block)
+        sum += pairwise_sum(a + start, n - start < block ? n - start : block);
+    return sum;
 }
 
 /* max |x[i]| over [from, to), NaN if any is (as numpy's max); to > from. */
@@ -71,7 +77,7 @@ static int64_t after(const double *t, int64_t n, double value) {
  * integral is metrics.trapezoid's: NumPy's sum of the terms dt (y[i+1] + y[i]) / 2
  * (a halving is exact: * 0.5 rounds as / 2.0 does). */
 int64_t trace_metrics(const double *t, const double *e, const double *u, int64_t n,
-                      double window, double *out) {
+                      double window, int64_t block, double *out) {
     int64_t m = n - 1;
     double *terms = malloc(4 * (size_t)(m > 0 ? m : 1) * sizeof(double));
     if (terms == NULL) return -1;
@@ -88,13 +94,13 @@ int64_t trace_metrics(const double *t, const double *e, const double *u, int64_t
         itae[i] = dt * ((t[i + 1] - t[0]) * b + (t[i] - t[0]) * a) * 0.5;
         u2[i] = dt * (u[i + 1] * u[i + 1] + u[i] * u[i]) * 0.5;
     }
-    out[0] = numpy_sum(iae, m);
-    out[1] = numpy_sum(ise, m);
-    out[2] = numpy_sum(itae, m);
+    out[0] = numpy_sum(iae, m, block);
+    out[1] = numpy_sum(ise, m, block);
+    out[2] = numpy_sum(itae, m, block);
     out[3] = peak_abs(e, 0, n);
     out[4] = fabs(e[m]);
     out[5] = peak_abs(u, 0, n);
-    out[6] = span == 0.0 ? fabs(u[m]) : sqrt(numpy_sum(u2, m) / span);
+    out[6] = span == 0.0 ? fabs(u[m]) : sqrt(numpy_sum(u2, m, block) / span);
     free(terms);
     double width = window * span;
     int64_t last = after(t, n, t[m] - width), previous = after(t, n, t[m] - 2 * width);

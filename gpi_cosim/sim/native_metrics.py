@@ -4,7 +4,8 @@ After the loop in C, computing the metrics (:func:`~gpi_cosim.sim.metrics.trace_
 and the verdict's window peaks (:func:`~gpi_cosim.sim.verdict.tail_peaks`) in NumPy was the
 largest part of a sweep run's fixed cost: some thirty small array operations, each slow
 again on caches the loop has just cooled. ``trace_metrics.c``, in every loop library,
-computes the same values in one call, in NumPy's arithmetic (its pairwise sum). Python's
+computes the same values in one call, in NumPy's arithmetic (its pairwise sum, over the
+whole array or, before NumPy 2.3, over each 8192 terms in turn: :data:`SUMS`). Python's
 functions stay the definition: :class:`MetricsKernel` is used only once it has given
 their bits on probe traces in this process, and with the metric keys they have; NumPy
 computes them still for a ``t`` that is not increasing (a loop's always is).
@@ -23,6 +24,9 @@ import numpy as np
 from gpi_cosim.sim.metrics import METRIC_KEYS, trace_metrics
 from gpi_cosim.sim.verdict import GROWTH_WINDOW, tail_peaks
 
+#: How NumPy may sum an array, as ``trace_metrics.c`` takes it: pairwise over the whole
+#: array (NumPy 2.3 on), or over each 8192 terms (its buffer) in turn (NumPy before 2.3).
+SUMS = (0, 8192)
 #: The kernel of each library, once its probe has run (None where it failed).
 _KERNELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _LOCK = threading.Lock()
@@ -41,9 +45,12 @@ class MetricsKernel:
         self._function = library.trace_metrics
         self._function.restype = ctypes.c_int64
         self._function.argtypes = [ctypes.c_void_p] * 3 + [ctypes.c_int64, ctypes.c_double,
-                                                           ctypes.c_void_p]
+                                                           ctypes.c_int64, ctypes.c_void_p]
         self.keys = tuple(ctypes.c_char_p.in_dll(library, "trace_metric_keys").value
                           .decode().split())
+        #: How NumPy sums (:data:`SUMS`): the terms of each ``block`` pairwise in turn, or
+        #: all at once (0); the probe sets the one this NumPy's bits show.
+        self.block = 0
 
     def __call__(self, t: np.ndarray, e: np.ndarray, u: np.ndarray,
                  window: float = GROWTH_WINDOW) -> tuple[dict[str, float], tuple[float, float]]:
@@ -72,7 +79,7 @@ class MetricsKernel:
         if len(t) == 0 or not len(t) == len(e) == len(u):  # NumPy raises, as it would
             return trace_metrics(t, e, u), tail_peaks(t, e, window)
         code = self._function(t.ctypes.data, e.ctypes.data, u.ctypes.data, len(t), window,
-                              out.ctypes.data)
+                              self.block, out.ctypes.data)
         if code < 0:
             raise MemoryError(f"trace_metrics in C: no memory for {len(t)} samples")
         if code > 0:  # t decreases or is NaN somewhere: searchsorted is NumPy's own then
@@ -100,19 +107,22 @@ def metrics_kernel(library: ctypes.CDLL) -> MetricsKernel | None:
 
 
 def _probed(kernel: MetricsKernel) -> MetricsKernel | None:
-    """``kernel`` if it agrees bit for bit with NumPy on probe traces, else None."""
+    """``kernel``, summing as this NumPy does (:data:`SUMS`), if it then agrees bit for
+    bit with NumPy on probe traces; else None."""
     if kernel.keys != METRIC_KEYS:
         return None
     rng = np.random.default_rng(23)
-    # each branch of the pairwise sum, and more than two of the 8192-term blocks NumPy
-    # before 2.3 summed one after the other (its buffer), so that such a NumPy fails here
-    for n in (1, 2, 7, 129, 1001, 4097, 20001):
-        t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, n))
+    traces = []
+    for n in (1, 2, 7, 129, 1001, 4097, 20001):  # each branch of the pairwise sum, and
+        t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, n))  # more than two 8192-term blocks
         e = rng.standard_normal(n) * 10.0 ** rng.uniform(-9.0, 1.0, n)
         u = rng.standard_normal(n) * 10.0 ** rng.uniform(-3.0, 3.0, n)
-        metrics, peaks = kernel(t, e, u)
-        expected = trace_metrics(t, e, u), tail_peaks(t, e)
-        if np.array([*metrics.values(), *peaks]).tobytes() != \
-                np.array([*expected[0].values(), *expected[1]]).tobytes():
-            return None
-    return kernel
+        traces.append(((t, e, u), _bits(trace_metrics(t, e, u), tail_peaks(t, e))))
+    for kernel.block in SUMS:
+        if all(_bits(*kernel(*trace)) == expected for trace, expected in traces):
+            return kernel
+    return None
+
+
+def _bits(metrics: dict, peaks: tuple[float, float]) -> bytes:
+    return np.array([*metrics.values(), *peaks]).tobytes()

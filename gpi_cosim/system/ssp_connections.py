@@ -118,12 +118,17 @@ class Wiring:
         declared = self.fmus.declared_if_readable(component)
         causality = declared.causalities.get(path[len(component) + 1:]) if declared else None
         kind = causality if causality in SENDS + RECEIVES else None
+        anyway = "its connections are read from start to end"
         if kind:
             anyway, fix = (f'read as kind="{kind}", its FMU variable\'s causality: write that',
                            f'write kind="{kind}", its FMU variable\'s causality')
+        elif causality:  # a local or independent variable: no connector kind names it
+            fix = (f"its FMU variable is a {causality}, which no SSP kind names: connect "
+                   "an input, output or parameter of the FMU instead")
+        elif declared:
+            fix = "name a variable of its FMU, and write that variable's causality as its kind"
         else:
-            anyway, fix = ("its connections are read from start to end", "write the kind of "
-                           "the FMU variable it names (input, output, parameter, ...)")
+            fix = "write the kind of the FMU variable it names (input, output, parameter, ...)"
         nonconformant(f"{self.doc.where(connector)}: connector {path!r} of component "
                       f"{component!r} ({self.fmus.shown(component)}) is of kind \"inout\", "
                       "which SSP allows a signal dictionary's connectors, not an FMU's (whose "

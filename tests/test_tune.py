@@ -162,6 +162,46 @@ def test_an_interrupted_tune_resumes_from_its_journal(tmp_path):
         tune(scenario, tmp_path / "cut", _known_options(15, objective="max_abs_error"))
 
 
+def test_a_tune_resumes_after_an_edit_of_its_description_only(tmp_path):
+    """The description changes no run: the designs journalled are not run again, and
+    the settings record the edited scenario; a changed gain is still another tune."""
+    whole = tune(_scenario(tmp_path, KNOWN), tmp_path / "whole", _known_options(10))
+    tune(_scenario(tmp_path, KNOWN), tmp_path / "cut", _known_options(4))
+    first = (tmp_path / "cut" / "evaluations" / "journal.jsonl").read_bytes()
+    before = json.loads((tmp_path / "cut" / "tune.json").read_text())
+    edited = _scenario(tmp_path, 'description = "the same runs, told otherwise"\n' + KNOWN,
+                       "edited.toml")
+    resumed = tune(edited, tmp_path / "cut", _known_options(10))
+    journal = (tmp_path / "cut" / "evaluations" / "journal.jsonl").read_bytes()
+    assert journal.startswith(first) and len(journal.splitlines()) == 10 * 2
+    assert resumed.best == whole.best
+    settings = json.loads((tmp_path / "cut" / "tune.json").read_text())
+    assert settings["results_sha256"] == before["results_sha256"]
+    assert settings["scenario_sha256"] != before["scenario_sha256"]  # the edit recorded
+    other = _scenario(tmp_path, KNOWN.replace("theta0 = 0.2", "theta0 = 0.25"), "other.toml")
+    with pytest.raises(GpiCosimError, match="holds a different tune .*: its results_sha256 "
+                                            "was"):
+        tune(other, tmp_path / "cut", _known_options(10))
+
+
+def test_a_tune_json_of_before_its_results_digest_is_matched_whole(tmp_path):
+    """A tune.json written without results_sha256 (0.8.1) resumes with the same scenario,
+    and refuses another description, as it did."""
+    tune(_scenario(tmp_path, KNOWN), tmp_path / "cut", _known_options(3))
+    path = tmp_path / "cut" / "tune.json"
+    settings = json.loads(path.read_text())
+    del settings["results_sha256"]
+    path.write_text(json.dumps(settings))
+    tune(_scenario(tmp_path, KNOWN), tmp_path / "cut", _known_options(4))
+    assert "results_sha256" in json.loads(path.read_text())  # written anew, whole
+    settings = json.loads(path.read_text())
+    del settings["results_sha256"]
+    path.write_text(json.dumps(settings))
+    edited = _scenario(tmp_path, 'description = "x"\n' + KNOWN, "edited.toml")
+    with pytest.raises(GpiCosimError, match="holds a different tune"):
+        tune(edited, tmp_path / "cut", _known_options(4))
+
+
 def test_a_resumed_tune_weighs_only_the_runs_of_the_designs_left(tmp_path, capsys):
     """The default executor's line counts the runs still to do: 9 designs x 2 runs after
     6 of 15 journalled, not all 15 designs' 30."""

@@ -36,15 +36,14 @@ with the same result), ``best.toml`` (the scenario with the best design written 
 the set as its ``[sweep]``), ``designs.csv`` (every design tried) and ``convergence.png``
 (best objective so far vs evaluation).
 
-Imports: errors, config (load, overrides), sim (metrics, result), control, batch (plan,
-store, sweep, tune_batch, tune_runs, tune_space).
+Imports: errors, config (load, overrides), sim (metrics, result), control, batch (manifest,
+plan, store, sweep, tune_batch, tune_journal, tune_runs, tune_space).
 """
 
 from __future__ import annotations
 
 import contextlib
 import copy
-import dataclasses
 import json
 import math
 import re
@@ -53,10 +52,12 @@ import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from gpi_cosim.batch.manifest import results_sha256
 from gpi_cosim.batch.plan import plan_sweep
 from gpi_cosim.batch.store import canonical_json, check_out, scenario_sha256
 from gpi_cosim.batch.sweep import STATUSES, SweepOptions
 from gpi_cosim.batch.tune_batch import PopulationKnownError, first_designs, run_first_designs
+from gpi_cosim.batch.tune_journal import Evaluation, open_journal
 from gpi_cosim.batch.tune_runs import DesignRuns, TuneRuns, design_label, open_runs
 from gpi_cosim.batch.tune_space import (
     DIGITS,
@@ -67,7 +68,7 @@ from gpi_cosim.batch.tune_space import (
     parse_param,
 )
 from gpi_cosim.config.load import Scenario, load_scenario
-from gpi_cosim.config.overrides import anchored, first_difference, toml_value, with_overrides
+from gpi_cosim.config.overrides import anchored, toml_value, with_overrides
 from gpi_cosim.errors import GpiCosimError, ScenarioError
 from gpi_cosim.sim.metrics import METRIC_KEYS, metric_unit
 
@@ -113,28 +114,6 @@ class TuneOptions:
     over: tuple[tuple[str, list], ...] = ()
     sweep: SweepOptions = field(default_factory=SweepOptions)
     progress: bool = True
-
-
-@dataclass(frozen=True)
-class Evaluation:
-    """One design tried: its index, values, objective (+inf if a run was not ok), status
-    counts and, for a design the scenario refused, the error."""
-
-    index: int
-    values: dict
-    objective: float
-    counts: dict
-    error: str | None = None
-
-    def line(self) -> str:
-        objective = self.objective if math.isfinite(self.objective) else None
-        return json.dumps(dataclasses.asdict(self) | {"objective": objective}) + "\n"
-
-    @classmethod
-    def from_line(cls, line: str) -> Evaluation:
-        record = json.loads(line)
-        return cls(**(record | {"objective": math.inf if record["objective"] is None
-                                else float(record["objective"])}))
 
 
 @dataclass(frozen=True)
@@ -233,43 +212,10 @@ def _set_data(scenario: Scenario, over) -> dict:
 
 def _settings(scenario: Scenario, data: dict, parameters, options: TuneOptions) -> dict:
     return {"scenario": scenario.name, "scenario_sha256": scenario_sha256(data),
+            "results_sha256": results_sha256(data),
             "parameters": [[p.key, p.low, p.high] for p in parameters],
             "objective": options.objective, "quantile": options.quantile,
             "seed": options.seed, "digits": DIGITS, "popsize": POPSIZE}
-
-
-def _open_journal(out: Path, settings: dict) -> dict:
-    """The designs already in ``out/tune.jsonl``, by their values' canonical JSON; the
-    settings written (a new tune) or checked (a resumed one)."""
-    manifest = out / "tune.json"
-    if manifest.exists():
-        try:
-            known = json.loads(manifest.read_text())
-        except (OSError, ValueError):
-            known = None
-        wanted = json.loads(json.dumps(settings))
-        if known != wanted:
-            found = first_difference(known, wanted) if isinstance(known, dict) else None
-            said = "" if found is None else (f": its {found[0]} was {found[1]!r}, now "
-                                             f"{found[2]!r}")
-            raise GpiCosimError(f"holds a different tune (other scenario, set, parameters, "
-                                f"objective or seed){said}", source=out,
-                                fix="name another --out")
-    else:
-        manifest.write_text(json.dumps(settings, indent=2) + "\n")
-    journal = out / "tune.jsonl"
-    found = {}
-    if journal.exists():
-        text = journal.read_text()
-        if text and not text.endswith("\n"):  # a line cut short: drop it, run it again
-            journal.write_text(text := text[:text.rfind("\n") + 1])
-        for line in text.splitlines():
-            try:
-                evaluation = Evaluation.from_line(line)
-            except (ValueError, KeyError, TypeError):
-                continue
-            found[canonical_json(evaluation.values)] = evaluation
-    return found
 
 
 def _evaluate(data: dict, scenario: Scenario, values: dict, index: int,
@@ -440,7 +386,7 @@ def tune(scenario: Scenario, out: str | Path, options: TuneOptions = TuneOptions
     check_keys(data, base, parameters, start, options.over)
     out = check_out(out)
     out.mkdir(parents=True, exist_ok=True)
-    known = _open_journal(out, _settings(base, data, parameters, options))
+    known = open_journal(out, _settings(base, data, parameters, options))
     with contextlib.ExitStack() as stack:
         bar = None
         if options.progress:

@@ -227,7 +227,8 @@ class ConformanceWarning(UserWarning):
 STRICT: contextvars.ContextVar[bool] = contextvars.ContextVar("strict", default=False)
 
 #: What ``--strict`` does, as every command's help says it.
-STRICT_HELP = "an FMU or SSP file that breaks its standard is an error, not a warning"
+STRICT_HELP = ("an FMU or SSP file that breaks its standard, or holds what gpi-cosim skips, "
+               "is an error, not a warning")
 
 
 def nonconformant(problem: str, error: type[GpiCosimError], *, read_anyway: str, fix: str,

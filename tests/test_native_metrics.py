@@ -179,6 +179,42 @@ def test_the_c_sums_in_blocks_where_numpy_does(library, monkeypatch):
         assert bits(c_values(kernel, t, e, u)) == bits(numpy_values(t, e, u)), n
 
 
+def buffered(y, t, dt=None):
+    """metrics.trapezoid as NumPy before 2.3 summed: each np.getbufsize() terms in turn."""
+    y = np.asarray(y, dtype=float)
+    dt = np.diff(np.asarray(t, dtype=float)) if dt is None else dt
+    terms, total, block = dt * (y[1:] + y[:-1]) / 2.0, 0.0, np.getbufsize()
+    for start in range(0, len(terms), block):
+        total += terms[start:start + block].sum()
+    return float(total)
+
+
+@pytest.fixture
+def default_buffer():
+    previous = np.setbufsize(8192)
+    yield
+    np.setbufsize(previous)
+
+
+@pytest.mark.parametrize("probed, used", [(8192, 4096), (1 << 20, 8192)])
+def test_the_c_sums_by_the_buffer_numpy_has_when_it_is_called(library, monkeypatch,
+                                                              default_buffer, probed, used):
+    """np.setbufsize changes the blocks NumPy before 2.3 sums: the C sums by the buffer
+    of its call, whatever the buffer was when the probe ran (a large one holds every
+    probe trace whole)."""
+    monkeypatch.setattr(native_metrics, "_KERNELS", native_metrics.weakref.WeakKeyDictionary())
+    monkeypatch.setattr(metrics_module, "trapezoid", buffered)
+    np.setbufsize(probed)
+    kernel = native_metrics.metrics_kernel(library)
+    assert kernel is not None and np.getbufsize() == probed  # the caller's buffer, kept
+    np.setbufsize(used)
+    assert kernel.block == used
+    rng = np.random.default_rng(9)
+    for n in (12289, 30000, 50001):
+        t, e, u = trace(rng, n)
+        assert bits(c_values(kernel, t, e, u)) == bits(numpy_values(t, e, u)), n
+
+
 def test_a_time_that_is_not_increasing_gives_numpys_values(kernel):
     """Outside the loop's grid: -0.0 terms (dt < 0) sum to NumPy's +0.0, and the windows
     are searchsorted's own (its second search starts from the first one's answer)."""

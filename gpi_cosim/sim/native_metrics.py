@@ -5,7 +5,8 @@ and the verdict's window peaks (:func:`~gpi_cosim.sim.verdict.tail_peaks`) in Nu
 largest part of a sweep run's fixed cost: some thirty small array operations, each slow
 again on caches the loop has just cooled. ``trace_metrics.c``, in every loop library,
 computes the same values in one call, in NumPy's arithmetic (its pairwise sum, over the
-whole array or, before NumPy 2.3, over each 8192 terms in turn: :data:`SUMS`). Python's
+whole array or, before NumPy 2.3, over each ``np.getbufsize()`` terms in turn, 8192 unless
+``np.setbufsize`` changed it: :data:`SUMS`). Python's
 functions stay the definition: :class:`MetricsKernel` is used only once it has given
 their bits on probe traces in this process, and with the metric keys they have; NumPy
 computes them still for a ``t`` that is not increasing (a loop's always is).
@@ -25,7 +26,9 @@ from gpi_cosim.sim.metrics import METRIC_KEYS, trace_metrics
 from gpi_cosim.sim.verdict import GROWTH_WINDOW, tail_peaks
 
 #: How NumPy may sum an array, as ``trace_metrics.c`` takes it: pairwise over the whole
-#: array (NumPy 2.3 on), or over each 8192 terms (its buffer) in turn (NumPy before 2.3).
+#: array (NumPy 2.3 on), or over each 8192 terms (its buffer) in turn (NumPy before 2.3):
+#: the block with NumPy's default buffer, which the probe sums with. Buffered, the C sums
+#: by the buffer of the call's thread (``np.getbufsize()``), as NumPy does then.
 SUMS = (0, 8192)
 #: The kernel of each library, once its probe has run (None where it failed).
 _KERNELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -48,9 +51,14 @@ class MetricsKernel:
                                                            ctypes.c_int64, ctypes.c_void_p]
         self.keys = tuple(ctypes.c_char_p.in_dll(library, "trace_metric_keys").value
                           .decode().split())
-        #: How NumPy sums (:data:`SUMS`): the terms of each ``block`` pairwise in turn, or
-        #: all at once (0); the probe sets the one this NumPy's bits show.
-        self.block = 0
+        #: Whether NumPy sums each buffer of terms (``np.getbufsize()``) pairwise in turn,
+        #: else all at once; the probe sets what this NumPy's bits show.
+        self.buffered = False
+
+    @property
+    def block(self) -> int:
+        """The terms the C sums pairwise at a time: NumPy's buffer now, or 0 (all)."""
+        return np.getbufsize() if self.buffered else 0
 
     def __call__(self, t: np.ndarray, e: np.ndarray, u: np.ndarray,
                  window: float = GROWTH_WINDOW) -> tuple[dict[str, float], tuple[float, float]]:
@@ -108,9 +116,23 @@ def metrics_kernel(library: ctypes.CDLL) -> MetricsKernel | None:
 
 def _probed(kernel: MetricsKernel) -> MetricsKernel | None:
     """``kernel``, summing as this NumPy does (:data:`SUMS`), if it then agrees bit for
-    bit with NumPy on probe traces; else None."""
+    bit with NumPy on probe traces; else None. NumPy's buffer is its default meanwhile:
+    a caller's larger one would hold every probe trace whole, hiding its blocks."""
     if kernel.keys != METRIC_KEYS:
         return None
+    previous = np.setbufsize(SUMS[1])
+    try:
+        traces = _probe_traces()
+        for kernel.buffered in (False, True):
+            if all(_bits(*kernel(*trace)) == expected for trace, expected in traces):
+                return kernel
+    finally:
+        np.setbufsize(previous)
+    return None
+
+
+def _probe_traces() -> list:
+    """``((t, e, u), the bits of NumPy's metrics and peaks)`` of each probe trace."""
     rng = np.random.default_rng(23)
     traces = []
     for n in (1, 2, 7, 129, 1001, 4097, 20001):  # each branch of the pairwise sum, and
@@ -118,10 +140,7 @@ def _probed(kernel: MetricsKernel) -> MetricsKernel | None:
         e = rng.standard_normal(n) * 10.0 ** rng.uniform(-9.0, 1.0, n)
         u = rng.standard_normal(n) * 10.0 ** rng.uniform(-3.0, 3.0, n)
         traces.append(((t, e, u), _bits(trace_metrics(t, e, u), tail_peaks(t, e))))
-    for kernel.block in SUMS:
-        if all(_bits(*kernel(*trace)) == expected for trace, expected in traces):
-            return kernel
-    return None
+    return traces
 
 
 def _bits(metrics: dict, peaks: tuple[float, float]) -> bytes:

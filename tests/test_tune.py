@@ -179,8 +179,8 @@ def test_a_tune_resumes_after_an_edit_of_its_description_only(tmp_path):
     assert settings["results_sha256"] == before["results_sha256"]
     assert settings["scenario_sha256"] != before["scenario_sha256"]  # the edit recorded
     other = _scenario(tmp_path, KNOWN.replace("theta0 = 0.2", "theta0 = 0.25"), "other.toml")
-    with pytest.raises(GpiCosimError, match="holds a different tune .*: its results_sha256 "
-                                            "was"):
+    with pytest.raises(GpiCosimError, match="holds a different tune .*: its "
+                                            "plant.parameters.theta0 was 0.2, now 0.25;"):
         tune(other, tmp_path / "cut", _known_options(10))
 
 
@@ -198,8 +198,13 @@ def test_a_tune_json_of_before_its_results_digest_is_matched_whole(tmp_path):
     del settings["results_sha256"]
     path.write_text(json.dumps(settings))
     edited = _scenario(tmp_path, 'description = "x"\n' + KNOWN, "edited.toml")
-    with pytest.raises(GpiCosimError, match="holds a different tune"):
+    with pytest.raises(GpiCosimError, match="holds a different tune .*: its description was "
+                                            "unset, now 'x';"):
         tune(edited, tmp_path / "cut", _known_options(4))
+    with pytest.raises(GpiCosimError, match="holds a different tune .*: its seed was 1, "
+                                            "now 2;") as refused:
+        tune(_scenario(tmp_path, KNOWN), tmp_path / "cut", _known_options(4, seed=2))
+    assert "\n" not in str(refused.value)
 
 
 def test_a_resumed_tune_weighs_only_the_runs_of_the_designs_left(tmp_path, capsys):

@@ -386,7 +386,7 @@ def tune(scenario: Scenario, out: str | Path, options: TuneOptions = TuneOptions
     check_keys(data, base, parameters, start, options.over)
     out = check_out(out)
     out.mkdir(parents=True, exist_ok=True)
-    known = open_journal(out, _settings(base, data, parameters, options))
+    known = open_journal(out, _settings(base, data, parameters, options), data)
     with contextlib.ExitStack() as stack:
         bar = None
         if options.progress:

@@ -474,6 +474,26 @@ def test_an_inout_connector_naming_no_variable_of_its_fmu_says_to_name_one(tmp_p
                             "causality as its kind") and "\n" not in message
 
 
+@pytest.mark.parametrize("causality", ["local", "independent"])
+def test_an_inout_connector_of_a_variable_no_kind_names_says_to_connect_another(
+        tmp_path, causality):
+    """An inout connector of a local (or the independent) variable has no kind to be
+    read as: the fix names the variable's causality, with its article."""
+    body = TOP.replace(ARM, ARM.replace(connector("phi", "output", "rad"),
+                                        connector("phi", "output", "rad")
+                                        + connector("spare", "inout")))
+    path = write(tmp_path, body)
+    stub_fmu(tmp_path / "resources" / "arm.fmu",
+             ssp_fmus.ARM + (("spare", causality, "Real", None),))
+    with pytest.raises(ScenarioError) as refused:
+        read_system(path, strict=True)
+    message = str(refused.value)
+    article = "an" if causality == "independent" else "a"
+    assert message.endswith(f"; its FMU variable is {article} {causality}, which no SSP "
+                            "kind names: connect an input, output or parameter of the FMU "
+                            "instead") and "\n" not in message
+
+
 def test_an_inout_connector_driven_where_its_fmu_has_an_output_is_refused(tmp_path):
     """Read as the FMU's output, the inout connector cannot receive another output: the
     connection is refused (it drove the FMU's output, silently)."""

@@ -123,8 +123,9 @@ class Wiring:
             anyway, fix = (f'read as kind="{kind}", its FMU variable\'s causality: write that',
                            f'write kind="{kind}", its FMU variable\'s causality')
         elif causality:  # a local or independent variable: no connector kind names it
-            fix = (f"its FMU variable is a {causality}, which no SSP kind names: connect "
-                   "an input, output or parameter of the FMU instead")
+            article = "an" if causality[0] in "aeiou" else "a"  # a local, an independent
+            fix = (f"its FMU variable is {article} {causality}, which no SSP kind names: "
+                   "connect an input, output or parameter of the FMU instead")
         elif declared:
             fix = "name a variable of its FMU, and write that variable's causality as its kind"
         else:

@@ -13,6 +13,7 @@ import random
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 try:
@@ -203,3 +204,27 @@ def test_a_two_worker_pool_shares_out_each_small_plan():
     assert [_stored(rows) for rows in got] == expected
     for rows in got:
         assert len({row["_worker"] for row in rows.values()}) == 2
+
+
+@pytest.mark.parametrize("kind", ["cs-fmi2", "me-fmi3", "system"])
+def test_a_serial_sweep_runs_on_the_plants_its_check_opened(kind, tmp_path, monkeypatch):
+    """The serial executor's session takes the plants the sweep's check opened (it
+    opened them twice), and its rows are those of runs on fresh plants."""
+    from gpi_cosim.batch.sweep import SweepOptions, run_sweep
+    from gpi_cosim.fmi import plant as plant_module
+
+    data = with_overrides(_base(kind), [("sweep", {"grid": {
+        key: values[:2] for key, values in list(KINDS[kind][2].items())[:1]}})], kind)
+    plan = plan_sweep(load_scenario(data, folder=SCENARIOS))
+    opened = []
+    real = plant_module.Plant.__init__
+    monkeypatch.setattr(plant_module.Plant, "__init__",
+                        lambda self, *a, **k: opened.append(a[0]) or real(self, *a, **k))
+    summary = run_sweep(plan, tmp_path / "s", SweepOptions(executor="serial", progress=False))
+    components = 2 if kind == "system" else 1
+    assert summary.ran == 2 and len(opened) == components
+    rows = pd.read_parquet(tmp_path / "s" / "runs.parquet").set_index("run_id")
+    for index, run_id in enumerate(plan.run_ids()):  # each on a plant of its own
+        fresh = simulate(plan.scenario_of(index)).metrics
+        assert [rows.loc[run_id, k] for k in ("iae", "max_abs_error", "rms_control")] == \
+            [fresh[k] for k in ("iae", "max_abs_error", "rms_control")]

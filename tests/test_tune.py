@@ -162,6 +162,22 @@ def test_an_interrupted_tune_resumes_from_its_journal(tmp_path):
         tune(scenario, tmp_path / "cut", _known_options(15, objective="max_abs_error"))
 
 
+def test_a_tune_opens_its_plant_once_for_its_checks_and_its_runs(tmp_path, monkeypatch):
+    """The plant the tune's checks open (before anything is written) is the one its runs
+    in this process reset and run on: one FMU instance, not one per check."""
+    from gpi_cosim.fmi import plant as plant_module
+
+    opened = []
+    real = plant_module.Plant.__init__
+    monkeypatch.setattr(plant_module.Plant, "__init__",
+                        lambda self, *a, **k: opened.append(a[0]) or real(self, *a, **k))
+    result = tune(_scenario(tmp_path, KNOWN), tmp_path / "t", _known_options(3))
+    assert len(opened) == 1
+    alone = tune(_scenario(tmp_path, KNOWN), tmp_path / "again", _known_options(3))
+    assert [e.objective for e in result.evaluations] == \
+        [e.objective for e in alone.evaluations]
+
+
 def test_a_tune_resumes_after_an_edit_of_its_description_only(tmp_path):
     """The description changes no run: the designs journalled are not run again, and
     the settings record the edited scenario; a changed gain is still another tune."""

@@ -268,6 +268,17 @@ class PlantCache:
                     raise error.within(source, "plant.fmu") from error
         return key, self.plants[key]
 
+    def adopt(self, other: PlantCache) -> None:
+        """Take ``other``'s open plants (those this cache has not opened itself), which
+        ``other`` no longer holds: the plants a command's checks opened, run on after."""
+        for key, plant in other.plants.items():
+            if key in self.plants:
+                _close_quietly(plant)
+            else:
+                self.plants[key] = plant
+        self.paths = other.paths | self.paths
+        other.plants, other._last = {}, (None, None)
+
     def discard(self, key) -> None:
         plant = self.plants.pop(key, None)
         if plant is not None:

@@ -230,6 +230,9 @@ class SweepSession:
     expected : int, optional
         The runs the whole command will execute about (a tune's designs × its set), for
         the ``auto`` executor's choice (:class:`~gpi_cosim.batch.executors.AutoExecutor`).
+    checks : PlantCache, optional
+        Plants the command opened already to check its scenario: the session checks its
+        plans on them, and runs on them where it runs in this process.
 
     Raises
     ------
@@ -237,7 +240,8 @@ class SweepSession:
         For bad options (:func:`check_options`).
     """
 
-    def __init__(self, options: SweepOptions = SweepOptions(), expected: int | None = None):
+    def __init__(self, options: SweepOptions = SweepOptions(), expected: int | None = None,
+                 checks: PlantCache | None = None):
         self.options = options
         self.executor = check_options(options)
         if expected is not None and hasattr(self.executor, "expecting"):
@@ -246,7 +250,7 @@ class SweepSession:
         self._stack = contextlib.ExitStack()
         #: Plants opened here to check plans, kept for the session (the serial and auto
         #: executors run on them too).
-        self.checks = PlantCache()
+        self.checks = PlantCache() if checks is None else checks
         self._calls = None  # the check process of plans of code not ours, once needed
 
     def __enter__(self) -> SweepSession:
@@ -255,9 +259,10 @@ class SweepSession:
             stack.callback(self.checks.close)
             self.session = stack.enter_context(self.executor.session())
             self._stack = stack.pop_all()
-        plants = getattr(self.session, "plants", self.session)
+        plants = self.session if isinstance(self.session, PlantCache) else \
+            getattr(self.session, "plants", None)  # (a PlantCache's .plants is its dict)
         if isinstance(plants, PlantCache):  # runs in this process share the checked plants
-            self.checks.close()
+            plants.adopt(self.checks)
             self.checks = plants
         return self
 

@@ -37,7 +37,7 @@ the set as its ``[sweep]``), ``designs.csv`` (every design tried) and ``converge
 (best objective so far vs evaluation).
 
 Imports: errors, config (load, overrides), sim (metrics, result), control, batch (manifest,
-plan, store, sweep, tune_batch, tune_journal, tune_runs, tune_space).
+plan, run, store, sweep, tune_batch, tune_journal, tune_runs, tune_space).
 """
 
 from __future__ import annotations
@@ -54,6 +54,7 @@ from pathlib import Path
 
 from gpi_cosim.batch.manifest import results_sha256
 from gpi_cosim.batch.plan import plan_sweep
+from gpi_cosim.batch.run import PlantCache
 from gpi_cosim.batch.store import canonical_json, check_out, scenario_sha256
 from gpi_cosim.batch.sweep import STATUSES, SweepOptions
 from gpi_cosim.batch.tune_batch import PopulationKnownError, first_designs, run_first_designs
@@ -383,11 +384,12 @@ def tune(scenario: Scenario, out: str | Path, options: TuneOptions = TuneOptions
         raise GpiCosimError("is both tuned and swept by the set", source=scenario.source,
                             key=clash[0], fix="tune another key or drop it from the set")
     start = _start(base, parameters)
-    check_keys(data, base, parameters, start, options.over)
-    out = check_out(out)
-    out.mkdir(parents=True, exist_ok=True)
-    known = open_journal(out, _settings(base, data, parameters, options), data)
     with contextlib.ExitStack() as stack:
+        checks = stack.enter_context(contextlib.closing(PlantCache()))  # the runs' too
+        check_keys(data, base, parameters, start, options.over, checks)
+        out = check_out(out)
+        out.mkdir(parents=True, exist_ok=True)
+        known = open_journal(out, _settings(base, data, parameters, options), data)
         bar = None
         if options.progress:
             from gpi_cosim.batch.progress import progress_bar
@@ -395,7 +397,7 @@ def tune(scenario: Scenario, out: str | Path, options: TuneOptions = TuneOptions
             bar = stack.enter_context(progress_bar(total=options.max_evaluations,
                                                    unit="design", desc=f"{base.name}: tune",
                                                    dynamic_ncols=True))
-        runs = open_runs(stack, base, parameters, out, options, len(known))
+        runs = open_runs(stack, base, parameters, out, options, len(known), checks)
         search = _Search(base, data, parameters, options, out, known, bar, runs)
         search.evaluate(start)  # evaluation 0: the scenario's own design
         _search(search, list(start.values()), options.seed)

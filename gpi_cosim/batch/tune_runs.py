@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from gpi_cosim.batch.plan import plan_sweep
-from gpi_cosim.batch.run import RunRequest
+from gpi_cosim.batch.run import PlantCache, RunRequest
 from gpi_cosim.batch.store import ResultStore, build_manifest, canonical_json
 from gpi_cosim.batch.sweep import SweepSession, keep_finished, open_store
 from gpi_cosim.batch.units import column_units
@@ -67,14 +67,15 @@ class TuneRuns:
 
 
 def open_runs(stack: contextlib.ExitStack, base: Scenario, parameters, out: Path,
-              options, designs_done: int = 0) -> TuneRuns:
+              options, designs_done: int = 0, checks: PlantCache | None = None) -> TuneRuns:
     """The session and the store of a tune (the store resumed if it exists); the
     session expects the runs of the designs still to try (``designs_done`` are in the
-    tune's journal), which its executor's choice weighs."""
+    tune's journal), which its executor's choice weighs, and takes the plants the tune's
+    checks opened (``checks``)."""
     set_plan = plan_sweep(base, progress=False)
     designs = max(1, options.max_evaluations - designs_done)
-    session = stack.enter_context(SweepSession(options.sweep,
-                                               expected=set_plan.count * designs))
+    session = stack.enter_context(SweepSession(options.sweep, set_plan.count * designs,
+                                               checks))
     keys = (*[p.key for p in parameters], *set_plan.keys)
     column_types = {p.key: "float" for p in parameters} | dict(set_plan.column_types)
     manifest = build_manifest(set_plan, session.check(set_plan)) | {

@@ -9,7 +9,7 @@ HIGH: a key the scenario does not have, one that takes no number, one that chang
 nothing (another kind's option: fixed) or whose range the scenario refuses is one line
 naming the flag, before the tune's folder exists.
 
-Imports: errors, config (load, overrides), batch (plan, child_calls).
+Imports: errors, config (load, overrides), batch (plan, child_calls, run).
 """
 
 from __future__ import annotations
@@ -195,7 +195,7 @@ def _takes_integers(data: dict, scenario, key: str, value: float, start: dict) -
     return True
 
 
-def check_keys(data: dict, scenario, parameters, start: dict, over) -> None:
+def check_keys(data: dict, scenario, parameters, start: dict, over, plants=None) -> None:
     """Every tuned and every --over key, loaded at the ends of its range, then the
     scenario's design checked against its FMU(s) as a sweep checks its runs.
 
@@ -210,18 +210,26 @@ def check_keys(data: dict, scenario, parameters, start: dict, over) -> None:
         The scenario's own design, by key (the other parameters' values while one is
         checked).
     over : tuple of (str, list)
+    plants : PlantCache, optional
+        Where to open the FMU(s) for the check, kept open for the tune's runs (unless
+        the runs are code not ours, checked in a process of their own).
 
     Raises
     ------
     GpiCosimError
         One line naming the flag, the key and the fix; nothing is written.
     """
-    from gpi_cosim.batch.child_calls import checked_plan
+    from gpi_cosim.batch.child_calls import checked_plan, plan_runs_user_code
     from gpi_cosim.batch.plan import plan_sweep
+    from gpi_cosim.batch.run import check_plan
 
     for p in parameters:
         _check_key(data, scenario, "--param", p.key, (p.low, p.high), start)
     for key, values in over:
         _check_key(data, scenario, "--over", key, (values[0], values[-1]), start)
     design, _ = _validated(data, scenario, start, scenario.source)
-    checked_plan(plan_sweep(design, validate=False, progress=False))
+    plan = plan_sweep(design, validate=False, progress=False)
+    if plants is None or plan_runs_user_code(plan):
+        checked_plan(plan)
+    else:
+        check_plan(plan, plants)

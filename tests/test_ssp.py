@@ -309,7 +309,7 @@ def test_schema_violation_in_an_ssv(tmp_path):
     path = write(tmp_path)
     (tmp_path / "resources" / "arm.ssv").write_text(SSV.replace("<ssv:Integer", "<ssv:Whole"))
     with pytest.warns(SchemaWarning, match=r"arm\.ssv:6: "):
-        with pytest.warns(UserWarning, match="type Whole"):
+        with pytest.warns(UserWarning, match="is an ssv:Whole, which gpi-cosim does not bind"):
             read_system(path)
 
 
@@ -555,6 +555,29 @@ def test_an_ssv_without_version_is_one_warning_inline_or_in_its_file(tmp_path):
     assert system.component("SuT.motor").parameters["R"] == 3.0
     with pytest.raises(ScenarioError, match=r"<ssv:ParameterSet> has no version attribute"):
         read_system(path, strict=True)
+
+
+@pytest.mark.parametrize("typed", ['<ssv:String value="table.txt"/>',
+                                   '<ssv:Binary value="00ff"/>'], ids=["String", "Binary"])
+def test_a_string_or_binary_binding_is_skipped_with_a_warning_or_refused_if_strict(
+        tmp_path, typed):
+    """A string (a table's file name) or binary parameter is not bound: one warning line,
+    and strict refuses it, as an enumeration."""
+    path = write(tmp_path)
+    ssv = tmp_path / "resources" / "arm.ssv"
+    ssv.write_text(SSV.replace('<ssv:Integer value="3"/>', typed))
+    kind = typed.split()[0][1:]
+    with pytest.warns(UserWarning) as warned:
+        system = read_system(path)
+    assert [str(w.message) for w in warned] == [
+        f"{ssv}:6: parameter 'n' is an {kind}, which gpi-cosim does not bind (it binds "
+        "numbers and booleans); it is ignored"]
+    assert "n" not in system.component("SuT.arm").parameters
+    with pytest.raises(ScenarioError) as refused:
+        read_system(path, strict=True)
+    assert str(refused.value).endswith(f"is an {kind}, which gpi-cosim does not bind (it "
+                                       "binds numbers and booleans); set it in the FMU, or "
+                                       "leave the parameter out")
 
 
 def test_an_enumeration_binding_is_skipped_with_a_warning_or_refused_if_strict(tmp_path):

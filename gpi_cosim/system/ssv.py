@@ -1,16 +1,14 @@
 """The values of an SSV parameter set (``ssv:ParameterSet``), as the SSP reader binds them.
 
 :func:`parameter_values` yields one :class:`Parameter` per scalar number or boolean of a
-set; other types (strings, enumerations, binaries) are ignored with a one-line warning
-(an enumeration, which may set an FMU's mode, is refused if strict), array values
-refused.
+set; other types (enumerations, strings, binaries: an FMU's mode, a table's file) are
+ignored with a one-line warning, and refused if strict; array values are refused.
 
 Imports: errors, system.ssp_xml.
 """
 
 from __future__ import annotations
 
-import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -61,28 +59,26 @@ def parameter_values(doc: Doc, pset: ET.Element, strict: bool = False) -> Iterat
     pset : Element
         The ``ssv:ParameterSet``.
     strict : bool
-        Refuse an ``ssv:Enumeration`` instead of ignoring it with a warning.
+        Refuse a parameter of another type (``ssv:Enumeration``, ``ssv:String``,
+        ``ssv:Binary``) instead of ignoring it with a warning.
 
     Raises
     ------
     ScenarioError
-        For an array value or one that is not of its type (``FILE:LINE``); an
-        ``ssv:Enumeration`` if ``strict``.
+        For an array value or one that is not of its type (``FILE:LINE``); a parameter of
+        another type if ``strict``.
     """
     for parameter in find_all(pset, "ssv:Parameters"):
         where, name = doc.where(parameter), attribute(doc, parameter, "name")
         typed = next((c for c in parameter if local_name(c) != "Annotations"), None)
         kind = local_name(typed) if typed is not None else "?"
-        if kind == "Enumeration":
-            nonconformant(f"{where}: parameter {name!r} is an ssv:Enumeration, which "
-                          "gpi-cosim does not bind (it binds numbers and booleans)",
-                          ScenarioError, read_anyway="it is ignored", fix="give the item's "
-                          "value as an ssv:Integer, or leave the parameter out",
-                          category=UserWarning, strict=strict, stacklevel=4)
-            continue
-        if kind not in REALS + INTEGERS + ("Boolean",):
-            warnings.warn(f"{where}: parameter {name!r} is of type {kind}; gpi-cosim binds "
-                          "numbers and booleans only, so it is ignored", stacklevel=3)
+        if kind not in REALS + INTEGERS + ("Boolean",):  # a mode, a file name: not bound
+            fix = "give the item's value as an ssv:Integer, or leave the parameter out" \
+                if kind == "Enumeration" else "set it in the FMU, or leave the parameter out"
+            nonconformant(f"{where}: parameter {name!r} is an ssv:{kind}, which gpi-cosim "
+                          "does not bind (it binds numbers and booleans)", ScenarioError,
+                          read_anyway="it is ignored", fix=fix, category=UserWarning,
+                          strict=strict, stacklevel=4)
             continue
         if len(raw := attribute(doc, typed, "value").split()) != 1:
             raise ScenarioError(f"{where}: parameter {name!r} has {len(raw)} values; "

@@ -214,18 +214,25 @@ def test_an_ssd_binding_its_type_cannot_hold_is_refused_before_the_run_naming_it
     """An SSV binding of 2.5 to an Integer is refused by the checks before any run, naming
     the SSD and the binding (it was refused at the run's start, as plant.start)."""
     _typed(test_fmus, tmp_path / "resources", 2).rename(tmp_path / "resources" / "p.fmu")
-    (tmp_path / "one.ssd").write_text(SSD_BINDING)
-    data = _scenario(None, input="p.M_in", output="p.phi_deg")
-    data["plant"] = {"system": str(tmp_path / "one.ssd"), "input": "p.M_in",
-                     "output": "p.phi_deg"}
+    said = _binding_refused(tmp_path, SSD_BINDING)
+    assert (said.source, said.key) == (str(tmp_path / "one.ssd"),
+                                       "the parameter binding of p.segments")
+    assert "is an Integer variable, and 2.5 is not a whole number" in str(said)
+
+
+def _binding_refused(folder, ssd: str) -> FmuError:
+    """What the checks before any run raise for the system ``ssd`` of the FMU
+    ``folder/resources/p.fmu``, written as ``folder/one.ssd``."""
     from gpi_cosim.sim.loop import check_perturbations, open_plant
 
+    (folder / "one.ssd").write_text(ssd)
+    data = _scenario(None)
+    data["plant"] = {"system": str(folder / "one.ssd"), "input": "p.M_in",
+                     "output": "p.phi_deg"}
     scenario = load_scenario(data)
     with open_plant(scenario) as plant, pytest.raises(FmuError) as said:
         check_perturbations(plant, scenario)
-    assert (said.value.source, said.value.key) == (str(tmp_path / "one.ssd"),
-                                                   "the parameter binding of p.segments")
-    assert "is an Integer variable, and 2.5 is not a whole number" in str(said.value)
+    return said.value
 
 
 #: An Enumeration type of three items (values 1, 2, 5: 3 and 4 are none) and a parameter
@@ -283,21 +290,13 @@ def test_an_enumeration_value_none_of_its_items_is_refused_before_the_run(test_f
 def test_an_ssv_integer_none_of_an_enumerations_items_is_refused_naming_the_binding(
         test_fmus, tmp_path):  # noqa: F811
     _enumerated(test_fmus, tmp_path / "resources", 2).rename(tmp_path / "resources" / "p.fmu")
-    (tmp_path / "one.ssd").write_text(SSD_BINDING.replace(
+    said = _binding_refused(tmp_path, SSD_BINDING.replace(
         '<ssv:Parameter name="segments"><ssv:Real value="2.5"/>',
         '<ssv:Parameter name="mode"><ssv:Integer value="4"/>'))
-    data = _scenario(None)
-    data["plant"] = {"system": str(tmp_path / "one.ssd"), "input": "p.M_in",
-                     "output": "p.phi_deg"}
-    from gpi_cosim.sim.loop import check_perturbations, open_plant
-
-    scenario = load_scenario(data)
-    with open_plant(scenario) as plant, pytest.raises(FmuError) as said:
-        check_perturbations(plant, scenario)
-    assert (said.value.source, said.value.key) == (str(tmp_path / "one.ssd"),
-                                                   "the parameter binding of p.mode")
-    assert f"and 4 is none of its items: {MODE_ITEMS}" in str(said.value)
-    assert "\n" not in str(said.value)
+    assert (said.source, said.key) == (str(tmp_path / "one.ssd"),
+                                       "the parameter binding of p.mode")
+    assert f"and 4 is none of its items: {MODE_ITEMS}" in str(said)
+    assert "\n" not in str(said)
 
 
 def test_an_enumeration_value_of_seven_digits_is_named_exactly():

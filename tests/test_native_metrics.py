@@ -11,6 +11,8 @@ bits (another metric list, another summation), NumPy computes them.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from paper import paper_scenario
@@ -96,17 +98,25 @@ def test_a_run_in_c_is_judged_by_its_library_with_the_python_runs_verdict(factor
                                                                            monkeypatch):
     calls = []
     real = native_metrics.MetricsKernel.__call__
-    monkeypatch.setattr(native_metrics.MetricsKernel, "__call__",
-                        lambda *args: calls.append(1) or real(*args))
+
+    def counted(kernel, t, *args):
+        if len(t) == 2001:  # a run's, not a probe trace's
+            calls.append(1)
+        return real(kernel, t, *args)
+
+    monkeypatch.setattr(native_metrics.MetricsKernel, "__call__", counted)
     python, c = (paper_scenario("single_link", **{"simulation.engine": engine,
                                                   "events": [{"time": 0.9, "parameter": "m",
                                                               "factor": factor}]})
                  for engine in ("python", "native"))
     with open_plant(python) as plant:
         by_python = simulate(python, plant)
-        assert calls == []
+        assert calls == [1]  # the C alone, for the loop in Python
         by_c = simulate(c, plant)
-    assert by_c.engine == "native" and calls == [1]
+    assert by_c.engine == "native" and calls == [1, 1]
+    columns = {k: by_python.columns[k] for k in ("time", "error", "control")}
+    assert bits([by_python.metrics[k] for k in METRIC_KEYS]) == \
+        bits([judge(python, columns, "ok", None)[0][k] for k in METRIC_KEYS])  # NumPy's
     assert bits([by_c.metrics[k] for k in METRIC_KEYS]) == \
         bits([by_python.metrics[k] for k in METRIC_KEYS])
     assert by_c.verdict == by_python.verdict
@@ -233,3 +243,18 @@ def test_arrays_of_other_lengths_are_refused_as_numpy_refuses_them(kernel):
         kernel(t, t[:5], t)
     with pytest.raises(IndexError):
         kernel(t[:0], t[:0], t[:0])
+
+
+def test_a_python_loop_without_a_compiler_is_judged_by_numpy(monkeypatch):
+    """Where trace_metrics.c cannot be built, the Python loop's metrics are NumPy's: the
+    same values."""
+    from gpi_cosim.fmi.build import cache
+    from gpi_cosim.sim import native_library
+
+    scenario = paper_scenario("single_link", **{"simulation.engine": "python"})
+    with_c = simulate(scenario)
+    monkeypatch.setattr(native_library, "_METRICS", [])
+    monkeypatch.setattr(native_library, "library_folder", lambda: Path("/nonexistent/x"))
+    monkeypatch.setattr(cache, "c_compiler", lambda: None)
+    assert native_metrics.python_loop_kernel() is None
+    assert simulate(scenario).metrics == with_c.metrics

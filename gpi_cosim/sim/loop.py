@@ -52,7 +52,7 @@ from gpi_cosim.perturbations import LoopGrid
 from gpi_cosim.perturbations import check_perturbations as check_targets
 from gpi_cosim.sim.metrics import trace_metrics
 from gpi_cosim.sim.native import NativeUnavailableError, rows_function
-from gpi_cosim.sim.native_metrics import MetricsKernel, metrics_kernel
+from gpi_cosim.sim.native_metrics import MetricsKernel, metrics_kernel, python_loop_kernel
 from gpi_cosim.sim.recorder import Recorder
 from gpi_cosim.sim.result import SimulationResult, loop_output_unit
 from gpi_cosim.sim.schedule import PerturbationSchedule
@@ -120,7 +120,8 @@ class LoopOutcome:
     engine : {"native", "python"}
         What ran the rows.
     metrics : MetricsKernel or None
-        The loop library's metrics in C, for :func:`judge` (None: NumPy computes them).
+        The metrics in C, for :func:`judge`: the loop library's, or for the Python loop
+        ``trace_metrics.c``'s built alone (None: NumPy computes them).
     """
 
     columns: dict[str, np.ndarray]
@@ -219,7 +220,8 @@ def run_loop(plant: Plant, controller: Controller, reference, options: LoopOptio
         plant, controller, grid, targets, signals, schedule, recorder, roles.input,
         options.divergence_limit)
     if native is None:
-        return LoopOutcome(recorder.columns(last), status, diverged_at)
+        return LoopOutcome(recorder.columns(last), status, diverged_at, "python",
+                           python_loop_kernel())
     return LoopOutcome(recorder.columns(last), status, diverged_at, "native",
                        metrics_kernel(native.keywords["library"]))
 

@@ -243,6 +243,36 @@ def compiled_loop(controller) -> ctypes.CDLL:
 
 #: The loaded libraries by generated source.
 LOADED: dict[str, ctypes.CDLL] = {}
+#: ``fmus/native/``'s file of the metrics in C, which every loop library includes.
+METRICS_SOURCE = "trace_metrics.c"
+
+
+def metrics_library() -> ctypes.CDLL | None:
+    """``trace_metrics.c`` alone, built on first use into the cache (for the runs whose
+    loop is Python's, :mod:`gpi_cosim.sim.native_metrics`); None, once per process,
+    where it cannot be built or loaded (no compiler): NumPy then computes the metrics."""
+    if not _METRICS:
+        _METRICS.append(_metrics_loaded())
+    return _METRICS[0]
+
+
+def _metrics_loaded() -> ctypes.CDLL | None:
+    from gpi_cosim.fmi.build import cache
+
+    folder = cache.source_root() / "native"
+    source = f'#include "{METRICS_SOURCE}"\n'
+    key = hashlib.sha256(source.encode() + (folder / METRICS_SOURCE).read_bytes())
+    key.update(f"\0{' '.join(FLAGS)}".encode())
+    target = library_folder() / f"metrics-{key.hexdigest()[:24]}.so"
+    try:
+        _built(target, source, folder, sundials_folder())
+        return ctypes.CDLL(str(target))
+    except (BuildError, OSError):
+        return None
+
+
+#: The metrics library, once :func:`metrics_library` has tried it (None: NumPy's).
+_METRICS: list = []
 
 
 #: The compiled loops the cache keeps, the most recently used (about 30 kB each).

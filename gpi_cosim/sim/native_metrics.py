@@ -1,4 +1,5 @@
-"""The metrics of a run whose loop ran in C, computed by the loop's library.
+"""The metrics of a run computed in C: by its loop's library, or for a loop in Python by
+``trace_metrics.c`` built alone.
 
 After the loop in C, computing the metrics (:func:`~gpi_cosim.sim.metrics.trace_metrics`)
 and the verdict's window peaks (:func:`~gpi_cosim.sim.verdict.tail_peaks`) in NumPy was the
@@ -11,7 +12,7 @@ functions stay the definition: :class:`MetricsKernel` is used only once it has g
 their bits on probe traces in this process, and with the metric keys they have; NumPy
 computes them still for a ``t`` that is not increasing (a loop's always is).
 
-Imports: sim.metrics, sim.verdict.
+Imports: sim.metrics, sim.verdict; sim.native_library (on use).
 """
 
 from __future__ import annotations
@@ -112,6 +113,16 @@ def metrics_kernel(library: ctypes.CDLL) -> MetricsKernel | None:
                     kernel = None
                 _KERNELS[library] = kernel
             return _KERNELS[library]
+
+
+def python_loop_kernel() -> MetricsKernel | None:
+    """The kernel for a run whose loop ran in Python: that of ``trace_metrics.c`` built
+    alone (:func:`~gpi_cosim.sim.native_library.metrics_library`), or None where it
+    cannot be built (no compiler) or is not NumPy's bits."""
+    from gpi_cosim.sim.native_library import metrics_library
+
+    library = metrics_library()
+    return None if library is None else metrics_kernel(library)
 
 
 def _probed(kernel: MetricsKernel) -> MetricsKernel | None:

@@ -366,6 +366,7 @@ def test_without_a_compiler_native_fails_naming_the_fix_and_auto_runs_python(
     with open_plant(scenario("single_link", short, "python")) as plant:
         monkeypatch.setattr(cache, "c_compiler", lambda: None)
         monkeypatch.setattr(native_library, "LOADED", {})
+        monkeypatch.setattr(native_library, "_METRICS", [])  # tried here: not for later tests
         monkeypatch.setattr(native, "_NOTED", set())
         monkeypatch.setattr(native_library, "library_folder", lambda: tmp_path)
         with pytest.raises(GpiCosimError) as refused:

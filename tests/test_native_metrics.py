@@ -258,3 +258,62 @@ def test_a_python_loop_without_a_compiler_is_judged_by_numpy(monkeypatch):
     monkeypatch.setattr(cache, "c_compiler", lambda: None)
     assert native_metrics.python_loop_kernel() is None
     assert simulate(scenario).metrics == with_c.metrics
+
+
+def test_a_python_loop_needs_no_cache_for_its_metrics(monkeypatch, tmp_path):
+    """A cache that cannot hold the C (a file) leaves the Python loop's metrics to NumPy:
+    a run of a plant already open, which needs no cache, still runs."""
+    from gpi_cosim.sim import native_library
+
+    scenario = paper_scenario("single_link", **{"simulation.engine": "python",
+                                                "simulation.stop_time": 0.2})
+    with open_plant(scenario) as plant:
+        expected = simulate(scenario, plant).metrics
+        monkeypatch.setattr(native_library, "_METRICS", [])
+        (tmp_path / "file").write_text("")
+        monkeypatch.setenv("GPI_COSIM_CACHE", str(tmp_path / "file"))
+        assert simulate(scenario, plant).metrics == expected
+    assert native_library._METRICS == [None]
+
+
+def test_the_metrics_library_evicted_before_its_load_is_built_again(monkeypatch, tmp_path):
+    """Another process's eviction between the check and the load: built again, not NumPy's
+    for the rest of the process."""
+    import ctypes
+
+    from gpi_cosim.sim import native_library
+
+    monkeypatch.setattr(native_library, "library_folder", lambda: tmp_path)
+    monkeypatch.setattr(native_library, "_METRICS", [])
+    assert native_library.metrics_library() is not None  # built into tmp_path
+    monkeypatch.setattr(native_library, "_METRICS", [])
+    real, calls = ctypes.CDLL, []
+
+    def evicted_first(path, *args, **kwargs):
+        calls.append(path)
+        if len(calls) == 1:
+            Path(path).unlink()  # as another process's _evict would
+            raise OSError(f"{path}: cannot open shared object file")
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(native_library.ctypes, "CDLL", evicted_first)
+    assert native_library.metrics_library() is not None
+    assert len(calls) == 2 and Path(calls[1]).is_file()
+
+
+def test_a_sweeps_check_builds_the_python_loops_metrics_before_any_run(monkeypatch,
+                                                                        tmp_path):
+    """The C of a Python loop's metrics is built by the check, in the command's process,
+    not by a worker's first run (whose timeout, and the auto executor's timing, it would
+    count against)."""
+    from gpi_cosim.batch.plan import plan_sweep
+    from gpi_cosim.batch.run import check_plan
+    from gpi_cosim.sim import native_library
+
+    monkeypatch.setattr(native_library, "library_folder", lambda: tmp_path)
+    monkeypatch.setattr(native_library, "_METRICS", [])
+    scenario = paper_scenario("single_link", **{"simulation.engine": "python", "sweep": {
+        "grid": {"controller.sample_period": [1e-3, 2e-3]}}})
+    check_plan(plan_sweep(scenario, progress=False))
+    assert [p.name.startswith("metrics-") for p in tmp_path.glob("*.so")] == [True]
+    assert native_library._METRICS[0] is not None

@@ -50,6 +50,7 @@ from gpi_cosim.sim.native_library import (
     System,
     compiled_loop,
     law_literals,
+    metrics_library,
     model_terms,
 )
 
@@ -144,7 +145,9 @@ def prepare(plant, scenario) -> None:
     scenario's loop (one line, before any run), else build the loop's library, which the
     workers then find in the cache; ``auto`` notes once here that it runs Python where
     the C cannot be built. Only for a built-in nominal model: a user's code runs in the
-    runs, where its failures are charged.
+    runs, where its failures are charged. A loop that will be Python's has the C of its
+    metrics built here (:func:`~gpi_cosim.sim.native_library.metrics_library`), so that no
+    first run pays the compiler against its timeout or the ``auto`` executor's timing.
 
     Raises
     ------
@@ -154,12 +157,16 @@ def prepare(plant, scenario) -> None:
     from gpi_cosim.control import Controller
 
     engine = scenario.simulation.engine
-    if engine == "python" or type(scenario.controller.model) not in MODELS.values():
-        return
-    try:
-        _choose(engine, _handles(plant), Controller.from_spec(scenario.controller), None)
-    except NativeUnavailableError as error:
-        raise error.copy_with(source=scenario.source) from None
+    if engine != "python":
+        if type(scenario.controller.model) not in MODELS.values():
+            return
+        try:
+            if _choose(engine, _handles(plant), Controller.from_spec(scenario.controller),
+                       None) is not None:
+                return
+        except NativeUnavailableError as error:
+            raise error.copy_with(source=scenario.source) from None
+    metrics_library()  # a loop in Python: its metrics' C built here, not in a first run
 
 
 def _handles(plant):

@@ -257,18 +257,23 @@ def metrics_library() -> ctypes.CDLL | None:
 
 
 def _metrics_loaded() -> ctypes.CDLL | None:
+    """The library, or None: whatever stops it (no cache, no compiler, a cache evicting
+    it meanwhile twice) leaves the run to NumPy, which needs none of it."""
     from gpi_cosim.fmi.build import cache
 
-    folder = cache.source_root() / "native"
     source = f'#include "{METRICS_SOURCE}"\n'
-    key = hashlib.sha256(source.encode() + (folder / METRICS_SOURCE).read_bytes())
-    key.update(f"\0{' '.join(FLAGS)}".encode())
-    target = library_folder() / f"metrics-{key.hexdigest()[:24]}.so"
     try:
-        _built(target, source, folder, sundials_folder())
-        return ctypes.CDLL(str(target))
+        folder = cache.source_root() / "native"
+        key = hashlib.sha256(source.encode() + (folder / METRICS_SOURCE).read_bytes())
+        key.update(f"\0{' '.join(FLAGS)}".encode())
+        target = library_folder() / f"metrics-{key.hexdigest()[:24]}.so"
+        for _ in range(2):  # another process may evict it between its check and its load
+            _built(target, source, folder, None)
+            with contextlib.suppress(OSError):
+                return ctypes.CDLL(str(target))
     except (BuildError, OSError):
-        return None
+        pass
+    return None
 
 
 #: The metrics library, once :func:`metrics_library` has tried it (None: NumPy's).
@@ -380,16 +385,19 @@ SUNDIALS = ("sundials_cvode", "sundials_nvecserial", "sundials_sunmatrixdense",
             "sundials_sunlinsoldense", "sundials_core")
 
 
-def _compile(compiler: str, source: str, include: Path, sundials: Path, target: Path) -> None:
-    """Compile ``source`` into ``target`` atomically; BuildError with the compiler's lines."""
+def _compile(compiler: str, source: str, include: Path, sundials: Path | None,
+             target: Path) -> None:
+    """Compile ``source`` into ``target`` atomically, linked to the SUNDIALS libraries of
+    ``sundials`` (None: none, the metrics alone); BuildError with the compiler's lines."""
     from fmpy import sharedLibraryExtension
 
-    libraries = [f"-l:{name}{sharedLibraryExtension}" for name in SUNDIALS]
+    libraries = [] if sundials is None else \
+        [f"-L{sundials}", *(f"-l:{name}{sharedLibraryExtension}" for name in SUNDIALS)]
     with tempfile.TemporaryDirectory(prefix="gpi-cosim-native-") as tmp:
         c_file, built = Path(tmp, "loop.c"), Path(tmp, "loop.so")
         c_file.write_text(source, encoding="utf-8")
         done = subprocess.run([compiler, *FLAGS, f"-I{include}", str(c_file), "-o", str(built),
-                               f"-L{sundials}", *libraries, "-lm"],
+                               *libraries, "-lm"],
                               capture_output=True, text=True)
         if done.returncode != 0:
             lines = " | ".join((done.stderr or done.stdout).strip().splitlines()[-3:])

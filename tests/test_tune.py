@@ -173,9 +173,11 @@ def test_a_tune_opens_its_plant_once_for_its_checks_and_its_runs(tmp_path, monke
                         lambda self, *a, **k: opened.append(a[0]) or real(self, *a, **k))
     result = tune(_scenario(tmp_path, KNOWN), tmp_path / "t", _known_options(3))
     assert len(opened) == 1
-    alone = tune(_scenario(tmp_path, KNOWN), tmp_path / "again", _known_options(3))
+    # the same designs on a worker's plant, which no check opened
+    elsewhere = tune(_scenario(tmp_path, KNOWN), tmp_path / "again", _known_options(
+        3, sweep=SweepOptions(workers=1, progress=False)))
     assert [e.objective for e in result.evaluations] == \
-        [e.objective for e in alone.evaluations]
+        [e.objective for e in elsewhere.evaluations]
 
 
 def test_a_tune_resumes_after_an_edit_of_its_description_only(tmp_path):

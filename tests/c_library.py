@@ -31,3 +31,20 @@ def compile_library(source: str, folder: Path, name: str = "generated") -> ctype
     subprocess.run([compiler(), *FLAGS, str(c_file), "-o", str(library), "-lm"], check=True,
                    capture_output=True, text=True)
     return ctypes.CDLL(str(library))
+
+
+def evict_at_first_load(monkeypatch, module) -> list:
+    """Make ``module.ctypes.CDLL`` fail once, the library deleted first, as when another
+    process's cache eviction removes it between its check and its load; the paths loaded
+    (or tried), in order."""
+    real, calls = ctypes.CDLL, []
+
+    def evicted_first(path, *args, **kwargs):
+        calls.append(path)
+        if len(calls) == 1:
+            Path(path).unlink()
+            raise OSError(f"{path}: cannot open shared object file")
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(module.ctypes, "CDLL", evicted_first)
+    return calls

@@ -22,6 +22,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 import numpy as np
 import pytest
+from c_library import evict_at_first_load
 from paper import PAPER, SCENARIOS, paper_data
 
 from gpi_cosim import load_scenario, simulate
@@ -233,23 +234,12 @@ def test_a_library_evicted_between_its_check_and_its_load_is_built_again(tmp_pat
                                                                          monkeypatch):
     """Another process's eviction may remove the library this one just found: the load
     builds it again instead of failing."""
-    import ctypes
-
     monkeypatch.setattr(native_library, "library_folder", lambda: tmp_path)
     monkeypatch.setattr(native_library, "LOADED", {})
     controller = build_controller(scenario("single_link", {}, "native"))
     native_library.compiled_loop(controller)  # built into tmp_path
     monkeypatch.setattr(native_library, "LOADED", {})
-    real, calls = ctypes.CDLL, []
-
-    def evicted_first(path, *args, **kwargs):
-        calls.append(path)
-        if len(calls) == 1:
-            Path(path).unlink()  # as another process's _evict would
-            raise OSError(f"{path}: cannot open shared object file")
-        return real(path, *args, **kwargs)
-
-    monkeypatch.setattr(native_library.ctypes, "CDLL", evicted_first)
+    calls = evict_at_first_load(monkeypatch, native_library)
     assert native_library.compiled_loop(controller).loop_rows is not None
     assert len(calls) == 2 and Path(calls[1]).is_file()
 

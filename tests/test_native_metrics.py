@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from c_library import evict_at_first_load
 from paper import paper_scenario
 
 from gpi_cosim import simulate
@@ -279,24 +280,13 @@ def test_a_python_loop_needs_no_cache_for_its_metrics(monkeypatch, tmp_path):
 def test_the_metrics_library_evicted_before_its_load_is_built_again(monkeypatch, tmp_path):
     """Another process's eviction between the check and the load: built again, not NumPy's
     for the rest of the process."""
-    import ctypes
-
     from gpi_cosim.sim import native_library
 
     monkeypatch.setattr(native_library, "library_folder", lambda: tmp_path)
     monkeypatch.setattr(native_library, "_METRICS", [])
     assert native_library.metrics_library() is not None  # built into tmp_path
     monkeypatch.setattr(native_library, "_METRICS", [])
-    real, calls = ctypes.CDLL, []
-
-    def evicted_first(path, *args, **kwargs):
-        calls.append(path)
-        if len(calls) == 1:
-            Path(path).unlink()  # as another process's _evict would
-            raise OSError(f"{path}: cannot open shared object file")
-        return real(path, *args, **kwargs)
-
-    monkeypatch.setattr(native_library.ctypes, "CDLL", evicted_first)
+    calls = evict_at_first_load(monkeypatch, native_library)
     assert native_library.metrics_library() is not None
     assert len(calls) == 2 and Path(calls[1]).is_file()
 

@@ -7,7 +7,7 @@ largest part of a sweep run's fixed cost: some thirty small array operations, ea
 again on caches the loop has just cooled. ``trace_metrics.c``, in every loop library,
 computes the same values in one call, in NumPy's arithmetic (its pairwise sum, over the
 whole array or, before NumPy 2.3, over each ``np.getbufsize()`` terms in turn, 8192 unless
-``np.setbufsize`` changed it: :data:`SUMS`). Python's
+``np.setbufsize`` changed it: :attr:`MetricsKernel.buffered`). Python's
 functions stay the definition: :class:`MetricsKernel` is used only once it has given
 their bits on probe traces in this process, and with the metric keys they have; NumPy
 computes them still for a ``t`` that is not increasing (a loop's always is).
@@ -26,11 +26,9 @@ import numpy as np
 from gpi_cosim.sim.metrics import METRIC_KEYS, trace_metrics
 from gpi_cosim.sim.verdict import GROWTH_WINDOW, tail_peaks
 
-#: How NumPy may sum an array, as ``trace_metrics.c`` takes it: pairwise over the whole
-#: array (NumPy 2.3 on), or over each 8192 terms (its buffer) in turn (NumPy before 2.3):
-#: the block with NumPy's default buffer, which the probe sums with. Buffered, the C sums
-#: by the buffer of the call's thread (``np.getbufsize()``), as NumPy does then.
-SUMS = (0, 8192)
+#: NumPy's default buffer [elements], which the probe sums with: before NumPy 2.3 an array
+#: is summed pairwise one buffer at a time (:attr:`MetricsKernel.buffered`).
+DEFAULT_BUFFER = 8192
 #: The kernel of each library, once its probe has run (None where it failed).
 _KERNELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _LOCK = threading.Lock()
@@ -126,12 +124,12 @@ def python_loop_kernel() -> MetricsKernel | None:
 
 
 def _probed(kernel: MetricsKernel) -> MetricsKernel | None:
-    """``kernel``, summing as this NumPy does (:data:`SUMS`), if it then agrees bit for
+    """``kernel``, summing as this NumPy does (whole or buffered), if it then agrees bit for
     bit with NumPy on probe traces; else None. NumPy's buffer is its default meanwhile:
     a caller's larger one would hold every probe trace whole, hiding its blocks."""
     if kernel.keys != METRIC_KEYS:
         return None
-    previous = np.setbufsize(SUMS[1])
+    previous = np.setbufsize(DEFAULT_BUFFER)
     try:
         traces = _probe_traces()
         for kernel.buffered in (False, True):
